@@ -1,0 +1,7 @@
+"""``python -m rlmpc`` is the ``rlmpc`` command."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

@@ -1,0 +1,236 @@
+"""LMPC (paper Eq. 12) and robust tube LMPC (Eqs. 13-18), online.
+
+Both controllers take the measured tracking error e and return total wheel speeds
+``w = w_ff + u``. A step never returns NaN: when the QP is not solved to optimality the
+controller falls back, in this order, to
+
+1. the shifted previous plan ``eta <- A_l^T eta`` (exact for Laguerre plans, design note 7),
+   if it still satisfies every constraint of the current QP;
+2. the emergency law: the unconstrained optimal gain, saturated to the input box
+   (``u = sat(K e)`` for LMPC; ``u_bar = sat(K e_bar)`` inside the tightened box for the
+   robust controller, which keeps the tube law ``u = u_bar + K (e - e_bar)`` inside U).
+
+Each step records which was used. An iteration limit is never taken as success.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._checks import FloatArray, as_vector
+from .errors import MeasurementError, SetComputationError
+from .laguerre import LaguerreBasis
+from .lqr import LinearQuadraticRegulator
+from .mrpi import minimal_rpi_approximation
+from .problem import TrackingProblem
+from .qp import CondensedQP, QPStatus
+from .tube import TubeTightening, check_invariance, tighten_box
+
+__all__ = ["ControlStep", "LMPC", "PlanSource", "RobustLMPC", "design_tube"]
+
+
+class PlanSource(enum.IntEnum):
+    """Where the applied (nominal) input came from."""
+
+    OPTIMAL = 0
+    SHIFTED = 1
+    EMERGENCY = 2
+
+
+@dataclass(frozen=True, slots=True)
+class ControlStep:
+    """One controller step.
+
+    Attributes:
+        wheel_speeds: total command w_ff + u, rad/s.
+        feedback: u, rad/s.
+        nominal_feedback: u_bar (equals u for LMPC).
+        status: the QP outcome.
+        source: optimal plan, shifted plan or emergency law.
+        iterations: QP iterations.
+        solve_time: time inside DAQP, s.
+    """
+
+    wheel_speeds: FloatArray
+    feedback: FloatArray
+    nominal_feedback: FloatArray
+    status: QPStatus
+    source: PlanSource
+    iterations: int
+    solve_time: float
+
+
+def _measured(error: ArrayLike) -> FloatArray:
+    e = np.asarray(error, dtype=np.float64)
+    if e.shape != (3,):
+        e = as_vector(error, "measured error", 3)
+    if not np.isfinite(e).all():
+        raise MeasurementError(
+            f"measured error {e.tolist()} is not finite; check the pose estimate before "
+            "calling the controller"
+        )
+    return e
+
+
+class _PlanFollower:
+    """Shared machinery: a condensed QP, the previous plan and the fallback chain."""
+
+    def __init__(self, qp: CondensedQP, gain: FloatArray, lower: FloatArray, upper: FloatArray,
+                 feedforward: FloatArray) -> None:
+        self.qp = qp
+        self.gain = gain
+        self._first = qp.basis.first_input_map()
+        self._shift = qp.basis.shift
+        self._emergency_bounds = (lower, upper)  # first-step input box of the QP
+        self._feedforward = feedforward
+        self._plan: FloatArray | None = None
+
+    def reset(self) -> None:
+        self._plan = None
+
+    def plan_input(self, e0: FloatArray) -> tuple[FloatArray, QPStatus, PlanSource, int, float]:
+        """u(0) of the optimal, shifted or emergency plan from initial state e0."""
+        solution = self.qp.solve(e0)
+        if solution.status is QPStatus.OPTIMAL:
+            self._plan = solution.eta
+            return self._first @ solution.eta, solution.status, PlanSource.OPTIMAL, \
+                solution.iterations, solution.solve_time
+        if self._plan is not None:
+            shifted = self._shift @ self._plan
+            if self.qp.is_feasible(shifted, e0):
+                self._plan = shifted
+                return self._first @ shifted, solution.status, PlanSource.SHIFTED, \
+                    solution.iterations, solution.solve_time
+        self._plan = None
+        lower, upper = self._emergency_bounds
+        u = np.minimum(np.maximum(self.gain @ e0, lower), upper)
+        return u, solution.status, PlanSource.EMERGENCY, solution.iterations, solution.solve_time
+
+
+class LMPC:
+    """Laguerre MPC of Eq. (12) on the measured error, no tube.
+
+    With ``LaguerreBasis.pulse(2, Np)`` this is standard MPC (2 Np decision variables).
+    """
+
+    robust = False
+
+    def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
+                 max_iterations: int = 1000) -> None:
+        self.problem = problem
+        self.basis = LaguerreBasis() if basis is None else basis
+        a, b = problem.model.matrices
+        self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
+        lower, upper = problem.feedback_bounds
+        steps = self.basis.horizon
+        self.qp = CondensedQP(
+            a, b, problem.q, problem.r, self.lqr.p, self.basis,
+            (-problem.error_limit, problem.error_limit),
+            (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
+            max_iterations=max_iterations,
+        )
+        self._feedforward = problem.model.feedforward
+        self._planner = _PlanFollower(self.qp, self.lqr.k, lower, upper, self._feedforward)
+
+    @property
+    def decision_variables(self) -> int:
+        return self.basis.size
+
+    def reset(self, error: ArrayLike) -> None:
+        """Forget the previous plan (call at the start of a run)."""
+        _measured(error)
+        self._planner.reset()
+
+    def step(self, error: ArrayLike) -> ControlStep:
+        """Wheel speeds for the measured error e."""
+        e = _measured(error)
+        u, status, source, iterations, solve_time = self._planner.plan_input(e)
+        return ControlStep(self._feedforward + u, u, u, status, source, iterations, solve_time)
+
+
+def design_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator, horizon: int,
+                epsilon: float = 1e-5, flat_inflation: float = 1e-3) -> TubeTightening:
+    """K, Z, the invariance check and E - Z, U - K Z for ``problem``.
+
+    Raises SetComputationError if Z fails its invariance check and EmptyTightenedSetError
+    if a tightened set is empty.
+    """
+    a_k = lqr.closed_loop
+    rpi = minimal_rpi_approximation(a_k, problem.disturbance, epsilon, flat_inflation)
+    check = check_invariance(a_k, rpi.set, problem.disturbance)
+    if not check.invariant:
+        raise SetComputationError(
+            f"Z fails its invariance check by {check.max_violation:.3g} (> {check.tolerance:g}); "
+            "lower epsilon or report this model"
+        )
+    disturbance_bound = problem.disturbance.halfwidths()
+    error_lower, error_upper = tighten_box(
+        -problem.error_limit, problem.error_limit, rpi.set, "E - Z",
+        f"the tube for D with half-widths {disturbance_bound.tolist()}",
+    )
+    lower, upper = problem.feedback_bounds
+    feedback_lower, feedback_upper = tighten_box(
+        np.tile(lower, (horizon, 1)), np.tile(upper, (horizon, 1)), rpi.set.linear_map(lqr.k),
+        "U - K Z", f"K Z for D with half-widths {disturbance_bound.tolist()}",
+    )
+    if np.any(feedback_lower > 0.0) or np.any(feedback_upper < 0.0):
+        raise SetComputationError(
+            f"U - K Z = [{feedback_lower[0].tolist()}, {feedback_upper[0].tolist()}] excludes "
+            "u = 0, so the nominal robot cannot follow the reference; shrink D or widen the "
+            "wheel-speed bounds"
+        )
+    return TubeTightening(lqr.k, a_k, rpi, check, error_lower, error_upper,
+                          feedback_lower, feedback_upper)
+
+
+class RobustLMPC:
+    """Tube-based robust LMPC (Eqs. 13-18).
+
+    The nominal error e_bar starts at the first measured error (``reset``) and is propagated
+    as ``e_bar+ = A e_bar + B u_bar`` (Eq. 15); the nominal QP is Eq. (12) from e_bar with
+    E - Z and U(k) - K Z, and the applied input is ``u = u_bar + K (e - e_bar)`` (Eq. 14).
+    """
+
+    robust = True
+
+    def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
+                 epsilon: float = 1e-5, flat_inflation: float = 1e-3,
+                 max_iterations: int = 1000) -> None:
+        self.problem = problem
+        self.basis = LaguerreBasis() if basis is None else basis
+        a, b = problem.model.matrices
+        self._a, self._b = a, b
+        self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
+        self.tube = design_tube(problem, self.lqr, self.basis.horizon, epsilon, flat_inflation)
+        self.qp = CondensedQP(
+            a, b, problem.q, problem.r, self.lqr.p, self.basis,
+            (self.tube.error_lower, self.tube.error_upper),
+            (self.tube.feedback_lower, self.tube.feedback_upper),
+            max_iterations=max_iterations,
+        )
+        self._gain = self.lqr.k
+        self._feedforward = problem.model.feedforward
+        self._planner = _PlanFollower(self.qp, self._gain, self.tube.feedback_lower[0],
+                                      self.tube.feedback_upper[0], self._feedforward)
+        self.nominal = np.zeros(3)
+
+    @property
+    def decision_variables(self) -> int:
+        return self.basis.size
+
+    def reset(self, error: ArrayLike) -> None:
+        """Start a run: e_bar = e(0), so e - e_bar = 0 lies in Z."""
+        self.nominal = _measured(error).copy()
+        self._planner.reset()
+
+    def step(self, error: ArrayLike) -> ControlStep:
+        """Wheel speeds for the measured error e; advances the nominal state."""
+        e = _measured(error)
+        u_bar, status, source, iterations, solve_time = self._planner.plan_input(self.nominal)
+        u = u_bar + self._gain @ (e - self.nominal)
+        self.nominal = self._a @ self.nominal + self._b @ u_bar
+        return ControlStep(self._feedforward + u, u, u_bar, status, source, iterations, solve_time)

@@ -1,0 +1,158 @@
+"""Tracking error and its linear model (paper Eqs. 4-8).
+
+Sign convention (one for the whole package)
+-------------------------------------------
+The error is expressed in the robot frame (Eq. 4),
+
+.. math:: e = R(\\theta) (q_r - q), \\quad e_\\theta = \\mathrm{wrap}(\\theta_r - \\theta),
+
+and the feedback wheel speeds ``u = [u_l, u_r]`` are ADDED to the feedforward:
+``w = w_ff + u``. Differentiating (Kanayama's error dynamics) and linearising at e = 0,
+u = 0 under the nominal slip gives the continuous model
+
+.. math::
+
+    \\dot e = A_c e + B_c u, \\quad
+    A_c = \\begin{bmatrix} 0 & \\omega_r & 0 \\\\ -\\omega_r & 0 & v_r \\\\ 0 & 0 & 0 \\end{bmatrix},\\quad
+    B_c = -r \\begin{bmatrix} (1-i_l)/2 & (1-i_r)/2 \\\\ 0 & 0 \\\\ -(1-i_l)/h & (1-i_r)/h \\end{bmatrix}.
+
+Eq. (5) of the paper prints B_c with the opposite sign and a wrong entry; Eq. (6) is the
+forward-Euler discretisation ``A = I + Ts A_c``, ``B = Ts B_c`` of the model with u
+subtracted. ``discretisation="euler"`` reproduces Eq. (6) (with our sign);
+``discretisation="zoh"`` is the exact zero-order-hold discretisation, which equals the
+Jacobian of the sampled nonlinear robot (tested by finite differences).
+
+A slip deviation ``Delta i`` on a wheel turning at the TOTAL speed ``w`` removes
+``r Delta i w`` from that wheel's contact speed, exactly as a feedback input of
+``-Delta i w / (1 - i)`` would. So the additive disturbance of Eq. (8) is
+
+.. math:: d = -B \\,\\mathrm{diag}(1/(1-i_l), 1/(1-i_r)) \\,[\\Delta i_l w_l, \\Delta i_r w_r]^T,
+
+whose e_y component is zero for Euler: the paper's D is flat.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike
+
+from ._checks import FloatArray, as_vector, check_positive
+from .errors import ParameterError
+from .reference import CircleReference
+from .robot import DifferentialDriveRobot
+
+__all__ = [
+    "Discretisation",
+    "ErrorModel",
+    "continuous_error_dynamics",
+    "pose_from_error",
+    "tracking_error",
+    "wrap_angle",
+]
+
+Discretisation = Literal["euler", "zoh"]
+
+
+def wrap_angle(angle: FloatArray | float) -> FloatArray | float:
+    """Angle wrapped to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def tracking_error(pose: ArrayLike, reference_pose: ArrayLike) -> FloatArray:
+    """Error e = R(theta)(q_r - q) of Eq. (4), in the robot frame, e_theta wrapped."""
+    x, y, theta = pose  # type: ignore[misc]
+    xr, yr, thr = reference_pose  # type: ignore[misc]
+    c, s = np.cos(theta), np.sin(theta)
+    dx, dy = xr - x, yr - y
+    return np.array([c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(thr - theta))])
+
+
+def pose_from_error(reference_pose: ArrayLike, error: ArrayLike) -> FloatArray:
+    """The robot pose q whose tracking error against ``reference_pose`` is ``error``."""
+    xr, yr, thr = reference_pose  # type: ignore[misc]
+    ex, ey, eth = error  # type: ignore[misc]
+    theta = thr - eth
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([xr - (c * ex - s * ey), yr - (s * ex + c * ey), theta])
+
+
+def continuous_error_dynamics(
+    error: ArrayLike, v: float, omega: float, v_r: float, omega_r: float
+) -> FloatArray:
+    """Nonlinear error dynamics de/dt for a robot moving at (v, omega)."""
+    ex, ey, eth = error  # type: ignore[misc]
+    return np.array(
+        [omega * ey - v + v_r * np.cos(eth), -omega * ex + v_r * np.sin(eth), omega_r - omega]
+    )
+
+
+@dataclass(frozen=True)
+class ErrorModel:
+    """Linear error model ``e+ = A e + B u + d`` of a robot tracking a circle.
+
+    On a circle v_r and omega_r are constant, so (A, B) is time-invariant (paper, Sec. V).
+
+    Attributes:
+        robot: the robot and its nominal slip.
+        reference: the circle it tracks.
+        ts: sampling time Ts, in s.
+        discretisation: "euler" (paper Eq. 6) or "zoh" (exact).
+    """
+
+    robot: DifferentialDriveRobot = field(default_factory=DifferentialDriveRobot)
+    reference: CircleReference = field(default_factory=CircleReference)
+    ts: float = 0.2  # s
+    discretisation: Discretisation = "zoh"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "ts", check_positive(self.ts, "ts (sampling time)", "s"))
+        if self.discretisation not in ("euler", "zoh"):
+            raise ParameterError(
+                f"discretisation must be 'euler' or 'zoh', got {self.discretisation!r}"
+            )
+
+    @property
+    def continuous(self) -> tuple[FloatArray, FloatArray]:
+        """(A_c, B_c) of the linearised continuous error dynamics."""
+        v_r, w_r = self.reference.speed, self.reference.turn_rate
+        r, h = self.robot.wheel_radius, self.robot.track_width
+        gain_l, gain_r = 1.0 - self.robot.slip_left, 1.0 - self.robot.slip_right
+        a_c = np.array([[0.0, w_r, 0.0], [-w_r, 0.0, v_r], [0.0, 0.0, 0.0]])
+        b_c = -r * np.array([[gain_l / 2, gain_r / 2], [0.0, 0.0], [-gain_l / h, gain_r / h]])
+        return a_c, b_c
+
+    @property
+    def matrices(self) -> tuple[FloatArray, FloatArray]:
+        """(A, B) of the discrete model."""
+        a_c, b_c = self.continuous
+        if self.discretisation == "euler":
+            return np.eye(3) + self.ts * a_c, self.ts * b_c
+        augmented = np.zeros((5, 5))
+        augmented[:3, :3], augmented[:3, 3:] = a_c, b_c
+        transition = scipy.linalg.expm(self.ts * augmented)
+        return transition[:3, :3], transition[:3, 3:]
+
+    @property
+    def feedforward(self) -> FloatArray:
+        """Wheel speeds [w_l, w_r] (rad/s) that track the reference under nominal slip."""
+        return self.robot.wheel_speeds(self.reference.speed, self.reference.turn_rate)
+
+    def slip_disturbance_map(self) -> FloatArray:
+        """G with d = G [Delta i_l w_l, Delta i_r w_r] (module docstring), shape (3, 2)."""
+        _, b = self.matrices
+        return -b / (1.0 - self.robot.nominal_slip)
+
+    def sampled_error(self, error: ArrayLike, feedback: ArrayLike, t: float = 0.0) -> FloatArray:
+        """Error after one sample of the nonlinear robot under nominal slip (for checks).
+
+        Starts at ``error`` against the reference at time t and applies ``w_ff + feedback``.
+        """
+        reference_now = self.reference.pose(t)
+        pose = pose_from_error(reference_now, as_vector(error, "error", 3))
+        wheels = self.feedforward + as_vector(feedback, "feedback", 2)
+        pose_next = self.robot.step(pose, wheels, self.ts)
+        return tracking_error(pose_next, self.reference.pose(t + self.ts))

@@ -1,0 +1,51 @@
+"""Exceptions raised by rlmpc.
+
+Every error the library raises on purpose derives from :class:`RlmpcError`, so a caller (the
+CLI among them) can catch one class. Each message names the offending value and says how to
+fix it. Errors from SciPy or DAQP are wrapped with ``raise ... from e``.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "RlmpcError",
+    "ParameterError",
+    "ShapeError",
+    "MeasurementError",
+    "NotStabilisableError",
+    "SetComputationError",
+    "EmptyTightenedSetError",
+    "SolverError",
+]
+
+
+class RlmpcError(Exception):
+    """Base class of every error raised by rlmpc."""
+
+
+class ParameterError(RlmpcError, ValueError):
+    """A parameter is out of its allowed range (slip, pole, horizon, weights, ...)."""
+
+
+class ShapeError(ParameterError):
+    """A vector or matrix does not have the shape the model requires."""
+
+
+class MeasurementError(RlmpcError, ValueError):
+    """A measured state passed to a controller is not finite."""
+
+
+class NotStabilisableError(RlmpcError):
+    """(A, B) has an uncontrollable mode on or outside the unit circle."""
+
+
+class SetComputationError(RlmpcError):
+    """A set computation (minimal RPI approximation, invariance check) failed."""
+
+
+class EmptyTightenedSetError(SetComputationError):
+    """A constraint set tightened by the tube (E - Z or U - K Z) is empty."""
+
+
+class SolverError(RlmpcError):
+    """The QP solver could not be set up (a failed solve is a status, not an error)."""

@@ -1,0 +1,164 @@
+"""The paper's circle experiment (Sec. V, Table 1, Figures 2-5), four controllers.
+
+All four controllers run on the same drawn disturbance (linear plant) or slip (nonlinear
+plant) sequence from the same initial error:
+
+========== ================================== ==================
+name       controller                         decision variables
+========== ================================== ==================
+lmpc       LMPC, Eq. (12), a = 0.9, N = [2,2]  4
+robust_lmpc tube LMPC, Eqs. (13-18)             4
+mpc        standard MPC (pulse basis)           2 Np = 30
+tube_mpc   standard tube MPC (pulse basis)      30
+========== ================================== ==================
+
+The tube of a non-robust controller (for Figures 4-5 and its tube-exit count) is Z around
+the same controller's disturbance-free run: that is how the paper shows LMPC leaving it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from ._checks import FloatArray, as_vector, check_positive, check_positive_int
+from .controller import LMPC, RobustLMPC
+from .errors import ParameterError
+from .laguerre import LaguerreBasis
+from .plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
+from .problem import TrackingProblem, paper_problem
+from .simulation import ClosedLoopResult, simulate
+from .tube import TubeTightening
+
+__all__ = ["CONTROLLERS", "ExperimentConfig", "ExperimentResult", "run_experiment"]
+
+CONTROLLERS = ("lmpc", "robust_lmpc", "mpc", "tube_mpc")
+LABELS = {"lmpc": "LMPC", "robust_lmpc": "Robust LMPC", "mpc": "MPC", "tube_mpc": "Tube MPC"}
+WARM_UP_STEPS = 20  # untimed steps per controller before its run (imports, caches)
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Settings of one run of the paper's experiment.
+
+    Attributes:
+        plant: "linear" (Eq. 8 with d in D) or "nonlinear" (slipping robot).
+        steps: samples to simulate; 160 is one lap of the paper's circle.
+        seed: seed of the disturbance or slip sequence.
+        disturbance: "uniform" in D or at its "vertex" points (linear plant).
+        slip_spread: |i - i_nominal| bound per wheel (nonlinear plant).
+        initial_error: e(0) = [e_x m, e_y m, e_theta rad].
+        epsilon: accuracy of the minimal-RPI approximation (m / rad).
+        discretisation: "euler" (paper Eq. 6) or "zoh".
+        pole, orders, horizon: the Laguerre network and Np.
+    """
+
+    plant: Literal["linear", "nonlinear"] = "linear"
+    steps: int = 160
+    seed: int = 0
+    disturbance: Literal["uniform", "vertex"] = "uniform"
+    slip_spread: float = 0.01
+    initial_error: tuple[float, float, float] = (-0.10, -0.20, -0.20)
+    epsilon: float = 1e-5
+    discretisation: Literal["euler", "zoh"] = "euler"
+    pole: float = 0.9
+    orders: tuple[int, ...] = (2, 2)
+    horizon: int = 15
+
+    def __post_init__(self) -> None:
+        if self.plant not in ("linear", "nonlinear"):
+            raise ParameterError(f"plant must be 'linear' or 'nonlinear', got {self.plant!r}")
+        if self.disturbance not in ("uniform", "vertex"):
+            raise ParameterError(
+                f"disturbance must be 'uniform' or 'vertex', got {self.disturbance!r}"
+            )
+        check_positive_int(self.steps, "steps")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
+        check_positive(self.epsilon, "epsilon")
+        as_vector(self.initial_error, "initial_error", 3)
+        if not 0.0 <= float(self.slip_spread) < 1.0:
+            raise ParameterError(f"slip_spread must lie in [0, 1), got {self.slip_spread}")
+
+
+@dataclass(frozen=True, eq=False)
+class ExperimentResult:
+    """Closed-loop results of the four controllers and the tube they share."""
+
+    config: ExperimentConfig
+    problem: TrackingProblem
+    tube: TubeTightening
+    results: dict[str, ClosedLoopResult] = field(default_factory=dict)
+    decision_variables: dict[str, int] = field(default_factory=dict)
+
+
+def _controllers(problem: TrackingProblem, config: ExperimentConfig) -> dict[str, LMPC | RobustLMPC]:
+    laguerre = LaguerreBasis(config.pole, config.orders, config.horizon)
+    pulse = LaguerreBasis.pulse(len(config.orders), config.horizon)
+    return {
+        "lmpc": LMPC(problem, laguerre),
+        "robust_lmpc": RobustLMPC(problem, laguerre, epsilon=config.epsilon),
+        "mpc": LMPC(problem, pulse),
+        "tube_mpc": RobustLMPC(problem, pulse, epsilon=config.epsilon),
+    }
+
+
+def run_experiment(
+    config: ExperimentConfig | None = None,
+    problem: TrackingProblem | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> ExperimentResult:
+    """Run the four controllers of the paper's experiment; ``progress(n)`` after n steps."""
+    config = ExperimentConfig() if config is None else config
+    problem = paper_problem(config.discretisation) if problem is None else problem
+    controllers = _controllers(problem, config)
+    tube = controllers["robust_lmpc"].tube  # type: ignore[union-attr]
+    facets = tube.z.facets()
+    steps = config.steps
+    e0 = np.asarray(config.initial_error, dtype=np.float64)
+
+    if config.plant == "linear":
+        realisation = draw_disturbances(
+            problem.disturbance, steps, config.seed, config.disturbance == "vertex")
+        calm: FloatArray = np.zeros_like(realisation)
+
+        def make_plant(sequence: FloatArray) -> LinearPlant | NonlinearPlant:
+            return LinearPlant(problem.model, sequence)
+    else:
+        nominal_slip = problem.model.robot.nominal_slip
+        realisation = draw_slips(nominal_slip, [config.slip_spread] * 2, steps, config.seed)
+        calm = np.tile(nominal_slip, (steps, 1))
+
+        def make_plant(sequence: FloatArray) -> LinearPlant | NonlinearPlant:
+            return NonlinearPlant(problem.model, sequence)
+
+    done = 0
+
+    def tick(_: int) -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done)
+
+    out = ExperimentResult(config, problem, tube)
+    for name, controller in controllers.items():
+        warm = make_plant(calm)
+        controller.reset(warm.reset(e0))
+        for k in range(min(WARM_UP_STEPS, steps)):
+            warm.step(k, controller.step(warm.error).wheel_speeds)
+        nominal = None
+        if not controller.robust:
+            calm_run = simulate(controller, make_plant(calm), problem, e0, steps, progress=tick)
+            nominal = calm_run.error
+        out.results[name] = simulate(controller, make_plant(realisation), problem, e0, steps,
+                                     tube=(tube.z, facets), nominal=nominal, progress=tick)
+        out.decision_variables[name] = controller.decision_variables
+    return out
+
+
+def total_steps(config: ExperimentConfig) -> int:
+    """Steps :func:`run_experiment` reports to ``progress`` (for a progress bar)."""
+    return config.steps * (len(CONTROLLERS) + 2)

@@ -1,0 +1,116 @@
+"""Discrete Laguerre functions and the input parametrisation (paper Eqs. 9-11).
+
+For pole a in [0, 1) and order N, with beta = 1 - a^2, the Laguerre vector obeys
+``Gamma(k+1) = A_l Gamma(k)`` (Eq. 9) where A_l is lower-triangular Toeplitz (Eq. 10; the
+paper prints ``b`` for ``beta`` in its last row):
+
+.. math::
+
+    (A_l)_{ii} = a, \\quad (A_l)_{ij} = (-a)^{i-j-1} \\beta \\; (j < i), \\qquad
+    \\Gamma(0) = \\sqrt{\\beta}\\,[1, -a, a^2, \\dots, (-a)^{N-1}]^T.
+
+Over an infinite horizon the functions are orthonormal: ``sum_k Gamma(k) Gamma(k)^T = I``.
+Input j over the horizon is ``u_j(k) = Gamma_j(k)^T eta_j`` (Eq. 11), so a plan is the
+stacked coefficient vector eta = [eta_1; eta_2; ...]. Shifting a plan by one step is exact:
+``u(k+1) = Gamma(k)^T A_l^T eta``, i.e. ``eta <- A_l^T eta``. With a = 0 and N = Np the
+basis is the unit-pulse basis, i.e. standard MPC.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import scipy.linalg
+
+from ._checks import FloatArray, check_finite_scalar, check_positive_int
+from .errors import ParameterError
+
+__all__ = ["LaguerreBasis", "laguerre_network"]
+
+
+def laguerre_network(pole: float, order: int) -> tuple[FloatArray, FloatArray]:
+    """(A_l, Gamma(0)) of Eq. (10) for one input."""
+    beta = 1.0 - pole**2
+    powers = (-pole) ** np.arange(order)
+    a_l = np.zeros((order, order))
+    for lag in range(1, order):
+        a_l += np.diag(np.full(order - lag, powers[lag - 1] * beta), -lag)
+    a_l += pole * np.eye(order)
+    return a_l, np.sqrt(beta) * powers
+
+
+@dataclass(frozen=True)
+class LaguerreBasis:
+    """Laguerre parametrisation of an m-input sequence over a horizon of Np steps.
+
+    Attributes:
+        pole: a in [0, 1), shared by all inputs (the paper's a = 0.9).
+        orders: N_j per input (the paper's [2, 2]).
+        horizon: Np (the paper's 15).
+    """
+
+    pole: float = 0.9
+    orders: Sequence[int] = (2, 2)
+    horizon: int = 15
+
+    def __post_init__(self) -> None:
+        pole = check_finite_scalar(self.pole, "Laguerre pole")
+        if not 0.0 <= pole < 1.0:
+            raise ParameterError(f"Laguerre pole must lie in [0, 1), got {pole}")
+        object.__setattr__(self, "pole", pole)
+        if len(self.orders) == 0:
+            raise ParameterError("Laguerre orders must name one order per input, got []")
+        orders = tuple(check_positive_int(n, f"Laguerre order of input {j}")
+                       for j, n in enumerate(self.orders))
+        object.__setattr__(self, "orders", orders)
+        object.__setattr__(self, "horizon", check_positive_int(self.horizon, "horizon Np"))
+
+    @classmethod
+    def pulse(cls, inputs: int, horizon: int) -> LaguerreBasis:
+        """Standard MPC: one free input value per step (a = 0, N = Np)."""
+        return cls(pole=0.0, orders=(horizon,) * inputs, horizon=horizon)
+
+    @property
+    def inputs(self) -> int:
+        """m."""
+        return len(self.orders)
+
+    @property
+    def size(self) -> int:
+        """Number of decision variables, sum_j N_j."""
+        return int(sum(self.orders))
+
+    @cached_property
+    def shift(self) -> FloatArray:
+        """Block-diagonal A_l^T: a plan shifted by one step is ``shift @ eta``."""
+        return scipy.linalg.block_diag(*(laguerre_network(self.pole, n)[0].T for n in self.orders))
+
+    def functions(self, steps: int) -> list[FloatArray]:
+        """Gamma_j(k) for k < steps, one (steps x N_j) array per input."""
+        out = []
+        for n in self.orders:
+            a_l, gamma = laguerre_network(self.pole, n)
+            rows = np.empty((steps, n))
+            for k in range(steps):
+                rows[k] = gamma
+                gamma = a_l @ gamma
+            out.append(rows)
+        return out
+
+    @cached_property
+    def input_map(self) -> FloatArray:
+        """L, shape (Np m, sum N_j): stacked inputs [u(0); ...; u(Np-1)] = L eta."""
+        m, steps = self.inputs, self.horizon
+        out = np.zeros((steps * m, self.size))
+        column = 0
+        for j, rows in enumerate(self.functions(steps)):
+            out[j::m, column : column + rows.shape[1]] = rows
+            column += rows.shape[1]
+        return out
+
+    def first_input_map(self) -> FloatArray:
+        """L_0, shape (m, sum N_j): u(0) = L_0 eta."""
+        return self.input_map[: self.inputs]

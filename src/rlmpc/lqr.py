@@ -1,0 +1,100 @@
+"""Unconstrained optimal control of (A, B, Q, R): terminal weight P and ancillary gain K.
+
+P solves the discrete algebraic Riccati equation (DARE)
+
+.. math:: P = A^T P A - A^T P B (R + B^T P B)^{-1} B^T P A + Q,
+
+and ``u = K e`` with ``K = -(R + B^T P B)^{-1} B^T P A`` is the optimal unconstrained law
+(paper Eq. 14: "u = K x is the optimal controller for the unconstrained problem"). P is also
+the terminal weight of Eq. (12), which the paper leaves unspecified.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from ._checks import FloatArray, as_matrix, check_symmetric_psd
+from .errors import NotStabilisableError
+
+__all__ = ["LinearQuadraticRegulator", "check_stabilisable"]
+
+
+def check_stabilisable(a: FloatArray, b: FloatArray) -> None:
+    """Raise unless rank [A - lambda I, B] = n for every eigenvalue |lambda| >= 1 (PBH test)."""
+    n = a.shape[0]
+    for eigenvalue in np.linalg.eigvals(a):
+        if abs(eigenvalue) < 1.0 - 1e-9:
+            continue
+        pencil = np.hstack([a - eigenvalue * np.eye(n), b])
+        if np.linalg.matrix_rank(pencil, tol=1e-9 * max(1.0, np.abs(pencil).max())) < n:
+            raise NotStabilisableError(
+                f"(A, B) is not stabilisable: the mode with eigenvalue {eigenvalue:.6g} "
+                "cannot be moved by any input; check the model (a zero wheel radius or "
+                "a slip of 1 removes an input)"
+            )
+
+
+@dataclass(frozen=True, eq=False)
+class LinearQuadraticRegulator:
+    """DARE solution for (A, B, Q, R).
+
+    Attributes:
+        a, b: the model, shapes (n, n), (n, m).
+        q: state weight, symmetric PSD; r: input weight, symmetric PD.
+    """
+
+    a: FloatArray
+    b: FloatArray
+    q: FloatArray
+    r: FloatArray
+
+    def __post_init__(self) -> None:
+        a = as_matrix(self.a, "A", (-1, -1))
+        n = a.shape[0]
+        a = as_matrix(a, "A", (n, n))
+        b = as_matrix(self.b, "B", (n, -1))
+        m = b.shape[1]
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, "q", check_symmetric_psd(self.q, "Q", n, definite=False))
+        object.__setattr__(self, "r", check_symmetric_psd(self.r, "R", m, definite=True))
+        check_stabilisable(a, b)
+        try:
+            p = scipy.linalg.solve_discrete_are(a, b, self.q, self.r)
+        except (np.linalg.LinAlgError, ValueError) as e:
+            raise NotStabilisableError(
+                f"the DARE for (A, B, Q, R) has no stabilising solution ({e}); "
+                "make (Q^1/2, A) detectable, e.g. with a positive definite Q"
+            ) from e
+        object.__setattr__(self, "_p", 0.5 * (p + p.T))
+
+    @property
+    def p(self) -> FloatArray:
+        """P, the stabilising DARE solution."""
+        return self._p  # type: ignore[attr-defined, no-any-return]
+
+    @property
+    def k(self) -> FloatArray:
+        """K with u = K e."""
+        bp = self.b.T @ self.p
+        return -np.linalg.solve(self.r + bp @ self.b, bp @ self.a)  # type: ignore[no-any-return]
+
+    @property
+    def closed_loop(self) -> FloatArray:
+        """A_K = A + B K."""
+        return self.a + self.b @ self.k  # type: ignore[no-any-return]
+
+    @property
+    def spectral_radius(self) -> float:
+        """rho(A + B K)."""
+        return float(np.max(np.abs(np.linalg.eigvals(self.closed_loop))))
+
+    def riccati_residual(self) -> float:
+        """max |DARE(P)|, for checks."""
+        a, b, p = self.a, self.b, self.p
+        bpa = b.T @ p @ a
+        rhs = a.T @ p @ a - bpa.T @ np.linalg.solve(self.r + b.T @ p @ b, bpa) + self.q
+        return float(np.max(np.abs(rhs - p)))

@@ -1,0 +1,202 @@
+"""Condensed LMPC quadratic program (paper Eq. 12) and its DAQP solver.
+
+With the stacked predictions ``e_j = A^j e_0 + sum_{i<j} A^{j-1-i} B u_i`` (j = 1..Np),
+i.e. ``[e_1; ...; e_Np] = Phi e_0 + Gamma u`` and ``u = L eta`` (Laguerre, Eq. 11), the cost
+
+.. math::
+
+    J = \\sum_{j=0}^{N_p-1} \\|e_j\\|_Q^2 + \\|u_j\\|_R^2 + \\|e_{N_p}\\|_P^2
+
+is, up to terms in e_0 only, twice ``1/2 eta^T H eta + (F e_0)^T eta`` with
+
+.. math::
+
+    H = L^T (\\Gamma^T \\bar Q \\Gamma + \\bar R) L, \\qquad
+    F = L^T \\Gamma^T \\bar Q \\Phi, \\qquad \\bar Q = \\mathrm{diag}(Q, \\dots, Q, P).
+
+Every step j = 0..Np-1 of the input and every predicted state j = 1..Np is constrained:
+
+.. math::
+
+    \\underline{c} - S e_0 \\le C \\eta \\le \\bar c - S e_0, \\qquad
+    C = \\begin{bmatrix} L \\\\ \\Gamma L \\end{bmatrix}, \\;
+    S = \\begin{bmatrix} 0 \\\\ \\Phi \\end{bmatrix}.
+
+H and C are fixed; a solve changes only the linear term ``F e_0`` and the bounds, so one
+persistent ``daqp.Model`` is set up once and updated in place (it keeps its working set,
+which warm-starts the next solve).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import daqp
+import numpy as np
+import scipy.linalg
+
+from ._checks import FloatArray
+from .errors import SolverError
+from .laguerre import LaguerreBasis
+
+__all__ = ["CondensedQP", "QPSolution", "QPStatus", "prediction_matrices"]
+
+
+class QPStatus(enum.IntEnum):
+    """Outcome of one QP solve. Only OPTIMAL is success."""
+
+    OPTIMAL = 0
+    INFEASIBLE = 1
+    ITERATION_LIMIT = 2
+    NUMERICAL_FAILURE = 3
+
+
+_DAQP_STATUS = {1: QPStatus.OPTIMAL, -1: QPStatus.INFEASIBLE, -4: QPStatus.ITERATION_LIMIT}
+
+
+@dataclass(frozen=True, slots=True)
+class QPSolution:
+    """Result of :meth:`CondensedQP.solve`.
+
+    Attributes:
+        status: the typed outcome; ``eta`` is meaningful only when OPTIMAL.
+        eta: Laguerre coefficients (NaN unless OPTIMAL).
+        iterations: active-set iterations DAQP used.
+        solve_time: time inside DAQP as it reports it, in s.
+        exitflag: DAQP's raw exit flag.
+    """
+
+    status: QPStatus
+    eta: FloatArray
+    iterations: int
+    solve_time: float
+    exitflag: int
+
+    @property
+    def is_optimal(self) -> bool:
+        return self.status is QPStatus.OPTIMAL
+
+
+def prediction_matrices(a: FloatArray, b: FloatArray, horizon: int) -> tuple[FloatArray, FloatArray]:
+    """(Phi, Gamma) with [e_1; ...; e_Np] = Phi e_0 + Gamma [u_0; ...; u_{Np-1}]."""
+    n, m = b.shape
+    powers = [np.eye(n)]
+    for _ in range(horizon):
+        powers.append(a @ powers[-1])
+    phi = np.vstack(powers[1:])
+    gamma = np.zeros((horizon * n, horizon * m))
+    for j in range(1, horizon + 1):
+        for i in range(j):
+            gamma[(j - 1) * n : j * n, i * m : (i + 1) * m] = powers[j - 1 - i] @ b
+    return phi, gamma
+
+
+class CondensedQP:
+    """The condensed QP of Eq. (12) for one model, basis and constraint boxes.
+
+    Args:
+        a, b: model matrices (n x n, n x m).
+        q, r, p: stage, input and terminal weights.
+        basis: Laguerre basis (horizon and decision variables).
+        state_bounds: (lower, upper), shape (n,) each: the box every predicted e_j obeys.
+        input_bounds: (lower, upper), shape (Np, m) each: the box u_j obeys.
+        max_iterations: DAQP's iteration cap; reaching it is ITERATION_LIMIT, never success.
+        primal_tolerance: DAQP's primal feasibility tolerance.
+    """
+
+    def __init__(
+        self,
+        a: FloatArray,
+        b: FloatArray,
+        q: FloatArray,
+        r: FloatArray,
+        p: FloatArray,
+        basis: LaguerreBasis,
+        state_bounds: tuple[FloatArray, FloatArray],
+        input_bounds: tuple[FloatArray, FloatArray],
+        max_iterations: int = 1000,
+        primal_tolerance: float = 1e-9,
+    ) -> None:
+        n, m = b.shape
+        steps = basis.horizon
+        self.basis = basis
+        phi, gamma = prediction_matrices(a, b, steps)
+        weights = scipy.linalg.block_diag(*([q] * (steps - 1) + [p]))
+        input_map = basis.input_map
+        gamma_l = gamma @ input_map
+        hessian = gamma_l.T @ weights @ gamma_l + input_map.T @ np.kron(np.eye(steps), r) @ input_map
+        self.hessian = 0.5 * (hessian + hessian.T)
+        self.linear = gamma_l.T @ weights @ phi  # f = linear @ e0
+        self.constraints = np.vstack([input_map, gamma_l])
+        self.offset = np.vstack([np.zeros((steps * m, n)), phi])  # bounds shift by -offset @ e0
+        self.lower = np.concatenate(
+            [np.asarray(input_bounds[0]).reshape(-1), np.tile(state_bounds[0], steps)]
+        )
+        self.upper = np.concatenate(
+            [np.asarray(input_bounds[1]).reshape(-1), np.tile(state_bounds[1], steps)]
+        )
+        self.primal_tolerance = primal_tolerance
+        self._slack = self.feasibility_slack
+        # Invariant: the model holds H and C from here on; solve() updates f and bounds only.
+        self._model = daqp.Model()
+        try:
+            exitflag, _ = self._model.setup(
+                self.hessian, np.zeros(basis.size), self.constraints, self.upper.copy(),
+                self.lower.copy(),
+            )
+        except Exception as e:  # DAQP raises plain exceptions on bad data
+            raise SolverError(f"DAQP could not set up the QP: {e}") from e
+        if exitflag < 0:
+            raise SolverError(
+                f"DAQP setup failed with exit flag {exitflag}; the Hessian must be positive "
+                "definite (check R > 0 and the Laguerre orders)"
+            )
+        self._model.settings = {"iter_limit": int(max_iterations), "primal_tol": primal_tolerance}
+
+    @property
+    def size(self) -> int:
+        return self.basis.size
+
+    def data(self, e0: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(f, lower, upper) for the initial state e0."""
+        shift = self.offset @ e0
+        return self.linear @ e0, self.lower - shift, self.upper - shift
+
+    def solve(self, e0: FloatArray) -> QPSolution:
+        """Solve for initial state e0 and return a typed, self-checked solution."""
+        f, lower, upper = self.data(e0)
+        self._model.update(f=f, bupper=upper, blower=lower)
+        eta, _, exitflag, info = self._model.solve()
+        status = _DAQP_STATUS.get(exitflag, QPStatus.NUMERICAL_FAILURE)
+        if status is QPStatus.OPTIMAL and not self._satisfies(eta, lower, upper):
+            status = QPStatus.NUMERICAL_FAILURE
+        if status is not QPStatus.OPTIMAL:
+            eta = np.full(self.size, np.nan)
+        return QPSolution(status, eta, info["iterations"], info["solve_time"], exitflag)
+
+    def violation(self, eta: FloatArray, e0: FloatArray) -> float:
+        """Largest constraint violation of plan eta from e0 (<= 0 when feasible)."""
+        _, lower, upper = self.data(e0)
+        row = self.constraints @ eta
+        return float(max(np.max(row - upper), np.max(lower - row)))
+
+    def is_feasible(self, eta: FloatArray, e0: FloatArray) -> bool:
+        """Whether plan eta satisfies every constraint from e0, to the feasibility slack."""
+        _, lower, upper = self.data(e0)
+        return self._satisfies(eta, lower, upper)
+
+    @property
+    def feasibility_slack(self) -> float:
+        """Absolute slack accepted on a constraint row: 10 primal tolerances of the widest row."""
+        return 10.0 * self.primal_tolerance * (1.0 + float(np.max(self.upper - self.lower)))
+
+    def _satisfies(self, eta: FloatArray, lower: FloatArray, upper: FloatArray) -> bool:
+        # A NaN in eta makes both maxima NaN and the comparison False.
+        row = self.constraints @ eta
+        slack = self._slack
+        return bool((row - upper).max() <= slack and (lower - row).max() <= slack)
+
+    def cost(self, eta: FloatArray, e0: FloatArray) -> float:
+        """1/2 eta^T H eta + (F e0)^T eta."""
+        return float(0.5 * eta @ self.hessian @ eta + (self.linear @ e0) @ eta)

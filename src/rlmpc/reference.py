@@ -1,0 +1,74 @@
+"""Reference trajectories and their feedforward (paper Section V).
+
+A reference gives, at time t, the pose [x_r, y_r, theta_r] and the body velocities
+(v_r, omega_r) of a robot that follows it exactly; the feedforward wheel speeds are those
+that produce (v_r, omega_r) under the nominal slip.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._checks import FloatArray, check_finite_scalar, check_positive
+
+__all__ = ["CircleReference"]
+
+
+@dataclass(frozen=True)
+class CircleReference:
+    """A circle run at constant speed.
+
+    The polar angle is ``phi(t) = phase + s rate t`` with ``s = -1`` clockwise; the pose is
+    ``(cx + R cos phi, cy + R sin phi, phi + s pi/2)``. The paper's circle,
+    ``x = 3 cos(pi t/16), y = -3 sin(pi t/16)``, is the default: R = 3 m, rate = pi/16 rad/s,
+    clockwise, so v_r = 3 pi/16 m/s, omega_r = -pi/16 rad/s and theta_r(0) = -pi/2.
+
+    Attributes:
+        radius: R, in m.
+        angular_rate: |d phi/dt|, in rad/s.
+        clockwise: direction of travel.
+        center_x, center_y: circle centre, in m.
+        phase: polar angle at t = 0, in rad.
+    """
+
+    radius: float = 3.0  # m
+    angular_rate: float = np.pi / 16.0  # rad/s
+    clockwise: bool = True
+    center_x: float = 0.0  # m
+    center_y: float = 0.0  # m
+    phase: float = 0.0  # rad
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "radius", check_positive(self.radius, "radius", "m"))
+        object.__setattr__(
+            self, "angular_rate", check_positive(self.angular_rate, "angular_rate", "rad/s")
+        )
+        for name in ("center_x", "center_y", "phase"):
+            object.__setattr__(self, name, check_finite_scalar(getattr(self, name), name))
+
+    @property
+    def _sign(self) -> float:
+        return -1.0 if self.clockwise else 1.0
+
+    @property
+    def speed(self) -> float:
+        """v_r, in m/s (constant on a circle)."""
+        return self.radius * self.angular_rate
+
+    @property
+    def turn_rate(self) -> float:
+        """omega_r = d theta_r / dt, in rad/s (constant on a circle)."""
+        return self._sign * self.angular_rate
+
+    def pose(self, t: float) -> FloatArray:
+        """[x_r, y_r, theta_r] at time t (s)."""
+        phi = self.phase + self._sign * self.angular_rate * t
+        return np.array(
+            [
+                self.center_x + self.radius * np.cos(phi),
+                self.center_y + self.radius * np.sin(phi),
+                phi + self._sign * 0.5 * np.pi,
+            ]
+        )

@@ -1,0 +1,220 @@
+"""Tables, summary and figures of an experiment (the paper's Table 1, Figures 2-5).
+
+Everything is computed from the recorded arrays; nothing is written here except by
+:func:`write_report`, which writes into a fresh temporary folder and moves each finished
+file into place, so an interrupted or failed run leaves no half-written file.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import platform
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .experiment import LABELS, ExperimentResult
+from .simulation import ClosedLoopResult
+
+__all__ = ["PAPER_TABLE_1", "summary", "table_rows", "write_report"]
+
+# Table 1 of the paper (MATLAB + MPT3, Core i7 2.4 GHz): s, s, s, [cm, cm, deg].
+PAPER_TABLE_1 = {
+    "lmpc": {"mean": 0.0288, "max": 0.047, "min": 0.023, "final_error": [13.3, 9.5, 5.9]},
+    "robust_lmpc": {"mean": 0.052, "max": 0.084, "min": 0.045, "final_error": [11.3, 8.2, -1.5]},
+}
+_TO_DISPLAY = np.array([100.0, 100.0, 180.0 / np.pi])  # m, m, rad -> cm, cm, deg
+
+FIGURES = ("fig2_trajectory.png", "fig3_wheel_speeds.png", "fig4_error_x_theta.png",
+           "fig5_error_x_y.png")
+
+
+def _step_times(result: ClosedLoopResult) -> dict[str, float]:
+    t = result.step_time
+    return {"mean": float(t.mean()), "median": float(np.median(t)),
+            "p99": float(np.percentile(t, 99)), "max": float(t.max()), "min": float(t.min())}
+
+
+def _controller_summary(result: ClosedLoopResult, variables: int) -> dict[str, Any]:
+    error = result.error * _TO_DISPLAY
+    return {
+        "decision_variables": variables,
+        "step_time_s": _step_times(result),
+        "final_error": error[-1].round(4).tolist(),
+        "rms_error": np.sqrt(np.mean(error**2, axis=0)).round(4).tolist(),
+        "max_abs_error": np.max(np.abs(error), axis=0).round(4).tolist(),
+        "violations": result.violations,
+        "tube_exits": result.tube_exits,
+        "qp_failures": result.qp_failures,
+        "fallbacks": result.fallbacks,
+        "mean_qp_iterations": float(result.iterations.mean()),
+        "max_wheel_speed": float(np.max(np.abs(result.wheel_speeds))),
+    }
+
+
+def summary(experiment: ExperimentResult) -> dict[str, Any]:
+    """The content of summary.json."""
+    tube = experiment.tube
+    rpi = tube.rpi
+    config = experiment.config
+    problem = experiment.problem
+    versions = {}
+    for module in ("numpy", "scipy", "daqp", "matplotlib"):
+        try:
+            from importlib.metadata import version
+
+            versions[module] = version(module)
+        except Exception:  # noqa: BLE001 - a missing version is not an error here
+            versions[module] = "unknown"
+    return {
+        "units": {"final_error": "[cm, cm, deg]", "rms_error": "[cm, cm, deg]",
+                  "tube.halfwidths": "[m, m, rad]", "step_time_s": "s"},
+        "config": {
+            "plant": config.plant, "steps": config.steps, "seed": config.seed,
+            "disturbance": config.disturbance, "slip_spread": config.slip_spread,
+            "initial_error": list(config.initial_error), "epsilon": config.epsilon,
+            "discretisation": config.discretisation, "pole": config.pole,
+            "orders": list(config.orders), "horizon": config.horizon,
+        },
+        "tube": {
+            "s": rpi.s,
+            "alpha": rpi.alpha,
+            "epsilon": rpi.epsilon,
+            "epsilon_bound": rpi.epsilon_bound,
+            "halfwidths": tube.z.halfwidths().tolist(),
+            "invariant": tube.check.invariant,
+            "invariance_max_violation": tube.check.max_violation,
+            "facets_checked": tube.check.facets,
+            "flat_disturbance": problem.disturbance.affine_rank() < problem.disturbance.dim,
+            "flat_inflation": rpi.inflation,
+            "inflation_halfwidths": rpi.inflation_halfwidths.tolist(),
+            "gain_K": tube.gain.tolist(),
+            "spectral_radius_A_K": float(np.max(np.abs(np.linalg.eigvals(tube.closed_loop)))),
+            "tightened_error_bounds": tube.error_upper.tolist(),
+            "tightened_feedback_bounds": [tube.feedback_lower[0].tolist(),
+                                          tube.feedback_upper[0].tolist()],
+            "feedback_bounds": [b.tolist() for b in problem.feedback_bounds],
+        },
+        "controllers": {
+            name: _controller_summary(result, experiment.decision_variables[name])
+            for name, result in experiment.results.items()
+        },
+        "paper_table_1": PAPER_TABLE_1,
+        "machine": {"processor": _cpu_model(), "cores": os.cpu_count(),
+                    "python": platform.python_version(), "versions": versions},
+    }
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+TABLE_COLUMNS = (
+    "controller", "source", "decision_variables", "mean_s", "max_s", "min_s", "median_s",
+    "p99_s", "final_ex_cm", "final_ey_cm", "final_etheta_deg", "rms_ex_cm", "rms_ey_cm",
+    "rms_etheta_deg", "max_ex_cm", "max_ey_cm", "max_etheta_deg", "violations",
+    "tube_exits", "qp_failures", "fallbacks",
+)
+
+
+def table_rows(content: dict[str, Any]) -> list[dict[str, Any]]:
+    """Rows of Table 1: ours (this machine), then the paper's two rows."""
+    rows = []
+    for name, c in content["controllers"].items():
+        t = c["step_time_s"]
+        rows.append({
+            "controller": LABELS[name], "source": "rlmpc (this machine)",
+            "decision_variables": c["decision_variables"],
+            "mean_s": t["mean"], "max_s": t["max"], "min_s": t["min"], "median_s": t["median"],
+            "p99_s": t["p99"],
+            **dict(zip(("final_ex_cm", "final_ey_cm", "final_etheta_deg"), c["final_error"])),
+            **dict(zip(("rms_ex_cm", "rms_ey_cm", "rms_etheta_deg"), c["rms_error"])),
+            **dict(zip(("max_ex_cm", "max_ey_cm", "max_etheta_deg"), c["max_abs_error"])),
+            "violations": c["violations"], "tube_exits": c["tube_exits"],
+            "qp_failures": c["qp_failures"], "fallbacks": c["fallbacks"],
+        })
+    for name, p in PAPER_TABLE_1.items():
+        row = {key: "" for key in TABLE_COLUMNS}
+        row.update({
+            "controller": LABELS[name], "source": "paper (MATLAB + MPT3, Core i7 2.4 GHz)",
+            "decision_variables": 4, "mean_s": p["mean"], "max_s": p["max"], "min_s": p["min"],
+            **dict(zip(("final_ex_cm", "final_ey_cm", "final_etheta_deg"), p["final_error"])),
+        })
+        rows.append(row)
+    return rows
+
+
+def _format(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:.3g}" if abs(value) < 1e-2 and value != 0.0 else f"{value:.4g}"
+    return str(value)
+
+
+def markdown_table(rows: list[dict[str, Any]]) -> str:
+    """Table 1 as Markdown: the paper's columns first, then ours."""
+    header = ("| controller | source | vars | mean (s) | max (s) | min (s) | median (s) | p99 (s) "
+              "| final error [cm, cm, deg] | RMS error [cm, cm, deg] | violations | tube exits "
+              "| QP failures | fallbacks |")
+    lines = [header, "|" + "---|" * (header.count("|") - 1)]
+    for r in rows:
+        final = [r["final_ex_cm"], r["final_ey_cm"], r["final_etheta_deg"]]
+        rms = [r["rms_ex_cm"], r["rms_ey_cm"], r["rms_etheta_deg"]]
+        cells = [r["controller"], r["source"], r["decision_variables"], r["mean_s"], r["max_s"],
+                 r["min_s"], r["median_s"], r["p99_s"],
+                 "[" + ", ".join(_format(v) for v in final) + "]",
+                 "" if rms[0] == "" else "[" + ", ".join(_format(v) for v in rms) + "]",
+                 r["violations"], r["tube_exits"], r["qp_failures"], r["fallbacks"]]
+        lines.append("| " + " | ".join(_format(c) for c in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _csv(rows: list[dict[str, Any]]) -> str:
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=TABLE_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    return buffer.getvalue()
+
+
+def write_report(experiment: ExperimentResult, out: Path) -> list[Path]:
+    """Write table1.md/csv, summary.json and the four figures into ``out``; return the paths.
+
+    Files are produced in a temporary folder next to ``out`` and moved into ``out`` only
+    when all of them exist, each by an atomic rename.
+    """
+    from .figures import draw_figures
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    content = summary(experiment)
+    rows = table_rows(content)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        note = (f"Table 1, {experiment.config.plant} plant, {experiment.config.steps} steps, "
+                f"seed {experiment.config.seed}. Step times are the controller step alone, on "
+                f"{content['machine']['processor']}; the paper's rows are MATLAB on another "
+                "machine.\n\n")
+        (staging / "table1.md").write_text(note + markdown_table(rows))
+        (staging / "table1.csv").write_text(_csv(rows))
+        (staging / "summary.json").write_text(json.dumps(content, indent=2) + "\n")
+        draw_figures(experiment, staging)
+        written = []
+        for name in ("table1.md", "table1.csv", "summary.json", *FIGURES):
+            target = out / name
+            os.replace(staging / name, target)
+            written.append(target)
+        return written
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)

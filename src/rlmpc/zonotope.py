@@ -1,0 +1,183 @@
+"""Zonotopes: the set representation used for D and for the tube set Z.
+
+A zonotope is ``Z = {c + G xi : ||xi||_inf <= 1}`` with centre c (n) and generators
+G (n x p). The disturbance sets of this package are zonotopes (the paper's box, or the
+linear image of a slip box), and so is every truncated minimal-RPI sum
+``sum_i A_K^i D``. Everything the tube needs is exact and cheap on this form:
+
+- support function ``h_Z(a) = a^T c + ||G^T a||_1``;
+- linear images ``M Z`` and Minkowski sums (concatenate generators);
+- the facet (half-space) form, by enumerating (n-1)-subsets of generators; exact for any
+  zonotope, so set containment ``X subseteq Z`` reduces to ``h_X(f) <= g`` on Z's facets.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from itertools import combinations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._checks import FloatArray, as_matrix, as_vector
+from .errors import ParameterError
+
+__all__ = ["Zonotope"]
+
+
+@dataclass(frozen=True, eq=False)
+class Zonotope:
+    """``{center + generators @ xi : ||xi||_inf <= 1}``.
+
+    Attributes:
+        center: c, shape (n,).
+        generators: G, shape (n, p); p may be 0 (a point).
+    """
+
+    center: FloatArray
+    generators: FloatArray
+
+    def __post_init__(self) -> None:
+        center = as_vector(self.center, "zonotope center", np.size(self.center))
+        generators = np.asarray(self.generators, dtype=np.float64)
+        if generators.ndim == 1 and generators.size == 0:
+            generators = generators.reshape(center.size, 0)
+        generators = as_matrix(generators, "zonotope generators", (center.size, -1))
+        object.__setattr__(self, "center", center)
+        object.__setattr__(self, "generators", generators)
+
+    @classmethod
+    def box(cls, lower: ArrayLike, upper: ArrayLike) -> Zonotope:
+        """The axis-aligned box lower <= x <= upper (a flat box has a zero side)."""
+        lo = np.asarray(lower, dtype=np.float64)
+        hi = np.asarray(upper, dtype=np.float64)
+        if lo.shape != hi.shape or lo.ndim != 1:
+            raise ParameterError(
+                f"box bounds must be vectors of one length, got {lo.shape} and {hi.shape}"
+            )
+        if np.any(hi < lo):
+            raise ParameterError(
+                f"box upper bound {hi.tolist()} is below its lower bound {lo.tolist()}"
+            )
+        half = 0.5 * (hi - lo)
+        keep = half > 0.0
+        return cls(0.5 * (hi + lo), np.diag(half)[:, keep])
+
+    @property
+    def dim(self) -> int:
+        """n."""
+        return self.center.size
+
+    @property
+    def order(self) -> int:
+        """Number of generators p."""
+        return self.generators.shape[1]
+
+    def support(self, directions: ArrayLike) -> FloatArray:
+        """h_Z(a) for each row a of ``directions`` (shape (k, n)), or a scalar for one a."""
+        a = np.asarray(directions, dtype=np.float64)
+        return a @ self.center + np.abs(a @ self.generators).sum(axis=-1)
+
+    def halfwidths(self) -> FloatArray:
+        """Half-widths of the smallest box around Z (about its centre): ||G_i||_1 by row."""
+        return np.abs(self.generators).sum(axis=1)
+
+    def linear_map(self, matrix: ArrayLike) -> Zonotope:
+        """M Z."""
+        m = np.asarray(matrix, dtype=np.float64)
+        return Zonotope(m @ self.center, m @ self.generators)
+
+    def scaled(self, factor: float) -> Zonotope:
+        """factor * Z."""
+        return Zonotope(factor * self.center, factor * self.generators)
+
+    def __add__(self, other: Zonotope) -> Zonotope:
+        """Minkowski sum."""
+        return Zonotope(
+            self.center + other.center, np.hstack([self.generators, other.generators])
+        )
+
+    def affine_rank(self) -> int:
+        """Dimension of the affine hull (n for a full-dimensional zonotope)."""
+        if self.order == 0:
+            return 0
+        return int(np.linalg.matrix_rank(self.generators))
+
+    def missing_directions(self) -> FloatArray:
+        """Orthonormal basis (n x k) of the complement of span(G); empty if full-dimensional."""
+        if self.order == 0:
+            return np.eye(self.dim)
+        u, s, _ = np.linalg.svd(self.generators)
+        rank = int(np.sum(s > s[0] * 1e-12)) if s.size else 0
+        return u[:, rank:]
+
+    def facets(self) -> tuple[FloatArray, FloatArray]:
+        """Half-space form ``{x : F x <= g}`` with unit-norm rows of F.
+
+        Each facet normal of a full-dimensional zonotope is orthogonal to n - 1 linearly
+        independent generators; every such normal (and its negative) is a facet. Raises
+        for a lower-dimensional zonotope, whose half-space form needs equalities.
+        """
+        n = self.dim
+        if self.affine_rank() < n:
+            raise ParameterError(
+                f"zonotope of dimension {self.affine_rank()} in R^{n} has no bounded "
+                "facet form; inflate it to full dimension first"
+            )
+        lengths = np.linalg.norm(self.generators, axis=0)
+        generators = self.generators[:, lengths > 0.0] / lengths[lengths > 0.0]
+        if n == 1:
+            normals = np.ones((1, 1))
+        elif n == 2:
+            normals = np.stack([-generators[1], generators[0]], axis=1)
+        elif n == 3:
+            first, second = np.triu_indices(generators.shape[1], k=1)
+            normals = np.cross(generators[:, first].T, generators[:, second].T)
+        else:
+            rows = []
+            for subset in combinations(range(generators.shape[1]), n - 1):
+                u, s, _ = np.linalg.svd(generators[:, subset])
+                if s[-1] > 1e-10:
+                    rows.append(u[:, -1])
+            normals = np.array(rows).reshape(-1, n)
+        norms = np.linalg.norm(normals, axis=1)
+        normals = normals[norms > 1e-10] / norms[norms > 1e-10, None]
+        f = _unique_rows(np.vstack([normals, -normals]))
+        return f, self.support(f)
+
+    def contains(self, points: ArrayLike, facets: tuple[FloatArray, FloatArray] | None = None,
+                 tol: float = 1e-9) -> FloatArray | bool:
+        """Whether each point (rows) lies in Z, up to ``tol`` on every facet."""
+        f, g = self.facets() if facets is None else facets
+        x = np.asarray(points, dtype=np.float64)
+        return np.all(x @ f.T <= g + tol, axis=-1)
+
+    def vertices_2d(self) -> FloatArray:
+        """Vertices, counter-clockwise, of a zonotope in R^2 (for plots)."""
+        if self.dim != 2:
+            raise ParameterError(f"vertices_2d needs a zonotope in R^2, got R^{self.dim}")
+        g = self.generators[:, np.linalg.norm(self.generators, axis=0) > 0.0]
+        if g.shape[1] == 0:
+            return self.center.reshape(1, 2)
+        g = np.where(g[1] < 0.0, -g, g)  # all generators in the upper half-plane
+        g = np.where((g[1] == 0.0) & (g[0] < 0.0), -g, g)
+        g = g[:, np.argsort(np.arctan2(g[1], g[0]))]
+        start = self.center - g.sum(axis=1)
+        path = start + np.cumsum(np.hstack([2.0 * g, -2.0 * g]), axis=1).T
+        return np.vstack([start, path[:-1]])
+
+    def sample(self, rng: np.random.Generator, count: int, vertices: bool) -> FloatArray:
+        """``count`` points c + G xi with xi uniform in the cube, or at its vertices.
+
+        For a box this is the uniform distribution on the box, or on its vertices.
+        """
+        if vertices:
+            xi = rng.choice(np.array([-1.0, 1.0]), size=(count, self.order))
+        else:
+            xi = rng.uniform(-1.0, 1.0, size=(count, self.order))
+        return self.center + xi @ self.generators.T
+
+
+def _unique_rows(rows: FloatArray, decimals: int = 10) -> FloatArray:
+    _, index = np.unique(np.round(rows, decimals), axis=0, return_index=True)
+    return rows[np.sort(index)]
