@@ -51,6 +51,7 @@ def _run_paper(args: argparse.Namespace) -> int:
         plant=args.plant, steps=args.steps, seed=args.seed, disturbance=args.disturbance,
         slip_spread=args.slip_spread, epsilon=args.epsilon, discretisation=args.discretisation,
     )
+    tqdm.monitor_interval = 0  # no monitor thread competing with the timed steps
     # delay: the bar appears only on runs that last more than a second.
     with tqdm(total=total_steps(config), unit="step", delay=1.0, file=sys.stderr,
               leave=False) as bar:
