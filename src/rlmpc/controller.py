@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, as_vector
-from .errors import MeasurementError, SetComputationError
+from ._checks import FloatArray
+from .errors import MeasurementError, SetComputationError, ShapeError
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .mrpi import minimal_rpi_approximation
@@ -65,9 +65,15 @@ class ControlStep:
 
 
 def _measured(error: ArrayLike) -> FloatArray:
-    e = np.asarray(error, dtype=np.float64)
-    if e.shape != (3,):
-        e = as_vector(error, "measured error", 3)
+    try:
+        e = np.asarray(error, dtype=np.float64)
+    except (TypeError, ValueError):
+        e = None
+    if e is None or e.shape != (3,):
+        got = f"{error!r}" if e is None else f"shape {e.shape}: {error!r}"
+        raise ShapeError(
+            f"measured error must be 3 numbers [e_x m, e_y m, e_theta rad], got {got}"
+        )
     if not np.isfinite(e).all():
         raise MeasurementError(
             f"measured error {e.tolist()} is not finite; check the pose estimate before "

@@ -24,7 +24,7 @@ from typing import Literal
 
 import numpy as np
 
-from ._checks import FloatArray, as_vector, check_positive, check_positive_int
+from ._checks import FloatArray, as_vector, check_finite_scalar, check_positive, check_positive_int
 from .controller import LMPC, RobustLMPC
 from .errors import ParameterError
 from .laguerre import LaguerreBasis
@@ -80,8 +80,10 @@ class ExperimentConfig:
             raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
         check_positive(self.epsilon, "epsilon")
         as_vector(self.initial_error, "initial_error", 3)
-        if not 0.0 <= float(self.slip_spread) < 1.0:
-            raise ParameterError(f"slip_spread must lie in [0, 1), got {self.slip_spread}")
+        spread = check_finite_scalar(self.slip_spread, "slip_spread")
+        if not 0.0 <= spread < 1.0:
+            raise ParameterError(f"slip_spread must lie in [0, 1), got {spread}")
+        LaguerreBasis(self.pole, self.orders, self.horizon)  # validates pole, orders, horizon
 
 
 @dataclass(frozen=True, eq=False)

@@ -61,10 +61,17 @@ class LaguerreBasis:
         if not 0.0 <= pole < 1.0:
             raise ParameterError(f"Laguerre pole must lie in [0, 1), got {pole}")
         object.__setattr__(self, "pole", pole)
-        if len(self.orders) == 0:
+        try:
+            given = tuple(self.orders)
+        except TypeError as e:
+            raise ParameterError(
+                f"Laguerre orders must be a sequence with one order per input, got "
+                f"{self.orders!r}; e.g. orders=(2, 2)"
+            ) from e
+        if not given:
             raise ParameterError("Laguerre orders must name one order per input, got []")
         orders = tuple(check_positive_int(n, f"Laguerre order of input {j}")
-                       for j, n in enumerate(self.orders))
+                       for j, n in enumerate(given))
         object.__setattr__(self, "orders", orders)
         object.__setattr__(self, "horizon", check_positive_int(self.horizon, "horizon Np"))
 

@@ -77,7 +77,12 @@ class TrackingProblem:
         if np.any(limit <= 0.0):
             raise ParameterError(f"error_limit must be > 0 in every component, got {limit.tolist()}")
         object.__setattr__(self, "error_limit", limit)
-        low, high = (check_finite_scalar(v, "wheel_speed_bounds") for v in self.wheel_speed_bounds)
+        bounds = self.wheel_speed_bounds
+        if not isinstance(bounds, (tuple, list, np.ndarray)) or len(bounds) != 2:
+            raise ParameterError(
+                f"wheel_speed_bounds must be a pair (min, max) in rad/s, got {bounds!r}"
+            )
+        low, high = (check_finite_scalar(v, "wheel_speed_bounds") for v in bounds)
         if not low < high:
             raise ParameterError(f"wheel_speed_bounds must be (min, max) with min < max, got {(low, high)}")
         object.__setattr__(self, "wheel_speed_bounds", (low, high))
