@@ -123,7 +123,7 @@ def test_robot_wheel_map_inverts_under_nominal_slip():
 def test_slip_disturbance_equals_the_nonlinear_slip_effect():
     # Euler: one step of the robot with slip i + di vs nominal, mapped to d, lies in D
     model = ErrorModel(discretisation="euler")
-    a, b = model.matrices
+    _a, _b = model.matrices
     g = model.slip_disturbance_map()
     wheels = np.array([14.0, -3.0])
     dslip = np.array([0.02, -0.01])

@@ -5,7 +5,6 @@ import pytest
 import quadprog
 
 from rlmpc import LMPC, LaguerreBasis, PlanSource, QPStatus, TrackingProblem, paper_problem
-from rlmpc.qp import CondensedQP
 
 
 def _simulate_cost(problem, qp, basis, e0, eta):

@@ -44,6 +44,7 @@ from .zonotope import Zonotope
 
 __all__ = [
     "CONTROLLERS",
+    "LMPC",
     "CircleReference",
     "ClosedLoopResult",
     "CondensedQP",
@@ -54,7 +55,6 @@ __all__ = [
     "ExperimentConfig",
     "ExperimentResult",
     "InvarianceCheck",
-    "LMPC",
     "LaguerreBasis",
     "LinearPlant",
     "LinearQuadraticRegulator",

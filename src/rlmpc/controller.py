@@ -30,7 +30,7 @@ from .problem import TrackingProblem
 from .qp import CondensedQP, QPStatus
 from .tube import TubeTightening, check_invariance, tighten_box
 
-__all__ = ["ControlStep", "LMPC", "PlanSource", "RobustLMPC", "design_tube"]
+__all__ = ["LMPC", "ControlStep", "PlanSource", "RobustLMPC", "design_tube"]
 
 
 class PlanSource(enum.IntEnum):
@@ -85,15 +85,14 @@ def _measured(error: ArrayLike) -> FloatArray:
 class _PlanFollower:
     """Shared machinery: a condensed QP, the previous plan and the fallback chain."""
 
-    def __init__(self, qp: CondensedQP, gain: FloatArray, lower: FloatArray, upper: FloatArray,
-                 feedforward: FloatArray) -> None:
+    def __init__(self, qp: CondensedQP, gain: FloatArray, lower: FloatArray,
+                 upper: FloatArray) -> None:
         self.qp = qp
         self.gain = gain
         self._first = qp.basis.first_input_map()
         self._shift = qp.basis.shift
         self._emergency_bounds = (lower, upper)  # first-step input box of the QP
-        self._feedforward = feedforward
-        self._plan: FloatArray | None = None
+        self._plan: FloatArray | None = None  # the plan applied last step, if any
 
     def reset(self) -> None:
         self._plan = None
@@ -140,7 +139,7 @@ class LMPC:
             max_iterations=max_iterations,
         )
         self._feedforward = problem.model.feedforward
-        self._planner = _PlanFollower(self.qp, self.lqr.k, lower, upper, self._feedforward)
+        self._planner = _PlanFollower(self.qp, self.lqr.k, lower, upper)
 
     @property
     def decision_variables(self) -> int:
@@ -221,7 +220,7 @@ class RobustLMPC:
         self._gain = self.lqr.k
         self._feedforward = problem.model.feedforward
         self._planner = _PlanFollower(self.qp, self._gain, self.tube.feedback_lower[0],
-                                      self.tube.feedback_upper[0], self._feedforward)
+                                      self.tube.feedback_upper[0])
         self.nominal = np.zeros(3)
 
     @property

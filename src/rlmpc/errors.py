@@ -8,13 +8,13 @@ fix it. Errors from SciPy or DAQP are wrapped with ``raise ... from e``.
 from __future__ import annotations
 
 __all__ = [
-    "RlmpcError",
-    "ParameterError",
-    "ShapeError",
+    "EmptyTightenedSetError",
     "MeasurementError",
     "NotStabilisableError",
+    "ParameterError",
+    "RlmpcError",
     "SetComputationError",
-    "EmptyTightenedSetError",
+    "ShapeError",
     "SolverError",
 ]
 

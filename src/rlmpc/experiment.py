@@ -3,14 +3,14 @@
 All four controllers run on the same drawn disturbance (linear plant) or slip (nonlinear
 plant) sequence from the same initial error:
 
-========== ================================== ==================
-name       controller                         decision variables
-========== ================================== ==================
-lmpc       LMPC, Eq. (12), a = 0.9, N = [2,2]  4
+=========== =================================== ==================
+name        controller                          decision variables
+=========== =================================== ==================
+lmpc        LMPC, Eq. (12), a = 0.9, N = [2, 2] 4
 robust_lmpc tube LMPC, Eqs. (13-18)             4
-mpc        standard MPC (pulse basis)           2 Np = 30
-tube_mpc   standard tube MPC (pulse basis)      30
-========== ================================== ==================
+mpc         standard MPC (pulse basis)          2 Np = 30
+tube_mpc    standard tube MPC (pulse basis)     2 Np = 30
+=========== =================================== ==================
 
 The tube of a non-robust controller (for Figures 4-5 and its tube-exit count) is Z around
 the same controller's disturbance-free run: that is how the paper shows LMPC leaving it.

@@ -7,13 +7,13 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Polygon  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Polygon
 
-from ._checks import FloatArray  # noqa: E402
-from .experiment import LABELS, ExperimentResult  # noqa: E402
-from .zonotope import Zonotope  # noqa: E402
+from ._checks import FloatArray
+from .experiment import LABELS, ExperimentResult
+from .zonotope import Zonotope
 
 __all__ = ["draw_figures"]
 
