@@ -145,7 +145,7 @@ def test_paper_prints_table_and_written_paths(tmp_path: Path,
     code, stdout, err = _run(["paper", "--out", str(out), "--steps", "5", "--seed", "3"], capsys)
     assert code == 0
     assert "Traceback" not in err
-    assert "| Robust LMPC |" in stdout
+    assert re.search(r"^Robust LMPC +4 ", stdout, re.M)
     assert "invariant = True" in stdout
     for name in ALL_FILES:
         assert str(out / name) in stdout
@@ -176,7 +176,7 @@ def test_subprocess_entry_point(tmp_path: Path) -> None:
     done = _run_subprocess("paper", "--out", str(out), "--steps", "10", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr
-    assert "| Robust LMPC |" in done.stdout
+    assert re.search(r"^Robust LMPC +4 ", done.stdout, re.M)
     assert sorted(p.name for p in out.iterdir()) == sorted(ALL_FILES)
     assert json.loads((out / "summary.json").read_text())["config"]["steps"] == 10
 

@@ -45,7 +45,7 @@ def _run_paper(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from .experiment import ExperimentConfig, run_experiment, total_steps
-    from .report import markdown_table, summary, table_rows, write_report
+    from .report import summary, terminal_table, write_report
 
     config = ExperimentConfig(
         plant=args.plant, steps=args.steps, seed=args.seed, disturbance=args.disturbance,
@@ -59,7 +59,7 @@ def _run_paper(args: argparse.Namespace) -> int:
     written = write_report(experiment, args.out)
     content = summary(experiment)
     tube = content["tube"]
-    print(markdown_table(table_rows(content)), end="")
+    print(terminal_table(content), end="")
     print(f"\ntube: s = {tube['s']}, alpha = {tube['alpha']:.3g}, "
           f"half-widths = {[round(h, 5) for h in tube['halfwidths']]} (m, m, rad), "
           f"invariant = {tube['invariant']}")

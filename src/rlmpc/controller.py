@@ -4,7 +4,7 @@ Both controllers take the measured tracking error e and return total wheel speed
 ``w = w_ff + u``. A step never returns NaN: when the QP is not solved to optimality the
 controller falls back, in this order, to
 
-1. the shifted previous plan ``eta <- A_l^T eta`` (exact for Laguerre plans, design note 7),
+1. the shifted previous plan ``eta <- A_l^T eta`` (exact for Laguerre plans),
    if it still satisfies every constraint of the current QP;
 2. the emergency law: the unconstrained optimal gain, saturated to the input box
    (``u = sat(K e)`` for LMPC; ``u_bar = sat(K e_bar)`` inside the tightened box for the

@@ -4,7 +4,7 @@
   disturbance sequence in D; the guarantee of the tube holds exactly here.
 - :class:`NonlinearPlant`: the robot of :mod:`rlmpc.robot`, stepped exactly (circular arcs)
   with a drawn slip sequence; linearisation error and slip acting on the total wheel speed
-  make a disturbance that need not lie in D (design note 8), so tube exits are measured.
+  make a disturbance that need not lie in D, so tube exits are measured.
 
 Realisations are drawn up front so that several controllers see the same sequence.
 """

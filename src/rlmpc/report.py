@@ -22,7 +22,14 @@ import numpy as np
 from .experiment import LABELS, ExperimentResult
 from .simulation import ClosedLoopResult
 
-__all__ = ["PAPER_TABLE_1", "summary", "table_rows", "write_report"]
+__all__ = [
+    "PAPER_TABLE_1",
+    "markdown_table",
+    "summary",
+    "table_rows",
+    "terminal_table",
+    "write_report",
+]
 
 # Table 1 of the paper (MATLAB + MPT3, Core i7 2.4 GHz): s, s, s, [cm, cm, deg].
 PAPER_TABLE_1 = {
@@ -51,6 +58,7 @@ def _controller_summary(result: ClosedLoopResult, variables: int) -> dict[str, A
         "max_abs_error": np.max(np.abs(error), axis=0).round(4).tolist(),
         "violations": result.violations,
         "tube_exits": result.tube_exits,
+        "max_tube_gauge": result.max_tube_gauge,
         "qp_failures": result.qp_failures,
         "fallbacks": result.fallbacks,
         "mean_qp_iterations": float(result.iterations.mean()),
@@ -177,6 +185,24 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
                  "" if rms[0] == "" else "[" + ", ".join(_format(v) for v in rms) + "]",
                  r["violations"], r["tube_exits"], r["qp_failures"], r["fallbacks"]]
         lines.append("| " + " | ".join(_format(c) for c in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def terminal_table(content: dict[str, Any]) -> str:
+    """A short fixed-width table of our controllers for the terminal."""
+    lines = [f"{'controller':<12} {'vars':>4} {'median us':>9} {'p99 us':>8} "
+             f"{'final error [cm, cm, deg]':>27} {'violations':>10} {'tube exits':>10} "
+             f"{'QP failures':>11} {'fallbacks':>9}"]
+    for name, c in content["controllers"].items():
+        t = c["step_time_s"]
+        final = "[" + ", ".join(f"{v:.2f}" for v in c["final_error"]) + "]"
+        lines.append(
+            f"{LABELS[name]:<12} {c['decision_variables']:>4} {t['median'] * 1e6:>9.1f} "
+            f"{t['p99'] * 1e6:>8.1f} {final:>27} {c['violations']:>10} {c['tube_exits']:>10} "
+            f"{c['qp_failures']:>11} {c['fallbacks']:>9}")
+    paper = PAPER_TABLE_1["robust_lmpc"]
+    lines.append(f"paper's robust LMPC (MATLAB, other machine): mean {paper['mean'] * 1e3:.0f} ms "
+                 f"per step, final error {paper['final_error']}")
     return "\n".join(lines) + "\n"
 
 

@@ -20,7 +20,7 @@ from .controller import ControlStep
 from .problem import TrackingProblem
 from .zonotope import Zonotope
 
-__all__ = ["ClosedLoopResult", "simulate", "tube_membership"]
+__all__ = ["ClosedLoopResult", "simulate", "tube_gauge"]
 
 CONSTRAINT_TOLERANCE = 1e-9  # absolute slack when counting violations (m, rad, rad/s)
 
@@ -59,7 +59,9 @@ class ClosedLoopResult:
         status: QPStatus per step (N,); source: PlanSource per step (N,).
         iterations: QP iterations (N,); solve_time: time inside DAQP, s (N,).
         step_time: wall time of controller.step, s (N,).
-        in_tube: e_k - e_bar_k in Z (N + 1,), if a tube was given.
+        tube_gauge: the smallest lambda with e_k - e_bar_k in c + lambda (Z - c), c the
+            centre of Z (N + 1,), if a tube was given: <= 1 inside the tube, and how far
+            outside it the error went otherwise.
         state_violation: max_j(|e_j| - limit_j), clipped at 0 (N + 1,).
         input_violation: distance of w_k outside the wheel bounds (N,).
     """
@@ -77,7 +79,7 @@ class ClosedLoopResult:
     iterations: np.ndarray
     solve_time: FloatArray
     step_time: FloatArray
-    in_tube: np.ndarray | None
+    tube_gauge: FloatArray | None
     state_violation: FloatArray
     input_violation: FloatArray
 
@@ -92,9 +94,20 @@ class ClosedLoopResult:
                    + np.sum(self.input_violation > CONSTRAINT_TOLERANCE))
 
     @property
+    def in_tube(self) -> np.ndarray | None:
+        """e_k - e_bar_k in Z, per sample (relative tolerance 1e-9), if a tube was given."""
+        return None if self.tube_gauge is None else self.tube_gauge <= 1.0 + 1e-9
+
+    @property
     def tube_exits(self) -> int:
         """Samples with e - e_bar outside Z (0 when no tube was given)."""
-        return 0 if self.in_tube is None else int(np.sum(~self.in_tube))
+        inside = self.in_tube
+        return 0 if inside is None else int(np.sum(~inside))
+
+    @property
+    def max_tube_gauge(self) -> float | None:
+        """Worst excursion: max_k of the tube gauge (<= 1 when the run never left the tube)."""
+        return None if self.tube_gauge is None else float(np.max(self.tube_gauge))
 
     @property
     def qp_failures(self) -> int:
@@ -107,11 +120,16 @@ class ClosedLoopResult:
         return int(np.sum(self.source != 0))
 
 
-def tube_membership(deviation: FloatArray, z: Zonotope,
-                    facets: tuple[FloatArray, FloatArray] | None = None) -> np.ndarray:
-    """Whether each row of ``deviation`` lies in Z (relative tolerance 1e-9 per facet)."""
+def tube_gauge(deviation: FloatArray, z: Zonotope,
+               facets: tuple[FloatArray, FloatArray] | None = None) -> FloatArray:
+    """Gauge of each row y of ``deviation`` w.r.t. Z about its centre c.
+
+    ``max_i f_i^T (y - c) / (g_i - f_i^T c)`` over the facets ``f_i^T x <= g_i`` of Z: the
+    smallest lambda >= 0 with ``y in c + lambda (Z - c)``; y lies in Z iff it is <= 1.
+    """
     f, g = z.facets() if facets is None else facets
-    return np.all(deviation @ f.T <= g * (1.0 + 1e-9) + 1e-12, axis=-1)
+    radius = g - f @ z.center  # > 0: Z is full-dimensional
+    return np.maximum(np.max((deviation - z.center) @ f.T / radius, axis=-1), 0.0)
 
 
 def simulate(
@@ -126,8 +144,9 @@ def simulate(
 ) -> ClosedLoopResult:
     """Run ``steps`` samples of ``controller`` on ``plant`` from ``initial_error``.
 
-    ``tube`` is (Z, Z.facets()); with it, ``in_tube`` records e - e_bar in Z, where e_bar
-    is the controller's nominal state (robust) or ``nominal`` (an (N+1, 3) array).
+    ``tube`` is (Z, Z.facets()); with it, ``tube_gauge`` records where e - e_bar lies
+    relative to Z, e_bar being the controller's nominal state (robust) or ``nominal``
+    (an (N+1, 3) array).
     """
     reference = problem.model.reference
     ts = problem.model.ts
@@ -167,9 +186,9 @@ def simulate(
         nominals[steps] = controller.nominal  # type: ignore[attr-defined]
     nominal_record = nominals if robust else nominal
 
-    in_tube = None
+    gauge = None
     if tube is not None and nominal_record is not None:
-        in_tube = tube_membership(errors - nominal_record, tube[0], tube[1])
+        gauge = tube_gauge(errors - nominal_record, tube[0], tube[1])
     low, high = problem.wheel_speed_bounds
     return ClosedLoopResult(
         time=times,
@@ -185,7 +204,7 @@ def simulate(
         iterations=iterations,
         solve_time=solve_time,
         step_time=step_time,
-        in_tube=in_tube,
+        tube_gauge=gauge,
         state_violation=np.maximum(np.max(np.abs(errors) - problem.error_limit, axis=1), 0.0),
         input_violation=np.maximum(np.max(np.maximum(wheels - high, low - wheels), axis=1), 0.0),
     )
