@@ -64,8 +64,8 @@ def wrap_angle(angle: FloatArray | float) -> FloatArray | float:
 
 def tracking_error(pose: ArrayLike, reference_pose: ArrayLike) -> FloatArray:
     """Error e = R(theta)(q_r - q) of Eq. (4), in the robot frame, e_theta wrapped."""
-    x, y, theta = pose  # type: ignore[misc]
-    xr, yr, thr = reference_pose  # type: ignore[misc]
+    x, y, theta = np.asarray(pose, dtype=np.float64)
+    xr, yr, thr = np.asarray(reference_pose, dtype=np.float64)
     c, s = np.cos(theta), np.sin(theta)
     dx, dy = xr - x, yr - y
     return np.array([c * dx + s * dy, -s * dx + c * dy, float(wrap_angle(thr - theta))])
@@ -73,8 +73,8 @@ def tracking_error(pose: ArrayLike, reference_pose: ArrayLike) -> FloatArray:
 
 def pose_from_error(reference_pose: ArrayLike, error: ArrayLike) -> FloatArray:
     """The robot pose q whose tracking error against ``reference_pose`` is ``error``."""
-    xr, yr, thr = reference_pose  # type: ignore[misc]
-    ex, ey, eth = error  # type: ignore[misc]
+    xr, yr, thr = np.asarray(reference_pose, dtype=np.float64)
+    ex, ey, eth = np.asarray(error, dtype=np.float64)
     theta = thr - eth
     c, s = np.cos(theta), np.sin(theta)
     return np.array([xr - (c * ex - s * ey), yr - (s * ex + c * ey), theta])
@@ -84,7 +84,7 @@ def continuous_error_dynamics(
     error: ArrayLike, v: float, omega: float, v_r: float, omega_r: float
 ) -> FloatArray:
     """Nonlinear error dynamics de/dt for a robot moving at (v, omega)."""
-    ex, ey, eth = error  # type: ignore[misc]
+    ex, ey, eth = np.asarray(error, dtype=np.float64)
     return np.array(
         [omega * ey - v + v_r * np.cos(eth), -omega * ex + v_r * np.sin(eth), omega_r - omega]
     )

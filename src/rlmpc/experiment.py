@@ -117,7 +117,9 @@ def run_experiment(
     config = ExperimentConfig() if config is None else config
     problem = paper_problem(config.discretisation) if problem is None else problem
     controllers = _controllers(problem, config)
-    tube = controllers["robust_lmpc"].tube  # type: ignore[union-attr]
+    robust = controllers["robust_lmpc"]
+    assert isinstance(robust, RobustLMPC)
+    tube = robust.tube
     facets = tube.z.facets()
     steps = config.steps
     e0 = np.asarray(config.initial_error, dtype=np.float64)

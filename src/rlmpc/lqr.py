@@ -11,7 +11,7 @@ the terminal weight of Eq. (12), which the paper leaves unspecified.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
@@ -50,6 +50,10 @@ class LinearQuadraticRegulator:
     b: FloatArray
     q: FloatArray
     r: FloatArray
+    p: FloatArray = field(init=False)
+    """P, the stabilising DARE solution."""
+    k: FloatArray = field(init=False)
+    """K with u = K e."""
 
     def __post_init__(self) -> None:
         a = as_matrix(self.a, "A", (-1, -1))
@@ -69,23 +73,15 @@ class LinearQuadraticRegulator:
                 f"the DARE for (A, B, Q, R) has no stabilising solution ({e}); "
                 "make (Q^1/2, A) detectable, e.g. with a positive definite Q"
             ) from e
-        object.__setattr__(self, "_p", 0.5 * (p + p.T))
-
-    @property
-    def p(self) -> FloatArray:
-        """P, the stabilising DARE solution."""
-        return self._p  # type: ignore[attr-defined, no-any-return]
-
-    @property
-    def k(self) -> FloatArray:
-        """K with u = K e."""
-        bp = self.b.T @ self.p
-        return -np.linalg.solve(self.r + bp @ self.b, bp @ self.a)  # type: ignore[no-any-return]
+        p = 0.5 * (p + p.T)
+        bp = b.T @ p
+        object.__setattr__(self, "p", p)
+        object.__setattr__(self, "k", -np.linalg.solve(self.r + bp @ b, bp @ a))
 
     @property
     def closed_loop(self) -> FloatArray:
         """A_K = A + B K."""
-        return self.a + self.b @ self.k  # type: ignore[no-any-return]
+        return np.asarray(self.a + self.b @ self.k, dtype=np.float64)
 
     @property
     def spectral_radius(self) -> float:

@@ -146,7 +146,7 @@ def minimal_rpi_approximation(
             "raise epsilon or max_terms"
         )
     scale = 1.0 / (1.0 - alpha)
-    center = scale * sum(t @ w_full.center for t in terms)
+    center = scale * np.sum([t @ w_full.center for t in terms], axis=0)
     generators = scale * np.hstack([t @ w_full.generators for t in terms])
     inflation_part = np.hstack([t @ (delta * missing) for t in terms]) if delta else np.zeros((n, 0))
     return MinimalRPIApproximation(

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._checks import FloatArray, as_vector, check_finite_scalar, check_symmetric_psd
-from .error_model import ErrorModel
+from .error_model import Discretisation, ErrorModel
 from .errors import ParameterError
 from .reference import CircleReference
 from .robot import DifferentialDriveRobot
@@ -103,14 +103,12 @@ class TrackingProblem:
         return self.wheel_speed_bounds[0] - feedforward, self.wheel_speed_bounds[1] - feedforward
 
 
-def paper_problem(
-    discretisation: str = "euler",
-) -> TrackingProblem:
+def paper_problem(discretisation: Discretisation = "euler") -> TrackingProblem:
     """The paper's scenario (Sec. V): r = 0.05 m, h = 0.15 m, slip 0.15, Ts = 0.2 s, ..."""
     model = ErrorModel(
         robot=DifferentialDriveRobot(),
         reference=CircleReference(),
         ts=0.2,
-        discretisation=discretisation,  # type: ignore[arg-type]
+        discretisation=discretisation,
     )
     return TrackingProblem(model=model)

@@ -32,7 +32,7 @@ __all__ = [
 ]
 
 # Table 1 of the paper (MATLAB + MPT3, Core i7 2.4 GHz): s, s, s, [cm, cm, deg].
-PAPER_TABLE_1 = {
+PAPER_TABLE_1: dict[str, dict[str, Any]] = {
     "lmpc": {"mean": 0.0288, "max": 0.047, "min": 0.023, "final_error": [13.3, 9.5, 5.9]},
     "robust_lmpc": {"mean": 0.052, "max": 0.084, "min": 0.045, "final_error": [11.3, 8.2, -1.5]},
 }
@@ -154,7 +154,7 @@ def table_rows(content: dict[str, Any]) -> list[dict[str, Any]]:
             "qp_failures": c["qp_failures"], "fallbacks": c["fallbacks"],
         })
     for name, p in PAPER_TABLE_1.items():
-        row = {key: "" for key in TABLE_COLUMNS}
+        row: dict[str, Any] = {key: "" for key in TABLE_COLUMNS}
         row.update({
             "controller": LABELS[name], "source": "paper (MATLAB + MPT3, Core i7 2.4 GHz)",
             "decision_variables": 4, "mean_s": p["mean"], "max_s": p["max"], "min_s": p["min"],

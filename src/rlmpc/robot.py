@@ -56,11 +56,11 @@ class DifferentialDriveRobot:
 
         ``slip`` is [i_l, i_r]; the nominal slip when None.
         """
-        w_l, w_r = wheel_speeds  # type: ignore[misc]
-        i_l, i_r = (self.slip_left, self.slip_right) if slip is None else slip  # type: ignore[misc]
+        w_l, w_r = np.asarray(wheel_speeds, dtype=np.float64)
+        i_l, i_r = self.nominal_slip if slip is None else np.asarray(slip, dtype=np.float64)
         left = (1.0 - i_l) * self.wheel_radius * w_l
         right = (1.0 - i_r) * self.wheel_radius * w_r
-        return 0.5 * (left + right), (right - left) / self.track_width
+        return float(0.5 * (left + right)), float((right - left) / self.track_width)
 
     def wheel_speeds(self, v: float, omega: float) -> FloatArray:
         """Wheel speeds [w_l, w_r] (rad/s) that give (v, omega) under the nominal slip."""

@@ -26,7 +26,8 @@ CONSTRAINT_TOLERANCE = 1e-9  # absolute slack when counting violations (m, rad, 
 
 
 class Controller(Protocol):
-    robust: bool
+    @property
+    def robust(self) -> bool: ...
 
     def reset(self, error: ArrayLike) -> None: ...
 
@@ -34,8 +35,11 @@ class Controller(Protocol):
 
 
 class Plant(Protocol):
-    pose: FloatArray
-    error: FloatArray
+    @property
+    def pose(self) -> FloatArray: ...
+
+    @property
+    def error(self) -> FloatArray: ...
 
     def reset(self, initial_error: ArrayLike) -> FloatArray: ...
 
@@ -150,7 +154,7 @@ def simulate(
     """
     reference = problem.model.reference
     ts = problem.model.ts
-    times = ts * np.arange(steps + 1)
+    times = ts * np.arange(steps + 1, dtype=np.float64)
     errors = np.empty((steps + 1, 3))
     poses = np.empty((steps + 1, 3))
     nominals = np.empty((steps + 1, 3))
