@@ -419,6 +419,7 @@ def test_slip_disturbance_set_wrong_shape() -> None:
         ({"seed": -1}, "got -1"),
         ({"seed": 1.5}, "got 1.5"),
         ({"disturbance": "foo"}, "'foo'"),
+        ({"disturbance_set": "ellipsoid"}, "'ellipsoid'"),
         ({"epsilon": 0.0}, "got 0.0"),
         ({"epsilon": -1.0}, "got -1.0"),
         ({"slip_spread": 1.5}, "got 1.5"),

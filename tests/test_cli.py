@@ -293,3 +293,18 @@ def test_version_in_process(capsys: pytest.CaptureFixture[str]) -> None:
         main(["--version"])
     assert info.value.code == 0
     assert capsys.readouterr().out.strip() == f"rlmpc {rlmpc.__version__}"
+
+
+def test_paper_with_slip_derived_disturbance_set(tmp_path: Path,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "res"
+    code, _, err = _run(["paper", "--out", str(out), "--plant", "nonlinear", "--steps", "10",
+                         "--disturbance-set", "slip", "--slip-spread", "0.02"], capsys)
+    assert code == 0, err
+    content = json.loads((out / "summary.json").read_text())
+    assert content["config"]["disturbance_set"] == "slip"
+    halfwidths = content["config"]["disturbance_halfwidths"]
+    # D from slip: d_2 = 0, and |d_1| = Ts r (|di| w_max)/2 per wheel, summed over both wheels
+    assert halfwidths[1] == 0.0
+    assert halfwidths[0] == pytest.approx(0.2 * 0.05 * 0.02 * 20.0, rel=1e-12)
+    assert content["tube"]["invariant"] is True

@@ -99,3 +99,19 @@ def test_same_seed_same_run():
     second = simulate(ROBUST, LinearPlant(PROBLEM.model, d), PROBLEM, PAPER_E0, 50)
     np.testing.assert_array_equal(first.error, second.error)
     np.testing.assert_array_equal(first.wheel_speeds, second.wheel_speeds)
+
+
+def test_robust_lmpc_keeps_the_tube_for_a_slip_derived_d():
+    from dataclasses import replace
+
+    from rlmpc import slip_disturbance_set
+
+    d_set = slip_disturbance_set(PROBLEM.model, [0.03, 0.03], PROBLEM.wheel_speed_bounds)
+    problem = replace(PROBLEM, disturbance=d_set)
+    controller = RobustLMPC(problem)
+    tube = (controller.tube.z, controller.tube.z.facets())
+    for seed in range(20):
+        d = draw_disturbances(d_set, 160, seed, vertices=True)
+        result = simulate(controller, LinearPlant(problem.model, d), problem, PAPER_E0, 160,
+                          tube=tube)
+        assert result.tube_exits == 0 and result.violations == 0 and result.qp_failures == 0

@@ -34,6 +34,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="linear plant: d uniform in D or at its vertices (default: %(default)s)")
     paper.add_argument("--slip-spread", type=float, default=0.01,
                        help="nonlinear plant: slip drawn in nominal +- this (default: %(default)s)")
+    paper.add_argument("--disturbance-set", choices=("box", "slip"), default="box",
+                       help="D: the paper's box, or derived from --slip-spread and the wheel "
+                            "limits (default: %(default)s)")
     paper.add_argument("--discretisation", choices=("euler", "zoh"), default="euler",
                        help="euler: paper Eq. (6); zoh: exact (default: %(default)s)")
     paper.add_argument("--epsilon", type=float, default=1e-5,
@@ -49,7 +52,8 @@ def _run_paper(args: argparse.Namespace) -> int:
 
     config = ExperimentConfig(
         plant=args.plant, steps=args.steps, seed=args.seed, disturbance=args.disturbance,
-        slip_spread=args.slip_spread, epsilon=args.epsilon, discretisation=args.discretisation,
+        slip_spread=args.slip_spread, disturbance_set=args.disturbance_set, epsilon=args.epsilon,
+        discretisation=args.discretisation,
     )
     tqdm.monitor_interval = 0  # no monitor thread competing with the timed steps
     # delay: the bar appears only on runs that last more than a second.

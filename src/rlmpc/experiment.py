@@ -19,7 +19,7 @@ the same controller's disturbance-free run: that is how the paper shows LMPC lea
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -29,7 +29,7 @@ from .controller import LMPC, RobustLMPC
 from .errors import ParameterError
 from .laguerre import LaguerreBasis
 from .plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
-from .problem import TrackingProblem, paper_problem
+from .problem import TrackingProblem, paper_problem, slip_disturbance_set
 from .simulation import ClosedLoopResult, simulate
 from .tube import TubeTightening
 
@@ -49,7 +49,9 @@ class ExperimentConfig:
         steps: samples to simulate; 160 is one lap of the paper's circle.
         seed: seed of the disturbance or slip sequence.
         disturbance: "uniform" in D or at its "vertex" points (linear plant).
-        slip_spread: |i - i_nominal| bound per wheel (nonlinear plant).
+        slip_spread: |i - i_nominal| bound per wheel (nonlinear plant, and D if "slip").
+        disturbance_set: D as the paper's "box" (|d_1|, |d_3| <= 0.015, d_2 = 0) or derived
+            from the "slip" spread and the wheel-speed limits.
         initial_error: e(0) = [e_x m, e_y m, e_theta rad].
         epsilon: accuracy of the minimal-RPI approximation (m / rad).
         discretisation: "euler" (paper Eq. 6) or "zoh".
@@ -61,6 +63,7 @@ class ExperimentConfig:
     seed: int = 0
     disturbance: Literal["uniform", "vertex"] = "uniform"
     slip_spread: float = 0.01
+    disturbance_set: Literal["box", "slip"] = "box"
     initial_error: tuple[float, float, float] = (-0.10, -0.20, -0.20)
     epsilon: float = 1e-5
     discretisation: Literal["euler", "zoh"] = "euler"
@@ -71,6 +74,10 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if self.plant not in ("linear", "nonlinear"):
             raise ParameterError(f"plant must be 'linear' or 'nonlinear', got {self.plant!r}")
+        if self.disturbance_set not in ("box", "slip"):
+            raise ParameterError(
+                f"disturbance_set must be 'box' or 'slip', got {self.disturbance_set!r}"
+            )
         if self.disturbance not in ("uniform", "vertex"):
             raise ParameterError(
                 f"disturbance must be 'uniform' or 'vertex', got {self.disturbance!r}"
@@ -115,7 +122,12 @@ def run_experiment(
 ) -> ExperimentResult:
     """Run the four controllers of the paper's experiment; ``progress(n)`` after n steps."""
     config = ExperimentConfig() if config is None else config
-    problem = paper_problem(config.discretisation) if problem is None else problem
+    if problem is None:
+        problem = paper_problem(config.discretisation)
+        if config.disturbance_set == "slip":
+            spread = [config.slip_spread] * 2
+            d = slip_disturbance_set(problem.model, spread, problem.wheel_speed_bounds)
+            problem = replace(problem, disturbance=d)
     controllers = _controllers(problem, config)
     robust = controllers["robust_lmpc"]
     assert isinstance(robust, RobustLMPC)

@@ -86,6 +86,8 @@ def summary(experiment: ExperimentResult) -> dict[str, Any]:
         "config": {
             "plant": config.plant, "steps": config.steps, "seed": config.seed,
             "disturbance": config.disturbance, "slip_spread": config.slip_spread,
+            "disturbance_set": config.disturbance_set,
+            "disturbance_halfwidths": problem.disturbance.halfwidths().tolist(),
             "initial_error": list(config.initial_error), "epsilon": config.epsilon,
             "discretisation": config.discretisation, "pole": config.pole,
             "orders": list(config.orders), "horizon": config.horizon,
