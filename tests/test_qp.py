@@ -53,7 +53,7 @@ def test_condensed_cost_and_constraints_match_simulation(basis):
 def test_daqp_agrees_with_quadprog(basis, problem):
     qp = LMPC(problem, basis).qp
     rng = np.random.default_rng(7)
-    active = 0
+    active = compared = 0
     for e0 in [np.array([-0.1, -0.2, -0.2]), np.array([0.4, -0.45, 0.4]), *rng.uniform(-0.3, 0.3, (8, 3))]:
         solution = qp.solve(e0)
         reference = None
@@ -64,9 +64,11 @@ def test_daqp_agrees_with_quadprog(basis, problem):
             continue
         assert solution.is_optimal
         np.testing.assert_allclose(solution.eta, reference, atol=1e-8 * max(1, np.abs(reference).max()))
+        compared += 1
         _, lower, upper = qp.data(e0)
         row = qp.constraints @ solution.eta
         active += int(np.any(np.isclose(row, upper, atol=1e-9)) or np.any(np.isclose(row, lower, atol=1e-9)))
+    assert compared >= 8  # most initial errors are feasible: the comparison is not vacuous
     if problem is TIGHT:
         assert active > 0  # the comparison covered active constraints
 

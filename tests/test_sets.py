@@ -138,20 +138,18 @@ def test_unstable_closed_loop_is_rejected():
 
 
 def test_tube_gauge_is_one_on_the_boundary_and_scales():
-    from rlmpc.simulation import tube_gauge
-
     rng = np.random.default_rng(4)
     z = Zonotope(np.array([0.1, -0.2, 0.05]), rng.standard_normal((3, 6)))
     facets = z.facets()
     signs = rng.choice([-1.0, 1.0], size=(50, 6))
     boundary = z.center + signs @ z.generators.T  # generator-cube vertices: in Z, often on it
-    gauges = tube_gauge(boundary, z, facets)
+    gauges = z.gauge(boundary, facets)
     assert np.all(gauges <= 1.0 + 1e-12)
     # the support point in each facet direction is exactly on the boundary
     f, _ = facets
     support_points = z.center + np.sign(f @ z.generators) @ z.generators.T
-    np.testing.assert_allclose(tube_gauge(support_points, z, facets), 1.0, atol=1e-12)
+    np.testing.assert_allclose(z.gauge(support_points, facets), 1.0, atol=1e-12)
     # scaling about the centre scales the gauge
     scaled = z.center + 2.5 * (support_points - z.center)
-    np.testing.assert_allclose(tube_gauge(scaled, z, facets), 2.5, atol=1e-12)
-    np.testing.assert_allclose(tube_gauge(z.center[None, :], z, facets), 0.0, atol=1e-15)
+    np.testing.assert_allclose(z.gauge(scaled, facets), 2.5, atol=1e-12)
+    np.testing.assert_allclose(z.gauge(z.center[None, :], facets), 0.0, atol=1e-15)

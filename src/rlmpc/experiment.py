@@ -104,15 +104,20 @@ class ExperimentResult:
     decision_variables: dict[str, int] = field(default_factory=dict)
 
 
-def _controllers(problem: TrackingProblem, config: ExperimentConfig) -> dict[str, LMPC | RobustLMPC]:
+def _controllers(
+    problem: TrackingProblem, config: ExperimentConfig
+) -> tuple[dict[str, LMPC | RobustLMPC], TubeTightening]:
+    """The four controllers, and the tube they share (Z does not depend on the basis)."""
     laguerre = LaguerreBasis(config.pole, config.orders, config.horizon)
     pulse = LaguerreBasis.pulse(len(config.orders), config.horizon)
-    return {
+    robust = RobustLMPC(problem, laguerre, epsilon=config.epsilon)
+    controllers: dict[str, LMPC | RobustLMPC] = {
         "lmpc": LMPC(problem, laguerre),
-        "robust_lmpc": RobustLMPC(problem, laguerre, epsilon=config.epsilon),
+        "robust_lmpc": robust,
         "mpc": LMPC(problem, pulse),
         "tube_mpc": RobustLMPC(problem, pulse, epsilon=config.epsilon),
     }
+    return controllers, robust.tube
 
 
 def run_experiment(
@@ -128,10 +133,7 @@ def run_experiment(
             spread = [config.slip_spread] * 2
             d = slip_disturbance_set(problem.model, spread, problem.wheel_speed_bounds)
             problem = replace(problem, disturbance=d)
-    controllers = _controllers(problem, config)
-    robust = controllers["robust_lmpc"]
-    assert isinstance(robust, RobustLMPC)
-    tube = robust.tube
+    controllers, tube = _controllers(problem, config)
     facets = tube.z.facets()
     steps = config.steps
     e0 = np.asarray(config.initial_error, dtype=np.float64)

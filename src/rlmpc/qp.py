@@ -175,12 +175,6 @@ class CondensedQP:
             eta = np.full(self.size, np.nan)
         return QPSolution(status, eta, info["iterations"], info["solve_time"], exitflag)
 
-    def violation(self, eta: FloatArray, e0: FloatArray) -> float:
-        """Largest constraint violation of plan eta from e0 (<= 0 when feasible)."""
-        _, lower, upper = self.data(e0)
-        row = self.constraints @ eta
-        return float(max(np.max(row - upper), np.max(lower - row)))
-
     def is_feasible(self, eta: FloatArray, e0: FloatArray) -> bool:
         """Whether plan eta satisfies every constraint from e0, to the feasibility slack."""
         _, lower, upper = self.data(e0)

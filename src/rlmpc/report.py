@@ -14,6 +14,7 @@ import os
 import platform
 import shutil
 import tempfile
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
@@ -75,10 +76,8 @@ def summary(experiment: ExperimentResult) -> dict[str, Any]:
     versions = {}
     for module in ("numpy", "scipy", "daqp", "matplotlib"):
         try:
-            from importlib.metadata import version
-
             versions[module] = version(module)
-        except Exception:  # noqa: BLE001 - a missing version is not an error here
+        except PackageNotFoundError:
             versions[module] = "unknown"
     return {
         "units": {"final_error": "[cm, cm, deg]", "rms_error": "[cm, cm, deg]",
@@ -192,9 +191,10 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
 
 def terminal_table(content: dict[str, Any]) -> str:
     """A short fixed-width table of our controllers for the terminal."""
-    lines = [f"{'controller':<12} {'vars':>4} {'median us':>9} {'p99 us':>8} "
-             f"{'final error [cm, cm, deg]':>27} {'violations':>10} {'tube exits':>10} "
-             f"{'QP failures':>11} {'fallbacks':>9}"]
+    header = (f"{'controller':<12} {'vars':>4} {'median us':>9} {'p99 us':>8} "
+              f"{'final error [cm, cm, deg]':>27} {'violations':>10} {'tube exits':>10} "
+              f"{'QP failures':>11} {'fallbacks':>9}")
+    lines = [header]
     for name, c in content["controllers"].items():
         t = c["step_time_s"]
         final = "[" + ", ".join(f"{v:.2f}" for v in c["final_error"]) + "]"

@@ -20,9 +20,10 @@ from .controller import ControlStep
 from .problem import TrackingProblem
 from .zonotope import Zonotope
 
-__all__ = ["ClosedLoopResult", "simulate", "tube_gauge"]
+__all__ = ["ClosedLoopResult", "simulate"]
 
 CONSTRAINT_TOLERANCE = 1e-9  # absolute slack when counting violations (m, rad, rad/s)
+TUBE_TOLERANCE = 1e-9  # relative slack on the tube gauge when counting exits
 
 
 class Controller(Protocol):
@@ -100,7 +101,7 @@ class ClosedLoopResult:
     @property
     def in_tube(self) -> np.ndarray | None:
         """e_k - e_bar_k in Z, per sample (relative tolerance 1e-9), if a tube was given."""
-        return None if self.tube_gauge is None else self.tube_gauge <= 1.0 + 1e-9
+        return None if self.tube_gauge is None else self.tube_gauge <= 1.0 + TUBE_TOLERANCE
 
     @property
     def tube_exits(self) -> int:
@@ -122,18 +123,6 @@ class ClosedLoopResult:
     def fallbacks(self) -> int:
         """Steps that applied the shifted plan or the emergency law."""
         return int(np.sum(self.source != 0))
-
-
-def tube_gauge(deviation: FloatArray, z: Zonotope,
-               facets: tuple[FloatArray, FloatArray] | None = None) -> FloatArray:
-    """Gauge of each row y of ``deviation`` w.r.t. Z about its centre c.
-
-    ``max_i f_i^T (y - c) / (g_i - f_i^T c)`` over the facets ``f_i^T x <= g_i`` of Z: the
-    smallest lambda >= 0 with ``y in c + lambda (Z - c)``; y lies in Z iff it is <= 1.
-    """
-    f, g = z.facets() if facets is None else facets
-    radius = g - f @ z.center  # > 0: Z is full-dimensional
-    return np.maximum(np.max((deviation - z.center) @ f.T / radius, axis=-1), 0.0)
 
 
 def simulate(
@@ -192,7 +181,7 @@ def simulate(
 
     gauge = None
     if tube is not None and nominal_record is not None:
-        gauge = tube_gauge(errors - nominal_record, tube[0], tube[1])
+        gauge = tube[0].gauge(errors - nominal_record, tube[1])
     low, high = problem.wheel_speed_bounds
     return ClosedLoopResult(
         time=times,

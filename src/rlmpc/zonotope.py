@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from itertools import combinations
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from ._checks import FloatArray, as_matrix, as_vector
 from .errors import ParameterError
@@ -145,12 +145,22 @@ class Zonotope:
         f = _unique_rows(np.vstack([normals, -normals]))
         return f, self.support(f)
 
-    def contains(self, points: ArrayLike, facets: tuple[FloatArray, FloatArray] | None = None,
-                 tol: float = 1e-9) -> FloatArray | bool:
-        """Whether each point (rows) lies in Z, up to ``tol`` on every facet."""
+    def gauge(self, points: ArrayLike,
+              facets: tuple[FloatArray, FloatArray] | None = None) -> FloatArray:
+        """Gauge of each point (rows) w.r.t. Z about its centre c.
+
+        ``max_i f_i^T (x - c) / (g_i - f_i^T c)`` over the facets ``f_i^T x <= g_i``: the
+        smallest lambda >= 0 with ``x in c + lambda (Z - c)``; x lies in Z iff it is <= 1.
+        """
         f, g = self.facets() if facets is None else facets
+        radius = g - f @ self.center  # > 0: the facet form exists only for full dimension
         x = np.asarray(points, dtype=np.float64)
-        return np.all(x @ f.T <= g + tol, axis=-1)
+        return np.maximum(np.max((x - self.center) @ f.T / radius, axis=-1), 0.0)
+
+    def contains(self, points: ArrayLike, facets: tuple[FloatArray, FloatArray] | None = None,
+                 tol: float = 1e-9) -> NDArray[np.bool_]:
+        """Whether each point (rows) lies in Z, up to a relative ``tol`` on the gauge."""
+        return self.gauge(points, facets) <= 1.0 + tol
 
     def vertices_2d(self) -> FloatArray:
         """Vertices, counter-clockwise, of a zonotope in R^2 (for plots)."""
