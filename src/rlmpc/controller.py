@@ -16,12 +16,14 @@ Each step records which was used. An iteration limit is never taken as success.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+import math
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ._checks import FloatArray
+from .affine import affine_into
 from .errors import MeasurementError, SetComputationError, ShapeError
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
@@ -41,8 +43,7 @@ class PlanSource(enum.IntEnum):
     EMERGENCY = 2
 
 
-@dataclass(frozen=True, slots=True)
-class ControlStep:
+class ControlStep(NamedTuple):
     """One controller step.
 
     Attributes:
@@ -65,6 +66,11 @@ class ControlStep:
 
 
 def _measured(error: ArrayLike) -> FloatArray:
+    if (type(error) is np.ndarray and error.shape == (3,) and error.dtype == np.float64
+            and error.flags.c_contiguous):
+        x, y, theta = error.tolist()
+        if math.isfinite(x) and math.isfinite(y) and math.isfinite(theta):
+            return error
     try:
         e = np.asarray(error, dtype=np.float64)
     except (TypeError, ValueError):
@@ -79,7 +85,14 @@ def _measured(error: ArrayLike) -> FloatArray:
             f"measured error {e.tolist()} is not finite; check the pose estimate before "
             "calling the controller"
         )
-    return e
+    return np.ascontiguousarray(e)
+
+
+def _output_maps(input_map: FloatArray, first: FloatArray, inputs: int) -> dict[bool, FloatArray]:
+    """The map of [u(0); rest] and the same map of [eta; rest] (u(0) = L_0 eta), keyed by
+    "acts on a plan"; Fortran order, the fast layout of :mod:`rlmpc.affine`."""
+    on_plan = np.hstack([input_map[:, :inputs] @ first, input_map[:, inputs:]])
+    return {False: np.asfortranarray(input_map), True: np.asfortranarray(on_plan)}
 
 
 class _PlanFollower:
@@ -89,7 +102,7 @@ class _PlanFollower:
                  upper: FloatArray) -> None:
         self.qp = qp
         self.gain = gain
-        self._first = qp.basis.first_input_map()
+        self.first = qp.basis.first_input_map()
         self._shift = qp.basis.shift
         self._emergency_bounds = (lower, upper)  # first-step input box of the QP
         self._plan: FloatArray | None = None  # the plan applied last step, if any
@@ -97,19 +110,23 @@ class _PlanFollower:
     def reset(self) -> None:
         self._plan = None
 
-    def plan_input(self, e0: FloatArray) -> tuple[FloatArray, QPStatus, PlanSource, int, float]:
-        """u(0) of the optimal, shifted or emergency plan from initial state e0."""
+    def plan(self, e0: FloatArray) -> tuple[FloatArray, QPStatus, PlanSource, int, float]:
+        """(v, status, source, iterations, solve_time) from initial state e0.
+
+        v is the applied plan eta (source OPTIMAL or SHIFTED, u(0) = L_0 eta) or, for the
+        emergency law, the input u(0) itself.
+        """
         solution = self.qp.solve(e0)
         if solution.status is QPStatus.OPTIMAL:
             self._plan = solution.eta
-            return self._first @ solution.eta, solution.status, PlanSource.OPTIMAL, \
-                solution.iterations, solution.solve_time
+            return solution.eta, solution.status, PlanSource.OPTIMAL, solution.iterations, \
+                solution.solve_time
         if self._plan is not None:
             shifted = self._shift @ self._plan
             if self.qp.is_feasible(shifted, e0):
                 self._plan = shifted
-                return self._first @ shifted, solution.status, PlanSource.SHIFTED, \
-                    solution.iterations, solution.solve_time
+                return shifted, solution.status, PlanSource.SHIFTED, solution.iterations, \
+                    solution.solve_time
         self._plan = None
         lower, upper = self._emergency_bounds
         u = np.minimum(np.maximum(self.gain @ e0, lower), upper)
@@ -140,6 +157,11 @@ class LMPC:
         )
         self._feedforward = problem.model.feedforward
         self._planner = _PlanFollower(self.qp, self.lqr.k, lower, upper)
+        # [w; u] = [w_ff; 0] + [I; I] u(0)
+        m = lower.size
+        self._output_maps = _output_maps(np.vstack([np.eye(m), np.eye(m)]),
+                                         self._planner.first, m)
+        self._output_base = np.concatenate([self._feedforward, np.zeros(m)])
 
     @property
     def decision_variables(self) -> int:
@@ -153,8 +175,12 @@ class LMPC:
     def step(self, error: ArrayLike) -> ControlStep:
         """Wheel speeds for the measured error e."""
         e = _measured(error)
-        u, status, source, iterations, solve_time = self._planner.plan_input(e)
-        return ControlStep(self._feedforward + u, u, u, status, source, iterations, solve_time)
+        v, status, source, iterations, solve_time = self._planner.plan(e)
+        out = np.empty(self._output_base.size)
+        affine_into(out, self._output_maps[source is not PlanSource.EMERGENCY],
+                    self._output_base, v)
+        m = out.size // 2
+        return ControlStep(out[:m], out[m:], out[m:], status, source, iterations, solve_time)
 
 
 def design_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator, horizon: int,
@@ -222,6 +248,15 @@ class RobustLMPC:
         self._planner = _PlanFollower(self.qp, self._gain, self.tube.feedback_lower[0],
                                       self.tube.feedback_upper[0])
         self.nominal = np.zeros(3)
+        # One affine map of [u_bar; e; e_bar] gives, row blocks in this order, the command
+        # w = w_ff + u, Eq. (14)'s u = u_bar + K (e - e_bar), u_bar itself and Eq. (15)'s
+        # e_bar+ = A e_bar + B u_bar; with u_bar = L_0 eta it acts on the plan directly.
+        n, m = b.shape
+        k, eye, zero = self._gain, np.eye(m), np.zeros
+        on_input = np.block([[eye, k, -k], [eye, k, -k], [eye, zero((m, 2 * n))],
+                             [b, zero((n, n)), a]])
+        self._output_maps = _output_maps(on_input, self._planner.first, m)
+        self._output_base = np.concatenate([self._feedforward, zero(2 * m + n)])
 
     @property
     def decision_variables(self) -> int:
@@ -235,7 +270,11 @@ class RobustLMPC:
     def step(self, error: ArrayLike) -> ControlStep:
         """Wheel speeds for the measured error e; advances the nominal state."""
         e = _measured(error)
-        u_bar, status, source, iterations, solve_time = self._planner.plan_input(self.nominal)
-        u = u_bar + self._gain @ (e - self.nominal)
-        self.nominal = self._a @ self.nominal + self._b @ u_bar
-        return ControlStep(self._feedforward + u, u, u_bar, status, source, iterations, solve_time)
+        v, status, source, iterations, solve_time = self._planner.plan(self.nominal)
+        out = np.empty(self._output_base.size)
+        affine_into(out, self._output_maps[source is not PlanSource.EMERGENCY],
+                    self._output_base, v, e, self.nominal)
+        m = self._b.shape[1]
+        self.nominal = out[3 * m:]
+        return ControlStep(out[:m], out[m:2 * m], out[2 * m:3 * m], status, source, iterations,
+                           solve_time)

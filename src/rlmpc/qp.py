@@ -25,18 +25,23 @@ Every step j = 0..Np-1 of the input and every predicted state j = 1..Np is const
 H and C are fixed; a solve changes only the linear term ``F e_0`` and the bounds, so one
 persistent ``daqp.Model`` is set up once and updated in place (it keeps its working set,
 which warm-starts the next solve).
+
+Around DAQP a solve is two affine maps (:mod:`rlmpc.affine`): everything that depends on
+e_0 is ``[F e_0; c_lower - S e_0; c_upper - S e_0]``, and the optimality re-check is
+``max([C S; -C -S] [eta; e_0] + [-c_upper; c_lower]) <= slack``.
 """
 
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import daqp
 import numpy as np
 import scipy.linalg
 
 from ._checks import FloatArray
+from .affine import affine_into, max_affine
 from .errors import SolverError
 from .laguerre import LaguerreBasis
 
@@ -55,8 +60,7 @@ class QPStatus(enum.IntEnum):
 _DAQP_STATUS = {1: QPStatus.OPTIMAL, -1: QPStatus.INFEASIBLE, -4: QPStatus.ITERATION_LIMIT}
 
 
-@dataclass(frozen=True, slots=True)
-class QPSolution:
+class QPSolution(NamedTuple):
     """Result of :meth:`CondensedQP.solve`.
 
     Attributes:
@@ -138,6 +142,20 @@ class CondensedQP:
         )
         self.primal_tolerance = primal_tolerance
         self._slack = self.feasibility_slack
+        # One product gives everything that depends on e0: [f; lower; upper] =
+        # [0; c_lower; c_upper] + [F; -S; -S] e0. _f, _lower, _upper are views of it that
+        # DAQP reads at each update.
+        rows = self.lower.size
+        self._moving_map = np.asfortranarray(np.vstack([self.linear, -self.offset, -self.offset]))
+        self._moving_base = np.concatenate([np.zeros(basis.size), self.lower, self.upper])
+        self._moving = self._moving_base.copy()
+        self._f = self._moving[: basis.size]
+        self._lower = self._moving[basis.size : basis.size + rows]
+        self._upper = self._moving[basis.size + rows :]
+        # max([C S; -C -S] [eta; e0] + [-c_upper; c_lower]) <= slack  <=>  eta is feasible.
+        self._check_map = np.asfortranarray(np.block([[self.constraints, self.offset],
+                                                       [-self.constraints, -self.offset]]))
+        self._check_base = np.concatenate([-self.upper, self.lower])
         # Invariant: the model holds H and C from here on; solve() updates f and bounds only.
         self._model = daqp.Model()
         try:
@@ -164,15 +182,20 @@ class CondensedQP:
         return self.linear @ e0, self.lower - shift, self.upper - shift
 
     def solve(self, e0: FloatArray) -> QPSolution:
-        """Solve for initial state e0 and return a typed, self-checked solution."""
-        f, lower, upper = self.data(e0)
-        self._model.update(f=f, bupper=upper, blower=lower)
+        """Solve for initial state e0 (shape (n,), float64) and return a typed, self-checked
+        solution: OPTIMAL only if DAQP says so AND eta is finite and satisfies every
+        constraint to :attr:`feasibility_slack`."""
+        affine_into(self._moving, self._moving_map, self._moving_base, e0)
+        self._model.update(f=self._f, bupper=self._upper, blower=self._lower)
         eta, _, exitflag, info = self._model.solve()
-        status = _DAQP_STATUS.get(exitflag, QPStatus.NUMERICAL_FAILURE)
-        if status is QPStatus.OPTIMAL and not self._satisfies(eta, lower, upper):
-            status = QPStatus.NUMERICAL_FAILURE
+        status = QPStatus.OPTIMAL if exitflag == 1 else _DAQP_STATUS.get(
+            exitflag, QPStatus.NUMERICAL_FAILURE)
+        if status is QPStatus.OPTIMAL and not (
+            max_affine(self._check_map, self._check_base, eta, e0) <= self._slack
+        ):
+            status = QPStatus.NUMERICAL_FAILURE  # includes a NaN in eta
         if status is not QPStatus.OPTIMAL:
-            eta = np.full(self.size, np.nan)
+            eta = np.full(self.basis.size, np.nan)
         return QPSolution(status, eta, info["iterations"], info["solve_time"], exitflag)
 
     def is_feasible(self, eta: FloatArray, e0: FloatArray) -> bool:

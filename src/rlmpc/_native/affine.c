@@ -1,0 +1,187 @@
+/*
+ * Small dense affine maps for the controller's per-step path.
+ *
+ *   affine_into(out, matrix, base, x_1, ..., x_k):  out = base + matrix @ [x_1; ...; x_k]
+ *   max_affine(matrix, base, x_1, ..., x_k) -> float: max_i (base + matrix @ [x_1; ...; x_k])_i
+ *
+ * Every argument is a contiguous float64 buffer (NumPy arrays, or views of them); the matrix
+ * may be in C or Fortran order, and Fortran order is the faster one (the loop over rows
+ * vectorises). The vectors are read in place, so no concatenation is allocated. max_affine returns NaN if
+ * any entry is NaN, so a NaN in the input can never pass a "max <= tolerance" test.
+ * Neither holds state: both are pure functions of their arguments.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+
+#define MAX_VECTORS 8
+
+typedef struct {
+    Py_buffer views[MAX_VECTORS + 3];
+    int held;
+} Buffers;
+
+static void release_all(Buffers *b) {
+    for (int i = 0; i < b->held; ++i) PyBuffer_Release(&b->views[i]);
+    b->held = 0;
+}
+
+/* Acquire args[i] as a contiguous float64 buffer of dimension ndim (1 or 2). */
+static Py_buffer *acquire(Buffers *b, PyObject *obj, int ndim, int writable, const char *name) {
+    Py_buffer *view = &b->views[b->held];
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) < 0) {
+        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous%s float64 array", name,
+                     writable ? " writable" : "");
+        return NULL;
+    }
+    b->held += 1;
+    if (view->ndim != ndim || view->itemsize != 8 || view->format == NULL ||
+        strcmp(view->format, "d") != 0) {
+        PyErr_Format(PyExc_TypeError, "%s must be a %d-D float64 array", name, ndim);
+        return NULL;
+    }
+    return view;
+}
+
+/* Acquire a 2-D float64 matrix stored in C or Fortran order. */
+static Py_buffer *acquire_matrix(Buffers *b, PyObject *obj) {
+    Py_buffer *view = &b->views[b->held];
+    if (PyObject_GetBuffer(obj, view, PyBUF_ANY_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+        PyErr_SetString(PyExc_TypeError, "matrix must be a contiguous float64 array");
+        return NULL;
+    }
+    b->held += 1;
+    if (view->ndim != 2 || view->itemsize != 8 || view->format == NULL ||
+        strcmp(view->format, "d") != 0) {
+        PyErr_SetString(PyExc_TypeError, "matrix must be a 2-D float64 array");
+        return NULL;
+    }
+    return view;
+}
+
+static int is_fortran(const Py_buffer *matrix) {
+    return matrix->shape[0] > 1 && matrix->strides[0] == 8;
+}
+
+/* Evaluates base + matrix @ [x...] into *result (rows entries); a NULL *result is
+   allocated with PyMem_Malloc (the caller frees it). Returns the row count, or -1. */
+static Py_ssize_t evaluate(PyObject *const *args, Py_ssize_t nargs, Buffers *b,
+                           double **result, Py_ssize_t expected_rows, int has_out) {
+    Py_ssize_t first = has_out ? 1 : 0;
+    if (nargs - first < 3 || nargs - first - 2 > MAX_VECTORS) {
+        PyErr_Format(PyExc_TypeError, "expected matrix, base and 1 to %d vectors",
+                     MAX_VECTORS);
+        return -1;
+    }
+    Py_buffer *matrix = acquire_matrix(b, args[first]);
+    if (matrix == NULL) return -1;
+    Py_buffer *base = acquire(b, args[first + 1], 1, 0, "base");
+    if (base == NULL) return -1;
+    Py_ssize_t rows = matrix->shape[0], cols = matrix->shape[1];
+    if (base->shape[0] != rows || (expected_rows >= 0 && expected_rows != rows)) {
+        PyErr_Format(PyExc_ValueError, "matrix has %zd rows but base has %zd%s", rows,
+                     base->shape[0], expected_rows >= 0 ? " (or out differs)" : "");
+        return -1;
+    }
+    const double *parts[MAX_VECTORS];
+    Py_ssize_t lengths[MAX_VECTORS], total = 0, count = nargs - first - 2;
+    for (Py_ssize_t j = 0; j < count; ++j) {
+        Py_buffer *v = acquire(b, args[first + 2 + j], 1, 0, "vector");
+        if (v == NULL) return -1;
+        parts[j] = (const double *)v->buf;
+        lengths[j] = v->shape[0];
+        total += lengths[j];
+    }
+    if (total != cols) {
+        PyErr_Format(PyExc_ValueError, "matrix has %zd columns but the vectors have %zd "
+                     "entries", cols, total);
+        return -1;
+    }
+    if (*result == NULL) {
+        *result = PyMem_Malloc(sizeof(double) * (size_t)(rows > 0 ? rows : 1));
+        if (*result == NULL) {
+            PyErr_NoMemory();
+            return -1;
+        }
+    }
+    double *y = *result;
+    const double *m = (const double *)matrix->buf, *c = (const double *)base->buf;
+    if (is_fortran(matrix)) {
+        /* Column by column: result += x_k * matrix[:, k], a loop over rows that the
+           compiler vectorises. */
+        for (Py_ssize_t i = 0; i < rows; ++i) y[i] = c[i];
+        const double *column = m;
+        for (Py_ssize_t j = 0; j < count; ++j) {
+            for (Py_ssize_t k = 0; k < lengths[j]; ++k, column += rows) {
+                const double xk = parts[j][k];
+                for (Py_ssize_t i = 0; i < rows; ++i) y[i] += column[i] * xk;
+            }
+        }
+        return rows;
+    }
+    for (Py_ssize_t i = 0; i < rows; ++i) {
+        const double *row = m + i * cols;
+        double acc = c[i];
+        for (Py_ssize_t j = 0; j < count; ++j) {
+            const double *x = parts[j];
+            for (Py_ssize_t k = 0; k < lengths[j]; ++k) acc += row[k] * x[k];
+            row += lengths[j];
+        }
+        y[i] = acc;
+    }
+    return rows;
+}
+
+static PyObject *affine_into(PyObject *module, PyObject *const *args, Py_ssize_t nargs) {
+    (void)module;
+    Buffers b = {.held = 0};
+    if (nargs < 1) {
+        PyErr_SetString(PyExc_TypeError, "affine_into(out, matrix, base, *vectors)");
+        return NULL;
+    }
+    Py_buffer *out = acquire(&b, args[0], 1, 1, "out");
+    if (out == NULL) { release_all(&b); return NULL; }
+    /* out may not alias an input: evaluate() writes row by row. Inputs are read-only views
+       acquired after out, and the caller's buffers are distinct by construction. */
+    double *result = (double *)out->buf;
+    Py_ssize_t rows = evaluate(args, nargs, &b, &result, out->shape[0], 1);
+    release_all(&b);
+    if (rows < 0) return NULL;
+    Py_RETURN_NONE;
+}
+
+static PyObject *max_affine(PyObject *module, PyObject *const *args, Py_ssize_t nargs) {
+    (void)module;
+    Buffers b = {.held = 0};
+    double *result = NULL;
+    Py_ssize_t rows = evaluate(args, nargs, &b, &result, -1, 0);
+    release_all(&b);
+    if (rows < 0) {
+        PyMem_Free(result);
+        return NULL;
+    }
+    double worst = -INFINITY;
+    for (Py_ssize_t i = 0; i < rows; ++i) {
+        if (isnan(result[i])) { worst = NAN; break; }
+        if (result[i] > worst) worst = result[i];
+    }
+    PyMem_Free(result);
+    return PyFloat_FromDouble(worst);
+}
+
+static PyMethodDef methods[] = {
+    {"affine_into", (PyCFunction)(void (*)(void))affine_into, METH_FASTCALL,
+     "affine_into(out, matrix, base, *vectors): out = base + matrix @ concat(vectors)."},
+    {"max_affine", (PyCFunction)(void (*)(void))max_affine, METH_FASTCALL,
+     "max_affine(matrix, base, *vectors) -> max of base + matrix @ concat(vectors); NaN if "
+     "any entry is NaN."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "rlmpc._native.affine", "Small dense affine maps.", -1, methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit_affine(void) { return PyModule_Create(&module); }

@@ -1,0 +1,44 @@
+"""Small dense affine maps ``y = c + M [x_1; ...; x_k]``, the arithmetic of a controller step.
+
+A step of the controllers is a handful of products of matrices with at most a few hundred
+entries. NumPy spends about a microsecond of call overhead on each such product, which is
+more than the arithmetic; the C kernels in ``rlmpc._native.affine`` evaluate the same map
+in one call, reading the vectors in place (no concatenation is allocated).
+
+``affine_into(out, M, c, *x)`` writes ``c + M [x_1; ...; x_k]`` into ``out``;
+``max_affine(M, c, *x)`` returns its largest entry, NaN if any entry is NaN (so a NaN can
+never pass a ``max <= tolerance`` test). Every argument is a contiguous float64 array (the
+matrix in C or, faster, Fortran order); ``out`` must not overlap the inputs.
+
+If the extension was not built (no C compiler at install time), the NumPy versions below
+are used; both are tested to agree. :data:`NATIVE` says which is active.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._checks import FloatArray
+
+__all__ = ["NATIVE", "affine_into", "affine_into_numpy", "max_affine", "max_affine_numpy"]
+
+
+def affine_into_numpy(out: FloatArray, matrix: FloatArray, base: FloatArray,
+                      *vectors: FloatArray) -> None:
+    """out = base + matrix @ concat(vectors), in NumPy."""
+    np.add(base, matrix @ np.concatenate(vectors), out=out)
+
+
+def max_affine_numpy(matrix: FloatArray, base: FloatArray, *vectors: FloatArray) -> float:
+    """max of base + matrix @ concat(vectors); NaN if any entry is NaN, in NumPy."""
+    values = base + matrix @ np.concatenate(vectors)
+    return float(values[values.argmax()])  # argmax stops at the first NaN
+
+
+try:
+    from ._native.affine import affine_into, max_affine
+
+    NATIVE = True
+except ImportError:  # pragma: no cover - depends on the build
+    affine_into, max_affine = affine_into_numpy, max_affine_numpy
+    NATIVE = False

@@ -1,0 +1,52 @@
+"""The affine kernels of the controller step agree with NumPy, in both storage orders."""
+
+import numpy as np
+import pytest
+
+from rlmpc import affine
+from rlmpc.affine import affine_into_numpy, max_affine_numpy
+
+KERNELS = [(affine_into_numpy, max_affine_numpy)]
+if affine.NATIVE:
+    KERNELS.append((affine.affine_into, affine.max_affine))
+
+
+@pytest.mark.parametrize(("affine_into", "max_affine"), KERNELS)
+@pytest.mark.parametrize("order", ["C", "F"])
+def test_kernels_equal_the_stacked_product(affine_into, max_affine, order):
+    rng = np.random.default_rng(3)
+    for rows, sizes in [(1, (1,)), (7, (4, 3)), (154, (3,)), (150, (4, 3)), (600, (2, 3, 3))]:
+        matrix = np.asarray(rng.normal(size=(rows, sum(sizes))), order=order)
+        base = rng.normal(size=rows)
+        vectors = [rng.normal(size=s) for s in sizes]
+        expected = base + matrix @ np.concatenate(vectors)
+        out = np.empty(rows)
+        affine_into(out, matrix, base, *vectors)
+        np.testing.assert_allclose(out, expected, rtol=1e-13, atol=1e-13)
+        assert max_affine(matrix, base, *vectors) == pytest.approx(expected.max(), abs=1e-13)
+
+
+@pytest.mark.parametrize(("affine_into", "max_affine"), KERNELS)
+def test_a_nan_anywhere_makes_the_maximum_nan(affine_into, max_affine):
+    matrix, base = np.eye(3), np.zeros(3)
+    for where in range(3):
+        x = np.array([-1.0, -2.0, -3.0])
+        x[where] = np.nan
+        assert np.isnan(max_affine(matrix, base, x))
+
+
+@pytest.mark.skipif(not affine.NATIVE, reason="C kernels not built")
+def test_native_kernels_reject_bad_buffers():
+    matrix, base, x = np.ones((2, 3)), np.zeros(2), np.ones(3)
+    with pytest.raises(ValueError, match="columns"):
+        affine.max_affine(matrix, base, np.ones(2))
+    with pytest.raises(ValueError, match="rows"):
+        affine.max_affine(matrix, np.zeros(3), x)
+    with pytest.raises(TypeError, match="float64"):
+        affine.max_affine(matrix.astype(np.float32), base, x)
+    with pytest.raises(TypeError, match="contiguous"):
+        affine.max_affine(matrix, base, np.ones(6)[::2])
+    with pytest.raises(TypeError, match="writable"):
+        read_only = np.zeros(2)
+        read_only.flags.writeable = False
+        affine.affine_into(read_only, matrix, base, x)
