@@ -1,5 +1,7 @@
 """Zonotopes, the epsilon-mRPI approximation and the tube: invariance as a fact."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ from rlmpc import (
     SetComputationError,
     TrackingProblem,
     Zonotope,
+    certify_invariance,
     check_invariance,
     minimal_rpi_approximation,
     paper_problem,
@@ -95,19 +98,46 @@ def test_paper_tube_is_invariant_for_the_flat_paper_d():
         assert np.all(tube.z.contains(y, facets))
 
 
+def _slip_problem() -> TrackingProblem:
+    problem = paper_problem("zoh")
+    d = slip_disturbance_set(problem.model, [0.005, 0.005], problem.wheel_speed_bounds)
+    return TrackingProblem(model=problem.model, disturbance=d)
+
+
+FULL_DIMENSIONAL_D = Zonotope.box([-0.01, -0.004, -0.01], [0.01, 0.004, 0.01])
+
+
 def test_tube_is_invariant_for_a_full_dimensional_d():
-    problem = TrackingProblem(disturbance=Zonotope.box([-0.01, -0.004, -0.01], [0.01, 0.004, 0.01]))
-    tube = RobustLMPC(problem).tube
+    problem = TrackingProblem(disturbance=FULL_DIMENSIONAL_D)
+    tube = RobustLMPC(problem, verification="facets").tube
     assert tube.rpi.inflation == 0.0
-    assert tube.check.invariant
+    assert tube.check.invariant and tube.check.method == "facets"
 
 
 def test_tube_is_invariant_for_a_slip_derived_d():
-    problem = paper_problem("zoh")
-    d = slip_disturbance_set(problem.model, [0.005, 0.005], problem.wheel_speed_bounds)
-    problem = TrackingProblem(model=problem.model, disturbance=d)
-    tube = RobustLMPC(problem).tube
+    tube = RobustLMPC(_slip_problem(), verification="facets").tube
     assert tube.check.invariant
+
+
+@pytest.mark.parametrize("make_problem", [paper_problem, _slip_problem,
+                                          lambda: TrackingProblem(disturbance=FULL_DIMENSIONAL_D)])
+def test_certificate_and_facet_check_agree(make_problem):
+    problem = make_problem()
+    tube = RobustLMPC(problem).tube  # default: the certificate
+    assert tube.check.method == "certificate" and tube.check.invariant
+    assert tube.check.facets <= 6  # the facets of D', not of Z
+    exhaustive = check_invariance(tube.closed_loop, tube.z, problem.disturbance)
+    assert exhaustive.invariant and exhaustive.facets > 1000
+
+
+def test_certificate_fails_when_alpha_is_too_small_or_d_is_larger():
+    tube = RobustLMPC(paper_problem()).tube
+    a_k, rpi = tube.closed_loop, tube.rpi
+    too_small = dataclasses.replace(rpi, alpha=0.5 * rpi.alpha)
+    assert not certify_invariance(a_k, too_small, paper_problem().disturbance).invariant
+    larger_d = paper_problem().disturbance.scaled(1.01)
+    check = certify_invariance(a_k, rpi, larger_d)
+    assert not check.invariant and check.max_violation > 0
 
 
 def test_truncated_sum_scaled_by_a_guess_can_fail_the_check():

@@ -39,7 +39,7 @@ from .qp import CondensedQP, QPSolution, QPStatus
 from .reference import CircleReference
 from .robot import DifferentialDriveRobot
 from .simulation import ClosedLoopResult, simulate
-from .tube import InvarianceCheck, TubeTightening, check_invariance
+from .tube import InvarianceCheck, TubeTightening, certify_invariance, check_invariance
 from .zonotope import Zonotope
 
 __all__ = [
@@ -75,6 +75,7 @@ __all__ = [
     "TubeTightening",
     "Zonotope",
     "__version__",
+    "certify_invariance",
     "check_invariance",
     "check_stabilisable",
     "design_tube",

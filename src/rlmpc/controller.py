@@ -17,20 +17,20 @@ from __future__ import annotations
 
 import enum
 import math
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ._checks import FloatArray
 from .affine import affine_into
-from .errors import MeasurementError, SetComputationError, ShapeError
+from .errors import MeasurementError, ParameterError, SetComputationError, ShapeError
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .mrpi import minimal_rpi_approximation
 from .problem import TrackingProblem
 from .qp import CondensedQP, QPStatus
-from .tube import TubeTightening, check_invariance, tighten_box
+from .tube import TubeTightening, certify_invariance, check_invariance, tighten_box
 
 __all__ = ["LMPC", "ControlStep", "PlanSource", "RobustLMPC", "design_tube"]
 
@@ -183,16 +183,32 @@ class LMPC:
         return ControlStep(out[:m], out[m:], out[m:], status, source, iterations, solve_time)
 
 
+Verification = Literal["certificate", "facets"]
+
+
 def design_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator, horizon: int,
-                epsilon: float = 1e-5, flat_inflation: float = 1e-3) -> TubeTightening:
+                epsilon: float = 1e-5, flat_inflation: float = 1e-3,
+                verification: Verification = "certificate") -> TubeTightening:
     """K, Z, the invariance check and E - Z, U - K Z for ``problem``.
+
+    ``verification`` picks how ``A_K Z + D subseteq Z`` is checked (see
+    :class:`~rlmpc.tube.InvarianceCheck`): "certificate" (default) checks Rakovic et al.'s
+    sufficient condition on the facets of D' (a fraction of a millisecond); "facets" checks
+    the containment itself on every facet of Z (thousands; tens of milliseconds).
 
     Raises SetComputationError if Z fails its invariance check and EmptyTightenedSetError
     if a tightened set is empty.
     """
+    if verification not in ("certificate", "facets"):
+        raise ParameterError(
+            f"verification must be 'certificate' or 'facets', got {verification!r}"
+        )
     a_k = lqr.closed_loop
     rpi = minimal_rpi_approximation(a_k, problem.disturbance, epsilon, flat_inflation)
-    check = check_invariance(a_k, rpi.set, problem.disturbance)
+    if verification == "facets":
+        check = check_invariance(a_k, rpi.set, problem.disturbance)
+    else:
+        check = certify_invariance(a_k, rpi, problem.disturbance)
     if not check.invariant:
         raise SetComputationError(
             f"Z fails its invariance check by {check.max_violation:.3g} (> {check.tolerance:g}); "
@@ -230,13 +246,14 @@ class RobustLMPC:
 
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
                  epsilon: float = 1e-5, flat_inflation: float = 1e-3,
-                 max_iterations: int = 1000) -> None:
+                 max_iterations: int = 1000, verification: Verification = "certificate") -> None:
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
         a, b = problem.model.matrices
         self._a, self._b = a, b
         self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
-        self.tube = design_tube(problem, self.lqr, self.basis.horizon, epsilon, flat_inflation)
+        self.tube = design_tube(problem, self.lqr, self.basis.horizon, epsilon, flat_inflation,
+                                verification)
         self.qp = CondensedQP(
             a, b, problem.q, problem.r, self.lqr.p, self.basis,
             (self.tube.error_lower, self.tube.error_upper),

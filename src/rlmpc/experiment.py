@@ -110,7 +110,8 @@ def _controllers(
     """The four controllers, and the tube they share (Z does not depend on the basis)."""
     laguerre = LaguerreBasis(config.pole, config.orders, config.horizon)
     pulse = LaguerreBasis.pulse(len(config.orders), config.horizon)
-    robust = RobustLMPC(problem, laguerre, epsilon=config.epsilon)
+    # The reported tube is checked exhaustively, on every facet of Z.
+    robust = RobustLMPC(problem, laguerre, epsilon=config.epsilon, verification="facets")
     controllers: dict[str, LMPC | RobustLMPC] = {
         "lmpc": LMPC(problem, laguerre),
         "robust_lmpc": robust,

@@ -127,16 +127,21 @@ def minimal_rpi_approximation(
             f"2005); its smallest facet offset is {offsets.min():.3g}"
         )
     n = a_k.shape[0]
+    center, spread = w_full.center, w_full.generators
     power = np.eye(n)  # A_K^s at the top of each pass
     upper = np.zeros(n)  # sum_{i<s} h_W((A_K^i)^T e_j)
     lower = np.zeros(n)  # sum_{i<s} h_W(-(A_K^i)^T e_j)
     terms = []
     for s in range(1, max_terms + 1):
         terms.append(power)
-        upper += w_full.support(power)  # rows of A^i are (A^i)^T e_j
-        lower += w_full.support(-power)
+        # h_W(+-a) = +-a^T c + |a^T G|_1 for the rows a of A^i, i.e. (A^i)^T e_j
+        shift, width = power @ center, np.abs(power @ spread).sum(axis=1)
+        upper += width + shift
+        lower += width - shift
         power = a_k @ power
-        alpha = float(np.max(w_full.support(facets @ power) / offsets))
+        directions = facets @ power
+        alpha = float(np.max(
+            (directions @ center + np.abs(directions @ spread).sum(axis=1)) / offsets))
         m_s = float(np.max(np.maximum(upper, lower)))
         if alpha <= epsilon / (epsilon + m_s):
             break

@@ -38,7 +38,6 @@ from typing import NamedTuple
 
 import daqp
 import numpy as np
-import scipy.linalg
 
 from ._checks import FloatArray
 from .affine import affine_into, max_affine
@@ -126,7 +125,8 @@ class CondensedQP:
         steps = basis.horizon
         self.basis = basis
         phi, gamma = prediction_matrices(a, b, steps)
-        weights = scipy.linalg.block_diag(*([q] * (steps - 1) + [p]))
+        weights = np.kron(np.eye(steps), q)  # diag(Q, ..., Q, P)
+        weights[-n:, -n:] = p
         input_map = basis.input_map
         gamma_l = gamma @ input_map
         hessian = gamma_l.T @ weights @ gamma_l + input_map.T @ np.kron(np.eye(steps), r) @ input_map

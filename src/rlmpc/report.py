@@ -100,6 +100,7 @@ def summary(experiment: ExperimentResult) -> dict[str, Any]:
             "invariant": tube.check.invariant,
             "invariance_max_violation": tube.check.max_violation,
             "facets_checked": tube.check.facets,
+            "invariance_method": tube.check.method,
             "flat_disturbance": problem.disturbance.affine_rank() < problem.disturbance.dim,
             "flat_inflation": rpi.inflation,
             "inflation_halfwidths": rpi.inflation_halfwidths.tolist(),

@@ -23,28 +23,40 @@ from .errors import EmptyTightenedSetError
 from .mrpi import MinimalRPIApproximation
 from .zonotope import Zonotope
 
-__all__ = ["InvarianceCheck", "TubeTightening", "check_invariance", "tighten_box"]
+__all__ = [
+    "InvarianceCheck", "TubeTightening", "certify_invariance", "check_invariance", "tighten_box",
+]
 
 
 @dataclass(frozen=True)
 class InvarianceCheck:
-    """Result of checking ``A_K Z + D subseteq Z`` on every facet of Z.
+    """Result of a check that ``A_K Z + D subseteq Z``.
 
-    Z is a full-dimensional zonotope, so its facet form is exact and the containment
-    holds iff ``h_Z(A_K^T f) + h_D(f) <= h_Z(f)`` for every facet normal f.
+    ``method`` says which of two exact tests was run (both in floating point):
+
+    - ``"facets"``: Z is a full-dimensional zonotope, so its facet form is exact and the
+      containment holds iff ``h_Z(A_K^T f) + h_D(f) <= h_Z(f)`` for every facet normal f of
+      Z (thousands of facets: the exhaustive check).
+    - ``"certificate"``: Z is Rakovic et al.'s ``(1 - alpha)^{-1} sum_{i<s} A_K^i D'``
+      with D' the (inflated) disturbance set of the algorithm; by their Theorem 1 it is
+      RPI for D' if ``A_K^s D' subseteq alpha D'``, and then for every D subseteq D'. Both
+      containments are checked on the few facets f of D':
+      ``h_{D'}((A_K^s)^T f) <= alpha h_{D'}(f)`` and ``h_D(f) <= h_{D'}(f)``.
 
     Attributes:
-        invariant: the worst facet violation is <= ``tolerance``.
-        max_violation: max over facets of ``h_Z(A_K^T f) + h_D(f) - h_Z(f)`` (state units;
-            negative means strict containment).
+        invariant: the worst violation is <= ``tolerance``.
+        max_violation: the worst facet violation (state units; negative means strict
+            containment).
         tolerance: absolute tolerance used.
         facets: number of facets checked.
+        method: "facets" or "certificate".
     """
 
     invariant: bool
     max_violation: float
     tolerance: float
     facets: int
+    method: str = "facets"
 
 
 def check_invariance(
@@ -55,6 +67,21 @@ def check_invariance(
     successor = z.support(normals @ a_k) + d.support(normals)
     violation = float(np.max(successor - offsets))
     return InvarianceCheck(violation <= tolerance, violation, tolerance, normals.shape[0])
+
+
+def certify_invariance(
+    a_k: FloatArray, rpi: MinimalRPIApproximation, d: Zonotope, tolerance: float = 1e-9
+) -> InvarianceCheck:
+    """Check the hypothesis of Rakovic et al.'s Theorem 1 for ``rpi`` and D (see
+    :class:`InvarianceCheck`); A_K^s is recomputed here, not taken from the algorithm."""
+    inflated = rpi.disturbance_set
+    normals, offsets = inflated.facets()
+    power = np.linalg.matrix_power(a_k, rpi.s)
+    shrinks = inflated.support(normals @ power) - rpi.alpha * offsets
+    covers = d.support(normals) - offsets
+    violation = float(max(np.max(shrinks), np.max(covers)))
+    return InvarianceCheck(violation <= tolerance, violation, tolerance, normals.shape[0],
+                           "certificate")
 
 
 def tighten_box(

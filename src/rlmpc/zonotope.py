@@ -189,5 +189,11 @@ class Zonotope:
 
 
 def _unique_rows(rows: FloatArray, decimals: int = 10) -> FloatArray:
-    _, index = np.unique(np.round(rows, decimals), axis=0, return_index=True)
-    return rows[np.sort(index)]
+    """Rows without repeats (equal after rounding), in their first-seen order."""
+    if rows.shape[0] < 2:
+        return rows
+    rounded = np.round(rows, decimals)
+    order = np.lexsort(rounded.T[::-1])
+    ordered = rounded[order]
+    first = np.concatenate([[True], np.any(ordered[1:] != ordered[:-1], axis=1)])
+    return rows[np.sort(order[first])]
