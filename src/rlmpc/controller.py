@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -27,7 +28,7 @@ from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .mrpi import minimal_rpi_approximation
 from .problem import TrackingProblem
-from .qp import CondensedQP, QPStatus
+from .qp import CondensedQP, QPSolution, QPStatus
 from .tube import TubeTightening, check_invariance, tighten_box
 
 __all__ = ["LMPC", "ControlStep", "PlanSource", "RobustLMPC", "design_tube"]
@@ -82,10 +83,24 @@ def _measured(error: ArrayLike) -> FloatArray:
     return e
 
 
+class PlanQP(Protocol):
+    """What the fallback chain needs of a QP: its basis, a typed solve and a feasibility test.
+
+    :class:`~rlmpc.qp.CondensedQP` is one; a QP solved by another solver can be another.
+    """
+
+    @property
+    def basis(self) -> LaguerreBasis: ...
+
+    def solve(self, e0: FloatArray) -> QPSolution: ...
+
+    def is_feasible(self, eta: FloatArray, e0: FloatArray) -> bool: ...
+
+
 class _PlanFollower:
     """Shared machinery: a condensed QP, the previous plan and the fallback chain."""
 
-    def __init__(self, qp: CondensedQP, gain: FloatArray, lower: FloatArray,
+    def __init__(self, qp: PlanQP, gain: FloatArray, lower: FloatArray,
                  upper: FloatArray) -> None:
         self.qp = qp
         self.gain = gain
