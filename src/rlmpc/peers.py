@@ -23,6 +23,7 @@ installs them.
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import math
 import warnings
 from collections.abc import Sequence
@@ -109,7 +110,8 @@ CVXPY_TOLERANCES: dict[str, dict[str, Any]] = {
     # to 1e-6 rad/s on the paper's and the stress scenario.
     "CLARABEL": {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10,
                  "tol_ktratio": 1e-8},
-    "OSQP": {"eps_abs": 1e-10, "eps_rel": 1e-10, "polish": True, "max_iter": 100_000},
+    # OSQP >= 1.0 calls the polishing switch "polishing" (earlier: "polish")
+    "OSQP": {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True, "max_iter": 100_000},
     "PIQP": {"eps_abs": 1e-10, "eps_rel": 1e-10},
     "ECOS": {"abstol": 1e-10, "reltol": 1e-10, "feastol": 1e-10},
     "SCS": {"eps_abs": 1e-10, "eps_rel": 1e-10},
@@ -123,6 +125,14 @@ _CVXPY_STATUS = {
     "user_limit": QPStatus.ITERATION_LIMIT,
 }
 # Everything else, "optimal_inaccurate" included, is NUMERICAL_FAILURE: never success.
+
+
+def _major_version(package: str) -> int:
+    """The installed major version of a package (0 when unknown)."""
+    try:
+        return int(importlib.metadata.version(package).split(".")[0])
+    except (importlib.metadata.PackageNotFoundError, ValueError):
+        return 0
 
 
 def _square_root(weight: ArrayLike) -> FloatArray:
@@ -180,6 +190,8 @@ class _CvxpyNominalQP:
         self.problem.solve(enforce_dpp=True)  # raises DPPError rather than recompile per solve
         self.solver_name: str = self.problem.solver_stats.solver_name
         self.solve_options: dict[str, Any] = dict(CVXPY_TOLERANCES.get(self.solver_name, {}))
+        if self.solver_name == "OSQP" and _major_version("osqp") < 1:
+            self.solve_options["polish"] = self.solve_options.pop("polishing")
 
     def solve(self, e0: FloatArray) -> QPSolution:
         self.nominal.value = e0
