@@ -1,4 +1,5 @@
-"""Command line: ``rlmpc paper --out DIR`` reproduces the paper's experiment."""
+"""Command line: ``rlmpc paper --out DIR`` reproduces the paper's experiment;
+``rlmpc bench --out DIR`` measures the controller step against the paper, DAQP and peers."""
 
 from __future__ import annotations
 
@@ -41,7 +42,51 @@ def _parser() -> argparse.ArgumentParser:
                        help="euler: paper Eq. (6); zoh: exact (default: %(default)s)")
     paper.add_argument("--epsilon", type=float, default=1e-5,
                        help="minimal-RPI approximation accuracy (default: %(default)s)")
+    bench = commands.add_parser(
+        "bench", help="measure the controller step against the paper, DAQP and peer tools",
+        description="Time the controller step of robust LMPC, LMPC, standard MPC and tube MPC, "
+                    "the bare DAQP call on the same QPs and the peers (CVXPY, qpsolvers + "
+                    "quadprog, do-mpc) on the 'paper' and 'stress' scenarios, interleaved in "
+                    "one run; also the offline design and the closed-loop throughput. Writes "
+                    "bench.json and bench.md into --out.")
+    bench.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    bench.add_argument("--quick", action="store_true",
+                       help="a short smoke run: every entry and file, few steps")
+    bench.add_argument("--no-peers", action="store_true",
+                       help="skip the peers (they need: pip install \"rlmpc[bench]\")")
+    bench.add_argument("--steps", type=int, default=None,
+                       help="timed steps per entry (default: 2000; --quick: 120)")
+    bench.add_argument("--seed", type=int, default=0, help="disturbance seed (default: %(default)s)")
     return parser
+
+
+def _run_bench(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from tqdm import tqdm
+
+    from .bench import QUICK, BenchConfig, run_benchmark, total_progress, write_benchmark
+    from .errors import ParameterError
+
+    config = QUICK if args.quick else BenchConfig()
+    if args.steps is not None:
+        config = replace(config, steps=args.steps, peer_steps=args.steps)
+    if args.seed < 0:
+        raise ParameterError(f"--seed must be >= 0, got {args.seed}")
+    config = replace(config, seed=args.seed, peers=not args.no_peers)
+    tqdm.monitor_interval = 0  # no monitor thread competing with the timed steps
+    with tqdm(total=total_progress(config), unit="step", delay=1.0, file=sys.stderr,
+              leave=False) as bar:
+        content = run_benchmark(config, progress=bar.update)
+    written = write_benchmark(content, args.out)
+    for t in content["targets"]:
+        verdict = "-" if t["met"] is None else ("met" if t["met"] else "MISSED")
+        value = "-" if t["measured"] is None else f"{t['measured']:,.2f}"
+        print(f"{t['target']:<45} {value:>12} {t['bound']:>10}  {verdict}")
+    print("wrote:")
+    for path in written:
+        print(f"  {path}")
+    return 0
 
 
 def _run_paper(args: argparse.Namespace) -> int:
@@ -79,6 +124,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "paper":
             return _run_paper(args)
+        if args.command == "bench":
+            return _run_bench(args)
     except RlmpcError as e:
         print(f"rlmpc: error: {e}", file=sys.stderr)
         return 2

@@ -124,6 +124,11 @@ class _PlanFollower:
     def reset(self) -> None:
         self._plan = None
 
+    @property
+    def current_plan(self) -> FloatArray | None:
+        """The plan eta applied last step (None after reset or the emergency law)."""
+        return self._plan
+
     def plan(self, e0: FloatArray) -> tuple[FloatArray, QPStatus, PlanSource, int, float]:
         """(v, status, source, iterations, solve_time) from initial state e0.
 
@@ -180,6 +185,12 @@ class LMPC:
     @property
     def decision_variables(self) -> int:
         return self.basis.size
+
+    @property
+    def plan(self) -> FloatArray | None:
+        """The Laguerre plan eta applied last step, or None (before the first step, or when
+        the emergency law was applied)."""
+        return self._planner.current_plan
 
     def reset(self, error: ArrayLike) -> None:
         """Forget the previous plan (call at the start of a run)."""
@@ -292,6 +303,12 @@ class RobustLMPC:
     @property
     def decision_variables(self) -> int:
         return self.basis.size
+
+    @property
+    def plan(self) -> FloatArray | None:
+        """The Laguerre plan eta applied last step, or None (before the first step, or when
+        the emergency law was applied)."""
+        return self._planner.current_plan
 
     def reset(self, error: ArrayLike) -> None:
         """Start a run: e_bar = e(0), so e - e_bar = 0 lies in Z."""

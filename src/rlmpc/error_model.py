@@ -72,12 +72,15 @@ def tracking_error(pose: ArrayLike, reference_pose: ArrayLike) -> FloatArray:
 
 
 def pose_from_error(reference_pose: ArrayLike, error: ArrayLike) -> FloatArray:
-    """The robot pose q whose tracking error against ``reference_pose`` is ``error``."""
-    xr, yr, thr = np.asarray(reference_pose, dtype=np.float64)
-    ex, ey, eth = np.asarray(error, dtype=np.float64)
+    """The robot pose q whose tracking error against ``reference_pose`` is ``error``
+    (shape (3,), or (k, 3) for k pairs of rows)."""
+    reference = np.asarray(reference_pose, dtype=np.float64)
+    e = np.asarray(error, dtype=np.float64)
+    xr, yr, thr = reference[..., 0], reference[..., 1], reference[..., 2]
+    ex, ey, eth = e[..., 0], e[..., 1], e[..., 2]
     theta = thr - eth
     c, s = np.cos(theta), np.sin(theta)
-    return np.array([xr - (c * ex - s * ey), yr - (s * ex + c * ey), theta])
+    return np.stack([xr - (c * ex - s * ey), yr - (s * ex + c * ey), theta], axis=-1)
 
 
 def continuous_error_dynamics(

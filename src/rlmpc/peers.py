@@ -90,6 +90,11 @@ class _RobustPeer:
     def decision_variables(self) -> int:
         return self.basis.size
 
+    @property
+    def plan(self) -> FloatArray | None:
+        """The plan eta applied last step, or None."""
+        return self._planner.current_plan
+
     def reset(self, error: ArrayLike) -> None:
         """Start a run: e_bar = e(0)."""
         self.nominal = _measured(error).copy()

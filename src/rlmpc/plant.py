@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._checks import FloatArray, as_vector
+from .affine import affine_into
 from .error_model import ErrorModel, pose_from_error, tracking_error
 from .errors import ParameterError
 from .zonotope import Zonotope
@@ -40,18 +41,27 @@ def draw_slips(nominal: ArrayLike, spread: ArrayLike, steps: int, seed: int) -> 
 
 
 class LinearPlant:
-    """``e(k+1) = A e(k) + B (w(k) - w_ff) + d(k)`` with d(k) = ``disturbances[k]``."""
+    """``e(k+1) = A e(k) + B (w(k) - w_ff) + d(k)`` with d(k) = ``disturbances[k]``.
+
+    Its pose is derived from the error and the reference (``derived_pose``), so a
+    simulation can compute all poses after the run.
+    """
+
+    derived_pose = True
 
     def __init__(self, model: ErrorModel, disturbances: ArrayLike) -> None:
         self.model = model
         self.disturbances = np.asarray(disturbances, dtype=np.float64).reshape(-1, 3)
         self._a, self._b = model.matrices
         self._feedforward = model.feedforward
+        # e+ = [A B] [e; w] + (d(k) - B w_ff): one affine map per step
+        self._map = np.asfortranarray(np.hstack([self._a, self._b]))
+        self._offsets = np.ascontiguousarray(self.disturbances - self._b @ self._feedforward)
         self.error = np.zeros(3)
         self.time = 0.0
 
     def reset(self, initial_error: ArrayLike) -> FloatArray:
-        self.error = as_vector(initial_error, "initial error", 3)
+        self.error = np.ascontiguousarray(as_vector(initial_error, "initial error", 3))
         self.time = 0.0
         return self.error
 
@@ -61,14 +71,19 @@ class LinearPlant:
         return pose_from_error(self.model.reference.pose(self.time), self.error)
 
     def step(self, k: int, wheel_speeds: FloatArray) -> FloatArray:
-        u = wheel_speeds - self._feedforward
-        self.error = self._a @ self.error + self._b @ u + self.disturbances[k]
+        """The next error (a new array) after applying ``wheel_speeds`` during step k."""
+        error = np.empty(3)
+        affine_into(error, self._map, self._offsets[k], self.error,
+                    np.ascontiguousarray(wheel_speeds, dtype=np.float64))
+        self.error = error
         self.time += self.model.ts
-        return self.error
+        return error
 
 
 class NonlinearPlant:
     """The slipping robot, with slip [i_l, i_r] = ``slips[k]`` during step k."""
+
+    derived_pose = False
 
     def __init__(self, model: ErrorModel, slips: ArrayLike) -> None:
         self.model = model

@@ -62,13 +62,14 @@ class CircleReference:
         """omega_r = d theta_r / dt, in rad/s (constant on a circle)."""
         return self._sign * self.angular_rate
 
-    def pose(self, t: float) -> FloatArray:
-        """[x_r, y_r, theta_r] at time t (s)."""
-        phi = self.phase + self._sign * self.angular_rate * t
-        return np.array(
+    def pose(self, t: float | FloatArray) -> FloatArray:
+        """[x_r, y_r, theta_r] at time t (s): shape (3,), or (k, 3) for k times."""
+        phi = self.phase + self._sign * self.angular_rate * np.asarray(t, dtype=np.float64)
+        return np.stack(
             [
                 self.center_x + self.radius * np.cos(phi),
                 self.center_y + self.radius * np.sin(phi),
                 phi + self._sign * 0.5 * np.pi,
-            ]
+            ],
+            axis=-1,
         )

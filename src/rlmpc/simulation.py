@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike
 
 from ._checks import FloatArray
 from .controller import ControlStep
+from .error_model import pose_from_error
 from .problem import TrackingProblem
 from .zonotope import Zonotope
 
@@ -142,62 +143,63 @@ def simulate(
     (an (N+1, 3) array).
     """
     reference = problem.model.reference
-    ts = problem.model.ts
-    times = ts * np.arange(steps + 1, dtype=np.float64)
-    errors = np.empty((steps + 1, 3))
-    poses = np.empty((steps + 1, 3))
-    nominals = np.empty((steps + 1, 3))
-    feedback = np.empty((steps, 2))
-    nominal_feedback = np.empty((steps, 2))
-    wheels = np.empty((steps, 2))
-    status = np.empty(steps, dtype=np.int8)
-    source = np.empty(steps, dtype=np.int8)
-    iterations = np.empty(steps, dtype=np.int32)
-    solve_time = np.empty(steps)
-    step_time = np.empty(steps)
+    times = problem.model.ts * np.arange(steps + 1, dtype=np.float64)
     robust = controller.robust
+    derived_pose = getattr(plant, "derived_pose", False)
 
+    # Invariant: plant.step returns a new array each step and the controller does not
+    # mutate its argument, so the loop can keep references instead of copies.
     e = plant.reset(initial_error)
     controller.reset(e)
+    errors, commands, step_times = [e], [], []
+    nominal_list = [controller.nominal] if robust else []  # type: ignore[attr-defined]
+    pose_list = [] if derived_pose else [plant.pose]
     clock = time.perf_counter
+    step, advance = controller.step, plant.step
     for k in range(steps):
-        errors[k], poses[k] = e, plant.pose
-        if robust:
-            nominals[k] = controller.nominal  # type: ignore[attr-defined]
         start = clock()
-        command = controller.step(e)
-        step_time[k] = clock() - start
-        wheels[k], feedback[k], nominal_feedback[k] = (
-            command.wheel_speeds, command.feedback, command.nominal_feedback)
-        status[k], source[k] = command.status, command.source
-        iterations[k], solve_time[k] = command.iterations, command.solve_time
-        e = plant.step(k, command.wheel_speeds)
+        command = step(e)
+        step_times.append(clock() - start)
+        commands.append(command)
+        e = advance(k, command.wheel_speeds)
+        errors.append(e)
+        if robust:
+            nominal_list.append(controller.nominal)  # type: ignore[attr-defined]
+        if not derived_pose:
+            pose_list.append(plant.pose)
         if progress is not None:
             progress(k)
-    errors[steps], poses[steps] = e, plant.pose
-    if robust:
-        nominals[steps] = controller.nominal  # type: ignore[attr-defined]
-    nominal_record = nominals if robust else nominal
+
+    error_record = np.array(errors)
+    reference_record = reference.pose(times)
+    poses = (pose_from_error(reference_record, error_record) if derived_pose
+             else np.array(pose_list))
+    nominal_record = np.array(nominal_list) if robust else nominal
+    wheels, feedback, nominal_feedback, status, source, iterations, solve_time = (
+        np.array(column) for column in zip(*commands, strict=True)) if commands else (
+        np.empty((0, 2)), np.empty((0, 2)), np.empty((0, 2)), np.empty(0), np.empty(0),
+        np.empty(0), np.empty(0))
 
     gauge = None
     if tube is not None and nominal_record is not None:
-        gauge = tube[0].gauge(errors - nominal_record, tube[1])
+        gauge = tube[0].gauge(error_record - nominal_record, tube[1])
     low, high = problem.wheel_speed_bounds
     return ClosedLoopResult(
         time=times,
         pose=poses,
-        reference=np.array([reference.pose(t) for t in times]),
-        error=errors,
+        reference=reference_record,
+        error=error_record,
         nominal=nominal_record,
         feedback=feedback,
         nominal_feedback=nominal_feedback,
         wheel_speeds=wheels,
-        status=status,
-        source=source,
-        iterations=iterations,
-        solve_time=solve_time,
-        step_time=step_time,
+        status=status.astype(np.int8),
+        source=source.astype(np.int8),
+        iterations=iterations.astype(np.int32),
+        solve_time=solve_time.astype(np.float64),
+        step_time=np.array(step_times),
         tube_gauge=gauge,
-        state_violation=np.maximum(np.max(np.abs(errors) - problem.error_limit, axis=1), 0.0),
+        state_violation=np.maximum(
+            np.max(np.abs(error_record) - problem.error_limit, axis=1), 0.0),
         input_violation=np.maximum(np.max(np.maximum(wheels - high, low - wheels), axis=1), 0.0),
     )

@@ -154,8 +154,15 @@ class Zonotope:
         """
         f, g = self.facets() if facets is None else facets
         radius = g - f @ self.center  # > 0: the facet form exists only for full dimension
-        x = np.asarray(points, dtype=np.float64)
-        return np.maximum(np.max((x - self.center) @ f.T / radius, axis=-1), 0.0)
+        scaled = np.ascontiguousarray((f / radius[:, None]).T)  # (n, facets)
+        x = np.asarray(points, dtype=np.float64) - self.center
+        if x.ndim == 1:
+            return np.maximum(np.max(x @ scaled), 0.0)
+        out = np.empty(x.shape[0])
+        chunk = max(1, 2_000_000 // max(1, scaled.shape[1]))  # bounds the temporary
+        for start in range(0, x.shape[0], chunk):
+            out[start:start + chunk] = np.max(x[start:start + chunk] @ scaled, axis=1)
+        return np.maximum(out, 0.0)
 
     def contains(self, points: ArrayLike, facets: tuple[FloatArray, FloatArray] | None = None,
                  tol: float = 1e-9) -> NDArray[np.bool_]:

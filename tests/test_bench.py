@@ -1,0 +1,86 @@
+"""`rlmpc bench --quick`: the output files, their schema and the peers' agreement.
+
+Nothing here checks a time: only that every entry was measured and that the peers which
+solve the same QP gave the same first input.
+"""
+
+import json
+import math
+
+import pytest
+
+from rlmpc.bench import DESCRIPTIONS, FLOOR, OURS, PEERS, QUICK
+from rlmpc.cli import main
+
+ENTRY_KEYS = {
+    "decision_variables", "steps", "median_s", "p99_s", "max_s", "mean_s",
+    "outliers_over_10x_median", "solver_reported_median_s", "mean_qp_iterations",
+    "active_set_share", "solver_failures", "description",
+}
+
+
+@pytest.fixture(scope="module")
+def quick_bench(tmp_path_factory):
+    pytest.importorskip("cvxpy")
+    pytest.importorskip("do_mpc")
+    out = tmp_path_factory.mktemp("bench")
+    assert main(["bench", "--quick", "--out", str(out)]) == 0
+    return out, json.loads((out / "bench.json").read_text())
+
+
+def test_writes_both_files_and_nothing_else(quick_bench):
+    out, _ = quick_bench
+    assert sorted(p.name for p in out.iterdir()) == ["bench.json", "bench.md"]
+    text = (out / "bench.md").read_text()
+    assert "## Scenario `paper`" in text and "## Scenario `stress`" in text
+    assert "cross-machine" in text
+
+
+def test_every_entry_is_measured_with_the_schema(quick_bench):
+    _, content = quick_bench
+    assert set(content["scenarios"]) == {"paper", "stress"}
+    for scenario in content["scenarios"].values():
+        entries = scenario["entries"]
+        assert set(entries) == set(OURS) | set(PEERS) | set(FLOOR) == set(DESCRIPTIONS)
+        for name, entry in entries.items():
+            assert set(entry) == ENTRY_KEYS
+            expected = QUICK.peer_steps if name in PEERS else QUICK.steps
+            assert entry["steps"] == expected
+            assert 0 < entry["median_s"] <= entry["p99_s"] <= entry["max_s"]
+            assert entry["solver_failures"] == 0
+        assert entries["robust_lmpc"]["decision_variables"] == 4
+        assert entries["mpc"]["decision_variables"] == 30
+        ratios = scenario["ratios"]
+        assert ratios["paper_over_ours"]["cross_machine"] is True
+        assert math.isclose(ratios["peer_over_ours"]["cvxpy_robust_lmpc"],
+                            entries["cvxpy_robust_lmpc"]["median_s"]
+                            / entries["robust_lmpc"]["median_s"])
+    assert content["machine"]["cores"] >= 1 and content["machine"]["processor"]
+    assert content["versions"]["daqp"] and content["versions"]["cvxpy"]
+    assert content["design"]["total_ms"] > 0 and content["simulation"]["steps_per_s_median"] > 0
+    for target in content["targets"]:
+        assert target["met"] in (True, False)
+
+
+def test_peers_solving_the_same_qp_agree_with_ours(quick_bench):
+    _, content = quick_bench
+    for scenario in content["scenarios"].values():
+        agreement = scenario["first_input_agreement"]
+        for peer in ("cvxpy_robust_lmpc", "qpsolvers_quadprog_robust_lmpc"):
+            assert agreement[peer]["same_problem"]
+            assert agreement[peer]["max_abs_difference"] <= 1e-6
+        assert agreement["do_mpc_nmpc"]["same_problem"] is False
+
+
+def test_stress_scenario_activates_constraints(quick_bench):
+    _, content = quick_bench
+    stress = content["scenarios"]["stress"]["entries"]
+    assert stress["robust_lmpc"]["active_set_share"] > 0.1
+    assert stress["daqp_call"]["active_set_share"] == pytest.approx(
+        stress["robust_lmpc"]["active_set_share"])
+
+
+def test_bad_steps_are_refused(tmp_path, capsys):
+    assert main(["bench", "--quick", "--steps", "0", "--out", str(tmp_path / "b")]) == 2
+    assert "steps must be an integer >= 1, got 0" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
