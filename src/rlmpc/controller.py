@@ -43,6 +43,10 @@ class PlanSource(enum.IntEnum):
     EMERGENCY = 2
 
 
+_OPTIMAL, _FROM_PLAN, _EMERGENCY = QPStatus.OPTIMAL, PlanSource.OPTIMAL, PlanSource.EMERGENCY
+_FLOAT64 = np.dtype(np.float64)
+
+
 class ControlStep(NamedTuple):
     """One controller step.
 
@@ -66,8 +70,8 @@ class ControlStep(NamedTuple):
 
 
 def _measured(error: ArrayLike) -> FloatArray:
-    if (type(error) is np.ndarray and error.shape == (3,) and error.dtype == np.float64
-            and error.flags.c_contiguous):
+    if (type(error) is np.ndarray and error.dtype is _FLOAT64 and error.shape == (3,)
+            and error.strides == (8,)):
         x, y, theta = error.tolist()
         if math.isfinite(x) and math.isfinite(y) and math.isfinite(theta):
             return error
@@ -88,11 +92,12 @@ def _measured(error: ArrayLike) -> FloatArray:
     return np.ascontiguousarray(e)
 
 
-def _output_maps(input_map: FloatArray, first: FloatArray, inputs: int) -> dict[bool, FloatArray]:
-    """The map of [u(0); rest] and the same map of [eta; rest] (u(0) = L_0 eta), keyed by
-    "acts on a plan"; Fortran order, the fast layout of :mod:`rlmpc.affine`."""
+def _output_maps(input_map: FloatArray, first: FloatArray,
+                 inputs: int) -> tuple[FloatArray, FloatArray]:
+    """(map of [u(0); rest], the same map of [eta; rest]) with u(0) = L_0 eta, in Fortran
+    order, the fast layout of :mod:`rlmpc.affine`."""
     on_plan = np.hstack([input_map[:, :inputs] @ first, input_map[:, inputs:]])
-    return {False: np.asfortranarray(input_map), True: np.asfortranarray(on_plan)}
+    return np.asfortranarray(input_map), np.asfortranarray(on_plan)
 
 
 class PlanQP(Protocol):
@@ -129,27 +134,25 @@ class _PlanFollower:
         """The plan eta applied last step (None after reset or the emergency law)."""
         return self._plan
 
-    def plan(self, e0: FloatArray) -> tuple[FloatArray, QPStatus, PlanSource, int, float]:
-        """(v, status, source, iterations, solve_time) from initial state e0.
+    def plan(self, e0: FloatArray) -> tuple[FloatArray, PlanSource, QPSolution]:
+        """(v, source, solution) from initial state e0.
 
         v is the applied plan eta (source OPTIMAL or SHIFTED, u(0) = L_0 eta) or, for the
-        emergency law, the input u(0) itself.
+        emergency law, the input u(0) itself; ``solution`` is this step's QP outcome.
         """
         solution = self.qp.solve(e0)
-        if solution.status is QPStatus.OPTIMAL:
+        if solution.status is _OPTIMAL:
             self._plan = solution.eta
-            return solution.eta, solution.status, PlanSource.OPTIMAL, solution.iterations, \
-                solution.solve_time
+            return solution.eta, _FROM_PLAN, solution
         if self._plan is not None:
             shifted = self._shift @ self._plan
             if self.qp.is_feasible(shifted, e0):
                 self._plan = shifted
-                return shifted, solution.status, PlanSource.SHIFTED, solution.iterations, \
-                    solution.solve_time
+                return shifted, PlanSource.SHIFTED, solution
         self._plan = None
         lower, upper = self._emergency_bounds
-        u = np.minimum(np.maximum(self.gain @ e0, lower), upper)
-        return u, solution.status, PlanSource.EMERGENCY, solution.iterations, solution.solve_time
+        return np.minimum(np.maximum(self.gain @ e0, lower), upper), PlanSource.EMERGENCY, \
+            solution
 
 
 class LMPC:
@@ -178,9 +181,10 @@ class LMPC:
         self._planner = _PlanFollower(self.qp, self.lqr.k, lower, upper)
         # [w; u] = [w_ff; 0] + [I; I] u(0)
         m = lower.size
-        self._output_maps = _output_maps(np.vstack([np.eye(m), np.eye(m)]),
-                                         self._planner.first, m)
+        self._input_map, self._plan_map = _output_maps(np.vstack([np.eye(m), np.eye(m)]),
+                                                       self._planner.first, m)
         self._output_base = np.concatenate([self._feedforward, np.zeros(m)])
+        self._inputs = m
 
     @property
     def decision_variables(self) -> int:
@@ -200,12 +204,13 @@ class LMPC:
     def step(self, error: ArrayLike) -> ControlStep:
         """Wheel speeds for the measured error e."""
         e = _measured(error)
-        v, status, source, iterations, solve_time = self._planner.plan(e)
+        v, source, solution = self._planner.plan(e)
         out = np.empty(self._output_base.size)
-        affine_into(out, self._output_maps[source is not PlanSource.EMERGENCY],
+        affine_into(out, self._input_map if source is _EMERGENCY else self._plan_map,
                     self._output_base, v)
-        m = out.size // 2
-        return ControlStep(out[:m], out[m:], out[m:], status, source, iterations, solve_time)
+        m = self._inputs
+        return ControlStep(out[:m], out[m:], out[m:], solution.status, source,
+                           solution.iterations, solution.solve_time)
 
 
 Verification = Literal["certificate", "facets"]
@@ -297,8 +302,9 @@ class RobustLMPC:
         k, eye, zero = self._gain, np.eye(m), np.zeros
         on_input = np.block([[eye, k, -k], [eye, k, -k], [eye, zero((m, 2 * n))],
                              [b, zero((n, n)), a]])
-        self._output_maps = _output_maps(on_input, self._planner.first, m)
+        self._input_map, self._plan_map = _output_maps(on_input, self._planner.first, m)
         self._output_base = np.concatenate([self._feedforward, zero(2 * m + n)])
+        self._inputs = m
 
     @property
     def decision_variables(self) -> int:
@@ -318,11 +324,12 @@ class RobustLMPC:
     def step(self, error: ArrayLike) -> ControlStep:
         """Wheel speeds for the measured error e; advances the nominal state."""
         e = _measured(error)
-        v, status, source, iterations, solve_time = self._planner.plan(self.nominal)
+        nominal = self.nominal
+        v, source, solution = self._planner.plan(nominal)
         out = np.empty(self._output_base.size)
-        affine_into(out, self._output_maps[source is not PlanSource.EMERGENCY],
-                    self._output_base, v, e, self.nominal)
-        m = self._b.shape[1]
+        affine_into(out, self._input_map if source is _EMERGENCY else self._plan_map,
+                    self._output_base, v, e, nominal)
+        m = self._inputs
         self.nominal = out[3 * m:]
-        return ControlStep(out[:m], out[m:2 * m], out[2 * m:3 * m], status, source, iterations,
-                           solve_time)
+        return ControlStep(out[:m], out[m:2 * m], out[2 * m:3 * m], solution.status, source,
+                           solution.iterations, solution.solve_time)

@@ -103,7 +103,8 @@ class _RobustPeer:
     def step(self, error: ArrayLike) -> ControlStep:
         """Wheel speeds for the measured error e; advances the nominal state."""
         e = _measured(error)
-        v, status, source, iterations, solve_time = self._planner.plan(self.nominal)
+        v, source, solution = self._planner.plan(self.nominal)
+        status, iterations, solve_time = solution.status, solution.iterations, solution.solve_time
         u_bar = v if source is PlanSource.EMERGENCY else self._planner.first @ v
         u = u_bar + self._gain @ (e - self.nominal)
         self.nominal = self._a @ self.nominal + self._b @ u_bar

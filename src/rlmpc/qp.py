@@ -57,6 +57,7 @@ class QPStatus(enum.IntEnum):
 
 
 _DAQP_STATUS = {1: QPStatus.OPTIMAL, -1: QPStatus.INFEASIBLE, -4: QPStatus.ITERATION_LIMIT}
+_OPTIMAL = QPStatus.OPTIMAL
 
 
 class QPSolution(NamedTuple):
@@ -186,17 +187,17 @@ class CondensedQP:
         solution: OPTIMAL only if DAQP says so AND eta is finite and satisfies every
         constraint to :attr:`feasibility_slack`."""
         affine_into(self._moving, self._moving_map, self._moving_base, e0)
-        self._model.update(f=self._f, bupper=self._upper, blower=self._lower)
-        eta, _, exitflag, info = self._model.solve()
-        status = QPStatus.OPTIMAL if exitflag == 1 else _DAQP_STATUS.get(
-            exitflag, QPStatus.NUMERICAL_FAILURE)
-        if status is QPStatus.OPTIMAL and not (
-            max_affine(self._check_map, self._check_base, eta, e0) <= self._slack
-        ):
+        model = self._model
+        model.update(f=self._f, bupper=self._upper, blower=self._lower)
+        eta, _, exitflag, info = model.solve()
+        if exitflag == 1:
+            if max_affine(self._check_map, self._check_base, eta, e0) <= self._slack:
+                return QPSolution(_OPTIMAL, eta, info["iterations"], info["solve_time"], 1)
             status = QPStatus.NUMERICAL_FAILURE  # includes a NaN in eta
-        if status is not QPStatus.OPTIMAL:
-            eta = np.full(self.basis.size, np.nan)
-        return QPSolution(status, eta, info["iterations"], info["solve_time"], exitflag)
+        else:
+            status = _DAQP_STATUS.get(exitflag, QPStatus.NUMERICAL_FAILURE)
+        return QPSolution(status, np.full(self.basis.size, np.nan), info["iterations"],
+                          info["solve_time"], exitflag)
 
     def is_feasible(self, eta: FloatArray, e0: FloatArray) -> bool:
         """Whether plan eta satisfies every constraint from e0, to the feasibility slack."""
