@@ -128,34 +128,46 @@ def minimal_rpi_approximation(
         )
     n = a_k.shape[0]
     center, spread = w_full.center, w_full.generators
-    power = np.eye(n)  # A_K^s at the top of each pass
-    upper = np.zeros(n)  # sum_{i<s} h_W((A_K^i)^T e_j)
+    # The loop of Algorithm 1 over s = 1, 2, ..., evaluated BLOCK values of s at a time:
+    # terms[i] = A_K^i, and for each s the sums over i < s are running (cumulative) sums,
+    # added in the same order as the one-at-a-time loop.
+    block = 32
+    terms = [np.eye(n)]
+    upper = np.zeros(n)  # sum_{i<s} h_W((A_K^i)^T e_j), the rows of A^i being (A^i)^T e_j
     lower = np.zeros(n)  # sum_{i<s} h_W(-(A_K^i)^T e_j)
-    terms = []
-    for s in range(1, max_terms + 1):
-        terms.append(power)
-        # h_W(+-a) = +-a^T c + |a^T G|_1 for the rows a of A^i, i.e. (A^i)^T e_j
-        shift, width = power @ center, np.abs(power @ spread).sum(axis=1)
-        upper += width + shift
-        lower += width - shift
-        power = a_k @ power
-        directions = facets @ power
-        alpha = float(np.max(
-            (directions @ center + np.abs(directions @ spread).sum(axis=1)) / offsets))
-        m_s = float(np.max(np.maximum(upper, lower)))
-        if alpha <= epsilon / (epsilon + m_s):
-            break
-    else:
+    found = None
+    while found is None and len(terms) - 1 < max_terms:
+        first = len(terms) - 1  # the block covers s = first + 1 .. first + block
+        for _ in range(block):
+            terms.append(a_k @ terms[-1])
+        current = np.array(terms[first : first + block])  # A^i, i = s - 1
+        following = np.array(terms[first + 1 : first + block + 1])  # A^s
+        shift, width = current @ center, np.abs(current @ spread).sum(axis=2)
+        uppers = upper + np.cumsum(width + shift, axis=0)
+        lowers = lower + np.cumsum(width - shift, axis=0)
+        m_values = np.maximum(uppers, lowers).max(axis=1)
+        directions = facets @ following  # (block, facets, n)
+        alphas = ((directions @ center + np.abs(directions @ spread).sum(axis=2)) / offsets
+                  ).max(axis=1)
+        done = np.flatnonzero(alphas <= epsilon / (epsilon + m_values))
+        done = done[first + done + 1 <= max_terms]
+        if done.size:
+            found = int(done[0])
+            s, alpha, m_s = first + found + 1, float(alphas[found]), float(m_values[found])
+        upper, lower = uppers[-1], lowers[-1]
+    if found is None:
         raise SetComputationError(
-            f"epsilon-mRPI did not converge in {max_terms} terms (alpha = {alpha:.3g}); "
+            f"epsilon-mRPI did not converge in {max_terms} terms (alpha = {alphas[-1]:.3g}); "
             "raise epsilon or max_terms"
         )
+    powers = np.array(terms[:s])  # A_K^i, i < s
     scale = 1.0 / (1.0 - alpha)
-    center = scale * np.sum([t @ w_full.center for t in terms], axis=0)
-    generators = scale * np.hstack([t @ w_full.generators for t in terms])
-    inflation_part = np.hstack([t @ (delta * missing) for t in terms]) if delta else np.zeros((n, 0))
+    center_z = scale * (powers @ center).sum(axis=0)
+    generators = scale * np.concatenate(list(powers @ spread), axis=1)
+    inflation_part = (np.concatenate(list(powers @ (delta * missing)), axis=1) if delta
+                      else np.zeros((n, 0)))
     return MinimalRPIApproximation(
-        set=Zonotope(center, generators),
+        set=Zonotope(center_z, generators),
         s=s,
         alpha=alpha,
         epsilon=epsilon,

@@ -89,10 +89,12 @@ def prediction_matrices(a: FloatArray, b: FloatArray, horizon: int) -> tuple[Flo
     for _ in range(horizon):
         powers.append(a @ powers[-1])
     phi = np.vstack(powers[1:])
+    # Block (j, i) of Gamma is A^(j-1-i) B: column block i is [0; B; A B; ...] shifted by i.
+    impulse = phi[: (horizon - 1) * n] @ b if horizon > 1 else np.zeros((0, m))
+    column = np.vstack([b, impulse])  # [B; A B; ...; A^(Np-1) B]
     gamma = np.zeros((horizon * n, horizon * m))
-    for j in range(1, horizon + 1):
-        for i in range(j):
-            gamma[(j - 1) * n : j * n, i * m : (i + 1) * m] = powers[j - 1 - i] @ b
+    for i in range(horizon):
+        gamma[i * n :, i * m : (i + 1) * m] = column[: (horizon - i) * n]
     return phi, gamma
 
 

@@ -14,6 +14,7 @@ linear image of a slip box), and so is every truncated minimal-RPI sum
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from itertools import combinations
 
 import numpy as np
@@ -117,7 +118,13 @@ class Zonotope:
         Each facet normal of a full-dimensional zonotope is orthogonal to n - 1 linearly
         independent generators; every such normal (and its negative) is a facet. Raises
         for a lower-dimensional zonotope, whose half-space form needs equalities.
+
+        Computed once per zonotope (it is immutable); the arrays are read-only.
         """
+        return self._facet_form
+
+    @cached_property
+    def _facet_form(self) -> tuple[FloatArray, FloatArray]:
         n = self.dim
         if self.affine_rank() < n:
             raise ParameterError(
@@ -143,7 +150,10 @@ class Zonotope:
         norms = np.linalg.norm(normals, axis=1)
         normals = normals[norms > 1e-10] / norms[norms > 1e-10, None]
         f = _unique_rows(np.vstack([normals, -normals]))
-        return f, self.support(f)
+        g = self.support(f)
+        f.setflags(write=False)
+        g.setflags(write=False)
+        return f, g
 
     def gauge(self, points: ArrayLike,
               facets: tuple[FloatArray, FloatArray] | None = None) -> FloatArray:
