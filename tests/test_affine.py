@@ -50,3 +50,20 @@ def test_native_kernels_reject_bad_buffers():
         read_only = np.zeros(2)
         read_only.flags.writeable = False
         affine.affine_into(read_only, matrix, base, x)
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3, 4])
+@pytest.mark.parametrize("count", [1, 7, 13])
+def test_max_products_equal_numpy(dim, count):
+    rng = np.random.default_rng(dim * 100 + count)
+    directions = np.ascontiguousarray(rng.normal(size=(dim, 50)))
+    points = rng.normal(size=(count, dim))
+    expected = np.max(points @ directions, axis=1)
+    for kernel in {affine.max_products_into, affine.max_products_into_numpy}:
+        out = np.empty(count)
+        kernel(out, points, directions)
+        np.testing.assert_allclose(out, expected, rtol=1e-13, atol=1e-13)
+    points[count // 2, dim - 1] = np.nan
+    out = np.empty(count)
+    affine.max_products_into(out, points, directions)
+    assert np.isnan(out[count // 2]) and np.isfinite(np.delete(out, count // 2)).all()

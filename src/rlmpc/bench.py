@@ -431,18 +431,23 @@ def _throughput(problem: TrackingProblem, steps: int, seed: int) -> dict[str, An
     controller = RobustLMPC(problem)
     facets = controller.tube.z.facets()
     e0 = np.array([-0.10, -0.20, -0.20])
-    rates = []
+    rates: dict[bool, list[float]] = {True: [], False: []}
     for repeat in range(3):
-        plant = LinearPlant(problem.model, draw_disturbances(problem.disturbance, steps,
-                                                             seed + repeat))
-        start = time.perf_counter()
-        result = simulate(controller, plant, problem, e0, steps,
-                          tube=(controller.tube.z, facets))
-        rates.append(steps / (time.perf_counter() - start))
-        if result.tube_exits or result.violations or result.qp_failures:
-            raise RuntimeError("the throughput run left the tube or failed a QP")
-    return {"steps": steps, "runs": 3, "steps_per_s_median": float(np.median(rates)),
-            "steps_per_s_best": float(np.max(rates))}
+        for analysed in (True, False):
+            plant = LinearPlant(problem.model, draw_disturbances(problem.disturbance, steps,
+                                                                 seed + repeat))
+            start = time.perf_counter()
+            result = simulate(controller, plant, problem, e0, steps,
+                              tube=(controller.tube.z, facets) if analysed else None)
+            rates[analysed].append(steps / (time.perf_counter() - start))
+            if result.tube_exits or result.violations or result.qp_failures:
+                raise RuntimeError("the throughput run left the tube or failed a QP")
+    return {"steps": steps, "runs": 3,
+            "steps_per_s_median": float(np.median(rates[True])),
+            "steps_per_s_best": float(np.max(rates[True])),
+            "steps_per_s_median_without_tube_gauge": float(np.median(rates[False])),
+            "note": "plant, per-step record and (unless 'without') the tube gauge of every "
+                    "sample against the 8,010 facets of Z"}
 
 
 # --------------------------------------------------------------------------- the run
@@ -584,8 +589,9 @@ def markdown(content: dict[str, Any]) -> str:
               f"{design['tube_ms']:.2f}, condensing {design['condensing_ms']:.2f}); with the "
               f"exhaustive facet check of Z: {design['total_with_facet_verification_ms']:.2f} ms"),
               (f"- closed-loop robust LMPC on the linear plant, plant and recording included: "
-              f"{simulation['steps_per_s_median']:,.0f} steps/s (median of 3 runs of "
-              f"{simulation['steps']} steps)"), "",
+              f"{simulation['steps_per_s_median']:,.0f} steps/s with the tube gauge of every "
+              f"sample, {simulation['steps_per_s_median_without_tube_gauge']:,.0f} steps/s "
+              f"without (median of 3 runs of {simulation['steps']} steps)"), "",
               "## Targets", "", "| target | measured | bound | met |", "|---|---|---|---|"]
     for t in content["targets"]:
         value = "-" if t["measured"] is None else f"{t['measured']:,.2f}"

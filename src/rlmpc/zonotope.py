@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ._checks import FloatArray, as_matrix, as_vector
+from .affine import max_products_into
 from .errors import ParameterError
 
 __all__ = ["Zonotope"]
@@ -165,14 +166,12 @@ class Zonotope:
         f, g = self.facets() if facets is None else facets
         radius = g - f @ self.center  # > 0: the facet form exists only for full dimension
         scaled = np.ascontiguousarray((f / radius[:, None]).T)  # (n, facets)
-        x = np.asarray(points, dtype=np.float64) - self.center
-        if x.ndim == 1:
-            return np.maximum(np.max(x @ scaled), 0.0)
-        out = np.empty(x.shape[0])
-        chunk = max(1, 2_000_000 // max(1, scaled.shape[1]))  # bounds the temporary
-        for start in range(0, x.shape[0], chunk):
-            out[start:start + chunk] = np.max(x[start:start + chunk] @ scaled, axis=1)
-        return np.maximum(out, 0.0)
+        x = np.ascontiguousarray(np.asarray(points, dtype=np.float64) - self.center)
+        rows = x.reshape(-1, self.dim)
+        out = np.empty(rows.shape[0])
+        max_products_into(out, rows, scaled)
+        out = np.maximum(out, 0.0)
+        return out.reshape(x.shape[:-1]) if x.ndim > 1 else out[0]
 
     def contains(self, points: ArrayLike, facets: tuple[FloatArray, FloatArray] | None = None,
                  tol: float = 1e-9) -> NDArray[np.bool_]:

@@ -170,7 +170,94 @@ static PyObject *max_affine(PyObject *module, PyObject *const *args, Py_ssize_t 
     return PyFloat_FromDouble(worst);
 }
 
+/* max over f of (u_f a_q + v_f c_q + w_f e_q), for eight points q at a time. */
+static Py_ssize_t max_products_3d(const double *x, Py_ssize_t k, const double *d,
+                                  Py_ssize_t count, double *y) {
+    const double *d0 = d, *d1 = d + count, *d2 = d + 2 * count;
+    Py_ssize_t p = 0;
+    for (; p + 8 <= k; p += 8) {
+        double a[8], c[8], e[8], best[8];
+        for (int q = 0; q < 8; ++q) {
+            a[q] = x[(p + q) * 3]; c[q] = x[(p + q) * 3 + 1]; e[q] = x[(p + q) * 3 + 2];
+            best[q] = -INFINITY;
+        }
+        for (Py_ssize_t f = 0; f < count; ++f) {
+            const double u = d0[f], v = d1[f], w = d2[f];
+            for (int q = 0; q < 8; ++q) {
+                const double value = u * a[q] + v * c[q] + w * e[q];
+                best[q] = value > best[q] ? value : best[q];
+            }
+        }
+        for (int q = 0; q < 8; ++q) y[p + q] = best[q];
+    }
+    return p;
+}
+
+/* max_products_into(out, points, directions): out[p] = max_f directions[:, f] . points[p].
+ *
+ * points is (k, n) C-contiguous, directions (n, F) C-contiguous (one direction per
+ * column), out (k,). The products are never stored: each point keeps a running maximum,
+ * and four points share each load of a direction. NaN in a point makes its result NaN. */
+static PyObject *max_products_into(PyObject *module, PyObject *const *args, Py_ssize_t nargs) {
+    (void)module;
+    Buffers b = {.held = 0};
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "max_products_into(out, points, directions)");
+        return NULL;
+    }
+    Py_buffer *out = acquire(&b, args[0], 1, 1, "out");
+    Py_buffer *points = out ? acquire(&b, args[1], 2, 0, "points") : NULL;
+    Py_buffer *directions = points ? acquire(&b, args[2], 2, 0, "directions") : NULL;
+    if (directions == NULL) { release_all(&b); return NULL; }
+    Py_ssize_t k = points->shape[0], n = points->shape[1], count = directions->shape[1];
+    if (directions->shape[0] != n || out->shape[0] != k || count < 1) {
+        release_all(&b);
+        PyErr_Format(PyExc_ValueError, "points (%zd, %zd), directions (%zd, %zd) and out (%zd) "
+                     "do not fit, or there are no directions", k, n, directions->shape[0],
+                     count, out->shape[0]);
+        return NULL;
+    }
+    const double *x = (const double *)points->buf, *d = (const double *)directions->buf;
+    double *y = (double *)out->buf;
+    Py_ssize_t p = 0;
+    Py_BEGIN_ALLOW_THREADS
+    if (n == 3) p = max_products_3d(x, k, d, count, y);  /* the tube's case, R^3 */
+    for (; p + 4 <= k; p += 4) {
+        double best[4] = {-INFINITY, -INFINITY, -INFINITY, -INFINITY};
+        for (Py_ssize_t f = 0; f < count; ++f) {
+            double v[4] = {0.0, 0.0, 0.0, 0.0};
+            for (Py_ssize_t j = 0; j < n; ++j) {
+                const double dj = d[j * count + f];
+                for (int q = 0; q < 4; ++q) v[q] += dj * x[(p + q) * n + j];
+            }
+            for (int q = 0; q < 4; ++q) best[q] = v[q] > best[q] ? v[q] : best[q];
+        }
+        for (int q = 0; q < 4; ++q) y[p + q] = best[q];
+    }
+    for (; p < k; ++p) {
+        double best = -INFINITY;
+        for (Py_ssize_t f = 0; f < count; ++f) {
+            double v = 0.0;
+            for (Py_ssize_t j = 0; j < n; ++j) v += d[j * count + f] * x[p * n + j];
+            best = v > best ? v : best;
+        }
+        y[p] = best;
+    }
+    /* "v > best" is false for NaN, so propagate NaN explicitly. */
+    for (Py_ssize_t q = 0; q < k; ++q) {
+        for (Py_ssize_t j = 0; j < n; ++j) {
+            if (isnan(x[q * n + j])) { y[q] = NAN; break; }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    release_all(&b);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
+    {"max_products_into", (PyCFunction)(void (*)(void))max_products_into, METH_FASTCALL,
+     "max_products_into(out, points, directions): out[p] = max over columns f of "
+     "directions[:, f] . points[p]."},
     {"affine_into", (PyCFunction)(void (*)(void))affine_into, METH_FASTCALL,
      "affine_into(out, matrix, base, *vectors): out = base + matrix @ concat(vectors)."},
     {"max_affine", (PyCFunction)(void (*)(void))max_affine, METH_FASTCALL,
