@@ -36,7 +36,7 @@ def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str,
 
 
 def _run_subprocess(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "rlmpc", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "rlmpc", *args], capture_output=True, check=False,
                           text=True, timeout=120, cwd=cwd)
 
 
@@ -145,7 +145,7 @@ def test_paper_prints_table_and_written_paths(tmp_path: Path,
     code, stdout, err = _run(["paper", "--out", str(out), "--steps", "5", "--seed", "3"], capsys)
     assert code == 0
     assert "Traceback" not in err
-    assert re.search(r"^Robust LMPC +4 ", stdout, re.M)
+    assert re.search(r"^Robust LMPC +4 ", stdout, re.MULTILINE)
     assert "invariant = True" in stdout
     for name in ALL_FILES:
         assert str(out / name) in stdout
@@ -176,7 +176,7 @@ def test_subprocess_entry_point(tmp_path: Path) -> None:
     done = _run_subprocess("paper", "--out", str(out), "--steps", "10", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr
-    assert re.search(r"^Robust LMPC +4 ", done.stdout, re.M)
+    assert re.search(r"^Robust LMPC +4 ", done.stdout, re.MULTILINE)
     assert sorted(p.name for p in out.iterdir()) == sorted(ALL_FILES)
     assert json.loads((out / "summary.json").read_text())["config"]["steps"] == 10
 

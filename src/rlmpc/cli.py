@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import __version__
 from .errors import RlmpcError
+
+if TYPE_CHECKING:
+    from .scenario import Scenario
 
 __all__ = ["main"]
 
@@ -41,26 +46,112 @@ def _parser() -> argparse.ArgumentParser:
                        help="euler: paper Eq. (6); zoh: exact (default: %(default)s)")
     paper.add_argument("--epsilon", type=float, default=1e-5,
                        help="minimal-RPI approximation accuracy (default: %(default)s)")
+    run = commands.add_parser(
+        "run", help="run one scenario file: table, summary and figures like 'paper'",
+        description="Run LMPC, robust LMPC, standard MPC and tube MPC on one scenario (TOML or "
+                    "YAML; the paper's scenario when none is given) and write table1.md/csv, "
+                    "summary.json and fig2-fig5 PNGs into --out.")
+    run.add_argument("scenario", type=Path, nargs="?", default=None,
+                     help="scenario file (default: the paper's, rlmpc/scenarios/paper.toml)")
+    run.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    _montecarlo_parser(commands)
     return parser
 
 
+def _montecarlo_parser(commands: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    mc = commands.add_parser(
+        "montecarlo", help="run a Monte Carlo campaign of one scenario, locally or on Dask",
+        description="Run N seeded closed-loop runs of a scenario (the paper's when none is "
+                    "given) per grid point, each with its own disturbance or slip realisation; "
+                    "write runs.parquet, summary.json, envelope.png and final_errors.png into "
+                    "--out. Rerun the same command to resume an interrupted campaign.")
+    mc.add_argument("scenario", type=Path, nargs="?", default=None,
+                    help="scenario file (default: the paper's, rlmpc/scenarios/paper.toml)")
+    mc.add_argument("--runs", type=int, required=True, help="runs per grid point")
+    mc.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    mc.add_argument("--controllers", default="robust_lmpc,lmpc",
+                    help="comma-separated, of lmpc, robust_lmpc, mpc, tube_mpc "
+                         "(default: %(default)s)")
+    mc.add_argument("--workers", type=int, default=None,
+                    help="local worker processes (default: the number of CPUs)")
+    mc.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="submit to this Dask distributed scheduler (e.g. tcp://host:8786) "
+                         "instead of local processes; needs the 'dask' extra")
+    mc.add_argument("--seed", type=int, default=None,
+                    help="campaign seed (default: the scenario's campaign.seed, else 0)")
+    mc.add_argument("--trace", default="", metavar="RUNS",
+                    help="comma-separated run indices whose per-step records are kept")
+    mc.add_argument("--chunk-size", type=int, default=100,
+                    help="runs per task (default: %(default)s)")
+
+
+def _indices(text: str) -> tuple[int, ...]:
+    from .errors import ParameterError
+
+    try:
+        return tuple(int(part) for part in text.split(",") if part.strip())
+    except ValueError:
+        raise ParameterError(f"--trace must be comma-separated run indices, got {text!r}") \
+            from None
+
+
+def _run_montecarlo(args: argparse.Namespace) -> int:
+    from .campaign import CampaignSpec, run_campaign
+    from .experiment import LABELS
+
+    spec = CampaignSpec(
+        _scenario(args.scenario), runs=args.runs,
+        controllers=tuple(n.strip() for n in args.controllers.split(",") if n.strip()),
+        seed=args.seed, chunk_size=args.chunk_size, trace=_indices(args.trace))
+    result = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler)
+    content = json.loads((args.out / "summary.json").read_text())
+    print(f"{content['campaign']['rows']} runs x controllers, {spec.scenario.steps} steps, "
+          f"{result.chunks_run} of {result.chunks} chunks run now in "
+          f"{result.wall_time_s:.1f} s")
+    print(f"{'controller':<12} {'tube exits':>10} {'runs out':>8} {'max gauge':>9} "
+          f"{'violations':>10} {'QP failures':>11} {'fallbacks':>9} {'p99 |final e_x| cm':>18}")
+    for name, c in content["controllers"].items():
+        t = c["totals"]
+        print(f"{LABELS[name]:<12} {t['tube_exits']:>10} {t['runs_with_tube_exits']:>8} "
+              f"{c['metrics']['max_tube_gauge']['max']:>9.3f} {t['violations']:>10} "
+              f"{t['qp_failures']:>11} {t['fallbacks']:>9} "
+              f"{100 * c['metrics']['abs_final_ex_m']['p99']:>18.3f}")
+    print("wrote:")
+    for path in result.written:
+        print(f"  {path}")
+    return 0
+
+
 def _run_paper(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+    from dataclasses import replace
 
-    from .experiment import ExperimentConfig, run_experiment, total_steps
-    from .report import summary, terminal_table, write_report
+    from .scenario import paper_scenario
 
-    config = ExperimentConfig(
-        plant=args.plant, steps=args.steps, seed=args.seed, disturbance=args.disturbance,
-        slip_spread=args.slip_spread, disturbance_set=args.disturbance_set, epsilon=args.epsilon,
+    scenario = replace(
+        paper_scenario(), plant=args.plant, steps=args.steps, seed=args.seed,
+        disturbance=args.disturbance, slip_spread=args.slip_spread,
+        disturbance_set=args.disturbance_set, epsilon=args.epsilon,
         discretisation=args.discretisation,
     )
+    return _run_scenario(scenario, args.out)
+
+
+def _run_scenario(scenario: Scenario, out: Path) -> int:
+    """The four controllers on one scenario: table, summary and figures into ``out``."""
+    from tqdm import tqdm
+
+    from .experiment import run_experiment, total_steps
+    from .report import summary, terminal_table, write_report
+
+    config = scenario.experiment_config()  # validates the run settings first
+    problem = scenario.problem()
     tqdm.monitor_interval = 0  # no monitor thread competing with the timed steps
     # delay: the bar appears only on runs that last more than a second.
     with tqdm(total=total_steps(config), unit="step", delay=1.0, file=sys.stderr,
               leave=False) as bar:
-        experiment = run_experiment(config, progress=lambda done: bar.update(done - bar.n))
-    written = write_report(experiment, args.out)
+        experiment = run_experiment(config, problem,
+                                    progress=lambda done: bar.update(done - bar.n))
+    written = write_report(experiment, out)
     content = summary(experiment)
     tube = content["tube"]
     print(terminal_table(content), end="")
@@ -73,12 +164,26 @@ def _run_paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scenario(path: Path | None) -> Scenario:
+    from .scenario import load_scenario, paper_scenario
+
+    return paper_scenario() if path is None else load_scenario(path)
+
+
+def _run_run(args: argparse.Namespace) -> int:
+    return _run_scenario(_scenario(args.scenario), args.out)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``rlmpc`` command; returns the exit code."""
     args = _parser().parse_args(argv)
     try:
         if args.command == "paper":
             return _run_paper(args)
+        if args.command == "run":
+            return _run_run(args)
+        if args.command == "montecarlo":
+            return _run_montecarlo(args)
     except RlmpcError as e:
         print(f"rlmpc: error: {e}", file=sys.stderr)
         return 2

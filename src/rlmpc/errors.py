@@ -8,11 +8,14 @@ fix it. Errors from SciPy or DAQP are wrapped with ``raise ... from e``.
 from __future__ import annotations
 
 __all__ = [
+    "CampaignError",
+    "DependencyError",
     "EmptyTightenedSetError",
     "MeasurementError",
     "NotStabilisableError",
     "ParameterError",
     "RlmpcError",
+    "ScenarioError",
     "SetComputationError",
     "ShapeError",
     "SolverError",
@@ -49,3 +52,18 @@ class EmptyTightenedSetError(SetComputationError):
 
 class SolverError(RlmpcError):
     """The QP solver could not be set up (a failed solve is a status, not an error)."""
+
+
+class ScenarioError(ParameterError):
+    """A scenario file is malformed, has an unknown key, or a value of the wrong type or range.
+
+    The message is one line naming the file, the dotted key, the value and the allowed range.
+    """
+
+
+class CampaignError(ParameterError):
+    """A Monte Carlo campaign cannot run as asked (e.g. its folder holds another campaign)."""
+
+
+class DependencyError(RlmpcError, ImportError):
+    """An optional dependency is missing; the message names the extra to install."""

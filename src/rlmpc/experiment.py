@@ -33,7 +33,8 @@ from .problem import TrackingProblem, paper_problem, slip_disturbance_set
 from .simulation import ClosedLoopResult, simulate
 from .tube import TubeTightening
 
-__all__ = ["CONTROLLERS", "ExperimentConfig", "ExperimentResult", "run_experiment"]
+__all__ = ["CONTROLLERS", "ExperimentConfig", "ExperimentResult", "build_controller",
+           "run_experiment"]
 
 CONTROLLERS = ("lmpc", "robust_lmpc", "mpc", "tube_mpc")
 LABELS = {"lmpc": "LMPC", "robust_lmpc": "Robust LMPC", "mpc": "MPC", "tube_mpc": "Tube MPC"}
@@ -104,19 +105,28 @@ class ExperimentResult:
     decision_variables: dict[str, int] = field(default_factory=dict)
 
 
+def build_controller(
+    name: str, problem: TrackingProblem, config: ExperimentConfig
+) -> LMPC | RobustLMPC:
+    """One of :data:`CONTROLLERS` for ``problem``, with the basis and epsilon of ``config``."""
+    if name not in CONTROLLERS:
+        raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, got {name!r}")
+    if name in ("lmpc", "robust_lmpc"):
+        basis = LaguerreBasis(config.pole, config.orders, config.horizon)
+    else:
+        basis = LaguerreBasis.pulse(len(config.orders), config.horizon)
+    if name in ("robust_lmpc", "tube_mpc"):
+        return RobustLMPC(problem, basis, epsilon=config.epsilon)
+    return LMPC(problem, basis)
+
+
 def _controllers(
     problem: TrackingProblem, config: ExperimentConfig
 ) -> tuple[dict[str, LMPC | RobustLMPC], TubeTightening]:
     """The four controllers, and the tube they share (Z does not depend on the basis)."""
-    laguerre = LaguerreBasis(config.pole, config.orders, config.horizon)
-    pulse = LaguerreBasis.pulse(len(config.orders), config.horizon)
-    robust = RobustLMPC(problem, laguerre, epsilon=config.epsilon)
-    controllers: dict[str, LMPC | RobustLMPC] = {
-        "lmpc": LMPC(problem, laguerre),
-        "robust_lmpc": robust,
-        "mpc": LMPC(problem, pulse),
-        "tube_mpc": RobustLMPC(problem, pulse, epsilon=config.epsilon),
-    }
+    controllers = {name: build_controller(name, problem, config) for name in CONTROLLERS}
+    robust = controllers["robust_lmpc"]
+    assert isinstance(robust, RobustLMPC)
     return controllers, robust.tube
 
 

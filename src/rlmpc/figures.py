@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -15,7 +17,7 @@ from ._checks import FloatArray
 from .experiment import LABELS, ExperimentResult
 from .zonotope import Zonotope
 
-__all__ = ["draw_figures"]
+__all__ = ["draw_campaign_figures", "draw_figures"]
 
 _COLOURS = {"lmpc": "tab:orange", "robust_lmpc": "tab:blue", "mpc": "tab:green",
             "tube_mpc": "tab:purple"}
@@ -104,3 +106,66 @@ def _error_plane(experiment: ExperimentResult, axes: tuple[int, int], path: Path
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+_COMPONENT_NAMES = ("e_x (m)", "e_y (m)", "e_theta (rad)")
+_FINAL_COLUMNS = ("final_ex_m", "final_ey_m", "final_etheta_rad")
+
+
+def draw_campaign_figures(
+    envelopes: dict[str, list[FloatArray]], halfwidths: Sequence[FloatArray],
+    columns: dict[str, Any], ts: float, folder: Path,
+    replace_into: Callable[[Path, Callable[[Path], object]], None],
+) -> list[Path]:
+    """envelope.png and final_errors.png of a campaign; each written then renamed.
+
+    ``envelopes[name]`` holds, per sample and component, the min and max over all runs of
+    e and of e - e_bar; the tube is Z's half-width (Z is symmetric about 0, so
+    e - e_bar in Z implies |e_i - e_bar_i| <= h_Z(e_i)).
+    """
+    envelope, final = folder / "envelope.png", folder / "final_errors.png"
+    widest = np.max(np.array(halfwidths), axis=0)
+    fig, axes = plt.subplots(3, 2, figsize=(11.0, 8.0), sharex=True)
+    for name, (lo_e, hi_e, lo_d, hi_d) in envelopes.items():
+        t = ts * np.arange(lo_e.shape[0])
+        colour = _COLOURS[name]
+        for i in range(3):
+            axes[i, 0].fill_between(t, lo_e[:, i], hi_e[:, i], color=colour, alpha=0.35,
+                                    lw=0.0, label=LABELS[name])
+            axes[i, 1].fill_between(t, lo_d[:, i], hi_d[:, i], color=colour, alpha=0.35,
+                                    lw=0.0, label=LABELS[name])
+    for i in range(3):
+        for sign in (-1.0, 1.0):
+            axes[i, 1].axhline(sign * widest[i], color="k", ls="--", lw=1.0,
+                               label="Z half-width" if sign > 0 else None)
+        axes[i, 0].set_ylabel(_COMPONENT_NAMES[i])
+        for ax in axes[i]:
+            ax.grid(alpha=0.3)
+    axes[0, 0].set_title("error e: min-max envelope over all runs")
+    axes[0, 1].set_title("e - e_bar against the tube Z")
+    axes[0, 0].legend(fontsize=8)
+    axes[0, 1].legend(fontsize=8)
+    for ax in axes[2]:
+        ax.set_xlabel("t (s)")
+    fig.tight_layout()
+    replace_into(envelope, lambda p: fig.savefig(p, dpi=110, format="png"))
+    plt.close(fig)
+
+    names = np.asarray(columns["controller"])
+    fig, axes = plt.subplots(1, 3, figsize=(12.0, 3.8))
+    for i, (ax, key) in enumerate(zip(axes, _FINAL_COLUMNS)):
+        values = np.asarray(columns[key])
+        bins = np.linspace(values.min(), values.max(), 41) if values.max() > values.min() else 10
+        for name in envelopes:
+            ax.hist(values[names == name], bins=bins, color=_COLOURS[name], alpha=0.5,
+                    label=LABELS[name])
+        ax.set_xlabel(f"final {_COMPONENT_NAMES[i]}")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("runs")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"distribution of the final error over {int(np.sum(names == names[0]))} "
+                 "runs per controller")
+    fig.tight_layout()
+    replace_into(final, lambda p: fig.savefig(p, dpi=110, format="png"))
+    plt.close(fig)
+    return [envelope, final]

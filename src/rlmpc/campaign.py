@@ -1,0 +1,700 @@
+"""Monte Carlo campaigns: many seeded closed-loop runs of one scenario, local or on Dask.
+
+A campaign is a scenario, a number of runs per grid point, the controllers and a campaign
+seed. Run j (at every grid point) uses
+
+- the realisation seed ``s_j = SeedSequence([seed, j]).generate_state(1, uint64)[0]``: the
+  disturbance sequence ``draw_disturbances(D, N, s_j)`` (linear plant) or the slip sequence
+  ``draw_slips(i_nominal, spread, N, s_j)`` (nonlinear plant), exactly as
+  :func:`rlmpc.run_experiment` draws them for seed s_j, shared by all controllers;
+- if the scenario gives a box ``[campaign] initial_error_low/high``, an initial error drawn
+  uniformly in it from ``SeedSequence([seed, j, 1])``, else the scenario's initial error.
+
+So a run depends only on (scenario, grid point, seed, j): not on the order, the chunking of
+runs into tasks, the executor or the number of workers; and grid points see the same
+realisations (paired comparison). For a controller without a tube (LMPC, MPC) e_bar is the
+same controller's disturbance-free run from the same e(0), as in :mod:`rlmpc.experiment`.
+
+Runs go to workers in chunks of contiguous runs of one grid point. Each worker process builds
+a controller once per (scenario at the grid point, controller) and reuses it (``reset(e0)``
+starts a run). Each finished chunk is written by the parent as ``parts/chunk_XXXXX.parquet``
+(temporary name, then ``os.replace``); a rerun with the same ``out`` skips finished chunks, and
+the final store, summary and figures are rebuilt from the parts.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from ._checks import FloatArray
+from .controller import LMPC, RobustLMPC
+from .errors import CampaignError, DependencyError, ParameterError
+from .experiment import CONTROLLERS, build_controller
+from .plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
+from .problem import TrackingProblem
+from .scenario import GRID_KEYS, Scenario
+from .simulation import CONSTRAINT_TOLERANCE, TUBE_TOLERANCE
+from .zonotope import Zonotope
+
+__all__ = [
+    "DEFAULT_CONTROLLERS",
+    "TIMING_COLUMNS",
+    "CampaignResult",
+    "CampaignSpec",
+    "Chunk",
+    "closed_loop",
+    "run_campaign",
+    "run_chunk",
+    "run_seed",
+]
+
+DEFAULT_CONTROLLERS = ("robust_lmpc", "lmpc")
+DEFAULT_CHUNK_SIZE = 100
+TIMING_COLUMNS = ("step_time_median_s", "step_time_max_s")  # differ between executions
+_ENVELOPE_KEY = b"rlmpc.envelopes"
+_COMPONENTS = ("ex_m", "ey_m", "etheta_rad")
+
+
+def run_seed(campaign_seed: int, run: int) -> int:
+    """The realisation seed of run ``run``: independent of order, chunking and executor."""
+    state = np.random.SeedSequence([campaign_seed, run]).generate_state(1, dtype=np.uint64)
+    return int(state[0])
+
+
+def initial_error(scenario: Scenario, campaign_seed: int, run: int) -> FloatArray:
+    """e(0) of run ``run``: drawn in the scenario's box, or its fixed initial error."""
+    low, high = scenario.initial_error_low, scenario.initial_error_high
+    if low is None or high is None:
+        return np.array(scenario.initial_error, dtype=np.float64)
+    rng = np.random.default_rng(np.random.SeedSequence([campaign_seed, run, 1]))
+    return rng.uniform(np.asarray(low), np.asarray(high))
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Runs ``first <= j < stop`` of one grid point: the unit of work sent to a worker."""
+
+    index: int
+    point: int
+    scenario: Scenario  # at the grid point, without the grid
+    first: int
+    stop: int
+    controllers: tuple[str, ...]
+    seed: int
+    trace: tuple[int, ...] = ()  # runs of this chunk whose per-step record is kept
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """What a campaign computes; saved as ``campaign.json`` and compared on resume.
+
+    Attributes:
+        scenario: the scenario, with its grid (``[campaign.grid]``) if any.
+        runs: runs per grid point.
+        controllers: names from :data:`rlmpc.CONTROLLERS`.
+        seed: the campaign seed (the scenario's ``campaign.seed`` by default).
+        chunk_size: runs per task.
+        trace: run indices whose per-step records are written to ``traces/``.
+    """
+
+    scenario: Scenario
+    runs: int
+    controllers: tuple[str, ...] = DEFAULT_CONTROLLERS
+    seed: int | None = None
+    chunk_size: int = DEFAULT_CHUNK_SIZE
+    trace: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
+            raise ParameterError(f"runs must be an integer >= 1, got {self.runs!r}")
+        chunk = self.chunk_size
+        if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
+            raise ParameterError(f"chunk size must be an integer >= 1, got {chunk!r}")
+        if not self.controllers:
+            raise ParameterError(f"controllers must name at least one of {', '.join(CONTROLLERS)}")
+        for name in self.controllers:
+            if name not in CONTROLLERS:
+                raise ParameterError(
+                    f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
+        if len(set(self.controllers)) != len(self.controllers):
+            raise ParameterError(f"controllers are named twice in {list(self.controllers)}")
+        for run in self.trace:
+            if not 0 <= run < self.runs:
+                raise ParameterError(f"trace run {run} is not a run index; allowed: 0 to "
+                                     f"{self.runs - 1}")
+        if self.seed is None:
+            object.__setattr__(self, "seed", self.scenario.campaign_seed)
+        elif isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ParameterError(f"campaign seed must be an integer >= 0, got {self.seed!r}")
+        object.__setattr__(self, "trace", tuple(sorted(set(self.trace))))
+
+    @property
+    def campaign_seed(self) -> int:
+        assert self.seed is not None  # set in __post_init__
+        return self.seed
+
+    def points(self) -> list[dict[str, Any]]:
+        return self.scenario.grid_points()
+
+    def chunks(self) -> list[Chunk]:
+        out: list[Chunk] = []
+        for p, point in enumerate(self.points()):
+            at = self.scenario.at(point)
+            for first in range(0, self.runs, self.chunk_size):
+                stop = min(first + self.chunk_size, self.runs)
+                trace = tuple(j for j in self.trace if first <= j < stop)
+                out.append(Chunk(len(out), p, at, first, stop, self.controllers,
+                                 self.campaign_seed, trace))
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        try:
+            library = version("rlmpc")
+        except PackageNotFoundError:
+            library = "unknown"
+        return {"rlmpc": library, "runs": self.runs, "controllers": list(self.controllers),
+                "seed": self.campaign_seed, "chunk_size": self.chunk_size,
+                "trace": list(self.trace), "scenario": self.scenario.as_dict()}
+
+
+# --- one worker process -------------------------------------------------------------------
+
+
+@dataclass
+class _Prepared:
+    """A controller built once per process, with what its runs need."""
+
+    controller: LMPC | RobustLMPC
+    problem: TrackingProblem
+    z: Zonotope
+    calm: dict[tuple[float, ...], FloatArray] = field(default_factory=dict)
+    # Facets f_i^T x <= g_i of Z, scaled: rows f_i / (g_i - f_i^T c), stored (3, facets).
+    scaled_normals: FloatArray = field(init=False)
+
+    def __post_init__(self) -> None:
+        f, g = self.z.facets()
+        self.scaled_normals = np.ascontiguousarray((f / (g - f @ self.z.center)[:, None]).T)
+
+    def gauges(self, points: FloatArray) -> FloatArray:
+        """Tube gauge of each row, as :meth:`Zonotope.gauge` (to rounding).
+
+        ``max(0, max_i f_i^T (x - c) / (g_i - f_i^T c))``, written as three broadcast products:
+        a (points x 3) @ (3 x 8,010) product in BLAS starts threads that cost more than the
+        product itself, and campaign workers already use every core.
+        """
+        x = points - self.z.center
+        n = self.scaled_normals
+        values = x[:, 0:1] * n[0] + x[:, 1:2] * n[1] + x[:, 2:3] * n[2]
+        return np.maximum(values.max(axis=1), 0.0)
+
+
+# Invariant: one entry per (scenario at a grid point, controller name) seen by this process;
+# a controller is reused across runs and starts each run with reset(e0).
+_CACHE: dict[tuple[Scenario, str], _Prepared] = {}
+
+
+def _prepared(scenario: Scenario, name: str) -> _Prepared:
+    key = (scenario, name)
+    if key not in _CACHE:
+        problem = scenario.problem()
+        controller = build_controller(name, problem, scenario.experiment_config())
+        if isinstance(controller, RobustLMPC) and name == "robust_lmpc":
+            tube = controller.tube
+        else:  # Z does not depend on the basis: the robust LMPC's tube, as in experiment.py
+            robust = _prepared(scenario, "robust_lmpc").controller
+            assert isinstance(robust, RobustLMPC)
+            tube = robust.tube
+        _CACHE[key] = _Prepared(controller, problem, tube.z)
+    return _CACHE[key]
+
+
+@dataclass(frozen=True)
+class _Record:
+    errors: FloatArray  # (N + 1, 3)
+    nominal: FloatArray | None  # (N + 1, 3) for a robust controller
+    wheels: FloatArray  # (N, 2)
+    status: np.ndarray  # (N,) int8
+    source: np.ndarray  # (N,) int8
+    step_time: FloatArray  # (N,)
+
+
+def closed_loop(controller: LMPC | RobustLMPC, plant: LinearPlant | NonlinearPlant,
+                e0: FloatArray, steps: int) -> _Record:
+    """The loop of :func:`rlmpc.simulate`, recording only what a campaign row needs.
+
+    Same steps in the same order (``reset``, then ``controller.step(e)`` timed alone and
+    ``plant.step``), so the trajectory is bit for bit that of ``simulate``.
+    """
+    errors = np.empty((steps + 1, 3))
+    robust = controller.robust
+    nominal = np.empty((steps + 1, 3)) if robust else None
+    wheels = np.empty((steps, 2))
+    status = np.empty(steps, dtype=np.int8)
+    source = np.empty(steps, dtype=np.int8)
+    step_time = np.empty(steps)
+    e = plant.reset(e0)
+    controller.reset(e)
+    clock = time.perf_counter
+    step = controller.step
+    advance = plant.step
+    for k in range(steps):
+        errors[k] = e
+        if nominal is not None:
+            nominal[k] = controller.nominal  # type: ignore[union-attr]
+        start = clock()
+        command = step(e)
+        step_time[k] = clock() - start
+        w = command.wheel_speeds
+        wheels[k] = w
+        status[k] = command.status
+        source[k] = command.source
+        e = advance(k, w)
+    errors[steps] = e
+    if nominal is not None:
+        nominal[steps] = controller.nominal  # type: ignore[union-attr]
+    return _Record(errors, nominal, wheels, status, source, step_time)
+
+
+def _max_gauge(prepared: _Prepared, points: FloatArray) -> float:
+    """max_k gauge(points_k): the gauge is convex, so its maximum is at a hull vertex."""
+    try:
+        points = points[ConvexHull(points).vertices]
+    except (QhullError, ValueError):  # flat or too few points: use every point
+        pass
+    return float(np.max(prepared.gauges(points)))
+
+
+def _row_metrics(record: _Record, nominal: FloatArray, prepared: _Prepared) -> dict[str, Any]:
+    """The per-run figures of :class:`rlmpc.ClosedLoopResult`, from the lean record."""
+    problem = prepared.problem
+    e = record.errors
+    deviation = e - nominal
+    gauge = _max_gauge(prepared, deviation)
+    exits = 0
+    if gauge > 1.0 + TUBE_TOLERANCE:
+        exits = int(np.sum(prepared.gauges(deviation) > 1.0 + TUBE_TOLERANCE))
+    low, high = problem.wheel_speed_bounds
+    state = np.maximum(np.max(np.abs(e) - problem.error_limit, axis=1), 0.0)
+    wheels = record.wheels
+    inputs = np.maximum(np.max(np.maximum(wheels - high, low - wheels), axis=1), 0.0)
+    row: dict[str, Any] = {}
+    for name, values in (("rms", np.sqrt(np.mean(e**2, axis=0))),
+                         ("max_abs", np.max(np.abs(e), axis=0)), ("final", e[-1])):
+        row.update({f"{name}_{c}": float(v) for c, v in zip(_COMPONENTS, values)})
+    row.update({
+        "violations": int(np.sum(state[1:] > CONSTRAINT_TOLERANCE)
+                          + np.sum(inputs > CONSTRAINT_TOLERANCE)),
+        "tube_exits": exits,
+        "samples": int(e.shape[0]),
+        "max_tube_gauge": gauge,
+        "qp_failures": int(np.sum(record.status != 0)),
+        "fallbacks": int(np.sum(record.source != 0)),
+        "step_time_median_s": float(np.median(record.step_time)),
+        "step_time_max_s": float(np.max(record.step_time)),
+    })
+    return row
+
+
+def _trace(run: int, name: str, record: _Record, nominal: FloatArray,
+           prepared: _Prepared, ts: float) -> dict[str, Any]:
+    steps = record.wheels.shape[0]
+    pad = np.full((1, 2), np.nan)
+    wheels = np.vstack([record.wheels, pad])
+    columns: dict[str, Any] = {
+        "run": np.full(steps + 1, run), "controller": [name] * (steps + 1),
+        "k": np.arange(steps + 1), "t_s": ts * np.arange(steps + 1),
+    }
+    for i, c in enumerate(_COMPONENTS):
+        columns[f"e_{c}"] = record.errors[:, i]
+        columns[f"ebar_{c}"] = nominal[:, i]
+    columns["w_l_rad_s"], columns["w_r_rad_s"] = wheels[:, 0], wheels[:, 1]
+    columns["status"] = np.append(record.status, -1).astype(np.int8)
+    columns["source"] = np.append(record.source, -1).astype(np.int8)
+    columns["tube_gauge"] = prepared.gauges(record.errors - nominal)
+    columns["step_time_s"] = np.append(record.step_time, np.nan)
+    return columns
+
+
+def run_chunk(chunk: Chunk) -> dict[str, Any]:
+    """Run one chunk (in a worker); return its rows, error envelopes and traces."""
+    scenario = chunk.scenario
+    steps = scenario.steps
+    params = {key: getattr(scenario, key) for key in GRID_KEYS}
+    rows: list[dict[str, Any]] = []
+    envelopes: dict[str, list[FloatArray]] = {}
+    traces: dict[int, list[dict[str, Any]]] = {}
+    prepared = {name: _prepared(scenario, name) for name in chunk.controllers}
+    problem = next(iter(prepared.values())).problem
+    nominal_slip = problem.model.robot.nominal_slip
+    for run in range(chunk.first, chunk.stop):
+        seed = run_seed(chunk.seed, run)
+        e0 = initial_error(scenario, chunk.seed, run)
+        if scenario.plant == "linear":
+            realisation = draw_disturbances(problem.disturbance, steps, seed,
+                                            scenario.disturbance == "vertex")
+        else:
+            realisation = draw_slips(nominal_slip, [scenario.slip_spread] * 2, steps, seed)
+        for name, item in prepared.items():
+            record = closed_loop(item.controller, _plant(scenario, item.problem, realisation),
+                                 e0, steps)
+            nominal = record.nominal if record.nominal is not None else \
+                _calm(scenario, item, e0)
+            rows.append({"run": run, "point": chunk.point, "seed": seed, "controller": name,
+                         **params, "plant": scenario.plant, "disturbance": scenario.disturbance,
+                         **{f"e0_{c}": float(v) for c, v in zip(_COMPONENTS, e0)},
+                         **_row_metrics(record, nominal, item)})
+            deviation = record.errors - nominal
+            if name not in envelopes:
+                envelopes[name] = [record.errors, record.errors, deviation, deviation]
+            else:
+                lo_e, hi_e, lo_d, hi_d = envelopes[name]
+                envelopes[name] = [np.minimum(lo_e, record.errors),
+                                   np.maximum(hi_e, record.errors),
+                                   np.minimum(lo_d, deviation), np.maximum(hi_d, deviation)]
+            if run in chunk.trace:
+                traces.setdefault(run, []).append(
+                    _trace(run, name, record, nominal, item, scenario.ts))
+    return {"index": chunk.index, "rows": rows, "traces": traces,
+            "envelopes": {name: [a.tolist() for a in arrays]
+                          for name, arrays in envelopes.items()}}
+
+
+def _plant(scenario: Scenario, problem: TrackingProblem,
+           sequence: FloatArray) -> LinearPlant | NonlinearPlant:
+    if scenario.plant == "linear":
+        return LinearPlant(problem.model, sequence)
+    return NonlinearPlant(problem.model, sequence)
+
+
+def _calm(scenario: Scenario, item: _Prepared, e0: FloatArray) -> FloatArray:
+    """The controller's disturbance-free run from e0 (its tube centre), cached per e0."""
+    key = tuple(e0.tolist())
+    if key not in item.calm:
+        steps = scenario.steps
+        if scenario.plant == "linear":
+            calm = np.zeros((steps, 3))
+        else:
+            calm = np.tile(item.problem.model.robot.nominal_slip, (steps, 1))
+        if len(item.calm) > 64:  # random initial errors: keep the cache small
+            item.calm.clear()
+        item.calm[key] = closed_loop(item.controller, _plant(scenario, item.problem, calm),
+                                     e0, steps).errors
+    return item.calm[key]
+
+
+# --- executors --------------------------------------------------------------------------
+
+
+def _serial(chunks: Sequence[Chunk]) -> Iterator[dict[str, Any]]:
+    for chunk in chunks:
+        yield run_chunk(chunk)
+
+
+# Worker processes run one thread of BLAS each: the products of a step are tiny, and threads
+# that an idle-waiting BLAS keeps spinning compete with the other workers for the cores.
+_SINGLE_THREADED = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                           "MKL_NUM_THREADS")}
+
+
+def _local(chunks: Sequence[Chunk], workers: int) -> Iterator[dict[str, Any]]:
+    """Chunks on a pool of fresh local processes, at most 2 per worker queued at a time.
+
+    The processes are spawned (not forked) so that they start with single-threaded BLAS.
+    """
+    saved = {name: os.environ.get(name) for name in _SINGLE_THREADED}
+    os.environ.update(_SINGLE_THREADED)
+    executor = ProcessPoolExecutor(max_workers=workers,
+                                   mp_context=multiprocessing.get_context("spawn"))
+    try:
+        queue = list(reversed(chunks))
+        running: set[Future[dict[str, Any]]] = set()
+        while queue or running:
+            while queue and len(running) < 2 * workers:
+                running.add(executor.submit(run_chunk, queue.pop()))
+            done, running = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                yield future.result()
+    finally:
+        executor.shutdown(wait=True, cancel_futures=True)
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+def _dask(chunks: Sequence[Chunk], address: str) -> Iterator[dict[str, Any]]:
+    """Chunks on an existing Dask distributed scheduler."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise DependencyError(
+            "--scheduler needs Dask distributed; install it with: pip install 'rlmpc[dask]'"
+        ) from None
+    try:
+        client = Client(address, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as e:
+        raise CampaignError(f"cannot reach the Dask scheduler at {address!r}: {e}") from None
+    try:
+        futures = [client.submit(run_chunk, chunk, pure=False) for chunk in chunks]
+        for future in as_completed(futures):
+            yield future.result()
+            future.release()
+    finally:
+        client.close()
+
+
+# --- the store --------------------------------------------------------------------------
+
+
+def _pyarrow() -> Any:
+    try:
+        import pyarrow
+        import pyarrow.parquet
+    except ImportError:
+        raise DependencyError(
+            "campaigns write Parquet and need pyarrow; install it with: "
+            "pip install 'rlmpc[campaign]'"
+        ) from None
+    return pyarrow
+
+
+def _replace_into(path: Path, write: Callable[[Path], object]) -> None:
+    """Write through a temporary name in the same folder, then rename: never half-written."""
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        write(temporary)
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+
+
+def _write_json(path: Path, content: Any) -> None:
+    text = json.dumps(content, indent=2) + "\n"
+    _replace_into(path, lambda p: p.write_text(text))
+
+
+def _write_table(path: Path, columns: dict[str, Any], metadata: dict[bytes, bytes] | None = None
+                 ) -> None:
+    pa = _pyarrow()
+    table = pa.table(columns)
+    if metadata:
+        table = table.replace_schema_metadata(metadata)
+    _replace_into(path, lambda p: pa.parquet.write_table(table, p))
+
+
+def _columns(rows: list[dict[str, Any]]) -> dict[str, list[Any]]:
+    return {key: [row[key] for row in rows] for key in rows[0]}
+
+
+def _claim(out: Path, spec: CampaignSpec) -> None:
+    """Save the spec, or check that ``out`` holds this very campaign."""
+    path = out / "campaign.json"
+    wanted = json.loads(json.dumps(spec.as_dict()))
+    if path.exists():
+        try:
+            found = json.loads(path.read_text())
+        except (OSError, ValueError) as e:
+            raise CampaignError(f"{path} is unreadable ({e}); choose another --out") from None
+        if found != wanted:
+            differ = sorted(k for k in set(found) | set(wanted) if found.get(k) != wanted.get(k))
+            raise CampaignError(
+                f"{out} holds another campaign (it differs in {', '.join(differ)}); rerun with "
+                "the same scenario and options to resume it, or choose another --out")
+        return
+    _write_json(path, wanted)
+
+
+@dataclass(frozen=True)
+class CampaignResult:
+    """Where a campaign stands after :func:`run_campaign`."""
+
+    out: Path
+    chunks: int
+    chunks_done: int
+    chunks_run: int  # in this call
+    wall_time_s: float
+    complete: bool
+    written: tuple[Path, ...] = ()
+
+
+def run_campaign(spec: CampaignSpec, out: str | Path, workers: int | None = None,
+                 scheduler: str | None = None, progress: bool = True,
+                 max_chunks: int | None = None) -> CampaignResult:
+    """Run (or resume) a campaign into ``out``; finish the store when every chunk is done.
+
+    ``workers``: local processes (default ``os.cpu_count()``; 1 runs in this process).
+    ``scheduler``: address of a Dask distributed scheduler instead of local processes.
+    ``max_chunks``: stop after this many new chunks (the rest is left for a rerun).
+    """
+    pa = _pyarrow()
+    out = Path(out)
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
+    parts = out / "parts"
+    parts.mkdir(parents=True, exist_ok=True)
+    _claim(out, spec)
+    for stale in parts.glob(".*.tmp"):  # left by a killed writer; never a finished part
+        stale.unlink(missing_ok=True)
+    chunks = spec.chunks()
+    pending = [c for c in chunks if not _part(out, c.index).exists()]
+    if max_chunks is not None:
+        pending = pending[:max_chunks]
+    for chunk in pending:  # fail early, here, on a scenario whose tube cannot be built
+        _prepared(chunk.scenario, "robust_lmpc")
+    start = time.perf_counter()
+    runs_done = sum(c.stop - c.first for c in chunks if _part(out, c.index).exists())
+    from tqdm import tqdm
+
+    bar = tqdm(total=sum(c.stop - c.first for c in chunks), initial=runs_done, unit="run",
+               file=sys.stderr, disable=not progress, smoothing=0.1, dynamic_ncols=True)
+    sizes = {c.index: c.stop - c.first for c in chunks}
+    if scheduler is not None:
+        results = _dask(pending, scheduler)
+    elif workers == 1 or len(pending) <= 1:
+        results = _serial(pending)
+    else:
+        results = _local(pending, min(workers, len(pending)))
+    run = 0
+    try:
+        for result in results:
+            _save_chunk(out, result)
+            run += 1
+            bar.update(sizes[result["index"]])
+    finally:
+        bar.close()
+    elapsed = time.perf_counter() - start
+    done = sum(_part(out, c.index).exists() for c in chunks)
+    written: tuple[Path, ...] = ()
+    if done == len(chunks):
+        written = _finish(out, spec, chunks, pa, elapsed, run)
+    return CampaignResult(out, len(chunks), done, run, elapsed, done == len(chunks), written)
+
+
+def _part(out: Path, index: int) -> Path:
+    return out / "parts" / f"chunk_{index:05d}.parquet"
+
+
+def _save_chunk(out: Path, result: dict[str, Any]) -> None:
+    """Traces first, then the part: a part on disk means its chunk is complete."""
+    if result["traces"]:
+        (out / "traces").mkdir(exist_ok=True)
+    for run, tables in result["traces"].items():
+        merged = {key: np.concatenate([np.asarray(t[key]) for t in tables])
+                  for key in tables[0]}
+        _write_table(out / "traces" / f"run_{run:05d}.parquet", merged)
+    envelopes = json.dumps(result["envelopes"]).encode()
+    columns: dict[str, Any] = _columns(result["rows"])
+    columns["seed"] = np.asarray(columns["seed"], dtype=np.uint64)  # 64-bit seeds
+    _write_table(_part(out, result["index"]), columns,
+                 {_ENVELOPE_KEY: envelopes})
+
+
+def _finish(out: Path, spec: CampaignSpec, chunks: list[Chunk], pa: Any, elapsed: float,
+            chunks_run: int) -> tuple[Path, ...]:
+    """runs.parquet, summary.json and the figures, from every part."""
+    from .figures import draw_campaign_figures
+
+    tables = [pa.parquet.read_table(_part(out, c.index)) for c in chunks]
+    store = pa.concat_tables(tables)
+    _replace_into(out / "runs.parquet", lambda p: pa.parquet.write_table(store, p))
+    columns = store.to_pydict()
+    envelopes: dict[str, list[FloatArray]] = {}
+    for table in tables:
+        for name, arrays in json.loads(table.schema.metadata[_ENVELOPE_KEY]).items():
+            arrays = [np.asarray(a) for a in arrays]
+            if name in envelopes:
+                lo_e, hi_e, lo_d, hi_d = envelopes[name]
+                arrays = [np.minimum(lo_e, arrays[0]), np.maximum(hi_e, arrays[1]),
+                          np.minimum(lo_d, arrays[2]), np.maximum(hi_d, arrays[3])]
+            envelopes[name] = arrays
+    points = spec.points()
+    halfwidths = [_prepared(spec.scenario.at(p), "robust_lmpc").z.halfwidths() for p in points]
+    content = summary(spec, columns, halfwidths, elapsed, chunks_run, len(chunks))
+    _write_json(out / "summary.json", content)
+    figures = draw_campaign_figures(envelopes, halfwidths, columns, spec.scenario.ts, out,
+                                    _replace_into)
+    return (out / "runs.parquet", out / "summary.json", *figures)
+
+
+_METRICS = ("max_tube_gauge", "tube_exits", "rms_ex_m", "rms_ey_m", "rms_etheta_rad",
+            "max_abs_ex_m", "max_abs_ey_m", "max_abs_etheta_rad", "abs_final_ex_m",
+            "abs_final_ey_m", "abs_final_etheta_rad", "step_time_median_s", "step_time_max_s")
+
+
+def _statistics(columns: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
+    exits = columns["tube_exits"][mask]
+    samples = columns["samples"][mask]
+    out: dict[str, Any] = {
+        "rows": int(mask.sum()),
+        "totals": {
+            "tube_exits": int(exits.sum()),
+            "runs_with_tube_exits": int(np.sum(exits > 0)),
+            "share_of_samples_outside_tube": float(exits.sum() / samples.sum()),
+            "violations": int(columns["violations"][mask].sum()),
+            "qp_failures": int(columns["qp_failures"][mask].sum()),
+            "fallbacks": int(columns["fallbacks"][mask].sum()),
+        },
+        "worst_run": {
+            "max_tube_gauge": int(columns["run"][mask][np.argmax(
+                columns["max_tube_gauge"][mask])]),
+        },
+    }
+    metrics = {}
+    for metric in _METRICS:
+        values = columns[metric][mask]
+        metrics[metric] = {"max": float(values.max()),
+                           "p99": float(np.percentile(values, 99)),
+                           "p95": float(np.percentile(values, 95)),
+                           "median": float(np.median(values))}
+    out["metrics"] = metrics
+    return out
+
+
+def summary(spec: CampaignSpec, store: dict[str, list[Any]], halfwidths: list[FloatArray],
+            elapsed: float, chunks_run: int, chunks: int) -> dict[str, Any]:
+    """The content of summary.json: counts, totals and worst-case-first percentiles."""
+    columns = {key: np.asarray(values) for key, values in store.items()}
+    for c in _COMPONENTS:
+        columns[f"abs_final_{c}"] = np.abs(columns[f"final_{c}"])
+    names = columns["controller"]
+    points = spec.points()
+    scenario = spec.scenario
+    content: dict[str, Any] = {
+        "units": {"errors": "m, m, rad", "step_time": "s",
+                  "percentiles": "max, p99, p95, median over runs"},
+        "campaign": {
+            "runs_per_point": spec.runs, "points": len(points), "rows": int(names.size),
+            "controllers": list(spec.controllers), "seed": spec.campaign_seed,
+            "plant": scenario.plant, "steps": scenario.steps,
+            "disturbance": scenario.disturbance, "disturbance_set": scenario.disturbance_set,
+            "chunks": chunks, "chunks_run_by_last_call": chunks_run,
+            "wall_time_of_last_call_s": elapsed, "workers_note":
+                "per-run figures do not depend on the executor; timing columns do",
+        },
+        "tube": [{"point": p, "params": point, "halfwidths": h.tolist()}
+                 for p, (point, h) in enumerate(zip(points, halfwidths))],
+        "controllers": {name: _statistics(columns, names == name) for name in spec.controllers},
+    }
+    if len(points) > 1:
+        content["points"] = [
+            {"point": p, "params": point,
+             "controllers": {name: _statistics(columns, (names == name)
+                                               & (columns["point"] == p))
+                             for name in spec.controllers}}
+            for p, point in enumerate(points)]
+    return content
