@@ -17,14 +17,18 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
+from .campaign import CampaignResult, CampaignSpec, run_campaign
 from .controller import LMPC, ControlStep, PlanSource, RobustLMPC, design_tube
 from .error_model import ErrorModel, pose_from_error, tracking_error, wrap_angle
 from .errors import (
+    CampaignError,
+    DependencyError,
     EmptyTightenedSetError,
     MeasurementError,
     NotStabilisableError,
     ParameterError,
     RlmpcError,
+    ScenarioError,
     SetComputationError,
     ShapeError,
     SolverError,
@@ -38,6 +42,7 @@ from .problem import TrackingProblem, paper_problem, slip_disturbance_set
 from .qp import CondensedQP, QPSolution, QPStatus
 from .reference import CircleReference
 from .robot import DifferentialDriveRobot
+from .scenario import Scenario, load_scenario, paper_scenario
 from .simulation import ClosedLoopResult, simulate
 from .tube import InvarianceCheck, TubeTightening, check_invariance
 from .zonotope import Zonotope
@@ -45,10 +50,14 @@ from .zonotope import Zonotope
 __all__ = [
     "CONTROLLERS",
     "LMPC",
+    "CampaignError",
+    "CampaignResult",
+    "CampaignSpec",
     "CircleReference",
     "ClosedLoopResult",
     "CondensedQP",
     "ControlStep",
+    "DependencyError",
     "DifferentialDriveRobot",
     "EmptyTightenedSetError",
     "ErrorModel",
@@ -68,6 +77,8 @@ __all__ = [
     "QPStatus",
     "RlmpcError",
     "RobustLMPC",
+    "Scenario",
+    "ScenarioError",
     "SetComputationError",
     "ShapeError",
     "SolverError",
@@ -81,9 +92,12 @@ __all__ = [
     "draw_disturbances",
     "draw_slips",
     "laguerre_network",
+    "load_scenario",
     "minimal_rpi_approximation",
     "paper_problem",
+    "paper_scenario",
     "pose_from_error",
+    "run_campaign",
     "run_experiment",
     "simulate",
     "slip_disturbance_set",

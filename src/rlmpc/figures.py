@@ -126,14 +126,17 @@ def draw_campaign_figures(
     envelope, final = folder / "envelope.png", folder / "final_errors.png"
     widest = np.max(np.array(halfwidths), axis=0)
     fig, axes = plt.subplots(3, 2, figsize=(11.0, 8.0), sharex=True)
-    for name, (lo_e, hi_e, lo_d, hi_d) in envelopes.items():
+    # robust controllers last, so that their (narrower) envelope is drawn on top
+    order = sorted(envelopes, key=lambda name: name in ("robust_lmpc", "tube_mpc"))
+    for name in order:
+        lo_e, hi_e, lo_d, hi_d = envelopes[name]
         t = ts * np.arange(lo_e.shape[0])
         colour = _COLOURS[name]
         for i in range(3):
-            axes[i, 0].fill_between(t, lo_e[:, i], hi_e[:, i], color=colour, alpha=0.35,
-                                    lw=0.0, label=LABELS[name])
-            axes[i, 1].fill_between(t, lo_d[:, i], hi_d[:, i], color=colour, alpha=0.35,
-                                    lw=0.0, label=LABELS[name])
+            for ax, lo, hi in ((axes[i, 0], lo_e, hi_e), (axes[i, 1], lo_d, hi_d)):
+                ax.fill_between(t, lo[:, i], hi[:, i], color=colour, alpha=0.2, lw=0.0)
+                ax.plot(t, lo[:, i], color=colour, lw=0.9, label=LABELS[name])
+                ax.plot(t, hi[:, i], color=colour, lw=0.9)
     for i in range(3):
         for sign in (-1.0, 1.0):
             axes[i, 1].axhline(sign * widest[i], color="k", ls="--", lw=1.0,
