@@ -31,6 +31,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -426,7 +427,13 @@ def _local(chunks: Sequence[Chunk], workers: int) -> Iterator[dict[str, Any]]:
                 running.add(executor.submit(run_chunk, queue.pop()))
             done, running = wait(running, return_when=FIRST_COMPLETED)
             for future in done:
-                yield future.result()
+                try:
+                    result = future.result()
+                except BrokenProcessPool as e:
+                    raise CampaignError(
+                        f"a worker process died ({e}); finished chunks are kept, rerun to resume"
+                    ) from None
+                yield result
     finally:
         executor.shutdown(wait=True, cancel_futures=True)
         for name, value in saved.items():

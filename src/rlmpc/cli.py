@@ -191,7 +191,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"rlmpc: error: cannot write results: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("rlmpc: interrupted; no result file was left half-written", file=sys.stderr)
+        resume = "; rerun the same command to resume" if args.command == "montecarlo" else ""
+        print(f"rlmpc: interrupted; no result file was left half-written{resume}",
+              file=sys.stderr)
         return 130
     return 2
 
