@@ -237,36 +237,34 @@ def closed_loop(controller: LMPC | RobustLMPC, plant: LinearPlant | NonlinearPla
     """The loop of :func:`rlmpc.simulate`, recording only what a campaign row needs.
 
     Same steps in the same order (``reset``, then ``controller.step(e)`` timed alone and
-    ``plant.step``), so the trajectory is bit for bit that of ``simulate``.
+    ``plant.step``), so the trajectory is bit for bit that of ``simulate``. The per-step
+    values are copied into lists and stacked once (a copy, in case a controller or plant
+    updates its arrays in place).
     """
-    errors = np.empty((steps + 1, 3))
-    robust = controller.robust
-    nominal = np.empty((steps + 1, 3)) if robust else None
-    wheels = np.empty((steps, 2))
-    status = np.empty(steps, dtype=np.int8)
-    source = np.empty(steps, dtype=np.int8)
-    step_time = np.empty(steps)
     e = plant.reset(e0)
     controller.reset(e)
+    robust = isinstance(controller, RobustLMPC)
+    errors = [e.copy()]
+    nominal = [controller.nominal.copy()] if isinstance(controller, RobustLMPC) else []
+    wheels, status, source, step_time = [], [], [], []
     clock = time.perf_counter
     step = controller.step
     advance = plant.step
     for k in range(steps):
-        errors[k] = e
-        if nominal is not None:
-            nominal[k] = controller.nominal  # type: ignore[union-attr]
         start = clock()
         command = step(e)
-        step_time[k] = clock() - start
+        step_time.append(clock() - start)
         w = command.wheel_speeds
-        wheels[k] = w
-        status[k] = command.status
-        source[k] = command.source
+        wheels.append(w.copy())
+        status.append(command.status)
+        source.append(command.source)
         e = advance(k, w)
-    errors[steps] = e
-    if nominal is not None:
-        nominal[steps] = controller.nominal  # type: ignore[union-attr]
-    return _Record(errors, nominal, wheels, status, source, step_time)
+        errors.append(e.copy())
+        if robust:
+            nominal.append(controller.nominal.copy())  # type: ignore[union-attr]
+    return _Record(np.array(errors), np.array(nominal) if robust else None,
+                   np.array(wheels).reshape(steps, 2), np.array(status, dtype=np.int8),
+                   np.array(source, dtype=np.int8), np.array(step_time))
 
 
 def _max_gauge(prepared: _Prepared, points: FloatArray) -> float:
