@@ -182,23 +182,36 @@ class _Prepared:
     problem: TrackingProblem
     z: Zonotope
     calm: dict[tuple[float, ...], FloatArray] = field(default_factory=dict)
-    # Facets f_i^T x <= g_i of Z, scaled: rows f_i / (g_i - f_i^T c), stored (3, facets).
+    # One facet of each pair (f_i, -f_i) of Z, scaled: rows f_i / (g_i - f_i^T c), stored
+    # (3, pairs). A zonotope is symmetric about its centre c, so -f_i is a facet with the same
+    # g_i - f_i^T c, and max over both signs of f^T (x - c) is |f^T (x - c)|, bit for bit.
     scaled_normals: FloatArray = field(init=False)
+    symmetric: bool = field(init=False)
 
     def __post_init__(self) -> None:
         f, g = self.z.facets()
-        self.scaled_normals = np.ascontiguousarray((f / (g - f @ self.z.center)[:, None]).T)
+        scaled = f / (g - f @ self.z.center)[:, None]
+        sign = np.where(f[:, 0] != 0.0, f[:, 0] > 0.0,
+                        np.where(f[:, 1] != 0.0, f[:, 1] > 0.0, f[:, 2] > 0.0))
+        kept, dropped = scaled[sign], scaled[~sign]
+        self.symmetric = kept.shape == dropped.shape and np.array_equal(
+            np.unique(np.round(kept, 9), axis=0), np.unique(np.round(-dropped, 9), axis=0))
+        self.scaled_normals = np.ascontiguousarray((kept if self.symmetric else scaled).T)
 
     def gauges(self, points: FloatArray) -> FloatArray:
         """Tube gauge of each row, as :meth:`Zonotope.gauge` (to rounding).
 
         ``max(0, max_i f_i^T (x - c) / (g_i - f_i^T c))``, written as three broadcast products:
-        a (points x 3) @ (3 x 8,010) product in BLAS starts threads that cost more than the
+        a (points x 3) @ (3 x 4,005) product in BLAS starts threads that cost more than the
         product itself, and campaign workers already use every core.
         """
         x = points - self.z.center
         n = self.scaled_normals
-        values = x[:, 0:1] * n[0] + x[:, 1:2] * n[1] + x[:, 2:3] * n[2]
+        values = x[:, 0:1] * n[0]
+        values += x[:, 1:2] * n[1]
+        values += x[:, 2:3] * n[2]
+        if self.symmetric:
+            return np.abs(values, out=values).max(axis=1)
         return np.maximum(values.max(axis=1), 0.0)
 
 
