@@ -186,7 +186,8 @@ def test_montecarlo_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert "Tube MPC" in captured.out and "LMPC" in captured.out
     store = pd.read_parquet(out / "runs.parquet")
     assert len(store) == 2 * 3 * 2 and set(store["slip_spread"]) == {0.01, 0.02}
-    assert (out / "traces" / "run_00001.parquet").exists()
+    assert sorted(p.name for p in (out / "traces").iterdir()) == [
+        "run_00001_point_000.parquet", "run_00001_point_001.parquet"]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["campaign"]["seed"] == 3 and len(summary["points"]) == 2
     halfwidths = [t["halfwidths"] for t in summary["tube"]]

@@ -60,6 +60,7 @@ __all__ = [
     "run_campaign",
     "run_chunk",
     "run_seed",
+    "trace_path",
 ]
 
 DEFAULT_CONTROLLERS = ("robust_lmpc", "lmpc")
@@ -379,7 +380,7 @@ def run_chunk(chunk: Chunk) -> dict[str, Any]:
             if run in chunk.trace:
                 traces.setdefault(run, []).append(
                     _trace(run, name, record, nominal, item, scenario.ts))
-    return {"index": chunk.index, "rows": rows, "traces": traces,
+    return {"index": chunk.index, "point": chunk.point, "rows": rows, "traces": traces,
             "envelopes": {name: [a.tolist() for a in arrays]
                           for name, arrays in envelopes.items()}}
 
@@ -590,7 +591,7 @@ def run_campaign(spec: CampaignSpec, out: str | Path, workers: int | None = None
     run = 0
     try:
         for result in results:
-            _save_chunk(out, result)
+            _save_chunk(out, result, grid=len(spec.points()) > 1)
             run += 1
             bar.update(sizes[result["index"]])
     finally:
@@ -607,14 +608,20 @@ def _part(out: Path, index: int) -> Path:
     return out / "parts" / f"chunk_{index:05d}.parquet"
 
 
-def _save_chunk(out: Path, result: dict[str, Any]) -> None:
+def trace_path(out: Path, run: int, point: int | None = None) -> Path:
+    """``traces/run_XXXXX.parquet``, or ``run_XXXXX_point_PPP.parquet`` in a grid campaign."""
+    name = f"run_{run:05d}" + ("" if point is None else f"_point_{point:03d}")
+    return Path(out) / "traces" / f"{name}.parquet"
+
+
+def _save_chunk(out: Path, result: dict[str, Any], grid: bool) -> None:
     """Traces first, then the part: a part on disk means its chunk is complete."""
     if result["traces"]:
         (out / "traces").mkdir(exist_ok=True)
     for run, tables in result["traces"].items():
         merged = {key: np.concatenate([np.asarray(t[key]) for t in tables])
                   for key in tables[0]}
-        _write_table(out / "traces" / f"run_{run:05d}.parquet", merged)
+        _write_table(trace_path(out, run, result["point"] if grid else None), merged)
     envelopes = json.dumps(result["envelopes"]).encode()
     columns: dict[str, Any] = _columns(result["rows"])
     columns["seed"] = np.asarray(columns["seed"], dtype=np.uint64)  # 64-bit seeds
