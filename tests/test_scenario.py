@@ -136,6 +136,13 @@ def test_bad_file_names_key_value_and_range(tmp_path: Path, kind: str, name: str
         assert part in message, (kind, message)
 
 
+@pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "examples").iterdir()),
+                         ids=lambda p: p.name)
+def test_example_files_load(path: Path) -> None:
+    scenario = load_scenario(path)
+    assert scenario.grid_points() and scenario.at(scenario.grid_points()[0]).problem()
+
+
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match="cannot read"):
         load_scenario(tmp_path / "none.toml")
