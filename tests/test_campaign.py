@@ -205,3 +205,10 @@ def test_montecarlo_bad_options_are_one_line(tmp_path: Path, capsys: pytest.Capt
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2
     assert len(err) == 1 and err[0].startswith("rlmpc: error: ") and message in err[0]
+
+
+def test_a_scenario_without_a_tube_writes_nothing(tmp_path: Path) -> None:
+    scenario = replace(PAPER, disturbance_box=(0.5, 0.0, 0.5))  # Z wider than E
+    with pytest.raises(rlmpc.EmptyTightenedSetError):
+        run_campaign(CampaignSpec(scenario, runs=2), tmp_path / "mc", progress=False)
+    assert not (tmp_path / "mc").exists()

@@ -564,17 +564,17 @@ def run_campaign(spec: CampaignSpec, out: str | Path, workers: int | None = None
     workers = (os.cpu_count() or 1) if workers is None else workers
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ParameterError(f"workers must be an integer >= 1, got {workers!r}")
+    chunks = spec.chunks()
+    for point in spec.points():  # fail here, before writing anything, if a tube cannot be built
+        _prepared(spec.scenario.at(point), "robust_lmpc")
     parts = out / "parts"
     parts.mkdir(parents=True, exist_ok=True)
     _claim(out, spec)
     for stale in parts.glob(".*.tmp"):  # left by a killed writer; never a finished part
         stale.unlink(missing_ok=True)
-    chunks = spec.chunks()
     pending = [c for c in chunks if not _part(out, c.index).exists()]
     if max_chunks is not None:
         pending = pending[:max_chunks]
-    for chunk in pending:  # fail early, here, on a scenario whose tube cannot be built
-        _prepared(chunk.scenario, "robust_lmpc")
     start = time.perf_counter()
     runs_done = sum(c.stop - c.first for c in chunks if _part(out, c.index).exists())
     from tqdm import tqdm
