@@ -105,9 +105,10 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
         seed=args.seed, chunk_size=args.chunk_size, trace=_indices(args.trace))
     result = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler)
     content = json.loads((args.out / "summary.json").read_text())
-    print(f"{content['campaign']['rows']} runs x controllers, {spec.scenario.steps} steps, "
-          f"{result.chunks_run} of {result.chunks} chunks run now in "
-          f"{result.wall_time_s:.1f} s")
+    campaign = content["campaign"]
+    print(f"{campaign['rows']} rows = {spec.runs} runs x {campaign['points']} grid point(s) x "
+          f"{len(spec.controllers)} controller(s), {spec.scenario.steps} steps; "
+          f"{result.chunks_run} of {result.chunks} chunks run now in {result.wall_time_s:.1f} s")
     print(f"{'controller':<12} {'tube exits':>10} {'runs out':>8} {'max gauge':>9} "
           f"{'violations':>10} {'QP failures':>11} {'fallbacks':>9} {'p99 |final e_x| cm':>18}")
     for name, c in content["controllers"].items():
