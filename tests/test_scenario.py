@@ -88,6 +88,8 @@ BAD_FILES = [
      ["campaign.grid.slip", "[0.1]", "allowed: slip_spread, pole"]),
     ("wrong type", "a.toml", "[robot]\nwheel_radius = \"big\"\n",
      ["robot.wheel_radius", '"big"', "wrong type (string)", "allowed: a number > 0 (m)"]),
+    ("quoted number", "a.toml", "[tube]\nepsilon = \"1e-5\"\n",
+     ["tube.epsilon", '"1e-5"', "wrong type (string)", "without quotes"]),
     ("wrong type (bool for int)", "a.toml", "[run]\nsteps = true\n",
      ["run.steps", "true", "wrong type (boolean)", "an integer >= 1"]),
     ("wrong type (table)", "a.toml", "robot = 3\n",

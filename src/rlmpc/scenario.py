@@ -190,7 +190,9 @@ class _Type:
         if isinstance(value, str) and self.allowed.startswith(("a number", "a list")):
             try:
                 float(value)
-                hint = " (YAML reads 1e-5 as text: write 1.0e-5)"
+                hint = (" (YAML 1.1 reads 1e-5 as text: write 1.0e-5)"
+                        if source.endswith((".yaml", ".yml")) else
+                        " (write the number without quotes)")
             except ValueError:
                 pass
         what = problem or f"has the wrong type ({_kind_of(value)})"
