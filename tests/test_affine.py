@@ -59,10 +59,13 @@ def test_max_products_equal_numpy(dim, count):
     directions = np.ascontiguousarray(rng.normal(size=(dim, 50)))
     points = rng.normal(size=(count, dim))
     expected = np.max(points @ directions, axis=1)
+    expected_absolute = np.max(np.abs(points @ directions), axis=1)
     for kernel in {affine.max_products_into, affine.max_products_into_numpy}:
         out = np.empty(count)
         kernel(out, points, directions)
         np.testing.assert_allclose(out, expected, rtol=1e-13, atol=1e-13)
+        kernel(out, points, directions, True)
+        np.testing.assert_allclose(out, expected_absolute, rtol=1e-13, atol=1e-13)
     points[count // 2, dim - 1] = np.nan
     out = np.empty(count)
     affine.max_products_into(out, points, directions)

@@ -183,3 +183,12 @@ def test_tube_gauge_is_one_on_the_boundary_and_scales():
     scaled = z.center + 2.5 * (support_points - z.center)
     np.testing.assert_allclose(z.gauge(scaled, facets), 2.5, atol=1e-12)
     np.testing.assert_allclose(z.gauge(z.center[None, :], facets), 0.0, atol=1e-15)
+
+
+def test_gauge_on_half_the_facets_equals_the_full_facet_form():
+    z = RobustLMPC(paper_problem()).tube.z
+    f, g = z.facets()
+    points = z.center + np.random.default_rng(4).normal(scale=0.03, size=(400, 3))
+    full = z.gauge(points, (f.copy(), g.copy()))  # a copy: the general path, every facet
+    np.testing.assert_allclose(z.gauge(points), full, rtol=1e-12, atol=1e-15)
+    assert z.gauge(z.center) == 0.0

@@ -10,9 +10,9 @@ in one call, reading the vectors in place (no concatenation is allocated).
 never pass a ``max <= tolerance`` test). Every argument is a contiguous float64 array (the
 matrix in C or, faster, Fortran order); ``out`` must not overlap the inputs.
 
-``max_products_into(out, X, D)`` writes ``max_f D[:, f] . X[p]`` for each row p of X, the
-gauge of many points against a polytope with thousands of facets, without storing the
-products.
+``max_products_into(out, X, D, absolute=False)`` writes ``max_f D[:, f] . X[p]`` (or of its
+absolute value) for each row p of X: the gauge of many points against a polytope with
+thousands of facets, without storing the products.
 
 If the extension was not built (no C compiler at install time), the NumPy versions below
 are used; both are tested to agree. :data:`NATIVE` says which is active.
@@ -42,11 +42,14 @@ def max_affine_numpy(matrix: FloatArray, base: FloatArray, *vectors: FloatArray)
     return float(values[values.argmax()])  # argmax stops at the first NaN
 
 
-def max_products_into_numpy(out: FloatArray, points: FloatArray, directions: FloatArray) -> None:
-    """out[p] = max_f directions[:, f] . points[p], in NumPy (in chunks of points)."""
+def max_products_into_numpy(out: FloatArray, points: FloatArray, directions: FloatArray,
+                            absolute: bool = False) -> None:
+    """out[p] = max_f directions[:, f] . points[p] (of its absolute value if ``absolute``),
+    in NumPy, in chunks of points."""
     chunk = max(1, 2_000_000 // max(1, directions.shape[1]))  # bounds the temporary
     for start in range(0, points.shape[0], chunk):
-        out[start:start + chunk] = np.max(points[start:start + chunk] @ directions, axis=1)
+        products = points[start:start + chunk] @ directions
+        out[start:start + chunk] = np.max(np.abs(products) if absolute else products, axis=1)
 
 
 try:

@@ -161,7 +161,8 @@ class _Loop:
     times: list[float] = field(default_factory=list)
     inside: list[float] = field(default_factory=list)
     iterations: list[int] = field(default_factory=list)
-    active: list[bool] = field(default_factory=list)
+    applied: list[tuple[FloatArray | None, FloatArray]] = field(default_factory=list)
+    wheel_commands: list[FloatArray] = field(default_factory=list)
     failures: int = 0
     episode: int = -1
     k: int = 0
@@ -197,11 +198,23 @@ def _is_active(qp: CondensedQP, eta: FloatArray | None, e0: FloatArray) -> bool:
     return bool(np.min(np.minimum(rows - lower, upper - rows)) <= ACTIVE_TOLERANCE)
 
 
+def _active_share(loop: _Loop) -> float | None:
+    """Share of timed steps with a constraint active at the applied plan (QP entries), or
+    with a wheel command on its bound (do-mpc)."""
+    if loop.qp is not None:
+        qp = loop.qp
+        return float(np.mean([_is_active(qp, eta, e0) for eta, e0 in loop.applied]))
+    if not loop.wheel_commands:
+        return None
+    low, high = loop.scenario.problem.wheel_speed_bounds
+    w = np.array(loop.wheel_commands)
+    return float(np.mean(np.any(np.minimum(w - low, high - w) <= 1e-6, axis=1)))
+
+
 def _run_controller(loop: _Loop, count: int, timed: bool) -> None:
     clock = time.perf_counter
     controller = loop.controller
     robust = getattr(controller, "robust", False)
-    bounds = loop.scenario.problem.wheel_speed_bounds
     for _ in range(count):
         e = loop.error()
         e0 = controller.nominal.copy() if robust else e
@@ -213,12 +226,9 @@ def _run_controller(loop: _Loop, count: int, timed: bool) -> None:
             loop.inside.append(command.solve_time)
             loop.iterations.append(command.iterations)
             loop.failures += int(command.status != 0)
-            if loop.qp is not None:
-                loop.active.append(_is_active(loop.qp, getattr(controller, "plan", None), e0))
-            else:  # do-mpc: a wheel command on its bound
-                w = command.wheel_speeds
-                loop.active.append(bool(np.any(np.minimum(w - bounds[0], bounds[1] - w)
-                                               <= 1e-6)))
+            # kept for the active-set share, evaluated after the run
+            loop.applied.append((getattr(controller, "plan", None), e0))
+            loop.wheel_commands.append(command.wheel_speeds)
         loop.advance(command)
 
 
@@ -257,7 +267,7 @@ class _DaqpFloor:
                 self.call.inside.append(info["solve_time"])
                 self.call.iterations.append(info["iterations"])
                 self.call.failures += int(exitflag != 1)
-                self.call.active.append(_is_active(self.qp, eta, shadow.controller.nominal))
+                self.call.applied.append((eta, shadow.controller.nominal))
             shadow.advance(shadow.controller.step(e))
 
 
@@ -315,7 +325,7 @@ def _statistics(loop: _Loop, variables: int, use_inside: bool = False) -> dict[s
         "outliers_over_10x_median": int(np.sum(times > 10.0 * median)),
         "solver_reported_median_s": float(np.median(inside)) if inside.size else None,
         "mean_qp_iterations": float(np.mean(iterations)) if iterations else None,
-        "active_set_share": float(np.mean(loop.active)) if loop.active else None,
+        "active_set_share": _active_share(loop),
         "solver_failures": loop.failures,
     }
 

@@ -162,16 +162,33 @@ class Zonotope:
 
         ``max_i f_i^T (x - c) / (g_i - f_i^T c)`` over the facets ``f_i^T x <= g_i``: the
         smallest lambda >= 0 with ``x in c + lambda (Z - c)``; x lies in Z iff it is <= 1.
+
+        Z is symmetric about c: its facets come in pairs (f, -f) with the same
+        ``g - f^T c = ||G^T f||_1``, so with Z's own facets (``facets`` None or
+        ``self.facets()``) this is ``max |f^T (x - c)| / ||G^T f||_1`` over one facet of
+        each pair, half the products.
         """
-        f, g = self.facets() if facets is None else facets
-        radius = g - f @ self.center  # > 0: the facet form exists only for full dimension
-        scaled = np.ascontiguousarray((f / radius[:, None]).T)  # (n, facets)
         x = np.ascontiguousarray(np.asarray(points, dtype=np.float64) - self.center)
         rows = x.reshape(-1, self.dim)
         out = np.empty(rows.shape[0])
-        max_products_into(out, rows, scaled)
+        if facets is None or facets is self._facet_form:
+            max_products_into(out, rows, self._half_gauge_directions, True)
+        else:
+            f, g = facets
+            radius = g - f @ self.center  # > 0: the facet form exists only for full dimension
+            max_products_into(out, rows, np.ascontiguousarray((f / radius[:, None]).T))
         out = np.maximum(out, 0.0)
         return out.reshape(x.shape[:-1]) if x.ndim > 1 else out[0]
+
+    @cached_property
+    def _half_gauge_directions(self) -> FloatArray:
+        """f / ||G^T f||_1 for one facet f of each pair (f, -f), as columns (n, pairs)."""
+        f, _ = self._facet_form
+        nonzero = f != 0.0
+        leading = f[np.arange(f.shape[0]), np.argmax(nonzero, axis=1)]
+        half = f[leading > 0.0]  # the facet whose first non-zero entry is positive
+        radius = np.abs(half @ self.generators).sum(axis=1)
+        return np.ascontiguousarray((half / radius[:, None]).T)
 
     def contains(self, points: ArrayLike, facets: tuple[FloatArray, FloatArray] | None = None,
                  tol: float = 1e-9) -> NDArray[np.bool_]:

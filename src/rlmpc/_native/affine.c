@@ -172,7 +172,7 @@ static PyObject *max_affine(PyObject *module, PyObject *const *args, Py_ssize_t 
 
 /* max over f of (u_f a_q + v_f c_q + w_f e_q), for eight points q at a time. */
 static Py_ssize_t max_products_3d(const double *x, Py_ssize_t k, const double *d,
-                                  Py_ssize_t count, double *y) {
+                                  Py_ssize_t count, double *y, int absolute) {
     const double *d0 = d, *d1 = d + count, *d2 = d + 2 * count;
     Py_ssize_t p = 0;
     for (; p + 8 <= k; p += 8) {
@@ -184,7 +184,8 @@ static Py_ssize_t max_products_3d(const double *x, Py_ssize_t k, const double *d
         for (Py_ssize_t f = 0; f < count; ++f) {
             const double u = d0[f], v = d1[f], w = d2[f];
             for (int q = 0; q < 8; ++q) {
-                const double value = u * a[q] + v * c[q] + w * e[q];
+                const double product = u * a[q] + v * c[q] + w * e[q];
+                const double value = absolute ? fabs(product) : product;
                 best[q] = value > best[q] ? value : best[q];
             }
         }
@@ -193,7 +194,8 @@ static Py_ssize_t max_products_3d(const double *x, Py_ssize_t k, const double *d
     return p;
 }
 
-/* max_products_into(out, points, directions): out[p] = max_f directions[:, f] . points[p].
+/* max_products_into(out, points, directions[, absolute]):
+ * out[p] = max_f directions[:, f] . points[p], or max_f |directions[:, f] . points[p]|.
  *
  * points is (k, n) C-contiguous, directions (n, F) C-contiguous (one direction per
  * column), out (k,). The products are never stored: each point keeps a running maximum,
@@ -201,10 +203,13 @@ static Py_ssize_t max_products_3d(const double *x, Py_ssize_t k, const double *d
 static PyObject *max_products_into(PyObject *module, PyObject *const *args, Py_ssize_t nargs) {
     (void)module;
     Buffers b = {.held = 0};
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "max_products_into(out, points, directions)");
+    if (nargs != 3 && nargs != 4) {
+        PyErr_SetString(PyExc_TypeError,
+                        "max_products_into(out, points, directions, absolute=False)");
         return NULL;
     }
+    int absolute = nargs == 4 ? PyObject_IsTrue(args[3]) : 0;
+    if (absolute < 0) return NULL;
     Py_buffer *out = acquire(&b, args[0], 1, 1, "out");
     Py_buffer *points = out ? acquire(&b, args[1], 2, 0, "points") : NULL;
     Py_buffer *directions = points ? acquire(&b, args[2], 2, 0, "directions") : NULL;
@@ -221,7 +226,7 @@ static PyObject *max_products_into(PyObject *module, PyObject *const *args, Py_s
     double *y = (double *)out->buf;
     Py_ssize_t p = 0;
     Py_BEGIN_ALLOW_THREADS
-    if (n == 3) p = max_products_3d(x, k, d, count, y);  /* the tube's case, R^3 */
+    if (n == 3) p = max_products_3d(x, k, d, count, y, absolute);  /* the tube's case, R^3 */
     for (; p + 4 <= k; p += 4) {
         double best[4] = {-INFINITY, -INFINITY, -INFINITY, -INFINITY};
         for (Py_ssize_t f = 0; f < count; ++f) {
@@ -230,7 +235,10 @@ static PyObject *max_products_into(PyObject *module, PyObject *const *args, Py_s
                 const double dj = d[j * count + f];
                 for (int q = 0; q < 4; ++q) v[q] += dj * x[(p + q) * n + j];
             }
-            for (int q = 0; q < 4; ++q) best[q] = v[q] > best[q] ? v[q] : best[q];
+            for (int q = 0; q < 4; ++q) {
+                const double value = absolute ? fabs(v[q]) : v[q];
+                best[q] = value > best[q] ? value : best[q];
+            }
         }
         for (int q = 0; q < 4; ++q) y[p + q] = best[q];
     }
@@ -239,6 +247,7 @@ static PyObject *max_products_into(PyObject *module, PyObject *const *args, Py_s
         for (Py_ssize_t f = 0; f < count; ++f) {
             double v = 0.0;
             for (Py_ssize_t j = 0; j < n; ++j) v += d[j * count + f] * x[p * n + j];
+            if (absolute) v = fabs(v);
             best = v > best ? v : best;
         }
         y[p] = best;
@@ -256,8 +265,8 @@ static PyObject *max_products_into(PyObject *module, PyObject *const *args, Py_s
 
 static PyMethodDef methods[] = {
     {"max_products_into", (PyCFunction)(void (*)(void))max_products_into, METH_FASTCALL,
-     "max_products_into(out, points, directions): out[p] = max over columns f of "
-     "directions[:, f] . points[p]."},
+     "max_products_into(out, points, directions, absolute=False): out[p] = max over columns "
+     "f of directions[:, f] . points[p] (of its absolute value if absolute)."},
     {"affine_into", (PyCFunction)(void (*)(void))affine_into, METH_FASTCALL,
      "affine_into(out, matrix, base, *vectors): out = base + matrix @ concat(vectors)."},
     {"max_affine", (PyCFunction)(void (*)(void))max_affine, METH_FASTCALL,
