@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike
 from ._checks import FloatArray
 from .controller import ControlStep, PlanSource, RobustLMPC, _measured, _PlanFollower
 from .error_model import pose_from_error
+from .errors import DependencyError
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .problem import TrackingProblem
@@ -55,9 +56,9 @@ def _require(module: str, user: str) -> Any:
     try:
         return importlib.import_module(module)
     except ImportError as e:
-        raise ImportError(
+        raise DependencyError(
             f"{user} needs the optional package {module!r}; install the benchmark extras "
-            'with pip install "rlmpc[bench]"'
+            'with pip install "rlmpc[bench]", or run rlmpc bench --no-peers'
         ) from e
 
 
