@@ -70,3 +70,32 @@ def test_max_products_equal_numpy(dim, count):
     out = np.empty(count)
     affine.max_products_into(out, points, directions)
     assert np.isnan(out[count // 2]) and np.isfinite(np.delete(out, count // 2)).all()
+
+
+def test_the_numpy_fallback_controls_exactly_like_the_c_kernels():
+    """Without the extension (no compiler at install) the package falls back to NumPy; the
+    controller's commands must not change."""
+    import json
+    import subprocess
+    import sys
+
+    script = (
+        "import sys, json; sys.modules['rlmpc._native.affine'] = None\n"
+        "import numpy as np, rlmpc, rlmpc.affine\n"
+        "assert not rlmpc.affine.NATIVE\n"
+        "p = rlmpc.paper_problem(); c = rlmpc.RobustLMPC(p)\n"
+        "plant = rlmpc.LinearPlant(p.model, rlmpc.draw_disturbances(p.disturbance, 30, 7))\n"
+        "r = rlmpc.simulate(c, plant, p, [-0.1, -0.2, -0.2], 30, tube=(c.tube.z, None))\n"
+        "print(json.dumps([r.wheel_speeds.tolist(), r.tube_gauge.tolist()]))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          check=True, timeout=120)
+    wheels, gauge = (np.array(v) for v in json.loads(done.stdout))
+    from rlmpc import LinearPlant, RobustLMPC, draw_disturbances, paper_problem, simulate
+
+    p = paper_problem()
+    c = RobustLMPC(p)
+    plant = LinearPlant(p.model, draw_disturbances(p.disturbance, 30, 7))
+    r = simulate(c, plant, p, [-0.1, -0.2, -0.2], 30, tube=(c.tube.z, None))
+    np.testing.assert_allclose(wheels, r.wheel_speeds, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(gauge, r.tube_gauge, rtol=1e-12, atol=1e-14)
