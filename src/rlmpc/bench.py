@@ -19,8 +19,9 @@ of a shared machine affects them alike; ratios are taken within the run.
 
 The floor is DAQP alone on the same sequence of QPs as robust LMPC: ``daqp_call`` is the
 Python call ``update`` + ``solve`` on a ``daqp.Model`` set up like ours, and
-``daqp_inside`` the time DAQP reports for itself. The QP data of each floor call is
-prepared outside its timing.
+``daqp_inside`` the time DAQP reports for itself. The QP data of a block of floor calls is
+prepared first, untimed, and the calls then run back to back (warm caches), so the floor
+is a lower bound and ``ours / floor`` does not flatter us.
 """
 
 from __future__ import annotations
@@ -253,11 +254,17 @@ class _DaqpFloor:
         self.inside: list[float] = []
 
     def run(self, count: int, timed: bool) -> None:
-        clock = time.perf_counter
+        """``count`` calls. The shadow first produces this block's QPs (untimed); the calls
+        then run back to back, so the floor is measured with warm caches: a lower bound."""
         shadow, model = self.shadow, self.model
+        block = []
         for _ in range(count):
             e = shadow.error()
-            f, lower, upper = self.qp.data(shadow.controller.nominal)
+            nominal = shadow.controller.nominal
+            block.append((nominal, *self.qp.data(nominal)))
+            shadow.advance(shadow.controller.step(e))
+        clock = time.perf_counter
+        for nominal, f, lower, upper in block:
             start = clock()
             model.update(f=f, bupper=upper, blower=lower)
             eta, _, exitflag, info = model.solve()
@@ -267,8 +274,7 @@ class _DaqpFloor:
                 self.call.inside.append(info["solve_time"])
                 self.call.iterations.append(info["iterations"])
                 self.call.failures += int(exitflag != 1)
-                self.call.applied.append((eta, shadow.controller.nominal))
-            shadow.advance(shadow.controller.step(e))
+                self.call.applied.append((eta, nominal))
 
 
 def _our_controllers(problem: TrackingProblem) -> dict[str, Any]:
