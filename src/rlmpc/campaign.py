@@ -38,7 +38,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
 
 from ._checks import FloatArray
 from .controller import LMPC, RobustLMPC
@@ -47,7 +46,7 @@ from .experiment import CONTROLLERS, build_controller
 from .plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
 from .problem import TrackingProblem
 from .scenario import GRID_KEYS, Scenario
-from .simulation import CONSTRAINT_TOLERANCE, TUBE_TOLERANCE
+from .simulation import ClosedLoopResult, simulate
 from .zonotope import Zonotope
 
 __all__ = [
@@ -56,7 +55,6 @@ __all__ = [
     "CampaignResult",
     "CampaignSpec",
     "Chunk",
-    "closed_loop",
     "run_campaign",
     "run_chunk",
     "run_seed",
@@ -183,14 +181,6 @@ class _Prepared:
     problem: TrackingProblem
     z: Zonotope
     calm: dict[tuple[float, ...], FloatArray] = field(default_factory=dict)
-    facets: tuple[FloatArray, FloatArray] = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.facets = self.z.facets()
-
-    def gauges(self, points: FloatArray) -> FloatArray:
-        """Tube gauge of each row (:meth:`Zonotope.gauge`)."""
-        return self.z.gauge(points, self.facets)
 
 
 # Invariant: one entry per (scenario at a grid point, controller name) seen by this process;
@@ -213,108 +203,50 @@ def _prepared(scenario: Scenario, name: str) -> _Prepared:
     return _CACHE[key]
 
 
-@dataclass(frozen=True)
-class _Record:
-    errors: FloatArray  # (N + 1, 3)
-    nominal: FloatArray | None  # (N + 1, 3) for a robust controller
-    wheels: FloatArray  # (N, 2)
-    status: np.ndarray  # (N,) int8
-    source: np.ndarray  # (N,) int8
-    step_time: FloatArray  # (N,)
+def _run(item: _Prepared, plant: LinearPlant | NonlinearPlant, e0: FloatArray, steps: int,
+         nominal: FloatArray | None) -> ClosedLoopResult:
+    """One closed loop of :func:`rlmpc.simulate`, with the tube gauge against Z."""
+    return simulate(item.controller, plant, item.problem, e0, steps,
+                    tube=(item.z, item.z.facets()), nominal=nominal)
 
 
-def closed_loop(controller: LMPC | RobustLMPC, plant: LinearPlant | NonlinearPlant,
-                e0: FloatArray, steps: int) -> _Record:
-    """The loop of :func:`rlmpc.simulate`, recording only what a campaign row needs.
-
-    Same steps in the same order (``reset``, then ``controller.step(e)`` timed alone and
-    ``plant.step``), so the trajectory is bit for bit that of ``simulate``. The per-step
-    values are copied into lists and stacked once (a copy, in case a controller or plant
-    updates its arrays in place).
-    """
-    e = plant.reset(e0)
-    controller.reset(e)
-    robust = isinstance(controller, RobustLMPC)
-    errors = [e.copy()]
-    nominal = [controller.nominal.copy()] if isinstance(controller, RobustLMPC) else []
-    wheels, status, source, step_time = [], [], [], []
-    clock = time.perf_counter
-    step = controller.step
-    advance = plant.step
-    for k in range(steps):
-        start = clock()
-        command = step(e)
-        step_time.append(clock() - start)
-        w = command.wheel_speeds
-        wheels.append(w.copy())
-        status.append(command.status)
-        source.append(command.source)
-        e = advance(k, w)
-        errors.append(e.copy())
-        if robust:
-            nominal.append(controller.nominal.copy())  # type: ignore[union-attr]
-    return _Record(np.array(errors), np.array(nominal) if robust else None,
-                   np.array(wheels).reshape(steps, 2), np.array(status, dtype=np.int8),
-                   np.array(source, dtype=np.int8), np.array(step_time))
-
-
-def _max_gauge(prepared: _Prepared, points: FloatArray) -> float:
-    """max_k gauge(points_k): the gauge is convex, so its maximum is at a hull vertex."""
-    try:
-        points = points[ConvexHull(points).vertices]
-    except (QhullError, ValueError):  # flat or too few points: use every point
-        pass
-    return float(np.max(prepared.gauges(points)))
-
-
-def _row_metrics(record: _Record, nominal: FloatArray, prepared: _Prepared) -> dict[str, Any]:
-    """The per-run figures of :class:`rlmpc.ClosedLoopResult`, from the lean record."""
-    problem = prepared.problem
-    e = record.errors
-    deviation = e - nominal
-    gauge = _max_gauge(prepared, deviation)
-    exits = 0
-    if gauge > 1.0 + TUBE_TOLERANCE:
-        exits = int(np.sum(prepared.gauges(deviation) > 1.0 + TUBE_TOLERANCE))
-    low, high = problem.wheel_speed_bounds
-    state = np.maximum(np.max(np.abs(e) - problem.error_limit, axis=1), 0.0)
-    wheels = record.wheels
-    inputs = np.maximum(np.max(np.maximum(wheels - high, low - wheels), axis=1), 0.0)
+def _row_metrics(result: ClosedLoopResult) -> dict[str, Any]:
+    """The per-run figures of a campaign row."""
+    e = result.error
     row: dict[str, Any] = {}
     for name, values in (("rms", np.sqrt(np.mean(e**2, axis=0))),
                          ("max_abs", np.max(np.abs(e), axis=0)), ("final", e[-1])):
         row.update({f"{name}_{c}": float(v) for c, v in zip(_COMPONENTS, values)})
     row.update({
-        "violations": int(np.sum(state[1:] > CONSTRAINT_TOLERANCE)
-                          + np.sum(inputs > CONSTRAINT_TOLERANCE)),
-        "tube_exits": exits,
+        "violations": result.violations,
+        "tube_exits": result.tube_exits,
         "samples": int(e.shape[0]),
-        "max_tube_gauge": gauge,
-        "qp_failures": int(np.sum(record.status != 0)),
-        "fallbacks": int(np.sum(record.source != 0)),
-        "step_time_median_s": float(np.median(record.step_time)),
-        "step_time_max_s": float(np.max(record.step_time)),
+        "max_tube_gauge": result.max_tube_gauge,
+        "qp_failures": result.qp_failures,
+        "fallbacks": result.fallbacks,
+        "step_time_median_s": float(np.median(result.step_time)),
+        "step_time_max_s": float(np.max(result.step_time)),
     })
     return row
 
 
-def _trace(run: int, name: str, record: _Record, nominal: FloatArray,
-           prepared: _Prepared, ts: float) -> dict[str, Any]:
-    steps = record.wheels.shape[0]
+def _trace(run: int, name: str, result: ClosedLoopResult, nominal: FloatArray,
+           ts: float) -> dict[str, Any]:
+    steps = result.steps
     pad = np.full((1, 2), np.nan)
-    wheels = np.vstack([record.wheels, pad])
+    wheels = np.vstack([result.wheel_speeds, pad])
     columns: dict[str, Any] = {
         "run": np.full(steps + 1, run), "controller": [name] * (steps + 1),
         "k": np.arange(steps + 1), "t_s": ts * np.arange(steps + 1),
     }
     for i, c in enumerate(_COMPONENTS):
-        columns[f"e_{c}"] = record.errors[:, i]
+        columns[f"e_{c}"] = result.error[:, i]
         columns[f"ebar_{c}"] = nominal[:, i]
     columns["w_l_rad_s"], columns["w_r_rad_s"] = wheels[:, 0], wheels[:, 1]
-    columns["status"] = np.append(record.status, -1).astype(np.int8)
-    columns["source"] = np.append(record.source, -1).astype(np.int8)
-    columns["tube_gauge"] = prepared.gauges(record.errors - nominal)
-    columns["step_time_s"] = np.append(record.step_time, np.nan)
+    columns["status"] = np.append(result.status, -1).astype(np.int8)
+    columns["source"] = np.append(result.source, -1).astype(np.int8)
+    columns["tube_gauge"] = result.tube_gauge
+    columns["step_time_s"] = np.append(result.step_time, np.nan)
     return columns
 
 
@@ -338,25 +270,24 @@ def run_chunk(chunk: Chunk) -> dict[str, Any]:
         else:
             realisation = draw_slips(nominal_slip, [scenario.slip_spread] * 2, steps, seed)
         for name, item in prepared.items():
-            record = closed_loop(item.controller, _plant(scenario, item.problem, realisation),
-                                 e0, steps)
-            nominal = record.nominal if record.nominal is not None else \
-                _calm(scenario, item, e0)
+            calm = None if item.controller.robust else _calm(scenario, item, e0)
+            result = _run(item, _plant(scenario, item.problem, realisation), e0, steps, calm)
+            nominal = result.nominal
+            assert nominal is not None  # the controller's own, or its calm run
             rows.append({"run": run, "point": chunk.point, "seed": seed, "controller": name,
                          **params, "plant": scenario.plant, "disturbance": scenario.disturbance,
                          **{f"e0_{c}": float(v) for c, v in zip(_COMPONENTS, e0)},
-                         **_row_metrics(record, nominal, item)})
-            deviation = record.errors - nominal
+                         **_row_metrics(result)})
+            errors, deviation = result.error, result.error - nominal
             if name not in envelopes:
-                envelopes[name] = [record.errors, record.errors, deviation, deviation]
+                envelopes[name] = [errors, errors, deviation, deviation]
             else:
                 lo_e, hi_e, lo_d, hi_d = envelopes[name]
-                envelopes[name] = [np.minimum(lo_e, record.errors),
-                                   np.maximum(hi_e, record.errors),
+                envelopes[name] = [np.minimum(lo_e, errors), np.maximum(hi_e, errors),
                                    np.minimum(lo_d, deviation), np.maximum(hi_d, deviation)]
             if run in chunk.trace:
                 traces.setdefault(run, []).append(
-                    _trace(run, name, record, nominal, item, scenario.ts))
+                    _trace(run, name, result, nominal, scenario.ts))
     return {"index": chunk.index, "point": chunk.point, "rows": rows, "traces": traces,
             "envelopes": {name: [a.tolist() for a in arrays]
                           for name, arrays in envelopes.items()}}
@@ -380,8 +311,8 @@ def _calm(scenario: Scenario, item: _Prepared, e0: FloatArray) -> FloatArray:
             calm = np.tile(item.problem.model.robot.nominal_slip, (steps, 1))
         if len(item.calm) > 64:  # random initial errors: keep the cache small
             item.calm.clear()
-        item.calm[key] = closed_loop(item.controller, _plant(scenario, item.problem, calm),
-                                     e0, steps).errors
+        item.calm[key] = simulate(item.controller, _plant(scenario, item.problem, calm),
+                                  item.problem, e0, steps).error
     return item.calm[key]
 
 
