@@ -177,13 +177,12 @@ class LMPC:
             (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
             max_iterations=max_iterations,
         )
-        self._feedforward = problem.model.feedforward
         self._planner = _PlanFollower(self.qp, self.lqr.k, lower, upper)
         # [w; u] = [w_ff; 0] + [I; I] u(0)
         m = lower.size
         self._input_map, self._plan_map = _output_maps(np.vstack([np.eye(m), np.eye(m)]),
                                                        self._planner.first, m)
-        self._output_base = np.concatenate([self._feedforward, np.zeros(m)])
+        self._output_base = np.concatenate([problem.model.feedforward, np.zeros(m)])
         self._inputs = m
 
     @property
@@ -280,7 +279,6 @@ class RobustLMPC:
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
         a, b = problem.model.matrices
-        self._a, self._b = a, b
         self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
         self.tube = design_tube(problem, self.lqr, self.basis.horizon, epsilon, flat_inflation,
                                 verification)
@@ -290,20 +288,18 @@ class RobustLMPC:
             (self.tube.feedback_lower, self.tube.feedback_upper),
             max_iterations=max_iterations,
         )
-        self._gain = self.lqr.k
-        self._feedforward = problem.model.feedforward
-        self._planner = _PlanFollower(self.qp, self._gain, self.tube.feedback_lower[0],
+        self._planner = _PlanFollower(self.qp, self.lqr.k, self.tube.feedback_lower[0],
                                       self.tube.feedback_upper[0])
         self.nominal = np.zeros(3)
         # One affine map of [u_bar; e; e_bar] gives, row blocks in this order, the command
         # w = w_ff + u, Eq. (14)'s u = u_bar + K (e - e_bar), u_bar itself and Eq. (15)'s
         # e_bar+ = A e_bar + B u_bar; with u_bar = L_0 eta it acts on the plan directly.
         n, m = b.shape
-        k, eye, zero = self._gain, np.eye(m), np.zeros
+        k, eye, zero = self.lqr.k, np.eye(m), np.zeros
         on_input = np.block([[eye, k, -k], [eye, k, -k], [eye, zero((m, 2 * n))],
                              [b, zero((n, n)), a]])
         self._input_map, self._plan_map = _output_maps(on_input, self._planner.first, m)
-        self._output_base = np.concatenate([self._feedforward, zero(2 * m + n)])
+        self._output_base = np.concatenate([problem.model.feedforward, zero(2 * m + n)])
         self._inputs = m
 
     @property

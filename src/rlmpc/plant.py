@@ -52,11 +52,10 @@ class LinearPlant:
     def __init__(self, model: ErrorModel, disturbances: ArrayLike) -> None:
         self.model = model
         self.disturbances = np.asarray(disturbances, dtype=np.float64).reshape(-1, 3)
-        self._a, self._b = model.matrices
-        self._feedforward = model.feedforward
+        a, b = model.matrices
         # e+ = [A B] [e; w] + (d(k) - B w_ff): one affine map per step
-        self._map = np.asfortranarray(np.hstack([self._a, self._b]))
-        self._offsets = np.ascontiguousarray(self.disturbances - self._b @ self._feedforward)
+        self._map = np.asfortranarray(np.hstack([a, b]))
+        self._offsets = np.ascontiguousarray(self.disturbances - b @ model.feedforward)
         self.error = np.zeros(3)
         self.time = 0.0
 

@@ -202,20 +202,15 @@ class CondensedQP:
                           info["solve_time"], exitflag)
 
     def is_feasible(self, eta: FloatArray, e0: FloatArray) -> bool:
-        """Whether plan eta satisfies every constraint from e0, to the feasibility slack."""
-        _, lower, upper = self.data(e0)
-        return self._satisfies(eta, lower, upper)
+        """Whether plan eta satisfies every constraint from e0, to the feasibility slack (the
+        test :meth:`solve` applies to DAQP's answer; False for a NaN in eta)."""
+        eta, e0 = (np.ascontiguousarray(v, dtype=np.float64) for v in (eta, e0))
+        return bool(max_affine(self._check_map, self._check_base, eta, e0) <= self._slack)
 
     @property
     def feasibility_slack(self) -> float:
         """Absolute slack accepted on a constraint row: 10 primal tolerances of the widest row."""
         return 10.0 * self.primal_tolerance * (1.0 + float(np.max(self.upper - self.lower)))
-
-    def _satisfies(self, eta: FloatArray, lower: FloatArray, upper: FloatArray) -> bool:
-        # A NaN in eta makes both maxima NaN and the comparison False.
-        row = self.constraints @ eta
-        slack = self._slack
-        return bool((row - upper).max() <= slack and (lower - row).max() <= slack)
 
     def cost(self, eta: FloatArray, e0: FloatArray) -> float:
         """1/2 eta^T H eta + (F e0)^T eta."""
