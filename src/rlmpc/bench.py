@@ -41,8 +41,9 @@ import numpy as np
 
 from ._checks import FloatArray
 from .affine import NATIVE
-from .controller import LMPC, ControlStep, RobustLMPC, design_tube
+from .controller import ControlStep, RobustLMPC, design_tube
 from .errors import ParameterError
+from .experiment import ExperimentConfig, build_controller
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .plant import LinearPlant, draw_disturbances
@@ -238,20 +239,10 @@ class _DaqpFloor:
     ``daqp.Model`` (set up like ours) solves the QP from it."""
 
     def __init__(self, scenario: BenchScenario, seed: int) -> None:
-        import daqp
-
-        self.shadow = _Loop("shadow", RobustLMPC(scenario.problem), scenario, seed,
-                            None)
-        qp = self.shadow.controller.qp
-        self.qp = qp
-        self.model = daqp.Model()
-        exitflag, _ = self.model.setup(qp.hessian, np.zeros(qp.size), qp.constraints,
-                                       qp.upper.copy(), qp.lower.copy())
-        if exitflag < 0:
-            raise RuntimeError(f"DAQP setup of the floor failed with exit flag {exitflag}")
-        self.model.settings = {"iter_limit": 1000, "primal_tol": qp.primal_tolerance}
-        self.call = _Loop("daqp_call", None, scenario, seed, qp)
-        self.inside: list[float] = []
+        self.shadow = _Loop("shadow", RobustLMPC(scenario.problem), scenario, seed, None)
+        self.qp = self.shadow.controller.qp
+        self.model = self.qp.new_daqp_model()
+        self.call = _Loop("daqp_call", None, scenario, seed, self.qp)
 
     def run(self, count: int, timed: bool) -> None:
         """``count`` calls. The shadow first produces this block's QPs (untimed); the calls
@@ -278,9 +269,8 @@ class _DaqpFloor:
 
 
 def _our_controllers(problem: TrackingProblem) -> dict[str, Any]:
-    laguerre, pulse = LaguerreBasis(), LaguerreBasis.pulse(2, LaguerreBasis().horizon)
-    return {"robust_lmpc": RobustLMPC(problem, laguerre), "lmpc": LMPC(problem, laguerre),
-            "mpc": LMPC(problem, pulse), "tube_mpc": RobustLMPC(problem, pulse)}
+    config = ExperimentConfig()  # the paper's Laguerre network and horizon
+    return {name: build_controller(name, problem, config) for name in OURS}
 
 
 def _peer_controllers(problem: TrackingProblem) -> dict[str, Any]:

@@ -159,11 +159,17 @@ class CondensedQP:
         self._check_map = np.asfortranarray(np.block([[self.constraints, self.offset],
                                                        [-self.constraints, -self.offset]]))
         self._check_base = np.concatenate([-self.upper, self.lower])
+        self.max_iterations = int(max_iterations)
         # Invariant: the model holds H and C from here on; solve() updates f and bounds only.
-        self._model = daqp.Model()
+        self._model = self.new_daqp_model()
+
+    def new_daqp_model(self) -> daqp.Model:
+        """A ``daqp.Model`` set up with H, C and the bounds for e0 = 0, and this QP's
+        settings (the one :meth:`solve` uses is made so; a benchmark can make another)."""
+        model = daqp.Model()
         try:
-            exitflag, _ = self._model.setup(
-                self.hessian, np.zeros(basis.size), self.constraints, self.upper.copy(),
+            exitflag, _ = model.setup(
+                self.hessian, np.zeros(self.basis.size), self.constraints, self.upper.copy(),
                 self.lower.copy(),
             )
         except Exception as e:  # DAQP raises plain exceptions on bad data
@@ -173,7 +179,8 @@ class CondensedQP:
                 f"DAQP setup failed with exit flag {exitflag}; the Hessian must be positive "
                 "definite (check R > 0 and the Laguerre orders)"
             )
-        self._model.settings = {"iter_limit": int(max_iterations), "primal_tol": primal_tolerance}
+        model.settings = {"iter_limit": self.max_iterations, "primal_tol": self.primal_tolerance}
+        return model
 
     @property
     def size(self) -> int:
