@@ -320,7 +320,7 @@ class QpsolversRobustLMPC(_RobustPeer):
                  solver: str = "quadprog", epsilon: float = 1e-5) -> None:
         qpsolvers = _require("qpsolvers", "QpsolversRobustLMPC")
         if solver not in qpsolvers.available_solvers:
-            raise ImportError(
+            raise DependencyError(
                 f"qpsolvers has no solver {solver!r} installed (it has "
                 f"{sorted(qpsolvers.available_solvers)}); pip install \"rlmpc[bench]\" "
                 "installs quadprog"
