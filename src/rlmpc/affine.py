@@ -14,6 +14,12 @@ matrix in C or, faster, Fortran order); ``out`` must not overlap the inputs.
 absolute value) for each row p of X: the gauge of many points against a polytope with
 thousands of facets, without storing the products.
 
+``limit_command(out, lower, upper, previous, step, tolerance)`` is the last line of a
+controller step: -1 (nothing changed) if any entry of ``out`` is not finite; else it clips
+the command ``out[:m]`` into ``[max(lower, previous - step), min(upper, previous + step)]``,
+stores the result in ``previous`` and returns how many entries moved by more than
+``tolerance``.
+
 If the extension was not built (no C compiler at install time), the NumPy versions below
 are used; both are tested to agree. :data:`NATIVE` says which is active.
 """
@@ -25,7 +31,8 @@ import numpy as np
 from ._checks import FloatArray
 
 __all__ = [
-    "NATIVE", "affine_into", "affine_into_numpy", "max_affine", "max_affine_numpy",
+    "NATIVE", "affine_into", "affine_into_numpy", "limit_command", "limit_command_numpy",
+    "max_affine", "max_affine_numpy",
     "max_products_into", "max_products_into_numpy",
 ]
 
@@ -52,11 +59,27 @@ def max_products_into_numpy(out: FloatArray, points: FloatArray, directions: Flo
         out[start:start + chunk] = np.max(np.abs(products) if absolute else products, axis=1)
 
 
+def limit_command_numpy(out: FloatArray, lower: FloatArray, upper: FloatArray,
+                        previous: FloatArray, step: FloatArray, tolerance: float) -> int:
+    """The command guard (module docstring), in NumPy."""
+    if not np.isfinite(out).all():
+        return -1
+    m = lower.size
+    low = np.maximum(lower, previous - step)
+    high = np.minimum(upper, previous + step)
+    command = out[:m]
+    moved = int(np.sum((low - command > tolerance) | (command - high > tolerance)))
+    np.minimum(np.maximum(command, low), high, out=command)
+    previous[:] = command
+    return moved
+
+
 try:
-    from ._native.affine import affine_into, max_affine, max_products_into
+    from ._native.affine import affine_into, limit_command, max_affine, max_products_into
 
     NATIVE = True
 except ImportError:  # pragma: no cover - depends on the build
     affine_into, max_affine = affine_into_numpy, max_affine_numpy
+    limit_command = limit_command_numpy
     max_products_into = max_products_into_numpy
     NATIVE = False

@@ -11,6 +11,28 @@ controller falls back, in this order, to
    robust controller, which keeps the tube law ``u = u_bar + K (e - e_bar)`` inside U).
 
 Each step records which was used. An iteration limit is never taken as success.
+
+Off the model the tube can be left: a disturbance outside D (slip that is not the modelled
+one, a physics engine) pushes ``y = e - e_bar`` out of Z, and then the tube law's
+``K y`` is unbounded. So the robust controller tests ``y in Z`` at every step and, when it
+is not, **re-anchors** its nominal state before solving (Mayne, Seron and Rakovic 2005
+choose e_bar(k) in ``e(k) - Z``; rlmpc takes two points of that set):
+
+1. ``e_bar = e`` (y = 0), if the nominal QP from there is solved to optimality;
+2. else ``e_bar = e - y / g``, g the gauge of y in Z: the point where the segment from e to
+   the old e_bar enters ``e - Z``, with the fallback chain above from there.
+
+Either way y is back in Z, so ``u = u_bar + K y`` lies in U again whenever u_bar lies in
+U - K Z (an optimal or shifted plan, or the emergency law). The step reports it
+(``recovered``) and a run counts it.
+
+Last, every command passes the **command guard**: each wheel speed is clipped into
+``[w_min, w_max]`` and, with a wheel acceleration limit, into ``w(k-1) +- Ts a_max``, so no
+command of any controller ever leaves the limits. Whenever the guard has to move a command
+by more than 1e-9 rad/s the step says so (``saturated``): on the model with every solve
+optimal it never does; it catches the emergency law's corner cases and anything off the
+model. A measurement so large that the step's arithmetic overflows is refused with
+:class:`~rlmpc.errors.MeasurementError` and leaves the controller as it was.
 """
 
 from __future__ import annotations
@@ -23,14 +45,19 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._checks import FloatArray
-from .affine import affine_into
-from .errors import MeasurementError, ParameterError, SetComputationError, ShapeError
+from .affine import affine_into, limit_command
+from .errors import (
+    ControllerStateError, MeasurementError, ParameterError, SetComputationError, ShapeError,
+)
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .mrpi import minimal_rpi_approximation
 from .problem import TrackingProblem
 from .qp import CondensedQP, QPSolution, QPStatus
-from .tube import TubeTightening, certify_invariance, check_invariance, tighten_box
+from .tube import (
+    TubeMembership, TubeTightening, certify_invariance, check_invariance, step_tightening,
+    tighten_box,
+)
 
 __all__ = ["LMPC", "ControlStep", "PlanSource", "RobustLMPC", "design_tube"]
 
@@ -45,6 +72,7 @@ class PlanSource(enum.IntEnum):
 
 _OPTIMAL, _FROM_PLAN, _EMERGENCY = QPStatus.OPTIMAL, PlanSource.OPTIMAL, PlanSource.EMERGENCY
 _FLOAT64 = np.dtype(np.float64)
+GUARD_TOLERANCE = 1e-9  # rad/s a command may be moved by the guard without counting as saturated
 
 
 class ControlStep(NamedTuple):
@@ -58,6 +86,10 @@ class ControlStep(NamedTuple):
         source: optimal plan, shifted plan or emergency law.
         iterations: QP iterations.
         solve_time: time inside DAQP, s.
+        saturated: the command guard had to clip the command into the wheel limits (module
+            docstring); wheel_speeds and feedback are the clipped values.
+        recovered: the robust controller re-anchored its nominal state this step, because
+            e - e_bar had left Z.
     """
 
     wheel_speeds: FloatArray
@@ -67,6 +99,8 @@ class ControlStep(NamedTuple):
     source: PlanSource
     iterations: int
     solve_time: float
+    saturated: bool = False
+    recovered: bool = False
 
 
 def _measured(error: ArrayLike) -> FloatArray:
@@ -77,10 +111,14 @@ def _measured(error: ArrayLike) -> FloatArray:
             return error
     try:
         e = np.asarray(error, dtype=np.float64)
+    except OverflowError:
+        raise MeasurementError(
+            f"measured error {_abbreviated(error)} does not fit in a float; check the pose "
+            "estimate before calling the controller") from None
     except (TypeError, ValueError):
         e = None
     if e is None or e.shape != (3,):
-        got = f"{error!r}" if e is None else f"shape {e.shape}: {error!r}"
+        got = _abbreviated(error) if e is None else f"shape {e.shape}: {_abbreviated(error)}"
         raise ShapeError(
             f"measured error must be 3 numbers [e_x m, e_y m, e_theta rad], got {got}"
         )
@@ -90,6 +128,60 @@ def _measured(error: ArrayLike) -> FloatArray:
             "calling the controller"
         )
     return np.ascontiguousarray(e)
+
+
+def _abbreviated(value: object, limit: int = 120) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
+
+
+def _overflow(e: FloatArray) -> MeasurementError:
+    return MeasurementError(
+        f"measured error {e.tolist()} is so large that the controller's arithmetic overflows; "
+        "check the pose estimate before calling the controller")
+
+
+def _check_controller_arguments(problem: object, basis: object, max_iterations: object) -> None:
+    if not isinstance(problem, TrackingProblem):
+        raise ParameterError(
+            f"problem must be a TrackingProblem, got {_abbreviated(problem)}; build one with "
+            "rlmpc.paper_problem() or Scenario.problem()")
+    if basis is not None and not isinstance(basis, LaguerreBasis):
+        raise ParameterError(f"basis must be a LaguerreBasis or None, got {_abbreviated(basis)}")
+    if basis is not None and basis.inputs != 2:
+        raise ParameterError(
+            f"the basis has {basis.inputs} Laguerre networks (orders {list(basis.orders)}) but "
+            "the robot has 2 inputs; give one order per wheel, e.g. orders=(2, 2)")
+    if (isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer))
+            or max_iterations < 1):
+        raise ParameterError(
+            f"max_iterations must be an integer >= 1, got {_abbreviated(max_iterations)}")
+
+
+class _CommandGuard:
+    """The wheel-speed box and the step limit, and the command applied last (module
+    docstring); ``previous`` is what the rate limit and the input-step rows measure from."""
+
+    def __init__(self, problem: TrackingProblem) -> None:
+        low, high = problem.wheel_speed_bounds
+        self.lower, self.upper = np.full(2, low), np.full(2, high)
+        step = problem.wheel_step_limit
+        self.step = np.full(2, np.inf) if step is None else step
+        self.previous = problem.model.feedforward.copy()
+
+    def reset(self, wheel_speeds: ArrayLike | None, feedforward: FloatArray) -> None:
+        if wheel_speeds is None:
+            self.previous = feedforward.copy()
+            return
+        try:
+            w = np.asarray(wheel_speeds, dtype=np.float64)
+        except (TypeError, ValueError, OverflowError):
+            w = np.full(1, np.nan)
+        if w.shape != (2,) or not np.isfinite(w).all():
+            raise ShapeError(
+                f"previous wheel speeds must be 2 finite numbers [w_l, w_r] in rad/s, got "
+                f"{_abbreviated(wheel_speeds)}")
+        self.previous = np.minimum(np.maximum(w, self.lower), self.upper)
 
 
 def _output_maps(input_map: FloatArray, first: FloatArray,
@@ -109,9 +201,10 @@ class PlanQP(Protocol):
     @property
     def basis(self) -> LaguerreBasis: ...
 
-    def solve(self, e0: FloatArray) -> QPSolution: ...
+    def solve(self, e0: FloatArray, ref: FloatArray | None = None) -> QPSolution: ...
 
-    def is_feasible(self, eta: FloatArray, e0: FloatArray) -> bool: ...
+    def is_feasible(self, eta: FloatArray, e0: FloatArray,
+                    ref: FloatArray | None = None) -> bool: ...
 
 
 class _PlanFollower:
@@ -134,19 +227,26 @@ class _PlanFollower:
         """The plan eta applied last step (None after reset or the emergency law)."""
         return self._plan
 
-    def plan(self, e0: FloatArray) -> tuple[FloatArray, PlanSource, QPSolution]:
-        """(v, source, solution) from initial state e0.
+    def adopt(self, solution: QPSolution) -> None:
+        """Take an OPTIMAL solution solved outside :meth:`plan` as the applied plan."""
+        self._plan = solution.eta
+
+    def plan(self, e0: FloatArray,
+             ref: FloatArray | None = None) -> tuple[FloatArray, PlanSource, QPSolution]:
+        """(v, source, solution) from initial state e0 (and input-step reference ``ref``,
+        for a QP with input-step rows).
 
         v is the applied plan eta (source OPTIMAL or SHIFTED, u(0) = L_0 eta) or, for the
         emergency law, the input u(0) itself; ``solution`` is this step's QP outcome.
         """
-        solution = self.qp.solve(e0)
+        solution = self.qp.solve(e0) if ref is None else self.qp.solve(e0, ref)
         if solution.status is _OPTIMAL:
             self._plan = solution.eta
             return solution.eta, _FROM_PLAN, solution
         if self._plan is not None:
             shifted = self._shift @ self._plan
-            if self.qp.is_feasible(shifted, e0):
+            if (self.qp.is_feasible(shifted, e0) if ref is None
+                    else self.qp.is_feasible(shifted, e0, ref)):
                 self._plan = shifted
                 return shifted, PlanSource.SHIFTED, solution
         self._plan = None
@@ -159,31 +259,40 @@ class LMPC:
     """Laguerre MPC of Eq. (12) on the measured error, no tube.
 
     With ``LaguerreBasis.pulse(2, Np)`` this is standard MPC (2 Np decision variables).
+    With a wheel acceleration limit the QP also bounds ``u_j - u_{j-1}`` at every horizon
+    step, the first measured from the command applied last.
     """
 
     robust = False
 
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
                  max_iterations: int = 1000) -> None:
+        _check_controller_arguments(problem, basis, max_iterations)
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
         a, b = problem.model.matrices
         self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
         lower, upper = problem.feedback_bounds
         steps = self.basis.horizon
+        step_limit = problem.wheel_step_limit
         self.qp = CondensedQP(
             a, b, problem.q, problem.r, self.lqr.p, self.basis,
             (-problem.error_limit, problem.error_limit),
             (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
             max_iterations=max_iterations,
+            input_step_bounds=None if step_limit is None else (
+                np.tile(-step_limit, (steps, 1)), np.tile(step_limit, (steps, 1))),
         )
         self._planner = _PlanFollower(self.qp, self.lqr.k, lower, upper)
+        self._guard = _CommandGuard(problem)
+        self._feedforward = problem.model.feedforward
         # [w; u] = [w_ff; 0] + [I; I] u(0)
         m = lower.size
         self._input_map, self._plan_map = _output_maps(np.vstack([np.eye(m), np.eye(m)]),
                                                        self._planner.first, m)
-        self._output_base = np.concatenate([problem.model.feedforward, np.zeros(m)])
+        self._output_base = np.concatenate([self._feedforward, np.zeros(m)])
         self._inputs = m
+        self._ready = False
 
     @property
     def decision_variables(self) -> int:
@@ -195,21 +304,39 @@ class LMPC:
         the emergency law was applied)."""
         return self._planner.current_plan
 
-    def reset(self, error: ArrayLike) -> None:
-        """Forget the previous plan (call at the start of a run)."""
+    @property
+    def previous_wheel_speeds(self) -> FloatArray:
+        """The command applied last (after reset: the one given to it, or w_ff)."""
+        return self._guard.previous.copy()
+
+    def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None) -> None:
+        """Forget the previous plan (call at the start of a run). ``wheel_speeds`` is the
+        command the robot runs at now, for the acceleration limit; by default the
+        feedforward (a robot already moving along the reference)."""
         _measured(error)
+        self._guard.reset(wheel_speeds, self._feedforward)
         self._planner.reset()
+        self._ready = True
 
     def step(self, error: ArrayLike) -> ControlStep:
         """Wheel speeds for the measured error e."""
+        if not self._ready:
+            raise ControllerStateError("call reset(e0) before the first step of a run")
         e = _measured(error)
-        v, source, solution = self._planner.plan(e)
+        guard = self._guard
+        ref = None if not self.qp.steps_limited else guard.previous - self._feedforward
+        v, source, solution = self._planner.plan(e, ref)
         out = np.empty(self._output_base.size)
         affine_into(out, self._input_map if source is _EMERGENCY else self._plan_map,
                     self._output_base, v)
         m = self._inputs
+        moved = limit_command(out, guard.lower, guard.upper, guard.previous, guard.step,
+                              GUARD_TOLERANCE)
+        if moved < 0:
+            raise _overflow(e)
+        out[m:] = out[:m] - self._feedforward  # u is what the clipped command applies
         return ControlStep(out[:m], out[m:], out[m:], solution.status, source,
-                           solution.iterations, solution.solve_time)
+                           solution.iterations, solution.solve_time, moved > 0)
 
 
 Verification = Literal["certificate", "facets"]
@@ -218,7 +345,8 @@ Verification = Literal["certificate", "facets"]
 def design_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator, horizon: int,
                 epsilon: float = 1e-5, flat_inflation: float = 1e-3,
                 verification: Verification = "certificate") -> TubeTightening:
-    """K, Z, the invariance check and E - Z, U - K Z for ``problem``.
+    """K, Z, the invariance check and E - Z, U - K Z (and the input-step box, with a wheel
+    acceleration limit) for ``problem``.
 
     ``verification`` picks how ``A_K Z + D subseteq Z`` is checked (see
     :class:`~rlmpc.tube.InvarianceCheck`): "certificate" (default) checks Rakovic et al.'s
@@ -259,8 +387,13 @@ def design_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator, horizon
             "u = 0, so the nominal robot cannot follow the reference; shrink D or widen the "
             "wheel-speed bounds"
         )
+    step_lower = step_upper = None
+    step_limit = problem.wheel_step_limit
+    if step_limit is not None:
+        step_lower, step_upper = step_tightening(step_limit, lqr.k, a_k, rpi.set,
+                                                 problem.disturbance, horizon)
     return TubeTightening(lqr.k, a_k, rpi, check, error_lower, error_upper,
-                          feedback_lower, feedback_upper)
+                          feedback_lower, feedback_upper, step_lower, step_upper)
 
 
 class RobustLMPC:
@@ -269,27 +402,37 @@ class RobustLMPC:
     The nominal error e_bar starts at the first measured error (``reset``) and is propagated
     as ``e_bar+ = A e_bar + B u_bar`` (Eq. 15); the nominal QP is Eq. (12) from e_bar with
     E - Z and U(k) - K Z, and the applied input is ``u = u_bar + K (e - e_bar)`` (Eq. 14).
+    When e - e_bar has left Z the nominal state is re-anchored first (module docstring;
+    ``recovery=False`` turns that off, for a study of the plain tube law).
     """
 
     robust = True
 
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
                  epsilon: float = 1e-5, flat_inflation: float = 1e-3,
-                 max_iterations: int = 1000, verification: Verification = "certificate") -> None:
+                 max_iterations: int = 1000, verification: Verification = "certificate",
+                 recovery: bool = True) -> None:
+        _check_controller_arguments(problem, basis, max_iterations)
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
         a, b = problem.model.matrices
         self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
         self.tube = design_tube(problem, self.lqr, self.basis.horizon, epsilon, flat_inflation,
                                 verification)
+        tube = self.tube
         self.qp = CondensedQP(
             a, b, problem.q, problem.r, self.lqr.p, self.basis,
-            (self.tube.error_lower, self.tube.error_upper),
-            (self.tube.feedback_lower, self.tube.feedback_upper),
+            (tube.error_lower, tube.error_upper),
+            (tube.feedback_lower, tube.feedback_upper),
             max_iterations=max_iterations,
+            input_step_bounds=None if tube.step_lower is None or tube.step_upper is None
+            else (tube.step_lower, tube.step_upper),
         )
-        self._planner = _PlanFollower(self.qp, self.lqr.k, self.tube.feedback_lower[0],
-                                      self.tube.feedback_upper[0])
+        self._planner = _PlanFollower(self.qp, self.lqr.k, tube.feedback_lower[0],
+                                      tube.feedback_upper[0])
+        self._guard = _CommandGuard(problem)
+        self._feedforward = problem.model.feedforward
+        self.membership = TubeMembership(tube.z) if recovery else None
         self.nominal = np.zeros(3)
         # One affine map of [u_bar; e; e_bar] gives, row blocks in this order, the command
         # w = w_ff + u, Eq. (14)'s u = u_bar + K (e - e_bar), u_bar itself and Eq. (15)'s
@@ -299,8 +442,13 @@ class RobustLMPC:
         on_input = np.block([[eye, k, -k], [eye, k, -k], [eye, zero((m, 2 * n))],
                              [b, zero((n, n)), a]])
         self._input_map, self._plan_map = _output_maps(on_input, self._planner.first, m)
-        self._output_base = np.concatenate([problem.model.feedforward, zero(2 * m + n)])
+        self._output_base = np.concatenate([self._feedforward, zero(2 * m + n)])
+        # The first input step is measured from u(k-1) - K (e - e_bar) (module docstring of
+        # rlmpc.tube): [I, -K, K] [w(k-1); e; e_bar] - w_ff.
+        self._ref_map = np.asfortranarray(np.hstack([eye, -k, k]))
+        self._ref_base = -self._feedforward
         self._inputs = m
+        self._ready = False
 
     @property
     def decision_variables(self) -> int:
@@ -312,20 +460,63 @@ class RobustLMPC:
         the emergency law was applied)."""
         return self._planner.current_plan
 
-    def reset(self, error: ArrayLike) -> None:
-        """Start a run: e_bar = e(0), so e - e_bar = 0 lies in Z."""
+    @property
+    def previous_wheel_speeds(self) -> FloatArray:
+        """The command applied last (after reset: the one given to it, or w_ff)."""
+        return self._guard.previous.copy()
+
+    def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None) -> None:
+        """Start a run: e_bar = e(0), so e - e_bar = 0 lies in Z. ``wheel_speeds`` is the
+        command the robot runs at now, for the acceleration limit; by default the
+        feedforward."""
         self.nominal = _measured(error).copy()
+        self._guard.reset(wheel_speeds, self._feedforward)
         self._planner.reset()
+        self._ready = True
+
+    def _reference(self, e: FloatArray, nominal: FloatArray) -> FloatArray | None:
+        if not self.qp.steps_limited:
+            return None
+        ref = np.empty(self._inputs)
+        affine_into(ref, self._ref_map, self._ref_base, self._guard.previous, e, nominal)
+        return ref
+
+    def _recover(self, e: FloatArray, gauge: float) -> tuple[
+            FloatArray, FloatArray | None, FloatArray, PlanSource, QPSolution]:
+        """Re-anchor on e if the QP from e is solved, else on e - y / gauge (module docstring)."""
+        ref = self._reference(e, e)
+        solution = self.qp.solve(e) if ref is None else self.qp.solve(e, ref)
+        if solution.status is _OPTIMAL:
+            self._planner.adopt(solution)
+            return e, ref, solution.eta, _FROM_PLAN, solution
+        nominal = e - (e - self.nominal) / gauge
+        ref = self._reference(e, nominal)
+        v, source, solution = self._planner.plan(nominal, ref)
+        return nominal, ref, v, source, solution
 
     def step(self, error: ArrayLike) -> ControlStep:
         """Wheel speeds for the measured error e; advances the nominal state."""
+        if not self._ready:
+            raise ControllerStateError("call reset(e0) before the first step of a run")
         e = _measured(error)
         nominal = self.nominal
-        v, source, solution = self._planner.plan(nominal)
+        membership = self.membership
+        gauge = 0.0 if membership is None else membership.gauge(e, nominal)
+        if gauge:
+            nominal, _, v, source, solution = self._recover(e, gauge)
+        else:
+            v, source, solution = self._planner.plan(nominal, self._reference(e, nominal))
         out = np.empty(self._output_base.size)
         affine_into(out, self._input_map if source is _EMERGENCY else self._plan_map,
                     self._output_base, v, e, nominal)
         m = self._inputs
+        guard = self._guard
+        moved = limit_command(out, guard.lower, guard.upper, guard.previous, guard.step,
+                              GUARD_TOLERANCE)
+        if moved < 0:
+            raise _overflow(e)
+        if moved:
+            out[m:2 * m] = out[:m] - self._feedforward  # u is what the clipped command applies
         self.nominal = out[3 * m:]
         return ControlStep(out[:m], out[m:2 * m], out[2 * m:3 * m], solution.status, source,
-                           solution.iterations, solution.solve_time)
+                           solution.iterations, solution.solve_time, moved > 0, gauge > 0.0)

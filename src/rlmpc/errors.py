@@ -9,6 +9,7 @@ from __future__ import annotations
 
 __all__ = [
     "CampaignError",
+    "ControllerStateError",
     "DependencyError",
     "EmptyTightenedSetError",
     "MeasurementError",
@@ -36,6 +37,10 @@ class ShapeError(ParameterError):
 
 class MeasurementError(RlmpcError, ValueError):
     """A measured state passed to a controller is not finite."""
+
+
+class ControllerStateError(RlmpcError, RuntimeError):
+    """A controller was used out of order (e.g. ``step`` before ``reset``)."""
 
 
 class NotStabilisableError(RlmpcError):

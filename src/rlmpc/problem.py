@@ -5,6 +5,9 @@ box ``w_min <= w_ff + u <= w_max`` on the TOTAL wheel speed. With the feedforwar
 feedback limits ``U(k) = [w_min - w_ff(k), w_max - w_ff(k)]`` are asymmetric; on the
 paper's circle about [-34.2, 5.8] and [-33.5, 6.5] rad/s.
 
+An optional wheel acceleration limit (traction) bounds the change of each total wheel speed
+between two samples, ``|w(k) - w(k-1)| <= Ts * a_max``.
+
 The disturbance set D is a zonotope: the paper's box, or the image of a slip interval and
 the wheel-speed limits (:func:`slip_disturbance_set`).
 """
@@ -16,7 +19,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, as_vector, check_finite_scalar, check_symmetric_psd
+from ._checks import (
+    FloatArray, as_vector, check_finite_scalar, check_positive, check_symmetric_psd,
+)
 from .error_model import Discretisation, ErrorModel
 from .errors import ParameterError
 from .reference import CircleReference
@@ -59,6 +64,8 @@ class TrackingProblem:
         error_limit: half-widths of E: |e_x|, |e_y| <= m, |e_theta| <= rad.
         wheel_speed_bounds: (w_min, w_max) on each total wheel speed, rad/s.
         disturbance: D, a zonotope in error coordinates.
+        wheel_acceleration_limit: a_max on each total wheel speed, rad/s^2, or None (no
+            limit); the controllers keep ``|w(k) - w(k-1)| <= Ts a_max``.
     """
 
     model: ErrorModel = field(default_factory=lambda: ErrorModel(discretisation="euler"))
@@ -69,6 +76,7 @@ class TrackingProblem:
     disturbance: Zonotope = field(
         default_factory=lambda: Zonotope.box([-0.015, 0.0, -0.015], [0.015, 0.0, 0.015])
     )
+    wheel_acceleration_limit: float | None = None  # rad/s^2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "q", check_symmetric_psd(self.q, "Q", 3, definite=False))
@@ -88,6 +96,9 @@ class TrackingProblem:
         object.__setattr__(self, "wheel_speed_bounds", (low, high))
         if not isinstance(self.disturbance, Zonotope) or self.disturbance.dim != 3:
             raise ParameterError("disturbance must be a Zonotope in R^3 (error coordinates)")
+        if self.wheel_acceleration_limit is not None:
+            object.__setattr__(self, "wheel_acceleration_limit", check_positive(
+                self.wheel_acceleration_limit, "wheel_acceleration_limit", "rad/s^2"))
         feedforward = self.model.feedforward
         if np.any(feedforward <= low) or np.any(feedforward >= high):
             raise ParameterError(
@@ -95,6 +106,13 @@ class TrackingProblem:
                 f"reference lie outside wheel_speed_bounds {(low, high)}; slow the reference "
                 "down or widen the bounds"
             )
+
+    @property
+    def wheel_step_limit(self) -> FloatArray | None:
+        """Ts a_max per wheel (rad/s per sample), or None without an acceleration limit."""
+        if self.wheel_acceleration_limit is None:
+            return None
+        return np.full(2, self.wheel_acceleration_limit * self.model.ts)
 
     @property
     def feedback_bounds(self) -> tuple[FloatArray, FloatArray]:

@@ -22,13 +22,23 @@ Every step j = 0..Np-1 of the input and every predicted state j = 1..Np is const
     C = \\begin{bmatrix} L \\\\ \\Gamma L \\end{bmatrix}, \\;
     S = \\begin{bmatrix} 0 \\\\ \\Phi \\end{bmatrix}.
 
+Optional input-step (wheel acceleration) rows bound the change of the input along the
+horizon, ``s_lo_j <= u_j - u_{j-1} <= s_hi_j`` for j = 1..Np-1, and at j = 0 the change
+from a reference ``u_ref`` given at solve time (the previous input, or for the tube the
+previous input less ``K (e - e_bar)``): ``s_lo_0 <= u_0 - u_ref <= s_hi_0``. So the bounds
+are affine in the parameter ``p = [e_0; u_ref]``, ``c_lo + T p <= C eta <= c_hi + T p``.
+
 H and C are fixed; a solve changes only the linear term ``F e_0`` and the bounds, so one
 persistent ``daqp.Model`` is set up once and updated in place (it keeps its working set,
-which warm-starts the next solve).
+which warm-starts the next solve). A warm solve that does not end OPTIMAL is repeated once
+from an empty working set before its status is reported: after an infeasible problem DAQP's
+kept working set can make it report exit flag 1 with violated constraints on later feasible
+problems (compare darnstrom/daqp issue 82), which the re-check below catches.
 
 Around DAQP a solve is two affine maps (:mod:`rlmpc.affine`): everything that depends on
-e_0 is ``[F e_0; c_lower - S e_0; c_upper - S e_0]``, and the optimality re-check is
-``max([C S; -C -S] [eta; e_0] + [-c_upper; c_lower]) <= slack``.
+p is ``[F e_0; c_lower + T p; c_upper + T p]``, and the optimality re-check is
+``max([C -T; -C T] [eta; p] + [-c_upper; c_lower]) <= slack`` (without input-step rows,
+``T = -S`` and p = e_0).
 """
 
 from __future__ import annotations
@@ -41,7 +51,7 @@ import numpy as np
 
 from ._checks import FloatArray
 from .affine import affine_into, max_affine
-from .errors import SolverError
+from .errors import ParameterError, SolverError
 from .laguerre import LaguerreBasis
 
 __all__ = ["CondensedQP", "QPSolution", "QPStatus", "prediction_matrices"]
@@ -109,6 +119,9 @@ class CondensedQP:
         input_bounds: (lower, upper), shape (Np, m) each: the box u_j obeys.
         max_iterations: DAQP's iteration cap; reaching it is ITERATION_LIMIT, never success.
         primal_tolerance: DAQP's primal feasibility tolerance.
+        input_step_bounds: (lower, upper), shape (Np, m) each, or None: the box of
+            ``u_0 - u_ref`` (row 0) and of ``u_j - u_{j-1}`` (row j >= 1). With it, every
+            solve and feasibility test takes ``u_ref``.
     """
 
     def __init__(
@@ -123,6 +136,7 @@ class CondensedQP:
         input_bounds: tuple[FloatArray, FloatArray],
         max_iterations: int = 1000,
         primal_tolerance: float = 1e-9,
+        input_step_bounds: tuple[FloatArray, FloatArray] | None = None,
     ) -> None:
         n, m = b.shape
         steps = basis.horizon
@@ -135,30 +149,47 @@ class CondensedQP:
         hessian = gamma_l.T @ weights @ gamma_l + input_map.T @ np.kron(np.eye(steps), r) @ input_map
         self.hessian = 0.5 * (hessian + hessian.T)
         self.linear = gamma_l.T @ weights @ phi  # f = linear @ e0
-        self.constraints = np.vstack([input_map, gamma_l])
+        constraints = [input_map, gamma_l]
+        lower = [np.asarray(input_bounds[0]).reshape(-1), np.tile(state_bounds[0], steps)]
+        upper = [np.asarray(input_bounds[1]).reshape(-1), np.tile(state_bounds[1], steps)]
         self.offset = np.vstack([np.zeros((steps * m, n)), phi])  # bounds shift by -offset @ e0
-        self.lower = np.concatenate(
-            [np.asarray(input_bounds[0]).reshape(-1), np.tile(state_bounds[0], steps)]
-        )
-        self.upper = np.concatenate(
-            [np.asarray(input_bounds[1]).reshape(-1), np.tile(state_bounds[1], steps)]
-        )
+        self.steps_limited = input_step_bounds is not None
+        if input_step_bounds is not None:
+            # Row block j: u_j - u_{j-1} (u_{-1} = u_ref), i.e. (L_j - L_{j-1}) eta.
+            difference = input_map.copy()
+            difference[m:] -= input_map[:-m]
+            constraints.append(difference)
+            lower.append(np.asarray(input_step_bounds[0], dtype=np.float64).reshape(-1))
+            upper.append(np.asarray(input_step_bounds[1], dtype=np.float64).reshape(-1))
+            self.offset = np.vstack([self.offset, np.zeros((steps * m, n))])
+        self.constraints = np.vstack(constraints)
+        self.lower, self.upper = np.concatenate(lower), np.concatenate(upper)
+        rows = self.lower.size
+        # T p with p = [e0; u_ref]: -S e0, plus u_ref on the rows of u_0 - u_ref.
+        shift = -self.offset
+        if self.steps_limited:
+            select = np.zeros((rows, m))
+            select[rows - steps * m : rows - (steps - 1) * m] = np.eye(m)
+            shift = np.hstack([shift, select])
         self.primal_tolerance = primal_tolerance
         self._slack = self.feasibility_slack
-        # One product gives everything that depends on e0: [f; lower; upper] =
-        # [0; c_lower; c_upper] + [F; -S; -S] e0. _f, _lower, _upper are views of it that
+        # One product gives everything that depends on p: [f; lower; upper] =
+        # [0; c_lower; c_upper] + [F 0; T; T] p. _f, _lower, _upper are views of it that
         # DAQP reads at each update.
-        rows = self.lower.size
-        self._moving_map = np.asfortranarray(np.vstack([self.linear, -self.offset, -self.offset]))
+        linear = self.linear if not self.steps_limited else np.hstack(
+            [self.linear, np.zeros((basis.size, m))])
+        self._moving_map = np.asfortranarray(np.vstack([linear, shift, shift]))
         self._moving_base = np.concatenate([np.zeros(basis.size), self.lower, self.upper])
         self._moving = self._moving_base.copy()
         self._f = self._moving[: basis.size]
         self._lower = self._moving[basis.size : basis.size + rows]
         self._upper = self._moving[basis.size + rows :]
-        # max([C S; -C -S] [eta; e0] + [-c_upper; c_lower]) <= slack  <=>  eta is feasible.
-        self._check_map = np.asfortranarray(np.block([[self.constraints, self.offset],
-                                                       [-self.constraints, -self.offset]]))
+        # max([C -T; -C T] [eta; p] + [-c_upper; c_lower]) <= slack  <=>  eta is feasible.
+        self._check_map = np.asfortranarray(np.block([[self.constraints, -shift],
+                                                       [-self.constraints, shift]]))
         self._check_base = np.concatenate([-self.upper, self.lower])
+        self._cold = np.zeros(rows, dtype=np.int32)  # an empty working set for DAQP
+        self._cold_next = False  # the last solve failed: start the next one cold
         self.max_iterations = int(max_iterations)
         # Invariant: the model holds H and C from here on; solve() updates f and bounds only.
         self._model = self.new_daqp_model()
@@ -186,33 +217,68 @@ class CondensedQP:
     def size(self) -> int:
         return self.basis.size
 
-    def data(self, e0: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """(f, lower, upper) for the initial state e0."""
-        shift = self.offset @ e0
-        return self.linear @ e0, self.lower - shift, self.upper - shift
+    def _parameters(self, e0: FloatArray, ref: FloatArray | None) -> tuple[FloatArray, ...]:
+        if not self.steps_limited:
+            return (e0,)
+        if ref is None:
+            raise ParameterError(
+                "this QP bounds the input steps: pass u_ref, the input the first step is "
+                "measured from")
+        return e0, ref
 
-    def solve(self, e0: FloatArray) -> QPSolution:
-        """Solve for initial state e0 (shape (n,), float64) and return a typed, self-checked
-        solution: OPTIMAL only if DAQP says so AND eta is finite and satisfies every
-        constraint to :attr:`feasibility_slack`."""
-        affine_into(self._moving, self._moving_map, self._moving_base, e0)
+    def data(self, e0: FloatArray,
+             ref: FloatArray | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(f, lower, upper) for the initial state e0 (and u_ref if input steps are bounded)."""
+        moving = np.empty_like(self._moving)
+        parameters = tuple(np.ascontiguousarray(v, dtype=np.float64)
+                           for v in self._parameters(e0, ref))
+        affine_into(moving, self._moving_map, self._moving_base, *parameters)
+        size, rows = self.basis.size, self.lower.size
+        return moving[:size], moving[size:size + rows], moving[size + rows:]
+
+    def solve(self, e0: FloatArray, ref: FloatArray | None = None) -> QPSolution:
+        """Solve for initial state e0 (shape (n,), float64; and u_ref, shape (m,), if input
+        steps are bounded) and return a typed, self-checked solution: OPTIMAL only if DAQP
+        says so AND eta is finite and satisfies every constraint to
+        :attr:`feasibility_slack`. A warm solve that is not OPTIMAL is repeated once from an
+        empty working set, and that outcome is reported (iterations and time add up)."""
+        parameters = (e0,) if ref is None and not self.steps_limited else \
+            self._parameters(e0, ref)
+        affine_into(self._moving, self._moving_map, self._moving_base, *parameters)
         model = self._model
-        model.update(f=self._f, bupper=self._upper, blower=self._lower)
+        if self._cold_next:
+            model.update(f=self._f, bupper=self._upper, blower=self._lower, sense=self._cold)
+        else:
+            model.update(f=self._f, bupper=self._upper, blower=self._lower)
         eta, _, exitflag, info = model.solve()
+        if exitflag == 1 and max_affine(self._check_map, self._check_base, eta,
+                                        *parameters) <= self._slack:
+            self._cold_next = False
+            return QPSolution(_OPTIMAL, eta, info["iterations"], info["solve_time"], 1)
+        iterations, solve_time = info["iterations"], info["solve_time"]
+        if not self._cold_next:  # the kept working set may be stale: retry cold once
+            model.update(sense=self._cold)
+            eta, _, exitflag, info = model.solve()
+            iterations += info["iterations"]
+            solve_time += info["solve_time"]
+            if exitflag == 1 and max_affine(self._check_map, self._check_base, eta,
+                                            *parameters) <= self._slack:
+                return QPSolution(_OPTIMAL, eta, iterations, solve_time, 1)
+        self._cold_next = True
         if exitflag == 1:
-            if max_affine(self._check_map, self._check_base, eta, e0) <= self._slack:
-                return QPSolution(_OPTIMAL, eta, info["iterations"], info["solve_time"], 1)
-            status = QPStatus.NUMERICAL_FAILURE  # includes a NaN in eta
+            status = QPStatus.NUMERICAL_FAILURE  # DAQP's point violates a row, or is NaN
         else:
             status = _DAQP_STATUS.get(exitflag, QPStatus.NUMERICAL_FAILURE)
-        return QPSolution(status, np.full(self.basis.size, np.nan), info["iterations"],
-                          info["solve_time"], exitflag)
+        return QPSolution(status, np.full(self.basis.size, np.nan), iterations, solve_time,
+                          exitflag)
 
-    def is_feasible(self, eta: FloatArray, e0: FloatArray) -> bool:
-        """Whether plan eta satisfies every constraint from e0, to the feasibility slack (the
-        test :meth:`solve` applies to DAQP's answer; False for a NaN in eta)."""
-        eta, e0 = (np.ascontiguousarray(v, dtype=np.float64) for v in (eta, e0))
-        return bool(max_affine(self._check_map, self._check_base, eta, e0) <= self._slack)
+    def is_feasible(self, eta: FloatArray, e0: FloatArray, ref: FloatArray | None = None) -> bool:
+        """Whether plan eta satisfies every constraint from e0 (and u_ref), to the
+        feasibility slack (the test :meth:`solve` applies to DAQP's answer; False for a NaN
+        in eta)."""
+        vectors = tuple(np.ascontiguousarray(v, dtype=np.float64)
+                        for v in (eta, *self._parameters(e0, ref)))
+        return bool(max_affine(self._check_map, self._check_base, *vectors) <= self._slack)
 
     @property
     def feasibility_slack(self) -> float:

@@ -1,7 +1,8 @@
 """Closed-loop simulation and its per-step record.
 
 A run applies ``controller.step`` to the measured error for ``steps`` samples. Only the
-controller step is timed. Tube membership and constraint violations are evaluated after
+controller step is timed. The controller sees what ``plant.step`` returns (the measurement,
+which a plant may corrupt with noise); the record holds ``plant.error``, the true error. Tube membership and constraint violations are evaluated after
 the run on the recorded arrays (they are measurements, not part of the controller).
 """
 
@@ -70,6 +71,12 @@ class ClosedLoopResult:
             outside it the error went otherwise.
         state_violation: max_j(|e_j| - limit_j), clipped at 0 (N + 1,).
         input_violation: distance of w_k outside the wheel bounds (N,).
+        saturated: the command guard clipped w_k (N,), bool.
+        recovered: the controller re-anchored its nominal state at step k (N,), bool.
+        slip_estimate: the controller's slip estimate [i_l, i_r] used at step k (N, 2), if
+            it estimates slip.
+        plant_slip: the plant's actual slip during step k (N, 2), if the plant knows it (a
+            physics plant reports the slip it measured).
     """
 
     time: FloatArray
@@ -88,6 +95,10 @@ class ClosedLoopResult:
     tube_gauge: FloatArray | None
     state_violation: FloatArray
     input_violation: FloatArray
+    saturated: np.ndarray | None = None
+    recovered: np.ndarray | None = None
+    slip_estimate: FloatArray | None = None
+    plant_slip: FloatArray | None = None
 
     @property
     def steps(self) -> int:
@@ -125,6 +136,34 @@ class ClosedLoopResult:
         """Steps that applied the shifted plan or the emergency law."""
         return int(np.sum(self.source != 0))
 
+    @property
+    def saturated_samples(self) -> int:
+        """Steps whose command the guard had to clip into the wheel limits."""
+        return 0 if self.saturated is None else int(np.sum(self.saturated))
+
+    @property
+    def recoveries(self) -> int:
+        """Steps at which the nominal state was re-anchored (e - e_bar had left Z)."""
+        return 0 if self.recovered is None else int(np.sum(self.recovered))
+
+    @property
+    def max_wheel_speed(self) -> float:
+        """max_k max(|w_l|, |w_r|), rad/s (0 for a run of no steps)."""
+        return float(np.max(np.abs(self.wheel_speeds))) if self.wheel_speeds.size else 0.0
+
+    def slip_estimate_error(self) -> tuple[FloatArray, FloatArray] | None:
+        """(final, RMS) of slip_estimate - plant_slip per wheel over the run, if both are
+        known (samples where the plant's slip is NaN are left out of the RMS)."""
+        if self.slip_estimate is None or self.plant_slip is None or not self.steps:
+            return None
+        difference = self.slip_estimate - self.plant_slip
+        finite = np.isfinite(difference)
+        rms = np.sqrt(np.array([np.mean(difference[finite[:, i], i] ** 2)
+                                if finite[:, i].any() else np.nan for i in range(2)]))
+        final_rows = np.flatnonzero(finite.all(axis=1))
+        final = difference[final_rows[-1]] if final_rows.size else np.full(2, np.nan)
+        return final, rms
+
 
 def simulate(
     controller: Controller,
@@ -151,9 +190,10 @@ def simulate(
     # mutate its argument, so the loop can keep references instead of copies.
     e = plant.reset(initial_error)
     controller.reset(e)
-    errors, commands, step_times = [e], [], []
+    errors, commands, step_times = [plant.error], [], []
     nominal_list = [controller.nominal] if robust else []  # type: ignore[attr-defined]
     pose_list = [] if derived_pose else [plant.pose]
+    estimates: list[FloatArray] | None = [] if hasattr(controller, "slip_estimate") else None
     clock = time.perf_counter
     step, advance = controller.step, plant.step
     for k in range(steps):
@@ -161,8 +201,10 @@ def simulate(
         command = step(e)
         step_times.append(clock() - start)
         commands.append(command)
+        if estimates is not None:
+            estimates.append(controller.slip_estimate)  # type: ignore[attr-defined]
         e = advance(k, command.wheel_speeds)
-        errors.append(e)
+        errors.append(plant.error)
         if robust:
             nominal_list.append(controller.nominal)  # type: ignore[attr-defined]
         if not derived_pose:
@@ -175,10 +217,11 @@ def simulate(
     poses = (pose_from_error(reference_record, error_record) if derived_pose
              else np.array(pose_list))
     nominal_record = np.array(nominal_list) if robust else nominal
-    wheels, feedback, nominal_feedback, status, source, iterations, solve_time = (
-        np.array(column) for column in zip(*commands, strict=True)) if commands else (
+    (wheels, feedback, nominal_feedback, status, source, iterations, solve_time, saturated,
+     recovered) = (np.array(column) for column in zip(*commands, strict=True)) if commands else (
         np.empty((0, 2)), np.empty((0, 2)), np.empty((0, 2)), np.empty(0), np.empty(0),
-        np.empty(0), np.empty(0))
+        np.empty(0), np.empty(0), np.empty(0, bool), np.empty(0, bool))
+    plant_slip = getattr(plant, "slip_record", None)
 
     gauge = None
     if tube is not None and nominal_record is not None:
@@ -201,5 +244,11 @@ def simulate(
         tube_gauge=gauge,
         state_violation=np.maximum(
             np.max(np.abs(error_record) - problem.error_limit, axis=1), 0.0),
-        input_violation=np.maximum(np.max(np.maximum(wheels - high, low - wheels), axis=1), 0.0),
+        input_violation=np.maximum(np.max(np.maximum(wheels - high, low - wheels), axis=1), 0.0)
+        if commands else np.empty(0),
+        saturated=saturated.astype(bool),
+        recovered=recovered.astype(bool),
+        slip_estimate=None if estimates is None else np.array(estimates).reshape(-1, 2),
+        plant_slip=None if plant_slip is None else np.array(plant_slip, dtype=np.float64)[
+            :steps].reshape(-1, 2),
     )

@@ -10,6 +10,16 @@ tightened sets ``E - Z`` and ``U(k) - K Z`` so that e and u satisfy the real con
 Both tightenings are exact for boxes and need only support functions: a box
 ``lo <= x <= hi`` minus a set X is ``lo + h_X(-e_j) <= x_j <= hi - h_X(e_j)``, and
 ``h_{K Z}(c) = h_Z(K^T c)``.
+
+Input steps (wheel acceleration), ``|u(k) - u(k-1)| <= s``: with the tube law,
+``u(k) - u(k-1) = u_bar(k) - u_bar(k-1) + K (y(k) - y(k-1))`` and
+``y(k) - y(k-1) = (A_K - I) y(k-1) + d(k-1) in (A_K - I) Z + D``. So the nominal steps
+along the horizon (j >= 1) are kept in ``[-s, s] - (K (A_K - I) Z + K D)``; the first step
+needs no margin, because y(k) is known when it is taken: ``|u_bar(0) - (u(k-1) - K y(k))|
+<= s`` is the real constraint, exactly.
+
+Off the model (a disturbance outside D) e - e_bar can leave Z; :class:`TubeMembership`
+decides that cheaply at every step, so that the controller can re-anchor its nominal state.
 """
 
 from __future__ import annotations
@@ -19,12 +29,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._checks import FloatArray
+from .affine import max_affine, max_products_into
 from .errors import EmptyTightenedSetError
 from .mrpi import MinimalRPIApproximation
 from .zonotope import Zonotope
 
 __all__ = [
-    "InvarianceCheck", "TubeTightening", "certify_invariance", "check_invariance", "tighten_box",
+    "InvarianceCheck", "TubeMembership", "TubeTightening", "certify_invariance",
+    "check_invariance", "step_tightening", "tighten_box",
 ]
 
 
@@ -106,6 +118,72 @@ def tighten_box(
     return tight_lower, tight_upper
 
 
+def step_tightening(step_limit: FloatArray, gain: FloatArray, closed_loop: FloatArray,
+                    z: Zonotope, d: Zonotope, horizon: int) -> tuple[FloatArray, FloatArray]:
+    """(lower, upper), shape (Np, m) each, of the nominal input steps (module docstring):
+    row 0 is ``[-s, s]`` (exact), rows j >= 1 ``[-s, s] - (K (A_K - I) Z + K D)``.
+
+    Raises EmptyTightenedSetError if the margin leaves no room for a step."""
+    m = gain.shape[0]
+    limit = np.tile(np.asarray(step_limit, dtype=np.float64), (horizon, 1))
+    identity = np.eye(m)
+    drift = gain @ (closed_loop - np.eye(closed_loop.shape[0]))
+    margin_up = z.support(identity @ drift) + d.support(identity @ gain)
+    margin_down = z.support(-identity @ drift) + d.support(-identity @ gain)
+    lower, upper = -limit.copy(), limit.copy()
+    lower[1:] += margin_down
+    upper[1:] -= margin_up
+    if horizon > 1 and np.any(upper[1:] <= lower[1:]):
+        raise EmptyTightenedSetError(
+            f"the tightened wheel-step limit is empty: steps of at most "
+            f"{np.asarray(step_limit).tolist()} rad/s per sample leave nothing after the tube's "
+            f"margin {np.maximum(margin_up, margin_down).tolist()}; raise the wheel "
+            "acceleration limit or shrink D")
+    return lower, upper
+
+
+class TubeMembership:
+    """Whether ``y = e - e_bar`` lies in Z, decided in well under a microsecond of C.
+
+    Z (a zonotope with centre 0 and many small generators) contains the zonotope Z_in of its
+    ``inner_generators`` largest generators. Most deviations lie well inside Z_in, so a
+    first test, one affine map of [e; e_bar] over the facets of Z_in (a few hundred rows),
+    settles them; the rest get Z's exact gauge over its facets. :meth:`gauge` returns 0.0 for
+    a deviation inside Z (up to the relative ``tolerance``) and the exact gauge (> 1)
+    otherwise, so ``y / gauge`` is the point where the ray through y leaves Z.
+    """
+
+    def __init__(self, z: Zonotope, tolerance: float = 1e-9,
+                 inner_generators: int = 20) -> None:
+        self.z, self.tolerance = z, tolerance
+        generators = z.generators
+        scaled = generators / np.maximum(z.halfwidths(), 1e-300)[:, None]
+        keep = np.argsort(-np.linalg.norm(scaled, axis=0))[:inner_generators]
+        inner = Zonotope(z.center, generators[:, keep])
+        self._inner_exact = inner.order == z.order
+        if inner.affine_rank() == z.dim:
+            directions = inner._half_gauge_directions.T  # rows f / ||G_in^T f||_1
+            # max([D -D; -D D] [e; e_bar]) - (1 + tol) <= 0  <=>  y in (1 + tol) Z_in
+            self._inner_map: FloatArray | None = np.asfortranarray(
+                np.block([[directions, -directions], [-directions, directions]]))
+            self._inner_base = np.full(2 * directions.shape[0], -(1.0 + tolerance))
+        else:
+            self._inner_map = None
+        self._point = np.empty((1, z.dim))
+        self._value = np.empty(1)
+
+    def gauge(self, e: FloatArray, e_bar: FloatArray) -> float:
+        """0.0 if e - e_bar lies in Z, else its gauge (> 1 + tolerance)."""
+        if self._inner_map is not None and max_affine(self._inner_map, self._inner_base,
+                                                      e, e_bar) <= 0.0:
+            return 0.0
+        np.subtract(e, e_bar, out=self._point[0])
+        self._point[0] -= self.z.center
+        max_products_into(self._value, self._point, self.z._half_gauge_directions, True)
+        value = float(self._value[0])
+        return value if value > 1.0 + self.tolerance or value != value else 0.0
+
+
 @dataclass(frozen=True, eq=False)
 class TubeTightening:
     """Z, the ancillary gain and the tightened constraint boxes of the nominal problem.
@@ -117,6 +195,8 @@ class TubeTightening:
         check: the invariance check of Z against the ORIGINAL (possibly flat) D.
         error_lower, error_upper: E - Z, shape (n,).
         feedback_lower, feedback_upper: U(k) - K Z, shape (Np, m).
+        step_lower, step_upper: the nominal input-step box (:func:`step_tightening`),
+            shape (Np, m), or None without a wheel acceleration limit.
     """
 
     gain: FloatArray
@@ -127,6 +207,8 @@ class TubeTightening:
     error_upper: FloatArray
     feedback_lower: FloatArray
     feedback_upper: FloatArray
+    step_lower: FloatArray | None = None
+    step_upper: FloatArray | None = None
 
     @property
     def z(self) -> Zonotope:

@@ -3,6 +3,7 @@
  *
  *   affine_into(out, matrix, base, x_1, ..., x_k):  out = base + matrix @ [x_1; ...; x_k]
  *   max_affine(matrix, base, x_1, ..., x_k) -> float: max_i (base + matrix @ [x_1; ...; x_k])_i
+ *   limit_command(out, lower, upper, previous, step, tolerance) -> int: the command guard
  *
  * Every argument is a contiguous float64 buffer (NumPy arrays, or views of them); the matrix
  * may be in C or Fortran order, and Fortran order is the faster one (the loop over rows
@@ -263,7 +264,65 @@ static PyObject *max_products_into(PyObject *module, PyObject *const *args, Py_s
     Py_RETURN_NONE;
 }
 
+/* limit_command(out, lower, upper, previous, step, tolerance) -> int
+ *
+ * The last line of defence of a controller step. out holds the step's results, the first
+ * m = lower.size entries being the command. If any entry of out is not finite, nothing is
+ * changed and -1 is returned. Otherwise command entry i is clipped to
+ * [max(lower_i, previous_i - step_i), min(upper_i, previous_i + step_i)] (the box of the
+ * wheel speeds and of their change since the previous command; step_i = inf for none),
+ * previous is overwritten with the clipped command, and the count of entries that had
+ * to move by more than tolerance is returned. */
+static PyObject *limit_command(PyObject *module, PyObject *const *args, Py_ssize_t nargs) {
+    (void)module;
+    Buffers b = {.held = 0};
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError,
+                        "limit_command(out, lower, upper, previous, step, tolerance)");
+        return NULL;
+    }
+    double tolerance = PyFloat_AsDouble(args[5]);
+    if (tolerance == -1.0 && PyErr_Occurred()) return NULL;
+    Py_buffer *out = acquire(&b, args[0], 1, 1, "out");
+    Py_buffer *lower = out ? acquire(&b, args[1], 1, 0, "lower") : NULL;
+    Py_buffer *upper = lower ? acquire(&b, args[2], 1, 0, "upper") : NULL;
+    Py_buffer *previous = upper ? acquire(&b, args[3], 1, 1, "previous") : NULL;
+    Py_buffer *step = previous ? acquire(&b, args[4], 1, 0, "step") : NULL;
+    if (step == NULL) { release_all(&b); return NULL; }
+    Py_ssize_t m = lower->shape[0];
+    if (upper->shape[0] != m || previous->shape[0] != m || step->shape[0] != m ||
+        out->shape[0] < m) {
+        release_all(&b);
+        PyErr_SetString(PyExc_ValueError, "lower, upper, previous and step must have the "
+                        "same size, at most that of out");
+        return NULL;
+    }
+    double *x = (double *)out->buf, *prev = (double *)previous->buf;
+    const double *lo = (const double *)lower->buf, *hi = (const double *)upper->buf;
+    const double *dw = (const double *)step->buf;
+    long moved = 0;
+    for (Py_ssize_t i = 0; i < out->shape[0]; ++i) {
+        if (!isfinite(x[i])) { moved = -1; break; }
+    }
+    if (moved == 0) {
+        for (Py_ssize_t i = 0; i < m; ++i) {
+            const double low = fmax(lo[i], prev[i] - dw[i]);
+            const double high = fmin(hi[i], prev[i] + dw[i]);
+            double v = x[i];
+            if (v < low) { if (low - v > tolerance) ++moved; v = low; }
+            if (v > high) { if (v - high > tolerance) ++moved; v = high; }
+            x[i] = v;
+            prev[i] = v;
+        }
+    }
+    release_all(&b);
+    return PyLong_FromLong(moved);
+}
+
 static PyMethodDef methods[] = {
+    {"limit_command", (PyCFunction)(void (*)(void))limit_command, METH_FASTCALL,
+     "limit_command(out, lower, upper, previous, step, tolerance) -> entries clipped by more "
+     "than tolerance, or -1 (nothing changed) if out is not finite."},
     {"max_products_into", (PyCFunction)(void (*)(void))max_products_into, METH_FASTCALL,
      "max_products_into(out, points, directions, absolute=False): out[p] = max over columns "
      "f of directions[:, f] . points[p] (of its absolute value if absolute)."},
