@@ -6,7 +6,11 @@ controller falls back, in this order, to
 
 1. the shifted previous plan ``eta <- A_l^T eta`` (exact for Laguerre plans),
    if it still satisfies every constraint of the current QP;
-2. the emergency law: the unconstrained optimal gain, saturated to the input box
+2. the relaxed plan: the same QP without its state constraints (inputs and input steps
+   only), which is feasible whenever u = 0 is (the reference is within the wheel limits),
+   so a robot pushed out of E is driven back by a constrained plan rather than a
+   saturated gain;
+3. the emergency law: the unconstrained optimal gain, saturated to the input box
    (``u = sat(K e)`` for LMPC; ``u_bar = sat(K e_bar)`` inside the tightened box for the
    robust controller, which keeps the tube law ``u = u_bar + K (e - e_bar)`` inside U).
 
@@ -15,16 +19,14 @@ Each step records which was used. An iteration limit is never taken as success.
 Off the model the tube can be left: a disturbance outside D (slip that is not the modelled
 one, a physics engine) pushes ``y = e - e_bar`` out of Z, and then the tube law's
 ``K y`` is unbounded. So the robust controller tests ``y in Z`` at every step and, when it
-is not, **re-anchors** its nominal state before solving (Mayne, Seron and Rakovic 2005
-choose e_bar(k) in ``e(k) - Z``; rlmpc takes two points of that set):
-
-1. ``e_bar = e`` (y = 0), if the nominal QP from there is solved to optimality;
-2. else ``e_bar = e - y / g``, g the gauge of y in Z: the point where the segment from e to
-   the old e_bar enters ``e - Z``, with the fallback chain above from there.
-
-Either way y is back in Z, so ``u = u_bar + K y`` lies in U again whenever u_bar lies in
-U - K Z (an optimal or shifted plan, or the emergency law). The step reports it
-(``recovered``) and a run counts it.
+is not, **re-anchors** its nominal state on the measurement, ``e_bar(k) = e(k)`` (y = 0,
+a point of ``e - Z`` as in Mayne, Seron and Rakovic 2005), and plans that step with LMPC's
+own QP from e, on the untightened E and U (with its fallback chain): outside its tube the
+robust controller is exactly LMPC, so it tracks at least as well wherever LMPC does, and
+its command lies in U. The nominal then continues as ``e_bar(k+1) = A e(k) + B u(k)``, so
+once the disturbance is back in D, y(k+1) = d(k) lies in Z and the tube law resumes, with
+its guarantee from the first step whose tightened QP is solved. The step reports the
+re-anchoring (``recovered``) and a run counts it.
 
 Last, every command passes the **command guard**: each wheel speed is clipped into
 ``[w_min, w_max]`` and, with a wheel acceleration limit, into ``w(k-1) +- Ts a_max``, so no
@@ -68,6 +70,7 @@ class PlanSource(enum.IntEnum):
     OPTIMAL = 0
     SHIFTED = 1
     EMERGENCY = 2
+    RELAXED = 3  # the QP without state constraints (tried before the emergency law)
 
 
 _OPTIMAL, _FROM_PLAN, _EMERGENCY = QPStatus.OPTIMAL, PlanSource.OPTIMAL, PlanSource.EMERGENCY
@@ -211,8 +214,9 @@ class _PlanFollower:
     """Shared machinery: a condensed QP, the previous plan and the fallback chain."""
 
     def __init__(self, qp: PlanQP, gain: FloatArray, lower: FloatArray,
-                 upper: FloatArray) -> None:
+                 upper: FloatArray, relaxed: PlanQP | None = None) -> None:
         self.qp = qp
+        self.relaxed = relaxed
         self.gain = gain
         self.first = qp.basis.first_input_map()
         self._shift = qp.basis.shift
@@ -227,9 +231,9 @@ class _PlanFollower:
         """The plan eta applied last step (None after reset or the emergency law)."""
         return self._plan
 
-    def adopt(self, solution: QPSolution) -> None:
-        """Take an OPTIMAL solution solved outside :meth:`plan` as the applied plan."""
-        self._plan = solution.eta
+    def adopt(self, plan: FloatArray | None) -> None:
+        """Take a plan applied by another follower (or None) as the previous plan."""
+        self._plan = plan
 
     def plan(self, e0: FloatArray,
              ref: FloatArray | None = None) -> tuple[FloatArray, PlanSource, QPSolution]:
@@ -249,10 +253,37 @@ class _PlanFollower:
                     else self.qp.is_feasible(shifted, e0, ref)):
                 self._plan = shifted
                 return shifted, PlanSource.SHIFTED, solution
+        if self.relaxed is not None:
+            relaxed = self.relaxed.solve(e0) if ref is None else self.relaxed.solve(e0, ref)
+            if relaxed.status is _OPTIMAL:
+                self._plan = relaxed.eta
+                return relaxed.eta, PlanSource.RELAXED, solution
         self._plan = None
         lower, upper = self._emergency_bounds
         return np.minimum(np.maximum(self.gain @ e0, lower), upper), PlanSource.EMERGENCY, \
             solution
+
+
+def _plan_follower(problem: TrackingProblem, basis: LaguerreBasis,
+                   lqr: LinearQuadraticRegulator, error_bounds: tuple[FloatArray, FloatArray],
+                   input_bounds: tuple[FloatArray, FloatArray],
+                   step_bounds: tuple[FloatArray, FloatArray] | None,
+                   max_iterations: int) -> _PlanFollower:
+    """The condensed QP of Eq. (12) for these bounds, its relaxed twin (no state rows) and
+    the fallback chain over them; ``input_bounds`` are (Np, m) boxes."""
+    a, b = problem.model.matrices
+    qps = [CondensedQP(a, b, problem.q, problem.r, lqr.p, basis, bounds, input_bounds,
+                       max_iterations=max_iterations, input_step_bounds=step_bounds)
+           for bounds in (error_bounds, None)]
+    return _PlanFollower(qps[0], lqr.k, input_bounds[0][0], input_bounds[1][0], qps[1])
+
+
+def _untightened_steps(problem: TrackingProblem,
+                       horizon: int) -> tuple[FloatArray, FloatArray] | None:
+    limit = problem.wheel_step_limit
+    if limit is None:
+        return None
+    return np.tile(-limit, (horizon, 1)), np.tile(limit, (horizon, 1))
 
 
 class LMPC:
@@ -274,16 +305,11 @@ class LMPC:
         self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
         lower, upper = problem.feedback_bounds
         steps = self.basis.horizon
-        step_limit = problem.wheel_step_limit
-        self.qp = CondensedQP(
-            a, b, problem.q, problem.r, self.lqr.p, self.basis,
-            (-problem.error_limit, problem.error_limit),
+        self._planner = _plan_follower(
+            problem, self.basis, self.lqr, (-problem.error_limit, problem.error_limit),
             (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
-            max_iterations=max_iterations,
-            input_step_bounds=None if step_limit is None else (
-                np.tile(-step_limit, (steps, 1)), np.tile(step_limit, (steps, 1))),
-        )
-        self._planner = _PlanFollower(self.qp, self.lqr.k, lower, upper)
+            _untightened_steps(problem, steps), max_iterations)
+        self.qp = self._planner.qp
         self._guard = _CommandGuard(problem)
         self._feedforward = problem.model.feedforward
         # [w; u] = [w_ff; 0] + [I; I] u(0)
@@ -420,16 +446,19 @@ class RobustLMPC:
         self.tube = design_tube(problem, self.lqr, self.basis.horizon, epsilon, flat_inflation,
                                 verification)
         tube = self.tube
-        self.qp = CondensedQP(
-            a, b, problem.q, problem.r, self.lqr.p, self.basis,
-            (tube.error_lower, tube.error_upper),
+        steps = self.basis.horizon
+        self._planner = _plan_follower(
+            problem, self.basis, self.lqr, (tube.error_lower, tube.error_upper),
             (tube.feedback_lower, tube.feedback_upper),
-            max_iterations=max_iterations,
-            input_step_bounds=None if tube.step_lower is None or tube.step_upper is None
-            else (tube.step_lower, tube.step_upper),
-        )
-        self._planner = _PlanFollower(self.qp, self.lqr.k, tube.feedback_lower[0],
-                                      tube.feedback_upper[0])
+            None if tube.step_lower is None or tube.step_upper is None
+            else (tube.step_lower, tube.step_upper), max_iterations)
+        self.qp = self._planner.qp
+        # Outside the tube: LMPC's own problem, on the untightened E and U.
+        lower, upper = problem.feedback_bounds
+        self._outside = _plan_follower(
+            problem, self.basis, self.lqr, (-problem.error_limit, problem.error_limit),
+            (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
+            _untightened_steps(problem, steps), max_iterations) if recovery else None
         self._guard = _CommandGuard(problem)
         self._feedforward = problem.model.feedforward
         self.membership = TubeMembership(tube.z) if recovery else None
@@ -472,6 +501,8 @@ class RobustLMPC:
         self.nominal = _measured(error).copy()
         self._guard.reset(wheel_speeds, self._feedforward)
         self._planner.reset()
+        if self._outside is not None:
+            self._outside.reset()
         self._ready = True
 
     def _reference(self, e: FloatArray, nominal: FloatArray) -> FloatArray | None:
@@ -481,19 +512,6 @@ class RobustLMPC:
         affine_into(ref, self._ref_map, self._ref_base, self._guard.previous, e, nominal)
         return ref
 
-    def _recover(self, e: FloatArray, gauge: float) -> tuple[
-            FloatArray, FloatArray | None, FloatArray, PlanSource, QPSolution]:
-        """Re-anchor on e if the QP from e is solved, else on e - y / gauge (module docstring)."""
-        ref = self._reference(e, e)
-        solution = self.qp.solve(e) if ref is None else self.qp.solve(e, ref)
-        if solution.status is _OPTIMAL:
-            self._planner.adopt(solution)
-            return e, ref, solution.eta, _FROM_PLAN, solution
-        nominal = e - (e - self.nominal) / gauge
-        ref = self._reference(e, nominal)
-        v, source, solution = self._planner.plan(nominal, ref)
-        return nominal, ref, v, source, solution
-
     def step(self, error: ArrayLike) -> ControlStep:
         """Wheel speeds for the measured error e; advances the nominal state."""
         if not self._ready:
@@ -501,11 +519,16 @@ class RobustLMPC:
         e = _measured(error)
         nominal = self.nominal
         membership = self.membership
-        gauge = 0.0 if membership is None else membership.gauge(e, nominal)
-        if gauge:
-            nominal, _, v, source, solution = self._recover(e, gauge)
+        recovered = membership is not None and membership.gauge(e, nominal) > 0.0
+        if recovered:  # re-anchor e_bar = e and plan as LMPC (module docstring)
+            assert self._outside is not None
+            nominal = e
+            v, source, solution = self._outside.plan(e, self._reference(e, e))
+            self._planner.adopt(self._outside.current_plan)
         else:
             v, source, solution = self._planner.plan(nominal, self._reference(e, nominal))
+            if self._outside is not None:
+                self._outside.adopt(self._planner.current_plan)
         out = np.empty(self._output_base.size)
         affine_into(out, self._input_map if source is _EMERGENCY else self._plan_map,
                     self._output_base, v, e, nominal)
@@ -519,4 +542,4 @@ class RobustLMPC:
             out[m:2 * m] = out[:m] - self._feedforward  # u is what the clipped command applies
         self.nominal = out[3 * m:]
         return ControlStep(out[:m], out[m:2 * m], out[2 * m:3 * m], solution.status, source,
-                           solution.iterations, solution.solve_time, moved > 0, gauge > 0.0)
+                           solution.iterations, solution.solve_time, moved > 0, recovered)

@@ -115,7 +115,8 @@ class CondensedQP:
         a, b: model matrices (n x n, n x m).
         q, r, p: stage, input and terminal weights.
         basis: Laguerre basis (horizon and decision variables).
-        state_bounds: (lower, upper), shape (n,) each: the box every predicted e_j obeys.
+        state_bounds: (lower, upper), shape (n,) each: the box every predicted e_j obeys; or
+            None for a QP with input rows only (always feasible when u = 0 is allowed).
         input_bounds: (lower, upper), shape (Np, m) each: the box u_j obeys.
         max_iterations: DAQP's iteration cap; reaching it is ITERATION_LIMIT, never success.
         primal_tolerance: DAQP's primal feasibility tolerance.
@@ -132,7 +133,7 @@ class CondensedQP:
         r: FloatArray,
         p: FloatArray,
         basis: LaguerreBasis,
-        state_bounds: tuple[FloatArray, FloatArray],
+        state_bounds: tuple[FloatArray, FloatArray] | None,
         input_bounds: tuple[FloatArray, FloatArray],
         max_iterations: int = 1000,
         primal_tolerance: float = 1e-9,
@@ -149,10 +150,16 @@ class CondensedQP:
         hessian = gamma_l.T @ weights @ gamma_l + input_map.T @ np.kron(np.eye(steps), r) @ input_map
         self.hessian = 0.5 * (hessian + hessian.T)
         self.linear = gamma_l.T @ weights @ phi  # f = linear @ e0
-        constraints = [input_map, gamma_l]
-        lower = [np.asarray(input_bounds[0]).reshape(-1), np.tile(state_bounds[0], steps)]
-        upper = [np.asarray(input_bounds[1]).reshape(-1), np.tile(state_bounds[1], steps)]
-        self.offset = np.vstack([np.zeros((steps * m, n)), phi])  # bounds shift by -offset @ e0
+        constraints = [input_map]
+        lower = [np.asarray(input_bounds[0], dtype=np.float64).reshape(-1)]
+        upper = [np.asarray(input_bounds[1], dtype=np.float64).reshape(-1)]
+        self.offset = np.zeros((steps * m, n))  # bounds shift by -offset @ e0
+        self.state_constrained = state_bounds is not None
+        if state_bounds is not None:
+            constraints.append(gamma_l)
+            lower.append(np.tile(state_bounds[0], steps))
+            upper.append(np.tile(state_bounds[1], steps))
+            self.offset = np.vstack([self.offset, phi])
         self.steps_limited = input_step_bounds is not None
         if input_step_bounds is not None:
             # Row block j: u_j - u_{j-1} (u_{-1} = u_ref), i.e. (L_j - L_{j-1}) eta.
