@@ -178,6 +178,17 @@ def test_a_timestep_that_does_not_divide_ts_is_refused():
         MujocoPlant(paper_problem().model, MujocoRobot(timestep=0.003))
 
 
+def test_a_diverging_simulation_is_refused_not_reset():
+    # MuJoCo resets a simulation whose accelerations blow up; the plant must not go on
+    # from the reset state as if the robot had been teleported
+    robot = MujocoRobot(timestep=0.05, servo_gain=1000.0, torque_limit=1000.0)
+    with pytest.raises(ParameterError, match="diverged .*timestep 0.05 s"):
+        plant = MujocoPlant(paper_problem().model, robot)
+        plant.reset([0.0, 0.0, 0.0])
+        for k in range(5):
+            plant.step(k, np.array([20.0, -20.0]))
+
+
 def test_missing_mujoco_is_a_dependency_error(monkeypatch):
     import rlmpc.mujoco_robot as module
 

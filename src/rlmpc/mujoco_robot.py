@@ -124,6 +124,11 @@ class MujocoRobot:
         timestep: physics timestep, s; the sampling time Ts must be a whole multiple.
         impratio: frictional-to-normal constraint impedance ratio (>= 1; larger is
             stiffer friction).
+
+    The defaults are a small robot (1.2 kg in all) on a grippy floor: the drag asks for
+    0.3 N of traction at the paper's 0.59 m/s, a third of what mu = 0.1 grips; a torque
+    of 0.3 N m slides a wheel on mu = 1 (about 5 N of load at 0.05 m); with kv = 0.5 a
+    wheel turns about 0.01 rad/s slower than its target per 0.005 N m it delivers.
     """
 
     chassis_mass: float = 1.0  # kg
@@ -234,9 +239,19 @@ class MujocoPlant:
     against ``model.reference`` (a new array each call). ``pose`` is [x, y, theta] of the
     axle midpoint with theta continuous (unwrapped), as in NonlinearPlant.
 
+    A step runs ``Ts / timestep`` physics steps inside MuJoCo (``mj_step`` with nstep), in
+    chunks of at most :data:`CHUNK_DURATION` between which the heading is unwrapped and the
+    contact-point displacements of the measured slip are accumulated; the MJCF is parsed
+    once, at construction, where the robot is also let settle once under its weight to
+    find its loaded height and pitch. A simulation that diverges (MuJoCo then resets it
+    silently) raises ParameterError instead of continuing from the reset state.
+
     Attributes:
         model: the ErrorModel (robot geometry, reference, Ts).
         robot: the physical parameters.
+        pose: [x, y, theta] of the axle midpoint, m and rad (a new array each step).
+        error: the tracking error of the last reset or step.
+        time: the simulated time since reset, s.
         xml: the MJCF the engine was built from.
         mj_model, mj_data: MuJoCo's MjModel and MjData (reused by every step).
     """
@@ -265,6 +280,7 @@ class MujocoPlant:
         joint = self.mj_model.joint
         self._wheel_qpos = (int(joint("left").qposadr[0]), int(joint("right").qposadr[0]))
         self._wheel_qvel = (int(joint("left").dofadr[0]), int(joint("right").dofadr[0]))
+        self._bad_acceleration = self.mj_data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
         self._rest_height, self._rest_tilt = self._settle()
         self.pose = np.zeros(3)
         self.error = np.zeros(3)
@@ -277,10 +293,21 @@ class MujocoPlant:
         data = self.mj_data
         self._reset_data(self.mj_model, data)
         self._step(self.mj_model, data, round(SETTLE_TIME / self.robot.timestep))
+        self._check_stable(SETTLE_TIME)
         tilt = data.qpos[3:7].copy()
         # Invariant: the robot is symmetric about its x-z plane, so at rest it only pitches.
         tilt[1] = tilt[3] = 0.0
         return float(data.qpos[2]), tilt / np.linalg.norm(tilt)
+
+    def _check_stable(self, time: float) -> None:
+        """Raise if MuJoCo met a NaN or huge acceleration (it then resets the robot silently)."""
+        if self._bad_acceleration.number > 0:
+            robot = self.robot
+            raise ParameterError(
+                f"the MuJoCo simulation diverged before t = {time:.4g} s with timestep "
+                f"{robot.timestep} s, servo_gain {robot.servo_gain} N m s/rad and masses "
+                f"{robot.chassis_mass} / {robot.wheel_mass} kg; reduce the timestep"
+            )
 
     @property
     def measured_slip(self) -> FloatArray:
@@ -323,7 +350,7 @@ class MujocoPlant:
         self._forward(self.mj_model, data)
         self.time = 0.0
         self.pose = pose
-        self.error = tracking_error(pose, reference.pose(0.0))
+        self.error = e0
         self._slips, self._speeds = [], []
         return self.error
 
@@ -346,6 +373,7 @@ class MujocoPlant:
             turned += turn
             x, y, theta = x_new, y_new, theta + turn
         ts = self.model.ts
+        self._check_stable(self.time + ts)
         half_turn = 0.5 * self._h * turned
         rotation = (float(qpos[left]) - phi_left, float(qpos[right]) - phi_right)
         self._speeds.append((rotation[0] / ts, rotation[1] / ts))
