@@ -178,9 +178,10 @@ def test_a_timestep_that_does_not_divide_ts_is_refused():
         MujocoPlant(paper_problem().model, MujocoRobot(timestep=0.003))
 
 
-def test_a_diverging_simulation_is_refused_not_reset():
+def test_a_diverging_simulation_is_refused_not_reset(tmp_path, monkeypatch):
     # MuJoCo resets a simulation whose accelerations blow up; the plant must not go on
     # from the reset state as if the robot had been teleported
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs the warning to ./MUJOCO_LOG.TXT
     robot = MujocoRobot(timestep=0.05, servo_gain=1000.0, torque_limit=1000.0)
     with pytest.raises(ParameterError, match="diverged .*timestep 0.05 s"):
         plant = MujocoPlant(paper_problem().model, robot)
