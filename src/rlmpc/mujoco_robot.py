@@ -315,6 +315,11 @@ class MujocoPlant:
         return np.array(self._slips, dtype=np.float64).reshape(-1, 2)
 
     @property
+    def slip_record(self) -> FloatArray:
+        """The robot's slip per step, as every plant names it: :attr:`measured_slip`."""
+        return self.measured_slip
+
+    @property
     def wheel_speed_record(self) -> FloatArray:
         """(steps, 2) actual wheel speeds [w_l, w_r], rad/s: each step's mean (rotation / Ts)."""
         return np.array(self._speeds, dtype=np.float64).reshape(-1, 2)

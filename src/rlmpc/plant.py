@@ -4,23 +4,129 @@
   disturbance sequence in D; the guarantee of the tube holds exactly here.
 - :class:`NonlinearPlant`: the robot of :mod:`rlmpc.robot`, stepped exactly (circular arcs)
   with a drawn slip sequence; linearisation error and slip acting on the total wheel speed
-  make a disturbance that need not lie in D, so tube exits are measured.
+  make a disturbance that need not lie in D, so tube exits are measured. Optionally its
+  wheels follow the command with a first-order lag.
+- :class:`NoisyMeasurement`: any plant, with seeded Gaussian noise on the error the
+  controller measures (the record keeps the true error).
 
-Realisations are drawn up front so that several controllers see the same sequence.
+Plants that differ from the model are described by a :class:`PlantSpec`: the robot's
+actual slip (not the controller's nominal one), slip events on time windows ("a patch of
+mud"), actuator lag and measurement noise. Realisations are drawn up front so that several
+controllers see the same sequence.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, as_vector
+from ._checks import FloatArray, as_vector, check_finite_scalar
 from .affine import affine_into
 from .error_model import ErrorModel, pose_from_error, tracking_error
 from .errors import ParameterError
+from .robot import arc_step
 from .zonotope import Zonotope
 
-__all__ = ["LinearPlant", "NonlinearPlant", "draw_disturbances", "draw_slips"]
+__all__ = [
+    "LinearPlant", "NoisyMeasurement", "NonlinearPlant", "PlantSpec", "SlipEvent",
+    "draw_disturbances", "draw_slips", "slip_schedule",
+]
+
+LAG_SUBSTEPS = 10  # arcs per sample when the wheels lag the command
+
+
+@dataclass(frozen=True)
+class SlipEvent:
+    """Slip [i_l, i_r] on the time window [start, end) in s (e.g. a patch of mud)."""
+
+    start: float  # s
+    end: float  # s
+    slip: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        start = check_finite_scalar(self.start, "slip event start")
+        end = check_finite_scalar(self.end, "slip event end")
+        if not 0.0 <= start < end:
+            raise ParameterError(
+                f"a slip event needs 0 <= start < end in s, got start {start}, end {end}")
+        slip = as_vector(self.slip, "slip event slip", 2)
+        if np.any(slip < 0.0) or np.any(slip >= 1.0):
+            raise ParameterError(f"slip event slip {slip.tolist()} must lie in [0, 1)")
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "end", end)
+        object.__setattr__(self, "slip", (float(slip[0]), float(slip[1])))
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """How the simulated robot differs from the controller's model.
+
+    Attributes:
+        slip: the robot's actual mean slip [i_l, i_r]; None: the model's nominal slip.
+        slip_events: windows of other slip, in time order or not (a later event wins).
+        actuator_lag: time constant of the wheels' first-order response to the command, s
+            (0: the wheels turn at the commanded speed at once).
+        measurement_noise: standard deviation of Gaussian noise on the measured error
+            [e_x m, e_y m, e_theta rad], or None.
+    """
+
+    slip: tuple[float, float] | None = None
+    slip_events: tuple[SlipEvent, ...] = ()
+    actuator_lag: float = 0.0  # s
+    measurement_noise: tuple[float, float, float] | None = None  # m, m, rad
+
+    def __post_init__(self) -> None:
+        if self.slip is not None:
+            slip = as_vector(self.slip, "plant slip", 2)
+            if np.any(slip < 0.0) or np.any(slip >= 1.0):
+                raise ParameterError(f"plant slip {slip.tolist()} must lie in [0, 1)")
+            object.__setattr__(self, "slip", (float(slip[0]), float(slip[1])))
+        if isinstance(self.slip_events, SlipEvent) or not all(
+                isinstance(event, SlipEvent) for event in self.slip_events):
+            raise ParameterError(
+                f"slip_events must be a sequence of SlipEvent, got {self.slip_events!r}")
+        object.__setattr__(self, "slip_events", tuple(self.slip_events))
+        lag = check_finite_scalar(self.actuator_lag, "actuator_lag")
+        if lag < 0.0:
+            raise ParameterError(f"actuator_lag must be >= 0 s, got {lag}")
+        object.__setattr__(self, "actuator_lag", lag)
+        if self.measurement_noise is not None:
+            noise = as_vector(self.measurement_noise, "measurement_noise", 3)
+            if np.any(noise < 0.0):
+                raise ParameterError(
+                    f"measurement_noise must be >= 0 in every component, got {noise.tolist()}")
+            object.__setattr__(self, "measurement_noise", tuple(float(v) for v in noise))
+
+    @property
+    def on_model(self) -> bool:
+        """True if the robot is the controller's model (no lag, noise, events or other slip)."""
+        return (self.slip is None and not self.slip_events and self.actuator_lag == 0.0
+                and self.measurement_noise is None)
+
+
+def slip_schedule(nominal: ArrayLike, spec: PlantSpec, spread: ArrayLike, ts: float,
+                  steps: int, seed: int) -> FloatArray:
+    """(steps, 2) slips of the robot: the actual slip (``spec.slip``, else ``nominal``) or
+    an event's during its window, each plus a uniform deviation within ``spread``.
+
+    The deviations are those of :func:`draw_slips` for the same seed, so with no events and
+    the nominal slip this is ``draw_slips(nominal, spread, steps, seed)``."""
+    actual = as_vector(nominal if spec.slip is None else spec.slip, "slip", 2)
+    width = as_vector(spread, "slip_spread", 2)
+    means = np.tile(actual, (steps, 1))
+    times = ts * np.arange(steps)
+    for event in spec.slip_events:
+        means[(times >= event.start) & (times < event.end)] = event.slip
+    low, high = float(np.min(means - width)), float(np.max(means + width))
+    if low < 0.0 or high >= 1.0:
+        raise ParameterError(
+            f"the robot's slip {np.unique(means, axis=0).tolist()} +- {width.tolist()} leaves "
+            "[0, 1); reduce slip_spread or the event's slip")
+    deviations = draw_slips(actual, width, steps, seed) - actual
+    return means + deviations
 
 
 def draw_disturbances(d: Zonotope, steps: int, seed: int, vertices: bool = False) -> FloatArray:
@@ -80,25 +186,99 @@ class LinearPlant:
 
 
 class NonlinearPlant:
-    """The slipping robot, with slip [i_l, i_r] = ``slips[k]`` during step k."""
+    """The slipping robot, with slip [i_l, i_r] = ``slips[k]`` during step k.
+
+    With ``actuator_lag`` tau > 0 the wheel speeds follow the command w_c as
+    ``dw/dt = (w_c - w) / tau`` from the previous sample's speeds (the feedforward at
+    reset); each sample is then :data:`LAG_SUBSTEPS` exact arcs, each at the exact mean
+    wheel speed over its sub-interval, ``w_c + (w_0 - w_c) tau (e^{-t_0/tau} - e^{-t_1/tau})
+    / (t_1 - t_0)``.
+
+    ``slip_record`` holds the slip of each step run, ``wheel_speed_record`` the wheels'
+    speed at the end of each step.
+    """
 
     derived_pose = False
 
-    def __init__(self, model: ErrorModel, slips: ArrayLike) -> None:
+    def __init__(self, model: ErrorModel, slips: ArrayLike, actuator_lag: float = 0.0) -> None:
         self.model = model
         self.slips = np.asarray(slips, dtype=np.float64).reshape(-1, 2)
+        lag = check_finite_scalar(actuator_lag, "actuator_lag")
+        if lag < 0.0:
+            raise ParameterError(f"actuator_lag must be >= 0 s, got {lag}")
+        self.actuator_lag = lag
         self.pose = np.zeros(3)
         self.error = np.zeros(3)
         self.time = 0.0
+        self.wheels = model.feedforward.copy()
+        self.slip_record: list[FloatArray] = []
+        self.wheel_speed_record: list[FloatArray] = []
 
     def reset(self, initial_error: ArrayLike) -> FloatArray:
         self.time = 0.0
         self.error = as_vector(initial_error, "initial error", 3)
         self.pose = pose_from_error(self.model.reference.pose(0.0), self.error)
+        self.wheels = self.model.feedforward.copy()
+        self.slip_record, self.wheel_speed_record = [], []
         return self.error
 
     def step(self, k: int, wheel_speeds: FloatArray) -> FloatArray:
-        self.pose = self.model.robot.step(self.pose, wheel_speeds, self.model.ts, self.slips[k])
-        self.time += self.model.ts
+        if k >= self.slips.shape[0]:
+            raise ParameterError(
+                f"step {k} is beyond the {self.slips.shape[0]} slips this plant was given; "
+                "draw a slip sequence as long as the run")
+        slip, ts, robot = self.slips[k], self.model.ts, self.model.robot
+        if self.actuator_lag == 0.0:
+            self.pose = robot.step(self.pose, wheel_speeds, ts, slip)
+            self.wheels = np.asarray(wheel_speeds, dtype=np.float64).copy()
+        else:
+            command = np.asarray(wheel_speeds, dtype=np.float64)
+            tau, h = self.actuator_lag, ts / LAG_SUBSTEPS
+            start, pose = self.wheels - command, self.pose
+            for j in range(LAG_SUBSTEPS):
+                decay = math.exp(-j * h / tau) - math.exp(-(j + 1) * h / tau)
+                mean = command + start * (tau * decay / h)
+                v, omega = robot.body_velocity(mean, slip)
+                pose = arc_step(pose, v, omega, h)
+            self.pose = pose
+            self.wheels = command + start * math.exp(-ts / tau)
+        self.slip_record.append(slip)
+        self.wheel_speed_record.append(self.wheels)
+        self.time += ts
         self.error = tracking_error(self.pose, self.model.reference.pose(self.time))
         return self.error
+
+
+class NoisyMeasurement:
+    """A plant whose error is measured with Gaussian noise of standard deviation ``std``
+    per component (seeded); ``error`` and ``pose`` stay the true ones, for the record."""
+
+    def __init__(self, plant: LinearPlant | NonlinearPlant, std: ArrayLike, seed: int) -> None:
+        self.plant = plant
+        self.std = as_vector(std, "measurement_noise", 3)
+        if np.any(self.std < 0.0):
+            raise ParameterError(f"measurement_noise must be >= 0, got {self.std.tolist()}")
+        self.seed = seed
+        self._rng = np.random.default_rng(seed)
+        self.derived_pose = getattr(plant, "derived_pose", False)
+
+    def __getattr__(self, name: str) -> object:  # model, slip_record, time, ...
+        return getattr(self.plant, name)
+
+    @property
+    def pose(self) -> FloatArray:
+        return self.plant.pose
+
+    @property
+    def error(self) -> FloatArray:
+        return self.plant.error
+
+    def _measure(self, error: FloatArray) -> FloatArray:
+        return error + self.std * self._rng.standard_normal(3)
+
+    def reset(self, initial_error: ArrayLike) -> FloatArray:
+        self._rng = np.random.default_rng(self.seed)
+        return self._measure(self.plant.reset(initial_error))
+
+    def step(self, k: int, wheel_speeds: FloatArray) -> FloatArray:
+        return self._measure(self.plant.step(k, wheel_speeds))

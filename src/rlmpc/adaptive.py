@@ -1,0 +1,197 @@
+"""A controller that estimates the wheel slip online and re-designs itself around it.
+
+:class:`SlipAdaptiveController` wraps LMPC or robust LMPC. At each step it rebuilds the
+robot's pose from the measured error and the reference (``q = q_r - R(theta)^T e``), feeds
+the last sample to a :class:`~rlmpc.estimation.SlipEstimator`, and when the estimate has
+moved from the slip the inner controller was designed for by more than 3/4 of
+``redesign_step`` (per wheel) it switches to a controller designed for the estimate rounded to that step:
+feedforward ``w_ff`` and B from the estimated slip, K, Z, the tightening and the QP
+redesigned (a few milliseconds: the step that switches takes that long), D rebuilt around
+the estimate when it comes from a slip interval. Designs are cached by rounded slip (up to
+``cache_size``), so a slip that comes back costs nothing.
+
+The switch keeps what the robot is doing: the new controller starts from the old nominal
+state e_bar (it re-anchors at once if e - e_bar is outside its own Z) and from the command
+applied last (for the acceleration limit). A design that fails (the estimated slip needs
+wheel speeds beyond the limits, or empties a tightened set) keeps the current controller
+and is counted in ``design_failures``; the estimate itself is always reported.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._checks import FloatArray, check_positive, check_positive_int
+from .controller import LMPC, ControlStep, RobustLMPC
+from .errors import ControllerStateError, RlmpcError
+from .estimation import SlipEstimator
+from .problem import TrackingProblem, slip_disturbance_set
+
+__all__ = ["SlipAdaptiveController", "problem_with_slip"]
+
+Controller = LMPC | RobustLMPC
+_REFERENCE_BLOCK = 256  # reference poses computed at a time
+_HYSTERESIS = 0.75  # of redesign_step
+
+
+def problem_with_slip(problem: TrackingProblem, slip: ArrayLike,
+                      slip_spread: ArrayLike | None = None) -> TrackingProblem:
+    """``problem`` for a robot whose nominal slip is ``slip``: new B and feedforward; D
+    rebuilt from ``slip_spread`` around it if given (else the same D)."""
+    left, right = (float(v) for v in np.asarray(slip, dtype=np.float64))
+    robot = replace(problem.model.robot, slip_left=left, slip_right=right)
+    model = replace(problem.model, robot=robot)
+    out = replace(problem, model=model)
+    if slip_spread is not None:
+        out = replace(out, disturbance=slip_disturbance_set(model, slip_spread,
+                                                            problem.wheel_speed_bounds))
+    return out
+
+
+class SlipAdaptiveController:
+    """Slip estimation around an LMPC or robust LMPC (module docstring).
+
+    Args:
+        problem: the problem at the prior (nominal) slip.
+        build: makes the inner controller for a problem, e.g. ``rlmpc.RobustLMPC``.
+        estimator: the slip estimator; by default one with the problem's robot and Ts.
+        redesign_step: slip resolution of the designs (per wheel).
+        slip_spread: if given, D is the slip-derived set of this spread around each
+            estimate (:func:`rlmpc.slip_disturbance_set`); else D stays the problem's.
+        cache_size: designs kept.
+    """
+
+    def __init__(self, problem: TrackingProblem, build: Callable[[TrackingProblem], Controller],
+                 estimator: SlipEstimator | None = None, redesign_step: float = 0.01,
+                 slip_spread: ArrayLike | None = None, cache_size: int = 64) -> None:
+        if not isinstance(problem, TrackingProblem):
+            raise ControllerStateError(f"problem must be a TrackingProblem, got {problem!r}")
+        self.problem = problem
+        self.build = build
+        model = problem.model
+        self.estimator = SlipEstimator(model.robot, model.ts) if estimator is None else estimator
+        self.redesign_step = check_positive(redesign_step, "redesign_step")
+        self.slip_spread = slip_spread
+        self.cache_size = check_positive_int(cache_size, "cache_size")
+        self._designs: OrderedDict[tuple[float, float], Controller] = OrderedDict()
+        self._prior = model.robot.nominal_slip
+        self.design_slip = (float(self._prior[0]), float(self._prior[1]))
+        self.inner = self._design(self.design_slip, problem)
+        self.robust = self.inner.robust
+        self.redesigns = 0
+        self.design_failures = 0
+        self._ready = False
+        self._k = 0
+        self._reference: list[list[float]] = []
+        self._previous_pose = (0.0, 0.0, 0.0)
+
+    # --- what a simulation reads --------------------------------------------------------
+
+    @property
+    def nominal(self) -> FloatArray:
+        """The inner robust controller's nominal state e_bar."""
+        return self.inner.nominal  # type: ignore[union-attr]
+
+    @property
+    def tube(self):  # type: ignore[no-untyped-def]
+        """The inner robust controller's current tube."""
+        return self.inner.tube  # type: ignore[union-attr]
+
+    @property
+    def slip_estimate(self) -> FloatArray:
+        """The estimated slip [i_l, i_r] the last step used."""
+        return self.estimator.slip
+
+    @property
+    def decision_variables(self) -> int:
+        return self.inner.decision_variables
+
+    # --- designs --------------------------------------------------------------------------
+
+    def _design(self, slip: tuple[float, float],
+                problem: TrackingProblem | None = None) -> Controller:
+        if slip in self._designs:
+            self._designs.move_to_end(slip)
+            return self._designs[slip]
+        if problem is None:
+            problem = problem_with_slip(self.problem, slip, self.slip_spread)
+        elif self.slip_spread is not None:
+            problem = problem_with_slip(problem, slip, self.slip_spread)
+        controller = self.build(problem)
+        self._designs[slip] = controller
+        if len(self._designs) > self.cache_size:
+            self._designs.popitem(last=False)
+        return controller
+
+    def _switch(self, slip: tuple[float, float]) -> None:
+        try:
+            controller = self._design(slip)
+        except RlmpcError:  # the estimate cannot be designed for: keep the current one
+            self.design_failures += 1
+            return
+        old = self.inner
+        controller.reset(old.nominal if old.robust else np.zeros(3),  # type: ignore[union-attr]
+                         old.previous_wheel_speeds)
+        self.inner = controller
+        self.design_slip = slip
+        self.redesigns += 1
+
+    # --- the controller interface ---------------------------------------------------------
+
+    def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None) -> None:
+        """Start a run from the prior slip and its design."""
+        self.estimator.reset(self._prior)
+        prior = (float(self._prior[0]), float(self._prior[1]))
+        if self.design_slip != prior:
+            self.inner = self._design(prior)
+            self.design_slip = prior
+        self.inner.reset(error, wheel_speeds)
+        self.redesigns = self.design_failures = 0
+        self._k = 0
+        self._reference = []
+        self._ready = True
+
+    def _pose(self, e: FloatArray) -> tuple[float, float, float]:
+        """The pose whose error against the reference at sample k is e."""
+        k = self._k
+        if k % _REFERENCE_BLOCK == 0 or not self._reference:
+            times = self.problem.model.ts * np.arange(k, k + _REFERENCE_BLOCK)
+            self._reference = self.problem.model.reference.pose(times).tolist()
+        xr, yr, thr = self._reference[k % _REFERENCE_BLOCK]
+        ex, ey, eth = e.tolist()
+        theta = thr - eth
+        c, s = math.cos(theta), math.sin(theta)
+        return xr - (c * ex - s * ey), yr - (s * ex + c * ey), theta
+
+    def step(self, error: ArrayLike) -> ControlStep:
+        """Estimate from the last sample, re-design if the estimate moved, then step."""
+        if not self._ready:
+            raise ControllerStateError("call reset(e0) before the first step of a run")
+        inner = self.inner
+        e = np.asarray(error, dtype=np.float64)
+        if e.shape == (3,) and np.isfinite(e).all():  # else the inner step raises
+            pose = self._pose(e)
+            if self._k > 0:
+                w_l, w_r = inner.previous_wheel_speeds.tolist()
+                self.estimator.update_scalars(*self._previous_pose, *pose, w_l, w_r)
+                estimate = self.estimator.slip.tolist()
+                design, q = self.design_slip, self.redesign_step
+                # Switch to the rounded estimate once it is 3/4 of a step away from the
+                # design: the estimate converges onto a design (no offset of a whole step
+                # is left), and noise around a rounding boundary does not make it chatter.
+                if (abs(estimate[0] - design[0]) > _HYSTERESIS * q
+                        or abs(estimate[1] - design[1]) > _HYSTERESIS * q):
+                    self._switch((round(round(estimate[0] / q) * q, 10),
+                                  round(round(estimate[1] / q) * q, 10)))
+                    inner = self.inner
+            command = inner.step(e)
+            self._previous_pose = pose
+            self._k += 1
+            return command
+        return inner.step(error)
