@@ -25,6 +25,7 @@ the final store, summary and figures are rebuilt from the parts.
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing
 import os
 import sys
@@ -40,10 +41,13 @@ from typing import Any
 import numpy as np
 
 from ._checks import FloatArray
-from .controller import LMPC, RobustLMPC
+from .adaptive import SlipAdaptiveController
+from .controller import RobustLMPC
 from .errors import CampaignError, DependencyError, ParameterError
-from .experiment import CONTROLLERS, build_controller
-from .plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
+from .experiment import (
+    CONTROLLERS, AnyController, AnyPlant, build_controller, draw_realisation, make_plant,
+    model_plant,
+)
 from .problem import TrackingProblem
 from .scenario import GRID_KEYS, Scenario
 from .simulation import ClosedLoopResult, simulate
@@ -177,7 +181,7 @@ class CampaignSpec:
 class _Prepared:
     """A controller built once per process, with what its runs need."""
 
-    controller: LMPC | RobustLMPC
+    controller: AnyController
     problem: TrackingProblem
     z: Zonotope
     calm: dict[tuple[float, ...], FloatArray] = field(default_factory=dict)
@@ -193,17 +197,18 @@ def _prepared(scenario: Scenario, name: str) -> _Prepared:
     if key not in _CACHE:
         problem = scenario.problem()
         controller = build_controller(name, problem, scenario.experiment_config())
-        if isinstance(controller, RobustLMPC) and name == "robust_lmpc":
+        if isinstance(controller, (RobustLMPC, SlipAdaptiveController)) and \
+                name == "robust_lmpc":
             tube = controller.tube
         else:  # Z does not depend on the basis: the robust LMPC's tube, as in experiment.py
             robust = _prepared(scenario, "robust_lmpc").controller
-            assert isinstance(robust, RobustLMPC)
+            assert isinstance(robust, (RobustLMPC, SlipAdaptiveController))
             tube = robust.tube
         _CACHE[key] = _Prepared(controller, problem, tube.z)
     return _CACHE[key]
 
 
-def _run(item: _Prepared, plant: LinearPlant | NonlinearPlant, e0: FloatArray, steps: int,
+def _run(item: _Prepared, plant: AnyPlant, e0: FloatArray, steps: int,
          nominal: FloatArray | None) -> ClosedLoopResult:
     """One closed loop of :func:`rlmpc.simulate`, with the tube gauge against Z."""
     return simulate(item.controller, plant, item.problem, e0, steps,
@@ -224,9 +229,24 @@ def _row_metrics(result: ClosedLoopResult) -> dict[str, Any]:
         "max_tube_gauge": result.max_tube_gauge,
         "qp_failures": result.qp_failures,
         "fallbacks": result.fallbacks,
+        "max_wheel_speed": result.max_wheel_speed,
+        "saturated": result.saturated_samples,
+        "recoveries": result.recoveries,
         "step_time_median_s": float(np.median(result.step_time)),
         "step_time_max_s": float(np.max(result.step_time)),
     })
+    nan2 = [math.nan, math.nan]
+    plant_slip = nan2 if result.plant_slip is None or not result.plant_slip.size else \
+        np.nanmean(result.plant_slip, axis=0).tolist()
+    errors = result.slip_estimate_error()
+    final, rms = (nan2, nan2) if errors is None else (errors[0].tolist(), errors[1].tolist())
+    estimate = nan2 if result.slip_estimate is None or not result.slip_estimate.size else \
+        result.slip_estimate[-1].tolist()
+    for i, wheel in enumerate(("l", "r")):
+        row[f"plant_slip_mean_{wheel}"] = float(plant_slip[i])
+        row[f"slip_estimate_final_{wheel}"] = float(estimate[i])
+        row[f"slip_estimate_final_error_{wheel}"] = float(final[i])
+        row[f"slip_estimate_rms_error_{wheel}"] = float(rms[i])
     return row
 
 
@@ -260,18 +280,15 @@ def run_chunk(chunk: Chunk) -> dict[str, Any]:
     traces: dict[int, list[dict[str, Any]]] = {}
     prepared = {name: _prepared(scenario, name) for name in chunk.controllers}
     problem = next(iter(prepared.values())).problem
-    nominal_slip = problem.model.robot.nominal_slip
+    config = scenario.experiment_config()
     for run in range(chunk.first, chunk.stop):
         seed = run_seed(chunk.seed, run)
         e0 = initial_error(scenario, chunk.seed, run)
-        if scenario.plant == "linear":
-            realisation = draw_disturbances(problem.disturbance, steps, seed,
-                                            scenario.disturbance == "vertex")
-        else:
-            realisation = draw_slips(nominal_slip, [scenario.slip_spread] * 2, steps, seed)
+        realisation = draw_realisation(config, problem, seed, steps)
         for name, item in prepared.items():
             calm = None if item.controller.robust else _calm(scenario, item, e0)
-            result = _run(item, _plant(scenario, item.problem, realisation), e0, steps, calm)
+            result = _run(item, make_plant(config, item.problem, realisation, seed), e0, steps,
+                          calm)
             nominal = result.nominal
             assert nominal is not None  # the controller's own, or its calm run
             rows.append({"run": run, "point": chunk.point, "seed": seed, "controller": name,
@@ -293,26 +310,15 @@ def run_chunk(chunk: Chunk) -> dict[str, Any]:
                           for name, arrays in envelopes.items()}}
 
 
-def _plant(scenario: Scenario, problem: TrackingProblem,
-           sequence: FloatArray) -> LinearPlant | NonlinearPlant:
-    if scenario.plant == "linear":
-        return LinearPlant(problem.model, sequence)
-    return NonlinearPlant(problem.model, sequence)
-
-
 def _calm(scenario: Scenario, item: _Prepared, e0: FloatArray) -> FloatArray:
     """The controller's disturbance-free run from e0 (its tube centre), cached per e0."""
     key = tuple(e0.tolist())
     if key not in item.calm:
         steps = scenario.steps
-        if scenario.plant == "linear":
-            calm = np.zeros((steps, 3))
-        else:
-            calm = np.tile(item.problem.model.robot.nominal_slip, (steps, 1))
         if len(item.calm) > 64:  # random initial errors: keep the cache small
             item.calm.clear()
-        item.calm[key] = simulate(item.controller, _plant(scenario, item.problem, calm),
-                                  item.problem, e0, steps).error
+        plant = model_plant(scenario.experiment_config(), item.problem)
+        item.calm[key] = simulate(item.controller, plant, item.problem, e0, steps).error
     return item.calm[key]
 
 
@@ -566,7 +572,9 @@ def _finish(out: Path, spec: CampaignSpec, chunks: list[Chunk], pa: Any, elapsed
 
 _METRICS = ("max_tube_gauge", "tube_exits", "rms_ex_m", "rms_ey_m", "rms_etheta_rad",
             "max_abs_ex_m", "max_abs_ey_m", "max_abs_etheta_rad", "abs_final_ex_m",
-            "abs_final_ey_m", "abs_final_etheta_rad", "step_time_median_s", "step_time_max_s")
+            "abs_final_ey_m", "abs_final_etheta_rad", "step_time_median_s", "step_time_max_s",
+            "max_wheel_speed", "saturated", "recoveries", "plant_slip_mean_l", "plant_slip_mean_r",
+            "slip_estimate_rms_error_l", "slip_estimate_rms_error_r")
 
 
 def _statistics(columns: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
@@ -581,6 +589,8 @@ def _statistics(columns: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, A
             "violations": int(columns["violations"][mask].sum()),
             "qp_failures": int(columns["qp_failures"][mask].sum()),
             "fallbacks": int(columns["fallbacks"][mask].sum()),
+            "saturated": int(columns["saturated"][mask].sum()),
+            "recoveries": int(columns["recoveries"][mask].sum()),
         },
         "worst_run": {
             "max_tube_gauge": int(columns["run"][mask][np.argmax(
@@ -589,7 +599,10 @@ def _statistics(columns: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, A
     }
     metrics = {}
     for metric in _METRICS:
-        values = columns[metric][mask]
+        values = columns[metric][mask].astype(np.float64)
+        values = values[np.isfinite(values)]  # a slip column is NaN where nothing is known
+        if not values.size:
+            continue
         metrics[metric] = {"max": float(values.max()),
                            "p99": float(np.percentile(values, 99)),
                            "p95": float(np.percentile(values, 95)),

@@ -14,6 +14,12 @@ tube_mpc    standard tube MPC (pulse basis)     2 Np = 30
 
 The tube of a non-robust controller (for Figures 4-5 and its tube-exit count) is Z around
 the same controller's disturbance-free run: that is how the paper shows LMPC leaving it.
+
+Off the paper, the plant may differ from the model (:class:`~rlmpc.plant.PlantSpec`:
+actual slip, slip events, actuator lag, measurement noise), be the MuJoCo robot
+(``plant="mujoco"``, :mod:`rlmpc.mujoco_robot`), and every controller may estimate the
+slip online (``estimate_slip``, :class:`~rlmpc.adaptive.SlipAdaptiveController`). The
+disturbance-free run is always the controller on its own model.
 """
 
 from __future__ import annotations
@@ -25,16 +31,25 @@ from typing import Literal
 import numpy as np
 
 from ._checks import FloatArray, as_vector, check_finite_scalar, check_positive, check_positive_int
+from .adaptive import SlipAdaptiveController
 from .controller import LMPC, RobustLMPC, Verification
 from .errors import ParameterError
+from .estimation import SlipEstimator
 from .laguerre import LaguerreBasis
-from .plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
+from .mujoco_robot import MujocoPlant, MujocoRobot
+from .plant import (
+    LinearPlant, NoisyMeasurement, NonlinearPlant, PlantSpec, draw_disturbances, slip_schedule,
+)
 from .problem import TrackingProblem, paper_problem, slip_disturbance_set
 from .simulation import ClosedLoopResult, simulate
 from .tube import TubeTightening
 
-__all__ = ["CONTROLLERS", "ExperimentConfig", "ExperimentResult", "build_controller",
-           "run_experiment"]
+__all__ = ["CONTROLLERS", "PLANTS", "ExperimentConfig", "ExperimentResult", "build_controller",
+           "draw_realisation", "make_plant", "run_experiment"]
+
+PLANTS = ("linear", "nonlinear", "mujoco")
+AnyController = LMPC | RobustLMPC | SlipAdaptiveController
+AnyPlant = LinearPlant | NonlinearPlant | NoisyMeasurement | MujocoPlant
 
 CONTROLLERS = ("lmpc", "robust_lmpc", "mpc", "tube_mpc")
 LABELS = {"lmpc": "LMPC", "robust_lmpc": "Robust LMPC", "mpc": "MPC", "tube_mpc": "Tube MPC"}
@@ -57,9 +72,15 @@ class ExperimentConfig:
         epsilon: accuracy of the minimal-RPI approximation (m / rad).
         discretisation: "euler" (paper Eq. 6) or "zoh".
         pole, orders, horizon: the Laguerre network and Np.
+        plant_spec: how the robot differs from the model (nonlinear and MuJoCo plants;
+            measurement noise on any plant).
+        mujoco: the MuJoCo robot's physical parameters (``plant="mujoco"``).
+        estimate_slip: every controller estimates the slip online and re-designs itself.
+        forgetting, redesign_step: the estimator's forgetting factor and the slip
+            resolution of the designs.
     """
 
-    plant: Literal["linear", "nonlinear"] = "linear"
+    plant: Literal["linear", "nonlinear", "mujoco"] = "linear"
     steps: int = 160
     seed: int = 0
     disturbance: Literal["uniform", "vertex"] = "uniform"
@@ -71,10 +92,26 @@ class ExperimentConfig:
     pole: float = 0.9
     orders: tuple[int, ...] = (2, 2)
     horizon: int = 15
+    plant_spec: PlantSpec = PlantSpec()
+    mujoco: MujocoRobot = MujocoRobot()
+    estimate_slip: bool = False
+    forgetting: float = 0.9
+    redesign_step: float = 0.01
 
     def __post_init__(self) -> None:
-        if self.plant not in ("linear", "nonlinear"):
-            raise ParameterError(f"plant must be 'linear' or 'nonlinear', got {self.plant!r}")
+        if self.plant not in PLANTS:
+            raise ParameterError(
+                f"plant must be one of {', '.join(PLANTS)}, got {self.plant!r}")
+        if not isinstance(self.plant_spec, PlantSpec):
+            raise ParameterError(f"plant_spec must be a PlantSpec, got {self.plant_spec!r}")
+        if not isinstance(self.mujoco, MujocoRobot):
+            raise ParameterError(f"mujoco must be a MujocoRobot, got {self.mujoco!r}")
+        if not isinstance(self.estimate_slip, bool):
+            raise ParameterError(f"estimate_slip must be True or False, got {self.estimate_slip!r}")
+        forgetting = check_finite_scalar(self.forgetting, "forgetting")
+        if not 0.0 < forgetting <= 1.0:
+            raise ParameterError(f"forgetting must lie in (0, 1], got {forgetting}")
+        check_positive(self.redesign_step, "redesign_step")
         if self.disturbance_set not in ("box", "slip"):
             raise ParameterError(
                 f"disturbance_set must be 'box' or 'slip', got {self.disturbance_set!r}"
@@ -108,30 +145,83 @@ class ExperimentResult:
 def build_controller(
     name: str, problem: TrackingProblem, config: ExperimentConfig,
     verification: Verification = "certificate",
-) -> LMPC | RobustLMPC:
+) -> AnyController:
     """One of :data:`CONTROLLERS` for ``problem``, with the basis and epsilon of ``config``;
-    ``verification`` is how a robust controller's tube is checked (see :func:`design_tube`)."""
+    ``verification`` is how a robust controller's tube is checked (see :func:`design_tube`).
+    With ``config.estimate_slip`` the controller is wrapped in a
+    :class:`~rlmpc.adaptive.SlipAdaptiveController` that re-designs it around the estimate
+    (D follows the estimate when it is derived from the slip)."""
     if name not in CONTROLLERS:
         raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, got {name!r}")
     if name in ("lmpc", "robust_lmpc"):
         basis = LaguerreBasis(config.pole, config.orders, config.horizon)
     else:
         basis = LaguerreBasis.pulse(len(config.orders), config.horizon)
-    if name in ("robust_lmpc", "tube_mpc"):
-        return RobustLMPC(problem, basis, epsilon=config.epsilon, verification=verification)
-    return LMPC(problem, basis)
+
+    def build(at: TrackingProblem) -> LMPC | RobustLMPC:
+        if name in ("robust_lmpc", "tube_mpc"):
+            return RobustLMPC(at, basis, epsilon=config.epsilon, verification=verification)
+        return LMPC(at, basis)
+
+    if not config.estimate_slip:
+        return build(problem)
+    model = problem.model
+    spread = [config.slip_spread] * 2 if config.disturbance_set == "slip" else None
+    return SlipAdaptiveController(problem, build, SlipEstimator(model.robot, model.ts,
+                                                                config.forgetting),
+                                  config.redesign_step, spread)
+
+
+def draw_realisation(config: ExperimentConfig, problem: TrackingProblem, seed: int,
+                     steps: int | None = None) -> FloatArray:
+    """The disturbance (linear plant, (N, 3)) or slip (kinematic robot, (N, 2)) sequence of
+    one run; the MuJoCo robot draws nothing (its slip comes from friction): (N, 0)."""
+    steps = config.steps if steps is None else steps
+    if config.plant == "linear":
+        return draw_disturbances(problem.disturbance, steps, seed,
+                                 config.disturbance == "vertex")
+    if config.plant == "mujoco":
+        return np.zeros((steps, 0))
+    return slip_schedule(problem.model.robot.nominal_slip, config.plant_spec,
+                         [config.slip_spread] * 2, problem.model.ts, steps, seed)
+
+
+def make_plant(config: ExperimentConfig, problem: TrackingProblem, realisation: FloatArray,
+               seed: int) -> AnyPlant:
+    """The plant of ``config`` with ``realisation`` (from :func:`draw_realisation`) and,
+    with measurement noise, noise seeded by ``seed``."""
+    spec = config.plant_spec
+    plant: LinearPlant | NonlinearPlant | MujocoPlant
+    if config.plant == "linear":
+        plant = LinearPlant(problem.model, realisation)
+    elif config.plant == "mujoco":
+        plant = MujocoPlant(problem.model, config.mujoco)
+    else:
+        plant = NonlinearPlant(problem.model, realisation, spec.actuator_lag)
+    if spec.measurement_noise is None:
+        return plant
+    noise_seed = int(np.random.SeedSequence([seed, 2]).generate_state(1, np.uint32)[0])
+    return NoisyMeasurement(plant, spec.measurement_noise, noise_seed)
+
+
+def model_plant(config: ExperimentConfig, problem: TrackingProblem) -> LinearPlant | NonlinearPlant:
+    """The controller's own model as a plant: no disturbance, or the nominal slip."""
+    steps = config.steps
+    if config.plant == "linear":
+        return LinearPlant(problem.model, np.zeros((steps, 3)))
+    return NonlinearPlant(problem.model, np.tile(problem.model.robot.nominal_slip, (steps, 1)))
 
 
 def _controllers(
     problem: TrackingProblem, config: ExperimentConfig
-) -> tuple[dict[str, LMPC | RobustLMPC], TubeTightening]:
+) -> tuple[dict[str, AnyController], TubeTightening]:
     """The four controllers, and the tube they share (Z does not depend on the basis)."""
     # The reported tube (robust LMPC's) is checked exhaustively, on every facet of Z.
     controllers = {name: build_controller(name, problem, config,
                                           "facets" if name == "robust_lmpc" else "certificate")
                    for name in CONTROLLERS}
     robust = controllers["robust_lmpc"]
-    assert isinstance(robust, RobustLMPC)
+    assert isinstance(robust, (RobustLMPC, SlipAdaptiveController))
     return controllers, robust.tube
 
 
@@ -152,21 +242,7 @@ def run_experiment(
     facets = tube.z.facets()
     steps = config.steps
     e0 = np.asarray(config.initial_error, dtype=np.float64)
-
-    if config.plant == "linear":
-        realisation = draw_disturbances(
-            problem.disturbance, steps, config.seed, config.disturbance == "vertex")
-        calm: FloatArray = np.zeros_like(realisation)
-
-        def make_plant(sequence: FloatArray) -> LinearPlant | NonlinearPlant:
-            return LinearPlant(problem.model, sequence)
-    else:
-        nominal_slip = problem.model.robot.nominal_slip
-        realisation = draw_slips(nominal_slip, [config.slip_spread] * 2, steps, config.seed)
-        calm = np.tile(nominal_slip, (steps, 1))
-
-        def make_plant(sequence: FloatArray) -> LinearPlant | NonlinearPlant:
-            return NonlinearPlant(problem.model, sequence)
+    realisation = draw_realisation(config, problem, config.seed)
 
     done = 0
 
@@ -178,16 +254,19 @@ def run_experiment(
 
     out = ExperimentResult(config, problem, tube)
     for name, controller in controllers.items():
-        warm = make_plant(calm)
+        warm = model_plant(config, problem)
         controller.reset(warm.reset(e0))
         for k in range(min(WARM_UP_STEPS, steps)):
             warm.step(k, controller.step(warm.error).wheel_speeds)
         nominal = None
         if not controller.robust:
-            calm_run = simulate(controller, make_plant(calm), problem, e0, steps, progress=tick)
+            calm_run = simulate(controller, model_plant(config, problem), problem, e0, steps,
+                                progress=tick)
             nominal = calm_run.error
-        out.results[name] = simulate(controller, make_plant(realisation), problem, e0, steps,
-                                     tube=(tube.z, facets), nominal=nominal, progress=tick)
+        out.results[name] = simulate(controller, make_plant(config, problem, realisation,
+                                                            config.seed),
+                                     problem, e0, steps, tube=(tube.z, facets), nominal=nominal,
+                                     progress=tick)
         out.decision_variables[name] = controller.decision_variables
     return out
 

@@ -8,6 +8,7 @@ file into place, so an interrupted or failed run leaves no half-written file.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import os
@@ -63,8 +64,25 @@ def _controller_summary(result: ClosedLoopResult, variables: int) -> dict[str, A
         "qp_failures": result.qp_failures,
         "fallbacks": result.fallbacks,
         "mean_qp_iterations": float(result.iterations.mean()),
-        "max_wheel_speed": float(np.max(np.abs(result.wheel_speeds))),
+        "max_wheel_speed": result.max_wheel_speed,
+        "saturated_samples": result.saturated_samples,
+        "recoveries": result.recoveries,
+        **_slip_summary(result),
     }
+
+
+def _slip_summary(result: ClosedLoopResult) -> dict[str, Any]:
+    """The plant's slip (its mean, if it reports one) and the estimate against it."""
+    out: dict[str, Any] = {}
+    if result.plant_slip is not None and result.plant_slip.size:
+        out["plant_slip_mean"] = np.nanmean(result.plant_slip, axis=0).round(5).tolist()
+    if result.slip_estimate is not None and result.slip_estimate.size:
+        out["slip_estimate_final"] = result.slip_estimate[-1].round(5).tolist()
+        errors = result.slip_estimate_error()
+        if errors is not None:
+            out["slip_estimate_final_error"] = errors[0].round(5).tolist()
+            out["slip_estimate_rms_error"] = errors[1].round(5).tolist()
+    return out
 
 
 def summary(experiment: ExperimentResult) -> dict[str, Any]:
@@ -90,6 +108,11 @@ def summary(experiment: ExperimentResult) -> dict[str, Any]:
             "initial_error": list(config.initial_error), "epsilon": config.epsilon,
             "discretisation": config.discretisation, "pole": config.pole,
             "orders": list(config.orders), "horizon": config.horizon,
+            "wheel_acceleration_limit": problem.wheel_acceleration_limit,
+            "plant_spec": dataclasses.asdict(config.plant_spec),
+            "mujoco": dataclasses.asdict(config.mujoco) if config.plant == "mujoco" else None,
+            "estimate_slip": config.estimate_slip, "forgetting": config.forgetting,
+            "redesign_step": config.redesign_step,
         },
         "tube": {
             "s": rpi.s,
@@ -135,7 +158,7 @@ TABLE_COLUMNS = (
     "controller", "source", "decision_variables", "mean_s", "max_s", "min_s", "median_s",
     "p99_s", "final_ex_cm", "final_ey_cm", "final_etheta_deg", "rms_ex_cm", "rms_ey_cm",
     "rms_etheta_deg", "max_ex_cm", "max_ey_cm", "max_etheta_deg", "violations",
-    "tube_exits", "qp_failures", "fallbacks",
+    "tube_exits", "qp_failures", "fallbacks", "max_wheel_speed", "saturated", "recoveries",
 )
 
 
@@ -154,6 +177,8 @@ def table_rows(content: dict[str, Any]) -> list[dict[str, Any]]:
             **dict(zip(("max_ex_cm", "max_ey_cm", "max_etheta_deg"), c["max_abs_error"])),
             "violations": c["violations"], "tube_exits": c["tube_exits"],
             "qp_failures": c["qp_failures"], "fallbacks": c["fallbacks"],
+            "max_wheel_speed": c["max_wheel_speed"], "saturated": c["saturated_samples"],
+            "recoveries": c["recoveries"],
         })
     for name, p in PAPER_TABLE_1.items():
         row: dict[str, Any] = {key: "" for key in TABLE_COLUMNS}
@@ -176,7 +201,7 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
     """Table 1 as Markdown: the paper's columns first, then ours."""
     header = ("| controller | source | vars | mean (s) | max (s) | min (s) | median (s) | p99 (s) "
               "| final error [cm, cm, deg] | RMS error [cm, cm, deg] | violations | tube exits "
-              "| QP failures | fallbacks |")
+              "| QP failures | fallbacks | max wheel (rad/s) | saturated | recoveries |")
     lines = [header, "|" + "---|" * (header.count("|") - 1)]
     for r in rows:
         final = [r["final_ex_cm"], r["final_ey_cm"], r["final_etheta_deg"]]
@@ -185,7 +210,8 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
                  r["min_s"], r["median_s"], r["p99_s"],
                  "[" + ", ".join(_format(v) for v in final) + "]",
                  "" if rms[0] == "" else "[" + ", ".join(_format(v) for v in rms) + "]",
-                 r["violations"], r["tube_exits"], r["qp_failures"], r["fallbacks"]]
+                 r["violations"], r["tube_exits"], r["qp_failures"], r["fallbacks"],
+                 r["max_wheel_speed"], r["saturated"], r["recoveries"]]
         lines.append("| " + " | ".join(_format(c) for c in cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -194,7 +220,8 @@ def terminal_table(content: dict[str, Any]) -> str:
     """A short fixed-width table of our controllers for the terminal."""
     header = (f"{'controller':<12} {'vars':>4} {'median us':>9} {'p99 us':>8} "
               f"{'final error [cm, cm, deg]':>27} {'violations':>10} {'tube exits':>10} "
-              f"{'QP failures':>11} {'fallbacks':>9}")
+              f"{'QP failures':>11} {'fallbacks':>9} {'max |w|':>7} {'saturated':>9} "
+              f"{'recoveries':>10}")
     lines = [header]
     for name, c in content["controllers"].items():
         t = c["step_time_s"]
@@ -202,7 +229,8 @@ def terminal_table(content: dict[str, Any]) -> str:
         lines.append(
             f"{LABELS[name]:<12} {c['decision_variables']:>4} {t['median'] * 1e6:>9.1f} "
             f"{t['p99'] * 1e6:>8.1f} {final:>27} {c['violations']:>10} {c['tube_exits']:>10} "
-            f"{c['qp_failures']:>11} {c['fallbacks']:>9}")
+            f"{c['qp_failures']:>11} {c['fallbacks']:>9} {c['max_wheel_speed']:>7.2f} "
+            f"{c['saturated_samples']:>9} {c['recoveries']:>10}")
     paper = PAPER_TABLE_1["robust_lmpc"]
     lines.append(f"paper's robust LMPC (MATLAB, other machine): mean {paper['mean'] * 1e3:.0f} ms "
                  f"per step, final error {paper['final_error']}")

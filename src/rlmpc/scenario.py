@@ -11,15 +11,23 @@ table         keys
 robot         wheel_radius (m), track_width h (m), nominal_slip [i_l, i_r]
 reference     radius (m), angular_rate (rad/s), clockwise, center [x, y] (m), phase (rad)
 model         ts (s), discretisation ("euler" = Eq. 6, "zoh")
-limits        error [e_x m, e_y m, e_theta rad] (half-widths of E), wheel_speed [min, max]
+limits        error [e_x m, e_y m, e_theta rad] (half-widths of E), wheel_speed [min, max],
+              wheel_acceleration (rad/s^2, optional)
 weights       q, r: diagonals [..] or full matrices [[..], ..]
 disturbance   set ("box" | "slip"), box (half-widths of D), slip_spread, kind
               ("uniform" | "vertex")
 laguerre      pole a, orders [N_l, N_r], horizon Np
 tube          epsilon (accuracy of the minimal-RPI approximation)
-run           plant ("linear" | "nonlinear"), steps, seed, initial_error [m, m, rad]
+run           plant ("linear" | "nonlinear" | "mujoco"), steps, seed, initial_error [m, m, rad]
+plant         slip [i_l, i_r] (the robot's actual slip; default: robot.nominal_slip),
+              slip_events (an array of tables start, end (s), slip), actuator_lag (s),
+              measurement_noise (std [m, m, rad])
+estimation    slip (estimate the slip online: true | false), forgetting, redesign_step
+mujoco        chassis_mass, wheel_mass (kg), floor_friction, ground_drag (N s/m),
+              torque_limit (N m), servo_gain (N m s/rad), timestep (s), impratio
 campaign      seed, initial_error_low, initial_error_high (a box e(0) is drawn from)
-campaign.grid lists of slip_spread, pole, horizon, epsilon (their product is the grid)
+campaign.grid lists of slip_spread, pole, horizon, epsilon, floor_friction, ground_drag,
+              actuator_lag (their product is the grid)
 ============= =========================================================================
 
 Validation is by a schema written out below: an unknown key, a value of the wrong type or
@@ -45,6 +53,8 @@ from .error_model import ErrorModel
 from .errors import ParameterError, ScenarioError
 from .experiment import ExperimentConfig
 from .laguerre import LaguerreBasis
+from .mujoco_robot import MujocoRobot
+from .plant import PlantSpec, SlipEvent
 from .problem import TrackingProblem, slip_disturbance_set
 from .reference import CircleReference
 from .robot import DifferentialDriveRobot
@@ -95,7 +105,7 @@ class Scenario:
     orders: tuple[int, ...] = (2, 2)
     horizon: int = 15
     epsilon: float = 1e-5
-    plant: Literal["linear", "nonlinear"] = "linear"
+    plant: Literal["linear", "nonlinear", "mujoco"] = "linear"
     steps: int = 160
     seed: int = 0
     initial_error: Vector = (-0.10, -0.20, -0.20)  # m, m, rad
@@ -103,6 +113,22 @@ class Scenario:
     initial_error_low: Vector | None = None
     initial_error_high: Vector | None = None
     grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    wheel_acceleration: float | None = None  # rad/s^2
+    plant_slip: Vector | None = None  # the robot's actual slip; None: nominal_slip
+    slip_events: tuple[tuple[float, float, Vector], ...] = ()  # (start s, end s, slip)
+    actuator_lag: float = 0.0  # s
+    measurement_noise: Vector | None = None  # std [m, m, rad]
+    estimate_slip: bool = False
+    forgetting: float = 0.9
+    redesign_step: float = 0.01
+    chassis_mass: float = MujocoRobot.chassis_mass  # kg
+    wheel_mass: float = MujocoRobot.wheel_mass  # kg
+    floor_friction: float = MujocoRobot.friction
+    ground_drag: float = MujocoRobot.ground_drag  # N s/m
+    torque_limit: float = MujocoRobot.torque_limit  # N m
+    servo_gain: float = MujocoRobot.servo_gain  # N m s/rad
+    physics_timestep: float = MujocoRobot.timestep  # s
+    impratio: float = MujocoRobot.impratio
 
     def problem(self) -> TrackingProblem:
         """The tracking problem: model, weights, E, wheel limits and D (box or from slip)."""
@@ -113,7 +139,8 @@ class Scenario:
         bounds = (self.wheel_speed_bounds[0], self.wheel_speed_bounds[1])
         half = np.asarray(self.disturbance_box)
         problem = TrackingProblem(model, np.array(self.q), np.array(self.r),
-                                  np.array(self.error_limit), bounds, Zonotope.box(-half, half))
+                                  np.array(self.error_limit), bounds, Zonotope.box(-half, half),
+                                  self.wheel_acceleration)
         if self.disturbance_set == "slip":
             d = slip_disturbance_set(model, [self.slip_spread] * 2, bounds)
             problem = replace(problem, disturbance=d)
@@ -130,7 +157,24 @@ class Scenario:
             slip_spread=self.slip_spread, disturbance_set=self.disturbance_set,
             initial_error=(self.initial_error[0], self.initial_error[1], self.initial_error[2]),
             epsilon=self.epsilon, discretisation=self.discretisation, pole=self.pole,
-            orders=self.orders, horizon=self.horizon)
+            orders=self.orders, horizon=self.horizon, plant_spec=self.plant_spec(),
+            mujoco=self.mujoco_robot(), estimate_slip=self.estimate_slip,
+            forgetting=self.forgetting, redesign_step=self.redesign_step)
+
+    def plant_spec(self) -> PlantSpec:
+        """How the simulated robot differs from the model (the ``[plant]`` table)."""
+        slip = None if self.plant_slip is None else (self.plant_slip[0], self.plant_slip[1])
+        noise = None if self.measurement_noise is None else (
+            self.measurement_noise[0], self.measurement_noise[1], self.measurement_noise[2])
+        events = tuple(SlipEvent(start, end, (slip_[0], slip_[1]))
+                       for start, end, slip_ in self.slip_events)
+        return PlantSpec(slip, events, self.actuator_lag, noise)
+
+    def mujoco_robot(self) -> MujocoRobot:
+        """The MuJoCo robot's physical parameters (the ``[mujoco]`` table)."""
+        return MujocoRobot(self.chassis_mass, self.wheel_mass, self.floor_friction,
+                           self.ground_drag, self.torque_limit, self.servo_gain,
+                           self.physics_timestep, self.impratio)
 
     def grid_points(self) -> list[dict[str, Any]]:
         """The parameter grid as a list of {key: value}, first key varying slowest; [{}] if none."""
@@ -287,6 +331,41 @@ class _List(_Type):
         return [self.element.dump(v) for v in value]
 
 
+class _Events(_Type):
+    """An array of tables ``{start, end, slip}``: slip on the window [start, end) seconds."""
+
+    allowed = ("an array of tables with start (s, >= 0), end (s, > start) and slip "
+               "[left, right] in [0, 1)")
+
+    def __init__(self) -> None:
+        self.time = _Number(0.0, unit="s")
+        self.slip = _List(_SLIP, 2, "[left, right]")
+
+    def check(self, value: Any, key: str, source: str) -> tuple[Any, ...]:
+        if not isinstance(value, list):
+            raise self.fail(value, key, source)
+        events = []
+        for i, table in enumerate(value):
+            where = f"{key}[{i}]"
+            if not isinstance(table, dict):
+                raise self.fail(table, where, source)
+            unknown = set(table) - {"start", "end", "slip"}
+            missing = {"start", "end", "slip"} - set(table)
+            if unknown or missing:
+                raise self.fail(table, where, source,
+                                f"has keys {sorted(map(str, table))}")
+            start = self.time.check(table["start"], f"{where}.start", source)
+            end = self.time.check(table["end"], f"{where}.end", source)
+            if end <= start:
+                raise self.fail(table["end"], f"{where}.end", source,
+                                f"is not after start = {start:g}")
+            events.append((start, end, self.slip.check(table["slip"], f"{where}.slip", source)))
+        return tuple(events)
+
+    def dump(self, value: Any) -> Any:
+        return [{"start": start, "end": end, "slip": list(slip)} for start, end, slip in value]
+
+
 class _Weight(_Type):
     """A weight matrix given by its diagonal or in full; stored in full."""
 
@@ -322,6 +401,7 @@ _SLIP = _Number(0.0, 1.0, high_open=True)
 _POSITIVE = _Number(0.0, low_open=True)
 _GRID_TYPES: dict[str, _Type] = {
     "slip_spread": _SLIP, "pole": _SLIP, "horizon": _Integer(1), "epsilon": _POSITIVE,
+    "floor_friction": _POSITIVE, "ground_drag": _Number(0.0), "actuator_lag": _Number(0.0),
 }
 GRID_KEYS = tuple(_GRID_TYPES)
 
@@ -347,6 +427,8 @@ _SCHEMA: dict[str, dict[str, tuple[str, _Type]]] = {
         "error": ("error_limit", _List(_Number(0.0, low_open=True), 3, "[m, m, rad]")),
         "wheel_speed": ("wheel_speed_bounds",
                         _List(_Number(), 2, "[min, max] in rad/s, min < max", increasing=True)),
+        "wheel_acceleration": ("wheel_acceleration",
+                               _Number(0.0, low_open=True, unit="rad/s^2")),
     },
     "weights": {
         "q": ("q", _Weight(3, definite=False)),
@@ -365,10 +447,32 @@ _SCHEMA: dict[str, dict[str, tuple[str, _Type]]] = {
     },
     "tube": {"epsilon": ("epsilon", _POSITIVE)},
     "run": {
-        "plant": ("plant", _Choice("linear", "nonlinear")),
+        "plant": ("plant", _Choice("linear", "nonlinear", "mujoco")),
         "steps": ("steps", _Integer(1)),
         "seed": ("seed", _Integer(0)),
         "initial_error": ("initial_error", _List(_Number(), 3, "[m, m, rad]")),
+    },
+    "plant": {
+        "slip": ("plant_slip", _List(_SLIP, 2, "[left, right]")),
+        "slip_events": ("slip_events", _Events()),
+        "actuator_lag": ("actuator_lag", _Number(0.0, unit="s")),
+        "measurement_noise": ("measurement_noise",
+                              _List(_Number(0.0), 3, "(standard deviations, m, m, rad)")),
+    },
+    "estimation": {
+        "slip": ("estimate_slip", _Boolean()),
+        "forgetting": ("forgetting", _Number(0.0, 1.0, low_open=True)),
+        "redesign_step": ("redesign_step", _Number(0.0, 0.5, low_open=True)),
+    },
+    "mujoco": {
+        "chassis_mass": ("chassis_mass", _Number(0.0, low_open=True, unit="kg")),
+        "wheel_mass": ("wheel_mass", _Number(0.0, low_open=True, unit="kg")),
+        "floor_friction": ("floor_friction", _Number(0.0, low_open=True)),
+        "ground_drag": ("ground_drag", _Number(0.0, unit="N s/m")),
+        "torque_limit": ("torque_limit", _Number(0.0, low_open=True, unit="N m")),
+        "servo_gain": ("servo_gain", _Number(0.0, low_open=True, unit="N m s/rad")),
+        "timestep": ("physics_timestep", _Number(0.0, low_open=True, unit="s")),
+        "impratio": ("impratio", _Number(1.0)),
     },
     "campaign": {
         "seed": ("campaign_seed", _Integer(0)),
@@ -447,9 +551,21 @@ def _check_consistent(scenario: Scenario, source: str) -> None:
                 f"{source}: {key} = {at.slip_spread:g} takes the slip "
                 f"{nominal.tolist()} +- {at.slip_spread:g} out of [0, 1); allowed: a spread "
                 f"<= {float(min(nominal.min(), 1.0 - nominal.max())):g}")
+        actual = nominal if at.plant_slip is None else np.asarray(at.plant_slip)
+        for slip, key in [(actual, "plant.slip")] + [
+                (np.asarray(event[2]), f"plant.slip_events[{i}].slip")
+                for i, event in enumerate(at.slip_events)]:
+            if at.plant != "linear" and (np.any(slip - at.slip_spread < 0.0)
+                                         or np.any(slip + at.slip_spread >= 1.0)):
+                raise ScenarioError(
+                    f"{source}: {key} = {slip.tolist()} +- disturbance.slip_spread "
+                    f"{at.slip_spread:g} leaves [0, 1); allowed: a slip within "
+                    f"[{at.slip_spread:g}, {1.0 - at.slip_spread:g})")
         try:
             at.experiment_config()
             at.problem()
+            if at.plant == "mujoco":
+                at.mujoco_robot().substeps(at.ts)
         except ParameterError as e:
             where = f" at grid point {point}" if point else ""
             raise ScenarioError(f"{source}: inconsistent scenario{where}: {e}") from None
@@ -511,6 +627,8 @@ def paper_scenario() -> Scenario:
 
 
 def _toml_value(value: Any) -> str:
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
