@@ -258,10 +258,13 @@ class _PlanFollower:
             if relaxed.status is _OPTIMAL:
                 self._plan = relaxed.eta
                 return relaxed.eta, PlanSource.RELAXED, solution
-        self._plan = None
         lower, upper = self._emergency_bounds
-        return np.minimum(np.maximum(self.gain @ e0, lower), upper), PlanSource.EMERGENCY, \
-            solution
+        with np.errstate(over="ignore", invalid="ignore"):
+            gain = self.gain @ e0
+        if not np.isfinite(gain).all():
+            raise _overflow(e0)
+        self._plan = None
+        return np.minimum(np.maximum(gain, lower), upper), PlanSource.EMERGENCY, solution
 
 
 def _plan_follower(problem: TrackingProblem, basis: LaguerreBasis,
