@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._checks import FloatArray, check_positive, check_positive_int
-from .controller import LMPC, ControlStep, RobustLMPC
+from .controller import LMPC, ControlStep, RobustLMPC, _measured
 from .errors import ControllerStateError, RlmpcError
 from .estimation import SlipEstimator
 from .problem import TrackingProblem, slip_disturbance_set
@@ -112,6 +112,20 @@ class SlipAdaptiveController:
     def decision_variables(self) -> int:
         return self.inner.decision_variables
 
+    @property
+    def qp(self):  # type: ignore[no-untyped-def]
+        """The inner controller's condensed QP."""
+        return self.inner.qp
+
+    @property
+    def plan(self) -> FloatArray | None:
+        """The inner controller's applied plan."""
+        return self.inner.plan
+
+    @property
+    def previous_wheel_speeds(self) -> FloatArray:
+        return self.inner.previous_wheel_speeds
+
     # --- designs --------------------------------------------------------------------------
 
     def _design(self, slip: tuple[float, float],
@@ -157,41 +171,35 @@ class SlipAdaptiveController:
         self._reference = []
         self._ready = True
 
-    def _pose(self, e: FloatArray) -> tuple[float, float, float]:
-        """The pose whose error against the reference at sample k is e."""
-        k = self._k
-        if k % _REFERENCE_BLOCK == 0 or not self._reference:
-            times = self.problem.model.ts * np.arange(k, k + _REFERENCE_BLOCK)
-            self._reference = self.problem.model.reference.pose(times).tolist()
-        xr, yr, thr = self._reference[k % _REFERENCE_BLOCK]
-        ex, ey, eth = e.tolist()
-        theta = thr - eth
-        c, s = math.cos(theta), math.sin(theta)
-        return xr - (c * ex - s * ey), yr - (s * ex + c * ey), theta
-
     def step(self, error: ArrayLike) -> ControlStep:
         """Estimate from the last sample, re-design if the estimate moved, then step."""
         if not self._ready:
             raise ControllerStateError("call reset(e0) before the first step of a run")
-        inner = self.inner
-        e = np.asarray(error, dtype=np.float64)
-        if e.shape == (3,) and np.isfinite(e).all():  # else the inner step raises
-            pose = self._pose(e)
-            if self._k > 0:
-                w_l, w_r = inner.previous_wheel_speeds.tolist()
-                self.estimator.update_scalars(*self._previous_pose, *pose, w_l, w_r)
-                estimate = self.estimator.slip.tolist()
-                design, q = self.design_slip, self.redesign_step
-                # Switch to the rounded estimate once it is 3/4 of a step away from the
-                # design: the estimate converges onto a design (no offset of a whole step
-                # is left), and noise around a rounding boundary does not make it chatter.
-                if (abs(estimate[0] - design[0]) > _HYSTERESIS * q
-                        or abs(estimate[1] - design[1]) > _HYSTERESIS * q):
-                    self._switch((round(round(estimate[0] / q) * q, 10),
-                                  round(round(estimate[1] / q) * q, 10)))
-                    inner = self.inner
-            command = inner.step(e)
-            self._previous_pose = pose
-            self._k += 1
-            return command
-        return inner.step(error)
+        e = _measured(error)  # typed errors for a bad measurement, before any state changes
+        k = self._k
+        block = k % _REFERENCE_BLOCK
+        if block == 0:
+            times = self.problem.model.ts * np.arange(k, k + _REFERENCE_BLOCK)
+            self._reference = self.problem.model.reference.pose(times).tolist()
+        # the pose whose error against the reference at sample k is e
+        xr, yr, thr = self._reference[block]
+        ex, ey, eth = e.tolist()
+        theta = thr - eth
+        c, s = math.cos(theta), math.sin(theta)
+        pose = (xr - (c * ex - s * ey), yr - (s * ex + c * ey), theta)
+        if k:
+            w_l, w_r = self.inner._guard.previous.tolist()  # the command applied last
+            estimator = self.estimator
+            x0, y0, t0 = self._previous_pose
+            estimator.update_scalars(x0, y0, t0, pose[0], pose[1], theta, w_l, w_r)
+            left, right = estimator._slip
+            design, q = self.design_slip, self.redesign_step
+            # Switch to the rounded estimate once it is 3/4 of a step away from the design:
+            # the estimate converges onto a design (no offset of a whole step is left), and
+            # noise around a rounding boundary does not make it chatter.
+            if abs(left - design[0]) > _HYSTERESIS * q or abs(right - design[1]) > _HYSTERESIS * q:
+                self._switch((round(round(left / q) * q, 10), round(round(right / q) * q, 10)))
+        command = self.inner.step(e)
+        self._previous_pose = pose
+        self._k = k + 1
+        return command

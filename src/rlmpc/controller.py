@@ -55,7 +55,7 @@ from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .mrpi import minimal_rpi_approximation
 from .problem import TrackingProblem
-from .qp import CondensedQP, QPSolution, QPStatus
+from .qp import Condensation, CondensedQP, QPSolution, QPStatus, condense
 from .tube import (
     TubeMembership, TubeTightening, certify_invariance, check_invariance, step_tightening,
     tighten_box,
@@ -271,12 +271,13 @@ def _plan_follower(problem: TrackingProblem, basis: LaguerreBasis,
                    lqr: LinearQuadraticRegulator, error_bounds: tuple[FloatArray, FloatArray],
                    input_bounds: tuple[FloatArray, FloatArray],
                    step_bounds: tuple[FloatArray, FloatArray] | None,
-                   max_iterations: int) -> _PlanFollower:
+                   max_iterations: int, condensation: Condensation) -> _PlanFollower:
     """The condensed QP of Eq. (12) for these bounds, its relaxed twin (no state rows) and
     the fallback chain over them; ``input_bounds`` are (Np, m) boxes."""
     a, b = problem.model.matrices
     qps = [CondensedQP(a, b, problem.q, problem.r, lqr.p, basis, bounds, input_bounds,
-                       max_iterations=max_iterations, input_step_bounds=step_bounds)
+                       max_iterations=max_iterations, input_step_bounds=step_bounds,
+                       condensation=condensation)
            for bounds in (error_bounds, None)]
     return _PlanFollower(qps[0], lqr.k, input_bounds[0][0], input_bounds[1][0], qps[1])
 
@@ -311,7 +312,8 @@ class LMPC:
         self._planner = _plan_follower(
             problem, self.basis, self.lqr, (-problem.error_limit, problem.error_limit),
             (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
-            _untightened_steps(problem, steps), max_iterations)
+            _untightened_steps(problem, steps), max_iterations,
+            condense(a, b, problem.q, problem.r, self.lqr.p, self.basis))
         self.qp = self._planner.qp
         self._guard = _CommandGuard(problem)
         self._feedforward = problem.model.feedforward
@@ -450,18 +452,20 @@ class RobustLMPC:
                                 verification)
         tube = self.tube
         steps = self.basis.horizon
+        condensation = condense(a, b, problem.q, problem.r, self.lqr.p, self.basis)
         self._planner = _plan_follower(
             problem, self.basis, self.lqr, (tube.error_lower, tube.error_upper),
             (tube.feedback_lower, tube.feedback_upper),
             None if tube.step_lower is None or tube.step_upper is None
-            else (tube.step_lower, tube.step_upper), max_iterations)
+            else (tube.step_lower, tube.step_upper), max_iterations, condensation)
         self.qp = self._planner.qp
         # Outside the tube: LMPC's own problem, on the untightened E and U.
         lower, upper = problem.feedback_bounds
         self._outside = _plan_follower(
             problem, self.basis, self.lqr, (-problem.error_limit, problem.error_limit),
             (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
-            _untightened_steps(problem, steps), max_iterations) if recovery else None
+            _untightened_steps(problem, steps), max_iterations,
+            condensation) if recovery else None
         self._guard = _CommandGuard(problem)
         self._feedforward = problem.model.feedforward
         self.membership = TubeMembership(tube.z) if recovery else None

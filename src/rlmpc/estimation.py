@@ -40,6 +40,8 @@ from .robot import DifferentialDriveRobot
 
 __all__ = ["SlipEstimate", "SlipEstimator", "body_velocity_from_poses"]
 
+_TWO_PI = 2.0 * math.pi
+
 
 def body_velocity_from_poses(pose0: ArrayLike, pose1: ArrayLike, ts: float) -> tuple[float, float]:
     """(v, omega) of the arc that takes ``pose0`` to ``pose1`` in ``ts`` seconds (module
@@ -109,7 +111,7 @@ class SlipEstimator:
         weight = self.prior_samples * (self._radius * self.prior_speed) ** 2
         self._s = [weight, weight]
         self._p = [weight * (1.0 - prior[0]), weight * (1.0 - prior[1])]
-        self.slip = prior.copy()
+        self._slip = (float(prior[0]), float(prior[1]))
         self.bounded = False
 
     def update(self, pose0: ArrayLike, pose1: ArrayLike, wheel_speeds: ArrayLike) -> SlipEstimate:
@@ -123,20 +125,42 @@ class SlipEstimator:
     def update_scalars(self, x0: float, y0: float, t0: float, x1: float, y1: float, t1: float,
                        w_l: float, w_r: float) -> None:
         """:meth:`update` on Python floats (the controller's per-step path)."""
-        v, omega = _arc_velocity(x0, y0, t0, x1, y1, t1, self.ts)
-        turn = omega * self._half_track
-        lam, r, s, p = self.forgetting, self._radius, self._s, self._p
+        # _arc_velocity, inlined: this runs at every controller step
+        heading = (t1 - t0 + math.pi) % _TWO_PI - math.pi
+        half = 0.5 * heading
+        mid = t0 + half
+        chord = (x1 - x0) * math.cos(mid) + (y1 - y0) * math.sin(mid)
+        sinc = math.sin(half) / half if abs(half) > 1e-9 else 1.0 - half * half / 6.0
+        v = chord / (self.ts * sinc)
+        turn = heading / self.ts * self._half_track
+        lam, r, s, p, high = self.forgetting, self._radius, self._s, self._p, self.max_slip
+        # one scalar recursion per wheel (module docstring), written out for speed
+        phi = r * w_l
+        s[0] = lam * s[0] + phi * phi
+        p[0] = lam * p[0] + phi * (v - turn)
+        left = 1.0 - p[0] / s[0]
+        phi = r * w_r
+        s[1] = lam * s[1] + phi * phi
+        p[1] = lam * p[1] + phi * (v + turn)
+        right = 1.0 - p[1] / s[1]
         bounded = False
-        slips = [0.0, 0.0]
-        for j, (speed, contact) in enumerate(((w_l, v - turn), (w_r, v + turn))):
-            phi = r * speed
-            s[j] = lam * s[j] + phi * phi
-            p[j] = lam * p[j] + phi * contact
-            slip = 1.0 - p[j] / s[j]
-            if not 0.0 <= slip <= self.max_slip:  # also False for NaN
-                bounded = True
-                slip = 0.0 if slip < 0.0 else self.max_slip
-                p[j] = s[j] * (1.0 - slip)  # the held value is the state, not the LS one
-            slips[j] = slip
-        self.slip = np.array(slips)
+        if not 0.0 <= left <= high:  # also True for NaN: held at a bound
+            left = 0.0 if left < 0.0 else high
+            p[0] = s[0] * (1.0 - left)  # the held value is the state, not the LS one
+            bounded = True
+        if not 0.0 <= right <= high:
+            right = 0.0 if right < 0.0 else high
+            p[1] = s[1] * (1.0 - right)
+            bounded = True
+        self._slip = (left, right)
         self.bounded = bounded
+
+    @property
+    def slip(self) -> FloatArray:
+        """The estimate [i_l, i_r]."""
+        return np.array(self._slip)
+
+    @property
+    def slip_pair(self) -> tuple[float, float]:
+        """The estimate as two floats (no array is made)."""
+        return self._slip

@@ -54,7 +54,8 @@ from .affine import affine_into, max_affine
 from .errors import ParameterError, SolverError
 from .laguerre import LaguerreBasis
 
-__all__ = ["CondensedQP", "QPSolution", "QPStatus", "prediction_matrices"]
+__all__ = ["Condensation", "CondensedQP", "QPSolution", "QPStatus", "condense",
+           "prediction_matrices"]
 
 
 class QPStatus(enum.IntEnum):
@@ -108,6 +109,29 @@ def prediction_matrices(a: FloatArray, b: FloatArray, horizon: int) -> tuple[Flo
     return phi, gamma
 
 
+class Condensation(NamedTuple):
+    """What the bounds do not change: Phi, Gamma L, H and F (module docstring)."""
+
+    phi: FloatArray
+    gamma_l: FloatArray
+    hessian: FloatArray
+    linear: FloatArray
+
+
+def condense(a: FloatArray, b: FloatArray, q: FloatArray, r: FloatArray, p: FloatArray,
+             basis: LaguerreBasis) -> Condensation:
+    """Phi, Gamma L, ``H = L^T (Gamma^T Qbar Gamma + Rbar) L`` and ``F = L^T Gamma^T Qbar Phi``."""
+    n = b.shape[0]
+    steps = basis.horizon
+    phi, gamma = prediction_matrices(a, b, steps)
+    weights = np.kron(np.eye(steps), q)  # diag(Q, ..., Q, P)
+    weights[-n:, -n:] = p
+    input_map = basis.input_map
+    gamma_l = gamma @ input_map
+    hessian = gamma_l.T @ weights @ gamma_l + input_map.T @ np.kron(np.eye(steps), r) @ input_map
+    return Condensation(phi, gamma_l, 0.5 * (hessian + hessian.T), gamma_l.T @ weights @ phi)
+
+
 class CondensedQP:
     """The condensed QP of Eq. (12) for one model, basis and constraint boxes.
 
@@ -123,6 +147,8 @@ class CondensedQP:
         input_step_bounds: (lower, upper), shape (Np, m) each, or None: the box of
             ``u_0 - u_ref`` (row 0) and of ``u_j - u_{j-1}`` (row j >= 1). With it, every
             solve and feasibility test takes ``u_ref``.
+        condensation: :func:`condense` of the same (A, B, Q, R, P, basis), to share it
+            between QPs that differ only in their bounds.
     """
 
     def __init__(
@@ -138,18 +164,15 @@ class CondensedQP:
         max_iterations: int = 1000,
         primal_tolerance: float = 1e-9,
         input_step_bounds: tuple[FloatArray, FloatArray] | None = None,
+        condensation: Condensation | None = None,
     ) -> None:
         n, m = b.shape
         steps = basis.horizon
         self.basis = basis
-        phi, gamma = prediction_matrices(a, b, steps)
-        weights = np.kron(np.eye(steps), q)  # diag(Q, ..., Q, P)
-        weights[-n:, -n:] = p
+        condensed = condense(a, b, q, r, p, basis) if condensation is None else condensation
+        phi, gamma_l = condensed.phi, condensed.gamma_l
+        self.hessian, self.linear = condensed.hessian, condensed.linear  # f = linear @ e0
         input_map = basis.input_map
-        gamma_l = gamma @ input_map
-        hessian = gamma_l.T @ weights @ gamma_l + input_map.T @ np.kron(np.eye(steps), r) @ input_map
-        self.hessian = 0.5 * (hessian + hessian.T)
-        self.linear = gamma_l.T @ weights @ phi  # f = linear @ e0
         constraints = [input_map]
         lower = [np.asarray(input_bounds[0], dtype=np.float64).reshape(-1)]
         upper = [np.asarray(input_bounds[1], dtype=np.float64).reshape(-1)]
