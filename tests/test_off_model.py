@@ -8,6 +8,7 @@ and agreement with a second solver.
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -440,3 +441,73 @@ def test_noisy_measurement_keeps_the_true_error_in_the_record() -> None:
     noise = np.array(seen) - result.error[:-1]
     assert np.all(np.abs(noise.std(axis=0) / std - 1.0) < 0.25)
     assert np.all(np.abs(result.error[-40:]).max(axis=0) < 0.03)  # the true error stays small
+
+
+# --------------------------------------------------------------------------- scenario files
+
+
+def test_scenario_tables_for_the_plant_estimation_and_limits(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "s.toml"
+    path.write_text(
+        "[run]\nplant = \"nonlinear\"\nsteps = 40\n[limits]\nwheel_acceleration = 30.0\n"
+        "[disturbance]\nslip_spread = 0.0\n"
+        "[plant]\nslip = [0.0, 0.05]\nactuator_lag = 0.05\nmeasurement_noise = [0.001, 0.001, 0.002]\n"
+        "[[plant.slip_events]]\nstart = 2.0\nend = 4.0\nslip = [0.3, 0.3]\n"
+        "[estimation]\nslip = true\nforgetting = 0.85\n")
+    scenario = rlmpc.load_scenario(path)
+    spec = scenario.plant_spec()
+    assert spec.slip == (0.0, 0.05) and spec.actuator_lag == 0.05
+    assert spec.slip_events == (SlipEvent(2.0, 4.0, (0.3, 0.3)),)
+    assert scenario.problem().wheel_acceleration_limit == 30.0
+    config = scenario.experiment_config()
+    assert config.estimate_slip and config.forgetting == 0.85
+    # the file written back reads back to the same scenario
+    again = tmp_path / "again.toml"
+    again.write_text(rlmpc.scenario.to_toml(scenario))
+    assert rlmpc.load_scenario(again) == scenario
+    result = rlmpc.run_experiment(config, scenario.problem())
+    for name, run in result.results.items():
+        assert run.max_wheel_speed <= 20.0, name
+        w = np.vstack([scenario.problem().model.feedforward, run.wheel_speeds])
+        assert np.all(np.abs(np.diff(w, axis=0)) <= 30.0 * 0.2 + 1e-9), name
+        assert run.slip_estimate is not None and run.plant_slip is not None
+
+
+@pytest.mark.parametrize(("text", "key"), [
+    ("[[plant.slip_events]]\nstart = 4.0\nend = 2.0\nslip = [0.3, 0.3]\n", "slip_events[0].end"),
+    ("[[plant.slip_events]]\nstart = 1.0\nslip = [0.3, 0.3]\n", "slip_events[0]"),
+    ("[plant]\nslip = [1.2, 0.1]\n", "plant.slip[0]"),
+    ("[plant]\nactuator_lag = -1.0\n", "plant.actuator_lag"),
+    ("[estimation]\nforgetting = 0.0\n", "estimation.forgetting"),
+    ("[limits]\nwheel_acceleration = 0\n", "limits.wheel_acceleration"),
+    ("[run]\nplant = \"mujoco\"\n[mujoco]\ntimestep = 0.003\n", "timestep"),
+    ("[mujoco]\nfloor_friction = -1.0\n", "mujoco.floor_friction"),
+])
+def test_bad_off_model_keys_are_one_line_errors(tmp_path, text: str, key: str) -> None:  # type: ignore[no-untyped-def]
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(rlmpc.ScenarioError, match=re.escape(key)) as info:
+        rlmpc.load_scenario(path)
+    assert "\n" not in str(info.value)
+
+
+def test_mujoco_line_alone_runs_in_an_experiment_and_a_campaign(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    pytest.importorskip("mujoco", reason='the MuJoCo plant needs: pip install "rlmpc[mujoco]"')
+    pytest.importorskip("pyarrow", reason='campaigns need: pip install "rlmpc[campaign]"')
+    path = tmp_path / "mj.toml"
+    path.write_text("[run]\nplant = \"mujoco\"\nsteps = 30\n")
+    scenario = rlmpc.load_scenario(path)
+    result = rlmpc.run_experiment(scenario.experiment_config(), scenario.problem())
+    for name, run in result.results.items():
+        assert run.plant_slip is not None and run.plant_slip.shape == (30, 2), name
+        # a grippy floor: the wheels roll (MPC's first jump of 11 rad/s spins one briefly)
+        assert np.median(np.abs(run.plant_slip)) < 0.01, name
+        assert run.max_wheel_speed <= 20.0
+    spec = rlmpc.CampaignSpec(scenario, runs=2, controllers=("robust_lmpc", "lmpc"))
+    campaign = rlmpc.run_campaign(spec, tmp_path / "mc", workers=1, progress=False)
+    assert campaign.complete
+    import pandas as pd
+
+    rows = pd.read_parquet(tmp_path / "mc" / "runs.parquet")
+    assert len(rows) == 4 and np.all(rows["max_wheel_speed"] <= 20.0)
+    assert np.all(np.isfinite(rows["plant_slip_mean_l"]))
