@@ -67,3 +67,16 @@ class CampaignError(ParameterError):
 
 class DependencyError(RlmpcError, ImportError):
     """An optional dependency is missing; the message names the extra to install."""
+
+
+class CampaignLockedError(CampaignError):
+    """A campaign's folder is held by another running campaign; the message names the owner."""
+
+
+class DamagedStoreError(CampaignError):
+    """A campaign's folder is damaged: its settings file or a finished part is unreadable,
+    missing, from another campaign or holds the wrong rows. The message names the file and how
+    to recover (delete the part and rerun, or use a new folder)."""
+
+
+__all__ += ["CampaignLockedError", "DamagedStoreError"]
