@@ -18,16 +18,27 @@ same controller's disturbance-free run from the same e(0), as in :mod:`rlmpc.exp
 Runs go to workers in chunks of contiguous runs of one grid point. Each worker process builds
 a controller once per (scenario at the grid point, controller) and reuses it (``reset(e0)``
 starts a run). Each finished chunk is written by the parent as ``parts/chunk_XXXXX.parquet``
-(temporary name, then ``os.replace``); a rerun with the same ``out`` skips finished chunks, and
-the final store, summary and figures are rebuilt from the parts.
+(temporary name, fsync, then ``os.replace``); a rerun with the same ``out`` skips finished
+chunks, and the final store, summary and figures are rebuilt from the parts.
+
+The store (see :mod:`rlmpc.store`): a campaign holds ``out/campaign.lock`` (an OS file lock)
+from before it reads ``campaign.json`` until it returns, so two campaigns never share a folder;
+each part carries the hash of the campaign's settings and its chunk, and every part is checked
+against both (and against the runs and controllers it must hold) before it is used. Worker
+processes end when the campaign's process dies.
 """
 
 from __future__ import annotations
 
+import ctypes
 import json
+import logging
 import multiprocessing
 import os
+import re
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -41,12 +52,20 @@ import numpy as np
 
 from ._checks import FloatArray
 from .controller import LMPC, RobustLMPC
-from .errors import CampaignError, DependencyError, ParameterError
+from .errors import CampaignError, DamagedStoreError, DependencyError, ParameterError
 from .experiment import CONTROLLERS, build_controller
 from .plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
 from .problem import TrackingProblem
 from .scenario import GRID_KEYS, Scenario
 from .simulation import ClosedLoopResult, simulate
+from .store import (
+    FolderLock,
+    describe_owner,
+    make_dirs,
+    remove_stray_temporaries,
+    replace_into,
+    settings_digest,
+)
 from .zonotope import Zonotope
 
 __all__ = [
@@ -65,6 +84,10 @@ DEFAULT_CONTROLLERS = ("robust_lmpc", "lmpc")
 DEFAULT_CHUNK_SIZE = 100
 TIMING_COLUMNS = ("step_time_median_s", "step_time_max_s")  # differ between executions
 _ENVELOPE_KEY = b"rlmpc.envelopes"
+_CAMPAIGN_KEY = b"rlmpc.campaign"  # settings_digest of the campaign that wrote the part
+_CHUNK_KEY = b"rlmpc.chunk"  # {"index": i, "point": p} of the chunk the part holds
+_PART_NAME = re.compile(r"^chunk_(\d+)\.parquet$")
+_LOG = logging.getLogger(__name__)
 _COMPONENTS = ("ex_m", "ey_m", "etheta_rad")
 
 
@@ -330,15 +353,45 @@ _SINGLE_THREADED = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THRE
                                            "MKL_NUM_THREADS")}
 
 
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_WATCH_INTERVAL_S = 0.5
+
+
+def _watch_parent(parent: int) -> None:
+    """Worker initializer: end this worker when the campaign's process ``parent`` dies.
+
+    Invariant: a worker never outlives its campaign, even one killed with SIGKILL (it would
+    hold its memory and, through it, the multiprocessing resource tracker). On Linux the kernel
+    kills it (PR_SET_PDEATHSIG); everywhere a daemon thread sees the parent change and exits.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # the watchdog thread below still ends the worker
+    if os.getppid() != parent:  # the parent died before the signal was armed
+        os._exit(1)
+
+    def watchdog() -> None:
+        while os.getppid() == parent:
+            time.sleep(_WATCH_INTERVAL_S)
+        os._exit(1)
+
+    threading.Thread(target=watchdog, name="rlmpc-parent-watchdog", daemon=True).start()
+
+
 def _local(chunks: Sequence[Chunk], workers: int) -> Iterator[dict[str, Any]]:
     """Chunks on a pool of fresh local processes, at most 2 per worker queued at a time.
 
-    The processes are spawned (not forked) so that they start with single-threaded BLAS.
+    The processes are spawned (not forked) so that they start with single-threaded BLAS, and
+    each watches this process and ends when it dies.
     """
     saved = {name: os.environ.get(name) for name in _SINGLE_THREADED}
     os.environ.update(_SINGLE_THREADED)
     executor = ProcessPoolExecutor(max_workers=workers,
-                                   mp_context=multiprocessing.get_context("spawn"))
+                                   mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_watch_parent, initargs=(os.getpid(),))
     try:
         queue = list(reversed(chunks))
         running: set[Future[dict[str, Any]]] = set()
@@ -363,25 +416,28 @@ def _local(chunks: Sequence[Chunk], workers: int) -> Iterator[dict[str, Any]]:
                 os.environ[name] = value
 
 
-def _dask(chunks: Sequence[Chunk], address: str) -> Iterator[dict[str, Any]]:
-    """Chunks on an existing Dask distributed scheduler."""
+def _connect(address: str) -> Any:
+    """A client of an existing Dask distributed scheduler (the caller closes it)."""
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:
         raise DependencyError(
             "--scheduler needs Dask distributed; install it with: pip install 'rlmpc[dask]'"
         ) from None
     try:
-        client = Client(address, timeout="10s")
+        return Client(address, timeout="10s")
     except (OSError, TimeoutError, ValueError) as e:
         raise CampaignError(f"cannot reach the Dask scheduler at {address!r}: {e}") from None
-    try:
-        futures = [client.submit(run_chunk, chunk, pure=False) for chunk in chunks]
-        for future in as_completed(futures):
-            yield future.result()
-            future.release()
-    finally:
-        client.close()
+
+
+def _dask(chunks: Sequence[Chunk], client: Any) -> Iterator[dict[str, Any]]:
+    """Chunks on the Dask scheduler of ``client``."""
+    from distributed import as_completed
+
+    futures = [client.submit(run_chunk, chunk, pure=False) for chunk in chunks]
+    for future in as_completed(futures):
+        yield future.result()
+        future.release()
 
 
 # --- the store --------------------------------------------------------------------------
@@ -399,14 +455,7 @@ def _pyarrow() -> Any:
     return pyarrow
 
 
-def _replace_into(path: Path, write: Callable[[Path], object]) -> None:
-    """Write through a temporary name in the same folder, then rename: never half-written."""
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        write(temporary)
-        os.replace(temporary, path)
-    finally:
-        temporary.unlink(missing_ok=True)
+_replace_into: Callable[[Path, Callable[[Path], object]], None] = replace_into
 
 
 def _write_json(path: Path, content: Any) -> None:
@@ -427,22 +476,82 @@ def _columns(rows: list[dict[str, Any]]) -> dict[str, list[Any]]:
     return {key: [row[key] for row in rows] for key in rows[0]}
 
 
-def _claim(out: Path, spec: CampaignSpec) -> None:
-    """Save the spec, or check that ``out`` holds this very campaign."""
+def _claim(out: Path, settings: dict[str, Any]) -> bool:
+    """Check that ``out`` holds this very campaign, or save its settings; True if saved now.
+
+    Called only while holding ``out``'s lock. ``campaign.json`` is written before any part, so
+    parts without it mean a damaged folder, never a fresh one.
+    """
     path = out / "campaign.json"
-    wanted = json.loads(json.dumps(spec.as_dict()))
-    if path.exists():
+    if not path.exists():
+        finished = list((out / "parts").glob("chunk_*.parquet"))
+        if finished:
+            raise DamagedStoreError(
+                f"{path} is missing but {out / 'parts'} holds {len(finished)} finished "
+                "chunk(s); restore campaign.json, or choose another --out")
+        _write_json(path, settings)
+        return True
+    try:
+        found = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise DamagedStoreError(f"{path} is unreadable ({_one_line(e)}); restore it, or "
+                                "choose another --out") from None
+    if not isinstance(found, dict):
+        raise DamagedStoreError(
+            f"{path} is damaged: it holds {json.dumps(found)[:40]}, not a campaign's settings; "
+            "restore it, or choose another --out")
+    if found != settings:
+        differ = sorted(k for k in set(found) | set(settings)
+                        if found.get(k) != settings.get(k))
+        raise CampaignError(
+            f"{out} holds another campaign (it differs in {', '.join(differ)}); rerun with "
+            "the same scenario and options to resume it, or choose another --out")
+    return False
+
+
+def _one_line(error: BaseException) -> str:
+    text = " ".join(str(error).split())
+    return text if len(text) <= 160 else text[:157] + "..."
+
+
+def _remove(paths: Sequence[Path]) -> None:
+    """Remove files and (empty) folders, last first; what cannot be removed is left."""
+    for path in reversed(paths):
         try:
-            found = json.loads(path.read_text())
-        except (OSError, ValueError) as e:
-            raise CampaignError(f"{path} is unreadable ({e}); choose another --out") from None
-        if found != wanted:
-            differ = sorted(k for k in set(found) | set(wanted) if found.get(k) != wanted.get(k))
-            raise CampaignError(
-                f"{out} holds another campaign (it differs in {', '.join(differ)}); rerun with "
-                "the same scenario and options to resume it, or choose another --out")
-        return
-    _write_json(path, wanted)
+            if path.is_dir():
+                path.rmdir()
+            else:
+                path.unlink(missing_ok=True)
+        except OSError:
+            pass
+
+
+def _open_store(out: Path, settings: dict[str, Any], chunks: Sequence[Chunk], digest: str,
+                pa: Any) -> tuple[FolderLock, set[int]]:
+    """Claim ``out`` for this campaign: lock it, check or save its settings, check its parts.
+
+    Returns the held lock and the indices of the finished chunks. A start refused here leaves
+    ``out`` as it was: it removes the folders, ``campaign.json`` and lock file it created.
+    """
+    created = make_dirs(out)
+    lock = FolderLock(out)
+    stale = lock.acquire()  # refused: another campaign owns out, and what we made is its
+    made: list[Path] = []
+    try:
+        if stale is not None:
+            _LOG.warning("rlmpc: %s was held by %s, which ended without releasing it; taking "
+                         "it over", out, describe_owner(stale))
+        remove_stray_temporaries([out, out / "parts", out / "traces"])
+        if _claim(out, settings):
+            made.append(out / "campaign.json")
+        made += make_dirs(out / "parts")
+        done = _finished(out, chunks, digest, pa)
+    except BaseException:
+        _remove(made)
+        lock.release()
+        _remove(created)
+        raise
+    return lock, done
 
 
 @dataclass(frozen=True)
@@ -466,6 +575,11 @@ def run_campaign(spec: CampaignSpec, out: str | Path, workers: int | None = None
     ``workers``: local processes (default ``os.cpu_count()``; 1 runs in this process).
     ``scheduler``: address of a Dask distributed scheduler instead of local processes.
     ``max_chunks``: stop after this many new chunks (the rest is left for a rerun).
+
+    Raises:
+        CampaignLockedError: another campaign is running in ``out``.
+        DamagedStoreError: ``campaign.json`` or a finished part in ``out`` is damaged.
+        CampaignError: ``out`` holds another campaign, or a worker or the scheduler failed.
     """
     pa = _pyarrow()
     out = Path(out)
@@ -475,23 +589,37 @@ def run_campaign(spec: CampaignSpec, out: str | Path, workers: int | None = None
     chunks = spec.chunks()
     for point in spec.points():  # fail here, before writing anything, if a tube cannot be built
         _prepared(spec.scenario.at(point), "robust_lmpc")
-    parts = out / "parts"
-    parts.mkdir(parents=True, exist_ok=True)
-    _claim(out, spec)
-    for stale in parts.glob(".*.tmp"):  # left by a killed writer; never a finished part
-        stale.unlink(missing_ok=True)
-    pending = [c for c in chunks if not _part(out, c.index).exists()]
+    settings = json.loads(json.dumps(spec.as_dict()))
+    digest = settings_digest(settings)
+    client = _connect(scheduler) if scheduler is not None else None  # before writing anything
+    try:
+        lock, done = _open_store(out, settings, chunks, digest, pa)
+        try:
+            return _execute(spec, out, chunks, done, digest, pa, workers, client, progress,
+                            max_chunks)
+        finally:
+            lock.release()
+    finally:
+        if client is not None:
+            client.close()
+
+
+def _execute(spec: CampaignSpec, out: Path, chunks: list[Chunk], done: set[int], digest: str,
+             pa: Any, workers: int, client: Any, progress: bool,
+             max_chunks: int | None) -> CampaignResult:
+    """The pending chunks of a claimed store, then the final store if none is left."""
+    pending = [c for c in chunks if c.index not in done]
     if max_chunks is not None:
         pending = pending[:max_chunks]
     start = time.perf_counter()
-    runs_done = sum(c.stop - c.first for c in chunks if _part(out, c.index).exists())
+    runs_done = sum(c.stop - c.first for c in chunks if c.index in done)
     from tqdm import tqdm
 
     bar = tqdm(total=sum(c.stop - c.first for c in chunks), initial=runs_done, unit="run",
                file=sys.stderr, disable=not progress, smoothing=0.1, dynamic_ncols=True)
     sizes = {c.index: c.stop - c.first for c in chunks}
-    if scheduler is not None:
-        results = _dask(pending, scheduler)
+    if client is not None:
+        results = _dask(pending, client)
     elif workers == 1 or len(pending) <= 1:
         results = _serial(pending)
     else:
@@ -499,17 +627,18 @@ def run_campaign(spec: CampaignSpec, out: str | Path, workers: int | None = None
     run = 0
     try:
         for result in results:
-            _save_chunk(out, result, grid=len(spec.points()) > 1)
+            _save_chunk(out, result, len(spec.points()) > 1, digest)
+            done.add(result["index"])
             run += 1
             bar.update(sizes[result["index"]])
     finally:
         bar.close()
     elapsed = time.perf_counter() - start
-    done = sum(_part(out, c.index).exists() for c in chunks)
     written: tuple[Path, ...] = ()
-    if done == len(chunks):
-        written = _finish(out, spec, chunks, pa, elapsed, run)
-    return CampaignResult(out, len(chunks), done, run, elapsed, done == len(chunks), written)
+    if len(done) == len(chunks):
+        written = _finish(out, spec, chunks, pa, elapsed, run, digest)
+    return CampaignResult(out, len(chunks), len(done), run, elapsed, len(done) == len(chunks),
+                          written)
 
 
 def _part(out: Path, index: int) -> Path:
@@ -522,10 +651,13 @@ def trace_path(out: Path, run: int, point: int | None = None) -> Path:
     return Path(out) / "traces" / f"{name}.parquet"
 
 
-def _save_chunk(out: Path, result: dict[str, Any], grid: bool) -> None:
-    """Traces first, then the part: a part on disk means its chunk is complete."""
+def _save_chunk(out: Path, result: dict[str, Any], grid: bool, digest: str) -> None:
+    """Traces first, then the part: a part on disk means its chunk is complete.
+
+    The part's metadata names its campaign (``digest``) and its chunk, for :func:`_read_part`.
+    """
     if result["traces"]:
-        (out / "traces").mkdir(exist_ok=True)
+        make_dirs(out / "traces")
     for run, tables in result["traces"].items():
         merged = {key: np.concatenate([np.asarray(t[key]) for t in tables])
                   for key in tables[0]}
@@ -533,16 +665,84 @@ def _save_chunk(out: Path, result: dict[str, Any], grid: bool) -> None:
     envelopes = json.dumps(result["envelopes"]).encode()
     columns: dict[str, Any] = _columns(result["rows"])
     columns["seed"] = np.asarray(columns["seed"], dtype=np.uint64)  # 64-bit seeds
+    label = json.dumps({"index": result["index"], "point": result["point"]}).encode()
     _write_table(_part(out, result["index"]), columns,
-                 {_ENVELOPE_KEY: envelopes})
+                 {_ENVELOPE_KEY: envelopes, _CAMPAIGN_KEY: digest.encode(), _CHUNK_KEY: label})
+
+
+def _finished(out: Path, chunks: Sequence[Chunk], digest: str, pa: Any) -> set[int]:
+    """The indices of the chunks whose part is in ``out/parts``, each part checked first."""
+    done: set[int] = set()
+    for entry in sorted((out / "parts").iterdir()):
+        match = _PART_NAME.match(entry.name)
+        if match is None:
+            continue
+        index = int(match.group(1))
+        if index >= len(chunks) or entry != _part(out, index):
+            raise DamagedStoreError(
+                f"{entry} is no chunk of this campaign (its chunks are chunk_00000 to "
+                f"{_part(out, len(chunks) - 1).name}); delete it, or choose another --out")
+        _read_part(pa, entry, chunks[index], digest)
+        done.add(index)
+    return done
+
+
+def _read_part(pa: Any, path: Path, chunk: Chunk, digest: str) -> Any:
+    """The table of a finished part, once checked to be chunk ``chunk`` of this campaign, whole.
+
+    Invariant: a returned part holds exactly one row per (run of the chunk, controller), all at
+    the chunk's grid point, and was written by the campaign whose settings hash is ``digest``.
+    """
+    redo = f"delete {path} and rerun to redo that chunk"
+    try:
+        table = pa.parquet.read_table(path)
+        meta = table.schema.metadata or {}
+        envelopes = json.loads(meta[_ENVELOPE_KEY]) if _ENVELOPE_KEY in meta else None
+        label = json.loads(meta[_CHUNK_KEY]) if _CHUNK_KEY in meta else None
+    except (OSError, ValueError, pa.ArrowException) as e:
+        raise DamagedStoreError(f"{path} is damaged ({_one_line(e)}); {redo}") from None
+    campaign = meta.get(_CAMPAIGN_KEY)
+    if campaign is None:
+        raise DamagedStoreError(f"{path} does not name its campaign (no settings hash in its "
+                                f"metadata); {redo}")
+    if campaign != digest.encode():
+        found = campaign.decode(errors="replace")[:12]
+        raise DamagedStoreError(
+            f"{path} belongs to another campaign (settings hash {found}..., this campaign's "
+            f"{digest[:12]}...); {redo}, or choose another --out")
+    if label != {"index": chunk.index, "point": chunk.point}:
+        raise DamagedStoreError(f"{path} is labelled as another chunk ({label}); {redo}")
+    if not isinstance(envelopes, dict) or set(envelopes) != set(chunk.controllers):
+        raise DamagedStoreError(f"{path} lacks the error envelopes of its controllers; {redo}")
+    missing = [c for c in ("run", "point", "controller") if c not in table.column_names]
+    if missing:
+        raise DamagedStoreError(f"{path} lacks the column(s) {', '.join(missing)}; {redo}")
+    keys = list(zip(*(table.column(c).to_pylist() for c in ("run", "point", "controller"))))
+    twice = len(keys) - len(set(keys))
+    if twice:
+        raise DamagedStoreError(f"{path} holds {twice} duplicate row(s) (a run of a controller "
+                                f"more than once); {redo}")
+    wanted = {(run, chunk.point, name) for run in range(chunk.first, chunk.stop)
+              for name in chunk.controllers}
+    if set(keys) != wanted:
+        raise DamagedStoreError(
+            f"{path} holds {len(keys)} rows that are not the {len(wanted)} of runs "
+            f"{chunk.first} to {chunk.stop - 1} x {', '.join(chunk.controllers)} at grid point "
+            f"{chunk.point}; {redo}")
+    return table
 
 
 def _finish(out: Path, spec: CampaignSpec, chunks: list[Chunk], pa: Any, elapsed: float,
-            chunks_run: int) -> tuple[Path, ...]:
-    """runs.parquet, summary.json and the figures, from every part."""
+            chunks_run: int, digest: str) -> tuple[Path, ...]:
+    """runs.parquet, summary.json and the figures, from every part (each checked again)."""
     from .figures import draw_campaign_figures
 
-    tables = [pa.parquet.read_table(_part(out, c.index)) for c in chunks]
+    tables = [_read_part(pa, _part(out, c.index), c, digest) for c in chunks]
+    for chunk, table in zip(chunks, tables):
+        if not table.schema.equals(tables[0].schema, check_metadata=False):
+            path = _part(out, chunk.index)
+            raise DamagedStoreError(f"{path} has other columns than {_part(out, 0).name}; "
+                                    f"delete {path} and rerun to redo that chunk")
     store = pa.concat_tables(tables)
     _replace_into(out / "runs.parquet", lambda p: pa.parquet.write_table(store, p))
     columns = store.to_pydict()
