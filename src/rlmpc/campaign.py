@@ -681,7 +681,8 @@ def _finished(out: Path, chunks: Sequence[Chunk], digest: str, pa: Any) -> set[i
         if index >= len(chunks) or entry != _part(out, index):
             raise DamagedStoreError(
                 f"{entry} is no chunk of this campaign (its chunks are chunk_00000 to "
-                f"{_part(out, len(chunks) - 1).name}); delete it, or choose another --out")
+                f"{_part(out, len(chunks) - 1).name}); delete {entry} and rerun, or choose "
+                "another --out")
         _read_part(pa, entry, chunks[index], digest)
         done.add(index)
     return done

@@ -137,7 +137,7 @@ def _read_owner(fd: int) -> dict[str, Any] | None:
         owner = json.loads(data) if data.strip() else None
     except (OSError, ValueError):
         return {"pid": "?", "host": "?"}  # something is there, written by whom is unreadable
-    return owner if isinstance(owner, dict) else {"pid": "?", "host": "?"}
+    return owner if owner is None or isinstance(owner, dict) else {"pid": "?", "host": "?"}
 
 
 def _try_lock(fd: int) -> bool:
@@ -187,6 +187,11 @@ class FolderLock:
                 continue
             if not _try_lock(fd):
                 owner = _read_owner(fd)
+                for _ in range(50):  # a holder that has just locked writes its record next
+                    if owner is not None:
+                        break
+                    time.sleep(0.01)
+                    owner = _read_owner(fd)
                 os.close(fd)
                 raise CampaignLockedError(
                     f"{self.folder} is in use by another campaign ({describe_owner(owner)}); wait "
