@@ -41,6 +41,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -381,33 +382,62 @@ def _watch_parent(parent: int) -> None:
     threading.Thread(target=watchdog, name="rlmpc-parent-watchdog", daemon=True).start()
 
 
+@contextmanager
+def _children_ignore_sigint() -> Iterator[None]:
+    """While open, processes started from this (main) thread ignore Ctrl-C for their lifetime.
+
+    Ctrl-C is the parent's to handle: it stops the workers. A worker that saw it itself would
+    die with a traceback when it came during its start-up. An ignored signal is inherited
+    through exec, so this is set around the spawns only (a Ctrl-C in those few ms is lost).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield  # only the main thread receives SIGINT, and only it may set a handler
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _local(chunks: Sequence[Chunk], workers: int) -> Iterator[dict[str, Any]]:
     """Chunks on a pool of fresh local processes, at most 2 per worker queued at a time.
 
-    The processes are spawned (not forked) so that they start with single-threaded BLAS, and
-    each watches this process and ends when it dies.
+    The processes are spawned (not forked) so that they start with single-threaded BLAS; each
+    ends when this process dies, and all end at once when the campaign stops early (Ctrl-C, a
+    failed write, a dead worker) instead of finishing their chunks.
     """
     saved = {name: os.environ.get(name) for name in _SINGLE_THREADED}
     os.environ.update(_SINGLE_THREADED)
     executor = ProcessPoolExecutor(max_workers=workers,
                                    mp_context=multiprocessing.get_context("spawn"),
                                    initializer=_watch_parent, initargs=(os.getpid(),))
+    stopped_early = True
     try:
         queue = list(reversed(chunks))
         running: set[Future[dict[str, Any]]] = set()
-        while queue or running:
-            while queue and len(running) < 2 * workers:
-                running.add(executor.submit(run_chunk, queue.pop()))
-            done, running = wait(running, return_when=FIRST_COMPLETED)
-            for future in done:
-                try:
+        try:
+            with _children_ignore_sigint():  # the first submits spawn the workers
+                while queue and len(running) < 2 * workers:
+                    running.add(executor.submit(run_chunk, queue.pop()))
+            while queue or running:
+                while queue and len(running) < 2 * workers:
+                    running.add(executor.submit(run_chunk, queue.pop()))
+                done, running = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
                     result = future.result()
-                except BrokenProcessPool as e:
-                    raise CampaignError(
-                        f"a worker process died ({e}); finished chunks are kept, rerun to resume"
-                    ) from None
-                yield result
+                    yield result
+        except BrokenProcessPool as e:  # from a result or from a submit after the death
+            raise CampaignError(
+                f"a worker process died ({e}); finished chunks are kept, rerun to resume"
+            ) from None
+        stopped_early = False
     finally:
+        # Stopped early, running chunks' results would be dropped: do not wait for them (a
+        # broken pool has terminated its workers itself).
+        if stopped_early and not getattr(executor, "_broken", False):
+            for process in list((getattr(executor, "_processes", None) or {}).values()):
+                process.terminate()
         executor.shutdown(wait=True, cancel_futures=True)
         for name, value in saved.items():
             if value is None:
