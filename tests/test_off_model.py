@@ -511,3 +511,16 @@ def test_mujoco_line_alone_runs_in_an_experiment_and_a_campaign(tmp_path) -> Non
     rows = pd.read_parquet(tmp_path / "mc" / "runs.parquet")
     assert len(rows) == 4 and np.all(rows["max_wheel_speed"] <= 20.0)
     assert np.all(np.isfinite(rows["plant_slip_mean_l"]))
+
+
+def test_simulation_and_draws_refuse_what_they_cannot_run() -> None:
+    with pytest.raises(rlmpc.ParameterError, match="10 steps.*sequence of 5"):
+        simulate(LMPC(PROBLEM), LinearPlant(PROBLEM.model, np.zeros((5, 3))), PROBLEM,
+                 [0.0, 0.0, 0.0], 10)
+    with pytest.raises(rlmpc.ParameterError, match="sequence of 5"):
+        simulate(LMPC(PROBLEM), NonlinearPlant(PROBLEM.model, np.full((5, 2), 0.15)), PROBLEM,
+                 [0.0, 0.0, 0.0], 6)
+    with pytest.raises(rlmpc.ParameterError, match="seed must be an integer >= 0, got -1"):
+        rlmpc.draw_slips([0.15, 0.15], [0.01, 0.01], 5, seed=-1)
+    with pytest.raises(rlmpc.ParameterError, match="steps"):
+        rlmpc.draw_disturbances(PROBLEM.disturbance, -3, seed=0)

@@ -129,13 +129,21 @@ def slip_schedule(nominal: ArrayLike, spec: PlantSpec, spread: ArrayLike, ts: fl
     return means + deviations
 
 
+def _check_draw(steps: object, seed: object) -> None:
+    for name, value, low in (("steps", steps, 0), ("seed", seed, 0)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise ParameterError(f"{name} must be an integer >= {low}, got {value!r:.80}")
+
+
 def draw_disturbances(d: Zonotope, steps: int, seed: int, vertices: bool = False) -> FloatArray:
     """(steps, 3) disturbances in D: uniform in its generator cube, or at its vertices."""
+    _check_draw(steps, seed)
     return d.sample(np.random.default_rng(seed), steps, vertices)
 
 
 def draw_slips(nominal: ArrayLike, spread: ArrayLike, steps: int, seed: int) -> FloatArray:
     """(steps, 2) slips drawn uniformly and independently in [nominal - spread, nominal + spread]."""
+    _check_draw(steps, seed)
     centre = as_vector(nominal, "nominal slip", 2)
     width = as_vector(spread, "slip_spread", 2)
     if np.any(width < 0.0) or np.any(centre - width < 0.0) or np.any(centre + width >= 1.0):
@@ -164,6 +172,11 @@ class LinearPlant:
         self._offsets = np.ascontiguousarray(self.disturbances - b @ model.feedforward)
         self.error = np.zeros(3)
         self.time = 0.0
+
+    @property
+    def capacity(self) -> int:
+        """Steps this plant can run (one disturbance each)."""
+        return self._offsets.shape[0]
 
     def reset(self, initial_error: ArrayLike) -> FloatArray:
         self.error = np.ascontiguousarray(as_vector(initial_error, "initial error", 3))
@@ -213,6 +226,11 @@ class NonlinearPlant:
         self.wheels = model.feedforward.copy()
         self.slip_record: list[FloatArray] = []
         self.wheel_speed_record: list[FloatArray] = []
+
+    @property
+    def capacity(self) -> int:
+        """Steps this plant can run (one slip each)."""
+        return self.slips.shape[0]
 
     def reset(self, initial_error: ArrayLike) -> FloatArray:
         self.time = 0.0

@@ -19,6 +19,7 @@ from numpy.typing import ArrayLike
 from ._checks import FloatArray
 from .controller import ControlStep
 from .error_model import pose_from_error
+from .errors import ParameterError
 from .problem import TrackingProblem
 from .zonotope import Zonotope
 
@@ -181,6 +182,13 @@ def simulate(
     relative to Z, e_bar being the controller's nominal state (robust) or ``nominal``
     (an (N+1, 3) array).
     """
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+        raise ParameterError(f"steps must be an integer >= 0, got {steps!r:.80}")
+    capacity = getattr(plant, "capacity", None)
+    if capacity is not None and steps > capacity:
+        raise ParameterError(
+            f"simulate asks for {steps} steps but the plant holds a disturbance or slip "
+            f"sequence of {capacity}; draw one as long as the run")
     reference = problem.model.reference
     times = problem.model.ts * np.arange(steps + 1, dtype=np.float64)
     robust = controller.robust
