@@ -1,0 +1,105 @@
+"""Resource limits: the largest problem rlmpc agrees to build, checked before anything is built.
+
+Every limit is generous for real use (the paper's values are in brackets) and small enough
+that a run which passes the checks fits in memory and starts within seconds. The scenario
+schema (:mod:`rlmpc.scenario`), the command line and the constructors of
+:class:`~rlmpc.laguerre.LaguerreBasis`, :class:`~rlmpc.experiment.ExperimentConfig` and
+:class:`~rlmpc.campaign.CampaignSpec` refuse a value past its limit with a one-line
+:class:`~rlmpc.errors.ParameterError` (a :class:`~rlmpc.errors.ScenarioError` for files) that
+names the value, the limit and, when memory is the reason, the memory it would take.
+
+========================== ================ =============================================
+limit                      value            what it bounds
+========================== ================ =============================================
+MAX_HORIZON                5,000 [15]       the horizon Np of a Laguerre basis
+MAX_LAGUERRE_ORDER         500 [2]          the order N_j of one input (Np if pulse)
+MAX_INPUTS                 16 [2]           inputs m of a Laguerre basis
+MAX_DECISION_VARIABLES     1,000 [4; 30]    sum_j N_j; MPC's pulse basis has m Np, so a
+                                            scenario's Np is at most 500
+MAX_MATRIX_BYTES           1e9              float64 matrices of one controller (estimated)
+MAX_STEPS                  2,000,000 [160]  samples of one closed-loop run
+MAX_RUNS                   1,000,000        Monte Carlo runs per grid point
+MAX_CAMPAIGN_ROWS          10,000,000       runs x grid points x controllers
+MAX_CHUNKS                 100,000          tasks of a campaign (grid points x runs/chunk)
+MAX_WORKERS                256              local worker processes
+MAX_GRID_POINTS            1,000            product of the campaign.grid list lengths
+MIN_EPSILON                1e-12 [1e-5]     accuracy of the minimal-RPI approximation
+MAX_SEED                   2**64 - 1        every seed (a uint64, as run seeds are)
+MAX_LENGTH                 1e4 [3]          |lengths| in m and |angles| in rad
+MAX_WHEEL_SPEED            1e5 [20]         |wheel speeds| and angular rates, rad/s
+MAX_TIME                   1e4 [0.2]        the sampling time, s
+MAX_WEIGHT                 1e9 [3000]       |entries| of the weights Q and R (files)
+MAX_FILE_BYTES             100,000 [1.5 kB] bytes of a scenario file
+MAX_NESTING                32 [3]           nesting of lists and tables in a file
+MAX_YAML_MERGED            10,000           entries copied by YAML merge keys (<<)
+SHOWN_CHARACTERS           80               characters of a value echoed in a message
+========================== ================ =============================================
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "BYTES_PER_STEP", "MAX_CAMPAIGN_ROWS", "MAX_CHUNKS", "MAX_DECISION_VARIABLES",
+    "MAX_FILE_BYTES", "MAX_GRID_POINTS", "MAX_HORIZON", "MAX_INPUTS", "MAX_LAGUERRE_ORDER",
+    "MAX_LENGTH", "MAX_MATRIX_BYTES", "MAX_NESTING", "MAX_RUNS", "MAX_SEED", "MAX_STEPS",
+    "MAX_TIME", "MAX_WEIGHT", "MAX_WHEEL_SPEED", "MAX_WORKERS", "MAX_YAML_MERGED",
+    "MIN_EPSILON", "SHOWN_CHARACTERS", "basis_bytes", "experiment_bytes", "format_bytes",
+]
+
+MAX_HORIZON = 5_000
+MAX_LAGUERRE_ORDER = 500
+MAX_INPUTS = 16
+MAX_DECISION_VARIABLES = 1_000
+MAX_MATRIX_BYTES = 1_000_000_000
+MAX_STEPS = 2_000_000
+MAX_RUNS = 1_000_000
+MAX_CAMPAIGN_ROWS = 10_000_000
+MAX_CHUNKS = 100_000
+MAX_WORKERS = 256
+MAX_GRID_POINTS = 1_000
+MIN_EPSILON = 1e-12
+MAX_SEED = 2**64 - 1
+MAX_LENGTH = 1e4
+MAX_WHEEL_SPEED = 1e5
+MAX_TIME = 1e4
+MAX_WEIGHT = 1e9
+MAX_FILE_BYTES = 100_000
+MAX_YAML_MERGED = 10_000
+MAX_NESTING = 32
+SHOWN_CHARACTERS = 80
+
+# Measured: run_experiment keeps about 2.4 kB per step at its peak (four controllers, two
+# disturbance-free runs, per-step records of each); rounded up.
+BYTES_PER_STEP = 2_500
+_STATES = 3  # e = [e_x, e_y, e_theta]
+
+
+def basis_bytes(orders: tuple[int, ...] | list[int], horizon: int) -> int:
+    """Estimated memory (bytes) of the matrices one controller builds for this basis.
+
+    The Laguerre networks (N_j x N_j each), the input map (Np m x sum N_j) and the condensed
+    prediction and constraint matrices (about 2 (n + m) Np rows of sum N_j), in float64.
+    Only an estimate: it is what the refusal message reports, the limits are what is checked.
+    """
+    inputs, size = len(orders), sum(orders)
+    networks = sum(n * n for n in orders)
+    rows = horizon * (inputs + 2 * (_STATES + inputs) + _STATES)
+    return 8 * (networks + rows * size)
+
+
+def experiment_bytes(steps: int) -> int:
+    """Estimated peak memory (bytes) of the four-controller experiment of ``steps`` samples."""
+    return BYTES_PER_STEP * steps
+
+
+def format_bytes(count: int | float) -> str:
+    """``count`` bytes as a short text in powers of 1000, e.g. ``2.5 TB``."""
+    try:
+        value = float(count)
+    except OverflowError:  # an int past 1e308: no float, and no need for precision
+        return "more than 1e+300 B"
+    for unit in ("B", "kB", "MB", "GB", "TB", "PB"):
+        if value < 1000.0:
+            return f"{value:.3g} {unit}"
+        value /= 1000.0
+    return f"{value:.3g} EB"
