@@ -24,7 +24,9 @@ from typing import Literal
 
 import numpy as np
 
-from ._checks import FloatArray, as_vector, check_finite_scalar, check_positive, check_positive_int
+from . import limits
+from ._checks import (FloatArray, as_vector, check_finite_scalar, check_positive,
+                      check_positive_int, show)
 from .controller import LMPC, RobustLMPC, Verification
 from .errors import ParameterError
 from .laguerre import LaguerreBasis
@@ -73,24 +75,47 @@ class ExperimentConfig:
     horizon: int = 15
 
     def __post_init__(self) -> None:
+        # Invariant: sizes are checked against rlmpc.limits here, before anything is built.
         if self.plant not in ("linear", "nonlinear"):
-            raise ParameterError(f"plant must be 'linear' or 'nonlinear', got {self.plant!r}")
+            raise ParameterError(f"plant must be 'linear' or 'nonlinear', got {show(self.plant)}")
         if self.disturbance_set not in ("box", "slip"):
             raise ParameterError(
-                f"disturbance_set must be 'box' or 'slip', got {self.disturbance_set!r}"
+                f"disturbance_set must be 'box' or 'slip', got {show(self.disturbance_set)}"
             )
         if self.disturbance not in ("uniform", "vertex"):
             raise ParameterError(
-                f"disturbance must be 'uniform' or 'vertex', got {self.disturbance!r}"
+                f"disturbance must be 'uniform' or 'vertex', got {show(self.disturbance)}"
             )
-        check_positive_int(self.steps, "steps")
+        check_positive_int(
+            self.steps, "steps", limits.MAX_STEPS,
+            lambda n: f"the run would record about "
+                      f"{limits.format_bytes(limits.experiment_bytes(n))}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
-        check_positive(self.epsilon, "epsilon")
-        as_vector(self.initial_error, "initial_error", 3)
+            raise ParameterError(f"seed must be an integer >= 0, got {show(self.seed)}")
+        if self.seed > limits.MAX_SEED:
+            raise ParameterError(f"seed must be an integer in [0, 2**64 - 1] (rlmpc.limits), "
+                                 f"got {show(self.seed)}")
+        epsilon = check_positive(self.epsilon, "epsilon")
+        if epsilon < limits.MIN_EPSILON:
+            raise ParameterError(
+                f"epsilon must be >= {limits.MIN_EPSILON:g} (rlmpc.limits), got {epsilon:g}: "
+                "finer than float64 resolves, and the tube's facets grow with 1/epsilon")
+        e0 = as_vector(self.initial_error, "initial_error", 3)
+        if float(np.max(np.abs(e0))) > limits.MAX_LENGTH:
+            raise ParameterError(
+                f"initial_error must lie within +-{limits.MAX_LENGTH:g} m or rad "
+                f"(rlmpc.limits), got {show(e0)}")
         spread = check_finite_scalar(self.slip_spread, "slip_spread")
         if not 0.0 <= spread < 1.0:
             raise ParameterError(f"slip_spread must lie in [0, 1), got {spread}")
+        # MPC and tube MPC use the pulse basis, m Np decision variables: check Np for it first.
+        inputs = min(len(self.orders), limits.MAX_INPUTS) if isinstance(
+            self.orders, (tuple, list)) and self.orders else 2
+        check_positive_int(
+            self.horizon, "horizon Np", limits.MAX_DECISION_VARIABLES // inputs,
+            lambda n: f"standard MPC would have {inputs} x {n} decision variables, more than "
+                      f"{limits.MAX_DECISION_VARIABLES:,}, and its matrices would take about "
+                      f"{limits.format_bytes(limits.basis_bytes([n] * inputs, n))}")
         LaguerreBasis(self.pole, self.orders, self.horizon)  # validates pole, orders, horizon
 
 

@@ -18,6 +18,7 @@ basis is the unit-pulse basis, i.e. standard MPC.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -25,7 +26,8 @@ from functools import cached_property
 import numpy as np
 import scipy.linalg
 
-from ._checks import FloatArray, check_finite_scalar, check_positive_int
+from . import limits
+from ._checks import FloatArray, check_finite_scalar, check_positive_int, show
 from .errors import ParameterError
 
 __all__ = ["LaguerreBasis", "laguerre_network"]
@@ -57,23 +59,54 @@ class LaguerreBasis:
     horizon: int = 15
 
     def __post_init__(self) -> None:
+        # Invariant: every size is checked against rlmpc.limits before any matrix is built
+        # (the matrices are cached properties, built on first use).
         pole = check_finite_scalar(self.pole, "Laguerre pole")
         if not 0.0 <= pole < 1.0:
             raise ParameterError(f"Laguerre pole must lie in [0, 1), got {pole}")
         object.__setattr__(self, "pole", pole)
+        if isinstance(self.orders, (str, bytes, bytearray)):
+            raise ParameterError(
+                f"Laguerre orders must be a sequence of integers, one per input, got the text "
+                f"{show(self.orders)}; e.g. orders=(2, 2)")
         try:
-            given = tuple(self.orders)
+            # At most MAX_INPUTS + 1 items are read: a huge or endless iterable is not walked.
+            given = tuple(itertools.islice(self.orders, limits.MAX_INPUTS + 1))
         except TypeError as e:
             raise ParameterError(
                 f"Laguerre orders must be a sequence with one order per input, got "
-                f"{self.orders!r}; e.g. orders=(2, 2)"
+                f"{show(self.orders)}; e.g. orders=(2, 2)"
             ) from e
         if not given:
             raise ParameterError("Laguerre orders must name one order per input, got []")
-        orders = tuple(check_positive_int(n, f"Laguerre order of input {j}")
+        if len(given) > limits.MAX_INPUTS:
+            raise ParameterError(
+                f"Laguerre orders name more than {limits.MAX_INPUTS} inputs (rlmpc.limits), got "
+                f"{show(self.orders)}; give one order per input")
+
+        def network(n: int) -> str:
+            return f"its network alone would take {limits.format_bytes(8 * n * n)}"
+
+        orders = tuple(check_positive_int(n, f"Laguerre order of input {j}",
+                                          limits.MAX_LAGUERRE_ORDER, network)
                        for j, n in enumerate(given))
         object.__setattr__(self, "orders", orders)
-        object.__setattr__(self, "horizon", check_positive_int(self.horizon, "horizon Np"))
+        if sum(orders) > limits.MAX_DECISION_VARIABLES:
+            raise ParameterError(
+                f"Laguerre orders {list(orders)} give {sum(orders)} decision variables, more "
+                f"than {limits.MAX_DECISION_VARIABLES:,} (rlmpc.limits); lower the orders")
+
+        def matrices(horizon: int) -> str:
+            need = limits.format_bytes(limits.basis_bytes(orders, horizon))
+            return f"a controller's matrices would take about {need}"
+
+        horizon = check_positive_int(self.horizon, "horizon Np", limits.MAX_HORIZON, matrices)
+        if limits.basis_bytes(orders, horizon) > limits.MAX_MATRIX_BYTES:
+            raise ParameterError(
+                f"Laguerre orders {list(orders)} over horizon Np = {horizon}: {matrices(horizon)}"
+                f", more than {limits.format_bytes(limits.MAX_MATRIX_BYTES)} (rlmpc.limits); "
+                "lower the orders or the horizon")
+        object.__setattr__(self, "horizon", horizon)
 
     @classmethod
     def pulse(cls, inputs: int, horizon: int) -> LaguerreBasis:
