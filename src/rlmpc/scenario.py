@@ -25,6 +25,14 @@ campaign.grid lists of slip_spread, pole, horizon, epsilon (their product is the
 Validation is by a schema written out below: an unknown key, a value of the wrong type or
 out of its range, and a syntax error each raise :class:`~rlmpc.errors.ScenarioError` with one
 line naming the file, the dotted key, the value and the allowed range.
+
+Files are untrusted input. Invariant: the work done on a file is bounded by its size
+(at most :data:`~rlmpc.limits.MAX_FILE_BYTES`), whatever it holds: nesting is bounded by
+:data:`~rlmpc.limits.MAX_NESTING` while parsing, YAML is read by ``safe_load`` rules (no tag
+runs code) with merge keys bounded, every size is checked against :mod:`rlmpc.limits` before
+anything is built, the grid is checked one axis value at a time (not point by point), and a
+value echoed in a message is abbreviated by :func:`~rlmpc._checks.show`, which never walks a
+structure (e.g. a YAML alias bomb) past the characters it prints.
 """
 
 from __future__ import annotations
@@ -32,6 +40,8 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import os
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
@@ -41,6 +51,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from . import limits
+from ._checks import show
 from .error_model import ErrorModel
 from .errors import ParameterError, ScenarioError
 from .experiment import ExperimentConfig
@@ -163,10 +175,15 @@ class Scenario:
 
 
 def _show(value: Any) -> str:
-    try:
-        return json.dumps(value)
-    except (TypeError, ValueError):
-        return repr(value)
+    """``value`` as it is written in a file (JSON-like), abbreviated: work bounded, one line."""
+    return show(value, style="json")
+
+
+def _key(key: Any) -> str:
+    """A key of the file as text for a dotted name: itself if short text, else abbreviated."""
+    if isinstance(key, str) and len(key) <= limits.SHOWN_CHARACTERS and key.isprintable():
+        return key
+    return show(key, style="json")
 
 
 def _kind_of(value: Any) -> str:
@@ -201,9 +218,13 @@ class _Type:
 
 
 class _Number(_Type):
+    """A finite number in its range; ``limit`` bounds its magnitude (see rlmpc.limits)."""
+
     def __init__(self, low: float | None = None, high: float | None = None,
-                 low_open: bool = False, high_open: bool = False, unit: str = "") -> None:
+                 low_open: bool = False, high_open: bool = False, unit: str = "",
+                 limit: float | None = None) -> None:
         self.low, self.high, self.low_open, self.high_open = low, high, low_open, high_open
+        self.limit = limit
         if low is not None and high is not None:
             rng = f"in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
         elif low is not None:
@@ -212,31 +233,44 @@ class _Number(_Type):
             rng = ""
         self.allowed = " ".join(part for part in ("a number", rng, f"({unit})" if unit else "")
                                 if part)
+        if limit is not None:
+            signed = low is None or low < 0.0
+            self.allowed += f", at most {limit:g}{' in magnitude' if signed else ''}"
 
     def check(self, value: Any, key: str, source: str) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self.fail(value, key, source)
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer past 1.8e308: out of every range
+            raise self.fail(value, key, source, "is out of range") from None
         ok = math.isfinite(number)
         if ok and self.low is not None:
             ok = number > self.low if self.low_open else number >= self.low
         if ok and self.high is not None:
             ok = number < self.high if self.high_open else number <= self.high
+        if ok and self.limit is not None:
+            ok = abs(number) <= self.limit
         if not ok:
             raise self.fail(value, key, source, "is out of range")
         return number
 
 
 class _Integer(_Type):
-    def __init__(self, low: int) -> None:
-        self.low = low
-        self.allowed = f"an integer >= {low}"
+    """An integer in [low, high]; ``cost(value)`` says what a value past ``high`` would take."""
+
+    def __init__(self, low: int, high: int, cost: Any = None) -> None:
+        self.low, self.high, self.cost = low, high, cost
+        self.allowed = f"an integer >= {low}, at most {high:,}"
 
     def check(self, value: Any, key: str, source: str) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.fail(value, key, source)
         if value < self.low:
             raise self.fail(value, key, source, "is out of range")
+        if value > self.high:
+            reason = f" ({self.cost(value)})" if self.cost is not None else ""
+            raise self.fail(value, key, source, f"is out of range{reason}")
         return value
 
 
@@ -266,9 +300,12 @@ class _List(_Type):
     """A list of ``size`` elements of one type (any length >= 1 if size is None)."""
 
     def __init__(self, element: _Type, size: int | None, what: str = "",
-                 increasing: bool = False) -> None:
+                 increasing: bool = False, max_size: int | None = None) -> None:
         self.element, self.size, self.increasing = element, size, increasing
+        self.max_size = max_size
         count = "a list of" if size is None else f"a list of {size}"
+        if max_size is not None:
+            count = f"a list of at most {max_size:,}"
         items = element.allowed.removeprefix("a ").removeprefix("an ")
         items = items.replace("number", "numbers", 1).replace("integer", "integers", 1)
         self.allowed = f"{count} {items}{' ' + what if what else ''}"
@@ -276,8 +313,12 @@ class _List(_Type):
     def check(self, value: Any, key: str, source: str) -> tuple[Any, ...]:
         if not isinstance(value, list):
             raise self.fail(value, key, source)
+        # Invariant: the length is checked before any element, so a huge list costs O(1).
         if (self.size is not None and len(value) != self.size) or not value:
             raise self.fail(value, key, source, f"has {len(value)} elements")
+        if self.max_size is not None and len(value) > self.max_size:
+            raise self.fail(value, key, source, f"has {len(value):,} elements, more than "
+                                                f"{self.max_size:,} (rlmpc.limits)")
         out = tuple(self.element.check(v, f"{key}[{i}]", source) for i, v in enumerate(value))
         if self.increasing and any(b <= a for a, b in itertools.pairwise(out)):
             raise self.fail(value, key, source, "is not increasing")
@@ -293,10 +334,12 @@ class _Weight(_Type):
     def __init__(self, size: int, definite: bool) -> None:
         self.size = size
         sign = "> 0" if definite else ">= 0"
-        self.row = _List(_Number(), size)
-        self.diagonal = _List(_Number(0.0, low_open=definite), size)
+        limit = limits.MAX_WEIGHT
+        self.row = _List(_Number(limit=limit), size)
+        self.diagonal = _List(_Number(0.0, low_open=definite, limit=limit), size)
         self.allowed = (f"a diagonal of {size} numbers {sign}, or a symmetric "
-                        f"{size}x{size} matrix (a list of {size} lists)")
+                        f"{size}x{size} matrix (a list of {size} lists), entries at most "
+                        f"{limit:g} in magnitude")
 
     def check(self, value: Any, key: str, source: str) -> Matrix:
         if not isinstance(value, list):
@@ -318,35 +361,58 @@ class _Weight(_Type):
         return [list(row) for row in value]
 
 
+def _steps_cost(steps: int) -> str:
+    return f"a run would record about {limits.format_bytes(limits.experiment_bytes(steps))}"
+
+
+def _horizon_cost(horizon: int) -> str:
+    need = limits.basis_bytes([horizon, horizon], horizon)
+    return (f"standard MPC would have 2 x {horizon} decision variables and matrices of about "
+            f"{limits.format_bytes(need)}")
+
+
+def _order_cost(order: int) -> str:
+    return f"its Laguerre network alone would take {limits.format_bytes(8 * order * order)}"
+
+
+_LENGTH = limits.MAX_LENGTH
 _SLIP = _Number(0.0, 1.0, high_open=True)
 _POSITIVE = _Number(0.0, low_open=True)
+_EPSILON = _Number(limits.MIN_EPSILON, unit="m or rad")
+# Np of a scenario: every run builds standard MPC too, whose pulse basis has 2 Np variables.
+_HORIZON = _Integer(1, limits.MAX_DECISION_VARIABLES // 2, _horizon_cost)
+_SEED = _Integer(0, limits.MAX_SEED)
 _GRID_TYPES: dict[str, _Type] = {
-    "slip_spread": _SLIP, "pole": _SLIP, "horizon": _Integer(1), "epsilon": _POSITIVE,
+    "slip_spread": _SLIP, "pole": _SLIP, "horizon": _HORIZON, "epsilon": _EPSILON,
 }
 GRID_KEYS = tuple(_GRID_TYPES)
 
 # (table, key) -> (Scenario field, type). The order is the order of the written file.
+# Every number has a finite range (rlmpc.limits), so nothing downstream overflows float64.
 _SCHEMA: dict[str, dict[str, tuple[str, _Type]]] = {
     "robot": {
-        "wheel_radius": ("wheel_radius", _Number(0.0, low_open=True, unit="m")),
-        "track_width": ("track_width", _Number(0.0, low_open=True, unit="m")),
+        "wheel_radius": ("wheel_radius", _Number(0.0, low_open=True, unit="m", limit=_LENGTH)),
+        "track_width": ("track_width", _Number(0.0, low_open=True, unit="m", limit=_LENGTH)),
         "nominal_slip": ("nominal_slip", _List(_SLIP, 2, "[left, right]")),
     },
     "reference": {
-        "radius": ("radius", _Number(0.0, low_open=True, unit="m")),
-        "angular_rate": ("angular_rate", _Number(0.0, low_open=True, unit="rad/s")),
+        "radius": ("radius", _Number(0.0, low_open=True, unit="m", limit=_LENGTH)),
+        "angular_rate": ("angular_rate", _Number(0.0, low_open=True, unit="rad/s",
+                                                 limit=limits.MAX_WHEEL_SPEED)),
         "clockwise": ("clockwise", _Boolean()),
-        "center": ("center", _List(_Number(), 2, "[x, y] in m")),
-        "phase": ("phase", _Number(unit="rad")),
+        "center": ("center", _List(_Number(limit=_LENGTH), 2, "[x, y] in m")),
+        "phase": ("phase", _Number(unit="rad", limit=_LENGTH)),
     },
     "model": {
-        "ts": ("ts", _Number(0.0, low_open=True, unit="s")),
+        "ts": ("ts", _Number(0.0, low_open=True, unit="s", limit=limits.MAX_TIME)),
         "discretisation": ("discretisation", _Choice("euler", "zoh")),
     },
     "limits": {
-        "error": ("error_limit", _List(_Number(0.0, low_open=True), 3, "[m, m, rad]")),
+        "error": ("error_limit", _List(_Number(0.0, low_open=True, limit=_LENGTH), 3,
+                                       "[m, m, rad]")),
         "wheel_speed": ("wheel_speed_bounds",
-                        _List(_Number(), 2, "[min, max] in rad/s, min < max", increasing=True)),
+                        _List(_Number(limit=limits.MAX_WHEEL_SPEED), 2,
+                              "[min, max] in rad/s, min < max", increasing=True)),
     },
     "weights": {
         "q": ("q", _Weight(3, definite=False)),
@@ -354,26 +420,30 @@ _SCHEMA: dict[str, dict[str, tuple[str, _Type]]] = {
     },
     "disturbance": {
         "set": ("disturbance_set", _Choice("box", "slip")),
-        "box": ("disturbance_box", _List(_Number(0.0), 3, "(half-widths of D, m, m, rad)")),
+        "box": ("disturbance_box", _List(_Number(0.0, limit=_LENGTH), 3,
+                                         "(half-widths of D, m, m, rad)")),
         "slip_spread": ("slip_spread", _SLIP),
         "kind": ("disturbance", _Choice("uniform", "vertex")),
     },
     "laguerre": {
         "pole": ("pole", _SLIP),
-        "orders": ("orders", _List(_Integer(1), 2, "[left, right]")),
-        "horizon": ("horizon", _Integer(1)),
+        "orders": ("orders", _List(_Integer(1, limits.MAX_LAGUERRE_ORDER, _order_cost), 2,
+                                   "[left, right]")),
+        "horizon": ("horizon", _HORIZON),
     },
-    "tube": {"epsilon": ("epsilon", _POSITIVE)},
+    "tube": {"epsilon": ("epsilon", _EPSILON)},
     "run": {
         "plant": ("plant", _Choice("linear", "nonlinear")),
-        "steps": ("steps", _Integer(1)),
-        "seed": ("seed", _Integer(0)),
-        "initial_error": ("initial_error", _List(_Number(), 3, "[m, m, rad]")),
+        "steps": ("steps", _Integer(1, limits.MAX_STEPS, _steps_cost)),
+        "seed": ("seed", _SEED),
+        "initial_error": ("initial_error", _List(_Number(limit=_LENGTH), 3, "[m, m, rad]")),
     },
     "campaign": {
-        "seed": ("campaign_seed", _Integer(0)),
-        "initial_error_low": ("initial_error_low", _List(_Number(), 3, "[m, m, rad]")),
-        "initial_error_high": ("initial_error_high", _List(_Number(), 3, "[m, m, rad]")),
+        "seed": ("campaign_seed", _SEED),
+        "initial_error_low": ("initial_error_low", _List(_Number(limit=_LENGTH), 3,
+                                                         "[m, m, rad]")),
+        "initial_error_high": ("initial_error_high", _List(_Number(limit=_LENGTH), 3,
+                                                           "[m, m, rad]")),
     },
 }
 _FIELDS = {f.name for f in fields(Scenario)}
@@ -392,14 +462,14 @@ def _parse(data: Any, source: str) -> Scenario:
     values: dict[str, Any] = {}
     for section, table in data.items():
         if section not in _SCHEMA:
-            raise _unknown(str(section), table, list(_SCHEMA), source)
+            raise _unknown(_key(section), table, list(_SCHEMA), source)
         if not isinstance(table, dict):
             raise ScenarioError(f"{source}: {section} = {_show(table)} has the wrong type "
                                 f"({_kind_of(table)}); allowed: a table of "
                                 f"{', '.join(_SCHEMA[section])}")
         keys = _SCHEMA[section]
         for key, value in table.items():
-            dotted = f"{section}.{key}"
+            dotted = f"{section}.{_key(key)}"
             if section == "campaign" and key == "grid":
                 values["grid"] = _parse_grid(value, source)
             elif key not in keys:
@@ -420,16 +490,29 @@ def _parse_grid(value: Any, source: str) -> tuple[tuple[str, tuple[Any, ...]], .
                             f"{', '.join(GRID_KEYS)}")
     grid = []
     for key, values in value.items():
-        dotted = f"campaign.grid.{key}"
+        dotted = f"campaign.grid.{_key(key)}"
         if key not in _GRID_TYPES:
             raise _unknown(dotted, values, list(GRID_KEYS), source)
-        kind = _List(_GRID_TYPES[key], None)
+        kind = _List(_GRID_TYPES[key], None, max_size=limits.MAX_GRID_POINTS)
         grid.append((key, kind.check(values, dotted, source)))
+    # The product's size from the lengths alone: the points are never listed here.
+    points = math.prod(len(values) for _, values in grid)
+    if points > limits.MAX_GRID_POINTS:
+        sizes = " x ".join(f"{len(values)} {key}" for key, values in grid)
+        raise ScenarioError(f"{source}: campaign.grid has {sizes} = {points:,} points, more "
+                            f"than {limits.MAX_GRID_POINTS:,} (rlmpc.limits); allowed: lists "
+                            f"whose lengths multiply to at most {limits.MAX_GRID_POINTS:,}")
     return tuple(grid)
 
 
 def _check_consistent(scenario: Scenario, source: str) -> None:
-    """Cross-key checks, by building what a run builds (cheap: no tube is designed here)."""
+    """Cross-key checks, by building what a run builds (cheap: no tube is designed here).
+
+    Invariant: each check below depends on at most one grid key (slip_spread: the slip range
+    and D from slip; pole, horizon, epsilon: the experiment settings, each checked on its
+    own), so checking every value of every grid axis once, with the other axes at their
+    first value, covers every grid point: sum of the axis lengths builds, not their product.
+    """
     low, high = scenario.initial_error_low, scenario.initial_error_high
     if (low is None) != (high is None):
         raise ScenarioError(f"{source}: campaign.initial_error_low and initial_error_high "
@@ -437,7 +520,12 @@ def _check_consistent(scenario: Scenario, source: str) -> None:
     if low is not None and high is not None and any(a > b for a, b in zip(low, high)):
         raise ScenarioError(f"{source}: campaign.initial_error_low = {_show(list(low))} exceeds "
                             f"initial_error_high = {_show(list(high))}; allowed: low <= high")
-    for point in scenario.grid_points():
+    first = {name: values[0] for name, values in scenario.grid}
+    checks: list[dict[str, Any]] = [first]
+    for name, values in scenario.grid:
+        checks += [{**first, name: value} for value in values[1:]]
+    problem_built = set()
+    for point in checks:
         at = scenario.at(point)
         nominal = np.asarray(at.nominal_slip)
         if np.any(nominal - at.slip_spread < 0.0) or np.any(nominal + at.slip_spread >= 1.0):
@@ -449,58 +537,212 @@ def _check_consistent(scenario: Scenario, source: str) -> None:
                 f"<= {float(min(nominal.min(), 1.0 - nominal.max())):g}")
         try:
             at.experiment_config()
-            at.problem()
+            # The problem depends on the grid only through slip_spread (D from slip).
+            spread = at.slip_spread if at.disturbance_set == "slip" else None
+            if spread not in problem_built:
+                problem_built.add(spread)
+                at.problem()
         except ParameterError as e:
-            where = f" at grid point {point}" if point else ""
+            where = f" at grid point {_show(point)}" if point else ""
             raise ScenarioError(f"{source}: inconsistent scenario{where}: {e}") from None
+
+
+def _abbreviated(text: str, limit: int = limits.SHOWN_CHARACTERS) -> str:
+    """A line of the file or a parser's message: one line of at most ``limit`` characters."""
+    line = " ".join(text.split())
+    return line if len(line) <= limit else line[:limit] + f"... ({len(line)} characters)"
 
 
 def _syntax_error(source: str, text: str, kind: str, line: int | None, column: int | None,
                   problem: str) -> ScenarioError:
     where = ""
     if line is not None:
-        lines = text.splitlines()
-        snippet = lines[line - 1].strip() if 0 < line <= len(lines) else ""
+        start = 0
+        for _ in range(line - 1):  # the line without splitting the whole file
+            start = text.find("\n", start) + 1
+            if start == 0:
+                break
+        end = text.find("\n", start)
+        snippet = _abbreviated(text[start:end if end >= 0 else len(text)]) if start or \
+            line == 1 else ""
         where = f" at line {line}" + (f", column {column}" if column else "") + (
             f" ({snippet})" if snippet else "")
-    return ScenarioError(f"{source}: malformed {kind}{where}: {problem}; allowed: valid "
-                         f"{kind} with the tables {', '.join(_SCHEMA)}")
+    return ScenarioError(f"{source}: malformed {kind}{where}: {_abbreviated(problem, 200)}; "
+                         f"allowed: valid {kind} with the tables {', '.join(_SCHEMA)}")
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a TOML (``.toml``) or YAML (``.yaml``, ``.yml``) scenario file."""
-    path = Path(path)
-    source = str(path)
+def _too_deep(source: str, kind: str, line: int | None = None) -> ScenarioError:
+    where = f" at line {line}" if line is not None else ""
+    return ScenarioError(f"{source}: malformed {kind}{where}: lists or tables nested deeper than "
+                         f"{limits.MAX_NESTING} levels (rlmpc.limits); allowed: a scenario "
+                         f"nests at most 3 levels (e.g. weights.q = [[..], ..])")
+
+
+def _depth_exceeds(data: Any, limit: int) -> bool:
+    """Whether lists and tables nest deeper than ``limit`` in ``data`` (a tree from TOML).
+
+    Iterative (an explicit stack), and stops at the first node past the limit.
+    """
+    stack = [(data, 1)]
+    while stack:
+        item, depth = stack.pop()
+        children = item.values() if isinstance(item, dict) else item
+        for child in children:
+            if isinstance(child, (dict, list)):
+                if depth + 1 > limit:
+                    return True
+                stack.append((child, depth + 1))
+    return False
+
+
+def _integer_line(text: str) -> int | None:
+    """The line of the first run of digits longer than Python converts (4300), if any."""
+    for match in re.finditer(r"[0-9_]+", text):  # linear: each character is read once
+        if match.end() - match.start() > 4300:
+            return text.count("\n", 0, match.start()) + 1
+    return None
+
+
+_INTEGER_TOO_LONG = "an integer of more than 4300 digits (Python reads no longer ones)"
+
+
+def _read_toml(text: str, source: str) -> Any:
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"{source}: cannot read the scenario file: {e}") from None
-    suffix = path.suffix.lower()
-    if suffix == ".toml":
-        try:
-            data: Any = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            message = str(e)
-            line = column = None
-            if "(at line " in message:
-                message, _, place = message.partition(" (at line ")
-                numbers = place.rstrip(")").split(", column ")
-                line, column = int(numbers[0]), int(numbers[1]) if len(numbers) > 1 else None
-            raise _syntax_error(source, text, "TOML", line, column, message) from None
-    elif suffix in (".yaml", ".yml"):
-        import yaml
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        message = str(e)
+        line = column = None
+        if "(at line " in message:
+            message, _, place = message.partition(" (at line ")
+            numbers = place.rstrip(")").split(", column ")
+            line, column = int(numbers[0]), int(numbers[1]) if len(numbers) > 1 else None
+        raise _syntax_error(source, text, "TOML", line, column, message) from None
+    except ValueError as e:  # int() of a digit string past sys.get_int_max_str_digits()
+        problem = _INTEGER_TOO_LONG if "integer string conversion" in str(e) else str(e)
+        raise _syntax_error(source, text, "TOML", _integer_line(text), None, problem) from None
+    except RecursionError:
+        # tomllib recurses once per nesting level: past Python's limit it stops here, fast.
+        # The message is built from constants only (no recursion into the data).
+        raise _too_deep(source, "TOML") from None
+    if _depth_exceeds(data, limits.MAX_NESTING):
+        raise _too_deep(source, "TOML")
+    return data
 
-        try:
-            data = yaml.safe_load(text)
-        except yaml.YAMLError as e:
-            mark = getattr(e, "problem_mark", None)
-            problem = " ".join(str(getattr(e, "problem", None) or e).split())
-            raise _syntax_error(source, text, "YAML", mark.line + 1 if mark else None,
-                                mark.column + 1 if mark else None, problem) from None
-        data = {} if data is None else data
-    else:
-        raise ScenarioError(f"{source}: unknown scenario file type {path.suffix!r}; allowed: "
-                            ".toml, .yaml, .yml")
+
+def _yaml_loader() -> type:
+    """A SafeLoader (safe_load's rules: no tag constructs anything but plain data) that
+    bounds the nesting while composing, bounds merge keys and reports bad scalars with a mark.
+    """
+    import yaml
+    from yaml.constructor import ConstructorError
+    from yaml.nodes import MappingNode, SequenceNode
+
+    class Loader(yaml.SafeLoader):
+        depth = 0
+        merged = 0
+
+        def compose_node(self, parent: Any, index: Any) -> Any:
+            # Invariant: at most MAX_NESTING nested collections are being composed, so the
+            # composer's recursion stays far from Python's limit.
+            self.depth += 1
+            try:
+                if self.depth > limits.MAX_NESTING:
+                    mark = self.peek_event().start_mark
+                    raise yaml.composer.ComposerError(
+                        None, None, f"lists or tables nested deeper than {limits.MAX_NESTING} "
+                        "levels (rlmpc.limits)", mark)
+                return super().compose_node(parent, index)
+            finally:
+                self.depth -= 1
+
+        def flatten_mapping(self, node: Any) -> None:
+            # A merge key (<<) copies entries: bound the copies over the whole file, so a
+            # few lines cannot merge one big table into thousands of others.
+            for key_node, value_node in node.value:
+                if key_node.tag != "tag:yaml.org,2002:merge":
+                    continue
+                subnodes = [value_node] if isinstance(value_node, MappingNode) else (
+                    value_node.value if isinstance(value_node, SequenceNode) else [])
+                for subnode in subnodes:
+                    if isinstance(subnode, MappingNode):
+                        self.flatten_mapping(subnode)
+                        self.merged += len(subnode.value)
+                if self.merged > limits.MAX_YAML_MERGED:
+                    raise ConstructorError(
+                        None, None, f"merge keys (<<) copy more than "
+                        f"{limits.MAX_YAML_MERGED:,} entries (rlmpc.limits)", node.start_mark)
+            super().flatten_mapping(node)
+
+        def construct_object(self, node: Any, deep: bool = False) -> Any:
+            try:
+                return super().construct_object(node, deep)
+            except (ValueError, OverflowError) as e:  # e.g. int() past 4300 digits, 2001-13-01
+                problem = (_INTEGER_TOO_LONG if "integer string conversion" in str(e)
+                           else f"cannot read the value: {e}")
+                raise ConstructorError(None, None, problem, node.start_mark) from None
+
+    return Loader
+
+
+def _read_yaml(text: str, source: str) -> Any:
+    import yaml
+
+    try:
+        data = yaml.load(text, Loader=_yaml_loader())  # noqa: S506 (a SafeLoader)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        problem = " ".join(str(getattr(e, "problem", None) or e).split())
+        raise _syntax_error(source, text, "YAML", mark.line + 1 if mark else None,
+                            mark.column + 1 if mark else None, problem) from None
+    except RecursionError:  # a backstop: the composer's depth is bounded above
+        raise _too_deep(source, "YAML") from None
+    return {} if data is None else data
+
+
+def _source(path: Path) -> str:
+    """The file's name for messages: the path, abbreviated to its end if very long."""
+    text = str(path)
+    if len(text) > 2 * limits.SHOWN_CHARACTERS or not text.isprintable():
+        text = show(text)  # quoted and escaped, so it stays one line
+        if len(text) > 2 * limits.SHOWN_CHARACTERS:
+            text = "..." + text[-2 * limits.SHOWN_CHARACTERS:]
+    return text
+
+
+def load_scenario(path: str | os.PathLike[str]) -> Scenario:
+    """Read and validate a TOML (``.toml``) or YAML (``.yaml``, ``.yml``) scenario file.
+
+    Raises :class:`~rlmpc.errors.ScenarioError` (one line) for anything wrong with the path,
+    the file or its content; the work is bounded by the file's size (at most
+    :data:`~rlmpc.limits.MAX_FILE_BYTES`).
+    """
+    if not isinstance(path, (str, os.PathLike)):
+        raise ScenarioError(f"a scenario file path must be a str or a path, got "
+                            f"{type(path).__name__} {show(path)}; e.g. load_scenario(\"s.toml\")")
+    try:
+        path = Path(os.fsdecode(os.fspath(path)))
+    except (TypeError, ValueError) as e:
+        raise ScenarioError(f"a scenario file path must be a str or a path, got {show(path)}: "
+                            f"{e}") from None
+    source = _source(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".toml", ".yaml", ".yml"):
+        raise ScenarioError(f"{source}: unknown scenario file type {show(path.suffix)}; "
+                            "allowed: .toml, .yaml, .yml")
+    try:
+        with path.open("rb") as file:
+            raw = file.read(limits.MAX_FILE_BYTES + 1)  # never more, whatever the file is
+        if len(raw) > limits.MAX_FILE_BYTES:
+            raise ScenarioError(f"{source}: the scenario file is larger than "
+                                f"{limits.MAX_FILE_BYTES:,} bytes (rlmpc.limits); allowed: a "
+                                "scenario of a few tables")
+        text = raw.decode("utf-8")
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        if isinstance(e, ScenarioError):
+            raise
+        raise ScenarioError(f"{source}: cannot read the scenario file: "
+                            f"{_abbreviated(str(e), 200)}") from None
+    data = _read_toml(text, source) if suffix == ".toml" else _read_yaml(text, source)
     return _parse(data, source)
 
 
