@@ -118,28 +118,87 @@ class CampaignSpec:
     trace: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
-        if isinstance(self.runs, bool) or not isinstance(self.runs, int) or self.runs < 1:
-            raise ParameterError(f"runs must be an integer >= 1, got {self.runs!r}")
+        # Invariant: every size is checked against rlmpc.limits here, from counts alone,
+        # before a chunk, a controller or a file is made; values are echoed abbreviated.
+        import math
+
+        from . import limits
+        from ._checks import show
+
+        if not isinstance(self.scenario, Scenario):
+            raise ParameterError(f"scenario must be a Scenario (e.g. rlmpc.load_scenario(path)),"
+                                 f" got {type(self.scenario).__name__} {show(self.scenario)}")
+        runs = self.runs
+        if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+            raise ParameterError(f"runs must be an integer >= 1, got {show(runs)}")
+        if runs > limits.MAX_RUNS:
+            raise ParameterError(f"runs must be at most {limits.MAX_RUNS:,} per grid point "
+                                 f"(rlmpc.limits), got {show(runs)}; split the campaign by seed")
         chunk = self.chunk_size
         if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
-            raise ParameterError(f"chunk size must be an integer >= 1, got {chunk!r}")
-        if not self.controllers:
+            raise ParameterError(f"chunk size must be an integer >= 1, got {show(chunk)}")
+        controllers = self.controllers
+        if isinstance(controllers, (str, bytes)):
+            raise ParameterError(
+                f"controllers must be a sequence of names, got the text {show(controllers)}; "
+                f"e.g. controllers=({show(controllers)},) or ('robust_lmpc', 'lmpc')")
+        try:
+            controllers = tuple(controllers[:len(CONTROLLERS) + 1]) if isinstance(
+                controllers, (list, tuple)) else tuple(controllers)
+        except TypeError:
+            raise ParameterError(f"controllers must be a sequence of names of "
+                                 f"{', '.join(CONTROLLERS)}, got {show(self.controllers)}") from None
+        if not controllers:
             raise ParameterError(f"controllers must name at least one of {', '.join(CONTROLLERS)}")
-        for name in self.controllers:
-            if name not in CONTROLLERS:
+        for name in controllers:
+            if not isinstance(name, str) or name not in CONTROLLERS:
                 raise ParameterError(
-                    f"unknown controller {name!r}; allowed: {', '.join(CONTROLLERS)}")
-        if len(set(self.controllers)) != len(self.controllers):
-            raise ParameterError(f"controllers are named twice in {list(self.controllers)}")
-        for run in self.trace:
-            if not 0 <= run < self.runs:
-                raise ParameterError(f"trace run {run} is not a run index; allowed: 0 to "
-                                     f"{self.runs - 1}")
+                    f"unknown controller {show(name)}; allowed: {', '.join(CONTROLLERS)}")
+        if len(set(controllers)) != len(controllers):
+            raise ParameterError(f"controllers are named twice in {show(self.controllers)}")
+        object.__setattr__(self, "controllers", controllers)
+        try:
+            points = math.prod(len(values) for _, values in self.scenario.grid)
+        except (TypeError, ValueError):
+            raise ParameterError(f"scenario.grid must be pairs (key, values), got "
+                                 f"{show(self.scenario.grid)}") from None
+        if points > limits.MAX_GRID_POINTS:
+            raise ParameterError(f"the scenario's grid has {points:,} points, more than "
+                                 f"{limits.MAX_GRID_POINTS:,} (rlmpc.limits); shorten its lists")
+        rows = runs * points * len(controllers)
+        if rows > limits.MAX_CAMPAIGN_ROWS:
+            raise ParameterError(
+                f"{runs:,} runs x {points} grid point(s) x {len(controllers)} controller(s) = "
+                f"{rows:,} rows, more than {limits.MAX_CAMPAIGN_ROWS:,} (rlmpc.limits); "
+                "lower runs or split the campaign")
+        chunks = points * -(-runs // chunk)
+        if chunks > limits.MAX_CHUNKS:
+            raise ParameterError(
+                f"chunk size {chunk} makes {chunks:,} tasks, more than {limits.MAX_CHUNKS:,} "
+                f"(rlmpc.limits); allowed: a chunk size >= {-(-runs * points // limits.MAX_CHUNKS)}")
+        trace = self.trace
+        if isinstance(trace, (str, bytes)) or not isinstance(trace, (list, tuple, set, frozenset,
+                                                                      range)):
+            raise ParameterError(f"trace must be a sequence of run indices, got "
+                                 f"{show(trace)}; e.g. trace=(0, 1)")
+        if len(trace) > runs:
+            raise ParameterError(f"trace names {len(trace):,} runs, more than the {runs:,} runs; "
+                                 f"allowed: run indices 0 to {runs - 1}")
+        for run in trace:
+            if isinstance(run, bool) or not isinstance(run, int) or not 0 <= run < runs:
+                raise ParameterError(f"trace run {show(run)} is not a run index; allowed: 0 to "
+                                     f"{runs - 1}")
         if self.seed is None:
             object.__setattr__(self, "seed", self.scenario.campaign_seed)
-        elif isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ParameterError(f"campaign seed must be an integer >= 0, got {self.seed!r}")
-        object.__setattr__(self, "trace", tuple(sorted(set(self.trace))))
+        elif (isinstance(self.seed, bool) or not isinstance(self.seed, int)
+              or not 0 <= self.seed <= limits.MAX_SEED):
+            raise ParameterError(f"campaign seed must be an integer in [0, 2**64 - 1], got "
+                                 f"{show(self.seed)}")
+        try:
+            self.scenario.experiment_config()  # the scenario's own run settings and sizes
+        except ParameterError as e:
+            raise ParameterError(f"the campaign's scenario: {e}") from None
+        object.__setattr__(self, "trace", tuple(sorted(set(trace))))
 
     @property
     def campaign_seed(self) -> int:
