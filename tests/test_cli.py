@@ -264,12 +264,10 @@ def test_argparse_errors_exit_nonzero(argv: list[str], tmp_path: Path,
                                       capsys: pytest.CaptureFixture[str],
                                       monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(SystemExit) as info:
-        main(argv)
-    assert info.value.code not in (0, None)
+    assert main(argv) == 2
     err = capsys.readouterr().err
-    assert "usage: rlmpc" in err
-    assert "Traceback" not in err
+    _assert_one_error_line(err)  # one line, no usage block
+    assert "--help" in err
     assert list(tmp_path.iterdir()) == []
 
 

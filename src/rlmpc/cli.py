@@ -5,22 +5,98 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from . import __version__
-from .errors import RlmpcError
+from . import __version__, limits
+from .errors import ParameterError, RlmpcError
 
 if TYPE_CHECKING:
     from .scenario import Scenario
 
 __all__ = ["main"]
 
+MAX_ERROR_LINE = 400  # characters of the one error line on stderr (values are abbreviated)
+
+
+class _UsageError(Exception):
+    """A command line argparse refused; ``main`` prints it as one line and returns 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line ``rlmpc: error: ...`` (no usage block).
+
+    ``--help`` and ``--version`` still print and exit 0; subcommand parsers are of this
+    class too (argparse makes them of the parent's class).
+    """
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        command = self.prog.removeprefix("rlmpc").strip()
+        where = f"{command}: " if command else ""
+        raise _UsageError(f"{where}{message}; see 'rlmpc {command + ' ' if command else ''}"
+                          "--help'")
+
+
+def _integer(text: str) -> int:
+    """An integer argument; read without Python's 4300-digit conversion and its error."""
+    stripped = text.strip()
+    if len(stripped) > 30 or not re.fullmatch(r"[+-]?[0-9]+(?:_[0-9]+)*", stripped):
+        raise argparse.ArgumentTypeError(f"invalid integer {_show(text)}; allowed: an integer "
+                                         "of at most 30 digits, e.g. 100")
+    return int(stripped)
+
+
+def _number(text: str) -> float:
+    """A number argument (range checks are the library's, with the key in the message)."""
+    try:
+        if len(text) > 100:
+            raise ValueError
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid number {_show(text)}; allowed: a number "
+                                         "such as 0.01 or 1e-5") from None
+
+
+def _folder(text: str) -> Path:
+    """An output folder: never empty, since Path("") is the current folder."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"empty output folder {_show(text)} would write into "
+                                         "the current folder; give a folder, e.g. --out results")
+    return Path(text)
+
+
+def _file(text: str) -> Path:
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"empty scenario path {_show(text)}; give a .toml or "
+                                         ".yaml file, or none for the paper's scenario")
+    return Path(text)
+
+
+def _show(value: object) -> str:
+    from ._checks import show
+
+    return show(value)
+
+
+def _one_line(message: str) -> str:
+    """The error line: no line breaks or control characters, quoted values abbreviated.
+
+    Messages abbreviate their values already; this also bounds argparse's own, which quote
+    the argument in full (e.g. "invalid choice: '...'"), and paths from the OS.
+    """
+    line = "".join(c if c.isprintable() else repr(c)[1:-1] for c in " ".join(message.split()))
+    limit = limits.SHOWN_CHARACTERS
+    line = re.sub(r"'([^']{%d})[^']+'" % limit, r"'\1...'", line)
+    if len(line) > MAX_ERROR_LINE:
+        line = line[:MAX_ERROR_LINE] + f"... ({len(line)} characters)"
+    return line
+
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rlmpc",
         description="Robust Laguerre tube MPC for differential-drive robots with wheel slip.",
     )
@@ -31,30 +107,30 @@ def _parser() -> argparse.ArgumentParser:
         description="Run LMPC, robust LMPC, standard MPC and tube MPC on the paper's circle "
                     "with one disturbance sequence; write table1.md/csv, summary.json and "
                     "fig2-fig5 PNGs into --out.")
-    paper.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    paper.add_argument("--out", type=_folder, required=True, help="output folder (created)")
     paper.add_argument("--plant", choices=("linear", "nonlinear"), default="linear",
                        help="linear: Eq. (8) with d in D; nonlinear: slipping robot (default: %(default)s)")
-    paper.add_argument("--steps", type=int, default=160, help="samples (default: %(default)s, one lap)")
-    paper.add_argument("--seed", type=int, default=0, help="disturbance/slip seed (default: %(default)s)")
+    paper.add_argument("--steps", type=_integer, default=160, help="samples (default: %(default)s, one lap)")
+    paper.add_argument("--seed", type=_integer, default=0, help="disturbance/slip seed (default: %(default)s)")
     paper.add_argument("--disturbance", choices=("uniform", "vertex"), default="uniform",
                        help="linear plant: d uniform in D or at its vertices (default: %(default)s)")
-    paper.add_argument("--slip-spread", type=float, default=0.01,
+    paper.add_argument("--slip-spread", type=_number, default=0.01,
                        help="nonlinear plant: slip drawn in nominal +- this (default: %(default)s)")
     paper.add_argument("--disturbance-set", choices=("box", "slip"), default="box",
                        help="D: the paper's box, or derived from --slip-spread and the wheel "
                             "limits (default: %(default)s)")
     paper.add_argument("--discretisation", choices=("euler", "zoh"), default="euler",
                        help="euler: paper Eq. (6); zoh: exact (default: %(default)s)")
-    paper.add_argument("--epsilon", type=float, default=1e-5,
+    paper.add_argument("--epsilon", type=_number, default=1e-5,
                        help="minimal-RPI approximation accuracy (default: %(default)s)")
     run = commands.add_parser(
         "run", help="run one scenario file: table, summary and figures like 'paper'",
         description="Run LMPC, robust LMPC, standard MPC and tube MPC on one scenario (TOML or "
                     "YAML; the paper's scenario when none is given) and write table1.md/csv, "
                     "summary.json and fig2-fig5 PNGs into --out.")
-    run.add_argument("scenario", type=Path, nargs="?", default=None,
+    run.add_argument("scenario", type=_file, nargs="?", default=None,
                      help="scenario file (default: the paper's, rlmpc/scenarios/paper.toml)")
-    run.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    run.add_argument("--out", type=_folder, required=True, help="output folder (created)")
     _montecarlo_parser(commands)
     bench = commands.add_parser(
         "bench", help="measure the controller step against the paper, DAQP and peer tools",
@@ -63,14 +139,14 @@ def _parser() -> argparse.ArgumentParser:
                     "quadprog, do-mpc) on the 'paper' and 'stress' scenarios, interleaved in "
                     "one run; also the offline design and the closed-loop throughput. Writes "
                     "bench.json and bench.md into --out.")
-    bench.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    bench.add_argument("--out", type=_folder, required=True, help="output folder (created)")
     bench.add_argument("--quick", action="store_true",
                        help="a short smoke run: every entry and file, few steps")
     bench.add_argument("--no-peers", action="store_true",
                        help="skip the peers (they need: pip install \"rlmpc[bench]\")")
-    bench.add_argument("--steps", type=int, default=None,
+    bench.add_argument("--steps", type=_integer, default=None,
                        help="timed steps per entry (default: 2000; --quick: 120)")
-    bench.add_argument("--seed", type=int, default=0, help="disturbance seed (default: %(default)s)")
+    bench.add_argument("--seed", type=_integer, default=0, help="disturbance seed (default: %(default)s)")
     return parser
 
 
@@ -81,40 +157,46 @@ def _montecarlo_parser(commands: argparse._SubParsersAction) -> None:  # type: i
                     "given) per grid point, each with its own disturbance or slip realisation; "
                     "write runs.parquet, summary.json, envelope.png and final_errors.png into "
                     "--out. Rerun the same command to resume an interrupted campaign.")
-    mc.add_argument("scenario", type=Path, nargs="?", default=None,
+    mc.add_argument("scenario", type=_file, nargs="?", default=None,
                     help="scenario file (default: the paper's, rlmpc/scenarios/paper.toml)")
-    mc.add_argument("--runs", type=int, required=True, help="runs per grid point")
-    mc.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    mc.add_argument("--runs", type=_integer, required=True, help="runs per grid point")
+    mc.add_argument("--out", type=_folder, required=True, help="output folder (created)")
     mc.add_argument("--controllers", default="robust_lmpc,lmpc",
                     help="comma-separated, of lmpc, robust_lmpc, mpc, tube_mpc "
                          "(default: %(default)s)")
-    mc.add_argument("--workers", type=int, default=None,
+    mc.add_argument("--workers", type=_integer, default=None,
                     help="local worker processes (default: the number of CPUs)")
     mc.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="submit to this Dask distributed scheduler (e.g. tcp://host:8786) "
                          "instead of local processes; needs the 'dask' extra")
-    mc.add_argument("--seed", type=int, default=None,
+    mc.add_argument("--seed", type=_integer, default=None,
                     help="campaign seed (default: the scenario's campaign.seed, else 0)")
     mc.add_argument("--trace", default="", metavar="RUNS",
                     help="comma-separated run indices whose per-step records are kept")
-    mc.add_argument("--chunk-size", type=int, default=100,
+    mc.add_argument("--chunk-size", type=_integer, default=100,
                     help="runs per task (default: %(default)s)")
 
 
 def _indices(text: str) -> tuple[int, ...]:
-    from .errors import ParameterError
-
     try:
-        return tuple(int(part) for part in text.split(",") if part.strip())
-    except ValueError:
-        raise ParameterError(f"--trace must be comma-separated run indices, got {text!r}") \
-            from None
+        return tuple(_integer(part) for part in text.split(",") if part.strip())
+    except argparse.ArgumentTypeError:
+        raise ParameterError(f"--trace must be comma-separated run indices, got "
+                             f"{_show(text)}") from None
+
+
+def _check_count(value: int | None, option: str, high: int) -> None:
+    """A count only the command line has (the library checks its own): 1 to ``high``."""
+    if value is not None and not 1 <= value <= high:
+        raise ParameterError(f"{option} must be an integer in [1, {high:,}] (rlmpc.limits), "
+                             f"got {_show(value)}")
 
 
 def _run_montecarlo(args: argparse.Namespace) -> int:
     from .campaign import CampaignSpec, run_campaign
     from .experiment import LABELS
 
+    _check_count(args.workers, "--workers", limits.MAX_WORKERS)
     spec = CampaignSpec(
         _scenario(args.scenario), runs=args.runs,
         controllers=tuple(n.strip() for n in args.controllers.split(",") if n.strip()),
@@ -145,13 +227,13 @@ def _run_bench(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from .bench import QUICK, BenchConfig, run_benchmark, total_progress, write_benchmark
-    from .errors import ParameterError
 
+    _check_count(args.steps, "--steps", limits.MAX_STEPS)
     config = QUICK if args.quick else BenchConfig()
     if args.steps is not None:
         config = replace(config, steps=args.steps, peer_steps=args.steps)
-    if args.seed < 0:
-        raise ParameterError(f"--seed must be >= 0, got {args.seed}")
+    if not 0 <= args.seed <= limits.MAX_SEED:
+        raise ParameterError(f"--seed must be an integer in [0, 2**64 - 1], got {args.seed}")
     config = replace(config, seed=args.seed, peers=not args.no_peers)
     tqdm.monitor_interval = 0  # no monitor thread competing with the timed steps
     with tqdm(total=total_progress(config), unit="step", delay=1.0, file=sys.stderr,
@@ -221,8 +303,16 @@ def _run_run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``rlmpc`` command; returns the exit code."""
-    args = _parser().parse_args(argv)
+    """Entry point of the ``rlmpc`` command; returns the exit code.
+
+    Every refusal (a usage error, a bad value, an unwritable folder) is one line
+    ``rlmpc: error: ...`` on stderr and exit code 2; ``--help`` and ``--version`` exit 0.
+    """
+    try:
+        args = _parser().parse_args(argv)
+    except _UsageError as e:
+        print(f"rlmpc: error: {_one_line(str(e))}", file=sys.stderr)
+        return 2
     try:
         if args.command == "paper":
             return _run_paper(args)
@@ -233,10 +323,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "bench":
             return _run_bench(args)
     except RlmpcError as e:
-        print(f"rlmpc: error: {e}", file=sys.stderr)
+        print(f"rlmpc: error: {_one_line(str(e))}", file=sys.stderr)
         return 2
     except OSError as e:
-        print(f"rlmpc: error: cannot write results: {e}", file=sys.stderr)
+        print(f"rlmpc: error: {_one_line(f'cannot write results: {e}')}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         resume = "; rerun the same command to resume" if args.command == "montecarlo" else ""
