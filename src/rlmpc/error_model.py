@@ -40,7 +40,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, as_vector, check_positive
+from ._checks import FloatArray, as_vector, check_positive, show
 from .errors import ParameterError
 from .reference import CircleReference
 from .robot import DifferentialDriveRobot
@@ -115,7 +115,7 @@ class ErrorModel:
         object.__setattr__(self, "ts", check_positive(self.ts, "ts (sampling time)", "s"))
         if self.discretisation not in ("euler", "zoh"):
             raise ParameterError(
-                f"discretisation must be 'euler' or 'zoh', got {self.discretisation!r}"
+                f"discretisation must be 'euler' or 'zoh', got {show(self.discretisation)}"
             )
 
     @property

@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, as_vector, check_finite_scalar, check_symmetric_psd
+from ._checks import (FloatArray, as_vector, check_finite_scalar, check_symmetric_psd,
+                      show)
 from .error_model import Discretisation, ErrorModel
 from .errors import ParameterError
 from .reference import CircleReference
@@ -80,7 +81,7 @@ class TrackingProblem:
         bounds = self.wheel_speed_bounds
         if not isinstance(bounds, (tuple, list, np.ndarray)) or len(bounds) != 2:
             raise ParameterError(
-                f"wheel_speed_bounds must be a pair (min, max) in rad/s, got {bounds!r}"
+                f"wheel_speed_bounds must be a pair (min, max) in rad/s, got {show(bounds)}"
             )
         low, high = (check_finite_scalar(v, "wheel_speed_bounds") for v in bounds)
         if not low < high:

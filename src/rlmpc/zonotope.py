@@ -20,7 +20,7 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._checks import FloatArray, as_matrix, as_vector
+from ._checks import FloatArray, as_matrix, as_vector, show
 from .affine import max_products_into
 from .errors import ParameterError
 
@@ -59,7 +59,7 @@ class Zonotope:
             )
         if np.any(hi < lo):
             raise ParameterError(
-                f"box upper bound {hi.tolist()} is below its lower bound {lo.tolist()}"
+                f"box upper bound {show(hi)} is below its lower bound {show(lo)}"
             )
         half = 0.5 * (hi - lo)
         keep = half > 0.0
