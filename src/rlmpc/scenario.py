@@ -535,16 +535,24 @@ def _check_consistent(scenario: Scenario, source: str) -> None:
                 f"{source}: {key} = {at.slip_spread:g} takes the slip "
                 f"{nominal.tolist()} +- {at.slip_spread:g} out of [0, 1); allowed: a spread "
                 f"<= {float(min(nominal.min(), 1.0 - nominal.max())):g}")
+        where = f" at grid point {_show(point)}" if point else ""
         try:
-            at.experiment_config()
-            # The problem depends on the grid only through slip_spread (D from slip).
-            spread = at.slip_spread if at.disturbance_set == "slip" else None
-            if spread not in problem_built:
-                problem_built.add(spread)
-                at.problem()
+            # Floating-point trouble (values in range whose combination overflows) raises
+            # here instead of printing RuntimeWarnings; underflow to 0 is harmless.
+            with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
+                at.experiment_config()
+                # The problem depends on the grid only through slip_spread (D from slip).
+                spread = at.slip_spread if at.disturbance_set == "slip" else None
+                if spread not in problem_built:
+                    problem_built.add(spread)
+                    at.problem()
         except ParameterError as e:
-            where = f" at grid point {_show(point)}" if point else ""
             raise ScenarioError(f"{source}: inconsistent scenario{where}: {e}") from None
+        except (FloatingPointError, OverflowError) as e:
+            raise ScenarioError(f"{source}: inconsistent scenario{where}: building the model "
+                                f"overflows float64 ({e}); allowed: values whose products "
+                                "stay finite (a smaller ts, angular_rate or radius, a larger "
+                                "wheel_radius)") from None
 
 
 def _abbreviated(text: str, limit: int = limits.SHOWN_CHARACTERS) -> str:
@@ -571,11 +579,16 @@ def _syntax_error(source: str, text: str, kind: str, line: int | None, column: i
                          f"allowed: valid {kind} with the tables {', '.join(_SCHEMA)}")
 
 
-def _too_deep(source: str, kind: str, line: int | None = None) -> ScenarioError:
-    where = f" at line {line}" if line is not None else ""
-    return ScenarioError(f"{source}: malformed {kind}{where}: lists or tables nested deeper than "
-                         f"{limits.MAX_NESTING} levels (rlmpc.limits); allowed: a scenario "
-                         f"nests at most 3 levels (e.g. weights.q = [[..], ..])")
+def _too_deep(source: str, text: str, kind: str) -> ScenarioError:
+    """The nesting error, built from the text (never from the too-deep data)."""
+    line = None
+    for number, content in enumerate(text.split("\n"), 1):  # the first line that opens many
+        if content.count("[") + content.count("{") > limits.MAX_NESTING:
+            line = number
+            break
+    return _syntax_error(source, text, kind, line, None,
+                         f"lists or tables nested deeper than {limits.MAX_NESTING} levels "
+                         "(rlmpc.limits); a scenario nests 3 (weights.q = [[..], ..])")
 
 
 def _depth_exceeds(data: Any, limit: int) -> bool:
@@ -623,9 +636,9 @@ def _read_toml(text: str, source: str) -> Any:
     except RecursionError:
         # tomllib recurses once per nesting level: past Python's limit it stops here, fast.
         # The message is built from constants only (no recursion into the data).
-        raise _too_deep(source, "TOML") from None
+        raise _too_deep(source, text, "TOML") from None
     if _depth_exceeds(data, limits.MAX_NESTING):
-        raise _too_deep(source, "TOML")
+        raise _too_deep(source, text, "TOML")
     return data
 
 
@@ -695,7 +708,7 @@ def _read_yaml(text: str, source: str) -> Any:
         raise _syntax_error(source, text, "YAML", mark.line + 1 if mark else None,
                             mark.column + 1 if mark else None, problem) from None
     except RecursionError:  # a backstop: the composer's depth is bounded above
-        raise _too_deep(source, "YAML") from None
+        raise _too_deep(source, text, "YAML") from None
     return {} if data is None else data
 
 
