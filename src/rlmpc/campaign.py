@@ -120,6 +120,7 @@ class CampaignSpec:
     def __post_init__(self) -> None:
         # Invariant: every size is checked against rlmpc.limits here, from counts alone,
         # before a chunk, a controller or a file is made; values are echoed abbreviated.
+        import itertools
         import math
 
         from . import limits
@@ -143,11 +144,15 @@ class CampaignSpec:
                 f"controllers must be a sequence of names, got the text {show(controllers)}; "
                 f"e.g. controllers=({show(controllers)},) or ('robust_lmpc', 'lmpc')")
         try:
-            controllers = tuple(controllers[:len(CONTROLLERS) + 1]) if isinstance(
-                controllers, (list, tuple)) else tuple(controllers)
+            # At most one name more than there are controllers is read: enough to refuse.
+            controllers = tuple(itertools.islice(controllers, len(CONTROLLERS) + 1))
         except TypeError:
-            raise ParameterError(f"controllers must be a sequence of names of "
-                                 f"{', '.join(CONTROLLERS)}, got {show(self.controllers)}") from None
+            raise ParameterError(
+                f"controllers must be a sequence of names of {', '.join(CONTROLLERS)}, got "
+                f"{show(self.controllers)}") from None
+        if len(controllers) > len(CONTROLLERS):
+            raise ParameterError(f"controllers name more than the {len(CONTROLLERS)} there are "
+                                 f"({', '.join(CONTROLLERS)}), got {show(self.controllers)}")
         if not controllers:
             raise ParameterError(f"controllers must name at least one of {', '.join(CONTROLLERS)}")
         for name in controllers:
@@ -173,9 +178,10 @@ class CampaignSpec:
                 "lower runs or split the campaign")
         chunks = points * -(-runs // chunk)
         if chunks > limits.MAX_CHUNKS:
+            smallest = -(-runs * points // limits.MAX_CHUNKS)
             raise ParameterError(
                 f"chunk size {chunk} makes {chunks:,} tasks, more than {limits.MAX_CHUNKS:,} "
-                f"(rlmpc.limits); allowed: a chunk size >= {-(-runs * points // limits.MAX_CHUNKS)}")
+                f"(rlmpc.limits); allowed: a chunk size >= {smallest}")
         trace = self.trace
         if isinstance(trace, (str, bytes)) or not isinstance(trace, (list, tuple, set, frozenset,
                                                                       range)):

@@ -110,8 +110,10 @@ def _parser() -> argparse.ArgumentParser:
     paper.add_argument("--out", type=_folder, required=True, help="output folder (created)")
     paper.add_argument("--plant", choices=("linear", "nonlinear"), default="linear",
                        help="linear: Eq. (8) with d in D; nonlinear: slipping robot (default: %(default)s)")
-    paper.add_argument("--steps", type=_integer, default=160, help="samples (default: %(default)s, one lap)")
-    paper.add_argument("--seed", type=_integer, default=0, help="disturbance/slip seed (default: %(default)s)")
+    paper.add_argument("--steps", type=_integer, default=160,
+                       help="samples (default: %(default)s, one lap)")
+    paper.add_argument("--seed", type=_integer, default=0,
+                       help="disturbance/slip seed (default: %(default)s)")
     paper.add_argument("--disturbance", choices=("uniform", "vertex"), default="uniform",
                        help="linear plant: d uniform in D or at its vertices (default: %(default)s)")
     paper.add_argument("--slip-spread", type=_number, default=0.01,
@@ -146,7 +148,8 @@ def _parser() -> argparse.ArgumentParser:
                        help="skip the peers (they need: pip install \"rlmpc[bench]\")")
     bench.add_argument("--steps", type=_integer, default=None,
                        help="timed steps per entry (default: 2000; --quick: 120)")
-    bench.add_argument("--seed", type=_integer, default=0, help="disturbance seed (default: %(default)s)")
+    bench.add_argument("--seed", type=_integer, default=0,
+                       help="disturbance seed (default: %(default)s)")
     return parser
 
 

@@ -137,7 +137,8 @@ def build_controller(
     """One of :data:`CONTROLLERS` for ``problem``, with the basis and epsilon of ``config``;
     ``verification`` is how a robust controller's tube is checked (see :func:`design_tube`)."""
     if name not in CONTROLLERS:
-        raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, got {show(name)}")
+        raise ParameterError(
+            f"controller must be one of {', '.join(CONTROLLERS)}, got {show(name)}")
     if name in ("lmpc", "robust_lmpc"):
         basis = LaguerreBasis(config.pole, config.orders, config.horizon)
     else:

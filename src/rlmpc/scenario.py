@@ -37,6 +37,7 @@ structure (e.g. a YAML alias bomb) past the characters it prints.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import math
@@ -642,6 +643,7 @@ def _read_toml(text: str, source: str) -> Any:
     return data
 
 
+@functools.cache
 def _yaml_loader() -> type:
     """A SafeLoader (safe_load's rules: no tag constructs anything but plain data) that
     bounds the nesting while composing, bounds merge keys and reports bad scalars with a mark.
