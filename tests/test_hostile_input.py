@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import rlmpc
@@ -155,9 +155,14 @@ def test_nesting_inside_the_limit_is_a_type_error(tmp_path: Path) -> None:
         ("a.yaml", f"run:\n  seed: {10**30}\n", ["run.seed", "out of range"]),
         ("a.yaml", f"campaign:\n  grid:\n    horizon: [{-10**300}]\n",
          ["campaign.grid.horizon[0]", "out of range"]),
+        # found by the fuzz test: the memory estimate printed the integer in full
+        ("a.yaml", f"campaign:\n  grid:\n    horizon: [{10**393}]\n",
+         ["campaign.grid.horizon[0] = <an integer of about 394 digits>", "2 x <an integer"]),
+        ("a.toml", f"[laguerre]\norders = [{10**600}, 2]\n",
+         ["laguerre.orders[0] = <an integer of about 601 digits>"]),
     ],
     ids=["toml-400-digits", "yaml-5000-digits", "toml-5000-digits", "horizon-1e30", "seed-1e30",
-         "grid-horizon-1e300"],
+         "grid-horizon-1e300", "grid-horizon-1e393", "orders-1e600"],
 )
 def test_huge_integers(tmp_path: Path, name: str, text: str, parts: list[str]) -> None:
     _file_error(_write(tmp_path, name, text), *parts)
@@ -165,7 +170,9 @@ def test_huge_integers(tmp_path: Path, name: str, text: str, parts: list[str]) -
 
 def test_huge_integers_in_the_api() -> None:
     for build in (lambda: LaguerreBasis(horizon=10**5000), lambda: LaguerreBasis(10**400),
-                  lambda: ExperimentConfig(steps=-10**5000)):
+                  lambda: ExperimentConfig(steps=-10**5000),
+                  lambda: ExperimentConfig(horizon=10**400), lambda: ExperimentConfig(steps=10**400),
+                  lambda: LaguerreBasis(orders=(2, 10**400))):
         with pytest.raises(ParameterError) as caught:
             build()
         _one_line(str(caught.value))
@@ -693,9 +700,54 @@ def _mutated(draw: st.DrawFn) -> str:
     return text
 
 
+_PAPER_VALUES = Scenario().as_dict()
+_edge_floats = st.sampled_from([0.0, -0.0, 1.0, -1.0, 0.15, 0.999, 1e-12, 1e-13, 1e4, 1e4 + 1,
+                                1e5, 1e9, 1e10, 1e308, float("inf"), float("nan")])
+_near_floats = st.floats(-1e3, 1e3) | st.floats(0, 1) | _edge_floats
+
+
+def _like(value: Any) -> st.SearchStrategy[Any]:
+    """Values of the type and shape of a paper value, often valid, often at the edges."""
+    if isinstance(value, bool):
+        return st.booleans() | _scalars
+    if isinstance(value, int):
+        return st.integers(-2, 600) | st.sampled_from([2_000_000, 2_000_001, 2**64]) | _scalars
+    if isinstance(value, float):
+        return _near_floats | st.integers(-5, 5) | _scalars
+    if isinstance(value, str):
+        return st.sampled_from(["linear", "nonlinear", "box", "slip", "euler", "zoh",
+                                "uniform", "vertex"]) | _scalars
+    if isinstance(value, list):
+        size = len(value)
+        element = _like(value[0]) if value else _scalars
+        return st.lists(element, min_size=max(size - 1, 0), max_size=size + 1) | st.lists(
+            element, min_size=size, max_size=size)
+    return _scalars
+
+
+@st.composite
+def _typed_data(draw: st.DrawFn) -> dict[str, Any]:
+    data: dict[str, Any] = {}
+    for section, table in _PAPER_VALUES.items():
+        keys = draw(st.lists(st.sampled_from(sorted(table)), max_size=3, unique=True))
+        if keys:
+            data[section] = {key: draw(_like(table[key])) for key in keys}
+    if draw(st.booleans()):
+        grid = {key: draw(st.lists(_like({"horizon": 15}.get(key, 0.5)), min_size=1,
+                                   max_size=12))
+                for key in draw(st.lists(st.sampled_from(GRID_KEYS), max_size=4, unique=True))}
+        data.setdefault("campaign", {})["grid"] = grid
+    if draw(st.booleans()):
+        low = draw(st.lists(_near_floats, min_size=3, max_size=3))
+        data.setdefault("campaign", {}).update(
+            initial_error_low=low, initial_error_high=[v + draw(st.floats(-1, 1)) for v in low])
+    return data
+
+
 @settings(max_examples=FUZZ_EXAMPLES, deadline=None, derandomize="CI" in os.environ,
           suppress_health_check=list(HealthCheck))
 @given(st.one_of(
+    st.tuples(st.sampled_from([".toml", ".yaml"]), _typed_data().map(lambda d: ("data", d))),
     st.tuples(st.sampled_from([".toml", ".yaml"]), _scenario_data().map(lambda d: ("data", d))),
     st.tuples(st.sampled_from([".toml", ".yaml", ".yml"]), _mutated().map(lambda t: ("text", t))),
 ))
@@ -718,5 +770,9 @@ def test_fuzz_load_scenario(tmp_path_factory: pytest.TempPathFactory,
             scenario = load_scenario(path)
         except ScenarioError as e:
             _one_line(str(e), str(path))
+            kinds = ("malformed", "unknown key", "wrong type", "out of range", "elements",
+                     "inconsistent", "cannot read", "must hold tables", "choice", "grid")
+            event("refused: " + next((k for k in kinds if k in str(e)), "other"))
         else:
             assert isinstance(scenario, Scenario)
+            event("accepted")

@@ -113,8 +113,8 @@ class ExperimentConfig:
             self.orders, (tuple, list)) and self.orders else 2
         check_positive_int(
             self.horizon, "horizon Np", limits.MAX_DECISION_VARIABLES // inputs,
-            lambda n: f"standard MPC would have {inputs} x {n} decision variables, more than "
-                      f"{limits.MAX_DECISION_VARIABLES:,}, and its matrices would take about "
+            lambda n: f"standard MPC would have {inputs} x {show(n)} decision variables, more "
+                      f"than {limits.MAX_DECISION_VARIABLES:,}, and its matrices would take about "
                       f"{limits.format_bytes(limits.basis_bytes([n] * inputs, n))}")
         LaguerreBasis(self.pole, self.orders, self.horizon)  # validates pole, orders, horizon
 

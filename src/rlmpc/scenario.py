@@ -368,8 +368,8 @@ def _steps_cost(steps: int) -> str:
 
 def _horizon_cost(horizon: int) -> str:
     need = limits.basis_bytes([horizon, horizon], horizon)
-    return (f"standard MPC would have 2 x {horizon} decision variables and matrices of about "
-            f"{limits.format_bytes(need)}")
+    return (f"standard MPC would have 2 x {show(horizon)} decision variables and matrices of "
+            f"about {limits.format_bytes(need)}")
 
 
 def _order_cost(order: int) -> str:
