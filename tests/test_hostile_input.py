@@ -706,23 +706,29 @@ _edge_floats = st.sampled_from([0.0, -0.0, 1.0, -1.0, 0.15, 0.999, 1e-12, 1e-13,
 _near_floats = st.floats(-1e3, 1e3) | st.floats(0, 1) | _edge_floats
 
 
+_FACTORS = st.sampled_from([1.0, 1.0, 0.5, 2.0, 0.1, 10.0, 100.0, 0.0, -1.0])
+
+
 def _like(value: Any) -> st.SearchStrategy[Any]:
-    """Values of the type and shape of a paper value, often valid, often at the edges."""
+    """Values of the type and shape of a paper value: mostly the value scaled by a factor
+    (valid, or inconsistent with the other keys), sometimes at the limits or wild."""
     if isinstance(value, bool):
-        return st.booleans() | _scalars
-    if isinstance(value, int):
-        return st.integers(-2, 600) | st.sampled_from([2_000_000, 2_000_001, 2**64]) | _scalars
-    if isinstance(value, float):
-        return _near_floats | st.integers(-5, 5) | _scalars
-    if isinstance(value, str):
-        return st.sampled_from(["linear", "nonlinear", "box", "slip", "euler", "zoh",
-                                "uniform", "vertex"]) | _scalars
-    if isinstance(value, list):
+        near: st.SearchStrategy[Any] = st.booleans()
+    elif isinstance(value, int):
+        near = _FACTORS.map(lambda f: int(value * f)) | st.sampled_from([2_000_000, 2_000_001])
+    elif isinstance(value, float):
+        near = _FACTORS.map(lambda f: value * f) | _near_floats
+    elif isinstance(value, str):
+        near = st.sampled_from(["linear", "nonlinear", "box", "slip", "euler", "zoh",
+                                "uniform", "vertex"])
+    elif isinstance(value, list):
         size = len(value)
-        element = _like(value[0]) if value else _scalars
-        return st.lists(element, min_size=max(size - 1, 0), max_size=size + 1) | st.lists(
-            element, min_size=size, max_size=size)
-    return _scalars
+        near = st.tuples(*(_like(v) for v in value)).map(list) | st.lists(
+            _like(value[0]) if value else _scalars, min_size=max(size - 1, 0),
+            max_size=size + 1)
+    else:
+        near = _scalars
+    return st.integers(0, 9).flatmap(lambda i: near if i < 8 else _scalars)
 
 
 @st.composite
@@ -770,8 +776,8 @@ def test_fuzz_load_scenario(tmp_path_factory: pytest.TempPathFactory,
             scenario = load_scenario(path)
         except ScenarioError as e:
             _one_line(str(e), str(path))
-            kinds = ("malformed", "unknown key", "wrong type", "out of range", "elements",
-                     "inconsistent", "cannot read", "must hold tables", "choice", "grid")
+            kinds = ("inconsistent", "malformed", "unknown key", "wrong type", "out of range",
+                     "elements", "cannot read", "must hold tables", "choice", "grid", "spread")
             event("refused: " + next((k for k in kinds if k in str(e)), "other"))
         else:
             assert isinstance(scenario, Scenario)
