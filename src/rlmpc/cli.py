@@ -189,10 +189,10 @@ def _indices(text: str) -> tuple[int, ...]:
 
 
 def _check_count(value: int | None, option: str, high: int) -> None:
-    """A count only the command line has (the library checks its own): 1 to ``high``."""
-    if value is not None and not 1 <= value <= high:
-        raise ParameterError(f"{option} must be an integer in [1, {high:,}] (rlmpc.limits), "
-                             f"got {_show(value)}")
+    """The limit of a count the library takes without one (it refuses counts below 1)."""
+    if value is not None and value > high:
+        raise ParameterError(f"{option} must be at most {high:,} (rlmpc.limits), got "
+                             f"{_show(value)}")
 
 
 def _run_montecarlo(args: argparse.Namespace) -> int:
