@@ -30,7 +30,9 @@ from typing import Literal
 
 import numpy as np
 
-from ._checks import FloatArray, as_vector, check_finite_scalar, check_positive, check_positive_int
+from . import limits
+from ._checks import (FloatArray, as_vector, check_finite_scalar, check_positive,
+                      check_positive_int, show)
 from .adaptive import SlipAdaptiveController
 from .controller import LMPC, RobustLMPC, Verification
 from .errors import ParameterError
@@ -99,35 +101,59 @@ class ExperimentConfig:
     redesign_step: float = 0.01
 
     def __post_init__(self) -> None:
+        # Invariant: sizes are checked against rlmpc.limits here, before anything is built.
         if self.plant not in PLANTS:
             raise ParameterError(
-                f"plant must be one of {', '.join(PLANTS)}, got {self.plant!r}")
+                f"plant must be one of {', '.join(PLANTS)}, got {show(self.plant)}")
         if not isinstance(self.plant_spec, PlantSpec):
-            raise ParameterError(f"plant_spec must be a PlantSpec, got {self.plant_spec!r}")
+            raise ParameterError(f"plant_spec must be a PlantSpec, got {show(self.plant_spec)}")
         if not isinstance(self.mujoco, MujocoRobot):
-            raise ParameterError(f"mujoco must be a MujocoRobot, got {self.mujoco!r}")
+            raise ParameterError(f"mujoco must be a MujocoRobot, got {show(self.mujoco)}")
         if not isinstance(self.estimate_slip, bool):
-            raise ParameterError(f"estimate_slip must be True or False, got {self.estimate_slip!r}")
+            raise ParameterError(
+                f"estimate_slip must be True or False, got {show(self.estimate_slip)}")
         forgetting = check_finite_scalar(self.forgetting, "forgetting")
         if not 0.0 < forgetting <= 1.0:
             raise ParameterError(f"forgetting must lie in (0, 1], got {forgetting}")
         check_positive(self.redesign_step, "redesign_step")
         if self.disturbance_set not in ("box", "slip"):
             raise ParameterError(
-                f"disturbance_set must be 'box' or 'slip', got {self.disturbance_set!r}"
+                f"disturbance_set must be 'box' or 'slip', got {show(self.disturbance_set)}"
             )
         if self.disturbance not in ("uniform", "vertex"):
             raise ParameterError(
-                f"disturbance must be 'uniform' or 'vertex', got {self.disturbance!r}"
+                f"disturbance must be 'uniform' or 'vertex', got {show(self.disturbance)}"
             )
-        check_positive_int(self.steps, "steps")
+        check_positive_int(
+            self.steps, "steps", limits.MAX_STEPS,
+            lambda n: f"the run would record about "
+                      f"{limits.format_bytes(limits.experiment_bytes(n))}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
-        check_positive(self.epsilon, "epsilon")
-        as_vector(self.initial_error, "initial_error", 3)
+            raise ParameterError(f"seed must be an integer >= 0, got {show(self.seed)}")
+        if self.seed > limits.MAX_SEED:
+            raise ParameterError(f"seed must be an integer in [0, 2**64 - 1] (rlmpc.limits), "
+                                 f"got {show(self.seed)}")
+        epsilon = check_positive(self.epsilon, "epsilon")
+        if epsilon < limits.MIN_EPSILON:
+            raise ParameterError(
+                f"epsilon must be >= {limits.MIN_EPSILON:g} (rlmpc.limits), got {epsilon:g}: "
+                "finer than float64 resolves, and the tube's facets grow with 1/epsilon")
+        e0 = as_vector(self.initial_error, "initial_error", 3)
+        if float(np.max(np.abs(e0))) > limits.MAX_LENGTH:
+            raise ParameterError(
+                f"initial_error must lie within +-{limits.MAX_LENGTH:g} m or rad "
+                f"(rlmpc.limits), got {show(e0)}")
         spread = check_finite_scalar(self.slip_spread, "slip_spread")
         if not 0.0 <= spread < 1.0:
             raise ParameterError(f"slip_spread must lie in [0, 1), got {spread}")
+        # MPC and tube MPC use the pulse basis, m Np decision variables: check Np for it first.
+        inputs = min(len(self.orders), limits.MAX_INPUTS) if isinstance(
+            self.orders, (tuple, list)) and self.orders else 2
+        check_positive_int(
+            self.horizon, "horizon Np", limits.MAX_DECISION_VARIABLES // inputs,
+            lambda n: f"standard MPC would have {inputs} x {show(n)} decision variables, more "
+                      f"than {limits.MAX_DECISION_VARIABLES:,}, and its matrices would take about "
+                      f"{limits.format_bytes(limits.basis_bytes([n] * inputs, n))}")
         LaguerreBasis(self.pole, self.orders, self.horizon)  # validates pole, orders, horizon
 
 
@@ -152,7 +178,8 @@ def build_controller(
     :class:`~rlmpc.adaptive.SlipAdaptiveController` that re-designs it around the estimate
     (D follows the estimate when it is derived from the slip)."""
     if name not in CONTROLLERS:
-        raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, got {name!r}")
+        raise ParameterError(
+            f"controller must be one of {', '.join(CONTROLLERS)}, got {show(name)}")
     if name in ("lmpc", "robust_lmpc"):
         basis = LaguerreBasis(config.pole, config.orders, config.horizon)
     else:
