@@ -267,6 +267,9 @@ def test_generous_sizes_are_accepted() -> None:
 # --------------------------------------------------------------------------- grid bomb
 
 
+_BOMB_KEYS = ("slip_spread", "pole", "horizon", "epsilon")  # 4 lists of 40: 2.56 million points
+
+
 def _grid_file(tmp_path: Path, lengths: dict[str, int]) -> Path:
     values = {
         "slip_spread": lambda i: f"{0.001 * (i + 1):.3f}",
@@ -284,14 +287,14 @@ def test_grid_bomb_is_refused_from_the_lengths(tmp_path: Path, nothing_is_built:
                                                monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(Scenario, "grid_points", lambda self: pytest.fail("listed the points"))
     monkeypatch.setattr(Scenario, "problem", lambda self: pytest.fail("built a problem"))
-    path = _grid_file(tmp_path, dict.fromkeys(GRID_KEYS, 40))
+    path = _grid_file(tmp_path, dict.fromkeys(_BOMB_KEYS, 40))
     assert path.stat().st_size < 1600
     _file_error(path, "campaign.grid", "2,560,000 points", "at most 1,000")
 
 
 def test_grid_bomb_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str],
                        nothing_is_built: None) -> None:
-    path = _grid_file(tmp_path, dict.fromkeys(GRID_KEYS, 40))
+    path = _grid_file(tmp_path, dict.fromkeys(_BOMB_KEYS, 40))
     _cli_error(["montecarlo", str(path), "--runs", "2", "--out", str(tmp_path / "r")], capsys,
                "2,560,000 points")
 

@@ -8,6 +8,7 @@ and agreement with a second solver.
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import replace
 
@@ -117,7 +118,8 @@ _LIMITED = replace(PROBLEM, wheel_acceleration_limit=25.0)
 _CONTROLLERS = {**_controllers(), **{f"{k}+accel": v for k, v in _controllers(_LIMITED).items()}}
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=int(os.environ.get("RLMPC_FUZZ_EXAMPLES", "60")), deadline=None,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(st.sampled_from(sorted(_CONTROLLERS)), st.lists(_MEASUREMENTS, min_size=1, max_size=6))
 def test_no_command_leaves_the_limits_for_any_measurement(name: str, sequence: list) -> None:
     controller = _CONTROLLERS[name]
@@ -132,7 +134,10 @@ def test_no_command_leaves_the_limits_for_any_measurement(name: str, sequence: l
         assert np.all(w >= LOW) and np.all(w <= HIGH)
         if step is not None:
             assert np.all(np.abs(w - previous) <= step + 1e-9)
-        np.testing.assert_allclose(command.feedback, w - problem.model.feedforward, atol=1e-9)
+        # u and w come from one affine map of [plan; e; e_bar]: equal up to the rounding of
+        # K e - K e_bar, whose terms grow with the measurement
+        rounding = 1e-9 + 1e-13 * np.abs(controller.lqr.k).max() * np.abs(measured).max()
+        np.testing.assert_allclose(command.feedback, w - problem.model.feedforward, atol=rounding)
         previous = w
 
 
