@@ -343,6 +343,15 @@ def _group(pgid: int) -> list[int]:
     return members
 
 
+def _kill_group(parent: subprocess.Popen) -> None:  # type: ignore[type-arg]
+    """Kill what is left of a test's process group and reap its leader."""
+    try:
+        os.killpg(parent.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    parent.wait(timeout=30)
+
+
 def _wait_until(condition: object, timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -379,11 +388,7 @@ def test_kill_9_of_the_campaign_leaves_no_live_worker_and_a_rerun_resumes(
         parent.wait(timeout=30)
         assert _wait_until(lambda: not _group(parent.pid), 20), _group(parent.pid)
     finally:
-        try:
-            os.killpg(parent.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        parent.wait(timeout=30)
+        _kill_group(parent)
     assert (out / LOCK_NAME).exists()  # the dead campaign's lock, taken over below
     with caplog.at_level("WARNING", logger="rlmpc.campaign"):
         assert main([*argv, "--workers", "1"]) == 0
@@ -415,11 +420,7 @@ def test_ctrl_c_ends_the_campaign_and_its_workers_with_one_line(
         err = parent.communicate(timeout=60)[1]
         assert _wait_until(lambda: not _group(parent.pid), 20), _group(parent.pid)
     finally:
-        try:
-            os.killpg(parent.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        parent.wait(timeout=30)
+        _kill_group(parent)
     lines = [line for line in err.replace("\r", "\n").splitlines()
              if line.strip() and "%|" not in line]  # not the progress bar
     assert parent.returncode == 130 and len(lines) == 1, lines
