@@ -307,7 +307,10 @@ def _agreement(scenario: BenchScenario, peers: dict[str, Any], steps: int) -> di
             out[name] = {"same_problem": False, "max_abs_difference": None,
                          "note": "nonlinear MPC of the robot: not the same problem"}
             continue
-        worst = first_input_agreement(RobustLMPC(scenario.problem), peer, errors)
+        # The peers solve the same QP under the plain tube law; the recorded sequence
+        # crosses episode starts, where ours would re-anchor its nominal state.
+        worst = first_input_agreement(RobustLMPC(scenario.problem, recovery=False), peer,
+                                      errors)
         out[name] = {"same_problem": True, "max_abs_difference": worst,
                      "tolerance": AGREEMENT_TOLERANCE, "agrees": worst <= AGREEMENT_TOLERANCE,
                      "steps": steps}

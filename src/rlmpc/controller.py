@@ -317,6 +317,7 @@ class LMPC:
         self.qp = self._planner.qp
         self._guard = _CommandGuard(problem)
         self._feedforward = problem.model.feedforward
+        self._steps_free = problem.wheel_step_limit is None
         # [w; u] = [w_ff; 0] + [I; I] u(0)
         m = lower.size
         self._input_map, self._plan_map = _output_maps(np.vstack([np.eye(m), np.eye(m)]),
@@ -355,8 +356,10 @@ class LMPC:
             raise ControllerStateError("call reset(e0) before the first step of a run")
         e = _measured(error)
         guard = self._guard
-        ref = None if not self.qp.steps_limited else guard.previous - self._feedforward
-        v, source, solution = self._planner.plan(e, ref)
+        if self._steps_free:
+            v, source, solution = self._planner.plan(e)
+        else:
+            v, source, solution = self._planner.plan(e, guard.previous - self._feedforward)
         out = np.empty(self._output_base.size)
         affine_into(out, self._input_map if source is _EMERGENCY else self._plan_map,
                     self._output_base, v)
@@ -469,6 +472,8 @@ class RobustLMPC:
         self._guard = _CommandGuard(problem)
         self._feedforward = problem.model.feedforward
         self.membership = TubeMembership(tube.z) if recovery else None
+        self._membership_gauge = self.membership.gauge if self.membership is not None else None
+        self._steps_free = problem.wheel_step_limit is None
         self.nominal = np.zeros(3)
         # One affine map of [u_bar; e; e_bar] gives, row blocks in this order, the command
         # w = w_ff + u, Eq. (14)'s u = u_bar + K (e - e_bar), u_bar itself and Eq. (15)'s
@@ -525,17 +530,18 @@ class RobustLMPC:
             raise ControllerStateError("call reset(e0) before the first step of a run")
         e = _measured(error)
         nominal = self.nominal
-        membership = self.membership
-        recovered = membership is not None and membership.gauge(e, nominal) > 0.0
+        outside = self._outside
+        recovered = outside is not None and self._membership_gauge(e, nominal) > 0.0
         if recovered:  # re-anchor e_bar = e and plan as LMPC (module docstring)
-            assert self._outside is not None
+            assert outside is not None
             nominal = e
-            v, source, solution = self._outside.plan(e, self._reference(e, e))
-            self._planner.adopt(self._outside.current_plan)
+            outside.adopt(self._planner.current_plan)  # the plan applied last, to shift
+            v, source, solution = outside.plan(e, self._reference(e, e))
+            self._planner.adopt(outside.current_plan)
+        elif self._steps_free:
+            v, source, solution = self._planner.plan(nominal)
         else:
             v, source, solution = self._planner.plan(nominal, self._reference(e, nominal))
-            if self._outside is not None:
-                self._outside.adopt(self._planner.current_plan)
         out = np.empty(self._output_base.size)
         affine_into(out, self._input_map if source is _EMERGENCY else self._plan_map,
                     self._output_base, v, e, nominal)

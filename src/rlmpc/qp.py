@@ -272,9 +272,12 @@ class CondensedQP:
         says so AND eta is finite and satisfies every constraint to
         :attr:`feasibility_slack`. A warm solve that is not OPTIMAL is repeated once from an
         empty working set, and that outcome is reported (iterations and time add up)."""
-        parameters = (e0,) if ref is None and not self.steps_limited else \
-            self._parameters(e0, ref)
-        affine_into(self._moving, self._moving_map, self._moving_base, *parameters)
+        if ref is None and not self.steps_limited:  # the common case, without a tuple
+            affine_into(self._moving, self._moving_map, self._moving_base, e0)
+            parameters: tuple[FloatArray, ...] = (e0,)
+        else:
+            parameters = self._parameters(e0, ref)
+            affine_into(self._moving, self._moving_map, self._moving_base, *parameters)
         model = self._model
         if self._cold_next:
             model.update(f=self._f, bupper=self._upper, blower=self._lower, sense=self._cold)
@@ -283,7 +286,8 @@ class CondensedQP:
         eta, _, exitflag, info = model.solve()
         if exitflag == 1 and max_affine(self._check_map, self._check_base, eta,
                                         *parameters) <= self._slack:
-            self._cold_next = False
+            if self._cold_next:
+                self._cold_next = False
             return QPSolution(_OPTIMAL, eta, info["iterations"], info["solve_time"], 1)
         iterations, solve_time = info["iterations"], info["solve_time"]
         if not self._cold_next:  # the kept working set may be stale: retry cold once

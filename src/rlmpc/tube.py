@@ -154,7 +154,7 @@ class TubeMembership:
     """
 
     def __init__(self, z: Zonotope, tolerance: float = 1e-9,
-                 inner_generators: int = 20) -> None:
+                 inner_generators: int = 16) -> None:
         self.z, self.tolerance = z, tolerance
         generators = z.generators
         scaled = generators / np.maximum(z.halfwidths(), 1e-300)[:, None]
