@@ -99,3 +99,36 @@ def test_the_numpy_fallback_controls_exactly_like_the_c_kernels():
     r = simulate(c, plant, p, [-0.1, -0.2, -0.2], 30, tube=(c.tube.z, None))
     np.testing.assert_allclose(wheels, r.wheel_speeds, rtol=0, atol=1e-10)
     np.testing.assert_allclose(gauge, r.tube_gauge, rtol=1e-12, atol=1e-14)
+
+
+GUARDS = [(affine.limit_command_numpy, affine.max_abs_difference_numpy)]
+if affine.NATIVE:
+    GUARDS.append((affine.limit_command, affine.max_abs_difference))
+
+
+@pytest.mark.parametrize(("limit_command", "max_abs_difference"), GUARDS)
+def test_command_guard_clips_into_the_box_and_the_step_and_counts(limit_command,
+                                                                  max_abs_difference):
+    rng = np.random.default_rng(11)
+    lower, upper = np.array([-20.0, -20.0]), np.array([20.0, 20.0])
+    for step in (np.array([np.inf, np.inf]), np.array([2.0, 0.5])):
+        for _ in range(300):
+            out = rng.normal(0.0, 30.0, 7)
+            previous = rng.uniform(-20.0, 20.0, 2)
+            low = np.maximum(lower, previous - step)
+            high = np.minimum(upper, previous + step)
+            expected = np.clip(out[:2], low, high)
+            moved = int(np.sum(np.abs(expected - out[:2]) > 1e-9))
+            before = out.copy()
+            assert limit_command(out, lower, upper, previous, step, 1e-9) == moved
+            np.testing.assert_array_equal(out[:2], expected)
+            np.testing.assert_array_equal(previous, expected)
+            np.testing.assert_array_equal(out[2:], before[2:])
+    out, previous = np.array([1.0, np.inf, 0.0]), np.array([3.0, 4.0])
+    assert limit_command(out, lower, upper, previous, np.full(2, np.inf), 1e-9) == -1
+    np.testing.assert_array_equal(previous, [3.0, 4.0])  # nothing changed
+    directions = rng.normal(size=(50, 3))
+    x, y = rng.normal(size=3), rng.normal(size=3)
+    assert max_abs_difference(directions, x, y) == pytest.approx(
+        np.max(np.abs(directions @ (x - y))), rel=1e-14)
+    assert np.isnan(max_abs_difference(directions, np.array([np.nan, 0.0, 0.0]), y))

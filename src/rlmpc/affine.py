@@ -14,6 +14,9 @@ matrix in C or, faster, Fortran order); ``out`` must not overlap the inputs.
 absolute value) for each row p of X: the gauge of many points against a polytope with
 thousands of facets, without storing the products.
 
+``max_abs_difference(D, x, y)`` returns ``max_f |D[f] . (x - y)|`` (NaN for a NaN): the
+gauge of x - y against a symmetric polytope whose scaled facet normals are the rows of D.
+
 ``limit_command(out, lower, upper, previous, step, tolerance)`` is the last line of a
 controller step: -1 (nothing changed) if any entry of ``out`` is not finite; else it clips
 the command ``out[:m]`` into ``[max(lower, previous - step), min(upper, previous + step)]``,
@@ -32,6 +35,7 @@ from ._checks import FloatArray
 
 __all__ = [
     "NATIVE", "affine_into", "affine_into_numpy", "limit_command", "limit_command_numpy",
+    "max_abs_difference", "max_abs_difference_numpy",
     "max_affine", "max_affine_numpy",
     "max_products_into", "max_products_into_numpy",
 ]
@@ -74,12 +78,23 @@ def limit_command_numpy(out: FloatArray, lower: FloatArray, upper: FloatArray,
     return moved
 
 
+def max_abs_difference_numpy(directions: FloatArray, x: FloatArray, y: FloatArray) -> float:
+    """max_f |directions[f] . (x - y)|, in NumPy (NaN for a NaN in x - y)."""
+    difference = x - y
+    if np.isnan(difference).any():
+        return float("nan")
+    return float(np.max(np.abs(directions @ difference), initial=0.0))
+
+
 try:
-    from ._native.affine import affine_into, limit_command, max_affine, max_products_into
+    from ._native.affine import (
+        affine_into, limit_command, max_abs_difference, max_affine, max_products_into,
+    )
 
     NATIVE = True
 except ImportError:  # pragma: no cover - depends on the build
     affine_into, max_affine = affine_into_numpy, max_affine_numpy
     limit_command = limit_command_numpy
+    max_abs_difference = max_abs_difference_numpy
     max_products_into = max_products_into_numpy
     NATIVE = False

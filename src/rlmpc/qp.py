@@ -272,13 +272,21 @@ class CondensedQP:
         says so AND eta is finite and satisfies every constraint to
         :attr:`feasibility_slack`. A warm solve that is not OPTIMAL is repeated once from an
         empty working set, and that outcome is reported (iterations and time add up)."""
-        if ref is None and not self.steps_limited:  # the common case, without a tuple
-            affine_into(self._moving, self._moving_map, self._moving_base, e0)
-            parameters: tuple[FloatArray, ...] = (e0,)
-        else:
-            parameters = self._parameters(e0, ref)
-            affine_into(self._moving, self._moving_map, self._moving_base, *parameters)
         model = self._model
+        if ref is None and not self.steps_limited:  # the common case: no tuple, no unpacking
+            affine_into(self._moving, self._moving_map, self._moving_base, e0)
+            if self._cold_next:
+                model.update(f=self._f, bupper=self._upper, blower=self._lower, sense=self._cold)
+            else:
+                model.update(f=self._f, bupper=self._upper, blower=self._lower)
+            eta, _, exitflag, info = model.solve()
+            if exitflag == 1 and max_affine(self._check_map, self._check_base, eta,
+                                            e0) <= self._slack:
+                self._cold_next = False
+                return QPSolution(_OPTIMAL, eta, info["iterations"], info["solve_time"], 1)
+            return self._not_optimal((e0,), exitflag, info)
+        parameters = self._parameters(e0, ref)
+        affine_into(self._moving, self._moving_map, self._moving_base, *parameters)
         if self._cold_next:
             model.update(f=self._f, bupper=self._upper, blower=self._lower, sense=self._cold)
         else:
@@ -286,9 +294,15 @@ class CondensedQP:
         eta, _, exitflag, info = model.solve()
         if exitflag == 1 and max_affine(self._check_map, self._check_base, eta,
                                         *parameters) <= self._slack:
-            if self._cold_next:
-                self._cold_next = False
+            self._cold_next = False
             return QPSolution(_OPTIMAL, eta, info["iterations"], info["solve_time"], 1)
+        return self._not_optimal(parameters, exitflag, info)
+
+    def _not_optimal(self, parameters: tuple[FloatArray, ...], exitflag: int,
+                     info: dict) -> QPSolution:  # type: ignore[type-arg]
+        """The outcome of a solve that did not end OPTIMAL: retried cold once if it started
+        warm (the data of this solve are still in the model), then typed."""
+        model = self._model
         iterations, solve_time = info["iterations"], info["solve_time"]
         if not self._cold_next:  # the kept working set may be stale: retry cold once
             model.update(sense=self._cold)

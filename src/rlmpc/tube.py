@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._checks import FloatArray
-from .affine import max_affine, max_products_into
+from .affine import max_abs_difference, max_products_into
 from .errors import EmptyTightenedSetError
 from .mrpi import MinimalRPIApproximation
 from .zonotope import Zonotope
@@ -147,8 +147,7 @@ class TubeMembership:
 
     Z (a zonotope with centre 0 and many small generators) contains the zonotope Z_in of its
     ``inner_generators`` largest generators. Most deviations lie well inside Z_in, so a
-    first test, one affine map of [e; e_bar] over the facets of Z_in (a few hundred rows),
-    settles them; the rest get Z's exact gauge over its facets. :meth:`gauge` returns 0.0 for
+    first test, one C pass over the facets of Z_in (about a hundred pairs), settles them; the rest get Z's exact gauge over its facets. :meth:`gauge` returns 0.0 for
     a deviation inside Z (up to the relative ``tolerance``) and the exact gauge (> 1)
     otherwise, so ``y / gauge`` is the point where the ray through y leaves Z.
     """
@@ -160,22 +159,20 @@ class TubeMembership:
         scaled = generators / np.maximum(z.halfwidths(), 1e-300)[:, None]
         keep = np.argsort(-np.linalg.norm(scaled, axis=0))[:inner_generators]
         inner = Zonotope(z.center, generators[:, keep])
-        self._inner_exact = inner.order == z.order
         if inner.affine_rank() == z.dim:
-            directions = inner._half_gauge_directions.T  # rows f / ||G_in^T f||_1
-            # max([D -D; -D D] [e; e_bar]) - (1 + tol) <= 0  <=>  y in (1 + tol) Z_in
-            self._inner_map: FloatArray | None = np.asfortranarray(
-                np.block([[directions, -directions], [-directions, directions]]))
-            self._inner_base = np.full(2 * directions.shape[0], -(1.0 + tolerance))
+            # rows f / ||G_in^T f||_1, one per facet pair: max |D y| <= 1 + tol <=> y in
+            # (1 + tol) Z_in, inside (1 + tol) Z
+            self._inner: FloatArray | None = np.ascontiguousarray(
+                inner._half_gauge_directions.T)
         else:
-            self._inner_map = None
+            self._inner = None
+        self._limit = 1.0 + tolerance
         self._point = np.empty((1, z.dim))
         self._value = np.empty(1)
 
     def gauge(self, e: FloatArray, e_bar: FloatArray) -> float:
         """0.0 if e - e_bar lies in Z, else its gauge (> 1 + tolerance)."""
-        if self._inner_map is not None and max_affine(self._inner_map, self._inner_base,
-                                                      e, e_bar) <= 0.0:
+        if self._inner is not None and max_abs_difference(self._inner, e, e_bar) <= self._limit:
             return 0.0
         np.subtract(e, e_bar, out=self._point[0])
         self._point[0] -= self.z.center

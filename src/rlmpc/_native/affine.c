@@ -319,7 +319,58 @@ static PyObject *limit_command(PyObject *module, PyObject *const *args, Py_ssize
     return PyLong_FromLong(moved);
 }
 
+/* max_abs_difference(directions, x, y) -> float: max_f |directions[f] . (x - y)|.
+ *
+ * directions is (F, n) C-contiguous (one direction per row), x and y (n,): the gauge of
+ * x - y against a centrally symmetric polytope whose facet normals, scaled by their
+ * offsets, are the rows. NaN if x - y has a NaN. */
+static PyObject *max_abs_difference(PyObject *module, PyObject *const *args, Py_ssize_t nargs) {
+    (void)module;
+    Buffers b = {.held = 0};
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "max_abs_difference(directions, x, y)");
+        return NULL;
+    }
+    Py_buffer *directions = acquire(&b, args[0], 2, 0, "directions");
+    Py_buffer *x = directions ? acquire(&b, args[1], 1, 0, "x") : NULL;
+    Py_buffer *y = x ? acquire(&b, args[2], 1, 0, "y") : NULL;
+    if (y == NULL) { release_all(&b); return NULL; }
+    Py_ssize_t count = directions->shape[0], n = directions->shape[1];
+    if (x->shape[0] != n || y->shape[0] != n || n > 16) {
+        release_all(&b);
+        PyErr_SetString(PyExc_ValueError, "directions (F, n), x and y (n,) do not fit (n <= 16)");
+        return NULL;
+    }
+    const double *d = (const double *)directions->buf;
+    const double *xs = (const double *)x->buf, *ys = (const double *)y->buf;
+    double diff[16];
+    int has_nan = 0;
+    for (Py_ssize_t j = 0; j < n; ++j) {
+        diff[j] = xs[j] - ys[j];
+        if (isnan(diff[j])) has_nan = 1;
+    }
+    double worst = 0.0;
+    if (n == 3) {
+        const double a = diff[0], c = diff[1], e = diff[2];
+        for (Py_ssize_t f = 0; f < count; ++f) {
+            const double v = fabs(d[3 * f] * a + d[3 * f + 1] * c + d[3 * f + 2] * e);
+            worst = v > worst ? v : worst;
+        }
+    } else {
+        for (Py_ssize_t f = 0; f < count; ++f) {
+            double v = 0.0;
+            for (Py_ssize_t j = 0; j < n; ++j) v += d[f * n + j] * diff[j];
+            v = fabs(v);
+            worst = v > worst ? v : worst;
+        }
+    }
+    release_all(&b);
+    return PyFloat_FromDouble(has_nan ? NAN : worst);
+}
+
 static PyMethodDef methods[] = {
+    {"max_abs_difference", (PyCFunction)(void (*)(void))max_abs_difference, METH_FASTCALL,
+     "max_abs_difference(directions, x, y) -> max over rows f of |directions[f] . (x - y)|."},
     {"limit_command", (PyCFunction)(void (*)(void))limit_command, METH_FASTCALL,
      "limit_command(out, lower, upper, previous, step, tolerance) -> entries clipped by more "
      "than tolerance, or -1 (nothing changed) if out is not finite."},
