@@ -296,10 +296,12 @@ def _agreement(scenario: BenchScenario, peers: dict[str, Any], steps: int) -> di
     from .peers import first_input_agreement
 
     recorder = _Loop("record", RobustLMPC(scenario.problem), scenario, 10_000, None)
-    errors = []
+    episodes: list[list[FloatArray]] = []
     for _ in range(steps):
-        e = recorder.error().copy()
-        errors.append(e)
+        e = recorder.error().copy()  # starts a new episode when the last one is over
+        if recorder.k == 0:
+            episodes.append([])
+        episodes[-1].append(e)
         recorder.advance(recorder.controller.step(e))
     out: dict[str, Any] = {}
     for name, peer in peers.items():
@@ -307,10 +309,10 @@ def _agreement(scenario: BenchScenario, peers: dict[str, Any], steps: int) -> di
             out[name] = {"same_problem": False, "max_abs_difference": None,
                          "note": "nonlinear MPC of the robot: not the same problem"}
             continue
-        # The peers solve the same QP under the plain tube law; the recorded sequence
-        # crosses episode starts, where ours would re-anchor its nominal state.
-        worst = first_input_agreement(RobustLMPC(scenario.problem, recovery=False), peer,
-                                      errors)
+        # The peers implement the plain tube law (no re-anchoring, no command guard): both
+        # are reset at each episode's start, as the recording was.
+        worst = max(first_input_agreement(RobustLMPC(scenario.problem, recovery=False), peer,
+                                          episode) for episode in episodes)
         out[name] = {"same_problem": True, "max_abs_difference": worst,
                      "tolerance": AGREEMENT_TOLERANCE, "agrees": worst <= AGREEMENT_TOLERANCE,
                      "steps": steps}
