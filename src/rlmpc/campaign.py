@@ -357,6 +357,9 @@ def _trace(run: int, name: str, result: ClosedLoopResult, nominal: FloatArray,
     columns["status"] = np.append(result.status, -1).astype(np.int8)
     columns["source"] = np.append(result.source, -1).astype(np.int8)
     columns["tube_gauge"] = result.tube_gauge
+    for name in ("saturated", "recovered"):  # per step; the last sample has no step
+        flags = getattr(result, name)
+        columns[name] = np.append(flags if flags is not None else np.zeros(steps, bool), False)
     columns["step_time_s"] = np.append(result.step_time, np.nan)
     return columns
 
