@@ -272,31 +272,25 @@ class CondensedQP:
         says so AND eta is finite and satisfies every constraint to
         :attr:`feasibility_slack`. A warm solve that is not OPTIMAL is repeated once from an
         empty working set, and that outcome is reported (iterations and time add up)."""
-        model = self._model
-        if ref is None and not self.steps_limited:  # the common case: no tuple, no unpacking
+        parameters: tuple[FloatArray, ...] | None = None  # None: e0 alone, the common case
+        if ref is None and not self.steps_limited:
             affine_into(self._moving, self._moving_map, self._moving_base, e0)
-            if self._cold_next:
-                model.update(f=self._f, bupper=self._upper, blower=self._lower, sense=self._cold)
-            else:
-                model.update(f=self._f, bupper=self._upper, blower=self._lower)
-            eta, _, exitflag, info = model.solve()
-            if exitflag == 1 and max_affine(self._check_map, self._check_base, eta,
-                                            e0) <= self._slack:
-                self._cold_next = False
-                return QPSolution(_OPTIMAL, eta, info["iterations"], info["solve_time"], 1)
-            return self._not_optimal((e0,), exitflag, info)
-        parameters = self._parameters(e0, ref)
-        affine_into(self._moving, self._moving_map, self._moving_base, *parameters)
+        else:
+            parameters = self._parameters(e0, ref)
+            affine_into(self._moving, self._moving_map, self._moving_base, *parameters)
+        model = self._model
         if self._cold_next:
             model.update(f=self._f, bupper=self._upper, blower=self._lower, sense=self._cold)
         else:
             model.update(f=self._f, bupper=self._upper, blower=self._lower)
         eta, _, exitflag, info = model.solve()
-        if exitflag == 1 and max_affine(self._check_map, self._check_base, eta,
-                                        *parameters) <= self._slack:
+        if exitflag == 1 and (
+                max_affine(self._check_map, self._check_base, eta, e0) if parameters is None
+                else max_affine(self._check_map, self._check_base, eta, *parameters)
+        ) <= self._slack:
             self._cold_next = False
             return QPSolution(_OPTIMAL, eta, info["iterations"], info["solve_time"], 1)
-        return self._not_optimal(parameters, exitflag, info)
+        return self._not_optimal((e0,) if parameters is None else parameters, exitflag, info)
 
     def _not_optimal(self, parameters: tuple[FloatArray, ...], exitflag: int,
                      info: dict) -> QPSolution:  # type: ignore[type-arg]
