@@ -46,7 +46,7 @@ from typing import Literal, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray
+from ._checks import FloatArray, show
 from .affine import affine_into, limit_command
 from .errors import (
     ControllerStateError, MeasurementError, ParameterError, SetComputationError, ShapeError,
@@ -116,12 +116,12 @@ def _measured(error: ArrayLike) -> FloatArray:
         e = np.asarray(error, dtype=np.float64)
     except OverflowError:
         raise MeasurementError(
-            f"measured error {_abbreviated(error)} does not fit in a float; check the pose "
+            f"measured error {show(error)} does not fit in a float; check the pose "
             "estimate before calling the controller") from None
     except (TypeError, ValueError):
         e = None
     if e is None or e.shape != (3,):
-        got = _abbreviated(error) if e is None else f"shape {e.shape}: {_abbreviated(error)}"
+        got = show(error) if e is None else f"shape {e.shape}: {show(error)}"
         raise ShapeError(
             f"measured error must be 3 numbers [e_x m, e_y m, e_theta rad], got {got}"
         )
@@ -133,11 +133,6 @@ def _measured(error: ArrayLike) -> FloatArray:
     return np.ascontiguousarray(e)
 
 
-def _abbreviated(value: object, limit: int = 120) -> str:
-    text = repr(value)
-    return text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
-
-
 def _overflow(e: FloatArray) -> MeasurementError:
     return MeasurementError(
         f"measured error {e.tolist()} is so large that the controller's arithmetic overflows; "
@@ -147,10 +142,10 @@ def _overflow(e: FloatArray) -> MeasurementError:
 def _check_controller_arguments(problem: object, basis: object, max_iterations: object) -> None:
     if not isinstance(problem, TrackingProblem):
         raise ParameterError(
-            f"problem must be a TrackingProblem, got {_abbreviated(problem)}; build one with "
+            f"problem must be a TrackingProblem, got {show(problem)}; build one with "
             "rlmpc.paper_problem() or Scenario.problem()")
     if basis is not None and not isinstance(basis, LaguerreBasis):
-        raise ParameterError(f"basis must be a LaguerreBasis or None, got {_abbreviated(basis)}")
+        raise ParameterError(f"basis must be a LaguerreBasis or None, got {show(basis)}")
     if basis is not None and basis.inputs != 2:
         raise ParameterError(
             f"the basis has {basis.inputs} Laguerre networks (orders {list(basis.orders)}) but "
@@ -158,7 +153,7 @@ def _check_controller_arguments(problem: object, basis: object, max_iterations: 
     if (isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer))
             or max_iterations < 1):
         raise ParameterError(
-            f"max_iterations must be an integer >= 1, got {_abbreviated(max_iterations)}")
+            f"max_iterations must be an integer >= 1, got {show(max_iterations)}")
 
 
 class _CommandGuard:
@@ -183,7 +178,7 @@ class _CommandGuard:
         if w.shape != (2,) or not np.isfinite(w).all():
             raise ShapeError(
                 f"previous wheel speeds must be 2 finite numbers [w_l, w_r] in rad/s, got "
-                f"{_abbreviated(wheel_speeds)}")
+                f"{show(wheel_speeds)}")
         self.previous = np.minimum(np.maximum(w, self.lower), self.upper)
 
 

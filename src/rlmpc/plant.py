@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, as_vector, check_finite_scalar
+from ._checks import FloatArray, as_vector, check_finite_scalar, show
 from .affine import affine_into
 from .error_model import ErrorModel, pose_from_error, tracking_error
 from .errors import ParameterError
@@ -132,7 +132,7 @@ def slip_schedule(nominal: ArrayLike, spec: PlantSpec, spread: ArrayLike, ts: fl
 def _check_draw(steps: object, seed: object) -> None:
     for name, value, low in (("steps", steps, 0), ("seed", seed, 0)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise ParameterError(f"{name} must be an integer >= {low}, got {value!r:.80}")
+            raise ParameterError(f"{name} must be an integer >= {low}, got {show(value)}")
 
 
 def draw_disturbances(d: Zonotope, steps: int, seed: int, vertices: bool = False) -> FloatArray:

@@ -16,7 +16,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray
+from ._checks import FloatArray, show
 from .controller import ControlStep
 from .error_model import pose_from_error
 from .errors import ParameterError
@@ -183,7 +183,7 @@ def simulate(
     (an (N+1, 3) array).
     """
     if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
-        raise ParameterError(f"steps must be an integer >= 0, got {steps!r:.80}")
+        raise ParameterError(f"steps must be an integer >= 0, got {show(steps)}")
     capacity = getattr(plant, "capacity", None)
     if capacity is not None and steps > capacity:
         raise ParameterError(
