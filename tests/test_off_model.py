@@ -525,7 +525,12 @@ def test_simulation_and_draws_refuse_what_they_cannot_run() -> None:
     with pytest.raises(rlmpc.ParameterError, match="sequence of 5"):
         simulate(LMPC(PROBLEM), NonlinearPlant(PROBLEM.model, np.full((5, 2), 0.15)), PROBLEM,
                  [0.0, 0.0, 0.0], 6)
-    with pytest.raises(rlmpc.ParameterError, match="seed must be an integer >= 0, got -1"):
+    with pytest.raises(rlmpc.ParameterError, match=r"seed must be an integer in \[0, .*got -1"):
         rlmpc.draw_slips([0.15, 0.15], [0.01, 0.01], 5, seed=-1)
     with pytest.raises(rlmpc.ParameterError, match="steps"):
         rlmpc.draw_disturbances(PROBLEM.disturbance, -3, seed=0)
+    with pytest.raises(rlmpc.ParameterError, match="about 5001 digits"):
+        rlmpc.draw_slips([0.15, 0.15], [0.01, 0.01], 10**5000, seed=0)
+    with pytest.raises(rlmpc.ParameterError, match="steps must be an integer in"):
+        simulate(LMPC(PROBLEM), LinearPlant(PROBLEM.model, np.zeros((5, 3))), PROBLEM,
+                 [0.0, 0.0, 0.0], 10**30)

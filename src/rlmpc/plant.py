@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import limits
 from ._checks import FloatArray, as_vector, check_finite_scalar, show
 from .affine import affine_into
 from .error_model import ErrorModel, pose_from_error, tracking_error
@@ -130,9 +131,11 @@ def slip_schedule(nominal: ArrayLike, spec: PlantSpec, spread: ArrayLike, ts: fl
 
 
 def _check_draw(steps: object, seed: object) -> None:
-    for name, value, low in (("steps", steps, 0), ("seed", seed, 0)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise ParameterError(f"{name} must be an integer >= {low}, got {show(value)}")
+    for name, value, high in (("steps", steps, limits.MAX_STEPS), ("seed", seed, limits.MAX_SEED)):
+        if (isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0
+                or value > high):
+            raise ParameterError(
+                f"{name} must be an integer in [0, {high:,}] (rlmpc.limits), got {show(value)}")
 
 
 def draw_disturbances(d: Zonotope, steps: int, seed: int, vertices: bool = False) -> FloatArray:

@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import limits
 from ._checks import FloatArray, show
 from .controller import ControlStep
 from .error_model import pose_from_error
@@ -182,8 +183,10 @@ def simulate(
     relative to Z, e_bar being the controller's nominal state (robust) or ``nominal``
     (an (N+1, 3) array).
     """
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
-        raise ParameterError(f"steps must be an integer >= 0, got {show(steps)}")
+    if (isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0
+            or steps > limits.MAX_STEPS):
+        raise ParameterError(f"steps must be an integer in [0, {limits.MAX_STEPS:,}] "
+                             f"(rlmpc.limits), got {show(steps)}")
     capacity = getattr(plant, "capacity", None)
     if capacity is not None and steps > capacity:
         raise ParameterError(
