@@ -115,7 +115,8 @@ _MEASUREMENTS = st.lists(
     st.one_of(st.floats(-1e6, 1e6, allow_nan=False), st.floats(-0.6, 0.6, allow_nan=False)),
     min_size=3, max_size=3)
 _LIMITED = replace(PROBLEM, wheel_acceleration_limit=25.0)
-_CONTROLLERS = {**_controllers(), **{f"{k}+accel": v for k, v in _controllers(_LIMITED).items()}}
+_CONTROLLERS = {**_controllers(), **{f"{k}+accel": v for k, v in _controllers(_LIMITED).items()},
+                "robust_lmpc+estimation": SlipAdaptiveController(PROBLEM, RobustLMPC)}
 
 
 @settings(max_examples=int(os.environ.get("RLMPC_FUZZ_EXAMPLES", "60")), deadline=None,
@@ -136,8 +137,10 @@ def test_no_command_leaves_the_limits_for_any_measurement(name: str, sequence: l
             assert np.all(np.abs(w - previous) <= step + 1e-9)
         # u and w come from one affine map of [plan; e; e_bar]: equal up to the rounding of
         # K e - K e_bar, whose terms grow with the measurement
-        rounding = 1e-9 + 1e-13 * np.abs(controller.lqr.k).max() * np.abs(measured).max()
-        np.testing.assert_allclose(command.feedback, w - problem.model.feedforward, atol=rounding)
+        gain = getattr(controller, "inner", controller).lqr.k
+        rounding = 1e-9 + 1e-13 * np.abs(gain).max() * np.abs(measured).max()
+        feedforward = getattr(controller, "inner", controller).problem.model.feedforward
+        np.testing.assert_allclose(command.feedback, w - feedforward, atol=rounding)
         previous = w
 
 
