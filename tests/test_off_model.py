@@ -186,15 +186,16 @@ def test_on_the_model_recovery_never_fires_and_changes_nothing() -> None:
         np.testing.assert_array_equal(on.wheel_speeds, off.wheel_speeds)
 
 
-def test_membership_test_agrees_with_the_exact_gauge() -> None:
-    controller = RobustLMPC(PROBLEM)
-    z, membership = controller.tube.z, controller.membership
-    assert membership is not None
+@pytest.mark.parametrize("centre", [(0.0, 0.0, 0.0), (0.01, -0.004, 0.02)])
+def test_membership_test_agrees_with_the_exact_gauge(centre: tuple[float, ...]) -> None:
+    tube_set = RobustLMPC(PROBLEM).tube.z
+    z = rlmpc.Zonotope(np.asarray(centre), tube_set.generators)
+    membership = rlmpc.tube.TubeMembership(z)
     rng = np.random.default_rng(3)
     halfwidths = z.halfwidths()
     for _ in range(2000):
         e_bar = rng.uniform(-0.3, 0.3, 3)
-        y = rng.uniform(-1.3, 1.3, 3) * halfwidths
+        y = z.center + rng.uniform(-1.3, 1.3, 3) * halfwidths
         exact = float(z.gauge(y))
         fast = membership.gauge(e_bar + y, e_bar)
         if exact <= 1.0 - 1e-9:

@@ -27,9 +27,9 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, check_positive, check_positive_int
+from ._checks import FloatArray, check_positive, check_positive_int, show
 from .controller import LMPC, ControlStep, RobustLMPC, _measured
-from .errors import ControllerStateError, RlmpcError
+from .errors import ControllerStateError, ParameterError, RlmpcError
 from .estimation import SlipEstimator
 from .problem import TrackingProblem, slip_disturbance_set
 
@@ -71,7 +71,7 @@ class SlipAdaptiveController:
                  estimator: SlipEstimator | None = None, redesign_step: float = 0.01,
                  slip_spread: ArrayLike | None = None, cache_size: int = 64) -> None:
         if not isinstance(problem, TrackingProblem):
-            raise ControllerStateError(f"problem must be a TrackingProblem, got {problem!r}")
+            raise ParameterError(f"problem must be a TrackingProblem, got {show(problem)}")
         self.problem = problem
         self.build = build
         model = problem.model
@@ -82,7 +82,7 @@ class SlipAdaptiveController:
         self._designs: OrderedDict[tuple[float, float], Controller] = OrderedDict()
         self._prior = model.robot.nominal_slip
         self.design_slip = (float(self._prior[0]), float(self._prior[1]))
-        self.inner = self._design(self.design_slip, problem)
+        self.inner = self._design(self.design_slip)
         self.robust = self.inner.robust
         self.redesigns = 0
         self.design_failures = 0
@@ -128,16 +128,11 @@ class SlipAdaptiveController:
 
     # --- designs --------------------------------------------------------------------------
 
-    def _design(self, slip: tuple[float, float],
-                problem: TrackingProblem | None = None) -> Controller:
+    def _design(self, slip: tuple[float, float]) -> Controller:
         if slip in self._designs:
             self._designs.move_to_end(slip)
             return self._designs[slip]
-        if problem is None:
-            problem = problem_with_slip(self.problem, slip, self.slip_spread)
-        elif self.slip_spread is not None:
-            problem = problem_with_slip(problem, slip, self.slip_spread)
-        controller = self.build(problem)
+        controller = self.build(problem_with_slip(self.problem, slip, self.slip_spread))
         self._designs[slip] = controller
         if len(self._designs) > self.cache_size:
             self._designs.popitem(last=False)
@@ -168,7 +163,6 @@ class SlipAdaptiveController:
         self.inner.reset(error, wheel_speeds)
         self.redesigns = self.design_failures = 0
         self._k = 0
-        self._reference = []
         self._ready = True
 
     def step(self, error: ArrayLike) -> ControlStep:
@@ -176,12 +170,13 @@ class SlipAdaptiveController:
         if not self._ready:
             raise ControllerStateError("call reset(e0) before the first step of a run")
         e = _measured(error)  # typed errors for a bad measurement, before any state changes
+        # (the inner controller takes e as measured, without checking it again)
         k = self._k
         block = k % _REFERENCE_BLOCK
         if block == 0:
             times = self.problem.model.ts * np.arange(k, k + _REFERENCE_BLOCK)
             self._reference = self.problem.model.reference.pose(times).tolist()
-        # the pose whose error against the reference at sample k is e
+        # pose_from_error on floats: the pose whose error against the reference at k is e
         xr, yr, thr = self._reference[block]
         ex, ey, eth = e.tolist()
         theta = thr - eth
@@ -192,14 +187,14 @@ class SlipAdaptiveController:
             estimator = self.estimator
             x0, y0, t0 = self._previous_pose
             estimator.update_scalars(x0, y0, t0, pose[0], pose[1], theta, w_l, w_r)
-            left, right = estimator._slip
+            left, right = estimator.slip_pair
             design, q = self.design_slip, self.redesign_step
             # Switch to the rounded estimate once it is 3/4 of a step away from the design:
             # the estimate converges onto a design (no offset of a whole step is left), and
             # noise around a rounding boundary does not make it chatter.
             if abs(left - design[0]) > _HYSTERESIS * q or abs(right - design[1]) > _HYSTERESIS * q:
                 self._switch((round(round(left / q) * q, 10), round(round(right / q) * q, 10)))
-        command = self.inner.step(e)
+        command = self.inner.step_measured(e)
         self._previous_pose = pose
         self._k = k + 1
         return command

@@ -326,18 +326,8 @@ def _row_metrics(result: ClosedLoopResult) -> dict[str, Any]:
         "step_time_median_s": float(np.median(result.step_time)),
         "step_time_max_s": float(np.max(result.step_time)),
     })
-    nan2 = [math.nan, math.nan]
-    plant_slip = nan2 if result.plant_slip is None or not result.plant_slip.size else \
-        np.nanmean(result.plant_slip, axis=0).tolist()
-    errors = result.slip_estimate_error()
-    final, rms = (nan2, nan2) if errors is None else (errors[0].tolist(), errors[1].tolist())
-    estimate = nan2 if result.slip_estimate is None or not result.slip_estimate.size else \
-        result.slip_estimate[-1].tolist()
-    for i, wheel in enumerate(("l", "r")):
-        row[f"plant_slip_mean_{wheel}"] = float(plant_slip[i])
-        row[f"slip_estimate_final_{wheel}"] = float(estimate[i])
-        row[f"slip_estimate_final_error_{wheel}"] = float(final[i])
-        row[f"slip_estimate_rms_error_{wheel}"] = float(rms[i])
+    for name, values in result.slip_figures().items():  # NaN where unknown
+        row[f"{name}_l"], row[f"{name}_r"] = (float(v) for v in values)
     return row
 
 

@@ -349,7 +349,10 @@ class LMPC:
         """Wheel speeds for the measured error e."""
         if not self._ready:
             raise ControllerStateError("call reset(e0) before the first step of a run")
-        e = _measured(error)
+        return self.step_measured(_measured(error))
+
+    def step_measured(self, e: FloatArray) -> ControlStep:
+        """:meth:`step` for an e already checked (a finite contiguous float64 (3,) array)."""
         guard = self._guard
         if self._steps_free:
             v, source, solution = self._planner.plan(e)
@@ -363,7 +366,8 @@ class LMPC:
                               GUARD_TOLERANCE)
         if moved < 0:
             raise _overflow(e)
-        out[m:] = out[:m] - self._feedforward  # u is what the clipped command applies
+        if moved:
+            out[m:] = out[:m] - self._feedforward  # u is what the clipped command applies
         return ControlStep(out[:m], out[m:], out[m:], solution.status, source,
                            solution.iterations, solution.solve_time, moved > 0)
 
@@ -513,7 +517,7 @@ class RobustLMPC:
         self._ready = True
 
     def _reference(self, e: FloatArray, nominal: FloatArray) -> FloatArray | None:
-        if not self.qp.steps_limited:
+        if self._steps_free:
             return None
         ref = np.empty(self._inputs)
         affine_into(ref, self._ref_map, self._ref_base, self._guard.previous, e, nominal)
@@ -523,12 +527,15 @@ class RobustLMPC:
         """Wheel speeds for the measured error e; advances the nominal state."""
         if not self._ready:
             raise ControllerStateError("call reset(e0) before the first step of a run")
-        e = _measured(error)
+        return self.step_measured(_measured(error))
+
+    def step_measured(self, e: FloatArray) -> ControlStep:
+        """:meth:`step` for an e already checked (a finite contiguous float64 (3,) array)."""
         nominal = self.nominal
         outside = self._outside
         recovered = outside is not None and self._membership_gauge(e, nominal) > 0.0
         if recovered:  # re-anchor e_bar = e and plan as LMPC (module docstring)
-            assert outside is not None
+            assert outside is not None  # for the type checker: recovered implies it
             nominal = e
             outside.adopt(self._planner.current_plan)  # the plan applied last, to shift
             v, source, solution = outside.plan(e, self._reference(e, e))

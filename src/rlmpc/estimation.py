@@ -53,7 +53,7 @@ def body_velocity_from_poses(pose0: ArrayLike, pose1: ArrayLike, ts: float) -> t
 
 def _arc_velocity(x0: float, y0: float, t0: float, x1: float, y1: float, t1: float,
                   ts: float) -> tuple[float, float]:
-    turn = (t1 - t0 + math.pi) % (2.0 * math.pi) - math.pi
+    turn = (t1 - t0 + math.pi) % _TWO_PI - math.pi
     mid = t0 + 0.5 * turn
     chord = (x1 - x0) * math.cos(mid) + (y1 - y0) * math.sin(mid)
     half = 0.5 * turn
@@ -125,14 +125,8 @@ class SlipEstimator:
     def update_scalars(self, x0: float, y0: float, t0: float, x1: float, y1: float, t1: float,
                        w_l: float, w_r: float) -> None:
         """:meth:`update` on Python floats (the controller's per-step path)."""
-        # _arc_velocity, inlined: this runs at every controller step
-        heading = (t1 - t0 + math.pi) % _TWO_PI - math.pi
-        half = 0.5 * heading
-        mid = t0 + half
-        chord = (x1 - x0) * math.cos(mid) + (y1 - y0) * math.sin(mid)
-        sinc = math.sin(half) / half if abs(half) > 1e-9 else 1.0 - half * half / 6.0
-        v = chord / (self.ts * sinc)
-        turn = heading / self.ts * self._half_track
+        v, omega = _arc_velocity(x0, y0, t0, x1, y1, t1, self.ts)
+        turn = omega * self._half_track
         lam, r, s, p, high = self.forgetting, self._radius, self._s, self._p, self.max_slip
         # one scalar recursion per wheel (module docstring), written out for speed
         phi = r * w_l

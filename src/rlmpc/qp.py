@@ -177,7 +177,6 @@ class CondensedQP:
         lower = [np.asarray(input_bounds[0], dtype=np.float64).reshape(-1)]
         upper = [np.asarray(input_bounds[1], dtype=np.float64).reshape(-1)]
         self.offset = np.zeros((steps * m, n))  # bounds shift by -offset @ e0
-        self.state_constrained = state_bounds is not None
         if state_bounds is not None:
             constraints.append(gamma_l)
             lower.append(np.tile(state_bounds[0], steps))

@@ -72,17 +72,10 @@ def _controller_summary(result: ClosedLoopResult, variables: int) -> dict[str, A
 
 
 def _slip_summary(result: ClosedLoopResult) -> dict[str, Any]:
-    """The plant's slip (its mean, if it reports one) and the estimate against it."""
-    out: dict[str, Any] = {}
-    if result.plant_slip is not None and result.plant_slip.size:
-        out["plant_slip_mean"] = np.nanmean(result.plant_slip, axis=0).round(5).tolist()
-    if result.slip_estimate is not None and result.slip_estimate.size:
-        out["slip_estimate_final"] = result.slip_estimate[-1].round(5).tolist()
-        errors = result.slip_estimate_error()
-        if errors is not None:
-            out["slip_estimate_final_error"] = errors[0].round(5).tolist()
-            out["slip_estimate_rms_error"] = errors[1].round(5).tolist()
-    return out
+    """The plant's slip (its mean, if it reports one) and the estimate against it; what is
+    not known is left out."""
+    return {name: values.round(5).tolist() for name, values in result.slip_figures().items()
+            if np.isfinite(values).any()}
 
 
 def summary(experiment: ExperimentResult) -> dict[str, Any]:

@@ -153,18 +153,33 @@ class ClosedLoopResult:
         """max_k max(|w_l|, |w_r|), rad/s (0 for a run of no steps)."""
         return float(np.max(np.abs(self.wheel_speeds))) if self.wheel_speeds.size else 0.0
 
-    def slip_estimate_error(self) -> tuple[FloatArray, FloatArray] | None:
-        """(final, RMS) of slip_estimate - plant_slip per wheel over the run, if both are
-        known (samples where the plant's slip is NaN are left out of the RMS)."""
-        if self.slip_estimate is None or self.plant_slip is None or not self.steps:
-            return None
-        difference = self.slip_estimate - self.plant_slip
-        finite = np.isfinite(difference)
-        rms = np.sqrt(np.array([np.mean(difference[finite[:, i], i] ** 2)
-                                if finite[:, i].any() else np.nan for i in range(2)]))
-        final_rows = np.flatnonzero(finite.all(axis=1))
-        final = difference[final_rows[-1]] if final_rows.size else np.full(2, np.nan)
-        return final, rms
+    def slip_figures(self) -> dict[str, FloatArray]:
+        """Per wheel, NaN where unknown: ``plant_slip_mean`` (the plant's slip, NaN samples
+        left out), ``slip_estimate_final``, and ``slip_estimate_final_error`` and
+        ``slip_estimate_rms_error`` of slip_estimate - plant_slip (the final error at the
+        last sample where both are known)."""
+        unknown = np.full(2, np.nan)
+        out = {"plant_slip_mean": unknown, "slip_estimate_final": unknown,
+               "slip_estimate_final_error": unknown, "slip_estimate_rms_error": unknown}
+        plant, estimate = self.plant_slip, self.slip_estimate
+        if plant is not None and plant.size and np.isfinite(plant).any():
+            with np.errstate(invalid="ignore"):  # an all-NaN wheel stays NaN
+                out["plant_slip_mean"] = np.array(
+                    [np.mean(column[np.isfinite(column)]) if np.isfinite(column).any()
+                     else np.nan for column in plant.T])
+        if estimate is None or not estimate.size:
+            return out
+        out["slip_estimate_final"] = estimate[-1]
+        if plant is not None and plant.size:
+            difference = estimate - plant
+            finite = np.isfinite(difference)
+            out["slip_estimate_rms_error"] = np.sqrt(np.array(
+                [np.mean(difference[finite[:, i], i] ** 2) if finite[:, i].any() else np.nan
+                 for i in range(2)]))
+            rows = np.flatnonzero(finite.all(axis=1))
+            if rows.size:
+                out["slip_estimate_final_error"] = difference[rows[-1]]
+        return out
 
 
 def simulate(

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._checks import FloatArray
-from .affine import max_abs_difference, max_products_into
+from .affine import max_abs_difference
 from .errors import EmptyTightenedSetError
 from .mrpi import MinimalRPIApproximation
 from .zonotope import Zonotope
@@ -124,12 +124,10 @@ def step_tightening(step_limit: FloatArray, gain: FloatArray, closed_loop: Float
     row 0 is ``[-s, s]`` (exact), rows j >= 1 ``[-s, s] - (K (A_K - I) Z + K D)``.
 
     Raises EmptyTightenedSetError if the margin leaves no room for a step."""
-    m = gain.shape[0]
     limit = np.tile(np.asarray(step_limit, dtype=np.float64), (horizon, 1))
-    identity = np.eye(m)
-    drift = gain @ (closed_loop - np.eye(closed_loop.shape[0]))
-    margin_up = z.support(identity @ drift) + d.support(identity @ gain)
-    margin_down = z.support(-identity @ drift) + d.support(-identity @ gain)
+    drift = gain @ (closed_loop - np.eye(closed_loop.shape[0]))  # rows: K_i (A_K - I)
+    margin_up = z.support(drift) + d.support(gain)
+    margin_down = z.support(-drift) + d.support(-gain)
     lower, upper = -limit.copy(), limit.copy()
     lower[1:] += margin_down
     upper[1:] -= margin_up
@@ -143,13 +141,14 @@ def step_tightening(step_limit: FloatArray, gain: FloatArray, closed_loop: Float
 
 
 class TubeMembership:
-    """Whether ``y = e - e_bar`` lies in Z, decided in well under a microsecond of C.
+    """Whether ``y = e - e_bar`` lies in Z, in about a microsecond a step.
 
-    Z (a zonotope with centre 0 and many small generators) contains the zonotope Z_in of its
+    Z (a zonotope with many small generators) contains the zonotope Z_in of its
     ``inner_generators`` largest generators. Most deviations lie well inside Z_in, so a
-    first test, one C pass over the facets of Z_in (about a hundred pairs), settles them; the rest get Z's exact gauge over its facets. :meth:`gauge` returns 0.0 for
-    a deviation inside Z (up to the relative ``tolerance``) and the exact gauge (> 1)
-    otherwise, so ``y / gauge`` is the point where the ray through y leaves Z.
+    first test, one C pass over the facet pairs of Z_in (120 for 16 generators), settles
+    them; the rest get Z's exact gauge (:meth:`Zonotope.gauge`, thousands of facet pairs).
+    :meth:`gauge` returns 0.0 for a deviation inside Z (up to the relative ``tolerance``)
+    and the exact gauge (> 1) otherwise.
     """
 
     def __init__(self, z: Zonotope, tolerance: float = 1e-9,
@@ -167,18 +166,16 @@ class TubeMembership:
         else:
             self._inner = None
         self._limit = 1.0 + tolerance
-        self._point = np.empty((1, z.dim))
-        self._value = np.empty(1)
+        self._centre = z.center if np.any(z.center != 0.0) else None  # 0 for a symmetric D
 
     def gauge(self, e: FloatArray, e_bar: FloatArray) -> float:
         """0.0 if e - e_bar lies in Z, else its gauge (> 1 + tolerance)."""
-        if self._inner is not None and max_abs_difference(self._inner, e, e_bar) <= self._limit:
+        centred = e if self._centre is None else e - self._centre  # y - c, c Z's centre
+        if self._inner is not None and max_abs_difference(self._inner, centred,
+                                                          e_bar) <= self._limit:
             return 0.0
-        np.subtract(e, e_bar, out=self._point[0])
-        self._point[0] -= self.z.center
-        max_products_into(self._value, self._point, self.z._half_gauge_directions, True)
-        value = float(self._value[0])
-        return value if value > 1.0 + self.tolerance or value != value else 0.0
+        value = float(self.z.gauge(e - e_bar))  # Zonotope.gauge measures about the centre
+        return value if value > self._limit or value != value else 0.0
 
 
 @dataclass(frozen=True, eq=False)
