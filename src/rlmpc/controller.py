@@ -165,7 +165,21 @@ class _CommandGuard:
         self.lower, self.upper = np.full(2, low), np.full(2, high)
         step = problem.wheel_step_limit
         self.step = np.full(2, np.inf) if step is None else step
-        self.previous = problem.model.feedforward.copy()
+        self.feedforward = problem.model.feedforward
+        self.previous = self.feedforward.copy()
+
+    def apply(self, out: FloatArray, e: FloatArray) -> bool:
+        """Guard the step's results ``out = [w; u; ...]`` in place (module docstring):
+        clip w, make u = w - w_ff if it moved, and remember w; True if it was clipped.
+        Raises MeasurementError (nothing changed) if ``out`` is not finite."""
+        moved = limit_command(out, self.lower, self.upper, self.previous, self.step,
+                              GUARD_TOLERANCE)
+        if moved < 0:
+            raise _overflow(e)
+        if moved:
+            m = self.lower.size
+            out[m:2 * m] = out[:m] - self.feedforward  # u is what the clipped command applies
+        return moved > 0
 
     def reset(self, wheel_speeds: ArrayLike | None, feedforward: FloatArray) -> None:
         if wheel_speeds is None:
@@ -362,14 +376,9 @@ class LMPC:
         affine_into(out, self._input_map if source is _EMERGENCY else self._plan_map,
                     self._output_base, v)
         m = self._inputs
-        moved = limit_command(out, guard.lower, guard.upper, guard.previous, guard.step,
-                              GUARD_TOLERANCE)
-        if moved < 0:
-            raise _overflow(e)
-        if moved:
-            out[m:] = out[:m] - self._feedforward  # u is what the clipped command applies
+        saturated = guard.apply(out, e)
         return ControlStep(out[:m], out[m:], out[m:], solution.status, source,
-                           solution.iterations, solution.solve_time, moved > 0)
+                           solution.iterations, solution.solve_time, saturated)
 
 
 Verification = Literal["certificate", "facets"]
@@ -548,13 +557,7 @@ class RobustLMPC:
         affine_into(out, self._input_map if source is _EMERGENCY else self._plan_map,
                     self._output_base, v, e, nominal)
         m = self._inputs
-        guard = self._guard
-        moved = limit_command(out, guard.lower, guard.upper, guard.previous, guard.step,
-                              GUARD_TOLERANCE)
-        if moved < 0:
-            raise _overflow(e)
-        if moved:
-            out[m:2 * m] = out[:m] - self._feedforward  # u is what the clipped command applies
+        saturated = self._guard.apply(out, e)
         self.nominal = out[3 * m:]
         return ControlStep(out[:m], out[m:2 * m], out[2 * m:3 * m], solution.status, source,
-                           solution.iterations, solution.solve_time, moved > 0, recovered)
+                           solution.iterations, solution.solve_time, saturated, recovered)
