@@ -84,4 +84,10 @@ class DamagedStoreError(CampaignError):
     to recover (delete the part and rerun, or use a new folder)."""
 
 
-__all__ += ["CampaignLockedError", "DamagedStoreError"]
+class PathError(ParameterError):
+    """A reference path cannot be tracked as given: too few points, duplicate or non-finite
+    points, a turn tighter than the robot can follow at its minimum speed, or a file that is
+    not a path. The message is one line naming the point (index, position) and the fix."""
+
+
+__all__ += ["CampaignLockedError", "DamagedStoreError", "PathError"]
