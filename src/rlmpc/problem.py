@@ -98,12 +98,16 @@ class TrackingProblem:
         if self.wheel_acceleration_limit is not None:
             object.__setattr__(self, "wheel_acceleration_limit", check_positive(
                 self.wheel_acceleration_limit, "wheel_acceleration_limit", "rad/s^2"))
-        feedforward = self.model.feedforward
-        if np.any(feedforward <= low) or np.any(feedforward >= high):
+        samples = getattr(self.model.reference, "steps", 1)
+        feedforward = self.model.feedforward_along(0, samples)
+        outside = np.flatnonzero(np.any((feedforward <= low) | (feedforward >= high), axis=1))
+        if outside.size:
+            k = int(outside[0])
+            where = "" if not self.model.time_varying else f" at sample {k} (of {outside.size})"
             raise ParameterError(
-                f"the feedforward wheel speeds {np.round(feedforward, 4).tolist()} rad/s of the "
-                f"reference lie outside wheel_speed_bounds {(low, high)}; slow the reference "
-                "down or widen the bounds"
+                f"the feedforward wheel speeds {np.round(feedforward[k], 4).tolist()} rad/s of "
+                f"the reference{where} lie outside wheel_speed_bounds {(low, high)}; slow the "
+                "reference down or widen the bounds"
             )
 
     @property
@@ -115,8 +119,14 @@ class TrackingProblem:
 
     @property
     def feedback_bounds(self) -> tuple[FloatArray, FloatArray]:
-        """(U lower, U upper) on the feedback wheel speeds, shape (2,) each."""
+        """(U lower, U upper) on the feedback wheel speeds, shape (2,) each (constant
+        references)."""
         feedforward = self.model.feedforward
+        return self.wheel_speed_bounds[0] - feedforward, self.wheel_speed_bounds[1] - feedforward
+
+    def feedback_bounds_along(self, start: int, count: int) -> tuple[FloatArray, FloatArray]:
+        """(U(k) lower, U(k) upper) for k = start..start+count-1, shape (count, 2) each."""
+        feedforward = self.model.feedforward_along(start, count)
         return self.wheel_speed_bounds[0] - feedforward, self.wheel_speed_bounds[1] - feedforward
 
 

@@ -54,8 +54,8 @@ from .affine import affine_into, max_affine
 from .errors import ParameterError, SolverError
 from .laguerre import LaguerreBasis
 
-__all__ = ["Condensation", "CondensedQP", "QPSolution", "QPStatus", "condense",
-           "prediction_matrices"]
+__all__ = ["Condensation", "CondensedQP", "QPSolution", "QPStatus", "TimeVaryingQP",
+           "condense", "condense_along", "prediction_matrices"]
 
 
 class QPStatus(enum.IntEnum):
@@ -132,6 +132,134 @@ def condense(a: FloatArray, b: FloatArray, q: FloatArray, r: FloatArray, p: Floa
     return Condensation(phi, gamma_l, 0.5 * (hessian + hessian.T), gamma_l.T @ weights @ phi)
 
 
+def condense_along(a: FloatArray, b: FloatArray, q: FloatArray, r: FloatArray, p: FloatArray,
+                   basis: LaguerreBasis, windows: int) -> Condensation:
+    """:func:`condense` of the time-varying model along every horizon window at once.
+
+    ``a`` (shape (W + Np - 1, n, n)) and ``b`` (W + Np - 1, n, m) are A(k), B(k) along the
+    reference; window w predicts ``e_{j+1} = A(w+j) e_j + B(w+j) u_j``, j = 0..Np-1, so its
+    Phi stacks ``A(w+j-1) ... A(w)`` and its Gamma L the responses to the Laguerre inputs
+    ``u_j = L_j eta``. Every part of the result has a leading window axis of length W.
+    """
+    steps, m = basis.horizon, basis.inputs
+    n = a.shape[1]
+    if a.shape[0] < windows + steps - 1 or b.shape[0] < windows + steps - 1:
+        raise ParameterError(
+            f"{windows} windows of horizon {steps} need {windows + steps - 1} model samples, "
+            f"got {min(a.shape[0], b.shape[0])}")
+    input_map = basis.input_map
+    response = np.zeros((windows, n, basis.size))
+    transition = np.broadcast_to(np.eye(n), (windows, n, n))
+    gamma_l = np.empty((windows, steps * n, basis.size))
+    phi = np.empty((windows, steps * n, n))
+    for j in range(steps):  # one batched product per horizon step, over all windows
+        a_j, b_j = a[j: j + windows], b[j: j + windows]
+        response = a_j @ response + b_j @ input_map[j * m: (j + 1) * m]
+        transition = a_j @ transition
+        gamma_l[:, j * n: (j + 1) * n] = response
+        phi[:, j * n: (j + 1) * n] = transition
+    weights = np.kron(np.eye(steps), q)  # diag(Q, ..., Q, P)
+    weights[-n:, -n:] = p
+    weighted = np.einsum("ij,wjk->wik", weights, gamma_l)
+    gamma_t = gamma_l.transpose(0, 2, 1)
+    hessian = gamma_t @ weighted + input_map.T @ np.kron(np.eye(steps), r) @ input_map
+    linear = gamma_t @ np.einsum("ij,wjk->wik", weights, phi)
+    return Condensation(phi, gamma_l, 0.5 * (hessian + hessian.transpose(0, 2, 1)), linear)
+
+
+class _Layout(NamedTuple):
+    """The arrays of a condensed QP, one per window on the leading axis (module docstring):
+    C, its bounds, the moving map and base of ``[f; lower; upper]`` and the re-check map and
+    base. The maps are stored transposed, so ``map[w].T`` is the Fortran-ordered matrix the
+    kernels of :mod:`rlmpc.affine` read fastest."""
+
+    hessian: FloatArray
+    linear: FloatArray
+    constraints: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    offset: FloatArray
+    moving_map_t: FloatArray
+    moving_base: FloatArray
+    check_map_t: FloatArray
+    check_base: FloatArray
+    slack: FloatArray
+
+
+def _layout(condensed: Condensation, basis: LaguerreBasis,
+            state_bounds: tuple[FloatArray, FloatArray] | None,
+            input_bounds: tuple[FloatArray, FloatArray],
+            input_step_bounds: tuple[FloatArray, FloatArray] | None,
+            primal_tolerance: float) -> _Layout:
+    """:class:`_Layout` for windows w = 0..W-1: ``condensed`` has a leading window axis, the
+    input (and input-step) boxes have shape (W, Np, m), the state box is shared."""
+    windows, _, n = condensed.phi.shape
+    steps, m = basis.horizon, basis.inputs
+    input_map = basis.input_map
+
+    def each(matrix: FloatArray) -> FloatArray:
+        return np.broadcast_to(matrix, (windows, *matrix.shape))
+
+    constraints = [each(input_map)]
+    lower = [np.asarray(input_bounds[0], dtype=np.float64).reshape(windows, -1)]
+    upper = [np.asarray(input_bounds[1], dtype=np.float64).reshape(windows, -1)]
+    offset = [np.zeros((windows, steps * m, n))]  # bounds shift by -offset @ e0
+    if state_bounds is not None:
+        constraints.append(condensed.gamma_l)
+        lower.append(each(np.tile(state_bounds[0], steps)))
+        upper.append(each(np.tile(state_bounds[1], steps)))
+        offset.append(condensed.phi)
+    steps_limited = input_step_bounds is not None
+    if input_step_bounds is not None:
+        # Row block j: u_j - u_{j-1} (u_{-1} = u_ref), i.e. (L_j - L_{j-1}) eta.
+        difference = input_map.copy()
+        difference[m:] -= input_map[:-m]
+        constraints.append(each(difference))
+        lower.append(np.asarray(input_step_bounds[0], dtype=np.float64).reshape(windows, -1))
+        upper.append(np.asarray(input_step_bounds[1], dtype=np.float64).reshape(windows, -1))
+        offset.append(np.zeros((windows, steps * m, n)))
+    constraint_matrix = np.ascontiguousarray(np.concatenate(constraints, axis=1))
+    lower_bounds = np.ascontiguousarray(np.concatenate(lower, axis=1))
+    upper_bounds = np.ascontiguousarray(np.concatenate(upper, axis=1))
+    offsets = np.concatenate(offset, axis=1)
+    rows = lower_bounds.shape[1]
+    # T p with p = [e0; u_ref]: -S e0, plus u_ref on the rows of u_0 - u_ref.
+    shift = -offsets
+    linear = condensed.linear
+    if steps_limited:
+        select = np.zeros((rows, m))
+        select[rows - steps * m: rows - (steps - 1) * m] = np.eye(m)
+        shift = np.concatenate([shift, each(select)], axis=2)
+        linear = np.concatenate([linear, np.zeros((windows, basis.size, m))], axis=2)
+    # One product gives everything that depends on p: [f; lower; upper] =
+    # [0; c_lower; c_upper] + [F 0; T; T] p.
+    moving_map = np.concatenate([linear, shift, shift], axis=1)
+    moving_base = np.concatenate([np.zeros((windows, basis.size)), lower_bounds, upper_bounds],
+                                 axis=1)
+    # max([C -T; -C T] [eta; p] + [-c_upper; c_lower]) <= slack  <=>  eta is feasible.
+    check_map = np.concatenate([np.concatenate([constraint_matrix, -shift], axis=2),
+                                np.concatenate([-constraint_matrix, shift], axis=2)], axis=1)
+    check_base = np.concatenate([-upper_bounds, lower_bounds], axis=1)
+    slack = 10.0 * primal_tolerance * (1.0 + np.max(upper_bounds - lower_bounds, axis=1))
+    return _Layout(np.ascontiguousarray(condensed.hessian),
+                   np.ascontiguousarray(condensed.linear),
+                   constraint_matrix, lower_bounds, upper_bounds, offsets,
+                   np.ascontiguousarray(moving_map.transpose(0, 2, 1)), moving_base,
+                   np.ascontiguousarray(check_map.transpose(0, 2, 1)), check_base, slack)
+
+
+def _one_window(condensed: Condensation) -> Condensation:
+    return Condensation(*(np.asarray(part)[np.newaxis] for part in condensed))
+
+
+def _box_of_one_window(box: tuple[FloatArray, FloatArray] | None
+                       ) -> tuple[FloatArray, FloatArray] | None:
+    if box is None:
+        return None
+    return (np.asarray(box[0], dtype=np.float64)[np.newaxis],
+            np.asarray(box[1], dtype=np.float64)[np.newaxis])
+
+
 class CondensedQP:
     """The condensed QP of Eq. (12) for one model, basis and constraint boxes.
 
@@ -166,62 +294,40 @@ class CondensedQP:
         input_step_bounds: tuple[FloatArray, FloatArray] | None = None,
         condensation: Condensation | None = None,
     ) -> None:
-        n, m = b.shape
-        steps = basis.horizon
-        self.basis = basis
         condensed = condense(a, b, q, r, p, basis) if condensation is None else condensation
-        phi, gamma_l = condensed.phi, condensed.gamma_l
-        self.hessian, self.linear = condensed.hessian, condensed.linear  # f = linear @ e0
-        input_map = basis.input_map
-        constraints = [input_map]
-        lower = [np.asarray(input_bounds[0], dtype=np.float64).reshape(-1)]
-        upper = [np.asarray(input_bounds[1], dtype=np.float64).reshape(-1)]
-        self.offset = np.zeros((steps * m, n))  # bounds shift by -offset @ e0
-        if state_bounds is not None:
-            constraints.append(gamma_l)
-            lower.append(np.tile(state_bounds[0], steps))
-            upper.append(np.tile(state_bounds[1], steps))
-            self.offset = np.vstack([self.offset, phi])
-        self.steps_limited = input_step_bounds is not None
-        if input_step_bounds is not None:
-            # Row block j: u_j - u_{j-1} (u_{-1} = u_ref), i.e. (L_j - L_{j-1}) eta.
-            difference = input_map.copy()
-            difference[m:] -= input_map[:-m]
-            constraints.append(difference)
-            lower.append(np.asarray(input_step_bounds[0], dtype=np.float64).reshape(-1))
-            upper.append(np.asarray(input_step_bounds[1], dtype=np.float64).reshape(-1))
-            self.offset = np.vstack([self.offset, np.zeros((steps * m, n))])
-        self.constraints = np.vstack(constraints)
-        self.lower, self.upper = np.concatenate(lower), np.concatenate(upper)
-        rows = self.lower.size
-        # T p with p = [e0; u_ref]: -S e0, plus u_ref on the rows of u_0 - u_ref.
-        shift = -self.offset
-        if self.steps_limited:
-            select = np.zeros((rows, m))
-            select[rows - steps * m : rows - (steps - 1) * m] = np.eye(m)
-            shift = np.hstack([shift, select])
+        layout = _layout(_one_window(condensed), basis, state_bounds,
+                         _box_of_one_window(input_bounds),  # type: ignore[arg-type]
+                         _box_of_one_window(input_step_bounds), primal_tolerance)
+        self._set_up(basis, layout, input_step_bounds is not None, max_iterations,
+                     primal_tolerance)
+
+    def _set_up(self, basis: LaguerreBasis, layout: _Layout, steps_limited: bool,
+                max_iterations: int, primal_tolerance: float) -> None:
+        self.basis = basis
+        self.steps_limited = steps_limited
         self.primal_tolerance = primal_tolerance
-        self._slack = self.feasibility_slack
-        # One product gives everything that depends on p: [f; lower; upper] =
-        # [0; c_lower; c_upper] + [F 0; T; T] p. _f, _lower, _upper are views of it that
-        # DAQP reads at each update.
-        linear = self.linear if not self.steps_limited else np.hstack(
-            [self.linear, np.zeros((basis.size, m))])
-        self._moving_map = np.asfortranarray(np.vstack([linear, shift, shift]))
-        self._moving_base = np.concatenate([np.zeros(basis.size), self.lower, self.upper])
+        self._take(layout, 0)
+        size, rows = basis.size, self.lower.size
+        # _f, _lower, _upper are views of the buffer the moving map is written into; DAQP
+        # reads them at each update.
         self._moving = self._moving_base.copy()
-        self._f = self._moving[: basis.size]
-        self._lower = self._moving[basis.size : basis.size + rows]
-        self._upper = self._moving[basis.size + rows :]
-        # max([C -T; -C T] [eta; p] + [-c_upper; c_lower]) <= slack  <=>  eta is feasible.
-        self._check_map = np.asfortranarray(np.block([[self.constraints, -shift],
-                                                       [-self.constraints, shift]]))
-        self._check_base = np.concatenate([-self.upper, self.lower])
+        self._f = self._moving[:size]
+        self._lower = self._moving[size: size + rows]
+        self._upper = self._moving[size + rows:]
         self._cold = np.zeros(rows, dtype=np.int32)  # an empty working set for DAQP
         self._cold_next = False  # the last solve failed: start the next one cold
         self.max_iterations = int(max_iterations)
         # Invariant: the model holds H and C from here on; solve() updates f and bounds only.
         self._model = self.new_daqp_model()
+
+    def _take(self, layout: _Layout, w: int) -> None:
+        """Make window w's arrays the QP's (views, no copies)."""
+        self.hessian, self.linear = layout.hessian[w], layout.linear[w]  # f = linear @ e0
+        self.constraints, self.offset = layout.constraints[w], layout.offset[w]
+        self.lower, self.upper = layout.lower[w], layout.upper[w]
+        self._moving_map, self._moving_base = layout.moving_map_t[w].T, layout.moving_base[w]
+        self._check_map, self._check_base = layout.check_map_t[w].T, layout.check_base[w]
+        self._slack = float(layout.slack[w])
 
     def new_daqp_model(self) -> daqp.Model:
         """A ``daqp.Model`` set up with H, C and the bounds for e0 = 0, and this QP's
@@ -324,8 +430,67 @@ class CondensedQP:
     @property
     def feasibility_slack(self) -> float:
         """Absolute slack accepted on a constraint row: 10 primal tolerances of the widest row."""
-        return 10.0 * self.primal_tolerance * (1.0 + float(np.max(self.upper - self.lower)))
+        return self._slack
 
     def cost(self, eta: FloatArray, e0: FloatArray) -> float:
         """1/2 eta^T H eta + (F e0)^T eta."""
         return float(0.5 * eta @ self.hessian @ eta + (self.linear @ e0) @ eta)
+
+
+class TimeVaryingQP(CondensedQP):
+    """The condensed QP of Eq. (12) along a time-varying model: one window per sample.
+
+    Window w holds the QP of the horizon that starts at sample w (:func:`condense_along`),
+    with its own input box U(w+j) and input-step box (both follow the feedforward), and the
+    state box shared. :meth:`select` makes window k the one :meth:`solve` and
+    :meth:`is_feasible` use; DAQP's model then receives the new H and C before the next
+    solve and keeps its working set, which warm-starts it as on a constant model.
+
+    Args:
+        condensation: :func:`condense_along` output (W windows).
+        basis, state_bounds, max_iterations, primal_tolerance: as :class:`CondensedQP`.
+        input_bounds: (lower, upper), shape (W, Np, m) each.
+        input_step_bounds: (lower, upper), shape (W, Np, m) each, or None.
+    """
+
+    def __init__(
+        self,
+        condensation: Condensation,
+        basis: LaguerreBasis,
+        state_bounds: tuple[FloatArray, FloatArray] | None,
+        input_bounds: tuple[FloatArray, FloatArray],
+        max_iterations: int = 1000,
+        primal_tolerance: float = 1e-9,
+        input_step_bounds: tuple[FloatArray, FloatArray] | None = None,
+    ) -> None:
+        self._layout = _layout(condensation, basis, state_bounds, input_bounds,
+                               input_step_bounds, primal_tolerance)
+        self.windows = int(self._layout.hessian.shape[0])
+        self.window = 0
+        self._structure_stale = False  # the DAQP model holds window `window`'s H and C
+        self._set_up(basis, self._layout, input_step_bounds is not None, max_iterations,
+                     primal_tolerance)
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the windows' arrays, in bytes."""
+        return int(sum(part.nbytes for part in self._layout))
+
+    def select(self, k: int) -> None:
+        """Use window k (0 <= k < windows) from the next solve on."""
+        if k == self.window:
+            return
+        if not 0 <= k < self.windows:
+            raise ParameterError(
+                f"sample {k} is outside the {self.windows} windows of this QP (the reference's "
+                "samples); a run cannot go past the end of its reference")
+        self._take(self._layout, k)
+        self.window = k
+        self._structure_stale = True
+
+    def solve(self, e0: FloatArray, ref: FloatArray | None = None) -> QPSolution:
+        """:meth:`CondensedQP.solve` on the selected window."""
+        if self._structure_stale:
+            self._model.update(H=self.hessian, A=self.constraints)
+            self._structure_stale = False
+        return super().solve(e0, ref)

@@ -3,17 +3,47 @@
 A reference gives, at time t, the pose [x_r, y_r, theta_r] and the body velocities
 (v_r, omega_r) of a robot that follows it exactly; the feedforward wheel speeds are those
 that produce (v_r, omega_r) under the nominal slip.
+
+Every reference answers :class:`Reference`: its pose at any time and its velocities per
+sample, held constant over each sample. The circle is the constant case (the paper's); a
+sampled :class:`~rlmpc.trajectory.Trajectory` (lines, figure-eights, waypoint paths, files)
+varies, and then the error model is time-varying.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from ._checks import FloatArray, check_finite_scalar, check_positive
 
-__all__ = ["CircleReference"]
+__all__ = ["CircleReference", "Reference"]
+
+
+@runtime_checkable
+class Reference(Protocol):
+    """What the error model, the plants and the controllers need of a reference.
+
+    ``velocities(start, count)`` gives v_r(k), omega_r(k) for samples start..start+count-1
+    (a sampled reference repeats its last sample beyond its end); ``is_constant`` says both
+    never change, so the error model is time-invariant; ``speed`` and ``turn_rate`` are then
+    those constants.
+    """
+
+    @property
+    def is_constant(self) -> bool: ...
+
+    @property
+    def speed(self) -> float: ...
+
+    @property
+    def turn_rate(self) -> float: ...
+
+    def pose(self, t: float | FloatArray) -> FloatArray: ...
+
+    def velocities(self, start: int, count: int) -> tuple[FloatArray, FloatArray]: ...
 
 
 @dataclass(frozen=True)
@@ -61,6 +91,15 @@ class CircleReference:
     def turn_rate(self) -> float:
         """omega_r = d theta_r / dt, in rad/s (constant on a circle)."""
         return self._sign * self.angular_rate
+
+    @property
+    def is_constant(self) -> bool:
+        """True: v_r and omega_r never change on a circle."""
+        return True
+
+    def velocities(self, start: int, count: int) -> tuple[FloatArray, FloatArray]:
+        """(v_r, omega_r) for ``count`` samples (constant)."""
+        return np.full(count, self.speed), np.full(count, self.turn_rate)
 
     def pose(self, t: float | FloatArray) -> FloatArray:
         """[x_r, y_r, theta_r] at time t (s): shape (3,), or (k, 3) for k times."""
