@@ -28,6 +28,13 @@ once the disturbance is back in D, y(k+1) = d(k) lies in Z and the tube law resu
 its guarantee from the first step whose tightened QP is solved. The step reports the
 re-anchoring (``recovered``) and a run counts it.
 
+Along a sampled trajectory (``problem.model.time_varying``) both controllers predict with
+A(k), ..., A(k+Np-1) and the feedforward along the horizon: every sample has its own
+condensed QP window (:class:`~rlmpc.qp.TimeVaryingQP`), input box U(k+j) and input-step
+box, and the robust controller's tube comes from the speed envelope
+(:mod:`rlmpc.envelope`): one K and one Z for every sample. The step counts samples from
+``reset``; a run ends where its reference ends.
+
 Last, every command passes the **command guard**: each wheel speed is clipped into
 ``[w_min, w_max]`` and, with a wheel acceleration limit, into ``w(k-1) +- Ts a_max``, so no
 command of any controller ever leaves the limits. Whenever the guard has to move a command
@@ -51,11 +58,12 @@ from .affine import affine_into, limit_command
 from .errors import (
     ControllerStateError, MeasurementError, ParameterError, SetComputationError, ShapeError,
 )
+from .envelope import EnvelopeTube, SpeedEnvelope, design_envelope_tube
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .mrpi import minimal_rpi_approximation
 from .problem import TrackingProblem
-from .qp import Condensation, CondensedQP, QPSolution, QPStatus, condense
+from .qp import Condensation, CondensedQP, QPSolution, QPStatus, TimeVaryingQP, condense, condense_along
 from .tube import (
     TubeMembership, TubeTightening, certify_invariance, check_invariance, step_tightening,
     tighten_box,
@@ -160,12 +168,12 @@ class _CommandGuard:
     """The wheel-speed box and the step limit, and the command applied last (module
     docstring); ``previous`` is what the rate limit and the input-step rows measure from."""
 
-    def __init__(self, problem: TrackingProblem) -> None:
+    def __init__(self, problem: TrackingProblem, feedforward: FloatArray) -> None:
         low, high = problem.wheel_speed_bounds
         self.lower, self.upper = np.full(2, low), np.full(2, high)
         step = problem.wheel_step_limit
         self.step = np.full(2, np.inf) if step is None else step
-        self.feedforward = problem.model.feedforward
+        self.feedforward = feedforward  # of the current sample
         self.previous = self.feedforward.copy()
 
     def apply(self, out: FloatArray, e: FloatArray) -> bool:
@@ -231,6 +239,19 @@ class _PlanFollower:
         self._shift = qp.basis.shift
         self._emergency_bounds = (lower, upper)  # first-step input box of the QP
         self._plan: FloatArray | None = None  # the plan applied last step, if any
+        self._emergency_along: tuple[FloatArray, FloatArray] | None = None
+
+    def follow_samples(self, lower: FloatArray, upper: FloatArray) -> None:
+        """Time-varying QPs: the first-step input box per sample, shape (W, m) each."""
+        self._emergency_along = (lower, upper)
+
+    def select(self, k: int) -> None:
+        """Time-varying QPs: plan for sample k from now on."""
+        self.qp.select(k)  # type: ignore[attr-defined]
+        if self.relaxed is not None:
+            self.relaxed.select(k)  # type: ignore[attr-defined]
+        if self._emergency_along is not None:
+            self._emergency_bounds = (self._emergency_along[0][k], self._emergency_along[1][k])
 
     def reset(self) -> None:
         self._plan = None
@@ -299,6 +320,74 @@ def _untightened_steps(problem: TrackingProblem,
     return np.tile(-limit, (horizon, 1)), np.tile(limit, (horizon, 1))
 
 
+class _Samples:
+    """A time-varying problem, sample by sample: A(k), B(k), w_ff(k) over the reference and
+    its horizon extension, the centre LQR (terminal weight P, emergency gain) and the
+    condensation of every window (module docstring)."""
+
+    def __init__(self, problem: TrackingProblem, basis: LaguerreBasis,
+                 envelope: SpeedEnvelope | None) -> None:
+        model = problem.model
+        self.windows = int(getattr(model.reference, "steps", 1))
+        steps = basis.horizon
+        self.envelope = (SpeedEnvelope.of(model.reference, self.windows + steps)
+                         if envelope is None else envelope)
+        v, w = model.reference.velocities(0, self.windows + steps)
+        if not self.envelope.contains(v, w):
+            raise ParameterError(
+                f"the reference leaves the envelope {self.envelope.describe()}: its speeds span "
+                f"[{v.min():.4g}, {v.max():.4g}] m/s and its turn rates [{w.min():.4g}, "
+                f"{w.max():.4g}] rad/s; widen the envelope or slow the profile")
+        self.a, self.b = model.matrices_along(0, self.windows + steps)
+        self.feedforward = model.feedforward_along(0, self.windows + steps)
+        centre_a, centre_b = model.discrete_matrices(*([c] for c in self.envelope.centre))
+        self.lqr = LinearQuadraticRegulator(centre_a[0], centre_b[0], problem.q, problem.r)
+        self.condensation = condense_along(self.a, self.b, problem.q, problem.r, self.lqr.p,
+                                           basis, self.windows)
+        # index[w, j] = w + j: the samples of window w's horizon
+        self.index = np.arange(self.windows)[:, None] + np.arange(steps)[None, :]
+        low, high = problem.wheel_speed_bounds
+        self.input_lower = low - self.feedforward[self.index]
+        self.input_upper = high - self.feedforward[self.index]
+
+    def steps_of(self, bounds: tuple[FloatArray, FloatArray] | None
+                 ) -> tuple[FloatArray, FloatArray] | None:
+        """Per-window input-step boxes from a (Np, m) box on the TOTAL wheel steps: rows
+        j >= 1 bound ``u_j - u_{j-1} = (w_j - w_{j-1}) - (w_ff(k+j) - w_ff(k+j-1))``; row 0
+        is measured from u_ref, which carries the feedforward of sample k itself."""
+        if bounds is None:
+            return None
+        jump = self.feedforward[self.index] - self.feedforward[np.maximum(self.index - 1, 0)]
+        jump[:, 0] = 0.0
+        return bounds[0][np.newaxis] - jump, bounds[1][np.newaxis] - jump
+
+    def follower(self, problem: TrackingProblem, basis: LaguerreBasis,
+                 error_bounds: tuple[FloatArray, FloatArray],
+                 input_bounds: tuple[FloatArray, FloatArray],
+                 step_bounds: tuple[FloatArray, FloatArray] | None,
+                 max_iterations: int) -> _PlanFollower:
+        """:func:`_plan_follower` over the windows: ``input_bounds`` are (W, Np, m)."""
+        windowed = self.steps_of(step_bounds)
+        qps = [TimeVaryingQP(self.condensation, basis, bounds, input_bounds,
+                             max_iterations=max_iterations, input_step_bounds=windowed)
+               for bounds in (error_bounds, None)]
+        follower = _PlanFollower(qps[0], self.lqr.k, input_bounds[0][0, 0],
+                                 input_bounds[1][0, 0], qps[1])
+        follower.follow_samples(input_bounds[0][:, 0], input_bounds[1][:, 0])
+        return follower
+
+    def check_sample(self, k: int) -> None:
+        if k >= self.windows:
+            raise ControllerStateError(
+                f"the reference ends after {self.windows} samples; a run on it ends there "
+                "(reset to start again)")
+
+
+def _stacked_maps(maps: list[FloatArray]) -> FloatArray:
+    """Per-sample maps stored transposed, so ``stack[k].T`` is Fortran-ordered."""
+    return np.ascontiguousarray(np.array(maps).transpose(0, 2, 1))
+
+
 class LMPC:
     """Laguerre MPC of Eq. (12) on the measured error, no tube.
 
@@ -310,30 +399,44 @@ class LMPC:
     robust = False
 
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
-                 max_iterations: int = 1000) -> None:
+                 max_iterations: int = 1000, envelope: SpeedEnvelope | None = None) -> None:
         _check_controller_arguments(problem, basis, max_iterations)
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
-        a, b = problem.model.matrices
-        self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
-        lower, upper = problem.feedback_bounds
         steps = self.basis.horizon
-        self._planner = _plan_follower(
-            problem, self.basis, self.lqr, (-problem.error_limit, problem.error_limit),
-            (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
-            _untightened_steps(problem, steps), max_iterations,
-            condense(a, b, problem.q, problem.r, self.lqr.p, self.basis))
+        error_bounds = (-problem.error_limit, problem.error_limit)
+        m = 2
+        self._samples = None if not problem.model.time_varying else _Samples(
+            problem, self.basis, envelope)
+        samples = self._samples
+        if samples is None:
+            a, b = problem.model.matrices
+            self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
+            lower, upper = problem.feedback_bounds
+            self._planner = _plan_follower(
+                problem, self.basis, self.lqr, error_bounds,
+                (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
+                _untightened_steps(problem, steps), max_iterations,
+                condense(a, b, problem.q, problem.r, self.lqr.p, self.basis))
+            self._feedforward = problem.model.feedforward
+        else:
+            self.lqr = samples.lqr
+            self._planner = samples.follower(
+                problem, self.basis, error_bounds, (samples.input_lower, samples.input_upper),
+                _untightened_steps(problem, steps), max_iterations)
+            self._feedforward = samples.feedforward[0]
+            self._output_bases = np.hstack([samples.feedforward[:samples.windows],
+                                            np.zeros((samples.windows, m))])
         self.qp = self._planner.qp
-        self._guard = _CommandGuard(problem)
-        self._feedforward = problem.model.feedforward
+        self._guard = _CommandGuard(problem, self._feedforward)
         self._steps_free = problem.wheel_step_limit is None
         # [w; u] = [w_ff; 0] + [I; I] u(0)
-        m = lower.size
         self._input_map, self._plan_map = _output_maps(np.vstack([np.eye(m), np.eye(m)]),
                                                        self._planner.first, m)
         self._output_base = np.concatenate([self._feedforward, np.zeros(m)])
         self._inputs = m
         self._ready = False
+        self._k = 0
 
     @property
     def decision_variables(self) -> int:
@@ -350,14 +453,25 @@ class LMPC:
         """The command applied last (after reset: the one given to it, or w_ff)."""
         return self._guard.previous.copy()
 
-    def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None) -> None:
+    def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None,
+              start: int = 0) -> None:
         """Forget the previous plan (call at the start of a run). ``wheel_speeds`` is the
         command the robot runs at now, for the acceleration limit; by default the
-        feedforward (a robot already moving along the reference)."""
+        feedforward (a robot already moving along the reference). ``start`` is the sample
+        of a trajectory the run starts at (0: its beginning)."""
         _measured(error)
+        self._k = _start_sample(self._samples, start)
+        if self._samples is not None:
+            self._feedforward = self._samples.feedforward[self._k]
         self._guard.reset(wheel_speeds, self._feedforward)
+        self._guard.feedforward = self._feedforward
         self._planner.reset()
         self._ready = True
+
+    @property
+    def sample(self) -> int:
+        """The sample of the reference the next step is for."""
+        return self._k
 
     def step(self, error: ArrayLike) -> ControlStep:
         """Wheel speeds for the measured error e."""
@@ -365,8 +479,18 @@ class LMPC:
             raise ControllerStateError("call reset(e0) before the first step of a run")
         return self.step_measured(_measured(error))
 
+    def _select(self, k: int) -> None:
+        samples = self._samples
+        assert samples is not None  # only called on a time-varying problem
+        samples.check_sample(k)
+        self._planner.select(k)
+        self._feedforward = self._guard.feedforward = samples.feedforward[k]
+        self._output_base = self._output_bases[k]
+
     def step_measured(self, e: FloatArray) -> ControlStep:
         """:meth:`step` for an e already checked (a finite contiguous float64 (3,) array)."""
+        if self._samples is not None:
+            self._select(self._k)
         guard = self._guard
         if self._steps_free:
             v, source, solution = self._planner.plan(e)
@@ -377,8 +501,17 @@ class LMPC:
                     self._output_base, v)
         m = self._inputs
         saturated = guard.apply(out, e)
+        self._k += 1
         return ControlStep(out[:m], out[m:], out[m:], solution.status, source,
                            solution.iterations, solution.solve_time, saturated)
+
+
+def _start_sample(samples: _Samples | None, start: int) -> int:
+    if (isinstance(start, bool) or not isinstance(start, (int, np.integer)) or start < 0
+            or (samples is not None and start >= samples.windows)):
+        bound = "" if samples is None else f" below the reference's {samples.windows} samples"
+        raise ParameterError(f"start must be an integer >= 0{bound}, got {show(start)}")
+    return int(start)
 
 
 Verification = Literal["certificate", "facets"]
@@ -446,6 +579,10 @@ class RobustLMPC:
     E - Z and U(k) - K Z, and the applied input is ``u = u_bar + K (e - e_bar)`` (Eq. 14).
     When e - e_bar has left Z the nominal state is re-anchored first (module docstring;
     ``recovery=False`` turns that off, for a study of the plain tube law).
+
+    On a sampled trajectory the tube is :func:`~rlmpc.envelope.design_envelope_tube` for
+    ``envelope`` (default: the smallest one holding the reference), and A, B, w_ff and the
+    boxes follow the sample.
     """
 
     robust = True
@@ -453,51 +590,82 @@ class RobustLMPC:
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
                  epsilon: float = 1e-5, flat_inflation: float = 1e-3,
                  max_iterations: int = 1000, verification: Verification = "certificate",
-                 recovery: bool = True) -> None:
+                 recovery: bool = True, envelope: SpeedEnvelope | None = None) -> None:
         _check_controller_arguments(problem, basis, max_iterations)
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
-        a, b = problem.model.matrices
-        self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
-        self.tube = design_tube(problem, self.lqr, self.basis.horizon, epsilon, flat_inflation,
-                                verification)
-        tube = self.tube
         steps = self.basis.horizon
-        condensation = condense(a, b, problem.q, problem.r, self.lqr.p, self.basis)
-        self._planner = _plan_follower(
-            problem, self.basis, self.lqr, (tube.error_lower, tube.error_upper),
-            (tube.feedback_lower, tube.feedback_upper),
-            None if tube.step_lower is None or tube.step_upper is None
-            else (tube.step_lower, tube.step_upper), max_iterations, condensation)
+        n, m = 3, 2
+        self._samples = None if not problem.model.time_varying else _Samples(
+            problem, self.basis, envelope)
+        samples = self._samples
+        untightened = (-problem.error_limit, problem.error_limit)
+        self.tube: TubeTightening | EnvelopeTube
+        if samples is None:
+            a, b = problem.model.matrices
+            self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
+            tube = design_tube(problem, self.lqr, steps, epsilon, flat_inflation, verification)
+            self.tube = tube
+            condensation = condense(a, b, problem.q, problem.r, self.lqr.p, self.basis)
+            self._planner = _plan_follower(
+                problem, self.basis, self.lqr, (tube.error_lower, tube.error_upper),
+                (tube.feedback_lower, tube.feedback_upper),
+                None if tube.step_lower is None or tube.step_upper is None
+                else (tube.step_lower, tube.step_upper), max_iterations, condensation)
+            # Outside the tube: LMPC's own problem, on the untightened E and U.
+            lower, upper = problem.feedback_bounds
+            self._outside = _plan_follower(
+                problem, self.basis, self.lqr, untightened,
+                (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
+                _untightened_steps(problem, steps), max_iterations,
+                condensation) if recovery else None
+            self._feedforward = problem.model.feedforward
+            a_along, b_along = a[np.newaxis], b[np.newaxis]
+        else:
+            self.lqr = samples.lqr
+            envelope_tube = design_envelope_tube(
+                problem, samples.envelope, self.lqr, steps, epsilon, flat_inflation,
+                verification, samples=samples.windows + steps)
+            self.tube = envelope_tube
+            margin = envelope_tube.feedback_margin
+            self._planner = samples.follower(
+                problem, self.basis, (envelope_tube.error_lower, envelope_tube.error_upper),
+                (samples.input_lower + margin, samples.input_upper - margin),
+                None if envelope_tube.step_lower is None or envelope_tube.step_upper is None
+                else (envelope_tube.step_lower, envelope_tube.step_upper), max_iterations)
+            self._outside = samples.follower(
+                problem, self.basis, untightened, (samples.input_lower, samples.input_upper),
+                _untightened_steps(problem, steps), max_iterations) if recovery else None
+            self._feedforward = samples.feedforward[0]
+            a_along, b_along = samples.a[:samples.windows], samples.b[:samples.windows]
         self.qp = self._planner.qp
-        # Outside the tube: LMPC's own problem, on the untightened E and U.
-        lower, upper = problem.feedback_bounds
-        self._outside = _plan_follower(
-            problem, self.basis, self.lqr, (-problem.error_limit, problem.error_limit),
-            (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
-            _untightened_steps(problem, steps), max_iterations,
-            condensation) if recovery else None
-        self._guard = _CommandGuard(problem)
-        self._feedforward = problem.model.feedforward
-        self.membership = TubeMembership(tube.z) if recovery else None
+        self._guard = _CommandGuard(problem, self._feedforward)
+        self.membership = TubeMembership(self.tube.z) if recovery else None
         self._membership_gauge = self.membership.gauge if self.membership is not None else None
         self._steps_free = problem.wheel_step_limit is None
-        self.nominal = np.zeros(3)
+        self.nominal = np.zeros(n)
         # One affine map of [u_bar; e; e_bar] gives, row blocks in this order, the command
         # w = w_ff + u, Eq. (14)'s u = u_bar + K (e - e_bar), u_bar itself and Eq. (15)'s
         # e_bar+ = A e_bar + B u_bar; with u_bar = L_0 eta it acts on the plan directly.
-        n, m = b.shape
+        # A time-varying problem has one such map per sample (A(k), B(k)).
         k, eye, zero = self.lqr.k, np.eye(m), np.zeros
-        on_input = np.block([[eye, k, -k], [eye, k, -k], [eye, zero((m, 2 * n))],
-                             [b, zero((n, n)), a]])
-        self._input_map, self._plan_map = _output_maps(on_input, self._planner.first, m)
+        maps = [_output_maps(np.block([[eye, k, -k], [eye, k, -k], [eye, zero((m, 2 * n))],
+                                       [b_k, zero((n, n)), a_k]]), self._planner.first, m)
+                for a_k, b_k in zip(a_along, b_along, strict=True)]
+        self._input_map, self._plan_map = maps[0]
         self._output_base = np.concatenate([self._feedforward, zero(2 * m + n)])
+        if samples is not None:
+            self._input_maps = _stacked_maps([pair[0] for pair in maps])
+            self._plan_maps = _stacked_maps([pair[1] for pair in maps])
+            self._output_bases = np.hstack([samples.feedforward[:samples.windows],
+                                            zero((samples.windows, 2 * m + n))])
         # The first input step is measured from u(k-1) - K (e - e_bar) (module docstring of
         # rlmpc.tube): [I, -K, K] [w(k-1); e; e_bar] - w_ff.
         self._ref_map = np.asfortranarray(np.hstack([eye, -k, k]))
         self._ref_base = -self._feedforward
         self._inputs = m
         self._ready = False
+        self._k = 0
 
     @property
     def decision_variables(self) -> int:
@@ -514,16 +682,38 @@ class RobustLMPC:
         """The command applied last (after reset: the one given to it, or w_ff)."""
         return self._guard.previous.copy()
 
-    def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None) -> None:
+    @property
+    def sample(self) -> int:
+        """The sample of the reference the next step is for."""
+        return self._k
+
+    def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None,
+              start: int = 0) -> None:
         """Start a run: e_bar = e(0), so e - e_bar = 0 lies in Z. ``wheel_speeds`` is the
         command the robot runs at now, for the acceleration limit; by default the
-        feedforward."""
-        self.nominal = _measured(error).copy()
+        feedforward. ``start`` is the sample of a trajectory the run starts at."""
+        nominal = _measured(error).copy()
+        self._k = _start_sample(self._samples, start)
+        if self._samples is not None:
+            self._select(self._k)
+        self.nominal = nominal
         self._guard.reset(wheel_speeds, self._feedforward)
         self._planner.reset()
         if self._outside is not None:
             self._outside.reset()
         self._ready = True
+
+    def _select(self, k: int) -> None:
+        samples = self._samples
+        assert samples is not None  # only called on a time-varying problem
+        samples.check_sample(k)
+        self._planner.select(k)
+        if self._outside is not None:
+            self._outside.select(k)
+        self._feedforward = self._guard.feedforward = samples.feedforward[k]
+        self._ref_base = -self._feedforward
+        self._output_base = self._output_bases[k]
+        self._input_map, self._plan_map = self._input_maps[k].T, self._plan_maps[k].T
 
     def _reference(self, e: FloatArray, nominal: FloatArray) -> FloatArray | None:
         if self._steps_free:
@@ -540,6 +730,8 @@ class RobustLMPC:
 
     def step_measured(self, e: FloatArray) -> ControlStep:
         """:meth:`step` for an e already checked (a finite contiguous float64 (3,) array)."""
+        if self._samples is not None:
+            self._select(self._k)
         nominal = self.nominal
         outside = self._outside
         recovered = outside is not None and self._membership_gauge(e, nominal) > 0.0
@@ -559,5 +751,6 @@ class RobustLMPC:
         m = self._inputs
         saturated = self._guard.apply(out, e)
         self.nominal = out[3 * m:]
+        self._k += 1
         return ControlStep(out[:m], out[m:2 * m], out[2 * m:3 * m], solution.status, source,
                            solution.iterations, solution.solve_time, saturated, recovered)

@@ -335,7 +335,8 @@ class MujocoPlant:
         e0 = as_vector(initial_error, "initial error", 3)
         reference = self.model.reference
         pose = pose_from_error(reference.pose(0.0), e0)
-        v, omega = reference.speed, reference.turn_rate
+        speeds, turn_rates = reference.velocities(0, 1)
+        v, omega = float(speeds[0]), float(turn_rates[0])
         wheels = (v - 0.5 * omega * self._h) / self._r, (v + 0.5 * omega * self._h) / self._r
         data = self.mj_data
         self._reset_data(self.mj_model, data)

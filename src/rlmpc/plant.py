@@ -158,7 +158,8 @@ def draw_slips(nominal: ArrayLike, spread: ArrayLike, steps: int, seed: int) -> 
 
 
 class LinearPlant:
-    """``e(k+1) = A e(k) + B (w(k) - w_ff) + d(k)`` with d(k) = ``disturbances[k]``.
+    """``e(k+1) = A(k) e(k) + B(k) (w(k) - w_ff(k)) + d(k)`` with d(k) = ``disturbances[k]``
+    (A, B and w_ff constant on a circle).
 
     Its pose is derived from the error and the reference (``derived_pose``), so a
     simulation can compute all poses after the run.
@@ -169,10 +170,21 @@ class LinearPlant:
     def __init__(self, model: ErrorModel, disturbances: ArrayLike) -> None:
         self.model = model
         self.disturbances = np.asarray(disturbances, dtype=np.float64).reshape(-1, 3)
-        a, b = model.matrices
-        # e+ = [A B] [e; w] + (d(k) - B w_ff): one affine map per step
-        self._map = np.asfortranarray(np.hstack([a, b]))
-        self._offsets = np.ascontiguousarray(self.disturbances - b @ model.feedforward)
+        count = self.disturbances.shape[0]
+        if not model.time_varying:
+            a, b = model.matrices
+            # e+ = [A B] [e; w] + (d(k) - B w_ff): one affine map per step
+            self._map = np.asfortranarray(np.hstack([a, b]))
+            self._maps = None
+            self._offsets = np.ascontiguousarray(self.disturbances - b @ model.feedforward)
+        else:
+            a_k, b_k = model.matrices_along(0, max(count, 1))
+            feedforward = model.feedforward_along(0, max(count, 1))
+            # stored transposed: _maps[k].T is the Fortran-ordered [A(k) B(k)]
+            self._maps = np.ascontiguousarray(np.concatenate([a_k, b_k], axis=2).transpose(0, 2, 1))
+            self._map = self._maps[0].T
+            self._offsets = np.ascontiguousarray(
+                self.disturbances - np.einsum("kij,kj->ki", b_k, feedforward)[:count])
         self.error = np.zeros(3)
         self.time = 0.0
 
@@ -194,7 +206,8 @@ class LinearPlant:
     def step(self, k: int, wheel_speeds: FloatArray) -> FloatArray:
         """The next error (a new array) after applying ``wheel_speeds`` during step k."""
         error = np.empty(3)
-        affine_into(error, self._map, self._offsets[k], self.error,
+        affine_into(error, self._map if self._maps is None else self._maps[k].T,
+                    self._offsets[k], self.error,
                     np.ascontiguousarray(wheel_speeds, dtype=np.float64))
         self.error = error
         self.time += self.model.ts
@@ -226,7 +239,7 @@ class NonlinearPlant:
         self.pose = np.zeros(3)
         self.error = np.zeros(3)
         self.time = 0.0
-        self.wheels = model.feedforward.copy()
+        self.wheels = model.feedforward_along(0, 1)[0]
         self.slip_record: list[FloatArray] = []
         self.wheel_speed_record: list[FloatArray] = []
 
@@ -239,7 +252,7 @@ class NonlinearPlant:
         self.time = 0.0
         self.error = as_vector(initial_error, "initial error", 3)
         self.pose = pose_from_error(self.model.reference.pose(0.0), self.error)
-        self.wheels = self.model.feedforward.copy()
+        self.wheels = self.model.feedforward_along(0, 1)[0]
         self.slip_record, self.wheel_speed_record = [], []
         return self.error
 

@@ -248,6 +248,12 @@ def _layout(condensed: Condensation, basis: LaguerreBasis,
                    np.ascontiguousarray(check_map.transpose(0, 2, 1)), check_base, slack)
 
 
+def _window_views(layout: _Layout, w: int) -> tuple:  # type: ignore[type-arg]
+    return (layout.hessian[w], layout.linear[w], layout.constraints[w], layout.offset[w],
+            layout.lower[w], layout.upper[w], layout.moving_map_t[w].T, layout.moving_base[w],
+            layout.check_map_t[w].T, layout.check_base[w], float(layout.slack[w]))
+
+
 def _one_window(condensed: Condensation) -> Condensation:
     return Condensation(*(np.asarray(part)[np.newaxis] for part in condensed))
 
@@ -322,12 +328,12 @@ class CondensedQP:
 
     def _take(self, layout: _Layout, w: int) -> None:
         """Make window w's arrays the QP's (views, no copies)."""
-        self.hessian, self.linear = layout.hessian[w], layout.linear[w]  # f = linear @ e0
-        self.constraints, self.offset = layout.constraints[w], layout.offset[w]
-        self.lower, self.upper = layout.lower[w], layout.upper[w]
-        self._moving_map, self._moving_base = layout.moving_map_t[w].T, layout.moving_base[w]
-        self._check_map, self._check_base = layout.check_map_t[w].T, layout.check_base[w]
-        self._slack = float(layout.slack[w])
+        self._adopt(_window_views(layout, w))
+
+    def _adopt(self, views: tuple) -> None:  # type: ignore[type-arg]
+        (self.hessian, self.linear, self.constraints, self.offset, self.lower, self.upper,
+         self._moving_map, self._moving_base, self._check_map, self._check_base,
+         self._slack) = views  # f = linear @ e0
 
     def new_daqp_model(self) -> daqp.Model:
         """A ``daqp.Model`` set up with H, C and the bounds for e0 = 0, and this QP's
@@ -466,8 +472,9 @@ class TimeVaryingQP(CondensedQP):
         self._layout = _layout(condensation, basis, state_bounds, input_bounds,
                                input_step_bounds, primal_tolerance)
         self.windows = int(self._layout.hessian.shape[0])
-        self.window = 0
-        self._structure_stale = False  # the DAQP model holds window `window`'s H and C
+        self._views = [_window_views(self._layout, w) for w in range(self.windows)]
+        self.window = 0  # the window the arrays and the DAQP model hold
+        self._wanted = 0  # the window selected for the next solve or test
         self._set_up(basis, self._layout, input_step_bounds is not None, max_iterations,
                      primal_tolerance)
 
@@ -477,20 +484,34 @@ class TimeVaryingQP(CondensedQP):
         return int(sum(part.nbytes for part in self._layout))
 
     def select(self, k: int) -> None:
-        """Use window k (0 <= k < windows) from the next solve on."""
-        if k == self.window:
-            return
+        """Use window k (0 <= k < windows) from the next solve or feasibility test on; the
+        arrays and DAQP's H and C are switched only when one is asked for."""
         if not 0 <= k < self.windows:
             raise ParameterError(
                 f"sample {k} is outside the {self.windows} windows of this QP (the reference's "
                 "samples); a run cannot go past the end of its reference")
-        self._take(self._layout, k)
-        self.window = k
-        self._structure_stale = True
+        self._wanted = k
+
+    def _switch(self) -> None:
+        self._adopt(self._views[self._wanted])
+        self.window = self._wanted
+        self._model.update(H=self.hessian, A=self.constraints)
 
     def solve(self, e0: FloatArray, ref: FloatArray | None = None) -> QPSolution:
         """:meth:`CondensedQP.solve` on the selected window."""
-        if self._structure_stale:
-            self._model.update(H=self.hessian, A=self.constraints)
-            self._structure_stale = False
+        if self._wanted != self.window:
+            self._switch()
         return super().solve(e0, ref)
+
+    def is_feasible(self, eta: FloatArray, e0: FloatArray, ref: FloatArray | None = None) -> bool:
+        """:meth:`CondensedQP.is_feasible` on the selected window."""
+        if self._wanted != self.window:
+            self._switch()
+        return super().is_feasible(eta, e0, ref)
+
+    def data(self, e0: FloatArray,
+             ref: FloatArray | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """:meth:`CondensedQP.data` on the selected window."""
+        if self._wanted != self.window:
+            self._switch()
+        return super().data(e0, ref)

@@ -1,0 +1,333 @@
+"""A tube guaranteed for every reference inside a speed envelope, offline.
+
+Along a trajectory v_r(k) and omega_r(k) vary, so the deviation ``y = e - e_bar`` of the tube
+law (Eqs. 14-18) obeys ``y(k+1) = A_K(k) y(k) + d(k)`` with ``A_K(k) = A(k) + B(k) K``, a
+linear system whose matrix moves inside the set
+
+.. math:: \\mathcal A_K = \\{A(v, \\omega) + B(v, \\omega) K :
+          v \\in [v_{min}, v_{max}],\\ \\omega \\in [\\omega_{min}, \\omega_{max}]\\}
+
+(a polytopic LDI). One gain K and one set Z serve every reference in the envelope if
+``A Z + D subseteq Z`` for every A in it.
+
+Method (multiplicative uncertainty treated as an additive, state-dependent disturbance, as
+in Langson, Chryssochoos, Rakovic and Mayne 2004 and Fleming, Kouvaritakis and Cannon 2015):
+
+1. **Interval enclosure.** Every A in the set lies in ``A_mid +- R`` entrywise
+   (:func:`interval_enclosure`). Under Euler A and B are affine in (v, omega), so the
+   enclosure is exact; under ZOH v enters affinely and omega is gridded, each entry's grid
+   range being widened by its Lipschitz bound times half the grid step
+   (``|dA/domega| <= Ts e^{|A_c| Ts}``, ``|dB/domega| <= Ts^2/2 e^{|A_c| Ts} |B_c|``).
+2. **Spread.** For y in Z, ``(A - A_mid) y`` lies in the box ``W(Z)`` of half-widths
+   ``R h_Z``, where ``h_Z`` are Z's half-widths (Z is symmetric about 0).
+3. **Fixed point.** Z is Rakovic et al.'s (2005) mRPI approximation for the centre loop
+   ``A_mid`` and the disturbance ``D + W``; W is grown until ``W(Z) <= W`` (a few
+   iterations). Then ``A y + d in A_mid Z + W(Z) + D subseteq Z``: Z is RPI for every A of
+   the envelope, hence for every reference inside it.
+
+The certificate is checked exactly, twice: (a) the containment for the centre loop and
+``D + W`` (Rakovic's certificate on D's facets, or every facet of Z) together with
+``W(Z) <= W`` componentwise, which is sufficient for the whole envelope; (b) independently,
+``A_K,i Z + D subseteq Z`` on every facet of Z for each of the envelope's four vertices,
+which under Euler is also sufficient by convexity (the set is their convex hull) and under
+ZOH is necessary. With a constant reference the envelope is a point, R = 0, W = 0 and Z is
+exactly the paper's tube.
+
+The tightening follows the feedforward: ``E - Z``, ``U(k) - K Z = [w_min - w_ff(k) +
+h_KZ, w_max - w_ff(k) - h_KZ]``, and input steps ``[-s, s] - (K (A_mid - I) Z + K (D + W))``
+shifted by the feedforward's own step (see :mod:`rlmpc.tube`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._checks import FloatArray, check_finite_scalar, show
+from .error_model import ErrorModel
+from .errors import EmptyTightenedSetError, ParameterError, SetComputationError
+from .lqr import LinearQuadraticRegulator
+from .mrpi import MinimalRPIApproximation, minimal_rpi_approximation
+from .problem import TrackingProblem
+from .reference import Reference
+from .tube import (InvarianceCheck, certify_invariance, check_invariance, step_tightening,
+                   tighten_box)
+from .zonotope import Zonotope
+
+__all__ = [
+    "EnvelopeTube", "IntervalModel", "SpeedEnvelope", "check_envelope_vertices",
+    "design_envelope_tube", "interval_enclosure",
+]
+
+ZOH_GRID = 513  # omega samples of the ZOH enclosure (its padding shrinks as 1 / grid)
+
+
+@dataclass(frozen=True)
+class SpeedEnvelope:
+    """The reference velocities a tube is designed for: v_r in ``speed``, omega_r in
+    ``turn_rate``. v_min must be > 0: at v_r = omega_r = 0 the linearisation is not
+    stabilisable (e_y is uncontrollable), so no common K exists for an envelope that
+    contains that point.
+
+    Attributes:
+        speed: (v_min, v_max), m/s.
+        turn_rate: (omega_min, omega_max), rad/s.
+    """
+
+    speed: tuple[float, float]
+    turn_rate: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        pairs = []
+        for name, value, unit in (("speed", self.speed, "m/s"),
+                                  ("turn_rate", self.turn_rate, "rad/s")):
+            if not isinstance(value, (tuple, list, np.ndarray)) or len(value) != 2:
+                raise ParameterError(
+                    f"envelope {name} must be a pair (min, max) in {unit}, got {show(value)}")
+            low, high = (check_finite_scalar(v, f"envelope {name}") for v in value)
+            if low > high:
+                raise ParameterError(
+                    f"envelope {name} must be (min, max) with min <= max, got {(low, high)}")
+            pairs.append((low, high))
+        if pairs[0][0] <= 0.0:
+            raise ParameterError(
+                f"envelope speed must stay above 0 m/s, got v_min = {pairs[0][0]}: at v_r = 0 "
+                "the tracking error e_y cannot be controlled; keep the profile's v_min > 0")
+        object.__setattr__(self, "speed", pairs[0])
+        object.__setattr__(self, "turn_rate", pairs[1])
+
+    @classmethod
+    def of(cls, reference: Reference, samples: int, margin: float = 0.0) -> SpeedEnvelope:
+        """The smallest envelope holding the first ``samples`` samples of ``reference``
+        (the horizon's extension included by the caller's count), widened by ``margin``
+        times its extent on each side."""
+        v, w = reference.velocities(0, samples)
+        v_low, v_high, w_low, w_high = (float(np.min(v)), float(np.max(v)),
+                                        float(np.min(w)), float(np.max(w)))
+        dv, dw = margin * (v_high - v_low), margin * (w_high - w_low)
+        return cls((max(v_low - dv, 0.5 * v_low), v_high + dv), (w_low - dw, w_high + dw))
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        """(v, omega) at the middle of the envelope."""
+        return 0.5 * (self.speed[0] + self.speed[1]), 0.5 * (self.turn_rate[0] + self.turn_rate[1])
+
+    @property
+    def vertices(self) -> FloatArray:
+        """The four corners (v, omega), shape (4, 2)."""
+        return np.array([[v, w] for v in self.speed for w in self.turn_rate])
+
+    def contains(self, speeds: ArrayLike, turn_rates: ArrayLike, tolerance: float = 1e-12) -> bool:
+        """Whether every (v, omega) pair lies inside the envelope."""
+        v, w = np.asarray(speeds, dtype=np.float64), np.asarray(turn_rates, dtype=np.float64)
+        return bool(np.all((v >= self.speed[0] - tolerance) & (v <= self.speed[1] + tolerance)
+                           & (w >= self.turn_rate[0] - tolerance)
+                           & (w <= self.turn_rate[1] + tolerance)))
+
+    def describe(self) -> str:
+        return (f"v_r in [{self.speed[0]:.4g}, {self.speed[1]:.4g}] m/s, omega_r in "
+                f"[{self.turn_rate[0]:.4g}, {self.turn_rate[1]:.4g}] rad/s")
+
+
+class IntervalModel(NamedTuple):
+    """Entrywise enclosure ``A in a_mid +- a_radius``, ``B in b_mid +- b_radius`` of every
+    (A, B) of an envelope."""
+
+    a_mid: FloatArray
+    a_radius: FloatArray
+    b_mid: FloatArray
+    b_radius: FloatArray
+
+    def closed_loop(self, gain: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(centre, radius) of ``A + B K``: ``a_mid + b_mid K`` and ``a_radius + b_radius |K|``."""
+        return self.a_mid + self.b_mid @ gain, self.a_radius + self.b_radius @ np.abs(gain)
+
+
+def interval_enclosure(model: ErrorModel, envelope: SpeedEnvelope,
+                       grid: int = ZOH_GRID) -> IntervalModel:
+    """:class:`IntervalModel` of the model's (A(v, omega), B(v, omega)) over the envelope
+    (module docstring, step 1)."""
+    (v_low, v_high), (w_low, w_high) = envelope.speed, envelope.turn_rate
+    if model.discretisation == "euler" or w_low == w_high:
+        # Affine in v (and, under Euler, in omega): the corners bound every entry exactly.
+        omegas = np.array([w_low, w_high]) if model.discretisation == "euler" else np.array([w_low])
+        padding_a = padding_b = 0.0
+    else:
+        omegas = np.linspace(w_low, w_high, grid)
+        ts = model.ts
+        growth = math.exp((math.sqrt(2.0) * max(abs(w_low), abs(w_high)) + v_high) * ts)
+        input_norm = float(np.linalg.norm(_input_matrix(model), 2))
+        half_step = 0.5 * (w_high - w_low) / (grid - 1)
+        padding_a = ts * growth * half_step
+        padding_b = 0.5 * ts * ts * growth * input_norm * half_step
+    speeds = np.repeat([v_low, v_high], omegas.size)
+    a, b = model.discrete_matrices(speeds, np.tile(omegas, 2))
+    a_low, a_high = a.min(axis=0) - padding_a, a.max(axis=0) + padding_a
+    b_low, b_high = b.min(axis=0) - padding_b, b.max(axis=0) + padding_b
+    if padding_a:  # the third row of A is [0, 0, 1] and of B constant: exact
+        a_low[2], a_high[2] = a[0, 2], a[0, 2]
+    return IntervalModel(0.5 * (a_low + a_high), 0.5 * (a_high - a_low),
+                         0.5 * (b_low + b_high), 0.5 * (b_high - b_low))
+
+
+def _input_matrix(model: ErrorModel) -> FloatArray:
+    robot = model.robot
+    r, h = robot.wheel_radius, robot.track_width
+    gain_l, gain_r = 1.0 - robot.slip_left, 1.0 - robot.slip_right
+    return -r * np.array([[gain_l / 2, gain_r / 2], [0.0, 0.0], [-gain_l / h, gain_r / h]])
+
+
+def check_envelope_vertices(gain: FloatArray, z: Zonotope, d: Zonotope, model: ErrorModel,
+                            envelope: SpeedEnvelope,
+                            tolerance: float = 1e-9) -> tuple[InvarianceCheck, ...]:
+    """``A_K,i Z + D subseteq Z`` on every facet of Z, for each vertex i of the envelope
+    (module docstring, check b)."""
+    vertices = envelope.vertices
+    a, b = model.discrete_matrices(vertices[:, 0], vertices[:, 1])
+    return tuple(check_invariance(a[i] + b[i] @ gain, z, d, tolerance)
+                 for i in range(vertices.shape[0]))
+
+
+@dataclass(frozen=True)
+class EnvelopeTube:
+    """The tube for an envelope and its certificate (module docstring).
+
+    Attributes:
+        envelope: the velocities it is valid for.
+        gain: K, the ancillary gain for every sample.
+        closed_loop: A_mid + B_mid K, the centre loop Z is computed for.
+        closed_loop_radius: the entrywise radius R of A + B K over the envelope.
+        rpi: the mRPI approximation of the centre loop for D + W.
+        spread: half-widths of W, the box that covers ``(A - A_mid) Z``.
+        check: certificate (a) for the centre loop and D + W.
+        spread_covered: ``R h_Z <= W`` componentwise (certificate (a), second part).
+        vertex_checks: certificate (b), one per vertex.
+        iterations: fixed-point iterations used.
+        error_lower, error_upper: E - Z.
+        feedback_margin: h_KZ per wheel: U(k) - K Z is U(k) shrunk by it on both sides.
+        step_lower, step_upper: the nominal input-step box (Np, m) before the feedforward's
+            own step is taken off, or None without an acceleration limit.
+    """
+
+    envelope: SpeedEnvelope
+    gain: FloatArray
+    closed_loop: FloatArray
+    closed_loop_radius: FloatArray
+    rpi: MinimalRPIApproximation
+    spread: FloatArray
+    check: InvarianceCheck
+    spread_covered: bool
+    vertex_checks: tuple[InvarianceCheck, ...]
+    iterations: int
+    error_lower: FloatArray
+    error_upper: FloatArray
+    feedback_margin: FloatArray
+    step_lower: FloatArray | None = None
+    step_upper: FloatArray | None = None
+
+    @property
+    def z(self) -> Zonotope:
+        return self.rpi.set
+
+    @property
+    def invariant(self) -> bool:
+        """Certificate (a) holds: Z is RPI for every A of the envelope."""
+        return self.check.invariant and self.spread_covered
+
+    @property
+    def vertex_margin(self) -> float:
+        """The worst facet violation over the envelope's vertices (<= 0: all contained)."""
+        return max(check.max_violation for check in self.vertex_checks)
+
+    def feedback_bounds(self, problem: TrackingProblem, start: int,
+                        count: int) -> tuple[FloatArray, FloatArray]:
+        """U(k) - K Z for k = start..start+count-1, shape (count, 2) each."""
+        lower, upper = problem.feedback_bounds_along(start, count)
+        return lower + self.feedback_margin, upper - self.feedback_margin
+
+
+def _with_spread(d: Zonotope, spread: FloatArray) -> Zonotope:
+    if not np.any(spread > 0.0):
+        return d  # a point envelope: exactly the paper's D
+    return d + Zonotope(np.zeros(d.dim), np.diag(spread)[:, spread > 0.0])
+
+
+def design_envelope_tube(problem: TrackingProblem, envelope: SpeedEnvelope,
+                         lqr: LinearQuadraticRegulator, horizon: int, epsilon: float = 1e-5,
+                         flat_inflation: float = 1e-3, verification: str = "certificate",
+                         samples: int | None = None, growth: float = 1.02,
+                         max_iterations: int = 50) -> EnvelopeTube:
+    """K (``lqr.k``), Z and the tightening for every reference inside ``envelope``
+    (module docstring); ``samples`` is how many samples of the problem's reference the
+    feedforward checks cover (default: the whole reference).
+
+    Raises SetComputationError if the fixed point is not reached (the envelope is too wide
+    for one K) and EmptyTightenedSetError if a tightened set is empty; both name the
+    envelope and suggest a slower profile.
+    """
+    if verification not in ("certificate", "facets"):
+        raise ParameterError(
+            f"verification must be 'certificate' or 'facets', got {show(verification)}")
+    model, d = problem.model, problem.disturbance
+    gain = lqr.k
+    a_mid, radius = interval_enclosure(model, envelope).closed_loop(gain)
+    named = f"the envelope {envelope.describe()}"
+    spread = np.zeros(d.dim)
+    rpi = None
+    for iteration in range(1, max_iterations + 1):
+        rpi = minimal_rpi_approximation(a_mid, _with_spread(d, spread), epsilon, flat_inflation)
+        needed = radius @ rpi.set.halfwidths()
+        if np.all(needed <= spread):
+            break
+        if np.any(rpi.set.halfwidths() > problem.error_limit):
+            raise EmptyTightenedSetError(
+                f"no tube fits E for {named}: Z grows to half-widths "
+                f"{np.round(rpi.set.halfwidths(), 4).tolist()} beyond E "
+                f"{problem.error_limit.tolist()}; use a slower profile or a narrower envelope")
+        spread = growth * needed
+    else:
+        raise SetComputationError(
+            f"the tube for {named} did not settle in {max_iterations} iterations; use a slower "
+            "profile or a narrower envelope")
+    assert rpi is not None  # the loop ran at least once
+    widened = _with_spread(d, spread)
+    check = (certify_invariance(a_mid, rpi, widened) if verification == "certificate"
+             else check_invariance(a_mid, rpi.set, widened))
+    if not check.invariant:
+        raise SetComputationError(
+            f"Z fails its invariance check for {named} by {check.max_violation:.3g}; lower "
+            "epsilon or report this model")
+    z = rpi.set
+    vertex_checks = check_envelope_vertices(gain, z, d, model, envelope)
+    error_lower, error_upper = tighten_box(
+        -problem.error_limit, problem.error_limit, z, "E - Z", f"the tube for {named}")
+    margin = z.linear_map(gain).support(np.eye(gain.shape[0]))
+    samples = getattr(model.reference, "steps", 1) if samples is None else samples
+    lower, upper = problem.feedback_bounds_along(0, samples)
+    free = np.minimum(-(lower + margin), upper - margin)  # room of u = 0 inside U(k) - K Z
+    if np.any(free <= 0.0):
+        k = int(np.unravel_index(int(np.argmin(free)), free.shape)[0])
+        feedforward = model.feedforward_along(k, 1)[0]
+        raise EmptyTightenedSetError(
+            f"the feedforward {np.round(feedforward, 3).tolist()} rad/s at sample {k} leaves "
+            f"no room inside U - K Z (K Z needs {np.round(margin, 3).tolist()} rad/s inside "
+            f"the wheel limits {problem.wheel_speed_bounds}) for {named}; use a slower profile")
+    step_lower = step_upper = None
+    limit = problem.wheel_step_limit
+    if limit is not None:
+        step_lower, step_upper = step_tightening(limit, gain, a_mid, z, widened, horizon)
+        feedforward = model.feedforward_along(0, samples + 1)
+        jumps = np.abs(np.diff(feedforward, axis=0))
+        room = np.minimum(step_upper[-1], -step_lower[-1])
+        if horizon > 1 and np.any(jumps >= room):
+            k = int(np.unravel_index(int(np.argmax(jumps - room)), jumps.shape)[0])
+            raise EmptyTightenedSetError(
+                f"the feedforward changes by {np.round(jumps[k], 3).tolist()} rad/s at sample "
+                f"{k + 1}, more than the tightened wheel step {np.round(room, 3).tolist()} rad/s "
+                f"leaves for {named}; use a profile with gentler acceleration")
+    return EnvelopeTube(envelope, gain, a_mid, radius, rpi, spread, check, True, vertex_checks,
+                        iteration, error_lower, error_upper, margin, step_lower, step_upper)
