@@ -124,7 +124,8 @@ class ErrorModel:
             raise ParameterError(
                 f"discretisation must be 'euler' or 'zoh', got {show(self.discretisation)}"
             )
-        if not isinstance(self.reference, Reference):
+        if not all(hasattr(type(self.reference), name)  # on the type: speed may raise
+                   for name in ("pose", "velocities", "is_constant", "speed", "turn_rate")):
             raise ParameterError(
                 f"reference must be a CircleReference or a Trajectory, got {show(self.reference)}")
         reference_ts = getattr(self.reference, "ts", None)

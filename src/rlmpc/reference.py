@@ -13,7 +13,7 @@ varies, and then the error model is time-varying.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Protocol
 
 import numpy as np
 
@@ -22,7 +22,6 @@ from ._checks import FloatArray, check_finite_scalar, check_positive
 __all__ = ["CircleReference", "Reference"]
 
 
-@runtime_checkable
 class Reference(Protocol):
     """What the error model, the plants and the controllers need of a reference.
 
