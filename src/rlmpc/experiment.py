@@ -35,6 +35,7 @@ from ._checks import (FloatArray, as_vector, check_finite_scalar, check_positive
                       check_positive_int, show)
 from .adaptive import SlipAdaptiveController
 from .controller import LMPC, RobustLMPC, Verification
+from .envelope import EnvelopeTube
 from .errors import ParameterError
 from .estimation import SlipEstimator
 from .laguerre import LaguerreBasis
@@ -163,7 +164,7 @@ class ExperimentResult:
 
     config: ExperimentConfig
     problem: TrackingProblem
-    tube: TubeTightening
+    tube: TubeTightening | EnvelopeTube
     results: dict[str, ClosedLoopResult] = field(default_factory=dict)
     decision_variables: dict[str, int] = field(default_factory=dict)
 
@@ -241,7 +242,7 @@ def model_plant(config: ExperimentConfig, problem: TrackingProblem) -> LinearPla
 
 def _controllers(
     problem: TrackingProblem, config: ExperimentConfig
-) -> tuple[dict[str, AnyController], TubeTightening]:
+) -> tuple[dict[str, AnyController], TubeTightening | EnvelopeTube]:
     """The four controllers, and the tube they share (Z does not depend on the basis)."""
     # The reported tube (robust LMPC's) is checked exhaustively, on every facet of Z.
     controllers = {name: build_controller(name, problem, config,
@@ -265,9 +266,14 @@ def run_experiment(
             spread = [config.slip_spread] * 2
             d = slip_disturbance_set(problem.model, spread, problem.wheel_speed_bounds)
             problem = replace(problem, disturbance=d)
+    steps = config.steps
+    samples = getattr(problem.model.reference, "steps", None)
+    if samples is not None and steps > samples:
+        raise ParameterError(
+            f"the run asks for {steps} steps but its reference ends after {samples} samples; "
+            f"a run on a trajectory ends where the trajectory ends: set steps <= {samples}")
     controllers, tube = _controllers(problem, config)
     facets = tube.z.facets()
-    steps = config.steps
     e0 = np.asarray(config.initial_error, dtype=np.float64)
     realisation = draw_realisation(config, problem, config.seed)
 

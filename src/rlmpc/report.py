@@ -21,8 +21,11 @@ from typing import Any
 
 import numpy as np
 
+from .envelope import EnvelopeTube
 from .experiment import LABELS, ExperimentResult
+from .problem import TrackingProblem
 from .simulation import ClosedLoopResult
+from .tube import TubeTightening
 
 __all__ = [
     "PAPER_TABLE_1",
@@ -78,6 +81,42 @@ def _slip_summary(result: ClosedLoopResult) -> dict[str, Any]:
             if np.isfinite(values).any()}
 
 
+def _feedback_summary(tube: TubeTightening | EnvelopeTube,
+                      problem: TrackingProblem) -> dict[str, Any]:
+    """U and U - K Z at the first sample; for an envelope tube also the envelope, the spread
+    box W and both certificates (:mod:`rlmpc.envelope`)."""
+    if isinstance(tube, TubeTightening):
+        return {"tightened_feedback_bounds": [tube.feedback_lower[0].tolist(),
+                                              tube.feedback_upper[0].tolist()],
+                "feedback_bounds": [b.tolist() for b in problem.feedback_bounds]}
+    lower, upper = (bound[0] for bound in problem.feedback_bounds_along(0, 1))
+    return {
+        "tightened_feedback_bounds": [(lower + tube.feedback_margin).tolist(),
+                                      (upper - tube.feedback_margin).tolist()],
+        "feedback_bounds": [lower.tolist(), upper.tolist()],
+        "feedback_margin_K_Z": tube.feedback_margin.tolist(),
+        "envelope": {"speed": list(tube.envelope.speed),
+                     "turn_rate": list(tube.envelope.turn_rate)},
+        "spread_halfwidths": tube.spread.tolist(),
+        "spread_covered": tube.spread_covered,
+        "fixed_point_iterations": tube.iterations,
+        "vertex_max_violation": tube.vertex_margin,
+        "vertex_facets_checked": sum(check.facets for check in tube.vertex_checks),
+    }
+
+
+def _reference_summary(problem: TrackingProblem) -> dict[str, Any]:
+    reference = problem.model.reference
+    if not problem.model.time_varying:
+        return {"kind": "circle", "speed": reference.speed, "turn_rate": reference.turn_rate}
+    speeds, turn_rates = reference.velocities(0, reference.steps)  # type: ignore[attr-defined]
+    return {"kind": getattr(reference, "name", "") or "trajectory",
+            "samples": int(reference.steps),  # type: ignore[attr-defined]
+            "closed": bool(getattr(reference, "closed", False)),
+            "speed_range": [float(speeds.min()), float(speeds.max())],
+            "turn_rate_range": [float(turn_rates.min()), float(turn_rates.max())]}
+
+
 def summary(experiment: ExperimentResult) -> dict[str, Any]:
     """The content of summary.json."""
     tube = experiment.tube
@@ -123,10 +162,9 @@ def summary(experiment: ExperimentResult) -> dict[str, Any]:
             "gain_K": tube.gain.tolist(),
             "spectral_radius_A_K": float(np.max(np.abs(np.linalg.eigvals(tube.closed_loop)))),
             "tightened_error_bounds": tube.error_upper.tolist(),
-            "tightened_feedback_bounds": [tube.feedback_lower[0].tolist(),
-                                          tube.feedback_upper[0].tolist()],
-            "feedback_bounds": [b.tolist() for b in problem.feedback_bounds],
+            **_feedback_summary(tube, problem),
         },
+        "reference": _reference_summary(problem),
         "controllers": {
             name: _controller_summary(result, experiment.decision_variables[name])
             for name, result in experiment.results.items()
