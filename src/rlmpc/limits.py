@@ -31,6 +31,8 @@ MAX_TIME                   1e4 [0.2]        the sampling time, s
 MAX_WEIGHT                 1e9 [3000]       |entries| of the weights Q and R (files)
 MAX_FILE_BYTES             100,000 [1.5 kB] bytes of a scenario file
 MAX_NESTING                32 [3]           nesting of lists and tables in a file
+MAX_PATH_FILE_BYTES        10,000,000       bytes of a path (CSV) file
+MAX_PATH_POINTS            100,000          waypoints or rows of one reference path
 MAX_YAML_MERGED            10,000           entries copied by YAML merge keys (<<)
 MAX_WHEEL_ACCELERATION     1e6 [none]       wheel acceleration limit, rad/s^2
 MAX_FRICTION               100 [1]          floor friction coefficient of the MuJoCo robot
@@ -46,7 +48,8 @@ __all__ = [
     "BYTES_PER_STEP", "MAX_CAMPAIGN_ROWS", "MAX_CHUNKS", "MAX_DECISION_VARIABLES",
     "MAX_FILE_BYTES", "MAX_FRICTION", "MAX_GRID_POINTS", "MAX_PHYSICAL",
     "MAX_WHEEL_ACCELERATION", "MAX_HORIZON", "MAX_INPUTS", "MAX_LAGUERRE_ORDER",
-    "MAX_LENGTH", "MAX_MATRIX_BYTES", "MAX_NESTING", "MAX_RUNS", "MAX_SEED", "MAX_STEPS",
+    "MAX_LENGTH", "MAX_MATRIX_BYTES", "MAX_NESTING", "MAX_PATH_FILE_BYTES", "MAX_PATH_POINTS",
+    "MAX_RUNS", "MAX_SEED", "MAX_STEPS",
     "MAX_TIME", "MAX_WEIGHT", "MAX_WHEEL_SPEED", "MAX_WORKERS", "MAX_YAML_MERGED",
     "MIN_EPSILON", "SHOWN_CHARACTERS", "basis_bytes", "experiment_bytes", "format_bytes",
 ]
@@ -74,6 +77,8 @@ MAX_WHEEL_ACCELERATION = 1e6
 MAX_FRICTION = 100.0
 MAX_PHYSICAL = 1e6
 MAX_NESTING = 32
+MAX_PATH_FILE_BYTES = 10_000_000
+MAX_PATH_POINTS = 100_000
 SHOWN_CHARACTERS = 80
 
 # Measured: run_experiment keeps about 2.4 kB per step at its peak (four controllers, two
