@@ -45,15 +45,14 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, check_finite_scalar, show
+from ._checks import FloatArray, show
 from .error_model import ErrorModel
 from .errors import EmptyTightenedSetError, ParameterError, SetComputationError
 from .lqr import LinearQuadraticRegulator
 from .mrpi import MinimalRPIApproximation, minimal_rpi_approximation
 from .problem import TrackingProblem
-from .reference import Reference
+from .reference import SpeedEnvelope
 from .tube import (InvarianceCheck, certify_invariance, check_invariance, step_tightening,
                    tighten_box)
 from .zonotope import Zonotope
@@ -64,73 +63,6 @@ __all__ = [
 ]
 
 ZOH_GRID = 513  # omega samples of the ZOH enclosure (its padding shrinks as 1 / grid)
-
-
-@dataclass(frozen=True)
-class SpeedEnvelope:
-    """The reference velocities a tube is designed for: v_r in ``speed``, omega_r in
-    ``turn_rate``. v_min must be > 0: at v_r = omega_r = 0 the linearisation is not
-    stabilisable (e_y is uncontrollable), so no common K exists for an envelope that
-    contains that point.
-
-    Attributes:
-        speed: (v_min, v_max), m/s.
-        turn_rate: (omega_min, omega_max), rad/s.
-    """
-
-    speed: tuple[float, float]
-    turn_rate: tuple[float, float]
-
-    def __post_init__(self) -> None:
-        pairs = []
-        for name, value, unit in (("speed", self.speed, "m/s"),
-                                  ("turn_rate", self.turn_rate, "rad/s")):
-            if not isinstance(value, (tuple, list, np.ndarray)) or len(value) != 2:
-                raise ParameterError(
-                    f"envelope {name} must be a pair (min, max) in {unit}, got {show(value)}")
-            low, high = (check_finite_scalar(v, f"envelope {name}") for v in value)
-            if low > high:
-                raise ParameterError(
-                    f"envelope {name} must be (min, max) with min <= max, got {(low, high)}")
-            pairs.append((low, high))
-        if pairs[0][0] <= 0.0:
-            raise ParameterError(
-                f"envelope speed must stay above 0 m/s, got v_min = {pairs[0][0]}: at v_r = 0 "
-                "the tracking error e_y cannot be controlled; keep the profile's v_min > 0")
-        object.__setattr__(self, "speed", pairs[0])
-        object.__setattr__(self, "turn_rate", pairs[1])
-
-    @classmethod
-    def of(cls, reference: Reference, samples: int, margin: float = 0.0) -> SpeedEnvelope:
-        """The smallest envelope holding the first ``samples`` samples of ``reference``
-        (the horizon's extension included by the caller's count), widened by ``margin``
-        times its extent on each side."""
-        v, w = reference.velocities(0, samples)
-        v_low, v_high, w_low, w_high = (float(np.min(v)), float(np.max(v)),
-                                        float(np.min(w)), float(np.max(w)))
-        dv, dw = margin * (v_high - v_low), margin * (w_high - w_low)
-        return cls((max(v_low - dv, 0.5 * v_low), v_high + dv), (w_low - dw, w_high + dw))
-
-    @property
-    def centre(self) -> tuple[float, float]:
-        """(v, omega) at the middle of the envelope."""
-        return 0.5 * (self.speed[0] + self.speed[1]), 0.5 * (self.turn_rate[0] + self.turn_rate[1])
-
-    @property
-    def vertices(self) -> FloatArray:
-        """The four corners (v, omega), shape (4, 2)."""
-        return np.array([[v, w] for v in self.speed for w in self.turn_rate])
-
-    def contains(self, speeds: ArrayLike, turn_rates: ArrayLike, tolerance: float = 1e-12) -> bool:
-        """Whether every (v, omega) pair lies inside the envelope."""
-        v, w = np.asarray(speeds, dtype=np.float64), np.asarray(turn_rates, dtype=np.float64)
-        return bool(np.all((v >= self.speed[0] - tolerance) & (v <= self.speed[1] + tolerance)
-                           & (w >= self.turn_rate[0] - tolerance)
-                           & (w <= self.turn_rate[1] + tolerance)))
-
-    def describe(self) -> str:
-        return (f"v_r in [{self.speed[0]:.4g}, {self.speed[1]:.4g}] m/s, omega_r in "
-                f"[{self.turn_rate[0]:.4g}, {self.turn_rate[1]:.4g}] rad/s")
 
 
 class IntervalModel(NamedTuple):
