@@ -243,7 +243,7 @@ def test_untimed_csv_is_a_waypoint_path(tmp_path):
     ("0,0,0\n1,1,1\n", "row 1"),
     ("0,0\n1,nan\n", "row 2"),
     ("t,x,y,theta\n0,0,0,0\n0,1,0,0\n", "row 3"),
-    ("0,0,0,0\n1,-1,0,0\n", "sample 0"),
+    ("0,0,0,0\n1,-1,0,0\n", "sample 0 (t = 0 s, row 1)"),
     ("0,0\n", "2 rows"),
     ("0,0\n0,0\n", "row 2"),
 ])

@@ -30,6 +30,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -84,8 +85,11 @@ def _arc_poses(start: FloatArray, speeds: FloatArray, turn_rates: FloatArray,
     return np.stack([x, y, theta], axis=-1)
 
 
-def _arc_velocities(poses: FloatArray, ts: float, where: str) -> tuple[FloatArray, FloatArray]:
+def _arc_velocities(poses: FloatArray, ts: float, where: str,
+                    near: Callable[[int], str] = lambda k: "") -> tuple[FloatArray, FloatArray]:
     """(v_k, omega_k) of the arc rule between consecutive poses (N+1, 3), N samples.
+
+    ``near(k)`` adds to a refusal where sample k comes from (e.g. a file's row).
 
     Refuses (PathError) a step that turns by pi or more (the arc is ambiguous) and a chord
     that does not point forwards along the arc (v <= 0: reversing is not supported).
@@ -96,7 +100,7 @@ def _arc_velocities(poses: FloatArray, ts: float, where: str) -> tuple[FloatArra
     if big.size:
         k = int(big[0])
         raise PathError(f"{where}the heading turns {turn[k]:.3g} rad between samples {k} and "
-                        f"{k + 1} (pi or more); sample faster (smaller ts)")
+                        f"{k + 1}{near(k)} (pi or more); sample faster (smaller ts)")
     mid = poses[:-1, 2] + 0.5 * turn
     along = delta[:, 0] * np.cos(mid) + delta[:, 1] * np.sin(mid)
     chord = np.hypot(delta[:, 0], delta[:, 1])
@@ -104,7 +108,7 @@ def _arc_velocities(poses: FloatArray, ts: float, where: str) -> tuple[FloatArra
     if backward.size:
         k = int(backward[0])
         raise PathError(
-            f"{where}sample {k} (t = {k * ts:.6g} s) moves {along[k]:.3g} m along its "
+            f"{where}sample {k} (t = {k * ts:.6g} s{near(k)}) moves {along[k]:.3g} m along its "
             "heading, not forwards: reversing and standing still are not supported; keep "
             "the path moving forwards")
     speeds = chord / (ts * np.sinc(turn / (2.0 * np.pi)))
@@ -867,13 +871,17 @@ def waypoint_trajectory(points: ArrayLike, ts: float, limits: SpeedLimits,
 
 def _read_rows(path: str | os.PathLike[str]) -> tuple[str, list[list[float]], list[int]]:
     """(the file's name, its numeric rows, their 1-based line numbers); header optional."""
-    where = f"{os.fspath(path)}: "
+    try:
+        text_name = os.fspath(path)
+    except TypeError:
+        raise PathError(f"path must be a file name, got {show(path)}") from None
+    # a long name is cut so that the message stays one short line
+    where = f"{text_name if len(text_name) <= 200 else show(text_name, 200)}: "
     try:
         size = os.stat(path).st_size
-    except (OSError, TypeError, ValueError) as e:
-        raise PathError(f"{show(os.fspath(path) if isinstance(path, (str, os.PathLike)) else path)}"
-                        f": cannot read the path file ({type(e).__name__}); check the name"
-                        ) from None
+    except (OSError, ValueError) as e:
+        raise PathError(f"{where}cannot read the path file ({type(e).__name__}); check the "
+                        "name") from None
     if size > _limits.MAX_PATH_FILE_BYTES:
         raise PathError(f"{where}the file has {_limits.format_bytes(size)}, more than "
                         f"{_limits.format_bytes(_limits.MAX_PATH_FILE_BYTES)} "
@@ -946,7 +954,7 @@ def trajectory_from_csv(path: str | os.PathLike[str], ts: float, limits: SpeedLi
     ts = _check_ts(ts)
     where, rows, lines = _read_rows(path)
     data = np.array(rows)
-    label = os.path.splitext(os.path.basename(os.fspath(path)))[0]
+    label = os.path.splitext(os.path.basename(where[:-2]))[0]
     if data.shape[1] == 2:
         array = _check_points(data, bool(closed), where, lines)
         return _spline_trajectory(array, ts, limits, bool(closed), where, label)
@@ -967,10 +975,12 @@ def trajectory_from_csv(path: str | os.PathLike[str], ts: float, limits: SpeedLi
     spline = CubicSpline(t, states, axis=0)
     sample_times = t[0] + np.arange(steps + 1) * ts
     poses = spline(sample_times)
-    try:
-        speeds, turn_rates = _arc_velocities(poses, ts, where)
-    except PathError as e:
-        raise PathError(f"{e} (rows from {lines[0]})") from None
+
+    def near(k: int) -> str:  # the file's row where sample k starts
+        j = int(np.clip(np.searchsorted(t, sample_times[k], side="right") - 1, 0, t.size - 1))
+        return f", row {lines[j]}"
+
+    speeds, turn_rates = _arc_velocities(poses, ts, where, near)
     reason = _sampled_violation(speeds, turn_rates, ts, limits, bool(closed))
     if reason:
         raise PathError(f"{where}the file's timing breaks the limits: {reason}; slow the "
