@@ -357,7 +357,7 @@ def _trace(run: int, name: str, result: ClosedLoopResult, nominal: FloatArray,
 def run_chunk(chunk: Chunk) -> dict[str, Any]:
     """Run one chunk (in a worker); return its rows, error envelopes and traces."""
     scenario = chunk.scenario
-    steps = scenario.steps
+    steps = scenario.run_steps()
     params = {key: getattr(scenario, key) for key in GRID_KEYS}
     rows: list[dict[str, Any]] = []
     envelopes: dict[str, list[FloatArray]] = {}
@@ -398,7 +398,7 @@ def _calm(scenario: Scenario, item: _Prepared, e0: FloatArray) -> FloatArray:
     """The controller's disturbance-free run from e0 (its tube centre), cached per e0."""
     key = tuple(e0.tolist())
     if key not in item.calm:
-        steps = scenario.steps
+        steps = scenario.run_steps()
         if len(item.calm) > 64:  # random initial errors: keep the cache small
             item.calm.clear()
         plant = model_plant(scenario.experiment_config(), item.problem)
@@ -917,7 +917,7 @@ def summary(spec: CampaignSpec, store: dict[str, list[Any]], halfwidths: list[Fl
         "campaign": {
             "runs_per_point": spec.runs, "points": len(points), "rows": int(names.size),
             "controllers": list(spec.controllers), "seed": spec.campaign_seed,
-            "plant": scenario.plant, "steps": scenario.steps,
+            "plant": scenario.plant, "steps": scenario.run_steps(),
             "disturbance": scenario.disturbance, "disturbance_set": scenario.disturbance_set,
             "chunks": chunks, "chunks_run_by_last_call": chunks_run,
             "wall_time_of_last_call_s": elapsed, "workers_note":

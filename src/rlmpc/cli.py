@@ -208,7 +208,7 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
     content = json.loads((args.out / "summary.json").read_text())
     campaign = content["campaign"]
     print(f"{campaign['rows']} rows = {spec.runs} runs x {campaign['points']} grid point(s) x "
-          f"{len(spec.controllers)} controller(s), {spec.scenario.steps} steps; "
+          f"{len(spec.controllers)} controller(s), {spec.scenario.run_steps()} steps; "
           f"{result.chunks_run} of {result.chunks} chunks run now in {result.wall_time_s:.1f} s")
     print(f"{'controller':<12} {'tube exits':>10} {'runs out':>8} {'max gauge':>9} "
           f"{'violations':>10} {'QP failures':>11} {'fallbacks':>9} {'p99 |final e_x| cm':>18}")

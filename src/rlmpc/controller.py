@@ -325,9 +325,9 @@ class _Samples:
     its horizon extension, the centre LQR (terminal weight P, emergency gain) and the
     condensation of every window (module docstring)."""
 
-    def __init__(self, problem: TrackingProblem, basis: LaguerreBasis,
-                 envelope: SpeedEnvelope | None) -> None:
+    def __init__(self, problem: TrackingProblem, basis: LaguerreBasis) -> None:
         model = problem.model
+        envelope = problem.envelope
         self.windows = int(getattr(model.reference, "steps", 1))
         steps = basis.horizon
         self.envelope = (SpeedEnvelope.of(model.reference, self.windows + steps)
@@ -399,7 +399,7 @@ class LMPC:
     robust = False
 
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
-                 max_iterations: int = 1000, envelope: SpeedEnvelope | None = None) -> None:
+                 max_iterations: int = 1000) -> None:
         _check_controller_arguments(problem, basis, max_iterations)
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
@@ -407,7 +407,7 @@ class LMPC:
         error_bounds = (-problem.error_limit, problem.error_limit)
         m = 2
         self._samples = None if not problem.model.time_varying else _Samples(
-            problem, self.basis, envelope)
+            problem, self.basis)
         samples = self._samples
         if samples is None:
             a, b = problem.model.matrices
@@ -581,8 +581,8 @@ class RobustLMPC:
     ``recovery=False`` turns that off, for a study of the plain tube law).
 
     On a sampled trajectory the tube is :func:`~rlmpc.envelope.design_envelope_tube` for
-    ``envelope`` (default: the smallest one holding the reference), and A, B, w_ff and the
-    boxes follow the sample.
+    ``problem.envelope`` (default: the smallest one holding the reference), and A, B, w_ff
+    and the boxes follow the sample.
     """
 
     robust = True
@@ -590,14 +590,14 @@ class RobustLMPC:
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
                  epsilon: float = 1e-5, flat_inflation: float = 1e-3,
                  max_iterations: int = 1000, verification: Verification = "certificate",
-                 recovery: bool = True, envelope: SpeedEnvelope | None = None) -> None:
+                 recovery: bool = True) -> None:
         _check_controller_arguments(problem, basis, max_iterations)
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
         steps = self.basis.horizon
         n, m = 3, 2
         self._samples = None if not problem.model.time_varying else _Samples(
-            problem, self.basis, envelope)
+            problem, self.basis)
         samples = self._samples
         untightened = (-problem.error_limit, problem.error_limit)
         self.tube: TubeTightening | EnvelopeTube

@@ -23,7 +23,7 @@ from ._checks import (FloatArray, as_vector, check_finite_scalar, check_positive
                       check_symmetric_psd, show)
 from .error_model import Discretisation, ErrorModel
 from .errors import ParameterError
-from .reference import CircleReference
+from .reference import CircleReference, SpeedEnvelope
 from .robot import DifferentialDriveRobot
 from .zonotope import Zonotope
 
@@ -65,6 +65,9 @@ class TrackingProblem:
         disturbance: D, a zonotope in error coordinates.
         wheel_acceleration_limit: a_max on each total wheel speed, rad/s^2, or None (no
             limit); the controllers keep ``|w(k) - w(k-1)| <= Ts a_max``.
+        envelope: the reference velocities the robust controller's tube must hold for
+            (:class:`~rlmpc.reference.SpeedEnvelope`), for a sampled trajectory; None: the
+            smallest envelope holding the trajectory and its horizon.
     """
 
     model: ErrorModel = field(default_factory=lambda: ErrorModel(discretisation="euler"))
@@ -76,6 +79,7 @@ class TrackingProblem:
         default_factory=lambda: Zonotope.box([-0.015, 0.0, -0.015], [0.015, 0.0, 0.015])
     )
     wheel_acceleration_limit: float | None = None  # rad/s^2
+    envelope: SpeedEnvelope | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "q", check_symmetric_psd(self.q, "Q", 3, definite=False))
@@ -98,6 +102,8 @@ class TrackingProblem:
         if self.wheel_acceleration_limit is not None:
             object.__setattr__(self, "wheel_acceleration_limit", check_positive(
                 self.wheel_acceleration_limit, "wheel_acceleration_limit", "rad/s^2"))
+        if self.envelope is not None and not isinstance(self.envelope, SpeedEnvelope):
+            raise ParameterError(f"envelope must be a SpeedEnvelope or None, got {show(self.envelope)}")
         samples = getattr(self.model.reference, "steps", 1)
         feedforward = self.model.feedforward_along(0, samples)
         outside = np.flatnonzero(np.any((feedforward <= low) | (feedforward >= high), axis=1))

@@ -9,7 +9,17 @@ key left out takes the paper's value (Sec. V), so the paper's scenario,
 table         keys
 ============= =========================================================================
 robot         wheel_radius (m), track_width h (m), nominal_slip [i_l, i_r]
-reference     radius (m), angular_rate (rad/s), clockwise, center [x, y] (m), phase (rad)
+reference     kind ("circle" | "line" | "figure_eight" | "waypoints" | "file" | "random");
+              circle: radius (m), angular_rate (rad/s), clockwise, center [x, y] (m),
+              phase (rad); line: length (m), speed (m/s), heading (rad), start [x, y];
+              figure_eight: size (m), period (s), laps, center; waypoints: points
+              [[x, y], ..] (m), closed; file: path (CSV of t, x, y, theta or of x, y,
+              relative to the scenario file), closed; random: seed, count, step (m),
+              max_turn (rad) (a seeded random smooth path)
+profile       speed profile of untimed paths: min_speed, max_speed (m/s), max_acceleration
+              (m/s^2), max_turn_rate (rad/s), wheel_margin (rad/s), acceleration_share
+envelope      speed [v_min, v_max] (m/s), turn_rate [min, max] (rad/s): the velocities the
+              tube holds for (default: those of the reference), margin (widens it)
 model         ts (s), discretisation ("euler" = Eq. 6, "zoh")
 limits        error [e_x m, e_y m, e_theta rad] (half-widths of E), wheel_speed [min, max],
               wheel_acceleration (rad/s^2, optional)
@@ -27,7 +37,8 @@ mujoco        chassis_mass, wheel_mass (kg), floor_friction, ground_drag (N s/m)
               torque_limit (N m), servo_gain (N m s/rad), timestep (s), impratio
 campaign      seed, initial_error_low, initial_error_high (a box e(0) is drawn from)
 campaign.grid lists of slip_spread, pole, horizon, epsilon, floor_friction, ground_drag,
-              actuator_lag (their product is the grid)
+              actuator_lag, path_seed, max_speed, envelope_margin, figure_eight_period
+              (their product is the grid)
 ============= =========================================================================
 
 Validation is by a schema written out below: an unknown key, a value of the wrong type or
@@ -69,8 +80,11 @@ from .laguerre import LaguerreBasis
 from .mujoco_robot import MujocoRobot
 from .plant import PlantSpec, SlipEvent
 from .problem import TrackingProblem, slip_disturbance_set
-from .reference import CircleReference
+from .errors import PathError
+from .reference import CircleReference, Reference, SpeedEnvelope
 from .robot import DifferentialDriveRobot
+from .trajectory import (SpeedLimits, Trajectory, figure_eight_trajectory, line_trajectory,
+                         random_smooth_path, trajectory_from_csv, waypoint_trajectory)
 from .zonotope import Zonotope
 
 __all__ = ["GRID_KEYS", "Scenario", "load_scenario", "paper_scenario", "to_toml"]
@@ -84,6 +98,7 @@ def _diagonal(values: Vector) -> Matrix:
     return tuple(tuple(float(values[i]) if i == j else 0.0 for j in range(n)) for i in range(n))
 
 
+REFERENCE_KINDS = ("circle", "line", "figure_eight", "waypoints", "file", "random")
 _PAPER_Q = _diagonal((3000.0, 400.0, 1.0))  # 100 diag(30, 4, 0.01)
 _PAPER_R = _diagonal((0.25, 0.25))
 
@@ -104,6 +119,31 @@ class Scenario:
     clockwise: bool = True
     center: Vector = (0.0, 0.0)  # m
     phase: float = 0.0  # rad
+    reference_kind: Literal["circle", "line", "figure_eight", "waypoints", "file",
+                            "random"] = "circle"
+    line_length: float = 10.0  # m
+    line_speed: float = 0.4  # m/s
+    line_heading: float = 0.0  # rad
+    line_start: Vector = (0.0, 0.0)  # m
+    figure_eight_size: float = 6.0  # m, the lemniscate's total width
+    figure_eight_period: float = 60.0  # s per lap
+    laps: int = 1
+    waypoints: tuple[Vector, ...] | None = None  # [[x, y], ...] m
+    closed: bool = False
+    path_file: str | None = None  # absolute, resolved against the scenario file
+    path_seed: int = 0
+    path_count: int = 8
+    path_step: float = 2.0  # m
+    path_max_turn: float = 1.0  # rad
+    min_speed: float = 0.2  # m/s
+    max_speed: float = 0.6  # m/s
+    max_acceleration: float = 0.5  # m/s^2
+    max_turn_rate: float | None = 0.4  # rad/s
+    wheel_margin: float = 3.0  # rad/s
+    acceleration_share: float = 0.5
+    envelope_speed: Vector | None = None  # [v_min, v_max] m/s
+    envelope_turn_rate: Vector | None = None  # [min, max] rad/s
+    envelope_margin: float = 0.0
     ts: float = 0.2  # s
     discretisation: Literal["euler", "zoh"] = "euler"
     error_limit: Vector = (0.5, 0.5, 0.5)  # m, m, rad
@@ -119,7 +159,7 @@ class Scenario:
     horizon: int = 15
     epsilon: float = 1e-5
     plant: Literal["linear", "nonlinear", "mujoco"] = "linear"
-    steps: int = 160
+    steps: int | None = None  # None: one lap of the circle, or the whole trajectory
     seed: int = 0
     initial_error: Vector = (-0.10, -0.20, -0.20)  # m, m, rad
     campaign_seed: int = 0
@@ -143,17 +183,83 @@ class Scenario:
     physics_timestep: float = MujocoRobot.timestep  # s
     impratio: float = MujocoRobot.impratio
 
+    def robot(self) -> DifferentialDriveRobot:
+        return DifferentialDriveRobot(self.wheel_radius, self.track_width, *self.nominal_slip)
+
+    def speed_limits(self) -> SpeedLimits:
+        """What the speed profile of an untimed path respects (the ``[profile]`` table)."""
+        return SpeedLimits(
+            self.robot(), (self.wheel_speed_bounds[0], self.wheel_speed_bounds[1]),
+            self.wheel_acceleration, self.wheel_margin, self.acceleration_share,
+            self.max_acceleration, self.min_speed, self.max_speed,
+            max_turn_rate=self.max_turn_rate)
+
+    def reference(self) -> Reference:
+        """The reference of the ``[reference]`` table: the circle, or a sampled trajectory."""
+        kind = self.reference_kind
+        if kind == "circle":
+            return CircleReference(self.radius, self.angular_rate, self.clockwise,
+                                   self.center[0], self.center[1], self.phase)
+        if kind == "line":
+            return line_trajectory(self.line_length, self.line_speed, self.ts,
+                                   (self.line_start[0], self.line_start[1], self.line_heading))
+        if kind == "figure_eight":
+            return figure_eight_trajectory(self.figure_eight_size, self.figure_eight_period,
+                                           self.ts, self.laps, self.center)
+        if kind == "waypoints":
+            if self.waypoints is None:
+                raise PathError("reference.kind = \"waypoints\" needs reference.points = "
+                                "[[x, y], ...] (at least 2 points, in m)")
+            return waypoint_trajectory(np.array(self.waypoints), self.ts, self.speed_limits(),
+                                       self.closed)
+        if kind == "file":
+            if self.path_file is None:
+                raise PathError("reference.kind = \"file\" needs reference.path = \"...\" (a "
+                                "CSV of t, x, y, theta or of x, y, relative to the scenario)")
+            return trajectory_from_csv(self.path_file, self.ts, self.speed_limits(),
+                                       self.closed)
+        points = random_smooth_path(self.path_seed, self.path_count, self.path_step,
+                                    self.path_max_turn)
+        return waypoint_trajectory(points, self.ts, self.speed_limits(), self.closed)
+
+    def run_steps(self, reference: Reference | None = None) -> int:
+        """``steps``, or by default one lap of the circle (160 on the paper's) or the whole
+        trajectory (a run on a trajectory ends where it ends)."""
+        if self.steps is not None:
+            return self.steps
+        reference = self.reference() if reference is None else reference
+        if isinstance(reference, CircleReference):
+            return max(1, round(2.0 * math.pi / (reference.angular_rate * self.ts)))
+        return int(reference.steps)  # type: ignore[attr-defined]
+
+    def envelope(self, reference: Reference) -> SpeedEnvelope | None:
+        """The ``[envelope]`` table for a trajectory: given bounds, or the reference's own
+        widened by ``margin``; None for the circle (its tube is the paper's)."""
+        if not isinstance(reference, Trajectory):
+            return None
+        if self.envelope_speed is None and self.envelope_turn_rate is None:
+            if self.envelope_margin == 0.0:
+                return None
+            return SpeedEnvelope.of(reference, reference.steps + self.horizon,
+                                    self.envelope_margin)
+        derived = SpeedEnvelope.of(reference, reference.steps + self.horizon,
+                                   self.envelope_margin)
+        speed = derived.speed if self.envelope_speed is None else tuple(self.envelope_speed)
+        turn = (derived.turn_rate if self.envelope_turn_rate is None
+                else tuple(self.envelope_turn_rate))
+        return SpeedEnvelope(speed, turn)  # type: ignore[arg-type]
+
     def problem(self) -> TrackingProblem:
-        """The tracking problem: model, weights, E, wheel limits and D (box or from slip)."""
-        robot = DifferentialDriveRobot(self.wheel_radius, self.track_width, *self.nominal_slip)
-        reference = CircleReference(self.radius, self.angular_rate, self.clockwise,
-                                    self.center[0], self.center[1], self.phase)
+        """The tracking problem: model, weights, E, wheel limits and D (box or from slip),
+        and for a trajectory its envelope."""
+        robot = self.robot()
+        reference = self.reference()
         model = ErrorModel(robot, reference, self.ts, self.discretisation)
         bounds = (self.wheel_speed_bounds[0], self.wheel_speed_bounds[1])
         half = np.asarray(self.disturbance_box)
         problem = TrackingProblem(model, np.array(self.q), np.array(self.r),
                                   np.array(self.error_limit), bounds, Zonotope.box(-half, half),
-                                  self.wheel_acceleration)
+                                  self.wheel_acceleration, self.envelope(reference))
         if self.disturbance_set == "slip":
             d = slip_disturbance_set(model, [self.slip_spread] * 2, bounds)
             problem = replace(problem, disturbance=d)
@@ -166,7 +272,7 @@ class Scenario:
     def experiment_config(self) -> ExperimentConfig:
         """The settings :func:`rlmpc.run_experiment` takes, beside :meth:`problem`."""
         return ExperimentConfig(
-            plant=self.plant, steps=self.steps, seed=self.seed, disturbance=self.disturbance,
+            plant=self.plant, steps=self.run_steps(), seed=self.seed, disturbance=self.disturbance,
             slip_spread=self.slip_spread, disturbance_set=self.disturbance_set,
             initial_error=(self.initial_error[0], self.initial_error[1], self.initial_error[2]),
             epsilon=self.epsilon, discretisation=self.discretisation, pole=self.pole,
@@ -341,6 +447,19 @@ class _Choice(_Type):
         return value
 
 
+class _Text(_Type):
+    """A short printable string (a file name)."""
+
+    allowed = "a string of at most 4096 printable characters"
+
+    def check(self, value: Any, key: str, source: str) -> str:
+        if not isinstance(value, str):
+            raise self.fail(value, key, source)
+        if not value or len(value) > 4096 or not value.isprintable():
+            raise self.fail(value, key, source, "is empty, too long or not printable")
+        return value
+
+
 class _List(_Type):
     """A list of ``size`` elements of one type (any length >= 1 if size is None)."""
 
@@ -470,6 +589,9 @@ _GRID_TYPES: dict[str, _Type] = {
     "slip_spread": _SLIP, "pole": _SLIP, "horizon": _HORIZON, "epsilon": _EPSILON,
     "floor_friction": _Number(0.0, limits.MAX_FRICTION, low_open=True),
     "ground_drag": _Number(0.0, limits.MAX_PHYSICAL), "actuator_lag": _Number(0.0, limits.MAX_TIME),
+    "path_seed": _SEED, "max_speed": _Number(0.0, 100.0, low_open=True, unit="m/s"),
+    "envelope_margin": _Number(0.0, 10.0), "figure_eight_period": _Number(
+        0.0, limits.MAX_TIME, low_open=True, unit="s"),
 }
 GRID_KEYS = tuple(_GRID_TYPES)
 
@@ -488,6 +610,40 @@ _SCHEMA: dict[str, dict[str, tuple[str, _Type]]] = {
         "clockwise": ("clockwise", _Boolean()),
         "center": ("center", _List(_Number(limit=_LENGTH), 2, "[x, y] in m")),
         "phase": ("phase", _Number(unit="rad", limit=_LENGTH)),
+        "kind": ("reference_kind", _Choice(*REFERENCE_KINDS)),
+        "length": ("line_length", _Number(0.0, low_open=True, unit="m", limit=_LENGTH)),
+        "speed": ("line_speed", _Number(0.0, 100.0, low_open=True, unit="m/s")),
+        "heading": ("line_heading", _Number(unit="rad", limit=_LENGTH)),
+        "start": ("line_start", _List(_Number(limit=_LENGTH), 2, "[x, y] in m")),
+        "size": ("figure_eight_size", _Number(0.0, low_open=True, unit="m", limit=_LENGTH)),
+        "period": ("figure_eight_period", _Number(0.0, limits.MAX_TIME, low_open=True,
+                                                  unit="s")),
+        "laps": ("laps", _Integer(1, 1000)),
+        "points": ("waypoints", _List(_List(_Number(limit=_LENGTH), 2, "[x, y] in m"), None,
+                                      "[[x, y], ...] in m", max_size=limits.MAX_PATH_POINTS)),
+        "closed": ("closed", _Boolean()),
+        "path": ("path_file", _Text()),
+        "seed": ("path_seed", _SEED),
+        "count": ("path_count", _Integer(2, 1000)),
+        "step": ("path_step", _Number(0.0, low_open=True, unit="m", limit=_LENGTH)),
+        "max_turn": ("path_max_turn", _Number(0.0, 2.6, unit="rad")),
+    },
+    "profile": {
+        "min_speed": ("min_speed", _Number(0.0, 100.0, low_open=True, unit="m/s")),
+        "max_speed": ("max_speed", _Number(0.0, 100.0, low_open=True, unit="m/s")),
+        "max_acceleration": ("max_acceleration", _Number(0.0, 1000.0, low_open=True,
+                                                         unit="m/s^2")),
+        "max_turn_rate": ("max_turn_rate", _Number(0.0, limits.MAX_WHEEL_SPEED, low_open=True,
+                                                   unit="rad/s")),
+        "wheel_margin": ("wheel_margin", _Number(0.0, limits.MAX_WHEEL_SPEED, unit="rad/s")),
+        "acceleration_share": ("acceleration_share", _Number(0.0, 1.0, low_open=True)),
+    },
+    "envelope": {
+        "speed": ("envelope_speed", _List(_Number(0.0, 100.0, low_open=True), 2,
+                                          "[v_min, v_max] in m/s")),
+        "turn_rate": ("envelope_turn_rate", _List(_Number(limit=limits.MAX_WHEEL_SPEED), 2,
+                                                  "[min, max] in rad/s")),
+        "margin": ("envelope_margin", _Number(0.0, 10.0)),
     },
     "model": {
         "ts": ("ts", _Number(0.0, low_open=True, unit="s", limit=limits.MAX_TIME)),
@@ -567,7 +723,7 @@ def _unknown(key: str, value: Any, known: list[str], source: str) -> ScenarioErr
                          f"{', '.join(known)}")
 
 
-def _parse(data: Any, source: str) -> Scenario:
+def _parse(data: Any, source: str, base: Path | None = None) -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"{source}: the file must hold tables (a mapping), got "
                             f"{_kind_of(data)} {_show(data)}; allowed: {', '.join(_SCHEMA)}")
@@ -590,6 +746,9 @@ def _parse(data: Any, source: str) -> Scenario:
             else:
                 name, kind = keys[key]
                 values[name] = kind.check(value, dotted, source)
+    path_file = values.get("path_file")
+    if path_file is not None and base is not None and not Path(path_file).is_absolute():
+        values["path_file"] = str((base / path_file).resolve())  # relative to the scenario
     scenario = Scenario(**values)
     _check_consistent(scenario, source)
     return scenario
@@ -624,6 +783,9 @@ def _check_consistent(scenario: Scenario, source: str) -> None:
     and D from slip; pole, horizon, epsilon: the experiment settings, each checked on its
     own), so checking every value of every grid axis once, with the other axes at their
     first value, covers every grid point: sum of the axis lengths builds, not their product.
+    The exception is the reference, built from path_seed, max_speed, figure_eight_period and
+    envelope_margin together: a combination of two of them that fails where each alone
+    passes is found when its grid point runs, with the same typed error.
     """
     low, high = scenario.initial_error_low, scenario.initial_error_high
     if (low is None) != (high is None):
@@ -637,6 +799,7 @@ def _check_consistent(scenario: Scenario, source: str) -> None:
     for name, values in scenario.grid:
         checks += [{**first, name: value} for value in values[1:]]
     problem_built = set()
+    reference_keys = ("path_seed", "max_speed", "figure_eight_period", "envelope_margin")
     for point in checks:
         at = scenario.at(point)
         nominal = np.asarray(at.nominal_slip)
@@ -662,12 +825,21 @@ def _check_consistent(scenario: Scenario, source: str) -> None:
             # Floating-point trouble (values in range whose combination overflows) raises
             # here instead of printing RuntimeWarnings; underflow to 0 is harmless.
             with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
-                at.experiment_config()
-                # The problem depends on the grid only through slip_spread (D from slip).
+                # The problem depends on the grid through slip_spread (D from slip) and the
+                # keys of the reference; each axis is built against the others' first value.
                 spread = at.slip_spread if at.disturbance_set == "slip" else None
-                if spread not in problem_built:
-                    problem_built.add(spread)
+                built = (spread, *(getattr(at, key) for key in reference_keys))
+                if built not in problem_built:
+                    problem_built.add(built)
+                    reference = at.reference()
+                    samples = getattr(reference, "steps", None)
+                    if at.steps is not None and samples is not None and at.steps > samples:
+                        raise ParameterError(
+                            f"run.steps = {at.steps} is longer than the reference's {samples} "
+                            "samples; a run on a trajectory ends where it ends: leave steps "
+                            "out or lower it")
                     at.problem()
+                at.experiment_config()
                 if at.plant == "mujoco":
                     at.mujoco_robot().substeps(at.ts)
         except ParameterError as e:
@@ -881,7 +1053,7 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
         raise ScenarioError(f"{source}: cannot read the scenario file: "
                             f"{_abbreviated(str(e), 200)}") from None
     data = _read_toml(text, source) if suffix == ".toml" else _read_yaml(text, source)
-    return _parse(data, source)
+    return _parse(data, source, path.parent)
 
 
 def paper_scenario() -> Scenario:

@@ -429,6 +429,9 @@ class SpeedLimits:
         max_acceleration: m/s^2, the path acceleration cap (always applied).
         min_speed: m/s, v_min > 0 (the error model needs v_r > 0).
         max_speed: m/s cap, or None.
+        max_turn_rate: rad/s cap on |omega_r| = |kappa| v, or None. The tube is designed for
+            the envelope of the profile's (v_r, omega_r): capping the turn rate keeps that
+            envelope narrow enough for one tube.
         start_speed: m/s at the first point; None = min_speed.
         end_speed: m/s at the last point of an open path; None = min_speed.
     """
@@ -443,6 +446,7 @@ class SpeedLimits:
     max_speed: float | None = None  # m/s
     start_speed: float | None = None  # m/s
     end_speed: float | None = None  # m/s
+    max_turn_rate: float | None = None  # rad/s
 
     def __post_init__(self) -> None:
         if not isinstance(self.robot, DifferentialDriveRobot):
@@ -484,6 +488,9 @@ class SpeedLimits:
             if cap < minimum:
                 raise ParameterError(f"max_speed {cap} m/s must be >= min_speed {minimum} m/s")
             object.__setattr__(self, "max_speed", cap)
+        if self.max_turn_rate is not None:
+            object.__setattr__(self, "max_turn_rate",
+                               check_positive(self.max_turn_rate, "max_turn_rate", "rad/s"))
         for name in ("start_speed", "end_speed"):
             value = getattr(self, name)
             if value is None:
@@ -594,6 +601,19 @@ def speed_profile(curvature: FloatArray, ds: float, limits: SpeedLimits,
     floor = np.maximum(np.max(lower, axis=1), limits.min_speed)
     if limits.max_speed is not None:
         cap = np.minimum(cap, limits.max_speed)
+    if limits.max_turn_rate is not None:
+        with np.errstate(divide="ignore"):
+            turning = limits.max_turn_rate / np.abs(kappa)  # |omega| = |kappa| v <= cap
+        tight = np.flatnonzero(turning < floor * (1.0 - 1e-12))
+        if tight.size:
+            i = int(tight[0])
+            raise PathError(
+                f"at s = {i * ds:.4g} m (grid point {i}) the path turns with radius "
+                f"{1.0 / abs(kappa[i]):.3g} m, which at min_speed {limits.min_speed} m/s needs "
+                f"a turn rate above max_turn_rate {limits.max_turn_rate} rad/s; widen the turn "
+                "(the smallest radius is min_speed / max_turn_rate = "
+                f"{limits.min_speed / limits.max_turn_rate:.3g} m) or raise max_turn_rate")
+        cap = np.minimum(cap, turning)
     share = limits._profile_acceleration
     steep = np.max(np.abs(rate), axis=1)
     if share is not None:
