@@ -11,6 +11,10 @@ Quick use::
     controller = rlmpc.RobustLMPC(problem)
     controller.reset(e0)
     command = controller.step(e)       # command.wheel_speeds, command.status, ...
+
+Any other path is a sampled :class:`Trajectory` (``figure_eight_trajectory``,
+``waypoint_trajectory``, ``trajectory_from_csv``, ...) in the problem's model; the same
+controllers then predict along it and their tube holds over its speed envelope.
 """
 
 from __future__ import annotations
@@ -19,14 +23,17 @@ __version__ = "0.1.0"
 
 from .campaign import CampaignResult, CampaignSpec, run_campaign
 from .controller import LMPC, ControlStep, PlanSource, RobustLMPC, design_tube
+from .envelope import EnvelopeTube, design_envelope_tube
 from .error_model import ErrorModel, pose_from_error, tracking_error, wrap_angle
 from .errors import (
     CampaignError,
+    ControllerStateError,
     DependencyError,
     EmptyTightenedSetError,
     MeasurementError,
     NotStabilisableError,
     ParameterError,
+    PathError,
     RlmpcError,
     ScenarioError,
     SetComputationError,
@@ -39,17 +46,19 @@ from .lqr import LinearQuadraticRegulator, check_stabilisable
 from .mrpi import MinimalRPIApproximation, minimal_rpi_approximation
 from .plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
 from .problem import TrackingProblem, paper_problem, slip_disturbance_set
-from .qp import CondensedQP, QPSolution, QPStatus
-from .reference import CircleReference
+from .qp import CondensedQP, QPSolution, QPStatus, TimeVaryingQP
+from .reference import CircleReference, SpeedEnvelope
 from .robot import DifferentialDriveRobot
 from .scenario import Scenario, load_scenario, paper_scenario
 from .simulation import ClosedLoopResult, simulate
+from .trajectory import (SpeedLimits, Trajectory, circle_trajectory, figure_eight_trajectory,
+                         line_trajectory, random_smooth_path, trajectory_from_csv,
+                         waypoint_trajectory)
 from .tube import InvarianceCheck, TubeTightening, certify_invariance, check_invariance
 from .zonotope import Zonotope
 
 __all__ = [
     "CONTROLLERS",
-    "LMPC",
     "CampaignError",
     "CampaignResult",
     "CampaignSpec",
@@ -57,13 +66,16 @@ __all__ = [
     "ClosedLoopResult",
     "CondensedQP",
     "ControlStep",
+    "ControllerStateError",
     "DependencyError",
     "DifferentialDriveRobot",
     "EmptyTightenedSetError",
+    "EnvelopeTube",
     "ErrorModel",
     "ExperimentConfig",
     "ExperimentResult",
     "InvarianceCheck",
+    "LMPC",
     "LaguerreBasis",
     "LinearPlant",
     "LinearQuadraticRegulator",
@@ -72,6 +84,7 @@ __all__ = [
     "NonlinearPlant",
     "NotStabilisableError",
     "ParameterError",
+    "PathError",
     "PlanSource",
     "QPSolution",
     "QPStatus",
@@ -82,26 +95,37 @@ __all__ = [
     "SetComputationError",
     "ShapeError",
     "SolverError",
+    "SpeedEnvelope",
+    "SpeedLimits",
+    "TimeVaryingQP",
     "TrackingProblem",
+    "Trajectory",
     "TubeTightening",
     "Zonotope",
     "__version__",
     "certify_invariance",
     "check_invariance",
     "check_stabilisable",
+    "circle_trajectory",
+    "design_envelope_tube",
     "design_tube",
     "draw_disturbances",
     "draw_slips",
+    "figure_eight_trajectory",
     "laguerre_network",
+    "line_trajectory",
     "load_scenario",
     "minimal_rpi_approximation",
     "paper_problem",
     "paper_scenario",
     "pose_from_error",
+    "random_smooth_path",
     "run_campaign",
     "run_experiment",
     "simulate",
     "slip_disturbance_set",
     "tracking_error",
+    "trajectory_from_csv",
+    "waypoint_trajectory",
     "wrap_angle",
 ]

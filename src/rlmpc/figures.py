@@ -45,7 +45,8 @@ def _trajectory(experiment: ExperimentResult, path: Path) -> None:
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
-    ax.legend(loc="center", fontsize=8)
+    # the circle's centre is empty; any other path may cross there
+    ax.legend(loc="center" if not experiment.problem.model.time_varying else "best", fontsize=8)
     ax.set_title(f"Fig. 2: trajectory tracking ({experiment.config.plant} plant)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
