@@ -829,6 +829,21 @@ def _read_part(pa: Any, path: Path, chunk: Chunk, digest: str) -> Any:
     return table
 
 
+def _merged_envelope(first: list[FloatArray], second: list[FloatArray]) -> list[FloatArray]:
+    """The min-max envelope of two, sample by sample; grid points whose references differ
+    in length (paths of a grid) overlap on their common samples and the longer one goes on
+    alone (NaN-padding, ignored by fmin and fmax)."""
+    length = max(first[0].shape[0], second[0].shape[0])
+
+    def padded(array: FloatArray) -> FloatArray:
+        out = np.full((length, array.shape[1]), np.nan)
+        out[:array.shape[0]] = array
+        return out
+
+    a, b = [padded(x) for x in first], [padded(x) for x in second]
+    return [np.fmin(a[0], b[0]), np.fmax(a[1], b[1]), np.fmin(a[2], b[2]), np.fmax(a[3], b[3])]
+
+
 def _finish(out: Path, spec: CampaignSpec, chunks: list[Chunk], pa: Any, elapsed: float,
             chunks_run: int, digest: str) -> tuple[Path, ...]:
     """runs.parquet, summary.json and the figures, from every part (each checked again)."""
@@ -846,11 +861,9 @@ def _finish(out: Path, spec: CampaignSpec, chunks: list[Chunk], pa: Any, elapsed
     envelopes: dict[str, list[FloatArray]] = {}
     for table in tables:
         for name, arrays in json.loads(table.schema.metadata[_ENVELOPE_KEY]).items():
-            arrays = [np.asarray(a) for a in arrays]
+            arrays = [np.asarray(a, dtype=np.float64) for a in arrays]
             if name in envelopes:
-                lo_e, hi_e, lo_d, hi_d = envelopes[name]
-                arrays = [np.minimum(lo_e, arrays[0]), np.maximum(hi_e, arrays[1]),
-                          np.minimum(lo_d, arrays[2]), np.maximum(hi_d, arrays[3])]
+                arrays = _merged_envelope(envelopes[name], arrays)
             envelopes[name] = arrays
     points = spec.points()
     halfwidths = [_prepared(spec.scenario.at(p), "robust_lmpc").z.halfwidths() for p in points]
