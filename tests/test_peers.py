@@ -1,5 +1,6 @@
 """Peer controllers: same QP, same answer; do-mpc's NMPC close to ours near e = 0."""
 
+import dataclasses
 import importlib
 
 import numpy as np
@@ -16,13 +17,16 @@ from rlmpc import (
     draw_disturbances,
     paper_problem,
 )
+from rlmpc.errors import ParameterError
 from rlmpc.peers import (
     CvxpyRobustLMPC,
+    CvxpyTimeVaryingRobustLMPC,
     DoMpcTracker,
     QpsolversRobustLMPC,
     first_input_agreement,
 )
 from rlmpc.qp import QPStatus
+from rlmpc.trajectory import figure_eight_trajectory
 
 PAPER_E0 = np.array([-0.10, -0.20, -0.20])
 AGREEMENT = 1e-6  # rad/s, on u and u_bar
@@ -101,6 +105,76 @@ def test_an_infeasible_nominal_qp_is_not_reported_optimal(peer_name):
     assert step.status is not QPStatus.OPTIMAL
     assert step.source is PlanSource.EMERGENCY
     assert np.all(np.isfinite(step.wheel_speeds))
+
+
+def _figure_eight_problem():
+    problem = paper_problem()
+    trajectory = figure_eight_trajectory(6.0, 60.0, 0.2)
+    return dataclasses.replace(problem,
+                               model=dataclasses.replace(problem.model, reference=trajectory))
+
+
+@pytest.fixture(scope="module")
+def figure_eight_loop():
+    """80 steps of our robust LMPC (plain tube law) on the figure-eight, linear plant."""
+    problem = _figure_eight_problem()
+    ours = RobustLMPC(problem, recovery=False)
+    plant = LinearPlant(problem.model, draw_disturbances(problem.disturbance, 80, 11))
+    e = plant.reset(PAPER_E0)
+    ours.reset(e)
+    errors, steps = [], []
+    for k in range(80):
+        errors.append(e)
+        steps.append(ours.step(e))
+        e = plant.step(k, steps[-1].wheel_speeds)
+    return problem, ours, errors, steps
+
+
+def test_cvxpy_peer_solves_our_time_varying_windows(figure_eight_loop):
+    problem, ours, errors, steps = figure_eight_loop
+    assert all(s.status is QPStatus.OPTIMAL for s in steps)
+    peer = CvxpyTimeVaryingRobustLMPC(problem)
+    assert peer.qp.problem.is_dpp() and peer.solver_name
+    assert peer.robust and peer.decision_variables == ours.decision_variables
+    peer.reset(errors[0])
+    for k, (e, mine) in enumerate(zip(errors, steps)):
+        assert peer.sample == k
+        theirs = peer.step(e)
+        assert theirs.status is QPStatus.OPTIMAL and theirs.source is PlanSource.OPTIMAL
+        np.testing.assert_allclose(theirs.nominal_feedback, mine.nominal_feedback, rtol=0.0,
+                                   atol=AGREEMENT)
+        np.testing.assert_allclose(theirs.wheel_speeds, mine.wheel_speeds, rtol=0.0,
+                                   atol=AGREEMENT)
+    # the windows move: the first steps' feedforwards differ along the eight
+    assert not np.allclose(steps[0].wheel_speeds - steps[0].feedback,
+                           steps[-1].wheel_speeds - steps[-1].feedback)
+    assert first_input_agreement(RobustLMPC(problem, recovery=False), peer, errors) <= AGREEMENT
+
+
+def test_cvxpy_window_qp_is_the_condensed_window():
+    # Same H, F up to the factor 2 of 1/2 eta^T H eta: the optimum of window k's DAQP QP is
+    # the optimum of the CVXPY window, from an e_bar where no row binds and where one does.
+    problem = _figure_eight_problem()
+    peer = CvxpyTimeVaryingRobustLMPC(problem)
+    ours = peer.design.qp
+    for k, e0 in ((0, np.zeros(3)), (120, np.array([0.05, -0.03, 0.02])),
+                  (299, np.array([-0.10, -0.20, -0.20]))):
+        ours.select(k)
+        peer.qp.select(k)
+        mine, theirs = ours.solve(e0), peer.qp.solve(e0)
+        assert mine.is_optimal and theirs.is_optimal
+        np.testing.assert_allclose(theirs.eta, mine.eta, rtol=0.0, atol=1e-6)
+    with pytest.raises(ParameterError, match="outside the 300 windows"):
+        peer.qp.select(300)
+
+
+def test_constant_model_peers_refuse_a_trajectory():
+    problem = _figure_eight_problem()
+    for peer in (CvxpyRobustLMPC, QpsolversRobustLMPC):
+        with pytest.raises(ParameterError, match="use CvxpyTimeVaryingRobustLMPC"):
+            peer(problem)
+    with pytest.raises(ParameterError, match="on a circle use CvxpyRobustLMPC"):
+        CvxpyTimeVaryingRobustLMPC(paper_problem())
 
 
 def test_missing_package_says_how_to_install(monkeypatch):

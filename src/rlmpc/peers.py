@@ -7,10 +7,17 @@ can time "measured error in, wheel command out" for all of them alike.
 - :class:`CvxpyRobustLMPC`: the nominal QP of Eq. (12) from e_bar (Eq. 15) written as a
   parametrised CVXPY problem (DPP: compiled once, re-solved with new data), solved by the
   solver CVXPY picks, with our offline tube design and the tube law of Eq. (14).
+- :class:`CvxpyTimeVaryingRobustLMPC`: the same on a sampled trajectory: our
+  :class:`~rlmpc.controller.RobustLMPC` (envelope tube, per-sample maps and feedforward)
+  whose planner solves each sample's QP window as a parametrised CVXPY problem.
 - :class:`QpsolversRobustLMPC`: our condensed QP (:class:`~rlmpc.qp.CondensedQP`) handed
   densely to ``qpsolvers`` each step (quadprog by default), same tube law.
 - :class:`DoMpcTracker`: do-mpc's nonlinear MPC (CasADi + IPOPT) of the slipping robot on
   its pose, tracking the time-varying reference; a different (nonlinear, non-robust) problem.
+
+:class:`CvxpyRobustLMPC` and :class:`QpsolversRobustLMPC` predict with the constant model
+of a circle; on a sampled trajectory they refuse the problem (use
+:class:`CvxpyTimeVaryingRobustLMPC`).
 
 The two robust peers solve the same QP as :class:`~rlmpc.controller.RobustLMPC` and keep its
 fallback chain (shifted plan, then emergency law), so on every step where all solvers reach
@@ -36,15 +43,16 @@ from numpy.typing import ArrayLike
 from ._checks import FloatArray
 from .controller import ControlStep, PlanSource, RobustLMPC, _measured, _PlanFollower
 from .error_model import pose_from_error
-from .errors import DependencyError
+from .errors import DependencyError, ParameterError
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .problem import TrackingProblem
-from .qp import CondensedQP, QPSolution, QPStatus, prediction_matrices
+from .qp import CondensedQP, QPSolution, QPStatus, TimeVaryingQP, prediction_matrices
 
 __all__ = [
     "CVXPY_TOLERANCES",
     "CvxpyRobustLMPC",
+    "CvxpyTimeVaryingRobustLMPC",
     "DoMpcTracker",
     "QpsolversRobustLMPC",
     "first_input_agreement",
@@ -75,6 +83,10 @@ class _RobustPeer:
 
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None,
                  epsilon: float) -> None:
+        if problem.model.time_varying:
+            raise ParameterError(
+                f"{type(self).__name__} predicts with a constant model and the problem's "
+                "reference is a sampled trajectory; use CvxpyTimeVaryingRobustLMPC")
         # The offline part (P, K, Z, E - Z, U - K Z) is ours: it is not what is compared.
         self.design = RobustLMPC(problem, basis, epsilon=epsilon)
         self.problem = problem
@@ -150,7 +162,51 @@ def _square_root(weight: ArrayLike) -> FloatArray:
     return np.asarray((vectors * np.sqrt(np.maximum(values, 0.0))) @ vectors.T, dtype=np.float64)
 
 
-class _CvxpyNominalQP:
+class _CvxpyQP:
+    """What the CVXPY QPs share: compiling once (DPP), the solver CVXPY picks with its
+    tolerances, and a typed, never-NaN-as-success outcome of each solve.
+
+    Subclasses set ``basis`` and ``eta`` (the ``cp.Variable``) and call :meth:`_compile`.
+    """
+
+    basis: LaguerreBasis
+    eta: Any
+    problem: Any
+    solver_name: str
+    solve_options: dict[str, Any]
+
+    def _compile(self, cp: Any, problem: Any, first_data: Any) -> None:
+        """Take ``problem``; ``first_data()`` sets the parameters of a first solve, which
+        compiles it and shows which solver CVXPY picks."""
+        self.problem = problem
+        self._solver_error = cp.error.SolverError
+        first_data()
+        self.problem.solve(enforce_dpp=True)  # raises DPPError rather than recompile per solve
+        self.solver_name = self.problem.solver_stats.solver_name
+        self.solve_options = dict(CVXPY_TOLERANCES.get(self.solver_name, {}))
+        if self.solver_name == "OSQP" and _major_version("osqp") < 1:
+            self.solve_options["polish"] = self.solve_options.pop("polishing")
+
+    def _solved(self) -> QPSolution:
+        """Solve with the parameters as they are; OPTIMAL only with a finite eta."""
+        try:
+            self.problem.solve(solver=self.solver_name, **self.solve_options)
+        except self._solver_error:
+            return QPSolution(QPStatus.NUMERICAL_FAILURE, np.full(self.basis.size, np.nan),
+                              -1, math.nan, int(QPStatus.NUMERICAL_FAILURE))
+        status = _CVXPY_STATUS.get(self.problem.status, QPStatus.NUMERICAL_FAILURE)
+        value = self.eta.value
+        if status is QPStatus.OPTIMAL and (value is None or not np.all(np.isfinite(value))):
+            status = QPStatus.NUMERICAL_FAILURE
+        eta = np.array(value, dtype=np.float64) if status is QPStatus.OPTIMAL else \
+            np.full(self.basis.size, np.nan)
+        stats = self.problem.solver_stats
+        iterations = -1 if stats.num_iters is None else int(stats.num_iters)
+        solve_time = math.nan if stats.solve_time is None else float(stats.solve_time)
+        return QPSolution(status, eta, iterations, solve_time, int(status))
+
+
+class _CvxpyNominalQP(_CvxpyQP):
     """Eq. (12) from e_bar as a parametrised ``cvxpy.Problem``, built the way a user would.
 
     .. math::
@@ -192,33 +248,12 @@ class _CvxpyNominalQP:
             inputs >= tube.feedback_lower.reshape(-1), inputs <= tube.feedback_upper.reshape(-1),
             states >= np.tile(tube.error_lower, steps), states <= np.tile(tube.error_upper, steps),
         ]
-        self.problem = cp.Problem(cp.Minimize(cost), constraints)
-        self._solver_error = cp.error.SolverError
-        # First solve from e_bar = 0: compiles the problem and shows which solver CVXPY picks.
-        self.nominal.value = np.zeros(3)
-        self.problem.solve(enforce_dpp=True)  # raises DPPError rather than recompile per solve
-        self.solver_name: str = self.problem.solver_stats.solver_name
-        self.solve_options: dict[str, Any] = dict(CVXPY_TOLERANCES.get(self.solver_name, {}))
-        if self.solver_name == "OSQP" and _major_version("osqp") < 1:
-            self.solve_options["polish"] = self.solve_options.pop("polishing")
+        self._compile(cp, cp.Problem(cp.Minimize(cost), constraints),
+                      lambda: setattr(self.nominal, "value", np.zeros(3)))
 
     def solve(self, e0: FloatArray) -> QPSolution:
         self.nominal.value = e0
-        try:
-            self.problem.solve(solver=self.solver_name, **self.solve_options)
-        except self._solver_error:
-            return QPSolution(QPStatus.NUMERICAL_FAILURE, np.full(self.basis.size, np.nan),
-                              -1, math.nan, int(QPStatus.NUMERICAL_FAILURE))
-        status = _CVXPY_STATUS.get(self.problem.status, QPStatus.NUMERICAL_FAILURE)
-        value = self.eta.value
-        if status is QPStatus.OPTIMAL and (value is None or not np.all(np.isfinite(value))):
-            status = QPStatus.NUMERICAL_FAILURE
-        eta = np.array(value, dtype=np.float64) if status is QPStatus.OPTIMAL else \
-            np.full(self.basis.size, np.nan)
-        stats = self.problem.solver_stats
-        iterations = -1 if stats.num_iters is None else int(stats.num_iters)
-        solve_time = math.nan if stats.solve_time is None else float(stats.solve_time)
-        return QPSolution(status, eta, iterations, solve_time, int(status))
+        return self._solved()
 
     def is_feasible(self, eta: FloatArray, e0: FloatArray) -> bool:
         return self._check.is_feasible(eta, e0)
@@ -250,6 +285,160 @@ class CvxpyRobustLMPC(_RobustPeer):
         self.solve_options = self.qp.solve_options
         self._planner = _PlanFollower(self.qp, self._gain, self.tube.feedback_lower[0],
                                       self.tube.feedback_upper[0])
+
+
+class _CvxpyWindowQP(_CvxpyQP):
+    """Window k of a :class:`~rlmpc.qp.TimeVaryingQP` as one parametrised ``cvxpy.Problem``.
+
+    .. math::
+
+        \\min_\\eta \\|\\bar Q^{1/2} (\\Gamma(k) L \\eta + \\Phi(k) \\bar e)\\|^2
+        + \\|\\bar R^{1/2} L \\eta\\|^2 \\quad\\text{s.t.}\\quad
+        \\underline u(k) \\le L \\eta \\le \\bar u(k), \\;
+        \\underline x \\le \\Gamma(k) L \\eta + \\Phi(k) \\bar e \\le \\bar x,
+
+    with ``Qbar = diag(Q, ..., Q, P)`` and ``Rbar = diag(R, ..., R)``: expanded, this is
+    ``eta^T H(k) eta + 2 (F(k) e_bar)^T eta`` plus a constant, the window's condensed QP.
+    Gamma(k) L, Phi(k) e_bar and the bounds are ``cp.Parameter`` s (Phi(k) e_bar is one
+    vector: a parameter times a parameter is not DPP), so the problem is compiled once and
+    every solve only maps new values into the solver's data. The values are read from the
+    windows of ``qp`` (``C = [L; Gamma L]``, offset ``[0; Phi]``, bounds ``[u; x]`` per
+    window), so both solve the same QP; ``qp`` also gives the feasibility test.
+    """
+
+    def __init__(self, cp: Any, qp: TimeVaryingQP, q: FloatArray, r: FloatArray,
+                 p: FloatArray) -> None:
+        if qp.steps_limited:
+            raise ParameterError(
+                "the CVXPY peer has no input-step rows; give the problem no wheel acceleration "
+                "limit (wheel_step_limit=None)")
+        self.basis = qp.basis
+        self._check = qp
+        steps, m, n, size = self.basis.horizon, self.basis.inputs, q.shape[0], self.basis.size
+        inputs_rows = steps * m
+        layout = qp._layout
+        # Invariant: rows are [L; Gamma(k) L] (input rows, then state rows), no step rows.
+        if layout.constraints.shape[1] != inputs_rows + steps * n:
+            raise ParameterError(
+                f"the QP has {layout.constraints.shape[1]} rows, not the {inputs_rows} input "
+                f"and {steps * n} state rows the CVXPY peer writes; it needs state bounds")
+        self._gamma_l = layout.constraints[:, inputs_rows:]  # (W, Np n, size)
+        self._phi = layout.offset[:, inputs_rows:]  # (W, Np n, n)
+        self._lower, self._upper = layout.lower, layout.upper  # (W, rows): [u; x]
+        self.eta = cp.Variable(size, name="eta")
+        self.gamma_l = cp.Parameter((steps * n, size), name="Gamma_L")
+        self.free_response = cp.Parameter(steps * n, name="Phi_e_bar")
+        self.lower = cp.Parameter(inputs_rows + steps * n, name="lower")
+        self.upper = cp.Parameter(inputs_rows + steps * n, name="upper")
+        inputs = self.basis.input_map @ self.eta
+        states = self.gamma_l @ self.eta + self.free_response
+        weights = np.kron(np.eye(steps), q)
+        weights[-n:, -n:] = p
+        cost = (cp.sum_squares(_square_root(weights) @ states)
+                + cp.sum_squares(_square_root(np.kron(np.eye(steps), r)) @ inputs))
+        rows = cp.hstack([inputs, states])
+        self._window = -1  # the window the parameters hold (none yet)
+        self._wanted = 0
+        self._compile(cp, cp.Problem(cp.Minimize(cost), [rows >= self.lower,
+                                                          rows <= self.upper]),
+                      lambda: self._load(np.zeros(n)))
+
+    def select(self, k: int) -> None:
+        """Solve window k from the next solve on (the feasibility test follows)."""
+        self._check.select(k)  # refuses a k outside the windows
+        self._wanted = k
+
+    def _load(self, e0: FloatArray) -> None:
+        k = self._wanted
+        if k != self._window:
+            self.gamma_l.value = self._gamma_l[k]
+            self.lower.value = self._lower[k]
+            self.upper.value = self._upper[k]
+            self._window = k
+        self.free_response.value = self._phi[k] @ e0
+
+    def solve(self, e0: FloatArray, ref: FloatArray | None = None) -> QPSolution:
+        self._load(e0)
+        return self._solved()
+
+    def is_feasible(self, eta: FloatArray, e0: FloatArray, ref: FloatArray | None = None) -> bool:
+        return self._check.is_feasible(eta, e0)
+
+
+class CvxpyTimeVaryingRobustLMPC:
+    """Robust LMPC on a sampled trajectory whose nominal QP windows are solved by CVXPY.
+
+    It is our :class:`~rlmpc.controller.RobustLMPC` for ``problem`` (envelope tube, one QP
+    window per sample, the per-sample maps ``e_bar+ = A(k) e_bar + B(k) u_bar`` and
+    feedforward w_ff(k), the command guard) with the plain tube law (no re-anchoring, as
+    the other peers) and one change: its planner solves window k with
+    :class:`_CvxpyWindowQP` instead of DAQP, and its fallback chain is the other peers'
+    (shifted plan, then emergency law: no relaxed QP). Only the solver differs, so on every
+    step where both reach the optimum the inputs agree to the solvers' tolerances.
+
+    Args:
+        problem: a tracking problem on a sampled trajectory, without a wheel acceleration
+            limit.
+        basis: Laguerre basis (the paper's when None).
+        epsilon: accuracy of the epsilon-mRPI tube Z.
+
+    Attributes:
+        design: the robust controller the peer runs (its planner holds the CVXPY QP).
+        solver_name, solve_options: as :class:`CvxpyRobustLMPC`.
+    """
+
+    robust = True
+
+    def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
+                 epsilon: float = 1e-5) -> None:
+        cp = _require("cvxpy", "CvxpyTimeVaryingRobustLMPC")
+        if not problem.model.time_varying:
+            raise ParameterError(
+                "CvxpyTimeVaryingRobustLMPC needs a sampled trajectory as reference; on a "
+                "circle use CvxpyRobustLMPC")
+        self.design = RobustLMPC(problem, basis, epsilon=epsilon, recovery=False)
+        self.problem = problem
+        self.basis = self.design.basis
+        self.lqr = self.design.lqr
+        self.tube = self.design.tube
+        planner = self.design._planner
+        tv_qp = planner.qp
+        assert isinstance(tv_qp, TimeVaryingQP)  # a time-varying problem's planner
+        self.qp = _CvxpyWindowQP(cp, tv_qp, problem.q, problem.r, self.lqr.p)
+        # Invariant: from here on the design's planner plans with the CVXPY windows; the
+        # design's own ``qp`` stays the DAQP windows (the feasibility test, the active set).
+        planner.qp = self.qp
+        planner.relaxed = None
+        self.solver_name = self.qp.solver_name
+        self.solve_options = self.qp.solve_options
+
+    @property
+    def decision_variables(self) -> int:
+        return self.basis.size
+
+    @property
+    def nominal(self) -> FloatArray:
+        """e_bar, the nominal state the next step plans from."""
+        return self.design.nominal
+
+    @property
+    def plan(self) -> FloatArray | None:
+        """The plan eta applied last step, or None."""
+        return self.design.plan
+
+    @property
+    def sample(self) -> int:
+        """The sample of the reference the next step is for."""
+        return self.design.sample
+
+    def reset(self, error: ArrayLike) -> None:
+        """Start a run at sample 0: e_bar = e(0)."""
+        self.design.reset(error)
+
+    def step(self, error: ArrayLike) -> ControlStep:
+        """Wheel speeds for the measured error e at the current sample; advances e_bar and
+        the sample."""
+        return self.design.step(error)
 
 
 # ------------------------------------------------------------------------------ qpsolvers
