@@ -9,7 +9,7 @@ import math
 
 import pytest
 
-from rlmpc.bench import DESCRIPTIONS, FLOOR, OURS, PEERS, QUICK
+from rlmpc.bench import DESCRIPTIONS, FLOOR, OURS, PEERS, QUICK, TRAJECTORY_PEERS
 from rlmpc.cli import main
 
 ENTRY_KEYS = {
@@ -33,15 +33,18 @@ def test_writes_both_files_and_nothing_else(quick_bench):
     assert sorted(p.name for p in out.iterdir()) == ["bench.json", "bench.md"]
     text = (out / "bench.md").read_text()
     assert "## Scenario `paper`" in text and "## Scenario `stress`" in text
+    assert "## Scenario `figure_eight`" in text and "envelope tube design" in text
     assert "cross-machine" in text
 
 
 def test_every_entry_is_measured_with_the_schema(quick_bench):
     _, content = quick_bench
-    assert set(content["scenarios"]) == {"paper", "stress"}
-    for scenario in content["scenarios"].values():
+    assert set(content["scenarios"]) == {"paper", "stress", "figure_eight"}
+    assert set(OURS) | set(PEERS) | set(FLOOR) == set(DESCRIPTIONS)
+    for name, scenario in content["scenarios"].items():
         entries = scenario["entries"]
-        assert set(entries) == set(OURS) | set(PEERS) | set(FLOOR) == set(DESCRIPTIONS)
+        peers = TRAJECTORY_PEERS if name == "figure_eight" else PEERS
+        assert set(entries) == set(OURS) | set(peers) | set(FLOOR)
         for name, entry in entries.items():
             assert set(entry) == ENTRY_KEYS
             expected = QUICK.peer_steps if name in PEERS else QUICK.steps
@@ -59,13 +62,43 @@ def test_every_entry_is_measured_with_the_schema(quick_bench):
     assert content["versions"]["daqp"] and content["versions"]["cvxpy"]
     assert content["design"]["total_ms"] > 0 and content["simulation"]["steps_per_s_median"] > 0
     for target in content["targets"]:
-        assert target["met"] in (True, False)
+        if target["bound"] == "reported":
+            assert target["met"] is None
+        else:
+            assert target["met"] in (True, False)
+        assert math.isfinite(target["measured"]) and target["measured"] > 0
+
+
+def test_figure_eight_figures_and_targets(quick_bench):
+    _, content = quick_bench
+    eight = content["scenarios"]["figure_eight"]
+    assert "figure-eight" in eight["description"]
+    assert set(eight["ratios"]["peer_over_ours"]) == {"cvxpy_robust_lmpc"}
+    design = content["design_figure_eight"]
+    assert design["windows"] == 300 and design["qp_windows"] == 1200
+    for key in ("envelope_tube_ms", "condensing_ms", "controller_ms"):
+        assert math.isfinite(design[key]) and design[key] > 0
+    low, high = design["envelope"]["speed"]
+    assert 0 < low < high
+    targets = {t["target"]: t for t in content["targets"]}
+    for what, bound in (("robust LMPC figure_eight median / paper median", "<= 2"),
+                        ("CVXPY / ours, figure_eight", ">= 100"),
+                        ("envelope tube design, figure_eight (ms)", "<= 100"),
+                        ("RobustLMPC construction, figure_eight (ms)", "reported")):
+        assert targets[what]["bound"] == bound
+    assert targets["envelope tube design, figure_eight (ms)"]["measured"] == \
+        design["envelope_tube_ms"]
+    assert "do-mpc / ours, figure_eight" not in targets
 
 
 def test_peers_solving_the_same_qp_agree_with_ours(quick_bench):
     _, content = quick_bench
-    for scenario in content["scenarios"].values():
+    for name, scenario in content["scenarios"].items():
         agreement = scenario["first_input_agreement"]
+        if name == "figure_eight":  # the same time-varying windows, solved by CVXPY
+            assert set(agreement) == {"cvxpy_robust_lmpc"}
+            assert agreement["cvxpy_robust_lmpc"]["max_abs_difference"] <= 1e-6
+            continue
         for peer in ("cvxpy_robust_lmpc", "qpsolvers_quadprog_robust_lmpc"):
             assert agreement[peer]["same_problem"]
             assert agreement[peer]["max_abs_difference"] <= 1e-6
