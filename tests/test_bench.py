@@ -9,7 +9,7 @@ import math
 
 import pytest
 
-from rlmpc.bench import DESCRIPTIONS, FLOOR, OURS, PEERS, QUICK, TRAJECTORY_PEERS
+from rlmpc.bench.runner import DESCRIPTIONS, FLOOR, OURS, PEERS, QUICK, TRAJECTORY_PEERS
 from rlmpc.cli import main
 
 ENTRY_KEYS = {

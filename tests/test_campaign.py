@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 import rlmpc
-from rlmpc.campaign import (
+from rlmpc.studies.campaign import (
     TIMING_COLUMNS,
     CampaignSpec,
     run_campaign,
@@ -21,7 +21,7 @@ from rlmpc.campaign import (
 )
 from rlmpc.cli import main
 from rlmpc.errors import CampaignError, DependencyError, ParameterError
-from rlmpc.scenario import paper_scenario
+from rlmpc.studies.scenario import paper_scenario
 
 PAPER = paper_scenario()
 

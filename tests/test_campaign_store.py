@@ -24,12 +24,12 @@ import pyarrow.parquet as pq
 import pytest
 
 import rlmpc
-from rlmpc import store as store_module
-from rlmpc.campaign import TIMING_COLUMNS, CampaignSpec, run_campaign, run_seed
+from rlmpc.studies import store as store_module
+from rlmpc.studies.campaign import TIMING_COLUMNS, CampaignSpec, run_campaign, run_seed
 from rlmpc.cli import main
 from rlmpc.errors import CampaignError, CampaignLockedError, DamagedStoreError
-from rlmpc.scenario import paper_scenario
-from rlmpc.store import LOCK_NAME, FolderLock
+from rlmpc.studies.scenario import paper_scenario
+from rlmpc.studies.store import LOCK_NAME, FolderLock
 
 SCENARIO = replace(paper_scenario(), steps=10)
 SPEC = CampaignSpec(SCENARIO, runs=6, chunk_size=2, seed=5)  # 3 chunks of 2 runs
@@ -114,9 +114,9 @@ _RACER = """
 import sys, time
 from dataclasses import replace
 from pathlib import Path
-from rlmpc.campaign import CampaignSpec, run_campaign
+from rlmpc.studies.campaign import CampaignSpec, run_campaign
 from rlmpc.errors import CampaignError
-from rlmpc.scenario import paper_scenario
+from rlmpc.studies.scenario import paper_scenario
 
 seed, out, gate = int(sys.argv[1]), sys.argv[2], Path(sys.argv[3])
 spec = CampaignSpec(replace(paper_scenario(), steps=10), runs=8, chunk_size=1, seed=seed)
@@ -180,7 +180,7 @@ def test_a_stale_lock_of_a_dead_process_is_taken_over(tmp_path: Path, whole: pd.
     dead.wait(timeout=60)
     record = {"pid": dead.pid, "host": socket.gethostname(), "started": "then"}
     (out / LOCK_NAME).write_text(json.dumps(record))  # as a holder killed with -9 leaves it
-    with caplog.at_level("WARNING", logger="rlmpc.campaign"):
+    with caplog.at_level("WARNING", logger="rlmpc.studies.campaign"):
         result = run_campaign(SPEC, out, workers=1, progress=False)
     assert result.complete and result.chunks_run == 2  # resumed, not restarted
     notes = [r.getMessage() for r in caplog.records if "taking it over" in r.getMessage()]
@@ -237,7 +237,7 @@ def _copied_to_another_chunk(parts: Path, other: Path) -> Path:
 def _without_campaign_hash(parts: Path, other: Path) -> Path:
     part = parts / "chunk_00000.parquet"
     table = pq.read_table(part)
-    meta = {k: v for k, v in table.schema.metadata.items() if k != b"rlmpc.campaign"}
+    meta = {k: v for k, v in table.schema.metadata.items() if k != b"rlmpc.studies.campaign"}
     _rewrite(part, table.replace_schema_metadata(meta))
     return part
 
@@ -390,7 +390,7 @@ def test_kill_9_of_the_campaign_leaves_no_live_worker_and_a_rerun_resumes(
     finally:
         _kill_group(parent)
     assert (out / LOCK_NAME).exists()  # the dead campaign's lock, taken over below
-    with caplog.at_level("WARNING", logger="rlmpc.campaign"):
+    with caplog.at_level("WARNING", logger="rlmpc.studies.campaign"):
         assert main([*argv, "--workers", "1"]) == 0
     assert any("taking it over" in r.getMessage() for r in caplog.records)
     assert not list(out.rglob("*.tmp")) and not (out / LOCK_NAME).exists()
@@ -469,13 +469,13 @@ def test_a_refused_start_removes_what_it_created(tmp_path: Path) -> None:
 
 
 class _interrupt_in:
-    """Make ``rlmpc.campaign.NAME`` raise KeyboardInterrupt while the context is open."""
+    """Make ``rlmpc.studies.campaign.NAME`` raise KeyboardInterrupt while the context is open."""
 
     def __init__(self, name: str) -> None:
         self.name = name
 
     def __enter__(self) -> None:
-        import rlmpc.campaign as campaign
+        import rlmpc.studies.campaign as campaign
 
         self.saved = getattr(campaign, self.name)
 
@@ -485,7 +485,7 @@ class _interrupt_in:
         setattr(campaign, self.name, interrupted)
 
     def __exit__(self, *exc: object) -> None:
-        import rlmpc.campaign as campaign
+        import rlmpc.studies.campaign as campaign
 
         setattr(campaign, self.name, self.saved)
 

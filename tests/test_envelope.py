@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 
 from rlmpc import paper_problem
-from rlmpc.controller import design_tube
-from rlmpc.envelope import (SpeedEnvelope, check_envelope_vertices, design_envelope_tube,
+from rlmpc.control.controller import design_tube
+from rlmpc.control.envelope import (SpeedEnvelope, check_envelope_vertices, design_envelope_tube,
                             interval_enclosure)
-from rlmpc.error_model import ErrorModel
+from rlmpc.model.error_model import ErrorModel
 from rlmpc.errors import EmptyTightenedSetError, ParameterError, SetComputationError
-from rlmpc.lqr import LinearQuadraticRegulator
-from rlmpc.mrpi import minimal_rpi_approximation
-from rlmpc.tube import check_invariance
+from rlmpc.control.lqr import LinearQuadraticRegulator
+from rlmpc.sets.mrpi import minimal_rpi_approximation
+from rlmpc.sets.tube import check_invariance
 
 PROBLEM = paper_problem()
 EIGHT = SpeedEnvelope((0.2, 0.45), (-0.15, 0.15))

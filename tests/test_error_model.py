@@ -13,8 +13,8 @@ from rlmpc import (
     tracking_error,
     wrap_angle,
 )
-from rlmpc.error_model import continuous_error_dynamics
-from rlmpc.robot import arc_step
+from rlmpc.model.error_model import continuous_error_dynamics
+from rlmpc.model.robot import arc_step
 
 
 def _central_jacobian(function, x, step):

@@ -40,7 +40,7 @@ from rlmpc import (
 from rlmpc import limits
 from rlmpc._checks import check_finite_scalar, show
 from rlmpc.cli import main
-from rlmpc.scenario import GRID_KEYS, Scenario
+from rlmpc.studies.scenario import GRID_KEYS, Scenario
 
 MAX_MESSAGE = 600  # characters of a message, beside the file's name
 
@@ -93,10 +93,10 @@ def nothing_is_built(monkeypatch: pytest.MonkeyPatch) -> None:
     def refuse(*_: Any, **__: Any) -> None:
         raise AssertionError("built something that the checks should have refused first")
 
-    monkeypatch.setattr(rlmpc.laguerre, "laguerre_network", refuse)
-    monkeypatch.setattr(rlmpc.experiment, "build_controller", refuse)
-    monkeypatch.setattr(rlmpc.experiment, "run_experiment", refuse)
-    monkeypatch.setattr(rlmpc.campaign, "run_campaign", refuse)
+    monkeypatch.setattr(rlmpc.control.laguerre, "laguerre_network", refuse)
+    monkeypatch.setattr(rlmpc.studies.experiment, "build_controller", refuse)
+    monkeypatch.setattr(rlmpc.studies.experiment, "run_experiment", refuse)
+    monkeypatch.setattr(rlmpc.studies.campaign, "run_campaign", refuse)
 
 
 # --------------------------------------------------------------------------- deep nesting

@@ -20,8 +20,8 @@ from rlmpc import (  # noqa: E402
     paper_problem,
     simulate,
 )
-from rlmpc.mujoco_robot import MujocoPlant, MujocoRobot, mujoco_robot_xml  # noqa: E402
-from rlmpc.robot import arc_step  # noqa: E402
+from rlmpc.robots.mujoco_robot import MujocoPlant, MujocoRobot, mujoco_robot_xml  # noqa: E402
+from rlmpc.model.robot import arc_step  # noqa: E402
 
 R, H = 0.05, 0.15  # m, the paper's wheel radius and track width
 PAPER_E0 = np.array([-0.10, -0.20, -0.20])
@@ -191,13 +191,13 @@ def test_a_diverging_simulation_is_refused_not_reset(tmp_path, monkeypatch):
 
 
 def test_missing_mujoco_is_a_dependency_error(monkeypatch):
-    import rlmpc.mujoco_robot as module
+    import rlmpc.robots.mujoco_robot as module
 
     monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now raises ImportError
     with pytest.raises(DependencyError, match=r'pip install "rlmpc\[mujoco\]"'):
         module.MujocoPlant(paper_problem().model)
     # and the module itself imports without it
-    code = "import sys; sys.modules['mujoco'] = None; import rlmpc.mujoco_robot"
+    code = "import sys; sys.modules['mujoco'] = None; import rlmpc.robots.mujoco_robot"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

@@ -23,11 +23,11 @@ from rlmpc import (
     LMPC, LaguerreBasis, LinearPlant, MeasurementError, NonlinearPlant, QPStatus, RobustLMPC,
     paper_problem, simulate,
 )
-from rlmpc.adaptive import SlipAdaptiveController
+from rlmpc.control.adaptive import SlipAdaptiveController
 from rlmpc.errors import ControllerStateError
-from rlmpc.estimation import SlipEstimator, body_velocity_from_poses
-from rlmpc.plant import NoisyMeasurement, PlantSpec, SlipEvent, slip_schedule
-from rlmpc.robot import arc_step
+from rlmpc.model.estimation import SlipEstimator, body_velocity_from_poses
+from rlmpc.model.plant import NoisyMeasurement, PlantSpec, SlipEvent, slip_schedule
+from rlmpc.model.robot import arc_step
 
 PAPER_E0 = np.array([-0.10, -0.20, -0.20])
 STEPS = 160
@@ -190,7 +190,7 @@ def test_on_the_model_recovery_never_fires_and_changes_nothing() -> None:
 def test_membership_test_agrees_with_the_exact_gauge(centre: tuple[float, ...]) -> None:
     tube_set = RobustLMPC(PROBLEM).tube.z
     z = rlmpc.Zonotope(np.asarray(centre), tube_set.generators)
-    membership = rlmpc.tube.TubeMembership(z)
+    membership = rlmpc.sets.tube.TubeMembership(z)
     rng = np.random.default_rng(3)
     halfwidths = z.halfwidths()
     for _ in range(2000):
@@ -472,7 +472,7 @@ def test_scenario_tables_for_the_plant_estimation_and_limits(tmp_path) -> None: 
     assert config.estimate_slip and config.forgetting == 0.85
     # the file written back reads back to the same scenario
     again = tmp_path / "again.toml"
-    again.write_text(rlmpc.scenario.to_toml(scenario))
+    again.write_text(rlmpc.studies.scenario.to_toml(scenario))
     assert rlmpc.load_scenario(again) == scenario
     result = rlmpc.run_experiment(config, scenario.problem())
     for name, run in result.results.items():

@@ -18,15 +18,15 @@ from rlmpc import (
     paper_problem,
 )
 from rlmpc.errors import ParameterError
-from rlmpc.peers import (
+from rlmpc.bench.peers import (
     CvxpyRobustLMPC,
     CvxpyTimeVaryingRobustLMPC,
     DoMpcTracker,
     QpsolversRobustLMPC,
     first_input_agreement,
 )
-from rlmpc.qp import QPStatus
-from rlmpc.trajectory import figure_eight_trajectory
+from rlmpc.control.qp import QPStatus
+from rlmpc.model.trajectory import figure_eight_trajectory
 
 PAPER_E0 = np.array([-0.10, -0.20, -0.20])
 AGREEMENT = 1e-6  # rad/s, on u and u_bar

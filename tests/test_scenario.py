@@ -12,7 +12,7 @@ import yaml
 import rlmpc
 from rlmpc.cli import main
 from rlmpc.errors import ParameterError, ScenarioError
-from rlmpc.scenario import Scenario, load_scenario, paper_scenario, to_toml
+from rlmpc.studies.scenario import Scenario, load_scenario, paper_scenario, to_toml
 
 PAPER_FILE = Path(rlmpc.__file__).parent / "scenarios" / "paper.toml"
 

@@ -11,8 +11,8 @@ import pytest
 import rlmpc
 from rlmpc.cli import main
 from rlmpc.errors import ScenarioError
-from rlmpc.scenario import load_scenario, to_toml
-from rlmpc.trajectory import Trajectory, figure_eight_trajectory
+from rlmpc.studies.scenario import load_scenario, to_toml
+from rlmpc.model.trajectory import Trajectory, figure_eight_trajectory
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 

@@ -17,7 +17,7 @@ from rlmpc import (
     paper_problem,
     slip_disturbance_set,
 )
-from rlmpc.mrpi import rakovic_alpha, rakovic_m
+from rlmpc.sets.mrpi import rakovic_alpha, rakovic_m
 
 RAKOVIC_A_K = np.array([[1.0, 1.0], [0.0, 1.0]]) - np.array([[1.0], [1.0]]) @ np.array([[1.17, 1.03]])
 UNIT_BOX = Zonotope.box([-1.0, -1.0], [1.0, 1.0])

@@ -7,9 +7,9 @@ import pytest
 
 from rlmpc import limits as rlimits
 from rlmpc.errors import ParameterError, PathError
-from rlmpc.reference import CircleReference
-from rlmpc.robot import DifferentialDriveRobot
-from rlmpc.trajectory import (
+from rlmpc.model.reference import CircleReference
+from rlmpc.model.robot import DifferentialDriveRobot
+from rlmpc.model.trajectory import (
     SpeedLimits,
     Trajectory,
     circle_trajectory,

@@ -8,9 +8,9 @@ import pytest
 
 from rlmpc import (LMPC, ControllerStateError, LinearPlant, NonlinearPlant, RobustLMPC,
                    draw_disturbances, paper_problem, simulate)
-from rlmpc.plant import PlantSpec, SlipEvent, slip_schedule
-from rlmpc.reference import SpeedEnvelope
-from rlmpc.trajectory import (SpeedLimits, circle_trajectory, figure_eight_trajectory,
+from rlmpc.model.plant import PlantSpec, SlipEvent, slip_schedule
+from rlmpc.model.reference import SpeedEnvelope
+from rlmpc.model.trajectory import (SpeedLimits, circle_trajectory, figure_eight_trajectory,
                               random_smooth_path, waypoint_trajectory)
 
 PAPER = paper_problem()

@@ -21,10 +21,10 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .campaign import CampaignResult, CampaignSpec, run_campaign
-from .controller import LMPC, ControlStep, PlanSource, RobustLMPC, design_tube
-from .envelope import EnvelopeTube, design_envelope_tube
-from .error_model import ErrorModel, pose_from_error, tracking_error, wrap_angle
+from .studies.campaign import CampaignResult, CampaignSpec, run_campaign
+from .control.controller import LMPC, ControlStep, PlanSource, RobustLMPC, design_tube
+from .control.envelope import EnvelopeTube, design_envelope_tube
+from .model.error_model import ErrorModel, pose_from_error, tracking_error, wrap_angle
 from .errors import (
     CampaignError,
     ControllerStateError,
@@ -40,22 +40,22 @@ from .errors import (
     ShapeError,
     SolverError,
 )
-from .experiment import CONTROLLERS, ExperimentConfig, ExperimentResult, run_experiment
-from .laguerre import LaguerreBasis, laguerre_network
-from .lqr import LinearQuadraticRegulator, check_stabilisable
-from .mrpi import MinimalRPIApproximation, minimal_rpi_approximation
-from .plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
-from .problem import TrackingProblem, paper_problem, slip_disturbance_set
-from .qp import CondensedQP, QPSolution, QPStatus, TimeVaryingQP
-from .reference import CircleReference, SpeedEnvelope
-from .robot import DifferentialDriveRobot
-from .scenario import Scenario, load_scenario, paper_scenario
-from .simulation import ClosedLoopResult, simulate
-from .trajectory import (SpeedLimits, Trajectory, circle_trajectory, figure_eight_trajectory,
+from .studies.experiment import CONTROLLERS, ExperimentConfig, ExperimentResult, run_experiment
+from .control.laguerre import LaguerreBasis, laguerre_network
+from .control.lqr import LinearQuadraticRegulator, check_stabilisable
+from .sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
+from .model.plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
+from .model.problem import TrackingProblem, paper_problem, slip_disturbance_set
+from .control.qp import CondensedQP, QPSolution, QPStatus, TimeVaryingQP
+from .model.reference import CircleReference, SpeedEnvelope
+from .model.robot import DifferentialDriveRobot
+from .studies.scenario import Scenario, load_scenario, paper_scenario
+from .studies.simulation import ClosedLoopResult, simulate
+from .model.trajectory import (SpeedLimits, Trajectory, circle_trajectory, figure_eight_trajectory,
                          line_trajectory, random_smooth_path, trajectory_from_csv,
                          waypoint_trajectory)
-from .tube import InvarianceCheck, TubeTightening, certify_invariance, check_invariance
-from .zonotope import Zonotope
+from .sets.tube import InvarianceCheck, TubeTightening, certify_invariance, check_invariance
+from .sets.zonotope import Zonotope
 
 __all__ = [
     "CONTROLLERS",

@@ -15,7 +15,7 @@ from . import __version__, limits
 from .errors import ParameterError, RlmpcError
 
 if TYPE_CHECKING:
-    from .scenario import Scenario
+    from .studies.scenario import Scenario
 
 __all__ = ["main"]
 
@@ -196,8 +196,8 @@ def _check_count(value: int | None, option: str, high: int) -> None:
 
 
 def _run_montecarlo(args: argparse.Namespace) -> int:
-    from .campaign import CampaignSpec, run_campaign
-    from .experiment import LABELS
+    from .studies.campaign import CampaignSpec, run_campaign
+    from .studies.experiment import LABELS
 
     _check_count(args.workers, "--workers", limits.MAX_WORKERS)
     spec = CampaignSpec(
@@ -229,7 +229,7 @@ def _run_bench(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from .bench import QUICK, BenchConfig, run_benchmark, total_progress, write_benchmark
+    from .bench.runner import QUICK, BenchConfig, run_benchmark, total_progress, write_benchmark
 
     _check_count(args.steps, "--steps", limits.MAX_STEPS)
     config = QUICK if args.quick else BenchConfig()
@@ -256,7 +256,7 @@ def _run_bench(args: argparse.Namespace) -> int:
 def _run_paper(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from .scenario import paper_scenario
+    from .studies.scenario import paper_scenario
 
     scenario = replace(
         paper_scenario(), plant=args.plant, steps=args.steps, seed=args.seed,
@@ -271,8 +271,8 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     """The four controllers on one scenario: table, summary and figures into ``out``."""
     from tqdm import tqdm
 
-    from .experiment import run_experiment, total_steps
-    from .report import summary, terminal_table, write_report
+    from .studies.experiment import run_experiment, total_steps
+    from .studies.report import summary, terminal_table, write_report
 
     config = scenario.experiment_config()  # validates the run settings first
     problem = scenario.problem()
@@ -296,7 +296,7 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
 
 
 def _scenario(path: Path | None) -> Scenario:
-    from .scenario import load_scenario, paper_scenario
+    from .studies.scenario import load_scenario, paper_scenario
 
     return paper_scenario() if path is None else load_scenario(path)
 

@@ -19,13 +19,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import (FloatArray, as_vector, check_finite_scalar, check_positive,
+from .._checks import (FloatArray, as_vector, check_finite_scalar, check_positive,
                       check_symmetric_psd, show)
 from .error_model import Discretisation, ErrorModel
-from .errors import ParameterError
+from ..errors import ParameterError
 from .reference import CircleReference, SpeedEnvelope
 from .robot import DifferentialDriveRobot
-from .zonotope import Zonotope
+from ..sets.zonotope import Zonotope
 
 __all__ = ["TrackingProblem", "paper_problem", "slip_disturbance_set"]
 
@@ -35,7 +35,7 @@ def slip_disturbance_set(
 ) -> Zonotope:
     """D for slip deviations |Delta i_j| <= spread_j on wheels within the speed bounds.
 
-    ``d = G [Delta i_l w_l, Delta i_r w_r]`` (see :mod:`rlmpc.error_model`), and each product
+    ``d = G [Delta i_l w_l, Delta i_r w_r]`` (see :mod:`rlmpc.model.error_model`), and each product
     ``Delta i_j w_j`` ranges over ``spread_j * max(|w_min|, |w_max|)`` in absolute value,
     so D is the zonotope with generators ``G[:, j] * spread_j * max|w|``.
     """
@@ -66,7 +66,7 @@ class TrackingProblem:
         wheel_acceleration_limit: a_max on each total wheel speed, rad/s^2, or None (no
             limit); the controllers keep ``|w(k) - w(k-1)| <= Ts a_max``.
         envelope: the reference velocities the robust controller's tube must hold for
-            (:class:`~rlmpc.reference.SpeedEnvelope`), for a sampled trajectory; None: the
+            (:class:`~rlmpc.model.reference.SpeedEnvelope`), for a sampled trajectory; None: the
             smallest envelope holding the trajectory and its horizon.
     """
 

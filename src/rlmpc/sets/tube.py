@@ -28,9 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._checks import FloatArray
-from .affine import max_abs_difference
-from .errors import EmptyTightenedSetError
+from .._checks import FloatArray
+from ..affine import max_abs_difference
+from ..errors import EmptyTightenedSetError
 from .mrpi import MinimalRPIApproximation
 from .zonotope import Zonotope
 

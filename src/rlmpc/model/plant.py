@@ -2,7 +2,7 @@
 
 - :class:`LinearPlant`: the paper's Eq. (8) model, ``e+ = A e + B u + d`` with a drawn
   disturbance sequence in D; the guarantee of the tube holds exactly here.
-- :class:`NonlinearPlant`: the robot of :mod:`rlmpc.robot`, stepped exactly (circular arcs)
+- :class:`NonlinearPlant`: the robot of :mod:`rlmpc.model.robot`, stepped exactly (circular arcs)
   with a drawn slip sequence; linearisation error and slip acting on the total wheel speed
   make a disturbance that need not lie in D, so tube exits are measured. Optionally its
   wheels follow the command with a first-order lag.
@@ -23,13 +23,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import limits
-from ._checks import FloatArray, as_vector, check_finite_scalar, show
-from .affine import affine_into
+from .. import limits
+from .._checks import FloatArray, as_vector, check_finite_scalar, show
+from ..affine import affine_into
 from .error_model import ErrorModel, pose_from_error, tracking_error
-from .errors import ParameterError
+from ..errors import ParameterError
 from .robot import arc_step
-from .zonotope import Zonotope
+from ..sets.zonotope import Zonotope
 
 __all__ = [
     "LinearPlant", "NoisyMeasurement", "NonlinearPlant", "PlantSpec", "SlipEvent",

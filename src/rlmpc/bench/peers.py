@@ -1,6 +1,6 @@
 """The controllers a user would pick instead of ours, behind the same interface.
 
-Each takes a :class:`~rlmpc.problem.TrackingProblem` and offers ``robust``,
+Each takes a :class:`~rlmpc.model.problem.TrackingProblem` and offers ``robust``,
 ``decision_variables``, ``reset(error)`` and ``step(error) -> ControlStep``, so a benchmark
 can time "measured error in, wheel command out" for all of them alike.
 
@@ -8,9 +8,9 @@ can time "measured error in, wheel command out" for all of them alike.
   parametrised CVXPY problem (DPP: compiled once, re-solved with new data), solved by the
   solver CVXPY picks, with our offline tube design and the tube law of Eq. (14).
 - :class:`CvxpyTimeVaryingRobustLMPC`: the same on a sampled trajectory: our
-  :class:`~rlmpc.controller.RobustLMPC` (envelope tube, per-sample maps and feedforward)
+  :class:`~rlmpc.control.controller.RobustLMPC` (envelope tube, per-sample maps and feedforward)
   whose planner solves each sample's QP window as a parametrised CVXPY problem.
-- :class:`QpsolversRobustLMPC`: our condensed QP (:class:`~rlmpc.qp.CondensedQP`) handed
+- :class:`QpsolversRobustLMPC`: our condensed QP (:class:`~rlmpc.control.qp.CondensedQP`) handed
   densely to ``qpsolvers`` each step (quadprog by default), same tube law.
 - :class:`DoMpcTracker`: do-mpc's nonlinear MPC (CasADi + IPOPT) of the slipping robot on
   its pose, tracking the time-varying reference; a different (nonlinear, non-robust) problem.
@@ -19,7 +19,7 @@ can time "measured error in, wheel command out" for all of them alike.
 of a circle; on a sampled trajectory they refuse the problem (use
 :class:`CvxpyTimeVaryingRobustLMPC`).
 
-The two robust peers solve the same QP as :class:`~rlmpc.controller.RobustLMPC` and keep its
+The two robust peers solve the same QP as :class:`~rlmpc.control.controller.RobustLMPC` and keep its
 fallback chain (shifted plan, then emergency law), so on every step where all solvers reach
 the optimum their inputs agree to the solvers' tolerances (:func:`first_input_agreement`).
 
@@ -40,14 +40,14 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray
-from .controller import ControlStep, PlanSource, RobustLMPC, _measured, _PlanFollower
-from .error_model import pose_from_error
-from .errors import DependencyError, ParameterError
-from .laguerre import LaguerreBasis
-from .lqr import LinearQuadraticRegulator
-from .problem import TrackingProblem
-from .qp import CondensedQP, QPSolution, QPStatus, TimeVaryingQP, prediction_matrices
+from .._checks import FloatArray
+from ..control.controller import ControlStep, PlanSource, RobustLMPC, _measured, _PlanFollower
+from ..model.error_model import pose_from_error
+from ..errors import DependencyError, ParameterError
+from ..control.laguerre import LaguerreBasis
+from ..control.lqr import LinearQuadraticRegulator
+from ..model.problem import TrackingProblem
+from ..control.qp import CondensedQP, QPSolution, QPStatus, TimeVaryingQP, prediction_matrices
 
 __all__ = [
     "CVXPY_TOLERANCES",
@@ -73,8 +73,8 @@ def _require(module: str, user: str) -> Any:
 class _RobustPeer:
     """Our offline tube design and online tube law around a QP solved by another solver.
 
-    Subclasses set ``self._planner`` to a :class:`~rlmpc.controller._PlanFollower` over their
-    QP. ``step`` computes what :meth:`RobustLMPC.step <rlmpc.controller.RobustLMPC.step>`
+    Subclasses set ``self._planner`` to a :class:`~rlmpc.control.controller._PlanFollower` over their
+    QP. ``step`` computes what :meth:`RobustLMPC.step <rlmpc.control.controller.RobustLMPC.step>`
     does, in plain NumPy: ``u = u_bar + K (e - e_bar)`` (Eq. 14),
     ``e_bar+ = A e_bar + B u_bar`` (Eq. 15).
     """
@@ -219,7 +219,7 @@ class _CvxpyNominalQP(_CvxpyQP):
 
     ``e_bar`` is a ``cp.Parameter(3)``, so the problem is DPP: CVXPY canonicalises it once
     and each solve only maps the new parameter value into the solver's data. The predictions
-    are stacked (``Phi e_bar + Gamma L eta``, :func:`~rlmpc.qp.prediction_matrices`) rather
+    are stacked (``Phi e_bar + Gamma L eta``, :func:`~rlmpc.control.qp.prediction_matrices`) rather
     than unrolled, which keeps CVXPY's expression tree, and its per-solve work, small. The
     constant ``||e_0||_Q^2`` is left out (same minimiser); the quadratic forms are written as
     ``sum_squares(W^1/2 x)``, which CVXPY accepts as DPP.
@@ -288,7 +288,7 @@ class CvxpyRobustLMPC(_RobustPeer):
 
 
 class _CvxpyWindowQP(_CvxpyQP):
-    """Window k of a :class:`~rlmpc.qp.TimeVaryingQP` as one parametrised ``cvxpy.Problem``.
+    """Window k of a :class:`~rlmpc.control.qp.TimeVaryingQP` as one parametrised ``cvxpy.Problem``.
 
     .. math::
 
@@ -368,7 +368,7 @@ class _CvxpyWindowQP(_CvxpyQP):
 class CvxpyTimeVaryingRobustLMPC:
     """Robust LMPC on a sampled trajectory whose nominal QP windows are solved by CVXPY.
 
-    It is our :class:`~rlmpc.controller.RobustLMPC` for ``problem`` (envelope tube, one QP
+    It is our :class:`~rlmpc.control.controller.RobustLMPC` for ``problem`` (envelope tube, one QP
     window per sample, the per-sample maps ``e_bar+ = A(k) e_bar + B(k) u_bar`` and
     feedforward w_ff(k), the command guard) with the plain tube law (no re-anchoring, as
     the other peers) and one change: its planner solves window k with
@@ -453,7 +453,7 @@ class _QpsolversNominalQP:
         \\begin{bmatrix} C \\\\ -C \\end{bmatrix} \\eta \\le
         \\begin{bmatrix} \\bar c - S \\bar e \\\\ -(\\underline c - S \\bar e) \\end{bmatrix}
 
-    (:mod:`rlmpc.qp`). ``qpsolvers.solve_problem`` is what ``qpsolvers.solve_qp`` calls; it
+    (:mod:`rlmpc.control.qp`). ``qpsolvers.solve_problem`` is what ``qpsolvers.solve_qp`` calls; it
     is used here because its ``Solution`` tells whether a solution was found and carries
     the solver's extras (quadprog's iteration count).
     """
@@ -536,7 +536,7 @@ class DoMpcTracker:
 
     The model is do-mpc's ``"discrete"`` type on the pose ``q = [x, y, theta]`` with the
     total wheel speeds ``w`` as input and the reference pose ``q_r(t)`` as time-varying
-    parameter. Its step is the exact arc of :func:`rlmpc.robot.arc_step` (the robot the
+    parameter. Its step is the exact arc of :func:`rlmpc.model.robot.arc_step` (the robot the
     nonlinear plant runs), whatever the problem's discretisation: the ZOH error model is the
     Jacobian of this map, so near e = 0 this NLP and our QP of Eq. (12) on the ZOH model
     agree to first order. (A forward-Euler pose step does not keep e = 0 under the
@@ -556,10 +556,10 @@ class DoMpcTracker:
     constraints on x_0..x_{Np-1} (ours on e_1..e_Np): a measured error outside the box
     makes the NLP infeasible. It warm-starts from its previous solution.
 
-    ``step`` maps the measured error to a pose with :func:`~rlmpc.error_model.pose_from_error`
+    ``step`` maps the measured error to a pose with :func:`~rlmpc.model.error_model.pose_from_error`
     at the controller's own time ``t = k Ts`` (``reset`` sets k = 0). When IPOPT does not
     succeed, the applied input is the emergency law ``u = sat(K e)`` in U (the last resort
-    of :class:`~rlmpc.controller.LMPC`), reported as ``PlanSource.EMERGENCY``.
+    of :class:`~rlmpc.control.controller.LMPC`), reported as ``PlanSource.EMERGENCY``.
     ``iterations`` and ``solve_time`` are IPOPT's ``iter_count`` and CasADi's
     ``t_wall_total``. ``decision_variables`` counts every NLP variable (states and inputs).
 

@@ -6,7 +6,7 @@ that produce (v_r, omega_r) under the nominal slip.
 
 Every reference answers :class:`Reference`: its pose at any time and its velocities per
 sample, held constant over each sample. The circle is the constant case (the paper's); a
-sampled :class:`~rlmpc.trajectory.Trajectory` (lines, figure-eights, waypoint paths, files)
+sampled :class:`~rlmpc.model.trajectory.Trajectory` (lines, figure-eights, waypoint paths, files)
 varies, and then the error model is time-varying.
 """
 
@@ -19,8 +19,8 @@ import numpy as np
 
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, check_finite_scalar, check_positive, show
-from .errors import ParameterError
+from .._checks import FloatArray, check_finite_scalar, check_positive, show
+from ..errors import ParameterError
 
 __all__ = ["CircleReference", "Reference", "SpeedEnvelope"]
 

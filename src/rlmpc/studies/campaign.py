@@ -7,7 +7,7 @@ seed. Run j (at every grid point) uses
   disturbance sequence ``draw_disturbances(D, N, s_j)`` (linear plant) or the slip sequence
   ``slip_schedule(i_nominal, plant, spread, Ts, N, s_j)`` (nonlinear plant: with no slip
   events or other slip, ``draw_slips(i_nominal, spread, N, s_j)``), exactly as
-  :func:`rlmpc.run_experiment` draws them for seed s_j (:func:`rlmpc.experiment.draw_realisation`),
+  :func:`rlmpc.run_experiment` draws them for seed s_j (:func:`rlmpc.studies.experiment.draw_realisation`),
   shared by all controllers; measurement noise is seeded from s_j too;
 - if the scenario gives a box ``[campaign] initial_error_low/high``, an initial error drawn
   uniformly in it from ``SeedSequence([seed, j, 1])``, else the scenario's initial error.
@@ -15,7 +15,7 @@ seed. Run j (at every grid point) uses
 So a run depends only on (scenario, grid point, seed, j): not on the order, the chunking of
 runs into tasks, the executor or the number of workers; and grid points see the same
 realisations (paired comparison). For a controller without a tube (LMPC, MPC) e_bar is the
-same controller's disturbance-free run from the same e(0), as in :mod:`rlmpc.experiment`.
+same controller's disturbance-free run from the same e(0), as in :mod:`rlmpc.studies.experiment`.
 
 Runs go to workers in chunks of contiguous runs of one grid point. Each worker process builds
 a controller once per (scenario at the grid point, controller) and reuses it (``reset(e0)``
@@ -23,7 +23,7 @@ starts a run). Each finished chunk is written by the parent as ``parts/chunk_XXX
 (temporary name, fsync, then ``os.replace``); a rerun with the same ``out`` skips finished
 chunks, and the final store, summary and figures are rebuilt from the parts.
 
-The store (see :mod:`rlmpc.store`): a campaign holds ``out/campaign.lock`` (an OS file lock)
+The store (see :mod:`rlmpc.studies.store`): a campaign holds ``out/campaign.lock`` (an OS file lock)
 from before it reads ``campaign.json`` until it returns, so two campaigns never share a folder;
 each part carries the hash of the campaign's settings and its chunk, and every part is checked
 against both (and against the runs and controllers it must hold) before it is used. Worker
@@ -54,15 +54,15 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import FloatArray
-from .adaptive import SlipAdaptiveController
-from .controller import RobustLMPC
-from .errors import CampaignError, DamagedStoreError, DependencyError, ParameterError
+from .._checks import FloatArray
+from ..control.adaptive import SlipAdaptiveController
+from ..control.controller import RobustLMPC
+from ..errors import CampaignError, DamagedStoreError, DependencyError, ParameterError
 from .experiment import (
     CONTROLLERS, AnyController, AnyPlant, build_controller, draw_realisation, make_plant,
     model_plant,
 )
-from .problem import TrackingProblem
+from ..model.problem import TrackingProblem
 from .scenario import GRID_KEYS, Scenario
 from .simulation import ClosedLoopResult, simulate
 from .store import (
@@ -73,7 +73,7 @@ from .store import (
     replace_into,
     settings_digest,
 )
-from .zonotope import Zonotope
+from ..sets.zonotope import Zonotope
 
 __all__ = [
     "DEFAULT_CONTROLLERS",
@@ -91,7 +91,7 @@ DEFAULT_CONTROLLERS = ("robust_lmpc", "lmpc")
 DEFAULT_CHUNK_SIZE = 100
 TIMING_COLUMNS = ("step_time_median_s", "step_time_max_s")  # differ between executions
 _ENVELOPE_KEY = b"rlmpc.envelopes"
-_CAMPAIGN_KEY = b"rlmpc.campaign"  # settings_digest of the campaign that wrote the part
+_CAMPAIGN_KEY = b"rlmpc.studies.campaign"  # settings_digest of the campaign that wrote the part
 _CHUNK_KEY = b"rlmpc.chunk"  # {"index": i, "point": p} of the chunk the part holds
 _PART_NAME = re.compile(r"^chunk_(\d+)\.parquet$")
 _LOG = logging.getLogger(__name__)
@@ -153,8 +153,8 @@ class CampaignSpec:
         import itertools
         import math
 
-        from . import limits
-        from ._checks import show
+        from .. import limits
+        from .._checks import show
 
         if not isinstance(self.scenario, Scenario):
             raise ParameterError(f"scenario must be a Scenario (e.g. rlmpc.load_scenario(path)),"

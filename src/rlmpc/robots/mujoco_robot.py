@@ -1,8 +1,8 @@
 """A physics-engine plant: the differential-drive robot simulated in MuJoCo.
 
-:class:`MujocoPlant` is a drop-in replacement for :class:`rlmpc.plant.NonlinearPlant` in
+:class:`MujocoPlant` is a drop-in replacement for :class:`rlmpc.model.plant.NonlinearPlant` in
 :func:`rlmpc.simulate`. Where NonlinearPlant imposes a drawn slip on the kinematic model of
-:mod:`rlmpc.robot`, here slip is not injected: it emerges from Coulomb friction between
+:mod:`rlmpc.model.robot`, here slip is not injected: it emerges from Coulomb friction between
 the wheels and the floor, the wheel torque limit and a ground drag on the chassis, and it
 is measured.
 
@@ -51,7 +51,7 @@ with ``Delta phi_j`` the wheel's rotation (hinge angle) over the step and ``s_j`
 distance its contact point moved along the chassis heading. ``s_j`` is accumulated over
 chunks of at most :data:`CHUNK_DURATION` seconds: over a chunk with heading change
 ``dtheta`` and chord c, the chassis advances ``c . (cos, sin)(theta + dtheta/2) /
-sinc(dtheta / 2)`` (the inverse of :func:`rlmpc.robot.arc_step`), and the contact point
+sinc(dtheta / 2)`` (the inverse of :func:`rlmpc.model.robot.arc_step`), and the contact point
 at lateral offset +-h/2 advances that minus/plus ``dtheta h / 2``. So i is the ratio of
 step-mean speeds, ``1 - mean ground speed / (r mean wheel speed)``, as in Eq. (2). A wheel
 whose mean speed over the step is below :data:`SLIP_SPEED_FLOOR` has no defined slip:
@@ -76,9 +76,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, as_vector, check_finite_scalar, check_positive
-from .error_model import ErrorModel, pose_from_error, tracking_error, wrap_angle
-from .errors import DependencyError, ParameterError
+from .._checks import FloatArray, as_vector, check_finite_scalar, check_positive
+from ..model.error_model import ErrorModel, pose_from_error, tracking_error, wrap_angle
+from ..errors import DependencyError, ParameterError
 
 __all__ = [
     "CHUNK_DURATION",

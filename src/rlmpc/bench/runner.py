@@ -19,7 +19,7 @@ eight    Ts = 0.2 s: 300 samples) from the paper's initial error; episodes of on
 ======== ================================================================================
 
 On ``figure_eight`` the only peer is CVXPY solving the same QP windows
-(:class:`~rlmpc.peers.CvxpyTimeVaryingRobustLMPC`): the qpsolvers peer and do-mpc's NMPC
+(:class:`~rlmpc.bench.peers.CvxpyTimeVaryingRobustLMPC`): the qpsolvers peer and do-mpc's NMPC
 predict with a circle's constant model and feedforward. The floor there also passes each
 sample's H and C to DAQP (as our time-varying QP does when its window moves).
 
@@ -48,19 +48,19 @@ from typing import Any
 
 import numpy as np
 
-from ._checks import FloatArray
-from .affine import NATIVE
-from .controller import ControlStep, RobustLMPC, design_tube
-from .envelope import design_envelope_tube
-from .errors import ParameterError
-from .experiment import ExperimentConfig, build_controller
-from .laguerre import LaguerreBasis
-from .lqr import LinearQuadraticRegulator
-from .plant import LinearPlant, draw_disturbances
-from .problem import TrackingProblem, paper_problem
-from .qp import CondensedQP, TimeVaryingQP, condense_along
-from .simulation import simulate
-from .trajectory import figure_eight_trajectory
+from .._checks import FloatArray
+from ..affine import NATIVE
+from ..control.controller import ControlStep, RobustLMPC, design_tube
+from ..control.envelope import design_envelope_tube
+from ..errors import ParameterError
+from ..studies.experiment import ExperimentConfig, build_controller
+from ..control.laguerre import LaguerreBasis
+from ..control.lqr import LinearQuadraticRegulator
+from ..model.plant import LinearPlant, draw_disturbances
+from ..model.problem import TrackingProblem, paper_problem
+from ..control.qp import CondensedQP, TimeVaryingQP, condense_along
+from ..studies.simulation import simulate
+from ..model.trajectory import figure_eight_trajectory
 
 __all__ = [
     "QUICK",
@@ -561,7 +561,7 @@ def _versions() -> dict[str, str | None]:
 
 
 def _machine() -> dict[str, Any]:
-    from .report import _cpu_model
+    from ..studies.report import _cpu_model
 
     return {"processor": _cpu_model(), "cores": os.cpu_count(), "platform": platform.platform(),
             "python": platform.python_version(), "native_kernels": NATIVE}

@@ -16,13 +16,13 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import limits
-from ._checks import FloatArray, show
-from .controller import ControlStep
-from .error_model import pose_from_error
-from .errors import ParameterError
-from .problem import TrackingProblem
-from .zonotope import Zonotope
+from .. import limits
+from .._checks import FloatArray, show
+from ..control.controller import ControlStep
+from ..model.error_model import pose_from_error
+from ..errors import ParameterError
+from ..model.problem import TrackingProblem
+from ..sets.zonotope import Zonotope
 
 __all__ = ["ClosedLoopResult", "simulate"]
 

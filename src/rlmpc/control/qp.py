@@ -49,9 +49,9 @@ from typing import NamedTuple
 import daqp
 import numpy as np
 
-from ._checks import FloatArray
-from .affine import affine_into, max_affine
-from .errors import ParameterError, SolverError
+from .._checks import FloatArray
+from ..affine import affine_into, max_affine
+from ..errors import ParameterError, SolverError
 from .laguerre import LaguerreBasis
 
 __all__ = ["Condensation", "CondensedQP", "QPSolution", "QPStatus", "TimeVaryingQP",

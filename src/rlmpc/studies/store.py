@@ -21,7 +21,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from .errors import CampaignLockedError
+from ..errors import CampaignLockedError
 
 try:
     import fcntl

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from ._checks import FloatArray, as_matrix, check_symmetric_psd
-from .errors import NotStabilisableError
+from .._checks import FloatArray, as_matrix, check_symmetric_psd
+from ..errors import NotStabilisableError
 
 __all__ = ["LinearQuadraticRegulator", "check_stabilisable"]
 

@@ -2,7 +2,7 @@
 
 :class:`SlipAdaptiveController` wraps LMPC or robust LMPC. At each step it rebuilds the
 robot's pose from the measured error and the reference (``q = q_r - R(theta)^T e``), feeds
-the last sample to a :class:`~rlmpc.estimation.SlipEstimator`, and when the estimate has
+the last sample to a :class:`~rlmpc.model.estimation.SlipEstimator`, and when the estimate has
 moved from the slip the inner controller was designed for by more than 3/4 of
 ``redesign_step`` (per wheel) it switches to a controller designed for the estimate rounded to that step:
 feedforward ``w_ff`` and B from the estimated slip, K, Z, the tightening and the QP
@@ -27,11 +27,11 @@ from dataclasses import replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, check_positive, check_positive_int, show
+from .._checks import FloatArray, check_positive, check_positive_int, show
 from .controller import LMPC, ControlStep, RobustLMPC, _measured
-from .errors import ControllerStateError, ParameterError, RlmpcError
-from .estimation import SlipEstimator
-from .problem import TrackingProblem, slip_disturbance_set
+from ..errors import ControllerStateError, ParameterError, RlmpcError
+from ..model.estimation import SlipEstimator
+from ..model.problem import TrackingProblem, slip_disturbance_set
 
 __all__ = ["SlipAdaptiveController", "problem_with_slip"]
 

@@ -13,9 +13,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Polygon
 
-from ._checks import FloatArray
+from .._checks import FloatArray
 from .experiment import LABELS, ExperimentResult
-from .zonotope import Zonotope
+from ..sets.zonotope import Zonotope
 
 __all__ = ["draw_campaign_figures", "draw_figures"]
 

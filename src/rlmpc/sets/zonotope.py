@@ -20,9 +20,9 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ._checks import FloatArray, as_matrix, as_vector, show
-from .affine import max_products_into
-from .errors import ParameterError
+from .._checks import FloatArray, as_matrix, as_vector, show
+from ..affine import max_products_into
+from ..errors import ParameterError
 
 __all__ = ["Zonotope"]
 

@@ -35,7 +35,7 @@ exactly the paper's tube.
 
 The tightening follows the feedforward: ``E - Z``, ``U(k) - K Z = [w_min - w_ff(k) +
 h_KZ, w_max - w_ff(k) - h_KZ]``, and input steps ``[-s, s] - (K (A_mid - I) Z + K (D + W))``
-shifted by the feedforward's own step (see :mod:`rlmpc.tube`).
+shifted by the feedforward's own step (see :mod:`rlmpc.sets.tube`).
 """
 
 from __future__ import annotations
@@ -46,16 +46,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._checks import FloatArray, show
-from .error_model import ErrorModel
-from .errors import EmptyTightenedSetError, ParameterError, SetComputationError
+from .._checks import FloatArray, show
+from ..model.error_model import ErrorModel
+from ..errors import EmptyTightenedSetError, ParameterError, SetComputationError
 from .lqr import LinearQuadraticRegulator
-from .mrpi import MinimalRPIApproximation, minimal_rpi_approximation
-from .problem import TrackingProblem
-from .reference import SpeedEnvelope
-from .tube import (InvarianceCheck, certify_invariance, check_invariance, step_tightening,
+from ..sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
+from ..model.problem import TrackingProblem
+from ..model.reference import SpeedEnvelope
+from ..sets.tube import (InvarianceCheck, certify_invariance, check_invariance, step_tightening,
                    tighten_box)
-from .zonotope import Zonotope
+from ..sets.zonotope import Zonotope
 
 __all__ = [
     "EnvelopeTube", "IntervalModel", "SpeedEnvelope", "check_envelope_vertices",

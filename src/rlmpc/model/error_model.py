@@ -31,7 +31,7 @@ A slip deviation ``Delta i`` on a wheel turning at the TOTAL speed ``w`` removes
 whose e_y component is zero for Euler: the paper's D is flat.
 
 Along a reference whose velocities change every sample (a sampled
-:class:`~rlmpc.trajectory.Trajectory`), the same linearisation holds sample by sample with
+:class:`~rlmpc.model.trajectory.Trajectory`), the same linearisation holds sample by sample with
 v_r(k), omega_r(k): ``e(k+1) = A(k) e(k) + B(k) u(k) + d(k)`` (:meth:`ErrorModel.matrices_along`,
 :meth:`ErrorModel.feedforward_along`); B(k) varies only under ZOH.
 """
@@ -45,8 +45,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, as_vector, check_positive, show
-from .errors import ParameterError
+from .._checks import FloatArray, as_vector, check_positive, show
+from ..errors import ParameterError
 from .reference import CircleReference, Reference
 from .robot import DifferentialDriveRobot
 

@@ -21,11 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from .envelope import EnvelopeTube
+from ..control.envelope import EnvelopeTube
 from .experiment import LABELS, ExperimentResult
-from .problem import TrackingProblem
+from ..model.problem import TrackingProblem
 from .simulation import ClosedLoopResult
-from .tube import TubeTightening
+from ..sets.tube import TubeTightening
 
 __all__ = [
     "PAPER_TABLE_1",
@@ -84,7 +84,7 @@ def _slip_summary(result: ClosedLoopResult) -> dict[str, Any]:
 def _feedback_summary(tube: TubeTightening | EnvelopeTube,
                       problem: TrackingProblem) -> dict[str, Any]:
     """U and U - K Z at the first sample; for an envelope tube also the envelope, the spread
-    box W and both certificates (:mod:`rlmpc.envelope`)."""
+    box W and both certificates (:mod:`rlmpc.control.envelope`)."""
     if isinstance(tube, TubeTightening):
         return {"tightened_feedback_bounds": [tube.feedback_lower[0].tolist(),
                                               tube.feedback_upper[0].tolist()],

@@ -26,9 +26,9 @@ from functools import cached_property
 import numpy as np
 import scipy.linalg
 
-from . import limits
-from ._checks import FloatArray, check_finite_scalar, check_positive_int, show
-from .errors import ParameterError
+from .. import limits
+from .._checks import FloatArray, check_finite_scalar, check_positive_int, show
+from ..errors import ParameterError
 
 __all__ = ["LaguerreBasis", "laguerre_network"]
 

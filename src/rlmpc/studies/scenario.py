@@ -71,21 +71,21 @@ from typing import Any, Literal
 
 import numpy as np
 
-from . import limits
-from ._checks import show
-from .error_model import ErrorModel
-from .errors import ParameterError, ScenarioError
+from .. import limits
+from .._checks import show
+from ..model.error_model import ErrorModel
+from ..errors import ParameterError, ScenarioError
 from .experiment import ExperimentConfig
-from .laguerre import LaguerreBasis
-from .mujoco_robot import MujocoRobot
-from .plant import PlantSpec, SlipEvent
-from .problem import TrackingProblem, slip_disturbance_set
-from .errors import PathError
-from .reference import CircleReference, Reference, SpeedEnvelope
-from .robot import DifferentialDriveRobot
-from .trajectory import (SpeedLimits, Trajectory, figure_eight_trajectory, line_trajectory,
+from ..control.laguerre import LaguerreBasis
+from ..robots.mujoco_robot import MujocoRobot
+from ..model.plant import PlantSpec, SlipEvent
+from ..model.problem import TrackingProblem, slip_disturbance_set
+from ..errors import PathError
+from ..model.reference import CircleReference, Reference, SpeedEnvelope
+from ..model.robot import DifferentialDriveRobot
+from ..model.trajectory import (SpeedLimits, Trajectory, figure_eight_trajectory, line_trajectory,
                          random_smooth_path, trajectory_from_csv, waypoint_trajectory)
-from .zonotope import Zonotope
+from ..sets.zonotope import Zonotope
 
 __all__ = ["GRID_KEYS", "Scenario", "load_scenario", "paper_scenario", "to_toml"]
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, as_vector, check_in_unit_interval, check_positive
+from .._checks import FloatArray, as_vector, check_in_unit_interval, check_positive
 
 __all__ = ["DifferentialDriveRobot", "arc_step"]
 

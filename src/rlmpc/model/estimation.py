@@ -1,6 +1,6 @@
 """Online estimation of the wheel slips from measured poses and applied wheel speeds.
 
-Over one sample the robot moves on an arc (:func:`rlmpc.robot.arc_step`), so two
+Over one sample the robot moves on an arc (:func:`rlmpc.model.robot.arc_step`), so two
 consecutive poses give its body velocity exactly: ``omega = wrap(theta_1 - theta_0) / Ts``
 and ``v = c / (Ts sinc(omega Ts / 2))``, c the displacement along the mid heading
 ``theta_0 + omega Ts / 2``. The contact point of each wheel then moved at
@@ -34,8 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, as_vector, check_finite_scalar, check_positive
-from .errors import ParameterError
+from .._checks import FloatArray, as_vector, check_finite_scalar, check_positive
+from ..errors import ParameterError
 from .robot import DifferentialDriveRobot
 
 __all__ = ["SlipEstimate", "SlipEstimator", "body_velocity_from_poses"]

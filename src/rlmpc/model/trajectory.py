@@ -2,7 +2,7 @@
 
 A :class:`Trajectory` holds a sample time Ts, a start pose and, for each sample
 k = 0..N-1, the body velocities (v_r(k), omega_r(k)) held constant over [k Ts, (k+1) Ts].
-Its poses are the EXACT arcs of those velocities (:func:`rlmpc.robot.arc_step`):
+Its poses are the EXACT arcs of those velocities (:func:`rlmpc.model.robot.arc_step`):
 
 .. math::
 
@@ -37,10 +37,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.interpolate import CubicSpline
 
-from . import limits as _limits
-from ._checks import (FloatArray, as_matrix, as_vector, check_finite_scalar, check_positive,
+from .. import limits as _limits
+from .._checks import (FloatArray, as_matrix, as_vector, check_finite_scalar, check_positive,
                       check_positive_int, show)
-from .errors import ParameterError, PathError
+from ..errors import ParameterError, PathError
 from .reference import CircleReference
 from .robot import DifferentialDriveRobot
 

@@ -15,10 +15,10 @@ tube_mpc    standard tube MPC (pulse basis)     2 Np = 30
 The tube of a non-robust controller (for Figures 4-5 and its tube-exit count) is Z around
 the same controller's disturbance-free run: that is how the paper shows LMPC leaving it.
 
-Off the paper, the plant may differ from the model (:class:`~rlmpc.plant.PlantSpec`:
+Off the paper, the plant may differ from the model (:class:`~rlmpc.model.plant.PlantSpec`:
 actual slip, slip events, actuator lag, measurement noise), be the MuJoCo robot
-(``plant="mujoco"``, :mod:`rlmpc.mujoco_robot`), and every controller may estimate the
-slip online (``estimate_slip``, :class:`~rlmpc.adaptive.SlipAdaptiveController`). The
+(``plant="mujoco"``, :mod:`rlmpc.robots.mujoco_robot`), and every controller may estimate the
+slip online (``estimate_slip``, :class:`~rlmpc.control.adaptive.SlipAdaptiveController`). The
 disturbance-free run is always the controller on its own model.
 """
 
@@ -30,22 +30,22 @@ from typing import Literal
 
 import numpy as np
 
-from . import limits
-from ._checks import (FloatArray, as_vector, check_finite_scalar, check_positive,
+from .. import limits
+from .._checks import (FloatArray, as_vector, check_finite_scalar, check_positive,
                       check_positive_int, show)
-from .adaptive import SlipAdaptiveController
-from .controller import LMPC, RobustLMPC, Verification
-from .envelope import EnvelopeTube
-from .errors import ParameterError
-from .estimation import SlipEstimator
-from .laguerre import LaguerreBasis
-from .mujoco_robot import MujocoPlant, MujocoRobot
-from .plant import (
+from ..control.adaptive import SlipAdaptiveController
+from ..control.controller import LMPC, RobustLMPC, Verification
+from ..control.envelope import EnvelopeTube
+from ..errors import ParameterError
+from ..model.estimation import SlipEstimator
+from ..control.laguerre import LaguerreBasis
+from ..robots.mujoco_robot import MujocoPlant, MujocoRobot
+from ..model.plant import (
     LinearPlant, NoisyMeasurement, NonlinearPlant, PlantSpec, draw_disturbances, slip_schedule,
 )
-from .problem import TrackingProblem, paper_problem, slip_disturbance_set
+from ..model.problem import TrackingProblem, paper_problem, slip_disturbance_set
 from .simulation import ClosedLoopResult, simulate
-from .tube import TubeTightening
+from ..sets.tube import TubeTightening
 
 __all__ = ["CONTROLLERS", "PLANTS", "ExperimentConfig", "ExperimentResult", "build_controller",
            "draw_realisation", "make_plant", "run_experiment"]
@@ -176,7 +176,7 @@ def build_controller(
     """One of :data:`CONTROLLERS` for ``problem``, with the basis and epsilon of ``config``;
     ``verification`` is how a robust controller's tube is checked (see :func:`design_tube`).
     With ``config.estimate_slip`` the controller is wrapped in a
-    :class:`~rlmpc.adaptive.SlipAdaptiveController` that re-designs it around the estimate
+    :class:`~rlmpc.control.adaptive.SlipAdaptiveController` that re-designs it around the estimate
     (D follows the estimate when it is derived from the slip)."""
     if name not in CONTROLLERS:
         raise ParameterError(

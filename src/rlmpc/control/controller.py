@@ -30,9 +30,9 @@ re-anchoring (``recovered``) and a run counts it.
 
 Along a sampled trajectory (``problem.model.time_varying``) both controllers predict with
 A(k), ..., A(k+Np-1) and the feedforward along the horizon: every sample has its own
-condensed QP window (:class:`~rlmpc.qp.TimeVaryingQP`), input box U(k+j) and input-step
+condensed QP window (:class:`~rlmpc.control.qp.TimeVaryingQP`), input box U(k+j) and input-step
 box, and the robust controller's tube comes from the speed envelope
-(:mod:`rlmpc.envelope`): one K and one Z for every sample. The step counts samples from
+(:mod:`rlmpc.control.envelope`): one K and one Z for every sample. The step counts samples from
 ``reset``; a run ends where its reference ends.
 
 Last, every command passes the **command guard**: each wheel speed is clipped into
@@ -53,18 +53,18 @@ from typing import Literal, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._checks import FloatArray, show
-from .affine import affine_into, limit_command
-from .errors import (
+from .._checks import FloatArray, show
+from ..affine import affine_into, limit_command
+from ..errors import (
     ControllerStateError, MeasurementError, ParameterError, SetComputationError, ShapeError,
 )
 from .envelope import EnvelopeTube, SpeedEnvelope, design_envelope_tube
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
-from .mrpi import minimal_rpi_approximation
-from .problem import TrackingProblem
+from ..sets.mrpi import minimal_rpi_approximation
+from ..model.problem import TrackingProblem
 from .qp import Condensation, CondensedQP, QPSolution, QPStatus, TimeVaryingQP, condense, condense_along
-from .tube import (
+from ..sets.tube import (
     TubeMembership, TubeTightening, certify_invariance, check_invariance, step_tightening,
     tighten_box,
 )
@@ -215,7 +215,7 @@ def _output_maps(input_map: FloatArray, first: FloatArray,
 class PlanQP(Protocol):
     """What the fallback chain needs of a QP: its basis, a typed solve and a feasibility test.
 
-    :class:`~rlmpc.qp.CondensedQP` is one; a QP solved by another solver can be another.
+    :class:`~rlmpc.control.qp.CondensedQP` is one; a QP solved by another solver can be another.
     """
 
     @property
@@ -524,7 +524,7 @@ def design_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator, horizon
     acceleration limit) for ``problem``.
 
     ``verification`` picks how ``A_K Z + D subseteq Z`` is checked (see
-    :class:`~rlmpc.tube.InvarianceCheck`): "certificate" (default) checks Rakovic et al.'s
+    :class:`~rlmpc.sets.tube.InvarianceCheck`): "certificate" (default) checks Rakovic et al.'s
     sufficient condition on the facets of D' (a fraction of a millisecond); "facets" checks
     the containment itself on every facet of Z (thousands; tens of milliseconds).
 
@@ -580,7 +580,7 @@ class RobustLMPC:
     When e - e_bar has left Z the nominal state is re-anchored first (module docstring;
     ``recovery=False`` turns that off, for a study of the plain tube law).
 
-    On a sampled trajectory the tube is :func:`~rlmpc.envelope.design_envelope_tube` for
+    On a sampled trajectory the tube is :func:`~rlmpc.control.envelope.design_envelope_tube` for
     ``problem.envelope`` (default: the smallest one holding the reference), and A, B, w_ff
     and the boxes follow the sample.
     """
@@ -660,7 +660,7 @@ class RobustLMPC:
             self._output_bases = np.hstack([samples.feedforward[:samples.windows],
                                             zero((samples.windows, 2 * m + n))])
         # The first input step is measured from u(k-1) - K (e - e_bar) (module docstring of
-        # rlmpc.tube): [I, -K, K] [w(k-1); e; e_bar] - w_ff.
+        # rlmpc.sets.tube): [I, -K, K] [w(k-1); e; e_bar] - w_ff.
         self._ref_map = np.asfortranarray(np.hstack([eye, -k, k]))
         self._ref_base = -self._feedforward
         self._inputs = m

@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._checks import FloatArray, check_positive
-from .errors import ParameterError, SetComputationError
+from .._checks import FloatArray, check_positive
+from ..errors import ParameterError, SetComputationError
 from .zonotope import Zonotope
 
 __all__ = [

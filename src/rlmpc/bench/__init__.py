@@ -1,0 +1,1 @@
+"""The benchmark (``rlmpc bench``) and the peers it measures ours against."""

@@ -1,0 +1,1 @@
+"""Robots beyond the kinematic model: the MuJoCo robot (extra ``rlmpc[mujoco]``)."""
