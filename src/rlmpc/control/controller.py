@@ -240,18 +240,17 @@ class _PlanFollower:
         self._emergency_bounds = (lower, upper)  # first-step input box of the QP
         self._plan: FloatArray | None = None  # the plan applied last step, if any
         self._emergency_along: tuple[FloatArray, FloatArray] | None = None
+        self._sample = 0  # time-varying QPs: the sample planned for
 
     def follow_samples(self, lower: FloatArray, upper: FloatArray) -> None:
         """Time-varying QPs: the first-step input box per sample, shape (W, m) each."""
         self._emergency_along = (lower, upper)
 
     def select(self, k: int) -> None:
-        """Time-varying QPs: plan for sample k from now on."""
+        """Time-varying QPs: plan for sample k from now on (the relaxed QP and the
+        emergency box follow only when the chain reaches them)."""
+        self._sample = k
         self.qp.select(k)  # type: ignore[attr-defined]
-        if self.relaxed is not None:
-            self.relaxed.select(k)  # type: ignore[attr-defined]
-        if self._emergency_along is not None:
-            self._emergency_bounds = (self._emergency_along[0][k], self._emergency_along[1][k])
 
     def reset(self) -> None:
         self._plan = None
@@ -284,11 +283,16 @@ class _PlanFollower:
                 self._plan = shifted
                 return shifted, PlanSource.SHIFTED, solution
         if self.relaxed is not None:
+            if self._emergency_along is not None:
+                self.relaxed.select(self._sample)  # type: ignore[attr-defined]
             relaxed = self.relaxed.solve(e0) if ref is None else self.relaxed.solve(e0, ref)
             if relaxed.status is _OPTIMAL:
                 self._plan = relaxed.eta
                 return relaxed.eta, PlanSource.RELAXED, solution
         lower, upper = self._emergency_bounds
+        if self._emergency_along is not None:
+            lower = self._emergency_along[0][self._sample]
+            upper = self._emergency_along[1][self._sample]
         with np.errstate(over="ignore", invalid="ignore"):
             gain = self.gain @ e0
         if not np.isfinite(gain).all():
@@ -365,12 +369,16 @@ class _Samples:
                  error_bounds: tuple[FloatArray, FloatArray],
                  input_bounds: tuple[FloatArray, FloatArray],
                  step_bounds: tuple[FloatArray, FloatArray] | None,
-                 max_iterations: int) -> _PlanFollower:
+                 max_iterations: int, every_step: bool = True) -> _PlanFollower:
         """:func:`_plan_follower` over the windows: ``input_bounds`` are (W, Np, m)."""
         windowed = self.steps_of(step_bounds)
+        # The QP of every step holds one DAQP model per window; the relaxed one, solved
+        # only on a fallback, one model that takes each window's H and C when used.
         qps = [TimeVaryingQP(self.condensation, basis, bounds, input_bounds,
-                             max_iterations=max_iterations, input_step_bounds=windowed)
-               for bounds in (error_bounds, None)]
+                             max_iterations=max_iterations, input_step_bounds=windowed,
+                             models=models)
+               for bounds, models in ((error_bounds, "per_window" if every_step else "shared"),
+                                      (None, "shared"))]
         follower = _PlanFollower(qps[0], self.lqr.k, input_bounds[0][0, 0],
                                  input_bounds[1][0, 0], qps[1])
         follower.follow_samples(input_bounds[0][:, 0], input_bounds[1][:, 0])
@@ -635,7 +643,8 @@ class RobustLMPC:
                 else (envelope_tube.step_lower, envelope_tube.step_upper), max_iterations)
             self._outside = samples.follower(
                 problem, self.basis, untightened, (samples.input_lower, samples.input_upper),
-                _untightened_steps(problem, steps), max_iterations) if recovery else None
+                _untightened_steps(problem, steps), max_iterations,
+                every_step=False) if recovery else None
             self._feedforward = samples.feedforward[0]
             a_along, b_along = samples.a[:samples.windows], samples.b[:samples.windows]
         self.qp = self._planner.qp
@@ -655,10 +664,15 @@ class RobustLMPC:
         self._input_map, self._plan_map = maps[0]
         self._output_base = np.concatenate([self._feedforward, zero(2 * m + n)])
         if samples is not None:
-            self._input_maps = _stacked_maps([pair[0] for pair in maps])
-            self._plan_maps = _stacked_maps([pair[1] for pair in maps])
-            self._output_bases = np.hstack([samples.feedforward[:samples.windows],
-                                            zero((samples.windows, 2 * m + n))])
+            # per sample: w_ff(k), the input-step reference's base -w_ff(k), the output
+            # base and the two output maps (with A(k), B(k))
+            input_maps = _stacked_maps([pair[0] for pair in maps])
+            plan_maps = _stacked_maps([pair[1] for pair in maps])
+            output_bases = np.hstack([samples.feedforward[:samples.windows],
+                                      zero((samples.windows, 2 * m + n))])
+            self._per_sample = [(samples.feedforward[k], -samples.feedforward[k],
+                                 output_bases[k], input_maps[k].T, plan_maps[k].T)
+                                for k in range(samples.windows)]
         # The first input step is measured from u(k-1) - K (e - e_bar) (module docstring of
         # rlmpc.sets.tube): [I, -K, K] [w(k-1); e; e_bar] - w_ff.
         self._ref_map = np.asfortranarray(np.hstack([eye, -k, k]))
@@ -708,12 +722,9 @@ class RobustLMPC:
         assert samples is not None  # only called on a time-varying problem
         samples.check_sample(k)
         self._planner.select(k)
-        if self._outside is not None:
-            self._outside.select(k)
-        self._feedforward = self._guard.feedforward = samples.feedforward[k]
-        self._ref_base = -self._feedforward
-        self._output_base = self._output_bases[k]
-        self._input_map, self._plan_map = self._input_maps[k].T, self._plan_maps[k].T
+        (self._feedforward, self._ref_base, self._output_base, self._input_map,
+         self._plan_map) = self._per_sample[k]
+        self._guard.feedforward = self._feedforward
 
     def _reference(self, e: FloatArray, nominal: FloatArray) -> FloatArray | None:
         if self._steps_free:
@@ -738,6 +749,8 @@ class RobustLMPC:
         if recovered:  # re-anchor e_bar = e and plan as LMPC (module docstring)
             assert outside is not None  # for the type checker: recovered implies it
             nominal = e
+            if self._samples is not None:
+                outside.select(self._k)
             outside.adopt(self._planner.current_plan)  # the plan applied last, to shift
             v, source, solution = outside.plan(e, self._reference(e, e))
             self._planner.adopt(outside.current_plan)

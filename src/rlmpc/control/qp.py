@@ -44,7 +44,7 @@ p is ``[F e_0; c_lower + T p; c_upper + T p]``, and the optimality re-check is
 from __future__ import annotations
 
 import enum
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 
 import daqp
 import numpy as np
@@ -449,14 +449,18 @@ class TimeVaryingQP(CondensedQP):
     Window w holds the QP of the horizon that starts at sample w (:func:`condense_along`),
     with its own input box U(w+j) and input-step box (both follow the feedforward), and the
     state box shared. :meth:`select` makes window k the one :meth:`solve` and
-    :meth:`is_feasible` use; DAQP's model then receives the new H and C before the next
-    solve and keeps its working set, which warm-starts it as on a constant model.
+    :meth:`is_feasible` use. With ``models="per_window"`` every window has its own DAQP
+    model, set up once, so a step updates only f and the bounds (as on a constant model;
+    each window's model starts from its own last working set); with ``"shared"`` one model
+    receives the window's H and C before the solve and keeps its working set (less memory
+    and set-up time, about a DAQP update more per switch).
 
     Args:
         condensation: :func:`condense_along` output (W windows).
         basis, state_bounds, max_iterations, primal_tolerance: as :class:`CondensedQP`.
         input_bounds: (lower, upper), shape (W, Np, m) each.
         input_step_bounds: (lower, upper), shape (W, Np, m) each, or None.
+        models: "per_window" or "shared" DAQP models (above).
     """
 
     def __init__(
@@ -468,7 +472,10 @@ class TimeVaryingQP(CondensedQP):
         max_iterations: int = 1000,
         primal_tolerance: float = 1e-9,
         input_step_bounds: tuple[FloatArray, FloatArray] | None = None,
+        models: Literal["per_window", "shared"] = "shared",
     ) -> None:
+        if models not in ("per_window", "shared"):
+            raise ParameterError(f"models must be 'per_window' or 'shared', got {models!r}")
         self._layout = _layout(condensation, basis, state_bounds, input_bounds,
                                input_step_bounds, primal_tolerance)
         self.windows = int(self._layout.hessian.shape[0])
@@ -477,6 +484,13 @@ class TimeVaryingQP(CondensedQP):
         self._wanted = 0  # the window selected for the next solve or test
         self._set_up(basis, self._layout, input_step_bounds is not None, max_iterations,
                      primal_tolerance)
+        self._models: list[daqp.Model] | None = None
+        if models == "per_window":
+            self._models = [self._model]
+            for w in range(1, self.windows):
+                self._adopt(self._views[w])
+                self._models.append(self.new_daqp_model())
+            self._adopt(self._views[0])
 
     @property
     def nbytes(self) -> int:
@@ -495,7 +509,10 @@ class TimeVaryingQP(CondensedQP):
     def _switch(self) -> None:
         self._adopt(self._views[self._wanted])
         self.window = self._wanted
-        self._model.update(H=self.hessian, A=self.constraints)
+        if self._models is not None:
+            self._model = self._models[self.window]
+        else:
+            self._model.update(H=self.hessian, A=self.constraints)
 
     def solve(self, e0: FloatArray, ref: FloatArray | None = None) -> QPSolution:
         """:meth:`CondensedQP.solve` on the selected window."""
