@@ -269,14 +269,20 @@ def _run_controller(loop: _Loop, count: int, timed: bool) -> None:
 
 class _DaqpFloor:
     """DAQP alone on robust LMPC's QPs: a shadow robust LMPC produces e_bar, the floor's own
-    ``daqp.Model`` (set up like ours) solves the QP from it. On a time-varying problem each
-    call also passes the sample's H and C (the window moves every sample)."""
+    ``daqp.Model`` (set up like ours) solves the QP from it. On a time-varying problem the
+    floor, like ours, holds one model per window, each set up with its sample's H and C."""
 
     def __init__(self, scenario: BenchScenario, seed: int) -> None:
         self.shadow = _Loop("shadow", RobustLMPC(scenario.problem), scenario, seed, None)
         self.qp = self.shadow.controller.qp
         self.time_varying = isinstance(self.qp, TimeVaryingQP)
         self.model = self.qp.new_daqp_model()
+        self.models: list[Any] = []
+        if isinstance(self.qp, TimeVaryingQP):
+            for k in range(self.qp.windows):
+                self.qp.select(k)
+                self.qp.data(np.zeros(3))  # switches the QP's arrays to window k
+                self.models.append(self.qp.new_daqp_model())
         self.call = _Loop("daqp_call", None, scenario, seed, self.qp)
 
     def run(self, count: int, timed: bool) -> None:
@@ -289,16 +295,15 @@ class _DaqpFloor:
             nominal, sample = shadow.controller.nominal, shadow.k
             if self.time_varying:
                 qp.select(sample)  # the window the shadow's step is about to solve
-            # hessian and constraints are the selected window's (views, set by data())
-            block.append((nominal, sample, *qp.data(nominal), qp.hessian, qp.constraints))
+            block.append((nominal, sample, *qp.data(nominal)))
             shadow.advance(shadow.controller.step(e))
         clock = time.perf_counter
-        for nominal, sample, f, lower, upper, hessian, constraints in block:
+        models = self.models
+        for nominal, sample, f, lower, upper in block:
             start = clock()
-            if self.time_varying:
-                model.update(H=hessian, A=constraints, f=f, bupper=upper, blower=lower)
-            else:
-                model.update(f=f, bupper=upper, blower=lower)
+            if models:
+                model = models[sample]
+            model.update(f=f, bupper=upper, blower=lower)
             eta, _, exitflag, info = model.solve()
             elapsed = clock() - start
             if timed:
