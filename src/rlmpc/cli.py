@@ -188,6 +188,13 @@ def _indices(text: str) -> tuple[int, ...]:
                              f"{_show(text)}") from None
 
 
+def _steps_text(steps: int | list[int]) -> str:
+    """Samples per run as printed: one number, or the range over the grid's paths."""
+    if isinstance(steps, int):
+        return str(steps)
+    return f"{min(steps)}-{max(steps)}"
+
+
 def _check_count(value: int | None, option: str, high: int) -> None:
     """The limit of a count the library takes without one (it refuses counts below 1)."""
     if value is not None and value > high:
@@ -208,7 +215,7 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
     content = json.loads((args.out / "summary.json").read_text())
     campaign = content["campaign"]
     print(f"{campaign['rows']} rows = {spec.runs} runs x {campaign['points']} grid point(s) x "
-          f"{len(spec.controllers)} controller(s), {spec.scenario.run_steps()} steps; "
+          f"{len(spec.controllers)} controller(s), {_steps_text(campaign['steps'])} steps; "
           f"{result.chunks_run} of {result.chunks} chunks run now in {result.wall_time_s:.1f} s")
     print(f"{'controller':<12} {'tube exits':>10} {'runs out':>8} {'max gauge':>9} "
           f"{'violations':>10} {'QP failures':>11} {'fallbacks':>9} {'p99 |final e_x| cm':>18}")

@@ -881,6 +881,13 @@ _METRICS = ("max_tube_gauge", "tube_exits", "rms_ex_m", "rms_ey_m", "rms_etheta_
             "slip_estimate_rms_error_l", "slip_estimate_rms_error_r")
 
 
+def _steps_summary(scenario: Scenario, points: list[dict[str, Any]]) -> int | list[int]:
+    """Samples per run: one number, or one per grid point when the grid moves the reference
+    (paths of different lengths)."""
+    steps = [scenario.at(point).run_steps() for point in points]
+    return steps[0] if len(set(steps)) == 1 else steps
+
+
 def _statistics(columns: dict[str, np.ndarray], mask: np.ndarray) -> dict[str, Any]:
     exits = columns["tube_exits"][mask]
     samples = columns["samples"][mask]
@@ -930,7 +937,7 @@ def summary(spec: CampaignSpec, store: dict[str, list[Any]], halfwidths: list[Fl
         "campaign": {
             "runs_per_point": spec.runs, "points": len(points), "rows": int(names.size),
             "controllers": list(spec.controllers), "seed": spec.campaign_seed,
-            "plant": scenario.plant, "steps": scenario.run_steps(),
+            "plant": scenario.plant, "steps": _steps_summary(scenario, points),
             "disturbance": scenario.disturbance, "disturbance_set": scenario.disturbance_set,
             "chunks": chunks, "chunks_run_by_last_call": chunks_run,
             "wall_time_of_last_call_s": elapsed, "workers_note":
