@@ -105,3 +105,11 @@ def test_shipped_trajectory_examples_load(name: str) -> None:
     scenario = load_scenario(EXAMPLES / name)
     for point in scenario.grid_points()[:2]:
         assert scenario.at(point).problem().model.time_varying
+
+
+def test_a_trajectory_too_long_for_memory_is_refused_before_anything_is_built(tmp_path: Path) -> None:
+    path = _write(tmp_path, '[reference]\nkind = "figure_eight"\nperiod = 1000.0\nlaps = 100\n')
+    with pytest.raises(ScenarioError) as error:
+        load_scenario(path)
+    message = str(error.value)
+    assert "QP windows" in message and "rlmpc.limits" in message and "\n" not in message

@@ -16,7 +16,8 @@ MAX_LAGUERRE_ORDER         500 [2]          the order N_j of one input (Np if pu
 MAX_INPUTS                 16 [2]           inputs m of a Laguerre basis
 MAX_DECISION_VARIABLES     1,000 [4; 30]    sum_j N_j; MPC's pulse basis has m Np, so a
                                             scenario's Np is at most 500
-MAX_MATRIX_BYTES           1e9              float64 matrices of one controller (estimated)
+MAX_MATRIX_BYTES           1e9              float64 matrices of one controller (estimated;
+                                            along a trajectory, its QP windows)
 MAX_STEPS                  2,000,000 [160]  samples of one closed-loop run
 MAX_RUNS                   1,000,000        Monte Carlo runs per grid point
 MAX_CAMPAIGN_ROWS          10,000,000       runs x grid points x controllers
@@ -52,6 +53,7 @@ __all__ = [
     "MAX_RUNS", "MAX_SEED", "MAX_STEPS",
     "MAX_TIME", "MAX_WEIGHT", "MAX_WHEEL_SPEED", "MAX_WORKERS", "MAX_YAML_MERGED",
     "MIN_EPSILON", "SHOWN_CHARACTERS", "basis_bytes", "experiment_bytes", "format_bytes",
+    "trajectory_bytes",
 ]
 
 MAX_HORIZON = 5_000
@@ -98,6 +100,19 @@ def basis_bytes(orders: tuple[int, ...] | list[int], horizon: int) -> int:
     networks = sum(n * n for n in orders)
     rows = horizon * (inputs + 2 * (_STATES + inputs) + _STATES)
     return 8 * (networks + rows * size)
+
+
+def trajectory_bytes(samples: int, horizon: int, variables: int, inputs: int = 2,
+                     qps: int = 4) -> int:
+    """Estimated memory (bytes) of the QP windows a controller builds along a trajectory of
+    ``samples`` samples: per window and QP, its constraint rows (inputs, input steps and
+    states over the horizon) times the few maps that hold them, its DAQP model, and the
+    condensation; ``qps`` QPs (robust LMPC holds four). About 20 kB per window and QP for
+    the paper's network; checked against MAX_MATRIX_BYTES before any window is built."""
+    rows = horizon * (2 * inputs + _STATES)
+    per_window = (rows * (5 * variables + 4 * (_STATES + inputs) + 6)
+                  + horizon * _STATES * (_STATES + variables))
+    return 8 * samples * qps * per_window
 
 
 def experiment_bytes(steps: int) -> int:

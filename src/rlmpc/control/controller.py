@@ -53,6 +53,7 @@ from typing import Literal, NamedTuple, Protocol
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import limits
 from .._checks import FloatArray, show
 from ..affine import affine_into, limit_command
 from ..errors import (
@@ -334,6 +335,13 @@ class _Samples:
         envelope = problem.envelope
         self.windows = int(getattr(model.reference, "steps", 1))
         steps = basis.horizon
+        need = limits.trajectory_bytes(self.windows, steps, basis.size, basis.inputs)
+        if need > limits.MAX_MATRIX_BYTES:
+            raise ParameterError(
+                f"a trajectory of {self.windows:,} samples needs about "
+                f"{limits.format_bytes(need)} of QP windows, more than "
+                f"{limits.format_bytes(limits.MAX_MATRIX_BYTES)} (rlmpc.limits); track it in "
+                "parts or with a longer sample time")
         self.envelope = (SpeedEnvelope.of(model.reference, self.windows + steps)
                          if envelope is None else envelope)
         v, w = model.reference.velocities(0, self.windows + steps)

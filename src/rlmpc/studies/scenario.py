@@ -838,6 +838,14 @@ def _check_consistent(scenario: Scenario, source: str) -> None:
                             f"run.steps = {at.steps} is longer than the reference's {samples} "
                             "samples; a run on a trajectory ends where it ends: leave steps "
                             "out or lower it")
+                    need = 0 if samples is None else limits.trajectory_bytes(
+                        samples, at.horizon, sum(at.orders), len(at.orders))
+                    if need > limits.MAX_MATRIX_BYTES:
+                        raise ParameterError(
+                            f"the reference's {samples:,} samples need about "
+                            f"{limits.format_bytes(need)} of QP windows, more than "
+                            f"{limits.format_bytes(limits.MAX_MATRIX_BYTES)} (rlmpc.limits); "
+                            "use a shorter path, fewer laps or a longer model.ts")
                     at.problem()
                 at.experiment_config()
                 if at.plant == "mujoco":
