@@ -404,7 +404,47 @@ def _stacked_maps(maps: list[FloatArray]) -> FloatArray:
     return np.ascontiguousarray(np.array(maps).transpose(0, 2, 1))
 
 
-class LMPC:
+class _Controller:
+    """What LMPC and robust LMPC share around their steps: the basis, the plan follower,
+    the command guard and the sample counter (set up by the subclasses)."""
+
+    basis: LaguerreBasis
+    _planner: _PlanFollower
+    _guard: _CommandGuard
+    _ready: bool
+    _k: int
+
+    @property
+    def decision_variables(self) -> int:
+        return self.basis.size
+
+    @property
+    def plan(self) -> FloatArray | None:
+        """The Laguerre plan eta applied last step, or None (before the first step, or when
+        the emergency law was applied)."""
+        return self._planner.current_plan
+
+    @property
+    def previous_wheel_speeds(self) -> FloatArray:
+        """The command applied last (after reset: the one given to it, or w_ff)."""
+        return self._guard.previous.copy()
+
+    @property
+    def sample(self) -> int:
+        """The sample of the reference the next step is for."""
+        return self._k
+
+    def step(self, error: ArrayLike) -> ControlStep:
+        """Wheel speeds for the measured error e (robust: advances the nominal state)."""
+        if not self._ready:
+            raise ControllerStateError("call reset(e0) before the first step of a run")
+        return self.step_measured(_measured(error))
+
+    def step_measured(self, e: FloatArray) -> ControlStep:
+        raise NotImplementedError
+
+
+class LMPC(_Controller):
     """Laguerre MPC of Eq. (12) on the measured error, no tube.
 
     With ``LaguerreBasis.pulse(2, Np)`` this is standard MPC (2 Np decision variables).
@@ -454,21 +494,6 @@ class LMPC:
         self._ready = False
         self._k = 0
 
-    @property
-    def decision_variables(self) -> int:
-        return self.basis.size
-
-    @property
-    def plan(self) -> FloatArray | None:
-        """The Laguerre plan eta applied last step, or None (before the first step, or when
-        the emergency law was applied)."""
-        return self._planner.current_plan
-
-    @property
-    def previous_wheel_speeds(self) -> FloatArray:
-        """The command applied last (after reset: the one given to it, or w_ff)."""
-        return self._guard.previous.copy()
-
     def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None,
               start: int = 0) -> None:
         """Forget the previous plan (call at the start of a run). ``wheel_speeds`` is the
@@ -483,17 +508,6 @@ class LMPC:
         self._guard.feedforward = self._feedforward
         self._planner.reset()
         self._ready = True
-
-    @property
-    def sample(self) -> int:
-        """The sample of the reference the next step is for."""
-        return self._k
-
-    def step(self, error: ArrayLike) -> ControlStep:
-        """Wheel speeds for the measured error e."""
-        if not self._ready:
-            raise ControllerStateError("call reset(e0) before the first step of a run")
-        return self.step_measured(_measured(error))
 
     def _select(self, k: int) -> None:
         samples = self._samples
@@ -587,7 +601,7 @@ def design_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator, horizon
                           feedback_lower, feedback_upper, step_lower, step_upper)
 
 
-class RobustLMPC:
+class RobustLMPC(_Controller):
     """Tube-based robust LMPC (Eqs. 13-18).
 
     The nominal error e_bar starts at the first measured error (``reset``) and is propagated
@@ -689,26 +703,6 @@ class RobustLMPC:
         self._ready = False
         self._k = 0
 
-    @property
-    def decision_variables(self) -> int:
-        return self.basis.size
-
-    @property
-    def plan(self) -> FloatArray | None:
-        """The Laguerre plan eta applied last step, or None (before the first step, or when
-        the emergency law was applied)."""
-        return self._planner.current_plan
-
-    @property
-    def previous_wheel_speeds(self) -> FloatArray:
-        """The command applied last (after reset: the one given to it, or w_ff)."""
-        return self._guard.previous.copy()
-
-    @property
-    def sample(self) -> int:
-        """The sample of the reference the next step is for."""
-        return self._k
-
     def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None,
               start: int = 0) -> None:
         """Start a run: e_bar = e(0), so e - e_bar = 0 lies in Z. ``wheel_speeds`` is the
@@ -740,12 +734,6 @@ class RobustLMPC:
         ref = np.empty(self._inputs)
         affine_into(ref, self._ref_map, self._ref_base, self._guard.previous, e, nominal)
         return ref
-
-    def step(self, error: ArrayLike) -> ControlStep:
-        """Wheel speeds for the measured error e; advances the nominal state."""
-        if not self._ready:
-            raise ControllerStateError("call reset(e0) before the first step of a run")
-        return self.step_measured(_measured(error))
 
     def step_measured(self, e: FloatArray) -> ControlStep:
         """:meth:`step` for an e already checked (a finite contiguous float64 (3,) array)."""
