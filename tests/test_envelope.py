@@ -149,3 +149,17 @@ def test_error_model_refuses_a_single_matrix_for_a_varying_reference():
         model.matrices  # noqa: B018 - the property raises
     a, b = model.matrices_along(0, 3)
     assert a.shape == (3, 3, 3) and np.allclose(a[:, 1, 2], 0.2 * np.linspace(0.2, 0.4, 3))
+
+
+def test_the_closed_loop_enclosure_holds_every_closed_loop_and_is_tight_under_zoh():
+    problem = paper_problem("zoh")
+    enclosure = interval_enclosure(problem.model, EIGHT)
+    gain = _centre_lqr(problem, EIGHT).k
+    mid, radius = enclosure.closed_loop(gain)
+    points = _random_velocities(EIGHT, 3000, 3)
+    a, b = problem.model.discrete_matrices(points[:, 0], points[:, 1])
+    closed = a + b @ gain
+    assert np.all(np.abs(closed - mid) <= radius + 1e-15)
+    # tight: the sampled spread reaches the radius up to the grid's padding
+    spread = 0.5 * (closed.max(axis=0) - closed.min(axis=0))
+    assert np.all(radius - spread <= 1e-3)

@@ -216,3 +216,23 @@ def test_lmpc_tracks_on_a_high_friction_floor():
     kinematic = simulate(LMPC(problem), NonlinearPlant(problem.model, np.zeros((160, 2))),
                          problem, PAPER_E0, 160)
     assert np.max(np.abs(result.error[-20:] - kinematic.error[-20:])) < 0.005
+
+
+def test_robust_lmpc_follows_a_figure_eight_on_the_physics_robot():
+    import dataclasses
+
+    from rlmpc import RobustLMPC, figure_eight_trajectory
+
+    paper = paper_problem()
+    eight = figure_eight_trajectory(6.0, 60.0, paper.model.ts)
+    problem = dataclasses.replace(paper, model=dataclasses.replace(paper.model, reference=eight))
+    steps = eight.steps
+    result = simulate(RobustLMPC(problem), MujocoPlant(problem.model, GRIP), problem, PAPER_E0,
+                      steps)
+    low, high = problem.wheel_speed_bounds
+    assert np.all(result.wheel_speeds >= low) and np.all(result.wheel_speeds <= high)
+    assert result.violations == 0
+    # the same offset as on the kinematic robot that does not slip (model slip 0.15)
+    kinematic = simulate(RobustLMPC(problem), NonlinearPlant(problem.model, np.zeros((steps, 2))),
+                         problem, PAPER_E0, steps)
+    assert np.max(np.abs(result.error[-50:] - kinematic.error[-50:])) < 0.01

@@ -100,7 +100,8 @@ def test_steps_longer_than_the_trajectory_are_refused(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("name", ["figure_eight.toml", "waypoints.toml",
                                   "figure_eight_linear.toml", "random_paths.toml",
-                                  "figure_eight_slip.toml"])
+                                  "figure_eight_slip.toml", "figure_eight_slip_zero_start.toml",
+                                  "lane_change.toml"])
 def test_shipped_trajectory_examples_load(name: str) -> None:
     scenario = load_scenario(EXAMPLES / name)
     for point in scenario.grid_points()[:2]:

@@ -79,6 +79,22 @@ def test_figure_eight_linear_time_varying_plant_keeps_tube_and_constraints(verti
             np.testing.assert_allclose(actual - predicted, d, rtol=0, atol=1e-12)
 
 
+def test_figure_eight_zoh_model_keeps_tube_and_constraints_at_the_vertices_of_d():
+    zoh = _on(EIGHT.model.reference, dataclasses.replace(
+        PAPER, model=dataclasses.replace(PAPER.model, discretisation="zoh")))
+    controller = RobustLMPC(zoh)
+    assert controller.tube.invariant
+    steps = zoh.model.reference.steps
+    rng = np.random.default_rng(11)
+    for seed in range(100):
+        d = draw_disturbances(zoh.disturbance, steps, seed, vertices=True)
+        result = simulate(controller, LinearPlant(zoh.model, d), zoh,
+                          _initial_error(controller.tube, rng), steps,
+                          tube=(controller.tube.z, controller.tube.z.facets()))
+        assert result.tube_exits == 0 and result.violations == 0, seed
+        assert result.qp_failures == 0 and result.fallbacks == 0, seed
+
+
 def test_random_waypoint_paths_keep_tube_and_constraints():
     runs = 0
     for path_seed in range(40):
@@ -154,3 +170,19 @@ def test_a_wider_declared_envelope_gives_a_larger_certified_tube():
     assert widened.invariant
     assert np.all(widened.z.halfwidths() >= own.z.halfwidths() - 1e-12)
     assert np.any(widened.z.halfwidths() > own.z.halfwidths() * 1.05)
+
+
+def test_slip_estimation_on_the_figure_eight_redesigns_at_the_current_sample():
+    from rlmpc.control.adaptive import SlipAdaptiveController
+
+    steps = EIGHT.model.reference.steps
+    no_slip = np.zeros((steps, 2))  # the robot does not slip; the model says 0.15
+    adaptive = SlipAdaptiveController(EIGHT, RobustLMPC)
+    result = simulate(adaptive, NonlinearPlant(EIGHT.model, no_slip), EIGHT, PAPER_E0, steps)
+    assert adaptive.redesigns > 0 and adaptive.design_failures == 0
+    assert adaptive.inner.sample == steps  # every design stepped along the same samples
+    np.testing.assert_allclose(adaptive.slip_estimate, [0.0, 0.0], atol=1e-6)
+    fixed = simulate(RobustLMPC(EIGHT), NonlinearPlant(EIGHT.model, no_slip), EIGHT, PAPER_E0,
+                     steps)
+    # the estimate removes the offset a wrong slip leaves (the circle's no_slip case)
+    assert np.abs(result.error[-1]).max() < 0.2 * np.abs(fixed.error[-1]).max()

@@ -296,6 +296,11 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     print(f"\ntube: s = {tube['s']}, alpha = {tube['alpha']:.3g}, "
           f"half-widths = {[round(h, 5) for h in tube['halfwidths']]} (m, m, rad), "
           f"invariant = {tube['invariant']}")
+    if "envelope" in tube:  # a trajectory: the tube holds over its speed envelope
+        envelope = tube["envelope"]
+        print(f"envelope: v_r in {[round(v, 4) for v in envelope['speed']]} m/s, omega_r in "
+              f"{[round(w, 4) for w in envelope['turn_rate']]} rad/s; worst facet margin at "
+              f"its vertices {tube['vertex_max_violation']:.3g} (<= 0: certified there)")
     print("wrote:")
     for path in written:
         print(f"  {path}")

@@ -87,8 +87,9 @@ class SlipAdaptiveController:
         self.redesigns = 0
         self.design_failures = 0
         self._ready = False
-        self._k = 0
+        self._k = self._start = 0
         self._reference: list[list[float]] = []
+        self._reference_start = -_REFERENCE_BLOCK  # the sample of _reference[0]
         self._previous_pose = (0.0, 0.0, 0.0)
 
     # --- what a simulation reads --------------------------------------------------------
@@ -145,24 +146,28 @@ class SlipAdaptiveController:
             self.design_failures += 1
             return
         old = self.inner
+        # the new design takes over at this sample of the reference, from the old nominal
         controller.reset(old.nominal if old.robust else np.zeros(3),  # type: ignore[union-attr]
-                         old.previous_wheel_speeds)
+                         old.previous_wheel_speeds, start=self._k)
         self.inner = controller
         self.design_slip = slip
         self.redesigns += 1
 
     # --- the controller interface ---------------------------------------------------------
 
-    def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None) -> None:
-        """Start a run from the prior slip and its design."""
+    def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None,
+              start: int = 0) -> None:
+        """Start a run from the prior slip and its design, at sample ``start`` of the
+        reference."""
         self.estimator.reset(self._prior)
         prior = (float(self._prior[0]), float(self._prior[1]))
         if self.design_slip != prior:
             self.inner = self._design(prior)
             self.design_slip = prior
-        self.inner.reset(error, wheel_speeds)
+        self.inner.reset(error, wheel_speeds, start=start)
         self.redesigns = self.design_failures = 0
-        self._k = 0
+        self._k = self._start = start
+        self._reference_start = -_REFERENCE_BLOCK  # no block of reference poses yet
         self._ready = True
 
     def step(self, error: ArrayLike) -> ControlStep:
@@ -172,17 +177,18 @@ class SlipAdaptiveController:
         e = _measured(error)  # typed errors for a bad measurement, before any state changes
         # (the inner controller takes e as measured, without checking it again)
         k = self._k
-        block = k % _REFERENCE_BLOCK
-        if block == 0:
+        block = k - self._reference_start
+        if not 0 <= block < _REFERENCE_BLOCK:  # the next block of reference poses, from k
             times = self.problem.model.ts * np.arange(k, k + _REFERENCE_BLOCK)
             self._reference = self.problem.model.reference.pose(times).tolist()
+            self._reference_start, block = k, 0
         # pose_from_error on floats: the pose whose error against the reference at k is e
         xr, yr, thr = self._reference[block]
         ex, ey, eth = e.tolist()
         theta = thr - eth
         c, s = math.cos(theta), math.sin(theta)
         pose = (xr - (c * ex - s * ey), yr - (s * ex + c * ey), theta)
-        if k:
+        if k > self._start:  # a previous pose of this run to estimate from
             w_l, w_r = self.inner._guard.previous.tolist()  # the command applied last
             estimator = self.estimator
             x0, y0, t0 = self._previous_pose

@@ -13,10 +13,11 @@ linear system whose matrix moves inside the set
 Method (multiplicative uncertainty treated as an additive, state-dependent disturbance, as
 in Langson, Chryssochoos, Rakovic and Mayne 2004 and Fleming, Kouvaritakis and Cannon 2015):
 
-1. **Interval enclosure.** Every A in the set lies in ``A_mid +- R`` entrywise
-   (:func:`interval_enclosure`). Under Euler A and B are affine in (v, omega), so the
-   enclosure is exact; under ZOH v enters affinely and omega is gridded, each entry's grid
-   range being widened by its Lipschitz bound times half the grid step
+1. **Interval enclosure.** Every closed loop A + B K of the set lies in ``A_mid +- R``
+   entrywise (:func:`interval_enclosure`, :meth:`IntervalModel.closed_loop`), taken from the
+   closed loops themselves since A and B move together. Under Euler A and B are affine in
+   (v, omega), so the enclosure is exact; under ZOH v enters affinely and omega is gridded,
+   each entry's grid range being widened by its Lipschitz bound times half the grid step
    (``|dA/domega| <= Ts e^{|A_c| Ts}``, ``|dB/domega| <= Ts^2/2 e^{|A_c| Ts} |B_c|``).
 2. **Spread.** For y in Z, ``(A - A_mid) y`` lies in the box ``W(Z)`` of half-widths
    ``R h_Z``, where ``h_Z`` are Z's half-widths (Z is symmetric about 0).
@@ -66,51 +67,75 @@ ZOH_GRID = 513  # omega samples of the ZOH enclosure (its padding shrinks as 1 /
 
 
 class IntervalModel(NamedTuple):
-    """Entrywise enclosure ``A in a_mid +- a_radius``, ``B in b_mid +- b_radius`` of every
-    (A, B) of an envelope."""
+    """The models of an envelope as the grid they are enclosed from: ``a``, ``b`` at the
+    speed bounds and the turn rates of the grid (the corners under Euler), and the padding
+    that covers every model between grid points (0 under Euler)."""
 
-    a_mid: FloatArray
-    a_radius: FloatArray
-    b_mid: FloatArray
-    b_radius: FloatArray
+    a: FloatArray
+    b: FloatArray
+    padding_a: float
+    padding_b: float
+
+    @staticmethod
+    def _range(samples: FloatArray, padding: FloatArray | float) -> tuple[FloatArray, FloatArray]:
+        low, high = samples.min(axis=0) - padding, samples.max(axis=0) + padding
+        return 0.5 * (low + high), 0.5 * (high - low)
+
+    @property
+    def a_mid(self) -> FloatArray:
+        return self._range(self.a, self._a_padding)[0]
+
+    @property
+    def a_radius(self) -> FloatArray:
+        return self._range(self.a, self._a_padding)[1]
+
+    @property
+    def b_mid(self) -> FloatArray:
+        return self._range(self.b, self.padding_b)[0]
+
+    @property
+    def b_radius(self) -> FloatArray:
+        return self._range(self.b, self.padding_b)[1]
+
+    @property
+    def _a_padding(self) -> FloatArray:
+        padding = np.full(self.a.shape[1:], self.padding_a)
+        padding[2] = 0.0  # the third row of A is [0, 0, 1] for every model
+        return padding
 
     def closed_loop(self, gain: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(centre, radius) of ``A + B K``: ``a_mid + b_mid K`` and ``a_radius + b_radius |K|``."""
-        return self.a_mid + self.b_mid @ gain, self.a_radius + self.b_radius @ np.abs(gain)
+        """(centre, radius) of the entrywise enclosure of ``A + B K`` over the envelope.
+
+        Taken from the sampled closed loops themselves, not from the enclosures of A and B
+        (A and B move together with (v, omega): adding their radii would count the same
+        motion twice); each entry is padded by ``padding_a + padding_b sum_l |K_lj|``."""
+        padding = self._a_padding + self.padding_b * np.abs(gain).sum(axis=0)
+        padding[2] = 0.0  # the third rows of A and B do not depend on (v, omega)
+        return self._range(self.a + self.b @ gain, padding)
 
 
 def interval_enclosure(model: ErrorModel, envelope: SpeedEnvelope,
                        grid: int = ZOH_GRID) -> IntervalModel:
     """:class:`IntervalModel` of the model's (A(v, omega), B(v, omega)) over the envelope
-    (module docstring, step 1)."""
+    (module docstring, step 1): A, B and A + B K are affine in v for a fixed omega, so the
+    speed bounds suffice; under Euler they are affine in omega too (the corners suffice),
+    under ZOH omega is gridded and the Lipschitz bound of the matrix exponential covers the
+    gaps."""
     (v_low, v_high), (w_low, w_high) = envelope.speed, envelope.turn_rate
     if model.discretisation == "euler" or w_low == w_high:
-        # Affine in v (and, under Euler, in omega): the corners bound every entry exactly.
         omegas = np.array([w_low, w_high]) if model.discretisation == "euler" else np.array([w_low])
         padding_a = padding_b = 0.0
     else:
         omegas = np.linspace(w_low, w_high, grid)
         ts = model.ts
         growth = math.exp((math.sqrt(2.0) * max(abs(w_low), abs(w_high)) + v_high) * ts)
-        input_norm = float(np.linalg.norm(_input_matrix(model), 2))
+        input_norm = float(np.linalg.norm(model.continuous_input, 2))
         half_step = 0.5 * (w_high - w_low) / (grid - 1)
         padding_a = ts * growth * half_step
         padding_b = 0.5 * ts * ts * growth * input_norm * half_step
     speeds = np.repeat([v_low, v_high], omegas.size)
     a, b = model.discrete_matrices(speeds, np.tile(omegas, 2))
-    a_low, a_high = a.min(axis=0) - padding_a, a.max(axis=0) + padding_a
-    b_low, b_high = b.min(axis=0) - padding_b, b.max(axis=0) + padding_b
-    if padding_a:  # the third row of A is [0, 0, 1] and of B constant: exact
-        a_low[2], a_high[2] = a[0, 2], a[0, 2]
-    return IntervalModel(0.5 * (a_low + a_high), 0.5 * (a_high - a_low),
-                         0.5 * (b_low + b_high), 0.5 * (b_high - b_low))
-
-
-def _input_matrix(model: ErrorModel) -> FloatArray:
-    robot = model.robot
-    r, h = robot.wheel_radius, robot.track_width
-    gain_l, gain_r = 1.0 - robot.slip_left, 1.0 - robot.slip_right
-    return -r * np.array([[gain_l / 2, gain_r / 2], [0.0, 0.0], [-gain_l / h, gain_r / h]])
+    return IntervalModel(a, b, padding_a, padding_b)
 
 
 def check_envelope_vertices(gain: FloatArray, z: Zonotope, d: Zonotope, model: ErrorModel,

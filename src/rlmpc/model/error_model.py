@@ -148,6 +148,12 @@ class ErrorModel:
                 "feedforward_along(k, count), or the controllers with a Trajectory problem")
         return self.reference.speed, self.reference.turn_rate
 
+    @property
+    def continuous_input(self) -> FloatArray:
+        """B_c of the linearised continuous error dynamics (it does not depend on the
+        reference)."""
+        return self._input_matrix()
+
     def _input_matrix(self) -> FloatArray:
         r, h = self.robot.wheel_radius, self.robot.track_width
         gain_l, gain_r = 1.0 - self.robot.slip_left, 1.0 - self.robot.slip_right
