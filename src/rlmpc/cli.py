@@ -138,8 +138,9 @@ def _parser() -> argparse.ArgumentParser:
         "bench", help="measure the controller step against the paper, DAQP and peer tools",
         description="Time the controller step of robust LMPC, LMPC, standard MPC and tube MPC, "
                     "the bare DAQP call on the same QPs and the peers (CVXPY, qpsolvers + "
-                    "quadprog, do-mpc) on the 'paper' and 'stress' scenarios, interleaved in "
-                    "one run; also the offline design and the closed-loop throughput. Writes "
+                    "quadprog, do-mpc) on the 'paper', 'stress' and 'figure_eight' scenarios "
+                    "(CVXPY alone on the figure-eight's time-varying QPs), interleaved in "
+                    "one run; also the offline designs and the closed-loop throughput. Writes "
                     "bench.json and bench.md into --out.")
     bench.add_argument("--out", type=_folder, required=True, help="output folder (created)")
     bench.add_argument("--quick", action="store_true",
