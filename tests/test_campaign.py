@@ -12,6 +12,8 @@ import pandas as pd
 import pytest
 
 import rlmpc
+from rlmpc.cli import main
+from rlmpc.errors import CampaignError, DependencyError, ParameterError
 from rlmpc.studies.campaign import (
     TIMING_COLUMNS,
     CampaignSpec,
@@ -19,8 +21,6 @@ from rlmpc.studies.campaign import (
     run_chunk,
     run_seed,
 )
-from rlmpc.cli import main
-from rlmpc.errors import CampaignError, DependencyError, ParameterError
 from rlmpc.studies.scenario import paper_scenario
 
 PAPER = paper_scenario()

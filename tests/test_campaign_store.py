@@ -24,10 +24,10 @@ import pyarrow.parquet as pq
 import pytest
 
 import rlmpc
-from rlmpc.studies import store as store_module
-from rlmpc.studies.campaign import TIMING_COLUMNS, CampaignSpec, run_campaign, run_seed
 from rlmpc.cli import main
 from rlmpc.errors import CampaignError, CampaignLockedError, DamagedStoreError
+from rlmpc.studies import store as store_module
+from rlmpc.studies.campaign import TIMING_COLUMNS, CampaignSpec, run_campaign, run_seed
 from rlmpc.studies.scenario import paper_scenario
 from rlmpc.studies.store import LOCK_NAME, FolderLock
 

@@ -8,11 +8,15 @@ import pytest
 
 from rlmpc import paper_problem
 from rlmpc.control.controller import design_tube
-from rlmpc.control.envelope import (SpeedEnvelope, check_envelope_vertices, design_envelope_tube,
-                            interval_enclosure)
-from rlmpc.model.error_model import ErrorModel
-from rlmpc.errors import EmptyTightenedSetError, ParameterError, SetComputationError
+from rlmpc.control.envelope import (
+    SpeedEnvelope,
+    check_envelope_vertices,
+    design_envelope_tube,
+    interval_enclosure,
+)
 from rlmpc.control.lqr import LinearQuadraticRegulator
+from rlmpc.errors import EmptyTightenedSetError, ParameterError, SetComputationError
+from rlmpc.model.error_model import ErrorModel
 from rlmpc.sets.mrpi import minimal_rpi_approximation
 from rlmpc.sets.tube import check_invariance
 

@@ -34,10 +34,10 @@ from rlmpc import (
     ParameterError,
     ScenarioError,
     TrackingProblem,
+    limits,
     load_scenario,
     paper_scenario,
 )
-from rlmpc import limits
 from rlmpc._checks import check_finite_scalar, show
 from rlmpc.cli import main
 from rlmpc.studies.scenario import GRID_KEYS, Scenario

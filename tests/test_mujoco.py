@@ -20,8 +20,8 @@ from rlmpc import (  # noqa: E402
     paper_problem,
     simulate,
 )
-from rlmpc.robots.mujoco_robot import MujocoPlant, MujocoRobot, mujoco_robot_xml  # noqa: E402
 from rlmpc.model.robot import arc_step  # noqa: E402
+from rlmpc.robots.mujoco_robot import MujocoPlant, MujocoRobot, mujoco_robot_xml  # noqa: E402
 
 R, H = 0.05, 0.15  # m, the paper's wheel radius and track width
 PAPER_E0 = np.array([-0.10, -0.20, -0.20])

@@ -20,8 +20,15 @@ from hypothesis import strategies as st
 
 import rlmpc
 from rlmpc import (
-    LMPC, LaguerreBasis, LinearPlant, MeasurementError, NonlinearPlant, QPStatus, RobustLMPC,
-    paper_problem, simulate,
+    LMPC,
+    LaguerreBasis,
+    LinearPlant,
+    MeasurementError,
+    NonlinearPlant,
+    QPStatus,
+    RobustLMPC,
+    paper_problem,
+    simulate,
 )
 from rlmpc.control.adaptive import SlipAdaptiveController
 from rlmpc.errors import ControllerStateError

@@ -17,7 +17,6 @@ from rlmpc import (
     draw_disturbances,
     paper_problem,
 )
-from rlmpc.errors import ParameterError
 from rlmpc.bench.peers import (
     CvxpyRobustLMPC,
     CvxpyTimeVaryingRobustLMPC,
@@ -26,6 +25,7 @@ from rlmpc.bench.peers import (
     first_input_agreement,
 )
 from rlmpc.control.qp import QPStatus
+from rlmpc.errors import ParameterError
 from rlmpc.model.trajectory import figure_eight_trajectory
 
 PAPER_E0 = np.array([-0.10, -0.20, -0.20])

@@ -138,8 +138,9 @@ def test_bad_file_names_key_value_and_range(tmp_path: Path, kind: str, name: str
         assert part in message, (kind, message)
 
 
-@pytest.mark.parametrize("path", sorted((Path(__file__).parents[1] / "examples").iterdir()),
-                         ids=lambda p: p.name)
+@pytest.mark.parametrize("path", sorted(
+    p for p in (Path(__file__).parents[1] / "examples").iterdir()
+    if p.suffix in (".toml", ".yaml", ".yml")), ids=lambda p: p.name)
 def test_example_files_load(path: Path) -> None:
     scenario = load_scenario(path)
     assert scenario.grid_points() and scenario.at(scenario.grid_points()[0]).problem()

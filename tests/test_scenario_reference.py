@@ -11,8 +11,8 @@ import pytest
 import rlmpc
 from rlmpc.cli import main
 from rlmpc.errors import ScenarioError
-from rlmpc.studies.scenario import load_scenario, to_toml
 from rlmpc.model.trajectory import Trajectory, figure_eight_trajectory
+from rlmpc.studies.scenario import load_scenario, to_toml
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
@@ -114,3 +114,24 @@ def test_a_trajectory_too_long_for_memory_is_refused_before_anything_is_built(tm
         load_scenario(path)
     message = str(error.value)
     assert "QP windows" in message and "rlmpc.limits" in message and "\n" not in message
+
+
+def test_an_untimed_path_is_retimed_until_its_feedforward_leaves_the_tubes_margin(
+        tmp_path: Path) -> None:
+    from dataclasses import replace as replaced
+
+    from rlmpc.errors import EmptyTightenedSetError
+
+    scenario = load_scenario(_write(
+        tmp_path, '[reference]\nkind = "waypoints"\npoints = [[0, 0], [6, 0], [12, 1]]\n'
+                  '[profile]\nwheel_margin = 0.5\nmax_speed = 0.9\nmax_turn_rate = 0.4\n'))
+    as_profiled = scenario.reference()  # timed with the 0.5 rad/s asked for
+    problem = scenario.problem()
+    with pytest.raises(EmptyTightenedSetError, match="slower profile"):
+        rlmpc.RobustLMPC(replaced(problem, model=replaced(problem.model, reference=as_profiled)))
+    robust = rlmpc.RobustLMPC(problem)  # re-timed for the margin its tube needs
+    feedforward = problem.model.feedforward_along(0, problem.model.reference.steps)
+    low, high = problem.wheel_speed_bounds
+    margin = robust.tube.feedback_margin
+    assert np.all(feedforward < high - margin) and np.all(feedforward > low + margin)
+    assert problem.model.reference.duration > as_profiled.duration

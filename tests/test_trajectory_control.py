@@ -6,12 +6,25 @@ import dataclasses
 import numpy as np
 import pytest
 
-from rlmpc import (LMPC, ControllerStateError, LinearPlant, NonlinearPlant, RobustLMPC,
-                   draw_disturbances, paper_problem, simulate)
+from rlmpc import (
+    LMPC,
+    ControllerStateError,
+    LinearPlant,
+    NonlinearPlant,
+    RobustLMPC,
+    draw_disturbances,
+    paper_problem,
+    simulate,
+)
 from rlmpc.model.plant import PlantSpec, SlipEvent, slip_schedule
 from rlmpc.model.reference import SpeedEnvelope
-from rlmpc.model.trajectory import (SpeedLimits, circle_trajectory, figure_eight_trajectory,
-                              random_smooth_path, waypoint_trajectory)
+from rlmpc.model.trajectory import (
+    SpeedLimits,
+    circle_trajectory,
+    figure_eight_trajectory,
+    random_smooth_path,
+    waypoint_trajectory,
+)
 
 PAPER = paper_problem()
 PAPER_E0 = np.array([-0.1, -0.2, -0.2])

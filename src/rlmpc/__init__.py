@@ -21,10 +21,11 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .studies.campaign import CampaignResult, CampaignSpec, run_campaign
 from .control.controller import LMPC, ControlStep, PlanSource, RobustLMPC, design_tube
 from .control.envelope import EnvelopeTube, design_envelope_tube
-from .model.error_model import ErrorModel, pose_from_error, tracking_error, wrap_angle
+from .control.laguerre import LaguerreBasis, laguerre_network
+from .control.lqr import LinearQuadraticRegulator, check_stabilisable
+from .control.qp import CondensedQP, QPSolution, QPStatus, TimeVaryingQP
 from .errors import (
     CampaignError,
     ControllerStateError,
@@ -40,22 +41,28 @@ from .errors import (
     ShapeError,
     SolverError,
 )
-from .studies.experiment import CONTROLLERS, ExperimentConfig, ExperimentResult, run_experiment
-from .control.laguerre import LaguerreBasis, laguerre_network
-from .control.lqr import LinearQuadraticRegulator, check_stabilisable
-from .sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
+from .model.error_model import ErrorModel, pose_from_error, tracking_error, wrap_angle
 from .model.plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
 from .model.problem import TrackingProblem, paper_problem, slip_disturbance_set
-from .control.qp import CondensedQP, QPSolution, QPStatus, TimeVaryingQP
 from .model.reference import CircleReference, SpeedEnvelope
 from .model.robot import DifferentialDriveRobot
-from .studies.scenario import Scenario, load_scenario, paper_scenario
-from .studies.simulation import ClosedLoopResult, simulate
-from .model.trajectory import (SpeedLimits, Trajectory, circle_trajectory, figure_eight_trajectory,
-                         line_trajectory, random_smooth_path, trajectory_from_csv,
-                         waypoint_trajectory)
+from .model.trajectory import (
+    SpeedLimits,
+    Trajectory,
+    circle_trajectory,
+    figure_eight_trajectory,
+    line_trajectory,
+    random_smooth_path,
+    trajectory_from_csv,
+    waypoint_trajectory,
+)
+from .sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
 from .sets.tube import InvarianceCheck, TubeTightening, certify_invariance, check_invariance
 from .sets.zonotope import Zonotope
+from .studies.campaign import CampaignResult, CampaignSpec, run_campaign
+from .studies.experiment import CONTROLLERS, ExperimentConfig, ExperimentResult, run_experiment
+from .studies.scenario import Scenario, load_scenario, paper_scenario
+from .studies.simulation import ClosedLoopResult, simulate
 
 __all__ = [
     "CONTROLLERS",

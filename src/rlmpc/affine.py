@@ -88,7 +88,11 @@ def max_abs_difference_numpy(directions: FloatArray, x: FloatArray, y: FloatArra
 
 try:
     from ._native.affine import (
-        affine_into, limit_command, max_abs_difference, max_affine, max_products_into,
+        affine_into,
+        limit_command,
+        max_abs_difference,
+        max_affine,
+        max_products_into,
     )
 
     NATIVE = True

@@ -42,12 +42,12 @@ from numpy.typing import ArrayLike
 
 from .._checks import FloatArray
 from ..control.controller import ControlStep, PlanSource, RobustLMPC, _measured, _PlanFollower
-from ..model.error_model import pose_from_error
-from ..errors import DependencyError, ParameterError
 from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
-from ..model.problem import TrackingProblem
 from ..control.qp import CondensedQP, QPSolution, QPStatus, TimeVaryingQP, prediction_matrices
+from ..errors import DependencyError, ParameterError
+from ..model.error_model import pose_from_error
+from ..model.problem import TrackingProblem
 
 __all__ = [
     "CVXPY_TOLERANCES",
@@ -73,8 +73,8 @@ def _require(module: str, user: str) -> Any:
 class _RobustPeer:
     """Our offline tube design and online tube law around a QP solved by another solver.
 
-    Subclasses set ``self._planner`` to a :class:`~rlmpc.control.controller._PlanFollower` over their
-    QP. ``step`` computes what :meth:`RobustLMPC.step <rlmpc.control.controller.RobustLMPC.step>`
+    Subclasses set ``self._planner`` to a :class:`~rlmpc.control.controller._PlanFollower`
+    over their QP. ``step`` computes what :meth:`RobustLMPC.step <rlmpc.control.controller.RobustLMPC.step>`
     does, in plain NumPy: ``u = u_bar + K (e - e_bar)`` (Eq. 14),
     ``e_bar+ = A e_bar + B u_bar`` (Eq. 15).
     """

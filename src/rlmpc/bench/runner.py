@@ -52,15 +52,15 @@ from .._checks import FloatArray
 from ..affine import NATIVE
 from ..control.controller import ControlStep, RobustLMPC, design_tube
 from ..control.envelope import design_envelope_tube
-from ..errors import ParameterError
-from ..studies.experiment import ExperimentConfig, build_controller
 from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
+from ..control.qp import CondensedQP, TimeVaryingQP, condense_along
+from ..errors import ParameterError
 from ..model.plant import LinearPlant, draw_disturbances
 from ..model.problem import TrackingProblem, paper_problem
-from ..control.qp import CondensedQP, TimeVaryingQP, condense_along
-from ..studies.simulation import simulate
 from ..model.trajectory import figure_eight_trajectory
+from ..studies.experiment import ExperimentConfig, build_controller
+from ..studies.simulation import simulate
 
 __all__ = [
     "QUICK",
@@ -327,8 +327,12 @@ def _our_controllers(problem: TrackingProblem) -> dict[str, Any]:
 
 
 def _peer_controllers(problem: TrackingProblem) -> dict[str, Any]:
-    from .peers import (CvxpyRobustLMPC, CvxpyTimeVaryingRobustLMPC, DoMpcTracker,
-                        QpsolversRobustLMPC)
+    from .peers import (
+        CvxpyRobustLMPC,
+        CvxpyTimeVaryingRobustLMPC,
+        DoMpcTracker,
+        QpsolversRobustLMPC,
+    )
 
     if problem.model.time_varying:  # TRAJECTORY_PEERS
         return {"cvxpy_robust_lmpc": CvxpyTimeVaryingRobustLMPC(problem)}

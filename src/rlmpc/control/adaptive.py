@@ -28,10 +28,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._checks import FloatArray, check_positive, check_positive_int, show
-from .controller import LMPC, ControlStep, RobustLMPC, _measured
 from ..errors import ControllerStateError, ParameterError, RlmpcError
 from ..model.estimation import SlipEstimator
 from ..model.problem import TrackingProblem, slip_disturbance_set
+from .controller import LMPC, ControlStep, RobustLMPC, _measured
 
 __all__ = ["SlipAdaptiveController", "problem_with_slip"]
 

@@ -57,17 +57,33 @@ from .. import limits
 from .._checks import FloatArray, show
 from ..affine import affine_into, limit_command
 from ..errors import (
-    ControllerStateError, MeasurementError, ParameterError, SetComputationError, ShapeError,
+    ControllerStateError,
+    MeasurementError,
+    ParameterError,
+    SetComputationError,
+    ShapeError,
+)
+from ..model.problem import TrackingProblem
+from ..sets.mrpi import minimal_rpi_approximation
+from ..sets.tube import (
+    TubeMembership,
+    TubeTightening,
+    certify_invariance,
+    check_invariance,
+    step_tightening,
+    tighten_box,
 )
 from .envelope import EnvelopeTube, SpeedEnvelope, design_envelope_tube
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
-from ..sets.mrpi import minimal_rpi_approximation
-from ..model.problem import TrackingProblem
-from .qp import Condensation, CondensedQP, QPSolution, QPStatus, TimeVaryingQP, condense, condense_along
-from ..sets.tube import (
-    TubeMembership, TubeTightening, certify_invariance, check_invariance, step_tightening,
-    tighten_box,
+from .qp import (
+    Condensation,
+    CondensedQP,
+    QPSolution,
+    QPStatus,
+    TimeVaryingQP,
+    condense,
+    condense_along,
 )
 
 __all__ = ["LMPC", "ControlStep", "PlanSource", "RobustLMPC", "design_tube"]

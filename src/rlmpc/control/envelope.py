@@ -48,15 +48,20 @@ from typing import NamedTuple
 import numpy as np
 
 from .._checks import FloatArray, show
-from ..model.error_model import ErrorModel
 from ..errors import EmptyTightenedSetError, ParameterError, SetComputationError
-from .lqr import LinearQuadraticRegulator
-from ..sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
+from ..model.error_model import ErrorModel
 from ..model.problem import TrackingProblem
 from ..model.reference import SpeedEnvelope
-from ..sets.tube import (InvarianceCheck, certify_invariance, check_invariance, step_tightening,
-                   tighten_box)
+from ..sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
+from ..sets.tube import (
+    InvarianceCheck,
+    certify_invariance,
+    check_invariance,
+    step_tightening,
+    tighten_box,
+)
 from ..sets.zonotope import Zonotope
+from .lqr import LinearQuadraticRegulator
 
 __all__ = [
     "EnvelopeTube", "IntervalModel", "SpeedEnvelope", "check_envelope_vertices",
@@ -217,10 +222,13 @@ def design_envelope_tube(problem: TrackingProblem, envelope: SpeedEnvelope,
                          lqr: LinearQuadraticRegulator, horizon: int, epsilon: float = 1e-5,
                          flat_inflation: float = 1e-3, verification: str = "certificate",
                          samples: int | None = None, growth: float = 1.02,
-                         max_iterations: int = 50) -> EnvelopeTube:
+                         max_iterations: int = 50,
+                         check_feedforward: bool = True) -> EnvelopeTube:
     """K (``lqr.k``), Z and the tightening for every reference inside ``envelope``
     (module docstring); ``samples`` is how many samples of the problem's reference the
-    feedforward checks cover (default: the whole reference).
+    feedforward checks cover (default: the whole reference). ``check_feedforward=False``
+    leaves out the checks of the reference's feedforward against U - K Z and the
+    tightened steps (to learn the margin a profile must leave).
 
     Raises SetComputationError if the fixed point is not reached (the envelope is too wide
     for one K) and EmptyTightenedSetError if a tightened set is empty; both name the
@@ -264,6 +272,22 @@ def design_envelope_tube(problem: TrackingProblem, envelope: SpeedEnvelope,
         -problem.error_limit, problem.error_limit, z, "E - Z", f"the tube for {named}")
     margin = z.linear_map(gain).support(np.eye(gain.shape[0]))
     samples = getattr(model.reference, "steps", 1) if samples is None else samples
+    step_lower = step_upper = None
+    limit = problem.wheel_step_limit
+    if limit is not None:
+        step_lower, step_upper = step_tightening(limit, gain, a_mid, z, widened, horizon)
+    tube = EnvelopeTube(envelope, gain, a_mid, radius, rpi, spread, check, True, vertex_checks,
+                        iteration, error_lower, error_upper, margin, step_lower, step_upper)
+    if check_feedforward:
+        _check_feedforward(problem, tube, samples, horizon, named)
+    return tube
+
+
+def _check_feedforward(problem: TrackingProblem, tube: EnvelopeTube, samples: int,
+                       horizon: int, named: str) -> None:
+    """u = 0 lies inside U(k) - K Z at every sample, and the feedforward's own steps inside
+    the tightened step box; else EmptyTightenedSetError naming the sample."""
+    model, margin = problem.model, tube.feedback_margin
     lower, upper = problem.feedback_bounds_along(0, samples)
     free = np.minimum(-(lower + margin), upper - margin)  # room of u = 0 inside U(k) - K Z
     if np.any(free <= 0.0):
@@ -273,10 +297,8 @@ def design_envelope_tube(problem: TrackingProblem, envelope: SpeedEnvelope,
             f"the feedforward {np.round(feedforward, 3).tolist()} rad/s at sample {k} leaves "
             f"no room inside U - K Z (K Z needs {np.round(margin, 3).tolist()} rad/s inside "
             f"the wheel limits {problem.wheel_speed_bounds}) for {named}; use a slower profile")
-    step_lower = step_upper = None
-    limit = problem.wheel_step_limit
-    if limit is not None:
-        step_lower, step_upper = step_tightening(limit, gain, a_mid, z, widened, horizon)
+    step_lower, step_upper = tube.step_lower, tube.step_upper
+    if step_lower is not None and step_upper is not None:
         feedforward = model.feedforward_along(0, samples + 1)
         jumps = np.abs(np.diff(feedforward, axis=0))
         room = np.minimum(step_upper[-1], -step_lower[-1])
@@ -286,5 +308,3 @@ def design_envelope_tube(problem: TrackingProblem, envelope: SpeedEnvelope,
                 f"the feedforward changes by {np.round(jumps[k], 3).tolist()} rad/s at sample "
                 f"{k + 1}, more than the tightened wheel step {np.round(room, 3).tolist()} rad/s "
                 f"leaves for {named}; use a profile with gentler acceleration")
-    return EnvelopeTube(envelope, gain, a_mid, radius, rpi, spread, check, True, vertex_checks,
-                        iteration, error_lower, error_upper, margin, step_lower, step_upper)

@@ -26,10 +26,10 @@ from numpy.typing import ArrayLike
 from .. import limits
 from .._checks import FloatArray, as_vector, check_finite_scalar, show
 from ..affine import affine_into
-from .error_model import ErrorModel, pose_from_error, tracking_error
 from ..errors import ParameterError
-from .robot import arc_step
 from ..sets.zonotope import Zonotope
+from .error_model import ErrorModel, pose_from_error, tracking_error
+from .robot import arc_step
 
 __all__ = [
     "LinearPlant", "NoisyMeasurement", "NonlinearPlant", "PlantSpec", "SlipEvent",

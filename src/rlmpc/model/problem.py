@@ -19,13 +19,19 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._checks import (FloatArray, as_vector, check_finite_scalar, check_positive,
-                      check_symmetric_psd, show)
-from .error_model import Discretisation, ErrorModel
+from .._checks import (
+    FloatArray,
+    as_vector,
+    check_finite_scalar,
+    check_positive,
+    check_symmetric_psd,
+    show,
+)
 from ..errors import ParameterError
+from ..sets.zonotope import Zonotope
+from .error_model import Discretisation, ErrorModel
 from .reference import CircleReference, SpeedEnvelope
 from .robot import DifferentialDriveRobot
-from ..sets.zonotope import Zonotope
 
 __all__ = ["TrackingProblem", "paper_problem", "slip_disturbance_set"]
 
@@ -103,7 +109,8 @@ class TrackingProblem:
             object.__setattr__(self, "wheel_acceleration_limit", check_positive(
                 self.wheel_acceleration_limit, "wheel_acceleration_limit", "rad/s^2"))
         if self.envelope is not None and not isinstance(self.envelope, SpeedEnvelope):
-            raise ParameterError(f"envelope must be a SpeedEnvelope or None, got {show(self.envelope)}")
+            raise ParameterError(
+                f"envelope must be a SpeedEnvelope or None, got {show(self.envelope)}")
         samples = getattr(self.model.reference, "steps", 1)
         feedforward = self.model.feedforward_along(0, samples)
         outside = np.flatnonzero(np.any((feedforward <= low) | (feedforward >= high), axis=1))

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-
 from numpy.typing import ArrayLike
 
 from .._checks import FloatArray, check_finite_scalar, check_positive, show

@@ -38,8 +38,15 @@ from numpy.typing import ArrayLike
 from scipy.interpolate import CubicSpline
 
 from .. import limits as _limits
-from .._checks import (FloatArray, as_matrix, as_vector, check_finite_scalar, check_positive,
-                      check_positive_int, show)
+from .._checks import (
+    FloatArray,
+    as_matrix,
+    as_vector,
+    check_finite_scalar,
+    check_positive,
+    check_positive_int,
+    show,
+)
 from ..errors import ParameterError, PathError
 from .reference import CircleReference
 from .robot import DifferentialDriveRobot

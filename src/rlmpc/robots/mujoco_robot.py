@@ -77,8 +77,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._checks import FloatArray, as_vector, check_finite_scalar, check_positive
-from ..model.error_model import ErrorModel, pose_from_error, tracking_error, wrap_angle
 from ..errors import DependencyError, ParameterError
+from ..model.error_model import ErrorModel, pose_from_error, tracking_error, wrap_angle
 
 __all__ = [
     "CHUNK_DURATION",

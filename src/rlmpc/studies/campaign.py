@@ -7,8 +7,8 @@ seed. Run j (at every grid point) uses
   disturbance sequence ``draw_disturbances(D, N, s_j)`` (linear plant) or the slip sequence
   ``slip_schedule(i_nominal, plant, spread, Ts, N, s_j)`` (nonlinear plant: with no slip
   events or other slip, ``draw_slips(i_nominal, spread, N, s_j)``), exactly as
-  :func:`rlmpc.run_experiment` draws them for seed s_j (:func:`rlmpc.studies.experiment.draw_realisation`),
-  shared by all controllers; measurement noise is seeded from s_j too;
+  :func:`rlmpc.run_experiment` draws them for seed s_j
+  (:func:`rlmpc.studies.experiment.draw_realisation`), shared by all controllers; measurement noise is seeded from s_j too;
 - if the scenario gives a box ``[campaign] initial_error_low/high``, an initial error drawn
   uniformly in it from ``SeedSequence([seed, j, 1])``, else the scenario's initial error.
 
@@ -44,9 +44,9 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -58,11 +58,17 @@ from .._checks import FloatArray
 from ..control.adaptive import SlipAdaptiveController
 from ..control.controller import RobustLMPC
 from ..errors import CampaignError, DamagedStoreError, DependencyError, ParameterError
+from ..model.problem import TrackingProblem
+from ..sets.zonotope import Zonotope
 from .experiment import (
-    CONTROLLERS, AnyController, AnyPlant, build_controller, draw_realisation, make_plant,
+    CONTROLLERS,
+    AnyController,
+    AnyPlant,
+    build_controller,
+    draw_realisation,
+    make_plant,
     model_plant,
 )
-from ..model.problem import TrackingProblem
 from .scenario import GRID_KEYS, Scenario
 from .simulation import ClosedLoopResult, simulate
 from .store import (
@@ -73,7 +79,6 @@ from .store import (
     replace_into,
     settings_digest,
 )
-from ..sets.zonotope import Zonotope
 
 __all__ = [
     "DEFAULT_CONTROLLERS",

@@ -31,21 +31,32 @@ from typing import Literal
 import numpy as np
 
 from .. import limits
-from .._checks import (FloatArray, as_vector, check_finite_scalar, check_positive,
-                      check_positive_int, show)
+from .._checks import (
+    FloatArray,
+    as_vector,
+    check_finite_scalar,
+    check_positive,
+    check_positive_int,
+    show,
+)
 from ..control.adaptive import SlipAdaptiveController
 from ..control.controller import LMPC, RobustLMPC, Verification
 from ..control.envelope import EnvelopeTube
+from ..control.laguerre import LaguerreBasis
 from ..errors import ParameterError
 from ..model.estimation import SlipEstimator
-from ..control.laguerre import LaguerreBasis
-from ..robots.mujoco_robot import MujocoPlant, MujocoRobot
 from ..model.plant import (
-    LinearPlant, NoisyMeasurement, NonlinearPlant, PlantSpec, draw_disturbances, slip_schedule,
+    LinearPlant,
+    NoisyMeasurement,
+    NonlinearPlant,
+    PlantSpec,
+    draw_disturbances,
+    slip_schedule,
 )
 from ..model.problem import TrackingProblem, paper_problem, slip_disturbance_set
-from .simulation import ClosedLoopResult, simulate
+from ..robots.mujoco_robot import MujocoPlant, MujocoRobot
 from ..sets.tube import TubeTightening
+from .simulation import ClosedLoopResult, simulate
 
 __all__ = ["CONTROLLERS", "PLANTS", "ExperimentConfig", "ExperimentResult", "build_controller",
            "draw_realisation", "make_plant", "run_experiment"]

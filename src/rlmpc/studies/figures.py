@@ -14,8 +14,8 @@ import numpy as np
 from matplotlib.patches import Polygon
 
 from .._checks import FloatArray
-from .experiment import LABELS, ExperimentResult
 from ..sets.zonotope import Zonotope
+from .experiment import LABELS, ExperimentResult
 
 __all__ = ["draw_campaign_figures", "draw_figures"]
 

@@ -22,10 +22,10 @@ from typing import Any
 import numpy as np
 
 from ..control.envelope import EnvelopeTube
-from .experiment import LABELS, ExperimentResult
 from ..model.problem import TrackingProblem
-from .simulation import ClosedLoopResult
 from ..sets.tube import TubeTightening
+from .experiment import LABELS, ExperimentResult
+from .simulation import ClosedLoopResult
 
 __all__ = [
     "PAPER_TABLE_1",

@@ -73,19 +73,27 @@ import numpy as np
 
 from .. import limits
 from .._checks import show
-from ..model.error_model import ErrorModel
-from ..errors import ParameterError, ScenarioError
-from .experiment import ExperimentConfig
+from ..control.envelope import design_envelope_tube
 from ..control.laguerre import LaguerreBasis
-from ..robots.mujoco_robot import MujocoRobot
+from ..control.lqr import LinearQuadraticRegulator
+from ..errors import ParameterError, PathError, RlmpcError, ScenarioError
+from ..model.error_model import ErrorModel
 from ..model.plant import PlantSpec, SlipEvent
 from ..model.problem import TrackingProblem, slip_disturbance_set
-from ..errors import PathError
 from ..model.reference import CircleReference, Reference, SpeedEnvelope
 from ..model.robot import DifferentialDriveRobot
-from ..model.trajectory import (SpeedLimits, Trajectory, figure_eight_trajectory, line_trajectory,
-                         random_smooth_path, trajectory_from_csv, waypoint_trajectory)
+from ..model.trajectory import (
+    SpeedLimits,
+    Trajectory,
+    figure_eight_trajectory,
+    line_trajectory,
+    random_smooth_path,
+    trajectory_from_csv,
+    waypoint_trajectory,
+)
+from ..robots.mujoco_robot import MujocoRobot
 from ..sets.zonotope import Zonotope
+from .experiment import ExperimentConfig
 
 __all__ = ["GRID_KEYS", "Scenario", "load_scenario", "paper_scenario", "to_toml"]
 
@@ -99,6 +107,8 @@ def _diagonal(values: Vector) -> Matrix:
 
 
 REFERENCE_KINDS = ("circle", "line", "figure_eight", "waypoints", "file", "random")
+PROFILED_KINDS = ("waypoints", "file", "random")  # paths a speed profile times
+_PROFILE_FITS = 4  # re-timings of a path for its tube's margin
 _PAPER_Q = _diagonal((3000.0, 400.0, 1.0))  # 100 diag(30, 4, 0.01)
 _PAPER_R = _diagonal((0.25, 0.25))
 
@@ -194,9 +204,11 @@ class Scenario:
             self.max_acceleration, self.min_speed, self.max_speed,
             max_turn_rate=self.max_turn_rate)
 
-    def reference(self) -> Reference:
-        """The reference of the ``[reference]`` table: the circle, or a sampled trajectory."""
+    def reference(self, limits: SpeedLimits | None = None) -> Reference:
+        """The reference of the ``[reference]`` table: the circle, or a sampled trajectory
+        (untimed paths timed within ``limits``, by default :meth:`speed_limits`)."""
         kind = self.reference_kind
+        limits = self.speed_limits() if limits is None else limits
         if kind == "circle":
             return CircleReference(self.radius, self.angular_rate, self.clockwise,
                                    self.center[0], self.center[1], self.phase)
@@ -210,17 +222,47 @@ class Scenario:
             if self.waypoints is None:
                 raise PathError("reference.kind = \"waypoints\" needs reference.points = "
                                 "[[x, y], ...] (at least 2 points, in m)")
-            return waypoint_trajectory(np.array(self.waypoints), self.ts, self.speed_limits(),
-                                       self.closed)
+            return waypoint_trajectory(np.array(self.waypoints), self.ts, limits, self.closed)
         if kind == "file":
             if self.path_file is None:
                 raise PathError("reference.kind = \"file\" needs reference.path = \"...\" (a "
                                 "CSV of t, x, y, theta or of x, y, relative to the scenario)")
-            return trajectory_from_csv(self.path_file, self.ts, self.speed_limits(),
-                                       self.closed)
+            return trajectory_from_csv(self.path_file, self.ts, limits, self.closed)
         points = random_smooth_path(self.path_seed, self.path_count, self.path_step,
                                     self.path_max_turn)
-        return waypoint_trajectory(points, self.ts, self.speed_limits(), self.closed)
+        return waypoint_trajectory(points, self.ts, limits, self.closed)
+
+    def _timed_for_the_tube(self, reference: Reference, problem: TrackingProblem) -> Reference:
+        """An untimed path re-timed until its feedforward leaves the margin its tube needs:
+        the profile keeps ``wheel_margin`` free at the wheel limits, and when the tube of the
+        path's envelope needs more (h_KZ), the margin is raised to that and the path timed
+        again, a few times at most (a slower profile changes the envelope and so the margin).
+        A path the design cannot serve is returned as it is: the controller says why."""
+        if self.reference_kind not in PROFILED_KINDS or not isinstance(reference, Trajectory):
+            return reference
+        limits = self.speed_limits()
+        for _ in range(_PROFILE_FITS):
+            at = replace(problem, model=replace(problem.model, reference=reference))
+            envelope = at.envelope or SpeedEnvelope.of(reference, reference.steps + self.horizon)
+            a, b = at.model.discrete_matrices(*([c] for c in envelope.centre))
+            try:
+                tube = design_envelope_tube(
+                    at, envelope, LinearQuadraticRegulator(a[0], b[0], at.q, at.r), self.horizon,
+                    self.epsilon, check_feedforward=False)
+            except RlmpcError:
+                return reference
+            needed = float(np.max(tube.feedback_margin))
+            if needed < limits.wheel_margin:
+                return reference
+            limits = replace(limits, wheel_margin=1.05 * needed)
+            try:
+                retimed = self.reference(limits)
+            except RlmpcError:  # no profile leaves that margin: the design will say so
+                return reference
+            if np.array_equal(retimed.poses, reference.poses):  # type: ignore[attr-defined]
+                return reference  # a timed file: its timing is its own
+            reference = retimed
+        return reference
 
     def run_steps(self, reference: Reference | None = None) -> int:
         """``steps``, or by default one lap of the circle (160 on the paper's) or the whole
@@ -263,6 +305,10 @@ class Scenario:
         if self.disturbance_set == "slip":
             d = slip_disturbance_set(model, [self.slip_spread] * 2, bounds)
             problem = replace(problem, disturbance=d)
+        timed = self._timed_for_the_tube(reference, problem)
+        if timed is not reference:
+            problem = replace(problem, model=replace(model, reference=timed),
+                              envelope=self.envelope(timed))
         return problem
 
     def basis(self) -> LaguerreBasis:

@@ -19,8 +19,8 @@ from numpy.typing import ArrayLike
 from .. import limits
 from .._checks import FloatArray, show
 from ..control.controller import ControlStep
-from ..model.error_model import pose_from_error
 from ..errors import ParameterError
+from ..model.error_model import pose_from_error
 from ..model.problem import TrackingProblem
 from ..sets.zonotope import Zonotope
 
