@@ -348,6 +348,10 @@ def _trace(run: int, name: str, result: ClosedLoopResult, nominal: FloatArray,
     for i, c in enumerate(_COMPONENTS):
         columns[f"e_{c}"] = result.error[:, i]
         columns[f"ebar_{c}"] = nominal[:, i]
+    # the pose and the reference pose, so that any path can be drawn from a trace
+    for i, c in enumerate(("x_m", "y_m", "theta_rad")):
+        columns[f"pose_{c}"] = result.pose[:, i]
+        columns[f"reference_{c}"] = result.reference[:, i]
     columns["w_l_rad_s"], columns["w_r_rad_s"] = wheels[:, 0], wheels[:, 1]
     columns["status"] = np.append(result.status, -1).astype(np.int8)
     columns["source"] = np.append(result.source, -1).astype(np.int8)
@@ -430,12 +434,18 @@ _WATCH_INTERVAL_S = 0.5
 
 
 def _watch_parent(parent: int) -> None:
-    """Worker initializer: end this worker when the campaign's process ``parent`` dies.
+    """Worker initializer: ignore Ctrl-C, and end this worker when the campaign's process
+    ``parent`` dies.
+
+    The worker was started with SIGINT blocked (:func:`_children_ignore_sigint`): ignoring
+    it discards one that came during start-up, and only then is it unblocked.
 
     Invariant: a worker never outlives its campaign, even one killed with SIGKILL (it would
     hold its memory and, through it, the multiprocessing resource tracker). On Linux the kernel
     kills it (PR_SET_PDEATHSIG); everywhere a daemon thread sees the parent change and exits.
     """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     if sys.platform.startswith("linux"):
         try:
             libc = ctypes.CDLL(None, use_errno=True)
@@ -455,20 +465,22 @@ def _watch_parent(parent: int) -> None:
 
 @contextmanager
 def _children_ignore_sigint() -> Iterator[None]:
-    """While open, processes started from this (main) thread ignore Ctrl-C for their lifetime.
+    """While open, processes started from this (main) thread start with Ctrl-C blocked, and
+    ignore it from their initializer on (:func:`_watch_parent`).
 
     Ctrl-C is the parent's to handle: it stops the workers. A worker that saw it itself would
-    die with a traceback when it came during its start-up. An ignored signal is inherited
-    through exec, so this is set around the spawns only (a Ctrl-C in those few ms is lost).
+    die with a traceback when it came during its start-up. A blocked signal mask is inherited
+    through fork and exec, and a Ctrl-C that comes while it is blocked here stays pending and
+    is delivered when the mask is restored: none is lost, even in the middle of the spawns.
     """
     if threading.current_thread() is not threading.main_thread():
-        yield  # only the main thread receives SIGINT, and only it may set a handler
+        yield  # only the main thread receives SIGINT
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _local(chunks: Sequence[Chunk], workers: int) -> Iterator[dict[str, Any]]:
