@@ -117,7 +117,7 @@ def as_matrix(value: ArrayLike, name: str, shape: tuple[int, ...]) -> FloatArray
         raise ShapeError(f"{name} must be numeric, got the text {show(value)}; pass numbers")
     try:
         array = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError) as e:
+    except (TypeError, ValueError, OverflowError):
         raise ShapeError(f"{name} must be numeric, got {show(value)}") from None
     if array.ndim != len(shape) or any(
         want not in (-1, got) for want, got in zip(shape, array.shape)

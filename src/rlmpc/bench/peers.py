@@ -48,6 +48,7 @@ from ..control.qp import CondensedQP, QPSolution, QPStatus, TimeVaryingQP, predi
 from ..errors import DependencyError, ParameterError
 from ..model.error_model import pose_from_error
 from ..model.problem import TrackingProblem
+from ..sets.tube import TubeTightening
 
 __all__ = [
     "CVXPY_TOLERANCES",
@@ -74,8 +75,8 @@ class _RobustPeer:
     """Our offline tube design and online tube law around a QP solved by another solver.
 
     Subclasses set ``self._planner`` to a :class:`~rlmpc.control.controller._PlanFollower`
-    over their QP. ``step`` computes what :meth:`RobustLMPC.step <rlmpc.control.controller.RobustLMPC.step>`
-    does, in plain NumPy: ``u = u_bar + K (e - e_bar)`` (Eq. 14),
+    over their QP. ``step`` computes what
+    :meth:`RobustLMPC.step <rlmpc.control.controller.RobustLMPC.step>` does, in plain NumPy: ``u = u_bar + K (e - e_bar)`` (Eq. 14),
     ``e_bar+ = A e_bar + B u_bar`` (Eq. 15).
     """
 
@@ -92,7 +93,9 @@ class _RobustPeer:
         self.problem = problem
         self.basis = self.design.basis
         self.lqr = self.design.lqr
-        self.tube = self.design.tube
+        tube = self.design.tube
+        assert isinstance(tube, TubeTightening)  # a constant model's tube (checked above)
+        self.tube: TubeTightening = tube
         self._a, self._b = problem.model.matrices
         self._gain = self.lqr.k
         self._feedforward = problem.model.feedforward
@@ -229,6 +232,7 @@ class _CvxpyNominalQP(_CvxpyQP):
         a, b = design.problem.model.matrices
         q, r, p = design.problem.q, design.problem.r, design.lqr.p
         tube = design.tube
+        assert isinstance(tube, TubeTightening)  # a constant model's tube
         self.basis = design.basis
         self._check = design.qp  # same rows and bounds: its feasibility test is ours
         steps = self.basis.horizon

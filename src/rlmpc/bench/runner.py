@@ -156,6 +156,11 @@ def figure_eight_problem() -> TrackingProblem:
     return replace(paper, model=replace(paper.model, reference=trajectory))
 
 
+def _samples(problem: TrackingProblem) -> int:
+    """Samples of the problem's reference (a sampled trajectory)."""
+    return int(getattr(problem.model.reference, "steps"))  # noqa: B009 - not every Reference
+
+
 def bench_scenarios() -> dict[str, BenchScenario]:
     """The ``paper``, ``stress`` and ``figure_eight`` scenarios (module docstring)."""
     paper = paper_problem()
@@ -172,7 +177,7 @@ def bench_scenarios() -> dict[str, BenchScenario]:
             "stress", stress, tuple(corner * np.array(s) for s in signs), 40,
             "wheel limits +-17 rad/s, initial errors at 90 % of E - Z, episodes of 40 steps"),
         "figure_eight": BenchScenario(
-            "figure_eight", eight, (np.array(PAPER_E0),), int(eight.model.reference.steps),
+            "figure_eight", eight, (np.array(PAPER_E0),), _samples(eight),
             "the paper's problem on a figure-eight of 300 samples from the paper's initial "
             "error, episodes of one lap"),
     }
@@ -508,7 +513,7 @@ def _envelope_design_times(problem: TrackingProblem, repeats: int) -> dict[str, 
     steps = basis.horizon
     controller = RobustLMPC(problem)  # imports and caches outside the timing
     tube, lqr = controller.tube, controller.lqr
-    windows = int(problem.model.reference.steps)
+    windows = _samples(problem)
     # Invariant: a time-varying problem's tube is an envelope tube over the reference and
     # its horizon extension (what RobustLMPC designs).
     envelope = tube.envelope  # type: ignore[union-attr]

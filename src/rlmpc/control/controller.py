@@ -398,13 +398,14 @@ class _Samples:
         windowed = self.steps_of(step_bounds)
         # The QP of every step holds one DAQP model per window; the relaxed one, solved
         # only on a fallback, one model that takes each window's H and C when used.
-        qps = [TimeVaryingQP(self.condensation, basis, bounds, input_bounds,
-                             max_iterations=max_iterations, input_step_bounds=windowed,
-                             models=models)
-               for bounds, models in ((error_bounds, "per_window" if every_step else "shared"),
-                                      (None, "shared"))]
-        follower = _PlanFollower(qps[0], self.lqr.k, input_bounds[0][0, 0],
-                                 input_bounds[1][0, 0], qps[1])
+        planned = TimeVaryingQP(self.condensation, basis, error_bounds, input_bounds,
+                                max_iterations=max_iterations, input_step_bounds=windowed,
+                                models="per_window" if every_step else "shared")
+        relaxed = TimeVaryingQP(self.condensation, basis, None, input_bounds,
+                                max_iterations=max_iterations, input_step_bounds=windowed,
+                                models="shared")
+        follower = _PlanFollower(planned, self.lqr.k, input_bounds[0][0, 0],
+                                 input_bounds[1][0, 0], relaxed)
         follower.follow_samples(input_bounds[0][:, 0], input_bounds[1][:, 0])
         return follower
 

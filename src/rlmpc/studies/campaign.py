@@ -156,7 +156,6 @@ class CampaignSpec:
         # Invariant: every size is checked against rlmpc.limits here, from counts alone,
         # before a chunk, a controller or a file is made; values are echoed abbreviated.
         import itertools
-        import math
 
         from .. import limits
         from .._checks import show

@@ -241,28 +241,29 @@ class Scenario:
         if self.reference_kind not in PROFILED_KINDS or not isinstance(reference, Trajectory):
             return reference
         limits = self.speed_limits()
+        path: Trajectory = reference
         for _ in range(_PROFILE_FITS):
-            at = replace(problem, model=replace(problem.model, reference=reference))
-            envelope = at.envelope or SpeedEnvelope.of(reference, reference.steps + self.horizon)
+            at = replace(problem, model=replace(problem.model, reference=path))
+            envelope = at.envelope or SpeedEnvelope.of(path, path.steps + self.horizon)
             a, b = at.model.discrete_matrices(*([c] for c in envelope.centre))
             try:
                 tube = design_envelope_tube(
                     at, envelope, LinearQuadraticRegulator(a[0], b[0], at.q, at.r), self.horizon,
                     self.epsilon, check_feedforward=False)
             except RlmpcError:
-                return reference
+                return path
             needed = float(np.max(tube.feedback_margin))
             if needed < limits.wheel_margin:
-                return reference
+                return path
             limits = replace(limits, wheel_margin=1.05 * needed)
             try:
                 retimed = self.reference(limits)
             except RlmpcError:  # no profile leaves that margin: the design will say so
-                return reference
-            if np.array_equal(retimed.poses, reference.poses):  # type: ignore[attr-defined]
-                return reference  # a timed file: its timing is its own
-            reference = retimed
-        return reference
+                return path
+            if not isinstance(retimed, Trajectory) or np.array_equal(retimed.poses, path.poses):
+                return path  # a timed file: its timing is its own
+            path = retimed
+        return path
 
     def run_steps(self, reference: Reference | None = None) -> int:
         """``steps``, or by default one lap of the circle (160 on the paper's) or the whole
