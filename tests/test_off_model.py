@@ -122,8 +122,12 @@ _MEASUREMENTS = st.lists(
     st.one_of(st.floats(-1e6, 1e6, allow_nan=False), st.floats(-0.6, 0.6, allow_nan=False)),
     min_size=3, max_size=3)
 _LIMITED = replace(PROBLEM, wheel_acceleration_limit=25.0)
+_EIGHT = replace(_LIMITED, model=replace(PROBLEM.model, reference=rlmpc.figure_eight_trajectory(
+    6.0, 60.0, PROBLEM.model.ts)))
 _CONTROLLERS = {**_controllers(), **{f"{k}+accel": v for k, v in _controllers(_LIMITED).items()},
-                "robust_lmpc+estimation": SlipAdaptiveController(PROBLEM, RobustLMPC)}
+                "robust_lmpc+estimation": SlipAdaptiveController(PROBLEM, RobustLMPC),
+                "lmpc+figure_eight+accel": LMPC(_EIGHT),
+                "robust_lmpc+figure_eight+accel": RobustLMPC(_EIGHT)}
 
 
 @settings(max_examples=int(os.environ.get("RLMPC_FUZZ_EXAMPLES", "60")), deadline=None,
@@ -133,9 +137,9 @@ def test_no_command_leaves_the_limits_for_any_measurement(name: str, sequence: l
     controller = _CONTROLLERS[name]
     problem = controller.problem
     controller.reset(sequence[0])
-    previous = problem.model.feedforward
+    previous = problem.model.feedforward_along(0, 1)[0]
     step = problem.wheel_step_limit
-    for measured in sequence:
+    for k, measured in enumerate(sequence):
         command = controller.step(measured)
         w = command.wheel_speeds
         assert np.all(np.isfinite(w)) and np.all(np.isfinite(command.feedback))
@@ -146,7 +150,8 @@ def test_no_command_leaves_the_limits_for_any_measurement(name: str, sequence: l
         # K e - K e_bar, whose terms grow with the measurement
         gain = getattr(controller, "inner", controller).lqr.k
         rounding = 1e-9 + 1e-13 * np.abs(gain).max() * np.abs(measured).max()
-        feedforward = getattr(controller, "inner", controller).problem.model.feedforward
+        model = getattr(controller, "inner", controller).problem.model
+        feedforward = model.feedforward_along(k, 1)[0]  # of the sample this step is for
         np.testing.assert_allclose(command.feedback, w - feedforward, atol=rounding)
         previous = w
 
