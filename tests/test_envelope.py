@@ -10,6 +10,7 @@ from rlmpc import paper_problem
 from rlmpc.control.controller import design_tube
 from rlmpc.control.envelope import (
     SpeedEnvelope,
+    centre_regulator,
     check_envelope_vertices,
     design_envelope_tube,
     interval_enclosure,
@@ -25,8 +26,7 @@ EIGHT = SpeedEnvelope((0.2, 0.45), (-0.15, 0.15))
 
 
 def _centre_lqr(problem, envelope):
-    a, b = problem.model.discrete_matrices(*([c] for c in envelope.centre))
-    return LinearQuadraticRegulator(a[0], b[0], problem.q, problem.r)
+    return centre_regulator(problem, envelope)
 
 
 def _random_velocities(envelope, count, seed):

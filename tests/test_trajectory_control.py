@@ -16,6 +16,7 @@ from rlmpc import (
     paper_problem,
     simulate,
 )
+from rlmpc.errors import ParameterError
 from rlmpc.model.plant import PlantSpec, SlipEvent, slip_schedule
 from rlmpc.model.reference import SpeedEnvelope
 from rlmpc.model.trajectory import (
@@ -173,7 +174,7 @@ def test_a_run_ends_where_its_reference_ends():
 
 def test_a_reference_outside_its_declared_envelope_is_refused():
     narrow = dataclasses.replace(EIGHT, envelope=SpeedEnvelope((0.3, 0.4), (-0.1, 0.1)))
-    with pytest.raises(Exception, match="leaves the envelope"):
+    with pytest.raises(ParameterError, match="leaves the envelope"):
         RobustLMPC(narrow)
 
 

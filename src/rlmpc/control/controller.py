@@ -73,7 +73,7 @@ from ..sets.tube import (
     step_tightening,
     tighten_box,
 )
-from .envelope import EnvelopeTube, SpeedEnvelope, design_envelope_tube
+from .envelope import EnvelopeTube, SpeedEnvelope, centre_regulator, design_envelope_tube
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .qp import (
@@ -207,6 +207,8 @@ class _CommandGuard:
         return moved > 0
 
     def reset(self, wheel_speeds: ArrayLike | None, feedforward: FloatArray) -> None:
+        """Start from ``wheel_speeds`` (default: ``feedforward``, the current sample's)."""
+        self.feedforward = feedforward
         if wheel_speeds is None:
             self.previous = feedforward.copy()
             return
@@ -249,23 +251,22 @@ class _PlanFollower:
 
     def __init__(self, qp: PlanQP, gain: FloatArray, lower: FloatArray,
                  upper: FloatArray, relaxed: PlanQP | None = None) -> None:
+        """``lower``, ``upper``: the QP's first-step input box, shape (m,), or (W, m) with
+        one row per window of time-varying QPs."""
         self.qp = qp
         self.relaxed = relaxed
         self.gain = gain
         self.first = qp.basis.first_input_map()
         self._shift = qp.basis.shift
-        self._emergency_bounds = (lower, upper)  # first-step input box of the QP
+        self._emergency_lower, self._emergency_upper = np.atleast_2d(lower, upper)
         self._plan: FloatArray | None = None  # the plan applied last step, if any
-        self._emergency_along: tuple[FloatArray, FloatArray] | None = None
-        self._sample = 0  # time-varying QPs: the sample planned for
-
-    def follow_samples(self, lower: FloatArray, upper: FloatArray) -> None:
-        """Time-varying QPs: the first-step input box per sample, shape (W, m) each."""
-        self._emergency_along = (lower, upper)
+        self._windowed = False  # time-varying QPs, selected per sample
+        self._sample = 0  # the sample planned for (0 on a constant model)
 
     def select(self, k: int) -> None:
         """Time-varying QPs: plan for sample k from now on (the relaxed QP and the
         emergency box follow only when the chain reaches them)."""
+        self._windowed = True
         self._sample = k
         self.qp.select(k)  # type: ignore[attr-defined]
 
@@ -300,16 +301,13 @@ class _PlanFollower:
                 self._plan = shifted
                 return shifted, PlanSource.SHIFTED, solution
         if self.relaxed is not None:
-            if self._emergency_along is not None:
+            if self._windowed:
                 self.relaxed.select(self._sample)  # type: ignore[attr-defined]
             relaxed = self.relaxed.solve(e0) if ref is None else self.relaxed.solve(e0, ref)
             if relaxed.status is _OPTIMAL:
                 self._plan = relaxed.eta
                 return relaxed.eta, PlanSource.RELAXED, solution
-        lower, upper = self._emergency_bounds
-        if self._emergency_along is not None:
-            lower = self._emergency_along[0][self._sample]
-            upper = self._emergency_along[1][self._sample]
+        lower, upper = self._emergency_lower[self._sample], self._emergency_upper[self._sample]
         with np.errstate(over="ignore", invalid="ignore"):
             gain = self.gain @ e0
         if not np.isfinite(gain).all():
@@ -368,8 +366,7 @@ class _Samples:
                 f"{w.max():.4g}] rad/s; widen the envelope or slow the profile")
         self.a, self.b = model.matrices_along(0, self.windows + steps)
         self.feedforward = model.feedforward_along(0, self.windows + steps)
-        centre_a, centre_b = model.discrete_matrices(*([c] for c in self.envelope.centre))
-        self.lqr = LinearQuadraticRegulator(centre_a[0], centre_b[0], problem.q, problem.r)
+        self.lqr = centre_regulator(problem, self.envelope)
         self.condensation = condense_along(self.a, self.b, problem.q, problem.r, self.lqr.p,
                                            basis, self.windows)
         # index[w, j] = w + j: the samples of window w's horizon
@@ -404,10 +401,8 @@ class _Samples:
         relaxed = TimeVaryingQP(self.condensation, basis, None, input_bounds,
                                 max_iterations=max_iterations, input_step_bounds=windowed,
                                 models="shared")
-        follower = _PlanFollower(planned, self.lqr.k, input_bounds[0][0, 0],
-                                 input_bounds[1][0, 0], relaxed)
-        follower.follow_samples(input_bounds[0][:, 0], input_bounds[1][:, 0])
-        return follower
+        return _PlanFollower(planned, self.lqr.k, input_bounds[0][:, 0], input_bounds[1][:, 0],
+                             relaxed)
 
     def check_sample(self, k: int) -> None:
         if k >= self.windows:
@@ -520,9 +515,8 @@ class LMPC(_Controller):
         _measured(error)
         self._k = _start_sample(self._samples, start)
         if self._samples is not None:
-            self._feedforward = self._samples.feedforward[self._k]
+            self._select(self._k)
         self._guard.reset(wheel_speeds, self._feedforward)
-        self._guard.feedforward = self._feedforward
         self._planner.reset()
         self._ready = True
 

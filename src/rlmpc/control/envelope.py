@@ -64,7 +64,8 @@ from ..sets.zonotope import Zonotope
 from .lqr import LinearQuadraticRegulator
 
 __all__ = [
-    "EnvelopeTube", "IntervalModel", "SpeedEnvelope", "check_envelope_vertices",
+    "EnvelopeTube", "IntervalModel", "SpeedEnvelope", "centre_regulator",
+    "check_envelope_vertices",
     "design_envelope_tube", "interval_enclosure",
 ]
 
@@ -141,6 +142,14 @@ def interval_enclosure(model: ErrorModel, envelope: SpeedEnvelope,
     speeds = np.repeat([v_low, v_high], omegas.size)
     a, b = model.discrete_matrices(speeds, np.tile(omegas, 2))
     return IntervalModel(a, b, padding_a, padding_b)
+
+
+def centre_regulator(problem: TrackingProblem,
+                     envelope: SpeedEnvelope) -> LinearQuadraticRegulator:
+    """The LQR of the model at the envelope's centre: the ancillary gain K of its tube, and
+    the terminal weight P and emergency gain of the controllers along a trajectory."""
+    a, b = problem.model.discrete_matrices(*([c] for c in envelope.centre))
+    return LinearQuadraticRegulator(a[0], b[0], problem.q, problem.r)
 
 
 def check_envelope_vertices(gain: FloatArray, z: Zonotope, d: Zonotope, model: ErrorModel,

@@ -152,9 +152,6 @@ class ErrorModel:
     def continuous_input(self) -> FloatArray:
         """B_c of the linearised continuous error dynamics (it does not depend on the
         reference)."""
-        return self._input_matrix()
-
-    def _input_matrix(self) -> FloatArray:
         r, h = self.robot.wheel_radius, self.robot.track_width
         gain_l, gain_r = 1.0 - self.robot.slip_left, 1.0 - self.robot.slip_right
         return -r * np.array([[gain_l / 2, gain_r / 2], [0.0, 0.0], [-gain_l / h, gain_r / h]])
@@ -164,7 +161,7 @@ class ErrorModel:
         """(A_c, B_c) of the linearised continuous error dynamics (constant references)."""
         v_r, w_r = self._constant_velocity()
         a_c = np.array([[0.0, w_r, 0.0], [-w_r, 0.0, v_r], [0.0, 0.0, 0.0]])
-        return a_c, self._input_matrix()
+        return a_c, self.continuous_input
 
     def discrete_matrices(self, speeds: ArrayLike,
                           turn_rates: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -175,7 +172,7 @@ class ErrorModel:
         count = v.size
         a_c = np.zeros((count, 3, 3))
         a_c[:, 0, 1], a_c[:, 1, 0], a_c[:, 1, 2] = w, -w, v
-        b_c = np.broadcast_to(self._input_matrix(), (count, 3, 2))
+        b_c = np.broadcast_to(self.continuous_input, (count, 3, 2))
         if self.discretisation == "euler":
             return np.eye(3) + self.ts * a_c, self.ts * np.array(b_c)
         augmented = np.zeros((count, 5, 5))
@@ -198,7 +195,7 @@ class ErrorModel:
     def matrices_along(self, start: int, count: int) -> tuple[FloatArray, FloatArray]:
         """(A(k), B(k)) for k = start..start+count-1, shapes (count, 3, 3), (count, 3, 2).
         On a circle every entry is :attr:`matrices`."""
-        if self.reference.is_constant and not self.time_varying:
+        if not self.time_varying:
             a, b = self.matrices
             return np.broadcast_to(a, (count, 3, 3)).copy(), np.broadcast_to(
                 b, (count, 3, 2)).copy()
@@ -212,17 +209,12 @@ class ErrorModel:
 
     def feedforward_along(self, start: int, count: int) -> FloatArray:
         """w_ff(k) for k = start..start+count-1, shape (count, 2), rad/s."""
-        v, w = self.reference.velocities(start, count)
-        robot = self.robot
-        half_turn = 0.5 * np.asarray(w) * robot.track_width
-        return np.stack([(v - half_turn) / (robot.wheel_radius * (1.0 - robot.slip_left)),
-                         (v + half_turn) / (robot.wheel_radius * (1.0 - robot.slip_right))],
-                        axis=-1)
+        return self.robot.wheel_speeds(*self.reference.velocities(start, count))
 
     def slip_disturbance_map(self) -> FloatArray:
         """G with d = G [Delta i_l w_l, Delta i_r w_r] (module docstring), shape (3, 2);
         for a time-varying reference, that of its first sample."""
-        _, b = self.matrices if not self.time_varying else (None, self.matrices_along(0, 1)[1][0])
+        b = self.matrices_along(0, 1)[1][0]
         return -b / (1.0 - self.robot.nominal_slip)
 
     def sampled_error(self, error: ArrayLike, feedback: ArrayLike, t: float = 0.0) -> FloatArray:

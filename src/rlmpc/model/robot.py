@@ -62,14 +62,17 @@ class DifferentialDriveRobot:
         right = (1.0 - i_r) * self.wheel_radius * w_r
         return float(0.5 * (left + right)), float((right - left) / self.track_width)
 
-    def wheel_speeds(self, v: float, omega: float) -> FloatArray:
-        """Wheel speeds [w_l, w_r] (rad/s) that give (v, omega) under the nominal slip."""
+    def wheel_speeds(self, v: float | FloatArray, omega: float | FloatArray) -> FloatArray:
+        """Wheel speeds [w_l, w_r] (rad/s) that give (v, omega) under the nominal slip:
+        shape (2,), or (k, 2) for k pairs (v, omega) given as arrays."""
+        v, omega = np.asarray(v, dtype=np.float64), np.asarray(omega, dtype=np.float64)
         half_turn = 0.5 * omega * self.track_width
-        return np.array(
+        return np.stack(
             [
                 (v - half_turn) / (self.wheel_radius * (1.0 - self.slip_left)),
                 (v + half_turn) / (self.wheel_radius * (1.0 - self.slip_right)),
-            ]
+            ],
+            axis=-1,
         )
 
     def step(

@@ -776,13 +776,6 @@ def _check_points(points: ArrayLike, closed: bool, where: str = "",
     return array
 
 
-def _feedforward(speeds: FloatArray, turn_rates: FloatArray, limits: SpeedLimits) -> FloatArray:
-    """w_ff (N, 2) = robot.wheel_speeds(v, omega) for every sample, vectorised."""
-    half = 0.5 * limits.robot.track_width
-    return np.stack([speeds - half * turn_rates, speeds + half * turn_rates],
-                    axis=-1) * limits._gains
-
-
 def _sampled_violation(speeds: FloatArray, turn_rates: FloatArray, ts: float,
                        limits: SpeedLimits, closed: bool) -> str:
     """"" if the sampled feedforward respects the limits, else what it breaks.
@@ -790,7 +783,7 @@ def _sampled_violation(speeds: FloatArray, turn_rates: FloatArray, ts: float,
     Wheel speeds within [w_min + margin/2, w_max - margin/2]; with an acceleration limit,
     |w_ff(k+1) - w_ff(k)| <= 1.2 Ts share A (around the loop too when closed).
     """
-    wheels = _feedforward(speeds, turn_rates, limits)
+    wheels = limits.robot.wheel_speeds(speeds, turn_rates)
     low = limits.wheel_speed_bounds[0] + 0.5 * limits.wheel_margin
     high = limits.wheel_speed_bounds[1] - 0.5 * limits.wheel_margin
     out = np.flatnonzero(np.any((wheels < low) | (wheels > high), axis=1))

@@ -73,9 +73,8 @@ import numpy as np
 
 from .. import limits
 from .._checks import show
-from ..control.envelope import design_envelope_tube
+from ..control.envelope import centre_regulator, design_envelope_tube
 from ..control.laguerre import LaguerreBasis
-from ..control.lqr import LinearQuadraticRegulator
 from ..errors import ParameterError, PathError, RlmpcError, ScenarioError
 from ..model.error_model import ErrorModel
 from ..model.plant import PlantSpec, SlipEvent
@@ -245,11 +244,9 @@ class Scenario:
         for _ in range(_PROFILE_FITS):
             at = replace(problem, model=replace(problem.model, reference=path))
             envelope = at.envelope or SpeedEnvelope.of(path, path.steps + self.horizon)
-            a, b = at.model.discrete_matrices(*([c] for c in envelope.centre))
             try:
-                tube = design_envelope_tube(
-                    at, envelope, LinearQuadraticRegulator(a[0], b[0], at.q, at.r), self.horizon,
-                    self.epsilon, check_feedforward=False)
+                tube = design_envelope_tube(at, envelope, centre_regulator(at, envelope),
+                                            self.horizon, self.epsilon, check_feedforward=False)
             except RlmpcError:
                 return path
             needed = float(np.max(tube.feedback_margin))
@@ -278,13 +275,9 @@ class Scenario:
     def envelope(self, reference: Reference) -> SpeedEnvelope | None:
         """The ``[envelope]`` table for a trajectory: given bounds, or the reference's own
         widened by ``margin``; None for the circle (its tube is the paper's)."""
-        if not isinstance(reference, Trajectory):
-            return None
-        if self.envelope_speed is None and self.envelope_turn_rate is None:
-            if self.envelope_margin == 0.0:
-                return None
-            return SpeedEnvelope.of(reference, reference.steps + self.horizon,
-                                    self.envelope_margin)
+        declared = self.envelope_speed is not None or self.envelope_turn_rate is not None
+        if not isinstance(reference, Trajectory) or not (declared or self.envelope_margin):
+            return None  # the controllers derive the reference's own envelope
         derived = SpeedEnvelope.of(reference, reference.steps + self.horizon,
                                    self.envelope_margin)
         speed = derived.speed if self.envelope_speed is None else tuple(self.envelope_speed)
