@@ -53,6 +53,7 @@ from .model.trajectory import (
     figure_eight_trajectory,
     line_trajectory,
     random_smooth_path,
+    timed_trajectory,
     trajectory_from_csv,
     waypoint_trajectory,
 )
@@ -132,6 +133,7 @@ __all__ = [
     "simulate",
     "slip_disturbance_set",
     "tracking_error",
+    "timed_trajectory",
     "trajectory_from_csv",
     "waypoint_trajectory",
     "wrap_angle",

@@ -59,6 +59,7 @@ __all__ = [
     "line_trajectory",
     "random_smooth_path",
     "speed_profile",
+    "timed_trajectory",
     "trajectory_from_csv",
     "waypoint_trajectory",
 ]
@@ -978,35 +979,76 @@ def trajectory_from_csv(path: str | os.PathLike[str], ts: float, limits: SpeedLi
     if data.shape[1] == 2:
         array = _check_points(data, bool(closed), where, lines)
         return _spline_trajectory(array, ts, limits, bool(closed), where, label)
-    t = data[:, 0]
+
+    def row(j: int) -> str:
+        return f"row {lines[j]}"
+
+    return _timed(data[:, 0], data[:, 1:], ts, limits, bool(closed), where, row, label,
+                  "slow the file's timing down or give x, y rows to be timed")
+
+
+def timed_trajectory(times: ArrayLike, poses: ArrayLike, ts: float, limits: SpeedLimits,
+                     closed: bool = False, name: str = "timed") -> Trajectory:
+    """A trajectory through timed poses (t_j; x_j, y_j, theta_j), e.g. a stamped path.
+
+    The poses are resampled at t_0 + k Ts by cubic splines of x, y and theta (unwrapped) in
+    t, and the velocities follow by the arc rule, so poses given exactly at t_0 + k Ts are
+    reproduced to rounding. The samples must move forwards and respect ``limits`` (a timed
+    path is not re-timed).
+
+    Raises:
+        PathError: times that do not increase, poses that are not finite or lie beyond
+            ``rlmpc.limits.MAX_LENGTH``, a sample that reverses, or a timing that breaks the
+            limits; one line naming the pose.
+    """
+    if not isinstance(limits, SpeedLimits):
+        raise ParameterError(f"limits must be a SpeedLimits, got {show(limits)}")
+    ts = _check_ts(ts)
+    t = as_matrix(times, "times", (-1,))
+    states = as_matrix(poses, "poses", (-1, 3))
+    if t.size != states.shape[0] or t.size < 2:
+        raise PathError(f"a timed path needs one time per pose and at least 2 poses, got "
+                        f"{t.size} times and {states.shape[0]} poses")
+
+    def pose(j: int) -> str:
+        return f"pose {j}"
+
+    return _timed(t, states, ts, limits, bool(closed), "", pose, name,
+                  "slow the path's timing down or send it without times to be timed")
+
+
+def _timed(t: FloatArray, states: FloatArray, ts: float, limits: SpeedLimits, closed: bool,
+           where: str, label: Callable[[int], str], name: str, remedy: str) -> Trajectory:
+    """:func:`timed_trajectory` with refusals that name ``where`` and ``label(j)``."""
+    bad = np.flatnonzero(~np.isfinite(t) | ~np.all(np.isfinite(states), axis=1))
+    if bad.size:
+        raise PathError(f"{where}{label(int(bad[0]))} is not finite")
     back = np.flatnonzero(np.diff(t) <= 0.0)
     if back.size:
         j = int(back[0]) + 1
-        raise PathError(f"{where}row {lines[j]} has time {t[j]!r} s, not after the previous "
+        raise PathError(f"{where}{label(j)} has time {t[j]!r} s, not after the previous "
                         f"{t[j - 1]!r} s; times must increase")
-    far = np.flatnonzero(np.any(np.abs(data[:, 1:3]) > _limits.MAX_LENGTH, axis=1))
+    far = np.flatnonzero(np.any(np.abs(states[:, :2]) > _limits.MAX_LENGTH, axis=1))
     if far.size:
-        j = int(far[0])
-        raise PathError(f"{where}row {lines[j]} lies beyond +-{_limits.MAX_LENGTH:g} m "
+        raise PathError(f"{where}{label(int(far[0]))} lies beyond +-{_limits.MAX_LENGTH:g} m "
                         "(rlmpc.limits.MAX_LENGTH)")
     steps = _check_steps(math.floor((t[-1] - t[0]) / ts + 1e-9),
-                         f"{where}the file's {t[-1] - t[0]:.4g} s at ts = {ts} s")
-    states = np.column_stack([data[:, 1:3], np.unwrap(data[:, 3])])
-    spline = CubicSpline(t, states, axis=0)
+                         f"{where}the path's {t[-1] - t[0]:.4g} s at ts = {ts} s")
+    unwrapped = np.column_stack([states[:, :2], np.unwrap(states[:, 2])])
+    spline = CubicSpline(t, unwrapped, axis=0)
     sample_times = t[0] + np.arange(steps + 1) * ts
     poses = spline(sample_times)
 
-    def near(k: int) -> str:  # the file's row where sample k starts
+    def near(k: int) -> str:  # the pose where sample k starts
         j = int(np.clip(np.searchsorted(t, sample_times[k], side="right") - 1, 0, t.size - 1))
-        return f", row {lines[j]}"
+        return f", {label(j)}"
 
     speeds, turn_rates = _arc_velocities(poses, ts, where, near)
-    reason = _sampled_violation(speeds, turn_rates, ts, limits, bool(closed))
+    reason = _sampled_violation(speeds, turn_rates, ts, limits, closed)
     if reason:
-        raise PathError(f"{where}the file's timing breaks the limits: {reason}; slow the "
-                        "file's timing down or give x, y rows to be timed")
+        raise PathError(f"{where}the timing breaks the limits: {reason}; {remedy}")
     return Trajectory(ts=ts, start=poses[0], speeds=speeds, turn_rates=turn_rates,
-                      closed=bool(closed), name=label)
+                      closed=closed, name=name)
 
 
 def random_smooth_path(seed: int, points: int = 8, step: float = 2.0,
