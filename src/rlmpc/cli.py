@@ -1,5 +1,6 @@
 """Command line: ``rlmpc paper --out DIR`` reproduces the paper's experiment;
-``rlmpc bench --out DIR`` measures the controller step against the paper, DAQP and peers."""
+``rlmpc bench --out DIR`` measures the controller step against the paper, DAQP and peers;
+``rlmpc ros``, ``ros-sim``, ``ros-path`` and ``ros-demo`` run rlmpc on ROS 2."""
 
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ if TYPE_CHECKING:
 
 __all__ = ["main"]
 
+ROS_NODES = ("ros", "ros-sim", "ros-path")
 MAX_ERROR_LINE = 400  # characters of the one error line on stderr (values are abbreviated)
 
 
@@ -151,7 +153,94 @@ def _parser() -> argparse.ArgumentParser:
                        help="timed steps per entry (default: 2000; --quick: 120)")
     bench.add_argument("--seed", type=_integer, default=0,
                        help="disturbance seed (default: %(default)s)")
+    _ros_parsers(commands)
     return parser
+
+
+def _ros_parsers(commands: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    tail = (" ROS parameters follow --ros-args (e.g. --ros-args -p odom_topic:=/robot/odom); "
+            "needs: pip install \"rlmpc[ros]\".")
+    node = commands.add_parser(
+        "ros", help="the ROS 2 controller node: odom + plan in, cmd_vel + wheel_speeds out",
+        description="Track nav_msgs/Path on 'plan' from nav_msgs/Odometry on 'odom'; publish "
+                    "geometry_msgs/Twist on 'cmd_vel', the wheel speeds on 'wheel_speeds' "
+                    "and a JSON status on 'status', once per sample of the scenario." + tail)
+    sim = commands.add_parser(
+        "ros-sim", help="a simulated robot node (the scenario's plant) on ROS 2",
+        description="Integrate wheel_speeds (or cmd_vel) with the scenario's plant, the "
+                    "slipping kinematic robot or the MuJoCo robot, and publish 'odom' and "
+                    "'ground_truth' every sample." + tail)
+    path = commands.add_parser(
+        "ros-path", help="publish the scenario's reference as a nav_msgs/Path on 'plan'",
+        description="Wait for the first odometry, then publish the scenario's reference on "
+                    "'plan' (transient local), timed from that odometry plus --lead, or "
+                    "untimed." + tail)
+    for parser in (node, sim, path):
+        parser.add_argument("--scenario", type=_file, default=None,
+                            help="scenario file (default: the paper's)")
+    node.add_argument("--controller", choices=("robust_lmpc", "lmpc", "tube_mpc", "mpc"),
+                      default="robust_lmpc", help="(default: %(default)s)")
+    for parser in (node, sim):
+        parser.add_argument("--record", type=_folder, default=None,
+                            help="write what the node did to this JSON file at shutdown")
+    sim.add_argument("--duration", type=_number, default=3600.0,
+                     help="seconds of slip drawn for the robot (default: %(default)s)")
+    path.add_argument("--lead", type=_number, default=2.0,
+                      help="s from the first odometry to the path's start (default: "
+                           "%(default)s)")
+    path.add_argument("--untimed", action="store_true",
+                      help="stamp no pose: the controller times the path itself")
+    demo = commands.add_parser(
+        "ros-demo", help="controller, simulated robot and path publisher on loopback: one lap",
+        description="Start 'rlmpc ros', 'rlmpc ros-sim' and 'rlmpc ros-path' as processes on "
+                    "loopback (ROS_LOCALHOST_ONLY=1, a domain of their own), run one lap of "
+                    "the scenario's path (default: a figure-eight), then the same lap "
+                    "without ROS; write summary.json (tracking errors of both, commands, "
+                    "dropped samples, latency) and trajectory.png into --out." + tail)
+    demo.add_argument("--out", type=_folder, required=True, help="output folder (created)")
+    demo.add_argument("--scenario", type=_file, default=None,
+                      help="scenario file (default: rlmpc/scenarios/figure_eight.toml)")
+    demo.add_argument("--speedup", type=_number, default=1.0,
+                      help="simulated seconds per wall second (default: %(default)s); "
+                           "other than 1, the nodes run on the robot's /clock")
+    demo.add_argument("--controller", choices=("robust_lmpc", "lmpc", "tube_mpc", "mpc"),
+                      default="robust_lmpc", help="(default: %(default)s)")
+    demo.add_argument("--untimed", action="store_true",
+                      help="publish the path untimed: the controller times it")
+    demo.add_argument("--domain-id", type=_integer, default=None,
+                      help="ROS_DOMAIN_ID of the demo's nodes (default: a random one in 1-100)")
+
+
+def _run_ros(args: argparse.Namespace, ros_arguments: list[str]) -> int:
+    scenario = _scenario(args.scenario)
+    if args.command == "ros":
+        from .ros.controller_node import run_controller_node
+
+        return run_controller_node(scenario, ros_arguments, args.record, args.controller)
+    if args.command == "ros-sim":
+        from .ros.sim_node import run_sim_node
+
+        return run_sim_node(scenario, ros_arguments, args.record, args.duration)
+    from .ros.path_node import run_path_node
+
+    return run_path_node(scenario, ros_arguments, args.lead, not args.untimed)
+
+
+def _run_ros_demo(args: argparse.Namespace) -> int:
+    from .ros.demo import run_demo
+
+    summary = run_demo(args.out, args.scenario, args.speedup, args.controller,
+                       not args.untimed, args.domain_id)
+    ros, direct = summary["ros"], summary["without_ros"]
+    latency = summary["latency_odometry_to_command"]
+    print(f"one lap of {summary['samples']} samples over ROS 2 in {summary['wall_time_s']:.1f} s"
+          f": RMS position error {1e3 * ros['rms_position']:.2f} mm (without ROS "
+          f"{1e3 * direct['rms_position']:.2f} mm; largest difference "
+          f"{summary['max_error_difference']:.3g}), dropped samples "
+          f"{summary['dropped_samples']}, odometry-to-command latency median "
+          f"{latency['median_ms']:.3f} ms, p99 {latency['p99_ms']:.3f} ms")
+    print(f"wrote:\n  {args.out / 'summary.json'}\n  {args.out / 'trajectory.png'}")
+    return 0
 
 
 def _montecarlo_parser(commands: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -324,8 +413,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     Every refusal (a usage error, a bad value, an unwritable folder) is one line
     ``rlmpc: error: ...`` on stderr and exit code 2; ``--help`` and ``--version`` exit 0.
     """
+    words = list(sys.argv[1:] if argv is None else argv)
+    ros_arguments: list[str] = []
+    if "--ros-args" in words:  # ROS's own arguments, for rclpy
+        split = words.index("--ros-args")
+        words, ros_arguments = words[:split], words[split:]
     try:
-        args = _parser().parse_args(argv)
+        args = _parser().parse_args(words)
+        if ros_arguments and args.command not in ROS_NODES:
+            raise _UsageError(f"{args.command}: --ros-args is only for the ROS nodes "
+                              f"({', '.join(ROS_NODES)})")
     except _UsageError as e:
         print(f"rlmpc: error: {_one_line(str(e))}", file=sys.stderr)
         return 2
@@ -338,6 +435,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run_montecarlo(args)
         if args.command == "bench":
             return _run_bench(args)
+        if args.command in ROS_NODES:
+            return _run_ros(args, ros_arguments)
+        if args.command == "ros-demo":
+            return _run_ros_demo(args)
     except RlmpcError as e:
         print(f"rlmpc: error: {_one_line(str(e))}", file=sys.stderr)
         return 2

@@ -248,11 +248,13 @@ class NonlinearPlant:
         """Steps this plant can run (one slip each)."""
         return self.slips.shape[0]
 
-    def reset(self, initial_error: ArrayLike) -> FloatArray:
+    def reset(self, initial_error: ArrayLike, rolling: bool = True) -> FloatArray:
+        """Place the robot at the pose whose error is ``initial_error`` at t = 0, its
+        wheels at the feedforward (``rolling``) or at rest."""
         self.time = 0.0
         self.error = as_vector(initial_error, "initial error", 3)
         self.pose = pose_from_error(self.model.reference.pose(0.0), self.error)
-        self.wheels = self.model.feedforward_along(0, 1)[0]
+        self.wheels = self.model.feedforward_along(0, 1)[0] if rolling else np.zeros(2)
         self.slip_record, self.wheel_speed_record = [], []
         return self.error
 

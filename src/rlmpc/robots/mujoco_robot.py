@@ -324,19 +324,20 @@ class MujocoPlant:
         """(steps, 2) actual wheel speeds [w_l, w_r], rad/s: each step's mean (rotation / Ts)."""
         return np.array(self._speeds, dtype=np.float64).reshape(-1, 2)
 
-    def reset(self, initial_error: ArrayLike) -> FloatArray:
-        """Place the robot at the pose whose error is ``initial_error`` at t = 0, rolling.
+    def reset(self, initial_error: ArrayLike, rolling: bool = True) -> FloatArray:
+        """Place the robot at the pose whose error is ``initial_error`` at t = 0, rolling
+        (or at rest, ``rolling=False``).
 
-        The chassis gets the reference's body velocity (v_r along its heading, yaw rate
-        omega_r) and each wheel the angular speed that rolls without slip at that motion,
-        ``w = (v_r -+ omega_r h / 2) / r``; the servo targets are set to the same speeds.
-        Returns the initial error (a new float64 array).
+        Rolling, the chassis gets the reference's body velocity (v_r along its heading, yaw
+        rate omega_r) and each wheel the angular speed that rolls without slip at that
+        motion, ``w = (v_r -+ omega_r h / 2) / r``; the servo targets are set to the same
+        speeds. Returns the initial error (a new float64 array).
         """
         e0 = as_vector(initial_error, "initial error", 3)
         reference = self.model.reference
         pose = pose_from_error(reference.pose(0.0), e0)
         speeds, turn_rates = reference.velocities(0, 1)
-        v, omega = float(speeds[0]), float(turn_rates[0])
+        v, omega = (float(speeds[0]), float(turn_rates[0])) if rolling else (0.0, 0.0)
         wheels = (v - 0.5 * omega * self._h) / self._r, (v + 0.5 * omega * self._h) / self._r
         data = self.mj_data
         self._reset_data(self.mj_model, data)

@@ -288,22 +288,27 @@ class Scenario:
     def problem(self) -> TrackingProblem:
         """The tracking problem: model, weights, E, wheel limits and D (box or from slip),
         and for a trajectory its envelope."""
-        robot = self.robot()
         reference = self.reference()
-        model = ErrorModel(robot, reference, self.ts, self.discretisation)
-        bounds = (self.wheel_speed_bounds[0], self.wheel_speed_bounds[1])
-        half = np.asarray(self.disturbance_box)
-        problem = TrackingProblem(model, np.array(self.q), np.array(self.r),
-                                  np.array(self.error_limit), bounds, Zonotope.box(-half, half),
-                                  self.wheel_acceleration, self.envelope(reference))
-        if self.disturbance_set == "slip":
-            d = slip_disturbance_set(model, [self.slip_spread] * 2, bounds)
-            problem = replace(problem, disturbance=d)
+        problem = self.problem_on(reference, self.envelope(reference))
+        model = problem.model
         timed = self._timed_for_the_tube(reference, problem)
         if timed is not reference:
             problem = replace(problem, model=replace(model, reference=timed),
                               envelope=self.envelope(timed))
         return problem
+
+    def problem_on(self, reference: Reference,
+                   envelope: SpeedEnvelope | None = None) -> TrackingProblem:
+        """The scenario's problem on ``reference`` (e.g. a path received at run time), its
+        tube designed over ``envelope`` (None: the reference's own), not re-timed."""
+        model = ErrorModel(self.robot(), reference, self.ts, self.discretisation)
+        bounds = (self.wheel_speed_bounds[0], self.wheel_speed_bounds[1])
+        half = np.asarray(self.disturbance_box)
+        disturbance = (slip_disturbance_set(model, [self.slip_spread] * 2, bounds)
+                       if self.disturbance_set == "slip" else Zonotope.box(-half, half))
+        return TrackingProblem(model, np.array(self.q), np.array(self.r),
+                               np.array(self.error_limit), bounds, disturbance,
+                               self.wheel_acceleration, envelope)
 
     def basis(self) -> LaguerreBasis:
         """The Laguerre network of the Laguerre controllers."""

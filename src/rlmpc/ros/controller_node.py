@@ -1,0 +1,215 @@
+"""The ROS 2 controller node, ``rlmpc ros``: a :class:`~rlmpc.ros.tracker.PathTracker` on topics.
+
+Subscribes ``nav_msgs/Odometry`` on ``odom`` and ``nav_msgs/Path`` on ``plan`` (transient
+local, so a path published before the node started still arrives); publishes
+``geometry_msgs/Twist`` on ``cmd_vel``, the wheel speeds ``[w_l, w_r]`` in rad/s as
+``std_msgs/Float64MultiArray`` on ``wheel_speeds``, and one ``std_msgs/String`` of JSON per
+command on ``status`` (:meth:`TrackerCommand.status` plus ``latency``, the seconds from
+the odometry's arrival to the command's publication).
+
+The control step runs in the odometry callback, once per sample of the scenario's Ts
+(:meth:`PathTracker.control`): odometry-in to command-out is one controller step. A
+received path is prepared on a worker thread (its QP windows and tube take tens of
+milliseconds) while the robot keeps following the previous one; the newest path wins. A
+watchdog timer (``watchdog_period``, default Ts, on the node's clock, so it follows
+``/clock`` with ``use_sim_time``) sends the zero command when odometry is older than two
+samples. Odometry or a path in a frame other than ``frame_id`` is refused with a status.
+
+ROS parameters: ``odom_topic``, ``plan_topic``, ``cmd_vel_topic``, ``wheel_speeds_topic``,
+``status_topic``, ``frame_id`` (default "odom"; empty accepts any), ``watchdog_period``
+(s; 0: Ts), ``controller`` (robust_lmpc, lmpc, tube_mpc or mpc). Everything else comes from
+the scenario.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import RlmpcError
+from ..studies.scenario import Scenario
+from .messages import odometry_pose, path_poses, ros
+from .tracker import STALE_SAMPLES, PathRejected, PathTracker, PreparedPath, TrackerCommand
+
+__all__ = ["make_controller_node", "run_controller_node"]
+
+
+def _declare(node: Any, values: dict[str, object]) -> dict[str, Any]:
+    return {name: node.declare_parameter(name, default).value
+            for name, default in values.items()}
+
+
+def make_controller_node(scenario: Scenario, name: str = "rlmpc_controller",
+                         context: Any = None, controller: str = "robust_lmpc") -> Any:
+    """The controller node for ``scenario`` (rclpy must be initialised in ``context``)."""
+    return _node_class(ros())(scenario, name, context, controller)
+
+
+def _node_class(r: Any) -> type:
+    rclpy, qos = r.rclpy, r.rclpy.qos
+
+    class ControllerNode(rclpy.node.Node):  # type: ignore[misc, name-defined]
+        """The controller node (module docstring); ``record`` holds one row per command."""
+
+        def __init__(self, scenario: Scenario, name: str, context: Any,
+                     controller: str) -> None:
+            super().__init__(name, context=context)
+            p = _declare(self, {
+                "odom_topic": "odom", "plan_topic": "plan", "cmd_vel_topic": "cmd_vel",
+                "wheel_speeds_topic": "wheel_speeds", "status_topic": "status",
+                "frame_id": "odom", "watchdog_period": 0.0, "controller": controller})
+            self.tracker = PathTracker(scenario, str(p["controller"]))
+            self.frame = str(p["frame_id"])
+            self.record: list[dict[str, Any]] = []
+            self.events: list[str] = []
+            self._lock = threading.Lock()
+            self._ready: PreparedPath | None = None  # built, not yet offered
+            self._building = 0  # the newest path's number
+            self._pose: np.ndarray | None = None
+            self._time: float | None = None
+            latched = qos.QoSProfile(depth=1, durability=qos.DurabilityPolicy.TRANSIENT_LOCAL,
+                                     reliability=qos.ReliabilityPolicy.RELIABLE)
+            self.cmd_vel = self.create_publisher(r.geometry.Twist, p["cmd_vel_topic"], 10)
+            self.wheel_speeds = self.create_publisher(r.std.Float64MultiArray,
+                                                      p["wheel_speeds_topic"], 10)
+            self.status = self.create_publisher(r.std.String, p["status_topic"], 10)
+            self.create_subscription(r.nav.Odometry, p["odom_topic"], self.on_odometry, 10)
+            self.create_subscription(r.nav.Path, p["plan_topic"], self.on_path, latched)
+            period = float(p["watchdog_period"]) or self.tracker.ts
+            self.create_timer(period, self.on_watchdog)
+            self._twist, self._array, self._string = r.geometry.Twist, r.std.Float64MultiArray, \
+                r.std.String
+
+        # --- callbacks (all on the executor's thread) --------------------------------
+
+        def now(self) -> float:
+            return self.get_clock().now().nanoseconds * 1e-9
+
+        def on_odometry(self, message: Any) -> None:
+            arrived = time.perf_counter()
+            if self.frame and message.header.frame_id not in ("", self.frame):
+                self.say(f"odometry in frame {message.header.frame_id!r} refused: the node "
+                         f"tracks in {self.frame!r} (parameter frame_id)")
+                return
+            pose, stamp = odometry_pose(message)
+            self._pose, self._time = pose, stamp
+            self._offer_ready(pose, stamp)
+            now = self.now()
+            if now - stamp > STALE_SAMPLES * self.tracker.ts:  # late: do not act on it
+                command = self.tracker.stale(now, stamp)
+                if command is not None:
+                    self.publish(command, arrived, stamp)
+                return
+            try:
+                command = self.tracker.control(pose, stamp)
+            except RlmpcError as error:
+                self.say(f"odometry refused: {error}")
+                return
+            if command is not None:
+                self.publish(command, arrived, stamp)
+
+        def on_path(self, message: Any) -> None:
+            if self.frame and message.header.frame_id not in ("", self.frame):
+                self.say(f"path refused: it is in frame {message.header.frame_id!r}, the "
+                         f"odometry in {self.frame!r} (parameter frame_id)")
+                return
+            try:
+                path = path_poses(message)
+            except PathRejected as error:
+                self.say(str(error))
+                return
+            with self._lock:
+                self._building += 1
+                number = self._building
+            wheels = self.tracker.last_command
+            threading.Thread(target=self._prepare, args=(path, wheels, number),
+                             daemon=True, name=f"rlmpc-path-{number}").start()
+
+        def _prepare(self, path: Any, wheels: np.ndarray, number: int) -> None:
+            """On a worker thread: build the path's controller, keep it if still newest."""
+            try:
+                prepared = self.tracker.prepare(path, wheels)
+            except PathRejected as error:
+                with self._lock:
+                    self.events.append(str(error))
+                return
+            with self._lock:
+                if number == self._building:
+                    self._ready = prepared
+
+        def _offer_ready(self, pose: np.ndarray | None, stamp: float) -> None:
+            with self._lock:
+                prepared, self._ready = self._ready, None
+                events, self.events = self.events, []
+            for line in events:
+                self.say(line)
+            if prepared is not None:
+                self.say(self.tracker.offer(prepared, pose, stamp))
+
+        def on_watchdog(self) -> None:
+            now = self.now()
+            self._offer_ready(self._pose, self._time if self._time is not None else now)
+            command = self.tracker.stale(now)
+            if command is not None:
+                self.publish(command, None, now)
+
+        # --- output ------------------------------------------------------------------
+
+        def publish(self, command: TrackerCommand, arrived: float | None,
+                    stamp: float) -> None:
+            twist = self._twist()
+            twist.linear.x, twist.angular.z = command.speed, command.turn_rate
+            self.wheel_speeds.publish(self._array(data=[float(v) for v in
+                                                        command.wheel_speeds]))
+            self.cmd_vel.publish(twist)
+            latency = None if arrived is None else time.perf_counter() - arrived
+            status = command.status()
+            status.update(time=stamp, latency=latency)
+            self.status.publish(self._string(data=json.dumps(status)))
+            self.record.append(status)
+
+        def say(self, line: str) -> None:
+            """A status with no command (a refused path or message, an adopted path)."""
+            self.get_logger().info(line)
+            state = self.tracker.state.value
+            self.status.publish(self._string(data=json.dumps(
+                {"state": state, "message": line, "time": self._time})))
+            self.record.append({"state": state, "message": line, "time": self._time,
+                                "event": True})
+
+    return ControllerNode
+
+
+def run_controller_node(scenario: Scenario, ros_arguments: Sequence[str] = (),
+                        record: Path | None = None, controller: str = "robust_lmpc") -> int:
+    """Spin the controller node until shutdown (Ctrl-C); write its record (JSON) if asked.
+    ``controller`` is the default of the node's ``controller`` parameter."""
+    r = ros()
+    rclpy = r.rclpy
+    rclpy.init(args=["rlmpc_controller", *ros_arguments])
+    node = make_controller_node(scenario, controller=controller)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        if record is not None:
+            write_json(record, {"ts": node.tracker.ts, "origin": node.tracker.origin,
+                                "steps": node.record})
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def write_json(path: Path, data: object) -> None:
+    """Write ``data`` as JSON through a temporary file and a rename (never half-written)."""
+    from ..studies.store import replace_into
+
+    replace_into(Path(path), lambda temporary: temporary.write_text(json.dumps(data)))
+

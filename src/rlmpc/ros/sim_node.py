@@ -1,0 +1,218 @@
+"""The simulated robot node, ``rlmpc ros-sim``: one of rlmpc's plants on ROS 2 topics.
+
+Every sample Ts the node advances the scenario's plant (``[run] plant``: the slipping
+kinematic robot with the scenario's slip sequence, lag and slip events, or the MuJoCo
+robot) by one sample at the command received last, held over the sample, and publishes
+``nav_msgs/Odometry`` on ``odom`` and the same exact pose on ``ground_truth`` (the odometry
+is exact: no noise). The command comes from ``wheel_speeds`` (``std_msgs/Float64MultiArray``,
+rad/s) or, with ``input = "cmd_vel"``, from ``geometry_msgs/Twist`` turned into wheel speeds
+without slip, ``w = (v -+ omega h / 2) / r``. Before any command the wheels are at rest.
+
+Time: sample k is at ``t_0 + k Ts``, t_0 the wall time at start. With ``speedup`` s > 1
+the samples come every Ts / s of wall time and the node publishes that time on ``/clock``
+(``publish_clock``, on by default when s != 1): the other nodes then run with
+``use_sim_time``. A command that did not arrive between an odometry message and the next
+sample is a **dropped sample** (the previous command is held); the record counts them and
+the round-trip latency from each odometry's publication to the command answering it.
+
+The slip sequence is drawn for ``duration`` seconds from the scenario's seed, exactly as
+:func:`rlmpc.studies.experiment.draw_realisation` draws it for a run, so sample k sees the
+slip of step k of ``rlmpc run``; at its end the node stops publishing.
+
+ROS parameters: ``input``, ``odom_topic``, ``ground_truth_topic``, ``wheel_speeds_topic``,
+``cmd_vel_topic``, ``frame_id`` ("odom"), ``child_frame_id`` ("base_link"), ``speedup``,
+``publish_clock``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._checks import FloatArray
+from ..errors import ParameterError
+from ..studies.experiment import AnyPlant, draw_realisation, make_plant
+from ..studies.scenario import Scenario
+from .messages import odometry_message, ros, time_message
+
+__all__ = ["make_sim_node", "run_sim_node", "sim_plant"]
+
+DEFAULT_DURATION = 3600.0  # s of slip drawn for the simulated robot
+
+
+def sim_plant(scenario: Scenario, duration: float = DEFAULT_DURATION
+              ) -> tuple[AnyPlant, FloatArray]:
+    """The scenario's plant for ``duration`` seconds and the robot's start pose, at rest
+    at the initial error's pose against the scenario's reference."""
+    if scenario.plant == "linear":
+        raise ParameterError("the simulated robot needs a robot plant: [run] plant = "
+                             "\"nonlinear\" or \"mujoco\", not \"linear\" (the error model)")
+    if scenario.measurement_noise is not None:
+        raise ParameterError("the simulated robot publishes exact odometry; remove [plant] "
+                             "measurement_noise from the scenario")
+    problem = scenario.problem()
+    config = scenario.experiment_config()
+    steps = max(1, math.ceil(duration / problem.model.ts))
+    realisation = draw_realisation(config, problem, config.seed, steps)
+    plant = make_plant(config, problem, realisation, config.seed)
+    plant.reset(np.array(config.initial_error), rolling=False)  # type: ignore[call-arg]
+    return plant, plant.pose.copy()
+
+
+def make_sim_node(scenario: Scenario, duration: float = DEFAULT_DURATION,
+                  name: str = "rlmpc_sim") -> Any:
+    """The simulated robot node (rclpy must be initialised)."""
+    return _node_class(ros())(scenario, duration, name)
+
+
+def _arc_velocity(before: FloatArray, after: FloatArray, ts: float) -> tuple[float, float]:
+    """(v, omega) of the arc from ``before`` to ``after`` in ts (signed along the heading)."""
+    turn = float(after[2] - before[2])
+    mid = float(before[2]) + 0.5 * turn
+    along = (after[0] - before[0]) * math.cos(mid) + (after[1] - before[1]) * math.sin(mid)
+    return float(along / (ts * np.sinc(turn / (2.0 * math.pi)))), turn / ts
+
+
+def _node_class(r: Any) -> type:
+    rclpy = r.rclpy
+
+    class SimNode(rclpy.node.Node):  # type: ignore[misc, name-defined]
+        """The simulated robot (module docstring); ``record()`` is what it did."""
+
+        def __init__(self, scenario: Scenario, duration: float, name: str) -> None:
+            super().__init__(name)
+            self.plant, pose = sim_plant(scenario, duration)
+            self.ts = float(scenario.ts)
+            robot = scenario.robot()
+            self._r, self._h = robot.wheel_radius, robot.track_width
+            declare = self.declare_parameter
+            self.input = str(declare("input", "wheel_speeds").value)
+            if self.input not in ("wheel_speeds", "cmd_vel"):
+                raise ParameterError(f"parameter input must be \"wheel_speeds\" or "
+                                     f"\"cmd_vel\", got {self.input!r}")
+            speedup = float(declare("speedup", 1.0).value)
+            if not (math.isfinite(speedup) and 0.0 < speedup <= 100.0):
+                raise ParameterError(f"parameter speedup must lie in (0, 100], got {speedup}")
+            self.publish_clock = bool(declare("publish_clock", speedup != 1.0).value)
+            self.frame = str(declare("frame_id", "odom").value)
+            self.child_frame = str(declare("child_frame_id", "base_link").value)
+            odom = str(declare("odom_topic", "odom").value)
+            truth = str(declare("ground_truth_topic", "ground_truth").value)
+            wheels = str(declare("wheel_speeds_topic", "wheel_speeds").value)
+            twist = str(declare("cmd_vel_topic", "cmd_vel").value)
+            self.odometry = self.create_publisher(r.nav.Odometry, odom, 10)
+            self.truth = self.create_publisher(r.nav.Odometry, truth, 10)
+            self.clock = self.create_publisher(r.rosgraph.Clock, "/clock", 10)
+            if self.input == "wheel_speeds":
+                self.create_subscription(r.std.Float64MultiArray, wheels, self.on_wheels, 10)
+            else:
+                self.create_subscription(r.geometry.Twist, twist, self.on_twist, 10)
+            self._clock_message = r.rosgraph.Clock
+            capacity = getattr(self.plant, "capacity", None)  # the MuJoCo robot has none
+            self.capacity = math.inf if capacity is None else int(capacity)
+            self.origin = time.time()
+            self.k = 0
+            self.command = np.zeros(2)
+            self._answered = True  # the command for the last odometry has arrived
+            self._sent = 0.0  # monotonic time of the last odometry's publication
+            self.poses: list[FloatArray] = [pose]
+            self.commands: list[FloatArray] = []
+            self.dropped: list[bool] = []
+            self.round_trips: list[float] = []
+            self.commands_received = 0
+            self._speed = (0.0, 0.0)
+            self.finished = False
+            self.publish_sample()
+            self.timer = self.create_timer(self.ts / speedup, self.tick,
+                                           clock=rclpy.clock.Clock(
+                                               clock_type=rclpy.clock.ClockType.STEADY_TIME))
+
+        def on_wheels(self, message: Any) -> None:
+            data = np.asarray(message.data, dtype=np.float64)
+            if data.shape != (2,) or not np.isfinite(data).all():
+                self.get_logger().warning(f"wheel speeds {list(message.data)} refused: "
+                                          "need 2 finite numbers [w_l, w_r] in rad/s")
+                return
+            self._take(data)
+
+        def on_twist(self, message: Any) -> None:
+            v, omega = message.linear.x, message.angular.z
+            if not (math.isfinite(v) and math.isfinite(omega)):
+                self.get_logger().warning(f"cmd_vel ({v}, {omega}) refused: not finite")
+                return
+            half = 0.5 * omega * self._h
+            self._take(np.array([(v - half) / self._r, (v + half) / self._r]))
+
+        def _take(self, wheels: FloatArray) -> None:
+            self.commands_received += 1
+            if not self._answered:
+                self.round_trips.append(time.monotonic() - self._sent)
+                self._answered = True
+            self.command = wheels
+
+        def publish_sample(self) -> None:
+            stamp = self.origin + self.k * self.ts
+            if self.publish_clock:
+                self.clock.publish(self._clock_message(clock=time_message(stamp)))
+            pose = self.poses[-1]
+            message = odometry_message(pose, *self._speed, stamp, self.frame, self.child_frame)
+            self._answered = False
+            self._sent = time.monotonic()
+            self.odometry.publish(message)
+            self.truth.publish(message)
+
+        def tick(self) -> None:
+            if self.finished:
+                return
+            if self.k >= self.capacity:
+                self.get_logger().warning(f"the plant's slip sequence ended after {self.k} "
+                                          "samples; the simulation stops")
+                self.finished = True
+                return
+            self.dropped.append(not self._answered)
+            command = self.command.copy()
+            before = self.poses[-1]
+            self.plant.step(self.k, command)
+            after = np.asarray(self.plant.pose, dtype=np.float64).copy()
+            self._speed = _arc_velocity(before, after, self.ts)
+            self.commands.append(command)
+            self.poses.append(after)
+            self.k += 1
+            self.publish_sample()
+
+        def record(self) -> dict[str, Any]:
+            return {"ts": self.ts, "origin": self.origin,
+                    "poses": np.array(self.poses).tolist(),
+                    "commands": np.array(self.commands).reshape(-1, 2).tolist(),
+                    "dropped": self.dropped, "round_trips": self.round_trips,
+                    "commands_received": self.commands_received,
+                    "slip": np.asarray(getattr(self.plant, "slip_record", []),
+                                       dtype=np.float64).reshape(-1, 2).tolist()}
+
+    return SimNode
+
+
+def run_sim_node(scenario: Scenario, ros_arguments: Sequence[str] = (),
+                 record: Path | None = None, duration: float = DEFAULT_DURATION) -> int:
+    """Spin the simulated robot until shutdown; write its record (JSON) if asked."""
+    from .controller_node import write_json
+
+    r = ros()
+    rclpy = r.rclpy
+    rclpy.init(args=["rlmpc_sim", *ros_arguments])
+    node = make_sim_node(scenario, duration)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        if record is not None:
+            write_json(record, node.record())
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

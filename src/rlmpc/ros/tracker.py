@@ -1,0 +1,399 @@
+"""What the ROS 2 controller node does, without a network: paths and odometry in, commands out.
+
+A :class:`PathTracker` is built once from a scenario: its robot, weights, limits, D, basis,
+controller and the **speed envelope** its tube is designed over (the scenario's declared
+``[envelope]``, else the envelope of the scenario's own reference). Then:
+
+- :meth:`PathTracker.prepare` turns a received path into a controller: a timed path (poses
+  with increasing stamps) becomes :func:`~rlmpc.model.trajectory.timed_trajectory`, an untimed
+  one (every stamp zero, as a planner sends it) is timed by the scenario's ``[profile]``
+  inside the envelope, starting at the robot's current speed. A path whose samples leave
+  the envelope, or that cannot be tracked, is refused with :class:`PathRejected`; it does
+  not touch the path being tracked. Preparing is pure (tens of milliseconds: the QP
+  windows and the tube), so the node runs it off the control loop.
+- :meth:`PathTracker.adopt` makes a prepared path the one tracked. It is **re-anchored**: a
+  timed path runs on its own clock (sample k at t_0 + k Ts); an untimed one starts at its
+  sample nearest the robot within the first :data:`ANCHOR_WINDOW` seconds. The controller is
+  reset there from the measured error and from the command sent last, so the command guard
+  keeps the new command within ``Ts a_max`` of the last one: no jump beyond the
+  acceleration limit.
+- :meth:`PathTracker.control` is one control step for an odometry pose at time t. The
+  sample is ``k = round((t - t_0) / Ts)``. An odometry message for a sample already
+  served gives no command (None); one that skips samples re-anchors the controller at k
+  and counts them as dropped; at the end of the path the command is zero (stop) and the
+  path is done.
+- :meth:`PathTracker.stale` is the watchdog: odometry older than two samples gives a zero
+  command.
+
+Every command carries a :class:`TrackerState` and, when a controller stepped, its QP
+status, plan source, saturation, re-anchoring and, for a robust controller, the tube gauge
+of ``e - e_bar`` (<= 1 inside Z); with ``[estimation] slip = true``, the slip estimate.
+
+The command is sent twice: the wheel speeds (rad/s), and the twist they give without slip,
+``v = r (w_l + w_r) / 2``, ``omega = r (w_r - w_l) / h``, which a differential-drive base
+controller turns back into the same wheel speeds.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._checks import FloatArray, show
+from ..control.adaptive import SlipAdaptiveController
+from ..control.controller import LMPC, ControlStep, PlanSource, RobustLMPC
+from ..control.qp import QPStatus
+from ..errors import ParameterError, PathError, RlmpcError
+from ..model.error_model import tracking_error
+from ..model.reference import SpeedEnvelope
+from ..model.trajectory import SpeedLimits, Trajectory, timed_trajectory, waypoint_trajectory
+from ..studies.experiment import CONTROLLERS, build_controller
+from ..studies.scenario import Scenario
+
+__all__ = [
+    "ANCHOR_WINDOW", "PathPoses", "PathRejected", "PathTracker", "PreparedPath",
+    "TrackerCommand", "TrackerState",
+]
+
+ANCHOR_WINDOW = 5.0  # s: an untimed path is joined at its nearest sample within this time
+STALE_SAMPLES = 2  # odometry older than this many samples stops the robot
+_PROFILE_INSET = 0.98  # an untimed path's profile keeps this fraction inside the envelope
+Controller = LMPC | RobustLMPC | SlipAdaptiveController
+
+
+class TrackerState(str, enum.Enum):
+    """What the node is doing; the value is what the status topic says."""
+
+    NO_PATH = "no_path"  # no path yet (or the last one is done): zero command
+    WAITING = "waiting"  # a timed path starts later: zero command until then
+    TRACKING = "tracking"
+    PATH_COMPLETE = "path_complete"  # the path has ended: zero command (stop)
+    STALE_ODOMETRY = "stale_odometry"  # odometry older than two samples: zero command
+
+
+class PathRejected(RlmpcError):
+    """A received path that cannot be tracked (the reason is the message); the previous
+    path is kept."""
+
+
+@dataclass(frozen=True, eq=False)
+class PathPoses:
+    """What a path message carries: poses [x, y, theta] (n x 3) and, for a timed path, the
+    time of each (s, increasing); ``times`` None for an untimed one."""
+
+    poses: FloatArray
+    times: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        poses = np.asarray(self.poses, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape[1] != 3 or poses.shape[0] < 2:
+            raise PathRejected(f"a path needs at least 2 poses [x, y, theta], got shape "
+                               f"{poses.shape}")
+        object.__setattr__(self, "poses", poses)
+        if self.times is not None:
+            times = np.asarray(self.times, dtype=np.float64).reshape(-1)
+            if times.size != poses.shape[0]:
+                raise PathRejected(f"a timed path needs one time per pose, got {times.size} "
+                                   f"times for {poses.shape[0]} poses")
+            object.__setattr__(self, "times", times)
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedPath:
+    """A path made ready to track: its trajectory and a controller built for it; ``start``
+    is the time of sample 0 for a timed path (None: untimed, anchored on adoption)."""
+
+    trajectory: Trajectory
+    controller: Controller
+    start: float | None
+
+
+@dataclass(frozen=True, eq=False)
+class TrackerCommand:
+    """One command and what produced it.
+
+    Attributes:
+        wheel_speeds: [w_l, w_r], rad/s (zeros when not tracking).
+        speed, turn_rate: the twist of those wheel speeds without slip, m/s and rad/s.
+        state: what the tracker is doing.
+        sample: the sample of the path this command is for (None when not tracking).
+        step: the controller's step (None when not tracking).
+        tube_gauge: the gauge of e - e_bar in Z before the step (robust controllers).
+        slip_estimate: [i_l, i_r] the step used, when slip is estimated.
+        dropped: samples skipped before this step (odometry that did not arrive).
+        message: a line for the status (why not tracking, a rejected path, ...).
+    """
+
+    wheel_speeds: FloatArray
+    speed: float
+    turn_rate: float
+    state: TrackerState
+    sample: int | None = None
+    step: ControlStep | None = None
+    tube_gauge: float | None = None
+    slip_estimate: FloatArray | None = None
+    dropped: int = 0
+    message: str = ""
+
+    def status(self) -> dict[str, object]:
+        """The status topic's fields (JSON-ready)."""
+        step = self.step
+        return {
+            "state": self.state.value,
+            "sample": self.sample,
+            "qp_status": None if step is None else QPStatus(step.status).name.lower(),
+            "plan_source": None if step is None else PlanSource(step.source).name.lower(),
+            "saturated": None if step is None else bool(step.saturated),
+            "recovered": None if step is None else bool(step.recovered),
+            "tube_gauge": self.tube_gauge,
+            "slip_estimate": None if self.slip_estimate is None
+            else [float(v) for v in self.slip_estimate],
+            "dropped": self.dropped,
+            "wheel_speeds": [float(v) for v in self.wheel_speeds],
+            "message": self.message,
+        }
+
+
+class PathTracker:
+    """The controller node's logic for one scenario (module docstring).
+
+    Args:
+        scenario: robot, weights, limits, D, basis, profile, envelope and whether slip is
+            estimated.
+        controller: one of ``rlmpc.studies.experiment.CONTROLLERS`` (default robust LMPC).
+    """
+
+    def __init__(self, scenario: Scenario, controller: str = "robust_lmpc") -> None:
+        if not isinstance(scenario, Scenario):
+            raise ParameterError(f"scenario must be a Scenario, got {show(scenario)}; load "
+                                 "one with rlmpc.load_scenario(path)")
+        if controller not in CONTROLLERS:
+            raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, got "
+                                 f"{show(controller)}")
+        self.scenario = scenario
+        self.controller_name = controller
+        problem = scenario.problem()
+        self.problem = problem
+        self.config = scenario.experiment_config()
+        self.robot = problem.model.robot
+        self.ts = problem.model.ts
+        horizon = scenario.horizon
+        reference = problem.model.reference
+        self.envelope = problem.envelope if problem.envelope is not None else SpeedEnvelope.of(
+            reference, int(getattr(reference, "steps", 1)) + horizon)
+        self.limits = self._profile_limits(scenario.speed_limits())
+        self._active: PreparedPath | None = None
+        self._pending: PreparedPath | None = None  # a timed path that starts later
+        self._origin = 0.0  # t_0 of the tracked path: sample k is at t_0 + k Ts
+        self._last_command = np.zeros(2)
+        self._last_odometry: float | None = None
+        self._state = TrackerState.NO_PATH
+        self.paths_adopted = 0
+
+    def _profile_limits(self, limits: SpeedLimits) -> SpeedLimits:
+        """The profile's limits with their speed and turn-rate caps inside the envelope."""
+        (v_low, v_high), (w_low, w_high) = self.envelope.speed, self.envelope.turn_rate
+        turn_cap = _PROFILE_INSET * min(abs(w_low), abs(w_high)) if w_low < 0.0 < w_high else 0.0
+        max_speed = _PROFILE_INSET * v_high
+        min_speed = max(limits.min_speed, v_low / _PROFILE_INSET)
+        if turn_cap <= 0.0 or not min_speed < max_speed:
+            return limits  # no untimed path fits; prepare() says so
+        if limits.max_speed is not None:
+            max_speed = min(max_speed, limits.max_speed)
+        if limits.max_turn_rate is not None:
+            turn_cap = min(turn_cap, limits.max_turn_rate)
+        return replace(limits, min_speed=min_speed, max_speed=max(max_speed, min_speed),
+                       max_turn_rate=turn_cap, start_speed=None, end_speed=None)
+
+    # --- the state a node reads ---------------------------------------------------------
+
+    @property
+    def state(self) -> TrackerState:
+        return self._state
+
+    @property
+    def trajectory(self) -> Trajectory | None:
+        """The path being tracked, if any."""
+        return None if self._active is None else self._active.trajectory
+
+    @property
+    def controller(self) -> Controller | None:
+        return None if self._active is None else self._active.controller
+
+    @property
+    def origin(self) -> float:
+        """t_0 of the tracked (or last) path: its sample k is at t_0 + k Ts, in s."""
+        return self._origin
+
+    @property
+    def last_command(self) -> FloatArray:
+        """The wheel speeds sent last (zeros at start)."""
+        return self._last_command.copy()
+
+    # --- paths ------------------------------------------------------------------------------
+
+    def prepare(self, path: PathPoses, current_wheel_speeds: ArrayLike | None = None
+                ) -> PreparedPath:
+        """A controller for ``path`` (pure: the tracked path is not touched). An untimed
+        path starts at the speed of ``current_wheel_speeds`` (default: the last command).
+
+        Raises:
+            PathRejected: the path cannot be timed or tracked, or leaves the envelope.
+        """
+        if not isinstance(path, PathPoses):
+            raise ParameterError(f"path must be a PathPoses, got {show(path)}")
+        wheels = self._last_command if current_wheel_speeds is None else np.asarray(
+            current_wheel_speeds, dtype=np.float64)
+        try:
+            trajectory = self._trajectory(path, wheels)
+        except RlmpcError as error:
+            raise PathRejected(f"path refused: {error}") from None
+        samples = trajectory.steps + self.scenario.horizon
+        v, w = trajectory.velocities(0, samples)
+        if not self.envelope.contains(v, w):
+            raise PathRejected(
+                f"path refused: its speeds span [{v.min():.4g}, {v.max():.4g}] m/s and its "
+                f"turn rates [{w.min():.4g}, {w.max():.4g}] rad/s, outside the envelope "
+                f"{self.envelope.describe()} the tube is designed for; slow the path or "
+                "widen [envelope] in the scenario")
+        problem = self.scenario.problem_on(trajectory, self.envelope)
+        try:
+            controller = build_controller(self.controller_name, problem, self.config)
+        except RlmpcError as error:
+            raise PathRejected(f"path refused: no controller for it: {error}") from None
+        start = None if path.times is None else float(path.times[0])
+        return PreparedPath(trajectory, controller, start)
+
+    def _trajectory(self, path: PathPoses, wheels: FloatArray) -> Trajectory:
+        if path.times is not None:
+            return timed_trajectory(path.times, path.poses, self.ts, self.limits, name="path")
+        limits = self.limits
+        if limits.max_turn_rate is None or limits.max_speed is None:
+            raise PathError(f"an untimed path needs an envelope around moving forwards; the "
+                            f"tube's envelope is {self.envelope.describe()}: declare "
+                            "[envelope] speed and turn_rate in the scenario")
+        v, _ = self.robot.body_velocity(np.clip(wheels, -1e6, 1e6), self.robot.nominal_slip)
+        start = min(max(float(v), limits.min_speed), limits.max_speed)
+        trajectory = waypoint_trajectory(path.poses[:, :2], self.ts,
+                                         replace(limits, start_speed=start))
+        return replace(trajectory, name="path")
+
+    def offer(self, prepared: PreparedPath, pose: ArrayLike | None, time: float) -> str:
+        """Take a prepared path: adopted now if it is untimed or has started by ``time``
+        (re-anchored at ``pose``, or at the next odometry when no pose is known yet), else
+        held until its start. Returns a line for the status."""
+        if prepared.start is not None and time < prepared.start - 0.5 * self.ts:
+            self._pending = prepared
+            return f"path of {prepared.trajectory.steps} samples starts at t = " \
+                   f"{prepared.start:.3f} s"
+        self._pending = None
+        if pose is None:
+            self._pending = prepared
+            return "path accepted; waiting for odometry"
+        return self.adopt(prepared, pose, time)
+
+    def adopt(self, prepared: PreparedPath, pose: ArrayLike, time: float) -> str:
+        """Track ``prepared`` from now (module docstring: re-anchoring)."""
+        trajectory, ts = prepared.trajectory, self.ts
+        position = np.asarray(pose, dtype=np.float64)
+        if prepared.start is not None:
+            origin = prepared.start
+            sample = max(0, round((time - origin) / ts))
+        else:
+            window = min(trajectory.steps, max(1, math.ceil(ANCHOR_WINDOW / ts)))
+            distance = np.hypot(*(trajectory.poses[:window, :2] - position[:2]).T)
+            sample = int(np.argmin(distance))
+            origin = time - sample * ts
+        if sample >= trajectory.steps:
+            return (f"path refused: it ended {time - origin - trajectory.steps * ts:.3f} s "
+                    "ago; send a path that is not over")
+        self._reset(prepared.controller, trajectory, pose, sample)
+        self._active, self._origin = prepared, origin
+        self._state = TrackerState.TRACKING
+        self.paths_adopted += 1
+        return f"path {self.paths_adopted} adopted at sample {sample} of {trajectory.steps}"
+
+    def _reset(self, controller: Controller, trajectory: Trajectory, pose: ArrayLike,
+               sample: int) -> None:
+        error = tracking_error(pose, trajectory.poses[sample])
+        controller.reset(error, self._last_command, start=sample)
+
+    # --- control ----------------------------------------------------------------------------
+
+    def _zero(self, state: TrackerState, message: str = "") -> TrackerCommand:
+        self._state = state
+        self._last_command = np.zeros(2)
+        return TrackerCommand(np.zeros(2), 0.0, 0.0, state, message=message)
+
+    def control(self, pose: ArrayLike, time: float) -> TrackerCommand | None:
+        """The command for odometry ``pose`` [x, y, theta] at ``time`` (s), or None when
+        this sample was already served (module docstring)."""
+        q = np.asarray(pose, dtype=np.float64)
+        if q.shape != (3,) or not np.isfinite(q).all() or not math.isfinite(time):
+            raise ParameterError(f"odometry must be a finite pose [x, y, theta] and time, got "
+                                 f"{show(pose)} at {show(time)}")
+        self._last_odometry = time
+        pending, adopted = self._pending, ""
+        if pending is not None and (pending.start is None
+                                    or time >= pending.start - 0.5 * self.ts):
+            self._pending = None
+            adopted = self.adopt(pending, q, time)
+            if self._active is not pending:
+                return self._zero(TrackerState.NO_PATH, adopted)
+        active = self._active
+        if active is None:
+            if pending is not None:
+                return self._zero(TrackerState.WAITING, "a timed path starts later")
+            state = (TrackerState.PATH_COMPLETE if self._state is TrackerState.PATH_COMPLETE
+                     else TrackerState.NO_PATH)
+            return self._zero(state, "" if state is TrackerState.PATH_COMPLETE else
+                              "no path yet")
+        controller, trajectory = active.controller, active.trajectory
+        sample = round((time - self._origin) / self.ts)
+        if sample < controller.sample:
+            return None  # this sample has its command already
+        if sample >= trajectory.steps:
+            self._active = None
+            return self._zero(TrackerState.PATH_COMPLETE,
+                              f"path ended after {trajectory.steps} samples")
+        dropped = sample - controller.sample
+        if dropped or self._state is not TrackerState.TRACKING:
+            self._reset(controller, trajectory, q, sample)  # re-anchor on the clock
+        error = tracking_error(q, trajectory.poses[sample])
+        gauge = None
+        if controller.robust:
+            nominal = controller.nominal  # type: ignore[union-attr]
+            gauge = float(controller.tube.z.gauge(error - nominal))  # type: ignore[union-attr]
+        step = controller.step(error)
+        estimate = getattr(controller, "slip_estimate", None)
+        w = step.wheel_speeds
+        self._last_command = w.copy()
+        self._state = TrackerState.TRACKING
+        r, h = self.robot.wheel_radius, self.robot.track_width
+        return TrackerCommand(w, 0.5 * r * float(w[0] + w[1]), r * float(w[1] - w[0]) / h,
+                              TrackerState.TRACKING, sample, step, gauge,
+                              None if estimate is None else np.array(estimate), dropped,
+                              adopted)
+
+    def stale(self, now: float, odometry_time: float | None = None) -> TrackerCommand | None:
+        """The watchdog at ``now`` (s): a zero command if the newest odometry (that of
+        ``odometry_time``, if it arrived late) is more than two samples old, or there is
+        none; None otherwise. The state says why: STALE_ODOMETRY while a path is tracked or
+        waiting, else NO_PATH (or PATH_COMPLETE)."""
+        if odometry_time is not None and (self._last_odometry is None
+                                          or odometry_time > self._last_odometry):
+            self._last_odometry = odometry_time
+        last = self._last_odometry
+        if last is not None and now - last <= STALE_SAMPLES * self.ts:
+            return None
+        age = "no odometry yet" if last is None else f"odometry is {now - last:.3f} s old"
+        if self._active is None and self._pending is None:
+            state = (TrackerState.PATH_COMPLETE if self._state is TrackerState.PATH_COMPLETE
+                     else TrackerState.NO_PATH)
+            return self._zero(state, f"{age}; no path to track")
+        return self._zero(TrackerState.STALE_ODOMETRY,
+                          f"{age} (more than {STALE_SAMPLES} samples): stopped")
