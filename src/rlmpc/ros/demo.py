@@ -44,7 +44,7 @@ __all__ = ["DEFAULT_SCENARIO", "LOOPBACK", "run_demo"]
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "figure_eight.toml"
 LOOPBACK = {"ROS_LOCALHOST_ONLY": "1", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
             "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
-LEAD = 2.0  # s of simulated time between the first odometry and the path's start
+LEAD = 2.0  # s of wall time between the first odometry and the path's start
 STARTUP_TIMEOUT = 120.0  # s of wall time for the nodes to start and find each other
 
 
@@ -141,7 +141,8 @@ def run_demo(out: Path, scenario_file: Path | None = None, speedup: float = 1.0,
                 start("controller", ["ros", "--scenario", str(path), "--controller",
                                      controller, "--record", str(out / "controller.json"),
                                      "--ros-args", *clock])
-                path_arguments = ["ros-path", "--scenario", str(path), "--lead", str(LEAD)]
+                path_arguments = ["ros-path", "--scenario", str(path), "--lead",
+                                  str(LEAD * speedup)]
                 start("path", [*path_arguments, *([] if timed else ["--untimed"])])
                 _wait(executor, node, processes, lambda: (
                     node.count_subscribers("odom") >= 2 and node.count_subscribers("plan") >= 1
@@ -149,7 +150,7 @@ def run_demo(out: Path, scenario_file: Path | None = None, speedup: float = 1.0,
                 start("sim", ["ros-sim", "--scenario", str(path), "--record",
                               str(out / "sim.json"), "--ros-args", "-p",
                               f"speedup:={float(speedup)}"])
-                lap_time = (LEAD + lap.duration) / speedup
+                lap_time = LEAD + lap.duration / speedup
                 _wait(executor, node, processes, lambda: bool(done), "the lap",
                       STARTUP_TIMEOUT + 3.0 * lap_time)
             finally:

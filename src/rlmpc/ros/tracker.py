@@ -2,7 +2,8 @@
 
 A :class:`PathTracker` is built once from a scenario: its robot, weights, limits, D, basis,
 controller and the **speed envelope** its tube is designed over (the scenario's declared
-``[envelope]``, else the envelope of the scenario's own reference). Then:
+``[envelope]``, else the envelope of the scenario's own reference widened by
+:data:`ENVELOPE_MARGIN`). Then:
 
 - :meth:`PathTracker.prepare` turns a received path into a controller: a timed path (poses
   with increasing stamps) becomes :func:`~rlmpc.model.trajectory.timed_trajectory`, an untimed
@@ -55,12 +56,15 @@ from ..studies.experiment import CONTROLLERS, build_controller
 from ..studies.scenario import Scenario
 
 __all__ = [
-    "ANCHOR_WINDOW", "PathPoses", "PathRejected", "PathTracker", "PreparedPath",
+    "ANCHOR_WINDOW", "ENVELOPE_MARGIN", "PathPoses", "PathRejected", "PathTracker", "PreparedPath",
     "TrackerCommand", "TrackerState",
 ]
 
 ANCHOR_WINDOW = 5.0  # s: an untimed path is joined at its nearest sample within this time
 STALE_SAMPLES = 2  # odometry older than this many samples stops the robot
+# An envelope derived from the scenario's reference is widened by this share of its extent
+# on each side: the same path sent again (its stamps rounded to the nanosecond) still fits.
+ENVELOPE_MARGIN = 0.05
 _PROFILE_INSET = 0.98  # an untimed path's profile keeps this fraction inside the envelope
 Controller = LMPC | RobustLMPC | SlipAdaptiveController
 
@@ -184,7 +188,7 @@ class PathTracker:
         horizon = scenario.horizon
         reference = problem.model.reference
         self.envelope = problem.envelope if problem.envelope is not None else SpeedEnvelope.of(
-            reference, int(getattr(reference, "steps", 1)) + horizon)
+            reference, int(getattr(reference, "steps", 1)) + horizon, ENVELOPE_MARGIN)
         self.limits = self._profile_limits(scenario.speed_limits())
         self._active: PreparedPath | None = None
         self._pending: PreparedPath | None = None  # a timed path that starts later

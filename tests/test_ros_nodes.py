@@ -1,0 +1,176 @@
+"""The ROS 2 nodes: the controller node driven by direct callbacks, message round trips,
+and the end-to-end demo of three processes on loopback against the same lap without ROS."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rclpy", reason="needs the ros extra: pip install 'rlmpc[ros]'")
+
+from rlmpc.ros.demo import LOOPBACK, run_demo  # noqa: E402
+from rlmpc.ros.messages import (  # noqa: E402
+    odometry_message,
+    odometry_pose,
+    path_message,
+    path_poses,
+    time_message,
+    seconds,
+)
+from rlmpc.ros.tracker import PathRejected  # noqa: E402
+from rlmpc.studies.scenario import load_scenario  # noqa: E402
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+@pytest.fixture(scope="module")
+def context():
+    """An rclpy context on loopback in a domain of its own (no traffic leaves the host)."""
+    import rclpy
+
+    saved = {name: os.environ.get(name) for name in LOOPBACK}
+    os.environ.update(LOOPBACK)
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx, domain_id=random.randint(1, 100))
+    yield ctx
+    rclpy.try_shutdown(context=ctx)
+    for name, value in saved.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(EXAMPLES / "figure_eight.toml")
+
+
+@pytest.fixture()
+def node(context, scenario):
+    from rlmpc.ros.controller_node import make_controller_node
+
+    made = make_controller_node(scenario, context=context)
+    yield made
+    made.destroy_node()
+
+
+def _prepared(node, timeout: float = 30.0) -> None:
+    """Wait for the worker thread to finish preparing the newest path."""
+    deadline = time.monotonic() + timeout
+    while node._ready is None and not node.events:
+        assert time.monotonic() < deadline, "the path was not prepared in time"
+        time.sleep(0.01)
+
+
+def test_messages_round_trip_poses_times_and_paths():
+    for t in (0.0, 1.5, 1797201034.790123456):
+        assert abs(seconds(time_message(t)) - t) <= 1e-9 * max(1.0, abs(t)) + 1e-9
+    pose = np.array([1.25, -3.5, 2.9])
+    message = odometry_message(pose, 0.3, -0.1, 12.5, "odom", "base_link")
+    got, stamp = odometry_pose(message)
+    assert np.allclose(got, pose, atol=1e-12) and stamp == pytest.approx(12.5)
+    poses = np.column_stack([np.linspace(0, 1, 5), np.zeros(5), np.linspace(-3, 3, 5)])
+    timed = path_poses(path_message(poses, 10.0 + np.arange(5), 10.0, "odom"))
+    assert timed.times is not None and np.allclose(timed.times, 10.0 + np.arange(5))
+    assert np.allclose(np.cos(timed.poses[:, 2] - poses[:, 2]), 1.0)
+    assert path_poses(path_message(poses, None, 0.0, "odom")).times is None
+    with pytest.raises(PathRejected, match="at least 2"):
+        path_poses(path_message(poses[:1], None, 0.0, "odom"))
+    partly = path_message(poses, 10.0 + np.arange(5), 10.0, "odom")
+    partly.poses[2].header.stamp = time_message(0.0)
+    with pytest.raises(PathRejected, match="no stamp"):
+        path_poses(partly)
+
+
+def test_controller_node_no_path_gives_zero_commands(node):
+    node.on_odometry(odometry_message(np.zeros(3), 0.0, 0.0, node.now(), "odom", "base_link"))
+    row = node.record[-1]
+    assert row["state"] == "no_path" and row["wheel_speeds"] == [0.0, 0.0]
+
+
+def test_controller_node_tracks_a_path_from_its_callbacks(node, scenario):
+    """A timed path through on_path (prepared on a worker thread), then odometry on the
+    path's own samples: one command per sample, the first from the path's start."""
+    lap = node.tracker.problem.model.reference
+    start = node.now() + 1.0  # the path starts in a second
+    node.on_path(path_message(lap.poses, start + lap.ts * np.arange(lap.steps + 1), start,
+                              "odom"))
+    _prepared(node)
+    e0 = np.array(scenario.initial_error)
+    from rlmpc.model.error_model import pose_from_error
+
+    pose = pose_from_error(lap.poses[0], e0)
+    for k in range(5):
+        node.on_odometry(odometry_message(pose, 0.0, 0.0, start + k * lap.ts, "odom",
+                                          "base_link"))
+    commands = [row for row in node.record if not row.get("event")]
+    tracking = [row for row in commands if row["state"] == "tracking"]
+    # odometry stamped in the past by more than two samples is late: not acted on
+    assert tracking, [row["message"] for row in node.record]
+    assert [row["sample"] for row in tracking] == list(range(tracking[0]["sample"],
+                                                             tracking[0]["sample"]
+                                                             + len(tracking)))
+    assert all(row["latency"] is not None and row["latency"] >= 0.0 for row in tracking)
+    assert all(math.isfinite(row["tube_gauge"]) for row in tracking)
+    json.dumps(node.record)  # the record is what the status topic carries: JSON
+
+
+def test_controller_node_refuses_other_frames_and_late_odometry(node):
+    before = len(node.record)
+    node.on_odometry(odometry_message(np.zeros(3), 0.0, 0.0, node.now(), "map", "base_link"))
+    assert "frame 'map' refused" in node.record[-1]["message"] and len(node.record) == before + 1
+    lap = node.tracker.problem.model.reference
+    node.on_path(path_message(lap.poses, None, 0.0, "map"))
+    assert "path refused" in node.record[-1]["message"]
+    late = node.now() - 5 * node.tracker.ts
+    node.on_odometry(odometry_message(np.zeros(3), 0.0, 0.0, late, "odom", "base_link"))
+    row = node.record[-1]
+    assert row["wheel_speeds"] == [0.0, 0.0] and "old" in row["message"]
+
+
+def test_controller_node_rejects_a_path_outside_the_envelope_and_keeps_the_last(node):
+    lap = node.tracker.problem.model.reference
+    start = node.now() + 1.0  # the path starts in a second
+    node.on_path(path_message(lap.poses, start + lap.ts * np.arange(lap.steps + 1), start,
+                              "odom"))
+    _prepared(node)
+    node.on_watchdog()  # offers the prepared path
+    kept = node.tracker._pending or node.tracker._active
+    assert kept is not None
+    fast = start + 0.3 * lap.ts * np.arange(lap.steps + 1)  # the same path 3.3 times faster
+    node.on_path(path_message(lap.poses, fast, start, "odom"))
+    _prepared(node)
+    node.on_watchdog()
+    messages = [row["message"] for row in node.record if row.get("event")]
+    assert any("path refused" in line for line in messages), messages
+    assert (node.tracker._pending or node.tracker._active) is kept
+
+
+def test_demo_over_ros_matches_the_same_lap_without_ros(tmp_path):
+    """The end-to-end loop on loopback: three processes, one figure-eight lap at 8x; the
+    tracking errors agree with the same controller on the same robot without ROS (exactly
+    when no sample was dropped: the loop adds only timing)."""
+    summary = run_demo(tmp_path, speedup=8.0)
+    assert (tmp_path / "summary.json").exists() and (tmp_path / "trajectory.png").exists()
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+    samples = summary["samples"]
+    assert summary["commands_tracking"] == samples
+    assert summary["commands_received"] >= samples
+    assert summary["qp_failures"] == 0
+    ros, direct = summary["ros"], summary["without_ros"]
+    dropped = summary["dropped_samples"] + summary["skipped_by_controller"]
+    assert dropped <= 0.05 * samples, summary
+    if dropped == 0:
+        assert summary["max_error_difference"] < 1e-6, summary
+    assert abs(ros["rms_position"] - direct["rms_position"]) <= (
+        0.1 * direct["rms_position"] + 1e-3), summary
+    latency = summary["latency_odometry_to_command"]
+    assert latency["median_ms"] is not None and latency["median_ms"] > 0.0
