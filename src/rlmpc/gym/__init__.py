@@ -1,0 +1,33 @@
+"""Gymnasium interface (the ``gym`` extra): a scenario's tracking run as an environment.
+
+:class:`SlipRobotEnv` (:mod:`rlmpc.gym.env`) is registered as ``"rlmpc/SlipRobot-v0"`` when
+this package is imported::
+
+    import gymnasium
+    import rlmpc.gym
+
+    env = gymnasium.make("rlmpc/SlipRobot-v0", scenario="examples/figure_eight.toml")
+    observation, info = env.reset(seed=0)
+    observation, reward, terminated, truncated, info = env.step(env.action_space.sample())
+
+``import rlmpc`` does not import Gymnasium; this package needs it.
+"""
+
+from __future__ import annotations
+
+from ..errors import DependencyError
+
+try:
+    import gymnasium
+except ImportError:
+    raise DependencyError(
+        'rlmpc.gym needs the optional package gymnasium; install it with: '
+        'pip install "rlmpc[gym]"'
+    ) from None
+
+from .env import ACTION_TOLERANCE, ENV_ID, SlipRobotEnv
+
+__all__ = ["ACTION_TOLERANCE", "ENV_ID", "SlipRobotEnv"]
+
+if ENV_ID not in gymnasium.registry:  # a second import (or a reload) registers nothing
+    gymnasium.register(id=ENV_ID, entry_point="rlmpc.gym.env:SlipRobotEnv")
