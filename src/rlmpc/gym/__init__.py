@@ -1,7 +1,8 @@
 """Gymnasium interface (the ``gym`` extra): a scenario's tracking run as an environment.
 
 :class:`SlipRobotEnv` (:mod:`rlmpc.gym.env`) is registered as ``"rlmpc/SlipRobot-v0"`` when
-this package is imported::
+this package is imported; :class:`ControllerPolicy` (:mod:`rlmpc.gym.policy`) runs any rlmpc
+controller in it, so a learned policy and robust LMPC are scored by the same return::
 
     import gymnasium
     import rlmpc.gym
@@ -26,8 +27,10 @@ except ImportError:
     ) from None
 
 from .env import ACTION_TOLERANCE, ENV_ID, SlipRobotEnv
+from .policy import ControllerPolicy, Evaluation, evaluate
 
-__all__ = ["ACTION_TOLERANCE", "ENV_ID", "SlipRobotEnv"]
+__all__ = ["ACTION_TOLERANCE", "ENV_ID", "ControllerPolicy", "Evaluation", "SlipRobotEnv",
+           "evaluate"]
 
 if ENV_ID not in gymnasium.registry:  # a second import (or a reload) registers nothing
     gymnasium.register(id=ENV_ID, entry_point="rlmpc.gym.env:SlipRobotEnv")
