@@ -108,8 +108,21 @@ def test_import_registers_the_id_once_and_make_builds_the_papers_scenario():
     env = gymnasium.make("rlmpc/SlipRobot-v0")
     observation, info = env.reset(seed=0)
     assert env.unwrapped.scenario == PAPER
+    assert "run" not in info and info["realisation_seed"].dtype == np.uint64
     np.testing.assert_array_equal(observation[:3], PAPER.initial_error)
     assert info["sample"] == 0 and env.spec.max_episode_steps is None
+
+
+def test_a_vector_environment_batches_the_episodes():
+    envs = gymnasium.make_vec("rlmpc/SlipRobot-v0", num_envs=2, vectorization_mode="sync")
+    observations, infos = envs.reset(seed=0)
+    assert observations.shape == (2, 5) and infos["realisation_seed"].dtype == np.uint64
+    ended = np.zeros(2, dtype=bool)
+    for _ in range(PAPER.run_steps() + 1):  # a finished episode resets on the next step
+        observations, rewards, terminated, truncated, infos = envs.step(np.zeros((2, 2)))
+        ended |= terminated | truncated
+    assert ended.all() and np.all(np.isfinite(rewards)) and observations.shape == (2, 5)
+    envs.close()
 
 
 @pytest.mark.parametrize("name, point", [("figure_eight.toml", None), ("random_start.yaml", 1)])

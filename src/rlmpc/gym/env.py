@@ -67,7 +67,7 @@ the same actions give the same episode.
 w_k, ``feedforward`` w_ff(k), ``feedback`` u_k, ``true_error`` e_{k+1}, ``stage_cost``
 (= -reward) and, when the plant records one, ``plant_slip`` (the slip during step k: drawn
 by the kinematic robot, measured by MuJoCo). After reset: ``sample`` 0, ``true_error``
-e_0, ``realisation_seed`` s_r and ``run`` (j or None).
+e_0, ``realisation_seed`` s_r (a ``numpy.uint64``) and, with the option, ``run`` j.
 """
 
 from __future__ import annotations
@@ -309,8 +309,11 @@ class SlipRobotEnv(gymnasium.Env[NDArray[np.float64], NDArray[np.float64]]):
         self._nominal = measured.copy()
         self._ended = None
         self._poses = [np.array(plant.pose)] if self.render_mode is not None else []
-        info = {"sample": 0, "true_error": self._true.copy(),
-                "realisation_seed": realisation_seed, "run": run}
+        # A numpy uint64, so a vector environment can batch it (its int arrays are int64).
+        info: dict[str, Any] = {"sample": 0, "true_error": self._true.copy(),
+                                "realisation_seed": np.uint64(realisation_seed)}
+        if run is not None:
+            info["run"] = run
         return self._observation(measured), info
 
     def _observation(self, measured: FloatArray) -> FloatArray:
