@@ -15,17 +15,17 @@ import pytest
 
 pytest.importorskip("rclpy", reason="needs the ros extra: pip install 'rlmpc[ros]'")
 
-from rlmpc.ros.demo import LOOPBACK, run_demo  # noqa: E402
-from rlmpc.ros.messages import (  # noqa: E402
+from rlmpc.ros.demo import LOOPBACK, run_demo
+from rlmpc.ros.messages import (
     odometry_message,
     odometry_pose,
     path_message,
     path_poses,
-    time_message,
     seconds,
+    time_message,
 )
-from rlmpc.ros.tracker import PathRejected  # noqa: E402
-from rlmpc.studies.scenario import load_scenario  # noqa: E402
+from rlmpc.ros.tracker import PathRejected
+from rlmpc.studies.scenario import load_scenario
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 

@@ -127,6 +127,11 @@ class SlipAdaptiveController:
     def previous_wheel_speeds(self) -> FloatArray:
         return self.inner.previous_wheel_speeds
 
+    @property
+    def sample(self) -> int:
+        """The sample of the reference the next step is for."""
+        return self._k
+
     # --- designs --------------------------------------------------------------------------
 
     def _design(self, slip: tuple[float, float]) -> Controller:

@@ -24,6 +24,7 @@ the scenario.
 from __future__ import annotations
 
 import json
+import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -154,7 +155,8 @@ def _node_class(r: Any) -> type:
 
         def on_watchdog(self) -> None:
             now = self.now()
-            self._offer_ready(self._pose, self._time if self._time is not None else now)
+            # a path prepared since the last odometry is adopted at the next one
+            self._offer_ready(None, now)
             command = self.tracker.stale(now)
             if command is not None:
                 self.publish(command, None, now)
@@ -192,6 +194,9 @@ def run_controller_node(scenario: Scenario, ros_arguments: Sequence[str] = (),
     ``controller`` is the default of the node's ``controller`` parameter."""
     r = ros()
     rclpy = r.rclpy
+    # While a path is prepared on its worker thread, the control callback waits at most
+    # this long for the interpreter (Python's default is 5 ms).
+    sys.setswitchinterval(5e-4)
     rclpy.init(args=["rlmpc_controller", *ros_arguments])
     node = make_controller_node(scenario, controller=controller)
     try:

@@ -33,11 +33,12 @@ from .._checks import FloatArray
 from ..errors import ParameterError, RlmpcError
 from ..model.error_model import tracking_error
 from ..model.plant import NonlinearPlant
+from ..model.trajectory import Trajectory
 from ..studies.scenario import Scenario, load_scenario
 from .controller_node import write_json
 from .messages import ros
 from .path_node import scenario_path
-from .tracker import PathPoses, PathTracker
+from .tracker import PathPoses, PathTracker, PreparedPath
 
 __all__ = ["DEFAULT_SCENARIO", "LOOPBACK", "run_demo"]
 
@@ -112,7 +113,8 @@ def run_demo(out: Path, scenario_file: Path | None = None, speedup: float = 1.0,
     environment = {**LOOPBACK, "ROS_DOMAIN_ID": str(domain)}
     clock = [] if speedup == 1.0 else ["-p", "use_sim_time:=true"]
     command = [sys.executable, "-m", "rlmpc"]
-    logs = {name: open(out / f"{name}.log", "wb") for name in ("controller", "sim", "path")}
+    logs = {name: open(out / f"{name}.log", "wb")  # noqa: SIM115 - closed in the finally
+            for name in ("controller", "sim", "path")}
     processes: list[subprocess.Popen[bytes]] = []
     child_environment = {**os.environ, **environment}
 
@@ -160,7 +162,7 @@ def run_demo(out: Path, scenario_file: Path | None = None, speedup: float = 1.0,
         for log in logs.values():
             log.close()
     wall = time.monotonic() - started
-    summary, runs = _summarise(scenario, controller, out, speedup, wall, lap)
+    summary, runs = _summarise(scenario, controller, out, speedup, wall, lap, timed)
     write_json(out / "summary.json", summary)
     _figure(out / "trajectory.png", runs)
     return summary
@@ -181,9 +183,14 @@ def _wait(executor: Any, node: Any, processes: list[subprocess.Popen[bytes]],
 
 
 def _summarise(scenario: Scenario, controller: str, out: Path, speedup: float, wall: float,
-               lap: Any) -> tuple[dict[str, Any], dict[str, FloatArray]]:
+               lap: Trajectory, timed: bool) -> tuple[dict[str, Any], dict[str, FloatArray]]:
     """Both runs' figures from the nodes' records, and the run without ROS; and the poses
     of the reference and both runs, for the figure."""
+    # the path as the node prepared it (an untimed one timed from rest, as the node did)
+    tracker = PathTracker(scenario, controller)
+    prepared = tracker.prepare(PathPoses(lap.poses, lap.ts * np.arange(lap.steps + 1)
+                                         if timed else None))
+    lap = prepared.trajectory
     node_record = json.loads((out / "controller.json").read_text())
     sim = json.loads((out / "sim.json").read_text())
     ts = float(sim["ts"])
@@ -191,19 +198,21 @@ def _summarise(scenario: Scenario, controller: str, out: Path, speedup: float, w
     tracked = [row for row in steps if row["state"] == "tracking"]
     if not tracked:
         raise RlmpcError("the controller never tracked the path; see controller.log")
-    samples = lap.steps
+    joined = int(tracked[0]["sample"])  # an untimed path is joined at its nearest sample
+    samples = lap.steps - joined
     # the odometry index of the path's sample 0 (both clocks count whole samples)
     first = round((node_record["origin"] - sim["origin"]) / ts)
     poses = np.array(sim["poses"])
-    if first < 0 or first + samples >= poses.shape[0]:
+    if first < 0 or first + lap.steps >= poses.shape[0]:
         raise RlmpcError(f"the simulated robot's record ({poses.shape[0]} poses) does not "
                          "cover the lap; see sim.log")
-    window = slice(first, first + samples + 1)
-    ros_errors = np.array([tracking_error(q, lap.poses[k])
-                           for k, q in enumerate(poses[window])])
-    slips = np.array(sim["slip"])[first:first + samples]
-    direct_errors, direct_poses = _without_ros(scenario, controller, lap, ros_errors[0], slips)
-    dropped = int(np.sum(np.array(sim["dropped"][first:first + samples], dtype=bool)))
+    window = slice(first + joined, first + lap.steps + 1)
+    ros_errors = np.array([tracking_error(q, lap.poses[joined + j])
+                           for j, q in enumerate(poses[window])])
+    slips = np.array(sim["slip"]).reshape(-1, 2)[first:first + lap.steps]
+    direct_errors, direct_poses = _without_ros(scenario, tracker, prepared, joined,
+                                               poses[window.start], slips)
+    dropped = int(np.sum(np.array(sim["dropped"][window.start:window.stop - 1], dtype=bool)))
     latency = [row["latency"] for row in tracked if row.get("latency") is not None]
     return {
         "controller": controller,
@@ -231,24 +240,32 @@ def _summarise(scenario: Scenario, controller: str, out: Path, speedup: float, w
     }, {"reference": lap.poses, "ros": poses[window], "without_ros": direct_poses}
 
 
-def _without_ros(scenario: Scenario, controller: str, lap: Any, e0: FloatArray,
-                 slips: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """The lap without ROS: the controller of the path the node received, on the robot
-    with the slips the simulated robot met, from rest at e0 (module docstring)."""
-    tracker = PathTracker(scenario, controller)
-    prepared = tracker.prepare(PathPoses(lap.poses, lap.ts * np.arange(lap.steps + 1)))
+def _without_ros(scenario: Scenario, tracker: PathTracker, prepared: PreparedPath,
+                 joined: int, pose: FloatArray, slips: FloatArray
+                 ) -> tuple[FloatArray, FloatArray]:
+    """The lap without ROS from sample ``joined`` on: the controller of the path the node
+    received, on the robot with the slips the simulated robot met (``slips[k]`` at sample
+    k), from rest at ``pose`` (module docstring)."""
     trajectory, follower = prepared.trajectory, prepared.controller
     problem = scenario.problem_on(trajectory, tracker.envelope)
+    e0 = tracking_error(pose, trajectory.poses[joined])
     if scenario.plant == "mujoco":
+        if joined:
+            raise RlmpcError(f"the MuJoCo robot joined the path at sample {joined}; the run "
+                             "without ROS starts at sample 0: publish the path timed")
         from ..robots.mujoco_robot import MujocoPlant
 
         plant: Any = MujocoPlant(problem.model, scenario.mujoco_robot())
+        plant.reset(e0, rolling=False)
     else:
         plant = NonlinearPlant(problem.model, slips, scenario.actuator_lag)
-    e = plant.reset(e0, rolling=False)
-    follower.reset(e, np.zeros(2))
+        plant.reset(e0, rolling=False)
+        plant.pose, plant.time = pose.copy(), joined * trajectory.ts  # at sample `joined`
+        plant.error = e0
+    e = plant.error
+    follower.reset(e, np.zeros(2), start=joined)
     errors, poses = [plant.error], [plant.pose.copy()]
-    for k in range(trajectory.steps):
+    for k in range(joined, trajectory.steps):
         e = plant.step(k, follower.step(e).wheel_speeds)
         errors.append(plant.error)
         poses.append(plant.pose.copy())

@@ -59,7 +59,8 @@ def make_path_node(scenario: Scenario, lead: float = 2.0, timed: bool = True,
             ts = self.trajectory.ts
             self.start = seconds(message.header.stamp) + round(lead / ts) * ts
             poses: FloatArray = self.trajectory.poses
-            times = self.start + ts * np.arange(poses.shape[0]) if timed else None
+            times: FloatArray | None = (self.start + ts * np.arange(poses.shape[0], dtype=np.float64)
+                                         if timed else None)
             self.publisher.publish(path_message(poses, times, self.start, self.frame))
             self.get_logger().info(f"published a path of {poses.shape[0]} poses"
                                    + (f" from t = {self.start:.3f} s" if timed else ""))
