@@ -224,7 +224,8 @@ def test_the_end_of_the_path_stops_the_robot_and_stays_complete(eight, lap):
     _assert_zero(end, TrackerState.PATH_COMPLETE)
     assert "ended" in end.message
     assert tracker.state is TrackerState.PATH_COMPLETE and tracker.trajectory is None
-    for k in (10, 11, 14):  # the same sample again, the next ones
+    assert tracker.control(robot.pose, _clock(10)) is None  # that time has its answer
+    for k in (11, 14):  # the next ones
         _assert_zero(tracker.control(robot.pose, _clock(k)), TrackerState.PATH_COMPLETE)
     _assert_zero(tracker.stale(_clock(30)), TrackerState.PATH_COMPLETE)
     assert tracker.state is TrackerState.PATH_COMPLETE
@@ -523,10 +524,6 @@ def test_the_status_is_json_ready(eight, lap, name):
 
 # --- 13. the slip estimate ----------------------------------------------------------------
 
-@pytest.mark.xfail(strict=True, raises=AttributeError,
-                   reason="PathTracker.control reads controller.sample, which "
-                          "SlipAdaptiveController does not have: every step with "
-                          "[estimation] slip = true raises AttributeError")
 def test_with_the_slip_estimated_the_status_carries_the_estimate(eight, lap):
     tracker = PathTracker(dataclasses.replace(eight, estimate_slip=True))
     robot = _Robot(tracker)
@@ -540,9 +537,6 @@ def test_with_the_slip_estimated_the_status_carries_the_estimate(eight, lap):
 
 # --- bugs: the odometry clock -------------------------------------------------------------
 
-@pytest.mark.xfail(strict=True, reason="control() sets the watchdog's last odometry time to "
-                   "the stamp of every message, so an out-of-order (older) message makes "
-                   "the newest odometry look stale")
 def test_an_out_of_order_odometry_message_does_not_turn_the_watchdog_back(eight, lap):
     tracker = PathTracker(eight)
     robot = _Robot(tracker)
@@ -553,8 +547,6 @@ def test_an_out_of_order_odometry_message_does_not_turn_the_watchdog_back(eight,
     assert tracker.stale(_clock(4) + 1.5 * tracker.ts) is None
 
 
-@pytest.mark.xfail(strict=True, reason="a path adopted at the stamp of odometry already "
-                   "served is reset at that sample, so the next odometry counts it dropped")
 def test_a_path_offered_after_its_sample_was_served_counts_no_dropped_odometry(eight, lap):
     tracker = PathTracker(eight)
     robot = _Robot(tracker)
@@ -562,13 +554,12 @@ def test_a_path_offered_after_its_sample_was_served_counts_no_dropped_odometry(e
     _track(tracker, robot, range(5))
     # as the node's watchdog does: offer at the stamp of the last odometry (sample 4)
     replacement = tracker.prepare(_timed(lap.poses[:31]))
-    assert "adopted at sample 4" in tracker.offer(replacement, robot.pose, _clock(4))
+    # sample 4 was served on the old path: the new one starts at 5
+    assert "adopted at sample 5" in tracker.offer(replacement, robot.pose, _clock(4))
     command = tracker.control(robot.pose, _clock(5))  # every odometry arrived
     assert command.sample == 5 and command.dropped == 0
 
 
-@pytest.mark.xfail(strict=True, reason="a path adopted at the stamp of odometry already "
-                   "served is reset at that sample, so that odometry is served twice")
 def test_a_path_offered_after_its_sample_was_served_does_not_serve_it_again(eight, lap):
     tracker = PathTracker(eight)
     robot = _Robot(tracker)
@@ -579,9 +570,6 @@ def test_a_path_offered_after_its_sample_was_served_does_not_serve_it_again(eigh
     assert tracker.control(robot.pose, _clock(4)) is None  # sample 4 has its command
 
 
-@pytest.mark.xfail(strict=True, reason="when the pending path's adoption is refused (it "
-                   "ended), control() returns a zero NO_PATH command although the tracked "
-                   "path is still active")
 def test_a_pending_path_refused_at_adoption_leaves_the_tracked_path_tracking(eight, lap):
     tracker = PathTracker(eight)
     robot = _Robot(tracker)

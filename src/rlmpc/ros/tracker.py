@@ -19,10 +19,10 @@ controller and the **speed envelope** its tube is designed over (the scenario's 
   keeps the new command within ``Ts a_max`` of the last one: no jump beyond the
   acceleration limit.
 - :meth:`PathTracker.control` is one control step for an odometry pose at time t. The
-  sample is ``k = round((t - t_0) / Ts)``. An odometry message for a sample already
-  served gives no command (None); one that skips samples re-anchors the controller at k
-  and counts them as dropped; at the end of the path the command is zero (stop) and the
-  path is done.
+  sample is ``k = round((t - t_0) / Ts)``. An odometry message whose time was answered
+  already (a repeat, or one older than the newest) or whose sample was served gives no
+  command (None); one that skips samples re-anchors the controller at k and counts them
+  as dropped; at the end of the path the command is zero (stop) and the path is done.
 - :meth:`PathTracker.stale` is the watchdog: odometry older than two samples gives a zero
   command.
 
@@ -194,7 +194,10 @@ class PathTracker:
         self._pending: PreparedPath | None = None  # a timed path that starts later
         self._origin = 0.0  # t_0 of the tracked path: sample k is at t_0 + k Ts
         self._last_command = np.zeros(2)
-        self._last_odometry: float | None = None
+        self._last_odometry: float | None = None  # the newest odometry's time
+        self._served: float | None = None  # the newest odometry time answered
+        self._next = 0  # the tracked path's next sample to serve
+        self._anchor = False  # reset the controller at the next odometry (a new path)
         self._state = TrackerState.NO_PATH
         self.paths_adopted = 0
 
@@ -312,11 +315,13 @@ class PathTracker:
             distance = np.hypot(*(trajectory.poses[:window, :2] - position[:2]).T)
             sample = int(np.argmin(distance))
             origin = time - sample * ts
+        if self._served is not None and time <= self._served:
+            sample += 1  # the odometry of this time was answered on the previous path
         if sample >= trajectory.steps:
             return (f"path refused: it ended {time - origin - trajectory.steps * ts:.3f} s "
                     "ago; send a path that is not over")
-        self._reset(prepared.controller, trajectory, pose, sample)
-        self._active, self._origin = prepared, origin
+        # the controller is reset at the first odometry on the new path (control)
+        self._active, self._origin, self._next, self._anchor = prepared, origin, sample, True
         self._state = TrackerState.TRACKING
         self.paths_adopted += 1
         return f"path {self.paths_adopted} adopted at sample {sample} of {trajectory.steps}"
@@ -335,38 +340,44 @@ class PathTracker:
 
     def control(self, pose: ArrayLike, time: float) -> TrackerCommand | None:
         """The command for odometry ``pose`` [x, y, theta] at ``time`` (s), or None when
-        this sample was already served (module docstring)."""
+        that time or its sample was already served (module docstring)."""
         q = np.asarray(pose, dtype=np.float64)
         if q.shape != (3,) or not np.isfinite(q).all() or not math.isfinite(time):
             raise ParameterError(f"odometry must be a finite pose [x, y, theta] and time, got "
                                  f"{show(pose)} at {show(time)}")
-        self._last_odometry = time
+        if self._served is not None and time <= self._served:
+            return None  # a repeated or out-of-order message: its time has its command
+        self._last_odometry = time if self._last_odometry is None else max(
+            self._last_odometry, time)
         pending, adopted = self._pending, ""
         if pending is not None and (pending.start is None
                                     or time >= pending.start - 0.5 * self.ts):
             self._pending = None
             adopted = self.adopt(pending, q, time)
-            if self._active is not pending:
-                return self._zero(TrackerState.NO_PATH, adopted)
+            if self._active is not pending and self._active is None:
+                return self._answer(self._zero(TrackerState.NO_PATH, adopted), time)
         active = self._active
         if active is None:
             if pending is not None:
-                return self._zero(TrackerState.WAITING, "a timed path starts later")
+                return self._answer(self._zero(TrackerState.WAITING,
+                                               "a timed path starts later"), time)
             state = (TrackerState.PATH_COMPLETE if self._state is TrackerState.PATH_COMPLETE
                      else TrackerState.NO_PATH)
-            return self._zero(state, "" if state is TrackerState.PATH_COMPLETE else
-                              "no path yet")
+            return self._answer(self._zero(state, "" if state is TrackerState.PATH_COMPLETE
+                                           else "no path yet"), time)
         controller, trajectory = active.controller, active.trajectory
         sample = round((time - self._origin) / self.ts)
-        if sample < controller.sample:
+        if sample < self._next:
             return None  # this sample has its command already
         if sample >= trajectory.steps:
             self._active = None
-            return self._zero(TrackerState.PATH_COMPLETE,
-                              f"path ended after {trajectory.steps} samples")
-        dropped = sample - controller.sample
-        if dropped or self._state is not TrackerState.TRACKING:
+            return self._answer(self._zero(TrackerState.PATH_COMPLETE,
+                                           f"path ended after {trajectory.steps} samples"),
+                                time)
+        dropped = sample - self._next
+        if self._anchor or dropped or self._state is not TrackerState.TRACKING:
             self._reset(controller, trajectory, q, sample)  # re-anchor on the clock
+            self._anchor = False
         error = tracking_error(q, trajectory.poses[sample])
         gauge = None
         if controller.robust:
@@ -377,11 +388,16 @@ class PathTracker:
         w = step.wheel_speeds
         self._last_command = w.copy()
         self._state = TrackerState.TRACKING
+        self._next = sample + 1
         r, h = self.robot.wheel_radius, self.robot.track_width
-        return TrackerCommand(w, 0.5 * r * float(w[0] + w[1]), r * float(w[1] - w[0]) / h,
-                              TrackerState.TRACKING, sample, step, gauge,
-                              None if estimate is None else np.array(estimate), dropped,
-                              adopted)
+        return self._answer(TrackerCommand(
+            w, 0.5 * r * float(w[0] + w[1]), r * float(w[1] - w[0]) / h, TrackerState.TRACKING,
+            sample, step, gauge, None if estimate is None else np.array(estimate), dropped,
+            adopted), time)
+
+    def _answer(self, command: TrackerCommand, time: float) -> TrackerCommand:
+        self._served = time
+        return command
 
     def stale(self, now: float, odometry_time: float | None = None) -> TrackerCommand | None:
         """The watchdog at ``now`` (s): a zero command if the newest odometry (that of
