@@ -36,6 +36,7 @@ import numpy as np
 from ..errors import RlmpcError
 from ..studies.scenario import Scenario
 from .messages import odometry_pose, path_poses, ros
+from .runtime import spin_until_shutdown
 from .tracker import STALE_SAMPLES, PathRejected, PathTracker, PreparedPath, TrackerCommand
 
 __all__ = ["make_controller_node", "run_controller_node"]
@@ -192,29 +193,11 @@ def run_controller_node(scenario: Scenario, ros_arguments: Sequence[str] = (),
                         record: Path | None = None, controller: str = "robust_lmpc") -> int:
     """Spin the controller node until shutdown (Ctrl-C); write its record (JSON) if asked.
     ``controller`` is the default of the node's ``controller`` parameter."""
-    r = ros()
-    rclpy = r.rclpy
     # While a path is prepared on its worker thread, the control callback waits at most
     # this long for the interpreter (Python's default is 5 ms).
     sys.setswitchinterval(5e-4)
-    rclpy.init(args=["rlmpc_controller", *ros_arguments])
-    node = make_controller_node(scenario, controller=controller)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if record is not None:
-            write_json(record, {"ts": node.tracker.ts, "origin": node.tracker.origin,
-                                "steps": node.record})
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
-
-
-def write_json(path: Path, data: object) -> None:
-    """Write ``data`` as JSON through a temporary file and a rename (never half-written)."""
-    from ..studies.store import replace_into
-
-    replace_into(Path(path), lambda temporary: temporary.write_text(json.dumps(data)))
-
+    return spin_until_shutdown(
+        "rlmpc_controller", ros_arguments,
+        lambda: make_controller_node(scenario, controller=controller), record,
+        lambda node: {"ts": node.tracker.ts, "origin": node.tracker.origin,
+                      "steps": node.record})

@@ -35,9 +35,9 @@ from ..model.error_model import tracking_error
 from ..model.plant import NonlinearPlant
 from ..model.trajectory import Trajectory
 from ..studies.scenario import Scenario, load_scenario
-from .controller_node import write_json
 from .messages import ros
 from .path_node import scenario_path
+from .runtime import write_json
 from .tracker import PathPoses, PathTracker, PreparedPath
 
 __all__ = ["DEFAULT_SCENARIO", "LOOPBACK", "run_demo"]

@@ -20,6 +20,7 @@ from ..model.reference import CircleReference
 from ..model.trajectory import Trajectory, circle_trajectory
 from ..studies.scenario import Scenario
 from .messages import path_message, ros, seconds
+from .runtime import spin_until_shutdown
 
 __all__ = ["make_path_node", "run_path_node", "scenario_path"]
 
@@ -71,15 +72,5 @@ def make_path_node(scenario: Scenario, lead: float = 2.0, timed: bool = True,
 def run_path_node(scenario: Scenario, ros_arguments: Sequence[str] = (), lead: float = 2.0,
                   timed: bool = True) -> int:
     """Spin the path publisher until shutdown."""
-    r = ros()
-    rclpy = r.rclpy
-    rclpy.init(args=["rlmpc_path", *ros_arguments])
-    node = make_path_node(scenario, lead, timed)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spin_until_shutdown("rlmpc_path", ros_arguments,
+                               lambda: make_path_node(scenario, lead, timed))

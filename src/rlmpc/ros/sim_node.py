@@ -39,6 +39,7 @@ from ..errors import ParameterError
 from ..studies.experiment import AnyPlant, draw_realisation, make_plant
 from ..studies.scenario import Scenario
 from .messages import odometry_message, ros, time_message
+from .runtime import spin_until_shutdown
 
 __all__ = ["make_sim_node", "run_sim_node", "sim_plant"]
 
@@ -200,19 +201,6 @@ def _node_class(r: Any) -> type:
 def run_sim_node(scenario: Scenario, ros_arguments: Sequence[str] = (),
                  record: Path | None = None, duration: float = DEFAULT_DURATION) -> int:
     """Spin the simulated robot until shutdown; write its record (JSON) if asked."""
-    from .controller_node import write_json
-
-    r = ros()
-    rclpy = r.rclpy
-    rclpy.init(args=["rlmpc_sim", *ros_arguments])
-    node = make_sim_node(scenario, duration)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        if record is not None:
-            write_json(record, node.record())
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return spin_until_shutdown("rlmpc_sim", ros_arguments,
+                               lambda: make_sim_node(scenario, duration), record,
+                               lambda node: node.record())
