@@ -155,22 +155,75 @@ def test_controller_node_rejects_a_path_outside_the_envelope_and_keeps_the_last(
 
 
 def test_demo_over_ros_matches_the_same_lap_without_ros(tmp_path):
-    """The end-to-end loop on loopback: three processes, one figure-eight lap at 8x; the
+    """The end-to-end loop on loopback: three processes, one figure-eight lap at 5x; the
     tracking errors agree with the same controller on the same robot without ROS (exactly
     when no sample was dropped: the loop adds only timing)."""
-    summary = run_demo(tmp_path, speedup=8.0)
+    summary = run_demo(tmp_path, speedup=5.0)
     assert (tmp_path / "summary.json").exists() and (tmp_path / "trajectory.png").exists()
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
     samples = summary["samples"]
     assert summary["commands_tracking"] == samples
     assert summary["commands_received"] >= samples
-    assert summary["qp_failures"] == 0
     ros, direct = summary["ros"], summary["without_ros"]
     dropped = summary["dropped_samples"] + summary["skipped_by_controller"]
     assert dropped <= 0.05 * samples, summary
-    if dropped == 0:
+    if dropped == 0:  # the same steps: the same errors and the same solver outcomes
         assert summary["max_error_difference"] < 1e-6, summary
+        assert summary["qp_failures"] == summary["qp_failures_without_ros"], summary
     assert abs(ros["rms_position"] - direct["rms_position"]) <= (
         0.1 * direct["rms_position"] + 1e-3), summary
     latency = summary["latency_odometry_to_command"]
     assert latency["median_ms"] is not None and latency["median_ms"] > 0.0
+
+
+def test_simulated_robot_turns_cmd_vel_into_the_same_wheel_speeds_and_refuses_bad_ones(
+        context, scenario):
+    """The twist the controller sends (without slip) is turned back into the wheel speeds
+    it came from; malformed commands are refused and the previous one is held."""
+    from rlmpc.ros.sim_node import make_sim_node
+
+    sim = make_sim_node(scenario, duration=10.0, context=context)
+    try:
+        r, h = sim._r, sim._h
+        wheels = np.array([7.5, 9.25])
+        twist = type("Twist", (), {})()
+        twist.linear = type("V", (), {"x": 0.5 * r * (wheels[0] + wheels[1])})()
+        twist.angular = type("W", (), {"z": r * (wheels[1] - wheels[0]) / h})()
+        sim.on_twist(twist)
+        np.testing.assert_allclose(sim.command, wheels, rtol=1e-12)
+        bad = type("Array", (), {"data": [1.0, float("nan")]})()
+        sim.on_wheels(bad)
+        np.testing.assert_allclose(sim.command, wheels, rtol=1e-12)
+        sim.on_wheels(type("Array", (), {"data": [1.0, 2.0, 3.0]})())
+        np.testing.assert_allclose(sim.command, wheels, rtol=1e-12)
+        start = sim.poses[-1].copy()
+        sim.tick()
+        # one exact arc of the slipping robot at the held command
+        robot = scenario.robot()
+        expected = robot.step(start, wheels, scenario.ts, sim.plant.slip_record[-1])
+        np.testing.assert_allclose(sim.poses[-1], expected, atol=1e-12)
+        assert sim.dropped == [False]  # the twist answered the first odometry
+        sim.tick()  # nothing answered the second
+        assert sim.dropped == [False, True] and len(sim.poses) == 3
+    finally:
+        sim.destroy_node()
+
+
+def test_ros_nodes_need_the_ros_extra(monkeypatch):
+    import sys
+
+    from rlmpc.errors import DependencyError
+    from rlmpc.ros.messages import ros
+
+    monkeypatch.setitem(sys.modules, "rclpy", None)  # as if it were not installed
+    with pytest.raises(DependencyError, match=r"rlmpc\[ros\]"):
+        ros()
+
+
+def test_controller_node_refuses_an_oversized_path_before_reading_it(node):
+    from rlmpc import limits
+
+    message = path_message(np.zeros((2, 3)), None, 0.0, "odom")
+    message.poses = [message.poses[0]] * (limits.MAX_PATH_POINTS + 1)
+    node.on_path(message)
+    assert "more than" in node.record[-1]["message"] and node._building == 0

@@ -583,3 +583,19 @@ def test_a_pending_path_refused_at_adoption_leaves_the_tracked_path_tracking(eig
     assert tracker.trajectory is tracked.trajectory
     assert command.state is TrackerState.TRACKING and tracker.state is TrackerState.TRACKING
     assert command.sample == 15 and command.dropped == 10
+
+
+def test_an_untimed_path_under_an_acceleration_limit_is_timed_for_the_tube(eight):
+    """With the default acceleration share (0.5) the profile's sampled steps (up to
+    1.2 Ts share a_max = 2.4 rad/s) would pass the tube's tightened wheel step: the tracker
+    fits the share to the tube, so the path is accepted and every feedforward step of it
+    stays within the tightened step."""
+    tracker = PathTracker(dataclasses.replace(eight, wheel_acceleration=A_MAX))
+    room = tracker.tube.step_room
+    assert room is not None
+    assert 1.2 * tracker.ts * 0.5 * A_MAX >= np.min(room)  # the default would not fit
+    assert tracker.limits.acceleration_share < 0.5
+    prepared = tracker.prepare(PathPoses(GENTLE))
+    trajectory = prepared.trajectory
+    feedforward = tracker.robot.wheel_speeds(trajectory.speeds, trajectory.turn_rates)
+    assert np.all(np.abs(np.diff(feedforward, axis=0)) < room)

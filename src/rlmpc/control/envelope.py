@@ -42,7 +42,7 @@ shifted by the feedforward's own step (see :mod:`rlmpc.sets.tube`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -52,6 +52,7 @@ from ..errors import EmptyTightenedSetError, ParameterError, SetComputationError
 from ..model.error_model import ErrorModel
 from ..model.problem import TrackingProblem
 from ..model.reference import SpeedEnvelope
+from ..model.trajectory import SAMPLED_ACCELERATION_SLACK, SpeedLimits
 from ..sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
 from ..sets.tube import (
     InvarianceCheck,
@@ -66,8 +67,10 @@ from .lqr import LinearQuadraticRegulator
 __all__ = [
     "EnvelopeTube", "IntervalModel", "SpeedEnvelope", "centre_regulator",
     "check_envelope_vertices",
-    "design_envelope_tube", "interval_enclosure",
+    "design_envelope_tube", "interval_enclosure", "profile_limits",
 ]
+
+PROFILE_RESERVE = 0.05  # a profile fitted to a tube keeps 5 % of the room it is given
 
 ZOH_GRID = 513  # omega samples of the ZOH enclosure (its padding shrinks as 1 / grid)
 
@@ -214,11 +217,39 @@ class EnvelopeTube:
         """The worst facet violation over the envelope's vertices (<= 0: all contained)."""
         return max(check.max_violation for check in self.vertex_checks)
 
+    @property
+    def step_room(self) -> FloatArray | None:
+        """Per wheel, the tightened input step the feedforward's own steps must stay below
+        (the horizon's last row, the tightest), rad/s; None without an acceleration limit."""
+        if self.step_lower is None or self.step_upper is None:
+            return None
+        return np.minimum(self.step_upper[-1], -self.step_lower[-1])
+
     def feedback_bounds(self, problem: TrackingProblem, start: int,
                         count: int) -> tuple[FloatArray, FloatArray]:
         """U(k) - K Z for k = start..start+count-1, shape (count, 2) each."""
         lower, upper = problem.feedback_bounds_along(start, count)
         return lower + self.feedback_margin, upper - self.feedback_margin
+
+
+def profile_limits(limits: SpeedLimits, tube: EnvelopeTube, ts: float,
+                   reserve: float = PROFILE_RESERVE) -> SpeedLimits | None:
+    """``limits`` with what a profile must leave the tube's feedback, or None if they leave
+    it already: a wheel margin below h_KZ is raised to h_KZ (times ``1 + reserve``), and an
+    acceleration share whose sampled feedforward steps, up to
+    ``SAMPLED_ACCELERATION_SLACK Ts share a_max``, could reach the tightened step is
+    lowered to fit it (times ``1 - reserve``)."""
+    needed = float(np.max(tube.feedback_margin))
+    margin = limits.wheel_margin if needed < limits.wheel_margin else (1.0 + reserve) * needed
+    share = limits.acceleration_share
+    room, a_max = tube.step_room, limits.wheel_acceleration_limit
+    if room is not None and a_max is not None:
+        step = SAMPLED_ACCELERATION_SLACK * ts * a_max  # per unit of share
+        if share * step >= float(np.min(room)) > 0.0:
+            share = (1.0 - reserve) * float(np.min(room)) / step
+    if margin == limits.wheel_margin and share == limits.acceleration_share:
+        return None
+    return replace(limits, wheel_margin=margin, acceleration_share=share)
 
 
 def _with_spread(d: Zonotope, spread: FloatArray) -> Zonotope:
@@ -306,11 +337,10 @@ def _check_feedforward(problem: TrackingProblem, tube: EnvelopeTube, samples: in
             f"the feedforward {np.round(feedforward, 3).tolist()} rad/s at sample {k} leaves "
             f"no room inside U - K Z (K Z needs {np.round(margin, 3).tolist()} rad/s inside "
             f"the wheel limits {problem.wheel_speed_bounds}) for {named}; use a slower profile")
-    step_lower, step_upper = tube.step_lower, tube.step_upper
-    if step_lower is not None and step_upper is not None:
+    room = tube.step_room
+    if room is not None:
         feedforward = model.feedforward_along(0, samples + 1)
         jumps = np.abs(np.diff(feedforward, axis=0))
-        room = np.minimum(step_upper[-1], -step_lower[-1])
         if horizon > 1 and np.any(jumps >= room):
             k = int(np.unravel_index(int(np.argmax(jumps - room)), jumps.shape)[0])
             raise EmptyTightenedSetError(

@@ -74,7 +74,7 @@ _DENSE_PER_SEGMENT = 8
 _DENSE_MAX = 1_000_000
 _RETRIES = 5  # times a waypoint profile is lowered by _RETRY_SCALE before giving up
 _RETRY_SCALE = 0.9
-_ACCELERATION_SLACK = 1.2  # a sampled wheel-speed step may exceed Ts a share by 20 %
+SAMPLED_ACCELERATION_SLACK = 1.2  # a sampled wheel-speed step may exceed Ts a share by 20 %
 
 
 def _arc_poses(start: FloatArray, speeds: FloatArray, turn_rates: FloatArray,
@@ -797,7 +797,7 @@ def _sampled_violation(speeds: FloatArray, turn_rates: FloatArray, ts: float,
         if closed:
             wheels = np.vstack([wheels, wheels[:1]])
         jumps = np.max(np.abs(np.diff(wheels, axis=0)), axis=1)
-        allowed = _ACCELERATION_SLACK * ts * share
+        allowed = SAMPLED_ACCELERATION_SLACK * ts * share
         fast = np.flatnonzero(jumps > allowed)
         if fast.size:
             k = int(fast[0])

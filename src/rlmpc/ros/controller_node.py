@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import RlmpcError
+from ..limits import MAX_PATH_POINTS
 from ..studies.scenario import Scenario
 from .messages import odometry_pose, path_poses, ros
 from .runtime import spin_until_shutdown
@@ -69,6 +70,7 @@ def _node_class(r: Any) -> type:
             self.tracker = PathTracker(scenario, str(p["controller"]))
             self.frame = str(p["frame_id"])
             self.record: list[dict[str, Any]] = []
+            self.paths: list[dict[str, Any]] = []  # every path received, as received
             self.events: list[str] = []
             self._lock = threading.Lock()
             self._ready: PreparedPath | None = None  # built, not yet offered
@@ -121,11 +123,17 @@ def _node_class(r: Any) -> type:
                 self.say(f"path refused: it is in frame {message.header.frame_id!r}, the "
                          f"odometry in {self.frame!r} (parameter frame_id)")
                 return
+            if len(message.poses) > MAX_PATH_POINTS:
+                self.say(f"path refused: it has {len(message.poses):,} poses, more than "
+                         f"{MAX_PATH_POINTS:,} (rlmpc.limits.MAX_PATH_POINTS); send it in parts")
+                return
             try:
                 path = path_poses(message)
             except PathRejected as error:
                 self.say(str(error))
                 return
+            self.paths.append({"times": None if path.times is None else path.times.tolist(),
+                               "poses": path.poses.tolist()})
             with self._lock:
                 self._building += 1
                 number = self._building
@@ -200,4 +208,4 @@ def run_controller_node(scenario: Scenario, ros_arguments: Sequence[str] = (),
         "rlmpc_controller", ros_arguments,
         lambda: make_controller_node(scenario, controller=controller), record,
         lambda node: {"ts": node.tracker.ts, "origin": node.tracker.origin,
-                      "steps": node.record})
+                      "steps": node.record, "paths": node.paths})

@@ -30,10 +30,10 @@ from typing import Any
 import numpy as np
 
 from .._checks import FloatArray
+from ..control.qp import QPStatus
 from ..errors import ParameterError, RlmpcError
 from ..model.error_model import tracking_error
 from ..model.plant import NonlinearPlant
-from ..model.trajectory import Trajectory
 from ..studies.scenario import Scenario, load_scenario
 from .messages import ros
 from .path_node import scenario_path
@@ -162,7 +162,7 @@ def run_demo(out: Path, scenario_file: Path | None = None, speedup: float = 1.0,
         for log in logs.values():
             log.close()
     wall = time.monotonic() - started
-    summary, runs = _summarise(scenario, controller, out, speedup, wall, lap, timed)
+    summary, runs = _summarise(scenario, controller, out, speedup, wall)
     write_json(out / "summary.json", summary)
     _figure(out / "trajectory.png", runs)
     return summary
@@ -182,16 +182,20 @@ def _wait(executor: Any, node: Any, processes: list[subprocess.Popen[bytes]],
         executor.spin_once(timeout_sec=0.05)
 
 
-def _summarise(scenario: Scenario, controller: str, out: Path, speedup: float, wall: float,
-               lap: Trajectory, timed: bool) -> tuple[dict[str, Any], dict[str, FloatArray]]:
+def _summarise(scenario: Scenario, controller: str, out: Path, speedup: float,
+               wall: float) -> tuple[dict[str, Any], dict[str, FloatArray]]:
     """Both runs' figures from the nodes' records, and the run without ROS; and the poses
     of the reference and both runs, for the figure."""
-    # the path as the node prepared it (an untimed one timed from rest, as the node did)
-    tracker = PathTracker(scenario, controller)
-    prepared = tracker.prepare(PathPoses(lap.poses, lap.ts * np.arange(lap.steps + 1)
-                                         if timed else None))
-    lap = prepared.trajectory
+    # the path as the node received and prepared it (an untimed one timed from rest)
     node_record = json.loads((out / "controller.json").read_text())
+    if not node_record["paths"]:
+        raise RlmpcError("the controller received no path; see controller.log and path.log")
+    received = node_record["paths"][-1]
+    tracker = PathTracker(scenario, controller)
+    prepared = tracker.prepare(PathPoses(np.array(received["poses"]), None if
+                                         received["times"] is None
+                                         else np.array(received["times"])))
+    lap = prepared.trajectory
     sim = json.loads((out / "sim.json").read_text())
     ts = float(sim["ts"])
     steps = [row for row in node_record["steps"] if not row.get("event")]
@@ -210,7 +214,7 @@ def _summarise(scenario: Scenario, controller: str, out: Path, speedup: float, w
     ros_errors = np.array([tracking_error(q, lap.poses[joined + j])
                            for j, q in enumerate(poses[window])])
     slips = np.array(sim["slip"]).reshape(-1, 2)[first:first + lap.steps]
-    direct_errors, direct_poses = _without_ros(scenario, tracker, prepared, joined,
+    direct_errors, direct_poses, direct_failures = _without_ros(scenario, tracker, prepared, joined,
                                                poses[window.start], slips)
     dropped = int(np.sum(np.array(sim["dropped"][window.start:window.stop - 1], dtype=bool)))
     latency = [row["latency"] for row in tracked if row.get("latency") is not None]
@@ -231,6 +235,7 @@ def _summarise(scenario: Scenario, controller: str, out: Path, speedup: float, w
         "latency_odometry_to_command": _percentiles(latency),
         "latency_round_trip": _percentiles(sim["round_trips"]),
         "qp_failures": sum(row["qp_status"] != "optimal" for row in tracked),
+        "qp_failures_without_ros": direct_failures,
         "fallbacks": sum(row["plan_source"] != "optimal" for row in tracked),
         "saturated": sum(bool(row["saturated"]) for row in tracked),
         "recoveries": sum(bool(row["recovered"]) for row in tracked),
@@ -242,10 +247,10 @@ def _summarise(scenario: Scenario, controller: str, out: Path, speedup: float, w
 
 def _without_ros(scenario: Scenario, tracker: PathTracker, prepared: PreparedPath,
                  joined: int, pose: FloatArray, slips: FloatArray
-                 ) -> tuple[FloatArray, FloatArray]:
+                 ) -> tuple[FloatArray, FloatArray, int]:
     """The lap without ROS from sample ``joined`` on: the controller of the path the node
     received, on the robot with the slips the simulated robot met (``slips[k]`` at sample
-    k), from rest at ``pose`` (module docstring)."""
+    k), from rest at ``pose`` (module docstring); its errors, poses and QP failures."""
     trajectory, follower = prepared.trajectory, prepared.controller
     problem = scenario.problem_on(trajectory, tracker.envelope)
     e0 = tracking_error(pose, trajectory.poses[joined])
@@ -264,12 +269,14 @@ def _without_ros(scenario: Scenario, tracker: PathTracker, prepared: PreparedPat
         plant.error = e0
     e = plant.error
     follower.reset(e, np.zeros(2), start=joined)
-    errors, poses = [plant.error], [plant.pose.copy()]
+    errors, poses, failures = [plant.error], [plant.pose.copy()], 0
     for k in range(joined, trajectory.steps):
-        e = plant.step(k, follower.step(e).wheel_speeds)
+        step = follower.step(e)
+        failures += step.status != QPStatus.OPTIMAL
+        e = plant.step(k, step.wheel_speeds)
         errors.append(plant.error)
         poses.append(plant.pose.copy())
-    return np.array(errors), np.array(poses)
+    return np.array(errors), np.array(poses), failures
 
 
 def _figure(path: Path, runs: dict[str, FloatArray]) -> None:

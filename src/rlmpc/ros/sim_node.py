@@ -66,9 +66,9 @@ def sim_plant(scenario: Scenario, duration: float = DEFAULT_DURATION
 
 
 def make_sim_node(scenario: Scenario, duration: float = DEFAULT_DURATION,
-                  name: str = "rlmpc_sim") -> Any:
-    """The simulated robot node (rclpy must be initialised)."""
-    return _node_class(ros())(scenario, duration, name)
+                  name: str = "rlmpc_sim", context: Any = None) -> Any:
+    """The simulated robot node (rclpy must be initialised in ``context``)."""
+    return _node_class(ros())(scenario, duration, name, context)
 
 
 def _arc_velocity(before: FloatArray, after: FloatArray, ts: float) -> tuple[float, float]:
@@ -85,8 +85,9 @@ def _node_class(r: Any) -> type:
     class SimNode(rclpy.node.Node):  # type: ignore[misc, name-defined]
         """The simulated robot (module docstring); ``record()`` is what it did."""
 
-        def __init__(self, scenario: Scenario, duration: float, name: str) -> None:
-            super().__init__(name)
+        def __init__(self, scenario: Scenario, duration: float, name: str,
+                     context: Any) -> None:
+            super().__init__(name, context=context)
             self.plant, pose = sim_plant(scenario, duration)
             self.ts = float(scenario.ts)
             robot = scenario.robot()

@@ -3,7 +3,9 @@
 A :class:`PathTracker` is built once from a scenario: its robot, weights, limits, D, basis,
 controller and the **speed envelope** its tube is designed over (the scenario's declared
 ``[envelope]``, else the envelope of the scenario's own reference widened by
-:data:`ENVELOPE_MARGIN`). Then:
+:data:`ENVELOPE_MARGIN`). The tube is designed once, and the profile for untimed paths is
+fitted to it (:func:`~rlmpc.control.envelope.profile_limits`: the wheel margin and the
+acceleration share it needs). Then:
 
 - :meth:`PathTracker.prepare` turns a received path into a controller: a timed path (poses
   with increasing stamps) becomes :func:`~rlmpc.model.trajectory.timed_trajectory`, an untimed
@@ -47,6 +49,7 @@ from numpy.typing import ArrayLike
 from .._checks import FloatArray, show
 from ..control.adaptive import SlipAdaptiveController
 from ..control.controller import LMPC, ControlStep, PlanSource, RobustLMPC
+from ..control.envelope import centre_regulator, design_envelope_tube, profile_limits
 from ..control.qp import QPStatus
 from ..errors import ParameterError, PathError, RlmpcError
 from ..model.error_model import tracking_error
@@ -189,7 +192,14 @@ class PathTracker:
         reference = problem.model.reference
         self.envelope = problem.envelope if problem.envelope is not None else SpeedEnvelope.of(
             reference, int(getattr(reference, "steps", 1)) + horizon, ENVELOPE_MARGIN)
-        self.limits = self._profile_limits(scenario.speed_limits())
+        # The tube is the same for every path (one envelope): the untimed paths' profile
+        # leaves it the wheel margin and the acceleration room it needs.
+        self.tube = design_envelope_tube(
+            replace(problem, envelope=self.envelope), self.envelope,
+            centre_regulator(problem, self.envelope), horizon, scenario.epsilon,
+            check_feedforward=False)
+        limits = scenario.speed_limits()
+        self.limits = self._profile_limits(profile_limits(limits, self.tube, self.ts) or limits)
         self._active: PreparedPath | None = None
         self._pending: PreparedPath | None = None  # a timed path that starts later
         self._origin = 0.0  # t_0 of the tracked path: sample k is at t_0 + k Ts

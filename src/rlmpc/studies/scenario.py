@@ -73,7 +73,7 @@ import numpy as np
 
 from .. import limits
 from .._checks import show
-from ..control.envelope import centre_regulator, design_envelope_tube
+from ..control.envelope import centre_regulator, design_envelope_tube, profile_limits
 from ..control.laguerre import LaguerreBasis
 from ..errors import ParameterError, PathError, RlmpcError, ScenarioError
 from ..model.error_model import ErrorModel
@@ -232,10 +232,12 @@ class Scenario:
         return waypoint_trajectory(points, self.ts, limits, self.closed)
 
     def _timed_for_the_tube(self, reference: Reference, problem: TrackingProblem) -> Reference:
-        """An untimed path re-timed until its feedforward leaves the margin its tube needs:
-        the profile keeps ``wheel_margin`` free at the wheel limits, and when the tube of the
-        path's envelope needs more (h_KZ), the margin is raised to that and the path timed
-        again, a few times at most (a slower profile changes the envelope and so the margin).
+        """An untimed path re-timed until its feedforward leaves the room its tube needs:
+        the profile keeps ``wheel_margin`` free at the wheel limits and uses
+        ``acceleration_share`` of the acceleration limit, and when the tube of the path's
+        envelope needs more (h_KZ, or a smaller step than the share allows), they are
+        fitted to it (:func:`~rlmpc.control.envelope.profile_limits`) and the path timed
+        again, a few times at most (a slower profile changes the envelope and so the tube).
         A path the design cannot serve is returned as it is: the controller says why."""
         if self.reference_kind not in PROFILED_KINDS or not isinstance(reference, Trajectory):
             return reference
@@ -249,10 +251,10 @@ class Scenario:
                                             self.horizon, self.epsilon, check_feedforward=False)
             except RlmpcError:
                 return path
-            needed = float(np.max(tube.feedback_margin))
-            if needed < limits.wheel_margin:
+            fitted = profile_limits(limits, tube, self.ts)
+            if fitted is None:
                 return path
-            limits = replace(limits, wheel_margin=1.05 * needed)
+            limits = fitted
             try:
                 retimed = self.reference(limits)
             except RlmpcError:  # no profile leaves that margin: the design will say so
