@@ -599,3 +599,20 @@ def test_an_untimed_path_under_an_acceleration_limit_is_timed_for_the_tube(eight
     trajectory = prepared.trajectory
     feedforward = tracker.robot.wheel_speeds(trajectory.speeds, trajectory.turn_rates)
     assert np.all(np.abs(np.diff(feedforward, axis=0)) < room)
+
+
+def test_a_declared_envelope_is_the_tube_s_whatever_the_scenario_s_reference():
+    """examples/ros_robot.toml declares the envelope planner paths are timed in; on the
+    paper's circle too the declared envelope, not the circle's point, is the tube's."""
+    from rlmpc.studies.scenario import paper_scenario
+
+    circle = dataclasses.replace(paper_scenario(), envelope_speed=(0.15, 0.5),
+                                 envelope_turn_rate=(-0.4, 0.4))
+    assert PathTracker(circle).envelope.speed == (0.15, 0.5)
+    robot = load_scenario(EXAMPLES / "ros_robot.toml")
+    tracker = PathTracker(robot)
+    assert tracker.envelope.speed == (0.15, 0.5)
+    assert tracker.envelope.turn_rate == (-0.4, 0.4)
+    prepared = tracker.prepare(PathPoses(GENTLE))
+    v, w = prepared.trajectory.velocities(0, prepared.trajectory.steps + robot.horizon)
+    assert tracker.envelope.contains(v, w)

@@ -89,6 +89,11 @@ def _node_class(r: Any) -> type:
             self.create_timer(period, self.on_watchdog)
             self._twist, self._array, self._string = r.geometry.Twist, r.std.Float64MultiArray, \
                 r.std.String
+            # the first line logged sets the logger up (tens of milliseconds): done here,
+            # not in a control callback
+            self.get_logger().info(
+                f"tracking paths on {p['plan_topic']!r} with {self.tracker.controller_name}, "
+                f"Ts = {self.tracker.ts} s, envelope {self.tracker.envelope.describe()}")
 
         # --- callbacks (all on the executor's thread) --------------------------------
 

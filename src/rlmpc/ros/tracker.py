@@ -172,6 +172,11 @@ class PathTracker:
         scenario: robot, weights, limits, D, basis, profile, envelope and whether slip is
             estimated.
         controller: one of ``rlmpc.studies.experiment.CONTROLLERS`` (default robust LMPC).
+
+    Raises:
+        ParameterError: not a scenario, or an unknown controller.
+        SetComputationError: no tube fits the envelope (EmptyTightenedSetError: it does not
+            fit E or U); the message names the envelope.
     """
 
     def __init__(self, scenario: Scenario, controller: str = "robust_lmpc") -> None:
@@ -190,8 +195,12 @@ class PathTracker:
         self.ts = problem.model.ts
         horizon = scenario.horizon
         reference = problem.model.reference
-        self.envelope = problem.envelope if problem.envelope is not None else SpeedEnvelope.of(
-            reference, int(getattr(reference, "steps", 1)) + horizon, ENVELOPE_MARGIN)
+        if scenario.envelope_speed is not None and scenario.envelope_turn_rate is not None:
+            (v_low, v_high), (w_low, w_high) = scenario.envelope_speed, scenario.envelope_turn_rate
+            self.envelope = SpeedEnvelope((v_low, v_high), (w_low, w_high))  # declared
+        else:
+            self.envelope = problem.envelope or SpeedEnvelope.of(
+                reference, int(getattr(reference, "steps", 1)) + horizon, ENVELOPE_MARGIN)
         # The tube is the same for every path (one envelope): the untimed paths' profile
         # leaves it the wheel margin and the acceleration room it needs.
         self.tube = design_envelope_tube(
