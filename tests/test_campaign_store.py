@@ -423,7 +423,7 @@ def test_ctrl_c_ends_the_campaign_and_its_workers_with_one_line(
         _kill_group(parent)
     lines = [line for line in err.replace("\r", "\n").splitlines()
              if line.strip() and "%|" not in line]  # not the progress bar
-    assert parent.returncode == 130 and len(lines) == 1, lines
+    assert parent.returncode == 130 and len(lines) == 1, "\n".join(lines)
     assert "rerun the same command to resume" in lines[0]
     assert main([*argv[:-2], "--workers", "1"]) == 0
     assert not list(out.rglob("*.tmp")) and not (out / LOCK_NAME).exists()
@@ -531,3 +531,29 @@ def test_every_file_is_fsynced_before_its_rename_and_its_folder_after(
             renamed.add(target)
     files = {p for p in out.rglob("*") if p.is_file()}
     assert files and files == renamed  # every file of the store came through a rename
+
+
+def test_a_ctrl_c_while_workers_are_spawned_is_raised_after_the_spawns() -> None:
+    """The kernel may hand a Ctrl-C to any thread that does not block it; Python then runs
+    its handler in the main thread, where it must not interrupt a spawn (a worker would be
+    left half-started, outside the pool). Inside the spawn window it is held, and raised
+    when the window closes."""
+    from rlmpc.studies.campaign import _children_ignore_sigint
+
+    ready, stop = threading.Event(), threading.Event()
+    other = threading.Thread(target=lambda: (ready.set(), stop.wait(10)), daemon=True)
+    other.start()  # started before the window: SIGINT is not blocked in it
+    ready.wait()
+    reached = False
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with _children_ignore_sigint():
+                signal.pthread_kill(other.ident, signal.SIGINT)
+                deadline = time.monotonic() + 0.5
+                while time.monotonic() < deadline:  # bytecodes: Python runs its handler
+                    pass
+                reached = True
+    finally:
+        stop.set()
+    assert reached
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

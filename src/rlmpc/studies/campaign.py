@@ -469,17 +469,28 @@ def _children_ignore_sigint() -> Iterator[None]:
 
     Ctrl-C is the parent's to handle: it stops the workers. A worker that saw it itself would
     die with a traceback when it came during its start-up. A blocked signal mask is inherited
-    through fork and exec, and a Ctrl-C that comes while it is blocked here stays pending and
-    is delivered when the mask is restored: none is lost, even in the middle of the spawns.
+    through fork and exec. Blocking it here is not enough for this process: the kernel hands
+    a Ctrl-C to any thread that does not block it (a progress bar's monitor thread), and
+    Python then raises KeyboardInterrupt in the main thread all the same, possibly between a
+    worker's spawn and the write of its start-up data (the worker then dies of EOFError,
+    with a traceback, never registered with the pool). So the Python handler is deferred
+    too: a Ctrl-C during the spawns is recorded and raised when they are done; none is lost.
     """
     if threading.current_thread() is not threading.main_thread():
-        yield  # only the main thread receives SIGINT
+        yield  # only the main thread runs Python's signal handlers
         return
+    caught: list[int] = []
+    handler = signal.signal(signal.SIGINT, lambda number, frame: caught.append(number))
     previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)  # a pending one is recorded
+        signal.signal(signal.SIGINT, handler)
+    if caught and handler is not signal.SIG_IGN:
+        if callable(handler):
+            handler(signal.SIGINT, None)  # Python's default: KeyboardInterrupt
+        raise KeyboardInterrupt
 
 
 def _local(chunks: Sequence[Chunk], workers: int) -> Iterator[dict[str, Any]]:
