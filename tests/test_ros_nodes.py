@@ -57,7 +57,7 @@ def scenario():
 def node(context, scenario):
     from rlmpc.ros.controller_node import make_controller_node
 
-    made = make_controller_node(scenario, context=context)
+    made = make_controller_node(scenario, context=context, keep_record=True)
     yield made
     made.destroy_node()
 
@@ -227,3 +227,19 @@ def test_controller_node_refuses_an_oversized_path_before_reading_it(node):
     message.poses = [message.poses[0]] * (limits.MAX_PATH_POINTS + 1)
     node.on_path(message)
     assert "more than" in node.record[-1]["message"] and node._building == 0
+
+
+def test_controller_node_keeps_no_history_unless_recording(context, scenario):
+    """A node that runs for days must not grow: without a record file nothing is kept."""
+    from rlmpc.ros.controller_node import make_controller_node
+
+    lean = make_controller_node(scenario, name="rlmpc_lean", context=context)
+    try:
+        lap = lean.tracker.problem.model.reference
+        lean.on_path(path_message(lap.poses, None, 0.0, "map"))  # refused: another frame
+        for k in range(20):
+            lean.on_odometry(odometry_message(np.zeros(3), 0.0, 0.0, lean.now() + 0.01 * k,
+                                              "odom", "base_link"))
+        assert lean.record == [] and lean.paths == []
+    finally:
+        lean.destroy_node()

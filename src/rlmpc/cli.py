@@ -182,7 +182,8 @@ def _ros_parsers(commands: argparse._SubParsersAction) -> None:  # type: ignore[
                       default="robust_lmpc", help="(default: %(default)s)")
     for parser in (node, sim):
         parser.add_argument("--record", type=_folder, default=None,
-                            help="write what the node did to this JSON file at shutdown")
+                            help="write what the node did to this JSON file at shutdown "
+                                 "(kept in memory until then; without it nothing is kept)")
     sim.add_argument("--duration", type=_number, default=3600.0,
                      help="seconds of slip drawn for the robot (default: %(default)s)")
     path.add_argument("--lead", type=_number, default=2.0,

@@ -24,6 +24,7 @@ the scenario.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import threading
 import time
@@ -33,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import RlmpcError
+from ..errors import ParameterError, RlmpcError
 from ..limits import MAX_PATH_POINTS
 from ..studies.scenario import Scenario
 from .messages import odometry_pose, path_poses, ros
@@ -49,9 +50,12 @@ def _declare(node: Any, values: dict[str, object]) -> dict[str, Any]:
 
 
 def make_controller_node(scenario: Scenario, name: str = "rlmpc_controller",
-                         context: Any = None, controller: str = "robust_lmpc") -> Any:
-    """The controller node for ``scenario`` (rclpy must be initialised in ``context``)."""
-    return _node_class(ros())(scenario, name, context, controller)
+                         context: Any = None, controller: str = "robust_lmpc",
+                         keep_record: bool = False) -> Any:
+    """The controller node for ``scenario`` (rclpy must be initialised in ``context``);
+    with ``keep_record`` it keeps every status and received path in memory (``record``,
+    ``paths``), for a run's record file: a node that runs for days should not."""
+    return _node_class(ros())(scenario, name, context, controller, keep_record)
 
 
 def _node_class(r: Any) -> type:
@@ -61,13 +65,18 @@ def _node_class(r: Any) -> type:
         """The controller node (module docstring); ``record`` holds one row per command."""
 
         def __init__(self, scenario: Scenario, name: str, context: Any,
-                     controller: str) -> None:
+                     controller: str, keep_record: bool) -> None:
             super().__init__(name, context=context)
             p = _declare(self, {
                 "odom_topic": "odom", "plan_topic": "plan", "cmd_vel_topic": "cmd_vel",
                 "wheel_speeds_topic": "wheel_speeds", "status_topic": "status",
                 "frame_id": "odom", "watchdog_period": 0.0, "controller": controller})
+            period = float(p["watchdog_period"])
+            if not (math.isfinite(period) and period >= 0.0):
+                raise ParameterError(f"parameter watchdog_period must be >= 0 s (0: the sample "
+                                     f"time), got {period}")
             self.tracker = PathTracker(scenario, str(p["controller"]))
+            self.keep_record = keep_record
             self.frame = str(p["frame_id"])
             self.record: list[dict[str, Any]] = []
             self.paths: list[dict[str, Any]] = []  # every path received, as received
@@ -85,8 +94,7 @@ def _node_class(r: Any) -> type:
             self.status = self.create_publisher(r.std.String, p["status_topic"], 10)
             self.create_subscription(r.nav.Odometry, p["odom_topic"], self.on_odometry, 10)
             self.create_subscription(r.nav.Path, p["plan_topic"], self.on_path, latched)
-            period = float(p["watchdog_period"]) or self.tracker.ts
-            self.create_timer(period, self.on_watchdog)
+            self.create_timer(period or self.tracker.ts, self.on_watchdog)
             self._twist, self._array, self._string = r.geometry.Twist, r.std.Float64MultiArray, \
                 r.std.String
             # the first line logged sets the logger up (tens of milliseconds): done here,
@@ -137,8 +145,9 @@ def _node_class(r: Any) -> type:
             except PathRejected as error:
                 self.say(str(error))
                 return
-            self.paths.append({"times": None if path.times is None else path.times.tolist(),
-                               "poses": path.poses.tolist()})
+            if self.keep_record:
+                self.paths.append({"times": None if path.times is None
+                                   else path.times.tolist(), "poses": path.poses.tolist()})
             with self._lock:
                 self._building += 1
                 number = self._building
@@ -188,7 +197,8 @@ def _node_class(r: Any) -> type:
             status = command.status()
             status.update(time=stamp, latency=latency)
             self.status.publish(self._string(data=json.dumps(status)))
-            self.record.append(status)
+            if self.keep_record:
+                self.record.append(status)
 
         def say(self, line: str) -> None:
             """A status with no command (a refused path or message, an adopted path)."""
@@ -196,8 +206,9 @@ def _node_class(r: Any) -> type:
             state = self.tracker.state.value
             self.status.publish(self._string(data=json.dumps(
                 {"state": state, "message": line, "time": self._time})))
-            self.record.append({"state": state, "message": line, "time": self._time,
-                                "event": True})
+            if self.keep_record:
+                self.record.append({"state": state, "message": line, "time": self._time,
+                                    "event": True})
 
     return ControllerNode
 
@@ -211,6 +222,7 @@ def run_controller_node(scenario: Scenario, ros_arguments: Sequence[str] = (),
     sys.setswitchinterval(5e-4)
     return spin_until_shutdown(
         "rlmpc_controller", ros_arguments,
-        lambda: make_controller_node(scenario, controller=controller), record,
+        lambda: make_controller_node(scenario, controller=controller,
+                                     keep_record=record is not None), record,
         lambda node: {"ts": node.tracker.ts, "origin": node.tracker.origin,
                       "steps": node.record, "paths": node.paths})
