@@ -216,8 +216,12 @@ def test_ros_nodes_need_the_ros_extra(monkeypatch):
     from rlmpc.ros.messages import ros
 
     monkeypatch.setitem(sys.modules, "rclpy", None)  # as if it were not installed
-    with pytest.raises(DependencyError, match=r"rlmpc\[ros\]"):
-        ros()
+    ros.cache_clear()  # imported once per process: import again
+    try:
+        with pytest.raises(DependencyError, match=r"rlmpc\[ros\]"):
+            ros()
+    finally:
+        ros.cache_clear()
 
 
 def test_controller_node_refuses_an_oversized_path_before_reading_it(node):

@@ -33,7 +33,7 @@ from .._checks import FloatArray
 from ..control.qp import QPStatus
 from ..errors import ParameterError, RlmpcError
 from ..model.error_model import tracking_error
-from ..model.plant import NonlinearPlant
+from ..studies.experiment import make_plant
 from ..studies.scenario import Scenario, load_scenario
 from .messages import ros
 from .path_node import scenario_path
@@ -254,19 +254,13 @@ def _without_ros(scenario: Scenario, tracker: PathTracker, prepared: PreparedPat
     trajectory, follower = prepared.trajectory, prepared.controller
     problem = scenario.problem_on(trajectory, tracker.envelope)
     e0 = tracking_error(pose, trajectory.poses[joined])
-    if scenario.plant == "mujoco":
-        if joined:
-            raise RlmpcError(f"the MuJoCo robot joined the path at sample {joined}; the run "
-                             "without ROS starts at sample 0: publish the path timed")
-        from ..robots.mujoco_robot import MujocoPlant
-
-        plant: Any = MujocoPlant(problem.model, scenario.mujoco_robot())
-        plant.reset(e0, rolling=False)
-    else:
-        plant = NonlinearPlant(problem.model, slips, scenario.actuator_lag)
-        plant.reset(e0, rolling=False)
-        plant.pose, plant.time = pose.copy(), joined * trajectory.ts  # at sample `joined`
-        plant.error = e0
+    if scenario.plant == "mujoco" and joined:
+        raise RlmpcError(f"the MuJoCo robot joined the path at sample {joined}; the run "
+                         "without ROS starts at sample 0: publish the path timed")
+    plant = make_plant(tracker.config, problem, slips, tracker.config.seed)
+    plant.reset(e0, rolling=False)  # type: ignore[call-arg]
+    if joined:  # the kinematic robot, placed at sample `joined`
+        plant.pose, plant.time, plant.error = pose.copy(), joined * trajectory.ts, e0
     e = plant.error
     follower.reset(e, np.zeros(2), start=joined)
     errors, poses, failures = [plant.error], [plant.pose.copy()], 0

@@ -8,6 +8,7 @@ is untimed (a planner's); otherwise its pose stamps are the times of a timed pat
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -23,8 +24,10 @@ __all__ = [
 ]
 
 
+@functools.cache
 def ros() -> Any:
-    """The ROS 2 Python modules this package uses (rclpy and the message packages)."""
+    """The ROS 2 Python modules this package uses (rclpy and the message packages), imported
+    once."""
     try:
         import rclpy
         import rclpy.executors

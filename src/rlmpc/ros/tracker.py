@@ -55,6 +55,7 @@ from ..errors import ParameterError, PathError, RlmpcError
 from ..model.error_model import tracking_error
 from ..model.reference import SpeedEnvelope
 from ..model.trajectory import SpeedLimits, Trajectory, timed_trajectory, waypoint_trajectory
+from ..sets.zonotope import Zonotope
 from ..studies.experiment import CONTROLLERS, build_controller
 from ..studies.scenario import Scenario
 
@@ -129,7 +130,8 @@ class TrackerCommand:
         state: what the tracker is doing.
         sample: the sample of the path this command is for (None when not tracking).
         step: the controller's step (None when not tracking).
-        tube_gauge: the gauge of e - e_bar in Z before the step (robust controllers).
+        deviation: e - e_bar before the step, and tube: Z (robust controllers; else None):
+            :attr:`tube_gauge` is computed from them when read, after the command is out.
         slip_estimate: [i_l, i_r] the step used, when slip is estimated.
         dropped: samples skipped before this step (odometry that did not arrive).
         message: a line for the status (why not tracking, a rejected path, ...).
@@ -141,10 +143,18 @@ class TrackerCommand:
     state: TrackerState
     sample: int | None = None
     step: ControlStep | None = None
-    tube_gauge: float | None = None
+    deviation: FloatArray | None = None
+    tube: Zonotope | None = None
     slip_estimate: FloatArray | None = None
     dropped: int = 0
     message: str = ""
+
+    @property
+    def tube_gauge(self) -> float | None:
+        """The gauge of e - e_bar in Z before the step (<= 1 inside), robust controllers."""
+        if self.tube is None or self.deviation is None:
+            return None
+        return float(self.tube.gauge(self.deviation))
 
     def status(self) -> dict[str, object]:
         """The status topic's fields (JSON-ready)."""
@@ -302,7 +312,7 @@ class PathTracker:
             raise PathError(f"an untimed path needs an envelope around moving forwards; the "
                             f"tube's envelope is {self.envelope.describe()}: declare "
                             "[envelope] speed and turn_rate in the scenario")
-        v, _ = self.robot.body_velocity(np.clip(wheels, -1e6, 1e6), self.robot.nominal_slip)
+        v, _ = self.robot.body_velocity(wheels, self.robot.nominal_slip)
         start = min(max(float(v), limits.min_speed), limits.max_speed)
         trajectory = waypoint_trajectory(path.poses[:, :2], self.ts,
                                          replace(limits, start_speed=start))
@@ -398,10 +408,10 @@ class PathTracker:
             self._reset(controller, trajectory, q, sample)  # re-anchor on the clock
             self._anchor = False
         error = tracking_error(q, trajectory.poses[sample])
-        gauge = None
+        deviation = tube = None
         if controller.robust:
-            nominal = controller.nominal  # type: ignore[union-attr]
-            gauge = float(controller.tube.z.gauge(error - nominal))  # type: ignore[union-attr]
+            deviation = error - controller.nominal  # type: ignore[union-attr]
+            tube = controller.tube.z  # type: ignore[union-attr]
         step = controller.step(error)
         estimate = getattr(controller, "slip_estimate", None)
         w = step.wheel_speeds
@@ -411,8 +421,8 @@ class PathTracker:
         r, h = self.robot.wheel_radius, self.robot.track_width
         return self._answer(TrackerCommand(
             w, 0.5 * r * float(w[0] + w[1]), r * float(w[1] - w[0]) / h, TrackerState.TRACKING,
-            sample, step, gauge, None if estimate is None else np.array(estimate), dropped,
-            adopted), time)
+            sample, step, deviation, tube, None if estimate is None else np.array(estimate),
+            dropped, adopted), time)
 
     def _answer(self, command: TrackerCommand, time: float) -> TrackerCommand:
         self._served = time

@@ -472,8 +472,8 @@ def _children_ignore_sigint() -> Iterator[None]:
     through fork and exec. Blocking it here is not enough for this process: the kernel hands
     a Ctrl-C to any thread that does not block it (a progress bar's monitor thread), and
     Python then raises KeyboardInterrupt in the main thread all the same, possibly between a
-    worker's spawn and the write of its start-up data (the worker then dies of EOFError,
-    with a traceback, never registered with the pool). So the Python handler is deferred
+    worker's spawn and the write of its start-up data (the worker then dies with a
+    traceback, never registered with the pool). So the Python handler is deferred
     too: a Ctrl-C during the spawns is recorded and raised when they are done; none is lost.
     """
     if threading.current_thread() is not threading.main_thread():
@@ -487,10 +487,11 @@ def _children_ignore_sigint() -> Iterator[None]:
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)  # a pending one is recorded
         signal.signal(signal.SIGINT, handler)
-    if caught and handler is not signal.SIG_IGN:
+    if caught:
         if callable(handler):
-            handler(signal.SIGINT, None)  # Python's default: KeyboardInterrupt
-        raise KeyboardInterrupt
+            handler(signal.SIGINT, None)  # Python's default raises KeyboardInterrupt
+        elif handler is not signal.SIG_IGN:
+            raise KeyboardInterrupt
 
 
 def _local(chunks: Sequence[Chunk], workers: int) -> Iterator[dict[str, Any]]:
