@@ -1,14 +1,99 @@
-"""Build the optional C kernels of rlmpc.affine; the package works without them."""
+"""Build the optional C parts of rlmpc; the package works without them.
+
+- ``rlmpc._native.affine``: the small affine kernels of :mod:`rlmpc.affine`.
+- ``rlmpc._native.step``: the whole controller step (``src/rlmpc/_native/controller``) with
+  DAQP's C solver compiled in. DAQP's sources are not part of this repository: they are taken
+  from DAQP's source distribution of the pinned version (``DAQP_VERSION``, the same as the
+  ``daqp`` requirement), found in ``$RLMPC_DAQP_SDIST`` (a ``.tar.gz``) or fetched with pip
+  into ``build/``, and unpacked into ``src/rlmpc/_native/daqp`` (ignored by git, shipped in
+  the wheel for ``rlmpc export``). Without them, or without a compiler, the Python step is used.
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+import tarfile
+from pathlib import Path
 
 from setuptools import Extension, setup
 
-setup(
-    ext_modules=[
-        Extension(
-            "rlmpc._native.affine",
-            sources=["src/rlmpc/_native/affine.c"],
-            extra_compile_args=["-O3"],
-            optional=True,  # no compiler: fall back to the NumPy kernels
-        )
-    ]
-)
+DAQP_VERSION = "0.11.0"
+HERE = Path(__file__).parent.resolve()
+NATIVE = Path("src/rlmpc/_native")
+DAQP_DIR = HERE / NATIVE / "daqp"
+# DAQP's own build flags (its setup.py), so the native step rounds as the daqp module does
+DAQP_FLAGS = ["-O3", "-DPROFILING", "-fassociative-math", "-fno-signed-zeros",
+              "-fno-trapping-math"]
+
+
+def _sdist() -> Path | None:
+    given = os.environ.get("RLMPC_DAQP_SDIST")
+    if given:
+        return Path(given)
+    cache = HERE / "build" / "daqp-sdist"
+    found = sorted(cache.glob(f"daqp-{DAQP_VERSION}.tar.gz"))
+    if found:
+        return found[0]
+    cache.mkdir(parents=True, exist_ok=True)
+    try:
+        subprocess.run([sys.executable, "-m", "pip", "download", "--quiet", "--no-deps",
+                        "--no-binary", ":all:", f"daqp=={DAQP_VERSION}", "-d", str(cache)],
+                       check=True, timeout=300)
+    except (OSError, subprocess.SubprocessError) as e:
+        print(f"rlmpc: DAQP {DAQP_VERSION}'s sources could not be fetched ({e}); the native "
+              "step is not built", file=sys.stderr)
+        return None
+    found = sorted(cache.glob(f"daqp-{DAQP_VERSION}.tar.gz"))
+    return found[0] if found else None
+
+
+def _daqp_sources() -> bool:
+    """Unpack DAQP's csrc (and its licence) into src/rlmpc/_native/daqp; True if there."""
+    stamp = DAQP_DIR / "VERSION"
+    if stamp.is_file() and stamp.read_text().strip() == DAQP_VERSION:
+        return True
+    sdist = _sdist()
+    if sdist is None or not sdist.is_file():
+        return False
+    shutil.rmtree(DAQP_DIR, ignore_errors=True)
+    prefix = f"daqp-{DAQP_VERSION}/"
+    with tarfile.open(sdist) as archive:
+        for member in archive.getmembers():
+            name = member.name
+            if not member.isfile() or not name.startswith(prefix):
+                continue
+            inner = name[len(prefix):]
+            keep = (inner == "LICENSE" or (inner.startswith(("csrc/src/", "csrc/include/"))
+                                           and inner.endswith((".c", ".h"))))
+            if not keep:
+                continue
+            target = DAQP_DIR / inner.replace("csrc/", "", 1)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            source = archive.extractfile(member)
+            assert source is not None  # a regular file
+            target.write_bytes(source.read())
+    stamp.write_text(DAQP_VERSION + "\n")
+    return (DAQP_DIR / "src" / "daqp.c").is_file()
+
+
+extensions = [
+    Extension(
+        "rlmpc._native.affine",
+        sources=[str(NATIVE / "affine.c")],
+        extra_compile_args=["-O3"],
+        optional=True,  # no compiler: fall back to the NumPy kernels
+    )
+]
+if _daqp_sources():
+    daqp_c = sorted(str((NATIVE / "daqp" / "src" / p.name)) for p in (DAQP_DIR / "src").glob("*.c"))
+    extensions.append(Extension(
+        "rlmpc._native.step",
+        sources=[str(NATIVE / "stepmodule.c"), str(NATIVE / "controller" / "rlmpc.c"), *daqp_c],
+        include_dirs=[str(NATIVE / "daqp" / "include"), str(NATIVE)],
+        define_macros=[("RLMPC_DAQP_VERSION", f'"{DAQP_VERSION}"')],
+        extra_compile_args=DAQP_FLAGS,
+        optional=True,  # no compiler: the Python step is the one used
+    ))
+
+setup(ext_modules=extensions)

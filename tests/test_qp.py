@@ -132,12 +132,12 @@ def test_iteration_limit_is_not_success_and_falls_back():
 
 def test_shifted_plan_is_used_when_feasible():
     problem = paper_problem()
-    controller = LMPC(problem)
+    controller = LMPC(problem, native=False)  # the Python step: its DAQP model is reachable
     e0 = np.array([-0.1, -0.2, -0.2])
     controller.reset(e0)
     first = controller.step(e0)
     assert first.source is PlanSource.OPTIMAL
-    plan = controller._planner._plan.copy()
+    plan = controller.plan.copy()
     # next step: make the solver fail by capping iterations, on the exact predicted state
     a, b = problem.model.matrices
     e1 = a @ e0 + b @ first.feedback

@@ -194,7 +194,7 @@ class SlipAdaptiveController:
         c, s = math.cos(theta), math.sin(theta)
         pose = (xr - (c * ex - s * ey), yr - (s * ex + c * ey), theta)
         if k > self._start:  # a previous pose of this run to estimate from
-            w_l, w_r = self.inner._guard.previous.tolist()  # the command applied last
+            w_l, w_r = self.inner.previous_wheel_speeds.tolist()  # the command applied last
             estimator = self.estimator
             x0, y0, t0 = self._previous_pose
             estimator.update_scalars(x0, y0, t0, pose[0], pose[1], theta, w_l, w_r)

@@ -42,6 +42,13 @@ by more than 1e-9 rad/s the step says so (``saturated``): on the model with ever
 optimal it never does; it catches the emergency law's corner cases and anything off the
 model. A measurement so large that the step's arithmetic overflows is refused with
 :class:`~rlmpc.errors.MeasurementError` and leaves the controller as it was.
+
+**Native step.** Where the C extension ``rlmpc._native.step`` was built (a C compiler and
+DAQP's sources at install time), the whole step above runs in one C call on the same arrays
+(:mod:`rlmpc.control.native`), with DAQP's C solver called directly: the default
+(``native=None``). ``native=False`` runs this module's Python step, the reference the C step
+is tested against (same commands to 1e-12, same statuses and counts); ``native=True``
+requires the extension.
 """
 
 from __future__ import annotations
@@ -76,6 +83,7 @@ from ..sets.tube import (
 from .envelope import EnvelopeTube, SpeedEnvelope, centre_regulator, design_envelope_tube
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
+from .native import NATIVE_STEP, NativeController, controller_spec
 from .qp import (
     Condensation,
     CondensedQP,
@@ -99,6 +107,8 @@ class PlanSource(enum.IntEnum):
 
 
 _OPTIMAL, _FROM_PLAN, _EMERGENCY = QPStatus.OPTIMAL, PlanSource.OPTIMAL, PlanSource.EMERGENCY
+_STATUSES, _SOURCES = tuple(QPStatus), tuple(PlanSource)  # by value, for the C step's codes
+_NATIVE_SAMPLE = -2  # RLMPC_ERROR_SAMPLE: the reference has ended
 _FLOAT64 = np.dtype(np.float64)
 GUARD_TOLERANCE = 1e-9  # rad/s a command may be moved by the guard without counting as saturated
 
@@ -390,14 +400,14 @@ class _Samples:
                  error_bounds: tuple[FloatArray, FloatArray],
                  input_bounds: tuple[FloatArray, FloatArray],
                  step_bounds: tuple[FloatArray, FloatArray] | None,
-                 max_iterations: int, every_step: bool = True) -> _PlanFollower:
+                 max_iterations: int) -> _PlanFollower:
         """:func:`_plan_follower` over the windows: ``input_bounds`` are (W, Np, m)."""
         windowed = self.steps_of(step_bounds)
-        # The QP of every step holds one DAQP model per window; the relaxed one, solved
-        # only on a fallback, one model that takes each window's H and C when used.
+        # One DAQP model per QP receives each window's H and C when the window changes and
+        # keeps its working set (the previous sample's, a good start), as the native step.
         planned = TimeVaryingQP(self.condensation, basis, error_bounds, input_bounds,
                                 max_iterations=max_iterations, input_step_bounds=windowed,
-                                models="per_window" if every_step else "shared")
+                                models="shared")
         relaxed = TimeVaryingQP(self.condensation, basis, None, input_bounds,
                                 max_iterations=max_iterations, input_step_bounds=windowed,
                                 models="shared")
@@ -421,25 +431,78 @@ class _Controller:
     the command guard and the sample counter (set up by the subclasses)."""
 
     basis: LaguerreBasis
+    problem: TrackingProblem
     _planner: _PlanFollower
     _guard: _CommandGuard
+    _samples: _Samples | None
     _ready: bool
     _k: int
+    _native: object | None = None  # rlmpc._native.step.Controller, when the step runs in C
+    _outputs: int
 
     @property
     def decision_variables(self) -> int:
         return self.basis.size
 
     @property
+    def native(self) -> bool:
+        """Whether the step runs in C (module docstring)."""
+        return self._native is not None
+
+    @property
     def plan(self) -> FloatArray | None:
         """The Laguerre plan eta applied last step, or None (before the first step, or when
         the emergency law was applied)."""
+        if self._native is not None:
+            plan = self._native.plan()  # type: ignore[attr-defined]
+            return None if plan is None else np.array(plan)
         return self._planner.current_plan
 
     @property
     def previous_wheel_speeds(self) -> FloatArray:
         """The command applied last (after reset: the one given to it, or w_ff)."""
+        if self._native is not None:
+            return np.array(self._native.previous())  # type: ignore[attr-defined]
         return self._guard.previous.copy()
+
+    def _use_native(self, native: bool | None) -> None:
+        """Build the C step over this controller's arrays (module docstring)."""
+        if native not in (None, True, False):
+            raise ParameterError(f"native must be None, True or False, got {show(native)}")
+        if native is False or (native is None and not NATIVE_STEP):
+            return
+        if not NATIVE_STEP:
+            raise ParameterError(
+                "native=True, but the C step (rlmpc._native.step) was not built: reinstall "
+                "rlmpc with a C compiler and network access to DAQP's sources, or pass "
+                "native=None to use it where available")
+        try:
+            self._native = NativeController(controller_spec(self, GUARD_TOLERANCE))
+        except ValueError as e:
+            if native:
+                raise ParameterError(f"the C step cannot run this controller: {e}") from e
+
+    def _reset_native(self, e0: FloatArray) -> None:
+        if self._native is not None:
+            code = self._native.reset(  # type: ignore[attr-defined]
+                e0, self._guard.previous, self._k)
+            if code != 0:
+                raise ControllerStateError(f"the C step refused its reset (code {code})")
+
+    def _step_native(self, e: FloatArray) -> ControlStep:
+        """:meth:`step_measured` in one C call: the same commands, statuses and counts."""
+        out = np.empty(self._outputs)
+        code, status, source, iterations, solve_time, saturated, recovered = (
+            self._native.step(e, out))  # type: ignore[attr-defined]
+        if code:
+            if code == _NATIVE_SAMPLE and self._samples is not None:
+                self._samples.check_sample(self._k)
+            raise _overflow(e)
+        self._k += 1
+        feedback = out[2:4]
+        return ControlStep(out[:2], feedback, out[4:6] if self.robust else feedback,
+                           _STATUSES[status], _SOURCES[source], iterations, solve_time,
+                           saturated == 1, recovered == 1)
 
     @property
     def sample(self) -> int:
@@ -467,7 +530,7 @@ class LMPC(_Controller):
     robust = False
 
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
-                 max_iterations: int = 1000) -> None:
+                 max_iterations: int = 1000, native: bool | None = None) -> None:
         _check_controller_arguments(problem, basis, max_iterations)
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
@@ -505,6 +568,8 @@ class LMPC(_Controller):
         self._inputs = m
         self._ready = False
         self._k = 0
+        self._outputs = 2 * m
+        self._use_native(native)
 
     def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None,
               start: int = 0) -> None:
@@ -518,6 +583,7 @@ class LMPC(_Controller):
             self._select(self._k)
         self._guard.reset(wheel_speeds, self._feedforward)
         self._planner.reset()
+        self._reset_native(np.asarray(error, dtype=np.float64))
         self._ready = True
 
     def _select(self, k: int) -> None:
@@ -530,6 +596,8 @@ class LMPC(_Controller):
 
     def step_measured(self, e: FloatArray) -> ControlStep:
         """:meth:`step` for an e already checked (a finite contiguous float64 (3,) array)."""
+        if self._native is not None:
+            return self._step_native(e)
         if self._samples is not None:
             self._select(self._k)
         guard = self._guard
@@ -631,7 +699,7 @@ class RobustLMPC(_Controller):
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
                  epsilon: float = 1e-5, flat_inflation: float = 1e-3,
                  max_iterations: int = 1000, verification: Verification = "certificate",
-                 recovery: bool = True) -> None:
+                 recovery: bool = True, native: bool | None = None) -> None:
         _check_controller_arguments(problem, basis, max_iterations)
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
@@ -676,8 +744,7 @@ class RobustLMPC(_Controller):
                 else (envelope_tube.step_lower, envelope_tube.step_upper), max_iterations)
             self._outside = samples.follower(
                 problem, self.basis, untightened, (samples.input_lower, samples.input_upper),
-                _untightened_steps(problem, steps), max_iterations,
-                every_step=False) if recovery else None
+                _untightened_steps(problem, steps), max_iterations) if recovery else None
             self._feedforward = samples.feedforward[0]
             a_along, b_along = samples.a[:samples.windows], samples.b[:samples.windows]
         self.qp = self._planner.qp
@@ -713,6 +780,8 @@ class RobustLMPC(_Controller):
         self._inputs = m
         self._ready = False
         self._k = 0
+        self._outputs = 3 * m + n
+        self._use_native(native)
 
     def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None,
               start: int = 0) -> None:
@@ -728,6 +797,7 @@ class RobustLMPC(_Controller):
         self._planner.reset()
         if self._outside is not None:
             self._outside.reset()
+        self._reset_native(nominal)
         self._ready = True
 
     def _select(self, k: int) -> None:
@@ -746,11 +816,24 @@ class RobustLMPC(_Controller):
         affine_into(ref, self._ref_map, self._ref_base, self._guard.previous, e, nominal)
         return ref
 
+    @property
+    def nominal(self) -> FloatArray:
+        """The nominal error e_bar (Eq. 15) the next step starts from."""
+        if self._native is not None:
+            return np.array(self._native.nominal())  # type: ignore[attr-defined]
+        return self._nominal
+
+    @nominal.setter
+    def nominal(self, value: FloatArray) -> None:
+        self._nominal = value
+
     def step_measured(self, e: FloatArray) -> ControlStep:
         """:meth:`step` for an e already checked (a finite contiguous float64 (3,) array)."""
+        if self._native is not None:
+            return self._step_native(e)
         if self._samples is not None:
             self._select(self._k)
-        nominal = self.nominal
+        nominal = self._nominal
         outside = self._outside
         recovered = outside is not None and self._membership_gauge(e, nominal) > 0.0
         if recovered:  # re-anchor e_bar = e and plan as LMPC (module docstring)
@@ -770,7 +853,7 @@ class RobustLMPC(_Controller):
                     self._output_base, v, e, nominal)
         m = self._inputs
         saturated = self._guard.apply(out, e)
-        self.nominal = out[3 * m:]
+        self._nominal = out[3 * m:]
         self._k += 1
         return ControlStep(out[:m], out[m:2 * m], out[2 * m:3 * m], solution.status, source,
                            solution.iterations, solution.solve_time, saturated, recovered)

@@ -1,0 +1,463 @@
+/*
+ * rlmpc: one controller step in C (see rlmpc.h for what it is and the order of operations).
+ *
+ * Invariants kept from rlmpc.control:
+ *   - a QP solution is OPTIMAL only if DAQP says exit flag 1 AND the re-check passes;
+ *   - a warm solve that is not OPTIMAL is retried once from an empty working set, and the
+ *     next solve starts cold after a failure (DAQP's kept working set may be stale);
+ *   - a time-varying QP switches DAQP's H and C lazily, at the first solve or feasibility
+ *     test after its window was selected, and keeps the working set across the switch;
+ *   - no command leaves the wheel box or the step limit (the guard is the last operation).
+ * Every affine map is evaluated column by column in the order rlmpc.affine uses, so the
+ * Python and the native step round alike.
+ */
+#include "rlmpc.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "api.h"       /* daqp_solve, daqp_default_settings */
+#include "constants.h" /* DAQP_UPDATE_* */
+#include "daqp.h"      /* reset_daqp_workspace */
+#include "utils.h"     /* daqp_update_ldp */
+
+#define N_STATES RLMPC_STATES
+#define N_INPUTS RLMPC_INPUTS
+
+/* ---- small dense kernels ---------------------------------------------------------------- */
+
+/* y = base + M x with M stored column by column (map_t: cols x rows, row-major). */
+static void affine(c_float *y, int rows, const c_float *map_t, const c_float *base,
+                   const c_float *const *parts, const int *lengths, int count) {
+    int i, j, k;
+    const c_float *column = map_t;
+    for (i = 0; i < rows; ++i) y[i] = base[i];
+    for (j = 0; j < count; ++j) {
+        for (k = 0; k < lengths[j]; ++k, column += rows) {
+            const c_float xk = parts[j][k];
+            for (i = 0; i < rows; ++i) y[i] += column[i] * xk;
+        }
+    }
+}
+
+/* y = M x, M row-major (rows x cols). */
+static void product(c_float *y, int rows, int cols, const c_float *m, const c_float *x) {
+    int i, j;
+    for (i = 0; i < rows; ++i) {
+        c_float acc = 0;
+        for (j = 0; j < cols; ++j) acc += m[i * cols + j] * x[j];
+        y[i] = acc;
+    }
+}
+
+/* ---- DAQP on caller storage --------------------------------------------------------------- */
+
+/* What setup_daqp does for a QP of `rows` general rows (no simple bounds, soft or binary
+   constraints), with the caller's arrays instead of malloc: the workspace of
+   allocate_daqp_workspace and allocate_daqp_ldp, then the LDP formed by daqp_update_ldp. */
+static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, rlmpc_qp_storage *s) {
+    const int n = d->size, m = d->rows;
+    DAQPWorkspace *w = &s->work;
+    c_float *r = s->reals;
+    int *z = s->ints;
+    int i, flag;
+
+    memset(w, 0, sizeof(*w));
+    memset(&s->problem, 0, sizeof(s->problem));
+    memset(r, 0, sizeof(c_float) * (size_t)RLMPC_QP_REALS(n, m));
+    memset(z, 0, sizeof(int) * (size_t)RLMPC_QP_INTS(n, m));
+    daqp_default_settings(&s->settings);
+    w->settings = &s->settings;
+
+    w->n = n;
+    w->lam = r; r += n + 1;
+    w->lam_star = r; r += n + 1;
+    w->D = r; r += n + 1;
+    w->xldl = r; r += n + 1;
+    w->zldl = r; r += n + 1;
+    w->L = r; r += RLMPC_TRI(n);
+    w->u = r; r += n;
+    w->x = w->u;
+    w->xold = r; r += n;
+    qp->eta = r; r += n;
+    w->Rinv = r; r += n * (n + 1) / 2;
+    w->v = r; r += n;
+    s->problem.f = r; r += n; /* f = 0 at setup, as rlmpc.control.qp sets DAQP up */
+    w->scaling = r; r += m;
+    w->Mu = r; r += m;
+    w->dupper = r; r += m;
+    w->dlower = r; r += m;
+    w->M = r; r += n * m;
+    qp->moving = r;
+    w->WS = z; z += n + 1;
+    w->prox_mask = z; z += n;
+    w->sense = z; z += m;
+    qp->cold = z;
+    w->outer_iter = 1;
+    reset_daqp_workspace(w);
+
+    s->problem.n = n;
+    s->problem.m = m;
+    s->problem.ms = 0;
+    s->problem.H = (c_float *)d->hessian;
+    s->problem.A = (c_float *)d->constraints;
+    s->problem.bupper = (c_float *)d->upper0;
+    s->problem.blower = (c_float *)d->lower0;
+    s->problem.sense = qp->cold; /* all zeros: every row an inactive inequality */
+    flag = daqp_update_ldp(DAQP_UPDATE_M | DAQP_UPDATE_d | DAQP_UPDATE_sense |
+                           DAQP_UPDATE_Rinv | DAQP_UPDATE_v, w, &s->problem);
+    if (flag < 0) return RLMPC_ERROR_SETUP;
+    /* rlmpc's settings, set after the setup as rlmpc.control.qp does */
+    s->settings.iter_limit = d->iter_limit;
+    s->settings.primal_tol = d->primal_tol;
+    for (i = 0; i < m; ++i) qp->cold[i] = 0;
+    qp->data = d;
+    qp->storage = s;
+    qp->cold_next = 0;
+    qp->window = 0;
+    qp->wanted = 0;
+    return RLMPC_OK;
+}
+
+static int moving_size(const rlmpc_qp_data *d) { return d->size + 2 * d->rows; }
+
+/* Make the selected window DAQP's (H and C), keeping the working set. */
+static void switch_window(rlmpc_qp *qp) {
+    const rlmpc_qp_data *d = qp->data;
+    DAQPWorkspace *w = &qp->storage->work;
+    DAQPProblem *p = &qp->storage->problem;
+    const int n = d->size, m = d->rows, wv = qp->wanted;
+    if (wv == qp->window) return;
+    p->H = (c_float *)(d->hessian + (size_t)wv * n * n);
+    p->A = (c_float *)(d->constraints + (size_t)wv * m * n);
+    p->sense = w->sense; /* as daqp.Model.update(H=, A=) after a solve: keep the state */
+    daqp_update_ldp(DAQP_UPDATE_Rinv | DAQP_UPDATE_M | DAQP_UPDATE_sense, w, p);
+    qp->window = wv;
+}
+
+/* max(check_base + check_map [eta; e0; u_ref]) <= slack on the window DAQP holds; a NaN
+   fails. Row by row, each row summed in the column order of rlmpc.affine. */
+static int qp_is_feasible(const rlmpc_qp *qp, const c_float *eta, const c_float *e0,
+                          const c_float *ref) {
+    const rlmpc_qp_data *d = qp->data;
+    const int w = qp->window, checks = 2 * d->rows, parts = d->params == N_STATES ? 2 : 3;
+    const c_float *vectors[3] = {eta, e0, ref};
+    const int lengths[3] = {d->size, N_STATES, N_INPUTS};
+    const c_float *map_t = d->check_map_t + (size_t)w * (d->size + d->params) * checks;
+    const c_float *base = d->check_base + (size_t)w * checks;
+    c_float worst = -INFINITY;
+    int i, j, k;
+    for (i = 0; i < checks; ++i) {
+        c_float acc = base[i];
+        const c_float *entry = map_t + i;
+        for (j = 0; j < parts; ++j) {
+            for (k = 0; k < lengths[j]; ++k, entry += checks) acc += *entry * vectors[j][k];
+        }
+        if (isnan(acc)) return 0;
+        if (acc > worst) worst = acc;
+    }
+    return worst <= d->slack[w];
+}
+
+static int daqp_status(int exitflag) {
+    if (exitflag == -1) return RLMPC_INFEASIBLE;
+    if (exitflag == -4) return RLMPC_ITERATION_LIMIT;
+    return RLMPC_NUMERICAL_FAILURE;
+}
+
+/* One DAQP solve of the data in the workspace: eta, exit flag, iterations and time. */
+static int daqp_once(rlmpc_qp *qp, int *iterations, c_float *solve_time) {
+    DAQPResult res;
+    memset(&res, 0, sizeof(res));
+    res.x = qp->eta;
+    res.lam = NULL;
+    daqp_solve(&res, &qp->storage->work);
+    *iterations += res.iter;
+    *solve_time += res.solve_time;
+    return res.exitflag;
+}
+
+/* CondensedQP.solve: the QP from e0 (and u_ref) with the re-check and the cold retry.
+   eta is qp->eta; returns the status. */
+static int qp_solve(rlmpc_qp *qp, const c_float *e0, const c_float *ref, int *iterations,
+                    c_float *solve_time) {
+    const rlmpc_qp_data *d = qp->data;
+    DAQPWorkspace *w = &qp->storage->work;
+    DAQPProblem *p = &qp->storage->problem;
+    const c_float *parts[2] = {e0, ref};
+    const int lengths[2] = {N_STATES, N_INPUTS};
+    const int rows = moving_size(d), window = (switch_window(qp), qp->window);
+    int exitflag, mask = DAQP_UPDATE_v | DAQP_UPDATE_d;
+
+    *iterations = 0;
+    *solve_time = 0;
+    affine(qp->moving, rows, d->moving_map_t + (size_t)window * d->params * rows,
+           d->moving_base + (size_t)window * rows, parts, lengths, d->params == N_STATES ? 1 : 2);
+    p->f = qp->moving;
+    p->blower = qp->moving + d->size;
+    p->bupper = qp->moving + d->size + d->rows;
+    if (qp->cold_next) {
+        p->sense = qp->cold;
+        mask |= DAQP_UPDATE_sense;
+    }
+    daqp_update_ldp(mask, w, p);
+    exitflag = daqp_once(qp, iterations, solve_time);
+    if (exitflag == 1 && qp_is_feasible(qp, qp->eta, e0, ref)) {
+        qp->cold_next = 0;
+        return RLMPC_OPTIMAL;
+    }
+    if (!qp->cold_next) { /* the kept working set may be stale: retry cold once */
+        p->sense = qp->cold;
+        daqp_update_ldp(DAQP_UPDATE_sense, w, p);
+        exitflag = daqp_once(qp, iterations, solve_time);
+        if (exitflag == 1 && qp_is_feasible(qp, qp->eta, e0, ref)) return RLMPC_OPTIMAL;
+    }
+    qp->cold_next = 1;
+    return exitflag == 1 ? RLMPC_NUMERICAL_FAILURE : daqp_status(exitflag);
+}
+
+/* ---- the fallback chain (_PlanFollower.plan) ---------------------------------------------- */
+
+static void follower_select(rlmpc_follower *f, int k) {
+    f->windowed = 1;
+    f->sample = k;
+    f->qp.wanted = k;
+}
+
+/* v (the plan, or the emergency input) and its source; *status etc. are the QP's. */
+static int follower_plan(rlmpc_follower *f, const c_float *e0, const c_float *ref, c_float *v,
+                         int *source, int *status, int *iterations, c_float *solve_time) {
+    const rlmpc_follower_data *d = f->data;
+    const int size = d->qp->size;
+    int i;
+    *status = qp_solve(&f->qp, e0, ref, iterations, solve_time);
+    if (*status == RLMPC_OPTIMAL) {
+        for (i = 0; i < size; ++i) v[i] = f->plan[i] = f->qp.eta[i];
+        f->has_plan = 1;
+        *source = RLMPC_FROM_PLAN;
+        return RLMPC_OK;
+    }
+    if (f->has_plan) {
+        c_float shifted[RLMPC_MAX_SIZE] = {0};
+        product(shifted, size, size, d->shift, f->plan); /* the solve switched the window */
+        if (qp_is_feasible(&f->qp, shifted, e0, ref)) {
+            for (i = 0; i < size; ++i) v[i] = f->plan[i] = shifted[i];
+            *source = RLMPC_SHIFTED;
+            return RLMPC_OK;
+        }
+    }
+    if (d->relaxed != NULL) {
+        int relaxed_iterations;
+        c_float relaxed_time;
+        if (f->windowed) f->relaxed.wanted = f->sample;
+        if (qp_solve(&f->relaxed, e0, ref, &relaxed_iterations, &relaxed_time) ==
+            RLMPC_OPTIMAL) {
+            for (i = 0; i < size; ++i) v[i] = f->plan[i] = f->relaxed.eta[i];
+            f->has_plan = 1;
+            *source = RLMPC_RELAXED;
+            return RLMPC_OK;
+        }
+    }
+    {
+        const c_float *lower = d->emergency_lower + (size_t)f->sample * N_INPUTS;
+        const c_float *upper = d->emergency_upper + (size_t)f->sample * N_INPUTS;
+        c_float gain[N_INPUTS];
+        product(gain, N_INPUTS, N_STATES, d->gain, e0);
+        for (i = 0; i < N_INPUTS; ++i) {
+            if (!isfinite(gain[i])) return RLMPC_ERROR_OVERFLOW;
+        }
+        for (i = 0; i < N_INPUTS; ++i) {
+            c_float u = gain[i] > lower[i] ? gain[i] : lower[i];
+            v[i] = u < upper[i] ? u : upper[i];
+        }
+        f->has_plan = 0;
+        *source = RLMPC_EMERGENCY;
+        return RLMPC_OK;
+    }
+}
+
+static int follower_init(rlmpc_follower *f, const rlmpc_follower_data *d,
+                         rlmpc_qp_storage *qp_storage, rlmpc_qp_storage *relaxed_storage) {
+    memset(f, 0, sizeof(*f));
+    f->data = d;
+    if (d->qp == NULL) return RLMPC_OK;
+    if (bind_daqp(&f->qp, d->qp, qp_storage) != RLMPC_OK) return RLMPC_ERROR_SETUP;
+    if (d->relaxed != NULL && bind_daqp(&f->relaxed, d->relaxed, relaxed_storage) != RLMPC_OK)
+        return RLMPC_ERROR_SETUP;
+    return RLMPC_OK;
+}
+
+/* ---- the controller ----------------------------------------------------------------------- */
+
+/* y = e - e_bar in Z (TubeMembership.gauge == 0). */
+static int inside_tube(const rlmpc_controller_data *d, const c_float *e, const c_float *e_bar) {
+    c_float y[N_STATES], centred[N_STATES];
+    int f, i;
+    for (i = 0; i < N_STATES; ++i) {
+        const c_float c = d->centre == NULL ? 0 : d->centre[i];
+        centred[i] = (d->centre == NULL ? e[i] : e[i] - c) - e_bar[i];
+        y[i] = (e[i] - e_bar[i]) - c;
+    }
+    if (d->inner_count > 0) {
+        c_float worst = 0;
+        int nan = 0;
+        for (f = 0; f < d->inner_count; ++f) {
+            const c_float *r = d->inner + 3 * f;
+            const c_float v = fabs(r[0] * centred[0] + r[1] * centred[1] + r[2] * centred[2]);
+            if (isnan(v)) nan = 1;
+            if (v > worst) worst = v;
+        }
+        if (!nan && worst <= d->gauge_limit) return 1;
+    }
+    {
+        c_float worst = -INFINITY;
+        for (f = 0; f < d->gauge_count; ++f) {
+            const c_float *r = d->gauge + 3 * f;
+            const c_float v = fabs(r[0] * y[0] + r[1] * y[1] + r[2] * y[2]);
+            worst = v > worst ? v : worst;
+        }
+        if (isnan(y[0]) || isnan(y[1]) || isnan(y[2])) return 1; /* NaN gauge: not "> 0" */
+        if (worst < 0) worst = 0;
+        return !(worst > d->gauge_limit);
+    }
+}
+
+int RLMPC_NAME(init)(rlmpc_workspace *ws, const rlmpc_controller_data *data,
+                     rlmpc_qp_storage *storage[4]) {
+    memset(ws, 0, sizeof(*ws));
+    ws->data = data;
+    if (data->outputs > RLMPC_MAX_OUTPUTS || data->planner.qp->size > RLMPC_MAX_SIZE)
+        return RLMPC_ERROR_SETUP;
+    if (follower_init(&ws->planner, &data->planner, storage[0], storage[1]) != RLMPC_OK)
+        return RLMPC_ERROR_SETUP;
+    if (follower_init(&ws->outside, &data->outside, storage[2], storage[3]) != RLMPC_OK)
+        return RLMPC_ERROR_SETUP;
+    return RLMPC_OK;
+}
+
+int RLMPC_NAME(reset)(rlmpc_workspace *ws, const c_float e0[RLMPC_STATES],
+                      const c_float previous[RLMPC_INPUTS], int start) {
+    const rlmpc_controller_data *d = ws->data;
+    const c_float *feedforward;
+    int i;
+    if (start < 0 || (d->time_varying && start >= d->windows)) return RLMPC_ERROR_SAMPLE;
+    for (i = 0; i < N_STATES; ++i) {
+        if (!isfinite(e0[i])) return RLMPC_ERROR_MEASUREMENT;
+    }
+    if (previous != NULL) {
+        for (i = 0; i < N_INPUTS; ++i) {
+            if (!isfinite(previous[i])) return RLMPC_ERROR_MEASUREMENT;
+        }
+    }
+    feedforward = d->feedforward + (size_t)(d->time_varying ? start : 0) * N_INPUTS;
+    ws->sample = start;
+    if (d->time_varying) follower_select(&ws->planner, start);
+    for (i = 0; i < N_STATES; ++i) ws->nominal[i] = e0[i];
+    for (i = 0; i < N_INPUTS; ++i) {
+        c_float w = previous == NULL ? feedforward[i] : previous[i];
+        if (previous != NULL) {
+            w = w > d->wheel_lower ? w : d->wheel_lower;
+            w = w < d->wheel_upper ? w : d->wheel_upper;
+        }
+        ws->previous[i] = w;
+    }
+    ws->planner.has_plan = 0;
+    ws->outside.has_plan = 0;
+    ws->ready = 1;
+    return RLMPC_OK;
+}
+
+/* The command guard (rlmpc.affine.limit_command): -1 if out is not finite, else the count of
+   entries moved by more than the tolerance; w is clipped and remembered. */
+static int guard(rlmpc_workspace *ws, c_float *out, int rows) {
+    const rlmpc_controller_data *d = ws->data;
+    int i, moved = 0;
+    for (i = 0; i < rows; ++i) {
+        if (!isfinite(out[i])) return -1;
+    }
+    for (i = 0; i < N_INPUTS; ++i) {
+        c_float low = d->wheel_lower, high = d->wheel_upper, v = out[i];
+        if (d->wheel_step > 0) {
+            const c_float down = ws->previous[i] - d->wheel_step;
+            const c_float up = ws->previous[i] + d->wheel_step;
+            low = low > down ? low : down;
+            high = high < up ? high : up;
+        }
+        if (v < low) { if (low - v > d->guard_tolerance) ++moved; v = low; }
+        if (v > high) { if (v - high > d->guard_tolerance) ++moved; v = high; }
+        out[i] = v;
+        ws->previous[i] = v;
+    }
+    return moved;
+}
+
+int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
+                     rlmpc_step_result *result) {
+    const rlmpc_controller_data *d = ws->data;
+    const int k = ws->sample, m = N_INPUTS, n = N_STATES, rows = d->outputs;
+    const int windowed = d->time_varying, at = windowed ? k : 0; /* the sample's data */
+    const int maps_at = d->maps_per_sample ? at : 0;
+    const c_float *feedforward = d->feedforward + (size_t)at * m;
+    const c_float *nominal = d->robust ? ws->nominal : e; /* what the QP starts from */
+    c_float v[RLMPC_MAX_SIZE], ref[N_INPUTS];
+    const c_float *ref_used = NULL;
+    int i, code, plan_columns, input_columns;
+    rlmpc_follower *chain = &ws->planner;
+
+    if (!ws->ready) return RLMPC_ERROR_NOT_READY;
+    if (windowed && k >= d->windows) return RLMPC_ERROR_SAMPLE;
+    for (i = 0; i < n; ++i) {
+        if (!isfinite(e[i])) return RLMPC_ERROR_MEASUREMENT;
+    }
+    if (windowed) follower_select(&ws->planner, k);
+    result->recovered = d->robust && d->outside.qp != NULL && !inside_tube(d, e, nominal);
+    if (result->recovered) { /* re-anchor e_bar = e and plan as LMPC */
+        nominal = e;
+        chain = &ws->outside;
+        if (windowed) follower_select(chain, k);
+        for (i = 0; i < d->planner.qp->size; ++i) chain->plan[i] = ws->planner.plan[i];
+        chain->has_plan = ws->planner.has_plan;
+    }
+    if (d->steps_limited) {
+        if (d->robust) { /* ref = -w_ff + [I, -K, K] [w(k-1); e; e_bar] */
+            const c_float *parts[3] = {ws->previous, e, nominal};
+            const int lengths[3] = {m, n, n};
+            c_float base[N_INPUTS];
+            for (i = 0; i < m; ++i) base[i] = -feedforward[i];
+            affine(ref, m, d->ref_map, base, parts, lengths, 3);
+        } else {
+            for (i = 0; i < m; ++i) ref[i] = ws->previous[i] - feedforward[i];
+        }
+        ref_used = ref;
+    }
+    code = follower_plan(chain, nominal, ref_used, v, &result->source, &result->status,
+                         &result->iterations, &result->solve_time);
+    if (code != RLMPC_OK) return code;
+    if (result->recovered) { /* the planner continues from the plan applied */
+        for (i = 0; i < d->planner.qp->size; ++i) ws->planner.plan[i] = chain->plan[i];
+        ws->planner.has_plan = chain->has_plan;
+    }
+    plan_columns = d->planner.qp->size + (d->robust ? 2 * n : 0);
+    input_columns = m + (d->robust ? 2 * n : 0);
+    {
+        const c_float *parts[3] = {v, e, nominal};
+        const int lengths[3] = {result->source == RLMPC_EMERGENCY ? m : d->planner.qp->size,
+                                n, n};
+        const c_float *map_t = result->source == RLMPC_EMERGENCY
+            ? d->input_map_t + (size_t)maps_at * input_columns * rows
+            : d->plan_map_t + (size_t)maps_at * plan_columns * rows;
+        affine(result->outputs, rows, map_t, d->output_base + (size_t)at * rows, parts, lengths,
+               d->robust ? 3 : 1);
+    }
+    code = guard(ws, result->outputs, rows);
+    if (code < 0) return RLMPC_ERROR_OVERFLOW;
+    if (code > 0) {
+        for (i = 0; i < m; ++i) result->outputs[m + i] = result->outputs[i] - feedforward[i];
+    }
+    result->saturated = code > 0;
+    if (d->robust) {
+        for (i = 0; i < n; ++i) ws->nominal[i] = result->outputs[3 * m + i];
+    }
+    ws->sample = k + 1;
+    return RLMPC_OK;
+}

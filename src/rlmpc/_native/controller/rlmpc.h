@@ -1,0 +1,225 @@
+/*
+ * rlmpc: one step of LMPC (paper Eq. 12) or robust tube LMPC (Eqs. 13-18) in C.
+ *
+ * The same file is compiled into the Python extension (rlmpc._native.step) and into the
+ * controller that `rlmpc export` writes, so the exported controller is the library's own
+ * step, not a re-implementation. The step is the one of rlmpc.control.controller, operation
+ * for operation:
+ *
+ *   1. (trajectory) select the sample's window: feedforward, output maps, QP window;
+ *   2. (robust) the tube membership test of y = e - e_bar in Z; outside it, re-anchor
+ *      e_bar = e and plan with LMPC's own QP on the untightened sets;
+ *   3. the condensed QP from e (or e_bar): [f; lower; upper] = base + map [e0; u_ref],
+ *      DAQP, the optimality re-check max(check_map [eta; p] + check_base) <= slack and one
+ *      cold retry; then the fallback chain: shifted plan eta <- A_l^T eta if feasible, the
+ *      relaxed QP (no state rows), the emergency law sat(K e0);
+ *   4. the output map: [w; u; u_bar; e_bar+] = base + M [v; e; e_bar] (Eqs. 14-15);
+ *   5. the command guard: w into [w_min, w_max] and w(k-1) +- Ts a_max.
+ *
+ * Memory: every array is the caller's. The constant data (rlmpc_controller_data) is read
+ * only; the mutable state (rlmpc_workspace) holds the plans, the nominal state, the last
+ * command and DAQP's workspaces, whose arrays the caller provides (rlmpc_qp_storage). Nothing
+ * is allocated, printed or read from a file, so two controllers (different prefixes) can live
+ * in one program, and the code runs on a microcontroller without a heap.
+ *
+ * Numbers: c_float is DAQP's (double, or float with DAQP_SINGLE_PRECISION).
+ */
+#ifndef RLMPC_H
+#define RLMPC_H
+
+#include "types.h" /* DAQP: c_float, DAQPProblem, DAQPSettings, DAQPWorkspace */
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Symbol prefix: compile with -DRLMPC_PREFIX=name_ to rename every function. */
+#ifndef RLMPC_PREFIX
+#define RLMPC_PREFIX rlmpc_
+#endif
+#define RLMPC_CAT_(a, b) a##b
+#define RLMPC_CAT(a, b) RLMPC_CAT_(a, b)
+#define RLMPC_NAME(name) RLMPC_CAT(RLMPC_PREFIX, name)
+
+#define RLMPC_STATES 3 /* e = [e_x, e_y, e_theta] */
+#define RLMPC_MAX_SIZE 64    /* decision variables of a QP (standard MPC over 32 steps) */
+#define RLMPC_MAX_OUTPUTS 16
+#define RLMPC_INPUTS 2 /* u = [u_l, u_r] */
+
+/* Outcome of one QP solve (rlmpc.control.qp.QPStatus). Only OPTIMAL is success. */
+enum rlmpc_qp_status {
+    RLMPC_OPTIMAL = 0,
+    RLMPC_INFEASIBLE = 1,
+    RLMPC_ITERATION_LIMIT = 2,
+    RLMPC_NUMERICAL_FAILURE = 3
+};
+
+/* Where the applied input came from (rlmpc.control.controller.PlanSource). */
+enum rlmpc_plan_source {
+    RLMPC_FROM_PLAN = 0,
+    RLMPC_SHIFTED = 1,
+    RLMPC_EMERGENCY = 2,
+    RLMPC_RELAXED = 3
+};
+
+/* Return codes of rlmpc_step and rlmpc_init. */
+enum rlmpc_error {
+    RLMPC_OK = 0,
+    RLMPC_ERROR_OVERFLOW = -1,     /* the step's arithmetic overflowed: nothing applied */
+    RLMPC_ERROR_SAMPLE = -2,       /* the reference has ended (or a bad start sample) */
+    RLMPC_ERROR_SETUP = -3,        /* DAQP could not set a QP up (H not positive definite) */
+    RLMPC_ERROR_NOT_READY = -4,    /* rlmpc_step before rlmpc_reset */
+    RLMPC_ERROR_MEASUREMENT = -5   /* a measured error or wheel speed is not finite */
+};
+
+/*
+ * One condensed QP over `windows` windows (rlmpc.control.qp._Layout): window w has
+ * Hessian H_w (size x size), constraint matrix C_w (rows x size) and the maps of the
+ * parameter p = [e0; u_ref] (params = 3, or 5 with input-step rows). Per window, row-major:
+ *   moving_map_t  (params x (size + 2 rows)): [f; lower; upper] = base + map^T' p, i.e. the
+ *                 transposed storage of the Fortran-ordered map of rlmpc.affine;
+ *   check_map_t   ((size + params) x (2 rows)) and check_base (2 rows): eta is feasible iff
+ *                 max(check_base + check_map [eta; p]) <= slack.
+ * lower0/upper0 are window 0's bounds at p = 0, the data DAQP is set up with.
+ */
+typedef struct {
+    int size;     /* decision variables */
+    int rows;     /* constraint rows (no simple bounds) */
+    int params;   /* 3 or 5 */
+    int windows;  /* 1 on a constant model */
+    int iter_limit;
+    c_float primal_tol;
+    const c_float *hessian;      /* windows x size x size */
+    const c_float *constraints;  /* windows x rows x size */
+    const c_float *lower0, *upper0;
+    const c_float *moving_map_t; /* windows x params x (size + 2 rows) */
+    const c_float *moving_base;  /* windows x (size + 2 rows) */
+    const c_float *check_map_t;  /* windows x (size + params) x (2 rows) */
+    const c_float *check_base;   /* windows x 2 rows */
+    const c_float *slack;        /* windows */
+} rlmpc_qp_data;
+
+/* A QP and the fallback chain around it (rlmpc.control.controller._PlanFollower). */
+typedef struct {
+    const rlmpc_qp_data *qp;
+    const rlmpc_qp_data *relaxed;   /* the QP without state rows, or NULL */
+    const c_float *gain;            /* K (inputs x states), the emergency law's gain */
+    const c_float *first;           /* L_0 (inputs x size): u(0) = L_0 eta */
+    const c_float *shift;           /* A_l^T (size x size): the shifted plan */
+    const c_float *emergency_lower; /* windows x inputs: the emergency law's box */
+    const c_float *emergency_upper;
+} rlmpc_follower_data;
+
+/*
+ * A designed controller. `outputs` rows of the output map: 2 m for LMPC ([w; u]),
+ * 3 m + n for robust LMPC ([w; u; u_bar; e_bar+]). Per sample (windows of them), row-major:
+ *   input_map_t (columns x outputs) with columns m (LMPC) or m + 2 n (robust: [u_bar; e;
+ *   e_bar]), plan_map_t the same map with u(0) = L_0 eta (size, or size + 2 n, columns);
+ *   output_base (outputs); feedforward (m).
+ * The robust controller's first input step is measured from ref = ref_base + ref_map
+ * [w(k-1); e; e_bar] (m x (m + 2 n), ref_base = -w_ff(k)); LMPC's from w(k-1) - w_ff(k).
+ * Membership: y in Z iff the inner test max_f |inner[f] . (e - c - e_bar)| <= limit holds or
+ * max_f |gauge[f] . (e - e_bar - c)| <= limit (rows of unit-gauge directions, 3 each).
+ */
+typedef struct {
+    int robust;
+    int time_varying;        /* a sampled trajectory: the data below has a row per sample */
+    int windows;             /* its samples (1 on a constant model) */
+    int maps_per_sample;     /* the output maps change with the sample (robust, A(k), B(k)) */
+    int steps_limited;       /* a wheel acceleration limit: QPs take u_ref */
+    int outputs;
+    rlmpc_follower_data planner;
+    rlmpc_follower_data outside; /* robust with recovery: LMPC's problem; else qp NULL */
+    const c_float *input_map_t, *plan_map_t, *output_base, *feedforward;
+    const c_float *ref_map;   /* robust: m x (m + 2 n), row-major */
+    c_float wheel_lower, wheel_upper; /* rad/s, on the total wheel speed */
+    c_float wheel_step;       /* rad/s per sample (Ts a_max); <= 0: none */
+    c_float guard_tolerance;  /* rad/s a command may move without counting as saturated */
+    int inner_count, gauge_count;
+    const c_float *inner, *gauge; /* inner_count x 3, gauge_count x 3 */
+    const c_float *centre;        /* Z's centre, or NULL for 0 */
+    c_float gauge_limit;          /* 1 + tolerance */
+} rlmpc_controller_data;
+
+/* Arrays DAQP needs for one QP of `size` variables and `rows` rows; see rlmpc_qp_storage_doubles. */
+typedef struct {
+    DAQPWorkspace work;
+    DAQPProblem problem;
+    DAQPSettings settings;
+    c_float *reals;  /* RLMPC_QP_REALS(size, rows) entries */
+    int *ints;       /* RLMPC_QP_INTS(size, rows) entries */
+} rlmpc_qp_storage;
+
+#define RLMPC_TRI(n) (((n) + 1) * ((n) + 2) / 2)
+/* lam, lam_star, D, xldl, zldl (n + 1 each), L, u, xold, eta, Rinv, v, zero f (n each, Rinv
+   n (n + 1) / 2), scaling, Mu, dupper, dlower (rows each), M (n rows), moving (n + 2 rows) */
+#define RLMPC_QP_REALS(n, rows) (5 * ((n) + 1) + RLMPC_TRI(n) + 5 * (n) + (n) * ((n) + 1) / 2 \
+                                 + 4 * (rows) + (n) * (rows) + (n) + 2 * (rows))
+/* WS (n + 1), prox_mask (n), sense and a cold sense (rows each) */
+#define RLMPC_QP_INTS(n, rows) (2 * (n) + 1 + 2 * (rows))
+
+/* The mutable state of one QP (rlmpc.control.qp.CondensedQP / TimeVaryingQP). */
+typedef struct {
+    const rlmpc_qp_data *data;
+    rlmpc_qp_storage *storage;
+    c_float *moving;   /* [f; lower; upper], read by DAQP */
+    c_float *eta;      /* the last solve's solution */
+    int *cold;         /* an empty working set */
+    int cold_next;     /* the last solve failed: start the next one cold */
+    int window;        /* the window DAQP holds */
+    int wanted;        /* the window selected for the next solve or test */
+} rlmpc_qp;
+
+/* The mutable state of a follower: its QPs and its previous plan. */
+typedef struct {
+    const rlmpc_follower_data *data;
+    rlmpc_qp qp, relaxed;
+    c_float plan[RLMPC_MAX_SIZE]; /* the plan applied last */
+    int has_plan;
+    int windowed;
+    int sample;
+} rlmpc_follower;
+
+/* A controller's state: the caller owns it (and its QPs' storage). */
+typedef struct {
+    const rlmpc_controller_data *data;
+    rlmpc_follower planner, outside;
+    c_float nominal[RLMPC_STATES];  /* e_bar (robust) */
+    c_float previous[RLMPC_INPUTS]; /* the command applied last, rad/s */
+    int sample;                     /* the sample the next step is for */
+    int ready;
+} rlmpc_workspace;
+
+/* What one step returns (rlmpc.control.controller.ControlStep). */
+typedef struct {
+    c_float outputs[RLMPC_MAX_OUTPUTS]; /* [w; u] or [w; u; u_bar; e_bar+] */
+    int status;      /* enum rlmpc_qp_status of this step's QP */
+    int source;      /* enum rlmpc_plan_source */
+    int iterations;  /* DAQP iterations, retries included */
+    c_float solve_time; /* s inside DAQP (0 where DAQP is built without PROFILING) */
+    int saturated;   /* the guard moved the command by more than its tolerance */
+    int recovered;   /* the robust controller re-anchored its nominal state */
+} rlmpc_step_result;
+
+/* Bind the workspace to the data and to storage for its QPs (up to 4: the planner's QP and
+   relaxed QP, then the outside follower's), and set DAQP up for each. Returns RLMPC_OK or
+   RLMPC_ERROR_SETUP. Allocation-free: storage[i] must hold RLMPC_QP_REALS / _INTS entries. */
+int RLMPC_NAME(init)(rlmpc_workspace *ws, const rlmpc_controller_data *data,
+                     rlmpc_qp_storage *storage[4]);
+
+/* Start a run at `start` from measured error e0 (robust: e_bar = e0) and the command the robot
+   runs at now (NULL: the sample's feedforward), clipped into the wheel box. */
+int RLMPC_NAME(reset)(rlmpc_workspace *ws, const c_float e0[RLMPC_STATES],
+                      const c_float previous[RLMPC_INPUTS], int start);
+
+/* One step from measured error e. Returns RLMPC_OK (result filled, state advanced) or an
+   error code (RLMPC_ERROR_OVERFLOW: the plan chain may have moved, the nominal, the last
+   command and the sample have not). */
+int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
+                     rlmpc_step_result *result);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* RLMPC_H */
