@@ -91,3 +91,17 @@ class PathError(ParameterError):
 
 
 __all__ += ["CampaignLockedError", "DamagedStoreError", "PathError"]
+
+
+class ToolchainError(RlmpcError):
+    """The cross toolchain or the emulator for the board harness is missing, or compiling,
+    linking or sizing a program for the board failed. The message names the tool and ends
+    with the tail of its error output."""
+
+
+class BoardTimeoutError(RlmpcError, TimeoutError):
+    """A program run on the emulated board did not exit within its time limit; the emulator
+    was killed. The message gives the limit and the tail of the program's output."""
+
+
+__all__ += ["BoardTimeoutError", "ToolchainError"]

@@ -70,15 +70,12 @@ SECTIONS
     __bss_end__ = .;
   } > RAM
 
-  .heap (NOLOAD) :
-  {
-    . = ALIGN(8);
-    __HeapBase = .;
-    PROVIDE(end = .);
-    PROVIDE(_end = .);
-    . = . + __heap_size;
-    __HeapLimit = .;
-  } > RAM
+  /* The heap is a range, not a section, so that arm-none-eabi-size reports only the
+   * program's own RAM in .data and .bss. */
+  __HeapBase = ALIGN(__bss_end__, 8);
+  PROVIDE(end = __HeapBase);
+  PROVIDE(_end = __HeapBase);
+  __HeapLimit = __HeapBase + __heap_size;
 
   __StackTop   = ORIGIN(RAM) + LENGTH(RAM);
   __StackLimit = __StackTop - __stack_size;
