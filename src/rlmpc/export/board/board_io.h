@@ -38,14 +38,16 @@ void board_write_int(long v);
 /* End the program with exit status code (0: success); does not return. */
 void board_exit(int code) __attribute__((noreturn));
 
-/* Start the cycle counter (SysTick at the core clock; see board_cycles). Call once. */
+/* Start the tick counter read by board_cycles (SysTick on the core clock). Call it once,
+ * before the first board_cycles; without it board_cycles returns a constant. */
 void board_cycles_start(void);
 
 /* Core clock ticks since board_cycles_start, from SysTick on the processor clock (25 MHz on
  * mps2-an386), extended to 64 bits by its wrap interrupt. QEMU has no DWT CYCCNT on this
- * board; under QEMU's -icount shift=N, one instruction takes 2^N ns of virtual time, so
- * instructions = ticks * 40 / 2^N (run_on_board(..., icount_shift=N) does the conversion
- * with BoardRun.instructions_per_tick). Without -icount the count follows host time. */
+ * board (it reads 0). Under QEMU's -icount shift=N one instruction takes 2^N ns of virtual
+ * time, so instructions = ticks * 40 / 2^N: BoardRun.instructions(ticks) on the host does the
+ * conversion (run_on_board runs with N = 6 unless told otherwise). This counts executed
+ * instructions, not Cortex-M4 cycles. Without -icount the ticks follow host time. */
 uint64_t board_cycles(void);
 
 #ifdef __cplusplus
