@@ -1,0 +1,198 @@
+"""The C step (rlmpc._native.step) against the Python step it replaces.
+
+Both controllers are built from one problem and step on the same measured errors, in closed
+loops on and off the model: every command agrees to 1e-12 rad/s, and every status, plan
+source, iteration count, saturation and re-anchoring flag is the same.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import rlmpc
+from rlmpc import LaguerreBasis, LinearPlant, NonlinearPlant, paper_problem, simulate
+from rlmpc.bench.runner import bench_scenarios, figure_eight_problem
+from rlmpc.control.controller import LMPC, ControlStep, PlanSource, RobustLMPC
+from rlmpc.control.native import NATIVE_STEP, NativeController, controller_spec
+from rlmpc.control.qp import QPStatus
+
+pytestmark = pytest.mark.skipif(not NATIVE_STEP, reason="rlmpc._native.step was not built")
+
+PAPER = paper_problem()
+E0 = np.array([-0.10, -0.20, -0.20])
+TOLERANCE = 1e-12  # rad/s
+
+
+class Twin:
+    """Steps a Python and a native controller on the same errors and compares each step."""
+
+    def __init__(self, build) -> None:  # type: ignore[no-untyped-def]
+        self.python, self.native = build(native=False), build(native=True)
+        assert not self.python.native and self.native.native
+        self.robust = self.python.robust
+        self.seen: list[tuple[QPStatus, PlanSource, bool, bool]] = []
+        self.worst = 0.0
+
+    def reset(self, error, wheel_speeds=None, start: int = 0) -> None:  # type: ignore[no-untyped-def]
+        self.python.reset(error, wheel_speeds, start)
+        self.native.reset(error, wheel_speeds, start)
+
+    @property
+    def nominal(self) -> np.ndarray:
+        np.testing.assert_allclose(self.native.nominal, self.python.nominal, rtol=0,
+                                   atol=TOLERANCE)
+        return self.python.nominal
+
+    def step(self, error) -> ControlStep:  # type: ignore[no-untyped-def]
+        a, b = self.python.step(error), self.native.step(error)
+        for name in ("wheel_speeds", "feedback", "nominal_feedback"):
+            difference = float(np.max(np.abs(getattr(a, name) - getattr(b, name))))
+            assert difference <= TOLERANCE, (name, a, b)
+            self.worst = max(self.worst, difference)
+        assert (a.status, a.source, a.iterations, a.saturated, a.recovered) == (
+            b.status, b.source, b.iterations, b.saturated, b.recovered), (a, b)
+        assert self.python.sample == self.native.sample
+        plans = self.python.plan, self.native.plan
+        assert (plans[0] is None) == (plans[1] is None)
+        if plans[0] is not None:
+            np.testing.assert_allclose(plans[1], plans[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(self.native.previous_wheel_speeds,
+                                   self.python.previous_wheel_speeds, rtol=0, atol=TOLERANCE)
+        self.seen.append((a.status, a.source, a.saturated, a.recovered))
+        return a
+
+
+def _both(problem, basis=None, **options):  # type: ignore[no-untyped-def]
+    return [Twin(lambda native: LMPC(problem, basis, native=native)),
+            Twin(lambda native: RobustLMPC(problem, basis, native=native, **options))]
+
+
+def _slips(steps: int, base: float, patch: float, start: int = 40, stop: int = 60) -> np.ndarray:
+    slips = np.full((steps, 2), base)
+    slips[start:stop] = patch
+    return slips
+
+
+@pytest.mark.parametrize("basis", [None, LaguerreBasis.pulse(2, 15)], ids=["lmpc", "mpc"])
+def test_paper_run_on_the_linear_model_with_vertex_disturbances(basis) -> None:  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(3)
+    d = rng.choice([-1.0, 1.0], size=(160, 3)) * np.array([0.015, 0.0, 0.015])
+    for twin in _both(PAPER, basis):
+        simulate(twin, LinearPlant(PAPER.model, d), PAPER, E0, 160)
+        assert len(twin.seen) == 160
+
+
+def test_stress_scenario_from_the_corners_of_the_tightened_box() -> None:
+    scenario = bench_scenarios()["stress"]
+    for e0 in scenario.initial_errors:
+        for twin in _both(scenario.problem):
+            simulate(twin, LinearPlant(scenario.problem.model, np.zeros((40, 3))),
+                     scenario.problem, e0, 40)
+
+
+def test_figure_eight_on_the_robot_with_its_window_per_sample() -> None:
+    eight = figure_eight_problem()
+    steps = int(eight.model.reference.steps)
+    slips = np.tile(eight.model.robot.nominal_slip, (steps, 1))
+    for twin in _both(eight):
+        simulate(twin, NonlinearPlant(eight.model, slips), eight, E0, steps)
+        assert twin.native.sample == steps
+
+
+def test_mud_patch_with_clipping_recoveries_and_every_fallback() -> None:
+    """Slip 0.6 for 4 s: the QP goes infeasible, the relaxed plan and the emergency law act,
+    the robust controller re-anchors; and the plain tube law is clipped by the guard."""
+    slips = _slips(160, 0.15, 0.6)
+    twins = [*_both(PAPER), Twin(lambda native: RobustLMPC(PAPER, recovery=False,
+                                                            native=native))]
+    for twin in twins:
+        simulate(twin, NonlinearPlant(PAPER.model, slips), PAPER, E0, 160)
+    seen = {entry for twin in twins for entry in twin.seen}
+    assert any(entry[3] for entry in seen)  # a re-anchoring
+    assert any(entry[2] for entry in seen)  # a clipped command
+    assert {entry[0] for entry in seen} >= {QPStatus.OPTIMAL, QPStatus.INFEASIBLE}
+
+
+def test_an_acceleration_limit_bounds_the_input_steps_in_both() -> None:
+    from dataclasses import replace
+
+    limited = replace(PAPER, wheel_acceleration_limit=25.0)
+    for twin in _both(limited):
+        simulate(twin, NonlinearPlant(limited.model, _slips(160, 0.15, 0.3)), limited, E0, 160)
+
+
+def test_mujoco_robot() -> None:
+    pytest.importorskip("mujoco", reason='the MuJoCo plant needs: pip install "rlmpc[mujoco]"')
+    from rlmpc.robots.mujoco_robot import MujocoPlant, MujocoRobot
+
+    for twin in _both(PAPER):
+        simulate(twin, MujocoPlant(PAPER.model, MujocoRobot()), PAPER, E0, 80)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(e0=st.tuples(*(st.floats(-1.5, 1.5),) * 3),
+       iterations=st.sampled_from([1, 2, 3, 1000]),
+       patch=st.floats(0.0, 0.7), seed=st.integers(0, 2**16))
+def test_random_runs_agree_at_every_status(e0, iterations, patch, seed) -> None:  # type: ignore[no-untyped-def]
+    """Random starts (inside and far outside E), iteration caps that stop DAQP early, and
+    slip patches: whatever status and fallback a step ends in, both steps end in it."""
+    rng = np.random.default_rng(seed)
+    slips = _slips(60, 0.15, patch, start=int(rng.integers(0, 30)), stop=60)
+    twins = [Twin(lambda native: LMPC(PAPER, max_iterations=iterations, native=native)),
+             Twin(lambda native: RobustLMPC(PAPER, max_iterations=iterations, native=native))]
+    for twin in twins:
+        simulate(twin, NonlinearPlant(PAPER.model, slips), PAPER, np.array(e0), 60)
+
+
+def test_the_fixed_sweep_visits_every_status_and_source() -> None:
+    """The statuses and plan sources the property test means to cover, shown to be reached."""
+    seen: set[tuple[QPStatus, PlanSource, bool, bool]] = set()
+    for iterations, e0, patch in [(1, (0.4, -0.4, 0.4), 0.15), (2, (1.2, 1.0, -1.0), 0.6),
+                                  (1000, E0, 0.6), (1, E0, 0.4)]:
+        for twin in _both(PAPER) if iterations == 1000 else [
+                Twin(lambda native: LMPC(PAPER, max_iterations=iterations, native=native)),
+                Twin(lambda native: RobustLMPC(PAPER, max_iterations=iterations,
+                                               native=native))]:
+            simulate(twin, NonlinearPlant(PAPER.model, _slips(60, 0.15, patch)), PAPER,
+                     np.array(e0), 60)
+            seen |= set(twin.seen)
+    assert {entry[0] for entry in seen} == set(QPStatus) - {QPStatus.NUMERICAL_FAILURE}
+    assert {entry[1] for entry in seen} == set(PlanSource)
+
+
+def test_a_malformed_spec_is_refused_not_read_out_of_bounds() -> None:
+    spec = controller_spec(RobustLMPC(PAPER, native=False), 1e-9)
+    spec["planner"]["qp"]["hessian"] = spec["planner"]["qp"]["hessian"][:-1]
+    with pytest.raises(ValueError, match="hessian"):
+        NativeController(spec)
+    spec = controller_spec(RobustLMPC(PAPER, native=False), 1e-9)
+    spec["planner"]["qp"]["size"] = 10_000
+    with pytest.raises(ValueError):
+        NativeController(spec)
+    del spec["planner"]
+    with pytest.raises(ValueError, match="planner"):
+        NativeController(spec)
+    controller = NativeController(controller_spec(LMPC(PAPER, native=False), 1e-9))
+    assert controller.reset(E0, None, 0) == 0
+    with pytest.raises(ValueError, match="out"):
+        controller.step(E0, np.empty(3))
+    with pytest.raises(ValueError, match="e"):
+        controller.step(np.zeros(2), np.empty(4))
+
+
+@pytest.mark.parametrize("native", [False, True], ids=["python", "native"])
+def test_a_step_that_overflows_is_refused_and_changes_nothing_it_reports(native: bool) -> None:
+    controller = RobustLMPC(PAPER, native=native)
+    controller.reset(E0)
+    controller.step(E0)
+    before = controller.nominal, controller.previous_wheel_speeds, controller.sample
+    with pytest.raises(rlmpc.errors.MeasurementError, match="overflows"):
+        controller.step(np.array([1.7e308, -1.7e308, 1.7e308]))
+    after = controller.nominal, controller.previous_wheel_speeds, controller.sample
+    np.testing.assert_array_equal(before[0], after[0])
+    np.testing.assert_array_equal(before[1], after[1])
+    assert before[2] == after[2]
+    controller.step(E0)  # and it goes on
