@@ -181,13 +181,17 @@ def test_a_timestep_that_does_not_divide_ts_is_refused():
 def test_a_diverging_simulation_is_refused_not_reset(tmp_path, monkeypatch):
     # MuJoCo resets a simulation whose accelerations blow up; the plant must not go on
     # from the reset state as if the robot had been teleported
-    monkeypatch.chdir(tmp_path)  # MuJoCo logs the warning to ./MUJOCO_LOG.TXT
-    robot = MujocoRobot(timestep=0.05, servo_gain=1000.0, torque_limit=1000.0)
-    with pytest.raises(ParameterError, match="diverged .*timestep 0.05 s"):
-        plant = MujocoPlant(paper_problem().model, robot)
-        plant.reset([0.0, 0.0, 0.0])
-        for k in range(5):
-            plant.step(k, np.array([20.0, -20.0]))
+    monkeypatch.chdir(tmp_path)  # MuJoCo would log its warning to ./MUJOCO_LOG.TXT
+    # within every range, yet 0.6 N m throws a robot of 3 g about (measured to diverge)
+    robot = MujocoRobot(chassis_mass=1e-3, wheel_mass=1e-3, timestep=0.0005, torque_limit=0.6)
+    with pytest.raises(ParameterError, match="diverged .*MuJoCo: Nan, Inf.*timestep 0.0005 s"):
+        model = paper_problem().model
+        plant = MujocoPlant(model, robot)
+        plant.reset(PAPER_E0)
+        rng = np.random.default_rng(0)
+        for k in range(15):
+            plant.step(k, model.feedforward + rng.uniform(-5.0, 5.0, 2))
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_missing_mujoco_is_a_dependency_error(monkeypatch):

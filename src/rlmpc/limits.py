@@ -132,3 +132,36 @@ def format_bytes(count: int | float) -> str:
             return f"{value:.3g} {unit}"
         value /= 1000.0
     return f"{value:.3g} EB"
+
+
+# --- The MuJoCo robot (rlmpc.robots.mujoco_robot) --------------------------------------
+# Physical ranges, checked by MujocoRobot before any model is built. Outside them MuJoCo
+# either refuses the model (a body lighter than its mjMINVAL) or integrates it unstably; the
+# stability bounds were measured on the paper's robot (r = 0.05 m) in closed loop, and the
+# run-time divergence check of MujocoPlant stays as the last line.
+MIN_MASS = 1e-3  # kg [1; 0.1]: chassis and wheel masses (a wheel of 1 g)
+MAX_MASS = 1e4  # kg: a 10 t vehicle
+MIN_PHYSICS_TIMESTEP = 1e-5  # s [0.002]: below, a sample costs thousands of physics steps
+# s: the floor's contact time constant is 2 timesteps; past 0.01 s it is softer than
+# MuJoCo's default (0.02 s) and the robot sinks into the floor (0.1 s diverges).
+MAX_PHYSICS_TIMESTEP = 0.01
+# Physics steps per sample Ts / timestep [100]: about 6-10 us each on one core, so a sample
+# costs at most about 0.1 s (the paper's four controllers x 160 samples: about a minute).
+MAX_PHYSICS_SUBSTEPS = 10_000
+MAX_TORQUE = 1e4  # N m [0.3]: the wheel servos' torque limit
+MAX_SERVO_GAIN = 1e6  # N m s/rad [0.5]: the wheel servos' velocity gain
+MAX_GROUND_DRAG = 1e5  # N s/m [0.5]
+# ground_drag x timestep / total mass: the share of the chassis velocity the drag removes
+# in one physics step (implicitly integrated). Measured: 20 runs at timesteps 0.002 and
+# 0.01 s; 50 diverges at 0.01 s, 167 at 0.002 s.
+MAX_DRAG_RATE = 20.0
+# torque_limit x timestep^2 / wheel inertia (rad): how far the torque limit turns a free
+# wheel in one physics step. Measured: 0.4 and 0.75 run, 1.0 and 1.2 diverge on the paper's
+# masses; a chassis much lighter than the torque can carry (1 g) diverges well below.
+MAX_WHEEL_KICK = 0.5
+
+__all__ += [
+    "MAX_DRAG_RATE", "MAX_GROUND_DRAG", "MAX_MASS", "MAX_PHYSICS_SUBSTEPS",
+    "MAX_PHYSICS_TIMESTEP", "MAX_SERVO_GAIN", "MAX_TORQUE", "MAX_WHEEL_KICK", "MIN_MASS",
+    "MIN_PHYSICS_TIMESTEP",
+]

@@ -65,17 +65,41 @@ the sliding friction, ``v = mu N / c``, and the slip ``1 - v / (r w)`` grows as 
 A sliding wheel has used up its friction cone, so it has no lateral grip, and the caster
 has none either: while both wheels slide the heading is unstable and the robot spins up
 over a few seconds, as a real one on ice would.
+
+Checked before the model is built
+---------------------------------
+:class:`MujocoRobot` refuses, with a :class:`~rlmpc.errors.ParameterError` naming the
+field, the value and the limit (:mod:`rlmpc.limits`): masses outside [MIN_MASS, MAX_MASS],
+a timestep outside [MIN_PHYSICS_TIMESTEP, MAX_PHYSICS_TIMESTEP], torque limit, servo gain,
+drag and friction past MAX_TORQUE, MAX_SERVO_GAIN, MAX_GROUND_DRAG, MAX_FRICTION, and a
+drag that removes more than MAX_DRAG_RATE times the chassis velocity in one physics step;
+:meth:`MujocoRobot.substeps` more than MAX_PHYSICS_SUBSTEPS physics steps per sample;
+:class:`MujocoPlant` a torque limit that turns a free wheel more than MAX_WHEEL_KICK rad
+in one physics step (it depends on r). The two stability bounds are measured (MuJoCo
+diverges past them on the paper's robot), so a combination inside every bound may still
+diverge: that is refused when it happens, with the same error.
+
+MuJoCo's own messages never reach the user: while the plant calls MuJoCo it installs a
+warning handler (``mujoco.set_mju_user_warning``, the previous one is restored after each
+call), so MuJoCo neither prints its ``WARNING: ...`` line to stderr nor appends it to
+``MUJOCO_LOG.TXT`` in the current directory; a warning (a diverging simulation, a full
+contact buffer) becomes a :class:`~rlmpc.errors.ParameterError` quoting it, and a model
+MuJoCo refuses to compile, one quoting MuJoCo's reason. The handler is process-wide while
+it is installed: do not step two plants in two threads at once.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import limits
 from .._checks import FloatArray, as_vector, check_finite_scalar, check_positive
 from ..errors import DependencyError, ParameterError
 from ..model.error_model import ErrorModel, pose_from_error, tracking_error, wrap_angle
@@ -94,6 +118,21 @@ SETTLE_TIME = 0.5  # s: rest simulated once at construction to find the loaded h
 
 # Geometry of the parts the robot's ErrorModel does not fix, as fractions of r and h.
 _CASTER_RADIUS = 0.4  # x r
+_CASTER_MASS = 0.01  # x wheel_mass
+_STEP_COST = 8e-6  # s: one physics step of this model on one core (measured, 6-10 us)
+# Field, range, unit and the reason of the range (rlmpc.limits), checked by MujocoRobot.
+_RANGES = (
+    ("chassis_mass", limits.MIN_MASS, limits.MAX_MASS, "kg", "MIN_MASS, MAX_MASS"),
+    ("wheel_mass", limits.MIN_MASS, limits.MAX_MASS, "kg", "MIN_MASS, MAX_MASS"),
+    ("friction", 0.0, limits.MAX_FRICTION, "", "MAX_FRICTION"),
+    ("ground_drag", 0.0, limits.MAX_GROUND_DRAG, "N s/m", "MAX_GROUND_DRAG"),
+    ("torque_limit", 0.0, limits.MAX_TORQUE, "N m", "MAX_TORQUE"),
+    ("servo_gain", 0.0, limits.MAX_SERVO_GAIN, "N m s/rad", "MAX_SERVO_GAIN"),
+    ("timestep", limits.MIN_PHYSICS_TIMESTEP, limits.MAX_PHYSICS_TIMESTEP, "s",
+     "MIN_PHYSICS_TIMESTEP: a sample of thousands of physics steps; MAX_PHYSICS_TIMESTEP: "
+     "a floor softer than MuJoCo's default"),
+    ("impratio", 1.0, limits.MAX_PHYSICAL, "", "MAX_PHYSICAL"),
+)
 _CHASSIS_HALF = (0.5, 0.35, 0.3)  # half-lengths (x (r + h/2), x h, x r)
 
 
@@ -155,10 +194,57 @@ class MujocoRobot:
                 f"impratio must be >= 1 (friction at least as stiff as contact), got {ratio}"
             )
         object.__setattr__(self, "impratio", ratio)
+        for name, low, high, unit, why in _RANGES:
+            value = getattr(self, name)
+            if not low <= value <= high:
+                raise ParameterError(
+                    f"{name} = {value} {unit} is outside [{low:g}, {high:g}] {unit} "
+                    f"(rlmpc.limits: {why}); choose a {name} in that range".replace("  ", " "))
+        rate = drag * self.timestep / self.total_mass
+        if rate > limits.MAX_DRAG_RATE:
+            raise ParameterError(
+                f"ground_drag = {drag} N s/m with timestep {self.timestep} s and a total mass "
+                f"of {self.total_mass:.4g} kg removes {rate:.3g} times the chassis velocity in "
+                f"one physics step, more than {limits.MAX_DRAG_RATE:g} (rlmpc.limits "
+                f"MAX_DRAG_RATE: MuJoCo diverges); lower ground_drag to at most "
+                f"{limits.MAX_DRAG_RATE * self.total_mass / self.timestep:.3g} N s/m, or the "
+                f"timestep")
+
+    @property
+    def total_mass(self) -> float:
+        """Mass of the whole robot, kg: chassis, two wheels and the caster (1% of a wheel)."""
+        return self.chassis_mass + (2.0 + _CASTER_MASS) * self.wheel_mass
+
+    def wheel_kick(self, wheel_radius: float) -> float:
+        """The angle (rad) the torque limit turns a free wheel of radius ``wheel_radius`` (m)
+        in one physics step from rest, ``tau_max timestep^2 / I`` with I = 0.4 m r^2."""
+        inertia = 0.4 * self.wheel_mass * wheel_radius * wheel_radius
+        return self.torque_limit * self.timestep * self.timestep / inertia
+
+    def check_wheel(self, wheel_radius: float) -> None:
+        """A ParameterError if the torque limit kicks a wheel of this radius (m) more than
+        :data:`rlmpc.limits.MAX_WHEEL_KICK` rad in one physics step (MuJoCo diverges)."""
+        r = check_positive(wheel_radius, "wheel_radius", "m")
+        kick = self.wheel_kick(r)
+        if not kick <= limits.MAX_WHEEL_KICK:  # also catches inf (an r that underflows)
+            highest = limits.MAX_WHEEL_KICK * self.torque_limit / kick
+            raise ParameterError(
+                f"torque_limit = {self.torque_limit} N m turns a wheel of {self.wheel_mass} kg "
+                f"and radius {r} m by {kick:.3g} rad in one physics step of "
+                f"{self.timestep} s, more than {limits.MAX_WHEEL_KICK:g} rad (rlmpc.limits "
+                f"MAX_WHEEL_KICK: MuJoCo diverges); lower torque_limit to at most "
+                f"{highest:.3g} N m, or the timestep, or raise wheel_mass")
 
     def substeps(self, ts: float) -> int:
-        """Physics steps per sample Ts; a ParameterError unless timestep divides Ts."""
+        """Physics steps per sample Ts; a ParameterError unless timestep divides Ts and
+        they are at most :data:`rlmpc.limits.MAX_PHYSICS_SUBSTEPS`."""
         count = round(ts / self.timestep)
+        if count > limits.MAX_PHYSICS_SUBSTEPS:
+            raise ParameterError(
+                f"timestep {self.timestep} s makes {count:,} physics steps per sample of "
+                f"ts = {ts} s, more than {limits.MAX_PHYSICS_SUBSTEPS:,} (rlmpc.limits "
+                f"MAX_PHYSICS_SUBSTEPS: a sample would take about {count * _STEP_COST:.2g} s); "
+                f"choose a timestep >= {ts / limits.MAX_PHYSICS_SUBSTEPS:.3g} s that divides ts")
         if count < 1 or abs(count * self.timestep - ts) > 1e-9 * ts:
             raise ParameterError(
                 f"timestep {self.timestep} s does not divide the sampling time ts = {ts} s; "
@@ -198,7 +284,8 @@ def mujoco_robot_xml(wheel_radius: float, track_width: float, robot: MujocoRobot
             size="{half[0]!r} {half[1]!r} {half[2]!r}" mass="{robot.chassis_mass!r}"
             contype="0" conaffinity="0"/>
       <geom name="caster" type="sphere" size="{caster_radius!r}"
-            pos="{caster_x!r} 0 {caster_radius - r!r}" mass="{0.01 * robot.wheel_mass!r}"
+            pos="{caster_x!r} 0 {caster_radius - r!r}"
+            mass="{_CASTER_MASS * robot.wheel_mass!r}"
             condim="1" priority="2" contype="1" conaffinity="0"/>
       <site name="drag" pos="0 0 0"/>
       <body name="left_wheel" pos="0 {0.5 * h!r} 0">
@@ -223,6 +310,24 @@ def mujoco_robot_xml(wheel_radius: float, track_width: float, robot: MujocoRobot
   </actuator>
 </mujoco>
 """
+
+
+@contextlib.contextmanager
+def _kept(mujoco: Any, messages: list[str]) -> Iterator[None]:
+    """MuJoCo's warnings during the block go to ``messages``, not to stderr and
+    MUJOCO_LOG.TXT; the previous warning handler (None: MuJoCo's own) is restored after."""
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(messages.append)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(previous)
+
+
+def _one_line(text: str, limit: int = 2 * limits.SHOWN_CHARACTERS) -> str:
+    """MuJoCo's message on one line of at most ``limit`` characters."""
+    line = " ".join(str(text).split())
+    return line if len(line) <= limit else line[:limit] + "..."
 
 
 def _yaw(qpos: FloatArray) -> float:
@@ -267,13 +372,23 @@ class MujocoPlant:
         self._r = model.robot.wheel_radius
         self._h = model.robot.track_width
         substeps = robot.substeps(model.ts)
+        robot.check_wheel(self._r)
         # Invariant: the chunks of one step add up to exactly `substeps` physics steps.
         chunks = max(1, math.ceil(substeps * robot.timestep / CHUNK_DURATION - 1e-9))
         base, extra = divmod(substeps, chunks)
         self._chunks = tuple(base + (i < extra) for i in range(chunks))
         self.xml = mujoco_robot_xml(self._r, self._h, robot)
-        self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
-        self.mj_data = mujoco.MjData(self.mj_model)
+        self._mujoco = mujoco
+        self._messages: list[str] = []
+        with _kept(mujoco, self._messages):
+            try:
+                self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
+                self.mj_data = mujoco.MjData(self.mj_model)
+            except (ValueError, mujoco.FatalError) as e:
+                raise ParameterError(
+                    f"MuJoCo refused the robot (wheel_radius {self._r} m, track_width "
+                    f"{self._h} m, masses {robot.chassis_mass} / {robot.wheel_mass} kg): "
+                    f"{_one_line(e)}; choose a larger robot or heavier parts") from None
         self._step = mujoco.mj_step
         self._forward = mujoco.mj_forward
         self._reset_data = mujoco.mj_resetData
@@ -291,8 +406,9 @@ class MujocoPlant:
     def _settle(self) -> tuple[float, FloatArray]:
         """Height (m) and orientation quaternion of the chassis at rest under its weight."""
         data = self.mj_data
-        self._reset_data(self.mj_model, data)
-        self._step(self.mj_model, data, round(SETTLE_TIME / self.robot.timestep))
+        with _kept(self._mujoco, self._messages):
+            self._reset_data(self.mj_model, data)
+            self._step(self.mj_model, data, round(SETTLE_TIME / self.robot.timestep))
         self._check_stable(SETTLE_TIME)
         tilt = data.qpos[3:7].copy()
         # Invariant: the robot is symmetric about its x-z plane, so at rest it only pitches.
@@ -300,13 +416,17 @@ class MujocoPlant:
         return float(data.qpos[2]), tilt / np.linalg.norm(tilt)
 
     def _check_stable(self, time: float) -> None:
-        """Raise if MuJoCo met a NaN or huge acceleration (it then resets the robot silently)."""
-        if self._bad_acceleration.number > 0:
+        """Raise if MuJoCo warned (a NaN or huge acceleration: it then resets the robot
+        silently; a full buffer) since the last check; the warnings are cleared."""
+        messages, self._messages[:] = list(self._messages), []
+        if messages or self._bad_acceleration.number > 0:
             robot = self.robot
+            said = f" (MuJoCo: {_one_line(messages[0])})" if messages else ""
             raise ParameterError(
-                f"the MuJoCo simulation diverged before t = {time:.4g} s with timestep "
-                f"{robot.timestep} s, servo_gain {robot.servo_gain} N m s/rad and masses "
-                f"{robot.chassis_mass} / {robot.wheel_mass} kg; reduce the timestep"
+                f"the MuJoCo simulation diverged before t = {time:.4g} s{said} with timestep "
+                f"{robot.timestep} s, servo_gain {robot.servo_gain} N m s/rad, torque_limit "
+                f"{robot.torque_limit} N m and masses {robot.chassis_mass} / "
+                f"{robot.wheel_mass} kg; reduce the timestep or the torque limit"
             )
 
     @property
@@ -340,6 +460,7 @@ class MujocoPlant:
         v, omega = (float(speeds[0]), float(turn_rates[0])) if rolling else (0.0, 0.0)
         wheels = (v - 0.5 * omega * self._h) / self._r, (v + 0.5 * omega * self._h) / self._r
         data = self.mj_data
+        self._messages.clear()
         self._reset_data(self.mj_model, data)
         half = 0.5 * float(pose[2])
         yaw = np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
@@ -354,7 +475,9 @@ class MujocoPlant:
         for address, speed in zip(self._wheel_qvel, wheels):
             data.qvel[address] = speed
         data.ctrl[:2] = wheels
-        self._forward(self.mj_model, data)
+        with _kept(self._mujoco, self._messages):
+            self._forward(self.mj_model, data)
+        self._check_stable(0.0)
         self.time = 0.0
         self.pose = pose
         self.error = e0
@@ -369,16 +492,17 @@ class MujocoPlant:
         x, y, theta = float(self.pose[0]), float(self.pose[1]), float(self.pose[2])
         phi_left, phi_right = float(qpos[left]), float(qpos[right])
         forward = turned = 0.0
-        for count in self._chunks:
-            self._step(model, data, count)
-            x_new, y_new = float(qpos[0]), float(qpos[1])
-            # Invariant: |heading change| < pi over a chunk, so unwrapping is exact.
-            turn = float(wrap_angle(_yaw(qpos) - theta))
-            mid = theta + 0.5 * turn
-            chord = (x_new - x) * math.cos(mid) + (y_new - y) * math.sin(mid)
-            forward += chord / np.sinc(turn / (2.0 * np.pi))
-            turned += turn
-            x, y, theta = x_new, y_new, theta + turn
+        with _kept(self._mujoco, self._messages):
+            for count in self._chunks:
+                self._step(model, data, count)
+                x_new, y_new = float(qpos[0]), float(qpos[1])
+                # Invariant: |heading change| < pi over a chunk, so unwrapping is exact.
+                turn = float(wrap_angle(_yaw(qpos) - theta))
+                mid = theta + 0.5 * turn
+                chord = (x_new - x) * math.cos(mid) + (y_new - y) * math.sin(mid)
+                forward += chord / np.sinc(turn / (2.0 * np.pi))
+                turned += turn
+                x, y, theta = x_new, y_new, theta + turn
         ts = self.model.ts
         self._check_stable(self.time + ts)
         half_turn = 0.5 * self._h * turned

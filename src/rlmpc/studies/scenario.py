@@ -742,15 +742,20 @@ _SCHEMA: dict[str, dict[str, tuple[str, _Type]]] = {
         "forgetting": ("forgetting", _Number(0.0, 1.0, low_open=True)),
         "redesign_step": ("redesign_step", _Number(0.0, 0.5, low_open=True)),
     },
+    # The physical ranges of rlmpc.robots.mujoco_robot.MujocoRobot (rlmpc.limits); the bounds
+    # on combinations (drag rate, physics steps per sample) are checked by building it.
     "mujoco": {
-        "chassis_mass": ("chassis_mass", _PHYSICAL_POSITIVE("kg")),
-        "wheel_mass": ("wheel_mass", _PHYSICAL_POSITIVE("kg")),
+        "chassis_mass": ("chassis_mass", _Number(limits.MIN_MASS, limits.MAX_MASS, unit="kg")),
+        "wheel_mass": ("wheel_mass", _Number(limits.MIN_MASS, limits.MAX_MASS, unit="kg")),
         "floor_friction": ("floor_friction",
                            _Number(0.0, limits.MAX_FRICTION, low_open=True)),
-        "ground_drag": ("ground_drag", _Number(0.0, limits.MAX_PHYSICAL, unit="N s/m")),
-        "torque_limit": ("torque_limit", _PHYSICAL_POSITIVE("N m")),
-        "servo_gain": ("servo_gain", _PHYSICAL_POSITIVE("N m s/rad")),
-        "timestep": ("physics_timestep", _Number(0.0, limits.MAX_TIME, low_open=True, unit="s")),
+        "ground_drag": ("ground_drag", _Number(0.0, limits.MAX_GROUND_DRAG, unit="N s/m")),
+        "torque_limit": ("torque_limit", _Number(0.0, limits.MAX_TORQUE, low_open=True,
+                                                 unit="N m")),
+        "servo_gain": ("servo_gain", _Number(0.0, limits.MAX_SERVO_GAIN, low_open=True,
+                                             unit="N m s/rad")),
+        "timestep": ("physics_timestep", _Number(limits.MIN_PHYSICS_TIMESTEP,
+                                                 limits.MAX_PHYSICS_TIMESTEP, unit="s")),
         "impratio": ("impratio", _Number(1.0, limits.MAX_PHYSICAL)),
     },
     "campaign": {
