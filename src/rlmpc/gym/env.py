@@ -47,11 +47,26 @@ An episode starts with the true error in E and **terminates** when the true erro
 step leaves E, ``max_j (|e_{k+1,j}| - limit_j) > 1e-9`` (the tolerance of
 :attr:`rlmpc.ClosedLoopResult.violations`); it is **truncated** after N steps. A step after
 either, or before the first reset, raises :class:`~rlmpc.errors.ControllerStateError`.
+
+Errors. The environment raises rlmpc's typed errors itself, before Gymnasium's code runs, so
+they are the same bare and through ``gymnasium.make``: a step out of order
+:class:`~rlmpc.errors.ControllerStateError`; a bad seed, option, action or constructor
+argument :class:`~rlmpc.errors.ParameterError` (:class:`~rlmpc.errors.ShapeError` for a
+shape). ``"rlmpc/SlipRobot-v0"`` is registered with ``order_enforce=False`` and
+``disable_env_checker=True``, so ``make`` returns the environment itself: Gymnasium's
+``OrderEnforcing`` wrapper would answer a step before the first reset with its own
+``gymnasium.error.ResetNeeded`` before the environment sees it, and its
+``PassiveEnvChecker`` (Gymnasium 1.4) turns a first reset that raised (a bad seed) into a
+``TypeError`` at the first step after a good one. The environment passes Gymnasium's full
+``check_env``. Gymnasium's errors remain for what is Gymnasium's: an unknown id or keyword
+of ``make``, and the wrappers a caller asks for (``gymnasium.make(...,
+disable_env_checker=False)``, ``OrderEnforcing(env)``, a vector environment's own checks).
 The return of a terminated episode leaves out the costs of the samples it did not run, so
 leaving E early can score better than staying in E at a high cost: compare policies whose
 episodes all run to truncation, or charge the exit with a reward wrapper.
 
-Seeding. ``reset(seed=s)`` seeds ``self.np_random`` (Gymnasium's rule); every reset then
+Seeding. ``reset(seed=s)``, s None or an integer in [0, 2**64 - 1] (Python or NumPy; not a
+bool), seeds ``self.np_random`` (Gymnasium's rule); every reset then
 draws from it, in this order, the realisation seed s_r (a uint64) and, if the scenario
 gives a box ``[campaign] initial_error_low/high``, e(0) uniform in the box (else e(0) is the
 scenario's ``initial_error``). The plant is ``make_plant(config, problem,
@@ -114,6 +129,17 @@ def _scenario_of(scenario: Scenario | str | os.PathLike[str] | None) -> Scenario
     raise ParameterError(
         f"scenario must be a Scenario, the path of a scenario file (.toml, .yaml) or None "
         f"(the paper's), got {type(scenario).__name__} {show(scenario)}")
+
+
+def _seed(seed: Any) -> int | None:
+    """``seed`` as a Python int in [0, MAX_SEED] (or None), else a ParameterError."""
+    if seed is None:
+        return None
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) \
+            or not 0 <= seed <= limits.MAX_SEED:
+        raise ParameterError(f"seed must be None or an integer in [0, 2**64 - 1], got "
+                             f"{type(seed).__name__} {show(seed)}")
+    return int(seed)
 
 
 def _error_box(scenario: Scenario, limit: FloatArray) -> None:
@@ -274,8 +300,9 @@ class SlipRobotEnv(gymnasium.Env[NDArray[np.float64], NDArray[np.float64]]):
         """Start an episode (module docstring, "Seeding"): a new plant realisation and e(0).
 
         ``options`` may hold ``run`` (an integer j >= 0: run j of the scenario's campaign)
-        and ``initial_error`` ([e_x, e_y, e_theta] inside E)."""
-        super().reset(seed=seed)
+        and ``initial_error`` ([e_x, e_y, e_theta] inside E). A seed that is not None or an
+        integer in [0, 2**64 - 1] is a ParameterError (not Gymnasium's error)."""
+        super().reset(seed=_seed(seed))
         options = {} if options is None else options
         if not isinstance(options, Mapping):
             raise ParameterError(f"options must be a dict or None, got {show(options)}")
