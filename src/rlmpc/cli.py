@@ -12,6 +12,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from . import __version__, limits
 from .errors import ParameterError, RlmpcError
 
@@ -153,8 +155,41 @@ def _parser() -> argparse.ArgumentParser:
                        help="timed steps per entry (default: 2000; --quick: 120)")
     bench.add_argument("--seed", type=_integer, default=0,
                        help="disturbance seed (default: %(default)s)")
+    export = commands.add_parser(
+        "export", help="write a scenario's designed controller as self-contained C99",
+        description="Design the scenario's robust LMPC (or LMPC) and write it into --out as C99: "
+                    "the step, its constants, DAQP's sources, a Makefile, CMakeLists.txt and a "
+                    "test program with test vectors from rlmpc's Python controller (make check).")
+    export.add_argument("scenario", type=_file, nargs="?", default=None,
+                        help="scenario file (default: the paper's)")
+    export.add_argument("--out", type=Path, required=True,
+                        help="output folder (must not exist, or be empty)")
+    export.add_argument("--controller", choices=("robust_lmpc", "lmpc"), default="robust_lmpc",
+                        help="which controller (default: %(default)s)")
+    export.add_argument("--precision", choices=("double", "float"), default="double",
+                        help="c_float of the generated code and DAQP (default: %(default)s)")
+    export.add_argument("--prefix", default="rlmpc_",
+                        help="C symbol prefix of the API (default: %(default)s)")
     _ros_parsers(commands)
     return parser
+
+
+def _run_export(args: argparse.Namespace) -> int:
+    from .control.controller import LMPC, RobustLMPC
+    from .export.codegen import export_controller
+
+    scenario = _scenario(args.scenario)
+    problem = scenario.problem()
+    basis = scenario.basis()
+    controller = (RobustLMPC(problem, basis, epsilon=scenario.epsilon, native=False)
+                  if args.controller == "robust_lmpc" else LMPC(problem, basis, native=False))
+    summary = export_controller(
+        controller, args.out, precision=args.precision, prefix=args.prefix,
+        scenario=str(args.scenario or "paper"), e0=np.array(scenario.initial_error))
+    print(f"wrote {summary['out']}: {summary['controller']}, {summary['variables']} decision "
+          f"variables, {summary['precision']} precision; build and test with: make -C "
+          f"{summary['out']} check")
+    return 0
 
 
 def _ros_parsers(commands: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -436,6 +471,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run_montecarlo(args)
         if args.command == "bench":
             return _run_bench(args)
+        if args.command == "export":
+            return _run_export(args)
         if args.command in ROS_NODES:
             return _run_ros(args, ros_arguments)
         if args.command == "ros-demo":

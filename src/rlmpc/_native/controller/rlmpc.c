@@ -23,6 +23,7 @@
 
 #define N_STATES RLMPC_STATES
 #define N_INPUTS RLMPC_INPUTS
+#define RLMPC_ABS(x) ((x) < 0 ? -(x) : (x)) /* no promotion to double in a float build */
 
 /* ---- small dense kernels ---------------------------------------------------------------- */
 
@@ -303,7 +304,7 @@ static int inside_tube(const rlmpc_controller_data *d, const c_float *e, const c
         int nan = 0;
         for (f = 0; f < d->inner_count; ++f) {
             const c_float *r = d->inner + 3 * f;
-            const c_float v = fabs(r[0] * centred[0] + r[1] * centred[1] + r[2] * centred[2]);
+            const c_float v = RLMPC_ABS(r[0] * centred[0] + r[1] * centred[1] + r[2] * centred[2]);
             if (isnan(v)) nan = 1;
             if (v > worst) worst = v;
         }
@@ -313,7 +314,7 @@ static int inside_tube(const rlmpc_controller_data *d, const c_float *e, const c
         c_float worst = -INFINITY;
         for (f = 0; f < d->gauge_count; ++f) {
             const c_float *r = d->gauge + 3 * f;
-            const c_float v = fabs(r[0] * y[0] + r[1] * y[1] + r[2] * y[2]);
+            const c_float v = RLMPC_ABS(r[0] * y[0] + r[1] * y[1] + r[2] * y[2]);
             worst = v > worst ? v : worst;
         }
         if (isnan(y[0]) || isnan(y[1]) || isnan(y[2])) return 1; /* NaN gauge: not "> 0" */
