@@ -34,6 +34,9 @@ MAX_WEIGHT                 1e9 [3000]       |entries| of the weights Q and R (fi
 MAX_FILE_BYTES             100,000 [1.5 kB] bytes of a scenario file
 MAX_NESTING                32 [3]           nesting of lists and tables in a file
 MAX_PATH_FILE_BYTES        10,000,000       bytes of a path (CSV) file
+MAX_PATH_FILE_ROWS         10,000 [11]      lines of a path file (rows, header, comments,
+                                            blank lines), counted before parsing
+MAX_PATH_LINE_CHARACTERS   1,000 [12]       characters of one line of a path file
 MAX_PATH_POINTS            100,000          waypoints or rows of one reference path
 MAX_YAML_MERGED            10,000           entries copied by YAML merge keys (<<)
 MAX_WHEEL_ACCELERATION     1e6 [none]       wheel acceleration limit, rad/s^2
@@ -50,7 +53,8 @@ __all__ = [
     "BYTES_PER_STEP", "MAX_CAMPAIGN_ROWS", "MAX_CHUNKS", "MAX_DECISION_VARIABLES",
     "MAX_FILE_BYTES", "MAX_FRICTION", "MAX_GRID_POINTS", "MAX_PHYSICAL",
     "MAX_WHEEL_ACCELERATION", "MAX_HORIZON", "MAX_INPUTS", "MAX_LAGUERRE_ORDER",
-    "MAX_LENGTH", "MAX_MATRIX_BYTES", "MAX_NESTING", "MAX_PATH_FILE_BYTES", "MAX_PATH_POINTS",
+    "MAX_LENGTH", "MAX_MATRIX_BYTES", "MAX_NESTING", "MAX_PATH_FILE_BYTES",
+    "MAX_PATH_FILE_ROWS", "MAX_PATH_LINE_CHARACTERS", "MAX_PATH_POINTS",
     "MAX_RUNS", "MAX_SEED", "MAX_STEPS",
     "MAX_TIME", "MAX_WEIGHT", "MAX_WHEEL_SPEED", "MAX_WORKERS", "MAX_YAML_MERGED",
     "MIN_EPSILON", "SHOWN_CHARACTERS", "basis_bytes", "experiment_bytes", "format_bytes",
@@ -82,6 +86,13 @@ MAX_PHYSICAL = 1e6
 MAX_NESTING = 32
 MAX_PATH_FILE_BYTES = 10_000_000
 MAX_PATH_POINTS = 100_000
+# An untimed path of n rows is resampled on 8 n points and profiled point by point: 10,000
+# rows take 0.4 s and 60 MB (measured); 99,999 took 4 s and 570 MB. A timed log at
+# 50 Hz fills 10,000 rows in 200 s.
+MAX_PATH_FILE_ROWS = 10_000
+# A row of four float64 numbers at full precision has about 100 characters; csv's own field
+# limit (131,072) would otherwise be the first to refuse, with a traceback.
+MAX_PATH_LINE_CHARACTERS = 1_000
 SHOWN_CHARACTERS = 80
 
 # Measured: run_experiment keeps about 2.4 kB per step at its peak (four controllers, two

@@ -28,8 +28,10 @@ feedback) and their accelerations within a share of the acceleration limit.
 from __future__ import annotations
 
 import csv
+import errno
 import math
 import os
+import stat
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -58,6 +60,7 @@ __all__ = [
     "figure_eight_trajectory",
     "line_trajectory",
     "random_smooth_path",
+    "read_regular_file",
     "speed_profile",
     "timed_trajectory",
     "trajectory_from_csv",
@@ -890,34 +893,120 @@ def waypoint_trajectory(points: ArrayLike, ts: float, limits: SpeedLimits,
     return _spline_trajectory(array, ts, limits, bool(closed), "", "waypoints")
 
 
+_FILE_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+               (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+               (stat.S_ISSOCK, "a socket"))
+
+
+def _not_regular(mode: int) -> str:
+    """"" for a regular file, else what the file is (e.g. "a FIFO (named pipe)")."""
+    if stat.S_ISREG(mode):
+        return ""
+    return next((kind for test, kind in _FILE_KINDS if test(mode)), "not a regular file")
+
+
+def read_regular_file(path: str | os.PathLike[str], limit: int) -> bytes:
+    """At most ``limit + 1`` bytes of the regular file ``path``, read without blocking.
+
+    Only a regular file is read: a FIFO, a device (``/dev/zero``), a directory or a socket
+    is refused before anything is read, by ``os.stat`` and again by ``fstat`` on the open
+    descriptor (opened with ``O_NONBLOCK``, so that a FIFO swapped in between cannot make
+    ``open`` wait for a writer). The caller compares the length with ``limit``.
+
+    Raises:
+        OSError: the file cannot be opened or read (a symlink loop is ``ELOOP``), or is not
+            a regular file (``strerror`` says what it is).
+    """
+    kind = _not_regular(os.stat(path).st_mode)
+    if kind:
+        raise OSError(0, f"it is {kind}, not a regular file")
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0) \
+        | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+    descriptor = os.open(path, flags)
+    try:
+        kind = _not_regular(os.fstat(descriptor).st_mode)
+        if kind:
+            raise OSError(0, f"it is {kind}, not a regular file")
+        chunks: list[bytes] = []
+        left = limit + 1  # never more, even if the file grows while it is read
+        while left > 0:
+            chunk = os.read(descriptor, min(left, 1 << 20))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            left -= len(chunk)
+        return b"".join(chunks)
+    finally:
+        os.close(descriptor)
+
+
+def _os_reason(error: OSError) -> str:
+    """Why a file cannot be read, in words (a symlink loop named as such)."""
+    if error.errno == errno.ELOOP:
+        return "a symlink loop (too many levels of symbolic links)"
+    return error.strerror or type(error).__name__
+
+
 def _read_rows(path: str | os.PathLike[str]) -> tuple[str, list[list[float]], list[int]]:
-    """(the file's name, its numeric rows, their 1-based line numbers); header optional."""
+    """(the file's name, its numeric rows, their 1-based line numbers); header optional.
+
+    Invariant: the work is bounded before anything is parsed: only a regular file is read
+    (:func:`read_regular_file`), at most ``MAX_PATH_FILE_BYTES`` bytes, with no NUL byte,
+    at most ``MAX_PATH_FILE_ROWS`` lines of at most ``MAX_PATH_LINE_CHARACTERS`` characters
+    each, and the CSV reader sees one line at a time (a quote cannot join lines into one
+    field). Every refusal is a one-line PathError naming the file and, past the open, the row.
+    """
     try:
         text_name = os.fspath(path)
     except TypeError:
         raise PathError(f"path must be a file name, got {show(path)}") from None
+    if isinstance(text_name, bytes):
+        text_name = os.fsdecode(text_name)
     # a long name is cut so that the message stays one short line
-    where = f"{text_name if len(text_name) <= 200 else show(text_name, 200)}: "
+    plain = len(text_name) <= 200 and text_name.isprintable()
+    where = f"{text_name if plain else show(text_name, 200)}: "
     try:
-        size = os.stat(path).st_size
+        raw = read_regular_file(path, _limits.MAX_PATH_FILE_BYTES)
     except (OSError, ValueError) as e:
-        raise PathError(f"{where}cannot read the path file ({type(e).__name__}); check the "
-                        "name") from None
-    if size > _limits.MAX_PATH_FILE_BYTES:
-        raise PathError(f"{where}the file has {_limits.format_bytes(size)}, more than "
+        reason = _os_reason(e) if isinstance(e, OSError) else "the name holds a NUL character"
+        raise PathError(f"{where}cannot read the path file: {reason}; give a regular CSV file "
+                        "of x, y or t, x, y, theta rows") from None
+    if len(raw) > _limits.MAX_PATH_FILE_BYTES:
+        raise PathError(f"{where}the file has more than "
                         f"{_limits.format_bytes(_limits.MAX_PATH_FILE_BYTES)} "
                         "(rlmpc.limits.MAX_PATH_FILE_BYTES); thin the path out")
+    nul = raw.find(b"\0")
+    if nul >= 0:
+        row = raw.count(b"\n", 0, nul) + 1
+        raise PathError(f"{where}row {row} holds a NUL byte (at byte "
+                        f"{nul:,}): not a text file; give a UTF-8 CSV of x, y or t, x, y, theta")
     try:
-        with open(path, encoding="utf-8", newline="") as handle:
-            text = handle.read(_limits.MAX_PATH_FILE_BYTES + 1)
-    except (OSError, UnicodeDecodeError) as e:
-        raise PathError(f"{where}cannot read the path file ({type(e).__name__}); give a "
-                        "UTF-8 CSV of x, y or t, x, y, theta") from None
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        row = raw.count(b"\n", 0, e.start) + 1
+        raise PathError(f"{where}row {row} is not UTF-8 (byte "
+                        f"{e.start:,}); give a UTF-8 CSV of x, y or t, x, y, theta") from None
+    del raw
+    text = text.replace("\r\n", "\n").replace("\r", "\n")
+    breaks = text.count("\n", 0, len(text) - 1)  # a last line break ends the last line
+    if breaks >= _limits.MAX_PATH_FILE_ROWS:
+        raise PathError(f"{where}row {_limits.MAX_PATH_FILE_ROWS + 1:,}: the file has "
+                        f"{breaks + 1:,} lines, more than {_limits.MAX_PATH_FILE_ROWS:,} "
+                        "(rlmpc.limits.MAX_PATH_FILE_ROWS); thin the path out")
     rows: list[list[float]] = []
     lines: list[int] = []
     width = 0
-    for line, cells in enumerate(csv.reader(text.splitlines()), start=1):
-        cells = [cell.strip() for cell in cells]
+    for line, content in enumerate(text.split("\n"), start=1):
+        if len(content) > _limits.MAX_PATH_LINE_CHARACTERS:
+            raise PathError(f"{where}row {line} has {len(content):,} characters, more than "
+                            f"{_limits.MAX_PATH_LINE_CHARACTERS:,} "
+                            "(rlmpc.limits.MAX_PATH_LINE_CHARACTERS); a row holds 2 or 4 "
+                            "numbers")
+        try:
+            cells = [cell.strip() for cell in next(csv.reader([content]), [])]
+        except csv.Error as e:
+            raise PathError(f"{where}row {line} is not CSV ({show(str(e))}); give numbers "
+                            "separated by commas") from None
         if not any(cells) or cells[0].startswith("#"):
             continue
         try:
@@ -937,9 +1026,6 @@ def _read_rows(path: str | os.PathLike[str]) -> tuple[str, list[list[float]], li
         if not all(math.isfinite(x) for x in numbers):
             raise PathError(f"{where}row {line} is not finite: {show(cells)}; give finite "
                             "numbers")
-        if len(rows) >= _limits.MAX_PATH_POINTS:
-            raise PathError(f"{where}more than {_limits.MAX_PATH_POINTS:,} rows "
-                            "(rlmpc.limits.MAX_PATH_POINTS); thin the path out")
         rows.append(numbers)
         lines.append(line)
     if len(rows) < 2:
@@ -962,13 +1048,16 @@ def trajectory_from_csv(path: str | os.PathLike[str], ts: float, limits: SpeedLi
     An optional header row comes first. A timed file is resampled at t_0 + k Ts by cubic
     splines of x, y and theta (unwrapped) in t, and the velocities follow by the arc rule;
     its samples must move forwards and respect the limits (a timed file is not re-timed).
-    An untimed file is a list of waypoints for :func:`waypoint_trajectory`. The file has at
-    most ``rlmpc.limits.MAX_PATH_FILE_BYTES`` bytes and ``MAX_PATH_POINTS`` rows.
+    An untimed file is a list of waypoints for :func:`waypoint_trajectory`. Only a regular
+    file is read (never a FIFO or a device, and without blocking), of at most
+    ``rlmpc.limits.MAX_PATH_FILE_BYTES`` bytes and ``MAX_PATH_FILE_ROWS`` lines of at most
+    ``MAX_PATH_LINE_CHARACTERS`` characters, with no NUL byte; all checked before parsing.
 
     Raises:
-        PathError: a missing or unreadable file, a non-numeric cell, a wrong column count,
-            non-increasing times, a sample that reverses, or a path that cannot be tracked;
-            one line naming the file and the row.
+        PathError: a missing, unreadable or non-regular file, a symlink loop, a file past a
+            size limit, a non-numeric cell, a wrong column count, non-increasing times, a
+            sample that reverses, or a path that cannot be tracked; one line naming the file
+            and the row.
     """
     if not isinstance(limits, SpeedLimits):
         raise ParameterError(f"limits must be a SpeedLimits, got {show(limits)}")
