@@ -238,6 +238,9 @@ class CampaignSpec:
             self.scenario.experiment_config()  # the scenario's own run settings and sizes
         except ParameterError as e:
             raise ParameterError(f"the campaign's scenario: {e}") from None
+        # the QP windows of the controllers asked for, at every grid point's reference: a
+        # refusal names the scenario's file, before any folder, file or worker is made
+        self.scenario.check_sizes(controllers)
         object.__setattr__(self, "trace", tuple(sorted(set(trace))))
 
     @property

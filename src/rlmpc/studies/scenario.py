@@ -56,6 +56,7 @@ structure (e.g. a YAML alias bomb) past the characters it prints.
 
 from __future__ import annotations
 
+import errno
 import functools
 import itertools
 import json
@@ -63,8 +64,8 @@ import math
 import os
 import re
 import tomllib
-from collections.abc import Mapping
-from dataclasses import dataclass, fields, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
@@ -87,12 +88,13 @@ from ..model.trajectory import (
     figure_eight_trajectory,
     line_trajectory,
     random_smooth_path,
+    read_regular_file,
     trajectory_from_csv,
     waypoint_trajectory,
 )
 from ..robots.mujoco_robot import MujocoRobot
 from ..sets.zonotope import Zonotope
-from .experiment import ExperimentConfig
+from .experiment import CONTROLLERS, ExperimentConfig
 
 __all__ = ["GRID_KEYS", "Scenario", "load_scenario", "paper_scenario", "to_toml"]
 
@@ -175,6 +177,8 @@ class Scenario:
     initial_error_low: Vector | None = None
     initial_error_high: Vector | None = None
     grid: tuple[tuple[str, tuple[Any, ...]], ...] = ()
+    # the file it was read from, for messages; not a setting (not compared, not saved)
+    source: str = field(default="", compare=False, repr=False)
     wheel_acceleration: float | None = None  # rad/s^2
     plant_slip: Vector | None = None  # the robot's actual slip; None: nominal_slip
     slip_events: tuple[tuple[float, float, Vector], ...] = ()  # (start s, end s, slip)
@@ -311,6 +315,32 @@ class Scenario:
         return TrackingProblem(model, np.array(self.q), np.array(self.r),
                                np.array(self.error_limit), bounds, disturbance,
                                self.wheel_acceleration, envelope)
+
+    def check_sizes(self, controllers: Sequence[str] = CONTROLLERS) -> None:
+        """Refuse, before anything is built, a reference whose QP windows would take more
+        than :data:`~rlmpc.limits.MAX_MATRIX_BYTES` for one of ``controllers``.
+
+        Along a trajectory of N samples a controller holds one condensed QP window per
+        sample (:func:`~rlmpc.limits.trajectory_bytes` of N, Np and its decision variables:
+        ``sum_j N_j`` for the Laguerre controllers, ``m Np`` for standard and tube MPC's
+        pulse basis). Checked at every value of the grid axes that change N or Np (horizon,
+        path_seed, max_speed, figure_eight_period), each against the others' first value.
+
+        Raises:
+            ScenarioError: (ParameterError for a scenario not read from a file) naming the
+                file, the controller, its variables, the memory and the fix.
+        """
+        names = tuple(controllers)
+        unknown = [name for name in names if name not in CONTROLLERS]
+        if unknown:
+            raise ParameterError(f"unknown controller {_show(unknown[0])}; allowed: "
+                                 f"{', '.join(CONTROLLERS)}")
+        for where, at in _sizing_points(self):
+            for name in names:
+                message = _window_refusal(at, name, where)
+                if message:
+                    error = ScenarioError if self.source else ParameterError
+                    raise error(f"{self.source or 'the scenario'}: {message}")
 
     def basis(self) -> LaguerreBasis:
         """The Laguerre network of the Laguerre controllers."""
@@ -764,6 +794,59 @@ _SCHEMA: dict[str, dict[str, tuple[str, _Type]]] = {
 _FIELDS = {f.name for f in fields(Scenario)}
 assert all(name in _FIELDS for keys in _SCHEMA.values() for name, _ in keys.values())
 
+_LAGUERRE_CONTROLLERS = ("lmpc", "robust_lmpc")  # the others use the pulse basis (m Np)
+_SAMPLE_KEYS = ("path_seed", "max_speed", "figure_eight_period")  # grid keys that change N
+
+
+@functools.lru_cache(maxsize=256)
+def _reference_samples(scenario: Scenario) -> int | None:
+    """N of the scenario's reference (None for the circle, whose model is constant)."""
+    samples = getattr(scenario.reference(), "steps", None)
+    return None if samples is None else int(samples)
+
+
+def _variables(scenario: Scenario, name: str) -> tuple[int, str]:
+    """The decision variables of controller ``name``'s QP, and how they are counted."""
+    if name in _LAGUERRE_CONTROLLERS:
+        return sum(scenario.orders), (f"laguerre.orders {list(scenario.orders)}, horizon "
+                                      f"{scenario.horizon}")
+    inputs = len(scenario.orders)
+    return inputs * scenario.horizon, f"standard MPC, m Np = {inputs} x {scenario.horizon}"
+
+
+def _window_refusal(scenario: Scenario, name: str, where: str = "",
+                    remedy: str = "or leave {name} out") -> str:
+    """Why the QP windows of controller ``name`` on the scenario's reference do not fit
+    MAX_MATRIX_BYTES, or "" if they do (or the reference is the circle)."""
+    samples = _reference_samples(scenario)
+    if samples is None:
+        return ""
+    variables, counted = _variables(scenario, name)
+    need = limits.trajectory_bytes(samples, scenario.horizon, variables, len(scenario.orders))
+    if need <= limits.MAX_MATRIX_BYTES:
+        return ""
+    # no apostrophe: the command line abbreviates the text between two as a quoted value
+    return (f"the reference has {samples:,} samples{where}, whose QP windows need about "
+            f"{limits.format_bytes(need)} for {name} ({variables} decision variables: "
+            f"{counted}), more than {limits.format_bytes(limits.MAX_MATRIX_BYTES)} "
+            "(rlmpc.limits.MAX_MATRIX_BYTES); use a shorter path, fewer laps, a longer "
+            f"model.ts or a shorter laguerre.horizon, {remedy.format(name=name)}")
+
+
+def _sizing_points(scenario: Scenario) -> list[tuple[str, Scenario]]:
+    """(where, the scenario there): its first grid point and every other value of an axis
+    that changes the samples or the horizon, the other axes at their first value."""
+    first = {name: values[0] for name, values in scenario.grid}
+    points = [("", scenario.at(first))]
+    for name, values in scenario.grid:
+        if name == "horizon" or name in _SAMPLE_KEYS:
+            points += [(f" at campaign.grid.{name} = {_show(value)}",
+                        scenario.at({**first, name: value})) for value in values[1:]]
+    if first:
+        points[0] = (f" at the grid's first point {_show(first)}", points[0][1])
+    return points
+
+
 
 def _unknown(key: str, value: Any, known: list[str], source: str) -> ScenarioError:
     return ScenarioError(f"{source}: unknown key {key} = {_show(value)}; allowed: "
@@ -793,9 +876,16 @@ def _parse(data: Any, source: str, base: Path | None = None) -> Scenario:
             else:
                 name, kind = keys[key]
                 values[name] = kind.check(value, dotted, source)
+    values["source"] = source
     path_file = values.get("path_file")
     if path_file is not None and base is not None and not Path(path_file).is_absolute():
-        values["path_file"] = str((base / path_file).resolve())  # relative to the scenario
+        try:
+            values["path_file"] = str((base / path_file).resolve())  # relative to the scenario
+        except (OSError, RuntimeError, ValueError) as e:  # RuntimeError: a symlink loop (3.11)
+            reason = ("a symlink loop" if isinstance(e, RuntimeError)
+                      or getattr(e, "errno", None) == errno.ELOOP else _abbreviated(str(e), 120))
+            raise ScenarioError(f"{source}: reference.path = {_show(path_file)} cannot be "
+                                f"resolved: {reason}; allowed: a regular CSV file") from None
     scenario = Scenario(**values)
     _check_consistent(scenario, source)
     return scenario
@@ -878,21 +968,20 @@ def _check_consistent(scenario: Scenario, source: str) -> None:
                 built = (spread, *(getattr(at, key) for key in reference_keys))
                 if built not in problem_built:
                     problem_built.add(built)
-                    reference = at.reference()
-                    samples = getattr(reference, "steps", None)
+                    samples = _reference_samples(at)
                     if at.steps is not None and samples is not None and at.steps > samples:
                         raise ParameterError(
                             f"run.steps = {at.steps} is longer than the reference's {samples} "
                             "samples; a run on a trajectory ends where it ends: leave steps "
                             "out or lower it")
-                    need = 0 if samples is None else limits.trajectory_bytes(
-                        samples, at.horizon, sum(at.orders), len(at.orders))
-                    if need > limits.MAX_MATRIX_BYTES:
-                        raise ParameterError(
-                            f"the reference's {samples:,} samples need about "
-                            f"{limits.format_bytes(need)} of QP windows, more than "
-                            f"{limits.format_bytes(limits.MAX_MATRIX_BYTES)} (rlmpc.limits); "
-                            "use a shorter path, fewer laps or a longer model.ts")
+                    # the controllers are not known yet (a campaign checks its own with
+                    # Scenario.check_sizes): refuse only what none of them can hold
+                    refusals = [_window_refusal(at, name, remedy="whatever the "
+                                                "controllers (this QP is their smallest)")
+                                for name in CONTROLLERS]
+                    if all(refusals):
+                        smallest = min(CONTROLLERS, key=lambda name: _variables(at, name)[0])
+                        raise ParameterError(refusals[CONTROLLERS.index(smallest)])
                     at.problem()
                 at.experiment_config()
                 if at.plant == "mujoco":
@@ -1095,8 +1184,8 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
         raise ScenarioError(f"{source}: unknown scenario file type {show(path.suffix)}; "
                             "allowed: .toml, .yaml, .yml")
     try:
-        with path.open("rb") as file:
-            raw = file.read(limits.MAX_FILE_BYTES + 1)  # never more, whatever the file is
+        # never more than the limit, and only a regular file (a FIFO would block the open)
+        raw = read_regular_file(path, limits.MAX_FILE_BYTES)
         if len(raw) > limits.MAX_FILE_BYTES:
             raise ScenarioError(f"{source}: the scenario file is larger than "
                                 f"{limits.MAX_FILE_BYTES:,} bytes (rlmpc.limits); allowed: a "
@@ -1105,8 +1194,10 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     except (OSError, UnicodeDecodeError, ValueError) as e:
         if isinstance(e, ScenarioError):
             raise
+        reason = (e.strerror if isinstance(e, OSError) and e.strerror and e.errno == 0
+                  else str(e))  # errno 0: read_regular_file's own refusal, in words
         raise ScenarioError(f"{source}: cannot read the scenario file: "
-                            f"{_abbreviated(str(e), 200)}") from None
+                            f"{_abbreviated(reason, 200)}") from None
     data = _read_toml(text, source) if suffix == ".toml" else _read_yaml(text, source)
     return _parse(data, source, path.parent)
 
