@@ -8,7 +8,8 @@ linear system whose matrix moves inside the set
           v \\in [v_{min}, v_{max}],\\ \\omega \\in [\\omega_{min}, \\omega_{max}]\\}
 
 (a polytopic LDI). One gain K and one set Z serve every reference in the envelope if
-``A Z + D subseteq Z`` for every A in it.
+``A_K Z + D subseteq Z`` for every closed loop ``A_K = A + B K`` in it (the image of Z
+under the closed loop: not the Minkowski sum ``A Z + B K Z``, which is larger).
 
 Method (multiplicative uncertainty treated as an additive, state-dependent disturbance, as
 in Langson, Chryssochoos, Rakovic and Mayne 2004 and Fleming, Kouvaritakis and Cannon 2015):
@@ -19,8 +20,10 @@ in Langson, Chryssochoos, Rakovic and Mayne 2004 and Fleming, Kouvaritakis and C
    (v, omega), so the enclosure is exact; under ZOH v enters affinely and omega is gridded,
    each entry's grid range being widened by its Lipschitz bound times half the grid step
    (``|dA/domega| <= Ts e^{|A_c| Ts}``, ``|dB/domega| <= Ts^2/2 e^{|A_c| Ts} |B_c|``).
-2. **Spread.** For y in Z, ``(A - A_mid) y`` lies in the box ``W(Z)`` of half-widths
-   ``R h_Z``, where ``h_Z`` are Z's half-widths (Z is symmetric about 0).
+2. **Spread.** For y in Z, ``|(A - A_mid) y| <= R |y|`` entrywise, so ``(A - A_mid) y``
+   lies in the box ``W(Z)`` of half-widths ``R r_Z`` with ``r_Z,j = max_{y in Z} |y_j| =
+   max(h_Z(e_j), h_Z(-e_j)) = |c_Z,j| + h_j`` (h Z's half-widths about its centre c_Z:
+   with a D not centred at 0, Z is not either, and its centre moves by ``(A - A_mid) c_Z``).
 3. **Fixed point.** Z is Rakovic et al.'s (2005) mRPI approximation for the centre loop
    ``A_mid`` and the disturbance ``D + W``; W is grown until ``W(Z) <= W`` (a few
    iterations). Then ``A y + d in A_mid Z + W(Z) + D subseteq Z``: Z is RPI for every A of
@@ -31,11 +34,12 @@ The certificate is checked exactly, twice: (a) the containment for the centre lo
 ``W(Z) <= W`` componentwise, which is sufficient for the whole envelope; (b) independently,
 ``A_K,i Z + D subseteq Z`` on every facet of Z for each of the envelope's four vertices,
 which under Euler is also sufficient by convexity (the set is their convex hull) and under
-ZOH is necessary. With a constant reference the envelope is a point, R = 0, W = 0 and Z is
-exactly the paper's tube.
+ZOH is necessary: a vertex that fails is a counterexample, and the design raises. With a
+constant reference the envelope is a point, R = 0, W = 0 and Z is exactly the paper's tube.
 
 The tightening follows the feedforward: ``E - Z``, ``U(k) - K Z = [w_min - w_ff(k) +
-h_KZ, w_max - w_ff(k) - h_KZ]``, and input steps ``[-s, s] - (K (A_mid - I) Z + K (D + W))``
+h_KZ(-e_l), w_max - w_ff(k) - h_KZ(e_l)]`` per wheel l (the two differ by ``2 K_l c_Z``
+when Z is not centred at 0), and input steps ``[-s, s] - (K (A_mid - I) Z + K (D + W))``
 shifted by the feedforward's own step (see :mod:`rlmpc.sets.tube`).
 """
 
@@ -182,7 +186,11 @@ class EnvelopeTube:
         vertex_checks: certificate (b), one per vertex.
         iterations: fixed-point iterations used.
         error_lower, error_upper: E - Z.
-        feedback_margin: h_KZ per wheel: U(k) - K Z is U(k) shrunk by it on both sides.
+        feedback_margin: per wheel, the larger of h_KZ(e_l) and h_KZ(-e_l): U(k) shrunk by
+            it on both sides lies inside U(k) - K Z (equal to it when Z is centred at 0).
+        feedback_lower_margin, feedback_upper_margin: h_KZ(-e_l) and h_KZ(e_l):
+            ``U(k) - K Z = [lower + h_KZ(-e_l), upper - h_KZ(e_l)]`` exactly
+            (:meth:`feedback_bounds`).
         step_lower, step_upper: the nominal input-step box (Np, m) before the feedforward's
             own step is taken off, or None without an acceleration limit.
     """
@@ -202,6 +210,13 @@ class EnvelopeTube:
     feedback_margin: FloatArray
     step_lower: FloatArray | None = None
     step_upper: FloatArray | None = None
+    feedback_lower_margin: FloatArray | None = None  # None: feedback_margin (centred Z)
+    feedback_upper_margin: FloatArray | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("feedback_lower_margin", "feedback_upper_margin"):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, self.feedback_margin)
 
     @property
     def z(self) -> Zonotope:
@@ -209,8 +224,11 @@ class EnvelopeTube:
 
     @property
     def invariant(self) -> bool:
-        """Certificate (a) holds: Z is RPI for every A of the envelope."""
-        return self.check.invariant and self.spread_covered
+        """Both certificates hold: (a) Z is RPI for every A of the envelope, and (b) no
+        vertex of the envelope violates ``A_K Z + D subseteq Z`` (vertex_margin <= its
+        tolerance)."""
+        return (self.check.invariant and self.spread_covered
+                and all(check.invariant for check in self.vertex_checks))
 
     @property
     def vertex_margin(self) -> float:
@@ -227,9 +245,10 @@ class EnvelopeTube:
 
     def feedback_bounds(self, problem: TrackingProblem, start: int,
                         count: int) -> tuple[FloatArray, FloatArray]:
-        """U(k) - K Z for k = start..start+count-1, shape (count, 2) each."""
+        """U(k) - K Z for k = start..start+count-1, shape (count, 2) each: the lower bounds
+        raised by h_KZ(-e_l), the upper ones lowered by h_KZ(e_l)."""
         lower, upper = problem.feedback_bounds_along(start, count)
-        return lower + self.feedback_margin, upper - self.feedback_margin
+        return lower + self.feedback_lower_margin, upper - self.feedback_upper_margin
 
 
 def profile_limits(limits: SpeedLimits, tube: EnvelopeTube, ts: float,
@@ -252,6 +271,12 @@ def profile_limits(limits: SpeedLimits, tube: EnvelopeTube, ts: float,
     return replace(limits, wheel_margin=margin, acceleration_share=share)
 
 
+def _reach(z: Zonotope) -> FloatArray:
+    """``max_{y in Z} |y_j|`` per component: ``max(h_Z(e_j), h_Z(-e_j)) = |c_j| + h_j``."""
+    identity = np.eye(z.dim)
+    return np.maximum(z.support(identity), z.support(-identity))
+
+
 def _with_spread(d: Zonotope, spread: FloatArray) -> Zonotope:
     if not np.any(spread > 0.0):
         return d  # a point envelope: exactly the paper's D
@@ -271,8 +296,9 @@ def design_envelope_tube(problem: TrackingProblem, envelope: SpeedEnvelope,
     tightened steps (to learn the margin a profile must leave).
 
     Raises SetComputationError if the fixed point is not reached (the envelope is too wide
-    for one K) and EmptyTightenedSetError if a tightened set is empty; both name the
-    envelope and suggest a slower profile.
+    for one K) or a certificate fails (at the centre loop, or at a vertex of the envelope:
+    a vertex that fails is a model of the envelope Z is not invariant for), and
+    EmptyTightenedSetError if a tightened set is empty; each names the envelope.
     """
     if verification not in ("certificate", "facets"):
         raise ParameterError(
@@ -285,7 +311,7 @@ def design_envelope_tube(problem: TrackingProblem, envelope: SpeedEnvelope,
     rpi = None
     for iteration in range(1, max_iterations + 1):
         rpi = minimal_rpi_approximation(a_mid, _with_spread(d, spread), epsilon, flat_inflation)
-        needed = radius @ rpi.set.halfwidths()
+        needed = radius @ _reach(rpi.set)
         if np.all(needed <= spread):
             break
         if np.any(rpi.set.halfwidths() > problem.error_limit):
@@ -308,16 +334,28 @@ def design_envelope_tube(problem: TrackingProblem, envelope: SpeedEnvelope,
             "epsilon or report this model")
     z = rpi.set
     vertex_checks = check_envelope_vertices(gain, z, d, model, envelope)
+    worst = max(vertex_checks, key=lambda vertex: vertex.max_violation)
+    if not worst.invariant:
+        corner = vertex_checks.index(worst)
+        v, w = envelope.vertices[corner]
+        raise SetComputationError(
+            f"Z fails A_K Z + D in Z at the envelope vertex (v, omega) = ({v:.4g}, {w:.4g}) by "
+            f"{worst.max_violation:.3g} (> {worst.tolerance:g}) for {named}; use a narrower "
+            "envelope or report this model")
     error_lower, error_upper = tighten_box(
         -problem.error_limit, problem.error_limit, z, "E - Z", f"the tube for {named}")
-    margin = z.linear_map(gain).support(np.eye(gain.shape[0]))
+    wheels = np.eye(gain.shape[0])
+    feedback = z.linear_map(gain)
+    upper_margin, lower_margin = feedback.support(wheels), feedback.support(-wheels)
+    margin = np.maximum(upper_margin, lower_margin)
     samples = getattr(model.reference, "steps", 1) if samples is None else samples
     step_lower = step_upper = None
     limit = problem.wheel_step_limit
     if limit is not None:
         step_lower, step_upper = step_tightening(limit, gain, a_mid, z, widened, horizon)
     tube = EnvelopeTube(envelope, gain, a_mid, radius, rpi, spread, check, True, vertex_checks,
-                        iteration, error_lower, error_upper, margin, step_lower, step_upper)
+                        iteration, error_lower, error_upper, margin, step_lower, step_upper,
+                        lower_margin, upper_margin)
     if check_feedforward:
         _check_feedforward(problem, tube, samples, horizon, named)
     return tube
@@ -328,8 +366,8 @@ def _check_feedforward(problem: TrackingProblem, tube: EnvelopeTube, samples: in
     """u = 0 lies inside U(k) - K Z at every sample, and the feedforward's own steps inside
     the tightened step box; else EmptyTightenedSetError naming the sample."""
     model, margin = problem.model, tube.feedback_margin
-    lower, upper = problem.feedback_bounds_along(0, samples)
-    free = np.minimum(-(lower + margin), upper - margin)  # room of u = 0 inside U(k) - K Z
+    lower, upper = tube.feedback_bounds(problem, 0, samples)
+    free = np.minimum(-lower, upper)  # room of u = 0 inside U(k) - K Z
     if np.any(free <= 0.0):
         k = int(np.unravel_index(int(np.argmin(free)), free.shape)[0])
         feedforward = model.feedforward_along(k, 1)[0]
