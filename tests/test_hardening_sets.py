@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
+from rlmpc import limits
+from rlmpc.cli import main
 from rlmpc.control.envelope import (
     EnvelopeTube,
     centre_regulator,
@@ -21,8 +23,11 @@ from rlmpc.control.envelope import (
 from rlmpc.errors import RlmpcError, SetComputationError
 from rlmpc.model.problem import TrackingProblem
 from rlmpc.model.reference import SpeedEnvelope
+from rlmpc.sets import mrpi as mrpi_module
+from rlmpc.sets import zonotope as zonotope_module
 from rlmpc.sets.zonotope import Zonotope
-from rlmpc.studies.scenario import load_scenario
+from rlmpc.studies.experiment import build_controller
+from rlmpc.studies.scenario import load_scenario, paper_scenario
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 NON_CENTRED_D = Zonotope.box([-0.005, 0.0, -0.015], [0.025, 0.0, 0.015])
@@ -187,3 +192,81 @@ def test_every_shifted_box_is_certified_or_refused() -> None:
         assert tube.invariant and tube.vertex_margin <= TOLERANCE
         outcomes.append("certified")
     assert "certified" in outcomes
+
+
+# ------------------------------------------------------------- set sizes bounded before built
+
+
+TINY = "[reference]\nradius=1e-9"  # a circle of 1e-9 m: A_K barely stable, s = 939
+
+
+def test_the_limits_estimate_is_the_count_it_claims() -> None:
+    from math import comb
+
+    assert limits.facet_bytes(3, 2817) == 8 * 2 * comb(2817, 2) * (3 + 2817)
+    assert limits.facet_bytes(2, 10) == 8 * 2 * 10 * 12
+    assert limits.facet_bytes(3, limits.MAX_ZONOTOPE_GENERATORS) <= limits.MAX_MATRIX_BYTES
+
+
+def test_a_degenerate_scenario_is_refused_before_its_tube_set_is_built(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    assert path.stat().st_size == 23
+    scenario = load_scenario(path)
+    built: list[int] = []
+    real = mrpi_module.Zonotope
+
+    def counted(center: object, generators: np.ndarray) -> Zonotope:
+        built.append(np.shape(generators)[1])
+        assert np.shape(generators)[1] <= limits.MAX_ZONOTOPE_GENERATORS, "built a huge Z"
+        return real(center, generators)
+
+    monkeypatch.setattr(mrpi_module, "Zonotope", counted)
+    with pytest.raises(SetComputationError) as caught:
+        build_controller("robust_lmpc", scenario.problem(), scenario.experiment_config())
+    message = str(caught.value)
+    assert "\n" not in message and len(message) <= 600, message
+    for part in ("2,817 generators", "s = 939", "MAX_ZONOTOPE_GENERATORS", "179 GB"):
+        assert part in message, (part, message)
+    assert built == [3]  # only the inflated D' (3 generators): refused before Z was made
+
+
+def test_a_degenerate_scenario_on_the_command_line(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rlmpc: error: "), captured.err[:1000]
+    assert "MAX_ZONOTOPE_GENERATORS" in lines[0], lines[0]
+    assert captured.out == "" and not out.exists()
+
+
+@pytest.mark.parametrize(("dimension", "generators"), [(3, 600), (4, 200), (3, 2817)])
+def test_a_facet_form_past_the_memory_limit_is_refused_before_enumeration(
+        monkeypatch: pytest.MonkeyPatch, dimension: int, generators: int) -> None:
+    rng = np.random.default_rng(0)
+    z = Zonotope(np.zeros(dimension), rng.normal(size=(dimension, generators)))
+
+    def refuse(*_: object, **__: object) -> None:
+        raise AssertionError("enumerated facets past the limit")
+
+    monkeypatch.setattr(zonotope_module.np, "cross", refuse)
+    monkeypatch.setattr(zonotope_module, "combinations", refuse)
+    with pytest.raises(SetComputationError) as caught:
+        z.facets()
+    message = str(caught.value)
+    estimate = limits.format_bytes(limits.facet_bytes(dimension, generators))
+    assert f"{generators:,} generators" in message and estimate in message, message
+    assert "MAX_MATRIX_BYTES" in message, message
+
+
+def test_the_finest_epsilon_still_builds_the_papers_tube() -> None:
+    scenario = replace(paper_scenario(), epsilon=limits.MIN_EPSILON)
+    controller = build_controller("robust_lmpc", scenario.problem(),
+                                  scenario.experiment_config())
+    assert controller.tube.z.order <= limits.MAX_ZONOTOPE_GENERATORS
+    assert controller.tube.check.invariant

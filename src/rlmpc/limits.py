@@ -18,7 +18,10 @@ MAX_INPUTS                 16 [2]           inputs m of a Laguerre basis
 MAX_DECISION_VARIABLES     1,000 [4; 30]    sum_j N_j; MPC's pulse basis has m Np, so a
                                             scenario's Np is at most 500
 MAX_MATRIX_BYTES           1e9              float64 matrices of one controller (estimated;
-                                            along a trajectory, its QP windows)
+                                            along a trajectory, its QP windows); also the
+                                            facet form of a zonotope (facet_bytes)
+MAX_ZONOTOPE_GENERATORS    400 [90; 120]    generators of the tube set Z (s terms of
+                                            A_K^i D' times the generators of D')
 MAX_STEPS                  2,000,000 [160]  samples of one closed-loop run
 MAX_RUNS                   1,000,000        Monte Carlo runs per grid point
 MAX_CAMPAIGN_ROWS          10,000,000       runs x grid points x controllers
@@ -49,6 +52,8 @@ SHOWN_CHARACTERS           80               characters of a value echoed in a me
 
 from __future__ import annotations
 
+import math
+
 __all__ = [
     "BYTES_PER_STEP", "MAX_CAMPAIGN_ROWS", "MAX_CHUNKS", "MAX_DECISION_VARIABLES",
     "MAX_FILE_BYTES", "MAX_FRICTION", "MAX_GRID_POINTS", "MAX_PHYSICAL",
@@ -57,8 +62,8 @@ __all__ = [
     "MAX_PATH_FILE_ROWS", "MAX_PATH_LINE_CHARACTERS", "MAX_PATH_POINTS",
     "MAX_RUNS", "MAX_SEED", "MAX_STEPS",
     "MAX_TIME", "MAX_WEIGHT", "MAX_WHEEL_SPEED", "MAX_WORKERS", "MAX_YAML_MERGED",
-    "MIN_EPSILON", "SHOWN_CHARACTERS", "basis_bytes", "experiment_bytes", "format_bytes",
-    "trajectory_bytes",
+    "MAX_ZONOTOPE_GENERATORS", "MIN_EPSILON", "SHOWN_CHARACTERS", "basis_bytes",
+    "experiment_bytes", "facet_bytes", "format_bytes", "trajectory_bytes",
 ]
 
 MAX_HORIZON = 5_000
@@ -66,6 +71,11 @@ MAX_LAGUERRE_ORDER = 500
 MAX_INPUTS = 16
 MAX_DECISION_VARIABLES = 1_000
 MAX_MATRIX_BYTES = 1_000_000_000
+# The tube set Z in R^3 has up to p (p - 1) facets: 400 generators keep its facet form and one
+# support evaluation over it within 0.52 GB (facet_bytes); the paper's Z has 90, the
+# figure-eight's 120, and 201 and 320 at the finest epsilon (MIN_EPSILON). A degenerate scenario (a 1e-9 m circle: A_K's spectral radius near 1)
+# asked for 2,817 and 2.33 GiB.
+MAX_ZONOTOPE_GENERATORS = 400
 MAX_STEPS = 2_000_000
 MAX_RUNS = 1_000_000
 MAX_CAMPAIGN_ROWS = 10_000_000
@@ -125,6 +135,15 @@ def trajectory_bytes(samples: int, horizon: int, variables: int, inputs: int = 2
     per_window = (rows * (5 * variables + 4 * (_STATES + inputs) + 6)
                   + horizon * _STATES * (_STATES + variables))
     return 8 * samples * qps * per_window
+
+
+def facet_bytes(dimension: int, generators: int) -> int:
+    """Estimated memory (bytes) of the facet form of a zonotope of p = ``generators``
+    generators in R^n, n = ``dimension``: its up to ``2 C(p, n - 1)`` facet normals (n
+    floats each) and one support evaluation over them (``|F G|``, p floats each), float64.
+    An upper bound (parallel generators share facets); checked before any facet is built."""
+    candidates = 2 * math.comb(max(generators, 0), max(dimension - 1, 0))
+    return 8 * candidates * (dimension + generators)
 
 
 def experiment_bytes(steps: int) -> int:

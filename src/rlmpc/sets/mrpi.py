@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import limits
 from .._checks import FloatArray, check_positive
 from ..errors import ParameterError, SetComputationError
 from .zonotope import Zonotope
@@ -108,8 +109,10 @@ def minimal_rpi_approximation(
 ) -> MinimalRPIApproximation:
     """Algorithm 1 of Rakovic et al. (2005) on a zonotope W, flat or not.
 
-    Raises SetComputationError if rho(A_K) >= 1 or the loop does not converge in
-    ``max_terms`` terms.
+    Raises SetComputationError if rho(A_K) >= 1, the loop does not converge in
+    ``max_terms`` terms, or the set would have more than
+    ``rlmpc.limits.MAX_ZONOTOPE_GENERATORS`` generators (checked before it is built; the
+    message gives the memory its facet form would take).
     """
     epsilon = check_positive(epsilon, "epsilon")
     flat_inflation = check_positive(flat_inflation, "flat_inflation")
@@ -159,6 +162,16 @@ def minimal_rpi_approximation(
         raise SetComputationError(
             f"epsilon-mRPI did not converge in {max_terms} terms (alpha = {alphas[-1]:.3g}); "
             "raise epsilon or max_terms"
+        )
+    count = s * spread.shape[1]
+    if count > limits.MAX_ZONOTOPE_GENERATORS:
+        raise SetComputationError(
+            f"the tube set would have {count:,} generators (s = {s:,} terms of "
+            f"{spread.shape[1]} each; alpha = {alpha:.3g}), more than "
+            f"{limits.MAX_ZONOTOPE_GENERATORS:,} (rlmpc.limits.MAX_ZONOTOPE_GENERATORS): its "
+            f"facet form could take up to {limits.format_bytes(limits.facet_bytes(n, count))}"
+            f" (estimated); A_K is barely stable (spectral radius {rho:.6g}): raise epsilon, "
+            "or use a faster reference (near v_r = 0 the error model is nearly uncontrollable)"
         )
     powers = np.array(terms[:s])  # A_K^i, i < s
     scale = 1.0 / (1.0 - alpha)

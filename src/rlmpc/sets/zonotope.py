@@ -13,6 +13,7 @@ linear image of a slip box), and so is every truncated minimal-RPI sum
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from itertools import combinations
@@ -20,9 +21,10 @@ from itertools import combinations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import limits
 from .._checks import FloatArray, as_matrix, as_vector, show
 from ..affine import max_products_into
-from ..errors import ParameterError
+from ..errors import ParameterError, SetComputationError
 
 __all__ = ["Zonotope"]
 
@@ -120,13 +122,23 @@ class Zonotope:
         independent generators; every such normal (and its negative) is a facet. Raises
         for a lower-dimensional zonotope, whose half-space form needs equalities.
 
-        Computed once per zonotope (it is immutable); the arrays are read-only.
+        Computed once per zonotope (it is immutable); the arrays are read-only. Raises
+        SetComputationError, before anything is enumerated, when the estimated memory
+        (:func:`rlmpc.limits.facet_bytes`) is past ``rlmpc.limits.MAX_MATRIX_BYTES``.
         """
         return self._facet_form
 
     @cached_property
     def _facet_form(self) -> tuple[FloatArray, FloatArray]:
         n = self.dim
+        need = limits.facet_bytes(n, self.order)
+        if need > limits.MAX_MATRIX_BYTES:
+            raise SetComputationError(
+                f"the facet form of a zonotope of {self.order:,} generators in R^{n} "
+                f"(up to {2 * math.comb(self.order, n - 1):,} facets) could take up to "
+                f"{limits.format_bytes(need)} (estimated), more than "
+                f"{limits.format_bytes(limits.MAX_MATRIX_BYTES)} (rlmpc.limits."
+                "MAX_MATRIX_BYTES); use fewer generators (for a tube, a larger epsilon)")
         if self.affine_rank() < n:
             raise ParameterError(
                 f"zonotope of dimension {self.affine_rank()} in R^{n} has no bounded "
