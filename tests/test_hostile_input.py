@@ -40,6 +40,8 @@ from rlmpc import (
 )
 from rlmpc._checks import check_finite_scalar, show
 from rlmpc.cli import main
+from rlmpc.errors import PathError
+from rlmpc.model.trajectory import Trajectory, trajectory_from_csv
 from rlmpc.studies.scenario import GRID_KEYS, Scenario
 
 MAX_MESSAGE = 600  # characters of a message, beside the file's name
@@ -600,6 +602,7 @@ def test_yaml_tags_execute_nothing(tmp_path: Path) -> None:
 
 
 FUZZ_EXAMPLES = int(os.environ.get("RLMPC_FUZZ_EXAMPLES", "150"))
+_PATH_LIMITS = Scenario().speed_limits()
 _SCHEMA_KEYS = {section: list(table) for section, table in Scenario().as_dict().items()}
 _SCHEMA_KEYS["campaign"] = ["seed", "initial_error_low", "initial_error_high", "grid"]
 _SCHEMA_KEYS.setdefault("campaign.grid", list(GRID_KEYS))
@@ -784,4 +787,54 @@ def test_fuzz_load_scenario(tmp_path_factory: pytest.TempPathFactory,
             event("refused: " + next((k for k in kinds if k in str(e)), "other"))
         else:
             assert isinstance(scenario, Scenario)
+            event("accepted")
+
+
+# --------------------------------------------------------------------------- path files
+
+
+_PATH_TEXTS = ["x,y\n0,0\n2,0.5\n4,0\n6,1\n", "t,x,y,theta\n0,0,0,0\n1,0.3,0,0\n2,0.6,0,0\n",
+               "0,0\n1,0\n1,1\n0,1\n"]
+_PATH_INSERTS = st.sampled_from(["\0", "\"", ",", "\n", "\r", "#", "nan", "inf", "1e308", "-1e308",
+                                 "1" * 200, "x", "\ufeff", "\u2028", "\x0c", ";", "1e4",
+                                 "9" * 400, ",,,,", "\"\n\"", "0,0\n" * 30])
+
+
+@st.composite
+def _path_bytes(draw: st.DrawFn) -> bytes:
+    """A path file: a valid CSV mutated (cuts, inserts, repeated lines), or random bytes."""
+    if draw(st.integers(0, 9)) == 0:
+        return draw(st.binary(max_size=200))
+    text = draw(st.sampled_from(_PATH_TEXTS))
+    for _ in range(draw(st.integers(0, 6))):
+        at = draw(st.integers(0, len(text)))
+        kind = draw(st.integers(0, 2))
+        if kind == 0:
+            text = text[:at] + text[at + draw(st.integers(1, 10)):]
+        elif kind == 1:
+            text = text[:at] + draw(_PATH_INSERTS | st.text(max_size=4)) + text[at:]
+        else:
+            text = text * draw(st.integers(1, 3))
+    return text.encode("utf-8", errors="surrogatepass")
+
+
+@settings(max_examples=FUZZ_EXAMPLES, deadline=None, derandomize="CI" in os.environ,
+          suppress_health_check=list(HealthCheck))
+@given(_path_bytes(), st.booleans())
+def test_fuzz_path_files(tmp_path_factory: pytest.TempPathFactory, content: bytes,
+                         closed: bool) -> None:
+    """trajectory_from_csv returns a Trajectory or raises a one-line PathError that starts
+    with the file's name: nothing else (no other exception, no warning), whatever it holds."""
+    path = tmp_path_factory.mktemp("path") / "p.csv"
+    path.write_bytes(content)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        try:
+            trajectory = trajectory_from_csv(path, 0.2, _PATH_LIMITS, closed)
+        except PathError as e:
+            message = _one_line(str(e), str(path))
+            assert message.startswith(f"{path}: "), message
+            event("refused")
+        else:
+            assert isinstance(trajectory, Trajectory)
             event("accepted")

@@ -1065,15 +1065,20 @@ def trajectory_from_csv(path: str | os.PathLike[str], ts: float, limits: SpeedLi
     where, rows, lines = _read_rows(path)
     data = np.array(rows)
     label = os.path.splitext(os.path.basename(where[:-2]))[0]
-    if data.shape[1] == 2:
-        array = _check_points(data, bool(closed), where, lines)
-        return _spline_trajectory(array, ts, limits, bool(closed), where, label)
 
     def row(j: int) -> str:
         return f"row {lines[j]}"
 
-    return _timed(data[:, 0], data[:, 1:], ts, limits, bool(closed), where, row, label,
-                  "slow the file's timing down or give x, y rows to be timed")
+    try:
+        if data.shape[1] == 2:
+            array = _check_points(data, bool(closed), where, lines)
+            return _spline_trajectory(array, ts, limits, bool(closed), where, label)
+        return _timed(data[:, 0], data[:, 1:], ts, limits, bool(closed), where, row, label,
+                      "slow the file's timing down or give x, y rows to be timed")
+    except ParameterError as e:  # e.g. from the speed profile: every refusal names the file
+        if str(e).startswith(where):
+            raise
+        raise PathError(f"{where}{e}") from None
 
 
 def timed_trajectory(times: ArrayLike, poses: ArrayLike, ts: float, limits: SpeedLimits,
