@@ -82,13 +82,26 @@ def test_figure_eight_figures_and_targets(quick_bench):
     assert 0 < low < high
     targets = {t["target"]: t for t in content["targets"]}
     for what, bound in (("robust LMPC figure_eight median / paper median", "<= 2"),
-                        ("CVXPY / ours, figure_eight", ">= 100"),
+                        ("CVXPY / ours, figure_eight", ">= 1000"),
                         ("envelope tube design, figure_eight (ms)", "<= 100"),
                         ("RobustLMPC construction, figure_eight (ms)", "reported")):
         assert targets[what]["bound"] == bound
     assert targets["envelope tube design, figure_eight (ms)"]["measured"] == \
         design["envelope_tube_ms"]
     assert "do-mpc / ours, figure_eight" not in targets
+
+
+def test_the_native_and_python_steps_and_the_exported_c_loop_are_measured(quick_bench):
+    _, content = quick_bench
+    for scenario in content["scenarios"].values():
+        ratios = scenario["ratios"]["python_over_native"]
+        assert ratios["robust_lmpc"] > 0 and ratios["lmpc"] > 0
+    exported = content["exported"]
+    if "missing" not in exported:  # no compiler: reported as missing, never dropped
+        assert exported["steps"] == 160 * exported["repeats"] and exported["mean_step_s"] > 0
+        assert exported["worst_difference"] <= 1e-9
+    targets = {t["target"]: t for t in content["targets"]}
+    assert targets["exported C step in a C loop / DAQP's own solve time, paper"]["bound"] == "<= 3"
 
 
 def test_peers_solving_the_same_qp_agree_with_ours(quick_bench):

@@ -407,6 +407,7 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     from .studies.experiment import run_experiment, total_steps
     from .studies.report import summary, terminal_table, write_report
 
+    scenario.check_sizes()  # the four controllers' QP windows, before anything is built
     config = scenario.experiment_config()  # validates the run settings first
     problem = scenario.problem()
     tqdm.monitor_interval = 0  # no monitor thread competing with the timed steps

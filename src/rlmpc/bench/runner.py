@@ -39,6 +39,7 @@ import importlib.metadata
 import json
 import os
 import platform
+import re
 import tempfile
 import time
 from collections.abc import Callable
@@ -50,7 +51,7 @@ import numpy as np
 
 from .._checks import FloatArray
 from ..affine import NATIVE
-from ..control.controller import ControlStep, RobustLMPC, design_tube
+from ..control.controller import LMPC, ControlStep, RobustLMPC, design_tube
 from ..control.envelope import design_envelope_tube
 from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
@@ -75,7 +76,8 @@ PAPER_STEP_TIME = 0.052  # s, robust LMPC per step in the paper (MATLAB + MPT3)
 ACTIVE_TOLERANCE = 1e-7  # a constraint row within this of its bound counts as active
 AGREEMENT_TOLERANCE = 1e-6  # rad/s, first input of a peer solving the same QP
 
-OURS = ("robust_lmpc", "lmpc", "mpc", "tube_mpc", "robust_lmpc_estimating")
+OURS = ("robust_lmpc", "lmpc", "mpc", "tube_mpc", "robust_lmpc_estimating",
+        "robust_lmpc_python", "lmpc_python")
 PEERS = ("cvxpy_robust_lmpc", "qpsolvers_quadprog_robust_lmpc", "do_mpc_nmpc")
 TRAJECTORY_PEERS = ("cvxpy_robust_lmpc",)  # the peers that solve a time-varying problem
 FIGURE_EIGHT = (6.0, 60.0, 0.2)  # size (m), period (s), Ts (s): 300 samples, one lap
@@ -88,6 +90,8 @@ DESCRIPTIONS = {
     "tube_mpc": "ours: standard tube MPC (pulse basis), same solver",
     "robust_lmpc_estimating": "ours: robust LMPC with online slip estimation (no re-design "
                               "in the timed steps)",
+    "robust_lmpc_python": "ours: robust LMPC, the Python step (native=False), the reference",
+    "lmpc_python": "ours: LMPC, the Python step (native=False)",
     "cvxpy_robust_lmpc": "peer: the robust LMPC QP (on a trajectory: each sample's window) "
                          "as a parametrised CVXPY problem",
     "qpsolvers_quadprog_robust_lmpc": "peer: the same QP through qpsolvers + quadprog",
@@ -109,6 +113,8 @@ class BenchConfig:
         agreement_steps: closed-loop steps on which peers' first inputs are compared.
         design_repeats: offline designs timed (median reported).
         simulation_steps: steps of the throughput run (plant and recording included).
+        export_repeats: replays of the paper's 160-step closed loop by the exported C
+            controller in its timing loop.
         seed: seed of the disturbance sequences.
         peers: whether to run the peers (they need the ``bench`` extra).
     """
@@ -120,12 +126,13 @@ class BenchConfig:
     agreement_steps: int = 200
     design_repeats: int = 30
     simulation_steps: int = 4000
+    export_repeats: int = 100
     seed: int = 0
     peers: bool = True
 
     def __post_init__(self) -> None:
         for name in ("steps", "peer_steps", "block", "agreement_steps", "design_repeats",
-                     "simulation_steps"):
+                     "simulation_steps", "export_repeats"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ParameterError(f"{name} must be an integer >= 1, got {value!r}")
@@ -134,7 +141,7 @@ class BenchConfig:
 
 
 QUICK = BenchConfig(steps=120, peer_steps=12, warm_up=10, block=40, agreement_steps=25,
-                    design_repeats=3, simulation_steps=300)
+                    design_repeats=3, simulation_steps=300, export_repeats=2)
 """A smoke run: every entry and output, few steps (figures are not meaningful)."""
 
 
@@ -322,7 +329,9 @@ class _DaqpFloor:
 def _our_controllers(problem: TrackingProblem) -> dict[str, Any]:
     config = ExperimentConfig()  # the paper's Laguerre network and horizon
     out = {name: build_controller(name, problem, config) for name in OURS
-           if name != "robust_lmpc_estimating"}
+           if name not in ("robust_lmpc_estimating", "robust_lmpc_python", "lmpc_python")}
+    out["robust_lmpc_python"] = RobustLMPC(problem, native=False)
+    out["lmpc_python"] = LMPC(problem, native=False)
     # The estimator runs at every step; on the linear plant its "slip" only reflects d, so
     # re-designs (each the offline design, timed in "design") are kept out of the per-step
     # figure by a redesign step no estimate reaches.
@@ -461,6 +470,8 @@ def _ratios(entries: dict[str, Any]) -> dict[str, Any]:
         "mpc_over_lmpc_inside_solver": (
             entries["mpc"]["solver_reported_median_s"] / entries["lmpc"]["solver_reported_median_s"]),
         "tube_mpc_over_robust_lmpc": ratio("tube_mpc", "robust_lmpc"),
+        "python_over_native": {"robust_lmpc": ratio("robust_lmpc_python", "robust_lmpc"),
+                               "lmpc": ratio("lmpc_python", "lmpc")},
         "estimating_over_robust_lmpc": ratio("robust_lmpc_estimating", "robust_lmpc"),
         "paper_over_ours": {"value": PAPER_STEP_TIME / ours, "cross_machine": True,
                             "note": "the paper's 0.052 s is MATLAB + MPT3 on another machine"},
@@ -611,9 +622,40 @@ def run_benchmark(config: BenchConfig | None = None,
                                                           config.design_repeats),
             "simulation": _throughput(scenarios["paper"].problem, config.simulation_steps,
                                       config.seed),
+            "exported": _exported_step(scenarios["paper"].problem, config.export_repeats),
         }
     content["targets"] = _targets(content)
     return content
+
+
+def _exported_step(problem: TrackingProblem, repeats: int) -> dict[str, Any]:
+    """The exported robust LMPC (double) timed in a C loop on the host: its test program
+    replays the paper's closed loop ``repeats`` times; mean time per step. Reported as
+    missing (with the reason) where no C compiler or make is found."""
+    import shutil
+    import subprocess
+    import tempfile
+
+    from ..export.codegen import export_controller
+
+    if shutil.which("cc") is None or shutil.which("make") is None:
+        return {"missing": "needs cc and make"}
+    with tempfile.TemporaryDirectory() as folder:
+        out = Path(folder) / "export"
+        export_controller(RobustLMPC(problem, native=False), out)
+        flags = f"EXTRA_CFLAGS=-DTEST_REPEAT={repeats}"
+        built = subprocess.run(["make", "-s", "-C", str(out), flags, "all"],
+                               capture_output=True, text=True, timeout=600)
+        if built.returncode != 0:
+            return {"missing": f"the export did not build: {built.stderr[-300:]}"}
+        run = subprocess.run([str(out / "build" / "test_controller")], capture_output=True,
+                             text=True, timeout=600)
+    found = re.search(r"worst (\S+) .* ticks (\d+)", run.stdout)
+    if run.returncode != 0 or found is None:
+        return {"missing": f"the export's test program failed: {run.stdout[-300:]}"}
+    steps = 160 * repeats
+    return {"steps": steps, "mean_step_s": int(found.group(2)) * 1e-9 / steps,
+            "worst_difference": float(found.group(1)), "repeats": repeats}
 
 
 def total_progress(config: BenchConfig) -> int:
@@ -636,12 +678,17 @@ def _targets(content: dict[str, Any]) -> list[dict[str, Any]]:
          1e6 * stress["entries"]["robust_lmpc"]["median_s"], "<=", 30.0),
         ("paper 0.052 s / our median (cross-machine)",
          paper["ratios"]["paper_over_ours"]["value"], ">=", 2600.0),
-        ("robust LMPC / bare DAQP call, paper",
-         paper["ratios"]["ours_over_floor"]["robust_lmpc/daqp_call"], "<=", 3.0),
-        ("robust LMPC / bare DAQP call, stress",
-         stress["ratios"]["ours_over_floor"]["robust_lmpc/daqp_call"], "<=", 3.0),
-        ("LMPC speed-up over standard MPC, stress", stress["ratios"]["mpc_over_lmpc"], ">=",
-         1.5),
+        ("robust LMPC (native step) / bare DAQP call from Python, paper",
+         paper["ratios"]["ours_over_floor"]["robust_lmpc/daqp_call"], "<=", 1.0),
+        ("robust LMPC (native step) / bare DAQP call from Python, stress",
+         stress["ratios"]["ours_over_floor"]["robust_lmpc/daqp_call"], "<=", 1.0),
+        ("robust LMPC Python step / native step, paper",
+         paper["ratios"]["python_over_native"]["robust_lmpc"], "", None),
+        ("exported C step in a C loop / DAQP's own solve time, paper",
+         (content["exported"]["mean_step_s"] / paper["entries"]["daqp_inside"]["median_s"])
+         if "mean_step_s" in content["exported"] else None, "<=", 3.0),
+        ("LMPC speed-up over standard MPC (native step), stress",
+         stress["ratios"]["mpc_over_lmpc"], ">=", 2.0),
         ("robust LMPC with slip estimation / robust LMPC, paper",
          paper["ratios"]["estimating_over_robust_lmpc"], "<=", 1.5),
         ("robust LMPC with slip estimation / robust LMPC, stress",
@@ -654,14 +701,14 @@ def _targets(content: dict[str, Any]) -> list[dict[str, Any]]:
         ("RobustLMPC construction, figure_eight (ms)",
          content["design_figure_eight"]["controller_ms"], "", None),
         ("closed-loop simulation (steps/s)",
-         content["simulation"]["steps_per_s_median"], ">=", 30_000.0),
+         content["simulation"]["steps_per_s_median"], ">=", 200_000.0),
     ]
     for name, scenario in scenarios.items():
         peers = scenario["ratios"]["peer_over_ours"]
         if "cvxpy_robust_lmpc" in peers:
-            rows.append((f"CVXPY / ours, {name}", peers["cvxpy_robust_lmpc"], ">=", 100.0))
+            rows.append((f"CVXPY / ours, {name}", peers["cvxpy_robust_lmpc"], ">=", 1000.0))
         if "do_mpc_nmpc" in peers:
-            rows.append((f"do-mpc / ours, {name}", peers["do_mpc_nmpc"], ">=", 1000.0))
+            rows.append((f"do-mpc / ours, {name}", peers["do_mpc_nmpc"], ">=", 3000.0))
     out = []
     for what, value, sense, bound in rows:
         if bound is None:  # reported, not a target

@@ -736,10 +736,11 @@ class RobustLMPC(_Controller):
                 problem, samples.envelope, self.lqr, steps, epsilon, flat_inflation,
                 verification, samples=samples.windows + steps)
             self.tube = envelope_tube
-            margin = envelope_tube.feedback_margin
+            # U(k) - K Z on each side: h_KZ(-e_l) raises the lower, h_KZ(e_l) lowers the upper
             self._planner = samples.follower(
                 problem, self.basis, (envelope_tube.error_lower, envelope_tube.error_upper),
-                (samples.input_lower + margin, samples.input_upper - margin),
+                (samples.input_lower + envelope_tube.feedback_lower_margin,
+                 samples.input_upper - envelope_tube.feedback_upper_margin),
                 None if envelope_tube.step_lower is None or envelope_tube.step_upper is None
                 else (envelope_tube.step_lower, envelope_tube.step_upper), max_iterations)
             self._outside = samples.follower(

@@ -335,11 +335,17 @@ def _vectors_header(vectors: TestVectors, rows: int) -> str:
 _TEST_PROGRAM = r"""/* Replays test_vectors.h through the exported controller: the worst difference of its
    commands from rlmpc's Python controller, and how many statuses and sources differ. Exits
    0 if the worst difference is within TEST_TOLERANCE (compile with -DTEST_TOLERANCE=...). */
+#ifndef RLMPC_BOARD
+#define _POSIX_C_SOURCE 199309L /* clock_gettime */
+#endif
 #include "PREFIXcontroller.h"
 #include "test_vectors.h"
 
 #ifndef TEST_TOLERANCE
 #define TEST_TOLERANCE 1e-9
+#endif
+#ifndef TEST_REPEAT
+#define TEST_REPEAT 1 /* replays of the closed loop (for timing) */
 #endif
 
 #ifdef RLMPC_BOARD
@@ -350,10 +356,15 @@ static void say_int(long x) { board_write_int(x); }
 static unsigned long long ticks(void) { return board_cycles(); }
 #else
 #include <stdio.h>
+#include <time.h>
 static void say(const char *s) { fputs(s, stdout); }
 static void say_real(double x) { printf("%.17g", x); }
 static void say_int(long x) { printf("%ld", x); }
-static unsigned long long ticks(void) { return 0; }
+static unsigned long long ticks(void) { /* ns */
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (unsigned long long)t.tv_sec * 1000000000ULL + (unsigned long long)t.tv_nsec;
+}
 #endif
 
 static PREFIXcontroller_workspace ws;
@@ -362,14 +373,15 @@ int main(void) {
     rlmpc_step_result result;
     c_float e[RLMPC_STATES];
     double worst = 0;
-    int k, i, status_differs = 0, source_differs = 0;
+    int k, i, repeat, status_differs = 0, source_differs = 0;
     unsigned long long start, total = 0;
     if (PREFIXcontroller_init(&ws) != RLMPC_OK) { say("init failed\n"); return 2; }
-    for (i = 0; i < RLMPC_STATES; ++i) e[i] = (c_float)test_e0[i];
-    if (PREFIXcontroller_reset(&ws, e, NULL, 0) != RLMPC_OK) { say("reset failed\n"); return 2; }
 #ifdef RLMPC_BOARD
     board_cycles_start();
 #endif
+    for (repeat = 0; repeat < TEST_REPEAT; ++repeat) {
+    for (i = 0; i < RLMPC_STATES; ++i) e[i] = (c_float)test_e0[i];
+    if (PREFIXcontroller_reset(&ws, e, NULL, 0) != RLMPC_OK) { say("reset failed\n"); return 2; }
     for (k = 0; k < TEST_STEPS; ++k) {
         for (i = 0; i < RLMPC_STATES; ++i) e[i] = (c_float)test_errors[k * RLMPC_STATES + i];
         start = ticks();
@@ -382,6 +394,7 @@ int main(void) {
         }
         status_differs += result.status != test_status[k];
         source_differs += result.source != test_source[k];
+    }
     }
     say("worst "); say_real(worst);
     say(" status_differs "); say_int(status_differs);

@@ -991,6 +991,7 @@ def _check_consistent(scenario: Scenario, source: str) -> None:
                 at.experiment_config()
                 if at.plant == "mujoco":
                     at.mujoco_robot().substeps(at.ts)
+                    at.mujoco_robot().check_wheel(at.wheel_radius)
         except ParameterError as e:
             raise ScenarioError(f"{source}: inconsistent scenario{where}: {e}") from None
         except (FloatingPointError, OverflowError) as e:
