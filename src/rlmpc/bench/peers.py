@@ -89,7 +89,7 @@ class _RobustPeer:
                 f"{type(self).__name__} predicts with a constant model and the problem's "
                 "reference is a sampled trajectory; use CvxpyTimeVaryingRobustLMPC")
         # The offline part (P, K, Z, E - Z, U - K Z) is ours: it is not what is compared.
-        self.design = RobustLMPC(problem, basis, epsilon=epsilon)
+        self.design = RobustLMPC(problem, basis, epsilon=epsilon, native=False)
         self.problem = problem
         self.basis = self.design.basis
         self.lqr = self.design.lqr
@@ -400,7 +400,8 @@ class CvxpyTimeVaryingRobustLMPC:
             raise ParameterError(
                 "CvxpyTimeVaryingRobustLMPC needs a sampled trajectory as reference; on a "
                 "circle use CvxpyRobustLMPC")
-        self.design = RobustLMPC(problem, basis, epsilon=epsilon, recovery=False)
+        # the Python step: its planner is the one whose QP is swapped for CVXPY's below
+        self.design = RobustLMPC(problem, basis, epsilon=epsilon, recovery=False, native=False)
         self.problem = problem
         self.basis = self.design.basis
         self.lqr = self.design.lqr
