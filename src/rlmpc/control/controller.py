@@ -109,6 +109,7 @@ class PlanSource(enum.IntEnum):
 _OPTIMAL, _FROM_PLAN, _EMERGENCY = QPStatus.OPTIMAL, PlanSource.OPTIMAL, PlanSource.EMERGENCY
 _STATUSES, _SOURCES = tuple(QPStatus), tuple(PlanSource)  # by value, for the C step's codes
 _NATIVE_SAMPLE = -2  # RLMPC_ERROR_SAMPLE: the reference has ended
+_NATIVE_MEASUREMENT = -5  # RLMPC_ERROR_MEASUREMENT: e is not finite
 _FLOAT64 = np.dtype(np.float64)
 GUARD_TOLERANCE = 1e-9  # rad/s a command may be moved by the guard without counting as saturated
 
@@ -139,6 +140,11 @@ class ControlStep(NamedTuple):
     solve_time: float
     saturated: bool = False
     recovered: bool = False
+
+
+def _new_step(fields: tuple) -> ControlStep:  # type: ignore[type-arg]
+    """A ControlStep from its nine fields, without NamedTuple's argument parsing."""
+    return tuple.__new__(ControlStep, fields)
 
 
 def _measured(error: ArrayLike) -> FloatArray:
@@ -497,12 +503,14 @@ class _Controller:
         if code:
             if code == _NATIVE_SAMPLE and self._samples is not None:
                 self._samples.check_sample(self._k)
+            if code == _NATIVE_MEASUREMENT:
+                _measured(e)  # raises the MeasurementError that names e
             raise _overflow(e)
         self._k += 1
         feedback = out[2:4]
-        return ControlStep(out[:2], feedback, out[4:6] if self.robust else feedback,
-                           _STATUSES[status], _SOURCES[source], iterations, solve_time,
-                           saturated == 1, recovered == 1)
+        return _new_step((out[:2], feedback, out[4:6] if self.robust else feedback,
+                          _STATUSES[status], _SOURCES[source], iterations, solve_time,
+                          saturated == 1, recovered == 1))
 
     @property
     def sample(self) -> int:
@@ -513,6 +521,9 @@ class _Controller:
         """Wheel speeds for the measured error e (robust: advances the nominal state)."""
         if not self._ready:
             raise ControllerStateError("call reset(e0) before the first step of a run")
+        if (self._native is not None and type(error) is np.ndarray
+                and error.dtype is _FLOAT64 and error.shape == (3,) and error.strides == (8,)):
+            return self._step_native(error)  # the C step checks that e is finite
         return self.step_measured(_measured(error))
 
     def step_measured(self, e: FloatArray) -> ControlStep:

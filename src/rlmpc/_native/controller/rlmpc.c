@@ -28,8 +28,9 @@
 /* ---- small dense kernels ---------------------------------------------------------------- */
 
 /* y = base + M x with M stored column by column (map_t: cols x rows, row-major). */
-static void affine(c_float *y, int rows, const c_float *map_t, const c_float *base,
-                   const c_float *const *parts, const int *lengths, int count) {
+static void affine(c_float *restrict y, int rows, const c_float *restrict map_t,
+                   const c_float *restrict base, const c_float *const *parts,
+                   const int *lengths, int count) {
     int i, j, k;
     const c_float *column = map_t;
     for (i = 0; i < rows; ++i) y[i] = base[i];
@@ -89,7 +90,8 @@ static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, rlmpc_qp_storage *s) 
     w->dupper = r; r += m;
     w->dlower = r; r += m;
     w->M = r; r += n * m;
-    qp->moving = r;
+    qp->moving = r; r += n + 2 * m;
+    qp->checks = r;
     w->WS = z; z += n + 1;
     w->prox_mask = z; z += n;
     w->sense = z; z += m;
@@ -137,25 +139,20 @@ static void switch_window(rlmpc_qp *qp) {
 }
 
 /* max(check_base + check_map [eta; e0; u_ref]) <= slack on the window DAQP holds; a NaN
-   fails. Row by row, each row summed in the column order of rlmpc.affine. */
+   fails (so NaN never passes "<= slack"). */
 static int qp_is_feasible(const rlmpc_qp *qp, const c_float *eta, const c_float *e0,
                           const c_float *ref) {
     const rlmpc_qp_data *d = qp->data;
-    const int w = qp->window, checks = 2 * d->rows, parts = d->params == N_STATES ? 2 : 3;
-    const c_float *vectors[3] = {eta, e0, ref};
+    const int w = qp->window, checks = 2 * d->rows;
+    const c_float *parts[3] = {eta, e0, ref};
     const int lengths[3] = {d->size, N_STATES, N_INPUTS};
-    const c_float *map_t = d->check_map_t + (size_t)w * (d->size + d->params) * checks;
-    const c_float *base = d->check_base + (size_t)w * checks;
     c_float worst = -INFINITY;
-    int i, j, k;
+    int i;
+    affine(qp->checks, checks, d->check_map_t + (size_t)w * (d->size + d->params) * checks,
+           d->check_base + (size_t)w * checks, parts, lengths, d->params == N_STATES ? 2 : 3);
     for (i = 0; i < checks; ++i) {
-        c_float acc = base[i];
-        const c_float *entry = map_t + i;
-        for (j = 0; j < parts; ++j) {
-            for (k = 0; k < lengths[j]; ++k, entry += checks) acc += *entry * vectors[j][k];
-        }
-        if (isnan(acc)) return 0;
-        if (acc > worst) worst = acc;
+        if (isnan(qp->checks[i])) return 0;
+        if (qp->checks[i] > worst) worst = qp->checks[i];
     }
     return worst <= d->slack[w];
 }

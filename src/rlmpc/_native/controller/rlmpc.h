@@ -152,9 +152,10 @@ typedef struct {
 
 #define RLMPC_TRI(n) (((n) + 1) * ((n) + 2) / 2)
 /* lam, lam_star, D, xldl, zldl (n + 1 each), L, u, xold, eta, Rinv, v, zero f (n each, Rinv
-   n (n + 1) / 2), scaling, Mu, dupper, dlower (rows each), M (n rows), moving (n + 2 rows) */
+   n (n + 1) / 2), scaling, Mu, dupper, dlower (rows each), M (n rows), moving (n + 2 rows),
+   the re-check's values (2 rows) */
 #define RLMPC_QP_REALS(n, rows) (5 * ((n) + 1) + RLMPC_TRI(n) + 5 * (n) + (n) * ((n) + 1) / 2 \
-                                 + 4 * (rows) + (n) * (rows) + (n) + 2 * (rows))
+                                 + 4 * (rows) + (n) * (rows) + (n) + 4 * (rows))
 /* WS (n + 1), prox_mask (n), sense and a cold sense (rows each) */
 #define RLMPC_QP_INTS(n, rows) (2 * (n) + 1 + 2 * (rows))
 
@@ -163,6 +164,7 @@ typedef struct {
     const rlmpc_qp_data *data;
     rlmpc_qp_storage *storage;
     c_float *moving;   /* [f; lower; upper], read by DAQP */
+    c_float *checks;   /* the re-check's 2 rows values */
     c_float *eta;      /* the last solve's solution */
     int *cold;         /* an empty working set */
     int cold_next;     /* the last solve failed: start the next one cold */
