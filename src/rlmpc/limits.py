@@ -132,3 +132,27 @@ def format_bytes(count: int | float) -> str:
             return f"{value:.3g} {unit}"
         value /= 1000.0
     return f"{value:.3g} EB"
+
+# --- the ROS 2 nodes (rlmpc.ros) ---------------------------------------------------------
+# ROS 2 time is int64 nanoseconds, at most 9.2e9 s: a stamp or a path's time past MAX_STAMP
+# (in s, either sign) is no ROS time, and (t - t_0) / Ts stays an exact sample count below it.
+MAX_STAMP = 1e10
+# The controller node's max_future_stamp (s): how far an odometry stamp may lead the node's
+# clock. A stamp that far ahead is believed, so the command it answers may be held (no
+# watchdog) that long: an hour is the most that can make sense, the default is 1 s.
+MAX_FUTURE_STAMP = 3600.0
+# ros-sim: per sample of --duration the node draws 16 B of slip at start and, while it runs,
+# keeps about 450 B (pose, command, slip and dropped flag; measured 440-460 B); writing its
+# record takes about 870 B more (lists and JSON). Rounded up: 1.5 kB a sample, so
+# MAX_SIM_SAMPLES (27.8 h at Ts = 0.2 s) stays under 0.75 GB.
+SIM_BYTES_PER_SAMPLE = 1_500
+MAX_SIM_SAMPLES = 500_000
+# Simulated seconds per wall second of ros-sim and ros-demo: below MIN_SPEEDUP a sample of
+# 0.2 s takes more than 20 s of wall time; above MAX_SPEEDUP the nodes no longer keep up.
+MIN_SPEEDUP = 0.01
+MAX_SPEEDUP = 100.0
+# ros-path --lead (s): the path starts this long after the first odometry.
+MAX_LEAD = 3600.0
+
+__all__ += ["MAX_FUTURE_STAMP", "MAX_LEAD", "MAX_SIM_SAMPLES", "MAX_SPEEDUP", "MAX_STAMP",
+            "MIN_SPEEDUP", "SIM_BYTES_PER_SAMPLE"]

@@ -28,6 +28,16 @@ acceleration share it needs). Then:
 - :meth:`PathTracker.stale` is the watchdog: odometry older than two samples gives a zero
   command.
 
+**Stamps.** An odometry stamp that is not a finite number within
+:data:`~rlmpc.limits.MAX_STAMP`, or (given the caller's clock ``now``) more than
+``max_future_stamp`` (default :data:`DEFAULT_MAX_FUTURE_STAMP`, 1 s) ahead of it, is refused
+with :class:`StampRefused` and changes nothing: it ends no path, drops no pending path and
+leaves the watchdog as it was. A stamp behind the newest one gives no command
+(:meth:`PathTracker.check_stamp` says why, for a status). A stamp up to the tolerance ahead
+is believed: the command it answers may be held that long before the watchdog can act.
+Every malformed argument (text, a wrong shape, a non-finite or huge number) is a
+:class:`~rlmpc.errors.ParameterError`.
+
 Every command carries a :class:`TrackerState` and, when a controller stepped, its QP
 status, plan source, saturation, re-anchoring and, for a robust controller, the tube gauge
 of ``e - e_bar`` (<= 1 inside Z); with ``[estimation] slip = true``, the slip estimate.
@@ -46,7 +56,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._checks import FloatArray, show
+from .. import limits as _limits
+from .._checks import FloatArray, as_vector, check_finite_scalar, show
 from ..control.adaptive import SlipAdaptiveController
 from ..control.controller import LMPC, ControlStep, PlanSource, RobustLMPC
 from ..control.envelope import centre_regulator, design_envelope_tube, profile_limits
@@ -60,12 +71,15 @@ from ..studies.experiment import CONTROLLERS, build_controller
 from ..studies.scenario import Scenario
 
 __all__ = [
-    "ANCHOR_WINDOW", "ENVELOPE_MARGIN", "PathPoses", "PathRejected", "PathTracker", "PreparedPath",
-    "TrackerCommand", "TrackerState",
+    "ANCHOR_WINDOW", "DEFAULT_MAX_FUTURE_STAMP", "ENVELOPE_MARGIN", "PathPoses", "PathRejected",
+    "PathTracker", "PreparedPath", "StampRefused", "TrackerCommand", "TrackerState",
 ]
 
 ANCHOR_WINDOW = 5.0  # s: an untimed path is joined at its nearest sample within this time
 STALE_SAMPLES = 2  # odometry older than this many samples stops the robot
+# s: an odometry stamp further ahead of the caller's clock is refused (module docstring);
+# clocks kept by NTP or chrony agree to milliseconds, a simulator's /clock leads by a sample.
+DEFAULT_MAX_FUTURE_STAMP = 1.0
 # An envelope derived from the scenario's reference is widened by this share of its extent
 # on each side: the same path sent again (its stamps rounded to the nanosecond) still fits.
 ENVELOPE_MARGIN = 0.05
@@ -81,29 +95,76 @@ class TrackerState(str, enum.Enum):
     TRACKING = "tracking"
     PATH_COMPLETE = "path_complete"  # the path has ended: zero command (stop)
     STALE_ODOMETRY = "stale_odometry"  # odometry older than two samples: zero command
+    # a status only, never the tracker's state: an odometry stamp refused, nothing changed
+    BAD_STAMP = "bad_stamp"
 
 
-class PathRejected(RlmpcError):
-    """A received path that cannot be tracked (the reason is the message); the previous
-    path is kept."""
+class PathRejected(ParameterError):
+    """A received path that cannot be tracked, or a malformed one (the reason is the
+    message); the previous path is kept."""
+
+
+class StampRefused(ParameterError):
+    """An odometry stamp that is not finite, too far ahead of the clock or behind the
+    newest one (the reason is the message); the tracker is unchanged."""
+
+
+def _stamp(value: object, name: str) -> float:
+    """``value`` as a time in s: a finite number (not text) within +-MAX_STAMP."""
+    if isinstance(value, bool):
+        raise ParameterError(f"{name} must be a time in s, got {show(value)}")
+    number = check_finite_scalar(value, name)
+    if abs(number) > _limits.MAX_STAMP:
+        raise ParameterError(f"{name} must be a time within +-{_limits.MAX_STAMP:g} s "
+                             f"(rlmpc.limits.MAX_STAMP: ROS time), got {show(number)}")
+    return number
+
+
+def _pose(value: object, name: str) -> FloatArray:
+    """``value`` as a finite pose [x, y, theta] within +-MAX_LENGTH (m, rad)."""
+    pose = as_vector(value, name, 3)  # type: ignore[arg-type]
+    if np.max(np.abs(pose)) > _limits.MAX_LENGTH:
+        raise ParameterError(f"{name} must lie within +-{_limits.MAX_LENGTH:g} m and rad "
+                             f"(rlmpc.limits.MAX_LENGTH), got {show(pose)}")
+    return pose
+
+
+def _numbers(value: object, what: str) -> FloatArray:
+    """``value`` as a float64 array (any shape, non-finite kept), or PathRejected."""
+    if isinstance(value, (str, bytes, bytearray)):
+        raise PathRejected(f"a path's {what} must be numbers, got the text {show(value)}")
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise PathRejected(f"a path's {what} must be numbers, got {show(value)}") from None
 
 
 @dataclass(frozen=True, eq=False)
 class PathPoses:
     """What a path message carries: poses [x, y, theta] (n x 3) and, for a timed path, the
-    time of each (s, increasing); ``times`` None for an untimed one."""
+    time of each (s, increasing); ``times`` None for an untimed one. Non-finite values are
+    kept (:meth:`PathTracker.prepare` refuses them, naming the pose).
+
+    Raises:
+        PathRejected: not numbers, not n x 3 with 2 <= n <= MAX_PATH_POINTS, or not one time
+            per pose.
+    """
 
     poses: FloatArray
     times: FloatArray | None = None
 
     def __post_init__(self) -> None:
-        poses = np.asarray(self.poses, dtype=np.float64)
+        poses = _numbers(self.poses, "poses")
         if poses.ndim != 2 or poses.shape[1] != 3 or poses.shape[0] < 2:
             raise PathRejected(f"a path needs at least 2 poses [x, y, theta], got shape "
                                f"{poses.shape}")
+        if poses.shape[0] > _limits.MAX_PATH_POINTS:
+            raise PathRejected(f"a path has at most {_limits.MAX_PATH_POINTS:,} poses "
+                               f"(rlmpc.limits.MAX_PATH_POINTS), got {poses.shape[0]:,}; "
+                               "send it in parts")
         object.__setattr__(self, "poses", poses)
         if self.times is not None:
-            times = np.asarray(self.times, dtype=np.float64).reshape(-1)
+            times = _numbers(self.times, "times").reshape(-1)
             if times.size != poses.shape[0]:
                 raise PathRejected(f"a timed path needs one time per pose, got {times.size} "
                                    f"times for {poses.shape[0]} poses")
@@ -182,20 +243,30 @@ class PathTracker:
         scenario: robot, weights, limits, D, basis, profile, envelope and whether slip is
             estimated.
         controller: one of ``rlmpc.studies.experiment.CONTROLLERS`` (default robust LMPC).
+        max_future_stamp: s, in (0, MAX_FUTURE_STAMP]: odometry stamped further ahead of the
+            ``now`` given to :meth:`control` is refused (module docstring: stamps).
 
     Raises:
-        ParameterError: not a scenario, or an unknown controller.
+        ParameterError: not a scenario, an unknown controller, or a bad max_future_stamp.
         SetComputationError: no tube fits the envelope (EmptyTightenedSetError: it does not
             fit E or U); the message names the envelope.
     """
 
-    def __init__(self, scenario: Scenario, controller: str = "robust_lmpc") -> None:
+    def __init__(self, scenario: Scenario, controller: str = "robust_lmpc",
+                 max_future_stamp: float = DEFAULT_MAX_FUTURE_STAMP) -> None:
         if not isinstance(scenario, Scenario):
             raise ParameterError(f"scenario must be a Scenario, got {show(scenario)}; load "
                                  "one with rlmpc.load_scenario(path)")
-        if controller not in CONTROLLERS:
+        if not isinstance(controller, str) or controller not in CONTROLLERS:
             raise ParameterError(f"controller must be one of {', '.join(CONTROLLERS)}, got "
                                  f"{show(controller)}")
+        tolerance = check_finite_scalar(max_future_stamp, "max_future_stamp")
+        if isinstance(max_future_stamp, bool) or not (
+                0.0 < tolerance <= _limits.MAX_FUTURE_STAMP):
+            raise ParameterError(f"max_future_stamp must lie in (0, "
+                                 f"{_limits.MAX_FUTURE_STAMP:g}] s (rlmpc.limits."
+                                 f"MAX_FUTURE_STAMP), got {show(max_future_stamp)}")
+        self.max_future_stamp = tolerance
         self.scenario = scenario
         self.controller_name = controller
         problem = scenario.problem()
@@ -279,11 +350,26 @@ class PathTracker:
 
         Raises:
             PathRejected: the path cannot be timed or tracked, or leaves the envelope.
+            ParameterError: not a PathPoses, or wheel speeds that are not 2 finite numbers
+                within MAX_WHEEL_SPEED.
         """
         if not isinstance(path, PathPoses):
             raise ParameterError(f"path must be a PathPoses, got {show(path)}")
-        wheels = self._last_command if current_wheel_speeds is None else np.asarray(
-            current_wheel_speeds, dtype=np.float64)
+        if current_wheel_speeds is None:
+            wheels = self._last_command
+        else:
+            wheels = as_vector(current_wheel_speeds, "current_wheel_speeds", 2)
+            if np.max(np.abs(wheels)) > _limits.MAX_WHEEL_SPEED:
+                raise ParameterError(f"current_wheel_speeds must lie within "
+                                     f"+-{_limits.MAX_WHEEL_SPEED:g} rad/s (rlmpc.limits."
+                                     f"MAX_WHEEL_SPEED), got {show(wheels)}")
+        if path.times is not None:
+            far = np.flatnonzero(np.abs(path.times) > _limits.MAX_STAMP)
+            if far.size:
+                j = int(far[0])
+                raise PathRejected(f"path refused: pose {j} has time {show(path.times[j])} s, "
+                                   f"beyond +-{_limits.MAX_STAMP:g} s (rlmpc.limits.MAX_STAMP: "
+                                   "ROS time)")
         try:
             trajectory = self._trajectory(path, wheels)
         except RlmpcError as error:
@@ -321,7 +407,17 @@ class PathTracker:
     def offer(self, prepared: PreparedPath, pose: ArrayLike | None, time: float) -> str:
         """Take a prepared path: adopted now if it is untimed or has started by ``time``
         (re-anchored at ``pose``, or at the next odometry when no pose is known yet), else
-        held until its start. Returns a line for the status."""
+        held until its start. Returns a line for the status.
+
+        Raises:
+            ParameterError: not a PreparedPath, a pose that is not [x, y, theta] (finite,
+                within MAX_LENGTH) or a time that is not finite within MAX_STAMP; nothing
+                changes.
+        """
+        _check_prepared(prepared)
+        time = _stamp(time, "time")
+        if pose is not None:
+            pose = _pose(pose, "pose")
         if prepared.start is not None and time < prepared.start - 0.5 * self.ts:
             self._pending = prepared
             return f"path of {prepared.trajectory.steps} samples starts at t = " \
@@ -333,9 +429,12 @@ class PathTracker:
         return self.adopt(prepared, pose, time)
 
     def adopt(self, prepared: PreparedPath, pose: ArrayLike, time: float) -> str:
-        """Track ``prepared`` from now (module docstring: re-anchoring)."""
+        """Track ``prepared`` from now (module docstring: re-anchoring); ParameterError for
+        malformed arguments, as :meth:`offer`."""
+        _check_prepared(prepared)
+        time = _stamp(time, "time")
+        position = _pose(pose, "pose")
         trajectory, ts = prepared.trajectory, self.ts
-        position = np.asarray(pose, dtype=np.float64)
         if prepared.start is not None:
             origin = prepared.start
             sample = max(0, round((time - origin) / ts))
@@ -367,13 +466,50 @@ class PathTracker:
         self._last_command = np.zeros(2)
         return TrackerCommand(np.zeros(2), 0.0, 0.0, state, message=message)
 
-    def control(self, pose: ArrayLike, time: float) -> TrackerCommand | None:
+    def check_stamp(self, time: object, now: float | None = None) -> float:
+        """``time`` as an odometry stamp (s) the tracker would act on, given the clock
+        ``now`` (s; None: no clock, the stamp is believed); changes nothing.
+
+        Raises:
+            StampRefused: not a finite number within MAX_STAMP, more than
+                ``max_future_stamp`` ahead of ``now``, or before the newest odometry.
+            ParameterError: ``now`` is not a finite time.
+        """
+        return self._check_stamp(time, now, behind=True)
+
+    def _check_stamp(self, time: object, now: float | None, behind: bool) -> float:
+        clock = None if now is None else _stamp(now, "now (the clock)")
+        try:
+            stamp = _stamp(time, "odometry stamp")
+        except ParameterError as error:
+            raise StampRefused(f"{error}; the odometry is refused, nothing changed") from None
+        if clock is not None and stamp - clock > self.max_future_stamp:
+            raise StampRefused(
+                f"odometry stamp {stamp:.9g} s refused: {stamp - clock:.3g} s ahead of the "
+                f"clock ({clock:.9g} s), more than max_future_stamp = "
+                f"{self.max_future_stamp:g} s; nothing changed (synchronise the clocks, or "
+                "raise max_future_stamp)")
+        last = self._last_odometry
+        if behind and last is not None and stamp < last:
+            raise StampRefused(
+                f"odometry stamp {stamp:.9g} s refused: {last - stamp:.3g} s behind the newest "
+                f"({last:.9g} s); nothing changed (if the robot's clock went back, restart "
+                "the controller)")
+        return stamp
+
+    def control(self, pose: ArrayLike, time: float, now: float | None = None
+                ) -> TrackerCommand | None:
         """The command for odometry ``pose`` [x, y, theta] at ``time`` (s), or None when
-        that time or its sample was already served (module docstring)."""
-        q = np.asarray(pose, dtype=np.float64)
-        if q.shape != (3,) or not np.isfinite(q).all() or not math.isfinite(time):
-            raise ParameterError(f"odometry must be a finite pose [x, y, theta] and time, got "
-                                 f"{show(pose)} at {show(time)}")
+        that time or its sample was already served (module docstring). ``now`` is the
+        caller's clock (s): a stamp more than ``max_future_stamp`` ahead of it is refused;
+        without it the stamp is believed.
+
+        Raises:
+            StampRefused: a stamp refused (module docstring: stamps); nothing changed.
+            ParameterError: a pose that is not [x, y, theta], finite within MAX_LENGTH.
+        """
+        q = _pose(pose, "odometry pose [x, y, theta]")
+        time = self._check_stamp(time, now, behind=False)
         if self._served is not None and time <= self._served:
             return None  # a repeated or out-of-order message: its time has its command
         self._last_odometry = time if self._last_odometry is None else max(
@@ -432,17 +568,39 @@ class PathTracker:
         """The watchdog at ``now`` (s): a zero command if the newest odometry (that of
         ``odometry_time``, if it arrived late) is more than two samples old, or there is
         none; None otherwise. The state says why: STALE_ODOMETRY while a path is tracked or
-        waiting, else NO_PATH (or PATH_COMPLETE)."""
-        if odometry_time is not None and (self._last_odometry is None
-                                          or odometry_time > self._last_odometry):
-            self._last_odometry = odometry_time
+        waiting, else NO_PATH (or PATH_COMPLETE). The newest odometry stamped more than
+        ``max_future_stamp`` ahead of ``now`` (believed by a :meth:`control` without a clock,
+        or a clock that went back) counts as stale: the watchdog always answers.
+
+        Raises:
+            ParameterError: ``now`` is not a finite time within MAX_STAMP.
+            StampRefused: ``odometry_time`` is not one, or is too far ahead of ``now``;
+                nothing changed.
+        """
+        now = _stamp(now, "now (the clock)")
+        if odometry_time is not None:
+            odometry_time = self._check_stamp(odometry_time, now, behind=False)
+            if self._last_odometry is None or odometry_time > self._last_odometry:
+                self._last_odometry = odometry_time
         last = self._last_odometry
-        if last is not None and now - last <= STALE_SAMPLES * self.ts:
+        if last is None:
+            age = "no odometry yet"
+        elif last - now > self.max_future_stamp:
+            age = (f"the newest odometry is stamped {last - now:.3g} s ahead of the clock "
+                   f"(more than max_future_stamp = {self.max_future_stamp:g} s)")
+        elif now - last <= STALE_SAMPLES * self.ts:
             return None
-        age = "no odometry yet" if last is None else f"odometry is {now - last:.3f} s old"
+        else:
+            age = f"odometry is {now - last:.3f} s old"
         if self._active is None and self._pending is None:
             state = (TrackerState.PATH_COMPLETE if self._state is TrackerState.PATH_COMPLETE
                      else TrackerState.NO_PATH)
             return self._zero(state, f"{age}; no path to track")
         return self._zero(TrackerState.STALE_ODOMETRY,
                           f"{age} (more than {STALE_SAMPLES} samples): stopped")
+
+
+def _check_prepared(prepared: object) -> None:
+    if not isinstance(prepared, PreparedPath):
+        raise ParameterError(f"prepared must be a PreparedPath (from PathTracker.prepare), got "
+                             f"{show(prepared)}")
