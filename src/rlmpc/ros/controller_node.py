@@ -15,10 +15,19 @@ watchdog timer (``watchdog_period``, default Ts, on the node's clock, so it foll
 ``/clock`` with ``use_sim_time``) sends the zero command when odometry is older than two
 samples. Odometry or a path in a frame other than ``frame_id`` is refused with a status.
 
+Odometry stamps are checked against the node's clock before anything else
+(:meth:`PathTracker.check_stamp`): a stamp that is not finite, more than
+``max_future_stamp`` ahead of the clock, or behind the newest odometry is refused with a
+status of state ``bad_stamp`` and a message, and changes nothing (no path ends, a pending
+path is kept, the watchdog goes on); so is a pose that is not finite. With ``use_sim_time``
+the clock is the ``/clock`` topic: odometry that arrives before the first ``/clock`` message
+is refused that way.
+
 ROS parameters: ``odom_topic``, ``plan_topic``, ``cmd_vel_topic``, ``wheel_speeds_topic``,
 ``status_topic``, ``frame_id`` (default "odom"; empty accepts any), ``watchdog_period``
-(s; 0: Ts), ``controller`` (robust_lmpc, lmpc, tube_mpc or mpc). Everything else comes from
-the scenario.
+(s; 0: Ts), ``max_future_stamp`` (s, default 1, at most 3600), ``controller`` (robust_lmpc,
+lmpc, tube_mpc or mpc). Everything else comes from the scenario. A parameter of the wrong
+type or range stops the node before it starts (:func:`~rlmpc.ros.runtime.declare_parameters`).
 """
 
 from __future__ import annotations
@@ -35,18 +44,22 @@ from typing import Any
 import numpy as np
 
 from ..errors import ParameterError, RlmpcError
-from ..limits import MAX_PATH_POINTS
+from ..limits import MAX_FUTURE_STAMP, MAX_PATH_POINTS, MAX_TIME
 from ..studies.scenario import Scenario
 from .messages import odometry_pose, path_poses, ros
-from .runtime import spin_until_shutdown
-from .tracker import STALE_SAMPLES, PathRejected, PathTracker, PreparedPath, TrackerCommand
+from .runtime import declare_parameters, spin_until_shutdown
+from .tracker import (
+    DEFAULT_MAX_FUTURE_STAMP,
+    STALE_SAMPLES,
+    PathRejected,
+    PathTracker,
+    PreparedPath,
+    StampRefused,
+    TrackerCommand,
+    TrackerState,
+)
 
 __all__ = ["make_controller_node", "run_controller_node"]
-
-
-def _declare(node: Any, values: dict[str, object]) -> dict[str, Any]:
-    return {name: node.declare_parameter(name, default).value
-            for name, default in values.items()}
 
 
 def make_controller_node(scenario: Scenario, name: str = "rlmpc_controller",
@@ -67,15 +80,21 @@ def _node_class(r: Any) -> type:
         def __init__(self, scenario: Scenario, name: str, context: Any,
                      controller: str, keep_record: bool) -> None:
             super().__init__(name, context=context)
-            p = _declare(self, {
+            p = declare_parameters(self, {
                 "odom_topic": "odom", "plan_topic": "plan", "cmd_vel_topic": "cmd_vel",
                 "wheel_speeds_topic": "wheel_speeds", "status_topic": "status",
-                "frame_id": "odom", "watchdog_period": 0.0, "controller": controller})
+                "frame_id": "odom", "watchdog_period": 0.0,
+                "max_future_stamp": DEFAULT_MAX_FUTURE_STAMP, "controller": controller})
             period = float(p["watchdog_period"])
-            if not (math.isfinite(period) and period >= 0.0):
-                raise ParameterError(f"parameter watchdog_period must be >= 0 s (0: the sample "
-                                     f"time), got {period}")
-            self.tracker = PathTracker(scenario, str(p["controller"]))
+            if not (math.isfinite(period) and 0.0 <= period <= MAX_TIME):
+                raise ParameterError(f"parameter watchdog_period must lie in [0, {MAX_TIME:g}] "
+                                     f"s (0: the sample time), got {period}")
+            future = float(p["max_future_stamp"])
+            if not (math.isfinite(future) and 0.0 < future <= MAX_FUTURE_STAMP):
+                raise ParameterError(f"parameter max_future_stamp must lie in (0, "
+                                     f"{MAX_FUTURE_STAMP:g}] s, got {future}; e.g. --ros-args "
+                                     "-p max_future_stamp:=1.0")
+            self.tracker = PathTracker(scenario, str(p["controller"]), future)
             self.keep_record = keep_record
             self.frame = str(p["frame_id"])
             self.record: list[dict[str, Any]] = []
@@ -115,16 +134,30 @@ def _node_class(r: Any) -> type:
                          f"tracks in {self.frame!r} (parameter frame_id)")
                 return
             pose, stamp = odometry_pose(message)
+            now = self.now()
+            # checked before anything uses them: a refused one changes nothing
+            try:
+                stamp = self.tracker.check_stamp(stamp, now)
+            except StampRefused as error:
+                self.say(str(error), TrackerState.BAD_STAMP, stamp)
+                return
+            try:
+                pose = self.tracker.check_pose(pose)
+            except RlmpcError as error:
+                self.say(f"odometry refused: {error}; nothing changed", time=stamp)
+                return
             self._pose, self._time = pose, stamp
             self._offer_ready(pose, stamp)
-            now = self.now()
             if now - stamp > STALE_SAMPLES * self.tracker.ts:  # late: do not act on it
                 command = self.tracker.stale(now, stamp)
                 if command is not None:
                     self.publish(command, arrived, stamp)
                 return
             try:
-                command = self.tracker.control(pose, stamp)
+                command = self.tracker.control(pose, stamp, now)
+            except StampRefused as error:
+                self.say(str(error), TrackerState.BAD_STAMP, stamp)
+                return
             except RlmpcError as error:
                 self.say(f"odometry refused: {error}")
                 return
@@ -200,14 +233,20 @@ def _node_class(r: Any) -> type:
             if self.keep_record:
                 self.record.append(status)
 
-        def say(self, line: str) -> None:
-            """A status with no command (a refused path or message, an adopted path)."""
+        def say(self, line: str, state: TrackerState | None = None,
+                time: float | None = None) -> None:
+            """A status with no command (a refused path or message, an adopted path):
+            ``state`` (default: the tracker's) at ``time`` (default: the newest odometry's;
+            a non-finite one is written null, the JSON of the status has no NaN)."""
             self.get_logger().info(line)
-            state = self.tracker.state.value
+            name = (self.tracker.state if state is None else state).value
+            when = self._time if time is None else time
+            if when is not None and not math.isfinite(when):
+                when = None
             self.status.publish(self._string(data=json.dumps(
-                {"state": state, "message": line, "time": self._time})))
+                {"state": name, "message": line, "time": when})))
             if self.keep_record:
-                self.record.append({"state": state, "message": line, "time": self._time,
+                self.record.append({"state": name, "message": line, "time": when,
                                     "event": True})
 
     return ControllerNode

@@ -38,6 +38,7 @@ from ..studies.scenario import Scenario, load_scenario
 from .messages import ros
 from .path_node import scenario_path
 from .runtime import write_json
+from .sim_node import check_speedup
 from .tracker import PathPoses, PathTracker, PreparedPath
 
 __all__ = ["DEFAULT_SCENARIO", "LOOPBACK", "run_demo"]
@@ -98,11 +99,14 @@ def run_demo(out: Path, scenario_file: Path | None = None, speedup: float = 1.0,
     """Run the demo (module docstring) into ``out``; returns the summary it writes.
 
     Raises:
-        ParameterError: a bad speedup or domain id.
+        ParameterError: a speedup outside [MIN_SPEEDUP, MAX_SPEEDUP] or a bad domain id,
+            before anything starts.
         RlmpcError: a node that fails to start or a lap that does not complete.
     """
-    if not (isinstance(speedup, (int, float)) and 0.0 < speedup <= 100.0):
-        raise ParameterError(f"speedup must lie in (0, 100], got {speedup!r}")
+    speedup = check_speedup(speedup, "speedup (--speedup)")
+    if domain_id is not None and (isinstance(domain_id, bool)
+                                  or not isinstance(domain_id, (int, np.integer))):
+        raise ParameterError(f"domain_id must be an integer in [0, 101], got {domain_id!r}")
     domain = random.randint(1, 100) if domain_id is None else int(domain_id)
     if not 0 <= domain <= 101:
         raise ParameterError(f"domain_id must lie in [0, 101], got {domain_id!r}")

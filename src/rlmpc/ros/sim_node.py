@@ -17,11 +17,14 @@ the round-trip latency from each odometry's publication to the command answering
 
 The slip sequence is drawn for ``duration`` seconds from the scenario's seed, exactly as
 :func:`rlmpc.studies.experiment.draw_realisation` draws it for a run, so sample k sees the
-slip of step k of ``rlmpc run``; at its end the node stops publishing.
+slip of step k of ``rlmpc run``; at its end the node stops publishing (the MuJoCo robot too).
+The duration is at least one sample and at most :data:`~rlmpc.limits.MAX_SIM_SAMPLES` of
+them (the node keeps about :data:`~rlmpc.limits.SIM_BYTES_PER_SAMPLE` bytes a sample), checked
+before the node starts (:func:`check_duration`).
 
 ROS parameters: ``input``, ``odom_topic``, ``ground_truth_topic``, ``wheel_speeds_topic``,
-``cmd_vel_topic``, ``frame_id`` ("odom"), ``child_frame_id`` ("base_link"), ``speedup``,
-``publish_clock``.
+``cmd_vel_topic``, ``frame_id`` ("odom"), ``child_frame_id`` ("base_link"), ``speedup``
+(in [MIN_SPEEDUP, MAX_SPEEDUP] = [0.01, 100]), ``publish_clock``.
 """
 
 from __future__ import annotations
@@ -34,16 +37,59 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import FloatArray
+from .. import limits
+from .._checks import FloatArray, check_finite_scalar, show
 from ..errors import ParameterError
 from ..studies.experiment import AnyPlant, draw_realisation, make_plant
 from ..studies.scenario import Scenario
 from .messages import odometry_message, ros, time_message
-from .runtime import spin_until_shutdown
+from .runtime import declare_parameters, spin_until_shutdown
 
-__all__ = ["make_sim_node", "run_sim_node", "sim_plant"]
+__all__ = ["check_duration", "check_speedup", "make_sim_node", "run_sim_node", "sim_plant"]
 
 DEFAULT_DURATION = 3600.0  # s of slip drawn for the simulated robot
+
+
+def check_duration(duration: object, ts: float) -> int:
+    """The samples of a simulated robot running ``duration`` seconds at ``ts``.
+
+    Raises:
+        ParameterError: not a finite number, shorter than one sample, or more than
+            MAX_SIM_SAMPLES samples (the message says the memory it would take).
+    """
+    if isinstance(duration, bool):
+        raise ParameterError(f"duration must be a number of seconds, got {show(duration)}")
+    seconds = check_finite_scalar(duration, "duration")
+    if not seconds >= ts:
+        raise ParameterError(f"duration must be at least one sample, {ts:g} s, got "
+                             f"{show(seconds)}")
+    samples = math.ceil(seconds / ts)
+    if samples > limits.MAX_SIM_SAMPLES:
+        most = limits.MAX_SIM_SAMPLES * ts
+        need = limits.format_bytes(samples * limits.SIM_BYTES_PER_SAMPLE)
+        raise ParameterError(f"duration {show(seconds)} s is {samples:.4g} samples of "
+                             f"{ts:g} s (about {need}), more than "
+                             f"{limits.MAX_SIM_SAMPLES:,} (rlmpc.limits.MAX_SIM_SAMPLES); "
+                             f"give at most {most:.6g} s, or restart the robot for longer")
+    return samples
+
+
+def check_speedup(speedup: object, name: str = "speedup") -> float:
+    """``speedup`` (simulated seconds per wall second) within [MIN_SPEEDUP, MAX_SPEEDUP].
+
+    Raises:
+        ParameterError: not a number in that range, naming ``name``.
+    """
+    low, high = limits.MIN_SPEEDUP, limits.MAX_SPEEDUP
+    if isinstance(speedup, bool) or not isinstance(speedup, (int, float)):
+        raise ParameterError(f"{name} must be a number in [{low:g}, {high:g}], got "
+                             f"{show(speedup)}")
+    value = float(speedup)
+    if not (math.isfinite(value) and low <= value <= high):
+        raise ParameterError(f"{name} must lie in [{low:g}, {high:g}] simulated seconds per "
+                             f"wall second (rlmpc.limits.MIN_SPEEDUP, MAX_SPEEDUP), got "
+                             f"{show(speedup)}")
+    return value
 
 
 def sim_plant(scenario: Scenario, duration: float = DEFAULT_DURATION
@@ -56,9 +102,9 @@ def sim_plant(scenario: Scenario, duration: float = DEFAULT_DURATION
     if scenario.measurement_noise is not None:
         raise ParameterError("the simulated robot publishes exact odometry; remove [plant] "
                              "measurement_noise from the scenario")
+    steps = check_duration(duration, float(scenario.ts))
     problem = scenario.problem()
     config = scenario.experiment_config()
-    steps = max(1, math.ceil(duration / problem.model.ts))
     realisation = draw_realisation(config, problem, config.seed, steps)
     plant = make_plant(config, problem, realisation, config.seed)
     plant.reset(np.array(config.initial_error), rolling=False)  # type: ignore[call-arg]
@@ -88,25 +134,27 @@ def _node_class(r: Any) -> type:
         def __init__(self, scenario: Scenario, duration: float, name: str,
                      context: Any) -> None:
             super().__init__(name, context=context)
+            # the parameters first: a wrong one stops the node before the plant is built
+            p = declare_parameters(self, {
+                "input": "wheel_speeds", "speedup": 1.0, "frame_id": "odom",
+                "child_frame_id": "base_link", "odom_topic": "odom",
+                "ground_truth_topic": "ground_truth", "wheel_speeds_topic": "wheel_speeds",
+                "cmd_vel_topic": "cmd_vel"})
+            self.input = p["input"]
+            if self.input not in ("wheel_speeds", "cmd_vel"):
+                raise ParameterError(f"parameter input must be \"wheel_speeds\" or "
+                                     f"\"cmd_vel\", got {show(self.input)}")
+            speedup = check_speedup(p["speedup"], "parameter speedup")
+            self.publish_clock = bool(declare_parameters(
+                self, {"publish_clock": speedup != 1.0})["publish_clock"])
+            self.frame, self.child_frame = p["frame_id"], p["child_frame_id"]
+            odom, truth = p["odom_topic"], p["ground_truth_topic"]
+            wheels, twist = p["wheel_speeds_topic"], p["cmd_vel_topic"]
+            self.samples = check_duration(duration, float(scenario.ts))
             self.plant, pose = sim_plant(scenario, duration)
             self.ts = float(scenario.ts)
             robot = scenario.robot()
             self._r, self._h = robot.wheel_radius, robot.track_width
-            declare = self.declare_parameter
-            self.input = str(declare("input", "wheel_speeds").value)
-            if self.input not in ("wheel_speeds", "cmd_vel"):
-                raise ParameterError(f"parameter input must be \"wheel_speeds\" or "
-                                     f"\"cmd_vel\", got {self.input!r}")
-            speedup = float(declare("speedup", 1.0).value)
-            if not (math.isfinite(speedup) and 0.0 < speedup <= 100.0):
-                raise ParameterError(f"parameter speedup must lie in (0, 100], got {speedup}")
-            self.publish_clock = bool(declare("publish_clock", speedup != 1.0).value)
-            self.frame = str(declare("frame_id", "odom").value)
-            self.child_frame = str(declare("child_frame_id", "base_link").value)
-            odom = str(declare("odom_topic", "odom").value)
-            truth = str(declare("ground_truth_topic", "ground_truth").value)
-            wheels = str(declare("wheel_speeds_topic", "wheel_speeds").value)
-            twist = str(declare("cmd_vel_topic", "cmd_vel").value)
             self.odometry = self.create_publisher(r.nav.Odometry, odom, 10)
             self.truth = self.create_publisher(r.nav.Odometry, truth, 10)
             self.clock = self.create_publisher(r.rosgraph.Clock, "/clock", 10)
@@ -116,7 +164,9 @@ def _node_class(r: Any) -> type:
                 self.create_subscription(r.geometry.Twist, twist, self.on_twist, 10)
             self._clock_message = r.rosgraph.Clock
             capacity = getattr(self.plant, "capacity", None)  # the MuJoCo robot has none
-            self.capacity = math.inf if capacity is None else int(capacity)
+            # the duration bounds the history kept (the MuJoCo robot's as well)
+            self.capacity = self.samples if capacity is None else min(int(capacity),
+                                                                      self.samples)
             self.origin = time.time()
             self.k = 0
             self.command = np.zeros(2)
@@ -201,7 +251,9 @@ def _node_class(r: Any) -> type:
 
 def run_sim_node(scenario: Scenario, ros_arguments: Sequence[str] = (),
                  record: Path | None = None, duration: float = DEFAULT_DURATION) -> int:
-    """Spin the simulated robot until shutdown; write its record (JSON) if asked."""
+    """Spin the simulated robot until shutdown; write its record (JSON) if asked. The
+    duration is checked before rclpy starts (:func:`check_duration`)."""
+    check_duration(duration, float(scenario.ts))
     return spin_until_shutdown("rlmpc_sim", ros_arguments,
                                lambda: make_sim_node(scenario, duration), record,
                                lambda node: node.record())

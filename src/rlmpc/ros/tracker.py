@@ -477,6 +477,12 @@ class PathTracker:
         """
         return self._check_stamp(time, now, behind=True)
 
+    @staticmethod
+    def check_pose(pose: object) -> FloatArray:
+        """``pose`` as an odometry pose [x, y, theta] the tracker would act on (finite,
+        within MAX_LENGTH m and rad), or ParameterError; changes nothing."""
+        return _pose(pose, "odometry pose [x, y, theta]")
+
     def _check_stamp(self, time: object, now: float | None, behind: bool) -> float:
         clock = None if now is None else _stamp(now, "now (the clock)")
         try:
@@ -508,7 +514,7 @@ class PathTracker:
             StampRefused: a stamp refused (module docstring: stamps); nothing changed.
             ParameterError: a pose that is not [x, y, theta], finite within MAX_LENGTH.
         """
-        q = _pose(pose, "odometry pose [x, y, theta]")
+        q = self.check_pose(pose)
         time = self._check_stamp(time, now, behind=False)
         if self._served is not None and time <= self._served:
             return None  # a repeated or out-of-order message: its time has its command
