@@ -183,12 +183,15 @@ def _ros_parsers(commands: argparse._SubParsersAction) -> None:  # type: ignore[
     for parser in (node, sim):
         parser.add_argument("--record", type=_folder, default=None,
                             help="write what the node did to this JSON file at shutdown "
-                                 "(kept in memory until then; without it nothing is kept)")
+                                 "(kept in memory until then; without it nothing is kept); "
+                                 "its folder must exist and be writable")
     sim.add_argument("--duration", type=_number, default=3600.0,
-                     help="seconds of slip drawn for the robot (default: %(default)s)")
+                     help="seconds of slip drawn for the robot, at least one sample and "
+                          "at most rlmpc.limits.MAX_SIM_SAMPLES of them (default: "
+                          "%(default)s)")
     path.add_argument("--lead", type=_number, default=2.0,
-                      help="s from the first odometry to the path's start (default: "
-                           "%(default)s)")
+                      help="s from the first odometry to the path's start, in [0, 3600] "
+                           "(default: %(default)s)")
     path.add_argument("--untimed", action="store_true",
                       help="stamp no pose: the controller times the path itself")
     demo = commands.add_parser(
@@ -202,8 +205,8 @@ def _ros_parsers(commands: argparse._SubParsersAction) -> None:  # type: ignore[
     demo.add_argument("--scenario", type=_file, default=None,
                       help="scenario file (default: rlmpc/scenarios/figure_eight.toml)")
     demo.add_argument("--speedup", type=_number, default=1.0,
-                      help="simulated seconds per wall second (default: %(default)s); "
-                           "other than 1, the nodes run on the robot's /clock")
+                      help="simulated seconds per wall second, in [0.01, 100] (default: "
+                           "%(default)s); other than 1, the nodes run on the robot's /clock")
     demo.add_argument("--controller", choices=("robust_lmpc", "lmpc", "tube_mpc", "mpc"),
                       default="robust_lmpc", help="(default: %(default)s)")
     demo.add_argument("--untimed", action="store_true",

@@ -142,9 +142,10 @@ MAX_STAMP = 1e10
 # watchdog) that long: an hour is the most that can make sense, the default is 1 s.
 MAX_FUTURE_STAMP = 3600.0
 # ros-sim: per sample of --duration the node draws 16 B of slip at start and, while it runs,
-# keeps about 450 B (pose, command, slip and dropped flag; measured 440-460 B); writing its
-# record takes about 870 B more (lists and JSON). Rounded up: 1.5 kB a sample, so
-# MAX_SIM_SAMPLES (27.8 h at Ts = 0.2 s) stays under 0.75 GB.
+# keeps about 560 B (pose, command, slip and dropped flag); writing its record takes about
+# 660 B more (lists and JSON; measured with tracemalloc over 20,000 samples of the
+# figure-eight). Rounded up: 1.5 kB a sample, so MAX_SIM_SAMPLES (27.8 h at Ts = 0.2 s)
+# stays under 0.75 GB.
 SIM_BYTES_PER_SAMPLE = 1_500
 MAX_SIM_SAMPLES = 500_000
 # Simulated seconds per wall second of ros-sim and ros-demo: below MIN_SPEEDUP a sample of
