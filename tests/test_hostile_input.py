@@ -785,3 +785,104 @@ def test_fuzz_load_scenario(tmp_path_factory: pytest.TempPathFactory,
         else:
             assert isinstance(scenario, Scenario)
             event("accepted")
+
+
+
+_T0 = 100.0  # s: the fuzzed tracker's clock starts here
+_STAMP_EDGES = [math.nan, math.inf, -math.inf, 1.7e308, -1.7e308, _T0 + 1e6, -1e6,
+                limits.MAX_STAMP, limits.MAX_STAMP * 1.5, "100.0", None, [1.0], True]
+
+
+def _offset_or_edge(low: float, high: float) -> st.SearchStrategy[tuple[str, Any]]:
+    """Mostly ("offset", a float in [low, high]), one in five ("edge", a hostile value)."""
+    offset = st.floats(low, high).map(lambda v: ("offset", v))
+    return st.one_of(offset, offset, offset, offset,
+                     st.sampled_from(_STAMP_EDGES).map(lambda v: ("edge", v)))
+
+
+@settings(max_examples=max(20, FUZZ_EXAMPLES // 3), deadline=None,
+          derandomize="CI" in os.environ, suppress_health_check=list(HealthCheck),
+          phases=[p for p in settings.default.phases if p.name != "explain"])
+@given(st.lists(st.tuples(
+    st.sampled_from(["control"] * 6 + ["stale", "offer"]),
+    st.one_of(st.integers(-2, 3), st.sampled_from(["nan", "text", "short", "huge"])),
+    _offset_or_edge(-0.3, 1.0),  # the stamp: the clock's advance, or an edge
+    st.one_of(st.none(), _offset_or_edge(-0.5, 1.5), _offset_or_edge(0.0, 0.1)),  # now
+    st.sampled_from(["timed", "late", "untimed", "bad_times", "text", "few"]),
+), min_size=1, max_size=40))
+def test_fuzz_path_tracker(calls: list[tuple[str, Any, tuple[str, Any],
+                                             tuple[str, Any] | None, str]]) -> None:
+    """PathTracker under random stamps, poses, clocks and paths: every call returns None, a
+    command that is finite and within the wheel limits, or raises a ParameterError (a
+    refused stamp or path among them); and the watchdog still answers afterwards.
+
+    Stamps mostly advance a running clock (by -0.3 to 1 s, so some go back, skip samples
+    or lead the clock by more than the 1 s tolerance); poses lie near the path's sample
+    of the clock (a few samples either side); edges are non-finite, huge, text or typed
+    wrongly."""
+    from rlmpc.ros.tracker import PathPoses, PathTracker, TrackerCommand
+
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "examples"
+                             / "figure_eight.toml")
+    tracker = PathTracker(scenario)
+    lap = tracker.problem.model.reference
+    ts = tracker.ts
+    low, high = tracker.problem.wheel_speed_bounds
+    clock = _T0
+
+    def pose(drawn: Any, at: float) -> Any:
+        if isinstance(drawn, int):
+            k = int(np.clip(round((at - _T0) / ts) + drawn, 0, lap.steps))
+            return lap.poses[k] + 0.01
+        return {"nan": [math.nan, 0.0, 0.0], "text": "pose", "short": [0.0, 0.0],
+                "huge": [1e300, 0.0, 0.0]}[drawn]
+
+    def path(kind: str, at: float) -> Any:
+        poses = lap.poses[:61]
+        times = {"timed": _T0 + ts * np.arange(61), "late": at + 1.0 + ts * np.arange(61),
+                 "bad_times": np.full(61, math.nan)}
+        if kind in times:
+            return PathPoses(poses, times[kind])
+        return {"untimed": lambda: PathPoses(poses), "text": lambda: PathPoses("path"),
+                "few": lambda: PathPoses(poses[:1])}[kind]()
+
+    outcomes = []
+    # a timed path from the clock's start, so that most sequences track for a while
+    for action, where, advance, lead, kind in [("offer", 0, ("offset", 0.0), None, "timed"),
+                                               *calls]:
+        stamp: Any = advance[1]
+        if advance[0] == "offset":
+            stamp = clock + advance[1]
+            clock = max(clock, stamp)
+        now = None if lead is None else clock + lead[1] if lead[0] == "offset" else lead[1]
+        at = stamp if isinstance(stamp, float) and abs(stamp) < 1e9 else clock
+        try:
+            if action == "control":
+                result = tracker.control(pose(where, at), stamp, now=now)
+            elif action == "stale":
+                result = tracker.stale(clock if now is None else now,
+                                       None if where in (0, 1) else stamp)
+            else:
+                prepared = tracker.prepare(path(kind, clock))
+                result = tracker.offer(prepared, None if where == "short" else pose(where, at),
+                                       stamp)
+        except ParameterError as e:
+            assert "\n" not in str(e) and len(str(e)) <= MAX_MESSAGE, str(e)
+            outcomes.append("refused")
+            continue
+        if isinstance(result, TrackerCommand):
+            w = result.wheel_speeds
+            assert w.shape == (2,) and np.isfinite(w).all(), result
+            assert np.all(w >= low - 1e-9) and np.all(w <= high + 1e-9), result
+            assert math.isfinite(result.speed) and math.isfinite(result.turn_rate)
+            outcomes.append(result.state.value)
+        else:
+            assert result is None or isinstance(result, str), result
+            outcomes.append("none" if result is None else "offered")
+    tracking = outcomes.count("tracking")
+    event("tracking commands: " + ("0" if not tracking else "1-9" if tracking < 10 else "10+"))
+    # the watchdog answers whatever happened: long after every stamp near the clock the
+    # robot is stopped (odometry old, or believed from a stamp far ahead of the clock)
+    stopped = tracker.stale(clock + 60.0)
+    assert isinstance(stopped, TrackerCommand), outcomes
+    np.testing.assert_array_equal(stopped.wheel_speeds, np.zeros(2))
