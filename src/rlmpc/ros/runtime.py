@@ -99,7 +99,8 @@ def _stderr_held() -> Iterator[list[str]]:
 
 def _ros_arguments_error(error: BaseException, ros_arguments: Sequence[str]) -> ParameterError:
     text = " ".join(str(error).split())
-    text = re.sub(r", at \S+:\d+$", "", text).removeprefix("failed to initialize rcl: ")
+    # rcl's messages end each part with its source file and line: not the user's concern
+    text = re.sub(r",? at \S+\.c:\d+", "", text).removeprefix("failed to initialize rcl: ")
     if type(error).__name__ == "UnknownROSArgsError":
         text = f"unknown ROS arguments {text}"
     return ParameterError(f"--ros-args refused by ROS 2: {text} (given: "
