@@ -100,7 +100,7 @@ def test_controller_node_tracks_a_path_from_its_callbacks(node, scenario):
     """A timed path through on_path (prepared on a worker thread), then odometry on the
     path's own samples: one command per sample, the first from the path's start."""
     lap = node.tracker.problem.model.reference
-    start = node.now() + 1.0  # the path starts in a second
+    start = node.now()  # the path starts now: its odometry is at most 0.8 s ahead of the clock
     node.on_path(path_message(lap.poses, start + lap.ts * np.arange(lap.steps + 1), start,
                               "odom"))
     _prepared(node)
@@ -114,7 +114,7 @@ def test_controller_node_tracks_a_path_from_its_callbacks(node, scenario):
     commands = [row for row in node.record if not row.get("event")]
     tracking = [row for row in commands if row["state"] == "tracking"]
     # odometry stamped in the past by more than two samples is late: not acted on
-    assert tracking, [row["message"] for row in node.record]
+    assert len(tracking) == 5, [row["message"] for row in node.record]
     assert [row["sample"] for row in tracking] == list(range(tracking[0]["sample"],
                                                              tracking[0]["sample"]
                                                              + len(tracking)))
