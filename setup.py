@@ -89,7 +89,8 @@ if _daqp_sources():
     daqp_c = sorted(str((NATIVE / "daqp" / "src" / p.name)) for p in (DAQP_DIR / "src").glob("*.c"))
     extensions.append(Extension(
         "rlmpc._native.step",
-        sources=[str(NATIVE / "stepmodule.c"), str(NATIVE / "controller" / "rlmpc.c"), *daqp_c],
+        sources=[str(NATIVE / "stepmodule.c"), str(NATIVE / "controller" / "rlmpc.c"),
+                 str(NATIVE / "controller" / "window.c"), *daqp_c],
         include_dirs=[str(NATIVE / "daqp" / "include"), str(NATIVE)],
         define_macros=[("RLMPC_DAQP_VERSION", f'"{DAQP_VERSION}"')],
         extra_compile_args=DAQP_FLAGS,

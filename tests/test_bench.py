@@ -75,8 +75,8 @@ def test_figure_eight_figures_and_targets(quick_bench):
     assert "figure-eight" in eight["description"]
     assert set(eight["ratios"]["peer_over_ours"]) == {"cvxpy_robust_lmpc"}
     design = content["design_figure_eight"]
-    assert design["windows"] == 300 and design["qp_windows"] == 1200
-    for key in ("envelope_tube_ms", "condensing_ms", "controller_ms"):
+    assert design["windows"] == 300
+    for key in ("envelope_tube_ms", "window_condensing_us", "controller_ms"):
         assert math.isfinite(design[key]) and design[key] > 0
     low, high = design["envelope"]["speed"]
     assert 0 < low < high

@@ -277,25 +277,30 @@ def test_hostile_path_files_on_the_command_line(tmp_path: Path, never_blocks: No
 EIGHT_LAPS = '[reference]\nkind = "figure_eight"\nlaps = 8\n'
 
 
-def _mpc_need(scenario: Scenario) -> int:
-    samples = scenario.reference().steps
-    return limits.trajectory_bytes(samples, scenario.horizon,
-                                   len(scenario.orders) * scenario.horizon, len(scenario.orders))
-
-
-def test_the_case_is_what_it_claims() -> None:
-    """8 laps fit the Laguerre controllers (4 variables) but not standard MPC (30)."""
+def test_eight_laps_fit_every_controller_now_that_windows_are_condensed_at_the_step() -> None:
+    """8 laps (2,400 samples) once needed 14 kB per window and QP for standard MPC; a
+    controller now holds a few numbers per sample and one window per QP."""
     scenario = Scenario(reference_kind="figure_eight", laps=8)
-    laguerre = limits.trajectory_bytes(scenario.reference().steps, scenario.horizon,
-                                       sum(scenario.orders), len(scenario.orders))
-    assert laguerre <= limits.MAX_MATRIX_BYTES < _mpc_need(scenario)
+    samples = scenario.reference().steps
+    for variables in (sum(scenario.orders), len(scenario.orders) * scenario.horizon):
+        need = limits.trajectory_bytes(samples, scenario.horizon, variables,
+                                       len(scenario.orders))
+        assert need < 0.01 * limits.MAX_MATRIX_BYTES
+    assert limits.trajectory_bytes(100_000, 15, 30) < limits.MAX_MATRIX_BYTES
 
 
 def test_a_campaign_is_sized_for_its_controllers(tmp_path: Path,
                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """With a memory bound the standard-MPC windows pass but the Laguerre ones do not, a
+    campaign of standard MPC is refused before anything is built, naming the file."""
     path = tmp_path / "eight.toml"
     path.write_text(EIGHT_LAPS)
-    scenario = load_scenario(path)  # some controller fits: the file is accepted
+    scenario = load_scenario(path)
+    samples = scenario.reference().steps
+    laguerre = limits.trajectory_bytes(samples, scenario.horizon, sum(scenario.orders), 2)
+    mpc = limits.trajectory_bytes(samples, scenario.horizon, 2 * scenario.horizon, 2)
+    assert laguerre < mpc
+    monkeypatch.setattr(limits, "MAX_MATRIX_BYTES", (laguerre + mpc) // 2)
 
     def refuse(*_: Any, **__: Any) -> None:
         raise AssertionError("built something that the checks should have refused first")
@@ -306,31 +311,48 @@ def test_a_campaign_is_sized_for_its_controllers(tmp_path: Path,
             CampaignSpec(scenario, runs=2, controllers=controllers)
         message = _one_line(str(caught.value))
         assert message.startswith(str(path)), message
-        assert "30 decision variables" in message and "GB" in message, message
+        assert "30 decision variables" in message, message
     CampaignSpec(scenario, runs=2, controllers=("robust_lmpc", "lmpc"))  # 4 variables: fits
 
 
-def test_the_check_covers_the_grid_horizons(tmp_path: Path) -> None:
+def test_the_check_covers_the_grid_horizons(tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
     path = tmp_path / "grid.toml"
     path.write_text(EIGHT_LAPS.replace("laps = 8", "laps = 4")
                     + "[campaign.grid]\nhorizon = [5, 15, 30]\n")
     scenario = load_scenario(path)
+    samples = scenario.reference().steps
+    need = {h: limits.trajectory_bytes(samples, h, 2 * h, 2) for h in (15, 30)}
+    assert limits.trajectory_bytes(samples, 30, 4, 2) < need[15] < need[30]
+    monkeypatch.setattr(limits, "MAX_MATRIX_BYTES", (need[15] + need[30]) // 2)
     with pytest.raises(ScenarioError, match=r"campaign\.grid\.horizon = 30"):
         CampaignSpec(scenario, runs=1, controllers=("mpc",))
     CampaignSpec(scenario, runs=1, controllers=("lmpc",))
 
 
-def test_a_file_no_controller_can_run_is_refused_at_load(tmp_path: Path) -> None:
+def test_a_file_no_controller_can_run_is_refused_at_load(tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
     path = tmp_path / "long.toml"
     path.write_text(EIGHT_LAPS.replace("laps = 8", "laps = 40"))
+    monkeypatch.setattr(limits, "MAX_MATRIX_BYTES", 1_000_000)  # below 12,000 samples' need
     with pytest.raises(ScenarioError) as caught:
         load_scenario(path)
     message = _one_line(str(caught.value))
-    assert message.startswith(str(path)) and "QP windows" in message, message
+    assert message.startswith(str(path)) and "model samples" in message, message
+
+
+def _bound_between_laguerre_and_mpc(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A memory bound that 8 laps fit for the Laguerre controllers and not for standard MPC."""
+    samples = Scenario(reference_kind="figure_eight", laps=8).reference().steps
+    laguerre = limits.trajectory_bytes(samples, 15, 4, 2)
+    mpc = limits.trajectory_bytes(samples, 15, 30, 2)
+    monkeypatch.setattr(limits, "MAX_MATRIX_BYTES", (laguerre + mpc) // 2)
 
 
 def test_montecarlo_refuses_before_writing_anything(tmp_path: Path,
-                                                    capsys: pytest.CaptureFixture[str]) -> None:
+                                                    capsys: pytest.CaptureFixture[str],
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    _bound_between_laguerre_and_mpc(monkeypatch)
     path = tmp_path / "eight.toml"
     path.write_text(EIGHT_LAPS)
     out = tmp_path / "out"
@@ -345,7 +367,8 @@ def test_montecarlo_refuses_before_writing_anything(tmp_path: Path,
     assert not out.exists()  # no campaign.json, no parts/, no folder
 
 
-def test_a_scenario_built_in_code_says_so() -> None:
+def test_a_scenario_built_in_code_says_so(monkeypatch: pytest.MonkeyPatch) -> None:
+    _bound_between_laguerre_and_mpc(monkeypatch)
     scenario = Scenario(reference_kind="figure_eight", laps=8)
     with pytest.raises(ParameterError, match=r"^the scenario: .*standard MPC"):
         scenario.check_sizes(("mpc",))

@@ -108,12 +108,14 @@ def test_shipped_trajectory_examples_load(name: str) -> None:
         assert scenario.at(point).problem().model.time_varying
 
 
-def test_a_trajectory_too_long_for_memory_is_refused_before_anything_is_built(tmp_path: Path) -> None:
-    path = _write(tmp_path, '[reference]\nkind = "figure_eight"\nperiod = 1000.0\nlaps = 100\n')
+def test_a_trajectory_longer_than_a_run_is_refused_before_anything_is_built(tmp_path: Path) -> None:
+    """5 million samples: more than rlmpc.limits.MAX_STEPS (a controller's windows are
+    condensed at the step, so it is the run's length, not their memory, that bounds it)."""
+    path = _write(tmp_path, '[reference]\nkind = "figure_eight"\nperiod = 10000.0\nlaps = 100\n')
     with pytest.raises(ScenarioError) as error:
         load_scenario(path)
     message = str(error.value)
-    assert "QP windows" in message and "rlmpc.limits" in message and "\n" not in message
+    assert "MAX_STEPS" in message and "rlmpc.limits" in message and "\n" not in message
 
 
 def test_an_untimed_path_is_retimed_until_its_feedforward_leaves_the_tubes_margin(

@@ -126,15 +126,19 @@ def basis_bytes(orders: tuple[int, ...] | list[int], horizon: int) -> int:
 
 def trajectory_bytes(samples: int, horizon: int, variables: int, inputs: int = 2,
                      qps: int = 4) -> int:
-    """Estimated memory (bytes) of the QP windows a controller builds along a trajectory of
-    ``samples`` samples: per window and QP, its constraint rows (inputs, input steps and
-    states over the horizon) times the few maps that hold them, its DAQP model, and the
-    condensation; ``qps`` QPs (robust LMPC holds four). About 20 kB per window and QP for
-    the paper's network; checked against MAX_MATRIX_BYTES before any window is built."""
+    """Estimated memory (bytes) a controller holds along a trajectory of ``samples`` samples.
+
+    Per sample: the model along it (A(k), B(k), w_ff(k)), held twice (the Python step's arrays
+    and the native step's copy), each of the ``qps`` QPs' input box (robust LMPC holds four
+    QPs) and the feedforward's steps. Per QP, one window (its rows times the few maps that
+    hold them, its DAQP model and its condensation), condensed when its sample is planned
+    for, so that part does not grow with the path. About 0.4 kB per sample for the paper's
+    network; checked against MAX_MATRIX_BYTES before anything is built."""
+    per_sample = 2 * (_STATES * _STATES + _STATES * inputs + inputs) + qps * 2 * inputs + inputs
     rows = horizon * (2 * inputs + _STATES)
-    per_window = (rows * (5 * variables + 4 * (_STATES + inputs) + 6)
-                  + horizon * _STATES * (_STATES + variables))
-    return 8 * samples * qps * per_window
+    window = (rows * (5 * variables + 4 * (_STATES + inputs) + 6)
+              + horizon * _STATES * (_STATES + variables))
+    return 8 * (samples * per_sample + qps * window)
 
 
 def facet_bytes(dimension: int, generators: int) -> int:

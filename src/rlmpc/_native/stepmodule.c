@@ -17,6 +17,7 @@
 
 typedef struct {
     rlmpc_qp_data qp[4];          /* planner QP, planner relaxed, outside QP, outside relaxed */
+    rlmpc_window_source source[4]; /* theirs, along a trajectory */
     rlmpc_controller_data data;
     rlmpc_qp_storage storage[4];
 } Design;
@@ -83,9 +84,52 @@ static const double *get_array(PyObject *spec, const char *key, Py_ssize_t lengt
     return data;
 }
 
-static int read_qp(PyObject *spec, rlmpc_qp_data *qp, PyObject *kept) {
+/* A trajectory QP's per-sample data (rlmpc.control.qp.WindowSource). */
+static int read_source(PyObject *spec, rlmpc_qp_data *qp, rlmpc_window_source *w,
+                       PyObject *kept) {
+    const Py_ssize_t n = RLMPC_STATES, m = RLMPC_INPUTS, size = qp->size;
+    Py_ssize_t samples, horizon;
+    int has_steps, has_states;
+    if (get_int(spec, "samples", &w->samples) || get_int(spec, "horizon", &w->horizon) ||
+        get_int(spec, "has_steps", &has_steps) || get_int(spec, "has_states", &has_states))
+        return -1;
+    samples = w->samples, horizon = w->horizon;
+    if (horizon < 1 || samples < qp->windows + horizon - 1 ||
+        qp->rows != horizon * (m + (has_states ? n : 0) + (has_steps ? m : 0)) ||
+        (qp->params == RLMPC_STATES) == (has_steps != 0)) {
+        PyErr_SetString(PyExc_ValueError, "the window source's sizes do not agree");
+        return -1;
+    }
+    w->a = get_array(spec, "a", samples * n * n, kept);
+    w->b = w->a ? get_array(spec, "b", samples * n * m, kept) : NULL;
+    w->input_lower = w->b ? get_array(spec, "input_lower", samples * m, kept) : NULL;
+    w->input_upper = w->input_lower ? get_array(spec, "input_upper", samples * m, kept) : NULL;
+    w->input_map = w->input_upper ? get_array(spec, "input_map", horizon * m * size, kept)
+        : NULL;
+    w->q = w->input_map ? get_array(spec, "q", n * n, kept) : NULL;
+    w->p = w->q ? get_array(spec, "p", n * n, kept) : NULL;
+    w->input_cost = w->p ? get_array(spec, "input_cost", size * size, kept) : NULL;
+    if (w->input_cost == NULL) return -1;
+    if (has_steps) {
+        w->jumps = get_array(spec, "jumps", samples * m, kept);
+        w->step_lower = w->jumps ? get_array(spec, "step_lower", horizon * m, kept) : NULL;
+        w->step_upper = w->step_lower ? get_array(spec, "step_upper", horizon * m, kept) : NULL;
+        if (w->step_upper == NULL) return -1;
+    }
+    if (has_states) {
+        w->state_lower = get_array(spec, "state_lower", n, kept);
+        w->state_upper = w->state_lower ? get_array(spec, "state_upper", n, kept) : NULL;
+        if (w->state_upper == NULL) return -1;
+    }
+    qp->source = w;
+    return 0;
+}
+
+static int read_qp(PyObject *spec, rlmpc_qp_data *qp, rlmpc_window_source *source,
+                   PyObject *kept) {
     double tol;
     Py_ssize_t w, n, m, p, moving;
+    PyObject *window_source;
     if (get_int(spec, "size", &qp->size) || get_int(spec, "rows", &qp->rows) ||
         get_int(spec, "params", &qp->params) || get_int(spec, "windows", &qp->windows) ||
         get_int(spec, "iter_limit", &qp->iter_limit) || get_real(spec, "primal_tol", &tol))
@@ -97,6 +141,14 @@ static int read_qp(PyObject *spec, rlmpc_qp_data *qp, PyObject *kept) {
         return -1;
     }
     qp->primal_tol = tol;
+    window_source = PyDict_GetItemString(spec, "source");
+    if (window_source != NULL && window_source != Py_None) {
+        if (!PyDict_Check(window_source)) {
+            PyErr_SetString(PyExc_ValueError, "a QP's source must be a dict");
+            return -1;
+        }
+        return read_source(window_source, qp, source, kept);
+    }
     w = qp->windows, n = qp->size, m = qp->rows, p = qp->params, moving = n + 2 * m;
     qp->hessian = get_array(spec, "hessian", w * n * n, kept);
     qp->constraints = qp->hessian ? get_array(spec, "constraints", w * m * n, kept) : NULL;
@@ -113,18 +165,18 @@ static int read_qp(PyObject *spec, rlmpc_qp_data *qp, PyObject *kept) {
 
 /* A follower: its QP (and relaxed QP) and its arrays; `windows` rows of emergency boxes. */
 static int read_follower(PyObject *spec, rlmpc_follower_data *f, rlmpc_qp_data *qps,
-                         PyObject *kept) {
+                         rlmpc_window_source *sources, PyObject *kept) {
     PyObject *qp = PyDict_GetItemString(spec, "qp");
     PyObject *relaxed = PyDict_GetItemString(spec, "relaxed");
     Py_ssize_t size, windows;
-    if (qp == NULL || !PyDict_Check(qp) || read_qp(qp, &qps[0], kept)) {
+    if (qp == NULL || !PyDict_Check(qp) || read_qp(qp, &qps[0], &sources[0], kept)) {
         if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "follower spec lacks 'qp'");
         return -1;
     }
     f->qp = &qps[0];
     f->relaxed = NULL;
     if (relaxed != NULL && relaxed != Py_None) {
-        if (!PyDict_Check(relaxed) || read_qp(relaxed, &qps[1], kept)) {
+        if (!PyDict_Check(relaxed) || read_qp(relaxed, &qps[1], &sources[1], kept)) {
             if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "bad relaxed QP spec");
             return -1;
         }
@@ -150,7 +202,7 @@ static int read_design(PyObject *spec, Design *d, PyObject *kept) {
     PyObject *planner = PyDict_GetItemString(spec, "planner");
     PyObject *outside = PyDict_GetItemString(spec, "outside");
     double lower, upper, step, tolerance, limit;
-    Py_ssize_t at, maps, size, plan_columns, input_columns;
+    Py_ssize_t at, size, plan_columns, input_columns;
     memset(d, 0, sizeof(*d));
     if (!PyDict_Check(spec)) {
         PyErr_SetString(PyExc_TypeError, "controller spec must be a dict");
@@ -158,7 +210,6 @@ static int read_design(PyObject *spec, Design *d, PyObject *kept) {
     }
     if (get_int(spec, "robust", &c->robust) || get_int(spec, "time_varying", &c->time_varying) ||
         get_int(spec, "windows", &c->windows) ||
-        get_int(spec, "maps_per_sample", &c->maps_per_sample) ||
         get_int(spec, "steps_limited", &c->steps_limited) ||
         get_int(spec, "outputs", &c->outputs) || get_int(spec, "inner_count", &c->inner_count) ||
         get_int(spec, "gauge_count", &c->gauge_count) ||
@@ -169,12 +220,13 @@ static int read_design(PyObject *spec, Design *d, PyObject *kept) {
     c->wheel_lower = lower, c->wheel_upper = upper, c->wheel_step = step;
     c->guard_tolerance = tolerance, c->gauge_limit = limit;
     if (planner == NULL || !PyDict_Check(planner) ||
-        read_follower(planner, &c->planner, &d->qp[0], kept)) {
+        read_follower(planner, &c->planner, &d->qp[0], &d->source[0], kept)) {
         if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "spec lacks 'planner'");
         return -1;
     }
     if (outside != NULL && outside != Py_None) {
-        if (!PyDict_Check(outside) || read_follower(outside, &c->outside, &d->qp[2], kept)) {
+        if (!PyDict_Check(outside) ||
+            read_follower(outside, &c->outside, &d->qp[2], &d->source[2], kept)) {
             if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "bad 'outside' spec");
             return -1;
         }
@@ -191,16 +243,21 @@ static int read_design(PyObject *spec, Design *d, PyObject *kept) {
         return -1;
     }
     at = c->time_varying ? c->windows : 1;
-    maps = c->maps_per_sample ? at : 1;
     plan_columns = size + (c->robust ? 2 * RLMPC_STATES : 0);
     input_columns = RLMPC_INPUTS + (c->robust ? 2 * RLMPC_STATES : 0);
-    c->input_map_t = get_array(spec, "input_map_t", maps * input_columns * c->outputs, kept);
-    c->plan_map_t = c->input_map_t
-        ? get_array(spec, "plan_map_t", maps * plan_columns * c->outputs, kept) : NULL;
-    c->output_base = c->plan_map_t ? get_array(spec, "output_base", at * c->outputs, kept) : NULL;
-    c->feedforward = c->output_base ? get_array(spec, "feedforward", at * RLMPC_INPUTS, kept)
-        : NULL;
+    c->feedforward = get_array(spec, "feedforward", at * RLMPC_INPUTS, kept);
     if (c->feedforward == NULL) return -1;
+    if (c->robust && c->time_varying) { /* the output maps are built at each sample */
+        c->model_a = get_array(spec, "model_a", at * RLMPC_STATES * RLMPC_STATES, kept);
+        c->model_b = c->model_a
+            ? get_array(spec, "model_b", at * RLMPC_STATES * RLMPC_INPUTS, kept) : NULL;
+        if (c->model_b == NULL) return -1;
+    } else {
+        c->input_map_t = get_array(spec, "input_map_t", input_columns * c->outputs, kept);
+        c->plan_map_t = c->input_map_t
+            ? get_array(spec, "plan_map_t", plan_columns * c->outputs, kept) : NULL;
+        if (c->plan_map_t == NULL) return -1;
+    }
     if (c->robust) {
         c->ref_map = get_array(spec, "ref_map_t",
                                (RLMPC_INPUTS + 2 * RLMPC_STATES) * RLMPC_INPUTS, kept);
@@ -218,6 +275,11 @@ static int read_design(PyObject *spec, Design *d, PyObject *kept) {
 }
 
 /* ---- the object --------------------------------------------------------------------------- */
+
+static size_t window_reals(const rlmpc_qp_data *q) {
+    if (q->source == NULL) return 0;
+    return (size_t)RLMPC_WINDOW_REALS(q->size, q->rows, q->params, q->source->horizon);
+}
 
 static void Controller_dealloc(Controller *self) {
     Py_XDECREF(self->kept);
@@ -249,7 +311,7 @@ static PyObject *Controller_new(PyTypeObject *type, PyObject *args, PyObject *kw
     for (i = 0; i < 4; ++i) {
         const rlmpc_qp_data *q = &self->design->qp[i];
         if (q->size == 0) continue;
-        reals += (size_t)RLMPC_QP_REALS(q->size, q->rows);
+        reals += (size_t)RLMPC_QP_REALS(q->size, q->rows) + window_reals(q);
         ints += (size_t)RLMPC_QP_INTS(q->size, q->rows);
     }
     self->memory = PyMem_Calloc(1, reals * sizeof(c_float) + ints * sizeof(int));
@@ -264,6 +326,8 @@ static PyObject *Controller_new(PyTypeObject *type, PyObject *args, PyObject *kw
         storage[i]->reals = (c_float *)self->memory + offset_reals;
         storage[i]->ints = (int *)((c_float *)self->memory + reals) + offset_ints;
         offset_reals += (size_t)RLMPC_QP_REALS(q->size, q->rows);
+        storage[i]->window = q->source != NULL ? (c_float *)self->memory + offset_reals : NULL;
+        offset_reals += window_reals(q);
         offset_ints += (size_t)RLMPC_QP_INTS(q->size, q->rows);
     }
     code = rlmpc_init(&self->ws, &self->design->data, storage);

@@ -320,15 +320,13 @@ class _CvxpyWindowQP(_CvxpyQP):
         self._check = qp
         steps, m, n, size = self.basis.horizon, self.basis.inputs, q.shape[0], self.basis.size
         inputs_rows = steps * m
-        layout = qp._layout
+        self._inputs_rows = inputs_rows
         # Invariant: rows are [L; Gamma(k) L] (input rows, then state rows), no step rows.
-        if layout.constraints.shape[1] != inputs_rows + steps * n:
+        rows = qp.constraints.shape[0]
+        if rows != inputs_rows + steps * n:
             raise ParameterError(
-                f"the QP has {layout.constraints.shape[1]} rows, not the {inputs_rows} input "
+                f"the QP has {rows} rows, not the {inputs_rows} input "
                 f"and {steps * n} state rows the CVXPY peer writes; it needs state bounds")
-        self._gamma_l = layout.constraints[:, inputs_rows:]  # (W, Np n, size)
-        self._phi = layout.offset[:, inputs_rows:]  # (W, Np n, n)
-        self._lower, self._upper = layout.lower, layout.upper  # (W, rows): [u; x]
         self.eta = cp.Variable(size, name="eta")
         self.gamma_l = cp.Parameter((steps * n, size), name="Gamma_L")
         self.free_response = cp.Parameter(steps * n, name="Phi_e_bar")
@@ -354,12 +352,15 @@ class _CvxpyWindowQP(_CvxpyQP):
 
     def _load(self, e0: FloatArray) -> None:
         k = self._wanted
-        if k != self._window:
-            self.gamma_l.value = self._gamma_l[k]
-            self.lower.value = self._lower[k]
-            self.upper.value = self._upper[k]
+        if k != self._window:  # window k's Gamma L, Phi and bounds, condensed as ours
+            layout = self._check.window_layout(k)
+            rows = self._inputs_rows
+            self.gamma_l.value = layout.constraints[0, rows:]
+            self._phi = layout.offset[0, rows:]
+            self.lower.value = layout.lower[0]
+            self.upper.value = layout.upper[0]
             self._window = k
-        self.free_response.value = self._phi[k] @ e0
+        self.free_response.value = self._phi @ e0
 
     def solve(self, e0: FloatArray, ref: FloatArray | None = None) -> QPSolution:
         self._load(e0)

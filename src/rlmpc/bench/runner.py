@@ -55,7 +55,7 @@ from ..control.controller import LMPC, ControlStep, RobustLMPC, design_tube
 from ..control.envelope import design_envelope_tube
 from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
-from ..control.qp import CondensedQP, TimeVaryingQP, condense_along
+from ..control.qp import CondensedQP, TimeVaryingQP
 from ..errors import ParameterError
 from ..model.plant import LinearPlant, draw_disturbances
 from ..model.problem import TrackingProblem, paper_problem
@@ -282,19 +282,15 @@ def _run_controller(loop: _Loop, count: int, timed: bool) -> None:
 class _DaqpFloor:
     """DAQP alone on robust LMPC's QPs: a shadow robust LMPC produces e_bar, the floor's own
     ``daqp.Model`` (set up like ours) solves the QP from it. On a time-varying problem the
-    floor, like ours, holds one model per window, each set up with its sample's H and C."""
+    floor, like ours, updates its model with each sample's H and C (the window's condensing
+    is not part of the floor)."""
 
     def __init__(self, scenario: BenchScenario, seed: int) -> None:
         self.shadow = _Loop("shadow", RobustLMPC(scenario.problem), scenario, seed, None)
         self.qp = self.shadow.controller.qp
         self.time_varying = isinstance(self.qp, TimeVaryingQP)
         self.model = self.qp.new_daqp_model()
-        self.models: list[Any] = []
-        if isinstance(self.qp, TimeVaryingQP):
-            for k in range(self.qp.windows):
-                self.qp.select(k)
-                self.qp.data(np.zeros(3))  # switches the QP's arrays to window k
-                self.models.append(self.qp.new_daqp_model())
+        self.window = 0  # the window the floor's model holds (a trajectory's: as ours)
         self.call = _Loop("daqp_call", None, scenario, seed, self.qp)
 
     def run(self, count: int, timed: bool) -> None:
@@ -307,14 +303,15 @@ class _DaqpFloor:
             nominal, sample = shadow.controller.nominal, shadow.k
             if self.time_varying:
                 qp.select(sample)  # the window the shadow's step is about to solve
-            block.append((nominal, sample, *qp.data(nominal)))
+            block.append((nominal, sample, *qp.data(nominal),
+                          (qp.hessian, qp.constraints) if self.time_varying else None))
             shadow.advance(shadow.controller.step(e))
         clock = time.perf_counter
-        models = self.models
-        for nominal, sample, f, lower, upper in block:
+        for nominal, sample, f, lower, upper, window in block:
             start = clock()
-            if models:
-                model = models[sample]
+            if window is not None and sample != self.window:  # H and C of the new window
+                model.update(H=window[0], A=window[1])
+                self.window = sample
             model.update(f=f, bupper=upper, blower=lower)
             eta, _, exitflag, info = model.solve()
             elapsed = clock() - start
@@ -517,9 +514,9 @@ def _design_times(problem: TrackingProblem, repeats: int) -> dict[str, float]:
 def _envelope_design_times(problem: TrackingProblem, repeats: int) -> dict[str, Any]:
     """Median wall time, in ms, of the offline design on a sampled trajectory: the envelope
     tube alone (K at the envelope's centre, Z for every reference inside it, the
-    tightening), the condensation of every QP window, and the whole ``RobustLMPC(problem)``
-    (which also builds its 2 x 2 QP windows per sample: tightened and untightened, each with
-    its relaxed twin)."""
+    tightening), one QP window's condensing, and the whole ``RobustLMPC(problem)`` (which
+    condenses the first window of its four QPs: tightened and untightened, each with its
+    relaxed twin; the others are condensed when their sample is planned for)."""
     basis = LaguerreBasis()
     steps = basis.horizon
     controller = RobustLMPC(problem)  # imports and caches outside the timing
@@ -533,17 +530,19 @@ def _envelope_design_times(problem: TrackingProblem, repeats: int) -> dict[str, 
     def envelope_tube() -> Any:
         return design_envelope_tube(problem, envelope, lqr, steps, samples=windows + steps)
 
+    qp = controller.qp
+    assert isinstance(qp, TimeVaryingQP)  # a time-varying problem's planner
     return {
         "envelope_tube_ms": 1e3 * _median_time(envelope_tube, repeats),
-        "condensing_ms": 1e3 * _median_time(
-            lambda: condense_along(a, b, problem.q, problem.r, lqr.p, basis, windows), repeats),
+        "window_condensing_us": 1e6 * _median_time(lambda: qp.window_layout(windows // 2),
+                                                   repeats),
         "controller_ms": 1e3 * _median_time(lambda: RobustLMPC(problem), repeats),
         "windows": windows,
-        "qp_windows": 4 * windows,
         "envelope": {"speed": list(envelope.speed), "turn_rate": list(envelope.turn_rate)},
         "note": "envelope_tube_ms is design_envelope_tube alone; controller_ms is the whole "
-                "RobustLMPC construction (sampled model, envelope tube, 4 QP windows per "
-                "sample)",
+                "RobustLMPC construction (sampled model, envelope tube, the first window of "
+                "each of its 4 QPs); window_condensing_us is one window's condensing and "
+                "layout in Python (the native step does it in C at the step)",
     }
 
 
@@ -773,9 +772,9 @@ def markdown(content: dict[str, Any]) -> str:
               f"[{eight['envelope']['speed'][0]:.3f}, {eight['envelope']['speed'][1]:.3f}] m/s, "
               f"omega in [{eight['envelope']['turn_rate'][0]:.3f}, "
               f"{eight['envelope']['turn_rate'][1]:.3f}] rad/s): envelope tube design "
-              f"{eight['envelope_tube_ms']:.2f} ms, condensing of the {eight['windows']} windows "
-              f"{eight['condensing_ms']:.2f} ms; the whole RobustLMPC construction "
-              f"({eight['qp_windows']} QP windows) {eight['controller_ms']:.2f} ms"),
+              f"{eight['envelope_tube_ms']:.2f} ms, one window condensed in Python "
+              f"{eight['window_condensing_us']:.0f} us; the whole RobustLMPC construction "
+              f"{eight['controller_ms']:.2f} ms"),
               (f"- closed-loop robust LMPC on the linear plant, plant and recording included: "
               f"{simulation['steps_per_s_median']:,.0f} steps/s with the tube gauge of every "
               f"sample, {simulation['steps_per_s_median_without_tube_gauge']:,.0f} steps/s "

@@ -90,8 +90,8 @@ from .qp import (
     QPSolution,
     QPStatus,
     TimeVaryingQP,
+    WindowSource,
     condense,
-    condense_along,
 )
 
 __all__ = ["LMPC", "ControlStep", "PlanSource", "RobustLMPC", "design_tube"]
@@ -247,6 +247,17 @@ def _output_maps(input_map: FloatArray, first: FloatArray,
     return np.asfortranarray(input_map), np.asfortranarray(on_plan)
 
 
+def _tube_output_maps(gain: FloatArray, a: FloatArray, b: FloatArray,
+                      first: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The maps of [u_bar; e; e_bar] (and of [eta; e; e_bar]) to [w - w_ff; u; u_bar; e_bar+]
+    (Eqs. 14-15) for the model (A, B) of one sample: :func:`_output_maps` of
+    [[I, K, -K], [I, K, -K], [I, 0, 0], [B, 0, A]]."""
+    m, n = gain.shape
+    eye, zero = np.eye(m), np.zeros
+    return _output_maps(np.block([[eye, gain, -gain], [eye, gain, -gain],
+                                  [eye, zero((m, 2 * n))], [b, zero((n, n)), a]]), first, m)
+
+
 class PlanQP(Protocol):
     """What the fallback chain needs of a QP: its basis, a typed solve and a feasibility test.
 
@@ -357,8 +368,9 @@ def _untightened_steps(problem: TrackingProblem,
 
 class _Samples:
     """A time-varying problem, sample by sample: A(k), B(k), w_ff(k) over the reference and
-    its horizon extension, the centre LQR (terminal weight P, emergency gain) and the
-    condensation of every window (module docstring)."""
+    its horizon extension, the centre LQR (terminal weight P, emergency gain) and the input
+    boxes U(k); each QP window is condensed from these when it is planned for (module
+    docstring), so nothing here grows faster than a few numbers per sample."""
 
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis) -> None:
         model = problem.model
@@ -369,7 +381,7 @@ class _Samples:
         if need > limits.MAX_MATRIX_BYTES:
             raise ParameterError(
                 f"a trajectory of {self.windows:,} samples needs about "
-                f"{limits.format_bytes(need)} of QP windows, more than "
+                f"{limits.format_bytes(need)} of model samples, more than "
                 f"{limits.format_bytes(limits.MAX_MATRIX_BYTES)} (rlmpc.limits); track it in "
                 "parts or with a longer sample time")
         self.envelope = (SpeedEnvelope.of(model.reference, self.windows + steps)
@@ -383,53 +395,34 @@ class _Samples:
         self.a, self.b = model.matrices_along(0, self.windows + steps)
         self.feedforward = model.feedforward_along(0, self.windows + steps)
         self.lqr = centre_regulator(problem, self.envelope)
-        self.condensation = condense_along(self.a, self.b, problem.q, problem.r, self.lqr.p,
-                                           basis, self.windows)
-        # index[w, j] = w + j: the samples of window w's horizon
-        self.index = np.arange(self.windows)[:, None] + np.arange(steps)[None, :]
+        self.q, self.r = problem.q, problem.r
         low, high = problem.wheel_speed_bounds
-        self.input_lower = low - self.feedforward[self.index]
-        self.input_upper = high - self.feedforward[self.index]
-
-    def steps_of(self, bounds: tuple[FloatArray, FloatArray] | None
-                 ) -> tuple[FloatArray, FloatArray] | None:
-        """Per-window input-step boxes from a (Np, m) box on the TOTAL wheel steps: rows
-        j >= 1 bound ``u_j - u_{j-1} = (w_j - w_{j-1}) - (w_ff(k+j) - w_ff(k+j-1))``; row 0
-        is measured from u_ref, which carries the feedforward of sample k itself."""
-        if bounds is None:
-            return None
-        jump = self.feedforward[self.index] - self.feedforward[np.maximum(self.index - 1, 0)]
-        jump[:, 0] = 0.0
-        return bounds[0][np.newaxis] - jump, bounds[1][np.newaxis] - jump
+        self.input_lower = low - self.feedforward  # U(k) of the feedback, per sample
+        self.input_upper = high - self.feedforward
+        # w_ff(k) - w_ff(k-1): what the input steps u_j - u_{j-1} leave of the wheel steps
+        self.jumps = np.vstack([np.zeros((1, 2)), np.diff(self.feedforward, axis=0)])
 
     def follower(self, problem: TrackingProblem, basis: LaguerreBasis,
                  error_bounds: tuple[FloatArray, FloatArray],
                  input_bounds: tuple[FloatArray, FloatArray],
                  step_bounds: tuple[FloatArray, FloatArray] | None,
                  max_iterations: int) -> _PlanFollower:
-        """:func:`_plan_follower` over the windows: ``input_bounds`` are (W, Np, m)."""
-        windowed = self.steps_of(step_bounds)
-        # One DAQP model per QP receives each window's H and C when the window changes and
-        # keeps its working set (the previous sample's, a good start), as the native step.
-        planned = TimeVaryingQP(self.condensation, basis, error_bounds, input_bounds,
-                                max_iterations=max_iterations, input_step_bounds=windowed,
-                                models="shared")
-        relaxed = TimeVaryingQP(self.condensation, basis, None, input_bounds,
-                                max_iterations=max_iterations, input_step_bounds=windowed,
-                                models="shared")
-        return _PlanFollower(planned, self.lqr.k, input_bounds[0][:, 0], input_bounds[1][:, 0],
-                             relaxed)
+        """:func:`_plan_follower` over the windows: ``input_bounds`` are (S, m), per sample;
+        ``step_bounds`` (Np, m) on the total wheel steps."""
+        source = WindowSource(self.a, self.b, input_bounds[0], input_bounds[1],
+                              None if step_bounds is None else self.jumps)
+        planned, relaxed = (
+            TimeVaryingQP(source, self.windows, self.q, self.r, self.lqr.p, basis, bounds,
+                          max_iterations=max_iterations, input_step_bounds=step_bounds)
+            for bounds in (error_bounds, None))
+        return _PlanFollower(planned, self.lqr.k, input_bounds[0][:self.windows],
+                             input_bounds[1][:self.windows], relaxed)
 
     def check_sample(self, k: int) -> None:
         if k >= self.windows:
             raise ControllerStateError(
                 f"the reference ends after {self.windows} samples; a run on it ends there "
                 "(reset to start again)")
-
-
-def _stacked_maps(maps: list[FloatArray]) -> FloatArray:
-    """Per-sample maps stored transposed, so ``stack[k].T`` is Fortran-ordered."""
-    return np.ascontiguousarray(np.array(maps).transpose(0, 2, 1))
 
 
 class _Controller:
@@ -740,7 +733,7 @@ class RobustLMPC(_Controller):
                 _untightened_steps(problem, steps), max_iterations,
                 condensation) if recovery else None
             self._feedforward = problem.model.feedforward
-            a_along, b_along = a[np.newaxis], b[np.newaxis]
+            first_model = a, b
         else:
             self.lqr = samples.lqr
             envelope_tube = design_envelope_tube(
@@ -758,7 +751,7 @@ class RobustLMPC(_Controller):
                 problem, self.basis, untightened, (samples.input_lower, samples.input_upper),
                 _untightened_steps(problem, steps), max_iterations) if recovery else None
             self._feedforward = samples.feedforward[0]
-            a_along, b_along = samples.a[:samples.windows], samples.b[:samples.windows]
+            first_model = samples.a[0], samples.b[0]
         self.qp = self._planner.qp
         self._guard = _CommandGuard(problem, self._feedforward)
         self.membership = TubeMembership(self.tube.z) if recovery else None
@@ -768,26 +761,12 @@ class RobustLMPC(_Controller):
         # One affine map of [u_bar; e; e_bar] gives, row blocks in this order, the command
         # w = w_ff + u, Eq. (14)'s u = u_bar + K (e - e_bar), u_bar itself and Eq. (15)'s
         # e_bar+ = A e_bar + B u_bar; with u_bar = L_0 eta it acts on the plan directly.
-        # A time-varying problem has one such map per sample (A(k), B(k)).
-        k, eye, zero = self.lqr.k, np.eye(m), np.zeros
-        maps = [_output_maps(np.block([[eye, k, -k], [eye, k, -k], [eye, zero((m, 2 * n))],
-                                       [b_k, zero((n, n)), a_k]]), self._planner.first, m)
-                for a_k, b_k in zip(a_along, b_along, strict=True)]
-        self._input_map, self._plan_map = maps[0]
-        self._output_base = np.concatenate([self._feedforward, zero(2 * m + n)])
-        if samples is not None:
-            # per sample: w_ff(k), the input-step reference's base -w_ff(k), the output
-            # base and the two output maps (with A(k), B(k))
-            input_maps = _stacked_maps([pair[0] for pair in maps])
-            plan_maps = _stacked_maps([pair[1] for pair in maps])
-            output_bases = np.hstack([samples.feedforward[:samples.windows],
-                                      zero((samples.windows, 2 * m + n))])
-            self._per_sample = [(samples.feedforward[k], -samples.feedforward[k],
-                                 output_bases[k], input_maps[k].T, plan_maps[k].T)
-                                for k in range(samples.windows)]
+        # A time-varying problem builds it at each sample from A(k), B(k) (_select).
+        self._input_map, self._plan_map = self._tube_maps(*first_model)
+        self._output_base = np.concatenate([self._feedforward, np.zeros(2 * m + n)])
         # The first input step is measured from u(k-1) - K (e - e_bar) (module docstring of
         # rlmpc.sets.tube): [I, -K, K] [w(k-1); e; e_bar] - w_ff.
-        self._ref_map = np.asfortranarray(np.hstack([eye, -k, k]))
+        self._ref_map = np.asfortranarray(np.hstack([np.eye(m), -self.lqr.k, self.lqr.k]))
         self._ref_base = -self._feedforward
         self._inputs = m
         self._ready = False
@@ -817,9 +796,13 @@ class RobustLMPC(_Controller):
         assert samples is not None  # only called on a time-varying problem
         samples.check_sample(k)
         self._planner.select(k)
-        (self._feedforward, self._ref_base, self._output_base, self._input_map,
-         self._plan_map) = self._per_sample[k]
-        self._guard.feedforward = self._feedforward
+        self._feedforward = self._guard.feedforward = samples.feedforward[k]
+        self._ref_base = -self._feedforward
+        self._output_base = np.concatenate([self._feedforward, np.zeros(7)])
+        self._input_map, self._plan_map = self._tube_maps(samples.a[k], samples.b[k])
+
+    def _tube_maps(self, a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return _tube_output_maps(self.lqr.k, a, b, self._planner.first)
 
     def _reference(self, e: FloatArray, nominal: FloatArray) -> FloatArray | None:
         if self._steps_free:

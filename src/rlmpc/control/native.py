@@ -45,32 +45,40 @@ def _flat(array: object) -> FloatArray:
 
 
 def qp_spec(qp: CondensedQP) -> Spec:
-    """One condensed QP (all its windows): the arrays of :class:`~rlmpc.control.qp._Layout`,
-    with window 0's bounds at p = 0 (the data DAQP is set up with)."""
+    """One condensed QP: its arrays (:class:`~rlmpc.control.qp._Layout`, with the bounds at
+    p = 0 that DAQP is set up with) or, along a trajectory, what each window is condensed
+    from at the step (:class:`~rlmpc.control.qp.WindowSource`)."""
+    size, rows = qp.basis.size, int(np.asarray(qp.lower).size)
+    spec: Spec = {"size": size, "rows": rows, "params": 5 if qp.steps_limited else 3,
+                  "iter_limit": qp.max_iterations, "primal_tol": float(qp.primal_tolerance)}
     if isinstance(qp, TimeVaryingQP):
-        layout = qp._layout
-        windows = qp.windows
-        hessian, constraints = layout.hessian, layout.constraints
-        moving_map_t, moving_base = layout.moving_map_t, layout.moving_base
-        check_map_t, check_base, slack = layout.check_map_t, layout.check_base, layout.slack
-        lower0, upper0 = layout.lower[0], layout.upper[0]
-    else:
-        windows = 1
-        hessian, constraints = qp.hessian, qp.constraints
-        moving_map_t, moving_base = qp._moving_map.T, qp._moving_base
-        check_map_t, check_base, slack = qp._check_map.T, qp._check_base, [qp._slack]
-        lower0, upper0 = qp.lower, qp.upper
-    size, rows = qp.basis.size, int(np.asarray(lower0).size)
-    return {
-        "size": size, "rows": rows, "params": 5 if qp.steps_limited else 3,
-        "windows": windows, "iter_limit": qp.max_iterations,
-        "primal_tol": float(qp.primal_tolerance),
-        "hessian": _flat(hessian), "constraints": _flat(constraints),
-        "lower0": _flat(lower0), "upper0": _flat(upper0),
-        "moving_map_t": _flat(moving_map_t), "moving_base": _flat(moving_base),
-        "check_map_t": _flat(check_map_t), "check_base": _flat(check_base),
-        "slack": _flat(slack),
-    }
+        source, basis = qp.source, qp.basis
+        q, r, p = qp.weights
+        input_map = basis.input_map
+        spec["windows"] = qp.windows
+        spec["source"] = {
+            "samples": int(source.a.shape[0]), "horizon": basis.horizon,
+            "has_steps": int(qp.step_bounds is not None),
+            "has_states": int(qp.state_bounds is not None),
+            "a": _flat(source.a), "b": _flat(source.b),
+            "input_lower": _flat(source.input_lower), "input_upper": _flat(source.input_upper),
+            "input_map": _flat(input_map), "q": _flat(q), "p": _flat(p),
+            "input_cost": _flat(input_map.T @ np.kron(np.eye(basis.horizon), r) @ input_map),
+        }
+        if qp.step_bounds is not None:
+            spec["source"].update(jumps=_flat(source.jumps), step_lower=_flat(qp.step_bounds[0]),
+                                  step_upper=_flat(qp.step_bounds[1]))
+        if qp.state_bounds is not None:
+            spec["source"].update(state_lower=_flat(qp.state_bounds[0]),
+                                  state_upper=_flat(qp.state_bounds[1]))
+        return spec
+    spec.update(
+        windows=1, hessian=_flat(qp.hessian), constraints=_flat(qp.constraints),
+        lower0=_flat(qp.lower), upper0=_flat(qp.upper),
+        moving_map_t=_flat(qp._moving_map.T), moving_base=_flat(qp._moving_base),
+        check_map_t=_flat(qp._check_map.T), check_base=_flat(qp._check_base),
+        slack=_flat([qp._slack]))
+    return spec
 
 
 def _follower_spec(follower: _PlanFollower) -> Spec:
@@ -107,31 +115,21 @@ def controller_spec(controller: LMPC | RobustLMPC, guard_tolerance: float) -> Sp
         "planner": _follower_spec(controller._planner),
         "outside": None, "inner_count": 0, "gauge_count": 0, "gauge_limit": 1.0,
     }
+    feedforward = (samples.feedforward[:windows] if samples is not None
+                   else controller._feedforward)
     if not robust:
-        spec.update(
-            outputs=4, maps_per_sample=0,
-            input_map_t=_flat(controller._input_map.T), plan_map_t=_flat(controller._plan_map.T),
-            output_base=_flat(controller._output_bases if time_varying
-                              else controller._output_base),
-            feedforward=_flat(samples.feedforward[:windows] if samples is not None
-                              else controller._feedforward))
+        spec.update(outputs=4, input_map_t=_flat(controller._input_map.T),
+                    plan_map_t=_flat(controller._plan_map.T), feedforward=_flat(feedforward))
         return spec
     robust_controller: RobustLMPC = controller  # type: ignore[assignment]
-    if samples is not None:
-        per_sample = robust_controller._per_sample
-        input_maps = np.array([entry[3].T for entry in per_sample])
-        plan_maps = np.array([entry[4].T for entry in per_sample])
-        output_base = np.array([entry[2] for entry in per_sample])
-        feedforward = samples.feedforward[:windows]
+    spec.update(outputs=9, feedforward=_flat(feedforward),
+                ref_map_t=_flat(robust_controller._ref_map.T), centre=None,
+                inner=_flat([]), gauge=_flat([]))
+    if samples is not None:  # the output maps are built at each sample from A(k), B(k)
+        spec.update(model_a=_flat(samples.a[:windows]), model_b=_flat(samples.b[:windows]))
     else:
-        input_maps, plan_maps = robust_controller._input_map.T, robust_controller._plan_map.T
-        output_base, feedforward = robust_controller._output_base, robust_controller._feedforward
-    spec.update(
-        outputs=9, maps_per_sample=int(time_varying),
-        input_map_t=_flat(input_maps), plan_map_t=_flat(plan_maps),
-        output_base=_flat(output_base), feedforward=_flat(feedforward),
-        ref_map_t=_flat(robust_controller._ref_map.T), centre=None,
-        inner=_flat([]), gauge=_flat([]))
+        spec.update(input_map_t=_flat(robust_controller._input_map.T),
+                    plan_map_t=_flat(robust_controller._plan_map.T))
     membership = robust_controller.membership
     if robust_controller._outside is not None and membership is not None:
         spec["outside"] = _follower_spec(robust_controller._outside)
@@ -142,4 +140,3 @@ def controller_spec(controller: LMPC | RobustLMPC, guard_tolerance: float) -> Sp
                     gauge_limit=float(membership._limit),
                     centre=None if membership._centre is None else _flat(membership._centre))
     return spec
-

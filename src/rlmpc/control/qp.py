@@ -44,7 +44,7 @@ p is ``[F e_0; c_lower + T p; c_upper + T p]``, and the optimality re-check is
 from __future__ import annotations
 
 import enum
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 import daqp
 import numpy as np
@@ -55,7 +55,7 @@ from ..errors import ParameterError, SolverError
 from .laguerre import LaguerreBasis
 
 __all__ = ["Condensation", "CondensedQP", "QPSolution", "QPStatus", "TimeVaryingQP",
-           "condense", "condense_along", "prediction_matrices"]
+           "WindowSource", "condense", "condense_along", "prediction_matrices"]
 
 
 class QPStatus(enum.IntEnum):
@@ -443,59 +443,94 @@ class CondensedQP:
         return float(0.5 * eta @ self.hessian @ eta + (self.linear @ e0) @ eta)
 
 
+class WindowSource(NamedTuple):
+    """What the windows of a time-varying QP are made of, sample by sample.
+
+    Window w predicts with ``a[w..w+Np-1]``, ``b[w..w+Np-1]``; its input box is
+    ``input_lower[w..w+Np-1]``, ``input_upper[w..w+Np-1]`` (U(k+j), tightened or not) and,
+    with input-step rows, its step box is ``step_bounds`` less the feedforward's own steps
+    ``jumps[w+j]`` = w_ff(w+j) - w_ff(w+j-1) for j >= 1 (row 0 is measured from u_ref, which
+    carries w_ff(w) itself). So memory grows by a few numbers per sample, not by a window.
+
+    Attributes:
+        a, b: (S, n, n) and (S, n, m), S >= W + Np - 1.
+        input_lower, input_upper: (S, m).
+        jumps: (S, m), or None without input-step rows.
+    """
+
+    a: FloatArray
+    b: FloatArray
+    input_lower: FloatArray
+    input_upper: FloatArray
+    jumps: FloatArray | None = None
+
+
 class TimeVaryingQP(CondensedQP):
     """The condensed QP of Eq. (12) along a time-varying model: one window per sample.
 
-    Window w holds the QP of the horizon that starts at sample w (:func:`condense_along`),
-    with its own input box U(w+j) and input-step box (both follow the feedforward), and the
-    state box shared. :meth:`select` makes window k the one :meth:`solve` and
-    :meth:`is_feasible` use. With ``models="per_window"`` every window has its own DAQP
-    model, set up once, so a step updates only f and the bounds (as on a constant model;
-    each window's model starts from its own last working set); with ``"shared"`` one model
-    receives the window's H and C before the solve and keeps its working set (less memory
-    and set-up time, about a DAQP update more per switch).
+    Window w is the QP of the horizon that starts at sample w (:func:`condense_along` of
+    A(w..w+Np-1), B(w..w+Np-1), with its own input box U(w+j) and input-step box, and the
+    state box shared), condensed when it is first needed (:class:`WindowSource`): the QP
+    holds one window at a time, so its memory does not grow with the path. :meth:`select`
+    makes window k the one :meth:`solve` and :meth:`is_feasible` use. One DAQP model
+    receives each window's H and C when the window changes and keeps its working set (the
+    previous sample's, a good start), as the native step does.
 
     Args:
-        condensation: :func:`condense_along` output (W windows).
+        source: the per-sample data of the windows.
+        windows: W, the windows (samples that can be planned for).
+        q, r, p: stage, input and terminal weights.
         basis, state_bounds, max_iterations, primal_tolerance: as :class:`CondensedQP`.
-        input_bounds: (lower, upper), shape (W, Np, m) each.
-        input_step_bounds: (lower, upper), shape (W, Np, m) each, or None.
-        models: "per_window" or "shared" DAQP models (above).
+        input_step_bounds: (lower, upper), shape (Np, m) each, on the total wheel steps, or
+            None (then ``source.jumps`` is not used).
     """
 
     def __init__(
         self,
-        condensation: Condensation,
+        source: WindowSource,
+        windows: int,
+        q: FloatArray,
+        r: FloatArray,
+        p: FloatArray,
         basis: LaguerreBasis,
         state_bounds: tuple[FloatArray, FloatArray] | None,
-        input_bounds: tuple[FloatArray, FloatArray],
         max_iterations: int = 1000,
         primal_tolerance: float = 1e-9,
         input_step_bounds: tuple[FloatArray, FloatArray] | None = None,
-        models: Literal["per_window", "shared"] = "shared",
     ) -> None:
-        if models not in ("per_window", "shared"):
-            raise ParameterError(f"models must be 'per_window' or 'shared', got {models!r}")
-        self._layout = _layout(condensation, basis, state_bounds, input_bounds,
-                               input_step_bounds, primal_tolerance)
-        self.windows = int(self._layout.hessian.shape[0])
-        self._views = [_window_views(self._layout, w) for w in range(self.windows)]
+        steps = basis.horizon
+        if source.a.shape[0] < windows + steps - 1 or source.input_lower.shape[0] < windows + steps - 1:
+            raise ParameterError(
+                f"{windows} windows of horizon {steps} need {windows + steps - 1} model samples, "
+                f"got {min(source.a.shape[0], source.input_lower.shape[0])}")
+        if input_step_bounds is not None and source.jumps is None:
+            raise ParameterError("input-step rows need the feedforward's steps (source.jumps)")
+        self.source, self.windows = source, int(windows)
+        self.weights = (q, r, p)
+        self.state_bounds = state_bounds
+        self.step_bounds = input_step_bounds
         self.window = 0  # the window the arrays and the DAQP model hold
         self._wanted = 0  # the window selected for the next solve or test
-        self._set_up(basis, self._layout, input_step_bounds is not None, max_iterations,
-                     primal_tolerance)
-        self._models: list[daqp.Model] | None = None
-        if models == "per_window":
-            self._models = [self._model]
-            for w in range(1, self.windows):
-                self._adopt(self._views[w])
-                self._models.append(self.new_daqp_model())
-            self._adopt(self._views[0])
+        self.basis, self.primal_tolerance = basis, primal_tolerance  # what window_layout reads
+        self._set_up(basis, self.window_layout(0), input_step_bounds is not None,
+                     max_iterations, primal_tolerance)
 
-    @property
-    def nbytes(self) -> int:
-        """Memory held by the windows' arrays, in bytes."""
-        return int(sum(part.nbytes for part in self._layout))
+    def window_layout(self, w: int) -> _Layout:
+        """Window w's arrays (:func:`_layout` of one window), condensed now."""
+        source, steps = self.source, self.basis.horizon
+        span = slice(w, w + steps)
+        q, r, p = self.weights
+        condensed = condense_along(source.a[span], source.b[span], q, r, p, self.basis, 1)
+        inputs = (source.input_lower[span][np.newaxis], source.input_upper[span][np.newaxis])
+        step_box = None
+        if self.step_bounds is not None:
+            assert source.jumps is not None  # checked at construction
+            jump = source.jumps[span].copy()
+            jump[0] = 0.0  # u_ref carries w_ff(w) itself
+            step_box = ((self.step_bounds[0] - jump)[np.newaxis],
+                        (self.step_bounds[1] - jump)[np.newaxis])
+        return _layout(condensed, self.basis, self.state_bounds, inputs, step_box,
+                       self.primal_tolerance)
 
     def select(self, k: int) -> None:
         """Use window k (0 <= k < windows) from the next solve or feasibility test on; the
@@ -507,12 +542,9 @@ class TimeVaryingQP(CondensedQP):
         self._wanted = k
 
     def _switch(self) -> None:
-        self._adopt(self._views[self._wanted])
+        self._take(self.window_layout(self._wanted), 0)
         self.window = self._wanted
-        if self._models is not None:
-            self._model = self._models[self.window]
-        else:
-            self._model.update(H=self.hessian, A=self.constraints)
+        self._model.update(H=self.hessian, A=self.constraints)
 
     def solve(self, e0: FloatArray, ref: FloatArray | None = None) -> QPSolution:
         """:meth:`CondensedQP.solve` on the selected window."""

@@ -135,16 +135,28 @@ class _DataWriter:
     def qp(self, name: str, spec: Spec | None) -> str:
         if spec is None:
             return "NULL"
-        fields = {key: self.array(f"{name}_{key}", spec[key])
-                  for key in ("hessian", "constraints", "lower0", "upper0", "moving_map_t",
-                              "moving_base", "check_map_t", "check_base", "slack")}
-        body = ",\n    ".join(
-            [f".size = {spec['size']}", f".rows = {spec['rows']}",
-             f".params = {spec['params']}", f".windows = {spec['windows']}",
-             f".iter_limit = {spec['iter_limit']}",
-             f".primal_tol = {_literal(spec['primal_tol'])}"]
-            + [f".{key} = {value}" for key, value in fields.items()])
+        head = [f".size = {spec['size']}", f".rows = {spec['rows']}",
+                f".params = {spec['params']}", f".windows = {spec['windows']}",
+                f".iter_limit = {spec['iter_limit']}",
+                f".primal_tol = {_literal(spec['primal_tol'])}"]
+        if spec.get("source") is not None:  # a trajectory: windows condensed at the step
+            body = ",\n    ".join(head + [f".source = {self.source(f'{name}_source', spec['source'])}"])
+        else:
+            fields = {key: self.array(f"{name}_{key}", spec[key])
+                      for key in ("hessian", "constraints", "lower0", "upper0", "moving_map_t",
+                                  "moving_base", "check_map_t", "check_base", "slack")}
+            body = ",\n    ".join(head + [f".{key} = {value}" for key, value in fields.items()])
         self.structs.append(f"static const rlmpc_qp_data {name} = {{\n    {body}\n}};\n")
+        return f"&{name}"
+
+    def source(self, name: str, spec: Spec) -> str:
+        keys = ("a", "b", "input_lower", "input_upper", "jumps", "step_lower", "step_upper",
+                "state_lower", "state_upper", "input_map", "q", "p", "input_cost")
+        fields = [f".samples = {spec['samples']}", f".horizon = {spec['horizon']}"] + [
+            f".{key} = {self.array(f'{name}_{key}', spec[key]) if key in spec else 'NULL'}"
+            for key in keys]
+        body = ",\n    ".join(fields)
+        self.structs.append(f"static const rlmpc_window_source {name} = {{\n    {body}\n}};\n")
         return f"&{name}"
 
     def follower(self, name: str, spec: Spec | None) -> str:
@@ -182,7 +194,11 @@ def _qps(spec: Spec) -> list[Spec | None]:
 def _storage_sizes(spec: Spec) -> tuple[str, str]:
     """C expressions of the workspace's real and integer entries (rlmpc.h's macros)."""
     present = [qp for qp in _qps(spec) if qp is not None]
-    reals = " + ".join(f"RLMPC_QP_REALS({qp['size']}, {qp['rows']})" for qp in present)
+    reals = " + ".join(
+        f"RLMPC_QP_REALS({qp['size']}, {qp['rows']})" + (
+            f" + RLMPC_WINDOW_REALS({qp['size']}, {qp['rows']}, {qp['params']}, "
+            f"{qp['source']['horizon']})" if qp.get("source") else "")
+        for qp in present)
     ints = " + ".join(f"RLMPC_QP_INTS({qp['size']}, {qp['rows']})" for qp in present)
     return reals, ints
 
@@ -247,15 +263,16 @@ def _controller_source(prefix: str, spec: Spec) -> str:
     outside = writer.follower("outside", spec["outside"])
     arrays = {key: writer.array(key, spec[key]) if key in spec and spec[key] is not None
               else "NULL"
-              for key in ("input_map_t", "plan_map_t", "output_base", "feedforward", "ref_map_t",
-                          "inner", "gauge", "centre")}
+              for key in ("input_map_t", "plan_map_t", "feedforward", "model_a", "model_b",
+                          "ref_map_t", "inner", "gauge", "centre")}
     fields = [
         f".robust = {spec['robust']}", f".time_varying = {spec['time_varying']}",
-        f".windows = {spec['windows']}", f".maps_per_sample = {spec['maps_per_sample']}",
+        f".windows = {spec['windows']}",
         f".steps_limited = {spec['steps_limited']}", f".outputs = {spec['outputs']}",
         f".planner = {planner}", f".outside = {outside}",
         f".input_map_t = {arrays['input_map_t']}", f".plan_map_t = {arrays['plan_map_t']}",
-        f".output_base = {arrays['output_base']}", f".feedforward = {arrays['feedforward']}",
+        f".feedforward = {arrays['feedforward']}", f".model_a = {arrays['model_a']}",
+        f".model_b = {arrays['model_b']}",
         f".ref_map = {arrays['ref_map_t']}",
         f".wheel_lower = {_literal(spec['wheel_lower'])}",
         f".wheel_upper = {_literal(spec['wheel_upper'])}",
@@ -266,8 +283,14 @@ def _controller_source(prefix: str, spec: Spec) -> str:
         f".centre = {arrays['centre']}", f".gauge_limit = {_literal(spec['gauge_limit'])}",
     ]
     body = ",\n    ".join(fields)
-    sizes = ", ".join(f"{{{q['size']}, {q['rows']}}}" if q is not None else "{0, 0}"
-                      for q in _qps(spec))
+    def window(q: Spec) -> str:
+        if not q.get("source"):
+            return "0"
+        return (f"RLMPC_WINDOW_REALS({q['size']}, {q['rows']}, {q['params']}, "
+                f"{q['source']['horizon']})")
+
+    sizes = ", ".join(f"{{{q['size']}, {q['rows']}, {window(q)}}}" if q is not None
+                      else "{0, 0, 0}" for q in _qps(spec))
     return f"""/* The designed controller's constants and the {prefix} API (generated by rlmpc). */
 #include "{prefix}controller.h"
 
@@ -277,9 +300,9 @@ static const rlmpc_controller_data controller = {{
     {body}
 }};
 
-/* (variables, rows) of the four QPs: the planner's and its relaxed twin, the outside
-   follower's and its relaxed twin ({{0, 0}}: none) */
-static const int qp_sizes[4][2] = {{{sizes}}};
+/* (variables, rows, window reals) of the four QPs: the planner's and its relaxed twin, the
+   outside follower's and its relaxed twin ({{0, 0, 0}}: none) */
+static const int qp_sizes[4][3] = {{{sizes}}};
 
 size_t {prefix}controller_workspace_size(void) {{ return sizeof({prefix}controller_workspace); }}
 
@@ -292,9 +315,14 @@ int {prefix}controller_init({prefix}controller_workspace *ws) {{
         storage[i] = &ws->storage[i];
         storage[i]->reals = ws->reals + reals;
         storage[i]->ints = ws->ints + ints;
+        storage[i]->window = NULL;
         if (n > 0) {{
             reals += (size_t)RLMPC_QP_REALS(n, m);
             ints += (size_t)RLMPC_QP_INTS(n, m);
+            if (qp_sizes[i][2] > 0) {{
+                storage[i]->window = ws->reals + reals;
+                reals += (size_t)qp_sizes[i][2];
+            }}
         }}
     }}
     return RLMPC_NAME(init)(&ws->state, &controller, storage);
@@ -410,7 +438,7 @@ CFLAGS_STRICT = {strict} $(PRECISION_FLAGS) -DRLMPC_PREFIX={prefix}core_
 CFLAGS_DAQP = {daqp} $(PRECISION_FLAGS)
 INCLUDES = -Iinclude -Idaqp/include -Itest
 DAQP_SOURCES = $(wildcard daqp/src/*.c)
-OBJECTS = build/rlmpc.o build/{prefix}controller.o $(DAQP_SOURCES:daqp/src/%.c=build/daqp_%.o)
+OBJECTS = build/rlmpc.o build/window.o build/{prefix}controller.o $(DAQP_SOURCES:daqp/src/%.c=build/daqp_%.o)
 
 all: build/lib{prefix}controller.a build/test_controller
 
@@ -418,6 +446,9 @@ build:
 \tmkdir -p build
 
 build/rlmpc.o: src/rlmpc.c | build
+\t$(CC) $(CFLAGS_STRICT) $(EXTRA_CFLAGS) $(INCLUDES) -c $< -o $@
+
+build/window.o: src/window.c | build
 \t$(CC) $(CFLAGS_STRICT) $(EXTRA_CFLAGS) $(INCLUDES) -c $< -o $@
 
 build/{prefix}controller.o: src/{prefix}controller.c | build
@@ -452,7 +483,7 @@ file(GLOB DAQP_SOURCES daqp/src/*.c)
 add_library(daqp_{precision} STATIC ${{DAQP_SOURCES}})
 target_include_directories(daqp_{precision} PUBLIC daqp/include)
 target_compile_options(daqp_{precision} PRIVATE -O3 -fassociative-math -fno-signed-zeros -fno-trapping-math)
-add_library({prefix}controller STATIC src/rlmpc.c src/{prefix}controller.c)
+add_library({prefix}controller STATIC src/rlmpc.c src/window.c src/{prefix}controller.c)
 target_include_directories({prefix}controller PUBLIC include)
 target_compile_definitions({prefix}controller PRIVATE RLMPC_PREFIX={prefix}core_)
 target_compile_options({prefix}controller PRIVATE -Wall -Wextra -Werror -pedantic)
@@ -519,6 +550,8 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
             (staging / sub).mkdir()
         shutil.copy(step_dir / "rlmpc.h", staging / "include" / "rlmpc.h")
         shutil.copy(step_dir / "rlmpc.c", staging / "src" / "rlmpc.c")
+        shutil.copy(step_dir / "window.c", staging / "src" / "window.c")
+        shutil.copy(step_dir / "window.h", staging / "include" / "window.h")
         shutil.copytree(daqp_dir / "src", staging / "daqp" / "src")
         shutil.copytree(daqp_dir / "include", staging / "daqp" / "include")
         shutil.copy(daqp_dir / "LICENSE", staging / "daqp" / "LICENSE")

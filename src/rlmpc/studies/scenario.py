@@ -831,7 +831,7 @@ def _window_refusal(scenario: Scenario, name: str, where: str = "",
     if need <= limits.MAX_MATRIX_BYTES:
         return ""
     # no apostrophe: the command line abbreviates the text between two as a quoted value
-    return (f"the reference has {samples:,} samples{where}, whose QP windows need about "
+    return (f"the reference has {samples:,} samples{where}, whose model samples need about "
             f"{limits.format_bytes(need)} for {name} ({variables} decision variables: "
             f"{counted}), more than {limits.format_bytes(limits.MAX_MATRIX_BYTES)} "
             "(rlmpc.limits.MAX_MATRIX_BYTES); use a shorter path, fewer laps, a longer "

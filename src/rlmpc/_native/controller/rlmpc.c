@@ -20,6 +20,7 @@
 #include "constants.h" /* DAQP_UPDATE_* */
 #include "daqp.h"      /* reset_daqp_workspace */
 #include "utils.h"     /* daqp_update_ldp */
+#include "window.h"
 
 #define N_STATES RLMPC_STATES
 #define N_INPUTS RLMPC_INPUTS
@@ -50,6 +51,35 @@ static void product(c_float *y, int rows, int cols, const c_float *m, const c_fl
         for (j = 0; j < cols; ++j) acc += m[i * cols + j] * x[j];
         y[i] = acc;
     }
+}
+
+/* ---- the window a QP holds --------------------------------------------------------------- */
+
+/* Point qp at window w of its data: into the given windows, or condensed now into the
+   storage's window (a trajectory's QP); DAQP is not told (see switch_window). */
+static void use_window(rlmpc_qp *qp, int w) {
+    const rlmpc_qp_data *d = qp->data;
+    const int size = d->size, rows = d->rows, moving = size + 2 * rows;
+    if (d->source != NULL) {
+        rlmpc_window win;
+        RLMPC_NAME(condense_window)(d, w, qp->storage->window, &win);
+        qp->hessian = win.hessian;
+        qp->constraints = win.constraints;
+        qp->moving_map_t = win.moving_map_t;
+        qp->moving_base = win.moving_base;
+        qp->check_map_t = win.check_map_t;
+        qp->check_base = win.check_base;
+        qp->slack = win.slack;
+    } else {
+        qp->hessian = d->hessian + (size_t)w * size * size;
+        qp->constraints = d->constraints + (size_t)w * rows * size;
+        qp->moving_map_t = d->moving_map_t + (size_t)w * d->params * moving;
+        qp->moving_base = d->moving_base + (size_t)w * moving;
+        qp->check_map_t = d->check_map_t + (size_t)w * (size + d->params) * 2 * rows;
+        qp->check_base = d->check_base + (size_t)w * 2 * rows;
+        qp->slack = d->slack[w];
+    }
+    qp->window = w;
 }
 
 /* ---- DAQP on caller storage --------------------------------------------------------------- */
@@ -99,13 +129,17 @@ static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, rlmpc_qp_storage *s) 
     w->outer_iter = 1;
     reset_daqp_workspace(w);
 
+    qp->data = d;
+    qp->storage = s;
+    use_window(qp, 0);
     s->problem.n = n;
     s->problem.m = m;
     s->problem.ms = 0;
-    s->problem.H = (c_float *)d->hessian;
-    s->problem.A = (c_float *)d->constraints;
-    s->problem.bupper = (c_float *)d->upper0;
-    s->problem.blower = (c_float *)d->lower0;
+    s->problem.H = (c_float *)qp->hessian;
+    s->problem.A = (c_float *)qp->constraints;
+    /* window 0's bounds at p = 0 */
+    s->problem.blower = (c_float *)(d->source != NULL ? qp->moving_base + n : d->lower0);
+    s->problem.bupper = (c_float *)(d->source != NULL ? qp->moving_base + n + m : d->upper0);
     s->problem.sense = qp->cold; /* all zeros: every row an inactive inequality */
     flag = daqp_update_ldp(DAQP_UPDATE_M | DAQP_UPDATE_d | DAQP_UPDATE_sense |
                            DAQP_UPDATE_Rinv | DAQP_UPDATE_v, w, &s->problem);
@@ -114,10 +148,7 @@ static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, rlmpc_qp_storage *s) 
     s->settings.iter_limit = d->iter_limit;
     s->settings.primal_tol = d->primal_tol;
     for (i = 0; i < m; ++i) qp->cold[i] = 0;
-    qp->data = d;
-    qp->storage = s;
     qp->cold_next = 0;
-    qp->window = 0;
     qp->wanted = 0;
     return RLMPC_OK;
 }
@@ -126,16 +157,14 @@ static int moving_size(const rlmpc_qp_data *d) { return d->size + 2 * d->rows; }
 
 /* Make the selected window DAQP's (H and C), keeping the working set. */
 static void switch_window(rlmpc_qp *qp) {
-    const rlmpc_qp_data *d = qp->data;
     DAQPWorkspace *w = &qp->storage->work;
     DAQPProblem *p = &qp->storage->problem;
-    const int n = d->size, m = d->rows, wv = qp->wanted;
-    if (wv == qp->window) return;
-    p->H = (c_float *)(d->hessian + (size_t)wv * n * n);
-    p->A = (c_float *)(d->constraints + (size_t)wv * m * n);
+    if (qp->wanted == qp->window) return;
+    use_window(qp, qp->wanted);
+    p->H = (c_float *)qp->hessian;
+    p->A = (c_float *)qp->constraints;
     p->sense = w->sense; /* as daqp.Model.update(H=, A=) after a solve: keep the state */
     daqp_update_ldp(DAQP_UPDATE_Rinv | DAQP_UPDATE_M | DAQP_UPDATE_sense, w, p);
-    qp->window = wv;
 }
 
 /* max(check_base + check_map [eta; e0; u_ref]) <= slack on the window DAQP holds; a NaN
@@ -143,18 +172,18 @@ static void switch_window(rlmpc_qp *qp) {
 static int qp_is_feasible(const rlmpc_qp *qp, const c_float *eta, const c_float *e0,
                           const c_float *ref) {
     const rlmpc_qp_data *d = qp->data;
-    const int w = qp->window, checks = 2 * d->rows;
+    const int checks = 2 * d->rows;
     const c_float *parts[3] = {eta, e0, ref};
     const int lengths[3] = {d->size, N_STATES, N_INPUTS};
     c_float worst = -INFINITY;
     int i;
-    affine(qp->checks, checks, d->check_map_t + (size_t)w * (d->size + d->params) * checks,
-           d->check_base + (size_t)w * checks, parts, lengths, d->params == N_STATES ? 2 : 3);
+    affine(qp->checks, checks, qp->check_map_t, qp->check_base, parts, lengths,
+           d->params == N_STATES ? 2 : 3);
     for (i = 0; i < checks; ++i) {
         if (isnan(qp->checks[i])) return 0;
         if (qp->checks[i] > worst) worst = qp->checks[i];
     }
-    return worst <= d->slack[w];
+    return worst <= qp->slack;
 }
 
 static int daqp_status(int exitflag) {
@@ -184,13 +213,14 @@ static int qp_solve(rlmpc_qp *qp, const c_float *e0, const c_float *ref, int *it
     DAQPProblem *p = &qp->storage->problem;
     const c_float *parts[2] = {e0, ref};
     const int lengths[2] = {N_STATES, N_INPUTS};
-    const int rows = moving_size(d), window = (switch_window(qp), qp->window);
+    const int rows = moving_size(d);
     int exitflag, mask = DAQP_UPDATE_v | DAQP_UPDATE_d;
 
     *iterations = 0;
     *solve_time = 0;
-    affine(qp->moving, rows, d->moving_map_t + (size_t)window * d->params * rows,
-           d->moving_base + (size_t)window * rows, parts, lengths, d->params == N_STATES ? 1 : 2);
+    switch_window(qp);
+    affine(qp->moving, rows, qp->moving_map_t, qp->moving_base, parts, lengths,
+           d->params == N_STATES ? 1 : 2);
     p->f = qp->moving;
     p->blower = qp->moving + d->size;
     p->bupper = qp->moving + d->size + d->rows;
@@ -389,17 +419,59 @@ static int guard(rlmpc_workspace *ws, c_float *out, int rows) {
     return moved;
 }
 
+/* The robust output maps of sample k (Eqs. 14-15 with A(k), B(k)), stored by column:
+   of [u_bar; e; e_bar] and of [eta; e; e_bar] (u_bar = L_0 eta) to the rows
+   [w - w_ff; u; u_bar; e_bar+] = [[I, K, -K]; [I, K, -K]; [I, 0, 0]; [B, 0, A]]. */
+static void tube_maps(rlmpc_workspace *ws, int k) {
+    const rlmpc_controller_data *d = ws->data;
+    const int n = N_STATES, m = N_INPUTS, rows = 3 * N_INPUTS + N_STATES;
+    const int size = d->planner.qp->size;
+    const c_float *a = d->model_a + (size_t)k * n * n, *b = d->model_b + (size_t)k * n * m;
+    const c_float *gain = d->planner.gain, *first = d->planner.first;
+    int r, c;
+    for (c = 0; c < m + 2 * n; ++c) { /* the input map, column c of [u_bar; e; e_bar] */
+        c_float *column = ws->input_map_t + c * rows;
+        for (r = 0; r < rows; ++r) {
+            c_float v = 0;
+            if (c < m) {
+                if (r < 3 * m) v = (r % m) == c ? 1 : 0;
+                else v = b[(r - 3 * m) * m + c];
+            } else if (c < m + n) {
+                if (r < 2 * m) v = gain[(r % m) * n + (c - m)];
+            } else {
+                if (r < 2 * m) v = -gain[(r % m) * n + (c - m - n)];
+                else if (r >= 3 * m) v = a[(r - 3 * m) * n + (c - m - n)];
+            }
+            column[r] = v;
+        }
+    }
+    for (c = 0; c < size; ++c) { /* the plan map's first columns: [L_0; L_0; L_0; B L_0] */
+        c_float *column = ws->plan_map_t + c * rows;
+        for (r = 0; r < rows; ++r) {
+            if (r < 3 * m) {
+                column[r] = first[(r % m) * size + c];
+            } else {
+                const c_float *row = b + (r - 3 * m) * m;
+                column[r] = row[0] * first[c] + row[1] * first[size + c];
+            }
+        }
+    }
+    for (c = 0; c < 2 * n; ++c) { /* then the e and e_bar columns of the input map */
+        for (r = 0; r < rows; ++r)
+            ws->plan_map_t[(size + c) * rows + r] = ws->input_map_t[(m + c) * rows + r];
+    }
+}
+
 int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
                      rlmpc_step_result *result) {
     const rlmpc_controller_data *d = ws->data;
     const int k = ws->sample, m = N_INPUTS, n = N_STATES, rows = d->outputs;
     const int windowed = d->time_varying, at = windowed ? k : 0; /* the sample's data */
-    const int maps_at = d->maps_per_sample ? at : 0;
     const c_float *feedforward = d->feedforward + (size_t)at * m;
     const c_float *nominal = d->robust ? ws->nominal : e; /* what the QP starts from */
     c_float v[RLMPC_MAX_SIZE], ref[N_INPUTS];
     const c_float *ref_used = NULL;
-    int i, code, plan_columns, input_columns;
+    int i, code;
     rlmpc_follower *chain = &ws->planner;
 
     if (!ws->ready) return RLMPC_ERROR_NOT_READY;
@@ -435,17 +507,21 @@ int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
         for (i = 0; i < d->planner.qp->size; ++i) ws->planner.plan[i] = chain->plan[i];
         ws->planner.has_plan = chain->has_plan;
     }
-    plan_columns = d->planner.qp->size + (d->robust ? 2 * n : 0);
-    input_columns = m + (d->robust ? 2 * n : 0);
     {
         const c_float *parts[3] = {v, e, nominal};
         const int lengths[3] = {result->source == RLMPC_EMERGENCY ? m : d->planner.qp->size,
                                 n, n};
-        const c_float *map_t = result->source == RLMPC_EMERGENCY
-            ? d->input_map_t + (size_t)maps_at * input_columns * rows
-            : d->plan_map_t + (size_t)maps_at * plan_columns * rows;
-        affine(result->outputs, rows, map_t, d->output_base + (size_t)at * rows, parts, lengths,
-               d->robust ? 3 : 1);
+        const c_float *input_map_t = d->input_map_t, *plan_map_t = d->plan_map_t;
+        c_float base[RLMPC_MAX_OUTPUTS];
+        if (d->robust && windowed) {
+            tube_maps(ws, at);
+            input_map_t = ws->input_map_t;
+            plan_map_t = ws->plan_map_t;
+        }
+        for (i = 0; i < rows; ++i) base[i] = i < m ? feedforward[i] : 0; /* [w_ff(k); 0] */
+        affine(result->outputs, rows,
+               result->source == RLMPC_EMERGENCY ? input_map_t : plan_map_t, base, parts,
+               lengths, d->robust ? 3 : 1);
     }
     code = guard(ws, result->outputs, rows);
     if (code < 0) return RLMPC_ERROR_OVERFLOW;

@@ -73,6 +73,26 @@ enum rlmpc_error {
 };
 
 /*
+ * Along a trajectory, what each window is condensed from at the step (rlmpc.control.qp.
+ * WindowSource), so memory grows by a few numbers per sample and not by a window: window w
+ * predicts with A(w..w+Np-1), B(w..w+Np-1), bounds its inputs by input_lower/upper(w+j), its
+ * input steps by step_lower/upper(j) - jumps(w+j) (j >= 1; row 0: jump 0) and, with state
+ * rows, every predicted error by the state box. Row-major arrays.
+ */
+typedef struct {
+    int samples;                          /* S: rows of the per-sample arrays */
+    int horizon;                          /* Np */
+    const c_float *a, *b;                 /* S x n x n, S x n x m */
+    const c_float *input_lower, *input_upper; /* S x m */
+    const c_float *jumps;                 /* S x m: w_ff(k) - w_ff(k-1); NULL: no step rows */
+    const c_float *step_lower, *step_upper;   /* Np x m */
+    const c_float *state_lower, *state_upper; /* n each; NULL: no state rows */
+    const c_float *input_map;             /* L ((Np m) x size): u = L eta (Eq. 11) */
+    const c_float *q, *p;                 /* n x n stage and terminal weights */
+    const c_float *input_cost;            /* L' diag(R, ..., R) L (size x size) */
+} rlmpc_window_source;
+
+/*
  * One condensed QP over `windows` windows (rlmpc.control.qp._Layout): window w has
  * Hessian H_w (size x size), constraint matrix C_w (rows x size) and the maps of the
  * parameter p = [e0; u_ref] (params = 3, or 5 with input-step rows). Per window, row-major:
@@ -81,6 +101,7 @@ enum rlmpc_error {
  *   check_map_t   ((size + params) x (2 rows)) and check_base (2 rows): eta is feasible iff
  *                 max(check_base + check_map [eta; p]) <= slack.
  * lower0/upper0 are window 0's bounds at p = 0, the data DAQP is set up with.
+ * With a `source` the windows are condensed at the step and these arrays are NULL.
  */
 typedef struct {
     int size;     /* decision variables */
@@ -89,6 +110,7 @@ typedef struct {
     int windows;  /* 1 on a constant model */
     int iter_limit;
     c_float primal_tol;
+    const rlmpc_window_source *source; /* NULL: the windows below are given */
     const c_float *hessian;      /* windows x size x size */
     const c_float *constraints;  /* windows x rows x size */
     const c_float *lower0, *upper0;
@@ -112,26 +134,28 @@ typedef struct {
 
 /*
  * A designed controller. `outputs` rows of the output map: 2 m for LMPC ([w; u]),
- * 3 m + n for robust LMPC ([w; u; u_bar; e_bar+]). Per sample (windows of them), row-major:
+ * 3 m + n for robust LMPC ([w; u; u_bar; e_bar+]); its base is [w_ff(k); 0]. Row-major:
  *   input_map_t (columns x outputs) with columns m (LMPC) or m + 2 n (robust: [u_bar; e;
  *   e_bar]), plan_map_t the same map with u(0) = L_0 eta (size, or size + 2 n, columns);
- *   output_base (outputs); feedforward (m).
- * The robust controller's first input step is measured from ref = ref_base + ref_map
- * [w(k-1); e; e_bar] (m x (m + 2 n), ref_base = -w_ff(k)); LMPC's from w(k-1) - w_ff(k).
+ *   along a trajectory the robust controller builds both at each sample from model_a(k),
+ *   model_b(k) (Eq. 15's A(k), B(k)), the gain and L_0, and these two are NULL;
+ *   feedforward: w_ff(k) per sample (one row on a constant model).
+ * The robust controller's first input step is measured from ref = -w_ff(k) + ref_map
+ * [w(k-1); e; e_bar] (ref_map stored as (m + 2 n) x m); LMPC's from w(k-1) - w_ff(k).
  * Membership: y in Z iff the inner test max_f |inner[f] . (e - c - e_bar)| <= limit holds or
  * max_f |gauge[f] . (e - e_bar - c)| <= limit (rows of unit-gauge directions, 3 each).
  */
 typedef struct {
     int robust;
-    int time_varying;        /* a sampled trajectory: the data below has a row per sample */
+    int time_varying;        /* a sampled trajectory: per-sample data, windows condensed */
     int windows;             /* its samples (1 on a constant model) */
-    int maps_per_sample;     /* the output maps change with the sample (robust, A(k), B(k)) */
     int steps_limited;       /* a wheel acceleration limit: QPs take u_ref */
     int outputs;
     rlmpc_follower_data planner;
     rlmpc_follower_data outside; /* robust with recovery: LMPC's problem; else qp NULL */
-    const c_float *input_map_t, *plan_map_t, *output_base, *feedforward;
-    const c_float *ref_map;   /* robust: m x (m + 2 n), row-major */
+    const c_float *input_map_t, *plan_map_t, *feedforward;
+    const c_float *model_a, *model_b; /* trajectory, robust: samples x n x n, x n x m */
+    const c_float *ref_map;   /* robust: (m + 2 n) x m */
     c_float wheel_lower, wheel_upper; /* rad/s, on the total wheel speed */
     c_float wheel_step;       /* rad/s per sample (Ts a_max); <= 0: none */
     c_float guard_tolerance;  /* rad/s a command may move without counting as saturated */
@@ -148,6 +172,7 @@ typedef struct {
     DAQPSettings settings;
     c_float *reals;  /* RLMPC_QP_REALS(size, rows) entries */
     int *ints;       /* RLMPC_QP_INTS(size, rows) entries */
+    c_float *window; /* RLMPC_WINDOW_REALS(size, rows, params, Np) with a source, else NULL */
 } rlmpc_qp_storage;
 
 #define RLMPC_TRI(n) (((n) + 1) * ((n) + 2) / 2)
@@ -156,6 +181,12 @@ typedef struct {
    the re-check's values (2 rows) */
 #define RLMPC_QP_REALS(n, rows) (5 * ((n) + 1) + RLMPC_TRI(n) + 5 * (n) + (n) * ((n) + 1) / 2 \
                                  + 4 * (rows) + (n) * (rows) + (n) + 4 * (rows))
+/* A window condensed at the step: H, C, the moving and re-check maps and bases, then Phi,
+   Gamma L, W Gamma L, W Phi (Np n rows each) and two n-row scratch blocks */
+#define RLMPC_WINDOW_REALS(size, rows, params, horizon) \
+    ((size) * (size) + (rows) * (size) + ((params) + 1) * ((size) + 2 * (rows)) \
+     + ((size) + (params) + 1) * 2 * (rows) \
+     + 2 * (horizon) * RLMPC_STATES * (RLMPC_STATES + (size)) + 2 * RLMPC_STATES * ((size) + RLMPC_STATES))
 /* WS (n + 1), prox_mask (n), sense and a cold sense (rows each) */
 #define RLMPC_QP_INTS(n, rows) (2 * (n) + 1 + 2 * (rows))
 
@@ -165,6 +196,10 @@ typedef struct {
     rlmpc_qp_storage *storage;
     c_float *moving;   /* [f; lower; upper], read by DAQP */
     c_float *checks;   /* the re-check's 2 rows values */
+    /* the window DAQP holds: into the data, or the storage's window condensed at the step */
+    const c_float *hessian, *constraints, *moving_map_t, *moving_base, *check_map_t,
+        *check_base;
+    c_float slack;
     c_float *eta;      /* the last solve's solution */
     int *cold;         /* an empty working set */
     int cold_next;     /* the last solve failed: start the next one cold */
@@ -188,6 +223,9 @@ typedef struct {
     rlmpc_follower planner, outside;
     c_float nominal[RLMPC_STATES];  /* e_bar (robust) */
     c_float previous[RLMPC_INPUTS]; /* the command applied last, rad/s */
+    /* the output maps of the sample (a trajectory's robust controller builds them) */
+    c_float input_map_t[(RLMPC_INPUTS + 2 * RLMPC_STATES) * (3 * RLMPC_INPUTS + RLMPC_STATES)];
+    c_float plan_map_t[(RLMPC_MAX_SIZE + 2 * RLMPC_STATES) * (3 * RLMPC_INPUTS + RLMPC_STATES)];
     int sample;                     /* the sample the next step is for */
     int ready;
 } rlmpc_workspace;

@@ -1,0 +1,178 @@
+/*
+ * One window of a time-varying condensed QP, built at the step from the model along it
+ * (rlmpc.control.qp.TimeVaryingQP.window_layout: condense_along of one window, then _layout).
+ *
+ * With e_{j+1} = A_j e_j + B_j u_j, u_j = L_j eta (j = 0..Np-1, A_j = A(w+j)):
+ *   Phi rows j:      A_j ... A_0                       (e_{j+1} from e_0)
+ *   Gamma L rows j:  A_j (Gamma L)_{j-1} + B_j L_j      (e_{j+1} from eta)
+ *   H = (Gamma L)' W (Gamma L) + L' Rbar L, symmetrised;  F = (Gamma L)' W Phi,
+ * W = diag(Q, ..., Q, P). Rows, in this order: the inputs L eta in U(w+j); with a state box,
+ * the predicted errors Gamma L eta + Phi e0 in it; with input-step rows, (L_j - L_{j-1}) eta
+ * (L_{-1} eta = u_ref) in the step box less the feedforward's own steps. The maps of
+ * p = [e0; u_ref] are the ones rlmpc.control.qp._layout writes:
+ *   [f; lower; upper] = [0; c_lo; c_hi] + [F 0; T; T] p,  T = [-offset, select],
+ *   feasible iff max([C -T; -C T] [eta; p] + [-c_hi; c_lo]) <= slack.
+ */
+#include "window.h"
+
+#include <stddef.h>
+
+#define N_STATES RLMPC_STATES
+#define N_INPUTS RLMPC_INPUTS
+
+/* Carve the storage into the window's arrays (the order of RLMPC_WINDOW_REALS). */
+static void carve(rlmpc_window *win, c_float *r, int size, int rows, int params, int horizon) {
+    win->hessian = r; r += size * size;
+    win->constraints = r; r += rows * size;
+    win->moving_map_t = r; r += params * (size + 2 * rows);
+    win->moving_base = r; r += size + 2 * rows;
+    win->check_map_t = r; r += (size + params) * 2 * rows;
+    win->check_base = r; r += 2 * rows;
+    win->phi = r; r += horizon * N_STATES * N_STATES;
+    win->gamma_l = r; r += horizon * N_STATES * size;
+    win->weighted_gamma = r; r += horizon * N_STATES * size;
+    win->weighted_phi = r; r += horizon * N_STATES * N_STATES;
+    win->response = r; r += 2 * N_STATES * size;
+    win->transition = r;
+}
+
+/* Y (rows x cols) = X1 (rows x inner) X2 (inner x cols), row-major. */
+static void multiply(c_float *y, const c_float *x1, const c_float *x2, int rows, int inner,
+                     int cols) {
+    int i, j, k;
+    for (i = 0; i < rows; ++i) {
+        for (j = 0; j < cols; ++j) {
+            c_float acc = 0;
+            for (k = 0; k < inner; ++k) acc += x1[i * inner + k] * x2[k * cols + j];
+            y[i * cols + j] = acc;
+        }
+    }
+}
+
+/* Phi, Gamma L, H and F of window w. */
+static void condense(const rlmpc_window_source *s, int size, int w, rlmpc_window *win) {
+    const int n = N_STATES, m = N_INPUTS, horizon = s->horizon;
+    c_float *response = win->response, *next = win->response + n * size;
+    c_float *transition = win->transition, *step = win->transition + n * n;
+    int i, j, c;
+    for (i = 0; i < n * size; ++i) response[i] = 0;
+    for (i = 0; i < n * n; ++i) transition[i] = (i % (n + 1) == 0) ? 1 : 0;
+    for (j = 0; j < horizon; ++j) {
+        const c_float *a = s->a + (size_t)(w + j) * n * n, *b = s->b + (size_t)(w + j) * n * m;
+        const c_float *weight = j == horizon - 1 ? s->p : s->q;
+        multiply(next, a, response, n, n, size);
+        for (i = 0; i < n; ++i) { /* + B_j L_j */
+            for (c = 0; c < size; ++c) {
+                c_float acc = 0;
+                int k;
+                for (k = 0; k < m; ++k) acc += b[i * m + k] * s->input_map[(j * m + k) * size + c];
+                next[i * size + c] += acc;
+            }
+        }
+        multiply(step, a, transition, n, n, n);
+        for (i = 0; i < n * size; ++i) response[i] = next[i];
+        for (i = 0; i < n * n; ++i) transition[i] = step[i];
+        for (i = 0; i < n * size; ++i) win->gamma_l[j * n * size + i] = response[i];
+        for (i = 0; i < n * n; ++i) win->phi[j * n * n + i] = transition[i];
+        multiply(win->weighted_gamma + j * n * size, weight, response, n, n, size);
+        multiply(win->weighted_phi + j * n * n, weight, transition, n, n, n);
+    }
+    /* H = Gamma_L' (W Gamma_L) + L' Rbar L, symmetrised; F = Gamma_L' (W Phi), kept in the
+       moving map below */
+    for (i = 0; i < size; ++i) {
+        for (c = 0; c < size; ++c) {
+            c_float acc = 0;
+            int k;
+            for (k = 0; k < horizon * n; ++k)
+                acc += win->gamma_l[k * size + i] * win->weighted_gamma[k * size + c];
+            win->hessian[i * size + c] = acc + s->input_cost[i * size + c];
+        }
+    }
+    for (i = 0; i < size; ++i) {
+        for (c = 0; c < i; ++c) {
+            const c_float mean = (c_float)0.5 * (win->hessian[i * size + c] +
+                                                 win->hessian[c * size + i]);
+            win->hessian[i * size + c] = win->hessian[c * size + i] = mean;
+        }
+    }
+}
+
+void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, int w, c_float *storage,
+                                 rlmpc_window *win) {
+    const rlmpc_window_source *s = d->source;
+    const int n = N_STATES, m = N_INPUTS, size = d->size, rows = d->rows, horizon = s->horizon;
+    const int inputs = horizon * m, states = s->state_lower != NULL ? horizon * n : 0;
+    const int moving = size + 2 * rows, checks = 2 * rows;
+    c_float *lower, *upper, widest = 0;
+    int i, j, r, c;
+
+    carve(win, storage, size, rows, d->params, horizon);
+    condense(s, size, w, win);
+    lower = win->moving_base + size;
+    upper = win->moving_base + size + rows;
+    for (i = 0; i < size; ++i) win->moving_base[i] = 0;
+    /* rows: inputs, then states, then input steps */
+    for (r = 0; r < inputs; ++r) {
+        for (c = 0; c < size; ++c) win->constraints[r * size + c] = s->input_map[r * size + c];
+        lower[r] = s->input_lower[(size_t)w * m + r];
+        upper[r] = s->input_upper[(size_t)w * m + r];
+    }
+    for (r = 0; r < states; ++r) {
+        for (c = 0; c < size; ++c)
+            win->constraints[(inputs + r) * size + c] = win->gamma_l[r * size + c];
+        lower[inputs + r] = s->state_lower[r % n];
+        upper[inputs + r] = s->state_upper[r % n];
+    }
+    if (s->jumps != NULL) {
+        const int first = inputs + states;
+        for (r = 0; r < inputs; ++r) {
+            const c_float jump = r < m ? 0 : s->jumps[(size_t)w * m + r];
+            for (c = 0; c < size; ++c) {
+                const c_float here = s->input_map[r * size + c];
+                win->constraints[(first + r) * size + c] =
+                    r < m ? here : here - s->input_map[(r - m) * size + c];
+            }
+            lower[first + r] = s->step_lower[r] - jump;
+            upper[first + r] = s->step_upper[r] - jump;
+        }
+    }
+    /* the moving map, stored by parameter: e0_i: [F[:, i]; T[:, i]; T[:, i]], T = -offset
+       (-Phi on the state rows); u_ref_i: [0; select; select] */
+    for (i = 0; i < d->params; ++i) {
+        c_float *column = win->moving_map_t + (size_t)i * moving;
+        for (r = 0; r < moving; ++r) column[r] = 0;
+        if (i < n) {
+            for (c = 0; c < size; ++c) {
+                c_float acc = 0;
+                for (j = 0; j < horizon * n; ++j)
+                    acc += win->gamma_l[j * size + c] * win->weighted_phi[j * n + i];
+                column[c] = acc;
+            }
+            for (r = 0; r < states; ++r) {
+                column[size + inputs + r] = -win->phi[r * n + i];
+                column[size + rows + inputs + r] = -win->phi[r * n + i];
+            }
+        } else {
+            const int row = inputs + states + (i - n); /* u_0 - u_ref of that input */
+            column[size + row] = 1;
+            column[size + rows + row] = 1;
+        }
+    }
+    /* the re-check, stored by column of [eta; p]: [C; -C] and [-T; T] */
+    for (c = 0; c < size + d->params; ++c) {
+        c_float *column = win->check_map_t + (size_t)c * checks;
+        for (r = 0; r < rows; ++r) {
+            c_float v;
+            if (c < size) v = win->constraints[r * size + c];
+            else v = -win->moving_map_t[(size_t)(c - size) * moving + size + r];
+            column[r] = v;
+            column[rows + r] = -v;
+        }
+    }
+    for (r = 0; r < rows; ++r) {
+        win->check_base[r] = -upper[r];
+        win->check_base[rows + r] = lower[r];
+        if (upper[r] - lower[r] > widest || r == 0) widest = upper[r] - lower[r];
+    }
+    win->slack = 10 * d->primal_tol * (1 + widest);
+}

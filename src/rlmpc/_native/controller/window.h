@@ -1,0 +1,28 @@
+/*
+ * One window of a time-varying condensed QP, built at the step (window.c).
+ */
+#ifndef RLMPC_WINDOW_H
+#define RLMPC_WINDOW_H
+
+#include "rlmpc.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* A window's arrays, laid out as one window of rlmpc_qp_data, and its condensation. */
+typedef struct {
+    c_float *hessian, *constraints, *moving_map_t, *moving_base, *check_map_t, *check_base;
+    c_float slack;
+    c_float *phi, *gamma_l, *weighted_gamma, *weighted_phi, *response, *transition;
+} rlmpc_window;
+
+/* Condense window w of d (d->source != NULL) into storage (RLMPC_WINDOW_REALS entries). */
+void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, int w, c_float *storage,
+                                 rlmpc_window *win);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* RLMPC_WINDOW_H */
