@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from rlmpc import NonlinearPlant, paper_problem
+from rlmpc.bench.runner import figure_eight_problem
 from rlmpc.control.controller import LMPC, RobustLMPC
 from rlmpc.errors import ParameterError
 from rlmpc.export import board
@@ -78,6 +79,21 @@ def test_the_export_replays_its_vectors_in_double_and_float(tmp_path, robust) ->
 
 
 @needs_cc
+@pytest.mark.parametrize("robust", [True, False], ids=["robust_lmpc", "lmpc"])
+def test_a_trajectory_exports_with_its_windows_condensed_at_the_step(tmp_path, robust) -> None:  # type: ignore[no-untyped-def]
+    """The figure-eight: 300 samples of A(k), B(k), w_ff(k) and input boxes as tables, each
+    window condensed by the exported step, as the native step does."""
+    eight = figure_eight_problem()
+    build = RobustLMPC if robust else LMPC
+    out = _export(tmp_path, build(eight, native=False), "eight", test_steps=300)
+    run = _make(out, "check")
+    assert run.returncode == 0, run.stdout + run.stderr
+    worst, status, source = _worst(run.stdout, False)
+    assert worst <= DOUBLE_BOUND and status == 0 and source == 0
+    assert "#define RLMPC_CONTROLLER_SAMPLES 300" in (out / "include" / "rlmpc_controller.h").read_text()
+
+
+@needs_cc
 def test_the_shared_library_follows_the_python_controller_off_the_model(tmp_path) -> None:  # type: ignore[no-untyped-def]
     out = _export(tmp_path, RobustLMPC(PAPER, native=False), "lib", prefix="bot_")
     run = _make(out, "shared")
@@ -119,7 +135,8 @@ def test_the_controller_allocates_and_prints_nothing_and_two_prefixes_link(tmp_p
             _export(tmp_path, LMPC(PAPER, native=False), "b", prefix="right_")]
     for out in outs:
         assert _make(out, "all").returncode == 0
-        for obj in ("rlmpc.o", f"{out.name == 'a' and 'left_' or 'right_'}controller.o"):
+        for obj in ("rlmpc.o", "window.o",
+                    f"{out.name == 'a' and 'left_' or 'right_'}controller.o"):
             undefined = subprocess.run([nm, "-u", str(out / "build" / obj)],
                                        capture_output=True, text=True, check=True).stdout
             names = set(re.findall(r"\b(\w+)$", undefined, re.MULTILINE))
@@ -131,9 +148,11 @@ def test_the_controller_allocates_and_prints_nothing_and_two_prefixes_link(tmp_p
                     "static left_controller_workspace a; static right_controller_workspace b;\n"
                     "int main(void) { return left_controller_init(&a) || "
                     "right_controller_init(&b); }\n")
-    objects = [str(outs[0] / "build" / "rlmpc.o"), str(outs[0] / "build" / "left_controller.o"),
-               str(outs[1] / "build" / "rlmpc.o"), str(outs[1] / "build" / "right_controller.o"),
-               *map(str, sorted((outs[0] / "build").glob("daqp_*.o")))]
+    objects = [str(outs[0] / "build" / name) for name in ("rlmpc.o", "window.o",
+                                                          "left_controller.o")]
+    objects += [str(outs[1] / "build" / name) for name in ("rlmpc.o", "window.o",
+                                                           "right_controller.o")]
+    objects += sorted(str(path) for path in (outs[0] / "build").glob("daqp_*.o"))
     program = tmp_path / "both"
     linked = subprocess.run(["cc", "-std=c99", f"-I{outs[0] / 'include'}",
                              f"-I{outs[1] / 'include'}", f"-I{outs[0] / 'daqp' / 'include'}",
@@ -159,13 +178,17 @@ def test_bad_export_arguments_are_refused_and_leave_nothing(tmp_path) -> None:  
     assert sorted(p.name for p in tmp_path.iterdir()) == ["full"]
 
 
-@pytest.mark.parametrize("precision", ["double", "float"])
-def test_the_export_runs_on_an_emulated_cortex_m4f(tmp_path, precision) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize(("scenario", "precision"), [("paper", "double"), ("paper", "float"),
+                                                     ("figure_eight", "float")])
+def test_the_export_runs_on_an_emulated_cortex_m4f(tmp_path, scenario, precision) -> None:  # type: ignore[no-untyped-def]
     missing = board.missing_tools()
     if missing:
         pytest.skip(f"the Cortex-M4F test needs {', '.join(missing)} (apt-get install "
                     "gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
-    out = _export(tmp_path, RobustLMPC(PAPER, native=False), precision, precision=precision)
+    problem = PAPER if scenario == "paper" else figure_eight_problem()
+    steps = 160 if scenario == "paper" else 300
+    out = _export(tmp_path, RobustLMPC(problem, native=False), precision, precision=precision,
+                  test_steps=steps)
     # the library itself builds with the strict flags for the target
     flags = " ".join(board.TARGET_CFLAGS)
     library = subprocess.run(["make", "-s", "-C", str(out), "CC=arm-none-eabi-gcc",
@@ -176,7 +199,7 @@ def test_the_export_runs_on_an_emulated_cortex_m4f(tmp_path, precision) -> None:
     defines = {"RLMPC_BOARD": None, "RLMPC_PREFIX": "rlmpc_core_", "TEST_TOLERANCE": bound}
     if precision == "float":
         defines["DAQP_SINGLE_PRECISION"] = None
-    sources = [out / "src" / "rlmpc.c", out / "src" / "rlmpc_controller.c",
+    sources = [out / "src" / "rlmpc.c", out / "src" / "window.c", out / "src" / "rlmpc_controller.c",
                out / "test" / "test_controller.c", *sorted((out / "daqp" / "src").glob("*.c"))]
     elf = board.build_for_board(sources, [out / "include", out / "daqp" / "include",
                                           out / "test"], tmp_path / f"board_{precision}",
@@ -190,5 +213,6 @@ def test_the_export_runs_on_an_emulated_cortex_m4f(tmp_path, precision) -> None:
     ticks = int(re.search(r"ticks (\d+)", run.stdout).group(1))  # type: ignore[union-attr]
     sizes = board.section_sizes(elf)
     assert run.instructions(ticks) > 0 and sizes["flash"] > 0
-    print(f"\n{precision}: worst {worst:.3g} rad/s, {run.instructions(ticks) / 160:,.0f} "
+    print(f"\n{scenario} {precision}: worst {worst:.3g} rad/s, "
+          f"{run.instructions(ticks) / steps:,.0f} "
           f"instructions per step, flash {sizes['flash']:,} B, RAM {sizes['ram']:,} B")

@@ -80,7 +80,13 @@ from ..sets.tube import (
     step_tightening,
     tighten_box,
 )
-from .envelope import EnvelopeTube, SpeedEnvelope, centre_regulator, design_envelope_tube
+from .envelope import (
+    EnvelopeTube,
+    SpeedEnvelope,
+    centre_regulator,
+    check_tube_feedforward,
+    design_envelope_tube,
+)
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .native import NATIVE_STEP, NativeController, controller_spec
@@ -684,6 +690,20 @@ def design_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator, horizon
                           feedback_lower, feedback_upper, step_lower, step_upper)
 
 
+def _given_tube(tube: object, samples: _Samples, problem: TrackingProblem,
+                horizon: int) -> EnvelopeTube:
+    """A tube designed beforehand, checked to be for this envelope and gain, and its
+    tightened input box checked against this reference's feedforward."""
+    if not isinstance(tube, EnvelopeTube):
+        raise ParameterError(f"tube must be an EnvelopeTube, got {show(tube)}")
+    if tube.envelope != samples.envelope or not np.array_equal(tube.gain, samples.lqr.k):
+        raise ParameterError(
+            f"the tube is for the envelope {tube.envelope.describe()} and another gain; this "
+            f"problem's envelope is {samples.envelope.describe()}: design its own (tube=None)")
+    check_tube_feedforward(problem, tube, samples.windows + horizon)
+    return tube
+
+
 class RobustLMPC(_Controller):
     """Tube-based robust LMPC (Eqs. 13-18).
 
@@ -703,7 +723,8 @@ class RobustLMPC(_Controller):
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
                  epsilon: float = 1e-5, flat_inflation: float = 1e-3,
                  max_iterations: int = 1000, verification: Verification = "certificate",
-                 recovery: bool = True, native: bool | None = None) -> None:
+                 recovery: bool = True, native: bool | None = None,
+                 tube: EnvelopeTube | None = None) -> None:
         _check_controller_arguments(problem, basis, max_iterations)
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
@@ -715,6 +736,9 @@ class RobustLMPC(_Controller):
         untightened = (-problem.error_limit, problem.error_limit)
         self.tube: TubeTightening | EnvelopeTube
         if samples is None:
+            if tube is not None:
+                raise ParameterError("tube= is for a trajectory's envelope tube; on a constant "
+                                     "model the tube is designed here")
             a, b = problem.model.matrices
             self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
             tube = design_tube(problem, self.lqr, steps, epsilon, flat_inflation, verification)
@@ -736,9 +760,12 @@ class RobustLMPC(_Controller):
             first_model = a, b
         else:
             self.lqr = samples.lqr
-            envelope_tube = design_envelope_tube(
-                problem, samples.envelope, self.lqr, steps, epsilon, flat_inflation,
-                verification, samples=samples.windows + steps)
+            if tube is None:
+                envelope_tube = design_envelope_tube(
+                    problem, samples.envelope, self.lqr, steps, epsilon, flat_inflation,
+                    verification, samples=samples.windows + steps)
+            else:  # designed once for the envelope, e.g. for every path a node receives
+                envelope_tube = _given_tube(tube, samples, problem, steps)
             self.tube = envelope_tube
             # U(k) - K Z on each side: h_KZ(-e_l) raises the lower, h_KZ(e_l) lowers the upper
             self._planner = samples.follower(

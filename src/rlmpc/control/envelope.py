@@ -70,7 +70,7 @@ from .lqr import LinearQuadraticRegulator
 
 __all__ = [
     "EnvelopeTube", "IntervalModel", "SpeedEnvelope", "centre_regulator",
-    "check_envelope_vertices",
+    "check_envelope_vertices", "check_tube_feedforward",
     "design_envelope_tube", "interval_enclosure", "profile_limits",
 ]
 
@@ -154,9 +154,25 @@ def interval_enclosure(model: ErrorModel, envelope: SpeedEnvelope,
 def centre_regulator(problem: TrackingProblem,
                      envelope: SpeedEnvelope) -> LinearQuadraticRegulator:
     """The LQR of the model at the envelope's centre: the ancillary gain K of its tube, and
-    the terminal weight P and emergency gain of the controllers along a trajectory."""
+    the terminal weight P and emergency gain of the controllers along a trajectory.
+
+    It depends only on (A, B, Q, R) at the centre, so the last few are kept: a node that
+    builds a controller for every path it receives solves the Riccati equation once."""
     a, b = problem.model.discrete_matrices(*([c] for c in envelope.centre))
-    return LinearQuadraticRegulator(a[0], b[0], problem.q, problem.r)
+    a, b = np.ascontiguousarray(a[0]), np.ascontiguousarray(b[0])
+    key = (a.tobytes(), b.tobytes(), np.asarray(problem.q, dtype=np.float64).tobytes(),
+           np.asarray(problem.r, dtype=np.float64).tobytes())
+    regulator = _REGULATORS.get(key)
+    if regulator is None:
+        regulator = LinearQuadraticRegulator(a, b, problem.q, problem.r)
+        if len(_REGULATORS) >= 8:
+            _REGULATORS.pop(next(iter(_REGULATORS)))
+        _REGULATORS[key] = regulator
+    return regulator
+
+
+# (A, B, Q, R) at an envelope's centre -> its LQR (frozen), the last 8 (centre_regulator)
+_REGULATORS: dict[tuple[bytes, ...], LinearQuadraticRegulator] = {}
 
 
 def check_envelope_vertices(gain: FloatArray, z: Zonotope, d: Zonotope, model: ErrorModel,
@@ -359,6 +375,18 @@ def design_envelope_tube(problem: TrackingProblem, envelope: SpeedEnvelope,
     if check_feedforward:
         _check_feedforward(problem, tube, samples, horizon, named)
     return tube
+
+
+def check_tube_feedforward(problem: TrackingProblem, tube: EnvelopeTube,
+                           samples: int | None = None) -> None:
+    """For a tube designed once over an envelope and used on a new reference inside it:
+    u = 0 lies in U(k) - K Z along ``problem``'s reference (its first ``samples``, default
+    all) and its feedforward's steps in the tightened step box; else EmptyTightenedSetError.
+    That the reference lies inside the envelope is the caller's to check."""
+    steps = tube.step_lower.shape[0] if tube.step_lower is not None else 1
+    samples = getattr(problem.model.reference, "steps", 1) if samples is None else samples
+    _check_feedforward(problem, tube, samples, steps,
+                       f"the envelope {tube.envelope.describe()}")
 
 
 def _check_feedforward(problem: TrackingProblem, tube: EnvelopeTube, samples: int,

@@ -174,8 +174,10 @@ def _float_spec(spec: Spec) -> Spec:
     def scale(qp: Spec | None) -> Spec | None:
         if qp is None:
             return None
-        ratio = FLOAT_PRIMAL_TOLERANCE / qp["primal_tol"]
-        return {**qp, "primal_tol": FLOAT_PRIMAL_TOLERANCE, "slack": qp["slack"] * ratio}
+        scaled = {**qp, "primal_tol": FLOAT_PRIMAL_TOLERANCE}
+        if "slack" in qp:  # a trajectory's windows compute theirs from the tolerance
+            scaled["slack"] = qp["slack"] * (FLOAT_PRIMAL_TOLERANCE / qp["primal_tol"])
+        return scaled
 
     def follower(f: Spec | None) -> Spec | None:
         return None if f is None else {**f, "qp": scale(f["qp"]), "relaxed": scale(f["relaxed"])}
@@ -231,9 +233,9 @@ def _controller_header(prefix: str, spec: Spec, reals: str, ints: str, ts: float
 extern "C" {{
 #endif
 
-#define {prefix.upper()}TS {ts!r}            /* s, the sample time */
-#define {prefix.upper()}SAMPLES {spec["windows"] if spec["time_varying"] else 0}  /* samples of the reference (0: a constant model) */
-#define {prefix.upper()}OUTPUTS {spec["outputs"]}  /* entries of rlmpc_step_result.outputs used */
+#define {prefix.upper()}CONTROLLER_TS {ts!r}            /* s, the sample time */
+#define {prefix.upper()}CONTROLLER_SAMPLES {spec["windows"] if spec["time_varying"] else 0}  /* samples of the reference (0: a constant model) */
+#define {prefix.upper()}CONTROLLER_OUTPUTS {spec["outputs"]}  /* entries of rlmpc_step_result.outputs used */
 
 typedef struct {{
     rlmpc_workspace state;

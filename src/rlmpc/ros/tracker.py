@@ -384,7 +384,8 @@ class PathTracker:
                 "widen [envelope] in the scenario")
         problem = self.scenario.problem_on(trajectory, self.envelope)
         try:
-            controller = build_controller(self.controller_name, problem, self.config)
+            controller = build_controller(self.controller_name, problem, self.config,
+                                          tube=self.tube)  # the envelope's, designed once
         except RlmpcError as error:
             raise PathRejected(f"path refused: no controller for it: {error}") from None
         start = None if path.times is None else float(path.times[0])

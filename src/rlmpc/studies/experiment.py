@@ -182,10 +182,12 @@ class ExperimentResult:
 
 def build_controller(
     name: str, problem: TrackingProblem, config: ExperimentConfig,
-    verification: Verification = "certificate",
+    verification: Verification = "certificate", tube: EnvelopeTube | None = None,
 ) -> AnyController:
     """One of :data:`CONTROLLERS` for ``problem``, with the basis and epsilon of ``config``;
-    ``verification`` is how a robust controller's tube is checked (see :func:`design_tube`).
+    ``verification`` is how a robust controller's tube is checked (see :func:`design_tube`);
+    ``tube``, a trajectory's envelope tube designed beforehand for ``problem.envelope``
+    (robust controllers only: the others ignore it).
     With ``config.estimate_slip`` the controller is wrapped in a
     :class:`~rlmpc.control.adaptive.SlipAdaptiveController` that re-designs it around the estimate
     (D follows the estimate when it is derived from the slip)."""
@@ -199,7 +201,8 @@ def build_controller(
 
     def build(at: TrackingProblem) -> LMPC | RobustLMPC:
         if name in ("robust_lmpc", "tube_mpc"):
-            return RobustLMPC(at, basis, epsilon=config.epsilon, verification=verification)
+            return RobustLMPC(at, basis, epsilon=config.epsilon, verification=verification,
+                              tube=tube if at is problem else None)
         return LMPC(at, basis)
 
     if not config.estimate_slip:

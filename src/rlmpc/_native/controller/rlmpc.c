@@ -512,13 +512,13 @@ int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
         const int lengths[3] = {result->source == RLMPC_EMERGENCY ? m : d->planner.qp->size,
                                 n, n};
         const c_float *input_map_t = d->input_map_t, *plan_map_t = d->plan_map_t;
-        c_float base[RLMPC_MAX_OUTPUTS];
+        c_float base[RLMPC_MAX_OUTPUTS] = {0}; /* [w_ff(k); 0] */
         if (d->robust && windowed) {
             tube_maps(ws, at);
             input_map_t = ws->input_map_t;
             plan_map_t = ws->plan_map_t;
         }
-        for (i = 0; i < rows; ++i) base[i] = i < m ? feedforward[i] : 0; /* [w_ff(k); 0] */
+        for (i = 0; i < m; ++i) base[i] = feedforward[i];
         affine(result->outputs, rows,
                result->source == RLMPC_EMERGENCY ? input_map_t : plan_map_t, base, parts,
                lengths, d->robust ? 3 : 1);
