@@ -1,0 +1,164 @@
+"""A tube certified on the slipping robot itself, not only on its linearisation.
+
+On the nonlinear robot the deviation ``y = e - e_bar`` obeys, exactly,
+
+.. math:: y^+ = A_K y + d_{slip} + \\rho, \\qquad d_{slip} \\in D_{slip},\\;
+          \\rho \\in W(R, Z),
+
+whenever ``e_bar`` and ``u_bar`` lie in the region R, ``y`` in Z and the slip in its interval
+(:mod:`rlmpc.sets.remainder`: W is a rigorous interval enclosure of the remainder over R and
+the bounding box of Z). So Z is robust positively invariant for the robot if
+
+.. math:: A_K Z \\oplus D_{slip}(R, Z) \\oplus W(R, Z) \\subseteq Z,
+
+a fixed-point condition, since D_slip and W grow with Z. :func:`design_nonlinear_tube`
+iterates ``Z_{i+1} = epsilon-mRPI(A_K, (1 + margin)(D_slip(R, Z_i) + W(R, Z_i)))`` (Rakovic,
+Kerrigan, Kouramas and Mayne 2005) from Z_0 = {0} and stops at the first Z_i that passes the
+exact containment test on every facet of Z_i (:func:`rlmpc.sets.tube.check_invariance`, with
+D_slip and W recomputed for that Z_i, tolerance 0). R must fit inside the tightened sets:
+``R_e + Z subseteq E`` and ``R_u + K Z subseteq U``; if Z outgrows that room before it is
+certified, a :class:`~rlmpc.errors.SetComputationError` names the component.
+
+The nominal problem then keeps e_bar and u_bar in R (R's boxes replace E - Z and U - K Z as
+the nominal QP's state and input boxes) so that the certificate's hypotheses hold at every
+step the nominal QP is solved (or its shifted plan is applied); see
+:mod:`rlmpc.sets.terminal` for the terminal set and recursive feasibility.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._checks import FloatArray, as_vector
+from ..errors import ParameterError, SetComputationError
+from ..model.problem import TrackingProblem
+from ..sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
+from ..sets.remainder import (
+    DEFAULT_SUBDIVISIONS,
+    RemainderBound,
+    RemainderRegion,
+    remainder_bound,
+)
+from ..sets.tube import InvarianceCheck, TubeTightening, check_invariance
+from ..sets.zonotope import Zonotope
+from .lqr import LinearQuadraticRegulator
+
+__all__ = ["NonlinearTube", "design_nonlinear_tube"]
+
+_COMPONENTS = ("e_x", "e_y", "e_theta")
+_INPUTS = ("u_l", "u_r")
+
+
+@dataclass(frozen=True, eq=False)
+class NonlinearTube:
+    """Z certified on the slipping robot over the region R, with what it was computed from.
+
+    Attributes:
+        tightening: K, A_K, Z (with its epsilon-mRPI diagnostics), the certificate, and the
+            nominal boxes, which are R's (the controllers take it like the linear tube).
+        region: R.
+        remainder: W(R, Z) and D_slip(R, Z) for the certified Z.
+        slip_spread: delta, slip in [ibar - delta, ibar + delta] per wheel.
+        iterations: fixed-point iterations until the certificate passed.
+        margin: the relative inflation of D_slip + W inside the iteration.
+        history: box half-widths of Z at each iteration, (iterations, 3).
+    """
+
+    tightening: TubeTightening
+    region: RemainderRegion
+    remainder: RemainderBound
+    slip_spread: FloatArray
+    iterations: int
+    margin: float
+    history: FloatArray
+
+    certified_on = "nonlinear"
+
+    @property
+    def z(self) -> Zonotope:
+        return self.tightening.z
+
+    @property
+    def check(self) -> InvarianceCheck:
+        return self.tightening.check
+
+    @property
+    def gain(self) -> FloatArray:
+        return self.tightening.gain
+
+
+def _room(problem: TrackingProblem, region: RemainderRegion, z: Zonotope,
+          gain: FloatArray) -> tuple[float, str]:
+    """(worst slack, what) of R_e + Z in E and R_u + K Z in U: negative means it leaves."""
+    hz_up, hz_down = z.support(np.eye(3)), z.support(-np.eye(3))
+    kz = z.linear_map(gain)
+    hk_up, hk_down = kz.support(np.eye(2)), kz.support(-np.eye(2))
+    low, high = problem.feedback_bounds
+    slacks = np.concatenate([problem.error_limit - (region.error_upper + hz_up),
+                             problem.error_limit + (region.error_lower - hz_down),
+                             high - (region.input_upper + hk_up),
+                             (region.input_lower - hk_down) - low])
+    names = [f"{c} (upper)" for c in _COMPONENTS] + [f"{c} (lower)" for c in _COMPONENTS] + [
+        f"{c} (upper)" for c in _INPUTS] + [f"{c} (lower)" for c in _INPUTS]
+    worst = int(np.argmin(slacks))
+    return float(slacks[worst]), names[worst]
+
+
+def design_nonlinear_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator,
+                          region: RemainderRegion, slip_spread: ArrayLike, horizon: int,
+                          epsilon: float = 1e-5, margin: float = 0.02,
+                          subdivisions: int | tuple[int, ...] = DEFAULT_SUBDIVISIONS,
+                          max_iterations: int = 60) -> NonlinearTube:
+    """The fixed point Z of the module docstring and the nominal boxes R.
+
+    Raises SetComputationError (one line, naming the component and what to change) when
+    Z leaves the room R leaves in E or U, or the iteration does not settle.
+    """
+    if problem.model.time_varying:
+        raise ParameterError(
+            "design_nonlinear_tube takes a circle (a constant-velocity reference); the "
+            "trajectory's certificate is not built yet")
+    if problem.wheel_step_limit is not None:
+        raise ParameterError(
+            "the certified nonlinear tube does not bound wheel steps yet; drop "
+            "wheel_acceleration_limit or use the linear tube")
+    spread = as_vector(slip_spread, "slip_spread", 2)
+    if not 0.0 <= margin < 1.0:
+        raise ParameterError(f"margin must be in [0, 1), got {margin}")
+    a_k, gain = lqr.closed_loop, lqr.k
+    z = Zonotope(np.zeros(3), np.zeros((3, 0)))
+    history: list[FloatArray] = []
+    bound = remainder_bound(problem.model, gain, z, region, spread, subdivisions)
+    advice = ("use the ZOH model instead of Euler, a smaller slip interval, a smaller region, "
+              "gentler gains (larger R or smaller Q) or a shorter sample time")
+    for iteration in range(1, max_iterations + 1):
+        disturbance = bound.disturbance.scaled(1.0 + margin)
+        rpi: MinimalRPIApproximation = minimal_rpi_approximation(a_k, disturbance, epsilon)
+        z = rpi.set
+        history.append(z.halfwidths())
+        slack, what = _room(problem, region, z, gain)
+        if slack <= 0.0:
+            component = what.split()[0]
+            source = int(np.argmax(bound.halfwidths / np.maximum(z.halfwidths(), 1e-300)))
+            raise SetComputationError(
+                f"no certified nonlinear tube fits: at iteration {iteration} Z (half-widths "
+                f"{np.round(z.halfwidths(), 5).tolist()}) leaves {component}'s room by "
+                f"{-slack:.3g} with the region; the remainder grows most in "
+                f"{_COMPONENTS[source]} (half-width {bound.halfwidths[source]:.3g}, slip "
+                f"set {np.round(bound.slip_set.halfwidths(), 5).tolist()}); {advice}")
+        bound = remainder_bound(problem.model, gain, z, region, spread, subdivisions)
+        check = check_invariance(a_k, z, bound.disturbance, tolerance=0.0)
+        if check.invariant:
+            break
+    else:
+        raise SetComputationError(
+            f"the nonlinear tube's fixed point did not settle in {max_iterations} iterations "
+            f"(Z half-widths {np.round(history[-1], 5).tolist()}); {advice}")
+    steps = np.tile(region.input_lower, (horizon, 1)), np.tile(region.input_upper, (horizon, 1))
+    tightening = TubeTightening(gain, a_k, rpi, check, region.error_lower.copy(),
+                                region.error_upper.copy(), steps[0], steps[1])
+    return NonlinearTube(tightening, region, bound, spread, iteration, margin,
+                         np.array(history))
