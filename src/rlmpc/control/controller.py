@@ -330,14 +330,17 @@ def _plan_follower(problem: TrackingProblem, basis: LaguerreBasis,
                    lqr: LinearQuadraticRegulator, error_bounds: tuple[FloatArray, FloatArray],
                    input_bounds: tuple[FloatArray, FloatArray],
                    step_bounds: tuple[FloatArray, FloatArray] | None,
-                   max_iterations: int, condensation: Condensation) -> _PlanFollower:
+                   max_iterations: int, condensation: Condensation,
+                   terminal: tuple[FloatArray, FloatArray, FloatArray] | None = None
+                   ) -> _PlanFollower:
     """The condensed QP of Eq. (12) for these bounds, its relaxed twin (no state rows) and
-    the fallback chain over them; ``input_bounds`` are (Np, m) boxes."""
+    the fallback chain over them; ``input_bounds`` are (Np, m) boxes; ``terminal`` adds
+    terminal rows on e_Np to the first QP only."""
     a, b = problem.model.matrices
     qps = [CondensedQP(a, b, problem.q, problem.r, lqr.p, basis, bounds, input_bounds,
                        max_iterations=max_iterations, input_step_bounds=step_bounds,
-                       condensation=condensation)
-           for bounds in (error_bounds, None)]
+                       condensation=condensation, terminal=rows)
+           for bounds, rows in ((error_bounds, terminal), (None, None))]
     return _PlanFollower(qps[0], lqr.k, input_bounds[0][0], input_bounds[1][0], qps[1])
 
 
@@ -692,6 +695,10 @@ class RobustLMPC(_Controller):
     On a sampled trajectory the tube is :func:`~rlmpc.control.envelope.design_envelope_tube` for
     ``problem.envelope`` (default: the smallest one holding the reference), and A, B, w_ff
     and the boxes follow the sample.
+
+    ``tube`` (a circle only): a :class:`~rlmpc.control.nonlinear_tube.NonlinearTube` designed
+    for this problem, used instead of :func:`design_tube`: its Z, its region R as the
+    nominal boxes and its terminal set as rows on e_bar_Np.
     """
 
     robust = True
@@ -699,7 +706,8 @@ class RobustLMPC(_Controller):
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
                  epsilon: float = 1e-5, flat_inflation: float = 1e-3,
                  max_iterations: int = 1000, verification: Verification = "certificate",
-                 recovery: bool = True, native: bool | None = None) -> None:
+                 recovery: bool = True, native: bool | None = None,
+                 tube: object | None = None) -> None:
         _check_controller_arguments(problem, basis, max_iterations)
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
@@ -713,14 +721,31 @@ class RobustLMPC(_Controller):
         if samples is None:
             a, b = problem.model.matrices
             self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
-            tube = design_tube(problem, self.lqr, steps, epsilon, flat_inflation, verification)
+            terminal = None
+            if tube is None:
+                tube = design_tube(problem, self.lqr, steps, epsilon, flat_inflation,
+                                   verification)
+            else:
+                if not np.array_equal(tube.gain, self.lqr.k):  # type: ignore[attr-defined]
+                    raise ParameterError(
+                        "the certified tube was designed with another gain K than this "
+                        "problem's LQR; design it with LinearQuadraticRegulator(A, B, Q, R) "
+                        "of this problem")
+                self.certified = tube
+                terminal = tube.terminal_rows  # type: ignore[attr-defined]
+                tube = tube.tightening  # type: ignore[attr-defined]
             self.tube = tube
             condensation = condense(a, b, problem.q, problem.r, self.lqr.p, self.basis)
             self._planner = _plan_follower(
                 problem, self.basis, self.lqr, (tube.error_lower, tube.error_upper),
                 (tube.feedback_lower, tube.feedback_upper),
                 None if tube.step_lower is None or tube.step_upper is None
-                else (tube.step_lower, tube.step_upper), max_iterations, condensation)
+                else (tube.step_lower, tube.step_upper), max_iterations, condensation,
+                terminal)
+            if terminal is not None:
+                # no relaxed plan: it drops the state rows that keep e_bar in the region R
+                # the certificate holds on; the chain is shifted plan, then sat(K e_bar) in R_u
+                self._planner.relaxed = None
             # Outside the tube: LMPC's own problem, on the untightened E and U.
             lower, upper = problem.feedback_bounds
             self._outside = _plan_follower(
@@ -731,6 +756,10 @@ class RobustLMPC(_Controller):
             self._feedforward = problem.model.feedforward
             a_along, b_along = a[np.newaxis], b[np.newaxis]
         else:
+            if tube is not None:
+                raise ParameterError(
+                    "a certified nonlinear tube is built for a circle; along a trajectory "
+                    "the envelope tube is used")
             self.lqr = samples.lqr
             envelope_tube = design_envelope_tube(
                 problem, samples.envelope, self.lqr, steps, epsilon, flat_inflation,

@@ -43,10 +43,18 @@ from ..sets.remainder import (
     remainder_bound,
 )
 from ..sets.tube import InvarianceCheck, TubeTightening, check_invariance
+from ..sets.terminal import TerminalSet, maximal_admissible_set
 from ..sets.zonotope import Zonotope
 from .lqr import LinearQuadraticRegulator
 
-__all__ = ["NonlinearTube", "design_nonlinear_tube"]
+__all__ = ["CERTIFIED_REGION", "CERTIFIED_SLIP_SPREAD", "NonlinearTube",
+           "certified_circle_problem", "design_nonlinear_tube"]
+
+# The shipped certified scenario (examples/certified_nonlinear.toml): the paper's robot,
+# circle and weights with the ZOH model, slip 0.15 +- 0.005 per wheel, and the region
+# |e_bar| <= [1 cm, 1 cm, 0.05 rad], |u_bar| <= 0.2 rad/s.
+CERTIFIED_SLIP_SPREAD = (0.005, 0.005)
+CERTIFIED_REGION = ((-0.01, -0.01, -0.05), (0.01, 0.01, 0.05), (-0.2, -0.2), (0.2, 0.2))
 
 _COMPONENTS = ("e_x", "e_y", "e_theta")
 _INPUTS = ("u_l", "u_r")
@@ -65,6 +73,7 @@ class NonlinearTube:
         iterations: fixed-point iterations until the certificate passed.
         margin: the relative inflation of D_slip + W inside the iteration.
         history: box half-widths of Z at each iteration, (iterations, 3).
+        terminal: O_infinity of the nominal under K inside R (:mod:`rlmpc.sets.terminal`).
     """
 
     tightening: TubeTightening
@@ -74,6 +83,7 @@ class NonlinearTube:
     iterations: int
     margin: float
     history: FloatArray
+    terminal: TerminalSet
 
     certified_on = "nonlinear"
 
@@ -88,6 +98,35 @@ class NonlinearTube:
     @property
     def gain(self) -> FloatArray:
         return self.tightening.gain
+
+    @property
+    def terminal_rows(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(F_t, lower, upper) for the QP's rows on e_bar_Np: ``F_t e <= g_t``, with the lower
+        bound each row has anyway on R_e (redundant there, finite for the solver)."""
+        normals = self.terminal.normals
+        lower = np.minimum(normals * self.region.error_lower,
+                           normals * self.region.error_upper).sum(axis=1)
+        return normals, lower, self.terminal.offsets
+
+    def summary(self) -> dict[str, object]:
+        """What summary.json reports of the certified tube."""
+        return {"certified_on": self.certified_on,
+                "z_halfwidths": self.z.halfwidths().tolist(),
+                "remainder_lower": self.remainder.lower.tolist(),
+                "remainder_upper": self.remainder.upper.tolist(),
+                "remainder_halfwidths": self.remainder.halfwidths.tolist(),
+                "slip_set_halfwidths": self.remainder.slip_set.halfwidths().tolist(),
+                "slip_spread": self.slip_spread.tolist(), "region": self.region.as_dict(),
+                "iterations": self.iterations,
+                "certificate": {"method": self.check.method, "facets": self.check.facets,
+                                "max_violation": self.check.max_violation},
+                "terminal_set": self.terminal.as_dict()}
+
+
+def certified_circle_problem() -> TrackingProblem:
+    """The paper's problem with the ZOH model (the shipped certified scenario)."""
+    from ..model.problem import paper_problem
+    return paper_problem("zoh")
 
 
 def _room(problem: TrackingProblem, region: RemainderRegion, z: Zonotope,
@@ -160,5 +199,7 @@ def design_nonlinear_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulato
     steps = np.tile(region.input_lower, (horizon, 1)), np.tile(region.input_upper, (horizon, 1))
     tightening = TubeTightening(gain, a_k, rpi, check, region.error_lower.copy(),
                                 region.error_upper.copy(), steps[0], steps[1])
+    terminal = maximal_admissible_set(a_k, gain, (region.error_lower, region.error_upper),
+                                      (region.input_lower, region.input_upper))
     return NonlinearTube(tightening, region, bound, spread, iteration, margin,
-                         np.array(history))
+                         np.array(history), terminal)

@@ -190,9 +190,13 @@ def _layout(condensed: Condensation, basis: LaguerreBasis,
             state_bounds: tuple[FloatArray, FloatArray] | None,
             input_bounds: tuple[FloatArray, FloatArray],
             input_step_bounds: tuple[FloatArray, FloatArray] | None,
-            primal_tolerance: float) -> _Layout:
+            primal_tolerance: float,
+            terminal: tuple[FloatArray, FloatArray, FloatArray] | None = None) -> _Layout:
     """:class:`_Layout` for windows w = 0..W-1: ``condensed`` has a leading window axis, the
-    input (and input-step) boxes have shape (W, Np, m), the state box is shared."""
+    input (and input-step) boxes have shape (W, Np, m), the state box is shared.
+
+    ``terminal`` = (F_t, lower, upper) adds rows ``lower <= F_t e_Np <= upper`` on the last
+    predicted state (a terminal set), after the state rows and before the input-step rows."""
     windows, _, n = condensed.phi.shape
     steps, m = basis.horizon, basis.inputs
     input_map = basis.input_map
@@ -209,6 +213,12 @@ def _layout(condensed: Condensation, basis: LaguerreBasis,
         lower.append(each(np.tile(state_bounds[0], steps)))
         upper.append(each(np.tile(state_bounds[1], steps)))
         offset.append(condensed.phi)
+    if terminal is not None:
+        normals = np.asarray(terminal[0], dtype=np.float64)
+        constraints.append(np.einsum("ij,wjk->wik", normals, condensed.gamma_l[:, -n:]))
+        lower.append(each(np.asarray(terminal[1], dtype=np.float64)))
+        upper.append(each(np.asarray(terminal[2], dtype=np.float64)))
+        offset.append(np.einsum("ij,wjk->wik", normals, condensed.phi[:, -n:]))
     steps_limited = input_step_bounds is not None
     if input_step_bounds is not None:
         # Row block j: u_j - u_{j-1} (u_{-1} = u_ref), i.e. (L_j - L_{j-1}) eta.
@@ -283,6 +293,8 @@ class CondensedQP:
             solve and feasibility test takes ``u_ref``.
         condensation: :func:`condense` of the same (A, B, Q, R, P, basis), to share it
             between QPs that differ only in their bounds.
+        terminal: (F_t, lower, upper) or None: rows ``lower <= F_t e_Np <= upper`` on the
+            last predicted state (a terminal set, :mod:`rlmpc.sets.terminal`).
     """
 
     def __init__(
@@ -299,11 +311,12 @@ class CondensedQP:
         primal_tolerance: float = 1e-9,
         input_step_bounds: tuple[FloatArray, FloatArray] | None = None,
         condensation: Condensation | None = None,
+        terminal: tuple[FloatArray, FloatArray, FloatArray] | None = None,
     ) -> None:
         condensed = condense(a, b, q, r, p, basis) if condensation is None else condensation
         layout = _layout(_one_window(condensed), basis, state_bounds,
                          _box_of_one_window(input_bounds),  # type: ignore[arg-type]
-                         _box_of_one_window(input_step_bounds), primal_tolerance)
+                         _box_of_one_window(input_step_bounds), primal_tolerance, terminal)
         self._set_up(basis, layout, input_step_bounds is not None, max_iterations,
                      primal_tolerance)
 
