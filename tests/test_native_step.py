@@ -196,3 +196,26 @@ def test_a_step_that_overflows_is_refused_and_changes_nothing_it_reports(native:
     np.testing.assert_array_equal(before[1], after[1])
     assert before[2] == after[2]
     controller.step(E0)  # and it goes on
+
+
+def test_certified_nonlinear_tube_with_terminal_rows_under_adversarial_slip() -> None:
+    """The certified tube's region and terminal rows are QP rows of the same layout: the C
+    step gives the Python step's commands on the exact robot with greedy slip."""
+    from rlmpc.model.error_model import pose_from_error, tracking_error
+    from rlmpc.studies.certified import certified_controller
+
+    problem, tube, _ = certified_controller(native=False)
+    twin = Twin(lambda native: RobustLMPC(problem, tube=tube, native=native))
+    assert twin.python.qp.constraints.shape[0] > 3 * 15 + 2 * 15  # terminal rows present
+    model, robot = problem.model, problem.model.robot
+    e = np.array([0.006, -0.004, 0.03])
+    pose = pose_from_error(model.reference.pose(0.0), e)
+    twin.reset(e)
+    rng = np.random.default_rng(5)
+    for k in range(160):
+        step = twin.step(e)
+        slip = robot.nominal_slip + rng.choice([-1.0, 1.0], 2) * tube.slip_spread
+        pose = robot.step(pose, step.wheel_speeds, model.ts, slip)
+        e = tracking_error(pose, model.reference.pose((k + 1) * model.ts))
+        assert step.status is QPStatus.OPTIMAL and not step.recovered
+    assert twin.worst <= TOLERANCE
