@@ -219,3 +219,23 @@ def test_certified_nonlinear_tube_with_terminal_rows_under_adversarial_slip() ->
         e = tracking_error(pose, model.reference.pose((k + 1) * model.ts))
         assert step.status is QPStatus.OPTIMAL and not step.recovered
     assert twin.worst <= TOLERANCE
+
+
+def test_a_100000_sample_path_is_accepted_and_its_windows_are_condensed_at_the_step() -> None:
+    """334 laps of the figure-eight: the controller keeps the model along the path, not a
+    window per sample, and the native step follows the Python one on it."""
+    from dataclasses import replace
+
+    from rlmpc import figure_eight_trajectory
+
+    eight = figure_eight_problem()
+    long_path = figure_eight_trajectory(6.0, 60.0, 0.2, laps=334)
+    assert long_path.steps >= 100_000
+    problem = replace(eight, model=replace(eight.model, reference=long_path), envelope=None)
+    twin = Twin(lambda native: RobustLMPC(problem, native=native))
+    twin.reset(E0, start=99_000)
+    e = E0.copy()
+    for _ in range(20):
+        e = 0.9 * e
+        twin.step(e)
+    assert twin.native.sample == 99_020
