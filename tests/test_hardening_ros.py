@@ -266,28 +266,6 @@ def test_the_stamp_tolerance_must_be_a_positive_number_of_seconds(eight, toleran
 
 # --- the controller node (callbacks, no traffic off the host) -----------------------------
 
-@pytest.fixture(scope="module")
-def context():
-    pytest.importorskip("rclpy", reason="needs the ros extra: pip install 'rlmpc[ros]'")
-    import random
-
-    import rclpy
-
-    from rlmpc.ros.demo import LOOPBACK
-
-    saved = {name: os.environ.get(name) for name in LOOPBACK}
-    os.environ.update(LOOPBACK)
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=random.randint(1, 100))
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-    for name, value in saved.items():
-        if value is None:
-            os.environ.pop(name, None)
-        else:
-            os.environ[name] = value
-
-
 @pytest.fixture()
 def node(context, eight):
     from rlmpc.ros.controller_node import make_controller_node

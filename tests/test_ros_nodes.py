@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import random
 import time
 from pathlib import Path
 
@@ -15,7 +13,7 @@ import pytest
 
 pytest.importorskip("rclpy", reason="needs the ros extra: pip install 'rlmpc[ros]'")
 
-from rlmpc.ros.demo import LOOPBACK, run_demo
+from rlmpc.ros.demo import run_demo
 from rlmpc.ros.messages import (
     odometry_message,
     odometry_pose,
@@ -28,24 +26,6 @@ from rlmpc.ros.tracker import PathRejected
 from rlmpc.studies.scenario import load_scenario
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
-
-
-@pytest.fixture(scope="module")
-def context():
-    """An rclpy context on loopback in a domain of its own (no traffic leaves the host)."""
-    import rclpy
-
-    saved = {name: os.environ.get(name) for name in LOOPBACK}
-    os.environ.update(LOOPBACK)
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=random.randint(1, 100))
-    yield ctx
-    rclpy.try_shutdown(context=ctx)
-    for name, value in saved.items():
-        if value is None:
-            os.environ.pop(name, None)
-        else:
-            os.environ[name] = value
 
 
 @pytest.fixture(scope="module")

@@ -512,7 +512,8 @@ class TimeVaryingQP(CondensedQP):
         input_step_bounds: tuple[FloatArray, FloatArray] | None = None,
     ) -> None:
         steps = basis.horizon
-        if source.a.shape[0] < windows + steps - 1 or source.input_lower.shape[0] < windows + steps - 1:
+        needed = windows + steps - 1
+        if source.a.shape[0] < needed or source.input_lower.shape[0] < needed:
             raise ParameterError(
                 f"{windows} windows of horizon {steps} need {windows + steps - 1} model samples, "
                 f"got {min(source.a.shape[0], source.input_lower.shape[0])}")
