@@ -30,8 +30,8 @@ re-anchoring (``recovered``) and a run counts it.
 
 Along a sampled trajectory (``problem.model.time_varying``) both controllers predict with
 A(k), ..., A(k+Np-1) and the feedforward along the horizon: every sample has its own
-condensed QP window (:class:`~rlmpc.control.qp.TimeVaryingQP`), input box U(k+j) and input-step
-box, and the robust controller's tube comes from the speed envelope
+condensed QP window (:class:`~rlmpc.control.qp.TimeVaryingQP`, condensed when the sample is
+planned for), input box U(k+j) and input-step box, and the robust controller's tube comes from the speed envelope
 (:mod:`rlmpc.control.envelope`): one K and one Z for every sample. The step counts samples from
 ``reset``; a run ends where its reference ends.
 
@@ -822,7 +822,8 @@ class RobustLMPC(_Controller):
         # e_bar+ = A e_bar + B u_bar; with u_bar = L_0 eta it acts on the plan directly.
         # A time-varying problem builds it at each sample from A(k), B(k) (_select).
         self._input_map, self._plan_map = self._tube_maps(*first_model)
-        self._output_base = np.concatenate([self._feedforward, np.zeros(2 * m + n)])
+        self._output_zeros = np.zeros(2 * m + n)  # [u; u_bar; e_bar+] have no base
+        self._output_base = np.concatenate([self._feedforward, self._output_zeros])
         # The first input step is measured from u(k-1) - K (e - e_bar) (module docstring of
         # rlmpc.sets.tube): [I, -K, K] [w(k-1); e; e_bar] - w_ff.
         self._ref_map = np.asfortranarray(np.hstack([np.eye(m), -self.lqr.k, self.lqr.k]))
@@ -857,7 +858,7 @@ class RobustLMPC(_Controller):
         self._planner.select(k)
         self._feedforward = self._guard.feedforward = samples.feedforward[k]
         self._ref_base = -self._feedforward
-        self._output_base = np.concatenate([self._feedforward, np.zeros(7)])
+        self._output_base = np.concatenate([self._feedforward, self._output_zeros])
         self._input_map, self._plan_map = self._tube_maps(samples.a[k], samples.b[k])
 
     def _tube_maps(self, a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
