@@ -239,3 +239,9 @@ def test_a_100000_sample_path_is_accepted_and_its_windows_are_condensed_at_the_s
         e = 0.9 * e
         twin.step(e)
     assert twin.native.sample == 99_020
+
+
+def test_the_native_step_compiled_the_daqp_that_is_installed() -> None:
+    from rlmpc.control.native import DAQP_VERSION, INSTALLED_DAQP_VERSION
+
+    assert DAQP_VERSION == INSTALLED_DAQP_VERSION == "0.11.0"  # pinned in pyproject.toml

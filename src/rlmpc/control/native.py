@@ -9,11 +9,15 @@ the C step runs on the very matrices the Python step multiplies, so both give th
 commands (the test suite holds them to 1e-12).
 
 :data:`NATIVE_STEP` says whether the extension was built (it needs a C compiler and DAQP's
-sources at install time, see ``setup.py``); :data:`DAQP_VERSION` is the DAQP it compiled in.
+sources at install time, see ``setup.py``) and compiled the DAQP that is installed:
+:data:`DAQP_VERSION` is the DAQP it compiled in, :data:`INSTALLED_DAQP_VERSION` the ``daqp``
+module's; where they differ the Python step is used, with a warning.
 """
 
 from __future__ import annotations
 
+import importlib.metadata
+import warnings
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -35,7 +39,25 @@ except ImportError:  # pragma: no cover - depends on the build
     DAQP_VERSION = None
     NativeController = None
 
-__all__ = ["DAQP_VERSION", "NATIVE_STEP", "NativeController", "controller_spec", "qp_spec"]
+
+def _installed_daqp() -> str | None:
+    try:
+        return importlib.metadata.version("daqp")
+    except importlib.metadata.PackageNotFoundError:  # pragma: no cover - a broken install
+        return None
+
+
+INSTALLED_DAQP_VERSION = _installed_daqp()
+if NATIVE_STEP and DAQP_VERSION != INSTALLED_DAQP_VERSION:  # pragma: no cover - a mixed install
+    # The Python step (the reference) solves with the daqp module, the C step with the DAQP it
+    # compiled in: with two versions they need not agree, so the C step is not used.
+    warnings.warn(f"rlmpc's native step was built with DAQP {DAQP_VERSION} but daqp "
+                  f"{INSTALLED_DAQP_VERSION} is installed; the Python step is used (reinstall "
+                  "rlmpc to rebuild it)", RuntimeWarning, stacklevel=2)
+    NATIVE_STEP = False
+
+__all__ = ["DAQP_VERSION", "INSTALLED_DAQP_VERSION", "NATIVE_STEP", "NativeController",
+           "controller_spec", "qp_spec"]
 
 Spec = dict[str, Any]
 
