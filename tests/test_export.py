@@ -124,6 +124,14 @@ def test_the_shared_library_follows_the_python_controller_off_the_model(tmp_path
     # a measurement that is not finite is refused and the state kept
     assert library.bot_controller_step(workspace, vector(float("nan"), 0.0, 0.0),
                                        ctypes.byref(result)) == -5
+    # the C API's other refusals: a step before any reset, a reset that is not finite or
+    # starts before the reference
+    fresh = ctypes.create_string_buffer(library.bot_controller_workspace_size())
+    assert library.bot_controller_init(fresh) == 0
+    assert library.bot_controller_step(fresh, vector(*E0), ctypes.byref(result)) == -4
+    assert library.bot_controller_reset(fresh, vector(float("inf"), 0.0, 0.0), None, 0) == -5
+    assert library.bot_controller_reset(fresh, vector(*E0), None, -1) == -2
+    assert library.bot_controller_reset(fresh, vector(*E0), vector(float("nan"), 0.0), 0) == -5
 
 
 @needs_cc
@@ -160,6 +168,20 @@ def test_the_controller_allocates_and_prints_nothing_and_two_prefixes_link(tmp_p
                             capture_output=True, text=True)
     assert linked.returncode == 0, linked.stderr
     assert subprocess.run([str(program)]).returncode == 0
+
+
+def test_the_export_command_refuses_bad_arguments_in_one_line(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from rlmpc.cli import main
+
+    (tmp_path / "taken").write_text("a file")
+    for arguments in (["--out", str(tmp_path / "taken")],
+                      ["--out", str(tmp_path / "x"), "--prefix", "9lives"],
+                      ["--out", str(tmp_path / "x"), "--precision", "half"],
+                      ["--out", str(tmp_path / "x"), "--controller", "mpc"]):
+        assert main(["export", *arguments]) == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("rlmpc: "), lines
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["taken"]
 
 
 def test_bad_export_arguments_are_refused_and_leave_nothing(tmp_path) -> None:  # type: ignore[no-untyped-def]
