@@ -245,3 +245,51 @@ def test_the_native_step_compiled_the_daqp_that_is_installed() -> None:
     from rlmpc.control.native import DAQP_VERSION, INSTALLED_DAQP_VERSION
 
     assert DAQP_VERSION == INSTALLED_DAQP_VERSION == "0.11.0"  # pinned in pyproject.toml
+
+
+class _StepByStep:
+    """A controller seen only through reset and step (simulate's loop in Python)."""
+
+    def __init__(self, controller) -> None:  # type: ignore[no-untyped-def]
+        self.controller, self.robust = controller, controller.robust
+
+    def reset(self, error) -> None:  # type: ignore[no-untyped-def]
+        self.controller.reset(error)
+
+    def step(self, error) -> ControlStep:  # type: ignore[no-untyped-def]
+        return self.controller.step(error)
+
+    @property
+    def nominal(self) -> np.ndarray:
+        return self.controller.nominal
+
+
+@pytest.mark.parametrize("scenario", ["paper", "figure_eight", "stress"])
+def test_a_closed_loop_on_the_linear_plant_in_c_records_what_the_step_loop_records(scenario):  # type: ignore[no-untyped-def]
+    from rlmpc.model.plant import draw_disturbances
+
+    if scenario == "figure_eight":
+        problem, e0, steps = figure_eight_problem(), E0, 300
+    else:
+        bench = bench_scenarios()[scenario]
+        problem, e0, steps = bench.problem, bench.initial_errors[0], 160
+    d = 4.0 * draw_disturbances(problem.disturbance, steps, 5)  # off the model: re-anchoring
+    for build in (LMPC, RobustLMPC):
+        fast, slow = build(problem), build(problem)
+        z = fast.tube.z if fast.robust else None
+        tube = None if z is None else (z, z.facets())
+        a = simulate(fast, LinearPlant(problem.model, d), problem, e0, steps, tube=tube)
+        b = simulate(_StepByStep(slow), LinearPlant(problem.model, d), problem, e0, steps,
+                     tube=tube)
+        assert fast.sample == slow.sample == steps
+        for name in ("error", "nominal", "feedback", "nominal_feedback", "wheel_speeds",
+                     "status", "source", "iterations", "saturated", "recovered", "pose",
+                     "tube_gauge", "state_violation", "input_violation"):
+            left, right = getattr(a, name), getattr(b, name)
+            if left is None or right is None:
+                assert left is None and right is None, name
+            else:
+                np.testing.assert_array_equal(left, right, err_msg=name)
+        assert a.step_time.shape == (steps,) and np.all(a.step_time > 0)
+        if fast.robust:
+            assert a.recoveries > 0  # the off-model part was reached

@@ -8,10 +8,13 @@
  *   reset(e0, previous, start) -> int code; step(e, out) -> (code, status, source,
  *   iterations, solve_time, saturated, recovered) with the step's outputs written into out;
  *   nominal(), previous(), plan() read the state; sample is the next step's sample.
+ *   run_linear(...) runs a closed loop on the linear plant e+ = [A B] [e; w] + offset(k)
+ *   (rlmpc.model.plant.LinearPlant) in C, recording every step (rlmpc.studies.simulation).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <string.h>
+#include <time.h>
 
 #include "controller/rlmpc.h"
 
@@ -398,6 +401,126 @@ static PyObject *Controller_step(Controller *self, PyObject *const *args, Py_ssi
                          (double)result.solve_time, result.saturated, result.recovered);
 }
 
+/* A writable C-contiguous float64 (or int32, when integer) buffer of exactly n entries. */
+static int writable(PyObject *obj, Py_buffer *view, Py_ssize_t n, int integer, const char *name) {
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0)
+        return -1;
+    if (view->len != n * (integer ? 4 : 8) || view->format == NULL ||
+        strcmp(view->format, integer ? "i" : "d") != 0) {
+        PyBuffer_Release(view);
+        PyErr_Format(PyExc_ValueError, "%s must be %zd %s entries", name, n,
+                     integer ? "int32" : "float64");
+        return -1;
+    }
+    return 0;
+}
+
+static double seconds_now(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+/* run_linear(maps_t, offsets, steps, errors, nominal, outputs, codes, solve_time, step_time)
+ *   maps_t: (1 or steps) x 5 x 3, the transposed [A(k) B(k)]; offsets: steps x 3;
+ *   errors: (steps + 1) x 3 with errors[0] the measured e(0); nominal: (steps + 1) x 3
+ *   (robust: e_bar; written from row 1); outputs: steps x outputs; codes: steps x 5 int32
+ *   (status, source, iterations, saturated, recovered); solve_time, step_time: steps.
+ * Returns (done, code): the steps completed and the code of the step that stopped the loop
+ * (0 when all ran). Each step is timed around the step call alone. */
+static PyObject *Controller_run_linear(Controller *self, PyObject *const *args,
+                                       Py_ssize_t nargs) {
+    Py_buffer maps, offsets, errors, nominal, outputs, codes, solve, wall;
+    Py_ssize_t steps, k = 0;
+    const int rows = self->design->data.outputs;
+    int per_step, code = RLMPC_OK, i;
+    if (nargs != 9) {
+        PyErr_SetString(PyExc_TypeError, "run_linear(maps_t, offsets, steps, errors, nominal, "
+                        "outputs, codes, solve_time, step_time)");
+        return NULL;
+    }
+    steps = PyLong_AsSsize_t(args[2]);
+    if (steps < 0) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "steps must be >= 0");
+        return NULL;
+    }
+    if (PyObject_GetBuffer(args[0], &maps, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
+    per_step = maps.len == steps * 15 * 8 && steps > 1;
+    if ((maps.len != 15 * 8 && !per_step) || strcmp(maps.format, "d") != 0) {
+        PyBuffer_Release(&maps);
+        PyErr_SetString(PyExc_ValueError, "maps_t must be 15 or steps x 15 float64 entries");
+        return NULL;
+    }
+    if (PyObject_GetBuffer(args[1], &offsets, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+        PyBuffer_Release(&maps);
+        return NULL;
+    }
+    if (offsets.len != steps * 3 * 8 || strcmp(offsets.format, "d") != 0) {
+        PyBuffer_Release(&maps);
+        PyBuffer_Release(&offsets);
+        PyErr_SetString(PyExc_ValueError, "offsets must be steps x 3 float64 entries");
+        return NULL;
+    }
+    if (writable(args[3], &errors, (steps + 1) * 3, 0, "errors") < 0) goto fail2;
+    if (writable(args[4], &nominal, (steps + 1) * 3, 0, "nominal") < 0) goto fail3;
+    if (writable(args[5], &outputs, steps * rows, 0, "outputs") < 0) goto fail4;
+    if (writable(args[6], &codes, steps * 5, 1, "codes") < 0) goto fail5;
+    if (writable(args[7], &solve, steps, 0, "solve_time") < 0) goto fail6;
+    if (writable(args[8], &wall, steps, 0, "step_time") < 0) goto fail7;
+    {
+        double *e = (double *)errors.buf, *e_bar = (double *)nominal.buf;
+        double *out = (double *)outputs.buf, *solve_time = (double *)solve.buf;
+        double *step_time = (double *)wall.buf;
+        int *code_of = (int *)codes.buf;
+        const double *map_of = (const double *)maps.buf, *offset_of = (const double *)offsets.buf;
+        rlmpc_step_result result;
+        Py_BEGIN_ALLOW_THREADS
+        for (k = 0; k < steps; ++k) {
+            const double *map_t = map_of + (per_step ? k * 15 : 0), *offset = offset_of + k * 3;
+            const double *now = e + k * 3;
+            double *next = e + (k + 1) * 3, start;
+            memset(&result, 0, sizeof(result));
+            start = seconds_now();
+            code = rlmpc_step(&self->ws, now, &result);
+            step_time[k] = seconds_now() - start;
+            if (code != RLMPC_OK) break;
+            for (i = 0; i < rows; ++i) out[k * rows + i] = result.outputs[i];
+            code_of[k * 5] = result.status;
+            code_of[k * 5 + 1] = result.source;
+            code_of[k * 5 + 2] = result.iterations;
+            code_of[k * 5 + 3] = result.saturated;
+            code_of[k * 5 + 4] = result.recovered;
+            solve_time[k] = result.solve_time;
+            /* e+ = offset + [A B] [e; w], column by column as rlmpc.affine */
+            for (i = 0; i < 3; ++i) next[i] = offset[i];
+            for (i = 0; i < 5; ++i) {
+                const double x = i < 3 ? now[i] : result.outputs[i - 3];
+                next[0] += map_t[i * 3] * x;
+                next[1] += map_t[i * 3 + 1] * x;
+                next[2] += map_t[i * 3 + 2] * x;
+            }
+            for (i = 0; i < 3; ++i) e_bar[(k + 1) * 3 + i] = self->ws.nominal[i];
+        }
+        Py_END_ALLOW_THREADS
+    }
+    PyBuffer_Release(&wall);
+fail7:
+    PyBuffer_Release(&solve);
+fail6:
+    PyBuffer_Release(&codes);
+fail5:
+    PyBuffer_Release(&outputs);
+fail4:
+    PyBuffer_Release(&nominal);
+fail3:
+    PyBuffer_Release(&errors);
+fail2:
+    PyBuffer_Release(&maps);
+    PyBuffer_Release(&offsets);
+    if (PyErr_Occurred()) return NULL;
+    return Py_BuildValue("(ni)", k, code);
+}
+
 static PyObject *vector_tuple(const double *v, int n) {
     PyObject *t = PyTuple_New(n);
     int i;
@@ -432,6 +555,9 @@ static PyMethodDef Controller_methods[] = {
      "reset(e0, previous or None, start) -> int code (0: ready)"},
     {"step", (PyCFunction)(void (*)(void))Controller_step, METH_FASTCALL,
      "step(e, out) -> (code, status, source, iterations, solve_time, saturated, recovered)"},
+    {"run_linear", (PyCFunction)(void (*)(void))Controller_run_linear, METH_FASTCALL,
+     "run_linear(maps_t, offsets, steps, errors, nominal, outputs, codes, solve_time, "
+     "step_time) -> (steps done, code)"},
     {"nominal", (PyCFunction)Controller_nominal, METH_NOARGS, "e_bar as a tuple"},
     {"previous", (PyCFunction)Controller_previous, METH_NOARGS, "the last command (rad/s)"},
     {"plan", (PyCFunction)Controller_plan, METH_NOARGS, "the plan applied last, or None"},

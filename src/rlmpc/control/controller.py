@@ -532,6 +532,47 @@ class _Controller:
     def step_measured(self, e: FloatArray) -> ControlStep:
         raise NotImplementedError
 
+    def run_linear(self, maps: FloatArray, offsets: FloatArray, e: FloatArray,
+                   steps: int) -> LinearRun | None:
+        """``steps`` steps from e on a linear plant e(k+1) = offsets[k] + maps[k].T [e; w]
+        (:meth:`~rlmpc.model.plant.LinearPlant.affine_steps`), the whole closed loop in C,
+        each step timed around the step alone; None where the step does not run in C.
+        The same commands and records as stepping :meth:`step` on that plant."""
+        native = self._native
+        if native is None:
+            return None
+        run = LinearRun(np.empty((steps + 1, 3)), np.empty((steps + 1, 3)),
+                        np.empty((steps, self._outputs)), np.empty((steps, 5), dtype=np.int32),
+                        np.empty(steps), np.empty(steps))
+        run.errors[0] = e
+        run.nominal[0] = self.nominal if self.robust else e  # type: ignore[attr-defined]
+        done, code = native.run_linear(  # type: ignore[attr-defined]
+            np.ascontiguousarray(maps, dtype=np.float64),
+            np.ascontiguousarray(offsets, dtype=np.float64), steps, run.errors, run.nominal,
+            run.outputs, run.codes, run.solve_time, run.step_time)
+        self._k += done
+        if code:
+            failed = run.errors[done]
+            if code == _NATIVE_SAMPLE and self._samples is not None:
+                self._samples.check_sample(self._k)
+            if code == _NATIVE_MEASUREMENT:
+                _measured(failed)
+            raise _overflow(failed)
+        return run
+
+
+class LinearRun(NamedTuple):
+    """A closed loop on a linear plant run in C (:meth:`_Controller.run_linear`): per sample
+    the errors and the nominal errors (N + 1 rows), per step the outputs [w; u; ...],
+    [status, source, iterations, saturated, recovered], DAQP's time and the step's time."""
+
+    errors: FloatArray
+    nominal: FloatArray
+    outputs: FloatArray
+    codes: np.ndarray
+    solve_time: FloatArray
+    step_time: FloatArray
+
 
 class LMPC(_Controller):
     """Laguerre MPC of Eq. (12) on the measured error, no tube.

@@ -203,6 +203,20 @@ class LinearPlant:
         """The pose whose tracking error is the current error (for plots)."""
         return pose_from_error(self.model.reference.pose(self.time), self.error)
 
+    def affine_steps(self, steps: int) -> tuple[FloatArray, FloatArray]:
+        """(maps, offsets) of its next ``steps`` steps from step 0: e(k+1) = offsets[k] +
+        maps[k].T [e(k); w(k)], maps (1 or steps, 5, 3) (one map on a circle), for a closed
+        loop run elsewhere (the native step's); :meth:`ran` then records where it ended."""
+        maps = (np.ascontiguousarray(self._map.T)[np.newaxis] if self._maps is None
+                else self._maps[:steps])
+        return maps, self._offsets[:steps]
+
+    def ran(self, steps: int, error: FloatArray) -> None:
+        """A closed loop run elsewhere took ``steps`` steps from the start and ended at
+        ``error``."""
+        self.error = error
+        self.time = steps * self.model.ts
+
     def step(self, k: int, wheel_speeds: FloatArray) -> FloatArray:
         """The next error (a new array) after applying ``wheel_speeds`` during step k."""
         error = np.empty(3)

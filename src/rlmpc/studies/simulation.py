@@ -18,9 +18,10 @@ from numpy.typing import ArrayLike
 
 from .. import limits
 from .._checks import FloatArray, show
-from ..control.controller import ControlStep
+from ..control.controller import ControlStep, LinearRun
 from ..errors import ParameterError
 from ..model.error_model import pose_from_error
+from ..model.plant import LinearPlant
 from ..model.problem import TrackingProblem
 from ..sets.zonotope import Zonotope
 
@@ -207,7 +208,6 @@ def simulate(
         raise ParameterError(
             f"simulate asks for {steps} steps but the plant holds a disturbance or slip "
             f"sequence of {capacity}; draw one as long as the run")
-    reference = problem.model.reference
     times = problem.model.ts * np.arange(steps + 1, dtype=np.float64)
     robust = controller.robust
     derived_pose = getattr(plant, "derived_pose", False)
@@ -222,6 +222,14 @@ def simulate(
     estimates: list[FloatArray] | None = [] if hasattr(controller, "slip_estimate") else None
     clock = time.perf_counter
     step, advance = controller.step, plant.step
+    run = None
+    if (isinstance(plant, LinearPlant) and progress is None and estimates is None
+            and hasattr(controller, "run_linear")):
+        run = controller.run_linear(*plant.affine_steps(steps), e, steps)  # type: ignore[attr-defined]
+    if run is not None:  # the whole loop in C: the same commands and records
+        plant.ran(steps, run.errors[-1])
+        return _result(problem, times, steps, run.errors, run.nominal if robust else nominal,
+                       _columns_of(run), run.step_time, tube, plant, None)
     for k in range(steps):
         start = clock()
         command = step(e)
@@ -239,16 +247,37 @@ def simulate(
             progress(k)
 
     error_record = np.array(errors)
-    reference_record = reference.pose(times)
-    poses = (pose_from_error(reference_record, error_record) if derived_pose
-             else np.array(pose_list))
-    nominal_record = np.array(nominal_list) if robust else nominal
-    (wheels, feedback, nominal_feedback, status, source, iterations, solve_time, saturated,
-     recovered) = (np.array(column) for column in zip(*commands, strict=True)) if commands else (
+    poses = None if derived_pose else np.array(pose_list)
+    columns = tuple(np.array(column) for column in zip(*commands, strict=True)) if commands else (
         np.empty((0, 2)), np.empty((0, 2)), np.empty((0, 2)), np.empty(0), np.empty(0),
         np.empty(0), np.empty(0), np.empty(0, bool), np.empty(0, bool))
-    plant_slip = getattr(plant, "slip_record", None)
+    return _result(problem, times, steps, error_record,
+                   np.array(nominal_list) if robust else nominal, columns,
+                   np.array(step_times), tube, plant, estimates, poses)
 
+
+def _columns_of(run: LinearRun) -> tuple[np.ndarray, ...]:
+    """The per-step columns of a closed loop run in C, as :func:`simulate` records them."""
+    outputs, codes = run.outputs, run.codes
+    feedback = outputs[:, 2:4]
+    nominal_feedback = outputs[:, 4:6] if outputs.shape[1] > 4 else feedback
+    return (outputs[:, :2], feedback, nominal_feedback, codes[:, 0], codes[:, 1], codes[:, 2],
+            run.solve_time, codes[:, 3].astype(bool), codes[:, 4].astype(bool))
+
+
+def _result(problem: TrackingProblem, times: FloatArray, steps: int, error_record: FloatArray,
+            nominal_record: FloatArray | None, columns: tuple[np.ndarray, ...],
+            step_time: FloatArray, tube: tuple[Zonotope, tuple[FloatArray, FloatArray]] | None,
+            plant: Plant, estimates: list[FloatArray] | None,
+            poses: FloatArray | None = None) -> ClosedLoopResult:
+    """The record of a closed loop (:func:`simulate`); ``poses`` None: derived from the
+    errors and the reference."""
+    reference_record = problem.model.reference.pose(times)
+    if poses is None:
+        poses = pose_from_error(reference_record, error_record)
+    (wheels, feedback, nominal_feedback, status, source, iterations, solve_time, saturated,
+     recovered) = columns
+    plant_slip = getattr(plant, "slip_record", None)
     gauge = None
     if tube is not None and nominal_record is not None:
         gauge = tube[0].gauge(error_record - nominal_record, tube[1])
@@ -266,12 +295,12 @@ def simulate(
         source=source.astype(np.int8),
         iterations=iterations.astype(np.int32),
         solve_time=solve_time.astype(np.float64),
-        step_time=np.array(step_times),
+        step_time=step_time,
         tube_gauge=gauge,
         state_violation=np.maximum(
             np.max(np.abs(error_record) - problem.error_limit, axis=1), 0.0),
         input_violation=np.maximum(np.max(np.maximum(wheels - high, low - wheels), axis=1), 0.0)
-        if commands else np.empty(0),
+        if steps else np.empty(0),
         saturated=saturated.astype(bool),
         recovered=recovered.astype(bool),
         slip_estimate=None if estimates is None else np.array(estimates).reshape(-1, 2),
