@@ -641,7 +641,7 @@ def _exported_step(problem: TrackingProblem, repeats: int) -> dict[str, Any]:
         return {"missing": "needs cc and make"}
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "export"
-        export_controller(RobustLMPC(problem, native=False), out)
+        export_controller(RobustLMPC(problem, native=False), out, off_model=False)
         flags = f"EXTRA_CFLAGS=-DTEST_REPEAT={repeats}"
         built = subprocess.run(["make", "-s", "-C", str(out), flags, "all"],
                                capture_output=True, text=True, timeout=600)
@@ -649,12 +649,15 @@ def _exported_step(problem: TrackingProblem, repeats: int) -> dict[str, Any]:
             return {"missing": f"the export did not build: {built.stderr[-300:]}"}
         run = subprocess.run([str(out / "build" / "test_controller")], capture_output=True,
                              text=True, timeout=600)
-    found = re.search(r"worst (\S+) .* ticks (\d+)", run.stdout)
+    found = re.search(r"worst (\S+) .* ticks (\d+) median_ticks (\d+)", run.stdout)
     if run.returncode != 0 or found is None:
         return {"missing": f"the export's test program failed: {run.stdout[-300:]}"}
     steps = 160 * repeats
     return {"steps": steps, "mean_step_s": int(found.group(2)) * 1e-9 / steps,
-            "worst_difference": float(found.group(1)), "repeats": repeats}
+            "median_step_s": int(found.group(3)) * 1e-9,
+            "worst_difference": float(found.group(1)), "repeats": repeats,
+            "note": "the paper's closed loop (on the model, disturbances at the vertices of "
+                    "D) replayed; median over the steps of each step's fastest repeat"}
 
 
 def total_progress(config: BenchConfig) -> int:
@@ -684,8 +687,8 @@ def _targets(content: dict[str, Any]) -> list[dict[str, Any]]:
         ("robust LMPC Python step / native step, paper",
          paper["ratios"]["python_over_native"]["robust_lmpc"], "", None),
         ("exported C step in a C loop / DAQP's own solve time, paper",
-         (content["exported"]["mean_step_s"] / paper["entries"]["daqp_inside"]["median_s"])
-         if "mean_step_s" in content["exported"] else None, "<=", 3.0),
+         (content["exported"]["median_step_s"] / paper["entries"]["daqp_inside"]["median_s"])
+         if "median_step_s" in content["exported"] else None, "<=", 3.0),
         ("LMPC speed-up over standard MPC (native step), stress",
          stress["ratios"]["mpc_over_lmpc"], ">=", 2.0),
         ("robust LMPC with slip estimation / robust LMPC, paper",

@@ -77,10 +77,10 @@ class TestVectors:
 
 
 def closed_loop_vectors(controller: LMPC | RobustLMPC, e0: np.ndarray, steps: int,
-                        seed: int = 0) -> TestVectors:
+                        seed: int = 0, off_model: bool = True) -> TestVectors:
     """Run ``controller`` (its Python step) on its linear model with disturbances at the
-    vertices of D, a slip patch's worth of larger ones midway (so the fallbacks and the
-    re-anchoring are exercised), and record every step."""
+    vertices of D and, with ``off_model``, five steps of eight times larger ones midway (so
+    the fallbacks and the re-anchoring are exercised), and record every step."""
     problem = controller.problem
     rng = np.random.default_rng(seed)
     half = problem.disturbance.halfwidths()
@@ -96,7 +96,7 @@ def closed_loop_vectors(controller: LMPC | RobustLMPC, e0: np.ndarray, steps: in
         step = controller.step(e)
         records.append(step)
         d = centre + rng.choice([-1.0, 1.0], size=3) * half
-        if steps // 3 <= k < steps // 3 + 5:
+        if off_model and steps // 3 <= k < steps // 3 + 5:
             d = d * 8.0  # off the model: leaves the tube
         e = a_all[k] @ e + b_all[k] @ step.feedback + d
     outputs = 4 if not controller.robust else 6
@@ -394,6 +394,18 @@ static unsigned long long ticks(void) { /* ns */
 #endif
 
 static PREFIXcontroller_workspace ws;
+static unsigned long long fastest[TEST_STEPS]; /* per step, the fastest of the repeats */
+
+/* The median of fastest[] (sorted in place). */
+static unsigned long long median_ticks(void) {
+    int i, j;
+    for (i = 1; i < TEST_STEPS; ++i) {
+        const unsigned long long v = fastest[i];
+        for (j = i; j > 0 && fastest[j - 1] > v; --j) fastest[j] = fastest[j - 1];
+        fastest[j] = v;
+    }
+    return fastest[TEST_STEPS / 2];
+}
 
 int main(void) {
     rlmpc_step_result result;
@@ -412,7 +424,9 @@ int main(void) {
         for (i = 0; i < RLMPC_STATES; ++i) e[i] = (c_float)test_errors[k * RLMPC_STATES + i];
         start = ticks();
         if (PREFIXcontroller_step(&ws, e, &result) != RLMPC_OK) { say("step failed\n"); return 2; }
-        total += ticks() - start;
+        start = ticks() - start;
+        total += start;
+        if (repeat == 0 || start < fastest[k]) fastest[k] = start;
         for (i = 0; i < TEST_COMPARED; ++i) {
             double d = (double)result.outputs[i] - test_outputs[k * TEST_COMPARED + i];
             if (d < 0) d = -d;
@@ -426,6 +440,7 @@ int main(void) {
     say(" status_differs "); say_int(status_differs);
     say(" source_differs "); say_int(source_differs);
     say(" ticks "); say_int((long)total);
+    say(" median_ticks "); say_int((long)median_ticks());
     say("\n");
     return worst <= TEST_TOLERANCE ? 0 : 1;
 }
@@ -517,10 +532,13 @@ stdio.
 def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[str], *,
                       precision: Precision = "double", prefix: str = "rlmpc_",
                       scenario: str = "(Python API)", test_steps: int = 160,
-                      e0: np.ndarray | None = None) -> dict[str, Any]:
+                      e0: np.ndarray | None = None, off_model: bool = True) -> dict[str, Any]:
     """Write ``controller`` (built with ``native=False``; its arrays are read) as C99
     into ``out_dir`` (module docstring). The directory is written whole or not at all: the
-    files go to a temporary sibling that is renamed at the end. Returns a summary."""
+    files go to a temporary sibling that is renamed at the end. ``off_model`` puts five steps
+    of eight times D into the test vectors' closed loop (so they exercise the re-anchoring
+    and the fallbacks); without it the loop stays on the model (for timing). Returns a
+    summary."""
     if controller.native:
         raise ParameterError("export a controller built with native=False: the test vectors "
                              "are its Python step, the reference the C code is checked against")
@@ -542,7 +560,7 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
     steps = test_steps
     if controller._samples is not None:
         steps = min(steps, controller._samples.windows)
-    vectors = closed_loop_vectors(controller, start, steps)
+    vectors = closed_loop_vectors(controller, start, steps, off_model=off_model)
     reals, ints = _storage_sizes(spec)
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
