@@ -293,3 +293,34 @@ def test_a_closed_loop_on_the_linear_plant_in_c_records_what_the_step_loop_recor
         assert a.step_time.shape == (steps,) and np.all(a.step_time > 0)
         if fast.robust:
             assert a.recoveries > 0  # the off-model part was reached
+
+
+def test_without_the_extension_the_python_step_runs_and_native_true_says_why() -> None:
+    """No compiler at install: the Python step is the default and gives the same commands;
+    asking for the C step is a ParameterError that says how to get it."""
+    import json
+    import subprocess
+    import sys
+
+    script = (
+        "import sys, json; sys.modules['rlmpc._native.step'] = None\n"
+        "import numpy as np, rlmpc\n"
+        "from rlmpc.errors import ParameterError\n"
+        "p = rlmpc.paper_problem(); c = rlmpc.RobustLMPC(p)\n"
+        "assert not c.native\n"
+        "try:\n    rlmpc.RobustLMPC(p, native=True)\nexcept ParameterError as e:\n"
+        "    assert 'was not built' in str(e)\nelse:\n    raise SystemExit('no error')\n"
+        "plant = rlmpc.LinearPlant(p.model, rlmpc.draw_disturbances(p.disturbance, 40, 3))\n"
+        "r = rlmpc.simulate(c, plant, p, [-0.1, -0.2, -0.2], 40)\n"
+        "print(json.dumps(r.wheel_speeds.tolist()))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          check=True, timeout=120)
+    from rlmpc.model.plant import draw_disturbances
+
+    c = RobustLMPC(PAPER)
+    assert c.native
+    plant = LinearPlant(PAPER.model, draw_disturbances(PAPER.disturbance, 40, 3))
+    r = simulate(c, plant, PAPER, [-0.1, -0.2, -0.2], 40)
+    np.testing.assert_allclose(np.array(json.loads(done.stdout)), r.wheel_speeds, rtol=0,
+                               atol=TOLERANCE)
