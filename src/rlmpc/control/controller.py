@@ -494,7 +494,7 @@ class _Controller:
     def _reset_native(self, e0: FloatArray) -> None:
         if self._native is not None:
             code = self._native.reset(  # type: ignore[attr-defined]
-                e0, self._guard.previous, self._k)
+                e0, self._guard.previous, self._k if self._samples is not None else 0)
             if code != 0:
                 raise ControllerStateError(f"the C step refused its reset (code {code})")
 

@@ -532,6 +532,6 @@ int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
     if (d->robust) {
         for (i = 0; i < n; ++i) ws->nominal[i] = result->outputs[3 * m + i];
     }
-    ws->sample = k + 1;
+    if (windowed) ws->sample = k + 1; /* a constant model's step has no sample to count */
     return RLMPC_OK;
 }

@@ -226,7 +226,7 @@ typedef struct {
     /* the output maps of the sample (a trajectory's robust controller builds them) */
     c_float input_map_t[(RLMPC_INPUTS + 2 * RLMPC_STATES) * (3 * RLMPC_INPUTS + RLMPC_STATES)];
     c_float plan_map_t[(RLMPC_MAX_SIZE + 2 * RLMPC_STATES) * (3 * RLMPC_INPUTS + RLMPC_STATES)];
-    int sample;                     /* the sample the next step is for */
+    int sample;                     /* the trajectory sample the next step is for (0: constant) */
     int ready;
 } rlmpc_workspace;
 
