@@ -426,6 +426,13 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     print(f"\ntube: s = {tube['s']}, alpha = {tube['alpha']:.3g}, "
           f"half-widths = {[round(h, 5) for h in tube['halfwidths']]} (m, m, rad), "
           f"invariant = {tube['invariant']}")
+    if tube["certified_on"] == "nonlinear":  # Z holds for the slipping robot over R
+        region = tube["region"]
+        print(f"certified on the slipping robot over e_bar in +-"
+              f"{[round(h, 5) for h in region['error_upper']]}, u_bar in +-"
+              f"{[round(h, 4) for h in region['input_upper']]}: remainder half-widths "
+              f"{[float(f'{h:.3g}') for h in tube['remainder_halfwidths']]}, terminal set "
+              f"{tube['terminal_set']['rows']} rows")
     if "envelope" in tube:  # a trajectory: the tube holds over its speed envelope
         envelope = tube["envelope"]
         print(f"envelope: v_r in {[round(v, 4) for v in envelope['speed']]} m/s, omega_r in "

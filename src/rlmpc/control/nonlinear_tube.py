@@ -48,7 +48,7 @@ from ..sets.zonotope import Zonotope
 from .lqr import LinearQuadraticRegulator
 
 __all__ = ["CERTIFIED_REGION", "CERTIFIED_SLIP_SPREAD", "NonlinearTube",
-           "certified_circle_problem", "design_nonlinear_tube"]
+           "certified_circle_problem", "design_nonlinear_tube", "region_refusal"]
 
 # The shipped certified scenario (examples/certified_nonlinear.toml): the paper's robot,
 # circle and weights with the ZOH model, slip 0.15 +- 0.005 per wheel, and the region
@@ -144,6 +144,21 @@ def _room(problem: TrackingProblem, region: RemainderRegion, z: Zonotope,
         f"{c} (upper)" for c in _INPUTS] + [f"{c} (lower)" for c in _INPUTS]
     worst = int(np.argmin(slacks))
     return float(slacks[worst]), names[worst]
+
+
+def region_refusal(problem: TrackingProblem, region: RemainderRegion) -> str:
+    """Why R cannot hold a certified tube before any Z is computed (R_e not inside E, R_u
+    not inside U's feedback range, or 0 not inside R), or "" if it can."""
+    if np.any(region.error_lower >= 0.0) or np.any(region.error_upper <= 0.0) or np.any(
+            region.input_lower >= 0.0) or np.any(region.input_upper <= 0.0):
+        return "the region must hold e_bar = 0, u_bar = 0 in its interior"
+    slack, what = _room(problem, region, Zonotope(np.zeros(3), np.zeros((3, 0))),
+                        np.zeros((2, 3)))
+    if slack <= 0.0:
+        return (f"the region leaves no room for a tube in {what} (by {-slack:.3g}); "
+                "allowed: e_bar half-widths below E's, u_bar half-widths below U's feedback "
+                "range (wheel-speed bounds minus the feedforward)")
+    return ""
 
 
 def design_nonlinear_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator,

@@ -56,12 +56,16 @@ class TerminalSet:
         normals, offsets: the non-redundant rows.
         t_star: Gilbert and Tan's determinedness index.
         rows_generated: rows of O_{t*} before redundant ones were removed.
+        max_violation: the certificate, recomputed on the final rows: the largest
+            ``max_{e in O} F_i A_K e - g_i`` over the rows, and of the rows of R_e and R_u
+            over O (<= 0: A_K O subseteq O subseteq R, up to the LPs' tolerance).
     """
 
     normals: FloatArray
     offsets: FloatArray
     t_star: int
     rows_generated: int
+    max_violation: float = float("nan")
 
     @property
     def size(self) -> int:
@@ -71,7 +75,10 @@ class TerminalSet:
         return bool(np.all(self.normals @ e <= self.offsets + tol))
 
     def as_dict(self) -> dict[str, object]:
-        return {"rows": self.size, "t_star": self.t_star, "rows_generated": self.rows_generated}
+        return {"rows": self.size, "t_star": self.t_star, "rows_generated": self.rows_generated,
+                "invariance_max_violation": self.max_violation,
+                "method": "maximal output admissible set (Gilbert and Tan 1991), A_K O in O "
+                          "and O in R checked by one LP per row"}
 
 
 def _lp_max(c: FloatArray, a: FloatArray, b: FloatArray) -> float:
@@ -108,7 +115,12 @@ def maximal_admissible_set(closed_loop: FloatArray, gain: FloatArray,
                 keep[i] = False
                 if _lp_max(a[i], a[keep], b[keep]) > b[i] + tolerance:
                     keep[i] = True
-            return TerminalSet(a[keep], b[keep], t - 1, a.shape[0])
+            normals, levels = a[keep], b[keep]
+            worst = max(max(_lp_max(row @ closed_loop, normals, levels) - level
+                            for row, level in zip(normals, levels, strict=True)),
+                        max(_lp_max(row, normals, levels) - level
+                            for row, level in zip(output, bound, strict=True)))
+            return TerminalSet(normals, levels, t - 1, a.shape[0], float(worst))
         rows.append(candidate)
         offsets.append(bound)
     raise SetComputationError(

@@ -43,6 +43,8 @@ from ..control.adaptive import SlipAdaptiveController
 from ..control.controller import LMPC, RobustLMPC, Verification
 from ..control.envelope import EnvelopeTube
 from ..control.laguerre import LaguerreBasis
+from ..control.lqr import LinearQuadraticRegulator
+from ..control.nonlinear_tube import CERTIFIED_REGION, NonlinearTube, design_nonlinear_tube
 from ..errors import ParameterError
 from ..model.estimation import SlipEstimator
 from ..model.plant import (
@@ -55,13 +57,19 @@ from ..model.plant import (
 )
 from ..model.problem import TrackingProblem, paper_problem, slip_disturbance_set
 from ..robots.mujoco_robot import MujocoPlant, MujocoRobot
+from ..sets.remainder import RemainderRegion
 from ..sets.tube import TubeTightening
 from .simulation import ClosedLoopResult, simulate
 
-__all__ = ["CONTROLLERS", "PLANTS", "ExperimentConfig", "ExperimentResult", "build_controller",
-           "draw_realisation", "make_plant", "run_experiment"]
+__all__ = ["CONTROLLERS", "PLANTS", "TUBE_MODELS", "ExperimentConfig", "ExperimentResult",
+           "build_controller", "design_certified_tube", "draw_realisation", "make_plant",
+           "run_experiment"]
 
 PLANTS = ("linear", "nonlinear", "mujoco")
+TUBE_MODELS = ("linear", "nonlinear")
+# R of the shipped certified scenario (rlmpc.control.nonlinear_tube.CERTIFIED_REGION)
+DEFAULT_TUBE_REGION = (float(CERTIFIED_REGION[1][0]), float(CERTIFIED_REGION[1][1]),
+                       float(CERTIFIED_REGION[1][2]), float(CERTIFIED_REGION[3][0]))
 AnyController = LMPC | RobustLMPC | SlipAdaptiveController
 AnyPlant = LinearPlant | NonlinearPlant | NoisyMeasurement | MujocoPlant
 
@@ -92,6 +100,13 @@ class ExperimentConfig:
         estimate_slip: every controller estimates the slip online and re-designs itself.
         forgetting, redesign_step: the estimator's forgetting factor and the slip
             resolution of the designs.
+        tube_model: the model the robust controllers' tube is certified on: "linear" (the
+            error model with d in D, :func:`~rlmpc.control.controller.design_tube`) or
+            "nonlinear" (the slipping robot with slip in ``[i - slip_spread, i +
+            slip_spread]``, :func:`~rlmpc.control.nonlinear_tube.design_nonlinear_tube`,
+            circle only).
+        tube_region: the nominal region R of the nonlinear tube, half-widths
+            [e_x m, e_y m, e_theta rad, u rad/s] of the boxes of e_bar and u_bar.
     """
 
     plant: Literal["linear", "nonlinear", "mujoco"] = "linear"
@@ -111,6 +126,8 @@ class ExperimentConfig:
     estimate_slip: bool = False
     forgetting: float = 0.9
     redesign_step: float = 0.01
+    tube_model: Literal["linear", "nonlinear"] = "linear"
+    tube_region: tuple[float, float, float, float] = DEFAULT_TUBE_REGION
 
     def __post_init__(self) -> None:
         # Invariant: sizes are checked against rlmpc.limits here, before anything is built.
@@ -167,6 +184,23 @@ class ExperimentConfig:
                       f"than {limits.MAX_DECISION_VARIABLES:,}, and its matrices would take about "
                       f"{limits.format_bytes(limits.basis_bytes([n] * inputs, n))}")
         LaguerreBasis(self.pole, self.orders, self.horizon)  # validates pole, orders, horizon
+        if self.tube_model not in TUBE_MODELS:
+            raise ParameterError(f"tube_model must be one of {', '.join(TUBE_MODELS)}, got "
+                                 f"{show(self.tube_model)}")
+        region = as_vector(self.tube_region, "tube_region", 4)
+        if np.any(region <= 0.0) or float(np.max(region)) > limits.MAX_LENGTH:
+            raise ParameterError(
+                f"tube_region half-widths must lie in (0, {limits.MAX_LENGTH:g}], got "
+                f"{show(region)}")
+        if self.tube_model == "nonlinear" and self.estimate_slip:
+            raise ParameterError(
+                "the nonlinear tube is certified for one slip interval; it does not combine "
+                "with estimate_slip (the re-designs would drop the certificate)")
+
+    def region(self) -> RemainderRegion:
+        """R of the nonlinear tube (:attr:`tube_region` as symmetric boxes)."""
+        e_x, e_y, e_theta, u = self.tube_region
+        return RemainderRegion.symmetric([e_x, e_y, e_theta], [u, u])
 
 
 @dataclass(frozen=True, eq=False)
@@ -178,16 +212,19 @@ class ExperimentResult:
     tube: TubeTightening | EnvelopeTube
     results: dict[str, ClosedLoopResult] = field(default_factory=dict)
     decision_variables: dict[str, int] = field(default_factory=dict)
+    certified: NonlinearTube | None = None  # the tube certified on the robot, if asked for
 
 
 def build_controller(
     name: str, problem: TrackingProblem, config: ExperimentConfig,
-    verification: Verification = "certificate", tube: EnvelopeTube | None = None,
+    verification: Verification = "certificate",
+    tube: EnvelopeTube | NonlinearTube | None = None,
 ) -> AnyController:
     """One of :data:`CONTROLLERS` for ``problem``, with the basis and epsilon of ``config``;
     ``verification`` is how a robust controller's tube is checked (see :func:`design_tube`);
-    ``tube``, a trajectory's envelope tube designed beforehand for ``problem.envelope``
-    (robust controllers only: the others ignore it).
+    ``tube``, a trajectory's envelope tube designed beforehand for ``problem.envelope``, or
+    on a circle a :class:`~rlmpc.control.nonlinear_tube.NonlinearTube` (robust controllers
+    only: the others ignore it).
     With ``config.estimate_slip`` the controller is wrapped in a
     :class:`~rlmpc.control.adaptive.SlipAdaptiveController` that re-designs it around the estimate
     (D follows the estimate when it is derived from the slip)."""
@@ -198,6 +235,9 @@ def build_controller(
         basis = LaguerreBasis(config.pole, config.orders, config.horizon)
     else:
         basis = LaguerreBasis.pulse(len(config.orders), config.horizon)
+
+    if tube is None and config.tube_model == "nonlinear" and name in ("robust_lmpc", "tube_mpc"):
+        tube = design_certified_tube(problem, config)
 
     def build(at: TrackingProblem) -> LMPC | RobustLMPC:
         if name in ("robust_lmpc", "tube_mpc"):
@@ -254,17 +294,34 @@ def model_plant(config: ExperimentConfig, problem: TrackingProblem) -> LinearPla
     return NonlinearPlant(problem.model, np.tile(problem.model.robot.nominal_slip, (steps, 1)))
 
 
+def design_certified_tube(problem: TrackingProblem, config: ExperimentConfig) -> NonlinearTube:
+    """The tube certified on the slipping robot for ``config`` (``tube_model = "nonlinear"``):
+    R = ``config.region()``, slip in [i - slip_spread, i + slip_spread], Np = horizon."""
+    if problem.model.time_varying:
+        raise ParameterError(
+            "tube_model 'nonlinear' is certified on a circle; on a trajectory use the "
+            "linear tube (the envelope's)")
+    a, b = problem.model.matrices
+    lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
+    return design_nonlinear_tube(problem, lqr, config.region(), [config.slip_spread] * 2,
+                                 config.horizon)
+
+
 def _controllers(
     problem: TrackingProblem, config: ExperimentConfig
-) -> tuple[dict[str, AnyController], TubeTightening | EnvelopeTube]:
-    """The four controllers, and the tube they share (Z does not depend on the basis)."""
+) -> tuple[dict[str, AnyController], TubeTightening | EnvelopeTube, NonlinearTube | None]:
+    """The four controllers, the tube they share (Z does not depend on the basis) and, with
+    ``tube_model = "nonlinear"``, the certified tube it comes from."""
+    certified = (design_certified_tube(problem, config) if config.tube_model == "nonlinear"
+                 else None)
     # The reported tube (robust LMPC's) is checked exhaustively, on every facet of Z.
     controllers = {name: build_controller(name, problem, config,
-                                          "facets" if name == "robust_lmpc" else "certificate")
+                                          "facets" if name == "robust_lmpc" else "certificate",
+                                          certified)
                    for name in CONTROLLERS}
     robust = controllers["robust_lmpc"]
     assert isinstance(robust, (RobustLMPC, SlipAdaptiveController))
-    return controllers, robust.tube
+    return controllers, robust.tube, certified
 
 
 def run_experiment(
@@ -286,7 +343,7 @@ def run_experiment(
         raise ParameterError(
             f"the run asks for {steps} steps but its reference ends after {samples} samples; "
             f"a run on a trajectory ends where the trajectory ends: set steps <= {samples}")
-    controllers, tube = _controllers(problem, config)
+    controllers, tube, certified = _controllers(problem, config)
     facets = tube.z.facets()
     e0 = np.asarray(config.initial_error, dtype=np.float64)
     realisation = draw_realisation(config, problem, config.seed)
@@ -299,7 +356,7 @@ def run_experiment(
         if progress is not None:
             progress(done)
 
-    out = ExperimentResult(config, problem, tube)
+    out = ExperimentResult(config, problem, tube, certified=certified)
     for name, controller in controllers.items():
         warm = model_plant(config, problem)
         controller.reset(warm.reset(e0))

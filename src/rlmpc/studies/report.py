@@ -105,6 +105,19 @@ def _feedback_summary(tube: TubeTightening | EnvelopeTube,
     }
 
 
+def _certification_summary(experiment: ExperimentResult) -> dict[str, Any]:
+    """What the tube is certified on: "linear" (the error model with d in D) or "nonlinear"
+    (the slipping robot over the region R), with the remainder, the region, the terminal set
+    and their certificates for the latter."""
+    certified = experiment.certified
+    if certified is None:
+        return {"certified_on": "linear"}
+    content = certified.summary()
+    content.pop("z_halfwidths")  # the same Z as "halfwidths"
+    content["fixed_point_certificate"] = content.pop("certificate")
+    return content
+
+
 def _reference_summary(problem: TrackingProblem) -> dict[str, Any]:
     reference = problem.model.reference
     if not problem.model.time_varying:
@@ -145,6 +158,7 @@ def summary(experiment: ExperimentResult) -> dict[str, Any]:
             "mujoco": dataclasses.asdict(config.mujoco) if config.plant == "mujoco" else None,
             "estimate_slip": config.estimate_slip, "forgetting": config.forgetting,
             "redesign_step": config.redesign_step,
+            "tube_model": config.tube_model, "tube_region": list(config.tube_region),
         },
         "tube": {
             "s": rpi.s,
@@ -163,6 +177,7 @@ def summary(experiment: ExperimentResult) -> dict[str, Any]:
             "spectral_radius_A_K": float(np.max(np.abs(np.linalg.eigvals(tube.closed_loop)))),
             "tightened_error_bounds": tube.error_upper.tolist(),
             **_feedback_summary(tube, problem),
+            **_certification_summary(experiment),
         },
         "reference": _reference_summary(problem),
         "controllers": {

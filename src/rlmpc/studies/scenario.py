@@ -27,7 +27,11 @@ weights       q, r: diagonals [..] or full matrices [[..], ..]
 disturbance   set ("box" | "slip"), box (half-widths of D), slip_spread, kind
               ("uniform" | "vertex")
 laguerre      pole a, orders [N_l, N_r], horizon Np
-tube          epsilon (accuracy of the minimal-RPI approximation)
+tube          epsilon (accuracy of the minimal-RPI approximation), model ("linear": the
+              tube of the error model with d in D | "nonlinear": certified on the slipping
+              robot, slip in nominal_slip +- disturbance.slip_spread; a circle), region
+              {error = [e_x m, e_y m, e_theta rad], input = rad/s} (half-widths of the
+              nominal boxes of e_bar and u_bar the nonlinear tube is certified over)
 run           plant ("linear" | "nonlinear" | "mujoco"), steps, seed, initial_error [m, m, rad]
 plant         slip [i_l, i_r] (the robot's actual slip; default: robot.nominal_slip),
               slip_events (an array of tables start, end (s), slip), actuator_lag (s),
@@ -76,6 +80,7 @@ from .. import limits
 from .._checks import show
 from ..control.envelope import centre_regulator, design_envelope_tube, profile_limits
 from ..control.laguerre import LaguerreBasis
+from ..control.nonlinear_tube import region_refusal
 from ..errors import ParameterError, PathError, RlmpcError, ScenarioError
 from ..model.error_model import ErrorModel
 from ..model.plant import PlantSpec, SlipEvent
@@ -93,8 +98,9 @@ from ..model.trajectory import (
     waypoint_trajectory,
 )
 from ..robots.mujoco_robot import MujocoRobot
+from ..sets.remainder import RemainderRegion
 from ..sets.zonotope import Zonotope
-from .experiment import CONTROLLERS, ExperimentConfig
+from .experiment import CONTROLLERS, DEFAULT_TUBE_REGION, ExperimentConfig
 
 __all__ = ["GRID_KEYS", "Scenario", "load_scenario", "paper_scenario", "to_toml"]
 
@@ -169,6 +175,8 @@ class Scenario:
     orders: tuple[int, ...] = (2, 2)
     horizon: int = 15
     epsilon: float = 1e-5
+    tube_model: Literal["linear", "nonlinear"] = "linear"
+    tube_region: Vector = DEFAULT_TUBE_REGION  # [e_x m, e_y m, e_theta rad, u rad/s]
     plant: Literal["linear", "nonlinear", "mujoco"] = "linear"
     steps: int | None = None  # None: one lap of the circle, or the whole trajectory
     seed: int = 0
@@ -355,7 +363,10 @@ class Scenario:
             epsilon=self.epsilon, discretisation=self.discretisation, pole=self.pole,
             orders=self.orders, horizon=self.horizon, plant_spec=self.plant_spec(),
             mujoco=self.mujoco_robot(), estimate_slip=self.estimate_slip,
-            forgetting=self.forgetting, redesign_step=self.redesign_step)
+            forgetting=self.forgetting, redesign_step=self.redesign_step,
+            tube_model=self.tube_model, tube_region=(
+                self.tube_region[0], self.tube_region[1], self.tube_region[2],
+                self.tube_region[3]))
 
     def plant_spec(self) -> PlantSpec:
         """How the simulated robot differs from the model (the ``[plant]`` table)."""
@@ -604,6 +615,35 @@ class _Events(_Type):
         return [{"start": start, "end": end, "slip": list(slip)} for start, end, slip in value]
 
 
+class _Region(_Type):
+    """The nonlinear tube's region: a table ``{error = [e_x, e_y, e_theta], input = u}`` of
+    half-widths, stored as the 4-tuple (e_x, e_y, e_theta, u)."""
+
+    def __init__(self) -> None:
+        self.error = _List(_Number(0.0, low_open=True, limit=limits.MAX_LENGTH), 3,
+                           "[e_x m, e_y m, e_theta rad]")
+        self.input = _Number(0.0, low_open=True, unit="rad/s", limit=limits.MAX_WHEEL_SPEED)
+        self.allowed = ("a table with error (half-widths [e_x m, e_y m, e_theta rad], each > 0) "
+                        "and input (half-width in rad/s, > 0)")
+
+    def check(self, value: Any, key: str, source: str) -> tuple[float, ...]:
+        if not isinstance(value, dict):
+            raise self.fail(value, key, source)
+        unknown = set(value) - {"error", "input"}
+        if unknown:
+            name = sorted(map(str, unknown))[0]
+            raise self.fail(value, key, source, f"has the unknown key {_key(name)}")
+        default = DEFAULT_TUBE_REGION
+        error = (self.error.check(value["error"], f"{key}.error", source) if "error" in value
+                 else default[:3])
+        bound = (self.input.check(value["input"], f"{key}.input", source) if "input" in value
+                 else default[3])
+        return (*error, bound)
+
+    def dump(self, value: Any) -> Any:
+        return {"error": list(value[:3]), "input": value[3]}
+
+
 class _Weight(_Type):
     """A weight matrix given by its diagonal or in full; stored in full."""
 
@@ -753,7 +793,9 @@ _SCHEMA: dict[str, dict[str, tuple[str, _Type]]] = {
                                    "[left, right]")),
         "horizon": ("horizon", _HORIZON),
     },
-    "tube": {"epsilon": ("epsilon", _EPSILON)},
+    "tube": {"epsilon": ("epsilon", _EPSILON),
+             "model": ("tube_model", _Choice("linear", "nonlinear")),
+             "region": ("tube_region", _Region())},
     "run": {
         "plant": ("plant", _Choice("linear", "nonlinear", "mujoco")),
         "steps": ("steps", _Integer(1, limits.MAX_STEPS, _steps_cost)),
@@ -918,6 +960,31 @@ def _parse_grid(value: Any, source: str) -> tuple[tuple[str, tuple[Any, ...]], .
     return tuple(grid)
 
 
+def _check_nonlinear_tube(scenario: Scenario, source: str) -> None:
+    """What ``tube.model = "nonlinear"`` needs, before any tube is designed: a circle, no
+    wheel-step limit, no slip estimation, and a region inside E and U's feedback range."""
+    head = f'{source}: tube.model = "nonlinear"'
+    if scenario.reference_kind != "circle":
+        raise ScenarioError(f"{head} is certified on a circle, not on reference.kind = "
+                            f"{_show(scenario.reference_kind)}; allowed: \"linear\" there")
+    if scenario.wheel_acceleration is not None:
+        raise ScenarioError(f"{head} does not bound wheel steps; allowed: leave "
+                            "limits.wheel_acceleration out, or tube.model = \"linear\"")
+    if scenario.estimate_slip:
+        raise ScenarioError(f"{head} is certified for one slip interval; allowed: "
+                            "estimation.slip = false, or tube.model = \"linear\"")
+    region = RemainderRegion.symmetric(scenario.tube_region[:3], [scenario.tube_region[3]] * 2)
+    try:
+        with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
+            refusal = region_refusal(scenario.at({}).problem(), region)
+    except (ParameterError, FloatingPointError, OverflowError):
+        return  # the problem's own error is raised, with its key, by the checks below
+    if refusal:
+        raise ScenarioError(f"{source}: tube.region = "
+                            f"{_show(_SCHEMA['tube']['region'][1].dump(scenario.tube_region))}: "
+                            f"{refusal}")
+
+
 def _check_consistent(scenario: Scenario, source: str) -> None:
     """Cross-key checks, by building what a run builds (cheap: no tube is designed here).
 
@@ -936,6 +1003,8 @@ def _check_consistent(scenario: Scenario, source: str) -> None:
     if low is not None and high is not None and any(a > b for a, b in zip(low, high)):
         raise ScenarioError(f"{source}: campaign.initial_error_low = {_show(list(low))} exceeds "
                             f"initial_error_high = {_show(list(high))}; allowed: low <= high")
+    if scenario.tube_model == "nonlinear":
+        _check_nonlinear_tube(scenario, source)
     first = {name: values[0] for name, values in scenario.grid}
     checks: list[dict[str, Any]] = [first]
     for name, values in scenario.grid:
