@@ -98,3 +98,80 @@ def test_adversarial_slip_never_leaves_the_tube(mode: str) -> None:
     assert counts.steps == 6 * 160
     assert (counts.exits, counts.violations, counts.qp_failures, counts.fallbacks) == (0, 0, 0, 0)
     assert counts.max_gauge <= 1.0
+
+
+def _polytope(qp: object, box: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The QP's rows as G [e; eta] <= g with e in R_e, read from its arrays."""
+    c, s, lower, upper = qp.constraints, qp.offset, qp.lower, qp.upper  # type: ignore
+    block = np.hstack([s, c])
+    eye = np.hstack([np.eye(3), np.zeros((3, c.shape[1]))])
+    return np.vstack([block, -block, eye, -eye]), np.concatenate([upper, -lower, box[1],
+                                                                  -box[0]])
+
+
+def _violation(g: np.ndarray, h: np.ndarray, e: np.ndarray) -> float:
+    """min over eta of the largest row violation at e (an LP with a slack)."""
+    size = g.shape[1] - 3
+    result = scipy.optimize.linprog(np.r_[np.zeros(size), 1.0],
+                                    A_ub=np.hstack([g[:, 3:], -np.ones((g.shape[0], 1))]),
+                                    b_ub=h - g[:, :3] @ e, bounds=[(None, None)] * (size + 1),
+                                    method="highs")
+    assert result.status == 0
+    return float(result.x[-1])
+
+
+def test_every_vertex_of_the_invariant_set_has_a_witness_plan_in_the_controllers_qp() -> None:
+    """The certificate of recursive feasibility (rlmpc.sets.terminal): for each vertex v of
+    C an eta feasible for the very QP the controller solves (with its rows e_bar_1 in C)
+    whose first predicted state is in C, checked here by multiplying the rows out."""
+    invariant = CONTROLLER.invariant
+    assert invariant is not None and invariant.vertices.shape[0] >= 8
+    box = (TUBE.region.error_lower, TUBE.region.error_upper)
+    g, h = _polytope(CONTROLLER.qp, box)
+    a, b = PROBLEM.model.matrices
+    first = CONTROLLER._planner.first
+    for v, eta in zip(invariant.vertices, invariant.witnesses, strict=True):
+        assert np.max(g @ np.r_[v, eta] - h) <= 1e-12
+        assert invariant.contains(a @ v + b @ (first @ eta), tol=1e-12)
+    # C lies in R_e and contains the terminal set's centre
+    assert np.all(invariant.vertices <= box[1] + 1e-12)
+    assert np.all(invariant.vertices >= box[0] - 1e-12)
+    assert invariant.contains(np.zeros(3), tol=0.0)
+
+
+def test_the_qp_with_the_invariant_rows_is_recursively_feasible_over_its_feasible_region() -> None:
+    """Vertices of the feasible polytope and sampled feasible states with the controller's
+    optimal plan: every successor A e + B L_0 eta is again feasible."""
+    a, b = PROBLEM.model.matrices
+    box = (TUBE.region.error_lower, TUBE.region.error_upper)
+    report = recursive_feasibility(CONTROLLER.qp, a, b, CONTROLLER._planner.first,
+                                   CONTROLLER.basis.shift, box, directions=150, seed=4)
+    print(f"\n{report}")
+    assert report.vertices > 40 and report.holds and report.worst_violation <= 1e-9
+    g, h = _polytope(CONTROLLER.qp, box)
+    rng = np.random.default_rng(5)
+    tested = 0
+    while tested < 60:
+        e = rng.uniform(*box)
+        if _violation(g, h, e) > 0.0:
+            continue
+        solution = CONTROLLER.qp.solve(e)
+        assert solution.is_optimal
+        successor = a @ e + b @ (CONTROLLER._planner.first @ solution.eta)
+        assert _violation(g, h, successor) <= 1e-9
+        tested += 1
+
+
+def test_without_the_invariant_rows_some_successor_is_infeasible() -> None:
+    """The rows are needed: the same QP without them fails the vertex test."""
+    from rlmpc.control.qp import CondensedQP
+
+    a, b = PROBLEM.model.matrices
+    tube = CONTROLLER.tube
+    qp = CondensedQP(a, b, PROBLEM.q, PROBLEM.r, CONTROLLER.lqr.p, CONTROLLER.basis,
+                     (tube.error_lower, tube.error_upper),
+                     (tube.feedback_lower, tube.feedback_upper), terminal=TUBE.terminal_rows)
+    report = recursive_feasibility(qp, a, b, CONTROLLER._planner.first, CONTROLLER.basis.shift,
+                                   (TUBE.region.error_lower, TUBE.region.error_upper),
+                                   directions=120)
+    assert report.successors_feasible < report.vertices and report.worst_violation > 1e-6

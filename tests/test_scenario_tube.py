@@ -100,6 +100,8 @@ def test_the_example_runs_certified_on_the_robot(tmp_path: Path,
     assert len(tube["remainder_halfwidths"]) == 3 and tube["remainder_halfwidths"][0] > 0.0
     terminal = tube["terminal_set"]
     assert terminal["rows"] >= 6 and terminal["invariance_max_violation"] <= 1e-9
+    invariant = tube["invariant_feasible_set"]
+    assert invariant["rows"] >= 4 and invariant["witness_residual"] <= 1e-12
     assert "certified on the slipping robot" in capsys.readouterr().out
 
 

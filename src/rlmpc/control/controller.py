@@ -72,6 +72,7 @@ from ..errors import (
 )
 from ..model.problem import TrackingProblem
 from ..sets.mrpi import minimal_rpi_approximation
+from ..sets.terminal import InvariantFeasibleSet, invariant_feasible_set
 from ..sets.tube import (
     TubeMembership,
     TubeTightening,
@@ -355,16 +356,18 @@ def _plan_follower(problem: TrackingProblem, basis: LaguerreBasis,
                    input_bounds: tuple[FloatArray, FloatArray],
                    step_bounds: tuple[FloatArray, FloatArray] | None,
                    max_iterations: int, condensation: Condensation,
-                   terminal: tuple[FloatArray, FloatArray, FloatArray] | None = None
+                   terminal: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+                   first_state: tuple[FloatArray, FloatArray, FloatArray] | None = None
                    ) -> _PlanFollower:
     """The condensed QP of Eq. (12) for these bounds, its relaxed twin (no state rows) and
     the fallback chain over them; ``input_bounds`` are (Np, m) boxes; ``terminal`` adds
-    terminal rows on e_Np to the first QP only."""
+    terminal rows on e_Np, ``first_state`` rows on e_1, to the first QP only."""
     a, b = problem.model.matrices
     qps = [CondensedQP(a, b, problem.q, problem.r, lqr.p, basis, bounds, input_bounds,
                        max_iterations=max_iterations, input_step_bounds=step_bounds,
-                       condensation=condensation, terminal=rows)
-           for bounds, rows in ((error_bounds, terminal), (None, None))]
+                       condensation=condensation, terminal=rows, first_state=first)
+           for bounds, rows, first in ((error_bounds, terminal, first_state),
+                                       (None, None, None))]
     return _PlanFollower(qps[0], lqr.k, input_bounds[0][0], input_bounds[1][0], qps[1])
 
 
@@ -773,7 +776,17 @@ class RobustLMPC(_Controller):
                 None if tube.step_lower is None or tube.step_upper is None
                 else (tube.step_lower, tube.step_upper), max_iterations, condensation,
                 terminal)
+            self.invariant: InvariantFeasibleSet | None = None
             if terminal is not None:
+                # rows e_bar_1 in C, C invariant for the QP: recursive feasibility, proved
+                # (rlmpc.sets.terminal); computed on the QP's own rows, then added to them
+                self.invariant = invariant_feasible_set(
+                    self._planner.qp, a, b, self._planner.first,
+                    (tube.error_lower, tube.error_upper))
+                self._planner = _plan_follower(
+                    problem, self.basis, self.lqr, (tube.error_lower, tube.error_upper),
+                    (tube.feedback_lower, tube.feedback_upper), None, max_iterations,
+                    condensation, terminal, self.invariant_rows)
                 # no relaxed plan: it drops the state rows that keep e_bar in the region R
                 # the certificate holds on; the chain is shifted plan, then sat(K e_bar) in R_u
                 self._planner.relaxed = None
@@ -832,6 +845,18 @@ class RobustLMPC(_Controller):
         self._k = 0
         self._outputs = 3 * m + n
         self._use_native(native)
+
+    @property
+    def invariant_rows(self) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        """(F_c, lower, upper) of the rows ``e_bar_1 in C`` (C = :attr:`invariant`), with the
+        lower bound each row has anyway on R_e; None without a certified tube."""
+        invariant = getattr(self, "invariant", None)
+        if invariant is None:
+            return None
+        box = self.tube.error_lower, self.tube.error_upper
+        normals = invariant.normals
+        lower = np.minimum(normals * box[0], normals * box[1]).sum(axis=1)
+        return normals, lower, invariant.offsets
 
     def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None,
               start: int = 0) -> None:

@@ -191,12 +191,15 @@ def _layout(condensed: Condensation, basis: LaguerreBasis,
             input_bounds: tuple[FloatArray, FloatArray],
             input_step_bounds: tuple[FloatArray, FloatArray] | None,
             primal_tolerance: float,
-            terminal: tuple[FloatArray, FloatArray, FloatArray] | None = None) -> _Layout:
+            terminal: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+            first_state: tuple[FloatArray, FloatArray, FloatArray] | None = None) -> _Layout:
     """:class:`_Layout` for windows w = 0..W-1: ``condensed`` has a leading window axis, the
     input (and input-step) boxes have shape (W, Np, m), the state box is shared.
 
     ``terminal`` = (F_t, lower, upper) adds rows ``lower <= F_t e_Np <= upper`` on the last
-    predicted state (a terminal set), after the state rows and before the input-step rows."""
+    predicted state (a terminal set), after the state rows and before the input-step rows;
+    ``first_state`` = (F_1, lower, upper) rows ``lower <= F_1 e_1 <= upper`` on the first
+    predicted state (an invariant set of the QP, :mod:`rlmpc.sets.terminal`), after them."""
     windows, _, n = condensed.phi.shape
     steps, m = basis.horizon, basis.inputs
     input_map = basis.input_map
@@ -219,6 +222,12 @@ def _layout(condensed: Condensation, basis: LaguerreBasis,
         lower.append(each(np.asarray(terminal[1], dtype=np.float64)))
         upper.append(each(np.asarray(terminal[2], dtype=np.float64)))
         offset.append(np.einsum("ij,wjk->wik", normals, condensed.phi[:, -n:]))
+    if first_state is not None:
+        normals = np.asarray(first_state[0], dtype=np.float64)
+        constraints.append(np.einsum("ij,wjk->wik", normals, condensed.gamma_l[:, :n]))
+        lower.append(each(np.asarray(first_state[1], dtype=np.float64)))
+        upper.append(each(np.asarray(first_state[2], dtype=np.float64)))
+        offset.append(np.einsum("ij,wjk->wik", normals, condensed.phi[:, :n]))
     steps_limited = input_step_bounds is not None
     if input_step_bounds is not None:
         # Row block j: u_j - u_{j-1} (u_{-1} = u_ref), i.e. (L_j - L_{j-1}) eta.
@@ -295,6 +304,8 @@ class CondensedQP:
             between QPs that differ only in their bounds.
         terminal: (F_t, lower, upper) or None: rows ``lower <= F_t e_Np <= upper`` on the
             last predicted state (a terminal set, :mod:`rlmpc.sets.terminal`).
+        first_state: (F_1, lower, upper) or None: rows ``lower <= F_1 e_1 <= upper`` on the
+            first predicted state (the QP's invariant feasible set, same module).
     """
 
     def __init__(
@@ -312,11 +323,13 @@ class CondensedQP:
         input_step_bounds: tuple[FloatArray, FloatArray] | None = None,
         condensation: Condensation | None = None,
         terminal: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+        first_state: tuple[FloatArray, FloatArray, FloatArray] | None = None,
     ) -> None:
         condensed = condense(a, b, q, r, p, basis) if condensation is None else condensation
         layout = _layout(_one_window(condensed), basis, state_bounds,
                          _box_of_one_window(input_bounds),  # type: ignore[arg-type]
-                         _box_of_one_window(input_step_bounds), primal_tolerance, terminal)
+                         _box_of_one_window(input_step_bounds), primal_tolerance, terminal,
+                         first_state)
         self._set_up(basis, layout, input_step_bounds is not None, max_iterations,
                      primal_tolerance)
 

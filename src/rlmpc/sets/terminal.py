@@ -12,26 +12,49 @@ is finitely determined because A_K is strictly stable and R is bounded with 0 in
 Algorithm 3.1 tests by one linear program per row of the step t*+1 (:func:`maximal_admissible_set`).
 It is positively invariant under A_K, and K O_infinity lies in R_u.
 
-Theorem relied on (Mayne, Seron and Rakovic, "Robust model predictive control of constrained
-linear systems with bounded disturbances", Automatica 41, 2005, Proposition 2 and
-Theorem 1): with a terminal set X_f positively invariant for A_K inside the tightened
-sets and the terminal cost P of the Riccati equation, the nominal problem over FREE input
-sequences is recursively feasible, since the shifted sequence followed by ``K e_bar_Np`` is
-feasible at the next step. The Laguerre plan is not free: its shift ``eta <- A_l^T eta``
-keeps it a Laguerre plan, but the input it appends at the end of the horizon is
-``L_Np eta``, not ``K e_bar_Np``, so the MSR argument does not carry over (and no
-finitely determined terminal set exists for the shifted Laguerre tail: it runs the open-loop
-A, whose rotation modes are only neutrally stable). What this package states instead, for
-the Laguerre QP with the terminal rows ``e_bar_Np in O_infinity``:
+Why the classical argument does not apply. Mayne, Seron and Rakovic ("Robust model
+predictive control of constrained linear systems with bounded disturbances", Automatica 41,
+2005, Proposition 2 and Theorem 1) prove recursive feasibility over FREE input sequences with
+a terminal set X_f positively invariant for A_K and the Riccati terminal cost: the shifted
+sequence followed by ``K e_bar_Np`` is feasible at the next step. The Laguerre plan is not
+free: its shift ``eta <- A_l^T eta`` keeps it a Laguerre plan, but the input it appends at
+the end of the horizon is ``L_Np eta``, not ``K e_bar_Np`` (and no finitely determined
+terminal set exists for that tail: it runs the open-loop A, whose rotation modes are only
+neutrally stable). A pre-stabilised plan ``u_j = K e_j + L_j eta`` would make the shift
+exact, but the applied nominal input is ``u_bar_0 = L_0 eta`` in this package's step (Python
+and C), so the QP keeps its parametrisation and gets rows instead.
 
-    Recursive feasibility holds iff, for every feasible pair (e_bar, eta) of the QP (the
-    polytope P), the successor ``A e_bar + B L_0 eta`` is again a feasible initial state.
+What is proved instead (:func:`invariant_feasible_set`). Let P be the QP's polytope in
+(e, eta): its rows (e_bar_j in R_e, u_bar_j in R_u, e_bar_Np in O_infinity) and e in R_e.
+A polytope C of nominal errors is computed with
 
-The successors form the linear image of P and the feasible initial states the projection of
-P, both convex, so it suffices to check the vertices of P. :func:`recursive_feasibility`
-tests it on vertices of P found by linear programs in many random directions (and on their
-successors' successors), and reports whether the shifted candidate was itself feasible at
-each; it is a sampled check of a finite condition, not a proof over all vertices.
+.. math:: C \subseteq \mathrm{proj}_e \{(e, \eta) \in P : A e + B L_0 \eta \in C\},
+
+and the QP gets the rows ``e_bar_1 = A e_bar + B L_0 eta in C``. Then, with the nominal
+propagated as ``e_bar+ = A e_bar + B L_0 eta`` (Eq. 15):
+
+    Theorem. If the QP (with the rows on e_bar_1) is feasible at e_bar(0) and every step
+    applies a plan feasible for it (whichever: optimal or not), the QP is feasible at every
+    e_bar(k), and e_bar(k) in R_e, u_bar(k) in R_u for all k.
+
+The controller applies the optimal plan, or the shifted plan only after it passed the QP's
+own feasibility check; the statement is for plans that satisfy the rows exactly (the QP
+solver's primal tolerance, 1e-9, is outside it).
+
+Proof: a feasible (e_bar, eta) gives e_bar+ = e_bar_1 in C, and every point of C is a
+feasible initial state by the inclusion above. The inclusion itself is certified at the
+vertices of C: each vertex v has a witness eta_v, (v, eta_v) in P and A v + B L_0 eta_v in C,
+checked by multiplying the rows out (the residual is reported); a point of C is a convex
+combination of vertices, and the same combination of witnesses satisfies every (linear) row.
+C is the limit of C_0 = proj P, C_{i+1} = proj(P with e_1 in C_i), each projection computed
+by support functions (:func:`support_hull`); the iteration stops at the first C_i whose
+vertices all have witnesses. Not proved: convergence of the nominal to 0 (the cost-decrease
+argument needs the shifted candidate, which is infeasible at most vertices: see
+:func:`recursive_feasibility`'s ``shifted_feasible``).
+
+:func:`recursive_feasibility` tests the same condition directly on vertices of the QP's
+feasible polytope found by LPs in random directions (a sampled check, used by the tests to
+confirm the theorem and to show that without the rows on e_bar_1 it fails).
 """
 
 from __future__ import annotations
@@ -40,12 +63,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
+import scipy.spatial
 
 from .._checks import FloatArray
 from ..errors import SetComputationError
 
-__all__ = ["FeasibilityReport", "TerminalSet", "maximal_admissible_set",
-           "recursive_feasibility"]
+__all__ = ["FeasibilityReport", "InvariantFeasibleSet", "TerminalSet",
+           "invariant_feasible_set", "maximal_admissible_set", "recursive_feasibility",
+           "support_hull"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,3 +235,125 @@ def recursive_feasibility(qp: object, a: FloatArray, b: FloatArray, first: Float
         candidate = np.concatenate([successor, shift @ eta])
         shifted += bool(np.max(g_matrix @ candidate - g_vector) <= tolerance)
     return FeasibilityReport(len(seen), feasible, shifted, float(worst))
+
+
+# --- an invariant feasible set: recursive feasibility of the Laguerre QP, proved ----------
+
+
+@dataclass(frozen=True, eq=False)
+class InvariantFeasibleSet:
+    """A polytope C of nominal errors for which the QP P (rows ``G [e; eta] <= g``) with the
+    extra rows ``e_1 = A e + B L_0 eta in C`` is feasible at every point of C.
+
+    Attributes:
+        normals, offsets: C = ``{e : normals @ e <= offsets}`` (the facets of its hull).
+        vertices: C's vertices, (V, n).
+        witnesses: for each vertex v an eta with (v, eta) in P and A v + B L_0 eta in C.
+        residual: the largest row violation of the witnesses, computed by multiplying the
+            rows out (<= 0, or a rounding-sized positive number: the certificate).
+        iterations: projections computed.
+    """
+
+    normals: FloatArray
+    offsets: FloatArray
+    vertices: FloatArray
+    witnesses: FloatArray
+    residual: float
+    iterations: int
+
+    @property
+    def size(self) -> int:
+        return int(self.offsets.size)
+
+    def contains(self, e: FloatArray, tol: float = 1e-9) -> bool:
+        return bool(np.all(self.normals @ e <= self.offsets + tol))
+
+    def as_dict(self) -> dict[str, object]:
+        return {"rows": self.size, "vertices": int(self.vertices.shape[0]),
+                "witness_residual": self.residual, "iterations": self.iterations,
+                "method": "C = projection of the QP's polytope with e_1 in C, one witness "
+                          "plan per vertex of C (convexity covers the rest)"}
+
+
+def support_hull(g_matrix: FloatArray, g_vector: FloatArray, n: int,
+                 tolerance: float = 1e-7, seed: int = 0,
+                 max_rounds: int = 200) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The projection onto its first ``n`` coordinates of ``{x : G x <= g}`` (bounded), as
+    (vertices, normals, offsets), by support functions: the hull of LP maximisers in a few
+    directions, refined by maximising along each hull facet's normal until no facet moves
+    out by more than ``tolerance``. Every vertex is the projection of a point of the
+    polytope (an LP solution), so the hull is inside the projection and within
+    ``tolerance`` of it along every facet normal."""
+    size = g_matrix.shape[1]
+
+    def argmax(direction: FloatArray) -> tuple[float, FloatArray]:
+        c = np.concatenate([direction, np.zeros(size - n)])
+        result = scipy.optimize.linprog(-c, A_ub=g_matrix, b_ub=g_vector,
+                                        bounds=[(None, None)] * size, method="highs")
+        if result.status != 0:
+            raise SetComputationError(f"a projection LP failed: {result.message}")
+        return float(-result.fun), result.x[:n]
+
+    rng = np.random.default_rng(seed)
+    directions = [sign * np.eye(n)[i] for i in range(n) for sign in (1.0, -1.0)]
+    directions += list(rng.normal(size=(4 * n * n, n)))
+    points = [argmax(d)[1] for d in directions]
+    settled: set[tuple[float, ...]] = set()
+    for _ in range(max_rounds):
+        hull = scipy.spatial.ConvexHull(np.array(points))
+        moved = False
+        for equation in hull.equations:
+            key = tuple(np.round(equation, 9))
+            if key in settled:
+                continue
+            value, point = argmax(equation[:n])
+            if value > -equation[n] + tolerance:
+                points.append(point)
+                moved = True
+            else:
+                settled.add(key)
+        if not moved:
+            # qhull splits a facet into triangles: keep one row of each (equal to rounding)
+            _, first = np.unique(np.round(hull.equations, 10), axis=0, return_index=True)
+            equations = hull.equations[np.sort(first)]
+            return hull.points[hull.vertices], equations[:, :n], -equations[:, n]
+    raise SetComputationError(f"the projection did not settle in {max_rounds} rounds")
+
+
+def _witness(g_matrix: FloatArray, g_vector: FloatArray, e: FloatArray,
+             n: int) -> FloatArray:
+    return _least_violation(g_matrix, g_vector, e, n)[1]
+
+
+def invariant_feasible_set(qp: object, a: FloatArray, b: FloatArray, first: FloatArray,
+                           error_box: tuple[FloatArray, FloatArray],
+                           max_iterations: int = 20, tolerance: float = 1e-7
+                           ) -> InvariantFeasibleSet:
+    """C with ``C subseteq proj{(e, eta) in P : A e + B L_0 eta in C}`` (class docstring).
+
+    P is the QP's polytope with e in R_e (``qp`` a CondensedQP without input-step rows,
+    ``first`` = L_0, the map eta -> u_0). C_0 = proj P, C_{i+1} = proj(P and e_1 in C_i)
+    (each a :func:`support_hull`), until every vertex of C_i has a witness eta: then C_i is
+    the set, and the QP with the rows ``e_1 in C_i`` is recursively feasible (module
+    docstring).
+
+    Raises SetComputationError if no C_i passes in ``max_iterations`` projections.
+    """
+    g_matrix, g_vector = _rows(qp, error_box)
+    n = a.shape[0]
+    successor = np.hstack([a, b @ first])
+    vertices, normals, offsets = support_hull(g_matrix, g_vector, n, tolerance)
+    worst = np.inf
+    for iteration in range(1, max_iterations + 1):
+        rows = np.vstack([g_matrix, normals @ successor])
+        levels = np.concatenate([g_vector, offsets])
+        witnesses = np.array([_witness(rows, levels, v, n) for v in vertices])
+        points = np.hstack([vertices, witnesses])
+        worst = float(np.max(points @ rows.T - levels))
+        if worst <= 1e-12:
+            return InvariantFeasibleSet(normals, offsets, vertices, witnesses, worst,
+                                        iteration)
+        vertices, normals, offsets = support_hull(rows, levels, n, tolerance)
+    raise SetComputationError(
+        f"no invariant feasible set of the QP was found in {max_iterations} projections "
+        f"(worst witness violation {worst:.3g})")

@@ -58,6 +58,7 @@ from ..model.plant import (
 from ..model.problem import TrackingProblem, paper_problem, slip_disturbance_set
 from ..robots.mujoco_robot import MujocoPlant, MujocoRobot
 from ..sets.remainder import RemainderRegion
+from ..sets.terminal import InvariantFeasibleSet
 from ..sets.tube import TubeTightening
 from .simulation import ClosedLoopResult, simulate
 
@@ -213,6 +214,7 @@ class ExperimentResult:
     results: dict[str, ClosedLoopResult] = field(default_factory=dict)
     decision_variables: dict[str, int] = field(default_factory=dict)
     certified: NonlinearTube | None = None  # the tube certified on the robot, if asked for
+    invariant: InvariantFeasibleSet | None = None  # robust LMPC's invariant feasible set
 
 
 def build_controller(
@@ -356,7 +358,8 @@ def run_experiment(
         if progress is not None:
             progress(done)
 
-    out = ExperimentResult(config, problem, tube, certified=certified)
+    out = ExperimentResult(config, problem, tube, certified=certified,
+                           invariant=getattr(controllers["robust_lmpc"], "invariant", None))
     for name, controller in controllers.items():
         warm = model_plant(config, problem)
         controller.reset(warm.reset(e0))

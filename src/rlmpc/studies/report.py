@@ -115,6 +115,8 @@ def _certification_summary(experiment: ExperimentResult) -> dict[str, Any]:
     content = certified.summary()
     content.pop("z_halfwidths")  # the same Z as "halfwidths"
     content["fixed_point_certificate"] = content.pop("certificate")
+    if experiment.invariant is not None:  # rows e_bar_1 in C: recursive feasibility
+        content["invariant_feasible_set"] = experiment.invariant.as_dict()
     return content
 
 
