@@ -28,7 +28,7 @@ What is proved instead (:func:`invariant_feasible_set`). Let P be the QP's polyt
 (e, eta): its rows (e_bar_j in R_e, u_bar_j in R_u, e_bar_Np in O_infinity) and e in R_e.
 A polytope C of nominal errors is computed with
 
-.. math:: C \subseteq \mathrm{proj}_e \{(e, \eta) \in P : A e + B L_0 \eta \in C\},
+.. math:: C \\subseteq \\mathrm{proj}_e \\{(e, \\eta) \\in P : A e + B L_0 \\eta \\in C\\},
 
 and the QP gets the rows ``e_bar_1 = A e_bar + B L_0 eta in C``. Then, with the nominal
 propagated as ``e_bar+ = A e_bar + B L_0 eta`` (Eq. 15):
