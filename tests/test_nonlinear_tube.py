@@ -175,3 +175,20 @@ def test_without_the_invariant_rows_some_successor_is_infeasible() -> None:
                                    (TUBE.region.error_lower, TUBE.region.error_upper),
                                    directions=120)
     assert report.successors_feasible < report.vertices and report.worst_violation > 1e-6
+
+
+def test_the_comparison_runs_both_tubes_on_the_same_scenario() -> None:
+    from rlmpc.studies.certified import comparison
+
+    rows = comparison(runs=2, steps=40, seed=2)
+    nonlinear, linear = rows["nonlinear"], rows["linear"]
+    assert nonlinear["error_bounds"] == TUBE.region.error_upper.tolist()
+    assert nonlinear["z_halfwidths"] == TUBE.z.halfwidths().tolist()
+    # the linear tube tightens E by its own (smaller, uncertified on the robot) Z
+    assert np.all(np.array(linear["error_bounds"]) + np.array(linear["z_halfwidths"])
+                  <= PROBLEM.error_limit + 1e-12)
+    for mode in ("bang_bang", "greedy"):
+        counts = nonlinear[mode]
+        assert counts.steps == 80 and counts.step_seconds > 0.0 and counts.cost > 0.0
+        assert (counts.exits, counts.violations, counts.qp_failures, counts.fallbacks) == (
+            0, 0, 0, 0)

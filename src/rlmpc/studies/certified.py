@@ -19,7 +19,9 @@ Measure with::
 from __future__ import annotations
 
 import itertools
+import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -49,6 +51,8 @@ class CampaignCounts:
     qp_failures: int = 0
     fallbacks: int = 0
     max_gauge: float = 0.0
+    cost: float = 0.0  # sum over the steps of e' Q e + u' R u (u the applied feedback)
+    step_seconds: float = 0.0  # total time in controller.step
 
 
 def certified_controller(native: bool | None = None
@@ -62,16 +66,19 @@ def certified_controller(native: bool | None = None
     return problem, tube, RobustLMPC(problem, tube=tube, native=native)
 
 
-def run_adversarial(problem: TrackingProblem, tube: NonlinearTube, controller: RobustLMPC,
-                    e0: np.ndarray, steps: int, mode: str, rng: np.random.Generator,
-                    counts: CampaignCounts) -> None:
-    """One run from e0 (module docstring); adds to ``counts``."""
+def run_adversarial(problem: TrackingProblem, tube: NonlinearTube | None,
+                    controller: RobustLMPC, e0: np.ndarray, steps: int, mode: str,
+                    rng: np.random.Generator, counts: CampaignCounts,
+                    spread: np.ndarray | None = None) -> None:
+    """One run from e0 (module docstring); adds to ``counts``. The slip interval is the
+    certified tube's, or ``spread`` for a controller with the linear tube (``tube=None``);
+    the gauge is of the controller's own Z."""
     model, robot = problem.model, problem.model.robot
-    spread = tube.slip_spread
+    spread = tube.slip_spread if tube is not None else np.asarray(spread, dtype=np.float64)
     corners = [robot.nominal_slip + np.array(s) * spread
                for s in itertools.product((-1.0, 1.0), repeat=2)]
     low, high = problem.wheel_speed_bounds
-    membership = tube.z
+    membership = controller.tube.z
     pose = pose_from_error(model.reference.pose(0.0), e0)
     e = e0.copy()
     controller.reset(e)
@@ -80,7 +87,10 @@ def run_adversarial(problem: TrackingProblem, tube: NonlinearTube, controller: R
         counts.max_gauge = max(counts.max_gauge, gauge)
         counts.exits += gauge > 1.0 + 1e-9
         counts.violations += bool(np.any(np.abs(e) > problem.error_limit))
+        start = time.perf_counter()
         step = controller.step(e)
+        counts.step_seconds += time.perf_counter() - start
+        counts.cost += float(e @ problem.q @ e + step.feedback @ problem.r @ step.feedback)
         counts.qp_failures += step.status is not QPStatus.OPTIMAL
         counts.fallbacks += step.source is not PlanSource.OPTIMAL
         counts.violations += bool(step.saturated or np.any(step.wheel_speeds < low)
@@ -124,3 +134,51 @@ def campaign(runs: int = 1000, steps: int = 160, seed: int = 0,
             run_adversarial(problem, tube, controller, e0, steps, mode, rng, counts)
         result[mode] = counts
     return result
+
+
+def comparison(runs: int = 200, steps: int = 160, seed: int = 0) -> dict[str, dict[str, object]]:
+    """The shipped certified scenario (examples/certified_nonlinear.toml) with its robust
+    LMPC on the linear tube (``[tube] model = "linear"``: D from the slip interval, the error
+    model's certificate) and on the nonlinear one, run on the exact robot with both
+    adversaries from the same initial errors (in the nonlinear tube's terminal set):
+    Z's half-widths, the nominal boxes (E and U tightened), tracking cost per run, tube exits
+    and the mean step time. Measure with::
+
+        python -c "from rlmpc.studies.certified import comparison; print(comparison())"
+    """
+    from dataclasses import replace
+
+    from .experiment import build_controller
+    from .scenario import load_scenario
+
+    path = Path(__file__).resolve().parents[3] / "examples" / "certified_nonlinear.toml"
+    nonlinear_scenario = load_scenario(path)
+    problem = nonlinear_scenario.problem()
+    out: dict[str, dict[str, object]] = {}
+    rng = np.random.default_rng(seed)
+    certified: NonlinearTube | None = None
+    starts = None
+    for model in ("nonlinear", "linear"):
+        scenario = replace(nonlinear_scenario, tube_model=model)
+        config = scenario.experiment_config()
+        controller = build_controller("robust_lmpc", problem, config)
+        assert isinstance(controller, RobustLMPC)
+        if model == "nonlinear":
+            certified = controller.certified  # type: ignore[attr-defined]
+        tube = controller.tube
+        if starts is None:
+            assert certified is not None
+            starts = initial_errors(certified, runs, rng)
+        row: dict[str, object] = {
+            "z_halfwidths": tube.z.halfwidths().tolist(),
+            "error_bounds": tube.error_upper.tolist(),
+            "feedback_bounds": [tube.feedback_lower[0].tolist(), tube.feedback_upper[0].tolist()]}
+        for mode in ("bang_bang", "greedy"):
+            counts = CampaignCounts()
+            for e0 in starts[:runs]:
+                run_adversarial(problem, None, controller, e0, steps, mode,
+                                np.random.default_rng([seed, int(counts.runs)]), counts,
+                                spread=np.array([config.slip_spread] * 2))
+            row[mode] = counts
+        out[model] = row
+    return out
