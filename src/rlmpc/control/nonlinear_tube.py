@@ -47,8 +47,9 @@ from ..sets.terminal import TerminalSet, maximal_admissible_set
 from ..sets.zonotope import Zonotope
 from .lqr import LinearQuadraticRegulator
 
-__all__ = ["CERTIFIED_REGION", "CERTIFIED_SLIP_SPREAD", "NonlinearTube",
-           "certified_circle_problem", "design_nonlinear_tube", "region_refusal"]
+__all__ = ["CERTIFIED_REGION", "CERTIFIED_SLIP_SPREAD", "NonlinearEnvelopeTube", "NonlinearTube",
+           "certified_circle_problem", "design_nonlinear_envelope_tube", "design_nonlinear_tube",
+           "region_refusal"]
 
 # The shipped certified scenario (examples/certified_nonlinear.toml): the paper's robot,
 # circle and weights with the ZOH model, slip 0.15 +- 0.005 per wheel, and the region
@@ -218,3 +219,190 @@ def design_nonlinear_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulato
                                       (region.input_lower, region.input_upper))
     return NonlinearTube(tightening, region, bound, spread, iteration, margin,
                          np.array(history), terminal)
+
+
+# --- along a trajectory: one Z for every reference velocity of a speed envelope -------------
+
+@dataclass(frozen=True, eq=False)
+class NonlinearEnvelopeTube:
+    """Z certified on the slipping robot for every reference (v_r, omega_r) of an envelope.
+
+    With the centre loop ``A_mid + B_mid K`` and the envelope's entrywise radius R of
+    A + B K (:mod:`rlmpc.control.envelope`), the deviation obeys, exactly,
+    ``y+ = A_K(p) y + d_slip + rho`` with ``A_K(p) y in A_mid,K y + box(R |y|)``, rho in
+    W(R, Z, envelope) (:func:`rlmpc.sets.remainder.envelope_remainder_bound`) and d_slip in
+    D_slip(envelope). Certificate (a): ``A_mid,K Z + box(R r_Z) + D_slip + W subseteq Z``
+    on every facet of Z (sufficient for every p of the envelope); (b): ``A_K,i Z + D_slip + W
+    subseteq Z`` at each of the envelope's four vertices (sufficient under Euler, necessary
+    under ZOH). Both with tolerance 0.
+
+    Attributes:
+        tube: an :class:`~rlmpc.control.envelope.EnvelopeTube` with this Z whose state box
+            is R_e (the controller takes it as a given tube; ``input_region`` clips its
+            feedback bounds to R_u).
+        region, remainder, slip_spread, iterations, margin, history: as NonlinearTube.
+        room: the worst slack of R + Z in E and R_u + K Z in U(k) - w_ff(k) along the
+            reference it was designed with.
+    """
+
+    tube: object
+    region: RemainderRegion
+    remainder: RemainderBound
+    slip_spread: FloatArray
+    iterations: int
+    margin: float
+    history: FloatArray
+    room: float
+
+    certified_on = "nonlinear"
+
+    @property
+    def z(self) -> Zonotope:
+        return self.tube.z  # type: ignore[attr-defined]
+
+    @property
+    def gain(self) -> FloatArray:
+        return self.tube.gain  # type: ignore[attr-defined]
+
+    @property
+    def input_region(self) -> tuple[FloatArray, FloatArray]:
+        return self.region.input_lower, self.region.input_upper
+
+    def summary(self) -> dict[str, object]:
+        tube = self.tube
+        return {"certified_on": self.certified_on,
+                "z_halfwidths": self.z.halfwidths().tolist(),
+                "remainder_lower": self.remainder.lower.tolist(),
+                "remainder_upper": self.remainder.upper.tolist(),
+                "remainder_halfwidths": self.remainder.halfwidths.tolist(),
+                "slip_set_halfwidths": self.remainder.slip_set.halfwidths().tolist(),
+                "slip_spread": self.slip_spread.tolist(), "region": self.region.as_dict(),
+                "iterations": self.iterations,
+                "envelope": tube.envelope.describe(),  # type: ignore[attr-defined]
+                "certificate": {"method": tube.check.method,  # type: ignore[attr-defined]
+                                "facets": tube.check.facets,  # type: ignore[attr-defined]
+                                "max_violation": tube.check.max_violation,  # type: ignore
+                                "vertex_margin": tube.vertex_margin},  # type: ignore
+                "terminal_set": None}
+
+
+def _envelope_room(problem: TrackingProblem, region: RemainderRegion, z: Zonotope,
+                   gain: FloatArray, samples: int) -> tuple[float, str]:
+    """(worst slack, what) of R_e + Z in E and R_u + K Z in U(k) - w_ff(k), k < samples."""
+    hz_up, hz_down = z.support(np.eye(3)), z.support(-np.eye(3))
+    kz = z.linear_map(gain)
+    hk_up, hk_down = kz.support(np.eye(2)), kz.support(-np.eye(2))
+    low, high = problem.feedback_bounds_along(0, samples)
+    low, high = low.max(axis=0), high.min(axis=0)
+    slacks = np.concatenate([problem.error_limit - (region.error_upper + hz_up),
+                             problem.error_limit + (region.error_lower - hz_down),
+                             high - (region.input_upper + hk_up),
+                             (region.input_lower - hk_down) - low])
+    names = [f"{c} (upper)" for c in _COMPONENTS] + [f"{c} (lower)" for c in _COMPONENTS] + [
+        f"{c} (upper)" for c in _INPUTS] + [f"{c} (lower)" for c in _INPUTS]
+    worst = int(np.argmin(slacks))
+    return float(slacks[worst]), names[worst]
+
+
+def design_nonlinear_envelope_tube(problem: TrackingProblem, envelope: object,
+                                   lqr: LinearQuadraticRegulator, region: RemainderRegion,
+                                   slip_spread: ArrayLike, horizon: int,
+                                   epsilon: float = 1e-5, margin: float = 0.02,
+                                   cells: tuple[int, int] | None = None,
+                                   subdivisions: tuple[int, ...] | None = None,
+                                   max_iterations: int = 60,
+                                   samples: int | None = None) -> NonlinearEnvelopeTube:
+    """The fixed point Z of :class:`NonlinearEnvelopeTube` for ``lqr.k`` (the envelope's
+    centre gain, :func:`rlmpc.control.envelope.centre_regulator`).
+
+    Iterates ``Z_{i+1} = epsilon-mRPI(A_mid,K, (1 + margin)(D_slip + W(Z_i) + box(R r_{Z_i})))``
+    from Z_0 = {0} and stops at the first Z_i passing certificates (a) and (b). Raises
+    SetComputationError (one line, naming the component and what to change) when Z leaves
+    the room R leaves in E or U(k) - w_ff(k) along the problem's reference, or when the
+    iteration does not settle.
+    """
+    from ..sets.remainder import (
+        DEFAULT_ENVELOPE_CELLS,
+        DEFAULT_ENVELOPE_SUBDIVISIONS,
+        envelope_cells,
+        envelope_remainder_bound,
+    )
+    from .envelope import (
+        EnvelopeTube,
+        check_envelope_vertices,
+        interval_enclosure,
+    )
+    if problem.wheel_step_limit is not None:
+        raise ParameterError(
+            "the certified nonlinear tube does not bound wheel steps yet; drop "
+            "wheel_acceleration_limit or use the linear tube")
+    spread = as_vector(slip_spread, "slip_spread", 2)
+    if not 0.0 <= margin < 1.0:
+        raise ParameterError(f"margin must be in [0, 1), got {margin}")
+    model = problem.model
+    samples = getattr(model.reference, "steps", 1) + horizon if samples is None else samples
+    gain = lqr.k
+    a_mid, radius = interval_enclosure(model, envelope).closed_loop(gain)  # type: ignore
+    grid = envelope_cells(model, envelope, DEFAULT_ENVELOPE_CELLS if cells is None else cells)
+    pieces = DEFAULT_ENVELOPE_SUBDIVISIONS if subdivisions is None else subdivisions
+    named = f"the envelope {envelope.describe()}"  # type: ignore[attr-defined]
+    advice = ("use a faster or gentler reference (higher v_min, smaller turn-rate range), "
+              "the ZOH model, a smaller slip interval, a smaller region or gentler gains")
+
+    def reach(z: Zonotope) -> FloatArray:
+        return np.maximum(z.support(np.eye(3)), z.support(-np.eye(3)))
+
+    def spread_box(z: Zonotope) -> Zonotope:
+        half = np.nextafter(radius @ reach(z), np.inf)
+        return Zonotope.box(-half, half)
+
+    def compact(d: Zonotope) -> Zonotope:
+        """The same set with its axis-aligned generators merged into one per axis (a sum
+        of boxes is a box): fewer generators for the mRPI, the set unchanged."""
+        g = d.generators
+        aligned = np.count_nonzero(g, axis=0) <= 1
+        half = np.abs(g[:, aligned]).sum(axis=1)
+        rest = g[:, ~aligned]
+        box = np.diag(half)[:, half > 0.0]
+        return Zonotope(d.center, np.hstack([rest, box]))
+
+    z = Zonotope(np.zeros(3), np.zeros((3, 0)))
+    history: list[FloatArray] = []
+    bound = envelope_remainder_bound(model, gain, z, region, grid, spread, pieces)
+    for iteration in range(1, max_iterations + 1):
+        disturbance = compact(bound.disturbance + spread_box(z)).scaled(1.0 + margin)
+        rpi = minimal_rpi_approximation(a_mid, disturbance, epsilon)
+        z = rpi.set
+        history.append(z.halfwidths())
+        slack, what = _envelope_room(problem, region, z, gain, samples)
+        if slack <= 0.0:
+            component = what.split()[0]
+            source = int(np.argmax(bound.halfwidths / np.maximum(z.halfwidths(), 1e-300)))
+            raise SetComputationError(
+                f"no certified nonlinear tube fits {named}: at iteration {iteration} Z "
+                f"(half-widths {np.round(z.halfwidths(), 5).tolist()}) leaves {component}'s "
+                f"room by {-slack:.3g} with the region; the remainder grows most in "
+                f"{_COMPONENTS[source]} (half-width {bound.halfwidths[source]:.3g}, slip set "
+                f"{np.round(bound.slip_set.halfwidths(), 5).tolist()}); {advice}")
+        bound = envelope_remainder_bound(model, gain, z, region, grid, spread, pieces)
+        check = check_invariance(a_mid, z, bound.disturbance + spread_box(z), tolerance=0.0)
+        if check.invariant:
+            vertex_checks = check_envelope_vertices(gain, z, bound.disturbance, model,
+                                                    envelope, tolerance=0.0)  # type: ignore
+            if all(vertex.invariant for vertex in vertex_checks):
+                break
+    else:
+        raise SetComputationError(
+            f"the nonlinear tube's fixed point for {named} did not settle in "
+            f"{max_iterations} iterations (Z half-widths {np.round(history[-1], 5).tolist()}); "
+            f"{advice}")
+    kz = z.linear_map(gain)
+    wheels = np.eye(2)
+    upper_margin, lower_margin = kz.support(wheels), kz.support(-wheels)
+    tube = EnvelopeTube(envelope, gain, a_mid, radius, rpi,  # type: ignore[arg-type]
+                        np.nextafter(radius @ reach(z), np.inf), check, True, vertex_checks,
+                        iteration, region.error_lower.copy(), region.error_upper.copy(),
+                        np.maximum(upper_margin, lower_margin), None, None, lower_margin,
+                        upper_margin)
+    return NonlinearEnvelopeTube(tube, region, bound, spread, iteration, margin,
+                                 np.array(history), slack)

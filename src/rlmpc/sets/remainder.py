@@ -62,7 +62,8 @@ from ..model.error_model import ErrorModel
 from .interval import Interval, cos, cosc, cosc_derivative, sin, sinc, sinc_derivative
 from .zonotope import Zonotope
 
-__all__ = ["RemainderBound", "RemainderRegion", "remainder_bound"]
+__all__ = ["EnvelopeCells", "RemainderBound", "RemainderRegion", "envelope_cells",
+           "envelope_remainder_bound", "remainder_bound"]
 
 DEFAULT_SUBDIVISIONS = (1, 1, 1, 1, 1, 12, 12, 12, 1, 1)  # pieces of [e_bar, u_bar, y, Delta i]
 
@@ -321,3 +322,243 @@ def remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope, region: Rem
         slip_set=slip_set, error_box=(e_box.lo, e_box.hi), input_box=(u_box.lo, u_box.hi),
         effective_input_box=(u_eff.lo, u_eff.hi), wheel_speed_max=wheel_max,
         subdivisions=pieces)
+
+
+# --- along a trajectory: the same bound over every (v_r, omega_r) of a speed envelope -------
+
+DEFAULT_ENVELOPE_CELLS = (4, 8)  # cells of the envelope box in (v_r, omega_r)
+DEFAULT_ENVELOPE_SUBDIVISIONS = (1, 1, 1, 1, 1, 6, 6, 6, 1, 1)
+CELL_GRID = 17  # omega samples of each cell's ZOH enclosure of A, B (interval_enclosure)
+
+
+@dataclass(frozen=True, eq=False)
+class EnvelopeCells:
+    """What the envelope bound needs of the model per cell, independent of Z and K.
+
+    Attributes:
+        centres: (cells, 2) cell centres p_c = (v_c, omega_c).
+        lows, highs: (cells, 2) cell boxes.
+        a_c, b_c: A(p_c), B(p_c), (cells, 3, 3) and (cells, 3, 2).
+        a_lo, a_hi, b_lo, b_hi: entrywise enclosures of A(p), B(p) over each cell.
+        feedforward_lo, feedforward_hi: (cells, 2) range of w_ff(p) over each cell.
+        b_mid, b_radius: the enclosure of B over the whole envelope (D_slip's map).
+    """
+
+    centres: FloatArray
+    lows: FloatArray
+    highs: FloatArray
+    a_c: FloatArray
+    b_c: FloatArray
+    a_lo: FloatArray
+    a_hi: FloatArray
+    b_lo: FloatArray
+    b_hi: FloatArray
+    feedforward_lo: FloatArray
+    feedforward_hi: FloatArray
+    b_mid: FloatArray
+    b_radius: FloatArray
+    counts: tuple[int, int]
+
+
+def envelope_cells(model: ErrorModel, envelope: object,
+                   cells: tuple[int, int] = DEFAULT_ENVELOPE_CELLS) -> EnvelopeCells:
+    """Split the envelope's (v_r, omega_r) box into ``cells`` and enclose A, B, w_ff on each
+    (:func:`rlmpc.control.envelope.interval_enclosure`: exact corners under Euler, a grid
+    with the matrix exponential's Lipschitz padding under ZOH)."""
+    from ..control.envelope import interval_enclosure
+    from ..model.reference import SpeedEnvelope
+    (v_low, v_high), (w_low, w_high) = envelope.speed, envelope.turn_rate  # type: ignore
+    n_v, n_w = (int(c) for c in cells)
+    if n_v < 1 or n_w < 1:
+        raise ParameterError(f"cells must be two ints >= 1, got {cells}")
+    v_edges, w_edges = np.linspace(v_low, v_high, n_v + 1), np.linspace(w_low, w_high, n_w + 1)
+    rows = []
+    for i in range(n_v):
+        for j in range(n_w):
+            box = SpeedEnvelope((float(v_edges[i]), float(v_edges[i + 1])),
+                                (float(w_edges[j]), float(w_edges[j + 1])))
+            enclosure = interval_enclosure(model, box, CELL_GRID)
+            centre = (0.5 * (v_edges[i] + v_edges[i + 1]), 0.5 * (w_edges[j] + w_edges[j + 1]))
+            a_c, b_c = model.discrete_matrices([centre[0]], [centre[1]])
+            corners = np.array([[v, w] for v in box.speed for w in box.turn_rate])
+            ff = model.robot.wheel_speeds(corners[:, 0], corners[:, 1])
+            rows.append((centre, (v_edges[i], w_edges[j]), (v_edges[i + 1], w_edges[j + 1]),
+                         a_c[0], b_c[0],
+                         enclosure.a_mid - enclosure.a_radius, enclosure.a_mid + enclosure.a_radius,
+                         enclosure.b_mid - enclosure.b_radius, enclosure.b_mid + enclosure.b_radius,
+                         ff.min(axis=0), ff.max(axis=0)))
+    whole = interval_enclosure(model, envelope)  # type: ignore[arg-type]
+    stacked = [np.array([row[k] for row in rows], dtype=np.float64) for k in range(11)]
+    # the enclosures are widened by one ulp (the cell's A(p) - A(p_c) is taken from them)
+    stacked[5], stacked[7], stacked[9] = (np.nextafter(x, -np.inf) for x in
+                                          (stacked[5], stacked[7], stacked[9]))
+    stacked[6], stacked[8], stacked[10] = (np.nextafter(x, np.inf) for x in
+                                           (stacked[6], stacked[8], stacked[10]))
+    return EnvelopeCells(*stacked, b_mid=whole.b_mid, b_radius=whole.b_radius,
+                         counts=(n_v, n_w))
+
+
+def envelope_remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope,
+                             region: RemainderRegion, cells: EnvelopeCells,
+                             slip_spread: ArrayLike = (0.0, 0.0),
+                             subdivisions: tuple[int, ...] = DEFAULT_ENVELOPE_SUBDIVISIONS
+                             ) -> RemainderBound:
+    """:func:`remainder_bound` for every reference velocity p = (v_r, omega_r) of an envelope,
+    against the linear model of that same p (the model the nominal uses at that sample).
+
+    On a cell P of the envelope with centre p_c, and x = (e, u_eff):
+
+    .. math:: \\rho(x, p) = G(x, p) - (A(p) - A(p_c)) e - (B(p) - B(p_c)) u_{eff},\\qquad
+              G(x, p) = F(x; p) - A(p_c) e - B(p_c) u_{eff},
+
+    G enclosed by the mean-value form in all seven variables (x and p; dF/dv_r and
+    dF/domega_r written out below), the second part by the cell's entrywise enclosure of A
+    and B times the boxes of e and u_eff. D_slip = B(p) S over the envelope, S the box of
+    the slip's effective inputs: B_mid S plus the box |B - B_mid| |S|.
+    """
+    k = np.asarray(gain, dtype=np.float64)
+    if k.shape != (2, 3):
+        raise ParameterError(f"gain K must be 2 x 3, got shape {k.shape}")
+    spread = as_vector(slip_spread, "slip_spread", 2)
+    nominal = model.robot.nominal_slip
+    if np.any(spread < 0.0) or np.any(nominal - spread < 0.0) or np.any(nominal + spread >= 1.0):
+        raise ParameterError(
+            f"slip_spread {spread.tolist()} around nominal slip {nominal.tolist()} must keep "
+            "every slip in [0, 1)")
+    pieces = tuple(int(p) for p in subdivisions)
+    if len(pieces) != 10 or min(pieces) < 1:
+        raise ParameterError(f"subdivisions must be 10 ints >= 1, got {subdivisions}")
+    ts_f = model.ts
+    ts = Interval.point(ts_f)
+    robot = model.robot
+    radius, track = robot.wheel_radius, robot.track_width
+    sbar = 1.0 - Interval.point(nominal)
+    n_cells = cells.centres.shape[0]
+
+    z_box = _outward(z.center - z.halfwidths(), z.center + z.halfwidths())
+    kz = z.linear_map(k)
+    kz_box = _outward(kz.center - kz.halfwidths(), kz.center + kz.halfwidths())
+    e_box = Interval(region.error_lower, region.error_upper) + z_box
+    u_box = Interval(region.input_lower, region.input_upper) + kz_box
+    ff_all = Interval(cells.feedforward_lo.min(axis=0), cells.feedforward_hi.max(axis=0))
+    wheels = u_box + ff_all
+    wheel_max = wheels.magnitude
+
+    # sub-boxes: every cell x every piece of (e_bar, u_bar, y, Delta i)
+    lows = np.concatenate([region.error_lower, region.input_lower, z_box.lo, -spread])
+    highs = np.concatenate([region.error_upper, region.input_upper, z_box.hi, spread])
+    edges = [np.linspace(lo, hi, p + 1) for lo, hi, p in zip(lows, highs, pieces, strict=True)]
+    grids = np.meshgrid(np.arange(n_cells), *[np.arange(p) for p in pieces], indexing="ij")
+    cell = grids[0].reshape(-1)
+    index = [g.reshape(-1) for g in grids[1:]]
+    parts = [Interval(edges[j][index[j]], edges[j][index[j] + 1]) for j in range(10)]
+    e_parts = [parts[j] + parts[5 + j] for j in range(3)]
+    ff_lo, ff_hi = cells.feedforward_lo[cell], cells.feedforward_hi[cell]
+    eff_parts = []
+    for i in range(2):
+        total = parts[3 + i]
+        for j in range(3):
+            total = total + parts[5 + j] * float(k[i, j])
+        # u_eff = u - d (u + w_ff) / sbar: bilinear in (u, d, w_ff), extreme at corners
+        low = high = None
+        for u_end, d_end, f_end in itertools.product((total.lo, total.hi),
+                                                     (parts[8 + i].lo, parts[8 + i].hi),
+                                                     (ff_lo[:, i], ff_hi[:, i])):
+            u_pt, d_pt = Interval.point(u_end), Interval.point(d_end)
+            corner = u_pt - d_pt * (u_pt + Interval.point(f_end)) / Interval(sbar.lo[i],
+                                                                            sbar.hi[i])
+            low = corner.lo if low is None else np.minimum(low, corner.lo)
+            high = corner.hi if high is None else np.maximum(high, corner.hi)
+        eff_parts.append(Interval(low, high))
+    boxes = e_parts + eff_parts
+    centres = [Interval.point(box.mid) for box in boxes]
+    p_lo, p_hi, p_c = cells.lows[cell], cells.highs[cell], cells.centres[cell]
+    v_box, w_box = Interval(p_lo[:, 0], p_hi[:, 0]), Interval(p_lo[:, 1], p_hi[:, 1])
+    v_c, w_c = Interval.point(p_c[:, 0]), Interval.point(p_c[:, 1])
+
+    r_i, h_i = Interval.point(radius), Interval.point(track)
+    m11 = (r_i * Interval(sbar.lo[0], sbar.hi[0])) * 0.5
+    m12 = (r_i * Interval(sbar.lo[1], sbar.hi[1])) * 0.5
+    m21 = -(r_i * Interval(sbar.lo[0], sbar.hi[0])) / h_i
+    m22 = (r_i * Interval(sbar.lo[1], sbar.hi[1])) / h_i
+    # c0: M w_ff(p) - p, the floating-point feedforward's rounding (a few ulps of p, well
+    # below the 1e-14 taken here)
+    c0 = Interval(-1e-14 * np.ones(1), 1e-14 * np.ones(1))
+
+    def evaluate(x: list[Interval], v_r: Interval, w_r: Interval
+                 ) -> tuple[list[Interval], Interval, Interval, Interval, Interval, Interval]:
+        nu_v = m11 * x[3] + m12 * x[4] + c0
+        nu_w = m21 * x[3] + m22 * x[4] + c0
+        v_ts, phi = (nu_v + v_r) * ts, (nu_w + w_r) * ts
+        turn_r = w_r * ts
+        half_turn_r = turn_r * 0.5
+        chord_r = v_r * ts * sinc(half_turn_r)
+        return x[:3], v_ts, phi, chord_r, half_turn_r, turn_r
+
+    def linear(x: list[Interval], row: int, a: FloatArray, b: FloatArray) -> Interval:
+        total = Interval.point(0.0)
+        for j in range(3):
+            total = total + x[j] * a[:, row, j]
+        for j in range(2):
+            total = total + x[3 + j] * b[:, row, j]
+        return total
+
+    a_c, b_c = cells.a_c[cell], cells.b_c[cell]
+    # G(x_c, p_c)
+    f_c = _exact_map(*evaluate(centres, v_c, w_c))
+    g_c = [f_c[i] - linear(centres, i, a_c, b_c) for i in range(3)]
+    # Jacobians over the whole sub-box (x and p)
+    e_x, v_ts, phi, chord_r, half_turn_r, _ = evaluate(boxes, v_box, w_box)
+    d_e, d_v, d_phi = _jacobian(e_x, v_ts, phi, chord_r, half_turn_r)
+    alpha = e_x[2] + half_turn_r - phi
+    ca, sa = cos(alpha), sin(alpha)
+    # dF/dv_r = Ts dF/d(v Ts) + Ts S(phi_r / 2) dF/dc_r
+    s_half = sinc(half_turn_r)
+    d_vr = [ts * d_v[0] + ts * s_half * ca, ts * d_v[1] + ts * s_half * sa, Interval.point(0.0)]
+    # dF/domega_r = Ts dF/dphi + Ts dF/dphi_r + c_r'(omega_r) dF/dc_r, with dF/dphi_r =
+    # (-c_r sin(alpha) / 2, c_r cos(alpha) / 2, 1) and c_r' = v_r Ts S'(phi_r / 2) Ts / 2
+    chord_slope = v_box * ts * sinc_derivative(half_turn_r) * ts * 0.5
+    d_wr = [ts * d_phi[0] - ts * chord_r * sa * 0.5 + chord_slope * ca,
+            ts * d_phi[1] + ts * chord_r * ca * 0.5 + chord_slope * sa,
+            Interval.point(0.0)]  # Ts (-1) + Ts (1): F_theta does not depend on omega_r
+    offsets = [box - centre for box, centre in zip(boxes, centres, strict=True)]
+    dv_du = [m11 * ts, m12 * ts]
+    dphi_du = [m21 * ts, m22 * ts]
+    dv_off, dw_off = v_box - v_c, w_box - w_c
+    a_lo, a_hi = cells.a_lo[cell] - a_c, cells.a_hi[cell] - a_c
+    b_lo, b_hi = cells.b_lo[cell] - b_c, cells.b_hi[cell] - b_c
+    a_lo, a_hi = np.nextafter(a_lo, -np.inf), np.nextafter(a_hi, np.inf)
+    b_lo, b_hi = np.nextafter(b_lo, -np.inf), np.nextafter(b_hi, np.inf)
+    lower, upper = np.empty(3), np.empty(3)
+    for i in range(3):
+        total = g_c[i]
+        for j in range(3):
+            total = total + (d_e[i][j] - a_c[:, i, j]) * offsets[j]
+        for j in range(2):
+            slope = d_v[i] * dv_du[j] + d_phi[i] * dphi_du[j] - b_c[:, i, j]
+            total = total + slope * offsets[3 + j]
+        total = total + d_vr[i] * dv_off + d_wr[i] * dw_off
+        # - (A(p) - A(p_c)) e - (B(p) - B(p_c)) u_eff
+        for j in range(3):
+            total = total - Interval(a_lo[:, i, j], a_hi[:, i, j]) * boxes[j]
+        for j in range(2):
+            total = total - Interval(b_lo[:, i, j], b_hi[:, i, j]) * boxes[3 + j]
+        lower[i], upper[i] = float(np.min(total.lo)), float(np.max(total.hi))
+    halfwidths = np.maximum(np.abs(lower), np.abs(upper))
+    # D_slip = B(p) S, S = diag(-Delta i w / sbar): B_mid S + box(|B - B_mid| |S|)
+    s_max = np.nextafter(spread * wheel_max / (1.0 - nominal), np.inf) * (1.0 + 1e-12)
+    keep = spread > 0.0
+    generators = -cells.b_mid * s_max
+    slip_set = Zonotope(np.zeros(3), generators[:, keep])
+    box = np.nextafter(cells.b_radius @ s_max, np.inf)
+    if np.any(box > 0.0):
+        slip_set = slip_set + Zonotope.box(-box, box)
+    u_eff = eff_parts[0], eff_parts[1]
+    return RemainderBound(
+        lower=lower, upper=upper, halfwidths=halfwidths, set=Zonotope.box(lower, upper),
+        slip_set=slip_set, error_box=(e_box.lo, e_box.hi), input_box=(u_box.lo, u_box.hi),
+        effective_input_box=(np.array([float(np.min(u.lo)) for u in u_eff]),
+                             np.array([float(np.max(u.hi)) for u in u_eff])),
+        wheel_speed_max=wheel_max, subdivisions=pieces,
+        method=("interval mean-value form in (e, u_eff, v_r, omega_r) per envelope cell "
+                "(Moore 1966; Neumaier 1990, sec. 2.3), outward rounding by one ulp"))
