@@ -119,3 +119,12 @@ def test_a_bad_tube_key_on_the_command_line_is_one_line(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("rlmpc: error: ") and "tube.region" in err[0]
     assert not (tmp_path / "res").exists()
+
+
+def test_the_shipped_certified_scenario_is_the_example() -> None:
+    """The package ships the certified scenario its studies load (rlmpc.studies.certified);
+    it is the example file, byte for byte."""
+    from importlib import resources
+
+    shipped = (resources.files("rlmpc") / "scenarios" / "certified_nonlinear.toml").read_bytes()
+    assert shipped == EXAMPLE.read_bytes()

@@ -21,7 +21,7 @@ from __future__ import annotations
 import itertools
 import time
 from dataclasses import dataclass
-from pathlib import Path
+from importlib import resources
 
 import numpy as np
 
@@ -137,7 +137,8 @@ def campaign(runs: int = 1000, steps: int = 160, seed: int = 0,
 
 
 def comparison(runs: int = 200, steps: int = 160, seed: int = 0) -> dict[str, dict[str, object]]:
-    """The shipped certified scenario (examples/certified_nonlinear.toml) with its robust
+    """The shipped certified scenario (rlmpc/scenarios/certified_nonlinear.toml, the same as
+    examples/certified_nonlinear.toml) with its robust
     LMPC on the linear tube (``[tube] model = "linear"``: D from the slip interval, the error
     model's certificate) and on the nonlinear one, run on the exact robot with both
     adversaries from the same initial errors (in the nonlinear tube's terminal set):
@@ -151,8 +152,9 @@ def comparison(runs: int = 200, steps: int = 160, seed: int = 0) -> dict[str, di
     from .experiment import build_controller
     from .scenario import load_scenario
 
-    path = Path(__file__).resolve().parents[3] / "examples" / "certified_nonlinear.toml"
-    nonlinear_scenario = load_scenario(path)
+    with resources.as_file(resources.files("rlmpc") / "scenarios"
+                           / "certified_nonlinear.toml") as path:  # shipped with the package
+        nonlinear_scenario = load_scenario(path)
     problem = nonlinear_scenario.problem()
     out: dict[str, dict[str, object]] = {}
     rng = np.random.default_rng(seed)
