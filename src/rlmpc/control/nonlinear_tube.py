@@ -111,14 +111,7 @@ class NonlinearTube:
 
     def summary(self) -> dict[str, object]:
         """What summary.json reports of the certified tube."""
-        return {"certified_on": self.certified_on,
-                "z_halfwidths": self.z.halfwidths().tolist(),
-                "remainder_lower": self.remainder.lower.tolist(),
-                "remainder_upper": self.remainder.upper.tolist(),
-                "remainder_halfwidths": self.remainder.halfwidths.tolist(),
-                "slip_set_halfwidths": self.remainder.slip_set.halfwidths().tolist(),
-                "slip_spread": self.slip_spread.tolist(), "region": self.region.as_dict(),
-                "iterations": self.iterations,
+        return {**_certified_summary(self),
                 "certificate": {"method": self.check.method, "facets": self.check.facets,
                                 "max_violation": self.check.max_violation},
                 "terminal_set": self.terminal.as_dict()}
@@ -270,14 +263,7 @@ class NonlinearEnvelopeTube:
 
     def summary(self) -> dict[str, object]:
         tube = self.tube
-        return {"certified_on": self.certified_on,
-                "z_halfwidths": self.z.halfwidths().tolist(),
-                "remainder_lower": self.remainder.lower.tolist(),
-                "remainder_upper": self.remainder.upper.tolist(),
-                "remainder_halfwidths": self.remainder.halfwidths.tolist(),
-                "slip_set_halfwidths": self.remainder.slip_set.halfwidths().tolist(),
-                "slip_spread": self.slip_spread.tolist(), "region": self.region.as_dict(),
-                "iterations": self.iterations,
+        return {**_certified_summary(self),
                 "envelope": tube.envelope.describe(),  # type: ignore[attr-defined]
                 "certificate": {"method": tube.check.method,  # type: ignore[attr-defined]
                                 "facets": tube.check.facets,  # type: ignore[attr-defined]
@@ -406,3 +392,16 @@ def design_nonlinear_envelope_tube(problem: TrackingProblem, envelope: object,
                         upper_margin)
     return NonlinearEnvelopeTube(tube, region, bound, spread, iteration, margin,
                                  np.array(history), slack)
+
+
+def _certified_summary(tube: NonlinearTube | NonlinearEnvelopeTube) -> dict[str, object]:
+    """What summary.json reports of any certified nonlinear tube: Z, the remainder bound,
+    the slip interval, the region and the fixed point's iterations."""
+    remainder = tube.remainder
+    return {"certified_on": tube.certified_on, "z_halfwidths": tube.z.halfwidths().tolist(),
+            "remainder_lower": remainder.lower.tolist(),
+            "remainder_upper": remainder.upper.tolist(),
+            "remainder_halfwidths": remainder.halfwidths.tolist(),
+            "slip_set_halfwidths": remainder.slip_set.halfwidths().tolist(),
+            "slip_spread": tube.slip_spread.tolist(), "region": tube.region.as_dict(),
+            "iterations": tube.iterations}

@@ -174,6 +174,21 @@ def _outward(lo: FloatArray, hi: FloatArray) -> Interval:
     return Interval(np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf))
 
 
+def _gain_and_slip(model: ErrorModel, gain: ArrayLike,
+                   slip_spread: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """K (2 x 3), the slip spread and the nominal slip, checked: every slip in [0, 1)."""
+    k = np.asarray(gain, dtype=np.float64)
+    if k.shape != (2, 3):
+        raise ParameterError(f"gain K must be 2 x 3, got shape {k.shape}")
+    spread = as_vector(slip_spread, "slip_spread", 2)
+    nominal = model.robot.nominal_slip
+    if np.any(spread < 0.0) or np.any(nominal - spread < 0.0) or np.any(nominal + spread >= 1.0):
+        raise ParameterError(
+            f"slip_spread {spread.tolist()} around nominal slip {nominal.tolist()} must keep "
+            "every slip in [0, 1)")
+    return k, spread, nominal
+
+
 def remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope, region: RemainderRegion,
                     slip_spread: ArrayLike = (0.0, 0.0),
                     subdivisions: int | tuple[int, ...] = DEFAULT_SUBDIVISIONS
@@ -193,15 +208,7 @@ def remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope, region: Rem
         raise ParameterError(
             "remainder_bound takes a circle (constant reference velocities); along a "
             "trajectory use the envelope's vertices")
-    k = np.asarray(gain, dtype=np.float64)
-    if k.shape != (2, 3):
-        raise ParameterError(f"gain K must be 2 x 3, got shape {k.shape}")
-    spread = as_vector(slip_spread, "slip_spread", 2)
-    nominal = model.robot.nominal_slip
-    if np.any(spread < 0.0) or np.any(nominal - spread < 0.0) or np.any(nominal + spread >= 1.0):
-        raise ParameterError(
-            f"slip_spread {spread.tolist()} around nominal slip {nominal.tolist()} must keep "
-            "every slip in [0, 1)")
+    k, spread, nominal = _gain_and_slip(model, gain, slip_spread)
     pieces = (subdivisions,) * 10 if isinstance(subdivisions, (int, np.integer)) else tuple(
         int(p) for p in subdivisions)
     if len(pieces) != 10 or min(pieces) < 1:
@@ -416,15 +423,7 @@ def envelope_remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope,
     and B times the boxes of e and u_eff. D_slip = B(p) S over the envelope, S the box of
     the slip's effective inputs: B_mid S plus the box |B - B_mid| |S|.
     """
-    k = np.asarray(gain, dtype=np.float64)
-    if k.shape != (2, 3):
-        raise ParameterError(f"gain K must be 2 x 3, got shape {k.shape}")
-    spread = as_vector(slip_spread, "slip_spread", 2)
-    nominal = model.robot.nominal_slip
-    if np.any(spread < 0.0) or np.any(nominal - spread < 0.0) or np.any(nominal + spread >= 1.0):
-        raise ParameterError(
-            f"slip_spread {spread.tolist()} around nominal slip {nominal.tolist()} must keep "
-            "every slip in [0, 1)")
+    k, spread, nominal = _gain_and_slip(model, gain, slip_spread)
     pieces = tuple(int(p) for p in subdivisions)
     if len(pieces) != 10 or min(pieces) < 1:
         raise ParameterError(f"subdivisions must be 10 ints >= 1, got {subdivisions}")
