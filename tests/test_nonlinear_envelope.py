@@ -100,3 +100,22 @@ def test_default_eight_refuses_with_one_line():
     assert "\n" not in message
     assert message.startswith("no certified nonlinear tube fits the envelope")
     assert "room" in message and "slower" not in message
+
+
+def test_slow_eight_is_certified_on_the_robot():
+    """examples/certified_nonlinear_eight.toml: the fixed point exists and holds everywhere."""
+    scenario = load_scenario(EXAMPLES / "certified_nonlinear_eight.toml").at({})
+    problem = scenario.problem()
+    model = problem.model
+    envelope = SpeedEnvelope.of(model.reference, model.reference.steps + scenario.horizon)
+    lqr = centre_regulator(problem, envelope)
+    error, inputs = np.array(scenario.tube_region[:3]), scenario.tube_region[3]
+    region = RemainderRegion.symmetric(error, (inputs, inputs))
+    spread = (scenario.slip_spread, scenario.slip_spread)
+    tube = design_nonlinear_envelope_tube(problem, envelope, lqr, region, spread,
+                                          scenario.horizon, epsilon=5e-4, cells=(2, 4))
+    assert tube.tube.check.invariant and tube.tube.check.max_violation <= 0.0
+    assert len(tube.tube.vertex_checks) == 4
+    assert all(v.invariant and v.max_violation <= 0.0 for v in tube.tube.vertex_checks)
+    assert tube.room > 0.0
+    assert np.all(tube.z.halfwidths() < [0.001, 0.005, 0.05])
