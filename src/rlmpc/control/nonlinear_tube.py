@@ -124,12 +124,14 @@ def certified_circle_problem() -> TrackingProblem:
 
 
 def _room(problem: TrackingProblem, region: RemainderRegion, z: Zonotope,
-          gain: FloatArray) -> tuple[float, str]:
-    """(worst slack, what) of R_e + Z in E and R_u + K Z in U: negative means it leaves."""
+          gain: FloatArray, bounds: tuple[FloatArray, FloatArray] | None = None
+          ) -> tuple[float, str]:
+    """(worst slack, what) of R_e + Z in E and R_u + K Z in U (``bounds`` of the feedback,
+    default the problem's): negative means it leaves."""
     hz_up, hz_down = z.support(np.eye(3)), z.support(-np.eye(3))
     kz = z.linear_map(gain)
     hk_up, hk_down = kz.support(np.eye(2)), kz.support(-np.eye(2))
-    low, high = problem.feedback_bounds
+    low, high = problem.feedback_bounds if bounds is None else bounds
     slacks = np.concatenate([problem.error_limit - (region.error_upper + hz_up),
                              problem.error_limit + (region.error_lower - hz_down),
                              high - (region.input_upper + hk_up),
@@ -275,19 +277,8 @@ class NonlinearEnvelopeTube:
 def _envelope_room(problem: TrackingProblem, region: RemainderRegion, z: Zonotope,
                    gain: FloatArray, samples: int) -> tuple[float, str]:
     """(worst slack, what) of R_e + Z in E and R_u + K Z in U(k) - w_ff(k), k < samples."""
-    hz_up, hz_down = z.support(np.eye(3)), z.support(-np.eye(3))
-    kz = z.linear_map(gain)
-    hk_up, hk_down = kz.support(np.eye(2)), kz.support(-np.eye(2))
     low, high = problem.feedback_bounds_along(0, samples)
-    low, high = low.max(axis=0), high.min(axis=0)
-    slacks = np.concatenate([problem.error_limit - (region.error_upper + hz_up),
-                             problem.error_limit + (region.error_lower - hz_down),
-                             high - (region.input_upper + hk_up),
-                             (region.input_lower - hk_down) - low])
-    names = [f"{c} (upper)" for c in _COMPONENTS] + [f"{c} (lower)" for c in _COMPONENTS] + [
-        f"{c} (upper)" for c in _INPUTS] + [f"{c} (lower)" for c in _INPUTS]
-    worst = int(np.argmin(slacks))
-    return float(slacks[worst]), names[worst]
+    return _room(problem, region, z, gain, (low.max(axis=0), high.min(axis=0)))
 
 
 def design_nonlinear_envelope_tube(problem: TrackingProblem, envelope: object,
