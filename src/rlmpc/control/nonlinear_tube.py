@@ -123,6 +123,19 @@ def certified_circle_problem() -> TrackingProblem:
     return paper_problem("zoh")
 
 
+def _no_fixed_point(where: str, iteration: int, z: Zonotope, slack: float, what: str,
+                    bound: RemainderBound, advice: str) -> SetComputationError:
+    """The one-line error of a fixed-point iteration whose Z left the room (``_room``):
+    which component, by how much, and which remainder component grows most."""
+    source = int(np.argmax(bound.halfwidths / np.maximum(z.halfwidths(), 1e-300)))
+    return SetComputationError(
+        f"no certified nonlinear tube fits{where}: at iteration {iteration} Z (half-widths "
+        f"{np.round(z.halfwidths(), 5).tolist()}) leaves {what.split()[0]}'s room by "
+        f"{-slack:.3g} with the region; the remainder grows most in {_COMPONENTS[source]} "
+        f"(half-width {bound.halfwidths[source]:.3g}, slip set "
+        f"{np.round(bound.slip_set.halfwidths(), 5).tolist()}); {advice}")
+
+
 def _room(problem: TrackingProblem, region: RemainderRegion, z: Zonotope,
           gain: FloatArray, bounds: tuple[FloatArray, FloatArray] | None = None
           ) -> tuple[float, str]:
@@ -191,14 +204,7 @@ def design_nonlinear_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulato
         history.append(z.halfwidths())
         slack, what = _room(problem, region, z, gain)
         if slack <= 0.0:
-            component = what.split()[0]
-            source = int(np.argmax(bound.halfwidths / np.maximum(z.halfwidths(), 1e-300)))
-            raise SetComputationError(
-                f"no certified nonlinear tube fits: at iteration {iteration} Z (half-widths "
-                f"{np.round(z.halfwidths(), 5).tolist()}) leaves {component}'s room by "
-                f"{-slack:.3g} with the region; the remainder grows most in "
-                f"{_COMPONENTS[source]} (half-width {bound.halfwidths[source]:.3g}, slip "
-                f"set {np.round(bound.slip_set.halfwidths(), 5).tolist()}); {advice}")
+            raise _no_fixed_point("", iteration, z, slack, what, bound, advice)
         bound = remainder_bound(problem.model, gain, z, region, spread, subdivisions)
         check = check_invariance(a_k, z, bound.disturbance, tolerance=0.0)
         if check.invariant:
@@ -353,14 +359,7 @@ def design_nonlinear_envelope_tube(problem: TrackingProblem, envelope: object,
         history.append(z.halfwidths())
         slack, what = _envelope_room(problem, region, z, gain, samples)
         if slack <= 0.0:
-            component = what.split()[0]
-            source = int(np.argmax(bound.halfwidths / np.maximum(z.halfwidths(), 1e-300)))
-            raise SetComputationError(
-                f"no certified nonlinear tube fits {named}: at iteration {iteration} Z "
-                f"(half-widths {np.round(z.halfwidths(), 5).tolist()}) leaves {component}'s "
-                f"room by {-slack:.3g} with the region; the remainder grows most in "
-                f"{_COMPONENTS[source]} (half-width {bound.halfwidths[source]:.3g}, slip set "
-                f"{np.round(bound.slip_set.halfwidths(), 5).tolist()}); {advice}")
+            raise _no_fixed_point(f" {named}", iteration, z, slack, what, bound, advice)
         bound = envelope_remainder_bound(model, gain, z, region, grid, spread, pieces)
         check = check_invariance(a_mid, z, bound.disturbance + spread_box(z), tolerance=0.0)
         if check.invariant:

@@ -174,6 +174,21 @@ def _outward(lo: FloatArray, hi: FloatArray) -> Interval:
     return Interval(np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf))
 
 
+def _effective_input(u: Interval, d: Interval, sbar: Interval, wheel: int,
+                     feedforward: tuple) -> Interval:  # type: ignore[type-arg]
+    """Enclosure of wheel ``wheel``'s effective input u - d (u + w_ff) / sbar over the ends
+    of u, of the slip deviation d and of the feedforward (its ends, or one value): it is
+    multilinear in (u, d, w_ff), so its extremes over the box are at its corners."""
+    low = high = None
+    for u_end, d_end, f_end in itertools.product((u.lo, u.hi), (d.lo, d.hi), feedforward):
+        u_pt, d_pt = Interval.point(u_end), Interval.point(d_end)
+        corner = u_pt - d_pt * (u_pt + Interval.point(f_end)) / Interval(sbar.lo[wheel],
+                                                                         sbar.hi[wheel])
+        low = corner.lo if low is None else np.minimum(low, corner.lo)
+        high = corner.hi if high is None else np.maximum(high, corner.hi)
+    return Interval(low, high)
+
+
 def _gain_and_slip(model: ErrorModel, gain: ArrayLike,
                    slip_spread: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     """K (2 x 3), the slip spread and the nominal slip, checked: every slip in [0, 1)."""
@@ -274,15 +289,8 @@ def remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope, region: Rem
         u_parts.append(total)
     eff_parts = []
     for i in range(2):
-        low = high = None
-        for u_end, d_end in itertools.product((u_parts[i].lo, u_parts[i].hi),
-                                              (parts[8 + i].lo, parts[8 + i].hi)):
-            u_pt, d_pt = Interval.point(u_end), Interval.point(d_end)
-            corner = u_pt - d_pt * (u_pt + float(feedforward[i])) / Interval(sbar.lo[i],
-                                                                            sbar.hi[i])
-            low = corner.lo if low is None else np.minimum(low, corner.lo)
-            high = corner.hi if high is None else np.maximum(high, corner.hi)
-        eff_parts.append(Interval(low, high))
+        eff_parts.append(_effective_input(u_parts[i], parts[8 + i], sbar, i,
+                                          (float(feedforward[i]),)))
     boxes = e_parts + eff_parts
     centres = [Interval.point(box.mid) for box in boxes]
 
@@ -459,16 +467,8 @@ def envelope_remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope,
         for j in range(3):
             total = total + parts[5 + j] * float(k[i, j])
         # u_eff = u - d (u + w_ff) / sbar: bilinear in (u, d, w_ff), extreme at corners
-        low = high = None
-        for u_end, d_end, f_end in itertools.product((total.lo, total.hi),
-                                                     (parts[8 + i].lo, parts[8 + i].hi),
-                                                     (ff_lo[:, i], ff_hi[:, i])):
-            u_pt, d_pt = Interval.point(u_end), Interval.point(d_end)
-            corner = u_pt - d_pt * (u_pt + Interval.point(f_end)) / Interval(sbar.lo[i],
-                                                                            sbar.hi[i])
-            low = corner.lo if low is None else np.minimum(low, corner.lo)
-            high = corner.hi if high is None else np.maximum(high, corner.hi)
-        eff_parts.append(Interval(low, high))
+        eff_parts.append(_effective_input(total, parts[8 + i], sbar, i,
+                                          (ff_lo[:, i], ff_hi[:, i])))
     boxes = e_parts + eff_parts
     centres = [Interval.point(box.mid) for box in boxes]
     p_lo, p_hi, p_c = cells.lows[cell], cells.highs[cell], cells.centres[cell]
