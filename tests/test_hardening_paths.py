@@ -19,8 +19,9 @@ import rlmpc
 from rlmpc import limits
 from rlmpc.cli import main
 from rlmpc.errors import ParameterError, PathError, ScenarioError
-from rlmpc.model import trajectory as trajectory_module
-from rlmpc.model.trajectory import Trajectory, trajectory_from_csv
+from rlmpc.model import path_files as trajectory_module
+from rlmpc.model.path_files import trajectory_from_csv
+from rlmpc.model.trajectory import Trajectory
 from rlmpc.studies.campaign import CampaignSpec
 from rlmpc.studies.scenario import Scenario, load_scenario
 

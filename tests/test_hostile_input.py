@@ -41,7 +41,8 @@ from rlmpc import (
 from rlmpc._checks import check_finite_scalar, show
 from rlmpc.cli import main
 from rlmpc.errors import PathError
-from rlmpc.model.trajectory import Trajectory, trajectory_from_csv
+from rlmpc.model.path_files import trajectory_from_csv
+from rlmpc.model.trajectory import Trajectory
 from rlmpc.studies.scenario import GRID_KEYS, Scenario
 
 MAX_MESSAGE = 600  # characters of a message, beside the file's name

@@ -26,7 +26,7 @@ from rlmpc.bench.peers import (
 )
 from rlmpc.control.qp import QPStatus
 from rlmpc.errors import ParameterError
-from rlmpc.model.trajectory import figure_eight_trajectory
+from rlmpc.model.paths import figure_eight_trajectory
 
 PAPER_E0 = np.array([-0.10, -0.20, -0.20])
 AGREEMENT = 1e-6  # rad/s, on u and u_bar

@@ -12,7 +12,7 @@ import pytest
 
 from rlmpc.errors import ParameterError
 from rlmpc.model.error_model import tracking_error
-from rlmpc.model.trajectory import figure_eight_trajectory
+from rlmpc.model.paths import figure_eight_trajectory
 from rlmpc.ros.tracker import (
     ANCHOR_WINDOW,
     STALE_SAMPLES,

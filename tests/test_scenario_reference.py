@@ -11,7 +11,8 @@ import pytest
 import rlmpc
 from rlmpc.cli import main
 from rlmpc.errors import ScenarioError
-from rlmpc.model.trajectory import Trajectory, figure_eight_trajectory
+from rlmpc.model.paths import figure_eight_trajectory
+from rlmpc.model.trajectory import Trajectory
 from rlmpc.studies.scenario import load_scenario, to_toml
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"

@@ -7,19 +7,18 @@ import pytest
 
 from rlmpc import limits as rlimits
 from rlmpc.errors import ParameterError, PathError
-from rlmpc.model.reference import CircleReference
-from rlmpc.model.robot import DifferentialDriveRobot
-from rlmpc.model.trajectory import (
-    SpeedLimits,
-    Trajectory,
+from rlmpc.model.path_files import trajectory_from_csv
+from rlmpc.model.paths import (
     circle_trajectory,
     figure_eight_trajectory,
     line_trajectory,
     random_smooth_path,
-    speed_profile,
-    trajectory_from_csv,
     waypoint_trajectory,
 )
+from rlmpc.model.profile import SpeedLimits, speed_profile
+from rlmpc.model.reference import CircleReference
+from rlmpc.model.robot import DifferentialDriveRobot
+from rlmpc.model.trajectory import Trajectory
 
 ROBOT = DifferentialDriveRobot(wheel_radius=0.05, track_width=0.15, slip_left=0.15,
                                slip_right=0.15)

@@ -17,15 +17,15 @@ from rlmpc import (
     simulate,
 )
 from rlmpc.errors import ParameterError
-from rlmpc.model.plant import PlantSpec, SlipEvent, slip_schedule
-from rlmpc.model.reference import SpeedEnvelope
-from rlmpc.model.trajectory import (
-    SpeedLimits,
+from rlmpc.model.paths import (
     circle_trajectory,
     figure_eight_trajectory,
     random_smooth_path,
     waypoint_trajectory,
 )
+from rlmpc.model.plant import PlantSpec, SlipEvent, slip_schedule
+from rlmpc.model.profile import SpeedLimits
+from rlmpc.model.reference import SpeedEnvelope
 
 PAPER = paper_problem()
 PAPER_E0 = np.array([-0.1, -0.2, -0.2])

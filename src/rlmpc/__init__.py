@@ -42,21 +42,21 @@ from .errors import (
     SolverError,
 )
 from .model.error_model import ErrorModel, pose_from_error, tracking_error, wrap_angle
-from .model.plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
-from .model.problem import TrackingProblem, paper_problem, slip_disturbance_set
-from .model.reference import CircleReference, SpeedEnvelope
-from .model.robot import DifferentialDriveRobot
-from .model.trajectory import (
-    SpeedLimits,
-    Trajectory,
+from .model.path_files import trajectory_from_csv
+from .model.paths import (
     circle_trajectory,
     figure_eight_trajectory,
     line_trajectory,
     random_smooth_path,
     timed_trajectory,
-    trajectory_from_csv,
     waypoint_trajectory,
 )
+from .model.plant import LinearPlant, NonlinearPlant, draw_disturbances, draw_slips
+from .model.problem import TrackingProblem, paper_problem, slip_disturbance_set
+from .model.profile import SpeedLimits
+from .model.reference import CircleReference, SpeedEnvelope
+from .model.robot import DifferentialDriveRobot
+from .model.trajectory import Trajectory
 from .sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
 from .sets.tube import InvarianceCheck, TubeTightening, certify_invariance, check_invariance
 from .sets.zonotope import Zonotope

@@ -57,9 +57,9 @@ from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
 from ..control.qp import CondensedQP, TimeVaryingQP
 from ..errors import ParameterError
+from ..model.paths import figure_eight_trajectory
 from ..model.plant import LinearPlant, draw_disturbances
 from ..model.problem import TrackingProblem, paper_problem
-from ..model.trajectory import figure_eight_trajectory
 from ..studies.experiment import ExperimentConfig, build_controller
 from ..studies.simulation import simulate
 

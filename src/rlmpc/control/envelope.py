@@ -55,8 +55,8 @@ from .._checks import FloatArray, show
 from ..errors import EmptyTightenedSetError, ParameterError, SetComputationError
 from ..model.error_model import ErrorModel
 from ..model.problem import TrackingProblem
+from ..model.profile import SAMPLED_ACCELERATION_SLACK, SpeedLimits
 from ..model.reference import SpeedEnvelope
-from ..model.trajectory import SAMPLED_ACCELERATION_SLACK, SpeedLimits
 from ..sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
 from ..sets.tube import (
     InvarianceCheck,

@@ -21,8 +21,9 @@ import numpy as np
 from .. import limits
 from .._checks import FloatArray, show
 from ..errors import ParameterError
+from ..model.paths import circle_trajectory
 from ..model.reference import CircleReference
-from ..model.trajectory import Trajectory, circle_trajectory
+from ..model.trajectory import Trajectory
 from ..studies.scenario import Scenario
 from .messages import path_message, ros, seconds
 from .runtime import declare_parameters, spin_until_shutdown

@@ -8,7 +8,7 @@ fitted to it (:func:`~rlmpc.control.envelope.profile_limits`: the wheel margin a
 acceleration share it needs). Then:
 
 - :meth:`PathTracker.prepare` turns a received path into a controller: a timed path (poses
-  with increasing stamps) becomes :func:`~rlmpc.model.trajectory.timed_trajectory`, an untimed
+  with increasing stamps) becomes :func:`~rlmpc.model.paths.timed_trajectory`, an untimed
   one (every stamp zero, as a planner sends it) is timed by the scenario's ``[profile]``
   inside the envelope, starting at the robot's current speed. A path whose samples leave
   the envelope, or that cannot be tracked, is refused with :class:`PathRejected`; it does
@@ -64,8 +64,10 @@ from ..control.envelope import centre_regulator, design_envelope_tube, profile_l
 from ..control.qp import QPStatus
 from ..errors import ParameterError, PathError, RlmpcError
 from ..model.error_model import tracking_error
+from ..model.paths import timed_trajectory, waypoint_trajectory
+from ..model.profile import SpeedLimits
 from ..model.reference import SpeedEnvelope
-from ..model.trajectory import SpeedLimits, Trajectory, timed_trajectory, waypoint_trajectory
+from ..model.trajectory import Trajectory
 from ..sets.zonotope import Zonotope
 from ..studies.experiment import CONTROLLERS, build_controller
 from ..studies.scenario import Scenario

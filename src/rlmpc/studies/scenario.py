@@ -83,20 +83,19 @@ from ..control.laguerre import LaguerreBasis
 from ..control.nonlinear_tube import region_refusal
 from ..errors import ParameterError, PathError, RlmpcError, ScenarioError
 from ..model.error_model import ErrorModel
-from ..model.plant import PlantSpec, SlipEvent
-from ..model.problem import TrackingProblem, slip_disturbance_set
-from ..model.reference import CircleReference, Reference, SpeedEnvelope
-from ..model.robot import DifferentialDriveRobot
-from ..model.trajectory import (
-    SpeedLimits,
-    Trajectory,
+from ..model.path_files import read_regular_file, trajectory_from_csv
+from ..model.paths import (
     figure_eight_trajectory,
     line_trajectory,
     random_smooth_path,
-    read_regular_file,
-    trajectory_from_csv,
     waypoint_trajectory,
 )
+from ..model.plant import PlantSpec, SlipEvent
+from ..model.problem import TrackingProblem, slip_disturbance_set
+from ..model.profile import SpeedLimits
+from ..model.reference import CircleReference, Reference, SpeedEnvelope
+from ..model.robot import DifferentialDriveRobot
+from ..model.trajectory import Trajectory
 from ..robots.mujoco_robot import MujocoRobot
 from ..sets.remainder import RemainderRegion
 from ..sets.zonotope import Zonotope
