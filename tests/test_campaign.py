@@ -14,13 +14,9 @@ import pytest
 import rlmpc
 from rlmpc.cli import main
 from rlmpc.errors import CampaignError, DependencyError, ParameterError
-from rlmpc.studies.campaign import (
-    TIMING_COLUMNS,
-    CampaignSpec,
-    run_campaign,
-    run_chunk,
-    run_seed,
-)
+from rlmpc.studies.campaign import run_campaign, run_chunk
+from rlmpc.studies.campaign_rows import TIMING_COLUMNS
+from rlmpc.studies.campaign_spec import CampaignSpec, run_seed
 from rlmpc.studies.scenario import paper_scenario
 
 PAPER = paper_scenario()

@@ -27,7 +27,9 @@ import rlmpc
 from rlmpc.cli import main
 from rlmpc.errors import CampaignError, CampaignLockedError, DamagedStoreError
 from rlmpc.studies import store as store_module
-from rlmpc.studies.campaign import TIMING_COLUMNS, CampaignSpec, run_campaign, run_seed
+from rlmpc.studies.campaign import run_campaign
+from rlmpc.studies.campaign_rows import TIMING_COLUMNS
+from rlmpc.studies.campaign_spec import CampaignSpec, run_seed
 from rlmpc.studies.scenario import paper_scenario
 from rlmpc.studies.store import LOCK_NAME, FolderLock
 
@@ -114,7 +116,8 @@ _RACER = """
 import sys, time
 from dataclasses import replace
 from pathlib import Path
-from rlmpc.studies.campaign import CampaignSpec, run_campaign
+from rlmpc.studies.campaign import run_campaign
+from rlmpc.studies.campaign_spec import CampaignSpec
 from rlmpc.errors import CampaignError
 from rlmpc.studies.scenario import paper_scenario
 
@@ -538,7 +541,7 @@ def test_a_ctrl_c_while_workers_are_spawned_is_raised_after_the_spawns() -> None
     its handler in the main thread, where it must not interrupt a spawn (a worker would be
     left half-started, outside the pool). Inside the spawn window it is held, and raised
     when the window closes."""
-    from rlmpc.studies.campaign import _children_ignore_sigint
+    from rlmpc.studies.executors import _children_ignore_sigint
 
     ready, stop = threading.Event(), threading.Event()
     other = threading.Thread(target=lambda: (ready.set(), stop.wait(10)), daemon=True)

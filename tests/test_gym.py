@@ -27,7 +27,7 @@ from rlmpc import (
     simulate,
 )
 from rlmpc.gym import ControllerPolicy, SlipRobotEnv, evaluate
-from rlmpc.studies.campaign import initial_error, run_seed
+from rlmpc.studies.campaign_spec import initial_error, run_seed
 from rlmpc.studies.experiment import build_controller, draw_realisation, make_plant
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"

@@ -22,7 +22,7 @@ from rlmpc.errors import ParameterError, PathError, ScenarioError
 from rlmpc.model import path_files as trajectory_module
 from rlmpc.model.path_files import trajectory_from_csv
 from rlmpc.model.trajectory import Trajectory
-from rlmpc.studies.campaign import CampaignSpec
+from rlmpc.studies.campaign_spec import CampaignSpec
 from rlmpc.studies.scenario import Scenario, load_scenario
 
 LIMITS = Scenario().speed_limits()

@@ -60,7 +60,8 @@ from .model.trajectory import Trajectory
 from .sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
 from .sets.tube import InvarianceCheck, TubeTightening, certify_invariance, check_invariance
 from .sets.zonotope import Zonotope
-from .studies.campaign import CampaignResult, CampaignSpec, run_campaign
+from .studies.campaign import CampaignResult, run_campaign
+from .studies.campaign_spec import CampaignSpec
 from .studies.experiment import CONTROLLERS, ExperimentConfig, ExperimentResult, run_experiment
 from .studies.scenario import Scenario, load_scenario, paper_scenario
 from .studies.simulation import ClosedLoopResult, simulate

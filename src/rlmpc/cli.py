@@ -332,7 +332,8 @@ def _check_count(value: int | None, option: str, high: int) -> None:
 
 
 def _run_montecarlo(args: argparse.Namespace) -> int:
-    from .studies.campaign import CampaignSpec, run_campaign
+    from .studies.campaign import run_campaign
+    from .studies.campaign_spec import CampaignSpec
     from .studies.experiment import LABELS
 
     _check_count(args.workers, "--workers", limits.MAX_WORKERS)

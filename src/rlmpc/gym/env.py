@@ -102,8 +102,8 @@ from .._checks import FloatArray, show
 from ..errors import ControllerStateError, ParameterError, ShapeError
 from ..model.plant import NoisyMeasurement
 from ..robots.mujoco_robot import MujocoPlant
-from ..studies.campaign import initial_error as campaign_initial_error
-from ..studies.campaign import run_seed
+from ..studies.campaign_spec import initial_error as campaign_initial_error
+from ..studies.campaign_spec import run_seed
 from ..studies.experiment import AnyPlant, draw_realisation, make_plant
 from ..studies.scenario import Scenario, load_scenario, paper_scenario
 from ..studies.simulation import CONSTRAINT_TOLERANCE

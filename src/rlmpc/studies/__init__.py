@@ -1,2 +1,3 @@
 """Running the controllers: scenario files, the paper's experiment, closed-loop simulation,
-Monte Carlo campaigns and their store, reports and figures."""
+Monte Carlo campaigns (what they compute, the rows of a run, where chunks run, the files
+of their folder and their summary) and their store, reports and figures."""
