@@ -5,7 +5,7 @@ that a run which passes the checks fits in memory and starts within seconds. The
 schema (:mod:`rlmpc.studies.scenario`), the command line and the constructors of
 :class:`~rlmpc.control.laguerre.LaguerreBasis`,
 :class:`~rlmpc.studies.experiment.ExperimentConfig` and
-:class:`~rlmpc.studies.campaign.CampaignSpec` refuse a value past its limit with a one-line
+:class:`~rlmpc.studies.campaign_spec.CampaignSpec` refuse a value past its limit with a one-line
 :class:`~rlmpc.errors.ParameterError` (a :class:`~rlmpc.errors.ScenarioError` for files) that
 names the value, the limit and, when memory is the reason, the memory it would take.
 

@@ -73,7 +73,7 @@ scenario's ``initial_error``). The plant is ``make_plant(config, problem,
 draw_realisation(config, problem, s_r), s_r)``: the disturbance or slip sequence (and
 measurement noise) that :func:`rlmpc.run_experiment` draws for seed s_r. With
 ``options={"run": j}`` the episode is run j of a campaign with seed
-``scenario.campaign_seed`` instead (:mod:`rlmpc.studies.campaign`: s_r =
+``scenario.campaign_seed`` instead (:mod:`rlmpc.studies.campaign_spec`: s_r =
 ``SeedSequence([seed, j])``, e(0) from ``SeedSequence([seed, j, 1])``), and ``np_random`` is
 not drawn from; ``options={"initial_error": e0}`` sets e(0). The same seed (or run) and
 the same actions give the same episode.
