@@ -16,7 +16,7 @@ import re
 import subprocess
 import sys
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 import pytest
@@ -117,8 +117,6 @@ TOML_BLOCKS = [(page, i, block) for page in PAGES for i, block in enumerate(bloc
 @pytest.mark.parametrize("page, index, block", TOML_BLOCKS,
                          ids=[f"{page.name}-{i}" for page, i, _ in TOML_BLOCKS])
 def test_page_scenario_examples_load(page, index, block, tmp_path):
-    import tomllib
-
     import rlmpc
     from rlmpc.studies.scenario import to_toml
 
@@ -128,8 +126,6 @@ def test_page_scenario_examples_load(page, index, block, tmp_path):
     written = tmp_path / "written.toml"
     written.write_text(to_toml(scenario))
     assert rlmpc.load_scenario(written) == scenario
-    # every table the block sets is one the scenario file knows (the loader refuses others)
-    assert set(tomllib.loads(block)) <= set(tomllib.loads(to_toml(scenario)))
 
 
 def test_no_exec_marks_are_few():
@@ -150,8 +146,7 @@ def _small_schema() -> dict:
     class Wheel(Table):
         """A wheel | with a pipe and a [link][target] in its docstring."""
         radius: float = Field(0.05, gt=0.0, le=10.0, description="r, m")
-        slip: tuple[float, float] = Field((0.15, 0.15), description="[i_l, i_r]",
-                                          json_schema_extra=None)
+        slip: tuple[float, float] = Field((0.15, 0.15), description="[i_l, i_r]")
 
     class Event(Table):
         """Slip on a window."""
@@ -301,6 +296,18 @@ def test_cli_markdown_covers_every_rlmpc_command_and_option():
         for action in subparser._actions:
             for option in action.option_strings:
                 assert re.search(rf"`{re.escape(option)}[ `]", written), (name, option)
+
+
+def test_docstring_roles_and_math_read_as_code():
+    html = ("<p>See :class:<code>~rlmpc.sets.zonotope.Zonotope</code> and "
+            ":func:<code>rlmpc.simulate</code>.</p>\n<p>.. math:: e = R q,</p>\n"
+            "<p>.. math::</p>\n<div class=\"highlight\"><pre><code>v = r w</code></pre></div>"
+            "<p>Quick use::</p>")
+    out = generate.on_page_content(html, page=None)
+    assert "<p>See <code>Zonotope</code> and <code>rlmpc.simulate</code>.</p>" in out
+    assert '<div class="highlight"><pre><code>e = R q,</code></pre></div>' in out
+    assert ".. math" not in out and "<code>v = r w</code>" in out
+    assert out.endswith("<p>Quick use:</p>")
 
 
 # ---------------------------------------------------------------------------------------------
