@@ -128,6 +128,14 @@ def test_page_scenario_examples_load(page, index, block, tmp_path):
     assert rlmpc.load_scenario(written) == scenario
 
 
+def test_a_marked_block_is_left_out(tmp_path):
+    page = tmp_path / "page.md"
+    page.write_text("# A page\n\n```python\nx = 1\n```\n\n<!-- no-exec -->\n```python\n"
+                    "import rclpy\n```\n\n```toml\n[run]\n```\n")
+    assert blocks(page, "python") == ["x = 1\n"]
+    assert blocks(page, "toml") == ["[run]\n"]
+
+
 def test_no_exec_marks_are_few():
     marked = sum(page.read_text().count(NO_EXEC) for page in PAGES)
     assert marked <= 5
