@@ -94,11 +94,12 @@ static int read_source(PyObject *spec, rlmpc_qp_data *qp, rlmpc_window_source *w
     Py_ssize_t samples, horizon;
     int has_steps, has_states;
     if (get_int(spec, "samples", &w->samples) || get_int(spec, "horizon", &w->horizon) ||
-        get_int(spec, "has_steps", &has_steps) || get_int(spec, "has_states", &has_states))
+        get_int(spec, "has_steps", &has_steps) || get_int(spec, "has_states", &has_states) ||
+        get_int(spec, "first_rows", &w->first_rows))
         return -1;
     samples = w->samples, horizon = w->horizon;
     if (horizon < 1 || samples < qp->windows + horizon - 1 ||
-        qp->rows != horizon * (m + (has_states ? n : 0) + (has_steps ? m : 0)) ||
+        qp->rows != horizon * (m + (has_states ? n : 0) + (has_steps ? m : 0)) + w->first_rows ||
         (qp->params == RLMPC_STATES) == (has_steps != 0)) {
         PyErr_SetString(PyExc_ValueError, "the window source's sizes do not agree");
         return -1;
@@ -123,6 +124,13 @@ static int read_source(PyObject *spec, rlmpc_qp_data *qp, rlmpc_window_source *w
         w->state_lower = get_array(spec, "state_lower", n, kept);
         w->state_upper = w->state_lower ? get_array(spec, "state_upper", n, kept) : NULL;
         if (w->state_upper == NULL) return -1;
+    }
+    if (w->first_rows > 0) {
+        const Py_ssize_t rows = w->first_rows;
+        w->first_normals = get_array(spec, "first_normals", rows * n, kept);
+        w->first_lower = w->first_normals ? get_array(spec, "first_lower", rows, kept) : NULL;
+        w->first_upper = w->first_lower ? get_array(spec, "first_upper", rows, kept) : NULL;
+        if (w->first_upper == NULL) return -1;
     }
     qp->source = w;
     return 0;

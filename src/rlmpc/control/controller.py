@@ -90,7 +90,7 @@ from .envelope import (
 )
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
-from .nonlinear_tube import NonlinearTube
+from .nonlinear_tube import NonlinearEnvelopeTube, NonlinearTube
 from .native import NATIVE_STEP, NativeController, controller_spec
 from .qp import (
     Condensation,
@@ -120,6 +120,7 @@ _NATIVE_SAMPLE = -2  # RLMPC_ERROR_SAMPLE: the reference has ended
 _NATIVE_MEASUREMENT = -5  # RLMPC_ERROR_MEASUREMENT: e is not finite
 _FLOAT64 = np.dtype(np.float64)
 GUARD_TOLERANCE = 1e-9  # rad/s a command may be moved by the guard without counting as saturated
+VERTEX_ROUNDING = 1e-12  # relative: how far enumerated vertices of a polytope may cross a side
 
 
 class ControlStep(NamedTuple):
@@ -419,17 +420,24 @@ class _Samples:
                  error_bounds: tuple[FloatArray, FloatArray],
                  input_bounds: tuple[FloatArray, FloatArray],
                  step_bounds: tuple[FloatArray, FloatArray] | None,
-                 max_iterations: int) -> _PlanFollower:
+                 max_iterations: int,
+                 first_state: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+                 emergency_bounds: tuple[FloatArray, FloatArray] | None = None
+                 ) -> _PlanFollower:
         """:func:`_plan_follower` over the windows: ``input_bounds`` are (S, m), per sample;
-        ``step_bounds`` (Np, m) on the total wheel steps."""
+        ``step_bounds`` (Np, m) on the total wheel steps; ``first_state`` rows on e_1 of
+        every window (the planned QP only); ``emergency_bounds`` (S, m) the emergency law's
+        box (default ``input_bounds``)."""
         source = WindowSource(self.a, self.b, input_bounds[0], input_bounds[1],
                               None if step_bounds is None else self.jumps)
         planned, relaxed = (
             TimeVaryingQP(source, self.windows, self.q, self.r, self.lqr.p, basis, bounds,
-                          max_iterations=max_iterations, input_step_bounds=step_bounds)
-            for bounds in (error_bounds, None))
-        return _PlanFollower(planned, self.lqr.k, input_bounds[0][:self.windows],
-                             input_bounds[1][:self.windows], relaxed)
+                          max_iterations=max_iterations, input_step_bounds=step_bounds,
+                          first_state=first)
+            for bounds, first in ((error_bounds, first_state), (None, None)))
+        emergency = input_bounds if emergency_bounds is None else emergency_bounds
+        return _PlanFollower(planned, self.lqr.k, emergency[0][:self.windows],
+                             emergency[1][:self.windows], relaxed)
 
     def check_sample(self, k: int) -> None:
         if k >= self.windows:
@@ -752,6 +760,62 @@ def _given_tube(tube: object, samples: _Samples, problem: TrackingProblem,
     return tube
 
 
+def _certified_trajectory_rows(
+        certified: NonlinearEnvelopeTube, inputs: tuple[FloatArray, FloatArray], windows: int,
+        tube: EnvelopeTube, lqr: LinearQuadraticRegulator,
+        primal_tolerance: float = 1e-9,
+) -> tuple[tuple[FloatArray, FloatArray], tuple[FloatArray, FloatArray],
+           tuple[FloatArray, FloatArray, FloatArray]]:
+    """(the QP's input boxes, the emergency law's boxes, the rows on e_bar_1) of the certified
+    trajectory controller (module docstring of :mod:`rlmpc.control.nonlinear_tube`).
+
+    The nominal input box of sample k is R_u intersected with U(k) - w_ff(k) - K Z; the
+    emergency law u_bar = K e_bar keeps it unsaturated on O (checked: K O inside every
+    sample's box), so it maps O into O. The QP's input box and O's rows are shrunk by twice
+    the QP's feasibility slack, so every plan the QP's re-check accepts (DAQP's tolerance
+    included) satisfies the unshrunk ones exactly. Raises a one-line ParameterError if the
+    boxes do not intersect at some sample, SetComputationError if K O leaves one.
+    """
+    if not np.array_equal(tube.gain, lqr.k):
+        raise ParameterError(
+            "the certified tube's gain K is not the emergency law's (the envelope's centre "
+            "LQR); design the tube with centre_regulator(problem, envelope)")
+    region = certified.region
+    lower = np.maximum(inputs[0], region.input_lower)
+    upper = np.minimum(inputs[1], region.input_upper)
+    empty = np.flatnonzero(np.any(lower >= upper, axis=1))
+    if empty.size:
+        k = int(empty[0])
+        raise ParameterError(
+            f"the region's input box R_u = [{region.input_lower.tolist()}, "
+            f"{region.input_upper.tolist()}] rad/s and the tightened box U(k) - w_ff(k) - K Z = "
+            f"[{np.round(inputs[0][k], 6).tolist()}, {np.round(inputs[1][k], 6).tolist()}] "
+            f"rad/s do not intersect at sample {k}; use a smaller region or a slower reference")
+    terminal = certified.terminal
+    reach = terminal.vertices @ lqr.k.T  # K O's vertices: K O lies in their hull
+    low_k, high_k = reach.min(axis=0), reach.max(axis=0)
+    # O's rows imply K e in R_u exactly; the enumerated vertices carry rounding, so they
+    # may cross R_u's side by a few ulps: 1e-12 of the box is rounding, more is a failure
+    rounding = VERTEX_ROUNDING * float(np.max(np.abs(np.concatenate([lower, upper]))))
+    outside = np.flatnonzero(np.any((low_k < lower[:windows] - rounding)
+                                    | (high_k > upper[:windows] + rounding), axis=1))
+    if outside.size:
+        k = int(outside[0])
+        raise SetComputationError(
+            f"K O = [{np.round(low_k, 6).tolist()}, {np.round(high_k, 6).tolist()}] rad/s leaves "
+            f"the certified input box [{np.round(lower[k], 6).tolist()}, "
+            f"{np.round(upper[k], 6).tolist()}] at sample {k}, so the emergency law would "
+            "saturate on O; use a smaller region input box or a slower reference")
+    normals, offsets = terminal.normals, terminal.offsets
+    box = region.error_lower, region.error_upper
+    floor = np.minimum(normals * box[0], normals * box[1]).sum(axis=1)  # the row on R_e
+    widest = max(float(np.max(upper - lower)), float(np.max(box[1] - box[0])),
+                 float(np.max(offsets - floor)))
+    shrink = 2.0 * 10.0 * primal_tolerance * (1.0 + widest)  # twice the QP's slack
+    return ((lower + shrink, upper - shrink), (lower, upper),
+            (normals, floor, offsets - shrink))
+
+
 class RobustLMPC(_Controller):
     """Tube-based robust LMPC (Eqs. 13-18).
 
@@ -769,7 +833,12 @@ class RobustLMPC(_Controller):
     :class:`~rlmpc.control.nonlinear_tube.NonlinearTube` for this problem, used instead of
     :func:`design_tube` (its Z, its region R as the nominal boxes and its terminal set as rows
     on e_bar_Np); on a trajectory the :class:`~rlmpc.control.envelope.EnvelopeTube` of
-    ``problem.envelope`` (a node's tube, designed once for every path it receives).
+    ``problem.envelope`` (a node's tube, designed once for every path it receives), or a
+    :class:`~rlmpc.control.nonlinear_tube.NonlinearEnvelopeTube` for it: then the nominal
+    boxes are R_e and R_u intersected with each sample's tightened box, every window's QP
+    carries O's rows on e_bar_1, there is no relaxed QP, and the emergency law is
+    ``u_bar = K e_bar`` unsaturated on O (the theorem of
+    :mod:`rlmpc.control.nonlinear_tube`: from e_bar(0) in O every step keeps e_bar in O).
     """
 
     robust = True
@@ -778,7 +847,8 @@ class RobustLMPC(_Controller):
                  epsilon: float = 1e-5, flat_inflation: float = 1e-3,
                  max_iterations: int = 1000, verification: Verification = "certificate",
                  recovery: bool = True, native: bool | None = None,
-                 tube: EnvelopeTube | NonlinearTube | None = None) -> None:
+                 tube: EnvelopeTube | NonlinearTube | NonlinearEnvelopeTube | None = None
+                 ) -> None:
         _check_controller_arguments(problem, basis, max_iterations)
         self.problem = problem
         self.basis = LaguerreBasis() if basis is None else basis
@@ -843,23 +913,37 @@ class RobustLMPC(_Controller):
         else:
             if isinstance(tube, NonlinearTube):
                 raise ParameterError(
-                    "a certified nonlinear tube is built for a circle; along a trajectory "
-                    "give the envelope's tube (an EnvelopeTube) or none")
+                    "a NonlinearTube is built for a circle; along a trajectory give the "
+                    "envelope's tube (an EnvelopeTube, or a NonlinearEnvelopeTube from "
+                    "design_nonlinear_envelope_tube) or none")
             self.lqr = samples.lqr
+            certified = tube if isinstance(tube, NonlinearEnvelopeTube) else None
             if tube is None:
                 envelope_tube = design_envelope_tube(
                     problem, samples.envelope, self.lqr, steps, epsilon, flat_inflation,
                     verification, samples=samples.windows + steps)
             else:  # designed once for the envelope, e.g. for every path a node receives
-                envelope_tube = _given_tube(tube, samples, problem, steps)
+                envelope_tube = _given_tube(tube if certified is None else certified.tube,
+                                            samples, problem, steps)
             self.tube = envelope_tube
             # U(k) - K Z on each side: h_KZ(-e_l) raises the lower, h_KZ(e_l) lowers the upper
+            inputs = (samples.input_lower + envelope_tube.feedback_lower_margin,
+                      samples.input_upper - envelope_tube.feedback_upper_margin)
+            rows = emergency = None
+            if certified is not None:  # R_e, R_u and O's rows (module docstring)
+                self.certified = certified
+                inputs, emergency, rows = _certified_trajectory_rows(
+                    certified, inputs, samples.windows, envelope_tube, self.lqr)
             self._planner = samples.follower(
                 problem, self.basis, (envelope_tube.error_lower, envelope_tube.error_upper),
-                (samples.input_lower + envelope_tube.feedback_lower_margin,
-                 samples.input_upper - envelope_tube.feedback_upper_margin),
+                inputs,
                 None if envelope_tube.step_lower is None or envelope_tube.step_upper is None
-                else (envelope_tube.step_lower, envelope_tube.step_upper), max_iterations)
+                else (envelope_tube.step_lower, envelope_tube.step_upper), max_iterations,
+                rows, emergency)
+            if certified is not None:
+                # no relaxed plan: it drops the rows that keep e_bar in O (and so in R); the
+                # chain is the optimal plan, the shifted plan, then u_bar = K e_bar
+                self._planner.relaxed = None
             self._outside = samples.follower(
                 problem, self.basis, untightened, (samples.input_lower, samples.input_upper),
                 _untightened_steps(problem, steps), max_iterations) if recovery else None

@@ -93,6 +93,11 @@ def qp_spec(qp: CondensedQP) -> Spec:
         if qp.state_bounds is not None:
             spec["source"].update(state_lower=_flat(qp.state_bounds[0]),
                                   state_upper=_flat(qp.state_bounds[1]))
+        first = qp.first_state
+        spec["source"]["first_rows"] = 0 if first is None else int(first[1].size)
+        if first is not None:
+            spec["source"].update(first_normals=_flat(first[0]), first_lower=_flat(first[1]),
+                                  first_upper=_flat(first[2]))
         return spec
     spec.update(
         windows=1, hessian=_flat(qp.hessian), constraints=_flat(qp.constraints),

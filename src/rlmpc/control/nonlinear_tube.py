@@ -42,6 +42,7 @@ from ..sets.remainder import (
     RemainderRegion,
     remainder_bound,
 )
+from ..sets.robust_terminal import RobustTerminalSet, robust_admissible_set
 from ..sets.tube import InvarianceCheck, TubeTightening, check_invariance
 from ..sets.terminal import TerminalSet, maximal_admissible_set
 from ..sets.zonotope import Zonotope
@@ -244,6 +245,9 @@ class NonlinearEnvelopeTube:
         region, remainder, slip_spread, iterations, margin, history: as NonlinearTube.
         room: the worst slack of R + Z in E and R_u + K Z in U(k) - w_ff(k) along the
             reference it was designed with.
+        terminal: O, robustly positively invariant for the nominal under K for every model
+            of the envelope, inside R (:mod:`rlmpc.sets.robust_terminal`): the rows the
+            trajectory QP puts on e_bar_1 (module docstring, "Terminal phase").
     """
 
     tube: object
@@ -254,6 +258,7 @@ class NonlinearEnvelopeTube:
     margin: float
     history: FloatArray
     room: float
+    terminal: RobustTerminalSet
 
     certified_on = "nonlinear"
 
@@ -277,7 +282,7 @@ class NonlinearEnvelopeTube:
                                 "facets": tube.check.facets,  # type: ignore[attr-defined]
                                 "max_violation": tube.check.max_violation,  # type: ignore
                                 "vertex_margin": tube.vertex_margin},  # type: ignore
-                "terminal_set": None}
+                "terminal_set": self.terminal.as_dict()}
 
 
 def _envelope_room(problem: TrackingProblem, region: RemainderRegion, z: Zonotope,
@@ -380,8 +385,11 @@ def design_nonlinear_envelope_tube(problem: TrackingProblem, envelope: object,
                         iteration, region.error_lower.copy(), region.error_upper.copy(),
                         np.maximum(upper_margin, lower_margin), None, None, lower_margin,
                         upper_margin)
+    terminal = robust_admissible_set(a_mid, radius, gain,
+                                     (region.error_lower, region.error_upper),
+                                     (region.input_lower, region.input_upper))
     return NonlinearEnvelopeTube(tube, region, bound, spread, iteration, margin,
-                                 np.array(history), slack)
+                                 np.array(history), slack, terminal)
 
 
 def _certified_summary(tube: NonlinearTube | NonlinearEnvelopeTube) -> dict[str, object]:

@@ -509,6 +509,10 @@ class TimeVaryingQP(CondensedQP):
         basis, state_bounds, max_iterations, primal_tolerance: as :class:`CondensedQP`.
         input_step_bounds: (lower, upper), shape (Np, m) each, on the total wheel steps, or
             None (then ``source.jumps`` is not used).
+        first_state: (F_1, lower, upper) or None: rows ``lower <= F_1 e_1 <= upper`` on the
+            first predicted state of every window, ``e_1 = A(w) e_0 + B(w) L_0 eta``
+            condensed with the window (a robust terminal set,
+            :mod:`rlmpc.sets.robust_terminal`); after the state rows, before the input steps.
     """
 
     def __init__(
@@ -523,6 +527,7 @@ class TimeVaryingQP(CondensedQP):
         max_iterations: int = 1000,
         primal_tolerance: float = 1e-9,
         input_step_bounds: tuple[FloatArray, FloatArray] | None = None,
+        first_state: tuple[FloatArray, FloatArray, FloatArray] | None = None,
     ) -> None:
         steps = basis.horizon
         needed = windows + steps - 1
@@ -536,6 +541,8 @@ class TimeVaryingQP(CondensedQP):
         self.weights = (q, r, p)
         self.state_bounds = state_bounds
         self.step_bounds = input_step_bounds
+        self.first_state = None if first_state is None else tuple(
+            np.ascontiguousarray(part, dtype=np.float64) for part in first_state)
         self.window = 0  # the window the arrays and the DAQP model hold
         self._wanted = 0  # the window selected for the next solve or test
         self.basis, self.primal_tolerance = basis, primal_tolerance  # what window_layout reads
@@ -557,7 +564,7 @@ class TimeVaryingQP(CondensedQP):
             step_box = ((self.step_bounds[0] - jump)[np.newaxis],
                         (self.step_bounds[1] - jump)[np.newaxis])
         return _layout(condensed, self.basis, self.state_bounds, inputs, step_box,
-                       self.primal_tolerance)
+                       self.primal_tolerance, first_state=self.first_state)
 
     def select(self, k: int) -> None:
         """Use window k (0 <= k < windows) from the next solve or feasibility test on; the

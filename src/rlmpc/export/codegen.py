@@ -150,8 +150,10 @@ class _DataWriter:
 
     def source(self, name: str, spec: Spec) -> str:
         keys = ("a", "b", "input_lower", "input_upper", "jumps", "step_lower", "step_upper",
-                "state_lower", "state_upper", "input_map", "q", "p", "input_cost")
-        fields = [f".samples = {spec['samples']}", f".horizon = {spec['horizon']}"] + [
+                "state_lower", "state_upper", "first_normals", "first_lower", "first_upper",
+                "input_map", "q", "p", "input_cost")
+        fields = [f".samples = {spec['samples']}", f".horizon = {spec['horizon']}",
+                  f".first_rows = {spec.get('first_rows', 0)}"] + [
             f".{key} = {self.array(f'{name}_{key}', spec[key]) if key in spec else 'NULL'}"
             for key in keys]
         body = ",\n    ".join(fields)

@@ -76,8 +76,10 @@ enum rlmpc_error {
  * Along a trajectory, what each window is condensed from at the step (rlmpc.control.qp.
  * WindowSource), so memory grows by a few numbers per sample and not by a window: window w
  * predicts with A(w..w+Np-1), B(w..w+Np-1), bounds its inputs by input_lower/upper(w+j), its
- * input steps by step_lower/upper(j) - jumps(w+j) (j >= 1; row 0: jump 0) and, with state
- * rows, every predicted error by the state box. Row-major arrays.
+ * input steps by step_lower/upper(j) - jumps(w+j) (j >= 1; row 0: jump 0), with state
+ * rows every predicted error by the state box and, with first_rows > 0, the first predicted
+ * error by first_lower <= F e_1 <= first_upper (a terminal set's rows, the same in every
+ * window; e_1 = A(w) e_0 + B(w) L_0 eta is condensed per window). Row-major arrays.
  */
 typedef struct {
     int samples;                          /* S: rows of the per-sample arrays */
@@ -87,6 +89,9 @@ typedef struct {
     const c_float *jumps;                 /* S x m: w_ff(k) - w_ff(k-1); NULL: no step rows */
     const c_float *step_lower, *step_upper;   /* Np x m */
     const c_float *state_lower, *state_upper; /* n each; NULL: no state rows */
+    int first_rows;                       /* rows on e_1 (0: none) */
+    const c_float *first_normals;         /* F: first_rows x n */
+    const c_float *first_lower, *first_upper; /* first_rows each */
     const c_float *input_map;             /* L ((Np m) x size): u = L eta (Eq. 11) */
     const c_float *q, *p;                 /* n x n stage and terminal weights */
     const c_float *input_cost;            /* L' diag(R, ..., R) L (size x size) */

@@ -7,8 +7,9 @@
  *   Gamma L rows j:  A_j (Gamma L)_{j-1} + B_j L_j      (e_{j+1} from eta)
  *   H = (Gamma L)' W (Gamma L) + L' Rbar L, symmetrised;  F = (Gamma L)' W Phi,
  * W = diag(Q, ..., Q, P). Rows, in this order: the inputs L eta in U(w+j); with a state box,
- * the predicted errors Gamma L eta + Phi e0 in it; with input-step rows, (L_j - L_{j-1}) eta
- * (L_{-1} eta = u_ref) in the step box less the feedforward's own steps. The maps of
+ * the predicted errors Gamma L eta + Phi e0 in it; with rows on the first predicted error,
+ * F (Gamma L)_0 eta + F Phi_0 e0 in [first_lower, first_upper]; with input-step rows,
+ * (L_j - L_{j-1}) eta (L_{-1} eta = u_ref) in the step box less the feedforward's own steps. The maps of
  * p = [e0; u_ref] are the ones rlmpc.control.qp._layout writes:
  *   [f; lower; upper] = [0; c_lo; c_hi] + [F 0; T; T] p,  T = [-offset, select],
  *   feasible iff max([C -T; -C T] [eta; p] + [-c_hi; c_lo]) <= slack.
@@ -102,6 +103,7 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, int w, c_float *storage
     const rlmpc_window_source *s = d->source;
     const int n = N_STATES, m = N_INPUTS, size = d->size, rows = d->rows, horizon = s->horizon;
     const int inputs = horizon * m, states = s->state_lower != NULL ? horizon * n : 0;
+    const int firsts = s->first_rows, ahead = inputs + states + firsts; /* rows before steps */
     const int moving = size + 2 * rows, checks = 2 * rows;
     c_float *lower, *upper, widest = 0;
     int i, j, r, c;
@@ -123,8 +125,18 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, int w, c_float *storage
         lower[inputs + r] = s->state_lower[r % n];
         upper[inputs + r] = s->state_upper[r % n];
     }
+    for (r = 0; r < firsts; ++r) { /* F_r e_1: F_r (Gamma L)_0 eta, offset F_r Phi_0 */
+        const c_float *normal = s->first_normals + (size_t)r * n;
+        for (c = 0; c < size; ++c) {
+            c_float acc = 0;
+            for (j = 0; j < n; ++j) acc += normal[j] * win->gamma_l[j * size + c];
+            win->constraints[(inputs + states + r) * size + c] = acc;
+        }
+        lower[inputs + states + r] = s->first_lower[r];
+        upper[inputs + states + r] = s->first_upper[r];
+    }
     if (s->jumps != NULL) {
-        const int first = inputs + states;
+        const int first = ahead;
         for (r = 0; r < inputs; ++r) {
             const c_float jump = r < m ? 0 : s->jumps[(size_t)w * m + r];
             for (c = 0; c < size; ++c) {
@@ -152,8 +164,15 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, int w, c_float *storage
                 column[size + inputs + r] = -win->phi[r * n + i];
                 column[size + rows + inputs + r] = -win->phi[r * n + i];
             }
+            for (r = 0; r < firsts; ++r) {
+                const c_float *normal = s->first_normals + (size_t)r * n;
+                c_float acc = 0;
+                for (j = 0; j < n; ++j) acc += normal[j] * win->phi[j * n + i];
+                column[size + inputs + states + r] = -acc;
+                column[size + rows + inputs + states + r] = -acc;
+            }
         } else {
-            const int row = inputs + states + (i - n); /* u_0 - u_ref of that input */
+            const int row = ahead + (i - n); /* u_0 - u_ref of that input */
             column[size + row] = 1;
             column[size + rows + row] = 1;
         }
