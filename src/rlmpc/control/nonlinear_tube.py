@@ -162,8 +162,12 @@ def region_refusal(problem: TrackingProblem, region: RemainderRegion) -> str:
     if np.any(region.error_lower >= 0.0) or np.any(region.error_upper <= 0.0) or np.any(
             region.input_lower >= 0.0) or np.any(region.input_upper <= 0.0):
         return "the region must hold e_bar = 0, u_bar = 0 in its interior"
-    slack, what = _room(problem, region, Zonotope(np.zeros(3), np.zeros((3, 0))),
-                        np.zeros((2, 3)))
+    point = Zonotope(np.zeros(3), np.zeros((3, 0)))
+    if problem.model.time_varying:  # the tightest feedback box along the reference
+        samples = int(getattr(problem.model.reference, "steps", 1))
+        slack, what = _envelope_room(problem, region, point, np.zeros((2, 3)), samples)
+    else:
+        slack, what = _room(problem, region, point, np.zeros((2, 3)))
     if slack <= 0.0:
         return (f"the region leaves no room for a tube in {what} (by {-slack:.3g}); "
                 "allowed: e_bar half-widths below E's, u_bar half-widths below U's feedback "
@@ -277,7 +281,8 @@ class NonlinearEnvelopeTube:
     def summary(self) -> dict[str, object]:
         tube = self.tube
         return {**_certified_summary(self),
-                "envelope": tube.envelope.describe(),  # type: ignore[attr-defined]
+                "envelope": {"speed": list(tube.envelope.speed),  # type: ignore
+                             "turn_rate": list(tube.envelope.turn_rate)},  # type: ignore
                 "certificate": {"method": tube.check.method,  # type: ignore[attr-defined]
                                 "facets": tube.check.facets,  # type: ignore[attr-defined]
                                 "max_violation": tube.check.max_violation,  # type: ignore

@@ -9,11 +9,14 @@ At every sample the slip of each wheel is chosen within its interval
 
 A run counts tube exits (a measured ``e - e_bar`` outside Z), constraint violations (e
 outside E, a command the guard had to clip), QP failures (a solve not OPTIMAL) and
-fallbacks (a plan not from an OPTIMAL solve).
+fallbacks (a plan not from an OPTIMAL solve); on the figure-eight also the steps whose
+nominal e_bar left the terminal set O (``terminal_exits``, 0 by the theorem of
+:mod:`rlmpc.control.nonlinear_tube`).
 
 Measure with::
 
     python -c "from rlmpc.studies.certified import campaign; print(campaign(1000))"
+    python -c "from rlmpc.studies.certified import eight_campaign; print(eight_campaign(1000, 200))"
 """
 
 from __future__ import annotations
@@ -27,9 +30,11 @@ import numpy as np
 
 from ..control.controller import PlanSource, RobustLMPC
 from ..control.lqr import LinearQuadraticRegulator
+from ..control.laguerre import LaguerreBasis
 from ..control.nonlinear_tube import (
     CERTIFIED_REGION,
     CERTIFIED_SLIP_SPREAD,
+    NonlinearEnvelopeTube,
     NonlinearTube,
     certified_circle_problem,
     design_nonlinear_tube,
@@ -38,8 +43,12 @@ from ..control.qp import QPStatus
 from ..model.error_model import pose_from_error, tracking_error
 from ..model.problem import TrackingProblem
 from ..sets.remainder import RemainderRegion
+from ..sets.robust_terminal import RobustTerminalSet
 
-__all__ = ["CampaignCounts", "campaign", "certified_controller", "run_adversarial"]
+__all__ = ["CampaignCounts", "campaign", "certified_controller", "certified_eight_controller",
+           "eight_campaign", "eight_comparison", "eight_starts", "run_adversarial"]
+
+EIGHT_SCENARIO = "certified_nonlinear_eight.toml"  # in rlmpc/scenarios, = the example file
 
 
 @dataclass
@@ -53,6 +62,7 @@ class CampaignCounts:
     max_gauge: float = 0.0
     cost: float = 0.0  # sum over the steps of e' Q e + u' R u (u the applied feedback)
     step_seconds: float = 0.0  # total time in controller.step
+    terminal_exits: int = 0  # steps whose nominal e_bar was outside O (trajectory runs)
 
 
 def certified_controller(native: bool | None = None
@@ -66,23 +76,31 @@ def certified_controller(native: bool | None = None
     return problem, tube, RobustLMPC(problem, tube=tube, native=native)
 
 
-def run_adversarial(problem: TrackingProblem, tube: NonlinearTube | None,
+def run_adversarial(problem: TrackingProblem, tube: NonlinearTube | NonlinearEnvelopeTube | None,
                     controller: RobustLMPC, e0: np.ndarray, steps: int, mode: str,
                     rng: np.random.Generator, counts: CampaignCounts,
-                    spread: np.ndarray | None = None) -> None:
+                    spread: np.ndarray | None = None, start: int = 0,
+                    terminal: RobustTerminalSet | None = None) -> None:
     """One run from e0 (module docstring); adds to ``counts``. The slip interval is the
     certified tube's, or ``spread`` for a controller with the linear tube (``tube=None``);
-    the gauge is of the controller's own Z."""
+    the gauge is of the controller's own Z. On a trajectory the run starts at sample
+    ``start``; with ``terminal`` (O) it counts the steps whose nominal is outside O."""
     model, robot = problem.model, problem.model.robot
     spread = tube.slip_spread if tube is not None else np.asarray(spread, dtype=np.float64)
     corners = [robot.nominal_slip + np.array(s) * spread
                for s in itertools.product((-1.0, 1.0), repeat=2)]
     low, high = problem.wheel_speed_bounds
     membership = controller.tube.z
-    pose = pose_from_error(model.reference.pose(0.0), e0)
+    ts = model.ts
+    pose = pose_from_error(model.reference.pose(start * ts), e0)
     e = e0.copy()
-    controller.reset(e)
-    for k in range(steps):
+    if model.time_varying:
+        controller.reset(e, start=start)
+    else:
+        controller.reset(e)
+    for k in range(start, start + steps):
+        if terminal is not None:
+            counts.terminal_exits += not terminal.contains(controller.nominal, tol=0.0)
         gauge = float(membership.gauge(e - controller.nominal))
         counts.max_gauge = max(counts.max_gauge, gauge)
         counts.exits += gauge > 1.0 + 1e-9
@@ -95,7 +113,7 @@ def run_adversarial(problem: TrackingProblem, tube: NonlinearTube | None,
         counts.fallbacks += step.source is not PlanSource.OPTIMAL
         counts.violations += bool(step.saturated or np.any(step.wheel_speeds < low)
                                   or np.any(step.wheel_speeds > high))
-        reference_next = model.reference.pose((k + 1) * model.ts)
+        reference_next = model.reference.pose((k + 1) * ts)
         if mode == "bang_bang":
             slip = corners[int(rng.integers(4))]
         else:
@@ -110,13 +128,18 @@ def run_adversarial(problem: TrackingProblem, tube: NonlinearTube | None,
     counts.runs += 1
 
 
-def initial_errors(tube: NonlinearTube, count: int, rng: np.random.Generator) -> np.ndarray:
+def initial_errors(tube: NonlinearTube | NonlinearEnvelopeTube, count: int,
+                   rng: np.random.Generator) -> np.ndarray:
     """Errors drawn uniformly in the terminal set O_infinity (inside R_e), by rejection."""
-    region = tube.region
+    terminal = tube.terminal
+    if isinstance(terminal, RobustTerminalSet):  # from O's bounding box, much smaller than R
+        low, high = -terminal.reach, terminal.reach
+    else:
+        low, high = tube.region.error_lower, tube.region.error_upper
     out: list[np.ndarray] = []
     while len(out) < count:
-        e = rng.uniform(region.error_lower, region.error_upper)
-        if tube.terminal.contains(e, tol=0.0):
+        e = rng.uniform(low, high)
+        if terminal.contains(e, tol=0.0):
             out.append(e)
     return np.array(out)
 
@@ -181,6 +204,99 @@ def comparison(runs: int = 200, steps: int = 160, seed: int = 0) -> dict[str, di
                 run_adversarial(problem, None, controller, e0, steps, mode,
                                 np.random.default_rng([seed, int(counts.runs)]), counts,
                                 spread=np.array([config.slip_spread] * 2))
+            row[mode] = counts
+        out[model] = row
+    return out
+
+
+# --- on the figure-eight: the certified envelope tube with its terminal set O ----------------
+
+
+def _eight_scenario():  # type: ignore[no-untyped-def]
+    from .scenario import load_scenario
+
+    with resources.as_file(resources.files("rlmpc") / "scenarios" / EIGHT_SCENARIO) as path:
+        return load_scenario(path)  # shipped with the package, = the example file
+
+
+def certified_eight_controller(native: bool | None = None
+                               ) -> tuple[TrackingProblem, NonlinearEnvelopeTube, RobustLMPC]:
+    """examples/certified_nonlinear_eight.toml's problem, certified envelope tube and robust
+    LMPC (O's rows on e_bar_1, nominal boxes R_e and R_u)."""
+    from .experiment import design_certified_tube
+
+    scenario = _eight_scenario()
+    problem, config = scenario.problem(), scenario.experiment_config()
+    tube = design_certified_tube(problem, config)
+    assert isinstance(tube, NonlinearEnvelopeTube)  # a trajectory's
+    basis = LaguerreBasis(config.pole, config.orders, config.horizon)
+    return problem, tube, RobustLMPC(problem, basis, tube=tube, native=native)
+
+
+def eight_starts(problem: TrackingProblem, runs: int, steps: int) -> np.ndarray:
+    """``runs`` start samples spread evenly over the lap, each with ``steps`` samples left."""
+    windows = int(problem.model.reference.steps)  # type: ignore[attr-defined]
+    return np.linspace(0, windows - steps, runs).round().astype(int)
+
+
+def eight_campaign(runs: int = 1000, steps: int = 200, seed: int = 0,
+                   native: bool | None = None) -> dict[str, CampaignCounts]:
+    """``runs`` runs of ``steps`` samples per adversary on the exact robot along the eight,
+    starting at samples spread over the whole lap (:func:`eight_starts`), from e(0) = e_bar(0)
+    drawn uniformly in O; ``steps`` = the lap (9,600) runs whole laps from sample 0."""
+    problem, tube, controller = certified_eight_controller(native)
+    rng = np.random.default_rng(seed)
+    starts = eight_starts(problem, runs, steps)
+    result = {}
+    for mode in ("bang_bang", "greedy"):
+        counts = CampaignCounts()
+        for e0, start in zip(initial_errors(tube, runs, rng), starts, strict=True):
+            run_adversarial(problem, tube, controller, e0, steps, mode, rng, counts,
+                            start=int(start), terminal=tube.terminal)
+        result[mode] = counts
+    return result
+
+
+def eight_comparison(runs: int = 200, steps: int = 200, seed: int = 0
+                     ) -> dict[str, dict[str, object]]:
+    """The certified eight (rlmpc/scenarios/certified_nonlinear_eight.toml) with its robust
+    LMPC on the linear tube (``[tube] model = "linear"``: D from the slip interval, the
+    envelope tube of the error model) and on the certified nonlinear one, on the exact robot
+    with both adversaries, from the same starts (samples spread over the lap, errors in O):
+    Z's half-widths, the nominal boxes, tracking cost, tube exits and step time."""
+    from dataclasses import replace
+
+    from .experiment import build_controller
+
+    base = _eight_scenario()
+    problem = base.problem()
+    rng = np.random.default_rng(seed)
+    out: dict[str, dict[str, object]] = {}
+    starts = eight_starts(problem, runs, steps)
+    errors = None
+    for model in ("nonlinear", "linear"):
+        scenario = replace(base, tube_model=model)
+        config = scenario.experiment_config()
+        controller = build_controller("robust_lmpc", problem, config)
+        assert isinstance(controller, RobustLMPC)
+        tube = controller.tube
+        certified = getattr(controller, "certified", None)
+        if errors is None:
+            assert isinstance(certified, NonlinearEnvelopeTube)
+            errors = initial_errors(certified, runs, rng)
+        lower, upper = controller._planner.qp.source.input_lower, \
+            controller._planner.qp.source.input_upper  # type: ignore[attr-defined]
+        row: dict[str, object] = {
+            "z_halfwidths": tube.z.halfwidths().tolist(),
+            "error_bounds": tube.error_upper.tolist(),
+            "feedback_bounds": [lower.max(axis=0).tolist(), upper.min(axis=0).tolist()],
+            "qp_rows": int(controller.qp.lower.size)}
+        for mode in ("bang_bang", "greedy"):
+            counts = CampaignCounts()
+            for e0, start in zip(errors, starts, strict=True):
+                run_adversarial(problem, None, controller, e0, steps, mode,
+                                np.random.default_rng([seed, int(counts.runs)]), counts,
+                                spread=np.array([config.slip_spread] * 2), start=int(start))
             row[mode] = counts
         out[model] = row
     return out

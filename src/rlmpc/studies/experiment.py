@@ -41,10 +41,16 @@ from .._checks import (
 )
 from ..control.adaptive import SlipAdaptiveController
 from ..control.controller import LMPC, RobustLMPC, Verification
-from ..control.envelope import EnvelopeTube
+from ..control.envelope import EnvelopeTube, SpeedEnvelope, centre_regulator
 from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
-from ..control.nonlinear_tube import CERTIFIED_REGION, NonlinearTube, design_nonlinear_tube
+from ..control.nonlinear_tube import (
+    CERTIFIED_REGION,
+    NonlinearEnvelopeTube,
+    NonlinearTube,
+    design_nonlinear_envelope_tube,
+    design_nonlinear_tube,
+)
 from ..errors import ParameterError
 from ..model.estimation import SlipEstimator
 from ..model.plant import (
@@ -104,8 +110,9 @@ class ExperimentConfig:
         tube_model: the model the robust controllers' tube is certified on: "linear" (the
             error model with d in D, :func:`~rlmpc.control.controller.design_tube`) or
             "nonlinear" (the slipping robot with slip in ``[i - slip_spread, i +
-            slip_spread]``, :func:`~rlmpc.control.nonlinear_tube.design_nonlinear_tube`,
-            circle only).
+            slip_spread]``, :func:`~rlmpc.control.nonlinear_tube.design_nonlinear_tube` on
+            a circle, :func:`~rlmpc.control.nonlinear_tube.design_nonlinear_envelope_tube`
+            over a trajectory's speed envelope).
         tube_region: the nominal region R of the nonlinear tube, half-widths
             [e_x m, e_y m, e_theta rad, u rad/s] of the boxes of e_bar and u_bar.
     """
@@ -213,14 +220,15 @@ class ExperimentResult:
     tube: TubeTightening | EnvelopeTube
     results: dict[str, ClosedLoopResult] = field(default_factory=dict)
     decision_variables: dict[str, int] = field(default_factory=dict)
-    certified: NonlinearTube | None = None  # the tube certified on the robot, if asked for
+    # the tube certified on the robot, if asked for (on a trajectory: over its envelope)
+    certified: NonlinearTube | NonlinearEnvelopeTube | None = None
     invariant: InvariantFeasibleSet | None = None  # robust LMPC's invariant feasible set
 
 
 def build_controller(
     name: str, problem: TrackingProblem, config: ExperimentConfig,
     verification: Verification = "certificate",
-    tube: EnvelopeTube | NonlinearTube | None = None,
+    tube: EnvelopeTube | NonlinearTube | NonlinearEnvelopeTube | None = None,
 ) -> AnyController:
     """One of :data:`CONTROLLERS` for ``problem``, with the basis and epsilon of ``config``;
     ``verification`` is how a robust controller's tube is checked (see :func:`design_tube`);
@@ -296,13 +304,21 @@ def model_plant(config: ExperimentConfig, problem: TrackingProblem) -> LinearPla
     return NonlinearPlant(problem.model, np.tile(problem.model.robot.nominal_slip, (steps, 1)))
 
 
-def design_certified_tube(problem: TrackingProblem, config: ExperimentConfig) -> NonlinearTube:
+def design_certified_tube(problem: TrackingProblem, config: ExperimentConfig
+                          ) -> NonlinearTube | NonlinearEnvelopeTube:
     """The tube certified on the slipping robot for ``config`` (``tube_model = "nonlinear"``):
-    R = ``config.region()``, slip in [i - slip_spread, i + slip_spread], Np = horizon."""
-    if problem.model.time_varying:
-        raise ParameterError(
-            "tube_model 'nonlinear' is certified on a circle; on a trajectory use the "
-            "linear tube (the envelope's)")
+    R = ``config.region()``, slip in [i - slip_spread, i + slip_spread], Np = horizon; on a
+    trajectory over the speed envelope the controllers use (``problem.envelope``, default the
+    smallest one holding the reference and its horizon), with its centre gain, epsilon =
+    ``config.epsilon`` and the robust terminal set O."""
+    model = problem.model
+    if model.time_varying:
+        samples = int(getattr(model.reference, "steps", 1)) + config.horizon
+        envelope = (SpeedEnvelope.of(model.reference, samples) if problem.envelope is None
+                    else problem.envelope)
+        return design_nonlinear_envelope_tube(
+            problem, envelope, centre_regulator(problem, envelope), config.region(),
+            [config.slip_spread] * 2, config.horizon, epsilon=config.epsilon)
     a, b = problem.model.matrices
     lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
     return design_nonlinear_tube(problem, lqr, config.region(), [config.slip_spread] * 2,
@@ -311,7 +327,8 @@ def design_certified_tube(problem: TrackingProblem, config: ExperimentConfig) ->
 
 def _controllers(
     problem: TrackingProblem, config: ExperimentConfig
-) -> tuple[dict[str, AnyController], TubeTightening | EnvelopeTube, NonlinearTube | None]:
+) -> tuple[dict[str, AnyController], TubeTightening | EnvelopeTube,
+           NonlinearTube | NonlinearEnvelopeTube | None]:
     """The four controllers, the tube they share (Z does not depend on the basis) and, with
     ``tube_model = "nonlinear"``, the certified tube it comes from."""
     certified = (design_certified_tube(problem, config) if config.tube_model == "nonlinear"

@@ -961,12 +961,10 @@ def _parse_grid(value: Any, source: str) -> tuple[tuple[str, tuple[Any, ...]], .
 
 
 def _check_nonlinear_tube(scenario: Scenario, source: str) -> None:
-    """What ``tube.model = "nonlinear"`` needs, before any tube is designed: a circle, no
-    wheel-step limit, no slip estimation, and a region inside E and U's feedback range."""
+    """What ``tube.model = "nonlinear"`` needs, before any tube is designed: no wheel-step
+    limit, no slip estimation, and a region inside E and U's feedback range (on a trajectory
+    along the whole reference; its tube is certified over the speed envelope)."""
     head = f'{source}: tube.model = "nonlinear"'
-    if scenario.reference_kind != "circle":
-        raise ScenarioError(f"{head} is certified on a circle, not on reference.kind = "
-                            f"{_show(scenario.reference_kind)}; allowed: \"linear\" there")
     if scenario.wheel_acceleration is not None:
         raise ScenarioError(f"{head} does not bound wheel steps; allowed: leave "
                             "limits.wheel_acceleration out, or tube.model = \"linear\"")
