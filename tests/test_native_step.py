@@ -221,6 +221,38 @@ def test_certified_nonlinear_tube_with_terminal_rows_under_adversarial_slip() ->
     assert twin.worst <= TOLERANCE
 
 
+def test_certified_eight_with_o_rows_on_the_first_state_agrees_in_c() -> None:
+    """Along the certified figure-eight every window carries O's rows on e_bar_1 (condensed
+    at the step in C, in NumPy for the Python step): the same commands, statuses and sources
+    on the exact robot with bang-bang slip from e(0) in O, and through the fallback chain
+    (shifted plan, emergency law, re-anchoring) from outside O with a mud patch."""
+    from rlmpc.model.error_model import pose_from_error, tracking_error
+    from rlmpc.studies.certified import certified_eight_controller, initial_errors
+
+    problem, tube, _ = certified_eight_controller(native=False)
+    twin = Twin(lambda native: RobustLMPC(problem, tube=tube, native=native))
+    horizon = twin.python.basis.horizon
+    assert twin.python.qp.lower.size == horizon * 5 + tube.terminal.size  # O's rows present
+    assert twin.native._native is not None
+    model, robot = problem.model, problem.model.robot
+    rng = np.random.default_rng(8)
+    starts = [(initial_errors(tube, 1, rng)[0], 2000, 0.15), (tube.region.error_upper, 6000, 0.5)]
+    for e, start, patch in starts:
+        pose = pose_from_error(model.reference.pose(start * model.ts), e)
+        twin.reset(e, start=start)
+        for k in range(start, start + 150):
+            step = twin.step(e)
+            slip = robot.nominal_slip + rng.choice([-1.0, 1.0], 2) * tube.slip_spread
+            if 40 <= k - start < 50:
+                slip = np.full(2, patch)
+            pose = robot.step(pose, step.wheel_speeds, model.ts, slip)
+            e = tracking_error(pose, model.reference.pose((k + 1) * model.ts))
+    sources = {seen[1] for seen in twin.seen[:150]}
+    assert sources == {PlanSource.OPTIMAL}  # from O with slip in the interval
+    assert len({seen[1] for seen in twin.seen[150:]}) > 1  # the chain acts outside O
+    assert twin.worst <= TOLERANCE
+
+
 def test_a_100000_sample_path_is_accepted_and_its_windows_are_condensed_at_the_step() -> None:
     """334 laps of the figure-eight: the controller keeps the model along the path, not a
     window per sample, and the native step follows the Python one on it."""

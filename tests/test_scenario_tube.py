@@ -14,6 +14,7 @@ from rlmpc.errors import ScenarioError
 from rlmpc.studies.scenario import load_scenario, to_toml
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "certified_nonlinear.toml"
+EIGHT = EXAMPLE.with_name("certified_nonlinear_eight.toml")
 
 
 def _write(tmp_path: Path, text: str) -> Path:
@@ -76,7 +77,6 @@ def test_bad_tube_keys_are_one_line_errors(tmp_path: Path, text: str,
 
 
 @pytest.mark.parametrize(("text", "word"), [
-    ('[reference]\nkind = "figure_eight"\n', "figure_eight"),
     ("[limits]\nwheel_acceleration = 20.0\n", "limits.wheel_acceleration"),
     ("[estimation]\nslip = true\n", "estimation.slip"),
 ])
@@ -103,6 +103,39 @@ def test_the_example_runs_certified_on_the_robot(tmp_path: Path,
     invariant = tube["invariant_feasible_set"]
     assert invariant["rows"] >= 4 and invariant["witness_residual"] <= 1e-12
     assert "certified on the slipping robot" in capsys.readouterr().out
+
+
+def test_the_eight_example_runs_certified_on_the_robot_with_its_terminal_set(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """examples/certified_nonlinear_eight.toml (a short run of it): the envelope tube, O's
+    rows and certificate in summary.json, and robust LMPC never leaves its tube."""
+    text = EIGHT.read_text().replace("[run]\n", "[run]\nsteps = 120\n")
+    out = tmp_path / "res"
+    assert main(["run", str(_write(tmp_path, text)), "--out", str(out)]) == 0
+    content = json.loads((out / "summary.json").read_text())
+    tube = content["tube"]
+    assert tube["certified_on"] == "nonlinear"
+    assert tube["fixed_point_certificate"]["max_violation"] <= 0.0
+    assert tube["fixed_point_certificate"]["vertex_margin"] <= 0.0
+    assert tube["region"]["error_upper"] == [0.0005, 0.0005, 0.001]
+    assert tube["tightened_error_bounds"] == [0.0005, 0.0005, 0.001]
+    assert len(tube["remainder_halfwidths"]) == 3 and tube["remainder_halfwidths"][1] > 0.0
+    terminal = tube["terminal_set"]
+    assert terminal["certified"] is True and terminal["invariance_certificate"] < 0.0
+    assert terminal["rows"] == len(terminal["normals"]) == len(terminal["offsets"])
+    assert set(tube["envelope"]) == {"speed", "turn_rate"}
+    assert "certified on the slipping robot" in capsys.readouterr().out
+    robust = content["controllers"]["robust_lmpc"]
+    assert (robust["tube_exits"], robust["violations"], robust["qp_failures"],
+            robust["fallbacks"]) == (0, 0, 0, 0)
+
+
+def test_the_shipped_certified_eight_is_the_example() -> None:
+    from importlib import resources
+
+    shipped = (resources.files("rlmpc") / "scenarios"
+               / "certified_nonlinear_eight.toml").read_bytes()
+    assert shipped == EIGHT.read_bytes()
 
 
 def test_a_run_of_the_linear_tube_says_so(tmp_path: Path) -> None:

@@ -72,6 +72,7 @@ from ..errors import (
 )
 from ..model.problem import TrackingProblem
 from ..sets.mrpi import minimal_rpi_approximation
+from ..sets.robust_terminal import VERTEX_ROUNDING
 from ..sets.terminal import InvariantFeasibleSet, invariant_feasible_set
 from ..sets.tube import (
     TubeMembership,
@@ -120,7 +121,6 @@ _NATIVE_SAMPLE = -2  # RLMPC_ERROR_SAMPLE: the reference has ended
 _NATIVE_MEASUREMENT = -5  # RLMPC_ERROR_MEASUREMENT: e is not finite
 _FLOAT64 = np.dtype(np.float64)
 GUARD_TOLERANCE = 1e-9  # rad/s a command may be moved by the guard without counting as saturated
-VERTEX_ROUNDING = 1e-12  # relative: how far enumerated vertices of a polytope may cross a side
 
 
 class ControlStep(NamedTuple):

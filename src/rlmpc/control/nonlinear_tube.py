@@ -287,6 +287,9 @@ class NonlinearEnvelopeTube:
                                 "facets": tube.check.facets,  # type: ignore[attr-defined]
                                 "max_violation": tube.check.max_violation,  # type: ignore
                                 "vertex_margin": tube.vertex_margin},  # type: ignore
+                "nominal_boxes": {
+                    "error": "R_e", "input": "R_u intersected with U(k) - w_ff(k) - K Z "
+                    "(R_u itself: room > 0 along the reference)", "room": self.room},
                 "terminal_set": self.terminal.as_dict()}
 
 

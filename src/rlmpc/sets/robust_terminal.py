@@ -52,10 +52,11 @@ import scipy.spatial
 from .._checks import FloatArray
 from ..errors import SetComputationError
 
-__all__ = ["RobustTerminalSet", "robust_admissible_set"]
+__all__ = ["VERTEX_ROUNDING", "RobustTerminalSet", "robust_admissible_set"]
 
 MARGIN = 1e-6  # delta, in units of R's half-widths: the certificate's strict margin
 TOLERANCE = 1e-9  # redundancy of a row, in the same units
+VERTEX_ROUNDING = 1e-12  # relative: how far enumerated vertices may cross a side by rounding
 
 
 @dataclass(frozen=True, eq=False)
@@ -71,7 +72,9 @@ class RobustTerminalSet:
             LP (< 0: robustly invariant), relative to each row's level.
         vertex_certificate: the same maximum evaluated exactly on the vertices.
         region_violation: the largest ``row(R_e or R_u) - bound`` over O's vertices,
-            relative to the bound (<= 0: O inside R_e and K O inside R_u).
+            relative to the bound. O lies in R_e and K O in R_u by construction (O's rows
+            contain R's or rows that imply them); the enumerated vertices carry rounding, so
+            a few ulps above 0 (up to :data:`VERTEX_ROUNDING`) are rounding, not a failure.
     """
 
     normals: FloatArray
@@ -90,7 +93,7 @@ class RobustTerminalSet:
     @property
     def certified(self) -> bool:
         return self.certificate <= 0.0 and self.vertex_certificate <= 0.0 and (
-            self.region_violation <= 0.0)
+            self.region_violation <= VERTEX_ROUNDING)
 
     def contains(self, e: FloatArray, tol: float = 1e-12) -> bool:
         """Whether ``G e <= g (1 + tol)`` (a relative tolerance; 0 for the exact test)."""
@@ -104,7 +107,7 @@ class RobustTerminalSet:
                 "halfwidths": self.reach.tolist(), "iterations": self.iterations,
                 "invariance_certificate": self.certificate,
                 "vertex_certificate": self.vertex_certificate,
-                "region_violation": self.region_violation,
+                "region_violation": self.region_violation, "certified": self.certified,
                 "normals": self.normals.tolist(), "offsets": self.offsets.tolist(),
                 "method": "robust pre-set iteration over the envelope's interval of A + B K "
                           "(Gilbert and Tan 1991 with max G A_mid x + |G| A_rad r(O) <= g), "

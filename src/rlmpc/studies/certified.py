@@ -45,7 +45,8 @@ from ..model.problem import TrackingProblem
 from ..sets.remainder import RemainderRegion
 from ..sets.robust_terminal import RobustTerminalSet
 
-__all__ = ["CampaignCounts", "campaign", "certified_controller", "certified_eight_controller",
+__all__ = ["CampaignCounts", "FeasibilityCounts", "campaign", "certified_controller",
+           "certified_eight_controller", "eight_feasibility",
            "eight_campaign", "eight_comparison", "eight_starts", "run_adversarial"]
 
 EIGHT_SCENARIO = "certified_nonlinear_eight.toml"  # in rlmpc/scenarios, = the example file
@@ -300,3 +301,48 @@ def eight_comparison(runs: int = 200, steps: int = 200, seed: int = 0
             row[mode] = counts
         out[model] = row
     return out
+
+
+@dataclass
+class FeasibilityCounts:
+    """:func:`eight_feasibility`: QP solves from nominal errors in O over windows of the lap."""
+
+    windows: int = 0
+    points: int = 0  # (window, e_bar) pairs tested
+    infeasible: int = 0  # the QP with O's rows was not solved to optimality there
+    emergency_outside: int = 0  # u_bar = K e_bar took e_bar+ = A_K(k) e_bar out of O
+    emergency_saturated: int = 0  # K e_bar left the sample's certified input box
+
+
+def eight_feasibility(controller: RobustLMPC, tube: NonlinearEnvelopeTube, windows: int = 100,
+                      sampled: int = 20, seed: int = 0) -> FeasibilityCounts:
+    """How often the certified QP (with O's rows on e_bar_1) is infeasible from e_bar in O:
+    at ``windows`` samples spread over the lap, from O's vertices and ``sampled`` points drawn
+    in O; and, at the same points, whether the emergency law u_bar = K e_bar keeps
+    e_bar+ = (A(k) + B(k) K) e_bar in O inside the certified input box (the step that covers
+    an infeasible QP). Measure with::
+
+        python -c "from rlmpc.studies.certified import *; p, t, c = certified_eight_controller(); print(eight_feasibility(c, t, 400, 40))"
+    """
+    samples = controller._samples
+    assert samples is not None  # a trajectory controller
+    qp, follower = controller._planner.qp, controller._planner
+    gain = controller.lqr.k
+    terminal = tube.terminal
+    rng = np.random.default_rng(seed)
+    points = np.vstack([terminal.vertices, initial_errors(tube, sampled, rng)])
+    counts = FeasibilityCounts()
+    for k in np.linspace(0, samples.windows - 1, windows).round().astype(int):
+        qp.select(int(k))  # type: ignore[attr-defined]
+        closed = samples.a[k] + samples.b[k] @ gain
+        low, high = follower._emergency_lower[k], follower._emergency_upper[k]
+        for e in points:
+            counts.points += 1
+            counts.infeasible += qp.solve(e).status is not QPStatus.OPTIMAL
+            counts.emergency_outside += not terminal.contains(closed @ e, tol=0.0)
+            u = gain @ e
+            rounding = 1e-12 * float(np.max(np.abs(np.concatenate([low, high]))))
+            counts.emergency_saturated += bool(np.any(u < low - rounding)
+                                               or np.any(u > high + rounding))
+        counts.windows += 1
+    return counts
