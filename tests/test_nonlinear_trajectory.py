@@ -4,6 +4,10 @@ terminal set O, the QP rows on e_bar_1, the theorem's consequences and the one-l
 from __future__ import annotations
 
 import dataclasses
+import re
+import shutil
+import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -188,3 +192,25 @@ def test_the_certified_tube_type_is_checked(eight: tuple) -> None:  # type: igno
     terminal = summary["terminal_set"]
     assert terminal["rows"] == tube.terminal.size and terminal["certified"] is True
     assert len(terminal["normals"]) == terminal["rows"]
+
+
+@pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None,
+                    reason="the export's host test needs cc and make")
+def test_the_export_carries_o_rows_and_replays_the_python_step(eight: tuple,
+                                                               tmp_path: Path) -> None:  # type: ignore[type-arg]
+    """`rlmpc export` of the certified eight: the window source carries O's rows, and the
+    exported step (built with make) replays the Python step's commands."""
+    from rlmpc.export.codegen import export_controller
+
+    problem, tube, controller = eight
+    e0 = initial_errors(tube, 1, np.random.default_rng(4))[0]
+    out = tmp_path / "eight"
+    export_controller(controller, out, e0=e0, test_steps=200)
+    source = (out / "src" / "rlmpc_controller.c").read_text()
+    assert f".first_rows = {tube.terminal.size}" in source
+    run = subprocess.run(["make", "-s", "-C", str(out), "check"], capture_output=True,
+                         text=True, timeout=600)
+    assert run.returncode == 0, run.stdout + run.stderr
+    found = re.search(r"worst (\S+) status_differs (\d+) source_differs (\d+)", run.stdout)
+    assert found, run.stdout
+    assert float(found.group(1)) <= 1e-9 and found.group(2) == "0" and found.group(3) == "0"

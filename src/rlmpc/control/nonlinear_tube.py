@@ -23,6 +23,43 @@ The nominal problem then keeps e_bar and u_bar in R (R's boxes replace E - Z and
 the nominal QP's state and input boxes) so that the certificate's hypotheses hold at every
 step the nominal QP is solved (or its shifted plan is applied); see
 :mod:`rlmpc.sets.terminal` for the terminal set and recursive feasibility.
+
+Along a trajectory (:func:`design_nonlinear_envelope_tube`) Z is certified for every
+reference (v_r, omega_r) of a speed envelope, and the terminal phase is certified with a
+polytope O of nominal errors (:mod:`rlmpc.sets.robust_terminal`): A_K O subseteq O for every
+closed loop A + B K of the envelope's interval enclosure, O subseteq R_e, K O subseteq R_u.
+The controller (:class:`~rlmpc.control.controller.RobustLMPC` given the
+:class:`NonlinearEnvelopeTube`) uses R_e as the nominal state box, R_u intersected with each
+sample's tightened box U(k) - w_ff(k) - K Z as the nominal input box (K O inside every one,
+checked), rows ``G e_bar_1 <= g`` with O's rows in every window, no relaxed QP, and the
+emergency law ``u_bar = K e_bar`` (the tube's gain, unsaturated on O). The QP's input box
+and O's rows are shrunk by twice the QP's re-check slack, so every plan the re-check
+accepts satisfies the unshrunk rows exactly, DAQP's tolerance included.
+
+    Theorem (terminal phase on the trajectory). Let e_bar(0) = e(0) be in O and the slip
+    of each wheel be in [i - delta, i + delta] at every sample, the reference in the
+    envelope. Whatever the fallback chain applies at step k (the QP's optimal plan, the
+    shifted plan after it passed the QP's feasibility check, or the emergency law),
+    e_bar(k+1) is in O and u_bar(k) in R_u intersected with the tightened box: by the rows
+    on e_bar_1 and the input rows (the first two), or by O's robust invariance and K O
+    inside the box (the third; A(k) + B(k) K lies in the interval enclosure). So for every
+    k, e_bar(k) in O subseteq R_e and u_bar(k) in R_u, the hypotheses of the certificate of
+    Z hold, and by induction e(k) - e_bar(k) in Z: e(k) in e_bar(k) + Z subseteq R_e + Z
+    subseteq E and w(k) = w_ff(k) + u_bar(k) + K (e(k) - e_bar(k)) in U, for every slip
+    sequence in the interval.
+
+This is recursive feasibility of the controller (an admissible input exists and is applied
+at every step) in the sense of Mayne, Seron and Rakovic (2005, Theorem 1) for the nominal
+system and of Mayne, Kerrigan, van Wyk and Falugi (2011) for the tube of the nonlinear
+system: the nominal stays in a set from which an admissible continuation is known, and the
+robot stays in its tube around it. It does not depend on the Laguerre span: the law that
+certifies the continuation, u_bar = K e_bar, is applied outside the QP (its emergency law),
+so the Laguerre plan need not contain it; the QP is then only a better choice inside the
+same certified set when it is feasible. Not proved: convergence of e_bar to 0, or that the
+QP is feasible at every e_bar in O (sampled: ``eight_feasibility`` in
+:mod:`rlmpc.studies.certified`). The statement rests on floating-point certificates: the
+facet checks of Z (tolerance 0), O's LP and vertex certificates (strict margin 1e-6 of R),
+and the vertex enumeration's rounding (1e-12 of the input box) in the check of K O.
 """
 
 from __future__ import annotations
