@@ -87,7 +87,7 @@ def test_the_controller_carries_r_and_o_and_no_relaxed_plan(eight: tuple) -> Non
     qp = controller.qp
     assert controller._planner.relaxed is None
     np.testing.assert_array_equal(qp.state_bounds[0], tube.region.error_lower)
-    normals, lower, upper = qp.first_state
+    normals, _, upper = qp.first_state
     np.testing.assert_array_equal(normals, tube.terminal.normals)
     assert np.all(upper < tube.terminal.offsets)  # shrunk by twice the re-check's slack
     assert np.all(tube.terminal.offsets - upper >= 2.0 * qp.feasibility_slack)
@@ -185,7 +185,7 @@ def test_from_outside_o_the_chain_still_applies_admissible_inputs(eight: tuple) 
 
 
 def test_the_certified_tube_type_is_checked(eight: tuple) -> None:  # type: ignore[type-arg]
-    problem, tube, _ = eight
+    _, tube, _ = eight
     assert isinstance(tube, NonlinearEnvelopeTube)
     summary = tube.summary()
     assert summary["certified_on"] == "nonlinear"
@@ -202,14 +202,14 @@ def test_the_export_carries_o_rows_and_replays_the_python_step(eight: tuple,
     exported step (built with make) replays the Python step's commands."""
     from rlmpc.export.codegen import export_controller
 
-    problem, tube, controller = eight
+    _, tube, controller = eight
     e0 = initial_errors(tube, 1, np.random.default_rng(4))[0]
     out = tmp_path / "eight"
     export_controller(controller, out, e0=e0, test_steps=200)
     source = (out / "src" / "rlmpc_controller.c").read_text()
     assert f".first_rows = {tube.terminal.size}" in source
     run = subprocess.run(["make", "-s", "-C", str(out), "check"], capture_output=True,
-                         text=True, timeout=600)
+                         text=True, timeout=600, check=False)
     assert run.returncode == 0, run.stdout + run.stderr
     found = re.search(r"worst (\S+) status_differs (\d+) source_differs (\d+)", run.stdout)
     assert found, run.stdout

@@ -91,8 +91,8 @@ from .envelope import (
 )
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
-from .nonlinear_tube import NonlinearEnvelopeTube, NonlinearTube
 from .native import NATIVE_STEP, NativeController, controller_spec
+from .nonlinear_tube import NonlinearEnvelopeTube, NonlinearTube
 from .qp import (
     Condensation,
     CondensedQP,

@@ -80,8 +80,8 @@ from ..sets.remainder import (
     remainder_bound,
 )
 from ..sets.robust_terminal import RobustTerminalSet, robust_admissible_set
-from ..sets.tube import InvarianceCheck, TubeTightening, check_invariance
 from ..sets.terminal import TerminalSet, maximal_admissible_set
+from ..sets.tube import InvarianceCheck, TubeTightening, check_invariance
 from ..sets.zonotope import Zonotope
 from .lqr import LinearQuadraticRegulator
 

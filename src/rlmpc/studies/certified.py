@@ -29,8 +29,8 @@ from importlib import resources
 import numpy as np
 
 from ..control.controller import PlanSource, RobustLMPC
-from ..control.lqr import LinearQuadraticRegulator
 from ..control.laguerre import LaguerreBasis
+from ..control.lqr import LinearQuadraticRegulator
 from ..control.nonlinear_tube import (
     CERTIFIED_REGION,
     CERTIFIED_SLIP_SPREAD,
@@ -45,9 +45,18 @@ from ..model.problem import TrackingProblem
 from ..sets.remainder import RemainderRegion
 from ..sets.robust_terminal import RobustTerminalSet
 
-__all__ = ["CampaignCounts", "FeasibilityCounts", "campaign", "certified_controller",
-           "certified_eight_controller", "eight_feasibility",
-           "eight_campaign", "eight_comparison", "eight_starts", "run_adversarial"]
+__all__ = [
+    "CampaignCounts",
+    "FeasibilityCounts",
+    "campaign",
+    "certified_controller",
+    "certified_eight_controller",
+    "eight_campaign",
+    "eight_comparison",
+    "eight_feasibility",
+    "eight_starts",
+    "run_adversarial",
+]
 
 EIGHT_SCENARIO = "certified_nonlinear_eight.toml"  # in rlmpc/scenarios, = the example file
 
