@@ -35,6 +35,13 @@ It is recomputed on the final rows twice: by one LP per row, and exactly on O's 
 a polytope is attained at a vertex). The LPs run in coordinates scaled by R's half-widths (rows
 normalised to ``g_i = 1``), so their tolerances are relative to the set's size.
 
+What it is for (the theorem in :mod:`rlmpc.control.nonlinear_tube`): the trajectory QP
+carries O's rows on its first predicted nominal state, and the controller's emergency law is
+``u_bar = K e_bar``, unsaturated on O; so whichever plan the controller applies, a nominal
+that starts in O stays in O, inside R, for every sample of a reference in the envelope.
+That is recursive feasibility of the controller without a terminal constraint inside the
+Laguerre span: the continuation that certifies it is the law K, applied outside the QP.
+
 O is empty when the interval is too wide for the terminal law to contract a box around 0
 (the offsets ``|G_i| A_rad r`` eat the levels), and it may fail to be finitely determined
 within the iteration bound: both are a one-line

@@ -55,6 +55,10 @@ argument needs the shifted candidate, which is infeasible at most vertices: see
 :func:`recursive_feasibility` tests the same condition directly on vertices of the QP's
 feasible polytope found by LPs in random directions (a sampled check, used by the tests to
 confirm the theorem and to show that without the rows on e_bar_1 it fails).
+
+Along a trajectory the nominal model changes with the sample, so the terminal set is robust
+over the speed envelope instead (:mod:`rlmpc.sets.robust_terminal`), and recursive
+feasibility rests on its invariance under the emergency law rather than on witnesses.
 """
 
 from __future__ import annotations
