@@ -334,8 +334,9 @@ def test_site_builds_strict(tmp_path):
          str(ROOT / "mkdocs.yml"), "--site-dir", str(site)],
         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert build.returncode == 0, build.stdout + build.stderr
-    from rlmpc.cli import _parser
     from rlmpc.studies.schema import scenario_json_schema
+
+    from rlmpc.cli import _parser
 
     cli = (site / "cli" / "index.html").read_text()
     for name in _parser()._subparsers._group_actions[0].choices:

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from rlmpc import paper_problem
-from rlmpc.control.controller import design_tube
 from rlmpc.control.envelope import (
     SpeedEnvelope,
     centre_regulator,
@@ -16,6 +15,7 @@ from rlmpc.control.envelope import (
     interval_enclosure,
 )
 from rlmpc.control.lqr import LinearQuadraticRegulator
+from rlmpc.control.robust import design_tube
 from rlmpc.errors import EmptyTightenedSetError, ParameterError, SetComputationError
 from rlmpc.model.error_model import ErrorModel
 from rlmpc.sets.mrpi import minimal_rpi_approximation

@@ -21,7 +21,8 @@ import pytest
 
 from rlmpc import NonlinearPlant, paper_problem
 from rlmpc.bench.runner import figure_eight_problem
-from rlmpc.control.controller import LMPC, RobustLMPC
+from rlmpc.control.controller import LMPC
+from rlmpc.control.robust import RobustLMPC
 from rlmpc.errors import ParameterError
 from rlmpc.export import board
 from rlmpc.export.codegen import export_controller

@@ -24,10 +24,10 @@ from rlmpc import (  # noqa: E402
     ControllerStateError,
     ParameterError,
     RobustLMPC,
+    limits,  # noqa: E402
     paper_problem,
     simulate,
 )
-from rlmpc import limits  # noqa: E402
 from rlmpc.errors import ScenarioError  # noqa: E402
 from rlmpc.robots.mujoco_robot import MujocoPlant, MujocoRobot  # noqa: E402
 from rlmpc.studies.scenario import load_scenario  # noqa: E402

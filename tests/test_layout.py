@@ -22,7 +22,6 @@ MAX_LINES = 650
 # module may join it.
 TOO_LONG_TODAY = frozenset({
     "studies/scenario.py",  # the scenario tables, their loader and the building of problems
-    "control/controller.py",  # the LMPC, the robust LMPC and the tube design
     "bench/runner.py",  # every benchmark and its report
     "bench/peers.py",  # the peer controllers the benchmarks compare with
 })

@@ -15,9 +15,11 @@ from hypothesis import strategies as st
 import rlmpc
 from rlmpc import LaguerreBasis, LinearPlant, NonlinearPlant, paper_problem, simulate
 from rlmpc.bench.runner import bench_scenarios, figure_eight_problem
-from rlmpc.control.controller import LMPC, ControlStep, PlanSource, RobustLMPC
+from rlmpc.control.controller import LMPC
 from rlmpc.control.native import NATIVE_STEP, NativeController, controller_spec
 from rlmpc.control.qp import QPStatus
+from rlmpc.control.robust import RobustLMPC
+from rlmpc.control.step import ControlStep, PlanSource
 
 pytestmark = pytest.mark.skipif(not NATIVE_STEP, reason="rlmpc._native.step was not built")
 

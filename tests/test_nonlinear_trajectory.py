@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rlmpc.control.controller import RobustLMPC, _certified_trajectory_rows
 from rlmpc.control.envelope import interval_enclosure
 from rlmpc.control.nonlinear_tube import NonlinearEnvelopeTube
 from rlmpc.control.qp import QPStatus
+from rlmpc.control.robust import RobustLMPC, _certified_trajectory_rows
 from rlmpc.errors import ParameterError, SetComputationError
 from rlmpc.sets.remainder import RemainderRegion
 from rlmpc.sets.robust_terminal import robust_admissible_set

@@ -16,9 +16,9 @@ import scipy.optimize
 
 from rlmpc.control.lqr import LinearQuadraticRegulator
 from rlmpc.control.nonlinear_tube import CERTIFIED_REGION, CERTIFIED_SLIP_SPREAD
+from rlmpc.control.robust import design_tube
 from rlmpc.model.error_model import pose_from_error, tracking_error
 from rlmpc.model.problem import paper_problem
-from rlmpc.control.controller import design_tube
 from rlmpc.sets.interval import Interval, cos, cosc, sin, sinc
 from rlmpc.sets.remainder import RemainderRegion, remainder_bound
 

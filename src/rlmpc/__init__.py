@@ -21,11 +21,13 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .control.controller import LMPC, ControlStep, PlanSource, RobustLMPC, design_tube
+from .control.controller import LMPC
 from .control.envelope import EnvelopeTube, design_envelope_tube
 from .control.laguerre import LaguerreBasis, laguerre_network
 from .control.lqr import LinearQuadraticRegulator, check_stabilisable
 from .control.qp import CondensedQP, QPSolution, QPStatus, TimeVaryingQP
+from .control.robust import RobustLMPC, design_tube
+from .control.step import ControlStep, PlanSource
 from .errors import (
     CampaignError,
     ControllerStateError,

@@ -175,7 +175,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _run_export(args: argparse.Namespace) -> int:
-    from .control.controller import LMPC, RobustLMPC
+    from .control.controller import LMPC
+    from .control.robust import RobustLMPC
     from .export.codegen import export_controller
 
     scenario = _scenario(args.scenario)

@@ -8,7 +8,7 @@ can time "measured error in, wheel command out" for all of them alike.
   parametrised CVXPY problem (DPP: compiled once, re-solved with new data), solved by the
   solver CVXPY picks, with our offline tube design and the tube law of Eq. (14).
 - :class:`CvxpyTimeVaryingRobustLMPC`: the same on a sampled trajectory: our
-  :class:`~rlmpc.control.controller.RobustLMPC` (envelope tube, per-sample maps and feedforward)
+  :class:`~rlmpc.control.robust.RobustLMPC` (envelope tube, per-sample maps and feedforward)
   whose planner solves each sample's QP window as a parametrised CVXPY problem.
 - :class:`QpsolversRobustLMPC`: our condensed QP (:class:`~rlmpc.control.qp.CondensedQP`) handed
   densely to ``qpsolvers`` each step (quadprog by default), same tube law.
@@ -19,7 +19,7 @@ can time "measured error in, wheel command out" for all of them alike.
 of a circle; on a sampled trajectory they refuse the problem (use
 :class:`CvxpyTimeVaryingRobustLMPC`).
 
-The two robust peers solve the same QP as :class:`~rlmpc.control.controller.RobustLMPC` and keep its
+The two robust peers solve the same QP as :class:`~rlmpc.control.robust.RobustLMPC` and keep its
 fallback chain (shifted plan, then emergency law), so on every step where all solvers reach
 the optimum their inputs agree to the solvers' tolerances (:func:`first_input_agreement`).
 
@@ -41,10 +41,12 @@ import scipy.linalg
 from numpy.typing import ArrayLike
 
 from .._checks import FloatArray
-from ..control.controller import ControlStep, PlanSource, RobustLMPC, _measured, _PlanFollower
+from ..control.fallback import PlanFollower
 from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
 from ..control.qp import CondensedQP, QPSolution, QPStatus, TimeVaryingQP, prediction_matrices
+from ..control.robust import RobustLMPC
+from ..control.step import ControlStep, PlanSource, measured_error
 from ..errors import DependencyError, ParameterError
 from ..model.error_model import pose_from_error
 from ..model.problem import TrackingProblem
@@ -74,9 +76,9 @@ def _require(module: str, user: str) -> Any:
 class _RobustPeer:
     """Our offline tube design and online tube law around a QP solved by another solver.
 
-    Subclasses set ``self._planner`` to a :class:`~rlmpc.control.controller._PlanFollower`
+    Subclasses set ``self._planner`` to a :class:`~rlmpc.control.fallback.PlanFollower`
     over their QP. ``step`` computes what
-    :meth:`RobustLMPC.step <rlmpc.control.controller.RobustLMPC.step>` does, in plain NumPy: ``u = u_bar + K (e - e_bar)`` (Eq. 14),
+    :meth:`RobustLMPC.step <rlmpc.control.robust.RobustLMPC.step>` does, in plain NumPy: ``u = u_bar + K (e - e_bar)`` (Eq. 14),
     ``e_bar+ = A e_bar + B u_bar`` (Eq. 15).
     """
 
@@ -100,7 +102,7 @@ class _RobustPeer:
         self._gain = self.lqr.k
         self._feedforward = problem.model.feedforward
         self.nominal = np.zeros(3)
-        self._planner: _PlanFollower
+        self._planner: PlanFollower
 
     @property
     def decision_variables(self) -> int:
@@ -113,12 +115,12 @@ class _RobustPeer:
 
     def reset(self, error: ArrayLike) -> None:
         """Start a run: e_bar = e(0)."""
-        self.nominal = _measured(error).copy()
+        self.nominal = measured_error(error).copy()
         self._planner.reset()
 
     def step(self, error: ArrayLike) -> ControlStep:
         """Wheel speeds for the measured error e; advances the nominal state."""
-        e = _measured(error)
+        e = measured_error(error)
         v, source, solution = self._planner.plan(self.nominal)
         status, iterations, solve_time = solution.status, solution.iterations, solution.solve_time
         u_bar = v if source is PlanSource.EMERGENCY else self._planner.first @ v
@@ -287,7 +289,7 @@ class CvxpyRobustLMPC(_RobustPeer):
         self.qp = _CvxpyNominalQP(cp, self.design)
         self.solver_name = self.qp.solver_name
         self.solve_options = self.qp.solve_options
-        self._planner = _PlanFollower(self.qp, self._gain, self.tube.feedback_lower[0],
+        self._planner = PlanFollower(self.qp, self._gain, self.tube.feedback_lower[0],
                                       self.tube.feedback_upper[0])
 
 
@@ -373,7 +375,7 @@ class _CvxpyWindowQP(_CvxpyQP):
 class CvxpyTimeVaryingRobustLMPC:
     """Robust LMPC on a sampled trajectory whose nominal QP windows are solved by CVXPY.
 
-    It is our :class:`~rlmpc.control.controller.RobustLMPC` for ``problem`` (envelope tube, one QP
+    It is our :class:`~rlmpc.control.robust.RobustLMPC` for ``problem`` (envelope tube, one QP
     window per sample, the per-sample maps ``e_bar+ = A(k) e_bar + B(k) u_bar`` and
     feedforward w_ff(k), the command guard) with the plain tube law (no re-anchoring, as
     the other peers) and one change: its planner solves window k with
@@ -523,7 +525,7 @@ class QpsolversRobustLMPC(_RobustPeer):
         super().__init__(problem, basis, epsilon)
         self.solver = solver
         self.qp = _QpsolversNominalQP(qpsolvers, self.design.qp, solver)
-        self._planner = _PlanFollower(self.qp, self._gain, self.tube.feedback_lower[0],
+        self._planner = PlanFollower(self.qp, self._gain, self.tube.feedback_lower[0],
                                       self.tube.feedback_upper[0])
 
 
@@ -659,7 +661,7 @@ class DoMpcTracker:
 
     def reset(self, error: ArrayLike) -> None:
         """Start a run at t = 0: initial guess = the measured pose and the feedforward."""
-        e = _measured(error)
+        e = measured_error(error)
         self._step_index = 0
         self._time = 0.0
         self.mpc.reset_history()
@@ -669,7 +671,7 @@ class DoMpcTracker:
 
     def step(self, error: ArrayLike) -> ControlStep:
         """Wheel speeds for the measured error e at t = k Ts; advances k."""
-        e = _measured(error)
+        e = measured_error(error)
         self._time = self._step_index * self.ts
         pose = pose_from_error(self._reference.pose(self._time), e)
         wheels = np.asarray(self.mpc.make_step(pose.reshape(3, 1)), dtype=np.float64).reshape(2)

@@ -51,11 +51,13 @@ import numpy as np
 
 from .._checks import FloatArray
 from ..affine import NATIVE
-from ..control.controller import LMPC, ControlStep, RobustLMPC, design_tube
+from ..control.controller import LMPC
 from ..control.envelope import design_envelope_tube
 from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
 from ..control.qp import CondensedQP, TimeVaryingQP
+from ..control.robust import RobustLMPC, design_tube
+from ..control.step import ControlStep
 from ..errors import ParameterError
 from ..model.paths import figure_eight_trajectory
 from ..model.plant import LinearPlant, draw_disturbances

@@ -31,7 +31,9 @@ from .._checks import FloatArray, check_positive, check_positive_int, show
 from ..errors import ControllerStateError, ParameterError, RlmpcError
 from ..model.estimation import SlipEstimator
 from ..model.problem import TrackingProblem, slip_disturbance_set
-from .controller import LMPC, ControlStep, RobustLMPC, _measured
+from .controller import LMPC
+from .robust import RobustLMPC
+from .step import ControlStep, measured_error
 
 __all__ = ["SlipAdaptiveController", "problem_with_slip"]
 
@@ -179,7 +181,7 @@ class SlipAdaptiveController:
         """Estimate from the last sample, re-design if the estimate moved, then step."""
         if not self._ready:
             raise ControllerStateError("call reset(e0) before the first step of a run")
-        e = _measured(error)  # typed errors for a bad measurement, before any state changes
+        e = measured_error(error)  # typed errors for a bad measurement, before any state changes
         # (the inner controller takes e as measured, without checking it again)
         k = self._k
         block = k - self._reference_start

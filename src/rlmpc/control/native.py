@@ -2,7 +2,7 @@
 exported controller (:mod:`rlmpc.export`).
 
 :func:`controller_spec` reads what :class:`~rlmpc.control.controller.LMPC` and
-:class:`~rlmpc.control.controller.RobustLMPC` built (their condensed QPs, fallback chains,
+:class:`~rlmpc.control.robust.RobustLMPC` built (their condensed QPs, fallback chains,
 output maps, guard and tube membership test) into a dict of float64 arrays and integers, in
 the layout ``src/rlmpc/_native/controller/rlmpc.h`` documents. Nothing is designed again:
 the C step runs on the very matrices the Python step multiplies, so both give the same
@@ -26,7 +26,9 @@ from .._checks import FloatArray
 from .qp import CondensedQP, TimeVaryingQP
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from .controller import LMPC, RobustLMPC, _PlanFollower
+    from .controller import LMPC
+    from .fallback import PlanFollower
+    from .robust import RobustLMPC
 
 try:
     from .._native import step as _step
@@ -108,7 +110,7 @@ def qp_spec(qp: CondensedQP) -> Spec:
     return spec
 
 
-def _follower_spec(follower: _PlanFollower) -> Spec:
+def _follower_spec(follower: PlanFollower) -> Spec:
     return {
         "qp": qp_spec(follower.qp),  # type: ignore[arg-type]
         "relaxed": None if follower.relaxed is None else qp_spec(

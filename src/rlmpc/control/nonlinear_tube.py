@@ -28,7 +28,7 @@ Along a trajectory (:func:`design_nonlinear_envelope_tube`) Z is certified for e
 reference (v_r, omega_r) of a speed envelope, and the terminal phase is certified with a
 polytope O of nominal errors (:mod:`rlmpc.sets.robust_terminal`): A_K O subseteq O for every
 closed loop A + B K of the envelope's interval enclosure, O subseteq R_e, K O subseteq R_u.
-The controller (:class:`~rlmpc.control.controller.RobustLMPC` given the
+The controller (:class:`~rlmpc.control.robust.RobustLMPC` given the
 :class:`NonlinearEnvelopeTube`) uses R_e as the nominal state box, R_u intersected with each
 sample's tightened box U(k) - w_ff(k) - K Z as the nominal input box (K O inside every one,
 checked), rows ``G e_bar_1 <= g`` with O's rows in every window, no relaxed QP, and the

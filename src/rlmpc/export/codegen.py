@@ -33,8 +33,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..control.controller import GUARD_TOLERANCE, LMPC, ControlStep, RobustLMPC
+from ..control.controller import LMPC
 from ..control.native import Spec, controller_spec
+from ..control.robust import RobustLMPC
+from ..control.step import GUARD_TOLERANCE, ControlStep
 from ..errors import ParameterError
 
 __all__ = ["FLOAT_PRIMAL_TOLERANCE", "Precision", "TestVectors", "export_controller",

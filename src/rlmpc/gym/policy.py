@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import limits
 from .._checks import FloatArray, show
-from ..control.controller import ControlStep
+from ..control.step import ControlStep
 from ..errors import ParameterError, ShapeError
 
 __all__ = ["ControllerPolicy", "Evaluation", "evaluate"]

@@ -59,9 +59,11 @@ from numpy.typing import ArrayLike
 from .. import limits as _limits
 from .._checks import FloatArray, as_vector, check_finite_scalar, show
 from ..control.adaptive import SlipAdaptiveController
-from ..control.controller import LMPC, ControlStep, PlanSource, RobustLMPC
+from ..control.controller import LMPC
 from ..control.envelope import centre_regulator, design_envelope_tube, profile_limits
 from ..control.qp import QPStatus
+from ..control.robust import RobustLMPC
+from ..control.step import ControlStep, PlanSource
 from ..errors import ParameterError, PathError, RlmpcError
 from ..model.error_model import tracking_error
 from ..model.paths import timed_trajectory, waypoint_trajectory

@@ -36,7 +36,7 @@ import numpy as np
 
 from .._checks import FloatArray
 from ..control.adaptive import SlipAdaptiveController
-from ..control.controller import RobustLMPC
+from ..control.robust import RobustLMPC
 from ..errors import DamagedStoreError, ParameterError
 from ..model.problem import TrackingProblem
 from ..sets.zonotope import Zonotope

@@ -28,7 +28,6 @@ from importlib import resources
 
 import numpy as np
 
-from ..control.controller import PlanSource, RobustLMPC
 from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
 from ..control.nonlinear_tube import (
@@ -40,6 +39,8 @@ from ..control.nonlinear_tube import (
     design_nonlinear_tube,
 )
 from ..control.qp import QPStatus
+from ..control.robust import RobustLMPC
+from ..control.step import PlanSource
 from ..model.error_model import pose_from_error, tracking_error
 from ..model.problem import TrackingProblem
 from ..sets.remainder import RemainderRegion

@@ -40,7 +40,7 @@ from .._checks import (
     show,
 )
 from ..control.adaptive import SlipAdaptiveController
-from ..control.controller import LMPC, RobustLMPC, Verification
+from ..control.controller import LMPC
 from ..control.envelope import EnvelopeTube, SpeedEnvelope, centre_regulator
 from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
@@ -51,6 +51,7 @@ from ..control.nonlinear_tube import (
     design_nonlinear_envelope_tube,
     design_nonlinear_tube,
 )
+from ..control.robust import RobustLMPC, Verification
 from ..errors import ParameterError
 from ..model.estimation import SlipEstimator
 from ..model.plant import (
@@ -108,7 +109,7 @@ class ExperimentConfig:
         forgetting, redesign_step: the estimator's forgetting factor and the slip
             resolution of the designs.
         tube_model: the model the robust controllers' tube is certified on: "linear" (the
-            error model with d in D, :func:`~rlmpc.control.controller.design_tube`) or
+            error model with d in D, :func:`~rlmpc.control.robust.design_tube`) or
             "nonlinear" (the slipping robot with slip in ``[i - slip_spread, i +
             slip_spread]``, :func:`~rlmpc.control.nonlinear_tube.design_nonlinear_tube` on
             a circle, :func:`~rlmpc.control.nonlinear_tube.design_nonlinear_envelope_tube`

@@ -18,7 +18,8 @@ from numpy.typing import ArrayLike
 
 from .. import limits
 from .._checks import FloatArray, show
-from ..control.controller import ControlStep, LinearRun
+from ..control.controller import LinearRun
+from ..control.step import ControlStep
 from ..errors import ParameterError
 from ..model.error_model import pose_from_error
 from ..model.plant import LinearPlant

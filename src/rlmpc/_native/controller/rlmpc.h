@@ -54,7 +54,7 @@ enum rlmpc_qp_status {
     RLMPC_NUMERICAL_FAILURE = 3
 };
 
-/* Where the applied input came from (rlmpc.control.controller.PlanSource). */
+/* Where the applied input came from (rlmpc.control.step.PlanSource). */
 enum rlmpc_plan_source {
     RLMPC_FROM_PLAN = 0,
     RLMPC_SHIFTED = 1,
@@ -126,7 +126,7 @@ typedef struct {
     const c_float *slack;        /* windows */
 } rlmpc_qp_data;
 
-/* A QP and the fallback chain around it (rlmpc.control.controller._PlanFollower). */
+/* A QP and the fallback chain around it (rlmpc.control.fallback.PlanFollower). */
 typedef struct {
     const rlmpc_qp_data *qp;
     const rlmpc_qp_data *relaxed;   /* the QP without state rows, or NULL */
@@ -235,7 +235,7 @@ typedef struct {
     int ready;
 } rlmpc_workspace;
 
-/* What one step returns (rlmpc.control.controller.ControlStep). */
+/* What one step returns (rlmpc.control.step.ControlStep). */
 typedef struct {
     c_float outputs[RLMPC_MAX_OUTPUTS]; /* [w; u] or [w; u; u_bar; e_bar+] */
     int status;      /* enum rlmpc_qp_status of this step's QP */
