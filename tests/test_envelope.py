@@ -12,12 +12,12 @@ from rlmpc.control.envelope import (
     centre_regulator,
     check_envelope_vertices,
     design_envelope_tube,
-    interval_enclosure,
 )
 from rlmpc.control.lqr import LinearQuadraticRegulator
 from rlmpc.control.robust import design_tube
 from rlmpc.errors import EmptyTightenedSetError, ParameterError, SetComputationError
 from rlmpc.model.error_model import ErrorModel
+from rlmpc.model.interval_model import interval_enclosure
 from rlmpc.sets.mrpi import minimal_rpi_approximation
 from rlmpc.sets.tube import check_invariance
 

@@ -51,7 +51,6 @@ LEVEL = {name: level for level, names in enumerate(LAYERS) for name in names}
 UPWARD_TODAY = frozenset({
     ("model/plant.py", "sets.zonotope"),  # a linear plant draws its disturbances in D
     ("model/problem.py", "sets.zonotope"),  # the problem holds D, E and U as zonotopes
-    ("sets/remainder.py", "control.envelope"),  # envelope_cells: interval_enclosure
 })
 
 

@@ -12,11 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rlmpc.control.envelope import interval_enclosure
 from rlmpc.control.nonlinear_tube import NonlinearEnvelopeTube
 from rlmpc.control.qp import QPStatus
 from rlmpc.control.robust import RobustLMPC, _certified_trajectory_rows
 from rlmpc.errors import ParameterError, SetComputationError
+from rlmpc.model.interval_model import interval_enclosure
 from rlmpc.sets.remainder import RemainderRegion
 from rlmpc.sets.robust_terminal import robust_admissible_set
 from rlmpc.studies.certified import (

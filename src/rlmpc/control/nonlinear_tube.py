@@ -354,17 +354,14 @@ def design_nonlinear_envelope_tube(problem: TrackingProblem, envelope: object,
     the room R leaves in E or U(k) - w_ff(k) along the problem's reference, or when the
     iteration does not settle.
     """
+    from ..model.interval_model import interval_enclosure
     from ..sets.remainder import (
         DEFAULT_ENVELOPE_CELLS,
         DEFAULT_ENVELOPE_SUBDIVISIONS,
         envelope_cells,
         envelope_remainder_bound,
     )
-    from .envelope import (
-        EnvelopeTube,
-        check_envelope_vertices,
-        interval_enclosure,
-    )
+    from .envelope import EnvelopeTube, check_envelope_vertices
     if problem.wheel_step_limit is not None:
         raise ParameterError(
             "the certified nonlinear tube does not bound wheel steps yet; drop "

@@ -59,6 +59,7 @@ from numpy.typing import ArrayLike
 from .._checks import FloatArray, as_vector, show
 from ..errors import ParameterError
 from ..model.error_model import ErrorModel
+from ..model.interval_model import interval_enclosure
 from .interval import Interval, cos, cosc, cosc_derivative, sin, sinc, sinc_derivative
 from .zonotope import Zonotope
 
@@ -378,9 +379,8 @@ class EnvelopeCells:
 def envelope_cells(model: ErrorModel, envelope: object,
                    cells: tuple[int, int] = DEFAULT_ENVELOPE_CELLS) -> EnvelopeCells:
     """Split the envelope's (v_r, omega_r) box into ``cells`` and enclose A, B, w_ff on each
-    (:func:`rlmpc.control.envelope.interval_enclosure`: exact corners under Euler, a grid
+    (:func:`rlmpc.model.interval_model.interval_enclosure`: exact corners under Euler, a grid
     with the matrix exponential's Lipschitz padding under ZOH)."""
-    from ..control.envelope import interval_enclosure
     from ..model.reference import SpeedEnvelope
     (v_low, v_high), (w_low, w_high) = envelope.speed, envelope.turn_rate  # type: ignore
     n_v, n_w = (int(c) for c in cells)

@@ -2,7 +2,7 @@
 
 Along a trajectory the nominal under the tube's gain K obeys ``e+ = A_K(k) e`` with
 ``A_K(k) = A(k) + B(k) K``, and every such closed loop lies in the entrywise interval
-``A_mid +- A_rad`` of the envelope (:meth:`rlmpc.control.envelope.IntervalModel.closed_loop`).
+``A_mid +- A_rad`` of the envelope (:meth:`rlmpc.model.interval_model.IntervalModel.closed_loop`).
 This module computes a polytope ``O = {e : G e <= g}`` with
 
 .. math:: A O \\subseteq O \\;\\; \\forall A \\in [A_{mid} - A_{rad}, A_{mid} + A_{rad}],
