@@ -155,6 +155,18 @@ def _parser() -> argparse.ArgumentParser:
                        help="timed steps per entry (default: 2000; --quick: 120)")
     bench.add_argument("--seed", type=_integer, default=0,
                        help="disturbance seed (default: %(default)s)")
+    bench.add_argument("--embedded", action="store_true",
+                       help="instead: our exported step against TinyMPC and CVXPYgen (from "
+                            "Python, their generated code in C loops, on the emulated "
+                            "Cortex-M4F); each peer in its own virtual environment")
+    bench.add_argument("--tinympc-venv", type=Path, default=None,
+                       help="with --embedded: TinyMPC's virtual environment "
+                            "(default: build/venv-tinympc)")
+    bench.add_argument("--cvxpygen-venv", type=Path, default=None,
+                       help="with --embedded: CVXPYgen's virtual environment "
+                            "(default: build/venv-cvxpygen)")
+    bench.add_argument("--no-board", action="store_true",
+                       help="with --embedded: skip the emulated Cortex-M4F")
     export = commands.add_parser(
         "export", help="write a scenario's designed controller as self-contained C99",
         description="Design the scenario's robust LMPC (or LMPC) and write it into --out as C99: "
@@ -360,6 +372,35 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_embedded_bench(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from .bench.embedded.benchmark import QUICK_EMBEDDED, EmbeddedConfig
+    from .bench.runner import run_embedded, write_embedded
+
+    if args.steps is not None or args.no_peers:
+        raise ParameterError("--steps and --no-peers do not apply to --embedded (its entries "
+                             "replay the paper's 160 steps; a missing peer is reported)")
+    if not 0 <= args.seed <= limits.MAX_SEED:
+        raise ParameterError(f"--seed must be an integer in [0, 2**64 - 1], got {args.seed}")
+    config = QUICK_EMBEDDED if args.quick else EmbeddedConfig()
+    config = replace(config, seed=args.seed, board=not args.no_board,
+                     tinympc_venv=args.tinympc_venv, cvxpygen_venv=args.cvxpygen_venv)
+    content = run_embedded(config)
+    written = write_embedded(content, args.out)
+    for t in content["embedded"]["targets"]:
+        verdict = "-" if t["met"] is None else ("met" if t["met"] else "MISSED")
+        value = "-" if t["measured"] is None else f"{t['measured']:,.2f}"
+        print(f"{t['target']:<62} {value:>10} {t['bound']:>6}  {verdict}")
+    for name, entry in content["embedded"]["host"].items():
+        if "missing" in entry:
+            print(f"missing: {name}: {entry['missing']}")
+    print("wrote:")
+    for path in written:
+        print(f"  {path}")
+    return 0
+
+
 def _run_bench(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -368,6 +409,8 @@ def _run_bench(args: argparse.Namespace) -> int:
     from .bench.runner import QUICK, BenchConfig, run_benchmark, total_progress, write_benchmark
 
     _check_count(args.steps, "--steps", limits.MAX_STEPS)
+    if args.embedded:
+        return _run_embedded_bench(args)
     config = QUICK if args.quick else BenchConfig()
     if args.steps is not None:
         config = replace(config, steps=args.steps, peer_steps=args.steps)

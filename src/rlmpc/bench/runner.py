@@ -795,9 +795,40 @@ def markdown(content: dict[str, Any]) -> str:
 def write_benchmark(content: dict[str, Any], out: Path) -> list[Path]:
     """Write bench.json and bench.md into ``out``: both are written to temporary files
     first and renamed into place only when both exist."""
-    out = Path(out)
+    return _write_files({"bench.json": json.dumps(content, indent=2) + "\n",
+                         "bench.md": markdown(content)}, Path(out))
+
+
+def run_embedded(config: Any = None) -> dict[str, Any]:
+    """``rlmpc bench --embedded``: the machine, the versions and
+    :func:`~rlmpc.bench.embedded.benchmark.run_embedded_benchmark`'s figures."""
+    from .embedded.benchmark import run_embedded_benchmark
+
+    with _single_threaded_blas():
+        embedded = run_embedded_benchmark(config)
+    return {"machine": _machine(), "versions": _versions(), "embedded": embedded}
+
+
+def write_embedded(content: dict[str, Any], out: Path) -> list[Path]:
+    """Write :func:`run_embedded`'s content as bench.json and bench.md into ``out``."""
+    from .embedded.benchmark import embedded_markdown
+
+    machine = content["machine"]
+    versions = ", ".join(f"{k} {v}" for k, v in content["versions"].items() if v)
+    text = "\n".join([
+        "# rlmpc benchmark: embedded", "",
+        (f"Machine: {machine['processor']}, {machine['cores']} cores, Python "
+         f"{machine['python']}. Step times in microseconds, the median over the 160 steps of "
+         "each step's fastest repeat; ratios are within this run."), "",
+        embedded_markdown(content["embedded"]), f"Versions: {versions}.", ""])
+    return _write_files({"bench.json": json.dumps(content, indent=2) + "\n",
+                         "bench.md": text}, Path(out))
+
+
+def _write_files(texts: dict[str, str], out: Path) -> list[Path]:
+    """Write ``texts`` (file name -> text) into ``out``, each to a temporary file first,
+    renamed into place only when all exist."""
     out.mkdir(parents=True, exist_ok=True)
-    texts = {"bench.json": json.dumps(content, indent=2) + "\n", "bench.md": markdown(content)}
     staged: dict[str, str] = {}
     try:
         for name, text in texts.items():
