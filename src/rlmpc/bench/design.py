@@ -1,0 +1,88 @@
+"""The offline design's wall time: on the circle (LQR, tube, condensing) and on a sampled
+trajectory (the envelope tube, one window, the whole construction)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from ..control.controller import RobustLMPC, design_tube
+from ..control.envelope import design_envelope_tube
+from ..control.laguerre import LaguerreBasis
+from ..control.lqr import LinearQuadraticRegulator
+from ..control.qp import CondensedQP, TimeVaryingQP
+from ..model.problem import TrackingProblem
+from .scenarios import reference_samples
+
+__all__ = ["design_times", "envelope_design_times", "median_time"]
+
+def median_time(function: Callable[[], Any], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
+def design_times(problem: TrackingProblem, repeats: int) -> dict[str, float]:
+    """Median wall time of the offline design and of its parts, in ms."""
+    basis = LaguerreBasis()
+    a, b = problem.model.matrices
+    RobustLMPC(problem)  # imports and caches outside the timing
+    lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
+    tube = design_tube(problem, lqr, basis.horizon)
+
+    def condense() -> CondensedQP:
+        return CondensedQP(a, b, problem.q, problem.r, lqr.p, basis,
+                           (tube.error_lower, tube.error_upper),
+                           (tube.feedback_lower, tube.feedback_upper))
+
+    return {
+        "total_ms": 1e3 * median_time(lambda: RobustLMPC(problem), repeats),
+        "lqr_ms": 1e3 * median_time(
+            lambda: LinearQuadraticRegulator(a, b, problem.q, problem.r), repeats),
+        "tube_ms": 1e3 * median_time(lambda: design_tube(problem, lqr, basis.horizon),
+                                      repeats),
+        "condensing_ms": 1e3 * median_time(condense, repeats),
+        "total_with_facet_verification_ms": 1e3 * median_time(
+            lambda: RobustLMPC(problem, verification="facets"), repeats),
+    }
+
+
+def envelope_design_times(problem: TrackingProblem, repeats: int) -> dict[str, Any]:
+    """Median wall time, in ms, of the offline design on a sampled trajectory: the envelope
+    tube alone (K at the envelope's centre, Z for every reference inside it, the
+    tightening), one QP window's condensing, and the whole ``RobustLMPC(problem)`` (which
+    condenses the first window of its four QPs: tightened and untightened, each with its
+    relaxed twin; the others are condensed when their sample is planned for)."""
+    basis = LaguerreBasis()
+    steps = basis.horizon
+    controller = RobustLMPC(problem)  # imports and caches outside the timing
+    tube, lqr = controller.tube, controller.lqr
+    windows = reference_samples(problem)
+    # Invariant: a time-varying problem's tube is an envelope tube over the reference and
+    # its horizon extension (what RobustLMPC designs).
+    envelope = tube.envelope  # type: ignore[union-attr]
+    a, b = problem.model.matrices_along(0, windows + steps)
+
+    def envelope_tube() -> Any:
+        return design_envelope_tube(problem, envelope, lqr, steps, samples=windows + steps)
+
+    qp = controller.qp
+    assert isinstance(qp, TimeVaryingQP)  # a time-varying problem's planner
+    return {
+        "envelope_tube_ms": 1e3 * median_time(envelope_tube, repeats),
+        "window_condensing_us": 1e6 * median_time(lambda: qp.window_layout(windows // 2),
+                                                   repeats),
+        "controller_ms": 1e3 * median_time(lambda: RobustLMPC(problem), repeats),
+        "windows": windows,
+        "envelope": {"speed": list(envelope.speed), "turn_rate": list(envelope.turn_rate)},
+        "note": "envelope_tube_ms is design_envelope_tube alone; controller_ms is the whole "
+                "RobustLMPC construction (sampled model, envelope tube, the first window of "
+                "each of its 4 QPs); window_condensing_us is one window's condensing and "
+                "layout in Python (the native step does it in C at the step)",
+    }

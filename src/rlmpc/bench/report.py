@@ -1,0 +1,124 @@
+"""``bench.md`` and the writing of ``bench.json`` and ``bench.md``, for the whole benchmark and
+for ``--embedded``."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from .entries import PEERS
+
+__all__ = ["markdown", "write_benchmark", "write_embedded"]
+
+def _us(seconds: float) -> str:
+    return f"{1e6 * seconds:,.1f}"
+
+
+def markdown(content: dict[str, Any]) -> str:
+    """bench.md: the tables of ``content``."""
+    machine = content["machine"]
+    lines = [
+        "# rlmpc benchmark", "",
+        (f"Machine: {machine['processor']}, {machine['cores']} cores, Python "
+        f"{machine['python']}; C kernels: {'yes' if machine['native_kernels'] else 'no'}. "
+        "Step times are the controller step alone (error in, wheel command out), in "
+        "microseconds; ratios are within this run."), "",
+    ]
+    for name, scenario in content["scenarios"].items():
+        lines += [f"## Scenario `{name}`: {scenario['description']}", "",
+                  ("| controller | variables | median | p99 | max | mean | inside solver "
+                  "(median) | mean QP iter. | active share | median / ours |"),
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        ours = scenario["entries"]["robust_lmpc"]["median_s"]
+        for entry_name, e in scenario["entries"].items():
+            iterations = "-" if e["mean_qp_iterations"] is None else f"{e['mean_qp_iterations']:.2f}"
+            share = "-" if e["active_set_share"] is None else f"{100 * e['active_set_share']:.0f} %"
+            inside = ("-" if e["solver_reported_median_s"] is None
+                      else _us(e["solver_reported_median_s"]))
+            lines.append(f"| {entry_name} | {e['decision_variables']} | {_us(e['median_s'])} | "
+                         f"{_us(e['p99_s'])} | {_us(e['max_s'])} | {_us(e['mean_s'])} | "
+                         f"{inside} | {iterations} | {share} | {e['median_s'] / ours:,.2f} |")
+        agreement = scenario.get("first_input_agreement", {})
+        for peer, a in agreement.items():
+            if a["same_problem"]:
+                lines.append(f"\nFirst input of {peer} vs ours: max |du| = "
+                             f"{a['max_abs_difference']:.2e} rad/s over {a['steps']} steps "
+                             f"({'agrees' if a['agrees'] else 'DOES NOT agree'} to 1e-6).")
+        missing = [peer for peer in PEERS if agreement and peer not in scenario["entries"]]
+        if missing:
+            lines.append(f"\nNot run here: {', '.join(missing)} (they predict with a constant "
+                         "model and feedforward; only CVXPY solves the time-varying windows).")
+        paper_ratio = scenario["ratios"]["paper_over_ours"]["value"]
+        lines += ["", f"Paper's 0.052 s / our median: {paper_ratio:,.0f}x (cross-machine).", ""]
+    design, simulation = content["design"], content["simulation"]
+    eight = content["design_figure_eight"]
+    lines += ["## Offline design and closed-loop throughput", "",
+              (f"- design (K, Z with its certificate, tightening, condensing): "
+              f"{design['total_ms']:.2f} ms (LQR {design['lqr_ms']:.2f}, tube "
+              f"{design['tube_ms']:.2f}, condensing {design['condensing_ms']:.2f}); with the "
+              f"exhaustive facet check of Z: {design['total_with_facet_verification_ms']:.2f} ms"),
+              (f"- figure_eight ({eight['windows']} samples, envelope v in "
+              f"[{eight['envelope']['speed'][0]:.3f}, {eight['envelope']['speed'][1]:.3f}] m/s, "
+              f"omega in [{eight['envelope']['turn_rate'][0]:.3f}, "
+              f"{eight['envelope']['turn_rate'][1]:.3f}] rad/s): envelope tube design "
+              f"{eight['envelope_tube_ms']:.2f} ms, one window condensed in Python "
+              f"{eight['window_condensing_us']:.0f} us; the whole RobustLMPC construction "
+              f"{eight['controller_ms']:.2f} ms"),
+              (f"- closed-loop robust LMPC on the linear plant, plant and recording included: "
+              f"{simulation['steps_per_s_median']:,.0f} steps/s with the tube gauge of every "
+              f"sample, {simulation['steps_per_s_median_without_tube_gauge']:,.0f} steps/s "
+              f"without (median of 3 runs of {simulation['steps']} steps)"), "",
+              "## Targets", "", "| target | measured | bound | met |", "|---|---|---|---|"]
+    for t in content["targets"]:
+        value = "-" if t["measured"] is None else f"{t['measured']:,.2f}"
+        lines.append(f"| {t['target']} | {value} | {t['bound']} | "
+                     f"{'-' if t['met'] is None else ('yes' if t['met'] else 'NO')} |")
+    versions = ", ".join(f"{k} {v}" for k, v in content["versions"].items() if v)
+    lines += ["", f"Versions: {versions}.", ""]
+    return "\n".join(lines)
+
+
+def write_benchmark(content: dict[str, Any], out: Path) -> list[Path]:
+    """Write bench.json and bench.md into ``out``: both are written to temporary files
+    first and renamed into place only when both exist."""
+    return _write_files({"bench.json": json.dumps(content, indent=2) + "\n",
+                         "bench.md": markdown(content)}, Path(out))
+
+
+def write_embedded(content: dict[str, Any], out: Path) -> list[Path]:
+    """Write :func:`run_embedded`'s content as bench.json and bench.md into ``out``."""
+    from .embedded.benchmark import embedded_markdown
+
+    machine = content["machine"]
+    versions = ", ".join(f"{k} {v}" for k, v in content["versions"].items() if v)
+    text = "\n".join([
+        "# rlmpc benchmark: embedded", "",
+        (f"Machine: {machine['processor']}, {machine['cores']} cores, Python "
+         f"{machine['python']}. Step times in microseconds, the median over the 160 steps of "
+         "each step's fastest repeat; ratios are within this run."), "",
+        embedded_markdown(content["embedded"]), f"Versions: {versions}.", ""])
+    return _write_files({"bench.json": json.dumps(content, indent=2) + "\n",
+                         "bench.md": text}, Path(out))
+
+
+def _write_files(texts: dict[str, str], out: Path) -> list[Path]:
+    """Write ``texts`` (file name -> text) into ``out``, each to a temporary file first,
+    renamed into place only when all exist."""
+    out.mkdir(parents=True, exist_ok=True)
+    staged: dict[str, str] = {}
+    try:
+        for name, text in texts.items():
+            handle, staged[name] = tempfile.mkstemp(prefix=f".{name}.", dir=out)
+            with os.fdopen(handle, "w") as stream:
+                stream.write(text)
+        written = []
+        for name, temporary in staged.items():
+            os.replace(temporary, out / name)
+            written.append(out / name)
+        return written
+    finally:
+        for temporary in staged.values():
+            Path(temporary).unlink(missing_ok=True)
