@@ -12,6 +12,7 @@ from .._checks import FloatArray
 
 __all__ = ["first_input_agreement"]
 
+
 def first_input_agreement(ours: Any, peer: Any, errors: Sequence[ArrayLike] | FloatArray
                           ) -> float:
     """max over the steps of |u_ours - u_peer| and |u_bar_ours - u_bar_peer|, in rad/s.

@@ -8,6 +8,7 @@ from ..errors import ParameterError
 
 __all__ = ["BenchConfig", "QUICK"]
 
+
 @dataclass(frozen=True)
 class BenchConfig:
     """How much to measure.

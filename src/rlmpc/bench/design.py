@@ -19,6 +19,7 @@ from .scenarios import reference_samples
 
 __all__ = ["design_times", "envelope_design_times", "median_time"]
 
+
 def median_time(function: Callable[[], Any], repeats: int) -> float:
     times = []
     for _ in range(repeats):

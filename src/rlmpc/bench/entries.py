@@ -25,14 +25,8 @@ OURS = ("robust_lmpc", "lmpc", "mpc", "tube_mpc", "robust_lmpc_estimating",
 
 
 PEERS = ("cvxpy_robust_lmpc", "qpsolvers_quadprog_robust_lmpc", "do_mpc_nmpc")
-
-
 TRAJECTORY_PEERS = ("cvxpy_robust_lmpc",)  # the peers that solve a time-varying problem
-
-
 FLOOR = ("daqp_call", "daqp_inside")
-
-
 DESCRIPTIONS = {
     "robust_lmpc": "ours: tube LMPC, Laguerre a = 0.9, N = [2, 2]",
     "lmpc": "ours: LMPC, no tube",

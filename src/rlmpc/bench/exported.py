@@ -11,6 +11,7 @@ from ..model.problem import TrackingProblem
 
 __all__ = ["exported_step"]
 
+
 def exported_step(problem: TrackingProblem, repeats: int) -> dict[str, Any]:
     """The exported robust LMPC (double) timed in a C loop on the host: its test program
     replays the paper's closed loop ``repeats`` times; mean time per step. Reported as

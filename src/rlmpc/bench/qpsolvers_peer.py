@@ -17,6 +17,7 @@ from .robust_peer import RobustPeer, require_optional
 
 __all__ = ["QpsolversRobustLMPC"]
 
+
 class _QpsolversNominalQP:
     """Our condensed QP, handed to ``qpsolvers`` densely each step.
 

@@ -13,6 +13,7 @@ from .entries import PEERS
 
 __all__ = ["markdown", "write_benchmark", "write_embedded"]
 
+
 def _us(seconds: float) -> str:
     return f"{1e6 * seconds:,.1f}"
 

@@ -19,6 +19,7 @@ from ..sets.tube import TubeTightening
 
 __all__ = ["RobustPeer", "require_optional"]
 
+
 def require_optional(module: str, user: str) -> Any:
     """Import an optional package, or say how to install it."""
     try:

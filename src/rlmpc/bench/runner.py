@@ -71,6 +71,7 @@ __all__ = [
     "write_embedded",
 ]
 
+
 def _versions() -> dict[str, str | None]:
     names = ("numpy", "scipy", "daqp", "cvxpy", "osqp", "clarabel", "qpsolvers", "quadprog",
              "do-mpc", "casadi", "threadpoolctl")

@@ -26,11 +26,7 @@ __all__ = [
 ]
 
 PAPER_STEP_TIME = 0.052  # s, robust LMPC per step in the paper (MATLAB + MPT3)
-
-
 FIGURE_EIGHT = (6.0, 60.0, 0.2)  # size (m), period (s), Ts (s): 300 samples, one lap
-
-
 PAPER_E0 = (-0.10, -0.20, -0.20)  # the paper's initial error
 
 

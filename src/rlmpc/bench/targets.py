@@ -6,6 +6,7 @@ from typing import Any
 
 __all__ = ["targets"]
 
+
 def targets(content: dict[str, Any]) -> list[dict[str, Any]]:
     """Each row: what, measured, and a bound (``<=`` / ``>=``) or None for a figure that is
     only reported (its ``met`` is None)."""

@@ -14,6 +14,7 @@ from ..studies.simulation import simulate
 
 __all__ = ["throughput"]
 
+
 def throughput(problem: TrackingProblem, steps: int, seed: int) -> dict[str, Any]:
     """Closed-loop robust LMPC on the linear plant, plant and recording included."""
     controller = RobustLMPC(problem)
