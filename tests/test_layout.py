@@ -22,8 +22,6 @@ MAX_LINES = 650
 # module may join it.
 TOO_LONG_TODAY = frozenset({
     "studies/scenario.py",  # the scenario tables, their loader and the building of problems
-    "bench/runner.py",  # every benchmark and its report
-    "bench/peers.py",  # the peer controllers the benchmarks compare with
 })
 
 # The layers from the bottom up, as today's imports order them: a module imports from its
