@@ -1,0 +1,161 @@
+"""The rules of a scenario that span keys, checked on the validated
+:class:`~rlmpc.studies.scenario.Scenario`: what the JSON Schema cannot express.
+
+Each refusal is a :class:`~rlmpc.studies.messages.ScenarioRuleError` naming its rule of
+:data:`~rlmpc.studies.schema.LOADER_ONLY_RULES` (``initial_error_box``, ``slip_range``,
+``nonlinear_tube``, ``buildable``). Most are checked by building what a run builds (cheap:
+no tube is designed here, but for a nonlinear tube's region).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..control.nonlinear_tube import region_refusal
+from ..errors import ParameterError
+from ..sets.remainder import RemainderRegion
+from .build import decision_variables, reference_samples, window_refusal
+from .experiment import CONTROLLERS
+from .messages import ScenarioRuleError, show_value
+
+if TYPE_CHECKING:
+    from .scenario import Scenario
+
+__all__ = ["check_consistent", "check_nonlinear_tube"]
+
+# The keys that build the reference, beside the slip spread of D from slip.
+_REFERENCE_KEYS = ("path_seed", "max_speed", "figure_eight_period", "envelope_margin")
+
+
+def check_nonlinear_tube(scenario: Scenario, source: str) -> None:
+    """What ``tube.model = "nonlinear"`` needs, before any tube is designed: a circle, no
+    wheel-step limit, no slip estimation, and a region inside E and U's feedback range.
+
+    One function, so that a rule lifted (e.g. trajectories) is lifted here alone."""
+    if scenario.tube_model != "nonlinear":
+        return
+    head = f'{source}: tube.model = "nonlinear"'
+
+    def refuse(message: str) -> ScenarioRuleError:
+        return ScenarioRuleError(message, "nonlinear_tube")
+
+    if scenario.reference_kind != "circle":
+        raise refuse(f"{head} is certified on a circle, not on reference.kind = "
+                     f"{show_value(scenario.reference_kind)}; allowed: \"linear\" there")
+    if scenario.wheel_acceleration is not None:
+        raise refuse(f"{head} does not bound wheel steps; allowed: leave "
+                     "limits.wheel_acceleration out, or tube.model = \"linear\"")
+    if scenario.estimate_slip:
+        raise refuse(f"{head} is certified for one slip interval; allowed: "
+                     "estimation.slip = false, or tube.model = \"linear\"")
+    region = RemainderRegion.symmetric(scenario.tube_region[:3], [scenario.tube_region[3]] * 2)
+    try:
+        with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
+            refusal = region_refusal(scenario.at({}).problem(), region)
+    except (ParameterError, FloatingPointError, OverflowError):
+        return  # the problem's own error is raised, with its key, by check_consistent
+    if refusal:
+        shown = {"error": list(scenario.tube_region[:3]), "input": scenario.tube_region[3]}
+        raise refuse(f"{source}: tube.region = {show_value(shown)}: {refusal}")
+
+
+def _check_initial_error_box(scenario: Scenario, source: str) -> None:
+    low, high = scenario.initial_error_low, scenario.initial_error_high
+    if (low is None) != (high is None):
+        raise ScenarioRuleError(
+            f"{source}: campaign.initial_error_low and initial_error_high must be given "
+            f"together, got {show_value(low)} and {show_value(high)}", "initial_error_box")
+    if low is not None and high is not None and any(a > b for a, b in zip(low, high)):
+        raise ScenarioRuleError(
+            f"{source}: campaign.initial_error_low = {show_value(list(low))} exceeds "
+            f"initial_error_high = {show_value(list(high))}; allowed: low <= high",
+            "initial_error_box")
+
+
+def _check_slip_range(at: Scenario, point: dict[str, Any], source: str) -> None:
+    """Every slip +- the spread inside [0, 1): the model's, and the robot's off the model."""
+    nominal = np.asarray(at.nominal_slip)
+    if np.any(nominal - at.slip_spread < 0.0) or np.any(nominal + at.slip_spread >= 1.0):
+        key = "campaign.grid.slip_spread" if "slip_spread" in point else \
+            "disturbance.slip_spread"
+        raise ScenarioRuleError(
+            f"{source}: {key} = {at.slip_spread:g} takes the slip {nominal.tolist()} +- "
+            f"{at.slip_spread:g} out of [0, 1); allowed: a spread "
+            f"<= {float(min(nominal.min(), 1.0 - nominal.max())):g}", "slip_range")
+    actual = nominal if at.plant_slip is None else np.asarray(at.plant_slip)
+    for slip, key in [(actual, "plant.slip")] + [
+            (np.asarray(event[2]), f"plant.slip_events[{i}].slip")
+            for i, event in enumerate(at.slip_events)]:
+        if at.plant != "linear" and (np.any(slip - at.slip_spread < 0.0)
+                                     or np.any(slip + at.slip_spread >= 1.0)):
+            raise ScenarioRuleError(
+                f"{source}: {key} = {slip.tolist()} +- disturbance.slip_spread "
+                f"{at.slip_spread:g} leaves [0, 1); allowed: a slip within "
+                f"[{at.slip_spread:g}, {1.0 - at.slip_spread:g})", "slip_range")
+
+
+def _build(at: Scenario, built: set[tuple[Any, ...]]) -> None:
+    """Build what a run of ``at`` builds (its problem once per distinct reference and D)."""
+    spread = at.slip_spread if at.disturbance_set == "slip" else None
+    key = (spread, *(getattr(at, name) for name in _REFERENCE_KEYS))
+    if key not in built:
+        built.add(key)
+        samples = reference_samples(at)
+        if at.steps is not None and samples is not None and at.steps > samples:
+            raise ParameterError(
+                f"run.steps = {at.steps} is longer than the reference's {samples} samples; a "
+                "run on a trajectory ends where it ends: leave steps out or lower it")
+        # the controllers are not known yet (a campaign checks its own with
+        # Scenario.check_sizes): refuse only what none of them can hold
+        refusals = [window_refusal(at, name, remedy="whatever the controllers (this QP is "
+                                   "their smallest)") for name in CONTROLLERS]
+        if all(refusals):
+            smallest = min(CONTROLLERS, key=lambda name: decision_variables(at, name)[0])
+            raise ParameterError(refusals[CONTROLLERS.index(smallest)])
+        at.problem()
+    at.experiment_config()
+    if at.plant == "mujoco":
+        at.mujoco_robot().substeps(at.ts)
+        at.mujoco_robot().check_wheel(at.wheel_radius)
+
+
+def check_consistent(scenario: Scenario, source: str) -> None:
+    """The cross-key rules, by building what a run builds.
+
+    Invariant: each check below depends on at most one grid key (slip_spread: the slip range
+    and D from slip; pole, horizon, epsilon: the experiment settings, each checked on its
+    own), so checking every value of every grid axis once, with the other axes at their
+    first value, covers every grid point: sum of the axis lengths builds, not their product.
+    The exception is the reference, built from path_seed, max_speed, figure_eight_period and
+    envelope_margin together: a combination of two of them that fails where each alone
+    passes is found when its grid point runs, with the same typed error.
+
+    Raises:
+        ScenarioRuleError: one line naming the file, the keys (and the grid point) and why.
+    """
+    _check_initial_error_box(scenario, source)
+    check_nonlinear_tube(scenario, source)
+    first = {name: values[0] for name, values in scenario.grid}
+    points: list[dict[str, Any]] = [first]
+    for name, values in scenario.grid:
+        points += [{**first, name: value} for value in values[1:]]
+    built: set[tuple[Any, ...]] = set()
+    for point in points:
+        at = scenario.at(point)
+        _check_slip_range(at, point, source)
+        where = f" at grid point {show_value(point)}" if point else ""
+        try:
+            # Floating-point trouble (values in range whose combination overflows) raises
+            # here instead of printing RuntimeWarnings; underflow to 0 is harmless.
+            with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
+                _build(at, built)
+        except ParameterError as e:
+            raise ScenarioRuleError(f"{source}: inconsistent scenario{where}: {e}",
+                                    "buildable") from None
+        except (FloatingPointError, OverflowError) as e:
+            raise ScenarioRuleError(
+                f"{source}: inconsistent scenario{where}: building the model overflows "
+                f"float64 ({e}); allowed: values whose products stay finite (a smaller ts, "
+                "angular_rate or radius, a larger wheel_radius)", "buildable") from None
