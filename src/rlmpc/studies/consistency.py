@@ -159,3 +159,8 @@ def check_consistent(scenario: Scenario, source: str) -> None:
                 f"{source}: inconsistent scenario{where}: building the model overflows "
                 f"float64 ({e}); allowed: values whose products stay finite (a smaller ts, "
                 "angular_rate or radius, a larger wheel_radius)", "buildable") from None
+        except ZeroDivisionError as e:  # e.g. angular_rate x ts underflows to 0
+            raise ScenarioRuleError(
+                f"{source}: inconsistent scenario{where}: building the model divides by a "
+                f"product that underflows to 0 in float64 ({e}); allowed: values far from "
+                "float64's smallest (a larger angular_rate, ts or speed)", "buildable") from None
