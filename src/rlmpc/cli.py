@@ -72,6 +72,13 @@ def _folder(text: str) -> Path:
     return Path(text)
 
 
+def _output_file(text: str) -> Path:
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"empty output file {_show(text)}; give a file, e.g. "
+                                         "--out scenario.schema.json")
+    return Path(text)
+
+
 def _file(text: str) -> Path:
     if not text.strip():
         raise argparse.ArgumentTypeError(f"empty scenario path {_show(text)}; give a .toml or "
@@ -137,6 +144,14 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", type=_file, nargs="?", default=None,
                      help="scenario file (default: the paper's, rlmpc/scenarios/paper.toml)")
     run.add_argument("--out", type=_folder, required=True, help="output folder (created)")
+    schema = commands.add_parser(
+        "schema", help="write the JSON Schema of scenario files, for editors",
+        description="Print the JSON Schema (draft 2020-12) of scenario files, or write it into "
+                    "--out. A scenario file that names it gets its keys completed and checked "
+                    "by the editor: '#:schema ./scenario.schema.json' as the first line of a "
+                    "TOML file, '# yaml-language-server: $schema=./scenario.schema.json' in YAML.")
+    schema.add_argument("--out", type=_output_file, default=None,
+                        help="output file, replaced atomically (default: standard output)")
     _montecarlo_parser(commands)
     bench = commands.add_parser(
         "bench", help="measure the controller step against the paper, DAQP and peer tools",
@@ -454,6 +469,23 @@ def _run_run(args: argparse.Namespace) -> int:
     return _run_scenario(_scenario(args.scenario), args.out)
 
 
+def _run_schema(args: argparse.Namespace) -> int:
+    """The scenario files' JSON Schema on stdout, or into a file through a temporary one."""
+    from .studies.schema import scenario_json_schema
+    from .studies.store import replace_into
+
+    text = json.dumps(scenario_json_schema(), indent=2) + "\n"
+    if args.out is None:
+        sys.stdout.write(text)
+        return 0
+    if not args.out.parent.is_dir():
+        raise ParameterError(f"--out {_show(str(args.out))}: the folder "
+                             f"{_show(str(args.out.parent))} does not exist; create it first")
+    replace_into(args.out, lambda temporary: temporary.write_text(text, encoding="utf-8"))
+    print(f"wrote {args.out}")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``rlmpc`` command; returns the exit code.
 
@@ -478,6 +510,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run_paper(args)
         if args.command == "run":
             return _run_run(args)
+        if args.command == "schema":
+            return _run_schema(args)
         if args.command == "montecarlo":
             return _run_montecarlo(args)
         if args.command == "bench":
