@@ -51,6 +51,9 @@ class ScenarioRuleError(ScenarioError):
         super().__init__(message)
         self.rule = rule
 
+    def __reduce__(self) -> tuple[type[ScenarioRuleError], tuple[str, str]]:
+        return type(self), (str(self), self.rule)  # pickled whole, e.g. out of a worker
+
 
 def show_value(value: Any) -> str:
     """``value`` as it is written in a file (JSON-like), abbreviated: work bounded, one line."""

@@ -245,7 +245,7 @@ AnyDrag = Annotated[Finite, Field(ge=0.0, le=limits.MAX_PHYSICAL)]  # N s/m
 class _Table(BaseModel):
     """A table of the file: frozen, strict, and no key but its own."""
 
-    model_config = ConfigDict(strict=True, extra="forbid", frozen=True)
+    model_config = ConfigDict(strict=True, extra="forbid", frozen=True, defer_build=True)
 
 
 # --- the tables ------------------------------------------------------------------------------
