@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./scenario.schema.json
 # The paper's scenario with e(0) drawn per run from a box, and a grid over the Laguerre pole.
 run:
   plant: linear
