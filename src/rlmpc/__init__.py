@@ -63,6 +63,7 @@ from .sets.zonotope import Zonotope
 from .studies.campaign import CampaignResult, CampaignSpec, run_campaign
 from .studies.experiment import CONTROLLERS, ExperimentConfig, ExperimentResult, run_experiment
 from .studies.scenario import Scenario, load_scenario, paper_scenario
+from .studies.schema import scenario_json_schema
 from .studies.simulation import ClosedLoopResult, simulate
 
 __all__ = [
@@ -130,6 +131,7 @@ __all__ = [
     "random_smooth_path",
     "run_campaign",
     "run_experiment",
+    "scenario_json_schema",
     "simulate",
     "slip_disturbance_set",
     "tracking_error",

@@ -1,2 +1,2 @@
-"""Running the controllers: scenario files, the paper's experiment, closed-loop simulation,
-Monte Carlo campaigns and their store, reports and figures."""
+"""Running the controllers: scenario files (their schema, reading and building), the paper's
+experiment, closed-loop simulation, Monte Carlo campaigns and their store, reports and figures."""
