@@ -17,12 +17,9 @@ MODULES = sorted(PACKAGE.rglob("*.py"))
 
 MAX_LINES = 650
 
-# Modules longer than MAX_LINES today, each being split by what it holds. The list may only
-# shrink: a module that is no longer too long must leave it (the test says so), and no
-# module may join it.
-TOO_LONG_TODAY = frozenset({
-    "studies/scenario.py",  # the scenario tables, their loader and the building of problems
-})
+# Modules allowed beyond MAX_LINES: none today. An exception would be named here with its
+# reason; a module that is no longer too long must leave the list (the test says so).
+TOO_LONG_TODAY: frozenset[str] = frozenset()
 
 # The layers from the bottom up, as today's imports order them: a module imports from its
 # own layer or from a lower one. The base holds what every layer uses (the checks, the

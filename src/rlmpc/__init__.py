@@ -66,6 +66,7 @@ from .studies.campaign import CampaignResult, run_campaign
 from .studies.campaign_spec import CampaignSpec
 from .studies.experiment import CONTROLLERS, ExperimentConfig, ExperimentResult, run_experiment
 from .studies.scenario import Scenario, load_scenario, paper_scenario
+from .studies.schema import scenario_json_schema
 from .studies.simulation import ClosedLoopResult, simulate
 
 __all__ = [
@@ -133,6 +134,7 @@ __all__ = [
     "random_smooth_path",
     "run_campaign",
     "run_experiment",
+    "scenario_json_schema",
     "simulate",
     "slip_disturbance_set",
     "tracking_error",
