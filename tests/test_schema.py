@@ -31,6 +31,12 @@ PACKAGED = Path(rlmpc.__file__).parent / "scenarios"
 SCHEMA_FILES = [EXAMPLES / "scenario.schema.json", PACKAGED / "scenario.schema.json"]
 SHIPPED = sorted(p for folder in (EXAMPLES, PACKAGED) for p in folder.iterdir()
                  if p.suffix in (".toml", ".yaml", ".yml"))
+def _shown(path: Path) -> str:
+    """A test id for a shipped file, wherever the package is installed."""
+    return ("rlmpc/scenarios/" + path.name if path.parent == PACKAGED
+            else path.relative_to(ROOT).as_posix())
+
+
 VALIDATOR = jsonschema.Draft202012Validator(schema.scenario_json_schema())
 FUZZ_EXAMPLES = int(os.environ.get("RLMPC_FUZZ_EXAMPLES", "150"))
 
@@ -48,7 +54,7 @@ def test_the_schema_is_a_draft_2020_12_schema_with_its_id_and_title() -> None:
     assert schema.scenario_json_schema()["title"] != "changed"  # a fresh copy each call
 
 
-@pytest.mark.parametrize("path", SCHEMA_FILES, ids=lambda p: str(p.relative_to(ROOT)))
+@pytest.mark.parametrize("path", SCHEMA_FILES, ids=_shown)
 def test_the_committed_schema_is_the_models(path: Path,
                                             capsys: pytest.CaptureFixture[str]) -> None:
     """The files editors read cannot go stale: each is, byte for byte, ``rlmpc schema``."""
@@ -108,7 +114,7 @@ def test_the_documented_defaults_are_the_papers(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- shipped files
 
 
-@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: str(p.relative_to(ROOT)))
+@pytest.mark.parametrize("path", SHIPPED, ids=_shown)
 def test_every_shipped_file_names_and_passes_the_schema(path: Path) -> None:
     first = path.read_text().splitlines()[0]
     named = (first.removeprefix("#:schema ") if path.suffix == ".toml" else
