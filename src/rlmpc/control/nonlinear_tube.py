@@ -212,6 +212,19 @@ def region_refusal(problem: TrackingProblem, region: RemainderRegion) -> str:
     return ""
 
 
+def _design_arguments(problem: TrackingProblem, slip_spread: ArrayLike,
+                      margin: float) -> FloatArray:
+    """The slip spread delta as a vector, once the arguments both designs share are valid."""
+    if problem.wheel_step_limit is not None:
+        raise ParameterError(
+            "the certified nonlinear tube does not bound wheel steps yet; drop "
+            "wheel_acceleration_limit or use the linear tube")
+    spread = as_vector(slip_spread, "slip_spread", 2)
+    if not 0.0 <= margin < 1.0:
+        raise ParameterError(f"margin must be in [0, 1), got {margin}")
+    return spread
+
+
 def design_nonlinear_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator,
                           region: RemainderRegion, slip_spread: ArrayLike, horizon: int,
                           epsilon: float = 1e-5, margin: float = 0.02,
@@ -224,15 +237,9 @@ def design_nonlinear_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulato
     """
     if problem.model.time_varying:
         raise ParameterError(
-            "design_nonlinear_tube takes a circle (a constant-velocity reference); the "
-            "trajectory's certificate is not built yet")
-    if problem.wheel_step_limit is not None:
-        raise ParameterError(
-            "the certified nonlinear tube does not bound wheel steps yet; drop "
-            "wheel_acceleration_limit or use the linear tube")
-    spread = as_vector(slip_spread, "slip_spread", 2)
-    if not 0.0 <= margin < 1.0:
-        raise ParameterError(f"margin must be in [0, 1), got {margin}")
+            "design_nonlinear_tube takes a circle (a constant-velocity reference); along a "
+            "trajectory use design_nonlinear_envelope_tube")
+    spread = _design_arguments(problem, slip_spread, margin)
     a_k, gain = lqr.closed_loop, lqr.k
     z = Zonotope(np.zeros(3), np.zeros((3, 0)))
     history: list[FloatArray] = []
@@ -362,13 +369,7 @@ def design_nonlinear_envelope_tube(problem: TrackingProblem, envelope: object,
         envelope_remainder_bound,
     )
     from .envelope import EnvelopeTube, check_envelope_vertices
-    if problem.wheel_step_limit is not None:
-        raise ParameterError(
-            "the certified nonlinear tube does not bound wheel steps yet; drop "
-            "wheel_acceleration_limit or use the linear tube")
-    spread = as_vector(slip_spread, "slip_spread", 2)
-    if not 0.0 <= margin < 1.0:
-        raise ParameterError(f"margin must be in [0, 1), got {margin}")
+    spread = _design_arguments(problem, slip_spread, margin)
     model = problem.model
     samples = getattr(model.reference, "steps", 1) + horizon if samples is None else samples
     gain = lqr.k
