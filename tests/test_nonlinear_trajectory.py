@@ -184,6 +184,47 @@ def test_from_outside_o_the_chain_still_applies_admissible_inputs(eight: tuple) 
     assert all(source.name != "RELAXED" for source in seen)
 
 
+def test_off_the_certificate_exits_are_counted_and_the_limits_hold(eight: tuple) -> None:  # type: ignore[type-arg]
+    """Slip 20 times the certified interval: the tube is left (and counted), the controller
+    re-anchors and falls back, and still no error leaves E and no command leaves the wheel
+    limits; a failed solve is never counted as an optimal plan."""
+    problem, tube, controller = eight
+    counts = CampaignCounts()
+    run_adversarial(problem, None, controller, np.zeros(3), 300, "bang_bang",
+                    np.random.default_rng(5), counts, spread=20.0 * tube.slip_spread,
+                    start=1000)
+    assert counts.exits > 0 and counts.violations == 0
+    assert counts.fallbacks >= counts.qp_failures
+
+
+def test_from_outside_o_the_emergency_law_brings_the_nominal_into_o(eight: tuple) -> None:  # type: ignore[type-arg]
+    """Outside O the theorem says nothing; on the robot at its nominal slip the chain's
+    emergency law u_bar = K e_bar (saturated to R_u) drives e_bar into O, and from there the
+    QP plans again, with the error in E and every command in the limits throughout."""
+    from rlmpc.control.step import PlanSource
+    from rlmpc.model.error_model import pose_from_error, tracking_error
+
+    problem, tube, controller = eight
+    model, robot, ts = problem.model, problem.model.robot, problem.model.ts
+    low, high = problem.wheel_speed_bounds
+    e = tube.region.error_upper.copy()
+    assert not tube.terminal.contains(e, tol=0.0)
+    pose = pose_from_error(model.reference.pose(1000 * ts), e)
+    controller.reset(e, start=1000)
+    entered = None
+    for k in range(1000, 1400):
+        if entered is None and tube.terminal.contains(controller.nominal, tol=0.0):
+            entered = k
+        step = controller.step(e)
+        assert np.all((low <= step.wheel_speeds) & (step.wheel_speeds <= high))
+        assert np.all(np.abs(e) <= problem.error_limit)
+        if entered is not None and k > entered:
+            assert step.source is PlanSource.OPTIMAL
+        pose = robot.step(pose, step.wheel_speeds, ts, robot.nominal_slip)
+        e = tracking_error(pose, model.reference.pose((k + 1) * ts))
+    assert entered is not None
+
+
 def test_the_certified_tube_type_is_checked(eight: tuple) -> None:  # type: ignore[type-arg]
     _, tube, _ = eight
     assert isinstance(tube, NonlinearEnvelopeTube)

@@ -116,9 +116,9 @@ def run_adversarial(problem: TrackingProblem, tube: NonlinearTube | NonlinearEnv
         counts.max_gauge = max(counts.max_gauge, gauge)
         counts.exits += gauge > 1.0 + 1e-9
         counts.violations += bool(np.any(np.abs(e) > problem.error_limit))
-        start = time.perf_counter()
+        tic = time.perf_counter()
         step = controller.step(e)
-        counts.step_seconds += time.perf_counter() - start
+        counts.step_seconds += time.perf_counter() - tic
         counts.cost += float(e @ problem.q @ e + step.feedback @ problem.r @ step.feedback)
         counts.qp_failures += step.status is not QPStatus.OPTIMAL
         counts.fallbacks += step.source is not PlanSource.OPTIMAL
