@@ -55,7 +55,7 @@ from ..errors import ParameterError, SolverError
 from .laguerre import LaguerreBasis
 
 __all__ = ["Condensation", "CondensedQP", "QPSolution", "QPStatus", "TimeVaryingQP",
-           "WindowSource", "condense", "condense_along", "prediction_matrices"]
+           "WindowSource", "condense", "condense_along", "feasibility_slack", "prediction_matrices"]
 
 
 class QPStatus(enum.IntEnum):
@@ -186,6 +186,13 @@ class _Layout(NamedTuple):
     slack: FloatArray
 
 
+
+def feasibility_slack(primal_tolerance: float, widest: FloatArray | float) -> FloatArray | float:
+    """The absolute slack a plan may exceed a row by and still count as feasible: 10 primal
+    tolerances of the widest row, ``10 tol (1 + max(upper - lower))`` (the C step's too)."""
+    return 10.0 * primal_tolerance * (1.0 + widest)
+
+
 def _layout(condensed: Condensation, basis: LaguerreBasis,
             state_bounds: tuple[FloatArray, FloatArray] | None,
             input_bounds: tuple[FloatArray, FloatArray],
@@ -259,7 +266,7 @@ def _layout(condensed: Condensation, basis: LaguerreBasis,
     check_map = np.concatenate([np.concatenate([constraint_matrix, -shift], axis=2),
                                 np.concatenate([-constraint_matrix, shift], axis=2)], axis=1)
     check_base = np.concatenate([-upper_bounds, lower_bounds], axis=1)
-    slack = 10.0 * primal_tolerance * (1.0 + np.max(upper_bounds - lower_bounds, axis=1))
+    slack = feasibility_slack(primal_tolerance, np.max(upper_bounds - lower_bounds, axis=1))
     return _Layout(np.ascontiguousarray(condensed.hessian),
                    np.ascontiguousarray(condensed.linear),
                    constraint_matrix, lower_bounds, upper_bounds, offsets,

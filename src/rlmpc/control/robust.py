@@ -37,7 +37,7 @@ from .fallback import plan_follower, untightened_steps
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .nonlinear_tube import NonlinearEnvelopeTube, NonlinearTube
-from .qp import condense
+from .qp import condense, feasibility_slack
 from .samples import TrajectorySamples
 from .step import CommandGuard, ControlStep, PlanSource, measured_error
 
@@ -168,7 +168,7 @@ def _certified_trajectory_rows(
     floor = np.minimum(normals * box[0], normals * box[1]).sum(axis=1)  # the row on R_e
     widest = max(float(np.max(upper - lower)), float(np.max(box[1] - box[0])),
                  float(np.max(offsets - floor)))
-    shrink = 2.0 * 10.0 * primal_tolerance * (1.0 + widest)  # twice the QP's slack
+    shrink = 2.0 * feasibility_slack(primal_tolerance, widest)  # twice the QP's slack
     return ((lower + shrink, upper - shrink), (lower, upper),
             (normals, floor, offsets - shrink))
 
