@@ -230,12 +230,13 @@ def build_controller(
     name: str, problem: TrackingProblem, config: ExperimentConfig,
     verification: Verification = "certificate",
     tube: EnvelopeTube | NonlinearTube | NonlinearEnvelopeTube | None = None,
+    native: bool | None = None,
 ) -> AnyController:
     """One of :data:`CONTROLLERS` for ``problem``, with the basis and epsilon of ``config``;
     ``verification`` is how a robust controller's tube is checked (see :func:`design_tube`);
     ``tube``, a trajectory's envelope tube designed beforehand for ``problem.envelope``, or
     on a circle a :class:`~rlmpc.control.nonlinear_tube.NonlinearTube` (robust controllers
-    only: the others ignore it).
+    only: the others ignore it); ``native``, where the step runs (LMPC's ``native``).
     With ``config.estimate_slip`` the controller is wrapped in a
     :class:`~rlmpc.control.adaptive.SlipAdaptiveController` that re-designs it around the estimate
     (D follows the estimate when it is derived from the slip)."""
@@ -253,8 +254,8 @@ def build_controller(
     def build(at: TrackingProblem) -> LMPC | RobustLMPC:
         if name in ("robust_lmpc", "tube_mpc"):
             return RobustLMPC(at, basis, epsilon=config.epsilon, verification=verification,
-                              tube=tube if at is problem else None)
-        return LMPC(at, basis)
+                              tube=tube if at is problem else None, native=native)
+        return LMPC(at, basis, native=native)
 
     if not config.estimate_slip:
         return build(problem)
