@@ -53,6 +53,7 @@ from .._checks import FloatArray
 from ..affine import affine_into, max_affine
 from ..errors import ParameterError, SolverError
 from .laguerre import LaguerreBasis
+from .qp_sizes import check_boxes, daqp_sizes
 
 __all__ = ["Condensation", "CondensedQP", "QPSolution", "QPStatus", "TimeVaryingQP",
            "WindowSource", "condense", "condense_along", "feasibility_slack", "prediction_matrices"]
@@ -65,6 +66,9 @@ class QPStatus(enum.IntEnum):
     INFEASIBLE = 1
     ITERATION_LIMIT = 2
     NUMERICAL_FAILURE = 3
+
+    def __str__(self) -> str:  # the name, not IntEnum's value; the values are the C step's
+        return self.name
 
 
 _DAQP_STATUS = {1: QPStatus.OPTIMAL, -1: QPStatus.INFEASIBLE, -4: QPStatus.ITERATION_LIMIT}
@@ -210,6 +214,7 @@ def _layout(condensed: Condensation, basis: LaguerreBasis,
     windows, _, n = condensed.phi.shape
     steps, m = basis.horizon, basis.inputs
     input_map = basis.input_map
+    check_boxes(windows, steps, m, n, state_bounds, input_bounds, input_step_bounds)
 
     def each(matrix: FloatArray) -> FloatArray:
         return np.broadcast_to(matrix, (windows, *matrix.shape))
@@ -371,10 +376,16 @@ class CondensedQP:
     def new_daqp_model(self) -> daqp.Model:
         """A ``daqp.Model`` set up with H, C and the bounds for e0 = 0, and this QP's
         settings (the one :meth:`solve` uses is made so; a benchmark can make another)."""
+        n, m, _ = daqp_sizes(self.hessian, self.constraints, self.upper, self.lower,
+                             self.basis.size)
+        if self._moving.shape != (n + 2 * m,) or self._cold.shape != (m,):
+            raise ParameterError(
+                f"the QP's moving data ({self._moving.shape}) and working set "
+                f"({self._cold.shape}) do not fit {n} variables and {m} rows")
         model = daqp.Model()
         try:
             exitflag, _ = model.setup(
-                self.hessian, np.zeros(self.basis.size), self.constraints, self.upper.copy(),
+                self.hessian, np.zeros(n), self.constraints, self.upper.copy(),
                 self.lower.copy(),
             )
         except Exception as e:  # DAQP raises plain exceptions on bad data
@@ -583,7 +594,15 @@ class TimeVaryingQP(CondensedQP):
         self._wanted = k
 
     def _switch(self) -> None:
-        self._take(self.window_layout(self._wanted), 0)
+        layout = self.window_layout(self._wanted)
+        # the DAQP model was set up for (n, m): every window must keep them
+        size, rows = self.basis.size, self._cold.size
+        if daqp_sizes(layout.hessian[0], layout.constraints[0], layout.upper[0],
+                      layout.lower[0], size)[:2] != (size, rows):
+            raise ParameterError(
+                f"window {self._wanted} has {layout.constraints.shape[1]} rows but the QP was "
+                f"set up with {rows}")
+        self._take(layout, 0)
         self.window = self._wanted
         self._model.update(H=self.hessian, A=self.constraints)
 

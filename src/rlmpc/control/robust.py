@@ -31,6 +31,7 @@ from ..sets.tube import (
     step_tightening,
     tighten_box,
 )
+from ..sets.zonotope import Zonotope
 from .controller import ControllerBase, check_controller_arguments, start_sample, tube_output_maps
 from .envelope import EnvelopeTube, check_tube_feedforward, design_envelope_tube
 from .fallback import plan_follower, untightened_steps
@@ -103,16 +104,72 @@ def design_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator, horizon
                           feedback_lower, feedback_upper, step_lower, step_upper)
 
 
+_COMPONENTS = ("e_x", "e_y", "e_theta", "u_l", "u_r")
+
+
+def check_tube_horizon(rows: int, horizon: int) -> None:
+    """A tube designed beforehand tightens ``rows`` horizon steps; the basis predicts
+    ``horizon``: they must agree, or the QP's input rows and their bounds would not."""
+    if rows != horizon:
+        raise ParameterError(
+            f"the tube was designed for horizon {rows} but the Laguerre basis has horizon "
+            f"{horizon}; design the tube with horizon={horizon} or use a basis with "
+            f"horizon={rows}")
+
+
+def check_tube_room(problem: TrackingProblem, region: tuple[FloatArray, ...], z: Zonotope,
+                    gain: FloatArray, feedback: tuple[FloatArray, FloatArray]) -> None:
+    """The room check of a tube designed in place, for a certified tube designed beforehand:
+    ``R_e + Z`` inside this problem's E and ``R_u + K Z`` inside ``feedback`` (its feedback
+    box, or the tightest one along its reference), every component with slack > 0 as the
+    design demands; else a one-line ParameterError naming the component. ``region`` is
+    (R_e lower, R_e upper, R_u lower, R_u upper)."""
+    eye3, eye2 = np.eye(3), np.eye(2)
+    kz = z.linear_map(gain)
+    reach_up = np.concatenate([region[1] + z.support(eye3), region[3] + kz.support(eye2)])
+    reach_down = np.concatenate([region[0] - z.support(-eye3), region[2] - kz.support(-eye2)])
+    high = np.concatenate([problem.error_limit, feedback[1]])
+    low = np.concatenate([-problem.error_limit, feedback[0]])
+    slack = np.minimum(high - reach_up, reach_down - low)
+    if np.all(slack > 0.0):  # also False for a NaN
+        return
+    i = int(np.argmin(np.where(np.isnan(slack), -np.inf, slack)))
+    raise ParameterError(
+        f"the given tube's region plus Z reaches [{reach_down[i]:.6g}, {reach_up[i]:.6g}] in "
+        f"{_COMPONENTS[i]}, which leaves this problem's {'E' if i < 3 else 'feedback box'} "
+        f"[{low[i]:.6g}, {high[i]:.6g}] (slack {slack[i]:.3g}, must be > 0), so its "
+        "certificate does not hold here: design the tube for this problem")
+
+
+def _check_error_tightening(problem: TrackingProblem, tube: EnvelopeTube) -> None:
+    """A linear envelope tube's nominal box lies inside this problem's E - Z (as a tube
+    designed in place has it); else ParameterError naming the component."""
+    z, eye = tube.z, np.eye(3)
+    low = -problem.error_limit + z.support(-eye)
+    high = problem.error_limit - z.support(eye)
+    bad = np.flatnonzero(~((tube.error_lower >= low) & (tube.error_upper <= high)))
+    if bad.size:
+        i = int(bad[0])
+        raise ParameterError(
+            f"the given tube's nominal box [{tube.error_lower[i]:.6g}, "
+            f"{tube.error_upper[i]:.6g}] in {_COMPONENTS[i]} leaves this problem's E - Z = "
+            f"[{low[i]:.6g}, {high[i]:.6g}], so its certificate does not hold here (the tube "
+            "was designed for a larger error box E): design the tube for this problem")
+
+
 def _given_tube(tube: object, samples: TrajectorySamples, problem: TrackingProblem,
                 horizon: int) -> EnvelopeTube:
-    """A tube designed beforehand, checked to be for this envelope and gain, and its
-    tightened input box checked against this reference's feedforward."""
+    """A tube designed beforehand, checked to be for this envelope, gain and horizon, its
+    nominal box checked against this problem's E - Z and its tightened input box against
+    this reference's feedforward."""
     if not isinstance(tube, EnvelopeTube):
         raise ParameterError(f"tube must be an EnvelopeTube, got {show(tube)}")
     if tube.envelope != samples.envelope or not np.array_equal(tube.gain, samples.lqr.k):
         raise ParameterError(
             f"the tube is for the envelope {tube.envelope.describe()} and another gain; this "
             f"problem's envelope is {samples.envelope.describe()}: design its own (tube=None)")
+    if tube.step_lower is not None:
+        check_tube_horizon(int(tube.step_lower.shape[0]), horizon)
     check_tube_feedforward(problem, tube, samples.windows + horizon)
     return tube
 
@@ -233,6 +290,11 @@ class RobustLMPC(ControllerBase):
                         "the certified tube was designed with another gain K than this "
                         "problem's LQR; design it with LinearQuadraticRegulator(A, B, Q, R) "
                         "of this problem")
+                check_tube_horizon(int(tube.tightening.feedback_lower.shape[0]), steps)
+                region = tube.region
+                check_tube_room(problem, (region.error_lower, region.error_upper,
+                                          region.input_lower, region.input_upper),
+                                tube.z, tube.gain, problem.feedback_bounds)
                 self.certified = tube
                 terminal = tube.terminal_rows  # type: ignore[attr-defined]
                 tube = tube.tightening  # type: ignore[attr-defined]
@@ -282,6 +344,15 @@ class RobustLMPC(ControllerBase):
             else:  # designed once for the envelope, e.g. for every path a node receives
                 envelope_tube = _given_tube(tube if certified is None else certified.tube,
                                             samples, problem, steps)
+                if certified is None:
+                    _check_error_tightening(problem, envelope_tube)
+                else:
+                    region = certified.region
+                    low, high = problem.feedback_bounds_along(0, samples.windows + steps)
+                    check_tube_room(problem, (region.error_lower, region.error_upper,
+                                              region.input_lower, region.input_upper),
+                                    certified.z, certified.gain,
+                                    (low.max(axis=0), high.min(axis=0)))
             self.tube = envelope_tube
             # U(k) - K Z on each side: h_KZ(-e_l) raises the lower, h_KZ(e_l) lowers the upper
             inputs = (samples.input_lower + envelope_tube.feedback_lower_margin,

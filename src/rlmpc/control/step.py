@@ -34,6 +34,9 @@ class PlanSource(enum.IntEnum):
     EMERGENCY = 2
     RELAXED = 3  # the QP without state constraints (tried before the emergency law)
 
+    def __str__(self) -> str:  # the name, not IntEnum's value; the values are the C step's
+        return self.name
+
 
 _OPTIMAL, _FROM_PLAN, _EMERGENCY = QPStatus.OPTIMAL, PlanSource.OPTIMAL, PlanSource.EMERGENCY
 _STATUSES, _SOURCES = tuple(QPStatus), tuple(PlanSource)  # by value, for the C step's codes
