@@ -48,9 +48,11 @@ nav:
           - Errors, limits, kernels: api/errors.md
   - Development: development.md
 
-# Generated pages (CLI and scenario references) and the rendering of docstrings' roles.
+# Generated pages (CLI and scenario references) and the rendering of docstrings' roles;
+# the math as MathML, converted when the site is built (no script, no network).
 hooks:
   - docs/hooks/generate.py
+  - docs/hooks/mathml.py
 exclude_docs: |
   hooks/
 
@@ -83,7 +85,10 @@ plugins:
             filters: ["!^_"]
             merge_init_into_class: true
             show_signature_annotations: true
+            # signatures on their own lines, formatted by ruff (the docs extra) to the width
+            # of the content column
             separate_signature: true
+            line_length: 80
             show_if_no_docstring: false
             show_submodules: false
 
@@ -96,3 +101,9 @@ markdown_extensions:
   - pymdownx.details
   - pymdownx.highlight
   - pymdownx.superfences
+  # math as \( ... \) inline and $$ ... $$ blocks (the docstrings' ".. math::" directives
+  # are rewritten into these by docs/hooks/mathml.py); left as LaTeX for the hook to convert
+  - pymdownx.arithmatex:
+      generic: true
+      inline_syntax: [round]
+      block_syntax: [dollar, square]

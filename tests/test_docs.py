@@ -306,16 +306,100 @@ def test_cli_markdown_covers_every_rlmpc_command_and_option():
                 assert re.search(rf"`{re.escape(option)}[ `]", written), (name, option)
 
 
-def test_docstring_roles_and_math_read_as_code():
+def test_docstring_roles_read_as_code():
     html = ("<p>See :class:<code>~rlmpc.sets.zonotope.Zonotope</code> and "
-            ":func:<code>rlmpc.simulate</code>.</p>\n<p>.. math:: e = R q,</p>\n"
-            "<p>.. math::</p>\n<div class=\"highlight\"><pre><code>v = r w</code></pre></div>"
-            "<p>Quick use::</p>")
+            ":func:<code>rlmpc.simulate</code>.</p>\n<p>Quick use::</p>")
     out = generate.on_page_content(html, page=None)
     assert "<p>See <code>Zonotope</code> and <code>rlmpc.simulate</code>.</p>" in out
-    assert '<div class="highlight"><pre><code>e = R q,</code></pre></div>' in out
-    assert ".. math" not in out and "<code>v = r w</code>" in out
     assert out.endswith("<p>Quick use:</p>")
+
+
+# ---------------------------------------------------------------------------------------------
+# The math: reST directives -> arithmatex -> MathML
+# ---------------------------------------------------------------------------------------------
+
+def _hook(name: str):
+    spec = importlib.util.spec_from_file_location(f"docs_{name}", DOCS / "hooks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+mathml = _hook("mathml")
+
+
+def test_directives_become_arithmatex_blocks_and_roles_inline_math():
+    text = ["Text with :math:`a^2` inline.", ".. math:: x = 1,", "    \\quad y = 2", "",
+            "After.", "  .. math::", "", "      u = K e", "", "      v = r w", "", "End."]
+    out = mathml.directives_to_arithmatex(text)
+    assert out[0] == "Text with \\(a^2\\) inline."
+    joined = "\n".join(out)
+    assert "\n$$\nx = 1,\n\\quad y = 2\n$$\n" in joined  # the same line and its continuation
+    assert "\n  $$\n  u = K e\n  $$\n" in joined  # an indented block, at the directive's indent
+    assert "\n  $$\n  v = r w\n  $$\n" in joined  # a blank line separates equations
+    assert out[out.index("After.") - 1] == "" and out[-1] == "End."
+    assert ".. math" not in joined and text[1] == ".. math:: x = 1,"  # input left as it was
+
+
+def test_formulas_become_mathml_with_their_latex_kept():
+    page = ('<p>a</p><div class="arithmatex">\\[\\frac{a}{b} &lt; \\sqrt{2}\\]</div>'
+            '<p>and <span class="arithmatex">\\(x_k\\)</span></p>')
+    out = mathml.render_math(page)
+    assert out.count("<math ") == 2 and 'display="block"' in out and 'display="inline"' in out
+    assert "<mfrac>" in out and "<msqrt>" in out and "<msub>" in out
+    annotations = re.findall(r'<annotation encoding="application/x-tex">(.*?)</annotation>', out)
+    assert annotations == ["\\frac{a}{b} &lt; \\sqrt{2}", "x_k"]
+    assert "arithmatex" not in out
+
+
+def test_rows_at_the_top_level_are_aligned_as_sphinx_does():
+    out = mathml.to_mathml("F_x &= a \\\\ F_y &= b", display=True)
+    assert out.count("<mtr>") == 2 and "<mi>&</mi>" not in out
+
+
+@pytest.mark.parametrize("tex", ["x_", "\\notacommand x", "x^1^2", "\\left( x"])
+def test_a_formula_that_does_not_convert_is_refused_by_name(tex):
+    with pytest.raises(mathml.MathError, match=re.escape(repr(tex))):
+        mathml.to_mathml(tex, display=True)
+
+
+def test_math_that_arithmatex_left_is_refused():
+    with pytest.raises(mathml.MathError, match="left unrendered"):
+        mathml.render_math("<p>.. math:: x = 1</p>")
+
+
+def _docstrings() -> list[tuple[str, str]]:
+    import ast
+
+    found = []
+    for module in sorted((ROOT / "src" / "rlmpc").rglob("*.py")):
+        tree = ast.parse(module.read_text(), str(module))
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef,
+                                 ast.AsyncFunctionDef)):
+                doc = ast.get_docstring(node)
+                if doc and (".. math::" in doc or ":math:`" in doc):
+                    found.append((f"{module.relative_to(ROOT)}:{getattr(node, 'name', '')}",
+                                  doc))
+    return found
+
+
+DOCSTRINGS = _docstrings()
+
+
+def test_the_package_writes_math_in_docstrings():
+    assert len(DOCSTRINGS) >= 20
+
+
+@pytest.mark.parametrize("where, doc", DOCSTRINGS, ids=[where for where, _ in DOCSTRINGS])
+def test_every_docstring_formula_converts(where, doc):
+    """Every formula, documented on the site or not (private functions' too), converts."""
+    out = "\n".join(mathml.directives_to_arithmatex(doc.splitlines()))
+    formulas = re.findall(r"^[ \t]*\$\$\n(.*?)\n[ \t]*\$\$$", out, re.M | re.S)
+    formulas += re.findall(r"\\\((.*?)\\\)", out)
+    assert formulas and ".. math::" not in out
+    for tex in formulas:
+        assert "<math " in mathml.to_mathml(tex, display=True)
 
 
 # ---------------------------------------------------------------------------------------------

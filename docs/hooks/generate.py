@@ -413,9 +413,6 @@ def _cell(text: str) -> str:
 # --------------------------------------------------------------------------------------------
 
 _generated: dict[str, str] = {}
-# Docstrings write equations as reST ".. math::" directives; the site shows their LaTeX as code.
-_MATH_ALONE = re.compile(r"<p>\.\. math::</p>\s*")
-_MATH_INLINE = re.compile(r"<p>\.\. math:: (.*?)</p>", re.S)
 _ROLE = re.compile(r":(?:class|func|meth|mod|attr|data|exc|obj|const):<code>(~?)([^<]*)</code>")
 
 
@@ -449,12 +446,9 @@ def on_page_markdown(markdown: str, page: Any, **_: Any) -> str:
 
 
 def on_page_content(html: str, page: Any, **_: Any) -> str:
-    """Docstrings are written for Sphinx: show roles (``:class:`X```) as code, and
-    ``.. math::`` directives as code blocks of their LaTeX."""
+    """Docstrings are written for Sphinx: show roles (``:class:`X```) as code (their math,
+    ``.. math::`` and ``:math:``, is the hook ``docs/hooks/mathml.py``'s)."""
     html = _ROLE.sub(_role_as_code, html)
-    # ".. math::" then an indented block: Markdown made the block code already
-    html = _MATH_ALONE.sub("", html)
-    html = _MATH_INLINE.sub(r'<div class="highlight"><pre><code>\1</code></pre></div>', html)
     # a reST literal block's "::" reads as one colon in Markdown, as Sphinx shows it
     return html.replace("::</p>", ":</p>")
 
