@@ -45,8 +45,12 @@ def _trajectory(experiment: ExperimentResult, path: Path) -> None:
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
-    # the circle's centre is empty; any other path may cross there
-    ax.legend(loc="center" if not experiment.problem.model.time_varying else "best", fontsize=8)
+    # the circle's centre is empty; any other path may cross anywhere inside its box (the
+    # figure-eight at its centre), so its legend goes below the axes
+    if experiment.problem.model.time_varying:
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=3, fontsize=8)
+    else:
+        ax.legend(loc="center", fontsize=8)
     ax.set_title(f"Fig. 2: trajectory tracking ({experiment.config.plant} plant)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
