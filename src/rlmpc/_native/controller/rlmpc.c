@@ -350,24 +350,36 @@ static int inside_tube(const rlmpc_controller_data *d, const c_float *e, const c
     }
 }
 
+/* The largest QP of a follower (0: none). */
+static int follower_size(const rlmpc_follower_data *f) {
+    int size = f->qp == NULL ? 0 : f->qp->size;
+    if (f->relaxed != NULL && f->relaxed->size > size) size = f->relaxed->size;
+    return size;
+}
+
 int RLMPC_NAME(init)(rlmpc_workspace *ws, const rlmpc_controller_data *data,
                      rlmpc_qp_storage *storage[4]) {
-    memset(ws, 0, sizeof(*ws));
-    ws->data = data;
-    if (data->outputs > RLMPC_MAX_OUTPUTS || data->planner.qp->size > RLMPC_MAX_SIZE)
+    memset(ws, 0, sizeof(*ws)); /* data NULL: every later call returns RLMPC_ERROR_NOT_READY */
+    if (data->outputs > RLMPC_MAX_OUTPUTS || data->planner.qp == NULL ||
+        follower_size(&data->planner) > RLMPC_MAX_SIZE ||
+        follower_size(&data->outside) > RLMPC_MAX_SIZE)
         return RLMPC_ERROR_SETUP;
-    if (follower_init(&ws->planner, &data->planner, storage[0], storage[1]) != RLMPC_OK)
+    if (follower_init(&ws->planner, &data->planner, storage[0], storage[1]) != RLMPC_OK ||
+        follower_init(&ws->outside, &data->outside, storage[2], storage[3]) != RLMPC_OK) {
+        memset(ws, 0, sizeof(*ws)); /* a failed init leaves no half-bound workspace */
         return RLMPC_ERROR_SETUP;
-    if (follower_init(&ws->outside, &data->outside, storage[2], storage[3]) != RLMPC_OK)
-        return RLMPC_ERROR_SETUP;
+    }
+    ws->data = data; /* bound last: a workspace with data is fully set up */
     return RLMPC_OK;
 }
 
 int RLMPC_NAME(reset)(rlmpc_workspace *ws, const c_float e0[RLMPC_STATES],
                       const c_float previous[RLMPC_INPUTS], int start) {
-    const rlmpc_controller_data *d = ws->data;
+    const rlmpc_controller_data *d;
     const c_float *feedforward;
     int i;
+    if (ws == NULL || ws->data == NULL) return RLMPC_ERROR_NOT_READY; /* never initialised */
+    d = ws->data;
     if (start < 0 || (d->time_varying && start >= d->windows)) return RLMPC_ERROR_SAMPLE;
     for (i = 0; i < N_STATES; ++i) {
         if (!isfinite(e0[i])) return RLMPC_ERROR_MEASUREMENT;
@@ -464,74 +476,78 @@ static void tube_maps(rlmpc_workspace *ws, int k) {
 
 int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
                      rlmpc_step_result *result) {
-    const rlmpc_controller_data *d = ws->data;
-    const int k = ws->sample, m = N_INPUTS, n = N_STATES, rows = d->outputs;
-    const int windowed = d->time_varying, at = windowed ? k : 0; /* the sample's data */
-    const c_float *feedforward = d->feedforward + (size_t)at * m;
-    const c_float *nominal = d->robust ? ws->nominal : e; /* what the QP starts from */
-    c_float v[RLMPC_MAX_SIZE], ref[N_INPUTS];
-    const c_float *ref_used = NULL;
-    int i, code;
-    rlmpc_follower *chain = &ws->planner;
-
-    if (!ws->ready) return RLMPC_ERROR_NOT_READY;
-    if (windowed && k >= d->windows) return RLMPC_ERROR_SAMPLE;
-    for (i = 0; i < n; ++i) {
-        if (!isfinite(e[i])) return RLMPC_ERROR_MEASUREMENT;
-    }
-    if (windowed) follower_select(&ws->planner, k);
-    result->recovered = d->robust && d->outside.qp != NULL && !inside_tube(d, e, nominal);
-    if (result->recovered) { /* re-anchor e_bar = e and plan as LMPC */
-        nominal = e;
-        chain = &ws->outside;
-        if (windowed) follower_select(chain, k);
-        for (i = 0; i < d->planner.qp->size; ++i) chain->plan[i] = ws->planner.plan[i];
-        chain->has_plan = ws->planner.has_plan;
-    }
-    if (d->steps_limited) {
-        if (d->robust) { /* ref = -w_ff + [I, -K, K] [w(k-1); e; e_bar] */
-            const c_float *parts[3] = {ws->previous, e, nominal};
-            const int lengths[3] = {m, n, n};
-            c_float base[N_INPUTS];
-            for (i = 0; i < m; ++i) base[i] = -feedforward[i];
-            affine(ref, m, d->ref_map, base, parts, lengths, 3);
-        } else {
-            for (i = 0; i < m; ++i) ref[i] = ws->previous[i] - feedforward[i];
-        }
-        ref_used = ref;
-    }
-    code = follower_plan(chain, nominal, ref_used, v, &result->source, &result->status,
-                         &result->iterations, &result->solve_time);
-    if (code != RLMPC_OK) return code;
-    if (result->recovered) { /* the planner continues from the plan applied */
-        for (i = 0; i < d->planner.qp->size; ++i) ws->planner.plan[i] = chain->plan[i];
-        ws->planner.has_plan = chain->has_plan;
-    }
+    /* nothing of ws is read before it is known to be bound and reset: a zero-filled
+       workspace that was never initialised returns the not-ready code, on every call */
+    if (ws == NULL || ws->data == NULL || !ws->ready) return RLMPC_ERROR_NOT_READY;
     {
-        const c_float *parts[3] = {v, e, nominal};
-        const int lengths[3] = {result->source == RLMPC_EMERGENCY ? m : d->planner.qp->size,
-                                n, n};
-        const c_float *input_map_t = d->input_map_t, *plan_map_t = d->plan_map_t;
-        c_float base[RLMPC_MAX_OUTPUTS] = {0}; /* [w_ff(k); 0] */
-        if (d->robust && windowed) {
-            tube_maps(ws, at);
-            input_map_t = ws->input_map_t;
-            plan_map_t = ws->plan_map_t;
+        const rlmpc_controller_data *d = ws->data;
+        const int k = ws->sample, m = N_INPUTS, n = N_STATES, rows = d->outputs;
+        const int windowed = d->time_varying, at = windowed ? k : 0; /* the sample's data */
+        const c_float *feedforward = d->feedforward + (size_t)at * m;
+        const c_float *nominal = d->robust ? ws->nominal : e; /* what the QP starts from */
+        c_float v[RLMPC_MAX_SIZE], ref[N_INPUTS];
+        const c_float *ref_used = NULL;
+        int i, code;
+        rlmpc_follower *chain = &ws->planner;
+
+        if (windowed && k >= d->windows) return RLMPC_ERROR_SAMPLE;
+        for (i = 0; i < n; ++i) {
+            if (!isfinite(e[i])) return RLMPC_ERROR_MEASUREMENT;
         }
-        for (i = 0; i < m; ++i) base[i] = feedforward[i];
-        affine(result->outputs, rows,
-               result->source == RLMPC_EMERGENCY ? input_map_t : plan_map_t, base, parts,
-               lengths, d->robust ? 3 : 1);
+        if (windowed) follower_select(&ws->planner, k);
+        result->recovered = d->robust && d->outside.qp != NULL && !inside_tube(d, e, nominal);
+        if (result->recovered) { /* re-anchor e_bar = e and plan as LMPC */
+            nominal = e;
+            chain = &ws->outside;
+            if (windowed) follower_select(chain, k);
+            for (i = 0; i < d->planner.qp->size; ++i) chain->plan[i] = ws->planner.plan[i];
+            chain->has_plan = ws->planner.has_plan;
+        }
+        if (d->steps_limited) {
+            if (d->robust) { /* ref = -w_ff + [I, -K, K] [w(k-1); e; e_bar] */
+                const c_float *parts[3] = {ws->previous, e, nominal};
+                const int lengths[3] = {m, n, n};
+                c_float base[N_INPUTS];
+                for (i = 0; i < m; ++i) base[i] = -feedforward[i];
+                affine(ref, m, d->ref_map, base, parts, lengths, 3);
+            } else {
+                for (i = 0; i < m; ++i) ref[i] = ws->previous[i] - feedforward[i];
+            }
+            ref_used = ref;
+        }
+        code = follower_plan(chain, nominal, ref_used, v, &result->source, &result->status,
+                             &result->iterations, &result->solve_time);
+        if (code != RLMPC_OK) return code;
+        if (result->recovered) { /* the planner continues from the plan applied */
+            for (i = 0; i < d->planner.qp->size; ++i) ws->planner.plan[i] = chain->plan[i];
+            ws->planner.has_plan = chain->has_plan;
+        }
+        {
+            const c_float *parts[3] = {v, e, nominal};
+            const int lengths[3] = {result->source == RLMPC_EMERGENCY ? m : d->planner.qp->size,
+                                    n, n};
+            const c_float *input_map_t = d->input_map_t, *plan_map_t = d->plan_map_t;
+            c_float base[RLMPC_MAX_OUTPUTS] = {0}; /* [w_ff(k); 0] */
+            if (d->robust && windowed) {
+                tube_maps(ws, at);
+                input_map_t = ws->input_map_t;
+                plan_map_t = ws->plan_map_t;
+            }
+            for (i = 0; i < m; ++i) base[i] = feedforward[i];
+            affine(result->outputs, rows,
+                   result->source == RLMPC_EMERGENCY ? input_map_t : plan_map_t, base, parts,
+                   lengths, d->robust ? 3 : 1);
+        }
+        code = guard(ws, result->outputs, rows);
+        if (code < 0) return RLMPC_ERROR_OVERFLOW;
+        if (code > 0) {
+            for (i = 0; i < m; ++i) result->outputs[m + i] = result->outputs[i] - feedforward[i];
+        }
+        result->saturated = code > 0;
+        if (d->robust) {
+            for (i = 0; i < n; ++i) ws->nominal[i] = result->outputs[3 * m + i];
+        }
+        if (windowed) ws->sample = k + 1; /* a constant model's step has no sample to count */
+        return RLMPC_OK;
     }
-    code = guard(ws, result->outputs, rows);
-    if (code < 0) return RLMPC_ERROR_OVERFLOW;
-    if (code > 0) {
-        for (i = 0; i < m; ++i) result->outputs[m + i] = result->outputs[i] - feedforward[i];
-    }
-    result->saturated = code > 0;
-    if (d->robust) {
-        for (i = 0; i < n; ++i) ws->nominal[i] = result->outputs[3 * m + i];
-    }
-    if (windowed) ws->sample = k + 1; /* a constant model's step has no sample to count */
-    return RLMPC_OK;
 }

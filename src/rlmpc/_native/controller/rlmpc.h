@@ -68,7 +68,8 @@ enum rlmpc_error {
     RLMPC_ERROR_OVERFLOW = -1,     /* the step's arithmetic overflowed: nothing applied */
     RLMPC_ERROR_SAMPLE = -2,       /* the reference has ended (or a bad start sample) */
     RLMPC_ERROR_SETUP = -3,        /* DAQP could not set a QP up (H not positive definite) */
-    RLMPC_ERROR_NOT_READY = -4,    /* rlmpc_step before rlmpc_reset */
+    RLMPC_ERROR_NOT_READY = -4,    /* reset before init, or step before init and reset (a
+                                      zero-filled workspace is not ready, on every call) */
     RLMPC_ERROR_MEASUREMENT = -5   /* a measured error or wheel speed is not finite */
 };
 
@@ -222,7 +223,10 @@ typedef struct {
     int sample;
 } rlmpc_follower;
 
-/* A controller's state: the caller owns it (and its QPs' storage). */
+/* A controller's state: the caller owns it (and its QPs' storage). It holds pointers into
+   itself and into that storage (the QPs' arrays, DAQP's workspaces), so it must not be
+   copied: a memcpy'd copy still writes into the original's arrays. Initialise each
+   workspace with rlmpc_init instead (a static or zero-filled one before that is not ready). */
 typedef struct {
     const rlmpc_controller_data *data;
     rlmpc_follower planner, outside;
@@ -248,7 +252,9 @@ typedef struct {
 
 /* Bind the workspace to the data and to storage for its QPs (up to 4: the planner's QP and
    relaxed QP, then the outside follower's), and set DAQP up for each. Returns RLMPC_OK or
-   RLMPC_ERROR_SETUP. Allocation-free: storage[i] must hold RLMPC_QP_REALS / _INTS entries. */
+   RLMPC_ERROR_SETUP (a QP past RLMPC_MAX_SIZE variables, more than RLMPC_MAX_OUTPUTS
+   outputs, or an H DAQP cannot factor; the workspace is then left not ready).
+   Allocation-free: storage[i] must hold RLMPC_QP_REALS / _INTS entries. */
 int RLMPC_NAME(init)(rlmpc_workspace *ws, const rlmpc_controller_data *data,
                      rlmpc_qp_storage *storage[4]);
 
