@@ -47,6 +47,12 @@ MAX_FRICTION               100 [1]          floor friction coefficient of the Mu
 MAX_PHYSICAL               1e6              masses (kg), drag (N s/m), torque (N m), servo
                                             gain of the MuJoCo robot; slip event times (s)
 SHOWN_CHARACTERS           80               characters of a value echoed in a message
+EXPORT_MAX_VARIABLES       64 [4]           decision variables of one QP of an exported
+                                            controller (the C step's RLMPC_MAX_SIZE)
+MAX_EXPORT_CONDITION       1e4 [445]        condition number of an exported QP's Hessian
+                                            (where the C and Python steps agree to 1e-12)
+DEFAULT_EXPORT_FLASH       4 MiB            rlmpc export --max-flash (the board's flash)
+MAX_EXPORT_FLASH           64 MB            the largest --max-flash (bounds the .c written)
 ========================== ================ =============================================
 """
 
@@ -224,3 +230,27 @@ MAX_LEAD = 3600.0
 
 __all__ += ["MAX_FUTURE_STAMP", "MAX_LEAD", "MAX_SIM_SAMPLES", "MAX_SPEEDUP", "MAX_STAMP",
             "MIN_SPEEDUP", "SIM_BYTES_PER_SAMPLE"]
+
+# --- rlmpc export (rlmpc.export.checks) ------------------------------------------------------
+# The C step's fixed buffers (rlmpc.h: RLMPC_MAX_SIZE, RLMPC_MAX_OUTPUTS); a test reads them
+# from the header, so the two cannot drift.
+EXPORT_MAX_VARIABLES = 64
+EXPORT_MAX_OUTPUTS = 16
+# Measured (robust LMPC and LMPC, native C step against the Python step on closed loops
+# off the model, 120 steps): every basis whose Hessian had condition number <= 5e4 agreed
+# to 6.6e-13 rad/s or better, 2.85e5 differed by 2.3e-12, 7.5e10 by 0.34 and 7e22 (64
+# variables) by 8e-6 rad/s. The shipped examples have 41 to 629; 1e4 keeps a margin.
+MAX_EXPORT_CONDITION = 1e4
+# Flash of an export: the constants at 8 (4 in float) bytes each plus the step's and DAQP's
+# code, 114 kB in double and 88 kB in float (arm-none-eabi-gcc -O3, Cortex-M4F), rounded up.
+EXPORT_CODE_BYTES = 128_000
+DEFAULT_EXPORT_FLASH = 4 * 1024 * 1024  # the emulated board's flash (rlmpc/export/board/board.ld)
+# The generated .c takes about 26 characters a constant, so 64 MB of float constants is a
+# 420 MB file: the largest budget that still writes in bounded time.
+MAX_EXPORT_FLASH = 64_000_000
+# Constant tables past this size are reported (a warning with the size) before they are written.
+LARGE_EXPORT_BYTES = 256_000
+
+__all__ += ["DEFAULT_EXPORT_FLASH", "EXPORT_CODE_BYTES", "EXPORT_MAX_OUTPUTS",
+            "EXPORT_MAX_VARIABLES", "LARGE_EXPORT_BYTES", "MAX_EXPORT_CONDITION",
+            "MAX_EXPORT_FLASH"]
