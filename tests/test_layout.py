@@ -27,7 +27,7 @@ TOO_LONG_TODAY: frozenset[str] = frozenset()
 # on top. The MuJoCo robot is a plant (it needs only the model) that studies run, and the
 # benchmarks time the exported C step: hence robots below studies and export below bench.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("_native", "errors", "limits", "_checks", "affine"),
+    ("_native", "errors", "limits", "_checks", "affine", "files"),
     ("model",),
     ("sets",),
     ("control",),

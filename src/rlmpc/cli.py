@@ -467,9 +467,11 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     """The four controllers on one scenario: table, summary and figures into ``out``."""
     from tqdm import tqdm
 
+    from .files import check_folder
     from .studies.experiment import run_experiment, total_steps
-    from .studies.report import summary, terminal_table, write_report
+    from .studies.report import REPORT_FILES, summary, terminal_table, write_report
 
+    check_folder(out, REPORT_FILES, "--out")  # before the run, not after it
     scenario.check_sizes()  # the four controllers' QP windows, before anything is built
     config = scenario.experiment_config()  # validates the run settings first
     problem = scenario.problem()
@@ -515,18 +517,23 @@ def _run_run(args: argparse.Namespace) -> int:
 
 
 def _run_schema(args: argparse.Namespace) -> int:
-    """The scenario files' JSON Schema on stdout, or into a file through a temporary one."""
+    """The scenario files' JSON Schema on stdout, or into a file through a temporary one
+    (a regular file only: a device node, a FIFO or a link to one is refused, never
+    replaced)."""
+    from .files import check_target, write_text
     from .studies.schema import scenario_json_schema
-    from .studies.store import replace_into
 
+    if args.out is not None:
+        check_target(args.out, "--out")
+        if not args.out.parent.is_dir():
+            raise ParameterError(f"--out {_show(str(args.out))}: the folder "
+                                 f"{_show(str(args.out.parent))} does not exist; create it "
+                                 "first")
     text = json.dumps(scenario_json_schema(), indent=2) + "\n"
     if args.out is None:
         sys.stdout.write(text)
         return 0
-    if not args.out.parent.is_dir():
-        raise ParameterError(f"--out {_show(str(args.out))}: the folder "
-                             f"{_show(str(args.out.parent))} does not exist; create it first")
-    replace_into(args.out, lambda temporary: temporary.write_text(text, encoding="utf-8"))
+    write_text(args.out, text, "--out")
     print(f"wrote {args.out}")
     return 0
 

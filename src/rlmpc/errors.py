@@ -105,3 +105,20 @@ class BoardTimeoutError(RlmpcError, TimeoutError):
 
 
 __all__ += ["BoardTimeoutError", "ToolchainError"]
+
+
+class OutputPathError(ParameterError):
+    """A file or folder rlmpc was asked to write cannot be written as asked: an existing target
+    that is not a regular file (a device node, a FIFO, a socket, a folder, or a symbolic link
+    to one of these or to nothing), a name longer than the file system holds, or a folder that
+    cannot be created. Raised before anything is written; the message names the path, what it
+    is and the fix."""
+
+
+class PeerSetupError(RlmpcError):
+    """Making a peer tool's virtual environment for the embedded benchmark failed (``python -m
+    venv`` or ``pip install``). The message names the environment, the requirement and ends
+    with the tail of the tool's output; a folder made by the failed attempt is removed."""
+
+
+__all__ += ["OutputPathError", "PeerSetupError"]

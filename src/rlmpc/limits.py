@@ -47,6 +47,9 @@ MAX_FRICTION               100 [1]          floor friction coefficient of the Mu
 MAX_PHYSICAL               1e6              masses (kg), drag (N s/m), torque (N m), servo
                                             gain of the MuJoCo robot; slip event times (s)
 SHOWN_CHARACTERS           80               characters of a value echoed in a message
+MAX_PEER_RESULT_BYTES      16,000,000 [50k] bytes of an embedded peer job's JSON result
+MAX_QUOTED_PEER_CHARACTERS 2,000            characters quoted from a peer's output in a
+                                            reason (its first and last 1,000)
 EXPORT_MAX_VARIABLES       64 [4]           decision variables of one QP of an exported
                                             controller (the C step's RLMPC_MAX_SIZE)
 MAX_EXPORT_CONDITION       1e4 [445]        condition number of an exported QP's Hessian
@@ -254,3 +257,13 @@ LARGE_EXPORT_BYTES = 256_000
 __all__ += ["DEFAULT_EXPORT_FLASH", "EXPORT_CODE_BYTES", "EXPORT_MAX_OUTPUTS",
             "EXPORT_MAX_VARIABLES", "LARGE_EXPORT_BYTES", "MAX_EXPORT_CONDITION",
             "MAX_EXPORT_FLASH"]
+
+# --- The embedded benchmark's peers (rlmpc.bench.embedded.environments) ---------------
+# A peer job's result holds 160 steps of timings, inputs and errors: about 50 kB. Anything
+# past this limit is not read (a peer's output is never trusted to be small).
+MAX_PEER_RESULT_BYTES = 16_000_000
+# What is quoted from a peer's output (a status, the tail of its stderr) into bench.json,
+# bench.md and the terminal: its first and last half of this many characters, and its size.
+MAX_QUOTED_PEER_CHARACTERS = 2_000
+
+__all__ += ["MAX_PEER_RESULT_BYTES", "MAX_QUOTED_PEER_CHARACTERS"]

@@ -2,7 +2,9 @@
 
 Everything is computed from the recorded arrays; nothing is written here except by
 :func:`write_report`, which writes into a fresh temporary folder and moves each finished
-file into place, so an interrupted or failed run leaves no half-written file.
+file into place, so an interrupted or failed run leaves no half-written file. The paper's
+rows (MATLAB on its circle) stand beside ours only on the paper's circle: a comparison on
+another reference would compare different problems.
 """
 
 from __future__ import annotations
@@ -22,13 +24,17 @@ from typing import Any
 import numpy as np
 
 from ..control.envelope import EnvelopeTube
+from ..files import TEMPORARY_PREFIX, check_folder, move_into
 from ..model.problem import TrackingProblem
+from ..model.reference import CircleReference
 from ..sets.tube import TubeTightening
 from .experiment import LABELS, ExperimentResult
 from .simulation import ClosedLoopResult
 
 __all__ = [
+    "FIGURES",
     "PAPER_TABLE_1",
+    "REPORT_FILES",
     "markdown_table",
     "summary",
     "table_rows",
@@ -45,6 +51,7 @@ _TO_DISPLAY = np.array([100.0, 100.0, 180.0 / np.pi])  # m, m, rad -> cm, cm, de
 
 FIGURES = ("fig2_trajectory.png", "fig3_wheel_speeds.png", "fig4_error_x_theta.png",
            "fig5_error_x_y.png")
+REPORT_FILES = ("table1.md", "table1.csv", "summary.json", *FIGURES)  # what write_report writes
 
 
 def _step_times(result: ClosedLoopResult) -> dict[str, float]:
@@ -123,9 +130,11 @@ def _certification_summary(experiment: ExperimentResult) -> dict[str, Any]:
 def _reference_summary(problem: TrackingProblem) -> dict[str, Any]:
     reference = problem.model.reference
     if not problem.model.time_varying:
-        return {"kind": "circle", "speed": reference.speed, "turn_rate": reference.turn_rate}
+        # the paper's circle, whatever file it came from: x = 3 cos(pi t/16), y = -3 sin(pi t/16)
+        return {"kind": "circle", "speed": reference.speed, "turn_rate": reference.turn_rate,
+                "paper_circle": reference == CircleReference()}
     speeds, turn_rates = reference.velocities(0, reference.steps)  # type: ignore[attr-defined]
-    return {"kind": getattr(reference, "name", "") or "trajectory",
+    return {"kind": getattr(reference, "name", "") or "trajectory", "paper_circle": False,
             "samples": int(reference.steps),  # type: ignore[attr-defined]
             "closed": bool(getattr(reference, "closed", False)),
             "speed_range": [float(speeds.min()), float(speeds.max())],
@@ -210,8 +219,14 @@ TABLE_COLUMNS = (
 )
 
 
+def on_paper_circle(content: dict[str, Any]) -> bool:
+    """Whether ``content`` (:func:`summary`) tracks the paper's circle, the reference of its
+    Table 1 (a summary without the flag is from a version that did not record it: no)."""
+    return bool(content.get("reference", {}).get("paper_circle", False))
+
+
 def table_rows(content: dict[str, Any]) -> list[dict[str, Any]]:
-    """Rows of Table 1: ours (this machine), then the paper's two rows."""
+    """Rows of Table 1: ours (this machine), then, on the paper's circle, the paper's two."""
     rows = []
     for name, c in content["controllers"].items():
         t = c["step_time_s"]
@@ -228,7 +243,7 @@ def table_rows(content: dict[str, Any]) -> list[dict[str, Any]]:
             "max_wheel_speed": c["max_wheel_speed"], "saturated": c["saturated_samples"],
             "recoveries": c["recoveries"],
         })
-    for name, p in PAPER_TABLE_1.items():
+    for name, p in PAPER_TABLE_1.items() if on_paper_circle(content) else ():
         row: dict[str, Any] = {key: "" for key in TABLE_COLUMNS}
         row.update({
             "controller": LABELS[name], "source": "paper (MATLAB + MPT3, Core i7 2.4 GHz)",
@@ -279,9 +294,10 @@ def terminal_table(content: dict[str, Any]) -> str:
             f"{t['p99'] * 1e6:>8.1f} {final:>27} {c['violations']:>10} {c['tube_exits']:>10} "
             f"{c['qp_failures']:>11} {c['fallbacks']:>9} {c['max_wheel_speed']:>7.2f} "
             f"{c['saturated_samples']:>9} {c['recoveries']:>10}")
-    paper = PAPER_TABLE_1["robust_lmpc"]
-    lines.append(f"paper's robust LMPC (MATLAB, other machine): mean {paper['mean'] * 1e3:.0f} ms "
-                 f"per step, final error {paper['final_error']}")
+    if on_paper_circle(content):  # the paper's figures hold for its circle only
+        paper = PAPER_TABLE_1["robust_lmpc"]
+        lines.append(f"paper's robust LMPC (MATLAB, other machine): mean "
+                     f"{paper['mean'] * 1e3:.0f} ms per step, final error {paper['final_error']}")
     return "\n".join(lines) + "\n"
 
 
@@ -296,16 +312,22 @@ def _csv(rows: list[dict[str, Any]]) -> str:
 def write_report(experiment: ExperimentResult, out: Path) -> list[Path]:
     """Write table1.md/csv, summary.json and the four figures into ``out``; return the paths.
 
-    Files are produced in a temporary folder next to ``out`` and moved into ``out`` only
-    when all of them exist, each by an atomic rename.
+    Files are produced in a temporary folder inside ``out`` (``.rlmpc-*.tmp``, a short name
+    whatever ``out``'s) and moved into place only when all of them exist, each by an atomic
+    rename (:func:`rlmpc.files.move_into`).
+
+    Raises:
+        OutputPathError: ``out`` is not a folder that can be written, or one of the files
+            exists and is not a regular file (a device node, a FIFO); checked before
+            anything is written.
     """
     from .figures import draw_figures
 
-    out = Path(out)
+    out = check_folder(Path(out), REPORT_FILES, "the report folder")
     out.mkdir(parents=True, exist_ok=True)
     content = summary(experiment)
     rows = table_rows(content)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    staging = Path(tempfile.mkdtemp(prefix=TEMPORARY_PREFIX, suffix=".tmp", dir=out))
     try:
         note = (f"Table 1, {experiment.config.plant} plant, {experiment.config.steps} steps, "
                 f"seed {experiment.config.seed}. Step times are the controller step alone, on "
@@ -316,10 +338,9 @@ def write_report(experiment: ExperimentResult, out: Path) -> list[Path]:
         (staging / "summary.json").write_text(json.dumps(content, indent=2) + "\n")
         draw_figures(experiment, staging)
         written = []
-        for name in ("table1.md", "table1.csv", "summary.json", *FIGURES):
-            target = out / name
-            os.replace(staging / name, target)
-            written.append(target)
+        for name in REPORT_FILES:
+            move_into(staging / name, out / name, "the report file")
+            written.append(out / name)
         return written
     finally:
         shutil.rmtree(staging, ignore_errors=True)

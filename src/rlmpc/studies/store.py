@@ -1,8 +1,10 @@
 """The file discipline of a results folder: durable atomic files, one owner at a time.
 
-- :func:`replace_into` writes a file under a temporary name beside it (``.NAME.PID.tmp``),
-  fsyncs it, renames it into place and fsyncs the folder: a name on disk always points at
-  complete content, even after a crash or a power cut.
+- :func:`replace_into` writes a file under a temporary name beside it
+  (``.rlmpc-XXXXXXXX.tmp``, :func:`rlmpc.files.write_atomically`), fsyncs it, renames it into
+  place and fsyncs the folder: a name on disk always points at complete content, even after a
+  crash or a power cut; a target that is not a regular file (a device node, a FIFO) is
+  refused, never replaced.
 - :class:`FolderLock` claims a folder for one process (``campaign.lock``, locked with the
   operating system's file lock for as long as the claim lasts): a second claimant is refused
   with the owner's pid and host; a lock file left by a holder that died is taken over.
@@ -22,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import CampaignLockedError
+from ..files import TEMPORARY, fsync_dir, fsync_file, write_atomically
 
 try:
     import fcntl
@@ -33,8 +36,9 @@ __all__ = ["LOCK_NAME", "FolderLock", "describe_owner", "fsync_dir", "make_dirs"
            "replace_into", "settings_digest"]
 
 LOCK_NAME = "campaign.lock"
-# The temporary names of replace_into, and only those: .NAME.PID.tmp
-_TEMPORARY = re.compile(r"^\..+\.\d+\.tmp$")
+# The temporary names of replace_into, and only those: .rlmpc-XXXXXXXX.tmp, and the
+# .NAME.PID.tmp of earlier versions (a folder they were killed in still holds them)
+_TEMPORARY = re.compile(rf"{TEMPORARY.pattern}|^\..+\.\d+\.tmp$")
 _WINDOWS_LOCK_OFFSET = 1 << 30  # msvcrt locks a byte range: one far past the owner record
 
 
@@ -44,44 +48,16 @@ def settings_digest(settings: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def fsync_file(path: Path) -> None:
-    fd = os.open(path, os.O_RDWR if os.name == "nt" else os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def fsync_dir(path: Path) -> None:
-    """Make the names in ``path`` (a rename, a new file or folder) durable; no-op on Windows."""
-    if not hasattr(os, "O_DIRECTORY"):  # pragma: no cover - Windows has no folder fsync
-        return
-    fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def temporary_name(path: Path) -> Path:
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
-
-
 def replace_into(path: Path, write: Callable[[Path], object]) -> None:
     """Write ``path`` through a temporary name beside it, then rename it into place.
 
     Invariant: ``path`` holds its previous content or the complete new one, never part of it:
     the temporary file is fsynced before the rename and the folder after it, so a crash never
-    leaves a renamed but empty file.
+    leaves a renamed but empty file. A ``path`` that exists and is not a regular file is
+    refused with :class:`~rlmpc.errors.OutputPathError` before ``write`` runs.
     """
-    temporary = temporary_name(path)
-    try:
-        write(temporary)
-        fsync_file(temporary)
-        os.replace(temporary, path)
-        fsync_dir(path.parent)
-    finally:
-        temporary.unlink(missing_ok=True)
+    # the module's own fsync functions, looked up at each call
+    write_atomically(path, write, sync_file=fsync_file, sync_dir=fsync_dir)
 
 
 def make_dirs(path: Path) -> list[Path]:
@@ -105,7 +81,7 @@ def make_dirs(path: Path) -> list[Path]:
 
 
 def remove_stray_temporaries(folders: Iterable[Path]) -> list[Path]:
-    """Delete the ``.NAME.PID.tmp`` files of :func:`replace_into` in ``folders``.
+    """Delete the temporary files of :func:`replace_into` in ``folders``.
 
     Only call it while holding the folder's :class:`FolderLock`: then no writer of the store is
     running, and such a file is what a killed writer left, never a file being written.
