@@ -10,6 +10,11 @@
  * vectorises). The vectors are read in place, so no concatenation is allocated. max_affine returns NaN if
  * any entry is NaN, so a NaN in the input can never pass a "max <= tolerance" test.
  * Neither holds state: both are pure functions of their arguments.
+ *
+ * Sizes come from the buffers' own shapes (the exporter allocated them), so no product of
+ * them overflows; a kernel whose work is not bounded by its buffers' bytes (a direction of
+ * length 0 repeated 10^18 times costs no memory) refuses the empty dimension instead, and
+ * affine_into refuses an out that overlaps an input.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -59,6 +64,12 @@ static Py_buffer *acquire_matrix(Buffers *b, PyObject *obj) {
         return NULL;
     }
     return view;
+}
+
+/* Whether two buffers share a byte. */
+static int overlap(const Py_buffer *a, const Py_buffer *b) {
+    const char *a0 = (const char *)a->buf, *b0 = (const char *)b->buf;
+    return a->len > 0 && b->len > 0 && a0 < b0 + b->len && b0 < a0 + a->len;
 }
 
 static int is_fortran(const Py_buffer *matrix) {
@@ -147,6 +158,13 @@ static PyObject *affine_into(PyObject *module, PyObject *const *args, Py_ssize_t
        acquired after out, and the caller's buffers are distinct by construction. */
     double *result = (double *)out->buf;
     Py_ssize_t rows = evaluate(args, nargs, &b, &result, out->shape[0], 1);
+    for (int i = 1; rows >= 0 && i < b.held; ++i) {
+        if (overlap(out, &b.views[i])) {
+            PyErr_SetString(PyExc_ValueError, "out must not overlap the matrix, the base or "
+                            "a vector");
+            rows = -1;
+        }
+    }
     release_all(&b);
     if (rows < 0) return NULL;
     Py_RETURN_NONE;
@@ -216,11 +234,11 @@ static PyObject *max_products_into(PyObject *module, PyObject *const *args, Py_s
     Py_buffer *directions = points ? acquire(&b, args[2], 2, 0, "directions") : NULL;
     if (directions == NULL) { release_all(&b); return NULL; }
     Py_ssize_t k = points->shape[0], n = points->shape[1], count = directions->shape[1];
-    if (directions->shape[0] != n || out->shape[0] != k || count < 1) {
+    if (directions->shape[0] != n || out->shape[0] != k || count < 1 || n < 1) {
         release_all(&b);
         PyErr_Format(PyExc_ValueError, "points (%zd, %zd), directions (%zd, %zd) and out (%zd) "
-                     "do not fit, or there are no directions", k, n, directions->shape[0],
-                     count, out->shape[0]);
+                     "do not fit, or there are no directions or no coordinates", k, n,
+                     directions->shape[0], count, out->shape[0]);
         return NULL;
     }
     const double *x = (const double *)points->buf, *d = (const double *)directions->buf;
@@ -336,9 +354,10 @@ static PyObject *max_abs_difference(PyObject *module, PyObject *const *args, Py_
     Py_buffer *y = x ? acquire(&b, args[2], 1, 0, "y") : NULL;
     if (y == NULL) { release_all(&b); return NULL; }
     Py_ssize_t count = directions->shape[0], n = directions->shape[1];
-    if (x->shape[0] != n || y->shape[0] != n || n > 16) {
+    if (x->shape[0] != n || y->shape[0] != n || n < 1 || n > 16) {
         release_all(&b);
-        PyErr_SetString(PyExc_ValueError, "directions (F, n), x and y (n,) do not fit (n <= 16)");
+        PyErr_SetString(PyExc_ValueError, "directions (F, n), x and y (n,) do not fit "
+                        "(1 <= n <= 16)");
         return NULL;
     }
     const double *d = (const double *)directions->buf;

@@ -3,20 +3,84 @@
  *
  *   Controller(spec) builds a controller from a dict of the designed controller's arrays
  *   (written by rlmpc.control.native.controller_spec; every length is checked here, so a
- *   malformed spec is a ValueError, never a read out of bounds). The object keeps a
- *   reference to every array it reads, and owns its state and DAQP's arrays.
+ *   malformed spec is a ValueError, never a read out of bounds). The object copies every
+ *   array it reads (so a caller that resizes or frees one cannot pull memory from under the
+ *   step), and owns its state and DAQP's arrays.
  *   reset(e0, previous, start) -> int code; step(e, out) -> (code, status, source,
  *   iterations, solve_time, saturated, recovered) with the step's outputs written into out;
  *   nominal(), previous(), plan() read the state; sample is the next step's sample.
  *   run_linear(...) runs a closed loop on the linear plant e+ = [A B] [e; w] + offset(k)
  *   (rlmpc.model.plant.LinearPlant) in C, recording every step (rlmpc.studies.simulation).
+ *
+ * Sizes: every count read from Python is checked against a limit before it is multiplied
+ * (SPEC_MAX_COUNT, SPEC_MAX_ROWS, MAX_RUN_STEPS), and a buffer's length is compared with
+ * a count by division (holds), so no product can overflow; every buffer is checked for its
+ * dtype (float64 "d" or int32 "i"), C-contiguity, writability where written, and length.
+ * While run_linear runs without the GIL the object is busy: another thread's reset, step or
+ * run_linear on it is a RuntimeError, not a data race.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <limits.h>
 #include <string.h>
 #include <time.h>
 
 #include "controller/rlmpc.h"
+
+#define SPEC_MAX_COUNT 100000000L /* any count of a spec: windows, samples, horizon, rows */
+#define SPEC_MAX_ROWS 1000000     /* constraint rows of one QP (DAQP indexes them by int) */
+#define MAX_RUN_STEPS 100000000   /* steps of one run_linear call */
+
+/* The blocks the object copied the spec's arrays into, freed with it. */
+typedef struct {
+    void **blocks;
+    Py_ssize_t count, capacity;
+} Kept;
+
+static void kept_free(Kept *k) {
+    Py_ssize_t i;
+    for (i = 0; i < k->count; ++i) PyMem_Free(k->blocks[i]);
+    PyMem_Free(k->blocks);
+    k->blocks = NULL;
+    k->count = k->capacity = 0;
+}
+
+/* A new block of `bytes` (at least 1), owned by k; NULL with MemoryError set. */
+static void *kept_add(Kept *k, size_t bytes) {
+    void *block;
+    if (k->count == k->capacity) {
+        const Py_ssize_t capacity = k->capacity ? 2 * k->capacity : 64;
+        void **grown = PyMem_Realloc(k->blocks, (size_t)capacity * sizeof(void *));
+        if (grown == NULL) {
+            PyErr_NoMemory();
+            return NULL;
+        }
+        k->blocks = grown;
+        k->capacity = capacity;
+    }
+    block = PyMem_Malloc(bytes ? bytes : 1);
+    if (block == NULL) {
+        PyErr_NoMemory();
+        return NULL;
+    }
+    k->blocks[k->count++] = block;
+    return block;
+}
+
+/* Whether `view` holds exactly count x per entries of `itemsize` bytes; by division, so a
+   huge or negative count cannot wrap around (count, per >= 0). */
+static int holds(const Py_buffer *view, Py_ssize_t count, Py_ssize_t per, Py_ssize_t itemsize) {
+    if (count < 0 || per < 0) return 0;
+    if (count == 0 || per == 0) return view->len == 0;
+    if (per > PY_SSIZE_T_MAX / itemsize || count > PY_SSIZE_T_MAX / (per * itemsize)) return 0;
+    return view->len == count * per * itemsize;
+}
+
+/* A buffer's format is exactly `format` (native byte order and size) with that item size. */
+static int has_format(const Py_buffer *view, const char *format, Py_ssize_t itemsize) {
+    return view->itemsize == itemsize && view->format != NULL &&
+        strcmp(view->format, format) == 0;
+}
 
 typedef struct {
     rlmpc_qp_data qp[4];          /* planner QP, planner relaxed, outside QP, outside relaxed */
@@ -29,8 +93,9 @@ typedef struct {
     PyObject_HEAD
     Design *design;
     rlmpc_workspace ws;
-    PyObject *kept;   /* list: every array the design points into */
+    Kept kept;        /* copies of every array the design points into */
     void *memory;     /* the QPs' real and integer arrays, one block */
+    int busy;         /* run_linear runs without the GIL */
 } Controller;
 
 /* ---- reading the spec --------------------------------------------------------------------- */
@@ -44,7 +109,7 @@ static int get_int(PyObject *spec, const char *key, int *out) {
     }
     value = PyLong_AsLong(v);
     if (value == -1 && PyErr_Occurred()) return -1;
-    if (value < 0 || value > 100000000L) {
+    if (value < 0 || value > SPEC_MAX_COUNT) {
         PyErr_Format(PyExc_ValueError, "controller spec '%s' = %ld is out of range", key, value);
         return -1;
     }
@@ -62,34 +127,34 @@ static int get_real(PyObject *spec, const char *key, double *out) {
     return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
 }
 
-/* A float64 array of exactly `length` entries (C-contiguous), kept alive by `kept`. */
+/* A copy of a float64 array of exactly `length` entries (C-contiguous), owned by `kept`.
+   length is a product of counts checked against SPEC_MAX_COUNT and SPEC_MAX_ROWS, so it
+   does not overflow; holds() checks it against the buffer without multiplying past it. */
 static const double *get_array(PyObject *spec, const char *key, Py_ssize_t length,
-                               PyObject *kept) {
+                               Kept *kept) {
     PyObject *v = PyDict_GetItemString(spec, key);
     Py_buffer view;
-    const double *data;
+    double *data;
     if (v == NULL) {
         PyErr_Format(PyExc_ValueError, "controller spec lacks '%s'", key);
         return NULL;
     }
     if (PyObject_GetBuffer(v, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
-    if (view.itemsize != 8 || view.format == NULL || strcmp(view.format, "d") != 0 ||
-        view.len != length * 8) {
+    if (!has_format(&view, "d", 8) || !holds(&view, length, 1, 8)) {
         PyErr_Format(PyExc_ValueError, "controller spec '%s' must be %zd float64 entries, "
                      "got %zd bytes", key, length, view.len);
         PyBuffer_Release(&view);
         return NULL;
     }
-    data = (const double *)view.buf;
-    /* The list holds the exporter; numpy arrays do not move their data while referenced. */
-    if (PyList_Append(kept, v) < 0) data = NULL;
+    data = kept_add(kept, (size_t)view.len);
+    if (data != NULL) memcpy(data, view.buf, (size_t)view.len);
     PyBuffer_Release(&view);
     return data;
 }
 
 /* A trajectory QP's per-sample data (rlmpc.control.qp.WindowSource). */
 static int read_source(PyObject *spec, rlmpc_qp_data *qp, rlmpc_window_source *w,
-                       PyObject *kept) {
+                       Kept *kept) {
     const Py_ssize_t n = RLMPC_STATES, m = RLMPC_INPUTS, size = qp->size;
     Py_ssize_t samples, horizon;
     int has_steps, has_states;
@@ -98,7 +163,7 @@ static int read_source(PyObject *spec, rlmpc_qp_data *qp, rlmpc_window_source *w
         get_int(spec, "first_rows", &w->first_rows))
         return -1;
     samples = w->samples, horizon = w->horizon;
-    if (horizon < 1 || samples < qp->windows + horizon - 1 ||
+    if (horizon < 1 || samples < qp->windows + horizon - 1 || w->first_rows > qp->rows ||
         qp->rows != horizon * (m + (has_states ? n : 0) + (has_steps ? m : 0)) + w->first_rows ||
         (qp->params == RLMPC_STATES) == (has_steps != 0)) {
         PyErr_SetString(PyExc_ValueError, "the window source's sizes do not agree");
@@ -137,7 +202,7 @@ static int read_source(PyObject *spec, rlmpc_qp_data *qp, rlmpc_window_source *w
 }
 
 static int read_qp(PyObject *spec, rlmpc_qp_data *qp, rlmpc_window_source *source,
-                   PyObject *kept) {
+                   Kept *kept) {
     double tol;
     Py_ssize_t w, n, m, p, moving;
     PyObject *window_source;
@@ -145,10 +210,13 @@ static int read_qp(PyObject *spec, rlmpc_qp_data *qp, rlmpc_window_source *sourc
         get_int(spec, "params", &qp->params) || get_int(spec, "windows", &qp->windows) ||
         get_int(spec, "iter_limit", &qp->iter_limit) || get_real(spec, "primal_tol", &tol))
         return -1;
-    if (qp->size < 1 || qp->size > RLMPC_MAX_SIZE || qp->rows < 1 || qp->windows < 1 ||
+    if (qp->size < 1 || qp->size > RLMPC_MAX_SIZE || qp->rows < 1 ||
+        qp->rows > SPEC_MAX_ROWS || qp->windows < 1 ||
         (qp->params != RLMPC_STATES && qp->params != RLMPC_STATES + RLMPC_INPUTS)) {
         PyErr_Format(PyExc_ValueError, "QP of %d variables, %d rows, %d parameters, %d "
-                     "windows is not supported", qp->size, qp->rows, qp->params, qp->windows);
+                     "windows is not supported (1 to %d variables, 1 to %d rows, 3 or 5 "
+                     "parameters)", qp->size, qp->rows, qp->params, qp->windows,
+                     RLMPC_MAX_SIZE, SPEC_MAX_ROWS);
         return -1;
     }
     qp->primal_tol = tol;
@@ -176,7 +244,7 @@ static int read_qp(PyObject *spec, rlmpc_qp_data *qp, rlmpc_window_source *sourc
 
 /* A follower: its QP (and relaxed QP) and its arrays; `windows` rows of emergency boxes. */
 static int read_follower(PyObject *spec, rlmpc_follower_data *f, rlmpc_qp_data *qps,
-                         rlmpc_window_source *sources, PyObject *kept) {
+                         rlmpc_window_source *sources, Kept *kept) {
     PyObject *qp = PyDict_GetItemString(spec, "qp");
     PyObject *relaxed = PyDict_GetItemString(spec, "relaxed");
     Py_ssize_t size, windows;
@@ -208,7 +276,7 @@ static int read_follower(PyObject *spec, rlmpc_follower_data *f, rlmpc_qp_data *
     return f->emergency_upper == NULL ? -1 : 0;
 }
 
-static int read_design(PyObject *spec, Design *d, PyObject *kept) {
+static int read_design(PyObject *spec, Design *d, Kept *kept) {
     rlmpc_controller_data *c = &d->data;
     PyObject *planner = PyDict_GetItemString(spec, "planner");
     PyObject *outside = PyDict_GetItemString(spec, "outside");
@@ -241,9 +309,23 @@ static int read_design(PyObject *spec, Design *d, PyObject *kept) {
             if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "bad 'outside' spec");
             return -1;
         }
-        if (d->qp[2].size != d->qp[0].size) {
-            PyErr_SetString(PyExc_ValueError, "the outside QP differs in size");
+        if (d->qp[2].size != d->qp[0].size || d->qp[2].params != d->qp[0].params) {
+            PyErr_SetString(PyExc_ValueError, "the outside QP differs in size or parameters");
             return -1;
+        }
+    }
+    {   /* every QP and every emergency box has one window per sample the step selects */
+        int i;
+        if (!c->time_varying && c->windows != 1) {
+            PyErr_SetString(PyExc_ValueError, "a constant model's spec has 1 window");
+            return -1;
+        }
+        for (i = 0; i < 4; ++i) {
+            if (d->qp[i].size != 0 && d->qp[i].windows != c->windows) {
+                PyErr_Format(PyExc_ValueError, "QP %d has %d windows, the controller %d", i,
+                             d->qp[i].windows, c->windows);
+                return -1;
+            }
         }
     }
     size = d->qp[0].size;
@@ -287,13 +369,23 @@ static int read_design(PyObject *spec, Design *d, PyObject *kept) {
 
 /* ---- the object --------------------------------------------------------------------------- */
 
+/* The sizes' macros in size_t (rows <= SPEC_MAX_ROWS, size <= RLMPC_MAX_SIZE). */
+static size_t qp_reals(const rlmpc_qp_data *q) {
+    return RLMPC_QP_REALS((size_t)q->size, (size_t)q->rows);
+}
+
+static size_t qp_ints(const rlmpc_qp_data *q) {
+    return RLMPC_QP_INTS((size_t)q->size, (size_t)q->rows);
+}
+
 static size_t window_reals(const rlmpc_qp_data *q) {
     if (q->source == NULL) return 0;
-    return (size_t)RLMPC_WINDOW_REALS(q->size, q->rows, q->params, q->source->horizon);
+    return RLMPC_WINDOW_REALS((size_t)q->size, (size_t)q->rows, (size_t)q->params,
+                              (size_t)q->source->horizon);
 }
 
 static void Controller_dealloc(Controller *self) {
-    Py_XDECREF(self->kept);
+    kept_free(&self->kept);
     PyMem_Free(self->memory);
     PyMem_Free(self->design);
     Py_TYPE(self)->tp_free((PyObject *)self);
@@ -309,21 +401,20 @@ static PyObject *Controller_new(PyTypeObject *type, PyObject *args, PyObject *kw
     if (!PyArg_ParseTuple(args, "O", &spec)) return NULL;
     self = (Controller *)type->tp_alloc(type, 0);
     if (self == NULL) return NULL;
-    self->kept = PyList_New(0);
     self->design = PyMem_Calloc(1, sizeof(Design));
-    if (self->kept == NULL || self->design == NULL) {
+    if (self->design == NULL) {
         Py_DECREF(self);
         return PyErr_NoMemory();
     }
-    if (read_design(spec, self->design, self->kept) < 0) {
+    if (read_design(spec, self->design, &self->kept) < 0) {
         Py_DECREF(self);
         return NULL;
     }
     for (i = 0; i < 4; ++i) {
         const rlmpc_qp_data *q = &self->design->qp[i];
         if (q->size == 0) continue;
-        reals += (size_t)RLMPC_QP_REALS(q->size, q->rows) + window_reals(q);
-        ints += (size_t)RLMPC_QP_INTS(q->size, q->rows);
+        reals += qp_reals(q) + window_reals(q);
+        ints += qp_ints(q);
     }
     self->memory = PyMem_Calloc(1, reals * sizeof(c_float) + ints * sizeof(int));
     if (self->memory == NULL) {
@@ -336,10 +427,10 @@ static PyObject *Controller_new(PyTypeObject *type, PyObject *args, PyObject *kw
         if (q->size == 0) continue;
         storage[i]->reals = (c_float *)self->memory + offset_reals;
         storage[i]->ints = (int *)((c_float *)self->memory + reals) + offset_ints;
-        offset_reals += (size_t)RLMPC_QP_REALS(q->size, q->rows);
+        offset_reals += qp_reals(q);
         storage[i]->window = q->source != NULL ? (c_float *)self->memory + offset_reals : NULL;
         offset_reals += window_reals(q);
-        offset_ints += (size_t)RLMPC_QP_INTS(q->size, q->rows);
+        offset_ints += qp_ints(q);
     }
     code = rlmpc_init(&self->ws, &self->design->data, storage);
     if (code != RLMPC_OK) {
@@ -355,8 +446,7 @@ static PyObject *Controller_new(PyTypeObject *type, PyObject *args, PyObject *kw
 static int read_vector(PyObject *obj, double *out, Py_ssize_t n, const char *name) {
     Py_buffer view;
     if (PyObject_GetBuffer(obj, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return -1;
-    if (view.itemsize != 8 || view.format == NULL || strcmp(view.format, "d") != 0 ||
-        view.len != n * 8) {
+    if (!has_format(&view, "d", 8) || !holds(&view, n, 1, 8)) {
         PyBuffer_Release(&view);
         PyErr_Format(PyExc_ValueError, "%s must be %zd float64 entries", name, n);
         return -1;
@@ -366,9 +456,18 @@ static int read_vector(PyObject *obj, double *out, Py_ssize_t n, const char *nam
     return 0;
 }
 
+/* -1 with RuntimeError if run_linear is running on this object in another thread. */
+static int check_idle(const Controller *self) {
+    if (!self->busy) return 0;
+    PyErr_SetString(PyExc_RuntimeError, "the controller is running run_linear in another "
+                    "thread; wait for it");
+    return -1;
+}
+
 static PyObject *Controller_reset(Controller *self, PyObject *const *args, Py_ssize_t nargs) {
     double e0[RLMPC_STATES], previous[RLMPC_INPUTS];
     long start;
+    if (check_idle(self) < 0) return NULL;
     if (nargs != 3) {
         PyErr_SetString(PyExc_TypeError, "reset(e0, previous or None, start)");
         return NULL;
@@ -388,13 +487,15 @@ static PyObject *Controller_step(Controller *self, PyObject *const *args, Py_ssi
     rlmpc_step_result result;
     Py_buffer out;
     int code;
+    if (check_idle(self) < 0) return NULL;
     if (nargs != 2) {
         PyErr_SetString(PyExc_TypeError, "step(e, out)");
         return NULL;
     }
     if (read_vector(args[0], e, RLMPC_STATES, "e") < 0) return NULL;
-    if (PyObject_GetBuffer(args[1], &out, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE) < 0) return NULL;
-    if (out.len != (Py_ssize_t)self->design->data.outputs * 8) {
+    if (PyObject_GetBuffer(args[1], &out, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0)
+        return NULL;
+    if (!has_format(&out, "d", 8) || !holds(&out, self->design->data.outputs, 1, 8)) {
         PyBuffer_Release(&out);
         PyErr_Format(PyExc_ValueError, "out must hold %d float64 entries",
                      self->design->data.outputs);
@@ -409,15 +510,17 @@ static PyObject *Controller_step(Controller *self, PyObject *const *args, Py_ssi
                          (double)result.solve_time, result.saturated, result.recovered);
 }
 
-/* A writable C-contiguous float64 (or int32, when integer) buffer of exactly n entries. */
-static int writable(PyObject *obj, Py_buffer *view, Py_ssize_t n, int integer, const char *name) {
-    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_WRITABLE | PyBUF_FORMAT) < 0)
-        return -1;
-    if (view->len != n * (integer ? 4 : 8) || view->format == NULL ||
-        strcmp(view->format, integer ? "i" : "d") != 0) {
+/* A C-contiguous float64 (or int32, when integer) buffer of exactly steps x per entries,
+   writable when asked. */
+static int acquire(PyObject *obj, Py_buffer *view, Py_ssize_t steps, Py_ssize_t per,
+                   int integer, int write, const char *name) {
+    const int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (write ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) < 0) return -1;
+    if (!has_format(view, integer ? "i" : "d", integer ? 4 : 8) ||
+        !holds(view, steps, per, integer ? 4 : 8)) {
         PyBuffer_Release(view);
-        PyErr_Format(PyExc_ValueError, "%s must be %zd %s entries", name, n,
-                     integer ? "int32" : "float64");
+        PyErr_Format(PyExc_ValueError, "%s must be %zd x %zd %s%s entries (C-contiguous)",
+                     name, steps, per, write ? "writable " : "", integer ? "int32" : "float64");
         return -1;
     }
     return 0;
@@ -442,39 +545,33 @@ static PyObject *Controller_run_linear(Controller *self, PyObject *const *args,
     Py_ssize_t steps, k = 0;
     const int rows = self->design->data.outputs;
     int per_step, code = RLMPC_OK, i;
+    if (check_idle(self) < 0) return NULL;
     if (nargs != 9) {
         PyErr_SetString(PyExc_TypeError, "run_linear(maps_t, offsets, steps, errors, nominal, "
                         "outputs, codes, solve_time, step_time)");
         return NULL;
     }
     steps = PyLong_AsSsize_t(args[2]);
-    if (steps < 0) {
-        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "steps must be >= 0");
+    if (steps == -1 && PyErr_Occurred()) return NULL;
+    if (steps < 0 || steps > MAX_RUN_STEPS) { /* before any size is computed from it */
+        PyErr_Format(PyExc_ValueError, "steps must be 0 to %d, got %zd", MAX_RUN_STEPS, steps);
         return NULL;
     }
     if (PyObject_GetBuffer(args[0], &maps, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
-    per_step = maps.len == steps * 15 * 8 && steps > 1;
-    if ((maps.len != 15 * 8 && !per_step) || strcmp(maps.format, "d") != 0) {
+    per_step = steps > 1 && holds(&maps, steps, 15, 8);
+    if (!has_format(&maps, "d", 8) || !(per_step || holds(&maps, 1, 15, 8))) {
         PyBuffer_Release(&maps);
         PyErr_SetString(PyExc_ValueError, "maps_t must be 15 or steps x 15 float64 entries");
         return NULL;
     }
-    if (PyObject_GetBuffer(args[1], &offsets, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
-        PyBuffer_Release(&maps);
-        return NULL;
-    }
-    if (offsets.len != steps * 3 * 8 || strcmp(offsets.format, "d") != 0) {
-        PyBuffer_Release(&maps);
-        PyBuffer_Release(&offsets);
-        PyErr_SetString(PyExc_ValueError, "offsets must be steps x 3 float64 entries");
-        return NULL;
-    }
-    if (writable(args[3], &errors, (steps + 1) * 3, 0, "errors") < 0) goto fail2;
-    if (writable(args[4], &nominal, (steps + 1) * 3, 0, "nominal") < 0) goto fail3;
-    if (writable(args[5], &outputs, steps * rows, 0, "outputs") < 0) goto fail4;
-    if (writable(args[6], &codes, steps * 5, 1, "codes") < 0) goto fail5;
-    if (writable(args[7], &solve, steps, 0, "solve_time") < 0) goto fail6;
-    if (writable(args[8], &wall, steps, 0, "step_time") < 0) goto fail7;
+    if (acquire(args[1], &offsets, steps, 3, 0, 0, "offsets") < 0) goto fail1;
+    if (acquire(args[3], &errors, steps + 1, 3, 0, 1, "errors") < 0) goto fail2;
+    if (acquire(args[4], &nominal, steps + 1, 3, 0, 1, "nominal") < 0) goto fail3;
+    if (acquire(args[5], &outputs, steps, rows, 0, 1, "outputs") < 0) goto fail4;
+    if (acquire(args[6], &codes, steps, 5, 1, 1, "codes") < 0) goto fail5;
+    if (acquire(args[7], &solve, steps, 1, 0, 1, "solve_time") < 0) goto fail6;
+    if (acquire(args[8], &wall, steps, 1, 0, 1, "step_time") < 0) goto fail7;
+    self->busy = 1;
     {
         double *e = (double *)errors.buf, *e_bar = (double *)nominal.buf;
         double *out = (double *)outputs.buf, *solve_time = (double *)solve.buf;
@@ -499,7 +596,8 @@ static PyObject *Controller_run_linear(Controller *self, PyObject *const *args,
             code_of[k * 5 + 3] = result.saturated;
             code_of[k * 5 + 4] = result.recovered;
             solve_time[k] = result.solve_time;
-            /* e+ = offset + [A B] [e; w], column by column as rlmpc.affine */
+            /* e+ = offset + [A B] [e; w], column by column as rlmpc.affine (every buffer
+               holds its steps' rows, checked above, so these stay inside them) */
             for (i = 0; i < 3; ++i) next[i] = offset[i];
             for (i = 0; i < 5; ++i) {
                 const double x = i < 3 ? now[i] : result.outputs[i - 3];
@@ -511,6 +609,7 @@ static PyObject *Controller_run_linear(Controller *self, PyObject *const *args,
         }
         Py_END_ALLOW_THREADS
     }
+    self->busy = 0;
     PyBuffer_Release(&wall);
 fail7:
     PyBuffer_Release(&solve);
@@ -523,8 +622,9 @@ fail4:
 fail3:
     PyBuffer_Release(&errors);
 fail2:
-    PyBuffer_Release(&maps);
     PyBuffer_Release(&offsets);
+fail1:
+    PyBuffer_Release(&maps);
     if (PyErr_Occurred()) return NULL;
     return Py_BuildValue("(ni)", k, code);
 }

@@ -60,7 +60,8 @@ from numpy.typing import ArrayLike
 
 from .._checks import FloatArray, show
 from ..affine import affine_into
-from ..errors import ControllerStateError, ParameterError
+from ..errors import ControllerStateError, ParameterError, ShapeError
+from ..limits import MAX_STEPS
 from ..model.problem import TrackingProblem
 from .fallback import PlanFollower, plan_follower, untightened_steps
 from .laguerre import LaguerreBasis
@@ -75,6 +76,7 @@ from .step import (
     CommandGuard,
     ControlStep,
     PlanSource,
+    is_complex,
     measured_error,
     new_step,
     overflow_error,
@@ -179,12 +181,22 @@ class ControllerBase:
             if native:
                 raise ParameterError(f"the C step cannot run this controller: {e}") from e
 
-    def _reset_native(self, e0: FloatArray) -> None:
+    def _checked_reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None,
+                       start: int) -> tuple[FloatArray, int, FloatArray, FloatArray]:
+        """(e0, the start sample, its feedforward, the command the run starts from): every
+        argument of ``reset`` checked, and the C step reset, before any Python state changes,
+        so a refused reset leaves the controller as it was (the C step's reset checks its
+        arguments before it changes anything too)."""
+        e0 = measured_error(error)  # a contiguous copy of a strided or non-float64 array
+        k = start_sample(self._samples, start)
+        feedforward = self._feedforward if self._samples is None else self._samples.feedforward[k]
+        previous = self._guard.starting_command(wheel_speeds, feedforward)
         if self._native is not None:
             code = self._native.reset(  # type: ignore[attr-defined]
-                e0, self._guard.previous, self._k if self._samples is not None else 0)
+                e0, previous, k if self._samples is not None else 0)
             if code != 0:
                 raise ControllerStateError(f"the C step refused its reset (code {code})")
+        return e0, k, feedforward, previous
 
     def _step_native(self, e: FloatArray) -> ControlStep:
         """:meth:`step_measured` in one C call: the same commands, statuses and counts."""
@@ -229,15 +241,17 @@ class ControllerBase:
         native = self._native
         if native is None:
             return None
+        maps, offsets, e = _checked_run(maps, offsets, e, steps)
+        if not self._ready:
+            raise ControllerStateError("call reset(e0) before the first step of a run")
         run = LinearRun(np.empty((steps + 1, 3)), np.empty((steps + 1, 3)),
                         np.empty((steps, self._outputs)), np.empty((steps, 5), dtype=np.int32),
                         np.empty(steps), np.empty(steps))
         run.errors[0] = e
         run.nominal[0] = self.nominal if self.robust else e  # type: ignore[attr-defined]
         done, code = native.run_linear(  # type: ignore[attr-defined]
-            np.ascontiguousarray(maps, dtype=np.float64),
-            np.ascontiguousarray(offsets, dtype=np.float64), steps, run.errors, run.nominal,
-            run.outputs, run.codes, run.solve_time, run.step_time)
+            maps, offsets, steps, run.errors, run.nominal, run.outputs, run.codes,
+            run.solve_time, run.step_time)
         self._k += done
         if code:
             failed = run.errors[done]
@@ -247,6 +261,36 @@ class ControllerBase:
                 measured_error(failed)
             raise overflow_error(failed)
         return run
+
+
+def _checked_run(maps: object, offsets: object, e: object,
+                 steps: object) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:meth:`ControllerBase.run_linear`'s arguments as C-contiguous float64 arrays, checked
+    before anything is allocated: steps an integer in [1, MAX_STEPS], maps (5, 3), (1, 5, 3)
+    or (steps, 5, 3), offsets (steps, 3), e (3,), all finite and real; else a typed error."""
+    if (isinstance(steps, bool) or not isinstance(steps, (int, np.integer))
+            or not 1 <= steps <= MAX_STEPS):
+        raise ParameterError(
+            f"steps must be an integer from 1 to {MAX_STEPS:,} (rlmpc.limits.MAX_STEPS), got "
+            f"{show(steps)}")
+    steps = int(steps)
+    checked = []
+    for name, value, shapes in (("maps", maps, ((5, 3), (1, 5, 3), (steps, 5, 3))),
+                                ("offsets", offsets, ((steps, 3),))):
+        array = None
+        if not is_complex(value):
+            try:
+                array = np.ascontiguousarray(value, dtype=np.float64)
+            except (TypeError, ValueError, OverflowError):
+                pass
+        if array is None or array.shape not in shapes or not np.isfinite(array).all():
+            got = "a complex or non-numeric value" if array is None else f"shape {array.shape}"
+            raise ShapeError(
+                f"{name} must be finite real numbers of shape "
+                f"{' or '.join(str(s) for s in shapes)} for {steps} steps "
+                f"(LinearPlant.affine_steps), got {got}: {show(value)}")
+        checked.append(array)
+    return checked[0], checked[1], measured_error(e)
 
 
 class LinearRun(NamedTuple):
@@ -320,13 +364,12 @@ class LMPC(ControllerBase):
         command the robot runs at now, for the acceleration limit; by default the
         feedforward (a robot already moving along the reference). ``start`` is the sample
         of a trajectory the run starts at (0: its beginning)."""
-        measured_error(error)
-        self._k = start_sample(self._samples, start)
+        _, k, feedforward, previous = self._checked_reset(error, wheel_speeds, start)
+        self._k = k  # from here on nothing can fail
         if self._samples is not None:
-            self._select(self._k)
-        self._guard.reset(wheel_speeds, self._feedforward)
+            self._select(k)
+        self._guard.reset(previous, feedforward)
         self._planner.reset()
-        self._reset_native(np.asarray(error, dtype=np.float64))
         self._ready = True
 
     def _select(self, k: int) -> None:

@@ -32,7 +32,7 @@ from ..sets.tube import (
     tighten_box,
 )
 from ..sets.zonotope import Zonotope
-from .controller import ControllerBase, check_controller_arguments, start_sample, tube_output_maps
+from .controller import ControllerBase, check_controller_arguments, tube_output_maps
 from .envelope import EnvelopeTube, check_tube_feedforward, design_envelope_tube
 from .fallback import plan_follower, untightened_steps
 from .laguerre import LaguerreBasis
@@ -40,7 +40,7 @@ from .lqr import LinearQuadraticRegulator
 from .nonlinear_tube import NonlinearEnvelopeTube, NonlinearTube
 from .qp import condense, feasibility_slack
 from .samples import TrajectorySamples
-from .step import CommandGuard, ControlStep, PlanSource, measured_error
+from .step import CommandGuard, ControlStep, PlanSource
 
 __all__ = ["RobustLMPC", "Verification", "design_tube"]
 
@@ -417,16 +417,15 @@ class RobustLMPC(ControllerBase):
         """Start a run: e_bar = e(0), so e - e_bar = 0 lies in Z. ``wheel_speeds`` is the
         command the robot runs at now, for the acceleration limit; by default the
         feedforward. ``start`` is the sample of a trajectory the run starts at."""
-        nominal = measured_error(error).copy()
-        self._k = start_sample(self._samples, start)
+        e0, k, feedforward, previous = self._checked_reset(error, wheel_speeds, start)
+        self._k = k  # from here on nothing can fail
         if self._samples is not None:
-            self._select(self._k)
-        self.nominal = nominal
-        self._guard.reset(wheel_speeds, self._feedforward)
+            self._select(k)
+        self.nominal = e0.copy()
+        self._guard.reset(previous, feedforward)
         self._planner.reset()
         if self._outside is not None:
             self._outside.reset()
-        self._reset_native(nominal)
         self._ready = True
 
     def _select(self, k: int) -> None:

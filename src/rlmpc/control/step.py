@@ -23,7 +23,8 @@ from ..errors import MeasurementError, ShapeError
 from ..model.problem import TrackingProblem
 from .qp import QPStatus
 
-__all__ = ["GUARD_TOLERANCE", "CommandGuard", "ControlStep", "PlanSource", "measured_error"]
+__all__ = ["GUARD_TOLERANCE", "CommandGuard", "ControlStep", "PlanSource", "is_complex",
+           "measured_error"]
 
 
 class PlanSource(enum.IntEnum):
@@ -79,12 +80,28 @@ def new_step(fields: tuple) -> ControlStep:  # type: ignore[type-arg]
     return tuple.__new__(ControlStep, fields)
 
 
+def is_complex(value: object) -> bool:
+    """Whether ``value`` is an array or scalar of a complex dtype, which a float64 conversion
+    would silently cut to its real part (NumPy's ComplexWarning)."""
+    if isinstance(value, complex):
+        return True
+    dtype = getattr(value, "dtype", None)
+    return isinstance(dtype, np.dtype) and dtype.kind == "c"
+
+
 def measured_error(error: ArrayLike) -> FloatArray:
+    """e as a finite C-contiguous float64 (3,) array: ``error`` itself if it is one, else a
+    copy (a strided view is copied); ShapeError for anything but 3 real numbers (a complex
+    array included), MeasurementError for a value that is not finite."""
     if (type(error) is np.ndarray and error.dtype is _FLOAT64 and error.shape == (3,)
             and error.strides == (8,)):
         x, y, theta = error.tolist()
         if math.isfinite(x) and math.isfinite(y) and math.isfinite(theta):
             return error
+    if is_complex(error):
+        raise ShapeError(
+            f"measured error must be 3 real numbers [e_x m, e_y m, e_theta rad], got a complex "
+            f"value {show(error)}; pass its real part if that is the error")
     try:
         e = np.asarray(error, dtype=np.float64)
     except OverflowError:
@@ -96,7 +113,7 @@ def measured_error(error: ArrayLike) -> FloatArray:
     if e is None or e.shape != (3,):
         got = show(error) if e is None else f"shape {e.shape}: {show(error)}"
         raise ShapeError(
-            f"measured error must be 3 numbers [e_x m, e_y m, e_theta rad], got {got}"
+            f"measured error must be 3 real numbers [e_x m, e_y m, e_theta rad], got {got}"
         )
     if not np.isfinite(e).all():
         raise MeasurementError(
@@ -137,18 +154,27 @@ class CommandGuard:
             out[m:2 * m] = out[:m] - self.feedforward  # u is what the clipped command applies
         return moved > 0
 
-    def reset(self, wheel_speeds: ArrayLike | None, feedforward: FloatArray) -> None:
-        """Start from ``wheel_speeds`` (default: ``feedforward``, the current sample's)."""
-        self.feedforward = feedforward
+    def starting_command(self, wheel_speeds: ArrayLike | None,
+                         feedforward: FloatArray) -> FloatArray:
+        """The command a run starts from: ``wheel_speeds`` clipped into the wheel box, or
+        ``feedforward`` (the start sample's) for None; a new array, the guard unchanged.
+        ShapeError if ``wheel_speeds`` is not 2 finite real numbers."""
         if wheel_speeds is None:
-            self.previous = feedforward.copy()
-            return
-        try:
-            w = np.asarray(wheel_speeds, dtype=np.float64)
-        except (TypeError, ValueError, OverflowError):
-            w = np.full(1, np.nan)
+            return np.array(feedforward, dtype=np.float64)
+        w = np.full(1, np.nan)
+        if not is_complex(wheel_speeds):
+            try:
+                w = np.asarray(wheel_speeds, dtype=np.float64)
+            except (TypeError, ValueError, OverflowError):
+                pass
         if w.shape != (2,) or not np.isfinite(w).all():
             raise ShapeError(
-                f"previous wheel speeds must be 2 finite numbers [w_l, w_r] in rad/s, got "
+                f"previous wheel speeds must be 2 finite real numbers [w_l, w_r] in rad/s, got "
                 f"{show(wheel_speeds)}")
-        self.previous = np.minimum(np.maximum(w, self.lower), self.upper)
+        return np.minimum(np.maximum(w, self.lower), self.upper)
+
+    def reset(self, previous: FloatArray, feedforward: FloatArray) -> None:
+        """Start from ``previous`` (:meth:`starting_command`) at a sample whose feedforward is
+        ``feedforward``."""
+        self.feedforward = feedforward
+        self.previous = previous

@@ -225,7 +225,7 @@ def simulate(
     step, advance = controller.step, plant.step
     run = None
     if (isinstance(plant, LinearPlant) and progress is None and estimates is None
-            and hasattr(controller, "run_linear")):
+            and steps > 0 and hasattr(controller, "run_linear")):
         run = controller.run_linear(*plant.affine_steps(steps), e, steps)  # type: ignore[attr-defined]
     if run is not None:  # the whole loop in C: the same commands and records
         plant.ran(steps, run.errors[-1])
