@@ -55,6 +55,7 @@ hooks:
   - docs/hooks/mathml.py
 exclude_docs: |
   hooks/
+  scripts/
 
 validation:
   omitted_files: warn

@@ -318,8 +318,9 @@ def test_docstring_roles_read_as_code():
 # The math: reST directives -> arithmatex -> MathML
 # ---------------------------------------------------------------------------------------------
 
-def _hook(name: str):
-    spec = importlib.util.spec_from_file_location(f"docs_{name}", DOCS / "hooks" / f"{name}.py")
+def _hook(name: str, folder: str = "hooks"):
+    """A module of the site's own (a hook or a script), which is not part of the package."""
+    spec = importlib.util.spec_from_file_location(f"docs_{name}", DOCS / folder / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -430,3 +431,69 @@ def test_site_builds_strict(tmp_path):
         assert f"[{name}]" in keys or f"<code>{name}</code>" in keys
     api = (site / "api" / "control" / "index.html").read_text()
     assert 'id="rlmpc.RobustLMPC"' in api
+
+
+# ---------------------------------------------------------------------------------------------
+# The figures: linked, present, small, and made by docs/scripts/figures.py
+# ---------------------------------------------------------------------------------------------
+
+figures = _hook("figures", "scripts")
+FIGURES = DOCS / "figures"
+_IMAGE = re.compile(r"!\[[^\]]*\]\(([^)\s]+)\)")
+
+
+def _linked_images() -> list[tuple[Path, Path]]:
+    """(page, image) for every Markdown image of the pages, outside fenced code."""
+    found = []
+    for page in PAGES:
+        text = re.sub(r"^```.*?^```", "", page.read_text(), flags=re.M | re.S)
+        for target in _IMAGE.findall(text):
+            if not re.match(r"[a-z]+://", target):
+                found.append((page, (page.parent / target).resolve()))
+    return found
+
+
+def test_every_image_a_page_links_exists():
+    images = _linked_images()
+    assert len(images) >= 9
+    missing = [f"{page.relative_to(ROOT)}: {image}" for page, image in images
+               if not image.is_file()]
+    assert not missing
+
+
+def test_every_committed_figure_is_drawn_by_the_script_linked_and_small():
+    drawn = {name for _, files in figures.FIGURES.values() for name in files}
+    committed = {path.name for path in FIGURES.glob("*.png")}
+    assert committed == drawn
+    linked = {image for _, image in _linked_images()}
+    for name in committed:
+        assert (FIGURES / name).resolve() in linked, name
+        assert (FIGURES / name).stat().st_size <= figures.MAX_BYTES, name
+
+
+def test_the_paths_figure_has_every_shipped_reference_kind():
+    import rlmpc
+
+    kinds = {rlmpc.load_scenario(path).reference_kind for path in ROOT.glob("examples/*.toml")}
+    assert kinds == {kind for kind, _, _ in figures.PATH_EXAMPLES}
+
+
+def test_the_script_reproduces_the_committed_figures(tmp_path):
+    """Every figure drawn again from the package (about 25 s): same files, same pixel sizes.
+    Pixels are not compared: they follow the working tree's code and matplotlib's version."""
+    from PIL import Image
+
+    written = figures.draw(list(figures.FIGURES), tmp_path)
+    assert sorted(path.name for path in written) == sorted(p.name for p in FIGURES.glob("*.png"))
+    assert not list(tmp_path.glob(".figures-*"))  # the scratch folder is gone
+    for path in written:
+        with Image.open(path) as new, Image.open(FIGURES / path.name) as old:
+            assert new.size == old.size, path.name
+            assert new.mode == "P" and len(new.getcolors(maxcolors=256) or ()) > 8, path.name
+        assert path.stat().st_size <= figures.MAX_BYTES
+
+
+def test_the_script_refuses_an_unknown_figure_before_drawing(tmp_path):
+    with pytest.raises(ValueError, match="unknown figures \\['fig9'\\]"):
+        figures.draw(["paths", "fig9"], tmp_path / "out")
+    assert not (tmp_path / "out").exists()
