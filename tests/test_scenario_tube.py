@@ -47,7 +47,8 @@ def test_the_keys_reach_the_experiment_and_round_trip(tmp_path: Path) -> None:
     again.write_text(to_toml(scenario))
     assert load_scenario(again) == scenario
     # a region table may give one of its two keys; the other keeps its default
-    partial = load_scenario(_write(tmp_path, "[tube]\nregion = {input = 0.1}\n"))
+    partial = load_scenario(_write(tmp_path, "[tube]\nmodel = \"nonlinear\"\n"
+                                             "region = {input = 0.1}\n"))
     assert partial.tube_region == (*CERTIFIED_REGION[1], 0.1)
 
 
@@ -55,7 +56,7 @@ def test_the_keys_reach_the_experiment_and_round_trip(tmp_path: Path) -> None:
     ('model = "quadratic"', ['tube.model = "quadratic"', "linear", "nonlinear"]),
     ("model = 1", ["tube.model = 1", "wrong type"]),
     ("region = {error = [nan, 0.01, 0.05]}", ["tube.region.error[0]", "out of range"]),
-    ("region = {error = [-0.01, 0.01, 0.05]}", ["tube.region.error[0] = -0.01", "> 0"]),
+    ("region = {error = [-0.01, 0.01, 0.05]}", ["tube.region.error[0] = -0.01", ">= 1e-06"]),
     ("region = {error = [0.01, 0.01]}", ["tube.region.error", "2 elements"]),
     ("region = {input = 1e300}", ["tube.region.input = 1e+300", "out of range"]),
     ("region = {input = 0}", ["tube.region.input = 0", "out of range"]),

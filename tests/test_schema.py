@@ -104,8 +104,7 @@ def test_the_documented_defaults_are_the_papers(tmp_path: Path) -> None:
         node = corpus.resolve(corpus.SCHEMA["properties"][table])
         data[table] = {key: fragment["default"] for key, fragment in node["properties"].items()
                        if "default" in fragment}
-    data["tube"]["region"] = {key: fragment["default"] for key, fragment in corpus.resolve(
-        corpus.SCHEMA["$defs"]["RegionTable"])["properties"].items()}
+    # tube.region: read by the nonlinear tube only (tests/test_hardening_scenarios.py)
     path = corpus.write(tmp_path, data, ".toml")
     assert load_scenario(path) == Scenario()
     assert VALIDATOR.is_valid(data)
@@ -188,6 +187,7 @@ BEYOND = {
         f"{key} = [{', '.join(['0.5'] * 40)}]\n" for key in ("slip_spread", "pole")),
     "initial_error_box": "[campaign]\ninitial_error_low = [0.0, 0.0, 0.0]\n",
     "slip_range": "[disturbance]\nslip_spread = 0.2\n",
+    "tube_region": "[tube]\nregion = {input = 0.1}\n",
     "nonlinear_tube": '[tube]\nmodel = "nonlinear"\n[limits]\nwheel_acceleration = 50.0\n',
     "path_file": '[reference]\nkind = "file"\npath = "loop.csv"\n',
     "buildable": "[reference]\nangular_rate = 3.0\n",

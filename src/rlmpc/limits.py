@@ -56,6 +56,19 @@ MAX_EXPORT_CONDITION       1e4 [445]        condition number of an exported QP's
                                             (where the C and Python steps agree to 1e-12)
 DEFAULT_EXPORT_FLASH       4 MiB            rlmpc export --max-flash (the board's flash)
 MAX_EXPORT_FLASH           64 MB            the largest --max-flash (bounds the .c written)
+MIN_TUBE_REGION            1e-6 [5e-4]      half-widths of a nonlinear tube's region R (m, rad,
+                                            rad/s)
+MIN_REDESIGN_STEP          1e-4 [0.01]      slip resolution of the slip-estimating re-designs
+MAX_RUN_STEPS              250,000 [160]    samples of one scenario run (its traces within
+                                            MAX_RUN_BYTES at RUN_BYTES_PER_STEP)
+MAX_RUN_BYTES              1e9              traces of one run: every controller x steps
+                                            (run_bytes), the reference's samples
+EXPORT_MAX_VARIABLES       64 [4]           decision variables of one QP of an exported
+                                            controller (the C step's RLMPC_MAX_SIZE)
+MAX_EXPORT_CONDITION       1e4 [445]        condition number of an exported QP's Hessian
+                                            (where the C and Python steps agree to 1e-12)
+DEFAULT_EXPORT_FLASH       4 MiB            rlmpc export --max-flash (the board's flash)
+MAX_EXPORT_FLASH           64 MB            the largest --max-flash (bounds the .c written)
 ========================== ================ =============================================
 """
 
@@ -267,3 +280,35 @@ MAX_PEER_RESULT_BYTES = 16_000_000
 MAX_QUOTED_PEER_CHARACTERS = 2_000
 
 __all__ += ["MAX_PEER_RESULT_BYTES", "MAX_QUOTED_PEER_CHARACTERS"]
+
+# --- One run of a scenario (rlmpc.studies.experiment, rlmpc.studies.build) ---------------
+# A nonlinear tube's region R below a micrometre (a microradian, a microradian per second)
+# is finer than any wheel encoder or odometry resolves, and its remainder bound degenerates
+# in float64: 1e-300 m failed inside Qhull; the shipped certified eight uses 5e-4 m.
+MIN_TUBE_REGION = 1e-6
+# The slip estimator's re-design resolution: 1e-4 (0.01 % slip) is far below what it
+# estimates from odometry; below, every sample re-designs and round(slip / step) overflows
+# (5e-324 did).
+MIN_REDESIGN_STEP = 1e-4
+# A run keeps, per step and for each of the four controllers, its record (errors, nominal,
+# poses, reference, inputs, status, times, gauges) and the Python loop's step records.
+# Measured (peak RSS, 2,000 and 32,000 steps): 2.3 kB per step on the linear plant, 2.7 kB
+# on the slipping robot, 3.0 kB with slip estimation; rounded up. 2,000,000 steps (the
+# former file maximum) ended in a MemoryError after 84 s at 3.7 GB.
+RUN_BYTES_PER_STEP = 3_500
+MAX_RUN_BYTES = 1_000_000_000
+# 250,000 x 3.5 kB = 0.88 GB: the most a scenario's [run] steps may ask for. Measured: the
+# linear plant runs 32,000 steps in 4 s, the slipping robot in 21 s (with estimation 32 s).
+MAX_RUN_STEPS = 250_000
+
+
+def run_bytes(steps: int, samples: int = 0) -> int:
+    """Estimated peak memory (bytes) of one four-controller run of ``steps`` samples on a
+    reference of ``samples`` samples (0: the circle): RUN_BYTES_PER_STEP per step, and the
+    reference's poses, velocities and model along it (A(k), B(k), w_ff(k): 8 (3 + 2 + 9 + 6
+    + 2) bytes a sample, held by each of the four controllers)."""
+    return RUN_BYTES_PER_STEP * steps + 4 * 8 * 22 * samples
+
+
+__all__ += ["MAX_RUN_BYTES", "MAX_RUN_STEPS", "MIN_REDESIGN_STEP", "MIN_TUBE_REGION",
+            "RUN_BYTES_PER_STEP", "run_bytes"]

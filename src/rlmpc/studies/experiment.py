@@ -166,6 +166,13 @@ class ExperimentConfig:
             self.steps, "steps", limits.MAX_STEPS,
             lambda n: f"the run would record about "
                       f"{limits.format_bytes(limits.experiment_bytes(n))}")
+        if self.steps > limits.MAX_RUN_STEPS:  # the traces' budget, before any is allocated
+            raise ParameterError(
+                f"steps = {self.steps:,}: the run would record about "
+                f"{limits.format_bytes(limits.run_bytes(self.steps))}, more than "
+                f"{limits.format_bytes(limits.MAX_RUN_BYTES)} (rlmpc.limits.MAX_RUN_BYTES); "
+                f"use at most {limits.MAX_RUN_STEPS:,} steps (rlmpc.limits.MAX_RUN_STEPS), or "
+                "several shorter runs")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ParameterError(f"seed must be an integer >= 0, got {show(self.seed)}")
         if self.seed > limits.MAX_SEED:
@@ -311,8 +318,8 @@ def design_certified_tube(problem: TrackingProblem, config: ExperimentConfig
     """The tube certified on the slipping robot for ``config`` (``tube_model = "nonlinear"``):
     R = ``config.region()``, slip in [i - slip_spread, i + slip_spread], Np = horizon; on a
     trajectory over the speed envelope the controllers use (``problem.envelope``, default the
-    smallest one holding the reference and its horizon), with its centre gain, epsilon =
-    ``config.epsilon`` and the robust terminal set O."""
+    smallest one holding the reference and its horizon), with its centre gain and the robust
+    terminal set O; on either, epsilon = ``config.epsilon``."""
     model = problem.model
     if model.time_varying:
         samples = int(getattr(model.reference, "steps", 1)) + config.horizon
@@ -324,7 +331,7 @@ def design_certified_tube(problem: TrackingProblem, config: ExperimentConfig
     a, b = problem.model.matrices
     lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
     return design_nonlinear_tube(problem, lqr, config.region(), [config.slip_spread] * 2,
-                                 config.horizon)
+                                 config.horizon, epsilon=config.epsilon)
 
 
 def _controllers(

@@ -285,7 +285,8 @@ def _plural(text: str) -> str:
 
 
 def _steps_cost(steps: int) -> str:
-    return f"a run would record about {limits.format_bytes(limits.experiment_bytes(steps))}"
+    return (f"a run would record about {limits.format_bytes(limits.run_bytes(steps))}, more "
+            f"than {limits.format_bytes(limits.MAX_RUN_BYTES)} (rlmpc.limits.MAX_RUN_BYTES)")
 
 
 def _horizon_cost(horizon: int) -> str:

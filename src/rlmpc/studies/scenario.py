@@ -224,12 +224,16 @@ class Scenario:
 
     def as_dict(self) -> dict[str, Any]:
         """The file's nested tables as plain JSON-ready data (lists for tuples), in the
-        schema's order; keys left at None are left out."""
+        schema's order; keys left at None are left out, and so is the default tube.region
+        of the linear tube (which reads none)."""
         out: dict[str, Any] = {}
         for section, info in ScenarioFile.model_fields.items():
             table = {}
             for name, key in info.annotation.model_fields.items():  # type: ignore[union-attr]
                 value = getattr(self, name, None) if name != "grid" else None
+                if name == "tube_region" and self.tube_model == "linear" and \
+                        value == DEFAULT_TUBE_REGION:
+                    value = None  # read by the nonlinear tube only (a file refuses it)
                 if value is not None:
                     table[key.alias or name] = _written(name, value)
             if table:

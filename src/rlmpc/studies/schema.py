@@ -99,6 +99,10 @@ LOADER_ONLY_RULES: dict[str, LoaderOnlyRule] = {
         ("disturbance.slip_spread", "robot.nominal_slip", "plant.slip",
          "plant.slip_events[].slip", "campaign.grid.slip_spread"),
         "every slip +- the spread stays in [0, 1): a sum of two keys"),
+    "tube_region": LoaderOnlyRule(
+        ("tube.region", "tube.model"), "tube.region is the nominal region the nonlinear tube "
+        "is certified over: with tube.model = \"linear\" nothing reads it, and a condition "
+        "between two keys of one table is beyond the schema the models publish"),
     "nonlinear_tube": LoaderOnlyRule(
         ("tube.model", "tube.region", "limits.wheel_acceleration", "estimation.slip"),
         "tube.model = \"nonlinear\" is certified without wheel-step limit or slip "
@@ -147,7 +151,8 @@ Seed = Annotated[int, Field(ge=0, le=limits.MAX_SEED)]
 # Np of a scenario: every run builds standard MPC too, whose pulse basis has 2 Np variables.
 Horizon = Annotated[int, Field(ge=1, le=limits.MAX_DECISION_VARIABLES // 2)]
 Order = Annotated[int, Field(ge=1, le=limits.MAX_LAGUERRE_ORDER)]
-Steps = Annotated[int, Field(ge=1, le=limits.MAX_STEPS)]
+# A run's traces within MAX_RUN_BYTES (rlmpc.limits.run_bytes): at most MAX_RUN_STEPS.
+Steps = Annotated[int, Field(ge=1, le=limits.MAX_RUN_STEPS)]
 Point = Annotated[list[Signed], Field(min_length=2, max_length=2)]  # [x, y] m
 SlipPair = Annotated[list[Slip], Field(min_length=2, max_length=2)]  # [left, right]
 SpeedPair = Annotated[list[Speed], Field(min_length=2, max_length=2)]
@@ -232,7 +237,11 @@ Turn = Annotated[Finite, Field(ge=0.0, le=2.6)]  # rad: short of a reversal
 Acceleration = Annotated[Finite, Field(gt=0.0, le=1000.0)]  # m/s^2
 WheelMargin = Annotated[Finite, Field(ge=0.0, le=_W)]  # rad/s
 WheelAcceleration = Annotated[Finite, Field(gt=0.0, le=limits.MAX_WHEEL_ACCELERATION)]
-RedesignStep = Annotated[Finite, Field(gt=0.0, le=0.5)]
+RedesignStep = Annotated[Finite, Field(ge=limits.MIN_REDESIGN_STEP, le=0.5)]
+# A half-width of the nonlinear tube's region: at least a micrometre (m), a microradian (rad)
+# or a microradian per second (rad/s), limits.MIN_TUBE_REGION.
+RegionWidth = Annotated[Finite, Field(ge=limits.MIN_TUBE_REGION, le=_L)]
+RegionRate = Annotated[Finite, Field(ge=limits.MIN_TUBE_REGION, le=_W)]
 Drag = Annotated[Finite, Field(ge=0.0, le=limits.MAX_GROUND_DRAG)]  # N s/m
 Torque = Annotated[Finite, Field(gt=0.0, le=limits.MAX_TORQUE)]  # N m
 ServoGain = Annotated[Finite, Field(gt=0.0, le=limits.MAX_SERVO_GAIN)]  # N m s/rad
@@ -395,9 +404,11 @@ class RegionTable(_Table):
 
     model_config = ConfigDict(title="tube.region")
 
-    error: ErrorBounds = _key([0.01, 0.01, 0.05], "Half-widths of the box of e_bar",
-                              "[e_x m, e_y m, e_theta rad]")
-    input: Rate = _key(0.2, "Half-width of the box of u_bar", "rad/s")
+    error: Annotated[list[RegionWidth], Field(min_length=3, max_length=3)] = _key(
+        [0.01, 0.01, 0.05], "Half-widths of the box of e_bar, each at least 1e-6 (a "
+        "micrometre or microradian: finer than odometry resolves, and the remainder bound "
+        "degenerates in float64)", "[e_x m, e_y m, e_theta rad]")
+    input: RegionRate = _key(0.2, "Half-width of the box of u_bar, at least 1e-6", "rad/s")
 
 
 class TubeTable(_Table):
@@ -411,7 +422,18 @@ class TubeTable(_Table):
         "the slipping robot, slip in nominal_slip +- disturbance.slip_spread (a circle, or a trajectory over its "
         "speed envelope)",
         alias="model")
-    tube_region: RegionTable = Field(default_factory=RegionTable, alias="region")
+    tube_region: RegionTable = Field(
+        default_factory=RegionTable, alias="region",
+        description="The region R of tube.model = \"nonlinear\" (unused by the linear tube: "
+                    "refused with it).")
+
+    @field_validator("tube_region")
+    @classmethod
+    def _read_by_the_model(cls, region: RegionTable, info: ValidationInfo) -> RegionTable:
+        if info.data.get("tube_model") == "linear":  # absent: tube.model's own refusal
+            raise _refuse("tube_region", 'is read by the nonlinear tube only, and tube.model '
+                          'is "linear"', 'tube.model = "nonlinear", or leave tube.region out')
+        return region
 
 
 class RunTable(_Table):
@@ -423,7 +445,7 @@ class RunTable(_Table):
         "linear", "linear: Eq. (8) with d in D; nonlinear: the slipping robot; mujoco: the "
         "MuJoCo robot (pip install \"rlmpc[mujoco]\")")
     steps: Steps = _key(None, "Samples (default: one lap of the circle, or the whole "
-                              "trajectory)")
+                              "trajectory); at most 250,000, whose traces take about 0.9 GB")
     seed: Seed = _key(0, "Seed of the disturbance or slip sequence")
     initial_error: ErrorVector = _key([-0.10, -0.20, -0.20], "Initial error e(0)",
                                       "[m, m, rad]")
@@ -474,7 +496,9 @@ class EstimationTable(_Table):
                                alias="slip")
     forgetting: Fraction = _key(0.9, "Forgetting factor of the recursive least squares (a "
                                      "memory of about Ts / (1 - this))")
-    redesign_step: RedesignStep = _key(0.01, "Slip resolution of the re-designs")
+    redesign_step: RedesignStep = _key(0.01, "Slip resolution of the re-designs (at least "
+                                             "1e-4: an estimate from odometry resolves no "
+                                             "finer)")
 
 
 class MujocoTable(_Table):

@@ -1,0 +1,176 @@
+"""Scenario files refused in one line before any expensive work: ranges that mean something
+physically (the nonlinear tube's region, the re-design resolution), a run's memory and a
+design's size estimated first, keys that nothing would read; and progress on long work."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rlmpc import limits
+from rlmpc.errors import ParameterError, ScenarioError
+from rlmpc.studies.experiment import ExperimentConfig, design_certified_tube
+from rlmpc.studies.messages import ScenarioRuleError
+from rlmpc.studies.scenario import Scenario, load_scenario, to_toml
+
+ROOT = Path(__file__).resolve().parents[1]
+CERTIFIED = ROOT / "examples" / "certified_nonlinear.toml"
+
+
+def _refusal(tmp_path: Path, text: str, seconds: float = 5.0) -> str:
+    """load_scenario's one-line refusal of ``text``, within ``seconds``."""
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    start = time.perf_counter()
+    with pytest.raises(ScenarioError) as caught:
+        load_scenario(path)
+    assert time.perf_counter() - start < seconds
+    message = str(caught.value)
+    assert "\n" not in message and message.startswith(f"{path}: "), message
+    return message
+
+
+def _nonlinear(region: str) -> str:
+    """The shipped certified circle with another tube.region."""
+    text = CERTIFIED.read_text()
+    shipped = "region = {error = [0.01, 0.01, 0.05], input = 0.2}"
+    assert shipped in text
+    return text.replace(shipped, f"region = {region}")
+
+
+# --- 1. the nonlinear tube's region: at least a micrometre, named by its key ---------------
+
+
+@pytest.mark.parametrize(("region", "key", "value"), [
+    ("{error = [1e-300, 0.01, 0.05], input = 0.2}", "tube.region.error[0]", "1e-300"),
+    ("{error = [0.01, 1e-12, 0.05], input = 0.2}", "tube.region.error[1]", "1e-12"),
+    ("{error = [0.01, 0.01, 5e-7], input = 0.2}", "tube.region.error[2]", "5e-07"),
+    ("{error = [0.01, 0.01, 0.05], input = 1e-300}", "tube.region.input", "1e-300"),
+])
+def test_a_region_below_a_micrometre_is_refused_by_its_key(tmp_path: Path, region: str,
+                                                           key: str, value: str) -> None:
+    message = _refusal(tmp_path, _nonlinear(region))
+    assert f"{key} = {value} is out of range" in message
+    assert f">= {limits.MIN_TUBE_REGION:g}" in message
+
+
+def test_the_region_bound_is_published_and_the_shipped_regions_pass_it() -> None:
+    from rlmpc.studies.schema import scenario_json_schema
+
+    region = scenario_json_schema()["$defs"]["RegionTable"]["properties"]
+    assert region["error"]["items"]["minimum"] == limits.MIN_TUBE_REGION
+    assert region["input"]["minimum"] == limits.MIN_TUBE_REGION
+    assert "1e-6" in region["error"]["description"]
+    for name in ("certified_nonlinear.toml", "certified_nonlinear_eight.toml"):
+        scenario = load_scenario(ROOT / "examples" / name)
+        assert min(scenario.tube_region) >= limits.MIN_TUBE_REGION
+
+
+# --- 2. the re-design resolution --------------------------------------------------------
+
+
+@pytest.mark.parametrize("step", ["5e-324", "1e-300", "9.9e-05"])
+def test_a_redesign_step_finer_than_the_estimator_resolves_is_refused(tmp_path: Path,
+                                                                      step: str) -> None:
+    message = _refusal(tmp_path, f"[estimation]\nslip = true\nredesign_step = {step}\n")
+    assert f"estimation.redesign_step = {step} is out of range" in message
+    assert "[0.0001, 0.5]" in message
+
+
+def test_the_smallest_redesign_step_loads(tmp_path: Path) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text(f"[estimation]\nslip = true\nredesign_step = {limits.MIN_REDESIGN_STEP}\n")
+    assert load_scenario(path).redesign_step == limits.MIN_REDESIGN_STEP
+
+
+# --- 3. a run's memory, estimated before anything is allocated ---------------------------
+
+
+@pytest.mark.parametrize("steps", [2_000_000, limits.MAX_RUN_STEPS + 1])
+def test_a_run_past_its_byte_budget_is_refused_with_the_estimate(tmp_path: Path,
+                                                                 steps: int) -> None:
+    message = _refusal(tmp_path, f"[run]\nsteps = {steps}\n", seconds=2.0)
+    assert f"run.steps = {steps} is out of range" in message
+    assert limits.format_bytes(limits.run_bytes(steps)) in message
+    assert "rlmpc.limits.MAX_RUN_BYTES" in message
+    assert f"at most {limits.MAX_RUN_STEPS:,}" in message
+
+
+def test_the_schema_maximum_of_steps_fits_the_budget() -> None:
+    """The file's maximum is a run the budget holds (measured: 32,000 steps of the slipping
+    robot with estimation peak at 3.0 kB a step, below RUN_BYTES_PER_STEP)."""
+    from rlmpc.studies.schema import scenario_json_schema
+
+    steps = scenario_json_schema()["$defs"]["RunTable"]["properties"]["steps"]
+    assert steps["maximum"] == limits.MAX_RUN_STEPS
+    assert limits.run_bytes(limits.MAX_RUN_STEPS) <= limits.MAX_RUN_BYTES
+    assert limits.run_bytes(limits.MAX_RUN_STEPS + 1_000) > limits.run_bytes(
+        limits.MAX_RUN_STEPS)
+
+
+def test_the_python_api_refuses_a_run_past_the_budget() -> None:
+    with pytest.raises(ParameterError) as caught:
+        ExperimentConfig(steps=limits.MAX_RUN_STEPS + 1)
+    message = str(caught.value)
+    assert "MAX_RUN_BYTES" in message and limits.format_bytes(
+        limits.run_bytes(limits.MAX_RUN_STEPS + 1)) in message
+    assert ExperimentConfig(steps=limits.MAX_RUN_STEPS).steps == limits.MAX_RUN_STEPS
+
+
+# --- 4. [tube] keys are read, or refused -------------------------------------------------
+
+
+def test_a_region_with_the_linear_tube_is_refused_by_its_rule(tmp_path: Path) -> None:
+    for text in ("[tube]\nregion = {input = 0.1}\n",
+                 '[tube]\nmodel = "linear"\nregion = {error = [0.01, 0.01, 0.05]}\n'):
+        path = tmp_path / "s.toml"
+        path.write_text(text)
+        with pytest.raises(ScenarioRuleError) as caught:
+            load_scenario(path)
+        assert caught.value.rule == "tube_region"
+        message = str(caught.value)
+        assert "tube.region = {" in message and 'tube.model = "nonlinear"' in message
+        assert "leave tube.region out" in message and "\n" not in message
+
+
+def test_a_linear_scenario_round_trips_without_a_region(tmp_path: Path) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text(to_toml(Scenario()))
+    assert "region" not in path.read_text()
+    assert load_scenario(path) == Scenario()
+    nonlinear = load_scenario(CERTIFIED)
+    path.write_text(to_toml(nonlinear))
+    assert load_scenario(path) == nonlinear
+
+
+def test_the_circle_nonlinear_tube_is_designed_for_the_files_epsilon() -> None:
+    scenario = load_scenario(CERTIFIED)
+    problem = scenario.problem()
+    tubes = {epsilon: design_certified_tube(
+        problem, ExperimentConfig(**{**_config(scenario), "epsilon": epsilon}))
+        for epsilon in (1e-5, 1e-3)}
+    for epsilon, tube in tubes.items():
+        assert tube.tightening.rpi.epsilon == epsilon
+        assert tube.tightening.rpi.epsilon_bound <= epsilon
+    coarse, fine = tubes[1e-3].z.halfwidths(), tubes[1e-5].z.halfwidths()
+    assert not np.allclose(coarse, fine, rtol=1e-9, atol=0.0)
+
+
+def _config(scenario: Scenario) -> dict[str, object]:
+    config = scenario.experiment_config()
+    return {name: getattr(config, name) for name in config.__dataclass_fields__}
+
+
+def test_the_documented_region_defaults_are_the_certified_ones(tmp_path: Path) -> None:
+    from rlmpc.studies.experiment import DEFAULT_TUBE_REGION
+    from rlmpc.studies.schema import scenario_json_schema
+
+    node = scenario_json_schema()["$defs"]["RegionTable"]["properties"]
+    region = {key: fragment["default"] for key, fragment in node.items()}
+    path = tmp_path / "s.toml"
+    path.write_text(f'[tube]\nmodel = "nonlinear"\nregion = {{error = {region["error"]}, '
+                    f'input = {region["input"]}}}\n')
+    assert load_scenario(path).tube_region == DEFAULT_TUBE_REGION
