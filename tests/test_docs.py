@@ -431,6 +431,15 @@ def test_site_builds_strict(tmp_path):
         assert f"[{name}]" in keys or f"<code>{name}</code>" in keys
     api = (site / "api" / "control" / "index.html").read_text()
     assert 'id="rlmpc.RobustLMPC"' in api
+    # the API index's tables link to the objects' own headings
+    links = re.findall(r"\]\((\w+)\.md#([\w.]+)\)", (DOCS / "api" / "index.md").read_text())
+    assert len(links) >= 40
+    missing = [(page, anchor) for page, anchor in links
+               if f'id="{anchor}"' not in (site / "api" / page / "index.html").read_text()]
+    assert not missing
+    # the math is MathML, none of it left as LaTeX for the reader
+    model = (site / "api" / "model" / "index.html").read_text()
+    assert model.count("<math ") >= 5 and "arithmatex" not in model
 
 
 # ---------------------------------------------------------------------------------------------
