@@ -174,14 +174,20 @@ def _parser() -> argparse.ArgumentParser:
                        help="instead: our exported step against TinyMPC and CVXPYgen (from "
                             "Python, their generated code in C loops, on the emulated "
                             "Cortex-M4F); each peer in its own virtual environment")
-    bench.add_argument("--tinympc-venv", type=Path, default=None,
+    bench.add_argument("--tinympc-venv", default=None, metavar="FOLDER",
                        help="with --embedded: TinyMPC's virtual environment "
                             "(default: build/venv-tinympc)")
-    bench.add_argument("--cvxpygen-venv", type=Path, default=None,
+    bench.add_argument("--cvxpygen-venv", default=None, metavar="FOLDER",
                        help="with --embedded: CVXPYgen's virtual environment "
                             "(default: build/venv-cvxpygen)")
     bench.add_argument("--no-board", action="store_true",
                        help="with --embedded: skip the emulated Cortex-M4F")
+    bench.add_argument("--setup-peers", nargs="?", const="build", default=None,
+                       metavar="FOLDER",
+                       help="with --embedded: first make the peers' virtual environments "
+                            "(tinympc==0.0.8, cvxpygen==1.0.2) in FOLDER/venv-tinympc and "
+                            "FOLDER/venv-cvxpygen (default FOLDER: build), or where "
+                            "--tinympc-venv / --cvxpygen-venv say; needs the network")
     export = commands.add_parser(
         "export", help="write a scenario's designed controller as self-contained C99",
         description="Design the scenario's robust LMPC (or LMPC) and write it into --out as C99: "
@@ -390,9 +396,14 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
 
 
 def _run_embedded_bench(args: argparse.Namespace) -> int:
+    """``bench --embedded``: every argument, the peers' folders and --out checked first, then
+    the peers' environments made (--setup-peers), then the measurement."""
     from dataclasses import replace
 
     from .bench.embedded.benchmark import QUICK_EMBEDDED, EmbeddedConfig
+    from .bench.embedded.environments import check_environment
+    from .bench.embedded.peer_setup import plan_setup, setup_peers
+    from .bench.report import check_output
     from .bench.runner import run_embedded, write_embedded
 
     if args.steps is not None or args.no_peers:
@@ -400,9 +411,16 @@ def _run_embedded_bench(args: argparse.Namespace) -> int:
                              "replay the paper's 160 steps; a missing peer is reported)")
     if not 0 <= args.seed <= limits.MAX_SEED:
         raise ParameterError(f"--seed must be an integer in [0, 2**64 - 1], got {args.seed}")
+    venvs = {name: None if folder is None else check_environment(folder, f"--{name}-venv")
+             for name, folder in (("tinympc", args.tinympc_venv),
+                                  ("cvxpygen", args.cvxpygen_venv))}
+    plans = None if args.setup_peers is None else plan_setup(venvs, Path(args.setup_peers))
+    check_output(args.out)
+    if plans is not None:
+        venvs = dict(setup_peers(plans, echo=lambda line: print(line, file=sys.stderr)))
     config = QUICK_EMBEDDED if args.quick else EmbeddedConfig()
     config = replace(config, seed=args.seed, board=not args.no_board,
-                     tinympc_venv=args.tinympc_venv, cvxpygen_venv=args.cvxpygen_venv)
+                     tinympc_venv=venvs["tinympc"], cvxpygen_venv=venvs["cvxpygen"])
     content = run_embedded(config)
     written = write_embedded(content, args.out)
     for t in content["embedded"]["targets"]:
@@ -423,17 +441,27 @@ def _run_bench(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
+    from .bench.report import check_output
     from .bench.runner import QUICK, BenchConfig, run_benchmark, total_progress, write_benchmark
 
     _check_count(args.steps, "--steps", limits.MAX_STEPS)
     if args.embedded:
         return _run_embedded_bench(args)
+    alone = [option for option, given in (
+        ("--tinympc-venv", args.tinympc_venv is not None),
+        ("--cvxpygen-venv", args.cvxpygen_venv is not None), ("--no-board", args.no_board),
+        ("--setup-peers", args.setup_peers is not None)) if given]
+    if alone:
+        raise ParameterError(f"{', '.join(alone)} only appl{'ies' if len(alone) == 1 else 'y'} "
+                             "to the embedded benchmark; add --embedded, or leave "
+                             f"{'it' if len(alone) == 1 else 'them'} out")
     config = QUICK if args.quick else BenchConfig()
     if args.steps is not None:
         config = replace(config, steps=args.steps, peer_steps=args.steps)
     if not 0 <= args.seed <= limits.MAX_SEED:
         raise ParameterError(f"--seed must be an integer in [0, 2**64 - 1], got {args.seed}")
     config = replace(config, seed=args.seed, peers=not args.no_peers)
+    check_output(args.out)
     tqdm.monitor_interval = 0  # no monitor thread competing with the timed steps
     with tqdm(total=total_progress(config), unit="step", delay=1.0, file=sys.stderr,
               leave=False) as bar:

@@ -34,8 +34,8 @@ from .errors import OutputPathError
 from .limits import SHOWN_CHARACTERS
 
 __all__ = ["TEMPORARY", "TEMPORARY_PREFIX", "check_folder", "check_name", "check_target",
-           "fsync_dir",
-           "fsync_file", "move_into", "staging_name", "write_atomically", "write_text"]
+           "fsync_dir", "fsync_file", "move_into", "show_path", "staging_name",
+           "write_atomically", "write_text"]
 
 TEMPORARY_PREFIX = ".rlmpc-"
 TEMPORARY = re.compile(r"^\.rlmpc-[0-9a-f]{8}\.tmp$")  # the names of staging_name, only those
@@ -43,7 +43,7 @@ _NAME_MAX = 255  # bytes of one name, when the file system does not say (POSIX: 
 _PATH_MAX = 4096  # bytes of a whole path, when the file system does not say
 
 
-def _show(path: Path | str) -> str:
+def show_path(path: Path | str) -> str:
     """A path for a message: whole, or its end (the names that tell files apart)."""
     text = str(path)
     if len(text) <= SHOWN_CHARACTERS:
@@ -84,8 +84,8 @@ def check_name(path: Path | str, what: str) -> None:
     """
     text = os.fspath(path)
     if "\0" in text:
-        raise OutputPathError(f"{what} {_show(text)} contains a NUL character, which no file "
-                              "name can hold; give another name")
+        raise OutputPathError(f"{what} {show_path(text)} contains a NUL character, which no "
+                              "file name can hold; give another name")
     base = _nearest_existing(Path(os.path.abspath(text)))
     name_max = _limit(base if base.is_dir() else base.parent, "PC_NAME_MAX", _NAME_MAX)
     path_max = _limit(base if base.is_dir() else base.parent, "PC_PATH_MAX", _PATH_MAX)
@@ -93,11 +93,11 @@ def check_name(path: Path | str, what: str) -> None:
         size = len(os.fsencode(part))
         if size > name_max and part != os.sep:
             raise OutputPathError(
-                f"{what} {_show(text)}: the name {_show(part)} is {size} bytes; this file "
-                f"system holds names of at most {name_max} bytes; give a shorter name")
+                f"{what} {show_path(text)}: the name {show_path(part)} is {size} bytes; this "
+                f"file system holds names of at most {name_max} bytes; give a shorter name")
     size = len(os.fsencode(os.path.abspath(text)))
     if size >= path_max:
-        raise OutputPathError(f"{what} {_show(text)} is {size} bytes as an absolute path; "
+        raise OutputPathError(f"{what} {show_path(text)} is {size} bytes as an absolute path; "
                               f"this system takes paths of fewer than {path_max} bytes; "
                               "give a shorter path")
 
@@ -132,28 +132,29 @@ def _resolve(path: Path, what: str) -> Path | None:
     except FileNotFoundError:
         return None
     except NotADirectoryError:
-        raise OutputPathError(f"{what} {_show(path)}: a part of the path before its last "
+        raise OutputPathError(f"{what} {show_path(path)}: a part of the path before its last "
                               "name is not a folder; give a path in a folder") from None
     if stat.S_ISREG(mode):
         return path
     fix = ("rlmpc writes only regular files and never replaces anything else; give the name "
            "of a new file or of an existing regular file")
     if not stat.S_ISLNK(mode):
-        raise OutputPathError(f"{what} {_show(path)} is {_kind(mode)}, not a regular file; {fix}")
+        raise OutputPathError(f"{what} {show_path(path)} is {_kind(mode)}, not a regular "
+                              f"file; {fix}")
     descriptor = _descriptor_link(path)
     if descriptor is not None:  # /dev/stdout: replacing the file behind it cuts the stream
-        raise OutputPathError(f"{what} {_show(path)} is a link to the open file descriptor "
-                              f"{_show(descriptor)}, not a file; {fix} (to print, leave "
+        raise OutputPathError(f"{what} {show_path(path)} is a link to the open file descriptor "
+                              f"{show_path(descriptor)}, not a file; {fix} (to print, leave "
                               f"{what} out where the command allows it)")
     real = Path(os.path.realpath(path))
     try:
         target = os.stat(real).st_mode
     except OSError:
-        raise OutputPathError(f"{what} {_show(path)} is a symbolic link to {_show(real)}, which "
-                              f"does not exist; {fix}") from None
+        raise OutputPathError(f"{what} {show_path(path)} is a symbolic link to "
+                              f"{show_path(real)}, which does not exist; {fix}") from None
     if not stat.S_ISREG(target):
-        raise OutputPathError(f"{what} {_show(path)} is a symbolic link to {_show(real)}, which "
-                              f"is {_kind(target)}; {fix}")
+        raise OutputPathError(f"{what} {show_path(path)} is a symbolic link to "
+                              f"{show_path(real)}, which is {_kind(target)}; {fix}")
     return real
 
 
@@ -186,19 +187,19 @@ def check_folder(folder: Path | str, names: Iterable[str] = (), what: str = "--o
     try:
         mode = os.stat(base).st_mode
     except OSError:  # a link that leads to nothing
-        raise OutputPathError(f"{what} {_show(folder)}: {_show(base)} is a symbolic link to "
-                              "nothing; give another folder") from None
+        raise OutputPathError(f"{what} {show_path(folder)}: {show_path(base)} is a symbolic "
+                              "link to nothing; give another folder") from None
     if not stat.S_ISDIR(mode):
-        where = "is" if base == folder else f"cannot be created: {_show(base)} is"
-        raise OutputPathError(f"{what} {_show(folder)} {where} {_kind(mode)}"
+        where = "is" if base == folder else f"cannot be created: {show_path(base)} is"
+        raise OutputPathError(f"{what} {show_path(folder)} {where} {_kind(mode)}"
                               f"{' (a file)' if stat.S_ISREG(mode) else ''}, not a folder; "
                               "give a folder (it is created if missing)")
     if not os.access(base, os.W_OK | os.X_OK):
         where = "is not writable" if base == folder else (
-            f"cannot be created: {_show(base)} is not writable")
-        raise OutputPathError(f"{what} {_show(folder)} {where}; give a folder you can write")
+            f"cannot be created: {show_path(base)} is not writable")
+        raise OutputPathError(f"{what} {show_path(folder)} {where}; give a folder you can write")
     for name in names:
-        check_target(folder / name, f"{what} {_show(folder)}: its file")
+        check_target(folder / name, f"{what} {show_path(folder)}: its file")
     return folder
 
 
@@ -261,7 +262,7 @@ def write_atomically(path: Path | str, write: Callable[[Path], object],
         write(temporary)
         sync_file(temporary)
         if check_target(target, what) != target:  # pragma: no cover - replaced meanwhile
-            raise OutputPathError(f"{what} {_show(path)} was replaced while it was written")
+            raise OutputPathError(f"{what} {show_path(path)} was replaced while it was written")
         try:
             os.chmod(temporary, stat.S_IMODE(os.stat(target).st_mode))
         except FileNotFoundError:

@@ -9,9 +9,12 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from ..files import TEMPORARY_PREFIX, check_folder, move_into
 from .entries import PEERS
 
-__all__ = ["markdown", "write_benchmark", "write_embedded"]
+__all__ = ["OUTPUT_FILES", "check_output", "markdown", "write_benchmark", "write_embedded"]
+
+OUTPUT_FILES = ("bench.json", "bench.md")
 
 
 def _us(seconds: float) -> str:
@@ -105,21 +108,33 @@ def write_embedded(content: dict[str, Any], out: Path) -> list[Path]:
                          "bench.md": text}, Path(out))
 
 
+def check_output(out: Path) -> Path:
+    """``out`` if bench.json and bench.md can be written into it (:func:`rlmpc.files.
+    check_folder`: a writable folder or one that can be made, and each file new or a regular
+    one); called before anything is measured.
+
+    Raises:
+        OutputPathError: naming ``--out`` and the fix.
+    """
+    return check_folder(Path(out), OUTPUT_FILES, "--out")
+
+
 def _write_files(texts: dict[str, str], out: Path) -> list[Path]:
-    """Write ``texts`` (file name -> text) into ``out``, each to a temporary file first,
-    renamed into place only when all exist."""
+    """Write ``texts`` (file name -> text) into ``out``, each to a temporary file first
+    (``.rlmpc-*.tmp``), moved into place only when all exist; a file that is not a regular
+    one is refused before anything is written (:mod:`rlmpc.files`)."""
+    out = check_folder(out, texts, "--out")
     out.mkdir(parents=True, exist_ok=True)
     staged: dict[str, str] = {}
     try:
         for name, text in texts.items():
-            handle, staged[name] = tempfile.mkstemp(prefix=f".{name}.", dir=out)
-            with os.fdopen(handle, "w") as stream:
+            handle, staged[name] = tempfile.mkstemp(prefix=TEMPORARY_PREFIX, suffix=".tmp",
+                                                    dir=out)
+            with os.fdopen(handle, "w", encoding="utf-8") as stream:
                 stream.write(text)
-        written = []
         for name, temporary in staged.items():
-            os.replace(temporary, out / name)
-            written.append(out / name)
-        return written
+            move_into(Path(temporary), out / name, "--out")
+        return [out / name for name in staged]
     finally:
         for temporary in staged.values():
             Path(temporary).unlink(missing_ok=True)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,7 +40,8 @@ from ...model.problem import TrackingProblem, paper_problem
 from ...studies.experiment import ExperimentConfig, build_controller
 from . import cvxpygen_peer, ours, tinympc_peer
 from .builds import Outcome
-from .environments import PEERS, find_peer
+from .environments import PEERS, check_environment, find_peer
+from .peer_output import quote
 from .replay import Replay, record_replay
 
 __all__ = ["EMBEDDED_DESCRIPTIONS", "QUICK_EMBEDDED", "EmbeddedConfig", "embedded_markdown",
@@ -88,10 +90,23 @@ class EmbeddedConfig:
             if precision not in ("double", "float"):
                 raise ParameterError(
                     f"precisions must be 'double' or 'float', got {precision!r}")
+        for name in ("tinympc_venv", "cvxpygen_venv"):  # before anything is measured
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, check_environment(getattr(self, name), name))
 
 
 QUICK_EMBEDDED = EmbeddedConfig(c_repeats=2, python_repeats=2, precisions=("float",))
 """A smoke run: every entry, few repeats, the board in float only."""
+
+
+def _guarded(build: Callable[[], Outcome], what: str) -> Outcome:
+    """``build()``, or an Outcome with the reason when the peer's generated code is not what
+    the build expects (a file missing, a declaration not found): that peer fails, not the
+    benchmark."""
+    try:
+        return build()
+    except (OSError, ValueError) as e:
+        return Outcome(None, f"{what}: {quote(str(e))}")
 
 
 def _host_entry(outcome: Outcome, **extra: Any) -> dict[str, Any]:
@@ -163,10 +178,13 @@ def _tinympc(config: EmbeddedConfig, problem: TrackingProblem, replay: Replay, f
         "max_abs_difference_from_our_mpc": timing["max_abs_difference_from_our_mpc"],
         "versions": job["versions"], "rho": tinympc_peer.RHO}}
     code = Path(job["codegen"]["dir"])
-    quiet = tinympc_peer.run_generated(code, replay, folder / "host_quiet", board=False,
-                                       precision="double", repeat=config.c_repeats)
-    loud = tinympc_peer.run_generated(code, replay, folder / "host_as_generated", board=False,
-                                      precision="double", repeat=config.c_repeats, quiet=False)
+    build = "TinyMPC's generated code cannot be built"
+    quiet = _guarded(lambda: tinympc_peer.run_generated(
+        code, replay, folder / "host_quiet", board=False, precision="double",
+        repeat=config.c_repeats), build)
+    loud = _guarded(lambda: tinympc_peer.run_generated(
+        code, replay, folder / "host_as_generated", board=False, precision="double",
+        repeat=config.c_repeats, quiet=False), build)
     host["tinympc_c"] = _host_entry(
         quiet, max_abs_difference_from_our_mpc=quiet.report.worst if quiet.report else None,
         as_generated_median_step_s=(loud.report.median_ticks * 1e-9 if loud.report else None),
@@ -175,9 +193,8 @@ def _tinympc(config: EmbeddedConfig, problem: TrackingProblem, replay: Replay, f
              "as_generated: with it, stdout to /dev/null")
     board = {}
     for precision in config.precisions if config.board else ():
-        board[precision] = _board_entry(tinympc_peer.run_generated(
-            code, replay, folder / f"board_{precision}", board=True, precision=precision,
-            repeat=1))
+        board[precision] = _board_entry(_guarded(lambda p=precision: tinympc_peer.run_generated(
+            code, replay, folder / f"board_{p}", board=True, precision=p, repeat=1), build))
     closed = job["closed_loop"]
     tracking = _tracking(np.array(closed["errors"]), np.array(closed["inputs"]), problem)
     tracking["unsolved"] = int(len(closed["solved"]) - sum(closed["solved"]))
@@ -196,9 +213,10 @@ def _cvxpygen(config: EmbeddedConfig, problem: TrackingProblem, replay: Replay, 
         missing = {"missing": f"the CVXPYgen job failed: {job['status']}"}
         return missing, {p: missing for p in config.precisions}
     code = Path(job["code_dir"])
-    host = cvxpygen_peer.run_generated(code, controller, replay, folder / "host",
-                                       board=False, precision="double",
-                                       repeat=config.c_repeats)
+    build = "CVXPYgen's generated code cannot be built"
+    host = _guarded(lambda: cvxpygen_peer.run_generated(
+        code, controller, replay, folder / "host", board=False, precision="double",
+        repeat=config.c_repeats), build)
     worst = host.report.worst if host.report else None
     entry = _host_entry(
         host, generation_s=job["generation_s"], versions=job["versions"],
@@ -210,9 +228,9 @@ def _cvxpygen(config: EmbeddedConfig, problem: TrackingProblem, replay: Replay, 
                                                "law against our step's"})
     board = {}
     for precision in config.precisions if config.board else ():
-        board[precision] = _board_entry(cvxpygen_peer.run_generated(
-            code, controller, replay, folder / f"board_{precision}", board=True,
-            precision=precision, repeat=1))
+        board[precision] = _board_entry(_guarded(lambda p=precision: cvxpygen_peer.run_generated(
+            code, controller, replay, folder / f"board_{p}", board=True, precision=p,
+            repeat=1), build))
         board[precision]["eps"] = (cvxpygen_peer.OSQP_EPS_FLOAT if precision == "float"
                                    else cvxpygen_peer.OSQP_EPS)
     return entry, board

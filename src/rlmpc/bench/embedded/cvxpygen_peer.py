@@ -26,6 +26,7 @@ import numpy as np
 from ...control.robust import RobustLMPC
 from .builds import Outcome, run_board_program, run_host_program
 from .environments import run_job
+from .peer_output import PeerOutputError, field, number, numbers, texts
 from .programs import CVXPYGEN_LOOP, HARNESS_H, c_table
 from .replay import Replay
 
@@ -50,25 +51,40 @@ def _job(controller: RobustLMPC, replay: Replay, code_dir: Path) -> dict[str, An
 
 def generate(python: Path, controller: RobustLMPC, replay: Replay, folder: Path
              ) -> dict[str, Any]:
-    """Generate the code into ``folder / "code"``; the job's result plus ``cvxpy_check``:
-    max |u_bar(CVXPY) - u_bar(ours)| over the first 20 steps' QPs, solved through CVXPY."""
+    """Generate the code into ``folder / "code"``; the job's ``status``, and for an "ok"
+    one, checked field by field (:mod:`.peer_output`; another shape is a failed status),
+    ``generation_s``, ``versions``, ``code_dir`` and ``cvxpy_check``: max
+    |u_bar(CVXPY) - u_bar(ours)| over the first 20 steps' QPs, solved through CVXPY."""
     folder.mkdir(parents=True, exist_ok=True)
     code_dir = folder / "code"
-    result = run_job(python, "cvxpygen", _job(controller, replay, code_dir))
+    job = _job(controller, replay, code_dir)
+    result = run_job(python, "cvxpygen", job)
     if result["status"] != "ok":
         return result
     first = controller._planner.first  # u_bar = first rows of L eta
-    worst = 0.0
-    for k, check in enumerate(result.pop("checks")):
-        if check["eta"] is None:
-            worst = float("nan")
-            break
-        u_bar = first @ np.array(check["eta"])
-        worst = max(worst, float(np.max(np.abs(u_bar - replay.nominal_feedback[k]))))
-    result["cvxpy_check"] = {"max_abs_difference": worst, "steps": 20,
-                             "note": "the same QPs solved through CVXPY (OSQP, same tolerances)"}
-    result["code_dir"] = str(code_dir)
-    return result
+    try:
+        checks = field(result, "checks")
+        if not isinstance(checks, list) or len(checks) != len(job["check_points"]):
+            raise PeerOutputError(f"'checks' must be a list of {len(job['check_points'])} "
+                                  "solutions")
+        worst = 0.0
+        for k, check in enumerate(checks):
+            if field(check, "eta") is None:
+                worst = float("nan")
+                break
+            eta = numbers(check, "eta", (first.shape[1],))
+            worst = max(worst, float(np.max(np.abs(first @ eta - replay.nominal_feedback[k]))))
+        checked = {"status": "ok", "generation_s": number(result, "generation_s", 0.0),
+                   "versions": texts(result, "versions")}
+        if not code_dir.is_dir():
+            raise PeerOutputError(f"CVXPYgen left no generated code in {code_dir}")
+    except PeerOutputError as e:
+        return {"status": f"failed: the CVXPYgen job's result is not what it writes: {e}"}
+    checked["cvxpy_check"] = {"max_abs_difference": worst, "steps": len(checks),
+                              "note": "the same QPs solved through CVXPY (OSQP, same "
+                                      "tolerances)"}
+    checked["code_dir"] = str(code_dir)
+    return checked
 
 
 def _sources(code: Path) -> tuple[list[Path], list[Path]]:

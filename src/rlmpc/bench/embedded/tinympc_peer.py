@@ -28,6 +28,7 @@ from ...model.plant import draw_disturbances
 from ...model.problem import TrackingProblem
 from .builds import Outcome, run_board_program, run_host_program
 from .environments import run_job
+from .peer_output import PeerOutputError, field, flags, numbers, texts
 from .programs import HARNESS_H, TINYMPC_LOOP
 from .replay import Replay
 
@@ -58,18 +59,44 @@ def generate_and_time(python: Path, problem: TrackingProblem, replay: Replay, re
                       folder: Path, seed: int) -> dict[str, Any]:
     """Run the job in TinyMPC's environment: the Python timing on the replay, the closed
     loop of the paper run (linear plant, d uniform in D, ``seed``) and the code in
-    ``folder / "code"``. The result has ``status``; ``replay`` gains ``median_s`` and
-    ``max_abs_difference_from_our_mpc``."""
-    result = run_job(python, "tinympc", _job(problem, replay, repeats, folder / "code", seed))
+    ``folder / "code"``. The result has ``status``; an ``"ok"`` one, checked field by field
+    (:mod:`.peer_output`; a result of another shape is a failed status), has ``versions``,
+    ``replay`` (``median_s``, ``max_abs_difference_from_our_mpc``, ``mean_iterations``,
+    ``unsolved``), ``closed_loop`` (``errors``, ``inputs``, ``solved``) and ``codegen``
+    (``dir``: ``folder / "code"``)."""
+    code_dir = folder / "code"
+    result = run_job(python, "tinympc", _job(problem, replay, repeats, code_dir, seed))
     if result["status"] != "ok":
         return result
-    timing = result["replay"]
-    first = np.array(timing.pop("first_inputs"))
-    timing["median_s"] = float(np.median(timing.pop("fastest_s")))
-    timing["max_abs_difference_from_our_mpc"] = float(np.max(np.abs(first - replay.mpc_feedback)))
-    timing["mean_iterations"] = float(np.mean(timing.pop("iterations")))
-    timing["unsolved"] = int(len(timing["solved"]) - sum(timing.pop("solved")))
-    return result
+    try:
+        return _checked(result, replay, code_dir)
+    except PeerOutputError as e:
+        return {"status": f"failed: the TinyMPC job's result is not what it writes: {e}"}
+
+
+def _checked(result: dict[str, Any], replay: Replay, code_dir: Path) -> dict[str, Any]:
+    """The figures of an "ok" result, each of the shape the job script writes."""
+    steps = replay.steps
+    first = numbers(result, "replay.first_inputs", (steps, 2))
+    fastest = numbers(result, "replay.fastest_s", (steps,), finite=True)
+    iterations = numbers(result, "replay.iterations", (steps,), finite=True)
+    solved = flags(result, "replay.solved", steps)
+    status = field(result, "codegen.status")
+    if status != 0 or isinstance(status, bool):
+        raise PeerOutputError(f"TinyMPC's code generation returned status {status!r}, not 0")
+    if not code_dir.is_dir():
+        raise PeerOutputError(f"TinyMPC's code generation left no folder {code_dir}")
+    return {
+        "status": "ok", "versions": texts(result, "versions"),
+        "replay": {"median_s": float(np.median(fastest)),
+                   "max_abs_difference_from_our_mpc": float(np.max(np.abs(
+                       first - replay.mpc_feedback))),
+                   "mean_iterations": float(np.mean(iterations)),
+                   "unsolved": int(steps - sum(solved))},
+        "closed_loop": {"errors": numbers(result, "closed_loop.errors", (steps + 1, 3)).tolist(),
+                        "inputs": numbers(result, "closed_loop.inputs", (steps, 2)).tolist(),
+                        "solved": flags(result, "closed_loop.solved", steps)},
+        "codegen": {"dir": str(code_dir)}}
 
 
 def _prepare(code: Path, folder: Path, replay: Replay, *, precision: str, quiet: bool) -> Path:
