@@ -195,31 +195,38 @@ def _parser() -> argparse.ArgumentParser:
                     "test program with test vectors from rlmpc's Python controller (make check).")
     export.add_argument("scenario", type=_file, nargs="?", default=None,
                         help="scenario file (default: the paper's)")
-    export.add_argument("--out", type=Path, required=True,
-                        help="output folder (must not exist, or be empty)")
+    export.add_argument("--out", type=_folder, required=True,
+                        help="output folder (must not exist: nothing is replaced)")
     export.add_argument("--controller", choices=("robust_lmpc", "lmpc"), default="robust_lmpc",
                         help="which controller (default: %(default)s)")
     export.add_argument("--precision", choices=("double", "float"), default="double",
                         help="c_float of the generated code and DAQP (default: %(default)s)")
     export.add_argument("--prefix", default="rlmpc_",
-                        help="C symbol prefix of the API (default: %(default)s)")
+                        help="C symbol prefix of the API, lower case (default: %(default)s)")
+    export.add_argument("--max-flash", type=_integer, default=limits.DEFAULT_EXPORT_FLASH,
+                        metavar="BYTES",
+                        help="refuse an export whose estimated flash (constants and code) "
+                             "exceeds BYTES (default: %(default)s, the emulated board's)")
     _ros_parsers(commands)
     return parser
 
 
 def _run_export(args: argparse.Namespace) -> int:
-    from .control.controller import LMPC
-    from .control.robust import RobustLMPC
+    """The controller ``rlmpc run`` builds for the scenario (:mod:`rlmpc.export.design`),
+    written as C99; the arguments are checked before anything is designed."""
+    from .export.checks import check_arguments
     from .export.codegen import export_controller
+    from .export.design import scenario_controller
 
+    check_arguments(args.out, args.precision, args.prefix, args.max_flash)
     scenario = _scenario(args.scenario)
-    problem = scenario.problem()
-    basis = scenario.basis()
-    controller = (RobustLMPC(problem, basis, epsilon=scenario.epsilon, native=False)
-                  if args.controller == "robust_lmpc" else LMPC(problem, basis, native=False))
+    controller = scenario_controller(scenario, args.controller, args.precision,
+                                     args.max_flash)
     summary = export_controller(
         controller, args.out, precision=args.precision, prefix=args.prefix,
-        scenario=str(args.scenario or "paper"), e0=np.array(scenario.initial_error))
+        scenario=str(args.scenario or "paper"), e0=np.array(scenario.initial_error),
+        max_flash=args.max_flash,
+        on_warning=lambda text: print(f"rlmpc: warning: {_one_line(text)}", file=sys.stderr))
     print(f"wrote {summary['out']}: {summary['controller']}, {summary['variables']} decision "
           f"variables, {summary['precision']} precision; build and test with: make -C "
           f"{summary['out']} check")

@@ -10,42 +10,63 @@ distribution, with its licence. Layout of ``DIR``::
                                                    they read back exactly)
     daqp/                                          DAQP's sources and LICENSE
     test/test_controller.c, test/test_vectors.h    a closed loop of the Python controller
-    Makefile, CMakeLists.txt, README.md
+    Makefile, CMakeLists.txt, README.md            (rlmpc.export.templates)
 
 Memory is static: the constants are ``const`` tables and every mutable byte lives in the
 caller's ``<prefix>workspace`` struct (no globals, no malloc, free, printf or stdio in the
 controller), so two controllers with different prefixes link into one program (they share
 one DAQP build of one precision).
 
+Before anything is written the arguments and the designed controller are checked
+(:mod:`rlmpc.export.checks`: the C step's sizes, the conditioning where C and Python agree,
+the flash budget); constant tables past :data:`~rlmpc.limits.LARGE_EXPORT_BYTES` are
+reported with their size. The folder is written whole or not at all: into a short staging
+name beside it (``.rlmpc-XXXXXXXX``), renamed at the end, removed on any error, Ctrl-C or
+SIGTERM; its modes are the ordinary ones (the umask's).
+
 Single precision (``precision="float"``) compiles DAQP with ``DAQP_SINGLE_PRECISION`` and
 scales the tolerances the step uses to float's epsilon (:data:`FLOAT_PRIMAL_TOLERANCE`:
-DAQP's own defaults, 1e-6 and below, sit at or under float epsilon times the data).
+DAQP's own defaults, 1e-6 and below, sit at or under float epsilon times the data), the
+command guard's and ``make check``'s tolerances included (:mod:`rlmpc.export.checks`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
-import re
+import secrets
 import shutil
-import tempfile
+import signal
+import threading
+import warnings
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Literal
+from types import FrameType
+from typing import IO, Any
 
 import numpy as np
 
+from .. import limits
 from ..control.controller import LMPC
 from ..control.native import Spec, controller_spec
 from ..control.robust import RobustLMPC
 from ..control.step import GUARD_TOLERANCE, ControlStep
 from ..errors import ParameterError
+from . import templates
+from .checks import (
+    FLOAT_PRIMAL_TOLERANCE,
+    ExportSize,
+    Precision,
+    check_arguments,
+    check_design,
+    guard_tolerance,
+    test_tolerance,
+)
 
 __all__ = ["FLOAT_PRIMAL_TOLERANCE", "Precision", "TestVectors", "export_controller",
            "native_sources"]
 
-Precision = Literal["double", "float"]
-FLOAT_PRIMAL_TOLERANCE = 1e-5  # DAQP's primal tolerance and the re-check's base in float
 _NATIVE = Path(__file__).resolve().parent.parent / "_native"
-_PREFIX = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,30}")
 # DAQP's own build flags (its setup.py), without PROFILING (no clock on a microcontroller)
 DAQP_CFLAGS = "-O3 -fassociative-math -fno-signed-zeros -fno-trapping-math"
 STRICT_CFLAGS = "-std=c99 -Wall -Wextra -Werror -pedantic -O3"
@@ -112,25 +133,40 @@ def _literal(x: float) -> str:
     return float(x).hex() if x != 0.0 else "0.0"
 
 
-def _table(name: str, values: np.ndarray, per_line: int = 4) -> str:
+def _table(name: str, values: np.ndarray, per_line: int = 4, kind: str = "c_float") -> str:
     entries = [_literal(v) for v in np.asarray(values, dtype=np.float64).reshape(-1)]
     lines = [", ".join(entries[i:i + per_line]) for i in range(0, len(entries), per_line)]
     body = ",\n    ".join(lines)
-    return f"static const c_float {name}[{len(entries)}] = {{\n    {body}\n}};\n"
+    return f"static const {kind} {name}[{len(entries)}] = {{\n    {body}\n}};\n"
+
+
+def _write_table(out: IO[str], name: str, values: np.ndarray, per_line: int = 4) -> None:
+    """:func:`_table` written a few thousand lines at a time (a long path's tables are large:
+    never the whole text in memory at once)."""
+    flat = np.asarray(values, dtype=np.float64).reshape(-1)
+    out.write(f"static const c_float {name}[{flat.size}] = {{\n")
+    chunk = 4096 * per_line
+    for start in range(0, flat.size, chunk):
+        part = [_literal(v) for v in flat[start:start + chunk]]
+        lines = [", ".join(part[i:i + per_line]) for i in range(0, len(part), per_line)]
+        last = start + chunk >= flat.size
+        out.write("    " + ",\n    ".join(lines) + ("\n" if last else ",\n"))
+    out.write("};\n")
 
 
 class _DataWriter:
-    """Writes the spec's arrays as tables and its structs as initialisers."""
+    """Writes the spec's arrays as tables into ``out`` and keeps its structs' initialisers
+    (written after the tables they point to)."""
 
-    def __init__(self) -> None:
-        self.tables: list[str] = []
+    def __init__(self, out: IO[str]) -> None:
+        self.out = out
         self.structs: list[str] = []
 
     def array(self, name: str, values: Any) -> str:
         values = np.asarray(values, dtype=np.float64)
         if values.size == 0:
             return "NULL"
-        self.tables.append(_table(name, values))
+        _write_table(self.out, name, values)
         return name
 
     def qp(self, name: str, spec: Spec | None) -> str:
@@ -173,7 +209,8 @@ class _DataWriter:
 
 
 def _float_spec(spec: Spec) -> Spec:
-    """The spec with the QPs' primal tolerance and re-check slack scaled for float."""
+    """The spec with the QPs' primal tolerance and re-check slack scaled for float, and the
+    guard's tolerance with them (:func:`rlmpc.export.checks.guard_tolerance`)."""
     def scale(qp: Spec | None) -> Spec | None:
         if qp is None:
             return None
@@ -185,7 +222,8 @@ def _float_spec(spec: Spec) -> Spec:
     def follower(f: Spec | None) -> Spec | None:
         return None if f is None else {**f, "qp": scale(f["qp"]), "relaxed": scale(f["relaxed"])}
 
-    return {**spec, "planner": follower(spec["planner"]), "outside": follower(spec["outside"])}
+    return {**spec, "planner": follower(spec["planner"]), "outside": follower(spec["outside"]),
+            "guard_tolerance": guard_tolerance("float", spec)}
 
 
 def _qps(spec: Spec) -> list[Spec | None]:
@@ -222,8 +260,13 @@ def _controller_header(prefix: str, spec: Spec, reals: str, ints: str, ts: float
  *     {prefix}controller_step(&ws, e, &result);          every Ts = {ts:g} s: result.outputs[0..1] are the
  *                                           wheel speeds w_l, w_r in rad/s
  *
- * Errors are [e_x m, e_y m, e_theta rad] in the reference's frame (rlmpc's convention).
- * Every function returns RLMPC_OK (0) or a negative enum rlmpc_error.
+ * Errors are e = [e_x m, e_y m, e_theta rad] = R(theta) (q_r - q), the reference pose q_r
+ * seen from the robot's pose q = [x, y, theta] in the robot's frame (rlmpc's convention, the
+ * paper's Eq. 4), e_theta wrapped into [-pi, pi).
+ * Every function returns RLMPC_OK (0) or a negative enum rlmpc_error; a workspace that was
+ * never initialised (e.g. a zero-filled static) returns RLMPC_ERROR_NOT_READY.
+ * The workspace points into itself: do not copy it (memcpy, struct assignment); a copy
+ * would write into the original's arrays. Initialise each workspace with _init instead.
  */
 #ifndef {guard}
 #define {guard}
@@ -262,8 +305,10 @@ int {prefix}controller_step({prefix}controller_workspace *ws, const c_float e[RL
 """
 
 
-def _controller_source(prefix: str, spec: Spec) -> str:
-    writer = _DataWriter()
+def _write_controller_source(out: IO[str], prefix: str, spec: Spec) -> None:
+    out.write(f"/* The designed controller's constants and the {prefix} API (generated by "
+              f"rlmpc). */\n#include \"{prefix}controller.h\"\n\n")
+    writer = _DataWriter(out)
     planner = writer.follower("planner", spec["planner"])
     outside = writer.follower("outside", spec["outside"])
     arrays = {key: writer.array(key, spec[key]) if key in spec and spec[key] is not None
@@ -296,10 +341,7 @@ def _controller_source(prefix: str, spec: Spec) -> str:
 
     sizes = ", ".join(f"{{{q['size']}, {q['rows']}, {window(q)}}}" if q is not None
                       else "{0, 0, 0}" for q in _qps(spec))
-    return f"""/* The designed controller's constants and the {prefix} API (generated by rlmpc). */
-#include "{prefix}controller.h"
-
-{''.join(writer.tables)}
+    out.write(f"""
 {''.join(writer.structs)}
 static const rlmpc_controller_data controller = {{
     {body}
@@ -342,269 +384,165 @@ int {prefix}controller_step({prefix}controller_workspace *ws, const c_float e[RL
                  rlmpc_step_result *result) {{
     return RLMPC_NAME(step)(&ws->state, e, result);
 }}
-"""
+""")
 
 
-def _vectors_header(vectors: TestVectors, rows: int) -> str:
+def _ints(name: str, values: np.ndarray) -> str:
+    return (f"static const int {name}[{len(values)}] = {{"
+            + ", ".join(str(int(x)) for x in values) + "};\n")
+
+
+def _vectors_header(vectors: TestVectors, rows: int, tolerance: float, why: str) -> str:
     steps = vectors.errors.shape[0]
-    doubles = [
-        _table("test_e0", vectors.e0).replace("c_float", "double"),
-        _table("test_errors", vectors.errors).replace("c_float", "double"),
-        _table("test_outputs", vectors.outputs).replace("c_float", "double"),
-    ]
-    ints = lambda name, v: (f"static const int {name}[{len(v)}] = {{"  # noqa: E731
-                            + ", ".join(str(int(x)) for x in v) + "};\n")
+    doubles = [_table("test_e0", vectors.e0, kind="double"),
+               _table("test_errors", vectors.errors, kind="double"),
+               _table("test_outputs", vectors.outputs, kind="double")]
     return ("/* A closed loop of rlmpc's Python controller: the measured errors and what each "
             "step returned. */\n"
             f"#define TEST_STEPS {steps}\n#define TEST_COMPARED {vectors.outputs.shape[1]}\n"
             f"#define TEST_ROWS {rows}\n"
-            + "".join(doubles) + ints("test_status", vectors.status)
-            + ints("test_source", vectors.source))
+            f"/* rad/s: {why} */\n"
+            f"#ifndef TEST_TOLERANCE\n#define TEST_TOLERANCE {tolerance!r}\n#endif\n"
+            + "".join(doubles) + _ints("test_status", vectors.status)
+            + _ints("test_source", vectors.source))
 
 
-_TEST_PROGRAM = r"""/* Replays test_vectors.h through the exported controller: the worst difference of its
-   commands from rlmpc's Python controller, and how many statuses and sources differ. Exits
-   0 if the worst difference is within TEST_TOLERANCE (compile with -DTEST_TOLERANCE=...). */
-#ifndef RLMPC_BOARD
-#define _POSIX_C_SOURCE 199309L /* clock_gettime */
-#endif
-#include "PREFIXcontroller.h"
-#include "test_vectors.h"
+@contextlib.contextmanager
+def _terminate_like_interrupt() -> Iterator[None]:
+    """While the folder is written, SIGTERM raises SystemExit(143) in the main thread, so the
+    staging folder is removed as on Ctrl-C (KeyboardInterrupt); the previous handler is put
+    back after. Elsewhere than the main thread no handler can be set, and none is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
 
-#ifndef TEST_TOLERANCE
-#define TEST_TOLERANCE 1e-9
-#endif
-#ifndef TEST_REPEAT
-#define TEST_REPEAT 1 /* replays of the closed loop (for timing) */
-#endif
+    def stop(signum: int, frame: FrameType | None) -> None:
+        raise SystemExit(128 + signum)
 
-#ifdef RLMPC_BOARD
-#include "board_io.h"
-static void say(const char *s) { board_write(s); }
-static void say_real(double x) { board_write_hex_double(x); }
-static void say_int(long x) { board_write_int(x); }
-static unsigned long long ticks(void) { return board_cycles(); }
-#else
-#include <stdio.h>
-#include <time.h>
-static void say(const char *s) { fputs(s, stdout); }
-static void say_real(double x) { printf("%.17g", x); }
-static void say_int(long x) { printf("%ld", x); }
-static unsigned long long ticks(void) { /* ns */
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (unsigned long long)t.tv_sec * 1000000000ULL + (unsigned long long)t.tv_nsec;
-}
-#endif
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
-static PREFIXcontroller_workspace ws;
-static unsigned long long fastest[TEST_STEPS]; /* per step, the fastest of the repeats */
 
-/* The median of fastest[] (sorted in place). */
-static unsigned long long median_ticks(void) {
-    int i, j;
-    for (i = 1; i < TEST_STEPS; ++i) {
-        const unsigned long long v = fastest[i];
-        for (j = i; j > 0 && fastest[j - 1] > v; --j) fastest[j] = fastest[j - 1];
-        fastest[j] = v;
-    }
-    return fastest[TEST_STEPS / 2];
-}
+def _staging_folder(parent: Path) -> Path:
+    """A new folder ``.rlmpc-XXXXXXXX`` in ``parent`` (short: any --out name that fits the file
+    system has a staging name that fits too), made with the umask's ordinary modes."""
+    for _ in range(100):
+        staging = parent / f".rlmpc-{secrets.token_hex(4)}"
+        try:
+            staging.mkdir()
+        except FileExistsError:
+            continue
+        return staging
+    raise ParameterError(f"cannot make a staging folder in {parent}: 100 random names taken")
 
-int main(void) {
-    rlmpc_step_result result;
-    c_float e[RLMPC_STATES];
-    double worst = 0;
-    int k, i, repeat, status_differs = 0, source_differs = 0;
-    unsigned long long start, total = 0;
-    if (PREFIXcontroller_init(&ws) != RLMPC_OK) { say("init failed\n"); return 2; }
-#ifdef RLMPC_BOARD
-    board_cycles_start();
-#endif
-    for (repeat = 0; repeat < TEST_REPEAT; ++repeat) {
-    for (i = 0; i < RLMPC_STATES; ++i) e[i] = (c_float)test_e0[i];
-    if (PREFIXcontroller_reset(&ws, e, NULL, 0) != RLMPC_OK) { say("reset failed\n"); return 2; }
-    for (k = 0; k < TEST_STEPS; ++k) {
-        for (i = 0; i < RLMPC_STATES; ++i) e[i] = (c_float)test_errors[k * RLMPC_STATES + i];
-        start = ticks();
-        if (PREFIXcontroller_step(&ws, e, &result) != RLMPC_OK) { say("step failed\n"); return 2; }
-        start = ticks() - start;
-        total += start;
-        if (repeat == 0 || start < fastest[k]) fastest[k] = start;
-        for (i = 0; i < TEST_COMPARED; ++i) {
-            double d = (double)result.outputs[i] - test_outputs[k * TEST_COMPARED + i];
-            if (d < 0) d = -d;
-            if (!(d <= worst)) worst = d;
-        }
-        status_differs += result.status != test_status[k];
-        source_differs += result.source != test_source[k];
-    }
-    }
-    say("worst "); say_real(worst);
-    say(" status_differs "); say_int(status_differs);
-    say(" source_differs "); say_int(source_differs);
-    say(" ticks "); say_int((long)total);
-    say(" median_ticks "); say_int((long)median_ticks());
-    say("\n");
-    return worst <= TEST_TOLERANCE ? 0 : 1;
-}
-"""
 
-_MAKEFILE = """# Build the exported controller. `make` builds the library and the test program;
-# `make check` runs the test vectors; `make shared` builds a shared library (host tests).
-CC ?= cc
-PRECISION_FLAGS = {precision_flags}
-CFLAGS_STRICT = {strict} $(PRECISION_FLAGS) -DRLMPC_PREFIX={prefix}core_
-CFLAGS_DAQP = {daqp} $(PRECISION_FLAGS)
-INCLUDES = -Iinclude -Idaqp/include -Itest
-DAQP_SOURCES = $(wildcard daqp/src/*.c)
-OBJECTS = build/rlmpc.o build/window.o build/{prefix}controller.o $(DAQP_SOURCES:daqp/src/%.c=build/daqp_%.o)
-
-all: build/lib{prefix}controller.a build/test_controller
-
-build:
-\tmkdir -p build
-
-build/rlmpc.o: src/rlmpc.c | build
-\t$(CC) $(CFLAGS_STRICT) $(EXTRA_CFLAGS) $(INCLUDES) -c $< -o $@
-
-build/window.o: src/window.c | build
-\t$(CC) $(CFLAGS_STRICT) $(EXTRA_CFLAGS) $(INCLUDES) -c $< -o $@
-
-build/{prefix}controller.o: src/{prefix}controller.c | build
-\t$(CC) $(CFLAGS_STRICT) $(EXTRA_CFLAGS) $(INCLUDES) -c $< -o $@
-
-build/daqp_%.o: daqp/src/%.c | build
-\t$(CC) $(CFLAGS_DAQP) $(EXTRA_CFLAGS) -Idaqp/include -c $< -o $@
-
-build/lib{prefix}controller.a: $(OBJECTS)
-\t$(AR) rcs $@ $^
-
-build/test_controller: test/test_controller.c build/lib{prefix}controller.a
-\t$(CC) $(CFLAGS_STRICT) $(EXTRA_CFLAGS) $(INCLUDES) $< build/lib{prefix}controller.a -lm -o $@
-
-shared:
-\t$(MAKE) EXTRA_CFLAGS=-fPIC build/lib{prefix}controller.a
-\t$(CC) -shared -o build/lib{prefix}controller.so $(OBJECTS) -lm
-
-check: build/test_controller
-\t./build/test_controller
-
-clean:
-\trm -rf build
-
-.PHONY: all shared check clean
-"""
-
-_CMAKE = """cmake_minimum_required(VERSION 3.13)
-project({prefix}controller C)
-set(CMAKE_C_STANDARD 99)
-file(GLOB DAQP_SOURCES daqp/src/*.c)
-add_library(daqp_{precision} STATIC ${{DAQP_SOURCES}})
-target_include_directories(daqp_{precision} PUBLIC daqp/include)
-target_compile_options(daqp_{precision} PRIVATE -O3 -fassociative-math -fno-signed-zeros -fno-trapping-math)
-add_library({prefix}controller STATIC src/rlmpc.c src/window.c src/{prefix}controller.c)
-target_include_directories({prefix}controller PUBLIC include)
-target_compile_definitions({prefix}controller PRIVATE RLMPC_PREFIX={prefix}core_)
-target_compile_options({prefix}controller PRIVATE -Wall -Wextra -Werror -pedantic)
-target_link_libraries({prefix}controller PUBLIC daqp_{precision} m)
-{float_definitions}
-add_executable(test_controller test/test_controller.c)
-target_include_directories(test_controller PRIVATE test)
-target_link_libraries(test_controller {prefix}controller)
-"""
-
-_README = """# {prefix}controller
-
-{kind} for the scenario `{scenario}`, exported by rlmpc ({precision} precision).
-
-- `include/{prefix}controller.h`: the API (init, reset, step over a caller-owned workspace).
-- `src/`: rlmpc's C step and this controller's constants; `daqp/`: DAQP {daqp_version}
-  (MIT licence, `daqp/LICENSE`).
-- `make check` builds everything with `{strict}` (DAQP with its own flags) and replays
-  `test/test_vectors.h`, a closed loop of rlmpc's Python controller: it prints the worst
-  difference of the commands and exits 0 when it is within the test tolerance.
-- Cross-compile by setting `CC`, e.g. `make CC=arm-none-eabi-gcc EXTRA_CFLAGS="-mcpu=cortex-m4
-  -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard"` (the library; the test program needs a board).
-
-Memory: the constants are `const` tables (flash); `{prefix}controller_workspace` holds every mutable byte
-(`{prefix}controller_workspace_size()` bytes). The controller calls no malloc, free, printf or
-stdio.
-"""
+def _warn(message: str) -> None:
+    warnings.warn(message, stacklevel=3)
 
 
 def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[str], *,
                       precision: Precision = "double", prefix: str = "rlmpc_",
                       scenario: str = "(Python API)", test_steps: int = 160,
-                      e0: np.ndarray | None = None, off_model: bool = True) -> dict[str, Any]:
+                      e0: np.ndarray | None = None, off_model: bool = True,
+                      max_flash: int = limits.DEFAULT_EXPORT_FLASH,
+                      on_warning: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Write ``controller`` (built with ``native=False``; its arrays are read) as C99
-    into ``out_dir`` (module docstring). The directory is written whole or not at all: the
-    files go to a temporary sibling that is renamed at the end. ``off_model`` puts five steps
-    of eight times D into the test vectors' closed loop (so they exercise the re-anchoring
-    and the fallbacks); without it the loop stays on the model (for timing). Returns a
-    summary."""
+    into ``out_dir``, a folder that must not exist (module docstring). ``off_model`` puts
+    five steps of eight times D into the test vectors' closed loop (so they exercise the
+    re-anchoring and the fallbacks); without it the loop stays on the model (for timing).
+    ``max_flash`` (bytes) bounds the estimated flash; constant tables past
+    :data:`~rlmpc.limits.LARGE_EXPORT_BYTES` are reported through ``on_warning`` (default: a
+    Python warning) before they are written. Returns a summary."""
+    out = check_arguments(out_dir, precision, prefix, max_flash)
     if controller.native:
         raise ParameterError("export a controller built with native=False: the test vectors "
                              "are its Python step, the reference the C code is checked against")
-    if precision not in ("double", "float"):
-        raise ParameterError(f"precision must be 'double' or 'float', got {precision!r}")
-    if not isinstance(prefix, str) or not _PREFIX.fullmatch(prefix):
-        raise ParameterError(
-            f"prefix must be a C identifier of at most 31 characters (letters, digits, _; "
-            f"not starting with a digit), got {prefix!r}; e.g. 'robot1_'")
-    out = Path(out_dir)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ParameterError(f"--out {out} exists and is not an empty directory; give a new one")
-    step_dir, daqp_dir = native_sources()
-    spec = controller_spec(controller, GUARD_TOLERANCE)
+    if (not isinstance(test_steps, int) or isinstance(test_steps, bool)
+            or not 1 <= test_steps <= limits.MAX_STEPS):
+        raise ParameterError(f"test_steps must be a whole number in [1, {limits.MAX_STEPS:,}], "
+                             f"got {str(test_steps)[:40]}")
+    try:
+        spec = controller_spec(controller, GUARD_TOLERANCE)
+    except ValueError as error:  # what the C step's layout cannot hold
+        raise ParameterError(f"the C step cannot carry this controller: {error}") from None
+    kind = "robust tube LMPC" if controller.robust else "LMPC"
+    size, condition = check_design(spec, precision, max_flash, f"the {kind}")
     if precision == "float":
         spec = _float_spec(spec)
-    kind = "robust tube LMPC" if controller.robust else "LMPC"
+    wheel = max(abs(float(spec["wheel_lower"])), abs(float(spec["wheel_upper"])))
+    tolerance = test_tolerance(precision, condition, wheel)
+    why = (f"eps ({precision}) x kappa(H) {condition:.4g} x max|w| {wheel:g} rad/s, the "
+           "first-order error of a QP solution whose data are rounded to relative size eps")
+    if size.constant_bytes > limits.LARGE_EXPORT_BYTES:
+        (on_warning or _warn)(
+            f"the constant tables take about {limits.format_bytes(size.constant_bytes)} of "
+            f"flash ({size.constants:,} constants in {precision}; about "
+            f"{limits.format_bytes(size.flash_bytes)} with the code, --max-flash "
+            f"{max_flash:,} B)" + (f": {spec['windows']:,} samples of the reference, each "
+                                  "with its own data" if spec["time_varying"] else ""))
     start = np.array([-0.10, -0.20, -0.20]) if e0 is None else np.asarray(e0, dtype=np.float64)
-    steps = test_steps
-    if controller._samples is not None:
-        steps = min(steps, controller._samples.windows)
+    steps = min(test_steps, spec["windows"]) if spec["time_varying"] else test_steps
     vectors = closed_loop_vectors(controller, start, steps, off_model=off_model)
     reals, ints = _storage_sizes(spec)
+    step_dir, daqp_dir = native_sources()
     out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
-        for sub in ("include", "src", "test", "daqp"):
-            (staging / sub).mkdir()
-        shutil.copy(step_dir / "rlmpc.h", staging / "include" / "rlmpc.h")
-        shutil.copy(step_dir / "rlmpc.c", staging / "src" / "rlmpc.c")
-        shutil.copy(step_dir / "window.c", staging / "src" / "window.c")
-        shutil.copy(step_dir / "window.h", staging / "include" / "window.h")
-        shutil.copytree(daqp_dir / "src", staging / "daqp" / "src")
-        shutil.copytree(daqp_dir / "include", staging / "daqp" / "include")
-        shutil.copy(daqp_dir / "LICENSE", staging / "daqp" / "LICENSE")
-        ts = float(controller.problem.model.ts)
-        (staging / "include" / f"{prefix}controller.h").write_text(
-            _controller_header(prefix, spec, reals, ints, ts, kind, precision))
-        (staging / "src" / f"{prefix}controller.c").write_text(_controller_source(prefix, spec))
-        (staging / "test" / "test_vectors.h").write_text(
-            _vectors_header(vectors, spec["outputs"]))
-        (staging / "test" / "test_controller.c").write_text(
-            _TEST_PROGRAM.replace("PREFIX", prefix))
-        precision_flags = "-DDAQP_SINGLE_PRECISION" if precision == "float" else ""
-        (staging / "Makefile").write_text(_MAKEFILE.format(
-            prefix=prefix, strict=STRICT_CFLAGS, daqp=DAQP_CFLAGS,
-            precision_flags=precision_flags))
-        (staging / "CMakeLists.txt").write_text(_CMAKE.format(
-            prefix=prefix, precision=precision,
-            float_definitions=("add_compile_definitions(DAQP_SINGLE_PRECISION)"
-                               if precision == "float" else "")))
-        (staging / "README.md").write_text(_README.format(
-            prefix=prefix, kind=kind, scenario=scenario, precision=precision,
-            daqp_version=(daqp_dir / "VERSION").read_text().strip(), strict=STRICT_CFLAGS,
-            ))
-        if out.exists():
-            out.rmdir()
-        staging.rename(out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
+    with _terminate_like_interrupt():
+        staging = _staging_folder(out.parent)
+        try:
+            _write_folder(staging, step_dir, daqp_dir, controller, spec, vectors, reals, ints,
+                          kind=kind, precision=precision, prefix=prefix, scenario=scenario,
+                          tolerance=tolerance, why=why, size=size)
+            if os.path.lexists(out):  # made by someone else while this one was written
+                raise ParameterError(f"--out {out} appeared while the export was written; "
+                                     "nothing was replaced")
+            staging.rename(out)
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
     return {"out": str(out), "controller": kind, "precision": precision, "prefix": prefix,
-            "test_steps": int(steps),
-            "windows": spec["windows"], "variables": spec["planner"]["qp"]["size"]}
+            "test_steps": int(steps), "windows": spec["windows"],
+            "variables": spec["planner"]["qp"]["size"], "rows": spec["planner"]["qp"]["rows"],
+            "condition": condition, "test_tolerance": tolerance,
+            "guard_tolerance": float(spec["guard_tolerance"]),
+            "constant_bytes": size.constant_bytes, "flash_estimate": size.flash_bytes}
 
+
+def _write_folder(staging: Path, step_dir: Path, daqp_dir: Path,
+                  controller: LMPC | RobustLMPC, spec: Spec, vectors: TestVectors, reals: str,
+                  ints: str, *, kind: str, precision: Precision, prefix: str, scenario: str,
+                  tolerance: float, why: str, size: ExportSize) -> None:
+    for sub in ("include", "src", "test", "daqp"):
+        (staging / sub).mkdir()
+    shutil.copy(step_dir / "rlmpc.h", staging / "include" / "rlmpc.h")
+    shutil.copy(step_dir / "rlmpc.c", staging / "src" / "rlmpc.c")
+    shutil.copy(step_dir / "window.c", staging / "src" / "window.c")
+    shutil.copy(step_dir / "window.h", staging / "include" / "window.h")
+    shutil.copytree(daqp_dir / "src", staging / "daqp" / "src")
+    shutil.copytree(daqp_dir / "include", staging / "daqp" / "include")
+    shutil.copy(daqp_dir / "LICENSE", staging / "daqp" / "LICENSE")
+    ts = float(controller.problem.model.ts)
+    (staging / "include" / f"{prefix}controller.h").write_text(
+        _controller_header(prefix, spec, reals, ints, ts, kind, precision))
+    with open(staging / "src" / f"{prefix}controller.c", "w", encoding="ascii") as source:
+        _write_controller_source(source, prefix, spec)
+    (staging / "test" / "test_vectors.h").write_text(
+        _vectors_header(vectors, spec["outputs"], tolerance, why))
+    (staging / "test" / "test_controller.c").write_text(
+        templates.TEST_PROGRAM.replace("PREFIX", prefix))
+    precision_flags = "-DDAQP_SINGLE_PRECISION" if precision == "float" else ""
+    (staging / "Makefile").write_text(templates.MAKEFILE.format(
+        prefix=prefix, strict=STRICT_CFLAGS, daqp=DAQP_CFLAGS, precision_flags=precision_flags))
+    (staging / "CMakeLists.txt").write_text(templates.CMAKE.format(
+        prefix=prefix, precision=precision, daqp=DAQP_CFLAGS,
+        float_definitions=("add_compile_definitions(DAQP_SINGLE_PRECISION)"
+                           if precision == "float" else "")))
+    (staging / "README.md").write_text(templates.README.format(
+        prefix=prefix, kind=kind, scenario=scenario, precision=precision,
+        daqp_version=(daqp_dir / "VERSION").read_text().strip(), strict=STRICT_CFLAGS,
+        steps=vectors.errors.shape[0], cross=templates.CROSS_FLAGS,
+        tolerance_text=f"{tolerance:.3g} rad/s = {why}.",
+        constant_bytes=limits.format_bytes(size.constant_bytes),
+        flash=limits.format_bytes(size.flash_bytes)))
