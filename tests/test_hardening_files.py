@@ -248,3 +248,47 @@ def test_the_paper_circle_is_recognised_by_its_reference() -> None:
     assert CircleReference() == paper_scenario().problem().model.reference
     shifted = replace(paper_scenario().problem().model.reference, phase=0.1)
     assert shifted != CircleReference()
+
+
+# --- ros-demo: refused before any node starts, nothing left behind -----------------------
+
+def _no_node(*args: object, **kwargs: object) -> None:
+    raise AssertionError("a node was started before the demo's checks")
+
+
+@pytest.mark.parametrize(("setting", "expected"), [
+    ("[run]\nplant = \"linear\"\n", "plant = \"linear\""),
+    ("[run]\nplant = \"nonlinear\"\n[plant]\nmeasurement_noise = [0.001, 0.001, 0.001]\n",
+     "measurement_noise"),
+])
+def test_ros_demo_refuses_a_scenario_the_robot_node_refuses_before_starting(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+        setting: str, expected: str) -> None:
+    import rlmpc.ros.demo as demo
+
+    monkeypatch.setattr(demo.subprocess, "Popen", _no_node)
+    monkeypatch.setattr(demo, "ros", _no_node)
+    path = _scenario_file(tmp_path, "[reference]\nkind = \"figure_eight\"\n" + setting)
+    try:
+        load_scenario(path)
+    except Exception as e:  # noqa: BLE001 - the file itself must be valid for this test
+        pytest.fail(f"the test's scenario does not load: {e}")
+    out = tmp_path / "demo"
+    assert main(["ros-demo", "--out", str(out), "--scenario", str(path)]) == 2
+    _one_error_line(capsys, expected)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scenario.toml"]  # no folder made
+
+
+def test_ros_demo_refuses_a_fifo_for_a_log_before_starting(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import rlmpc.ros.demo as demo
+
+    monkeypatch.setattr(demo.subprocess, "Popen", _no_node)
+    monkeypatch.setattr(demo, "ros", _no_node)
+    out = tmp_path / "demo"
+    out.mkdir()
+    os.mkfifo(out / "controller.log")  # opening it to write would block the demo
+    assert main(["ros-demo", "--out", str(out)]) == 2
+    _one_error_line(capsys, "controller.log", "FIFO")
+    assert [p.name for p in out.iterdir()] == ["controller.log"]

@@ -11,6 +11,11 @@ the initial error): whatever differs comes only from timing (dropped samples, a 
 held one sample longer). ``summary.json`` holds both runs' tracking errors, their largest
 difference, the commands sent and received, the dropped samples and the latency, in the
 controller node from odometry-in to command-out and the round trip seen by the robot.
+
+Everything the nodes would refuse about the scenario (a plant that is not a robot: the
+linear error model; measurement noise the simulated robot does not publish), the output
+folder and its files are checked before the first node starts and before the folder is
+made, so a refused demo leaves nothing behind.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ import numpy as np
 from .._checks import FloatArray
 from ..control.qp import QPStatus
 from ..errors import ParameterError, RlmpcError
+from ..files import check_folder, write_atomically
 from ..model.error_model import tracking_error
 from ..studies.experiment import make_plant
 from ..studies.scenario import Scenario, load_scenario
@@ -41,13 +47,33 @@ from .runtime import write_json
 from .sim_node import check_speedup
 from .tracker import PathPoses, PathTracker, PreparedPath
 
-__all__ = ["DEFAULT_SCENARIO", "LOOPBACK", "run_demo"]
+__all__ = ["DEFAULT_SCENARIO", "LOOPBACK", "OUTPUT_FILES", "check_demo_scenario", "run_demo"]
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "figure_eight.toml"
 LOOPBACK = {"ROS_LOCALHOST_ONLY": "1", "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
             "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp"}
 LEAD = 2.0  # s of wall time between the first odometry and the path's start
 STARTUP_TIMEOUT = 120.0  # s of wall time for the nodes to start and find each other
+# what the demo writes into its folder: the nodes' logs and records, then its own results
+OUTPUT_FILES = ("controller.log", "sim.log", "path.log", "controller.json", "sim.json",
+                "summary.json", "trajectory.png")
+
+
+def check_demo_scenario(scenario: Scenario, path: Path) -> None:
+    """Refuse a scenario the simulated robot node refuses (:func:`~.sim_node.sim_plant`),
+    before any node starts.
+
+    Raises:
+        ParameterError: its plant is the linear error model, or it adds measurement noise.
+    """
+    if scenario.plant == "linear":
+        raise ParameterError(
+            f"the demo's simulated robot needs a robot plant, but {str(path)!r} has [run] "
+            "plant = \"linear\" (the error model, no robot to drive); set plant = "
+            "\"nonlinear\" or \"mujoco\", or leave --scenario out for the figure-eight")
+    if scenario.measurement_noise is not None:
+        raise ParameterError(f"the demo's simulated robot publishes exact odometry, but "
+                             f"{str(path)!r} sets [plant] measurement_noise; remove it")
 
 
 def _figures(errors: FloatArray) -> dict[str, float]:
@@ -99,8 +125,9 @@ def run_demo(out: Path, scenario_file: Path | None = None, speedup: float = 1.0,
     """Run the demo (module docstring) into ``out``; returns the summary it writes.
 
     Raises:
-        ParameterError: a speedup outside [MIN_SPEEDUP, MAX_SPEEDUP] or a bad domain id,
-            before anything starts.
+        ParameterError: a speedup outside [MIN_SPEEDUP, MAX_SPEEDUP], a bad domain id, a
+            scenario the simulated robot refuses (:func:`check_demo_scenario`) or an
+            ``out`` that cannot be written (an OutputPathError), before anything starts.
         RlmpcError: a node that fails to start or a lap that does not complete.
     """
     speedup = check_speedup(speedup, "speedup (--speedup)")
@@ -112,7 +139,9 @@ def run_demo(out: Path, scenario_file: Path | None = None, speedup: float = 1.0,
         raise ParameterError(f"domain_id must lie in [0, 101], got {domain_id!r}")
     path = DEFAULT_SCENARIO if scenario_file is None else Path(scenario_file)
     scenario = load_scenario(path)
-    out = Path(out)
+    check_demo_scenario(scenario, path)
+    lap = scenario_path(scenario)
+    out = check_folder(Path(out), OUTPUT_FILES, "--out")
     out.mkdir(parents=True, exist_ok=True)
     environment = {**LOOPBACK, "ROS_DOMAIN_ID": str(domain)}
     clock = [] if speedup == 1.0 else ["-p", "use_sim_time:=true"]
@@ -126,7 +155,6 @@ def run_demo(out: Path, scenario_file: Path | None = None, speedup: float = 1.0,
         processes.append(subprocess.Popen([*command, *arguments], env=child_environment,
                                           stdout=logs[name], stderr=subprocess.STDOUT))
 
-    lap = scenario_path(scenario)
     started = time.monotonic()
     try:
         with _environment(environment):
@@ -293,8 +321,9 @@ def _figure(path: Path, runs: dict[str, FloatArray]) -> None:
     axes.set_ylabel("y (m)")
     axes.legend(loc="best", fontsize=8)
     figure.tight_layout()
-    temporary = path.with_name(path.name + ".tmp.png")
-    figure.savefig(temporary, dpi=120)
-    plt.close(figure)
-    os.replace(temporary, path)
+    try:
+        write_atomically(path, lambda temporary: figure.savefig(temporary, dpi=120,
+                                                                format="png"))
+    finally:
+        plt.close(figure)
 
