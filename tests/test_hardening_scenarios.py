@@ -174,3 +174,21 @@ def test_the_documented_region_defaults_are_the_certified_ones(tmp_path: Path) -
     path.write_text(f'[tube]\nmodel = "nonlinear"\nregion = {{error = {region["error"]}, '
                     f'input = {region["input"]}}}\n')
     assert load_scenario(path).tube_region == DEFAULT_TUBE_REGION
+
+
+@pytest.mark.parametrize(("text", "steps"), [
+    ("[reference]\nangular_rate = 1e-5\n", "one lap of the circle) = 3,141,593"),
+    ('[reference]\nkind = "figure_eight"\nlaps = 1000\n', "the whole trajectory) = 300,000"),
+])
+def test_a_default_run_past_the_budget_is_refused_before_it_starts(tmp_path: Path, text: str,
+                                                                   steps: str) -> None:
+    """Without run.steps the run is the circle's lap or the whole trajectory: its size is
+    estimated from the reference's length, before any controller is built."""
+    message = _refusal(tmp_path, text)
+    assert f"run.steps (left out: {steps}" in message
+    assert "rlmpc.limits.MAX_RUN_BYTES" in message and "set run.steps to at most" in message
+    most = int(message.split("set run.steps to at most ")[1].split(", or")[0].replace(",", ""))
+    assert 0 < most <= limits.MAX_RUN_STEPS
+    path = tmp_path / "s.toml"
+    path.write_text(text + f"[run]\nsteps = {most}\n")
+    assert load_scenario(path).steps == most  # the advice loads

@@ -45,7 +45,7 @@ if TYPE_CHECKING:
 __all__ = [
     "PROFILED_KINDS", "basis", "check_sizes", "envelope", "experiment_config", "mujoco_robot",
     "plant_spec", "problem", "problem_on", "reference", "reference_samples", "robot",
-    "run_steps", "sizing_points", "speed_limits", "window_refusal",
+    "run_refusal", "run_steps", "sizing_points", "speed_limits", "window_refusal",
 ]
 
 PROFILED_KINDS = ("waypoints", "file", "random")  # paths a speed profile times
@@ -142,6 +142,29 @@ def run_steps(scenario: Scenario, on: Reference | None = None) -> int:
     if isinstance(on, CircleReference):
         return max(1, round(2.0 * math.pi / (on.angular_rate * scenario.ts)))
     return int(on.steps)  # type: ignore[attr-defined]
+
+
+def run_refusal(scenario: Scenario) -> str:
+    """Why one run of the scenario would record more than
+    :data:`~rlmpc.limits.MAX_RUN_BYTES` (:func:`~rlmpc.limits.run_bytes` of its steps and its
+    reference's samples), or "" if it fits. Computed from the sizes alone: no run is built."""
+    samples = reference_samples(scenario)
+    steps = scenario.steps if scenario.steps is not None else run_steps(scenario) \
+        if samples is None else samples
+    need = limits.run_bytes(steps, samples or 0)
+    if need <= limits.MAX_RUN_BYTES:
+        return ""
+    given = "run.steps" if scenario.steps is not None else (
+        "run.steps (left out: one lap of the circle)" if samples is None
+        else "run.steps (left out: the whole trajectory)")
+    most = min(limits.MAX_RUN_STEPS, (limits.MAX_RUN_BYTES - limits.run_bytes(0, samples or 0))
+               // limits.RUN_BYTES_PER_STEP)
+    fewer = f"set run.steps to at most {most:,}, or " if most > 0 else ""
+    return (f"{given} = {steps:,}: the run would record about {limits.format_bytes(need)} "
+            f"(its four controllers' traces{'' if samples is None else ' and the reference'}"
+            f"), more than {limits.format_bytes(limits.MAX_RUN_BYTES)} "
+            f"(rlmpc.limits.MAX_RUN_BYTES); {fewer}use a shorter path, fewer laps, a faster "
+            "circle or a longer model.ts")
 
 
 def envelope(scenario: Scenario, on: Reference) -> SpeedEnvelope | None:

@@ -16,7 +16,7 @@ import numpy as np
 from ..control.nonlinear_tube import region_refusal
 from ..errors import ParameterError
 from ..sets.remainder import RemainderRegion
-from .build import decision_variables, reference_samples, window_refusal
+from .build import decision_variables, reference_samples, run_refusal, window_refusal
 from .experiment import CONTROLLERS
 from .messages import ScenarioRuleError, show_value
 
@@ -105,6 +105,9 @@ def _build(at: Scenario, built: set[tuple[Any, ...]]) -> None:
             raise ParameterError(
                 f"run.steps = {at.steps} is longer than the reference's {samples} samples; a "
                 "run on a trajectory ends where it ends: leave steps out or lower it")
+        refusal = run_refusal(at)  # the run's traces, before anything is allocated
+        if refusal:
+            raise ParameterError(refusal)
         # the controllers are not known yet (a campaign checks its own with
         # Scenario.check_sizes): refuse only what none of them can hold
         refusals = [window_refusal(at, name, remedy="whatever the controllers (this QP is "
