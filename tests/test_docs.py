@@ -314,6 +314,44 @@ def test_docstring_roles_read_as_code():
     assert out.endswith("<p>Quick use:</p>")
 
 
+def test_markers_are_filled_between_them_and_the_rest_kept():
+    marker = generate.SCENARIO_MARKER
+    end = generate.end_marker(marker)
+    assert end == "<!-- end generated: scenario-reference -->"
+    lone = f"# Keys\n\nIntro.\n\n{marker}\n"
+    filled = generate.fill_markers(lone, {marker: "| a | b |\n"})
+    assert filled == f"# Keys\n\nIntro.\n\n{marker}\n| a | b |\n{end}\n"
+    again = generate.fill_markers(filled + "After.\n", {marker: "| c |\n"})
+    assert again == f"# Keys\n\nIntro.\n\n{marker}\n| c |\n{end}\nAfter.\n"
+    assert generate.fill_markers(again, {marker: "| c |\n"}) == again
+
+
+MARKED = [page for page in PAGES if any(marker in page.read_text() for marker in generate.MARKERS)]
+
+
+def test_the_committed_references_are_what_the_code_generates():
+    """The copies committed between the markers are current: if not, run
+    ``python docs/hooks/generate.py`` (a change to the CLI or the schema changes them)."""
+    references = generate.generated_references()
+    assert (DOCS / "scenario-reference.md") in MARKED
+    assert generate.end_marker(generate.SCENARIO_MARKER) in (
+        DOCS / "scenario-reference.md").read_text()
+    for page in MARKED:
+        text = page.read_text()
+        committed = [marker for marker in generate.MARKERS if generate.end_marker(marker) in text]
+        current = generate.fill_markers(text, {m: references[m] for m in committed})
+        assert current == text, f"{page.name} is stale: run python docs/hooks/generate.py"
+
+
+def test_writing_pages_refuses_an_unmarked_page_before_writing(tmp_path):
+    marked, unmarked = tmp_path / "a.md", tmp_path / "b.md"
+    marked.write_text(f"{generate.SCENARIO_MARKER}\n")
+    unmarked.write_text("# nothing to fill\n")
+    with pytest.raises(ValueError, match="no generated-reference marker"):
+        generate.write_pages([marked, unmarked])
+    assert marked.read_text() == f"{generate.SCENARIO_MARKER}\n"
+
+
 # ---------------------------------------------------------------------------------------------
 # The math: reST directives -> arithmatex -> MathML
 # ---------------------------------------------------------------------------------------------
@@ -427,6 +465,7 @@ def test_site_builds_strict(tmp_path):
     for name in _parser()._subparsers._group_actions[0].choices:
         assert f'id="rlmpc-{name}"' in cli
     keys = (site / "scenario-reference" / "index.html").read_text()
+    assert keys.count('<h2 id="robot') == 1  # the committed copy replaced, not doubled
     for name in scenario_json_schema()["properties"]:
         assert f"[{name}]" in keys or f"<code>{name}</code>" in keys
     api = (site / "api" / "control" / "index.html").read_text()

@@ -3,10 +3,13 @@ parsers and the scenario reference from the scenario file's JSON Schema.
 
 mkdocs loads this file as a hook (``hooks:`` in mkdocs.yml). A page holding a marker line
 ``<!-- generated: cli-reference -->`` or ``<!-- generated: scenario-reference -->`` gets the
-generated Markdown in its place, so no generated text is ever committed and the reference
-cannot drift from the code. The renderers :func:`cli_markdown` and :func:`schema_markdown`
-are pure functions of a parser and of a schema dict (tested in ``tests/test_docs.py``); the
-mkdocs events below only feed them and post-process the API pages.
+generated Markdown after it, up to the line ``<!-- end generated: ... -->``: the site is
+always built from the code. The generated text is also committed between the two lines, so
+that the page reads whole where Markdown is shown as it is stored (a repository browser);
+``python docs/hooks/generate.py`` rewrites it and ``tests/test_docs.py`` checks that it is
+current. The renderers :func:`cli_markdown` and :func:`schema_markdown` are pure functions of
+a parser and of a schema dict (tested in ``tests/test_docs.py``), and so is
+:func:`fill_markers`; the mkdocs events below only feed them and post-process the API pages.
 
 The build documents this checkout: ``src/`` goes first on ``sys.path`` (mkdocstrings reads
 the same folder, ``paths: [src]``).
@@ -23,11 +26,13 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["MARKERS", "cli_markdown", "schema_markdown"]
+__all__ = ["MARKERS", "cli_markdown", "end_marker", "fill_markers", "generated_references",
+           "schema_markdown", "write_pages"]
 
 CLI_MARKER = "<!-- generated: cli-reference -->"
 SCENARIO_MARKER = "<!-- generated: scenario-reference -->"
 MARKERS = (CLI_MARKER, SCENARIO_MARKER)
+ROOT = Path(__file__).resolve().parents[2]
 USAGE_WIDTH = 100  # columns of the usage blocks, whatever the terminal that builds the site
 
 JSON = dict[str, Any]
@@ -416,33 +421,66 @@ _generated: dict[str, str] = {}
 _ROLE = re.compile(r":(?:class|func|meth|mod|attr|data|exc|obj|const):<code>(~?)([^<]*)</code>")
 
 
+def end_marker(marker: str) -> str:
+    """``<!-- end generated: NAME -->`` for ``<!-- generated: NAME -->``."""
+    return marker.replace("<!-- generated:", "<!-- end generated:", 1)
+
+
+def fill_markers(markdown: str, generated: dict[str, str]) -> str:
+    """``markdown`` with each marker followed by its generated text and its end marker.
+
+    Whatever stood between a marker and its end marker is replaced; a marker without an end
+    marker gets both after it. Text outside the markers is kept as it is.
+    """
+    for marker, text in generated.items():
+        block = f"{marker}\n{text.rstrip()}\n{end_marker(marker)}"
+        pattern = re.compile(rf"{re.escape(marker)}\n.*?{re.escape(end_marker(marker))}", re.S)
+        if pattern.search(markdown):
+            markdown = pattern.sub(lambda _: block, markdown)
+        else:
+            markdown = markdown.replace(marker, block)
+    return markdown
+
+
+def generated_references(src: Path = ROOT / "src") -> dict[str, str]:
+    """The generated text of each marker, from the rlmpc found in ``src`` (or installed).
+
+    Raises:
+        ImportError: rlmpc, or its schema module, cannot be imported; the message says which.
+    """
+    if str(src) not in sys.path:
+        sys.path.insert(0, str(src))
+    try:
+        from rlmpc.cli import _parser
+    except ImportError as e:
+        raise ImportError(f"the CLI reference needs rlmpc importable from {src}: {e}") from e
+    try:
+        from rlmpc.studies.schema import scenario_json_schema
+    except ImportError as e:
+        raise ImportError(
+            "the scenario reference is generated from rlmpc.studies.schema."
+            f"scenario_json_schema(), which cannot be imported ({e}); the schema module must "
+            "exist before the documentation can be built") from e
+    return {CLI_MARKER: cli_markdown(_parser()),
+            SCENARIO_MARKER: schema_markdown(scenario_json_schema())}
+
+
 def on_config(config: Any) -> Any:
     """Render both references once, before any page: a missing piece stops the build."""
     from mkdocs.exceptions import PluginError
 
-    src = str(Path(config["config_file_path"]).resolve().parent / "src")
-    if src not in sys.path:
-        sys.path.insert(0, src)
     try:
-        from rlmpc.cli import _parser
+        references = generated_references(Path(config["config_file_path"]).resolve().parent
+                                          / "src")
     except ImportError as e:
-        raise PluginError(f"the CLI reference needs rlmpc importable from {src}: {e}") from e
-    try:
-        from rlmpc.studies.schema import scenario_json_schema
-    except ImportError as e:
-        raise PluginError(
-            "the scenario reference is generated from rlmpc.studies.schema."
-            f"scenario_json_schema(), which cannot be imported ({e}); the schema module must "
-            "exist before the documentation can be built") from e
-    _generated[CLI_MARKER] = cli_markdown(_parser())
-    _generated[SCENARIO_MARKER] = schema_markdown(scenario_json_schema())
+        raise PluginError(str(e)) from e
+    _generated.clear()
+    _generated.update(references)
     return config
 
 
 def on_page_markdown(markdown: str, page: Any, **_: Any) -> str:
-    for marker, text in _generated.items():
-        markdown = markdown.replace(marker, text)
-    return markdown
+    return fill_markers(markdown, _generated)
 
 
 def on_page_content(html: str, page: Any, **_: Any) -> str:
@@ -457,3 +495,51 @@ def _role_as_code(match: re.Match[str]) -> str:
     """``:class:`~a.b.C``` reads ``C``, ``:func:`a.f``` reads ``a.f``, as Sphinx shows them."""
     short, name = match.groups()
     return f"<code>{name.split('.')[-1] if short else name}</code>"
+
+
+# --------------------------------------------------------------------------------------------
+# The committed copies: python docs/hooks/generate.py [PAGE ...]
+# --------------------------------------------------------------------------------------------
+
+def write_pages(pages: list[Path]) -> list[Path]:
+    """Each page's generated text rewritten from the code; returns the pages that changed.
+
+    Every page is checked for a marker before any is written, and each is replaced whole
+    (written beside it, then renamed).
+    """
+    import os
+    import tempfile
+
+    unmarked = [str(page) for page in pages if not any(m in page.read_text() for m in MARKERS)]
+    if unmarked:
+        raise ValueError(f"no generated-reference marker in {unmarked}: a page to fill holds "
+                         f"one of the lines {list(MARKERS)}")
+    references = generated_references()
+    changed = []
+    for page in pages:
+        text = page.read_text()
+        filled = fill_markers(text, references)
+        if filled != text:
+            handle, temporary = tempfile.mkstemp(dir=page.parent, prefix=f".{page.name}.")
+            with os.fdopen(handle, "w") as out:
+                out.write(filled)
+            os.replace(temporary, page)
+            changed.append(page)
+    return changed
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description="Rewrite the committed copies of the generated references.")
+    parser.add_argument("pages", nargs="*", type=Path,
+                        help="pages to fill (default: every page of docs/ holding a marker)")
+    args = parser.parse_args(argv)
+    pages = args.pages or sorted(page for page in (ROOT / "docs").rglob("*.md")
+                                 if any(marker in page.read_text() for marker in MARKERS))
+    for page in write_pages(pages):
+        print(f"wrote {page}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
