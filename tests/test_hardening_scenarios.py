@@ -192,3 +192,140 @@ def test_a_default_run_past_the_budget_is_refused_before_it_starts(tmp_path: Pat
     path = tmp_path / "s.toml"
     path.write_text(text + f"[run]\nsteps = {most}\n")
     assert load_scenario(path).steps == most  # the advice loads
+
+
+# --- 5. a nonlinear tube's design: its size estimated from the keys ----------------------
+
+
+@pytest.mark.parametrize(("laguerre", "key", "entries"), [
+    ("horizon = 500", "laguerre.horizon = 500 with laguerre.orders = [2, 2]", 35_042),
+    ("horizon = 60\norders = [30, 30]", "laguerre.horizon = 60 with laguerre.orders = [30, 30]",
+     38_178),
+    ("horizon = 15\n[campaign.grid]\nhorizon = [15, 20, 100]",
+     "campaign.grid.horizon = 100 with laguerre.orders = [2, 2]", 7_042),
+])
+def test_a_nonlinear_design_past_its_size_is_refused_before_it_starts(
+        tmp_path: Path, laguerre: str, key: str, entries: int) -> None:
+    """Robust LMPC on the circle's certified tube computes the invariant feasible set of its
+    QP: the size of its linear programs comes from the horizon and the orders alone (the
+    horizon of 500 ran for minutes, printing nothing)."""
+    message = _refusal(tmp_path, CERTIFIED.read_text() + f"\n[laguerre]\n{laguerre}\n")
+    assert message.split(": ", 1)[1].startswith(key), message
+    assert f"at least {entries:,} entries" in message
+    assert f"more than {limits.MAX_FEASIBLE_SET_ENTRIES:,}" in message
+    assert "rlmpc.limits.MAX_FEASIBLE_SET_ENTRIES" in message
+    assert entries == limits.feasible_set_entries(5 * int(key.split(" = ")[1].split()[0]),
+                                                  sum(map(int, key.split("[")[1][:-1].split(
+                                                      ", "))))
+
+
+def test_the_advised_horizon_fits_and_one_more_does_not(tmp_path: Path) -> None:
+    message = _refusal(tmp_path, CERTIFIED.read_text() + "\n[laguerre]\nhorizon = 60\n"
+                                                          "orders = [30, 30]\n")
+    longest = int(message.split("a horizon of at most ")[1].split()[0])
+    assert limits.feasible_set_entries(5 * longest, 60) <= limits.MAX_FEASIBLE_SET_ENTRIES
+    assert limits.feasible_set_entries(5 * (longest + 1), 60) > limits.MAX_FEASIBLE_SET_ENTRIES
+    path = tmp_path / "fits.toml"
+    path.write_text(CERTIFIED.read_text() + f"\n[laguerre]\nhorizon = {longest}\n"
+                                            "orders = [30, 30]\n")
+    assert load_scenario(path).horizon == longest
+
+
+def test_the_linear_tube_takes_any_horizon(tmp_path: Path) -> None:
+    path = tmp_path / "s.toml"
+    path.write_text("[laguerre]\nhorizon = 500\n[run]\nsteps = 5\n")
+    assert load_scenario(path).horizon == 500
+
+
+# --- 5, 6. progress bars: on stderr, when asked or on a terminal, never otherwise ---------
+
+
+@pytest.fixture
+def immediate(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Bars shown at once (by default only after a second of work)."""
+    from rlmpc.studies import progress
+
+    monkeypatch.setattr(progress, "DELAY", 0.0)
+
+
+GRID = '[reference]\nkind = "random"\n[campaign.grid]\npath_seed = [0, 1, 2]\n'
+
+
+@pytest.mark.usefixtures("immediate")
+@pytest.mark.parametrize(("progress", "shown"), [(True, True), (False, False), (None, False)])
+def test_load_scenario_shows_the_designs_of_a_grid_when_asked(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], progress: bool | None,
+        shown: bool) -> None:
+    """None: a bar only when stderr is a terminal (pytest's capture is not one)."""
+    path = tmp_path / "s.toml"
+    path.write_text(GRID)
+    scenario = load_scenario(path, progress=progress)
+    assert [values for _, values in scenario.grid] == [(0, 1, 2)]
+    out, err = capsys.readouterr()
+    assert out == ""
+    if shown:
+        assert "checking the scenario" in err and "/3 [" in err
+    else:
+        assert err == ""
+
+
+def test_progress_on_a_terminal_by_default(monkeypatch: pytest.MonkeyPatch) -> None:
+    from rlmpc.studies.progress import wants_progress
+
+    class Terminal:
+        def isatty(self) -> bool:
+            return True
+
+    monkeypatch.setattr("sys.stderr", Terminal())
+    assert wants_progress(None) is True and wants_progress(False) is False
+
+
+@pytest.mark.parametrize("bad", ["yes", 1, 0.0, [True]])
+def test_a_bad_progress_argument_is_refused_before_any_work(tmp_path: Path, bad: object) -> None:
+    from rlmpc.studies import certified
+    from rlmpc.studies.experiment import run_experiment
+
+    missing = tmp_path / "missing.toml"
+    for call in (lambda: load_scenario(missing, progress=bad),  # type: ignore[arg-type]
+                 lambda: run_experiment(design_progress=bad),  # type: ignore[arg-type]
+                 lambda: certified.campaign(1, 1, progress=bad),  # type: ignore[arg-type]
+                 lambda: certified.eight_campaign(1, 1, progress=bad)):  # type: ignore[arg-type]
+        start = time.perf_counter()
+        with pytest.raises(ParameterError, match="progress must be True, False or None"):
+            call()
+        assert time.perf_counter() - start < 0.5
+
+
+@pytest.mark.parametrize(("arguments", "words"), [
+    ({"runs": 0}, "runs must be an integer >= 1"),
+    ({"runs": limits.MAX_RUNS + 1}, "runs must be an integer in [1, 1,000,000]"),
+    ({"steps": 2.5}, "steps must be an integer >= 1"),
+    ({"seed": -1}, "seed must be an integer in [0, 2**64 - 1]"),
+])
+def test_a_certified_campaign_checks_its_arguments_first(arguments: dict[str, object],
+                                                        words: str) -> None:
+    from rlmpc.studies import certified
+
+    start = time.perf_counter()
+    with pytest.raises(ParameterError) as caught:
+        certified.campaign(**arguments)  # type: ignore[arg-type]
+    assert words in str(caught.value) and time.perf_counter() - start < 0.5
+
+
+@pytest.mark.usefixtures("immediate")
+def test_a_run_shows_its_designs_and_a_certified_campaign_its_runs(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    from rlmpc.studies import certified
+    from rlmpc.studies.experiment import run_experiment
+
+    result = run_experiment(ExperimentConfig(steps=2), design_progress=True)
+    assert set(result.results) == {"lmpc", "robust_lmpc", "mpc", "tube_mpc"}
+    err = capsys.readouterr().err
+    assert "designing the controllers" in err and "/4 [" in err
+    run_experiment(ExperimentConfig(steps=2), design_progress=False)
+    assert capsys.readouterr().err == ""
+    counts = certified.campaign(2, 3, progress=True)
+    assert {mode: (c.runs, c.steps) for mode, c in counts.items()} == {
+        "bang_bang": (2, 6), "greedy": (2, 6)}
+    err = capsys.readouterr().err
+    assert "certified campaign" in err and "/4 [" in err and "run/s" in err

@@ -28,6 +28,8 @@ from importlib import resources
 
 import numpy as np
 
+from .. import limits
+from .._checks import check_positive_int, show
 from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
 from ..control.nonlinear_tube import (
@@ -41,10 +43,12 @@ from ..control.nonlinear_tube import (
 from ..control.qp import QPStatus
 from ..control.robust import RobustLMPC
 from ..control.step import PlanSource
+from ..errors import ParameterError
 from ..model.error_model import pose_from_error, tracking_error
 from ..model.problem import TrackingProblem
 from ..sets.remainder import RemainderRegion
 from ..sets.robust_terminal import RobustTerminalSet
+from .progress import progress_bar, wants_progress
 
 __all__ = [
     "CampaignCounts",
@@ -60,6 +64,7 @@ __all__ = [
 ]
 
 EIGHT_SCENARIO = "certified_nonlinear_eight.toml"  # in rlmpc/scenarios, = the example file
+EIGHT_LAP = 9_600  # samples of its lap (480 s at Ts = 0.05 s): the longest run on it
 
 
 @dataclass
@@ -155,18 +160,36 @@ def initial_errors(tube: NonlinearTube | NonlinearEnvelopeTube, count: int,
     return np.array(out)
 
 
+def _campaign_arguments(runs: int, steps: int, seed: int, progress: bool | None,
+                        lap: int | None = None) -> None:
+    """The arguments of a campaign, checked before anything is designed."""
+    check_positive_int(runs, "runs", limits.MAX_RUNS)
+    check_positive_int(steps, "steps", limits.MAX_STEPS if lap is None else lap)  # no traces
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= limits.MAX_SEED:
+        raise ParameterError(f"seed must be an integer in [0, 2**64 - 1], got {show(seed)}")
+    wants_progress(progress)
+
+
 def campaign(runs: int = 1000, steps: int = 160, seed: int = 0,
-             native: bool | None = None) -> dict[str, CampaignCounts]:
+             native: bool | None = None, progress: bool | None = None
+             ) -> dict[str, CampaignCounts]:
     """``runs`` runs per adversary (half bang-bang, half greedy when both are asked: here
-    ``runs`` of each), one lap each, from errors in the terminal set."""
+    ``runs`` of each), one lap each, from errors in the terminal set.
+
+    ``progress``: a bar over the 2 ``runs`` runs on stderr (1000 laps of each adversary take
+    minutes); by default (None) only when stderr is a terminal, False prints nothing."""
+    _campaign_arguments(runs, steps, seed, progress)
     problem, tube, controller = certified_controller(native)
     rng = np.random.default_rng(seed)
     result = {}
-    for mode in ("bang_bang", "greedy"):
-        counts = CampaignCounts()
-        for e0 in initial_errors(tube, runs, rng):
-            run_adversarial(problem, tube, controller, e0, steps, mode, rng, counts)
-        result[mode] = counts
+    with progress_bar(2 * runs, "run", "certified campaign", progress) as bar:
+        for mode in ("bang_bang", "greedy"):
+            counts = CampaignCounts()
+            bar.set_postfix_str(mode)
+            for e0 in initial_errors(tube, runs, rng):
+                run_adversarial(problem, tube, controller, e0, steps, mode, rng, counts)
+                bar.update()
+            result[mode] = counts
     return result
 
 
@@ -251,20 +274,27 @@ def eight_starts(problem: TrackingProblem, runs: int, steps: int) -> np.ndarray:
 
 
 def eight_campaign(runs: int = 1000, steps: int = 200, seed: int = 0,
-                   native: bool | None = None) -> dict[str, CampaignCounts]:
+                   native: bool | None = None, progress: bool | None = None
+                   ) -> dict[str, CampaignCounts]:
     """``runs`` runs of ``steps`` samples per adversary on the exact robot along the eight,
     starting at samples spread over the whole lap (:func:`eight_starts`), from e(0) = e_bar(0)
-    drawn uniformly in O; ``steps`` = the lap (9,600) runs whole laps from sample 0."""
+    drawn uniformly in O; ``steps`` = the lap (9,600) runs whole laps from sample 0.
+
+    ``progress``: as :func:`campaign`'s."""
+    _campaign_arguments(runs, steps, seed, progress, EIGHT_LAP)
     problem, tube, controller = certified_eight_controller(native)
     rng = np.random.default_rng(seed)
     starts = eight_starts(problem, runs, steps)
     result = {}
-    for mode in ("bang_bang", "greedy"):
-        counts = CampaignCounts()
-        for e0, start in zip(initial_errors(tube, runs, rng), starts, strict=True):
-            run_adversarial(problem, tube, controller, e0, steps, mode, rng, counts,
-                            start=int(start), terminal=tube.terminal)
-        result[mode] = counts
+    with progress_bar(2 * runs, "run", "certified eight campaign", progress) as bar:
+        for mode in ("bang_bang", "greedy"):
+            counts = CampaignCounts()
+            bar.set_postfix_str(mode)
+            for e0, start in zip(initial_errors(tube, runs, rng), starts, strict=True):
+                run_adversarial(problem, tube, controller, e0, steps, mode, rng, counts,
+                                start=int(start), terminal=tube.terminal)
+                bar.update()
+            result[mode] = counts
     return result
 
 

@@ -13,17 +13,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .. import limits
 from ..control.nonlinear_tube import region_refusal
 from ..errors import ParameterError
 from ..sets.remainder import RemainderRegion
 from .build import decision_variables, reference_samples, run_refusal, window_refusal
 from .experiment import CONTROLLERS
 from .messages import ScenarioRuleError, show_value
+from .progress import progress_bar
 
 if TYPE_CHECKING:
     from .scenario import Scenario
 
-__all__ = ["check_consistent", "check_nonlinear_tube"]
+__all__ = ["check_consistent", "check_nonlinear_tube", "design_refusal"]
 
 # The keys that build the reference, beside the slip spread of D from slip.
 _REFERENCE_KEYS = ("path_seed", "max_speed", "figure_eight_period", "envelope_margin")
@@ -48,6 +50,9 @@ def check_nonlinear_tube(scenario: Scenario, source: str) -> None:
     if scenario.estimate_slip:
         raise refuse(f"{head} is certified for one slip interval; allowed: "
                      "estimation.slip = false, or tube.model = \"linear\"")
+    refusal = design_refusal(scenario)
+    if refusal:
+        raise refuse(f"{source}: {refusal}")
     region = RemainderRegion.symmetric(scenario.tube_region[:3], [scenario.tube_region[3]] * 2)
     try:
         with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
@@ -57,6 +62,44 @@ def check_nonlinear_tube(scenario: Scenario, source: str) -> None:
     if refusal:
         shown = {"error": list(scenario.tube_region[:3]), "input": scenario.tube_region[3]}
         raise refuse(f"{source}: tube.region = {show_value(shown)}: {refusal}")
+
+
+def design_refusal(scenario: Scenario) -> str:
+    """Why the controller of a nonlinear tube on the circle would take minutes to build, or
+    "" (on a trajectory its terminal set is the envelope design's, bounded there).
+
+    On the circle robust LMPC with a certified tube computes the invariant feasible set of
+    its QP (:mod:`rlmpc.sets.terminal`): tens of linear programs per projection, up to 20
+    projections, each over the QP's polytope of at least (n + m) Np rows and n + sum_j N_j
+    columns. Their size (:func:`~rlmpc.limits.feasible_set_entries`) is checked against
+    :data:`~rlmpc.limits.MAX_FEASIBLE_SET_ENTRIES` from the keys alone, at every horizon of
+    the grid, before anything is designed."""
+    if scenario.reference_kind != "circle":
+        return ""
+    inputs, states = len(scenario.orders), 3
+    variables = sum(scenario.orders)
+    horizons = [("laguerre.horizon", scenario.horizon)] + [
+        ("campaign.grid.horizon", value) for name, values in scenario.grid
+        if name == "horizon" for value in values]
+    for key, horizon in horizons:
+        rows = (states + inputs) * horizon  # a lower bound: the QP's state and input rows
+        entries = limits.feasible_set_entries(rows, variables, states)
+        if entries <= limits.MAX_FEASIBLE_SET_ENTRIES:
+            continue
+        # the longest horizon whose programs fit, with these orders
+        longest = (limits.MAX_FEASIBLE_SET_ENTRIES // (2 * (states + variables)) - states) \
+            // (states + inputs)
+        fits = (f"a horizon of at most {longest} with these orders" if longest >= 1
+                else "lower orders")
+        return (f"{key} = {horizon} with laguerre.orders = {show_value(list(scenario.orders))}"
+                f": robust LMPC on the nonlinear tube computes an invariant feasible set "
+                f"whose linear programs hold at least {entries:,} entries "
+                f"({2 * (rows + states):,} rows x {states + variables} columns), more than "
+                f"{limits.MAX_FEASIBLE_SET_ENTRIES:,} (rlmpc.limits.MAX_FEASIBLE_SET_ENTRIES; "
+                "tens of them per projection, up to 20 projections: minutes of work); "
+                f"allowed: {fits} (the paper's Np = 15, N = [2, 2]), or tube.model = "
+                "\"linear\"")
+    return ""
 
 
 def _check_initial_error_box(scenario: Scenario, source: str) -> None:
@@ -122,7 +165,7 @@ def _build(at: Scenario, built: set[tuple[Any, ...]]) -> None:
         at.mujoco_robot().check_wheel(at.wheel_radius)
 
 
-def check_consistent(scenario: Scenario, source: str) -> None:
+def check_consistent(scenario: Scenario, source: str, progress: bool | None = False) -> None:
     """The cross-key rules, by building what a run builds.
 
     Invariant: each check below depends on at most one grid key (slip_spread: the slip range
@@ -132,6 +175,10 @@ def check_consistent(scenario: Scenario, source: str) -> None:
     The exception is the reference, built from path_seed, max_speed, figure_eight_period and
     envelope_margin together: a combination of two of them that fails where each alone
     passes is found when its grid point runs, with the same typed error.
+
+    A trajectory's problem designs its tube (an untimed path is re-timed for it): a grid of
+    many paths designs many; ``progress`` shows a bar over the points
+    (:func:`~rlmpc.studies.progress.progress_bar`).
 
     Raises:
         ScenarioRuleError: one line naming the file, the keys (and the grid point) and why.
@@ -143,25 +190,33 @@ def check_consistent(scenario: Scenario, source: str) -> None:
     for name, values in scenario.grid:
         points += [{**first, name: value} for value in values[1:]]
     built: set[tuple[Any, ...]] = set()
-    for point in points:
-        at = scenario.at(point)
-        _check_slip_range(at, point, source)
-        where = f" at grid point {show_value(point)}" if point else ""
-        try:
-            # Floating-point trouble (values in range whose combination overflows) raises
-            # here instead of printing RuntimeWarnings; underflow to 0 is harmless.
-            with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
-                _build(at, built)
-        except ParameterError as e:
-            raise ScenarioRuleError(f"{source}: inconsistent scenario{where}: {e}",
-                                    "buildable") from None
-        except (FloatingPointError, OverflowError) as e:
-            raise ScenarioRuleError(
-                f"{source}: inconsistent scenario{where}: building the model overflows "
-                f"float64 ({e}); allowed: values whose products stay finite (a smaller ts, "
-                "angular_rate or radius, a larger wheel_radius)", "buildable") from None
-        except ZeroDivisionError as e:  # e.g. angular_rate x ts underflows to 0
-            raise ScenarioRuleError(
-                f"{source}: inconsistent scenario{where}: building the model divides by a "
-                f"product that underflows to 0 in float64 ({e}); allowed: values far from "
-                "float64's smallest (a larger angular_rate, ts or speed)", "buildable") from None
+    with progress_bar(len(points), "point", "checking the scenario", progress) as bar:
+        for point in points:
+            _check_point(scenario, point, source, built)
+            bar.update()
+
+
+def _check_point(scenario: Scenario, point: dict[str, Any], source: str,
+                 built: set[tuple[Any, ...]]) -> None:
+    """The rules of :func:`check_consistent` at one grid point."""
+    at = scenario.at(point)
+    _check_slip_range(at, point, source)
+    where = f" at grid point {show_value(point)}" if point else ""
+    try:
+        # Floating-point trouble (values in range whose combination overflows) raises
+        # here instead of printing RuntimeWarnings; underflow to 0 is harmless.
+        with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
+            _build(at, built)
+    except ParameterError as e:
+        raise ScenarioRuleError(f"{source}: inconsistent scenario{where}: {e}",
+                                "buildable") from None
+    except (FloatingPointError, OverflowError) as e:
+        raise ScenarioRuleError(
+            f"{source}: inconsistent scenario{where}: building the model overflows "
+            f"float64 ({e}); allowed: values whose products stay finite (a smaller ts, "
+            "angular_rate or radius, a larger wheel_radius)", "buildable") from None
+    except ZeroDivisionError as e:  # e.g. angular_rate x ts underflows to 0
+        raise ScenarioRuleError(
+            f"{source}: inconsistent scenario{where}: building the model divides by a "
+            f"product that underflows to 0 in float64 ({e}); allowed: values far from "
+            "float64's smallest (a larger angular_rate, ts or speed)", "buildable") from None

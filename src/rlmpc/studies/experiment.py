@@ -67,6 +67,7 @@ from ..robots.mujoco_robot import MujocoPlant, MujocoRobot
 from ..sets.remainder import RemainderRegion
 from ..sets.terminal import InvariantFeasibleSet
 from ..sets.tube import TubeTightening
+from .progress import progress_bar, wants_progress
 from .simulation import ClosedLoopResult, simulate
 
 __all__ = ["CONTROLLERS", "PLANTS", "TUBE_MODELS", "ExperimentConfig", "ExperimentResult",
@@ -335,18 +336,28 @@ def design_certified_tube(problem: TrackingProblem, config: ExperimentConfig
 
 
 def _controllers(
-    problem: TrackingProblem, config: ExperimentConfig
+    problem: TrackingProblem, config: ExperimentConfig, progress: bool | None = False
 ) -> tuple[dict[str, AnyController], TubeTightening | EnvelopeTube,
            NonlinearTube | NonlinearEnvelopeTube | None]:
     """The four controllers, the tube they share (Z does not depend on the basis) and, with
-    ``tube_model = "nonlinear"``, the certified tube it comes from."""
-    certified = (design_certified_tube(problem, config) if config.tube_model == "nonlinear"
-                 else None)
-    # The reported tube (robust LMPC's) is checked exhaustively, on every facet of Z.
-    controllers = {name: build_controller(name, problem, config,
-                                          "facets" if name == "robust_lmpc" else "certificate",
-                                          certified)
-                   for name in CONTROLLERS}
+    ``tube_model = "nonlinear"``, the certified tube it comes from; ``progress``: a bar over
+    the designs (:func:`~rlmpc.studies.progress.progress_bar`)."""
+    nonlinear = config.tube_model == "nonlinear"
+    with progress_bar(len(CONTROLLERS) + nonlinear, "design", "designing the controllers",
+                      progress) as bar:
+        certified = None
+        if nonlinear:
+            bar.set_postfix_str("certified tube")
+            certified = design_certified_tube(problem, config)
+            bar.update()
+        controllers: dict[str, AnyController] = {}
+        for name in CONTROLLERS:
+            bar.set_postfix_str(name)
+            # The reported tube (robust LMPC's) is checked exhaustively, on every facet of Z.
+            controllers[name] = build_controller(
+                name, problem, config, "facets" if name == "robust_lmpc" else "certificate",
+                certified)
+            bar.update()
     robust = controllers["robust_lmpc"]
     assert isinstance(robust, (RobustLMPC, SlipAdaptiveController))
     return controllers, robust.tube, certified
@@ -356,8 +367,14 @@ def run_experiment(
     config: ExperimentConfig | None = None,
     problem: TrackingProblem | None = None,
     progress: Callable[[int], None] | None = None,
+    design_progress: bool | None = None,
 ) -> ExperimentResult:
-    """Run the four controllers of the paper's experiment; ``progress(n)`` after n steps."""
+    """Run the four controllers of the paper's experiment; ``progress(n)`` after n steps.
+
+    ``design_progress``: a bar on stderr over the controllers' designs while they take more
+    than a second (a nonlinear tube's take tens of seconds); by default (None) only when
+    stderr is a terminal, False prints nothing."""
+    wants_progress(design_progress)  # refused before any work
     config = ExperimentConfig() if config is None else config
     if problem is None:
         problem = paper_problem(config.discretisation)
@@ -371,7 +388,7 @@ def run_experiment(
         raise ParameterError(
             f"the run asks for {steps} steps but its reference ends after {samples} samples; "
             f"a run on a trajectory ends where the trajectory ends: set steps <= {samples}")
-    controllers, tube, certified = _controllers(problem, config)
+    controllers, tube, certified = _controllers(problem, config, design_progress)
     facets = tube.z.facets()
     e0 = np.asarray(config.initial_error, dtype=np.float64)
     realisation = draw_realisation(config, problem, config.seed)

@@ -48,6 +48,7 @@ from . import build
 from .consistency import check_consistent
 from .experiment import CONTROLLERS, DEFAULT_TUBE_REGION, ExperimentConfig
 from .messages import ScenarioRuleError, show_value, validate_data
+from .progress import wants_progress
 from .scenario_file import abbreviated, read_scenario_data
 from .schema import GRID_KEYS, ScenarioFile, scenario_json_schema
 
@@ -303,17 +304,20 @@ def _scenario(model: ScenarioFile, data: dict[str, Any], source: str,
     return Scenario(**values, source=source)
 
 
-def load_scenario(path: str | os.PathLike[str]) -> Scenario:
+def load_scenario(path: str | os.PathLike[str], progress: bool | None = None) -> Scenario:
     """Read and validate a TOML (``.toml``) or YAML (``.yaml``, ``.yml``) scenario file.
 
     Raises :class:`~rlmpc.errors.ScenarioError` (one line) for anything wrong with the path,
     the file or its content; the work is bounded by the file's size (at most
-    :data:`~rlmpc.limits.MAX_FILE_BYTES`).
+    :data:`~rlmpc.limits.MAX_FILE_BYTES`). A file of many trajectories (a grid of random
+    paths) designs a tube for each while it is checked: ``progress`` shows a bar over them
+    on stderr, by default (None) only when stderr is a terminal; False prints nothing.
     """
+    wants_progress(progress)  # a bad argument is refused before the file is read
     data, source, file = read_scenario_data(path)
     model = validate_data(data, source)
     scenario = _scenario(model, data, source, file.parent)
-    check_consistent(scenario, source)
+    check_consistent(scenario, source, progress)
     return scenario
 
 

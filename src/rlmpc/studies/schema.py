@@ -104,10 +104,13 @@ LOADER_ONLY_RULES: dict[str, LoaderOnlyRule] = {
         "is certified over: with tube.model = \"linear\" nothing reads it, and a condition "
         "between two keys of one table is beyond the schema the models publish"),
     "nonlinear_tube": LoaderOnlyRule(
-        ("tube.model", "tube.region", "limits.wheel_acceleration", "estimation.slip"),
+        ("tube.model", "tube.region", "limits.wheel_acceleration", "estimation.slip",
+         "laguerre.horizon", "laguerre.orders", "campaign.grid.horizon"),
         "tube.model = \"nonlinear\" is certified without wheel-step limit or slip "
         "estimation, over a region inside E and U's feedback range along the whole reference "
-        "(computed)"),
+        "(computed), and on the circle its controller's invariant feasible set has linear "
+        "programs of at most rlmpc.limits.MAX_FEASIBLE_SET_ENTRIES entries (a product of "
+        "the horizon and the orders)"),
     "path_file": LoaderOnlyRule(
         ("reference.path",), "the path resolves, relative to the scenario file: a fact of "
         "the file system"),
