@@ -69,6 +69,13 @@ MAX_EXPORT_CONDITION       1e4 [445]        condition number of an exported QP's
                                             (where the C and Python steps agree to 1e-12)
 DEFAULT_EXPORT_FLASH       4 MiB            rlmpc export --max-flash (the board's flash)
 MAX_EXPORT_FLASH           64 MB            the largest --max-flash (bounds the .c written)
+MAX_REMAINDER_BOXES        100,000 [1,728]  sub-boxes of one remainder bound (its pieces'
+                                            product, times the envelope's cells)
+MAX_ENVELOPE_CELLS         256 [32]         cells of a speed envelope's remainder bound
+MAX_SET_ITERATIONS         10,000 [60]      iterations of a set computation's loop (fixed
+                                            points, pre-sets, terminal-set steps)
+MAX_FEASIBLE_SET_ENTRIES   5,000 [1,204]    entries of each LP of an invariant feasible set
+                                            (feasible_set_entries)
 ========================== ================ =============================================
 """
 
@@ -312,3 +319,37 @@ def run_bytes(steps: int, samples: int = 0) -> int:
 
 __all__ += ["MAX_RUN_BYTES", "MAX_RUN_STEPS", "MIN_REDESIGN_STEP", "MIN_TUBE_REGION",
             "RUN_BYTES_PER_STEP", "run_bytes"]
+
+# --- Set computations (rlmpc.sets; the certified tubes of rlmpc.control.nonlinear_tube) ----
+# A remainder bound (rlmpc.sets.remainder) evaluates the mean-value form on every sub-box at
+# once. Measured on this machine: about 37 us and 0.93 kB (peak) per sub-box, so 100,000
+# take about 4 s and 100 MB per bound, and a design computes one per fixed-point iteration.
+# The circle's default is 1,728 sub-boxes, the envelope's 6,912 (32 cells x 216);
+# subdivisions = 4 (1,048,576) ran for minutes, 10 asked for 74.5 GiB at once.
+MAX_REMAINDER_BOXES = 100_000
+REMAINDER_SECONDS_PER_BOX = 4e-5
+REMAINDER_BYTES_PER_BOX = 1_000
+# Each envelope cell encloses the ZOH model on its own grid: about 65 ms a cell (measured:
+# the default 4 x 8 cells in 2.7 s, 16 x 16 in 16 s).
+MAX_ENVELOPE_CELLS = 256
+ENVELOPE_SECONDS_PER_CELL = 0.065
+# The loops of the set computations stop when they settle; this bounds their caps.
+MAX_SET_ITERATIONS = 10_000
+# The invariant feasible set of a certified tube's QP (rlmpc.sets.terminal) solves tens of
+# linear programs per projection, up to 20 projections, each over the QP's polytope
+# P = {(e, eta)}. Measured (one core): 1,204 entries (the paper's Np = 15, N = [2, 2]) in
+# 2.5 s, 2,254 (Np = 30) in 3.2 s, 4,354 (Np = 60) in 10.5 s; 3,268 (Np = 15, N = [8, 8])
+# in 17 s; Np = 500 (35,154 entries) ran for more than 3 minutes.
+MAX_FEASIBLE_SET_ENTRIES = 5_000
+
+
+def feasible_set_entries(rows: int, variables: int, states: int = _STATES) -> int:
+    """Entries of the constraint matrix of each linear program of an invariant feasible set:
+    P = {(e, eta) : lower <= C eta + S e <= upper, e in R_e} written as 2 (rows + states)
+    one-sided rows over states + variables columns (``rows`` the QP's two-sided rows)."""
+    return 2 * (rows + states) * (states + variables)
+
+
+__all__ += ["ENVELOPE_SECONDS_PER_CELL", "MAX_ENVELOPE_CELLS", "MAX_FEASIBLE_SET_ENTRIES",
+            "MAX_REMAINDER_BOXES", "MAX_SET_ITERATIONS", "REMAINDER_BYTES_PER_BOX",
+            "REMAINDER_SECONDS_PER_BOX", "feasible_set_entries"]

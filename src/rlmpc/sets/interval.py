@@ -11,6 +11,16 @@ ulp outwards (``np.nextafter`` towards -inf / +inf) encloses the real value. Tha
 "directed rounding by one ulp" of Moore, Kearfott and Cloud (sec. 3.4), slightly wider
 than true directed rounding and as rigorous.
 
+Bounds. An interval given by a caller (``Interval(lo, hi)``, :meth:`Interval.point`,
+:meth:`Interval.rational`) has finite bounds, not NaN, with ``lo <= hi``; anything else is
+refused with a :class:`~rlmpc.errors.ParameterError` naming the entry. Infinite bounds are
+refused because IEEE arithmetic on them breaks the enclosure (``0 * inf`` is NaN, and an
+interval with a NaN bound encloses nothing), and the enclosures here are of bounded
+boxes. The result of an operation is not checked again (a valid operand gives a valid
+result); one that overflows float64 gets an infinite bound, which still encloses the real
+result, and the caller checks what it keeps (:mod:`rlmpc.sets.remainder` refuses a bound
+that is not finite).
+
 Elementary functions are not taken from libm (whose error bound is platform-dependent):
 sin, cos and the functions sin(x)/x, (1 - cos x)/x and their derivatives are power
 series in ``t = x^2`` evaluated by Horner's rule in interval arithmetic, with
@@ -27,14 +37,38 @@ from fractions import Fraction
 
 import numpy as np
 
-from .._checks import FloatArray
-from ..errors import SetComputationError
+from .._checks import FloatArray, show
+from ..errors import ParameterError, SetComputationError, ShapeError
 
 __all__ = ["Interval"]
 
 _NEG, _POS = -np.inf, np.inf
 SERIES_TERMS = 12  # terms of each power series in t = x^2 before the tail bound
 SERIES_LIMIT = 16.0  # |x|^2 up to which the series are used (tail ratio <= 16/(26*27))
+
+
+_LARGEST = float(np.finfo(np.float64).max)
+
+
+def _bound(value: FloatArray | float, which: str) -> FloatArray:
+    """``value`` as a float64 array of finite entries, or ParameterError naming the entry."""
+    if isinstance(value, (str, bytes, bytearray)):
+        raise ParameterError(f"an interval's {which} bound must be numeric, got the text "
+                             f"{show(value)}; pass numbers")
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(f"an interval's {which} bound must be numeric, got "
+                             f"{show(value)}") from None
+    finite = np.isfinite(array)
+    if not np.all(finite):
+        where = np.unravel_index(int(np.argmin(finite)), finite.shape)
+        entry = f" at entry {tuple(int(i) for i in where)}" if array.ndim else ""
+        raise ParameterError(
+            f"an interval's {which} bound must be finite, got {float(array[where])!r}{entry}; "
+            "NaN and infinite bounds are refused (their products are undefined): give "
+            "finite bounds")
+    return array
 
 
 def _down(x: FloatArray) -> FloatArray:
@@ -46,26 +80,68 @@ def _up(x: FloatArray) -> FloatArray:
 
 
 class Interval:
-    """``[lo, hi]`` elementwise; build with ``Interval(lo, hi)`` or :meth:`point`."""
+    """``[lo, hi]`` elementwise; build with ``Interval(lo, hi)`` or :meth:`point`.
+
+    Invariant: ``lo <= hi`` entrywise, neither NaN; given bounds are finite (module
+    docstring, "Bounds")."""
 
     __slots__ = ("lo", "hi")
     __array_priority__ = 1000  # numpy scalars on the left defer to our operators
 
     def __init__(self, lo: FloatArray | float, hi: FloatArray | float) -> None:
-        self.lo = np.asarray(lo, dtype=np.float64)
-        self.hi = np.asarray(hi, dtype=np.float64)
+        self.lo = _bound(lo, "lower")
+        self.hi = _bound(hi, "upper")
+        try:
+            np.broadcast_shapes(self.lo.shape, self.hi.shape)
+        except ValueError:
+            raise ShapeError(f"an interval's bounds must have one shape, got lower "
+                             f"{self.lo.shape} and upper {self.hi.shape}") from None
+        inverted = self.lo > self.hi
+        if np.any(inverted):
+            where = np.unravel_index(int(np.argmax(inverted)), inverted.shape)
+            low = float(np.broadcast_to(self.lo, inverted.shape)[where])
+            high = float(np.broadcast_to(self.hi, inverted.shape)[where])
+            entry = f" at entry {tuple(int(i) for i in where)}" if inverted.ndim else ""
+            raise ParameterError(
+                f"an interval needs lower <= upper, got [{low!r}, {high!r}]{entry}; swap the "
+                "bounds")
+
+    @classmethod
+    def _of(cls, lo: FloatArray, hi: FloatArray) -> Interval:
+        """The result of an operation on valid intervals, not checked again (module
+        docstring, "Bounds"): outward rounding keeps ``lo <= hi``."""
+        interval = object.__new__(cls)
+        interval.lo = np.asarray(lo, dtype=np.float64)
+        interval.hi = np.asarray(hi, dtype=np.float64)
+        return interval
 
     @classmethod
     def point(cls, x: FloatArray | float) -> Interval:
         """The degenerate interval [x, x] of a float (exact: x is a float)."""
-        x = np.asarray(x, dtype=np.float64)
-        return cls(x, x.copy())
+        x = _bound(x, "point")
+        return cls._of(x, x.copy())
 
     @classmethod
-    def rational(cls, value: Fraction) -> Interval:
-        """An enclosure of a rational number (one ulp each way around its rounding)."""
-        f = float(value)
-        return cls(_down(np.float64(f)), _up(np.float64(f)))
+    def rational(cls, value: Fraction | int) -> Interval:
+        """An enclosure of a rational number (one ulp each way around its rounding).
+
+        ``float(value)`` is the correctly rounded float (Python rounds an exact quotient of
+        integers to nearest), so one ulp each way encloses the real value. A value at or past
+        the largest float has no finite enclosure and is refused (module docstring)."""
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, Fraction)):
+            raise ParameterError(f"Interval.rational takes an int or a Fraction, got "
+                                 f"{show(value)} ({type(value).__name__}); use Interval.point "
+                                 "for a float")
+        try:
+            f = float(value)
+        except OverflowError:
+            f = math.inf
+        if not abs(f) < _LARGEST:
+            raise ParameterError(
+                f"Interval.rational({show(value)}) lies beyond the float64 range (|x| < "
+                f"{_LARGEST:.6g}): its outward-rounded enclosure would have an infinite "
+                "bound; scale the quantity down")
+        return cls._of(_down(np.float64(f)), _up(np.float64(f)))
 
     def __repr__(self) -> str:
         return f"Interval({self.lo!r}, {self.hi!r})"
@@ -84,16 +160,16 @@ class Interval:
 
     def __add__(self, other: Interval | FloatArray | float) -> Interval:
         o = self._wrap(other)
-        return Interval(_down(self.lo + o.lo), _up(self.hi + o.hi))
+        return Interval._of(_down(self.lo + o.lo), _up(self.hi + o.hi))
 
     __radd__ = __add__
 
     def __neg__(self) -> Interval:
-        return Interval(-self.hi, -self.lo)
+        return Interval._of(-self.hi, -self.lo)
 
     def __sub__(self, other: Interval | FloatArray | float) -> Interval:
         o = self._wrap(other)
-        return Interval(_down(self.lo - o.hi), _up(self.hi - o.lo))
+        return Interval._of(_down(self.lo - o.hi), _up(self.hi - o.lo))
 
     def __rsub__(self, other: Interval | FloatArray | float) -> Interval:
         return self._wrap(other) - self
@@ -102,7 +178,7 @@ class Interval:
         o = self._wrap(other)
         products = np.stack(np.broadcast_arrays(self.lo * o.lo, self.lo * o.hi,
                                                 self.hi * o.lo, self.hi * o.hi))
-        return Interval(_down(products.min(axis=0)), _up(products.max(axis=0)))
+        return Interval._of(_down(products.min(axis=0)), _up(products.max(axis=0)))
 
     __rmul__ = __mul__
 
@@ -113,18 +189,18 @@ class Interval:
             raise SetComputationError("interval division by an interval containing 0")
         quotients = np.stack(np.broadcast_arrays(self.lo / o.lo, self.lo / o.hi,
                                                  self.hi / o.lo, self.hi / o.hi))
-        return Interval(_down(quotients.min(axis=0)), _up(quotients.max(axis=0)))
+        return Interval._of(_down(quotients.min(axis=0)), _up(quotients.max(axis=0)))
 
     def square(self) -> Interval:
         """x^2 (tighter than x * x when the interval holds 0)."""
         low, high = np.abs(self.lo), np.abs(self.hi)
         inside = (self.lo <= 0.0) & (self.hi >= 0.0)
         smallest = np.where(inside, 0.0, np.minimum(low, high))
-        return Interval(np.where(inside, 0.0, _down(smallest * smallest)),
+        return Interval._of(np.where(inside, 0.0, _down(smallest * smallest)),
                         _up(np.maximum(low, high) ** 2))
 
     def hull(self, other: Interval) -> Interval:
-        return Interval(np.minimum(self.lo, other.lo), np.maximum(self.hi, other.hi))
+        return Interval._of(np.minimum(self.lo, other.lo), np.maximum(self.hi, other.hi))
 
     def contains(self, x: FloatArray | float) -> FloatArray:
         return (self.lo <= x) & (x <= self.hi)
@@ -165,7 +241,7 @@ def _series(coefficients: list[Interval], t: Interval) -> Interval:
     if ratio >= 0.5:  # cannot happen below SERIES_LIMIT; kept as a guard
         raise SetComputationError("power-series tail bound does not converge")
     tail = float(_up(np.float64(c_k * top ** k / (1.0 - ratio))) * (1 + 1e-12))
-    return value + Interval(-tail, tail)
+    return value + Interval._of(-tail, tail)
 
 
 def sinc(x: Interval) -> Interval:
@@ -202,8 +278,8 @@ def sin(x: Interval) -> Interval:
     half_pi = 1.5707963  # below pi/2
     monotone = (x.lo >= -half_pi) & (x.hi <= half_pi)
     low, high = _sin_series(Interval.point(x.lo)), _sin_series(Interval.point(x.hi))
-    return Interval(np.where(monotone, np.maximum(low.lo, series.lo), series.lo),
-                    np.where(monotone, np.minimum(high.hi, series.hi), series.hi))
+    return Interval._of(np.where(monotone, np.maximum(low.lo, series.lo), series.lo),
+                        np.where(monotone, np.minimum(high.hi, series.hi), series.hi))
 
 
 def cos(x: Interval) -> Interval:
@@ -216,6 +292,6 @@ def cos(x: Interval) -> Interval:
     monotone = far <= pi_low
     high = _cos_series(Interval.point(near))
     low = _cos_series(Interval.point(far))
-    return Interval(np.where(monotone, np.maximum(low.lo, series.lo), series.lo),
-                    np.where(monotone, np.minimum(np.minimum(high.hi, 1.0), series.hi),
-                             np.minimum(series.hi, 1.0)))
+    return Interval._of(np.where(monotone, np.maximum(low.lo, series.lo), series.lo),
+                        np.where(monotone, np.minimum(np.minimum(high.hi, 1.0), series.hi),
+                                 np.minimum(series.hi, 1.0)))

@@ -32,8 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import limits
-from .._checks import FloatArray, check_positive
+from .._checks import FloatArray
 from ..errors import ParameterError, SetComputationError
+from .arguments import check_count, check_real, check_square, check_zonotope
 from .zonotope import Zonotope
 
 __all__ = [
@@ -85,8 +86,16 @@ def inflate_to_full_dimension(w: Zonotope, ratio: float) -> tuple[Zonotope, floa
     return Zonotope(w.center, np.hstack([w.generators, delta * missing])), delta, missing
 
 
+def _loop_and_set(a_k: FloatArray, w: Zonotope) -> tuple[FloatArray, Zonotope]:
+    """A_K as a finite square matrix and W as a zonotope of its dimension."""
+    a_k = check_square(a_k, "A_K")
+    return a_k, check_zonotope(w, "the disturbance set W", a_k.shape[0])
+
+
 def rakovic_alpha(a_k: FloatArray, w: Zonotope, s: int) -> float:
     """alpha^o(s) = max_i h_W((A_K^s)^T f_i) / g_i, Eq. (11) of Rakovic et al. (2005)."""
+    a_k, w = _loop_and_set(a_k, w)
+    s = check_count(s, "s", limits.MAX_SET_ITERATIONS, "MAX_SET_ITERATIONS", low=0)
     facets, offsets = w.facets()
     power = np.linalg.matrix_power(a_k, s)
     return float(np.max(w.support(facets @ power) / offsets))
@@ -94,6 +103,8 @@ def rakovic_alpha(a_k: FloatArray, w: Zonotope, s: int) -> float:
 
 def rakovic_m(a_k: FloatArray, w: Zonotope, s: int) -> float:
     """M(s) of Eq. (13) of Rakovic et al. (2005): the box half-width of F_s."""
+    a_k, w = _loop_and_set(a_k, w)
+    s = check_count(s, "s", limits.MAX_SET_ITERATIONS, "MAX_SET_ITERATIONS", low=0)
     powers = [np.linalg.matrix_power(a_k, i) for i in range(s)]
     upper = sum(w.support(p) for p in powers)  # rows of A^i are (A^i)^T e_j
     lower = sum(w.support(-p) for p in powers)
@@ -114,8 +125,12 @@ def minimal_rpi_approximation(
     ``rlmpc.limits.MAX_ZONOTOPE_GENERATORS`` generators (checked before it is built; the
     message gives the memory its facet form would take).
     """
-    epsilon = check_positive(epsilon, "epsilon")
-    flat_inflation = check_positive(flat_inflation, "flat_inflation")
+    a_k, w = _loop_and_set(a_k, w)
+    epsilon = check_real(epsilon, "epsilon", 0.0, low_open=True, hint="e.g. 1e-5")
+    flat_inflation = check_real(flat_inflation, "flat_inflation", 0.0, low_open=True,
+                                hint="e.g. 1e-3")
+    max_terms = check_count(max_terms, "max_terms", limits.MAX_SET_ITERATIONS,
+                            "MAX_SET_ITERATIONS", hint="e.g. the default 10,000")
     rho = float(np.max(np.abs(np.linalg.eigvals(a_k))))
     if rho >= 1.0:
         raise SetComputationError(

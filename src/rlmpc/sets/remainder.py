@@ -56,10 +56,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._checks import FloatArray, as_vector, show
-from ..errors import ParameterError
+from .._checks import FloatArray, as_matrix, as_vector, show
+from ..errors import ParameterError, SetComputationError
 from ..model.error_model import ErrorModel
 from ..model.interval_model import interval_enclosure
+from .arguments import (
+    check_cells,
+    check_instance,
+    check_subdivisions,
+    check_vector,
+    check_zonotope,
+)
 from .interval import Interval, cos, cosc, cosc_derivative, sin, sinc, sinc_derivative
 from .zonotope import Zonotope
 
@@ -171,6 +178,16 @@ def _jacobian(e: list[Interval], v: Interval, phi: Interval, chord_r: Interval,
     return d_e, d_v, d_phi
 
 
+def _finite_halfwidths(lower: FloatArray, upper: FloatArray) -> FloatArray:
+    """max(|lower|, |upper|), once the enclosure is finite: an endpoint that overflowed
+    float64 (or 0 times an overflow) leaves no bound to certify with."""
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+        raise SetComputationError(
+            f"the remainder bound is not finite (lower {show(lower)}, upper {show(upper)}): "
+            "the region, Z or the gain are too large for float64; use a smaller region")
+    return np.maximum(np.abs(lower), np.abs(upper))
+
+
 def _outward(lo: FloatArray, hi: FloatArray) -> Interval:
     return Interval(np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf))
 
@@ -190,13 +207,16 @@ def _effective_input(u: Interval, d: Interval, sbar: Interval, wheel: int,
     return Interval(low, high)
 
 
-def _gain_and_slip(model: ErrorModel, gain: ArrayLike,
+def _gain_and_slip(model: ErrorModel, gain: ArrayLike, z: Zonotope, region: RemainderRegion,
                    slip_spread: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """K (2 x 3), the slip spread and the nominal slip, checked: every slip in [0, 1)."""
-    k = np.asarray(gain, dtype=np.float64)
-    if k.shape != (2, 3):
-        raise ParameterError(f"gain K must be 2 x 3, got shape {k.shape}")
-    spread = as_vector(slip_spread, "slip_spread", 2)
+    """K (2 x 3), the slip spread and the nominal slip, checked with the other arguments
+    every bound takes: every slip in [0, 1), Z a zonotope in R^3, R a region."""
+    check_instance(model, ErrorModel, "model", "pass the problem's error model")
+    k = as_matrix(gain, "gain K", (2, 3))
+    check_zonotope(z, "the tube set Z", 3)
+    check_instance(region, RemainderRegion, "region", "pass RemainderRegion.symmetric("
+                   "error_halfwidths, input_halfwidths)")
+    spread = check_vector(slip_spread, "slip_spread", 2)
     nominal = model.robot.nominal_slip
     if np.any(spread < 0.0) or np.any(nominal - spread < 0.0) or np.any(nominal + spread >= 1.0):
         raise ParameterError(
@@ -218,19 +238,18 @@ def remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope, region: Rem
         region: the nominal boxes of e_bar and u_bar.
         slip_spread: delta_j, slip within [ibar_j - delta_j, ibar_j + delta_j].
         subdivisions: pieces per variable of [e_bar (3), u_bar (2), y (3), Delta i (2)], one
-            int for all ten or a 10-tuple (their product is the number of sub-boxes).
+            int for all ten or a 10-tuple (their product is the number of sub-boxes, at
+            most ``rlmpc.limits.MAX_REMAINDER_BOXES``: about 4e-5 s and 1 kB each).
+
+    Raises ParameterError (one line, before any sub-box is made) for an argument of the
+    wrong type, shape or range, and SetComputationError when the enclosure is not finite.
     """
+    k, spread, nominal = _gain_and_slip(model, gain, z, region, slip_spread)
     if model.time_varying:
         raise ParameterError(
             "remainder_bound takes a circle (constant reference velocities); along a "
-            "trajectory use the envelope's vertices")
-    k, spread, nominal = _gain_and_slip(model, gain, slip_spread)
-    pieces = (subdivisions,) * 10 if isinstance(subdivisions, (int, np.integer)) else tuple(
-        int(p) for p in subdivisions)
-    if len(pieces) != 10 or min(pieces) < 1:
-        raise ParameterError(
-            f"subdivisions must be an int >= 1 or 10 of them (e_bar 3, u_bar 2, y 3, slip 2), "
-            f"got {subdivisions}")
+            "trajectory use envelope_remainder_bound")
+    pieces = check_subdivisions(subdivisions)  # the sub-boxes counted before any is made
     a, b = model.matrices
     ts = Interval.point(model.ts)
     robot = model.robot
@@ -329,7 +348,7 @@ def remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope, region: Rem
             slope = d_v[i] * dv_du[j] + d_phi[i] * dphi_du[j] - float(b[i, j])
             total = total + slope * offsets[3 + j]
         lower[i], upper[i] = float(np.min(total.lo)), float(np.max(total.hi))
-    halfwidths = np.maximum(np.abs(lower), np.abs(upper))
+    halfwidths = _finite_halfwidths(lower, upper)
     slip_generators = model.slip_disturbance_map() * np.nextafter(spread * wheel_max, np.inf)
     keep = spread > 0.0
     slip_set = Zonotope(np.zeros(3), slip_generators[:, keep])
@@ -382,10 +401,11 @@ def envelope_cells(model: ErrorModel, envelope: object,
     (:func:`rlmpc.model.interval_model.interval_enclosure`: exact corners under Euler, a grid
     with the matrix exponential's Lipschitz padding under ZOH)."""
     from ..model.reference import SpeedEnvelope
+    check_instance(model, ErrorModel, "model", "pass the problem's error model")
+    check_instance(envelope, SpeedEnvelope, "envelope", "pass SpeedEnvelope(speed=(v_min, "
+                   "v_max), turn_rate=(w_min, w_max))")
     (v_low, v_high), (w_low, w_high) = envelope.speed, envelope.turn_rate  # type: ignore
-    n_v, n_w = (int(c) for c in cells)
-    if n_v < 1 or n_w < 1:
-        raise ParameterError(f"cells must be two ints >= 1, got {cells}")
+    n_v, n_w = check_cells(cells)  # each cell costs a grid of models: counted first
     v_edges, w_edges = np.linspace(v_low, v_high, n_v + 1), np.linspace(w_low, w_high, n_w + 1)
     rows = []
     for i in range(n_v):
@@ -431,16 +451,15 @@ def envelope_remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope,
     and B times the boxes of e and u_eff. D_slip = B(p) S over the envelope, S the box of
     the slip's effective inputs: B_mid S plus the box |B - B_mid| |S|.
     """
-    k, spread, nominal = _gain_and_slip(model, gain, slip_spread)
-    pieces = tuple(int(p) for p in subdivisions)
-    if len(pieces) != 10 or min(pieces) < 1:
-        raise ParameterError(f"subdivisions must be 10 ints >= 1, got {subdivisions}")
+    k, spread, nominal = _gain_and_slip(model, gain, z, region, slip_spread)
+    check_instance(cells, EnvelopeCells, "cells", "pass envelope_cells(model, envelope)")
+    n_cells = cells.centres.shape[0]
+    pieces = check_subdivisions(subdivisions, cells=n_cells)  # sub-boxes x cells, counted
     ts_f = model.ts
     ts = Interval.point(ts_f)
     robot = model.robot
     radius, track = robot.wheel_radius, robot.track_width
     sbar = 1.0 - Interval.point(nominal)
-    n_cells = cells.centres.shape[0]
 
     z_box = _outward(z.center - z.halfwidths(), z.center + z.halfwidths())
     kz = z.linear_map(k)
@@ -543,7 +562,7 @@ def envelope_remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope,
         for j in range(2):
             total = total - Interval(b_lo[:, i, j], b_hi[:, i, j]) * boxes[3 + j]
         lower[i], upper[i] = float(np.min(total.lo)), float(np.max(total.hi))
-    halfwidths = np.maximum(np.abs(lower), np.abs(upper))
+    halfwidths = _finite_halfwidths(lower, upper)
     # D_slip = B(p) S, S = diag(-Delta i w / sbar): B_mid S + box(|B - B_mid| |S|)
     s_max = np.nextafter(spread * wheel_max / (1.0 - nominal), np.inf) * (1.0 + 1e-12)
     keep = spread > 0.0

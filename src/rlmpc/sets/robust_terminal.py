@@ -56,8 +56,10 @@ import numpy as np
 import scipy.optimize
 import scipy.spatial
 
-from .._checks import FloatArray
-from ..errors import SetComputationError
+from .. import limits
+from .._checks import FloatArray, as_matrix
+from ..errors import ParameterError, SetComputationError
+from .arguments import check_box, check_count, check_square, check_stable
 
 __all__ = ["VERTEX_ROUNDING", "RobustTerminalSet", "robust_admissible_set"]
 
@@ -167,15 +169,26 @@ def robust_admissible_set(closed_loop_mid: FloatArray, closed_loop_radius: Float
     """O of the module docstring for the interval ``closed_loop_mid +- closed_loop_radius``
     of A + B K (``gain`` = K), the error box R_e and the input box R_u (each (lower, upper)).
 
-    Raises SetComputationError (one line) if 0 is not inside R, O is empty, or the iteration
-    is not finitely determined within ``max_iterations``.
+    Raises ParameterError (one line, before any LP) for an argument that is not finite, of
+    the wrong shape, or a radius with a negative entry (an interval's radius is >= 0: a
+    negative one would certify a set for an empty interval, a NaN one nothing at all); and
+    SetComputationError (one line) if 0 is not inside R, O is empty, or the iteration is not
+    finitely determined within ``max_iterations``.
     """
-    a_mid = np.asarray(closed_loop_mid, dtype=np.float64)
-    a_rad = np.asarray(closed_loop_radius, dtype=np.float64)
-    k = np.asarray(gain, dtype=np.float64)
+    a_mid = check_square(closed_loop_mid, "closed_loop_mid")
     n = a_mid.shape[0]
-    e_lo, e_hi = (np.asarray(v, dtype=np.float64) for v in error_box)
-    u_lo, u_hi = (np.asarray(v, dtype=np.float64) for v in input_box)
+    a_rad = check_square(closed_loop_radius, "closed_loop_radius", n)
+    if np.any(a_rad < 0.0):
+        i, j = np.unravel_index(int(np.argmin(a_rad)), a_rad.shape)
+        raise ParameterError(
+            f"closed_loop_radius must be >= 0 entrywise (the radius of an interval of A + B K),"
+            f" got {a_rad[i, j]:.6g} at ({i}, {j}); pass the IntervalModel's closed_loop(K)")
+    k = as_matrix(gain, "gain K", (-1, n))
+    e_lo, e_hi = check_box(error_box, "error_box", n)
+    u_lo, u_hi = check_box(input_box, "input_box", k.shape[0])
+    max_iterations = check_count(max_iterations, "max_iterations", limits.MAX_SET_ITERATIONS,
+                                 "MAX_SET_ITERATIONS", hint="e.g. the default 200")
+    check_stable(a_mid, "the robust terminal set O (A_mid is a model of the interval)")
     if np.any(e_lo >= 0.0) or np.any(e_hi <= 0.0) or np.any(u_lo >= 0.0) or np.any(u_hi <= 0.0):
         raise SetComputationError(
             f"the robust terminal set O needs e = 0, u = 0 inside the region, got e_bar in "

@@ -69,8 +69,17 @@ import numpy as np
 import scipy.optimize
 import scipy.spatial
 
-from .._checks import FloatArray
-from ..errors import SetComputationError
+from .. import limits
+from .._checks import FloatArray, as_matrix, show
+from ..errors import ParameterError, SetComputationError, ShapeError
+from .arguments import (
+    check_box,
+    check_count,
+    check_feasible_set_size,
+    check_real,
+    check_square,
+    check_stable,
+)
 
 __all__ = ["FeasibilityReport", "InvariantFeasibleSet", "TerminalSet",
            "invariant_feasible_set", "maximal_admissible_set", "recursive_feasibility",
@@ -122,8 +131,21 @@ def maximal_admissible_set(closed_loop: FloatArray, gain: FloatArray,
                            error_box: tuple[FloatArray, FloatArray],
                            input_box: tuple[FloatArray, FloatArray],
                            max_steps: int = 500, tolerance: float = 1e-9) -> TerminalSet:
-    """O_infinity of Gilbert and Tan (1991), Algorithm 3.1 (module docstring)."""
+    """O_infinity of Gilbert and Tan (1991), Algorithm 3.1 (module docstring).
+
+    Raises ParameterError (before any LP) for a non-finite or misshapen argument, and
+    SetComputationError if A_K is not strictly stable (O_infinity is then not finitely
+    determined), 0 is not inside R, or ``max_steps`` steps do not determine it.
+    """
+    closed_loop = check_square(closed_loop, "closed_loop A_K")
     n = closed_loop.shape[0]
+    gain = as_matrix(gain, "gain K", (-1, n))
+    error_box = check_box(error_box, "error_box", n)
+    input_box = check_box(input_box, "input_box", gain.shape[0])
+    max_steps = check_count(max_steps, "max_steps", limits.MAX_SET_ITERATIONS,
+                            "MAX_SET_ITERATIONS", hint="e.g. the default 500")
+    tolerance = check_real(tolerance, "tolerance", 0.0, hint="e.g. the default 1e-9")
+    check_stable(closed_loop, "the maximal admissible set")
     output = np.vstack([np.eye(n), -np.eye(n), gain, -gain])
     bound = np.concatenate([error_box[1], -error_box[0], input_box[1], -input_box[0]])
     if np.any(bound <= 0.0):
@@ -178,11 +200,28 @@ class FeasibilityReport:
         return self.successors_feasible == self.vertices
 
 
-def _rows(qp: object, error_box: tuple[FloatArray, FloatArray]) -> tuple[FloatArray, FloatArray]:
-    """P = {(e, eta) : lower <= C eta + S e <= upper, e in R_e} as ``G [e; eta] <= g``."""
-    c, s = qp.constraints, qp.offset  # type: ignore[attr-defined]
-    lower, upper = qp.lower, qp.upper  # type: ignore[attr-defined]
-    n = s.shape[1]
+def _rows(qp: object, error_box: tuple[FloatArray, FloatArray], a: FloatArray,
+          b: FloatArray, first: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """P = {(e, eta) : lower <= C eta + S e <= upper, e in R_e} as ``G [e; eta] <= g``, once
+    the QP and the model are checked and P's size is within
+    ``rlmpc.limits.MAX_FEASIBLE_SET_ENTRIES`` (before any LP is solved)."""
+    arrays = [getattr(qp, name, None) for name in ("constraints", "offset", "lower", "upper")]
+    if not all(isinstance(x, np.ndarray) for x in arrays):
+        raise ParameterError(f"qp must be a CondensedQP (constraints, offset, lower, upper), "
+                             f"got {show(qp)}; pass the controller's planner QP")
+    c, s, lower, upper = arrays
+    if c.ndim != 2 or s.ndim != 2 or s.shape[0] != c.shape[0] or lower.shape != (
+            c.shape[0],) or upper.shape != (c.shape[0],):
+        raise ShapeError(f"qp's rows disagree: constraints {c.shape}, offset {s.shape}, "
+                         f"lower {lower.shape}, upper {upper.shape}")
+    n, size = s.shape[1], c.shape[1]
+    check_feasible_set_size(c.shape[0], size, n, f"the QP of {c.shape[0]:,} rows and {size} "
+                            "variables", "use a shorter horizon or lower Laguerre orders "
+                            "(the paper's Np = 15, N = [2, 2])")
+    check_square(a, "A", n)
+    as_matrix(b, "B", (n, -1))
+    as_matrix(first, "first (L_0)", (np.shape(b)[1] if np.ndim(b) == 2 else -1, size))
+    error_box = check_box(error_box, "error_box", n)
     block = np.hstack([s, c])
     eye = np.hstack([np.eye(n), np.zeros((n, c.shape[1]))])
     g_matrix = np.vstack([block, -block, eye, -eye])
@@ -215,8 +254,12 @@ def recursive_feasibility(qp: object, a: FloatArray, b: FloatArray, first: Float
     ``lower``, ``upper``), (a, b) the nominal model, ``first`` the map eta -> u_0 and
     ``shift`` A_l^T. Each vertex maximises a random direction over P.
     """
-    g_matrix, g_vector = _rows(qp, error_box)
+    g_matrix, g_vector = _rows(qp, error_box, a, b, first)
     n = a.shape[0]
+    as_matrix(shift, "shift (A_l^T)", (g_matrix.shape[1] - n, g_matrix.shape[1] - n))
+    directions = check_count(directions, "directions", limits.MAX_SET_ITERATIONS,
+                             "MAX_SET_ITERATIONS", hint="e.g. the default 200")
+    tolerance = check_real(tolerance, "tolerance", 0.0, hint="e.g. the default 1e-9")
     rng = np.random.default_rng(seed)
     seen: list[FloatArray] = []
     feasible = shifted = 0
@@ -341,10 +384,16 @@ def invariant_feasible_set(qp: object, a: FloatArray, b: FloatArray, first: Floa
     the set, and the QP with the rows ``e_1 in C_i`` is recursively feasible (module
     docstring).
 
-    Raises SetComputationError if no C_i passes in ``max_iterations`` projections.
+    Raises ParameterError, before any LP, for a misshapen argument or a P whose LPs would
+    hold more than ``rlmpc.limits.MAX_FEASIBLE_SET_ENTRIES`` entries (minutes of work), and
+    SetComputationError if no C_i passes in ``max_iterations`` projections.
     """
-    g_matrix, g_vector = _rows(qp, error_box)
+    g_matrix, g_vector = _rows(qp, error_box, a, b, first)
     n = a.shape[0]
+    max_iterations = check_count(max_iterations, "max_iterations", limits.MAX_SET_ITERATIONS,
+                                 "MAX_SET_ITERATIONS", hint="e.g. the default 20")
+    tolerance = check_real(tolerance, "tolerance", 0.0, low_open=True,
+                           hint="e.g. the default 1e-7")
     successor = np.hstack([a, b @ first])
     vertices, normals, offsets = support_hull(g_matrix, g_vector, n, tolerance)
     worst = np.inf

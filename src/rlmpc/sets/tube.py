@@ -28,9 +28,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._checks import FloatArray
+from .. import limits
+from .._checks import FloatArray, show
 from ..affine import max_abs_difference
-from ..errors import EmptyTightenedSetError
+from ..errors import EmptyTightenedSetError, ParameterError
+from .arguments import check_count, check_instance, check_real, check_square, check_zonotope
 from .mrpi import MinimalRPIApproximation
 from .zonotope import Zonotope
 
@@ -71,10 +73,19 @@ class InvarianceCheck:
     method: str = "facets"
 
 
+def _sets_and_tolerance(a_k: FloatArray, z: Zonotope, d: Zonotope, tolerance: float) -> float:
+    """The tolerance, once A_K is a finite n x n matrix and Z, D zonotopes in R^n."""
+    check_zonotope(z, "the tube set Z")
+    check_zonotope(d, "the disturbance set D", z.dim)
+    check_square(a_k, "A_K", z.dim)
+    return check_real(tolerance, "tolerance", 0.0, hint="e.g. the default 1e-9")
+
+
 def check_invariance(
     a_k: FloatArray, z: Zonotope, d: Zonotope, tolerance: float = 1e-9
 ) -> InvarianceCheck:
     """Check ``A_K Z + D subseteq Z`` exactly on the facets of Z."""
+    tolerance = _sets_and_tolerance(a_k, z, d, tolerance)
     normals, offsets = z.facets()
     successor = z.support(normals @ a_k) + d.support(normals)
     violation = float(np.max(successor - offsets))
@@ -86,6 +97,9 @@ def certify_invariance(
 ) -> InvarianceCheck:
     """Check the hypothesis of Rakovic et al.'s Theorem 1 for ``rpi`` and D (see
     :class:`InvarianceCheck`); A_K^s is recomputed here, not taken from the algorithm."""
+    check_instance(rpi, MinimalRPIApproximation, "rpi", "pass minimal_rpi_approximation's "
+                   "result")
+    tolerance = _sets_and_tolerance(a_k, rpi.set, d, tolerance)
     inflated = rpi.disturbance_set
     normals, offsets = inflated.facets()
     power = np.linalg.matrix_power(a_k, rpi.s)
@@ -103,6 +117,9 @@ def tighten_box(
 
     ``lower`` and ``upper`` may be (k, n) arrays of boxes (one per horizon step).
     """
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+        raise ParameterError(f"the bounds of {name} must be finite, got [{show(lower)}, "
+                             f"{show(upper)}]")
     identity = np.eye(shrink.dim)
     tight_lower = lower + shrink.support(-identity)
     tight_upper = upper - shrink.support(identity)
@@ -124,6 +141,7 @@ def step_tightening(step_limit: FloatArray, gain: FloatArray, closed_loop: Float
     row 0 is ``[-s, s]`` (exact), rows j >= 1 ``[-s, s] - (K (A_K - I) Z + K D)``.
 
     Raises EmptyTightenedSetError if the margin leaves no room for a step."""
+    horizon = check_count(horizon, "horizon", limits.MAX_HORIZON, "MAX_HORIZON")
     limit = np.tile(np.asarray(step_limit, dtype=np.float64), (horizon, 1))
     drift = gain @ (closed_loop - np.eye(closed_loop.shape[0]))  # rows: K_i (A_K - I)
     margin_up = z.support(drift) + d.support(gain)
@@ -153,6 +171,11 @@ class TubeMembership:
 
     def __init__(self, z: Zonotope, tolerance: float = 1e-9,
                  inner_generators: int = 16) -> None:
+        check_zonotope(z, "the tube set Z")
+        tolerance = check_real(tolerance, "tolerance", 0.0, hint="e.g. the default 1e-9")
+        inner_generators = check_count(inner_generators, "inner_generators",
+                                       limits.MAX_ZONOTOPE_GENERATORS,
+                                       "MAX_ZONOTOPE_GENERATORS", hint="e.g. the default 16")
         self.z, self.tolerance = z, tolerance
         generators = z.generators
         scaled = generators / np.maximum(z.halfwidths(), 1e-300)[:, None]

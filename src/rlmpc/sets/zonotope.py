@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 from .. import limits
 from .._checks import FloatArray, as_matrix, as_vector, show
 from ..affine import max_products_into
-from ..errors import ParameterError, SetComputationError
+from ..errors import ParameterError, SetComputationError, ShapeError
 
 __all__ = ["Zonotope"]
 
@@ -53,8 +53,8 @@ class Zonotope:
     @classmethod
     def box(cls, lower: ArrayLike, upper: ArrayLike) -> Zonotope:
         """The axis-aligned box lower <= x <= upper (a flat box has a zero side)."""
-        lo = np.asarray(lower, dtype=np.float64)
-        hi = np.asarray(upper, dtype=np.float64)
+        lo = as_vector(lower, "box lower bound", np.size(lower))
+        hi = as_vector(upper, "box upper bound", np.size(upper))
         if lo.shape != hi.shape or lo.ndim != 1:
             raise ParameterError(
                 f"box bounds must be vectors of one length, got {lo.shape} and {hi.shape}"
@@ -88,7 +88,7 @@ class Zonotope:
 
     def linear_map(self, matrix: ArrayLike) -> Zonotope:
         """M Z."""
-        m = np.asarray(matrix, dtype=np.float64)
+        m = as_matrix(matrix, "the linear map M", (-1, self.dim))
         return Zonotope(m @ self.center, m @ self.generators)
 
     def scaled(self, factor: float) -> Zonotope:
@@ -97,6 +97,9 @@ class Zonotope:
 
     def __add__(self, other: Zonotope) -> Zonotope:
         """Minkowski sum."""
+        if not isinstance(other, Zonotope) or other.dim != self.dim:
+            got = f"one in R^{other.dim}" if isinstance(other, Zonotope) else show(other)
+            raise ShapeError(f"a Minkowski sum needs two zonotopes in R^{self.dim}, got {got}")
         return Zonotope(
             self.center + other.center, np.hstack([self.generators, other.generators])
         )
@@ -226,6 +229,9 @@ class Zonotope:
 
         For a box this is the uniform distribution on the box, or on its vertices.
         """
+        if isinstance(count, (bool, np.bool_)) or not isinstance(count, (int, np.integer)) or (
+                count < 0):
+            raise ParameterError(f"count must be an integer >= 0, got {show(count)}")
         if vertices:
             xi = rng.choice(np.array([-1.0, 1.0]), size=(count, self.order))
         else:
