@@ -74,6 +74,15 @@ class SlipAdaptiveController:
                  slip_spread: ArrayLike | None = None, cache_size: int = 64) -> None:
         if not isinstance(problem, TrackingProblem):
             raise ParameterError(f"problem must be a TrackingProblem, got {show(problem)}")
+        if not callable(build):
+            raise ParameterError(f"build must make a controller from a problem (e.g. "
+                                 f"rlmpc.RobustLMPC), got {show(build)}")
+        if estimator is not None and not isinstance(estimator, SlipEstimator):
+            raise ParameterError(f"estimator must be a SlipEstimator or None, got "
+                                 f"{show(estimator)}")
+        if isinstance(redesign_step, (bool, np.bool_)):
+            raise ParameterError(f"redesign_step must be a slip step > 0 (e.g. 0.01), got "
+                                 f"{redesign_step!r}")
         self.problem = problem
         self.build = build
         model = problem.model

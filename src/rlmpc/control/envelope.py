@@ -49,6 +49,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .. import limits
 from .._checks import FloatArray, show
 from ..errors import EmptyTightenedSetError, ParameterError, SetComputationError
 from ..model.error_model import ErrorModel
@@ -56,6 +57,7 @@ from ..model.interval_model import interval_enclosure
 from ..model.problem import TrackingProblem
 from ..model.profile import SAMPLED_ACCELERATION_SLACK, SpeedLimits
 from ..model.reference import SpeedEnvelope
+from ..sets.arguments import check_count, check_instance, check_real
 from ..sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
 from ..sets.tube import (
     InvarianceCheck,
@@ -82,6 +84,9 @@ def centre_regulator(problem: TrackingProblem,
 
     It depends only on (A, B, Q, R) at the centre, so the last few are kept: a node that
     builds a controller for every path it receives solves the Riccati equation once."""
+    check_instance(problem, TrackingProblem, "problem", "build one with a scenario's problem()")
+    check_instance(envelope, SpeedEnvelope, "envelope", "pass SpeedEnvelope(speed=(v_min, "
+                   "v_max), turn_rate=(w_min, w_max)) or SpeedEnvelope.of(reference, samples)")
     a, b = problem.model.discrete_matrices(*([c] for c in envelope.centre))
     a, b = np.ascontiguousarray(a[0]), np.ascontiguousarray(b[0])
     key = (a.tobytes(), b.tobytes(), np.asarray(problem.q, dtype=np.float64).tobytes(),
@@ -235,11 +240,36 @@ def design_envelope_tube(problem: TrackingProblem, envelope: SpeedEnvelope,
     leaves out the checks of the reference's feedforward against U - K Z and the
     tightened steps (to learn the margin a profile must leave).
 
-    Raises SetComputationError if the fixed point is not reached (the envelope is too wide
-    for one K) or a certificate fails (at the centre loop, or at a vertex of the envelope:
-    a vertex that fails is a model of the envelope Z is not invariant for), and
-    EmptyTightenedSetError if a tightened set is empty; each names the envelope.
+    Raises ParameterError, before any set is computed, for an argument of the wrong type
+    or range (horizon within ``rlmpc.limits.MAX_HORIZON``, epsilon at least MIN_EPSILON,
+    growth > 1, counts not truth values); SetComputationError if the fixed point is not
+    reached (the envelope is too wide for one K) or a certificate fails (at the centre loop,
+    or at a vertex of the envelope: a vertex that fails is a model of the envelope Z is not
+    invariant for), and EmptyTightenedSetError if a tightened set is empty; each names the
+    envelope.
     """
+    check_instance(problem, TrackingProblem, "problem", "build one with a scenario's problem()")
+    check_instance(envelope, SpeedEnvelope, "envelope", "pass SpeedEnvelope(speed=(v_min, "
+                   "v_max), turn_rate=(w_min, w_max)) or SpeedEnvelope.of(reference, samples)")
+    check_instance(lqr, LinearQuadraticRegulator, "lqr", "pass centre_regulator(problem, "
+                   "envelope)")
+    horizon = check_count(horizon, "horizon", limits.MAX_HORIZON, "MAX_HORIZON",
+                          hint="the horizon Np of the controller's Laguerre basis")
+    epsilon = check_real(epsilon, "epsilon", limits.MIN_EPSILON, hint="the accuracy of the "
+                         "epsilon-mRPI approximation, e.g. 1e-5 (MIN_EPSILON, rlmpc.limits)")
+    flat_inflation = check_real(flat_inflation, "flat_inflation", 0.0, low_open=True,
+                                hint="the inflation of a flat D, e.g. 1e-3")
+    growth = check_real(growth, "growth", 1.0, low_open=True,
+                        hint="the spread's growth factor per iteration, e.g. 1.02")
+    max_iterations = check_count(max_iterations, "max_iterations", limits.MAX_SET_ITERATIONS,
+                                 "MAX_SET_ITERATIONS", hint="e.g. the default 50")
+    if samples is not None:
+        samples = check_count(samples, "samples", limits.MAX_STEPS + limits.MAX_HORIZON,
+                              "MAX_STEPS + MAX_HORIZON", hint="the reference's samples the "
+                              "feedforward checks cover")
+    if not isinstance(check_feedforward, (bool, np.bool_)):
+        raise ParameterError(f"check_feedforward must be True or False, got "
+                             f"{show(check_feedforward)}")
     if verification not in ("certificate", "facets"):
         raise ParameterError(
             f"verification must be 'certificate' or 'facets', got {show(verification)}")

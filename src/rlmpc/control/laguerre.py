@@ -111,6 +111,7 @@ class LaguerreBasis:
     @classmethod
     def pulse(cls, inputs: int, horizon: int) -> LaguerreBasis:
         """Standard MPC: one free input value per step (a = 0, N = Np)."""
+        inputs = check_positive_int(inputs, "inputs", limits.MAX_INPUTS)  # before the tuple
         return cls(pole=0.0, orders=(horizon,) * inputs, horizon=horizon)
 
     @property
@@ -130,6 +131,7 @@ class LaguerreBasis:
 
     def functions(self, steps: int) -> list[FloatArray]:
         """Gamma_j(k) for k < steps, one (steps x N_j) array per input."""
+        steps = check_positive_int(steps, "steps", limits.MAX_STEPS)
         out = []
         for n in self.orders:
             a_l, gamma = laguerre_network(self.pole, n)

@@ -69,9 +69,20 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._checks import FloatArray, as_vector
-from ..errors import ParameterError, SetComputationError
+from .. import limits
+from .._checks import FloatArray
+from ..errors import ParameterError, SetComputationError, ShapeError
 from ..model.problem import TrackingProblem
+from ..model.reference import SpeedEnvelope
+from ..sets.arguments import (
+    check_cells,
+    check_count,
+    check_feasible_set_size,
+    check_instance,
+    check_real,
+    check_subdivisions,
+    check_vector,
+)
 from ..sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
 from ..sets.remainder import (
     DEFAULT_SUBDIVISIONS,
@@ -212,17 +223,36 @@ def region_refusal(problem: TrackingProblem, region: RemainderRegion) -> str:
     return ""
 
 
-def _design_arguments(problem: TrackingProblem, slip_spread: ArrayLike,
-                      margin: float) -> FloatArray:
-    """The slip spread delta as a vector, once the arguments both designs share are valid."""
+def _design_arguments(problem: TrackingProblem, lqr: LinearQuadraticRegulator,
+                      region: RemainderRegion, slip_spread: ArrayLike, horizon: int,
+                      epsilon: float, margin: float, max_iterations: int
+                      ) -> tuple[FloatArray, int, float, float, int]:
+    """(delta, horizon, epsilon, margin, max_iterations) once the arguments both designs
+    share are valid: checked before any set is computed, each refusal one line naming the
+    argument, its value, the allowed range and the fix."""
+    check_instance(problem, TrackingProblem, "problem", "build one with paper_problem() or "
+                   "a scenario's problem()")
+    check_instance(lqr, LinearQuadraticRegulator, "lqr", "pass LinearQuadraticRegulator(A, B, "
+                   "Q, R) of the problem (or centre_regulator along a trajectory)")
+    check_instance(region, RemainderRegion, "region", "pass RemainderRegion.symmetric("
+                   "error_halfwidths, input_halfwidths)")
     if problem.wheel_step_limit is not None:
         raise ParameterError(
             "the certified nonlinear tube does not bound wheel steps yet; drop "
             "wheel_acceleration_limit or use the linear tube")
-    spread = as_vector(slip_spread, "slip_spread", 2)
-    if not 0.0 <= margin < 1.0:
-        raise ParameterError(f"margin must be in [0, 1), got {margin}")
-    return spread
+    if lqr.k.shape != (2, 3):
+        raise ShapeError(f"lqr's gain K must be 2 x 3 (wheels x error components), got "
+                         f"shape {lqr.k.shape}; design it for the robot's error model")
+    horizon = check_count(horizon, "horizon", limits.MAX_HORIZON, "MAX_HORIZON",
+                          hint="the horizon Np of the controller's Laguerre basis")
+    epsilon = check_real(epsilon, "epsilon", limits.MIN_EPSILON, hint="the accuracy of the "
+                         "epsilon-mRPI approximation, e.g. 1e-5 (MIN_EPSILON, rlmpc.limits)")
+    margin = check_real(margin, "margin", 0.0, 1.0, high_open=True,
+                        hint="the relative inflation of D_slip + W, e.g. 0.02")
+    max_iterations = check_count(max_iterations, "max_iterations", limits.MAX_SET_ITERATIONS,
+                                 "MAX_SET_ITERATIONS", hint="e.g. the default 60")
+    spread = check_vector(slip_spread, "slip_spread", 2)
+    return spread, horizon, epsilon, margin, max_iterations
 
 
 def design_nonlinear_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator,
@@ -235,15 +265,22 @@ def design_nonlinear_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulato
     Raises SetComputationError (one line, naming the component and what to change) when
     Z leaves the room R leaves in E or U, or the iteration does not settle.
     """
+    spread, horizon, epsilon, margin, max_iterations = _design_arguments(
+        problem, lqr, region, slip_spread, horizon, epsilon, margin, max_iterations)
     if problem.model.time_varying:
         raise ParameterError(
             "design_nonlinear_tube takes a circle (a constant-velocity reference); along a "
             "trajectory use design_nonlinear_envelope_tube")
-    spread = _design_arguments(problem, slip_spread, margin)
+    pieces = check_subdivisions(subdivisions)
+    # The controller that takes this tube computes the invariant feasible set of its QP: at
+    # least (n + m) Np rows over one Laguerre function per input. Refused here, not minutes
+    # into the controller's construction.
+    check_feasible_set_size(5 * horizon, 2, 3, "a controller with a certified tube of horizon "
+                            f"{horizon}", "use a shorter horizon (the paper's is 15)", True)
     a_k, gain = lqr.closed_loop, lqr.k
     z = Zonotope(np.zeros(3), np.zeros((3, 0)))
     history: list[FloatArray] = []
-    bound = remainder_bound(problem.model, gain, z, region, spread, subdivisions)
+    bound = remainder_bound(problem.model, gain, z, region, spread, pieces)
     advice = ("use the ZOH model instead of Euler, a smaller slip interval, a smaller region, "
               "gentler gains (larger R or smaller Q) or a shorter sample time")
     for iteration in range(1, max_iterations + 1):
@@ -254,7 +291,7 @@ def design_nonlinear_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulato
         slack, what = _room(problem, region, z, gain)
         if slack <= 0.0:
             raise _no_fixed_point("", iteration, z, slack, what, bound, advice)
-        bound = remainder_bound(problem.model, gain, z, region, spread, subdivisions)
+        bound = remainder_bound(problem.model, gain, z, region, spread, pieces)
         check = check_invariance(a_k, z, bound.disturbance, tolerance=0.0)
         if check.invariant:
             break
@@ -344,7 +381,7 @@ def _envelope_room(problem: TrackingProblem, region: RemainderRegion, z: Zonotop
     return _room(problem, region, z, gain, (low.max(axis=0), high.min(axis=0)))
 
 
-def design_nonlinear_envelope_tube(problem: TrackingProblem, envelope: object,
+def design_nonlinear_envelope_tube(problem: TrackingProblem, envelope: SpeedEnvelope,
                                    lqr: LinearQuadraticRegulator, region: RemainderRegion,
                                    slip_spread: ArrayLike, horizon: int,
                                    epsilon: float = 1e-5, margin: float = 0.02,
@@ -369,14 +406,24 @@ def design_nonlinear_envelope_tube(problem: TrackingProblem, envelope: object,
         envelope_remainder_bound,
     )
     from .envelope import EnvelopeTube, check_envelope_vertices
-    spread = _design_arguments(problem, slip_spread, margin)
+    spread, horizon, epsilon, margin, max_iterations = _design_arguments(
+        problem, lqr, region, slip_spread, horizon, epsilon, margin, max_iterations)
+    check_instance(envelope, SpeedEnvelope, "envelope", "pass SpeedEnvelope(speed=(v_min, "
+                   "v_max), turn_rate=(w_min, w_max)) or SpeedEnvelope.of(reference, samples)")
+    counts = check_cells(DEFAULT_ENVELOPE_CELLS if cells is None else cells)
+    pieces = check_subdivisions(DEFAULT_ENVELOPE_SUBDIVISIONS if subdivisions is None
+                                else subdivisions, cells=counts[0] * counts[1])
     model = problem.model
-    samples = getattr(model.reference, "steps", 1) + horizon if samples is None else samples
+    if samples is None:
+        samples = getattr(model.reference, "steps", 1) + horizon
+    else:
+        samples = check_count(samples, "samples", limits.MAX_STEPS + limits.MAX_HORIZON,
+                              "MAX_STEPS + MAX_HORIZON", hint="the reference's samples the "
+                              "room is checked along")
     gain = lqr.k
-    a_mid, radius = interval_enclosure(model, envelope).closed_loop(gain)  # type: ignore
-    grid = envelope_cells(model, envelope, DEFAULT_ENVELOPE_CELLS if cells is None else cells)
-    pieces = DEFAULT_ENVELOPE_SUBDIVISIONS if subdivisions is None else subdivisions
-    named = f"the envelope {envelope.describe()}"  # type: ignore[attr-defined]
+    a_mid, radius = interval_enclosure(model, envelope).closed_loop(gain)
+    grid = envelope_cells(model, envelope, counts)
+    named = f"the envelope {envelope.describe()}"
     advice = ("use a faster or gentler reference (higher v_min, smaller turn-rate range), "
               "the ZOH model, a smaller slip interval, a smaller region or gentler gains")
 
