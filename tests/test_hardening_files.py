@@ -167,7 +167,7 @@ def test_the_store_refuses_a_fifo_and_removes_its_temporaries(tmp_path: Path) ->
 
 
 def _no_run(*args: object, **kwargs: object) -> None:
-    raise AssertionError("the experiment ran before the output folder was checked")
+    raise AssertionError("the work ran before the output folder was checked")
 
 
 @pytest.mark.parametrize("kind", ["fifo", "link_to_dev_null", "file_as_folder",
@@ -292,3 +292,17 @@ def test_ros_demo_refuses_a_fifo_for_a_log_before_starting(
     assert main(["ros-demo", "--out", str(out)]) == 2
     _one_error_line(capsys, "controller.log", "FIFO")
     assert [p.name for p in out.iterdir()] == ["controller.log"]
+
+
+def test_montecarlo_checks_its_folder_before_the_campaign(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import rlmpc.studies.campaign as campaign
+
+    monkeypatch.setattr(campaign, "run_campaign", _no_run)
+    out = tmp_path / "mc"
+    out.mkdir()
+    (out / "summary.json").symlink_to("/dev/null")
+    assert main(["montecarlo", "--runs", "2", "--out", str(out)]) == 2
+    _one_error_line(capsys, "summary.json", "symbolic link")
+    assert [p.name for p in out.iterdir()] == ["summary.json"]

@@ -24,6 +24,9 @@ __all__ = ["main"]
 
 ROS_NODES = ("ros", "ros-sim", "ros-path")
 MAX_ERROR_LINE = 400  # characters of the one error line on stderr (values are abbreviated)
+# the files of a campaign's folder the command line checks before a campaign starts
+CAMPAIGN_FILES = ("campaign.json", "campaign.lock", "runs.parquet", "summary.json",
+                  "envelope.png", "final_errors.png")
 
 
 class _UsageError(Exception):
@@ -373,11 +376,13 @@ def _check_count(value: int | None, option: str, high: int) -> None:
 
 
 def _run_montecarlo(args: argparse.Namespace) -> int:
+    from .files import check_folder
     from .studies.campaign import run_campaign
     from .studies.campaign_spec import CampaignSpec
     from .studies.experiment import LABELS
 
     _check_count(args.workers, "--workers", limits.MAX_WORKERS)
+    check_folder(args.out, CAMPAIGN_FILES, "--out")  # before the campaign, not after it
     spec = CampaignSpec(
         _scenario(args.scenario), runs=args.runs,
         controllers=tuple(n.strip() for n in args.controllers.split(",") if n.strip()),

@@ -52,13 +52,14 @@ def show_path(path: Path | str) -> str:
 
 
 def _kind(mode: int) -> str:
-    """What a file that is not a regular one is, for the message."""
-    for test, name in ((stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+    """What a file is, for the message."""
+    for test, name in ((stat.S_ISREG, "a file"), (stat.S_ISLNK, "a symbolic link"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
                        (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"),
                        (stat.S_ISDIR, "a folder")):
         if test(mode):
             return name
-    return "not a regular file"
+    return "neither a file nor a folder"
 
 
 def _limit(folder: Path, name: str, default: int) -> int:
@@ -191,13 +192,14 @@ def check_folder(folder: Path | str, names: Iterable[str] = (), what: str = "--o
                               "link to nothing; give another folder") from None
     if not stat.S_ISDIR(mode):
         where = "is" if base == folder else f"cannot be created: {show_path(base)} is"
-        raise OutputPathError(f"{what} {show_path(folder)} {where} {_kind(mode)}"
-                              f"{' (a file)' if stat.S_ISREG(mode) else ''}, not a folder; "
-                              "give a folder (it is created if missing)")
+        raise OutputPathError(f"cannot write results: {what} {show_path(folder)} {where} "
+                              f"{_kind(mode)}, not a folder; give a folder (it is created if "
+                              "missing)")
     if not os.access(base, os.W_OK | os.X_OK):
         where = "is not writable" if base == folder else (
             f"cannot be created: {show_path(base)} is not writable")
-        raise OutputPathError(f"{what} {show_path(folder)} {where}; give a folder you can write")
+        raise OutputPathError(f"cannot write results: {what} {show_path(folder)} {where}; "
+                              "give a folder you can write")
     for name in names:
         check_target(folder / name, f"{what} {show_path(folder)}: its file")
     return folder
