@@ -324,9 +324,11 @@ def test_markers_are_filled_between_them_and_the_rest_kept():
     again = generate.fill_markers(filled + "After.\n", {marker: "| c |\n"})
     assert again == f"# Keys\n\nIntro.\n\n{marker}\n| c |\n{end}\nAfter.\n"
     assert generate.fill_markers(again, {marker: "| c |\n"}) == again
+    quoted = f"A page holds the line `{marker}` where it goes.\n"
+    assert generate.fill_markers(quoted, {marker: "| a |\n"}) == quoted  # prose, not a marker
 
 
-MARKED = [page for page in PAGES if any(marker in page.read_text() for marker in generate.MARKERS)]
+MARKED = [page for page in PAGES if generate.has_marker(page.read_text())]
 
 
 def test_the_committed_references_are_what_the_code_generates():
@@ -378,6 +380,10 @@ def test_directives_become_arithmatex_blocks_and_roles_inline_math():
     assert "\n  $$\n  v = r w\n  $$\n" in joined  # a blank line separates equations
     assert out[out.index("After.") - 1] == "" and out[-1] == "End."
     assert ".. math" not in joined and text[1] == ".. math:: x = 1,"  # input left as it was
+    # the syntax shown as code stays code; a role after code is still a role
+    shown = "Write ``:math:`x` `` or `.. math::`; then :math:`y`."
+    assert mathml.directives_to_arithmatex([shown]) == [
+        "Write ``:math:`x` `` or `.. math::`; then \\(y\\)."]
 
 
 def test_formulas_become_mathml_with_their_latex_kept():
@@ -405,6 +411,8 @@ def test_a_formula_that_does_not_convert_is_refused_by_name(tex):
 def test_math_that_arithmatex_left_is_refused():
     with pytest.raises(mathml.MathError, match="left unrendered"):
         mathml.render_math("<p>.. math:: x = 1</p>")
+    assert mathml.render_math("<p>write <code>.. math::</code></p>") == (
+        "<p>write <code>.. math::</code></p>")
 
 
 def _docstrings() -> list[tuple[str, str]]:
@@ -462,6 +470,8 @@ def test_site_builds_strict(tmp_path):
     from rlmpc.cli import _parser
 
     cli = (site / "cli" / "index.html").read_text()
+    # a page that quotes a marker in its prose does not get the reference
+    assert 'id="rlmpc-paper"' not in (site / "development" / "index.html").read_text()
     for name in _parser()._subparsers._group_actions[0].choices:
         assert f'id="rlmpc-{name}"' in cli
     keys = (site / "scenario-reference" / "index.html").read_text()
@@ -545,3 +555,13 @@ def test_the_script_refuses_an_unknown_figure_before_drawing(tmp_path):
     with pytest.raises(ValueError, match="unknown figures \\['fig9'\\]"):
         figures.draw(["paths", "fig9"], tmp_path / "out")
     assert not (tmp_path / "out").exists()
+
+
+def test_the_pages_agree_on_the_test_suites_time():
+    said = {}
+    for path in (ROOT / "README.md", DOCS / "getting-started.md", DOCS / "development.md"):
+        text = " ".join(path.read_text().split())
+        said[path.name] = re.findall(r"runs the test suite \(about ([a-z ]+?) minutes", text) + \
+            re.findall(r"suite \(about ([a-z ]+?) minutes of tests", text)
+    assert all(said.values()), said
+    assert len({time for times in said.values() for time in times}) == 1, said

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["MARKERS", "cli_markdown", "end_marker", "fill_markers", "generated_references",
-           "schema_markdown", "write_pages"]
+           "has_marker", "schema_markdown", "write_pages"]
 
 CLI_MARKER = "<!-- generated: cli-reference -->"
 SCENARIO_MARKER = "<!-- generated: scenario-reference -->"
@@ -429,16 +429,18 @@ def end_marker(marker: str) -> str:
 def fill_markers(markdown: str, generated: dict[str, str]) -> str:
     """``markdown`` with each marker followed by its generated text and its end marker.
 
-    Whatever stood between a marker and its end marker is replaced; a marker without an end
-    marker gets both after it. Text outside the markers is kept as it is.
+    A marker counts only on a line of its own (a page may quote one in its prose). Whatever
+    stood between a marker and its end marker is replaced; a marker without an end marker
+    gets both after it. Text outside the markers is kept as it is.
     """
     for marker, text in generated.items():
         block = f"{marker}\n{text.rstrip()}\n{end_marker(marker)}"
-        pattern = re.compile(rf"{re.escape(marker)}\n.*?{re.escape(end_marker(marker))}", re.S)
-        if pattern.search(markdown):
-            markdown = pattern.sub(lambda _: block, markdown)
+        filled = re.compile(rf"^{re.escape(marker)}\n.*?^{re.escape(end_marker(marker))}$",
+                            re.M | re.S)
+        if filled.search(markdown):
+            markdown = filled.sub(lambda _: block, markdown)
         else:
-            markdown = markdown.replace(marker, block)
+            markdown = re.sub(rf"^{re.escape(marker)}$", lambda _: block, markdown, flags=re.M)
     return markdown
 
 
@@ -501,6 +503,11 @@ def _role_as_code(match: re.Match[str]) -> str:
 # The committed copies: python docs/hooks/generate.py [PAGE ...]
 # --------------------------------------------------------------------------------------------
 
+def has_marker(markdown: str) -> bool:
+    """Whether ``markdown`` holds a marker on a line of its own."""
+    return any(re.search(rf"^{re.escape(marker)}$", markdown, re.M) for marker in MARKERS)
+
+
 def write_pages(pages: list[Path]) -> list[Path]:
     """Each page's generated text rewritten from the code; returns the pages that changed.
 
@@ -510,7 +517,7 @@ def write_pages(pages: list[Path]) -> list[Path]:
     import os
     import tempfile
 
-    unmarked = [str(page) for page in pages if not any(m in page.read_text() for m in MARKERS)]
+    unmarked = [str(page) for page in pages if not has_marker(page.read_text())]
     if unmarked:
         raise ValueError(f"no generated-reference marker in {unmarked}: a page to fill holds "
                          f"one of the lines {list(MARKERS)}")
@@ -535,7 +542,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="pages to fill (default: every page of docs/ holding a marker)")
     args = parser.parse_args(argv)
     pages = args.pages or sorted(page for page in (ROOT / "docs").rglob("*.md")
-                                 if any(marker in page.read_text() for marker in MARKERS))
+                                 if has_marker(page.read_text()))
     for page in write_pages(pages):
         print(f"wrote {page}")
     return 0

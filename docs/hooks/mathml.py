@@ -37,10 +37,12 @@ __all__ = ["MathError", "directives_to_arithmatex", "render_math", "to_mathml"]
 # example stays as written
 PREPROCESSOR_PRIORITY = 20
 _DIRECTIVE = re.compile(r"^(?P<indent>[ \t]*)\.\. math::[ \t]*(?P<rest>.*)$")
-_ROLE = re.compile(r":math:`([^`]+)`")
+# a run of backticks: code spans open and close with runs of the same length
+_TICKS = re.compile(r"`+")
 _BLOCK = re.compile(r'<div class="arithmatex">\\\[(.*?)\\\]</div>', re.S)
 _INLINE = re.compile(r'<span class="arithmatex">\\\((.*?)\\\)</span>', re.S)
 _LEFTOVER = re.compile(r'class="arithmatex"|\.\. math::|:math:`')
+_CODE = re.compile(r"<(pre|code)\b.*?</\1>", re.S)  # examples of the syntax are no leftover
 _MATHML_NS = "http://www.w3.org/1998/Math/MathML"
 # a top-level "\\" or "&" outside any environment: Sphinx wraps such a directive in a
 # split environment, and so do we
@@ -70,7 +72,7 @@ def directives_to_arithmatex(lines: list[str]) -> list[str]:
     while i < len(lines):
         match = _DIRECTIVE.match(lines[i])
         if not match:
-            out.append(_ROLE.sub(lambda m: "\\(" + m.group(1) + "\\)", lines[i]))
+            out.append(_roles_to_arithmatex(lines[i]))
             i += 1
             continue
         indent, depth = match.group("indent"), _indent(lines[i])
@@ -88,6 +90,25 @@ def directives_to_arithmatex(lines: list[str]) -> list[str]:
                 out.extend(["", f"{indent}$$", *(f"{indent}{row}" for row in
                                                  equation.splitlines()), f"{indent}$$", ""])
     return out
+
+
+def _roles_to_arithmatex(line: str) -> str:
+    """``:math:`x``` (a role: the name, then a single-backtick span) as ``\\(x\\)``; every
+    other code span, ``:math:`` written inside it included, is kept as it is."""
+    out, position = [], 0
+    while (opening := _TICKS.search(line, position)) is not None:
+        closing = next((m for m in _TICKS.finditer(line, opening.end())
+                        if len(m.group()) == len(opening.group())), None)
+        if closing is None:  # an unmatched run is literal text
+            break
+        before = line[position:opening.start()]
+        span = line[opening.end():closing.start()]
+        if len(opening.group()) == 1 and before.endswith(":math:"):
+            out.append(before[:-len(":math:")] + "\\(" + span + "\\)")
+        else:
+            out.append(line[position:closing.end()])
+        position = closing.end()
+    return "".join(out) + line[position:]
 
 
 def _aligned(tex: str) -> str:
@@ -145,10 +166,11 @@ def render_math(page_html: str) -> str:
                           page_html)
     rendered = _INLINE.sub(lambda m: to_mathml(html.unescape(m.group(1)), display=False),
                            rendered)
-    leftover = _LEFTOVER.search(rendered)
+    prose = _CODE.sub("", rendered)
+    leftover = _LEFTOVER.search(prose)
     if leftover:
         start = max(leftover.start() - 80, 0)
-        raise MathError(f"math left unrendered near {rendered[start:leftover.end() + 80]!r}: "
+        raise MathError(f"math left unrendered near {prose[start:leftover.end() + 80]!r}: "
                         "write a '.. math::' directive at the start of a line, its LaTeX "
                         "after it or indented below it")
     return rendered
