@@ -178,8 +178,8 @@ ENVELOPE_CASES = SHARED_CASES + [
                          ids=[f"{k}={v!r}" for k, v, _ in CIRCLE_CASES])
 def test_the_circle_design_refuses_before_any_set_is_computed(
         circle: SimpleNamespace, key: str, value: object, named: str) -> None:
-    arguments = dict(problem=circle.problem, lqr=circle.lqr, region=circle.region,
-                     slip_spread=CERTIFIED_SLIP_SPREAD, horizon=15)
+    arguments = {"problem": circle.problem, "lqr": circle.lqr, "region": circle.region,
+                 "slip_spread": CERTIFIED_SLIP_SPREAD, "horizon": 15}
     arguments[key] = value
     with pytest.raises(ParameterError) as error:
         design_nonlinear_tube(**arguments)  # type: ignore[arg-type]
@@ -191,9 +191,9 @@ def test_the_circle_design_refuses_before_any_set_is_computed(
                          ids=[f"{k}={v!r}" for k, v, _ in ENVELOPE_CASES])
 def test_the_envelope_design_refuses_before_any_set_is_computed(
         eight: SimpleNamespace, key: str, value: object, named: str) -> None:
-    arguments = dict(problem=eight.problem, envelope=eight.envelope, lqr=eight.lqr,
-                     region=eight.region, slip_spread=(0.001, 0.001), horizon=15,
-                     epsilon=5e-4)
+    arguments = {"problem": eight.problem, "envelope": eight.envelope, "lqr": eight.lqr,
+                 "region": eight.region, "slip_spread": (0.001, 0.001), "horizon": 15,
+                 "epsilon": 5e-4}
     arguments[key] = value
     with pytest.raises(ParameterError) as error:
         design_nonlinear_envelope_tube(**arguments)  # type: ignore[arg-type]
@@ -285,9 +285,9 @@ def test_the_remainder_bound_refuses_before_any_sub_box_is_made(
         circle: SimpleNamespace, monkeypatch: pytest.MonkeyPatch, key: str, value: object,
         named: str) -> None:
     monkeypatch.setattr(remainder_module, "_outward", _never("the bound"))
-    arguments = dict(model=circle.problem.model, gain=circle.lqr.k,
-                     z=Zonotope.box([-0.005, -0.01, -0.03], [0.005, 0.01, 0.03]),
-                     region=circle.region, slip_spread=CERTIFIED_SLIP_SPREAD)
+    arguments = {"model": circle.problem.model, "gain": circle.lqr.k,
+                 "z": Zonotope.box([-0.005, -0.01, -0.03], [0.005, 0.01, 0.03]),
+                 "region": circle.region, "slip_spread": CERTIFIED_SLIP_SPREAD}
     arguments[key] = value
     with pytest.raises(ParameterError) as error:
         remainder_bound(**arguments)  # type: ignore[arg-type]
@@ -347,8 +347,8 @@ LINEAR_ENVELOPE_CASES = [
                          ids=[f"{k}={v!r}" for k, v, _ in LINEAR_ENVELOPE_CASES])
 def test_the_linear_envelope_design_refuses_before_any_set_is_computed(
         eight: SimpleNamespace, key: str, value: object, named: str) -> None:
-    arguments = dict(problem=eight.problem, envelope=eight.envelope, lqr=eight.lqr,
-                     horizon=15)
+    arguments = {"problem": eight.problem, "envelope": eight.envelope, "lqr": eight.lqr,
+                 "horizon": 15}
     arguments[key] = value
     with pytest.raises(ParameterError) as error:
         design_envelope_tube(**arguments)  # type: ignore[arg-type]
@@ -359,9 +359,9 @@ def test_the_linear_envelope_design_refuses_before_any_set_is_computed(
 
 def _terminal_case(circle: SimpleNamespace) -> dict[str, Any]:
     region = circle.region
-    return dict(closed_loop=circle.lqr.closed_loop, gain=circle.lqr.k,
-                error_box=(region.error_lower, region.error_upper),
-                input_box=(region.input_lower, region.input_upper))
+    return {"closed_loop": circle.lqr.closed_loop, "gain": circle.lqr.k,
+            "error_box": (region.error_lower, region.error_upper),
+            "input_box": (region.input_lower, region.input_upper)}
 
 
 TERMINAL_CASES = [
@@ -426,9 +426,9 @@ def test_the_robust_terminal_set_refuses_before_any_lp(
         named: str) -> None:
     monkeypatch.setattr(robust_terminal_module, "_lp_max", _never("a linear program"))
     base = _terminal_case(circle)
-    arguments = dict(closed_loop_mid=base["closed_loop"], closed_loop_radius=np.zeros((3, 3)),
-                     gain=base["gain"], error_box=base["error_box"],
-                     input_box=base["input_box"])
+    arguments = {"closed_loop_mid": base["closed_loop"], "closed_loop_radius": np.zeros((3, 3)),
+                 "gain": base["gain"], "error_box": base["error_box"],
+                 "input_box": base["input_box"]}
     arguments[key] = _spoil(arguments.get(key), how)
     with pytest.raises(RlmpcError) as error:
         robust_admissible_set(**arguments)
@@ -495,3 +495,79 @@ def test_operations_on_valid_intervals_are_not_refused() -> None:
     y = x * x - x / Interval(1.0, 2.0) + 0.5
     assert np.all(y.lo <= y.hi)
     assert np.all(y.contains(np.array([1.0, 0.5]) ** 2 - np.array([1.0, 0.5]) / 1.5 + 0.5))
+
+
+# ------------------------------------------- the other public functions of the set layer
+
+def _other_cases() -> list[tuple[str, Any, str]]:
+    from rlmpc.control.adaptive import SlipAdaptiveController
+    from rlmpc.control.controller import LMPC
+    from rlmpc.control.laguerre import LaguerreBasis
+    from rlmpc.model.interval_model import interval_enclosure
+    from rlmpc.model.problem import paper_problem
+    from rlmpc.sets.mrpi import minimal_rpi_approximation, rakovic_m
+    from rlmpc.sets.tube import TubeMembership, check_invariance, step_tightening
+
+    problem = paper_problem("zoh")
+    a, b = problem.model.matrices
+    lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
+    a_k, d = lqr.closed_loop, problem.disturbance
+    z = Zonotope.box(-0.05 * np.ones(3), 0.05 * np.ones(3))
+    envelope = SpeedEnvelope((0.5, 0.6), (-0.2, -0.1))
+    return [
+        ("enclosure grid 0", lambda: interval_enclosure(problem.model, envelope, 0),
+         "MAX_ENCLOSURE_GRID"),
+        ("enclosure grid 1", lambda: interval_enclosure(problem.model, envelope, 1),
+         "MAX_ENCLOSURE_GRID"),
+        ("enclosure grid True", lambda: interval_enclosure(problem.model, envelope, True),
+         "MAX_ENCLOSURE_GRID"),
+        ("enclosure grid 10**6", lambda: interval_enclosure(problem.model, envelope, 10**6),
+         "MAX_ENCLOSURE_GRID"),
+        ("enclosure model", lambda: interval_enclosure(None, envelope), "ErrorModel"),
+        ("enclosure envelope", lambda: interval_enclosure(problem.model, (0.5, 0.6)),
+         "SpeedEnvelope"),
+        ("closed loop gain", lambda: interval_enclosure(problem.model, envelope, 2
+                                                         ).closed_loop(np.ones((3, 2))),
+         "gain K"),
+        ("mrpi nan A_K", lambda: minimal_rpi_approximation(a_k * NAN, d), "A_K"),
+        ("mrpi W None", lambda: minimal_rpi_approximation(a_k, None), "Zonotope"),
+        ("mrpi W in R^2", lambda: minimal_rpi_approximation(
+            a_k, Zonotope.box([-1.0, -1.0], [1.0, 1.0])), "R^3"),
+        ("mrpi max_terms 0", lambda: minimal_rpi_approximation(a_k, d, max_terms=0),
+         "MAX_SET_ITERATIONS"),
+        ("mrpi max_terms True", lambda: minimal_rpi_approximation(a_k, d, max_terms=True),
+         "bool"),
+        ("mrpi epsilon True", lambda: minimal_rpi_approximation(a_k, d, epsilon=True),
+         "truth value"),
+        ("rakovic_m s 1.5", lambda: rakovic_m(a_k, d, 1.5), "float"),
+        ("invariance nan A_K", lambda: check_invariance(a_k * NAN, z, d), "A_K"),
+        ("invariance tolerance", lambda: check_invariance(a_k, z, d, NAN), "tolerance"),
+        ("invariance D None", lambda: check_invariance(a_k, z, None), "Zonotope"),
+        ("step tightening horizon", lambda: step_tightening(np.ones(2), lqr.k, a_k, z, d, -1),
+         "MAX_HORIZON"),
+        ("membership tolerance", lambda: TubeMembership(z, tolerance=NAN), "tolerance"),
+        ("membership inner 0", lambda: TubeMembership(z, inner_generators=0),
+         "inner_generators"),
+        ("box text", lambda: Zonotope.box("ab", "cd"), "box lower bound"),
+        ("linear map shape", lambda: z.linear_map(np.eye(2)), "linear map"),
+        ("sum of dimensions", lambda: z + Zonotope.box([-1.0, -1.0], [1.0, 1.0]), "R^3"),
+        ("sample count", lambda: z.sample(np.random.default_rng(0), -1, False), "count"),
+        ("pulse inputs", lambda: LaguerreBasis.pulse(10**9, 15), "inputs"),
+        ("functions steps", lambda: LaguerreBasis().functions(-1), "steps"),
+        ("adaptive build", lambda: SlipAdaptiveController(problem, 3), "build"),
+        ("adaptive estimator", lambda: SlipAdaptiveController(problem, LMPC, estimator=3),
+         "estimator"),
+        ("adaptive step", lambda: SlipAdaptiveController(problem, LMPC, redesign_step=True),
+         "redesign_step"),
+    ]
+
+
+OTHER_CASES = _other_cases()
+
+
+@pytest.mark.parametrize(("call", "named"), [(c, n) for _, c, n in OTHER_CASES],
+                         ids=[name for name, _, _ in OTHER_CASES])
+def test_other_set_functions_refuse_with_a_typed_error(call: Any, named: str) -> None:
+    with pytest.raises(ParameterError) as error:
+        call()
+    _refused(error, named)

@@ -76,6 +76,7 @@ MAX_SET_ITERATIONS         10,000 [60]      iterations of a set computation's lo
                                             points, pre-sets, terminal-set steps)
 MAX_FEASIBLE_SET_ENTRIES   5,000 [1,204]    entries of each LP of an invariant feasible set
                                             (feasible_set_entries)
+MAX_ENCLOSURE_GRID         10,000 [513]     turn rates of an envelope's ZOH enclosure
 ========================== ================ =============================================
 """
 
@@ -353,3 +354,10 @@ def feasible_set_entries(rows: int, variables: int, states: int = _STATES) -> in
 __all__ += ["ENVELOPE_SECONDS_PER_CELL", "MAX_ENVELOPE_CELLS", "MAX_FEASIBLE_SET_ENTRIES",
             "MAX_REMAINDER_BOXES", "MAX_SET_ITERATIONS", "REMAINDER_BYTES_PER_BOX",
             "REMAINDER_SECONDS_PER_BOX", "feasible_set_entries"]
+
+# The ZOH enclosure of an envelope's models (rlmpc.model.interval_model) evaluates two matrix
+# exponentials per turn rate of its grid (the default 513; an envelope cell's 17); the
+# grid bounds how many are built at once.
+MAX_ENCLOSURE_GRID = 10_000
+
+__all__ += ["MAX_ENCLOSURE_GRID"]

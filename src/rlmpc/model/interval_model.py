@@ -17,7 +17,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._checks import FloatArray
+from .. import limits
+from .._checks import FloatArray, as_matrix, show
+from ..errors import ParameterError
 from .error_model import ErrorModel
 from .reference import SpeedEnvelope
 
@@ -69,6 +71,7 @@ class IntervalModel(NamedTuple):
         Taken from the sampled closed loops themselves, not from the enclosures of A and B
         (A and B move together with (v, omega): adding their radii would count the same
         motion twice); each entry is padded by ``padding_a + padding_b sum_l |K_lj|``."""
+        gain = as_matrix(gain, "gain K", (self.b.shape[2], self.a.shape[1]))
         padding = self._a_padding + self.padding_b * np.abs(gain).sum(axis=0)
         padding[2] = 0.0  # the third rows of A and B do not depend on (v, omega)
         return self._range(self.a + self.b @ gain, padding)
@@ -80,7 +83,21 @@ def interval_enclosure(model: ErrorModel, envelope: SpeedEnvelope,
     (module docstring): A, B and A + B K are affine in v for a fixed omega, so the
     speed bounds suffice; under Euler they are affine in omega too (the corners suffice),
     under ZOH omega is gridded and the Lipschitz bound of the matrix exponential covers the
-    gaps."""
+    gaps.
+
+    Raises ParameterError, before any model is evaluated, unless ``model`` is an ErrorModel,
+    ``envelope`` a SpeedEnvelope and ``grid`` an integer in [2, MAX_ENCLOSURE_GRID]."""
+    if not isinstance(model, ErrorModel):
+        raise ParameterError(f"model must be an ErrorModel, got {show(model)}; pass the "
+                             "problem's error model")
+    if not isinstance(envelope, SpeedEnvelope):
+        raise ParameterError(f"envelope must be a SpeedEnvelope, got {show(envelope)}; pass "
+                             "SpeedEnvelope(speed=(v_min, v_max), turn_rate=(w_min, w_max))")
+    if isinstance(grid, (bool, np.bool_)) or not isinstance(grid, (int, np.integer)) or not (
+            2 <= grid <= limits.MAX_ENCLOSURE_GRID):
+        raise ParameterError(f"grid must be an integer in [2, {limits.MAX_ENCLOSURE_GRID:,}] "
+                             f"(MAX_ENCLOSURE_GRID, rlmpc.limits), got {show(grid)}: the turn "
+                             "rates of the ZOH enclosure, e.g. the default 513")
     (v_low, v_high), (w_low, w_high) = envelope.speed, envelope.turn_rate
     if model.discretisation == "euler" or w_low == w_high:
         omegas = np.array([w_low, w_high]) if model.discretisation == "euler" else np.array([w_low])
