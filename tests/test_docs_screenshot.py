@@ -41,7 +41,7 @@ class _VisibleText(HTMLParser):
     """The text of a DOM outside ``<math>`` (and ``<script>``/``<style>``), and the LaTeX
     of the math's ``<annotation>`` elements."""
 
-    HIDDEN = {"math", "script", "style"}
+    HIDDEN = frozenset({"math", "script", "style"})
 
     def __init__(self) -> None:
         super().__init__()
@@ -93,7 +93,7 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
 
 
 class _QuietHandler(http.server.SimpleHTTPRequestHandler):
-    def log_message(self, format: str, *args: object) -> None:  # noqa: A002 - the base's name
+    def log_message(self, format: str, *args: object) -> None:
         pass
 
 

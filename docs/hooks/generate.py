@@ -438,9 +438,10 @@ def fill_markers(markdown: str, generated: dict[str, str]) -> str:
         filled = re.compile(rf"^{re.escape(marker)}\n.*?^{re.escape(end_marker(marker))}$",
                             re.M | re.S)
         if filled.search(markdown):
-            markdown = filled.sub(lambda _: block, markdown)
+            markdown = filled.sub(lambda _, block=block: block, markdown)
         else:
-            markdown = re.sub(rf"^{re.escape(marker)}$", lambda _: block, markdown, flags=re.M)
+            markdown = re.sub(rf"^{re.escape(marker)}$", lambda _, block=block: block, markdown,
+                              flags=re.M)
     return markdown
 
 
