@@ -207,6 +207,10 @@ def _room(problem: TrackingProblem, region: RemainderRegion, z: Zonotope,
 def region_refusal(problem: TrackingProblem, region: RemainderRegion) -> str:
     """Why R cannot hold a certified tube before any Z is computed (R_e not inside E, R_u
     not inside U's feedback range, or 0 not inside R), or "" if it can."""
+    check_instance(problem, TrackingProblem, "problem", "build one with paper_problem() or "
+                   "a scenario's problem()")
+    check_instance(region, RemainderRegion, "region", "pass RemainderRegion.symmetric("
+                   "error_halfwidths, input_halfwidths)")
     if np.any(region.error_lower >= 0.0) or np.any(region.error_upper <= 0.0) or np.any(
             region.input_lower >= 0.0) or np.any(region.input_upper <= 0.0):
         return "the region must hold e_bar = 0, u_bar = 0 in its interior"
@@ -262,8 +266,13 @@ def design_nonlinear_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulato
                           max_iterations: int = 60) -> NonlinearTube:
     """The fixed point Z of the module docstring and the nominal boxes R.
 
-    Raises SetComputationError (one line, naming the component and what to change) when
-    Z leaves the room R leaves in E or U, or the iteration does not settle.
+    Raises ParameterError (one line, before any set is computed) for an argument of the
+    wrong type or range: horizon in [1, MAX_HORIZON] and small enough for the invariant
+    feasible set of the controller that takes the tube (MAX_FEASIBLE_SET_ENTRIES),
+    epsilon >= MIN_EPSILON, margin in [0, 1), max_iterations in [1, MAX_SET_ITERATIONS],
+    subdivisions within MAX_REMAINDER_BOXES (rlmpc.limits); SetComputationError (one line,
+    naming the component and what to change) when Z leaves the room R leaves in E or U, or
+    the iteration does not settle.
     """
     spread, horizon, epsilon, margin, max_iterations = _design_arguments(
         problem, lqr, region, slip_spread, horizon, epsilon, margin, max_iterations)
@@ -394,9 +403,11 @@ def design_nonlinear_envelope_tube(problem: TrackingProblem, envelope: SpeedEnve
 
     Iterates ``Z_{i+1} = epsilon-mRPI(A_mid,K, (1 + margin)(D_slip + W(Z_i) + box(R r_{Z_i})))``
     from Z_0 = {0} and stops at the first Z_i passing certificates (a) and (b). Raises
-    SetComputationError (one line, naming the component and what to change) when Z leaves
-    the room R leaves in E or U(k) - w_ff(k) along the problem's reference, or when the
-    iteration does not settle.
+    ParameterError before any set is computed for an argument of the wrong type or range
+    (as :func:`design_nonlinear_tube`; cells within MAX_ENVELOPE_CELLS and sub-boxes times
+    cells within MAX_REMAINDER_BOXES), and SetComputationError (one line, naming the
+    component and what to change) when Z leaves the room R leaves in E or U(k) - w_ff(k)
+    along the problem's reference, or when the iteration does not settle.
     """
     from ..model.interval_model import interval_enclosure
     from ..sets.remainder import (

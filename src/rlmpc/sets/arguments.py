@@ -4,7 +4,8 @@ The set computations (:mod:`rlmpc.sets`) and the tube designs built on them
 (:mod:`rlmpc.control.envelope`, :mod:`rlmpc.control.nonlinear_tube`) take numbers, counts
 and subdivisions from callers. Each helper here returns the value as the computation uses it
 or raises a one-line :class:`~rlmpc.errors.ParameterError` naming the argument, the value,
-the allowed range and the fix. A truth value is refused where a number or a count is
+the allowed range and the fix (a :class:`~rlmpc.errors.SetComputationError` for a closed
+loop that is not strictly stable, :func:`check_stable`). A truth value is refused where a number or a count is
 expected (``True`` would silently read as 1), and so is text (``"15"``). Sizes are estimated
 from the arguments alone and checked against :mod:`rlmpc.limits` before anything is built:
 the sub-boxes of a remainder bound (:func:`check_subdivisions`), the cells of an envelope
