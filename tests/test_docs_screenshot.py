@@ -3,8 +3,8 @@
 The site is built with ``mkdocs build --strict`` and served on 127.0.0.1 by a thread; Debian's
 Chromium takes a screenshot of each page and dumps its rendered DOM. The math must be MathML
 (no raw ``\\frac`` or ``\\sqrt`` in the text a reader sees, that is outside ``<math>``), and the
-screenshot a real picture of the window. About 50 s on a shared 2-core machine (measured): one build,
-four browser runs.
+screenshot a real picture of the window. About 45 s on a shared 2-core machine (measured): one
+build, one browser run per page (it takes the screenshot and dumps the DOM).
 """
 
 from __future__ import annotations
@@ -97,8 +97,7 @@ class _QuietHandler(http.server.SimpleHTTPRequestHandler):
         pass
 
 
-def _chromium(tmp_path: Path, *arguments: str) -> subprocess.CompletedProcess[str]:
-    profile = tmp_path / f"profile-{len(list(tmp_path.glob('profile-*')))}"
+def _chromium(profile: Path, *arguments: str) -> subprocess.CompletedProcess[str]:
     profile.mkdir()
     return subprocess.run(
         [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
@@ -108,12 +107,22 @@ def _chromium(tmp_path: Path, *arguments: str) -> subprocess.CompletedProcess[st
         capture_output=True, text=True, timeout=BROWSER_TIMEOUT, check=False)
 
 
-@pytest.mark.parametrize("page", PAGES)
-def test_api_page_shows_math_as_mathml(site: str, page: str, tmp_path: Path) -> None:
-    dumped = _chromium(tmp_path, "--dump-dom", site + page)
-    assert dumped.returncode == 0, dumped.stderr[-2000:]
+@pytest.fixture(scope="module", params=list(PAGES))
+def rendered(request: pytest.FixtureRequest, site: str,
+             tmp_path_factory: pytest.TempPathFactory) -> tuple[str, str, Path]:
+    """(page, rendered DOM, screenshot) of one page: one browser run takes both."""
+    page = request.param
+    folder = tmp_path_factory.mktemp("browser")
+    shot = folder / "page.png"
+    run = _chromium(folder / "profile", f"--screenshot={shot}", "--dump-dom", site + page)
+    assert run.returncode == 0 and shot.is_file(), run.stderr[-2000:]
+    return page, run.stdout, shot
+
+
+def test_api_page_shows_math_as_mathml(rendered: tuple[str, str, Path]) -> None:
+    page, html, _ = rendered
     dom = _VisibleText()
-    dom.feed(dumped.stdout)
+    dom.feed(html)
     visible = "".join(dom.visible)
     assert "rlmpc" in visible  # the page itself, not an error page
     assert dom.maths >= 1
@@ -122,15 +131,11 @@ def test_api_page_shows_math_as_mathml(site: str, page: str, tmp_path: Path) -> 
         assert raw not in visible, (page, raw)
 
 
-@pytest.mark.parametrize("page", PAGES)
-def test_api_page_screenshot_is_a_picture_of_the_window(site: str, page: str,
-                                                        tmp_path: Path) -> None:
+def test_api_page_screenshot_is_a_picture_of_the_window(rendered: tuple[str, str, Path]
+                                                        ) -> None:
     from matplotlib.image import imread
 
-    shot = tmp_path / "page.png"
-    taken = _chromium(tmp_path, f"--screenshot={shot}", site + page)
-    assert taken.returncode == 0 and shot.is_file(), taken.stderr[-2000:]
-    image = imread(shot)
+    image = imread(rendered[2])
     assert image.shape[:2] == (WINDOW[1], WINDOW[0])
     grey = image[..., :3].mean(axis=2)
     assert grey.std() > 0.05  # not one colour: text, code and the header on a white page
