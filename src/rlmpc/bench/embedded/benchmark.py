@@ -168,7 +168,8 @@ def _tinympc(config: EmbeddedConfig, problem: TrackingProblem, replay: Replay, f
     job = tinympc_peer.generate_and_time(python, problem, replay, config.python_repeats,
                                          folder, config.seed)
     if job["status"] != "ok":
-        missing = {"missing": f"the TinyMPC job failed: {job['status']}"}
+        why = job["status"].removeprefix("failed: ")
+        missing = {"missing": f"the TinyMPC job failed: {why}"}
         return ({"tinympc_python": missing, "tinympc_c": missing},
                 {p: missing for p in config.precisions}, missing)
     timing = job["replay"]
@@ -210,7 +211,8 @@ def _cvxpygen(config: EmbeddedConfig, problem: TrackingProblem, replay: Replay, 
     controller = RobustLMPC(problem, native=False)
     job = cvxpygen_peer.generate(python, controller, replay, folder)
     if job["status"] != "ok":
-        missing = {"missing": f"the CVXPYgen job failed: {job['status']}"}
+        why = job["status"].removeprefix("failed: ")
+        missing = {"missing": f"the CVXPYgen job failed: {why}"}
         return missing, {p: missing for p in config.precisions}
     code = Path(job["code_dir"])
     build = "CVXPYgen's generated code cannot be built"
