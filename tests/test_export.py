@@ -4,8 +4,9 @@ On the host the export is built with its own Makefile (``-std=c99 -Wall -Wextra 
 -pedantic``), replays its test vectors, and is loaded through ctypes to follow a closed loop
 it has never seen (a nonlinear robot in a slip patch) step by step with the Python
 controller. On the emulated Cortex-M4F (QEMU mps2-an386) the same test program runs in
-double and in float. Tolerances: 1e-9 rad/s in double; in float FLOAT_BOUND (the measured
-worst difference is about 6e-6 rad/s on the paper run).
+double and in float. Tolerances: 1e-12 rad/s in double; in float FLOAT_BOUND (the measured
+worst difference is about 6e-6 rad/s on the paper run), and `make check` passes out of the
+box in both (its own tolerance, by precision, is written into the test vectors).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ from rlmpc.export.codegen import export_controller
 
 PAPER = paper_problem()
 E0 = np.array([-0.10, -0.20, -0.20])
-DOUBLE_BOUND = 1e-9  # rad/s
+DOUBLE_BOUND = 1e-12  # rad/s
+BOARD_DOUBLE_BOUND = 1e-9  # rad/s: the board's double arithmetic and libm against the host's
 FLOAT_BOUND = 1e-3  # rad/s: float's epsilon times the wheel speeds, amplified by the QP
 needs_cc = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None,
                               reason="the host tests of the export need cc and make")
@@ -73,7 +75,7 @@ def test_the_export_replays_its_vectors_in_double_and_float(tmp_path, robust) ->
     worst, status, source = _worst(run.stdout, False)
     assert worst <= DOUBLE_BOUND and status == 0 and source == 0
     single = _export(tmp_path, build(PAPER, native=False), "float", precision="float")
-    run = _make(single, "check", extra=f"-DTEST_TOLERANCE={FLOAT_BOUND}")
+    run = _make(single, "check")  # out of the box: the tolerance is the float export's own
     assert run.returncode == 0, run.stdout + run.stderr
     worst, status, source = _worst(run.stdout, False)
     assert worst <= FLOAT_BOUND
@@ -86,7 +88,8 @@ def test_a_trajectory_exports_with_its_windows_condensed_at_the_step(tmp_path, r
     window condensed by the exported step, as the native step does."""
     eight = figure_eight_problem()
     build = RobustLMPC if robust else LMPC
-    out = _export(tmp_path, build(eight, native=False), "eight", test_steps=300)
+    with pytest.warns(UserWarning, match=r"constant tables take about 27\d kB .* 300 samples"):
+        out = _export(tmp_path, build(eight, native=False), "eight", test_steps=300)
     run = _make(out, "check")
     assert run.returncode == 0, run.stdout + run.stderr
     worst, status, source = _worst(run.stdout, False)
@@ -144,8 +147,8 @@ def test_the_controller_allocates_and_prints_nothing_and_two_prefixes_link(tmp_p
             _export(tmp_path, LMPC(PAPER, native=False), "b", prefix="right_")]
     for out in outs:
         assert _make(out, "all").returncode == 0
-        for obj in ("rlmpc.o", "window.o",
-                    f"{out.name == 'a' and 'left_' or 'right_'}controller.o"):
+        for obj in ("core_rlmpc.o", "core_window.o",
+                    f"core_{out.name == 'a' and 'left_' or 'right_'}controller.o"):
             undefined = subprocess.run([nm, "-u", str(out / "build" / obj)],
                                        capture_output=True, text=True, check=True).stdout
             names = set(re.findall(r"\b(\w+)$", undefined, re.MULTILINE))
@@ -157,10 +160,10 @@ def test_the_controller_allocates_and_prints_nothing_and_two_prefixes_link(tmp_p
                     "static left_controller_workspace a; static right_controller_workspace b;\n"
                     "int main(void) { return left_controller_init(&a) || "
                     "right_controller_init(&b); }\n")
-    objects = [str(outs[0] / "build" / name) for name in ("rlmpc.o", "window.o",
-                                                          "left_controller.o")]
-    objects += [str(outs[1] / "build" / name) for name in ("rlmpc.o", "window.o",
-                                                           "right_controller.o")]
+    objects = [str(outs[0] / "build" / name) for name in ("core_rlmpc.o", "core_window.o",
+                                                          "core_left_controller.o")]
+    objects += [str(outs[1] / "build" / name) for name in ("core_rlmpc.o", "core_window.o",
+                                                           "core_right_controller.o")]
     objects += sorted(str(path) for path in (outs[0] / "build").glob("daqp_*.o"))
     program = tmp_path / "both"
     linked = subprocess.run(["cc", "-std=c99", f"-I{outs[0] / 'include'}",
@@ -196,9 +199,12 @@ def test_bad_export_arguments_are_refused_and_leave_nothing(tmp_path) -> None:  
                           else pytest.skip("no native step"), tmp_path / "x")
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "keep.txt").write_text("mine")
-    with pytest.raises(ParameterError, match="empty"):
-        export_controller(LMPC(PAPER, native=False), tmp_path / "full")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["full"]
+    (tmp_path / "empty").mkdir()
+    for taken in ("full", "empty"):  # an existing folder is never replaced, empty or not
+        with pytest.raises(ParameterError, match="exists"):
+            export_controller(LMPC(PAPER, native=False), tmp_path / taken)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty", "full"]
+    assert [p.name for p in (tmp_path / "full").iterdir()] == ["keep.txt"]
 
 
 @pytest.mark.parametrize(("scenario", "precision"), [("paper", "double"), ("paper", "float"),
@@ -218,7 +224,7 @@ def test_the_export_runs_on_an_emulated_cortex_m4f(tmp_path, scenario, precision
                               "AR=arm-none-eabi-ar", f"EXTRA_CFLAGS={flags}",
                               "build/librlmpc_controller.a"], capture_output=True, text=True)
     assert library.returncode == 0, library.stderr
-    bound = DOUBLE_BOUND if precision == "double" else FLOAT_BOUND
+    bound = BOARD_DOUBLE_BOUND if precision == "double" else FLOAT_BOUND
     defines = {"RLMPC_BOARD": None, "RLMPC_PREFIX": "rlmpc_core_", "TEST_TOLERANCE": bound}
     if precision == "float":
         defines["DAQP_SINGLE_PRECISION"] = None
