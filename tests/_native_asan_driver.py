@@ -1,0 +1,256 @@
+"""Fuzz driver for the native binding built with AddressSanitizer (tests/test_native_asan.py).
+
+Run as ``python _native_asan_driver.py BUILD_DIR SEED CALLS`` in a child whose environment
+preloads libasan: BUILD_DIR holds ``step*.so`` and ``affine*.so`` compiled with
+``-fsanitize=address``, loaded here under their own names beside the installed binding.
+Every entry point (Controller(spec), reset, step, run_linear, nominal, previous, plan,
+sample; affine_into, max_affine, max_products_into, limit_command, max_abs_difference)
+receives hostile arguments from a seeded generator: empty, huge and negative sizes, wrong
+dtypes, strided, read-only, NaN, mismatched lengths, wrong types and counts, and valid calls.
+A refusal is any Python exception; memory errors are AddressSanitizer's to report (it aborts
+the child with "ERROR: AddressSanitizer" on stderr). Prints the calls made per entry point.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import importlib.machinery
+import importlib.util
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rlmpc import LMPC, RobustLMPC, paper_problem
+from rlmpc.control.native import controller_spec
+from rlmpc.control.step import GUARD_TOLERANCE
+from rlmpc.model.paths import figure_eight_trajectory
+
+CALLS: collections.Counter[str] = collections.Counter()
+HUGE = (2**31 - 1, 2**31, 2**32 + 1, 2**62, 2**63 - 1, 10**8, 10**8 + 1, 10**6 + 1)
+
+
+def load(folder: Path, name: str) -> Any:
+    """The extension ``name*.so`` in folder, as module ``asan.<name>`` (its PyInit_<name>)."""
+    path = next(folder.glob(f"{name}*.so"))
+    loader = importlib.machinery.ExtensionFileLoader(f"asan.{name}", str(path))
+    spec = importlib.util.spec_from_file_location(f"asan.{name}", path, loader=loader)
+    assert spec is not None
+    module = importlib.util.module_from_spec(spec)
+    loader.exec_module(module)
+    return module
+
+
+def call(name: str, function: Any, *args: Any) -> Any:
+    CALLS[name] += 1
+    try:
+        return function(*args)
+    except Exception:  # noqa: BLE001 - any refusal; memory errors abort the process under ASan
+        return None
+
+
+def hostile_array(rng: np.random.Generator, length: int) -> Any:
+    """An array meant to hold ``length`` float64 entries, or something near it."""
+    kind = int(rng.integers(12))
+    if kind == 0:
+        return np.zeros(0)
+    if kind == 1:
+        return np.zeros(max(length - 1, 0))
+    if kind == 2:
+        return np.zeros(length + 1)
+    if kind == 3:
+        return np.zeros(length, dtype=np.float32)
+    if kind == 4:
+        return np.zeros(length, dtype=np.int64)
+    if kind == 5:
+        return np.zeros(2 * length)[::2]  # strided
+    if kind == 6:
+        frozen = np.zeros(length)
+        frozen.flags.writeable = False
+        return frozen
+    if kind == 7:
+        return np.full(length, np.nan)
+    if kind == 8:
+        return np.zeros(length, dtype=complex)
+    if kind == 9:
+        return [0.0] * min(length, 10)
+    if kind == 10:
+        return np.zeros((10**12, 0))  # no bytes, a huge first dimension
+    return np.zeros(length)
+
+
+def hostile_int(rng: np.random.Generator, value: int) -> Any:
+    kind = int(rng.integers(9))
+    choices: list[Any] = [value + 1, value - 1, 0, -1, float(value), None, str(value),
+                          HUGE[int(rng.integers(len(HUGE)))], -HUGE[int(rng.integers(len(HUGE)))]]
+    return choices[kind]
+
+
+def mutate(rng: np.random.Generator, spec: dict[str, Any]) -> dict[str, Any]:
+    """A copy of spec with one to three entries, at any depth, made hostile."""
+    out = {k: (copy_tables(v) if isinstance(v, dict) else v) for k, v in spec.items()}
+    for _ in range(int(rng.integers(1, 4))):
+        table = out
+        while True:  # walk down into a nested table now and then
+            nested = [k for k, v in table.items() if isinstance(v, dict)]
+            if not nested or rng.random() < 0.5:
+                break
+            key = nested[int(rng.integers(len(nested)))]
+            table[key] = dict(table[key])
+            table = table[key]
+        if not table:
+            continue
+        key = list(table)[int(rng.integers(len(table)))]
+        value = table[key]
+        if rng.random() < 0.08:
+            del table[key]
+        elif isinstance(value, int):  # bools too
+            table[key] = hostile_int(rng, int(value))
+        elif isinstance(value, float):
+            table[key] = [np.nan, np.inf, -1.0, 0.0, "x"][int(rng.integers(5))]
+        elif isinstance(value, np.ndarray):
+            table[key] = hostile_array(rng, value.size)
+        elif isinstance(value, dict):
+            table[key] = [None, 3, "spec", {}][int(rng.integers(4))]
+        elif value is None:
+            table[key] = [np.zeros(3), {}, 1][int(rng.integers(3))]
+    return out
+
+
+def copy_tables(table: dict[str, Any]) -> dict[str, Any]:
+    return {k: (copy_tables(v) if isinstance(v, dict) else v) for k, v in table.items()}
+
+
+def run_buffers(rng: np.random.Generator, steps: int, outputs: int) -> list[Any]:
+    """The seven output buffers of run_linear (errors .. step_time), one perhaps hostile."""
+    good: list[Any] = [np.zeros(max(steps, 0) * 3 + 3), np.zeros(max(steps, 0) * 3 + 3),
+                       np.zeros(max(steps, 0) * outputs),
+                       np.zeros(max(steps, 0) * 5, dtype=np.int32), np.zeros(max(steps, 0)),
+                       np.zeros(max(steps, 0))]
+    if rng.random() < 0.6:
+        i = int(rng.integers(len(good)))
+        good[i] = hostile_array(rng, good[i].size)
+    return good
+
+
+def fuzz_controller(step: Any, rng: np.random.Generator, spec: dict[str, Any],
+                    rounds: int) -> None:
+    outputs = int(spec["outputs"])
+    for _ in range(rounds):
+        given = spec if rng.random() < 0.25 else mutate(rng, spec)
+        controller = call("Controller", step.Controller, given)
+        if controller is None:
+            controller = step.Controller(spec)
+        e = np.array([-0.1, -0.2, -0.2])
+        start = 0 if rng.random() < 0.7 else hostile_int(rng, 0)
+        previous = None if rng.random() < 0.5 else hostile_array(rng, 2)
+        call("reset", controller.reset, e if rng.random() < 0.7 else hostile_array(rng, 3),
+             previous, start)
+        for _ in range(3):
+            out = np.zeros(outputs) if rng.random() < 0.7 else hostile_array(rng, outputs)
+            argument = e if rng.random() < 0.7 else hostile_array(rng, 3)
+            call("step", controller.step, argument, out)
+        call("step", controller.step, e)  # too few arguments
+        steps = [0, 1, 2, 5, -1][int(rng.integers(5))] if rng.random() < 0.8 else int(
+            HUGE[int(rng.integers(len(HUGE)))])
+        maps = np.zeros(15) if rng.random() < 0.5 else np.zeros(15 * max(min(steps, 5), 0))
+        if rng.random() < 0.3:
+            maps = hostile_array(rng, maps.size)
+        offsets = np.zeros(3 * max(min(steps, 5), 0))
+        if rng.random() < 0.3:
+            offsets = hostile_array(rng, offsets.size)
+        call("run_linear", controller.run_linear, maps, offsets, steps,
+             *run_buffers(rng, min(steps, 5), outputs))
+        if rng.random() < 0.2:  # buffers whose lengths a wrapped steps x size would match
+            huge = [2**62, 2**61, 2**63 - 2**60][int(rng.integers(3))]
+            wrapped = [np.zeros(3), np.zeros(3), np.zeros(0), np.zeros(0, dtype=np.int32),
+                       np.zeros(0), np.zeros(0)]
+            call("run_linear", controller.run_linear, np.zeros(0), np.zeros(0), huge, *wrapped)
+        call("run_linear", controller.run_linear, maps, offsets)
+        for name in ("nominal", "previous", "plan"):
+            call(name, getattr(controller, name))
+        CALLS["sample"] += 1
+        _ = controller.sample
+
+
+def vector(rng: np.random.Generator, length: int) -> Any:
+    return np.ones(length) if rng.random() < 0.6 else hostile_array(rng, length)
+
+
+def matrix(rng: np.random.Generator, rows: int, cols: int) -> Any:
+    kind = int(rng.integers(8))
+    if kind == 0:
+        return np.asfortranarray(np.ones((rows, cols)))
+    if kind == 1:
+        return np.ones((rows + 1, cols))
+    if kind == 2:
+        return np.ones((rows, cols + 1))
+    if kind == 3:
+        return np.ones((rows, 2 * cols))[:, ::2]
+    if kind == 4:
+        return np.ones((rows * cols,))
+    if kind == 5:
+        return np.zeros((10**12, 0)) if rng.random() < 0.5 else np.zeros((0, 10**12))
+    if kind == 6:
+        return np.ones((rows, cols), dtype=np.float32)
+    return np.ones((rows, cols))
+
+
+def fuzz_affine(affine: Any, rng: np.random.Generator, rounds: int) -> None:
+    for _ in range(rounds):
+        rows, cols = int(rng.integers(0, 9)), int(rng.integers(1, 12))
+        split = int(rng.integers(0, cols + 1))
+        parts = [vector(rng, split), vector(rng, cols - split)]
+        if rng.random() < 0.1:
+            parts = parts * 5  # more vectors than the kernels take
+        out = vector(rng, rows)
+        call("affine_into", affine.affine_into, out, matrix(rng, rows, cols), vector(rng, rows),
+             *parts)
+        shared = np.ones(max(rows, cols))  # out aliasing a vector
+        call("affine_into", affine.affine_into, shared[:rows], np.ones((rows, cols)),
+             np.ones(rows), shared[:cols])
+        call("max_affine", affine.max_affine, matrix(rng, rows, cols), vector(rng, rows), *parts)
+        call("max_affine", affine.max_affine)
+        k, n, count = int(rng.integers(0, 20)), int(rng.integers(0, 5)), int(rng.integers(0, 9))
+        points = matrix(rng, k, n)
+        directions = matrix(rng, n, count) if rng.random() < 0.9 else np.zeros((0, 10**12))
+        call("max_products_into", affine.max_products_into, vector(rng, k), points, directions,
+             bool(rng.random() < 0.5))
+        m = int(rng.integers(0, 4))
+        call("limit_command", affine.limit_command, vector(rng, m + int(rng.integers(0, 3))),
+             vector(rng, m), vector(rng, m), vector(rng, m), vector(rng, m),
+             [1e-9, np.nan, "x"][int(rng.integers(3))])
+        call("max_abs_difference", affine.max_abs_difference,
+             matrix(rng, count, n) if rng.random() < 0.9 else np.zeros((10**12, 0)),
+             vector(rng, n), vector(rng, n))
+
+
+def specs() -> list[dict[str, Any]]:
+    """The arrays of LMPC and robust LMPC on the paper's circle and on a figure-eight (whose
+    windows are condensed at the step), with and without a wheel acceleration limit."""
+    paper = paper_problem()
+    eight = dataclasses.replace(paper, model=dataclasses.replace(
+        paper.model, reference=figure_eight_trajectory(6.0, 60.0, paper.model.ts)))
+    limited = dataclasses.replace(paper, wheel_acceleration_limit=200.0)
+    built = [LMPC(paper, native=False), RobustLMPC(paper, native=False),
+             LMPC(limited, native=False), RobustLMPC(eight, native=False)]
+    return [controller_spec(c, GUARD_TOLERANCE) for c in built]
+
+
+def main() -> None:
+    folder, seed, calls = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+    step, affine = load(folder, "step"), load(folder, "affine")
+    rng = np.random.default_rng(seed)
+    all_specs = specs()
+    rounds = max(1, calls // (20 * len(all_specs)))  # about 13 calls a round, 7 for affine
+    for spec in all_specs:
+        fuzz_controller(step, rng, spec, rounds)
+    fuzz_affine(affine, rng, rounds * len(all_specs))
+    print(" ".join(f"{name}={count}" for name, count in sorted(CALLS.items())))
+    print(f"total={sum(CALLS.values())}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,96 @@
+"""The native binding under AddressSanitizer: its C entry points fuzzed, no memory error.
+
+The extension's sources (``stepmodule.c`` with the controller and DAQP's C solver, and
+``affine.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
+temporary folder as modules of their own, and ``tests/_native_asan_driver.py`` throws a few
+thousand hostile calls at every entry point in a child that preloads libasan (with Python's
+allocator off, so that every allocation of the binding is one AddressSanitizer watches). The
+child must exit 0 with no "ERROR: AddressSanitizer" on its stderr. Skipped, with the reason,
+only where gcc, libasan or DAQP's sources (unpacked by ``setup.py``) are absent.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+from pathlib import Path
+
+import pytest
+
+NATIVE = Path(__file__).resolve().parents[1] / "src" / "rlmpc" / "_native"
+DRIVER = Path(__file__).with_name("_native_asan_driver.py")
+SANITIZE = ["-fsanitize=address", "-fno-omit-frame-pointer", "-g"]
+SEED, CALLS = 20261222, 4000
+
+
+def _libasan() -> str | None:
+    """libasan's path as gcc reports it, or None without gcc or libasan."""
+    if shutil.which("gcc") is None:
+        return None
+    found = subprocess.run(["gcc", "-print-file-name=libasan.so"], capture_output=True,
+                           text=True, timeout=30, check=False).stdout.strip()
+    return found if os.path.isabs(found) and os.path.exists(found) else None
+
+
+LIBASAN = _libasan()
+pytestmark = [
+    pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc is not installed"),
+    pytest.mark.skipif(LIBASAN is None, reason="gcc's libasan is not installed"),
+    pytest.mark.skipif(not (NATIVE / "daqp" / "src" / "daqp.c").is_file(),
+                       reason="DAQP's C sources are not unpacked (setup.py build_ext does it)"),
+]
+
+
+def build(native: Path, folder: Path) -> Path:
+    """Compile the binding from ``native`` (a copy of src/rlmpc/_native) with ASan into
+    ``folder``: step<EXT_SUFFIX> and affine<EXT_SUFFIX>. Returns the folder."""
+    suffix = sysconfig.get_config_var("EXT_SUFFIX")
+    python = sysconfig.get_paths()["include"]
+    common = ["gcc", "-shared", "-fPIC", "-O1", "-fvisibility=hidden", *SANITIZE,
+              f"-I{python}"]
+    daqp = sorted(str(p) for p in (native / "daqp" / "src").glob("*.c"))
+    step = [*common, f"-I{native / 'daqp' / 'include'}", f"-I{native}",
+            '-DRLMPC_DAQP_VERSION="asan"', "-DPROFILING", str(native / "stepmodule.c"),
+            str(native / "controller" / "rlmpc.c"), str(native / "controller" / "window.c"),
+            *daqp, "-lm", "-o", str(folder / f"step{suffix}")]
+    affine = [*common, str(native / "affine.c"), "-lm", "-o", str(folder / f"affine{suffix}")]
+    for command in (step, affine):
+        done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False)
+        assert done.returncode == 0, done.stderr[-3000:]
+    return folder
+
+
+def fuzz(folder: Path, seed: int = SEED, calls: int = CALLS) -> subprocess.CompletedProcess[str]:
+    """The driver over the ASan build in ``folder``, in a child that preloads libasan."""
+    assert LIBASAN is not None
+    env = {**os.environ, "LD_PRELOAD": LIBASAN, "PYTHONMALLOC": "malloc",
+           "ASAN_OPTIONS": "detect_leaks=0:abort_on_error=0:exitcode=99"}
+    return subprocess.run([sys.executable, str(DRIVER), str(folder), str(seed), str(calls)],
+                          capture_output=True, text=True, timeout=300, env=env, check=False)
+
+
+def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> None:
+    done = fuzz(build(NATIVE, tmp_path))
+    assert "ERROR: AddressSanitizer" not in done.stderr, done.stderr[-6000:]
+    assert done.returncode == 0, done.stderr[-3000:]
+    counts = dict(part.split("=") for part in done.stdout.split())
+    assert int(counts["total"]) >= 3000
+    for entry in ("Controller", "reset", "step", "run_linear", "nominal", "previous", "plan",
+                  "sample", "affine_into", "max_affine", "max_products_into", "limit_command",
+                  "max_abs_difference"):
+        assert int(counts[entry]) > 0, entry
+
+
+def test_address_sanitizer_reports_a_write_past_a_buffer(tmp_path: Path) -> None:
+    """The harness can fail: the same build and preload report a heap overflow."""
+    probe = tmp_path / "probe.c"
+    probe.write_text("#include <stdlib.h>\nint main(void) { volatile char *p = malloc(8); "
+                     "p[8] = 1; free((void *)p); return 0; }\n")
+    subprocess.run(["gcc", *SANITIZE, str(probe), "-o", str(tmp_path / "probe")], check=True,
+                   capture_output=True, timeout=120)
+    done = subprocess.run([str(tmp_path / "probe")], capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "ASAN_OPTIONS": "detect_leaks=0"}, check=False)
+    assert done.returncode != 0 and "ERROR: AddressSanitizer: heap-buffer-overflow" in done.stderr
