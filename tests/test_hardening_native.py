@@ -35,6 +35,11 @@ native_only = pytest.mark.skipif(not NATIVE_STEP, reason="the C step (rlmpc._nat
                                  "was not built")
 NATIVE_MODES = [False, pytest.param(True, marks=native_only)]
 
+PAPER = paper_problem()
+EIGHT = dataclasses.replace(PAPER, model=dataclasses.replace(
+    PAPER.model, reference=figure_eight_trajectory(6.0, 60.0, PAPER.model.ts)))
+E0 = np.array([-0.1, -0.2, -0.2])
+
 
 @pytest.fixture(scope="module")
 def certified() -> tuple:
@@ -96,6 +101,17 @@ def test_a_tube_certified_for_a_larger_error_box_is_refused_as_a_design_would(
     assert controller.step(np.zeros(3)).status is QPStatus.OPTIMAL
 
 
+def test_an_envelope_tube_for_a_larger_error_box_is_refused() -> None:
+    tube = RobustLMPC(EIGHT, native=False).tube
+    half = dataclasses.replace(EIGHT, error_limit=EIGHT.error_limit * 0.5)
+    with pytest.raises(ParameterError, match="E - Z") as info:
+        RobustLMPC(half, tube=tube, native=False)
+    assert "\n" not in str(info.value)
+    own = RobustLMPC(half, native=False).tube  # designed for it: E - Z of the smaller E
+    assert np.all(own.error_upper < tube.error_upper)
+    RobustLMPC(EIGHT, tube=tube, native=False)  # the problem it was designed for
+
+
 # --- the enums print their names --------------------------------------------------------------
 
 def test_status_and_source_print_their_names_and_keep_their_values() -> None:
@@ -111,10 +127,6 @@ def test_status_and_source_print_their_names_and_keep_their_values() -> None:
 
 # --- the closed loop in C: private binding and public method ---------------------------------
 
-PAPER = paper_problem()
-EIGHT = dataclasses.replace(PAPER, model=dataclasses.replace(
-    PAPER.model, reference=figure_eight_trajectory(6.0, 60.0, PAPER.model.ts)))
-E0 = np.array([-0.1, -0.2, -0.2])
 
 
 def _run_buffers(steps: int, outputs: int) -> list:
