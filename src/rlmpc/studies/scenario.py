@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import errno
 import itertools
-import json
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -327,13 +326,24 @@ def paper_scenario() -> Scenario:
         return load_scenario(path)
 
 
+def _toml_string(text: str) -> str:
+    """A TOML basic string: quotes, backslashes and control characters escaped, every other
+    character as itself (JSON's escapes write U+10000 and above as a surrogate pair, which
+    TOML refuses)."""
+    escaped = "".join(
+        "\\" + char if char in '"\\' else
+        f"\\u{ord(char):04x}" if ord(char) < 0x20 or ord(char) == 0x7F else char
+        for char in text)
+    return f'"{escaped}"'
+
+
 def _toml_value(value: Any) -> str:
     if isinstance(value, dict):
         return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
-        return json.dumps(value)
+        return _toml_string(value)
     if isinstance(value, float):
         return repr(value)  # shortest repr: reads back to the same float
     if isinstance(value, list):
