@@ -200,7 +200,7 @@ MEMORY = re.compile(r"\d(\.\d+)?(e\+\d+)? [kMGTPE]?B\b")
         ("[laguerre]\norders = [2000000, 2]\n", ["laguerre.orders[0] = 2000000", "at most 500"],
          True),
         ("[run]\nsteps = 1e9\n", ["run.steps = 1000000000.0", "wrong type"], False),
-        ("[run]\nsteps = 1000000000\n", ["run.steps = 1000000000", "at most 2,000,000"], True),
+        ("[run]\nsteps = 1000000000\n", ["run.steps = 1000000000", "at most 250,000"], True),
         ("[tube]\nepsilon = 1e-300\n", ["tube.epsilon = 1e-300", ">= 1e-12"], False),
         ("[campaign.grid]\nepsilon = [1e-5, 1e-300]\n", ["campaign.grid.epsilon[1]"], False),
     ],
@@ -263,7 +263,7 @@ def test_sizes_that_cannot_be_built_cli(tmp_path: Path, capsys: pytest.CaptureFi
 
 def test_generous_sizes_are_accepted() -> None:
     assert LaguerreBasis(0.9, (50, 50), 300).size == 100
-    ExperimentConfig(steps=2_000_000, horizon=500, orders=(50, 50), epsilon=1e-12)
+    ExperimentConfig(steps=250_000, horizon=500, orders=(50, 50), epsilon=1e-12)
     CampaignSpec(paper_scenario(), runs=1_000_000, chunk_size=100)
 
 
