@@ -201,8 +201,8 @@ def test_a_default_run_past_the_budget_is_refused_before_it_starts(tmp_path: Pat
     ("horizon = 500", "laguerre.horizon = 500 with laguerre.orders = [2, 2]", 35_042),
     ("horizon = 60\norders = [30, 30]", "laguerre.horizon = 60 with laguerre.orders = [30, 30]",
      38_178),
-    ("horizon = 15\n[campaign.grid]\nhorizon = [15, 20, 100]",
-     "campaign.grid.horizon = 100 with laguerre.orders = [2, 2]", 7_042),
+    ("horizon = 15\n[campaign.grid]\nhorizon = [15, 20, 500]",
+     "campaign.grid.horizon = 500 with laguerre.orders = [2, 2]", 35_042),
 ])
 def test_a_nonlinear_design_past_its_size_is_refused_before_it_starts(
         tmp_path: Path, laguerre: str, key: str, entries: int) -> None:
