@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rlmpc import LinearPlant, NonlinearPlant, limits, paper_problem
+from rlmpc import NonlinearPlant, limits, paper_problem
 from rlmpc.control.controller import LMPC
 from rlmpc.control.laguerre import LaguerreBasis
 from rlmpc.control.native import controller_spec
@@ -217,16 +217,18 @@ def test_the_cli_exports_the_certified_circle_with_its_rows(tmp_path) -> None:  
 
 @needs_cc
 def test_a_float_export_flags_no_saturation_the_python_step_does_not(tmp_path, daqp_objects) -> None:  # type: ignore[no-untyped-def]
-    """3,000 steps on the linear model with disturbances at D's vertices: the guard moves
-    float commands by rounding only, which must not count as saturation."""
+    """3,000 steps on the slipping robot, a slip patch every 300 steps: the guard moves float
+    commands by rounding only, which must not count as saturation (with the guard's double
+    tolerance, 1e-9 rad/s, 50 of these steps were flagged, every one an optimal plan)."""
     controller = RobustLMPC(PAPER, native=False)
     out = tmp_path / "float"
     summary = export_controller(controller, out, precision="float", test_steps=5)
     assert summary["guard_tolerance"] == pytest.approx(10 * 1e-5 * (1 + 40.0))
-    rng = np.random.default_rng(3)
-    half, centre = PAPER.disturbance.halfwidths(), PAPER.disturbance.center
     steps = 3000
-    plant = LinearPlant(PAPER.model, centre + rng.choice([-1.0, 1.0], (steps, 3)) * half)
+    slips = np.full((steps, 2), 0.15)
+    for start in range(100, steps, 300):
+        slips[start:start + 15] = 0.5
+    plant = NonlinearPlant(PAPER.model, slips)
     exported = Exported(out, "rlmpc_", "float", daqp_objects)
     assert exported.init() == 0
     e = plant.reset(E0)
