@@ -210,13 +210,39 @@ def test_horizon_500_is_refused_with_the_size_that_would_take_minutes(
     _refused(error, f"{entries:,} entries", "MAX_FEASIBLE_SET_ENTRIES", "horizon 500")
 
 
-def test_the_feasible_set_limit_keeps_the_papers_problem_and_refuses_just_past_it() -> None:
-    """The paper's QP (83 rows, 4 variables) is well inside; the design's lower bound (5 Np
-    rows, one variable per input) admits Np = 99 and refuses Np = 100."""
+def test_the_feasible_set_limit_keeps_the_shipped_problems_and_refuses_just_past_it() -> None:
+    """The paper's QP (83 rows, 4 variables) and MPC's pulse basis on it (30 variables) are
+    inside; the design's lower bound (5 Np rows, one variable per input) admits Np = 499 and
+    refuses Np = 500."""
     assert limits.feasible_set_entries(83, 4) == 1_204 <= limits.MAX_FEASIBLE_SET_ENTRIES
-    check_feasible_set_size(5 * 99, 2, 3, "Np = 99", "")
+    assert limits.feasible_set_entries(83, 30) == 5_676 <= limits.MAX_FEASIBLE_SET_ENTRIES
+    check_feasible_set_size(5 * 499, 2, 3, "Np = 499", "")
     with pytest.raises(ParameterError):
-        check_feasible_set_size(5 * 100, 2, 3, "Np = 100", "")
+        check_feasible_set_size(5 * 500, 2, 3, "Np = 500", "")
+
+
+def test_the_invariant_feasible_set_stops_when_its_linear_programs_are_spent(
+        circle: SimpleNamespace, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The projections' count is not known in advance: the budget bounds the LPs solved."""
+    import scipy.optimize
+
+    from rlmpc.control.robust import RobustLMPC
+
+    tube = design_nonlinear_tube(circle.problem, circle.lqr, circle.region,
+                                 CERTIFIED_SLIP_SPREAD, 15)
+    solved: list[int] = []
+    real = scipy.optimize.linprog
+
+    def counted(*args: object, **kwargs: object) -> object:
+        solved.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(limits, "MAX_FEASIBLE_SET_LPS", 50)
+    monkeypatch.setattr(terminal_module.scipy.optimize, "linprog", counted)
+    with pytest.raises(SetComputationError) as error:
+        RobustLMPC(circle.problem, tube=tube, native=False)
+    _refused(error, "50 linear programs", "MAX_FEASIBLE_SET_LPS")
+    assert len(solved) == 50  # the 51st was refused, not solved
 
 
 def test_a_controller_of_horizon_60_and_orders_30_30_is_refused_before_its_projections(

@@ -74,8 +74,9 @@ MAX_REMAINDER_BOXES        100,000 [1,728]  sub-boxes of one remainder bound (it
 MAX_ENVELOPE_CELLS         256 [32]         cells of a speed envelope's remainder bound
 MAX_SET_ITERATIONS         10,000 [60]      iterations of a set computation's loop (fixed
                                             points, pre-sets, terminal-set steps)
-MAX_FEASIBLE_SET_ENTRIES   5,000 [1,204]    entries of each LP of an invariant feasible set
-                                            (feasible_set_entries)
+MAX_FEASIBLE_SET_ENTRIES   25,000 [1,204]   entries of each LP of an invariant feasible set
+                                            (feasible_set_entries; MPC's pulse basis 5,676)
+MAX_FEASIBLE_SET_LPS       2,000 [593]      LPs of one invariant feasible set
 MAX_ENCLOSURE_GRID         10,000 [513]     turn rates of an envelope's ZOH enclosure
 ========================== ================ =============================================
 """
@@ -336,12 +337,15 @@ MAX_ENVELOPE_CELLS = 256
 ENVELOPE_SECONDS_PER_CELL = 0.065
 # The loops of the set computations stop when they settle; this bounds their caps.
 MAX_SET_ITERATIONS = 10_000
-# The invariant feasible set of a certified tube's QP (rlmpc.sets.terminal) solves tens of
-# linear programs per projection, up to 20 projections, each over the QP's polytope
-# P = {(e, eta)}. Measured (one core): 1,204 entries (the paper's Np = 15, N = [2, 2]) in
-# 2.5 s, 2,254 (Np = 30) in 3.2 s, 4,354 (Np = 60) in 10.5 s; 3,268 (Np = 15, N = [8, 8])
-# in 17 s; Np = 500 (35,154 entries) ran for more than 3 minutes.
-MAX_FEASIBLE_SET_ENTRIES = 5_000
+# The invariant feasible set of a certified tube's QP (rlmpc.sets.terminal) solves linear
+# programs over the QP's polytope P = {(e, eta)}: some hundred per projection, up to 20
+# projections, so its time is the LPs' count times their size. Measured (loaded machine):
+# the paper's Np = 15, N = [2, 2] (1,204 entries) 593 LPs in 3.1 s; MPC's pulse basis at
+# Np = 15 (5,676) 112 LPs in 0.8 s, at Np = 30 (20,286) in 1.9 s; N = [2, 2] at Np = 60
+# (4,354) 1,439 LPs in 14 s, at Np = 100 (7,154) 20 projections in 107 s without a set;
+# Np = 500 (35,154 entries) ran for more than 3 minutes. 5-10 ms an LP at these sizes.
+MAX_FEASIBLE_SET_ENTRIES = 25_000
+MAX_FEASIBLE_SET_LPS = 2_000
 
 
 def feasible_set_entries(rows: int, variables: int, states: int = _STATES) -> int:
@@ -352,8 +356,8 @@ def feasible_set_entries(rows: int, variables: int, states: int = _STATES) -> in
 
 
 __all__ += ["ENVELOPE_SECONDS_PER_CELL", "MAX_ENVELOPE_CELLS", "MAX_FEASIBLE_SET_ENTRIES",
-            "MAX_REMAINDER_BOXES", "MAX_SET_ITERATIONS", "REMAINDER_BYTES_PER_BOX",
-            "REMAINDER_SECONDS_PER_BOX", "feasible_set_entries"]
+            "MAX_FEASIBLE_SET_LPS", "MAX_REMAINDER_BOXES", "MAX_SET_ITERATIONS",
+            "REMAINDER_BYTES_PER_BOX", "REMAINDER_SECONDS_PER_BOX", "feasible_set_entries"]
 
 # The ZOH enclosure of an envelope's models (rlmpc.model.interval_model) evaluates two matrix
 # exponentials per turn rate of its grid (the default 513; an envelope cell's 17); the

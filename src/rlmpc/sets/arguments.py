@@ -224,5 +224,5 @@ def check_feasible_set_size(rows: int, variables: int, states: int, what: str, f
             f"{what} needs an invariant feasible set (rlmpc.sets.terminal) whose linear "
             f"programs hold {bound}{entries:,} entries ({2 * (rows + states):,} rows x "
             f"{states + variables} columns), more than {limits.MAX_FEASIBLE_SET_ENTRIES:,} "
-            "(rlmpc.limits.MAX_FEASIBLE_SET_ENTRIES; tens of them per projection, up to 20 "
-            f"projections: minutes of work); {fix}")
+            "(rlmpc.limits.MAX_FEASIBLE_SET_ENTRIES; some hundred of them per projection, up "
+            f"to 20 projections: minutes of work); {fix}")

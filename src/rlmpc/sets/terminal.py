@@ -81,7 +81,7 @@ from .arguments import (
     check_stable,
 )
 
-__all__ = ["FeasibilityReport", "InvariantFeasibleSet", "TerminalSet",
+__all__ = ["FeasibilityReport", "InvariantFeasibleSet", "LinearProgramBudget", "TerminalSet",
            "invariant_feasible_set", "maximal_admissible_set", "recursive_feasibility",
            "support_hull"]
 
@@ -322,18 +322,38 @@ class InvariantFeasibleSet:
                           "plan per vertex of C (convexity covers the rest)"}
 
 
+class LinearProgramBudget:
+    """At most ``limit`` linear programs for one computation: :meth:`spend` counts one and
+    raises SetComputationError past the limit, naming ``what`` and ``fix``. It bounds the
+    time of an iteration whose number of rounds is not known in advance."""
+
+    def __init__(self, limit: int, what: str, fix: str) -> None:
+        self.limit, self.what, self.fix, self.used = limit, what, fix, 0
+
+    def spend(self) -> None:
+        self.used += 1
+        if self.used > self.limit:
+            raise SetComputationError(
+                f"{self.what} did not settle within {self.limit:,} linear programs "
+                f"(rlmpc.limits.MAX_FEASIBLE_SET_LPS); {self.fix}")
+
+
 def support_hull(g_matrix: FloatArray, g_vector: FloatArray, n: int,
                  tolerance: float = 1e-7, seed: int = 0,
-                 max_rounds: int = 200) -> tuple[FloatArray, FloatArray, FloatArray]:
+                 max_rounds: int = 200, budget: LinearProgramBudget | None = None
+                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The projection onto its first ``n`` coordinates of ``{x : G x <= g}`` (bounded), as
     (vertices, normals, offsets), by support functions: the hull of LP maximisers in a few
     directions, refined by maximising along each hull facet's normal until no facet moves
     out by more than ``tolerance``. Every vertex is the projection of a point of the
     polytope (an LP solution), so the hull is inside the projection and within
-    ``tolerance`` of it along every facet normal."""
+    ``tolerance`` of it along every facet normal. Each LP is counted against ``budget``
+    if given."""
     size = g_matrix.shape[1]
 
     def argmax(direction: FloatArray) -> tuple[float, FloatArray]:
+        if budget is not None:
+            budget.spend()
         c = np.concatenate([direction, np.zeros(size - n)])
         result = scipy.optimize.linprog(-c, A_ub=g_matrix, b_ub=g_vector,
                                         bounds=[(None, None)] * size, method="highs")
@@ -368,7 +388,8 @@ def support_hull(g_matrix: FloatArray, g_vector: FloatArray, n: int,
 
 
 def _witness(g_matrix: FloatArray, g_vector: FloatArray, e: FloatArray,
-             n: int) -> FloatArray:
+             n: int, budget: LinearProgramBudget) -> FloatArray:
+    budget.spend()
     return _least_violation(g_matrix, g_vector, e, n)[1]
 
 
@@ -384,9 +405,11 @@ def invariant_feasible_set(qp: object, a: FloatArray, b: FloatArray, first: Floa
     the set, and the QP with the rows ``e_1 in C_i`` is recursively feasible (module
     docstring).
 
-    Raises ParameterError, before any LP, for a misshapen argument or a P whose LPs would
-    hold more than ``rlmpc.limits.MAX_FEASIBLE_SET_ENTRIES`` entries (minutes of work), and
-    SetComputationError if no C_i passes in ``max_iterations`` projections.
+    Its time is bounded twice (rlmpc.limits): each LP holds at most
+    MAX_FEASIBLE_SET_ENTRIES entries (refused with a ParameterError before any LP, as is a
+    misshapen argument), and the whole computation solves at most MAX_FEASIBLE_SET_LPS of
+    them (SetComputationError once they are spent: the projections' count is not known in
+    advance). SetComputationError also if no C_i passes in ``max_iterations`` projections.
     """
     g_matrix, g_vector = _rows(qp, error_box, a, b, first)
     n = a.shape[0]
@@ -395,18 +418,23 @@ def invariant_feasible_set(qp: object, a: FloatArray, b: FloatArray, first: Floa
     tolerance = check_real(tolerance, "tolerance", 0.0, low_open=True,
                            hint="e.g. the default 1e-7")
     successor = np.hstack([a, b @ first])
-    vertices, normals, offsets = support_hull(g_matrix, g_vector, n, tolerance)
+    budget = LinearProgramBudget(
+        limits.MAX_FEASIBLE_SET_LPS, f"the invariant feasible set of the QP of "
+        f"{g_matrix.shape[0] // 2 - n:,} rows and {g_matrix.shape[1] - n} variables",
+        "use a shorter horizon or other Laguerre orders (the paper's Np = 15, N = [2, 2] "
+        "takes about 600)")
+    vertices, normals, offsets = support_hull(g_matrix, g_vector, n, tolerance, budget=budget)
     worst = np.inf
     for iteration in range(1, max_iterations + 1):
         rows = np.vstack([g_matrix, normals @ successor])
         levels = np.concatenate([g_vector, offsets])
-        witnesses = np.array([_witness(rows, levels, v, n) for v in vertices])
+        witnesses = np.array([_witness(rows, levels, v, n, budget) for v in vertices])
         points = np.hstack([vertices, witnesses])
         worst = float(np.max(points @ rows.T - levels))
         if worst <= 1e-12:
             return InvariantFeasibleSet(normals, offsets, vertices, witnesses, worst,
                                         iteration)
-        vertices, normals, offsets = support_hull(rows, levels, n, tolerance)
+        vertices, normals, offsets = support_hull(rows, levels, n, tolerance, budget=budget)
     raise SetComputationError(
         f"no invariant feasible set of the QP was found in {max_iterations} projections "
         f"(worst witness violation {worst:.3g})")
