@@ -329,3 +329,30 @@ def test_a_run_shows_its_designs_and_a_certified_campaign_its_runs(
         "bang_bang": (2, 6), "greedy": (2, 6)}
     err = capsys.readouterr().err
     assert "certified campaign" in err and "/4 [" in err and "run/s" in err
+
+
+# --- on the command line: one whole line, exit 2, nothing written ------------------------
+
+
+@pytest.mark.parametrize("text", [
+    '[tube]\nmodel = "nonlinear"\nregion = {error = [1e-300, 0.01, 0.05]}\n',
+    "[estimation]\nslip = true\nredesign_step = 5e-324\n",
+    "[run]\nsteps = 2000000\n",
+    "[tube]\nregion = {input = 0.1}\n",
+    '[tube]\nmodel = "nonlinear"\n[laguerre]\nhorizon = 500\n',
+    '[tube]\nmodel = "nonlinear"\n[laguerre]\nhorizon = 60\norders = [30, 30]\n',
+], ids=["region", "redesign-step", "steps", "region-linear", "horizon", "orders"])
+def test_rlmpc_run_refuses_in_one_whole_line(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                             text: str) -> None:
+    from rlmpc.cli import main
+
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    start = time.perf_counter()
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert time.perf_counter() - start < 5.0
+    captured = capsys.readouterr()
+    line = captured.err.strip()
+    assert captured.out == "" and line.startswith("rlmpc: error: ") and "\n" not in line
+    assert "characters)" not in line  # whole, not abbreviated
+    assert not (tmp_path / "out").exists()

@@ -92,13 +92,10 @@ def design_refusal(scenario: Scenario) -> str:
         fits = (f"a horizon of at most {longest} with these orders" if longest >= 1
                 else "lower orders")
         return (f"{key} = {horizon} with laguerre.orders = {show_value(list(scenario.orders))}"
-                f": robust LMPC on the nonlinear tube computes an invariant feasible set "
-                f"whose linear programs hold at least {entries:,} entries "
-                f"({2 * (rows + states):,} rows x {states + variables} columns), more than "
-                f"{limits.MAX_FEASIBLE_SET_ENTRIES:,} (rlmpc.limits.MAX_FEASIBLE_SET_ENTRIES; "
-                "tens of them per projection, up to 20 projections: minutes of work); "
-                f"allowed: {fits} (the paper's Np = 15, N = [2, 2]), or tube.model = "
-                "\"linear\"")
+                f": robust LMPC's invariant feasible set would solve LPs of at least "
+                f"{entries:,} entries, more than {limits.MAX_FEASIBLE_SET_ENTRIES:,} "
+                "(rlmpc.limits.MAX_FEASIBLE_SET_ENTRIES: minutes of work); allowed: "
+                f"{fits}, or tube.model = \"linear\"")
     return ""
 
 
