@@ -246,7 +246,9 @@ def test_the_export_carries_o_rows_and_replays_the_python_step(eight: tuple,
     _, tube, controller = eight
     e0 = initial_errors(tube, 1, np.random.default_rng(4))[0]
     out = tmp_path / "eight"
-    export_controller(controller, out, e0=e0, test_steps=200)
+    # 9,600 samples take about 6.7 MB of flash in double: past the board's 4 MiB default
+    export_controller(controller, out, e0=e0, test_steps=200, max_flash=16_000_000,
+                      on_warning=lambda _: None)
     source = (out / "src" / "rlmpc_controller.c").read_text()
     assert f".first_rows = {tube.terminal.size}" in source
     run = subprocess.run(["make", "-s", "-C", str(out), "check"], capture_output=True,
