@@ -528,6 +528,11 @@ def test_operations_on_valid_intervals_are_not_refused() -> None:
 def _other_cases() -> list[tuple[str, Any, str]]:
     from rlmpc.control.adaptive import SlipAdaptiveController
     from rlmpc.control.controller import LMPC
+    from rlmpc.control.envelope import (
+        check_envelope_vertices,
+        check_tube_feedforward,
+        profile_limits,
+    )
     from rlmpc.control.laguerre import LaguerreBasis
     from rlmpc.model.interval_model import interval_enclosure
     from rlmpc.model.problem import paper_problem
@@ -585,6 +590,14 @@ def _other_cases() -> list[tuple[str, Any, str]]:
          "estimator"),
         ("adaptive step", lambda: SlipAdaptiveController(problem, LMPC, redesign_step=True),
          "redesign_step"),
+        ("profile limits", lambda: profile_limits(None, None, 0.2), "SpeedLimits"),
+        ("tube feedforward", lambda: check_tube_feedforward(problem, None), "EnvelopeTube"),
+        ("envelope vertices Z", lambda: check_envelope_vertices(
+            lqr.k, None, d, problem.model, envelope), "Zonotope"),
+        ("envelope vertices tolerance", lambda: check_envelope_vertices(
+            lqr.k, z, d, problem.model, envelope, NAN), "tolerance"),
+        ("envelope vertices gain", lambda: check_envelope_vertices(
+            np.ones((2, 2)), z, d, problem.model, envelope), "gain K"),
     ]
 
 

@@ -50,14 +50,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .. import limits
-from .._checks import FloatArray, show
+from .._checks import FloatArray, as_matrix, show
 from ..errors import EmptyTightenedSetError, ParameterError, SetComputationError
 from ..model.error_model import ErrorModel
 from ..model.interval_model import interval_enclosure
 from ..model.problem import TrackingProblem
 from ..model.profile import SAMPLED_ACCELERATION_SLACK, SpeedLimits
 from ..model.reference import SpeedEnvelope
-from ..sets.arguments import check_count, check_instance, check_real
+from ..sets.arguments import check_count, check_instance, check_real, check_zonotope
 from ..sets.mrpi import MinimalRPIApproximation, minimal_rpi_approximation
 from ..sets.tube import (
     InvarianceCheck,
@@ -109,6 +109,13 @@ def check_envelope_vertices(gain: FloatArray, z: Zonotope, d: Zonotope, model: E
                             tolerance: float = 1e-9) -> tuple[InvarianceCheck, ...]:
     """``A_K,i Z + D subseteq Z`` on every facet of Z, for each vertex i of the envelope
     (module docstring, check b)."""
+    check_zonotope(z, "the tube set Z")
+    check_zonotope(d, "the disturbance set D", z.dim)
+    gain = as_matrix(gain, "gain K", (-1, z.dim))
+    check_instance(model, ErrorModel, "model", "pass the problem's error model")
+    check_instance(envelope, SpeedEnvelope, "envelope", "pass SpeedEnvelope(speed=(v_min, "
+                   "v_max), turn_rate=(w_min, w_max))")
+    tolerance = check_real(tolerance, "tolerance", 0.0, hint="e.g. the default 1e-9")
     vertices = envelope.vertices
     a, b = model.discrete_matrices(vertices[:, 0], vertices[:, 1])
     return tuple(check_invariance(a[i] + b[i] @ gain, z, d, tolerance)
@@ -203,6 +210,11 @@ def profile_limits(limits: SpeedLimits, tube: EnvelopeTube, ts: float,
     acceleration share whose sampled feedforward steps, up to
     ``SAMPLED_ACCELERATION_SLACK Ts share a_max``, could reach the tightened step is
     lowered to fit it (times ``1 - reserve``)."""
+    check_instance(limits, SpeedLimits, "limits", "pass the profile's SpeedLimits")
+    check_instance(tube, EnvelopeTube, "tube", "pass design_envelope_tube's result")
+    ts = check_real(ts, "ts", 0.0, low_open=True, hint="the sampling time in s, e.g. 0.2")
+    reserve = check_real(reserve, "reserve", 0.0, 1.0, high_open=True,
+                         hint=f"the share of room a profile keeps, e.g. {PROFILE_RESERVE}")
     needed = float(np.max(tube.feedback_margin))
     margin = limits.wheel_margin if needed < limits.wheel_margin else (1.0 + reserve) * needed
     share = limits.acceleration_share
@@ -337,8 +349,15 @@ def check_tube_feedforward(problem: TrackingProblem, tube: EnvelopeTube,
     u = 0 lies in U(k) - K Z along ``problem``'s reference (its first ``samples``, default
     all) and its feedforward's steps in the tightened step box; else EmptyTightenedSetError.
     That the reference lies inside the envelope is the caller's to check."""
+    check_instance(problem, TrackingProblem, "problem", "build one with a scenario's problem()")
+    check_instance(tube, EnvelopeTube, "tube", "pass design_envelope_tube's result")
     steps = tube.step_lower.shape[0] if tube.step_lower is not None else 1
-    samples = getattr(problem.model.reference, "steps", 1) if samples is None else samples
+    if samples is None:
+        samples = getattr(problem.model.reference, "steps", 1)
+    else:
+        samples = check_count(samples, "samples", limits.MAX_STEPS + limits.MAX_HORIZON,
+                              "MAX_STEPS + MAX_HORIZON", hint="the reference's samples the "
+                              "feedforward checks cover")
     _check_feedforward(problem, tube, samples, steps,
                        f"the envelope {tube.envelope.describe()}")
 
