@@ -15,12 +15,13 @@ import ctypes
 import re
 import shutil
 import subprocess
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from rlmpc import NonlinearPlant, paper_problem
+from rlmpc import NonlinearPlant, limits, paper_problem
 from rlmpc.bench.runner import figure_eight_problem
 from rlmpc.control.controller import LMPC
 from rlmpc.control.robust import RobustLMPC
@@ -88,8 +89,18 @@ def test_a_trajectory_exports_with_its_windows_condensed_at_the_step(tmp_path, r
     window condensed by the exported step, as the native step does."""
     eight = figure_eight_problem()
     build = RobustLMPC if robust else LMPC
-    with pytest.warns(UserWarning, match=r"constant tables take about 27\d kB .* 300 samples"):
-        out = _export(tmp_path, build(eight, native=False), "eight", test_steps=300)
+    out = tmp_path / "eight"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        summary = export_controller(build(eight, native=False), out, test_steps=300)
+    # constant tables past LARGE_EXPORT_BYTES are reported with their size (robust LMPC's
+    # 274 kB: Z's facet directions and the tube maps' samples; LMPC's are smaller)
+    large = summary["constant_bytes"] > limits.LARGE_EXPORT_BYTES
+    assert large == robust
+    messages = [str(w.message) for w in caught if "constant tables" in str(w.message)]
+    assert len(messages) == int(large)
+    if large:
+        assert re.search(r"constant tables take about 27\d kB .* 300 samples", messages[0])
     run = _make(out, "check")
     assert run.returncode == 0, run.stdout + run.stderr
     worst, status, source = _worst(run.stdout, False)
