@@ -160,9 +160,15 @@ def test_the_watchdog_answers_when_the_newest_odometry_is_ahead_of_its_clock(eig
     stops the robot instead of waiting for the clock to catch up."""
     tracker = _tracking(PathTracker(eight), lap)
     tracker.control(lap.poses[5], _clock(25))  # no clock: believed, the path jumps ahead
+    moving = tracker.last_command
     stopped = tracker.stale(_clock(5))
     assert stopped is not None and stopped.state is TrackerState.STALE_ODOMETRY
     assert "ahead of the clock" in stopped.message
+    # the stop ramp (rlmpc.ros.rest), one sample's step though the clock is behind
+    assert np.all(np.abs(stopped.wheel_speeds) < np.abs(moving))
+    for k in range(6, 16):  # one call a sample, the odometry still ahead of the clock
+        stopped = tracker.stale(_clock(k))
+        assert "ahead of the clock" in stopped.message
     np.testing.assert_array_equal(stopped.wheel_speeds, np.zeros(2))
 
 

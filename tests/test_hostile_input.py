@@ -936,6 +936,8 @@ def test_fuzz_path_tracker(calls: list[tuple[str, Any, tuple[str, Any],
     event("tracking commands: " + ("0" if not tracking else "1-9" if tracking < 10 else "10+"))
     # the watchdog answers whatever happened: long after every stamp near the clock the
     # robot is stopped (odometry old, or believed from a stamp far ahead of the clock)
-    stopped = tracker.stale(clock + 60.0)
-    assert isinstance(stopped, TrackerCommand), outcomes
+    # (by the stop ramp: within 20 calls a sample apart from any wheel speed in +-20 rad/s)
+    for j in range(20):
+        stopped = tracker.stale(clock + 60.0 + j * tracker.ts)
+        assert isinstance(stopped, TrackerCommand), outcomes
     np.testing.assert_array_equal(stopped.wheel_speeds, np.zeros(2))

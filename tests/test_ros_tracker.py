@@ -221,12 +221,22 @@ def test_the_end_of_the_path_stops_the_robot_and_stays_complete(eight, lap):
     commands = _track(tracker, robot, range(10))
     assert [c.sample for c in commands] == list(range(10))
     end = tracker.control(robot.pose, _clock(10))
-    _assert_zero(end, TrackerState.PATH_COMPLETE)
-    assert "ended" in end.message
+    assert end.state is TrackerState.PATH_COMPLETE and "ended" in end.message
     assert tracker.state is TrackerState.PATH_COMPLETE and tracker.trajectory is None
     assert tracker.control(robot.pose, _clock(10)) is None  # that time has its answer
-    for k in (11, 14):  # the next ones
-        _assert_zero(tracker.control(robot.pose, _clock(k)), TrackerState.PATH_COMPLETE)
+    # the stop ramp: both wheels scaled down together, by the profile's acceleration
+    rate = eight.max_acceleration / (0.05 * (1.0 - 0.15))  # rad/s^2 (no wheel limit set)
+    ramp = [commands[-1].wheel_speeds, end.wheel_speeds]
+    for k in range(11, 20):
+        command = tracker.control(robot.pose, _clock(k))
+        assert command.state is TrackerState.PATH_COMPLETE and command.sample is None
+        ramp.append(command.wheel_speeds)
+    ramp = np.array(ramp)
+    steps = np.abs(np.diff(ramp, axis=0))
+    assert np.max(steps) <= rate * tracker.ts + 1e-9
+    assert np.all(np.abs(np.diff(np.abs(ramp), axis=0)) >= -1e-12)  # never speeds up
+    np.testing.assert_allclose(ramp[1:4, 0] / ramp[1:4, 1], ramp[1, 0] / ramp[1, 1])
+    assert np.all(ramp[-1] == 0.0)
     _assert_zero(tracker.stale(_clock(30)), TrackerState.PATH_COMPLETE)
     assert tracker.state is TrackerState.PATH_COMPLETE
     np.testing.assert_array_equal(tracker.last_command, np.zeros(2))
@@ -246,13 +256,19 @@ def test_stale_odometry_stops_the_robot_and_tracking_resumes_from_rest(limited, 
     assert tracker.stale(last + 1.5 * ts) is None  # within two samples
     assert np.all(tracker.last_command != 0.0)
     stopped = tracker.stale(last + (STALE_SAMPLES + 0.5) * ts)
-    _assert_zero(stopped, TrackerState.STALE_ODOMETRY)
-    assert "old" in stopped.message
+    assert stopped.state is TrackerState.STALE_ODOMETRY and "old" in stopped.message
     assert tracker.state is TrackerState.STALE_ODOMETRY
     assert tracker.trajectory is prepared.trajectory  # the path is kept
-    _assert_zero(tracker.stale(last + 3.5 * ts), TrackerState.STALE_ODOMETRY)
+    # the stop ramp, one watchdog call a sample: within Ts a_max a sample, down to rest
+    ramp = [commands[-1].wheel_speeds, stopped.wheel_speeds]
+    for j in (3.5, 4.5, 5.5):
+        command = tracker.stale(last + j * ts)
+        assert command.state is TrackerState.STALE_ODOMETRY
+        ramp.append(command.wheel_speeds)
+    assert np.max(np.abs(np.diff(ramp, axis=0))) <= step + 1e-9
+    assert np.all(ramp[-1] == 0.0) and np.all(tracker.last_command == 0.0)
     # a late odometry stamp given to the watchdog makes the odometry fresh again
-    assert tracker.stale(last + 3.5 * ts, odometry_time=last + 2.0 * ts) is None
+    assert tracker.stale(last + 5.5 * ts, odometry_time=last + 4.0 * ts) is None
 
     for _ in range(3):  # samples 10, 11, 12 at rest
         robot.drive(np.zeros(2))
@@ -390,7 +406,9 @@ def test_an_untimed_path_is_timed_inside_a_declared_envelope(eight):
     prepared = tracker.prepare(PathPoses(GENTLE), moving)
     assert prepared.start is None
     trajectory = prepared.trajectory
-    v, w = trajectory.velocities(0, trajectory.steps + declared.horizon)
+    first, last = prepared.tube  # the samples before and after: the ramp to and from rest
+    assert first == 0 < last < trajectory.steps  # moving at the start, at rest at the end
+    v, w = trajectory.velocities(first, last - first)
     assert tracker.envelope.contains(v, w)
     # inside, by the profile's inset (2 %), to the sampling's rounding
     assert np.all(v >= 0.15) and np.all(v <= 0.98 * 0.5 + 1e-4)
@@ -614,5 +632,6 @@ def test_a_declared_envelope_is_the_tube_s_whatever_the_scenario_s_reference():
     assert tracker.envelope.speed == (0.15, 0.5)
     assert tracker.envelope.turn_rate == (-0.4, 0.4)
     prepared = tracker.prepare(PathPoses(GENTLE))
-    v, w = prepared.trajectory.velocities(0, prepared.trajectory.steps + robot.horizon)
+    first, last = prepared.tube
+    v, w = prepared.trajectory.velocities(first, last - first)
     assert tracker.envelope.contains(v, w)

@@ -316,7 +316,7 @@ def test_trajectory_refuses_a_standing_or_reversing_sample():
     dict(min_speed=0.0),
     dict(min_speed=1.0),
     dict(max_speed=0.01),
-    dict(start_speed=0.01),
+    dict(start_speed=-0.01),
     dict(wheel_acceleration_limit=float("inf")),
 ])
 def test_speed_limits_validate(bad):

@@ -50,6 +50,7 @@ _DENSE_PER_SEGMENT = 8
 _DENSE_MAX = 1_000_000
 _RETRIES = 5  # times a waypoint profile is lowered by _RETRY_SCALE before giving up
 _RETRY_SCALE = 0.9
+_REST_FRACTION = 0.05  # of a sample: a path ending at rest drops a last part this short
 
 
 def _arc_velocities(poses: FloatArray, ts: float, where: str,
@@ -239,6 +240,23 @@ def _check_points(points: ArrayLike, closed: bool, where: str = "",
     return array
 
 
+def _profile_times(profile: FloatArray, ds: float, min_speed: float) -> FloatArray:
+    """t(s_i) of a profile on the grid s_i = i ds, from t(0) = 0: each step takes
+    ``ds (1/v_i + 1/v_{i+1}) / 2`` (trapezoid in 1/v) where both speeds are at least
+    min_speed, and ``2 ds / (v_i + v_{i+1})`` (exact at constant acceleration, finite from
+    or to rest) on a ramp.
+
+    Invariant: every step has v_i + v_{i+1} > 0 (a profile rests at most at its ends and
+    moves in between), so t is finite and increasing.
+    """
+    left, right = profile[:-1], profile[1:]
+    fast = np.minimum(left, right) >= min_speed
+    with np.errstate(divide="ignore"):
+        step = np.where(fast, 0.5 * ds * (1.0 / left + 1.0 / right),
+                        2.0 * ds / (left + right))
+    return np.concatenate(([0.0], np.cumsum(step)))
+
+
 def _spline_trajectory(array: FloatArray, ts: float, limits: SpeedLimits, closed: bool,
                        where: str, name: str) -> Trajectory:
     """The timed, sampled trajectory along the cubic spline through checked waypoints."""
@@ -267,14 +285,16 @@ def _spline_trajectory(array: FloatArray, ts: float, limits: SpeedLimits, closed
     kappa = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / speed2 ** 1.5
     heading = np.unwrap(np.arctan2(d1[:, 1], d1[:, 0]))
     profile = speed_profile(kappa, ds, limits, closed)
+    to_rest = not closed and limits.end_speed is not None and limits.end_speed < limits.min_speed
     reason = ""
     for attempt in range(_RETRIES + 1):
-        # invariant: profile >= min_speed > 0, so the time t(s) is finite and increasing
-        times = np.concatenate(([0.0], np.cumsum(0.5 * ds * (1.0 / profile[1:]
-                                                             + 1.0 / profile[:-1]))))
+        times = _profile_times(profile, ds, limits.min_speed)
         duration = float(times[-1])
-        steps = _check_steps(math.floor(duration / ts + 1e-9), f"{where}the path "
-                             f"({length:.4g} m in {duration:.4g} s)")
+        # to rest: the last sample reaches the end (a final part under _REST_FRACTION of a
+        # sample is dropped) and the samples after it hold the last point
+        samples = (math.ceil(duration / ts - _REST_FRACTION) if to_rest
+                   else math.floor(duration / ts + 1e-9))
+        steps = _check_steps(samples, f"{where}the path ({length:.4g} m in {duration:.4g} s)")
         # a closed lap ends where it starts: its last sample is stretched onto s = L
         scale = duration / (steps * ts) if closed else 1.0
         s_k = np.interp(np.arange(steps + 1) * (ts * scale), times, s_grid)
@@ -290,7 +310,8 @@ def _spline_trajectory(array: FloatArray, ts: float, limits: SpeedLimits, closed
         if not reason:
             return Trajectory(ts=ts, start=poses[0], speeds=speeds, turn_rates=turn_rates,
                               closed=closed, name=name)
-        profile = np.maximum(profile * _RETRY_SCALE, limits.min_speed)
+        # lowered, but never below min_speed where it was above (the ramps scale down too)
+        profile = np.maximum(profile * _RETRY_SCALE, np.minimum(profile, limits.min_speed))
     raise PathError(f"{where}even {_RETRY_SCALE ** _RETRIES:.2f} of the speed profile breaks "
                     f"the limits when sampled every {ts} s: {reason}; shorten ts or smooth "
                     "the path")
@@ -308,8 +329,11 @@ def waypoint_trajectory(points: ArrayLike, ts: float, limits: SpeedLimits,
     the arc rule. The sampled feedforward is checked against the limits (wheel speeds
     within the bounds less half the margin, wheel-speed steps within 1.2 Ts share a_max);
     a profile that breaks them when sampled is lowered by 0.9 and retried, up to 5 times.
-    An open path ends at its last point (N = floor(total time / Ts)); a closed lap ends
-    exactly at its start.
+    An open path ends at its last point (N = floor(total time / Ts)); one ending at rest
+    (``end_speed`` below min_speed) reaches it: N = ceil(total time / Ts - 0.05), the last
+    sample's arc ends on the last point. A closed lap ends exactly at its start. A path
+    from or to rest starts or ends with ramps below min_speed
+    (:func:`~rlmpc.model.profile.ramp_points`), timed exactly at constant acceleration.
 
     Raises:
         PathError: fewer than 2 points, non-finite or duplicate points, a cusp (a turn of

@@ -28,7 +28,7 @@ from ..errors import ParameterError, PathError
 from .robot import DifferentialDriveRobot
 from .trajectory import _check_length
 
-__all__ = ["SAMPLED_ACCELERATION_SLACK", "SpeedLimits", "speed_profile"]
+__all__ = ["SAMPLED_ACCELERATION_SLACK", "SpeedLimits", "ramp_points", "speed_profile"]
 
 SAMPLED_ACCELERATION_SLACK = 1.2  # a sampled wheel-speed step may exceed Ts a share by 20 %
 
@@ -55,8 +55,17 @@ class SpeedLimits:
         max_turn_rate: rad/s cap on |omega_r| = |kappa| v, or None. The tube is designed for
             the envelope of the profile's (v_r, omega_r): capping the turn rate keeps that
             envelope narrow enough for one tube.
-        start_speed: m/s at the first point; None = min_speed.
-        end_speed: m/s at the last point of an open path; None = min_speed.
+        start_speed: m/s at the first point of an open path, in [0, max_speed]; None =
+            min_speed. Below min_speed (0: from rest) the profile starts with a **ramp**.
+        end_speed: m/s at the last point of an open path, in [0, max_speed]; None =
+            min_speed. Below min_speed (0: to rest) the profile ends with a ramp.
+
+    **Ramps.** The error model needs v_r >= v_min > 0 (at v_r = 0, e_y is uncontrollable),
+    so a tube is certified only at speeds of at least min_speed. A start or end speed below
+    it is reached by a ramp: the points before the profile first reaches min_speed and
+    after it last leaves it (:func:`ramp_points`) may be slower; nowhere else. On a ramp
+    the wheel band, the turn-rate cap and both acceleration limits hold as everywhere, so
+    a ramp needs 0 inside the wheel band (w_min + margin < 0 < w_max - margin).
     """
 
     robot: DifferentialDriveRobot = field(default_factory=DifferentialDriveRobot)
@@ -118,10 +127,15 @@ class SpeedLimits:
             value = getattr(self, name)
             if value is None:
                 continue
-            speed = check_positive(value, name, "m/s")
-            if speed < minimum or (self.max_speed is not None and speed > self.max_speed):
-                raise ParameterError(f"{name} must lie in [min_speed, max_speed] = [{minimum}, "
-                                     f"{self.max_speed}] m/s, got {speed}")
+            speed = check_finite_scalar(value, name)
+            if speed < 0.0 or (self.max_speed is not None and speed > self.max_speed):
+                raise ParameterError(f"{name} must lie in [0, max_speed] = [0, "
+                                     f"{self.max_speed}] m/s (0: at rest), got {speed}")
+            if speed < minimum and not low < 0.0 < high:
+                raise ParameterError(
+                    f"{name} {speed} m/s is below min_speed {minimum} m/s: a ramp from or to "
+                    f"it passes wheel speeds near 0, outside [{low:.4g}, {high:.4g}] rad/s "
+                    "(bounds less margin); raise it to min_speed or widen the bounds")
             object.__setattr__(self, name, speed)
         gains = self._gains
         straight = minimum * gains
@@ -191,8 +205,9 @@ def speed_profile(curvature: FloatArray, ds: float, limits: SpeedLimits,
     ``max_acceleration`` and, with a wheel acceleration limit A, by
     ``|dw/dt| = |a (1 -+ kappa h/2) -+ v^2 kappa' h/2| / (r (1 - i)) <= share A``
     (kappa' from the grid; v is also capped so that a = 0 keeps this). An open path starts
-    at ``start_speed`` and ends at ``end_speed``; a closed one (its last grid point is its
-    first again) is periodic.
+    at ``start_speed`` and ends at ``end_speed`` (0: from and to rest, by ramps below
+    min_speed: :class:`SpeedLimits`); a closed one (its last grid point is its first
+    again) is periodic.
 
     Raises:
         PathError: a point where even min_speed breaks the wheel band (the message names
@@ -260,7 +275,8 @@ def speed_profile(curvature: FloatArray, ds: float, limits: SpeedLimits,
             f"{limits.min_speed} m/s (smallest radius {smallest:.3g} m within wheel speeds "
             f"[{low:.4g}, {high:.4g}] rad/s); widen the turn or lower min_speed")
     speeds = _passes(cap, factor, rate, ds, limits, closed)
-    below = np.flatnonzero(speeds < floor * (1.0 - 1e-9))
+    ramp = ramp_points(speeds, limits.min_speed)
+    below = np.flatnonzero((speeds < floor * (1.0 - 1e-9)) & ~ramp)
     if below.size:
         i = int(below[0])
         raise PathError(
@@ -268,6 +284,18 @@ def speed_profile(curvature: FloatArray, ds: float, limits: SpeedLimits,
             f"{speeds[i]:.4g} m/s, below the {floor[i]:.4g} m/s its wheel band needs "
             f"([{low:.4g}, {high:.4g}] rad/s); widen the bounds or raise the accelerations")
     return speeds
+
+
+def ramp_points(speeds: FloatArray, min_speed: float) -> FloatArray:
+    """Which points of a profile (bool, one per point) lie on its start or end ramp: those
+    before the first point with ``v >= min_speed`` and after the last one (every point if
+    none reaches it). A profile started and ended at min_speed or above has none."""
+    speeds = np.asarray(speeds, dtype=np.float64)
+    fast = np.flatnonzero(speeds >= min_speed * (1.0 - 1e-9))
+    ramp = np.ones(speeds.size, dtype=bool)
+    if fast.size:
+        ramp[fast[0]:fast[-1] + 1] = False
+    return ramp
 
 
 def _passes(cap: FloatArray, factor: FloatArray, rate: FloatArray, ds: float,

@@ -10,9 +10,11 @@ acceleration share it needs). Then:
 - :meth:`PathTracker.prepare` turns a received path into a controller: a timed path (poses
   with increasing stamps) becomes :func:`~rlmpc.model.paths.timed_trajectory`, an untimed
   one (every stamp zero, as a planner sends it) is timed by the scenario's ``[profile]``
-  inside the envelope, starting at the robot's current speed. A path whose samples leave
-  the envelope, or that cannot be tracked, is refused with :class:`PathRejected`; it does
-  not touch the path being tracked. Preparing is pure (tens of milliseconds: the QP
+  inside the envelope, from the robot's current speed (rest included) to rest: its start
+  and end ramps below the envelope are ramp samples, tracked in the ramp mode, the others
+  in the tube mode (:mod:`rlmpc.ros.rest`: what each certifies). A path whose tube samples
+  leave the envelope, or that cannot be tracked, is refused with :class:`PathRejected`; it
+  does not touch the path being tracked. Preparing is pure (tens of milliseconds: the QP
   windows and the tube), so the node runs it off the control loop.
 - :meth:`PathTracker.adopt` makes a prepared path the one tracked. It is **re-anchored**: a
   timed path runs on its own clock (sample k at t_0 + k Ts); an untimed one starts at its
@@ -24,9 +26,11 @@ acceleration share it needs). Then:
   sample is ``k = round((t - t_0) / Ts)``. An odometry message whose time was answered
   already (a repeat, or one older than the newest) or whose sample was served gives no
   command (None); one that skips samples re-anchors the controller at k and counts them
-  as dropped; at the end of the path the command is zero (stop) and the path is done.
-- :meth:`PathTracker.stale` is the watchdog: odometry older than two samples gives a zero
-  command.
+  as dropped; at the end of the path the path is done and the commands are the **stop
+  ramp** (:func:`~rlmpc.ros.rest.stop_command`: to rest within ``Ts a_max`` a sample).
+- :meth:`PathTracker.stale` is the watchdog: odometry older than two samples gives the
+  stop ramp's next command, on the time elapsed since the command sent last.
+- :meth:`PathTracker.emergency_stop` is the only immediate zero; it drops the paths.
 
 **Stamps.** An odometry stamp that is not a finite number within
 :data:`~rlmpc.limits.MAX_STAMP`, or (given the caller's clock ``now``) more than
@@ -73,6 +77,8 @@ from ..model.trajectory import Trajectory
 from ..sets.zonotope import Zonotope
 from ..studies.experiment import CONTROLLERS, build_controller
 from ..studies.scenario import Scenario
+from .inputs import PathPoses, PathRejected, StampRefused, _pose, _stamp
+from .rest import guarded, stop_command, stop_rate, sub_trajectory, tube_samples
 
 __all__ = [
     "ANCHOR_WINDOW", "DEFAULT_MAX_FUTURE_STAMP", "ENVELOPE_MARGIN", "PathPoses", "PathRejected",
@@ -97,92 +103,27 @@ class TrackerState(str, enum.Enum):
     NO_PATH = "no_path"  # no path yet (or the last one is done): zero command
     WAITING = "waiting"  # a timed path starts later: zero command until then
     TRACKING = "tracking"
-    PATH_COMPLETE = "path_complete"  # the path has ended: zero command (stop)
-    STALE_ODOMETRY = "stale_odometry"  # odometry older than two samples: zero command
+    PATH_COMPLETE = "path_complete"  # the path has ended: the stop ramp, then zero
+    STALE_ODOMETRY = "stale_odometry"  # odometry older than two samples: stop ramp
+    EMERGENCY_STOP = "emergency_stop"  # PathTracker.emergency_stop: zero, the path dropped
     # a status only, never the tracker's state: an odometry stamp refused, nothing changed
     BAD_STAMP = "bad_stamp"
 
 
-class PathRejected(ParameterError):
-    """A received path that cannot be tracked, or a malformed one (the reason is the
-    message); the previous path is kept."""
-
-
-class StampRefused(ParameterError):
-    """An odometry stamp that is not finite, too far ahead of the clock or behind the
-    newest one (the reason is the message); the tracker is unchanged."""
-
-
-def _stamp(value: object, name: str) -> float:
-    """``value`` as a time in s: a finite number (not text) within +-MAX_STAMP."""
-    if isinstance(value, bool):
-        raise ParameterError(f"{name} must be a time in s, got {show(value)}")
-    number = check_finite_scalar(value, name)
-    if abs(number) > _limits.MAX_STAMP:
-        raise ParameterError(f"{name} must be a time within +-{_limits.MAX_STAMP:g} s "
-                             f"(rlmpc.limits.MAX_STAMP: ROS time), got {show(number)}")
-    return number
-
-
-def _pose(value: object, name: str) -> FloatArray:
-    """``value`` as a finite pose [x, y, theta] within +-MAX_LENGTH (m, rad)."""
-    pose = as_vector(value, name, 3)  # type: ignore[arg-type]
-    if np.max(np.abs(pose)) > _limits.MAX_LENGTH:
-        raise ParameterError(f"{name} must lie within +-{_limits.MAX_LENGTH:g} m and rad "
-                             f"(rlmpc.limits.MAX_LENGTH), got {show(pose)}")
-    return pose
-
-
-def _numbers(value: object, what: str) -> FloatArray:
-    """``value`` as a float64 array (any shape, non-finite kept), or PathRejected."""
-    if isinstance(value, (str, bytes, bytearray)):
-        raise PathRejected(f"a path's {what} must be numbers, got the text {show(value)}")
-    try:
-        return np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError):
-        raise PathRejected(f"a path's {what} must be numbers, got {show(value)}") from None
-
-
-@dataclass(frozen=True, eq=False)
-class PathPoses:
-    """What a path message carries: poses [x, y, theta] (n x 3) and, for a timed path, the
-    time of each (s, increasing); ``times`` None for an untimed one. Non-finite values are
-    kept (:meth:`PathTracker.prepare` refuses them, naming the pose).
-
-    Raises:
-        PathRejected: not numbers, not n x 3 with 2 <= n <= MAX_PATH_POINTS, or not one time
-            per pose.
-    """
-
-    poses: FloatArray
-    times: FloatArray | None = None
-
-    def __post_init__(self) -> None:
-        poses = _numbers(self.poses, "poses")
-        if poses.ndim != 2 or poses.shape[1] != 3 or poses.shape[0] < 2:
-            raise PathRejected(f"a path needs at least 2 poses [x, y, theta], got shape "
-                               f"{poses.shape}")
-        if poses.shape[0] > _limits.MAX_PATH_POINTS:
-            raise PathRejected(f"a path has at most {_limits.MAX_PATH_POINTS:,} poses "
-                               f"(rlmpc.limits.MAX_PATH_POINTS), got {poses.shape[0]:,}; "
-                               "send it in parts")
-        object.__setattr__(self, "poses", poses)
-        if self.times is not None:
-            times = _numbers(self.times, "times").reshape(-1)
-            if times.size != poses.shape[0]:
-                raise PathRejected(f"a timed path needs one time per pose, got {times.size} "
-                                   f"times for {poses.shape[0]} poses")
-            object.__setattr__(self, "times", times)
+_STOPPED = (TrackerState.PATH_COMPLETE, TrackerState.EMERGENCY_STOP)  # kept with no path
 
 
 @dataclass(frozen=True, eq=False)
 class PreparedPath:
     """A path made ready to track: its trajectory and a controller built for it; ``start``
-    is the time of sample 0 for a timed path (None: untimed, anchored on adoption)."""
+    is the time of sample 0 for a timed path (None: untimed, anchored on adoption);
+    ``tube`` = (k_0, k_1), its tube samples (:mod:`rlmpc.ros.rest`; the others are ramp
+    samples, None: all are), the controller's sample j being the path's k_0 + j."""
 
     trajectory: Trajectory
     controller: Controller
     start: float | None
+    tube: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -200,6 +141,9 @@ class TrackerCommand:
         slip_estimate: [i_l, i_r] the step used, when slip is estimated.
         dropped: samples skipped before this step (odometry that did not arrive).
         message: a line for the status (why not tracking, a rejected path, ...).
+        mode: "tube" (the controller stepped, certified on the model with d in D), "ramp"
+            (a start or end ramp's guarded feedforward, not certified) or None
+            (:mod:`rlmpc.ros.rest`).
     """
 
     wheel_speeds: FloatArray
@@ -213,6 +157,7 @@ class TrackerCommand:
     slip_estimate: FloatArray | None = None
     dropped: int = 0
     message: str = ""
+    mode: str | None = None
 
     @property
     def tube_gauge(self) -> float | None:
@@ -237,6 +182,7 @@ class TrackerCommand:
             "dropped": self.dropped,
             "wheel_speeds": [float(v) for v in self.wheel_speeds],
             "message": self.message,
+            "mode": self.mode,
         }
 
 
@@ -294,6 +240,9 @@ class PathTracker:
             check_feedforward=False)
         limits = scenario.speed_limits()
         self.limits = self._profile_limits(profile_limits(limits, self.tube, self.ts) or limits)
+        self._stop_rate = stop_rate(self.limits, problem.wheel_step_limit, self.ts)
+        self._sent: float | None = None  # the time of the command sent last
+        self._ramping = False  # the last command was a ramp sample's
         self._active: PreparedPath | None = None
         self._pending: PreparedPath | None = None  # a timed path that starts later
         self._origin = 0.0  # t_0 of the tracked path: sample k is at t_0 + k Ts
@@ -378,22 +327,26 @@ class PathTracker:
             trajectory = self._trajectory(path, wheels)
         except RlmpcError as error:
             raise PathRejected(f"path refused: {error}") from None
-        samples = trajectory.steps + self.scenario.horizon
-        v, w = trajectory.velocities(0, samples)
-        if not self.envelope.contains(v, w):
+        tube = (0, trajectory.steps) if path.times is not None else tube_samples(
+            trajectory, self.envelope)
+        first, last = (0, 1) if tube is None else tube  # past k_1 the sub-path's preview
+        v, w = trajectory.velocities(first, last - first + (  # repeats its last sample
+            self.scenario.horizon if last == trajectory.steps else 0))
+        if tube is None or not self.envelope.contains(v, w):
             raise PathRejected(
                 f"path refused: its speeds span [{v.min():.4g}, {v.max():.4g}] m/s and its "
                 f"turn rates [{w.min():.4g}, {w.max():.4g}] rad/s, outside the envelope "
                 f"{self.envelope.describe()} the tube is designed for; slow the path or "
                 "widen [envelope] in the scenario")
-        problem = self.scenario.problem_on(trajectory, self.envelope)
+        problem = self.scenario.problem_on(sub_trajectory(trajectory, first, last),
+                                           self.envelope)
         try:
             controller = build_controller(self.controller_name, problem, self.config,
                                           tube=self.tube)  # the envelope's, designed once
         except RlmpcError as error:
             raise PathRejected(f"path refused: no controller for it: {error}") from None
         start = None if path.times is None else float(path.times[0])
-        return PreparedPath(trajectory, controller, start)
+        return PreparedPath(trajectory, controller, start, tube)
 
     def _trajectory(self, path: PathPoses, wheels: FloatArray) -> Trajectory:
         if path.times is not None:
@@ -404,9 +357,9 @@ class PathTracker:
                             f"tube's envelope is {self.envelope.describe()}: declare "
                             "[envelope] speed and turn_rate in the scenario")
         v, _ = self.robot.body_velocity(wheels, self.robot.nominal_slip)
-        start = min(max(float(v), limits.min_speed), limits.max_speed)
+        start = min(max(float(v), 0.0), limits.max_speed)  # from the robot's speed, to rest
         trajectory = waypoint_trajectory(path.poses[:, :2], self.ts,
-                                         replace(limits, start_speed=start))
+                                         replace(limits, start_speed=start, end_speed=0.0))
         return replace(trajectory, name="path")
 
     def offer(self, prepared: PreparedPath, pose: ArrayLike | None, time: float) -> str:
@@ -460,16 +413,34 @@ class PathTracker:
         return f"path {self.paths_adopted} adopted at sample {sample} of {trajectory.steps}"
 
     def _reset(self, controller: Controller, trajectory: Trajectory, pose: ArrayLike,
-               sample: int) -> None:
+               sample: int, first: int) -> None:
         error = tracking_error(pose, trajectory.poses[sample])
-        controller.reset(error, self._last_command, start=sample)
+        controller.reset(error, self._last_command, start=sample - first)
 
     # --- control ----------------------------------------------------------------------------
 
-    def _zero(self, state: TrackerState, message: str = "") -> TrackerCommand:
-        self._state = state
-        self._last_command = np.zeros(2)
-        return TrackerCommand(np.zeros(2), 0.0, 0.0, state, message=message)
+    def _zero(self, state: TrackerState, message: str = "", time: float | None = None
+              ) -> TrackerCommand:
+        """The stop ramp's next command at ``time`` (:func:`~rlmpc.ros.rest.stop_command`;
+        zero once at rest), in ``state``."""
+        elapsed = self.ts if time is None or self._sent is None else time - self._sent
+        w = stop_command(self._last_command, self._stop_rate, elapsed, self.ts)
+        self._state, self._last_command, self._ramping = state, w, False
+        return self._command(w, state, message=message)
+
+    def _command(self, w: FloatArray, state: TrackerState, *fields: object,
+                 **named: object) -> TrackerCommand:
+        r, h = self.robot.wheel_radius, self.robot.track_width
+        return TrackerCommand(w, 0.5 * r * float(w[0] + w[1]), r * float(w[1] - w[0]) / h,
+                              state, *fields, **named)  # type: ignore[arg-type]
+
+    def emergency_stop(self, message: str = "emergency stop") -> TrackerCommand:
+        """The immediate zero command, past the stop ramp and its acceleration limit: the
+        tracked and the pending path are dropped (state EMERGENCY_STOP until a path is
+        adopted). Every other stop is the ramp (:mod:`rlmpc.ros.rest`)."""
+        self._active = self._pending = None
+        self._state, self._last_command = TrackerState.EMERGENCY_STOP, np.zeros(2)
+        return TrackerCommand(np.zeros(2), 0.0, 0.0, self._state, message=str(message))
 
     def check_stamp(self, time: object, now: float | None = None) -> float:
         """``time`` as an odometry stamp (s) the tracker would act on, given the clock
@@ -531,16 +502,15 @@ class PathTracker:
             self._pending = None
             adopted = self.adopt(pending, q, time)
             if self._active is not pending and self._active is None:
-                return self._answer(self._zero(TrackerState.NO_PATH, adopted), time)
+                return self._answer(self._zero(TrackerState.NO_PATH, adopted, time), time)
         active = self._active
         if active is None:
             if pending is not None:
                 return self._answer(self._zero(TrackerState.WAITING,
-                                               "a timed path starts later"), time)
-            state = (TrackerState.PATH_COMPLETE if self._state is TrackerState.PATH_COMPLETE
-                     else TrackerState.NO_PATH)
-            return self._answer(self._zero(state, "" if state is TrackerState.PATH_COMPLETE
-                                           else "no path yet"), time)
+                                               "a timed path starts later", time), time)
+            state = (self._state if self._state in _STOPPED else TrackerState.NO_PATH)
+            return self._answer(self._zero(state, "" if state in _STOPPED
+                                           else "no path yet", time), time)
         controller, trajectory = active.controller, active.trajectory
         sample = round((time - self._origin) / self.ts)
         if sample < self._next:
@@ -548,12 +518,24 @@ class PathTracker:
         if sample >= trajectory.steps:
             self._active = None
             return self._answer(self._zero(TrackerState.PATH_COMPLETE,
-                                           f"path ended after {trajectory.steps} samples"),
-                                time)
+                                           f"path ended after {trajectory.steps} samples",
+                                           time), time)
         dropped = sample - self._next
-        if self._anchor or dropped or self._state is not TrackerState.TRACKING:
-            self._reset(controller, trajectory, q, sample)  # re-anchor on the clock
-            self._anchor = False
+        first, last = (0, trajectory.steps) if active.tube is None else active.tube
+        if not first <= sample < last:  # a ramp sample: its feedforward, guarded
+            w, clipped = guarded(self.robot.wheel_speeds(trajectory.speeds[sample],
+                                                         trajectory.turn_rates[sample]),
+                                 self._last_command, self.problem.wheel_speed_bounds,
+                                 self.problem.wheel_step_limit)
+            self._last_command, self._ramping, self._next = w, True, sample + 1
+            self._state = TrackerState.TRACKING
+            return self._answer(self._command(
+                w, TrackerState.TRACKING, sample, dropped=dropped, message=adopted + (
+                    " (clipped)" if clipped else ""), mode="ramp"), time)
+        if (self._anchor or dropped or self._ramping
+                or self._state is not TrackerState.TRACKING):
+            self._reset(controller, trajectory, q, sample, first)  # re-anchor on the clock
+            self._anchor = self._ramping = False
         error = tracking_error(q, trajectory.poses[sample])
         deviation = tube = None
         if controller.robust:
@@ -565,14 +547,13 @@ class PathTracker:
         self._last_command = w.copy()
         self._state = TrackerState.TRACKING
         self._next = sample + 1
-        r, h = self.robot.wheel_radius, self.robot.track_width
-        return self._answer(TrackerCommand(
-            w, 0.5 * r * float(w[0] + w[1]), r * float(w[1] - w[0]) / h, TrackerState.TRACKING,
-            sample, step, deviation, tube, None if estimate is None else np.array(estimate),
-            dropped, adopted), time)
+        return self._answer(self._command(
+            w, TrackerState.TRACKING, sample, step, deviation, tube,
+            None if estimate is None else np.array(estimate), dropped, adopted,
+            mode="tube"), time)
 
     def _answer(self, command: TrackerCommand, time: float) -> TrackerCommand:
-        self._served = time
+        self._served = self._sent = time
         return command
 
     def stale(self, now: float, odometry_time: float | None = None) -> TrackerCommand | None:
@@ -604,11 +585,14 @@ class PathTracker:
         else:
             age = f"odometry is {now - last:.3f} s old"
         if self._active is None and self._pending is None:
-            state = (TrackerState.PATH_COMPLETE if self._state is TrackerState.PATH_COMPLETE
-                     else TrackerState.NO_PATH)
-            return self._zero(state, f"{age}; no path to track")
-        return self._zero(TrackerState.STALE_ODOMETRY,
-                          f"{age} (more than {STALE_SAMPLES} samples): stopped")
+            state = self._state if self._state in _STOPPED else TrackerState.NO_PATH
+            return self._sent_at(self._zero(state, f"{age}; no path to track", now), now)
+        return self._sent_at(self._zero(TrackerState.STALE_ODOMETRY, f"{age} (more than "
+                                        f"{STALE_SAMPLES} samples): stopping", now), now)
+
+    def _sent_at(self, command: TrackerCommand, time: float) -> TrackerCommand:
+        self._sent = time
+        return command
 
 
 def _check_prepared(prepared: object) -> None:

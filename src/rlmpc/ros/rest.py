@@ -1,0 +1,102 @@
+"""From rest to rest: the ramp samples of a path, the ramp mode's command and the stop ramp.
+
+**Modes of a tracked path.** The tube is designed over a speed envelope with
+``v_r >= v_low > 0``: at ``v_r = 0`` the linearised error dynamics lose ``e_y``
+controllability, so no tube can be certified there. A path timed from or to rest
+(:func:`~rlmpc.model.profile.ramp_points`) therefore has
+
+- **ramp samples** k < k_0 and k >= k_1 (its start and end ramps, ``v_r(k) < v_low``): the
+  *ramp mode* sends the ramp's feedforward ``w_ff(k)`` through the command guard
+  (:func:`guarded`): each wheel within ``[w_min, w_max]`` and within ``Ts a_max`` of the
+  command sent last. It has no feedback and **no tube certificate**; the wheel and
+  acceleration limits hold;
+- **tube samples** k_0 <= k < k_1 (in the envelope): the *tube mode*, the scenario's
+  controller on the sub-path k_0..k_1. Entering it the controller is reset from the
+  measured error (``e_bar = e``, so ``e - e_bar = 0`` lies in Z) and from the command sent
+  last, so on the error model with d in D its tube certificate holds from k_0 on, as for
+  any run started at e(k_0), and the guard keeps the switch within ``Ts a_max``.
+
+**The stop ramp** (:func:`stop_command`). The stop at the end of a path and the watchdog's
+stop on stale odometry bring the last command to rest by scaling both wheels together (the
+robot slows along its arc instead of swerving), each wheel moving by at most
+``a Delta t`` with ``Delta t = min(Ts, time since the command sent last)``: with a wheel
+acceleration limit ``a = a_max`` (so at most ``Ts a_max`` a sample), without one the
+profile's path acceleration as a wheel rate, ``a = max_acceleration / (r (1 - i))``
+(:func:`stop_rate`). The emergency stop (``PathTracker.emergency_stop``) is the only
+immediate zero.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._checks import FloatArray
+from ..affine import limit_command
+from ..model.profile import SpeedLimits, ramp_points
+from ..model.reference import SpeedEnvelope
+from ..model.trajectory import Trajectory
+
+__all__ = ["guarded", "stop_command", "stop_rate", "sub_trajectory", "tube_samples"]
+
+_TOLERANCE = 1e-9  # rad/s: a guard move larger than this counts as clipping
+
+
+def stop_rate(limits: SpeedLimits, step_limit: FloatArray | None, ts: float) -> float:
+    """The stop ramp's wheel deceleration, rad/s^2 (module docstring): ``a_max`` from the
+    problem's per-sample step limit ``Ts a_max`` when there is one, else the profile's
+    ``max_acceleration`` over the smallest rolling radius ``r (1 - max i)``."""
+    if step_limit is not None:
+        return float(np.min(step_limit)) / ts
+    robot = limits.robot
+    return limits.max_acceleration / (robot.wheel_radius * (1.0 - float(np.max(
+        robot.nominal_slip))))
+
+
+def stop_command(previous: FloatArray, rate: float, elapsed: float, ts: float) -> FloatArray:
+    """The next command of the stop ramp from ``previous`` (rad/s): both wheels scaled by
+    ``max(0, 1 - rate dt / max|w|)``, ``dt = min(Ts, elapsed)``, and ``dt = Ts`` for an
+    ``elapsed`` below 0 (a clock that went back: the time is unknown, the stop goes on);
+    zero once within reach. Invariant: ``|w_new - w| <= rate dt`` per wheel and w_new has
+    w's signs."""
+    previous = np.asarray(previous, dtype=np.float64)
+    largest = float(np.max(np.abs(previous)))
+    elapsed = float(elapsed)
+    reach = rate * (ts if elapsed < 0.0 else min(ts, elapsed))
+    if largest <= reach:
+        return np.zeros(2)
+    return previous * (1.0 - reach / largest)
+
+
+def guarded(command: FloatArray, previous: FloatArray, bounds: tuple[float, float],
+            step_limit: FloatArray | None) -> tuple[FloatArray, bool]:
+    """``command`` through the command guard: clipped into ``bounds`` and, with a step
+    limit, into ``previous +- step_limit``; (the guarded command, whether it moved)."""
+    out = np.array(command, dtype=np.float64)
+    low, high = bounds
+    step = np.full(2, np.inf) if step_limit is None else np.asarray(step_limit, np.float64)
+    last = np.array(previous, dtype=np.float64)
+    moved = limit_command(out, np.full(2, float(low)), np.full(2, float(high)), last, step,
+                          _TOLERANCE)
+    return out, moved > 0
+
+
+def tube_samples(trajectory: Trajectory, envelope: SpeedEnvelope) -> tuple[int, int] | None:
+    """(k_0, k_1): the trajectory's tube samples are k_0 <= k < k_1, the samples before and
+    after are its start and end ramps (v_r below the envelope's v_low); None when every
+    sample is a ramp sample (a path too short to reach v_low)."""
+    ramp = ramp_points(trajectory.speeds, envelope.speed[0])
+    inside = np.flatnonzero(~ramp)
+    if not inside.size:
+        return None
+    return int(inside[0]), int(inside[-1]) + 1
+
+
+def sub_trajectory(trajectory: Trajectory, first: int, last: int) -> Trajectory:
+    """Samples first..last-1 of ``trajectory`` as a trajectory of their own (its poses are
+    the same arcs: sample j of it is sample first + j)."""
+    return Trajectory(ts=trajectory.ts, start=trajectory.poses[first],
+                      speeds=trajectory.speeds[first:last],
+                      turn_rates=trajectory.turn_rates[first:last],
+                      closed=bool(trajectory.closed and first == 0
+                                  and last == trajectory.steps),
+                      name=trajectory.name)
