@@ -14,6 +14,7 @@ import pytest
 import rlmpc
 from rlmpc.cli import main
 from rlmpc.errors import CampaignError, DependencyError, ParameterError
+from rlmpc.studies import build
 from rlmpc.studies.campaign import run_campaign, run_chunk
 from rlmpc.studies.campaign_rows import TIMING_COLUMNS
 from rlmpc.studies.campaign_spec import CampaignSpec, run_seed
@@ -33,8 +34,8 @@ def test_rows_equal_the_experiment_with_the_run_seed(plant: str, spread: float) 
     spec = CampaignSpec(scenario, runs=3, controllers=("robust_lmpc", "lmpc"), seed=7)
     rows = run_chunk(spec.chunks()[0])["rows"]
     for run in range(3):
-        config = replace(scenario.experiment_config(), seed=run_seed(7, run))
-        experiment = rlmpc.run_experiment(config, scenario.problem())
+        config = replace(build.experiment_config(scenario), seed=run_seed(7, run))
+        experiment = rlmpc.run_experiment(config, build.problem(scenario))
         for name in ("robust_lmpc", "lmpc"):
             row = next(r for r in rows if r["run"] == run and r["controller"] == name)
             result = experiment.results[name]

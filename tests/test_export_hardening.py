@@ -42,7 +42,7 @@ from rlmpc.errors import ParameterError
 from rlmpc.export import checks, codegen
 from rlmpc.export.codegen import export_controller
 from rlmpc.export.design import scenario_controller
-from rlmpc.studies import experiment
+from rlmpc.studies import build, experiment
 from rlmpc.studies.scenario import load_scenario
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -154,8 +154,8 @@ def _run_controller(scenario, monkeypatch: pytest.MonkeyPatch):  # type: ignore[
 
     with monkeypatch.context() as patch:
         patch.setattr(experiment, "build_controller", only_robust)
-        controllers, _, _ = experiment._controllers(scenario.problem(),
-                                                    scenario.experiment_config())
+        controllers, _, _ = experiment._controllers(build.problem(scenario),
+                                                    build.experiment_config(scenario))
     return controllers["robust_lmpc"]
 
 

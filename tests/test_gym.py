@@ -27,6 +27,7 @@ from rlmpc import (
     simulate,
 )
 from rlmpc.gym import ControllerPolicy, SlipRobotEnv, evaluate
+from rlmpc.studies import build
 from rlmpc.studies.campaign_spec import initial_error, run_seed
 from rlmpc.studies.experiment import build_controller, draw_realisation, make_plant
 
@@ -118,7 +119,7 @@ def test_a_vector_environment_batches_the_episodes():
     observations, infos = envs.reset(seed=0)
     assert observations.shape == (2, 5) and infos["realisation_seed"].dtype == np.uint64
     ended = np.zeros(2, dtype=bool)
-    for _ in range(PAPER.run_steps() + 1):  # a finished episode resets on the next step
+    for _ in range(build.run_steps(PAPER) + 1):  # a finished episode resets on the next step
         observations, rewards, terminated, truncated, infos = envs.step(np.zeros((2, 2)))
         ended |= terminated | truncated
     assert ended.all() and np.all(np.isfinite(rewards)) and observations.shape == (2, 5)
@@ -262,12 +263,12 @@ def test_robust_lmpcs_return_is_its_simulated_cost_and_beats_the_feedforward(pap
     zero = evaluate(paper_env, _zero, seeds)
     lmpc = evaluate(paper_env, ControllerPolicy(build_controller("lmpc", problem, config)), seeds)
     assert not robust.terminated.any()
-    assert np.all(robust.lengths == PAPER.run_steps())
+    assert np.all(robust.lengths == build.run_steps(PAPER))
     for seed, episode_return in zip(seeds, robust.returns, strict=True):
         _, info = paper_env.reset(seed=seed)
         s = info["realisation_seed"]
         plant = make_plant(config, problem, draw_realisation(config, problem, s), s)
-        run = simulate(controller, plant, problem, info["true_error"], PAPER.run_steps())
+        run = simulate(controller, plant, problem, info["true_error"], build.run_steps(PAPER))
         e, u = run.error[:-1], run.feedback
         cost = np.einsum("ki,ij,kj->", e, problem.q, e) + np.einsum("ki,ij,kj->", u, problem.r, u)
         assert episode_return == pytest.approx(-cost, rel=1e-9)

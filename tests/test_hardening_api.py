@@ -46,6 +46,7 @@ from rlmpc.sets.remainder import (
 from rlmpc.sets.robust_terminal import robust_admissible_set
 from rlmpc.sets.terminal import invariant_feasible_set, maximal_admissible_set
 from rlmpc.sets.zonotope import Zonotope
+from rlmpc.studies import build
 from rlmpc.studies.scenario import load_scenario
 
 NAN, INF = math.nan, math.inf
@@ -78,12 +79,12 @@ def circle() -> SimpleNamespace:
 @pytest.fixture(scope="module")
 def eight() -> SimpleNamespace:
     scenario = load_scenario(EXAMPLES / "certified_nonlinear_eight.toml")
-    problem = scenario.problem()
+    problem = build.problem(scenario)
     reference = problem.model.reference
     envelope = SpeedEnvelope.of(reference, reference.steps + scenario.horizon)
     return SimpleNamespace(problem=problem, envelope=envelope,
                            lqr=centre_regulator(problem, envelope),
-                           region=scenario.experiment_config().region())
+                           region=build.experiment_config(scenario).region())
 
 
 @pytest.fixture

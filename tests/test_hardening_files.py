@@ -23,7 +23,7 @@ import rlmpc.studies.experiment as experiment_module
 from rlmpc import files
 from rlmpc.cli import main
 from rlmpc.errors import OutputPathError
-from rlmpc.studies import store
+from rlmpc.studies import build, store
 from rlmpc.studies.scenario import load_scenario, paper_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -243,10 +243,10 @@ def test_the_paper_circle_is_recognised_by_its_reference() -> None:
     from rlmpc.studies.report import _reference_summary
 
     eight = load_scenario(ROOT / "examples" / "figure_eight_linear.toml")
-    assert _reference_summary(paper_scenario().problem())["paper_circle"] is True
-    assert _reference_summary(eight.problem())["paper_circle"] is False
-    assert CircleReference() == paper_scenario().problem().model.reference
-    shifted = replace(paper_scenario().problem().model.reference, phase=0.1)
+    assert _reference_summary(build.problem(paper_scenario()))["paper_circle"] is True
+    assert _reference_summary(build.problem(eight))["paper_circle"] is False
+    assert CircleReference() == build.problem(paper_scenario()).model.reference
+    shifted = replace(build.problem(paper_scenario()).model.reference, phase=0.1)
     assert shifted != CircleReference()
 
 

@@ -22,10 +22,11 @@ from rlmpc.errors import ParameterError, PathError, ScenarioError
 from rlmpc.model import path_files as trajectory_module
 from rlmpc.model.path_files import trajectory_from_csv
 from rlmpc.model.trajectory import Trajectory
+from rlmpc.studies import build
 from rlmpc.studies.campaign_spec import CampaignSpec
 from rlmpc.studies.scenario import Scenario, load_scenario
 
-LIMITS = Scenario().speed_limits()
+LIMITS = build.speed_limits(Scenario())
 TS = 0.2
 POSIX = pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="FIFOs and symlinks need POSIX")
 
@@ -282,7 +283,7 @@ def test_eight_laps_fit_every_controller_now_that_windows_are_condensed_at_the_s
     """8 laps (2,400 samples) once needed 14 kB per window and QP for standard MPC; a
     controller now holds a few numbers per sample and one window per QP."""
     scenario = Scenario(reference_kind="figure_eight", laps=8)
-    samples = scenario.reference().steps
+    samples = build.reference(scenario).steps
     for variables in (sum(scenario.orders), len(scenario.orders) * scenario.horizon):
         need = limits.trajectory_bytes(samples, scenario.horizon, variables,
                                        len(scenario.orders))
@@ -297,7 +298,7 @@ def test_a_campaign_is_sized_for_its_controllers(tmp_path: Path,
     path = tmp_path / "eight.toml"
     path.write_text(EIGHT_LAPS)
     scenario = load_scenario(path)
-    samples = scenario.reference().steps
+    samples = build.reference(scenario).steps
     laguerre = limits.trajectory_bytes(samples, scenario.horizon, sum(scenario.orders), 2)
     mpc = limits.trajectory_bytes(samples, scenario.horizon, 2 * scenario.horizon, 2)
     assert laguerre < mpc
@@ -322,7 +323,7 @@ def test_the_check_covers_the_grid_horizons(tmp_path: Path,
     path.write_text(EIGHT_LAPS.replace("laps = 8", "laps = 4")
                     + "[campaign.grid]\nhorizon = [5, 15, 30]\n")
     scenario = load_scenario(path)
-    samples = scenario.reference().steps
+    samples = build.reference(scenario).steps
     need = {h: limits.trajectory_bytes(samples, h, 2 * h, 2) for h in (15, 30)}
     assert limits.trajectory_bytes(samples, 30, 4, 2) < need[15] < need[30]
     monkeypatch.setattr(limits, "MAX_MATRIX_BYTES", (need[15] + need[30]) // 2)
@@ -344,7 +345,7 @@ def test_a_file_no_controller_can_run_is_refused_at_load(tmp_path: Path,
 
 def _bound_between_laguerre_and_mpc(monkeypatch: pytest.MonkeyPatch) -> None:
     """A memory bound that 8 laps fit for the Laguerre controllers and not for standard MPC."""
-    samples = Scenario(reference_kind="figure_eight", laps=8).reference().steps
+    samples = build.reference(Scenario(reference_kind="figure_eight", laps=8)).steps
     laguerre = limits.trajectory_bytes(samples, 15, 4, 2)
     mpc = limits.trajectory_bytes(samples, 15, 30, 2)
     monkeypatch.setattr(limits, "MAX_MATRIX_BYTES", (laguerre + mpc) // 2)
@@ -372,8 +373,8 @@ def test_a_scenario_built_in_code_says_so(monkeypatch: pytest.MonkeyPatch) -> No
     _bound_between_laguerre_and_mpc(monkeypatch)
     scenario = Scenario(reference_kind="figure_eight", laps=8)
     with pytest.raises(ParameterError, match=r"^the scenario: .*standard MPC"):
-        scenario.check_sizes(("mpc",))
-    scenario.check_sizes(("lmpc", "robust_lmpc"))
+        build.check_sizes(scenario, ("mpc",))
+    build.check_sizes(scenario, ("lmpc", "robust_lmpc"))
 
 
 if __name__ == "__main__":  # pragma: no cover

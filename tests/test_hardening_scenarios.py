@@ -12,6 +12,7 @@ import pytest
 
 from rlmpc import limits
 from rlmpc.errors import ParameterError, ScenarioError
+from rlmpc.studies import build
 from rlmpc.studies.experiment import ExperimentConfig, design_certified_tube
 from rlmpc.studies.messages import ScenarioRuleError
 from rlmpc.studies.scenario import Scenario, load_scenario, to_toml
@@ -148,7 +149,7 @@ def test_a_linear_scenario_round_trips_without_a_region(tmp_path: Path) -> None:
 
 def test_the_circle_nonlinear_tube_is_designed_for_the_files_epsilon() -> None:
     scenario = load_scenario(CERTIFIED)
-    problem = scenario.problem()
+    problem = build.problem(scenario)
     tubes = {epsilon: design_certified_tube(
         problem, ExperimentConfig(**{**_config(scenario), "epsilon": epsilon}))
         for epsilon in (1e-5, 1e-3)}
@@ -160,7 +161,7 @@ def test_the_circle_nonlinear_tube_is_designed_for_the_files_epsilon() -> None:
 
 
 def _config(scenario: Scenario) -> dict[str, object]:
-    config = scenario.experiment_config()
+    config = build.experiment_config(scenario)
     return {name: getattr(config, name) for name in config.__dataclass_fields__}
 
 

@@ -26,6 +26,7 @@ from rlmpc.model.reference import SpeedEnvelope
 from rlmpc.sets import mrpi as mrpi_module
 from rlmpc.sets import zonotope as zonotope_module
 from rlmpc.sets.zonotope import Zonotope
+from rlmpc.studies import build
 from rlmpc.studies.experiment import build_controller
 from rlmpc.studies.scenario import load_scenario, paper_scenario
 
@@ -36,7 +37,7 @@ TOLERANCE = 1e-9
 
 def _figure_eight(disturbance: Zonotope) -> tuple[TrackingProblem, SpeedEnvelope, int, float]:
     scenario = load_scenario(EXAMPLES / "figure_eight_linear.toml")
-    problem = replace(scenario.problem(), disturbance=disturbance)
+    problem = replace(build.problem(scenario), disturbance=disturbance)
     reference = problem.model.reference
     envelope = problem.envelope or SpeedEnvelope.of(reference, reference.steps
                                                     + scenario.horizon)
@@ -224,7 +225,7 @@ def test_a_degenerate_scenario_is_refused_before_its_tube_set_is_built(
 
     monkeypatch.setattr(mrpi_module, "Zonotope", counted)
     with pytest.raises(SetComputationError) as caught:
-        build_controller("robust_lmpc", scenario.problem(), scenario.experiment_config())
+        build_controller("robust_lmpc", build.problem(scenario), build.experiment_config(scenario))
     message = str(caught.value)
     assert "\n" not in message and len(message) <= 600, message
     for part in ("2,817 generators", "s = 939", "MAX_ZONOTOPE_GENERATORS", "179 GB"):
@@ -266,7 +267,7 @@ def test_a_facet_form_past_the_memory_limit_is_refused_before_enumeration(
 
 def test_the_finest_epsilon_still_builds_the_papers_tube() -> None:
     scenario = replace(paper_scenario(), epsilon=limits.MIN_EPSILON)
-    controller = build_controller("robust_lmpc", scenario.problem(),
-                                  scenario.experiment_config())
+    controller = build_controller("robust_lmpc", build.problem(scenario),
+                                  build.experiment_config(scenario))
     assert controller.tube.z.order <= limits.MAX_ZONOTOPE_GENERATORS
     assert controller.tube.check.invariant

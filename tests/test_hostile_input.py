@@ -43,6 +43,7 @@ from rlmpc.cli import main
 from rlmpc.errors import PathError
 from rlmpc.model.path_files import trajectory_from_csv
 from rlmpc.model.trajectory import Trajectory
+from rlmpc.studies import build
 from rlmpc.studies.scenario import GRID_KEYS, Scenario
 
 MAX_MESSAGE = 600  # characters of a message, beside the file's name
@@ -172,12 +173,12 @@ def test_huge_integers(tmp_path: Path, name: str, text: str, parts: list[str]) -
 
 
 def test_huge_integers_in_the_api() -> None:
-    for build in (lambda: LaguerreBasis(horizon=10**5000), lambda: LaguerreBasis(10**400),
-                  lambda: ExperimentConfig(steps=-10**5000),
-                  lambda: ExperimentConfig(horizon=10**400), lambda: ExperimentConfig(steps=10**400),
-                  lambda: LaguerreBasis(orders=(2, 10**400))):
+    for make in (lambda: LaguerreBasis(horizon=10**5000), lambda: LaguerreBasis(10**400),
+                 lambda: ExperimentConfig(steps=-10**5000),
+                 lambda: ExperimentConfig(horizon=10**400), lambda: ExperimentConfig(steps=10**400),
+                 lambda: LaguerreBasis(orders=(2, 10**400))):
         with pytest.raises(ParameterError) as caught:
-            build()
+            make()
         _one_line(str(caught.value))
         assert "digits" in str(caught.value)
 
@@ -289,7 +290,7 @@ def _grid_file(tmp_path: Path, lengths: dict[str, int]) -> Path:
 def test_grid_bomb_is_refused_from_the_lengths(tmp_path: Path, nothing_is_built: None,
                                                monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(Scenario, "grid_points", lambda self: pytest.fail("listed the points"))
-    monkeypatch.setattr(Scenario, "problem", lambda self: pytest.fail("built a problem"))
+    monkeypatch.setattr(build, "problem", lambda scenario: pytest.fail("built a problem"))
     path = _grid_file(tmp_path, dict.fromkeys(_BOMB_KEYS, 40))
     assert path.stat().st_size < 1600
     _file_error(path, "campaign.grid", "2,560,000 points", "at most 1,000")
@@ -306,16 +307,16 @@ def test_grid_check_builds_one_scenario_per_axis_value(tmp_path: Path,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     """The check is the sum of the axis lengths, not their product (10 x 10 x 10 here)."""
     built = {"problem": 0, "config": 0}
-    problem, config = Scenario.problem, Scenario.experiment_config
+    problem, config = build.problem, build.experiment_config
 
-    def count(name: str, method: Any) -> Any:
-        def counted(self: Scenario) -> Any:
+    def count(name: str, function: Any) -> Any:
+        def counted(scenario: Scenario) -> Any:
             built[name] += 1
-            return method(self)
+            return function(scenario)
         return counted
 
-    monkeypatch.setattr(Scenario, "problem", count("problem", problem))
-    monkeypatch.setattr(Scenario, "experiment_config", count("config", config))
+    monkeypatch.setattr(build, "problem", count("problem", problem))
+    monkeypatch.setattr(build, "experiment_config", count("config", config))
     scenario = load_scenario(_grid_file(tmp_path, {"slip_spread": 10, "pole": 10,
                                                    "horizon": 10}))
     assert len(scenario.grid_points()) == 1000
@@ -603,7 +604,7 @@ def test_yaml_tags_execute_nothing(tmp_path: Path) -> None:
 
 
 FUZZ_EXAMPLES = int(os.environ.get("RLMPC_FUZZ_EXAMPLES", "150"))
-_PATH_LIMITS = Scenario().speed_limits()
+_PATH_LIMITS = build.speed_limits(Scenario())
 _SCHEMA_KEYS = {section: list(table) for section, table in Scenario().as_dict().items()}
 _SCHEMA_KEYS["campaign"] = ["seed", "initial_error_low", "initial_error_high", "grid"]
 _SCHEMA_KEYS.setdefault("campaign.grid", list(GRID_KEYS))

@@ -16,6 +16,7 @@ from rlmpc.sets.remainder import (
     remainder_bound,
 )
 from rlmpc.sets.zonotope import Zonotope
+from rlmpc.studies import build
 from rlmpc.studies.scenario import load_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -23,7 +24,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 def _eight():
     """examples/figure_eight.toml (Euler, the paper's weights)."""
-    return load_scenario(EXAMPLES / "figure_eight.toml").at({}).problem()
+    return build.problem(load_scenario(EXAMPLES / "figure_eight.toml").at({}))
 
 
 def test_point_envelope_matches_the_circle_bound():
@@ -105,7 +106,7 @@ def test_default_eight_refuses_with_one_line():
 def test_slow_eight_is_certified_on_the_robot():
     """examples/certified_nonlinear_eight.toml: the fixed point exists and holds everywhere."""
     scenario = load_scenario(EXAMPLES / "certified_nonlinear_eight.toml").at({})
-    problem = scenario.problem()
+    problem = build.problem(scenario)
     model = problem.model
     envelope = SpeedEnvelope.of(model.reference, model.reference.steps + scenario.horizon)
     lqr = centre_regulator(problem, envelope)

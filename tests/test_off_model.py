@@ -35,6 +35,7 @@ from rlmpc.errors import ControllerStateError
 from rlmpc.model.estimation import SlipEstimator, body_velocity_from_poses
 from rlmpc.model.plant import NoisyMeasurement, PlantSpec, SlipEvent, slip_schedule
 from rlmpc.model.robot import arc_step
+from rlmpc.studies import build
 
 PAPER_E0 = np.array([-0.10, -0.20, -0.20])
 STEPS = 160
@@ -389,10 +390,10 @@ def test_estimation_removes_the_offset_when_the_robot_does_not_slip() -> None:
     """Model says 0.15, the robot does not slip: without estimation a steady offset of
     centimetres; with it, below 0.5 cm (and 0.005 rad) by the end of one lap."""
     slips = _slips(0.0)
-    for build in (RobustLMPC, LMPC):
-        plain = _run(build(PROBLEM), slips)
+    for make in (RobustLMPC, LMPC):
+        plain = _run(make(PROBLEM), slips)
         assert abs(plain.error[-1, 0]) > 0.03
-        adaptive = SlipAdaptiveController(PROBLEM, build)
+        adaptive = SlipAdaptiveController(PROBLEM, make)
         result = _run(adaptive, slips)
         assert np.all(np.abs(result.error[-1, :2]) < 0.005)
         assert abs(result.error[-1, 2]) < 0.005
@@ -476,20 +477,20 @@ def test_scenario_tables_for_the_plant_estimation_and_limits(tmp_path) -> None: 
         "[[plant.slip_events]]\nstart = 2.0\nend = 4.0\nslip = [0.3, 0.3]\n"
         "[estimation]\nslip = true\nforgetting = 0.85\n")
     scenario = rlmpc.load_scenario(path)
-    spec = scenario.plant_spec()
+    spec = build.plant_spec(scenario)
     assert spec.slip == (0.0, 0.05) and spec.actuator_lag == 0.05
     assert spec.slip_events == (SlipEvent(2.0, 4.0, (0.3, 0.3)),)
-    assert scenario.problem().wheel_acceleration_limit == 30.0
-    config = scenario.experiment_config()
+    assert build.problem(scenario).wheel_acceleration_limit == 30.0
+    config = build.experiment_config(scenario)
     assert config.estimate_slip and config.forgetting == 0.85
     # the file written back reads back to the same scenario
     again = tmp_path / "again.toml"
     again.write_text(rlmpc.studies.scenario.to_toml(scenario))
     assert rlmpc.load_scenario(again) == scenario
-    result = rlmpc.run_experiment(config, scenario.problem())
+    result = rlmpc.run_experiment(config, build.problem(scenario))
     for name, run in result.results.items():
         assert run.max_wheel_speed <= 20.0, name
-        w = np.vstack([scenario.problem().model.feedforward, run.wheel_speeds])
+        w = np.vstack([build.problem(scenario).model.feedforward, run.wheel_speeds])
         assert np.all(np.abs(np.diff(w, axis=0)) <= 30.0 * 0.2 + 1e-9), name
         assert run.slip_estimate is not None and run.plant_slip is not None
 
@@ -518,7 +519,7 @@ def test_mujoco_line_alone_runs_in_an_experiment_and_a_campaign(tmp_path) -> Non
     path = tmp_path / "mj.toml"
     path.write_text("[run]\nplant = \"mujoco\"\nsteps = 30\n")
     scenario = rlmpc.load_scenario(path)
-    result = rlmpc.run_experiment(scenario.experiment_config(), scenario.problem())
+    result = rlmpc.run_experiment(build.experiment_config(scenario), build.problem(scenario))
     for name, run in result.results.items():
         assert run.plant_slip is not None and run.plant_slip.shape == (30, 2), name
         # a grippy floor: the wheels roll (MPC's first jump of 11 rad/s spins one briefly)

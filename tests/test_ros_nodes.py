@@ -23,6 +23,7 @@ from rlmpc.ros.messages import (
     time_message,
 )
 from rlmpc.ros.tracker import PathRejected
+from rlmpc.studies import build
 from rlmpc.studies.scenario import load_scenario
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -179,7 +180,7 @@ def test_simulated_robot_turns_cmd_vel_into_the_same_wheel_speeds_and_refuses_ba
         start = sim.poses[-1].copy()
         sim.tick()
         # one exact arc of the slipping robot at the held command
-        robot = scenario.robot()
+        robot = build.robot(scenario)
         expected = robot.step(start, wheels, scenario.ts, sim.plant.slip_record[-1])
         np.testing.assert_allclose(sim.poses[-1], expected, atol=1e-12)
         assert sim.dropped == [False]  # the twist answered the first odometry

@@ -21,6 +21,7 @@ from rlmpc.ros.tracker import (
     PathTracker,
     TrackerState,
 )
+from rlmpc.studies import build
 from rlmpc.studies.experiment import build_controller, draw_realisation, make_plant
 from rlmpc.studies.scenario import load_scenario
 
@@ -159,8 +160,8 @@ def test_a_timed_path_waits_for_its_start_then_matches_a_direct_loop(eight, lap)
 
     # the same plant realisation, closed around a controller of its own
     config = tracker.config
-    controller = build_controller("robust_lmpc", eight.problem_on(prepared.trajectory,
-                                                                   tracker.envelope), config)
+    controller = build_controller("robust_lmpc", build.problem_on(eight, prepared.trajectory,
+                                                                  tracker.envelope), config)
     assert controller is not prepared.controller
     direct = _Robot(tracker)
     np.testing.assert_array_equal(direct.pose, start_pose)
@@ -476,7 +477,7 @@ def test_bad_odometry_raises_a_parameter_error(eight, pose, time):
 
 
 def test_a_tracker_needs_a_scenario_and_a_known_controller(eight):
-    for scenario in (str(EXAMPLES / "figure_eight.toml"), None, eight.problem):
+    for scenario in (str(EXAMPLES / "figure_eight.toml"), None, build.problem(eight)):
         with pytest.raises(ParameterError) as refused:
             PathTracker(scenario)
         assert "Scenario" in _one_line(refused)

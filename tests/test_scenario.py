@@ -12,6 +12,7 @@ import yaml
 import rlmpc
 from rlmpc.cli import main
 from rlmpc.errors import ParameterError, ScenarioError
+from rlmpc.studies import build
 from rlmpc.studies.scenario import Scenario, load_scenario, paper_scenario, to_toml
 
 PAPER_FILE = Path(rlmpc.__file__).parent / "scenarios" / "paper.toml"
@@ -49,21 +50,23 @@ def _same_controller(a: rlmpc.RobustLMPC | rlmpc.LMPC, b: rlmpc.RobustLMPC | rlm
 def test_paper_file_gives_the_built_in_controllers(discretisation: str) -> None:
     scenario = replace(paper_scenario(), discretisation=discretisation)
     built_in = rlmpc.paper_problem(discretisation)  # type: ignore[arg-type]
-    robust = rlmpc.RobustLMPC(scenario.problem(), scenario.basis(), epsilon=scenario.epsilon)
+    problem, basis = build.problem(scenario), build.basis(scenario)
+    robust = rlmpc.RobustLMPC(problem, basis, epsilon=scenario.epsilon)
     reference = rlmpc.RobustLMPC(built_in)
     _same_controller(robust, reference)
     assert np.array_equal(robust.tube.z.halfwidths(), reference.tube.z.halfwidths())
     for name in ("error_lower", "error_upper", "feedback_lower", "feedback_upper"):
         assert np.array_equal(getattr(robust.tube, name), getattr(reference.tube, name)), name
-    _same_controller(rlmpc.LMPC(scenario.problem(), scenario.basis()), rlmpc.LMPC(built_in))
-    assert scenario.experiment_config() == rlmpc.ExperimentConfig(discretisation=discretisation)
+    _same_controller(rlmpc.LMPC(build.problem(scenario), basis), rlmpc.LMPC(built_in))
+    config = build.experiment_config(scenario)
+    assert config == rlmpc.ExperimentConfig(discretisation=discretisation)
 
 
 def test_slip_disturbance_set_from_the_file() -> None:
     scenario = replace(paper_scenario(), disturbance_set="slip", slip_spread=0.03)
     expected = rlmpc.slip_disturbance_set(rlmpc.paper_problem().model, [0.03, 0.03],
                                           (-20.0, 20.0))
-    assert np.array_equal(scenario.problem().disturbance.generators, expected.generators)
+    assert np.array_equal(build.problem(scenario).disturbance.generators, expected.generators)
 
 
 def _error(tmp_path: Path, name: str, text: str) -> str:
@@ -143,7 +146,7 @@ def test_bad_file_names_key_value_and_range(tmp_path: Path, kind: str, name: str
     if p.suffix in (".toml", ".yaml", ".yml")), ids=lambda p: p.name)
 def test_example_files_load(path: Path) -> None:
     scenario = load_scenario(path)
-    assert scenario.grid_points() and scenario.at(scenario.grid_points()[0]).problem()
+    assert scenario.grid_points() and build.problem(scenario.at(scenario.grid_points()[0]))
 
 
 def test_missing_file(tmp_path: Path) -> None:

@@ -13,6 +13,7 @@ from rlmpc.cli import main
 from rlmpc.errors import ScenarioError
 from rlmpc.model.paths import figure_eight_trajectory
 from rlmpc.model.trajectory import Trajectory
+from rlmpc.studies import build
 from rlmpc.studies.scenario import load_scenario, to_toml
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -32,11 +33,11 @@ def _write(tmp_path: Path, text: str, name: str = "s.toml") -> Path:
 ])
 def test_each_kind_builds_a_sampled_trajectory(tmp_path: Path, table: str, kind: str) -> None:
     scenario = load_scenario(_write(tmp_path, f"[reference]\n{table}\n"))
-    reference = scenario.reference()
+    reference = build.reference(scenario)
     assert isinstance(reference, Trajectory)
-    problem = scenario.problem()
+    problem = build.problem(scenario)
     assert problem.model.time_varying
-    assert scenario.run_steps() == reference.steps  # a run lasts its trajectory
+    assert build.run_steps(scenario) == reference.steps  # a run lasts its trajectory
     assert load_scenario(_write(tmp_path, to_toml(scenario), "again.toml")) == scenario
 
 
@@ -53,7 +54,7 @@ def test_figure_eight_scenario_matches_the_builder(tmp_path: Path) -> None:
     scenario = load_scenario(_write(
         tmp_path, '[reference]\nkind = "figure_eight"\nsize = 6.0\nperiod = 60.0\n'))
     built = figure_eight_trajectory(6.0, 60.0, 0.2)
-    assert np.array_equal(scenario.reference().poses, built.poses)
+    assert np.array_equal(build.reference(scenario).poses, built.poses)
 
 
 def test_a_path_file_is_read_relative_to_the_scenario(tmp_path: Path) -> None:
@@ -63,14 +64,14 @@ def test_a_path_file_is_read_relative_to_the_scenario(tmp_path: Path) -> None:
     path = _write(folder, '[reference]\nkind = "file"\npath = "p.csv"\n')
     scenario = load_scenario(path)
     assert scenario.path_file == str((folder / "p.csv").resolve())
-    assert scenario.reference().steps > 10
+    assert build.reference(scenario).steps > 10
 
 
 def test_the_declared_envelope_reaches_the_tube(tmp_path: Path) -> None:
     scenario = load_scenario(_write(
         tmp_path, '[reference]\nkind = "figure_eight"\n[envelope]\nspeed = [0.2, 0.5]\n'
                   'turn_rate = [-0.4, 0.4]\n'))
-    controller = rlmpc.RobustLMPC(scenario.problem())
+    controller = rlmpc.RobustLMPC(build.problem(scenario))
     assert controller.tube.envelope.speed == (0.2, 0.5)
     assert controller.tube.envelope.turn_rate == (-0.4, 0.4)
 
@@ -106,7 +107,7 @@ def test_steps_longer_than_the_trajectory_are_refused(tmp_path: Path) -> None:
 def test_shipped_trajectory_examples_load(name: str) -> None:
     scenario = load_scenario(EXAMPLES / name)
     for point in scenario.grid_points()[:2]:
-        assert scenario.at(point).problem().model.time_varying
+        assert build.problem(scenario.at(point)).model.time_varying
 
 
 def test_a_trajectory_longer_than_a_run_is_refused_before_anything_is_built(tmp_path: Path) -> None:
@@ -128,8 +129,8 @@ def test_an_untimed_path_is_retimed_until_its_feedforward_leaves_the_tubes_margi
     scenario = load_scenario(_write(
         tmp_path, '[reference]\nkind = "waypoints"\npoints = [[0, 0], [6, 0], [12, 1]]\n'
                   '[profile]\nwheel_margin = 0.5\nmax_speed = 0.9\nmax_turn_rate = 0.4\n'))
-    as_profiled = scenario.reference()  # timed with the 0.5 rad/s asked for
-    problem = scenario.problem()
+    as_profiled = build.reference(scenario)  # timed with the 0.5 rad/s asked for
+    problem = build.problem(scenario)
     with pytest.raises(EmptyTightenedSetError, match="slower profile"):
         rlmpc.RobustLMPC(replaced(problem, model=replaced(problem.model, reference=as_profiled)))
     robust = rlmpc.RobustLMPC(problem)  # re-timed for the margin its tube needs

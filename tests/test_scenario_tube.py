@@ -11,6 +11,7 @@ import pytest
 from rlmpc.cli import main
 from rlmpc.control.nonlinear_tube import CERTIFIED_REGION
 from rlmpc.errors import ScenarioError
+from rlmpc.studies import build
 from rlmpc.studies.scenario import load_scenario, to_toml
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "certified_nonlinear.toml"
@@ -26,7 +27,7 @@ def _write(tmp_path: Path, text: str) -> Path:
 def test_the_default_is_the_linear_tube_and_the_region_the_certified_one(tmp_path: Path) -> None:
     scenario = load_scenario(_write(tmp_path, "[run]\nsteps = 5\n"))
     assert scenario.tube_model == "linear"
-    region = scenario.experiment_config().region()
+    region = build.experiment_config(scenario).region()
     assert np.array_equal(region.error_upper, CERTIFIED_REGION[1])
     assert np.array_equal(region.error_lower, CERTIFIED_REGION[0])
     assert np.array_equal(region.input_upper, CERTIFIED_REGION[3])
@@ -37,7 +38,7 @@ def test_the_keys_reach_the_experiment_and_round_trip(tmp_path: Path) -> None:
     text = ("[model]\ndiscretisation = \"zoh\"\n[tube]\nmodel = \"nonlinear\"\n"
             "[tube.region]\nerror = [0.008, 0.009, 0.04]\ninput = 0.15\n")
     scenario = load_scenario(_write(tmp_path, text))
-    config = scenario.experiment_config()
+    config = build.experiment_config(scenario)
     assert config.tube_model == "nonlinear"
     assert config.tube_region == (0.008, 0.009, 0.04, 0.15)
     region = config.region()

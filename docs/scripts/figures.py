@@ -75,10 +75,12 @@ def _rlmpc(*arguments: str) -> None:
 
 def _reference_xy(scenario) -> np.ndarray:  # type: ignore[no-untyped-def]
     """The (x, y) of a scenario's reference over its run, one row per sample."""
-    reference = scenario.reference()
+    from rlmpc.studies import build
+
+    reference = build.reference(scenario)
     if hasattr(reference, "poses"):  # a sampled trajectory: its own samples
         return np.asarray(reference.poses)[:, :2]
-    t = scenario.ts * np.arange(scenario.run_steps() + 1)
+    t = scenario.ts * np.arange(build.run_steps(scenario, reference) + 1)
     return np.asarray(reference.pose(t))[:, :2]
 
 

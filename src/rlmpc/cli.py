@@ -508,13 +508,14 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     from tqdm import tqdm
 
     from .files import check_folder
+    from .studies import build
     from .studies.experiment import run_experiment, total_steps
     from .studies.report import REPORT_FILES, summary, terminal_table, write_report
 
     check_folder(out, REPORT_FILES, "--out")  # before the run, not after it
-    scenario.check_sizes()  # the four controllers' QP windows, before anything is built
-    config = scenario.experiment_config()  # validates the run settings first
-    problem = scenario.problem()
+    build.check_sizes(scenario)  # the four controllers' QP windows, before anything is built
+    config = build.experiment_config(scenario)  # validates the run settings first
+    problem = build.problem(scenario)
     tqdm.monitor_interval = 0  # no monitor thread competing with the timed steps
     # delay: the bar appears only on runs that last more than a second.
     with tqdm(total=total_steps(config), unit="step", delay=1.0, file=sys.stderr,

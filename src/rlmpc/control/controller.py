@@ -93,7 +93,7 @@ def check_controller_arguments(problem: object, basis: object, max_iterations: o
     if not isinstance(problem, TrackingProblem):
         raise ParameterError(
             f"problem must be a TrackingProblem, got {show(problem)}; build one with "
-            "rlmpc.paper_problem() or Scenario.problem()")
+            "rlmpc.paper_problem() or rlmpc.studies.build.problem(scenario)")
     if basis is not None and not isinstance(basis, LaguerreBasis):
         raise ParameterError(f"basis must be a LaguerreBasis or None, got {show(basis)}")
     if basis is not None and basis.inputs != 2:

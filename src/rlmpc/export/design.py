@@ -20,6 +20,7 @@ from .. import limits
 from ..control.controller import LMPC
 from ..control.robust import RobustLMPC
 from ..errors import ParameterError
+from ..studies import build
 from ..studies.experiment import build_controller, design_certified_tube
 from ..studies.scenario import Scenario
 from .checks import Precision
@@ -49,9 +50,9 @@ def scenario_controller(scenario: Scenario, name: Exportable = "robust_lmpc",
             "the slip estimate while it runs, and the exported C step holds one designed "
             "controller; set estimate_slip = false to export the controller designed for the "
             "nominal slip")
-    scenario.check_sizes((name,))  # the QP windows' size, before anything is built
-    config = scenario.experiment_config()
-    problem = scenario.problem()
+    build.check_sizes(scenario, (name,))  # the QP windows' size, before anything is built
+    config = build.experiment_config(scenario)
+    problem = build.problem(scenario)
     samples = getattr(problem.model.reference, "steps", None)
     if samples is not None:
         least = int(samples) * _CONSTANTS_PER_SAMPLE * (8 if precision == "double" else 4)

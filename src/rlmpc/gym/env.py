@@ -1,7 +1,7 @@
 """One tracking run of a scenario as a Gymnasium environment: the agent picks the feedback.
 
 The environment is the closed loop of :func:`rlmpc.simulate` with the controller taken out.
-At sample k = 0, ..., N - 1 (N = ``scenario.run_steps()``: one lap of the circle, or the
+At sample k = 0, ..., N - 1 (N = ``build.run_steps(scenario)``: one lap of the circle, or the
 trajectory to its end) the agent sees the measured error and the reference's velocities and
 returns the wheel-speed correction u_k; the plant applies ``w_k = w_ff(k) + u_k``:
 
@@ -102,6 +102,7 @@ from .._checks import FloatArray, show
 from ..errors import ControllerStateError, ParameterError, ShapeError
 from ..model.plant import NoisyMeasurement
 from ..robots.mujoco_robot import MujocoPlant
+from ..studies import build
 from ..studies.campaign_spec import initial_error as campaign_initial_error
 from ..studies.campaign_spec import run_seed
 from ..studies.experiment import AnyPlant, draw_realisation, make_plant
@@ -198,8 +199,8 @@ class SlipRobotEnv(gymnasium.Env[NDArray[np.float64], NDArray[np.float64]]):
             raise ParameterError(
                 f"render_mode must be None or 'rgb_array', got {show(render_mode)}")
         self.scenario = scenario
-        self.problem = scenario.problem()  # built once: a profiled path is re-timed for its tube
-        self.config = scenario.experiment_config()
+        self.problem = build.problem(scenario)  # once: a profiled path is re-timed for its tube
+        self.config = build.experiment_config(scenario)
         self.nominal_state = bool(nominal_state)
         self.render_mode = render_mode
         problem, model = self.problem, self.problem.model

@@ -39,6 +39,7 @@ from ..control.qp import QPStatus
 from ..errors import ParameterError, RlmpcError
 from ..files import check_folder, write_atomically
 from ..model.error_model import tracking_error
+from ..studies import build
 from ..studies.experiment import make_plant
 from ..studies.scenario import Scenario, load_scenario
 from .messages import ros
@@ -284,7 +285,7 @@ def _without_ros(scenario: Scenario, tracker: PathTracker, prepared: PreparedPat
     received, on the robot with the slips the simulated robot met (``slips[k]`` at sample
     k), from rest at ``pose`` (module docstring); its errors, poses and QP failures."""
     trajectory, follower = prepared.trajectory, prepared.controller
-    problem = scenario.problem_on(trajectory, tracker.envelope)
+    problem = build.problem_on(scenario, trajectory, tracker.envelope)
     e0 = tracking_error(pose, trajectory.poses[joined])
     if scenario.plant == "mujoco" and joined:
         raise RlmpcError(f"the MuJoCo robot joined the path at sample {joined}; the run "

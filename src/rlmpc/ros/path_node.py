@@ -24,6 +24,7 @@ from ..errors import ParameterError
 from ..model.paths import circle_trajectory
 from ..model.reference import CircleReference
 from ..model.trajectory import Trajectory
+from ..studies import build
 from ..studies.scenario import Scenario
 from .messages import path_message, ros, seconds
 from .runtime import declare_parameters, spin_until_shutdown
@@ -49,9 +50,9 @@ def check_lead(lead: object) -> float:
 
 def scenario_path(scenario: Scenario) -> Trajectory:
     """The scenario's reference as a trajectory (a circle: one lap)."""
-    reference = scenario.problem().model.reference
+    reference = build.problem(scenario).model.reference
     if isinstance(reference, CircleReference):
-        return circle_trajectory(reference, scenario.ts, scenario.run_steps(reference))
+        return circle_trajectory(reference, scenario.ts, build.run_steps(scenario, reference))
     assert isinstance(reference, Trajectory)
     return reference
 

@@ -40,6 +40,7 @@ import numpy as np
 from .. import limits
 from .._checks import FloatArray, check_finite_scalar, show
 from ..errors import ParameterError
+from ..studies import build
 from ..studies.experiment import AnyPlant, draw_realisation, make_plant
 from ..studies.scenario import Scenario
 from .messages import odometry_message, ros, time_message
@@ -103,8 +104,8 @@ def sim_plant(scenario: Scenario, duration: float = DEFAULT_DURATION
         raise ParameterError("the simulated robot publishes exact odometry; remove [plant] "
                              "measurement_noise from the scenario")
     steps = check_duration(duration, float(scenario.ts))
-    problem = scenario.problem()
-    config = scenario.experiment_config()
+    problem = build.problem(scenario)
+    config = build.experiment_config(scenario)
     realisation = draw_realisation(config, problem, config.seed, steps)
     plant = make_plant(config, problem, realisation, config.seed)
     plant.reset(np.array(config.initial_error), rolling=False)  # type: ignore[call-arg]
@@ -153,7 +154,7 @@ def _node_class(r: Any) -> type:
             self.samples = check_duration(duration, float(scenario.ts))
             self.plant, pose = sim_plant(scenario, duration)
             self.ts = float(scenario.ts)
-            robot = scenario.robot()
+            robot = build.robot(scenario)
             self._r, self._h = robot.wheel_radius, robot.track_width
             self.odometry = self.create_publisher(r.nav.Odometry, odom, 10)
             self.truth = self.create_publisher(r.nav.Odometry, truth, 10)

@@ -75,6 +75,7 @@ from ..model.profile import SpeedLimits
 from ..model.reference import SpeedEnvelope
 from ..model.trajectory import Trajectory
 from ..sets.zonotope import Zonotope
+from ..studies import build
 from ..studies.experiment import CONTROLLERS, build_controller
 from ..studies.scenario import Scenario
 from .inputs import PathPoses, PathRejected, StampRefused, _pose, _stamp
@@ -219,9 +220,9 @@ class PathTracker:
         self.max_future_stamp = tolerance
         self.scenario = scenario
         self.controller_name = controller
-        problem = scenario.problem()
+        problem = build.problem(scenario)
         self.problem = problem
-        self.config = scenario.experiment_config()
+        self.config = build.experiment_config(scenario)
         self.robot = problem.model.robot
         self.ts = problem.model.ts
         horizon = scenario.horizon
@@ -238,7 +239,7 @@ class PathTracker:
             replace(problem, envelope=self.envelope), self.envelope,
             centre_regulator(problem, self.envelope), horizon, scenario.epsilon,
             check_feedforward=False)
-        limits = scenario.speed_limits()
+        limits = build.speed_limits(scenario)
         self.limits = self._profile_limits(profile_limits(limits, self.tube, self.ts) or limits)
         self._stop_rate = stop_rate(self.limits, problem.wheel_step_limit, self.ts)
         self._sent: float | None = None  # the time of the command sent last
@@ -338,8 +339,8 @@ class PathTracker:
                 f"turn rates [{w.min():.4g}, {w.max():.4g}] rad/s, outside the envelope "
                 f"{self.envelope.describe()} the tube is designed for; slow the path or "
                 "widen [envelope] in the scenario")
-        problem = self.scenario.problem_on(sub_trajectory(trajectory, first, last),
-                                           self.envelope)
+        problem = build.problem_on(self.scenario, sub_trajectory(trajectory, first, last),
+                                   self.envelope)
         try:
             controller = build_controller(self.controller_name, problem, self.config,
                                           tube=self.tube)  # the envelope's, designed once

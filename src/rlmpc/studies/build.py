@@ -1,8 +1,8 @@
 """What a validated scenario builds: its robot, reference, tracking problem, Laguerre basis,
 run settings, plant and MuJoCo robot, and the memory its controllers' QPs would take.
 
-Every function takes a :class:`~rlmpc.studies.scenario.Scenario` (the value a file loads
-to); :class:`~rlmpc.studies.scenario.Scenario`'s methods of the same names call them. The
+Every function takes a :class:`~rlmpc.studies.scenario_value.Scenario` (the value a file
+loads to) and is called as ``build.problem(scenario)``: the value builds nothing itself. The
 scenario is read, never changed, and nothing here reads a file but the reference's path file.
 """
 
@@ -12,7 +12,6 @@ import functools
 import math
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,9 +37,7 @@ from ..model.trajectory import Trajectory
 from ..robots.mujoco_robot import MujocoRobot
 from ..sets.zonotope import Zonotope
 from .experiment import CONTROLLERS, ExperimentConfig
-
-if TYPE_CHECKING:
-    from .scenario import Scenario
+from .scenario_value import Scenario
 
 __all__ = [
     "PROFILED_KINDS", "basis", "check_sizes", "envelope", "experiment_config", "mujoco_robot",

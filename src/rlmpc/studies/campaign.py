@@ -40,6 +40,7 @@ from ..control.robust import RobustLMPC
 from ..errors import DamagedStoreError, ParameterError
 from ..model.problem import TrackingProblem
 from ..sets.zonotope import Zonotope
+from . import build
 from .campaign_files import (
     _ENVELOPE_KEY,
     _claim,
@@ -64,7 +65,8 @@ from .experiment import (
     make_plant,
     model_plant,
 )
-from .scenario import GRID_KEYS, Scenario
+from .scenario_value import Scenario
+from .schema import GRID_KEYS
 from .simulation import ClosedLoopResult, simulate
 from .store import (
     FolderLock,
@@ -100,8 +102,8 @@ _CACHE: dict[tuple[Scenario, str], _Prepared] = {}
 def _prepared(scenario: Scenario, name: str) -> _Prepared:
     key = (scenario, name)
     if key not in _CACHE:
-        problem = scenario.problem()
-        controller = build_controller(name, problem, scenario.experiment_config())
+        problem = build.problem(scenario)
+        controller = build_controller(name, problem, build.experiment_config(scenario))
         if isinstance(controller, (RobustLMPC, SlipAdaptiveController)) and \
                 name == "robust_lmpc":
             tube = controller.tube
@@ -123,14 +125,14 @@ def _run(item: _Prepared, plant: AnyPlant, e0: FloatArray, steps: int,
 def run_chunk(chunk: Chunk) -> dict[str, Any]:
     """Run one chunk (in a worker); return its rows, error envelopes and traces."""
     scenario = chunk.scenario
-    steps = scenario.run_steps()
+    steps = build.run_steps(scenario)
     params = {key: getattr(scenario, key) for key in GRID_KEYS}
     rows: list[dict[str, Any]] = []
     envelopes: dict[str, list[FloatArray]] = {}
     traces: dict[int, list[dict[str, Any]]] = {}
     prepared = {name: _prepared(scenario, name) for name in chunk.controllers}
     problem = next(iter(prepared.values())).problem
-    config = scenario.experiment_config()
+    config = build.experiment_config(scenario)
     for run in range(chunk.first, chunk.stop):
         seed = run_seed(chunk.seed, run)
         e0 = initial_error(scenario, chunk.seed, run)
@@ -164,10 +166,10 @@ def _calm(scenario: Scenario, item: _Prepared, e0: FloatArray) -> FloatArray:
     """The controller's disturbance-free run from e0 (its tube centre), cached per e0."""
     key = tuple(e0.tolist())
     if key not in item.calm:
-        steps = scenario.run_steps()
+        steps = build.run_steps(scenario)
         if len(item.calm) > 64:  # random initial errors: keep the cache small
             item.calm.clear()
-        plant = model_plant(scenario.experiment_config(), item.problem)
+        plant = model_plant(build.experiment_config(scenario), item.problem)
         item.calm[key] = simulate(item.controller, plant, item.problem, e0, steps).error
     return item.calm[key]
 

@@ -30,8 +30,9 @@ import numpy as np
 
 from .._checks import FloatArray
 from ..errors import ParameterError
+from . import build
 from .experiment import CONTROLLERS
-from .scenario import Scenario
+from .scenario_value import Scenario
 
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
@@ -178,12 +179,12 @@ class CampaignSpec:
             raise ParameterError(f"campaign seed must be an integer in [0, 2**64 - 1], got "
                                  f"{show(self.seed)}")
         try:
-            self.scenario.experiment_config()  # the scenario's own run settings and sizes
+            build.experiment_config(self.scenario)  # the scenario's own run settings and sizes
         except ParameterError as e:
             raise ParameterError(f"the campaign's scenario: {e}") from None
         # the QP windows of the controllers asked for, at every grid point's reference: a
         # refusal names the scenario's file, before any folder, file or worker is made
-        self.scenario.check_sizes(controllers)
+        build.check_sizes(self.scenario, controllers)
         object.__setattr__(self, "trace", tuple(sorted(set(trace))))
 
     @property

@@ -13,9 +13,10 @@ from typing import Any
 import numpy as np
 
 from .._checks import FloatArray
+from . import build
 from .campaign_rows import _COMPONENTS
 from .campaign_spec import CampaignSpec
-from .scenario import Scenario
+from .scenario_value import Scenario
 
 __all__ = ["summary"]
 
@@ -29,7 +30,7 @@ _METRICS = ("max_tube_gauge", "tube_exits", "rms_ex_m", "rms_ey_m", "rms_etheta_
 def _steps_summary(scenario: Scenario, points: list[dict[str, Any]]) -> int | list[int]:
     """Samples per run: one number, or one per grid point when the grid moves the reference
     (paths of different lengths)."""
-    steps = [scenario.at(point).run_steps() for point in points]
+    steps = [build.run_steps(scenario.at(point)) for point in points]
     return steps[0] if len(set(steps)) == 1 else steps
 
 

@@ -206,20 +206,21 @@ def comparison(runs: int = 200, steps: int = 160, seed: int = 0) -> dict[str, di
     """
     from dataclasses import replace
 
+    from . import build
     from .experiment import build_controller
     from .scenario import load_scenario
 
     with resources.as_file(resources.files("rlmpc") / "scenarios"
                            / "certified_nonlinear.toml") as path:  # shipped with the package
         nonlinear_scenario = load_scenario(path)
-    problem = nonlinear_scenario.problem()
+    problem = build.problem(nonlinear_scenario)
     out: dict[str, dict[str, object]] = {}
     rng = np.random.default_rng(seed)
     certified: NonlinearTube | None = None
     starts = None
     for model in ("nonlinear", "linear"):
         scenario = replace(nonlinear_scenario, tube_model=model)
-        config = scenario.experiment_config()
+        config = build.experiment_config(scenario)
         controller = build_controller("robust_lmpc", problem, config)
         assert isinstance(controller, RobustLMPC)
         if model == "nonlinear":
@@ -257,10 +258,11 @@ def certified_eight_controller(native: bool | None = None
                                ) -> tuple[TrackingProblem, NonlinearEnvelopeTube, RobustLMPC]:
     """examples/certified_nonlinear_eight.toml's problem, certified envelope tube and robust
     LMPC (O's rows on e_bar_1, nominal boxes R_e and R_u)."""
+    from . import build
     from .experiment import design_certified_tube
 
     scenario = _eight_scenario()
-    problem, config = scenario.problem(), scenario.experiment_config()
+    problem, config = build.problem(scenario), build.experiment_config(scenario)
     tube = design_certified_tube(problem, config)
     assert isinstance(tube, NonlinearEnvelopeTube)  # a trajectory's
     basis = LaguerreBasis(config.pole, config.orders, config.horizon)
@@ -307,17 +309,18 @@ def eight_comparison(runs: int = 200, steps: int = 200, seed: int = 0
     Z's half-widths, the nominal boxes, tracking cost, tube exits and step time."""
     from dataclasses import replace
 
+    from . import build
     from .experiment import build_controller
 
     base = _eight_scenario()
-    problem = base.problem()
+    problem = build.problem(base)
     rng = np.random.default_rng(seed)
     out: dict[str, dict[str, object]] = {}
     starts = eight_starts(problem, runs, steps)
     errors = None
     for model in ("nonlinear", "linear"):
         scenario = replace(base, tube_model=model)
-        config = scenario.experiment_config()
+        config = build.experiment_config(scenario)
         controller = build_controller("robust_lmpc", problem, config)
         assert isinstance(controller, RobustLMPC)
         tube = controller.tube

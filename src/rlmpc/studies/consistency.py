@@ -1,15 +1,16 @@
 """The rules of a scenario that span keys, checked on the validated
-:class:`~rlmpc.studies.scenario.Scenario`: what the JSON Schema cannot express.
+:class:`~rlmpc.studies.scenario_value.Scenario`: what the JSON Schema cannot express.
 
 Each refusal is a :class:`~rlmpc.studies.messages.ScenarioRuleError` naming its rule of
 :data:`~rlmpc.studies.schema.LOADER_ONLY_RULES` (``initial_error_box``, ``slip_range``,
 ``nonlinear_tube``, ``buildable``). Most are checked by building what a run builds (cheap:
-no tube is designed here, but for a nonlinear tube's region).
+no tube is designed here, but for a nonlinear tube's region) with the functions of
+:mod:`rlmpc.studies.build`, called through the module so that a test can count them.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -17,13 +18,11 @@ from .. import limits
 from ..control.nonlinear_tube import region_refusal
 from ..errors import ParameterError
 from ..sets.remainder import RemainderRegion
-from .build import decision_variables, reference_samples, run_refusal, window_refusal
+from . import build
 from .experiment import CONTROLLERS
 from .messages import ScenarioRuleError, show_value
 from .progress import progress_bar
-
-if TYPE_CHECKING:
-    from .scenario import Scenario
+from .scenario_value import Scenario
 
 __all__ = ["check_consistent", "check_nonlinear_tube", "design_refusal"]
 
@@ -56,7 +55,7 @@ def check_nonlinear_tube(scenario: Scenario, source: str) -> None:
     region = RemainderRegion.symmetric(scenario.tube_region[:3], [scenario.tube_region[3]] * 2)
     try:
         with np.errstate(over="raise", divide="raise", invalid="raise", under="ignore"):
-            refusal = region_refusal(scenario.at({}).problem(), region)
+            refusal = region_refusal(build.problem(scenario.at({})), region)
     except (ParameterError, FloatingPointError, OverflowError):
         return  # the problem's own error is raised, with its key, by check_consistent
     if refusal:
@@ -140,26 +139,27 @@ def _build(at: Scenario, built: set[tuple[Any, ...]]) -> None:
     key = (spread, *(getattr(at, name) for name in _REFERENCE_KEYS))
     if key not in built:
         built.add(key)
-        samples = reference_samples(at)
+        samples = build.reference_samples(at)
         if at.steps is not None and samples is not None and at.steps > samples:
             raise ParameterError(
                 f"run.steps = {at.steps} is longer than the reference's {samples} samples; a "
                 "run on a trajectory ends where it ends: leave steps out or lower it")
-        refusal = run_refusal(at)  # the run's traces, before anything is allocated
+        refusal = build.run_refusal(at)  # the run's traces, before anything is allocated
         if refusal:
             raise ParameterError(refusal)
         # the controllers are not known yet (a campaign checks its own with
-        # Scenario.check_sizes): refuse only what none of them can hold
-        refusals = [window_refusal(at, name, remedy="whatever the controllers (this QP is "
+        # build.check_sizes): refuse only what none of them can hold
+        refusals = [build.window_refusal(at, name, remedy="whatever the controllers (this QP is "
                                    "their smallest)") for name in CONTROLLERS]
         if all(refusals):
-            smallest = min(CONTROLLERS, key=lambda name: decision_variables(at, name)[0])
+            smallest = min(CONTROLLERS, key=lambda name: build.decision_variables(at, name)[0])
             raise ParameterError(refusals[CONTROLLERS.index(smallest)])
-        at.problem()
-    at.experiment_config()
+        build.problem(at)
+    build.experiment_config(at)
     if at.plant == "mujoco":
-        at.mujoco_robot().substeps(at.ts)
-        at.mujoco_robot().check_wheel(at.wheel_radius)
+        robot = build.mujoco_robot(at)
+        robot.substeps(at.ts)
+        robot.check_wheel(at.wheel_radius)
 
 
 def check_consistent(scenario: Scenario, source: str, progress: bool | None = False) -> None:
