@@ -1,6 +1,7 @@
-"""The package's shape: modules of a readable size, and imports that point only downward.
+"""The package's shape: modules of a readable size, imports that point only downward, and
+no circle of imports anywhere (inside a package too, type-only imports included).
 
-Both read the source with ``ast`` (nothing is imported), so they hold for any working
+All read the source with ``ast`` (nothing is imported), so they hold for any working
 directory and need none of the optional dependencies.
 """
 
@@ -47,6 +48,16 @@ UPWARD_TODAY = frozenset({
     ("model/plant.py", "sets.zonotope"),  # a linear plant draws its disturbances in D
     ("model/problem.py", "sets.zonotope"),  # the problem holds D, E and U as zonotopes
 })
+
+
+# Import circles today, as the set of their modules, with the reason; the list may only
+# shrink, as TOO_LONG_TODAY.
+CIRCLES_TODAY: dict[frozenset[str], str] = {
+    # the native step reads the controllers' designed data, and the controllers build it:
+    # to go when the designed controller is one typed value that the step reads
+    frozenset({"control.controller", "control.native", "control.robust"}):
+        "control/native.py reads LMPC's and RobustLMPC's designed data",
+}
 
 
 def _relative(path: Path, root: Path = PACKAGE) -> str:
@@ -160,6 +171,115 @@ def test_no_module_imports_itself_back_at_import_time() -> None:
     for module in sorted(graph):
         if not state.get(module):
             visit(module, [module])
+
+
+def _import_graph(root: Path = PACKAGE) -> dict[str, frozenset[str]]:
+    """Module -> the rlmpc modules it imports anywhere: at import time, inside functions and
+    under ``if TYPE_CHECKING:`` (a type-only import is a dependency all the same)."""
+    return {_dotted(path, root): frozenset(m for _, m in _imports(path, root=root))
+            - {_dotted(path, root)} for path in sorted(root.rglob("*.py"))}
+
+
+def _components(graph: dict[str, frozenset[str]]) -> list[frozenset[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm,
+    iterative): the sets of modules each of which imports every other, through the rest."""
+    index: dict[str, int] = {}
+    lowest: dict[str, int] = {}
+    stack: list[str] = []
+    components: list[frozenset[str]] = []
+    for start in sorted(graph):
+        if start in index:
+            continue
+        index[start] = lowest[start] = len(index)
+        stack.append(start)
+        work = [(start, iter(sorted(graph[start])))]
+        while work:
+            module, targets = work[-1]
+            target = next(targets, None)
+            if target is None:  # module done: it roots a component or hands its lowest up
+                work.pop()
+                if work:
+                    lowest[work[-1][0]] = min(lowest[work[-1][0]], lowest[module])
+                if lowest[module] == index[module]:
+                    members = stack[stack.index(module):]
+                    del stack[stack.index(module):]
+                    if len(members) > 1:
+                        components.append(frozenset(members))
+            elif target not in index:
+                index[target] = lowest[target] = len(index)
+                stack.append(target)
+                work.append((target, iter(sorted(graph.get(target, ())))))
+            elif target in stack:
+                lowest[module] = min(lowest[module], index[target])
+    return components
+
+
+def _shortest_circle(component: frozenset[str], graph: dict[str, frozenset[str]]) -> list[str]:
+    """A shortest circle [a, ..., a] from the component's first module a (breadth first,
+    inside the component; one exists, as the component is strongly connected)."""
+    start = min(component)
+    came: dict[str, str] = {}  # module -> the module it was first reached from
+    frontier = [start]
+    while start not in came:
+        reached = []
+        for module in frontier:
+            for target in sorted(graph[module] & component):
+                if target not in came:
+                    came[target] = module
+                    reached.append(target)
+        frontier = reached
+    walk = [start]
+    while len(walk) == 1 or walk[-1] != start:
+        walk.append(came[walk[-1]])
+    return walk[::-1]
+
+
+def _circles(graph: dict[str, frozenset[str]]) -> dict[frozenset[str], str]:
+    """Each component of more than one module, read as a circle through its first module
+    (and the modules of the component off that circle)."""
+    found: dict[frozenset[str], str] = {}
+    for component in _components(graph):
+        circle = _shortest_circle(component, graph)
+        rest = sorted(component - set(circle))
+        found[component] = " -> ".join(m or "rlmpc" for m in circle) + (
+            f" (and {', '.join(rest)})" if rest else "")
+    return found
+
+
+def test_no_import_circles_anywhere() -> None:
+    """No two modules import each other, directly or around a circle, at import time or
+    not: a circle means neither can be read, tested or moved without the other."""
+    circles = _circles(_import_graph())
+    new = sorted(text for members, text in circles.items() if members not in CIRCLES_TODAY)
+    assert not new, ("import circles: " + "; ".join(new) + "; move what they share into a "
+                     "module below them, or let only the higher one import the lower")
+    gone = sorted(", ".join(sorted(members)) for members in set(CIRCLES_TODAY) - set(circles))
+    assert not gone, f"no longer a circle: {'; '.join(gone)}; remove from CIRCLES_TODAY"
+
+
+@pytest.mark.parametrize("files, expected", [
+    ({"a.py": "if TYPE_CHECKING:\n    from .b import B\n",
+      "b.py": "def f():\n    from . import a\n"}, ["p.a -> p.b -> p.a"]),
+    ({"a.py": "from .b import f\n", "b.py": "from .c import g\n",
+      "c.py": "import rlmpc.p.a\n", "d.py": "from .a import x\n"},
+     ["p.a -> p.b -> p.c -> p.a"]),
+    ({"a.py": "from .b import f\n", "b.py": "from .c import g\n", "c.py": ""}, []),
+    ({"a.py": "from . import b, c\n", "b.py": "from .a import x\n",
+      "c.py": "from .a import y\n"}, ["p.a -> p.b -> p.a (and p.c)"]),
+    ({"a.py": "from .b import f\n", "b.py": "from .a import g\n",
+      "c.py": "from .d import f\n", "d.py": "def f():\n    import rlmpc.p.c\n"},
+     ["p.a -> p.b -> p.a", "p.c -> p.d -> p.c"]),
+])
+def test_import_circles_are_found_inside_a_package(tmp_path: Path, files: dict[str, str],
+                                                   expected: list[str]) -> None:
+    """The circle check on a package rlmpc/p: type-only and function-level imports count."""
+    package = tmp_path / "rlmpc"
+    (package / "p").mkdir(parents=True)
+    (package / "__init__.py").write_text("")
+    (package / "p" / "__init__.py").write_text("")
+    for name, source in files.items():
+        (package / "p" / name).write_text(source)
+    assert sorted(_circles(_import_graph(package)).values()) == expected
 
 
 @pytest.mark.parametrize("source, expected", [
