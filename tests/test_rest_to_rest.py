@@ -168,7 +168,11 @@ def test_a_robot_at_rest_at_the_paper_error_stays_inside_e(limited):
     bound = np.asarray(limited.error_limit)
     wheels = [np.zeros(2)]
     for k in range(prepared.trajectory.steps):
-        error = tracking_error(plant.pose, prepared.trajectory.poses[k])
+        if tracker.trajectory is None:
+            break
+        # against the reference tracked now (time scaling may have re-timed the path)
+        sample = round((T0 + k * tracker.ts - tracker.origin) / tracker.ts)
+        error = tracking_error(plant.pose, tracker.trajectory.poses[sample])
         assert np.all(np.abs(error) <= bound), (k, error)
         command = tracker.control(plant.pose, T0 + k * tracker.ts)
         wheels.append(command.wheel_speeds)

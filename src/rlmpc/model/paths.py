@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -34,11 +35,14 @@ from .reference import CircleReference
 from .trajectory import Trajectory, _check_length, _check_position, _check_steps, _check_ts
 
 __all__ = [
+    "PathGeometry",
     "circle_trajectory",
     "figure_eight_trajectory",
     "line_trajectory",
     "random_smooth_path",
+    "time_geometry",
     "timed_trajectory",
+    "waypoint_geometry",
     "waypoint_trajectory",
 ]
 
@@ -257,9 +261,28 @@ def _profile_times(profile: FloatArray, ds: float, min_speed: float) -> FloatArr
     return np.concatenate(([0.0], np.cumsum(step)))
 
 
-def _spline_trajectory(array: FloatArray, ts: float, limits: SpeedLimits, closed: bool,
-                       where: str, name: str) -> Trajectory:
-    """The timed, sampled trajectory along the cubic spline through checked waypoints."""
+@dataclass(frozen=True, eq=False)
+class PathGeometry:
+    """A waypoint spline on its dense arc-length grid s_i = i ds, i = 0..n-1 (the untimed
+    path a profile times): the spline's parameter u(s_i), curvature kappa(s_i) and heading
+    theta(s_i) (unwrapped). From :func:`waypoint_geometry`."""
+
+    spline: CubicSpline
+    s_grid: FloatArray
+    u_grid: FloatArray
+    kappa: FloatArray
+    heading: FloatArray
+    ds: float
+    closed: bool
+
+    @property
+    def length(self) -> float:
+        """The arc length L, m."""
+        return float(self.s_grid[-1])
+
+
+def _geometry(array: FloatArray, closed: bool, where: str) -> PathGeometry:
+    """The dense grid of the cubic spline through checked waypoints."""
     segments = np.diff(np.vstack([array, array[:1]]) if closed else array, axis=0)
     knots = np.concatenate(([0.0], np.cumsum(np.hypot(segments[:, 0], segments[:, 1]))))
     if closed:
@@ -284,7 +307,21 @@ def _spline_trajectory(array: FloatArray, ts: float, limits: SpeedLimits, closed
     speed2 = d1[:, 0] ** 2 + d1[:, 1] ** 2
     kappa = (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]) / speed2 ** 1.5
     heading = np.unwrap(np.arctan2(d1[:, 1], d1[:, 0]))
-    profile = speed_profile(kappa, ds, limits, closed)
+    return PathGeometry(spline, s_grid, u_grid, kappa, heading, ds, closed)
+
+
+def _time_grid(geometry: PathGeometry, first: int, ts: float, limits: SpeedLimits,
+               where: str, name: str, caps: FloatArray | None = None
+               ) -> tuple[Trajectory, FloatArray]:
+    """(the trajectory timed by ``limits`` along the grid from point ``first`` on, the arc
+    length s_k of each of its samples from s = 0 of the path); ``caps`` (one per point from
+    ``first``) further cap the profile (:func:`~rlmpc.model.profile.speed_profile`)."""
+    closed = geometry.closed and first == 0
+    s_grid = geometry.s_grid[first:] - geometry.s_grid[first]
+    u_grid, heading, ds = geometry.u_grid[first:], geometry.heading[first:], geometry.ds
+    spline = geometry.spline
+    length = float(s_grid[-1])
+    profile = speed_profile(geometry.kappa[first:], ds, limits, closed, caps)
     to_rest = not closed and limits.end_speed is not None and limits.end_speed < limits.min_speed
     reason = ""
     for attempt in range(_RETRIES + 1):
@@ -308,13 +345,58 @@ def _spline_trajectory(array: FloatArray, ts: float, limits: SpeedLimits, closed
         speeds, turn_rates = _arc_velocities(poses, ts, where)
         reason = _sampled_violation(speeds, turn_rates, ts, limits, closed)
         if not reason:
-            return Trajectory(ts=ts, start=poses[0], speeds=speeds, turn_rates=turn_rates,
-                              closed=closed, name=name)
+            return (Trajectory(ts=ts, start=poses[0], speeds=speeds, turn_rates=turn_rates,
+                               closed=closed, name=name), s_k + geometry.s_grid[first])
         # lowered, but never below min_speed where it was above (the ramps scale down too)
         profile = np.maximum(profile * _RETRY_SCALE, np.minimum(profile, limits.min_speed))
     raise PathError(f"{where}even {_RETRY_SCALE ** _RETRIES:.2f} of the speed profile breaks "
                     f"the limits when sampled every {ts} s: {reason}; shorten ts or smooth "
                     "the path")
+
+
+def _spline_trajectory(array: FloatArray, ts: float, limits: SpeedLimits, closed: bool,
+                       where: str, name: str) -> Trajectory:
+    """The timed, sampled trajectory along the cubic spline through checked waypoints."""
+    return _time_grid(_geometry(array, closed, where), 0, ts, limits, where, name)[0]
+
+
+def waypoint_geometry(points: ArrayLike, closed: bool = False) -> PathGeometry:
+    """The spline through ``points`` on its dense arc-length grid, untimed (the first half
+    of :func:`waypoint_trajectory`; the same refusals)."""
+    return _geometry(_check_points(points, bool(closed)), bool(closed), "")
+
+
+def time_geometry(geometry: PathGeometry, ts: float, limits: SpeedLimits, start: float = 0.0,
+                  caps: ArrayLike | None = None, name: str = "waypoints"
+                  ) -> tuple[Trajectory, FloatArray]:
+    """(the trajectory along ``geometry`` from arc length ``start`` (m, rounded to the grid
+    point at or before it) to its end, timed by ``limits``, the arc length s_k of each of
+    its samples along the whole path). ``caps`` (m/s, one per grid point from there on, at
+    least min_speed) lower the profile's speed cap point by point. From ``start = 0``
+    without caps this is :func:`waypoint_trajectory` of the same points.
+
+    Raises:
+        ParameterError: not a PathGeometry, a start outside [0, L), caps of the wrong size
+            or below min_speed.
+        PathError: as :func:`waypoint_trajectory`.
+    """
+    if not isinstance(geometry, PathGeometry):
+        raise ParameterError(f"geometry must be a PathGeometry, got {show(geometry)}")
+    if not isinstance(limits, SpeedLimits):
+        raise ParameterError(f"limits must be a SpeedLimits, got {show(limits)}")
+    ts = _check_ts(ts)
+    start = check_finite_scalar(start, "start")
+    if not 0.0 <= start < geometry.length:
+        raise ParameterError(f"start must lie in [0, {geometry.length:.6g}) m (the path's "
+                             f"length), got {start}")
+    first = min(int(start / geometry.ds + 1e-9), geometry.s_grid.size - 2)
+    grid = None
+    if caps is not None:
+        grid = as_matrix(caps, "caps", (geometry.s_grid.size - first,))
+        if not np.all(grid >= limits.min_speed * (1.0 - 1e-12)):
+            raise ParameterError(f"caps must be at least min_speed {limits.min_speed} m/s, "
+                                 f"got a smallest of {np.min(grid):.6g}")
+    return _time_grid(geometry, first, ts, limits, "", name, grid)
 
 
 def waypoint_trajectory(points: ArrayLike, ts: float, limits: SpeedLimits,

@@ -193,7 +193,7 @@ def _wheel_factors(kappa: FloatArray, slope: FloatArray, limits: SpeedLimits
 
 
 def speed_profile(curvature: FloatArray, ds: float, limits: SpeedLimits,
-                  closed: bool = False) -> FloatArray:
+                  closed: bool = False, caps: FloatArray | None = None) -> FloatArray:
     """The speed v(s_i) at the arc-length grid s_i = i ds of a path of curvature kappa(s_i).
 
     The largest speed such that both total wheel speeds
@@ -207,7 +207,8 @@ def speed_profile(curvature: FloatArray, ds: float, limits: SpeedLimits,
     (kappa' from the grid; v is also capped so that a = 0 keeps this). An open path starts
     at ``start_speed`` and ends at ``end_speed`` (0: from and to rest, by ramps below
     min_speed: :class:`SpeedLimits`); a closed one (its last grid point is its first
-    again) is periodic.
+    again) is periodic. ``caps`` (m/s, one per grid point, each at least min_speed)
+    lower the speed cap point by point (a slowed reference: :mod:`rlmpc.ros.scaling`).
 
     Raises:
         PathError: a point where even min_speed breaks the wheel band (the message names
@@ -239,6 +240,8 @@ def speed_profile(curvature: FloatArray, ds: float, limits: SpeedLimits,
     floor = np.maximum(np.max(lower, axis=1), limits.min_speed)
     if limits.max_speed is not None:
         cap = np.minimum(cap, limits.max_speed)
+    if caps is not None:
+        cap = np.minimum(cap, as_matrix(caps, "caps", (n,)))
     if limits.max_turn_rate is not None:
         with np.errstate(divide="ignore"):
             turning = limits.max_turn_rate / np.abs(kappa)  # |omega| = |kappa| v <= cap

@@ -68,10 +68,10 @@ from ..control.envelope import centre_regulator, design_envelope_tube, profile_l
 from ..control.qp import QPStatus
 from ..control.robust import RobustLMPC
 from ..control.step import ControlStep, PlanSource
+from ..control.time_scaling import DEFAULT_LAW, SpeedScale, SpeedScaleLaw
 from ..errors import ParameterError, PathError, RlmpcError
 from ..model.error_model import tracking_error
-from ..model.paths import timed_trajectory, waypoint_trajectory
-from ..model.profile import SpeedLimits
+from ..model.paths import PathGeometry, time_geometry, timed_trajectory, waypoint_geometry
 from ..model.reference import SpeedEnvelope
 from ..model.trajectory import Trajectory
 from ..sets.zonotope import Zonotope
@@ -80,6 +80,7 @@ from ..studies.experiment import CONTROLLERS, build_controller
 from ..studies.scenario import Scenario
 from .inputs import PathPoses, PathRejected, StampRefused, _pose, _stamp
 from .rest import guarded, stop_command, stop_rate, sub_trajectory, tube_samples
+from .scaling import RunReport, inside_envelope, measured_speed, slowed
 
 __all__ = [
     "ANCHOR_WINDOW", "DEFAULT_MAX_FUTURE_STAMP", "ENVELOPE_MARGIN", "PathPoses", "PathRejected",
@@ -94,7 +95,6 @@ DEFAULT_MAX_FUTURE_STAMP = 1.0
 # An envelope derived from the scenario's reference is widened by this share of its extent
 # on each side: the same path sent again (its stamps rounded to the nanosecond) still fits.
 ENVELOPE_MARGIN = 0.05
-_PROFILE_INSET = 0.98  # an untimed path's profile keeps this fraction inside the envelope
 Controller = LMPC | RobustLMPC | SlipAdaptiveController
 
 
@@ -112,6 +112,8 @@ class TrackerState(str, enum.Enum):
 
 
 _STOPPED = (TrackerState.PATH_COMPLETE, TrackerState.EMERGENCY_STOP)  # kept with no path
+_REPORT_KEYS = ("completed", "progress", "time_ratio", "speed_scale", "speed_scale_min",
+                "speed_scale_mean", "contour_error", "contour_error_max", "contour_error_rms")
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,6 +127,8 @@ class PreparedPath:
     controller: Controller
     start: float | None
     tube: tuple[int, int] | None = None
+    geometry: PathGeometry | None = None  # an untimed path's, for re-timing
+    arc: FloatArray | None = None  # the arc length of each sample (untimed), m
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,6 +149,8 @@ class TrackerCommand:
         mode: "tube" (the controller stepped, certified on the model with d in D), "ramp"
             (a start or end ramp's guarded feedforward, not certified) or None
             (:mod:`rlmpc.ros.rest`).
+        report: progress, contour error, speed scale, time ratio and completion of the
+            tracked path (:class:`~rlmpc.ros.scaling.RunReport`), or None.
     """
 
     wheel_speeds: FloatArray
@@ -159,6 +165,7 @@ class TrackerCommand:
     dropped: int = 0
     message: str = ""
     mode: str | None = None
+    report: dict[str, object] | None = None
 
     @property
     def tube_gauge(self) -> float | None:
@@ -184,7 +191,7 @@ class TrackerCommand:
             "wheel_speeds": [float(v) for v in self.wheel_speeds],
             "message": self.message,
             "mode": self.mode,
-        }
+        } | {key: None for key in _REPORT_KEYS} | (self.report or {})
 
 
 class PathTracker:
@@ -196,6 +203,8 @@ class PathTracker:
         controller: one of ``rlmpc.studies.experiment.CONTROLLERS`` (default robust LMPC).
         max_future_stamp: s, in (0, MAX_FUTURE_STAMP]: odometry stamped further ahead of the
             ``now`` given to :meth:`control` is refused (module docstring: stamps).
+        time_scaling: the law slowing untimed paths down (:mod:`rlmpc.control.time_scaling`),
+            or None (off). Timed paths keep their clock.
 
     Raises:
         ParameterError: not a scenario, an unknown controller, or a bad max_future_stamp.
@@ -204,7 +213,8 @@ class PathTracker:
     """
 
     def __init__(self, scenario: Scenario, controller: str = "robust_lmpc",
-                 max_future_stamp: float = DEFAULT_MAX_FUTURE_STAMP) -> None:
+                 max_future_stamp: float = DEFAULT_MAX_FUTURE_STAMP,
+                 time_scaling: SpeedScaleLaw | None = DEFAULT_LAW) -> None:
         if not isinstance(scenario, Scenario):
             raise ParameterError(f"scenario must be a Scenario, got {show(scenario)}; load "
                                  "one with rlmpc.load_scenario(path)")
@@ -217,7 +227,13 @@ class PathTracker:
             raise ParameterError(f"max_future_stamp must lie in (0, "
                                  f"{_limits.MAX_FUTURE_STAMP:g}] s (rlmpc.limits."
                                  f"MAX_FUTURE_STAMP), got {show(max_future_stamp)}")
-        self.max_future_stamp = tolerance
+        if time_scaling is not None and not isinstance(time_scaling, SpeedScaleLaw):
+            raise ParameterError(f"time_scaling must be a SpeedScaleLaw or None, got "
+                                 f"{show(time_scaling)}")
+        self.max_future_stamp, self.time_scaling = tolerance, time_scaling
+        self._scale: SpeedScale | None = None  # sigma of the tracked untimed path
+        self._report: RunReport | None = None
+        self._odometry: tuple[FloatArray, float] | None = None  # the last pose served
         self.scenario = scenario
         self.controller_name = controller
         problem = build.problem(scenario)
@@ -240,7 +256,8 @@ class PathTracker:
             centre_regulator(problem, self.envelope), horizon, scenario.epsilon,
             check_feedforward=False)
         limits = build.speed_limits(scenario)
-        self.limits = self._profile_limits(profile_limits(limits, self.tube, self.ts) or limits)
+        self.limits = inside_envelope(profile_limits(limits, self.tube, self.ts) or limits,
+                                      self.envelope)
         self._stop_rate = stop_rate(self.limits, problem.wheel_step_limit, self.ts)
         self._sent: float | None = None  # the time of the command sent last
         self._ramping = False  # the last command was a ramp sample's
@@ -254,21 +271,6 @@ class PathTracker:
         self._anchor = False  # reset the controller at the next odometry (a new path)
         self._state = TrackerState.NO_PATH
         self.paths_adopted = 0
-
-    def _profile_limits(self, limits: SpeedLimits) -> SpeedLimits:
-        """The profile's limits with their speed and turn-rate caps inside the envelope."""
-        (v_low, v_high), (w_low, w_high) = self.envelope.speed, self.envelope.turn_rate
-        turn_cap = _PROFILE_INSET * min(abs(w_low), abs(w_high)) if w_low < 0.0 < w_high else 0.0
-        max_speed = _PROFILE_INSET * v_high
-        min_speed = max(limits.min_speed, v_low / _PROFILE_INSET)
-        if turn_cap <= 0.0 or not min_speed < max_speed:
-            return limits  # no untimed path fits; prepare() says so
-        if limits.max_speed is not None:
-            max_speed = min(max_speed, limits.max_speed)
-        if limits.max_turn_rate is not None:
-            turn_cap = min(turn_cap, limits.max_turn_rate)
-        return replace(limits, min_speed=min_speed, max_speed=max(max_speed, min_speed),
-                       max_turn_rate=turn_cap, start_speed=None, end_speed=None)
 
     # --- the state a node reads ---------------------------------------------------------
 
@@ -325,7 +327,7 @@ class PathTracker:
                                    f"beyond +-{_limits.MAX_STAMP:g} s (rlmpc.limits.MAX_STAMP: "
                                    "ROS time)")
         try:
-            trajectory = self._trajectory(path, wheels)
+            trajectory, geometry, arc = self._trajectory(path, wheels)
         except RlmpcError as error:
             raise PathRejected(f"path refused: {error}") from None
         tube = (0, trajectory.steps) if path.times is not None else tube_samples(
@@ -339,19 +341,24 @@ class PathTracker:
                 f"turn rates [{w.min():.4g}, {w.max():.4g}] rad/s, outside the envelope "
                 f"{self.envelope.describe()} the tube is designed for; slow the path or "
                 "widen [envelope] in the scenario")
-        problem = build.problem_on(self.scenario, sub_trajectory(trajectory, first, last),
-                                   self.envelope)
         try:
-            controller = build_controller(self.controller_name, problem, self.config,
-                                          tube=self.tube)  # the envelope's, designed once
+            controller = self._controller(trajectory, first, last)
         except RlmpcError as error:
             raise PathRejected(f"path refused: no controller for it: {error}") from None
         start = None if path.times is None else float(path.times[0])
-        return PreparedPath(trajectory, controller, start, tube)
+        return PreparedPath(trajectory, controller, start, tube, geometry, arc)
 
-    def _trajectory(self, path: PathPoses, wheels: FloatArray) -> Trajectory:
+    def _controller(self, trajectory: Trajectory, first: int, last: int) -> Controller:
+        problem = build.problem_on(self.scenario, sub_trajectory(trajectory, first, last),
+                                   self.envelope)
+        return build_controller(self.controller_name, problem, self.config,
+                                tube=self.tube)  # the envelope's, designed once
+
+    def _trajectory(self, path: PathPoses, wheels: FloatArray
+                    ) -> tuple[Trajectory, PathGeometry | None, FloatArray | None]:
         if path.times is not None:
-            return timed_trajectory(path.times, path.poses, self.ts, self.limits, name="path")
+            return timed_trajectory(path.times, path.poses, self.ts, self.limits,
+                                    name="path"), None, None
         limits = self.limits
         if limits.max_turn_rate is None or limits.max_speed is None:
             raise PathError(f"an untimed path needs an envelope around moving forwards; the "
@@ -359,9 +366,10 @@ class PathTracker:
                             "[envelope] speed and turn_rate in the scenario")
         v, _ = self.robot.body_velocity(wheels, self.robot.nominal_slip)
         start = min(max(float(v), 0.0), limits.max_speed)  # from the robot's speed, to rest
-        trajectory = waypoint_trajectory(path.poses[:, :2], self.ts,
-                                         replace(limits, start_speed=start, end_speed=0.0))
-        return replace(trajectory, name="path")
+        geometry = waypoint_geometry(path.poses[:, :2])
+        trajectory, arc = time_geometry(geometry, self.ts, replace(
+            limits, start_speed=start, end_speed=0.0), name="path")
+        return trajectory, geometry, arc
 
     def offer(self, prepared: PreparedPath, pose: ArrayLike | None, time: float) -> str:
         """Take a prepared path: adopted now if it is untimed or has started by ``time``
@@ -410,6 +418,9 @@ class PathTracker:
         # the controller is reset at the first odometry on the new path (control)
         self._active, self._origin, self._next, self._anchor = prepared, origin, sample, True
         self._state = TrackerState.TRACKING
+        self._report = RunReport(trajectory, time, sample)
+        self._scale = (SpeedScale(self.time_scaling) if self.time_scaling is not None
+                       and prepared.geometry is not None else None)
         self.paths_adopted += 1
         return f"path {self.paths_adopted} adopted at sample {sample} of {trajectory.steps}"
 
@@ -518,9 +529,9 @@ class PathTracker:
             return None  # this sample has its command already
         if sample >= trajectory.steps:
             self._active = None
-            return self._answer(self._zero(TrackerState.PATH_COMPLETE,
-                                           f"path ended after {trajectory.steps} samples",
-                                           time), time)
+            command = self._zero(TrackerState.PATH_COMPLETE,
+                                 f"path ended after {trajectory.steps} samples", time)
+            return self._answer(replace(command, report=self._observe(q, time, True)), time)
         dropped = sample - self._next
         first, last = (0, trajectory.steps) if active.tube is None else active.tube
         if not first <= sample < last:  # a ramp sample: its feedforward, guarded
@@ -548,10 +559,44 @@ class PathTracker:
         self._last_command = w.copy()
         self._state = TrackerState.TRACKING
         self._next = sample + 1
+        report = self._observe(q, time, False)
+        if self._scale is not None and sample + 1 < last:
+            self._rescale(active, sample, step, float(error[0]), q, time)
+        self._odometry = (q, time)
         return self._answer(self._command(
             w, TrackerState.TRACKING, sample, step, deviation, tube,
             None if estimate is None else np.array(estimate), dropped, adopted,
-            mode="tube"), time)
+            mode="tube", report=report), time)
+
+    def _observe(self, pose: FloatArray, time: float, ended: bool) -> dict[str, object] | None:
+        if self._report is None:
+            return None
+        sigma = 1.0 if self._scale is None else self._scale.sigma
+        return self._report.observe(pose, time, sigma, ended)
+
+    def _rescale(self, active: PreparedPath, sample: int, step: ControlStep, lag: float,
+                 pose: FloatArray, time: float) -> None:
+        """Time scaling after the step of ``sample`` (:mod:`rlmpc.control.time_scaling`):
+        on a new sigma the rest of the path is re-timed from sample + 1 and tracked from
+        the next odometry on (the controller reset there, as on a new path)."""
+        scale = self._scale
+        assert scale is not None and active.geometry is not None and active.arc is not None
+        measured = measured_speed(self._odometry, pose, time)
+        top = float(self.limits.max_speed or active.trajectory.speed_range[1])
+        if not scale.update(bool(step.recovered), bool(step.saturated), lag, measured, top):
+            return
+        try:
+            trajectory, arc = slowed(active.geometry, float(active.arc[sample + 1]),
+                                     float(active.trajectory.speeds[sample + 1]), self.ts,
+                                     self.limits, scale.sigma)
+            tube = tube_samples(trajectory, self.envelope)
+            if tube is None:
+                return
+            controller = self._controller(trajectory, *tube)
+        except RlmpcError:
+            return  # the rest cannot be re-timed (too short): it keeps its timing
+        self._active = PreparedPath(trajectory, controller, None, tube, active.geometry, arc)
+        self._origin, self._next, self._anchor = time + self.ts, 0, True
 
     def _answer(self, command: TrackerCommand, time: float) -> TrackerCommand:
         self._served = self._sent = time

@@ -1,0 +1,143 @@
+"""Time scaling: the speed scale sigma(k) of a path's reference, lowered when the robot
+cannot keep up and raised back when it can.
+
+The reference's progress is a state. With the untimed path's nominal profile v(s) (speed
+cap v_hat) and the scale sigma(k) in [sigma_min, 1], the slowed reference follows the
+profile of the same path with the speed cap
+
+.. math:: \\bar v_\\sigma = \\max(\\sigma\\, \\hat v,\\ v_{min}), \\qquad
+          v_\\sigma(s) = \\min(v(s), \\bar v_\\sigma),
+
+re-timed from its current progress and speed within the wheel band and both acceleration
+limits (:func:`~rlmpc.model.paths.time_geometry`); its progress advances by
+``s(k+1) = s(k) + Ts v_sigma``, i.e. the nominal profile's time by
+``sigma_eff(k) Ts`` with ``sigma_eff = v_sigma / v`` in [sigma, 1]. Since
+``v_min <= v_sigma <= v``, the slowed reference stays inside the envelope the tube is
+designed for whenever the nominal one does: the tube and its certificate are the same.
+
+**The law** (:class:`SpeedScale`). Each tube-mode step reports a trigger
+
+.. math:: b(k) = [\\,e(k) - \\bar e(k) \\notin Z\\,] \\lor [\\text{the guard clipped } w(k)]
+          \\lor [\\,e_x(k) > \\ell\\,],
+
+the tube left (the robust controller re-anchored), the command saturated, or (with a lag
+bound ell, for controllers without a tube) the robot more than ell behind its reference.
+With c(k) the samples since sigma last changed,
+
+.. math::
+
+    \\sigma(k+1) = \\begin{cases}
+      \\mathrm{clip}(\\min(\\sigma(k) - \\delta_\\downarrow,\\ \\rho\\, v_m(k) / \\hat v),
+                    \\sigma_{min}, 1) & b(k) \\wedge c(k) \\ge H \\\\
+      \\min(1,\\ \\sigma(k) + \\delta_\\uparrow) & \\neg b \\text{ over the last } M
+                    \\text{ samples} \\wedge c(k) \\ge M \\\\
+      \\sigma(k) & \\text{otherwise,}
+    \\end{cases}
+
+with v_m(k) the robot's measured speed over the last sample (what the floor delivers) and
+rho < 1 a margin: lowered at once to what the floor delivers, raised back by small steps
+after M calm samples, never changed again within H samples of a change (the re-timed
+reference needs that long to take effect).
+
+**It never triggers on the model.** On the error model with d in D the robust tube holds,
+``e(k) - e_bar(k)`` stays in Z (the certificate), and with every solve optimal the guard
+never clips (:mod:`rlmpc.control.controller`): b(k) = 0 for all k, sigma stays 1 and the
+reference, the commands and every figure are those without time scaling, to the last
+digit (the law only reads the steps). The lag bound ell is off by default: it is the one
+trigger the certificate does not rule out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .._checks import check_finite_scalar, check_positive, show
+from ..errors import ParameterError
+
+__all__ = ["DEFAULT_LAW", "SpeedScale", "SpeedScaleLaw"]
+
+
+@dataclass(frozen=True)
+class SpeedScaleLaw:
+    """The constants of the law (module docstring).
+
+    Attributes:
+        sigma_min: the lowest scale, in (0, 1].
+        step_down: delta_down, the least a trigger lowers sigma by.
+        step_up: delta_up, what M calm samples raise it by.
+        calm_samples: M, samples without a trigger before sigma is raised.
+        hold_samples: H, samples after a change before sigma is lowered again.
+        margin: rho in (0, 1], the share of the measured speed a trigger lowers the cap to.
+        lag: ell in m (an along-track lag that triggers), or None (off).
+    """
+
+    sigma_min: float = 0.3
+    step_down: float = 0.1
+    step_up: float = 0.05
+    calm_samples: int = 15
+    hold_samples: int = 2
+    margin: float = 0.85
+    lag: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("sigma_min", "step_down", "step_up", "margin"):
+            value = check_positive(getattr(self, name), name)
+            if value > 1.0:
+                raise ParameterError(f"{name} must lie in (0, 1], got {value}")
+            object.__setattr__(self, name, value)
+        for name in ("calm_samples", "hold_samples"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 10_000:
+                raise ParameterError(f"{name} must be an integer in [1, 10000] samples, got "
+                                     f"{show(value)}")
+        if self.lag is not None:
+            object.__setattr__(self, "lag", check_positive(self.lag, "lag", "m"))
+
+
+DEFAULT_LAW = SpeedScaleLaw()  # the law a PathTracker uses unless told otherwise
+
+
+class SpeedScale:
+    """sigma(k) by the law (module docstring); :meth:`update` once per tube-mode step.
+
+    Attributes:
+        sigma: the current scale.
+        law: its constants.
+        triggers: how many steps triggered; changes: how many times sigma changed.
+    """
+
+    def __init__(self, law: SpeedScaleLaw | None = None) -> None:
+        if law is not None and not isinstance(law, SpeedScaleLaw):
+            raise ParameterError(f"law must be a SpeedScaleLaw, got {show(law)}")
+        self.law = law or SpeedScaleLaw()
+        self.sigma = 1.0
+        self.triggers = 0
+        self.changes = 0
+        self._since_change = self.law.hold_samples  # the first trigger may act at once
+        self._calm = 0
+
+    def update(self, left_tube: bool, saturated: bool, lag: float, measured: float,
+               cap: float) -> bool:
+        """Advance by one step: the step left the tube, the guard clipped, the along-track
+        lag e_x (m), the robot's measured speed and the nominal speed cap v_hat (m/s).
+        Returns whether sigma changed."""
+        law = self.law
+        lag = check_finite_scalar(lag, "lag")
+        measured = check_finite_scalar(measured, "measured speed")
+        cap = check_positive(cap, "cap", "m/s")
+        trigger = bool(left_tube) or bool(saturated) or (law.lag is not None and lag > law.lag)
+        self._since_change += 1
+        self._calm = 0 if trigger else self._calm + 1
+        sigma = self.sigma
+        if trigger:
+            self.triggers += 1
+            if self._since_change >= law.hold_samples:
+                delivered = law.margin * max(measured, 0.0) / cap
+                sigma = min(max(min(sigma - law.step_down, delivered), law.sigma_min), 1.0)
+        elif self._calm >= law.calm_samples and self._since_change >= law.calm_samples:
+            sigma = min(1.0, sigma + law.step_up)
+        if sigma == self.sigma:
+            return False
+        self.sigma, self._since_change = sigma, 0
+        self.changes += 1
+        return True

@@ -1,0 +1,129 @@
+"""The tracker's side of time scaling: the slowed reference and what a run reports.
+
+:func:`slowed` re-times the rest of an untimed path from its current progress s_k and
+speed v_k at the speed cap ``max(sigma v_hat, v_min)`` of
+:mod:`rlmpc.control.time_scaling`. The cap is approached, not jumped to: point by point
+
+.. math:: c_i = \\max\\big(\\max(\\sigma \\hat v, v_{min}),\\
+                           \\sqrt{\\max(v_k^2 - 2 a_d (s_i - s_k), 0)}\\big),
+          \\qquad a_d = a_{path},
+
+so the profile decelerates from v_k at the path acceleration (the profile's own passes
+keep the wheel acceleration share), and accelerates back, when sigma rises, within the
+same limits. The slowed reference ends at rest, as the path did.
+
+:class:`RunReport` is what a tracked untimed path reports with every command
+(``TrackerCommand.status()``): ``progress`` (the robot's share of the path's length,
+:class:`~rlmpc.model.progress.PathProgress`), ``contour_error`` (m, now; and its max and
+RMS so far), ``speed_scale`` (sigma now; its min and mean so far), ``time_ratio`` (the time
+since the path was adopted over its nominal duration) and ``completed``: the path's end
+reached, the robot within :data:`COMPLETION_DISTANCE` of its last point, whatever the clock
+says.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from .._checks import FloatArray
+from ..model.paths import PathGeometry, time_geometry
+from ..model.profile import SpeedLimits
+from ..model.progress import PathProgress
+from ..model.reference import SpeedEnvelope
+from ..model.trajectory import Trajectory
+
+__all__ = ["COMPLETION_DISTANCE", "PROFILE_INSET", "RunReport", "inside_envelope",
+           "measured_speed", "slowed"]
+
+COMPLETION_DISTANCE = 0.1  # m: a robot this close to a path's last point has completed it
+PROFILE_INSET = 0.98  # an untimed path's profile keeps this fraction inside the envelope
+
+
+def inside_envelope(limits: SpeedLimits, envelope: SpeedEnvelope) -> SpeedLimits:
+    """The profile's limits with their speed and turn-rate caps inside ``envelope`` by
+    :data:`PROFILE_INSET`: ``v_min >= v_low / inset``, ``v_hat <= inset v_high`` and
+    ``|omega| <= inset min(|omega_low|, |omega_high|)``; ``limits`` as they are when no
+    untimed path fits (the tracker's prepare says so)."""
+    (v_low, v_high), (w_low, w_high) = envelope.speed, envelope.turn_rate
+    turn_cap = PROFILE_INSET * min(abs(w_low), abs(w_high)) if w_low < 0.0 < w_high else 0.0
+    max_speed = PROFILE_INSET * v_high
+    min_speed = max(limits.min_speed, v_low / PROFILE_INSET)
+    if turn_cap <= 0.0 or not min_speed < max_speed:
+        return limits
+    if limits.max_speed is not None:
+        max_speed = min(max_speed, limits.max_speed)
+    if limits.max_turn_rate is not None:
+        turn_cap = min(turn_cap, limits.max_turn_rate)
+    return replace(limits, min_speed=min_speed, max_speed=max(max_speed, min_speed),
+                   max_turn_rate=turn_cap, start_speed=None, end_speed=None)
+
+
+def measured_speed(previous: tuple[FloatArray, float] | None, pose: FloatArray,
+                   time: float) -> float:
+    """The robot's speed over the last sample (m/s) from the odometry ``previous`` =
+    (pose, time) and ``pose`` at ``time``: the distance between them over the time; 0
+    without a previous one or with no time between them."""
+    if previous is None or not time > previous[1]:
+        return 0.0
+    return float(np.hypot(*(pose[:2] - previous[0][:2]))) / (time - previous[1])
+
+
+def slowed(geometry: PathGeometry, start: float, speed: float, ts: float,
+           limits: SpeedLimits, sigma: float) -> tuple[Trajectory, FloatArray]:
+    """(the rest of the path from arc length ``start`` at ``speed`` (m/s), re-timed at the
+    scale ``sigma``, to rest; the arc length of each of its samples) (module docstring).
+
+    Raises:
+        PathError, ParameterError: the rest cannot be timed (too short, or past its end).
+    """
+    top = limits.max_speed if limits.max_speed is not None else float(speed)
+    cap = max(sigma * top, limits.min_speed)
+    first = min(int(start / geometry.ds + 1e-9), geometry.s_grid.size - 2)
+    along = geometry.s_grid[first:] - geometry.s_grid[first]
+    braking = np.sqrt(np.maximum(speed * speed - 2.0 * limits.max_acceleration * along, 0.0))
+    caps = np.maximum(cap, braking)
+    begin = min(max(float(speed), 0.0), float(caps[0]))
+    if limits.max_speed is not None:
+        begin = min(begin, limits.max_speed)
+    return time_geometry(geometry, ts, replace(limits, start_speed=begin, end_speed=0.0),
+                         float(geometry.s_grid[first]), caps, name="path")
+
+
+class RunReport:
+    """What a tracked untimed path reports (module docstring); one per adopted path."""
+
+    def __init__(self, nominal: Trajectory, adopted_at: float, first_sample: int) -> None:
+        self._progress = PathProgress(nominal)
+        self._end = nominal.poses[-1, :2].copy()
+        self._start = adopted_at
+        self._nominal = max(nominal.steps - first_sample, 1) * nominal.ts
+        self._squares = 0.0
+        self._largest = 0.0
+        self._scales: list[float] = []
+        self.completed = False
+
+    def observe(self, pose: FloatArray, time: float, sigma: float, ended: bool
+                ) -> dict[str, object]:
+        """The report's fields after odometry ``pose`` at ``time`` under scale ``sigma``;
+        ``ended``: the reference has reached the path's end."""
+        progress, contour = self._progress.locate(pose)
+        self._squares += contour * contour
+        self._largest = max(self._largest, contour)
+        self._scales.append(float(sigma))
+        near = float(np.hypot(*(np.asarray(pose[:2], dtype=np.float64) - self._end)))
+        self.completed = self.completed or (ended and near <= COMPLETION_DISTANCE)
+        count = len(self._scales)
+        return {
+            "completed": self.completed,
+            "progress": min(progress / self._progress.length, 1.0),
+            "time_ratio": (time - self._start) / self._nominal,
+            "speed_scale": float(sigma),
+            "speed_scale_min": min(self._scales),
+            "speed_scale_mean": math.fsum(self._scales) / count,
+            "contour_error": contour,
+            "contour_error_max": self._largest,
+            "contour_error_rms": math.sqrt(self._squares / count),
+        }
