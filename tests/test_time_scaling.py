@@ -18,6 +18,7 @@ from rlmpc.ros.rest import tube_samples
 from rlmpc.ros.scaling import COMPLETION_DISTANCE, RunReport, slowed
 from rlmpc.ros.tracker import PathPoses, PathTracker, TrackerState
 from rlmpc.studies.experiment import draw_realisation, make_plant
+from rlmpc.studies.scenario import load_scenario
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 CIRCLE = np.column_stack([3 * np.cos(np.linspace(0, 2 * np.pi, 73)),
@@ -191,3 +192,57 @@ def test_a_robot_that_cannot_keep_up_is_given_a_slower_reference(circle_scenario
     assert 0.0 < statuses[-1]["progress"] < 1.0
     wheels = np.array([np.zeros(2)] + [c.wheel_speeds for c in commands])
     assert np.all(np.abs(wheels) <= 20.0)
+
+
+def _linear_run(tracker, scenario, vertices):
+    """An untimed circle from rest on the LINEAR error model of its own timing, d(k) in D
+    (at D's vertices: the worst case), stepped through the tracker."""
+    from rlmpc.model.plant import LinearPlant, draw_disturbances
+    from rlmpc.studies import build
+
+    prepared = tracker.prepare(PathPoses(np.column_stack([CIRCLE, np.zeros(73)])),
+                               np.zeros(2))
+    steps = prepared.trajectory.steps
+    model = build.problem_on(scenario, prepared.trajectory, tracker.envelope).model
+    d = draw_disturbances(tracker.problem.disturbance, steps, 7, vertices)
+    plant = LinearPlant(model, d)
+    plant.reset(np.array([-0.05, -0.05, -0.05]))
+    tracker.offer(prepared, plant.pose, 0.0)
+    commands = []
+    for k in range(steps):
+        command = tracker.control(plant.pose, k * tracker.ts)
+        commands.append(command)
+        plant.step(k, command.wheel_speeds)
+    return commands
+
+
+@pytest.mark.parametrize("vertices", [False, True])
+def test_on_the_linear_model_with_d_in_d_time_scaling_never_triggers(circle_scenario,
+                                                                     vertices):
+    linear = dataclasses.replace(circle_scenario, plant="linear")
+    on = _linear_run(PathTracker(linear), linear, vertices)
+    off = _linear_run(PathTracker(linear, time_scaling=None), linear, vertices)
+    tube = [c for c in on if c.mode == "tube"]
+    assert len(tube) > 100
+    assert not any(c.step.recovered or c.step.saturated for c in tube)  # the certificate
+    assert all(c.tube_gauge <= 1.0 + 1e-9 for c in tube)
+    assert all(c.status()["speed_scale"] == 1.0 for c in tube)
+    for a, b in zip(on, off):  # the same commands, to the last digit
+        np.testing.assert_array_equal(a.wheel_speeds, b.wheel_speeds)
+
+
+def test_a_timed_path_keeps_its_clock_with_time_scaling_on():
+    eight = load_scenario(EXAMPLES / "figure_eight.toml")
+    linear = dataclasses.replace(eight, plant="linear", plant_slip=(0.45, 0.45))
+    runs = []
+    for law in (SpeedScaleLaw(), None):
+        tracker = PathTracker(linear, time_scaling=law)
+        lap = tracker.problem.model.reference
+        prepared = tracker.prepare(PathPoses(lap.poses[:61], 10.0 + 0.2 * np.arange(61)))
+        tracker.offer(prepared, lap.poses[0] + [0.1, 0.0, 0.0], 10.0)
+        runs.append([tracker.control(lap.poses[k] + [0.1, 0.0, 0.0], 10.0 + 0.2 * k)
+                     for k in range(60)])
+        assert tracker.trajectory is prepared.trajectory  # never re-timed
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a.wheel_speeds, b.wheel_speeds)
+        assert a.status()["speed_scale"] == 1.0
