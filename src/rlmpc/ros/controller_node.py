@@ -5,15 +5,19 @@ local, so a path published before the node started still arrives); publishes
 ``geometry_msgs/Twist`` on ``cmd_vel``, the wheel speeds ``[w_l, w_r]`` in rad/s as
 ``std_msgs/Float64MultiArray`` on ``wheel_speeds``, and one ``std_msgs/String`` of JSON per
 command on ``status`` (:meth:`TrackerCommand.status` plus ``latency``, the seconds from
-the odometry's arrival to the command's publication).
+the odometry's arrival to the command's publication). The status says what the path's run
+has done so far (:class:`~rlmpc.ros.scaling.RunReport`): ``completed`` (its end reached by
+the robot, not by the clock), ``progress``, ``time_ratio``, ``speed_scale`` (with its min
+and mean), ``contour_error`` (with its max and RMS), and the ``mode`` of the step ("tube"
+or "ramp", :mod:`rlmpc.ros.rest`); null while no path is tracked.
 
 The control step runs in the odometry callback, once per sample of the scenario's Ts
 (:meth:`PathTracker.control`): odometry-in to command-out is one controller step. A
 received path is prepared on a worker thread (its QP windows and tube take tens of
 milliseconds) while the robot keeps following the previous one; the newest path wins. A
 watchdog timer (``watchdog_period``, default Ts, on the node's clock, so it follows
-``/clock`` with ``use_sim_time``) sends the zero command when odometry is older than two
-samples. Odometry or a path in a frame other than ``frame_id`` is refused with a status.
+``/clock`` with ``use_sim_time``) sends the stop ramp's commands when odometry is older
+than two samples (to rest within ``Ts a_max`` a sample, :mod:`rlmpc.ros.rest`). Odometry or a path in a frame other than ``frame_id`` is refused with a status.
 
 Odometry stamps are checked against the node's clock before anything else
 (:meth:`PathTracker.check_stamp`): a stamp that is not finite, more than
