@@ -1,9 +1,11 @@
 /*
  * rlmpc._native.step: the C controller step (controller/rlmpc.c) as a Python object.
  *
- *   Controller(spec) builds a controller from a dict of the designed controller's arrays
- *   (written by rlmpc.control.native.controller_spec; every length is checked here, so a
- *   malformed spec is a ValueError, never a read out of bounds). The object copies every
+ *   Controller(design) builds a controller from a designed controller (an
+ *   rlmpc.control.design.ControllerDesign, or the dict of its fields): its fields are read
+ *   with the X-macros of controller/rlmpc_fields.h, generated from the value's field table,
+ *   and every length is checked here, so a malformed value is a ValueError, never a read
+ *   out of bounds. The object copies every
  *   array it reads (so a caller that resizes or frees one cannot pull memory from under the
  *   step), and owns its state and DAQP's arrays.
  *   reset(e0, previous, start) -> int code; step(e, out) -> (code, status, source,
@@ -25,6 +27,7 @@
 #include <string.h>
 #include <time.h>
 
+#define RLMPC_COUNT(x) ((Py_ssize_t)(x)) /* lengths of the fields, in a wide integer */
 #include "controller/rlmpc.h"
 
 #define SPEC_MAX_COUNT 100000000L /* any count of a spec: windows, samples, horizon, rows */
@@ -83,9 +86,7 @@ static int has_format(const Py_buffer *view, const char *format, Py_ssize_t item
 }
 
 typedef struct {
-    rlmpc_qp_data qp[4];          /* planner QP, planner relaxed, outside QP, outside relaxed */
-    rlmpc_window_source source[4]; /* theirs, along a trajectory */
-    rlmpc_controller_data data;
+    rlmpc_controller_data data; /* its child structs and arrays live in the object's Kept */
     rlmpc_qp_storage storage[4];
 } Design;
 
@@ -98,16 +99,31 @@ typedef struct {
     int busy;         /* run_linear runs without the GIL */
 } Controller;
 
-/* ---- reading the spec --------------------------------------------------------------------- */
+/* ---- reading the design ------------------------------------------------------------------- */
+
+/* The field `name` of a design value: an attribute (rlmpc.control.design) or, for a dict of
+   its fields (rlmpc.control.design.as_mapping), an entry. A new reference, or NULL with
+   ValueError naming the field. */
+static PyObject *field_of(PyObject *value, const char *name) {
+    PyObject *v;
+    if (PyDict_Check(value)) {
+        v = PyDict_GetItemString(value, name);
+        Py_XINCREF(v);
+    } else {
+        v = PyObject_GetAttrString(value, name);
+        if (v == NULL && !PyErr_ExceptionMatches(PyExc_AttributeError)) return NULL;
+        PyErr_Clear();
+    }
+    if (v == NULL) PyErr_Format(PyExc_ValueError, "controller spec lacks '%s'", name);
+    return v;
+}
 
 static int get_int(PyObject *spec, const char *key, int *out) {
-    PyObject *v = PyDict_GetItemString(spec, key);
+    PyObject *v = field_of(spec, key);
     long value;
-    if (v == NULL) {
-        PyErr_Format(PyExc_ValueError, "controller spec lacks '%s'", key);
-        return -1;
-    }
+    if (v == NULL) return -1;
     value = PyLong_AsLong(v);
+    Py_DECREF(v);
     if (value == -1 && PyErr_Occurred()) return -1;
     if (value < 0 || value > SPEC_MAX_COUNT) {
         PyErr_Format(PyExc_ValueError, "controller spec '%s' = %ld is out of range", key, value);
@@ -117,253 +133,219 @@ static int get_int(PyObject *spec, const char *key, int *out) {
     return 0;
 }
 
-static int get_real(PyObject *spec, const char *key, double *out) {
-    PyObject *v = PyDict_GetItemString(spec, key);
-    if (v == NULL) {
-        PyErr_Format(PyExc_ValueError, "controller spec lacks '%s'", key);
-        return -1;
-    }
-    *out = PyFloat_AsDouble(v);
-    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
+static int get_real(PyObject *spec, const char *key, c_float *out) {
+    PyObject *v = field_of(spec, key);
+    double value;
+    if (v == NULL) return -1;
+    value = PyFloat_AsDouble(v);
+    Py_DECREF(v);
+    if (value == -1.0 && PyErr_Occurred()) return -1;
+    *out = (c_float)value;
+    return 0;
 }
 
-/* A copy of a float64 array of exactly `length` entries (C-contiguous), owned by `kept`.
-   length is a product of counts checked against SPEC_MAX_COUNT and SPEC_MAX_ROWS, so it
-   does not overflow; holds() checks it against the buffer without multiplying past it. */
-static const double *get_array(PyObject *spec, const char *key, Py_ssize_t length,
-                               Kept *kept) {
-    PyObject *v = PyDict_GetItemString(spec, key);
+/* The array field `key`: where `present`, a copy of a float64 array of exactly `length`
+   entries (C-contiguous) owned by `kept`, or NULL for None when `optional`; elsewhere it must
+   be None (or absent) and is NULL. length is a product of counts checked against
+   SPEC_MAX_COUNT, SPEC_MAX_ROWS and RLMPC_MAX_SIZE (RLMPC_COUNT: a Py_ssize_t), so it does not
+   overflow; holds() checks it against the buffer without multiplying past it. */
+static int get_array(PyObject *spec, const char *key, int present, int optional,
+                     Py_ssize_t length,
+                     Kept *kept, const c_float **out) {
+    PyObject *v;
     Py_buffer view;
     double *data;
-    if (v == NULL) {
-        PyErr_Format(PyExc_ValueError, "controller spec lacks '%s'", key);
-        return NULL;
+    *out = NULL;
+    if (!present) {
+        if (PyDict_Check(spec) && PyDict_GetItemString(spec, key) == NULL) return 0;
+        v = field_of(spec, key);
+        if (v == NULL) return -1;
+        Py_DECREF(v);
+        if (v != Py_None) {
+            PyErr_Format(PyExc_ValueError, "controller spec '%s' must be None here", key);
+            return -1;
+        }
+        return 0;
     }
-    if (PyObject_GetBuffer(v, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
+    v = field_of(spec, key);
+    if (v == NULL) return -1;
+    if (optional && v == Py_None) {
+        Py_DECREF(v);
+        return 0;
+    }
+    if (PyObject_GetBuffer(v, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) {
+        Py_DECREF(v);
+        return -1;
+    }
+    Py_DECREF(v);
     if (!has_format(&view, "d", 8) || !holds(&view, length, 1, 8)) {
         PyErr_Format(PyExc_ValueError, "controller spec '%s' must be %zd float64 entries, "
                      "got %zd bytes", key, length, view.len);
         PyBuffer_Release(&view);
-        return NULL;
+        return -1;
     }
     data = kept_add(kept, (size_t)view.len);
     if (data != NULL) memcpy(data, view.buf, (size_t)view.len);
     PyBuffer_Release(&view);
-    return data;
+    *out = data;
+    return data == NULL ? -1 : 0;
 }
 
-/* A trajectory QP's per-sample data (rlmpc.control.qp.WindowSource). */
-static int read_source(PyObject *spec, rlmpc_qp_data *qp, rlmpc_window_source *w,
-                       Kept *kept) {
-    const Py_ssize_t n = RLMPC_STATES, m = RLMPC_INPUTS, size = qp->size;
-    Py_ssize_t samples, horizon;
-    int has_steps, has_states;
-    if (get_int(spec, "samples", &w->samples) || get_int(spec, "horizon", &w->horizon) ||
-        get_int(spec, "has_steps", &has_steps) || get_int(spec, "has_states", &has_states) ||
-        get_int(spec, "first_rows", &w->first_rows))
-        return -1;
-    samples = w->samples, horizon = w->horizon;
-    if (horizon < 1 || samples < qp->windows + horizon - 1 || w->first_rows > qp->rows ||
-        qp->rows != horizon * (m + (has_states ? n : 0) + (has_steps ? m : 0)) + w->first_rows ||
-        (qp->params == RLMPC_STATES) == (has_steps != 0)) {
-        PyErr_SetString(PyExc_ValueError, "the window source's sizes do not agree");
-        return -1;
+static int read_rlmpc_window_source(PyObject *spec, rlmpc_window_source *d, Kept *kept);
+static int read_rlmpc_qp_data(PyObject *spec, rlmpc_qp_data *d, Kept *kept);
+static int read_rlmpc_follower_data(PyObject *spec, rlmpc_follower_data *d, Kept *kept);
+
+/* A child struct behind a pointer field: a new block owned by kept, or NULL for None when
+   optional. */
+#define DEFINE_READ_CHILD(type)                                                              \
+    static int read_child_##type(PyObject *spec, const char *key, int optional, Kept *kept, \
+                                 const type **out) {                                        \
+        PyObject *v = field_of(spec, key);                                                  \
+        type *child;                                                                        \
+        int code;                                                                           \
+        *out = NULL;                                                                        \
+        if (v == NULL) return -1;                                                           \
+        if (v == Py_None) {                                                                 \
+            Py_DECREF(v);                                                                   \
+            if (optional) return 0;                                                         \
+            PyErr_Format(PyExc_ValueError, "controller spec lacks '%s'", key);              \
+            return -1;                                                                      \
+        }                                                                                   \
+        child = kept_add(kept, sizeof(type));                                               \
+        if (child == NULL) {                                                                \
+            Py_DECREF(v);                                                                   \
+            return -1;                                                                      \
+        }                                                                                   \
+        memset(child, 0, sizeof(type));                                                     \
+        code = read_##type(v, child, kept);                                                 \
+        Py_DECREF(v);                                                                       \
+        *out = child;                                                                       \
+        return code;                                                                        \
     }
-    w->a = get_array(spec, "a", samples * n * n, kept);
-    w->b = w->a ? get_array(spec, "b", samples * n * m, kept) : NULL;
-    w->input_lower = w->b ? get_array(spec, "input_lower", samples * m, kept) : NULL;
-    w->input_upper = w->input_lower ? get_array(spec, "input_upper", samples * m, kept) : NULL;
-    w->input_map = w->input_upper ? get_array(spec, "input_map", horizon * m * size, kept)
-        : NULL;
-    w->q = w->input_map ? get_array(spec, "q", n * n, kept) : NULL;
-    w->p = w->q ? get_array(spec, "p", n * n, kept) : NULL;
-    w->input_cost = w->p ? get_array(spec, "input_cost", size * size, kept) : NULL;
-    if (w->input_cost == NULL) return -1;
-    if (has_steps) {
-        w->jumps = get_array(spec, "jumps", samples * m, kept);
-        w->step_lower = w->jumps ? get_array(spec, "step_lower", horizon * m, kept) : NULL;
-        w->step_upper = w->step_lower ? get_array(spec, "step_upper", horizon * m, kept) : NULL;
-        if (w->step_upper == NULL) return -1;
-    }
-    if (has_states) {
-        w->state_lower = get_array(spec, "state_lower", n, kept);
-        w->state_upper = w->state_lower ? get_array(spec, "state_upper", n, kept) : NULL;
-        if (w->state_upper == NULL) return -1;
-    }
-    if (w->first_rows > 0) {
-        const Py_ssize_t rows = w->first_rows;
-        w->first_normals = get_array(spec, "first_normals", rows * n, kept);
-        w->first_lower = w->first_normals ? get_array(spec, "first_lower", rows, kept) : NULL;
-        w->first_upper = w->first_lower ? get_array(spec, "first_upper", rows, kept) : NULL;
-        if (w->first_upper == NULL) return -1;
-    }
-    qp->source = w;
+DEFINE_READ_CHILD(rlmpc_window_source)
+DEFINE_READ_CHILD(rlmpc_qp_data)
+
+/* An embedded follower: None is the zero struct (no QP). */
+static int read_embedded_rlmpc_follower_data(PyObject *spec, const char *key,
+                                             rlmpc_follower_data *out, Kept *kept) {
+    PyObject *v = field_of(spec, key);
+    int code;
+    memset(out, 0, sizeof(*out));
+    if (v == NULL) return -1;
+    code = v == Py_None ? 0 : read_rlmpc_follower_data(v, out, kept);
+    Py_DECREF(v);
+    return code;
+}
+
+/* The X-macro expanders (rlmpc_fields.h): one pass reads the counts and reals, one the
+   child structs, one the arrays, so every length is computed from checked counts. */
+#define READ_INT(name) if (get_int(spec, #name, &d->name)) return -1;
+#define READ_REAL(name) if (get_real(spec, #name, &d->name)) return -1;
+#define READ_ARRAY(name, length, present, optional) \
+    if (get_array(spec, #name, (present) != 0, optional, (length), kept, &d->name)) return -1;
+#define READ_POINTER(name, type, optional) \
+    if (read_child_##type(spec, #name, optional, kept, &d->name)) return -1;
+#define READ_EMBEDDED(name, type) if (read_embedded_##type(spec, #name, &d->name, kept)) return -1;
+#define SKIP_INT(name)
+#define SKIP_REAL(name)
+#define SKIP_ARRAY(name, length, present, optional)
+#define SKIP_POINTER(name, type, optional)
+#define SKIP_EMBEDDED(name, type)
+#define READ_COUNTS(FIELDS) FIELDS(READ_INT, READ_REAL, SKIP_ARRAY, SKIP_POINTER, SKIP_EMBEDDED)
+#define READ_CHILDREN(FIELDS) FIELDS(SKIP_INT, SKIP_REAL, SKIP_ARRAY, READ_POINTER, READ_EMBEDDED)
+#define READ_ARRAYS(FIELDS) FIELDS(SKIP_INT, SKIP_REAL, READ_ARRAY, SKIP_POINTER, SKIP_EMBEDDED)
+
+static int sizes_disagree(const char *what) {
+    PyErr_Format(PyExc_ValueError, "the %s's sizes do not agree", what);
+    return -1;
+}
+
+/* A trajectory QP's per-sample data (rlmpc.control.design.WindowSourceDesign). */
+static int read_rlmpc_window_source(PyObject *spec, rlmpc_window_source *d, Kept *kept) {
+    READ_COUNTS(RLMPC_WINDOW_SOURCE_FIELDS)
+    if (d->horizon < 1 || d->size < 1 || d->size > RLMPC_MAX_SIZE || d->has_steps > 1 ||
+        d->has_states > 1)
+        return sizes_disagree("window source");
+    READ_ARRAYS(RLMPC_WINDOW_SOURCE_FIELDS)
     return 0;
 }
 
-static int read_qp(PyObject *spec, rlmpc_qp_data *qp, rlmpc_window_source *source,
-                   Kept *kept) {
-    double tol;
-    Py_ssize_t w, n, m, p, moving;
-    PyObject *window_source;
-    if (get_int(spec, "size", &qp->size) || get_int(spec, "rows", &qp->rows) ||
-        get_int(spec, "params", &qp->params) || get_int(spec, "windows", &qp->windows) ||
-        get_int(spec, "iter_limit", &qp->iter_limit) || get_real(spec, "primal_tol", &tol))
-        return -1;
-    if (qp->size < 1 || qp->size > RLMPC_MAX_SIZE || qp->rows < 1 ||
-        qp->rows > SPEC_MAX_ROWS || qp->windows < 1 ||
-        (qp->params != RLMPC_STATES && qp->params != RLMPC_STATES + RLMPC_INPUTS)) {
+/* One QP (rlmpc.control.design.QPDesign). */
+static int read_rlmpc_qp_data(PyObject *spec, rlmpc_qp_data *d, Kept *kept) {
+    const rlmpc_window_source *w;
+    READ_COUNTS(RLMPC_QP_DATA_FIELDS)
+    if (d->size < 1 || d->size > RLMPC_MAX_SIZE || d->rows < 1 || d->rows > SPEC_MAX_ROWS ||
+        d->windows < 1 || (d->params != RLMPC_STATES && d->params != RLMPC_STATES + RLMPC_INPUTS)) {
         PyErr_Format(PyExc_ValueError, "QP of %d variables, %d rows, %d parameters, %d "
                      "windows is not supported (1 to %d variables, 1 to %d rows, 3 or 5 "
-                     "parameters)", qp->size, qp->rows, qp->params, qp->windows,
+                     "parameters)", d->size, d->rows, d->params, d->windows,
                      RLMPC_MAX_SIZE, SPEC_MAX_ROWS);
         return -1;
     }
-    qp->primal_tol = tol;
-    window_source = PyDict_GetItemString(spec, "source");
-    if (window_source != NULL && window_source != Py_None) {
-        if (!PyDict_Check(window_source)) {
-            PyErr_SetString(PyExc_ValueError, "a QP's source must be a dict");
-            return -1;
-        }
-        return read_source(window_source, qp, source, kept);
-    }
-    w = qp->windows, n = qp->size, m = qp->rows, p = qp->params, moving = n + 2 * m;
-    qp->hessian = get_array(spec, "hessian", w * n * n, kept);
-    qp->constraints = qp->hessian ? get_array(spec, "constraints", w * m * n, kept) : NULL;
-    qp->lower0 = qp->constraints ? get_array(spec, "lower0", m, kept) : NULL;
-    qp->upper0 = qp->lower0 ? get_array(spec, "upper0", m, kept) : NULL;
-    qp->moving_map_t = qp->upper0 ? get_array(spec, "moving_map_t", w * p * moving, kept) : NULL;
-    qp->moving_base = qp->moving_map_t ? get_array(spec, "moving_base", w * moving, kept) : NULL;
-    qp->check_map_t = qp->moving_base
-        ? get_array(spec, "check_map_t", w * (n + p) * 2 * m, kept) : NULL;
-    qp->check_base = qp->check_map_t ? get_array(spec, "check_base", w * 2 * m, kept) : NULL;
-    qp->slack = qp->check_base ? get_array(spec, "slack", w, kept) : NULL;
-    return qp->slack == NULL ? -1 : 0;
+    READ_CHILDREN(RLMPC_QP_DATA_FIELDS)
+    w = d->source;
+    if (w != NULL &&
+        (w->size != d->size || w->samples < d->windows + w->horizon - 1 ||
+         w->first_rows > d->rows ||
+         d->rows != w->horizon * (RLMPC_INPUTS + (w->has_states ? RLMPC_STATES : 0) +
+                                  (w->has_steps ? RLMPC_INPUTS : 0)) + w->first_rows ||
+         (d->params == RLMPC_STATES) == (w->has_steps != 0)))
+        return sizes_disagree("window source");
+    READ_ARRAYS(RLMPC_QP_DATA_FIELDS)
+    return 0;
 }
 
-/* A follower: its QP (and relaxed QP) and its arrays; `windows` rows of emergency boxes. */
-static int read_follower(PyObject *spec, rlmpc_follower_data *f, rlmpc_qp_data *qps,
-                         rlmpc_window_source *sources, Kept *kept) {
-    PyObject *qp = PyDict_GetItemString(spec, "qp");
-    PyObject *relaxed = PyDict_GetItemString(spec, "relaxed");
-    Py_ssize_t size, windows;
-    if (qp == NULL || !PyDict_Check(qp) || read_qp(qp, &qps[0], &sources[0], kept)) {
-        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "follower spec lacks 'qp'");
+/* A follower (rlmpc.control.design.FollowerDesign): its QP, relaxed QP and arrays. */
+static int read_rlmpc_follower_data(PyObject *spec, rlmpc_follower_data *d, Kept *kept) {
+    READ_CHILDREN(RLMPC_FOLLOWER_DATA_FIELDS)
+    if (d->relaxed != NULL &&
+        (d->relaxed->size != d->qp->size || d->relaxed->params != d->qp->params)) {
+        PyErr_SetString(PyExc_ValueError, "the relaxed QP differs in size or parameters");
         return -1;
     }
-    f->qp = &qps[0];
-    f->relaxed = NULL;
-    if (relaxed != NULL && relaxed != Py_None) {
-        if (!PyDict_Check(relaxed) || read_qp(relaxed, &qps[1], &sources[1], kept)) {
-            if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "bad relaxed QP spec");
-            return -1;
-        }
-        if (qps[1].size != qps[0].size || qps[1].params != qps[0].params) {
-            PyErr_SetString(PyExc_ValueError, "the relaxed QP differs in size or parameters");
-            return -1;
-        }
-        f->relaxed = &qps[1];
-    }
-    size = qps[0].size, windows = qps[0].windows;
-    f->gain = get_array(spec, "gain", RLMPC_INPUTS * RLMPC_STATES, kept);
-    f->first = f->gain ? get_array(spec, "first", RLMPC_INPUTS * size, kept) : NULL;
-    f->shift = f->first ? get_array(spec, "shift", size * size, kept) : NULL;
-    f->emergency_lower = f->shift
-        ? get_array(spec, "emergency_lower", windows * RLMPC_INPUTS, kept) : NULL;
-    f->emergency_upper = f->emergency_lower
-        ? get_array(spec, "emergency_upper", windows * RLMPC_INPUTS, kept) : NULL;
-    return f->emergency_upper == NULL ? -1 : 0;
+    READ_ARRAYS(RLMPC_FOLLOWER_DATA_FIELDS)
+    return 0;
 }
 
-static int read_design(PyObject *spec, Design *d, Kept *kept) {
-    rlmpc_controller_data *c = &d->data;
-    PyObject *planner = PyDict_GetItemString(spec, "planner");
-    PyObject *outside = PyDict_GetItemString(spec, "outside");
-    double lower, upper, step, tolerance, limit;
-    Py_ssize_t at, size, plan_columns, input_columns;
-    memset(d, 0, sizeof(*d));
-    if (!PyDict_Check(spec)) {
-        PyErr_SetString(PyExc_TypeError, "controller spec must be a dict");
+/* The four QPs in the order rlmpc_init binds them (NULL: absent). */
+static void design_qps(const rlmpc_controller_data *c, const rlmpc_qp_data *qps[4]) {
+    qps[0] = c->planner.qp, qps[1] = c->planner.relaxed;
+    qps[2] = c->outside.qp, qps[3] = c->outside.relaxed;
+}
+
+/* The controller (rlmpc.control.design.ControllerDesign) and everything it points to. */
+static int read_design(PyObject *spec, Design *design, Kept *kept) {
+    rlmpc_controller_data *d = &design->data;
+    const rlmpc_qp_data *qps[4];
+    int i;
+    memset(design, 0, sizeof(*design));
+    READ_COUNTS(RLMPC_CONTROLLER_DATA_FIELDS)
+    if (d->robust > 1 || d->time_varying > 1 || d->steps_limited > 1 || d->windows < 1 ||
+        (!d->time_varying && d->windows != 1)) {
+        PyErr_SetString(PyExc_ValueError, "the controller spec's flags or windows are out of "
+                        "range (a constant model's spec has 1 window)");
         return -1;
     }
-    if (get_int(spec, "robust", &c->robust) || get_int(spec, "time_varying", &c->time_varying) ||
-        get_int(spec, "windows", &c->windows) ||
-        get_int(spec, "steps_limited", &c->steps_limited) ||
-        get_int(spec, "outputs", &c->outputs) || get_int(spec, "inner_count", &c->inner_count) ||
-        get_int(spec, "gauge_count", &c->gauge_count) ||
-        get_real(spec, "wheel_lower", &lower) || get_real(spec, "wheel_upper", &upper) ||
-        get_real(spec, "wheel_step", &step) || get_real(spec, "guard_tolerance", &tolerance) ||
-        get_real(spec, "gauge_limit", &limit))
-        return -1;
-    c->wheel_lower = lower, c->wheel_upper = upper, c->wheel_step = step;
-    c->guard_tolerance = tolerance, c->gauge_limit = limit;
-    if (planner == NULL || !PyDict_Check(planner) ||
-        read_follower(planner, &c->planner, &d->qp[0], &d->source[0], kept)) {
-        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "spec lacks 'planner'");
+    READ_CHILDREN(RLMPC_CONTROLLER_DATA_FIELDS)
+    if (d->outside.qp != NULL && (d->outside.qp->size != d->planner.qp->size ||
+                                  d->outside.qp->params != d->planner.qp->params)) {
+        PyErr_SetString(PyExc_ValueError, "the outside QP differs in size or parameters");
         return -1;
     }
-    if (outside != NULL && outside != Py_None) {
-        if (!PyDict_Check(outside) ||
-            read_follower(outside, &c->outside, &d->qp[2], &d->source[2], kept)) {
-            if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "bad 'outside' spec");
-            return -1;
-        }
-        if (d->qp[2].size != d->qp[0].size || d->qp[2].params != d->qp[0].params) {
-            PyErr_SetString(PyExc_ValueError, "the outside QP differs in size or parameters");
+    design_qps(d, qps);
+    for (i = 0; i < 4; ++i) { /* every QP has one window per sample the step selects */
+        if (qps[i] != NULL && qps[i]->windows != d->windows) {
+            PyErr_Format(PyExc_ValueError, "QP %d has %d windows, the controller %d", i,
+                         qps[i]->windows, d->windows);
             return -1;
         }
     }
-    {   /* every QP and every emergency box has one window per sample the step selects */
-        int i;
-        if (!c->time_varying && c->windows != 1) {
-            PyErr_SetString(PyExc_ValueError, "a constant model's spec has 1 window");
-            return -1;
-        }
-        for (i = 0; i < 4; ++i) {
-            if (d->qp[i].size != 0 && d->qp[i].windows != c->windows) {
-                PyErr_Format(PyExc_ValueError, "QP %d has %d windows, the controller %d", i,
-                             d->qp[i].windows, c->windows);
-                return -1;
-            }
-        }
-    }
-    size = d->qp[0].size;
-    if (c->windows < 1 || (c->time_varying && d->qp[0].windows != c->windows) ||
-        c->outputs != (c->robust ? 3 * RLMPC_INPUTS + RLMPC_STATES : 2 * RLMPC_INPUTS) ||
-        d->qp[0].params != (c->steps_limited ? RLMPC_STATES + RLMPC_INPUTS : RLMPC_STATES)) {
+    if (d->outputs != (d->robust ? 3 * RLMPC_INPUTS + RLMPC_STATES : 2 * RLMPC_INPUTS) ||
+        d->planner.qp->params != (d->steps_limited ? RLMPC_STATES + RLMPC_INPUTS : RLMPC_STATES)) {
         PyErr_SetString(PyExc_ValueError, "the controller spec's dimensions do not agree");
         return -1;
     }
-    at = c->time_varying ? c->windows : 1;
-    plan_columns = size + (c->robust ? 2 * RLMPC_STATES : 0);
-    input_columns = RLMPC_INPUTS + (c->robust ? 2 * RLMPC_STATES : 0);
-    c->feedforward = get_array(spec, "feedforward", at * RLMPC_INPUTS, kept);
-    if (c->feedforward == NULL) return -1;
-    if (c->robust && c->time_varying) { /* the output maps are built at each sample */
-        c->model_a = get_array(spec, "model_a", at * RLMPC_STATES * RLMPC_STATES, kept);
-        c->model_b = c->model_a
-            ? get_array(spec, "model_b", at * RLMPC_STATES * RLMPC_INPUTS, kept) : NULL;
-        if (c->model_b == NULL) return -1;
-    } else {
-        c->input_map_t = get_array(spec, "input_map_t", input_columns * c->outputs, kept);
-        c->plan_map_t = c->input_map_t
-            ? get_array(spec, "plan_map_t", plan_columns * c->outputs, kept) : NULL;
-        if (c->plan_map_t == NULL) return -1;
-    }
-    if (c->robust) {
-        c->ref_map = get_array(spec, "ref_map_t",
-                               (RLMPC_INPUTS + 2 * RLMPC_STATES) * RLMPC_INPUTS, kept);
-        c->inner = c->ref_map ? get_array(spec, "inner", 3 * (Py_ssize_t)c->inner_count, kept)
-            : NULL;
-        c->gauge = c->inner ? get_array(spec, "gauge", 3 * (Py_ssize_t)c->gauge_count, kept)
-            : NULL;
-        if (c->gauge == NULL) return -1;
-        if (PyDict_GetItemString(spec, "centre") != Py_None) {
-            c->centre = get_array(spec, "centre", RLMPC_STATES, kept);
-            if (c->centre == NULL) return -1;
-        }
-    }
+    READ_ARRAYS(RLMPC_CONTROLLER_DATA_FIELDS)
     return 0;
 }
 
@@ -395,6 +377,7 @@ static PyObject *Controller_new(PyTypeObject *type, PyObject *args, PyObject *kw
     PyObject *spec;
     Controller *self;
     rlmpc_qp_storage *storage[4];
+    const rlmpc_qp_data *qps[4];
     size_t reals = 0, ints = 0, offset_reals = 0, offset_ints = 0;
     int i, code;
     (void)kwargs;
@@ -410,9 +393,10 @@ static PyObject *Controller_new(PyTypeObject *type, PyObject *args, PyObject *kw
         Py_DECREF(self);
         return NULL;
     }
+    design_qps(&self->design->data, qps);
     for (i = 0; i < 4; ++i) {
-        const rlmpc_qp_data *q = &self->design->qp[i];
-        if (q->size == 0) continue;
+        const rlmpc_qp_data *q = qps[i];
+        if (q == NULL) continue;
         reals += qp_reals(q) + window_reals(q);
         ints += qp_ints(q);
     }
@@ -422,9 +406,9 @@ static PyObject *Controller_new(PyTypeObject *type, PyObject *args, PyObject *kw
         return PyErr_NoMemory();
     }
     for (i = 0; i < 4; ++i) {
-        const rlmpc_qp_data *q = &self->design->qp[i];
+        const rlmpc_qp_data *q = qps[i];
         storage[i] = &self->design->storage[i];
-        if (q->size == 0) continue;
+        if (q == NULL) continue;
         storage[i]->reals = (c_float *)self->memory + offset_reals;
         storage[i]->ints = (int *)((c_float *)self->memory + reals) + offset_ints;
         offset_reals += qp_reals(q);
@@ -650,7 +634,7 @@ static PyObject *Controller_previous(Controller *self, PyObject *unused) {
 static PyObject *Controller_plan(Controller *self, PyObject *unused) {
     (void)unused;
     if (!self->ws.planner.has_plan) Py_RETURN_NONE;
-    return vector_tuple(self->ws.planner.plan, self->design->qp[0].size);
+    return vector_tuple(self->ws.planner.plan, self->design->data.planner.qp->size);
 }
 
 static PyObject *Controller_sample(Controller *self, void *closure) {

@@ -304,7 +304,7 @@ class CvxpyTimeVaryingRobustLMPC:
         self.basis = self.design.basis
         self.lqr = self.design.lqr
         self.tube = self.design.tube
-        planner = self.design._planner
+        planner = self.design.planner
         tv_qp = planner.qp
         assert isinstance(tv_qp, TimeVaryingQP)  # a time-varying problem's planner
         self.qp = _CvxpyWindowQP(cp, tv_qp, problem.q, problem.r, self.lqr.p)

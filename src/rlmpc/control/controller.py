@@ -53,7 +53,8 @@ requires the extension.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+import functools
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -63,10 +64,11 @@ from ..affine import affine_into
 from ..errors import ControllerStateError, ParameterError, ShapeError
 from ..limits import MAX_STEPS
 from ..model.problem import TrackingProblem
+from .design import ControllerDesign
 from .fallback import PlanFollower, plan_follower, untightened_steps
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
-from .native import NATIVE_STEP, NativeController, controller_spec
+from .native import NATIVE_STEP, NativeController
 from .qp import QPStatus, condense
 from .samples import TrajectorySamples
 from .step import (
@@ -144,6 +146,18 @@ class ControllerBase:
         return self.basis.size
 
     @property
+    def planner(self) -> PlanFollower:
+        """The plan follower of the controller's QP (the tube's for robust LMPC): the QP, its
+        fallback chain and the plan applied last."""
+        return self._planner
+
+    @property
+    def trajectory_samples(self) -> TrajectorySamples | None:
+        """Along a sampled trajectory, its per-sample data (A(k), B(k), w_ff(k), the boxes);
+        None on a constant model."""
+        return self._samples
+
+    @property
     def native(self) -> bool:
         """Whether the step runs in C (module docstring)."""
         return self._native is not None
@@ -176,10 +190,37 @@ class ControllerBase:
                 "rlmpc with a C compiler and network access to DAQP's sources, or pass "
                 "native=None to use it where available")
         try:
-            self._native = NativeController(controller_spec(self, GUARD_TOLERANCE))
+            self._native = NativeController(self.design)
         except ValueError as e:
             if native:
                 raise ParameterError(f"the C step cannot run this controller: {e}") from e
+
+    @functools.cached_property
+    def design(self) -> ControllerDesign:
+        """The designed controller as one value (:class:`~rlmpc.control.design.ControllerDesign`),
+        built once from what this controller holds; the C step and ``rlmpc export`` read it."""
+        return self._design()
+
+    def _design(self) -> ControllerDesign:
+        raise NotImplementedError
+
+    def _common_design(self) -> dict[str, Any]:
+        """The fields every controller's design shares: flags, windows, the guard's limits."""
+        problem, samples = self.problem, self._samples
+        low, high = problem.wheel_speed_bounds
+        step = problem.wheel_step_limit
+        if step is not None and not np.all(np.asarray(step) == np.asarray(step).flat[0]):
+            raise ParameterError("the C step takes one wheel step limit for both wheels, got "
+                                 f"{show(step)}")
+        windows = 1 if samples is None else samples.windows
+        return {"time_varying": int(samples is not None), "windows": windows,
+                "steps_limited": int(problem.wheel_step_limit is not None),
+                "outputs": self._outputs, "planner": self._planner.design(),
+                "feedforward": (self._feedforward if samples is None
+                                else samples.feedforward[:windows]),
+                "wheel_lower": float(low), "wheel_upper": float(high),
+                "wheel_step": 0.0 if step is None else float(np.asarray(step).flat[0]),
+                "guard_tolerance": GUARD_TOLERANCE}
 
     def _checked_reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None,
                        start: int) -> tuple[FloatArray, int, FloatArray, FloatArray]:
@@ -379,6 +420,13 @@ class LMPC(ControllerBase):
         self._planner.select(k)
         self._feedforward = self._guard.feedforward = samples.feedforward[k]
         self._output_base = self._output_bases[k]
+
+    def _design(self) -> ControllerDesign:
+        # the output maps of LMPC do not depend on the sample
+        return ControllerDesign(
+            robust=0, **self._common_design(), outside=None, input_map_t=self._input_map.T,
+            plan_map_t=self._plan_map.T, model_a=None, model_b=None, ref_map=None,
+            inner_count=0, gauge_count=0, inner=None, gauge=None, centre=None, gauge_limit=1.0)
 
     def step_measured(self, e: FloatArray) -> ControlStep:
         """:meth:`step` for an e already checked (a finite contiguous float64 (3,) array)."""

@@ -13,7 +13,9 @@ from typing import Protocol
 import numpy as np
 
 from .._checks import FloatArray
+from ..errors import ParameterError
 from ..model.problem import TrackingProblem
+from .design import FollowerDesign
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .qp import Condensation, CondensedQP, QPSolution, QPStatus
@@ -55,6 +57,30 @@ class PlanFollower:
         self._plan: FloatArray | None = None  # the plan applied last step, if any
         self._windowed = False  # time-varying QPs, selected per sample
         self._sample = 0  # the sample planned for (0 on a constant model)
+
+    @property
+    def shift(self) -> FloatArray:
+        """A_l^T (size x size): the shifted plan is ``shift @ eta``."""
+        return self._shift
+
+    @property
+    def emergency_box(self) -> tuple[FloatArray, FloatArray]:
+        """(lower, upper), (W, m) each: the emergency law's box, one row per window."""
+        return self._emergency_lower, self._emergency_upper
+
+    def design(self) -> FollowerDesign:
+        """This follower as part of the designed controller
+        (:class:`~rlmpc.control.design.FollowerDesign`); its QPs must be
+        :class:`~rlmpc.control.qp.CondensedQP` (the C step's)."""
+        qps = [q for q in (self.qp, self.relaxed) if q is not None]
+        if not all(isinstance(q, CondensedQP) for q in qps):
+            raise ParameterError("the designed controller holds CondensedQP (or TimeVaryingQP) "
+                                 f"QPs, got {', '.join(type(q).__name__ for q in qps)}")
+        return FollowerDesign(
+            qp=self.qp.design(),  # type: ignore[attr-defined]
+            relaxed=None if self.relaxed is None else self.relaxed.design(),  # type: ignore[attr-defined]
+            gain=self.gain, first=self.first, shift=self._shift,
+            emergency_lower=self._emergency_lower, emergency_upper=self._emergency_upper)
 
     def select(self, k: int) -> None:
         """Time-varying QPs: plan for sample k from now on (the relaxed QP and the

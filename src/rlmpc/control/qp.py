@@ -52,11 +52,14 @@ import numpy as np
 from .._checks import FloatArray
 from ..affine import affine_into, max_affine
 from ..errors import ParameterError, SolverError
+from .condensation import Condensation, condense, condense_along, prediction_matrices
+from .design import QPDesign, WindowSourceDesign
 from .laguerre import LaguerreBasis
 from .qp_sizes import check_boxes, daqp_sizes
 
-__all__ = ["Condensation", "CondensedQP", "QPSolution", "QPStatus", "TimeVaryingQP",
-           "WindowSource", "condense", "condense_along", "feasibility_slack", "prediction_matrices"]
+__all__ = ["SLACK_FACTOR", "Condensation", "CondensedQP", "QPSolution", "QPStatus",
+           "TimeVaryingQP", "WindowSource", "condense", "condense_along", "feasibility_slack",
+           "prediction_matrices"]
 
 
 class QPStatus(enum.IntEnum):
@@ -97,80 +100,6 @@ class QPSolution(NamedTuple):
         return self.status is QPStatus.OPTIMAL
 
 
-def prediction_matrices(a: FloatArray, b: FloatArray, horizon: int) -> tuple[FloatArray, FloatArray]:
-    """(Phi, Gamma) with [e_1; ...; e_Np] = Phi e_0 + Gamma [u_0; ...; u_{Np-1}]."""
-    n, m = b.shape
-    powers = [np.eye(n)]
-    for _ in range(horizon):
-        powers.append(a @ powers[-1])
-    phi = np.vstack(powers[1:])
-    # Block (j, i) of Gamma is A^(j-1-i) B: column block i is [0; B; A B; ...] shifted by i.
-    impulse = phi[: (horizon - 1) * n] @ b if horizon > 1 else np.zeros((0, m))
-    column = np.vstack([b, impulse])  # [B; A B; ...; A^(Np-1) B]
-    gamma = np.zeros((horizon * n, horizon * m))
-    for i in range(horizon):
-        gamma[i * n :, i * m : (i + 1) * m] = column[: (horizon - i) * n]
-    return phi, gamma
-
-
-class Condensation(NamedTuple):
-    """What the bounds do not change: Phi, Gamma L, H and F (module docstring)."""
-
-    phi: FloatArray
-    gamma_l: FloatArray
-    hessian: FloatArray
-    linear: FloatArray
-
-
-def condense(a: FloatArray, b: FloatArray, q: FloatArray, r: FloatArray, p: FloatArray,
-             basis: LaguerreBasis) -> Condensation:
-    """Phi, Gamma L, ``H = L^T (Gamma^T Qbar Gamma + Rbar) L`` and ``F = L^T Gamma^T Qbar Phi``."""
-    n = b.shape[0]
-    steps = basis.horizon
-    phi, gamma = prediction_matrices(a, b, steps)
-    weights = np.kron(np.eye(steps), q)  # diag(Q, ..., Q, P)
-    weights[-n:, -n:] = p
-    input_map = basis.input_map
-    gamma_l = gamma @ input_map
-    hessian = gamma_l.T @ weights @ gamma_l + input_map.T @ np.kron(np.eye(steps), r) @ input_map
-    return Condensation(phi, gamma_l, 0.5 * (hessian + hessian.T), gamma_l.T @ weights @ phi)
-
-
-def condense_along(a: FloatArray, b: FloatArray, q: FloatArray, r: FloatArray, p: FloatArray,
-                   basis: LaguerreBasis, windows: int) -> Condensation:
-    """:func:`condense` of the time-varying model along every horizon window at once.
-
-    ``a`` (shape (W + Np - 1, n, n)) and ``b`` (W + Np - 1, n, m) are A(k), B(k) along the
-    reference; window w predicts ``e_{j+1} = A(w+j) e_j + B(w+j) u_j``, j = 0..Np-1, so its
-    Phi stacks ``A(w+j-1) ... A(w)`` and its Gamma L the responses to the Laguerre inputs
-    ``u_j = L_j eta``. Every part of the result has a leading window axis of length W.
-    """
-    steps, m = basis.horizon, basis.inputs
-    n = a.shape[1]
-    if a.shape[0] < windows + steps - 1 or b.shape[0] < windows + steps - 1:
-        raise ParameterError(
-            f"{windows} windows of horizon {steps} need {windows + steps - 1} model samples, "
-            f"got {min(a.shape[0], b.shape[0])}")
-    input_map = basis.input_map
-    response = np.zeros((windows, n, basis.size))
-    transition = np.broadcast_to(np.eye(n), (windows, n, n))
-    gamma_l = np.empty((windows, steps * n, basis.size))
-    phi = np.empty((windows, steps * n, n))
-    for j in range(steps):  # one batched product per horizon step, over all windows
-        a_j, b_j = a[j: j + windows], b[j: j + windows]
-        response = a_j @ response + b_j @ input_map[j * m: (j + 1) * m]
-        transition = a_j @ transition
-        gamma_l[:, j * n: (j + 1) * n] = response
-        phi[:, j * n: (j + 1) * n] = transition
-    weights = np.kron(np.eye(steps), q)  # diag(Q, ..., Q, P)
-    weights[-n:, -n:] = p
-    weighted = np.einsum("ij,wjk->wik", weights, gamma_l)
-    gamma_t = gamma_l.transpose(0, 2, 1)
-    hessian = gamma_t @ weighted + input_map.T @ np.kron(np.eye(steps), r) @ input_map
-    linear = gamma_t @ np.einsum("ij,wjk->wik", weights, phi)
-    return Condensation(phi, gamma_l, 0.5 * (hessian + hessian.transpose(0, 2, 1)), linear)
-
-
 class _Layout(NamedTuple):
     """The arrays of a condensed QP, one per window on the leading axis (module docstring):
     C, its bounds, the moving map and base of ``[f; lower; upper]`` and the re-check map and
@@ -191,10 +120,14 @@ class _Layout(NamedTuple):
 
 
 
+SLACK_FACTOR = 10.0  # primal tolerances of the widest row a plan may exceed a row by
+
+
 def feasibility_slack(primal_tolerance: float, widest: FloatArray | float) -> FloatArray | float:
-    """The absolute slack a plan may exceed a row by and still count as feasible: 10 primal
-    tolerances of the widest row, ``10 tol (1 + max(upper - lower))`` (the C step's too)."""
-    return 10.0 * primal_tolerance * (1.0 + widest)
+    """The absolute slack a plan may exceed a row by and still count as feasible:
+    :data:`SLACK_FACTOR` primal tolerances of the widest row,
+    ``10 tol (1 + max(upper - lower))`` (the C step's RLMPC_SLACK_FACTOR, generated)."""
+    return SLACK_FACTOR * primal_tolerance * (1.0 + widest)
 
 
 def _layout(condensed: Condensation, basis: LaguerreBasis,
@@ -477,6 +410,17 @@ class CondensedQP:
                         for v in (eta, *self._parameters(e0, ref)))
         return bool(max_affine(self._check_map, self._check_base, *vectors) <= self._slack)
 
+    def design(self) -> QPDesign:
+        """This QP as part of the designed controller (:class:`~rlmpc.control.design.QPDesign`):
+        its one window's arrays, with the bounds at p = 0 DAQP is set up with."""
+        return QPDesign(
+            size=self.basis.size, rows=int(self.lower.size), params=5 if self.steps_limited
+            else 3, windows=1, iter_limit=self.max_iterations,
+            primal_tol=float(self.primal_tolerance), source=None, hessian=self.hessian,
+            constraints=self.constraints, lower0=self.lower, upper0=self.upper,
+            moving_map_t=self._moving_map.T, moving_base=self._moving_base,
+            check_map_t=self._check_map.T, check_base=self._check_base, slack=[self._slack])
+
     @property
     def feasibility_slack(self) -> float:
         """Absolute slack accepted on a constraint row: 10 primal tolerances of the widest row."""
@@ -583,6 +527,34 @@ class TimeVaryingQP(CondensedQP):
                         (self.step_bounds[1] - jump)[np.newaxis])
         return _layout(condensed, self.basis, self.state_bounds, inputs, step_box,
                        self.primal_tolerance, first_state=self.first_state)
+
+    def design(self) -> QPDesign:
+        """This QP as part of the designed controller: no window's arrays, but what each
+        window is condensed from at the step (:class:`~rlmpc.control.design.WindowSourceDesign`)."""
+        source, basis, first = self.source, self.basis, self.first_state
+        q, r, p = self.weights
+        input_map = basis.input_map
+        steps, states = self.step_bounds, self.state_bounds
+        window_source = WindowSourceDesign(
+            samples=int(source.a.shape[0]), horizon=basis.horizon,
+            has_steps=int(steps is not None), has_states=int(states is not None),
+            first_rows=0 if first is None else int(first[1].size), size=basis.size,
+            a=source.a, b=source.b, input_lower=source.input_lower,
+            input_upper=source.input_upper, jumps=None if steps is None else source.jumps,
+            step_lower=None if steps is None else steps[0],
+            step_upper=None if steps is None else steps[1],
+            state_lower=None if states is None else states[0],
+            state_upper=None if states is None else states[1],
+            first_normals=None if first is None else first[0],
+            first_lower=None if first is None else first[1],
+            first_upper=None if first is None else first[2], input_map=input_map, q=q, p=p,
+            input_cost=input_map.T @ np.kron(np.eye(basis.horizon), r) @ input_map)
+        return QPDesign(
+            size=basis.size, rows=int(self.lower.size), params=5 if self.steps_limited else 3,
+            windows=self.windows, iter_limit=self.max_iterations,
+            primal_tol=float(self.primal_tolerance), source=window_source, hessian=None,
+            constraints=None, lower0=None, upper0=None, moving_map_t=None, moving_base=None,
+            check_map_t=None, check_base=None, slack=None)
 
     def select(self, k: int) -> None:
         """Use window k (0 <= k < windows) from the next solve or feasibility test on; the

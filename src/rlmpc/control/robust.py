@@ -33,6 +33,7 @@ from ..sets.tube import (
 )
 from ..sets.zonotope import Zonotope
 from .controller import ControllerBase, check_controller_arguments, tube_output_maps
+from .design import ControllerDesign
 from .envelope import EnvelopeTube, check_tube_feedforward, design_envelope_tube
 from .fallback import plan_follower, untightened_steps
 from .laguerre import LaguerreBasis
@@ -437,6 +438,27 @@ class RobustLMPC(ControllerBase):
         self._ref_base = -self._feedforward
         self._output_base = np.concatenate([self._feedforward, self._output_zeros])
         self._input_map, self._plan_map = self._tube_maps(samples.a[k], samples.b[k])
+
+    def _design(self) -> ControllerDesign:
+        samples, membership = self._samples, self.membership
+        outside = self._outside if membership is not None else None
+        inner = None if membership is None else membership.inner_directions
+        # rows: one facet of each pair of Z
+        gauge = None if outside is None else membership.z.half_gauge_directions.T  # type: ignore[union-attr]
+        maps: dict[str, FloatArray | None] = (  # along a trajectory: built per sample in C
+            {"input_map_t": self._input_map.T, "plan_map_t": self._plan_map.T, "model_a": None,
+             "model_b": None} if samples is None else
+            {"input_map_t": None, "plan_map_t": None, "model_a": samples.a[:samples.windows],
+             "model_b": samples.b[:samples.windows]})
+        return ControllerDesign(
+            robust=1, **self._common_design(),
+            outside=None if outside is None else outside.design(), **maps,
+            ref_map=self._ref_map.T,
+            inner_count=0 if outside is None or inner is None else inner.shape[0],
+            gauge_count=0 if gauge is None else gauge.shape[0],
+            inner=None if outside is None else inner, gauge=gauge,
+            centre=None if outside is None else membership.centre,  # type: ignore[union-attr]
+            gauge_limit=1.0 if outside is None else membership.limit)  # type: ignore[union-attr]
 
     def _tube_maps(self, a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
         return tube_output_maps(self.lqr.k, a, b, self._planner.first)

@@ -23,7 +23,7 @@ from ..errors import MeasurementError, ShapeError
 from ..model.problem import TrackingProblem
 from .qp import QPStatus
 
-__all__ = ["GUARD_TOLERANCE", "CommandGuard", "ControlStep", "PlanSource", "is_complex",
+__all__ = ["GUARD_TOLERANCE", "CommandGuard", "ControlStep", "PlanSource", "StepCode", "is_complex",
            "measured_error"]
 
 
@@ -41,8 +41,21 @@ class PlanSource(enum.IntEnum):
 
 _OPTIMAL, _FROM_PLAN, _EMERGENCY = QPStatus.OPTIMAL, PlanSource.OPTIMAL, PlanSource.EMERGENCY
 _STATUSES, _SOURCES = tuple(QPStatus), tuple(PlanSource)  # by value, for the C step's codes
-NATIVE_SAMPLE = -2  # RLMPC_ERROR_SAMPLE: the reference has ended
-NATIVE_MEASUREMENT = -5  # RLMPC_ERROR_MEASUREMENT: e is not finite
+
+
+class StepCode(enum.IntEnum):
+    """What the C step's init, reset and step return (``enum rlmpc_error``)."""
+
+    OK = 0
+    ERROR_OVERFLOW = -1  # the step's arithmetic overflowed: nothing applied
+    ERROR_SAMPLE = -2  # the reference has ended (or a bad start sample)
+    ERROR_SETUP = -3  # DAQP could not set a QP up (H not positive definite)
+    ERROR_NOT_READY = -4  # reset before init, or step before init and reset
+    ERROR_MEASUREMENT = -5  # a measured error or wheel speed is not finite
+
+
+NATIVE_SAMPLE = StepCode.ERROR_SAMPLE  # the reference has ended
+NATIVE_MEASUREMENT = StepCode.ERROR_MEASUREMENT  # e is not finite
 _FLOAT64 = np.dtype(np.float64)
 GUARD_TOLERANCE = 1e-9  # rad/s a command may be moved by the guard without counting as saturated
 

@@ -36,6 +36,9 @@ from typing import Any, Literal
 import numpy as np
 
 from .. import limits
+from ..control.design import ControllerDesign, QPDesign, WindowSourceDesign
+from ..control.layout import layout
+from ..control.qp import SLACK_FACTOR
 from ..control.step import GUARD_TOLERANCE
 from ..errors import ParameterError
 
@@ -62,13 +65,13 @@ def test_tolerance(precision: Precision, condition: float, wheel: float) -> floa
 test_tolerance.__test__ = False  # type: ignore[attr-defined]  # not a pytest test
 
 
-def guard_tolerance(precision: Precision, spec: dict[str, Any]) -> float:
+def guard_tolerance(precision: Precision, design: ControllerDesign) -> float:
     """How far the guard may move a command, rad/s, without calling it saturated."""
     if precision == "double":
         return GUARD_TOLERANCE
-    span = float(spec["wheel_upper"]) - float(spec["wheel_lower"])
-    widest = max(span, 2.0 * float(spec["wheel_step"]))
-    return 10.0 * FLOAT_PRIMAL_TOLERANCE * (1.0 + widest)
+    span = design.wheel_upper - design.wheel_lower
+    widest = max(span, 2.0 * design.wheel_step)
+    return SLACK_FACTOR * FLOAT_PRIMAL_TOLERANCE * (1.0 + widest)
 
 
 def _check_name_fits(out: Path) -> None:
@@ -114,12 +117,14 @@ def check_arguments(out: str | os.PathLike[str], precision: str, prefix: object,
     return path
 
 
-def _arrays(spec: Any) -> Iterator[np.ndarray]:
-    if isinstance(spec, dict):
-        for value in spec.values():
-            yield from _arrays(value)
-    elif isinstance(spec, np.ndarray) and spec.dtype.kind == "f":
-        yield spec
+def _arrays(value: Any) -> Iterator[np.ndarray]:
+    """Every array of a design value, walking its field table (children included)."""
+    for f in layout(type(value)):
+        got = getattr(value, f.name)
+        if f.kind == "array" and got is not None:
+            yield got
+        elif f.kind in ("pointer", "embedded") and got is not None:
+            yield from _arrays(got)
 
 
 @dataclass(frozen=True)
@@ -132,25 +137,26 @@ class ExportSize:
     source_bytes: int    # the generated <prefix>controller.c
 
 
-def estimate_size(spec: dict[str, Any], precision: Precision) -> ExportSize:
-    """Count the spec's constants (every float array it holds) and what they take."""
-    constants = sum(int(array.size) for array in _arrays(spec))
+def estimate_size(design: ControllerDesign, precision: Precision) -> ExportSize:
+    """Count the design's constants (every array it holds) and what they take."""
+    constants = sum(int(array.size) for array in _arrays(design))
     constant_bytes = constants * _BYTES[precision]
     return ExportSize(constants, constant_bytes, constant_bytes + limits.EXPORT_CODE_BYTES,
                       constants * _CHARACTERS_PER_CONSTANT + 16_384)
 
 
-def _window_hessians(source: dict[str, Any], size: int, first: int, count: int) -> np.ndarray:
+def _window_hessians(source: WindowSourceDesign, size: int, first: int,
+                     count: int) -> np.ndarray:
     """H of windows first..first+count-1 of a trajectory's QP, as window.c condenses them:
     G_j = A(w+j) G_{j-1} + B(w+j) L_j, H = sum_j G_j' W_j G_j + L' Rbar L, W_j = Q (P at
     j = Np - 1)."""
-    n, m, horizon = 3, 2, int(source["horizon"])
-    a = np.asarray(source["a"]).reshape(-1, n, n)
-    b = np.asarray(source["b"]).reshape(-1, n, m)
-    input_map = np.asarray(source["input_map"]).reshape(horizon * m, size)
-    q = np.asarray(source["q"]).reshape(n, n)
-    p = np.asarray(source["p"]).reshape(n, n)
-    hessian = np.broadcast_to(np.asarray(source["input_cost"]).reshape(size, size),
+    n, m, horizon = 3, 2, source.horizon
+    a = source.a.reshape(-1, n, n)
+    b = source.b.reshape(-1, n, m)
+    input_map = source.input_map.reshape(horizon * m, size)
+    q = source.q.reshape(n, n)
+    p = source.p.reshape(n, n)
+    hessian = np.broadcast_to(source.input_cost.reshape(size, size),
                               (count, size, size)).copy()
     response = np.zeros((count, n, size))
     for j in range(horizon):
@@ -161,13 +167,13 @@ def _window_hessians(source: dict[str, Any], size: int, first: int, count: int) 
     return hessian
 
 
-def _qp_condition(qp: dict[str, Any]) -> float:
-    size = int(qp["size"])
-    source = qp.get("source")
+def _qp_condition(qp: QPDesign) -> float:
+    size, source = qp.size, qp.source
     if source is None:
-        hessians = np.asarray(qp["hessian"]).reshape(-1, size, size)
+        assert qp.hessian is not None  # the design's table: given where there is no source
+        hessians = qp.hessian.reshape(-1, size, size)
         return float(np.max(np.linalg.cond(hessians)))
-    worst, windows = 1.0, int(qp["windows"])
+    worst, windows = 1.0, qp.windows
     for first in range(0, windows, _WINDOW_CHUNK):
         count = min(_WINDOW_CHUNK, windows - first)
         worst = max(worst, float(np.max(np.linalg.cond(
@@ -175,33 +181,27 @@ def _qp_condition(qp: dict[str, Any]) -> float:
     return worst
 
 
-def _qps(spec: dict[str, Any]) -> list[dict[str, Any]]:
-    followers = [spec["planner"]] + ([spec["outside"]] if spec["outside"] is not None else [])
-    return [qp for f in followers for qp in (f["qp"], f["relaxed"]) if qp is not None]
-
-
-def condition_number(spec: dict[str, Any]) -> float:
-    """The largest condition number of the Hessians of the spec's QPs (every window); a
+def condition_number(design: ControllerDesign) -> float:
+    """The largest condition number of the Hessians of the design's QPs (every window); a
     relaxed QP shares its QP's Hessian, so it is not formed twice."""
-    followers = [spec["planner"]] + ([spec["outside"]] if spec["outside"] is not None else [])
-    values = [_qp_condition(f["qp"]) for f in followers]
+    values = [_qp_condition(f.qp) for f in design.followers()]
     return max(values) if np.all(np.isfinite(values)) else float("inf")
 
 
-def check_design(spec: dict[str, Any], precision: Precision, max_flash: int,
+def check_design(design: ControllerDesign, precision: Precision, max_flash: int,
                  what: str) -> tuple[ExportSize, float]:
     """Refuse a designed controller the C step cannot carry exactly (module docstring, step
     2); returns its estimated size and the condition number kappa."""
-    largest = max(int(qp["size"]) for qp in _qps(spec))
+    largest = max(qp.size for qp in design.qps() if qp is not None)
     if largest > limits.EXPORT_MAX_VARIABLES:
         raise ParameterError(
             f"{what} has {largest} decision variables; the exported C step holds at most "
             f"{limits.EXPORT_MAX_VARIABLES} (RLMPC_MAX_SIZE, rlmpc.limits."
             "EXPORT_MAX_VARIABLES): lower the Laguerre orders (sum of orders) to export it")
-    if int(spec["outputs"]) > limits.EXPORT_MAX_OUTPUTS:
-        raise ParameterError(f"{what} has {spec['outputs']} outputs; the C step holds at most "
+    if design.outputs > limits.EXPORT_MAX_OUTPUTS:
+        raise ParameterError(f"{what} has {design.outputs} outputs; the C step holds at most "
                              f"{limits.EXPORT_MAX_OUTPUTS} (RLMPC_MAX_OUTPUTS)")
-    size = estimate_size(spec, precision)
+    size = estimate_size(design, precision)
     if size.flash_bytes > max_flash:
         raise ParameterError(
             f"{what} would take about {limits.format_bytes(size.flash_bytes)} of flash in "
@@ -209,7 +209,7 @@ def check_design(spec: dict[str, Any], precision: Precision, max_flash: int,
             f", and about {limits.format_bytes(limits.EXPORT_CODE_BYTES)} of code), more than "
             f"--max-flash {max_flash:,} B; shorten the reference (fewer samples or laps), use "
             "--precision float, or raise --max-flash to the target's flash")
-    kappa = condition_number(spec)
+    kappa = condition_number(design)
     if not kappa <= limits.MAX_EXPORT_CONDITION:
         raise ParameterError(
             f"{what}: its QP's Hessian has condition number {kappa:.3g}, more than "

@@ -2,10 +2,12 @@
 
 The exported controller is the library's own C step (``src/rlmpc/_native/controller``, the
 code the Python extension runs) over the designed controller's constants
-(:func:`rlmpc.control.native.controller_spec`) and DAQP's C sources from the pinned source
+(the controller's :attr:`~rlmpc.control.controller.ControllerBase.design`, written by walking
+its field table: designated initialisers throughout) and DAQP's C sources from the pinned source
 distribution, with its licence. Layout of ``DIR``::
 
-    include/rlmpc.h, include/<prefix>controller.h   the API: init / reset / step
+    include/rlmpc.h, include/rlmpc_fields.h,      the API: init / reset / step, the
+    include/<prefix>controller.h                   structs' fields (generated)
     src/rlmpc.c, src/<prefix>controller.c          the step and the constants (hex floats:
                                                    they read back exactly)
     daqp/                                          DAQP's sources and LICENSE
@@ -33,6 +35,7 @@ command guard's and ``make check``'s tolerances included (:mod:`rlmpc.export.che
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import secrets
 import shutil
@@ -48,7 +51,8 @@ import numpy as np
 
 from .. import limits
 from ..control.controller import LMPC
-from ..control.native import Spec, controller_spec
+from ..control.design import ControllerDesign, QPDesign, scaled_tolerances
+from ..control.layout import layout
 from ..control.robust import RobustLMPC
 from ..control.step import GUARD_TOLERANCE, ControlStep
 from ..errors import ParameterError
@@ -155,98 +159,61 @@ def _write_table(out: IO[str], name: str, values: np.ndarray, per_line: int = 4)
 
 
 class _DataWriter:
-    """Writes the spec's arrays as tables into ``out`` and keeps its structs' initialisers
-    (written after the tables they point to)."""
+    """Writes a design value's arrays as tables into ``out`` and keeps its structs'
+    designated initialisers (written after the tables they point to), walking the field
+    table of :mod:`rlmpc.control.layout` (the one ``rlmpc.h`` declares its structs with)."""
 
     def __init__(self, out: IO[str]) -> None:
         self.out = out
         self.structs: list[str] = []
 
-    def array(self, name: str, values: Any) -> str:
-        values = np.asarray(values, dtype=np.float64)
-        if values.size == 0:
+    def array(self, name: str, values: np.ndarray | None) -> str:
+        if values is None or values.size == 0:
             return "NULL"
         _write_table(self.out, name, values)
         return name
 
-    def qp(self, name: str, spec: Spec | None) -> str:
-        if spec is None:
+    def fields(self, name: str, value: Any, indent: str = "    ") -> str:
+        """The designated initialisers of ``value``'s fields, its arrays and child structs
+        written first (under names ``<name>_<field>``)."""
+        parts = []
+        for f in layout(type(value)):
+            got = getattr(value, f.name)
+            child = f"{name}_{f.name}" if name else f.name
+            if f.kind == "int":
+                parts.append(f".{f.name} = {got}")
+            elif f.kind == "real":
+                parts.append(f".{f.name} = {_literal(got)}")
+            elif f.kind == "array":
+                parts.append(f".{f.name} = {self.array(child, got)}")
+            elif f.kind == "pointer":
+                parts.append(f".{f.name} = {self.pointer(child, got)}")
+            elif got is not None:  # embedded; an absent one is the zero struct
+                inner = self.fields(child, got, indent + "    ")
+                parts.append(f".{f.name} = {{\n{indent}    {inner}\n{indent}}}")
+        return f",\n{indent}".join(parts)
+
+    def pointer(self, name: str, value: Any) -> str:
+        if value is None:
             return "NULL"
-        head = [f".size = {spec['size']}", f".rows = {spec['rows']}",
-                f".params = {spec['params']}", f".windows = {spec['windows']}",
-                f".iter_limit = {spec['iter_limit']}",
-                f".primal_tol = {_literal(spec['primal_tol'])}"]
-        if spec.get("source") is not None:  # a trajectory: windows condensed at the step
-            body = ",\n    ".join(head + [f".source = {self.source(f'{name}_source', spec['source'])}"])
-        else:
-            fields = {key: self.array(f"{name}_{key}", spec[key])
-                      for key in ("hessian", "constraints", "lower0", "upper0", "moving_map_t",
-                                  "moving_base", "check_map_t", "check_base", "slack")}
-            body = ",\n    ".join(head + [f".{key} = {value}" for key, value in fields.items()])
-        self.structs.append(f"static const rlmpc_qp_data {name} = {{\n    {body}\n}};\n")
+        body = self.fields(name, value)
+        self.structs.append(f"static const {value.C_NAME} {name} = {{\n    {body}\n}};\n")
         return f"&{name}"
 
-    def source(self, name: str, spec: Spec) -> str:
-        keys = ("a", "b", "input_lower", "input_upper", "jumps", "step_lower", "step_upper",
-                "state_lower", "state_upper", "first_normals", "first_lower", "first_upper",
-                "input_map", "q", "p", "input_cost")
-        fields = [f".samples = {spec['samples']}", f".horizon = {spec['horizon']}",
-                  f".first_rows = {spec.get('first_rows', 0)}"] + [
-            f".{key} = {self.array(f'{name}_{key}', spec[key]) if key in spec else 'NULL'}"
-            for key in keys]
-        body = ",\n    ".join(fields)
-        self.structs.append(f"static const rlmpc_window_source {name} = {{\n    {body}\n}};\n")
-        return f"&{name}"
 
-    def follower(self, name: str, spec: Spec | None) -> str:
-        if spec is None:
-            return "{NULL, NULL, NULL, NULL, NULL, NULL, NULL}"
-        qp = self.qp(f"{name}_qp", spec["qp"])
-        relaxed = self.qp(f"{name}_relaxed", spec["relaxed"])
-        arrays = [self.array(f"{name}_{key}", spec[key])
-                  for key in ("gain", "first", "shift", "emergency_lower", "emergency_upper")]
-        return "{" + ", ".join([qp, relaxed, *arrays]) + "}"
-
-
-def _float_spec(spec: Spec) -> Spec:
-    """The spec with the QPs' primal tolerance and re-check slack scaled for float, and the
-    guard's tolerance with them (:func:`rlmpc.export.checks.guard_tolerance`)."""
-    def scale(qp: Spec | None) -> Spec | None:
-        if qp is None:
-            return None
-        scaled = {**qp, "primal_tol": FLOAT_PRIMAL_TOLERANCE}
-        if "slack" in qp:  # a trajectory's windows compute theirs from the tolerance
-            scaled["slack"] = qp["slack"] * (FLOAT_PRIMAL_TOLERANCE / qp["primal_tol"])
-        return scaled
-
-    def follower(f: Spec | None) -> Spec | None:
-        return None if f is None else {**f, "qp": scale(f["qp"]), "relaxed": scale(f["relaxed"])}
-
-    return {**spec, "planner": follower(spec["planner"]), "outside": follower(spec["outside"]),
-            "guard_tolerance": guard_tolerance("float", spec)}
-
-
-def _qps(spec: Spec) -> list[Spec | None]:
-    """The four QPs in the order rlmpc_init binds them (None: absent)."""
-    qps = [spec["planner"]["qp"], spec["planner"]["relaxed"]]
-    if spec["outside"] is not None:
-        qps += [spec["outside"]["qp"], spec["outside"]["relaxed"]]
-    return qps + [None] * (4 - len(qps))
-
-
-def _storage_sizes(spec: Spec) -> tuple[str, str]:
+def _storage_sizes(design: ControllerDesign) -> tuple[str, str]:
     """C expressions of the workspace's real and integer entries (rlmpc.h's macros)."""
-    present = [qp for qp in _qps(spec) if qp is not None]
+    present = [qp for qp in design.qps() if qp is not None]
     reals = " + ".join(
-        f"RLMPC_QP_REALS({qp['size']}, {qp['rows']})" + (
-            f" + RLMPC_WINDOW_REALS({qp['size']}, {qp['rows']}, {qp['params']}, "
-            f"{qp['source']['horizon']})" if qp.get("source") else "")
+        f"RLMPC_QP_REALS({qp.size}, {qp.rows})" + (
+            f" + RLMPC_WINDOW_REALS({qp.size}, {qp.rows}, {qp.params}, "
+            f"{qp.source.horizon})" if qp.source is not None else "")
         for qp in present)
-    ints = " + ".join(f"RLMPC_QP_INTS({qp['size']}, {qp['rows']})" for qp in present)
+    ints = " + ".join(f"RLMPC_QP_INTS({qp.size}, {qp.rows})" for qp in present)
     return reals, ints
 
 
-def _controller_header(prefix: str, spec: Spec, reals: str, ints: str, ts: float,
+def _controller_header(prefix: str, design: ControllerDesign, reals: str, ints: str, ts: float,
                        kind: str, precision: Precision) -> str:
     guard = f"{prefix.upper()}CONTROLLER_H"
     return f"""/*
@@ -280,8 +247,8 @@ extern "C" {{
 #endif
 
 #define {prefix.upper()}CONTROLLER_TS {ts!r}            /* s, the sample time */
-#define {prefix.upper()}CONTROLLER_SAMPLES {spec["windows"] if spec["time_varying"] else 0}  /* samples of the reference (0: a constant model) */
-#define {prefix.upper()}CONTROLLER_OUTPUTS {spec["outputs"]}  /* entries of rlmpc_step_result.outputs used */
+#define {prefix.upper()}CONTROLLER_SAMPLES {design.windows if design.time_varying else 0}  /* samples of the reference (0: a constant model) */
+#define {prefix.upper()}CONTROLLER_OUTPUTS {design.outputs}  /* entries of rlmpc_step_result.outputs used */
 
 typedef struct {{
     rlmpc_workspace state;
@@ -305,42 +272,19 @@ int {prefix}controller_step({prefix}controller_workspace *ws, const c_float e[RL
 """
 
 
-def _write_controller_source(out: IO[str], prefix: str, spec: Spec) -> None:
+def _write_controller_source(out: IO[str], prefix: str, design: ControllerDesign) -> None:
     out.write(f"/* The designed controller's constants and the {prefix} API (generated by "
               f"rlmpc). */\n#include \"{prefix}controller.h\"\n\n")
     writer = _DataWriter(out)
-    planner = writer.follower("planner", spec["planner"])
-    outside = writer.follower("outside", spec["outside"])
-    arrays = {key: writer.array(key, spec[key]) if key in spec and spec[key] is not None
-              else "NULL"
-              for key in ("input_map_t", "plan_map_t", "feedforward", "model_a", "model_b",
-                          "ref_map_t", "inner", "gauge", "centre")}
-    fields = [
-        f".robust = {spec['robust']}", f".time_varying = {spec['time_varying']}",
-        f".windows = {spec['windows']}",
-        f".steps_limited = {spec['steps_limited']}", f".outputs = {spec['outputs']}",
-        f".planner = {planner}", f".outside = {outside}",
-        f".input_map_t = {arrays['input_map_t']}", f".plan_map_t = {arrays['plan_map_t']}",
-        f".feedforward = {arrays['feedforward']}", f".model_a = {arrays['model_a']}",
-        f".model_b = {arrays['model_b']}",
-        f".ref_map = {arrays['ref_map_t']}",
-        f".wheel_lower = {_literal(spec['wheel_lower'])}",
-        f".wheel_upper = {_literal(spec['wheel_upper'])}",
-        f".wheel_step = {_literal(spec['wheel_step'])}",
-        f".guard_tolerance = {_literal(spec['guard_tolerance'])}",
-        f".inner_count = {spec['inner_count']}", f".gauge_count = {spec['gauge_count']}",
-        f".inner = {arrays['inner']}", f".gauge = {arrays['gauge']}",
-        f".centre = {arrays['centre']}", f".gauge_limit = {_literal(spec['gauge_limit'])}",
-    ]
-    body = ",\n    ".join(fields)
-    def window(q: Spec) -> str:
-        if not q.get("source"):
-            return "0"
-        return (f"RLMPC_WINDOW_REALS({q['size']}, {q['rows']}, {q['params']}, "
-                f"{q['source']['horizon']})")
+    body = writer.fields("", design)
 
-    sizes = ", ".join(f"{{{q['size']}, {q['rows']}, {window(q)}}}" if q is not None
-                      else "{0, 0, 0}" for q in _qps(spec))
+    def window(q: QPDesign) -> str:
+        if q.source is None:
+            return "0"
+        return f"RLMPC_WINDOW_REALS({q.size}, {q.rows}, {q.params}, {q.source.horizon})"
+
+    sizes = ", ".join(f"{{{q.size}, {q.rows}, {window(q)}}}" if q is not None
+                      else "{0, 0, 0}" for q in design.qps())
     out.write(f"""
 {''.join(writer.structs)}
 static const rlmpc_controller_data controller = {{
@@ -465,14 +409,15 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
         raise ParameterError(f"test_steps must be a whole number in [1, {limits.MAX_STEPS:,}], "
                              f"got {str(test_steps)[:40]}")
     try:
-        spec = controller_spec(controller, GUARD_TOLERANCE)
+        design = dataclasses.replace(controller.design, guard_tolerance=GUARD_TOLERANCE)
     except ValueError as error:  # what the C step's layout cannot hold
         raise ParameterError(f"the C step cannot carry this controller: {error}") from None
     kind = "robust tube LMPC" if controller.robust else "LMPC"
-    size, condition = check_design(spec, precision, max_flash, f"the {kind}")
-    if precision == "float":
-        spec = _float_spec(spec)
-    wheel = max(abs(float(spec["wheel_lower"])), abs(float(spec["wheel_upper"])))
+    size, condition = check_design(design, precision, max_flash, f"the {kind}")
+    if precision == "float":  # the tolerances scaled to float (rlmpc.export.checks)
+        design = scaled_tolerances(design, FLOAT_PRIMAL_TOLERANCE,
+                                   guard_tolerance("float", design))
+    wheel = max(abs(design.wheel_lower), abs(design.wheel_upper))
     tolerance = test_tolerance(precision, condition, wheel)
     why = (f"eps ({precision}) x kappa(H) {condition:.4g} x max|w| {wheel:g} rad/s, the "
            "first-order error of a QP solution whose data are rounded to relative size eps")
@@ -481,18 +426,18 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
             f"the constant tables take about {limits.format_bytes(size.constant_bytes)} of "
             f"flash ({size.constants:,} constants in {precision}; about "
             f"{limits.format_bytes(size.flash_bytes)} with the code, --max-flash "
-            f"{max_flash:,} B)" + (f": {spec['windows']:,} samples of the reference, each "
-                                  "with its own data" if spec["time_varying"] else ""))
+            f"{max_flash:,} B)" + (f": {design.windows:,} samples of the reference, each "
+                                  "with its own data" if design.time_varying else ""))
     start = np.array([-0.10, -0.20, -0.20]) if e0 is None else np.asarray(e0, dtype=np.float64)
-    steps = min(test_steps, spec["windows"]) if spec["time_varying"] else test_steps
+    steps = min(test_steps, design.windows) if design.time_varying else test_steps
     vectors = closed_loop_vectors(controller, start, steps, off_model=off_model)
-    reals, ints = _storage_sizes(spec)
+    reals, ints = _storage_sizes(design)
     step_dir, daqp_dir = native_sources()
     out.parent.mkdir(parents=True, exist_ok=True)
     with _terminate_like_interrupt():
         staging = _staging_folder(out.parent)
         try:
-            _write_folder(staging, step_dir, daqp_dir, controller, spec, vectors, reals, ints,
+            _write_folder(staging, step_dir, daqp_dir, controller, design, vectors, reals, ints,
                           kind=kind, precision=precision, prefix=prefix, scenario=scenario,
                           tolerance=tolerance, why=why, size=size)
             if os.path.lexists(out):  # made by someone else while this one was written
@@ -503,20 +448,22 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
             shutil.rmtree(staging, ignore_errors=True)
             raise
     return {"out": str(out), "controller": kind, "precision": precision, "prefix": prefix,
-            "test_steps": int(steps), "windows": spec["windows"],
-            "variables": spec["planner"]["qp"]["size"], "rows": spec["planner"]["qp"]["rows"],
+            "test_steps": int(steps), "windows": design.windows,
+            "variables": design.planner.qp.size, "rows": design.planner.qp.rows,
             "condition": condition, "test_tolerance": tolerance,
-            "guard_tolerance": float(spec["guard_tolerance"]),
+            "guard_tolerance": design.guard_tolerance,
             "constant_bytes": size.constant_bytes, "flash_estimate": size.flash_bytes}
 
 
 def _write_folder(staging: Path, step_dir: Path, daqp_dir: Path,
-                  controller: LMPC | RobustLMPC, spec: Spec, vectors: TestVectors, reals: str,
+                  controller: LMPC | RobustLMPC, design: ControllerDesign, vectors: TestVectors,
+                  reals: str,
                   ints: str, *, kind: str, precision: Precision, prefix: str, scenario: str,
                   tolerance: float, why: str, size: ExportSize) -> None:
     for sub in ("include", "src", "test", "daqp"):
         (staging / sub).mkdir()
     shutil.copy(step_dir / "rlmpc.h", staging / "include" / "rlmpc.h")
+    shutil.copy(step_dir / "rlmpc_fields.h", staging / "include" / "rlmpc_fields.h")
     shutil.copy(step_dir / "rlmpc.c", staging / "src" / "rlmpc.c")
     shutil.copy(step_dir / "window.c", staging / "src" / "window.c")
     shutil.copy(step_dir / "window.h", staging / "include" / "window.h")
@@ -525,11 +472,11 @@ def _write_folder(staging: Path, step_dir: Path, daqp_dir: Path,
     shutil.copy(daqp_dir / "LICENSE", staging / "daqp" / "LICENSE")
     ts = float(controller.problem.model.ts)
     (staging / "include" / f"{prefix}controller.h").write_text(
-        _controller_header(prefix, spec, reals, ints, ts, kind, precision))
+        _controller_header(prefix, design, reals, ints, ts, kind, precision))
     with open(staging / "src" / f"{prefix}controller.c", "w", encoding="ascii") as source:
-        _write_controller_source(source, prefix, spec)
+        _write_controller_source(source, prefix, design)
     (staging / "test" / "test_vectors.h").write_text(
-        _vectors_header(vectors, spec["outputs"], tolerance, why))
+        _vectors_header(vectors, design.outputs, tolerance, why))
     (staging / "test" / "test_controller.c").write_text(
         templates.TEST_PROGRAM.replace("PREFIX", prefix))
     precision_flags = "-DDAQP_SINGLE_PRECISION" if precision == "float" else ""

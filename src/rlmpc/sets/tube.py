@@ -185,11 +185,26 @@ class TubeMembership:
             # rows f / ||G_in^T f||_1, one per facet pair: max |D y| <= 1 + tol <=> y in
             # (1 + tol) Z_in, inside (1 + tol) Z
             self._inner: FloatArray | None = np.ascontiguousarray(
-                inner._half_gauge_directions.T)
+                inner.half_gauge_directions.T)
         else:
             self._inner = None
         self._limit = 1.0 + tolerance
         self._centre = z.center if np.any(z.center != 0.0) else None  # 0 for a symmetric D
+
+    @property
+    def inner_directions(self) -> FloatArray | None:
+        """The first test's rows (facet pairs of Z_in, 3 each), or None without one."""
+        return self._inner
+
+    @property
+    def limit(self) -> float:
+        """1 + tolerance: the largest |row . (y - c)| counted as inside."""
+        return self._limit
+
+    @property
+    def centre(self) -> FloatArray | None:
+        """Z's centre c, or None where it is 0."""
+        return self._centre
 
     def gauge(self, e: FloatArray, e_bar: FloatArray) -> float:
         """0.0 if e - e_bar lies in Z, else its gauge (> 1 + tolerance)."""

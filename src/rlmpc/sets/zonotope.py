@@ -195,6 +195,12 @@ class Zonotope:
         out = np.maximum(out, 0.0)
         return out.reshape(x.shape[:-1]) if x.ndim > 1 else out[0]
 
+    @property
+    def half_gauge_directions(self) -> FloatArray:
+        """f / ||G^T f||_1 for one facet f of each pair (f, -f), as columns (n, pairs): the
+        gauge about the centre is the largest |product| with them (:meth:`gauge`)."""
+        return self._half_gauge_directions
+
     @cached_property
     def _half_gauge_directions(self) -> FloatArray:
         """f / ||G^T f||_1 for one facet f of each pair (f, -f), as columns (n, pairs)."""

@@ -46,32 +46,22 @@ extern "C" {
 #define RLMPC_MAX_OUTPUTS 16
 #define RLMPC_INPUTS 2 /* u = [u_l, u_r] */
 
-/* Outcome of one QP solve (rlmpc.control.qp.QPStatus). Only OPTIMAL is success. */
-enum rlmpc_qp_status {
-    RLMPC_OPTIMAL = 0,
-    RLMPC_INFEASIBLE = 1,
-    RLMPC_ITERATION_LIMIT = 2,
-    RLMPC_NUMERICAL_FAILURE = 3
-};
+/* The codes (enum rlmpc_qp_status, rlmpc_plan_source, rlmpc_error: only RLMPC_OPTIMAL is a
+   QP's success; RLMPC_ERROR_NOT_READY is also what a zero-filled workspace returns on every
+   call), RLMPC_SLACK_FACTOR and the structs' fields, generated from rlmpc.control.design. */
+#include "rlmpc_fields.h"
 
-/* Where the applied input came from (rlmpc.control.step.PlanSource). */
-enum rlmpc_plan_source {
-    RLMPC_FROM_PLAN = 0,
-    RLMPC_SHIFTED = 1,
-    RLMPC_EMERGENCY = 2,
-    RLMPC_RELAXED = 3
-};
-
-/* Return codes of rlmpc_step and rlmpc_init. */
-enum rlmpc_error {
-    RLMPC_OK = 0,
-    RLMPC_ERROR_OVERFLOW = -1,     /* the step's arithmetic overflowed: nothing applied */
-    RLMPC_ERROR_SAMPLE = -2,       /* the reference has ended (or a bad start sample) */
-    RLMPC_ERROR_SETUP = -3,        /* DAQP could not set a QP up (H not positive definite) */
-    RLMPC_ERROR_NOT_READY = -4,    /* reset before init, or step before init and reset (a
-                                      zero-filled workspace is not ready, on every call) */
-    RLMPC_ERROR_MEASUREMENT = -5   /* a measured error or wheel speed is not finite */
-};
+/* Integer fields in the fields' length expressions (rlmpc_fields.h) are read wide. */
+#ifndef RLMPC_COUNT
+#define RLMPC_COUNT(x) ((long long)(x))
+#endif
+#define RLMPC_DECLARE_INT(name) int name;
+#define RLMPC_DECLARE_REAL(name) c_float name;
+#define RLMPC_DECLARE_ARRAY(name, length, present, optional) const c_float *name;
+#define RLMPC_DECLARE_POINTER(name, type, optional) const type *name;
+#define RLMPC_DECLARE_EMBEDDED(name, type) type name;
+#define RLMPC_DECLARE(FIELDS) FIELDS(RLMPC_DECLARE_INT, RLMPC_DECLARE_REAL, RLMPC_DECLARE_ARRAY, \
+                                     RLMPC_DECLARE_POINTER, RLMPC_DECLARE_EMBEDDED)
 
 /*
  * Along a trajectory, what each window is condensed from at the step (rlmpc.control.qp.
@@ -82,20 +72,8 @@ enum rlmpc_error {
  * error by first_lower <= F e_1 <= first_upper (a terminal set's rows, the same in every
  * window; e_1 = A(w) e_0 + B(w) L_0 eta is condensed per window). Row-major arrays.
  */
-typedef struct {
-    int samples;                          /* S: rows of the per-sample arrays */
-    int horizon;                          /* Np */
-    const c_float *a, *b;                 /* S x n x n, S x n x m */
-    const c_float *input_lower, *input_upper; /* S x m */
-    const c_float *jumps;                 /* S x m: w_ff(k) - w_ff(k-1); NULL: no step rows */
-    const c_float *step_lower, *step_upper;   /* Np x m */
-    const c_float *state_lower, *state_upper; /* n each; NULL: no state rows */
-    int first_rows;                       /* rows on e_1 (0: none) */
-    const c_float *first_normals;         /* F: first_rows x n */
-    const c_float *first_lower, *first_upper; /* first_rows each */
-    const c_float *input_map;             /* L ((Np m) x size): u = L eta (Eq. 11) */
-    const c_float *q, *p;                 /* n x n stage and terminal weights */
-    const c_float *input_cost;            /* L' diag(R, ..., R) L (size x size) */
+typedef struct rlmpc_window_source {
+    RLMPC_DECLARE(RLMPC_WINDOW_SOURCE_FIELDS)
 } rlmpc_window_source;
 
 /*
@@ -109,33 +87,13 @@ typedef struct {
  * lower0/upper0 are window 0's bounds at p = 0, the data DAQP is set up with.
  * With a `source` the windows are condensed at the step and these arrays are NULL.
  */
-typedef struct {
-    int size;     /* decision variables */
-    int rows;     /* constraint rows (no simple bounds) */
-    int params;   /* 3 or 5 */
-    int windows;  /* 1 on a constant model */
-    int iter_limit;
-    c_float primal_tol;
-    const rlmpc_window_source *source; /* NULL: the windows below are given */
-    const c_float *hessian;      /* windows x size x size */
-    const c_float *constraints;  /* windows x rows x size */
-    const c_float *lower0, *upper0;
-    const c_float *moving_map_t; /* windows x params x (size + 2 rows) */
-    const c_float *moving_base;  /* windows x (size + 2 rows) */
-    const c_float *check_map_t;  /* windows x (size + params) x (2 rows) */
-    const c_float *check_base;   /* windows x 2 rows */
-    const c_float *slack;        /* windows */
+typedef struct rlmpc_qp_data {
+    RLMPC_DECLARE(RLMPC_QP_DATA_FIELDS)
 } rlmpc_qp_data;
 
 /* A QP and the fallback chain around it (rlmpc.control.fallback.PlanFollower). */
-typedef struct {
-    const rlmpc_qp_data *qp;
-    const rlmpc_qp_data *relaxed;   /* the QP without state rows, or NULL */
-    const c_float *gain;            /* K (inputs x states), the emergency law's gain */
-    const c_float *first;           /* L_0 (inputs x size): u(0) = L_0 eta */
-    const c_float *shift;           /* A_l^T (size x size): the shifted plan */
-    const c_float *emergency_lower; /* windows x inputs: the emergency law's box */
-    const c_float *emergency_upper;
+typedef struct rlmpc_follower_data {
+    RLMPC_DECLARE(RLMPC_FOLLOWER_DATA_FIELDS)
 } rlmpc_follower_data;
 
 /*
@@ -151,24 +109,8 @@ typedef struct {
  * Membership: y in Z iff the inner test max_f |inner[f] . (e - c - e_bar)| <= limit holds or
  * max_f |gauge[f] . (e - e_bar - c)| <= limit (rows of unit-gauge directions, 3 each).
  */
-typedef struct {
-    int robust;
-    int time_varying;        /* a sampled trajectory: per-sample data, windows condensed */
-    int windows;             /* its samples (1 on a constant model) */
-    int steps_limited;       /* a wheel acceleration limit: QPs take u_ref */
-    int outputs;
-    rlmpc_follower_data planner;
-    rlmpc_follower_data outside; /* robust with recovery: LMPC's problem; else qp NULL */
-    const c_float *input_map_t, *plan_map_t, *feedforward;
-    const c_float *model_a, *model_b; /* trajectory, robust: samples x n x n, x n x m */
-    const c_float *ref_map;   /* robust: (m + 2 n) x m */
-    c_float wheel_lower, wheel_upper; /* rad/s, on the total wheel speed */
-    c_float wheel_step;       /* rad/s per sample (Ts a_max); <= 0: none */
-    c_float guard_tolerance;  /* rad/s a command may move without counting as saturated */
-    int inner_count, gauge_count;
-    const c_float *inner, *gauge; /* inner_count x 3, gauge_count x 3 */
-    const c_float *centre;        /* Z's centre, or NULL for 0 */
-    c_float gauge_limit;          /* 1 + tolerance */
+typedef struct rlmpc_controller_data {
+    RLMPC_DECLARE(RLMPC_CONTROLLER_DATA_FIELDS)
 } rlmpc_controller_data;
 
 /* Arrays DAQP needs for one QP of `size` variables and `rows` rows; see rlmpc_qp_storage_doubles. */

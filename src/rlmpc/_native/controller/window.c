@@ -193,5 +193,5 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, int w, c_float *storage
         win->check_base[rows + r] = lower[r];
         if (upper[r] - lower[r] > widest || r == 0) widest = upper[r] - lower[r];
     }
-    win->slack = 10 * d->primal_tol * (1 + widest);
+    win->slack = RLMPC_SLACK_FACTOR * d->primal_tol * (1 + widest);
 }

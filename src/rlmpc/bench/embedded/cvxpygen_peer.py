@@ -61,7 +61,7 @@ def generate(python: Path, controller: RobustLMPC, replay: Replay, folder: Path
     result = run_job(python, "cvxpygen", job)
     if result["status"] != "ok":
         return result
-    first = controller._planner.first  # u_bar = first rows of L eta
+    first = controller.planner.first  # u_bar = first rows of L eta
     try:
         checks = field(result, "checks")
         if not isinstance(checks, list) or len(checks) != len(job["check_points"]):
@@ -112,7 +112,7 @@ def _to_float(code: Path) -> None:
 
 def _law_header(controller: RobustLMPC, eps: float) -> str:
     a, b = controller.problem.model.matrices
-    first = controller._planner.first
+    first = controller.planner.first
     return ("/* The tube law's constants (rlmpc.bench.embedded.cvxpygen_peer). */\n"
             f"#define PEER_SIZE {first.shape[1]}\n#define PEER_EPS {eps!r}\n"
             f"#define PEER_MAX_ITER {OSQP_MAX_ITER}\n"

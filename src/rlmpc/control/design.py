@@ -1,0 +1,219 @@
+"""The designed controller as one typed value, field for field the structs of ``rlmpc.h``.
+
+:class:`ControllerDesign` is what :class:`~rlmpc.control.controller.LMPC` and
+:class:`~rlmpc.control.robust.RobustLMPC` build once (their ``design``); the C step
+(``rlmpc._native.step``), ``rlmpc export`` and the tests read this value and nothing else.
+Each class owns its part: :meth:`CondensedQP.design <rlmpc.control.qp.CondensedQP.design>`
+gives a :class:`QPDesign` (its windows, or with a :class:`WindowSourceDesign` what each
+window is condensed from at the step), :meth:`PlanFollower.design
+<rlmpc.control.fallback.PlanFollower.design>` a :class:`FollowerDesign`.
+
+Every field is declared once, with its C kind, length and meaning (:mod:`rlmpc.control.layout`);
+``__post_init__`` checks the value against that table, so a value that exists is one the C
+step can read. Arrays are flat read-only float64 vectors in row-major (C) order, their shapes
+written in the field's meaning; ``n`` = 3 states, ``m`` = 2 inputs.
+"""
+
+# ruff: noqa: RUF009 - the fields' "defaults" are dataclasses.field declarations (layout.py)
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from .._checks import FloatArray
+from .layout import array, check_fields, embedded, integer, layout, pointer, real
+
+__all__ = ["DESIGN_CLASSES", "ControllerDesign", "FollowerDesign", "QPDesign",
+           "WindowSourceDesign", "as_mapping", "scaled_tolerances"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class WindowSourceDesign:
+    """Along a trajectory, what each QP window is condensed from at the step
+    (:class:`~rlmpc.control.qp.WindowSource`): window w predicts with A(w..w+Np-1),
+    B(w..w+Np-1), bounds its inputs by input_lower/upper(w+j) and its input steps by
+    step_lower/upper(j) - jumps(w+j) (j >= 1); state rows bound every predicted error by the
+    state box, and first_rows rows bound F e_1 (a terminal set's rows)."""
+
+    C_NAME = "rlmpc_window_source"
+
+    samples: int = integer("S: rows of the per-sample arrays")
+    horizon: int = integer("Np")
+    has_steps: int = integer("1: input-step rows (jumps, step_lower/upper given)")
+    has_states: int = integer("1: state rows (state_lower/upper given)")
+    first_rows: int = integer("rows on e_1 (0: none)")
+    size: int = integer("the QP's decision variables (columns of L)")
+    a: FloatArray = array("samples * n * n", "A(k): S x n x n")
+    b: FloatArray = array("samples * n * m", "B(k): S x n x m")
+    input_lower: FloatArray = array("samples * m", "S x m")
+    input_upper: FloatArray = array("samples * m", "S x m")
+    jumps: FloatArray | None = array("samples * m", "S x m: w_ff(k) - w_ff(k-1)", "has_steps")
+    step_lower: FloatArray | None = array("horizon * m", "Np x m", "has_steps")
+    step_upper: FloatArray | None = array("horizon * m", "Np x m", "has_steps")
+    state_lower: FloatArray | None = array("n", "the state box", "has_states")
+    state_upper: FloatArray | None = array("n", "the state box", "has_states")
+    first_normals: FloatArray | None = array("first_rows * n", "F: first_rows x n",
+                                             "first_rows")
+    first_lower: FloatArray | None = array("first_rows", "first_rows", "first_rows")
+    first_upper: FloatArray | None = array("first_rows", "first_rows", "first_rows")
+    input_map: FloatArray = array("horizon * m * size",
+                                  "L ((Np m) x size): u = L eta (Eq. 11)")
+    q: FloatArray = array("n * n", "the stage weight Q (n x n)")
+    p: FloatArray = array("n * n", "the terminal weight P (n x n)")
+    input_cost: FloatArray = array("size * size",
+                                   "L' diag(R, ..., R) L (size x size)")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class QPDesign:
+    """One condensed QP over ``windows`` windows (:class:`~rlmpc.control.qp.CondensedQP`):
+    window w's Hessian, constraint matrix and the maps of p = [e0; u_ref] (params = 3, or 5
+    with input-step rows): [f; lower; upper] = moving_base + moving_map p, and eta is
+    feasible iff max(check_base + check_map [eta; p]) <= slack. With a ``source`` the windows
+    are condensed at the step and these arrays are None."""
+
+    C_NAME = "rlmpc_qp_data"
+
+    size: int = integer("decision variables")
+    rows: int = integer("constraint rows (no simple bounds)")
+    params: int = integer("3, or 5 with input-step rows")
+    windows: int = integer("1 on a constant model")
+    iter_limit: int = integer("DAQP's iteration limit")
+    primal_tol: float = real("DAQP's primal tolerance")
+    source: WindowSourceDesign | None = pointer("WindowSourceDesign",
+                                                "NULL: the windows below are given", "?")
+    hessian: FloatArray | None = array("windows * size * size", "windows x size x size",
+                                       "source is None")
+    constraints: FloatArray | None = array("windows * rows * size", "windows x rows x size",
+                                           "source is None")
+    lower0: FloatArray | None = array("rows", "window 0's lower bounds at p = 0",
+                                      "source is None")
+    upper0: FloatArray | None = array("rows", "window 0's upper bounds at p = 0",
+                                      "source is None")
+    moving_map_t: FloatArray | None = array("windows * params * (size + 2 * rows)",
+                                            "windows x params x (size + 2 rows)",
+                                            "source is None")
+    moving_base: FloatArray | None = array("windows * (size + 2 * rows)",
+                                           "windows x (size + 2 rows)", "source is None")
+    check_map_t: FloatArray | None = array("windows * (size + params) * 2 * rows",
+                                           "windows x (size + params) x (2 rows)",
+                                           "source is None")
+    check_base: FloatArray | None = array("windows * 2 * rows", "windows x 2 rows",
+                                          "source is None")
+    slack: FloatArray | None = array("windows", "the re-check's slack of each window",
+                                     "source is None")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FollowerDesign:
+    """A QP and the fallback chain around it (:class:`~rlmpc.control.fallback.PlanFollower`):
+    the shifted plan, the relaxed QP, the emergency law sat(K e0) in its box."""
+
+    C_NAME = "rlmpc_follower_data"
+
+    qp: QPDesign = pointer("QPDesign", "the QP")
+    relaxed: QPDesign | None = pointer("QPDesign", "the QP without state rows, or NULL", "?")
+    gain: FloatArray = array("m * n", "K (inputs x states), the emergency law's gain")
+    first: FloatArray = array("m * qp.size", "L_0 (inputs x size): u(0) = L_0 eta")
+    shift: FloatArray = array("qp.size * qp.size", "A_l^T (size x size): the shifted plan")
+    emergency_lower: FloatArray = array("qp.windows * m", "windows x inputs: the emergency box")
+    emergency_upper: FloatArray = array("qp.windows * m", "windows x inputs: the emergency box")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ControllerDesign:
+    """A designed controller (``rlmpc_controller_data``). ``outputs`` rows of the output map:
+    2 m for LMPC ([w; u]), 3 m + n for robust LMPC ([w; u; u_bar; e_bar+]), its base
+    [w_ff(k); 0]; input_map_t and plan_map_t act on [u_bar; e; e_bar] and on the plan
+    (Eqs. 14-15); along a trajectory the robust controller builds them at each sample from
+    model_a(k), model_b(k). Membership: y in Z iff max_f |inner[f] . (e - c - e_bar)| <=
+    gauge_limit or max_f |gauge[f] . (e - e_bar - c)| <= gauge_limit."""
+
+    C_NAME = "rlmpc_controller_data"
+
+    robust: int = integer("1: robust tube LMPC")
+    time_varying: int = integer("1: a sampled trajectory (per-sample data)")
+    windows: int = integer("its samples (1 on a constant model)")
+    steps_limited: int = integer("1: a wheel acceleration limit (QPs take u_ref)")
+    outputs: int = integer("rows of the output map")
+    planner: FollowerDesign = embedded("FollowerDesign", "the planner")
+    outside: FollowerDesign | None = embedded(
+        "FollowerDesign", "robust with recovery: LMPC's problem; else qp NULL")
+    input_map_t: FloatArray | None = array(
+        "(m + 2 * n * robust) * outputs", "(m, or m + 2 n robust) x outputs",
+        "not (robust and time_varying)")
+    plan_map_t: FloatArray | None = array(
+        "(planner.qp.size + 2 * n * robust) * outputs", "(size, or size + 2 n) x outputs",
+        "not (robust and time_varying)")
+    feedforward: FloatArray = array("windows * m", "w_ff(k) per sample")
+    model_a: FloatArray | None = array("windows * n * n", "samples x n x n",
+                                       "robust and time_varying")
+    model_b: FloatArray | None = array("windows * n * m", "samples x n x m",
+                                       "robust and time_varying")
+    ref_map: FloatArray | None = array("(m + 2 * n) * m", "robust: (m + 2 n) x m", "robust")
+    wheel_lower: float = real("rad/s, on the total wheel speed")
+    wheel_upper: float = real("rad/s, on the total wheel speed")
+    wheel_step: float = real("rad/s per sample (Ts a_max); <= 0: none")
+    guard_tolerance: float = real("rad/s a command may move without counting as saturated")
+    inner_count: int = integer("rows of the inner test")
+    gauge_count: int = integer("rows of unit-gauge directions")
+    inner: FloatArray | None = array("inner_count * n", "inner_count x 3", "inner_count")
+    gauge: FloatArray | None = array("gauge_count * n", "gauge_count x 3", "gauge_count")
+    centre: FloatArray | None = array("n", "Z's centre, or NULL for 0", "?")
+    gauge_limit: float = real("1 + tolerance")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+    def followers(self) -> tuple[FollowerDesign, ...]:
+        """The planner, then the outside follower where there is one."""
+        return (self.planner,) if self.outside is None else (self.planner, self.outside)
+
+    def qps(self) -> tuple[QPDesign | None, ...]:
+        """The four QPs in the order ``rlmpc_init`` binds them (None: absent)."""
+        qps: list[QPDesign | None] = []
+        for follower in self.followers():
+            qps += [follower.qp, follower.relaxed]
+        return tuple(qps + [None] * (4 - len(qps)))
+
+
+DESIGN_CLASSES: tuple[type, ...] = (WindowSourceDesign, QPDesign, FollowerDesign,
+                                    ControllerDesign)
+
+
+def as_mapping(value: Any) -> Any:
+    """A design value as nested dicts of its fields (the arrays themselves, not copies)."""
+    if value is None or not dataclasses.is_dataclass(value):
+        return value
+    return {f.name: as_mapping(getattr(value, f.name)) for f in layout(type(value))}
+
+
+def scaled_tolerances(design: ControllerDesign, primal_tolerance: float,
+                      guard_tolerance: float) -> ControllerDesign:
+    """``design`` with every QP's primal tolerance set to ``primal_tolerance`` (the re-check
+    slack scaled with it: it is a multiple of the tolerance) and the guard's tolerance
+    replaced: a single-precision export's controller."""
+    def qp(value: QPDesign | None) -> QPDesign | None:
+        if value is None:
+            return None
+        slack = None if value.slack is None else value.slack * (
+            primal_tolerance / value.primal_tol)
+        return dataclasses.replace(value, primal_tol=primal_tolerance, slack=slack)
+
+    def follower(value: FollowerDesign | None) -> FollowerDesign | None:
+        if value is None:
+            return None
+        return dataclasses.replace(value, qp=qp(value.qp), relaxed=qp(value.relaxed))
+
+    return dataclasses.replace(design, planner=follower(design.planner),
+                               outside=follower(design.outside),
+                               guard_tolerance=guard_tolerance)
