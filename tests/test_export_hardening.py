@@ -327,7 +327,7 @@ def test_the_c_step_equals_the_python_step_wherever_the_export_accepts(
     """Near-singular poles and 64 variables: refused by the conditioning bound, or equal."""
     basis = LaguerreBasis(pole, [orders, orders], horizon)
     controller = RobustLMPC(PAPER, basis, native=False)
-    condition = checks.condition_number(controller_spec(controller, GUARD_TOLERANCE))
+    condition = checks.condition_number(controller.design)
     out = tmp_path / "c"
     if condition > limits.MAX_EXPORT_CONDITION:
         with pytest.raises(ParameterError, match="condition number"):

@@ -52,12 +52,7 @@ UPWARD_TODAY = frozenset({
 
 # Import circles today, as the set of their modules, with the reason; the list may only
 # shrink, as TOO_LONG_TODAY.
-CIRCLES_TODAY: dict[frozenset[str], str] = {
-    # the native step reads the controllers' designed data, and the controllers build it:
-    # to go when the designed controller is one typed value that the step reads
-    frozenset({"control.controller", "control.native", "control.robust"}):
-        "control/native.py reads LMPC's and RobustLMPC's designed data",
-}
+CIRCLES_TODAY: dict[frozenset[str], str] = {}
 
 
 def _relative(path: Path, root: Path = PACKAGE) -> str:
