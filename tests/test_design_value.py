@@ -199,3 +199,16 @@ def test_control_has_no_import_circle_type_only_imports_included() -> None:
     for module in sorted(graph):
         if module not in state:
             visit(module, [])
+
+
+def test_a_design_without_its_planner_is_refused_on_both_sides(controllers) -> None:  # type: ignore[no-untyped-def]
+    """The planner is embedded (None would be C's zero struct) but required: the value refuses
+    None, and the C parser refuses a dict without it instead of reading planner.qp (NULL)."""
+    design = controllers[0].design
+    with pytest.raises(ParameterError, match=r"ControllerDesign\.planner .* required"):
+        dataclasses.replace(design, planner=None)
+    if NATIVE_STEP:
+        mapping = as_mapping(design)
+        mapping["planner"] = None
+        with pytest.raises(ValueError, match="lacks 'planner'"):
+            NativeController(mapping)

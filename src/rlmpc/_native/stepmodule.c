@@ -327,6 +327,13 @@ static int read_design(PyObject *spec, Design *design, Kept *kept) {
         return -1;
     }
     READ_CHILDREN(RLMPC_CONTROLLER_DATA_FIELDS)
+    /* the planner is embedded (None reads as the zero struct), but every controller has one:
+       the lengths below and the step read planner.qp */
+    if (d->planner.qp == NULL) {
+        PyErr_SetString(PyExc_ValueError, "the controller spec lacks 'planner' (a follower "
+                        "with its QP)");
+        return -1;
+    }
     if (d->outside.qp != NULL && (d->outside.qp->size != d->planner.qp->size ||
                                   d->outside.qp->params != d->planner.qp->params)) {
         PyErr_SetString(PyExc_ValueError, "the outside QP differs in size or parameters");

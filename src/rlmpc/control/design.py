@@ -145,7 +145,7 @@ class ControllerDesign:
     windows: int = integer("its samples (1 on a constant model)")
     steps_limited: int = integer("1: a wheel acceleration limit (QPs take u_ref)")
     outputs: int = integer("rows of the output map")
-    planner: FollowerDesign = embedded("FollowerDesign", "the planner")
+    planner: FollowerDesign = embedded("FollowerDesign", "the planner", optional=False)
     outside: FollowerDesign | None = embedded(
         "FollowerDesign", "robust with recovery: LMPC's problem; else qp NULL")
     input_map_t: FloatArray | None = array(

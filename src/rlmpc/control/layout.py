@@ -78,9 +78,10 @@ def pointer(child: str, meaning: str, when: str = "") -> Any:
     return _declare("pointer", meaning, when=when, child=child)
 
 
-def embedded(child: str, meaning: str) -> Any:
-    """A ``<child>`` struct held by value; ``None`` in Python is the zero struct in C."""
-    return _declare("embedded", meaning, when="?", child=child)
+def embedded(child: str, meaning: str, optional: bool = True) -> Any:
+    """A ``<child>`` struct held by value; ``None`` in Python is the zero struct in C, allowed
+    only where ``optional`` (the C parser refuses a zero struct where it is required)."""
+    return _declare("embedded", meaning, when="?" if optional else "", child=child)
 
 
 def layout(cls: type) -> tuple[LayoutField, ...]:
