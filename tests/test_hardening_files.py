@@ -306,3 +306,33 @@ def test_montecarlo_checks_its_folder_before_the_campaign(
     assert main(["montecarlo", "--runs", "2", "--out", str(out)]) == 2
     _one_error_line(capsys, "summary.json", "symbolic link")
     assert [p.name for p in out.iterdir()] == ["summary.json"]
+
+
+def test_a_ros_record_path_that_is_a_fifo_is_refused_before_the_node_starts(tmp_path):
+    """--record names the file written at shutdown: an existing FIFO (or any file that is not
+    a regular one) is refused before the node starts, and left as it is."""
+    from rlmpc.ros.runtime import check_record_path
+
+    fifo = tmp_path / "record.json"
+    os.mkfifo(fifo)
+    with pytest.raises(OutputPathError, match="record"):
+        check_record_path(fifo)
+    assert stat.S_ISFIFO(fifo.lstat().st_mode)
+    regular = tmp_path / "kept.json"
+    regular.write_text("{}")
+    assert check_record_path(regular) == regular
+    assert check_record_path(tmp_path / "new.json") == tmp_path / "new.json"
+
+
+def test_new_files_get_the_ordinary_mode_not_a_temporary_files(tmp_path):
+    """A written file is 0666 less the umask, as any new file (mkstemp's 0600 would hide a
+    benchmark's or a report's results from the rest of a team)."""
+    umask = os.umask(0o022)
+    try:
+        created = files.create_temporary(tmp_path)
+        written = files.write_text(tmp_path / "bench.json", "{}")
+    finally:
+        os.umask(umask)
+    assert created.name.startswith(files.TEMPORARY_PREFIX) and created.stat().st_size == 0
+    assert stat.S_IMODE(created.stat().st_mode) == 0o644
+    assert stat.S_IMODE(written.stat().st_mode) == 0o644

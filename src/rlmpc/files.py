@@ -34,7 +34,7 @@ from .errors import OutputPathError
 from .limits import SHOWN_CHARACTERS
 
 __all__ = ["TEMPORARY", "TEMPORARY_PREFIX", "check_folder", "check_name", "check_target",
-           "fsync_dir", "fsync_file", "move_into", "show_path", "staging_name",
+           "create_temporary", "fsync_dir", "fsync_file", "move_into", "show_path", "staging_name",
            "write_atomically", "write_text"]
 
 TEMPORARY_PREFIX = ".rlmpc-"
@@ -230,8 +230,9 @@ def fsync_file(path: Path) -> None:
         os.close(fd)
 
 
-def _create_temporary(folder: Path) -> Path:
-    """A new empty file under a fresh :func:`staging_name` (O_EXCL: never someone else's)."""
+def create_temporary(folder: Path) -> Path:
+    """A new empty file under a fresh :func:`staging_name` (O_EXCL: never someone else's),
+    with the ordinary mode a new file gets (0666 less the umask), not mkstemp's 0600."""
     for _ in range(100):
         temporary = staging_name(folder)
         try:
@@ -259,7 +260,7 @@ def write_atomically(path: Path | str, write: Callable[[Path], object],
         OutputPathError: as :func:`check_target`.
     """
     target = check_target(path, what)
-    temporary = _create_temporary(target.parent)
+    temporary = create_temporary(target.parent)
     try:
         write(temporary)
         sync_file(temporary)

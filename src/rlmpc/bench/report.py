@@ -4,12 +4,10 @@ for ``--embedded``."""
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
-from ..files import TEMPORARY_PREFIX, check_folder, move_into
+from ..files import check_folder, create_temporary, move_into
 from .entries import PEERS
 
 __all__ = ["OUTPUT_FILES", "check_output", "markdown", "write_benchmark", "write_embedded"]
@@ -128,10 +126,8 @@ def _write_files(texts: dict[str, str], out: Path) -> list[Path]:
     staged: dict[str, str] = {}
     try:
         for name, text in texts.items():
-            handle, staged[name] = tempfile.mkstemp(prefix=TEMPORARY_PREFIX, suffix=".tmp",
-                                                    dir=out)
-            with os.fdopen(handle, "w", encoding="utf-8") as stream:
-                stream.write(text)
+            staged[name] = str(create_temporary(out))
+            Path(staged[name]).write_text(text, encoding="utf-8")
         for name, temporary in staged.items():
             move_into(Path(temporary), out / name, "--out")
         return [out / name for name in staged]

@@ -21,6 +21,7 @@ from typing import Any
 
 from .._checks import show
 from ..errors import ParameterError
+from ..files import check_target
 from ..studies.store import replace_into
 from .messages import ros
 
@@ -36,10 +37,13 @@ def write_json(path: Path, data: object) -> None:
 
 def check_record_path(path: Path) -> Path:
     """``path`` if a record can be written there at shutdown: not a folder, in a folder that
-    exists and is writable. Checked before the node starts, so no run's record is lost.
+    exists and is writable, and a regular file if it exists (a FIFO, a socket or a device node
+    is never replaced: :func:`rlmpc.files.check_target`). Checked before the node starts, so
+    no run's record is lost.
 
     Raises:
-        ParameterError: otherwise, naming the path and the fix.
+        ParameterError: otherwise, naming the path and the fix (an
+            :class:`~rlmpc.errors.OutputPathError` for a file that is not a regular one).
     """
     path = Path(path)
     folder = path.parent
@@ -52,6 +56,7 @@ def check_record_path(path: Path) -> Path:
     if not os.access(folder, os.W_OK | os.X_OK):
         raise ParameterError(f"--record {show(str(path))}: the folder {show(str(folder))} is "
                              "not writable; record elsewhere")
+    check_target(path, "--record")
     return path
 
 
