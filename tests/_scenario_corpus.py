@@ -205,6 +205,13 @@ def mutated_data(draw: st.DrawFn) -> dict[str, Any]:
     return data
 
 
+def _toml_string(text: str) -> str:
+    """A TOML basic string, written apart from the library's writer: JSON's escapes with every
+    non-ASCII character as itself (JSON writes U+10000 and above as a surrogate pair, which
+    TOML refuses) and DEL escaped (JSON leaves it raw, TOML does not take it raw)."""
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
 def _toml_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -219,9 +226,9 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, list):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if isinstance(value, dict):
-        return "{" + ", ".join(f"{json.dumps(str(k))} = {_toml_value(v)}"
+        return "{" + ", ".join(f"{_toml_string(str(k))} = {_toml_value(v)}"
                                for k, v in value.items()) + "}"
-    return json.dumps("" if value is None else str(value))
+    return _toml_string("" if value is None else str(value))
 
 
 def to_toml_text(data: dict[str, Any]) -> str | None:
@@ -229,10 +236,10 @@ def to_toml_text(data: dict[str, Any]) -> str | None:
     lines = []
     for section, table in data.items():
         if isinstance(table, dict):
-            lines.append(f"[{json.dumps(section)}]")
-            lines += [f"{json.dumps(str(k))} = {_toml_value(v)}" for k, v in table.items()]
+            lines.append(f"[{_toml_string(section)}]")
+            lines += [f"{_toml_string(str(k))} = {_toml_value(v)}" for k, v in table.items()]
         else:
-            lines.insert(0, f"{json.dumps(section)} = {_toml_value(table)}")
+            lines.insert(0, f"{_toml_string(section)} = {_toml_value(table)}")
     if _holds_none(data):
         return None
     return "\n".join(lines) + "\n"
