@@ -26,17 +26,8 @@ ALLOWED: dict[tuple[str, str], str] = {
 }
 
 # Reads still to be replaced by the owner's public accessor (each must still occur, so the
-# list only shrinks): the studies and speed-profile modules are being reworked.
-PENDING: dict[tuple[str, str], str] = {
-    ("studies/certified.py", "controller._samples"): "controller.trajectory_samples",
-    ("studies/certified.py", "controller._planner"): "controller.planner",
-    ("studies/certified.py", "follower._emergency_lower"): "follower.emergency_box",
-    ("studies/certified.py", "follower._emergency_upper"): "follower.emergency_box",
-    ("model/profile.py", "limits._gains"): "a public method of SpeedLimits",
-    ("model/profile.py", "limits._band"): "a public method of SpeedLimits",
-    ("model/profile.py", "limits._profile_acceleration"): "a public method of SpeedLimits",
-    ("model/profile.py", "limits._smallest_radius"): "a public method of SpeedLimits",
-}
+# list only shrinks): none is left.
+PENDING: dict[tuple[str, str], str] = {}
 
 
 class _Reads(ast.NodeVisitor):

@@ -137,7 +137,7 @@ class SpeedLimits:
                     f"it passes wheel speeds near 0, outside [{low:.4g}, {high:.4g}] rad/s "
                     "(bounds less margin); raise it to min_speed or widen the bounds")
             object.__setattr__(self, name, speed)
-        gains = self._gains
+        gains = self.wheel_gains
         straight = minimum * gains
         if np.any(straight > high) or np.any(straight < low):
             raise ParameterError(
@@ -146,31 +146,33 @@ class SpeedLimits:
                 "lower min_speed or widen the bounds")
 
     @property
-    def _gains(self) -> FloatArray:
-        """[1 / (r (1 - i_l)), 1 / (r (1 - i_r))]: w = gain (v -+ omega h/2)."""
+    def wheel_gains(self) -> FloatArray:
+        """[1 / (r (1 - i_l)), 1 / (r (1 - i_r))] in rad/m: w = gain (v -+ omega h/2)."""
         return 1.0 / (self.robot.wheel_radius * (1.0 - self.robot.nominal_slip))
 
     @property
-    def _band(self) -> tuple[float, float]:
-        """The wheel speeds a profile may use: the bounds less the margin at both ends."""
+    def wheel_band(self) -> tuple[float, float]:
+        """(low, high) rad/s, the wheel speeds a profile may use: the bounds less the margin at
+        both ends."""
         return (self.wheel_speed_bounds[0] + self.wheel_margin,
                 self.wheel_speed_bounds[1] - self.wheel_margin)
 
     @property
-    def _profile_acceleration(self) -> float | None:
-        """The share of the wheel acceleration limit the profile may use, rad/s^2."""
+    def profile_acceleration(self) -> float | None:
+        """The share of the wheel acceleration limit the profile may use, rad/s^2 (None without
+        a limit)."""
         if self.wheel_acceleration_limit is None:
             return None
         return self.acceleration_share * self.wheel_acceleration_limit
 
-    def _smallest_radius(self, turn_sign: float) -> float:
+    def smallest_radius(self, turn_sign: float) -> float:
         """The tightest turn radius (m) to the side ``turn_sign`` within the band at min_speed.
 
         Turning left (kappa > 0) the right wheel is outer and must stay <= the high bound,
         the left is inner and must stay >= the low bound; mirrored to the right.
         """
-        low, high = self._band
-        g_l, g_r = self._gains
+        low, high = self.wheel_band
+        g_l, g_r = self.wheel_gains
         outer, inner = (g_r, g_l) if turn_sign > 0 else (g_l, g_r)
         half = 0.5 * self.robot.track_width
         v = self.min_speed
@@ -186,7 +188,7 @@ def _wheel_factors(kappa: FloatArray, slope: FloatArray, limits: SpeedLimits
     """
     half = 0.5 * limits.robot.track_width
     sides = np.array([-1.0, 1.0])  # left, right
-    gains = limits._gains
+    gains = limits.wheel_gains
     factor = (1.0 + np.outer(kappa, sides) * half) * gains
     rate = np.outer(slope, sides) * half * gains
     return factor, rate
@@ -231,7 +233,7 @@ def speed_profile(curvature: FloatArray, ds: float, limits: SpeedLimits,
     else:
         slope = np.gradient(kappa, ds)
     factor, rate = _wheel_factors(kappa, slope, limits)
-    low, high = limits._band
+    low, high = limits.wheel_band
     with np.errstate(divide="ignore", invalid="ignore"):
         # per wheel, v f in [low, high]: v <= high/f if f > 0, v <= low/f if f < 0
         upper = np.where(factor > 0, high / factor, np.where(factor < 0, low / factor, np.inf))
@@ -255,7 +257,7 @@ def speed_profile(curvature: FloatArray, ds: float, limits: SpeedLimits,
                 "(the smallest radius is min_speed / max_turn_rate = "
                 f"{limits.min_speed / limits.max_turn_rate:.3g} m) or raise max_turn_rate")
         cap = np.minimum(cap, turning)
-    share = limits._profile_acceleration
+    share = limits.profile_acceleration
     steep = np.max(np.abs(rate), axis=1)
     if share is not None:
         with np.errstate(divide="ignore"):
@@ -266,7 +268,7 @@ def speed_profile(curvature: FloatArray, ds: float, limits: SpeedLimits,
         sign = 1.0 if kappa[i] >= 0 else -1.0
         radius = 1.0 / abs(kappa[i]) if kappa[i] != 0 else math.inf
         side = "left" if sign > 0 else "right"
-        smallest = limits._smallest_radius(sign)
+        smallest = limits.smallest_radius(sign)
         if share is not None and floor[i] ** 2 * steep[i] > share:
             raise PathError(
                 f"at s = {i * ds:.4g} m (grid point {i}) the curvature changes by "
@@ -310,7 +312,7 @@ def _passes(cap: FloatArray, factor: FloatArray, rate: FloatArray, ds: float,
     """
     n = cap.size
     path_limit = limits.max_acceleration
-    share = limits._profile_acceleration
+    share = limits.profile_acceleration
     f = factor.tolist()
     fp = rate.tolist()
 
@@ -369,7 +371,7 @@ def _sampled_violation(speeds: FloatArray, turn_rates: FloatArray, ts: float,
         k = int(out[0])
         return (f"sample {k} (t = {k * ts:.4g} s) needs wheel speeds "
                 f"{show(wheels[k].round(3))} rad/s, outside [{low:.4g}, {high:.4g}]")
-    share = limits._profile_acceleration
+    share = limits.profile_acceleration
     if share is not None and wheels.shape[0] > 1:
         if closed:
             wheels = np.vstack([wheels, wheels[:1]])

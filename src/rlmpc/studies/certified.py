@@ -328,8 +328,8 @@ def eight_comparison(runs: int = 200, steps: int = 200, seed: int = 0
         if errors is None:
             assert isinstance(certified, NonlinearEnvelopeTube)
             errors = initial_errors(certified, runs, rng)
-        lower, upper = controller._planner.qp.source.input_lower, \
-            controller._planner.qp.source.input_upper  # type: ignore[attr-defined]
+        source = controller.planner.qp.source  # type: ignore[attr-defined]
+        lower, upper = source.input_lower, source.input_upper
         row: dict[str, object] = {
             "z_halfwidths": tube.z.halfwidths().tolist(),
             "error_bounds": tube.error_upper.tolist(),
@@ -367,9 +367,10 @@ def eight_feasibility(controller: RobustLMPC, tube: NonlinearEnvelopeTube, windo
 
         python -c "from rlmpc.studies.certified import *; p, t, c = certified_eight_controller(); print(eight_feasibility(c, t, 400, 40))"
     """
-    samples = controller._samples
+    samples = controller.trajectory_samples
     assert samples is not None  # a trajectory controller
-    qp, follower = controller._planner.qp, controller._planner
+    qp = controller.planner.qp
+    emergency_lower, emergency_upper = controller.planner.emergency_box
     gain = controller.lqr.k
     terminal = tube.terminal
     rng = np.random.default_rng(seed)
@@ -378,7 +379,7 @@ def eight_feasibility(controller: RobustLMPC, tube: NonlinearEnvelopeTube, windo
     for k in np.linspace(0, samples.windows - 1, windows).round().astype(int):
         qp.select(int(k))  # type: ignore[attr-defined]
         closed = samples.a[k] + samples.b[k] @ gain
-        low, high = follower._emergency_lower[k], follower._emergency_upper[k]
+        low, high = emergency_lower[k], emergency_upper[k]
         for e in points:
             counts.points += 1
             counts.infeasible += qp.solve(e).status is not QPStatus.OPTIMAL
