@@ -69,7 +69,7 @@ from .fallback import PlanFollower, plan_follower, untightened_steps
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .native import NATIVE_STEP, NativeController
-from .qp import QPStatus, condense
+from .qp import Condensation, QPStatus, condense
 from .samples import TrajectorySamples
 from .step import (
     GUARD_TOLERANCE,
@@ -84,7 +84,8 @@ from .step import (
     overflow_error,
 )
 
-__all__ = ["LMPC", "ControlStep", "ControllerBase", "LinearRun", "PlanSource"]
+__all__ = ["LMPC", "ControlStep", "ControllerBase", "LinearRun", "PlanSource",
+           "untightened_follower"]
 
 _EMERGENCY = PlanSource.EMERGENCY
 _STATUSES, _SOURCES = tuple(QPStatus), tuple(PlanSource)  # by value, for the C step's codes
@@ -128,18 +129,69 @@ def tube_output_maps(gain: FloatArray, a: FloatArray, b: FloatArray,
 
 
 class ControllerBase:
-    """What LMPC and robust LMPC share around their steps: the basis, the plan follower,
-    the command guard and the sample counter (set up by the subclasses)."""
+    """What LMPC and robust LMPC share around their steps: the problem, the basis, the samples
+    of a trajectory, the centre LQR, the plan follower, the command guard, the output bases
+    and the sample counter.
 
+    A subclass's ``__init__`` builds in three steps: this class's ``__init__`` (the checked
+    arguments, the samples and the LQR), its own follower(s), then :meth:`_set_up_commands`
+    (the guard and the output bases) and :meth:`_use_native`. ``reset`` and the per-sample
+    selection are this class's; a subclass adds what it holds beyond the follower through
+    :meth:`_restart` and :meth:`_select_model`.
+    """
+
+    robust: bool
     basis: LaguerreBasis
     problem: TrackingProblem
+    lqr: LinearQuadraticRegulator
+    qp: object  # the planner's QP (a CondensedQP, or a TimeVaryingQP along a trajectory)
     _planner: PlanFollower
     _guard: CommandGuard
     _samples: TrajectorySamples | None
+    _feedforward: FloatArray
+    _output_bases: FloatArray
+    _output_base: FloatArray
     _ready: bool
     _k: int
     _native: object | None = None  # rlmpc._native.step.Controller, when the step runs in C
     _outputs: int
+
+    def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None,
+                 max_iterations: int) -> None:
+        """The checked arguments, the basis (default :class:`LaguerreBasis`), the samples of a
+        trajectory (None on a constant model) and the centre LQR: of (A, B, Q, R) on a
+        constant model, of the speed envelope's centre along a trajectory."""
+        check_controller_arguments(problem, basis, max_iterations)
+        self.problem = problem
+        self.basis = LaguerreBasis() if basis is None else basis
+        self._samples = (TrajectorySamples(problem, self.basis) if problem.model.time_varying
+                         else None)
+        if self._samples is None:
+            a, b = problem.model.matrices
+            self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
+        else:
+            self.lqr = self._samples.lqr
+        self._steps_free = problem.wheel_step_limit is None
+        self._inputs = 2  # m, the wheels
+        self._ready = False
+        self._k = 0
+
+    def _set_up_commands(self, planner: PlanFollower, outputs: int) -> None:
+        """The follower the controller plans with, the command guard from the first sample's
+        feedforward and the bases of the ``outputs`` outputs: ``[w_ff(k); 0]`` per sample
+        (one row on a constant model), the part of ``[w; ...]`` that is no map's."""
+        samples = self._samples
+        self._planner = planner
+        self.qp = planner.qp
+        self._feedforward = (self.problem.model.feedforward if samples is None
+                             else samples.feedforward[0])
+        self._guard = CommandGuard(self.problem, self._feedforward)
+        self._outputs = outputs
+        feedforwards = (self._feedforward[np.newaxis] if samples is None
+                        else samples.feedforward[:samples.windows])
+        self._output_bases = np.hstack(
+            [feedforwards, np.zeros((feedforwards.shape[0], outputs - self._inputs))])
+        self._output_base = self._output_bases[0]
 
     @property
     def decision_variables(self) -> int:
@@ -256,6 +308,40 @@ class ControllerBase:
                           _STATUSES[status], _SOURCES[source], iterations, solve_time,
                           saturated == 1, recovered == 1))
 
+    def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None,
+              start: int = 0) -> None:
+        """Start a run from the measured error e(0): forget the previous plan (robust LMPC:
+        and start the nominal at e_bar = e(0), so e - e_bar = 0 lies in Z). ``wheel_speeds``
+        is the command the robot runs at now, for the acceleration limit; by default the
+        feedforward (a robot already moving along the reference). ``start`` is the sample of
+        a trajectory the run starts at (0: its beginning)."""
+        e0, k, feedforward, previous = self._checked_reset(error, wheel_speeds, start)
+        self._k = k  # from here on nothing can fail
+        if self._samples is not None:
+            self._select(k)
+        self._guard.reset(previous, feedforward)
+        self._planner.reset()
+        self._restart(e0)
+        self._ready = True
+
+    def _restart(self, e0: FloatArray) -> None:
+        """What a subclass holds beyond the planner, restarted at e(0) (nothing for LMPC)."""
+
+    def _select(self, k: int) -> None:
+        """Plan for sample k of the trajectory: its QP window, its feedforward in the guard and
+        the output base, and what the subclass takes from the sample (:meth:`_select_model`)."""
+        samples = self._samples
+        assert samples is not None  # only called on a time-varying problem
+        samples.check_sample(k)
+        self._planner.select(k)
+        self._feedforward = self._guard.feedforward = samples.feedforward[k]
+        self._output_base = self._output_bases[k]
+        self._select_model(k)
+
+    def _select_model(self, k: int) -> None:
+        """What else follows sample k (nothing for LMPC: its output maps hold at every
+        sample)."""
+
     @property
     def sample(self) -> int:
         """The sample of the reference the next step is for."""
@@ -359,67 +445,14 @@ class LMPC(ControllerBase):
 
     def __init__(self, problem: TrackingProblem, basis: LaguerreBasis | None = None,
                  max_iterations: int = 1000, native: bool | None = None) -> None:
-        check_controller_arguments(problem, basis, max_iterations)
-        self.problem = problem
-        self.basis = LaguerreBasis() if basis is None else basis
-        steps = self.basis.horizon
-        error_bounds = (-problem.error_limit, problem.error_limit)
-        m = 2
-        self._samples = None if not problem.model.time_varying else TrajectorySamples(
-            problem, self.basis)
-        samples = self._samples
-        if samples is None:
-            a, b = problem.model.matrices
-            self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
-            lower, upper = problem.feedback_bounds
-            self._planner = plan_follower(
-                problem, self.basis, self.lqr, error_bounds,
-                (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
-                untightened_steps(problem, steps), max_iterations,
-                condense(a, b, problem.q, problem.r, self.lqr.p, self.basis))
-            self._feedforward = problem.model.feedforward
-        else:
-            self.lqr = samples.lqr
-            self._planner = samples.follower(
-                problem, self.basis, error_bounds, (samples.input_lower, samples.input_upper),
-                untightened_steps(problem, steps), max_iterations)
-            self._feedforward = samples.feedforward[0]
-            self._output_bases = np.hstack([samples.feedforward[:samples.windows],
-                                            np.zeros((samples.windows, m))])
-        self.qp = self._planner.qp
-        self._guard = CommandGuard(problem, self._feedforward)
-        self._steps_free = problem.wheel_step_limit is None
+        super().__init__(problem, basis, max_iterations)
+        m = self._inputs
+        self._set_up_commands(untightened_follower(problem, self.basis, self.lqr, self._samples,
+                                                   max_iterations), outputs=2 * m)
         # [w; u] = [w_ff; 0] + [I; I] u(0)
         self._input_map, self._plan_map = output_maps(np.vstack([np.eye(m), np.eye(m)]),
                                                        self._planner.first, m)
-        self._output_base = np.concatenate([self._feedforward, np.zeros(m)])
-        self._inputs = m
-        self._ready = False
-        self._k = 0
-        self._outputs = 2 * m
         self._use_native(native)
-
-    def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None,
-              start: int = 0) -> None:
-        """Forget the previous plan (call at the start of a run). ``wheel_speeds`` is the
-        command the robot runs at now, for the acceleration limit; by default the
-        feedforward (a robot already moving along the reference). ``start`` is the sample
-        of a trajectory the run starts at (0: its beginning)."""
-        _, k, feedforward, previous = self._checked_reset(error, wheel_speeds, start)
-        self._k = k  # from here on nothing can fail
-        if self._samples is not None:
-            self._select(k)
-        self._guard.reset(previous, feedforward)
-        self._planner.reset()
-        self._ready = True
-
-    def _select(self, k: int) -> None:
-        samples = self._samples
-        assert samples is not None  # only called on a time-varying problem
-        samples.check_sample(k)
-        self._planner.select(k)
-        self._feedforward = self._guard.feedforward = samples.feedforward[k]
-        self._output_base = self._output_bases[k]
 
     def _design(self) -> ControllerDesign:
         # the output maps of LMPC do not depend on the sample
@@ -447,6 +480,29 @@ class LMPC(ControllerBase):
         self._k += 1
         return ControlStep(out[:m], out[m:], out[m:], solution.status, source,
                            solution.iterations, solution.solve_time, saturated)
+
+
+def untightened_follower(problem: TrackingProblem, basis: LaguerreBasis,
+                         lqr: LinearQuadraticRegulator, samples: TrajectorySamples | None,
+                         max_iterations: int, condensation: Condensation | None = None
+                         ) -> PlanFollower:
+    """LMPC's plan follower: the QP of Eq. (12) from e on the untightened E and U (and the
+    wheel steps, with an acceleration limit), on a constant model from ``condensation``
+    (default: condensed here), along a trajectory one window per sample. Robust LMPC plans
+    with it where the measurement has left its tube (module docstring)."""
+    steps = basis.horizon
+    error_bounds = (-problem.error_limit, problem.error_limit)
+    if samples is not None:
+        return samples.follower(problem, basis, error_bounds,
+                                (samples.input_lower, samples.input_upper),
+                                untightened_steps(problem, steps), max_iterations)
+    if condensation is None:
+        a, b = problem.model.matrices
+        condensation = condense(a, b, problem.q, problem.r, lqr.p, basis)
+    lower, upper = problem.feedback_bounds
+    return plan_follower(problem, basis, lqr, error_bounds,
+                         (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
+                         untightened_steps(problem, steps), max_iterations, condensation)
 
 
 def start_sample(samples: TrajectorySamples | None, start: int) -> int:

@@ -68,6 +68,12 @@ class PlanFollower:
         """(lower, upper), (W, m) each: the emergency law's box, one row per window."""
         return self._emergency_lower, self._emergency_upper
 
+    def without_relaxed(self) -> PlanFollower:
+        """A new follower of the same QP, gain and emergency box with no relaxed plan: the
+        chain of a QP whose state rows must never be dropped (a certified tube's), the
+        optimal plan, the shifted plan, then the emergency law."""
+        return PlanFollower(self.qp, self.gain, self._emergency_lower, self._emergency_upper)
+
     def design(self) -> FollowerDesign:
         """This follower as part of the designed controller
         (:class:`~rlmpc.control.design.FollowerDesign`); its QPs must be
@@ -141,18 +147,20 @@ def plan_follower(problem: TrackingProblem, basis: LaguerreBasis,
                    step_bounds: tuple[FloatArray, FloatArray] | None,
                    max_iterations: int, condensation: Condensation,
                    terminal: tuple[FloatArray, FloatArray, FloatArray] | None = None,
-                   first_state: tuple[FloatArray, FloatArray, FloatArray] | None = None
-                   ) -> PlanFollower:
-    """The condensed QP of Eq. (12) for these bounds, its relaxed twin (no state rows) and
-    the fallback chain over them; ``input_bounds`` are (Np, m) boxes; ``terminal`` adds
-    terminal rows on e_Np, ``first_state`` rows on e_1, to the first QP only."""
+                   first_state: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+                   relaxed: bool = True) -> PlanFollower:
+    """The condensed QP of Eq. (12) for these bounds, its relaxed twin (no state rows; none
+    with ``relaxed=False``) and the fallback chain over them; ``input_bounds`` are (Np, m)
+    boxes; ``terminal`` adds terminal rows on e_Np, ``first_state`` rows on e_1, to the first
+    QP only."""
     a, b = problem.model.matrices
-    qps = [CondensedQP(a, b, problem.q, problem.r, lqr.p, basis, bounds, input_bounds,
+    planned = CondensedQP(a, b, problem.q, problem.r, lqr.p, basis, error_bounds, input_bounds,
+                          max_iterations=max_iterations, input_step_bounds=step_bounds,
+                          condensation=condensation, terminal=terminal, first_state=first_state)
+    twin = CondensedQP(a, b, problem.q, problem.r, lqr.p, basis, None, input_bounds,
                        max_iterations=max_iterations, input_step_bounds=step_bounds,
-                       condensation=condensation, terminal=rows, first_state=first)
-           for bounds, rows, first in ((error_bounds, terminal, first_state),
-                                       (None, None, None))]
-    return PlanFollower(qps[0], lqr.k, input_bounds[0][0], input_bounds[1][0], qps[1])
+                       condensation=condensation) if relaxed else None
+    return PlanFollower(planned, lqr.k, input_bounds[0][0], input_bounds[1][0], twin)
 
 
 def untightened_steps(problem: TrackingProblem,

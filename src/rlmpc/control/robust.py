@@ -11,10 +11,9 @@ law ``u = u_bar + K (e - e_bar)``, re-anchoring when the measured error leaves e
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from .._checks import FloatArray, show
 from ..affine import affine_into
@@ -32,16 +31,16 @@ from ..sets.tube import (
     tighten_box,
 )
 from ..sets.zonotope import Zonotope
-from .controller import ControllerBase, check_controller_arguments, tube_output_maps
+from .controller import ControllerBase, tube_output_maps, untightened_follower
 from .design import ControllerDesign
 from .envelope import EnvelopeTube, check_tube_feedforward, design_envelope_tube
-from .fallback import plan_follower, untightened_steps
+from .fallback import PlanFollower, plan_follower
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .nonlinear_tube import NonlinearEnvelopeTube, NonlinearTube
-from .qp import condense, feasibility_slack
+from .qp import CondensedQP, condense, feasibility_slack
 from .samples import TrajectorySamples
-from .step import CommandGuard, ControlStep, PlanSource
+from .step import ControlStep, PlanSource
 
 __all__ = ["RobustLMPC", "Verification", "design_tube"]
 
@@ -231,6 +230,161 @@ def _certified_trajectory_rows(
             (normals, floor, offsets - shrink))
 
 
+class _Settings(NamedTuple):
+    """RobustLMPC's design settings (its arguments of the same names)."""
+
+    epsilon: float
+    flat_inflation: float
+    verification: Verification
+    max_iterations: int
+    recovery: bool
+
+
+class _TubeDesign(NamedTuple):
+    """What a robust controller plans with: its tube, the certified tube it comes from (or
+    None), the invariant feasible set of a certified circle's QP (or None), the follower of
+    the nominal QP and, with recovery, LMPC's own follower for steps outside the tube."""
+
+    tube: TubeTightening | EnvelopeTube
+    certified: NonlinearTube | NonlinearEnvelopeTube | None
+    invariant: InvariantFeasibleSet | None
+    planner: PlanFollower
+    outside: PlanFollower | None
+
+
+def _step_box(tube: TubeTightening | EnvelopeTube) -> tuple[FloatArray, FloatArray] | None:
+    """The tube's nominal input-step box, or None without a wheel acceleration limit."""
+    if tube.step_lower is None or tube.step_upper is None:
+        return None
+    return tube.step_lower, tube.step_upper
+
+
+def _invariant_rows(invariant: InvariantFeasibleSet, box: tuple[FloatArray, FloatArray]
+                    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(F_c, lower, upper) of the rows ``e_bar_1 in C``: the lower bound of each row is the
+    one it has anyway on the nominal box ``box`` (R_e), min over the box of F_c e."""
+    normals = invariant.normals
+    lower = np.minimum(normals * box[0], normals * box[1]).sum(axis=1)
+    return normals, lower, invariant.offsets
+
+
+def _circle_tube(problem: TrackingProblem, lqr: LinearQuadraticRegulator, horizon: int,
+                 given: object, settings: _Settings
+                 ) -> tuple[TubeTightening, NonlinearTube | None]:
+    """(the tube, the certified tube or None) on a constant model: :func:`design_tube`, or a
+    :class:`NonlinearTube` designed beforehand, checked to be for this gain, horizon and
+    problem (its region plus Z inside E and U)."""
+    if given is None:
+        return design_tube(problem, lqr, horizon, settings.epsilon, settings.flat_inflation,
+                           settings.verification), None
+    if not isinstance(given, NonlinearTube):
+        raise ParameterError(
+            f"on a constant model tube= takes a NonlinearTube (design_nonlinear_tube), "
+            f"got {show(given)}; an EnvelopeTube is for a trajectory")
+    if not np.array_equal(given.gain, lqr.k):
+        raise ParameterError(
+            "the certified tube was designed with another gain K than this problem's LQR; "
+            "design it with LinearQuadraticRegulator(A, B, Q, R) of this problem")
+    check_tube_horizon(int(given.tightening.feedback_lower.shape[0]), horizon)
+    region = given.region
+    check_tube_room(problem, (region.error_lower, region.error_upper, region.input_lower,
+                              region.input_upper), given.z, given.gain, problem.feedback_bounds)
+    return given.tightening, given
+
+
+def _circle_design(problem: TrackingProblem, basis: LaguerreBasis,
+                   lqr: LinearQuadraticRegulator, given: object, settings: _Settings
+                   ) -> _TubeDesign:
+    """The tube and followers on a constant model (one condensation shared by every QP).
+
+    With a certified tube the nominal QP carries its terminal set's rows on e_bar_Np and the
+    rows ``e_bar_1 in C`` of the QP's invariant feasible set C (computed on the QP with the
+    terminal rows: recursive feasibility, proved in :mod:`rlmpc.sets.terminal`), and has no
+    relaxed plan: that drops the state rows which keep e_bar in the region R the certificate
+    holds on, so the chain is the shifted plan, then sat(K e_bar) in R_u."""
+    tube, certified = _circle_tube(problem, lqr, basis.horizon, given, settings)
+    a, b = problem.model.matrices
+    condensation = condense(a, b, problem.q, problem.r, lqr.p, basis)
+    error_box = tube.error_lower, tube.error_upper
+    input_box = tube.feedback_lower, tube.feedback_upper
+    iterations = settings.max_iterations
+    invariant = None
+    if certified is None:
+        planner = plan_follower(problem, basis, lqr, error_box, input_box, _step_box(tube),
+                                iterations, condensation)
+    else:  # a certified tube has no input-step box (design_nonlinear_tube refuses a limit)
+        terminal = certified.terminal_rows
+        terminal_qp = CondensedQP(a, b, problem.q, problem.r, lqr.p, basis, error_box,
+                                  input_box, max_iterations=iterations,
+                                  condensation=condensation, terminal=terminal)
+        invariant = invariant_feasible_set(terminal_qp, a, b, basis.first_input_map(),
+                                           error_box)
+        planner = plan_follower(problem, basis, lqr, error_box, input_box, None, iterations,
+                                condensation, terminal, _invariant_rows(invariant, error_box),
+                                relaxed=False)
+    outside = (untightened_follower(problem, basis, lqr, None, iterations, condensation)
+               if settings.recovery else None)
+    return _TubeDesign(tube, certified, invariant, planner, outside)
+
+
+def _envelope_tube(problem: TrackingProblem, samples: TrajectorySamples, horizon: int,
+                   given: object, certified: NonlinearEnvelopeTube | None,
+                   settings: _Settings) -> EnvelopeTube:
+    """Along a trajectory, :func:`design_envelope_tube` for the samples' envelope, or a tube
+    designed beforehand for it (e.g. once for every path a node receives), checked: a linear
+    one's nominal box inside this problem's E - Z, a certified one's region plus Z inside E
+    and the tightest feedback box along the reference."""
+    if given is None:
+        return design_envelope_tube(problem, samples.envelope, samples.lqr, horizon,
+                                    settings.epsilon, settings.flat_inflation,
+                                    settings.verification, samples=samples.windows + horizon)
+    tube = _given_tube(given if certified is None else certified.tube, samples, problem,
+                       horizon)
+    if certified is None:
+        _check_error_tightening(problem, tube)
+    else:
+        region = certified.region
+        low, high = problem.feedback_bounds_along(0, samples.windows + horizon)
+        check_tube_room(problem, (region.error_lower, region.error_upper,
+                                  region.input_lower, region.input_upper),
+                        certified.z, certified.gain, (low.max(axis=0), high.min(axis=0)))
+    return tube
+
+
+def _trajectory_design(problem: TrackingProblem, basis: LaguerreBasis,
+                       samples: TrajectorySamples, given: object, settings: _Settings
+                       ) -> _TubeDesign:
+    """The tube and followers along a trajectory (one QP window per sample).
+
+    The nominal input box of sample k is U(k) - w_ff(k) - K Z; with a certified envelope
+    tube it is intersected with R_u, every window carries O's rows on e_bar_1 and there is
+    no relaxed plan (it drops the rows that keep e_bar in O, and so in R): the chain is the
+    optimal plan, the shifted plan, then u_bar = K e_bar (:func:`_certified_trajectory_rows`)."""
+    if isinstance(given, NonlinearTube):
+        raise ParameterError(
+            "a NonlinearTube is built for a circle; along a trajectory give the envelope's "
+            "tube (an EnvelopeTube, or a NonlinearEnvelopeTube from "
+            "design_nonlinear_envelope_tube) or none")
+    horizon, iterations = basis.horizon, settings.max_iterations
+    certified = given if isinstance(given, NonlinearEnvelopeTube) else None
+    tube = _envelope_tube(problem, samples, horizon, given, certified, settings)
+    error_box = tube.error_lower, tube.error_upper
+    # U(k) - K Z on each side: h_KZ(-e_l) raises the lower, h_KZ(e_l) lowers the upper
+    inputs = (samples.input_lower + tube.feedback_lower_margin,
+              samples.input_upper - tube.feedback_upper_margin)
+    if certified is None:
+        planner = samples.follower(problem, basis, error_box, inputs, _step_box(tube),
+                                   iterations)
+    else:
+        inputs, emergency, rows = _certified_trajectory_rows(certified, inputs,
+                                                             samples.windows, tube, samples.lqr)
+        planner = samples.follower(problem, basis, error_box, inputs, _step_box(tube),
+                                   iterations, rows, emergency).without_relaxed()
+    outside = (untightened_follower(problem, basis, samples.lqr, samples, iterations)
+               if settings.recovery else None)
+    return _TubeDesign(tube, certified, None, planner, outside)
+
+
 class RobustLMPC(ControllerBase):
     """Tube-based robust LMPC (Eqs. 13-18).
 
@@ -254,6 +408,15 @@ class RobustLMPC(ControllerBase):
     carries O's rows on e_bar_1, there is no relaxed QP, and the emergency law is
     ``u_bar = K e_bar`` unsaturated on O (the theorem of
     :mod:`rlmpc.control.nonlinear_tube`: from e_bar(0) in O every step keeps e_bar in O).
+
+    Attributes:
+        lqr: the centre LQR (K the tube's gain, P the terminal weight).
+        tube: Z and the nominal boxes (a TubeTightening on a circle, an EnvelopeTube along a
+            trajectory).
+        certified: the tube certified on the slipping robot it was built from, or None.
+        invariant: on a circle with a certified tube, the invariant feasible set C of the
+            nominal QP (its rows ``e_bar_1 in C``, :attr:`invariant_rows`); else None.
+        membership: the test ``e - e_bar in Z`` of the re-anchoring, or None without it.
     """
 
     robust = True
@@ -264,180 +427,55 @@ class RobustLMPC(ControllerBase):
                  recovery: bool = True, native: bool | None = None,
                  tube: EnvelopeTube | NonlinearTube | NonlinearEnvelopeTube | None = None
                  ) -> None:
-        check_controller_arguments(problem, basis, max_iterations)
-        self.problem = problem
-        self.basis = LaguerreBasis() if basis is None else basis
-        steps = self.basis.horizon
-        n, m = 3, 2
-        self._samples = None if not problem.model.time_varying else TrajectorySamples(
-            problem, self.basis)
+        super().__init__(problem, basis, max_iterations)
+        n, m = 3, self._inputs
+        settings = _Settings(epsilon, flat_inflation, verification, max_iterations, recovery)
         samples = self._samples
-        untightened = (-problem.error_limit, problem.error_limit)
-        self.tube: TubeTightening | EnvelopeTube
-        if samples is None:
-            if tube is not None and not isinstance(tube, NonlinearTube):
-                raise ParameterError(
-                    f"on a constant model tube= takes a NonlinearTube (design_nonlinear_tube), "
-                    f"got {show(tube)}; an EnvelopeTube is for a trajectory")
-            a, b = problem.model.matrices
-            self.lqr = LinearQuadraticRegulator(a, b, problem.q, problem.r)
-            terminal = None
-            if tube is None:
-                tube = design_tube(problem, self.lqr, steps, epsilon, flat_inflation,
-                                   verification)
-            else:
-                if not np.array_equal(tube.gain, self.lqr.k):  # type: ignore[attr-defined]
-                    raise ParameterError(
-                        "the certified tube was designed with another gain K than this "
-                        "problem's LQR; design it with LinearQuadraticRegulator(A, B, Q, R) "
-                        "of this problem")
-                check_tube_horizon(int(tube.tightening.feedback_lower.shape[0]), steps)
-                region = tube.region
-                check_tube_room(problem, (region.error_lower, region.error_upper,
-                                          region.input_lower, region.input_upper),
-                                tube.z, tube.gain, problem.feedback_bounds)
-                self.certified = tube
-                terminal = tube.terminal_rows  # type: ignore[attr-defined]
-                tube = tube.tightening  # type: ignore[attr-defined]
-            self.tube = tube
-            condensation = condense(a, b, problem.q, problem.r, self.lqr.p, self.basis)
-            self._planner = plan_follower(
-                problem, self.basis, self.lqr, (tube.error_lower, tube.error_upper),
-                (tube.feedback_lower, tube.feedback_upper),
-                None if tube.step_lower is None or tube.step_upper is None
-                else (tube.step_lower, tube.step_upper), max_iterations, condensation,
-                terminal)
-            self.invariant: InvariantFeasibleSet | None = None
-            if terminal is not None:
-                # rows e_bar_1 in C, C invariant for the QP: recursive feasibility, proved
-                # (rlmpc.sets.terminal); computed on the QP's own rows, then added to them
-                self.invariant = invariant_feasible_set(
-                    self._planner.qp, a, b, self._planner.first,
-                    (tube.error_lower, tube.error_upper))
-                self._planner = plan_follower(
-                    problem, self.basis, self.lqr, (tube.error_lower, tube.error_upper),
-                    (tube.feedback_lower, tube.feedback_upper), None, max_iterations,
-                    condensation, terminal, self.invariant_rows)
-                # no relaxed plan: it drops the state rows that keep e_bar in the region R
-                # the certificate holds on; the chain is shifted plan, then sat(K e_bar) in R_u
-                self._planner.relaxed = None
-            # Outside the tube: LMPC's own problem, on the untightened E and U.
-            lower, upper = problem.feedback_bounds
-            self._outside = plan_follower(
-                problem, self.basis, self.lqr, untightened,
-                (np.tile(lower, (steps, 1)), np.tile(upper, (steps, 1))),
-                untightened_steps(problem, steps), max_iterations,
-                condensation) if recovery else None
-            self._feedforward = problem.model.feedforward
-            first_model = a, b
-        else:
-            if isinstance(tube, NonlinearTube):
-                raise ParameterError(
-                    "a NonlinearTube is built for a circle; along a trajectory give the "
-                    "envelope's tube (an EnvelopeTube, or a NonlinearEnvelopeTube from "
-                    "design_nonlinear_envelope_tube) or none")
-            self.lqr = samples.lqr
-            certified = tube if isinstance(tube, NonlinearEnvelopeTube) else None
-            if tube is None:
-                envelope_tube = design_envelope_tube(
-                    problem, samples.envelope, self.lqr, steps, epsilon, flat_inflation,
-                    verification, samples=samples.windows + steps)
-            else:  # designed once for the envelope, e.g. for every path a node receives
-                envelope_tube = _given_tube(tube if certified is None else certified.tube,
-                                            samples, problem, steps)
-                if certified is None:
-                    _check_error_tightening(problem, envelope_tube)
-                else:
-                    region = certified.region
-                    low, high = problem.feedback_bounds_along(0, samples.windows + steps)
-                    check_tube_room(problem, (region.error_lower, region.error_upper,
-                                              region.input_lower, region.input_upper),
-                                    certified.z, certified.gain,
-                                    (low.max(axis=0), high.min(axis=0)))
-            self.tube = envelope_tube
-            # U(k) - K Z on each side: h_KZ(-e_l) raises the lower, h_KZ(e_l) lowers the upper
-            inputs = (samples.input_lower + envelope_tube.feedback_lower_margin,
-                      samples.input_upper - envelope_tube.feedback_upper_margin)
-            rows = emergency = None
-            if certified is not None:  # R_e, R_u and O's rows (module docstring)
-                self.certified = certified
-                inputs, emergency, rows = _certified_trajectory_rows(
-                    certified, inputs, samples.windows, envelope_tube, self.lqr)
-            self._planner = samples.follower(
-                problem, self.basis, (envelope_tube.error_lower, envelope_tube.error_upper),
-                inputs,
-                None if envelope_tube.step_lower is None or envelope_tube.step_upper is None
-                else (envelope_tube.step_lower, envelope_tube.step_upper), max_iterations,
-                rows, emergency)
-            if certified is not None:
-                # no relaxed plan: it drops the rows that keep e_bar in O (and so in R); the
-                # chain is the optimal plan, the shifted plan, then u_bar = K e_bar
-                self._planner.relaxed = None
-            self._outside = samples.follower(
-                problem, self.basis, untightened, (samples.input_lower, samples.input_upper),
-                untightened_steps(problem, steps), max_iterations) if recovery else None
-            self._feedforward = samples.feedforward[0]
-            first_model = samples.a[0], samples.b[0]
-        self.qp = self._planner.qp
-        self._guard = CommandGuard(problem, self._feedforward)
+        design = (_circle_design(problem, self.basis, self.lqr, tube, settings)
+                  if samples is None else
+                  _trajectory_design(problem, self.basis, samples, tube, settings))
+        self.tube: TubeTightening | EnvelopeTube = design.tube
+        self.certified: NonlinearTube | NonlinearEnvelopeTube | None = design.certified
+        self.invariant: InvariantFeasibleSet | None = design.invariant
+        self._outside = design.outside
+        self._set_up_commands(design.planner, outputs=3 * m + n)
         self.membership = TubeMembership(self.tube.z) if recovery else None
         self._membership_gauge = self.membership.gauge if self.membership is not None else None
-        self._steps_free = problem.wheel_step_limit is None
         self.nominal = np.zeros(n)
         # One affine map of [u_bar; e; e_bar] gives, row blocks in this order, the command
         # w = w_ff + u, Eq. (14)'s u = u_bar + K (e - e_bar), u_bar itself and Eq. (15)'s
         # e_bar+ = A e_bar + B u_bar; with u_bar = L_0 eta it acts on the plan directly.
-        # A time-varying problem builds it at each sample from A(k), B(k) (_select).
-        self._input_map, self._plan_map = self._tube_maps(*first_model)
-        self._output_zeros = np.zeros(2 * m + n)  # [u; u_bar; e_bar+] have no base
-        self._output_base = np.concatenate([self._feedforward, self._output_zeros])
+        # A time-varying problem builds it at each sample from A(k), B(k) (_select_model).
+        self._input_map, self._plan_map = self._tube_maps(*self._model_at(0))
         # The first input step is measured from u(k-1) - K (e - e_bar) (module docstring of
         # rlmpc.sets.tube): [I, -K, K] [w(k-1); e; e_bar] - w_ff.
         self._ref_map = np.asfortranarray(np.hstack([np.eye(m), -self.lqr.k, self.lqr.k]))
         self._ref_base = -self._feedforward
-        self._inputs = m
-        self._ready = False
-        self._k = 0
-        self._outputs = 3 * m + n
         self._use_native(native)
 
     @property
     def invariant_rows(self) -> tuple[FloatArray, FloatArray, FloatArray] | None:
         """(F_c, lower, upper) of the rows ``e_bar_1 in C`` (C = :attr:`invariant`), with the
         lower bound each row has anyway on R_e; None without a certified tube."""
-        invariant = getattr(self, "invariant", None)
-        if invariant is None:
+        if self.invariant is None:
             return None
-        box = self.tube.error_lower, self.tube.error_upper
-        normals = invariant.normals
-        lower = np.minimum(normals * box[0], normals * box[1]).sum(axis=1)
-        return normals, lower, invariant.offsets
+        return _invariant_rows(self.invariant, (self.tube.error_lower, self.tube.error_upper))
 
-    def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None,
-              start: int = 0) -> None:
-        """Start a run: e_bar = e(0), so e - e_bar = 0 lies in Z. ``wheel_speeds`` is the
-        command the robot runs at now, for the acceleration limit; by default the
-        feedforward. ``start`` is the sample of a trajectory the run starts at."""
-        e0, k, feedforward, previous = self._checked_reset(error, wheel_speeds, start)
-        self._k = k  # from here on nothing can fail
-        if self._samples is not None:
-            self._select(k)
+    def _restart(self, e0: FloatArray) -> None:
+        """e_bar = e(0), and LMPC's follower forgets its plan too."""
         self.nominal = e0.copy()
-        self._guard.reset(previous, feedforward)
-        self._planner.reset()
         if self._outside is not None:
             self._outside.reset()
-        self._ready = True
 
-    def _select(self, k: int) -> None:
-        samples = self._samples
-        assert samples is not None  # only called on a time-varying problem
-        samples.check_sample(k)
-        self._planner.select(k)
-        self._feedforward = self._guard.feedforward = samples.feedforward[k]
+    def _select_model(self, k: int) -> None:
+        """The input-step reference's base -w_ff(k) and the output maps of A(k), B(k)."""
         self._ref_base = -self._feedforward
-        self._output_base = np.concatenate([self._feedforward, self._output_zeros])
-        self._input_map, self._plan_map = self._tube_maps(samples.a[k], samples.b[k])
+        self._input_map, self._plan_map = self._tube_maps(*self._model_at(k))
+
+    def _model_at(self, k: int) -> tuple[FloatArray, FloatArray]:
+        """(A, B) of sample k (the constant model's on a circle)."""
+        samples = self._samples
+        return self.problem.model.matrices if samples is None else (samples.a[k], samples.b[k])
 
     def _design(self) -> ControllerDesign:
         samples, membership = self._samples, self.membership
