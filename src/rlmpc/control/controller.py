@@ -69,7 +69,7 @@ from .fallback import PlanFollower, plan_follower, untightened_steps
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .native import NATIVE_STEP, NativeController
-from .qp import Condensation, QPStatus, condense
+from .qp import Condensation, QPStatus, WindowQP, condense
 from .samples import TrajectorySamples
 from .step import (
     GUARD_TOLERANCE,
@@ -144,7 +144,7 @@ class ControllerBase:
     basis: LaguerreBasis
     problem: TrackingProblem
     lqr: LinearQuadraticRegulator
-    qp: object  # the planner's QP (a CondensedQP, or a TimeVaryingQP along a trajectory)
+    qp: WindowQP  # the planner's QP: a CondensedQP, or a TimeVaryingQP along a trajectory
     _planner: PlanFollower
     _guard: CommandGuard
     _samples: TrajectorySamples | None

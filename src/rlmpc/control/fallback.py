@@ -18,7 +18,7 @@ from ..model.problem import TrackingProblem
 from .design import FollowerDesign
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
-from .qp import Condensation, CondensedQP, QPSolution, QPStatus
+from .qp import Condensation, CondensedQP, QPSolution, QPStatus, TimeVaryingQP
 from .step import PlanSource, overflow_error
 
 __all__ = ["PlanFollower", "PlanQP", "plan_follower"]
@@ -77,9 +77,10 @@ class PlanFollower:
     def design(self) -> FollowerDesign:
         """This follower as part of the designed controller
         (:class:`~rlmpc.control.design.FollowerDesign`); its QPs must be
-        :class:`~rlmpc.control.qp.CondensedQP` (the C step's)."""
+        :class:`~rlmpc.control.qp.CondensedQP` or :class:`~rlmpc.control.qp.TimeVaryingQP`
+        (the C step's)."""
         qps = [q for q in (self.qp, self.relaxed) if q is not None]
-        if not all(isinstance(q, CondensedQP) for q in qps):
+        if not all(isinstance(q, (CondensedQP, TimeVaryingQP)) for q in qps):
             raise ParameterError("the designed controller holds CondensedQP (or TimeVaryingQP) "
                                  f"QPs, got {', '.join(type(q).__name__ for q in qps)}")
         return FollowerDesign(

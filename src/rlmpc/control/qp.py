@@ -58,8 +58,8 @@ from .laguerre import LaguerreBasis
 from .qp_sizes import check_boxes, daqp_sizes
 
 __all__ = ["SLACK_FACTOR", "Condensation", "CondensedQP", "QPSolution", "QPStatus",
-           "TimeVaryingQP", "WindowSource", "condense", "condense_along", "feasibility_slack",
-           "prediction_matrices"]
+           "TimeVaryingQP", "WindowQP", "WindowSource", "condense", "condense_along",
+           "feasibility_slack", "prediction_matrices"]
 
 
 class QPStatus(enum.IntEnum):
@@ -79,7 +79,7 @@ _OPTIMAL = QPStatus.OPTIMAL
 
 
 class QPSolution(NamedTuple):
-    """Result of :meth:`CondensedQP.solve`.
+    """Result of :meth:`WindowQP.solve` (a CondensedQP's or a TimeVaryingQP's).
 
     Attributes:
         status: the typed outcome; ``eta`` is meaningful only when OPTIMAL.
@@ -230,56 +230,23 @@ def _box_of_one_window(box: tuple[FloatArray, FloatArray] | None
             np.asarray(box[1], dtype=np.float64)[np.newaxis])
 
 
-class CondensedQP:
-    """The condensed QP of Eq. (12) for one model, basis and constraint boxes.
+class WindowQP:
+    """The condensed QP of Eq. (12) over the arrays of one window (:func:`_layout`, window 0
+    of ``layout``): DAQP holds H and C, :meth:`solve` moves f and the bounds with e0 (and
+    u_ref) and checks DAQP's answer on every row, :meth:`is_feasible` tests a plan on the
+    same rows. What :class:`CondensedQP` (one model) and :class:`TimeVaryingQP` (a window
+    per sample) share; each builds its window's arrays, then calls this constructor.
 
     Args:
-        a, b: model matrices (n x n, n x m).
-        q, r, p: stage, input and terminal weights.
-        basis: Laguerre basis (horizon and decision variables).
-        state_bounds: (lower, upper), shape (n,) each: the box every predicted e_j obeys; or
-            None for a QP with input rows only (always feasible when u = 0 is allowed).
-        input_bounds: (lower, upper), shape (Np, m) each: the box u_j obeys.
-        max_iterations: DAQP's iteration cap; reaching it is ITERATION_LIMIT, never success.
-        primal_tolerance: DAQP's primal feasibility tolerance.
-        input_step_bounds: (lower, upper), shape (Np, m) each, or None: the box of
-            ``u_0 - u_ref`` (row 0) and of ``u_j - u_{j-1}`` (row j >= 1). With it, every
-            solve and feasibility test takes ``u_ref``.
-        condensation: :func:`condense` of the same (A, B, Q, R, P, basis), to share it
-            between QPs that differ only in their bounds.
-        terminal: (F_t, lower, upper) or None: rows ``lower <= F_t e_Np <= upper`` on the
-            last predicted state (a terminal set, :mod:`rlmpc.sets.terminal`).
-        first_state: (F_1, lower, upper) or None: rows ``lower <= F_1 e_1 <= upper`` on the
-            first predicted state (the QP's invariant feasible set, same module).
+        basis: the Laguerre basis (decision variables, horizon).
+        layout: the arrays of the window.
+        steps_limited: whether the rows bound input steps (every solve then takes u_ref).
+        max_iterations, primal_tolerance: DAQP's iteration cap and primal tolerance, as
+            :class:`CondensedQP`'s.
     """
 
-    def __init__(
-        self,
-        a: FloatArray,
-        b: FloatArray,
-        q: FloatArray,
-        r: FloatArray,
-        p: FloatArray,
-        basis: LaguerreBasis,
-        state_bounds: tuple[FloatArray, FloatArray] | None,
-        input_bounds: tuple[FloatArray, FloatArray],
-        max_iterations: int = 1000,
-        primal_tolerance: float = 1e-9,
-        input_step_bounds: tuple[FloatArray, FloatArray] | None = None,
-        condensation: Condensation | None = None,
-        terminal: tuple[FloatArray, FloatArray, FloatArray] | None = None,
-        first_state: tuple[FloatArray, FloatArray, FloatArray] | None = None,
-    ) -> None:
-        condensed = condense(a, b, q, r, p, basis) if condensation is None else condensation
-        layout = _layout(_one_window(condensed), basis, state_bounds,
-                         _box_of_one_window(input_bounds),  # type: ignore[arg-type]
-                         _box_of_one_window(input_step_bounds), primal_tolerance, terminal,
-                         first_state)
-        self._set_up(basis, layout, input_step_bounds is not None, max_iterations,
-                     primal_tolerance)
-
-    def _set_up(self, basis: LaguerreBasis, layout: _Layout, steps_limited: bool,
-                max_iterations: int, primal_tolerance: float) -> None:
+    def __init__(self, basis: LaguerreBasis, layout: _Layout, steps_limited: bool,
+                 max_iterations: int, primal_tolerance: float) -> None:
         self.basis = basis
         self.steps_limited = steps_limited
         self.primal_tolerance = primal_tolerance
@@ -410,6 +377,64 @@ class CondensedQP:
                         for v in (eta, *self._parameters(e0, ref)))
         return bool(max_affine(self._check_map, self._check_base, *vectors) <= self._slack)
 
+    @property
+    def feasibility_slack(self) -> float:
+        """Absolute slack accepted on a constraint row: 10 primal tolerances of the widest row."""
+        return self._slack
+
+    def cost(self, eta: FloatArray, e0: FloatArray) -> float:
+        """1/2 eta^T H eta + (F e0)^T eta."""
+        return float(0.5 * eta @ self.hessian @ eta + (self.linear @ e0) @ eta)
+
+
+class CondensedQP(WindowQP):
+    """The condensed QP of Eq. (12) for one model, basis and constraint boxes.
+
+    Args:
+        a, b: model matrices (n x n, n x m).
+        q, r, p: stage, input and terminal weights.
+        basis: Laguerre basis (horizon and decision variables).
+        state_bounds: (lower, upper), shape (n,) each: the box every predicted e_j obeys; or
+            None for a QP with input rows only (always feasible when u = 0 is allowed).
+        input_bounds: (lower, upper), shape (Np, m) each: the box u_j obeys.
+        max_iterations: DAQP's iteration cap; reaching it is ITERATION_LIMIT, never success.
+        primal_tolerance: DAQP's primal feasibility tolerance.
+        input_step_bounds: (lower, upper), shape (Np, m) each, or None: the box of
+            ``u_0 - u_ref`` (row 0) and of ``u_j - u_{j-1}`` (row j >= 1). With it, every
+            solve and feasibility test takes ``u_ref``.
+        condensation: :func:`condense` of the same (A, B, Q, R, P, basis), to share it
+            between QPs that differ only in their bounds.
+        terminal: (F_t, lower, upper) or None: rows ``lower <= F_t e_Np <= upper`` on the
+            last predicted state (a terminal set, :mod:`rlmpc.sets.terminal`).
+        first_state: (F_1, lower, upper) or None: rows ``lower <= F_1 e_1 <= upper`` on the
+            first predicted state (the QP's invariant feasible set, same module).
+    """
+
+    def __init__(
+        self,
+        a: FloatArray,
+        b: FloatArray,
+        q: FloatArray,
+        r: FloatArray,
+        p: FloatArray,
+        basis: LaguerreBasis,
+        state_bounds: tuple[FloatArray, FloatArray] | None,
+        input_bounds: tuple[FloatArray, FloatArray],
+        max_iterations: int = 1000,
+        primal_tolerance: float = 1e-9,
+        input_step_bounds: tuple[FloatArray, FloatArray] | None = None,
+        condensation: Condensation | None = None,
+        terminal: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+        first_state: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+    ) -> None:
+        condensed = condense(a, b, q, r, p, basis) if condensation is None else condensation
+        layout = _layout(_one_window(condensed), basis, state_bounds,
+                         _box_of_one_window(input_bounds),  # type: ignore[arg-type]
+                         _box_of_one_window(input_step_bounds), primal_tolerance, terminal,
+                         first_state)
+        super().__init__(basis, layout, input_step_bounds is not None, max_iterations,
+                         primal_tolerance)
+
     def design(self) -> QPDesign:
         """This QP as part of the designed controller (:class:`~rlmpc.control.design.QPDesign`):
         its one window's arrays, with the bounds at p = 0 DAQP is set up with."""
@@ -420,15 +445,6 @@ class CondensedQP:
             constraints=self.constraints, lower0=self.lower, upper0=self.upper,
             moving_map_t=self._moving_map.T, moving_base=self._moving_base,
             check_map_t=self._check_map.T, check_base=self._check_base, slack=[self._slack])
-
-    @property
-    def feasibility_slack(self) -> float:
-        """Absolute slack accepted on a constraint row: 10 primal tolerances of the widest row."""
-        return self._slack
-
-    def cost(self, eta: FloatArray, e0: FloatArray) -> float:
-        """1/2 eta^T H eta + (F e0)^T eta."""
-        return float(0.5 * eta @ self.hessian @ eta + (self.linear @ e0) @ eta)
 
 
 class WindowSource(NamedTuple):
@@ -453,7 +469,7 @@ class WindowSource(NamedTuple):
     jumps: FloatArray | None = None
 
 
-class TimeVaryingQP(CondensedQP):
+class TimeVaryingQP(WindowQP):
     """The condensed QP of Eq. (12) along a time-varying model: one window per sample.
 
     Window w is the QP of the horizon that starts at sample w (:func:`condense_along` of
@@ -508,8 +524,8 @@ class TimeVaryingQP(CondensedQP):
         self.window = 0  # the window the arrays and the DAQP model hold
         self._wanted = 0  # the window selected for the next solve or test
         self.basis, self.primal_tolerance = basis, primal_tolerance  # what window_layout reads
-        self._set_up(basis, self.window_layout(0), input_step_bounds is not None,
-                     max_iterations, primal_tolerance)
+        super().__init__(basis, self.window_layout(0), input_step_bounds is not None,
+                         max_iterations, primal_tolerance)
 
     def window_layout(self, w: int) -> _Layout:
         """Window w's arrays (:func:`_layout` of one window), condensed now."""
@@ -579,20 +595,20 @@ class TimeVaryingQP(CondensedQP):
         self._model.update(H=self.hessian, A=self.constraints)
 
     def solve(self, e0: FloatArray, ref: FloatArray | None = None) -> QPSolution:
-        """:meth:`CondensedQP.solve` on the selected window."""
+        """:meth:`WindowQP.solve` on the selected window."""
         if self._wanted != self.window:
             self._switch()
         return super().solve(e0, ref)
 
     def is_feasible(self, eta: FloatArray, e0: FloatArray, ref: FloatArray | None = None) -> bool:
-        """:meth:`CondensedQP.is_feasible` on the selected window."""
+        """:meth:`WindowQP.is_feasible` on the selected window."""
         if self._wanted != self.window:
             self._switch()
         return super().is_feasible(eta, e0, ref)
 
     def data(self, e0: FloatArray,
              ref: FloatArray | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """:meth:`CondensedQP.data` on the selected window."""
+        """:meth:`WindowQP.data` on the selected window."""
         if self._wanted != self.window:
             self._switch()
         return super().data(e0, ref)
