@@ -133,7 +133,7 @@ class ControllerBase:
     of a trajectory, the centre LQR, the plan follower, the command guard, the output bases
     and the sample counter.
 
-    A subclass's ``__init__`` builds in three steps: this class's ``__init__`` (the checked
+    A subclass's ``__init__`` builds in four steps: this class's ``__init__`` (the checked
     arguments, the samples and the LQR), its own follower(s), then :meth:`_set_up_commands`
     (the guard and the output bases) and :meth:`_use_native`. ``reset`` and the per-sample
     selection are this class's; a subclass adds what it holds beyond the follower through
