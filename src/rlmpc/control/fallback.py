@@ -18,7 +18,7 @@ from ..model.problem import TrackingProblem
 from .design import FollowerDesign
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
-from .qp import Condensation, CondensedQP, QPSolution, QPStatus
+from .qp import Condensation, CondensedQP, QPSolution, QPStatus, TimeVaryingQP
 from .step import PlanSource, overflow_error
 
 __all__ = ["PlanFollower", "PlanQP", "plan_follower"]
@@ -68,12 +68,19 @@ class PlanFollower:
         """(lower, upper), (W, m) each: the emergency law's box, one row per window."""
         return self._emergency_lower, self._emergency_upper
 
+    def without_relaxed(self) -> PlanFollower:
+        """A new follower of the same QP, gain and emergency box with no relaxed plan: the
+        chain of a QP whose state rows must never be dropped (a certified tube's), the
+        optimal plan, the shifted plan, then the emergency law."""
+        return PlanFollower(self.qp, self.gain, self._emergency_lower, self._emergency_upper)
+
     def design(self) -> FollowerDesign:
         """This follower as part of the designed controller
         (:class:`~rlmpc.control.design.FollowerDesign`); its QPs must be
-        :class:`~rlmpc.control.qp.CondensedQP` (the C step's)."""
+        :class:`~rlmpc.control.qp.CondensedQP` or :class:`~rlmpc.control.qp.TimeVaryingQP`
+        (the C step's)."""
         qps = [q for q in (self.qp, self.relaxed) if q is not None]
-        if not all(isinstance(q, CondensedQP) for q in qps):
+        if not all(isinstance(q, (CondensedQP, TimeVaryingQP)) for q in qps):
             raise ParameterError("the designed controller holds CondensedQP (or TimeVaryingQP) "
                                  f"QPs, got {', '.join(type(q).__name__ for q in qps)}")
         return FollowerDesign(
@@ -141,18 +148,20 @@ def plan_follower(problem: TrackingProblem, basis: LaguerreBasis,
                    step_bounds: tuple[FloatArray, FloatArray] | None,
                    max_iterations: int, condensation: Condensation,
                    terminal: tuple[FloatArray, FloatArray, FloatArray] | None = None,
-                   first_state: tuple[FloatArray, FloatArray, FloatArray] | None = None
-                   ) -> PlanFollower:
-    """The condensed QP of Eq. (12) for these bounds, its relaxed twin (no state rows) and
-    the fallback chain over them; ``input_bounds`` are (Np, m) boxes; ``terminal`` adds
-    terminal rows on e_Np, ``first_state`` rows on e_1, to the first QP only."""
+                   first_state: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+                   relaxed: bool = True) -> PlanFollower:
+    """The condensed QP of Eq. (12) for these bounds, its relaxed twin (no state rows; none
+    with ``relaxed=False``) and the fallback chain over them; ``input_bounds`` are (Np, m)
+    boxes; ``terminal`` adds terminal rows on e_Np, ``first_state`` rows on e_1, to the first
+    QP only."""
     a, b = problem.model.matrices
-    qps = [CondensedQP(a, b, problem.q, problem.r, lqr.p, basis, bounds, input_bounds,
+    planned = CondensedQP(a, b, problem.q, problem.r, lqr.p, basis, error_bounds, input_bounds,
+                          max_iterations=max_iterations, input_step_bounds=step_bounds,
+                          condensation=condensation, terminal=terminal, first_state=first_state)
+    twin = CondensedQP(a, b, problem.q, problem.r, lqr.p, basis, None, input_bounds,
                        max_iterations=max_iterations, input_step_bounds=step_bounds,
-                       condensation=condensation, terminal=rows, first_state=first)
-           for bounds, rows, first in ((error_bounds, terminal, first_state),
-                                       (None, None, None))]
-    return PlanFollower(qps[0], lqr.k, input_bounds[0][0], input_bounds[1][0], qps[1])
+                       condensation=condensation) if relaxed else None
+    return PlanFollower(planned, lqr.k, input_bounds[0][0], input_bounds[1][0], twin)
 
 
 def untightened_steps(problem: TrackingProblem,
