@@ -1,8 +1,18 @@
 """The tracker's side of time scaling: the slowed reference and what a run reports.
 
-:func:`slowed` re-times the rest of an untimed path from its current progress s_k and
-speed v_k at the speed cap ``max(sigma v_hat, v_min)`` of
-:mod:`rlmpc.control.time_scaling`. The cap is approached, not jumped to: point by point
+:func:`slowed` re-times the rest of an untimed path from a progress s_k and speed v_k at
+the speed cap ``max(sigma v_hat, v_min)`` of :mod:`rlmpc.control.time_scaling`. The
+tracker starts it where the robot is (:func:`rejoined`): at the robot's progress s_r
+(:class:`~rlmpc.model.progress.PathProgress`) one sample ahead at its measured speed v_m,
+
+.. math:: s_k = s_r + T_s v_m, \\qquad v_k = \\min(v_m, v_{ref}(k+1)),
+
+so the lag the robot built up while the floor could not deliver is dropped, not chased:
+chasing it (the reference's own progress and speed) asks the wheels for more than the
+reference's speed exactly where traction has run out, and a sliding wheel has no lateral
+grip (:mod:`rlmpc.robots.mujoco_robot`). The controller is reset there from the measured
+error, as on a new path, so on the error model with d in D the certificate holds from
+there on. The cap is approached, not jumped to: point by point
 
 .. math:: c_i = \\max\\big(\\max(\\sigma \\hat v, v_{min}),\\
                            \\sqrt{\\max(v_k^2 - 2 a_d (s_i - s_k), 0)}\\big),
@@ -36,7 +46,7 @@ from ..model.reference import SpeedEnvelope
 from ..model.trajectory import Trajectory
 
 __all__ = ["COMPLETION_DISTANCE", "PROFILE_INSET", "RunReport", "inside_envelope",
-           "measured_speed", "slowed"]
+           "measured_speed", "rejoined", "slowed"]
 
 COMPLETION_DISTANCE = 0.1  # m: a robot this close to a path's last point has completed it
 PROFILE_INSET = 0.98  # an untimed path's profile keeps this fraction inside the envelope
@@ -69,6 +79,16 @@ def measured_speed(previous: tuple[FloatArray, float] | None, pose: FloatArray,
     if previous is None or not time > previous[1]:
         return 0.0
     return float(np.hypot(*(pose[:2] - previous[0][:2]))) / (time - previous[1])
+
+
+def rejoined(report: RunReport, measured: float, speed: float, ts: float
+             ) -> tuple[float, float]:
+    """(s_k m, v_k m/s): where and how fast a slowed reference starts (module docstring),
+    from the robot's progress in ``report`` (its last observation), its ``measured``
+    speed and the reference's ``speed`` at the next sample (m/s), over a sample ``ts`` (s).
+    Invariant: 0 <= v_k <= speed, and s_k >= the robot's progress."""
+    v = max(float(measured), 0.0)
+    return report.distance + ts * v, min(v, max(float(speed), 0.0))
 
 
 def slowed(geometry: PathGeometry, start: float, speed: float, ts: float,
@@ -104,6 +124,11 @@ class RunReport:
         self._largest = 0.0
         self._scales: list[float] = []
         self.completed = False
+
+    @property
+    def distance(self) -> float:
+        """The robot's progress along the path at the last observation, m."""
+        return self._progress.progress
 
     def observe(self, pose: FloatArray, time: float, sigma: float, ended: bool
                 ) -> dict[str, object]:

@@ -80,7 +80,7 @@ from ..studies.experiment import CONTROLLERS, build_controller
 from ..studies.scenario import Scenario
 from .inputs import PathPoses, PathRejected, StampRefused, _pose, _stamp
 from .rest import guarded, stop_command, stop_rate, sub_trajectory, tube_samples
-from .scaling import RunReport, inside_envelope, measured_speed, slowed
+from .scaling import RunReport, inside_envelope, measured_speed, rejoined, slowed
 
 __all__ = [
     "ANCHOR_WINDOW", "DEFAULT_MAX_FUTURE_STAMP", "ENVELOPE_MARGIN", "PathPoses", "PathRejected",
@@ -577,18 +577,20 @@ class PathTracker:
     def _rescale(self, active: PreparedPath, sample: int, step: ControlStep, lag: float,
                  pose: FloatArray, time: float) -> None:
         """Time scaling after the step of ``sample`` (:mod:`rlmpc.control.time_scaling`):
-        on a new sigma the rest of the path is re-timed from sample + 1 and tracked from
-        the next odometry on (the controller reset there, as on a new path)."""
+        on a new sigma the rest of the path is re-timed from where the robot is
+        (:func:`~rlmpc.ros.scaling.rejoined`) and tracked from the next odometry on (the
+        controller reset there, as on a new path)."""
         scale = self._scale
-        assert scale is not None and active.geometry is not None and active.arc is not None
+        assert scale is not None and active.geometry is not None and self._report is not None
         measured = measured_speed(self._odometry, pose, time)
         top = float(self.limits.max_speed or active.trajectory.speed_range[1])
         if not scale.update(bool(step.recovered), bool(step.saturated), lag, measured, top):
             return
         try:
-            trajectory, arc = slowed(active.geometry, float(active.arc[sample + 1]),
-                                     float(active.trajectory.speeds[sample + 1]), self.ts,
-                                     self.limits, scale.sigma)
+            start, speed = rejoined(self._report, measured,
+                                    float(active.trajectory.speeds[sample + 1]), self.ts)
+            trajectory, arc = slowed(active.geometry, start, speed, self.ts, self.limits,
+                                     scale.sigma)
             tube = tube_samples(trajectory, self.envelope)
             if tube is None:
                 return

@@ -1,0 +1,243 @@
+"""An untimed path followed through :class:`~rlmpc.ros.tracker.PathTracker` on a simulated
+plant, and what the run reports: the closed loop a ROS 2 node closes, without a network.
+
+:func:`follow` sends the scenario's reference as an untimed path (its poses only, as a
+planner sends them) to a tracker, starts the plant **at rest** at the path's first pose
+offset by ``initial_error`` (e = R(theta_r)(q_r - q), as the plants' own resets), and
+steps plant and tracker sample by sample until the stop ramp has brought the robot to rest
+or :data:`TIME_LIMIT` times the path's nominal duration has passed. :class:`FollowResult`
+holds, per run:
+
+- ``completed``, ``progress``, ``time_ratio``, ``contour_error_max``/``_rms``,
+  ``speed_scale_min``/``_mean``: the tracker's report (:class:`~rlmpc.ros.scaling.RunReport`)
+  at the last command;
+- ``wheel_limit_violations``: commands with a wheel beyond the wheel-speed bounds,
+  ``acceleration_violations``: commands whose wheel step from the one before (the first
+  from rest) exceeds ``Ts a_max`` (None without a declared ``wheel_acceleration``), both by
+  more than :data:`TOLERANCE`; ``max_wheel_step``;
+- ``tube_exits``: tube-mode steps that left the tube (the robust controller re-anchored),
+  ``e_violations``: tube-mode samples with the error e(k) outside E;
+- ``samples``: per mode ("ramp", "tube", "stop": the stop ramp and rest after the path)
+  the samples spent in it; ``final_position_error`` (m) and ``final_heading_error`` (rad)
+  to the path's last pose.
+
+``python -m rlmpc.ros.following`` prints these for the MuJoCo floors where slip is serious
+(friction 0.3 with ground drag 20 and 25, friction 0.6 with drag 25) and a grippy one, on
+the circle and ``examples/figure_eight.toml`` as untimed paths: a measurement that prints,
+not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time as _time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._checks import FloatArray, as_vector, show
+from ..errors import ParameterError
+from ..model.error_model import pose_from_error, tracking_error, wrap_angle
+from ..model.plant import LinearPlant, NonlinearPlant
+from ..robots.mujoco_robot import MujocoPlant
+from ..studies import build
+from ..studies.experiment import draw_realisation, make_plant
+from ..studies.scenario import Scenario, load_scenario
+from .tracker import PathPoses, PathTracker, TrackerState
+
+__all__ = ["TIME_LIMIT", "TOLERANCE", "FollowResult", "follow", "scenario_path"]
+
+TIME_LIMIT = 4.0  # a run ends at this many times the path's nominal duration
+TOLERANCE = 1e-9  # rad/s: a wheel or a wheel step beyond its limit by more is a violation
+_PATH_POINTS = 200  # at most this many poses of the reference make the untimed path
+
+
+def scenario_path(scenario: Scenario) -> FloatArray:
+    """The scenario's reference as an untimed path: (n, 3) poses [x, y, theta] at its
+    samples over the run (at most :data:`_PATH_POINTS`, evenly spread, the last kept)."""
+    reference = build.problem(scenario).model.reference
+    steps = build.run_steps(scenario, reference)
+    ts = scenario.ts
+    stride = max(1, math.ceil((steps + 1) / _PATH_POINTS))
+    samples = np.unique(np.append(np.arange(0, steps + 1, stride), steps))
+    return np.array([reference.pose(float(k) * ts) for k in samples], dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class FollowResult:
+    """One run of :func:`follow` (module docstring)."""
+
+    completed: bool
+    progress: float
+    time_ratio: float
+    contour_error_max: float
+    contour_error_rms: float
+    speed_scale_min: float
+    speed_scale_mean: float
+    wheel_limit_violations: int
+    acceleration_violations: int | None
+    max_wheel_step: float
+    tube_exits: int
+    e_violations: int
+    samples: dict[str, int] = field(default_factory=dict)
+    final_position_error: float = math.nan
+    final_heading_error: float = math.nan
+    nominal_samples: int = 0
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON-ready fields, as ``summary.json`` writes them."""
+        return {
+            "completed": self.completed, "progress": self.progress,
+            "time_ratio": self.time_ratio,
+            "contour_error": {"max": self.contour_error_max, "rms": self.contour_error_rms},
+            "speed_scale": {"min": self.speed_scale_min, "mean": self.speed_scale_mean},
+            "wheel_limit_violations": self.wheel_limit_violations,
+            "acceleration_violations": self.acceleration_violations,
+            "max_wheel_step": self.max_wheel_step, "tube_exits": self.tube_exits,
+            "e_violations": self.e_violations, "samples": dict(self.samples),
+            "final_position_error": self.final_position_error,
+            "final_heading_error": self.final_heading_error,
+            "nominal_samples": self.nominal_samples,
+        }
+
+
+def follow(scenario: Scenario, path: ArrayLike | None = None, controller: str = "robust_lmpc",
+           initial_error: ArrayLike = (0.0, 0.0, 0.0), tracker: PathTracker | None = None
+           ) -> FollowResult:
+    """Follow ``path`` ((n, 3) poses; default :func:`scenario_path`) as an untimed path on
+    the scenario's plant from rest (module docstring).
+
+    Raises:
+        ParameterError: not a scenario, a path that is not (n >= 2, 3) finite poses, or an
+            initial error that is not 3 finite numbers.
+        PathRejected: the tracker refuses the path (it leaves the envelope, or cannot be
+            timed).
+    """
+    if not isinstance(scenario, Scenario):
+        raise ParameterError(f"scenario must be a Scenario, got {show(scenario)}")
+    poses = scenario_path(scenario) if path is None else np.asarray(path, dtype=np.float64)
+    if poses.ndim != 2 or poses.shape[1] != 3 or poses.shape[0] < 2:
+        raise ParameterError(f"path must be (n >= 2, 3) poses [x, y, theta], got shape "
+                             f"{poses.shape}")
+    e0 = as_vector(initial_error, "initial_error", 3)
+    tracker = tracker or PathTracker(scenario, controller)
+    prepared = tracker.prepare(PathPoses(poses), np.zeros(2))
+    nominal = prepared.trajectory
+    problem, config, ts = tracker.problem, tracker.config, tracker.ts
+    limit = math.ceil(TIME_LIMIT * nominal.steps) + 1
+    if config.plant == "linear":  # the error model of the path's own timing, d in D
+        model = build.problem_on(scenario, nominal, tracker.envelope).model
+        plant = LinearPlant(model, draw_realisation(config, problem, config.seed, limit))
+        plant.reset(e0)
+    else:
+        plant = make_plant(config, replace(problem, model=replace(
+            problem.model, reference=nominal)), draw_realisation(
+                config, problem, config.seed, limit), config.seed)
+        if isinstance(plant, (NonlinearPlant, MujocoPlant)):
+            plant.reset(e0, rolling=False)
+        else:  # measurement noise wraps the robot: it starts rolling
+            plant.reset(e0)
+    start = pose_from_error(nominal.poses[0], e0)
+    if np.max(np.abs(plant.pose - start)) > 1e-9:
+        raise ParameterError("the plant did not start at the path's first pose")  # invariant
+    tracker.offer(prepared, plant.pose, 0.0)
+    low, high = problem.wheel_speed_bounds
+    step_limit = problem.wheel_step_limit
+    e_limit = np.asarray(scenario.error_limit, dtype=np.float64)
+    last, largest, counts = np.zeros(2), 0.0, {"ramp": 0, "tube": 0, "stop": 0}
+    wheel_violations = step_violations = exits = outside = 0
+    status: dict[str, object] = {}
+    for k in range(limit):
+        pose, reference = plant.pose, tracker.trajectory  # the one this step tracks
+        command = tracker.control(pose, k * ts)
+        assert command is not None  # each sample is new: every odometry is answered
+        w = command.wheel_speeds
+        step = np.abs(w - last)
+        largest = max(largest, float(np.max(step)))
+        wheel_violations += int(np.any(w < low - TOLERANCE) or np.any(w > high + TOLERANCE))
+        if step_limit is not None:
+            step_violations += int(np.any(step > step_limit + TOLERANCE))
+        mode = command.mode or "stop"
+        counts[mode] = counts.get(mode, 0) + 1
+        if command.mode == "tube" and command.step is not None:
+            exits += int(bool(command.step.recovered))
+            sample = command.sample
+            if reference is not None and sample is not None:
+                error = tracking_error(pose, reference.poses[sample])
+                outside += int(np.any(np.abs(error) > e_limit + 1e-12))
+        if command.report is not None:
+            status = command.status()
+        last = w
+        plant.step(k, w)
+        if command.state is TrackerState.PATH_COMPLETE and not np.any(w):
+            break  # at rest after the path
+    end = nominal.poses[-1]
+    return FollowResult(
+        completed=bool(status.get("completed", False)),
+        progress=float(status.get("progress", 0.0)),  # type: ignore[arg-type]
+        time_ratio=float(status.get("time_ratio", math.nan)),  # type: ignore[arg-type]
+        contour_error_max=float(status.get("contour_error_max", math.nan)),  # type: ignore[arg-type]
+        contour_error_rms=float(status.get("contour_error_rms", math.nan)),  # type: ignore[arg-type]
+        speed_scale_min=float(status.get("speed_scale_min", 1.0)),  # type: ignore[arg-type]
+        speed_scale_mean=float(status.get("speed_scale_mean", 1.0)),  # type: ignore[arg-type]
+        wheel_limit_violations=wheel_violations,
+        acceleration_violations=None if step_limit is None else step_violations,
+        max_wheel_step=largest, tube_exits=exits, e_violations=outside, samples=counts,
+        final_position_error=float(np.hypot(*(plant.pose[:2] - end[:2]))),
+        final_heading_error=abs(float(wrap_angle(plant.pose[2] - end[2]))),
+        nominal_samples=nominal.steps)
+
+
+# --- the measurement ------------------------------------------------------------------------
+
+FLOORS = ((0.3, 20.0), (0.3, 25.0), (0.6, 25.0), (1.0, 0.5))  # (friction, ground drag N s/m)
+_EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
+
+
+def _paths(examples: Path) -> list[tuple[str, Scenario]]:
+    from ..studies.scenario import paper_scenario
+
+    circle = replace(paper_scenario(), envelope_speed=(0.2, 0.6),
+                     envelope_turn_rate=(-0.4, 0.4))
+    return [("circle", circle), ("figure_eight", load_scenario(examples / "figure_eight.toml"))]
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    """Print the measurement table (module docstring)."""
+    parser = argparse.ArgumentParser(prog="python -m rlmpc.ros.following", description=(
+        "Follow the circle and examples/figure_eight.toml as untimed paths through "
+        "PathTracker on MuJoCo floors and print what each run reports."))
+    parser.add_argument("--examples", type=Path, default=_EXAMPLES,
+                        help="the folder holding figure_eight.toml (default: %(default)s)")
+    parser.add_argument("--chassis-mass", type=float, default=3.5,
+                        help="kg: the robot's chassis (default: %(default)s, 3.7 kg in all)")
+    parser.add_argument("--wheel-acceleration", type=float, default=25.0,
+                        help="rad/s^2, a_max of the commands (default: %(default)s)")
+    parser.add_argument("--no-time-scaling", action="store_true",
+                        help="follow at the nominal timing (sigma = 1)")
+    args = parser.parse_args(argv)
+    print(f"{'path':<13}{'mu':>5}{'drag':>6}{'done':>6}{'prog':>7}{'ratio':>7}"
+          f"{'c_max m':>9}{'c_rms m':>9}{'s_min':>7}{'exits':>6}{'e_out':>6}{'w_lim':>6}"
+          f"{'acc':>5}{'step':>7}{'s':>6}")
+    for name, scenario in _paths(args.examples):
+        for friction, drag in FLOORS:
+            floor = replace(scenario, plant="mujoco", floor_friction=friction,
+                            ground_drag=drag, chassis_mass=args.chassis_mass,
+                            wheel_acceleration=args.wheel_acceleration)
+            began = _time.perf_counter()
+            tracker = PathTracker(floor, time_scaling=None) if args.no_time_scaling else None
+            r = follow(floor, tracker=tracker)
+            print(f"{name:<13}{friction:>5.2f}{drag:>6.1f}{str(r.completed):>6}"
+                  f"{r.progress:>7.3f}{r.time_ratio:>7.3f}{r.contour_error_max:>9.4f}"
+                  f"{r.contour_error_rms:>9.4f}{r.speed_scale_min:>7.2f}{r.tube_exits:>6}"
+                  f"{r.e_violations:>6}{r.wheel_limit_violations:>6}"
+                  f"{str(r.acceleration_violations):>5}{r.max_wheel_step:>7.2f}"
+                  f"{_time.perf_counter() - began:>6.1f}", flush=True)
+
+
+if __name__ == "__main__":  # pragma: no cover - the measurement command
+    main()

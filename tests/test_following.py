@@ -1,0 +1,85 @@
+"""Following an untimed path through PathTracker on a simulated plant (rlmpc.ros.following):
+on a MuJoCo floor that cannot deliver the path's speed the robot is slowed down, not lost;
+the slowed reference starts where the robot is; on the linear model with d in D nothing
+triggers."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from rlmpc.errors import ParameterError
+from rlmpc.model.paths import time_geometry, waypoint_geometry
+from rlmpc.model.profile import SpeedLimits
+from rlmpc.ros.following import follow, scenario_path
+from rlmpc.ros.scaling import RunReport, rejoined
+from rlmpc.ros.tracker import PathTracker
+from rlmpc.studies.scenario import paper_scenario
+
+
+@pytest.fixture(scope="module")
+def circle():
+    return dataclasses.replace(paper_scenario(), envelope_speed=(0.2, 0.6),
+                               envelope_turn_rate=(-0.4, 0.4), wheel_acceleration=25.0)
+
+
+def test_the_scenario_path_is_the_reference_lap(circle):
+    poses = scenario_path(circle)
+    radii = np.hypot(poses[:, 0], poses[:, 1])
+    np.testing.assert_allclose(radii, 3.0, atol=1e-9)  # the paper's 3 m circle
+    np.testing.assert_allclose(poses[0, :2], poses[-1, :2], atol=1e-6)  # one whole lap
+    assert 50 <= poses.shape[0] <= 200
+
+
+def test_rejoined_starts_at_the_robot_not_at_the_reference():
+    geometry = waypoint_geometry(np.column_stack([np.linspace(0, 10, 11), np.zeros(11)]))
+    limits = SpeedLimits(min_speed=0.2, max_speed=0.5, max_turn_rate=0.4)
+    trajectory, _ = time_geometry(geometry, 0.2, limits)
+    report = RunReport(trajectory, 0.0, 0)
+    report.observe(np.array([1.0, 0.02, 0.0]), 5.0, 1.0, False)  # the robot is at s = 1 m
+    start, speed = rejoined(report, 0.25, 0.5, 0.2)
+    assert start == pytest.approx(1.0 + 0.2 * 0.25, abs=1e-3)
+    assert speed == 0.25  # the measured speed, below the reference's
+    assert rejoined(report, 0.7, 0.5, 0.2)[1] == 0.5  # never above the reference's
+    assert rejoined(report, -0.1, 0.5, 0.2) == (report.distance, 0.0)
+
+
+@pytest.mark.parametrize("friction, drag", [(0.3, 25.0), (0.3, 20.0)])
+def test_on_a_floor_that_cannot_deliver_the_robot_is_slowed_not_lost(circle, friction, drag):
+    """MuJoCo, 3.7 kg: the floor carries about 0.3 m/s at friction 0.3 with drag 25 N s/m,
+    the circle's profile asks 0.57 m/s. At the nominal timing the robot is lost; slowed
+    down it completes the circle within 5 cm, every command within the wheel bounds and
+    Ts a_max of the one before."""
+    floor = dataclasses.replace(circle, plant="mujoco", floor_friction=friction,
+                                ground_drag=drag, chassis_mass=3.5)
+    slowed = follow(floor)
+    assert slowed.completed and slowed.progress == pytest.approx(1.0, abs=0.01)
+    assert slowed.contour_error_max <= 0.05
+    assert slowed.wheel_limit_violations == 0 and slowed.acceleration_violations == 0
+    assert slowed.max_wheel_step <= 25.0 * 0.2 + 1e-9
+    assert slowed.e_violations == 0
+    assert slowed.speed_scale_min < 0.6 and slowed.time_ratio > 1.5
+    assert slowed.final_position_error <= 0.1  # at rest at the end (the report's bound)
+    assert slowed.samples["ramp"] > 0 and slowed.samples["tube"] > 0
+    nominal = follow(floor, tracker=PathTracker(floor, time_scaling=None))
+    assert not nominal.completed and nominal.contour_error_max > 0.2
+    assert nominal.tube_exits > 100
+
+
+def test_on_the_linear_model_with_d_in_d_nothing_triggers(circle):
+    linear = dataclasses.replace(circle, plant="linear", disturbance="vertex")
+    result = follow(linear, initial_error=(-0.05, -0.05, -0.05))
+    assert result.completed and result.speed_scale_min == 1.0
+    assert result.tube_exits == 0 and result.e_violations == 0
+    assert result.time_ratio == pytest.approx(1.0, abs=0.02)
+
+
+@pytest.mark.parametrize("arguments, words", [
+    ((None,), "scenario must be a Scenario"),
+    ((paper_scenario(), np.zeros((3, 2))), "path must be (n >= 2, 3) poses"),
+    ((paper_scenario(), np.zeros((1, 3))), "path must be (n >= 2, 3) poses"),
+])
+def test_bad_arguments_are_refused(arguments, words):
+    with pytest.raises(ParameterError) as refused:
+        follow(*arguments)
+    assert words in str(refused.value)
