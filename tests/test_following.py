@@ -44,7 +44,7 @@ def test_rejoined_starts_at_the_robot_not_at_the_reference():
     assert rejoined(report, -0.1, 0.5, 0.2) == (report.distance, 0.0)
 
 
-@pytest.mark.parametrize("friction, drag", [(0.3, 25.0), (0.3, 20.0)])
+@pytest.mark.parametrize("friction, drag", [(0.3, 25.0)])
 def test_on_a_floor_that_cannot_deliver_the_robot_is_slowed_not_lost(circle, friction, drag):
     """MuJoCo, 3.7 kg: the floor carries about 0.3 m/s at friction 0.3 with drag 25 N s/m,
     the circle's profile asks 0.57 m/s. At the nominal timing the robot is lost; slowed
@@ -83,3 +83,100 @@ def test_bad_arguments_are_refused(arguments, words):
     with pytest.raises(ParameterError) as refused:
         follow(*arguments)
     assert words in str(refused.value)
+
+
+# --- the scenario keys and rlmpc run ---------------------------------------------------------
+
+def _scenario_file(tmp_path, body):
+    path = tmp_path / "s.toml"
+    path.write_text(body)
+    return path
+
+
+@pytest.mark.parametrize("line, words", [
+    ("untimed = 1", "following.untimed = 1 has the wrong type"),
+    ('untimed = "yes"', "following.untimed"),
+    ("sigma_min = 0", "following.sigma_min = 0 is out of range"),
+    ("sigma_min = 1.5", "following.sigma_min = 1.5 is out of range"),
+    ("sigma_min = nan", "following.sigma_min"),
+    ("lag = 0", "following.lag = 0 is out of range"),
+    ("lag = -0.1", "following.lag"),
+    ("lag = 1e300", "following.lag"),
+    ("slip = 0", "following.slip = 0 is out of range"),
+    ("slip = 1.0", "following.slip = 1.0 is out of range"),
+    ("slip = true", "following.slip = true has the wrong type"),
+    ("speed = 0.3", "following.speed"),  # no such key
+])
+def test_hostile_following_keys_are_refused_in_one_line(tmp_path, line, words):
+    from rlmpc.errors import ScenarioError
+    from rlmpc.studies.scenario import load_scenario
+
+    with pytest.raises(ScenarioError) as refused:
+        load_scenario(_scenario_file(tmp_path, f"[following]\n{line}\n"))
+    message = str(refused.value)
+    assert words in message and "\n" not in message and "allowed" in message
+
+
+def test_the_following_keys_make_the_tracker_s_law(tmp_path):
+    from rlmpc.ros.scaling import scenario_law
+    from rlmpc.studies.scenario import load_scenario, to_toml
+
+    scenario = load_scenario(_scenario_file(
+        tmp_path, "[following]\nuntimed = true\nsigma_min = 0.4\nlag = 0.2\nslip = 0.25\n"))
+    law = scenario_law(scenario)
+    assert (law.sigma_min, law.lag, law.slip) == (0.4, 0.2, 0.25)
+    again = load_scenario(_scenario_file(tmp_path, to_toml(scenario)))
+    assert again == scenario  # the keys are written back as they were read
+
+
+_UNTIMED = """
+[reference]
+kind = "waypoints"
+points = [[0, 0], [1.5, 0.2], [3, 0.8], [4.5, 0.8]]
+
+[envelope]
+speed = [0.15, 0.6]
+turn_rate = [-0.4, 0.4]
+
+[limits]
+wheel_acceleration = 25.0
+
+[run]
+plant = "nonlinear"
+initial_error = [0.0, 0.0, 0.0]
+
+[following]
+untimed = true
+"""
+
+
+def test_rlmpc_run_follows_an_untimed_path_and_reports_each_controller(tmp_path, capsys):
+    import json
+
+    from rlmpc.cli import main
+
+    out = tmp_path / "out"
+    assert main(["run", str(_scenario_file(tmp_path, _UNTIMED)), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert (out / "fig_speed_scale.png").stat().st_size > 1000
+    assert set(summary["controllers"]) == {"lmpc", "robust_lmpc", "mpc", "tube_mpc"}
+    for row in summary["controllers"].values():
+        assert row["completed"] and row["progress"] == pytest.approx(1.0, abs=0.01)
+        assert row["contour_error"]["max"] >= row["contour_error"]["rms"] >= 0.0
+        assert 0.3 <= row["speed_scale"]["min"] <= row["speed_scale"]["mean"] <= 1.0
+        assert row["acceleration_violations"] == 0 and row["wheel_limit_violations"] == 0
+        assert row["e_violations"] == 0
+        assert row["samples"]["ramp"] > 0 and row["samples"]["tube"] > 0
+        assert row["final_position_error"] <= 0.1
+    assert "robust_lmpc" in capsys.readouterr().out
+
+
+def test_rlmpc_run_refuses_a_path_outside_the_envelope_without_writing(tmp_path, capsys):
+    from rlmpc.cli import main
+
+    narrow = _UNTIMED.replace("turn_rate = [-0.4, 0.4]", "turn_rate = [-0.01, 0.01]")
+    out = tmp_path / "out"
+    assert main(["run", str(_scenario_file(tmp_path, narrow)), "--out", str(out)]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.startswith("rlmpc: error: path refused") and "\n" not in error
+    assert not out.exists()

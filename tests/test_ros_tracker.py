@@ -342,7 +342,9 @@ def test_an_untimed_path_is_joined_at_its_nearest_sample_within_the_anchor_windo
     tracker = PathTracker(eight)
     ts = tracker.ts
     line = np.column_stack([np.linspace(0.0, 8.0, 9), np.zeros(9), np.zeros(9)])
-    prepared = tracker.prepare(PathPoses(line))
+    cruise = tracker.limits.max_speed  # a robot moving at the path's cruise speed
+    wheels = tracker.robot.wheel_speeds(cruise, 0.0)
+    prepared = tracker.prepare(PathPoses(line), wheels)
     trajectory = prepared.trajectory
     window = math.ceil(ANCHOR_WINDOW / ts)
     assert prepared.start is None and trajectory.steps > window
@@ -359,6 +361,23 @@ def test_an_untimed_path_is_joined_at_its_nearest_sample_within_the_anchor_windo
     message = tracker.adopt(prepared, [7.5, 0.0, 0.0], 60.0)
     assert f"adopted at sample {window - 1} " in message, message
     assert np.hypot(*(trajectory.poses[window - 1, :2] - [7.5, 0.0])) > 1.0
+
+
+def test_a_path_from_rest_is_re_timed_from_where_the_robot_stands(eight):
+    """A path timed from rest, the robot at rest 1 m along it: joining at the nearest
+    sample would ask for that sample's speed at once; the path is re-timed from there,
+    from rest, and its first command is within the start ramp."""
+    tracker = PathTracker(eight)
+    line = np.column_stack([np.linspace(0.0, 8.0, 9), np.zeros(9), np.zeros(9)])
+    prepared = tracker.prepare(PathPoses(line), np.zeros(2))
+    message = tracker.adopt(prepared, [1.0, 0.05, 0.0], 50.0)
+    joined = tracker.trajectory
+    assert "adopted at sample 0 " in message and joined is not prepared.trajectory
+    assert np.hypot(*(joined.poses[0, :2] - [1.0, 0.0])) < 0.05  # from the robot's point
+    assert joined.speeds[0] <= tracker.limits.max_acceleration * tracker.ts * (1 + 1e-6)
+    np.testing.assert_allclose(joined.poses[-1, :2], [8.0, 0.0], atol=1e-6)  # to the end
+    command = tracker.control([1.0, 0.05, 0.0], 50.0)
+    assert command.mode == "ramp" and np.max(np.abs(command.wheel_speeds)) < 2.0
 
 
 # --- 8. a path outside the envelope -------------------------------------------------------

@@ -512,6 +512,8 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     from .studies.experiment import run_experiment, total_steps
     from .studies.report import REPORT_FILES, summary, terminal_table, write_report
 
+    if scenario.untimed:  # [following]: the path tracker follows the reference's poses
+        return _run_following(scenario, out)
     check_folder(out, REPORT_FILES, "--out")  # before the run, not after it
     build.check_sizes(scenario)  # the four controllers' QP windows, before anything is built
     config = build.experiment_config(scenario)  # validates the run settings first
@@ -544,6 +546,14 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     print("wrote:")
     for path in written:
         print(f"  {path}")
+    return 0
+
+
+def _run_following(scenario: Scenario, out: Path) -> int:
+    from .ros.following_report import following_table, write_following_report
+
+    content, written = write_following_report(scenario, out)
+    print(following_table(content) + "wrote:\n" + "".join(f"  {p}\n" for p in written), end="")
     return 0
 
 

@@ -18,10 +18,13 @@ designed for whenever the nominal one does: the tube and its certificate are the
 **The law** (:class:`SpeedScale`). Each tube-mode step reports a trigger
 
 .. math:: b(k) = [\\,e(k) - \\bar e(k) \\notin Z\\,] \\lor [\\text{the guard clipped } w(k)]
-          \\lor [\\,e_x(k) > \\ell\\,],
+          \\lor [\\,e_x(k) > \\ell\\,] \\lor [\\,\\hat\\imath(k) > \\imath_b\\,],
 
-the tube left (the robust controller re-anchored), the command saturated, or (with a lag
-bound ell, for controllers without a tube) the robot more than ell behind its reference.
+the tube left (the robust controller re-anchored), the command saturated, (with a lag
+bound ell, for controllers without a tube) the robot more than ell behind its reference,
+or (with a slip bound i_b) the slip the floor delivered over the last sample, measured
+from odometry against the command sent (:func:`~rlmpc.ros.scaling.delivered_slip`),
+beyond i_b: traction running out before the tube is left.
 With c(k) the samples since sigma last changed,
 
 .. math::
@@ -43,8 +46,10 @@ reference needs that long to take effect).
 ``e(k) - e_bar(k)`` stays in Z (the certificate), and with every solve optimal the guard
 never clips (:mod:`rlmpc.control.controller`): b(k) = 0 for all k, sigma stays 1 and the
 reference, the commands and every figure are those without time scaling, to the last
-digit (the law only reads the steps). The lag bound ell is off by default: it is the one
-trigger the certificate does not rule out.
+digit (the law only reads the steps). The lag bound ell and the slip bound i_b are off by
+default: they are the triggers the certificate does not rule out (on the error model the
+additive d moves the robot along its path by up to d_1 a sample, 0.075 m/s of apparent
+slip with the paper's D, beyond any useful i_b at low speed).
 """
 
 from __future__ import annotations
@@ -69,6 +74,7 @@ class SpeedScaleLaw:
         hold_samples: H, samples after a change before sigma is lowered again.
         margin: rho in (0, 1], the share of the measured speed a trigger lowers the cap to.
         lag: ell in m (an along-track lag that triggers), or None (off).
+        slip: i_b in (0, 1) (a delivered slip that triggers), or None (off).
     """
 
     sigma_min: float = 0.3
@@ -78,6 +84,7 @@ class SpeedScaleLaw:
     hold_samples: int = 2
     margin: float = 0.85
     lag: float | None = None
+    slip: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("sigma_min", "step_down", "step_up", "margin"):
@@ -92,6 +99,11 @@ class SpeedScaleLaw:
                                      f"{show(value)}")
         if self.lag is not None:
             object.__setattr__(self, "lag", check_positive(self.lag, "lag", "m"))
+        if self.slip is not None:
+            value = check_positive(self.slip, "slip")
+            if not value < 1.0:
+                raise ParameterError(f"slip must lie in (0, 1) (a wheel slip), got {value}")
+            object.__setattr__(self, "slip", value)
 
 
 DEFAULT_LAW = SpeedScaleLaw()  # the law a PathTracker uses unless told otherwise
@@ -117,15 +129,18 @@ class SpeedScale:
         self._calm = 0
 
     def update(self, left_tube: bool, saturated: bool, lag: float, measured: float,
-               cap: float) -> bool:
+               cap: float, slip: float | None = None) -> bool:
         """Advance by one step: the step left the tube, the guard clipped, the along-track
-        lag e_x (m), the robot's measured speed and the nominal speed cap v_hat (m/s).
-        Returns whether sigma changed."""
+        lag e_x (m), the robot's measured speed, the nominal speed cap v_hat (m/s) and the
+        delivered slip (None: not measured). Returns whether sigma changed."""
         law = self.law
         lag = check_finite_scalar(lag, "lag")
         measured = check_finite_scalar(measured, "measured speed")
         cap = check_positive(cap, "cap", "m/s")
-        trigger = bool(left_tube) or bool(saturated) or (law.lag is not None and lag > law.lag)
+        slipped = slip is not None and law.slip is not None and check_finite_scalar(
+            slip, "slip") > law.slip
+        trigger = bool(left_tube) or bool(saturated) or slipped or (
+            law.lag is not None and lag > law.lag)
         self._since_change += 1
         self._calm = 0 if trigger else self._calm + 1
         sigma = self.sigma

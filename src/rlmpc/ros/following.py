@@ -67,7 +67,7 @@ def scenario_path(scenario: Scenario) -> FloatArray:
     return np.array([reference.pose(float(k) * ts) for k in samples], dtype=np.float64)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FollowResult:
     """One run of :func:`follow` (module docstring)."""
 
@@ -87,6 +87,8 @@ class FollowResult:
     final_position_error: float = math.nan
     final_heading_error: float = math.nan
     nominal_samples: int = 0
+    # per command with a report: progress (fraction), contour error (m), speed scale
+    trace: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
 
     def as_dict(self) -> dict[str, object]:
         """JSON-ready fields, as ``summary.json`` writes them."""
@@ -151,6 +153,7 @@ def follow(scenario: Scenario, path: ArrayLike | None = None, controller: str = 
     last, largest, counts = np.zeros(2), 0.0, {"ramp": 0, "tube": 0, "stop": 0}
     wheel_violations = step_violations = exits = outside = 0
     status: dict[str, object] = {}
+    rows: list[tuple[object, object, object]] = []
     for k in range(limit):
         pose, reference = plant.pose, tracker.trajectory  # the one this step tracks
         command = tracker.control(pose, k * ts)
@@ -171,25 +174,31 @@ def follow(scenario: Scenario, path: ArrayLike | None = None, controller: str = 
                 outside += int(np.any(np.abs(error) > e_limit + 1e-12))
         if command.report is not None:
             status = command.status()
+            rows.append((status["progress"], status["contour_error"], status["speed_scale"]))
         last = w
         plant.step(k, w)
         if command.state is TrackerState.PATH_COMPLETE and not np.any(w):
             break  # at rest after the path
     end = nominal.poses[-1]
+
+    def number(key: str, default: float) -> float:
+        value = status.get(key)
+        return default if value is None else float(value)  # type: ignore[arg-type]
+
     return FollowResult(
-        completed=bool(status.get("completed", False)),
-        progress=float(status.get("progress", 0.0)),  # type: ignore[arg-type]
-        time_ratio=float(status.get("time_ratio", math.nan)),  # type: ignore[arg-type]
-        contour_error_max=float(status.get("contour_error_max", math.nan)),  # type: ignore[arg-type]
-        contour_error_rms=float(status.get("contour_error_rms", math.nan)),  # type: ignore[arg-type]
-        speed_scale_min=float(status.get("speed_scale_min", 1.0)),  # type: ignore[arg-type]
-        speed_scale_mean=float(status.get("speed_scale_mean", 1.0)),  # type: ignore[arg-type]
+        completed=bool(status.get("completed", False)), progress=number("progress", 0.0),
+        time_ratio=number("time_ratio", math.nan),
+        contour_error_max=number("contour_error_max", math.nan),
+        contour_error_rms=number("contour_error_rms", math.nan),
+        speed_scale_min=number("speed_scale_min", 1.0),
+        speed_scale_mean=number("speed_scale_mean", 1.0),
         wheel_limit_violations=wheel_violations,
         acceleration_violations=None if step_limit is None else step_violations,
         max_wheel_step=largest, tube_exits=exits, e_violations=outside, samples=counts,
         final_position_error=float(np.hypot(*(plant.pose[:2] - end[:2]))),
         final_heading_error=abs(float(wrap_angle(plant.pose[2] - end[2]))),
-        nominal_samples=nominal.steps)
+        nominal_samples=nominal.steps,
+        trace=np.array(rows, dtype=np.float64).reshape(-1, 3))
 
 
 # --- the measurement ------------------------------------------------------------------------
@@ -231,11 +240,11 @@ def main(argv: Sequence[str] | None = None) -> None:
             began = _time.perf_counter()
             tracker = PathTracker(floor, time_scaling=None) if args.no_time_scaling else None
             r = follow(floor, tracker=tracker)
-            print(f"{name:<13}{friction:>5.2f}{drag:>6.1f}{str(r.completed):>6}"
+            print(f"{name:<13}{friction:>5.2f}{drag:>6.1f}{r.completed!s:>6}"
                   f"{r.progress:>7.3f}{r.time_ratio:>7.3f}{r.contour_error_max:>9.4f}"
                   f"{r.contour_error_rms:>9.4f}{r.speed_scale_min:>7.2f}{r.tube_exits:>6}"
                   f"{r.e_violations:>6}{r.wheel_limit_violations:>6}"
-                  f"{str(r.acceleration_violations):>5}{r.max_wheel_step:>7.2f}"
+                  f"{r.acceleration_violations!s:>5}{r.max_wheel_step:>7.2f}"
                   f"{_time.perf_counter() - began:>6.1f}", flush=True)
 
 

@@ -16,7 +16,7 @@ from .. import limits as _limits
 from .._checks import FloatArray, as_vector, check_finite_scalar, show
 from ..errors import ParameterError
 
-__all__ = ["PathPoses", "PathRejected", "StampRefused"]
+__all__ = ["PathPoses", "PathRejected", "StampRefused", "odometry_stamp"]
 
 
 class PathRejected(ParameterError):
@@ -38,6 +38,36 @@ def _stamp(value: object, name: str) -> float:
         raise ParameterError(f"{name} must be a time within +-{_limits.MAX_STAMP:g} s "
                              f"(rlmpc.limits.MAX_STAMP: ROS time), got {show(number)}")
     return number
+
+
+def odometry_stamp(time: object, now: float | None, max_future: float,
+                   newest: float | None) -> float:
+    """``time`` as an odometry stamp (s) the tracker acts on, given the clock ``now`` (s;
+    None: the stamp is believed), the tolerance ``max_future`` (s) and the newest odometry
+    stamp (None: not checked).
+
+    Raises:
+        StampRefused: not a finite number within MAX_STAMP, more than ``max_future`` ahead
+            of ``now``, or before ``newest``.
+        ParameterError: ``now`` is not a finite time.
+    """
+    clock = None if now is None else _stamp(now, "now (the clock)")
+    try:
+        stamp = _stamp(time, "odometry stamp")
+    except ParameterError as error:
+        raise StampRefused(f"{error}; the odometry is refused, nothing changed") from None
+    if clock is not None and stamp - clock > max_future:
+        raise StampRefused(
+            f"odometry stamp {stamp:.9g} s refused: {stamp - clock:.3g} s ahead of the "
+            f"clock ({clock:.9g} s), more than max_future_stamp = "
+            f"{max_future:g} s; nothing changed (synchronise the clocks, or "
+            "raise max_future_stamp)")
+    if newest is not None and stamp < newest:
+        raise StampRefused(
+            f"odometry stamp {stamp:.9g} s refused: {newest - stamp:.3g} s behind the newest "
+            f"({newest:.9g} s); nothing changed (if the robot's clock went back, restart "
+            "the controller)")
+    return stamp
 
 
 def _pose(value: object, name: str) -> FloatArray:

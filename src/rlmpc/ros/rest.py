@@ -28,15 +28,18 @@ immediate zero.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .._checks import FloatArray
 from ..affine import limit_command
+from ..model.paths import PathGeometry, time_geometry
 from ..model.profile import SpeedLimits, ramp_points
 from ..model.reference import SpeedEnvelope
 from ..model.trajectory import Trajectory
 
-__all__ = ["guarded", "stop_command", "stop_rate", "sub_trajectory", "tube_samples"]
+__all__ = ["guarded", "stop_command", "stop_rate", "sub_trajectory", "to_rest", "tube_samples"]
 
 _TOLERANCE = 1e-9  # rad/s: a guard move larger than this counts as clipping
 
@@ -78,6 +81,17 @@ def guarded(command: FloatArray, previous: FloatArray, bounds: tuple[float, floa
     moved = limit_command(out, np.full(2, float(low)), np.full(2, float(high)), last, step,
                           _TOLERANCE)
     return out, moved > 0
+
+
+def to_rest(geometry: PathGeometry, ts: float, limits: SpeedLimits, speed: float,
+            start: float = 0.0) -> tuple[Trajectory, FloatArray]:
+    """(the path ``geometry`` from arc length ``start`` (m) timed from the robot's
+    ``speed`` (m/s, within [0, max_speed]) to rest by ``limits``; the arc length of each
+    sample). Raises PathError or ParameterError where the rest cannot be timed."""
+    assert limits.max_speed is not None  # the tracker's limits for untimed paths
+    begin = min(max(float(speed), 0.0), float(limits.max_speed))
+    return time_geometry(geometry, ts, replace(limits, start_speed=begin, end_speed=0.0),
+                         start, name="path")
 
 
 def tube_samples(trajectory: Trajectory, envelope: SpeedEnvelope) -> tuple[int, int] | None:

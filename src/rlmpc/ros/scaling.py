@@ -27,8 +27,9 @@ same limits. The slowed reference ends at rest, as the path did.
 :class:`~rlmpc.model.progress.PathProgress`), ``contour_error`` (m, now; and its max and
 RMS so far), ``speed_scale`` (sigma now; its min and mean so far), ``time_ratio`` (the time
 since the path was adopted over its nominal duration) and ``completed``: the path's end
-reached, the robot within :data:`COMPLETION_DISTANCE` of its last point, whatever the clock
-says.
+reached, the robot's progress within :data:`COMPLETION_DISTANCE` of the path's length and
+the robot within it of the last point (a closed path ends where it starts), whatever the
+clock says.
 """
 
 from __future__ import annotations
@@ -39,17 +40,27 @@ from dataclasses import replace
 import numpy as np
 
 from .._checks import FloatArray
+from ..control.time_scaling import SpeedScaleLaw
 from ..model.paths import PathGeometry, time_geometry
 from ..model.profile import SpeedLimits
 from ..model.progress import PathProgress
 from ..model.reference import SpeedEnvelope
 from ..model.trajectory import Trajectory
+from ..studies.scenario_value import Scenario
 
-__all__ = ["COMPLETION_DISTANCE", "PROFILE_INSET", "RunReport", "inside_envelope",
-           "measured_speed", "rejoined", "slowed"]
+__all__ = ["COMPLETION_DISTANCE", "PROFILE_INSET", "RunReport", "delivered_slip",
+           "inside_envelope", "measured_speed", "rejoined", "scenario_law", "slowed"]
 
 COMPLETION_DISTANCE = 0.1  # m: a robot this close to a path's last point has completed it
+SLIP_SPEED = 0.05  # m/s: below this commanded rolling speed no slip is estimated
 PROFILE_INSET = 0.98  # an untimed path's profile keeps this fraction inside the envelope
+
+
+def scenario_law(scenario: Scenario) -> SpeedScaleLaw:
+    """The time-scaling law of the scenario's ``[following]`` keys: ``sigma_min``, the lag
+    bound ``lag`` and the slip bound ``slip`` (None: off); the law's defaults for the rest."""
+    return SpeedScaleLaw(sigma_min=scenario.sigma_min, lag=scenario.scaling_lag,
+                         slip=scenario.scaling_slip)
 
 
 def inside_envelope(limits: SpeedLimits, envelope: SpeedEnvelope) -> SpeedLimits:
@@ -79,6 +90,26 @@ def measured_speed(previous: tuple[FloatArray, float] | None, pose: FloatArray,
     if previous is None or not time > previous[1]:
         return 0.0
     return float(np.hypot(*(pose[:2] - previous[0][:2]))) / (time - previous[1])
+
+
+def delivered_slip(previous: tuple[FloatArray, float] | None, pose: FloatArray, time: float,
+                   sent: FloatArray, wheel_radius: float, ts: float) -> float | None:
+    """The slip the floor delivered over the last sample, from the odometry ``previous`` =
+    (pose, time), ``pose`` at ``time`` and the wheel speeds ``sent`` over that sample
+    (rad/s, wheel radius r in m):
+
+    .. math:: \\hat\\imath = 1 - \\frac{v_m}{r (w_l + w_r) / 2},
+
+    v_m from :func:`measured_speed`. It reads the commanded wheel speeds, not the wheels'
+    own, so a wheel that cannot reach its command (a torque limit) counts as slip: what
+    matters is what the command delivers. None unless ``previous`` is one sample ``ts``
+    back (within 1 %) and the commanded rolling speed is at least :data:`SLIP_SPEED`."""
+    if previous is None or abs(time - previous[1] - ts) > 0.01 * ts:
+        return None
+    rolling = 0.5 * wheel_radius * float(sent[0] + sent[1])
+    if rolling < SLIP_SPEED:
+        return None
+    return 1.0 - measured_speed(previous, pose, time) / rolling
 
 
 def rejoined(report: RunReport, measured: float, speed: float, ts: float
@@ -139,7 +170,8 @@ class RunReport:
         self._largest = max(self._largest, contour)
         self._scales.append(float(sigma))
         near = float(np.hypot(*(np.asarray(pose[:2], dtype=np.float64) - self._end)))
-        self.completed = self.completed or (ended and near <= COMPLETION_DISTANCE)
+        covered = progress >= self._progress.length - COMPLETION_DISTANCE
+        self.completed = self.completed or (ended and covered and near <= COMPLETION_DISTANCE)
         count = len(self._scales)
         return {
             "completed": self.completed,

@@ -18,7 +18,10 @@ acceleration share it needs). Then:
   windows and the tube), so the node runs it off the control loop.
 - :meth:`PathTracker.adopt` makes a prepared path the one tracked. It is **re-anchored**: a
   timed path runs on its own clock (sample k at t_0 + k Ts); an untimed one starts at its
-  sample nearest the robot within the first :data:`ANCHOR_WINDOW` seconds. The controller is
+  sample nearest the robot within the first :data:`ANCHOR_WINDOW` seconds; where that
+  sample is faster than its first by more than ``Ts a_path`` (a path timed from rest, the
+  robot standing further along it) the path is re-timed from there at the robot's speed, to
+  rest (:func:`~rlmpc.ros.rest.to_rest`). The controller is
   reset there from the measured error and from the command sent last, so the command guard
   keeps the new command within ``Ts a_max`` of the last one: no jump beyond the
   acceleration limit.
@@ -53,7 +56,6 @@ controller turns back into the same wheel speeds.
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass, replace
 
@@ -65,22 +67,29 @@ from .._checks import FloatArray, as_vector, check_finite_scalar, show
 from ..control.adaptive import SlipAdaptiveController
 from ..control.controller import LMPC
 from ..control.envelope import centre_regulator, design_envelope_tube, profile_limits
-from ..control.qp import QPStatus
 from ..control.robust import RobustLMPC
-from ..control.step import ControlStep, PlanSource
-from ..control.time_scaling import DEFAULT_LAW, SpeedScale, SpeedScaleLaw
+from ..control.step import ControlStep
+from ..control.time_scaling import SpeedScale, SpeedScaleLaw
 from ..errors import ParameterError, PathError, RlmpcError
 from ..model.error_model import tracking_error
-from ..model.paths import PathGeometry, time_geometry, timed_trajectory, waypoint_geometry
+from ..model.paths import PathGeometry, timed_trajectory, waypoint_geometry
 from ..model.reference import SpeedEnvelope
 from ..model.trajectory import Trajectory
-from ..sets.zonotope import Zonotope
 from ..studies import build
 from ..studies.experiment import CONTROLLERS, build_controller
 from ..studies.scenario import Scenario
-from .inputs import PathPoses, PathRejected, StampRefused, _pose, _stamp
-from .rest import guarded, stop_command, stop_rate, sub_trajectory, tube_samples
-from .scaling import RunReport, inside_envelope, measured_speed, rejoined, slowed
+from .commands import STOPPED, TrackerCommand, TrackerState
+from .inputs import PathPoses, PathRejected, StampRefused, _pose, _stamp, odometry_stamp
+from .rest import guarded, stop_command, stop_rate, sub_trajectory, to_rest, tube_samples
+from .scaling import (
+    RunReport,
+    delivered_slip,
+    inside_envelope,
+    measured_speed,
+    rejoined,
+    scenario_law,
+    slowed,
+)
 
 __all__ = [
     "ANCHOR_WINDOW", "DEFAULT_MAX_FUTURE_STAMP", "ENVELOPE_MARGIN", "PathPoses", "PathRejected",
@@ -98,24 +107,6 @@ ENVELOPE_MARGIN = 0.05
 Controller = LMPC | RobustLMPC | SlipAdaptiveController
 
 
-class TrackerState(str, enum.Enum):
-    """What the node is doing; the value is what the status topic says."""
-
-    NO_PATH = "no_path"  # no path yet (or the last one is done): zero command
-    WAITING = "waiting"  # a timed path starts later: zero command until then
-    TRACKING = "tracking"
-    PATH_COMPLETE = "path_complete"  # the path has ended: the stop ramp, then zero
-    STALE_ODOMETRY = "stale_odometry"  # odometry older than two samples: stop ramp
-    EMERGENCY_STOP = "emergency_stop"  # PathTracker.emergency_stop: zero, the path dropped
-    # a status only, never the tracker's state: an odometry stamp refused, nothing changed
-    BAD_STAMP = "bad_stamp"
-
-
-_STOPPED = (TrackerState.PATH_COMPLETE, TrackerState.EMERGENCY_STOP)  # kept with no path
-_REPORT_KEYS = ("completed", "progress", "time_ratio", "speed_scale", "speed_scale_min",
-                "speed_scale_mean", "contour_error", "contour_error_max", "contour_error_rms")
-
-
 @dataclass(frozen=True, eq=False)
 class PreparedPath:
     """A path made ready to track: its trajectory and a controller built for it; ``start``
@@ -131,69 +122,6 @@ class PreparedPath:
     arc: FloatArray | None = None  # the arc length of each sample (untimed), m
 
 
-@dataclass(frozen=True, eq=False)
-class TrackerCommand:
-    """One command and what produced it.
-
-    Attributes:
-        wheel_speeds: [w_l, w_r], rad/s (zeros when not tracking).
-        speed, turn_rate: the twist of those wheel speeds without slip, m/s and rad/s.
-        state: what the tracker is doing.
-        sample: the sample of the path this command is for (None when not tracking).
-        step: the controller's step (None when not tracking).
-        deviation: e - e_bar before the step, and tube: Z (robust controllers; else None):
-            :attr:`tube_gauge` is computed from them when read, after the command is out.
-        slip_estimate: [i_l, i_r] the step used, when slip is estimated.
-        dropped: samples skipped before this step (odometry that did not arrive).
-        message: a line for the status (why not tracking, a rejected path, ...).
-        mode: "tube" (the controller stepped, certified on the model with d in D), "ramp"
-            (a start or end ramp's guarded feedforward, not certified) or None
-            (:mod:`rlmpc.ros.rest`).
-        report: progress, contour error, speed scale, time ratio and completion of the
-            tracked path (:class:`~rlmpc.ros.scaling.RunReport`), or None.
-    """
-
-    wheel_speeds: FloatArray
-    speed: float
-    turn_rate: float
-    state: TrackerState
-    sample: int | None = None
-    step: ControlStep | None = None
-    deviation: FloatArray | None = None
-    tube: Zonotope | None = None
-    slip_estimate: FloatArray | None = None
-    dropped: int = 0
-    message: str = ""
-    mode: str | None = None
-    report: dict[str, object] | None = None
-
-    @property
-    def tube_gauge(self) -> float | None:
-        """The gauge of e - e_bar in Z before the step (<= 1 inside), robust controllers."""
-        if self.tube is None or self.deviation is None:
-            return None
-        return float(self.tube.gauge(self.deviation))
-
-    def status(self) -> dict[str, object]:
-        """The status topic's fields (JSON-ready)."""
-        step = self.step
-        return {
-            "state": self.state.value,
-            "sample": self.sample,
-            "qp_status": None if step is None else QPStatus(step.status).name.lower(),
-            "plan_source": None if step is None else PlanSource(step.source).name.lower(),
-            "saturated": None if step is None else bool(step.saturated),
-            "recovered": None if step is None else bool(step.recovered),
-            "tube_gauge": self.tube_gauge,
-            "slip_estimate": None if self.slip_estimate is None
-            else [float(v) for v in self.slip_estimate],
-            "dropped": self.dropped,
-            "wheel_speeds": [float(v) for v in self.wheel_speeds],
-            "message": self.message,
-            "mode": self.mode,
-        } | {key: None for key in _REPORT_KEYS} | (self.report or {})
-
-
 class PathTracker:
     """The controller node's logic for one scenario (module docstring).
 
@@ -204,6 +132,7 @@ class PathTracker:
         max_future_stamp: s, in (0, MAX_FUTURE_STAMP]: odometry stamped further ahead of the
             ``now`` given to :meth:`control` is refused (module docstring: stamps).
         time_scaling: the law slowing untimed paths down (:mod:`rlmpc.control.time_scaling`),
+            "scenario" (its ``[following]`` keys, :func:`~rlmpc.ros.scaling.scenario_law`)
             or None (off). Timed paths keep their clock.
 
     Raises:
@@ -214,7 +143,7 @@ class PathTracker:
 
     def __init__(self, scenario: Scenario, controller: str = "robust_lmpc",
                  max_future_stamp: float = DEFAULT_MAX_FUTURE_STAMP,
-                 time_scaling: SpeedScaleLaw | None = DEFAULT_LAW) -> None:
+                 time_scaling: SpeedScaleLaw | None | str = "scenario") -> None:
         if not isinstance(scenario, Scenario):
             raise ParameterError(f"scenario must be a Scenario, got {show(scenario)}; load "
                                  "one with rlmpc.load_scenario(path)")
@@ -227,6 +156,8 @@ class PathTracker:
             raise ParameterError(f"max_future_stamp must lie in (0, "
                                  f"{_limits.MAX_FUTURE_STAMP:g}] s (rlmpc.limits."
                                  f"MAX_FUTURE_STAMP), got {show(max_future_stamp)}")
+        if isinstance(time_scaling, str) and time_scaling == "scenario":
+            time_scaling = scenario_law(scenario)
         if time_scaling is not None and not isinstance(time_scaling, SpeedScaleLaw):
             raise ParameterError(f"time_scaling must be a SpeedScaleLaw or None, got "
                                  f"{show(time_scaling)}")
@@ -259,6 +190,7 @@ class PathTracker:
         self.limits = inside_envelope(profile_limits(limits, self.tube, self.ts) or limits,
                                       self.envelope)
         self._stop_rate = stop_rate(self.limits, problem.wheel_step_limit, self.ts)
+        self._reach = self.limits.max_acceleration * self.ts * (1.0 + 1e-9)  # m/s a sample
         self._sent: float | None = None  # the time of the command sent last
         self._ramping = False  # the last command was a ramp sample's
         self._active: PreparedPath | None = None
@@ -364,12 +296,28 @@ class PathTracker:
             raise PathError(f"an untimed path needs an envelope around moving forwards; the "
                             f"tube's envelope is {self.envelope.describe()}: declare "
                             "[envelope] speed and turn_rate in the scenario")
-        v, _ = self.robot.body_velocity(wheels, self.robot.nominal_slip)
-        start = min(max(float(v), 0.0), limits.max_speed)  # from the robot's speed, to rest
         geometry = waypoint_geometry(path.poses[:, :2])
-        trajectory, arc = time_geometry(geometry, self.ts, replace(
-            limits, start_speed=start, end_speed=0.0), name="path")
+        trajectory, arc = to_rest(geometry, self.ts, limits, self._speed(wheels))
         return trajectory, geometry, arc
+
+    def _speed(self, wheels: FloatArray) -> float:
+        """The robot's speed at wheel speeds ``wheels`` and the nominal slip, m/s."""
+        return float(self.robot.body_velocity(wheels, self.robot.nominal_slip)[0])
+
+    def _rejoined_path(self, prepared: PreparedPath, sample: int) -> PreparedPath:
+        """``prepared`` re-timed from its sample ``sample`` at the robot's speed (the command
+        sent last) to rest; ``prepared`` as it is where that cannot be (too short)."""
+        assert prepared.geometry is not None and prepared.arc is not None
+        try:
+            trajectory, arc = to_rest(prepared.geometry, self.ts, self.limits,
+                                      self._speed(self._last_command), float(prepared.arc[sample]))
+            tube = tube_samples(trajectory, self.envelope)
+            if tube is None:
+                return prepared
+            controller = self._controller(trajectory, *tube)
+        except RlmpcError:
+            return prepared
+        return PreparedPath(trajectory, controller, None, tube, prepared.geometry, arc)
 
     def offer(self, prepared: PreparedPath, pose: ArrayLike | None, time: float) -> str:
         """Take a prepared path: adopted now if it is untimed or has started by ``time``
@@ -409,6 +357,10 @@ class PathTracker:
             window = min(trajectory.steps, max(1, math.ceil(ANCHOR_WINDOW / ts)))
             distance = np.hypot(*(trajectory.poses[:window, :2] - position[:2]).T)
             sample = int(np.argmin(distance))
+            if trajectory.speeds[sample] > trajectory.speeds[0] + self._reach:
+                prepared = self._rejoined_path(prepared, sample)  # at the robot's speed there
+                if prepared.trajectory is not trajectory:
+                    trajectory, sample = prepared.trajectory, 0
             origin = time - sample * ts
         if self._served is not None and time <= self._served:
             sample += 1  # the odometry of this time was answered on the previous path
@@ -472,24 +424,8 @@ class PathTracker:
         return _pose(pose, "odometry pose [x, y, theta]")
 
     def _check_stamp(self, time: object, now: float | None, behind: bool) -> float:
-        clock = None if now is None else _stamp(now, "now (the clock)")
-        try:
-            stamp = _stamp(time, "odometry stamp")
-        except ParameterError as error:
-            raise StampRefused(f"{error}; the odometry is refused, nothing changed") from None
-        if clock is not None and stamp - clock > self.max_future_stamp:
-            raise StampRefused(
-                f"odometry stamp {stamp:.9g} s refused: {stamp - clock:.3g} s ahead of the "
-                f"clock ({clock:.9g} s), more than max_future_stamp = "
-                f"{self.max_future_stamp:g} s; nothing changed (synchronise the clocks, or "
-                "raise max_future_stamp)")
-        last = self._last_odometry
-        if behind and last is not None and stamp < last:
-            raise StampRefused(
-                f"odometry stamp {stamp:.9g} s refused: {last - stamp:.3g} s behind the newest "
-                f"({last:.9g} s); nothing changed (if the robot's clock went back, restart "
-                "the controller)")
-        return stamp
+        return odometry_stamp(time, now, self.max_future_stamp,
+                              self._last_odometry if behind else None)
 
     def control(self, pose: ArrayLike, time: float, now: float | None = None
                 ) -> TrackerCommand | None:
@@ -520,8 +456,8 @@ class PathTracker:
             if pending is not None:
                 return self._answer(self._zero(TrackerState.WAITING,
                                                "a timed path starts later", time), time)
-            state = (self._state if self._state in _STOPPED else TrackerState.NO_PATH)
-            return self._answer(self._zero(state, "" if state in _STOPPED
+            state = (self._state if self._state in STOPPED else TrackerState.NO_PATH)
+            return self._answer(self._zero(state, "" if state in STOPPED
                                            else "no path yet", time), time)
         controller, trajectory = active.controller, active.trajectory
         sample = round((time - self._origin) / self.ts)
@@ -555,13 +491,13 @@ class PathTracker:
             tube = controller.tube.z  # type: ignore[union-attr]
         step = controller.step(error)
         estimate = getattr(controller, "slip_estimate", None)
-        w = step.wheel_speeds
+        w, sent = step.wheel_speeds, self._last_command  # sent: the command of the last sample
         self._last_command = w.copy()
         self._state = TrackerState.TRACKING
         self._next = sample + 1
         report = self._observe(q, time, False)
         if self._scale is not None and sample + 1 < last:
-            self._rescale(active, sample, step, float(error[0]), q, time)
+            self._rescale(active, sample, step, float(error[0]), q, time, sent)
         self._odometry = (q, time)
         return self._answer(self._command(
             w, TrackerState.TRACKING, sample, step, deviation, tube,
@@ -575,7 +511,7 @@ class PathTracker:
         return self._report.observe(pose, time, sigma, ended)
 
     def _rescale(self, active: PreparedPath, sample: int, step: ControlStep, lag: float,
-                 pose: FloatArray, time: float) -> None:
+                 pose: FloatArray, time: float, sent: FloatArray) -> None:
         """Time scaling after the step of ``sample`` (:mod:`rlmpc.control.time_scaling`):
         on a new sigma the rest of the path is re-timed from where the robot is
         (:func:`~rlmpc.ros.scaling.rejoined`) and tracked from the next odometry on (the
@@ -584,7 +520,8 @@ class PathTracker:
         assert scale is not None and active.geometry is not None and self._report is not None
         measured = measured_speed(self._odometry, pose, time)
         top = float(self.limits.max_speed or active.trajectory.speed_range[1])
-        if not scale.update(bool(step.recovered), bool(step.saturated), lag, measured, top):
+        slip = delivered_slip(self._odometry, pose, time, sent, self.robot.wheel_radius, self.ts)
+        if not scale.update(bool(step.recovered), bool(step.saturated), lag, measured, top, slip):
             return
         try:
             start, speed = rejoined(self._report, measured,
@@ -633,7 +570,7 @@ class PathTracker:
         else:
             age = f"odometry is {now - last:.3f} s old"
         if self._active is None and self._pending is None:
-            state = self._state if self._state in _STOPPED else TrackerState.NO_PATH
+            state = self._state if self._state in STOPPED else TrackerState.NO_PATH
             return self._sent_at(self._zero(state, f"{age}; no path to track", now), now)
         return self._sent_at(self._zero(TrackerState.STALE_ODOMETRY, f"{age} (more than "
                                         f"{STALE_SAMPLES} samples): stopping", now), now)

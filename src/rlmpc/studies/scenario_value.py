@@ -114,6 +114,10 @@ class Scenario:
     estimate_slip: bool = False
     forgetting: float = 0.9
     redesign_step: float = 0.01
+    untimed: bool = False  # rlmpc run follows the reference as an untimed path
+    sigma_min: float = 0.3
+    scaling_lag: float | None = None  # m
+    scaling_slip: float | None = None
     chassis_mass: float = MujocoRobot.chassis_mass  # kg
     wheel_mass: float = MujocoRobot.wheel_mass  # kg
     floor_friction: float = MujocoRobot.friction

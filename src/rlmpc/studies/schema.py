@@ -6,8 +6,8 @@ nest as the file does::
 
     ScenarioFile
       robot, reference, profile, envelope, model, limits, weights, disturbance, laguerre,
-      tube (tube.region), run, plant (plant.slip_events[i]), estimation, mujoco,
-      campaign (campaign.grid)
+      tube (tube.region), run, plant (plant.slip_events[i]), estimation, following,
+      mujoco, campaign (campaign.grid)
 
 Each model is frozen and refuses unknown keys (``extra="forbid"``); values are strict (an
 integer key refuses 1.0, a number key refuses ``"1e-5"`` and ``true``; a number may be
@@ -504,6 +504,19 @@ class EstimationTable(_Table):
                                              "finer)")
 
 
+class FollowingTable(_Table):
+    """[following]: the reference as an untimed path through the path tracker (rlmpc.ros)."""
+
+    model_config = ConfigDict(title="following")
+
+    untimed: bool = _key(False, "rlmpc run sends the reference's poses to the path tracker, "
+                                "timed from rest to rest (lag, slip: default off)")
+    sigma_min: Fraction = _key(0.3, "Lowest speed scale: the path slows down to it when the "
+                                    "tube is left or the guard clips (1: never)")
+    scaling_lag: Positive = _key(None, "Along-track lag that slows down", "m", "lag")
+    scaling_slip: Annotated[Slip, Field(gt=0.0)] = _key(None, "Slip that slows down", alias="slip")
+
+
 class MujocoTable(_Table):
     """[mujoco]: the MuJoCo robot (its r and h come from [robot]); the bounds on
     combinations (drag rate, physics steps per sample, wheel kick) are checked by building
@@ -593,6 +606,7 @@ class ScenarioFile(_Table):
     run: RunTable = Field(default_factory=RunTable)
     plant: PlantTable = Field(default_factory=PlantTable)
     estimation: EstimationTable = Field(default_factory=EstimationTable)
+    following: FollowingTable = Field(default_factory=FollowingTable)
     mujoco: MujocoTable = Field(default_factory=MujocoTable)
     campaign: CampaignTable = Field(default_factory=CampaignTable)
 

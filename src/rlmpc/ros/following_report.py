@@ -1,0 +1,111 @@
+"""What ``rlmpc run`` writes for a scenario whose reference is followed as an untimed path
+(``[following] untimed = true``): one :func:`~rlmpc.ros.following.follow` run per
+controller, ``summary.json`` and ``fig_speed_scale.png``.
+
+``summary.json`` holds, per controller, :meth:`FollowResult.as_dict
+<rlmpc.ros.following.FollowResult.as_dict>`: ``completed`` (the end of the path reached,
+not the end of the clock), ``progress`` (the fraction of its length covered),
+``time_ratio`` (the time to the end over the nominal timing), ``contour_error`` (max, RMS,
+m), ``speed_scale`` (min, mean), ``wheel_limit_violations``, ``acceleration_violations``,
+``e_violations``, ``tube_exits``, ``samples`` per mode and the final position and heading
+errors; and the scenario's plant, floor and time-scaling keys. The figure draws the speed
+scale and the contour error of each controller over the path's progress.
+
+Files are written into a staging folder inside ``out`` and moved into place only when all
+exist (:func:`rlmpc.files.move_into`): a failed run leaves no half-written report.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+from ..files import check_folder, move_into
+from ..studies.experiment import CONTROLLERS
+from ..studies.scenario import Scenario
+from .following import FollowResult, follow
+
+__all__ = ["FOLLOWING_FILES", "following_summary", "following_table", "write_following_report"]
+
+FOLLOWING_FILES = ("summary.json", "fig_speed_scale.png")
+_TEMPORARY_PREFIX = ".rlmpc-"
+
+
+def following_summary(scenario: Scenario, results: dict[str, FollowResult]) -> dict[str, object]:
+    """The content of ``summary.json`` (module docstring)."""
+    return {
+        "following": "untimed path through the path tracker, from rest to rest",
+        "plant": scenario.plant,
+        "floor": {"friction": scenario.floor_friction, "ground_drag": scenario.ground_drag,
+                  "chassis_mass": scenario.chassis_mass},
+        "time_scaling": {"sigma_min": scenario.sigma_min, "lag": scenario.scaling_lag,
+                         "slip": scenario.scaling_slip},
+        "wheel_acceleration": scenario.wheel_acceleration,
+        "controllers": {name: result.as_dict() for name, result in results.items()},
+    }
+
+
+def following_table(content: dict[str, object]) -> str:
+    """The terminal's table of a :func:`following_summary`: one row per controller."""
+    lines = [(f"{'controller':<12}{'done':>6}{'progress':>9}{'ratio':>7}{'contour max':>12}"
+              f"{'rms':>8}{'sigma min':>10}{'exits':>6}{'e out':>6}{'acc viol':>9}")]
+    for name, row in content["controllers"].items():  # type: ignore[attr-defined]
+        lines.append(f"{name:<12}{row['completed']!s:>6}{row['progress']:>9.3f}"
+                     f"{row['time_ratio']:>7.3f}{row['contour_error']['max']:>12.4f}"
+                     f"{row['contour_error']['rms']:>8.4f}{row['speed_scale']['min']:>10.2f}"
+                     f"{row['tube_exits']:>6}{row['e_violations']:>6}"
+                     f"{row['acceleration_violations']!s:>9}")
+    return "\n".join(lines) + "\n"
+
+
+def _figure(results: dict[str, FollowResult], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (scale, contour) = plt.subplots(2, 1, figsize=(6.5, 5.0), sharex=True)
+    for name, result in results.items():
+        trace = result.trace
+        scale.plot(trace[:, 0], trace[:, 2], lw=1.0, label=name)
+        contour.plot(trace[:, 0], 100.0 * trace[:, 1], lw=1.0, label=name)
+    scale.set_ylabel("speed scale sigma")
+    scale.set_ylim(0.0, 1.05)
+    contour.set_ylabel("contour error (cm)")
+    contour.set_xlabel("progress (fraction of the path)")
+    for ax in (scale, contour):
+        ax.grid(alpha=0.3)
+    scale.legend(fontsize=8)
+    scale.set_title("Speed scale and contour error over the path")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_following_report(scenario: Scenario, out: Path,
+                           controllers: Sequence[str] = CONTROLLERS
+                           ) -> tuple[dict[str, object], list[Path]]:
+    """Follow the scenario's path with each controller and write the report into ``out``
+    (module docstring); (the summary, the files written).
+
+    Raises:
+        OutputPathError: ``out`` cannot hold the files (checked before any run).
+        PathRejected: the path tracker refuses the path (outside the envelope).
+    """
+    out = check_folder(Path(out), FOLLOWING_FILES, "--out")
+    results = {name: follow(scenario, controller=name,
+                            initial_error=scenario.initial_error) for name in controllers}
+    content = following_summary(scenario, results)
+    out.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=_TEMPORARY_PREFIX, suffix=".tmp", dir=out))
+    try:
+        (staging / "summary.json").write_text(json.dumps(content, indent=2) + "\n")
+        _figure(results, staging / "fig_speed_scale.png")
+        written = [move_into(staging / name, out / name, "the report file")
+                   for name in FOLLOWING_FILES]
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return content, written
