@@ -512,7 +512,7 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     from .studies.experiment import run_experiment, total_steps
     from .studies.report import REPORT_FILES, summary, terminal_table, write_report
 
-    if scenario.untimed:  # [following]: the path tracker follows the reference's poses
+    if scenario.untimed or scenario.poses is not None:  # [following]: the path tracker
         return _run_following(scenario, out)
     check_folder(out, REPORT_FILES, "--out")  # before the run, not after it
     build.check_sizes(scenario)  # the four controllers' QP windows, before anything is built

@@ -43,13 +43,16 @@ from .._checks import FloatArray, as_vector, show
 from ..errors import ParameterError
 from ..model.error_model import pose_from_error, tracking_error, wrap_angle
 from ..model.plant import LinearPlant, NonlinearPlant
+from ..model.trajectory import Trajectory
 from ..robots.mujoco_robot import MujocoPlant
 from ..studies import build
 from ..studies.experiment import draw_realisation, make_plant
 from ..studies.scenario import Scenario, load_scenario
+from .commands import TrackerCommand
+from .maneuvers import ManeuverTracker, flip_pose, segment_points
 from .tracker import PathPoses, PathTracker, TrackerState
 
-__all__ = ["TIME_LIMIT", "TOLERANCE", "FollowResult", "follow", "scenario_path"]
+__all__ = ["TIME_LIMIT", "TOLERANCE", "FollowResult", "follow", "follow_poses", "scenario_path"]
 
 TIME_LIMIT = 4.0  # a run ends at this many times the path's nominal duration
 TOLERANCE = 1e-9  # rad/s: a wheel or a wheel step beyond its limit by more is a violation
@@ -94,7 +97,7 @@ class FollowResult:
         """JSON-ready fields, as ``summary.json`` writes them."""
         return {
             "completed": self.completed, "progress": self.progress,
-            "time_ratio": self.time_ratio,
+            "time_ratio": None if math.isnan(self.time_ratio) else self.time_ratio,
             "contour_error": {"max": self.contour_error_max, "rms": self.contour_error_rms},
             "speed_scale": {"min": self.speed_scale_min, "mean": self.speed_scale_mean},
             "wheel_limit_violations": self.wheel_limit_violations,
@@ -147,58 +150,155 @@ def follow(scenario: Scenario, path: ArrayLike | None = None, controller: str = 
     if np.max(np.abs(plant.pose - start)) > 1e-9:
         raise ParameterError("the plant did not start at the path's first pose")  # invariant
     tracker.offer(prepared, plant.pose, 0.0)
-    low, high = problem.wheel_speed_bounds
-    step_limit = problem.wheel_step_limit
-    e_limit = np.asarray(scenario.error_limit, dtype=np.float64)
-    last, largest, counts = np.zeros(2), 0.0, {"ramp": 0, "tube": 0, "stop": 0}
-    wheel_violations = step_violations = exits = outside = 0
-    status: dict[str, object] = {}
-    rows: list[tuple[object, object, object]] = []
+    tally = _Tally(tracker, scenario)
     for k in range(limit):
         pose, reference = plant.pose, tracker.trajectory  # the one this step tracks
         command = tracker.control(pose, k * ts)
         assert command is not None  # each sample is new: every odometry is answered
-        w = command.wheel_speeds
-        step = np.abs(w - last)
-        largest = max(largest, float(np.max(step)))
-        wheel_violations += int(np.any(w < low - TOLERANCE) or np.any(w > high + TOLERANCE))
-        if step_limit is not None:
-            step_violations += int(np.any(step > step_limit + TOLERANCE))
-        mode = command.mode or "stop"
-        counts[mode] = counts.get(mode, 0) + 1
-        if command.mode == "tube" and command.step is not None:
-            exits += int(bool(command.step.recovered))
-            sample = command.sample
-            if reference is not None and sample is not None:
-                error = tracking_error(pose, reference.poses[sample])
-                outside += int(np.any(np.abs(error) > e_limit + 1e-12))
-        if command.report is not None:
-            status = command.status()
-            rows.append((status["progress"], status["contour_error"], status["speed_scale"]))
-        last = w
-        plant.step(k, w)
-        if command.state is TrackerState.PATH_COMPLETE and not np.any(w):
+        tally.count(command, pose, reference)
+        plant.step(k, command.wheel_speeds)
+        if command.state is TrackerState.PATH_COMPLETE and not np.any(command.wheel_speeds):
             break  # at rest after the path
-    end = nominal.poses[-1]
+    return tally.result(plant.pose, nominal.poses[-1], nominal.steps)
 
-    def number(key: str, default: float) -> float:
-        value = status.get(key)
-        return default if value is None else float(value)  # type: ignore[arg-type]
 
-    return FollowResult(
-        completed=bool(status.get("completed", False)), progress=number("progress", 0.0),
-        time_ratio=number("time_ratio", math.nan),
-        contour_error_max=number("contour_error_max", math.nan),
-        contour_error_rms=number("contour_error_rms", math.nan),
-        speed_scale_min=number("speed_scale_min", 1.0),
-        speed_scale_mean=number("speed_scale_mean", 1.0),
-        wheel_limit_violations=wheel_violations,
-        acceleration_violations=None if step_limit is None else step_violations,
-        max_wheel_step=largest, tube_exits=exits, e_violations=outside, samples=counts,
-        final_position_error=float(np.hypot(*(plant.pose[:2] - end[:2]))),
-        final_heading_error=abs(float(wrap_angle(plant.pose[2] - end[2]))),
-        nominal_samples=nominal.steps,
-        trace=np.array(rows, dtype=np.float64).reshape(-1, 3))
+def follow_poses(scenario: Scenario, poses: ArrayLike | None = None,
+                 controller: str = "robust_lmpc", initial_error: ArrayLike = (0.0, 0.0, 0.0),
+                 time_limit: float = 120.0) -> FollowResult:
+    """Follow ``poses`` (default the scenario's ``[following] poses``) with turns on the spot
+    and reverse segments (:class:`~rlmpc.ros.maneuvers.ManeuverTracker`) on the scenario's
+    nonlinear or MuJoCo plant, from rest at the first pose (offset by ``initial_error``)
+    until the last segment is over at rest, or ``time_limit`` s. ``completed`` is that,
+    ``progress`` the share of segments done, ``time_ratio`` NaN (no one nominal timing), the
+    contour error the distance to the poses' polyline, the final errors to the last pose.
+
+    Raises:
+        ParameterError: no poses, a linear plant (the error model of one timed reference
+            has no pose of its own to turn or reverse), or bad poses (ManeuverTracker).
+    """
+    if not isinstance(scenario, Scenario):
+        raise ParameterError(f"scenario must be a Scenario, got {show(scenario)}")
+    given = scenario.poses if poses is None else poses
+    if given is None:
+        raise ParameterError("poses are needed: give them, or [following] poses in the "
+                             "scenario")
+    if scenario.plant == "linear":
+        raise ParameterError("poses that turn on the spot or reverse are followed on the "
+                             "nonlinear or the MuJoCo plant, not the linear one (the error "
+                             "model of one timed reference); set [run] plant")
+    e0 = as_vector(initial_error, "initial_error", 3)
+    tracker = PathTracker(scenario, controller)
+    maneuver = ManeuverTracker(tracker, given)
+    target = np.asarray(given, dtype=np.float64)
+    problem, config, ts = tracker.problem, tracker.config, tracker.ts
+    limit = math.ceil(time_limit / ts)
+    plant = make_plant(config, problem, draw_realisation(config, problem, config.seed, limit),
+                       config.seed)
+    start = pose_from_error(target[0], e0)
+    placed = tracking_error(start, problem.model.reference.pose(0.0))
+    if isinstance(plant, (NonlinearPlant, MujocoPlant)):
+        plant.reset(placed, rolling=False)
+    else:
+        plant.reset(placed)
+    tally = _Tally(tracker, scenario, segment_points(maneuver.segments))
+    for k in range(limit):
+        pose, reference = plant.pose, tracker.trajectory
+        flipped = maneuver.reversed
+        command = maneuver.control(pose, k * ts)
+        tally.count(command, flip_pose(pose) if flipped else pose, reference)
+        plant.step(k, command.wheel_speeds)
+        if maneuver.done and not np.any(command.wheel_speeds):
+            break
+    done = len(maneuver.segments) if maneuver.done else max(maneuver.index, 0)
+    return replace(tally.result(plant.pose, target[-1], 0), completed=maneuver.done,
+                   progress=min(done / len(maneuver.segments), 1.0), time_ratio=math.nan)
+
+
+class _Tally:
+    """What a run counts, command by command (module docstring)."""
+
+    def __init__(self, tracker: PathTracker, scenario: Scenario,
+                 polyline: FloatArray | None = None) -> None:
+        self.bounds, self.step_limit = (tracker.problem.wheel_speed_bounds,
+                                        tracker.problem.wheel_step_limit)
+        self.e_limit = np.asarray(scenario.error_limit, dtype=np.float64)
+        self.polyline = polyline
+        self.last, self.largest = np.zeros(2), 0.0
+        self.counts = {"ramp": 0, "tube": 0, "stop": 0}
+        self.wheel = self.steps = self.exits = self.outside = 0
+        self.status: dict[str, object] = {}
+        self.rows: list[tuple[float, float, float]] = []
+        self.contours: list[float] = []
+
+    def count(self, command: TrackerCommand, pose: FloatArray,
+              reference: Trajectory | None) -> None:
+        """One command answering odometry ``pose`` (in the controller's frame) on
+        ``reference`` (the trajectory the step tracked)."""
+        w = command.wheel_speeds
+        low, high = self.bounds
+        step = np.abs(w - self.last)
+        self.largest = max(self.largest, float(np.max(step)))
+        self.wheel += int(np.any(w < low - TOLERANCE) or np.any(w > high + TOLERANCE))
+        if self.step_limit is not None:
+            self.steps += int(np.any(step > self.step_limit + TOLERANCE))
+        mode = command.mode or "stop"
+        self.counts[mode] = self.counts.get(mode, 0) + 1
+        if mode.endswith("tube") and command.step is not None:
+            self.exits += int(bool(command.step.recovered))
+            if reference is not None and command.sample is not None:
+                error = tracking_error(pose, reference.poses[command.sample])
+                self.outside += int(np.any(np.abs(error) > self.e_limit + 1e-12))
+        if self.polyline is not None:
+            contour = _distance(self.polyline, pose[:2])
+            self.contours.append(contour)
+            self.rows.append((math.nan, contour, 1.0 if command.report is None else float(
+                command.status()["speed_scale"])))  # type: ignore[arg-type]
+        elif command.report is not None:
+            self.status = command.status()
+            self.rows.append(tuple(float(self.status[key])  # type: ignore[arg-type,misc]
+                                   for key in ("progress", "contour_error", "speed_scale")))
+        self.last = w
+
+    def result(self, pose: FloatArray, end: FloatArray, nominal: int) -> FollowResult:
+        status, rows = self.status, np.array(self.rows, dtype=np.float64).reshape(-1, 3)
+        if self.polyline is not None and self.contours:
+            contours = np.array(self.contours)
+            status = {"contour_error_max": float(contours.max()),
+                      "contour_error_rms": float(np.sqrt(np.mean(contours ** 2))),
+                      "speed_scale_min": float(rows[:, 2].min()),
+                      "speed_scale_mean": float(rows[:, 2].mean())}
+
+        def number(key: str, default: float) -> float:
+            value = status.get(key)
+            return default if value is None else float(value)  # type: ignore[arg-type]
+
+        return FollowResult(
+            completed=bool(status.get("completed", False)), progress=number("progress", 0.0),
+            time_ratio=number("time_ratio", math.nan),
+            contour_error_max=number("contour_error_max", math.nan),
+            contour_error_rms=number("contour_error_rms", math.nan),
+            speed_scale_min=number("speed_scale_min", 1.0),
+            speed_scale_mean=number("speed_scale_mean", 1.0),
+            wheel_limit_violations=self.wheel,
+            acceleration_violations=None if self.step_limit is None else self.steps,
+            max_wheel_step=self.largest, tube_exits=self.exits, e_violations=self.outside,
+            samples=dict(self.counts),
+            final_position_error=float(np.hypot(*(pose[:2] - end[:2]))),
+            final_heading_error=abs(float(wrap_angle(pose[2] - end[2]))),
+            nominal_samples=nominal, trace=rows)
+
+
+def _distance(polyline: FloatArray, point: FloatArray) -> float:
+    """The distance from ``point`` to the polyline through ``polyline``'s points, m."""
+    if polyline.shape[0] == 1:
+        return float(np.hypot(*(point - polyline[0])))
+    a, b = polyline[:-1], polyline[1:]
+    d = b - a
+    squared = np.einsum("ij,ij->i", d, d)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.clip(np.where(squared > 0.0, np.einsum("ij,ij->i", point - a, d) / squared,
+                             0.0), 0.0, 1.0)
+    return float(np.min(np.hypot(*(point - (a + t[:, None] * d)).T)))
 
 
 # --- the measurement ------------------------------------------------------------------------

@@ -1,6 +1,7 @@
 """What ``rlmpc run`` writes for a scenario whose reference is followed as an untimed path
 (``[following] untimed = true``): one :func:`~rlmpc.ros.following.follow` run per
-controller, ``summary.json`` and ``fig_speed_scale.png``.
+controller (:func:`~rlmpc.ros.following.follow_poses` for ``[following] poses``),
+``summary.json`` and ``fig_speed_scale.png``.
 
 ``summary.json`` holds, per controller, :meth:`FollowResult.as_dict
 <rlmpc.ros.following.FollowResult.as_dict>`: ``completed`` (the end of the path reached,
@@ -18,15 +19,18 @@ exist (:func:`rlmpc.files.move_into`): a failed run leaves no half-written repor
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from ..files import check_folder, move_into
 from ..studies.experiment import CONTROLLERS
 from ..studies.scenario import Scenario
-from .following import FollowResult, follow
+from .following import FollowResult, follow, follow_poses
 
 __all__ = ["FOLLOWING_FILES", "following_summary", "following_table", "write_following_report"]
 
@@ -54,28 +58,32 @@ def following_table(content: dict[str, object]) -> str:
               f"{'rms':>8}{'sigma min':>10}{'exits':>6}{'e out':>6}{'acc viol':>9}")]
     for name, row in content["controllers"].items():  # type: ignore[attr-defined]
         lines.append(f"{name:<12}{row['completed']!s:>6}{row['progress']:>9.3f}"
-                     f"{row['time_ratio']:>7.3f}{row['contour_error']['max']:>12.4f}"
+                     f"{row['time_ratio'] or math.nan:>7.3f}{row['contour_error']['max']:>12.4f}"
                      f"{row['contour_error']['rms']:>8.4f}{row['speed_scale']['min']:>10.2f}"
                      f"{row['tube_exits']:>6}{row['e_violations']:>6}"
                      f"{row['acceleration_violations']!s:>9}")
     return "\n".join(lines) + "\n"
 
 
-def _figure(results: dict[str, FollowResult], path: Path) -> None:
+def _figure(results: dict[str, FollowResult], path: Path, ts: float) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, (scale, contour) = plt.subplots(2, 1, figsize=(6.5, 5.0), sharex=True)
+    timed = False  # poses that turn and reverse have no one progress: drawn over time
     for name, result in results.items():
         trace = result.trace
-        scale.plot(trace[:, 0], trace[:, 2], lw=1.0, label=name)
-        contour.plot(trace[:, 0], 100.0 * trace[:, 1], lw=1.0, label=name)
+        along = trace[:, 0]
+        if np.all(np.isnan(along)):
+            along, timed = ts * np.arange(trace.shape[0]), True
+        scale.plot(along, trace[:, 2], lw=1.0, label=name)
+        contour.plot(along, 100.0 * trace[:, 1], lw=1.0, label=name)
     scale.set_ylabel("speed scale sigma")
     scale.set_ylim(0.0, 1.05)
     contour.set_ylabel("contour error (cm)")
-    contour.set_xlabel("progress (fraction of the path)")
+    contour.set_xlabel("time (s)" if timed else "progress (fraction of the path)")
     for ax in (scale, contour):
         ax.grid(alpha=0.3)
     scale.legend(fontsize=8)
@@ -96,14 +104,15 @@ def write_following_report(scenario: Scenario, out: Path,
         PathRejected: the path tracker refuses the path (outside the envelope).
     """
     out = check_folder(Path(out), FOLLOWING_FILES, "--out")
-    results = {name: follow(scenario, controller=name,
-                            initial_error=scenario.initial_error) for name in controllers}
+    run = follow if scenario.poses is None else follow_poses
+    results = {name: run(scenario, controller=name, initial_error=scenario.initial_error)
+               for name in controllers}
     content = following_summary(scenario, results)
     out.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=_TEMPORARY_PREFIX, suffix=".tmp", dir=out))
     try:
         (staging / "summary.json").write_text(json.dumps(content, indent=2) + "\n")
-        _figure(results, staging / "fig_speed_scale.png")
+        _figure(results, staging / "fig_speed_scale.png", scenario.ts)
         written = [move_into(staging / name, out / name, "the report file")
                    for name in FOLLOWING_FILES]
     finally:

@@ -115,6 +115,7 @@ class Scenario:
     forgetting: float = 0.9
     redesign_step: float = 0.01
     untimed: bool = False  # rlmpc run follows the reference as an untimed path
+    poses: tuple[Vector, ...] | None = None  # [[x, y, theta], ...]: followed instead
     sigma_min: float = 0.3
     scaling_lag: float | None = None  # m
     scaling_slip: float | None = None

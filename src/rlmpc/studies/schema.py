@@ -506,13 +506,13 @@ class EstimationTable(_Table):
 
 class FollowingTable(_Table):
     """[following]: the reference as an untimed path through the path tracker (rlmpc.ros)."""
-
     model_config = ConfigDict(title="following")
 
-    untimed: bool = _key(False, "rlmpc run sends the reference's poses to the path tracker, "
-                                "timed from rest to rest (lag, slip: default off)")
-    sigma_min: Fraction = _key(0.3, "Lowest speed scale: the path slows down to it when the "
-                                    "tube is left or the guard clips (1: never)")
+    untimed: bool = _key(False, "rlmpc run follows the reference's poses, from rest to rest")
+    poses: Annotated[list[ErrorVector], Field(min_length=2, max_length=limits.MAX_PATH_POINTS)] \
+        = _key(None, "Poses to follow instead: a point repeated turns on the spot, a heading "
+               "against the travel reverses", "[[x, y, theta], ...] in m, m, rad")
+    sigma_min: Fraction = _key(0.3, "Lowest speed scale, where the floor cannot deliver")
     scaling_lag: Positive = _key(None, "Along-track lag that slows down", "m", "lag")
     scaling_slip: Annotated[Slip, Field(gt=0.0)] = _key(None, "Slip that slows down", alias="slip")
 
