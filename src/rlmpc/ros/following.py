@@ -328,6 +328,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                         help="rad/s^2, a_max of the commands (default: %(default)s)")
     parser.add_argument("--no-time-scaling", action="store_true",
                         help="follow at the nominal timing (sigma = 1)")
+    parser.add_argument("--slip", type=float, default=None,
+                        help="[following] slip: a delivered slip that slows down (default: off)")
     args = parser.parse_args(argv)
     print(f"{'path':<13}{'mu':>5}{'drag':>6}{'done':>6}{'prog':>7}{'ratio':>7}"
           f"{'c_max m':>9}{'c_rms m':>9}{'s_min':>7}{'exits':>6}{'e_out':>6}{'w_lim':>6}"
@@ -336,7 +338,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         for friction, drag in FLOORS:
             floor = replace(scenario, plant="mujoco", floor_friction=friction,
                             ground_drag=drag, chassis_mass=args.chassis_mass,
-                            wheel_acceleration=args.wheel_acceleration)
+                            wheel_acceleration=args.wheel_acceleration,
+                            scaling_slip=args.slip)
             began = _time.perf_counter()
             tracker = PathTracker(floor, time_scaling=None) if args.no_time_scaling else None
             r = follow(floor, tracker=tracker)
