@@ -180,3 +180,58 @@ def test_rlmpc_run_refuses_a_path_outside_the_envelope_without_writing(tmp_path,
     error = capsys.readouterr().err.strip()
     assert error.startswith("rlmpc: error: path refused") and "\n" not in error
     assert not out.exists()
+
+
+def test_rlmpc_montecarlo_runs_a_grid_of_a_followed_path(tmp_path, capsys):
+    import json
+
+    from rlmpc.cli import main
+
+    grid = _UNTIMED + "\n[campaign.grid]\nslip_spread = [0.0, 0.01]\n"
+    out = tmp_path / "mc"
+    assert main(["montecarlo", str(_scenario_file(tmp_path, grid)), "--runs", "2",
+                 "--controllers", "robust_lmpc,lmpc", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["campaign"]["points"] == 2 and summary["campaign"]["runs"] == 2
+    assert [p["point"] for p in summary["points"]] == [{"slip_spread": 0.0},
+                                                       {"slip_spread": 0.01}]
+    for point in summary["points"]:
+        for name in ("robust_lmpc", "lmpc"):
+            row = point["controllers"][name]
+            assert row["completed"] == 2 and len(row["runs"]) == 2
+            assert row["acceleration_violations"] == 0 and row["e_violations"] == 0
+            assert row["contour_error_max"] == max(r["contour_error"]["max"]
+                                                   for r in row["runs"])
+    assert "slip_spread 0.01" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("line, words", [
+    ("poses = [[0, 0], [1, 0]]", "following.poses"),
+    ("poses = [[0, 0, 0]]", "following.poses"),
+    ('poses = [[0, 0, "a"], [1, 0, 0]]', "following.poses"),
+    ("poses = [[0, 0, nan], [1, 0, 0]]", "following.poses"),
+])
+def test_hostile_poses_are_refused_in_one_line(tmp_path, line, words):
+    from rlmpc.errors import ScenarioError
+    from rlmpc.studies.scenario import load_scenario
+
+    with pytest.raises(ScenarioError) as refused:
+        load_scenario(_scenario_file(tmp_path, f"[following]\n{line}\n"))
+    assert words in str(refused.value) and "\n" not in str(refused.value)
+
+
+@pytest.mark.parametrize("name", ["traction_loss.toml", "figure_eight_traction.toml"])
+def test_the_traction_examples_complete_within_5_cm(name):
+    """The shipped examples on friction 0.3, drag 25: completed from rest to rest within
+    5 cm of the path, every command within the wheel bounds and Ts a_max, never outside E
+    in the tube mode."""
+    pytest.importorskip("mujoco")
+    from pathlib import Path
+
+    from rlmpc.studies.scenario import load_scenario
+
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "examples" / name)
+    result = follow(scenario, initial_error=scenario.initial_error)
+    assert result.completed and result.contour_error_max <= 0.05
+    assert result.wheel_limit_violations == 0 and result.acceleration_violations == 0
+    assert result.e_violations == 0 and result.speed_scale_min < 1.0

@@ -382,10 +382,13 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
     from .studies.experiment import LABELS
 
     _check_count(args.workers, "--workers", limits.MAX_WORKERS)
+    scenario, names = _scenario(args.scenario), tuple(
+        n.strip() for n in args.controllers.split(",") if n.strip())
+    if scenario.untimed or scenario.poses is not None:  # [following]: the path tracker
+        return _run_following(scenario, args.out, (args.runs, names, args.seed))
     check_folder(args.out, CAMPAIGN_FILES, "--out")  # before the campaign, not after it
     spec = CampaignSpec(
-        _scenario(args.scenario), runs=args.runs,
-        controllers=tuple(n.strip() for n in args.controllers.split(",") if n.strip()),
+        scenario, runs=args.runs, controllers=names,
         seed=args.seed, chunk_size=args.chunk_size, trace=_indices(args.trace))
     result = run_campaign(spec, args.out, workers=args.workers, scheduler=args.scheduler)
     content = json.loads((args.out / "summary.json").read_text())
@@ -549,11 +552,14 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     return 0
 
 
-def _run_following(scenario: Scenario, out: Path) -> int:
-    from .ros.following_report import following_table, write_following_report
+def _run_following(scenario: Scenario, out: Path,
+                   campaign: tuple[int, tuple[str, ...], int | None] | None = None) -> int:
+    from .ros import following_report as report
 
-    content, written = write_following_report(scenario, out)
-    print(following_table(content) + "wrote:\n" + "".join(f"  {p}\n" for p in written), end="")
+    content, written = (report.write_following_report(scenario, out) if campaign is None
+                        else report.write_following_campaign(scenario, out, *campaign))
+    table = (report.following_table if campaign is None else report.campaign_table)(content)
+    print(table + "wrote:\n" + "".join(f"  {p}\n" for p in written), end="")
     return 0
 
 

@@ -27,12 +27,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ParameterError
 from ..files import check_folder, move_into
+from ..studies.campaign_spec import initial_error
 from ..studies.experiment import CONTROLLERS
 from ..studies.scenario import Scenario
 from .following import FollowResult, follow, follow_poses
 
-__all__ = ["FOLLOWING_FILES", "following_summary", "following_table", "write_following_report"]
+__all__ = ["FOLLOWING_FILES", "campaign_table", "following_summary", "following_table",
+           "write_following_campaign", "write_following_report"]
 
 FOLLOWING_FILES = ("summary.json", "fig_speed_scale.png")
 _TEMPORARY_PREFIX = ".rlmpc-"
@@ -118,3 +121,82 @@ def write_following_report(scenario: Scenario, out: Path,
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return content, written
+
+
+def write_following_campaign(scenario: Scenario, out: Path, runs: int,
+                             controllers: Sequence[str], seed: int | None = None
+                             ) -> tuple[dict[str, object], list[Path]]:
+    """``rlmpc montecarlo`` for a followed path: ``runs`` runs per grid point and controller
+    (e(0) drawn in the ``[campaign]`` box per run when it has one, with the campaign seed,
+    else the scenario's), and ``summary.json`` with, per grid point and controller, the
+    runs completed and the worst of each figure (time ratio, contour error, speed scale,
+    violations, tube exits, samples outside E) and every run's row.
+
+    Raises:
+        OutputPathError: ``out`` cannot hold summary.json (checked before any run).
+        ParameterError: runs below 1 or an unknown controller.
+    """
+    out = check_folder(Path(out), ("summary.json",), "--out")
+    if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+        raise ParameterError(f"runs must be a whole number >= 1, got {runs!r}")
+    unknown = [name for name in controllers if name not in CONTROLLERS]
+    if unknown or not controllers:
+        raise ParameterError(f"controllers must be some of {', '.join(CONTROLLERS)}, got "
+                             f"{', '.join(controllers) or 'none'}")
+    campaign_seed = scenario.campaign_seed if seed is None else seed
+    run = follow if scenario.poses is None else follow_poses
+    points = []
+    for point in scenario.grid_points():
+        at = scenario.at(point)
+        rows = {name: [run(at, controller=name, initial_error=(
+                    initial_error(at, campaign_seed, r) if at.initial_error_low is not None
+                    else at.initial_error)).as_dict() for r in range(runs)]
+                for name in controllers}
+        points.append({"point": point, "controllers": {
+            name: _worst(results) | {"runs": results} for name, results in rows.items()}})
+    content = {"campaign": {"runs": runs, "seed": campaign_seed, "points": len(points),
+                            "controllers": list(controllers)},
+               "following": following_summary(scenario, {})["following"],
+               "points": points}
+    out.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=_TEMPORARY_PREFIX, suffix=".tmp", dir=out))
+    try:
+        (staging / "summary.json").write_text(json.dumps(content, indent=2) + "\n")
+        written = [move_into(staging / "summary.json", out / "summary.json", "the report file")]
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return content, written
+
+
+def _worst(results: list[dict[str, object]]) -> dict[str, object]:
+    """The runs completed and the worst figure of each kind over ``results``."""
+    def largest(key: str, inner: str | None = None) -> float | None:
+        values = [r[key] if inner is None else r[key][inner]  # type: ignore[index]
+                  for r in results]
+        values = [v for v in values if v is not None]
+        return max(values) if values else None  # type: ignore[type-var]
+
+    return {"completed": sum(bool(r["completed"]) for r in results),
+            "time_ratio_max": largest("time_ratio"),
+            "contour_error_max": largest("contour_error", "max"),
+            "speed_scale_min": min(r["speed_scale"]["min"] for r in results),  # type: ignore[index]
+            "wheel_limit_violations": sum(r["wheel_limit_violations"] for r in results),  # type: ignore[misc]
+            "acceleration_violations": largest("acceleration_violations"),
+            "tube_exits": sum(r["tube_exits"] for r in results),  # type: ignore[misc]
+            "e_violations": sum(r["e_violations"] for r in results)}  # type: ignore[misc]
+
+
+def campaign_table(content: dict[str, object]) -> str:
+    """The terminal's table of a :func:`write_following_campaign` summary."""
+    lines = [(f"{'grid point':<36}{'controller':<12}{'done':>6}{'ratio max':>10}"
+              f"{'contour max':>12}{'sigma min':>10}{'exits':>6}{'e out':>6}{'acc':>5}")]
+    runs = content["campaign"]["runs"]  # type: ignore[index]
+    for entry in content["points"]:  # type: ignore[attr-defined]
+        where = ", ".join(f"{k} {v:g}" for k, v in entry["point"].items()) or "-"
+        for name, c in entry["controllers"].items():
+            ratio = math.nan if c["time_ratio_max"] is None else c["time_ratio_max"]
+            lines.append(f"{where:<36}{name:<12}{c['completed']:>3}/{runs:<2}{ratio:>10.3f}"
+                         f"{c['contour_error_max']:>12.4f}{c['speed_scale_min']:>10.2f}"
+                         f"{c['tube_exits']:>6}{c['e_violations']:>6}"
+                         f"{c['acceleration_violations']!s:>5}")
+    return "\n".join(lines) + "\n"
