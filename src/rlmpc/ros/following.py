@@ -23,8 +23,10 @@ holds, per run:
 
 ``python -m rlmpc.ros.following`` prints these for the MuJoCo floors where slip is serious
 (friction 0.3 with ground drag 20 and 25, friction 0.6 with drag 25) and a grippy one, on
-the circle and ``examples/figure_eight.toml`` as untimed paths: a measurement that prints,
-not a test.
+the circle and ``examples/figure_eight.toml`` as untimed paths (``--slip`` adds the
+delivered-slip trigger, ``--no-time-scaling`` follows at the nominal timing);
+``--step-times`` times the tracker's step with and without time scaling
+(:func:`step_times`). Measurements that print, not tests.
 """
 
 from __future__ import annotations
@@ -52,7 +54,8 @@ from .commands import TrackerCommand
 from .maneuvers import ManeuverTracker, flip_pose, segment_points
 from .tracker import PathPoses, PathTracker, TrackerState
 
-__all__ = ["TIME_LIMIT", "TOLERANCE", "FollowResult", "follow", "follow_poses", "scenario_path"]
+__all__ = ["TIME_LIMIT", "TOLERANCE", "FollowResult", "follow", "follow_poses", "scenario_path",
+           "step_times"]
 
 TIME_LIMIT = 4.0  # a run ends at this many times the path's nominal duration
 TOLERANCE = 1e-9  # rad/s: a wheel or a wheel step beyond its limit by more is a violation
@@ -315,6 +318,38 @@ def _paths(examples: Path) -> list[tuple[str, Scenario]]:
     return [("circle", circle), ("figure_eight", load_scenario(examples / "figure_eight.toml"))]
 
 
+def step_times(scenario: Scenario, time_scaling: bool, repeats: int = 5) -> FloatArray:
+    """Seconds per :meth:`PathTracker.control` call, one per tube-mode sample of the
+    scenario's path followed from rest on its own model (the nonlinear robot at the nominal
+    slip: nothing triggers), the fastest of ``repeats`` runs per sample; with the
+    scenario's time-scaling law or without one."""
+    model = replace(scenario, plant="nonlinear", slip_spread=0.0, plant_slip=None,
+                    slip_events=(), measurement_noise=None)
+    runs = []
+    for _ in range(repeats):
+        tracker = PathTracker(model, time_scaling="scenario" if time_scaling else None)
+        prepared = tracker.prepare(PathPoses(scenario_path(model)), np.zeros(2))
+        nominal = prepared.trajectory
+        problem = replace(tracker.problem, model=replace(tracker.problem.model,
+                                                         reference=nominal))
+        plant = NonlinearPlant(problem.model, np.tile(problem.model.robot.nominal_slip,
+                                                      (nominal.steps + 10, 1)))
+        plant.reset(np.zeros(3), rolling=False)
+        tracker.offer(prepared, plant.pose, 0.0)
+        times = []
+        for k in range(nominal.steps):
+            began = _time.perf_counter()
+            command = tracker.control(plant.pose, k * tracker.ts)
+            elapsed = _time.perf_counter() - began
+            assert command is not None
+            if command.mode == "tube":
+                times.append(elapsed)
+            plant.step(k, command.wheel_speeds)
+        runs.append(times)
+    count = min(len(times) for times in runs)
+    return np.min(np.array([times[:count] for times in runs]), axis=0)
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     """Print the measurement table (module docstring)."""
     parser = argparse.ArgumentParser(prog="python -m rlmpc.ros.following", description=(
@@ -330,7 +365,18 @@ def main(argv: Sequence[str] | None = None) -> None:
                         help="follow at the nominal timing (sigma = 1)")
     parser.add_argument("--slip", type=float, default=None,
                         help="[following] slip: a delivered slip that slows down (default: off)")
+    parser.add_argument("--step-times", action="store_true",
+                        help="time the tracker's step with and without time scaling instead")
     args = parser.parse_args(argv)
+    if args.step_times:
+        for name, scenario in _paths(args.examples):
+            with_, without = step_times(scenario, True), step_times(scenario, False)
+            count = min(with_.size, without.size)
+            print(f"{name:<13} tracker step, median of {count} tube samples: "
+                  f"{1e6 * np.median(without):.0f} us without time scaling, "
+                  f"{1e6 * np.median(with_):.0f} us with it "
+                  f"({np.median(with_) / np.median(without):.3f}x)")
+        return
     print(f"{'path':<13}{'mu':>5}{'drag':>6}{'done':>6}{'prog':>7}{'ratio':>7}"
           f"{'c_max m':>9}{'c_rms m':>9}{'s_min':>7}{'exits':>6}{'e_out':>6}{'w_lim':>6}"
           f"{'acc':>5}{'step':>7}{'s':>6}")
