@@ -235,3 +235,19 @@ def test_the_traction_examples_complete_within_5_cm(name):
     assert result.completed and result.contour_error_max <= 0.05
     assert result.wheel_limit_violations == 0 and result.acceleration_violations == 0
     assert result.e_violations == 0 and result.speed_scale_min < 1.0
+
+
+def test_from_rest_at_the_paper_s_e0_the_linear_model_never_leaves_e(circle):
+    """At rest at the paper's e(0) = (-0.1, -0.2, -0.2), d at D's vertices: the ramp mode
+    starts, the tube mode takes over from the measured error, and e never leaves E nor the
+    tube: nothing triggers."""
+    linear = dataclasses.replace(circle, plant="linear", disturbance="vertex")
+    result = follow(linear, initial_error=(-0.10, -0.20, -0.20))
+    assert result.completed and result.e_violations == 0 and result.tube_exits == 0
+    assert result.speed_scale_min == 1.0 and result.samples["ramp"] > 0
+
+
+def test_the_lag_and_slip_triggers_are_refused_on_the_linear_plant(circle):
+    for keys in ({"scaling_slip": 0.2}, {"scaling_lag": 0.1}):
+        with pytest.raises(ParameterError, match="linear plant is the error model"):
+            follow(dataclasses.replace(circle, plant="linear", **keys))

@@ -117,7 +117,9 @@ def follow(scenario: Scenario, path: ArrayLike | None = None, controller: str = 
            initial_error: ArrayLike = (0.0, 0.0, 0.0), tracker: PathTracker | None = None
            ) -> FollowResult:
     """Follow ``path`` ((n, 3) poses; default :func:`scenario_path`) as an untimed path on
-    the scenario's plant from rest (module docstring).
+    the scenario's plant from rest (module docstring). On the linear plant, the error model
+    of the path's nominal timing with d in D, the tube's certificate rules every trigger
+    out but the lag and slip bounds, which are refused there.
 
     Raises:
         ParameterError: not a scenario, a path that is not (n >= 2, 3) finite poses, or an
@@ -132,6 +134,12 @@ def follow(scenario: Scenario, path: ArrayLike | None = None, controller: str = 
         raise ParameterError(f"path must be (n >= 2, 3) poses [x, y, theta], got shape "
                              f"{poses.shape}")
     e0 = as_vector(initial_error, "initial_error", 3)
+    if scenario.plant == "linear" and (scenario.scaling_slip is not None
+                                       or scenario.scaling_lag is not None):
+        raise ParameterError(
+            "the linear plant is the error model of the path's nominal timing, and the "
+            "[following] lag and slip triggers (which its certificate does not rule out) "
+            "would re-time the path under it; leave them out, or set [run] plant")
     tracker = tracker or PathTracker(scenario, controller)
     prepared = tracker.prepare(PathPoses(poses), np.zeros(2))
     nominal = prepared.trajectory
