@@ -251,3 +251,26 @@ def test_the_lag_and_slip_triggers_are_refused_on_the_linear_plant(circle):
     for keys in ({"scaling_slip": 0.2}, {"scaling_lag": 0.1}):
         with pytest.raises(ParameterError, match="linear plant is the error model"):
             follow(dataclasses.replace(circle, plant="linear", **keys))
+
+
+@pytest.mark.parametrize("name, friction, drag, tracked", [
+    ("traction_loss.toml", 0.6, 25.0, False),  # the servos' torque limit, not slip
+    ("figure_eight_traction.toml", 0.6, 25.0, True),  # tracked at the nominal timing
+])
+def test_the_delivered_slip_bound_slows_only_where_the_floor_cannot_deliver(
+        name, friction, drag, tracked):
+    pytest.importorskip("mujoco")
+    from pathlib import Path
+
+    from rlmpc.studies.scenario import load_scenario
+
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "examples" / name)
+    floor = dataclasses.replace(scenario, floor_friction=friction, ground_drag=drag)
+    result = follow(floor, initial_error=floor.initial_error)
+    assert result.completed and result.contour_error_max <= 0.05
+    assert result.tube_exits == 0 and result.e_violations == 0
+    assert result.acceleration_violations == 0 and result.wheel_limit_violations == 0
+    if tracked:
+        assert result.time_ratio <= 1.02 and result.speed_scale_min == 1.0
+    else:
+        assert result.speed_scale_min < 1.0
