@@ -225,7 +225,9 @@ class ManeuverTracker:
 
     :meth:`control` answers each odometry (pose, time) with a :class:`TrackerCommand`;
     ``mode`` says which mode made it ("tube", "ramp", "reverse tube", "reverse ramp",
-    "turn", "stop"), ``done`` says the last segment is over, at rest.
+    "turn", "stop"), ``done`` says the last segment is over, at rest. It has no watchdog of
+    its own: odometry that stops coming is the caller's to answer (the tracker's
+    ``emergency_stop``, or its ``stale`` within a drive).
 
     Raises:
         ParameterError: poses that are not (n >= 2, 3) finite numbers, or a path that
