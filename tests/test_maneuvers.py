@@ -124,6 +124,8 @@ def test_a_path_that_reverses_needs_a_symmetric_robot(parking):
     ([[0, 0, 0]], "at least 2 poses"),
     ([[0, 0], [1, 0]], "poses must have shape"),
     ([[0, 0, 0], [1, float("nan"), 0]], "poses must be finite"),
+    ([[0, 0, 0], [1e9, 0, 0]], "within"),
+    ("poses", "numeric"),
 ])
 def test_bad_poses_are_refused(poses, words):
     with pytest.raises(ParameterError, match=words):
@@ -133,3 +135,11 @@ def test_bad_poses_are_refused(poses, words):
 def test_poses_on_the_linear_plant_are_refused(parking):
     with pytest.raises(ParameterError, match="not the linear one"):
         follow_poses(dataclasses.replace(parking, plant="linear"))
+
+
+def test_a_drive_the_tracker_cannot_follow_is_refused_before_the_robot_moves(parking):
+    from rlmpc.ros.inputs import PathRejected
+
+    zigzag = [[0, 0, 0], [1, 0, 0], [1.05, 0.9, 0], [2, 0, 0]]  # forwards, far too tight
+    with pytest.raises(PathRejected, match="path refused"):
+        ManeuverTracker(PathTracker(parking), zigzag)

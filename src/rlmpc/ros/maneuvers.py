@@ -55,6 +55,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import limits as _limits
 from .._checks import FloatArray, as_matrix, check_positive, show
 from ..errors import ParameterError
 from ..model.error_model import wrap_angle
@@ -98,9 +99,13 @@ def split_poses(poses: ArrayLike) -> list[Segment]:
         ParameterError: not (n >= 2, 3) finite poses.
     """
     array = as_matrix(poses, "poses", (-1, 3))
-    if array.shape[0] < 2:
-        raise ParameterError(f"poses must hold at least 2 poses [x, y, theta], got "
-                             f"{array.shape[0]}")
+    if not 2 <= array.shape[0] <= _limits.MAX_PATH_POINTS:
+        raise ParameterError(f"poses must hold at least 2 poses [x, y, theta] and at most "
+                             f"{_limits.MAX_PATH_POINTS:,} (rlmpc.limits.MAX_PATH_POINTS), "
+                             f"got {array.shape[0]:,}")
+    if np.max(np.abs(array)) > _limits.MAX_LENGTH:
+        raise ParameterError(f"poses must lie within +-{_limits.MAX_LENGTH:g} m and rad "
+                             f"(rlmpc.limits.MAX_LENGTH), got {show(array)}")
     segments: list[Segment] = []
     kind, points = "", []  # the drive being collected
     for a, b in itertools.pairwise(array):
@@ -230,8 +235,10 @@ class ManeuverTracker:
     ``emergency_stop``, or its ``stale`` within a drive).
 
     Raises:
-        ParameterError: poses that are not (n >= 2, 3) finite numbers, or a path that
-            reverses on a robot with asymmetric nominal slip or wheel bounds.
+        ParameterError: poses that are not (n >= 2, 3) finite numbers within MAX_LENGTH, or
+            a path that reverses on a robot with asymmetric nominal slip or wheel bounds.
+        PathRejected: a drive the tracker cannot time or track (every drive is prepared
+            at construction).
     """
 
     def __init__(self, tracker: PathTracker, poses: ArrayLike,
@@ -257,6 +264,11 @@ class ManeuverTracker:
                       if step is not None else limits.max_acceleration / robot.wheel_radius)
         self.law = law or TurnLaw(turn_rate=float(limits.max_turn_rate or 0.4),
                                   turn_acceleration=wheel_rate / per_wheel)
+        # every drive timed from rest to rest now (pure): a path one of them cannot follow is
+        # refused here, and no controller is built while the robot moves
+        self._prepared = {id(segment): tracker.prepare(PathPoses(np.column_stack(
+            [segment.points, np.zeros(len(segment.points))])), np.zeros(2))
+            for segment in self.segments if segment.kind != "turn"}
         self._index = -1
         self._turn: _Turn | None = None
         self._reverse = False
@@ -299,10 +311,8 @@ class ManeuverTracker:
             self._turn = _Turn(self.law, pose[:2].copy(), float(pose[2]), needed, time)
             return
         self._reverse = segment.kind == "reverse"
-        tracker = self.tracker
-        prepared = tracker.prepare(PathPoses(np.column_stack(
-            [segment.points, np.zeros(len(segment.points))])), np.zeros(2))
-        tracker.offer(prepared, flip_pose(pose) if self._reverse else pose, time)
+        self.tracker.offer(self._prepared[id(segment)],
+                           flip_pose(pose) if self._reverse else pose, time)
 
     def control(self, pose: ArrayLike, time: float) -> TrackerCommand:
         """The command for odometry ``pose`` [x, y, theta] at ``time`` (s): the segment's,
