@@ -143,3 +143,32 @@ def test_a_drive_the_tracker_cannot_follow_is_refused_before_the_robot_moves(par
     zigzag = [[0, 0, 0], [1, 0, 0], [1.05, 0.9, 0], [2, 0, 0]]  # forwards, far too tight
     with pytest.raises(PathRejected, match="path refused"):
         ManeuverTracker(PathTracker(parking), zigzag)
+
+
+def test_stale_odometry_in_a_turn_stops_within_the_limit_and_the_turn_starts_again(parking):
+    tracker = PathTracker(parking)
+    maneuver = ManeuverTracker(tracker, parking.poses)
+    ts, robot = tracker.ts, tracker.robot
+    pose, last = np.zeros(3), np.zeros(2)
+    for k in range(8):  # into the first turn
+        command = maneuver.control(pose, k * ts)
+        assert command.mode == "turn"
+        v, omega = robot.body_velocity(command.wheel_speeds)
+        pose, last = arc_step(pose, v, omega, ts), command.wheel_speeds
+    assert np.max(np.abs(last)) > 0.5
+    assert maneuver.stale(7 * ts + 0.1) is None  # fresh odometry: nothing to do
+    for j in range(10):  # odometry stops: the stop ramp, within Ts a_max a sample
+        command = maneuver.stale(7 * ts + (j + 3) * ts)
+        assert command is not None and command.state.value == "stale_odometry"
+        assert np.max(np.abs(command.wheel_speeds - last)) <= A_MAX * ts + 1e-9
+        last = command.wheel_speeds
+    assert not np.any(last)
+    for k in range(20, 120):  # odometry returns: the turn from the robot's heading on
+        command = maneuver.control(pose, k * ts)
+        assert np.max(np.abs(command.wheel_speeds - last)) <= A_MAX * ts + 1e-9
+        v, omega = robot.body_velocity(command.wheel_speeds)
+        pose, last = arc_step(pose, v, omega, ts), command.wheel_speeds
+        if maneuver.segment is not None and maneuver.segment.kind == "forward":
+            break
+    assert abs(pose[2] - math.pi / 2) <= 0.02  # the quarter turn done
+    assert maneuver.control(pose, 0.0) is None  # a time already answered

@@ -228,3 +228,45 @@ def test_controller_node_keeps_no_history_unless_recording(context, scenario):
         assert lean.record == [] and lean.paths == []
     finally:
         lean.destroy_node()
+
+
+def test_controller_node_follows_a_path_that_turns_on_the_spot_and_reverses(context,
+                                                                            scenario):
+    """An untimed path with a quarter turn on the spot, a drive, a cusp and a reverse drive
+    (what a planner sends for a parking manoeuvre): followed by the node itself, every
+    command within the wheel bounds and Ts a_max of the one before, in every mode."""
+    import dataclasses
+
+    from rlmpc.model.robot import arc_step
+    from rlmpc.ros.controller_node import make_controller_node
+
+    limited = dataclasses.replace(scenario, wheel_acceleration=25.0)
+    node = make_controller_node(limited, context=context, keep_record=True)
+
+    poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, math.pi / 2], [0.0, 1.5, math.pi / 2],
+                      [0.0, 3.0, math.pi / 2], [0.0, 2.0, math.pi / 2]])
+    node.on_path(path_message(poses, None, 0.0, "odom"))
+    _prepared(node)
+    tracker, ts = node.tracker, node.tracker.ts
+    pose, start = np.zeros(3), node.now()
+    clock = [start]
+    node.now = lambda: clock[0]  # the node's clock follows the simulated odometry
+    for k in range(400):
+        clock[0] = start + k * ts
+        node.on_odometry(odometry_message(pose, 0.0, 0.0, clock[0], "odom", "base_link"))
+        row = node.record[-1]
+        if row.get("event"):
+            continue
+        v, omega = tracker.robot.body_velocity(row["wheel_speeds"])
+        pose = arc_step(pose, v, omega, ts)
+        if node._maneuver is None and k > 10:
+            break
+    commands = [row for row in node.record if not row.get("event")]
+    modes = {row["mode"] for row in commands}
+    assert {"turn", "tube", "reverse tube"} <= modes, modes
+    wheels = np.array([[0.0, 0.0]] + [row["wheel_speeds"] for row in commands])
+    step = np.max(np.abs(np.diff(wheels, axis=0)))
+    assert step <= 25.0 * ts + 1e-9
+    assert np.max(np.abs(wheels)) <= 20.0
+    assert node._maneuver is None and np.hypot(pose[0], pose[1] - 2.0) < 0.05
+    node.destroy_node()

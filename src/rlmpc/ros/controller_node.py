@@ -14,7 +14,12 @@ or "ramp", :mod:`rlmpc.ros.rest`); null while no path is tracked.
 The control step runs in the odometry callback, once per sample of the scenario's Ts
 (:meth:`PathTracker.control`): odometry-in to command-out is one controller step. A
 received path is prepared on a worker thread (its QP windows and tube take tens of
-milliseconds) while the robot keeps following the previous one; the newest path wins. A
+milliseconds) while the robot keeps following the previous one; the newest path wins. An
+untimed path that turns on the spot or reverses (:func:`~rlmpc.ros.maneuvers.needs_maneuver`)
+is followed segment by segment by a :class:`~rlmpc.ros.maneuvers.ManeuverTracker` (every
+drive prepared on the worker thread), in modes "turn", "tube", "ramp", "reverse tube",
+"reverse ramp" and "stop"; a new path during it takes over from the tracker's own last
+command, which a turn does not set (at rest between segments the two agree). A
 watchdog timer (``watchdog_period``, default Ts, on the node's clock, so it follows
 ``/clock`` with ``use_sim_time``) sends the stop ramp's commands when odometry is older
 than two samples (to rest within ``Ts a_max`` a sample, :mod:`rlmpc.ros.rest`). Odometry or a path in a frame other than ``frame_id`` is refused with a status.
@@ -50,6 +55,7 @@ import numpy as np
 from ..errors import ParameterError, RlmpcError
 from ..limits import MAX_FUTURE_STAMP, MAX_PATH_POINTS, MAX_TIME
 from ..studies.scenario import Scenario
+from .maneuvers import ManeuverTracker, needs_maneuver
 from .messages import odometry_pose, path_poses, ros
 from .runtime import declare_parameters, spin_until_shutdown
 from .tracker import (
@@ -105,7 +111,8 @@ def _node_class(r: Any) -> type:
             self.paths: list[dict[str, Any]] = []  # every path received, as received
             self.events: list[str] = []
             self._lock = threading.Lock()
-            self._ready: PreparedPath | None = None  # built, not yet offered
+            self._ready: PreparedPath | ManeuverTracker | None = None  # not yet offered
+            self._maneuver: ManeuverTracker | None = None  # the poses followed, if any
             self._building = 0  # the newest path's number
             self._pose: np.ndarray | None = None
             self._time: float | None = None
@@ -152,13 +159,15 @@ def _node_class(r: Any) -> type:
                 return
             self._pose, self._time = pose, stamp
             self._offer_ready(pose, stamp)
+            follower = self._maneuver or self.tracker
             if now - stamp > STALE_SAMPLES * self.tracker.ts:  # late: do not act on it
-                command = self.tracker.stale(now, stamp)
+                command = follower.stale(now, stamp)
                 if command is not None:
                     self.publish(command, arrived, stamp)
                 return
             try:
-                command = self.tracker.control(pose, stamp, now)
+                command = (self.tracker.control(pose, stamp, now) if self._maneuver is None
+                           else self._maneuver.control(pose, stamp))
             except StampRefused as error:
                 self.say(str(error), TrackerState.BAD_STAMP, stamp)
                 return
@@ -167,6 +176,8 @@ def _node_class(r: Any) -> type:
                 return
             if command is not None:
                 self.publish(command, arrived, stamp)
+            if self._maneuver is not None and self._maneuver.done:
+                self._maneuver = None  # at rest after the last segment
 
         def on_path(self, message: Any) -> None:
             if self.frame and message.header.frame_id not in ("", self.frame):
@@ -193,10 +204,14 @@ def _node_class(r: Any) -> type:
                              daemon=True, name=f"rlmpc-path-{number}").start()
 
         def _prepare(self, path: Any, wheels: np.ndarray, number: int) -> None:
-            """On a worker thread: build the path's controller, keep it if still newest."""
+            """On a worker thread: build the path's controller (every drive's, for an
+            untimed path that turns on the spot or reverses), keep it if still newest."""
             try:
-                prepared = self.tracker.prepare(path, wheels)
-            except PathRejected as error:
+                prepared: PreparedPath | ManeuverTracker = (
+                    ManeuverTracker(self.tracker, path.poses)
+                    if path.times is None and needs_maneuver(path.poses)
+                    else self.tracker.prepare(path, wheels))
+            except (PathRejected, ParameterError) as error:
                 with self._lock:
                     self.events.append(str(error))
                 return
@@ -210,14 +225,19 @@ def _node_class(r: Any) -> type:
                 events, self.events = self.events, []
             for line in events:
                 self.say(line)
-            if prepared is not None:
+            if isinstance(prepared, ManeuverTracker):  # followed from the next odometry on
+                self._maneuver = prepared
+                self.say(f"path with turns on the spot or reversing adopted: "
+                         f"{len(prepared.segments)} segments")
+            elif prepared is not None:
+                self._maneuver = None
                 self.say(self.tracker.offer(prepared, pose, stamp))
 
         def on_watchdog(self) -> None:
             now = self.now()
             # a path prepared since the last odometry is adopted at the next one
             self._offer_ready(None, now)
-            command = self.tracker.stale(now)
+            command = (self._maneuver or self.tracker).stale(now)
             if command is not None:
                 self.publish(command, None, now)
 

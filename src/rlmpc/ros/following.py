@@ -216,6 +216,7 @@ def follow_poses(scenario: Scenario, poses: ArrayLike | None = None,
         pose, reference = plant.pose, tracker.trajectory
         flipped = maneuver.reversed
         command = maneuver.control(pose, k * ts)
+        assert command is not None  # each sample is new: every odometry is answered
         tally.count(command, flip_pose(pose) if flipped else pose, reference)
         plant.step(k, command.wheel_speeds)
         if maneuver.done and not np.any(command.wheel_speeds):

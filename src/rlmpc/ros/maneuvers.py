@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -62,8 +62,8 @@ from ..model.error_model import wrap_angle
 from ..model.paths import waypoint_geometry
 from .commands import TrackerCommand, TrackerState
 from .inputs import PathPoses
-from .rest import guarded
-from .tracker import PathTracker
+from .rest import guarded, stop_command, stop_rate
+from .tracker import STALE_SAMPLES, PathTracker
 
 __all__ = [
     "HEADING_TOLERANCE",
@@ -270,6 +270,8 @@ class ManeuverTracker:
             [segment.points, np.zeros(len(segment.points))])), np.zeros(2))
             for segment in self.segments if segment.kind != "turn"}
         self._index = -1
+        self._served: float | None = None  # the newest odometry time answered
+        self._restart = False  # the turn starts again at the next odometry
         self._turn: _Turn | None = None
         self._reverse = False
         self._last = np.zeros(2)
@@ -314,13 +316,24 @@ class ManeuverTracker:
         self.tracker.offer(self._prepared[id(segment)],
                            flip_pose(pose) if self._reverse else pose, time)
 
-    def control(self, pose: ArrayLike, time: float) -> TrackerCommand:
+    def control(self, pose: ArrayLike, time: float) -> TrackerCommand | None:
         """The command for odometry ``pose`` [x, y, theta] at ``time`` (s): the segment's,
-        or, where a segment is over (at rest), zero for this sample while the next begins."""
+        or, where a segment is over (at rest), zero for this sample while the next begins;
+        None for a time already answered (a repeated or older message), or a sample the
+        tracker has answered already."""
         q = self.tracker.check_pose(pose)
+        if self._served is not None and time <= self._served:
+            return None
+        self._served = time
         if self._index < 0:
             self._begin(q, time)
-        command = None if self.done else self._segment_command(q, time)
+        elif self._restart and self._turn is not None:  # after stale odometry: from here
+            segment = self.segments[self._index]
+            self._turn = _Turn(self.law, self._turn.point, float(q[2]), segment.heading, time)
+        self._restart = False
+        over, command = (True, None) if self.done else self._segment_command(q, time)
+        if not over and command is None:
+            return None
         if command is None:
             if not self.done:
                 self._begin(q, time)  # the segment is over, at rest: the next from here
@@ -328,28 +341,53 @@ class ManeuverTracker:
             command = TrackerCommand(np.zeros(2), 0.0, 0.0, state, mode="stop")
         return self._guard(command)
 
-    def _segment_command(self, q: FloatArray, time: float) -> TrackerCommand | None:
-        """The segment's command, or None when it is over (at rest)."""
+    def stale(self, now: float, odometry_time: float | None = None) -> TrackerCommand | None:
+        """The watchdog at ``now`` (s), as :meth:`PathTracker.stale
+        <rlmpc.ros.tracker.PathTracker.stale>`: within a drive the tracker's (flipped back
+        on a reverse one); within a turn, with the newest odometry (or ``odometry_time``)
+        more than STALE_SAMPLES samples old, the stop ramp from the command sent last, and
+        the turn starts again from the robot's heading when odometry returns. None when
+        the odometry is fresh."""
+        if self._served is not None and odometry_time is not None:
+            self._served = max(self._served, float(odometry_time))
+        if self._turn is None or self.done:
+            command = self.tracker.stale(now, odometry_time)
+            if command is None:
+                return None
+            if self._reverse:
+                command = replace(command, wheel_speeds=flip_command(command.wheel_speeds))
+            return self._guard(command)
+        newest = self._served
+        if newest is not None and now - newest <= STALE_SAMPLES * self.tracker.ts:
+            return None
+        self._restart = True
+        tracker = self.tracker
+        rate = stop_rate(tracker.limits, tracker.problem.wheel_step_limit, tracker.ts)
+        w = stop_command(self._last, rate, tracker.ts, tracker.ts)
+        return self._guard(TrackerCommand(w, 0.0, 0.0, TrackerState.STALE_ODOMETRY,
+                                          message="odometry is stale: stopping the turn",
+                                          mode="stop"))
+
+    def _segment_command(self, q: FloatArray, time: float
+                         ) -> tuple[bool, TrackerCommand | None]:
+        """(the segment is over at rest, its command; None: no command for this time)."""
         tracker, turn = self.tracker, self._turn
         if turn is not None:
             v, omega, done = turn.command(q, time)
             if done and np.max(np.abs(self._last)) <= 1e-12:
-                return None
+                return True, None
             w = np.zeros(2) if done else tracker.robot.wheel_speeds(v, omega)
-            return TrackerCommand(w, 0.0, 0.0, TrackerState.TRACKING, mode="turn")
+            return False, TrackerCommand(w, 0.0, 0.0, TrackerState.TRACKING, mode="turn")
         command = tracker.control(flip_pose(q) if self._reverse else q, time)
         if command is None:
-            return None
+            return False, None
         if command.state is TrackerState.PATH_COMPLETE and not np.any(command.wheel_speeds):
-            return None  # at rest after the segment's path
+            return True, None  # at rest after the segment's path
         if not self._reverse:
-            return command
-        w = flip_command(command.wheel_speeds)
+            return False, command
         mode = None if command.mode is None else f"reverse {command.mode}"
-        return TrackerCommand(w, -command.speed, command.turn_rate, command.state,
-                              command.sample, command.step, command.deviation, command.tube,
-                              command.slip_estimate, command.dropped, command.message, mode,
-                              command.report)
+        return False, replace(command, wheel_speeds=flip_command(command.wheel_speeds),
+                              speed=-command.speed, mode=mode)
 
     def _guard(self, command: TrackerCommand) -> TrackerCommand:
         """Every command within the wheel bounds and Ts a_max of the one sent before."""
@@ -358,7 +396,14 @@ class ManeuverTracker:
                        problem.wheel_step_limit)
         self._last = w
         r, h = self.tracker.robot.wheel_radius, self.tracker.robot.track_width
-        return TrackerCommand(w, 0.5 * r * float(w[0] + w[1]), r * float(w[1] - w[0]) / h,
-                              command.state, command.sample, command.step, command.deviation,
-                              command.tube, command.slip_estimate, command.dropped,
-                              command.message, command.mode, command.report)
+        return replace(command, wheel_speeds=w, speed=0.5 * r * float(w[0] + w[1]),
+                       turn_rate=r * float(w[1] - w[0]) / h)
+
+
+def needs_maneuver(poses: ArrayLike) -> bool:
+    """Whether ``poses`` turn on the spot or reverse before their end (so a tracker alone,
+    which times paths forwards, cannot follow them): :func:`split_poses` gives a reverse
+    drive or a turn before the last segment."""
+    segments = split_poses(poses)
+    return any(s.kind == "reverse" for s in segments) or any(
+        s.kind == "turn" for s in segments[:-1])
