@@ -41,8 +41,8 @@ width, and on X, with centre x_c,
 .. math:: \\rho(X) \\subseteq \\rho(x_c) + J_\\rho(X) (X - x_c),
 
 where ``J_rho(X)`` is the natural interval extension of rho's Jacobian (written out in
-:func:`_jacobian`) and every operation is outward rounded (:mod:`rlmpc.sets.interval`). The
-union over sub-boxes encloses rho on the whole box; its overestimate shrinks linearly with
+:func:`exact_error_jacobian`) and every operation is outward rounded
+(:mod:`rlmpc.sets.interval`). The union over sub-boxes encloses rho on the whole box; its overestimate shrinks linearly with
 the sub-box width (the mean-value form is second-order accurate, J's width being
 proportional to X's). The bound is rigorous for real arithmetic on the declared sets; the
 simulation's own rounding (about 1e-15 m) is not part of it.
@@ -71,7 +71,8 @@ from .interval import Interval, cos, cosc, cosc_derivative, sin, sinc, sinc_deri
 from .zonotope import Zonotope
 
 __all__ = ["EnvelopeCells", "RemainderBound", "RemainderRegion", "envelope_cells",
-           "envelope_remainder_bound", "remainder_bound"]
+           "envelope_remainder_bound", "exact_error_jacobian", "exact_error_map",
+           "remainder_bound"]
 
 DEFAULT_SUBDIVISIONS = (1, 1, 1, 1, 1, 12, 12, 12, 1, 1)  # pieces of [e_bar, u_bar, y, Delta i]
 
@@ -149,8 +150,8 @@ class RemainderBound:
         return self.slip_set + self.set
 
 
-def _exact_map(e: list[Interval], v: Interval, phi: Interval, chord_r: Interval,
-               half_turn_r: Interval, turn_r: Interval) -> list[Interval]:
+def exact_error_map(e: list[Interval], v: Interval, phi: Interval, chord_r: Interval,
+                    half_turn_r: Interval, turn_r: Interval) -> list[Interval]:
     """F(e, v, phi) of the module docstring."""
     ex, ey, eth = e
     c, s = cos(phi), sin(phi)
@@ -161,10 +162,11 @@ def _exact_map(e: list[Interval], v: Interval, phi: Interval, chord_r: Interval,
             eth + turn_r - phi]
 
 
-def _jacobian(e: list[Interval], v: Interval, phi: Interval, chord_r: Interval,
-              half_turn_r: Interval) -> tuple[list[list[Interval]], list[Interval], list[Interval]]:
-    """(dF/de (3 x 3), dF/d(v Ts) (3), dF/dphi (3)) over the box, F as in :func:`_exact_map`
-    with ``v`` standing for v Ts."""
+def exact_error_jacobian(e: list[Interval], v: Interval, phi: Interval, chord_r: Interval,
+                         half_turn_r: Interval
+                         ) -> tuple[list[list[Interval]], list[Interval], list[Interval]]:
+    """(dF/de (3 x 3), dF/d(v Ts) (3), dF/dphi (3)) over the box, F as in
+    :func:`exact_error_map` with ``v`` standing for v Ts."""
     ex, ey, eth = e
     c, s = cos(phi), sin(phi)
     alpha = eth + half_turn_r - phi
@@ -330,11 +332,11 @@ def remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope, region: Rem
 
     # rho(x_c)
     v_c, phi_c = speeds(centres)
-    f_c = _exact_map(centres[:3], v_c, phi_c, chord_r, half_turn_r, turn_r)
+    f_c = exact_error_map(centres[:3], v_c, phi_c, chord_r, half_turn_r, turn_r)
     rho_c = [f_c[i] - linear(centres, i) for i in range(3)]
     # J_rho(X) (X - x_c)
     v_x, phi_x = speeds(boxes)
-    d_e, d_v, d_phi = _jacobian(boxes[:3], v_x, phi_x, chord_r, half_turn_r)
+    d_e, d_v, d_phi = exact_error_jacobian(boxes[:3], v_x, phi_x, chord_r, half_turn_r)
     offsets = [box - centre for box, centre in zip(boxes, centres, strict=True)]
     # d(v Ts)/du_eff_j = M_1j Ts, dphi/du_eff_j = M_2j Ts
     dv_du = [m11 * ts, m12 * ts]
@@ -523,11 +525,11 @@ def envelope_remainder_bound(model: ErrorModel, gain: ArrayLike, z: Zonotope,
 
     a_c, b_c = cells.a_c[cell], cells.b_c[cell]
     # G(x_c, p_c)
-    f_c = _exact_map(*evaluate(centres, v_c, w_c))
+    f_c = exact_error_map(*evaluate(centres, v_c, w_c))
     g_c = [f_c[i] - linear(centres, i, a_c, b_c) for i in range(3)]
     # Jacobians over the whole sub-box (x and p)
     e_x, v_ts, phi, chord_r, half_turn_r, _ = evaluate(boxes, v_box, w_box)
-    d_e, d_v, d_phi = _jacobian(e_x, v_ts, phi, chord_r, half_turn_r)
+    d_e, d_v, d_phi = exact_error_jacobian(e_x, v_ts, phi, chord_r, half_turn_r)
     alpha = e_x[2] + half_turn_r - phi
     ca, sa = cos(alpha), sin(alpha)
     # dF/dv_r = Ts dF/d(v Ts) + Ts S(phi_r / 2) dF/dc_r
