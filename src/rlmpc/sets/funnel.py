@@ -258,6 +258,28 @@ def _pieces(low: FloatArray, high: FloatArray, counts: tuple[int, ...]
     return parts, np.array([part.mid for part in parts])
 
 
+EXCLUSION_GENERATORS = 24  # order of the outer zonotope that decides which pieces meet Z
+
+
+def _meets(z: Zonotope, parts: list[Interval]) -> FloatArray:
+    """Which pieces (boxes of y) may meet Z: False only where a facet of an outer zonotope
+    Z' of Z (:func:`reduce_order`) separates the piece, with a slack of 1e-12 of the terms'
+    magnitude on each side (the facet's offset is rounded up, the piece's minimum down), so
+    a piece left out holds no point of Z."""
+    if z.order < 3 or z.affine_rank() < 3:
+        return np.ones(parts[0].lo.shape, dtype=bool)
+    outer = reduce_order(z, EXCLUSION_GENERATORS)
+    normals, offsets = outer.facets()
+    scale = np.abs(normals) @ np.abs(outer.center) + np.abs(normals @ outer.generators).sum(1)
+    ceiling = offsets + 1e-12 * scale
+    mid = np.array([part.mid for part in parts])
+    rad = np.array([0.5 * (part.hi - part.lo) for part in parts])
+    lowest = normals @ mid - np.abs(normals) @ rad
+    size = np.abs(normals) @ (np.abs(mid) + rad)
+    separated = lowest - 1e-12 * size[...] > ceiling[:, None]
+    return ~np.any(separated, axis=0)
+
+
 def step_enclosure(loop: ClosedLoop, step: SampleStep, z: Zonotope,
                    linear: FloatArray | None = None,
                    subdivisions: tuple[int, ...] = DEFAULT_SUBDIVISIONS) -> Zonotope:
@@ -274,7 +296,8 @@ def step_enclosure(loop: ClosedLoop, step: SampleStep, z: Zonotope,
     S - x_c the zonotope of generators [[Gamma, 0], [0, diag(delta)]]. The result's
     generators are ``[J_m Gamma, J_m[:, 3:] diag(delta), diag(box)]`` in that order. The
     pieces' remainder (J(P) - J_m)(P - p) is second order in the piece width, so the box
-    tends to the exact range of Q as the subdivision is refined."""
+    tends to the exact range of Q as the subdivision is refined. Pieces that do not meet Z
+    (:func:`_meets`) are left out: no point of Z x Delta lies in them."""
     centre, radius = _box_of(z)
     delta = loop.slip_spread
     low = np.concatenate([np.nextafter(centre - radius, -np.inf), -delta])
@@ -285,6 +308,9 @@ def step_enclosure(loop: ClosedLoop, step: SampleStep, z: Zonotope,
     spans = np.concatenate([radius, delta])  # a variable of zero span is one piece
     counts = tuple(n if spans[j] > 0.0 else 1 for j, n in enumerate(subdivisions))
     parts, centres = _pieces(low, high, counts)
+    meets = _meets(z, parts[:3])
+    parts = [Interval(part.lo[meets], part.hi[meets]) for part in parts]
+    centres = centres[:, meets]
     points = [Interval.point(centres[j]) for j in range(5)]
     g_p = deviation_map(loop, step, points[:3], points[3:])
     j_p = deviation_jacobian(loop, step, parts[:3], parts[3:])
@@ -380,7 +406,8 @@ class Funnel:
 
 
 def propagate(loop: ClosedLoop, steps: Sequence[SampleStep], z0: Zonotope,
-              max_generators: int = MAX_GENERATORS, stop_on_failure: bool = True) -> Funnel:
+              max_generators: int = MAX_GENERATORS, stop_on_failure: bool = True,
+              subdivisions: tuple[int, ...] = DEFAULT_SUBDIVISIONS) -> Funnel:
     """Z_{k+1} = reduce(step_enclosure(Z_k)) along ``steps`` from Z_0 = ``z0``, with the
     margins of each sample (stops at the first sample that fails them when asked)."""
     sets, found = [z0], []
@@ -393,7 +420,7 @@ def propagate(loop: ClosedLoop, steps: Sequence[SampleStep], z0: Zonotope,
             failure = k if failure is None else failure
             if stop_on_failure:
                 break
-        z = reduce_order(step_enclosure(loop, step, z), max_generators)
+        z = reduce_order(step_enclosure(loop, step, z, None, subdivisions), max_generators)
         sets.append(z)
     return Funnel(tuple(sets), tuple(found), failure)
 
