@@ -3,13 +3,13 @@ interval they hold for (:mod:`rlmpc.sets.funnel` for the sets and what they prov
 
 The controller certified is the tube controller whose nominal is the exact error dynamics
 under the nominal slip, ``e_bar(k+1) = F(e_bar(k), u_bar(k))`` (the exact arc), with the
-nominal law u_bar = K_nom e_bar (K_nom the LQR of (Q, 4 R), NOMINAL_INPUT_WEIGHT) saturated so that the tube's commands w_ff + u_bar + K Z_k stay
-inside the wheel limits, and whose ancillary law is w = w_ff + u_bar + K (e - e_bar)
-(Mayne, Kerrigan, van Wyk and Falugi 2011: the nominal follows the nonlinear model, the
-ancillary gain is linearised about it). Where the saturation is inactive the command is
-``w_ff + K e``; once the nominal is handed over to the invariant tube at 0 it is that for
-ever. The controller is feasible at every step: there is nothing to solve, the nominal is
-computed once from e(0).
+nominal law u_bar = K_nom e_bar (K_nom the LQR of (Q, 4 R): NOMINAL_INPUT_WEIGHT) saturated
+so that the tube's commands w_ff + u_bar + K Z_k stay inside the wheel limits, and whose
+ancillary law is w = w_ff + u_bar + K (e - e_bar) with the paper's K (Mayne, Kerrigan, van
+Wyk and Falugi 2011: the nominal follows the nonlinear model, the ancillary gain is
+linearised about it). Once the nominal is handed over to the invariant tube at 0 the
+command is w_ff + K e for ever. The controller is feasible at every step: there is nothing
+to solve, the nominal is computed once from e(0).
 
 On a circle from one start e(0) (:func:`certify_circle`): e_bar(0) = e(0), Z_0 = {0}; the
 funnel Z_k of :func:`rlmpc.sets.funnel.propagate` follows the nominal until
@@ -54,9 +54,10 @@ from ..sets.funnel import (
 )
 from ..sets.zonotope import Zonotope
 
-__all__ = ["CircleCertificate", "PeriodicCertificate", "SlipFrontier", "certify_circle",
+__all__ = ["PAPER_START", "CircleCertificate", "PeriodicCertificate", "SlipFrontier", "certify_circle",
            "certify_periodic", "largest_slip", "paper_gain"]
 
+PAPER_START = (-0.10, -0.20, -0.20)  # e(0) of the paper's circle experiment, m, m, rad
 INVARIANT_SUBDIVISIONS = (10, 10, 10, 3, 3)  # pieces of (y, Delta i) for Z_inf
 FUNNEL_SUBDIVISIONS = (8, 8, 8, 2, 2)  # pieces of (y, Delta i) for each Z_k of a funnel
 FUNNEL_GENERATORS = 80  # generators of each Z_k after order reduction

@@ -1,0 +1,170 @@
+"""Adversarial slip against a slip certificate (:mod:`rlmpc.studies.slip_certificate`).
+
+The robot is stepped exactly (:meth:`rlmpc.model.robot.DifferentialDriveRobot.step`) under
+the certified controller, and at every sample the slip of each wheel is chosen in
+``[ibar - delta, ibar + delta]`` by an adversary (those of :mod:`rlmpc.studies.certified`,
+and a random search):
+
+- ``"bang_bang"``: each wheel at one end of its interval, drawn at random per sample;
+- ``"greedy"``: of the four corner slips, the one that maximises the gauge of the next
+  error in the next tube set (the robot stepped for each, exactly); one sample in ten a
+  random corner instead, so that the runs from one start differ;
+- ``"random_search"``: of 16 slips drawn uniformly in the box, the one that maximises that
+  gauge.
+
+A run counts tube exits (e(k) outside e_bar(k) + Z_k, gauge above 1 + 1e-9), violations (e
+outside E, a wheel command beyond the limits; nothing is clipped) and the largest gauge.
+Measure with::
+
+    python -m rlmpc.studies.slip_attack
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..model.error_model import pose_from_error, tracking_error
+from ..model.problem import TrackingProblem
+from .slip_certificate import CircleCertificate, PeriodicCertificate
+
+__all__ = ["ADVERSARIES", "AttackCounts", "attack"]
+
+ADVERSARIES = ("bang_bang", "greedy", "random_search")
+SEARCH_SAMPLES = 16  # slips tried per sample by the random search
+GREEDY_EXPLORATION = 0.1  # share of samples the greedy adversary plays a random corner
+
+
+@dataclass
+class AttackCounts:
+    runs: int = 0
+    steps: int = 0
+    exits: int = 0
+    violations: int = 0
+    max_gauge: float = 0.0
+    seconds: float = 0.0
+
+
+def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCertificate,
+           adversary: str, runs: int, steps: int, seed: int = 0) -> AttackCounts:
+    """``runs`` runs of ``steps`` samples (module docstring). On a circle every run starts at
+    the certificate's e(0); along a periodic trajectory at sample 0 from e(0) drawn in the
+    start box (its 8 vertices first, then uniformly)."""
+    if adversary not in ADVERSARIES:
+        raise ParameterError(f"adversary must be one of {', '.join(ADVERSARIES)}, got "
+                             f"{adversary!r}")
+    tic = time.perf_counter()
+    model, robot = problem.model, problem.model.robot
+    rng = np.random.default_rng(seed)
+    delta = certificate.slip_spread
+    nominal_slip = robot.nominal_slip
+    corners = [nominal_slip + delta * np.array(s) for s in itertools.product((-1.0, 1.0),
+                                                                             repeat=2)]
+    limit = problem.wheel_speed_bounds[1]
+    counts = AttackCounts()
+    if isinstance(certificate, PeriodicCertificate):
+        half = certificate.start_halfwidths
+        vertices = [half * np.array(s) for s in itertools.product((-1.0, 1.0), repeat=3)]
+        if steps > len(certificate.funnel.sets) - 1:
+            raise ParameterError(f"steps must be at most the period "
+                                 f"({len(certificate.funnel.sets) - 1}), got {steps}")
+    facets: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def gauge(k: int, e: np.ndarray) -> float:
+        centre, z = certificate.tube(k)
+        if z.order == 0:  # Z_0 = {0}: e(0) = e_bar(0)
+            return 0.0 if np.array_equal(e, centre + z.center) else np.inf
+        key = id(z)
+        if key not in facets:
+            facets[key] = z.facets()
+        normals, offsets = facets[key]
+        return float(np.max((normals @ (e - centre - z.center))
+                            / (offsets - normals @ z.center)))
+
+    for run in range(runs):
+        if isinstance(certificate, CircleCertificate):
+            e = certificate.initial_error.copy()
+        else:
+            e = vertices[run] if run < len(vertices) else rng.uniform(-half, half)
+        pose = pose_from_error(model.reference.pose(0.0), e)
+        for k in range(steps):
+            g = gauge(k, e)
+            counts.max_gauge = max(counts.max_gauge, g)
+            counts.exits += g > 1.0 + 1e-9
+            counts.violations += bool(np.any(np.abs(e) > problem.error_limit))
+            if isinstance(certificate, CircleCertificate):
+                u = certificate.command(k, e)
+                wheels = model.feedforward + u
+            else:
+                u = certificate.gain @ e
+                wheels = model.feedforward_along(k, 1)[0] + u
+            counts.violations += bool(np.any(np.abs(wheels) > limit))
+            reference_next = model.reference.pose((k + 1) * model.ts)
+
+            def next_error(slip: np.ndarray) -> np.ndarray:
+                return tracking_error(robot.step(pose, wheels, model.ts, slip), reference_next)
+
+            if adversary == "bang_bang" or (adversary == "greedy"
+                                            and rng.random() < GREEDY_EXPLORATION):
+                slip = corners[int(rng.integers(4))]
+            else:
+                options = corners if adversary == "greedy" else [
+                    nominal_slip + rng.uniform(-delta, delta, 2) for _ in range(SEARCH_SAMPLES)]
+                slip = max(options, key=lambda s: gauge(k + 1, next_error(s)))
+            pose = robot.step(pose, wheels, model.ts, slip)
+            e = tracking_error(pose, reference_next)
+            counts.steps += 1
+        counts.runs += 1
+    counts.seconds = time.perf_counter() - tic
+    return counts
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Certify the paper's circle from its start and examples/figure_eight.toml from its
+    start box at the given slip spreads, then attack each certificate; prints the counts."""
+    import argparse
+    from importlib import resources
+
+    from ..model.problem import paper_problem
+    from . import build
+    from .scenario import load_scenario
+    from .slip_certificate import PAPER_START, certify_circle, certify_periodic
+
+    parser = argparse.ArgumentParser(prog="python -m rlmpc.studies.slip_attack")
+    parser.add_argument("--runs", type=int, default=1000)
+    parser.add_argument("--circle-slip", type=float, default=0.02)
+    parser.add_argument("--eight-slip", type=float, default=0.01)
+    parser.add_argument("--eight-start", type=float, nargs=3, default=(0.02, 0.02, 0.05))
+    parser.add_argument("--eight-runs", type=int, default=None)
+    parser.add_argument("--only", choices=("circle", "eight"), default=None)
+    args = parser.parse_args(argv)
+    if args.only != "eight":
+        problem = paper_problem("zoh")
+        certificate = certify_circle(problem, args.circle_slip, PAPER_START)
+        print(f"circle: certified slip +-{args.circle_slip:g} from {list(PAPER_START)} in "
+              f"{certificate.seconds:.1f} s (handoff at sample {certificate.handoff})",
+              flush=True)
+        for adversary in ADVERSARIES:
+            print(f"  {adversary}: {attack(problem, certificate, adversary, args.runs, 160)}",
+                  flush=True)
+    if args.only != "circle":
+        with resources.as_file(resources.files("rlmpc") / "scenarios"
+                               / "figure_eight.toml") as path:
+            problem = build.problem(load_scenario(path))
+        certificate = certify_periodic(problem, args.eight_slip, args.eight_start)
+        period = len(certificate.funnel.sets) - 1
+        print(f"eight: certified slip +-{args.eight_slip:g} from +-{list(args.eight_start)} in "
+              f"{certificate.seconds:.1f} s (period {period} samples)", flush=True)
+        runs = args.runs if args.eight_runs is None else args.eight_runs
+        for adversary in ADVERSARIES:
+            print(f"  {adversary}: {attack(problem, certificate, adversary, runs, period)}",
+                  flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
