@@ -71,7 +71,8 @@ from .remainder import exact_error_jacobian, exact_error_map
 from .zonotope import Zonotope
 
 __all__ = ["ClosedLoop", "Funnel", "InvariantTube", "SampleStep", "StepMargins",
-           "contained_in", "invariant_tube", "propagate", "reduce_order", "step_enclosure"]
+           "contained_in", "deviation_jacobian", "deviation_map", "invariant_tube",
+           "jacobian_at", "margins", "propagate", "reduce_order", "step_enclosure"]
 
 # Relative pad on floating-point sums and products of non-negative terms: gamma_n = n u /
 # (1 - n u) with u = 2^-53 is below 1e-13 for n <= 400 terms (Higham 2002, Lemma 3.1).

@@ -32,7 +32,7 @@ from ..model.error_model import pose_from_error, tracking_error
 from ..model.problem import TrackingProblem
 from .slip_certificate import CircleCertificate, PeriodicCertificate
 
-__all__ = ["ADVERSARIES", "AttackCounts", "attack"]
+__all__ = ["ADVERSARIES", "AttackCounts", "attack", "convergence", "settling_time"]
 
 ADVERSARIES = ("bang_bang", "greedy", "random_search")
 SEARCH_SAMPLES = 16  # slips tried per sample by the random search
@@ -72,18 +72,11 @@ def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCe
         if steps > len(certificate.funnel.sets) - 1:
             raise ParameterError(f"steps must be at most the period "
                                  f"({len(certificate.funnel.sets) - 1}), got {steps}")
-    facets: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
     def gauge(k: int, e: np.ndarray) -> float:
         centre, z = certificate.tube(k)
         if z.order == 0:  # Z_0 = {0}: e(0) = e_bar(0)
             return 0.0 if np.array_equal(e, centre + z.center) else np.inf
-        key = id(z)
-        if key not in facets:
-            facets[key] = z.facets()
-        normals, offsets = facets[key]
-        return float(np.max((normals @ (e - centre - z.center))
-                            / (offsets - normals @ z.center)))
+        return float(z.gauge(e - centre))
 
     for run in range(runs):
         if isinstance(certificate, CircleCertificate):
@@ -123,6 +116,70 @@ def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCe
     return counts
 
 
+SETTLED = np.array([0.02, 0.02, 0.05])  # m, m, rad: |e| within this counts as converged
+SETTLED_UNDER_SLIP = np.array([0.05, 0.05, 0.15])  # the same under the interval's slip (one
+# sample of slip +-0.02 turns the heading by up to 0.037 rad)
+
+
+def settling_time(errors: np.ndarray, ts: float, box: np.ndarray = SETTLED) -> float:
+    """The first time after which every error stays within ``box`` (inf if never)."""
+    outside = np.any(np.abs(errors) > box, axis=1)
+    if outside[-1]:
+        return float("inf")
+    last = np.flatnonzero(outside)
+    return float((last[-1] + 1) * ts) if last.size else 0.0
+
+
+def convergence(certificate: CircleCertificate, steps: int = 160, seeds: int = 20
+                ) -> dict[str, dict[str, float]]:
+    """Settling time (SETTLED under the nominal slip, SETTLED_UNDER_SLIP under bang-bang
+    slip) from the certificate's e(0) on the paper's circle of the
+    certified controller and of robust LMPC with the linear tube (the paper's scenario,
+    rlmpc/scenarios/paper.toml), on the exact robot under the nominal slip and under the
+    same bang-bang slip sequences in the certified interval (``seeds`` of them): the
+    median and the worst over the sequences. Measure with::
+
+        python -m rlmpc.studies.slip_attack --convergence
+    """
+    from importlib import resources
+
+    from . import build
+    from .experiment import build_controller
+    from .scenario import load_scenario
+
+    with resources.as_file(resources.files("rlmpc") / "scenarios" / "paper.toml") as path:
+        scenario = load_scenario(path)
+    problem = build.problem(scenario)
+    lmpc = build_controller("robust_lmpc", problem, build.experiment_config(scenario))
+    model, robot = problem.model, problem.model.robot
+    delta = certificate.slip_spread
+
+    def run(which: str, slips: np.ndarray, box: np.ndarray) -> float:
+        e = certificate.initial_error.copy()
+        pose = pose_from_error(model.reference.pose(0.0), e)
+        if which == "linear_tube":
+            lmpc.reset(e)
+        errors = []
+        for k in range(steps):
+            if which == "linear_tube":
+                wheels = lmpc.step(e).wheel_speeds
+            else:
+                wheels = model.feedforward + certificate.command(k, e)
+            pose = robot.step(pose, wheels, model.ts, slips[k])
+            e = tracking_error(pose, model.reference.pose((k + 1) * model.ts))
+            errors.append(e)
+        return settling_time(np.array(errors), model.ts, box)
+
+    out: dict[str, dict[str, float]] = {}
+    for which in ("certified", "linear_tube"):
+        nominal = run(which, np.tile(robot.nominal_slip, (steps, 1)), SETTLED)
+        times = [run(which, robot.nominal_slip + delta * np.random.default_rng(seed).choice(
+            [-1.0, 1.0], size=(steps, 2)), SETTLED_UNDER_SLIP) for seed in range(seeds)]
+        out[which] = {"nominal_slip": nominal, "bang_bang_median": float(np.median(times)),
+                      "bang_bang_worst": float(np.max(times))}
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Certify the paper's circle from its start and examples/figure_eight.toml from its
     start box at the given slip spreads, then attack each certificate; prints the counts."""
@@ -141,16 +198,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--eight-start", type=float, nargs=3, default=(0.02, 0.02, 0.05))
     parser.add_argument("--eight-runs", type=int, default=None)
     parser.add_argument("--only", choices=("circle", "eight"), default=None)
+    parser.add_argument("--adversaries", nargs="+", choices=ADVERSARIES, default=ADVERSARIES)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--convergence", action="store_true",
+                        help="only the settling times on the circle (convergence())")
     args = parser.parse_args(argv)
+    if args.convergence:
+        certificate = certify_circle(paper_problem("zoh"), args.circle_slip, PAPER_START)
+        print(convergence(certificate))
+        return 0
     if args.only != "eight":
         problem = paper_problem("zoh")
         certificate = certify_circle(problem, args.circle_slip, PAPER_START)
         print(f"circle: certified slip +-{args.circle_slip:g} from {list(PAPER_START)} in "
               f"{certificate.seconds:.1f} s (handoff at sample {certificate.handoff})",
               flush=True)
-        for adversary in ADVERSARIES:
-            print(f"  {adversary}: {attack(problem, certificate, adversary, args.runs, 160)}",
-                  flush=True)
+        for adversary in args.adversaries:
+            counts = attack(problem, certificate, adversary, args.runs, 160, args.seed)
+            print(f"  {adversary}: {counts}", flush=True)
     if args.only != "circle":
         with resources.as_file(resources.files("rlmpc") / "scenarios"
                                / "figure_eight.toml") as path:
@@ -160,9 +225,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"eight: certified slip +-{args.eight_slip:g} from +-{list(args.eight_start)} in "
               f"{certificate.seconds:.1f} s (period {period} samples)", flush=True)
         runs = args.runs if args.eight_runs is None else args.eight_runs
-        for adversary in ADVERSARIES:
-            print(f"  {adversary}: {attack(problem, certificate, adversary, runs, period)}",
-                  flush=True)
+        for adversary in args.adversaries:
+            counts = attack(problem, certificate, adversary, runs, period, args.seed)
+            print(f"  {adversary}: {counts}", flush=True)
     return 0
 
 

@@ -50,6 +50,7 @@ from ..sets.funnel import (
     SampleStep,
     contained_in,
     invariant_tube,
+    margins,
     propagate,
 )
 from ..sets.zonotope import Zonotope
@@ -203,6 +204,11 @@ def certify_circle(problem: TrackingProblem, spread: float, initial_error: Array
     loop = _loop(problem, k, spread)
     model = problem.model
     v_r, w_r, w_ff = model.reference.speed, model.reference.turn_rate, model.feedforward
+    start = Zonotope(np.zeros(3), np.zeros((3, 0)))
+    first = SampleStep(v_r, w_r, w_ff, e0, _nominal_input(loop, k_nominal @ e0, w_ff, start),
+                       e0)
+    if not margins(loop, first, start).holds:  # refused before any set is computed
+        raise _refusal("the start " + str(e0.tolist()), spread, 0, margins(loop, first, start))
     invariant = invariant_tube(loop, SampleStep.at_rest(v_r, w_r, w_ff),
                                margin=invariant_margin, subdivisions=INVARIANT_SUBDIVISIONS)
     nominal, inputs, steps = [e0], [], []
