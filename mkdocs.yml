@@ -29,6 +29,7 @@ nav:
       - Where the paper is wrong or silent: paper-notes.md
       - Guarantees and what is measured: guarantees.md
       - Certified on the robot: certified.md
+      - Certified where robots slip: certified-frontier.md
       - Benchmarks: benchmarks.md
       - Limitations: limitations.md
   - Reference:

@@ -51,9 +51,9 @@ class AttackCounts:
 
 def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCertificate,
            adversary: str, runs: int, steps: int, seed: int = 0) -> AttackCounts:
-    """``runs`` runs of ``steps`` samples (module docstring). On a circle every run starts at
-    the certificate's e(0); along a periodic trajectory at sample 0 from e(0) drawn in the
-    start box (its 8 vertices first, then uniformly)."""
+    """``runs`` runs of ``steps`` samples (module docstring), at sample 0 from e(0) in the
+    certificate's start set e_bar(0) + Z_0: its vertices first, then drawn uniformly (one
+    point when Z_0 = {0})."""
     if adversary not in ADVERSARIES:
         raise ParameterError(f"adversary must be one of {', '.join(ADVERSARIES)}, got "
                              f"{adversary!r}")
@@ -66,12 +66,13 @@ def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCe
                                                                              repeat=2)]
     limit = problem.wheel_speed_bounds[1]
     counts = AttackCounts()
-    if isinstance(certificate, PeriodicCertificate):
-        half = certificate.start_halfwidths
-        vertices = [half * np.array(s) for s in itertools.product((-1.0, 1.0), repeat=3)]
-        if steps > len(certificate.funnel.sets) - 1:
-            raise ParameterError(f"steps must be at most the period "
-                                 f"({len(certificate.funnel.sets) - 1}), got {steps}")
+    if isinstance(certificate, PeriodicCertificate) and steps > len(certificate.funnel.sets) - 1:
+        raise ParameterError(f"steps must be at most the period "
+                             f"({len(certificate.funnel.sets) - 1}), got {steps}")
+    start_centre, start_set = certificate.tube(0)
+    corner_starts = [start_centre + start_set.center + start_set.generators @ np.array(s)
+                     for s in itertools.product((-1.0, 1.0), repeat=start_set.order)]
+
     def gauge(k: int, e: np.ndarray) -> float:
         centre, z = certificate.tube(k)
         if z.order == 0:  # Z_0 = {0}: e(0) = e_bar(0)
@@ -79,10 +80,10 @@ def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCe
         return float(z.gauge(e - centre))
 
     for run in range(runs):
-        if isinstance(certificate, CircleCertificate):
-            e = certificate.initial_error.copy()
+        if run < len(corner_starts):
+            e = corner_starts[run].copy()
         else:
-            e = vertices[run] if run < len(vertices) else rng.uniform(-half, half)
+            e = start_centre + start_set.sample(rng, 1, False)[0]
         pose = pose_from_error(model.reference.pose(0.0), e)
         for k in range(steps):
             g = gauge(k, e)

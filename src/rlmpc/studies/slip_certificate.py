@@ -96,7 +96,7 @@ class CircleCertificate:
     Attributes:
         slip_spread: delta (one for both wheels).
         gain: K.
-        initial_error: e(0).
+        initial_error: e(0) (the centre of the start box e_bar(0) + Z_0).
         nominal: e_bar(0) .. e_bar(k*), (k* + 1, 3).
         nominal_inputs: u_bar(0) .. u_bar(k* - 1), (k*, 2).
         funnel: Z_0 .. Z_{k*} and each sample's margins.
@@ -140,6 +140,7 @@ class CircleCertificate:
             "kind": "funnel to an invariant tube at nominal 0",
             "slip_spread": self.slip_spread,
             "initial_error": self.initial_error.tolist(),
+            "start_halfwidths": self.funnel.halfwidths()[0].tolist(),
             "gain": self.gain.tolist(),
             "handoff_sample": self.handoff,
             "handoff_slack": self.handoff_slack,
@@ -186,13 +187,16 @@ def certify_circle(problem: TrackingProblem, spread: float, initial_error: Array
                    gain: ArrayLike | None = None, nominal_gain: ArrayLike | None = None,
                    subdivisions: tuple[int, ...] = FUNNEL_SUBDIVISIONS,
                    invariant_margin: float = INVARIANT_MARGIN,
-                   max_generators: int = FUNNEL_GENERATORS) -> CircleCertificate:
+                   max_generators: int = FUNNEL_GENERATORS,
+                   start_halfwidths: ArrayLike = (0.0, 0.0, 0.0)) -> CircleCertificate:
     """The certificate of the module docstring on a circle, or SetComputationError (one
     line) naming the sample and the limit where it fails.
 
     ``gain``: the ancillary K (default: the paper's LQR); ``nominal_gain``: K_nom (default:
     the LQR of (Q, NOMINAL_INPUT_WEIGHT R)); ``subdivisions`` and ``max_generators``: of
-    each funnel set; ``invariant_margin``: the inflation in Z_inf's fixed point."""
+    each funnel set; ``invariant_margin``: the inflation in Z_inf's fixed point;
+    ``start_halfwidths``: Z_0 = the box +-h, so that every e(0) in initial_error + Z_0 is
+    covered (0: the one start)."""
     tic = time.perf_counter()
     if problem.model.time_varying:
         raise ParameterError("certify_circle takes a circle; along a periodic trajectory use "
@@ -204,7 +208,8 @@ def certify_circle(problem: TrackingProblem, spread: float, initial_error: Array
     loop = _loop(problem, k, spread)
     model = problem.model
     v_r, w_r, w_ff = model.reference.speed, model.reference.turn_rate, model.feedforward
-    start = Zonotope(np.zeros(3), np.zeros((3, 0)))
+    half = np.abs(as_vector(start_halfwidths, "start_halfwidths", 3))
+    start = Zonotope.box(-half, half)  # Z_0: e(0) anywhere in e_bar(0) + Z_0
     first = SampleStep(v_r, w_r, w_ff, e0, _nominal_input(loop, k_nominal @ e0, w_ff, start),
                        e0)
     if not margins(loop, first, start).holds:  # refused before any set is computed
@@ -212,7 +217,7 @@ def certify_circle(problem: TrackingProblem, spread: float, initial_error: Array
     invariant = invariant_tube(loop, SampleStep.at_rest(v_r, w_r, w_ff),
                                margin=invariant_margin, subdivisions=INVARIANT_SUBDIVISIONS)
     nominal, inputs, steps = [e0], [], []
-    funnel = propagate(loop, [], Zonotope(np.zeros(3), np.zeros((3, 0))), stop_on_failure=True)
+    funnel = propagate(loop, [], start, stop_on_failure=True)
     for sample in range(MAX_TRANSIENT):
         e_bar = nominal[-1]
         slack = contained_in(funnel.sets[-1], invariant.set, e_bar)
