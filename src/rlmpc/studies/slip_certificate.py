@@ -210,10 +210,11 @@ def certify_circle(problem: TrackingProblem, spread: float, initial_error: Array
     v_r, w_r, w_ff = model.reference.speed, model.reference.turn_rate, model.feedforward
     half = np.abs(as_vector(start_halfwidths, "start_halfwidths", 3))
     start = Zonotope.box(-half, half)  # Z_0: e(0) anywhere in e_bar(0) + Z_0
+    where = f"the start {e0.tolist()}" + (f" +- {half.tolist()}" if np.any(half > 0.0) else "")
     first = SampleStep(v_r, w_r, w_ff, e0, _nominal_input(loop, k_nominal @ e0, w_ff, start),
                        e0)
     if not margins(loop, first, start).holds:  # refused before any set is computed
-        raise _refusal("the start " + str(e0.tolist()), spread, 0, margins(loop, first, start))
+        raise _refusal(where, spread, 0, margins(loop, first, start))
     invariant = invariant_tube(loop, SampleStep.at_rest(v_r, w_r, w_ff),
                                margin=invariant_margin, subdivisions=INVARIANT_SUBDIVISIONS)
     nominal, inputs, steps = [e0], [], []
@@ -231,7 +232,7 @@ def certify_circle(problem: TrackingProblem, spread: float, initial_error: Array
         more = propagate(loop, steps[-1:], funnel.sets[-1], max_generators,
                          stop_on_failure=True, subdivisions=subdivisions)
         if not more.holds:
-            raise _refusal("the start " + str(e0.tolist()), spread, sample, more.margins[0])
+            raise _refusal(where, spread, sample, more.margins[0])
         funnel = Funnel(funnel.sets + more.sets[1:], funnel.margins + more.margins, None)
         nominal.append(e_next)
         inputs.append(u_bar)
