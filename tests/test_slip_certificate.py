@@ -123,3 +123,34 @@ def test_what_cannot_be_certified_is_refused_with_a_typed_error() -> None:
         _loop(0.2)
     with pytest.raises(ParameterError, match="nominal at 0"):
         invariant_tube(_loop(0.005), _nominal_step(np.array(PAPER_START)))
+
+
+def test_a_periodic_certificate_returns_inside_its_start_box_and_holds_on_a_lap() -> None:
+    from rlmpc.model.paths import circle_trajectory
+    from rlmpc.studies import build
+    from rlmpc.studies.scenario import paper_scenario
+    from rlmpc.studies.slip_certificate import certify_periodic
+
+    scenario = paper_scenario()
+    problem = build.problem_on(scenario, circle_trajectory(MODEL.reference, MODEL.ts, 20))
+    half = np.array([0.01, 0.01, 0.05])
+    certificate = certify_periodic(problem, 0.005, half, subdivisions=(4, 4, 4, 2, 2))
+    last = certificate.funnel.sets[-1]
+    assert np.all(np.abs(last.center) + last.halfwidths() < half)  # Z_20 inside Z_0
+    assert certificate.return_slack > 0.0
+    for adversary in ("bang_bang", "greedy"):
+        counts = attack(problem, certificate, adversary, 9, 20, seed=4)  # 8 box corners first
+        assert counts.exits == 0 and counts.violations == 0
+    # a start box that the tube cannot return into is refused, naming the box
+    with pytest.raises(SetComputationError, match="start box"):
+        certify_periodic(problem, 0.005, [0.01, 0.01, 0.005], subdivisions=(4, 4, 4, 2, 2))
+
+
+def test_the_certify_command_writes_nothing_when_nothing_certifies(tmp_path) -> None:
+    from rlmpc.studies.certify_command import certify_scenario
+    from rlmpc.studies.scenario import load_scenario
+
+    scenario = load_scenario("examples/certified_paper.toml")
+    with pytest.raises(SetComputationError, match="sample 0"):
+        certify_scenario(scenario, tmp_path / "out", start_box=(0.3, 0.3, 0.3))
+    assert not (tmp_path / "out").exists()
