@@ -201,9 +201,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", choices=("circle", "eight"), default=None)
     parser.add_argument("--adversaries", nargs="+", choices=ADVERSARIES, default=ADVERSARIES)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--frontier", action="store_true",
+                        help="only the circle's largest slip interval per start box")
     parser.add_argument("--convergence", action="store_true",
                         help="only the settling times on the circle (convergence())")
     args = parser.parse_args(argv)
+    if args.frontier:
+        from .slip_certificate import start_frontier
+
+        boxes = [(0.0, 0.0, 0.0), (0.01, 0.01, 0.02), (0.02, 0.02, 0.04), (0.04, 0.04, 0.08)]
+        for box, found in start_frontier(paper_problem("zoh"), PAPER_START, boxes, 0.005,
+                                         0.025):
+            largest = found.certified.slip_spread if found.certified else None
+            refused = found.refused[0] if found.refused else None
+            seconds = sum(s for _, _, s in found.tried)
+            print(f"start box +-{list(box)}: largest certified {largest}, smallest refused "
+                  f"{refused} ({seconds:.0f} s)", flush=True)
+        return 0
     if args.convergence:
         certificate = certify_circle(paper_problem("zoh"), args.circle_slip, PAPER_START)
         print(convergence(certificate))

@@ -55,8 +55,8 @@ from ..sets.funnel import (
 )
 from ..sets.zonotope import Zonotope
 
-__all__ = ["PAPER_START", "CircleCertificate", "PeriodicCertificate", "SlipFrontier", "certify_circle",
-           "certify_periodic", "largest_slip", "paper_gain"]
+__all__ = ["PAPER_START", "CircleCertificate", "PeriodicCertificate", "SlipFrontier",
+           "certify_circle", "certify_periodic", "largest_slip", "paper_gain", "start_frontier"]
 
 PAPER_START = (-0.10, -0.20, -0.20)  # e(0) of the paper's circle experiment, m, m, rad
 INVARIANT_SUBDIVISIONS = (10, 10, 10, 3, 3)  # pieces of (y, Delta i) for Z_inf
@@ -380,3 +380,25 @@ def largest_slip(certify: Callable[[float], CircleCertificate | PeriodicCertific
         else:
             high = middle
     return SlipFrontier(best, refused, tuple(tried))
+
+
+def start_frontier(problem: TrackingProblem, initial_error: ArrayLike,
+                   boxes: list[tuple[float, float, float]], low: float, high: float,
+                   resolution: float = 5e-4) -> list[tuple[tuple[float, float, float],
+                                                           SlipFrontier]]:
+    """The largest certified slip interval for each start box around ``initial_error`` (on
+    a circle) or for each start box at sample 0 (along a periodic trajectory): the
+    frontier of slip interval against region size (``python -m
+    rlmpc.studies.slip_attack --frontier`` prints the circle's)."""
+    out = []
+    for box in boxes:
+        if problem.model.time_varying:
+            def certify(delta: float, box: tuple[float, float, float] = box
+                        ) -> CircleCertificate | PeriodicCertificate:
+                return certify_periodic(problem, delta, box)
+        else:
+            def certify(delta: float, box: tuple[float, float, float] = box
+                        ) -> CircleCertificate | PeriodicCertificate:
+                return certify_circle(problem, delta, initial_error, start_halfwidths=box)
+        out.append((box, largest_slip(certify, low, high, resolution)))
+    return out
