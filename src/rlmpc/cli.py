@@ -148,18 +148,13 @@ def _parser() -> argparse.ArgumentParser:
                      help="scenario file (default: the paper's, rlmpc/scenarios/paper.toml)")
     run.add_argument("--out", type=_folder, required=True, help="output folder (created)")
     certify = commands.add_parser(
-        "certify", help="certify a scenario's tube on the exact slipping robot",
-        description="Certify the scenario's controller on the exact slipping robot for its "
-                    "slip interval, from its start (rlmpc.studies.certify_command), and write "
-                    "certificate.json into --out.")
+        "certify", help="certify a scenario on the exact slipping robot: certificate.json")
     certify.add_argument("scenario", type=_file, help="scenario file (TOML or YAML)")
     certify.add_argument("--out", type=_folder, required=True, help="output folder (created)")
-    certify.add_argument("--start-box", type=_number, nargs=3, default=None,
-                         metavar=("EX", "EY", "ETHETA"),
-                         help="half-widths of the start box, m m rad (default: the one start "
-                              "on a circle, 0.02 0.02 0.05 along a trajectory)")
-    certify.add_argument("--largest", type=_number, default=None,
-                         help="bisect the slip spread up to this and certify the largest")
+    certify.add_argument("--start-box", type=_number, nargs=3, metavar=("EX", "EY", "ETHETA"),
+                         help="start box half-widths, m m rad (default: the one start on a "
+                              "circle, 0.02 0.02 0.05 along a trajectory)")
+    certify.add_argument("--largest", type=_number, help="bisect the slip spread up to this")
     certify.add_argument("--runs", type=_integer, default=0,
                          help="adversarial runs per adversary (default: %(default)s)")
     schema = commands.add_parser(
@@ -572,15 +567,6 @@ def _run_run(args: argparse.Namespace) -> int:
     return _run_scenario(_scenario(args.scenario), args.out)
 
 
-def _run_certify(args: argparse.Namespace) -> int:
-    from .studies.certify_command import certify_scenario
-
-    written = certify_scenario(_scenario(args.scenario), args.out, args.start_box,
-                               args.largest, args.runs)
-    print(f"wrote {written}")
-    return 0
-
-
 def _run_schema(args: argparse.Namespace) -> int:
     """The scenario files' JSON Schema on stdout, or into a file through a temporary one
     (a regular file only: a device node, a FIFO or a link to one is refused, never
@@ -630,7 +616,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "schema":
             return _run_schema(args)
         if args.command == "certify":
-            return _run_certify(args)
+            from .studies.certify_command import certify_scenario
+            print("wrote", certify_scenario(_scenario(args.scenario), args.out, args.start_box,
+                                            args.largest, args.runs))
+            return 0
         if args.command == "montecarlo":
             return _run_montecarlo(args)
         if args.command == "bench":
