@@ -22,19 +22,18 @@ of G_k, and each is linearised about the nominal, where it is known.
 The enclosure (first-order Taylor form with a rigorous remainder; Althoff, Stursberg and
 Buss, "Reachability analysis of nonlinear systems with uncertain parameters using
 conservative linearization", CDC 2008, with the interval mean-value form of Moore 1966 and
-Neumaier 1990, sec. 2.3, as the remainder). Let Z_k be a zonotope with centre c and
-generators Gamma, X its bounding box times [-delta, delta]^2 and x_c = (c, 0). By the mean
-value theorem, row by row, ``G_k(x) = G_k(x_c) + J(xi)(x - x_c)`` with xi in X, so with
-J(X) the interval Jacobian of G_k over X (outward rounded), J_m any point matrix and
-``J_r >= |J(X) - J_m|`` entrywise,
+Neumaier 1990, sec. 2.3, for the remainder). Let Z_k be a zonotope with centre c and
+generators Gamma, X its bounding box times [-delta, delta]^2, S = Z_k x [-delta, delta]^2,
+x_c = (c, 0) and J_m a point matrix (the Jacobian at x_c, or a fixed one for the invariant
+set). With ``Q(x) = G_k(x) - J_m (x - x_c)``,
 
-.. math:: G_k(Z_k \\times \\Delta) \\subseteq [G_k(x_c)] \\oplus J_m \\begin{bmatrix}
-          \\Gamma & 0 \\ 0 & \\mathrm{diag}(\\delta) \\end{bmatrix} [-1, 1]^{p+2}
-          \\oplus \\mathrm{box}(J_r r_X) =: Z_{k+1}, \\qquad r_X = (\\mathrm{rad}(Z_k), \\delta).
+.. math:: G_k(S) \\subseteq J_m (S - x_c) \\oplus [q_{lo}, q_{hi}],
 
-J_m is the midpoint of J(X) (:func:`step_enclosure`) or a fixed matrix (the invariant set,
-:func:`invariant_tube`). The remainder box J_r r_X is second order: J's width is
-proportional to X's, so it grows with Z, not with the distance of the nominal from 0.
+where [q_lo, q_hi] encloses Q over the pieces P of a uniform subdivision of X that meet
+Z_k: on P with centre p, by the mean value theorem,
+``Q(P) subseteq [G_k(p)] - J_m (p - x_c) + (J(P) - J_m)(P - p)``, J(P) the interval Jacobian
+over P (:func:`deviation_jacobian`), every operation outward rounded. Q is second order in
+(y - c, Delta i): it grows with Z, not with the distance of the nominal from 0.
 The product ``J_m Gamma`` is a floating-point product; its rounding error is at most
 ``gamma_5 |J_m| |Gamma|`` (Higham, "Accuracy and Stability of Numerical Algorithms",
 2002, sec. 3.5, gamma_5 < 6e-16), covered by a box of ``ROUNDING |J_m| |Gamma|``. Every
