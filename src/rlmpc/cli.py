@@ -147,6 +147,16 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", type=_file, nargs="?", default=None,
                      help="scenario file (default: the paper's, rlmpc/scenarios/paper.toml)")
     run.add_argument("--out", type=_folder, required=True, help="output folder (created)")
+    certify = commands.add_parser(
+        "certify", help="certify a scenario on the exact slipping robot: certificate.json")
+    certify.add_argument("scenario", type=_file, help="scenario file (TOML or YAML)")
+    certify.add_argument("--out", type=_folder, required=True, help="output folder (created)")
+    certify.add_argument("--start-box", type=_number, nargs=3, metavar=("EX", "EY", "ETHETA"),
+                         help="start box half-widths, m m rad (default: the one start on a "
+                              "circle, 0.02 0.02 0.05 along a trajectory)")
+    certify.add_argument("--largest", type=_number, help="bisect the slip spread up to this")
+    certify.add_argument("--runs", type=_integer, default=0,
+                         help="adversarial runs per adversary (default: %(default)s)")
     schema = commands.add_parser(
         "schema", help="write the JSON Schema of scenario files, for editors",
         description="Print the JSON Schema (draft 2020-12) of scenario files, or write it into "
@@ -621,6 +631,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run_run(args)
         if args.command == "schema":
             return _run_schema(args)
+        if args.command == "certify":
+            from .studies.certify_command import certify_scenario
+            print("wrote", certify_scenario(_scenario(args.scenario), args.out, args.start_box,
+                                            args.largest, args.runs))
+            return 0
         if args.command == "montecarlo":
             return _run_montecarlo(args)
         if args.command == "bench":
