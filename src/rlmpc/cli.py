@@ -385,7 +385,8 @@ def _run_montecarlo(args: argparse.Namespace) -> int:
     scenario, names = _scenario(args.scenario), tuple(
         n.strip() for n in args.controllers.split(",") if n.strip())
     if scenario.untimed or scenario.poses is not None:  # [following]: the path tracker
-        return _run_following(scenario, args.out, (args.runs, names, args.seed))
+        from .ros.following_report import run_following
+        return run_following(scenario, args.out, (args.runs, names, args.seed))
     check_folder(args.out, CAMPAIGN_FILES, "--out")  # before the campaign, not after it
     spec = CampaignSpec(
         scenario, runs=args.runs, controllers=names,
@@ -516,7 +517,8 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     from .studies.report import REPORT_FILES, summary, terminal_table, write_report
 
     if scenario.untimed or scenario.poses is not None:  # [following]: the path tracker
-        return _run_following(scenario, out)
+        from .ros.following_report import run_following
+        return run_following(scenario, out)
     check_folder(out, REPORT_FILES, "--out")  # before the run, not after it
     build.check_sizes(scenario)  # the four controllers' QP windows, before anything is built
     config = build.experiment_config(scenario)  # validates the run settings first
@@ -549,17 +551,6 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     print("wrote:")
     for path in written:
         print(f"  {path}")
-    return 0
-
-
-def _run_following(scenario: Scenario, out: Path,
-                   campaign: tuple[int, tuple[str, ...], int | None] | None = None) -> int:
-    from .ros import following_report as report
-
-    content, written = (report.write_following_report(scenario, out) if campaign is None
-                        else report.write_following_campaign(scenario, out, *campaign))
-    table = (report.following_table if campaign is None else report.campaign_table)(content)
-    print(table + "wrote:\n" + "".join(f"  {p}\n" for p in written), end="")
     return 0
 
 

@@ -35,7 +35,7 @@ from ..studies.scenario import Scenario
 from .following import FollowResult, follow, follow_poses
 
 __all__ = ["FOLLOWING_FILES", "campaign_table", "following_summary", "following_table",
-           "write_following_campaign", "write_following_report"]
+           "run_following", "write_following_campaign", "write_following_report"]
 
 FOLLOWING_FILES = ("summary.json", "fig_speed_scale.png")
 _TEMPORARY_PREFIX = ".rlmpc-"
@@ -200,3 +200,18 @@ def campaign_table(content: dict[str, object]) -> str:
                          f"{c['tube_exits']:>6}{c['e_violations']:>6}"
                          f"{c['acceleration_violations']!s:>5}")
     return "\n".join(lines) + "\n"
+
+
+def run_following(scenario: Scenario, out: Path,
+                  campaign: tuple[int, Sequence[str], int | None] | None = None) -> int:
+    """``rlmpc run`` (``campaign`` None) or ``rlmpc montecarlo`` (runs, controllers, seed)
+    of a followed path: the report written into ``out``, its table and files printed;
+    the exit code 0 (errors are raised, as :func:`write_following_report`'s)."""
+    if campaign is None:
+        content, written = write_following_report(scenario, out)
+        table = following_table(content)
+    else:
+        content, written = write_following_campaign(scenario, out, *campaign)
+        table = campaign_table(content)
+    print(table + "wrote:\n" + "".join(f"  {path}\n" for path in written), end="")
+    return 0
