@@ -524,7 +524,8 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     from .files import check_folder
     from .studies import build
     from .studies.experiment import run_experiment, total_steps
-    from .studies.report import REPORT_FILES, summary, terminal_table, write_report
+    from .studies.report import (REPORT_FILES, summary, terminal_table, tube_lines,
+                                 write_report)
 
     if scenario.untimed or scenario.poses is not None:  # [following]: the path tracker
         from .ros.following_report import run_following
@@ -541,23 +542,8 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
                                     progress=lambda done: bar.update(done - bar.n))
     written = write_report(experiment, out)
     content = summary(experiment)
-    tube = content["tube"]
     print(terminal_table(content), end="")
-    print(f"\ntube: s = {tube['s']}, alpha = {tube['alpha']:.3g}, "
-          f"half-widths = {[round(h, 5) for h in tube['halfwidths']]} (m, m, rad), "
-          f"invariant = {tube['invariant']}")
-    if tube["certified_on"] == "nonlinear":  # Z holds for the slipping robot over R
-        region = tube["region"]
-        print(f"certified on the slipping robot over e_bar in +-"
-              f"{[round(h, 5) for h in region['error_upper']]}, u_bar in +-"
-              f"{[round(h, 4) for h in region['input_upper']]}: remainder half-widths "
-              f"{[float(f'{h:.3g}') for h in tube['remainder_halfwidths']]}, terminal set "
-              f"{tube['terminal_set']['rows']} rows")
-    if "envelope" in tube:  # a trajectory: the tube holds over its speed envelope
-        envelope = tube["envelope"]
-        print(f"envelope: v_r in {[round(v, 4) for v in envelope['speed']]} m/s, omega_r in "
-              f"{[round(w, 4) for w in envelope['turn_rate']]} rad/s; worst facet margin at "
-              f"its vertices {tube['vertex_max_violation']:.3g} (<= 0: certified there)")
+    print("\n" + tube_lines(content["tube"]), end="")
     print("wrote:")
     for path in written:
         print(f"  {path}")

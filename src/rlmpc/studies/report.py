@@ -39,6 +39,7 @@ __all__ = [
     "summary",
     "table_rows",
     "terminal_table",
+    "tube_lines",
     "write_report",
 ]
 
@@ -276,6 +277,28 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
                  r["violations"], r["tube_exits"], r["qp_failures"], r["fallbacks"],
                  r["max_wheel_speed"], r["saturated"], r["recoveries"]]
         lines.append("| " + " | ".join(_format(c) for c in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def tube_lines(tube: dict[str, Any]) -> str:
+    """The tube of a summary (its ``"tube"`` entry) in a few terminal lines: Z, and where
+    they apply the region it is certified over on the slipping robot and the envelope."""
+    lines = [f"tube: s = {tube['s']}, alpha = {tube['alpha']:.3g}, "
+             f"half-widths = {[round(h, 5) for h in tube['halfwidths']]} (m, m, rad), "
+             f"invariant = {tube['invariant']}"]
+    if tube["certified_on"] == "nonlinear":  # Z holds for the slipping robot over R
+        region = tube["region"]
+        lines.append(f"certified on the slipping robot over e_bar in +-"
+                     f"{[round(h, 5) for h in region['error_upper']]}, u_bar in +-"
+                     f"{[round(h, 4) for h in region['input_upper']]}: remainder half-widths "
+                     f"{[float(f'{h:.3g}') for h in tube['remainder_halfwidths']]}, terminal "
+                     f"set {tube['terminal_set']['rows']} rows")
+    if "envelope" in tube:  # a trajectory: the tube holds over its speed envelope
+        envelope = tube["envelope"]
+        lines.append(f"envelope: v_r in {[round(v, 4) for v in envelope['speed']]} m/s, "
+                     f"omega_r in {[round(w, 4) for w in envelope['turn_rate']]} rad/s; worst "
+                     f"facet margin at its vertices {tube['vertex_max_violation']:.3g} (<= 0: "
+                     "certified there)")
     return "\n".join(lines) + "\n"
 
 
