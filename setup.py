@@ -90,7 +90,8 @@ if _daqp_sources():
     extensions.append(Extension(
         "rlmpc._native.step",
         sources=[str(NATIVE / "stepmodule.c"), str(NATIVE / "controller" / "rlmpc.c"),
-                 str(NATIVE / "controller" / "window.c"), *daqp_c],
+                 str(NATIVE / "controller" / "window.c"),
+                 str(NATIVE / "controller" / "sample_model.c"), *daqp_c],
         include_dirs=[str(NATIVE / "daqp" / "include"), str(NATIVE)],
         define_macros=[("RLMPC_DAQP_VERSION", f'"{DAQP_VERSION}"')],
         extra_compile_args=DAQP_FLAGS,

@@ -93,7 +93,13 @@ def test_each_controller_builds_its_design_once_from_its_parts(controllers) -> N
             assert not array.flags.writeable  # a frozen value
         if design.time_varying:
             assert design.planner.qp.source is not None and design.planner.qp.hessian is None
-            assert (design.model_a is None) != bool(design.robust == 1)
+            # per sample only the reference: [v_r, omega_r, w_ff] for W + Np - 1 samples
+            assert design.model is not None
+            assert design.samples == design.windows + controller.basis.horizon - 1
+            assert design.reference.size == 4 * design.samples
+            assert (design.input_map_t is None) == bool(design.robust == 1)
+            assert design.planner.emergency_box is not None
+            assert design.planner.emergency_lower is None
         else:
             np.testing.assert_array_equal(design.planner.qp.hessian,
                                           controller.qp.hessian.reshape(-1))
@@ -122,8 +128,11 @@ def test_a_value_that_breaks_the_table_is_refused_naming_the_field(controllers) 
     with pytest.raises(ParameterError, match=r"QPDesign\.primal_tol .* finite"):
         dataclasses.replace(qp, primal_tol=float("nan"))
     design = controllers[0].design
-    with pytest.raises(ParameterError, match=r"ControllerDesign\.model_a .* must be None"):
-        dataclasses.replace(design, model_a=np.zeros(9))
+    with pytest.raises(ParameterError, match=r"ControllerDesign\.ref_map .* must be None"):
+        dataclasses.replace(design, ref_map=np.zeros(10))
+    with pytest.raises(ShapeError, match=r"ControllerDesign\.reference .*samples \* "
+                       "reference_width"):
+        dataclasses.replace(design, reference=np.zeros(3))
     with pytest.raises(ParameterError, match=r"FollowerDesign\.qp .* required"):
         dataclasses.replace(design.planner, qp=None)
 

@@ -85,22 +85,20 @@ def test_the_export_replays_its_vectors_in_double_and_float(tmp_path, robust) ->
 @needs_cc
 @pytest.mark.parametrize("robust", [True, False], ids=["robust_lmpc", "lmpc"])
 def test_a_trajectory_exports_with_its_windows_condensed_at_the_step(tmp_path, robust) -> None:  # type: ignore[no-untyped-def]
-    """The figure-eight: 300 samples of A(k), B(k), w_ff(k) and input boxes as tables, each
-    window condensed by the exported step, as the native step does."""
+    """The figure-eight: 300 samples of the reference (v_r, omega_r, w_ff: 32 bytes a
+    sample), each window condensed by the exported step from them, as the native step does."""
     eight = figure_eight_problem()
     build = RobustLMPC if robust else LMPC
     out = tmp_path / "eight"
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         summary = export_controller(build(eight, native=False), out, test_steps=300)
-    # constant tables past LARGE_EXPORT_BYTES are reported with their size (robust LMPC's
-    # 274 kB: Z's facet directions and the tube maps' samples; LMPC's are smaller)
+    # constant tables past LARGE_EXPORT_BYTES are reported with their size; per sample only
+    # the reference is stored, so neither controller's tables are large here
     large = summary["constant_bytes"] > limits.LARGE_EXPORT_BYTES
-    assert large == robust
+    assert not large
     messages = [str(w.message) for w in caught if "constant tables" in str(w.message)]
     assert len(messages) == int(large)
-    if large:
-        assert re.search(r"constant tables take about 27\d kB .* 300 samples", messages[0])
     run = _make(out, "check")
     assert run.returncode == 0, run.stdout + run.stderr
     worst, status, source = _worst(run.stdout, False)
@@ -158,7 +156,7 @@ def test_the_controller_allocates_and_prints_nothing_and_two_prefixes_link(tmp_p
             _export(tmp_path, LMPC(PAPER, native=False), "b", prefix="right_")]
     for out in outs:
         assert _make(out, "all").returncode == 0
-        for obj in ("core_rlmpc.o", "core_window.o",
+        for obj in ("core_rlmpc.o", "core_window.o", "core_sample_model.o",
                     f"core_{out.name == 'a' and 'left_' or 'right_'}controller.o"):
             undefined = subprocess.run([nm, "-u", str(out / "build" / obj)],
                                        capture_output=True, text=True, check=True).stdout
@@ -171,10 +169,10 @@ def test_the_controller_allocates_and_prints_nothing_and_two_prefixes_link(tmp_p
                     "static left_controller_workspace a; static right_controller_workspace b;\n"
                     "int main(void) { return left_controller_init(&a) || "
                     "right_controller_init(&b); }\n")
-    objects = [str(outs[0] / "build" / name) for name in ("core_rlmpc.o", "core_window.o",
-                                                          "core_left_controller.o")]
-    objects += [str(outs[1] / "build" / name) for name in ("core_rlmpc.o", "core_window.o",
-                                                           "core_right_controller.o")]
+    objects = [str(outs[0] / "build" / name) for name in (
+        "core_rlmpc.o", "core_window.o", "core_sample_model.o", "core_left_controller.o")]
+    objects += [str(outs[1] / "build" / name) for name in (
+        "core_rlmpc.o", "core_window.o", "core_sample_model.o", "core_right_controller.o")]
     objects += sorted(str(path) for path in (outs[0] / "build").glob("daqp_*.o"))
     program = tmp_path / "both"
     linked = subprocess.run(["cc", "-std=c99", f"-I{outs[0] / 'include'}",
@@ -239,7 +237,8 @@ def test_the_export_runs_on_an_emulated_cortex_m4f(tmp_path, scenario, precision
     defines = {"RLMPC_BOARD": None, "RLMPC_PREFIX": "rlmpc_core_", "TEST_TOLERANCE": bound}
     if precision == "float":
         defines["DAQP_SINGLE_PRECISION"] = None
-    sources = [out / "src" / "rlmpc.c", out / "src" / "window.c", out / "src" / "rlmpc_controller.c",
+    sources = [out / "src" / "rlmpc.c", out / "src" / "window.c", out / "src" / "sample_model.c",
+               out / "src" / "rlmpc_controller.c",
                out / "test" / "test_controller.c", *sorted((out / "daqp" / "src").glob("*.c"))]
     elf = board.build_for_board(sources, [out / "include", out / "daqp" / "include",
                                           out / "test"], tmp_path / f"board_{precision}",

@@ -3,6 +3,7 @@ terminal set O, the QP rows on e_bar_1, the theorem's consequences and the one-l
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import re
 import shutil
@@ -15,6 +16,7 @@ import pytest
 from rlmpc.control.nonlinear_tube import NonlinearEnvelopeTube
 from rlmpc.control.qp import QPStatus
 from rlmpc.control.robust import RobustLMPC, _certified_trajectory_rows
+from rlmpc.control.samples import input_box_rule
 from rlmpc.errors import ParameterError, SetComputationError
 from rlmpc.model.interval_model import interval_enclosure
 from rlmpc.sets.remainder import RemainderRegion
@@ -91,9 +93,9 @@ def test_the_controller_carries_r_and_o_and_no_relaxed_plan(eight: tuple) -> Non
     np.testing.assert_array_equal(normals, tube.terminal.normals)
     assert np.all(upper < tube.terminal.offsets)  # shrunk by twice the re-check's slack
     assert np.all(tube.terminal.offsets - upper >= 2.0 * qp.feasibility_slack)
-    source = qp.source
-    assert np.all(source.input_lower > tube.region.input_lower)
-    assert np.all(source.input_upper < tube.region.input_upper)
+    input_lower, input_upper = qp.source.input_boxes()
+    assert np.all(input_lower > tube.region.input_lower)
+    assert np.all(input_upper < tube.region.input_upper)
     assert np.array_equal(controller._planner.gain, tube.gain)  # the emergency law is K e_bar
     horizon = controller.basis.horizon
     assert qp.lower.size == horizon * (2 + 3) + tube.terminal.size
@@ -130,13 +132,14 @@ def test_certified_runs_on_the_exact_robot_never_leave_the_tube(eight: tuple) ->
 
 def test_a_region_that_misses_a_samples_tightened_box_is_refused(eight: tuple) -> None:  # type: ignore[type-arg]
     _, tube, controller = eight
-    samples = controller._samples
-    lower = samples.input_lower + tube.tube.feedback_lower_margin
-    upper = samples.input_upper - tube.tube.feedback_upper_margin
-    lower[7] = 0.01  # sample 7's tightened box above R_u's upper side (0.005 rad/s)
+    samples = copy.copy(controller._samples)
+    samples.reference = samples.reference.copy()
+    # sample 7's feedforward 1 rad/s below w_min: its tightened box lies above R_u's upper
+    # side (0.005 rad/s)
+    samples.reference[7, 2:] = samples.wheel_bounds[0] - 1.0
+    inputs = input_box_rule(tube.tube.feedback_lower_margin, tube.tube.feedback_upper_margin)
     with pytest.raises(ParameterError) as raised:
-        _certified_trajectory_rows(tube, (lower, upper), samples.windows, tube.tube,
-                                   controller.lqr)
+        _certified_trajectory_rows(tube, samples, inputs, tube.tube, controller.lqr)
     message = str(raised.value)
     assert "\n" not in message and "do not intersect at sample 7" in message
 

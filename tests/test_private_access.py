@@ -30,8 +30,6 @@ ALLOWED: dict[tuple[str, str], str] = {
 PENDING: dict[tuple[str, str], str] = {
     ("studies/certified.py", "controller._samples"): "controller.trajectory_samples",
     ("studies/certified.py", "controller._planner"): "controller.planner",
-    ("studies/certified.py", "follower._emergency_lower"): "follower.emergency_box",
-    ("studies/certified.py", "follower._emergency_upper"): "follower.emergency_box",
     ("model/profile.py", "limits._gains"): "a public method of SpeedLimits",
     ("model/profile.py", "limits._band"): "a public method of SpeedLimits",
     ("model/profile.py", "limits._profile_acceleration"): "a public method of SpeedLimits",

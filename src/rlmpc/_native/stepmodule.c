@@ -191,6 +191,8 @@ static int get_array(PyObject *spec, const char *key, int present, int optional,
     return data == NULL ? -1 : 0;
 }
 
+static int read_rlmpc_error_model(PyObject *spec, rlmpc_error_model *d, Kept *kept);
+static int read_rlmpc_input_rule(PyObject *spec, rlmpc_input_rule *d, Kept *kept);
 static int read_rlmpc_window_source(PyObject *spec, rlmpc_window_source *d, Kept *kept);
 static int read_rlmpc_qp_data(PyObject *spec, rlmpc_qp_data *d, Kept *kept);
 static int read_rlmpc_follower_data(PyObject *spec, rlmpc_follower_data *d, Kept *kept);
@@ -222,6 +224,8 @@ static int read_rlmpc_follower_data(PyObject *spec, rlmpc_follower_data *d, Kept
         *out = child;                                                                       \
         return code;                                                                        \
     }
+DEFINE_READ_CHILD(rlmpc_error_model)
+DEFINE_READ_CHILD(rlmpc_input_rule)
 DEFINE_READ_CHILD(rlmpc_window_source)
 DEFINE_READ_CHILD(rlmpc_qp_data)
 
@@ -260,12 +264,29 @@ static int sizes_disagree(const char *what) {
     return -1;
 }
 
-/* A trajectory QP's per-sample data (rlmpc.control.design.WindowSourceDesign). */
+/* A trajectory's error model constants (rlmpc.control.design.ErrorModelDesign). */
+static int read_rlmpc_error_model(PyObject *spec, rlmpc_error_model *d, Kept *kept) {
+    READ_COUNTS(RLMPC_ERROR_MODEL_FIELDS)
+    if (d->zoh > 1 || !(d->ts > 0)) return sizes_disagree("error model");
+    READ_ARRAYS(RLMPC_ERROR_MODEL_FIELDS)
+    return 0;
+}
+
+/* An input box rule (rlmpc.control.design.InputBoxDesign). */
+static int read_rlmpc_input_rule(PyObject *spec, rlmpc_input_rule *d, Kept *kept) {
+    READ_COUNTS(RLMPC_INPUT_RULE_FIELDS)
+    if (d->clamped > 1) return sizes_disagree("input box");
+    READ_ARRAYS(RLMPC_INPUT_RULE_FIELDS)
+    return 0;
+}
+
+/* What a trajectory QP's windows are condensed from (rlmpc.control.design.WindowSourceDesign). */
 static int read_rlmpc_window_source(PyObject *spec, rlmpc_window_source *d, Kept *kept) {
     READ_COUNTS(RLMPC_WINDOW_SOURCE_FIELDS)
     if (d->horizon < 1 || d->size < 1 || d->size > RLMPC_MAX_SIZE || d->has_steps > 1 ||
         d->has_states > 1)
         return sizes_disagree("window source");
+    READ_CHILDREN(RLMPC_WINDOW_SOURCE_FIELDS)
     READ_ARRAYS(RLMPC_WINDOW_SOURCE_FIELDS)
     return 0;
 }
@@ -285,8 +306,7 @@ static int read_rlmpc_qp_data(PyObject *spec, rlmpc_qp_data *d, Kept *kept) {
     READ_CHILDREN(RLMPC_QP_DATA_FIELDS)
     w = d->source;
     if (w != NULL &&
-        (w->size != d->size || w->samples < d->windows + w->horizon - 1 ||
-         w->first_rows > d->rows ||
+        (w->size != d->size || w->first_rows > d->rows ||
          d->rows != w->horizon * (RLMPC_INPUTS + (w->has_states ? RLMPC_STATES : 0) +
                                   (w->has_steps ? RLMPC_INPUTS : 0)) + w->first_rows ||
          (d->params == RLMPC_STATES) == (w->has_steps != 0)))
@@ -301,6 +321,11 @@ static int read_rlmpc_follower_data(PyObject *spec, rlmpc_follower_data *d, Kept
     if (d->relaxed != NULL &&
         (d->relaxed->size != d->qp->size || d->relaxed->params != d->qp->params)) {
         PyErr_SetString(PyExc_ValueError, "the relaxed QP differs in size or parameters");
+        return -1;
+    }
+    if ((d->emergency_box != NULL) != (d->qp->source != NULL)) {
+        PyErr_SetString(PyExc_ValueError, "the emergency box is a per-sample rule exactly "
+                        "where the QP is condensed per sample");
         return -1;
     }
     READ_ARRAYS(RLMPC_FOLLOWER_DATA_FIELDS)
@@ -321,12 +346,17 @@ static int read_design(PyObject *spec, Design *design, Kept *kept) {
     memset(design, 0, sizeof(*design));
     READ_COUNTS(RLMPC_CONTROLLER_DATA_FIELDS)
     if (d->robust > 1 || d->time_varying > 1 || d->steps_limited > 1 || d->windows < 1 ||
-        (!d->time_varying && d->windows != 1)) {
-        PyErr_SetString(PyExc_ValueError, "the controller spec's flags or windows are out of "
-                        "range (a constant model's spec has 1 window)");
+        (!d->time_varying && (d->windows != 1 || d->samples != 1)) ||
+        d->samples < d->windows) {
+        PyErr_SetString(PyExc_ValueError, "the controller spec's flags, windows or samples are "
+                        "out of range (a constant model's spec has 1 window and 1 sample)");
         return -1;
     }
     READ_CHILDREN(RLMPC_CONTROLLER_DATA_FIELDS)
+    if ((d->model != NULL) != (d->time_varying != 0)) {
+        PyErr_SetString(PyExc_ValueError, "the error model is given exactly along a trajectory");
+        return -1;
+    }
     if (d->outside.qp != NULL && (d->outside.qp->size != d->planner.qp->size ||
                                   d->outside.qp->params != d->planner.qp->params)) {
         PyErr_SetString(PyExc_ValueError, "the outside QP differs in size or parameters");
@@ -337,6 +367,14 @@ static int read_design(PyObject *spec, Design *design, Kept *kept) {
         if (qps[i] != NULL && qps[i]->windows != d->windows) {
             PyErr_Format(PyExc_ValueError, "QP %d has %d windows, the controller %d", i,
                          qps[i]->windows, d->windows);
+            return -1;
+        }
+        if (qps[i] != NULL && qps[i]->source != NULL &&
+            (!d->time_varying ||
+             (long long)d->samples < (long long)d->windows + qps[i]->source->horizon - 1)) {
+            PyErr_Format(PyExc_ValueError, "QP %d's windows need %d reference samples, the "
+                         "controller has %d", i, d->windows + qps[i]->source->horizon - 1,
+                         d->samples);
             return -1;
         }
     }

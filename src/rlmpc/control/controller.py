@@ -70,7 +70,7 @@ from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .native import NATIVE_STEP, NativeController
 from .qp import QPStatus, condense
-from .samples import TrajectorySamples
+from .samples import TrajectorySamples, input_box_rule
 from .step import (
     GUARD_TOLERANCE,
     NATIVE_MEASUREMENT,
@@ -213,11 +213,17 @@ class ControllerBase:
             raise ParameterError("the C step takes one wheel step limit for both wheels, got "
                                  f"{show(step)}")
         windows = 1 if samples is None else samples.windows
+        if samples is None:  # one sample: the constant reference
+            model = problem.model
+            reference = np.concatenate([[model.reference.speed, model.reference.turn_rate],
+                                        self._feedforward])[np.newaxis]
+        else:
+            reference = samples.reference
         return {"time_varying": int(samples is not None), "windows": windows,
+                "samples": reference.shape[0],
                 "steps_limited": int(problem.wheel_step_limit is not None),
                 "outputs": self._outputs, "planner": self._planner.design(),
-                "feedforward": (self._feedforward if samples is None
-                                else samples.feedforward[:windows]),
+                "reference": reference, "model": None if samples is None else samples.model,
                 "wheel_lower": float(low), "wheel_upper": float(high),
                 "wheel_step": 0.0 if step is None else float(np.asarray(step).flat[0]),
                 "guard_tolerance": GUARD_TOLERANCE}
@@ -381,7 +387,7 @@ class LMPC(ControllerBase):
         else:
             self.lqr = samples.lqr
             self._planner = samples.follower(
-                problem, self.basis, error_bounds, (samples.input_lower, samples.input_upper),
+                problem, self.basis, error_bounds, input_box_rule(),
                 untightened_steps(problem, steps), max_iterations)
             self._feedforward = samples.feedforward[0]
             self._output_bases = np.hstack([samples.feedforward[:samples.windows],
@@ -425,7 +431,7 @@ class LMPC(ControllerBase):
         # the output maps of LMPC do not depend on the sample
         return ControllerDesign(
             robust=0, **self._common_design(), outside=None, input_map_t=self._input_map.T,
-            plan_map_t=self._plan_map.T, model_a=None, model_b=None, ref_map=None,
+            plan_map_t=self._plan_map.T, ref_map=None,
             inner_count=0, gauge_count=0, inner=None, gauge=None, centre=None, gauge_limit=1.0)
 
     def step_measured(self, e: FloatArray) -> ControlStep:

@@ -23,31 +23,66 @@ from typing import Any
 from .._checks import FloatArray
 from .layout import array, check_fields, embedded, integer, layout, pointer, real
 
-__all__ = ["DESIGN_CLASSES", "ControllerDesign", "FollowerDesign", "QPDesign",
+__all__ = ["DESIGN_CLASSES", "ControllerDesign", "ErrorModelDesign", "FollowerDesign",
+           "InputBoxDesign", "QPDesign",
            "WindowSourceDesign", "as_mapping", "scaled_tolerances"]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ErrorModelDesign:
+    """The constants of the error model along a trajectory: A(k), B(k) follow from them and
+    the reference's (v_r(k), omega_r(k)) (:func:`~rlmpc.control.sample_model.sample_model`,
+    C ``rlmpc_sample_model``: Euler, paper Eq. 6, or the exact ZOH)."""
+
+    C_NAME = "rlmpc_error_model"
+
+    zoh: int = integer("1: the exact zero-order hold, 0: forward Euler (Eq. 6)")
+    ts: float = real("s, the sample time Ts")
+    input_matrix: FloatArray = array("n * m", "B_c (n x m), the continuous input matrix")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class InputBoxDesign:
+    """The feedback's box at a sample from its feedforward w_ff(k)
+    (:func:`~rlmpc.control.sample_model.input_box`, C ``rlmpc_input_box``):
+    lower = max(w_min - w_ff + lower_margin, clamp_lower) + shrink and
+    upper = min(w_max - w_ff - upper_margin, clamp_upper) - shrink, the clamp where
+    ``clamped``."""
+
+    C_NAME = "rlmpc_input_rule"
+
+    clamped: int = integer("1: clamp_lower/upper bound the box (a region's input box)")
+    lower_margin: FloatArray = array("m", "rad/s raising the lower bound (h_KZ(-e_i))")
+    upper_margin: FloatArray = array("m", "rad/s lowering the upper bound (h_KZ(e_i))")
+    clamp_lower: FloatArray | None = array("m", "rad/s, the region's lower bound", "clamped")
+    clamp_upper: FloatArray | None = array("m", "rad/s, the region's upper bound", "clamped")
+    shrink: float = real("rad/s taken off both sides last (the QP's slack; 0: none)")
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class WindowSourceDesign:
     """Along a trajectory, what each QP window is condensed from at the step
-    (:class:`~rlmpc.control.qp.WindowSource`): window w predicts with A(w..w+Np-1),
-    B(w..w+Np-1), bounds its inputs by input_lower/upper(w+j) and its input steps by
-    step_lower/upper(j) - jumps(w+j) (j >= 1); state rows bound every predicted error by the
-    state box, and first_rows rows bound F e_1 (a terminal set's rows)."""
+    (:class:`~rlmpc.control.qp.WindowSource`), besides the reference samples w..w+Np-1 and
+    the error model of the controller: window w predicts with A(w+j), B(w+j) of those
+    samples, bounds its inputs by ``inputs`` at w_ff(w+j) and its input steps by
+    step_lower/upper(j) - (w_ff(w+j) - w_ff(w+j-1)) (j >= 1); state rows bound every
+    predicted error by the state box, and first_rows rows bound F e_1 (a terminal set's
+    rows)."""
 
     C_NAME = "rlmpc_window_source"
 
-    samples: int = integer("S: rows of the per-sample arrays")
     horizon: int = integer("Np")
-    has_steps: int = integer("1: input-step rows (jumps, step_lower/upper given)")
+    has_steps: int = integer("1: input-step rows (step_lower/upper given)")
     has_states: int = integer("1: state rows (state_lower/upper given)")
     first_rows: int = integer("rows on e_1 (0: none)")
     size: int = integer("the QP's decision variables (columns of L)")
-    a: FloatArray = array("samples * n * n", "A(k): S x n x n")
-    b: FloatArray = array("samples * n * m", "B(k): S x n x m")
-    input_lower: FloatArray = array("samples * m", "S x m")
-    input_upper: FloatArray = array("samples * m", "S x m")
-    jumps: FloatArray | None = array("samples * m", "S x m: w_ff(k) - w_ff(k-1)", "has_steps")
+    inputs: InputBoxDesign = pointer("InputBoxDesign", "the input box of each sample")
     step_lower: FloatArray | None = array("horizon * m", "Np x m", "has_steps")
     step_upper: FloatArray | None = array("horizon * m", "Np x m", "has_steps")
     state_lower: FloatArray | None = array("n", "the state box", "has_states")
@@ -113,7 +148,8 @@ class QPDesign:
 @dataclasses.dataclass(frozen=True, eq=False)
 class FollowerDesign:
     """A QP and the fallback chain around it (:class:`~rlmpc.control.fallback.PlanFollower`):
-    the shifted plan, the relaxed QP, the emergency law sat(K e0) in its box."""
+    the shifted plan, the relaxed QP, the emergency law sat(K e0) in its box (along a
+    trajectory the box of the sample, from its feedforward)."""
 
     C_NAME = "rlmpc_follower_data"
 
@@ -122,8 +158,12 @@ class FollowerDesign:
     gain: FloatArray = array("m * n", "K (inputs x states), the emergency law's gain")
     first: FloatArray = array("m * qp.size", "L_0 (inputs x size): u(0) = L_0 eta")
     shift: FloatArray = array("qp.size * qp.size", "A_l^T (size x size): the shifted plan")
-    emergency_lower: FloatArray = array("qp.windows * m", "windows x inputs: the emergency box")
-    emergency_upper: FloatArray = array("qp.windows * m", "windows x inputs: the emergency box")
+    emergency_box: InputBoxDesign | None = pointer(
+        "InputBoxDesign", "along a trajectory: the emergency box of each sample; else NULL", "?")
+    emergency_lower: FloatArray | None = array("m", "the emergency box (a constant model)",
+                                               "emergency_box is None")
+    emergency_upper: FloatArray | None = array("m", "the emergency box (a constant model)",
+                                               "emergency_box is None")
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -135,14 +175,16 @@ class ControllerDesign:
     2 m for LMPC ([w; u]), 3 m + n for robust LMPC ([w; u; u_bar; e_bar+]), its base
     [w_ff(k); 0]; input_map_t and plan_map_t act on [u_bar; e; e_bar] and on the plan
     (Eqs. 14-15); along a trajectory the robust controller builds them at each sample from
-    model_a(k), model_b(k). Membership: y in Z iff max_f |inner[f] . (e - c - e_bar)| <=
+    A(k), B(k) of the sample's reference (``model``). Per sample only the reference is
+    stored (``reference``: v_r, omega_r, w_ff). Membership: y in Z iff max_f |inner[f] . (e - c - e_bar)| <=
     gauge_limit or max_f |gauge[f] . (e - e_bar - c)| <= gauge_limit."""
 
     C_NAME = "rlmpc_controller_data"
 
     robust: int = integer("1: robust tube LMPC")
-    time_varying: int = integer("1: a sampled trajectory (per-sample data)")
-    windows: int = integer("its samples (1 on a constant model)")
+    time_varying: int = integer("1: a sampled trajectory (per-sample reference)")
+    windows: int = integer("its samples the step can plan for (1 on a constant model)")
+    samples: int = integer("rows of reference: windows + Np - 1 (1 on a constant model)")
     steps_limited: int = integer("1: a wheel acceleration limit (QPs take u_ref)")
     outputs: int = integer("rows of the output map")
     planner: FollowerDesign = embedded("FollowerDesign", "the planner")
@@ -154,11 +196,11 @@ class ControllerDesign:
     plan_map_t: FloatArray | None = array(
         "(planner.qp.size + 2 * n * robust) * outputs", "(size, or size + 2 n) x outputs",
         "not (robust and time_varying)")
-    feedforward: FloatArray = array("windows * m", "w_ff(k) per sample")
-    model_a: FloatArray | None = array("windows * n * n", "samples x n x n",
-                                       "robust and time_varying")
-    model_b: FloatArray | None = array("windows * n * m", "samples x n x m",
-                                       "robust and time_varying")
+    reference: FloatArray = array(
+        "samples * reference_width",
+        "samples x [v_r m/s, omega_r rad/s, w_ff_l rad/s, w_ff_r rad/s]")
+    model: ErrorModelDesign | None = pointer(
+        "ErrorModelDesign", "a trajectory's error model (A(k), B(k) from the reference)", "?")
     ref_map: FloatArray | None = array("(m + 2 * n) * m", "robust: (m + 2 n) x m", "robust")
     wheel_lower: float = real("rad/s, on the total wheel speed")
     wheel_upper: float = real("rad/s, on the total wheel speed")
@@ -186,8 +228,8 @@ class ControllerDesign:
         return tuple(qps + [None] * (4 - len(qps)))
 
 
-DESIGN_CLASSES: tuple[type, ...] = (WindowSourceDesign, QPDesign, FollowerDesign,
-                                    ControllerDesign)
+DESIGN_CLASSES: tuple[type, ...] = (ErrorModelDesign, InputBoxDesign, WindowSourceDesign,
+                                    QPDesign, FollowerDesign, ControllerDesign)
 
 
 def as_mapping(value: Any) -> Any:

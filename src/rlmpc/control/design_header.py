@@ -25,6 +25,13 @@ from pathlib import Path
 from .design import DESIGN_CLASSES
 from .layout import LayoutField, c_expression, layout
 from .qp import SLACK_FACTOR, QPStatus
+from .sample_model import (
+    REFERENCE_WIDTH,
+    REMAINDER_SERIES,
+    SERIES_LIMIT,
+    SINC_SERIES,
+    VERSINE_SERIES,
+)
 from .step import PlanSource, StepCode
 
 __all__ = ["HEADER_PATH", "fields_header"]
@@ -83,7 +90,17 @@ def fields_header() -> str:
             "#ifndef RLMPC_FIELDS_H\n#define RLMPC_FIELDS_H\n\n"
             "/* The re-check's slack: RLMPC_SLACK_FACTOR primal tolerances of the widest row,\n"
             "   RLMPC_SLACK_FACTOR tol (1 + widest) (rlmpc.control.qp.feasibility_slack). */\n"
-            f"#define RLMPC_SLACK_FACTOR {SLACK_FACTOR!r}\n\n")
+            f"#define RLMPC_SLACK_FACTOR {SLACK_FACTOR!r}\n\n"
+            "/* A reference sample: [v_r m/s, omega_r rad/s, w_ff_l rad/s, w_ff_r rad/s]; the\n"
+            "   Taylor series of the ZOH model's turn integrals in x^2 (x = omega_r Ts), used\n"
+            "   for |x| < RLMPC_SERIES_LIMIT (rlmpc.control.sample_model). */\n"
+            f"#define RLMPC_REFERENCE_WIDTH {REFERENCE_WIDTH}\n"
+            f"#define RLMPC_SERIES_LIMIT {SERIES_LIMIT!r}\n"
+            f"#define RLMPC_SERIES_TERMS {len(SINC_SERIES)}\n"
+            + "".join(f"#define RLMPC_{name}_SERIES {{{', '.join(float(c).hex() for c in values)}}}\n"
+                      for name, values in (("SINC", SINC_SERIES), ("VERSINE", VERSINE_SERIES),
+                                           ("REMAINDER", REMAINDER_SERIES)))
+            + "\n")
     parts = [head]
     parts += [_enum(*entry) + "\n" for entry in _ENUMS]
     for cls in DESIGN_CLASSES:

@@ -18,7 +18,7 @@ from ..model.problem import TrackingProblem
 from .design import FollowerDesign
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
-from .qp import Condensation, CondensedQP, QPSolution, QPStatus
+from .qp import Condensation, CondensedQP, QPSolution, QPStatus, WindowSource
 from .step import PlanSource, overflow_error
 
 __all__ = ["PlanFollower", "PlanQP", "plan_follower"]
@@ -44,16 +44,25 @@ class PlanQP(Protocol):
 class PlanFollower:
     """Shared machinery: a condensed QP, the previous plan and the fallback chain."""
 
-    def __init__(self, qp: PlanQP, gain: FloatArray, lower: FloatArray,
-                 upper: FloatArray, relaxed: PlanQP | None = None) -> None:
-        """``lower``, ``upper``: the QP's first-step input box, shape (m,), or (W, m) with
-        one row per window of time-varying QPs."""
+    def __init__(self, qp: PlanQP, gain: FloatArray, lower: FloatArray | None,
+                 upper: FloatArray | None, relaxed: PlanQP | None = None,
+                 emergency: WindowSource | None = None) -> None:
+        """``lower``, ``upper``: the emergency law's box, shape (m,) (the QP's first-step
+        input box); or, along a trajectory, None and ``emergency`` the reference and rule
+        whose input box at sample k is the box of that sample."""
         self.qp = qp
         self.relaxed = relaxed
         self.gain = gain
         self.first = qp.basis.first_input_map()
         self._shift = qp.basis.shift
-        self._emergency_lower, self._emergency_upper = np.atleast_2d(lower, upper)
+        self._emergency = emergency
+        if emergency is None:
+            if lower is None or upper is None:
+                raise ParameterError("the emergency box needs lower and upper bounds, or "
+                                     "the per-sample rule of a trajectory")
+            self._emergency_lower, self._emergency_upper = (
+                np.asarray(lower, dtype=np.float64).reshape(-1),
+                np.asarray(upper, dtype=np.float64).reshape(-1))
         self._plan: FloatArray | None = None  # the plan applied last step, if any
         self._windowed = False  # time-varying QPs, selected per sample
         self._sample = 0  # the sample planned for (0 on a constant model)
@@ -63,10 +72,13 @@ class PlanFollower:
         """A_l^T (size x size): the shifted plan is ``shift @ eta``."""
         return self._shift
 
-    @property
-    def emergency_box(self) -> tuple[FloatArray, FloatArray]:
-        """(lower, upper), (W, m) each: the emergency law's box, one row per window."""
-        return self._emergency_lower, self._emergency_upper
+    def emergency_box(self, k: int = 0) -> tuple[FloatArray, FloatArray]:
+        """(lower, upper), (m,) each: the emergency law's box at sample k (along a
+        trajectory computed from the sample's feedforward; else the one box)."""
+        if self._emergency is None:
+            return self._emergency_lower, self._emergency_upper
+        lower, upper = self._emergency.input_boxes(k, 1)
+        return lower[0], upper[0]
 
     def design(self) -> FollowerDesign:
         """This follower as part of the designed controller
@@ -80,7 +92,9 @@ class PlanFollower:
             qp=self.qp.design(),  # type: ignore[attr-defined]
             relaxed=None if self.relaxed is None else self.relaxed.design(),  # type: ignore[attr-defined]
             gain=self.gain, first=self.first, shift=self._shift,
-            emergency_lower=self._emergency_lower, emergency_upper=self._emergency_upper)
+            emergency_box=None if self._emergency is None else self._emergency.inputs,
+            emergency_lower=None if self._emergency is not None else self._emergency_lower,
+            emergency_upper=None if self._emergency is not None else self._emergency_upper)
 
     def select(self, k: int) -> None:
         """Time-varying QPs: plan for sample k from now on (the relaxed QP and the
@@ -126,7 +140,7 @@ class PlanFollower:
             if relaxed.status is _OPTIMAL:
                 self._plan = relaxed.eta
                 return relaxed.eta, PlanSource.RELAXED, solution
-        lower, upper = self._emergency_lower[self._sample], self._emergency_upper[self._sample]
+        lower, upper = self.emergency_box(self._sample)
         with np.errstate(over="ignore", invalid="ignore"):
             gain = self.gain @ e0
         if not np.isfinite(gain).all():

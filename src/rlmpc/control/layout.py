@@ -3,8 +3,8 @@
 Each field of the frozen dataclasses of :mod:`rlmpc.control.design` is declared with one of
 :func:`integer`, :func:`real`, :func:`array`, :func:`pointer` or :func:`embedded`, which
 record its C kind, its length (an expression over the struct's own fields, with ``n`` = 3
-states and ``m`` = 2 inputs; dotted names reach into a child struct) and the condition under
-which it is present. That table is the layout, written once:
+states, ``m`` = 2 inputs and ``reference_width`` = 4 numbers per reference sample; dotted
+names reach into a child struct) and the condition under which it is present. That table is the layout, written once:
 
 * :func:`check_fields` checks a value against it (``__post_init__``): every integer a
   non-negative ``int``, every real a finite ``float``, every array a read-only C-contiguous
@@ -36,7 +36,8 @@ __all__ = ["CONSTANTS", "Kind", "LayoutField", "array", "c_expression", "check_f
 Kind = Literal["int", "real", "array", "pointer", "embedded"]
 
 # The names a length may use besides the struct's fields, with their C spellings.
-CONSTANTS: dict[str, tuple[int, str]] = {"n": (3, "RLMPC_STATES"), "m": (2, "RLMPC_INPUTS")}
+CONSTANTS: dict[str, tuple[int, str]] = {"n": (3, "RLMPC_STATES"), "m": (2, "RLMPC_INPUTS"),
+                                         "reference_width": (4, "RLMPC_REFERENCE_WIDTH")}
 
 
 @dataclasses.dataclass(frozen=True)

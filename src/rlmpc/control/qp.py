@@ -53,9 +53,10 @@ from .._checks import FloatArray
 from ..affine import affine_into, max_affine
 from ..errors import ParameterError, SolverError
 from .condensation import Condensation, condense, condense_along, prediction_matrices
-from .design import QPDesign, WindowSourceDesign
+from .design import ErrorModelDesign, InputBoxDesign, QPDesign, WindowSourceDesign
 from .laguerre import LaguerreBasis
 from .qp_sizes import check_boxes, daqp_sizes
+from .sample_model import input_box, sample_model
 
 __all__ = ["SLACK_FACTOR", "Condensation", "CondensedQP", "QPSolution", "QPStatus",
            "TimeVaryingQP", "WindowSource", "condense", "condense_along", "feasibility_slack",
@@ -432,32 +433,46 @@ class CondensedQP:
 
 
 class WindowSource(NamedTuple):
-    """What the windows of a time-varying QP are made of, sample by sample.
+    """What the windows of a time-varying QP are made of, sample by sample: the reference
+    and the constants that turn it into a window (:mod:`rlmpc.control.sample_model`).
 
-    Window w predicts with ``a[w..w+Np-1]``, ``b[w..w+Np-1]``; its input box is
-    ``input_lower[w..w+Np-1]``, ``input_upper[w..w+Np-1]`` (U(k+j), tightened or not) and,
-    with input-step rows, its step box is ``step_bounds`` less the feedforward's own steps
-    ``jumps[w+j]`` = w_ff(w+j) - w_ff(w+j-1) for j >= 1 (row 0 is measured from u_ref, which
-    carries w_ff(w) itself). So memory grows by a few numbers per sample, not by a window.
+    Window w predicts with A(w+j), B(w+j) = ``sample_model(model, v_r(w+j), omega_r(w+j))``;
+    its input box is ``input_box(inputs, *wheel_bounds, w_ff(w+j))`` (U(k+j), tightened or
+    not) and, with input-step rows, its step box is the step bounds less the feedforward's
+    own steps w_ff(w+j) - w_ff(w+j-1) for j >= 1 (row 0 is measured from u_ref, which
+    carries w_ff(w) itself). So memory grows by the reference's numbers per sample, not by
+    a window.
 
     Attributes:
-        a, b: (S, n, n) and (S, n, m), S >= W + Np - 1.
-        input_lower, input_upper: (S, m).
-        jumps: (S, m), or None without input-step rows.
+        reference: (S, 4): [v_r, omega_r, w_ff_l, w_ff_r] per sample, S >= W + Np - 1.
+        model: the error model's constants.
+        wheel_bounds: (w_min, w_max), rad/s on the total wheel speed.
+        inputs: the input box rule.
     """
 
-    a: FloatArray
-    b: FloatArray
-    input_lower: FloatArray
-    input_upper: FloatArray
-    jumps: FloatArray | None = None
+    reference: FloatArray
+    model: ErrorModelDesign
+    wheel_bounds: tuple[float, float]
+    inputs: InputBoxDesign
+
+    def input_boxes(self, start: int = 0,
+                    count: int | None = None) -> tuple[FloatArray, FloatArray]:
+        """(lower, upper), (count, m) each: the input boxes of samples start..start+count-1
+        (default: to the end)."""
+        stop = self.reference.shape[0] if count is None else start + count
+        return input_box(self.inputs, *self.wheel_bounds, self.reference[start:stop, 2:])
+
+    def models(self, start: int, count: int) -> tuple[FloatArray, FloatArray]:
+        """(A(k), B(k)) for k = start..start+count-1, shapes (count, n, n), (count, n, m)."""
+        rows = self.reference[start:start + count]
+        return sample_model(self.model, rows[:, 0], rows[:, 1])
 
 
 class TimeVaryingQP(CondensedQP):
     """The condensed QP of Eq. (12) along a time-varying model: one window per sample.
 
     Window w is the QP of the horizon that starts at sample w (:func:`condense_along` of
-    A(w..w+Np-1), B(w..w+Np-1), with its own input box U(w+j) and input-step box, and the
+    A(w..w+Np-1), B(w..w+Np-1) computed from the reference samples, with its own input box U(w+j) and input-step box, and the
     state box shared), condensed when it is first needed (:class:`WindowSource`): the QP
     holds one window at a time, so its memory does not grow with the path. :meth:`select`
     makes window k the one :meth:`solve` and :meth:`is_feasible` use. One DAQP model
@@ -470,7 +485,7 @@ class TimeVaryingQP(CondensedQP):
         q, r, p: stage, input and terminal weights.
         basis, state_bounds, max_iterations, primal_tolerance: as :class:`CondensedQP`.
         input_step_bounds: (lower, upper), shape (Np, m) each, on the total wheel steps, or
-            None (then ``source.jumps`` is not used).
+            None.
         first_state: (F_1, lower, upper) or None: rows ``lower <= F_1 e_1 <= upper`` on the
             first predicted state of every window, ``e_1 = A(w) e_0 + B(w) L_0 eta``
             condensed with the window (a robust terminal set,
@@ -493,12 +508,10 @@ class TimeVaryingQP(CondensedQP):
     ) -> None:
         steps = basis.horizon
         needed = windows + steps - 1
-        if source.a.shape[0] < needed or source.input_lower.shape[0] < needed:
+        if source.reference.shape[0] < needed:
             raise ParameterError(
-                f"{windows} windows of horizon {steps} need {windows + steps - 1} model samples, "
-                f"got {min(source.a.shape[0], source.input_lower.shape[0])}")
-        if input_step_bounds is not None and source.jumps is None:
-            raise ParameterError("input-step rows need the feedforward's steps (source.jumps)")
+                f"{windows} windows of horizon {steps} need {needed} reference samples, got "
+                f"{source.reference.shape[0]}")
         self.source, self.windows = source, int(windows)
         self.weights = (q, r, p)
         self.state_bounds = state_bounds
@@ -514,15 +527,16 @@ class TimeVaryingQP(CondensedQP):
     def window_layout(self, w: int) -> _Layout:
         """Window w's arrays (:func:`_layout` of one window), condensed now."""
         source, steps = self.source, self.basis.horizon
-        span = slice(w, w + steps)
         q, r, p = self.weights
-        condensed = condense_along(source.a[span], source.b[span], q, r, p, self.basis, 1)
-        inputs = (source.input_lower[span][np.newaxis], source.input_upper[span][np.newaxis])
+        a, b = source.models(w, steps)
+        condensed = condense_along(a, b, q, r, p, self.basis, 1)
+        lower, upper = source.input_boxes(w, steps)
+        inputs = (lower[np.newaxis], upper[np.newaxis])
         step_box = None
         if self.step_bounds is not None:
-            assert source.jumps is not None  # checked at construction
-            jump = source.jumps[span].copy()
-            jump[0] = 0.0  # u_ref carries w_ff(w) itself
+            feedforward = source.reference[w:w + steps, 2:]
+            jump = np.zeros_like(feedforward)  # row 0: u_ref carries w_ff(w) itself
+            jump[1:] = feedforward[1:] - feedforward[:-1]
             step_box = ((self.step_bounds[0] - jump)[np.newaxis],
                         (self.step_bounds[1] - jump)[np.newaxis])
         return _layout(condensed, self.basis, self.state_bounds, inputs, step_box,
@@ -536,12 +550,10 @@ class TimeVaryingQP(CondensedQP):
         input_map = basis.input_map
         steps, states = self.step_bounds, self.state_bounds
         window_source = WindowSourceDesign(
-            samples=int(source.a.shape[0]), horizon=basis.horizon,
-            has_steps=int(steps is not None), has_states=int(states is not None),
+            horizon=basis.horizon, has_steps=int(steps is not None),
+            has_states=int(states is not None),
             first_rows=0 if first is None else int(first[1].size), size=basis.size,
-            a=source.a, b=source.b, input_lower=source.input_lower,
-            input_upper=source.input_upper, jumps=None if steps is None else source.jumps,
-            step_lower=None if steps is None else steps[0],
+            inputs=source.inputs, step_lower=None if steps is None else steps[0],
             step_upper=None if steps is None else steps[1],
             state_lower=None if states is None else states[0],
             state_upper=None if states is None else states[1],

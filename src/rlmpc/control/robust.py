@@ -33,14 +33,14 @@ from ..sets.tube import (
 )
 from ..sets.zonotope import Zonotope
 from .controller import ControllerBase, check_controller_arguments, tube_output_maps
-from .design import ControllerDesign
+from .design import ControllerDesign, InputBoxDesign
 from .envelope import EnvelopeTube, check_tube_feedforward, design_envelope_tube
 from .fallback import plan_follower, untightened_steps
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .nonlinear_tube import NonlinearEnvelopeTube, NonlinearTube
 from .qp import condense, feasibility_slack
-from .samples import TrajectorySamples
+from .samples import TrajectorySamples, input_box_rule
 from .step import CommandGuard, ControlStep, PlanSource
 
 __all__ = ["RobustLMPC", "Verification", "design_tube"]
@@ -176,13 +176,13 @@ def _given_tube(tube: object, samples: TrajectorySamples, problem: TrackingProbl
 
 
 def _certified_trajectory_rows(
-        certified: NonlinearEnvelopeTube, inputs: tuple[FloatArray, FloatArray], windows: int,
+        certified: NonlinearEnvelopeTube, samples: TrajectorySamples, inputs: InputBoxDesign,
         tube: EnvelopeTube, lqr: LinearQuadraticRegulator,
         primal_tolerance: float = 1e-9,
-) -> tuple[tuple[FloatArray, FloatArray], tuple[FloatArray, FloatArray],
-           tuple[FloatArray, FloatArray, FloatArray]]:
-    """(the QP's input boxes, the emergency law's boxes, the rows on e_bar_1) of the certified
-    trajectory controller (module docstring of :mod:`rlmpc.control.nonlinear_tube`).
+) -> tuple[InputBoxDesign, InputBoxDesign, tuple[FloatArray, FloatArray, FloatArray]]:
+    """(the rule of the QP's input boxes, the rule of the emergency law's boxes, the rows on
+    e_bar_1) of the certified trajectory controller (module docstring of
+    :mod:`rlmpc.control.nonlinear_tube`); ``inputs`` is the rule of U(k) - w_ff(k) - K Z.
 
     The nominal input box of sample k is R_u intersected with U(k) - w_ff(k) - K Z; the
     emergency law u_bar = K e_bar keeps it unsaturated on O (checked: K O inside every
@@ -196,16 +196,20 @@ def _certified_trajectory_rows(
             "the certified tube's gain K is not the emergency law's (the envelope's centre "
             "LQR); design the tube with centre_regulator(problem, envelope)")
     region = certified.region
-    lower = np.maximum(inputs[0], region.input_lower)
-    upper = np.minimum(inputs[1], region.input_upper)
+    tightened = samples.source(inputs).input_boxes()
+    clamp = (region.input_lower, region.input_upper)
+    emergency = input_box_rule(inputs.lower_margin, inputs.upper_margin, clamp)
+    lower, upper = samples.source(emergency).input_boxes()
     empty = np.flatnonzero(np.any(lower >= upper, axis=1))
     if empty.size:
         k = int(empty[0])
         raise ParameterError(
             f"the region's input box R_u = [{region.input_lower.tolist()}, "
             f"{region.input_upper.tolist()}] rad/s and the tightened box U(k) - w_ff(k) - K Z = "
-            f"[{np.round(inputs[0][k], 6).tolist()}, {np.round(inputs[1][k], 6).tolist()}] "
-            f"rad/s do not intersect at sample {k}; use a smaller region or a slower reference")
+            f"[{np.round(tightened[0][k], 6).tolist()}, "
+            f"{np.round(tightened[1][k], 6).tolist()}] rad/s do not intersect at sample {k}; "
+            "use a smaller region or a slower reference")
+    windows = samples.windows
     terminal = certified.terminal
     reach = terminal.vertices @ lqr.k.T  # K O's vertices: K O lies in their hull
     low_k, high_k = reach.min(axis=0), reach.max(axis=0)
@@ -227,8 +231,8 @@ def _certified_trajectory_rows(
     widest = max(float(np.max(upper - lower)), float(np.max(box[1] - box[0])),
                  float(np.max(offsets - floor)))
     shrink = 2.0 * feasibility_slack(primal_tolerance, widest)  # twice the QP's slack
-    return ((lower + shrink, upper - shrink), (lower, upper),
-            (normals, floor, offsets - shrink))
+    planned = input_box_rule(inputs.lower_margin, inputs.upper_margin, clamp, shrink)
+    return planned, emergency, (normals, floor, offsets - shrink)
 
 
 class RobustLMPC(ControllerBase):
@@ -356,13 +360,13 @@ class RobustLMPC(ControllerBase):
                                     (low.max(axis=0), high.min(axis=0)))
             self.tube = envelope_tube
             # U(k) - K Z on each side: h_KZ(-e_l) raises the lower, h_KZ(e_l) lowers the upper
-            inputs = (samples.input_lower + envelope_tube.feedback_lower_margin,
-                      samples.input_upper - envelope_tube.feedback_upper_margin)
+            inputs = input_box_rule(envelope_tube.feedback_lower_margin,
+                                    envelope_tube.feedback_upper_margin)
             rows = emergency = None
             if certified is not None:  # R_e, R_u and O's rows (module docstring)
                 self.certified = certified
                 inputs, emergency, rows = _certified_trajectory_rows(
-                    certified, inputs, samples.windows, envelope_tube, self.lqr)
+                    certified, samples, inputs, envelope_tube, self.lqr)
             self._planner = samples.follower(
                 problem, self.basis, (envelope_tube.error_lower, envelope_tube.error_upper),
                 inputs,
@@ -374,10 +378,10 @@ class RobustLMPC(ControllerBase):
                 # chain is the optimal plan, the shifted plan, then u_bar = K e_bar
                 self._planner.relaxed = None
             self._outside = samples.follower(
-                problem, self.basis, untightened, (samples.input_lower, samples.input_upper),
+                problem, self.basis, untightened, input_box_rule(),
                 untightened_steps(problem, steps), max_iterations) if recovery else None
             self._feedforward = samples.feedforward[0]
-            first_model = samples.a[0], samples.b[0]
+            first_model = samples.model_at(0)
         self.qp = self._planner.qp
         self._guard = CommandGuard(problem, self._feedforward)
         self.membership = TubeMembership(self.tube.z) if recovery else None
@@ -437,7 +441,7 @@ class RobustLMPC(ControllerBase):
         self._feedforward = self._guard.feedforward = samples.feedforward[k]
         self._ref_base = -self._feedforward
         self._output_base = np.concatenate([self._feedforward, self._output_zeros])
-        self._input_map, self._plan_map = self._tube_maps(samples.a[k], samples.b[k])
+        self._input_map, self._plan_map = self._tube_maps(*samples.model_at(k))
 
     def _design(self) -> ControllerDesign:
         samples, membership = self._samples, self.membership
@@ -446,10 +450,8 @@ class RobustLMPC(ControllerBase):
         # rows: one facet of each pair of Z
         gauge = None if outside is None else membership.z.half_gauge_directions.T  # type: ignore[union-attr]
         maps: dict[str, FloatArray | None] = (  # along a trajectory: built per sample in C
-            {"input_map_t": self._input_map.T, "plan_map_t": self._plan_map.T, "model_a": None,
-             "model_b": None} if samples is None else
-            {"input_map_t": None, "plan_map_t": None, "model_a": samples.a[:samples.windows],
-             "model_b": samples.b[:samples.windows]})
+            {"input_map_t": self._input_map.T, "plan_map_t": self._plan_map.T}
+            if samples is None else {"input_map_t": None, "plan_map_t": None})
         return ControllerDesign(
             robust=1, **self._common_design(),
             outside=None if outside is None else outside.design(), **maps,

@@ -39,6 +39,7 @@ from .. import limits
 from ..control.design import ControllerDesign, QPDesign, WindowSourceDesign
 from ..control.layout import layout
 from ..control.qp import SLACK_FACTOR
+from ..control.sample_model import REFERENCE_WIDTH, sample_model
 from ..control.step import GUARD_TOLERANCE
 from ..errors import ParameterError
 
@@ -145,14 +146,14 @@ def estimate_size(design: ControllerDesign, precision: Precision) -> ExportSize:
                       constants * _CHARACTERS_PER_CONSTANT + 16_384)
 
 
-def _window_hessians(source: WindowSourceDesign, size: int, first: int,
-                     count: int) -> np.ndarray:
+def _window_hessians(design: ControllerDesign, source: WindowSourceDesign, size: int,
+                     first: int, count: int) -> np.ndarray:
     """H of windows first..first+count-1 of a trajectory's QP, as window.c condenses them:
     G_j = A(w+j) G_{j-1} + B(w+j) L_j, H = sum_j G_j' W_j G_j + L' Rbar L, W_j = Q (P at
-    j = Np - 1)."""
+    j = Np - 1), A(k), B(k) from the reference samples (rlmpc.control.sample_model)."""
     n, m, horizon = 3, 2, source.horizon
-    a = source.a.reshape(-1, n, n)
-    b = source.b.reshape(-1, n, m)
+    assert design.model is not None  # a trajectory's design carries its error model
+    reference = design.reference.reshape(-1, REFERENCE_WIDTH)
     input_map = source.input_map.reshape(horizon * m, size)
     q = source.q.reshape(n, n)
     p = source.p.reshape(n, n)
@@ -160,14 +161,15 @@ def _window_hessians(source: WindowSourceDesign, size: int, first: int,
                               (count, size, size)).copy()
     response = np.zeros((count, n, size))
     for j in range(horizon):
-        span = slice(first + j, first + j + count)
-        response = a[span] @ response + b[span] @ input_map[j * m:(j + 1) * m]
+        rows = reference[first + j:first + j + count]
+        a, b = sample_model(design.model, rows[:, 0], rows[:, 1])
+        response = a @ response + b @ input_map[j * m:(j + 1) * m]
         weight = p if j == horizon - 1 else q
         hessian += np.swapaxes(response, 1, 2) @ (weight @ response)
     return hessian
 
 
-def _qp_condition(qp: QPDesign) -> float:
+def _qp_condition(design: ControllerDesign, qp: QPDesign) -> float:
     size, source = qp.size, qp.source
     if source is None:
         assert qp.hessian is not None  # the design's table: given where there is no source
@@ -177,14 +179,14 @@ def _qp_condition(qp: QPDesign) -> float:
     for first in range(0, windows, _WINDOW_CHUNK):
         count = min(_WINDOW_CHUNK, windows - first)
         worst = max(worst, float(np.max(np.linalg.cond(
-            _window_hessians(source, size, first, count)))))
+            _window_hessians(design, source, size, first, count)))))
     return worst
 
 
 def condition_number(design: ControllerDesign) -> float:
     """The largest condition number of the Hessians of the design's QPs (every window); a
     relaxed QP shares its QP's Hessian, so it is not formed twice."""
-    values = [_qp_condition(f.qp) for f in design.followers()]
+    values = [_qp_condition(design, f.qp) for f in design.followers()]
     return max(values) if np.all(np.isfinite(values)) else float("inf")
 
 

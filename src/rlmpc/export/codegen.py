@@ -467,6 +467,8 @@ def _write_folder(staging: Path, step_dir: Path, daqp_dir: Path,
     shutil.copy(step_dir / "rlmpc.c", staging / "src" / "rlmpc.c")
     shutil.copy(step_dir / "window.c", staging / "src" / "window.c")
     shutil.copy(step_dir / "window.h", staging / "include" / "window.h")
+    shutil.copy(step_dir / "sample_model.c", staging / "src" / "sample_model.c")
+    shutil.copy(step_dir / "sample_model.h", staging / "include" / "sample_model.h")
     shutil.copytree(daqp_dir / "src", staging / "daqp" / "src")
     shutil.copytree(daqp_dir / "include", staging / "daqp" / "include")
     shutil.copy(daqp_dir / "LICENSE", staging / "daqp" / "LICENSE")

@@ -328,8 +328,7 @@ def eight_comparison(runs: int = 200, steps: int = 200, seed: int = 0
         if errors is None:
             assert isinstance(certified, NonlinearEnvelopeTube)
             errors = initial_errors(certified, runs, rng)
-        lower, upper = controller._planner.qp.source.input_lower, \
-            controller._planner.qp.source.input_upper  # type: ignore[attr-defined]
+        lower, upper = controller._planner.qp.source.input_boxes()  # type: ignore[attr-defined]
         row: dict[str, object] = {
             "z_halfwidths": tube.z.halfwidths().tolist(),
             "error_bounds": tube.error_upper.tolist(),
@@ -377,8 +376,9 @@ def eight_feasibility(controller: RobustLMPC, tube: NonlinearEnvelopeTube, windo
     counts = FeasibilityCounts()
     for k in np.linspace(0, samples.windows - 1, windows).round().astype(int):
         qp.select(int(k))  # type: ignore[attr-defined]
-        closed = samples.a[k] + samples.b[k] @ gain
-        low, high = follower._emergency_lower[k], follower._emergency_upper[k]
+        a, b = samples.model_at(int(k))
+        closed = a + b @ gain
+        low, high = follower.emergency_box(int(k))
         for e in points:
             counts.points += 1
             counts.infeasible += qp.solve(e).status is not QPStatus.OPTIMAL

@@ -20,6 +20,7 @@
 #include "constants.h" /* DAQP_UPDATE_* */
 #include "daqp.h"      /* reset_daqp_workspace */
 #include "utils.h"     /* daqp_update_ldp */
+#include "sample_model.h"
 #include "window.h"
 
 #define N_STATES RLMPC_STATES
@@ -62,7 +63,9 @@ static void use_window(rlmpc_qp *qp, int w) {
     const int size = d->size, rows = d->rows, moving = size + 2 * rows;
     if (d->source != NULL) {
         rlmpc_window win;
-        RLMPC_NAME(condense_window)(d, w, qp->storage->window, &win);
+        RLMPC_NAME(condense_window)(d, qp->controller,
+                                    qp->controller->reference + (size_t)w * RLMPC_REFERENCE_WIDTH,
+                                    qp->storage->window, &win);
         qp->hessian = win.hessian;
         qp->constraints = win.constraints;
         qp->moving_map_t = win.moving_map_t;
@@ -87,7 +90,8 @@ static void use_window(rlmpc_qp *qp, int w) {
 /* What setup_daqp does for a QP of `rows` general rows (no simple bounds, soft or binary
    constraints), with the caller's arrays instead of malloc: the workspace of
    allocate_daqp_workspace and allocate_daqp_ldp, then the LDP formed by daqp_update_ldp. */
-static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, rlmpc_qp_storage *s) {
+static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, const rlmpc_controller_data *c,
+                     rlmpc_qp_storage *s) {
     const int n = d->size, m = d->rows;
     DAQPWorkspace *w = &s->work;
     c_float *r = s->reals;
@@ -130,6 +134,7 @@ static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, rlmpc_qp_storage *s) 
     reset_daqp_workspace(w);
 
     qp->data = d;
+    qp->controller = c;
     qp->storage = s;
     use_window(qp, 0);
     s->problem.n = n;
@@ -252,9 +257,12 @@ static void follower_select(rlmpc_follower *f, int k) {
     f->qp.wanted = k;
 }
 
-/* v (the plan, or the emergency input) and its source; *status etc. are the QP's. */
-static int follower_plan(rlmpc_follower *f, const c_float *e0, const c_float *ref, c_float *v,
-                         int *source, int *status, int *iterations, c_float *solve_time) {
+/* v (the plan, or the emergency input) and its source; *status etc. are the QP's.
+   feedforward: w_ff of the sample (the emergency box along a trajectory follows it). */
+static int follower_plan(rlmpc_follower *f, const rlmpc_controller_data *c,
+                         const c_float *feedforward, const c_float *e0, const c_float *ref,
+                         c_float *v, int *source, int *status, int *iterations,
+                         c_float *solve_time) {
     const rlmpc_follower_data *d = f->data;
     const int size = d->qp->size;
     int i;
@@ -287,9 +295,14 @@ static int follower_plan(rlmpc_follower *f, const c_float *e0, const c_float *re
         }
     }
     {
-        const c_float *lower = d->emergency_lower + (size_t)f->sample * N_INPUTS;
-        const c_float *upper = d->emergency_upper + (size_t)f->sample * N_INPUTS;
-        c_float gain[N_INPUTS];
+        c_float box_lower[N_INPUTS], box_upper[N_INPUTS], gain[N_INPUTS];
+        const c_float *lower = d->emergency_lower, *upper = d->emergency_upper;
+        if (d->emergency_box != NULL) { /* the sample's box, from its feedforward */
+            RLMPC_NAME(input_box)(d->emergency_box, c->wheel_lower, c->wheel_upper, feedforward,
+                                  box_lower, box_upper);
+            lower = box_lower;
+            upper = box_upper;
+        }
         product(gain, N_INPUTS, N_STATES, d->gain, e0);
         for (i = 0; i < N_INPUTS; ++i) {
             if (!isfinite(gain[i])) return RLMPC_ERROR_OVERFLOW;
@@ -305,12 +318,14 @@ static int follower_plan(rlmpc_follower *f, const c_float *e0, const c_float *re
 }
 
 static int follower_init(rlmpc_follower *f, const rlmpc_follower_data *d,
-                         rlmpc_qp_storage *qp_storage, rlmpc_qp_storage *relaxed_storage) {
+                         const rlmpc_controller_data *c, rlmpc_qp_storage *qp_storage,
+                         rlmpc_qp_storage *relaxed_storage) {
     memset(f, 0, sizeof(*f));
     f->data = d;
     if (d->qp == NULL) return RLMPC_OK;
-    if (bind_daqp(&f->qp, d->qp, qp_storage) != RLMPC_OK) return RLMPC_ERROR_SETUP;
-    if (d->relaxed != NULL && bind_daqp(&f->relaxed, d->relaxed, relaxed_storage) != RLMPC_OK)
+    if (bind_daqp(&f->qp, d->qp, c, qp_storage) != RLMPC_OK) return RLMPC_ERROR_SETUP;
+    if (d->relaxed != NULL &&
+        bind_daqp(&f->relaxed, d->relaxed, c, relaxed_storage) != RLMPC_OK)
         return RLMPC_ERROR_SETUP;
     return RLMPC_OK;
 }
@@ -364,8 +379,8 @@ int RLMPC_NAME(init)(rlmpc_workspace *ws, const rlmpc_controller_data *data,
         follower_size(&data->planner) > RLMPC_MAX_SIZE ||
         follower_size(&data->outside) > RLMPC_MAX_SIZE)
         return RLMPC_ERROR_SETUP;
-    if (follower_init(&ws->planner, &data->planner, storage[0], storage[1]) != RLMPC_OK ||
-        follower_init(&ws->outside, &data->outside, storage[2], storage[3]) != RLMPC_OK) {
+    if (follower_init(&ws->planner, &data->planner, data, storage[0], storage[1]) != RLMPC_OK ||
+        follower_init(&ws->outside, &data->outside, data, storage[2], storage[3]) != RLMPC_OK) {
         memset(ws, 0, sizeof(*ws)); /* a failed init leaves no half-bound workspace */
         return RLMPC_ERROR_SETUP;
     }
@@ -389,7 +404,7 @@ int RLMPC_NAME(reset)(rlmpc_workspace *ws, const c_float e0[RLMPC_STATES],
             if (!isfinite(previous[i])) return RLMPC_ERROR_MEASUREMENT;
         }
     }
-    feedforward = d->feedforward + (size_t)(d->time_varying ? start : 0) * N_INPUTS;
+    feedforward = d->reference + (size_t)(d->time_varying ? start : 0) * RLMPC_REFERENCE_WIDTH + 2;
     ws->sample = start;
     if (d->time_varying) follower_select(&ws->planner, start);
     for (i = 0; i < N_STATES; ++i) ws->nominal[i] = e0[i];
@@ -431,16 +446,18 @@ static int guard(rlmpc_workspace *ws, c_float *out, int rows) {
     return moved;
 }
 
-/* The robust output maps of sample k (Eqs. 14-15 with A(k), B(k)), stored by column:
-   of [u_bar; e; e_bar] and of [eta; e; e_bar] (u_bar = L_0 eta) to the rows
+/* The robust output maps of the sample whose reference is `sample` (Eqs. 14-15 with A(k),
+   B(k) from rlmpc_sample_model), stored by column: of [u_bar; e; e_bar] and of
+   [eta; e; e_bar] (u_bar = L_0 eta) to the rows
    [w - w_ff; u; u_bar; e_bar+] = [[I, K, -K]; [I, K, -K]; [I, 0, 0]; [B, 0, A]]. */
-static void tube_maps(rlmpc_workspace *ws, int k) {
+static void tube_maps(rlmpc_workspace *ws, const c_float *sample) {
     const rlmpc_controller_data *d = ws->data;
     const int n = N_STATES, m = N_INPUTS, rows = 3 * N_INPUTS + N_STATES;
     const int size = d->planner.qp->size;
-    const c_float *a = d->model_a + (size_t)k * n * n, *b = d->model_b + (size_t)k * n * m;
     const c_float *gain = d->planner.gain, *first = d->planner.first;
+    c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
     int r, c;
+    RLMPC_NAME(sample_model)(d->model, sample[0], sample[1], a, b);
     for (c = 0; c < m + 2 * n; ++c) { /* the input map, column c of [u_bar; e; e_bar] */
         c_float *column = ws->input_map_t + c * rows;
         for (r = 0; r < rows; ++r) {
@@ -483,7 +500,8 @@ int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
         const rlmpc_controller_data *d = ws->data;
         const int k = ws->sample, m = N_INPUTS, n = N_STATES, rows = d->outputs;
         const int windowed = d->time_varying, at = windowed ? k : 0; /* the sample's data */
-        const c_float *feedforward = d->feedforward + (size_t)at * m;
+        const c_float *sample = d->reference + (size_t)at * RLMPC_REFERENCE_WIDTH;
+        const c_float *feedforward = sample + 2;
         const c_float *nominal = d->robust ? ws->nominal : e; /* what the QP starts from */
         c_float v[RLMPC_MAX_SIZE], ref[N_INPUTS];
         const c_float *ref_used = NULL;
@@ -515,8 +533,8 @@ int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
             }
             ref_used = ref;
         }
-        code = follower_plan(chain, nominal, ref_used, v, &result->source, &result->status,
-                             &result->iterations, &result->solve_time);
+        code = follower_plan(chain, d, feedforward, nominal, ref_used, v, &result->source,
+                             &result->status, &result->iterations, &result->solve_time);
         if (code != RLMPC_OK) return code;
         if (result->recovered) { /* the planner continues from the plan applied */
             for (i = 0; i < d->planner.qp->size; ++i) ws->planner.plan[i] = chain->plan[i];
@@ -529,7 +547,7 @@ int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
             const c_float *input_map_t = d->input_map_t, *plan_map_t = d->plan_map_t;
             c_float base[RLMPC_MAX_OUTPUTS] = {0}; /* [w_ff(k); 0] */
             if (d->robust && windowed) {
-                tube_maps(ws, at);
+                tube_maps(ws, sample);
                 input_map_t = ws->input_map_t;
                 plan_map_t = ws->plan_map_t;
             }

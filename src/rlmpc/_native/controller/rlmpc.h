@@ -64,13 +64,29 @@ extern "C" {
                                      RLMPC_DECLARE_POINTER, RLMPC_DECLARE_EMBEDDED)
 
 /*
+ * Along a trajectory the design stores per sample only the reference, [v_r, omega_r, w_ff_l,
+ * w_ff_r] (rlmpc_controller_data.reference), and the step computes what varies from it
+ * (sample_model.h): A(k), B(k) with the error model's constants (rlmpc_error_model: Euler
+ * or the exact ZOH, Ts, B_c) and each input box with a rule (rlmpc_input_rule:
+ * [w_min, w_max] - w_ff(k) tightened by margins, possibly clamped to a region, shrunk).
+ */
+typedef struct rlmpc_error_model {
+    RLMPC_DECLARE(RLMPC_ERROR_MODEL_FIELDS)
+} rlmpc_error_model;
+
+typedef struct rlmpc_input_rule {
+    RLMPC_DECLARE(RLMPC_INPUT_RULE_FIELDS)
+} rlmpc_input_rule;
+
+/*
  * Along a trajectory, what each window is condensed from at the step (rlmpc.control.qp.
- * WindowSource), so memory grows by a few numbers per sample and not by a window: window w
- * predicts with A(w..w+Np-1), B(w..w+Np-1), bounds its inputs by input_lower/upper(w+j), its
- * input steps by step_lower/upper(j) - jumps(w+j) (j >= 1; row 0: jump 0), with state
- * rows every predicted error by the state box and, with first_rows > 0, the first predicted
- * error by first_lower <= F e_1 <= first_upper (a terminal set's rows, the same in every
- * window; e_1 = A(w) e_0 + B(w) L_0 eta is condensed per window). Row-major arrays.
+ * WindowSource) besides the reference, so memory grows by the reference's numbers per sample
+ * and not by a window: window w predicts with A(w+j), B(w+j) of reference samples w..w+Np-1,
+ * bounds its inputs by the `inputs` box at w_ff(w+j), its input steps by step_lower/upper(j)
+ * - (w_ff(w+j) - w_ff(w+j-1)) (j >= 1; row 0: no jump), with state rows every predicted
+ * error by the state box and, with first_rows > 0, the first predicted error by
+ * first_lower <= F e_1 <= first_upper (a terminal set's rows, the same in every window;
+ * e_1 = A(w) e_0 + B(w) L_0 eta is condensed per window). Row-major arrays.
  */
 typedef struct rlmpc_window_source {
     RLMPC_DECLARE(RLMPC_WINDOW_SOURCE_FIELDS)
@@ -91,7 +107,8 @@ typedef struct rlmpc_qp_data {
     RLMPC_DECLARE(RLMPC_QP_DATA_FIELDS)
 } rlmpc_qp_data;
 
-/* A QP and the fallback chain around it (rlmpc.control.fallback.PlanFollower). */
+/* A QP and the fallback chain around it (rlmpc.control.fallback.PlanFollower); the emergency
+   law's box is emergency_lower/upper on a constant model, else emergency_box at w_ff(k). */
 typedef struct rlmpc_follower_data {
     RLMPC_DECLARE(RLMPC_FOLLOWER_DATA_FIELDS)
 } rlmpc_follower_data;
@@ -101,9 +118,11 @@ typedef struct rlmpc_follower_data {
  * 3 m + n for robust LMPC ([w; u; u_bar; e_bar+]); its base is [w_ff(k); 0]. Row-major:
  *   input_map_t (columns x outputs) with columns m (LMPC) or m + 2 n (robust: [u_bar; e;
  *   e_bar]), plan_map_t the same map with u(0) = L_0 eta (size, or size + 2 n, columns);
- *   along a trajectory the robust controller builds both at each sample from model_a(k),
- *   model_b(k) (Eq. 15's A(k), B(k)), the gain and L_0, and these two are NULL;
- *   feedforward: w_ff(k) per sample (one row on a constant model).
+ *   along a trajectory the robust controller builds both at each sample from A(k), B(k)
+ *   of the sample's reference (Eq. 15; rlmpc_sample_model), the gain and L_0, and these two
+ *   are NULL;
+ *   reference: [v_r, omega_r, w_ff_l, w_ff_r] per sample (one row on a constant model), the
+ *   only per-sample data; model: the error model's constants along a trajectory.
  * The robust controller's first input step is measured from ref = -w_ff(k) + ref_map
  * [w(k-1); e; e_bar] (ref_map stored as (m + 2 n) x m); LMPC's from w(k-1) - w_ff(k).
  * Membership: y in Z iff the inner test max_f |inner[f] . (e - c - e_bar)| <= limit holds or
@@ -141,6 +160,7 @@ typedef struct {
 /* The mutable state of one QP (rlmpc.control.qp.CondensedQP / TimeVaryingQP). */
 typedef struct {
     const rlmpc_qp_data *data;
+    const rlmpc_controller_data *controller; /* the reference, error model and wheel box */
     rlmpc_qp_storage *storage;
     c_float *moving;   /* [f; lower; upper], read by DAQP */
     c_float *checks;   /* the re-check's 2 rows values */

@@ -9,6 +9,16 @@
    RLMPC_SLACK_FACTOR tol (1 + widest) (rlmpc.control.qp.feasibility_slack). */
 #define RLMPC_SLACK_FACTOR 10.0
 
+/* A reference sample: [v_r m/s, omega_r rad/s, w_ff_l rad/s, w_ff_r rad/s]; the
+   Taylor series of the ZOH model's turn integrals in x^2 (x = omega_r Ts), used
+   for |x| < RLMPC_SERIES_LIMIT (rlmpc.control.sample_model). */
+#define RLMPC_REFERENCE_WIDTH 4
+#define RLMPC_SERIES_LIMIT 0.5
+#define RLMPC_SERIES_TERMS 9
+#define RLMPC_SINC_SERIES {0x1.0000000000000p+0, -0x1.5555555555555p-3, 0x1.1111111111111p-7, -0x1.a01a01a01a01ap-13, 0x1.71de3a556c734p-19, -0x1.ae64567f544e4p-26, 0x1.6124613a86d09p-33, -0x1.ae7f3e733b81fp-41, 0x1.952c77030ad4ap-49}
+#define RLMPC_VERSINE_SERIES {0x1.0000000000000p-1, -0x1.5555555555555p-5, 0x1.6c16c16c16c17p-10, -0x1.a01a01a01a01ap-16, 0x1.27e4fb7789f5cp-22, -0x1.1eed8eff8d898p-29, 0x1.93974a8c07c9dp-37, -0x1.ae7f3e733b81fp-45, 0x1.6827863b97d97p-53}
+#define RLMPC_REMAINDER_SERIES {0x1.5555555555555p-3, -0x1.1111111111111p-7, 0x1.a01a01a01a01ap-13, -0x1.71de3a556c734p-19, 0x1.ae64567f544e4p-26, -0x1.6124613a86d09p-33, 0x1.ae7f3e733b81fp-41, -0x1.952c77030ad4ap-49, 0x1.2f49b46814157p-57}
+
 /* Outcome of one QP solve (rlmpc.control.qp.QPStatus). */
 enum rlmpc_qp_status {
     RLMPC_OPTIMAL = 0,
@@ -35,19 +45,29 @@ enum rlmpc_error {
     RLMPC_ERROR_MEASUREMENT = -5
 };
 
+/* rlmpc_error_model (rlmpc.control.design.ErrorModelDesign) */
+#define RLMPC_ERROR_MODEL_FIELDS(INT, REAL, ARRAY, POINTER, EMBEDDED) \
+    INT(zoh) /* 1: the exact zero-order hold, 0: forward Euler (Eq. 6) */ \
+    REAL(ts) /* s, the sample time Ts */ \
+    ARRAY(input_matrix, (RLMPC_STATES * RLMPC_INPUTS), 1, 0) /* B_c (n x m), the continuous input matrix */
+
+/* rlmpc_input_rule (rlmpc.control.design.InputBoxDesign) */
+#define RLMPC_INPUT_RULE_FIELDS(INT, REAL, ARRAY, POINTER, EMBEDDED) \
+    INT(clamped) /* 1: clamp_lower/upper bound the box (a region's input box) */ \
+    ARRAY(lower_margin, RLMPC_INPUTS, 1, 0) /* rad/s raising the lower bound (h_KZ(-e_i)) */ \
+    ARRAY(upper_margin, RLMPC_INPUTS, 1, 0) /* rad/s lowering the upper bound (h_KZ(e_i)) */ \
+    ARRAY(clamp_lower, RLMPC_INPUTS, RLMPC_COUNT(d->clamped), 0) /* rad/s, the region's lower bound */ \
+    ARRAY(clamp_upper, RLMPC_INPUTS, RLMPC_COUNT(d->clamped), 0) /* rad/s, the region's upper bound */ \
+    REAL(shrink) /* rad/s taken off both sides last (the QP's slack; 0: none) */
+
 /* rlmpc_window_source (rlmpc.control.design.WindowSourceDesign) */
 #define RLMPC_WINDOW_SOURCE_FIELDS(INT, REAL, ARRAY, POINTER, EMBEDDED) \
-    INT(samples) /* S: rows of the per-sample arrays */ \
     INT(horizon) /* Np */ \
-    INT(has_steps) /* 1: input-step rows (jumps, step_lower/upper given) */ \
+    INT(has_steps) /* 1: input-step rows (step_lower/upper given) */ \
     INT(has_states) /* 1: state rows (state_lower/upper given) */ \
     INT(first_rows) /* rows on e_1 (0: none) */ \
     INT(size) /* the QP's decision variables (columns of L) */ \
-    ARRAY(a, ((RLMPC_COUNT(d->samples) * RLMPC_STATES) * RLMPC_STATES), 1, 0) /* A(k): S x n x n */ \
-    ARRAY(b, ((RLMPC_COUNT(d->samples) * RLMPC_STATES) * RLMPC_INPUTS), 1, 0) /* B(k): S x n x m */ \
-    ARRAY(input_lower, (RLMPC_COUNT(d->samples) * RLMPC_INPUTS), 1, 0) /* S x m */ \
-    ARRAY(input_upper, (RLMPC_COUNT(d->samples) * RLMPC_INPUTS), 1, 0) /* S x m */ \
-    ARRAY(jumps, (RLMPC_COUNT(d->samples) * RLMPC_INPUTS), RLMPC_COUNT(d->has_steps), 0) /* S x m: w_ff(k) - w_ff(k-1) */ \
+    POINTER(inputs, rlmpc_input_rule, 0) /* the input box of each sample */ \
     ARRAY(step_lower, (RLMPC_COUNT(d->horizon) * RLMPC_INPUTS), RLMPC_COUNT(d->has_steps), 0) /* Np x m */ \
     ARRAY(step_upper, (RLMPC_COUNT(d->horizon) * RLMPC_INPUTS), RLMPC_COUNT(d->has_steps), 0) /* Np x m */ \
     ARRAY(state_lower, RLMPC_STATES, RLMPC_COUNT(d->has_states), 0) /* the state box */ \
@@ -86,23 +106,24 @@ enum rlmpc_error {
     ARRAY(gain, (RLMPC_INPUTS * RLMPC_STATES), 1, 0) /* K (inputs x states), the emergency law's gain */ \
     ARRAY(first, (RLMPC_INPUTS * RLMPC_COUNT(d->qp->size)), 1, 0) /* L_0 (inputs x size): u(0) = L_0 eta */ \
     ARRAY(shift, (RLMPC_COUNT(d->qp->size) * RLMPC_COUNT(d->qp->size)), 1, 0) /* A_l^T (size x size): the shifted plan */ \
-    ARRAY(emergency_lower, (RLMPC_COUNT(d->qp->windows) * RLMPC_INPUTS), 1, 0) /* windows x inputs: the emergency box */ \
-    ARRAY(emergency_upper, (RLMPC_COUNT(d->qp->windows) * RLMPC_INPUTS), 1, 0) /* windows x inputs: the emergency box */
+    POINTER(emergency_box, rlmpc_input_rule, 1) /* along a trajectory: the emergency box of each sample; else NULL */ \
+    ARRAY(emergency_lower, RLMPC_INPUTS, (d->emergency_box == NULL), 0) /* the emergency box (a constant model) */ \
+    ARRAY(emergency_upper, RLMPC_INPUTS, (d->emergency_box == NULL), 0) /* the emergency box (a constant model) */
 
 /* rlmpc_controller_data (rlmpc.control.design.ControllerDesign) */
 #define RLMPC_CONTROLLER_DATA_FIELDS(INT, REAL, ARRAY, POINTER, EMBEDDED) \
     INT(robust) /* 1: robust tube LMPC */ \
-    INT(time_varying) /* 1: a sampled trajectory (per-sample data) */ \
-    INT(windows) /* its samples (1 on a constant model) */ \
+    INT(time_varying) /* 1: a sampled trajectory (per-sample reference) */ \
+    INT(windows) /* its samples the step can plan for (1 on a constant model) */ \
+    INT(samples) /* rows of reference: windows + Np - 1 (1 on a constant model) */ \
     INT(steps_limited) /* 1: a wheel acceleration limit (QPs take u_ref) */ \
     INT(outputs) /* rows of the output map */ \
     EMBEDDED(planner, rlmpc_follower_data) /* the planner */ \
     EMBEDDED(outside, rlmpc_follower_data) /* robust with recovery: LMPC's problem; else qp NULL */ \
     ARRAY(input_map_t, ((RLMPC_INPUTS + ((2 * RLMPC_STATES) * RLMPC_COUNT(d->robust))) * RLMPC_COUNT(d->outputs)), !((RLMPC_COUNT(d->robust) && RLMPC_COUNT(d->time_varying))), 0) /* (m, or m + 2 n robust) x outputs */ \
     ARRAY(plan_map_t, ((RLMPC_COUNT(d->planner.qp->size) + ((2 * RLMPC_STATES) * RLMPC_COUNT(d->robust))) * RLMPC_COUNT(d->outputs)), !((RLMPC_COUNT(d->robust) && RLMPC_COUNT(d->time_varying))), 0) /* (size, or size + 2 n) x outputs */ \
-    ARRAY(feedforward, (RLMPC_COUNT(d->windows) * RLMPC_INPUTS), 1, 0) /* w_ff(k) per sample */ \
-    ARRAY(model_a, ((RLMPC_COUNT(d->windows) * RLMPC_STATES) * RLMPC_STATES), (RLMPC_COUNT(d->robust) && RLMPC_COUNT(d->time_varying)), 0) /* samples x n x n */ \
-    ARRAY(model_b, ((RLMPC_COUNT(d->windows) * RLMPC_STATES) * RLMPC_INPUTS), (RLMPC_COUNT(d->robust) && RLMPC_COUNT(d->time_varying)), 0) /* samples x n x m */ \
+    ARRAY(reference, (RLMPC_COUNT(d->samples) * RLMPC_REFERENCE_WIDTH), 1, 0) /* samples x [v_r m/s, omega_r rad/s, w_ff_l rad/s, w_ff_r rad/s] */ \
+    POINTER(model, rlmpc_error_model, 1) /* a trajectory's error model (A(k), B(k) from the reference) */ \
     ARRAY(ref_map, ((RLMPC_INPUTS + (2 * RLMPC_STATES)) * RLMPC_INPUTS), RLMPC_COUNT(d->robust), 0) /* robust: (m + 2 n) x m */ \
     REAL(wheel_lower) /* rad/s, on the total wheel speed */ \
     REAL(wheel_upper) /* rad/s, on the total wheel speed */ \

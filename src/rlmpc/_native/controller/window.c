@@ -1,8 +1,9 @@
 /*
- * One window of a time-varying condensed QP, built at the step from the model along it
+ * One window of a time-varying condensed QP, built at the step from the reference along it
  * (rlmpc.control.qp.TimeVaryingQP.window_layout: condense_along of one window, then _layout).
  *
- * With e_{j+1} = A_j e_j + B_j u_j, u_j = L_j eta (j = 0..Np-1, A_j = A(w+j)):
+ * With e_{j+1} = A_j e_j + B_j u_j, u_j = L_j eta (j = 0..Np-1, A_j = A(w+j), B_j = B(w+j)
+ * computed from reference sample w+j by rlmpc_sample_model):
  *   Phi rows j:      A_j ... A_0                       (e_{j+1} from e_0)
  *   Gamma L rows j:  A_j (Gamma L)_{j-1} + B_j L_j      (e_{j+1} from eta)
  *   H = (Gamma L)' W (Gamma L) + L' Rbar L, symmetrised;  F = (Gamma L)' W Phi,
@@ -17,6 +18,8 @@
 #include "window.h"
 
 #include <stddef.h>
+
+#include "sample_model.h"
 
 #define N_STATES RLMPC_STATES
 #define N_INPUTS RLMPC_INPUTS
@@ -50,8 +53,9 @@ static void multiply(c_float *y, const c_float *x1, const c_float *x2, int rows,
     }
 }
 
-/* Phi, Gamma L, H and F of window w. */
-static void condense(const rlmpc_window_source *s, int size, int w, rlmpc_window *win) {
+/* Phi, Gamma L, H and F of the window whose reference rows start at `reference`. */
+static void condense(const rlmpc_window_source *s, const rlmpc_error_model *model,
+                     const c_float *reference, int size, rlmpc_window *win) {
     const int n = N_STATES, m = N_INPUTS, horizon = s->horizon;
     c_float *response = win->response, *next = win->response + n * size;
     c_float *transition = win->transition, *step = win->transition + n * n;
@@ -59,8 +63,10 @@ static void condense(const rlmpc_window_source *s, int size, int w, rlmpc_window
     for (i = 0; i < n * size; ++i) response[i] = 0;
     for (i = 0; i < n * n; ++i) transition[i] = (i % (n + 1) == 0) ? 1 : 0;
     for (j = 0; j < horizon; ++j) {
-        const c_float *a = s->a + (size_t)(w + j) * n * n, *b = s->b + (size_t)(w + j) * n * m;
+        const c_float *sample = reference + (size_t)j * RLMPC_REFERENCE_WIDTH;
+        c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
         const c_float *weight = j == horizon - 1 ? s->p : s->q;
+        RLMPC_NAME(sample_model)(model, sample[0], sample[1], a, b);
         multiply(next, a, response, n, n, size);
         for (i = 0; i < n; ++i) { /* + B_j L_j */
             for (c = 0; c < size; ++c) {
@@ -98,8 +104,9 @@ static void condense(const rlmpc_window_source *s, int size, int w, rlmpc_window
     }
 }
 
-void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, int w, c_float *storage,
-                                 rlmpc_window *win) {
+void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
+                                 const rlmpc_controller_data *controller,
+                                 const c_float *reference, c_float *storage, rlmpc_window *win) {
     const rlmpc_window_source *s = d->source;
     const int n = N_STATES, m = N_INPUTS, size = d->size, rows = d->rows, horizon = s->horizon;
     const int inputs = horizon * m, states = s->state_lower != NULL ? horizon * n : 0;
@@ -109,15 +116,17 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, int w, c_float *storage
     int i, j, r, c;
 
     carve(win, storage, size, rows, d->params, horizon);
-    condense(s, size, w, win);
+    condense(s, controller->model, reference, size, win);
     lower = win->moving_base + size;
     upper = win->moving_base + size + rows;
     for (i = 0; i < size; ++i) win->moving_base[i] = 0;
     /* rows: inputs, then states, then input steps */
+    for (j = 0; j < horizon; ++j) /* U(w+j) at the sample's w_ff */
+        RLMPC_NAME(input_box)(s->inputs, controller->wheel_lower, controller->wheel_upper,
+                              reference + (size_t)j * RLMPC_REFERENCE_WIDTH + 2, lower + j * m,
+                              upper + j * m);
     for (r = 0; r < inputs; ++r) {
         for (c = 0; c < size; ++c) win->constraints[r * size + c] = s->input_map[r * size + c];
-        lower[r] = s->input_lower[(size_t)w * m + r];
-        upper[r] = s->input_upper[(size_t)w * m + r];
     }
     for (r = 0; r < states; ++r) {
         for (c = 0; c < size; ++c)
@@ -135,10 +144,11 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, int w, c_float *storage
         lower[inputs + states + r] = s->first_lower[r];
         upper[inputs + states + r] = s->first_upper[r];
     }
-    if (s->jumps != NULL) {
+    if (s->has_steps) {
         const int first = ahead;
-        for (r = 0; r < inputs; ++r) {
-            const c_float jump = r < m ? 0 : s->jumps[(size_t)w * m + r];
+        for (r = 0; r < inputs; ++r) { /* w_ff(w+j) - w_ff(w+j-1) of input r % m, j = r / m */
+            const c_float *sample = reference + (size_t)(r / m) * RLMPC_REFERENCE_WIDTH + 2;
+            const c_float jump = r < m ? 0 : sample[r % m] - sample[r % m - RLMPC_REFERENCE_WIDTH];
             for (c = 0; c < size; ++c) {
                 const c_float here = s->input_map[r * size + c];
                 win->constraints[(first + r) * size + c] =

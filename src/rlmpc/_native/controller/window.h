@@ -17,9 +17,11 @@ typedef struct {
     c_float *phi, *gamma_l, *weighted_gamma, *weighted_phi, *response, *transition;
 } rlmpc_window;
 
-/* Condense window w of d (d->source != NULL) into storage (RLMPC_WINDOW_REALS entries). */
-void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, int w, c_float *storage,
-                                 rlmpc_window *win);
+/* Condense the window of d (d->source != NULL) whose reference samples are the horizon's
+   rows of `reference` (RLMPC_REFERENCE_WIDTH entries each, the window's first sample first),
+   with the error model and wheel box of c, into storage (RLMPC_WINDOW_REALS entries). */
+void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, const rlmpc_controller_data *c,
+                                 const c_float *reference, c_float *storage, rlmpc_window *win);
 
 #ifdef __cplusplus
 }

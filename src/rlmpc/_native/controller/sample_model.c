@@ -1,0 +1,98 @@
+/*
+ * A sample's error model and input box from the reference (rlmpc.control.sample_model,
+ * operation for operation: the Python and the C step round alike).
+ *
+ * Sign convention (rlmpc.model.error_model): e = R(theta)(q_r - q) in the robot frame and
+ * the feedback u ADDED to the feedforward, so the paper's Eqs. 5-6 linearise to
+ *   de/dt = A_c e + B_c u,  A_c = [[0, w, 0], [-w, 0, v], [0, 0, 0]],
+ *   B_c = -r [[(1-i_l)/2, (1-i_r)/2], [0, 0], [-(1-i_l)/h, (1-i_r)/h]]  (model->input_matrix).
+ * Euler (Eq. 6): A = I + Ts A_c, B = Ts B_c.
+ * ZOH: with x = w Ts, f1 = sin(x)/x, f2 = (1 - cos x)/x, f3 = (x - sin x)/x^2,
+ * f4 = (1 - cos x)/x^2 (Taylor series below RLMPC_SERIES_LIMIT, no cancellation near 0):
+ *   A = [[c, s, v Ts f2], [-s, c, v Ts f1], [0, 0, 1]],  c = 1 - x f2, s = x f1,
+ *   B column [b_x, b_y, b_t] -> [Ts (f1 b_x + f2 b_y) + v Ts^2 f3 b_t,
+ *                                Ts (f1 b_y - f2 b_x) + v Ts^2 f4 b_t, Ts b_t].
+ */
+#include "sample_model.h"
+
+#include <math.h>
+
+#define N_STATES RLMPC_STATES
+#define N_INPUTS RLMPC_INPUTS
+
+static const c_float sinc_series[RLMPC_SERIES_TERMS] = RLMPC_SINC_SERIES;
+static const c_float versine_series[RLMPC_SERIES_TERMS] = RLMPC_VERSINE_SERIES;
+static const c_float remainder_series[RLMPC_SERIES_TERMS] = RLMPC_REMAINDER_SERIES;
+
+/* sum_k c[k] x2^k by Horner, from the last coefficient. */
+static c_float horner(const c_float *c, c_float x2) {
+    c_float total = c[RLMPC_SERIES_TERMS - 1];
+    int k;
+    for (k = RLMPC_SERIES_TERMS - 2; k >= 0; --k) total = total * x2 + c[k];
+    return total;
+}
+
+void RLMPC_NAME(sample_model)(const rlmpc_error_model *model, c_float speed, c_float turn_rate,
+                              c_float a[RLMPC_STATES * RLMPC_STATES],
+                              c_float b[RLMPC_STATES * RLMPC_INPUTS]) {
+    const c_float ts = model->ts, v = speed, w = turn_rate;
+    const c_float *b_c = model->input_matrix;
+    int i, j;
+    for (i = 0; i < N_STATES * N_STATES; ++i) a[i] = 0;
+    if (!model->zoh) {
+        a[0] = a[4] = a[8] = 1;
+        a[1] = ts * w;
+        a[3] = ts * -w;
+        a[5] = ts * v;
+        for (i = 0; i < N_STATES * N_INPUTS; ++i) b[i] = ts * b_c[i];
+        return;
+    }
+    {
+        const c_float x = w * ts, x2 = x * x, tt = ts * ts;
+        c_float f1, f2, f3, f4, cosine, sine;
+        if ((x < 0 ? -x : x) < RLMPC_SERIES_LIMIT) {
+            f1 = horner(sinc_series, x2);
+            f2 = x * horner(versine_series, x2);
+            f3 = x * horner(remainder_series, x2);
+            f4 = horner(versine_series, x2);
+        } else {
+            const c_float s = (c_float)sin(x), half = (c_float)sin((c_float)0.5 * x);
+            const c_float versine = 2 * half * half; /* 1 - cos x */
+            f1 = s / x;
+            f2 = versine / x;
+            f3 = (x - s) / (x * x);
+            f4 = versine / (x * x);
+        }
+        cosine = 1 - x * f2;
+        sine = x * f1;
+        a[0] = a[4] = cosine;
+        a[1] = sine;
+        a[3] = -sine;
+        a[2] = v * ts * f2;
+        a[5] = v * ts * f1;
+        a[8] = 1;
+        for (j = 0; j < N_INPUTS; ++j) {
+            const c_float bx = b_c[j], by = b_c[N_INPUTS + j], bt = b_c[2 * N_INPUTS + j];
+            b[j] = ts * (f1 * bx + f2 * by) + v * tt * f3 * bt;
+            b[N_INPUTS + j] = ts * (f1 * by - f2 * bx) + v * tt * f4 * bt;
+            b[2 * N_INPUTS + j] = ts * bt;
+        }
+    }
+}
+
+/* lower = max(w_min - w_ff + lower_margin, clamp_lower) + shrink,
+   upper = min(w_max - w_ff - upper_margin, clamp_upper) - shrink (clamp where clamped). */
+void RLMPC_NAME(input_box)(const rlmpc_input_rule *box, c_float wheel_lower, c_float wheel_upper,
+                           const c_float *feedforward, c_float *lower, c_float *upper) {
+    int i;
+    for (i = 0; i < N_INPUTS; ++i) {
+        c_float low = (wheel_lower - feedforward[i]) + box->lower_margin[i];
+        c_float high = (wheel_upper - feedforward[i]) - box->upper_margin[i];
+        if (box->clamped) {
+            low = low > box->clamp_lower[i] ? low : box->clamp_lower[i];
+            high = high < box->clamp_upper[i] ? high : box->clamp_upper[i];
+        }
+        lower[i] = low + box->shrink;
+        upper[i] = high - box->shrink;
+    }
+}

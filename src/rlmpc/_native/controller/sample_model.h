@@ -1,0 +1,29 @@
+/*
+ * What a sample of the reference gives the step (rlmpc.control.sample_model): its error
+ * model A(k), B(k) and its input box, from [v_r, omega_r, w_ff_l, w_ff_r] and the design's
+ * constants.
+ */
+#ifndef RLMPC_SAMPLE_MODEL_H
+#define RLMPC_SAMPLE_MODEL_H
+
+#include "rlmpc.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* A (n x n) and B (n x m), row-major, of the error model at (v_r, omega_r) = (speed,
+   turn_rate): Euler or the exact ZOH (sample_model.c). */
+void RLMPC_NAME(sample_model)(const rlmpc_error_model *model, c_float speed, c_float turn_rate,
+                              c_float a[RLMPC_STATES * RLMPC_STATES],
+                              c_float b[RLMPC_STATES * RLMPC_INPUTS]);
+
+/* The feedback's box at a sample whose feedforward is `feedforward` (m entries). */
+void RLMPC_NAME(input_box)(const rlmpc_input_rule *box, c_float wheel_lower, c_float wheel_upper,
+                           const c_float *feedforward, c_float *lower, c_float *upper);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* RLMPC_SAMPLE_MODEL_H */
