@@ -18,6 +18,7 @@ from rlmpc.control.qp import QPStatus
 from rlmpc.control.robust import RobustLMPC, _certified_trajectory_rows
 from rlmpc.control.samples import input_box_rule
 from rlmpc.errors import ParameterError, SetComputationError
+from rlmpc.export.checks import estimate_size
 from rlmpc.model.interval_model import interval_enclosure
 from rlmpc.sets.remainder import RemainderRegion
 from rlmpc.sets.robust_terminal import robust_admissible_set
@@ -99,6 +100,17 @@ def test_the_controller_carries_r_and_o_and_no_relaxed_plan(eight: tuple) -> Non
     assert np.array_equal(controller._planner.gain, tube.gain)  # the emergency law is K e_bar
     horizon = controller.basis.horizon
     assert qp.lower.size == horizon * (2 + 3) + tube.terminal.size
+
+
+def test_the_certified_eight_fits_a_megabyte_in_double_and_half_in_float(eight: tuple) -> None:  # type: ignore[type-arg]
+    """9,600 samples of the reference (32 bytes each in double), Z's gauge directions and
+    O's rows: the export's flash estimate (constants and code) is within 1 MB in double and
+    512 kB in float."""
+    _, _, controller = eight
+    design = controller.design
+    assert design.windows == 9600
+    assert estimate_size(design, "double").flash_bytes <= 1_000_000
+    assert estimate_size(design, "float").flash_bytes <= 512_000
 
 
 def test_qp_with_o_rows_is_feasible_from_o_along_the_lap(eight: tuple,
