@@ -210,6 +210,11 @@ def _parser() -> argparse.ArgumentParser:
                         metavar="BYTES",
                         help="refuse an export whose estimated flash (constants and code) "
                              "exceeds BYTES (default: %(default)s, the emulated board's)")
+    export.add_argument("--streaming", action="store_true",
+                        help="a trajectory's controller that stores no reference: the caller "
+                             "passes the next Np samples of the reference [v_r, omega_r, "
+                             "w_ff_l, w_ff_r] to each step (<prefix>controller_step_preview), "
+                             "so a path of any length runs in fixed memory")
     _ros_parsers(commands)
     return parser
 
@@ -224,14 +229,15 @@ def _run_export(args: argparse.Namespace) -> int:
     check_arguments(args.out, args.precision, args.prefix, args.max_flash)
     scenario = _scenario(args.scenario)
     controller = scenario_controller(scenario, args.controller, args.precision,
-                                     args.max_flash)
+                                     args.max_flash, args.streaming)
     summary = export_controller(
         controller, args.out, precision=args.precision, prefix=args.prefix,
         scenario=str(args.scenario or "paper"), e0=np.array(scenario.initial_error),
-        max_flash=args.max_flash,
+        max_flash=args.max_flash, streaming=args.streaming,
         on_warning=lambda text: print(f"rlmpc: warning: {_one_line(text)}", file=sys.stderr))
     print(f"wrote {summary['out']}: {summary['controller']}, {summary['variables']} decision "
-          f"variables, {summary['precision']} precision; build and test with: make -C "
+          f"variables, {summary['precision']} precision"
+          f"{', streaming the reference' if summary['streaming'] else ''}; build and test with: make -C "
           f"{summary['out']} check")
     return 0
 

@@ -345,6 +345,12 @@ static int read_design(PyObject *spec, Design *design, Kept *kept) {
     int i;
     memset(design, 0, sizeof(*design));
     READ_COUNTS(RLMPC_CONTROLLER_DATA_FIELDS)
+    if (d->streaming) {
+        PyErr_SetString(PyExc_ValueError, "a streaming design takes its reference from the "
+                        "caller at each step; the native step runs on the stored reference "
+                        "(export it with streaming)");
+        return -1;
+    }
     if (d->robust > 1 || d->time_varying > 1 || d->steps_limited > 1 || d->windows < 1 ||
         (!d->time_varying && (d->windows != 1 || d->samples != 1)) ||
         d->samples < d->windows) {

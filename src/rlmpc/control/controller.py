@@ -219,7 +219,7 @@ class ControllerBase:
                                         self._feedforward])[np.newaxis]
         else:
             reference = samples.reference
-        return {"time_varying": int(samples is not None), "windows": windows,
+        return {"time_varying": int(samples is not None), "streaming": 0, "windows": windows,
                 "samples": reference.shape[0],
                 "steps_limited": int(problem.wheel_step_limit is not None),
                 "outputs": self._outputs, "planner": self._planner.design(),

@@ -21,11 +21,12 @@ import dataclasses
 from typing import Any
 
 from .._checks import FloatArray
+from ..errors import ParameterError
 from .layout import array, check_fields, embedded, integer, layout, pointer, real
 
 __all__ = ["DESIGN_CLASSES", "ControllerDesign", "ErrorModelDesign", "FollowerDesign",
            "InputBoxDesign", "QPDesign",
-           "WindowSourceDesign", "as_mapping", "scaled_tolerances"]
+           "WindowSourceDesign", "as_mapping", "scaled_tolerances", "streaming_design"]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -176,13 +177,16 @@ class ControllerDesign:
     [w_ff(k); 0]; input_map_t and plan_map_t act on [u_bar; e; e_bar] and on the plan
     (Eqs. 14-15); along a trajectory the robust controller builds them at each sample from
     A(k), B(k) of the sample's reference (``model``). Per sample only the reference is
-    stored (``reference``: v_r, omega_r, w_ff). Membership: y in Z iff max_f |inner[f] . (e - c - e_bar)| <=
+    stored (``reference``: v_r, omega_r, w_ff); a streaming controller
+    (:func:`streaming_design`) stores none and reads the next Np samples from the caller at
+    each step. Membership: y in Z iff max_f |inner[f] . (e - c - e_bar)| <=
     gauge_limit or max_f |gauge[f] . (e - e_bar - c)| <= gauge_limit."""
 
     C_NAME = "rlmpc_controller_data"
 
     robust: int = integer("1: robust tube LMPC")
     time_varying: int = integer("1: a sampled trajectory (per-sample reference)")
+    streaming: int = integer("1: the caller passes the reference preview to each step")
     windows: int = integer("its samples the step can plan for (1 on a constant model)")
     samples: int = integer("rows of reference: windows + Np - 1 (1 on a constant model)")
     steps_limited: int = integer("1: a wheel acceleration limit (QPs take u_ref)")
@@ -196,9 +200,9 @@ class ControllerDesign:
     plan_map_t: FloatArray | None = array(
         "(planner.qp.size + 2 * n * robust) * outputs", "(size, or size + 2 n) x outputs",
         "not (robust and time_varying)")
-    reference: FloatArray = array(
+    reference: FloatArray | None = array(
         "samples * reference_width",
-        "samples x [v_r m/s, omega_r rad/s, w_ff_l rad/s, w_ff_r rad/s]")
+        "samples x [v_r m/s, omega_r rad/s, w_ff_l rad/s, w_ff_r rad/s]", "not streaming")
     model: ErrorModelDesign | None = pointer(
         "ErrorModelDesign", "a trajectory's error model (A(k), B(k) from the reference)", "?")
     ref_map: FloatArray | None = array("(m + 2 * n) * m", "robust: (m + 2 n) x m", "robust")
@@ -230,6 +234,18 @@ class ControllerDesign:
 
 DESIGN_CLASSES: tuple[type, ...] = (ErrorModelDesign, InputBoxDesign, WindowSourceDesign,
                                     QPDesign, FollowerDesign, ControllerDesign)
+
+
+def streaming_design(design: ControllerDesign) -> ControllerDesign:
+    """``design`` (along a trajectory) as a streaming controller: no stored reference, the
+    caller gives each step the reference preview, samples k..k+Np-1 (LinearMPC.jl's
+    convention), so a path of any length runs with the same memory. Raises ParameterError
+    on a constant model (its reference is one sample: nothing to stream)."""
+    if not design.time_varying:
+        raise ParameterError("a streaming controller follows a sampled trajectory; this "
+                             "design is for a constant reference (a circle): export it "
+                             "without streaming")
+    return dataclasses.replace(design, streaming=1, samples=0, reference=None)
 
 
 def as_mapping(value: Any) -> Any:

@@ -52,6 +52,8 @@ class StepCode(enum.IntEnum):
     ERROR_SETUP = -3  # DAQP could not set a QP up (H not positive definite)
     ERROR_NOT_READY = -4  # reset before init, or step before init and reset
     ERROR_MEASUREMENT = -5  # a measured error or wheel speed is not finite
+    ERROR_PREVIEW = -6  # streaming: the reference preview is NULL, too short or not finite
+    ERROR_ARGUMENT = -7  # a NULL pointer where the call needs an array
 
 
 NATIVE_SAMPLE = StepCode.ERROR_SAMPLE  # the reference has ended

@@ -36,7 +36,7 @@ from typing import Any, Literal
 import numpy as np
 
 from .. import limits
-from ..control.design import ControllerDesign, QPDesign, WindowSourceDesign
+from ..control.design import ControllerDesign, QPDesign, WindowSourceDesign, streaming_design
 from ..control.layout import layout
 from ..control.qp import SLACK_FACTOR
 from ..control.sample_model import REFERENCE_WIDTH, sample_model
@@ -191,9 +191,10 @@ def condition_number(design: ControllerDesign) -> float:
 
 
 def check_design(design: ControllerDesign, precision: Precision, max_flash: int,
-                 what: str) -> tuple[ExportSize, float]:
+                 what: str, streaming: bool = False) -> tuple[ExportSize, float]:
     """Refuse a designed controller the C step cannot carry exactly (module docstring, step
-    2); returns its estimated size and the condition number kappa."""
+    2); returns its estimated size (``streaming``: without the reference, which the caller
+    passes to each step) and the condition number kappa (every window of the reference)."""
     largest = max(qp.size for qp in design.qps() if qp is not None)
     if largest > limits.EXPORT_MAX_VARIABLES:
         raise ParameterError(
@@ -203,7 +204,7 @@ def check_design(design: ControllerDesign, precision: Precision, max_flash: int,
     if design.outputs > limits.EXPORT_MAX_OUTPUTS:
         raise ParameterError(f"{what} has {design.outputs} outputs; the C step holds at most "
                              f"{limits.EXPORT_MAX_OUTPUTS} (RLMPC_MAX_OUTPUTS)")
-    size = estimate_size(design, precision)
+    size = estimate_size(streaming_design(design) if streaming else design, precision)
     if size.flash_bytes > max_flash:
         raise ParameterError(
             f"{what} would take about {limits.format_bytes(size.flash_bytes)} of flash in "

@@ -51,9 +51,10 @@ import numpy as np
 
 from .. import limits
 from ..control.controller import LMPC
-from ..control.design import ControllerDesign, QPDesign, scaled_tolerances
+from ..control.design import ControllerDesign, QPDesign, scaled_tolerances, streaming_design
 from ..control.layout import layout
 from ..control.robust import RobustLMPC
+from ..control.sample_model import REFERENCE_WIDTH
 from ..control.step import GUARD_TOLERANCE, ControlStep
 from ..errors import ParameterError
 from . import templates
@@ -213,9 +214,41 @@ def _storage_sizes(design: ControllerDesign) -> tuple[str, str]:
     return reals, ints
 
 
+def _streaming_usage(prefix: str, design: ControllerDesign, ts: float) -> str:
+    """The header's usage lines of a streaming controller (empty for a stored reference)."""
+    if not design.streaming:
+        return ""
+    source = design.planner.qp.source
+    assert source is not None  # a trajectory's QP
+    return f"""
+ * Streaming: this controller stores no reference. Each step is given the reference preview,
+ * LinearMPC.jl's convention: the samples k, k+1, ..., k+{source.horizon - 1} of the reference from the
+ * sample the step is for ({prefix.upper()}CONTROLLER_PREVIEW = Np samples; more may be passed, the
+ * rest is not read), each [v_r m/s, omega_r rad/s, w_ff_l rad/s, w_ff_r rad/s], row after
+ * row, sampled every Ts = {ts:g} s with w_ff the feedforward wheel speeds under nominal slip:
+ *
+ *     c_float preview[{prefix.upper()}CONTROLLER_PREVIEW * RLMPC_REFERENCE_WIDTH];
+ *     {prefix}controller_reset(&ws, e0, NULL, 0);        start 0: the first preview's sample
+ *     {prefix}controller_step_preview(&ws, e, preview, {prefix.upper()}CONTROLLER_PREVIEW, &result);
+ *
+ * The step reads the preview while it runs and keeps no pointer to it, so a path of any length
+ * runs in the workspace's fixed memory. It returns RLMPC_ERROR_PREVIEW (nothing changed) for a
+ * NULL preview, fewer than {prefix.upper()}CONTROLLER_PREVIEW samples or a value that is not
+ * finite, RLMPC_ERROR_ARGUMENT for a NULL e or result; {prefix}controller_step returns
+ * RLMPC_ERROR_PREVIEW on this controller.
+ *"""
+
+
 def _controller_header(prefix: str, design: ControllerDesign, reals: str, ints: str, ts: float,
                        kind: str, precision: Precision) -> str:
     guard = f"{prefix.upper()}CONTROLLER_H"
+    preview = (f"\n#define {prefix.upper()}CONTROLLER_PREVIEW {design.planner.qp.source.horizon}"
+               "  /* reference samples a streaming step reads */"
+               if design.streaming and design.planner.qp.source is not None else "")
+    streaming_api = (f"\nint {prefix}controller_step_preview({prefix}controller_workspace *ws, "
+                     "const c_float e[RLMPC_STATES],\n                         const c_float "
+                     "*preview, int count, rlmpc_step_result *result);"
+                     if design.streaming else "")
     return f"""/*
  * {prefix}controller: {kind} exported by rlmpc ({precision} precision).
  *
@@ -227,6 +260,7 @@ def _controller_header(prefix: str, design: ControllerDesign, reals: str, ints: 
  *     {prefix}controller_step(&ws, e, &result);          every Ts = {ts:g} s: result.outputs[0..1] are the
  *                                           wheel speeds w_l, w_r in rad/s
  *
+ *{_streaming_usage(prefix, design, ts)}
  * Errors are e = [e_x m, e_y m, e_theta rad] = R(theta) (q_r - q), the reference pose q_r
  * seen from the robot's pose q = [x, y, theta] in the robot's frame (rlmpc's convention, the
  * paper's Eq. 4), e_theta wrapped into [-pi, pi).
@@ -248,7 +282,7 @@ extern "C" {{
 
 #define {prefix.upper()}CONTROLLER_TS {ts!r}            /* s, the sample time */
 #define {prefix.upper()}CONTROLLER_SAMPLES {design.windows if design.time_varying else 0}  /* samples of the reference (0: a constant model) */
-#define {prefix.upper()}CONTROLLER_OUTPUTS {design.outputs}  /* entries of rlmpc_step_result.outputs used */
+#define {prefix.upper()}CONTROLLER_OUTPUTS {design.outputs}  /* entries of rlmpc_step_result.outputs used */{preview}
 
 typedef struct {{
     rlmpc_workspace state;
@@ -262,7 +296,7 @@ int {prefix}controller_init({prefix}controller_workspace *ws);
 int {prefix}controller_reset({prefix}controller_workspace *ws, const c_float e0[RLMPC_STATES],
                   const c_float previous[RLMPC_INPUTS], int start);
 int {prefix}controller_step({prefix}controller_workspace *ws, const c_float e[RLMPC_STATES],
-                 rlmpc_step_result *result);
+                 rlmpc_step_result *result);{streaming_api}
 
 #ifdef __cplusplus
 }}
@@ -329,6 +363,13 @@ int {prefix}controller_step({prefix}controller_workspace *ws, const c_float e[RL
     return RLMPC_NAME(step)(&ws->state, e, result);
 }}
 """)
+    if design.streaming:
+        out.write(f"""
+int {prefix}controller_step_preview({prefix}controller_workspace *ws, const c_float e[RLMPC_STATES],
+                         const c_float *preview, int count, rlmpc_step_result *result) {{
+    return RLMPC_NAME(step_preview)(&ws->state, e, preview, count, result);
+}}
+""")
 
 
 def _ints(name: str, values: np.ndarray) -> str:
@@ -336,13 +377,23 @@ def _ints(name: str, values: np.ndarray) -> str:
             + ", ".join(str(int(x)) for x in values) + "};\n")
 
 
-def _vectors_header(vectors: TestVectors, rows: int, tolerance: float, why: str) -> str:
+def _vectors_header(vectors: TestVectors, rows: int, tolerance: float, why: str,
+                    preview: np.ndarray | None = None) -> str:
+    """The test vectors; ``preview`` (a streaming controller): the reference samples the
+    steps' previews are taken from, (steps + Np - 1) x 4."""
     steps = vectors.errors.shape[0]
     doubles = [_table("test_e0", vectors.e0, kind="double"),
                _table("test_errors", vectors.errors, kind="double"),
                _table("test_outputs", vectors.outputs, kind="double")]
+    streaming = ""
+    if preview is not None:
+        streaming = ("/* streaming: step k's preview is rows k..k+TEST_PREVIEW-1 of "
+                     "test_reference */\n"
+                     f"#define TEST_STREAMING 1\n#define TEST_PREVIEW "
+                     f"{preview.shape[0] - steps + 1}\n")
+        doubles.append(_table("test_reference", preview, kind="double"))
     return ("/* A closed loop of rlmpc's Python controller: the measured errors and what each "
-            "step returned. */\n"
+            "step returned. */\n" + streaming +
             f"#define TEST_STEPS {steps}\n#define TEST_COMPARED {vectors.outputs.shape[1]}\n"
             f"#define TEST_ROWS {rows}\n"
             f"/* rad/s: {why} */\n"
@@ -392,9 +443,13 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
                       scenario: str = "(Python API)", test_steps: int = 160,
                       e0: np.ndarray | None = None, off_model: bool = True,
                       max_flash: int = limits.DEFAULT_EXPORT_FLASH,
-                      on_warning: Callable[[str], None] | None = None) -> dict[str, Any]:
+                      on_warning: Callable[[str], None] | None = None,
+                      streaming: bool = False) -> dict[str, Any]:
     """Write ``controller`` (built with ``native=False``; its arrays are read) as C99
-    into ``out_dir``, a folder that must not exist (module docstring). ``off_model`` puts
+    into ``out_dir``, a folder that must not exist (module docstring). ``streaming`` (a
+    trajectory's controller): store no reference, the caller passes the reference preview to
+    each step (``<prefix>controller_step_preview``), so a path of any length runs in fixed
+    memory; the test vectors carry the samples their previews are taken from. ``off_model`` puts
     five steps of eight times D into the test vectors' closed loop (so they exercise the
     re-anchoring and the fallbacks); without it the loop stays on the model (for timing).
     ``max_flash`` (bytes) bounds the estimated flash; constant tables past
@@ -413,7 +468,16 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
     except ValueError as error:  # what the C step's layout cannot hold
         raise ParameterError(f"the C step cannot carry this controller: {error}") from None
     kind = "robust tube LMPC" if controller.robust else "LMPC"
-    size, condition = check_design(design, precision, max_flash, f"the {kind}")
+    if not isinstance(streaming, bool):
+        raise ParameterError(f"streaming must be True or False, got {str(streaming)[:40]}")
+    if streaming and not design.time_varying:
+        raise ParameterError("--streaming passes a trajectory's reference to each step; this "
+                             "scenario's reference is a circle (a constant model): export it "
+                             "without --streaming")
+    stored = design  # the reference the test vectors' previews are taken from
+    size, condition = check_design(design, precision, max_flash, f"the {kind}", streaming)
+    if streaming:
+        design = streaming_design(design)
     if precision == "float":  # the tolerances scaled to float (rlmpc.export.checks)
         design = scaled_tolerances(design, FLOAT_PRIMAL_TOLERANCE,
                                    guard_tolerance("float", design))
@@ -426,8 +490,9 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
             f"the constant tables take about {limits.format_bytes(size.constant_bytes)} of "
             f"flash ({size.constants:,} constants in {precision}; about "
             f"{limits.format_bytes(size.flash_bytes)} with the code, --max-flash "
-            f"{max_flash:,} B)" + (f": {design.windows:,} samples of the reference, each "
-                                  "with its own data" if design.time_varying else ""))
+            f"{max_flash:,} B)" + (f": {design.windows:,} samples of the reference, 4 "
+                                  "numbers each" if design.reference is not None
+                                  and design.time_varying else ""))
     start = np.array([-0.10, -0.20, -0.20]) if e0 is None else np.asarray(e0, dtype=np.float64)
     steps = min(test_steps, design.windows) if design.time_varying else test_steps
     vectors = closed_loop_vectors(controller, start, steps, off_model=off_model)
@@ -437,7 +502,10 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
     with _terminate_like_interrupt():
         staging = _staging_folder(out.parent)
         try:
+            preview = None if not streaming else np.asarray(stored.reference).reshape(
+                -1, REFERENCE_WIDTH)[:steps + design.planner.qp.source.horizon - 1]  # type: ignore[union-attr]
             _write_folder(staging, step_dir, daqp_dir, controller, design, vectors, reals, ints,
+                          preview,
                           kind=kind, precision=precision, prefix=prefix, scenario=scenario,
                           tolerance=tolerance, why=why, size=size)
             if os.path.lexists(out):  # made by someone else while this one was written
@@ -452,13 +520,13 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
             "variables": design.planner.qp.size, "rows": design.planner.qp.rows,
             "condition": condition, "test_tolerance": tolerance,
             "guard_tolerance": design.guard_tolerance,
-            "constant_bytes": size.constant_bytes, "flash_estimate": size.flash_bytes}
+            "constant_bytes": size.constant_bytes, "flash_estimate": size.flash_bytes,
+            "streaming": bool(design.streaming)}
 
 
 def _write_folder(staging: Path, step_dir: Path, daqp_dir: Path,
                   controller: LMPC | RobustLMPC, design: ControllerDesign, vectors: TestVectors,
-                  reals: str,
-                  ints: str, *, kind: str, precision: Precision, prefix: str, scenario: str,
+                  reals: str, ints: str, preview: np.ndarray | None, *, kind: str, precision: Precision, prefix: str, scenario: str,
                   tolerance: float, why: str, size: ExportSize) -> None:
     for sub in ("include", "src", "test", "daqp"):
         (staging / sub).mkdir()
@@ -478,7 +546,7 @@ def _write_folder(staging: Path, step_dir: Path, daqp_dir: Path,
     with open(staging / "src" / f"{prefix}controller.c", "w", encoding="ascii") as source:
         _write_controller_source(source, prefix, design)
     (staging / "test" / "test_vectors.h").write_text(
-        _vectors_header(vectors, design.outputs, tolerance, why))
+        _vectors_header(vectors, design.outputs, tolerance, why, preview))
     (staging / "test" / "test_controller.c").write_text(
         templates.TEST_PROGRAM.replace("PREFIX", prefix))
     precision_flags = "-DDAQP_SINGLE_PRECISION" if precision == "float" else ""
@@ -494,4 +562,7 @@ def _write_folder(staging: Path, step_dir: Path, daqp_dir: Path,
         steps=vectors.errors.shape[0], cross=templates.CROSS_FLAGS,
         tolerance_text=f"{tolerance:.3g} rad/s = {why}.",
         constant_bytes=limits.format_bytes(size.constant_bytes),
-        flash=limits.format_bytes(size.flash_bytes)))
+        flash=limits.format_bytes(size.flash_bytes),
+        streaming_text="" if not design.streaming or design.planner.qp.source is None
+        else templates.STREAMING_README.format(
+            prefix=prefix, upper=prefix.upper(), preview=design.planner.qp.source.horizon)))

@@ -19,6 +19,7 @@ from typing import Literal
 from .. import limits
 from ..control.controller import LMPC
 from ..control.robust import RobustLMPC
+from ..control.sample_model import REFERENCE_WIDTH
 from ..errors import ParameterError
 from ..studies import build
 from ..studies.experiment import build_controller, design_certified_tube
@@ -29,19 +30,20 @@ __all__ = ["EXPORTABLE", "Exportable", "scenario_controller"]
 
 Exportable = Literal["robust_lmpc", "lmpc"]
 EXPORTABLE: tuple[Exportable, ...] = ("robust_lmpc", "lmpc")
-# per sample, at least: A(k) 9, B(k) 6, the input box 4, w_ff(k) 2, the emergency box 4
-_CONSTANTS_PER_SAMPLE = 25
+# per sample: the reference [v_r, omega_r, w_ff_l, w_ff_r]
+_CONSTANTS_PER_SAMPLE = REFERENCE_WIDTH
 
 
 def scenario_controller(scenario: Scenario, name: Exportable = "robust_lmpc",
                         precision: Precision = "double",
-                        max_flash: int = limits.DEFAULT_EXPORT_FLASH) -> LMPC | RobustLMPC:
+                        max_flash: int = limits.DEFAULT_EXPORT_FLASH,
+                        streaming: bool = False) -> LMPC | RobustLMPC:
     """``name`` as ``rlmpc run`` builds it for ``scenario``, with its Python step.
 
     A trajectory whose per-sample data alone would exceed ``max_flash`` bytes is refused
-    before the design (at least :data:`_CONSTANTS_PER_SAMPLE` constants a sample: A(k),
-    B(k), the input box, the feedforward and the emergency box), so a reference of a
-    thousand laps is not designed only to be refused by the export."""
+    before the design (:data:`_CONSTANTS_PER_SAMPLE` constants a sample: the reference), so
+    a reference of a thousand laps is not designed only to be refused by the export; a
+    ``streaming`` export stores no samples, so nothing is refused for them."""
     if name not in EXPORTABLE:
         raise ParameterError(f"the export writes one of {', '.join(EXPORTABLE)}, got {name!r}")
     if scenario.estimate_slip:
@@ -54,7 +56,7 @@ def scenario_controller(scenario: Scenario, name: Exportable = "robust_lmpc",
     config = build.experiment_config(scenario)
     problem = build.problem(scenario)
     samples = getattr(problem.model.reference, "steps", None)
-    if samples is not None:
+    if samples is not None and not streaming:
         least = int(samples) * _CONSTANTS_PER_SAMPLE * (8 if precision == "double" else 4)
         if least + limits.EXPORT_CODE_BYTES > max_flash:
             raise ParameterError(
@@ -62,7 +64,8 @@ def scenario_controller(scenario: Scenario, name: Exportable = "robust_lmpc",
                 f"{limits.format_bytes(least)} of flash in {precision} "
                 f"({_CONSTANTS_PER_SAMPLE} constants a sample), more than --max-flash "
                 f"{max_flash:,} B; shorten the reference (fewer samples or laps), use "
-                "--precision float, or raise --max-flash to the target's flash")
+                "--precision float or --streaming, or raise --max-flash to the target's "
+                "flash")
     certified = (design_certified_tube(problem, config)
                  if config.tube_model == "nonlinear" and name == "robust_lmpc" else None)
     # the run checks robust LMPC's tube on every facet of Z (its reported tube)

@@ -11,7 +11,7 @@ a cross build (``BUILD=build/cortex-m4``) and a host build never share an object
 
 from __future__ import annotations
 
-__all__ = ["CMAKE", "CROSS_FLAGS", "MAKEFILE", "README", "TEST_PROGRAM"]
+__all__ = ["CMAKE", "CROSS_FLAGS", "MAKEFILE", "README", "STREAMING_README", "TEST_PROGRAM"]
 
 # The Cortex-M4F's flags of the README's cross build (rlmpc.export.board.TARGET_CFLAGS).
 CROSS_FLAGS = "-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard"
@@ -52,6 +52,23 @@ static unsigned long long ticks(void) { /* ns */
 static PREFIXcontroller_workspace ws;
 static unsigned long long fastest[TEST_STEPS]; /* per step, the fastest of the repeats */
 
+#ifdef TEST_STREAMING
+static c_float preview[TEST_PREVIEW * RLMPC_REFERENCE_WIDTH];
+
+/* Step k with the preview rows k..k+TEST_PREVIEW-1 of the reference (a streaming export). */
+static int step(int k, const c_float *e, rlmpc_step_result *result) {
+    int i;
+    for (i = 0; i < TEST_PREVIEW * RLMPC_REFERENCE_WIDTH; ++i)
+        preview[i] = (c_float)test_reference[k * RLMPC_REFERENCE_WIDTH + i];
+    return PREFIXcontroller_step_preview(&ws, e, preview, TEST_PREVIEW, result);
+}
+#else
+static int step(int k, const c_float *e, rlmpc_step_result *result) {
+    (void)k;
+    return PREFIXcontroller_step(&ws, e, result);
+}
+#endif
+
 /* The median of fastest[] (sorted in place). */
 static unsigned long long median_ticks(void) {
     int i, j;
@@ -79,7 +96,7 @@ int main(void) {
     for (k = 0; k < TEST_STEPS; ++k) {
         for (i = 0; i < RLMPC_STATES; ++i) e[i] = (c_float)test_errors[k * RLMPC_STATES + i];
         start = ticks();
-        if (PREFIXcontroller_step(&ws, e, &result) != RLMPC_OK) { say("step failed\n"); return 2; }
+        if (step(k, e, &result) != RLMPC_OK) { say("step failed\n"); return 2; }
         start = ticks() - start;
         total += start;
         if (repeat == 0 || start < fastest[k]) fastest[k] = start;
@@ -229,4 +246,22 @@ code); `{prefix}controller_workspace` holds every mutable byte
 (`{prefix}controller_workspace_size()` bytes). It points into itself, so do not copy it:
 initialise each workspace with `{prefix}controller_init`. The controller calls no malloc,
 free, printf or stdio.
+{streaming_text}"""
+
+STREAMING_README = """
+Streaming: this controller stores no reference. Each step takes the reference preview,
+LinearMPC.jl's convention: the next `{upper}CONTROLLER_PREVIEW` = {preview} samples of the
+reference from the sample the step is for, each `[v_r m/s, omega_r rad/s, w_ff_l rad/s,
+w_ff_r rad/s]` (row after row, one row every Ts, w_ff the feedforward wheel speeds under
+nominal slip):
+
+    {prefix}controller_reset(&ws, e0, NULL, 0);
+    {prefix}controller_step_preview(&ws, e, preview, {upper}CONTROLLER_PREVIEW, &result);
+
+The step reads the preview while it runs and keeps no pointer to it, so a path of any length
+runs in the workspace's fixed memory. A NULL preview, fewer than
+`{upper}CONTROLLER_PREVIEW` samples or a value that is not finite returns
+`RLMPC_ERROR_PREVIEW` and changes nothing; a NULL `e` or `result` returns
+`RLMPC_ERROR_ARGUMENT`; `{prefix}controller_step` returns `RLMPC_ERROR_PREVIEW` here. The test
+program replays its vectors through previews of the Python controller's reference.
 """

@@ -57,14 +57,17 @@ static void product(c_float *y, int rows, int cols, const c_float *m, const c_fl
 /* ---- the window a QP holds --------------------------------------------------------------- */
 
 /* Point qp at window w of its data: into the given windows, or condensed now into the
-   storage's window (a trajectory's QP); DAQP is not told (see switch_window). */
+   storage's window from the reference rows qp->rows (a trajectory's QP; NULL: a neutral
+   row, v_r = omega_r = w_ff = 0, for the whole horizon, what a streaming controller sets
+   DAQP up with before it has a preview); DAQP is not told (see switch_window). */
 static void use_window(rlmpc_qp *qp, int w) {
     const rlmpc_qp_data *d = qp->data;
     const int size = d->size, rows = d->rows, moving = size + 2 * rows;
     if (d->source != NULL) {
+        static const c_float neutral[RLMPC_REFERENCE_WIDTH] = {0};
         rlmpc_window win;
-        RLMPC_NAME(condense_window)(d, qp->controller,
-                                    qp->controller->reference + (size_t)w * RLMPC_REFERENCE_WIDTH,
+        RLMPC_NAME(condense_window)(d, qp->controller, qp->rows != NULL ? qp->rows : neutral,
+                                    qp->rows != NULL ? RLMPC_REFERENCE_WIDTH : 0,
                                     qp->storage->window, &win);
         qp->hessian = win.hessian;
         qp->constraints = win.constraints;
@@ -136,6 +139,7 @@ static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, const rlmpc_controlle
     qp->data = d;
     qp->controller = c;
     qp->storage = s;
+    qp->rows = c->streaming ? NULL : c->reference; /* window 0's samples */
     use_window(qp, 0);
     s->problem.n = n;
     s->problem.m = m;
@@ -251,10 +255,13 @@ static int qp_solve(rlmpc_qp *qp, const c_float *e0, const c_float *ref, int *it
 
 /* ---- the fallback chain (_PlanFollower.plan) ---------------------------------------------- */
 
-static void follower_select(rlmpc_follower *f, int k) {
+/* Plan for sample k, whose reference rows (and the horizon's after them) are `rows`. */
+static void follower_select(rlmpc_follower *f, int k, const c_float *rows) {
     f->windowed = 1;
     f->sample = k;
+    f->rows = rows;
     f->qp.wanted = k;
+    f->qp.rows = rows;
 }
 
 /* v (the plan, or the emergency input) and its source; *status etc. are the QP's.
@@ -285,7 +292,10 @@ static int follower_plan(rlmpc_follower *f, const rlmpc_controller_data *c,
     if (d->relaxed != NULL) {
         int relaxed_iterations;
         c_float relaxed_time;
-        if (f->windowed) f->relaxed.wanted = f->sample;
+        if (f->windowed) {
+            f->relaxed.wanted = f->sample;
+            f->relaxed.rows = f->rows;
+        }
         if (qp_solve(&f->relaxed, e0, ref, &relaxed_iterations, &relaxed_time) ==
             RLMPC_OPTIMAL) {
             for (i = 0; i < size; ++i) v[i] = f->plan[i] = f->relaxed.eta[i];
@@ -388,14 +398,23 @@ int RLMPC_NAME(init)(rlmpc_workspace *ws, const rlmpc_controller_data *data,
     return RLMPC_OK;
 }
 
+/* Every QP of the workspace holds no window: the next solve condenses its own. */
+static void forget_windows(rlmpc_workspace *ws) {
+    ws->planner.qp.window = ws->planner.relaxed.window = -1;
+    ws->outside.qp.window = ws->outside.relaxed.window = -1;
+}
+
 int RLMPC_NAME(reset)(rlmpc_workspace *ws, const c_float e0[RLMPC_STATES],
                       const c_float previous[RLMPC_INPUTS], int start) {
     const rlmpc_controller_data *d;
-    const c_float *feedforward;
+    const c_float *feedforward = NULL;
     int i;
     if (ws == NULL || ws->data == NULL) return RLMPC_ERROR_NOT_READY; /* never initialised */
     d = ws->data;
-    if (start < 0 || (d->time_varying && start >= d->windows)) return RLMPC_ERROR_SAMPLE;
+    if (e0 == NULL) return RLMPC_ERROR_ARGUMENT;
+    if (start < 0 || (d->time_varying && !d->streaming && start >= d->windows) ||
+        (d->streaming && start != 0))
+        return RLMPC_ERROR_SAMPLE; /* a streaming run starts where its first preview does */
     for (i = 0; i < N_STATES; ++i) {
         if (!isfinite(e0[i])) return RLMPC_ERROR_MEASUREMENT;
     }
@@ -404,17 +423,27 @@ int RLMPC_NAME(reset)(rlmpc_workspace *ws, const c_float e0[RLMPC_STATES],
             if (!isfinite(previous[i])) return RLMPC_ERROR_MEASUREMENT;
         }
     }
-    feedforward = d->reference + (size_t)(d->time_varying ? start : 0) * RLMPC_REFERENCE_WIDTH + 2;
     ws->sample = start;
-    if (d->time_varying) follower_select(&ws->planner, start);
+    if (d->streaming) { /* the first step's preview gives the samples (and w_ff(0)) */
+        forget_windows(ws);
+        ws->previous_pending = previous == NULL;
+    } else {
+        feedforward = d->reference +
+                      (size_t)(d->time_varying ? start : 0) * RLMPC_REFERENCE_WIDTH + 2;
+        if (d->time_varying)
+            follower_select(&ws->planner, start,
+                            d->reference + (size_t)start * RLMPC_REFERENCE_WIDTH);
+    }
     for (i = 0; i < N_STATES; ++i) ws->nominal[i] = e0[i];
     for (i = 0; i < N_INPUTS; ++i) {
-        c_float w = previous == NULL ? feedforward[i] : previous[i];
         if (previous != NULL) {
+            c_float w = previous[i];
             w = w > d->wheel_lower ? w : d->wheel_lower;
             w = w < d->wheel_upper ? w : d->wheel_upper;
+            ws->previous[i] = w;
+        } else {
+            ws->previous[i] = feedforward != NULL ? feedforward[i] : 0;
         }
-        ws->previous[i] = w;
     }
     ws->planner.has_plan = 0;
     ws->outside.has_plan = 0;
@@ -491,16 +520,15 @@ static void tube_maps(rlmpc_workspace *ws, const c_float *sample) {
     }
 }
 
-int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
-                     rlmpc_step_result *result) {
-    /* nothing of ws is read before it is known to be bound and reset: a zero-filled
-       workspace that was never initialised returns the not-ready code, on every call */
-    if (ws == NULL || ws->data == NULL || !ws->ready) return RLMPC_ERROR_NOT_READY;
+/* One step of a bound, reset workspace from e (finite: checked by the caller) with the
+   reference rows of the step's sample and the horizon after it: the stored table's or a
+   streaming step's preview. */
+static int step_on(rlmpc_workspace *ws, const c_float e[RLMPC_STATES], const c_float *sample,
+                   rlmpc_step_result *result) {
     {
         const rlmpc_controller_data *d = ws->data;
         const int k = ws->sample, m = N_INPUTS, n = N_STATES, rows = d->outputs;
-        const int windowed = d->time_varying, at = windowed ? k : 0; /* the sample's data */
-        const c_float *sample = d->reference + (size_t)at * RLMPC_REFERENCE_WIDTH;
+        const int windowed = d->time_varying;
         const c_float *feedforward = sample + 2;
         const c_float *nominal = d->robust ? ws->nominal : e; /* what the QP starts from */
         c_float v[RLMPC_MAX_SIZE], ref[N_INPUTS];
@@ -508,16 +536,12 @@ int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
         int i, code;
         rlmpc_follower *chain = &ws->planner;
 
-        if (windowed && k >= d->windows) return RLMPC_ERROR_SAMPLE;
-        for (i = 0; i < n; ++i) {
-            if (!isfinite(e[i])) return RLMPC_ERROR_MEASUREMENT;
-        }
-        if (windowed) follower_select(&ws->planner, k);
+        if (windowed) follower_select(&ws->planner, k, sample);
         result->recovered = d->robust && d->outside.qp != NULL && !inside_tube(d, e, nominal);
         if (result->recovered) { /* re-anchor e_bar = e and plan as LMPC */
             nominal = e;
             chain = &ws->outside;
-            if (windowed) follower_select(chain, k);
+            if (windowed) follower_select(chain, k, sample);
             for (i = 0; i < d->planner.qp->size; ++i) chain->plan[i] = ws->planner.plan[i];
             chain->has_plan = ws->planner.has_plan;
         }
@@ -565,7 +589,61 @@ int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
         if (d->robust) {
             for (i = 0; i < n; ++i) ws->nominal[i] = result->outputs[3 * m + i];
         }
-        if (windowed) ws->sample = k + 1; /* a constant model's step has no sample to count */
+        /* a constant model's step has no sample to count, nor a streaming one's (its
+           windows are condensed from each preview) */
+        if (windowed && !d->streaming) ws->sample = k + 1;
         return RLMPC_OK;
     }
+}
+
+/* e finite (RLMPC_ERROR_MEASUREMENT) and NULL pointers (RLMPC_ERROR_ARGUMENT). */
+static int checked_measurement(const c_float *e, const rlmpc_step_result *result) {
+    int i;
+    if (e == NULL || result == NULL) return RLMPC_ERROR_ARGUMENT;
+    for (i = 0; i < N_STATES; ++i) {
+        if (!isfinite(e[i])) return RLMPC_ERROR_MEASUREMENT;
+    }
+    return RLMPC_OK;
+}
+
+int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
+                     rlmpc_step_result *result) {
+    const rlmpc_controller_data *d;
+    int code;
+    /* nothing of ws is read before it is known to be bound and reset: a zero-filled
+       workspace that was never initialised returns the not-ready code, on every call */
+    if (ws == NULL || ws->data == NULL || !ws->ready) return RLMPC_ERROR_NOT_READY;
+    d = ws->data;
+    if (d->streaming) return RLMPC_ERROR_PREVIEW; /* its steps take the preview */
+    if (d->time_varying && ws->sample >= d->windows) return RLMPC_ERROR_SAMPLE;
+    code = checked_measurement(e, result);
+    if (code != RLMPC_OK) return code;
+    return step_on(ws, e,
+                   d->reference + (size_t)(d->time_varying ? ws->sample : 0) *
+                                      RLMPC_REFERENCE_WIDTH,
+                   result);
+}
+
+int RLMPC_NAME(step_preview)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
+                             const c_float *preview, int count, rlmpc_step_result *result) {
+    const rlmpc_controller_data *d;
+    int code, i, j;
+    if (ws == NULL || ws->data == NULL || !ws->ready || !ws->data->streaming)
+        return RLMPC_ERROR_NOT_READY;
+    d = ws->data;
+    code = checked_measurement(e, result);
+    if (code != RLMPC_OK) return code;
+    if (preview == NULL || count < RLMPC_PREVIEW(d)) return RLMPC_ERROR_PREVIEW;
+    for (j = 0; j < RLMPC_PREVIEW(d); ++j) {
+        for (i = 0; i < RLMPC_REFERENCE_WIDTH; ++i) {
+            if (!isfinite(preview[j * RLMPC_REFERENCE_WIDTH + i])) return RLMPC_ERROR_PREVIEW;
+        }
+    }
+    if (ws->previous_pending) { /* reset without a command: the robot runs at w_ff(0) */
+        for (i = 0; i < N_INPUTS; ++i) ws->previous[i] = preview[2 + i];
+        ws->previous_pending = 0;
+    }
+    forget_windows(ws); /* every window of this step is condensed from this preview */
+    code = step_on(ws, e, preview, result);
+    return code;
 }

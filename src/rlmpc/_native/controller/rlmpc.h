@@ -171,8 +171,9 @@ typedef struct {
     c_float *eta;      /* the last solve's solution */
     int *cold;         /* an empty working set */
     int cold_next;     /* the last solve failed: start the next one cold */
-    int window;        /* the window DAQP holds */
+    int window;        /* the window DAQP holds (-1: none yet, condense at the next use) */
     int wanted;        /* the window selected for the next solve or test */
+    const c_float *rows; /* the reference samples of the wanted window (Np rows) */
 } rlmpc_qp;
 
 /* The mutable state of a follower: its QPs and its previous plan. */
@@ -183,6 +184,7 @@ typedef struct {
     int has_plan;
     int windowed;
     int sample;
+    const c_float *rows; /* the reference samples of `sample` (the stored table or a preview) */
 } rlmpc_follower;
 
 /* A controller's state: the caller owns it (and its QPs' storage). It holds pointers into
@@ -199,6 +201,7 @@ typedef struct {
     c_float plan_map_t[(RLMPC_MAX_SIZE + 2 * RLMPC_STATES) * (3 * RLMPC_INPUTS + RLMPC_STATES)];
     int sample;                     /* the trajectory sample the next step is for (0: constant) */
     int ready;
+    int previous_pending;           /* streaming, reset without a command: w(k-1) = w_ff(0) */
 } rlmpc_workspace;
 
 /* What one step returns (rlmpc.control.step.ControlStep). */
@@ -227,9 +230,25 @@ int RLMPC_NAME(reset)(rlmpc_workspace *ws, const c_float e0[RLMPC_STATES],
 
 /* One step from measured error e. Returns RLMPC_OK (result filled, state advanced) or an
    error code (RLMPC_ERROR_OVERFLOW: the plan chain may have moved, the nominal, the last
-   command and the sample have not). */
+   command and the sample have not). A streaming controller returns RLMPC_ERROR_PREVIEW:
+   it steps with rlmpc_step_preview. */
 int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
                      rlmpc_step_result *result);
+
+/* Streaming (data->streaming): one step from measured error e with the reference preview
+   given by the caller, LinearMPC.jl's convention: `preview` holds `count` samples of the
+   reference from the sample this step is for, each [v_r m/s, omega_r rad/s, w_ff_l rad/s,
+   w_ff_r rad/s] (RLMPC_REFERENCE_WIDTH numbers, row after row); the step reads the first
+   RLMPC_PREVIEW(data) of them (the horizon) and keeps no pointer to them after it returns,
+   so a path of any length runs in the workspace's fixed memory. Returns as rlmpc_step,
+   and RLMPC_ERROR_PREVIEW for a NULL preview, fewer than RLMPC_PREVIEW(data) samples or a
+   value that is not finite (nothing changed), RLMPC_ERROR_ARGUMENT for a NULL e or result,
+   RLMPC_ERROR_NOT_READY for a controller that does not stream or was not reset. */
+int RLMPC_NAME(step_preview)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
+                             const c_float *preview, int count, rlmpc_step_result *result);
+
+/* The reference samples a streaming step reads: the horizon Np of the planner's QP. */
+#define RLMPC_PREVIEW(data) ((data)->planner.qp->source->horizon)
 
 #ifdef __cplusplus
 }

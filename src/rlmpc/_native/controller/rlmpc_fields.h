@@ -42,7 +42,9 @@ enum rlmpc_error {
     RLMPC_ERROR_SAMPLE = -2,
     RLMPC_ERROR_SETUP = -3,
     RLMPC_ERROR_NOT_READY = -4,
-    RLMPC_ERROR_MEASUREMENT = -5
+    RLMPC_ERROR_MEASUREMENT = -5,
+    RLMPC_ERROR_PREVIEW = -6,
+    RLMPC_ERROR_ARGUMENT = -7
 };
 
 /* rlmpc_error_model (rlmpc.control.design.ErrorModelDesign) */
@@ -114,6 +116,7 @@ enum rlmpc_error {
 #define RLMPC_CONTROLLER_DATA_FIELDS(INT, REAL, ARRAY, POINTER, EMBEDDED) \
     INT(robust) /* 1: robust tube LMPC */ \
     INT(time_varying) /* 1: a sampled trajectory (per-sample reference) */ \
+    INT(streaming) /* 1: the caller passes the reference preview to each step */ \
     INT(windows) /* its samples the step can plan for (1 on a constant model) */ \
     INT(samples) /* rows of reference: windows + Np - 1 (1 on a constant model) */ \
     INT(steps_limited) /* 1: a wheel acceleration limit (QPs take u_ref) */ \
@@ -122,7 +125,7 @@ enum rlmpc_error {
     EMBEDDED(outside, rlmpc_follower_data) /* robust with recovery: LMPC's problem; else qp NULL */ \
     ARRAY(input_map_t, ((RLMPC_INPUTS + ((2 * RLMPC_STATES) * RLMPC_COUNT(d->robust))) * RLMPC_COUNT(d->outputs)), !((RLMPC_COUNT(d->robust) && RLMPC_COUNT(d->time_varying))), 0) /* (m, or m + 2 n robust) x outputs */ \
     ARRAY(plan_map_t, ((RLMPC_COUNT(d->planner.qp->size) + ((2 * RLMPC_STATES) * RLMPC_COUNT(d->robust))) * RLMPC_COUNT(d->outputs)), !((RLMPC_COUNT(d->robust) && RLMPC_COUNT(d->time_varying))), 0) /* (size, or size + 2 n) x outputs */ \
-    ARRAY(reference, (RLMPC_COUNT(d->samples) * RLMPC_REFERENCE_WIDTH), 1, 0) /* samples x [v_r m/s, omega_r rad/s, w_ff_l rad/s, w_ff_r rad/s] */ \
+    ARRAY(reference, (RLMPC_COUNT(d->samples) * RLMPC_REFERENCE_WIDTH), !(RLMPC_COUNT(d->streaming)), 0) /* samples x [v_r m/s, omega_r rad/s, w_ff_l rad/s, w_ff_r rad/s] */ \
     POINTER(model, rlmpc_error_model, 1) /* a trajectory's error model (A(k), B(k) from the reference) */ \
     ARRAY(ref_map, ((RLMPC_INPUTS + (2 * RLMPC_STATES)) * RLMPC_INPUTS), RLMPC_COUNT(d->robust), 0) /* robust: (m + 2 n) x m */ \
     REAL(wheel_lower) /* rad/s, on the total wheel speed */ \

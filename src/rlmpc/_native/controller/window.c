@@ -53,9 +53,9 @@ static void multiply(c_float *y, const c_float *x1, const c_float *x2, int rows,
     }
 }
 
-/* Phi, Gamma L, H and F of the window whose reference rows start at `reference`. */
+/* Phi, Gamma L, H and F of the window whose sample j is at reference + j * stride. */
 static void condense(const rlmpc_window_source *s, const rlmpc_error_model *model,
-                     const c_float *reference, int size, rlmpc_window *win) {
+                     const c_float *reference, int stride, int size, rlmpc_window *win) {
     const int n = N_STATES, m = N_INPUTS, horizon = s->horizon;
     c_float *response = win->response, *next = win->response + n * size;
     c_float *transition = win->transition, *step = win->transition + n * n;
@@ -63,7 +63,7 @@ static void condense(const rlmpc_window_source *s, const rlmpc_error_model *mode
     for (i = 0; i < n * size; ++i) response[i] = 0;
     for (i = 0; i < n * n; ++i) transition[i] = (i % (n + 1) == 0) ? 1 : 0;
     for (j = 0; j < horizon; ++j) {
-        const c_float *sample = reference + (size_t)j * RLMPC_REFERENCE_WIDTH;
+        const c_float *sample = reference + (size_t)j * stride;
         c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
         const c_float *weight = j == horizon - 1 ? s->p : s->q;
         RLMPC_NAME(sample_model)(model, sample[0], sample[1], a, b);
@@ -106,7 +106,8 @@ static void condense(const rlmpc_window_source *s, const rlmpc_error_model *mode
 
 void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
                                  const rlmpc_controller_data *controller,
-                                 const c_float *reference, c_float *storage, rlmpc_window *win) {
+                                 const c_float *reference, int stride, c_float *storage,
+                                 rlmpc_window *win) {
     const rlmpc_window_source *s = d->source;
     const int n = N_STATES, m = N_INPUTS, size = d->size, rows = d->rows, horizon = s->horizon;
     const int inputs = horizon * m, states = s->state_lower != NULL ? horizon * n : 0;
@@ -116,14 +117,14 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
     int i, j, r, c;
 
     carve(win, storage, size, rows, d->params, horizon);
-    condense(s, controller->model, reference, size, win);
+    condense(s, controller->model, reference, stride, size, win);
     lower = win->moving_base + size;
     upper = win->moving_base + size + rows;
     for (i = 0; i < size; ++i) win->moving_base[i] = 0;
     /* rows: inputs, then states, then input steps */
     for (j = 0; j < horizon; ++j) /* U(w+j) at the sample's w_ff */
         RLMPC_NAME(input_box)(s->inputs, controller->wheel_lower, controller->wheel_upper,
-                              reference + (size_t)j * RLMPC_REFERENCE_WIDTH + 2, lower + j * m,
+                              reference + (size_t)j * stride + 2, lower + j * m,
                               upper + j * m);
     for (r = 0; r < inputs; ++r) {
         for (c = 0; c < size; ++c) win->constraints[r * size + c] = s->input_map[r * size + c];
@@ -147,8 +148,8 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
     if (s->has_steps) {
         const int first = ahead;
         for (r = 0; r < inputs; ++r) { /* w_ff(w+j) - w_ff(w+j-1) of input r % m, j = r / m */
-            const c_float *sample = reference + (size_t)(r / m) * RLMPC_REFERENCE_WIDTH + 2;
-            const c_float jump = r < m ? 0 : sample[r % m] - sample[r % m - RLMPC_REFERENCE_WIDTH];
+            const c_float *now = reference + (size_t)(r / m) * stride + 2;
+            const c_float jump = r < m ? 0 : now[r % m] - (now - stride)[r % m];
             for (c = 0; c < size; ++c) {
                 const c_float here = s->input_map[r * size + c];
                 win->constraints[(first + r) * size + c] =

@@ -17,11 +17,13 @@ typedef struct {
     c_float *phi, *gamma_l, *weighted_gamma, *weighted_phi, *response, *transition;
 } rlmpc_window;
 
-/* Condense the window of d (d->source != NULL) whose reference samples are the horizon's
-   rows of `reference` (RLMPC_REFERENCE_WIDTH entries each, the window's first sample first),
-   with the error model and wheel box of c, into storage (RLMPC_WINDOW_REALS entries). */
+/* Condense the window of d (d->source != NULL) whose reference sample j (j = 0..Np-1, each
+   RLMPC_REFERENCE_WIDTH numbers) is at reference + j * stride (stride RLMPC_REFERENCE_WIDTH:
+   consecutive rows; 0: one row for the whole horizon), with the error model and wheel box of
+   c, into storage (RLMPC_WINDOW_REALS entries). */
 void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, const rlmpc_controller_data *c,
-                                 const c_float *reference, c_float *storage, rlmpc_window *win);
+                                 const c_float *reference, int stride, c_float *storage,
+                                 rlmpc_window *win);
 
 #ifdef __cplusplus
 }
