@@ -347,7 +347,7 @@ def test_a_reference_past_the_flash_budget_is_refused_before_it_is_designed(tmp_
     from rlmpc.cli import main
 
     scenario = tmp_path / "laps.toml"
-    scenario.write_text('[reference]\nkind = "figure_eight"\nlaps = 100\n')
+    scenario.write_text('[reference]\nkind = "figure_eight"\nlaps = 500\n')
     started = time.monotonic()
     assert main(["export", str(scenario), "--out", str(tmp_path / "x")]) == 2
     assert time.monotonic() - started < 60
@@ -363,8 +363,10 @@ def test_a_reference_past_the_flash_budget_is_refused_before_it_is_designed(tmp_
 def test_large_constant_tables_are_reported_with_their_size(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
     from rlmpc.cli import main
 
-    assert main(["export", str(EXAMPLES / "figure_eight.toml"), "--out",
-                 str(tmp_path / "eight")]) == 0
+    # 30 laps: 9,000 samples of the reference, 32 bytes each, past LARGE_EXPORT_BYTES
+    scenario = tmp_path / "laps.toml"
+    scenario.write_text('[reference]\nkind = "figure_eight"\nlaps = 30\n')
+    assert main(["export", str(scenario), "--out", str(tmp_path / "eight")]) == 0
     warned = [line for line in capsys.readouterr().err.splitlines()
               if line.startswith("rlmpc: warning:")]
     assert len(warned) == 1 and re.search(r"\d+ kB of flash", warned[0]), warned

@@ -359,6 +359,10 @@ static int read_design(PyObject *spec, Design *design, Kept *kept) {
         return -1;
     }
     READ_CHILDREN(RLMPC_CONTROLLER_DATA_FIELDS)
+    if (d->planner.qp == NULL) {
+        PyErr_SetString(PyExc_ValueError, "the controller spec lacks the planner's QP");
+        return -1;
+    }
     if ((d->model != NULL) != (d->time_varying != 0)) {
         PyErr_SetString(PyExc_ValueError, "the error model is given exactly along a trajectory");
         return -1;
