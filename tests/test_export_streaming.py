@@ -166,8 +166,13 @@ def test_a_streamed_path_of_any_length_has_the_same_constants(tmp_path) -> None:
             == 32 * added)
 
 
-def test_streaming_a_constant_reference_is_refused_and_writes_nothing(tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_streaming_a_constant_reference_is_refused_and_writes_nothing(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from rlmpc.cli import main
+
     with pytest.raises(ParameterError, match="streaming"):
         export_controller(LMPC(paper_problem(), native=False), tmp_path / "circle",
                           streaming=True)
+    assert main(["export", "--out", str(tmp_path / "paper"), "--streaming"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "--streaming" in lines[0], lines
     assert list(tmp_path.iterdir()) == []

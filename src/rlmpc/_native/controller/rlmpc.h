@@ -6,7 +6,10 @@
  * step, not a re-implementation. The step is the one of rlmpc.control.controller, operation
  * for operation:
  *
- *   1. (trajectory) select the sample's window: feedforward, output maps, QP window;
+ *   1. (trajectory) select the sample's window: its reference [v_r, omega_r, w_ff] (the
+ *      stored table's row, or a streaming step's preview) gives the feedforward, A(k), B(k)
+ *      and the output maps, and the QP window is condensed from the horizon's samples
+ *      (sample_model.h, window.h);
  *   2. (robust) the tube membership test of y = e - e_bar in Z; outside it, re-anchor
  *      e_bar = e and plan with LMPC's own QP on the untightened sets;
  *   3. the condensed QP from e (or e_bar): [f; lower; upper] = base + map [e0; u_ref],
