@@ -19,6 +19,11 @@
 
 #define N_STATES RLMPC_STATES
 #define N_INPUTS RLMPC_INPUTS
+#ifdef DAQP_SINGLE_PRECISION
+#define RLMPC_SIN sinf /* a float build stays in single precision (the FPU's) */
+#else
+#define RLMPC_SIN sin
+#endif
 
 static const c_float sinc_series[RLMPC_SERIES_TERMS] = RLMPC_SINC_SERIES;
 static const c_float versine_series[RLMPC_SERIES_TERMS] = RLMPC_VERSINE_SERIES;
@@ -56,7 +61,7 @@ void RLMPC_NAME(sample_model)(const rlmpc_error_model *model, c_float speed, c_f
             f3 = x * horner(remainder_series, x2);
             f4 = horner(versine_series, x2);
         } else {
-            const c_float s = (c_float)sin(x), half = (c_float)sin((c_float)0.5 * x);
+            const c_float s = RLMPC_SIN(x), half = RLMPC_SIN((c_float)0.5 * x);
             const c_float versine = 2 * half * half; /* 1 - cos x */
             f1 = s / x;
             f2 = versine / x;
