@@ -281,7 +281,7 @@ extern "C" {{
 #endif
 
 #define {prefix.upper()}CONTROLLER_TS {ts!r}            /* s, the sample time */
-#define {prefix.upper()}CONTROLLER_SAMPLES {design.windows if design.time_varying else 0}  /* samples of the reference (0: a constant model) */
+#define {prefix.upper()}CONTROLLER_SAMPLES {design.windows if design.time_varying and not design.streaming else 0}  /* samples of the stored reference (0: a constant model, or streaming) */
 #define {prefix.upper()}CONTROLLER_OUTPUTS {design.outputs}  /* entries of rlmpc_step_result.outputs used */{preview}
 
 typedef struct {{
