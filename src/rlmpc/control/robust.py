@@ -32,14 +32,14 @@ from ..sets.tube import (
 )
 from ..sets.zonotope import Zonotope
 from .controller import ControllerBase, tube_output_maps, untightened_follower
-from .design import ControllerDesign
+from .design import ControllerDesign, InputBoxDesign
 from .envelope import EnvelopeTube, check_tube_feedforward, design_envelope_tube
 from .fallback import PlanFollower, plan_follower
 from .laguerre import LaguerreBasis
 from .lqr import LinearQuadraticRegulator
 from .nonlinear_tube import NonlinearEnvelopeTube, NonlinearTube
 from .qp import CondensedQP, condense, feasibility_slack
-from .samples import TrajectorySamples
+from .samples import TrajectorySamples, input_box_rule
 from .step import ControlStep, PlanSource
 
 __all__ = ["RobustLMPC", "Verification", "design_tube"]
@@ -175,13 +175,13 @@ def _given_tube(tube: object, samples: TrajectorySamples, problem: TrackingProbl
 
 
 def _certified_trajectory_rows(
-        certified: NonlinearEnvelopeTube, inputs: tuple[FloatArray, FloatArray], windows: int,
+        certified: NonlinearEnvelopeTube, samples: TrajectorySamples, inputs: InputBoxDesign,
         tube: EnvelopeTube, lqr: LinearQuadraticRegulator,
         primal_tolerance: float = 1e-9,
-) -> tuple[tuple[FloatArray, FloatArray], tuple[FloatArray, FloatArray],
-           tuple[FloatArray, FloatArray, FloatArray]]:
-    """(the QP's input boxes, the emergency law's boxes, the rows on e_bar_1) of the certified
-    trajectory controller (module docstring of :mod:`rlmpc.control.nonlinear_tube`).
+) -> tuple[InputBoxDesign, InputBoxDesign, tuple[FloatArray, FloatArray, FloatArray]]:
+    """(the rule of the QP's input boxes, the rule of the emergency law's boxes, the rows on
+    e_bar_1) of the certified trajectory controller (module docstring of
+    :mod:`rlmpc.control.nonlinear_tube`); ``inputs`` is the rule of U(k) - w_ff(k) - K Z.
 
     The nominal input box of sample k is R_u intersected with U(k) - w_ff(k) - K Z; the
     emergency law u_bar = K e_bar keeps it unsaturated on O (checked: K O inside every
@@ -195,16 +195,20 @@ def _certified_trajectory_rows(
             "the certified tube's gain K is not the emergency law's (the envelope's centre "
             "LQR); design the tube with centre_regulator(problem, envelope)")
     region = certified.region
-    lower = np.maximum(inputs[0], region.input_lower)
-    upper = np.minimum(inputs[1], region.input_upper)
+    tightened = samples.source(inputs).input_boxes()
+    clamp = (region.input_lower, region.input_upper)
+    emergency = input_box_rule(inputs.lower_margin, inputs.upper_margin, clamp)
+    lower, upper = samples.source(emergency).input_boxes()
     empty = np.flatnonzero(np.any(lower >= upper, axis=1))
     if empty.size:
         k = int(empty[0])
         raise ParameterError(
             f"the region's input box R_u = [{region.input_lower.tolist()}, "
             f"{region.input_upper.tolist()}] rad/s and the tightened box U(k) - w_ff(k) - K Z = "
-            f"[{np.round(inputs[0][k], 6).tolist()}, {np.round(inputs[1][k], 6).tolist()}] "
-            f"rad/s do not intersect at sample {k}; use a smaller region or a slower reference")
+            f"[{np.round(tightened[0][k], 6).tolist()}, "
+            f"{np.round(tightened[1][k], 6).tolist()}] rad/s do not intersect at sample {k}; "
+            "use a smaller region or a slower reference")
+    windows = samples.windows
     terminal = certified.terminal
     reach = terminal.vertices @ lqr.k.T  # K O's vertices: K O lies in their hull
     low_k, high_k = reach.min(axis=0), reach.max(axis=0)
@@ -226,8 +230,8 @@ def _certified_trajectory_rows(
     widest = max(float(np.max(upper - lower)), float(np.max(box[1] - box[0])),
                  float(np.max(offsets - floor)))
     shrink = 2.0 * feasibility_slack(primal_tolerance, widest)  # twice the QP's slack
-    return ((lower + shrink, upper - shrink), (lower, upper),
-            (normals, floor, offsets - shrink))
+    planned = input_box_rule(inputs.lower_margin, inputs.upper_margin, clamp, shrink)
+    return planned, emergency, (normals, floor, offsets - shrink)
 
 
 class _Settings(NamedTuple):
@@ -370,14 +374,13 @@ def _trajectory_design(problem: TrackingProblem, basis: LaguerreBasis,
     tube = _envelope_tube(problem, samples, horizon, given, certified, settings)
     error_box = tube.error_lower, tube.error_upper
     # U(k) - K Z on each side: h_KZ(-e_l) raises the lower, h_KZ(e_l) lowers the upper
-    inputs = (samples.input_lower + tube.feedback_lower_margin,
-              samples.input_upper - tube.feedback_upper_margin)
+    inputs = input_box_rule(tube.feedback_lower_margin, tube.feedback_upper_margin)
     if certified is None:
         planner = samples.follower(problem, basis, error_box, inputs, _step_box(tube),
                                    iterations)
     else:
-        inputs, emergency, rows = _certified_trajectory_rows(certified, inputs,
-                                                             samples.windows, tube, samples.lqr)
+        inputs, emergency, rows = _certified_trajectory_rows(certified, samples, inputs, tube,
+                                                             samples.lqr)
         planner = samples.follower(problem, basis, error_box, inputs, _step_box(tube),
                                    iterations, rows, emergency).without_relaxed()
     outside = (untightened_follower(problem, basis, samples.lqr, samples, iterations)
@@ -475,7 +478,7 @@ class RobustLMPC(ControllerBase):
     def _model_at(self, k: int) -> tuple[FloatArray, FloatArray]:
         """(A, B) of sample k (the constant model's on a circle)."""
         samples = self._samples
-        return self.problem.model.matrices if samples is None else (samples.a[k], samples.b[k])
+        return self.problem.model.matrices if samples is None else samples.model_at(k)
 
     def _design(self) -> ControllerDesign:
         samples, membership = self._samples, self.membership
@@ -484,10 +487,8 @@ class RobustLMPC(ControllerBase):
         # rows: one facet of each pair of Z
         gauge = None if outside is None else membership.z.half_gauge_directions.T  # type: ignore[union-attr]
         maps: dict[str, FloatArray | None] = (  # along a trajectory: built per sample in C
-            {"input_map_t": self._input_map.T, "plan_map_t": self._plan_map.T, "model_a": None,
-             "model_b": None} if samples is None else
-            {"input_map_t": None, "plan_map_t": None, "model_a": samples.a[:samples.windows],
-             "model_b": samples.b[:samples.windows]})
+            {"input_map_t": self._input_map.T, "plan_map_t": self._plan_map.T}
+            if samples is None else {"input_map_t": None, "plan_map_t": None})
         return ControllerDesign(
             robust=1, **self._common_design(),
             outside=None if outside is None else outside.design(), **maps,

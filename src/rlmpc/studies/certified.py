@@ -328,8 +328,7 @@ def eight_comparison(runs: int = 200, steps: int = 200, seed: int = 0
         if errors is None:
             assert isinstance(certified, NonlinearEnvelopeTube)
             errors = initial_errors(certified, runs, rng)
-        source = controller.planner.qp.source  # type: ignore[attr-defined]
-        lower, upper = source.input_lower, source.input_upper
+        lower, upper = controller.planner.qp.source.input_boxes()  # type: ignore[attr-defined]
         row: dict[str, object] = {
             "z_halfwidths": tube.z.halfwidths().tolist(),
             "error_bounds": tube.error_upper.tolist(),
@@ -369,8 +368,8 @@ def eight_feasibility(controller: RobustLMPC, tube: NonlinearEnvelopeTube, windo
     """
     samples = controller.trajectory_samples
     assert samples is not None  # a trajectory controller
-    qp = controller.planner.qp
-    emergency_lower, emergency_upper = controller.planner.emergency_box
+    follower = controller.planner
+    qp = follower.qp
     gain = controller.lqr.k
     terminal = tube.terminal
     rng = np.random.default_rng(seed)
@@ -378,8 +377,9 @@ def eight_feasibility(controller: RobustLMPC, tube: NonlinearEnvelopeTube, windo
     counts = FeasibilityCounts()
     for k in np.linspace(0, samples.windows - 1, windows).round().astype(int):
         qp.select(int(k))  # type: ignore[attr-defined]
-        closed = samples.a[k] + samples.b[k] @ gain
-        low, high = emergency_lower[k], emergency_upper[k]
+        a, b = samples.model_at(int(k))
+        closed = a + b @ gain
+        low, high = follower.emergency_box(int(k))
         for e in points:
             counts.points += 1
             counts.infeasible += qp.solve(e).status is not QPStatus.OPTIMAL

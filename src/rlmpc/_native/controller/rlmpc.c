@@ -20,6 +20,7 @@
 #include "constants.h" /* DAQP_UPDATE_* */
 #include "daqp.h"      /* reset_daqp_workspace */
 #include "utils.h"     /* daqp_update_ldp */
+#include "sample_model.h"
 #include "window.h"
 
 #define N_STATES RLMPC_STATES
@@ -56,13 +57,18 @@ static void product(c_float *y, int rows, int cols, const c_float *m, const c_fl
 /* ---- the window a QP holds --------------------------------------------------------------- */
 
 /* Point qp at window w of its data: into the given windows, or condensed now into the
-   storage's window (a trajectory's QP); DAQP is not told (see switch_window). */
+   storage's window from the reference rows qp->rows (a trajectory's QP; NULL: a neutral
+   row, v_r = omega_r = w_ff = 0, for the whole horizon, what a streaming controller sets
+   DAQP up with before it has a preview); DAQP is not told (see switch_window). */
 static void use_window(rlmpc_qp *qp, int w) {
     const rlmpc_qp_data *d = qp->data;
     const int size = d->size, rows = d->rows, moving = size + 2 * rows;
     if (d->source != NULL) {
+        static const c_float neutral[RLMPC_REFERENCE_WIDTH] = {0};
         rlmpc_window win;
-        RLMPC_NAME(condense_window)(d, w, qp->storage->window, &win);
+        RLMPC_NAME(condense_window)(d, qp->controller, qp->rows != NULL ? qp->rows : neutral,
+                                    qp->rows != NULL ? RLMPC_REFERENCE_WIDTH : 0,
+                                    qp->storage->window, &win);
         qp->hessian = win.hessian;
         qp->constraints = win.constraints;
         qp->moving_map_t = win.moving_map_t;
@@ -87,7 +93,8 @@ static void use_window(rlmpc_qp *qp, int w) {
 /* What setup_daqp does for a QP of `rows` general rows (no simple bounds, soft or binary
    constraints), with the caller's arrays instead of malloc: the workspace of
    allocate_daqp_workspace and allocate_daqp_ldp, then the LDP formed by daqp_update_ldp. */
-static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, rlmpc_qp_storage *s) {
+static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, const rlmpc_controller_data *c,
+                     rlmpc_qp_storage *s) {
     const int n = d->size, m = d->rows;
     DAQPWorkspace *w = &s->work;
     c_float *r = s->reals;
@@ -130,7 +137,9 @@ static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, rlmpc_qp_storage *s) 
     reset_daqp_workspace(w);
 
     qp->data = d;
+    qp->controller = c;
     qp->storage = s;
+    qp->rows = c->streaming ? NULL : c->reference; /* window 0's samples */
     use_window(qp, 0);
     s->problem.n = n;
     s->problem.m = m;
@@ -246,15 +255,21 @@ static int qp_solve(rlmpc_qp *qp, const c_float *e0, const c_float *ref, int *it
 
 /* ---- the fallback chain (_PlanFollower.plan) ---------------------------------------------- */
 
-static void follower_select(rlmpc_follower *f, int k) {
+/* Plan for sample k, whose reference rows (and the horizon's after them) are `rows`. */
+static void follower_select(rlmpc_follower *f, int k, const c_float *rows) {
     f->windowed = 1;
     f->sample = k;
+    f->rows = rows;
     f->qp.wanted = k;
+    f->qp.rows = rows;
 }
 
-/* v (the plan, or the emergency input) and its source; *status etc. are the QP's. */
-static int follower_plan(rlmpc_follower *f, const c_float *e0, const c_float *ref, c_float *v,
-                         int *source, int *status, int *iterations, c_float *solve_time) {
+/* v (the plan, or the emergency input) and its source; *status etc. are the QP's.
+   feedforward: w_ff of the sample (the emergency box along a trajectory follows it). */
+static int follower_plan(rlmpc_follower *f, const rlmpc_controller_data *c,
+                         const c_float *feedforward, const c_float *e0, const c_float *ref,
+                         c_float *v, int *source, int *status, int *iterations,
+                         c_float *solve_time) {
     const rlmpc_follower_data *d = f->data;
     const int size = d->qp->size;
     int i;
@@ -277,7 +292,10 @@ static int follower_plan(rlmpc_follower *f, const c_float *e0, const c_float *re
     if (d->relaxed != NULL) {
         int relaxed_iterations;
         c_float relaxed_time;
-        if (f->windowed) f->relaxed.wanted = f->sample;
+        if (f->windowed) {
+            f->relaxed.wanted = f->sample;
+            f->relaxed.rows = f->rows;
+        }
         if (qp_solve(&f->relaxed, e0, ref, &relaxed_iterations, &relaxed_time) ==
             RLMPC_OPTIMAL) {
             for (i = 0; i < size; ++i) v[i] = f->plan[i] = f->relaxed.eta[i];
@@ -287,9 +305,14 @@ static int follower_plan(rlmpc_follower *f, const c_float *e0, const c_float *re
         }
     }
     {
-        const c_float *lower = d->emergency_lower + (size_t)f->sample * N_INPUTS;
-        const c_float *upper = d->emergency_upper + (size_t)f->sample * N_INPUTS;
-        c_float gain[N_INPUTS];
+        c_float box_lower[N_INPUTS], box_upper[N_INPUTS], gain[N_INPUTS];
+        const c_float *lower = d->emergency_lower, *upper = d->emergency_upper;
+        if (d->emergency_box != NULL) { /* the sample's box, from its feedforward */
+            RLMPC_NAME(input_box)(d->emergency_box, c->wheel_lower, c->wheel_upper, feedforward,
+                                  box_lower, box_upper);
+            lower = box_lower;
+            upper = box_upper;
+        }
         product(gain, N_INPUTS, N_STATES, d->gain, e0);
         for (i = 0; i < N_INPUTS; ++i) {
             if (!isfinite(gain[i])) return RLMPC_ERROR_OVERFLOW;
@@ -305,12 +328,14 @@ static int follower_plan(rlmpc_follower *f, const c_float *e0, const c_float *re
 }
 
 static int follower_init(rlmpc_follower *f, const rlmpc_follower_data *d,
-                         rlmpc_qp_storage *qp_storage, rlmpc_qp_storage *relaxed_storage) {
+                         const rlmpc_controller_data *c, rlmpc_qp_storage *qp_storage,
+                         rlmpc_qp_storage *relaxed_storage) {
     memset(f, 0, sizeof(*f));
     f->data = d;
     if (d->qp == NULL) return RLMPC_OK;
-    if (bind_daqp(&f->qp, d->qp, qp_storage) != RLMPC_OK) return RLMPC_ERROR_SETUP;
-    if (d->relaxed != NULL && bind_daqp(&f->relaxed, d->relaxed, relaxed_storage) != RLMPC_OK)
+    if (bind_daqp(&f->qp, d->qp, c, qp_storage) != RLMPC_OK) return RLMPC_ERROR_SETUP;
+    if (d->relaxed != NULL &&
+        bind_daqp(&f->relaxed, d->relaxed, c, relaxed_storage) != RLMPC_OK)
         return RLMPC_ERROR_SETUP;
     return RLMPC_OK;
 }
@@ -364,8 +389,8 @@ int RLMPC_NAME(init)(rlmpc_workspace *ws, const rlmpc_controller_data *data,
         follower_size(&data->planner) > RLMPC_MAX_SIZE ||
         follower_size(&data->outside) > RLMPC_MAX_SIZE)
         return RLMPC_ERROR_SETUP;
-    if (follower_init(&ws->planner, &data->planner, storage[0], storage[1]) != RLMPC_OK ||
-        follower_init(&ws->outside, &data->outside, storage[2], storage[3]) != RLMPC_OK) {
+    if (follower_init(&ws->planner, &data->planner, data, storage[0], storage[1]) != RLMPC_OK ||
+        follower_init(&ws->outside, &data->outside, data, storage[2], storage[3]) != RLMPC_OK) {
         memset(ws, 0, sizeof(*ws)); /* a failed init leaves no half-bound workspace */
         return RLMPC_ERROR_SETUP;
     }
@@ -373,14 +398,23 @@ int RLMPC_NAME(init)(rlmpc_workspace *ws, const rlmpc_controller_data *data,
     return RLMPC_OK;
 }
 
+/* Every QP of the workspace holds no window: the next solve condenses its own. */
+static void forget_windows(rlmpc_workspace *ws) {
+    ws->planner.qp.window = ws->planner.relaxed.window = -1;
+    ws->outside.qp.window = ws->outside.relaxed.window = -1;
+}
+
 int RLMPC_NAME(reset)(rlmpc_workspace *ws, const c_float e0[RLMPC_STATES],
                       const c_float previous[RLMPC_INPUTS], int start) {
     const rlmpc_controller_data *d;
-    const c_float *feedforward;
+    const c_float *feedforward = NULL;
     int i;
     if (ws == NULL || ws->data == NULL) return RLMPC_ERROR_NOT_READY; /* never initialised */
     d = ws->data;
-    if (start < 0 || (d->time_varying && start >= d->windows)) return RLMPC_ERROR_SAMPLE;
+    if (e0 == NULL) return RLMPC_ERROR_ARGUMENT;
+    if (start < 0 || (d->time_varying && !d->streaming && start >= d->windows) ||
+        (d->streaming && start != 0))
+        return RLMPC_ERROR_SAMPLE; /* a streaming run starts where its first preview does */
     for (i = 0; i < N_STATES; ++i) {
         if (!isfinite(e0[i])) return RLMPC_ERROR_MEASUREMENT;
     }
@@ -389,17 +423,27 @@ int RLMPC_NAME(reset)(rlmpc_workspace *ws, const c_float e0[RLMPC_STATES],
             if (!isfinite(previous[i])) return RLMPC_ERROR_MEASUREMENT;
         }
     }
-    feedforward = d->feedforward + (size_t)(d->time_varying ? start : 0) * N_INPUTS;
     ws->sample = start;
-    if (d->time_varying) follower_select(&ws->planner, start);
+    if (d->streaming) { /* the first step's preview gives the samples (and w_ff(0)) */
+        forget_windows(ws);
+        ws->previous_pending = previous == NULL;
+    } else {
+        feedforward = d->reference +
+                      (size_t)(d->time_varying ? start : 0) * RLMPC_REFERENCE_WIDTH + 2;
+        if (d->time_varying)
+            follower_select(&ws->planner, start,
+                            d->reference + (size_t)start * RLMPC_REFERENCE_WIDTH);
+    }
     for (i = 0; i < N_STATES; ++i) ws->nominal[i] = e0[i];
     for (i = 0; i < N_INPUTS; ++i) {
-        c_float w = previous == NULL ? feedforward[i] : previous[i];
         if (previous != NULL) {
+            c_float w = previous[i];
             w = w > d->wheel_lower ? w : d->wheel_lower;
             w = w < d->wheel_upper ? w : d->wheel_upper;
+            ws->previous[i] = w;
+        } else {
+            ws->previous[i] = feedforward != NULL ? feedforward[i] : 0;
         }
-        ws->previous[i] = w;
     }
     ws->planner.has_plan = 0;
     ws->outside.has_plan = 0;
@@ -431,16 +475,18 @@ static int guard(rlmpc_workspace *ws, c_float *out, int rows) {
     return moved;
 }
 
-/* The robust output maps of sample k (Eqs. 14-15 with A(k), B(k)), stored by column:
-   of [u_bar; e; e_bar] and of [eta; e; e_bar] (u_bar = L_0 eta) to the rows
+/* The robust output maps of the sample whose reference is `sample` (Eqs. 14-15 with A(k),
+   B(k) from rlmpc_sample_model), stored by column: of [u_bar; e; e_bar] and of
+   [eta; e; e_bar] (u_bar = L_0 eta) to the rows
    [w - w_ff; u; u_bar; e_bar+] = [[I, K, -K]; [I, K, -K]; [I, 0, 0]; [B, 0, A]]. */
-static void tube_maps(rlmpc_workspace *ws, int k) {
+static void tube_maps(rlmpc_workspace *ws, const c_float *sample) {
     const rlmpc_controller_data *d = ws->data;
     const int n = N_STATES, m = N_INPUTS, rows = 3 * N_INPUTS + N_STATES;
     const int size = d->planner.qp->size;
-    const c_float *a = d->model_a + (size_t)k * n * n, *b = d->model_b + (size_t)k * n * m;
     const c_float *gain = d->planner.gain, *first = d->planner.first;
+    c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
     int r, c;
+    RLMPC_NAME(sample_model)(d->model, sample[0], sample[1], a, b);
     for (c = 0; c < m + 2 * n; ++c) { /* the input map, column c of [u_bar; e; e_bar] */
         c_float *column = ws->input_map_t + c * rows;
         for (r = 0; r < rows; ++r) {
@@ -474,32 +520,28 @@ static void tube_maps(rlmpc_workspace *ws, int k) {
     }
 }
 
-int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
-                     rlmpc_step_result *result) {
-    /* nothing of ws is read before it is known to be bound and reset: a zero-filled
-       workspace that was never initialised returns the not-ready code, on every call */
-    if (ws == NULL || ws->data == NULL || !ws->ready) return RLMPC_ERROR_NOT_READY;
+/* One step of a bound, reset workspace from e (finite: checked by the caller) with the
+   reference rows of the step's sample and the horizon after it: the stored table's or a
+   streaming step's preview. */
+static int step_on(rlmpc_workspace *ws, const c_float e[RLMPC_STATES], const c_float *sample,
+                   rlmpc_step_result *result) {
     {
         const rlmpc_controller_data *d = ws->data;
         const int k = ws->sample, m = N_INPUTS, n = N_STATES, rows = d->outputs;
-        const int windowed = d->time_varying, at = windowed ? k : 0; /* the sample's data */
-        const c_float *feedforward = d->feedforward + (size_t)at * m;
+        const int windowed = d->time_varying;
+        const c_float *feedforward = sample + 2;
         const c_float *nominal = d->robust ? ws->nominal : e; /* what the QP starts from */
         c_float v[RLMPC_MAX_SIZE], ref[N_INPUTS];
         const c_float *ref_used = NULL;
         int i, code;
         rlmpc_follower *chain = &ws->planner;
 
-        if (windowed && k >= d->windows) return RLMPC_ERROR_SAMPLE;
-        for (i = 0; i < n; ++i) {
-            if (!isfinite(e[i])) return RLMPC_ERROR_MEASUREMENT;
-        }
-        if (windowed) follower_select(&ws->planner, k);
+        if (windowed) follower_select(&ws->planner, k, sample);
         result->recovered = d->robust && d->outside.qp != NULL && !inside_tube(d, e, nominal);
         if (result->recovered) { /* re-anchor e_bar = e and plan as LMPC */
             nominal = e;
             chain = &ws->outside;
-            if (windowed) follower_select(chain, k);
+            if (windowed) follower_select(chain, k, sample);
             for (i = 0; i < d->planner.qp->size; ++i) chain->plan[i] = ws->planner.plan[i];
             chain->has_plan = ws->planner.has_plan;
         }
@@ -515,8 +557,8 @@ int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
             }
             ref_used = ref;
         }
-        code = follower_plan(chain, nominal, ref_used, v, &result->source, &result->status,
-                             &result->iterations, &result->solve_time);
+        code = follower_plan(chain, d, feedforward, nominal, ref_used, v, &result->source,
+                             &result->status, &result->iterations, &result->solve_time);
         if (code != RLMPC_OK) return code;
         if (result->recovered) { /* the planner continues from the plan applied */
             for (i = 0; i < d->planner.qp->size; ++i) ws->planner.plan[i] = chain->plan[i];
@@ -529,7 +571,7 @@ int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
             const c_float *input_map_t = d->input_map_t, *plan_map_t = d->plan_map_t;
             c_float base[RLMPC_MAX_OUTPUTS] = {0}; /* [w_ff(k); 0] */
             if (d->robust && windowed) {
-                tube_maps(ws, at);
+                tube_maps(ws, sample);
                 input_map_t = ws->input_map_t;
                 plan_map_t = ws->plan_map_t;
             }
@@ -547,7 +589,61 @@ int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
         if (d->robust) {
             for (i = 0; i < n; ++i) ws->nominal[i] = result->outputs[3 * m + i];
         }
-        if (windowed) ws->sample = k + 1; /* a constant model's step has no sample to count */
+        /* a constant model's step has no sample to count, nor a streaming one's (its
+           windows are condensed from each preview) */
+        if (windowed && !d->streaming) ws->sample = k + 1;
         return RLMPC_OK;
     }
+}
+
+/* e finite (RLMPC_ERROR_MEASUREMENT) and NULL pointers (RLMPC_ERROR_ARGUMENT). */
+static int checked_measurement(const c_float *e, const rlmpc_step_result *result) {
+    int i;
+    if (e == NULL || result == NULL) return RLMPC_ERROR_ARGUMENT;
+    for (i = 0; i < N_STATES; ++i) {
+        if (!isfinite(e[i])) return RLMPC_ERROR_MEASUREMENT;
+    }
+    return RLMPC_OK;
+}
+
+int RLMPC_NAME(step)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
+                     rlmpc_step_result *result) {
+    const rlmpc_controller_data *d;
+    int code;
+    /* nothing of ws is read before it is known to be bound and reset: a zero-filled
+       workspace that was never initialised returns the not-ready code, on every call */
+    if (ws == NULL || ws->data == NULL || !ws->ready) return RLMPC_ERROR_NOT_READY;
+    d = ws->data;
+    if (d->streaming) return RLMPC_ERROR_PREVIEW; /* its steps take the preview */
+    if (d->time_varying && ws->sample >= d->windows) return RLMPC_ERROR_SAMPLE;
+    code = checked_measurement(e, result);
+    if (code != RLMPC_OK) return code;
+    return step_on(ws, e,
+                   d->reference + (size_t)(d->time_varying ? ws->sample : 0) *
+                                      RLMPC_REFERENCE_WIDTH,
+                   result);
+}
+
+int RLMPC_NAME(step_preview)(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
+                             const c_float *preview, int count, rlmpc_step_result *result) {
+    const rlmpc_controller_data *d;
+    int code, i, j;
+    if (ws == NULL || ws->data == NULL || !ws->ready || !ws->data->streaming)
+        return RLMPC_ERROR_NOT_READY;
+    d = ws->data;
+    code = checked_measurement(e, result);
+    if (code != RLMPC_OK) return code;
+    if (preview == NULL || count < RLMPC_PREVIEW(d)) return RLMPC_ERROR_PREVIEW;
+    for (j = 0; j < RLMPC_PREVIEW(d); ++j) {
+        for (i = 0; i < RLMPC_REFERENCE_WIDTH; ++i) {
+            if (!isfinite(preview[j * RLMPC_REFERENCE_WIDTH + i])) return RLMPC_ERROR_PREVIEW;
+        }
+    }
+    if (ws->previous_pending) { /* reset without a command: the robot runs at w_ff(0) */
+        for (i = 0; i < N_INPUTS; ++i) ws->previous[i] = preview[2 + i];
+        ws->previous_pending = 0;
+    }
+    forget_windows(ws); /* every window of this step is condensed from this preview */
+    code = step_on(ws, e, preview, result);
+    return code;
 }
