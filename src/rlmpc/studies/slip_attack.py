@@ -99,7 +99,9 @@ def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCe
             counts.violations += bool(np.any(np.abs(wheels) > limit))
             reference_next = model.reference.pose((k + 1) * model.ts)
 
-            def next_error(slip: np.ndarray) -> np.ndarray:
+            def next_error(slip: np.ndarray, pose: np.ndarray = pose,
+                           wheels: np.ndarray = wheels,
+                           reference_next: np.ndarray = reference_next) -> np.ndarray:
                 return tracking_error(robot.step(pose, wheels, model.ts, slip), reference_next)
 
             if adversary == "bang_bang" or (adversary == "greedy"

@@ -48,6 +48,7 @@ from ..sets.funnel import (
     Funnel,
     InvariantTube,
     SampleStep,
+    StepMargins,
     contained_in,
     invariant_tube,
     margins,
@@ -159,10 +160,10 @@ class CircleCertificate:
         }
 
 
-def _refusal(what: str, spread: float, k: int, margin: object) -> SetComputationError:
-    error, wheel = getattr(margin, "error"), getattr(margin, "wheel")
-    component = (("e_x", "e_y", "e_theta")[getattr(margin, "error_component")]
-                 if error <= 0.0 else ("w_l", "w_r")[getattr(margin, "wheel_component")])
+def _refusal(what: str, spread: float, k: int, margin: StepMargins) -> SetComputationError:
+    error, wheel = margin.error, margin.wheel
+    component = (("e_x", "e_y", "e_theta")[margin.error_component]
+                 if error <= 0.0 else ("w_l", "w_r")[margin.wheel_component])
     return SetComputationError(
         f"{what} is not certified for slip +-{spread:g}: at sample {k} the tube leaves the "
         f"limit of {component} (error slack {error:.3g}, wheel slack {wheel:.3g}); use a "
