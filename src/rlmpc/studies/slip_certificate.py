@@ -189,7 +189,9 @@ def certify_circle(problem: TrackingProblem, spread: float, initial_error: Array
                    subdivisions: tuple[int, ...] = FUNNEL_SUBDIVISIONS,
                    invariant_margin: float = INVARIANT_MARGIN,
                    max_generators: int = FUNNEL_GENERATORS,
-                   start_halfwidths: ArrayLike = (0.0, 0.0, 0.0)) -> CircleCertificate:
+                   start_halfwidths: ArrayLike = (0.0, 0.0, 0.0),
+                   invariant_subdivisions: tuple[int, ...] = INVARIANT_SUBDIVISIONS
+                   ) -> CircleCertificate:
     """The certificate of the module docstring on a circle, or SetComputationError (one
     line) naming the sample and the limit where it fails.
 
@@ -197,7 +199,8 @@ def certify_circle(problem: TrackingProblem, spread: float, initial_error: Array
     the LQR of (Q, NOMINAL_INPUT_WEIGHT R)); ``subdivisions`` and ``max_generators``: of
     each funnel set; ``invariant_margin``: the inflation in Z_inf's fixed point;
     ``start_halfwidths``: Z_0 = the box +-h, so that every e(0) in initial_error + Z_0 is
-    covered (0: the one start)."""
+    covered (0: the one start); ``invariant_subdivisions``: of Z_inf's remainder (finer
+    pieces certify larger slip intervals, at a cost growing with their product)."""
     tic = time.perf_counter()
     if problem.model.time_varying:
         raise ParameterError("certify_circle takes a circle; along a periodic trajectory use "
@@ -217,7 +220,7 @@ def certify_circle(problem: TrackingProblem, spread: float, initial_error: Array
     if not margins(loop, first, start).holds:  # refused before any set is computed
         raise _refusal(where, spread, 0, margins(loop, first, start))
     invariant = invariant_tube(loop, SampleStep.at_rest(v_r, w_r, w_ff),
-                               margin=invariant_margin, subdivisions=INVARIANT_SUBDIVISIONS)
+                               margin=invariant_margin, subdivisions=invariant_subdivisions)
     nominal, inputs, steps = [e0], [], []
     funnel = propagate(loop, [], start, stop_on_failure=True)
     for sample in range(MAX_TRANSIENT):
