@@ -154,3 +154,28 @@ def test_the_certify_command_writes_nothing_when_nothing_certifies(tmp_path) -> 
     with pytest.raises(SetComputationError, match="sample 0"):
         certify_scenario(scenario, tmp_path / "out", start_box=(0.3, 0.3, 0.3))
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("arguments, expected", [
+    (["--runs", "-5"], "--runs must be 0"),
+    (["--runs", "100000000000"], "MAX_RUNS"),
+    (["--largest", "-1"], "must exceed the scenario's slip_spread"),
+    (["--start-box", "nan", "0", "0"], "finite"),
+])
+def test_the_certify_command_refuses_bad_arguments_in_one_line_before_any_work(
+        tmp_path, capsys, arguments, expected) -> None:  # type: ignore[no-untyped-def]
+    from rlmpc.cli import main
+
+    out = tmp_path / "out"
+    assert main(["certify", "examples/certified_paper.toml", "--out", str(out),
+                 *arguments]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rlmpc: error: ") and expected in lines[0]
+    assert not out.exists()
+
+
+def test_the_certify_command_refuses_a_device_as_its_folder(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from rlmpc.cli import main
+
+    assert main(["certify", "examples/certified_paper.toml", "--out", "/dev/null"]) == 2
+    assert "character device, not a folder" in capsys.readouterr().err

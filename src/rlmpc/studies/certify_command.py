@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError, SetComputationError
-from ..files import write_text
+from ..files import check_folder, write_text
+from ..limits import MAX_RUNS
 from . import build
 from .scenario_value import Scenario
 from .slip_attack import ADVERSARIES, attack
@@ -43,7 +44,19 @@ DEFAULT_START_BOX = (0.02, 0.02, 0.05)  # m, m, rad: a trajectory's start box by
 def certify_scenario(scenario: Scenario, out: Path, start_box: tuple[float, ...] | None = None,
                      largest: float | None = None, runs: int = 0) -> Path:
     """Certify ``scenario`` (module docstring) and write ``out/certificate.json``; returns
-    its path. Raises SetComputationError (one line) when nothing certifies."""
+    its path. ``runs`` is 0 (no campaign) or a whole number up to
+    :data:`~rlmpc.limits.MAX_RUNS`; ``out`` is checked before anything is computed.
+
+    Raises:
+        SetComputationError: nothing certifies (one line).
+        ParameterError: a bad ``runs`` or ``largest``; an
+            :class:`~rlmpc.errors.OutputPathError` for an ``out`` that cannot be written.
+    """
+    if (isinstance(runs, bool) or not isinstance(runs, (int, np.integer))
+            or not 0 <= runs <= MAX_RUNS):
+        raise ParameterError(f"--runs must be 0 (no campaign) or a whole number up to "
+                             f"{MAX_RUNS:,} (rlmpc.limits.MAX_RUNS), got {runs!r:.40}")
+    check_folder(out, ["certificate.json"], "--out")  # before the work, not after it
     problem = build.problem(scenario)
     spread = float(scenario.slip_spread)
     if largest is not None and not largest > spread:
