@@ -221,3 +221,15 @@ def test_a_design_without_its_planner_is_refused_on_both_sides(controllers) -> N
         mapping["planner"] = None
         with pytest.raises(ValueError, match="lacks 'planner'"):
             NativeController(mapping)
+
+
+@pytest.mark.skipif(not NATIVE_STEP, reason="the C step was not built")
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), -float("inf")])
+def test_the_c_parser_refuses_a_real_that_is_not_finite(controllers, bad) -> None:  # type: ignore[no-untyped-def]
+    """A dict handed to the C step is checked as the value is: a NaN guard tolerance or wheel
+    bound would make every command saturated or none."""
+    for key in ("guard_tolerance", "wheel_upper"):
+        mapping = as_mapping(controllers[1].design)
+        mapping[key] = bad
+        with pytest.raises(ValueError, match=f"'{key}' must be a finite real"):
+            NativeController(mapping)

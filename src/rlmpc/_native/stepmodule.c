@@ -24,6 +24,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <limits.h>
+#include <math.h>
 #include <string.h>
 #include <time.h>
 
@@ -140,6 +141,11 @@ static int get_real(PyObject *spec, const char *key, c_float *out) {
     value = PyFloat_AsDouble(v);
     Py_DECREF(v);
     if (value == -1.0 && PyErr_Occurred()) return -1;
+    if (!isfinite(value)) { /* as the design value refuses (rlmpc.control.layout) */
+        PyErr_Format(PyExc_ValueError, "controller spec '%s' must be a finite real number",
+                     key);
+        return -1;
+    }
     *out = (c_float)value;
     return 0;
 }
