@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import os
-import random
 
 import pytest
+from _ros_domains import ros_domain_id
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +17,7 @@ def context():
     saved = {name: os.environ.get(name) for name in LOOPBACK}
     os.environ.update(LOOPBACK)
     ctx = rclpy.context.Context()
-    rclpy.init(context=ctx, domain_id=random.randint(1, 100))
+    rclpy.init(context=ctx, domain_id=ros_domain_id())
     yield ctx
     rclpy.try_shutdown(context=ctx)
     for name, value in saved.items():

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _ros_domains import ros_domain_id
 
 from rlmpc import limits
 from rlmpc.errors import ParameterError
@@ -331,8 +332,6 @@ def test_node_refuses_odometry_behind_the_newest(node):
 
 def test_node_parameters_take_integers_for_numbers_and_refuse_other_types(eight):
     pytest.importorskip("rclpy", reason="needs the ros extra: pip install 'rlmpc[ros]'")
-    import random
-
     import rclpy
 
     from rlmpc.ros.controller_node import make_controller_node
@@ -340,7 +339,7 @@ def test_node_parameters_take_integers_for_numbers_and_refuse_other_types(eight)
     for value, refused in (("2", None), ("2.5", None), ("fast", "must be a number"),
                            ("0.0", "max_future_stamp must lie")):
         ctx = rclpy.context.Context()
-        rclpy.init(context=ctx, domain_id=random.randint(1, 100),
+        rclpy.init(context=ctx, domain_id=ros_domain_id(),
                    args=["x", "--ros-args", "-p", f"max_future_stamp:={value}"])
         try:
             if refused is None:

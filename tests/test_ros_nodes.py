@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _ros_domains import ros_domain_id
 
 pytest.importorskip("rclpy", reason="needs the ros extra: pip install 'rlmpc[ros]'")
 
@@ -139,7 +140,7 @@ def test_demo_over_ros_matches_the_same_lap_without_ros(tmp_path):
     """The end-to-end loop on loopback: three processes, one figure-eight lap at 5x; the
     tracking errors agree with the same controller on the same robot without ROS (exactly
     when no sample was dropped: the loop adds only timing)."""
-    summary = run_demo(tmp_path, speedup=5.0)
+    summary = run_demo(tmp_path, speedup=5.0, domain_id=ros_domain_id())
     assert (tmp_path / "summary.json").exists() and (tmp_path / "trajectory.png").exists()
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
     samples = summary["samples"]
