@@ -56,7 +56,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import limits as _limits
-from .._checks import FloatArray, as_matrix, check_positive, show
+from .._checks import FloatArray, as_matrix, show
+from ..control.turn_law import TurnLaw, turn_command
 from ..errors import ParameterError
 from ..model.error_model import wrap_angle
 from ..model.paths import waypoint_geometry
@@ -78,8 +79,6 @@ __all__ = [
 
 SAME_POINT = 1e-3  # m: consecutive poses closer than this are one point (a turn on the spot)
 HEADING_TOLERANCE = 0.02  # rad: a driving segment starts with a turn where it is off more
-_TURN_DONE = 0.002  # rad: a turn is over once past its profile and this close, ...
-_TURN_SETTLE = 3.0  # s: ... or this long past its profile
 
 
 @dataclass(frozen=True)
@@ -156,51 +155,6 @@ def flip_command(w: FloatArray) -> FloatArray:
     return np.array([-w[1], -w[0]])
 
 
-@dataclass(frozen=True)
-class TurnLaw:
-    """The turn on the spot (module docstring).
-
-    Attributes:
-        turn_rate: the profile's largest turn rate, rad/s.
-        turn_acceleration: its largest change of turn rate, rad/s^2.
-        heading_gain: k_theta, 1/s (Ts k_theta < 2 for a contraction).
-        position_gain: k_x, 1/s.
-        hold_speed: v_hold, the position hold's largest speed, m/s.
-    """
-
-    turn_rate: float
-    turn_acceleration: float
-    heading_gain: float = 2.5
-    position_gain: float = 2.5
-    hold_speed: float = 0.05
-
-    def __post_init__(self) -> None:
-        for name in ("turn_rate", "turn_acceleration", "heading_gain", "position_gain",
-                     "hold_speed"):
-            object.__setattr__(self, name, check_positive(getattr(self, name), name))
-
-    def profile(self, turn: float, t: float) -> tuple[float, float, float]:
-        """(angle turned, turn rate, duration) of the rest-to-rest profile over ``turn``
-        rad at time t (s) from its start: trapezoidal, or triangular for short turns."""
-        distance, sign = abs(turn), math.copysign(1.0, turn)
-        rate, accel = self.turn_rate, self.turn_acceleration
-        ramp = rate / accel
-        if distance < rate * ramp:  # never reaches the top rate
-            ramp = math.sqrt(distance / accel)
-            rate = accel * ramp
-        cruise = (distance - rate * ramp) / rate
-        duration = 2.0 * ramp + cruise
-        t = min(max(t, 0.0), duration)
-        if t < ramp:
-            angle, speed = 0.5 * accel * t * t, accel * t
-        elif t < ramp + cruise:
-            angle, speed = 0.5 * rate * ramp + rate * (t - ramp), rate
-        else:
-            left = duration - t
-            angle, speed = distance - 0.5 * accel * left * left, accel * left
-        return sign * angle, sign * speed, duration
-
-
 class _Turn:
     """One turn on the spot in progress: from ``heading`` to ``target`` about ``point``."""
 
@@ -211,16 +165,10 @@ class _Turn:
         self.turn = float(wrap_angle(target - heading))
 
     def command(self, pose: FloatArray, time: float) -> tuple[float, float, bool]:
-        """(v, omega, done) at odometry ``pose`` and ``time``."""
-        law = self.law
-        angle, rate, duration = law.profile(self.turn, time - self.start)
-        error = float(wrap_angle(self.heading + angle - pose[2]))
-        offset = self.point - pose[:2]
-        along = math.cos(pose[2]) * offset[0] + math.sin(pose[2]) * offset[1]
-        v = min(max(law.position_gain * along, -law.hold_speed), law.hold_speed)
-        elapsed = time - self.start - duration
-        done = elapsed >= 0.0 and (abs(error) <= _TURN_DONE or elapsed >= _TURN_SETTLE)
-        return v, rate + law.heading_gain * error, done
+        """(v, omega, done) at odometry ``pose`` and ``time``
+        (:func:`~rlmpc.control.turn_law.turn_command`)."""
+        return turn_command(self.law, self.point, self.heading, self.turn, pose,
+                            time - self.start)
 
 
 class ManeuverTracker:

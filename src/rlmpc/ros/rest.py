@@ -33,16 +33,13 @@ from dataclasses import replace
 import numpy as np
 
 from .._checks import FloatArray
-from ..affine import limit_command
+from ..control.command_guard import guarded, stop_command
 from ..model.paths import PathGeometry, time_geometry
 from ..model.profile import SpeedLimits, ramp_points
 from ..model.reference import SpeedEnvelope
 from ..model.trajectory import Trajectory
 
 __all__ = ["guarded", "stop_command", "stop_rate", "sub_trajectory", "to_rest", "tube_samples"]
-
-_TOLERANCE = 1e-9  # rad/s: a guard move larger than this counts as clipping
-
 
 def stop_rate(limits: SpeedLimits, step_limit: FloatArray | None, ts: float) -> float:
     """The stop ramp's wheel deceleration, rad/s^2 (module docstring): ``a_max`` from the
@@ -53,34 +50,6 @@ def stop_rate(limits: SpeedLimits, step_limit: FloatArray | None, ts: float) -> 
     robot = limits.robot
     return limits.max_acceleration / (robot.wheel_radius * (1.0 - float(np.max(
         robot.nominal_slip))))
-
-
-def stop_command(previous: FloatArray, rate: float, elapsed: float, ts: float) -> FloatArray:
-    """The next command of the stop ramp from ``previous`` (rad/s): both wheels scaled by
-    ``max(0, 1 - rate dt / max|w|)``, ``dt = min(Ts, elapsed)``, and ``dt = Ts`` for an
-    ``elapsed`` below 0 (a clock that went back: the time is unknown, the stop goes on);
-    zero once within reach. Invariant: ``|w_new - w| <= rate dt`` per wheel and w_new has
-    w's signs."""
-    previous = np.asarray(previous, dtype=np.float64)
-    largest = float(np.max(np.abs(previous)))
-    elapsed = float(elapsed)
-    reach = rate * (ts if elapsed < 0.0 else min(ts, elapsed))
-    if largest <= reach:
-        return np.zeros(2)
-    return previous * (1.0 - reach / largest)
-
-
-def guarded(command: FloatArray, previous: FloatArray, bounds: tuple[float, float],
-            step_limit: FloatArray | None) -> tuple[FloatArray, bool]:
-    """``command`` through the command guard: clipped into ``bounds`` and, with a step
-    limit, into ``previous +- step_limit``; (the guarded command, whether it moved)."""
-    out = np.array(command, dtype=np.float64)
-    low, high = bounds
-    step = np.full(2, np.inf) if step_limit is None else np.asarray(step_limit, np.float64)
-    last = np.array(previous, dtype=np.float64)
-    moved = limit_command(out, np.full(2, float(low)), np.full(2, float(high)), last, step,
-                          _TOLERANCE)
-    return out, moved > 0
 
 
 def to_rest(geometry: PathGeometry, ts: float, limits: SpeedLimits, speed: float,
