@@ -97,5 +97,12 @@ if _daqp_sources():
         extra_compile_args=DAQP_FLAGS,
         optional=True,  # no compiler: the Python step is the one used
     ))
+    extensions.append(Extension(  # the mode machine of a followed path (rlmpc.control.following_step)
+        "rlmpc._native.following",
+        sources=[str(NATIVE / "followingmodule.c"), str(NATIVE / "controller" / "following.c")],
+        include_dirs=[str(NATIVE / "daqp" / "include"), str(NATIVE), str(NATIVE / "controller")],
+        extra_compile_args=["-O2", "-Wall", "-Wextra"],
+        optional=True,  # no compiler: the Python machine is the one used
+    ))
 
 setup(ext_modules=extensions)

@@ -22,6 +22,7 @@ from typing import Any
 
 from .._checks import FloatArray
 from ..errors import ParameterError
+from .following_design import FollowingDesign
 from .layout import array, check_fields, embedded, integer, layout, pointer, real
 
 __all__ = ["DESIGN_CLASSES", "ControllerDesign", "ErrorModelDesign", "FollowerDesign",
@@ -233,7 +234,8 @@ class ControllerDesign:
 
 
 DESIGN_CLASSES: tuple[type, ...] = (ErrorModelDesign, InputBoxDesign, WindowSourceDesign,
-                                    QPDesign, FollowerDesign, ControllerDesign)
+                                    QPDesign, FollowerDesign, ControllerDesign,
+                                    FollowingDesign)  # the mode machine's, read on its own
 
 
 def streaming_design(design: ControllerDesign) -> ControllerDesign:

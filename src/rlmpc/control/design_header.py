@@ -23,6 +23,7 @@ import sys
 from pathlib import Path
 
 from .design import DESIGN_CLASSES
+from .following_step import FollowingCode, FollowingMode, FollowingRequest
 from .layout import LayoutField, c_expression, layout
 from .qp import SLACK_FACTOR, QPStatus
 from .sample_model import (
@@ -42,12 +43,23 @@ HEADER_PATH = (Path(__file__).resolve().parent.parent / "_native" / "controller"
 # The C names of the enums' members where they differ from RLMPC_<name>.
 _C_NAMES: dict[tuple[str, str], str] = {("PlanSource", "OPTIMAL"): "RLMPC_FROM_PLAN",
                                         ("StepCode", "OK"): "RLMPC_OK"}
-_ENUMS: tuple[tuple[str, type[enum.IntEnum], str], ...] = (
+_ENUMS: tuple[tuple[str, type[enum.IntEnum], str] | tuple[str, type[enum.IntEnum], str, str],
+              ...] = (
     ("rlmpc_qp_status", QPStatus, "Outcome of one QP solve (rlmpc.control.qp.QPStatus)."),
     ("rlmpc_plan_source", PlanSource,
      "Where the applied input came from (rlmpc.control.step.PlanSource)."),
     ("rlmpc_error", StepCode,
      "Return codes of rlmpc_init, rlmpc_reset and rlmpc_step (rlmpc.control.step.StepCode)."),
+    # the mode machine's (rlmpc.control.following_step), prefixed so that no name repeats
+    ("rlmpc_following_mode", FollowingMode,
+     "What one step of the mode machine did (rlmpc.control.following_step.FollowingMode).",
+     "RLMPC_MODE_"),
+    ("rlmpc_following_request", FollowingRequest,
+     "What the caller asks of a step (rlmpc.control.following_step.FollowingRequest).",
+     "RLMPC_REQUEST_"),
+    ("rlmpc_following_code", FollowingCode,
+     "Return codes of the mode machine (rlmpc.control.following_step.FollowingCode).",
+     "RLMPC_FOLLOWING_"),
 )
 
 
@@ -72,9 +84,9 @@ def _macro_line(f: LayoutField, kinds: dict[str, dict[str, LayoutField]], struct
     return f"    {text} /* {f.meaning} */"
 
 
-def _enum(name: str, members: type[enum.IntEnum], meaning: str) -> str:
+def _enum(name: str, members: type[enum.IntEnum], meaning: str, prefix: str = "RLMPC_") -> str:
     body = ",\n".join(
-        f"    {_C_NAMES.get((members.__name__, member.name), 'RLMPC_' + member.name)} = "
+        f"    {_C_NAMES.get((members.__name__, member.name), prefix + member.name)} = "
         f"{int(member)}" for member in members)
     return f"/* {meaning} */\nenum {name} {{\n{body}\n}};\n"
 

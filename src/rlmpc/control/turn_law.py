@@ -56,6 +56,8 @@ class TurnLaw:
         """(angle turned, turn rate, duration) of the rest-to-rest profile over ``turn``
         rad at time t (s) from its start: trapezoidal, or triangular for short turns."""
         distance, sign = abs(turn), math.copysign(1.0, turn)
+        if distance == 0.0:  # no turn: at rest at once (the formulas below divide by 0)
+            return 0.0, 0.0, 0.0
         rate, accel = self.turn_rate, self.turn_acceleration
         ramp = rate / accel
         if distance < rate * ramp:  # never reaches the top rate

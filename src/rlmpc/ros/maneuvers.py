@@ -75,6 +75,7 @@ __all__ = [
     "flip_command",
     "flip_pose",
     "split_poses",
+    "tracker_turn_law",
 ]
 
 SAME_POINT = 1e-3  # m: consecutive poses closer than this are one point (a turn on the spot)
@@ -171,6 +172,18 @@ class _Turn:
                             time - self.start)
 
 
+def tracker_turn_law(tracker: PathTracker) -> TurnLaw:
+    """The turn law of ``tracker``'s robot: the profile's turn-rate cap (0.4 rad/s without
+    one) and the turn acceleration within the profile's share of the wheel acceleration."""
+    robot, limits, step = tracker.robot, tracker.limits, tracker.problem.wheel_step_limit
+    per_wheel = 0.5 * robot.track_width / (robot.wheel_radius * (1.0 - max(
+        robot.slip_left, robot.slip_right)))  # rad/s of wheel per rad/s of turn
+    wheel_rate = (limits.acceleration_share * float(np.min(step)) / tracker.ts
+                  if step is not None else limits.max_acceleration / robot.wheel_radius)
+    return TurnLaw(turn_rate=float(limits.max_turn_rate or 0.4),
+                   turn_acceleration=wheel_rate / per_wheel)
+
+
 class ManeuverTracker:
     """Follows poses that turn on the spot and reverse (module docstring) through one
     :class:`~rlmpc.ros.tracker.PathTracker` (its scenario, controller, envelope, tube and
@@ -203,15 +216,7 @@ class ManeuverTracker:
                 f"a path that reverses needs symmetric nominal slip and wheel bounds (the "
                 f"flipped robot is then the robot), got slip [{robot.slip_left:g}, "
                 f"{robot.slip_right:g}] and bounds [{low:g}, {high:g}] rad/s")
-        limits = tracker.limits
-        step = problem.wheel_step_limit
-        # the turn's rate and acceleration within the profile's shares of the wheel limits
-        per_wheel = 0.5 * robot.track_width / (robot.wheel_radius * (1.0 - max(
-            robot.slip_left, robot.slip_right)))  # rad/s of wheel per rad/s of turn
-        wheel_rate = (limits.acceleration_share * float(np.min(step)) / tracker.ts
-                      if step is not None else limits.max_acceleration / robot.wheel_radius)
-        self.law = law or TurnLaw(turn_rate=float(limits.max_turn_rate or 0.4),
-                                  turn_acceleration=wheel_rate / per_wheel)
+        self.law = law or tracker_turn_law(tracker)
         # every drive timed from rest to rest now (pure): a path one of them cannot follow is
         # refused here, and no controller is built while the robot moves
         self._prepared = {id(segment): tracker.prepare(PathPoses(np.column_stack(

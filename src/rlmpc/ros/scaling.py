@@ -40,6 +40,7 @@ from dataclasses import replace
 import numpy as np
 
 from .._checks import FloatArray
+from ..control.following_design import SLIP_SPEED
 from ..control.time_scaling import SpeedScaleLaw
 from ..model.paths import PathGeometry, time_geometry
 from ..model.profile import SpeedLimits
@@ -52,7 +53,6 @@ __all__ = ["COMPLETION_DISTANCE", "PROFILE_INSET", "RunReport", "delivered_slip"
            "inside_envelope", "measured_speed", "rejoined", "scenario_law", "slowed"]
 
 COMPLETION_DISTANCE = 0.1  # m: a robot this close to a path's last point has completed it
-SLIP_SPEED = 0.05  # m/s: below this commanded rolling speed no slip is estimated
 PROFILE_INSET = 0.98  # an untimed path's profile keeps this fraction inside the envelope
 
 

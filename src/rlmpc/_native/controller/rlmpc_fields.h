@@ -47,6 +47,32 @@ enum rlmpc_error {
     RLMPC_ERROR_ARGUMENT = -7
 };
 
+/* What one step of the mode machine did (rlmpc.control.following_step.FollowingMode). */
+enum rlmpc_following_mode {
+    RLMPC_MODE_IDLE = 0,
+    RLMPC_MODE_RAMP = 1,
+    RLMPC_MODE_TUBE = 2,
+    RLMPC_MODE_TURN = 3,
+    RLMPC_MODE_STOP = 4,
+    RLMPC_MODE_EMERGENCY = 5,
+    RLMPC_MODE_DONE = 6
+};
+
+/* What the caller asks of a step (rlmpc.control.following_step.FollowingRequest). */
+enum rlmpc_following_request {
+    RLMPC_REQUEST_RUN = 0,
+    RLMPC_REQUEST_STOP = 1,
+    RLMPC_REQUEST_EMERGENCY = 2
+};
+
+/* Return codes of the mode machine (rlmpc.control.following_step.FollowingCode). */
+enum rlmpc_following_code {
+    RLMPC_FOLLOWING_OK = 0,
+    RLMPC_FOLLOWING_ERROR_ARGUMENT = -1,
+    RLMPC_FOLLOWING_ERROR_TABLE = -2,
+    RLMPC_FOLLOWING_ERROR_STATE = -3
+};
+
 /* rlmpc_error_model (rlmpc.control.design.ErrorModelDesign) */
 #define RLMPC_ERROR_MODEL_FIELDS(INT, REAL, ARRAY, POINTER, EMBEDDED) \
     INT(zoh) /* 1: the exact zero-order hold, 0: forward Euler (Eq. 6) */ \
@@ -138,5 +164,40 @@ enum rlmpc_error {
     ARRAY(gauge, (RLMPC_COUNT(d->gauge_count) * RLMPC_STATES), RLMPC_COUNT(d->gauge_count), 0) /* gauge_count x 3 */ \
     ARRAY(centre, RLMPC_STATES, 1, 1) /* Z's centre, or NULL for 0 */ \
     REAL(gauge_limit) /* 1 + tolerance */
+
+/* rlmpc_following_data (rlmpc.control.design.FollowingDesign) */
+#define RLMPC_FOLLOWING_DATA_FIELDS(INT, REAL, ARRAY, POINTER, EMBEDDED) \
+    REAL(ts) /* s, the sample time Ts */ \
+    REAL(wheel_radius) /* m, r */ \
+    REAL(track_width) /* m, h */ \
+    REAL(slip_left) /* the nominal slip i_l of the feedforward */ \
+    REAL(slip_right) /* the nominal slip i_r of the feedforward */ \
+    REAL(wheel_lower) /* rad/s, the wheel bound w_min */ \
+    REAL(wheel_upper) /* rad/s, the wheel bound w_max */ \
+    REAL(wheel_step) /* rad/s per sample (Ts a_max); <= 0: none */ \
+    REAL(guard_tolerance) /* rad/s a command may move without counting as clipped */ \
+    REAL(stop_rate) /* rad/s^2, the stop ramp's wheel deceleration */ \
+    REAL(low_speed) /* m/s, the envelope's v_low: slower samples are ramp samples */ \
+    REAL(top_speed) /* m/s, the profile's speed cap v_hat */ \
+    REAL(min_speed) /* m/s, the profile's v_min (the slowed cap's floor) */ \
+    REAL(acceleration) /* m/s^2, the path acceleration a_path of the re-timing */ \
+    REAL(sigma_min) /* the lowest speed scale */ \
+    REAL(step_down) /* delta_down, the least a trigger lowers sigma by */ \
+    REAL(step_up) /* delta_up, what calm_samples calm samples raise it by */ \
+    REAL(margin) /* rho, the share of the measured speed a trigger lowers the cap to */ \
+    INT(calm_samples) /* M, samples without a trigger before sigma is raised */ \
+    INT(hold_samples) /* H, samples after a change before sigma is lowered again */ \
+    INT(has_lag) /* 1: an along-track lag above lag triggers */ \
+    REAL(lag) /* m, the lag bound (read where has_lag) */ \
+    INT(has_slip) /* 1: a delivered slip above slip triggers */ \
+    REAL(slip) /* the delivered-slip bound (read where has_slip) */ \
+    REAL(slip_speed) /* m/s: below this commanded rolling speed no slip is estimated */ \
+    REAL(turn_rate) /* rad/s, the turn profile's largest turn rate */ \
+    REAL(turn_acceleration) /* rad/s^2, its largest change of turn rate */ \
+    REAL(heading_gain) /* 1/s, k_theta */ \
+    REAL(position_gain) /* 1/s, k_x of the position hold */ \
+    REAL(hold_speed) /* m/s, v_hold, the position hold's largest speed */ \
+    REAL(turn_done) /* rad: a turn past its profile and this close is over */ \
+    REAL(turn_settle) /* s: a turn this long past its profile is over */
 
 #endif /* RLMPC_FIELDS_H */

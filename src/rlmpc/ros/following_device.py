@@ -1,0 +1,62 @@
+"""The host's half of following a path on the device: the mode machine's constants and the
+drives' path tables, from a :class:`~rlmpc.ros.tracker.PathTracker`.
+
+The split: the host parses the poses, splits them into drives and turns on the spot
+(:func:`~rlmpc.ros.maneuvers.split_poses`) and times each drive's nominal profile from
+rest to rest (:func:`~rlmpc.control.path_table.drive_table`); the device runs, every
+sample, the mode machine (:mod:`rlmpc.control.following_step`, C ``following.c``): the
+modes, the guard, the turn law, the speed scale and the re-timing of the controller's
+preview. :func:`device_design` is the machine's :class:`~rlmpc.control.following_design.
+FollowingDesign` for the tracker's robot, limits, envelope and time-scaling law (the
+default law where the tracker's is off: the device's law is always on, and on the error
+model with d in D it never triggers).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..control.following_design import FollowingDesign, following_design
+from ..control.path_table import PathTable, drive_table
+from ..control.time_scaling import DEFAULT_LAW
+from ..control.turn_law import TurnLaw
+from ..errors import ParameterError
+from ..model.paths import waypoint_geometry
+from .maneuvers import Segment, split_poses, tracker_turn_law
+from .rest import stop_rate
+from .tracker import PathTracker
+
+__all__ = ["device_design", "device_segments"]
+
+
+def device_design(tracker: PathTracker, law: TurnLaw | None = None) -> FollowingDesign:
+    """The mode machine's constants for ``tracker`` (module docstring); ``law`` the turn
+    law (default :func:`~rlmpc.ros.maneuvers.tracker_turn_law`)."""
+    if not isinstance(tracker, PathTracker):
+        raise ParameterError(f"tracker must be a PathTracker, got {type(tracker).__name__}")
+    robot, problem, limits = tracker.robot, tracker.problem, tracker.limits
+    step = problem.wheel_step_limit
+    top = limits.max_speed if limits.max_speed is not None else tracker.envelope.speed[1]
+    return following_design(
+        ts=tracker.ts, wheel_radius=robot.wheel_radius, track_width=robot.track_width,
+        nominal_slip=(robot.slip_left, robot.slip_right),
+        wheel_bounds=problem.wheel_speed_bounds,
+        wheel_step=None if step is None else float(np.min(step)),
+        stop_rate=stop_rate(limits, step, tracker.ts), low_speed=tracker.envelope.speed[0],
+        top_speed=float(top), min_speed=limits.min_speed,
+        acceleration=limits.max_acceleration,
+        speed_law=tracker.time_scaling or DEFAULT_LAW, turn_law=law or tracker_turn_law(tracker))
+
+
+def device_segments(tracker: PathTracker, poses: ArrayLike
+                    ) -> list[tuple[Segment, PathTable | None]]:
+    """``poses`` split into segments (:func:`~rlmpc.ros.maneuvers.split_poses`), each drive
+    with its path table within ``tracker``'s profile limits (a turn: None).
+
+    Raises:
+        ParameterError, PathError: poses that cannot be split, or a drive that cannot be
+            timed.
+    """
+    return [(segment, None if segment.kind == "turn" else drive_table(
+        waypoint_geometry(segment.points), tracker.limits)) for segment in split_poses(poses)]
