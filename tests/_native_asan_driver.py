@@ -1,10 +1,11 @@
 """Fuzz driver for the native binding built with AddressSanitizer (tests/test_native_asan.py).
 
 Run as ``python _native_asan_driver.py BUILD_DIR SEED CALLS`` in a child whose environment
-preloads libasan: BUILD_DIR holds ``step*.so`` and ``affine*.so`` compiled with
+preloads libasan: BUILD_DIR holds ``step*.so``, ``affine*.so`` and ``following*.so`` compiled with
 ``-fsanitize=address``, loaded here under their own names beside the installed binding.
 Every entry point (Controller(spec), reset, step, run_linear, nominal, previous, plan,
-sample; affine_into, max_affine, max_products_into, limit_command, max_abs_difference)
+sample; affine_into, max_affine, max_products_into, limit_command, max_abs_difference; the
+mode machine's Machine(design), begin_drive, begin_turn, prepare, finish, state)
 receives hostile arguments from a seeded generator: empty, huge and negative sizes, wrong
 dtypes, strided, read-only, NaN, mismatched lengths, wrong types and counts, and valid calls.
 A refusal is any Python exception; memory errors are AddressSanitizer's to report (it aborts
@@ -227,6 +228,70 @@ def fuzz_affine(affine: Any, rng: np.random.Generator, rounds: int) -> None:
              vector(rng, n), vector(rng, n))
 
 
+def following_spec() -> dict[str, Any]:
+    """The mode machine's constants for a robot like the paper's, as a dict."""
+    from rlmpc.control.design import as_mapping
+    from rlmpc.control.following_design import following_design
+    from rlmpc.control.time_scaling import SpeedScaleLaw
+    from rlmpc.control.turn_law import TurnLaw
+
+    design = following_design(
+        ts=0.1, wheel_radius=0.05, track_width=0.15, nominal_slip=(0.15, 0.15),
+        wheel_bounds=(-16.0, 16.0), wheel_step=2.5, stop_rate=25.0, low_speed=0.18,
+        top_speed=0.45, min_speed=0.2, acceleration=0.4,
+        speed_law=SpeedScaleLaw(slip=0.3, lag=0.1), turn_law=TurnLaw(0.8, 2.0))
+    return dict(as_mapping(design))
+
+
+def following_table() -> np.ndarray:
+    """A drive's path table: a straight 3 m line timed from rest to rest."""
+    from rlmpc.control.path_table import drive_table
+    from rlmpc.model.paths import waypoint_geometry
+    from rlmpc.model.profile import SpeedLimits
+
+    limits = SpeedLimits(wheel_speed_bounds=(-16.0, 16.0), max_acceleration=0.4,
+                         min_speed=0.2, max_speed=0.45, max_turn_rate=0.9)
+    return np.ascontiguousarray(drive_table(waypoint_geometry([[0.0, 0.0], [3.0, 0.0]]),
+                                            limits).rows)
+
+
+def fuzz_following(following: Any, rng: np.random.Generator, spec: dict[str, Any],
+                   table: np.ndarray, rounds: int) -> None:
+    """Machine(spec), begin_drive, begin_turn, prepare, finish and state, valid and hostile:
+    poses, requests, table windows (rows, first, points, ds), previews and commands."""
+    points = table.shape[0]
+    for _ in range(rounds):
+        machine = call("Machine", following.Machine, spec if rng.random() < 0.7
+                       else mutate(rng, spec))
+        if machine is None:
+            continue
+        call("begin_turn", machine.begin_turn, vector(rng, 2), float(rng.normal()),
+             [0.5, np.nan, np.inf, "x"][int(rng.integers(4))])
+        call("begin_drive", machine.begin_drive, [True, False, 0, "x"][int(rng.integers(4))])
+        for _ in range(int(rng.integers(1, 60))):
+            pose = [0.1, 0.0, 0.0] if rng.random() < 0.9 else vector(rng, 3)
+            request = 0 if rng.random() < 0.95 else hostile_int(rng, 1)
+            first = 0 if rng.random() < 0.9 else hostile_int(rng, int(rng.integers(points)))
+            count = points if rng.random() < 0.9 else int(rng.integers(0, points + 3))
+            start = first if isinstance(first, int) and 0 <= first < points else 0
+            rows = table[start:start + count] if rng.random() < 0.9 else hostile_array(
+                rng, 5 * count)
+            if rng.random() < 0.02:
+                rows = None
+            total = points if rng.random() < 0.95 else hostile_int(rng, points)
+            ds = [3.0 / (points - 1), 0.0, -1.0, np.nan, 1e-300, 1e300][
+                int(rng.integers(6)) if rng.random() < 0.05 else 0]
+            preview = np.zeros((8, 4)) if rng.random() < 0.95 else hostile_array(
+                rng, 4 * int(rng.integers(0, 10)))
+            outcome = call("prepare", machine.prepare, pose, request, rows, first, total, ds,
+                           preview)
+            if outcome is not None and outcome[2] is not None or rng.random() < 0.2:
+                command = [1.0, 1.0] if rng.random() < 0.9 else vector(rng, 2)
+                call("finish", machine.finish, command, bool(rng.random() < 0.1),
+                     [False, True, "x", None][int(rng.integers(4))])
+            call("state", machine.state)
+
+
 def specs() -> list[dict[str, Any]]:
     """The arrays of LMPC and robust LMPC on the paper's circle and on a figure-eight (whose
     windows are condensed at the step), with and without a wheel acceleration limit."""
@@ -242,12 +307,14 @@ def specs() -> list[dict[str, Any]]:
 def main() -> None:
     folder, seed, calls = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
     step, affine = load(folder, "step"), load(folder, "affine")
+    following = load(folder, "following")
     rng = np.random.default_rng(seed)
     all_specs = specs()
     rounds = max(1, calls // (20 * len(all_specs)))  # about 13 calls a round, 7 for affine
     for spec in all_specs:
         fuzz_controller(step, rng, spec, rounds)
     fuzz_affine(affine, rng, rounds * len(all_specs))
+    fuzz_following(following, rng, following_spec(), following_table(), rounds)
     print(" ".join(f"{name}={count}" for name, count in sorted(CALLS.items())))
     print(f"total={sum(CALLS.values())}")
 

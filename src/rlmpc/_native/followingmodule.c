@@ -100,10 +100,17 @@ static PyObject *Machine_new(PyTypeObject *type, PyObject *args, PyObject *kwarg
     return (PyObject *)self;
 }
 
-/* n finite-or-not doubles from a sequence (the C checks finiteness: its own refusal). */
+/* n finite-or-not doubles from a sequence (the C checks finiteness: its own refusal); its
+   length is read before it is copied, so a huge one is refused, not listed. */
 static int read_numbers(PyObject *obj, double *out, Py_ssize_t n, const char *name) {
-    PyObject *seq = PySequence_Fast(obj, "");
-    Py_ssize_t i;
+    PyObject *seq;
+    Py_ssize_t i, size = PySequence_Check(obj) ? PySequence_Size(obj) : -1;
+    if (size != n) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_ValueError, "%s must be %zd numbers", name, n);
+        return -1;
+    }
+    seq = PySequence_Fast(obj, "");
     if (seq == NULL || PySequence_Fast_GET_SIZE(seq) != n) {
         Py_XDECREF(seq);
         PyErr_Format(PyExc_ValueError, "%s must be %zd numbers", name, n);
