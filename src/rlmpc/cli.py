@@ -238,6 +238,9 @@ def _run_export(args: argparse.Namespace) -> int:
 
     check_arguments(args.out, args.precision, args.prefix, args.max_flash)
     scenario = _scenario(args.scenario)
+    if scenario.untimed or scenario.poses is not None:  # [following]: the mode machine too
+        from .ros.following_export import run_export
+        return run_export(args, scenario)
     controller = scenario_controller(scenario, args.controller, args.precision,
                                      args.max_flash, args.streaming)
     summary = export_controller(
