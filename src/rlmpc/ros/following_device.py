@@ -14,10 +14,18 @@ model with d in D it never triggers).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ..control.following_design import FollowingDesign, following_design
+from ..control.following_step import (
+    FollowingMachine,
+    FollowingMode,
+    FollowingPlan,
+    FollowingRequest,
+)
 from ..control.path_table import PathTable, drive_table
 from ..control.time_scaling import DEFAULT_LAW
 from ..control.turn_law import TurnLaw
@@ -27,7 +35,7 @@ from .maneuvers import Segment, split_poses, tracker_turn_law
 from .rest import stop_rate
 from .tracker import PathTracker
 
-__all__ = ["device_design", "device_segments"]
+__all__ = ["device_design", "device_segments", "replay"]
 
 
 def device_design(tracker: PathTracker, law: TurnLaw | None = None) -> FollowingDesign:
@@ -60,3 +68,37 @@ def device_segments(tracker: PathTracker, poses: ArrayLike
     """
     return [(segment, None if segment.kind == "turn" else drive_table(
         waypoint_geometry(segment.points), tracker.limits)) for segment in split_poses(poses)]
+
+
+def replay(design: FollowingDesign, tables: list[PathTable | None], horizon: int,
+           events: list[tuple[object, ...]]) -> tuple[float, set[FollowingMode], int]:
+    """A device's run stepped again through the Python machine: ``events`` are
+    ``("turn", point, heading, target)``, ``("drive", reverse, segment)`` and ``("step",
+    pose, mode, sent, controller command, recovered, saturated)`` in the device's order;
+    each step is prepared on the device's pose and, in the tube mode, finished with the
+    device controller's command and flags. Returns (the largest difference between a
+    command sent and the Python machine's, rad/s; the modes seen; the tube steps of reverse
+    drives). A mode that differs counts as an infinite difference."""
+    machine = FollowingMachine(design, horizon)
+    table: PathTable | None = None
+    worst, modes, reverse_tube = 0.0, set(), 0
+    for event in events:
+        if event[0] == "turn":
+            machine.begin_turn(np.asarray(event[1]), float(event[2]), float(event[3]))  # type: ignore[arg-type]
+            table = None
+        elif event[0] == "drive":
+            machine.begin_drive(bool(event[1]))
+            table = tables[int(event[2])]  # type: ignore[call-overload]
+        else:
+            _, pose, mode, sent, command, recovered, saturated = event
+            planned = machine.prepare(np.asarray(pose), FollowingRequest.RUN, table)
+            if isinstance(planned, FollowingPlan):
+                result = machine.finish(np.asarray(command), bool(recovered), bool(saturated))
+                reverse_tube += machine.reverse
+            else:
+                result = planned
+            if result.mode != mode:
+                return math.inf, modes, reverse_tube
+            worst = max(worst, float(np.max(np.abs(result.wheel_speeds - np.asarray(sent)))))
+            modes.add(result.mode)
+    return worst, modes, reverse_tube
