@@ -307,3 +307,51 @@ def test_the_retimed_preview_brakes_within_the_path_acceleration_to_the_slowed_c
     assert np.all(np.diff(speeds) >= -design.acceleration * TS * (1 + 1e-9))
     assert np.all(np.diff(speeds) <= design.acceleration * TS * (1 + 1e-9))
     assert speeds[-1] == pytest.approx(cap) and np.all(speeds >= cap - 1e-12)
+
+
+def test_hostile_calls_return_their_codes_and_change_nothing() -> None:
+    design = _design()
+    machine = native.Machine(design)
+    machine.begin_drive(False)
+    rows = np.ascontiguousarray(S_PATH.rows)
+    preview = np.zeros((HORIZON, 4))
+    before = machine.state()
+    args = (0, rows, 0, S_PATH.points, S_PATH.ds)
+    assert machine.prepare([np.nan, 0.0, 0.0], *args, preview)[0] == FollowingCode.ERROR_ARGUMENT
+    assert machine.prepare([0.0, 0.0, 0.0], 7, *args[1:], preview)[0] == \
+        FollowingCode.ERROR_ARGUMENT
+    assert machine.prepare([0.0, 0.0, 0.0], *args, np.zeros((1, 4)))[0] == \
+        FollowingCode.ERROR_ARGUMENT  # a preview of one sample
+    assert machine.prepare([0.0, 0.0, 0.0], 0, None, 0, 0, 1.0, preview)[0] == \
+        FollowingCode.ERROR_TABLE  # a drive without its table
+    for first, points, ds in ((-1, S_PATH.points, S_PATH.ds), (0, 3, S_PATH.ds),
+                              (0, S_PATH.points, 0.0), (0, S_PATH.points, np.nan)):
+        assert machine.prepare([0.0, 0.0, 0.0], 0, rows, first, points, ds, preview)[0] == \
+            FollowingCode.ERROR_TABLE
+    broken = rows.copy()
+    broken[0, 3] = np.inf
+    assert machine.prepare([0.0, 0.0, 0.0], 0, broken, 0, S_PATH.points, S_PATH.ds,
+                           preview)[0] == FollowingCode.ERROR_ARGUMENT
+    assert machine.finish([0.0, 0.0], False, False)[0] == FollowingCode.ERROR_STATE
+    assert machine.begin_turn([0.0, np.nan], 0.0, 1.0) == FollowingCode.ERROR_ARGUMENT
+    assert machine.state() == before
+    for _ in range(6):  # to the tube mode: a plan waits for its command
+        code, result, plan = machine.prepare([0.0, 0.0, float(rows[0, 2])], *args, preview)
+        assert code == 0
+    assert plan is not None
+    pending = machine.state()
+    assert machine.finish([np.inf, 0.0], False, False)[0] == FollowingCode.ERROR_ARGUMENT
+    assert machine.state() == pending
+
+
+def test_a_design_out_of_range_is_refused_naming_the_field() -> None:
+    from rlmpc.errors import ParameterError
+    with pytest.raises(ParameterError, match="low_speed <= min_speed"):
+        following_design(ts=TS, wheel_radius=0.05, track_width=0.15, nominal_slip=(0.15, 0.15),
+                         wheel_bounds=BOUNDS, wheel_step=STEP, stop_rate=25.0, low_speed=0.3,
+                         top_speed=0.45, min_speed=0.2, acceleration=0.4,
+                         speed_law=SpeedScaleLaw(), turn_law=TurnLaw(0.8, 2.0))
+    with pytest.raises(ParameterError, match="FollowingDesign.ts"):
+        FollowingDesign(**{**_design().__dict__, "ts": float("nan")})
+    with pytest.raises(ValueError, match="finite"):
+        native.Machine({**_design().__dict__, "acceleration": float("inf")})

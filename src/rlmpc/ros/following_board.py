@@ -23,11 +23,11 @@ from pathlib import Path
 
 from ..control.following_step import FollowingMode
 from ..export import board
-from ..ros.maneuvers import HEADING_TOLERANCE
 from ..studies.scenario import load_scenario
 from .following_device import device_design, device_segments, replay
 from .following_export import export_following, scenario_poses
 from .following_templates import BOARD_PROGRAM
+from .maneuvers import HEADING_TOLERANCE
 from .tracker import PathTracker
 
 __all__ = ["BoardFollowing", "follow_on_board"]
