@@ -336,7 +336,7 @@ def test_hostile_calls_return_their_codes_and_change_nothing() -> None:
     assert machine.begin_turn([0.0, np.nan], 0.0, 1.0) == FollowingCode.ERROR_ARGUMENT
     assert machine.state() == before
     for _ in range(6):  # to the tube mode: a plan waits for its command
-        code, result, plan = machine.prepare([0.0, 0.0, float(rows[0, 2])], *args, preview)
+        code, _, plan = machine.prepare([0.0, 0.0, float(rows[0, 2])], *args, preview)
         assert code == 0
     assert plan is not None
     pending = machine.state()
