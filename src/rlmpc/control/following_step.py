@@ -75,7 +75,7 @@ from ..model.error_model import tracking_error
 from .command_guard import guarded, stop_command
 from .following_design import FollowingDesign
 from .path_table import KAPPA, SPEED, THETA, PathTable, X, Y, table_value
-from .time_scaling import SpeedScale
+from .time_scaling import SpeedScale, rejoin_point, slip_delivered
 from .turn_law import turn_command
 
 __all__ = ["FollowingCode", "FollowingMachine", "FollowingMode", "FollowingPlan",
@@ -297,8 +297,8 @@ class FollowingMachine:
         after, speed, error, measured, length = self._pending
         self._pending = None
         sent = self._flip(self.last)  # the command sent over the last sample
-        rolling = 0.5 * d.wheel_radius * float(sent[0] + sent[1])
-        slip = 1.0 - measured / rolling if rolling >= d.slip_speed else None
+        slip = slip_delivered(measured, (float(sent[0]), float(sent[1])), d.wheel_radius,
+                              d.slip_speed)
         w = self._flip(np.asarray(command, dtype=np.float64))
         out, moved = guarded(w, self.last, (d.wheel_lower, d.wheel_upper),
                              None if d.wheel_step <= 0.0 else np.full(2, d.wheel_step))
@@ -308,9 +308,9 @@ class FollowingMachine:
                                  changed, self.progress, self.speed)
         self.last = out
         if changed:  # re-timed from where the robot is, the controller reset next
-            self.progress = min(max(self.progress - float(error[0]) + d.ts * measured, 0.0),
-                                length)
-            self.speed = min(measured, speed)
+            start, self.speed = rejoin_point(self.progress - float(error[0]), measured,
+                                             speed, d.ts)
+            self.progress = min(max(start, 0.0), length)
             self._reset = True
         else:
             self.progress, self.speed = after, speed

@@ -59,7 +59,7 @@ from dataclasses import dataclass
 from .._checks import check_finite_scalar, check_positive, show
 from ..errors import ParameterError
 
-__all__ = ["DEFAULT_LAW", "SpeedScale", "SpeedScaleLaw"]
+__all__ = ["DEFAULT_LAW", "SpeedScale", "SpeedScaleLaw", "rejoin_point", "slip_delivered"]
 
 
 @dataclass(frozen=True)
@@ -156,3 +156,25 @@ class SpeedScale:
         self.sigma, self._since_change = sigma, 0
         self.changes += 1
         return True
+
+
+def slip_delivered(measured: float, sent: tuple[float, float], wheel_radius: float,
+                   floor: float) -> float | None:
+    """The slip the floor delivered over a sample: ``1 - v_m / (r (w_l + w_r) / 2)`` from
+    the measured speed v_m (m/s) and the wheel speeds ``sent`` over that sample (rad/s);
+    None below the commanded rolling speed ``floor`` (m/s). A wheel that cannot reach its
+    command counts as slip: what matters is what the command delivers."""
+    rolling = 0.5 * wheel_radius * float(sent[0] + sent[1])
+    if rolling < floor:
+        return None
+    return 1.0 - measured / rolling
+
+
+def rejoin_point(progress: float, measured: float, speed: float, ts: float
+                 ) -> tuple[float, float]:
+    """(s_k m, v_k m/s) where a re-timed reference starts: the robot's ``progress`` one
+    sample ahead at its ``measured`` speed, at most the reference's ``speed`` at the next
+    sample, ``s_k = s_r + Ts v_m``, ``v_k = min(v_m, v_ref)`` (v_m, v_ref taken >= 0): the
+    lag the robot built up is dropped, not chased. Invariant: 0 <= v_k <= max(v_ref, 0)."""
+    v = max(float(measured), 0.0)
+    return progress + ts * v, min(v, max(float(speed), 0.0))

@@ -41,7 +41,7 @@ import numpy as np
 
 from .._checks import FloatArray
 from ..control.following_design import SLIP_SPEED
-from ..control.time_scaling import SpeedScaleLaw
+from ..control.time_scaling import SpeedScaleLaw, rejoin_point, slip_delivered
 from ..model.paths import PathGeometry, time_geometry
 from ..model.profile import SpeedLimits
 from ..model.progress import PathProgress
@@ -106,10 +106,8 @@ def delivered_slip(previous: tuple[FloatArray, float] | None, pose: FloatArray, 
     back (within 1 %) and the commanded rolling speed is at least :data:`SLIP_SPEED`."""
     if previous is None or abs(time - previous[1] - ts) > 0.01 * ts:
         return None
-    rolling = 0.5 * wheel_radius * float(sent[0] + sent[1])
-    if rolling < SLIP_SPEED:
-        return None
-    return 1.0 - measured_speed(previous, pose, time) / rolling
+    return slip_delivered(measured_speed(previous, pose, time), (float(sent[0]),
+                          float(sent[1])), wheel_radius, SLIP_SPEED)
 
 
 def rejoined(report: RunReport, measured: float, speed: float, ts: float
@@ -118,8 +116,7 @@ def rejoined(report: RunReport, measured: float, speed: float, ts: float
     from the robot's progress in ``report`` (its last observation), its ``measured``
     speed and the reference's ``speed`` at the next sample (m/s), over a sample ``ts`` (s).
     Invariant: 0 <= v_k <= speed, and s_k >= the robot's progress."""
-    v = max(float(measured), 0.0)
-    return report.distance + ts * v, min(v, max(float(speed), 0.0))
+    return rejoin_point(report.distance, measured, speed, ts)
 
 
 def slowed(geometry: PathGeometry, start: float, speed: float, ts: float,

@@ -405,7 +405,8 @@ int RLMPC_NAME(following_finish)(rlmpc_following_state *st, const rlmpc_followin
     if (!st->pending) return RLMPC_FOLLOWING_ERROR_STATE;
     next = *st;
     next.pending = 0;
-    flip(&next, next.last, sent); /* the command sent over the last sample */
+    flip(&next, next.last, sent); /* the command sent over the last sample:
+                                     rlmpc.control.time_scaling.slip_delivered */
     rolling = 0.5 * d->wheel_radius * (sent[0] + sent[1]);
     has_slip = rolling >= d->slip_speed;
     if (has_slip) slip = 1.0 - next.pending_measured / rolling;
@@ -422,10 +423,11 @@ int RLMPC_NAME(following_finish)(rlmpc_following_state *st, const rlmpc_followin
     result->speed = next.speed;
     memcpy(next.last, out, sizeof(out));
     if (changed) { /* re-timed from where the robot is, the controller reset next */
-        next.progress = py_min(py_max(next.progress - next.pending_lag
-                                      + d->ts * next.pending_measured, 0.0),
-                               next.pending_length);
-        next.speed = py_min(next.pending_measured, next.pending_speed);
+        /* rlmpc.control.time_scaling.rejoin_point from the robot's progress s_0 - e_x */
+        const c_float measured = py_max(next.pending_measured, 0.0);
+        next.progress = py_min(py_max((next.progress - next.pending_lag) + d->ts * measured,
+                                      0.0), next.pending_length);
+        next.speed = py_min(measured, py_max(next.pending_speed, 0.0));
         next.reset = 1;
     } else {
         next.progress = next.pending_after;
