@@ -297,7 +297,8 @@ def run_export(args: argparse.Namespace, scenario: Scenario) -> int:
                                       file=sys.stderr))
     print(f"wrote {summary['out']}: {summary['controller']} streaming its reference, "
           f"{summary['variables']} decision variables, with the mode machine of a followed "
-          f"path ({summary['segments']} segments, {summary['drives']} drives: ramp, tube, "
+          f"path ({summary['segments']} segments, {summary['drives']} "
+          f"drive{'' if summary['drives'] == 1 else 's'}: ramp, tube, "
           f"turn, stop, reverse, time scaling per step); build and test with: make -C "
           f"{summary['out']} check check-following")
     return 0
