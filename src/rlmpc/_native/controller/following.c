@@ -52,15 +52,19 @@ static int table_ok(const rlmpc_path_table *t) {
 
 static c_float table_length(const rlmpc_path_table *t) { return (c_float)(t->points - 1) * t->ds; }
 
-/* The table's column at arc length s (0 <= s <= L), linear between grid points. */
+/* The table's column at arc length s (0 <= s <= L), linear between grid points i and i + 1,
+   i = min(max(floor(s / ds), 0), points - 2) (Python's int() of a u >= 0). */
 static int table_value(const rlmpc_path_table *t, c_float s, int column, c_float *out) {
     const c_float u = s / t->ds;
-    long long i = (u >= 0.0 && u < (c_float)t->points) ? (long long)u : 0;
-    long long j;
+    long long i, j;
     c_float a, b;
-    if (!(u >= 0.0)) i = 0;
-    if (u >= (c_float)t->points) i = t->points - 2;
-    if (i > t->points - 2) i = t->points - 2;
+    if (!(u >= 0.0)) {
+        i = 0;
+    } else if (u >= (c_float)(t->points - 2)) { /* also u past the int range */
+        i = t->points - 2;
+    } else {
+        i = (long long)u;
+    }
     j = i - t->first;
     if (j < 0 || j + 1 >= t->count) return RLMPC_FOLLOWING_ERROR_TABLE;
     a = t->rows[j * RLMPC_TABLE_WIDTH + column];
