@@ -31,17 +31,17 @@ pytestmark = pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make
 
 
 @pytest.fixture(scope="module")
-def parking(tmp_path_factory: pytest.TempPathFactory) -> tuple[object, str]:
+def parking(tmp_path_factory: pytest.TempPathFactory) -> tuple[object, str, Path]:
     scenario = load_scenario(EXAMPLES / "parking.toml")
     out = tmp_path_factory.mktemp("export") / "parking"
     export_following(scenario, out)
     done = subprocess.run(["make", "-s", "-C", str(out), "check-following"],
                           capture_output=True, text=True, timeout=600, check=False)
-    return scenario, done.stdout + done.stderr
+    return scenario, done.stdout + done.stderr, out
 
 
 def test_the_exported_machine_follows_the_parking_path_within_the_limits(parking) -> None:  # type: ignore[no-untyped-def]
-    _, output = parking
+    _, output, _ = parking
     assert output.rstrip().endswith("PASS"), output[-3000:]
     summary = next(line for line in output.splitlines() if line.startswith("samples"))
     fields = summary.split()
@@ -52,7 +52,7 @@ def test_the_exported_machine_follows_the_parking_path_within_the_limits(parking
 
 
 def test_every_exported_command_is_the_python_machines(parking) -> None:  # type: ignore[no-untyped-def]
-    scenario, output = parking
+    scenario, output, _ = parking
     tracker = PathTracker(scenario)
     design = device_design(tracker)
     tables = [table for _, table in device_segments(tracker, scenario_poses(scenario))]
