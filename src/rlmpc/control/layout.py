@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import functools
 from dataclasses import Field as DataclassField
+from types import CodeType
 from typing import Any, Literal
 
 import numpy as np
@@ -85,6 +87,7 @@ def embedded(child: str, meaning: str, optional: bool = True) -> Any:
     return _declare("embedded", meaning, when="?" if optional else "", child=child)
 
 
+@functools.lru_cache(maxsize=64)  # keyed on the class: a handful of design classes
 def layout(cls: type) -> tuple[LayoutField, ...]:
     """The table of one design class, in declaration order (the C struct's order)."""
     fields: tuple[DataclassField[Any], ...] = dataclasses.fields(cls)
@@ -106,8 +109,14 @@ class _Scope:
 
 def evaluate(expression: str, value: object) -> Any:
     """``expression`` (a length or condition of the table) over ``value``'s fields."""
-    return eval(compile(expression, "<layout>", "eval"), {"__builtins__": {}},
+    return eval(_compiled(expression), {"__builtins__": {}},
                 _Scope(value))  # type: ignore[arg-type]
+
+
+@functools.lru_cache(maxsize=512)  # keyed on the text: the table's few dozen expressions
+def _compiled(expression: str) -> CodeType:
+    """``expression`` compiled once (compiling is most of an evaluation's time)."""
+    return compile(expression, "<layout>", "eval")
 
 
 def c_expression(expression: str, kinds: dict[str, dict[str, LayoutField]], struct: str,

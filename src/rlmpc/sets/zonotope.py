@@ -80,7 +80,9 @@ class Zonotope:
     def support(self, directions: ArrayLike) -> FloatArray:
         """h_Z(a) for each row a of ``directions`` (shape (k, n)), or a scalar for one a."""
         a = np.asarray(directions, dtype=np.float64)
-        return a @ self.center + np.abs(a @ self.generators).sum(axis=-1)
+        spread = np.asarray(a @ self.generators)
+        np.abs(spread, out=spread)  # in place: one temporary of k x p, not two
+        return a @ self.center + spread.sum(axis=-1)
 
     def halfwidths(self) -> FloatArray:
         """Half-widths of the smallest box around Z (about its centre): ||G_i||_1 by row."""
@@ -133,6 +135,15 @@ class Zonotope:
 
     @cached_property
     def _facet_form(self) -> tuple[FloatArray, FloatArray]:
+        f = self._facet_normals
+        g = self.support(f)
+        g.setflags(write=False)
+        return f, g
+
+    @cached_property
+    def _facet_normals(self) -> FloatArray:
+        """F of :meth:`facets` alone (read-only): the gauge directions need no offsets g,
+        whose products with every generator cost more than the enumeration itself."""
         n = self.dim
         need = limits.facet_bytes(n, self.order)
         if need > limits.MAX_MATRIX_BYTES:
@@ -166,10 +177,8 @@ class Zonotope:
         norms = np.linalg.norm(normals, axis=1)
         normals = normals[norms > 1e-10] / norms[norms > 1e-10, None]
         f = _unique_rows(np.vstack([normals, -normals]))
-        g = self.support(f)
         f.setflags(write=False)
-        g.setflags(write=False)
-        return f, g
+        return f
 
     def gauge(self, points: ArrayLike,
               facets: tuple[FloatArray, FloatArray] | None = None) -> FloatArray:
@@ -204,11 +213,13 @@ class Zonotope:
     @cached_property
     def _half_gauge_directions(self) -> FloatArray:
         """f / ||G^T f||_1 for one facet f of each pair (f, -f), as columns (n, pairs)."""
-        f, _ = self._facet_form
+        f = self._facet_normals
         nonzero = f != 0.0
         leading = f[np.arange(f.shape[0]), np.argmax(nonzero, axis=1)]
         half = f[leading > 0.0]  # the facet whose first non-zero entry is positive
-        radius = np.abs(half @ self.generators).sum(axis=1)
+        spread = half @ self.generators
+        np.abs(spread, out=spread)
+        radius = spread.sum(axis=1)
         return np.ascontiguousarray((half / radius[:, None]).T)
 
     def contains(self, points: ArrayLike, facets: tuple[FloatArray, FloatArray] | None = None,
@@ -250,7 +261,31 @@ def _unique_rows(rows: FloatArray, decimals: int = 10) -> FloatArray:
     if rows.shape[0] < 2:
         return rows
     rounded = np.round(rows, decimals)
-    order = np.lexsort(rounded.T[::-1])
+    order = lexicographic_order(rounded)
     ordered = rounded[order]
     first = np.concatenate([[True], np.any(ordered[1:] != ordered[:-1], axis=1)])
     return rows[np.sort(order[first])]
+
+
+def lexicographic_order(rows: FloatArray) -> NDArray[np.intp]:
+    """``np.lexsort(rows.T[::-1])`` (rows ordered by their first column, ties by the next,
+    equal rows by index), computed as one stable sort of the first column and a lexsort of
+    each run of equal first entries only: the same permutation, several times faster when
+    ties are few (facet normals of a zonotope).
+
+    Invariant: a stable sort keeps rows with equal first entries in index order, so sorting
+    each such run by the remaining columns, stably, gives the lexicographic order.
+    """
+    if rows.shape[0] < 2 or rows.shape[1] < 2:
+        return np.lexsort(rows.T[::-1])
+    order = np.argsort(rows[:, 0], kind="stable")
+    first = rows[order, 0]
+    # NaN sorts last in both; its run is one run here as in lexsort
+    same = (first[1:] == first[:-1]) | (np.isnan(first[1:]) & np.isnan(first[:-1]))
+    if not same.any():
+        return order
+    edges = np.flatnonzero(np.diff(np.concatenate([[False], same, [False]]).astype(np.int8)))
+    for start, stop in zip(edges[::2], edges[1::2] + 1):  # runs [start, stop) of ties
+        run = order[start:stop]
+        order[start:stop] = run[np.lexsort(rows[run, 1:].T[::-1])]
+    return order
