@@ -84,7 +84,7 @@ def test_figure_eight_figures_and_targets(quick_bench):
     for what, bound in (("robust LMPC figure_eight median / paper median", "<= 2"),
                         ("CVXPY / ours, figure_eight", ">= 1000"),
                         ("envelope tube design, figure_eight (ms)", "<= 100"),
-                        ("RobustLMPC construction, figure_eight (ms)", "reported")):
+                        ("RobustLMPC construction, figure_eight (ms)", "<= 20")):
         assert targets[what]["bound"] == bound
     assert targets["envelope tube design, figure_eight (ms)"]["measured"] == \
         design["envelope_tube_ms"]

@@ -59,9 +59,10 @@ def markdown(content: dict[str, Any]) -> str:
     eight = content["design_figure_eight"]
     lines += ["## Offline design and closed-loop throughput", "",
               (f"- design (K, Z with its certificate, tightening, condensing): "
-              f"{design['total_ms']:.2f} ms (LQR {design['lqr_ms']:.2f}, tube "
-              f"{design['tube_ms']:.2f}, condensing {design['condensing_ms']:.2f}); with the "
-              f"exhaustive facet check of Z: {design['total_with_facet_verification_ms']:.2f} ms"),
+              f"{design['total_ms']:.2f} ms, {design['total_python_step_ms']:.2f} ms without "
+              f"the C step's set-up; with the exhaustive facet check of Z: "
+              f"{design['total_with_facet_verification_ms']:.2f} ms"),
+              _design_parts(design),
               (f"- figure_eight ({eight['windows']} samples, envelope v in "
               f"[{eight['envelope']['speed'][0]:.3f}, {eight['envelope']['speed'][1]:.3f}] m/s, "
               f"omega in [{eight['envelope']['turn_rate'][0]:.3f}, "
@@ -81,6 +82,21 @@ def markdown(content: dict[str, Any]) -> str:
     versions = ", ".join(f"{k} {v}" for k, v in content["versions"].items() if v)
     lines += ["", f"Versions: {versions}.", ""]
     return "\n".join(lines)
+
+
+_DESIGN_PARTS = (("lqr_ms", "LQR (DARE and its checks)"), ("tube_ms", "tube"),
+                 ("mrpi_ms", "of which the mRPI"), ("condensing_ms", "one condensed QP"),
+                 ("followers_ms", "the 4 QPs of the plan followers"),
+                 ("gauge_directions_ms", "Z's gauge directions"),
+                 ("membership_ms", "tube membership"),
+                 ("design_value_ms", "design value (with Z's gauge directions)"),
+                 ("native_build_ms", "C step set-up"))
+
+
+def _design_parts(design: dict[str, Any]) -> str:
+    """The design's parts, each timed alone (ms), the ones a bench.json has."""
+    parts = [f"{what} {design[key]:.2f}" for key, what in _DESIGN_PARTS if key in design]
+    return "  - parts, each timed alone (ms): " + ", ".join(parts)
 
 
 def write_benchmark(content: dict[str, Any], out: Path) -> list[Path]:

@@ -41,7 +41,7 @@ def targets(content: dict[str, Any]) -> list[dict[str, Any]]:
         ("envelope tube design, figure_eight (ms)",
          content["design_figure_eight"]["envelope_tube_ms"], "<=", 100.0),
         ("RobustLMPC construction, figure_eight (ms)",
-         content["design_figure_eight"]["controller_ms"], "", None),
+         content["design_figure_eight"]["controller_ms"], "<=", 20.0),
         ("closed-loop simulation (steps/s)",
          content["simulation"]["steps_per_s_median"], ">=", 200_000.0),
     ]

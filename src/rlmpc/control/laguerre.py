@@ -18,6 +18,7 @@ basis is the unit-pulse basis, i.e. standard MPC.
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -126,8 +127,9 @@ class LaguerreBasis:
 
     @cached_property
     def shift(self) -> FloatArray:
-        """Block-diagonal A_l^T: a plan shifted by one step is ``shift @ eta``."""
-        return scipy.linalg.block_diag(*(laguerre_network(self.pole, n)[0].T for n in self.orders))
+        """Block-diagonal A_l^T: a plan shifted by one step is ``shift @ eta`` (read-only: one
+        array for every basis of this pole and these orders)."""
+        return _shift_matrix(float.hex(self.pole), tuple(self.orders))
 
     def functions(self, steps: int) -> list[FloatArray]:
         """Gamma_j(k) for k < steps, one (steps x N_j) array per input."""
@@ -144,15 +146,38 @@ class LaguerreBasis:
 
     @cached_property
     def input_map(self) -> FloatArray:
-        """L, shape (Np m, sum N_j): stacked inputs [u(0); ...; u(Np-1)] = L eta."""
-        m, steps = self.inputs, self.horizon
-        out = np.zeros((steps * m, self.size))
-        column = 0
-        for j, rows in enumerate(self.functions(steps)):
-            out[j::m, column : column + rows.shape[1]] = rows
-            column += rows.shape[1]
-        return out
+        """L, shape (Np m, sum N_j): stacked inputs [u(0); ...; u(Np-1)] = L eta (read-only:
+        one array for every basis of these parameters)."""
+        return _input_map(float.hex(self.pole), tuple(self.orders), self.horizon)
 
     def first_input_map(self) -> FloatArray:
         """L_0, shape (m, sum N_j): u(0) = L_0 eta."""
         return self.input_map[: self.inputs]
+
+
+# A re-design (another slip, the same basis) builds its basis anew: its matrices, pure
+# functions of the checked (pole, orders, horizon), are made once per parameter set.
+# Invariant: the cached arrays are read-only, so no basis can change another's; the key is
+# the pole's exact bits (float.hex: -0.0 and 0.0, equal as floats, are two keys).
+_BASIS_CACHE = 32  # parameter sets kept
+
+
+@functools.lru_cache(maxsize=_BASIS_CACHE)
+def _shift_matrix(pole_bits: str, orders: tuple[int, ...]) -> FloatArray:
+    pole = float.fromhex(pole_bits)
+    out = scipy.linalg.block_diag(*(laguerre_network(pole, n)[0].T for n in orders))
+    out.setflags(write=False)
+    return out
+
+
+@functools.lru_cache(maxsize=_BASIS_CACHE)
+def _input_map(pole_bits: str, orders: tuple[int, ...], horizon: int) -> FloatArray:
+    basis = LaguerreBasis(float.fromhex(pole_bits), orders, horizon)
+    m = basis.inputs
+    out = np.zeros((horizon * m, basis.size))
+    column = 0
+    for j, rows in enumerate(basis.functions(horizon)):
+        out[j::m, column : column + rows.shape[1]] = rows
+        column += rows.shape[1]
+    out.setflags(write=False)
+    return out

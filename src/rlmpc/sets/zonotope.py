@@ -13,6 +13,7 @@ linear image of a slip box), and so is every truncated minimal-RPI sum
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -159,13 +160,13 @@ class Zonotope:
                 "facet form; inflate it to full dimension first"
             )
         lengths = np.linalg.norm(self.generators, axis=0)
-        generators = self.generators[:, lengths > 0.0] / lengths[lengths > 0.0]
+        generators = _divided(self.generators.T, lengths, 0.0).T
         if n == 1:
             normals = np.ones((1, 1))
         elif n == 2:
             normals = np.stack([-generators[1], generators[0]], axis=1)
         elif n == 3:
-            first, second = np.triu_indices(generators.shape[1], k=1)
+            first, second = _pairs(generators.shape[1])
             normals = np.cross(generators[:, first].T, generators[:, second].T)
         else:
             rows = []
@@ -174,8 +175,7 @@ class Zonotope:
                 if s[-1] > 1e-10:
                     rows.append(u[:, -1])
             normals = np.array(rows).reshape(-1, n)
-        norms = np.linalg.norm(normals, axis=1)
-        normals = normals[norms > 1e-10] / norms[norms > 1e-10, None]
+        normals = _divided(normals, np.linalg.norm(normals, axis=1), 1e-10)
         f = _unique_rows(np.vstack([normals, -normals]))
         f.setflags(write=False)
         return f
@@ -263,7 +263,10 @@ def _unique_rows(rows: FloatArray, decimals: int = 10) -> FloatArray:
     rounded = np.round(rows, decimals)
     order = lexicographic_order(rounded)
     ordered = rounded[order]
-    first = np.concatenate([[True], np.any(ordered[1:] != ordered[:-1], axis=1)])
+    new = ordered[1:, 0] != ordered[:-1, 0]  # a row differs from the one before it
+    for column in range(1, ordered.shape[1]):
+        new |= ordered[1:, column] != ordered[:-1, column]
+    first = np.concatenate([[True], new])
     return rows[np.sort(order[first])]
 
 
@@ -289,3 +292,21 @@ def lexicographic_order(rows: FloatArray) -> NDArray[np.intp]:
         run = order[start:stop]
         order[start:stop] = run[np.lexsort(rows[run, 1:].T[::-1])]
     return order
+
+
+def _divided(rows: FloatArray, lengths: FloatArray, floor: float) -> FloatArray:
+    """``rows[lengths > floor] / lengths[lengths > floor, None]``, without the two copies
+    where every length passes (the common case): the same numbers."""
+    keep = lengths > floor
+    if keep.all():
+        return rows / lengths[:, None]
+    return rows[keep] / lengths[keep, None]
+
+
+@functools.lru_cache(maxsize=16)  # keyed on the count: a design needs two or three
+def _pairs(count: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """``np.triu_indices(count, k=1)``, read-only: every pair i < j of ``count`` items."""
+    first, second = np.triu_indices(count, k=1)
+    first.setflags(write=False)
+    second.setflags(write=False)
+    return first, second
