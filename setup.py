@@ -1,6 +1,7 @@
 """Build the optional C parts of rlmpc; the package works without them.
 
 - ``rlmpc._native.affine``: the small affine kernels of :mod:`rlmpc.affine`.
+- ``rlmpc._native.slip``: the slip estimator's recursion (:mod:`rlmpc.model.estimation`).
 - ``rlmpc._native.step``: the whole controller step (``src/rlmpc/_native/controller``) with
   DAQP's C solver compiled in. DAQP's sources are not part of this repository: they are taken
   from DAQP's source distribution of the pinned version (``DAQP_VERSION``, the same as the
@@ -85,6 +86,13 @@ extensions = [
         optional=True,  # no compiler: fall back to the NumPy kernels
     )
 ]
+extensions.append(Extension(
+    "rlmpc._native.slip",
+    sources=[str(NATIVE / "slip.c")],
+    # no fused multiply-add: the slip recursion rounds as the Python reference does
+    extra_compile_args=["-O2", "-ffp-contract=off"],
+    optional=True,  # no compiler: the Python recursion is the one used
+))
 if _daqp_sources():
     daqp_c = sorted(str((NATIVE / "daqp" / "src" / p.name)) for p in (DAQP_DIR / "src").glob("*.c"))
     extensions.append(Extension(

@@ -1,10 +1,11 @@
 """Fuzz driver for the native binding built with AddressSanitizer (tests/test_native_asan.py).
 
 Run as ``python _native_asan_driver.py BUILD_DIR SEED CALLS`` in a child whose environment
-preloads libasan: BUILD_DIR holds ``step*.so`` and ``affine*.so`` compiled with
+preloads libasan: BUILD_DIR holds ``step*.so``, ``affine*.so`` and ``slip*.so`` compiled with
 ``-fsanitize=address``, loaded here under their own names beside the installed binding.
 Every entry point (Controller(spec), reset, step, run_linear, nominal, previous, plan,
-sample; affine_into, max_affine, max_products_into, limit_command, max_abs_difference)
+sample; affine_into, max_affine, max_products_into, limit_command, max_abs_difference;
+the slip recursion's Recursion(...), reset, update, observe, slip, bounded, state)
 receives hostile arguments from a seeded generator: empty, huge and negative sizes, wrong
 dtypes, strided, read-only, NaN, mismatched lengths, wrong types and counts, and valid calls.
 A refusal is any Python exception; memory errors are AddressSanitizer's to report (it aborts
@@ -227,6 +228,34 @@ def fuzz_affine(affine: Any, rng: np.random.Generator, rounds: int) -> None:
              vector(rng, n), vector(rng, n))
 
 
+def number(rng: np.random.Generator) -> Any:
+    """A float, or something a real-number argument must refuse."""
+    choices: list[Any] = [0.5, -1.0, 0.0, np.nan, np.inf, 1e308, 10**400, "0.5", None,
+                          np.float64(0.2), True, [0.5], 2**70]
+    return choices[int(rng.integers(len(choices)))] if rng.random() < 0.5 else float(
+        rng.normal())
+
+
+def fuzz_slip(slip: Any, rng: np.random.Generator, rounds: int) -> None:
+    """The slip recursion: its constructor, reset, update and observe with hostile numbers
+    and counts, and its readers."""
+    for _ in range(rounds):
+        count = 5 if rng.random() < 0.8 else int(rng.integers(0, 8))
+        recursion = call("Recursion", slip.Recursion, *[number(rng) for _ in range(count)])
+        if recursion is None:
+            recursion = slip.Recursion(0.05, 0.075, 0.2, 0.9, 0.9)
+        count = 6 if rng.random() < 0.8 else int(rng.integers(0, 9))
+        call("Recursion.reset", recursion.reset, *[number(rng) for _ in range(count)])
+        for method in ("update", "observe"):
+            for _ in range(3):
+                count = 8 if rng.random() < 0.8 else int(rng.integers(0, 11))
+                call(f"Recursion.{method}", getattr(recursion, method),
+                     *[number(rng) for _ in range(count)])
+        for reader in ("slip", "bounded", "state"):
+            call(f"Recursion.{reader}", getattr(recursion, reader))
+        call("Recursion.slip", recursion.slip, 1)  # no argument taken
+
+
 def specs() -> list[dict[str, Any]]:
     """The arrays of LMPC and robust LMPC on the paper's circle and on a figure-eight (whose
     windows are condensed at the step), with and without a wheel acceleration limit."""
@@ -241,13 +270,14 @@ def specs() -> list[dict[str, Any]]:
 
 def main() -> None:
     folder, seed, calls = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
-    step, affine = load(folder, "step"), load(folder, "affine")
+    step, affine, slip = load(folder, "step"), load(folder, "affine"), load(folder, "slip")
     rng = np.random.default_rng(seed)
     all_specs = specs()
     rounds = max(1, calls // (20 * len(all_specs)))  # about 13 calls a round, 7 for affine
     for spec in all_specs:
         fuzz_controller(step, rng, spec, rounds)
     fuzz_affine(affine, rng, rounds * len(all_specs))
+    fuzz_slip(slip, rng, rounds * len(all_specs))
     print(" ".join(f"{name}={count}" for name, count in sorted(CALLS.items())))
     print(f"total={sum(CALLS.values())}")
 

@@ -1,7 +1,7 @@
 """The native binding under AddressSanitizer: its C entry points fuzzed, no memory error.
 
 The extension's sources (``stepmodule.c`` with the controller and DAQP's C solver, and
-``affine.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
+``affine.c``, and the slip recursion ``slip.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
 temporary folder as modules of their own, and ``tests/_native_asan_driver.py`` throws a few
 thousand hostile calls at every entry point in a child that preloads libasan (with Python's
 allocator off, so that every allocation of the binding is one AddressSanitizer watches). The
@@ -46,7 +46,8 @@ pytestmark = [
 
 def build(native: Path, folder: Path) -> Path:
     """Compile the binding from ``native`` (a copy of src/rlmpc/_native) with ASan into
-    ``folder``: step<EXT_SUFFIX> and affine<EXT_SUFFIX>. Returns the folder."""
+    ``folder``: step<EXT_SUFFIX>, affine<EXT_SUFFIX> and slip<EXT_SUFFIX>. Returns the
+    folder."""
     suffix = sysconfig.get_config_var("EXT_SUFFIX")
     python = sysconfig.get_paths()["include"]
     common = ["gcc", "-shared", "-fPIC", "-O1", "-fvisibility=hidden", *SANITIZE,
@@ -58,7 +59,9 @@ def build(native: Path, folder: Path) -> Path:
             str(native / "controller" / "sample_model.c"),
             *daqp, "-lm", "-o", str(folder / f"step{suffix}")]
     affine = [*common, str(native / "affine.c"), "-lm", "-o", str(folder / f"affine{suffix}")]
-    for command in (step, affine):
+    slip = [*common, "-ffp-contract=off", str(native / "slip.c"), "-lm", "-o",
+            str(folder / f"slip{suffix}")]
+    for command in (step, affine, slip):
         done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False)
         assert done.returncode == 0, done.stderr[-3000:]
     return folder
@@ -81,7 +84,9 @@ def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> 
     assert int(counts["total"]) >= 3000
     for entry in ("Controller", "reset", "step", "run_linear", "nominal", "previous", "plan",
                   "sample", "affine_into", "max_affine", "max_products_into", "limit_command",
-                  "max_abs_difference"):
+                  "max_abs_difference", "Recursion", "Recursion.reset", "Recursion.update",
+                  "Recursion.observe", "Recursion.slip", "Recursion.bounded",
+                  "Recursion.state"):
         assert int(counts[entry]) > 0, entry
 
 

@@ -9,11 +9,11 @@ from typing import Any
 
 import numpy as np
 
+from ..control.controller import untightened_follower
 from ..control.envelope import design_envelope_tube
+from ..control.fallback import plan_follower
 from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
-from ..control.controller import untightened_follower
-from ..control.fallback import plan_follower
 from ..control.qp import CondensedQP, TimeVaryingQP, condense
 from ..control.robust import RobustLMPC, design_tube
 from ..model.problem import TrackingProblem

@@ -19,7 +19,6 @@ and is counted in ``design_failures``; the estimate itself is always reported.
 
 from __future__ import annotations
 
-import math
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import replace
@@ -101,7 +100,7 @@ class SlipAdaptiveController:
         self._k = self._start = 0
         self._reference: list[list[float]] = []
         self._reference_start = -_REFERENCE_BLOCK  # the sample of _reference[0]
-        self._previous_pose = (0.0, 0.0, 0.0)
+        self._applied = [0.0, 0.0]  # the command applied last (set by every step)
 
     # --- what a simulation reads --------------------------------------------------------
 
@@ -198,18 +197,13 @@ class SlipAdaptiveController:
             times = self.problem.model.ts * np.arange(k, k + _REFERENCE_BLOCK)
             self._reference = self.problem.model.reference.pose(times).tolist()
             self._reference_start, block = k, 0
-        # pose_from_error on floats: the pose whose error against the reference at k is e
+        # the pose of e against the reference at k; from the second step of a run on (the
+        # estimator forgets its last pose at reset), the sample since the last one
         xr, yr, thr = self._reference[block]
         ex, ey, eth = e.tolist()
-        theta = thr - eth
-        c, s = math.cos(theta), math.sin(theta)
-        pose = (xr - (c * ex - s * ey), yr - (s * ex + c * ey), theta)
-        if k > self._start:  # a previous pose of this run to estimate from
-            w_l, w_r = self.inner.previous_wheel_speeds.tolist()  # the command applied last
-            estimator = self.estimator
-            x0, y0, t0 = self._previous_pose
-            estimator.update_scalars(x0, y0, t0, pose[0], pose[1], theta, w_l, w_r)
-            left, right = estimator.slip_pair
+        w_l, w_r = self._applied  # the command applied last
+        left, right = self.estimator.observe(ex, ey, eth, xr, yr, thr, w_l, w_r)
+        if k > self._start:
             design, q = self.design_slip, self.redesign_step
             # Switch to the rounded estimate once it is 3/4 of a step away from the design:
             # the estimate converges onto a design (no offset of a whole step is left), and
@@ -217,6 +211,8 @@ class SlipAdaptiveController:
             if abs(left - design[0]) > _HYSTERESIS * q or abs(right - design[1]) > _HYSTERESIS * q:
                 self._switch((round(round(left / q) * q, 10), round(round(right / q) * q, 10)))
         command = self.inner.step_measured(e)
-        self._previous_pose = pose
+        # Invariant: _applied is the inner controller's previous_wheel_speeds (its guarded
+        # command, the step's wheel_speeds), kept as floats without asking the C step for it
+        self._applied = command.wheel_speeds.tolist()
         self._k = k + 1
         return command

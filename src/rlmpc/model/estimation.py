@@ -23,7 +23,10 @@ another fault, not slip.
 
 Two scalar recursions are all the method needs; a filter library's per-update overhead
 (tens of microseconds for a general Kalman filter object) would cost more than the
-controller step itself, so the recursion is written out here on Python floats.
+controller step itself, so the recursion is written out here on Python floats. Where the
+C extension ``rlmpc._native.slip`` was built, :meth:`SlipEstimator.update_scalars` runs the
+same recursion in C (``native=None`` or ``True``), operation for operation as the Python one
+(``native=False``, the reference), which gives the same estimates to the last bit.
 """
 
 from __future__ import annotations
@@ -38,7 +41,14 @@ from .._checks import FloatArray, as_vector, check_finite_scalar, check_positive
 from ..errors import ParameterError
 from .robot import DifferentialDriveRobot
 
-__all__ = ["SlipEstimate", "SlipEstimator", "body_velocity_from_poses"]
+__all__ = ["NATIVE_RECURSION", "SlipEstimate", "SlipEstimator", "body_velocity_from_poses"]
+
+try:
+    from .._native.slip import Recursion as _Recursion
+except ImportError:  # built without a compiler: the Python recursion
+    _Recursion = None
+NATIVE_RECURSION = _Recursion is not None
+"""Whether the recursion's C version was built."""
 
 _TWO_PI = 2.0 * math.pi
 
@@ -84,11 +94,12 @@ class SlipEstimator:
         prior_samples: weight of the prior, in samples at the prior's feedforward speed
             ``prior_speed`` (rad/s).
         max_slip: the largest slip the estimate may take, in (0, 1).
+        native: the recursion in C (True; None: where it was built) or in Python (False).
     """
 
     def __init__(self, robot: DifferentialDriveRobot, ts: float, forgetting: float = 0.9,
                  prior_samples: float = 1.0, prior_speed: float = 10.0,
-                 max_slip: float = 0.9) -> None:
+                 max_slip: float = 0.9, native: bool | None = None) -> None:
         self.robot = robot
         self.ts = check_positive(ts, "ts", "s")
         self.forgetting = check_finite_scalar(forgetting, "forgetting")
@@ -99,8 +110,21 @@ class SlipEstimator:
         self.max_slip = check_finite_scalar(max_slip, "max_slip")
         if not 0.0 < self.max_slip < 1.0:
             raise ParameterError(f"max_slip must lie in (0, 1), got {self.max_slip}")
+        if native not in (None, True, False):
+            raise ParameterError(f"native must be None, True or False, got {native!r}")
+        if native and not NATIVE_RECURSION:
+            raise ParameterError(
+                "native=True, but the C recursion (rlmpc._native.slip) was not built: "
+                "reinstall rlmpc with a C compiler, or pass native=None")
         self._radius, self._half_track = robot.wheel_radius, 0.5 * robot.track_width
+        self._native = (None if native is False or _Recursion is None else _Recursion(
+            self._radius, self._half_track, self.ts, self.forgetting, self.max_slip))
         self.reset(robot.nominal_slip)
+
+    @property
+    def native(self) -> bool:
+        """Whether the recursion runs in C."""
+        return self._native is not None
 
     def reset(self, slip: ArrayLike) -> None:
         """Start from the prior ``slip`` [i_l, i_r]."""
@@ -109,10 +133,19 @@ class SlipEstimator:
             raise ParameterError(
                 f"prior slip {prior.tolist()} must lie in [0, {self.max_slip}]")
         weight = self.prior_samples * (self._radius * self.prior_speed) ** 2
+        # the Python recursion's state (with the C recursion, its state is the C object's)
         self._s = [weight, weight]
         self._p = [weight * (1.0 - prior[0]), weight * (1.0 - prior[1])]
         self._slip = (float(prior[0]), float(prior[1]))
-        self.bounded = False
+        self._bounded = False
+        self._pose: tuple[float, float, float] | None = None  # observed last (observe)
+        if self._native is not None:
+            self._native.reset(*self._s, *self._p, *self._slip)
+
+    @property
+    def bounded(self) -> bool:
+        """Whether the last update held an estimate at a bound of [0, max_slip]."""
+        return self._native.bounded() if self._native is not None else self._bounded
 
     def update(self, pose0: ArrayLike, pose1: ArrayLike, wheel_speeds: ArrayLike) -> SlipEstimate:
         """Take the sample from ``pose0`` to ``pose1`` under ``wheel_speeds`` [w_l, w_r]."""
@@ -125,6 +158,10 @@ class SlipEstimator:
     def update_scalars(self, x0: float, y0: float, t0: float, x1: float, y1: float, t1: float,
                        w_l: float, w_r: float) -> None:
         """:meth:`update` on Python floats (the controller's per-step path)."""
+        recursion = self._native
+        if recursion is not None:  # the same arithmetic in C (module docstring)
+            self._slip = recursion.update(x0, y0, t0, x1, y1, t1, w_l, w_r)
+            return
         v, omega = _arc_velocity(x0, y0, t0, x1, y1, t1, self.ts)
         turn = omega * self._half_track
         lam, r, s, p, high = self.forgetting, self._radius, self._s, self._p, self.max_slip
@@ -147,7 +184,25 @@ class SlipEstimator:
             p[1] = s[1] * (1.0 - right)
             bounded = True
         self._slip = (left, right)
-        self.bounded = bounded
+        self._bounded = bounded
+
+    def observe(self, e_x: float, e_y: float, e_theta: float, x_r: float, y_r: float,
+                theta_r: float, w_l: float, w_r: float) -> tuple[float, float]:
+        """The estimate after observing the pose of a measured error: the robot's pose
+        ``q = q_r - R(theta)^T e`` with ``theta = theta_r - e_theta`` (the pose whose error
+        against the reference pose q_r is e), then :meth:`update_scalars` from the pose
+        observed last (none since :meth:`reset`) under the wheel speeds applied since."""
+        recursion = self._native
+        if recursion is not None:  # the same arithmetic in C (module docstring)
+            self._slip = recursion.observe(e_x, e_y, e_theta, x_r, y_r, theta_r, w_l, w_r)
+            return self._slip
+        theta = theta_r - e_theta
+        c, s = math.cos(theta), math.sin(theta)
+        x, y = x_r - (c * e_x - s * e_y), y_r - (s * e_x + c * e_y)
+        if self._pose is not None:
+            self.update_scalars(*self._pose, x, y, theta, w_l, w_r)
+        self._pose = (x, y, theta)
+        return self._slip
 
     @property
     def slip(self) -> FloatArray:
