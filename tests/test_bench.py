@@ -9,13 +9,14 @@ import math
 
 import pytest
 
+from rlmpc.bench.plots import PLOT_FILES, plot_writers
 from rlmpc.bench.runner import DESCRIPTIONS, FLOOR, OURS, PEERS, QUICK, TRAJECTORY_PEERS
 from rlmpc.cli import main
 
 ENTRY_KEYS = {
     "decision_variables", "steps", "median_s", "p99_s", "max_s", "mean_s",
     "outliers_over_10x_median", "solver_reported_median_s", "mean_qp_iterations",
-    "active_set_share", "solver_failures", "description",
+    "active_set_share", "solver_failures", "description", "quantiles_s",
 }
 
 
@@ -28,9 +29,10 @@ def quick_bench(tmp_path_factory):
     return out, json.loads((out / "bench.json").read_text())
 
 
-def test_writes_both_files_and_nothing_else(quick_bench):
+def test_writes_both_files_the_figures_and_nothing_else(quick_bench):
     out, _ = quick_bench
-    assert sorted(p.name for p in out.iterdir()) == ["bench.json", "bench.md"]
+    assert sorted(p.name for p in out.iterdir()) == sorted(["bench.json", "bench.md",
+                                                            *PLOT_FILES])
     text = (out / "bench.md").read_text()
     assert "## Scenario `paper`" in text and "## Scenario `stress`" in text
     assert "## Scenario `figure_eight`" in text and "envelope tube design" in text
@@ -130,3 +132,49 @@ def test_bad_steps_are_refused(tmp_path, capsys):
     assert main(["bench", "--quick", "--steps", "0", "--out", str(tmp_path / "b")]) == 2
     assert "steps must be an integer >= 1, got 0" in capsys.readouterr().err
     assert not (tmp_path / "b").exists()
+
+
+def test_the_figures_are_pngs_with_content_and_drawn_again_from_bench_json(quick_bench,
+                                                                           tmp_path):
+    from PIL import Image
+
+    out, content = quick_bench
+    for name in PLOT_FILES:
+        path = out / name
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+        with Image.open(path) as image:
+            width, height = image.size
+            assert width >= 600 and height >= 400, name
+            colours = image.convert("RGB").getcolors(maxcolors=100_000)
+            assert colours is None or len(colours) > 50, name  # not a blank canvas
+    for entry in content["scenarios"]["paper"]["entries"].values():
+        quantiles = entry["quantiles_s"]
+        assert len(quantiles) == 101 and quantiles == sorted(quantiles)
+        assert quantiles[50] == pytest.approx(entry["median_s"])
+        assert quantiles[100] == pytest.approx(entry["max_s"])
+    for name, draw in plot_writers(content).items():  # bench.json alone draws them again
+        draw(tmp_path / name)
+        assert (tmp_path / name).stat().st_size > 10_000, name
+
+
+@pytest.mark.parametrize("kind", ["file", "inside_a_file", "png_is_a_folder"])
+def test_a_bad_out_is_refused_before_anything_is_measured(tmp_path, capsys, monkeypatch, kind):
+    import rlmpc.bench.runner as runner
+
+    def never(*args, **kwargs):
+        raise AssertionError("measured before --out was checked")
+
+    monkeypatch.setattr(runner, "run_benchmark", never)
+    if kind == "file":
+        out = tmp_path / "out"
+        out.write_text("a file")
+    elif kind == "inside_a_file":
+        (tmp_path / "file").write_text("a file")
+        out = tmp_path / "file" / "out"
+    else:
+        out = tmp_path / "out"
+        (out / "bench_ratios.png").mkdir(parents=True)
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    assert main(["bench", "--quick", "--no-peers", "--out", str(out)]) == 2
+    assert "rlmpc: error:" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing written

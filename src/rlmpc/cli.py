@@ -173,7 +173,8 @@ def _parser() -> argparse.ArgumentParser:
                     "quadprog, do-mpc) on the 'paper', 'stress' and 'figure_eight' scenarios "
                     "(CVXPY alone on the figure-eight's time-varying QPs), interleaved in "
                     "one run; also the offline designs and the closed-loop throughput. Writes "
-                    "bench.json and bench.md into --out.")
+                    "bench.json, bench.md and three figures (bench_step_times.png, "
+                    "bench_ratios.png, bench_design.png) into --out.")
     bench.add_argument("--out", type=_folder, required=True, help="output folder (created)")
     bench.add_argument("--quick", action="store_true",
                        help="a short smoke run: every entry and file, few steps")

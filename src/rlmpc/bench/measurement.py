@@ -69,6 +69,8 @@ def statistics(loop: Loop, variables: int, use_inside: bool = False) -> dict[str
         "p99_s": float(np.percentile(times, 99)),
         "max_s": float(np.max(times)),
         "mean_s": float(np.mean(times)),
+        # the 0th .. 100th percentiles: the distribution the figures draw
+        "quantiles_s": [float(v) for v in np.percentile(times, np.arange(101))],
         "outliers_over_10x_median": int(np.sum(times > 10.0 * median)),
         "solver_reported_median_s": float(np.median(inside)) if inside.size else None,
         "mean_qp_iterations": float(np.mean(iterations)) if iterations else None,

@@ -7,12 +7,15 @@ import json
 from pathlib import Path
 from typing import Any
 
+from collections.abc import Callable
+
 from ..files import check_folder, create_temporary, move_into
 from .entries import PEERS
+from .plots import PLOT_FILES, plot_writers
 
 __all__ = ["OUTPUT_FILES", "check_output", "markdown", "write_benchmark", "write_embedded"]
 
-OUTPUT_FILES = ("bench.json", "bench.md")
+OUTPUT_FILES = ("bench.json", "bench.md", *PLOT_FILES)
 
 
 def _us(seconds: float) -> str:
@@ -100,10 +103,11 @@ def _design_parts(design: dict[str, Any]) -> str:
 
 
 def write_benchmark(content: dict[str, Any], out: Path) -> list[Path]:
-    """Write bench.json and bench.md into ``out``: both are written to temporary files
-    first and renamed into place only when both exist."""
+    """Write bench.json, bench.md and the figures (:mod:`rlmpc.bench.plots`) into ``out``:
+    every file is written to a temporary one first, and all are renamed into place only
+    when all exist."""
     return _write_files({"bench.json": json.dumps(content, indent=2) + "\n",
-                         "bench.md": markdown(content)}, Path(out))
+                         "bench.md": markdown(content)}, Path(out), plot_writers(content))
 
 
 def write_embedded(content: dict[str, Any], out: Path) -> list[Path]:
@@ -133,17 +137,23 @@ def check_output(out: Path) -> Path:
     return check_folder(Path(out), OUTPUT_FILES, "--out")
 
 
-def _write_files(texts: dict[str, str], out: Path) -> list[Path]:
-    """Write ``texts`` (file name -> text) into ``out``, each to a temporary file first
+def _write_files(texts: dict[str, str], out: Path,
+                 drawings: dict[str, Callable[[Path], None]] | None = None) -> list[Path]:
+    """Write ``texts`` (file name -> text) and ``drawings`` (file name -> a function that
+    draws the file at a given path) into ``out``, each to a temporary file first
     (``.rlmpc-*.tmp``), moved into place only when all exist; a file that is not a regular
     one is refused before anything is written (:mod:`rlmpc.files`)."""
-    out = check_folder(out, texts, "--out")
+    drawings = {} if drawings is None else drawings
+    out = check_folder(out, [*texts, *drawings], "--out")
     out.mkdir(parents=True, exist_ok=True)
     staged: dict[str, str] = {}
     try:
         for name, text in texts.items():
             staged[name] = str(create_temporary(out))
             Path(staged[name]).write_text(text, encoding="utf-8")
+        for name, draw in drawings.items():
+            staged[name] = str(create_temporary(out))
+            draw(Path(staged[name]))
         for name, temporary in staged.items():
             move_into(Path(temporary), out / name, "--out")
         return [out / name for name in staged]
