@@ -7,6 +7,8 @@ echoed through :func:`show`, so a message stays one short line whatever the valu
 
 from __future__ import annotations
 
+import functools
+
 import json
 from collections.abc import Callable
 from typing import Any, Literal
@@ -192,12 +194,26 @@ def check_positive_int(value: Any, name: str, high: int | None = None,
 
 
 def check_symmetric_psd(value: ArrayLike, name: str, size: int, definite: bool) -> FloatArray:
-    """Return a symmetric positive semi-definite (or definite) ``size`` x ``size`` matrix.
+    """Return a symmetric positive semi-definite (or definite) ``size`` x ``size`` matrix,
+    read-only.
 
     Evaluated under ``np.errstate``: entries too large for float64 arithmetic (M + M.T or the
-    eigenvalues overflowing) are refused with one error instead of RuntimeWarnings.
+    eigenvalues overflowing) are refused with one error instead of RuntimeWarnings. A
+    matrix accepted once is not checked again (a problem, its LQR and every re-design check
+    the same weights): the result is kept for the exact bytes of the matrix (the last
+    ``_CHECKED_WEIGHTS``), so the same input always gives the same array.
     """
     matrix = as_matrix(value, name, (size, size))
+    return _checked_weight(matrix.tobytes(), size, definite, name)
+
+
+_CHECKED_WEIGHTS = 32
+
+
+@functools.lru_cache(maxsize=_CHECKED_WEIGHTS)  # a refusal raises and is not kept
+def _checked_weight(entries: bytes, size: int, definite: bool, name: str) -> FloatArray:
+    """:func:`check_symmetric_psd` of the float64 matrix with these C-order bytes."""
+    matrix = np.frombuffer(entries, dtype=np.float64).reshape(size, size).copy()
     largest = float(np.max(np.abs(matrix)))
     with np.errstate(all="ignore"):
         symmetric = 0.5 * (matrix + matrix.T)
@@ -220,4 +236,5 @@ def check_symmetric_psd(value: ArrayLike, name: str, size: int, definite: bool) 
         raise ParameterError(
             f"{name} must be positive semi-definite, its smallest eigenvalue is {lowest:.3g}"
         )
+    symmetric.setflags(write=False)
     return symmetric
