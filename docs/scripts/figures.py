@@ -13,6 +13,8 @@ campaign, the Python API for the rest), never drawn by hand::
 | ``paper`` | ``fig2_trajectory.png`` ... ``fig5_error_x_y.png`` | ``rlmpc paper --out DIR`` |
 | ``campaign`` | ``campaign_envelope.png`` | ``rlmpc montecarlo --runs 200 --out DIR`` |
 | ``certified`` | ``certified_tube.png`` | the certified tube and adversarial runs in it |
+| ``bench`` | ``bench_step_times.png``, ``bench_ratios.png``, ``bench_design.png`` | the figures
+  ``rlmpc bench --out DIR`` draws, from that run's ``bench.json`` kept as ``BENCH_JSON`` |
 
 Every PNG is stored as a palette image of at most ``COLOURS`` colours, at most
 ``MAX_BYTES`` bytes (a larger one stops the script, naming it). Files are written into a
@@ -39,6 +41,9 @@ MAX_BYTES = 150_000  # per PNG: the site's pages stay light
 COLOURS = 128  # palette entries per PNG
 CAMPAIGN_RUNS = 200  # runs per controller in the campaign figure (about 10 s)
 CERTIFIED_RUNS = 12  # adversarial laps drawn in the certified tube
+# bench.json of the `rlmpc bench --out DIR` run that docs/benchmarks.md reports (a full run
+# takes minutes; its figures are drawn again from it, as the command drew them)
+BENCH_JSON = ROOT / "docs" / "figures" / "bench.json"
 # one shipped example per reference kind: (kind, file, title)
 PATH_EXAMPLES = (
     ("circle", "no_slip.toml", "circle (the paper's)"),
@@ -192,11 +197,23 @@ def certified(folder: Path) -> None:
     plt.close(fig)
 
 
+def bench(folder: Path) -> None:
+    """The figures of ``rlmpc bench`` (:mod:`rlmpc.bench.plots`) from ``BENCH_JSON``."""
+    import json
+
+    from rlmpc.bench.plots import plot_writers
+
+    content = json.loads(BENCH_JSON.read_text(encoding="utf-8"))
+    for name, draw in plot_writers(content).items():
+        draw(folder / name)
+
+
 FIGURES: dict[str, tuple[Callable[[Path], None], tuple[str, ...]]] = {
     "paths": (paths, ("paths.png",)),
     "paper": (paper, PAPER_FILES),
     "campaign": (campaign, ("campaign_envelope.png",)),
     "certified": (certified, ("certified_tube.png",)),
+    "bench": (bench, ("bench_step_times.png", "bench_ratios.png", "bench_design.png")),
 }
 
 
