@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from rlmpc import RobustLMPC, paper_problem
+from rlmpc import RobustLMPC, _checks, paper_problem
 from rlmpc.control import laguerre, layout
 from rlmpc.control.laguerre import LaguerreBasis, laguerre_network
 from rlmpc.model.paths import figure_eight_trajectory
@@ -58,7 +58,7 @@ def _same_design(first: object, second: object, path: str = "design") -> None:
 
 def _clear_caches() -> None:
     for cached in (laguerre._shift_matrix, laguerre._input_map, layout._compiled,
-                   layout.layout, zonotope._pairs):
+                   layout.layout, zonotope._pairs, _checks._checked_weight):
         cached.cache_clear()
 
 
