@@ -448,7 +448,7 @@ def _run_embedded_bench(args: argparse.Namespace) -> int:
              for name, folder in (("tinympc", args.tinympc_venv),
                                   ("cvxpygen", args.cvxpygen_venv))}
     plans = None if args.setup_peers is None else plan_setup(venvs, Path(args.setup_peers))
-    check_output(args.out)
+    check_output(args.out, embedded=True)
     if plans is not None:
         venvs = dict(setup_peers(plans, echo=lambda line: print(line, file=sys.stderr)))
     config = QUICK_EMBEDDED if args.quick else EmbeddedConfig()

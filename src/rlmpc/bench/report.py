@@ -1,5 +1,6 @@
-"""``bench.md`` and the writing of ``bench.json`` and ``bench.md``, for the whole benchmark and
-for ``--embedded``."""
+"""``bench.md`` and the writing of ``bench.json``, ``bench.md`` and the figures
+(:mod:`rlmpc.bench.plots`) for the whole benchmark, and of ``bench.json`` and ``bench.md`` for
+``--embedded``."""
 
 from __future__ import annotations
 
@@ -13,9 +14,11 @@ from ..files import check_folder, create_temporary, move_into
 from .entries import PEERS
 from .plots import PLOT_FILES, plot_writers
 
-__all__ = ["OUTPUT_FILES", "check_output", "markdown", "write_benchmark", "write_embedded"]
+__all__ = ["EMBEDDED_FILES", "OUTPUT_FILES", "check_output", "markdown", "write_benchmark",
+           "write_embedded"]
 
-OUTPUT_FILES = ("bench.json", "bench.md", *PLOT_FILES)
+EMBEDDED_FILES = ("bench.json", "bench.md")  # rlmpc bench --embedded
+OUTPUT_FILES = (*EMBEDDED_FILES, *PLOT_FILES)
 
 
 def _us(seconds: float) -> str:
@@ -126,15 +129,16 @@ def write_embedded(content: dict[str, Any], out: Path) -> list[Path]:
                          "bench.md": text}, Path(out))
 
 
-def check_output(out: Path) -> Path:
-    """``out`` if bench.json and bench.md can be written into it (:func:`rlmpc.files.
-    check_folder`: a writable folder or one that can be made, and each file new or a regular
-    one); called before anything is measured.
+def check_output(out: Path, embedded: bool = False) -> Path:
+    """``out`` if the benchmark's files can be written into it (:data:`OUTPUT_FILES`, or
+    with ``embedded`` bench.json and bench.md alone; :func:`rlmpc.files.check_folder`: a
+    writable folder or one that can be made, and each file new or a regular one); called
+    before anything is measured.
 
     Raises:
         OutputPathError: naming ``--out`` and the fix.
     """
-    return check_folder(Path(out), OUTPUT_FILES, "--out")
+    return check_folder(Path(out), EMBEDDED_FILES if embedded else OUTPUT_FILES, "--out")
 
 
 def _write_files(texts: dict[str, str], out: Path,
