@@ -159,7 +159,7 @@ def test_the_figures_are_pngs_with_content_and_drawn_again_from_bench_json(quick
 
 @pytest.mark.parametrize("kind", ["file", "inside_a_file", "png_is_a_folder"])
 def test_a_bad_out_is_refused_before_anything_is_measured(tmp_path, capsys, monkeypatch, kind):
-    import rlmpc.bench.runner as runner
+    from rlmpc.bench import runner
 
     def never(*args, **kwargs):
         raise AssertionError("measured before --out was checked")

@@ -8,7 +8,6 @@ echoed through :func:`show`, so a message stays one short line whatever the valu
 from __future__ import annotations
 
 import functools
-
 import json
 from collections.abc import Callable
 from typing import Any, Literal

@@ -122,8 +122,8 @@ def draw_ratios(content: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-_DESIGN_PARTS = (("lqr_ms", "LQR (DARE, checks)"), ("tube_ms", "tube (mRPI, certificate, "
-                                                                 "tightening)"),
+_DESIGN_PARTS = (("lqr_ms", "LQR (DARE, checks)"),
+                 ("tube_ms", "tube (mRPI, certificate, tightening)"),
                  ("mrpi_ms", "  of which the mRPI"), ("followers_ms", "4 QPs + DAQP models"),
                  ("gauge_directions_ms", "Z's gauge directions"),
                  ("membership_ms", "tube membership"),

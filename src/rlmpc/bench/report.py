@@ -5,10 +5,9 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-
-from collections.abc import Callable
 
 from ..files import check_folder, create_temporary, move_into
 from .entries import PEERS
