@@ -173,7 +173,8 @@ def _parser() -> argparse.ArgumentParser:
                     "quadprog, do-mpc) on the 'paper', 'stress' and 'figure_eight' scenarios "
                     "(CVXPY alone on the figure-eight's time-varying QPs), interleaved in "
                     "one run; also the offline designs and the closed-loop throughput. Writes "
-                    "bench.json and bench.md into --out.")
+                    "bench.json, bench.md and three figures (bench_step_times.png, "
+                    "bench_ratios.png, bench_design.png) into --out.")
     bench.add_argument("--out", type=_folder, required=True, help="output folder (created)")
     bench.add_argument("--quick", action="store_true",
                        help="a short smoke run: every entry and file, few steps")
@@ -450,7 +451,7 @@ def _run_embedded_bench(args: argparse.Namespace) -> int:
              for name, folder in (("tinympc", args.tinympc_venv),
                                   ("cvxpygen", args.cvxpygen_venv))}
     plans = None if args.setup_peers is None else plan_setup(venvs, Path(args.setup_peers))
-    check_output(args.out)
+    check_output(args.out, embedded=True)
     if plans is not None:
         venvs = dict(setup_peers(plans, echo=lambda line: print(line, file=sys.stderr)))
     config = QUICK_EMBEDDED if args.quick else EmbeddedConfig()

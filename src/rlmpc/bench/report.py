@@ -1,18 +1,23 @@
-"""``bench.md`` and the writing of ``bench.json`` and ``bench.md``, for the whole benchmark and
-for ``--embedded``."""
+"""``bench.md`` and the writing of ``bench.json``, ``bench.md`` and the figures
+(:mod:`rlmpc.bench.plots`) for the whole benchmark, and of ``bench.json`` and ``bench.md`` for
+``--embedded``."""
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from ..files import check_folder, create_temporary, move_into
 from .entries import PEERS
+from .plots import PLOT_FILES, plot_writers
 
-__all__ = ["OUTPUT_FILES", "check_output", "markdown", "write_benchmark", "write_embedded"]
+__all__ = ["EMBEDDED_FILES", "OUTPUT_FILES", "check_output", "markdown", "write_benchmark",
+           "write_embedded"]
 
-OUTPUT_FILES = ("bench.json", "bench.md")
+EMBEDDED_FILES = ("bench.json", "bench.md")  # rlmpc bench --embedded
+OUTPUT_FILES = (*EMBEDDED_FILES, *PLOT_FILES)
 
 
 def _us(seconds: float) -> str:
@@ -59,9 +64,10 @@ def markdown(content: dict[str, Any]) -> str:
     eight = content["design_figure_eight"]
     lines += ["## Offline design and closed-loop throughput", "",
               (f"- design (K, Z with its certificate, tightening, condensing): "
-              f"{design['total_ms']:.2f} ms (LQR {design['lqr_ms']:.2f}, tube "
-              f"{design['tube_ms']:.2f}, condensing {design['condensing_ms']:.2f}); with the "
-              f"exhaustive facet check of Z: {design['total_with_facet_verification_ms']:.2f} ms"),
+              f"{design['total_ms']:.2f} ms, {design['total_python_step_ms']:.2f} ms without "
+              f"the C step's set-up; with the exhaustive facet check of Z: "
+              f"{design['total_with_facet_verification_ms']:.2f} ms"),
+              _design_parts(design),
               (f"- figure_eight ({eight['windows']} samples, envelope v in "
               f"[{eight['envelope']['speed'][0]:.3f}, {eight['envelope']['speed'][1]:.3f}] m/s, "
               f"omega in [{eight['envelope']['turn_rate'][0]:.3f}, "
@@ -83,11 +89,27 @@ def markdown(content: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+_DESIGN_PARTS = (("lqr_ms", "LQR (DARE and its checks)"), ("tube_ms", "tube"),
+                 ("mrpi_ms", "of which the mRPI"), ("condensing_ms", "one condensed QP"),
+                 ("followers_ms", "the 4 QPs of the plan followers"),
+                 ("gauge_directions_ms", "Z's gauge directions"),
+                 ("membership_ms", "tube membership"),
+                 ("design_value_ms", "design value (with Z's gauge directions)"),
+                 ("native_build_ms", "C step set-up"))
+
+
+def _design_parts(design: dict[str, Any]) -> str:
+    """The design's parts, each timed alone (ms), the ones a bench.json has."""
+    parts = [f"{what} {design[key]:.2f}" for key, what in _DESIGN_PARTS if key in design]
+    return "  - parts, each timed alone (ms): " + ", ".join(parts)
+
+
 def write_benchmark(content: dict[str, Any], out: Path) -> list[Path]:
-    """Write bench.json and bench.md into ``out``: both are written to temporary files
-    first and renamed into place only when both exist."""
+    """Write bench.json, bench.md and the figures (:mod:`rlmpc.bench.plots`) into ``out``:
+    every file is written to a temporary one first, and all are renamed into place only
+    when all exist."""
     return _write_files({"bench.json": json.dumps(content, indent=2) + "\n",
-                         "bench.md": markdown(content)}, Path(out))
+                         "bench.md": markdown(content)}, Path(out), plot_writers(content))
 
 
 def write_embedded(content: dict[str, Any], out: Path) -> list[Path]:
@@ -106,28 +128,35 @@ def write_embedded(content: dict[str, Any], out: Path) -> list[Path]:
                          "bench.md": text}, Path(out))
 
 
-def check_output(out: Path) -> Path:
-    """``out`` if bench.json and bench.md can be written into it (:func:`rlmpc.files.
-    check_folder`: a writable folder or one that can be made, and each file new or a regular
-    one); called before anything is measured.
+def check_output(out: Path, embedded: bool = False) -> Path:
+    """``out`` if the benchmark's files can be written into it (:data:`OUTPUT_FILES`, or
+    with ``embedded`` bench.json and bench.md alone; :func:`rlmpc.files.check_folder`: a
+    writable folder or one that can be made, and each file new or a regular one); called
+    before anything is measured.
 
     Raises:
         OutputPathError: naming ``--out`` and the fix.
     """
-    return check_folder(Path(out), OUTPUT_FILES, "--out")
+    return check_folder(Path(out), EMBEDDED_FILES if embedded else OUTPUT_FILES, "--out")
 
 
-def _write_files(texts: dict[str, str], out: Path) -> list[Path]:
-    """Write ``texts`` (file name -> text) into ``out``, each to a temporary file first
+def _write_files(texts: dict[str, str], out: Path,
+                 drawings: dict[str, Callable[[Path], None]] | None = None) -> list[Path]:
+    """Write ``texts`` (file name -> text) and ``drawings`` (file name -> a function that
+    draws the file at a given path) into ``out``, each to a temporary file first
     (``.rlmpc-*.tmp``), moved into place only when all exist; a file that is not a regular
     one is refused before anything is written (:mod:`rlmpc.files`)."""
-    out = check_folder(out, texts, "--out")
+    drawings = {} if drawings is None else drawings
+    out = check_folder(out, [*texts, *drawings], "--out")
     out.mkdir(parents=True, exist_ok=True)
     staged: dict[str, str] = {}
     try:
         for name, text in texts.items():
             staged[name] = str(create_temporary(out))
             Path(staged[name]).write_text(text, encoding="utf-8")
+        for name, draw in drawings.items():
+            staged[name] = str(create_temporary(out))
+            draw(Path(staged[name]))
         for name, temporary in staged.items():
             move_into(Path(temporary), out / name, "--out")
         return [out / name for name in staged]
