@@ -1,6 +1,7 @@
 """Build the optional C parts of rlmpc; the package works without them.
 
 - ``rlmpc._native.affine``: the small affine kernels of :mod:`rlmpc.affine`.
+- ``rlmpc._native.gauge``: the clustered exact tube gauge of :mod:`rlmpc.sets.gauge_table`.
 - ``rlmpc._native.step``: the whole controller step (``src/rlmpc/_native/controller``) with
   DAQP's C solver compiled in. DAQP's sources are not part of this repository: they are taken
   from DAQP's source distribution of the pinned version (``DAQP_VERSION``, the same as the
@@ -83,7 +84,14 @@ extensions = [
         sources=[str(NATIVE / "affine.c")],
         extra_compile_args=["-O3"],
         optional=True,  # no compiler: fall back to the NumPy kernels
-    )
+    ),
+    Extension(
+        "rlmpc._native.gauge",
+        sources=[str(NATIVE / "loop" / name)
+                 for name in ("gaugemodule.c", "gauge_binding.c", "gauge.c")],
+        extra_compile_args=["-O3"],
+        optional=True,  # no compiler: every direction is visited (rlmpc.sets.gauge_table)
+    ),
 ]
 if _daqp_sources():
     daqp_c = sorted(str((NATIVE / "daqp" / "src" / p.name)) for p in (DAQP_DIR / "src").glob("*.c"))

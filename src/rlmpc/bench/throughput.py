@@ -19,6 +19,7 @@ def throughput(problem: TrackingProblem, steps: int, seed: int) -> dict[str, Any
     """Closed-loop robust LMPC on the linear plant, plant and recording included."""
     controller = RobustLMPC(problem)
     facets = controller.tube.z.facets()
+    controller.tube.z.gauge_table  # the polar graph the gauge climbs, built once like the facets
     e0 = np.array([-0.10, -0.20, -0.20])
     rates: dict[bool, list[float]] = {True: [], False: []}
     for repeat in range(3):
@@ -36,4 +37,5 @@ def throughput(problem: TrackingProblem, steps: int, seed: int) -> dict[str, Any
             "steps_per_s_best": float(np.max(rates[True])),
             "steps_per_s_median_without_tube_gauge": float(np.median(rates[False])),
             "note": "plant, per-step record and (unless 'without') the tube gauge of every "
-                    "sample against the 8,010 facets of Z"}
+                    "sample against the 8,010 facets of Z (by climbing the polar polytope, "
+                    "rlmpc.sets.gauge_table; the table built before timing)"}

@@ -25,8 +25,11 @@ from .. import limits
 from .._checks import FloatArray, as_matrix, as_vector, show
 from ..affine import max_products_into
 from ..errors import ParameterError, SetComputationError, ShapeError
+from .gauge_table import GaugeTable, gauge_table
 
 __all__ = ["Zonotope"]
+
+GAUGE_TABLE_ROWS = 64  # points of one gauge call from which Z's gauge table is built
 
 
 @dataclass(frozen=True, eq=False)
@@ -181,19 +184,30 @@ class Zonotope:
         Z is symmetric about c: its facets come in pairs (f, -f) with the same
         ``g - f^T c = ||G^T f||_1``, so with Z's own facets (``facets`` None or
         ``self.facets()``) this is ``max |f^T (x - c)| / ||G^T f||_1`` over one facet of
-        each pair, half the products.
+        each pair, half the products; and from GAUGE_TABLE_ROWS points on, the maximum is
+        found by climbing the polar polytope (:attr:`gauge_table`, built once), about 120
+        products a point instead of 4,005 on the paper's Z, the same maximum to rounding.
         """
         x = np.ascontiguousarray(np.asarray(points, dtype=np.float64) - self.center)
         rows = x.reshape(-1, self.dim)
         out = np.empty(rows.shape[0])
         if facets is None or facets is self._facet_form:
-            max_products_into(out, rows, self._half_gauge_directions, True)
+            if rows.shape[0] >= GAUGE_TABLE_ROWS or "gauge_table" in self.__dict__:
+                out = self.gauge_table.gauge(rows)
+            else:  # a few points: cheaper than building the table
+                max_products_into(out, rows, self._half_gauge_directions, True)
         else:
             f, g = facets
             radius = g - f @ self.center  # > 0: the facet form exists only for full dimension
             max_products_into(out, rows, np.ascontiguousarray((f / radius[:, None]).T))
         out = np.maximum(out, 0.0)
         return out.reshape(x.shape[:-1]) if x.ndim > 1 else out[0]
+
+    @cached_property
+    def gauge_table(self) -> GaugeTable:
+        """The polar polytope's vertices and graph for :meth:`gauge` about the centre
+        (:mod:`rlmpc.sets.gauge_table`), built once (0.3 s for the paper's Z)."""
+        return gauge_table(self._half_gauge_directions)
 
     @property
     def half_gauge_directions(self) -> FloatArray:
