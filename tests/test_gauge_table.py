@@ -123,3 +123,24 @@ def test_the_kernel_refuses_malformed_tables(paper) -> None:
                  (out, ys, points, offsets, neighbours, seeds)]:
         with pytest.raises(TypeError):
             polar_gauge(*case)
+
+
+def test_the_figure_eights_tube_whose_facet_form_holds_faces_that_are_not_facets() -> None:
+    """Most of this Z's 1,412 directions are no vertices of P (they lie on its boundary:
+    supporting planes through edges of Z); the climb over the 437 vertices finds the same
+    maximum to 1e-13."""
+    from pathlib import Path
+
+    from rlmpc.studies.campaign import _prepared
+    from rlmpc.studies.scenario import load_scenario
+
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "examples"
+                             / "figure_eight_linear.toml")
+    z = _prepared(scenario, "robust_lmpc").z
+    table = z.gauge_table
+    assert table.climbs and np.count_nonzero(np.diff(table.offsets)) < table.points.shape[0]
+    rng = np.random.default_rng(5)
+    ys = np.vstack([rng.normal(size=(4000, 3)) * z.halfwidths() * scale
+                    for scale in (1e-6, 0.5, 2.0)])
+    np.testing.assert_allclose(table.gauge(ys), every_direction(z.half_gauge_directions, ys),
+                               rtol=1e-13, atol=0.0)

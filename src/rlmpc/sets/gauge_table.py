@@ -10,16 +10,19 @@ polytope P = conv{+-d_f} (Z = {y : h_P(y) <= 1} about c), and a linear function 
 polytope has no local maximum along the polytope's edges other than the global one. A
 :class:`GaugeTable` holds P's vertices and the edges of a triangulation of its boundary
 (scipy's Qhull; the triangulation keeps every edge of P and adds diagonals of its faces),
-a few seed vertices spread over P, and as extras the directions Qhull found on or inside
-the boundary rather than at a vertex. The C kernel (``rlmpc/_native/loop/gauge.c``)
+a few seed vertices spread over P, and as extras the directions Qhull did not take as
+vertices yet found more than 1e-12 max ||d|| outside the hull of the others (none on the
+tubes shipped; those inside or on the boundary, faces of Z that are not facets, never
+exceed the maximum by more than that). The C kernel (``rlmpc/_native/loop/gauge.c``)
 starts at the best seed (or where the previous point's climb ended), moves to the best
 neighbour while that is strictly better, and takes the extras' products too: on the
 paper's Z about 120 products a point instead of 4,005.
 
 In exact arithmetic the climb's end is the maximum. In floating point a climb ends when no
 neighbour's computed product is larger; the result is one of the same products the full
-evaluation takes, and agrees with it to rounding (tests/test_gauge_table.py: to 1e-15
-relative over random and closed-loop points). Without the C kernel, or for a polytope Qhull
+evaluation takes, and agrees with it to rounding and the tolerance above
+(tests/test_gauge_table.py: to 1e-15 relative on the paper's Z and 1e-13 on the
+figure-eight's, over random and closed-loop points). Without the C kernel, or for a polytope Qhull
 cannot triangulate (1-D, or degenerate), every direction is visited
 (:func:`rlmpc.affine.max_products_into`).
 """
@@ -42,7 +45,8 @@ except ImportError:  # pragma: no cover - depends on the build
 __all__ = ["GaugeTable", "NATIVE", "gauge_table"]
 
 NATIVE = polar_gauge is not None
-SEEDS = 48  # seed vertices, spread by farthest-point sampling over the unit sphere
+BOUNDARY_TOLERANCE = 1e-12  # relative distance outside P's hull from which a row is kept
+SEEDS = 32  # seed vertices, spread by farthest-point sampling over the unit sphere
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,7 +99,7 @@ def gauge_table(directions: FloatArray) -> GaugeTable:
     offsets[1:] = np.cumsum(np.bincount(pairs[:, 0], minlength=count))
     flat = np.ascontiguousarray(pairs[:, 1])  # pairs sorted by their first vertex
     vertices = np.flatnonzero(np.diff(offsets) > 0)
-    extras = np.flatnonzero(np.diff(offsets) == 0).astype(np.int64)
+    extras = _outside(points, vertices, np.flatnonzero(np.diff(offsets) == 0))
     unit = points[vertices] / np.linalg.norm(points[vertices], axis=1)[:, None]
     chosen = [0]
     nearest = unit @ unit[0]
@@ -103,6 +107,23 @@ def gauge_table(directions: FloatArray) -> GaugeTable:
         chosen.append(int(np.argmin(nearest)))
         nearest = np.maximum(nearest, unit @ unit[chosen[-1]])
     return GaugeTable(points, offsets, flat, vertices[chosen].astype(np.int64), extras, True)
+
+
+def _outside(points: FloatArray, vertices: NDArray[np.intp],
+             others: NDArray[np.intp]) -> NDArray[np.int64]:
+    """Of the rows ``others`` that Qhull did not take as vertices, those more than
+    BOUNDARY_TOLERANCE max ||d|| outside conv(vertices). A row p at most eta outside (inside,
+    or on the boundary: a supporting plane of Z through an edge or a vertex, not a facet)
+    has p . y <= max_v v . y + eta ||y|| for every y, so leaving it out moves the gauge by at
+    most eta ||y||."""
+    if others.size == 0:
+        return others.astype(np.int64)
+    from scipy.spatial import ConvexHull
+
+    planes = ConvexHull(points[vertices]).equations  # unit normal . x + offset <= 0 inside
+    height = np.max(points[others] @ planes[:, :-1].T + planes[:, -1], axis=1)
+    margin = BOUNDARY_TOLERANCE * float(np.max(np.linalg.norm(points, axis=1)))
+    return others[height > margin].astype(np.int64)
 
 
 def _edges(points: FloatArray) -> NDArray[np.int64] | None:
