@@ -78,6 +78,8 @@ def _daqp_sources() -> bool:
     return (DAQP_DIR / "src" / "daqp.c").is_file()
 
 
+# the closed loops on the exact robot (rlmpc.studies.slip_runs), compiled into the step
+LOOP_SOURCES = ("slip_binding.c", "slip_run.c", "robot.c", "gauge_binding.c", "gauge.c")
 extensions = [
     Extension(
         "rlmpc._native.affine",
@@ -99,7 +101,8 @@ if _daqp_sources():
         "rlmpc._native.step",
         sources=[str(NATIVE / "stepmodule.c"), str(NATIVE / "controller" / "rlmpc.c"),
                  str(NATIVE / "controller" / "window.c"),
-                 str(NATIVE / "controller" / "sample_model.c"), *daqp_c],
+                 str(NATIVE / "controller" / "sample_model.c"),
+                 *(str(NATIVE / "loop" / name) for name in LOOP_SOURCES), *daqp_c],
         include_dirs=[str(NATIVE / "daqp" / "include"), str(NATIVE)],
         define_macros=[("RLMPC_DAQP_VERSION", f'"{DAQP_VERSION}"')],
         extra_compile_args=DAQP_FLAGS,

@@ -13,6 +13,7 @@
  *   nominal(), previous(), plan() read the state; sample is the next step's sample.
  *   run_linear(...) runs a closed loop on the linear plant e+ = [A B] [e; w] + offset(k)
  *   (rlmpc.model.plant.LinearPlant) in C, recording every step (rlmpc.studies.simulation).
+ *   run_slip(...) runs the exact slipping robot with adversarial slip (loop/slip_binding.h).
  *
  * Sizes: every count read from Python is checked against a limit before it is multiplied
  * (SPEC_MAX_COUNT, SPEC_MAX_ROWS, MAX_RUN_STEPS), and a buffer's length is compared with
@@ -30,6 +31,7 @@
 
 #define RLMPC_COUNT(x) ((Py_ssize_t)(x)) /* lengths of the fields, in a wide integer */
 #include "controller/rlmpc.h"
+#include "loop/slip_binding.h"
 
 #define SPEC_MAX_COUNT 100000000L /* any count of a spec: windows, samples, horizon, rows */
 #define SPEC_MAX_ROWS 1000000     /* constraint rows of one QP (DAQP indexes them by int) */
@@ -670,6 +672,16 @@ fail1:
     return Py_BuildValue("(ni)", k, code);
 }
 
+static PyObject *Controller_run_slip(Controller *self, PyObject *const *args,
+                                     Py_ssize_t nargs) {
+    PyObject *code;
+    if (check_idle(self) < 0) return NULL;
+    self->busy = 1;
+    code = rlmpc_run_slip(&self->ws, args, nargs);
+    self->busy = 0;
+    return code;
+}
+
 static PyObject *vector_tuple(const double *v, int n) {
     PyObject *t = PyTuple_New(n);
     int i;
@@ -707,6 +719,9 @@ static PyMethodDef Controller_methods[] = {
     {"run_linear", (PyCFunction)(void (*)(void))Controller_run_linear, METH_FASTCALL,
      "run_linear(maps_t, offsets, steps, errors, nominal, outputs, codes, solve_time, "
      "step_time) -> (steps done, code)"},
+    {"run_slip", (PyCFunction)(void (*)(void))Controller_run_slip, METH_FASTCALL,
+     "run_slip(...) -> code: runs on the exact robot with adversarial slip "
+     "(loop/slip_binding.h)"},
     {"nominal", (PyCFunction)Controller_nominal, METH_NOARGS, "e_bar as a tuple"},
     {"previous", (PyCFunction)Controller_previous, METH_NOARGS, "the last command (rad/s)"},
     {"plan", (PyCFunction)Controller_plan, METH_NOARGS, "the plan applied last, or None"},

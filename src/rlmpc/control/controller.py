@@ -395,6 +395,31 @@ class ControllerBase:
             raise overflow_error(failed)
         return run
 
+    def run_slip(self, *arguments: object) -> bool:
+        """Runs on the exact slipping robot with adversarial slip, the whole loop in C:
+        ``arguments`` are those of ``rlmpc._native.step.Controller.run_slip``
+        (:mod:`rlmpc.studies.slip_runs` builds and checks them), after :meth:`reset`.
+        False (nothing run) where the step does not run in C; raises as :meth:`step` for a
+        step that failed, the records holding the samples before it."""
+        native = self._native
+        if native is None:
+            return False
+        if not self._ready:
+            raise ControllerStateError("call reset(e0) before the first step of a run")
+        counts, errors = arguments[21], arguments[18]
+        before = int(counts[0])  # type: ignore[index]
+        code = native.run_slip(*arguments)  # type: ignore[attr-defined]
+        done = int(counts[0]) - before  # type: ignore[index]
+        self._k += done
+        if code:
+            failed = errors[done]  # type: ignore[index]
+            if code == NATIVE_SAMPLE and self._samples is not None:
+                self._samples.check_sample(self._k)
+            if code == NATIVE_MEASUREMENT:
+                measured_error(failed)
+            raise overflow_error(failed)
+        return True
+
 
 def _checked_run(maps: object, offsets: object, e: object,
                  steps: object) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -91,15 +91,15 @@ def gauge_table(directions: FloatArray) -> GaugeTable:
     d = np.asarray(directions, dtype=np.float64).T
     points = np.ascontiguousarray(np.vstack([d, -d]))
     count, n = points.shape
-    pairs = _edges(points)
-    if pairs is None:  # no graph: every row is an extra, from one seed
+    hull = _hull(points)
+    if hull is None:  # no graph: every row is an extra, from one seed
         return GaugeTable(points, np.zeros(count + 1, np.int64), np.zeros(0, np.int64),
                           np.zeros(1, np.int64), np.arange(count, dtype=np.int64), False)
+    pairs, extras = hull
     offsets = np.zeros(count + 1, np.int64)
     offsets[1:] = np.cumsum(np.bincount(pairs[:, 0], minlength=count))
     flat = np.ascontiguousarray(pairs[:, 1])  # pairs sorted by their first vertex
     vertices = np.flatnonzero(np.diff(offsets) > 0)
-    extras = _outside(points, vertices, np.flatnonzero(np.diff(offsets) == 0))
     unit = points[vertices] / np.linalg.norm(points[vertices], axis=1)[:, None]
     chosen = [0]
     nearest = unit @ unit[0]
@@ -109,36 +109,32 @@ def gauge_table(directions: FloatArray) -> GaugeTable:
     return GaugeTable(points, offsets, flat, vertices[chosen].astype(np.int64), extras, True)
 
 
-def _outside(points: FloatArray, vertices: NDArray[np.intp],
-             others: NDArray[np.intp]) -> NDArray[np.int64]:
-    """Of the rows ``others`` that Qhull did not take as vertices, those more than
-    BOUNDARY_TOLERANCE max ||d|| outside conv(vertices). A row p at most eta outside (inside,
-    or on the boundary: a supporting plane of Z through an edge or a vertex, not a facet)
-    has p . y <= max_v v . y + eta ||y|| for every y, so leaving it out moves the gauge by at
-    most eta ||y||."""
-    if others.size == 0:
-        return others.astype(np.int64)
-    from scipy.spatial import ConvexHull
+def _hull(points: FloatArray) -> tuple[NDArray[np.int64], NDArray[np.int64]] | None:
+    """Of a triangulation of conv(points)'s boundary by Qhull: its directed edges (a, b),
+    sorted (a row that is not a vertex has none), and the rows that are no vertex but lie
+    more than BOUNDARY_TOLERANCE max ||d|| outside their nearest facet. None when Qhull cannot
+    build it.
 
-    planes = ConvexHull(points[vertices]).equations  # unit normal . x + offset <= 0 inside
-    height = np.max(points[others] @ planes[:, :-1].T + planes[:, -1], axis=1)
-    margin = BOUNDARY_TOLERANCE * float(np.max(np.linalg.norm(points, axis=1)))
-    return others[height > margin].astype(np.int64)
-
-
-def _edges(points: FloatArray) -> NDArray[np.int64] | None:
-    """The directed edges (a, b), sorted, of a triangulation of conv(points)'s boundary (a
-    row that is not a vertex has none), or None when Qhull cannot build it."""
+    Qhull keeps every row it does not take as a vertex either inside the hull or, within its
+    precision, on a facet (option Qc lists those with their nearest facet). A row p at most
+    eta outside (inside, or on the boundary: a supporting plane of Z through an edge or a
+    vertex, not a facet) has p . y <= max_v v . y + eta ||y|| for every y, so leaving it out
+    moves the gauge by at most eta ||y||."""
     if points.shape[1] < 2 or points.shape[0] <= points.shape[1]:
         return None
     from scipy.spatial import ConvexHull, QhullError
 
     try:
-        simplices = ConvexHull(points).simplices
+        hull = ConvexHull(points, qhull_options="Qc" if points.shape[1] <= 4 else "Qc Qx")
     except (QhullError, ValueError):
         return None
+    simplices = hull.simplices
     corners = simplices.shape[1]
     pairs = np.array([(i, j) for i in range(corners) for j in range(corners) if i != j])
     edges = np.stack([simplices[:, pairs[:, 0]].ravel(), simplices[:, pairs[:, 1]].ravel()],
                      axis=1).astype(np.int64)
-    return np.unique(edges, axis=0)  # sorted by a, then b
+    coplanar = hull.coplanar  # rows [point, nearest facet, nearest vertex]
+    planes = hull.equations[coplanar[:, 1]]  # unit normal . x + offset <= 0 inside
+    height = np.einsum("ij,ij->i", points[coplanar[:, 0]], planes[:, :-1]) + planes[:, -1]
+    margin = BOUNDARY_TOLERANCE * float(np.max(np.linalg.norm(points, axis=1)))
+    return np.unique(edges, axis=0), np.unique(coplanar[height > margin, 0]).astype(np.int64)

@@ -49,6 +49,7 @@ from ..model.problem import TrackingProblem
 from ..sets.remainder import RemainderRegion
 from ..sets.robust_terminal import RobustTerminalSet
 from .progress import progress_bar, wants_progress
+from .slip_runs import GREEDY, SlipRun, bang_bang_choices, run_slip, slip_corners
 
 __all__ = [
     "CampaignCounts",
@@ -61,6 +62,7 @@ __all__ = [
     "eight_feasibility",
     "eight_starts",
     "run_adversarial",
+    "run_adversarial_native",
 ]
 
 EIGHT_SCENARIO = "certified_nonlinear_eight.toml"  # in rlmpc/scenarios, = the example file
@@ -144,6 +146,48 @@ def run_adversarial(problem: TrackingProblem, tube: NonlinearTube | NonlinearEnv
     counts.runs += 1
 
 
+def run_adversarial_native(problem: TrackingProblem,
+                           tube: NonlinearTube | NonlinearEnvelopeTube | None,
+                           controller: RobustLMPC, e0: np.ndarray, steps: int, mode: str,
+                           rng: np.random.Generator, counts: CampaignCounts,
+                           spread: np.ndarray | None = None, start: int = 0,
+                           terminal: RobustTerminalSet | None = None) -> SlipRun | None:
+    """:func:`run_adversarial` with the whole loop in C (:mod:`rlmpc.studies.slip_runs`):
+    the same draws from ``rng``, slips, states and counts; None (nothing run, nothing drawn)
+    where the controller's step does not run in C."""
+    if mode not in ("bang_bang", "greedy"):
+        raise ParameterError(f"mode must be 'bang_bang' or 'greedy', got {show(mode)}")
+    if not controller.native:
+        return None
+    spread = tube.slip_spread if tube is not None else np.asarray(spread, dtype=np.float64)
+    choices = (bang_bang_choices(rng, steps) if mode == "bang_bang"
+               else np.full(steps, GREEDY, dtype=np.int32))
+    run = run_slip(problem, controller, e0, steps, slip_corners(problem.model.robot, spread),
+                   choices, start, terminal, counts.max_gauge)
+    assert run is not None  # the step runs in C
+    counts.runs += 1
+    counts.steps += run.steps
+    counts.exits += run.exits
+    counts.violations += run.violations
+    counts.qp_failures += run.qp_failures
+    counts.fallbacks += run.fallbacks
+    counts.terminal_exits += run.terminal_exits
+    counts.max_gauge = run.max_gauge
+    counts.cost += run.cost
+    counts.step_seconds += run.step_seconds
+    return run
+
+
+def _run(problem: TrackingProblem, tube: NonlinearTube | NonlinearEnvelopeTube | None,
+         controller: RobustLMPC, e0: np.ndarray, steps: int, mode: str,
+         rng: np.random.Generator, counts: CampaignCounts, start: int = 0,
+         terminal: RobustTerminalSet | None = None) -> None:
+    """One run of a campaign: in C where the controller's step is, else in Python."""
+    if run_adversarial_native(problem, tube, controller, e0, steps, mode, rng, counts,
+                              start=start, terminal=terminal) is None:
+        run_adversarial(problem, tube, controller, e0, steps, mode, rng, counts, start=start,
+                        terminal=terminal)
+
 def initial_errors(tube: NonlinearTube | NonlinearEnvelopeTube, count: int,
                    rng: np.random.Generator) -> np.ndarray:
     """Errors drawn uniformly in the terminal set O_infinity (inside R_e), by rejection."""
@@ -187,7 +231,7 @@ def campaign(runs: int = 1000, steps: int = 160, seed: int = 0,
             counts = CampaignCounts()
             bar.set_postfix_str(mode)
             for e0 in initial_errors(tube, runs, rng):
-                run_adversarial(problem, tube, controller, e0, steps, mode, rng, counts)
+                _run(problem, tube, controller, e0, steps, mode, rng, counts)
                 bar.update()
             result[mode] = counts
     return result
@@ -293,8 +337,8 @@ def eight_campaign(runs: int = 1000, steps: int = 200, seed: int = 0,
             counts = CampaignCounts()
             bar.set_postfix_str(mode)
             for e0, start in zip(initial_errors(tube, runs, rng), starts, strict=True):
-                run_adversarial(problem, tube, controller, e0, steps, mode, rng, counts,
-                                start=int(start), terminal=tube.terminal)
+                _run(problem, tube, controller, e0, steps, mode, rng, counts,
+                     start=int(start), terminal=tube.terminal)
                 bar.update()
             result[mode] = counts
     return result

@@ -48,7 +48,7 @@ int rlmpc_gauge_table_from(rlmpc_gauge_table *table, const Py_buffer *points,
     for (i = 0; i < v * n; ++i)
         if (!isfinite(x[i])) {
             PyErr_Format(PyExc_ValueError, "the gauge table's points must be finite (entry "
-                         "%zd is %g)", i, x[i]);
+                         "%zd is not)", i);
             return -1;
         }
     table->dim = (int)n;

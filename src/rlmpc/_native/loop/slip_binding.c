@@ -1,0 +1,274 @@
+/*
+ * Controller.run_slip: the adversarial slip runs of slip_run.h from Python
+ * (rlmpc.studies.slip_runs). Arguments, all C-contiguous buffers with exactly these counts
+ * of entries (float64 unless said):
+ *   pose 3; references (steps + 1) x 3; steps an int in [0, MAX_SLIP_STEPS]; corners 4 x 2;
+ *   choices steps int32 (a corner 0-3 or -1: greedy); robot [r, h, Ts] > 0; bounds
+ *   [error limit 3, wheel low 2, wheel high 2]; weights [Q 9, R 4]; the gauge table
+ *   (gauge_binding.h) of 3 coordinates; centre 3; terminal normals m x 3 and offsets m
+ *   (m = 0: none); optimal_status, optimal_source ints; written: errors (steps + 1) x 3 (row
+ *   0 read: e(0)), slips steps x 2, gauges steps, counts 6 int64 [steps, exits,
+ *   violations, QP failures, fallbacks, terminal exits] and sums 3 [max gauge, cost, step
+ *   seconds], added to.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+#include <time.h>
+
+#include "loop/gauge_binding.h"
+#include "loop/slip_binding.h"
+#include "loop/slip_run.h"
+
+#define MAX_SLIP_STEPS 100000000LL /* samples of one run_slip call */
+#define SLIP_ARGS 23
+#define SLIP_VIEWS 21 /* the buffers among the arguments */
+
+typedef struct {
+    Py_buffer views[SLIP_VIEWS];
+    int written[SLIP_VIEWS];
+    int held;
+} Held;
+
+static void release_held(Held *h) {
+    int i;
+    for (i = 0; i < h->held; ++i) PyBuffer_Release(&h->views[i]);
+    h->held = 0;
+}
+
+/* A C-contiguous buffer of `format` ("d", "i" or "q") holding exactly rows x width entries
+   (a 2-D view when width > 0, else 1-D of rows). */
+static Py_buffer *take_exact(Held *h, PyObject *obj, const char *format, Py_ssize_t rows,
+                             Py_ssize_t width, int writable, const char *name) {
+    Py_buffer *view = &h->views[h->held];
+    const Py_ssize_t itemsize = format[0] == 'i' ? 4 : 8;
+    const int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_ND | (writable ? PyBUF_WRITABLE : 0);
+    const Py_ssize_t count = width > 0 ? rows * width : rows;
+    if (PyObject_GetBuffer(obj, view, flags) < 0) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous%s array", name,
+                     writable ? " writable" : "");
+        return NULL;
+    }
+    h->written[h->held] = writable;
+    h->held += 1;
+    if (view->itemsize != itemsize || view->format == NULL ||
+        !(strcmp(view->format, format) == 0 ||
+          (format[0] == 'q' && strcmp(view->format, "l") == 0 && sizeof(long) == 8))) {
+        PyErr_Format(PyExc_TypeError, "%s must hold %s entries", name,
+                     format[0] == 'd' ? "float64" : format[0] == 'i' ? "int32" : "int64");
+        return NULL;
+    }
+    if (view->len != count * itemsize || (width > 0 && !(view->ndim == 2 &&
+                                                        view->shape[1] == width))) {
+        PyErr_Format(PyExc_ValueError, "%s must hold %zd entries%s", name, count,
+                     width > 0 ? " in rows of its width" : "");
+        return NULL;
+    }
+    return view;
+}
+
+/* A C-contiguous buffer of `format` ("d" or "q") with `ndim` dimensions, of any length. */
+static Py_buffer *take_any(Held *h, PyObject *obj, const char *format, int ndim,
+                           const char *name) {
+    Py_buffer *view = &h->views[h->held];
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_ND) < 0) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous array", name);
+        return NULL;
+    }
+    h->written[h->held] = 0;
+    h->held += 1;
+    if (view->ndim != ndim || view->itemsize != 8 || view->format == NULL ||
+        !(strcmp(view->format, format) == 0 ||
+          (format[0] == 'q' && strcmp(view->format, "l") == 0 && sizeof(long) == 8))) {
+        PyErr_Format(PyExc_TypeError, "%s must be a %d-D %s array", name, ndim,
+                     format[0] == 'd' ? "float64" : "int64");
+        return NULL;
+    }
+    return view;
+}
+
+/* Whether the first `count` entries of a float64 buffer (all when count < 0) are finite. */
+static int finite_entries(const Py_buffer *view, Py_ssize_t count, const char *name) {
+    const double *x = (const double *)view->buf;
+    Py_ssize_t i;
+    char message[160];
+    if (count < 0 || count > view->len / 8) count = view->len / 8;
+    for (i = 0; i < count; ++i)
+        if (!isfinite(x[i])) {
+            snprintf(message, sizeof(message), "%s must be finite (entry %zd is %g)", name, i,
+                     x[i]);
+            PyErr_SetString(PyExc_ValueError, message);
+            return 0;
+        }
+    return 1;
+}
+
+static int overlap(const Py_buffer *a, const Py_buffer *b) {
+    const char *x = (const char *)a->buf, *y = (const char *)b->buf;
+    return a->len > 0 && b->len > 0 && x < y + b->len && y < x + a->len;
+}
+
+static double seconds(void) {
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
+}
+
+static int small_int(PyObject *obj, int *out, const char *name) {
+    const long v = PyLong_AsLong(obj);
+    if (v == -1 && PyErr_Occurred()) return 0;
+    if (v < 0 || v > 255) {
+        PyErr_Format(PyExc_ValueError, "%s must be a code 0 to 255, got %ld", name, v);
+        return 0;
+    }
+    *out = (int)v;
+    return 1;
+}
+
+PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t nargs) {
+    Held h;
+    Py_buffer *pose, *refs, *corners, *choices, *robot, *bounds, *weights, *points, *offsets,
+        *neighbours, *seeds, *extras, *centre, *normals, *terminal, *errors, *slips, *gauges,
+        *counts, *sums;
+    rlmpc_gauge_table table;
+    rlmpc_slip_problem p;
+    rlmpc_slip_counts tally;
+    long long steps, m, k, *count_of;
+    double *sum_of;
+    const double *b, *wt, *rb;
+    int code, i, j;
+    h.held = 0;
+    if (nargs != SLIP_ARGS) {
+        PyErr_SetString(PyExc_TypeError, "run_slip(pose, references, steps, corners, choices, "
+                        "robot, bounds, weights, points, offsets, neighbours, seeds, extras, "
+                        "centre, terminal_normals, terminal_offsets, optimal_status, "
+                        "optimal_source, errors, slips, gauges, counts, sums)");
+        return NULL;
+    }
+    steps = PyLong_AsLongLong(args[2]);
+    if (steps == -1 && PyErr_Occurred()) return NULL;
+    if (steps < 0 || steps > MAX_SLIP_STEPS) {
+        PyErr_Format(PyExc_ValueError, "steps must be 0 to %lld, got %lld", MAX_SLIP_STEPS,
+                     steps);
+        return NULL;
+    }
+    if (!small_int(args[16], &p.optimal_status, "optimal_status") ||
+        !small_int(args[17], &p.optimal_source, "optimal_source"))
+        return NULL;
+    if ((pose = take_exact(&h, args[0], "d", 3, 0, 0, "pose")) == NULL ||
+        (refs = take_exact(&h, args[1], "d", steps + 1, 3, 0, "references")) == NULL ||
+        (corners = take_exact(&h, args[3], "d", 4, 2, 0, "corners")) == NULL ||
+        (choices = take_exact(&h, args[4], "i", steps, 0, 0, "choices")) == NULL ||
+        (robot = take_exact(&h, args[5], "d", 3, 0, 0, "robot")) == NULL ||
+        (bounds = take_exact(&h, args[6], "d", 7, 0, 0, "bounds")) == NULL ||
+        (weights = take_exact(&h, args[7], "d", 13, 0, 0, "weights")) == NULL)
+        goto fail;
+    if ((points = take_any(&h, args[8], "d", 2, "points")) == NULL ||
+        (offsets = take_any(&h, args[9], "q", 1, "offsets")) == NULL ||
+        (neighbours = take_any(&h, args[10], "q", 1, "neighbours")) == NULL ||
+        (seeds = take_any(&h, args[11], "q", 1, "seeds")) == NULL ||
+        (extras = take_any(&h, args[12], "q", 1, "extras")) == NULL ||
+        (normals = take_any(&h, args[14], "d", 2, "terminal_normals")) == NULL)
+        goto fail;
+    m = normals->shape[0];
+    if (normals->shape[1] != 3 || m > 1000000) {
+        PyErr_Format(PyExc_ValueError, "terminal_normals must be m x 3 (m up to 10^6), got "
+                     "%zd x %zd", normals->shape[0], normals->shape[1]);
+        goto fail;
+    }
+    if ((centre = take_exact(&h, args[13], "d", 3, 0, 0, "centre")) == NULL ||
+        (terminal = take_exact(&h, args[15], "d", m, 0, 0, "terminal_offsets")) == NULL ||
+        (errors = take_exact(&h, args[18], "d", steps + 1, 3, 1, "errors")) == NULL ||
+        (slips = take_exact(&h, args[19], "d", steps, 2, 1, "slips")) == NULL ||
+        (gauges = take_exact(&h, args[20], "d", steps, 0, 1, "gauges")) == NULL ||
+        (counts = take_exact(&h, args[21], "q", 6, 0, 1, "counts")) == NULL ||
+        (sums = take_exact(&h, args[22], "d", 3, 0, 1, "sums")) == NULL)
+        goto fail;
+    if (!finite_entries(pose, -1, "pose") || !finite_entries(refs, -1, "references") ||
+        !finite_entries(corners, -1, "corners") || !finite_entries(robot, -1, "robot") ||
+        !finite_entries(bounds, -1, "bounds") || !finite_entries(weights, -1, "weights") ||
+        !finite_entries(centre, -1, "centre") ||
+        !finite_entries(normals, -1, "terminal_normals") ||
+        !finite_entries(terminal, -1, "terminal_offsets") ||
+        !finite_entries(errors, 3, "errors' first row, e(0),"))
+        goto fail;
+    rb = (const double *)robot->buf;
+    if (!(rb[0] > 0.0 && rb[1] > 0.0 && rb[2] > 0.0)) {
+        char message[160];
+        snprintf(message, sizeof(message), "robot [r, h, Ts] must be positive, got [%g, %g, "
+                 "%g]", rb[0], rb[1], rb[2]);
+        PyErr_SetString(PyExc_ValueError, message);
+        goto fail;
+    }
+    for (k = 0; k < steps; ++k) {
+        const int c = ((const int *)choices->buf)[k];
+        if (c < RLMPC_SLIP_GREEDY || c >= RLMPC_SLIP_CORNERS) {
+            PyErr_Format(PyExc_ValueError, "choices[%lld] must be a corner 0 to 3 or -1 "
+                         "(greedy), got %d", k, c);
+            goto fail;
+        }
+    }
+    for (i = 0; i < h.held; ++i)
+        for (j = 0; j < h.held; ++j)
+            if (i != j && (h.written[i] || h.written[j]) && overlap(&h.views[i], &h.views[j])) {
+                PyErr_SetString(PyExc_ValueError, "run_slip's written arrays (errors, slips, "
+                                "gauges, counts, sums) must not share memory with any other "
+                                "argument");
+                goto fail;
+            }
+    if (rlmpc_gauge_table_from(&table, points, offsets, neighbours, seeds, extras) < 0)
+        goto fail;
+    if (table.dim != 3) {
+        PyErr_SetString(PyExc_ValueError, "the gauge table must be of 3 coordinates");
+        goto fail;
+    }
+    b = (const double *)bounds->buf;
+    wt = (const double *)weights->buf;
+    p.robot.wheel_radius = rb[0];
+    p.robot.track_width = rb[1];
+    p.robot.ts = rb[2];
+    p.references = (const double *)refs->buf;
+    p.corners = (const double *)corners->buf;
+    p.choices = (const int *)choices->buf;
+    p.gauge = &table;
+    p.centre = (const double *)centre->buf;
+    for (i = 0; i < 3; ++i) p.error_limit[i] = b[i];
+    for (i = 0; i < 2; ++i) {
+        p.wheel_low[i] = b[3 + i];
+        p.wheel_high[i] = b[5 + i];
+    }
+    memcpy(p.q, wt, 9 * sizeof(double));
+    memcpy(p.r, wt + 9, 4 * sizeof(double));
+    p.terminal_rows = (int)m;
+    p.terminal_normals = (const double *)normals->buf;
+    p.terminal_offsets = (const double *)terminal->buf;
+    p.exit_tolerance = 1e-9;
+    memset(&tally, 0, sizeof(tally));
+    sum_of = (double *)sums->buf;
+    count_of = (long long *)counts->buf;
+    tally.max_gauge = sum_of[0];
+    {
+        double *e = (double *)errors->buf, *s = (double *)slips->buf, *g = (double *)gauges->buf;
+        const double *q0 = (const double *)pose->buf;
+        Py_BEGIN_ALLOW_THREADS
+        code = rlmpc_slip_run(ws, &p, q0, steps, e, s, g, &tally, seconds);
+        Py_END_ALLOW_THREADS
+    }
+    count_of[0] += tally.steps;
+    count_of[1] += tally.exits;
+    count_of[2] += tally.violations;
+    count_of[3] += tally.qp_failures;
+    count_of[4] += tally.fallbacks;
+    count_of[5] += tally.terminal_exits;
+    sum_of[0] = tally.max_gauge;
+    sum_of[1] += tally.cost;
+    sum_of[2] += tally.step_seconds;
+    release_held(&h);
+    return PyLong_FromLong(code);
+fail:
+    release_held(&h);
+    return NULL;
+}
