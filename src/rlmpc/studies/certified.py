@@ -98,11 +98,13 @@ def run_adversarial(problem: TrackingProblem, tube: NonlinearTube | NonlinearEnv
                     controller: RobustLMPC, e0: np.ndarray, steps: int, mode: str,
                     rng: np.random.Generator, counts: CampaignCounts,
                     spread: np.ndarray | None = None, start: int = 0,
-                    terminal: RobustTerminalSet | None = None) -> None:
+                    terminal: RobustTerminalSet | None = None,
+                    trace: list[tuple[np.ndarray, np.ndarray, float]] | None = None) -> None:
     """One run from e0 (module docstring); adds to ``counts``. The slip interval is the
     certified tube's, or ``spread`` for a controller with the linear tube (``tube=None``);
     the gauge is of the controller's own Z. On a trajectory the run starts at sample
-    ``start``; with ``terminal`` (O) it counts the steps whose nominal is outside O."""
+    ``start``; with ``terminal`` (O) it counts the steps whose nominal is outside O.
+    ``trace`` gets (e(k), the slip applied, the gauge) of every sample."""
     model, robot = problem.model, problem.model.robot
     spread = tube.slip_spread if tube is not None else np.asarray(spread, dtype=np.float64)
     corners = [robot.nominal_slip + np.array(s) * spread
@@ -140,6 +142,8 @@ def run_adversarial(problem: TrackingProblem, tube: NonlinearTube | NonlinearEnv
                 robot.step(pose, step.wheel_speeds, model.ts, s), reference_next) - nominal))
                 for s in corners]
             slip = corners[int(np.argmax(gauges))]
+        if trace is not None:
+            trace.append((e, slip, gauge))
         pose = robot.step(pose, step.wheel_speeds, model.ts, slip)
         e = tracking_error(pose, reference_next)
         counts.steps += 1

@@ -8,9 +8,9 @@ and the robot's exact arc (:meth:`rlmpc.model.robot.DifferentialDriveRobot.step`
 tracking error. :func:`run_slip` hands the same run to ``Controller.run_slip``
 (``rlmpc/_native/loop/slip_run.c``): the same operations in the same order, the gauge by
 the polar climb of :mod:`rlmpc.sets.gauge_table` (the maximum over every facet to 1e-13).
-The random draws stay in Python: the bang-bang corners are drawn here with one
-``rng.integers(4)`` per sample, as the reference draws them, so the same seed gives the same
-slip sequence.
+The random draws stay in Python: the bang-bang corners are drawn here, the same draws as
+the reference's one ``rng.integers(4)`` per sample, so the same seed gives the same slip
+sequence.
 """
 
 from __future__ import annotations
@@ -61,8 +61,10 @@ def slip_corners(robot: DifferentialDriveRobot, spread: FloatArray) -> FloatArra
 
 
 def bang_bang_choices(rng: np.random.Generator, steps: int) -> NDArray[np.int32]:
-    """The corners of a bang-bang run: one ``rng.integers(4)`` per sample, in order."""
-    return np.array([int(rng.integers(4)) for _ in range(steps)], dtype=np.int32)
+    """The corners of a bang-bang run: the draws of one ``rng.integers(4)`` per sample, in
+    order (NumPy's bounded 64-bit integers take the same draws one by one or in bulk, and
+    leave the generator in the same state; tests/test_slip_runs.py checks both)."""
+    return rng.integers(4, size=steps, dtype=np.int64).astype(np.int32)
 
 
 def run_slip(problem: TrackingProblem, controller: RobustLMPC, e0: FloatArray, steps: int,
