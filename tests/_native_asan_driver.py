@@ -4,7 +4,8 @@ Run as ``python _native_asan_driver.py BUILD_DIR SEED CALLS`` in a child whose e
 preloads libasan: BUILD_DIR holds ``step*.so`` and ``affine*.so`` compiled with
 ``-fsanitize=address``, loaded here under their own names beside the installed binding.
 Every entry point (Controller(spec), reset, step, run_linear, nominal, previous, plan,
-sample; affine_into, max_affine, max_products_into, limit_command, max_abs_difference)
+sample, run_slip; affine_into, max_affine, max_products_into, limit_command,
+max_abs_difference; polar_gauge)
 receives hostile arguments from a seeded generator: empty, huge and negative sizes, wrong
 dtypes, strided, read-only, NaN, mismatched lengths, wrong types and counts, and valid calls.
 A refusal is any Python exception; memory errors are AddressSanitizer's to report (it aborts
@@ -27,6 +28,7 @@ from rlmpc import LMPC, RobustLMPC, paper_problem
 from rlmpc.control.native import controller_spec
 from rlmpc.control.step import GUARD_TOLERANCE
 from rlmpc.model.paths import figure_eight_trajectory
+from rlmpc.sets.zonotope import Zonotope
 
 CALLS: collections.Counter[str] = collections.Counter()
 HUGE = (2**31 - 1, 2**31, 2**32 + 1, 2**62, 2**63 - 1, 10**8, 10**8 + 1, 10**6 + 1)
@@ -169,10 +171,72 @@ def fuzz_controller(step: Any, rng: np.random.Generator, spec: dict[str, Any],
                        np.zeros(0), np.zeros(0)]
             call("run_linear", controller.run_linear, np.zeros(0), np.zeros(0), huge, *wrapped)
         call("run_linear", controller.run_linear, maps, offsets)
+        call("reset", controller.reset, e, None, 0)
+        fuzz_run_slip(controller, rng)
         for name in ("nominal", "previous", "plan"):
             call(name, getattr(controller, name))
         CALLS["sample"] += 1
         _ = controller.sample
+
+
+TABLE = Zonotope(np.zeros(3), np.random.default_rng(0).normal(size=(3, 7))).gauge_table
+
+
+def slip_arguments(steps: int) -> list[Any]:
+    """Valid arguments of run_slip for a short run on the paper's circle (a small Z)."""
+    times = 0.2 * np.arange(steps + 1)
+    references = np.stack([3 * np.cos(-np.pi / 16 * times), 3 * np.sin(-np.pi / 16 * times),
+                           -np.pi / 16 * times - np.pi / 2], axis=1)
+    corners = np.array([[0.14, 0.14], [0.14, 0.16], [0.16, 0.14], [0.16, 0.16]])
+    return [references[0].copy(), references, steps, corners,
+            np.array([-1, 0, 1, 2, 3][:steps], dtype=np.int32)
+            if steps <= 5 else np.zeros(steps, np.int32),
+            np.array([0.05, 0.15, 0.2]), np.array([0.5, 0.5, 0.5, -20, -20, 20, 20.0]),
+            np.ones(13), *TABLE.arrays(), np.zeros(3), np.eye(3), np.ones(3), 0, 0,
+            np.zeros((steps + 1, 3)), np.zeros((steps, 2)), np.zeros(steps),
+            np.zeros(6, np.int64), np.zeros(3)]
+
+
+def fuzz_run_slip(controller: Any, rng: np.random.Generator) -> None:
+    """run_slip with one or two arguments hostile (or none), on a reset controller."""
+    steps = [0, 1, 3, 5][int(rng.integers(4))]
+    arguments = slip_arguments(steps)
+    for _ in range(int(rng.integers(0, 3))):
+        i = int(rng.integers(len(arguments)))
+        value = arguments[i]
+        if isinstance(value, np.ndarray):
+            if value.dtype == np.int64 and rng.random() < 0.5:  # indices past the table
+                bad = value.copy()
+                if bad.size:
+                    bad[int(rng.integers(bad.size))] = [-1, 10**6, 2**62][int(rng.integers(3))]
+                arguments[i] = bad
+            else:
+                arguments[i] = hostile_array(rng, value.size)
+        else:
+            arguments[i] = hostile_int(rng, int(value))
+    if rng.random() < 0.1:  # gauges written inside the errors
+        arguments[20] = arguments[18].reshape(-1)[:steps]
+    call("run_slip", controller.run_slip, *arguments)
+    call("run_slip", controller.run_slip, *arguments[:5])
+
+
+def fuzz_gauge(gauge: Any, rng: np.random.Generator, rounds: int) -> None:
+    points, offsets, neighbours, seeds, extras = TABLE.arrays()
+    for _ in range(rounds):
+        k = int(rng.integers(0, 6))
+        parts: list[Any] = [np.zeros(k), rng.normal(size=(k, 3)), points, offsets, neighbours,
+                            seeds, extras]
+        for _ in range(int(rng.integers(0, 3))):
+            i = int(rng.integers(len(parts)))
+            if getattr(parts[i], "dtype", None) == np.int64 and rng.random() < 0.5:
+                bad = parts[i].copy()
+                if bad.size:
+                    bad[int(rng.integers(bad.size))] = [-1, 10**6, 2**62][int(rng.integers(3))]
+                parts[i] = bad
+            else:
+                parts[i] = hostile_array(rng, np.size(parts[i]))
+        call("polar_gauge", gauge.polar_gauge, *parts)
+        call("polar_gauge", gauge.polar_gauge, *parts[:4])
 
 
 def vector(rng: np.random.Generator, length: int) -> Any:
@@ -241,13 +305,14 @@ def specs() -> list[dict[str, Any]]:
 
 def main() -> None:
     folder, seed, calls = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
-    step, affine = load(folder, "step"), load(folder, "affine")
+    step, affine, gauge = load(folder, "step"), load(folder, "affine"), load(folder, "gauge")
     rng = np.random.default_rng(seed)
     all_specs = specs()
     rounds = max(1, calls // (20 * len(all_specs)))  # about 13 calls a round, 7 for affine
     for spec in all_specs:
         fuzz_controller(step, rng, spec, rounds)
     fuzz_affine(affine, rng, rounds * len(all_specs))
+    fuzz_gauge(gauge, rng, rounds * len(all_specs))
     print(" ".join(f"{name}={count}" for name, count in sorted(CALLS.items())))
     print(f"total={sum(CALLS.values())}")
 

@@ -1,7 +1,7 @@
 """The native binding under AddressSanitizer: its C entry points fuzzed, no memory error.
 
-The extension's sources (``stepmodule.c`` with the controller and DAQP's C solver, and
-``affine.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
+The extension's sources (``stepmodule.c`` with the controller, the loops of ``loop/`` and
+DAQP's C solver, ``affine.c`` and the gauge's ``loop/gaugemodule.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
 temporary folder as modules of their own, and ``tests/_native_asan_driver.py`` throws a few
 thousand hostile calls at every entry point in a child that preloads libasan (with Python's
 allocator off, so that every allocation of the binding is one AddressSanitizer watches). The
@@ -24,6 +24,7 @@ NATIVE = Path(__file__).resolve().parents[1] / "src" / "rlmpc" / "_native"
 DRIVER = Path(__file__).with_name("_native_asan_driver.py")
 SANITIZE = ["-fsanitize=address", "-fno-omit-frame-pointer", "-g"]
 SEED, CALLS = 20261222, 4000
+LOOP = ("slip_binding.c", "slip_run.c", "robot.c", "gauge_binding.c", "gauge.c")  # setup.py's
 
 
 def _libasan() -> str | None:
@@ -46,7 +47,8 @@ pytestmark = [
 
 def build(native: Path, folder: Path) -> Path:
     """Compile the binding from ``native`` (a copy of src/rlmpc/_native) with ASan into
-    ``folder``: step<EXT_SUFFIX> and affine<EXT_SUFFIX>. Returns the folder."""
+    ``folder``: step<EXT_SUFFIX>, affine<EXT_SUFFIX> and gauge<EXT_SUFFIX>. Returns the
+    folder."""
     suffix = sysconfig.get_config_var("EXT_SUFFIX")
     python = sysconfig.get_paths()["include"]
     common = ["gcc", "-shared", "-fPIC", "-O1", "-fvisibility=hidden", *SANITIZE,
@@ -56,9 +58,13 @@ def build(native: Path, folder: Path) -> Path:
             '-DRLMPC_DAQP_VERSION="asan"', "-DPROFILING", str(native / "stepmodule.c"),
             str(native / "controller" / "rlmpc.c"), str(native / "controller" / "window.c"),
             str(native / "controller" / "sample_model.c"),
-            *daqp, "-lm", "-o", str(folder / f"step{suffix}")]
+            *(str(native / "loop" / name) for name in LOOP), *daqp, "-lm", "-o",
+            str(folder / f"step{suffix}")]
     affine = [*common, str(native / "affine.c"), "-lm", "-o", str(folder / f"affine{suffix}")]
-    for command in (step, affine):
+    gauge = [*common, *(str(native / "loop" / name) for name in
+                        ("gaugemodule.c", "gauge_binding.c", "gauge.c")), "-lm", "-o",
+             str(folder / f"gauge{suffix}")]
+    for command in (step, affine, gauge):
         done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False)
         assert done.returncode == 0, done.stderr[-3000:]
     return folder
@@ -79,9 +85,9 @@ def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> 
     assert done.returncode == 0, done.stderr[-3000:]
     counts = dict(part.split("=") for part in done.stdout.split())
     assert int(counts["total"]) >= 3000
-    for entry in ("Controller", "reset", "step", "run_linear", "nominal", "previous", "plan",
-                  "sample", "affine_into", "max_affine", "max_products_into", "limit_command",
-                  "max_abs_difference"):
+    for entry in ("Controller", "reset", "step", "run_linear", "run_slip", "nominal",
+                  "previous", "plan", "sample", "affine_into", "max_affine",
+                  "max_products_into", "limit_command", "max_abs_difference", "polar_gauge"):
         assert int(counts[entry]) > 0, entry
 
 
