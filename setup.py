@@ -1,7 +1,9 @@
 """Build the optional C parts of rlmpc; the package works without them.
 
 - ``rlmpc._native.affine``: the small affine kernels of :mod:`rlmpc.affine`.
-- ``rlmpc._native.gauge``: the clustered exact tube gauge of :mod:`rlmpc.sets.gauge_table`.
+- ``rlmpc._native.gauge``: the tube gauge by the polar climb of :mod:`rlmpc.sets.gauge_table`.
+- ``rlmpc._native.funnel``: the attacks on a slip certificate of
+  :mod:`rlmpc.studies.slip_attack`, the robot and the adversaries in C.
 - ``rlmpc._native.step``: the whole controller step (``src/rlmpc/_native/controller``) with
   DAQP's C solver compiled in. DAQP's sources are not part of this repository: they are taken
   from DAQP's source distribution of the pinned version (``DAQP_VERSION``, the same as the
@@ -79,7 +81,8 @@ def _daqp_sources() -> bool:
 
 
 # the closed loops on the exact robot (rlmpc.studies.slip_runs), compiled into the step
-LOOP_SOURCES = ("slip_binding.c", "slip_run.c", "robot.c", "gauge_binding.c", "gauge.c")
+LOOP_SOURCES = ("slip_binding.c", "slip_run.c", "robot.c", "buffers.c", "gauge_binding.c",
+                "gauge.c")
 extensions = [
     Extension(
         "rlmpc._native.affine",
@@ -93,6 +96,15 @@ extensions = [
                  for name in ("gaugemodule.c", "gauge_binding.c", "gauge.c")],
         extra_compile_args=["-O3"],
         optional=True,  # no compiler: every direction is visited (rlmpc.sets.gauge_table)
+    ),
+    Extension(
+        "rlmpc._native.funnel",
+        sources=[str(NATIVE / "loop" / name)
+                 for name in ("funnelmodule.c", "funnel_run.c", "robot.c", "buffers.c",
+                              "gauge_binding.c", "gauge.c")],
+        include_dirs=[str(NATIVE)],
+        extra_compile_args=["-O3"],
+        optional=True,  # no compiler: rlmpc.studies.slip_attack runs in Python
     ),
 ]
 if _daqp_sources():

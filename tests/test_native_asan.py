@@ -24,7 +24,8 @@ NATIVE = Path(__file__).resolve().parents[1] / "src" / "rlmpc" / "_native"
 DRIVER = Path(__file__).with_name("_native_asan_driver.py")
 SANITIZE = ["-fsanitize=address", "-fno-omit-frame-pointer", "-g"]
 SEED, CALLS = 20261222, 4000
-LOOP = ("slip_binding.c", "slip_run.c", "robot.c", "gauge_binding.c", "gauge.c")  # setup.py's
+LOOP = ("slip_binding.c", "slip_run.c", "robot.c", "buffers.c", "gauge_binding.c",
+        "gauge.c")  # setup.py's LOOP_SOURCES
 
 
 def _libasan() -> str | None:

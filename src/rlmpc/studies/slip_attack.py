@@ -30,12 +30,23 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.error_model import pose_from_error, tracking_error
 from ..model.problem import TrackingProblem
+from ..sets.zonotope import Zonotope
 from .slip_certificate import CircleCertificate, PeriodicCertificate
 
-__all__ = ["ADVERSARIES", "AttackCounts", "attack", "convergence", "settling_time"]
+try:
+    from .._native.funnel import attack as _attack_in_c
+except ImportError:  # pragma: no cover - depends on the build
+    _attack_in_c = None
+
+__all__ = ["ADVERSARIES", "NATIVE", "AttackCounts", "attack", "attack_native", "convergence",
+           "settling_time"]
+
+NATIVE = _attack_in_c is not None
+_POINT_TUBE = Zonotope(np.zeros(3), np.eye(3))  # a table the C loop reads when none climbs
 
 ADVERSARIES = ("bang_bang", "greedy", "random_search")
 SEARCH_SAMPLES = 16  # slips tried per sample by the random search
+CLIMB_DIRECTIONS = 4096  # from this many directions a tube's gauge climbs its polar graph
 GREEDY_EXPLORATION = 0.1  # share of samples the greedy adversary plays a random corner
 
 
@@ -50,10 +61,12 @@ class AttackCounts:
 
 
 def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCertificate,
-           adversary: str, runs: int, steps: int, seed: int = 0) -> AttackCounts:
+           adversary: str, runs: int, steps: int, seed: int = 0,
+           trace: list[tuple[np.ndarray, np.ndarray, float]] | None = None) -> AttackCounts:
     """``runs`` runs of ``steps`` samples (module docstring), at sample 0 from e(0) in the
     certificate's start set e_bar(0) + Z_0: its vertices first, then drawn uniformly (one
-    point when Z_0 = {0})."""
+    point when Z_0 = {0}). ``trace`` gets (e(k), the slip applied, the gauge) of every
+    sample of every run. :func:`attack_native` runs the same in C."""
     if adversary not in ADVERSARIES:
         raise ParameterError(f"adversary must be one of {', '.join(ADVERSARIES)}, got "
                              f"{adversary!r}")
@@ -111,6 +124,8 @@ def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCe
                 options = corners if adversary == "greedy" else [
                     nominal_slip + rng.uniform(-delta, delta, 2) for _ in range(SEARCH_SAMPLES)]
                 slip = max(options, key=lambda s: gauge(k + 1, next_error(s)))
+            if trace is not None:
+                trace.append((e, slip, g))
             pose = robot.step(pose, wheels, model.ts, slip)
             e = tracking_error(pose, reference_next)
             counts.steps += 1
@@ -118,6 +133,119 @@ def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCe
     counts.seconds = time.perf_counter() - tic
     return counts
 
+
+def attack_native(problem: TrackingProblem,
+                  certificate: CircleCertificate | PeriodicCertificate, adversary: str,
+                  runs: int, steps: int, seed: int = 0,
+                  trace: list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+                  ) -> AttackCounts | None:
+    """:func:`attack` with the robot, the law, the gauges and the adversaries in C
+    (``rlmpc/_native/loop/funnel_run.c``); None without the C module. The random draws are
+    Python's, taken in the reference's order (a run's start, then per sample: a corner for
+    bang-bang; a number in [0, 1) and, when it explores, a corner for greedy; 16 uniform
+    slips for the random search), so a seed gives the same slips, states and counts.
+    ``trace`` gets (errors, slips, gauges) of every run."""
+    if adversary not in ADVERSARIES:
+        raise ParameterError(f"adversary must be one of {', '.join(ADVERSARIES)}, got "
+                             f"{adversary!r}")
+    if _attack_in_c is None:
+        return None
+    tic = time.perf_counter()
+    model, robot = problem.model, problem.model.robot
+    rng = np.random.default_rng(seed)
+    delta = certificate.slip_spread
+    nominal_slip = robot.nominal_slip
+    corners = np.array([nominal_slip + delta * np.array(s)
+                        for s in itertools.product((-1.0, 1.0), repeat=2)])
+    if isinstance(certificate, PeriodicCertificate) and steps > len(certificate.funnel.sets) - 1:
+        raise ParameterError(f"steps must be at most the period "
+                             f"({len(certificate.funnel.sets) - 1}), got {steps}")
+    law = _affine_law(model, certificate, steps)
+    tubes = _tube_table(certificate, steps)
+    start_centre, start_set = certificate.tube(0)
+    corner_starts = [start_centre + start_set.center + start_set.generators @ np.array(s)
+                     for s in itertools.product((-1.0, 1.0), repeat=start_set.order)]
+    references = np.ascontiguousarray(model.reference.pose(model.ts * np.arange(steps + 1)))
+    limits = np.append(np.broadcast_to(problem.error_limit, (3,)),
+                       float(problem.wheel_speed_bounds[1]))
+    robot_row = np.array([robot.wheel_radius, robot.track_width, model.ts])
+    counts = AttackCounts()
+    tally, worst = np.zeros(3, dtype=np.int64), np.zeros(1)
+    for run in range(runs):
+        if run < len(corner_starts):
+            e = corner_starts[run].copy()
+        else:
+            e = start_centre + start_set.sample(rng, 1, False)[0]
+        choices, options = _draws(adversary, rng, steps, delta, nominal_slip)
+        errors = np.empty((steps + 1, 3))
+        errors[0] = e
+        slips, gauges = np.empty((steps, 2)), np.empty(steps)
+        pose = np.ascontiguousarray(pose_from_error(model.reference.pose(0.0), e))
+        _attack_in_c(pose, references, steps, corners, choices, options, robot_row, limits,
+                     *law, *tubes, errors, slips, gauges, tally, worst)
+        if trace is not None:
+            trace.append((errors, slips, gauges))
+        counts.runs += 1
+    counts.steps, counts.exits, counts.violations = (int(c) for c in tally)
+    counts.max_gauge = float(worst[0])
+    counts.seconds = time.perf_counter() - tic
+    return counts
+
+
+def _draws(adversary: str, rng: np.random.Generator, steps: int, delta: float,
+           nominal_slip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One run's choices (a corner, -1 greedy, -2 the best option) and options, from
+    ``rng`` in the order :func:`attack` draws them."""
+    options = np.zeros((steps, 0, 2))
+    if adversary == "bang_bang":  # one integers(4) a sample: the same draws in bulk
+        choices = rng.integers(4, size=steps, dtype=np.int64).astype(np.int32)
+    elif adversary == "greedy":
+        choices = np.full(steps, -1, dtype=np.int32)
+        for k in range(steps):
+            if rng.random() < GREEDY_EXPLORATION:
+                choices[k] = int(rng.integers(4))
+    else:  # 16 uniform(-delta, delta, 2) a sample: the same draws in bulk
+        choices = np.full(steps, -2, dtype=np.int32)
+        options = nominal_slip + rng.uniform(-delta, delta, size=(steps, SEARCH_SAMPLES, 2))
+    return choices, np.ascontiguousarray(options)
+
+
+def _affine_law(model, certificate: CircleCertificate | PeriodicCertificate,  # type: ignore[no-untyped-def]
+                steps: int) -> tuple[np.ndarray, ...]:
+    """(K, w_ff(k), u_bar(k), e_bar(k)) over the run: w = w_ff + u_bar + K (e - e_bar), with
+    u_bar = e_bar = 0 where the law is K e (0 + K (e - 0) is K e exactly)."""
+    gain = np.ascontiguousarray(certificate.gain, dtype=np.float64)
+    inputs, nominal = np.zeros((steps, 2)), np.zeros((steps, 3))
+    if isinstance(certificate, CircleCertificate):
+        feedforward = np.tile(model.feedforward, (steps, 1))
+        held = min(steps, certificate.handoff)
+        inputs[:held] = certificate.nominal_inputs[:held]
+        nominal[:held] = certificate.nominal[:held]
+    else:
+        feedforward = np.array([model.feedforward_along(k, 1)[0] for k in range(steps)])
+    return gain, np.ascontiguousarray(feedforward, dtype=np.float64), inputs, nominal
+
+
+def _tube_table(certificate: CircleCertificate | PeriodicCertificate,
+                steps: int) -> tuple[np.ndarray, ...]:
+    """(e_bar_t(k), set of each sample, the sets' direction offsets, their directions, their
+    centres) for samples 0 .. steps: each distinct Z_k once, with f / ||G^T f||_1 for one
+    facet of each pair (none for a point)."""
+    centres, set_of, sets = [], [], {}
+    for k in range(steps + 1):
+        centre, z = certificate.tube(k)
+        centres.append(centre)
+        set_of.append(sets.setdefault(id(z), (len(sets), z))[0])
+    ordered = [z for _, z in sorted(sets.values(), key=lambda item: item[0])]
+    blocks = [z.half_gauge_directions.T if z.order else np.zeros((0, 3)) for z in ordered]
+    offsets = np.concatenate([[0], np.cumsum([b.shape[0] for b in blocks])]).astype(np.int64)
+    largest = int(np.argmax([b.shape[0] for b in blocks]))
+    climbed = largest if blocks[largest].shape[0] >= CLIMB_DIRECTIONS else -1
+    table = (ordered[largest] if climbed >= 0 else _POINT_TUBE).gauge_table
+    return (np.ascontiguousarray(centres, dtype=np.float64), np.array(set_of, dtype=np.int64),
+            offsets, np.ascontiguousarray(np.vstack(blocks)),
+            np.ascontiguousarray([z.center for z in ordered], dtype=np.float64), climbed,
+            *table.arrays())
 
 SETTLED = np.array([0.02, 0.02, 0.05])  # m, m, rad: |e| within this counts as converged
 SETTLED_UNDER_SLIP = np.array([0.05, 0.05, 0.15])  # the same under the interval's slip (one

@@ -17,99 +17,13 @@
 #include <string.h>
 #include <time.h>
 
+#include "loop/buffers.h"
 #include "loop/gauge_binding.h"
 #include "loop/slip_binding.h"
 #include "loop/slip_run.h"
 
 #define MAX_SLIP_STEPS 100000000LL /* samples of one run_slip call */
 #define SLIP_ARGS 23
-#define SLIP_VIEWS 21 /* the buffers among the arguments */
-
-typedef struct {
-    Py_buffer views[SLIP_VIEWS];
-    int written[SLIP_VIEWS];
-    int held;
-} Held;
-
-static void release_held(Held *h) {
-    int i;
-    for (i = 0; i < h->held; ++i) PyBuffer_Release(&h->views[i]);
-    h->held = 0;
-}
-
-/* A C-contiguous buffer of `format` ("d", "i" or "q") holding exactly rows x width entries
-   (a 2-D view when width > 0, else 1-D of rows). */
-static Py_buffer *take_exact(Held *h, PyObject *obj, const char *format, Py_ssize_t rows,
-                             Py_ssize_t width, int writable, const char *name) {
-    Py_buffer *view = &h->views[h->held];
-    const Py_ssize_t itemsize = format[0] == 'i' ? 4 : 8;
-    const int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_ND | (writable ? PyBUF_WRITABLE : 0);
-    const Py_ssize_t count = width > 0 ? rows * width : rows;
-    if (PyObject_GetBuffer(obj, view, flags) < 0) {
-        PyErr_Clear();
-        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous%s array", name,
-                     writable ? " writable" : "");
-        return NULL;
-    }
-    h->written[h->held] = writable;
-    h->held += 1;
-    if (view->itemsize != itemsize || view->format == NULL ||
-        !(strcmp(view->format, format) == 0 ||
-          (format[0] == 'q' && strcmp(view->format, "l") == 0 && sizeof(long) == 8))) {
-        PyErr_Format(PyExc_TypeError, "%s must hold %s entries", name,
-                     format[0] == 'd' ? "float64" : format[0] == 'i' ? "int32" : "int64");
-        return NULL;
-    }
-    if (view->len != count * itemsize || (width > 0 && !(view->ndim == 2 &&
-                                                        view->shape[1] == width))) {
-        PyErr_Format(PyExc_ValueError, "%s must hold %zd entries%s", name, count,
-                     width > 0 ? " in rows of its width" : "");
-        return NULL;
-    }
-    return view;
-}
-
-/* A C-contiguous buffer of `format` ("d" or "q") with `ndim` dimensions, of any length. */
-static Py_buffer *take_any(Held *h, PyObject *obj, const char *format, int ndim,
-                           const char *name) {
-    Py_buffer *view = &h->views[h->held];
-    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_ND) < 0) {
-        PyErr_Clear();
-        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous array", name);
-        return NULL;
-    }
-    h->written[h->held] = 0;
-    h->held += 1;
-    if (view->ndim != ndim || view->itemsize != 8 || view->format == NULL ||
-        !(strcmp(view->format, format) == 0 ||
-          (format[0] == 'q' && strcmp(view->format, "l") == 0 && sizeof(long) == 8))) {
-        PyErr_Format(PyExc_TypeError, "%s must be a %d-D %s array", name, ndim,
-                     format[0] == 'd' ? "float64" : "int64");
-        return NULL;
-    }
-    return view;
-}
-
-/* Whether the first `count` entries of a float64 buffer (all when count < 0) are finite. */
-static int finite_entries(const Py_buffer *view, Py_ssize_t count, const char *name) {
-    const double *x = (const double *)view->buf;
-    Py_ssize_t i;
-    char message[160];
-    if (count < 0 || count > view->len / 8) count = view->len / 8;
-    for (i = 0; i < count; ++i)
-        if (!isfinite(x[i])) {
-            snprintf(message, sizeof(message), "%s must be finite (entry %zd is %g)", name, i,
-                     x[i]);
-            PyErr_SetString(PyExc_ValueError, message);
-            return 0;
-        }
-    return 1;
-}
-
-static int overlap(const Py_buffer *a, const Py_buffer *b) {
-    const char *x = (const char *)a->buf, *y = (const char *)b->buf;
-    return a->len > 0 && b->len > 0 && x < y + b->len && y < x + a->len;
-}
 
 static double seconds(void) {
     struct timespec t;
@@ -129,7 +43,7 @@ static int small_int(PyObject *obj, int *out, const char *name) {
 }
 
 PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t nargs) {
-    Held h;
+    rlmpc_held h;
     Py_buffer *pose, *refs, *corners, *choices, *robot, *bounds, *weights, *points, *offsets,
         *neighbours, *seeds, *extras, *centre, *normals, *terminal, *errors, *slips, *gauges,
         *counts, *sums;
@@ -139,7 +53,7 @@ PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t 
     long long steps, m, k, *count_of;
     double *sum_of;
     const double *b, *wt, *rb;
-    int code, i, j;
+    int code, i;
     h.held = 0;
     if (nargs != SLIP_ARGS) {
         PyErr_SetString(PyExc_TypeError, "run_slip(pose, references, steps, corners, choices, "
@@ -158,20 +72,20 @@ PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t 
     if (!small_int(args[16], &p.optimal_status, "optimal_status") ||
         !small_int(args[17], &p.optimal_source, "optimal_source"))
         return NULL;
-    if ((pose = take_exact(&h, args[0], "d", 3, 0, 0, "pose")) == NULL ||
-        (refs = take_exact(&h, args[1], "d", steps + 1, 3, 0, "references")) == NULL ||
-        (corners = take_exact(&h, args[3], "d", 4, 2, 0, "corners")) == NULL ||
-        (choices = take_exact(&h, args[4], "i", steps, 0, 0, "choices")) == NULL ||
-        (robot = take_exact(&h, args[5], "d", 3, 0, 0, "robot")) == NULL ||
-        (bounds = take_exact(&h, args[6], "d", 7, 0, 0, "bounds")) == NULL ||
-        (weights = take_exact(&h, args[7], "d", 13, 0, 0, "weights")) == NULL)
+    if ((pose = rlmpc_take_exact(&h, args[0], "d", 3, 0, 0, "pose")) == NULL ||
+        (refs = rlmpc_take_exact(&h, args[1], "d", steps + 1, 3, 0, "references")) == NULL ||
+        (corners = rlmpc_take_exact(&h, args[3], "d", 4, 2, 0, "corners")) == NULL ||
+        (choices = rlmpc_take_exact(&h, args[4], "i", steps, 0, 0, "choices")) == NULL ||
+        (robot = rlmpc_take_exact(&h, args[5], "d", 3, 0, 0, "robot")) == NULL ||
+        (bounds = rlmpc_take_exact(&h, args[6], "d", 7, 0, 0, "bounds")) == NULL ||
+        (weights = rlmpc_take_exact(&h, args[7], "d", 13, 0, 0, "weights")) == NULL)
         goto fail;
-    if ((points = take_any(&h, args[8], "d", 2, "points")) == NULL ||
-        (offsets = take_any(&h, args[9], "q", 1, "offsets")) == NULL ||
-        (neighbours = take_any(&h, args[10], "q", 1, "neighbours")) == NULL ||
-        (seeds = take_any(&h, args[11], "q", 1, "seeds")) == NULL ||
-        (extras = take_any(&h, args[12], "q", 1, "extras")) == NULL ||
-        (normals = take_any(&h, args[14], "d", 2, "terminal_normals")) == NULL)
+    if ((points = rlmpc_take_any(&h, args[8], "d", 2, "points")) == NULL ||
+        (offsets = rlmpc_take_any(&h, args[9], "q", 1, "offsets")) == NULL ||
+        (neighbours = rlmpc_take_any(&h, args[10], "q", 1, "neighbours")) == NULL ||
+        (seeds = rlmpc_take_any(&h, args[11], "q", 1, "seeds")) == NULL ||
+        (extras = rlmpc_take_any(&h, args[12], "q", 1, "extras")) == NULL ||
+        (normals = rlmpc_take_any(&h, args[14], "d", 2, "terminal_normals")) == NULL)
         goto fail;
     m = normals->shape[0];
     if (normals->shape[1] != 3 || m > 1000000) {
@@ -179,21 +93,21 @@ PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t 
                      "%zd x %zd", normals->shape[0], normals->shape[1]);
         goto fail;
     }
-    if ((centre = take_exact(&h, args[13], "d", 3, 0, 0, "centre")) == NULL ||
-        (terminal = take_exact(&h, args[15], "d", m, 0, 0, "terminal_offsets")) == NULL ||
-        (errors = take_exact(&h, args[18], "d", steps + 1, 3, 1, "errors")) == NULL ||
-        (slips = take_exact(&h, args[19], "d", steps, 2, 1, "slips")) == NULL ||
-        (gauges = take_exact(&h, args[20], "d", steps, 0, 1, "gauges")) == NULL ||
-        (counts = take_exact(&h, args[21], "q", 6, 0, 1, "counts")) == NULL ||
-        (sums = take_exact(&h, args[22], "d", 3, 0, 1, "sums")) == NULL)
+    if ((centre = rlmpc_take_exact(&h, args[13], "d", 3, 0, 0, "centre")) == NULL ||
+        (terminal = rlmpc_take_exact(&h, args[15], "d", m, 0, 0, "terminal_offsets")) == NULL ||
+        (errors = rlmpc_take_exact(&h, args[18], "d", steps + 1, 3, 1, "errors")) == NULL ||
+        (slips = rlmpc_take_exact(&h, args[19], "d", steps, 2, 1, "slips")) == NULL ||
+        (gauges = rlmpc_take_exact(&h, args[20], "d", steps, 0, 1, "gauges")) == NULL ||
+        (counts = rlmpc_take_exact(&h, args[21], "q", 6, 0, 1, "counts")) == NULL ||
+        (sums = rlmpc_take_exact(&h, args[22], "d", 3, 0, 1, "sums")) == NULL)
         goto fail;
-    if (!finite_entries(pose, -1, "pose") || !finite_entries(refs, -1, "references") ||
-        !finite_entries(corners, -1, "corners") || !finite_entries(robot, -1, "robot") ||
-        !finite_entries(bounds, -1, "bounds") || !finite_entries(weights, -1, "weights") ||
-        !finite_entries(centre, -1, "centre") ||
-        !finite_entries(normals, -1, "terminal_normals") ||
-        !finite_entries(terminal, -1, "terminal_offsets") ||
-        !finite_entries(errors, 3, "errors' first row, e(0),"))
+    if (!rlmpc_finite_entries(pose, -1, "pose") || !rlmpc_finite_entries(refs, -1, "references") ||
+        !rlmpc_finite_entries(corners, -1, "corners") || !rlmpc_finite_entries(robot, -1, "robot") ||
+        !rlmpc_finite_entries(bounds, -1, "bounds") || !rlmpc_finite_entries(weights, -1, "weights") ||
+        !rlmpc_finite_entries(centre, -1, "centre") ||
+        !rlmpc_finite_entries(normals, -1, "terminal_normals") ||
+        !rlmpc_finite_entries(terminal, -1, "terminal_offsets") ||
+        !rlmpc_finite_entries(errors, 3, "errors' first row, e(0),"))
         goto fail;
     rb = (const double *)robot->buf;
     if (!(rb[0] > 0.0 && rb[1] > 0.0 && rb[2] > 0.0)) {
@@ -211,14 +125,9 @@ PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t 
             goto fail;
         }
     }
-    for (i = 0; i < h.held; ++i)
-        for (j = 0; j < h.held; ++j)
-            if (i != j && (h.written[i] || h.written[j]) && overlap(&h.views[i], &h.views[j])) {
-                PyErr_SetString(PyExc_ValueError, "run_slip's written arrays (errors, slips, "
-                                "gauges, counts, sums) must not share memory with any other "
-                                "argument");
-                goto fail;
-            }
+    if (rlmpc_check_no_aliasing(&h, "run_slip's written arrays (errors, slips, gauges, "
+                                "counts, sums)") < 0)
+        goto fail;
     if (rlmpc_gauge_table_from(&table, points, offsets, neighbours, seeds, extras) < 0)
         goto fail;
     if (table.dim != 3) {
@@ -266,9 +175,9 @@ PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t 
     sum_of[0] = tally.max_gauge;
     sum_of[1] += tally.cost;
     sum_of[2] += tally.step_seconds;
-    release_held(&h);
+    rlmpc_release_held(&h);
     return PyLong_FromLong(code);
 fail:
-    release_held(&h);
+    rlmpc_release_held(&h);
     return NULL;
 }
