@@ -5,7 +5,7 @@ preloads libasan: BUILD_DIR holds ``step*.so`` and ``affine*.so`` compiled with
 ``-fsanitize=address``, loaded here under their own names beside the installed binding.
 Every entry point (Controller(spec), reset, step, run_linear, nominal, previous, plan,
 sample, run_slip; affine_into, max_affine, max_products_into, limit_command,
-max_abs_difference; polar_gauge)
+max_abs_difference; polar_gauge; attack)
 receives hostile arguments from a seeded generator: empty, huge and negative sizes, wrong
 dtypes, strided, read-only, NaN, mismatched lengths, wrong types and counts, and valid calls.
 A refusal is any Python exception; memory errors are AddressSanitizer's to report (it aborts
@@ -239,6 +239,44 @@ def fuzz_gauge(gauge: Any, rng: np.random.Generator, rounds: int) -> None:
         call("polar_gauge", gauge.polar_gauge, *parts[:4])
 
 
+def funnel_arguments(steps: int) -> list[Any]:
+    """Valid arguments of the funnel attack: two tube sets (a point, then a zonotope whose
+    gauge climbs TABLE), each choice kind."""
+    slip = slip_arguments(steps)
+    options = np.full((steps, 3, 2), 0.15)
+    choices = np.array([-2, -1, 0, 3, -2][:steps], dtype=np.int32) if steps <= 5 else \
+        np.zeros(steps, np.int32)
+    directions = TABLE.points[: TABLE.points.shape[0] // 2]
+    set_of = np.ones(steps + 1, np.int64)
+    set_of[0] = 0
+    return [slip[0], slip[1], steps, slip[3], choices, options, slip[5],
+            np.array([0.5, 0.5, 0.5, 20.0]), np.ones((2, 3)), np.full((steps, 2), 14.0),
+            np.zeros((steps, 2)), np.zeros((steps, 3)), np.zeros((steps + 1, 3)), set_of,
+            np.array([0, 0, directions.shape[0]], np.int64), np.ascontiguousarray(directions),
+            np.zeros((2, 3)), 1, *TABLE.arrays(), np.zeros((steps + 1, 3)),
+            np.zeros((steps, 2)), np.zeros(steps), np.zeros(3, np.int64), np.zeros(1)]
+
+
+def fuzz_funnel(funnel: Any, rng: np.random.Generator, rounds: int) -> None:
+    for _ in range(rounds):
+        steps = [0, 1, 3, 5][int(rng.integers(4))]
+        arguments = funnel_arguments(steps)
+        for _ in range(int(rng.integers(0, 3))):
+            i = int(rng.integers(len(arguments)))
+            value = arguments[i]
+            if isinstance(value, np.ndarray):
+                if value.dtype == np.int64 and value.size and rng.random() < 0.5:
+                    bad = value.copy()
+                    bad[int(rng.integers(bad.size))] = [-1, 10**6, 2**62][int(rng.integers(3))]
+                    arguments[i] = bad
+                else:
+                    arguments[i] = hostile_array(rng, value.size)
+            else:
+                arguments[i] = hostile_int(rng, int(value))
+        call("attack", funnel.attack, *arguments)
+        call("attack", funnel.attack, *arguments[:7])
+
+
 def vector(rng: np.random.Generator, length: int) -> Any:
     return np.ones(length) if rng.random() < 0.6 else hostile_array(rng, length)
 
@@ -306,6 +344,7 @@ def specs() -> list[dict[str, Any]]:
 def main() -> None:
     folder, seed, calls = Path(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
     step, affine, gauge = load(folder, "step"), load(folder, "affine"), load(folder, "gauge")
+    funnel = load(folder, "funnel")
     rng = np.random.default_rng(seed)
     all_specs = specs()
     rounds = max(1, calls // (20 * len(all_specs)))  # about 13 calls a round, 7 for affine
@@ -313,6 +352,7 @@ def main() -> None:
         fuzz_controller(step, rng, spec, rounds)
     fuzz_affine(affine, rng, rounds * len(all_specs))
     fuzz_gauge(gauge, rng, rounds * len(all_specs))
+    fuzz_funnel(funnel, rng, rounds * len(all_specs))
     print(" ".join(f"{name}={count}" for name, count in sorted(CALLS.items())))
     print(f"total={sum(CALLS.values())}")
 

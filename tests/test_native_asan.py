@@ -1,7 +1,8 @@
 """The native binding under AddressSanitizer: its C entry points fuzzed, no memory error.
 
 The extension's sources (``stepmodule.c`` with the controller, the loops of ``loop/`` and
-DAQP's C solver, ``affine.c`` and the gauge's ``loop/gaugemodule.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
+DAQP's C solver, ``affine.c``, the gauge's ``loop/gaugemodule.c`` and the funnel attacks'
+``loop/funnelmodule.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
 temporary folder as modules of their own, and ``tests/_native_asan_driver.py`` throws a few
 thousand hostile calls at every entry point in a child that preloads libasan (with Python's
 allocator off, so that every allocation of the binding is one AddressSanitizer watches). The
@@ -48,8 +49,7 @@ pytestmark = [
 
 def build(native: Path, folder: Path) -> Path:
     """Compile the binding from ``native`` (a copy of src/rlmpc/_native) with ASan into
-    ``folder``: step<EXT_SUFFIX>, affine<EXT_SUFFIX> and gauge<EXT_SUFFIX>. Returns the
-    folder."""
+    ``folder``: step, affine, gauge and funnel, each <EXT_SUFFIX>. Returns the folder."""
     suffix = sysconfig.get_config_var("EXT_SUFFIX")
     python = sysconfig.get_paths()["include"]
     common = ["gcc", "-shared", "-fPIC", "-O1", "-fvisibility=hidden", *SANITIZE,
@@ -65,7 +65,11 @@ def build(native: Path, folder: Path) -> Path:
     gauge = [*common, *(str(native / "loop" / name) for name in
                         ("gaugemodule.c", "gauge_binding.c", "gauge.c")), "-lm", "-o",
              str(folder / f"gauge{suffix}")]
-    for command in (step, affine, gauge):
+    funnel = [*common, f"-I{native}", *(str(native / "loop" / name) for name in
+                                         ("funnelmodule.c", "funnel_run.c", "robot.c",
+                                          "buffers.c", "gauge_binding.c", "gauge.c")),
+              "-lm", "-o", str(folder / f"funnel{suffix}")]
+    for command in (step, affine, gauge, funnel):
         done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False)
         assert done.returncode == 0, done.stderr[-3000:]
     return folder
@@ -88,7 +92,8 @@ def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> 
     assert int(counts["total"]) >= 3000
     for entry in ("Controller", "reset", "step", "run_linear", "run_slip", "nominal",
                   "previous", "plan", "sample", "affine_into", "max_affine",
-                  "max_products_into", "limit_command", "max_abs_difference", "polar_gauge"):
+                  "max_products_into", "limit_command", "max_abs_difference", "polar_gauge",
+                  "attack"):
         assert int(counts[entry]) > 0, entry
 
 

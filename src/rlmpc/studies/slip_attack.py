@@ -16,7 +16,8 @@ A run counts tube exits (e(k) outside e_bar(k) + Z_k, gauge above 1 + 1e-9), vio
 outside E, a wheel command beyond the limits; nothing is clipped) and the largest gauge.
 Measure with::
 
-    python -m rlmpc.studies.slip_attack
+    python -m rlmpc.studies.slip_attack            # the attacks in C (attack_native)
+    python -m rlmpc.studies.slip_attack --python   # the Python reference (attack)
 """
 
 from __future__ import annotations
@@ -333,9 +334,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--frontier", action="store_true",
                         help="only the circle's largest slip interval per start box")
+    parser.add_argument("--python", action="store_true",
+                        help="attack with the Python loop (the reference), not the C one")
     parser.add_argument("--convergence", action="store_true",
                         help="only the settling times on the circle (convergence())")
     args = parser.parse_args(argv)
+
+    def run(*arguments: object) -> AttackCounts | None:
+        """The attack in C unless --python (or without the C module)."""
+        counts = None if args.python else attack_native(*arguments)  # type: ignore[arg-type]
+        return attack(*arguments) if counts is None else counts  # type: ignore[arg-type]
+
     if args.frontier:
         from .slip_certificate import start_frontier
 
@@ -359,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{certificate.seconds:.1f} s (handoff at sample {certificate.handoff})",
               flush=True)
         for adversary in args.adversaries:
-            counts = attack(problem, certificate, adversary, args.runs, 160, args.seed)
+            counts = run(problem, certificate, adversary, args.runs, 160, args.seed)
             print(f"  {adversary}: {counts}", flush=True)
     if args.only != "circle":
         with resources.as_file(resources.files("rlmpc") / "scenarios"
@@ -371,7 +380,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{certificate.seconds:.1f} s (period {period} samples)", flush=True)
         runs = args.runs if args.eight_runs is None else args.eight_runs
         for adversary in args.adversaries:
-            counts = attack(problem, certificate, adversary, runs, period, args.seed)
+            counts = run(problem, certificate, adversary, runs, period, args.seed)
             print(f"  {adversary}: {counts}", flush=True)
     return 0
 
