@@ -1,10 +1,12 @@
-"""Timing of the certified campaigns on the exact slipping robot (rlmpc.studies.certified):
-the design, then the runs per adversary, in C where the step is and in Python on request.
+"""Timing of the campaigns on the exact slipping robot: the certified tubes' campaigns
+(rlmpc.studies.certified) and the attacks on the funnel certificates
+(rlmpc.studies.slip_attack), in C and, on request, in Python.
 
     python -m rlmpc.bench.slip_campaigns [--runs 1000] [--eight-runs 1000]
-        [--eight-steps 200] [--lap-runs 100] [--python-runs 0]
+        [--eight-steps 200] [--lap-runs 100] [--attack-runs 1000] [--python-runs 0]
 
-Prints one line per campaign: the design's seconds, each adversary's seconds and counts.
+Prints the design's seconds, then per adversary the wall-clock and CPU seconds of the runs
+(on a shared machine the CPU seconds are the steadier figure) and the counts.
 """
 
 from __future__ import annotations
@@ -32,21 +34,24 @@ Runner = Callable[..., object]
 
 
 def _timed(runner: Runner, problem, tube, controller, starts, steps, mode: str,  # type: ignore[no-untyped-def]
-           seed: int, samples: np.ndarray | None, terminal) -> tuple[float, CampaignCounts]:
+           seed: int, samples: np.ndarray | None, terminal
+           ) -> tuple[tuple[float, float], CampaignCounts]:
     counts = CampaignCounts()
     rng = np.random.default_rng(seed)
-    tic = time.perf_counter()
+    tic, cpu = time.perf_counter(), time.process_time()
     for i, e0 in enumerate(starts):
         runner(problem, tube, controller, e0, steps, mode, rng, counts,
                start=0 if samples is None else int(samples[i]), terminal=terminal)
-    return time.perf_counter() - tic, counts
+    return (time.perf_counter() - tic, time.process_time() - cpu), counts
 
 
-def _report(name: str, design: float, rows: list[tuple[str, str, float, CampaignCounts]]) -> None:
+def _report(name: str, design: float,
+            rows: list[tuple[str, str, tuple[float, float], CampaignCounts]]) -> None:
     print(f"{name}: design {design:.1f} s", flush=True)
-    for mode, where, seconds, c in rows:
+    for mode, where, (seconds, cpu), c in rows:
         print(f"  {mode:9} {where:6} {c.runs} runs x {c.steps // max(c.runs, 1)} steps: "
-              f"{seconds:.2f} s; exits {c.exits}, violations {c.violations}, QP failures "
+              f"{seconds:.2f} s ({cpu:.2f} s CPU); exits {c.exits}, violations {c.violations}, "
+              f"QP failures "
               f"{c.qp_failures}, fallbacks {c.fallbacks}, terminal exits {c.terminal_exits}, "
               f"max gauge {c.max_gauge:.6f}", flush=True)
 
@@ -57,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--eight-runs", type=int, default=1000)
     parser.add_argument("--eight-steps", type=int, default=200)
     parser.add_argument("--lap-runs", type=int, default=100, help="whole-lap runs on the eight")
+    parser.add_argument("--attack-runs", type=int, default=1000,
+                        help="runs per adversary against each funnel certificate")
     parser.add_argument("--python-runs", type=int, default=0,
                         help="also this many runs per adversary with the Python loop")
     parser.add_argument("--seed", type=int, default=0)
@@ -94,7 +101,51 @@ def main(argv: list[str] | None = None) -> int:
                     rows.append((mode, where, seconds, counts))
             _report(f"certified eight, {steps} steps a run", design, rows)
             design = 0.0
+    if args.attack_runs:
+        _attacks(args.attack_runs, args.python_runs, args.seed)
     return 0
+
+
+def _attacks(runs: int, python_runs: int, seed: int) -> None:
+    """The attacks of ``python -m rlmpc.studies.slip_attack`` (its default certificates)."""
+    from importlib import resources
+
+    from ..model.problem import paper_problem
+    from ..studies import build
+    from ..studies.scenario import load_scenario
+    from ..studies.slip_attack import ADVERSARIES, attack, attack_native
+    from ..studies.slip_certificate import PAPER_START, certify_circle, certify_periodic
+
+    tic = time.perf_counter()
+    circle = paper_problem("zoh")
+    certificates = [("funnel on the paper circle", circle,
+                     certify_circle(circle, 0.02, PAPER_START), 160)]
+    with resources.as_file(resources.files("rlmpc") / "scenarios" / "figure_eight.toml") as path:
+        eight = build.problem(load_scenario(path))
+    periodic = certify_periodic(eight, 0.01, (0.02, 0.02, 0.05))
+    certificates.append(("periodic funnel on the figure-eight", eight, periodic,
+                         len(periodic.funnel.sets) - 1))
+    for _, _, certificate, _ in certificates:  # the climbing tables, built once
+        for k in range(len(certificate.funnel.sets) + 1):
+            z = certificate.tube(k)[1]
+            if z.order and z.half_gauge_directions.shape[1] >= 4096:
+                z.gauge_table
+    print(f"funnel certificates: design {time.perf_counter() - tic:.1f} s", flush=True)
+    for name, problem, certificate, steps in certificates:
+        print(f"{name}, {steps} steps a run:", flush=True)
+        for adversary in ADVERSARIES:
+            for where, runner, count in (("C", attack_native, runs),
+                                         ("Python", attack, python_runs)):
+                if not count:
+                    continue
+                wall, cpu = time.perf_counter(), time.process_time()
+                c = runner(problem, certificate, adversary, count, steps, seed)
+                wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+                if c is None:
+                    continue
+                print(f"  {adversary:13} {where:6} {c.runs} runs: {wall:.2f} s ({cpu:.2f} s "
+                      f"CPU); exits {c.exits}, violations {c.violations}, max gauge "
+                      f"{c.max_gauge:.6f}", flush=True)
 
 
 if __name__ == "__main__":
