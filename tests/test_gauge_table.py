@@ -12,7 +12,7 @@ from rlmpc.affine import max_products_into_numpy
 from rlmpc.control.robust import RobustLMPC
 from rlmpc.model.plant import LinearPlant, draw_disturbances
 from rlmpc.model.problem import paper_problem
-from rlmpc.sets.gauge_table import NATIVE, gauge_table
+from rlmpc.sets.gauge_table import NATIVE
 from rlmpc.sets.zonotope import Zonotope
 from rlmpc.studies.simulation import simulate
 

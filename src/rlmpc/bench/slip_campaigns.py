@@ -129,7 +129,7 @@ def _attacks(runs: int, python_runs: int, seed: int) -> None:
         for k in range(len(certificate.funnel.sets) + 1):
             z = certificate.tube(k)[1]
             if z.order and z.half_gauge_directions.shape[1] >= 4096:
-                z.gauge_table
+                _ = z.gauge_table
     print(f"funnel certificates: design {time.perf_counter() - tic:.1f} s", flush=True)
     for name, problem, certificate, steps in certificates:
         print(f"{name}, {steps} steps a run:", flush=True)

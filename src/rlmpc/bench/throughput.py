@@ -19,7 +19,7 @@ def throughput(problem: TrackingProblem, steps: int, seed: int) -> dict[str, Any
     """Closed-loop robust LMPC on the linear plant, plant and recording included."""
     controller = RobustLMPC(problem)
     facets = controller.tube.z.facets()
-    controller.tube.z.gauge_table  # the polar graph the gauge climbs, built once like the facets
+    _ = controller.tube.z.gauge_table  # the polar graph the gauge climbs, built once like the facets
     e0 = np.array([-0.10, -0.20, -0.20])
     rates: dict[bool, list[float]] = {True: [], False: []}
     for repeat in range(3):

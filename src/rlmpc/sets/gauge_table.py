@@ -42,7 +42,7 @@ try:
 except ImportError:  # pragma: no cover - depends on the build
     polar_gauge = None
 
-__all__ = ["GaugeTable", "NATIVE", "gauge_table"]
+__all__ = ["NATIVE", "GaugeTable", "gauge_table"]
 
 NATIVE = polar_gauge is not None
 BOUNDARY_TOLERANCE = 1e-12  # relative distance outside P's hull from which a row is kept
@@ -90,7 +90,7 @@ def gauge_table(directions: FloatArray) -> GaugeTable:
     """The table of the columns d_f of ``directions`` (n, M): P = conv{+-d_f}."""
     d = np.asarray(directions, dtype=np.float64).T
     points = np.ascontiguousarray(np.vstack([d, -d]))
-    count, n = points.shape
+    count = points.shape[0]
     hull = _hull(points)
     if hull is None:  # no graph: every row is an extra, from one seed
         return GaugeTable(points, np.zeros(count + 1, np.int64), np.zeros(0, np.int64),

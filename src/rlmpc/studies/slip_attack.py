@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ParameterError
-from ..model.error_model import pose_from_error, tracking_error
+from ..model.error_model import ErrorModel, pose_from_error, tracking_error
 from ..model.problem import TrackingProblem
 from ..sets.zonotope import Zonotope
 from .slip_certificate import CircleCertificate, PeriodicCertificate
@@ -211,7 +211,7 @@ def _draws(adversary: str, rng: np.random.Generator, steps: int, delta: float,
     return choices, np.ascontiguousarray(options)
 
 
-def _affine_law(model, certificate: CircleCertificate | PeriodicCertificate,  # type: ignore[no-untyped-def]
+def _affine_law(model: ErrorModel, certificate: CircleCertificate | PeriodicCertificate,
                 steps: int) -> tuple[np.ndarray, ...]:
     """(K, w_ff(k), u_bar(k), e_bar(k)) over the run: w = w_ff + u_bar + K (e - e_bar), with
     u_bar = e_bar = 0 where the law is K e (0 + K (e - 0) is K e exactly)."""
@@ -230,8 +230,9 @@ def _affine_law(model, certificate: CircleCertificate | PeriodicCertificate,  # 
 def _tube_table(certificate: CircleCertificate | PeriodicCertificate,
                 steps: int) -> tuple[np.ndarray, ...]:
     """(e_bar_t(k), set of each sample, the sets' direction offsets, their directions, their
-    centres) for samples 0 .. steps: each distinct Z_k once, with f / ||G^T f||_1 for one
-    facet of each pair (none for a point)."""
+    centres, the climbed set, its gauge table) for samples 0 .. steps: each distinct Z_k
+    once, with f / ||G^T f||_1 for one facet of each pair (none for a point); the largest set
+    climbs its polar graph (:mod:`rlmpc.sets.gauge_table`) from CLIMB_DIRECTIONS on."""
     centres, set_of, sets = [], [], {}
     for k in range(steps + 1):
         centre, z = certificate.tube(k)

@@ -31,7 +31,7 @@ from ..model.problem import TrackingProblem
 from ..model.robot import DifferentialDriveRobot
 from ..sets.robust_terminal import RobustTerminalSet
 
-__all__ = ["GREEDY", "SlipRun", "bang_bang_choices", "slip_corners", "run_slip"]
+__all__ = ["GREEDY", "SlipRun", "bang_bang_choices", "run_slip", "slip_corners"]
 
 GREEDY = -1  # a sample's choice that asks for the greedy corner
 
