@@ -29,7 +29,9 @@ from .gauge_table import GaugeTable, gauge_table
 
 __all__ = ["Zonotope"]
 
-GAUGE_TABLE_ROWS = 64  # points of one gauge call from which Z's gauge table is built
+# Z's gauge table (rlmpc.sets.gauge_table) is built once the gauge has taken this many facet
+# products in all (points x facet pairs; about 0.2 s of them), about what building it costs
+GAUGE_TABLE_WORK = 2e8
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,18 +186,23 @@ class Zonotope:
         Z is symmetric about c: its facets come in pairs (f, -f) with the same
         ``g - f^T c = ||G^T f||_1``, so with Z's own facets (``facets`` None or
         ``self.facets()``) this is ``max |f^T (x - c)| / ||G^T f||_1`` over one facet of
-        each pair, half the products; and from GAUGE_TABLE_ROWS points on, the maximum is
-        found by climbing the polar polytope (:attr:`gauge_table`, built once), about 120
-        products a point instead of 4,005 on the paper's Z, the same maximum to rounding.
+        each pair, half the products; and once this Z's gauges have taken GAUGE_TABLE_WORK
+        products in all, the maximum is found by climbing the polar polytope
+        (:attr:`gauge_table`, built then, once), about 120 products a point instead of 4,005
+        on the paper's Z, the same maximum to rounding.
         """
         x = np.ascontiguousarray(np.asarray(points, dtype=np.float64) - self.center)
         rows = x.reshape(-1, self.dim)
         out = np.empty(rows.shape[0])
         if facets is None or facets is self._facet_form:
-            if rows.shape[0] >= GAUGE_TABLE_ROWS or "gauge_table" in self.__dict__:
+            directions = self._half_gauge_directions
+            # work done so far, a cache like the cached properties (a race only adds late)
+            work = self.__dict__.get("_gauge_work", 0.0) + rows.shape[0] * directions.shape[1]
+            self.__dict__["_gauge_work"] = work
+            if "gauge_table" in self.__dict__ or work >= GAUGE_TABLE_WORK:
                 out = self.gauge_table.gauge(rows)
-            else:  # a few points: cheaper than building the table
-                max_products_into(out, rows, self._half_gauge_directions, True)
+            else:  # so far cheaper than building the table
+                max_products_into(out, rows, directions, True)
         else:
             f, g = facets
             radius = g - f @ self.center  # > 0: the facet form exists only for full dimension
