@@ -44,6 +44,7 @@ def test_the_climb_finds_the_largest_product_on_the_papers_tube(paper) -> None:
 
 def test_the_gauge_of_a_closed_loop_is_the_same_through_the_table(paper) -> None:
     controller, z = paper
+    assert z.gauge_table.climbs  # built: z.gauge climbs it from here on
     problem = paper_problem()
     plant = LinearPlant(problem.model, draw_disturbances(problem.disturbance, 1500, 3))
     run = simulate(controller, plant, problem, np.array([-0.1, -0.2, -0.2]), 1500)
