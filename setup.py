@@ -2,6 +2,9 @@
 
 - ``rlmpc._native.affine``: the small affine kernels of :mod:`rlmpc.affine`.
 - ``rlmpc._native.slip``: the slip estimator's recursion (:mod:`rlmpc.model.estimation`).
+- ``rlmpc._native.gauge``: the tube gauge by the polar climb of :mod:`rlmpc.sets.gauge_table`.
+- ``rlmpc._native.funnel``: the attacks on a slip certificate of
+  :mod:`rlmpc.studies.slip_attack`, the robot and the adversaries in C.
 - ``rlmpc._native.step``: the whole controller step (``src/rlmpc/_native/controller``) with
   DAQP's C solver compiled in. DAQP's sources are not part of this repository: they are taken
   from DAQP's source distribution of the pinned version (``DAQP_VERSION``, the same as the
@@ -78,13 +81,32 @@ def _daqp_sources() -> bool:
     return (DAQP_DIR / "src" / "daqp.c").is_file()
 
 
+# the closed loops on the exact robot (rlmpc.studies.slip_runs), compiled into the step
+LOOP_SOURCES = ("slip_binding.c", "slip_run.c", "robot.c", "buffers.c", "gauge_binding.c",
+                "gauge.c")
 extensions = [
     Extension(
         "rlmpc._native.affine",
         sources=[str(NATIVE / "affine.c")],
         extra_compile_args=["-O3"],
         optional=True,  # no compiler: fall back to the NumPy kernels
-    )
+    ),
+    Extension(
+        "rlmpc._native.gauge",
+        sources=[str(NATIVE / "loop" / name)
+                 for name in ("gaugemodule.c", "gauge_binding.c", "gauge.c")],
+        extra_compile_args=["-O3"],
+        optional=True,  # no compiler: every direction is visited (rlmpc.sets.gauge_table)
+    ),
+    Extension(
+        "rlmpc._native.funnel",
+        sources=[str(NATIVE / "loop" / name)
+                 for name in ("funnelmodule.c", "funnel_run.c", "robot.c", "buffers.c",
+                              "gauge_binding.c", "gauge.c")],
+        include_dirs=[str(NATIVE)],
+        extra_compile_args=["-O3"],
+        optional=True,  # no compiler: rlmpc.studies.slip_attack runs in Python
+    ),
 ]
 extensions.append(Extension(
     "rlmpc._native.slip",
@@ -99,7 +121,8 @@ if _daqp_sources():
         "rlmpc._native.step",
         sources=[str(NATIVE / "stepmodule.c"), str(NATIVE / "controller" / "rlmpc.c"),
                  str(NATIVE / "controller" / "window.c"),
-                 str(NATIVE / "controller" / "sample_model.c"), *daqp_c],
+                 str(NATIVE / "controller" / "sample_model.c"),
+                 *(str(NATIVE / "loop" / name) for name in LOOP_SOURCES), *daqp_c],
         include_dirs=[str(NATIVE / "daqp" / "include"), str(NATIVE)],
         define_macros=[("RLMPC_DAQP_VERSION", f'"{DAQP_VERSION}"')],
         extra_compile_args=DAQP_FLAGS,

@@ -38,7 +38,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("bench",),
     ("ros",),
     ("gym",),
-    ("cli", "__main__", "__init__"),
+    ("cli", "cli_arguments", "__main__", "__init__"),
 )
 LEVEL = {name: level for level, names in enumerate(LAYERS) for name in names}
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -15,6 +14,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from . import __version__, limits
+from ._checks import show as _show
+from .cli_arguments import Parser as _Parser
+from .cli_arguments import UsageError as _UsageError
+from .cli_arguments import file as _file
+from .cli_arguments import folder as _folder
+from .cli_arguments import integer as _integer
+from .cli_arguments import number as _number
+from .cli_arguments import one_line as _one_line
+from .cli_arguments import output_file as _output_file
 from .errors import ParameterError, RlmpcError
 
 if TYPE_CHECKING:
@@ -23,90 +31,9 @@ if TYPE_CHECKING:
 __all__ = ["main"]
 
 ROS_NODES = ("ros", "ros-sim", "ros-path")
-MAX_ERROR_LINE = 400  # characters of the one error line on stderr (values are abbreviated)
 # the files of a campaign's folder the command line checks before a campaign starts
 CAMPAIGN_FILES = ("campaign.json", "campaign.lock", "runs.parquet", "summary.json",
                   "envelope.png", "final_errors.png")
-
-
-class _UsageError(Exception):
-    """A command line argparse refused; ``main`` prints it as one line and returns 2."""
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse, but a usage error is one line ``rlmpc: error: ...`` (no usage block).
-
-    ``--help`` and ``--version`` still print and exit 0; subcommand parsers are of this
-    class too (argparse makes them of the parent's class).
-    """
-
-    def error(self, message: str) -> None:  # type: ignore[override]
-        command = self.prog.removeprefix("rlmpc").strip()
-        where = f"{command}: " if command else ""
-        raise _UsageError(f"{where}{message}; see 'rlmpc {command + ' ' if command else ''}"
-                          "--help'")
-
-
-def _integer(text: str) -> int:
-    """An integer argument; read without Python's 4300-digit conversion and its error."""
-    stripped = text.strip()
-    if len(stripped) > 30 or not re.fullmatch(r"[+-]?[0-9]+(?:_[0-9]+)*", stripped):
-        raise argparse.ArgumentTypeError(f"invalid integer {_show(text)}; allowed: an integer "
-                                         "of at most 30 digits, e.g. 100")
-    return int(stripped)
-
-
-def _number(text: str) -> float:
-    """A number argument (range checks are the library's, with the key in the message)."""
-    try:
-        if len(text) > 100:
-            raise ValueError
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"invalid number {_show(text)}; allowed: a number "
-                                         "such as 0.01 or 1e-5") from None
-
-
-def _folder(text: str) -> Path:
-    """An output folder: never empty, since Path("") is the current folder."""
-    if not text.strip():
-        raise argparse.ArgumentTypeError(f"empty output folder {_show(text)} would write into "
-                                         "the current folder; give a folder, e.g. --out results")
-    return Path(text)
-
-
-def _output_file(text: str) -> Path:
-    if not text.strip():
-        raise argparse.ArgumentTypeError(f"empty output file {_show(text)}; give a file, e.g. "
-                                         "--out scenario.schema.json")
-    return Path(text)
-
-
-def _file(text: str) -> Path:
-    if not text.strip():
-        raise argparse.ArgumentTypeError(f"empty scenario path {_show(text)}; give a .toml or "
-                                         ".yaml file, or none for the paper's scenario")
-    return Path(text)
-
-
-def _show(value: object) -> str:
-    from ._checks import show
-
-    return show(value)
-
-
-def _one_line(message: str) -> str:
-    """The error line: no line breaks or control characters, quoted values abbreviated.
-
-    Messages abbreviate their values already; this also bounds argparse's own, which quote
-    the argument in full (e.g. "invalid choice: '...'"), and paths from the OS.
-    """
-    line = "".join(c if c.isprintable() else repr(c)[1:-1] for c in " ".join(message.split()))
-    limit = limits.SHOWN_CHARACTERS
-    line = re.sub(r"'([^']{%d})[^']+'" % limit, r"'\1...'", line)
-    if len(line) > MAX_ERROR_LINE:
-        line = line[:MAX_ERROR_LINE] + f"... ({len(line)} characters)"
-    return line
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -534,8 +461,7 @@ def _run_scenario(scenario: Scenario, out: Path) -> int:
     from .files import check_folder
     from .studies import build
     from .studies.experiment import run_experiment, total_steps
-    from .studies.report import (REPORT_FILES, summary, terminal_table, tube_lines,
-                                 write_report)
+    from .studies.report import REPORT_FILES, summary, terminal_table, tube_lines, write_report
 
     if scenario.untimed or scenario.poses is not None:  # [following]: the path tracker
         from .ros.following_report import run_following
