@@ -57,7 +57,7 @@ from .tracker import PathPoses, PathTracker, TrackerState
 __all__ = ["TIME_LIMIT", "TOLERANCE", "FollowResult", "follow", "follow_poses", "scenario_path",
            "step_times"]
 
-TIME_LIMIT = 4.0  # a run ends at this many times the path's nominal duration
+TIME_LIMIT = 16.0  # a run ends at this many times the path's nominal duration
 TOLERANCE = 1e-9  # rad/s: a wheel or a wheel step beyond its limit by more is a violation
 _PATH_POINTS = 200  # at most this many poses of the reference make the untimed path
 

@@ -80,6 +80,7 @@ from ..studies.experiment import CONTROLLERS, build_controller
 from ..studies.scenario import Scenario
 from .commands import STOPPED, TrackerCommand, TrackerState
 from .inputs import PathPoses, PathRejected, StampRefused, _pose, _stamp, odometry_stamp
+from .low_speed import LowSpeedFollower
 from .rest import guarded, stop_command, stop_rate, sub_trajectory, to_rest, tube_samples
 from .scaling import (
     RunReport,
@@ -164,6 +165,7 @@ class PathTracker:
         self.max_future_stamp, self.time_scaling = tolerance, time_scaling
         self._scale: SpeedScale | None = None  # sigma of the tracked untimed path
         self._report: RunReport | None = None
+        self._low: LowSpeedFollower | None = None  # the low-speed mode's, when in it
         self._odometry: tuple[FloatArray, float] | None = None  # the last pose served
         self.scenario = scenario
         self.controller_name = controller
@@ -370,7 +372,7 @@ class PathTracker:
         # the controller is reset at the first odometry on the new path (control)
         self._active, self._origin, self._next, self._anchor = prepared, origin, sample, True
         self._state = TrackerState.TRACKING
-        self._report = RunReport(trajectory, time, sample)
+        self._report, self._low = RunReport(trajectory, time, sample), None
         self._scale = (SpeedScale(self.time_scaling) if self.time_scaling is not None
                        and prepared.geometry is not None else None)
         self.paths_adopted += 1
@@ -402,7 +404,7 @@ class PathTracker:
         """The immediate zero command, past the stop ramp and its acceleration limit: the
         tracked and the pending path are dropped (state EMERGENCY_STOP until a path is
         adopted). Every other stop is the ramp (:mod:`rlmpc.ros.rest`)."""
-        self._active = self._pending = None
+        self._active = self._pending = self._low = None
         self._state, self._last_command = TrackerState.EMERGENCY_STOP, np.zeros(2)
         return TrackerCommand(np.zeros(2), 0.0, 0.0, self._state, message=str(message))
 
@@ -459,6 +461,8 @@ class PathTracker:
             state = (self._state if self._state in STOPPED else TrackerState.NO_PATH)
             return self._answer(self._zero(state, "" if state in STOPPED
                                            else "no path yet", time), time)
+        if self._low is not None:
+            return self._answer(self._low_speed(q, time), time)
         controller, trajectory = active.controller, active.trajectory
         sample = round((time - self._origin) / self.ts)
         if sample < self._next:
@@ -504,6 +508,23 @@ class PathTracker:
             None if estimate is None else np.array(estimate), dropped, adopted,
             mode="tube", report=report), time)
 
+    def _low_speed(self, pose: FloatArray, time: float) -> TrackerCommand:
+        """A low-speed mode step (:mod:`rlmpc.ros.low_speed`), its command guarded; the
+        stop ramp once the robot has completed the path."""
+        low, report = self._low, self._report
+        assert low is not None and report is not None
+        status = self._observe(pose, time, low.ended)
+        if report.completed:
+            self._active = self._low = None
+            return replace(self._zero(TrackerState.PATH_COMPLETE, "path completed in the "
+                                      "low-speed mode", time), report=status)
+        w, clipped = guarded(self.robot.wheel_speeds(*low.twist(pose, report.distance)),
+                             self._last_command, self.problem.wheel_speed_bounds,
+                             self.problem.wheel_step_limit)
+        self._last_command, self._state, self._odometry = w, TrackerState.TRACKING, (pose, time)
+        return self._command(w, TrackerState.TRACKING, message=low.describe() + (
+            " (clipped)" if clipped else ""), mode="low", report=status)
+
     def _observe(self, pose: FloatArray, time: float, ended: bool) -> dict[str, object] | None:
         if self._report is None:
             return None
@@ -521,7 +542,13 @@ class PathTracker:
         measured = measured_speed(self._odometry, pose, time)
         top = float(self.limits.max_speed or active.trajectory.speed_range[1])
         slip = delivered_slip(self._odometry, pose, time, sent, self.robot.wheel_radius, self.ts)
+        triggers = scale.triggers
         if not scale.update(bool(step.recovered), bool(step.saturated), lag, measured, top, slip):
+            if (scale.triggers > triggers and scale.sigma <= scale.law.sigma_min
+                    and measured < self.envelope.speed[0]):  # below the envelope: low speed
+                self._low = LowSpeedFollower(active.geometry, self._report.distance, measured,
+                                             self.envelope.speed[0],
+                                             float(self.limits.max_turn_rate or 1.0), self.ts)
             return
         try:
             start, speed = rejoined(self._report, measured,
