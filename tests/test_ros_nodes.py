@@ -271,3 +271,62 @@ def test_controller_node_follows_a_path_that_turns_on_the_spot_and_reverses(cont
     assert np.max(np.abs(wheels)) <= 20.0
     assert node._maneuver is None and np.hypot(pose[0], pose[1] - 2.0) < 0.05
     node.destroy_node()
+
+
+
+@pytest.mark.parametrize("during", ["turn", "reverse tube"])
+def test_a_path_arriving_mid_manoeuvre_takes_over_from_the_command_sent(context, scenario,
+                                                                        monkeypatch, during):
+    """A new path received while the robot turns on the spot (a turn sets none of the
+    tracker's commands) or drives backwards (the tracker's command is then the flipped
+    robot's) starts from the command sent: every command within the wheel bounds and Ts
+    a_max of the one before, the switch included, although there the tracker's own last
+    command is further than Ts a_max from the one sent."""
+    import dataclasses
+
+    from rlmpc.model.robot import arc_step
+    from rlmpc.ros import maneuvers
+    from rlmpc.ros.controller_node import make_controller_node
+
+    fast = maneuvers.TurnLaw(turn_rate=8.0, turn_acceleration=20.0)  # wheels ~10 rad/s
+    monkeypatch.setattr(maneuvers, "tracker_turn_law", lambda tracker: fast)
+    node = make_controller_node(dataclasses.replace(scenario, wheel_acceleration=25.0),
+                                context=context, keep_record=True)
+    poses = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, math.pi / 2], [0.0, 1.5, math.pi / 2],
+                      [0.0, 3.0, math.pi / 2], [0.0, 2.0, math.pi / 2]])
+    node.on_path(path_message(poses, None, 0.0, "odom"))
+    _prepared(node)
+    tracker, ts = node.tracker, node.tracker.ts
+    limit = 25.0 * ts
+    pose, start = np.zeros(3), node.now()
+    clock = [start]
+    node.now = lambda: clock[0]
+    gap = None
+    for k in range(300):
+        clock[0] = start + k * ts
+        node.on_odometry(odometry_message(pose, 0.0, 0.0, clock[0], "odom", "base_link"))
+        row = node.record[-1]
+        if row.get("event"):
+            continue
+        sent = np.array(row["wheel_speeds"])
+        if gap is None and row["mode"] == during:
+            own = tracker.last_command if during != "turn" else np.zeros(2)  # at rest before
+            if during != "turn":
+                own = maneuvers.flip_command(sent)  # what the flipped tracker computed
+            if np.max(np.abs(own - sent)) > 1.5 * limit:  # a straight path arrives now
+                gap = float(np.max(np.abs(own - sent)))
+                node.on_path(path_message(np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0],
+                                                    [2.0, 0.0, 0.0]]) + [pose[0], pose[1], 0],
+                                          None, 0.0, "odom"))
+                _prepared(node)
+        v, omega = tracker.robot.body_velocity(sent)
+        pose = arc_step(pose, v, omega, ts)
+        if gap is not None and node._maneuver is None and row["mode"] == "stop":
+            break
+    assert gap is not None, f"the {during} never took its wheels beyond 1.5 Ts a_max"
+    commands = [row for row in node.record if not row.get("event")]
+    assert node._maneuver is None and {"tube", during} <= {row["mode"] for row in commands}
+    wheels = np.array([[0.0, 0.0]] + [row["wheel_speeds"] for row in commands])
+    assert np.max(np.abs(np.diff(wheels, axis=0))) <= limit + 1e-9
+    assert np.max(np.abs(wheels)) <= 20.0
+    node.destroy_node()

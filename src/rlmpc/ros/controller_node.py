@@ -18,8 +18,8 @@ milliseconds) while the robot keeps following the previous one; the newest path 
 untimed path that turns on the spot or reverses (:func:`~rlmpc.ros.maneuvers.needs_maneuver`)
 is followed segment by segment by a :class:`~rlmpc.ros.maneuvers.ManeuverTracker` (every
 drive prepared on the worker thread), in modes "turn", "tube", "ramp", "reverse tube",
-"reverse ramp" and "stop"; a new path during it takes over from the tracker's own last
-command, which a turn does not set (at rest between segments the two agree). A
+"reverse ramp" and "stop"; a new path during it takes over from the command sent last
+(a turn's or a reverse drive's, in the robot's frame), so Ts a_max holds at that switch. A
 watchdog timer (``watchdog_period``, default Ts, on the node's clock, so it follows
 ``/clock`` with ``use_sim_time``) sends the stop ramp's commands when odometry is older
 than two samples (to rest within ``Ts a_max`` a sample, :mod:`rlmpc.ros.rest`). Odometry or a path in a frame other than ``frame_id`` is refused with a status.
@@ -199,7 +199,7 @@ def _node_class(r: Any) -> type:
             with self._lock:
                 self._building += 1
                 number = self._building
-            wheels = self.tracker.last_command
+            wheels = self._sent_last()
             threading.Thread(target=self._prepare, args=(path, wheels, number),
                              daemon=True, name=f"rlmpc-path-{number}").start()
 
@@ -225,6 +225,10 @@ def _node_class(r: Any) -> type:
                 events, self.events = self.events, []
             for line in events:
                 self.say(line)
+            if prepared is not None:  # it takes over from the command sent last, whatever
+                sent = self._sent_last()  # mode sent it (a turn sets no tracker command)
+                (prepared if isinstance(prepared, ManeuverTracker) else self.tracker
+                 ).take_over(sent)
             if isinstance(prepared, ManeuverTracker):  # followed from the next odometry on
                 self._maneuver = prepared
                 self.say(f"path with turns on the spot or reversing adopted: "
@@ -232,6 +236,10 @@ def _node_class(r: Any) -> type:
             elif prepared is not None:
                 self._maneuver = None
                 self.say(self.tracker.offer(prepared, pose, stamp))
+
+        def _sent_last(self) -> np.ndarray:
+            """The wheel speeds sent last, in the robot's frame, by whichever follower."""
+            return (self.tracker if self._maneuver is None else self._maneuver).last_command
 
         def on_watchdog(self) -> None:
             now = self.now()

@@ -56,7 +56,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import limits as _limits
-from .._checks import FloatArray, as_matrix, show
+from .._checks import FloatArray, as_matrix, as_vector, show
 from ..control.turn_law import TurnLaw, turn_command
 from ..errors import ParameterError
 from ..model.error_model import wrap_angle
@@ -241,6 +241,21 @@ class ManeuverTracker:
         return self._index
 
     @property
+    def last_command(self) -> FloatArray:
+        """The wheel speeds sent last, in the robot's own frame (zeros at start)."""
+        return self._last.copy()
+
+    def take_over(self, wheel_speeds: ArrayLike) -> None:
+        """Start from ``wheel_speeds`` [w_l, w_r] (rad/s, the robot's frame), the command
+        sent last by what was followed before: the first command keeps Ts a_max from it.
+
+        Raises:
+            ParameterError: not two finite wheel speeds.
+        """
+        self._last = as_vector(wheel_speeds, "wheel_speeds", 2)
+        self.tracker.take_over(self._last)
+
+    @property
     def reversed(self) -> bool:
         """Whether the tracker works on the flipped robot (a reverse segment)."""
         return self._reverse
@@ -348,6 +363,9 @@ class ManeuverTracker:
         w, _ = guarded(command.wheel_speeds, self._last, problem.wheel_speed_bounds,
                        problem.wheel_step_limit)
         self._last = w
+        # invariant: the tracker's last command is the one sent, in its own frame (a turn
+        # sets none of its own; a reverse drive's frame is the flipped robot's)
+        self.tracker.take_over(flip_command(w) if self._reverse else w)
         r, h = self.tracker.robot.wheel_radius, self.tracker.robot.track_width
         return replace(command, wheel_speeds=w, speed=0.5 * r * float(w[0] + w[1]),
                        turn_rate=r * float(w[1] - w[0]) / h)

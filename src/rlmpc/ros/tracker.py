@@ -231,6 +231,16 @@ class PathTracker:
         """The wheel speeds sent last (zeros at start)."""
         return self._last_command.copy()
 
+    def take_over(self, wheel_speeds: ArrayLike) -> None:
+        """Make ``wheel_speeds`` [w_l, w_r] (rad/s, in the tracker's frame) the command sent
+        last: what another mode sent (a turn on the spot, a flipped drive), so the guard of
+        the next command keeps Ts a_max from it and a path is timed from its speed.
+
+        Raises:
+            ParameterError: not two finite wheel speeds.
+        """
+        self._last_command = as_vector(wheel_speeds, "wheel_speeds", 2)
+
     # --- paths ------------------------------------------------------------------------------
 
     def prepare(self, path: PathPoses, current_wheel_speeds: ArrayLike | None = None
