@@ -54,8 +54,9 @@ class TrackerCommand:
         dropped: samples skipped before this step (odometry that did not arrive).
         message: a line for the status (why not tracking, a rejected path, ...).
         mode: "tube" (the controller stepped, certified on the model with d in D), "ramp"
-            (a start or end ramp's guarded feedforward, not certified) or None
-            (:mod:`rlmpc.ros.rest`).
+            (a start or end ramp's guarded feedforward, not certified), "low" (the
+            low-speed mode below the envelope, guarded, not certified:
+            :mod:`rlmpc.ros.low_speed`) or None (:mod:`rlmpc.ros.rest`).
         report: progress, contour error, speed scale, time ratio and completion of the
             tracked path (:class:`~rlmpc.ros.scaling.RunReport`), or None.
     """

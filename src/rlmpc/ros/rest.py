@@ -15,6 +15,9 @@ controllability, so no tube can be certified there. A path timed from or to rest
   measured error (``e_bar = e``, so ``e - e_bar = 0`` lies in Z) and from the command sent
   last, so on the error model with d in D its tube certificate holds from k_0 on, as for
   any run started at e(k_0), and the guard keeps the switch within ``Ts a_max``.
+- where the floor cannot deliver even the envelope's v_low at the lowest speed scale, the
+  rest of the path is followed in the *low-speed mode* (:mod:`rlmpc.ros.low_speed`):
+  guarded, not certified.
 
 **The stop ramp** (:func:`stop_command`). The stop at the end of a path and the watchdog's
 stop on stale odometry bring the last command to rest by scaling both wheels together (the

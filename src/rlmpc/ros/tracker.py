@@ -12,7 +12,9 @@ acceleration share it needs). Then:
   one (every stamp zero, as a planner sends it) is timed by the scenario's ``[profile]``
   inside the envelope, from the robot's current speed (rest included) to rest: its start
   and end ramps below the envelope are ramp samples, tracked in the ramp mode, the others
-  in the tube mode (:mod:`rlmpc.ros.rest`: what each certifies). A path whose tube samples
+  in the tube mode (:mod:`rlmpc.ros.rest`: what each certifies; below the envelope, where
+  the floor cannot deliver v_low, the low-speed mode, :mod:`rlmpc.ros.low_speed`). A path
+  whose tube samples
   leave the envelope, or that cannot be tracked, is refused with :class:`PathRejected`; it
   does not touch the path being tracked. Preparing is pure (tens of milliseconds: the QP
   windows and the tube), so the node runs it off the control loop.
