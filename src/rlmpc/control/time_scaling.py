@@ -46,8 +46,10 @@ reference needs that long to take effect).
 ``e(k) - e_bar(k)`` stays in Z (the certificate), and with every solve optimal the guard
 never clips (:mod:`rlmpc.control.controller`): b(k) = 0 for all k, sigma stays 1 and the
 reference, the commands and every figure are those without time scaling, to the last
-digit (the law only reads the steps). The lag bound ell and the slip bound i_b are off by
-default: they are the triggers the certificate does not rule out (on the error model the
+digit (the law only reads the steps). The lag bound ell and the slip bound i_b are off in
+:class:`SpeedScaleLaw` by default: they are the triggers the certificate does not rule out
+(the path tracker sets i_b from the robot's own slip interval on a robot plant,
+:func:`~rlmpc.ros.scaling.robot_slip_bound`, never on the error model: on the error model the
 additive d moves the robot along its path by up to d_1 a sample, 0.075 m/s of apparent
 slip with the paper's D, beyond any useful i_b at low speed).
 """

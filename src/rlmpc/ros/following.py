@@ -373,7 +373,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--no-time-scaling", action="store_true",
                         help="follow at the nominal timing (sigma = 1)")
     parser.add_argument("--slip", type=float, default=None,
-                        help="[following] slip: a delivered slip that slows down (default: off)")
+                        help="[following] slip: a delivered slip that slows down (default: the "
+                        "robot's slip interval's, rlmpc.ros.scaling.robot_slip_bound)")
     parser.add_argument("--step-times", action="store_true",
                         help="time the tracker's step with and without time scaling instead")
     args = parser.parse_args(argv)

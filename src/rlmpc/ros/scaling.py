@@ -49,18 +49,40 @@ from ..model.reference import SpeedEnvelope
 from ..model.trajectory import Trajectory
 from ..studies.scenario_value import Scenario
 
-__all__ = ["COMPLETION_DISTANCE", "PROFILE_INSET", "RunReport", "delivered_slip",
-           "inside_envelope", "measured_speed", "rejoined", "scenario_law", "slowed"]
+__all__ = ["CHORD_MARGIN", "COMPLETION_DISTANCE", "PROFILE_INSET", "RunReport",
+           "delivered_slip", "inside_envelope", "measured_speed", "rejoined", "robot_slip_bound",
+           "scenario_law", "slowed"]
 
 COMPLETION_DISTANCE = 0.1  # m: a robot this close to a path's last point has completed it
 PROFILE_INSET = 0.98  # an untimed path's profile keeps this fraction inside the envelope
+CHORD_MARGIN = 0.01  # slip: above the slip interval's edge, for the odometry's chord
+
+
+def robot_slip_bound(scenario: Scenario) -> float:
+    """The delivered slip the robot's own slip interval rules out: the largest nominal
+    wheel slip plus the spread D is built for, plus :data:`CHORD_MARGIN`,
+
+    .. math:: \\imath_b = \\max(i_{l,0}, i_{r,0}) + \\Delta i + 0.01 .
+
+    A robot whose wheels slip within the interval delivers at most max(i_0) + Delta i
+    (with both wheels turning forwards the delivered slip is the wheels' slips weighted
+    by their speeds); the odometry's chord
+    of a sample's arc is shorter than the arc by (omega Ts)^2 / 24 of it (2.7e-4 at
+    0.4 rad/s and 0.2 s), which the margin covers."""
+    return max(float(s) for s in scenario.nominal_slip) + float(scenario.slip_spread) \
+        + CHORD_MARGIN
 
 
 def scenario_law(scenario: Scenario) -> SpeedScaleLaw:
     """The time-scaling law of the scenario's ``[following]`` keys: ``sigma_min``, the lag
-    bound ``lag`` and the slip bound ``slip`` (None: off); the law's defaults for the rest."""
-    return SpeedScaleLaw(sigma_min=scenario.sigma_min, lag=scenario.scaling_lag,
-                         slip=scenario.scaling_slip)
+    bound ``lag`` (None: off) and the slip bound ``slip``; without one, on a robot plant
+    (nonlinear, MuJoCo) the bound of the robot's own slip interval
+    (:func:`robot_slip_bound`), on the linear plant (the error model: no wheels to slip)
+    none. The law's defaults for the rest."""
+    slip = scenario.scaling_slip
+    if slip is None and scenario.plant != "linear":
+        slip = robot_slip_bound(scenario)
+    return SpeedScaleLaw(sigma_min=scenario.sigma_min, lag=scenario.scaling_lag, slip=slip)
 
 
 def inside_envelope(limits: SpeedLimits, envelope: SpeedEnvelope) -> SpeedLimits:
