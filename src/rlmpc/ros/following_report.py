@@ -33,6 +33,7 @@ from ..studies.campaign_spec import initial_error
 from ..studies.experiment import CONTROLLERS
 from ..studies.scenario import Scenario
 from .following import FollowResult, follow, follow_poses
+from .scaling import scenario_law
 
 __all__ = ["FOLLOWING_FILES", "campaign_table", "following_summary", "following_table",
            "run_following", "write_following_campaign", "write_following_report"]
@@ -49,7 +50,7 @@ def following_summary(scenario: Scenario, results: dict[str, FollowResult]) -> d
         "floor": {"friction": scenario.floor_friction, "ground_drag": scenario.ground_drag,
                   "chassis_mass": scenario.chassis_mass},
         "time_scaling": {"sigma_min": scenario.sigma_min, "lag": scenario.scaling_lag,
-                         "slip": scenario.scaling_slip},
+                         "slip": scenario_law(scenario).slip},  # the bound in effect
         "wheel_acceleration": scenario.wheel_acceleration,
         "controllers": {name: result.as_dict() for name, result in results.items()},
     }
