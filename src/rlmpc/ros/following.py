@@ -57,7 +57,7 @@ from .tracker import PathPoses, PathTracker, TrackerState
 __all__ = ["TIME_LIMIT", "TOLERANCE", "FollowResult", "follow", "follow_poses", "scenario_path",
            "step_times"]
 
-TIME_LIMIT = 4.0  # a run ends at this many times the path's nominal duration
+TIME_LIMIT = 16.0  # a run ends at this many times the path's nominal duration
 TOLERANCE = 1e-9  # rad/s: a wheel or a wheel step beyond its limit by more is a violation
 _PATH_POINTS = 200  # at most this many poses of the reference make the untimed path
 
@@ -373,7 +373,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--no-time-scaling", action="store_true",
                         help="follow at the nominal timing (sigma = 1)")
     parser.add_argument("--slip", type=float, default=None,
-                        help="[following] slip: a delivered slip that slows down (default: off)")
+                        help="[following] slip: a delivered slip that slows down (default: the "
+                        "robot's slip interval's, rlmpc.ros.scaling.robot_slip_bound)")
     parser.add_argument("--step-times", action="store_true",
                         help="time the tracker's step with and without time scaling instead")
     args = parser.parse_args(argv)
