@@ -156,7 +156,7 @@ def test_the_controller_allocates_and_prints_nothing_and_two_prefixes_link(tmp_p
             _export(tmp_path, LMPC(PAPER, native=False), "b", prefix="right_")]
     for out in outs:
         assert _make(out, "all").returncode == 0
-        for obj in ("core_rlmpc.o", "core_window.o", "core_sample_model.o",
+        for obj in ("core_rlmpc.o", "core_window.o", "core_sample_model.o", "core_funnel.o",
                     f"core_{out.name == 'a' and 'left_' or 'right_'}controller.o"):
             undefined = subprocess.run([nm, "-u", str(out / "build" / obj)],
                                        capture_output=True, text=True, check=True).stdout
@@ -170,9 +170,11 @@ def test_the_controller_allocates_and_prints_nothing_and_two_prefixes_link(tmp_p
                     "int main(void) { return left_controller_init(&a) || "
                     "right_controller_init(&b); }\n")
     objects = [str(outs[0] / "build" / name) for name in (
-        "core_rlmpc.o", "core_window.o", "core_sample_model.o", "core_left_controller.o")]
+        "core_rlmpc.o", "core_window.o", "core_sample_model.o", "core_funnel.o",
+        "core_left_controller.o")]
     objects += [str(outs[1] / "build" / name) for name in (
-        "core_rlmpc.o", "core_window.o", "core_sample_model.o", "core_right_controller.o")]
+        "core_rlmpc.o", "core_window.o", "core_sample_model.o", "core_funnel.o",
+        "core_right_controller.o")]
     objects += sorted(str(path) for path in (outs[0] / "build").glob("daqp_*.o"))
     program = tmp_path / "both"
     linked = subprocess.run(["cc", "-std=c99", f"-I{outs[0] / 'include'}",
@@ -238,7 +240,7 @@ def test_the_export_runs_on_an_emulated_cortex_m4f(tmp_path, scenario, precision
     if precision == "float":
         defines["DAQP_SINGLE_PRECISION"] = None
     sources = [out / "src" / "rlmpc.c", out / "src" / "window.c", out / "src" / "sample_model.c",
-               out / "src" / "rlmpc_controller.c",
+               out / "src" / "funnel.c", out / "src" / "rlmpc_controller.c",
                out / "test" / "test_controller.c", *sorted((out / "daqp" / "src").glob("*.c"))]
     elf = board.build_for_board(sources, [out / "include", out / "daqp" / "include",
                                           out / "test"], tmp_path / f"board_{precision}",

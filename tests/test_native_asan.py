@@ -55,7 +55,7 @@ def build(native: Path, folder: Path) -> Path:
     step = [*common, f"-I{native / 'daqp' / 'include'}", f"-I{native}",
             '-DRLMPC_DAQP_VERSION="asan"', "-DPROFILING", str(native / "stepmodule.c"),
             str(native / "controller" / "rlmpc.c"), str(native / "controller" / "window.c"),
-            str(native / "controller" / "sample_model.c"),
+            str(native / "controller" / "sample_model.c"), str(native / "controller" / "funnel.c"),
             *daqp, "-lm", "-o", str(folder / f"step{suffix}")]
     affine = [*common, str(native / "affine.c"), "-lm", "-o", str(folder / f"affine{suffix}")]
     for command in (step, affine):

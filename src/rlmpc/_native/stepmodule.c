@@ -364,6 +364,11 @@ static int read_design(PyObject *spec, Design *design, Kept *kept) {
                         "out of range (a constant model's spec has 1 window and 1 sample)");
         return -1;
     }
+    if (d->funnel > 1 || (d->funnel && !d->robust) || (d->funnel_handoff && !d->funnel)) {
+        PyErr_SetString(PyExc_ValueError, "the controller spec's funnel is a flag (0 or 1) of "
+                        "a robust design, and its tables need it set");
+        return -1;
+    }
     READ_CHILDREN(RLMPC_CONTROLLER_DATA_FIELDS)
     /* the planner is embedded (None reads as the zero struct), but every controller has one:
        the lengths below and the step read planner.qp */

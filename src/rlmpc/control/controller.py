@@ -278,7 +278,12 @@ class ControllerBase:
                 "reference": reference, "model": None if samples is None else samples.model,
                 "wheel_lower": float(low), "wheel_upper": float(high),
                 "wheel_step": 0.0 if step is None else float(np.asarray(step).flat[0]),
-                "guard_tolerance": GUARD_TOLERANCE}
+                "guard_tolerance": GUARD_TOLERANCE, **self._funnel_fields()}
+
+    def _funnel_fields(self) -> dict[str, Any]:
+        """The design's funnel block: none (a controller that plans with its QP)."""
+        return {"funnel": 0, "funnel_handoff": 0, "funnel_gain": None, "funnel_nominal": None,
+                "funnel_inputs": None}
 
     def _checked_reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None,
                        start: int) -> tuple[FloatArray, int, FloatArray, FloatArray]:
@@ -292,7 +297,7 @@ class ControllerBase:
         previous = self._guard.starting_command(wheel_speeds, feedforward)
         if self._native is not None:
             code = self._native.reset(  # type: ignore[attr-defined]
-                e0, previous, k if self._samples is not None else 0)
+                e0, previous, k)
             if code != 0:
                 raise ControllerStateError(f"the C step refused its reset (code {code})")
         return e0, k, feedforward, previous

@@ -216,9 +216,25 @@ class ControllerDesign:
     gauge: FloatArray | None = array("gauge_count * n", "gauge_count x 3", "gauge_count")
     centre: FloatArray | None = array("n", "Z's centre, or NULL for 0", "?")
     gauge_limit: float = real("1 + tolerance")
+    # The certified fixed law (rlmpc.control.funnel_law): where funnel = 1 it replaces the
+    # QP, u(k) = u_bar(k) + K_f (e - e_bar(k)) with the tables' e_bar, u_bar for k < k* and
+    # e_bar = u_bar = 0 from the handoff k* on.
+    funnel: int = integer("1: the certified funnel law replaces the QP (robust only)")
+    funnel_handoff: int = integer("k*: rows of the funnel's nominal tables (0: K_f e always)")
+    funnel_gain: FloatArray | None = array("m * n", "K_f (inputs x states)", "funnel")
+    funnel_nominal: FloatArray | None = array("funnel_handoff * n", "e_bar(0..k*-1), k* x n",
+                                              "funnel_handoff")
+    funnel_inputs: FloatArray | None = array("funnel_handoff * m", "u_bar(0..k*-1), k* x m",
+                                             "funnel_handoff")
 
     def __post_init__(self) -> None:
         check_fields(self)
+        if self.funnel > 1 or (self.funnel and not self.robust) or (
+                self.funnel_handoff and not self.funnel):
+            raise ParameterError(
+                f"ControllerDesign.funnel = {self.funnel} with robust = {self.robust} and "
+                f"funnel_handoff = {self.funnel_handoff}: the funnel law is a flag (0 or 1) of "
+                "a robust design, and its tables need it set")
 
     def followers(self) -> tuple[FollowerDesign, ...]:
         """The planner, then the outside follower where there is one."""

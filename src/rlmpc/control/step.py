@@ -34,6 +34,7 @@ class PlanSource(enum.IntEnum):
     SHIFTED = 1
     EMERGENCY = 2
     RELAXED = 3  # the QP without state constraints (tried before the emergency law)
+    CERTIFIED = 4  # the certified funnel law, which solves no QP (rlmpc.control.funnel_law)
 
     def __str__(self) -> str:  # the name, not IntEnum's value; the values are the C step's
         return self.name

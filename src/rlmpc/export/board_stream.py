@@ -201,7 +201,7 @@ def stream_on_board(steps: int = 100_000, precision: Precision = "float",
     defines: dict[str, object] = {"RLMPC_BOARD": None, "RLMPC_PREFIX": "rlmpc_core_"}
     if precision == "float":
         defines["DAQP_SINGLE_PRECISION"] = None
-    sources = [out / "src" / name for name in ("rlmpc.c", "window.c", "sample_model.c",
+    sources = [out / "src" / name for name in ("rlmpc.c", "window.c", "sample_model.c", "funnel.c",
                                                "rlmpc_controller.c")]
     sources += [program, *sorted((out / "daqp" / "src").glob("*.c"))]
     elf = board.build_for_board(sources, [out / "include", out / "daqp" / "include"],

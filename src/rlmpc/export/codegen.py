@@ -537,6 +537,8 @@ def _write_folder(staging: Path, step_dir: Path, daqp_dir: Path,
     shutil.copy(step_dir / "window.h", staging / "include" / "window.h")
     shutil.copy(step_dir / "sample_model.c", staging / "src" / "sample_model.c")
     shutil.copy(step_dir / "sample_model.h", staging / "include" / "sample_model.h")
+    shutil.copy(step_dir / "funnel.c", staging / "src" / "funnel.c")
+    shutil.copy(step_dir / "funnel.h", staging / "include" / "funnel.h")
     shutil.copytree(daqp_dir / "src", staging / "daqp" / "src")
     shutil.copytree(daqp_dir / "include", staging / "daqp" / "include")
     shutil.copy(daqp_dir / "LICENSE", staging / "daqp" / "LICENSE")

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike
 from .. import limits
 from .._checks import FloatArray, show
 from ..control.controller import LinearRun
-from ..control.step import ControlStep
+from ..control.step import ControlStep, PlanSource
 from ..errors import ParameterError
 from ..model.error_model import pose_from_error
 from ..model.plant import LinearPlant
@@ -137,8 +137,9 @@ class ClosedLoopResult:
 
     @property
     def fallbacks(self) -> int:
-        """Steps that applied the shifted plan or the emergency law."""
-        return int(np.sum(self.source != 0))
+        """Steps that applied the shifted plan, the relaxed plan or the emergency law (not
+        the optimal plan, nor the certified funnel law, which has no QP to fall back from)."""
+        return int(np.sum((self.source != 0) & (self.source != PlanSource.CERTIFIED)))
 
     @property
     def saturated_samples(self) -> int:

@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._checks import FloatArray, as_vector
+from ..control.funnel_law import FunnelLaw
 from ..control.lqr import LinearQuadraticRegulator
 from ..errors import ParameterError, SetComputationError
 from ..model.problem import TrackingProblem
@@ -57,7 +58,8 @@ from ..sets.funnel import (
 from ..sets.zonotope import Zonotope
 
 __all__ = ["PAPER_START", "CircleCertificate", "PeriodicCertificate", "SlipFrontier",
-           "certify_circle", "certify_periodic", "largest_slip", "paper_gain", "start_frontier"]
+           "certify_circle", "certify_periodic", "funnel_law", "largest_slip", "paper_gain",
+           "start_frontier"]
 
 PAPER_START = (-0.10, -0.20, -0.20)  # e(0) of the paper's circle experiment, m, m, rad
 INVARIANT_SUBDIVISIONS = (10, 10, 10, 3, 3)  # pieces of (y, Delta i) for Z_inf
@@ -325,6 +327,17 @@ def certify_periodic(problem: TrackingProblem, spread: float, start_halfwidths: 
             "a smaller slip interval or a larger start box")
     return PeriodicCertificate(float(spread), k, half, funnel, slack,
                                time.perf_counter() - tic)
+
+
+def funnel_law(certificate: CircleCertificate | PeriodicCertificate) -> FunnelLaw:
+    """The law ``certificate`` is for, as the tables of the online controller
+    (:class:`~rlmpc.control.funnel_law.CertifiedLMPC`): on a circle e_bar(0..k*-1),
+    u_bar(0..k*-1) and K; along a periodic trajectory K alone (u = K e)."""
+    if isinstance(certificate, CircleCertificate):
+        k_star = certificate.handoff
+        return FunnelLaw(certificate.gain, certificate.nominal[:k_star],
+                         certificate.nominal_inputs[:k_star])
+    return FunnelLaw(certificate.gain, np.zeros((0, 3)), np.zeros((0, 2)))
 
 
 @dataclass(frozen=True, eq=False)

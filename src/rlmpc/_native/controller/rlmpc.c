@@ -13,6 +13,7 @@
  */
 #include "rlmpc.h"
 
+#include <limits.h>
 #include <math.h>
 #include <string.h>
 
@@ -22,6 +23,7 @@
 #include "utils.h"     /* daqp_update_ldp */
 #include "sample_model.h"
 #include "window.h"
+#include "funnel.h"
 
 #define N_STATES RLMPC_STATES
 #define N_INPUTS RLMPC_INPUTS
@@ -435,6 +437,7 @@ int RLMPC_NAME(reset)(rlmpc_workspace *ws, const c_float e0[RLMPC_STATES],
                             d->reference + (size_t)start * RLMPC_REFERENCE_WIDTH);
     }
     for (i = 0; i < N_STATES; ++i) ws->nominal[i] = e0[i];
+    if (d->funnel) RLMPC_NAME(funnel_nominal)(d, start, ws->nominal); /* its table's e_bar */
     for (i = 0; i < N_INPUTS; ++i) {
         if (previous != NULL) {
             c_float w = previous[i];
@@ -520,11 +523,29 @@ static void tube_maps(rlmpc_workspace *ws, const c_float *sample) {
     }
 }
 
+/* The certified funnel law's step (funnel.h): its outputs, then the guard as every step. */
+static int funnel_step(rlmpc_workspace *ws, const c_float e[RLMPC_STATES],
+                       const c_float *feedforward, rlmpc_step_result *result) {
+    int i, code;
+    RLMPC_NAME(funnel_outputs)(ws->data, ws->sample, e, feedforward, result->outputs);
+    result->status = RLMPC_OPTIMAL, result->source = RLMPC_CERTIFIED;
+    result->iterations = 0, result->solve_time = 0, result->recovered = 0;
+    code = guard(ws, result->outputs, ws->data->outputs);
+    if (code < 0) return RLMPC_ERROR_OVERFLOW;
+    for (i = 0; code > 0 && i < N_INPUTS; ++i)
+        result->outputs[N_INPUTS + i] = result->outputs[i] - feedforward[i];
+    result->saturated = code > 0;
+    for (i = 0; i < N_STATES; ++i) ws->nominal[i] = result->outputs[3 * N_INPUTS + i];
+    if (ws->sample < INT_MAX) ws->sample += 1; /* past k* every sample is the same */
+    return RLMPC_OK;
+}
+
 /* One step of a bound, reset workspace from e (finite: checked by the caller) with the
    reference rows of the step's sample and the horizon after it: the stored table's or a
    streaming step's preview. */
 static int step_on(rlmpc_workspace *ws, const c_float e[RLMPC_STATES], const c_float *sample,
                    rlmpc_step_result *result) {
+    if (ws->data->funnel) return funnel_step(ws, e, sample + 2, result);
     {
         const rlmpc_controller_data *d = ws->data;
         const int k = ws->sample, m = N_INPUTS, n = N_STATES, rows = d->outputs;

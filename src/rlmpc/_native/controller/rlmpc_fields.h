@@ -32,7 +32,8 @@ enum rlmpc_plan_source {
     RLMPC_FROM_PLAN = 0,
     RLMPC_SHIFTED = 1,
     RLMPC_EMERGENCY = 2,
-    RLMPC_RELAXED = 3
+    RLMPC_RELAXED = 3,
+    RLMPC_CERTIFIED = 4
 };
 
 /* Return codes of rlmpc_init, rlmpc_reset and rlmpc_step (rlmpc.control.step.StepCode). */
@@ -137,6 +138,11 @@ enum rlmpc_error {
     ARRAY(inner, (RLMPC_COUNT(d->inner_count) * RLMPC_STATES), RLMPC_COUNT(d->inner_count), 0) /* inner_count x 3 */ \
     ARRAY(gauge, (RLMPC_COUNT(d->gauge_count) * RLMPC_STATES), RLMPC_COUNT(d->gauge_count), 0) /* gauge_count x 3 */ \
     ARRAY(centre, RLMPC_STATES, 1, 1) /* Z's centre, or NULL for 0 */ \
-    REAL(gauge_limit) /* 1 + tolerance */
+    REAL(gauge_limit) /* 1 + tolerance */ \
+    INT(funnel) /* 1: the certified funnel law replaces the QP (robust only) */ \
+    INT(funnel_handoff) /* k*: rows of the funnel's nominal tables (0: K_f e always) */ \
+    ARRAY(funnel_gain, (RLMPC_INPUTS * RLMPC_STATES), RLMPC_COUNT(d->funnel), 0) /* K_f (inputs x states) */ \
+    ARRAY(funnel_nominal, (RLMPC_COUNT(d->funnel_handoff) * RLMPC_STATES), RLMPC_COUNT(d->funnel_handoff), 0) /* e_bar(0..k*-1), k* x n */ \
+    ARRAY(funnel_inputs, (RLMPC_COUNT(d->funnel_handoff) * RLMPC_INPUTS), RLMPC_COUNT(d->funnel_handoff), 0) /* u_bar(0..k*-1), k* x m */
 
 #endif /* RLMPC_FIELDS_H */

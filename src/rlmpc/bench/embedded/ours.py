@@ -131,7 +131,7 @@ def exported_controller(problem: TrackingProblem, folder: Path, *, board: bool,
                       off_model=False, test_steps=REPLAY_STEPS)
     if board:
         sources = [out / "src" / "rlmpc.c", out / "src" / "window.c",
-                   out / "src" / "sample_model.c",
+                   out / "src" / "sample_model.c", out / "src" / "funnel.c",
                    out / "src" / "rlmpc_controller.c", out / "test" / "test_controller.c",
                    *sorted((out / "daqp" / "src").glob("*.c"))]
         defines: dict[str, object] = {
