@@ -118,7 +118,7 @@ def test_status_and_source_print_their_names_and_keep_their_values() -> None:
     assert str(QPStatus.OPTIMAL) == "OPTIMAL" and f"{QPStatus.INFEASIBLE}" == "INFEASIBLE"
     assert str(PlanSource.EMERGENCY) == "EMERGENCY" and f"{PlanSource.RELAXED}" == "RELAXED"
     assert [int(s) for s in QPStatus] == [0, 1, 2, 3]
-    assert [int(s) for s in PlanSource] == [0, 1, 2, 3]
+    assert [int(s) for s in PlanSource] == [0, 1, 2, 3, 4]
     controller = LMPC(paper_problem(), native=False)
     controller.reset(np.zeros(3))
     command = controller.step(np.zeros(3))

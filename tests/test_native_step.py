@@ -162,7 +162,8 @@ def test_the_fixed_sweep_visits_every_status_and_source() -> None:
                      np.array(e0), 60)
             seen |= set(twin.seen)
     assert {entry[0] for entry in seen} == set(QPStatus) - {QPStatus.NUMERICAL_FAILURE}
-    assert {entry[1] for entry in seen} == set(PlanSource)
+    # the certified funnel law's source is its own (tests/test_funnel_law.py)
+    assert {entry[1] for entry in seen} == set(PlanSource) - {PlanSource.CERTIFIED}
 
 
 def test_a_malformed_spec_is_refused_not_read_out_of_bounds() -> None:
