@@ -135,6 +135,11 @@ class CertifiedLMPC(RobustLMPC):
         self.certificate = certificate
         super().__init__(problem, basis, recovery=False, native=native)
 
+    @property
+    def decision_variables(self) -> int:
+        """0: the law solves no QP."""
+        return 0
+
     def _funnel_fields(self) -> dict[str, Any]:
         return self.law.design_fields()
 

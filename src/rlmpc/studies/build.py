@@ -237,7 +237,8 @@ def experiment_config(scenario: Scenario) -> ExperimentConfig:
         horizon=s.horizon, plant_spec=plant_spec(s), mujoco=mujoco_robot(s),
         estimate_slip=s.estimate_slip, forgetting=s.forgetting, redesign_step=s.redesign_step,
         tube_model=s.tube_model, tube_region=(s.tube_region[0], s.tube_region[1],
-                                              s.tube_region[2], s.tube_region[3]))
+                                              s.tube_region[2], s.tube_region[3]),
+        tube_start_box=(s.tube_start_box[0], s.tube_start_box[1], s.tube_start_box[2]))
 
 
 # --- memory of the controllers' QPs ---------------------------------------------------------

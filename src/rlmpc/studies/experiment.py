@@ -67,6 +67,7 @@ from ..robots.mujoco_robot import MujocoPlant, MujocoRobot
 from ..sets.remainder import RemainderRegion
 from ..sets.terminal import InvariantFeasibleSet
 from ..sets.tube import TubeTightening
+from .funnel_run import Certificate, certified_controller, certify_run, funnel_gauge
 from .progress import progress_bar, wants_progress
 from .simulation import ClosedLoopResult, simulate
 
@@ -75,7 +76,7 @@ __all__ = ["CONTROLLERS", "PLANTS", "TUBE_MODELS", "ExperimentConfig", "Experime
            "run_experiment"]
 
 PLANTS = ("linear", "nonlinear", "mujoco")
-TUBE_MODELS = ("linear", "nonlinear")
+TUBE_MODELS = ("linear", "nonlinear", "funnel")
 # R of the shipped certified scenario (rlmpc.control.nonlinear_tube.CERTIFIED_REGION)
 DEFAULT_TUBE_REGION = (float(CERTIFIED_REGION[1][0]), float(CERTIFIED_REGION[1][1]),
                        float(CERTIFIED_REGION[1][2]), float(CERTIFIED_REGION[3][0]))
@@ -83,7 +84,8 @@ AnyController = LMPC | RobustLMPC | SlipAdaptiveController
 AnyPlant = LinearPlant | NonlinearPlant | NoisyMeasurement | MujocoPlant
 
 CONTROLLERS = ("lmpc", "robust_lmpc", "mpc", "tube_mpc")
-LABELS = {"lmpc": "LMPC", "robust_lmpc": "Robust LMPC", "mpc": "MPC", "tube_mpc": "Tube MPC"}
+LABELS = {"lmpc": "LMPC", "robust_lmpc": "Robust LMPC", "mpc": "MPC", "tube_mpc": "Tube MPC",
+          "certified": "Certified"}  # "certified": the funnel law, with tube_model "funnel"
 WARM_UP_STEPS = 20  # untimed steps per controller before its run (imports, caches)
 
 
@@ -114,7 +116,13 @@ class ExperimentConfig:
             "nonlinear" (the slipping robot with slip in ``[i - slip_spread, i +
             slip_spread]``, :func:`~rlmpc.control.nonlinear_tube.design_nonlinear_tube` on
             a circle, :func:`~rlmpc.control.nonlinear_tube.design_nonlinear_envelope_tube`
-            over a trajectory's speed envelope).
+            over a trajectory's speed envelope), or "funnel": the four controllers with the
+            linear tube, and besides them the certified funnel law ("certified",
+            :mod:`rlmpc.studies.funnel_run`), certified on the slipping robot for that
+            slip interval from e(0) + ``tube_start_box``.
+        tube_start_box: half-widths [e_x m, e_y m, e_theta rad] of the starts the funnel
+            certificate covers: around e(0) on a circle, around 0 at sample 0 along a
+            trajectory (which must hold e(0)).
         tube_region: the nominal region R of the nonlinear tube, half-widths
             [e_x m, e_y m, e_theta rad, u rad/s] of the boxes of e_bar and u_bar.
     """
@@ -138,6 +146,7 @@ class ExperimentConfig:
     redesign_step: float = 0.01
     tube_model: Literal["linear", "nonlinear"] = "linear"
     tube_region: tuple[float, float, float, float] = DEFAULT_TUBE_REGION
+    tube_start_box: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         # Invariant: sizes are checked against rlmpc.limits here, before anything is built.
@@ -209,10 +218,15 @@ class ExperimentConfig:
             raise ParameterError(
                 f"tube_region half-widths must lie in (0, {limits.MAX_LENGTH:g}], got "
                 f"{show(region)}")
-        if self.tube_model == "nonlinear" and self.estimate_slip:
+        box = as_vector(self.tube_start_box, "tube_start_box", 3)
+        if np.any(box < 0.0) or float(np.max(box)) > limits.MAX_LENGTH:
             raise ParameterError(
-                "the nonlinear tube is certified for one slip interval; it does not combine "
-                "with estimate_slip (the re-designs would drop the certificate)")
+                f"tube_start_box half-widths must lie in [0, {limits.MAX_LENGTH:g}], got "
+                f"{show(box)}")
+        if self.tube_model != "linear" and self.estimate_slip:
+            raise ParameterError(
+                f"the {self.tube_model} tube is certified for one slip interval; it does not "
+                "combine with estimate_slip (the re-designs would drop the certificate)")
 
     def region(self) -> RemainderRegion:
         """R of the nonlinear tube (:attr:`tube_region` as symmetric boxes)."""
@@ -232,6 +246,8 @@ class ExperimentResult:
     # the tube certified on the robot, if asked for (on a trajectory: over its envelope)
     certified: NonlinearTube | NonlinearEnvelopeTube | None = None
     invariant: InvariantFeasibleSet | None = None  # robust LMPC's invariant feasible set
+    # tube_model "funnel": the slip certificate the "certified" controller runs
+    funnel: Certificate | None = None
 
 
 def build_controller(
@@ -338,13 +354,19 @@ def design_certified_tube(problem: TrackingProblem, config: ExperimentConfig
 def _controllers(
     problem: TrackingProblem, config: ExperimentConfig, progress: bool | None = False
 ) -> tuple[dict[str, AnyController], TubeTightening | EnvelopeTube,
-           NonlinearTube | NonlinearEnvelopeTube | None]:
-    """The four controllers, the tube they share (Z does not depend on the basis) and, with
-    ``tube_model = "nonlinear"``, the certified tube it comes from; ``progress``: a bar over
-    the designs (:func:`~rlmpc.studies.progress.progress_bar`)."""
+           NonlinearTube | NonlinearEnvelopeTube | None, Certificate | None]:
+    """The four controllers, the tube they share (Z does not depend on the basis), with
+    ``tube_model = "nonlinear"`` the certified tube it comes from, and with "funnel" the
+    slip certificate and its controller ("certified"); ``progress``: a bar over the designs
+    (:func:`~rlmpc.studies.progress.progress_bar`)."""
     nonlinear = config.tube_model == "nonlinear"
-    with progress_bar(len(CONTROLLERS) + nonlinear, "design", "designing the controllers",
-                      progress) as bar:
+    funnel = config.tube_model == "funnel"
+    if funnel and problem.wheel_step_limit is not None:
+        raise ParameterError(
+            "the funnel certificate bounds the wheel speeds, not their steps: it does not "
+            "combine with a wheel acceleration limit (leave limits.wheel_acceleration out)")
+    with progress_bar(len(CONTROLLERS) + nonlinear + 2 * funnel, "design",
+                      "designing the controllers", progress) as bar:
         certified = None
         if nonlinear:
             bar.set_postfix_str("certified tube")
@@ -358,9 +380,17 @@ def _controllers(
                 name, problem, config, "facets" if name == "robust_lmpc" else "certificate",
                 certified)
             bar.update()
+        certificate = None
+        if funnel:
+            bar.set_postfix_str("slip certificate")
+            certificate = certify_run(problem, config.slip_spread, config.initial_error,
+                                      config.tube_start_box)
+            bar.update()
+            controllers["certified"] = certified_controller(problem, certificate)
+            bar.update()
     robust = controllers["robust_lmpc"]
     assert isinstance(robust, (RobustLMPC, SlipAdaptiveController))
-    return controllers, robust.tube, certified
+    return controllers, robust.tube, certified, certificate
 
 
 def run_experiment(
@@ -388,7 +418,8 @@ def run_experiment(
         raise ParameterError(
             f"the run asks for {steps} steps but its reference ends after {samples} samples; "
             f"a run on a trajectory ends where the trajectory ends: set steps <= {samples}")
-    controllers, tube, certified = _controllers(problem, config, design_progress)
+    controllers, tube, certified, certificate = _controllers(problem, config,
+                                                             design_progress)
     facets = tube.z.facets()
     e0 = np.asarray(config.initial_error, dtype=np.float64)
     realisation = draw_realisation(config, problem, config.seed)
@@ -402,7 +433,8 @@ def run_experiment(
             progress(done)
 
     out = ExperimentResult(config, problem, tube, certified=certified,
-                           invariant=getattr(controllers["robust_lmpc"], "invariant", None))
+                           invariant=getattr(controllers["robust_lmpc"], "invariant", None),
+                           funnel=certificate)
     for name, controller in controllers.items():
         warm = model_plant(config, problem)
         controller.reset(warm.reset(e0))
@@ -413,14 +445,18 @@ def run_experiment(
             calm_run = simulate(controller, model_plant(config, problem), problem, e0, steps,
                                 progress=tick)
             nominal = calm_run.error
-        out.results[name] = simulate(controller, make_plant(config, problem, realisation,
-                                                            config.seed),
-                                     problem, e0, steps, tube=(tube.z, facets), nominal=nominal,
-                                     progress=tick)
+        own = name == "certified"  # tested against the certificate's own sets
+        result = simulate(controller, make_plant(config, problem, realisation, config.seed),
+                          problem, e0, steps, tube=None if own else (tube.z, facets),
+                          nominal=nominal, progress=tick)
+        if own:
+            assert certificate is not None  # "certified" exists only with a certificate
+            result = replace(result, tube_gauge=funnel_gauge(certificate, result.error))
+        out.results[name] = result
         out.decision_variables[name] = controller.decision_variables
     return out
 
 
 def total_steps(config: ExperimentConfig) -> int:
     """Steps :func:`run_experiment` reports to ``progress`` (for a progress bar)."""
-    return config.steps * (len(CONTROLLERS) + 2)
+    return config.steps * (len(CONTROLLERS) + 2 + (config.tube_model == "funnel"))

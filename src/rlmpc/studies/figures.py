@@ -20,7 +20,7 @@ from .experiment import LABELS, ExperimentResult
 __all__ = ["draw_campaign_figures", "draw_figures"]
 
 _COLOURS = {"lmpc": "tab:orange", "robust_lmpc": "tab:blue", "mpc": "tab:green",
-            "tube_mpc": "tab:purple"}
+            "tube_mpc": "tab:purple", "certified": "tab:red"}
 _TUBE_EVERY = 4  # draw a tube cross-section every this many samples
 
 

@@ -118,6 +118,10 @@ def _certification_summary(experiment: ExperimentResult) -> dict[str, Any]:
     (the slipping robot over the region R), with the remainder, the region, the terminal set
     and their certificates for the latter."""
     certified = experiment.certified
+    if experiment.funnel is not None:  # the "certified" controller's; Z above is the linear
+        # tube of robust LMPC and tube MPC, certified on the error model with d in D
+        return {"certified_on": "nonlinear", "certified_controller": "certified",
+                "certificate": experiment.funnel.summary()}
     if certified is None:
         return {"certified_on": "linear"}
     content = certified.summary()
@@ -171,6 +175,7 @@ def summary(experiment: ExperimentResult) -> dict[str, Any]:
             "estimate_slip": config.estimate_slip, "forgetting": config.forgetting,
             "redesign_step": config.redesign_step,
             "tube_model": config.tube_model, "tube_region": list(config.tube_region),
+            "tube_start_box": list(config.tube_start_box),
         },
         "tube": {
             "s": rpi.s,
@@ -286,7 +291,15 @@ def tube_lines(tube: dict[str, Any]) -> str:
     lines = [f"tube: s = {tube['s']}, alpha = {tube['alpha']:.3g}, "
              f"half-widths = {[round(h, 5) for h in tube['halfwidths']]} (m, m, rad), "
              f"invariant = {tube['invariant']}"]
-    if tube["certified_on"] == "nonlinear":  # Z holds for the slipping robot over R
+    if "certificate" in tube:  # the funnel certificate of the "certified" controller
+        proof = tube["certificate"]
+        handoff = (f"handoff at sample {proof['handoff_sample']}" if "handoff_sample" in proof
+                   else f"period {proof['period_samples']} samples")
+        lines.append(f"certified controller: {proof['kind']} on the slipping robot, slip "
+                     f"+-{proof['slip_spread']:g}, {handoff}; margins to E "
+                     f"{proof['error_margin']:.3g}, to the wheel limits "
+                     f"{proof['wheel_margin']:.3g} rad/s")
+    elif tube["certified_on"] == "nonlinear":  # Z holds for the slipping robot over R
         region = tube["region"]
         lines.append(f"certified on the slipping robot over e_bar in +-"
                      f"{[round(h, 5) for h in region['error_upper']]}, u_bar in +-"

@@ -94,8 +94,9 @@ class Scenario:
     orders: tuple[int, ...] = (2, 2)
     horizon: int = 15
     epsilon: float = 1e-5
-    tube_model: Literal["linear", "nonlinear"] = "linear"
+    tube_model: Literal["linear", "nonlinear", "funnel"] = "linear"
     tube_region: Vector = DEFAULT_TUBE_REGION  # [e_x m, e_y m, e_theta rad, u rad/s]
+    tube_start_box: Vector = (0.0, 0.0, 0.0)  # [e_x m, e_y m, e_theta rad], the funnel's
     plant: Literal["linear", "nonlinear", "mujoco"] = "linear"
     steps: int | None = None  # None: one lap of the circle, or the whole trajectory
     seed: int = 0
@@ -147,9 +148,12 @@ class Scenario:
             table = {}
             for name, key in info.annotation.model_fields.items():  # type: ignore[union-attr]
                 value = getattr(self, name, None) if name != "grid" else None
-                if name == "tube_region" and self.tube_model == "linear" and \
+                if name == "tube_region" and self.tube_model != "nonlinear" and \
                         value == DEFAULT_TUBE_REGION:
                     value = None  # read by the nonlinear tube only (a file refuses it)
+                if name == "tube_start_box" and self.tube_model != "funnel" and \
+                        value == (0.0, 0.0, 0.0):
+                    value = None  # read by the funnel certificate only (a file refuses it)
                 if value is not None:
                     table[key.alias or name] = _written(name, value)
             if table:

@@ -22,7 +22,8 @@ complete and check keys with it (``#:schema`` in TOML, ``# yaml-language-server:
 in YAML; ``rlmpc schema`` writes it). What the schema cannot say, the loader still refuses:
 :data:`LOADER_ONLY_RULES` lists those rules, each with the reason.
 
-Invariant: this module imports nothing of rlmpc but :mod:`rlmpc.limits`; it validates and
+Invariant: this module imports nothing of rlmpc but :mod:`rlmpc.limits` (and the rules'
+table, :mod:`rlmpc.studies.schema_rules`); it validates and
 describes, and builds nothing.
 """
 
@@ -32,7 +33,6 @@ import copy
 import functools
 import itertools
 import math
-from dataclasses import dataclass
 from typing import Annotated, Any, Literal, TypeVar
 
 from pydantic import (
@@ -49,6 +49,7 @@ from pydantic.functional_validators import AfterValidator, ModelWrapValidatorHan
 from pydantic_core import PydanticCustomError
 
 from .. import limits
+from .schema_rules import LOADER_ONLY_RULES, LoaderOnlyRule
 
 __all__ = [
     "GRID_KEYS", "LOADER_ONLY_RULES", "SCHEMA_ID", "TABLES", "LoaderOnlyRule", "ScenarioFile",
@@ -57,69 +58,6 @@ __all__ = [
 
 SCHEMA_ID = "urn:rlmpc:scenario"
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
-
-
-# --- what the JSON Schema cannot say -------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class LoaderOnlyRule:
-    """A rule the loader enforces that a JSON Schema validator does not."""
-
-    keys: tuple[str, ...]  # the key paths it concerns ("[]": any element)
-    reason: str  # why the JSON Schema cannot express it
-
-
-# name -> rule. The loader's refusal by one of these names it (ScenarioRuleError.rule); every
-# other refusal of well-formed data is a JSON Schema refusal too (tests/test_schema.py).
-LOADER_ONLY_RULES: dict[str, LoaderOnlyRule] = {
-    "finite": LoaderOnlyRule(
-        ("every number",), "JSON has no inf or nan, TOML and YAML do, and a JSON Schema "
-        "bound does not refuse nan (every comparison with nan is false)"),
-    "float64": LoaderOnlyRule(
-        ("every number",), "a number must fit float64: JSON Schema's numbers are unbounded, "
-        "so an integer past 1.8e308 passes a key that has no maximum"),
-    "integer": LoaderOnlyRule(
-        ("every integer",), "an integer is written without a decimal point: JSON Schema's "
-        "\"integer\" also takes 1.0"),
-    "printable": LoaderOnlyRule(
-        ("reference.path",), "printable is Python's str.isprintable over all of Unicode; the "
-        "schema's pattern refuses only control characters"),
-    "wheel_speed_order": LoaderOnlyRule(
-        ("limits.wheel_speed",), "min < max compares two entries of one list"),
-    "slip_event_order": LoaderOnlyRule(
-        ("plant.slip_events[].end",), "end > start compares two keys of one table"),
-    "grid_points": LoaderOnlyRule(
-        ("campaign.grid",), "the product of the lists' lengths is at most "
-        f"{limits.MAX_GRID_POINTS:,} (rlmpc.limits.MAX_GRID_POINTS)"),
-    "initial_error_box": LoaderOnlyRule(
-        ("campaign.initial_error_low", "campaign.initial_error_high"),
-        "given together, and low <= high entry by entry"),
-    "slip_range": LoaderOnlyRule(
-        ("disturbance.slip_spread", "robot.nominal_slip", "plant.slip",
-         "plant.slip_events[].slip", "campaign.grid.slip_spread"),
-        "every slip +- the spread stays in [0, 1): a sum of two keys"),
-    "tube_region": LoaderOnlyRule(
-        ("tube.region", "tube.model"), "tube.region is the nominal region the nonlinear tube "
-        "is certified over: with tube.model = \"linear\" nothing reads it, and a condition "
-        "between two keys of one table is beyond the schema the models publish"),
-    "nonlinear_tube": LoaderOnlyRule(
-        ("tube.model", "tube.region", "limits.wheel_acceleration", "estimation.slip",
-         "laguerre.horizon", "laguerre.orders", "campaign.grid.horizon"),
-        "tube.model = \"nonlinear\" is certified without wheel-step limit or slip "
-        "estimation, over a region inside E and U's feedback range along the whole reference "
-        "(computed), and on the circle its controller's invariant feasible set has linear "
-        "programs of at most rlmpc.limits.MAX_FEASIBLE_SET_ENTRIES entries (a product of "
-        "the horizon and the orders)"),
-    "path_file": LoaderOnlyRule(
-        ("reference.path",), "the path resolves, relative to the scenario file: a fact of "
-        "the file system"),
-    "buildable": LoaderOnlyRule(
-        ("every key",), "the problem, the run settings and the MuJoCo robot build: what "
-        "only building checks (feedforward inside the wheel limits, Q symmetric and R "
-        "definite, the path and its file, memory, physics steps per sample, float64 "
-        "overflow of products)"),
-}
 
 
 def _refuse(rule: str, problem: str, allowed: str = "") -> PydanticCustomError:
@@ -420,23 +358,41 @@ class TubeTable(_Table):
     model_config = ConfigDict(title="tube")
 
     epsilon: Epsilon = _key(1e-5, "Accuracy of the minimal-RPI approximation", "m or rad")
-    tube_model: Literal["linear", "nonlinear"] = _key(
+    tube_model: Literal["linear", "nonlinear", "funnel"] = _key(
         "linear", "linear: the tube of the error model with d in D; nonlinear: certified on "
         "the slipping robot, slip in nominal_slip +- disturbance.slip_spread (a circle, or a trajectory over its "
-        "speed envelope)",
+        "speed envelope); funnel: the four controllers with the linear tube, and besides "
+        "them the certified funnel law, certified on the slipping robot for that slip "
+        "interval from run.initial_error (a circle) or from tube.start_box (a trajectory)",
         alias="model")
     tube_region: RegionTable = Field(
         default_factory=RegionTable, alias="region",
-        description="The region R of tube.model = \"nonlinear\" (unused by the linear tube: "
-                    "refused with it).")
+        description="The region R of tube.model = \"nonlinear\" (unused by the other tubes: "
+                    "refused with them).")
+    tube_start_box: HalfWidths = _key(
+        [0.0, 0.0, 0.0], "tube.model = \"funnel\": half-widths of the starts certified, "
+        "around run.initial_error on a circle, around 0 at sample 0 along a trajectory (which "
+        "must hold run.initial_error); refused with the other tubes",
+        "[e_x m, e_y m, e_theta rad]", alias="start_box")
 
     @field_validator("tube_region")
     @classmethod
     def _read_by_the_model(cls, region: RegionTable, info: ValidationInfo) -> RegionTable:
-        if info.data.get("tube_model") == "linear":  # absent: tube.model's own refusal
-            raise _refuse("tube_region", 'is read by the nonlinear tube only, and tube.model '
-                          'is "linear"', 'tube.model = "nonlinear", or leave tube.region out')
+        model = info.data.get("tube_model")
+        if model in ("linear", "funnel"):  # absent: tube.model's own refusal
+            raise _refuse("tube_region", f'is read by the nonlinear tube only, and tube.model '
+                          f'is "{model}"', 'tube.model = "nonlinear", or leave tube.region out')
         return region
+
+    @field_validator("tube_start_box")
+    @classmethod
+    def _read_by_the_funnel(cls, box: list[float], info: ValidationInfo) -> list[float]:
+        model = info.data.get("tube_model")
+        if model in ("linear", "nonlinear"):  # absent: tube.model's own refusal
+            raise _refuse("tube_region", f'tube.start_box is read by the funnel certificate '
+                          f'only, and tube.model is "{model}"',
+                          'tube.model = "funnel", or leave tube.start_box out')
+        return box
 
 
 class RunTable(_Table):
