@@ -316,7 +316,9 @@ def _imports(module: str) -> set[str]:
 def test_imports_point_downward() -> None:
     assert _imports("schema") <= {"__future__", "copy", "functools", "itertools", "math",
                                   "dataclasses", "typing", "pydantic",
-                                  "pydantic.functional_validators", "pydantic_core", ".."}
+                                  "pydantic.functional_validators", "pydantic_core", "..",
+                                  ".schema_rules"}
+    assert _imports("schema_rules") <= {"__future__", "dataclasses", ".."}
     for module in ("scenario_file", "messages", "build", "consistency"):
         assert not {".scenario", ".build", ".consistency"} & _imports(module) - (
             {".build"} if module == "consistency" else set()), module

@@ -369,11 +369,13 @@ class TubeTable(_Table):
         default_factory=RegionTable, alias="region",
         description="The region R of tube.model = \"nonlinear\" (unused by the other tubes: "
                     "refused with them).")
-    tube_start_box: HalfWidths = _key(
-        [0.0, 0.0, 0.0], "tube.model = \"funnel\": half-widths of the starts certified, "
-        "around run.initial_error on a circle, around 0 at sample 0 along a trajectory (which "
-        "must hold run.initial_error); refused with the other tubes",
-        "[e_x m, e_y m, e_theta rad]", alias="start_box")
+    tube_start_box: HalfWidths = Field(  # no default in the schema: only the funnel reads it
+        default_factory=lambda: [0.0, 0.0, 0.0], alias="start_box",
+        description="tube.model = \"funnel\": half-widths of the starts certified, around "
+                    "run.initial_error on a circle, around 0 at sample 0 along a trajectory "
+                    "(which must hold run.initial_error); 0 by default; refused with the "
+                    "other tubes ([e_x m, e_y m, e_theta rad]).",
+        json_schema_extra={"x-unit": "[e_x m, e_y m, e_theta rad]"})
 
     @field_validator("tube_region")
     @classmethod
