@@ -14,6 +14,10 @@ and a random search):
 
 A run counts tube exits (e(k) outside e_bar(k) + Z_k, gauge above 1 + 1e-9), violations (e
 outside E, a wheel command beyond the limits; nothing is clipped) and the largest gauge.
+With ``controller`` (the online controller of the certificate,
+:func:`rlmpc.studies.funnel_run.certified_controller`) the commands are that controller's
+steps instead of the certificate's own law, and a run also counts its steps that were not
+OPTIMAL (``failures``) and those whose command the guard moved (``saturated``).
 Measure with::
 
     python -m rlmpc.studies.slip_attack
@@ -24,6 +28,7 @@ from __future__ import annotations
 import itertools
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -47,10 +52,13 @@ class AttackCounts:
     violations: int = 0
     max_gauge: float = 0.0
     seconds: float = 0.0
+    failures: int = 0
+    saturated: int = 0
 
 
 def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCertificate,
-           adversary: str, runs: int, steps: int, seed: int = 0) -> AttackCounts:
+           adversary: str, runs: int, steps: int, seed: int = 0,
+           controller: Any = None) -> AttackCounts:
     """``runs`` runs of ``steps`` samples (module docstring), at sample 0 from e(0) in the
     certificate's start set e_bar(0) + Z_0: its vertices first, then drawn uniformly (one
     point when Z_0 = {0})."""
@@ -85,12 +93,19 @@ def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCe
         else:
             e = start_centre + start_set.sample(rng, 1, False)[0]
         pose = pose_from_error(model.reference.pose(0.0), e)
+        if controller is not None:
+            controller.reset(e)
         for k in range(steps):
             g = gauge(k, e)
             counts.max_gauge = max(counts.max_gauge, g)
             counts.exits += g > 1.0 + 1e-9
             counts.violations += bool(np.any(np.abs(e) > problem.error_limit))
-            if isinstance(certificate, CircleCertificate):
+            if controller is not None:
+                step = controller.step(e)
+                wheels = step.wheel_speeds
+                counts.failures += step.status != 0
+                counts.saturated += bool(step.saturated)
+            elif isinstance(certificate, CircleCertificate):
                 u = certificate.command(k, e)
                 wheels = model.feedforward + u
             else:
