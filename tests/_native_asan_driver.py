@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from rlmpc import LMPC, RobustLMPC, paper_problem
+from rlmpc.control.funnel_law import CertifiedLMPC, FunnelLaw
 from rlmpc.control.native import controller_spec
 from rlmpc.control.step import GUARD_TOLERANCE
 from rlmpc.model.paths import figure_eight_trajectory
@@ -229,13 +230,19 @@ def fuzz_affine(affine: Any, rng: np.random.Generator, rounds: int) -> None:
 
 def specs() -> list[dict[str, Any]]:
     """The arrays of LMPC and robust LMPC on the paper's circle and on a figure-eight (whose
-    windows are condensed at the step), with and without a wheel acceleration limit."""
+    windows are condensed at the step), with and without a wheel acceleration limit, and of
+    the certified funnel law on both (with nominal tables, and without)."""
     paper = paper_problem()
     eight = dataclasses.replace(paper, model=dataclasses.replace(
         paper.model, reference=figure_eight_trajectory(6.0, 60.0, paper.model.ts)))
     limited = dataclasses.replace(paper, wheel_acceleration_limit=200.0)
+    gain = RobustLMPC(paper, native=False).lqr.k
+    rows = np.linspace(-0.1, 0.1, 12).reshape(4, 3)  # a funnel law of 4 nominal samples
     built = [LMPC(paper, native=False), RobustLMPC(paper, native=False),
-             LMPC(limited, native=False), RobustLMPC(eight, native=False)]
+             LMPC(limited, native=False), RobustLMPC(eight, native=False),
+             CertifiedLMPC(paper, FunnelLaw(gain, rows, rows[:, :2]), native=False),
+             CertifiedLMPC(eight, FunnelLaw(gain, np.zeros((0, 3)), np.zeros((0, 2))),
+                           native=False)]
     return [controller_spec(c, GUARD_TOLERANCE) for c in built]
 
 

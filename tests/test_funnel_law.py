@@ -38,7 +38,7 @@ def paper_run():  # type: ignore[no-untyped-def]
 
 
 def test_the_run_certifies_and_records_the_certificate(paper_run) -> None:  # type: ignore[no-untyped-def]
-    problem, experiment = paper_run
+    _, experiment = paper_run
     certificate = experiment.funnel
     assert isinstance(certificate, CircleCertificate)
     assert certificate.slip_spread == 0.02 and certificate.handoff > 0
