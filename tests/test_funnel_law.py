@@ -6,6 +6,8 @@ rlmpc.studies.slip_attack it never leaves the certificate's sets, E or the wheel
 from __future__ import annotations
 
 import dataclasses
+import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -181,3 +183,29 @@ def test_a_planning_controller_has_no_funnel() -> None:
         design = controller.design
         assert (design.funnel, design.funnel_handoff) == (0, 0)
         assert design.funnel_gain is None and design.funnel_nominal is None
+
+
+def test_the_export_refuses_the_certified_law_without_a_funnel_scenario() -> None:
+    from rlmpc.export.design import scenario_controller
+
+    with pytest.raises(ParameterError, match="funnel") as info:
+        scenario_controller(load_scenario(EXAMPLES / "nonlinear_slip.toml"), "certified")
+    assert "\n" not in str(info.value)
+
+
+@pytest.mark.skipif(shutil.which("make") is None or shutil.which("cc") is None,
+                    reason="make and a C compiler are needed")
+def test_the_exported_law_replays_the_python_step(paper_run, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """The exported C (make check) against the Python step's closed loop, off the model
+    too (the export's test vectors), to the export's own bound."""
+    from rlmpc.export.codegen import export_controller
+
+    problem, experiment = paper_run
+    controller = certified_controller(problem, experiment.funnel, native=False)
+    summary_ = export_controller(controller, tmp_path / "out",
+                                 e0=experiment.funnel.initial_error.copy(), test_steps=60)
+    assert summary_["controller"].startswith("certified funnel law")
+    done = subprocess.run(["make", "-s", "-C", str(tmp_path / "out"), "check"],
+                          capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "status_differs 0 source_differs 0" in done.stdout, done.stdout

@@ -210,8 +210,10 @@ def _parser() -> argparse.ArgumentParser:
                         help="scenario file (default: the paper's)")
     export.add_argument("--out", type=_folder, required=True,
                         help="output folder (must not exist: nothing is replaced)")
-    export.add_argument("--controller", choices=("robust_lmpc", "lmpc"), default="robust_lmpc",
-                        help="which controller (default: %(default)s)")
+    export.add_argument("--controller", choices=("robust_lmpc", "lmpc", "certified"),
+                        default="robust_lmpc",
+                        help="which controller; certified: the funnel certificate's law of a "
+                             "scenario with [tube] model = \"funnel\" (default: %(default)s)")
     export.add_argument("--precision", choices=("double", "float"), default="double",
                         help="c_float of the generated code and DAQP (default: %(default)s)")
     export.add_argument("--prefix", default="rlmpc_",

@@ -467,7 +467,8 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
         design = dataclasses.replace(controller.design, guard_tolerance=GUARD_TOLERANCE)
     except ValueError as error:  # what the C step's layout cannot hold
         raise ParameterError(f"the C step cannot carry this controller: {error}") from None
-    kind = "robust tube LMPC" if controller.robust else "LMPC"
+    kind = ("certified funnel law (no QP)" if design.funnel else
+            "robust tube LMPC" if controller.robust else "LMPC")
     if not isinstance(streaming, bool):
         raise ParameterError(f"streaming must be True or False, got {str(streaming)[:40]}")
     if streaming and not design.time_varying:

@@ -7,6 +7,10 @@ through the same function with the same arguments, so the exported constants are
 the controller the run steps; only where the step runs differs (``native=False``: the Python
 step, whose closed loop the export's test vectors record).
 
+``certified`` (a scenario with ``[tube] model = "funnel"``) is the certified funnel law
+``rlmpc run`` runs beside the four controllers (:mod:`rlmpc.studies.funnel_run`): the
+scenario is certified first, and its law exported.
+
 What the C step cannot carry is refused in one line before anything is designed: the
 slip-adaptive controller (``estimate_slip``) re-designs itself while it runs, and the C step
 holds one designed controller.
@@ -23,13 +27,14 @@ from ..control.sample_model import REFERENCE_WIDTH
 from ..errors import ParameterError
 from ..studies import build
 from ..studies.experiment import build_controller, design_certified_tube
+from ..studies.funnel_run import certified_controller, certify_run
 from ..studies.scenario import Scenario
 from .checks import Precision
 
 __all__ = ["EXPORTABLE", "Exportable", "scenario_controller"]
 
-Exportable = Literal["robust_lmpc", "lmpc"]
-EXPORTABLE: tuple[Exportable, ...] = ("robust_lmpc", "lmpc")
+Exportable = Literal["robust_lmpc", "lmpc", "certified"]
+EXPORTABLE: tuple[Exportable, ...] = ("robust_lmpc", "lmpc", "certified")
 # per sample: the reference [v_r, omega_r, w_ff_l, w_ff_r]
 _CONSTANTS_PER_SAMPLE = REFERENCE_WIDTH
 
@@ -52,7 +57,12 @@ def scenario_controller(scenario: Scenario, name: Exportable = "robust_lmpc",
             "the slip estimate while it runs, and the exported C step holds one designed "
             "controller; set estimate_slip = false to export the controller designed for the "
             "nominal slip")
-    build.check_sizes(scenario, (name,))  # the QP windows' size, before anything is built
+    if name == "certified" and scenario.tube_model != "funnel":
+        raise ParameterError(
+            f"the certified controller is the funnel certificate's law, and tube.model is "
+            f"{scenario.tube_model!r}; set [tube] model = \"funnel\" to export it")
+    # the QP windows' size, before anything is built (the certified law keeps robust LMPC's)
+    build.check_sizes(scenario, ("robust_lmpc" if name == "certified" else name,))
     config = build.experiment_config(scenario)
     problem = build.problem(scenario)
     samples = getattr(problem.model.reference, "steps", None)
@@ -66,6 +76,10 @@ def scenario_controller(scenario: Scenario, name: Exportable = "robust_lmpc",
                 f"{max_flash:,} B; shorten the reference (fewer samples or laps), use "
                 "--precision float or --streaming, or raise --max-flash to the target's "
                 "flash")
+    if name == "certified":
+        certificate = certify_run(problem, config.slip_spread, config.initial_error,
+                                  config.tube_start_box)
+        return certified_controller(problem, certificate, native=False)
     certified = (design_certified_tube(problem, config)
                  if config.tube_model == "nonlinear" and name == "robust_lmpc" else None)
     # the run checks robust LMPC's tube on every facet of Z (its reported tube)
