@@ -157,6 +157,10 @@ def _parser() -> argparse.ArgumentParser:
     certify.add_argument("--largest", type=_number, help="bisect the slip spread up to this")
     certify.add_argument("--runs", type=_integer, default=0,
                          help="adversarial runs per adversary (default: %(default)s)")
+    certify.add_argument("--frontier", action="store_true",
+                         help="also bisect the largest certified slip interval for start boxes "
+                              "0, 0.5, 1 and 2 times the start box: frontier.json and "
+                              "frontier.png (minutes to an hour)")
     schema = commands.add_parser(
         "schema", help="write the JSON Schema of scenario files, for editors",
         description="Print the JSON Schema (draft 2020-12) of scenario files, or write it into "
@@ -619,7 +623,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "certify":
             from .studies.certify_command import certify_scenario
             print("wrote", certify_scenario(_scenario(args.scenario), args.out, args.start_box,
-                                            args.largest, args.runs))
+                                            args.largest, args.runs, args.frontier))
             return 0
         if args.command == "montecarlo":
             return _run_montecarlo(args)

@@ -11,7 +11,14 @@ lap, repeated). With ``largest`` the slip interval is bisected up to it
 written; with ``runs`` each adversary of :mod:`rlmpc.studies.slip_attack` runs that many
 times against it. ``DIR/certificate.json`` holds the certificate's numbers, what was proved
 and the campaign's counts; nothing is written when nothing is certified (the refusal is
-the command's one error line).
+the command's one error line). A scenario with ``[tube] model = "funnel"`` gives the start
+box as ``tube.start_box`` (``start_box`` overrides it).
+
+With ``frontier`` the largest certified slip interval is also bisected for the start boxes
+0, 0.5, 1 and 2 times the start box (a circle from one start: times +-[1 cm, 1 cm,
+0.02 rad]) in [FRONTIER_LOW, ``largest`` or 2.5 slip_spread] to 1e-3, and written as
+``DIR/frontier.json`` and ``DIR/frontier.png`` (:mod:`rlmpc.studies.frontier_plot`). A bar
+on stderr (a terminal only) counts the certificates, frontier boxes and adversarial runs.
 """
 
 from __future__ import annotations
@@ -23,9 +30,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError, SetComputationError
-from ..files import check_folder, write_text
+from ..files import check_folder, write_atomically, write_text
 from ..limits import MAX_RUNS
 from . import build
+from .frontier_plot import FRONTIER_SCALES, draw_frontier, frontier_data
+from .progress import progress_bar
 from .scenario_value import Scenario
 from .slip_attack import ADVERSARIES, attack
 from .slip_certificate import (
@@ -39,10 +48,14 @@ from .slip_certificate import (
 __all__ = ["DEFAULT_START_BOX", "certify_scenario"]
 
 DEFAULT_START_BOX = (0.02, 0.02, 0.05)  # m, m, rad: a trajectory's start box by default
+CIRCLE_FRONTIER_BOX = (0.01, 0.01, 0.02)  # m, m, rad: the frontier's base box from one start
+FRONTIER_LOW = 0.001  # the frontier's bisection starts here
+BISECTION_RESOLUTION = 5e-4  # largest_slip's default
 
 
 def certify_scenario(scenario: Scenario, out: Path, start_box: tuple[float, ...] | None = None,
-                     largest: float | None = None, runs: int = 0) -> Path:
+                     largest: float | None = None, runs: int = 0, frontier: bool = False,
+                     progress: bool | None = None) -> Path:
     """Certify ``scenario`` (module docstring) and write ``out/certificate.json``; returns
     its path. ``runs`` is 0 (no campaign) or a whole number up to
     :data:`~rlmpc.limits.MAX_RUNS`; ``out`` is checked before anything is computed.
@@ -56,12 +69,15 @@ def certify_scenario(scenario: Scenario, out: Path, start_box: tuple[float, ...]
             or not 0 <= runs <= MAX_RUNS):
         raise ParameterError(f"--runs must be 0 (no campaign) or a whole number up to "
                              f"{MAX_RUNS:,} (rlmpc.limits.MAX_RUNS), got {runs!r:.40}")
-    check_folder(out, ["certificate.json"], "--out")  # before the work, not after it
+    names = ["certificate.json"] + (["frontier.json", "frontier.png"] if frontier else [])
+    check_folder(out, names, "--out")  # before the work, not after it
     problem = build.problem(scenario)
     spread = float(scenario.slip_spread)
     if largest is not None and not largest > spread:
         raise ParameterError(f"--largest {largest} must exceed the scenario's slip_spread "
                              f"{spread}; give the upper end of the bisection")
+    if start_box is None and scenario.tube_model == "funnel":
+        start_box = tuple(scenario.tube_start_box)
     if problem.model.time_varying:
         box = DEFAULT_START_BOX if start_box is None else start_box
 
@@ -75,27 +91,51 @@ def certify_scenario(scenario: Scenario, out: Path, start_box: tuple[float, ...]
             return certify_circle(problem, delta, scenario.initial_error,
                                   start_halfwidths=box)
         steps = 160
-    frontier = None
-    if largest is None:
-        certificate = certify(spread)
-    else:
-        frontier = largest_slip(certify, spread, largest)
-        if frontier.certified is None:
-            why = frontier.refused[1] if frontier.refused else "nothing certified"
-            raise SetComputationError(f"no slip interval in [{spread}, {largest}] is "
-                                      f"certified: {why}")
-        certificate = frontier.certified
-    content: dict[str, object] = {"certificate": certificate.summary()}
-    if frontier is not None:
-        content["bisection"] = {
-            "tried": [{"slip_spread": d, "certified": ok, "seconds": s}
-                      for d, ok, s in frontier.tried],
-            "smallest_refused": None if frontier.refused is None else {
-                "slip_spread": frontier.refused[0], "why": frontier.refused[1]}}
-    if runs > 0:
-        content["campaign"] = {adversary: asdict(attack(problem, certificate, adversary, runs,
-                                                        steps))
-                               for adversary in ADVERSARIES}
+    bisections = 0 if largest is None else 2 + int(np.ceil(np.log2(
+        max((largest - spread) / BISECTION_RESOLUTION, 1.0))))
+    total = max(bisections, 1) + len(FRONTIER_SCALES) * frontier + len(ADVERSARIES) * runs
+    with progress_bar(total, "task", "certifying", progress) as bar:
+        bisection = None
+        if largest is None:
+            bar.set_postfix_str(f"slip +-{spread:g}")
+            certificate = certify(spread)
+            bar.update()
+        else:
+            bisection = largest_slip(certify, spread, largest,
+                                     progress=lambda delta, _: bar.update())
+            if bisection.certified is None:
+                why = bisection.refused[1] if bisection.refused else "nothing certified"
+                raise SetComputationError(f"no slip interval in [{spread}, {largest}] is "
+                                          f"certified: {why}")
+            certificate = bisection.certified
+        content: dict[str, object] = {"certificate": certificate.summary()}
+        if bisection is not None:
+            content["bisection"] = {
+                "tried": [{"slip_spread": d, "certified": ok, "seconds": s}
+                          for d, ok, s in bisection.tried],
+                "smallest_refused": None if bisection.refused is None else {
+                    "slip_spread": bisection.refused[0], "why": bisection.refused[1]}}
+        if runs > 0:
+            campaign = {}
+            for adversary in ADVERSARIES:
+                bar.set_postfix_str(adversary)
+                campaign[adversary] = asdict(attack(problem, certificate, adversary, runs,
+                                                    steps, progress=bar.update))
+            content["campaign"] = campaign
+        rows = None
+        if frontier:
+            bar.set_postfix_str("frontier")
+            base = box if any(b > 0.0 for b in box) or problem.model.time_varying else \
+                CIRCLE_FRONTIER_BOX
+            rows = frontier_data(problem, scenario.initial_error, base, FRONTIER_LOW,
+                                 largest if largest is not None else 2.5 * spread,
+                                 progress=bar.update)
     out.mkdir(parents=True, exist_ok=True)
+    if rows is not None:
+        write_text(out / "frontier.json", json.dumps(rows, indent=2) + "\n", "--out")
+        kind = "trajectory" if problem.model.time_varying else "circle"
+        write_atomically(out / "frontier.png", lambda path: draw_frontier(
+            rows, f"largest certified slip interval against the start box ({kind})", path),
+            "--out")
     text = json.dumps(content, indent=2, default=lambda x: np.asarray(x).tolist()) + "\n"
     return write_text(out / "certificate.json", text, "--out")

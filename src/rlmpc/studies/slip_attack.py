@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import itertools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -58,7 +59,8 @@ class AttackCounts:
 
 def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCertificate,
            adversary: str, runs: int, steps: int, seed: int = 0,
-           controller: Any = None) -> AttackCounts:
+           controller: Any = None,
+           progress: Callable[[], object] | None = None) -> AttackCounts:
     """``runs`` runs of ``steps`` samples (module docstring), at sample 0 from e(0) in the
     certificate's start set e_bar(0) + Z_0: its vertices first, then drawn uniformly (one
     point when Z_0 = {0})."""
@@ -130,6 +132,8 @@ def attack(problem: TrackingProblem, certificate: CircleCertificate | PeriodicCe
             e = tracking_error(pose, reference_next)
             counts.steps += 1
         counts.runs += 1
+        if progress is not None:
+            progress()
     counts.seconds = time.perf_counter() - tic
     return counts
 
