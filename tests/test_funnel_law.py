@@ -22,7 +22,13 @@ from rlmpc.studies.experiment import run_experiment
 from rlmpc.studies.funnel_run import certified_controller
 from rlmpc.studies.report import summary
 from rlmpc.studies.scenario import load_scenario
-from rlmpc.studies.slip_attack import ADVERSARIES, SETTLED_UNDER_SLIP, attack, settling_time
+from rlmpc.studies.slip_attack import (
+    ADVERSARIES,
+    SETTLED_UNDER_SLIP,
+    attack,
+    convergence,
+    settling_time,
+)
 from rlmpc.studies.slip_certificate import CircleCertificate
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -64,6 +70,17 @@ def test_the_certified_run_settles_within_1_5_times_the_linear_tube(paper_run) -
     certified = settling_time(experiment.results["certified"].error[1:], ts, SETTLED_UNDER_SLIP)
     linear = settling_time(experiment.results["robust_lmpc"].error[1:], ts, SETTLED_UNDER_SLIP)
     assert np.isfinite(linear) and certified <= 1.5 * linear, (certified, linear)
+
+
+def test_the_certified_law_settles_within_1_5_times_the_linear_tube_under_bang_bang(
+        paper_run) -> None:  # type: ignore[no-untyped-def]
+    """rlmpc.studies.slip_attack.convergence: nominal slip, and the same bang-bang sequences
+    of +-0.02 for both controllers (3 of them here)."""
+    _, experiment = paper_run
+    times = convergence(experiment.funnel, seeds=3)
+    for key in ("nominal_slip", "bang_bang_median", "bang_bang_worst"):
+        linear = times["linear_tube"][key]
+        assert np.isfinite(linear) and times["certified"][key] <= 1.5 * linear, (key, times)
 
 
 def test_the_controller_applies_the_certificates_law(paper_run) -> None:  # type: ignore[no-untyped-def]
@@ -209,3 +226,30 @@ def test_the_exported_law_replays_the_python_step(paper_run, tmp_path: Path) -> 
                           capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "status_differs 0 source_differs 0" in done.stdout, done.stdout
+
+
+def test_certify_checks_the_frontier_files_before_any_work(tmp_path: Path) -> None:
+    """--frontier writes frontier.json and frontier.png: a folder where one cannot be
+    written is refused before the first certificate (this returns at once)."""
+    from rlmpc.errors import OutputPathError
+    from rlmpc.studies.certify_command import certify_scenario
+
+    (tmp_path / "frontier.png").mkdir()  # a folder where the figure would go
+    with pytest.raises(OutputPathError, match="frontier.png"):
+        certify_scenario(load_scenario(EXAMPLES / "certified_paper.toml"), tmp_path,
+                         frontier=True)
+    assert not (tmp_path / "certificate.json").exists()
+
+
+def test_the_frontier_figure_shows_certified_and_refused(tmp_path: Path) -> None:
+    from PIL import Image
+
+    from rlmpc.studies.frontier_plot import draw_frontier
+
+    rows = [{"scale": 0.0, "start_halfwidths": [0.0, 0.0, 0.0], "largest_certified": 0.021,
+             "smallest_refused": 0.022},
+            {"scale": 1.0, "start_halfwidths": [0.01, 0.01, 0.02], "largest_certified": None,
+             "smallest_refused": 0.001}]
+    draw_frontier(rows, "t", tmp_path / "f")  # a name without suffix: still a PNG
+    with Image.open(tmp_path / "f") as image:
+        assert image.format == "PNG" and image.size[0] > 100

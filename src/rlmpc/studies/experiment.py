@@ -42,6 +42,7 @@ from .._checks import (
 from ..control.adaptive import SlipAdaptiveController
 from ..control.controller import LMPC
 from ..control.envelope import EnvelopeTube, SpeedEnvelope, centre_regulator
+from ..control.funnel_law import CertifiedLMPC
 from ..control.laguerre import LaguerreBasis
 from ..control.lqr import LinearQuadraticRegulator
 from ..control.nonlinear_tube import (
@@ -354,11 +355,11 @@ def design_certified_tube(problem: TrackingProblem, config: ExperimentConfig
 def _controllers(
     problem: TrackingProblem, config: ExperimentConfig, progress: bool | None = False
 ) -> tuple[dict[str, AnyController], TubeTightening | EnvelopeTube,
-           NonlinearTube | NonlinearEnvelopeTube | None, Certificate | None]:
-    """The four controllers, the tube they share (Z does not depend on the basis), with
-    ``tube_model = "nonlinear"`` the certified tube it comes from, and with "funnel" the
-    slip certificate and its controller ("certified"); ``progress``: a bar over the designs
-    (:func:`~rlmpc.studies.progress.progress_bar`)."""
+           NonlinearTube | NonlinearEnvelopeTube | None]:
+    """The four controllers, the tube they share (Z does not depend on the basis) and, with
+    ``tube_model = "nonlinear"``, the certified tube it comes from; with "funnel" also the
+    slip certificate's controller ("certified", which holds its certificate); ``progress``:
+    a bar over the designs (:func:`~rlmpc.studies.progress.progress_bar`)."""
     nonlinear = config.tube_model == "nonlinear"
     funnel = config.tube_model == "funnel"
     if funnel and problem.wheel_step_limit is not None:
@@ -380,7 +381,6 @@ def _controllers(
                 name, problem, config, "facets" if name == "robust_lmpc" else "certificate",
                 certified)
             bar.update()
-        certificate = None
         if funnel:
             bar.set_postfix_str("slip certificate")
             certificate = certify_run(problem, config.slip_spread, config.initial_error,
@@ -390,7 +390,7 @@ def _controllers(
             bar.update()
     robust = controllers["robust_lmpc"]
     assert isinstance(robust, (RobustLMPC, SlipAdaptiveController))
-    return controllers, robust.tube, certified, certificate
+    return controllers, robust.tube, certified
 
 
 def run_experiment(
@@ -418,8 +418,9 @@ def run_experiment(
         raise ParameterError(
             f"the run asks for {steps} steps but its reference ends after {samples} samples; "
             f"a run on a trajectory ends where the trajectory ends: set steps <= {samples}")
-    controllers, tube, certified, certificate = _controllers(problem, config,
-                                                             design_progress)
+    controllers, tube, certified = _controllers(problem, config, design_progress)
+    funnel = controllers.get("certified")
+    certificate = funnel.certificate if isinstance(funnel, CertifiedLMPC) else None
     facets = tube.z.facets()
     e0 = np.asarray(config.initial_error, dtype=np.float64)
     realisation = draw_realisation(config, problem, config.seed)

@@ -51,7 +51,8 @@ def frontier_data(problem: TrackingProblem, initial_error: ArrayLike, base: Sequ
 
 def draw_frontier(rows: list[dict[str, Any]], title: str, path: Path) -> None:
     """The rows of :func:`frontier_data` as a PNG: certified (filled) and refused (open)
-    slip intervals against the start box's scale, the frontier between them shaded."""
+    slip intervals against the start box's scale, the bracket of each box shaded (nothing
+    is drawn between boxes: they were not measured)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -62,9 +63,9 @@ def draw_frontier(rows: list[dict[str, Any]], title: str, path: Path) -> None:
     refused = np.array([np.nan if row["smallest_refused"] is None else row["smallest_refused"]
                         for row in rows])
     fig, ax = plt.subplots(figsize=(6.0, 4.0))
-    ax.fill_between(scale, certified, np.where(np.isnan(refused), certified, refused),
-                    color="tab:blue", alpha=0.15, label="frontier lies here")
-    ax.plot(scale, certified, "o-", color="tab:blue", label="largest certified")
+    ax.vlines(scale, certified, np.where(np.isnan(refused), certified, refused),
+              color="tab:blue", alpha=0.3, lw=8, label="frontier lies here (per box)")
+    ax.plot(scale, certified, "o", color="tab:blue", label="largest certified")
     ax.plot(scale, refused, "o", mfc="none", color="tab:red", label="smallest refused")
     base = rows[-1]["start_halfwidths"]
     top = max(rows[-1]["scale"], 1e-12)
@@ -74,7 +75,7 @@ def draw_frontier(rows: list[dict[str, Any]], title: str, path: Path) -> None:
     ax.set_ylim(bottom=0.0)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    ax.set_title(title)
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120, format="png")  # the path may be a temporary name
     plt.close(fig)
