@@ -157,10 +157,8 @@ def _parser() -> argparse.ArgumentParser:
     certify.add_argument("--largest", type=_number, help="bisect the slip spread up to this")
     certify.add_argument("--runs", type=_integer, default=0,
                          help="adversarial runs per adversary (default: %(default)s)")
-    certify.add_argument("--frontier", action="store_true",
-                         help="also bisect the largest certified slip interval for start boxes "
-                              "0, 0.5, 1 and 2 times the start box: frontier.json and "
-                              "frontier.png (minutes to an hour)")
+    certify.add_argument("--frontier", action="store_true", help="also the largest certified "
+                         "slip for start boxes 0, 0.5, 1, 2 x the start box: frontier.json, .png")
     schema = commands.add_parser(
         "schema", help="write the JSON Schema of scenario files, for editors",
         description="Print the JSON Schema (draft 2020-12) of scenario files, or write it into "
@@ -215,9 +213,8 @@ def _parser() -> argparse.ArgumentParser:
     export.add_argument("--out", type=_folder, required=True,
                         help="output folder (must not exist: nothing is replaced)")
     export.add_argument("--controller", choices=("robust_lmpc", "lmpc", "certified"),
-                        default="robust_lmpc",
-                        help="which controller; certified: the funnel certificate's law of a "
-                             "scenario with [tube] model = \"funnel\" (default: %(default)s)")
+                        default="robust_lmpc", help="which controller; certified: the law of "
+                        "a [tube] model = \"funnel\" scenario (default: %(default)s)")
     export.add_argument("--precision", choices=("double", "float"), default="double",
                         help="c_float of the generated code and DAQP (default: %(default)s)")
     export.add_argument("--prefix", default="rlmpc_",
