@@ -13,7 +13,7 @@ campaign, the Python API for the rest), never drawn by hand::
 | ``paper`` | ``fig2_trajectory.png`` ... ``fig5_error_x_y.png`` | ``rlmpc paper --out DIR`` |
 | ``campaign`` | ``campaign_envelope.png`` | ``rlmpc montecarlo --runs 200 --out DIR`` |
 | ``certified`` | ``certified_tube.png`` | the certified tube and adversarial runs in it |
-| ``frontier`` | ``frontier_circle.png`` | ``rlmpc certify --frontier``'s frontier.json, committed beside it |
+| ``frontier`` | ``frontier_circle.png``, ``frontier_eight.png`` | the frontier's rows (``rlmpc.studies.frontier_plot``), committed beside them |
 
 Every PNG is stored as a palette image of at most ``COLOURS`` colours, at most
 ``MAX_BYTES`` bytes (a larger one stops the script, naming it). Files are written into a
@@ -197,14 +197,20 @@ def certified(folder: Path) -> None:
 FRONTIER_DATA = (
     ("frontier_circle.png", "frontier_circle.json",
      "paper circle from e(0) = [-10 cm, -20 cm, -0.2 rad]: start box e(0) +- h"),
+    ("frontier_eight.png", "frontier_eight.json",
+     "examples/certified_figure_eight.toml: start box +- h at sample 0"),
 )
 
 
 def frontier(folder: Path) -> None:
-    """``frontier_circle.png``: the slip certificate's frontier
-    (:func:`rlmpc.studies.frontier_plot.draw_frontier`) from the ``frontier.json`` that
-    ``rlmpc certify examples/certified_paper.toml --out DIR --frontier`` wrote (18 minutes on
-    a loaded 2-core machine), committed under docs/figures/ as frontier_circle.json."""
+    """``frontier_circle.png`` and ``frontier_eight.png``: the slip certificate's frontier
+    (:func:`rlmpc.studies.frontier_plot.draw_frontier`) from rows measured beforehand and
+    committed under docs/figures/: frontier_circle.json is the ``frontier.json`` of
+    ``rlmpc certify examples/certified_paper.toml --out DIR --frontier`` (18 minutes on a
+    loaded 2-core machine), frontier_eight.json the rows of
+    ``frontier_data(problem, e0, (0.02, 0.02, 0.05), 0.001, 0.025, resolution=4e-3,
+    scales=(0.5, 1.0, 2.0))`` on examples/certified_figure_eight.toml (25 minutes; the
+    command's own scales and resolution take about an hour there)."""
     import json
 
     from rlmpc.studies.frontier_plot import draw_frontier
