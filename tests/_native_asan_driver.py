@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from rlmpc import LMPC, RobustLMPC, paper_problem
+from rlmpc.control.funnel_law import CertifiedLMPC, FunnelLaw
 from rlmpc.control.native import controller_spec
 from rlmpc.control.step import GUARD_TOLERANCE
 from rlmpc.model.paths import figure_eight_trajectory
@@ -203,8 +204,8 @@ def fuzz_run_slip(controller: Any, rng: np.random.Generator) -> None:
     """run_slip with one or two arguments hostile (or none), on a reset controller."""
     steps = [0, 1, 3, 5][int(rng.integers(4))]
     arguments = slip_arguments(steps)
-    for _ in range(int(rng.integers(0, 3))):
-        i = int(rng.integers(len(arguments)))
+    # distinct arguments: a second draw of one already made hostile would find no valid value
+    for i in rng.choice(len(arguments), size=int(rng.integers(0, 3)), replace=False):
         value = arguments[i]
         if isinstance(value, np.ndarray):
             if value.dtype == np.int64 and rng.random() < 0.5:  # indices past the table
@@ -263,8 +264,7 @@ def fuzz_funnel(funnel: Any, rng: np.random.Generator, rounds: int) -> None:
     for _ in range(rounds):
         steps = [0, 1, 3, 5][int(rng.integers(4))]
         arguments = funnel_arguments(steps)
-        for _ in range(int(rng.integers(0, 3))):
-            i = int(rng.integers(len(arguments)))
+        for i in rng.choice(len(arguments), size=int(rng.integers(0, 3)), replace=False):
             value = arguments[i]
             if isinstance(value, np.ndarray):
                 if value.dtype == np.int64 and value.size and rng.random() < 0.5:
@@ -423,13 +423,19 @@ def fuzz_slip(slip: Any, rng: np.random.Generator, rounds: int) -> None:
 
 def specs() -> list[dict[str, Any]]:
     """The arrays of LMPC and robust LMPC on the paper's circle and on a figure-eight (whose
-    windows are condensed at the step), with and without a wheel acceleration limit."""
+    windows are condensed at the step), with and without a wheel acceleration limit, and of
+    the certified funnel law on both (with nominal tables, and without)."""
     paper = paper_problem()
     eight = dataclasses.replace(paper, model=dataclasses.replace(
         paper.model, reference=figure_eight_trajectory(6.0, 60.0, paper.model.ts)))
     limited = dataclasses.replace(paper, wheel_acceleration_limit=200.0)
+    gain = RobustLMPC(paper, native=False).lqr.k
+    rows = np.linspace(-0.1, 0.1, 12).reshape(4, 3)  # a funnel law of 4 nominal samples
     built = [LMPC(paper, native=False), RobustLMPC(paper, native=False),
-             LMPC(limited, native=False), RobustLMPC(eight, native=False)]
+             LMPC(limited, native=False), RobustLMPC(eight, native=False),
+             CertifiedLMPC(paper, FunnelLaw(gain, rows, rows[:, :2]), native=False),
+             CertifiedLMPC(eight, FunnelLaw(gain, np.zeros((0, 3)), np.zeros((0, 2))),
+                           native=False)]
     return [controller_spec(c, GUARD_TOLERANCE) for c in built]
 
 

@@ -84,6 +84,8 @@ def _parser() -> argparse.ArgumentParser:
     certify.add_argument("--largest", type=_number, help="bisect the slip spread up to this")
     certify.add_argument("--runs", type=_integer, default=0,
                          help="adversarial runs per adversary (default: %(default)s)")
+    certify.add_argument("--frontier", action="store_true", help="also the largest certified "
+                         "slip for start boxes 0, 0.5, 1, 2 x the start box: frontier.json, .png")
     schema = commands.add_parser(
         "schema", help="write the JSON Schema of scenario files, for editors",
         description="Print the JSON Schema (draft 2020-12) of scenario files, or write it into "
@@ -138,8 +140,9 @@ def _parser() -> argparse.ArgumentParser:
                         help="scenario file (default: the paper's)")
     export.add_argument("--out", type=_folder, required=True,
                         help="output folder (must not exist: nothing is replaced)")
-    export.add_argument("--controller", choices=("robust_lmpc", "lmpc"), default="robust_lmpc",
-                        help="which controller (default: %(default)s)")
+    export.add_argument("--controller", choices=("robust_lmpc", "lmpc", "certified"),
+                        default="robust_lmpc", help="which controller; certified: the law of "
+                        "a [tube] model = \"funnel\" scenario (default: %(default)s)")
     export.add_argument("--precision", choices=("double", "float"), default="double",
                         help="c_float of the generated code and DAQP (default: %(default)s)")
     export.add_argument("--prefix", default="rlmpc_",
@@ -547,7 +550,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "certify":
             from .studies.certify_command import certify_scenario
             print("wrote", certify_scenario(_scenario(args.scenario), args.out, args.start_box,
-                                            args.largest, args.runs))
+                                            args.largest, args.runs, args.frontier))
             return 0
         if args.command == "montecarlo":
             return _run_montecarlo(args)

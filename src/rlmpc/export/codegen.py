@@ -467,7 +467,8 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
         design = dataclasses.replace(controller.design, guard_tolerance=GUARD_TOLERANCE)
     except ValueError as error:  # what the C step's layout cannot hold
         raise ParameterError(f"the C step cannot carry this controller: {error}") from None
-    kind = "robust tube LMPC" if controller.robust else "LMPC"
+    kind = ("certified funnel law (no QP)" if design.funnel else
+            "robust tube LMPC" if controller.robust else "LMPC")
     if not isinstance(streaming, bool):
         raise ParameterError(f"streaming must be True or False, got {str(streaming)[:40]}")
     if streaming and not design.time_varying:
@@ -537,6 +538,8 @@ def _write_folder(staging: Path, step_dir: Path, daqp_dir: Path,
     shutil.copy(step_dir / "window.h", staging / "include" / "window.h")
     shutil.copy(step_dir / "sample_model.c", staging / "src" / "sample_model.c")
     shutil.copy(step_dir / "sample_model.h", staging / "include" / "sample_model.h")
+    shutil.copy(step_dir / "funnel.c", staging / "src" / "funnel.c")
+    shutil.copy(step_dir / "funnel.h", staging / "include" / "funnel.h")
     shutil.copytree(daqp_dir / "src", staging / "daqp" / "src")
     shutil.copytree(daqp_dir / "include", staging / "daqp" / "include")
     shutil.copy(daqp_dir / "LICENSE", staging / "daqp" / "LICENSE")
