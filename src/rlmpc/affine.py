@@ -10,6 +10,10 @@ in one call, reading the vectors in place (no concatenation is allocated).
 never pass a ``max <= tolerance`` test). Every argument is a contiguous float64 array (the
 matrix in C or, faster, Fortran order); ``out`` must not overlap the inputs.
 
+``max_bound_violation(C, x, lower, upper)`` returns ``max_r max((C x)_r - upper_r,
+lower_r - (C x)_r)`` (NaN for a NaN): how far a plan x leaves the bounds of rows C x, the
+optimality re-check of a QP whose bounds were already formed for its solver.
+
 ``max_products_into(out, X, D, absolute=False)`` writes ``max_f D[:, f] . X[p]`` (or of its
 absolute value) for each row p of X: the gauge of many points against a polytope with
 thousands of facets, without storing the products.
@@ -36,6 +40,7 @@ from ._checks import FloatArray
 __all__ = [
     "NATIVE", "affine_into", "affine_into_numpy", "limit_command", "limit_command_numpy",
     "max_abs_difference", "max_abs_difference_numpy",
+    "max_bound_violation", "max_bound_violation_numpy",
     "max_affine", "max_affine_numpy",
     "max_products_into", "max_products_into_numpy",
 ]
@@ -51,6 +56,14 @@ def max_affine_numpy(matrix: FloatArray, base: FloatArray, *vectors: FloatArray)
     """max of base + matrix @ concat(vectors); NaN if any entry is NaN, in NumPy."""
     values = base + matrix @ np.concatenate(vectors)
     return float(values[values.argmax()])  # argmax stops at the first NaN
+
+
+def max_bound_violation_numpy(constraints: FloatArray, x: FloatArray, lower: FloatArray,
+                              upper: FloatArray) -> float:
+    """max of (C x - upper, lower - C x) over the rows; NaN if any row is NaN, in NumPy."""
+    values = constraints @ x
+    excess = np.concatenate([values - upper, lower - values])
+    return float(excess[excess.argmax()])  # argmax stops at the first NaN
 
 
 def max_products_into_numpy(out: FloatArray, points: FloatArray, directions: FloatArray,
@@ -92,6 +105,7 @@ try:
         limit_command,
         max_abs_difference,
         max_affine,
+        max_bound_violation,
         max_products_into,
     )
 
@@ -100,5 +114,6 @@ except ImportError:  # pragma: no cover - depends on the build
     affine_into, max_affine = affine_into_numpy, max_affine_numpy
     limit_command = limit_command_numpy
     max_abs_difference = max_abs_difference_numpy
+    max_bound_violation = max_bound_violation_numpy
     max_products_into = max_products_into_numpy
     NATIVE = False

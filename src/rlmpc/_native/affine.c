@@ -4,6 +4,9 @@
  *   affine_into(out, matrix, base, x_1, ..., x_k):  out = base + matrix @ [x_1; ...; x_k]
  *   max_affine(matrix, base, x_1, ..., x_k) -> float: max_i (base + matrix @ [x_1; ...; x_k])_i
  *   limit_command(out, lower, upper, previous, step, tolerance) -> int: the command guard
+ *   max_bound_violation(constraints, x, lower, upper) -> float:
+ *       max_r max((C x)_r - upper_r, lower_r - (C x)_r), C row-major, (C x)_r summed from 0
+ *       in column order (the C step's qp_satisfies_bounds rounds alike)
  *
  * Every argument is a contiguous float64 buffer (NumPy arrays, or views of them); the matrix
  * may be in C or Fortran order, and Fortran order is the faster one (the loop over rows
@@ -387,7 +390,47 @@ static PyObject *max_abs_difference(PyObject *module, PyObject *const *args, Py_
     return PyFloat_FromDouble(has_nan ? NAN : worst);
 }
 
+/* max_bound_violation(constraints, x, lower, upper): the largest excess of C x over its
+ * bounds (header); NaN if any row's value is NaN, so a NaN never passes "<= slack". */
+static PyObject *max_bound_violation(PyObject *module, PyObject *const *args,
+                                     Py_ssize_t nargs) {
+    (void)module;
+    Buffers b = {.held = 0};
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "max_bound_violation(constraints, x, lower, upper)");
+        return NULL;
+    }
+    Py_buffer *c = acquire(&b, args[0], 2, 0, "constraints");
+    Py_buffer *x = c ? acquire(&b, args[1], 1, 0, "x") : NULL;
+    Py_buffer *lower = x ? acquire(&b, args[2], 1, 0, "lower") : NULL;
+    Py_buffer *upper = lower ? acquire(&b, args[3], 1, 0, "upper") : NULL;
+    if (upper == NULL) { release_all(&b); return NULL; }
+    Py_ssize_t rows = c->shape[0], cols = c->shape[1];
+    if (x->shape[0] != cols || lower->shape[0] != rows || upper->shape[0] != rows || rows < 1) {
+        release_all(&b);
+        PyErr_Format(PyExc_ValueError, "constraints (%zd, %zd), x (%zd), lower (%zd) and upper "
+                     "(%zd) do not fit, or there are no rows", rows, cols, x->shape[0],
+                     lower->shape[0], upper->shape[0]);
+        return NULL;
+    }
+    const double *m = c->buf, *v = x->buf, *lo = lower->buf, *hi = upper->buf;
+    double worst = -INFINITY;
+    for (Py_ssize_t r = 0; r < rows; ++r) {
+        double value = 0.0;
+        for (Py_ssize_t j = 0; j < cols; ++j) value += m[r * cols + j] * v[j];
+        const double above = value - hi[r], below = lo[r] - value;
+        if (isnan(above) || isnan(below)) { worst = NAN; break; }
+        if (above > worst) worst = above;
+        if (below > worst) worst = below;
+    }
+    release_all(&b);
+    return PyFloat_FromDouble(worst);
+}
+
 static PyMethodDef methods[] = {
+    {"max_bound_violation", (PyCFunction)(void (*)(void))max_bound_violation, METH_FASTCALL,
+     "max_bound_violation(constraints, x, lower, upper) -> max over rows of the excess of "
+     "constraints @ x over [lower, upper]; NaN if any row is NaN."},
     {"max_abs_difference", (PyCFunction)(void (*)(void))max_abs_difference, METH_FASTCALL,
      "max_abs_difference(directions, x, y) -> max over rows f of |directions[f] . (x - y)|."},
     {"limit_command", (PyCFunction)(void (*)(void))limit_command, METH_FASTCALL,

@@ -35,10 +35,11 @@ from an empty working set before its status is reported: after an infeasible pro
 kept working set can make it report exit flag 1 with violated constraints on later feasible
 problems (compare darnstrom/daqp issue 82), which the re-check below catches.
 
-Around DAQP a solve is two affine maps (:mod:`rlmpc.affine`): everything that depends on
-p is ``[F e_0; c_lower + T p; c_upper + T p]``, and the optimality re-check is
-``max([C -T; -C T] [eta; p] + [-c_upper; c_lower]) <= slack`` (without input-step rows,
-``T = -S`` and p = e_0).
+Around DAQP a solve is an affine map and a re-check (:mod:`rlmpc.affine`): everything that
+depends on p is ``[F e_0; lower; upper] = [0; c_lower; c_upper] + [F 0; T; T] p`` (without
+input-step rows, ``T = -S`` and p = e_0), and the optimality re-check tests DAQP's answer
+against the very bounds DAQP was given, ``max(C eta - upper, lower - C eta) <= slack``: one
+product C eta, no second map of p.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ import daqp
 import numpy as np
 
 from .._checks import FloatArray
-from ..affine import affine_into, max_affine
+from ..affine import affine_into, max_bound_violation
 from ..errors import ParameterError, SolverError
 from .condensation import Condensation, condense, condense_along, prediction_matrices
 from .design import ErrorModelDesign, InputBoxDesign, QPDesign, WindowSourceDesign
@@ -328,28 +329,24 @@ class WindowQP:
         says so AND eta is finite and satisfies every constraint to
         :attr:`feasibility_slack`. A warm solve that is not OPTIMAL is repeated once from an
         empty working set, and that outcome is reported (iterations and time add up)."""
-        parameters: tuple[FloatArray, ...] | None = None  # None: e0 alone, the common case
-        if ref is None and not self.steps_limited:
+        if ref is None and not self.steps_limited:  # e0 alone, the common case
             affine_into(self._moving, self._moving_map, self._moving_base, e0)
         else:
-            parameters = self._parameters(e0, ref)
-            affine_into(self._moving, self._moving_map, self._moving_base, *parameters)
+            affine_into(self._moving, self._moving_map, self._moving_base,
+                        *self._parameters(e0, ref))
         model = self._model
         if self._cold_next:
             model.update(f=self._f, bupper=self._upper, blower=self._lower, sense=self._cold)
         else:
             model.update(f=self._f, bupper=self._upper, blower=self._lower)
         eta, _, exitflag, info = model.solve()
-        if exitflag == 1 and (
-                max_affine(self._check_map, self._check_base, eta, e0) if parameters is None
-                else max_affine(self._check_map, self._check_base, eta, *parameters)
-        ) <= self._slack:
+        if exitflag == 1 and max_bound_violation(self.constraints, eta, self._lower,
+                                                 self._upper) <= self._slack:
             self._cold_next = False
             return QPSolution(_OPTIMAL, eta, info["iterations"], info["solve_time"], 1)
-        return self._not_optimal((e0,) if parameters is None else parameters, exitflag, info)
+        return self._not_optimal(exitflag, info)
 
-    def _not_optimal(self, parameters: tuple[FloatArray, ...], exitflag: int,
-                     info: dict) -> QPSolution:  # type: ignore[type-arg]
+    def _not_optimal(self, exitflag: int, info: dict) -> QPSolution:  # type: ignore[type-arg]
         """The outcome of a solve that did not end OPTIMAL: retried cold once if it started
         warm (the data of this solve are still in the model), then typed."""
         model = self._model
@@ -359,8 +356,8 @@ class WindowQP:
             eta, _, exitflag, info = model.solve()
             iterations += info["iterations"]
             solve_time += info["solve_time"]
-            if exitflag == 1 and max_affine(self._check_map, self._check_base, eta,
-                                            *parameters) <= self._slack:
+            if exitflag == 1 and max_bound_violation(self.constraints, eta, self._lower,
+                                                     self._upper) <= self._slack:
                 return QPSolution(_OPTIMAL, eta, iterations, solve_time, 1)
         self._cold_next = True
         if exitflag == 1:
@@ -374,9 +371,9 @@ class WindowQP:
         """Whether plan eta satisfies every constraint from e0 (and u_ref), to the
         feasibility slack (the test :meth:`solve` applies to DAQP's answer; False for a NaN
         in eta)."""
-        vectors = tuple(np.ascontiguousarray(v, dtype=np.float64)
-                        for v in (eta, *self._parameters(e0, ref)))
-        return bool(max_affine(self._check_map, self._check_base, *vectors) <= self._slack)
+        _, lower, upper = self.data(e0, ref)  # the bounds solve() gives DAQP for e0, u_ref
+        plan = np.ascontiguousarray(eta, dtype=np.float64)
+        return bool(max_bound_violation(self.constraints, plan, lower, upper) <= self._slack)
 
     @property
     def feasibility_slack(self) -> float:

@@ -176,21 +176,24 @@ static void switch_window(rlmpc_qp *qp) {
     daqp_update_ldp(DAQP_UPDATE_Rinv | DAQP_UPDATE_M | DAQP_UPDATE_sense, w, p);
 }
 
-/* max(check_base + check_map [eta; e0; u_ref]) <= slack on the window DAQP holds; a NaN
-   fails (so NaN never passes "<= slack"). */
-static int qp_is_feasible(const rlmpc_qp *qp, const c_float *eta, const c_float *e0,
-                          const c_float *ref) {
-    const rlmpc_qp_data *d = qp->data;
-    const int checks = 2 * d->rows;
-    const c_float *parts[3] = {eta, e0, ref};
-    const int lengths[3] = {d->size, N_STATES, N_INPUTS};
+/* max(C eta - upper, lower - C eta) <= slack on the window DAQP holds, with the bounds
+   qp_solve gave DAQP (qp->moving: valid for the e0 and u_ref of this step's solve); a NaN
+   fails (so NaN never passes "<= slack"). (C eta)_r is summed from 0 in column order, as
+   rlmpc.affine.max_bound_violation sums it. */
+static int qp_satisfies_bounds(const rlmpc_qp *qp, const c_float *eta) {
+    const int size = qp->data->size, rows = qp->data->rows;
+    const c_float *lower = qp->moving + size, *upper = qp->moving + size + rows;
+    const c_float *row = qp->constraints;
     c_float worst = -INFINITY;
-    int i;
-    affine(qp->checks, checks, qp->check_map_t, qp->check_base, parts, lengths,
-           d->params == N_STATES ? 2 : 3);
-    for (i = 0; i < checks; ++i) {
-        if (isnan(qp->checks[i])) return 0;
-        if (qp->checks[i] > worst) worst = qp->checks[i];
+    int r, c;
+    for (r = 0; r < rows; ++r, row += size) {
+        c_float value = 0, above, below;
+        for (c = 0; c < size; ++c) value += row[c] * eta[c];
+        above = value - upper[r];
+        below = lower[r] - value;
+        if (isnan(above) || isnan(below)) return 0;
+        if (above > worst) worst = above;
+        if (below > worst) worst = below;
     }
     return worst <= qp->slack;
 }
@@ -239,7 +242,7 @@ static int qp_solve(rlmpc_qp *qp, const c_float *e0, const c_float *ref, int *it
     }
     daqp_update_ldp(mask, w, p);
     exitflag = daqp_once(qp, iterations, solve_time);
-    if (exitflag == 1 && qp_is_feasible(qp, qp->eta, e0, ref)) {
+    if (exitflag == 1 && qp_satisfies_bounds(qp, qp->eta)) {
         qp->cold_next = 0;
         return RLMPC_OPTIMAL;
     }
@@ -247,7 +250,7 @@ static int qp_solve(rlmpc_qp *qp, const c_float *e0, const c_float *ref, int *it
         p->sense = qp->cold;
         daqp_update_ldp(DAQP_UPDATE_sense, w, p);
         exitflag = daqp_once(qp, iterations, solve_time);
-        if (exitflag == 1 && qp_is_feasible(qp, qp->eta, e0, ref)) return RLMPC_OPTIMAL;
+        if (exitflag == 1 && qp_satisfies_bounds(qp, qp->eta)) return RLMPC_OPTIMAL;
     }
     qp->cold_next = 1;
     return exitflag == 1 ? RLMPC_NUMERICAL_FAILURE : daqp_status(exitflag);
@@ -282,8 +285,9 @@ static int follower_plan(rlmpc_follower *f, const rlmpc_controller_data *c,
     }
     if (f->has_plan) {
         c_float shifted[RLMPC_MAX_SIZE] = {0};
-        product(shifted, size, size, d->shift, f->plan); /* the solve switched the window */
-        if (qp_is_feasible(&f->qp, shifted, e0, ref)) {
+        /* the solve switched the window and formed the bounds of e0 and ref */
+        product(shifted, size, size, d->shift, f->plan);
+        if (qp_satisfies_bounds(&f->qp, shifted)) {
             for (i = 0; i < size; ++i) v[i] = f->plan[i] = shifted[i];
             *source = RLMPC_SHIFTED;
             return RLMPC_OK;

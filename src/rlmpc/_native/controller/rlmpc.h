@@ -13,7 +13,7 @@
  *   2. (robust) the tube membership test of y = e - e_bar in Z; outside it, re-anchor
  *      e_bar = e and plan with LMPC's own QP on the untightened sets;
  *   3. the condensed QP from e (or e_bar): [f; lower; upper] = base + map [e0; u_ref],
- *      DAQP, the optimality re-check max(check_map [eta; p] + check_base) <= slack and one
+ *      DAQP, the optimality re-check max(C eta - upper, lower - C eta) <= slack and one
  *      cold retry; then the fallback chain: shifted plan eta <- A_l^T eta if feasible, the
  *      relaxed QP (no state rows), the emergency law sat(K e0);
  *   4. the output map: [w; u; u_bar; e_bar+] = base + M [v; e; e_bar] (Eqs. 14-15);
@@ -102,7 +102,8 @@ typedef struct rlmpc_window_source {
  *   moving_map_t  (params x (size + 2 rows)): [f; lower; upper] = base + map^T' p, i.e. the
  *                 transposed storage of the Fortran-ordered map of rlmpc.affine;
  *   check_map_t   ((size + params) x (2 rows)) and check_base (2 rows): eta is feasible iff
- *                 max(check_base + check_map [eta; p]) <= slack.
+ *                 max(check_base + check_map [eta; p]) <= slack (the step re-checks C eta
+ *                 against the bounds it formed instead, which is the same test).
  * lower0/upper0 are window 0's bounds at p = 0, the data DAQP is set up with.
  * With a `source` the windows are condensed at the step and these arrays are NULL.
  */
