@@ -51,7 +51,8 @@ def _inclusive_counts(annotated: str) -> dict[str, int]:
         found = _LINE.match(line)
         if found is not None:
             name = found.group(2)
-            counts[name] = counts.get(name, 0) + int(found.group(1).replace(",", ""))
+            # a function is listed once per file name form: keep one count
+            counts[name] = max(counts.get(name, 0), int(found.group(1).replace(",", "")))
     return counts
 
 

@@ -73,8 +73,7 @@ static void use_window(rlmpc_qp *qp, int w) {
         qp->constraints = win.constraints;
         qp->moving_map_t = win.moving_map_t;
         qp->moving_base = win.moving_base;
-        qp->check_map_t = win.check_map_t;
-        qp->check_base = win.check_base;
+        qp->check_map_t = qp->check_base = NULL; /* the re-check needs C and the bounds */
         qp->slack = win.slack;
     } else {
         qp->hessian = d->hessian + (size_t)w * size * size;

@@ -152,12 +152,11 @@ typedef struct {
    the re-check's values (2 rows) */
 #define RLMPC_QP_REALS(n, rows) (5 * ((n) + 1) + RLMPC_TRI(n) + 5 * (n) + (n) * ((n) + 1) / 2 \
                                  + 4 * (rows) + (n) * (rows) + (n) + 4 * (rows))
-/* A window condensed at the step: H, C, the moving and re-check maps and bases, then Phi,
-   Gamma L, W Gamma L, W Phi (Np n rows each) and two n-row scratch blocks */
+/* A window condensed at the step: H, C, the moving map and base, then Phi and Gamma L (Np n
+   rows each), one block's W Gamma L (n rows) and F (size x n) */
 #define RLMPC_WINDOW_REALS(size, rows, params, horizon) \
     ((size) * (size) + (rows) * (size) + ((params) + 1) * ((size) + 2 * (rows)) \
-     + ((size) + (params) + 1) * 2 * (rows) \
-     + 2 * (horizon) * RLMPC_STATES * (RLMPC_STATES + (size)) + 2 * RLMPC_STATES * ((size) + RLMPC_STATES))
+     + (horizon) * RLMPC_STATES * (RLMPC_STATES + (size)) + 2 * RLMPC_STATES * (size))
 /* WS (n + 1), prox_mask (n), sense and a cold sense (rows each) */
 #define RLMPC_QP_INTS(n, rows) (2 * (n) + 1 + 2 * (rows))
 

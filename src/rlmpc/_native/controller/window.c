@@ -12,8 +12,9 @@
  * F (Gamma L)_0 eta + F Phi_0 e0 in [first_lower, first_upper]; with input-step rows,
  * (L_j - L_{j-1}) eta (L_{-1} eta = u_ref) in the step box less the feedforward's own steps. The maps of
  * p = [e0; u_ref] are the ones rlmpc.control.qp._layout writes:
- *   [f; lower; upper] = [0; c_lo; c_hi] + [F 0; T; T] p,  T = [-offset, select],
- *   feasible iff max([C -T; -C T] [eta; p] + [-c_hi; c_lo]) <= slack.
+ *   [f; lower; upper] = [0; c_lo; c_hi] + [F 0; T; T] p,  T = [-offset, select];
+ * a plan is feasible iff max(C eta - upper, lower - C eta) <= slack (the step's re-check:
+ * no map of its own is condensed).
  */
 #include "window.h"
 
@@ -30,77 +31,78 @@ static void carve(rlmpc_window *win, c_float *r, int size, int rows, int params,
     win->constraints = r; r += rows * size;
     win->moving_map_t = r; r += params * (size + 2 * rows);
     win->moving_base = r; r += size + 2 * rows;
-    win->check_map_t = r; r += (size + params) * 2 * rows;
-    win->check_base = r; r += 2 * rows;
     win->phi = r; r += horizon * N_STATES * N_STATES;
     win->gamma_l = r; r += horizon * N_STATES * size;
-    win->weighted_gamma = r; r += horizon * N_STATES * size;
-    win->weighted_phi = r; r += horizon * N_STATES * N_STATES;
-    win->response = r; r += 2 * N_STATES * size;
-    win->transition = r;
+    win->weighted_gamma = r; r += N_STATES * size;
+    win->linear = r;
 }
 
-/* Y (rows x cols) = X1 (rows x inner) X2 (inner x cols), row-major. */
-static void multiply(c_float *y, const c_float *x1, const c_float *x2, int rows, int inner,
-                     int cols) {
-    int i, j, k;
-    for (i = 0; i < rows; ++i) {
-        for (j = 0; j < cols; ++j) {
-            c_float acc = 0;
-            for (k = 0; k < inner; ++k) acc += x1[i * inner + k] * x2[k * cols + j];
-            y[i * cols + j] = acc;
-        }
-    }
-}
-
-/* Phi, Gamma L, H and F of the window whose sample j is at reference + j * stride. */
+/* Phi, Gamma L, H and F of the window whose sample j is at reference + j * stride, with the
+   error model's structure used: every A_j = [[a0, a1, a2], [a3, a4, a5], [0, 0, 1]] (the
+   reference enters only a0..a5, sample_model.h), so Phi_j keeps the last row [0, 0, 1] and
+   the last row of Gamma L grows by B_j's last row alone; H and F are summed block by block
+   as the blocks are formed, H's upper triangle only (it is symmetric by construction):
+     H += (Gamma L)_j' (W_j (Gamma L)_j),  F += (W_j (Gamma L)_j)' Phi_j  (W_j symmetric).
+   F is written to win->linear (size x n, row-major). */
 static void condense(const rlmpc_window_source *s, const rlmpc_error_model *model,
                      const c_float *reference, int stride, int size, rlmpc_window *win) {
     const int n = N_STATES, m = N_INPUTS, horizon = s->horizon;
-    c_float *response = win->response, *next = win->response + n * size;
-    c_float *transition = win->transition, *step = win->transition + n * n;
-    int i, j, c;
-    for (i = 0; i < n * size; ++i) response[i] = 0;
-    for (i = 0; i < n * n; ++i) transition[i] = (i % (n + 1) == 0) ? 1 : 0;
+    c_float *hessian = win->hessian, *weighted = win->weighted_gamma, *linear = win->linear;
+    const c_float *previous = NULL, *before = NULL; /* (Gamma L)_{j-1}, Phi_{j-1} */
+    int i, j, c, k;
+    for (i = 0; i < size * size; ++i) hessian[i] = 0;
+    for (i = 0; i < size * n; ++i) linear[i] = 0;
     for (j = 0; j < horizon; ++j) {
         const c_float *sample = reference + (size_t)j * stride;
-        c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
         const c_float *weight = j == horizon - 1 ? s->p : s->q;
+        const c_float *input = s->input_map + (size_t)j * m * size; /* L_j (m x size) */
+        c_float *response = win->gamma_l + (size_t)j * n * size, *phi = win->phi + j * n * n;
+        c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
         RLMPC_NAME(sample_model)(model, sample[0], sample[1], a, b);
-        multiply(next, a, response, n, n, size);
-        for (i = 0; i < n; ++i) { /* + B_j L_j */
-            for (c = 0; c < size; ++c) {
-                c_float acc = 0;
-                int k;
-                for (k = 0; k < m; ++k) acc += b[i * m + k] * s->input_map[(j * m + k) * size + c];
-                next[i * size + c] += acc;
+        for (c = 0; c < size; ++c) { /* (Gamma L)_j = A_j (Gamma L)_{j-1} + B_j L_j */
+            const c_float l0 = input[c], l1 = input[size + c];
+            for (i = 0; i < n; ++i) {
+                const c_float drive = b[i * m] * l0 + b[i * m + 1] * l1;
+                c_float v = drive;
+                if (previous != NULL) {
+                    const c_float *r = previous + c;
+                    v = i < 2 ? a[i * n] * r[0] + a[i * n + 1] * r[size] + a[i * n + 2] * r[2 * size]
+                                + drive
+                              : r[2 * size] + drive;
+                }
+                response[i * size + c] = v;
             }
         }
-        multiply(step, a, transition, n, n, n);
-        for (i = 0; i < n * size; ++i) response[i] = next[i];
-        for (i = 0; i < n * n; ++i) transition[i] = step[i];
-        for (i = 0; i < n * size; ++i) win->gamma_l[j * n * size + i] = response[i];
-        for (i = 0; i < n * n; ++i) win->phi[j * n * n + i] = transition[i];
-        multiply(win->weighted_gamma + j * n * size, weight, response, n, n, size);
-        multiply(win->weighted_phi + j * n * n, weight, transition, n, n, n);
-    }
-    /* H = Gamma_L' (W Gamma_L) + L' Rbar L, symmetrised; F = Gamma_L' (W Phi), kept in the
-       moving map below */
-    for (i = 0; i < size; ++i) {
-        for (c = 0; c < size; ++c) {
-            c_float acc = 0;
-            int k;
-            for (k = 0; k < horizon * n; ++k)
-                acc += win->gamma_l[k * size + i] * win->weighted_gamma[k * size + c];
-            win->hessian[i * size + c] = acc + s->input_cost[i * size + c];
+        for (c = 0; c < n; ++c) { /* Phi_j = A_j Phi_{j-1}, Phi_{-1} = I */
+            for (i = 0; i < 2; ++i) {
+                phi[i * n + c] = before == NULL ? a[i * n + c]
+                                                : a[i * n] * before[c] + a[i * n + 1] * before[n + c] +
+                                                      a[i * n + 2] * before[2 * n + c];
+            }
+            phi[2 * n + c] = c == 2 ? 1 : 0;
         }
-    }
-    for (i = 0; i < size; ++i) {
-        for (c = 0; c < i; ++c) {
-            const c_float mean = (c_float)0.5 * (win->hessian[i * size + c] +
-                                                 win->hessian[c * size + i]);
-            win->hessian[i * size + c] = win->hessian[c * size + i] = mean;
+        for (i = 0; i < n; ++i) { /* W_j (Gamma L)_j */
+            for (c = 0; c < size; ++c) {
+                c_float acc = 0;
+                for (k = 0; k < n; ++k) acc += weight[i * n + k] * response[k * size + c];
+                weighted[i * size + c] = acc;
+            }
         }
+        for (i = 0; i < size; ++i) {
+            for (c = i; c < size; ++c) {
+                for (k = 0; k < n; ++k)
+                    hessian[i * size + c] += response[k * size + i] * weighted[k * size + c];
+            }
+            for (c = 0; c < n; ++c) {
+                for (k = 0; k < n; ++k) linear[i * n + c] += weighted[k * size + i] * phi[k * n + c];
+            }
+        }
+        previous = response;
+        before = phi;
+    }
+    for (i = 0; i < size; ++i) { /* + L' Rbar L, then the lower triangle */
+        for (c = i; c < size; ++c) hessian[i * size + c] += s->input_cost[i * size + c];
+        for (c = 0; c < i; ++c) hessian[i * size + c] = hessian[c * size + i];
     }
 }
 
@@ -112,7 +114,7 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
     const int n = N_STATES, m = N_INPUTS, size = d->size, rows = d->rows, horizon = s->horizon;
     const int inputs = horizon * m, states = s->state_lower != NULL ? horizon * n : 0;
     const int firsts = s->first_rows, ahead = inputs + states + firsts; /* rows before steps */
-    const int moving = size + 2 * rows, checks = 2 * rows;
+    const int moving = size + 2 * rows;
     c_float *lower, *upper, widest = 0;
     int i, j, r, c;
 
@@ -165,12 +167,7 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
         c_float *column = win->moving_map_t + (size_t)i * moving;
         for (r = 0; r < moving; ++r) column[r] = 0;
         if (i < n) {
-            for (c = 0; c < size; ++c) {
-                c_float acc = 0;
-                for (j = 0; j < horizon * n; ++j)
-                    acc += win->gamma_l[j * size + c] * win->weighted_phi[j * n + i];
-                column[c] = acc;
-            }
+            for (c = 0; c < size; ++c) column[c] = win->linear[c * n + i]; /* F[:, i] */
             for (r = 0; r < states; ++r) {
                 column[size + inputs + r] = -win->phi[r * n + i];
                 column[size + rows + inputs + r] = -win->phi[r * n + i];
@@ -188,20 +185,8 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
             column[size + rows + row] = 1;
         }
     }
-    /* the re-check, stored by column of [eta; p]: [C; -C] and [-T; T] */
-    for (c = 0; c < size + d->params; ++c) {
-        c_float *column = win->check_map_t + (size_t)c * checks;
-        for (r = 0; r < rows; ++r) {
-            c_float v;
-            if (c < size) v = win->constraints[r * size + c];
-            else v = -win->moving_map_t[(size_t)(c - size) * moving + size + r];
-            column[r] = v;
-            column[rows + r] = -v;
-        }
-    }
+    /* no re-check map: the step checks C eta against the bounds it forms (rlmpc.c) */
     for (r = 0; r < rows; ++r) {
-        win->check_base[r] = -upper[r];
-        win->check_base[rows + r] = lower[r];
         if (upper[r] - lower[r] > widest || r == 0) widest = upper[r] - lower[r];
     }
     win->slack = RLMPC_SLACK_FACTOR * d->primal_tol * (1 + widest);

@@ -12,9 +12,9 @@ extern "C" {
 
 /* A window's arrays, laid out as one window of rlmpc_qp_data, and its condensation. */
 typedef struct {
-    c_float *hessian, *constraints, *moving_map_t, *moving_base, *check_map_t, *check_base;
+    c_float *hessian, *constraints, *moving_map_t, *moving_base;
     c_float slack;
-    c_float *phi, *gamma_l, *weighted_gamma, *weighted_phi, *response, *transition;
+    c_float *phi, *gamma_l, *weighted_gamma, *linear; /* Phi, Gamma L, a block's W Gamma L, F */
 } rlmpc_window;
 
 /* Condense the window of d (d->source != NULL) whose reference sample j (j = 0..Np-1, each
