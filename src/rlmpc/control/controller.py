@@ -465,7 +465,8 @@ class LMPC(ControllerBase):
         return ControllerDesign(
             robust=0, **self._common_design(), outside=None, input_map_t=self._input_map.T,
             plan_map_t=self._plan_map.T, ref_map=None,
-            inner_count=0, gauge_count=0, inner=None, gauge=None, centre=None, gauge_limit=1.0)
+            inner_count=0, gauge_count=0, inner=None, gauge=None, centre=None, gauge_limit=1.0,
+            ellipsoid=None, ellipsoid_limit=0.0)
 
     def step_measured(self, e: FloatArray) -> ControlStep:
         """:meth:`step` for an e already checked (a finite contiguous float64 (3,) array)."""

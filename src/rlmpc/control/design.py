@@ -180,7 +180,9 @@ class ControllerDesign:
     stored (``reference``: v_r, omega_r, w_ff); a streaming controller
     (:func:`streaming_design`) stores none and reads the next Np samples from the caller at
     each step. Membership: y in Z iff max_f |inner[f] . (e - c - e_bar)| <=
-    gauge_limit or max_f |gauge[f] . (e - e_bar - c)| <= gauge_limit."""
+    gauge_limit or max_f |gauge[f] . (e - e_bar - c)| <= gauge_limit; the first test is
+    skipped where ``||ellipsoid (e - c - e_bar)||^2 <= ellipsoid_limit`` (an ellipsoid
+    inside its set, :func:`rlmpc.sets.tube._inscribed_ellipsoid`) already says inside."""
 
     C_NAME = "rlmpc_controller_data"
 
@@ -216,6 +218,10 @@ class ControllerDesign:
     gauge: FloatArray | None = array("gauge_count * n", "gauge_count x 3", "gauge_count")
     centre: FloatArray | None = array("n", "Z's centre, or NULL for 0", "?")
     gauge_limit: float = real("1 + tolerance")
+    ellipsoid: FloatArray | None = array(
+        "n * n", "W (lower triangular): ||W (e - c - e_bar)||^2 <= ellipsoid_limit decides "
+        "inside before the inner test", "inner_count")
+    ellipsoid_limit: float = real("rho of the ellipsoid pre-test (0 without one)")
 
     def __post_init__(self) -> None:
         check_fields(self)

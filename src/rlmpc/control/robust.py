@@ -484,6 +484,7 @@ class RobustLMPC(ControllerBase):
         samples, membership = self._samples, self.membership
         outside = self._outside if membership is not None else None
         inner = None if membership is None else membership.inner_directions
+        ellipsoid = None if outside is None or inner is None else membership.ellipsoid  # type: ignore[union-attr]
         # rows: one facet of each pair of Z
         gauge = None if outside is None else membership.z.half_gauge_directions.T  # type: ignore[union-attr]
         maps: dict[str, FloatArray | None] = (  # along a trajectory: built per sample in C
@@ -497,7 +498,9 @@ class RobustLMPC(ControllerBase):
             gauge_count=0 if gauge is None else gauge.shape[0],
             inner=None if outside is None else inner, gauge=gauge,
             centre=None if outside is None else membership.centre,  # type: ignore[union-attr]
-            gauge_limit=1.0 if outside is None else membership.limit)  # type: ignore[union-attr]
+            gauge_limit=1.0 if outside is None else membership.limit,  # type: ignore[union-attr]
+            ellipsoid=None if ellipsoid is None else ellipsoid[0],
+            ellipsoid_limit=0.0 if ellipsoid is None else ellipsoid[1])
 
     def _tube_maps(self, a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray]:
         return tube_output_maps(self.lqr.k, a, b, self._planner.first)

@@ -158,6 +158,25 @@ def step_tightening(step_limit: FloatArray, gain: FloatArray, closed_loop: Float
     return lower, upper
 
 
+ELLIPSOID_MARGIN = 1e-9  # relative: the pre-test's radius is shrunk by it against rounding
+
+
+def _inscribed_ellipsoid(generators: FloatArray, rows: FloatArray) -> tuple[FloatArray, float]:
+    """An ellipsoid inside ``{y : max_f |rows[f] . y| <= 1}``, shaped like the zonotope of
+    ``generators`` (full rank): with ``S`` the Cholesky factor of ``G G^T`` and
+    ``r = 1 / max_f ||S^T rows[f]||_2``, every ``y = S x`` with ``||x||_2 <= r`` has
+    ``|rows[f] . y| = |(S^T rows[f]) . x| <= ||S^T rows[f]||_2 r <= 1`` (Cauchy-Schwarz).
+    Returns ``(W, rho)``, ``W = S^{-1}`` (lower triangular, row-major 3 x 3) and
+    ``rho = (r (1 - ELLIPSOID_MARGIN))^2``: ``||W y||^2 <= rho`` then holds only for points
+    whose first test gives at most ``1 - 1e-9`` up to rounding far below the test's own
+    ``1 + tolerance``, so the pre-test never says inside where the facet scans would not."""
+    shape = np.linalg.cholesky(generators @ generators.T)
+    radius = 1.0 / float(np.max(np.linalg.norm(rows @ shape, axis=1)))
+    whitening = np.ascontiguousarray(np.linalg.inv(shape))
+    whitening[np.triu_indices(shape.shape[0], 1)] = 0.0  # exactly lower triangular
+    return whitening, (radius * (1.0 - ELLIPSOID_MARGIN)) ** 2
+
+
 class TubeMembership:
     """Whether ``y = e - e_bar`` lies in Z, in about a microsecond a step.
 
@@ -181,11 +200,13 @@ class TubeMembership:
         scaled = generators / np.maximum(z.halfwidths(), 1e-300)[:, None]
         keep = np.argsort(-np.linalg.norm(scaled, axis=0))[:inner_generators]
         inner = Zonotope(z.center, generators[:, keep])
+        self._ellipsoid: tuple[FloatArray, float] | None = None
         if inner.affine_rank() == z.dim:
             # rows f / ||G_in^T f||_1, one per facet pair: max |D y| <= 1 + tol <=> y in
             # (1 + tol) Z_in, inside (1 + tol) Z
             self._inner: FloatArray | None = np.ascontiguousarray(
                 inner.half_gauge_directions.T)
+            self._ellipsoid = _inscribed_ellipsoid(inner.generators, self._inner)
         else:
             self._inner = None
         self._limit = 1.0 + tolerance
@@ -195,6 +216,13 @@ class TubeMembership:
     def inner_directions(self) -> FloatArray | None:
         """The first test's rows (facet pairs of Z_in, 3 each), or None without one."""
         return self._inner
+
+    @property
+    def ellipsoid(self) -> tuple[FloatArray, float] | None:
+        """The pre-test of the first test (:func:`_inscribed_ellipsoid`): (W, rho) with
+        ``||W (y - c)||^2 <= rho`` only where every row of the first test gives at most 1;
+        None without a first test."""
+        return self._ellipsoid
 
     @property
     def limit(self) -> float:

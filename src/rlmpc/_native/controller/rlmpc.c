@@ -355,7 +355,14 @@ static int inside_tube(const rlmpc_controller_data *d, const c_float *e, const c
         y[i] = (e[i] - e_bar[i]) - c;
     }
     if (d->inner_count > 0) {
+        /* the pre-test: an ellipsoid inside the inner set (rlmpc.sets.tube), so it says
+           inside only where the inner test would; a NaN fails "<=" and goes on */
+        const c_float *w = d->ellipsoid;
+        const c_float x0 = w[0] * centred[0];
+        const c_float x1 = w[3] * centred[0] + w[4] * centred[1];
+        const c_float x2 = w[6] * centred[0] + w[7] * centred[1] + w[8] * centred[2];
         c_float worst = 0;
+        if (x0 * x0 + x1 * x1 + x2 * x2 <= d->ellipsoid_limit) return 1;
         int nan = 0;
         for (f = 0; f < d->inner_count; ++f) {
             const c_float *r = d->inner + 3 * f;

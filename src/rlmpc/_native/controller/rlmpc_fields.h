@@ -137,6 +137,8 @@ enum rlmpc_error {
     ARRAY(inner, (RLMPC_COUNT(d->inner_count) * RLMPC_STATES), RLMPC_COUNT(d->inner_count), 0) /* inner_count x 3 */ \
     ARRAY(gauge, (RLMPC_COUNT(d->gauge_count) * RLMPC_STATES), RLMPC_COUNT(d->gauge_count), 0) /* gauge_count x 3 */ \
     ARRAY(centre, RLMPC_STATES, 1, 1) /* Z's centre, or NULL for 0 */ \
-    REAL(gauge_limit) /* 1 + tolerance */
+    REAL(gauge_limit) /* 1 + tolerance */ \
+    ARRAY(ellipsoid, (RLMPC_STATES * RLMPC_STATES), RLMPC_COUNT(d->inner_count), 0) /* W (lower triangular): ||W (e - c - e_bar)||^2 <= ellipsoid_limit decides inside before the inner test */ \
+    REAL(ellipsoid_limit) /* rho of the ellipsoid pre-test (0 without one) */
 
 #endif /* RLMPC_FIELDS_H */
