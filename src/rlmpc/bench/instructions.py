@@ -12,7 +12,8 @@ load, so a change of one part shows in its row alone.
 
 Two builds: ``-O3`` (the export's own flags: the total that counts) and ``-O3 -fno-inline``
 (so that each part is a function callgrind can attribute; its total is somewhat larger). The
-scenario's step runs 160 times (the export's test vectors); every count is divided by 160.
+scenario's step runs 160 times (the export's test vectors, from the scenario's first initial
+error); every count is divided by 160.
 """
 
 from __future__ import annotations
@@ -65,11 +66,12 @@ def count_instructions(scenario: str, inline: bool) -> dict[str, float]:
     for tool in ("cc", "make", "valgrind", "callgrind_annotate"):
         if shutil.which(tool) is None:
             raise RuntimeError(f"counting instructions needs {tool} on the PATH")
-    problem = bench_scenarios()[scenario].problem
+    chosen = bench_scenarios()[scenario]
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "export"
-        export_controller(RobustLMPC(problem, native=False), out, off_model=False,
-                          test_steps=STEPS, on_warning=lambda _: None)
+        export_controller(RobustLMPC(chosen.problem, native=False), out, off_model=False,
+                          test_steps=STEPS, e0=chosen.initial_errors[0],
+                          on_warning=lambda _: None)
         flags = "EXTRA_CFLAGS=-g" + ("" if inline else " -fno-inline")
         subprocess.run(["make", "-s", "-C", str(out), flags, "all"], check=True,
                        capture_output=True, text=True, timeout=900)

@@ -183,18 +183,18 @@ static int qp_satisfies_bounds(const rlmpc_qp *qp, const c_float *eta) {
     const int size = qp->data->size, rows = qp->data->rows;
     const c_float *lower = qp->moving + size, *upper = qp->moving + size + rows;
     const c_float *row = qp->constraints;
-    c_float worst = -INFINITY;
+    c_float worst = -INFINITY, total = 0; /* a NaN anywhere makes total NaN */
     int r, c;
     for (r = 0; r < rows; ++r, row += size) {
         c_float value = 0, above, below;
         for (c = 0; c < size; ++c) value += row[c] * eta[c];
         above = value - upper[r];
         below = lower[r] - value;
-        if (isnan(above) || isnan(below)) return 0;
-        if (above > worst) worst = above;
-        if (below > worst) worst = below;
+        worst = above > worst ? above : worst;
+        worst = below > worst ? below : worst;
+        total += above + below;
     }
-    return worst <= qp->slack;
+    return !isnan(total) && worst <= qp->slack;
 }
 
 static int daqp_status(int exitflag) {
@@ -485,49 +485,24 @@ static int guard(rlmpc_workspace *ws, c_float *out, int rows) {
     return moved;
 }
 
-/* The robust output maps of the sample whose reference is `sample` (Eqs. 14-15 with A(k),
-   B(k) from rlmpc_sample_model), stored by column: of [u_bar; e; e_bar] and of
-   [eta; e; e_bar] (u_bar = L_0 eta) to the rows
-   [w - w_ff; u; u_bar; e_bar+] = [[I, K, -K]; [I, K, -K]; [I, 0, 0]; [B, 0, A]]. */
-static void tube_maps(rlmpc_workspace *ws, const c_float *sample) {
+/* The robust output maps of the sample whose reference is `sample` (sample_output_maps), the
+   input map for the emergency law only. A(k) and B(k) L_0 are those `held` condensed its
+   window from at this step (computed once), else (stored windows, or no window condensed for
+   the sample) from rlmpc_sample_model, which the emergency law's B(k) needs in any case. */
+static void tube_maps(rlmpc_workspace *ws, const c_float *sample, const rlmpc_qp *held,
+                      int emergency) {
     const rlmpc_controller_data *d = ws->data;
-    const int n = N_STATES, m = N_INPUTS, rows = 3 * N_INPUTS + N_STATES;
-    const int size = d->planner.qp->size;
-    const c_float *gain = d->planner.gain, *first = d->planner.first;
+    const c_float *a_k = NULL, *response = NULL;
     c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
-    int r, c;
-    RLMPC_NAME(sample_model)(d->model, sample[0], sample[1], a, b);
-    for (c = 0; c < m + 2 * n; ++c) { /* the input map, column c of [u_bar; e; e_bar] */
-        c_float *column = ws->input_map_t + c * rows;
-        for (r = 0; r < rows; ++r) {
-            c_float v = 0;
-            if (c < m) {
-                if (r < 3 * m) v = (r % m) == c ? 1 : 0;
-                else v = b[(r - 3 * m) * m + c];
-            } else if (c < m + n) {
-                if (r < 2 * m) v = gain[(r % m) * n + (c - m)];
-            } else {
-                if (r < 2 * m) v = -gain[(r % m) * n + (c - m - n)];
-                else if (r >= 3 * m) v = a[(r - 3 * m) * n + (c - m - n)];
-            }
-            column[r] = v;
-        }
+    if (held->data->source != NULL && held->window == held->wanted)
+        RLMPC_NAME(window_first_step)(held->data, held->storage->window, &a_k, &response);
+    if (a_k == NULL || emergency) {
+        RLMPC_NAME(sample_model)(d->model, sample[0], sample[1], a, b);
+        if (a_k == NULL) a_k = a;
     }
-    for (c = 0; c < size; ++c) { /* the plan map's first columns: [L_0; L_0; L_0; B L_0] */
-        c_float *column = ws->plan_map_t + c * rows;
-        for (r = 0; r < rows; ++r) {
-            if (r < 3 * m) {
-                column[r] = first[(r % m) * size + c];
-            } else {
-                const c_float *row = b + (r - 3 * m) * m;
-                column[r] = row[0] * first[c] + row[1] * first[size + c];
-            }
-        }
-    }
-    for (c = 0; c < 2 * n; ++c) { /* then the e and e_bar columns of the input map */
-        for (r = 0; r < rows; ++r)
-            ws->plan_map_t[(size + c) * rows + r] = ws->input_map_t[(m + c) * rows + r];
-    }
+    RLMPC_NAME(sample_output_maps)(&d->planner, a_k, emergency || response == NULL ? b : NULL,
+                                   response, ws->plan_map_t,
+                                   emergency ? ws->input_map_t : NULL);
 }
 
 /* One step of a bound, reset workspace from e (finite: checked by the caller) with the
@@ -581,7 +556,7 @@ static int step_on(rlmpc_workspace *ws, const c_float e[RLMPC_STATES], const c_f
             const c_float *input_map_t = d->input_map_t, *plan_map_t = d->plan_map_t;
             c_float base[RLMPC_MAX_OUTPUTS] = {0}; /* [w_ff(k); 0] */
             if (d->robust && windowed) {
-                tube_maps(ws, sample);
+                tube_maps(ws, sample, &chain->qp, result->source == RLMPC_EMERGENCY);
                 input_map_t = ws->input_map_t;
                 plan_map_t = ws->plan_map_t;
             }

@@ -1,6 +1,7 @@
 /*
  * A sample's error model and input box from the reference (rlmpc.control.sample_model,
- * operation for operation: the Python and the C step round alike).
+ * operation for operation: the Python and the C step round alike), and the robust output
+ * maps built from that model.
  *
  * Sign convention (rlmpc.model.error_model): e = R(theta)(q_r - q) in the robot frame and
  * the feedback u ADDED to the feedforward, so the paper's Eqs. 5-6 linearise to
@@ -16,6 +17,7 @@
 #include "sample_model.h"
 
 #include <math.h>
+#include <stddef.h>
 
 #define N_STATES RLMPC_STATES
 #define N_INPUTS RLMPC_INPUTS
@@ -100,4 +102,49 @@ void RLMPC_NAME(input_box)(const rlmpc_input_rule *box, c_float wheel_lower, c_f
         lower[i] = low + box->shrink;
         upper[i] = high - box->shrink;
     }
+}
+
+/* The e and e_bar columns of the robust output maps (rows [w - w_ff; u; u_bar; e_bar+]):
+   [K; K; 0; 0] and [-K; -K; 0; A], from `column` on (2 n columns of `rows`). */
+static void state_columns(c_float *column, int rows, const c_float *gain, const c_float *a) {
+    const int n = N_STATES, m = N_INPUTS;
+    int r, c;
+    for (c = 0; c < 2 * n; ++c, column += rows) {
+        const int j = c % n; /* the state the column multiplies */
+        for (r = 0; r < rows; ++r) {
+            c_float v = 0;
+            if (r < 2 * m) v = c < n ? gain[(r % m) * n + j] : -gain[(r % m) * n + j];
+            else if (r >= 3 * m && c >= n) v = a[(r - 3 * m) * n + j];
+            column[r] = v;
+        }
+    }
+}
+
+void RLMPC_NAME(sample_output_maps)(const rlmpc_follower_data *planner, const c_float *a,
+                                    const c_float *b, const c_float *response,
+                                    c_float *plan_map_t, c_float *input_map_t) {
+    const int m = N_INPUTS, rows = 3 * N_INPUTS + N_STATES, size = planner->qp->size;
+    const c_float *first = planner->first;
+    int r, c;
+    for (c = 0; c < size; ++c) { /* the plan map's first columns: [L_0; L_0; L_0; B L_0] */
+        c_float *column = plan_map_t + c * rows;
+        for (r = 0; r < rows; ++r) {
+            if (r < 3 * m) {
+                column[r] = first[(r % m) * size + c];
+            } else if (response != NULL) {
+                column[r] = response[(r - 3 * m) * size + c];
+            } else {
+                const c_float *row = b + (r - 3 * m) * m;
+                column[r] = row[0] * first[c] + row[1] * first[size + c];
+            }
+        }
+    }
+    state_columns(plan_map_t + size * rows, rows, planner->gain, a);
+    if (input_map_t == NULL) return;
+    for (c = 0; c < m; ++c) { /* the input map's u_bar columns: [I; I; I; B] */
+        c_float *column = input_map_t + c * rows;
+        for (r = 0; r < rows; ++r)
+            column[r] = r < 3 * m ? ((r % m) == c ? 1 : 0) : b[(r - 3 * m) * m + c];
+    }
+    state_columns(input_map_t + m * rows, rows, planner->gain, a);
 }

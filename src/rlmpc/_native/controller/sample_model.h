@@ -22,6 +22,15 @@ void RLMPC_NAME(sample_model)(const rlmpc_error_model *model, c_float speed, c_f
 void RLMPC_NAME(input_box)(const rlmpc_input_rule *box, c_float wheel_lower, c_float wheel_upper,
                            const c_float *feedforward, c_float *lower, c_float *upper);
 
+/* The robust output maps of a sample (Eqs. 14-15 with A(k), B(k)), stored by column, to the
+   rows [w - w_ff; u; u_bar; e_bar+] = [[I, K, -K]; [I, K, -K]; [I, 0, 0]; [B, 0, A]]: the plan
+   map of [eta; e; e_bar] (u_bar = L_0 eta) from a = A(k) and response = B(k) L_0 (or, NULL,
+   from b = B(k)), and, where input_map_t is not NULL, the input map of [u_bar; e; e_bar]
+   (needs b). K, L_0 and the plan's size are the planner's. */
+void RLMPC_NAME(sample_output_maps)(const rlmpc_follower_data *planner, const c_float *a,
+                                    const c_float *b, const c_float *response,
+                                    c_float *plan_map_t, c_float *input_map_t);
+
 #ifdef __cplusplus
 }
 #endif

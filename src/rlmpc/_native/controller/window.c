@@ -191,3 +191,11 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
     }
     win->slack = RLMPC_SLACK_FACTOR * d->primal_tol * (1 + widest);
 }
+
+void RLMPC_NAME(window_first_step)(const rlmpc_qp_data *d, c_float *storage, const c_float **a,
+                                   const c_float **response) {
+    rlmpc_window win;
+    carve(&win, storage, d->size, d->rows, d->params, d->source->horizon);
+    *a = win.phi;          /* Phi_0 = A_0 */
+    *response = win.gamma_l; /* (Gamma L)_0 = B_0 L_0 */
+}

@@ -25,6 +25,11 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, const rlmpc_controller_
                                  const c_float *reference, int stride, c_float *storage,
                                  rlmpc_window *win);
 
+/* A_0 (n x n) and B_0 L_0 (n x size), row-major, of the window last condensed into storage
+   (the models of its first sample, what the step's tube maps need). */
+void RLMPC_NAME(window_first_step)(const rlmpc_qp_data *d, c_float *storage, const c_float **a,
+                                   const c_float **response);
+
 #ifdef __cplusplus
 }
 #endif
