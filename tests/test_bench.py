@@ -100,8 +100,15 @@ def test_the_native_and_python_steps_and_the_exported_c_loop_are_measured(quick_
     if "missing" not in exported:  # no compiler: reported as missing, never dropped
         assert exported["steps"] == 160 * exported["repeats"] and exported["mean_step_s"] > 0
         assert exported["worst_difference"] <= 1e-9
+    floor = content["floor_c"]
+    if "missing" not in floor:  # DAQP's update + solve, and its own timer, in one C loop
+        assert floor["calls"] == 160 and floor["failures"] == 0
+        assert floor["update_solve_s"] > 0 and floor["inside_s"] > 0
     targets = {t["target"]: t for t in content["targets"]}
-    assert targets["exported C step in a C loop / DAQP's own solve time, paper"]["bound"] == "<= 3"
+    assert targets["exported C step in a C loop / DAQP update + solve in a C loop, paper"][
+        "bound"] == "<= 3"
+    assert targets["exported C step in a C loop / DAQP's own timer (no LDP update), paper"][
+        "bound"] == "reported"
 
 
 def test_peers_solving_the_same_qp_agree_with_ours(quick_bench):

@@ -26,9 +26,13 @@ def targets(content: dict[str, Any]) -> list[dict[str, Any]]:
          stress["ratios"]["ours_over_floor"]["robust_lmpc/daqp_call"], "<=", 1.0),
         ("robust LMPC Python step / native step, paper",
          paper["ratios"]["python_over_native"]["robust_lmpc"], "", None),
-        ("exported C step in a C loop / DAQP's own solve time, paper",
+        ("exported C step in a C loop / DAQP update + solve in a C loop, paper",
+         (content["exported"]["median_step_s"] / content["floor_c"]["update_solve_s"])
+         if "median_step_s" in content["exported"] and "update_solve_s" in content["floor_c"]
+         else None, "<=", 3.0),
+        ("exported C step in a C loop / DAQP's own timer (no LDP update), paper",
          (content["exported"]["median_step_s"] / paper["entries"]["daqp_inside"]["median_s"])
-         if "median_step_s" in content["exported"] else None, "<=", 3.0),
+         if "median_step_s" in content["exported"] else None, "", None),
         ("LMPC speed-up over standard MPC (native step), stress",
          stress["ratios"]["mpc_over_lmpc"], ">=", 2.0),
         ("robust LMPC with slip estimation / robust LMPC, paper",

@@ -183,18 +183,18 @@ static int qp_satisfies_bounds(const rlmpc_qp *qp, const c_float *eta) {
     const int size = qp->data->size, rows = qp->data->rows;
     const c_float *lower = qp->moving + size, *upper = qp->moving + size + rows;
     const c_float *row = qp->constraints;
-    c_float worst = -INFINITY, total = 0; /* a NaN anywhere makes total NaN */
+    c_float worst = -INFINITY;
     int r, c;
     for (r = 0; r < rows; ++r, row += size) {
         c_float value = 0, above, below;
         for (c = 0; c < size; ++c) value += row[c] * eta[c];
         above = value - upper[r];
         below = lower[r] - value;
-        worst = above > worst ? above : worst;
-        worst = below > worst ? below : worst;
-        total += above + below;
+        if (isnan(above) || isnan(below)) return 0;
+        if (above > worst) worst = above;
+        if (below > worst) worst = below;
     }
-    return !isnan(total) && worst <= qp->slack;
+    return worst <= qp->slack;
 }
 
 static int daqp_status(int exitflag) {
