@@ -40,8 +40,8 @@ from ._checks import FloatArray
 __all__ = [
     "NATIVE", "affine_into", "affine_into_numpy", "limit_command", "limit_command_numpy",
     "max_abs_difference", "max_abs_difference_numpy",
-    "max_bound_violation", "max_bound_violation_numpy",
     "max_affine", "max_affine_numpy",
+    "max_bound_violation", "max_bound_violation_numpy",
     "max_products_into", "max_products_into_numpy",
 ]
 

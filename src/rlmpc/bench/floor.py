@@ -149,11 +149,11 @@ def c_floor(scenario: BenchScenario, steps: int, repeats: int, seed: int) -> dic
             built = subprocess.run(
                 ["cc", *DAQP_CFLAGS.split(), *flags, f"-I{daqp / 'include'}",
                  str(work / "floor.c"), *sources, "-lm", "-o", str(program)],
-                capture_output=True, text=True, timeout=600)
+                capture_output=True, text=True, timeout=600, check=False)
             if built.returncode != 0:
                 return {"missing": f"the floor program did not build: {built.stderr[-300:]}"}
             run = subprocess.run([str(program), str(work / "qps.bin")], capture_output=True,
-                                 text=True, timeout=600)
+                                 text=True, timeout=600, check=False)
             fields = run.stdout.split()
             if run.returncode != 0 or len(fields) != 6:
                 return {"missing": f"the floor program failed ({run.returncode}): "
