@@ -263,8 +263,10 @@ class WindowQP:
         self._cold = np.zeros(rows, dtype=np.int32)  # an empty working set for DAQP
         self._cold_next = False  # the last solve failed: start the next one cold
         self.max_iterations = int(max_iterations)
-        # Invariant: the model holds H and C from here on; solve() updates f and bounds only.
+        # Invariant: the model holds H and C from here on; solve() updates f and bounds, and
+        # a window's new H and C with them where _structure_pending (one update of DAQP).
         self._model = self.new_daqp_model()
+        self._structure_pending = False
 
     def _take(self, layout: _Layout, w: int) -> None:
         """Make window w's arrays the QP's (views, no copies)."""
@@ -335,10 +337,13 @@ class WindowQP:
             affine_into(self._moving, self._moving_map, self._moving_base,
                         *self._parameters(e0, ref))
         model = self._model
+        structure = {"H": self.hessian, "A": self.constraints} if self._structure_pending else {}
+        self._structure_pending = False
         if self._cold_next:
-            model.update(f=self._f, bupper=self._upper, blower=self._lower, sense=self._cold)
+            model.update(f=self._f, bupper=self._upper, blower=self._lower, sense=self._cold,
+                         **structure)
         else:
-            model.update(f=self._f, bupper=self._upper, blower=self._lower)
+            model.update(f=self._f, bupper=self._upper, blower=self._lower, **structure)
         eta, _, exitflag, info = model.solve()
         if exitflag == 1 and max_bound_violation(self.constraints, eta, self._lower,
                                                  self._upper) <= self._slack:
@@ -601,7 +606,7 @@ class TimeVaryingQP(WindowQP):
                 f"set up with {rows}")
         self._take(layout, 0)
         self.window = self._wanted
-        self._model.update(H=self.hessian, A=self.constraints)
+        self._structure_pending = True  # DAQP gets H and C with the next solve's bounds
 
     def solve(self, e0: FloatArray, ref: FloatArray | None = None) -> QPSolution:
         """:meth:`WindowQP.solve` on the selected window."""

@@ -163,16 +163,19 @@ static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, const rlmpc_controlle
 
 static int moving_size(const rlmpc_qp_data *d) { return d->size + 2 * d->rows; }
 
-/* Make the selected window DAQP's (H and C), keeping the working set. */
-static void switch_window(rlmpc_qp *qp) {
+/* Make the selected window the QP's (H and C in DAQP's problem, the working set kept: as
+   daqp.Model.update(H=, A=, ...) after a solve); returns what DAQP's next update must form
+   from them (0: the window is DAQP's already), so that one update takes the new window and
+   the new bounds together. */
+static int switch_window(rlmpc_qp *qp) {
     DAQPWorkspace *w = &qp->storage->work;
     DAQPProblem *p = &qp->storage->problem;
-    if (qp->wanted == qp->window) return;
+    if (qp->wanted == qp->window) return 0;
     use_window(qp, qp->wanted);
     p->H = (c_float *)qp->hessian;
     p->A = (c_float *)qp->constraints;
-    p->sense = w->sense; /* as daqp.Model.update(H=, A=) after a solve: keep the state */
-    daqp_update_ldp(DAQP_UPDATE_Rinv | DAQP_UPDATE_M | DAQP_UPDATE_sense, w, p);
+    p->sense = w->sense;
+    return DAQP_UPDATE_Rinv | DAQP_UPDATE_M | DAQP_UPDATE_sense;
 }
 
 /* max(C eta - upper, lower - C eta) <= slack on the window DAQP holds, with the bounds
@@ -229,7 +232,7 @@ static int qp_solve(rlmpc_qp *qp, const c_float *e0, const c_float *ref, int *it
 
     *iterations = 0;
     *solve_time = 0;
-    switch_window(qp);
+    mask |= switch_window(qp);
     affine(qp->moving, rows, qp->moving_map_t, qp->moving_base, parts, lengths,
            d->params == N_STATES ? 1 : 2);
     p->f = qp->moving;
