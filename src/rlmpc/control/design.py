@@ -181,7 +181,9 @@ class ControllerDesign:
     stored (``reference``: v_r, omega_r, w_ff); a streaming controller
     (:func:`streaming_design`) stores none and reads the next Np samples from the caller at
     each step. Membership: y in Z iff max_f |inner[f] . (e - c - e_bar)| <=
-    gauge_limit or max_f |gauge[f] . (e - e_bar - c)| <= gauge_limit."""
+    gauge_limit or max_f |gauge[f] . (e - e_bar - c)| <= gauge_limit; the first test is
+    skipped where ``||ellipsoid (e - c - e_bar)||^2 <= ellipsoid_limit`` (an ellipsoid
+    inside its set, :func:`rlmpc.sets.tube._inscribed_ellipsoid`) already says inside."""
 
     C_NAME = "rlmpc_controller_data"
 
@@ -227,6 +229,10 @@ class ControllerDesign:
                                               "funnel_handoff")
     funnel_inputs: FloatArray | None = array("funnel_handoff * m", "u_bar(0..k*-1), k* x m",
                                              "funnel_handoff")
+    ellipsoid: FloatArray | None = array(
+        "n * n", "W (lower triangular): ||W (e - c - e_bar)||^2 <= ellipsoid_limit decides "
+        "inside before the inner test", "inner_count")
+    ellipsoid_limit: float = real("rho of the ellipsoid pre-test (0 without one)")
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -75,8 +75,7 @@ static void use_window(rlmpc_qp *qp, int w) {
         qp->constraints = win.constraints;
         qp->moving_map_t = win.moving_map_t;
         qp->moving_base = win.moving_base;
-        qp->check_map_t = win.check_map_t;
-        qp->check_base = win.check_base;
+        qp->check_map_t = qp->check_base = NULL; /* the re-check needs C and the bounds */
         qp->slack = win.slack;
     } else {
         qp->hessian = d->hessian + (size_t)w * size * size;
@@ -166,33 +165,39 @@ static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, const rlmpc_controlle
 
 static int moving_size(const rlmpc_qp_data *d) { return d->size + 2 * d->rows; }
 
-/* Make the selected window DAQP's (H and C), keeping the working set. */
-static void switch_window(rlmpc_qp *qp) {
+/* Make the selected window the QP's (H and C in DAQP's problem, the working set kept: as
+   daqp.Model.update(H=, A=, ...) after a solve); returns what DAQP's next update must form
+   from them (0: the window is DAQP's already), so that one update takes the new window and
+   the new bounds together. */
+static int switch_window(rlmpc_qp *qp) {
     DAQPWorkspace *w = &qp->storage->work;
     DAQPProblem *p = &qp->storage->problem;
-    if (qp->wanted == qp->window) return;
+    if (qp->wanted == qp->window) return 0;
     use_window(qp, qp->wanted);
     p->H = (c_float *)qp->hessian;
     p->A = (c_float *)qp->constraints;
-    p->sense = w->sense; /* as daqp.Model.update(H=, A=) after a solve: keep the state */
-    daqp_update_ldp(DAQP_UPDATE_Rinv | DAQP_UPDATE_M | DAQP_UPDATE_sense, w, p);
+    p->sense = w->sense;
+    return DAQP_UPDATE_Rinv | DAQP_UPDATE_M | DAQP_UPDATE_sense;
 }
 
-/* max(check_base + check_map [eta; e0; u_ref]) <= slack on the window DAQP holds; a NaN
-   fails (so NaN never passes "<= slack"). */
-static int qp_is_feasible(const rlmpc_qp *qp, const c_float *eta, const c_float *e0,
-                          const c_float *ref) {
-    const rlmpc_qp_data *d = qp->data;
-    const int checks = 2 * d->rows;
-    const c_float *parts[3] = {eta, e0, ref};
-    const int lengths[3] = {d->size, N_STATES, N_INPUTS};
+/* max(C eta - upper, lower - C eta) <= slack on the window DAQP holds, with the bounds
+   qp_solve gave DAQP (qp->moving: valid for the e0 and u_ref of this step's solve); a NaN
+   fails (so NaN never passes "<= slack"). (C eta)_r is summed from 0 in column order, as
+   rlmpc.affine.max_bound_violation sums it. */
+static int qp_satisfies_bounds(const rlmpc_qp *qp, const c_float *eta) {
+    const int size = qp->data->size, rows = qp->data->rows;
+    const c_float *lower = qp->moving + size, *upper = qp->moving + size + rows;
+    const c_float *row = qp->constraints;
     c_float worst = -INFINITY;
-    int i;
-    affine(qp->checks, checks, qp->check_map_t, qp->check_base, parts, lengths,
-           d->params == N_STATES ? 2 : 3);
-    for (i = 0; i < checks; ++i) {
-        if (isnan(qp->checks[i])) return 0;
-        if (qp->checks[i] > worst) worst = qp->checks[i];
+    int r, c;
+    for (r = 0; r < rows; ++r, row += size) {
+        c_float value = 0, above, below;
+        for (c = 0; c < size; ++c) value += row[c] * eta[c];
+        above = value - upper[r];
+        below = lower[r] - value;
+        if (isnan(above) || isnan(below)) return 0;
+        if (above > worst) worst = above;
+        if (below > worst) worst = below;
     }
     return worst <= qp->slack;
 }
@@ -229,7 +234,7 @@ static int qp_solve(rlmpc_qp *qp, const c_float *e0, const c_float *ref, int *it
 
     *iterations = 0;
     *solve_time = 0;
-    switch_window(qp);
+    mask |= switch_window(qp);
     affine(qp->moving, rows, qp->moving_map_t, qp->moving_base, parts, lengths,
            d->params == N_STATES ? 1 : 2);
     p->f = qp->moving;
@@ -241,7 +246,7 @@ static int qp_solve(rlmpc_qp *qp, const c_float *e0, const c_float *ref, int *it
     }
     daqp_update_ldp(mask, w, p);
     exitflag = daqp_once(qp, iterations, solve_time);
-    if (exitflag == 1 && qp_is_feasible(qp, qp->eta, e0, ref)) {
+    if (exitflag == 1 && qp_satisfies_bounds(qp, qp->eta)) {
         qp->cold_next = 0;
         return RLMPC_OPTIMAL;
     }
@@ -249,7 +254,7 @@ static int qp_solve(rlmpc_qp *qp, const c_float *e0, const c_float *ref, int *it
         p->sense = qp->cold;
         daqp_update_ldp(DAQP_UPDATE_sense, w, p);
         exitflag = daqp_once(qp, iterations, solve_time);
-        if (exitflag == 1 && qp_is_feasible(qp, qp->eta, e0, ref)) return RLMPC_OPTIMAL;
+        if (exitflag == 1 && qp_satisfies_bounds(qp, qp->eta)) return RLMPC_OPTIMAL;
     }
     qp->cold_next = 1;
     return exitflag == 1 ? RLMPC_NUMERICAL_FAILURE : daqp_status(exitflag);
@@ -284,8 +289,9 @@ static int follower_plan(rlmpc_follower *f, const rlmpc_controller_data *c,
     }
     if (f->has_plan) {
         c_float shifted[RLMPC_MAX_SIZE] = {0};
-        product(shifted, size, size, d->shift, f->plan); /* the solve switched the window */
-        if (qp_is_feasible(&f->qp, shifted, e0, ref)) {
+        /* the solve switched the window and formed the bounds of e0 and ref */
+        product(shifted, size, size, d->shift, f->plan);
+        if (qp_satisfies_bounds(&f->qp, shifted)) {
             for (i = 0; i < size; ++i) v[i] = f->plan[i] = shifted[i];
             *source = RLMPC_SHIFTED;
             return RLMPC_OK;
@@ -354,7 +360,14 @@ static int inside_tube(const rlmpc_controller_data *d, const c_float *e, const c
         y[i] = (e[i] - e_bar[i]) - c;
     }
     if (d->inner_count > 0) {
+        /* the pre-test: an ellipsoid inside the inner set (rlmpc.sets.tube), so it says
+           inside only where the inner test would; a NaN fails "<=" and goes on */
+        const c_float *w = d->ellipsoid;
+        const c_float x0 = w[0] * centred[0];
+        const c_float x1 = w[3] * centred[0] + w[4] * centred[1];
+        const c_float x2 = w[6] * centred[0] + w[7] * centred[1] + w[8] * centred[2];
         c_float worst = 0;
+        if (x0 * x0 + x1 * x1 + x2 * x2 <= d->ellipsoid_limit) return 1;
         int nan = 0;
         for (f = 0; f < d->inner_count; ++f) {
             const c_float *r = d->inner + 3 * f;
@@ -478,49 +491,24 @@ static int guard(rlmpc_workspace *ws, c_float *out, int rows) {
     return moved;
 }
 
-/* The robust output maps of the sample whose reference is `sample` (Eqs. 14-15 with A(k),
-   B(k) from rlmpc_sample_model), stored by column: of [u_bar; e; e_bar] and of
-   [eta; e; e_bar] (u_bar = L_0 eta) to the rows
-   [w - w_ff; u; u_bar; e_bar+] = [[I, K, -K]; [I, K, -K]; [I, 0, 0]; [B, 0, A]]. */
-static void tube_maps(rlmpc_workspace *ws, const c_float *sample) {
+/* The robust output maps of the sample whose reference is `sample` (sample_output_maps), the
+   input map for the emergency law only. A(k) and B(k) L_0 are those `held` condensed its
+   window from at this step (computed once), else (stored windows, or no window condensed for
+   the sample) from rlmpc_sample_model, which the emergency law's B(k) needs in any case. */
+static void tube_maps(rlmpc_workspace *ws, const c_float *sample, const rlmpc_qp *held,
+                      int emergency) {
     const rlmpc_controller_data *d = ws->data;
-    const int n = N_STATES, m = N_INPUTS, rows = 3 * N_INPUTS + N_STATES;
-    const int size = d->planner.qp->size;
-    const c_float *gain = d->planner.gain, *first = d->planner.first;
+    const c_float *a_k = NULL, *response = NULL;
     c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
-    int r, c;
-    RLMPC_NAME(sample_model)(d->model, sample[0], sample[1], a, b);
-    for (c = 0; c < m + 2 * n; ++c) { /* the input map, column c of [u_bar; e; e_bar] */
-        c_float *column = ws->input_map_t + c * rows;
-        for (r = 0; r < rows; ++r) {
-            c_float v = 0;
-            if (c < m) {
-                if (r < 3 * m) v = (r % m) == c ? 1 : 0;
-                else v = b[(r - 3 * m) * m + c];
-            } else if (c < m + n) {
-                if (r < 2 * m) v = gain[(r % m) * n + (c - m)];
-            } else {
-                if (r < 2 * m) v = -gain[(r % m) * n + (c - m - n)];
-                else if (r >= 3 * m) v = a[(r - 3 * m) * n + (c - m - n)];
-            }
-            column[r] = v;
-        }
+    if (held->data->source != NULL && held->window == held->wanted)
+        RLMPC_NAME(window_first_step)(held->data, held->storage->window, &a_k, &response);
+    if (a_k == NULL || emergency) {
+        RLMPC_NAME(sample_model)(d->model, sample[0], sample[1], a, b);
+        if (a_k == NULL) a_k = a;
     }
-    for (c = 0; c < size; ++c) { /* the plan map's first columns: [L_0; L_0; L_0; B L_0] */
-        c_float *column = ws->plan_map_t + c * rows;
-        for (r = 0; r < rows; ++r) {
-            if (r < 3 * m) {
-                column[r] = first[(r % m) * size + c];
-            } else {
-                const c_float *row = b + (r - 3 * m) * m;
-                column[r] = row[0] * first[c] + row[1] * first[size + c];
-            }
-        }
-    }
-    for (c = 0; c < 2 * n; ++c) { /* then the e and e_bar columns of the input map */
-        for (r = 0; r < rows; ++r)
-            ws->plan_map_t[(size + c) * rows + r] = ws->input_map_t[(m + c) * rows + r];
-    }
+    RLMPC_NAME(sample_output_maps)(&d->planner, a_k, emergency || response == NULL ? b : NULL,
+                                   response, ws->plan_map_t,
+                                   emergency ? ws->input_map_t : NULL);
 }
 
 /* The certified funnel law's step (funnel.h): its outputs, then the guard as every step. */
@@ -592,7 +580,7 @@ static int step_on(rlmpc_workspace *ws, const c_float e[RLMPC_STATES], const c_f
             const c_float *input_map_t = d->input_map_t, *plan_map_t = d->plan_map_t;
             c_float base[RLMPC_MAX_OUTPUTS] = {0}; /* [w_ff(k); 0] */
             if (d->robust && windowed) {
-                tube_maps(ws, sample);
+                tube_maps(ws, sample, &chain->qp, result->source == RLMPC_EMERGENCY);
                 input_map_t = ws->input_map_t;
                 plan_map_t = ws->plan_map_t;
             }

@@ -169,7 +169,9 @@ enum rlmpc_following_code {
     INT(funnel_handoff) /* k*: rows of the funnel's nominal tables (0: K_f e always) */ \
     ARRAY(funnel_gain, (RLMPC_INPUTS * RLMPC_STATES), RLMPC_COUNT(d->funnel), 0) /* K_f (inputs x states) */ \
     ARRAY(funnel_nominal, (RLMPC_COUNT(d->funnel_handoff) * RLMPC_STATES), RLMPC_COUNT(d->funnel_handoff), 0) /* e_bar(0..k*-1), k* x n */ \
-    ARRAY(funnel_inputs, (RLMPC_COUNT(d->funnel_handoff) * RLMPC_INPUTS), RLMPC_COUNT(d->funnel_handoff), 0) /* u_bar(0..k*-1), k* x m */
+    ARRAY(funnel_inputs, (RLMPC_COUNT(d->funnel_handoff) * RLMPC_INPUTS), RLMPC_COUNT(d->funnel_handoff), 0) /* u_bar(0..k*-1), k* x m */ \
+    ARRAY(ellipsoid, (RLMPC_STATES * RLMPC_STATES), RLMPC_COUNT(d->inner_count), 0) /* W (lower triangular): ||W (e - c - e_bar)||^2 <= ellipsoid_limit decides inside before the inner test */ \
+    REAL(ellipsoid_limit) /* rho of the ellipsoid pre-test (0 without one) */
 
 /* rlmpc_following_data (rlmpc.control.design.FollowingDesign) */
 #define RLMPC_FOLLOWING_DATA_FIELDS(INT, REAL, ARRAY, POINTER, EMBEDDED) \

@@ -12,9 +12,9 @@ extern "C" {
 
 /* A window's arrays, laid out as one window of rlmpc_qp_data, and its condensation. */
 typedef struct {
-    c_float *hessian, *constraints, *moving_map_t, *moving_base, *check_map_t, *check_base;
+    c_float *hessian, *constraints, *moving_map_t, *moving_base;
     c_float slack;
-    c_float *phi, *gamma_l, *weighted_gamma, *weighted_phi, *response, *transition;
+    c_float *phi, *gamma_l, *weighted_gamma, *linear; /* Phi, Gamma L, a block's W Gamma L, F */
 } rlmpc_window;
 
 /* Condense the window of d (d->source != NULL) whose reference sample j (j = 0..Np-1, each
@@ -24,6 +24,11 @@ typedef struct {
 void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, const rlmpc_controller_data *c,
                                  const c_float *reference, int stride, c_float *storage,
                                  rlmpc_window *win);
+
+/* A_0 (n x n) and B_0 L_0 (n x size), row-major, of the window last condensed into storage
+   (the models of its first sample, what the step's tube maps need). */
+void RLMPC_NAME(window_first_step)(const rlmpc_qp_data *d, c_float *storage, const c_float **a,
+                                   const c_float **response);
 
 #ifdef __cplusplus
 }
