@@ -52,6 +52,8 @@ class FollowingDesign:
     margin: float = real("rho, the share of the measured speed a trigger lowers the cap to")
     calm_samples: int = integer("M, samples without a trigger before sigma is raised")
     hold_samples: int = integer("H, samples after a change before sigma is lowered again")
+    release_samples: int = integer("W, calm samples in a row before a raise that did not "
+                                   "hold is tried again")
     has_lag: int = integer("1: an along-track lag above lag triggers")
     lag: float = real("m, the lag bound (read where has_lag)")
     has_slip: int = integer("1: a delivered slip above slip triggers")
@@ -91,7 +93,7 @@ class FollowingDesign:
             if getattr(self, name) > 1.0:
                 raise ParameterError(f"FollowingDesign.{name} must lie in (0, 1], got "
                                      f"{getattr(self, name)!r}")
-        for name in ("calm_samples", "hold_samples"):
+        for name in ("calm_samples", "hold_samples", "release_samples"):
             if not 1 <= getattr(self, name) <= 10_000:
                 raise ParameterError(f"FollowingDesign.{name} must lie in [1, 10000] samples,"
                                      f" got {getattr(self, name)!r}")
@@ -105,6 +107,7 @@ class FollowingDesign:
         return SpeedScaleLaw(sigma_min=self.sigma_min, step_down=self.step_down,
                              step_up=self.step_up, calm_samples=self.calm_samples,
                              hold_samples=self.hold_samples, margin=self.margin,
+                             release_samples=self.release_samples,
                              lag=self.lag if self.has_lag else None,
                              slip=self.slip if self.has_slip else None)
 
@@ -133,6 +136,7 @@ def following_design(*, ts: float, wheel_radius: float, track_width: float,
         sigma_min=speed_law.sigma_min, step_down=speed_law.step_down,
         step_up=speed_law.step_up, margin=speed_law.margin,
         calm_samples=speed_law.calm_samples, hold_samples=speed_law.hold_samples,
+        release_samples=speed_law.release_samples,
         has_lag=int(speed_law.lag is not None),
         lag=0.0 if speed_law.lag is None else speed_law.lag,
         has_slip=int(speed_law.slip is not None),

@@ -32,8 +32,8 @@ With c(k) the samples since sigma last changed,
     \\sigma(k+1) = \\begin{cases}
       \\mathrm{clip}(\\min(\\sigma(k) - \\delta_\\downarrow,\\ \\rho\\, v_m(k) / \\hat v),
                     \\sigma_{min}, 1) & b(k) \\wedge c(k) \\ge H \\\\
-      \\min(1,\\ \\sigma(k) + \\delta_\\uparrow) & \\neg b \\text{ over the last } M
-                    \\text{ samples} \\wedge c(k) \\ge M \\\\
+      \\max(\\sigma(k),\\ \\min(\\bar\\sigma(k),\\ \\sigma(k) + \\delta_\\uparrow)) &
+                    \\neg b \\text{ over the last } M \\text{ samples} \\wedge c(k) \\ge M \\\\
       \\sigma(k) & \\text{otherwise,}
     \\end{cases}
 
@@ -41,6 +41,26 @@ with v_m(k) the robot's measured speed over the last sample (what the floor deli
 rho < 1 a margin: lowered at once to what the floor delivers, raised back by small steps
 after M calm samples, never changed again within H samples of a change (the re-timed
 reference needs that long to take effect).
+
+**Raised back no higher than what failed.** The ceiling sigma_bar(k) (1 at the start)
+remembers a raise that did not hold. With r(k) = 1 when sigma's last change was a raise
+and q(k) the calm samples in a row up to k,
+
+.. math::
+
+    \\bar\\sigma(k+1) = \\begin{cases}
+      \\max(\\sigma(k) - \\delta_\\uparrow,\\ \\sigma_{min}) & b(k) \\wedge r(k) \\\\
+      1 & q(k) \\ge W \\\\
+      \\bar\\sigma(k) & \\text{otherwise:}
+    \\end{cases}
+
+a trigger that follows a raise marks the raised level sigma(k) as one the floor cannot
+hold, and raising back stops a step below it for as long as W calm samples in a row have
+not passed (the release window; then the floor may have changed, and the law tries again).
+Invariant (the property the tests check): once a trigger at sigma(k) = s follows a raise,
+sigma(j) <= s for every j > k until W calm samples in a row have passed, and a raise never
+goes past sigma_bar (the max keeps a scale already above the ceiling where it is: the
+ceiling never lowers sigma by itself).
 
 **It never triggers on the model.** On the error model with d in D the robust tube holds,
 ``e(k) - e_bar(k)`` stays in Z (the certificate), and with every solve optimal the guard
@@ -75,6 +95,8 @@ class SpeedScaleLaw:
         calm_samples: M, samples without a trigger before sigma is raised.
         hold_samples: H, samples after a change before sigma is lowered again.
         margin: rho in (0, 1], the share of the measured speed a trigger lowers the cap to.
+        release_samples: W, calm samples in a row after which a raise that did not hold
+            may be tried again (the ceiling sigma_bar back to 1).
         lag: ell in m (an along-track lag that triggers), or None (off).
         slip: i_b in (0, 1) (a delivered slip that triggers), or None (off).
     """
@@ -85,6 +107,7 @@ class SpeedScaleLaw:
     calm_samples: int = 15
     hold_samples: int = 2
     margin: float = 0.85
+    release_samples: int = 600
     lag: float | None = None
     slip: float | None = None
 
@@ -94,7 +117,7 @@ class SpeedScaleLaw:
             if value > 1.0:
                 raise ParameterError(f"{name} must lie in (0, 1], got {value}")
             object.__setattr__(self, name, value)
-        for name in ("calm_samples", "hold_samples"):
+        for name in ("calm_samples", "hold_samples", "release_samples"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 10_000:
                 raise ParameterError(f"{name} must be an integer in [1, 10000] samples, got "
@@ -116,6 +139,7 @@ class SpeedScale:
 
     Attributes:
         sigma: the current scale.
+        ceiling: sigma_bar, the highest scale a raise may reach (module docstring).
         law: its constants.
         triggers: how many steps triggered; changes: how many times sigma changed.
     """
@@ -129,6 +153,8 @@ class SpeedScale:
         self.changes = 0
         self._since_change = self.law.hold_samples  # the first trigger may act at once
         self._calm = 0
+        self.ceiling = 1.0
+        self._raised = False  # sigma's last change was a raise
 
     def update(self, left_tube: bool, saturated: bool, lag: float, measured: float,
                cap: float, slip: float | None = None) -> bool:
@@ -148,13 +174,19 @@ class SpeedScale:
         sigma = self.sigma
         if trigger:
             self.triggers += 1
+            if self._raised:  # the raise did not hold: never again up to it (for a while)
+                self.ceiling = max(sigma - law.step_up, law.sigma_min)
             if self._since_change >= law.hold_samples:
                 delivered = law.margin * max(measured, 0.0) / cap
                 sigma = min(max(min(sigma - law.step_down, delivered), law.sigma_min), 1.0)
-        elif self._calm >= law.calm_samples and self._since_change >= law.calm_samples:
-            sigma = min(1.0, sigma + law.step_up)
+        else:
+            if self._calm >= law.release_samples:
+                self.ceiling = 1.0
+            if self._calm >= law.calm_samples and self._since_change >= law.calm_samples:
+                sigma = max(sigma, min(self.ceiling, sigma + law.step_up))
         if sigma == self.sigma:
             return False
+        self._raised = sigma > self.sigma
         self.sigma, self._since_change = sigma, 0
         self.changes += 1
         return True

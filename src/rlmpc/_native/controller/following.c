@@ -122,14 +122,19 @@ static int scale_update(rlmpc_following_state *st, const rlmpc_following_data *d
     st->calm = trigger ? 0 : st->calm + 1;
     if (trigger) {
         st->triggers += 1;
+        if (st->raised) /* the raise did not hold: never again up to it (for a while) */
+            st->ceiling = py_max(sigma - d->step_up, d->sigma_min);
         if (st->since_change >= d->hold_samples) {
             const c_float delivered = d->margin * py_max(measured, 0.0) / cap;
             sigma = py_min(py_max(py_min(sigma - d->step_down, delivered), d->sigma_min), 1.0);
         }
-    } else if (st->calm >= d->calm_samples && st->since_change >= d->calm_samples) {
-        sigma = py_min(1.0, sigma + d->step_up);
+    } else {
+        if (st->calm >= d->release_samples) st->ceiling = 1.0;
+        if (st->calm >= d->calm_samples && st->since_change >= d->calm_samples)
+            sigma = py_max(sigma, py_min(st->ceiling, sigma + d->step_up));
     }
     if (sigma == st->sigma) return 0;
+    st->raised = sigma > st->sigma;
     st->sigma = sigma;
     st->since_change = 0;
     st->changes += 1;
@@ -231,6 +236,7 @@ int RLMPC_NAME(following_init)(rlmpc_following_state *st, const rlmpc_following_
     memset(st, 0, sizeof(*st));
     st->mode = RLMPC_MODE_IDLE;
     st->sigma = 1.0;
+    st->ceiling = 1.0;
     st->since_change = d->hold_samples; /* the first trigger may act at once */
     st->reset = 1;
     return RLMPC_FOLLOWING_OK;
@@ -243,8 +249,9 @@ int RLMPC_NAME(following_begin_drive)(rlmpc_following_state *st, const rlmpc_fol
     st->reverse = reverse != 0;
     st->progress = st->speed = 0.0;
     st->sigma = 1.0; /* a new speed scale */
+    st->ceiling = 1.0;
     st->since_change = d->hold_samples;
-    st->calm = st->triggers = st->changes = 0;
+    st->calm = st->triggers = st->changes = st->raised = 0;
     st->reset = 1;
     st->pending = 0;
     return RLMPC_FOLLOWING_OK;

@@ -50,6 +50,8 @@ typedef struct {
     c_float speed;       /* v_0 of the next sample, m/s */
     c_float sigma;       /* the speed scale */
     int since_change, calm, triggers, changes; /* the speed-scale law's counters */
+    c_float ceiling;     /* sigma_bar, the highest scale a raise may reach */
+    int raised;          /* sigma's last change was a raise */
     c_float last[RLMPC_INPUTS]; /* the command sent last, rad/s, robot frame */
     int has_pose;
     c_float pose[RLMPC_STATES]; /* the last step's odometry */

@@ -187,6 +187,7 @@ enum rlmpc_following_code {
     REAL(margin) /* rho, the share of the measured speed a trigger lowers the cap to */ \
     INT(calm_samples) /* M, samples without a trigger before sigma is raised */ \
     INT(hold_samples) /* H, samples after a change before sigma is lowered again */ \
+    INT(release_samples) /* W, calm samples in a row before a raise that did not hold is tried again */ \
     INT(has_lag) /* 1: an along-track lag above lag triggers */ \
     REAL(lag) /* m, the lag bound (read where has_lag) */ \
     INT(has_slip) /* 1: a delivered slip above slip triggers */ \
