@@ -110,6 +110,8 @@ class Pair:
         assert state["mode"] == self.py.mode
         assert abs(state["progress"] - self.py.progress) <= 1e-12
         assert abs(state["speed"] - self.py.speed) <= 1e-12
+        assert abs(state["sigma"] - self.py.scale.sigma) <= 1e-12
+        assert abs(state["ceiling"] - self.py.scale.ceiling) <= 1e-12
         # the guard: the wheel box and Ts a_max at every step and switch (emergency aside)
         w = result.wheel_speeds
         if result.mode != FollowingMode.EMERGENCY:
@@ -202,6 +204,31 @@ def test_a_floor_that_cannot_deliver_slows_the_path_and_calm_raises_it_back() ->
     raised = [s for s, before in zip(pair.changes, [1.0, *pair.changes]) if s > before]
     assert lowered and raised
     assert min(pair.changes) >= pair.design.sigma_min
+    assert pair.modes[-1] == FollowingMode.DONE
+
+
+def test_a_raise_that_triggers_again_is_not_repeated_and_c_agrees() -> None:
+    """Trigger, raise, trigger again (the raise did not hold): the two machines agree at every
+    step, and no later raise reaches the level that triggered after the raise."""
+    pair = Pair(_design())
+    tube_steps = [0]
+    plain = _feedback(pair.design)
+
+    def controller(plan: FollowingPlan) -> tuple[np.ndarray, bool, bool]:
+        tube_steps[0] += 1
+        w, _, _ = plain(plan)
+        # saturated at the 5th tube step, then twice more soon after the first raises
+        return w, False, tube_steps[0] in (5, 14, 30)
+
+    _drive(pair, S_PATH, np.array([0.0, 0.0, float(S_PATH.rows[0, 2])]), False, controller)
+    levels = [1.0, *pair.changes]
+    raised = [k for k in range(1, len(levels)) if levels[k] > levels[k - 1]]
+    lowered_after_raise = [k for k in range(2, len(levels))
+                           if levels[k] < levels[k - 1] and levels[k - 1] > levels[k - 2]]
+    assert raised and lowered_after_raise  # the sequence did trigger, raise, trigger again
+    failed = levels[lowered_after_raise[0] - 1]  # the raised level that triggered
+    later = levels[lowered_after_raise[0]:]
+    assert len(later) > 1 and max(later) < failed  # raised back after it, never up to it
     assert pair.modes[-1] == FollowingMode.DONE
 
 

@@ -37,7 +37,7 @@ def test_without_a_trigger_sigma_stays_one():
 
 def test_a_trigger_lowers_sigma_to_what_the_floor_delivers_and_calm_raises_it_back():
     law = SpeedScaleLaw(sigma_min=0.3, step_down=0.1, step_up=0.05, calm_samples=4,
-                        hold_samples=2, margin=0.8)
+                        hold_samples=2, margin=0.8, release_samples=40)
     scale = SpeedScale(law)
     assert scale.update(True, False, 0.0, 0.25, 0.5)  # delivered 0.8 * 0.25 / 0.5 = 0.4
     assert scale.sigma == pytest.approx(0.4)
@@ -47,12 +47,60 @@ def test_a_trigger_lowers_sigma_to_what_the_floor_delivers_and_calm_raises_it_ba
     scale.update(True, False, 0.0, 0.0, 0.5)
     assert scale.sigma == pytest.approx(0.3)  # never below sigma_min
     sigmas = []
-    for _ in range(80):  # 14 raises of 0.05, one each 4 calm samples
+    for _ in range(80):  # 14 raises of 0.05, one each 4 calm samples, paused at the ceiling
         scale.update(False, False, 0.0, 0.5, 0.5)
         sigmas.append(scale.sigma)
     assert sigmas[2] == pytest.approx(0.3)  # not before 4 calm samples
     assert sigmas[3] == pytest.approx(0.35)
+    # up to what the floor delivered at the first trigger (0.25 of 0.5), until 40 calm samples
+    assert max(sigmas[:39]) == pytest.approx(0.5) and sigmas[15] == pytest.approx(0.5)
     assert np.all(np.diff(sigmas) <= 0.05 + 1e-12) and sigmas[-1] == 1.0
+
+
+def _raises_after_a_failed_raise_stay_below_it(law: SpeedScaleLaw, seed: int) -> int:
+    """Random triggers and measured speeds through the law: once a trigger follows a raise
+    at level s, sigma never exceeds s again until release_samples calm samples in a row
+    have passed (the ceiling's invariant); returns how many such triggers were checked."""
+    rng = np.random.default_rng(seed)
+    scale, cap = SpeedScale(law), 0.5
+    raised, bound, calm, checked = True, 1.0, 0, 0
+    for k in range(4000):
+        burst = (k // 200) % 2 == 0  # stretches with frequent triggers, then quiet ones
+        trigger = bool(rng.random() < (0.08 if burst else 0.002))
+        before = scale.sigma
+        changed = scale.update(trigger, False, 0.0, cap * rng.uniform(0.2, 1.1), cap)
+        calm = 0 if trigger else calm + 1
+        if trigger and raised:
+            bound, checked = min(bound, before), checked + 1
+        if calm >= law.release_samples:
+            bound = 1.0
+        assert scale.sigma <= bound + 1e-15, (k, scale.sigma, bound)
+        assert scale.sigma <= max(before, scale.ceiling)  # no raise past the ceiling
+        if changed:
+            raised = scale.sigma > before
+    return checked
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_after_a_trigger_that_follows_a_raise_sigma_stays_below_that_level(seed):
+    law = SpeedScaleLaw(calm_samples=5, hold_samples=2, release_samples=120)
+    assert _raises_after_a_failed_raise_stay_below_it(law, seed) > 5
+
+
+def test_the_ceiling_is_released_after_a_long_calm_stretch():
+    law = SpeedScaleLaw(calm_samples=3, hold_samples=1, release_samples=30)
+    scale = SpeedScale(law)
+    assert scale.update(True, False, 0.0, 0.35, 0.5)  # 1 -> 0.85 * 0.7 = 0.595
+    assert scale.ceiling == pytest.approx(0.7)  # what the floor delivered: 0.35 of 0.5
+    levels = [scale.sigma]
+    for _ in range(29):
+        scale.update(False, False, 0.0, 0.5, 0.5)
+        levels.append(scale.sigma)
+    assert max(levels) == pytest.approx(0.7)  # 0.595, 0.645, then up to the ceiling only
+    assert levels[-1] == max(levels)  # and held there while the ceiling stands
+    for _ in range(40):
+        scale.update(False, False, 0.0, 0.5, 0.5)
+    assert scale.ceiling == 1.0 and scale.sigma > 0.9  # released: raised on towards 1
 
 
 def test_the_lag_triggers_only_when_asked_to():
@@ -64,7 +112,7 @@ def test_the_lag_triggers_only_when_asked_to():
 @pytest.mark.parametrize("changes, words", [
     ({"sigma_min": 0.0}, "sigma_min"), ({"step_up": 1.5}, "step_up must lie in (0, 1]"),
     ({"calm_samples": 0}, "calm_samples"), ({"hold_samples": 2.5}, "hold_samples"),
-    ({"lag": -1.0}, "lag"),
+    ({"lag": -1.0}, "lag"), ({"release_samples": 0}, "release_samples"),
 ])
 def test_a_bad_law_is_refused(changes, words):
     with pytest.raises(ParameterError) as refused:

@@ -229,9 +229,10 @@ static PyObject *Machine_finish(Machine *self, PyObject *args) {
 static PyObject *Machine_state(Machine *self, PyObject *unused) {
     const rlmpc_following_state *s = &self->state;
     (void)unused;
-    return Py_BuildValue("{s:i,s:i,s:d,s:d,s:d,s:i,s:i,s:(dd),s:i,s:i}", "mode", s->mode,
+    return Py_BuildValue("{s:i,s:i,s:d,s:d,s:d,s:d,s:i,s:i,s:(dd),s:i,s:i}", "mode", s->mode,
                          "reverse", s->reverse, "progress", (double)s->progress, "speed",
-                         (double)s->speed, "sigma", (double)s->sigma, "triggers", s->triggers,
+                         (double)s->speed, "sigma", (double)s->sigma, "ceiling",
+                         (double)s->ceiling, "triggers", s->triggers,
                          "changes", s->changes, "last", (double)s->last[0],
                          (double)s->last[1], "reset", s->reset, "pending", s->pending);
 }

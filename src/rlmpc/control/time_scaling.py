@@ -43,24 +43,32 @@ after M calm samples, never changed again within H samples of a change (the re-t
 reference needs that long to take effect).
 
 **Raised back no higher than what failed.** The ceiling sigma_bar(k) (1 at the start)
-remembers a raise that did not hold. With r(k) = 1 when sigma's last change was a raise
-and q(k) the calm samples in a row up to k,
+remembers what the floor could not hold. With r(k) = 1 when sigma's last change was a
+raise, q(k) the calm samples in a row up to k and clip to [sigma_min, 1],
 
 .. math::
 
     \\bar\\sigma(k+1) = \\begin{cases}
-      \\max(\\sigma(k) - \\delta_\\uparrow,\\ \\sigma_{min}) & b(k) \\wedge r(k) \\\\
-      1 & q(k) \\ge W \\\\
+      \\min(\\bar\\sigma'(k),\\ \\mathrm{clip}(v_m(k) / \\hat v)) & b(k) \\wedge c(k) \\ge H \\\\
+      \\bar\\sigma'(k) & b(k) \\wedge c(k) < H \\\\
+      1 & \\neg b(k) \\wedge q(k) \\ge W \\\\
+      \\bar\\sigma(k) & \\text{otherwise,}
+    \\end{cases} \\qquad
+    \\bar\\sigma'(k) = \\begin{cases}
+      \\max(\\sigma(k) - \\delta_\\uparrow,\\ \\sigma_{min}) & r(k) \\\\
       \\bar\\sigma(k) & \\text{otherwise:}
     \\end{cases}
 
-a trigger that follows a raise marks the raised level sigma(k) as one the floor cannot
-hold, and raising back stops a step below it for as long as W calm samples in a row have
-not passed (the release window; then the floor may have changed, and the law tries again).
+a trigger that lowers sigma caps raising back at the speed share the floor delivered when
+it failed (without the margin rho: raising back may recover the margin, never ask for more
+than was delivered), and a trigger that follows a raise marks the raised level sigma(k) as
+one the floor cannot hold: raising back stops a step below it. Both hold until W calm
+samples in a row have passed (the release window: then the floor may have changed, and the
+law tries again; a new drive starts at sigma_bar = 1).
 Invariant (the property the tests check): once a trigger at sigma(k) = s follows a raise,
 sigma(j) <= s for every j > k until W calm samples in a row have passed, and a raise never
 goes past sigma_bar (the max keeps a scale already above the ceiling where it is: the
-ceiling never lowers sigma by itself).
+ceiling never lowers sigma by itself; only a trigger does).
 
 **It never triggers on the model.** On the error model with d in D the robust tube holds,
 ``e(k) - e_bar(k)`` stays in Z (the certificate), and with every solve optimal the guard
@@ -107,7 +115,7 @@ class SpeedScaleLaw:
     calm_samples: int = 15
     hold_samples: int = 2
     margin: float = 0.85
-    release_samples: int = 600
+    release_samples: int = 150
     lag: float | None = None
     slip: float | None = None
 
@@ -154,7 +162,7 @@ class SpeedScale:
         self._since_change = self.law.hold_samples  # the first trigger may act at once
         self._calm = 0
         self.ceiling = 1.0
-        self._raised = False  # sigma's last change was a raise
+        self._raised = True  # sigma's last change was a raise (the start counts as one, to 1)
 
     def update(self, left_tube: bool, saturated: bool, lag: float, measured: float,
                cap: float, slip: float | None = None) -> bool:
@@ -176,6 +184,9 @@ class SpeedScale:
             self.triggers += 1
             if self._raised:  # the raise did not hold: never again up to it (for a while)
                 self.ceiling = max(sigma - law.step_up, law.sigma_min)
+                if self._since_change >= law.hold_samples:  # nor past what was delivered
+                    held = max(min(max(measured, 0.0) / cap, 1.0), law.sigma_min)
+                    self.ceiling = min(self.ceiling, held)
             if self._since_change >= law.hold_samples:
                 delivered = law.margin * max(measured, 0.0) / cap
                 sigma = min(max(min(sigma - law.step_down, delivered), law.sigma_min), 1.0)

@@ -122,8 +122,14 @@ static int scale_update(rlmpc_following_state *st, const rlmpc_following_data *d
     st->calm = trigger ? 0 : st->calm + 1;
     if (trigger) {
         st->triggers += 1;
-        if (st->raised) /* the raise did not hold: never again up to it (for a while) */
+        if (st->raised) { /* the raise did not hold: never again up to it (for a while) */
             st->ceiling = py_max(sigma - d->step_up, d->sigma_min);
+            if (st->since_change >= d->hold_samples) { /* nor past what was delivered */
+                const c_float held =
+                    py_max(py_min(py_max(measured, 0.0) / cap, 1.0), d->sigma_min);
+                st->ceiling = py_min(st->ceiling, held);
+            }
+        }
         if (st->since_change >= d->hold_samples) {
             const c_float delivered = d->margin * py_max(measured, 0.0) / cap;
             sigma = py_min(py_max(py_min(sigma - d->step_down, delivered), d->sigma_min), 1.0);
@@ -237,6 +243,7 @@ int RLMPC_NAME(following_init)(rlmpc_following_state *st, const rlmpc_following_
     st->mode = RLMPC_MODE_IDLE;
     st->sigma = 1.0;
     st->ceiling = 1.0;
+    st->raised = 1; /* the start counts as a raise, to 1 */
     st->since_change = d->hold_samples; /* the first trigger may act at once */
     st->reset = 1;
     return RLMPC_FOLLOWING_OK;
@@ -251,7 +258,8 @@ int RLMPC_NAME(following_begin_drive)(rlmpc_following_state *st, const rlmpc_fol
     st->sigma = 1.0; /* a new speed scale */
     st->ceiling = 1.0;
     st->since_change = d->hold_samples;
-    st->calm = st->triggers = st->changes = st->raised = 0;
+    st->calm = st->triggers = st->changes = 0;
+    st->raised = 1;
     st->reset = 1;
     st->pending = 0;
     return RLMPC_FOLLOWING_OK;
