@@ -293,7 +293,8 @@ per-step mode machine (include/following.h):
   tracking with position hold), stop (the stop ramp within Ts a_max), emergency (zero at
   once); a reverse drive is the flipped robot (pose theta + pi, wheels (-w_r, -w_l));
 - the speed scale sigma, lowered when the controller re-anchored or saturated (and past the
-  lag or delivered-slip bounds where the design sets them), raised after calm samples; the
+  lag or delivered-slip bounds where the design sets them), raised after calm samples, never
+  past its ceiling (the level that failed after a raise, the share the floor delivered); the
   rest of the drive re-timed from the robot's progress at the cap max(sigma v_hat, v_min),
   braking within the path acceleration;
 - every command through the guard: the wheel box and Ts a_max in every mode and switch.
