@@ -44,7 +44,8 @@ reference needs that long to take effect).
 
 **Raised back no higher than what failed.** The ceiling sigma_bar(k) (1 at the start)
 remembers what the floor could not hold. With r(k) = 1 when sigma's last change was a
-raise, q(k) the calm samples in a row up to k and clip to [sigma_min, 1],
+raise or it has not changed yet (the start at 1 counts as a raise), q(k) the calm samples
+in a row up to k and clip to [sigma_min, 1],
 
 .. math::
 
