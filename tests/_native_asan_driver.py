@@ -191,12 +191,12 @@ def slip_arguments(steps: int) -> list[Any]:
                            -np.pi / 16 * times - np.pi / 2], axis=1)
     corners = np.array([[0.14, 0.14], [0.14, 0.16], [0.16, 0.14], [0.16, 0.16]])
     return [references[0].copy(), references, steps, corners,
-            np.array([-1, 0, 1, 2, 3][:steps], dtype=np.int32)
+            np.array([-2, -1, 0, 1, 3][:steps], dtype=np.int32)
             if steps <= 5 else np.zeros(steps, np.int32),
             np.array([0.05, 0.15, 0.2]), np.array([0.5, 0.5, 0.5, -20, -20, 20, 20.0]),
             np.ones(13), *TABLE.arrays(), np.zeros(3), np.eye(3), np.ones(3), 0, 0,
             np.zeros((steps + 1, 3)), np.zeros((steps, 2)), np.zeros(steps),
-            np.zeros(6, np.int64), np.zeros(3)]
+            np.zeros(6, np.int64), np.zeros(3), np.full((steps, 3, 2), 0.15)]
 
 
 def fuzz_run_slip(controller: Any, rng: np.random.Generator) -> None:
@@ -218,6 +218,9 @@ def fuzz_run_slip(controller: Any, rng: np.random.Generator) -> None:
             arguments[i] = hostile_int(rng, int(value))
     if rng.random() < 0.1:  # gauges written inside the errors
         arguments[20] = arguments[18].reshape(-1)[:steps]
+    if rng.random() < 0.1:  # options of 3 dimensions, none or of a wrong shape
+        arguments[23] = np.zeros((steps + int(rng.integers(0, 2)), int(rng.integers(0, 2)),
+                                  int(rng.integers(1, 4))))
     call("run_slip", controller.run_slip, *arguments)
     call("run_slip", controller.run_slip, *arguments[:5])
 

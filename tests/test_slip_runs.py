@@ -1,7 +1,7 @@
 """Adversarial slip runs in C (rlmpc.studies.slip_runs, Controller.run_slip) against the
 Python reference (rlmpc.studies.certified.run_adversarial): from the same seed the same
-slip sequence, the same states and gauges to 1e-12 and identical counts, for the bang-bang
-and greedy adversaries, on the certified circle (its certified tube, and the linear tube at
+slip sequence, the same states and gauges to 1e-12 and identical counts, for the bang-bang,
+greedy and random-search adversaries, on the certified circle (its certified tube, and the linear tube at
 a slip spread that leaves it) and along the figure-eight (a time-varying model, runs
 starting mid-lap, a terminal-set count); and the entry point's refusals."""
 
@@ -21,9 +21,15 @@ from rlmpc.studies.certified import (
     run_adversarial,
     run_adversarial_native,
 )
-from rlmpc.studies.slip_runs import GREEDY, bang_bang_choices, run_slip, slip_corners
+from rlmpc.studies.slip_runs import (
+    ADVERSARIES,
+    GREEDY,
+    bang_bang_choices,
+    run_slip,
+    slip_corners,
+)
 
-MODES = ("bang_bang", "greedy")
+MODES = ADVERSARIES
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +143,8 @@ def valid_arguments(problem, controller, steps: int = 5) -> list:
                             np.broadcast_to(high, 2)]).astype(np.float64),
             np.concatenate([problem.q.ravel(), problem.r.ravel()]), *z.gauge_table.arrays(),
             np.array(z.center, dtype=np.float64), np.zeros((0, 3)), np.zeros(0), 0, 0, errors,
-            np.zeros((steps, 2)), np.zeros(steps), np.zeros(6, np.int64), np.zeros(3)]
+            np.zeros((steps, 2)), np.zeros(steps), np.zeros(6, np.int64), np.zeros(3),
+            np.zeros((steps, 0, 2))]
 
 
 def test_the_entry_point_refuses_bad_arguments(circle) -> None:
@@ -157,7 +164,9 @@ def test_the_entry_point_refuses_bad_arguments(circle) -> None:
            with_(6, np.zeros(6)), with_(7, np.zeros(12)), with_(10, np.array([10**6])),
            with_(11, np.zeros(0, np.int64)), with_(14, np.zeros((2, 2))),
            with_(15, np.zeros(1)), with_(16, -1), with_(19, np.zeros((4, 2))),
-           with_(20, np.zeros(6)), with_(21, np.zeros(5, np.int64)), with_(22, np.zeros(2))]
+           with_(20, np.zeros(6)), with_(21, np.zeros(5, np.int64)), with_(22, np.zeros(2)),
+           with_(23, np.zeros((4, 1, 2))), with_(23, np.zeros((5, 1, 3))),
+           with_(23, np.full((5, 1, 2), np.inf))]
     errors = np.zeros((6, 3))
     overlapping = with_(18, errors)
     overlapping[20] = errors.reshape(-1)[:5]  # the gauges inside the errors

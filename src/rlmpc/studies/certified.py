@@ -5,7 +5,11 @@ At every sample the slip of each wheel is chosen within its interval
 
 - ``"bang_bang"``: each wheel at one end of its interval, drawn at random per sample;
 - ``"greedy"``: of the four corner slips, the one that maximises the gauge of the next
-  deviation ``e(k+1) - e_bar(k+1)`` in Z (the robot is stepped for each, exactly).
+  deviation ``e(k+1) - e_bar(k+1)`` in Z (the robot is stepped for each, exactly);
+- ``"random_search"``: per sample, ``SEARCH_SAMPLES`` (16) slips drawn uniformly in the
+  box ``ibar + [-delta, delta]^2`` (one ``rng.uniform(-delta, delta, 2)`` each, in order),
+  and of them the first that maximises the same gauge of ``e(k+1) - e_bar(k+1)`` in Z: a
+  search of the box's interior, where the greedy adversary tries its corners only.
 
 A run counts tube exits (a measured ``e - e_bar`` outside Z), constraint violations (e
 outside E, a command the guard had to clip), QP failures (a solve not OPTIMAL) and
@@ -17,6 +21,7 @@ Measure with::
 
     python -c "from rlmpc.studies.certified import campaign; print(campaign(1000))"
     python -c "from rlmpc.studies.certified import eight_campaign; print(eight_campaign(1000, 200))"
+    python -m rlmpc.bench.slip_campaigns   # each adversary's time, in C
 """
 
 from __future__ import annotations
@@ -49,7 +54,16 @@ from ..model.problem import TrackingProblem
 from ..sets.remainder import RemainderRegion
 from ..sets.robust_terminal import RobustTerminalSet
 from .progress import progress_bar, wants_progress
-from .slip_runs import GREEDY, SlipRun, bang_bang_choices, run_slip, slip_corners
+from .slip_runs import (
+    ADVERSARIES,
+    GREEDY,
+    SEARCH_SAMPLES,
+    SlipRun,
+    bang_bang_choices,
+    run_slip,
+    search_options,
+    slip_corners,
+)
 
 __all__ = [
     "CampaignCounts",
@@ -136,12 +150,15 @@ def run_adversarial(problem: TrackingProblem, tube: NonlinearTube | NonlinearEnv
         reference_next = model.reference.pose((k + 1) * ts)
         if mode == "bang_bang":
             slip = corners[int(rng.integers(4))]
-        else:
+        else:  # the candidate whose e(k+1) - e_bar(k+1) has the largest gauge (the first)
+            candidates = corners if mode == "greedy" else [
+                robot.nominal_slip + rng.uniform(-spread, spread, 2)
+                for _ in range(SEARCH_SAMPLES)]
             nominal = controller.nominal
             gauges = [float(membership.gauge(tracking_error(
                 robot.step(pose, step.wheel_speeds, model.ts, s), reference_next) - nominal))
-                for s in corners]
-            slip = corners[int(np.argmax(gauges))]
+                for s in candidates]
+            slip = candidates[int(np.argmax(gauges))]
         if trace is not None:
             trace.append((e, slip, gauge))
         pose = robot.step(pose, step.wheel_speeds, model.ts, slip)
@@ -159,15 +176,21 @@ def run_adversarial_native(problem: TrackingProblem,
     """:func:`run_adversarial` with the whole loop in C (:mod:`rlmpc.studies.slip_runs`):
     the same draws from ``rng``, slips, states and counts; None (nothing run, nothing drawn)
     where the controller's step does not run in C."""
-    if mode not in ("bang_bang", "greedy"):
-        raise ParameterError(f"mode must be 'bang_bang' or 'greedy', got {show(mode)}")
+    if mode not in ADVERSARIES:
+        raise ParameterError(f"mode must be one of {', '.join(ADVERSARIES)}, got {show(mode)}")
     if not controller.native:
         return None
     spread = tube.slip_spread if tube is not None else np.asarray(spread, dtype=np.float64)
-    choices = (bang_bang_choices(rng, steps) if mode == "bang_bang"
-               else np.full(steps, GREEDY, dtype=np.int32))
-    run = run_slip(problem, controller, e0, steps, slip_corners(problem.model.robot, spread),
-                   choices, start, terminal, counts.max_gauge)
+    robot = problem.model.robot
+    options = None
+    if mode == "bang_bang":
+        choices = bang_bang_choices(rng, steps)
+    elif mode == "greedy":
+        choices = np.full(steps, GREEDY, dtype=np.int32)
+    else:
+        choices, options = search_options(rng, steps, robot.nominal_slip, spread)
+    run = run_slip(problem, controller, e0, steps, slip_corners(robot, spread),
+                   choices, start, terminal, counts.max_gauge, options)
     assert run is not None  # the step runs in C
     counts.runs += 1
     counts.steps += run.steps
@@ -221,17 +244,17 @@ def _campaign_arguments(runs: int, steps: int, seed: int, progress: bool | None,
 def campaign(runs: int = 1000, steps: int = 160, seed: int = 0,
              native: bool | None = None, progress: bool | None = None
              ) -> dict[str, CampaignCounts]:
-    """``runs`` runs per adversary (half bang-bang, half greedy when both are asked: here
-    ``runs`` of each), one lap each, from errors in the terminal set.
+    """``runs`` runs per adversary (bang-bang, greedy, random search: ``runs`` of each), one
+    lap each, from errors in the terminal set.
 
-    ``progress``: a bar over the 2 ``runs`` runs on stderr (1000 laps of each adversary take
+    ``progress``: a bar over the 3 ``runs`` runs on stderr (1000 laps of each adversary take
     minutes); by default (None) only when stderr is a terminal, False prints nothing."""
     _campaign_arguments(runs, steps, seed, progress)
     problem, tube, controller = certified_controller(native)
     rng = np.random.default_rng(seed)
     result = {}
-    with progress_bar(2 * runs, "run", "certified campaign", progress) as bar:
-        for mode in ("bang_bang", "greedy"):
+    with progress_bar(len(ADVERSARIES) * runs, "run", "certified campaign", progress) as bar:
+        for mode in ADVERSARIES:
             counts = CampaignCounts()
             bar.set_postfix_str(mode)
             for e0 in initial_errors(tube, runs, rng):
@@ -336,8 +359,9 @@ def eight_campaign(runs: int = 1000, steps: int = 200, seed: int = 0,
     rng = np.random.default_rng(seed)
     starts = eight_starts(problem, runs, steps)
     result = {}
-    with progress_bar(2 * runs, "run", "certified eight campaign", progress) as bar:
-        for mode in ("bang_bang", "greedy"):
+    with progress_bar(len(ADVERSARIES) * runs, "run", "certified eight campaign",
+                      progress) as bar:
+        for mode in ADVERSARIES:
             counts = CampaignCounts()
             bar.set_postfix_str(mode)
             for e0, start in zip(initial_errors(tube, runs, rng), starts, strict=True):

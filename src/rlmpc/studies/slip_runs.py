@@ -3,14 +3,17 @@
 :func:`rlmpc.studies.certified.run_adversarial` is the reference: per sample the terminal
 test of e_bar, the gauge of e - e_bar in Z, the error box, the controller's step, the cost
 e' Q e + u' R u, the QP's status and the plan's source, the wheel box, then the slip (a
-corner drawn beforehand, or the greedy corner that maximises the next deviation's gauge)
+corner drawn beforehand, or of the corners (greedy) or of the sample's drawn candidates
+(random search) the first that maximises the next deviation's gauge)
 and the robot's exact arc (:meth:`rlmpc.model.robot.DifferentialDriveRobot.step`) with its
 tracking error. :func:`run_slip` hands the same run to ``Controller.run_slip``
 (``rlmpc/_native/loop/slip_run.c``): the same operations in the same order, the gauge by
 the polar climb of :mod:`rlmpc.sets.gauge_table` (the maximum over every facet to 1e-13).
 The random draws stay in Python: the bang-bang corners are drawn here, the same draws as
 the reference's one ``rng.integers(4)`` per sample, so the same seed gives the same slip
-sequence.
+sequence; the random search's candidates are drawn here too, the reference's 16
+``rng.uniform(-delta, delta, 2)`` per sample taken in one bulk draw of the same doubles in
+the same order.
 """
 
 from __future__ import annotations
@@ -31,9 +34,13 @@ from ..model.problem import TrackingProblem
 from ..model.robot import DifferentialDriveRobot
 from ..sets.robust_terminal import RobustTerminalSet
 
-__all__ = ["GREEDY", "SlipRun", "bang_bang_choices", "run_slip", "slip_corners"]
+__all__ = ["ADVERSARIES", "GREEDY", "SEARCH", "SEARCH_SAMPLES", "SlipRun", "bang_bang_choices",
+           "run_slip", "search_options", "slip_corners"]
 
+ADVERSARIES = ("bang_bang", "greedy", "random_search")
 GREEDY = -1  # a sample's choice that asks for the greedy corner
+SEARCH = -2  # a sample's choice that asks for the worst of its drawn candidates
+SEARCH_SAMPLES = 16  # candidate slips drawn per sample by the random search
 
 
 @dataclass(frozen=True)
@@ -67,19 +74,36 @@ def bang_bang_choices(rng: np.random.Generator, steps: int) -> NDArray[np.int32]
     return rng.integers(4, size=steps, dtype=np.int64).astype(np.int32)
 
 
+def search_options(rng: np.random.Generator, steps: int, nominal_slip: FloatArray,
+                   spread: FloatArray) -> tuple[NDArray[np.int32], FloatArray]:
+    """A random-search run's choices (all ``SEARCH``) and candidates, steps x 16 x 2: slip
+    ibar + u with u uniform in [-delta, delta]^2, the draws of the reference's 16
+    ``rng.uniform(-spread, spread, 2)`` per sample in order (NumPy's uniform doubles are
+    taken one by one in C order, in bulk or not; tests/test_certified_random.py checks it)."""
+    spread = np.asarray(spread, dtype=np.float64)
+    options = nominal_slip + rng.uniform(-spread, spread, size=(steps, SEARCH_SAMPLES, 2))
+    return np.full(steps, SEARCH, dtype=np.int32), np.ascontiguousarray(options)
+
+
 def run_slip(problem: TrackingProblem, controller: RobustLMPC, e0: FloatArray, steps: int,
              corners: FloatArray, choices: NDArray[np.int32], start: int = 0,
-             terminal: RobustTerminalSet | None = None, max_gauge: float = 0.0
-             ) -> SlipRun | None:
+             terminal: RobustTerminalSet | None = None, max_gauge: float = 0.0,
+             options: FloatArray | None = None) -> SlipRun | None:
     """``steps`` samples from e0 at sample ``start`` with the slip ``corners[choices[k]]``
-    (``GREEDY``: the greedy corner), the whole loop in C; None where the controller's step
-    does not run in C. ``terminal``: count the samples whose e_bar is outside O."""
+    (``GREEDY``: the greedy corner; ``SEARCH``: the worst of ``options[k]``, steps x n x 2
+    candidates), the whole loop in C; None where the controller's step does not run in C.
+    ``terminal``: count the samples whose e_bar is outside O."""
     if not controller.native:
         return None
     choices = np.ascontiguousarray(choices, dtype=np.int32)
     if choices.shape != (steps,):
         raise ParameterError(f"choices must hold one entry per sample ({steps}), got shape "
                              f"{choices.shape}")
+    options = (np.zeros((steps, 0, 2)) if options is None
+               else np.ascontiguousarray(options, dtype=np.float64))
+    if options.ndim != 3 or options.shape[0] != steps or options.shape[2] != 2:
+        raise ParameterError(f"options must be steps x n x 2 ({steps} x n x 2), got shape "
+                             f"{options.shape}")
     model, robot = problem.model, problem.model.robot
     ts = model.ts
     e = np.array(e0, dtype=np.float64)
@@ -110,6 +134,6 @@ def run_slip(problem: TrackingProblem, controller: RobustLMPC, e0: FloatArray, s
         np.array([robot.wheel_radius, robot.track_width, ts]), bounds, weights,
         *z.gauge_table.arrays(), np.ascontiguousarray(z.center, dtype=np.float64), normals,
         offsets, int(QPStatus.OPTIMAL), int(PlanSource.OPTIMAL), errors, slips, gauges, counts,
-        sums)
+        sums, options)
     return SlipRun(errors, slips, gauges, *(int(c) for c in counts), float(sums[0]),
                    float(sums[1]), float(sums[2]))

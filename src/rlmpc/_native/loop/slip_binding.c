@@ -3,13 +3,14 @@
  * (rlmpc.studies.slip_runs). Arguments, all C-contiguous buffers with exactly these counts
  * of entries (float64 unless said):
  *   pose 3; references (steps + 1) x 3; steps an int in [0, MAX_SLIP_STEPS]; corners 4 x 2;
- *   choices steps int32 (a corner 0-3 or -1: greedy); robot [r, h, Ts] > 0; bounds
+ *   choices steps int32 (a corner 0-3, -1: greedy, -2: the worst option); robot [r, h, Ts] > 0; bounds
  *   [error limit 3, wheel low 2, wheel high 2]; weights [Q 9, R 4]; the gauge table
  *   (gauge_binding.h) of 3 coordinates; centre 3; terminal normals m x 3 and offsets m
  *   (m = 0: none); optimal_status, optimal_source ints; written: errors (steps + 1) x 3 (row
  *   0 read: e(0)), slips steps x 2, gauges steps, counts 6 int64 [steps, exits,
  *   violations, QP failures, fallbacks, terminal exits] and sums 3 [max gauge, cost, step
- *   seconds], added to.
+ *   seconds], added to; options steps x n x 2 (the random search's candidate slips, n >= 1
+ *   if a choice is -2; n = 0 allowed otherwise).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -23,7 +24,8 @@
 #include "loop/slip_run.h"
 
 #define MAX_SLIP_STEPS 100000000LL /* samples of one run_slip call */
-#define SLIP_ARGS 23
+#define SLIP_ARGS 24
+#define MAX_SLIP_OPTIONS 1000000 /* candidates per sample */
 
 static double seconds(void) {
     struct timespec t;
@@ -46,7 +48,7 @@ PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t 
     rlmpc_held h;
     Py_buffer *pose, *refs, *corners, *choices, *robot, *bounds, *weights, *points, *offsets,
         *neighbours, *seeds, *extras, *centre, *normals, *terminal, *errors, *slips, *gauges,
-        *counts, *sums;
+        *counts, *sums, *options;
     rlmpc_gauge_table table;
     rlmpc_slip_problem p;
     rlmpc_slip_counts tally;
@@ -59,7 +61,7 @@ PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t 
         PyErr_SetString(PyExc_TypeError, "run_slip(pose, references, steps, corners, choices, "
                         "robot, bounds, weights, points, offsets, neighbours, seeds, extras, "
                         "centre, terminal_normals, terminal_offsets, optimal_status, "
-                        "optimal_source, errors, slips, gauges, counts, sums)");
+                        "optimal_source, errors, slips, gauges, counts, sums, options)");
         return NULL;
     }
     steps = PyLong_AsLongLong(args[2]);
@@ -85,8 +87,16 @@ PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t 
         (neighbours = rlmpc_take_any(&h, args[10], "q", 1, "neighbours")) == NULL ||
         (seeds = rlmpc_take_any(&h, args[11], "q", 1, "seeds")) == NULL ||
         (extras = rlmpc_take_any(&h, args[12], "q", 1, "extras")) == NULL ||
-        (normals = rlmpc_take_any(&h, args[14], "d", 2, "terminal_normals")) == NULL)
+        (normals = rlmpc_take_any(&h, args[14], "d", 2, "terminal_normals")) == NULL ||
+        (options = rlmpc_take_any(&h, args[23], "d", 3, "options")) == NULL)
         goto fail;
+    if (options->shape[0] != steps || options->shape[2] != 2 ||
+        options->shape[1] > MAX_SLIP_OPTIONS) {
+        PyErr_Format(PyExc_ValueError, "options must be steps x n x 2 (steps %lld, n up to "
+                     "%d), got %zd x %zd x %zd", steps, MAX_SLIP_OPTIONS, options->shape[0],
+                     options->shape[1], options->shape[2]);
+        goto fail;
+    }
     m = normals->shape[0];
     if (normals->shape[1] != 3 || m > 1000000) {
         PyErr_Format(PyExc_ValueError, "terminal_normals must be m x 3 (m up to 10^6), got "
@@ -107,6 +117,7 @@ PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t 
         !rlmpc_finite_entries(centre, -1, "centre") ||
         !rlmpc_finite_entries(normals, -1, "terminal_normals") ||
         !rlmpc_finite_entries(terminal, -1, "terminal_offsets") ||
+        !rlmpc_finite_entries(options, -1, "options") ||
         !rlmpc_finite_entries(errors, 3, "errors' first row, e(0),"))
         goto fail;
     rb = (const double *)robot->buf;
@@ -119,9 +130,15 @@ PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t 
     }
     for (k = 0; k < steps; ++k) {
         const int c = ((const int *)choices->buf)[k];
-        if (c < RLMPC_SLIP_GREEDY || c >= RLMPC_SLIP_CORNERS) {
-            PyErr_Format(PyExc_ValueError, "choices[%lld] must be a corner 0 to 3 or -1 "
-                         "(greedy), got %d", k, c);
+        if (c < RLMPC_SLIP_SEARCH || c >= RLMPC_SLIP_CORNERS) {
+            PyErr_Format(PyExc_ValueError, "choices[%lld] must be a corner 0 to 3, -1 "
+                         "(greedy) or -2 (the worst option), got %d", k, c);
+            goto fail;
+        }
+        if (c == RLMPC_SLIP_SEARCH && options->shape[1] < 1) {
+            PyErr_Format(PyExc_ValueError, "choices[%lld] is -2 (the worst option) but "
+                         "options holds no candidates (n = 0); pass steps x n x 2 with n >= 1",
+                         k);
             goto fail;
         }
     }
@@ -142,6 +159,8 @@ PyObject *rlmpc_run_slip(rlmpc_workspace *ws, PyObject *const *args, Py_ssize_t 
     p.references = (const double *)refs->buf;
     p.corners = (const double *)corners->buf;
     p.choices = (const int *)choices->buf;
+    p.options = (const double *)options->buf;
+    p.option_count = (int)options->shape[1];
     p.gauge = &table;
     p.centre = (const double *)centre->buf;
     for (i = 0; i < 3; ++i) p.error_limit[i] = b[i];

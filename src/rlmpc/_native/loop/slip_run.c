@@ -27,6 +27,26 @@ static double quadratic(const double *m, const double *x, int n) {
     return total;
 }
 
+/* Of `count` candidate slips, the index of the first whose e(k+1) - e_bar(k+1) has the
+   largest gauge (np.argmax's tie rule); ws->nominal is e_bar(k+1) when called. */
+static int worst_candidate(const rlmpc_slip_problem *p, const rlmpc_workspace *ws,
+                           const double *pose, const double *w, const double *reference_next,
+                           const double *candidates, int count, long long *hint) {
+    double best = -INFINITY;
+    int c, chosen = 0;
+    for (c = 0; c < count; ++c) {
+        double moved[3], e_try[3], value;
+        rlmpc_robot_step(&p->robot, pose, w, candidates + c * 2, moved);
+        rlmpc_tracking_error(moved, reference_next, e_try);
+        value = deviation_gauge(p, e_try, ws->nominal, hint);
+        if (value > best) {
+            best = value;
+            chosen = c;
+        }
+    }
+    return chosen;
+}
+
 int rlmpc_slip_run(rlmpc_workspace *ws, const rlmpc_slip_problem *p, const double *pose0,
                    long long steps, double *errors, double *slips, double *gauges,
                    rlmpc_slip_counts *counts, double (*clock)(void)) {
@@ -38,7 +58,7 @@ int rlmpc_slip_run(rlmpc_workspace *ws, const rlmpc_slip_problem *p, const doubl
     for (k = 0; k < steps; ++k) {
         const double *e = errors + k * 3, *reference_next = p->references + (k + 1) * 3;
         double *e_next = errors + (k + 1) * 3, start, g;
-        const double *slip;
+        const double *slip, *candidates = p->corners;
         int code, outside = 0, corner = p->choices[k];
         for (i = 0; i < p->terminal_rows; ++i) {
             const double *row = p->terminal_normals + i * 3;
@@ -65,21 +85,14 @@ int rlmpc_slip_run(rlmpc_workspace *ws, const rlmpc_slip_problem *p, const doubl
             counts->violations += result.saturated || w[0] < p->wheel_low[0] ||
                 w[1] < p->wheel_low[1] || w[0] > p->wheel_high[0] || w[1] > p->wheel_high[1];
             if (corner == RLMPC_SLIP_GREEDY) { /* ws->nominal is e_bar(k+1) now */
-                double best = -INFINITY;
-                int c;
-                corner = 0;
-                for (c = 0; c < RLMPC_SLIP_CORNERS; ++c) {
-                    double moved[3], e_try[3], value;
-                    rlmpc_robot_step(&p->robot, pose, w, p->corners + c * 2, moved);
-                    rlmpc_tracking_error(moved, reference_next, e_try);
-                    value = deviation_gauge(p, e_try, ws->nominal, &greedy_hint);
-                    if (value > best) { /* the first of equal ones, as np.argmax */
-                        best = value;
-                        corner = c;
-                    }
-                }
+                corner = worst_candidate(p, ws, pose, w, reference_next, p->corners,
+                                         RLMPC_SLIP_CORNERS, &greedy_hint);
+            } else if (corner == RLMPC_SLIP_SEARCH) {
+                candidates = p->options + k * p->option_count * 2;
+                corner = worst_candidate(p, ws, pose, w, reference_next, candidates,
+                                         p->option_count, &greedy_hint);
             }
-            slip = p->corners + corner * 2;
+            slip = candidates + corner * 2;
             {
                 double moved[3];
                 rlmpc_robot_step(&p->robot, pose, w, slip, moved);

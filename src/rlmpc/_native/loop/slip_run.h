@@ -10,8 +10,8 @@
  *     feedback, count a QP not OPTIMAL, a plan not OPTIMAL, and a command the guard moved or
  *     outside the wheel box;
  *   - choose the slip: the given corner (bang-bang, drawn by the caller), or of the corners
- *     the first that maximises the gauge of e(k+1) - e_bar(k+1) (greedy: the robot stepped
- *     exactly for each);
+ *     (greedy) or of the sample's candidates drawn by the caller (random search) the first
+ *     that maximises the gauge of e(k+1) - e_bar(k+1) (the robot stepped exactly for each);
  *   - q(k+1) = the robot's arc under that slip, e(k+1) = its tracking error.
  */
 #ifndef RLMPC_LOOP_SLIP_RUN_H
@@ -23,12 +23,15 @@
 
 #define RLMPC_SLIP_CORNERS 4
 #define RLMPC_SLIP_GREEDY (-1) /* a choice that asks for the greedy corner */
+#define RLMPC_SLIP_SEARCH (-2) /* a choice that asks for the worst of the sample's options */
 
 typedef struct {
     rlmpc_robot robot;
     const double *references; /* (steps + 1) x 3: the reference pose at each sample */
     const double *corners;    /* 4 x 2 slips [i_l, i_r] */
-    const int *choices;       /* steps: a corner, or RLMPC_SLIP_GREEDY */
+    const int *choices;       /* steps: a corner, RLMPC_SLIP_GREEDY or RLMPC_SLIP_SEARCH */
+    const double *options;    /* steps x option_count x 2 candidate slips (random search) */
+    int option_count;         /* >= 1 where a choice is RLMPC_SLIP_SEARCH */
     const rlmpc_gauge_table *gauge; /* Z's directions about its centre */
     const double *centre;     /* Z's centre (3) */
     double error_limit[3];    /* E: |e_i| <= limit_i */
