@@ -27,6 +27,7 @@ from ..studies.certified import (
     run_adversarial,
     run_adversarial_native,
 )
+from ..studies.slip_runs import ADVERSARIES
 
 __all__ = ["main"]
 
@@ -49,7 +50,7 @@ def _report(name: str, design: float,
             rows: list[tuple[str, str, tuple[float, float], CampaignCounts]]) -> None:
     print(f"{name}: design {design:.1f} s", flush=True)
     for mode, where, (seconds, cpu), c in rows:
-        print(f"  {mode:9} {where:6} {c.runs} runs x {c.steps // max(c.runs, 1)} steps: "
+        print(f"  {mode:13} {where:6} {c.runs} runs x {c.steps // max(c.runs, 1)} steps: "
               f"{seconds:.2f} s ({cpu:.2f} s CPU); exits {c.exits}, violations {c.violations}, "
               f"QP failures "
               f"{c.qp_failures}, fallbacks {c.fallbacks}, terminal exits {c.terminal_exits}, "
@@ -76,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     design = time.perf_counter() - tic
     starts = initial_errors(tube, args.runs, np.random.default_rng(args.seed))
     rows = []
-    for mode in ("bang_bang", "greedy"):
+    for mode in ADVERSARIES:
         for where, runner in runners:
             count = args.runs if where == "C" else args.python_runs
             seconds, counts = _timed(runner, problem, tube, controller, starts[:count], 160,
@@ -93,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
             starts = initial_errors(tube, runs, np.random.default_rng(args.seed))
             samples = eight_starts(problem, runs, steps)
             rows = []
-            for mode in ("bang_bang", "greedy"):
+            for mode in ADVERSARIES:
                 for where, runner in runners:
                     count = runs if where == "C" else min(args.python_runs, runs)
                     seconds, counts = _timed(runner, problem, tube, controller, starts[:count],

@@ -94,21 +94,22 @@ class _Prepared:
     calm: dict[tuple[float, ...], FloatArray] = field(default_factory=dict)
 
 
-# Invariant: one entry per (scenario at a grid point, controller name) seen by this process;
-# a controller is reused across runs and starts each run with reset(e0).
-_CACHE: dict[tuple[Scenario, str], _Prepared] = {}
+# Invariant: one entry per (scenario at a grid point, controller name, where the step runs)
+# seen by this process; a controller is reused across runs and starts each run with reset(e0).
+_CACHE: dict[tuple[Scenario, str, bool | None], _Prepared] = {}
 
 
-def _prepared(scenario: Scenario, name: str) -> _Prepared:
-    key = (scenario, name)
+def _prepared(scenario: Scenario, name: str, native: bool | None = None) -> _Prepared:
+    key = (scenario, name, native)
     if key not in _CACHE:
         problem = build.problem(scenario)
-        controller = build_controller(name, problem, build.experiment_config(scenario))
+        controller = build_controller(name, problem, build.experiment_config(scenario),
+                                      native=native)
         if isinstance(controller, (RobustLMPC, SlipAdaptiveController)) and \
                 name == "robust_lmpc":
             tube = controller.tube
         else:  # Z does not depend on the basis: the robust LMPC's tube, as in experiment.py
-            robust = _prepared(scenario, "robust_lmpc").controller
+            robust = _prepared(scenario, "robust_lmpc", native).controller
             assert isinstance(robust, (RobustLMPC, SlipAdaptiveController))
             tube = robust.tube
         _CACHE[key] = _Prepared(controller, problem, tube.z)
@@ -122,15 +123,17 @@ def _run(item: _Prepared, plant: AnyPlant, e0: FloatArray, steps: int,
                     tube=(item.z, item.z.facets()), nominal=nominal)
 
 
-def run_chunk(chunk: Chunk) -> dict[str, Any]:
-    """Run one chunk (in a worker); return its rows, error envelopes and traces."""
+def run_chunk(chunk: Chunk, native: bool | None = None) -> dict[str, Any]:
+    """Run one chunk (in a worker); return its rows, error envelopes and traces.
+    ``native``: where the controllers' step runs (None: in C where it is built; False: the
+    Python step, the reference the C step is checked against)."""
     scenario = chunk.scenario
     steps = build.run_steps(scenario)
     params = {key: getattr(scenario, key) for key in GRID_KEYS}
     rows: list[dict[str, Any]] = []
     envelopes: dict[str, list[FloatArray]] = {}
     traces: dict[int, list[dict[str, Any]]] = {}
-    prepared = {name: _prepared(scenario, name) for name in chunk.controllers}
+    prepared = {name: _prepared(scenario, name, native) for name in chunk.controllers}
     problem = next(iter(prepared.values())).problem
     config = build.experiment_config(scenario)
     for run in range(chunk.first, chunk.stop):
