@@ -20,8 +20,8 @@ nothing compared)::
     python -m rlmpc.bench.montecarlo_agreement --runs 200
     python -m rlmpc.bench.montecarlo_agreement examples/figure_eight_linear.toml --runs 20
 
-The Python step condenses each window in NumPy: about 2 s a run of the eight's 300 samples,
-so 200 runs take minutes. The unit test (tests/test_campaign_native.py) compares 6 runs.
+The Python step condenses each window in NumPy: 200 runs of the eight took 37-38 s with it
+(0.8-1.2 s with the C step). The unit test (tests/test_campaign_native.py) compares 6 runs.
 """
 
 from __future__ import annotations
@@ -59,8 +59,8 @@ def _figures(prefix: str, value: Any) -> Iterator[tuple[str, Any]]:
     elif isinstance(value, (list, tuple, np.ndarray)):
         for i, item in enumerate(value):
             yield from _figures(f"{prefix}[{i}]", item)
-    else:
-        yield prefix, value
+    else:  # a NumPy scalar as the Python number it holds
+        yield prefix, value.item() if isinstance(value, np.generic) else value
 
 
 def _agree(native: Any, python: Any) -> tuple[bool, float, float]:
