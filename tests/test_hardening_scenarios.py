@@ -327,9 +327,9 @@ def test_a_run_shows_its_designs_and_a_certified_campaign_its_runs(
     assert capsys.readouterr().err == ""
     counts = certified.campaign(2, 3, progress=True)
     assert {mode: (c.runs, c.steps) for mode, c in counts.items()} == {
-        "bang_bang": (2, 6), "greedy": (2, 6)}
+        "bang_bang": (2, 6), "greedy": (2, 6), "random_search": (2, 6)}
     err = capsys.readouterr().err
-    assert "certified campaign" in err and "/4 [" in err and "run/s" in err
+    assert "certified campaign" in err and "/6 [" in err and "run/s" in err
 
 
 # --- on the command line: one whole line, exit 2, nothing written ------------------------
