@@ -36,7 +36,7 @@ from ..model.problem import paper_problem
 from ..model.trajectory import Trajectory
 from . import board
 from .checks import Precision
-from .codegen import export_controller
+from .codegen import CONTROLLER_SOURCES, export_controller
 
 __all__ = ["StreamRun", "stream_on_board"]
 
@@ -201,8 +201,7 @@ def stream_on_board(steps: int = 100_000, precision: Precision = "float",
     defines: dict[str, object] = {"RLMPC_BOARD": None, "RLMPC_PREFIX": "rlmpc_core_"}
     if precision == "float":
         defines["DAQP_SINGLE_PRECISION"] = None
-    sources = [out / "src" / name for name in ("rlmpc.c", "window.c", "sample_model.c", "funnel.c",
-                                               "rlmpc_controller.c")]
+    sources = [out / "src" / name for name in (*CONTROLLER_SOURCES, "rlmpc_controller.c")]
     sources += [program, *sorted((out / "daqp" / "src").glob("*.c"))]
     elf = board.build_for_board(sources, [out / "include", out / "daqp" / "include"],
                                 root / "board", defines, name="stream")

@@ -68,8 +68,15 @@ from .checks import (
     test_tolerance,
 )
 
-__all__ = ["FLOAT_PRIMAL_TOLERANCE", "Precision", "TestVectors", "export_controller",
-           "native_sources"]
+__all__ = ["CONTROLLER_HEADERS", "CONTROLLER_SOURCES", "FLOAT_PRIMAL_TOLERANCE", "Precision",
+           "TestVectors", "export_controller", "native_sources"]
+
+# The controller's C files an export carries (from _native/controller): the sources go to
+# src/, the headers to include/. Every build of an export (its Makefile and CMakeLists, the
+# board programs, the embedded benchmark) compiles CONTROLLER_SOURCES and the export's own
+# <prefix>controller.c.
+CONTROLLER_SOURCES = ("rlmpc.c", "window.c", "sample_model.c", "funnel.c")
+CONTROLLER_HEADERS = ("rlmpc.h", "rlmpc_fields.h", "window.h", "sample_model.h", "funnel.h")
 
 _NATIVE = Path(__file__).resolve().parent.parent / "_native"
 # DAQP's own build flags (its setup.py), without PROFILING (no clock on a microcontroller)
@@ -531,15 +538,10 @@ def _write_folder(staging: Path, step_dir: Path, daqp_dir: Path,
                   tolerance: float, why: str, size: ExportSize) -> None:
     for sub in ("include", "src", "test", "daqp"):
         (staging / sub).mkdir()
-    shutil.copy(step_dir / "rlmpc.h", staging / "include" / "rlmpc.h")
-    shutil.copy(step_dir / "rlmpc_fields.h", staging / "include" / "rlmpc_fields.h")
-    shutil.copy(step_dir / "rlmpc.c", staging / "src" / "rlmpc.c")
-    shutil.copy(step_dir / "window.c", staging / "src" / "window.c")
-    shutil.copy(step_dir / "window.h", staging / "include" / "window.h")
-    shutil.copy(step_dir / "sample_model.c", staging / "src" / "sample_model.c")
-    shutil.copy(step_dir / "sample_model.h", staging / "include" / "sample_model.h")
-    shutil.copy(step_dir / "funnel.c", staging / "src" / "funnel.c")
-    shutil.copy(step_dir / "funnel.h", staging / "include" / "funnel.h")
+    for name in CONTROLLER_HEADERS:
+        shutil.copy(step_dir / name, staging / "include" / name)
+    for name in CONTROLLER_SOURCES:
+        shutil.copy(step_dir / name, staging / "src" / name)
     shutil.copytree(daqp_dir / "src", staging / "daqp" / "src")
     shutil.copytree(daqp_dir / "include", staging / "daqp" / "include")
     shutil.copy(daqp_dir / "LICENSE", staging / "daqp" / "LICENSE")

@@ -23,6 +23,7 @@ from pathlib import Path
 
 from ..control.following_step import FollowingMode
 from ..export import board
+from ..export.codegen import CONTROLLER_SOURCES
 from ..studies.scenario import load_scenario
 from .following_device import device_design, device_segments, replay
 from .following_export import export_following, scenario_poses
@@ -33,8 +34,8 @@ from .tracker import PathTracker
 __all__ = ["BoardFollowing", "follow_on_board"]
 
 _DEFAULT = Path(__file__).resolve().parents[3] / "examples" / "parking.toml"
-_CORE = ("rlmpc.c", "window.c", "sample_model.c", "rlmpc_controller.c", "following.c",
-         "following_step.c", "rlmpc_following.c")
+_CORE = (*CONTROLLER_SOURCES, "rlmpc_controller.c", "following.c", "following_step.c",
+         "rlmpc_following.c")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -264,10 +265,12 @@ def _extend_build(folder: Path, prefix: str) -> None:
     sources in the library and a ``check-following`` target."""
     makefile = folder / "Makefile"
     text = makefile.read_text()
-    core = f"CORE = rlmpc window sample_model {prefix}controller"
-    if core not in text:
+    # the controller's own objects end the CORE line, whichever the controller has
+    core = re.search(rf"^CORE = [\w ]* {re.escape(prefix)}controller$", text, re.MULTILINE)
+    if core is None:
         raise ParameterError("the controller export's Makefile has no CORE line to extend")
-    text = text.replace(core, f"{core} following following_step {prefix}following")
+    text = (text[:core.end()] + f" following following_step {prefix}following"
+            + text[core.end():])
     text = text.replace(".PHONY: all lib shared check clean", (
         f"$(BUILD)/test_following: test/test_following.c $(BUILD)/lib{prefix}controller.a\n"
         f"\t$(CC) $(CFLAGS_STRICT) $(EXTRA_CFLAGS) $(INCLUDES) $< "

@@ -124,14 +124,13 @@ def exported_controller(problem: TrackingProblem, folder: Path, *, board: bool,
     differ from the Python step's."""
     import shutil
 
-    from ...export.codegen import export_controller
+    from ...export.codegen import CONTROLLER_SOURCES, export_controller
 
     out = folder / "export"
     export_controller(RobustLMPC(problem, native=False), out, precision=precision,  # type: ignore[arg-type]
                       off_model=False, test_steps=REPLAY_STEPS)
     if board:
-        sources = [out / "src" / "rlmpc.c", out / "src" / "window.c",
-                   out / "src" / "sample_model.c", out / "src" / "funnel.c",
+        sources = [*(out / "src" / name for name in CONTROLLER_SOURCES),
                    out / "src" / "rlmpc_controller.c", out / "test" / "test_controller.c",
                    *sorted((out / "daqp" / "src").glob("*.c"))]
         defines: dict[str, object] = {
