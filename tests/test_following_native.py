@@ -1,6 +1,6 @@
 """The per-step mode machine in C (rlmpc._native.following) against its Python reference
 (rlmpc.control.following_step): equal to 1e-12 in every mode (ramp, tube, turn, stop,
-reverse, slowed, raised back, emergency stop) on scripted and random sequences, and the
+reverse, slowed, raised back, low speed, emergency stop) on scripted and random sequences, and the
 facts each mode promises: the guard's wheel box and step limit at every step and switch,
 a re-timed preview inside the envelope, sigma never moving without a trigger."""
 
@@ -21,6 +21,7 @@ from rlmpc.control.following_step import (
     feedforward,
     retime,
 )
+from rlmpc.control.low_speed_rule import enters_low_speed
 from rlmpc.control.path_table import PathTable, drive_table
 from rlmpc.control.time_scaling import SpeedScaleLaw
 from rlmpc.control.turn_law import TurnLaw
@@ -68,6 +69,7 @@ class Pair:
         self.changes: list[float] = []
         self.commands: list[np.ndarray] = []
         self.previews: list[np.ndarray] = []
+        self.py_results: list = []  # type: ignore[type-arg]
 
     def begin_drive(self, reverse: bool) -> None:
         self.py.begin_drive(reverse)
@@ -119,6 +121,7 @@ class Pair:
             assert np.all(np.abs(w - last) <= STEP + 1e-12)
         assert np.all((w >= BOUNDS[0] - 1e-12) & (w <= BOUNDS[1] + 1e-12))
         self.modes.append(result.mode)
+        self.py_results.append(result)
         self.commands.append(w.copy())
         if result.sigma_changed:
             self.changes.append(result.sigma)
@@ -197,9 +200,10 @@ def test_a_reverse_drive_is_the_flipped_robot_and_agrees() -> None:
 
 def test_a_floor_that_cannot_deliver_slows_the_path_and_calm_raises_it_back() -> None:
     pair = Pair(_design(slip=0.3))
-    # the wheels deliver 55 % of the nominal speed for a while, then all of it again
+    # the wheels deliver 55 % of the nominal speed for a while, then all of it again: short
+    # enough that no trigger finds sigma at its floor (else the low-speed mode, below)
     _drive(pair, S_PATH, np.array([0.0, 0.0, float(S_PATH.rows[0, 2])]), False,
-           _feedback(pair.design), delivered=lambda k: 0.55 if 20 <= k < 40 else 1.0)
+           _feedback(pair.design), delivered=lambda k: 0.55 if 20 <= k < 26 else 1.0)
     lowered = [s for s, before in zip(pair.changes, [1.0, *pair.changes]) if s < before]
     raised = [s for s, before in zip(pair.changes, [1.0, *pair.changes]) if s > before]
     assert lowered and raised
@@ -382,3 +386,65 @@ def test_a_design_out_of_range_is_refused_naming_the_field() -> None:
         FollowingDesign(**{**_design().__dict__, "ts": float("nan")})
     with pytest.raises(ValueError, match="finite"):
         native.Machine({**_design().__dict__, "acceleration": float("inf")})
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+def test_a_floor_below_the_envelope_enters_the_low_speed_mode_to_the_end(reverse: bool) -> None:
+    """The wheels deliver 55 % from sample 20 on: sigma reaches its floor, the floor's speed
+    stays below v_low, and the next trigger switches to the low-speed mode (the host's rule),
+    which follows the rest of the path to its end; C = Python at every step (Pair), the guard's
+    wheel box and Ts a_max at every step and at the switch."""
+    design = _design(slip=0.3)
+    pair = Pair(design)
+    heading = float(S_PATH.rows[0, 2]) + (math.pi if reverse else 0.0)
+    pose = _drive(pair, S_PATH, np.array([0.0, 0.0, heading]), reverse, _feedback(design),
+                  delivered=lambda k: 0.55 if k >= 20 else 1.0, steps=900)
+    modes = pair.modes
+    assert FollowingMode.LOW_SPEED in modes and modes[-1] == FollowingMode.DONE
+    first = modes.index(FollowingMode.LOW_SPEED)
+    assert modes[first - 1] == FollowingMode.TUBE  # entered from the tube mode
+    assert abs(min(pair.changes) - design.sigma_min) <= 1e-12  # at the floor when it began
+    after = modes[first:]
+    end = after.index(FollowingMode.STOP) if FollowingMode.STOP in after else after.index(
+        FollowingMode.DONE)
+    assert set(after[:end]) == {FollowingMode.LOW_SPEED}  # never left before the path's end
+    assert set(after[end:]) <= {FollowingMode.STOP, FollowingMode.DONE}
+    # the switch into it: within the wheel box and one Ts a_max of the tube's last command
+    switch = pair.commands[first] - pair.commands[first - 1]
+    assert np.all(np.abs(switch) <= STEP + 1e-12)
+    assert np.all((pair.commands[first] >= BOUNDS[0]) & (pair.commands[first] <= BOUNDS[1]))
+    # the robot arrives at the path's end (the point-ahead law brings the axle onto it)
+    assert np.hypot(*(pose[:2] - S_PATH.rows[-1, :2])) < 2.0 * design.low_done
+    # the reference ran below the envelope, at or above the floor
+    ran = [pair.py_results[k].speed for k in range(first, first + end)]
+    assert all(design.low_floor <= v < design.low_speed or v == 0.0 for v in ran)
+    progress = [pair.py_results[k].progress for k in range(first, first + end)]
+    assert all(b >= a for a, b in zip(progress, progress[1:]))  # s_r never decreases
+    assert progress[-1] == pytest.approx(S_PATH.length)
+
+
+def test_the_low_speed_mode_starts_only_on_a_trigger_at_the_floor_below_the_envelope() -> None:
+    assert enters_low_speed(True, 0.3, 0.3, 0.1, 0.18)
+    assert not enters_low_speed(False, 0.3, 0.3, 0.1, 0.18)  # no trigger
+    assert not enters_low_speed(True, 0.31, 0.3, 0.1, 0.18)  # sigma above its floor
+    assert not enters_low_speed(True, 0.3, 0.3, 0.18, 0.18)  # the floor delivers v_low
+    # a floor that delivers the envelope: slowed, never the low-speed mode
+    pair = Pair(_design(slip=0.3))
+    _drive(pair, S_PATH, np.array([0.0, 0.0, float(S_PATH.rows[0, 2])]), False,
+           _feedback(pair.design), delivered=lambda k: 0.55 if 20 <= k < 26 else 1.0)
+    assert FollowingMode.LOW_SPEED not in pair.modes
+
+
+def test_bad_low_speed_constants_are_refused_naming_the_field() -> None:
+    from rlmpc.errors import ParameterError
+    base = _design().__dict__
+    for name, value, match in (("low_lead", 0.0, "FollowingDesign.low_lead"),
+                               ("low_gain", -1.0, "FollowingDesign.low_gain"),
+                               ("low_ahead", float("nan"), "FollowingDesign.low_ahead"),
+                               ("low_done", 0.0, "FollowingDesign.low_done"),
+                               ("low_margin", 1.5, "FollowingDesign.low_margin"),
+                               ("low_floor", 0.2, "low_floor <= low_speed")):
+        with pytest.raises(ParameterError, match=match):
+            FollowingDesign(**{**base, name: value})
+    with pytest.raises(ValueError, match="low_lead"):
+        native.Machine({**base, "low_lead": 0.0})

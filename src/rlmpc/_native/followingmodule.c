@@ -77,9 +77,10 @@ static int read_design(PyObject *spec, rlmpc_following_data *d) {
     /* what the machine divides by: the design value checks the same */
     if (!(d->ts > 0.0) || !(d->wheel_radius > 0.0) || !(d->slip_left < 1.0) ||
         !(d->slip_right < 1.0) || !(d->top_speed > 0.0) || !(d->turn_rate > 0.0) ||
-        !(d->turn_acceleration > 0.0)) {
+        !(d->turn_acceleration > 0.0) || !(d->low_speed > 0.0) || !(d->low_lead > 0.0)) {
         PyErr_SetString(PyExc_ValueError, "following design: ts, wheel_radius, top_speed, "
-                        "turn_rate and turn_acceleration must be > 0 and the slips < 1");
+                        "turn_rate, turn_acceleration, low_speed and low_lead must be > 0 and "
+                        "the slips < 1");
         return -1;
     }
     return 0;

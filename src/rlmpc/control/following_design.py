@@ -4,8 +4,10 @@
 (``following.h``): the robot and its wheel limits, the speed envelope's lower speed (below
 it a sample is a ramp sample), the untimed profile's speed cap, lowest speed and path
 acceleration (the re-timing, :mod:`rlmpc.control.following_step`), the speed-scale law
-(:class:`~rlmpc.control.time_scaling.SpeedScaleLaw`) and the turn law
-(:class:`~rlmpc.control.turn_law.TurnLaw`). Its fields are declared once in the field
+(:class:`~rlmpc.control.time_scaling.SpeedScaleLaw`), the turn law
+(:class:`~rlmpc.control.turn_law.TurnLaw`) and the low-speed mode's point-ahead law
+(:mod:`rlmpc.control.low_speed_rule`; its speed cap is low_speed, its turn-rate cap
+turn_rate). Its fields are declared once in the field
 table (:mod:`rlmpc.control.layout`), which generates the struct (``rlmpc_fields.h``), the
 native binding's parser and the export's initialiser.
 """
@@ -17,6 +19,8 @@ import dataclasses
 
 from ..errors import ParameterError
 from .layout import check_fields, integer, real
+from .low_speed_rule import AHEAD, DONE, FLOOR_SPEED, GAIN, LEAD, MARGIN
+from .point_ahead import PointAheadLaw
 from .time_scaling import SpeedScaleLaw
 from .turn_law import TURN_DONE, TURN_SETTLE, TurnLaw
 
@@ -66,13 +70,21 @@ class FollowingDesign:
     hold_speed: float = real("m/s, v_hold, the position hold's largest speed")
     turn_done: float = real("rad: a turn past its profile and this close is over")
     turn_settle: float = real("s: a turn this long past its profile is over")
+    low_lead: float = real("m, b: the low-speed mode's steered point ahead of the axle")
+    low_gain: float = real("1/s, k: the low-speed mode's point error decay rate")
+    low_ahead: float = real("m: the low-speed reference at most this far beyond the robot")
+    low_margin: float = real("rho: the share of the delivered speed the low-speed mode runs at")
+    low_floor: float = real("m/s, v_floor: the slowest low-speed reference")
+    low_done: float = real("m: at L, a robot this close along the path has arrived")
 
     def __post_init__(self) -> None:
         check_fields(self)
         positive = ("ts", "wheel_radius", "track_width", "stop_rate", "low_speed",
                     "top_speed", "min_speed", "acceleration", "sigma_min", "step_down",
                     "step_up", "margin", "slip_speed", "turn_rate", "turn_acceleration",
-                    "heading_gain", "position_gain", "hold_speed", "turn_done", "turn_settle")
+                    "heading_gain", "position_gain", "hold_speed", "turn_done", "turn_settle",
+                    "low_lead", "low_gain", "low_ahead", "low_margin", "low_floor",
+                    "low_done")
         for name in positive:
             if not getattr(self, name) > 0.0:
                 raise ParameterError(f"FollowingDesign.{name} must be > 0, got "
@@ -89,7 +101,11 @@ class FollowingDesign:
                 f"FollowingDesign needs low_speed <= min_speed <= top_speed (the slowed "
                 f"reference stays in the envelope), got {self.low_speed!r}, "
                 f"{self.min_speed!r}, {self.top_speed!r} m/s")
-        for name in ("sigma_min", "step_down", "step_up", "margin"):
+        if not self.low_floor <= self.low_speed:
+            raise ParameterError(
+                f"FollowingDesign needs low_floor <= low_speed (the low-speed reference "
+                f"stays below the envelope), got {self.low_floor!r} > {self.low_speed!r} m/s")
+        for name in ("sigma_min", "step_down", "step_up", "margin", "low_margin"):
             if getattr(self, name) > 1.0:
                 raise ParameterError(f"FollowingDesign.{name} must lie in (0, 1], got "
                                      f"{getattr(self, name)!r}")
@@ -117,15 +133,23 @@ class FollowingDesign:
                        heading_gain=self.heading_gain, position_gain=self.position_gain,
                        hold_speed=self.hold_speed)
 
+    def point_ahead_law(self) -> PointAheadLaw:
+        """The low-speed mode's law these constants hold (capped at v_low and turn_rate)."""
+        return PointAheadLaw(lead=self.low_lead, gain=self.low_gain, max_speed=self.low_speed,
+                             max_turn_rate=self.turn_rate)
+
 
 def following_design(*, ts: float, wheel_radius: float, track_width: float,
                      nominal_slip: tuple[float, float], wheel_bounds: tuple[float, float],
                      wheel_step: float | None, stop_rate: float, low_speed: float,
                      top_speed: float, min_speed: float, acceleration: float,
                      speed_law: SpeedScaleLaw, turn_law: TurnLaw,
-                     guard_tolerance: float = 1e-9) -> FollowingDesign:
+                     guard_tolerance: float = 1e-9, low_lead: float = LEAD,
+                     low_gain: float = GAIN, low_ahead: float = AHEAD,
+                     low_margin: float = MARGIN, low_floor: float = FLOOR_SPEED,
+                     low_done: float = DONE) -> FollowingDesign:
     """A :class:`FollowingDesign` from the laws and limits it is made of (``wheel_step``
-    None: no acceleration limit)."""
+    None: no acceleration limit; the low-speed constants default to the host's)."""
     return FollowingDesign(
         ts=ts, wheel_radius=wheel_radius, track_width=track_width,
         slip_left=nominal_slip[0], slip_right=nominal_slip[1],
@@ -143,4 +167,6 @@ def following_design(*, ts: float, wheel_radius: float, track_width: float,
         slip=0.0 if speed_law.slip is None else speed_law.slip, slip_speed=SLIP_SPEED,
         turn_rate=turn_law.turn_rate, turn_acceleration=turn_law.turn_acceleration,
         heading_gain=turn_law.heading_gain, position_gain=turn_law.position_gain,
-        hold_speed=turn_law.hold_speed, turn_done=TURN_DONE, turn_settle=TURN_SETTLE)
+        hold_speed=turn_law.hold_speed, turn_done=TURN_DONE, turn_settle=TURN_SETTLE,
+        low_lead=low_lead, low_gain=low_gain, low_ahead=low_ahead, low_margin=low_margin,
+        low_floor=low_floor, low_done=low_done)

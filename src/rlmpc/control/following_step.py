@@ -55,6 +55,14 @@ mode and at every switch):
   t = k Ts; over once past its profile and at rest.
 - *stop*: at the end of a drive (at L at rest) or on request (stale odometry): the stop
   ramp (:func:`~rlmpc.control.command_guard.stop_command`), then *done*.
+- *low speed*: entered at a tube step whose trigger finds sigma at its floor and the
+  measured speed below v_low (:func:`~rlmpc.control.low_speed_rule.enters_low_speed`, the
+  host's rule), from the robot's progress ``s_0 - e_x`` at
+  ``v_ls = clip(rho v_m, v_floor, v_low)``; each step the point-ahead law
+  (:func:`~rlmpc.control.point_ahead.point_ahead_twist`) steers onto the reference at s_r,
+  its feedforward guarded, and ``s_r <- max(s_r, min(s_r + Ts v_ls, s_r - e_x + ahead,
+  L))`` (the robot's progress ``s_r - e_x``, e_x the along-track error at s_r); at L, once
+  ``e_x <= low_done``, the stop ramp. Nothing robust is certified in it: the guard's limits.
 - *emergency*: zero at once, until the next segment begins.
 
 The C machine (``following.c``) is this module operation for operation; the tests hold
@@ -74,7 +82,9 @@ from .._checks import FloatArray
 from ..model.error_model import tracking_error
 from .command_guard import guarded, stop_command
 from .following_design import FollowingDesign
+from .low_speed_rule import enters_low_speed, low_speed_reference
 from .path_table import KAPPA, SPEED, THETA, PathTable, X, Y, table_value
+from .point_ahead import point_ahead_twist
 from .time_scaling import SpeedScale, rejoin_point, slip_delivered
 from .turn_law import turn_command
 
@@ -94,6 +104,7 @@ class FollowingMode(enum.IntEnum):
     STOP = 4
     EMERGENCY = 5
     DONE = 6  # the segment is over, at rest
+    LOW_SPEED = 7  # below the envelope: the point-ahead law to the drive's end
 
 
 class FollowingRequest(enum.IntEnum):
@@ -256,6 +267,10 @@ class FollowingMachine:
                 return self._send(np.zeros(2), self.mode)
             return self._send(np.zeros(2) if done else np.array(feedforward(d, v, omega)),
                               FollowingMode.TURN)
+        if self.mode == FollowingMode.LOW_SPEED:
+            low = self._low_speed(pose, table)
+            if low is not None:
+                return low
         if self.mode in (FollowingMode.RAMP, FollowingMode.TUBE) and table is not None \
                 and self.speed == 0.0 and self.progress >= table.length:
             self.mode = FollowingMode.STOP  # the drive's end, at rest
@@ -287,6 +302,31 @@ class FollowingMachine:
         self._pending = (float(progress[1]), float(rows[1, 0]), error, measured, table.length)
         return FollowingPlan(error, preview, reset, self._flip(self.last))
 
+    def _low_speed(self, pose: FloatArray, table: PathTable | None) -> FollowingResult | None:
+        """A low-speed step (module docstring); None: arrived, the mode is now the stop."""
+        d = self.design
+        if table is None:
+            raise LookupError("a drive needs its path table")
+        s, end = self.progress, table.length
+        reference = [table_value(table, s, c) for c in (X, Y, THETA, KAPPA)]
+        if any(r is None for r in reference):
+            raise LookupError("the path table window misses rows this step needs")
+        x, y, heading, kappa = (float(r) for r in reference)  # type: ignore[arg-type]
+        q = np.array([pose[0], pose[1], pose[2] + math.pi]) if self.reverse else pose
+        lag = float(tracking_error(q, [x, y, heading])[0])
+        if s >= end and lag <= d.low_done:
+            self.mode = FollowingMode.STOP
+            return None
+        v, omega = point_ahead_twist(d.point_ahead_law(), q, np.array([x, y]), heading,
+                                     kappa, self.speed)
+        result = self._send(self._flip(np.array(feedforward(d, v, omega))),
+                            FollowingMode.LOW_SPEED)
+        # invariant: s_r never decreases and stays in [0, L]; at L the reference rests
+        self.progress = max(s, min(s + d.ts * self.speed, s - lag + d.low_ahead, end))
+        if end - self.progress <= 1e-9:
+            self.progress, self.speed = end, 0.0
+        return result
+
     def finish(self, command: FloatArray, recovered: bool, saturated: bool
                ) -> FollowingResult:
         """The tube step's end from the controller's ``command`` (the drive's frame) and its
@@ -302,6 +342,7 @@ class FollowingMachine:
         w = self._flip(np.asarray(command, dtype=np.float64))
         out, moved = guarded(w, self.last, (d.wheel_lower, d.wheel_upper),
                              None if d.wheel_step <= 0.0 else np.full(2, d.wheel_step))
+        triggers = self.scale.triggers
         changed = self.scale.update(bool(recovered), bool(saturated) or moved,
                                     float(error[0]), measured, d.top_speed, slip)
         result = FollowingResult(out.copy(), FollowingMode.TUBE, moved, self.scale.sigma,
@@ -312,6 +353,14 @@ class FollowingMachine:
                                              speed, d.ts)
             self.progress = min(max(start, 0.0), length)
             self._reset = True
+        elif enters_low_speed(self.scale.triggers > triggers, self.scale.sigma, d.sigma_min,
+                              measured, d.low_speed):  # below the envelope, to the end
+            self.mode = FollowingMode.LOW_SPEED
+            self.progress = min(max(self.progress - float(error[0]), 0.0), length)
+            self.speed = low_speed_reference(measured, d.low_margin, d.low_floor,
+                                             d.low_speed)
+            if length - self.progress <= 1e-9:
+                self.progress, self.speed = length, 0.0
         else:
             self.progress, self.speed = after, speed
         return result

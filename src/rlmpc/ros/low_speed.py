@@ -18,8 +18,9 @@ axle, exactly linear on the kinematic robot), its wheels the feedforward under t
 slip, and every command leaves through the command guard.
 
 **What it certifies:** nothing robust; the wheel bounds and Ts a_max, by the guard, in the
-mode and at its switches (entered from the tube mode, left by the stop ramp). It is
-host-only: the per-step machine in C (``following.c``) has no low-speed mode.
+mode and at its switches (entered from the tube mode, left by the stop ramp). The entry
+rule and v_ls are :mod:`rlmpc.control.low_speed_rule`'s, shared with the per-step machine
+(:mod:`rlmpc.control.following_step`), which has the same mode.
 """
 
 from __future__ import annotations
@@ -27,16 +28,12 @@ from __future__ import annotations
 import numpy as np
 
 from .._checks import FloatArray
+from ..control.low_speed_rule import (AHEAD, FLOOR_SPEED, GAIN, LEAD, MARGIN,
+                                      low_speed_reference)
 from ..control.point_ahead import PointAheadLaw, point_ahead_twist
 from ..model.paths import PathGeometry
 
 __all__ = ["AHEAD", "FLOOR_SPEED", "GAIN", "LEAD", "MARGIN", "LowSpeedFollower"]
-
-LEAD = 0.05  # m: b, the steered point ahead of the axle
-GAIN = 1.0  # 1/s: k, the point's error decay rate
-AHEAD = 0.05  # m: the reference's progress at most this far beyond the robot's
-MARGIN = 0.85  # rho: the share of the delivered speed the mode runs at
-FLOOR_SPEED = 0.02  # m/s: v_floor, the slowest reference speed
 
 
 class LowSpeedFollower:
@@ -47,7 +44,7 @@ class LowSpeedFollower:
     def __init__(self, geometry: PathGeometry, start: float, measured: float, low: float,
                  turn_rate: float, ts: float) -> None:
         self.geometry, self.ts = geometry, float(ts)
-        self.speed = min(max(MARGIN * max(float(measured), 0.0), FLOOR_SPEED), float(low))
+        self.speed = low_speed_reference(measured, MARGIN, FLOOR_SPEED, float(low))
         self.progress = min(max(float(start), 0.0), geometry.length)
         self.law = PointAheadLaw(LEAD, GAIN, float(low), float(turn_rate))
 

@@ -69,6 +69,7 @@ from .._checks import FloatArray, as_vector, check_finite_scalar, show
 from ..control.adaptive import SlipAdaptiveController
 from ..control.controller import LMPC
 from ..control.envelope import centre_regulator, design_envelope_tube, profile_limits
+from ..control.low_speed_rule import enters_low_speed
 from ..control.robust import RobustLMPC
 from ..control.step import ControlStep
 from ..control.time_scaling import SpeedScale, SpeedScaleLaw
@@ -556,8 +557,8 @@ class PathTracker:
         slip = delivered_slip(self._odometry, pose, time, sent, self.robot.wheel_radius, self.ts)
         triggers = scale.triggers
         if not scale.update(bool(step.recovered), bool(step.saturated), lag, measured, top, slip):
-            if (scale.triggers > triggers and scale.sigma <= scale.law.sigma_min
-                    and measured < self.envelope.speed[0]):  # below the envelope: low speed
+            if enters_low_speed(scale.triggers > triggers, scale.sigma, scale.law.sigma_min,
+                                measured, self.envelope.speed[0]):  # below the envelope
                 self._low = LowSpeedFollower(active.geometry, self._report.distance, measured,
                                              self.envelope.speed[0],
                                              float(self.limits.max_turn_rate or 1.0), self.ts)

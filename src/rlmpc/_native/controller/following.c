@@ -237,6 +237,68 @@ static int turn_command(const rlmpc_following_state *st, const rlmpc_following_d
     return late >= 0.0 && (fabs(error) <= d->turn_done || late >= d->turn_settle);
 }
 
+/* The point-ahead law (rlmpc.control.point_ahead.point_ahead_twist): the twist steering the
+   point b ahead of the axle of `pose` onto P_r = point + b t(heading), the reference moving
+   at `speed` on curvature `curvature`, scaled by one factor into |v| <= v_low,
+   |omega| <= turn_rate. */
+static void point_ahead_twist(const rlmpc_following_data *d, const c_float pose[3],
+                              const c_float point[2], c_float heading, c_float curvature,
+                              c_float speed, c_float *v, c_float *omega) {
+    const c_float b = d->low_lead;
+    const c_float t0 = cos(heading), t1 = sin(heading);
+    const c_float n0 = -t1, n1 = t0;
+    const c_float target0 = point[0] + b * t0, target1 = point[1] + b * t1; /* P_r */
+    const c_float theta = pose[2];
+    const c_float ahead0 = pose[0] + b * cos(theta), ahead1 = pose[1] + b * sin(theta); /* P */
+    const c_float bk = b * curvature;
+    const c_float u0 = speed * (t0 + bk * n0) + d->low_gain * (target0 - ahead0);
+    const c_float u1 = speed * (t1 + bk * n1) + d->low_gain * (target1 - ahead1);
+    const c_float lin = cos(theta) * u0 + sin(theta) * u1; /* J(theta)^-1 u */
+    const c_float ang = (-sin(theta) * u0 + cos(theta) * u1) / b;
+    const c_float excess = py_max(py_max(fabs(lin) / d->low_speed, fabs(ang) / d->turn_rate), 1.0);
+    *v = lin / excess;
+    *omega = ang / excess;
+}
+
+/* A low-speed step on the copy `st` (rlmpc.control.following_step, FollowingMachine's
+   _low_speed): *arrived = 1 (nothing sent) once the reference is at L and the robot within
+   low_done of it along the path; else the guarded feedforward of the point-ahead twist and
+   s_r <- max(s_r, min(s_r + Ts v_ls, s_r - e_x + ahead, L)). */
+static int low_speed_step(rlmpc_following_state *st, const rlmpc_following_data *d,
+                          const c_float pose[3], const rlmpc_path_table *table,
+                          rlmpc_following_result *result, int *arrived) {
+    c_float reference[4], q[3], w[2], wheels[2], v, omega, lag, end;
+    const c_float s = st->progress;
+    int code;
+    *arrived = 0;
+    if (table == NULL || !table_ok(table)) return RLMPC_FOLLOWING_ERROR_TABLE;
+    end = table_length(table);
+    if ((code = table_value(table, s, COLUMN_X, reference)) != RLMPC_FOLLOWING_OK ||
+        (code = table_value(table, s, COLUMN_Y, reference + 1)) != RLMPC_FOLLOWING_OK ||
+        (code = table_value(table, s, COLUMN_THETA, reference + 2)) != RLMPC_FOLLOWING_OK ||
+        (code = table_value(table, s, COLUMN_KAPPA, reference + 3)) != RLMPC_FOLLOWING_OK)
+        return code;
+    q[0] = pose[0];
+    q[1] = pose[1];
+    q[2] = st->reverse ? pose[2] + PI : pose[2];
+    lag = cos(q[2]) * (reference[0] - q[0]) + sin(q[2]) * (reference[1] - q[1]); /* e_x */
+    if (s >= end && lag <= d->low_done) {
+        *arrived = 1;
+        return RLMPC_FOLLOWING_OK;
+    }
+    point_ahead_twist(d, q, reference, reference[2], reference[3], st->speed, &v, &omega);
+    feedforward(d, v, omega, wheels);
+    flip(st, wheels, w);
+    if ((code = send(st, d, w, RLMPC_MODE_LOW_SPEED, result)) != RLMPC_FOLLOWING_OK) return code;
+    /* invariant: s_r never decreases and stays in [0, L]; at L the reference rests */
+    st->progress = py_max(s, py_min(py_min(s + d->ts * st->speed, (s - lag) + d->low_ahead), end));
+    if (end - st->progress <= 1e-9) {
+        st->progress = end;
+        st->speed = 0.0;
+    }
+    return RLMPC_FOLLOWING_OK;
+}
+
 int RLMPC_NAME(following_init)(rlmpc_following_state *st, const rlmpc_following_data *d) {
     if (st == NULL || d == NULL) return RLMPC_FOLLOWING_ERROR_ARGUMENT;
     memset(st, 0, sizeof(*st));
@@ -319,6 +381,13 @@ static int prepare(rlmpc_following_state *st, const rlmpc_following_data *d,
             feedforward(d, v, omega, w);
         }
         return send(st, d, w, RLMPC_MODE_TURN, result);
+    }
+    if (st->mode == RLMPC_MODE_LOW_SPEED) {
+        int arrived;
+        if ((code = low_speed_step(st, d, pose, table, result, &arrived)) != RLMPC_FOLLOWING_OK)
+            return code;
+        if (!arrived) return RLMPC_FOLLOWING_OK;
+        st->mode = RLMPC_MODE_STOP; /* at the drive's end: the stop ramp */
     }
     if ((st->mode == RLMPC_MODE_RAMP || st->mode == RLMPC_MODE_TUBE) && table != NULL) {
         if (!table_ok(table)) return RLMPC_FOLLOWING_ERROR_TABLE;
@@ -418,7 +487,7 @@ int RLMPC_NAME(following_finish)(rlmpc_following_state *st, const rlmpc_followin
                                  int saturated, rlmpc_following_result *result) {
     rlmpc_following_state next;
     c_float sent[2], w[2], out[2], rolling, slip = 0.0;
-    int moved, code, changed, has_slip;
+    int moved, code, changed, has_slip, triggers;
     if (st == NULL || d == NULL || command == NULL || result == NULL)
         return RLMPC_FOLLOWING_ERROR_ARGUMENT;
     if (!st->pending) return RLMPC_FOLLOWING_ERROR_STATE;
@@ -431,6 +500,7 @@ int RLMPC_NAME(following_finish)(rlmpc_following_state *st, const rlmpc_followin
     if (has_slip) slip = 1.0 - next.pending_measured / rolling;
     flip(&next, command, w);
     if ((code = guard(d, next.last, w, out, &moved)) != RLMPC_FOLLOWING_OK) return code;
+    triggers = next.triggers;
     changed = scale_update(&next, d, recovered != 0, saturated != 0 || moved, next.pending_lag,
                            next.pending_measured, d->top_speed, has_slip, slip);
     memcpy(result->wheel_speeds, out, sizeof(out));
@@ -448,6 +518,18 @@ int RLMPC_NAME(following_finish)(rlmpc_following_state *st, const rlmpc_followin
                                       0.0), next.pending_length);
         next.speed = py_min(measured, py_max(next.pending_speed, 0.0));
         next.reset = 1;
+    } else if (next.triggers > triggers && next.sigma <= d->sigma_min &&
+               next.pending_measured < d->low_speed) {
+        /* below the envelope (rlmpc.control.low_speed_rule.enters_low_speed): the low-speed
+           mode from the robot's progress s_0 - e_x, at clip(rho v_m, v_floor, v_low) */
+        next.mode = RLMPC_MODE_LOW_SPEED;
+        next.progress = py_min(py_max(next.progress - next.pending_lag, 0.0), next.pending_length);
+        next.speed = py_min(py_max(d->low_margin * py_max(next.pending_measured, 0.0),
+                                   d->low_floor), d->low_speed);
+        if (next.pending_length - next.progress <= 1e-9) {
+            next.progress = next.pending_length;
+            next.speed = 0.0;
+        }
     } else {
         next.progress = next.pending_after;
         next.speed = next.pending_speed;

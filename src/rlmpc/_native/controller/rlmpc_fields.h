@@ -56,7 +56,8 @@ enum rlmpc_following_mode {
     RLMPC_MODE_TURN = 3,
     RLMPC_MODE_STOP = 4,
     RLMPC_MODE_EMERGENCY = 5,
-    RLMPC_MODE_DONE = 6
+    RLMPC_MODE_DONE = 6,
+    RLMPC_MODE_LOW_SPEED = 7
 };
 
 /* What the caller asks of a step (rlmpc.control.following_step.FollowingRequest). */
@@ -207,6 +208,12 @@ enum rlmpc_following_code {
     REAL(position_gain) /* 1/s, k_x of the position hold */ \
     REAL(hold_speed) /* m/s, v_hold, the position hold's largest speed */ \
     REAL(turn_done) /* rad: a turn past its profile and this close is over */ \
-    REAL(turn_settle) /* s: a turn this long past its profile is over */
+    REAL(turn_settle) /* s: a turn this long past its profile is over */ \
+    REAL(low_lead) /* m, b: the low-speed mode's steered point ahead of the axle */ \
+    REAL(low_gain) /* 1/s, k: the low-speed mode's point error decay rate */ \
+    REAL(low_ahead) /* m: the low-speed reference at most this far beyond the robot */ \
+    REAL(low_margin) /* rho: the share of the delivered speed the low-speed mode runs at */ \
+    REAL(low_floor) /* m/s, v_floor: the slowest low-speed reference */ \
+    REAL(low_done) /* m: at L, a robot this close along the path has arrived */
 
 #endif /* RLMPC_FIELDS_H */
