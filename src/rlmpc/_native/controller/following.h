@@ -1,6 +1,7 @@
 /*
  * The per-step mode machine of a followed path (rlmpc.control.following_step, operation for
- * operation): ramp, tube, turn, stop, emergency; reverse as the flipped robot; the speed
+ * operation): ramp, tube, turn, stop, emergency, low speed (below the envelope at the speed
+ * scale's floor: the point-ahead law to the drive's end); reverse as the flipped robot; the speed
  * scale sigma lowered on the tube step's own flags (re-anchored, saturated, the lag, the
  * delivered slip) and raised after calm samples; the re-timing of the controller's preview
  * from the sample's progress and speed at sigma (cap max(sigma v_hat, v_min), braking within
