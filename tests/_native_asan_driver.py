@@ -34,6 +34,7 @@ from rlmpc.model.paths import figure_eight_trajectory
 from rlmpc.sets.zonotope import Zonotope
 
 CALLS: collections.Counter[str] = collections.Counter()
+STATES: collections.Counter[str] = collections.Counter()  # states reached, not calls
 HUGE = (2**31 - 1, 2**31, 2**32 + 1, 2**62, 2**63 - 1, 10**8, 10**8 + 1, 10**6 + 1)
 
 
@@ -395,7 +396,9 @@ def fuzz_following(following: Any, rng: np.random.Generator, spec: dict[str, Any
                 command = [1.0, 1.0] if rng.random() < 0.9 else vector(rng, 2)
                 call("finish", machine.finish, command, bool(rng.random() < 0.1),
                      [False, True, "x", None][int(rng.integers(4))])
-            call("state", machine.state)
+            state = call("state", machine.state)
+            if isinstance(state, dict) and state["mode"] == 7:  # RLMPC_MODE_LOW_SPEED
+                STATES["low_speed_mode"] += 1
 def number(rng: np.random.Generator) -> Any:
     """A float, or something a real-number argument must refuse."""
     choices: list[Any] = [0.5, -1.0, 0.0, np.nan, np.inf, 1e308, 10**400, "0.5", None,
@@ -458,7 +461,7 @@ def main() -> None:
     fuzz_slip(slip, rng, rounds * len(all_specs))
     fuzz_gauge(gauge, rng, rounds * len(all_specs))
     fuzz_funnel(funnel, rng, rounds * len(all_specs))
-    print(" ".join(f"{name}={count}" for name, count in sorted(CALLS.items())))
+    print(" ".join(f"{name}={count}" for name, count in sorted({**CALLS, **STATES}.items())))
     print(f"total={sum(CALLS.values())}")
 
 

@@ -104,7 +104,7 @@ def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> 
                   "attack", "Machine", "begin_drive", "begin_turn", "prepare", "finish",
                   "state", "Recursion", "Recursion.reset", "Recursion.update",
                   "Recursion.observe", "Recursion.slip", "Recursion.bounded",
-                  "Recursion.state"):
+                  "Recursion.state", "low_speed_mode"):
         assert int(counts[entry]) > 0, entry
 
 
