@@ -419,7 +419,7 @@ def test_a_floor_below_the_envelope_enters_the_low_speed_mode_to_the_end(reverse
     ran = [pair.py_results[k].speed for k in range(first, first + end)]
     assert all(design.low_floor <= v < design.low_speed or v == 0.0 for v in ran)
     progress = [pair.py_results[k].progress for k in range(first, first + end)]
-    assert all(b >= a for a, b in zip(progress, progress[1:]))  # s_r never decreases
+    assert np.all(np.diff(progress) >= 0.0)  # s_r never decreases
     assert progress[-1] == pytest.approx(S_PATH.length)
 
 

@@ -28,8 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._checks import FloatArray
-from ..control.low_speed_rule import (AHEAD, FLOOR_SPEED, GAIN, LEAD, MARGIN,
-                                      low_speed_reference)
+from ..control.low_speed_rule import AHEAD, FLOOR_SPEED, GAIN, LEAD, MARGIN, low_speed_reference
 from ..control.point_ahead import PointAheadLaw, point_ahead_twist
 from ..model.paths import PathGeometry
 
