@@ -448,3 +448,22 @@ def test_bad_low_speed_constants_are_refused_naming_the_field() -> None:
             FollowingDesign(**{**base, name: value})
     with pytest.raises(ValueError, match="low_lead"):
         native.Machine({**base, "low_lead": 0.0})
+
+
+def test_the_guard_holds_a_tight_acceleration_limit_at_the_switch_into_low_speed() -> None:
+    """Ts a_max of 0.3 rad/s and a stiff point-ahead gain: the law asks for more than the
+    guard allows at the switch into the low-speed mode; the guard clips it (and says so),
+    and no step, the switch included, moves a wheel by more than 0.3 rad/s or leaves the box;
+    C = Python throughout."""
+    tight = 0.3
+    design = FollowingDesign(**{**_design(slip=0.3).__dict__, "wheel_step": tight,
+                                "low_gain": 4.0})
+    pair = Pair(design)
+    _drive(pair, S_PATH, np.array([0.0, 0.0, float(S_PATH.rows[0, 2])]), False,
+           _feedback(design), delivered=lambda k: 0.55 if k >= 20 else 1.0, steps=900)
+    first = pair.modes.index(FollowingMode.LOW_SPEED)
+    assert pair.py_results[first].clipped  # the switch needed the guard
+    steps = np.abs(np.diff(np.array([np.zeros(2), *pair.commands]), axis=0))
+    assert np.all(steps <= tight + 1e-12)
+    assert np.all(np.abs(np.array(pair.commands)) <= BOUNDS[1])
+    assert pair.modes[-1] == FollowingMode.DONE
