@@ -467,3 +467,30 @@ def test_the_guard_holds_a_tight_acceleration_limit_at_the_switch_into_low_speed
     assert np.all(steps <= tight + 1e-12)
     assert np.all(np.abs(np.array(pair.commands)) <= BOUNDS[1])
     assert pair.modes[-1] == FollowingMode.DONE
+
+
+def test_a_low_speed_step_whose_window_misses_its_row_changes_nothing() -> None:
+    """In the low-speed mode a table window that starts past the reference's progress is
+    ERROR_TABLE in C and LookupError in Python, and neither machine's state moves."""
+    design = _design(slip=0.3)
+    pair = Pair(design)
+    pose = np.array([0.0, 0.0, float(S_PATH.rows[0, 2])])
+    pair.begin_drive(False)
+    controller = _feedback(design)
+    for k in range(400):
+        w = pair.step(pose, FollowingRequest.RUN, S_PATH, controller)
+        if pair.py.mode == FollowingMode.LOW_SPEED and pair.modes[-1] == FollowingMode.LOW_SPEED:
+            break
+        pose = _move(pose, w, 0.55 if k >= 20 else 1.0)
+    assert pair.py.mode == FollowingMode.LOW_SPEED
+    before, progress = pair.c.state(), pair.py.progress
+    first = int(progress / S_PATH.ds) + 5
+    rows = np.ascontiguousarray(S_PATH.rows[first:first + 300])
+    code, _, _ = pair.c.prepare(list(pose), 0, rows, first, S_PATH.points, S_PATH.ds,
+                                np.zeros((HORIZON, 4)))
+    assert code == FollowingCode.ERROR_TABLE and pair.c.state() == before
+    with pytest.raises(LookupError):
+        pair.py.prepare(pose, FollowingRequest.RUN,
+                        PathTable(S_PATH.rows[first:first + 300], first, S_PATH.points,
+                                  S_PATH.ds))
+    assert pair.py.progress == progress and pair.py.mode == FollowingMode.LOW_SPEED
