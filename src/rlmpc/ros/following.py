@@ -316,7 +316,8 @@ def _distance(polyline: FloatArray, point: FloatArray) -> float:
 # --- the measurement ------------------------------------------------------------------------
 
 FLOORS = ((0.3, 20.0), (0.3, 25.0), (0.6, 25.0), (1.0, 0.5))  # (friction, ground drag N s/m)
-_EXAMPLES = Path(__file__).resolve().parents[3] / "examples"
+# the scenarios shipped with the package (figure_eight.toml is examples/figure_eight.toml)
+_EXAMPLES = Path(__file__).resolve().parent.parent / "scenarios"
 
 
 def _paths(examples: Path) -> list[tuple[str, Scenario]]:

@@ -25,7 +25,8 @@ from .following_export import export_following
 __all__ = ["TARGET_RATIO", "main"]
 
 TARGET_RATIO = 1.3  # the step with the mode machine within this factor of the step without
-_DEFAULT = Path(__file__).resolve().parents[3] / "examples" / "parking.toml"
+# the parking path shipped with the package (the same file as examples/parking.toml)
+_DEFAULT = Path(__file__).resolve().parent.parent / "scenarios" / "parking.toml"
 
 
 def main(argv: list[str] | None = None) -> int:

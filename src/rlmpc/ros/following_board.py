@@ -33,7 +33,8 @@ from .tracker import PathTracker
 
 __all__ = ["BoardFollowing", "follow_on_board"]
 
-_DEFAULT = Path(__file__).resolve().parents[3] / "examples" / "parking.toml"
+# the parking path shipped with the package (the same file as examples/parking.toml)
+_DEFAULT = Path(__file__).resolve().parent.parent / "scenarios" / "parking.toml"
 _CORE = (*CONTROLLER_SOURCES, "rlmpc_controller.c", "following.c", "following_step.c",
          "rlmpc_following.c")
 
