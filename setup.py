@@ -119,7 +119,8 @@ if _daqp_sources():
     daqp_c = sorted(str((NATIVE / "daqp" / "src" / p.name)) for p in (DAQP_DIR / "src").glob("*.c"))
     extensions.append(Extension(
         "rlmpc._native.step",
-        sources=[str(NATIVE / "stepmodule.c"), str(NATIVE / "controller" / "rlmpc.c"),
+        sources=[str(NATIVE / "stepmodule.c"), str(NATIVE / "design_fields.c"),
+                 str(NATIVE / "controller" / "rlmpc.c"),
                  str(NATIVE / "controller" / "window.c"),
                  str(NATIVE / "controller" / "sample_model.c"),
                  str(NATIVE / "controller" / "funnel.c"),
@@ -131,7 +132,8 @@ if _daqp_sources():
     ))
     extensions.append(Extension(  # the mode machine of a followed path (rlmpc.control.following_step)
         "rlmpc._native.following",
-        sources=[str(NATIVE / "followingmodule.c"), str(NATIVE / "controller" / "following.c")],
+        sources=[str(NATIVE / "followingmodule.c"), str(NATIVE / "design_fields.c"),
+                 str(NATIVE / "controller" / "following.c")],
         include_dirs=[str(NATIVE / "daqp" / "include"), str(NATIVE), str(NATIVE / "controller")],
         extra_compile_args=["-O2", "-Wall", "-Wextra"],
         optional=True,  # no compiler: the Python machine is the one used

@@ -59,6 +59,7 @@ def build(native: Path, folder: Path) -> Path:
     daqp = sorted(str(p) for p in (native / "daqp" / "src").glob("*.c"))
     step = [*common, f"-I{native / 'daqp' / 'include'}", f"-I{native}",
             '-DRLMPC_DAQP_VERSION="asan"', "-DPROFILING", str(native / "stepmodule.c"),
+            str(native / "design_fields.c"),
             str(native / "controller" / "rlmpc.c"), str(native / "controller" / "window.c"),
             str(native / "controller" / "sample_model.c"), str(native / "controller" / "funnel.c"),
             *(str(native / "loop" / name) for name in LOOP), *daqp, "-lm", "-o",
@@ -66,6 +67,7 @@ def build(native: Path, folder: Path) -> Path:
     affine = [*common, str(native / "affine.c"), "-lm", "-o", str(folder / f"affine{suffix}")]
     following = [*common, f"-I{native / 'daqp' / 'include'}", f"-I{native}",
                  f"-I{native / 'controller'}", str(native / "followingmodule.c"),
+                 str(native / "design_fields.c"),
                  str(native / "controller" / "following.c"), "-lm", "-o",
                  str(folder / f"following{suffix}")]
     slip = [*common, "-ffp-contract=off", str(native / "slip.c"), "-lm", "-o",

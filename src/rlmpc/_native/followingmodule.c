@@ -14,6 +14,7 @@
 #include <string.h>
 
 #include "controller/following.h"
+#include "design_fields.h"
 
 typedef struct {
     PyObject_HEAD
@@ -21,49 +22,13 @@ typedef struct {
     rlmpc_following_state state;
 } Machine;
 
-/* The field `name` of the design: an attribute or a dict entry (a new reference). */
-static PyObject *field_of(PyObject *value, const char *name) {
-    PyObject *v;
-    if (PyDict_Check(value)) {
-        v = PyDict_GetItemString(value, name);
-        Py_XINCREF(v);
-    } else {
-        v = PyObject_GetAttrString(value, name);
-        if (v == NULL && !PyErr_ExceptionMatches(PyExc_AttributeError)) return NULL;
-        PyErr_Clear();
-    }
-    if (v == NULL) PyErr_Format(PyExc_ValueError, "following design lacks '%s'", name);
-    return v;
-}
-
 static int get_int(PyObject *spec, const char *key, int *out) {
-    PyObject *v = field_of(spec, key);
-    long value;
-    if (v == NULL) return -1;
-    value = PyLong_AsLong(v);
-    Py_DECREF(v);
-    if (value == -1 && PyErr_Occurred()) return -1;
-    if (value < 0 || value > 1000000L) {
-        PyErr_Format(PyExc_ValueError, "following design '%s' = %ld is out of range", key,
-                     value);
-        return -1;
-    }
-    *out = (int)value;
-    return 0;
+    return rlmpc_design_int(spec, key, 1000000L, "following design", out);
 }
 
 static int get_real(PyObject *spec, const char *key, c_float *out) {
-    PyObject *v = field_of(spec, key);
     double value;
-    if (v == NULL) return -1;
-    value = PyFloat_AsDouble(v);
-    Py_DECREF(v);
-    if (value == -1.0 && PyErr_Occurred()) return -1;
-    if (!isfinite(value)) {
-        PyErr_Format(PyExc_ValueError, "following design '%s' must be a finite real number",
-                     key);
-        return -1;
-    }
+    if (rlmpc_design_real(spec, key, "following design", &value) < 0) return -1;
     *out = (c_float)value;
     return 0;
 }

@@ -31,6 +31,7 @@
 
 #define RLMPC_COUNT(x) ((Py_ssize_t)(x)) /* lengths of the fields, in a wide integer */
 #include "controller/rlmpc.h"
+#include "design_fields.h"
 #include "loop/slip_binding.h"
 
 #define SPEC_MAX_COUNT 100000000L /* any count of a spec: windows, samples, horizon, rows */
@@ -108,46 +109,16 @@ typedef struct {
    its fields (rlmpc.control.design.as_mapping), an entry. A new reference, or NULL with
    ValueError naming the field. */
 static PyObject *field_of(PyObject *value, const char *name) {
-    PyObject *v;
-    if (PyDict_Check(value)) {
-        v = PyDict_GetItemString(value, name);
-        Py_XINCREF(v);
-    } else {
-        v = PyObject_GetAttrString(value, name);
-        if (v == NULL && !PyErr_ExceptionMatches(PyExc_AttributeError)) return NULL;
-        PyErr_Clear();
-    }
-    if (v == NULL) PyErr_Format(PyExc_ValueError, "controller spec lacks '%s'", name);
-    return v;
+    return rlmpc_design_field(value, name, "controller spec");
 }
 
 static int get_int(PyObject *spec, const char *key, int *out) {
-    PyObject *v = field_of(spec, key);
-    long value;
-    if (v == NULL) return -1;
-    value = PyLong_AsLong(v);
-    Py_DECREF(v);
-    if (value == -1 && PyErr_Occurred()) return -1;
-    if (value < 0 || value > SPEC_MAX_COUNT) {
-        PyErr_Format(PyExc_ValueError, "controller spec '%s' = %ld is out of range", key, value);
-        return -1;
-    }
-    *out = (int)value;
-    return 0;
+    return rlmpc_design_int(spec, key, SPEC_MAX_COUNT, "controller spec", out);
 }
 
 static int get_real(PyObject *spec, const char *key, c_float *out) {
-    PyObject *v = field_of(spec, key);
     double value;
-    if (v == NULL) return -1;
-    value = PyFloat_AsDouble(v);
-    Py_DECREF(v);
-    if (value == -1.0 && PyErr_Occurred()) return -1;
-    if (!isfinite(value)) { /* as the design value refuses (rlmpc.control.layout) */
-        PyErr_Format(PyExc_ValueError, "controller spec '%s' must be a finite real number",
-                     key);
-        return -1;
-    }
+    if (rlmpc_design_real(spec, key, "controller spec", &value) < 0) return -1;
     *out = (c_float)value;
     return 0;
 }
