@@ -83,7 +83,7 @@ def test_figure_eight_figures_and_targets(quick_bench):
     low, high = design["envelope"]["speed"]
     assert 0 < low < high
     targets = {t["target"]: t for t in content["targets"]}
-    for what, bound in (("robust LMPC figure_eight median / paper median", "<= 2"),
+    for what, bound in (("robust LMPC figure_eight median / paper median", "<= 1.5"),
                         ("CVXPY / ours, figure_eight", ">= 1000"),
                         ("envelope tube design, figure_eight (ms)", "<= 100"),
                         ("RobustLMPC construction, figure_eight (ms)", "<= 20")):

@@ -41,7 +41,7 @@ def targets(content: dict[str, Any]) -> list[dict[str, Any]]:
          stress["ratios"]["estimating_over_robust_lmpc"], "<=", 1.5),
         ("offline design (ms)", content["design"]["total_ms"], "<=", 5.0),
         ("robust LMPC figure_eight median / paper median",
-         eight["entries"]["robust_lmpc"]["median_s"] / ours["median_s"], "<=", 2.0),
+         eight["entries"]["robust_lmpc"]["median_s"] / ours["median_s"], "<=", 1.5),
         ("envelope tube design, figure_eight (ms)",
          content["design_figure_eight"]["envelope_tube_ms"], "<=", 100.0),
         ("RobustLMPC construction, figure_eight (ms)",
