@@ -45,7 +45,7 @@ from ..studies.campaign_summary import summary
 from ..studies.experiment import build_controller
 from ..studies.scenario import load_scenario
 
-__all__ = ["main"]
+__all__ = ["ABSOLUTE", "RELATIVE", "agreement", "main"]
 
 RELATIVE, ABSOLUTE = 1e-10, 1e-12  # a float figure agrees when within ABSOLUTE + RELATIVE |x|
 SCENARIO = "examples/figure_eight_linear.toml"  # from the project's root, as in the issue
@@ -115,6 +115,54 @@ def _run(spec: CampaignSpec, native: bool) -> tuple[list[dict[str, Any]], dict[s
     return rows, envelopes, time.perf_counter() - tic
 
 
+def agreement(spec: CampaignSpec) -> dict[str, Any]:
+    """``spec``'s runs with the C step and with the Python step and every compared figure
+    (module docstring): ``figures`` (name, C, Python, agrees, absolute and relative
+    difference), ``names_match`` (else ``mismatched`` names a few and nothing is compared),
+    the counts and the largest differences, ``within_absolute`` (every count and string
+    equal and every float within :data:`ABSOLUTE`: equal to 1e-12, not bit for bit),
+    ``agrees`` (to the tolerance), and the seconds of each."""
+    native_rows, native_envelopes, native_seconds = _run(spec, True)
+    python_rows, python_envelopes, python_seconds = _run(spec, False)
+    halfwidths = []
+    for point in spec.points():  # Z of each grid point, designed once more for the summary
+        at = spec.scenario.at(point)
+        robust = build_controller("robust_lmpc", build.problem(at), build.experiment_config(at),
+                                  native=False)
+        halfwidths.append(robust.tube.z.halfwidths())
+    native_leaves = list(_figures("", {"rows": _untimed(native_rows),
+                                       "summary": _summary_figures(spec, native_rows, halfwidths),
+                                       "envelopes": native_envelopes}))
+    python_leaves = list(_figures("", {"rows": _untimed(python_rows),
+                                       "summary": _summary_figures(spec, python_rows, halfwidths),
+                                       "envelopes": python_envelopes}))
+    out: dict[str, Any] = {"runs": spec.runs, "rows": len(native_rows),
+                           "c_step_s": native_seconds, "python_step_s": python_seconds,
+                           "tolerance": f"{ABSOLUTE:g} + {RELATIVE:g} |x|, counts exact"}
+    if [n for n, _ in native_leaves] != [n for n, _ in python_leaves]:
+        mismatched = sorted({n for n, _ in native_leaves} ^ {n for n, _ in python_leaves})
+        return {**out, "names_match": False, "mismatched": mismatched[:10], "figures": [],
+                "figures_compared": 0, "disagreements": 0, "bit_identical": 0,
+                "largest_difference": None, "largest_difference_figure": None,
+                "largest_relative_difference": None, "within_absolute": False,
+                "agrees": False}
+    figures, worst, worst_relative, worst_name, within = [], 0.0, 0.0, "", True
+    for (name, fast), (_, slow) in zip(native_leaves, python_leaves, strict=True):
+        agrees, difference, relative = _agree(fast, slow)
+        if difference > worst:
+            worst, worst_name = difference, name
+        worst_relative = max(worst_relative, relative)
+        within &= agrees and difference <= ABSOLUTE  # a count or a NaN: agrees alone
+        figures.append((name, fast, slow, agrees, difference, relative))
+    disagreements = sum(not f[3] for f in figures)
+    return {**out, "names_match": True, "figures": figures, "figures_compared": len(figures),
+            "disagreements": disagreements,
+            "bit_identical": sum(f[3] and f[1] == f[2] for f in figures),
+            "largest_difference": worst, "largest_difference_figure": worst_name or None,
+            "largest_relative_difference": worst_relative,
+            "within_absolute": within, "agrees": not disagreements}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rlmpc.bench.montecarlo_agreement",
                                      description=__doc__.split("\n\n")[0])
@@ -140,44 +188,22 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.runs} runs of {args.scenario}, controllers "
           f"{', '.join(spec.controllers)}, seed {spec.campaign_seed}, "
           f"{len(spec.chunks())} chunks", flush=True)
-    native_rows, native_envelopes, native_seconds = _run(spec, True)
-    print(f"C step: {native_seconds:.1f} s", flush=True)
-    python_rows, python_envelopes, python_seconds = _run(spec, False)
-    print(f"Python step: {python_seconds:.1f} s", flush=True)
-    halfwidths = []
-    for point in spec.points():  # Z of each grid point, designed once more for the summary
-        at = spec.scenario.at(point)
-        robust = build_controller("robust_lmpc", build.problem(at), build.experiment_config(at),
-                                  native=False)
-        halfwidths.append(robust.tube.z.halfwidths())
-    native_figures = {"rows": _untimed(native_rows),
-                      "summary": _summary_figures(spec, native_rows, halfwidths),
-                      "envelopes": native_envelopes}
-    python_figures = {"rows": _untimed(python_rows),
-                      "summary": _summary_figures(spec, python_rows, halfwidths),
-                      "envelopes": python_envelopes}
-    native_leaves = list(_figures("", native_figures))
-    python_leaves = list(_figures("", python_figures))
-    if [n for n, _ in native_leaves] != [n for n, _ in python_leaves]:
-        missing = {n for n, _ in native_leaves} ^ {n for n, _ in python_leaves}
-        print(f"DISAGREE: the figures differ in name: {sorted(missing)[:10]}")
+    result = agreement(spec)
+    print(f"C step: {result['c_step_s']:.1f} s\nPython step: {result['python_step_s']:.1f} s")
+    if not result["names_match"]:
+        print(f"DISAGREE: the figures differ in name: {result['mismatched']}")
         return 1
-    disagreements, worst, worst_relative, worst_name = 0, 0.0, 0.0, ""
-    for (name, fast), (_, slow) in zip(native_leaves, python_leaves, strict=True):
-        agrees, difference, relative = _agree(fast, slow)
-        if difference > worst:
-            worst, worst_name = difference, name
-        worst_relative = max(worst_relative, relative)
-        disagreements += not agrees
+    for name, fast, slow, agrees, difference, _ in result["figures"]:
         if not agrees or not args.quiet:
             mark = "" if agrees else "   DISAGREE"
             print(f"{name}: C {fast!r}  Python {slow!r}  difference {difference:.3g}{mark}")
-    print(f"{len(native_leaves)} figures compared ({len(native_rows)} rows); largest "
-          f"difference {worst:.3g} ({worst_name or 'none'}), largest relative difference "
-          f"{worst_relative:.3g}; tolerance {ABSOLUTE:g} + {RELATIVE:g} |x|, counts exact")
-    print(f"C step {native_seconds:.1f} s, Python step {python_seconds:.1f} s")
-    if disagreements:
-        print(f"DISAGREE: {disagreements} figures")
+    print(f"{result['figures_compared']} figures compared ({result['rows']} rows); largest "
+          f"difference {result['largest_difference']:.3g} "
+          f"({result['largest_difference_figure'] or 'none'}), largest relative difference "
+          f"{result['largest_relative_difference']:.3g}; tolerance {result['tolerance']}")
+    print(f"C step {result['c_step_s']:.1f} s, Python step {result['python_step_s']:.1f} s")
+    if result["disagreements"]:
+        print(f"DISAGREE: {result['disagreements']} figures")
         return 1
     print("AGREE: every figure")
     return 0

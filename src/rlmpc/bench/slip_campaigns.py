@@ -29,32 +29,97 @@ from ..studies.certified import (
 )
 from ..studies.slip_runs import ADVERSARIES
 
-__all__ = ["main"]
+__all__ = ["campaign_figures", "certified_campaigns", "main"]
 
 Runner = Callable[..., object]
+RUNNERS: dict[str, Runner] = {"C": run_adversarial_native, "Python": run_adversarial}
 
 
-def _timed(runner: Runner, problem, tube, controller, starts, steps, mode: str,  # type: ignore[no-untyped-def]
-           seed: int, samples: np.ndarray | None, terminal
-           ) -> tuple[tuple[float, float], CampaignCounts]:
+def campaign_figures(runner: Runner, problem, tube, controller, starts, steps: int,  # type: ignore[no-untyped-def]
+                     mode: str, seed: int, samples: np.ndarray | None, terminal
+                     ) -> dict[str, float | int]:
+    """One adversary's runs from ``starts`` (and, along the eight, the start ``samples``):
+    the wall-clock and CPU seconds of the runs alone and the counts
+    (:class:`~rlmpc.studies.certified.CampaignCounts`)."""
     counts = CampaignCounts()
     rng = np.random.default_rng(seed)
     tic, cpu = time.perf_counter(), time.process_time()
     for i, e0 in enumerate(starts):
         runner(problem, tube, controller, e0, steps, mode, rng, counts,
                start=0 if samples is None else int(samples[i]), terminal=terminal)
-    return (time.perf_counter() - tic, time.process_time() - cpu), counts
+    return {"wall_s": time.perf_counter() - tic, "cpu_s": time.process_time() - cpu,
+            "runs": counts.runs, "steps": counts.steps, "exits": counts.exits,
+            "violations": counts.violations, "qp_failures": counts.qp_failures,
+            "fallbacks": counts.fallbacks, "terminal_exits": counts.terminal_exits,
+            "max_gauge": counts.max_gauge}
 
 
-def _report(name: str, design: float,
-            rows: list[tuple[str, str, tuple[float, float], CampaignCounts]]) -> None:
-    print(f"{name}: design {design:.1f} s", flush=True)
-    for mode, where, (seconds, cpu), c in rows:
-        print(f"  {mode:13} {where:6} {c.runs} runs x {c.steps // max(c.runs, 1)} steps: "
-              f"{seconds:.2f} s ({cpu:.2f} s CPU); exits {c.exits}, violations {c.violations}, "
-              f"QP failures "
-              f"{c.qp_failures}, fallbacks {c.fallbacks}, terminal exits {c.terminal_exits}, "
-              f"max gauge {c.max_gauge:.6f}", flush=True)
+def _adversaries(problem, tube, controller, runs: int, python_runs: int, steps: int,  # type: ignore[no-untyped-def]
+                 seed: int, samples: np.ndarray | None, terminal
+                 ) -> dict[str, dict[str, dict[str, float | int]]]:
+    """Per adversary and per step (C, and Python on the first ``python_runs``) the figures
+    of :func:`campaign_figures`, every adversary from the same initial errors."""
+    starts = initial_errors(tube, runs, np.random.default_rng(seed))
+    out: dict[str, dict[str, dict[str, float | int]]] = {}
+    for mode in ADVERSARIES:
+        out[mode] = {}
+        for where, count in (("C", runs), ("Python", min(python_runs, runs))):
+            if count:
+                out[mode][where] = campaign_figures(RUNNERS[where], problem, tube, controller,
+                                                    starts[:count], steps, mode, seed,
+                                                    None if samples is None
+                                                    else samples[:count], terminal)
+    return out
+
+
+def certified_campaigns(runs: int = 1000, eight_runs: int = 1000, eight_steps: int = 200,
+                        lap_runs: int = 100, seed: int = 0, python_runs: int = 0
+                        ) -> dict[str, dict[str, object]]:
+    """The certified circle's campaign (``runs`` x 160 steps per adversary), the certified
+    eight's (``eight_runs`` x ``eight_steps``, start samples spread over the lap) and its
+    whole-lap one (``lap_runs`` x :data:`~rlmpc.studies.certified.EIGHT_LAP` from sample 0
+    on), each a block with its design's seconds (``design_s``: the eight's lap shares the
+    eight's design and reports 0), ``runs``, ``steps`` and ``adversaries``
+    (:func:`_adversaries`); a block with no runs is left out."""
+    blocks: dict[str, dict[str, object]] = {}
+    if runs:
+        tic = time.perf_counter()
+        problem, tube, controller = certified_controller()
+        design = time.perf_counter() - tic
+        blocks["circle"] = {"design_s": design, "runs": runs, "steps": 160,
+                            "adversaries": _adversaries(problem, tube, controller, runs,
+                                                        python_runs, 160, seed, None, None)}
+    if eight_runs or lap_runs:
+        tic = time.perf_counter()
+        problem, tube, controller = certified_eight_controller()
+        design = time.perf_counter() - tic
+        for name, count, steps in (("eight", eight_runs, eight_steps),
+                                   ("eight_lap", lap_runs, EIGHT_LAP)):
+            if not count:
+                continue
+            samples = eight_starts(problem, count, steps)
+            blocks[name] = {"design_s": design, "runs": count, "steps": steps,
+                            "adversaries": _adversaries(problem, tube, controller, count,
+                                                        python_runs, steps, seed, samples,
+                                                        tube.terminal)}
+            design = 0.0
+    return blocks
+
+
+_TITLES = {"circle": "certified circle", "eight": "certified eight",
+           "eight_lap": "certified eight (whole lap)"}
+
+
+def _report(name: str, block: dict[str, object]) -> None:
+    print(f"{_TITLES[name]}, {block['steps']} steps a run: design {block['design_s']:.1f} s",
+          flush=True)
+    for mode, per_step in block["adversaries"].items():  # type: ignore[attr-defined]
+        for where, c in per_step.items():
+            print(f"  {mode:13} {where:6} {c['runs']} runs x {c['steps'] // max(c['runs'], 1)} "
+                  f"steps: {c['wall_s']:.2f} s ({c['cpu_s']:.2f} s CPU); exits {c['exits']}, "
+                  f"violations {c['violations']}, QP failures {c['qp_failures']}, fallbacks "
+                  f"{c['fallbacks']}, terminal exits {c['terminal_exits']}, max gauge "
+                  f"{c['max_gauge']:.6f}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -69,39 +134,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="also this many runs per adversary with the Python loop")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    runners: list[tuple[str, Runner]] = [("C", run_adversarial_native)]
-    if args.python_runs:
-        runners.append(("Python", run_adversarial))
-    tic = time.perf_counter()
-    problem, tube, controller = certified_controller()
-    design = time.perf_counter() - tic
-    starts = initial_errors(tube, args.runs, np.random.default_rng(args.seed))
-    rows = []
-    for mode in ADVERSARIES:
-        for where, runner in runners:
-            count = args.runs if where == "C" else args.python_runs
-            seconds, counts = _timed(runner, problem, tube, controller, starts[:count], 160,
-                                     mode, args.seed, None, None)
-            rows.append((mode, where, seconds, counts))
-    _report("certified circle, 160 steps a run", design, rows)
-    if args.eight_runs or args.lap_runs:
-        tic = time.perf_counter()
-        problem, tube, controller = certified_eight_controller()
-        design = time.perf_counter() - tic
-        for runs, steps in ((args.eight_runs, args.eight_steps), (args.lap_runs, EIGHT_LAP)):
-            if not runs:
-                continue
-            starts = initial_errors(tube, runs, np.random.default_rng(args.seed))
-            samples = eight_starts(problem, runs, steps)
-            rows = []
-            for mode in ADVERSARIES:
-                for where, runner in runners:
-                    count = runs if where == "C" else min(args.python_runs, runs)
-                    seconds, counts = _timed(runner, problem, tube, controller, starts[:count],
-                                             steps, mode, args.seed, samples, tube.terminal)
-                    rows.append((mode, where, seconds, counts))
-            _report(f"certified eight, {steps} steps a run", design, rows)
-            design = 0.0
+    blocks = certified_campaigns(args.runs, args.eight_runs, args.eight_steps, args.lap_runs,
+                                 args.seed, args.python_runs)
+    for name, block in blocks.items():
+        _report(name, block)
     if args.attack_runs:
         _attacks(args.attack_runs, args.python_runs, args.seed)
     return 0
