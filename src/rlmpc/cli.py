@@ -113,6 +113,16 @@ def _parser() -> argparse.ArgumentParser:
                        help="timed steps per entry (default: 2000; --quick: 120)")
     bench.add_argument("--seed", type=_integer, default=0,
                        help="disturbance seed (default: %(default)s)")
+    bench.add_argument("--campaigns", action="store_true",
+                       help="also the campaigns, after the step times (about 3 minutes more): "
+                            "the figure-eight's 10,000-run Monte Carlo command timed whole, "
+                            "its first 200 runs' figures with the C step against the Python "
+                            "step, and the certified campaigns per adversary (circle 1,000 "
+                            "runs, eight 1,000 x 200 steps, whole laps); with --quick a few "
+                            "runs each")
+    bench.add_argument("--lap-runs", type=_integer, default=None,
+                       help="with --campaigns: whole-lap runs (9,600 steps) of the certified "
+                            "eight per adversary, 0 for none (default: 100; --quick: 1)")
     bench.add_argument("--embedded", action="store_true",
                        help="instead: our exported step against TinyMPC and CVXPYgen (from "
                             "Python, their generated code in C loops, on the emulated "
@@ -407,10 +417,20 @@ def _run_bench(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from .bench.report import check_output
+    from .bench.campaigns import QUICK_CAMPAIGNS, CampaignsConfig, check_campaigns
+    from .bench.report import check_output, measured_text
     from .bench.runner import QUICK, BenchConfig, run_benchmark, total_progress, write_benchmark
 
     _check_count(args.steps, "--steps", limits.MAX_STEPS)
+    if args.lap_runs is not None and not args.campaigns:
+        raise ParameterError("--lap-runs applies to --campaigns alone: add --campaigns, or "
+                             "leave --lap-runs out")
+    _check_count(args.lap_runs, "--lap-runs", limits.MAX_RUNS)
+    if args.lap_runs is not None and args.lap_runs < 0:
+        raise ParameterError(f"--lap-runs must be an integer >= 0 (0: no whole laps), got "
+                             f"{args.lap_runs}")
+    if args.campaigns and args.embedded:
+        raise ParameterError("--campaigns does not apply to --embedded: run them apart")
     if args.embedded:
         return _run_embedded_bench(args)
     alone = [option for option, given in (
@@ -427,16 +447,22 @@ def _run_bench(args: argparse.Namespace) -> int:
     if not 0 <= args.seed <= limits.MAX_SEED:
         raise ParameterError(f"--seed must be an integer in [0, 2**64 - 1], got {args.seed}")
     config = replace(config, seed=args.seed, peers=not args.no_peers)
+    campaigns = None
+    if args.campaigns:
+        check_campaigns()
+        campaigns = QUICK_CAMPAIGNS if args.quick else CampaignsConfig()
+        campaigns = replace(campaigns, seed=args.seed, lap_runs=(
+            campaigns.lap_runs if args.lap_runs is None else args.lap_runs))
     check_output(args.out)
     tqdm.monitor_interval = 0  # no monitor thread competing with the timed steps
     with tqdm(total=total_progress(config), unit="step", delay=1.0, file=sys.stderr,
               leave=False) as bar:
-        content = run_benchmark(config, progress=bar.update)
+        content = run_benchmark(config, progress=bar.update, campaigns=campaigns)
     written = write_benchmark(content, args.out)
     for t in content["targets"]:
         verdict = "-" if t["met"] is None else ("met" if t["met"] else "MISSED")
-        value = "-" if t["measured"] is None else f"{t['measured']:,.2f}"
-        print(f"{t['target']:<45} {value:>12} {t['bound']:>10}  {verdict}")
+        print(f"{t['target']:<45} {measured_text(t['measured']):>12} {t['bound']:>10}  "
+              f"{verdict}")
     print("wrote:")
     for path in written:
         print(f"  {path}")

@@ -10,11 +10,12 @@ from pathlib import Path
 from typing import Any
 
 from ..files import check_folder, create_temporary, move_into
+from .campaigns_report import campaigns_markdown
 from .entries import PEERS
 from .plots import PLOT_FILES, plot_writers
 
-__all__ = ["EMBEDDED_FILES", "OUTPUT_FILES", "check_output", "markdown", "write_benchmark",
-           "write_embedded"]
+__all__ = ["EMBEDDED_FILES", "OUTPUT_FILES", "check_output", "markdown", "measured_text",
+           "write_benchmark", "write_embedded"]
 
 EMBEDDED_FILES = ("bench.json", "bench.md")  # rlmpc bench --embedded
 OUTPUT_FILES = (*EMBEDDED_FILES, *PLOT_FILES)
@@ -22,6 +23,13 @@ OUTPUT_FILES = (*EMBEDDED_FILES, *PLOT_FILES)
 
 def _us(seconds: float) -> str:
     return f"{1e6 * seconds:,.1f}"
+
+
+def measured_text(value: float | None) -> str:
+    """A target's measured value as the tables show it (a tiny one in exponent form)."""
+    if value is None:
+        return "-"
+    return f"{value:,.2f}" if value == 0 or abs(value) >= 0.01 else f"{value:.2e}"
 
 
 def markdown(content: dict[str, Any]) -> str:
@@ -78,11 +86,12 @@ def markdown(content: dict[str, Any]) -> str:
               (f"- closed-loop robust LMPC on the linear plant, plant and recording included: "
               f"{simulation['steps_per_s_median']:,.0f} steps/s with the tube gauge of every "
               f"sample, {simulation['steps_per_s_median_without_tube_gauge']:,.0f} steps/s "
-              f"without (median of 3 runs of {simulation['steps']} steps)"), "",
-              "## Targets", "", "| target | measured | bound | met |", "|---|---|---|---|"]
+              f"without (median of 3 runs of {simulation['steps']} steps)"), ""]
+    if "campaigns" in content:  # rlmpc bench --campaigns
+        lines += campaigns_markdown(content["campaigns"])
+    lines += ["## Targets", "", "| target | measured | bound | met |", "|---|---|---|---|"]
     for t in content["targets"]:
-        value = "-" if t["measured"] is None else f"{t['measured']:,.2f}"
-        lines.append(f"| {t['target']} | {value} | {t['bound']} | "
+        lines.append(f"| {t['target']} | {measured_text(t['measured'])} | {t['bound']} | "
                      f"{'-' if t['met'] is None else ('yes' if t['met'] else 'NO')} |")
     versions = ", ".join(f"{k} {v}" for k, v in content["versions"].items() if v)
     lines += ["", f"Versions: {versions}.", ""]

@@ -45,6 +45,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ..affine import NATIVE
+from .campaigns import CampaignsConfig, run_campaigns
 from .config import QUICK, BenchConfig
 from .design import design_times, envelope_design_times
 from .entries import DESCRIPTIONS, FLOOR, OURS, PEERS, TRAJECTORY_PEERS
@@ -108,8 +109,10 @@ def _single_threaded_blas() -> Any:
 
 
 def run_benchmark(config: BenchConfig | None = None,
-                  progress: Callable[[int], None] | None = None) -> dict[str, Any]:
-    """Measure everything; return the content of ``bench.json``."""
+                  progress: Callable[[int], None] | None = None,
+                  campaigns: CampaignsConfig | None = None) -> dict[str, Any]:
+    """Measure everything; return the content of ``bench.json``. With ``campaigns``, also
+    the campaigns of :mod:`rlmpc.bench.campaigns`, after the rest (``campaigns``)."""
     config = BenchConfig() if config is None else config
     report = (lambda _: None) if progress is None else progress
     scenarios = bench_scenarios()
@@ -129,6 +132,8 @@ def run_benchmark(config: BenchConfig | None = None,
             # the exported step's own statistic, on the paper's QPs: the honest floor
             "floor_c": c_floor(scenarios["paper"], 160, config.export_repeats, config.seed),
         }
+        if campaigns is not None:
+            content["campaigns"] = run_campaigns(campaigns)
     content["targets"] = targets(content)
     return content
 

@@ -78,13 +78,14 @@ def certified_campaigns(runs: int = 1000, eight_runs: int = 1000, eight_steps: i
     """The certified circle's campaign (``runs`` x 160 steps per adversary), the certified
     eight's (``eight_runs`` x ``eight_steps``, start samples spread over the lap) and its
     whole-lap one (``lap_runs`` x :data:`~rlmpc.studies.certified.EIGHT_LAP` from sample 0
-    on), each a block with its design's seconds (``design_s``: the eight's lap shares the
-    eight's design and reports 0), ``runs``, ``steps`` and ``adversaries``
+    on), each a block with its design's seconds (``design_s``, Z's gauge table included;
+    the eight's lap shares the eight's design and reports 0), ``runs``, ``steps`` and ``adversaries``
     (:func:`_adversaries`); a block with no runs is left out."""
     blocks: dict[str, dict[str, object]] = {}
     if runs:
         tic = time.perf_counter()
         problem, tube, controller = certified_controller()
+        _ = controller.tube.z.gauge_table  # built at the first run else: the design's
         design = time.perf_counter() - tic
         blocks["circle"] = {"design_s": design, "runs": runs, "steps": 160,
                             "adversaries": _adversaries(problem, tube, controller, runs,
@@ -92,6 +93,7 @@ def certified_campaigns(runs: int = 1000, eight_runs: int = 1000, eight_steps: i
     if eight_runs or lap_runs:
         tic = time.perf_counter()
         problem, tube, controller = certified_eight_controller()
+        _ = controller.tube.z.gauge_table
         design = time.perf_counter() - tic
         for name, count, steps in (("eight", eight_runs, eight_steps),
                                    ("eight_lap", lap_runs, EIGHT_LAP)):

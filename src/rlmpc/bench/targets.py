@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from .campaigns_report import campaign_targets
+
 __all__ = ["targets"]
 
 
@@ -63,4 +65,6 @@ def targets(content: dict[str, Any]) -> list[dict[str, Any]]:
         met = None if value is None else (value <= bound if sense == "<=" else value >= bound)
         out.append({"target": what, "measured": value, "bound": f"{sense} {bound:g}",
                     "met": met})
+    if "campaigns" in content:  # rlmpc bench --campaigns
+        out += campaign_targets(content["campaigns"])
     return out
