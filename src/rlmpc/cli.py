@@ -114,7 +114,7 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--seed", type=_integer, default=0,
                        help="disturbance seed (default: %(default)s)")
     bench.add_argument("--campaigns", action="store_true",
-                       help="also the campaigns, after the step times (about 3 minutes more): "
+                       help="also the campaigns, after the step times (about 2 minutes more): "
                             "the figure-eight's 10,000-run Monte Carlo command timed whole, "
                             "its first 200 runs' figures with the C step against the Python "
                             "step, and the certified campaigns per adversary (circle 1,000 "
@@ -122,7 +122,8 @@ def _parser() -> argparse.ArgumentParser:
                             "runs each")
     bench.add_argument("--lap-runs", type=_integer, default=None,
                        help="with --campaigns: whole-lap runs (9,600 steps) of the certified "
-                            "eight per adversary, 0 for none (default: 100; --quick: 1)")
+                            "eight per adversary, 0 for none (default: 100, about 35 s for "
+                            "the three adversaries; --quick: 1)")
     bench.add_argument("--embedded", action="store_true",
                        help="instead: our exported step against TinyMPC and CVXPYgen (from "
                             "Python, their generated code in C loops, on the emulated "
