@@ -7,11 +7,13 @@ from __future__ import annotations
 
 import json
 from importlib import resources
+from pathlib import Path
 
 import pytest
 
-from rlmpc.bench import montecarlo_agreement
+from rlmpc.bench import campaigns, montecarlo_agreement
 from rlmpc.bench.campaigns import MONTECARLO_SCENARIO, QUICK_CAMPAIGNS
+from rlmpc.errors import CampaignError
 from rlmpc.bench.report import measured_text
 from rlmpc.cli import main
 from rlmpc.control.native import NATIVE_STEP
@@ -106,6 +108,18 @@ def test_within_1e12_is_stricter_than_the_tolerance(monkeypatch) -> None:
         result = montecarlo_agreement.agreement(spec)
     assert result["agrees"] and not result["within_absolute"]
     assert result["largest_difference"] >= 4e-12
+
+
+def test_the_package_runs_the_examples_scenario() -> None:
+    """The command the bench times is the one of examples/, from the package's copy."""
+    examples = Path(__file__).resolve().parents[1] / "examples" / MONTECARLO_SCENARIO
+    packaged = resources.files("rlmpc") / "scenarios" / MONTECARLO_SCENARIO
+    assert packaged.read_bytes() == examples.read_bytes()
+
+
+def test_a_failed_monte_carlo_command_is_an_error_with_its_message(tmp_path) -> None:
+    with pytest.raises(CampaignError, match="exited with 2: .*no_such.toml"):
+        campaigns.time_montecarlo(tmp_path / "no_such.toml", 2, 0)
 
 
 @pytest.mark.parametrize("arguments, message", [

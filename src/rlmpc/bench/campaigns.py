@@ -35,7 +35,7 @@ from .montecarlo_agreement import agreement
 from .slip_campaigns import certified_campaigns
 
 __all__ = ["MONTECARLO_SCENARIO", "QUICK_CAMPAIGNS", "CampaignsConfig", "check_campaigns",
-           "run_campaigns"]
+           "run_campaigns", "time_montecarlo"]
 
 MONTECARLO_SCENARIO = "figure_eight_linear.toml"  # in rlmpc/scenarios
 CONTROLLER = "robust_lmpc"
@@ -98,7 +98,7 @@ def _children_cpu_s() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def _montecarlo(scenario: Path, runs: int, seed: int) -> dict[str, Any]:
+def time_montecarlo(scenario: Path, runs: int, seed: int) -> dict[str, Any]:
     """The Monte Carlo command run whole in a subprocess (module docstring).
 
     Raises:
@@ -135,7 +135,7 @@ def run_campaigns(config: CampaignsConfig) -> dict[str, Any]:
     """Every campaign of the module docstring: ``bench.json``'s ``campaigns`` block."""
     with resources.as_file(resources.files("rlmpc") / "scenarios" / MONTECARLO_SCENARIO
                            ) as scenario:
-        montecarlo = _montecarlo(scenario, config.montecarlo_runs, config.seed)
+        montecarlo = time_montecarlo(scenario, config.montecarlo_runs, config.seed)
         spec = CampaignSpec(load_scenario(scenario), config.agreement_runs, (CONTROLLER,),
                             seed=config.seed)
         compared = agreement(spec)
