@@ -124,7 +124,7 @@ def test_a_failed_monte_carlo_command_is_an_error_with_its_message(tmp_path) -> 
 
 @pytest.mark.parametrize("arguments, message", [
     (["--lap-runs", "3"], "--lap-runs applies to --campaigns alone"),
-    (["--campaigns", "--lap-runs", "-1"], "--lap-runs must be an integer >= 0"),
+    (["--campaigns", "--lap-runs", "-1"], "--lap-runs must be an integer in [0, 1,000,000]"),
     (["--campaigns", "--embedded"], "--campaigns does not apply to --embedded"),
 ])
 def test_bad_campaign_options_are_refused_before_anything_runs(tmp_path, capsys, arguments,

@@ -418,7 +418,7 @@ def _run_bench(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from .bench.campaigns import QUICK_CAMPAIGNS, CampaignsConfig, check_campaigns
+    from .bench.campaigns import campaigns_config
     from .bench.report import check_output, measured_text
     from .bench.runner import QUICK, BenchConfig, run_benchmark, total_progress, write_benchmark
 
@@ -426,10 +426,6 @@ def _run_bench(args: argparse.Namespace) -> int:
     if args.lap_runs is not None and not args.campaigns:
         raise ParameterError("--lap-runs applies to --campaigns alone: add --campaigns, or "
                              "leave --lap-runs out")
-    _check_count(args.lap_runs, "--lap-runs", limits.MAX_RUNS)
-    if args.lap_runs is not None and args.lap_runs < 0:
-        raise ParameterError(f"--lap-runs must be an integer >= 0 (0: no whole laps), got "
-                             f"{args.lap_runs}")
     if args.campaigns and args.embedded:
         raise ParameterError("--campaigns does not apply to --embedded: run them apart")
     if args.embedded:
@@ -448,12 +444,7 @@ def _run_bench(args: argparse.Namespace) -> int:
     if not 0 <= args.seed <= limits.MAX_SEED:
         raise ParameterError(f"--seed must be an integer in [0, 2**64 - 1], got {args.seed}")
     config = replace(config, seed=args.seed, peers=not args.no_peers)
-    campaigns = None
-    if args.campaigns:
-        check_campaigns()
-        campaigns = QUICK_CAMPAIGNS if args.quick else CampaignsConfig()
-        campaigns = replace(campaigns, seed=args.seed, lap_runs=(
-            campaigns.lap_runs if args.lap_runs is None else args.lap_runs))
+    campaigns = campaigns_config(args.quick, args.lap_runs, args.seed) if args.campaigns else None
     check_output(args.out)
     tqdm.monitor_interval = 0  # no monitor thread competing with the timed steps
     with tqdm(total=total_progress(config), unit="step", delay=1.0, file=sys.stderr,

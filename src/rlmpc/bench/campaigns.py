@@ -22,19 +22,20 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from ..control.native import NATIVE_STEP
 from ..errors import CampaignError, DependencyError, ParameterError
+from ..limits import MAX_RUNS
 from ..studies.campaign_spec import CampaignSpec
 from ..studies.scenario import load_scenario
 from .montecarlo_agreement import agreement
 from .slip_campaigns import certified_campaigns
 
-__all__ = ["MONTECARLO_SCENARIO", "QUICK_CAMPAIGNS", "CampaignsConfig", "check_campaigns",
+__all__ = ["MONTECARLO_SCENARIO", "QUICK_CAMPAIGNS", "CampaignsConfig", "campaigns_config",
            "run_campaigns", "time_montecarlo"]
 
 MONTECARLO_SCENARIO = "figure_eight_linear.toml"  # in rlmpc/scenarios
@@ -81,16 +82,23 @@ QUICK_CAMPAIGNS = CampaignsConfig(montecarlo_runs=4, agreement_runs=2, circle_ru
 """A smoke run: every campaign and figure, a few runs (times not meaningful)."""
 
 
-def check_campaigns() -> None:
-    """Called before anything is measured.
+def campaigns_config(quick: bool, lap_runs: int | None, seed: int) -> CampaignsConfig:
+    """``rlmpc bench --campaigns``'s runs (``--quick``: :data:`QUICK_CAMPAIGNS`), with
+    ``--lap-runs`` (None: the default) and ``--seed``; called before anything is measured.
 
     Raises:
+        ParameterError: ``lap_runs`` below 0 or above ``MAX_RUNS``, named as ``--lap-runs``.
         DependencyError: the C step is not built (the campaigns compare it with the Python
             step, and the certified campaigns' runs are in C).
     """
+    if lap_runs is not None and not 0 <= lap_runs <= MAX_RUNS:
+        raise ParameterError(f"--lap-runs must be an integer in [0, {MAX_RUNS:,}] (0: no whole "
+                             f"laps), got {lap_runs}")
     if not NATIVE_STEP:
         raise DependencyError("--campaigns needs the C step: build it with `python setup.py "
                               "build_ext --inplace` (or install rlmpc from its wheel)")
+    config = QUICK_CAMPAIGNS if quick else CampaignsConfig()
+    return replace(config, seed=seed, lap_runs=config.lap_runs if lap_runs is None else lap_runs)
 
 
 def _children_cpu_s() -> float:
