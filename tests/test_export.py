@@ -192,7 +192,7 @@ def test_the_export_command_refuses_bad_arguments_in_one_line(tmp_path, capsys) 
     for arguments in (["--out", str(tmp_path / "taken")],
                       ["--out", str(tmp_path / "x"), "--prefix", "9lives"],
                       ["--out", str(tmp_path / "x"), "--precision", "half"],
-                      ["--out", str(tmp_path / "x"), "--controller", "mpc"]):
+                      ["--out", str(tmp_path / "x"), "--controller", "pid"]):
         assert main(["export", *arguments]) == 2
         lines = capsys.readouterr().err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("rlmpc: "), lines

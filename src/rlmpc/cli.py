@@ -133,16 +133,19 @@ def _parser() -> argparse.ArgumentParser:
                             "--tinympc-venv / --cvxpygen-venv say; needs the network")
     export = commands.add_parser(
         "export", help="write a scenario's designed controller as self-contained C99",
-        description="Design the scenario's robust LMPC (or LMPC) and write it into --out as C99: "
-                    "the step, its constants, DAQP's sources, a Makefile, CMakeLists.txt and a "
-                    "test program with test vectors from rlmpc's Python controller (make check).")
+        description="Design the scenario's controller (--controller, as rlmpc run builds it) "
+                    "and write it into --out as C99: the step, its constants, DAQP's "
+                    "sources, a Makefile, CMakeLists.txt and a test program with test vectors from rlmpc's Python controller (make check).")
     export.add_argument("scenario", type=_file, nargs="?", default=None,
                         help="scenario file (default: the paper's)")
     export.add_argument("--out", type=_folder, required=True,
                         help="output folder (must not exist: nothing is replaced)")
-    export.add_argument("--controller", choices=("robust_lmpc", "lmpc", "certified"),
-                        default="robust_lmpc", help="which controller; certified: the law of "
-                        "a [tube] model = \"funnel\" scenario (default: %(default)s)")
+    export.add_argument("--controller",
+                        choices=("robust_lmpc", "lmpc", "mpc", "tube_mpc", "certified"),
+                        default="robust_lmpc", help="which controller, as rlmpc run builds it; "
+                        "mpc and tube_mpc: standard MPC and tube MPC on the pulse basis (2 Np "
+                        "decision variables); certified: the law of a [tube] model = "
+                        "\"funnel\" scenario (default: %(default)s)")
     export.add_argument("--precision", choices=("double", "float"), default="double",
                         help="c_float of the generated code and DAQP (default: %(default)s)")
     export.add_argument("--prefix", default="rlmpc_",

@@ -445,6 +445,18 @@ def _warn(message: str) -> None:
     warnings.warn(message, stacklevel=3)
 
 
+def controller_kind(controller: LMPC | RobustLMPC, design: ControllerDesign) -> str:
+    """The exported controller's name: a pulse basis (pole 0, one input value a horizon step)
+    is standard MPC (tube MPC with a tube), else Laguerre MPC."""
+    if design.funnel:
+        return "certified funnel law (no QP)"
+    standard = controller.basis.pole == 0.0 and all(
+        order == controller.basis.horizon for order in controller.basis.orders)
+    if controller.robust:
+        return "tube MPC (pulse basis)" if standard else "robust tube LMPC"
+    return "standard MPC (pulse basis)" if standard else "LMPC"
+
+
 def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[str], *,
                       precision: Precision = "double", prefix: str = "rlmpc_",
                       scenario: str = "(Python API)", test_steps: int = 160,
@@ -474,8 +486,7 @@ def export_controller(controller: LMPC | RobustLMPC, out_dir: str | os.PathLike[
         design = dataclasses.replace(controller.design, guard_tolerance=GUARD_TOLERANCE)
     except ValueError as error:  # what the C step's layout cannot hold
         raise ParameterError(f"the C step cannot carry this controller: {error}") from None
-    kind = ("certified funnel law (no QP)" if design.funnel else
-            "robust tube LMPC" if controller.robust else "LMPC")
+    kind = controller_kind(controller, design)
     if not isinstance(streaming, bool):
         raise ParameterError(f"streaming must be True or False, got {str(streaming)[:40]}")
     if streaming and not design.time_varying:

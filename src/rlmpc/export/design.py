@@ -7,6 +7,9 @@ through the same function with the same arguments, so the exported constants are
 the controller the run steps; only where the step runs differs (``native=False``: the Python
 step, whose closed loop the export's test vectors record).
 
+``mpc`` and ``tube_mpc`` are the run's standard MPC and tube MPC: the same C step on the
+pulse basis (2 Np decision variables), the QP the Laguerre controllers are measured against.
+
 ``certified`` (a scenario with ``[tube] model = "funnel"``) is the certified funnel law
 ``rlmpc run`` runs beside the four controllers (:mod:`rlmpc.studies.funnel_run`): the
 scenario is certified first, and its law exported.
@@ -33,8 +36,8 @@ from .checks import Precision
 
 __all__ = ["EXPORTABLE", "Exportable", "scenario_controller"]
 
-Exportable = Literal["robust_lmpc", "lmpc", "certified"]
-EXPORTABLE: tuple[Exportable, ...] = ("robust_lmpc", "lmpc", "certified")
+Exportable = Literal["robust_lmpc", "lmpc", "mpc", "tube_mpc", "certified"]
+EXPORTABLE: tuple[Exportable, ...] = ("robust_lmpc", "lmpc", "mpc", "tube_mpc", "certified")
 # per sample: the reference [v_r, omega_r, w_ff_l, w_ff_r]
 _CONSTANTS_PER_SAMPLE = REFERENCE_WIDTH
 

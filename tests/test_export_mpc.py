@@ -1,0 +1,44 @@
+"""``rlmpc export --controller mpc``: standard MPC (the pulse basis, 2 Np = 30 decision
+variables on the paper's horizon), exported as ``rlmpc run`` builds it, replays the Python
+controller's closed loop in C to 1e-12 rad/s, fallbacks included (the test vectors' loop
+leaves the model for five steps)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from rlmpc.export.design import scenario_controller
+from rlmpc.studies.scenario import paper_scenario
+
+DOUBLE_BOUND = 1e-12  # rad/s, as for the Laguerre controllers' exports
+
+
+def test_the_exported_controller_is_the_runs_standard_mpc() -> None:
+    """The exported constants are those of ``build_controller("mpc", ...)``: one free input
+    value per horizon step (pole 0, N = Np for each wheel)."""
+    controller = scenario_controller(paper_scenario(), "mpc")
+    basis = controller.basis
+    assert basis.pole == 0.0 and basis.orders == (basis.horizon, basis.horizon)
+    assert controller.design.planner.qp.size == 2 * basis.horizon == 30
+    assert not controller.robust
+
+
+@pytest.mark.skipif(shutil.which("cc") is None or shutil.which("make") is None,
+                    reason="the host test of the export needs cc and make")
+def test_the_exported_standard_mpc_replays_its_vectors(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from rlmpc.cli import main
+
+    out = tmp_path / "mpc"
+    assert main(["export", "--out", str(out), "--controller", "mpc"]) == 0
+    assert "standard MPC (pulse basis), 30 decision variables" in capsys.readouterr().out
+    run = subprocess.run(["make", "-s", "-C", str(out), "check"], capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    found = re.search(r"worst (\S+) status_differs (\d+) source_differs (\d+)", run.stdout)
+    assert found, run.stdout
+    assert float(found.group(1)) <= DOUBLE_BOUND
+    assert found.group(2) == "0" and found.group(3) == "0"
