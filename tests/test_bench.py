@@ -102,6 +102,11 @@ def test_the_native_and_python_steps_and_the_exported_c_loop_are_measured(quick_
     if "missing" not in exported:  # no compiler: reported as missing, never dropped
         assert exported["steps"] == 160 * exported["repeats"] and exported["mean_step_s"] > 0
         assert exported["worst_difference"] <= 1e-9
+    pair = content["exported_stress"]
+    if "missing" not in pair:  # both exports replayed their Python steps' stress loops
+        assert pair["steps"] == 160 and pair["repeats"] == QUICK.export_repeats
+        assert pair["lmpc_worst_difference"] <= 1e-9 and pair["mpc_worst_difference"] <= 1e-9
+        assert pair["mpc_over_lmpc"] == pair["mpc_median_step_s"] / pair["lmpc_median_step_s"]
     floor = content["floor_c"]
     if "missing" not in floor:  # DAQP's update + solve, and its own timer, in one C loop
         assert floor["calls"] == 160 and floor["failures"] == 0
@@ -111,6 +116,8 @@ def test_the_native_and_python_steps_and_the_exported_c_loop_are_measured(quick_
         "bound"] == "<= 3"
     assert targets["exported C step in a C loop / DAQP's own timer (no LDP update), paper"][
         "bound"] == "reported"
+    assert targets["LMPC speed-up over standard MPC (exported C step in a C loop), stress"][
+        "bound"] == ">= 3"
 
 
 def test_peers_solving_the_same_qp_agree_with_ours(quick_bench):

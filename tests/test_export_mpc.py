@@ -36,7 +36,7 @@ def test_the_exported_standard_mpc_replays_its_vectors(tmp_path, capsys) -> None
     assert main(["export", "--out", str(out), "--controller", "mpc"]) == 0
     assert "standard MPC (pulse basis), 30 decision variables" in capsys.readouterr().out
     run = subprocess.run(["make", "-s", "-C", str(out), "check"], capture_output=True,
-                         text=True, timeout=300)
+                         text=True, timeout=300, check=False)
     assert run.returncode == 0, run.stdout + run.stderr
     found = re.search(r"worst (\S+) status_differs (\d+) source_differs (\d+)", run.stdout)
     assert found, run.stdout

@@ -22,7 +22,8 @@ class BenchConfig:
         design_repeats: offline designs timed (median reported).
         simulation_steps: steps of the throughput run (plant and recording included).
         export_repeats: replays of the paper's 160-step closed loop by the exported C
-            controller in its timing loop.
+            controller in its timing loop (and of the stress loop by the exported LMPC and
+            standard MPC).
         seed: seed of the disturbance sequences.
         peers: whether to run the peers (they need the ``bench`` extra).
     """

@@ -79,7 +79,8 @@ def markdown(content: dict[str, Any]) -> str:
               f"{simulation['steps_per_s_median']:,.0f} steps/s with the tube gauge of every "
               f"sample, {simulation['steps_per_s_median_without_tube_gauge']:,.0f} steps/s "
               f"without (median of 3 runs of {simulation['steps']} steps)"), "",
-              "## Targets", "", "| target | measured | bound | met |", "|---|---|---|---|"]
+              *_exported_lines(content), "## Targets", "", "| target | measured | bound | met |",
+              "|---|---|---|---|"]
     for t in content["targets"]:
         value = "-" if t["measured"] is None else f"{t['measured']:,.2f}"
         lines.append(f"| {t['target']} | {value} | {t['bound']} | "
@@ -87,6 +88,25 @@ def markdown(content: dict[str, Any]) -> str:
     versions = ", ".join(f"{k} {v}" for k, v in content["versions"].items() if v)
     lines += ["", f"Versions: {versions}.", ""]
     return "\n".join(lines)
+
+
+def _exported_lines(content: dict[str, Any]) -> list[str]:
+    """bench.md's exported steps in their C loops: the paper's robust LMPC, and LMPC beside
+    standard MPC on ``stress`` (:mod:`rlmpc.bench.exported_pair`); a missing one with why."""
+    exported, pair = content["exported"], content["exported_stress"]
+    lines = ["## Exported C step in a C loop", ""]
+    lines.append(f"- paper, robust LMPC: median {1e6 * exported['median_step_s']:.2f} us"
+                 if "median_step_s" in exported
+                 else f"- paper: not measured ({exported['missing']})")
+    if "mpc_over_lmpc" in pair:
+        lines.append(f"- stress: LMPC {1e6 * pair['lmpc_median_step_s']:.2f} us, standard "
+                     f"MPC {1e6 * pair['mpc_median_step_s']:.2f} us, standard MPC / LMPC "
+                     f"{pair['mpc_over_lmpc']:.2f} (commands within "
+                     f"{max(pair['lmpc_worst_difference'], pair['mpc_worst_difference']):.1e} "
+                     "rad/s of the Python steps)")
+    else:
+        lines.append(f"- stress: not measured ({pair['missing']})")
+    return [*lines, ""]
 
 
 _DESIGN_PARTS = (("lqr_ms", "LQR (DARE and its checks)"), ("tube_ms", "tube"),

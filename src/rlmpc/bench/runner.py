@@ -31,7 +31,8 @@ Python call ``update`` + ``solve`` on a ``daqp.Model`` set up like ours, and
 ``daqp_inside`` the time DAQP reports for itself, which leaves out DAQP's update of its
 least-distance problem to the new f and bounds (``daqp_update_ldp``); ``floor_c``
 (:mod:`rlmpc.bench.floor`) times that update + the solve in a C loop, the floor the exported
-C step is compared with. The QP data of a block of floor calls is
+C step is compared with; ``exported_stress`` (:mod:`rlmpc.bench.exported_pair`) times the
+exported LMPC and the exported standard MPC on ``stress``, each in its C loop. The QP data of a block of floor calls is
 prepared first, untimed, and the calls then run back to back (warm caches), so the floor
 is a lower bound and ``ours / floor`` does not flatter us.
 """
@@ -49,6 +50,7 @@ from .config import QUICK, BenchConfig
 from .design import design_times, envelope_design_times
 from .entries import DESCRIPTIONS, FLOOR, OURS, PEERS, TRAJECTORY_PEERS
 from .exported import exported_step
+from .exported_pair import exported_pair
 from .floor import c_floor
 from .measurement import measure_scenario
 from .report import markdown, write_benchmark, write_embedded
@@ -126,6 +128,9 @@ def run_benchmark(config: BenchConfig | None = None,
             "simulation": throughput(scenarios["paper"].problem, config.simulation_steps,
                                       config.seed),
             "exported": exported_step(scenarios["paper"].problem, config.export_repeats),
+            # the exported LMPC against the exported standard MPC, side by side
+            "exported_stress": exported_pair(scenarios["stress"], config.export_repeats,
+                                             config.seed),
             # the exported step's own statistic, on the paper's QPs: the honest floor
             "floor_c": c_floor(scenarios["paper"], 160, config.export_repeats, config.seed),
         }

@@ -13,6 +13,7 @@ def targets(content: dict[str, Any]) -> list[dict[str, Any]]:
     scenarios = content["scenarios"]
     paper, stress, eight = scenarios["paper"], scenarios["stress"], scenarios["figure_eight"]
     ours = paper["entries"]["robust_lmpc"]
+    pair = content["exported_stress"]
     rows: list[tuple[str, float | None, str, float | None]] = [
         ("robust LMPC paper median (us)", 1e6 * ours["median_s"], "<=", 20.0),
         ("robust LMPC paper p99 (us)", 1e6 * ours["p99_s"], "<=", 50.0),
@@ -35,6 +36,12 @@ def targets(content: dict[str, Any]) -> list[dict[str, Any]]:
          if "median_step_s" in content["exported"] else None, "", None),
         ("LMPC speed-up over standard MPC (native step), stress",
          stress["ratios"]["mpc_over_lmpc"], ">=", 2.0),
+        ("LMPC speed-up over standard MPC (exported C step in a C loop), stress",
+         pair.get("mpc_over_lmpc"), ">=", 3.0),
+        ("exported LMPC step in a C loop, stress (us)",
+         1e6 * pair["lmpc_median_step_s"] if "lmpc_median_step_s" in pair else None, "", None),
+        ("exported standard MPC step in a C loop, stress (us)",
+         1e6 * pair["mpc_median_step_s"] if "mpc_median_step_s" in pair else None, "", None),
         ("robust LMPC with slip estimation / robust LMPC, paper",
          paper["ratios"]["estimating_over_robust_lmpc"], "<=", 1.5),
         ("robust LMPC with slip estimation / robust LMPC, stress",
