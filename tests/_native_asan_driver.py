@@ -4,7 +4,7 @@ Run as ``python _native_asan_driver.py BUILD_DIR SEED CALLS`` in a child whose e
 preloads libasan: BUILD_DIR holds ``step*.so``, ``affine*.so``, ``gauge*.so``, ``funnel*.so``,
 ``following*.so`` and ``slip*.so`` compiled with ``-fsanitize=address``, loaded here under their
 own names beside the installed binding. Every entry point (Controller(spec), reset, step,
-run_linear, nominal, previous, plan, sample, run_slip; affine_into, max_affine,
+record_steps, step_record, run_linear, nominal, previous, plan, sample, run_slip; affine_into, max_affine,
 max_products_into, limit_command, max_abs_difference; polar_gauge; attack; the mode machine's
 Machine(design), begin_drive, begin_turn, prepare, finish, state; the slip recursion's
 Recursion(...), reset, update, observe, slip, bounded, state)
@@ -29,7 +29,8 @@ import numpy as np
 from rlmpc import LMPC, RobustLMPC, paper_problem
 from rlmpc.control.funnel_law import CertifiedLMPC, FunnelLaw
 from rlmpc.control.native import controller_spec
-from rlmpc.control.step import GUARD_TOLERANCE
+from rlmpc.control.qp import QPStatus
+from rlmpc.control.step import GUARD_TOLERANCE, ControlStep, PlanSource
 from rlmpc.model.paths import figure_eight_trajectory
 from rlmpc.sets.zonotope import Zonotope
 
@@ -159,6 +160,7 @@ def fuzz_controller(step: Any, rng: np.random.Generator, spec: dict[str, Any],
             argument = e if rng.random() < 0.7 else hostile_array(rng, 3)
             call("step", controller.step, argument, out)
         call("step", controller.step, e)  # too few arguments
+        fuzz_record(controller, rng, e)
         steps = [0, 1, 2, 5, -1][int(rng.integers(5))] if rng.random() < 0.8 else int(
             HUGE[int(rng.integers(len(HUGE)))])
         maps = np.zeros(15) if rng.random() < 0.5 else np.zeros(15 * max(min(steps, 5), 0))
@@ -181,6 +183,55 @@ def fuzz_controller(step: Any, rng: np.random.Generator, spec: dict[str, Any],
             call(name, getattr(controller, name))
         CALLS["sample"] += 1
         _ = controller.sample
+
+
+def block_factory(rng: np.random.Generator) -> Any:
+    """A factory of the blocks step_record writes its vectors into, now and then a hostile
+    one (too few rows, the wrong width, dtype, order or type, read-only, or raising)."""
+    rows = int(rng.integers(2, 8))  # small: a new block every few steps
+    if rng.random() < 0.7:
+        return lambda: np.empty((rows, 2))
+    bad: list[Any] = [np.empty((1, 2)), np.empty((rows, 3)), np.empty(2 * rows),
+                      np.empty((rows, 2), dtype=np.float32), np.empty((2, rows)).T,
+                      np.zeros((rows, 2))[::-1], [[0.0, 0.0]] * rows, np.empty((0, 2))]
+    readonly = np.empty((rows, 2))
+    readonly.flags.writeable = False
+    bad.append(readonly)
+    chosen = bad[int(rng.integers(len(bad)))]
+
+    def hostile() -> Any:
+        if rng.random() < 0.2:
+            raise RuntimeError("no block")
+        return chosen
+    return hostile
+
+
+def fuzz_record(controller: Any, rng: np.random.Generator, e: np.ndarray) -> None:
+    """record_steps with hostile arguments (wrong counts and types, vectors out of range,
+    members too few for the codes, hostile block factories), then step_record with hostile
+    measurements, across many blocks."""
+    call("step_record", controller.step_record, e)  # perhaps before any record_steps
+    statuses, sources = tuple(QPStatus), tuple(PlanSource)
+    arguments: list[Any] = [ControlStep, statuses, sources, 2 if rng.random() < 0.5 else 3,
+                            block_factory(rng), np.ndarray]
+    if rng.random() < 0.4:
+        i = int(rng.integers(len(arguments)))
+        arguments[i] = [None, 0, tuple, (), statuses[:1], sources[:1], -1, 4, 2**40, "x",
+                        list, np.float64, lambda: None][int(rng.integers(13))]
+    if rng.random() < 0.1:
+        arguments = arguments[:int(rng.integers(len(arguments)))]
+    call("record_steps", controller.record_steps, *arguments)
+    call("reset", controller.reset, e, None, 0)
+    for _ in range(int(rng.integers(1, 12))):
+        argument: Any = e
+        if rng.random() < 0.3:
+            argument = [hostile_array(rng, 3), e.reshape(1, 3), np.ascontiguousarray(e, ">f8"),
+                        np.zeros(6)[::2], e.astype(np.float32), [0.1, 0.2, 0.3],
+                        np.full(3, np.nan), np.full(3, 1e300), e.view(np.matrix)][
+                int(rng.integers(9))]
+        if isinstance(call("step_record", controller.step_record, argument), tuple):
+            STATES["step_record_built"] += 1  # a ControlStep (or the bound tuple type)
+    call("step_record", controller.step_record)  # too few arguments
 
 
 TABLE = Zonotope(np.zeros(3), np.random.default_rng(0).normal(size=(3, 7))).gauge_table

@@ -1,6 +1,6 @@
 """The native binding under AddressSanitizer: its C entry points fuzzed, no memory error.
 
-The extension's sources (``stepmodule.c`` with the controller, the loops of ``loop/`` and
+The extension's sources (``stepmodule.c`` and ``step_record.c`` with the controller, the loops of ``loop/`` and
 DAQP's C solver, ``affine.c``, the gauge's ``loop/gaugemodule.c``, the funnel attacks'
 ``loop/funnelmodule.c``, the mode machine's ``followingmodule.c`` with ``following.c``, and the
 slip recursion ``slip.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
@@ -59,7 +59,7 @@ def build(native: Path, folder: Path) -> Path:
     daqp = sorted(str(p) for p in (native / "daqp" / "src").glob("*.c"))
     step = [*common, f"-I{native / 'daqp' / 'include'}", f"-I{native}",
             '-DRLMPC_DAQP_VERSION="asan"', "-DPROFILING", str(native / "stepmodule.c"),
-            str(native / "design_fields.c"),
+            str(native / "design_fields.c"), str(native / "step_record.c"),
             str(native / "controller" / "rlmpc.c"), str(native / "controller" / "window.c"),
             str(native / "controller" / "sample_model.c"), str(native / "controller" / "funnel.c"),
             *(str(native / "loop" / name) for name in LOOP), *daqp, "-lm", "-o",
@@ -100,13 +100,13 @@ def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> 
     assert done.returncode == 0, done.stderr[-3000:]
     counts = dict(part.split("=") for part in done.stdout.split())
     assert int(counts["total"]) >= 3000
-    for entry in ("Controller", "reset", "step", "run_linear", "run_slip", "nominal",
+    for entry in ("Controller", "reset", "step", "record_steps", "step_record", "run_linear", "run_slip", "nominal",
                   "previous", "plan", "sample", "affine_into", "max_affine",
                   "max_products_into", "limit_command", "max_abs_difference", "polar_gauge",
                   "attack", "Machine", "begin_drive", "begin_turn", "prepare", "finish",
                   "state", "Recursion", "Recursion.reset", "Recursion.update",
                   "Recursion.observe", "Recursion.slip", "Recursion.bounded",
-                  "Recursion.state", "low_speed_mode"):
+                  "Recursion.state", "low_speed_mode", "step_record_built"):
         assert int(counts[entry]) > 0, entry
 
 

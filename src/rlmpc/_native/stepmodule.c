@@ -10,6 +10,9 @@
  *   step), and owns its state and DAQP's arrays.
  *   reset(e0, previous, start) -> int code; step(e, out) -> (code, status, source,
  *   iterations, solve_time, saturated, recovered) with the step's outputs written into out;
+ *   record_steps(ControlStep, statuses, sources, vectors, factory, ndarray), then
+ *   step_record(e) -> the step's ControlStep, the int code of a step that failed, or
+ *   NotImplemented for an e it does not read (step_record.h);
  *   nominal(), previous(), plan() read the state; sample is the next step's sample.
  *   run_linear(...) runs a closed loop on the linear plant e+ = [A B] [e; w] + offset(k)
  *   (rlmpc.model.plant.LinearPlant) in C, recording every step (rlmpc.studies.simulation).
@@ -33,6 +36,7 @@
 #include "controller/rlmpc.h"
 #include "design_fields.h"
 #include "loop/slip_binding.h"
+#include "step_record.h"
 
 #define SPEC_MAX_COUNT 100000000L /* any count of a spec: windows, samples, horizon, rows */
 #define SPEC_MAX_ROWS 1000000     /* constraint rows of one QP (DAQP indexes them by int) */
@@ -101,6 +105,7 @@ typedef struct {
     Kept kept;        /* copies of every array the design points into */
     void *memory;     /* the QPs' real and integer arrays, one block */
     int busy;         /* run_linear runs without the GIL */
+    StepRecord record; /* what step_record builds its ControlStep from (step_record.h) */
 } Controller;
 
 /* ---- reading the design ------------------------------------------------------------------- */
@@ -402,6 +407,7 @@ static size_t window_reals(const rlmpc_qp_data *q) {
 }
 
 static void Controller_dealloc(Controller *self) {
+    step_record_clear(&self->record);
     kept_free(&self->kept);
     PyMem_Free(self->memory);
     PyMem_Free(self->design);
@@ -527,6 +533,37 @@ static PyObject *Controller_step(Controller *self, PyObject *const *args, Py_ssi
     PyBuffer_Release(&out);
     return Py_BuildValue("(iiiidii)", code, result.status, result.source, result.iterations,
                          (double)result.solve_time, result.saturated, result.recovered);
+}
+
+static PyObject *Controller_record_steps(Controller *self, PyObject *const *args,
+                                        Py_ssize_t nargs) {
+    if (check_idle(self) < 0) return NULL;
+    if (step_record_bind(&self->record, args, nargs, self->design->data.outputs) < 0)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+/* step(e, out) with the ControlStep built here: the step, or its code when it failed (then
+   nothing was recorded); NotImplemented, nothing done, for an e that is not a float64 (3,)
+   ndarray (step_record_error: the caller checks it in Python). The record's block has room
+   before the step runs, so a step that ran is returned unless an allocation fails. */
+static PyObject *Controller_step_record(Controller *self, PyObject *const *args,
+                                        Py_ssize_t nargs) {
+    double e[RLMPC_STATES];
+    rlmpc_step_result result;
+    int code;
+    if (check_idle(self) < 0) return NULL;
+    if (nargs != 1) {
+        PyErr_SetString(PyExc_TypeError, "step_record(e)");
+        return NULL;
+    }
+    code = step_record_error(&self->record, args[0], e);
+    if (code <= 0) return code < 0 ? NULL : Py_NewRef(Py_NotImplemented);
+    if (step_record_ready(&self->record) < 0) return NULL;
+    memset(&result, 0, sizeof(result));
+    code = rlmpc_step(&self->ws, e, &result);
+    if (code != RLMPC_OK) return PyLong_FromLong(code);
+    return step_record_build(&self->record, &result);
 }
 
 /* A C-contiguous float64 (or int32, when integer) buffer of exactly steps x per entries,
@@ -692,6 +729,12 @@ static PyMethodDef Controller_methods[] = {
      "reset(e0, previous or None, start) -> int code (0: ready)"},
     {"step", (PyCFunction)(void (*)(void))Controller_step, METH_FASTCALL,
      "step(e, out) -> (code, status, source, iterations, solve_time, saturated, recovered)"},
+    {"record_steps", (PyCFunction)(void (*)(void))Controller_record_steps, METH_FASTCALL,
+     "record_steps(ControlStep, statuses, sources, vectors, factory, ndarray): what "
+     "step_record builds"},
+    {"step_record", (PyCFunction)(void (*)(void))Controller_step_record, METH_FASTCALL,
+     "step_record(e) -> the ControlStep, the int code of a step that failed, or "
+     "NotImplemented for an e that is not a float64 (3,) ndarray"},
     {"run_linear", (PyCFunction)(void (*)(void))Controller_run_linear, METH_FASTCALL,
      "run_linear(maps_t, offsets, steps, errors, nominal, outputs, codes, solve_time, "
      "step_time) -> (steps done, code)"},

@@ -80,7 +80,6 @@ from .step import (
     PlanSource,
     is_complex,
     measured_error,
-    new_step,
     overflow_error,
 )
 
@@ -89,7 +88,8 @@ __all__ = ["LMPC", "ControlStep", "ControllerBase", "LinearRun", "PlanSource",
 
 _EMERGENCY = PlanSource.EMERGENCY
 _STATUSES, _SOURCES = tuple(QPStatus), tuple(PlanSource)  # by value, for the C step's codes
-_FLOAT64 = np.dtype(np.float64)
+# the C step's blocks of step vectors (rows of [w_l, w_r], then u, and u_bar): 256 steps each
+_STEP_BLOCK = functools.partial(np.empty, (768, 2))
 
 
 def check_controller_arguments(problem: object, basis: object, max_iterations: object) -> None:
@@ -246,6 +246,10 @@ class ControllerBase:
         except ValueError as e:
             if native:
                 raise ParameterError(f"the C step cannot run this controller: {e}") from e
+            return
+        # the C step builds each ControlStep itself: w, u (and u_bar) as rows of blocks
+        self._native.record_steps(  # type: ignore[attr-defined]
+            ControlStep, _STATUSES, _SOURCES, 3 if self.robust else 2, _STEP_BLOCK, np.ndarray)
 
     @functools.cached_property
     def design(self) -> ControllerDesign:
@@ -303,21 +307,22 @@ class ControllerBase:
         return e0, k, feedforward, previous
 
     def _step_native(self, e: FloatArray) -> ControlStep:
-        """:meth:`step_measured` in one C call: the same commands, statuses and counts."""
-        out = np.empty(self._outputs)
-        code, status, source, iterations, solve_time, saturated, recovered = (
-            self._native.step(e, out))  # type: ignore[attr-defined]
-        if code:
-            if code == NATIVE_SAMPLE and self._samples is not None:
-                self._samples.check_sample(self._k)
-            if code == NATIVE_MEASUREMENT:
-                measured_error(e)  # raises the MeasurementError that names e
-            raise overflow_error(e)
+        """:meth:`step_measured` in one C call: the same commands, statuses and counts. The
+        call returns the finished ControlStep (``_native/step_record.h``), or the int code
+        of a step that failed (``rlmpc_step``'s, raised here as before)."""
+        step = self._native.step_record(e)  # type: ignore[attr-defined]
+        if type(step) is not ControlStep:  # e is checked: not NotImplemented, a code
+            self._refused(step, e)
         self._k += 1
-        feedback = out[2:4]
-        return new_step((out[:2], feedback, out[4:6] if self.robust else feedback,
-                          _STATUSES[status], _SOURCES[source], iterations, solve_time,
-                          saturated == 1, recovered == 1))
+        return step  # type: ignore[no-any-return]
+
+    def _refused(self, code: int, e: FloatArray) -> None:
+        """Raise the error of a C step that returned ``code`` for e (nothing applied)."""
+        if code == NATIVE_SAMPLE and self._samples is not None:
+            self._samples.check_sample(self._k)
+        if code == NATIVE_MEASUREMENT:
+            measured_error(e)  # raises the MeasurementError that names e
+        raise overflow_error(e)
 
     def reset(self, error: ArrayLike, wheel_speeds: ArrayLike | None = None,
               start: int = 0) -> None:
@@ -362,9 +367,14 @@ class ControllerBase:
         """Wheel speeds for the measured error e (robust: advances the nominal state)."""
         if not self._ready:
             raise ControllerStateError("call reset(e0) before the first step of a run")
-        if (self._native is not None and type(error) is np.ndarray
-                and error.dtype is _FLOAT64 and error.shape == (3,) and error.strides == (8,)):
-            return self._step_native(error)  # the C step checks that e is finite
+        native = self._native
+        if native is not None:  # the C step reads a float64 (3,) ndarray and checks it is finite
+            step = native.step_record(error)  # type: ignore[attr-defined]
+            if type(step) is ControlStep:
+                self._k += 1
+                return step  # type: ignore[no-any-return]
+            if step is not NotImplemented:
+                self._refused(step, error)  # type: ignore[arg-type]
         return self.step_measured(measured_error(error))
 
     def step_measured(self, e: FloatArray) -> ControlStep:
