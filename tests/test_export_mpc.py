@@ -1,7 +1,7 @@
 """``rlmpc export --controller mpc``: standard MPC (the pulse basis, 2 Np = 30 decision
 variables on the paper's horizon), exported as ``rlmpc run`` builds it, replays the Python
-controller's closed loop in C to 1e-12 rad/s, fallbacks included (the test vectors' loop
-leaves the model for five steps)."""
+controller's closed loop in C to 1e-12 rad/s on the host and to 1e-9 on the emulated
+Cortex-M4F, fallbacks included (the test vectors' loop leaves the model for five steps)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,16 @@ import re
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 
+from rlmpc.export import board
+from rlmpc.export.codegen import export_controller
 from rlmpc.export.design import scenario_controller
 from rlmpc.studies.scenario import paper_scenario
 
 DOUBLE_BOUND = 1e-12  # rad/s, as for the Laguerre controllers' exports
+BOARD_DOUBLE_BOUND = 1e-9  # rad/s: the board's double arithmetic and libm against the host's
 
 
 def test_the_exported_controller_is_the_runs_standard_mpc() -> None:
@@ -41,4 +45,29 @@ def test_the_exported_standard_mpc_replays_its_vectors(tmp_path, capsys) -> None
     found = re.search(r"worst (\S+) status_differs (\d+) source_differs (\d+)", run.stdout)
     assert found, run.stdout
     assert float(found.group(1)) <= DOUBLE_BOUND
+    assert found.group(2) == "0" and found.group(3) == "0"
+
+
+def test_the_exported_standard_mpc_runs_on_an_emulated_cortex_m4f(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    missing = board.missing_tools()
+    if missing:
+        pytest.skip(f"the Cortex-M4F test needs {', '.join(missing)} (apt-get install "
+                    "gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm)")
+    scenario = paper_scenario()
+    out = tmp_path / "mpc"
+    export_controller(scenario_controller(scenario, "mpc"), out,
+                      e0=np.array(scenario.initial_error))
+    defines = {"RLMPC_BOARD": None, "RLMPC_PREFIX": "rlmpc_core_",
+               "TEST_TOLERANCE": BOARD_DOUBLE_BOUND}
+    sources = [out / "src" / "rlmpc.c", out / "src" / "window.c", out / "src" / "sample_model.c",
+               out / "src" / "funnel.c", out / "src" / "rlmpc_controller.c",
+               out / "test" / "test_controller.c", *sorted((out / "daqp" / "src").glob("*.c"))]
+    elf = board.build_for_board(sources, [out / "include", out / "daqp" / "include",
+                                          out / "test"], tmp_path / "board", defines,
+                                name="controller")
+    run = board.run_on_board(elf, timeout=120.0)
+    assert run.ok, run.stdout + run.emulator_output
+    found = re.search(r"worst (\S+) status_differs (\d+) source_differs (\d+)", run.stdout)
+    assert found, run.stdout
+    assert board.hex_to_double(found.group(1)) <= BOARD_DOUBLE_BOUND
     assert found.group(2) == "0" and found.group(3) == "0"
