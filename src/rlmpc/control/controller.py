@@ -54,7 +54,7 @@ requires the extension.
 from __future__ import annotations
 
 import functools
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, NoReturn
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -316,7 +316,7 @@ class ControllerBase:
         self._k += 1
         return step  # type: ignore[no-any-return]
 
-    def _refused(self, code: int, e: FloatArray) -> None:
+    def _refused(self, code: int, e: FloatArray) -> NoReturn:
         """Raise the error of a C step that returned ``code`` for e (nothing applied)."""
         if code == NATIVE_SAMPLE and self._samples is not None:
             self._samples.check_sample(self._k)
