@@ -84,7 +84,8 @@ def scenario_controller(scenario: Scenario, name: Exportable = "robust_lmpc",
                                   config.tube_start_box)
         return certified_controller(problem, certificate, native=False)
     certified = (design_certified_tube(problem, config)
-                 if config.tube_model == "nonlinear" and name == "robust_lmpc" else None)
+                 if config.tube_model == "nonlinear" and name in ("robust_lmpc", "tube_mpc")
+                 else None)
     # the run checks robust LMPC's tube on every facet of Z (its reported tube)
     verification = "facets" if name == "robust_lmpc" else "certificate"
     controller = build_controller(name, problem, config, verification, certified, native=False)
