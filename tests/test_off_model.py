@@ -169,6 +169,24 @@ def test_overflowing_measurement_is_a_measurement_error_and_changes_nothing(name
     assert np.all(np.isfinite(controller.step(PAPER_E0).wheel_speeds))
 
 
+def test_a_non_finite_measurement_leaves_the_estimating_controller_as_it_was() -> None:
+    """The estimating step checks e before the estimator sees it: a NaN or inf, as an array
+    or a list, is a MeasurementError, and the run then goes on as a twin's that never saw it."""
+    hit, twin = (SlipAdaptiveController(PROBLEM, RobustLMPC) for _ in range(2))
+    for controller in (hit, twin):
+        controller.reset(PAPER_E0)
+        controller.step(PAPER_E0)
+    for measured in (np.array([np.nan, 0.0, 0.0]), np.array([0.0, np.inf, 0.0]),
+                     [0.0, 0.0, -np.inf], np.array([0.1, np.nan, 0.2, 0.3])[:3]):
+        with pytest.raises(MeasurementError):
+            hit.step(measured)
+    np.testing.assert_array_equal(hit.slip_estimate, twin.slip_estimate)
+    for e in (PAPER_E0 * 0.5, np.array([0.02, -0.01, 0.03])[::-1].copy()[::-1]):
+        a, b = hit.step(e), twin.step(e)
+        np.testing.assert_array_equal(a.wheel_speeds, b.wheel_speeds)
+        np.testing.assert_array_equal(hit.slip_estimate, twin.slip_estimate)
+
+
 def test_step_before_reset_is_refused() -> None:
     for controller in _controllers().values():
         with pytest.raises(ControllerStateError, match="reset"):

@@ -19,6 +19,7 @@ and is counted in ``design_failures``; the estimate itself is always reported.
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import replace
@@ -33,6 +34,8 @@ from ..model.problem import TrackingProblem, slip_disturbance_set
 from .controller import LMPC
 from .robust import RobustLMPC
 from .step import ControlStep, measured_error
+
+_FLOAT64 = np.dtype(np.float64)
 
 __all__ = ["SlipAdaptiveController", "problem_with_slip"]
 
@@ -189,8 +192,13 @@ class SlipAdaptiveController:
         """Estimate from the last sample, re-design if the estimate moved, then step."""
         if not self._ready:
             raise ControllerStateError("call reset(e0) before the first step of a run")
-        e = measured_error(error)  # typed errors for a bad measurement, before any state changes
-        # (the inner controller takes e as measured, without checking it again)
+        e = error  # typed errors for a bad measurement, before any state changes
+        if (type(e) is not np.ndarray or e.dtype is not _FLOAT64 or e.shape != (3,)
+                or e.strides != (8,)):
+            e = measured_error(error)  # a finite contiguous float64 (3,) copy, or raises
+        ex, ey, eth = e.tolist()
+        if not math.isfinite(ex + ey + eth):  # a NaN or inf (or finite terms past the range)
+            e = measured_error(e)  # raises the MeasurementError that names e (or returns e)
         k = self._k
         block = k - self._reference_start
         if not 0 <= block < _REFERENCE_BLOCK:  # the next block of reference poses, from k
@@ -200,7 +208,6 @@ class SlipAdaptiveController:
         # the pose of e against the reference at k; from the second step of a run on (the
         # estimator forgets its last pose at reset), the sample since the last one
         xr, yr, thr = self._reference[block]
-        ex, ey, eth = e.tolist()
         w_l, w_r = self._applied  # the command applied last
         left, right = self.estimator.observe(ex, ey, eth, xr, yr, thr, w_l, w_r)
         if k > self._start:
@@ -210,7 +217,7 @@ class SlipAdaptiveController:
             # noise around a rounding boundary does not make it chatter.
             if abs(left - design[0]) > _HYSTERESIS * q or abs(right - design[1]) > _HYSTERESIS * q:
                 self._switch((round(round(left / q) * q, 10), round(round(right / q) * q, 10)))
-        command = self.inner.step_measured(e)
+        command = self.inner.step(e)  # e is a finite float64 (3,) array: the C step's fast path
         # Invariant: _applied is the inner controller's previous_wheel_speeds (its guarded
         # command, the step's wheel_speeds), kept as floats without asking the C step for it
         self._applied = command.wheel_speeds.tolist()
