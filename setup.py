@@ -2,6 +2,8 @@
 
 - ``rlmpc._native.affine``: the small affine kernels of :mod:`rlmpc.affine`.
 - ``rlmpc._native.slip``: the slip estimator's recursion (:mod:`rlmpc.model.estimation`).
+- ``rlmpc._native.facets``: the facet normals of a zonotope in R^3
+  (:mod:`rlmpc.sets.facet_normals`).
 - ``rlmpc._native.gauge``: the tube gauge by the polar climb of :mod:`rlmpc.sets.gauge_table`.
 - ``rlmpc._native.funnel``: the attacks on a slip certificate of
   :mod:`rlmpc.studies.slip_attack`, the robot and the adversaries in C.
@@ -114,6 +116,13 @@ extensions.append(Extension(
     # no fused multiply-add: the slip recursion rounds as the Python reference does
     extra_compile_args=["-O2", "-ffp-contract=off"],
     optional=True,  # no compiler: the Python recursion is the one used
+))
+extensions.append(Extension(
+    "rlmpc._native.facets",
+    sources=[str(NATIVE / "facets.c")],
+    # no fused multiply-add: the normals round as NumPy's do, to the last bit
+    extra_compile_args=["-O2", "-ffp-contract=off"],
+    optional=True,  # no compiler: NumPy enumerates the facets (rlmpc.sets.facet_normals)
 ))
 if _daqp_sources():
     daqp_c = sorted(str((NATIVE / "daqp" / "src" / p.name)) for p in (DAQP_DIR / "src").glob("*.c"))

@@ -26,6 +26,7 @@ from .. import limits
 from .._checks import FloatArray, as_matrix, as_vector, show
 from ..affine import max_products_into
 from ..errors import ParameterError, SetComputationError, ShapeError
+from . import facet_normals
 from .gauge_table import GaugeTable, gauge_table
 
 __all__ = ["Zonotope"]
@@ -146,10 +147,17 @@ class Zonotope:
         g.setflags(write=False)
         return f, g
 
-    @cached_property
+    @property
     def _facet_normals(self) -> FloatArray:
         """F of :meth:`facets` alone (read-only): the gauge directions need no offsets g,
         whose products with every generator cost more than the enumeration itself."""
+        return self._facet_rows[0]
+
+    @cached_property
+    def _facet_rows(self) -> tuple[FloatArray, FloatArray]:
+        """(F, the rows of F whose first non-zero entry is positive: one facet of each pair
+        (f, -f)), both read-only (:func:`facet_rows`), once the memory limit and the full
+        dimension are checked."""
         n = self.dim
         need = limits.facet_bytes(n, self.order)
         if need > limits.MAX_MATRIX_BYTES:
@@ -164,26 +172,9 @@ class Zonotope:
                 f"zonotope of dimension {self.affine_rank()} in R^{n} has no bounded "
                 "facet form; inflate it to full dimension first"
             )
-        lengths = np.linalg.norm(self.generators, axis=0)
-        generators = _divided(self.generators.T, lengths, 0.0).T
-        if n == 1:
-            normals = np.ones((1, 1))
-        elif n == 2:
-            normals = np.stack([-generators[1], generators[0]], axis=1)
-        elif n == 3:
-            first, second = _pairs(generators.shape[1])
-            normals = np.cross(generators[:, first].T, generators[:, second].T)
-        else:
-            rows = []
-            for subset in combinations(range(generators.shape[1]), n - 1):
-                u, s, _ = np.linalg.svd(generators[:, subset])
-                if s[-1] > 1e-10:
-                    rows.append(u[:, -1])
-            normals = np.array(rows).reshape(-1, n)
-        normals = _divided(normals, np.linalg.norm(normals, axis=1), 1e-10)
-        f = _unique_rows(np.vstack([normals, -normals]))
-        f.setflags(write=False)
-        return f
+        if self.dim == 3 and facet_normals.NATIVE:
+            return facet_normals.facet_rows_native(self.generators)
+        return facet_rows(self.generators)
 
     def gauge(self, points: ArrayLike,
               facets: tuple[FloatArray, FloatArray] | None = None) -> FloatArray:
@@ -234,10 +225,7 @@ class Zonotope:
     @cached_property
     def _half_gauge_directions(self) -> FloatArray:
         """f / ||G^T f||_1 for one facet f of each pair (f, -f), as columns (n, pairs)."""
-        f = self._facet_normals
-        nonzero = f != 0.0
-        leading = f[np.arange(f.shape[0]), np.argmax(nonzero, axis=1)]
-        half = f[leading > 0.0]  # the facet whose first non-zero entry is positive
+        half = self._facet_rows[1]  # the facet whose first non-zero entry is positive
         spread = half @ self.generators
         np.abs(spread, out=spread)
         radius = spread.sum(axis=1)
@@ -275,6 +263,44 @@ class Zonotope:
         else:
             xi = rng.uniform(-1.0, 1.0, size=(count, self.order))
         return self.center + xi @ self.generators.T
+
+
+def facet_rows(generators: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """(F, H) of the full-dimensional zonotope with generators G (n x p), in NumPy: F the
+    unit facet normals, in rows, and H the rows of F whose first non-zero entry is positive
+    (one facet of each pair (f, -f)); both read-only.
+
+    Each normal is orthogonal to n - 1 linearly independent generators (in R^3 the cross
+    product ``u_i x u_j``, i < j, of two unit generators, normalised); F is
+    ``[f_1; ...; f_k; -f_1; ...; -f_k]`` without the rows equal to an earlier one after
+    rounding to 10 decimals. The C kernel of :mod:`rlmpc.sets.facet_normals` gives the same
+    numbers in R^3. The caller checks the memory limit and the full dimension.
+    """
+    n = generators.shape[0]
+    lengths = np.linalg.norm(generators, axis=0)
+    units = _divided(generators.T, lengths, 0.0).T
+    if n == 1:
+        normals = np.ones((1, 1))
+    elif n == 2:
+        normals = np.stack([-units[1], units[0]], axis=1)
+    elif n == 3:
+        first, second = _pairs(units.shape[1])
+        normals = np.cross(units[:, first].T, units[:, second].T)
+    else:
+        rows = []
+        for subset in combinations(range(units.shape[1]), n - 1):
+            u, s, _ = np.linalg.svd(units[:, subset])
+            if s[-1] > 1e-10:
+                rows.append(u[:, -1])
+        normals = np.array(rows).reshape(-1, n)
+    normals = _divided(normals, np.linalg.norm(normals, axis=1), 1e-10)
+    f = _unique_rows(np.vstack([normals, -normals]))
+    f.setflags(write=False)
+    nonzero = f != 0.0
+    leading = f[np.arange(f.shape[0]), np.argmax(nonzero, axis=1)]
+    half = f[leading > 0.0]  # the facet whose first non-zero entry is positive
+    half.setflags(write=False)
+    return f, half
 
 
 def _unique_rows(rows: FloatArray, decimals: int = 10) -> FloatArray:
