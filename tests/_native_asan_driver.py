@@ -2,12 +2,13 @@
 
 Run as ``python _native_asan_driver.py BUILD_DIR SEED CALLS`` in a child whose environment
 preloads libasan: BUILD_DIR holds ``step*.so``, ``affine*.so``, ``gauge*.so``, ``funnel*.so``,
-``following*.so`` and ``slip*.so`` compiled with ``-fsanitize=address``, loaded here under their
+``following*.so``, ``slip*.so`` and ``facets*.so`` compiled with ``-fsanitize=address``, loaded here under their
 own names beside the installed binding. Every entry point (Controller(spec), reset, step,
 run_linear, nominal, previous, plan, sample, run_slip; affine_into, max_affine,
 max_products_into, limit_command, max_abs_difference; polar_gauge; attack; the mode machine's
 Machine(design), begin_drive, begin_turn, prepare, finish, state; the slip recursion's
-Recursion(...), reset, update, observe, slip, bounded, state)
+Recursion(...), reset, update, observe, slip, bounded, state; the facet normals'
+facet_normals_into)
 receives hostile arguments from a seeded generator: empty, huge and negative sizes, wrong
 dtypes, strided, read-only, NaN, mismatched lengths, wrong types and counts, and valid calls.
 A refusal is any Python exception; memory errors are AddressSanitizer's to report (it aborts
@@ -427,6 +428,33 @@ def fuzz_slip(slip: Any, rng: np.random.Generator, rounds: int) -> None:
         call("Recursion.slip", recursion.slip, 1)  # no argument taken
 
 
+def fuzz_facets(facets: Any, rng: np.random.Generator, rounds: int) -> None:
+    """The facet normals of a zonotope in R^3: hostile generators (NaN, 2 rows, strided,
+    wrong dtype, empty, huge sizes) and output buffers (too short, read-only, overlapping),
+    and valid calls with repeated and zero generators."""
+    for _ in range(rounds):
+        p = int(rng.integers(0, 12))
+        pairs = p * (p - 1) // 2
+        generators = rng.normal(size=(3, p))
+        if p >= 3 and rng.random() < 0.5:
+            generators[:, 1] = -generators[:, 0]  # parallel: a dropped normal
+            generators[:, 2] = 0.0  # a zero generator
+        if rng.random() < 0.4:
+            generators = [hostile_array(rng, 3 * p) if rng.random() < 0.3
+                          else matrix(rng, 3, p), np.zeros((0, 2**40)),
+                          np.full((3, p), np.nan)][int(rng.integers(3))]
+        out = [np.empty((2 * pairs, 3)), np.empty((max(2 * pairs - 1, 0), 3)),
+               np.empty((2 * pairs, 2)), np.empty(6 * pairs)][
+                   int(rng.integers(4)) if rng.random() < 0.4 else 0]
+        half = [np.empty((pairs, 3)), np.empty((max(pairs - 1, 0), 3)), out[:pairs],
+                np.empty((pairs, 3), dtype=np.float32)][
+                    int(rng.integers(4)) if rng.random() < 0.4 else 0]
+        if rng.random() < 0.1:
+            out.setflags(write=False)
+        call("facet_normals_into", facets.facet_normals_into, out, half, generators)
+        call("facet_normals_into", facets.facet_normals_into, out, half)
+
+
 def specs() -> list[dict[str, Any]]:
     """The arrays of LMPC and robust LMPC on the paper's circle and on a figure-eight (whose
     windows are condensed at the step), with and without a wheel acceleration limit, and of
@@ -461,6 +489,7 @@ def main() -> None:
     fuzz_slip(slip, rng, rounds * len(all_specs))
     fuzz_gauge(gauge, rng, rounds * len(all_specs))
     fuzz_funnel(funnel, rng, rounds * len(all_specs))
+    fuzz_facets(load(folder, "facets"), rng, rounds * len(all_specs))
     print(" ".join(f"{name}={count}" for name, count in sorted({**CALLS, **STATES}.items())))
     print(f"total={sum(CALLS.values())}")
 

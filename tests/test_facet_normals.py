@@ -70,7 +70,7 @@ def test_the_paper_s_tube_and_its_inner_zonotope_agree_to_the_last_bit() -> None
 def test_repeated_normals_are_removed_keeping_the_first() -> None:
     g = _generators(2)  # coplanar: (0, 1), (0, 2), (1, 2), (0, 3)... share one normal
     pairs = g.shape[1] * (g.shape[1] - 1) // 2
-    f, half = facet_normals.facet_rows_native(g)
+    f, _ = facet_normals.facet_rows_native(g)
     assert f.shape[0] < 2 * pairs  # some rows were repeats
     units = g / np.linalg.norm(g, axis=0)
     first = np.cross(units[:, 0], units[:, 1])

@@ -3,7 +3,7 @@
 The extension's sources (``stepmodule.c`` with the controller, the loops of ``loop/`` and
 DAQP's C solver, ``affine.c``, the gauge's ``loop/gaugemodule.c``, the funnel attacks'
 ``loop/funnelmodule.c``, the mode machine's ``followingmodule.c`` with ``following.c``, and the
-slip recursion ``slip.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
+slip recursion ``slip.c``, and the facet normals' ``facets.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
 temporary folder as modules of their own, and ``tests/_native_asan_driver.py`` throws a few
 thousand hostile calls at every entry point in a child that preloads libasan (with Python's
 allocator off, so that every allocation of the binding is one AddressSanitizer watches). The
@@ -50,7 +50,8 @@ pytestmark = [
 
 def build(native: Path, folder: Path) -> Path:
     """Compile the binding from ``native`` (a copy of src/rlmpc/_native) with ASan into
-    ``folder``: step, affine, gauge, funnel, following and slip, each <EXT_SUFFIX>. Returns
+    ``folder``: step, affine, gauge, funnel, following, slip and facets, each <EXT_SUFFIX>.
+    Returns
     the folder."""
     suffix = sysconfig.get_config_var("EXT_SUFFIX")
     python = sysconfig.get_paths()["include"]
@@ -72,6 +73,8 @@ def build(native: Path, folder: Path) -> Path:
                  str(folder / f"following{suffix}")]
     slip = [*common, "-ffp-contract=off", str(native / "slip.c"), "-lm", "-o",
             str(folder / f"slip{suffix}")]
+    facets = [*common, "-ffp-contract=off", str(native / "facets.c"), "-lm", "-o",
+              str(folder / f"facets{suffix}")]
     gauge = [*common, *(str(native / "loop" / name) for name in
                         ("gaugemodule.c", "gauge_binding.c", "gauge.c")), "-lm", "-o",
              str(folder / f"gauge{suffix}")]
@@ -79,7 +82,7 @@ def build(native: Path, folder: Path) -> Path:
                                          ("funnelmodule.c", "funnel_run.c", "robot.c",
                                           "buffers.c", "gauge_binding.c", "gauge.c")),
               "-lm", "-o", str(folder / f"funnel{suffix}")]
-    for command in (step, affine, following, slip, gauge, funnel):
+    for command in (step, affine, following, slip, facets, gauge, funnel):
         done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False)
         assert done.returncode == 0, done.stderr[-3000:]
     return folder
@@ -106,7 +109,7 @@ def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> 
                   "attack", "Machine", "begin_drive", "begin_turn", "prepare", "finish",
                   "state", "Recursion", "Recursion.reset", "Recursion.update",
                   "Recursion.observe", "Recursion.slip", "Recursion.bounded",
-                  "Recursion.state", "low_speed_mode"):
+                  "Recursion.state", "low_speed_mode", "facet_normals_into"):
         assert int(counts[entry]) > 0, entry
 
 
