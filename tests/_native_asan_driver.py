@@ -8,7 +8,7 @@ run_linear, nominal, previous, plan, sample, run_slip; affine_into, max_affine,
 max_products_into, limit_command, max_abs_difference; polar_gauge; attack; the mode machine's
 Machine(design), begin_drive, begin_turn, prepare, finish, state; the slip recursion's
 Recursion(...), reset, update, observe, slip, bounded, state; the facet normals'
-facet_normals_into)
+facet_normals_into, gauge_directions_into)
 receives hostile arguments from a seeded generator: empty, huge and negative sizes, wrong
 dtypes, strided, read-only, NaN, mismatched lengths, wrong types and counts, and valid calls.
 A refusal is any Python exception; memory errors are AddressSanitizer's to report (it aborts
@@ -431,7 +431,8 @@ def fuzz_slip(slip: Any, rng: np.random.Generator, rounds: int) -> None:
 def fuzz_facets(facets: Any, rng: np.random.Generator, rounds: int) -> None:
     """The facet normals of a zonotope in R^3: hostile generators (NaN, 2 rows, strided,
     wrong dtype, empty, huge sizes) and output buffers (too short, read-only, overlapping),
-    and valid calls with repeated and zero generators."""
+    and valid calls with repeated and zero generators; the gauge directions with hostile rows,
+    products and outputs."""
     for _ in range(rounds):
         p = int(rng.integers(0, 12))
         pairs = p * (p - 1) // 2
@@ -453,6 +454,13 @@ def fuzz_facets(facets: Any, rng: np.random.Generator, rounds: int) -> None:
             out.setflags(write=False)
         call("facet_normals_into", facets.facet_normals_into, out, half, generators)
         call("facet_normals_into", facets.facet_normals_into, out, half)
+        k = int(rng.integers(0, 6))
+        rows = [np.ones((k, 3)), hostile_array(rng, 3 * k), matrix(rng, k, 3)][
+            int(rng.integers(3)) if rng.random() < 0.4 else 0]
+        spread = matrix(rng, k, p) if rng.random() < 0.4 else np.ones((k, p))
+        directions = [np.empty((3, k)), np.empty((3, k + 1)), np.empty((k, 3)).T,
+                      np.empty(3 * k)][int(rng.integers(4)) if rng.random() < 0.4 else 0]
+        call("gauge_directions_into", facets.gauge_directions_into, directions, rows, spread)
 
 
 def specs() -> list[dict[str, Any]]:

@@ -1,5 +1,6 @@
-"""The C kernel of Z's facet normals in R^3 gives NumPy's rows to the last bit, and the rows
-are facets: unit normals of faces spanned by two generators, in pairs (f, -f), none repeated.
+"""The C kernels of Z's facet normals in R^3 and of its gauge directions give NumPy's numbers
+to the last bit, and the rows are facets: unit normals of faces spanned by two generators,
+in pairs (f, -f), none repeated; each gauge direction d has max over Z of d (x - c) = 1.
 
 Agreement is checked on the paper's Z and its inner zonotope and on zonotopes built to hit
 every branch: parallel and zero generators, coplanar triples (repeated normals), integer
@@ -14,7 +15,7 @@ import pytest
 
 from rlmpc import RobustLMPC, paper_problem
 from rlmpc.sets import facet_normals
-from rlmpc.sets.zonotope import facet_rows
+from rlmpc.sets.zonotope import Zonotope, facet_rows
 
 pytestmark = pytest.mark.skipif(not facet_normals.NATIVE,
                                 reason="the C kernel rlmpc._native.facets was not built")
@@ -102,6 +103,30 @@ def test_every_row_is_a_facet_of_the_zonotope(seed: int) -> None:
         assert f.shape[0] == g.shape[1] * (g.shape[1] - 1)
 
 
+@pytest.mark.parametrize("count", [0, 1, 7, 8, 9, 16, 17, 90, 127, 128, 129, 136, 257, 1000])
+def test_the_gauge_sums_are_numpys_pairwise_sums_to_the_last_bit(count: int) -> None:
+    """Every row length: the short sums (< 8 terms), the eight running sums (<= 128), the
+    halves of a longer row; with a zero row and magnitudes 12 decades apart."""
+    rng = np.random.default_rng(count)
+    half = rng.standard_normal((40, 3))
+    spread = rng.standard_normal((40, count)) * 10.0 ** rng.uniform(-6, 6, (40, count))
+    spread[3] = 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):  # the zero row: inf and nan
+        numpy = np.ascontiguousarray((half / np.abs(spread).sum(axis=1)[:, None]).T)
+    assert _same_bits(facet_normals.gauge_directions_native(half, spread), numpy)
+
+
+def test_each_gauge_direction_touches_the_zonotope() -> None:
+    """d = f / ||G^T f||_1 has support h_{Z - c}(d) = 1: Z's boundary is where the gauge,
+    the largest |d (x - c)|, reaches 1."""
+    g = _generators(0)
+    z = Zonotope(np.ones(3), g)
+    directions = z.half_gauge_directions
+    assert np.allclose(np.abs(directions.T @ g).sum(axis=1), 1.0, rtol=1e-13, atol=0.0)
+    vertex = z.center + g @ np.sign(directions[:, 0] @ g)  # the vertex d_0 points to
+    assert abs(float(z.gauge(vertex)) - 1.0) <= 1e-12
+
+
 def test_a_hostile_call_is_refused_before_anything_is_written() -> None:
     kernel = facet_normals._facet_normals_into  # the binding itself, beneath the wrapper
     assert kernel is not None
@@ -143,3 +168,25 @@ def test_no_generators_and_one_give_no_facets() -> None:
     for count in (0, 1):
         f, half = facet_normals.facet_rows_native(np.ones((3, count)))
         assert f.shape == (0, 3) and half.shape == (0, 3)
+
+
+def test_a_hostile_gauge_call_is_refused_before_anything_is_written() -> None:
+    kernel = facet_normals._gauge_directions_into  # the binding itself, beneath the wrapper
+    assert kernel is not None
+    half, spread = np.ones((5, 3)), np.ones((5, 4))
+    for error, args in [
+        (TypeError, (np.full((3, 5), 7.0), half)),
+        (TypeError, (np.full((3, 5), 7.0), half.astype(np.float32), spread)),
+        (TypeError, (np.full((3, 5), 7.0), np.ones((5, 2)), spread)),
+        (TypeError, (np.full((3, 5), 7.0), half, np.asfortranarray(spread))),
+        (ValueError, (np.full((3, 4), 7.0), half, spread)),
+        (ValueError, (np.full((3, 5), 7.0), half, np.ones((4, 4)))),
+    ]:
+        out = args[0]
+        with pytest.raises(error):
+            kernel(*args)
+        assert np.all(out == 7.0)
+    shared = np.full((5, 3), 7.0)
+    with pytest.raises(ValueError, match="overlap"):
+        kernel(shared.reshape(3, 5), shared, spread)  # out a view of half
+    assert np.all(shared == 7.0)

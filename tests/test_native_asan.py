@@ -109,7 +109,8 @@ def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> 
                   "attack", "Machine", "begin_drive", "begin_turn", "prepare", "finish",
                   "state", "Recursion", "Recursion.reset", "Recursion.update",
                   "Recursion.observe", "Recursion.slip", "Recursion.bounded",
-                  "Recursion.state", "low_speed_mode", "facet_normals_into"):
+                  "Recursion.state", "low_speed_mode", "facet_normals_into",
+                  "gauge_directions_into"):
         assert int(counts[entry]) > 0, entry
 
 

@@ -2,6 +2,7 @@
  * The facet normals of a zonotope in R^3 (rlmpc.sets.facet_normals), for the offline design.
  *
  *   facet_normals_into(facets, half, generators) -> (rows, half_rows)
+ *   gauge_directions_into(out, half, spread)
  *
  * generators is G (3 x p, C order, finite); facets (at least p (p - 1) rows of 3) and half
  * (at least p (p - 1) / 2 rows of 3) are C-ordered float64 buffers it writes. The result is
@@ -22,9 +23,22 @@
  * rounded entries (-0.0 counted as 0.0, as == does), which keeps the first of each class,
  * the row np.unique's sorted order would keep.
  *
- * Invariant: nothing is written to facets or half before every argument is checked; a
- * refused call raises TypeError (a wrong type, dtype, shape or order), ValueError (a
- * non-finite generator, a buffer too small or overlapping another) or MemoryError.
+ * gauge_directions_into takes the rows H (k x 3) of one facet of each pair and their
+ * products S = H G with the generators (k x p, NumPy's matmul: BLAS's rounding is left to
+ * BLAS) and writes Z's gauge directions, out (3 x k, C order):
+ *
+ *   out[c][i] = H[i][c] / r_i,   r_i = 0.0 + sum_j |S[i][j]|
+ *
+ * the sum taken as NumPy's np.sum takes it along a contiguous row (its pairwise sum: eight
+ * running sums over blocks of 8, combined as ((s0 + s1) + (s2 + s3)) + ((s4 + s5) +
+ * (s6 + s7)), the rest added one by one; rows of more than 128 split in two halves whose
+ * first has a multiple of 8), so r_i is NumPy's to the last bit. Non-finite products are
+ * not refused: they propagate as in NumPy (IEEE arithmetic).
+ *
+ * Invariant: nothing is written to an output before every argument is checked; a refused
+ * call raises TypeError (a wrong type, dtype, shape or order), ValueError (a non-finite
+ * generator, a buffer too small or overlapping another, shapes that do not agree) or
+ * MemoryError.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -248,9 +262,82 @@ done:
     return result;
 }
 
+/* NumPy's pairwise sum of |a[0..n)| (its DOUBLE_pairwise_sum with the absolute value
+ * applied first, as np.abs then np.sum do), for n >= 0. */
+static double pairwise_abs_sum(const double *a, Py_ssize_t n) {
+    if (n < 8) {
+        double res = -0.0;
+        for (Py_ssize_t i = 0; i < n; ++i) res += fabs(a[i]);
+        return res;
+    }
+    if (n <= 128) {
+        double r[8];
+        for (int j = 0; j < 8; ++j) r[j] = fabs(a[j]);
+        Py_ssize_t i = 8;
+        for (; i < n - (n % 8); i += 8)
+            for (int j = 0; j < 8; ++j) r[j] += fabs(a[i + j]);
+        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; ++i) res += fabs(a[i]);
+        return res;
+    }
+    Py_ssize_t half = n / 2;
+    half -= half % 8;
+    return pairwise_abs_sum(a, half) + pairwise_abs_sum(a + half, n - half);
+}
+
+static PyObject *gauge_directions_into(PyObject *self, PyObject *const *args,
+                                       Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 3) {
+        PyErr_Format(PyExc_TypeError, "gauge_directions_into takes (out, half, spread), got "
+                     "%zd arguments", nargs);
+        return NULL;
+    }
+    Py_buffer out, half, spread;
+    if (acquire(args[0], &out, 1, -1, "out") < 0) return NULL;
+    if (acquire(args[1], &half, 0, 3, "half") < 0) {
+        PyBuffer_Release(&out);
+        return NULL;
+    }
+    if (acquire(args[2], &spread, 0, -1, "spread") < 0) {
+        PyBuffer_Release(&out);
+        PyBuffer_Release(&half);
+        return NULL;
+    }
+    PyObject *result = NULL;
+    Py_ssize_t k = half.shape[0], p = spread.shape[1];
+    if (spread.shape[0] != k || out.shape[0] != 3 || out.shape[1] != k) {
+        PyErr_Format(PyExc_ValueError, "half (%zd x 3), spread (%zd x %zd) and out (%zd x %zd) "
+                     "must be k x 3, k x p and 3 x k", k, spread.shape[0], p, out.shape[0],
+                     out.shape[1]);
+        goto done;
+    }
+    if (overlap(&out, &half) || overlap(&out, &spread)) {
+        PyErr_SetString(PyExc_ValueError, "out must not overlap half or spread");
+        goto done;
+    }
+    const double *h = (const double *)half.buf, *products = (const double *)spread.buf;
+    double *directions = (double *)out.buf;
+    for (Py_ssize_t i = 0; i < k; ++i) {
+        /* np.sum starts from its identity 0.0 (which turns the -0.0 of no terms to 0.0) */
+        double radius = 0.0 + pairwise_abs_sum(products + i * p, p);
+        for (int c = 0; c < 3; ++c) directions[c * k + i] = h[3 * i + c] / radius;
+    }
+    result = Py_None;
+    Py_INCREF(result);
+done:
+    PyBuffer_Release(&out);
+    PyBuffer_Release(&half);
+    PyBuffer_Release(&spread);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"facet_normals_into", (PyCFunction)(void (*)(void))facet_normals_into, METH_FASTCALL,
      "facet_normals_into(facets, half, generators) -> (rows, half_rows)"},
+    {"gauge_directions_into", (PyCFunction)(void (*)(void))gauge_directions_into,
+     METH_FASTCALL, "gauge_directions_into(out, half, spread): out[c][i] = half[i][c] / "
+     "sum_j |spread[i][j]|"},
     {NULL, NULL, 0, NULL},
 };
 

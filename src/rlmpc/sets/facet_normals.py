@@ -8,7 +8,8 @@ NumPy, to the last bit: the unit facet normals
         generators, ||u_i x u_j|| > 1e-10),
 
 and the rows of F whose first non-zero entry is positive (one facet of each pair (f, -f),
-what the gauge about the centre needs). The kernel makes the same floating-point operations
+what the gauge about the centre needs); :func:`gauge_directions_native` divides those by
+``||G^T f||_1``, summed as NumPy sums. The kernel makes the same floating-point operations
 in the same order (compiled without fused multiply-add), and finds the repeated rows by a
 hash of the rounded rows instead of a sort: the first row of each class is kept either way.
 Both are tested to agree. :data:`NATIVE` says whether the kernel was built (without a C
@@ -23,10 +24,11 @@ from .._checks import FloatArray
 
 try:
     from .._native.facets import facet_normals_into as _facet_normals_into
+    from .._native.facets import gauge_directions_into as _gauge_directions_into
 except ImportError:  # no compiler at install time: NumPy enumerates the facets
-    _facet_normals_into = None
+    _facet_normals_into = _gauge_directions_into = None
 
-__all__ = ["NATIVE", "facet_rows_native"]
+__all__ = ["NATIVE", "facet_rows_native", "gauge_directions_native"]
 
 NATIVE = _facet_normals_into is not None
 
@@ -42,7 +44,23 @@ def facet_rows_native(generators: FloatArray) -> tuple[FloatArray, FloatArray]:
     pairs = p * (p - 1) // 2
     facets, half = np.empty((2 * pairs, 3)), np.empty((pairs, 3))
     rows, half_rows = _facet_normals_into(facets, half, np.ascontiguousarray(generators))
-    f, h = facets[:rows].copy(), half[:half_rows].copy()  # not views of the larger buffers
+    # the buffers themselves where every row is a facet (the common case), else copies (not
+    # views that would hold the larger buffers)
+    f = facets if rows == facets.shape[0] else facets[:rows].copy()
+    h = half if half_rows == half.shape[0] else half[:half_rows].copy()
     f.setflags(write=False)
     h.setflags(write=False)
     return f, h
+
+
+def gauge_directions_native(half: FloatArray, spread: FloatArray) -> FloatArray:
+    """``np.ascontiguousarray((H / r[:, None]).T)`` with ``r = np.abs(S).sum(axis=1)``, by
+    the C kernel: Z's gauge directions f / ||G^T f||_1 as columns (3, k), from the rows H
+    (k x 3) of one facet of each pair and their products ``S = H @ G`` (k x p, C order).
+    The kernel adds |S| along each row in NumPy's pairwise order, so the numbers are
+    NumPy's. Raises RuntimeError without the kernel, ValueError for shapes that disagree."""
+    if _gauge_directions_into is None:
+        raise RuntimeError("the C kernel rlmpc._native.facets was not built")
+    out = np.empty((3, half.shape[0]))
+    _gauge_directions_into(out, np.ascontiguousarray(half), np.ascontiguousarray(spread))
+    return out

@@ -227,6 +227,8 @@ class Zonotope:
         """f / ||G^T f||_1 for one facet f of each pair (f, -f), as columns (n, pairs)."""
         half = self._facet_rows[1]  # the facet whose first non-zero entry is positive
         spread = half @ self.generators
+        if self.dim == 3 and facet_normals.NATIVE:  # the sums below, in C, NumPy's order
+            return facet_normals.gauge_directions_native(half, spread)
         np.abs(spread, out=spread)
         radius = spread.sum(axis=1)
         return np.ascontiguousarray((half / radius[:, None]).T)
