@@ -109,8 +109,15 @@ class _Scope:
 
 def evaluate(expression: str, value: object) -> Any:
     """``expression`` (a length or condition of the table) over ``value``'s fields."""
-    return eval(_compiled(expression), {"__builtins__": {}},
-                _Scope(value))  # type: ignore[arg-type]
+    return _evaluate_in(expression, _Scope(value))
+
+
+_NO_BUILTINS: dict[str, Any] = {"__builtins__": {}}
+
+
+def _evaluate_in(expression: str, scope: _Scope) -> Any:
+    """:func:`evaluate` in a scope made once for all of a value's expressions."""
+    return eval(_compiled(expression), _NO_BUILTINS, scope)  # type: ignore[arg-type]
 
 
 @functools.lru_cache(maxsize=512)  # keyed on the text: the table's few dozen expressions
@@ -186,6 +193,7 @@ def check_fields(value: object) -> None:
     struct, the field, what it must be and what it is."""
     struct = type(value).__name__
     table = layout(type(value))
+    scope = _Scope(value)  # reads the fields as they are when an expression is evaluated
     for f in table:
         got = getattr(value, f.name)
         if f.kind == "int":
@@ -212,12 +220,12 @@ def check_fields(value: object) -> None:
             continue
         got = getattr(value, f.name)
         if (f.when == "?" and got is None) or (
-                f.when not in ("", "?") and not evaluate(f.when, value)):
+                f.when not in ("", "?") and not _evaluate_in(f.when, scope)):
             if got is not None:
                 raise ParameterError(f"{struct}.{f.name} ({f.meaning}) must be None where "
                                      f"not ({f.when})")
             continue
-        length = int(evaluate(f.length, value))
+        length = int(_evaluate_in(f.length, scope))
         if got is None:
             raise ParameterError(f"{struct}.{f.name} ({f.meaning}) is required: {length} "
                                  "float64 entries")

@@ -151,7 +151,9 @@ def _layout(condensed: Condensation, basis: LaguerreBasis,
     input_map = basis.input_map
     check_boxes(windows, steps, m, n, state_bounds, input_bounds, input_step_bounds)
 
-    def each(matrix: FloatArray) -> FloatArray:
+    def each(matrix: FloatArray) -> FloatArray:  # the same matrix in every window
+        if windows == 1:  # a constant model's one window: a view, cheaper than broadcasting
+            return matrix[np.newaxis]
         return np.broadcast_to(matrix, (windows, *matrix.shape))
 
     constraints = [each(input_map)]
