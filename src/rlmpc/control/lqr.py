@@ -23,10 +23,13 @@ __all__ = ["LinearQuadraticRegulator", "check_stabilisable"]
 
 
 def check_stabilisable(a: FloatArray, b: FloatArray) -> None:
-    """Raise unless rank [A - lambda I, B] = n for every eigenvalue |lambda| >= 1 (PBH test)."""
+    """Raise unless rank [A - lambda I, B] = n for every eigenvalue |lambda| >= 1 (PBH test).
+
+    A and B are real, so a complex lambda's conjugate has the conjugate pencil, of the same
+    rank: one of each pair (the one with Im lambda > 0) is tested."""
     n = a.shape[0]
     for eigenvalue in np.linalg.eigvals(a):
-        if abs(eigenvalue) < 1.0 - 1e-9:
+        if abs(eigenvalue) < 1.0 - 1e-9 or eigenvalue.imag < 0.0:
             continue
         pencil = np.hstack([a - eigenvalue * np.eye(n), b])
         if np.linalg.matrix_rank(pencil, tol=1e-9 * max(1.0, np.abs(pencil).max())) < n:

@@ -172,8 +172,7 @@ def _inscribed_ellipsoid(generators: FloatArray, rows: FloatArray) -> tuple[Floa
     ``1 + tolerance``, so the pre-test never says inside where the facet scans would not."""
     shape = np.linalg.cholesky(generators @ generators.T)
     radius = 1.0 / float(np.max(np.linalg.norm(rows @ shape, axis=1)))
-    whitening = np.ascontiguousarray(np.linalg.inv(shape))
-    whitening[np.triu_indices(shape.shape[0], 1)] = 0.0  # exactly lower triangular
+    whitening = np.tril(np.linalg.inv(shape))  # exactly lower triangular (a C-order copy)
     return whitening, (radius * (1.0 - ELLIPSOID_MARGIN)) ** 2
 
 

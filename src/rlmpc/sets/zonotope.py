@@ -115,6 +115,12 @@ class Zonotope:
 
     def affine_rank(self) -> int:
         """Dimension of the affine hull (n for a full-dimensional zonotope)."""
+        return self._affine_rank
+
+    @cached_property
+    def _affine_rank(self) -> int:
+        """:meth:`affine_rank`, computed once (Z is immutable; the facet form and the tube's
+        membership test both ask)."""
         if self.order == 0:
             return 0
         return int(np.linalg.matrix_rank(self.generators))
