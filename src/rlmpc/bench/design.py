@@ -17,9 +17,10 @@ from ..control.lqr import LinearQuadraticRegulator
 from ..control.qp import CondensedQP, TimeVaryingQP, condense
 from ..control.robust import RobustLMPC, design_tube
 from ..model.problem import TrackingProblem
+from ..sets import facet_normals
 from ..sets.mrpi import minimal_rpi_approximation
 from ..sets.tube import TubeMembership
-from ..sets.zonotope import Zonotope
+from ..sets.zonotope import Zonotope, facet_rows
 from .scenarios import reference_samples
 
 __all__ = ["design_times", "envelope_design_times", "median_time"]
@@ -41,7 +42,8 @@ def design_times(problem: TrackingProblem, repeats: int) -> dict[str, float]:
     inputs: the LQR (DARE and its checks), the tube (mRPI with its certificate and the
     tightening; ``mrpi_ms`` the mRPI alone), the condensing alone and with a DAQP model
     (``condensing_ms``: one ``CondensedQP``), the two plan followers (four QPs and their DAQP
-    models), Z's facet pairs for the exact gauge, the tube-membership test, the design value
+    models), Z's facet pairs for the exact gauge (``facet_normals_ms``: their unit normals
+    alone, by the C kernel where it was built), the tube-membership test, the design value
     (every field checked against the layout; it includes Z's gauge directions) and the C
     step built from it. Every part makes
     its objects afresh (nothing computed once for a design is reused by the next), so each is
@@ -66,6 +68,11 @@ def design_times(problem: TrackingProblem, repeats: int) -> dict[str, float]:
 
     def fresh_z() -> Zonotope:
         return Zonotope(tube.z.center, tube.z.generators)
+
+    def normals() -> object:  # what Z's gauge directions enumerate: its facet normals
+        generators = tube.z.generators
+        return (facet_normals.facet_rows_native(generators) if facet_normals.NATIVE
+                else facet_rows(generators))
 
     # controllers with the Python step have not built their design value yet: each timed
     # call builds one (and Z's gauge directions in it), as the C step's set-up does
@@ -92,6 +99,7 @@ def design_times(problem: TrackingProblem, repeats: int) -> dict[str, float]:
         "followers_ms": 1e3 * median_time(followers, repeats),
         "gauge_directions_ms": 1e3 * median_time(lambda: fresh_z().half_gauge_directions,
                                                  repeats),
+        "facet_normals_ms": 1e3 * median_time(normals, repeats),
         "membership_ms": 1e3 * median_time(lambda: TubeMembership(fresh_z()), repeats),
         "design_value_ms": 1e3 * median_time(lambda: next(unbuilt).design, repeats),
         "native_build_ms": 1e3 * median_time(native, repeats),

@@ -93,6 +93,7 @@ _DESIGN_PARTS = (("lqr_ms", "LQR (DARE and its checks)"), ("tube_ms", "tube"),
                  ("mrpi_ms", "of which the mRPI"), ("condensing_ms", "one condensed QP"),
                  ("followers_ms", "the 4 QPs of the plan followers"),
                  ("gauge_directions_ms", "Z's gauge directions"),
+                 ("facet_normals_ms", "of which Z's facet normals"),
                  ("membership_ms", "tube membership"),
                  ("design_value_ms", "design value (with Z's gauge directions)"),
                  ("native_build_ms", "C step set-up"))
