@@ -26,13 +26,19 @@ def check_stabilisable(a: FloatArray, b: FloatArray) -> None:
     """Raise unless rank [A - lambda I, B] = n for every eigenvalue |lambda| >= 1 (PBH test).
 
     A and B are real, so a complex lambda's conjugate has the conjugate pencil, of the same
-    rank: one of each pair (the one with Im lambda > 0) is tested."""
+    rank: one of each pair (the one with Im lambda >= 0) is tested, all in one batched SVD."""
     n = a.shape[0]
-    for eigenvalue in np.linalg.eigvals(a):
-        if abs(eigenvalue) < 1.0 - 1e-9 or eigenvalue.imag < 0.0:
-            continue
-        pencil = np.hstack([a - eigenvalue * np.eye(n), b])
-        if np.linalg.matrix_rank(pencil, tol=1e-9 * max(1.0, np.abs(pencil).max())) < n:
+    eigenvalues = np.linalg.eigvals(a)
+    tested = eigenvalues[(np.abs(eigenvalues) >= 1.0 - 1e-9) & (eigenvalues.imag >= 0.0)]
+    if tested.size == 0:
+        return
+    pencils = np.concatenate([a - tested[:, None, None] * np.eye(n),
+                              np.broadcast_to(b, (tested.size, *b.shape))], axis=2)
+    singular = np.linalg.svd(pencils, compute_uv=False)
+    tolerance = 1e-9 * np.maximum(1.0, np.abs(pencils).max(axis=(1, 2)))
+    ranks = np.count_nonzero(singular > tolerance[:, None], axis=1)  # np.linalg.matrix_rank's
+    for eigenvalue, rank in zip(tested, ranks):
+        if rank < n:
             raise NotStabilisableError(
                 f"(A, B) is not stabilisable: the mode with eigenvalue {eigenvalue:.6g} "
                 "cannot be moved by any input; check the model (a zero wheel radius or "
