@@ -190,3 +190,15 @@ def test_a_hostile_gauge_call_is_refused_before_anything_is_written() -> None:
     with pytest.raises(ValueError, match="overlap"):
         kernel(shared.reshape(3, 5), shared, spread)  # out a view of half
     assert np.all(shared == 7.0)
+
+
+def test_without_the_kernel_the_zonotope_gives_the_same_facets_and_directions(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The paper's Z enumerated in NumPy (as without a C compiler) and by the kernels."""
+    z = RobustLMPC(paper_problem()).tube.z
+    native = Zonotope(z.center, z.generators)
+    directions, facets = native.half_gauge_directions, native.facets()  # by the kernels
+    monkeypatch.setattr(facet_normals, "NATIVE", False)
+    numpy = Zonotope(z.center, z.generators)
+    assert _same_bits(numpy.half_gauge_directions, directions)
+    assert all(_same_bits(x, y) for x, y in zip(numpy.facets(), facets))
