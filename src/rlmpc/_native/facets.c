@@ -6,7 +6,7 @@
  *
  * generators is G (3 x p, C order, finite); facets (at least p (p - 1) rows of 3) and half
  * (at least p (p - 1) / 2 rows of 3) are C-ordered float64 buffers it writes. The result is
- * rlmpc.sets.facet_normals.facet_rows_numpy's, number for number:
+ * NumPy's (rlmpc.sets.zonotope.facet_rows), number for number:
  *
  *   u_j     = g_j / ||g_j||           for every generator with ||g_j|| > 0
  *   n_ij    = u_i x u_j               for i < j (i the outer index)
@@ -21,7 +21,7 @@
  * floating-point contraction (-ffp-contract=off in setup.py): a fused multiply-add would
  * round once where NumPy rounds twice. Rows equal after rounding are found by a hash of the
  * rounded entries (-0.0 counted as 0.0, as == does), which keeps the first of each class,
- * the row np.unique's sorted order would keep.
+ * the row NumPy's stable lexicographic sort keeps.
  *
  * gauge_directions_into takes the rows H (k x 3) of one facet of each pair and their
  * products S = H G with the generators (k x p, NumPy's matmul: BLAS's rounding is left to
