@@ -44,10 +44,11 @@ def facet_rows_native(generators: FloatArray) -> tuple[FloatArray, FloatArray]:
     pairs = p * (p - 1) // 2
     facets, half = np.empty((2 * pairs, 3)), np.empty((pairs, 3))
     rows, half_rows = _facet_normals_into(facets, half, np.ascontiguousarray(generators))
-    # the buffers themselves where every row is a facet (the common case), else copies (not
-    # views that would hold the larger buffers)
-    f = facets if rows == facets.shape[0] else facets[:rows].copy()
-    h = half if half_rows == half.shape[0] else half[:half_rows].copy()
+    # Copies of exactly the rows written, made after the kernel's scratch is freed: keeping
+    # the buffers themselves (allocated before that scratch) left the heap so that glibc
+    # trimmed and re-faulted the pages of the next large temporaries (h_Z on every facet,
+    # 1,300 page faults a call), which these copies do not.
+    f, h = facets[:rows].copy(), half[:half_rows].copy()
     f.setflags(write=False)
     h.setflags(write=False)
     return f, h
