@@ -1,10 +1,11 @@
 """The native binding under AddressSanitizer: its C entry points fuzzed, no memory error.
 
-The extension's sources (``stepmodule.c`` and ``step_record.c`` with the controller, the loops of ``loop/`` and
-DAQP's C solver, ``affine.c``, the gauge's ``loop/gaugemodule.c``, the funnel attacks'
-``loop/funnelmodule.c``, the mode machine's ``followingmodule.c`` with ``following.c``, and the
-slip recursion ``slip.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
-temporary folder as modules of their own, and ``tests/_native_asan_driver.py`` throws a few
+The extension's sources (``stepmodule.c`` and ``step_record.c`` with the controller, the loops
+of ``loop/`` and DAQP's C solver, ``affine.c``, the gauge's ``loop/gaugemodule.c``, the funnel
+attacks' ``loop/funnelmodule.c``, the mode machine's ``followingmodule.c`` with ``following.c``,
+the slip recursion ``slip.c`` and the facet normals' ``facets.c``) are compiled with
+``-fsanitize=address -fno-omit-frame-pointer -g`` into a temporary folder as modules of their
+own, and ``tests/_native_asan_driver.py`` throws a few
 thousand hostile calls at every entry point in a child that preloads libasan (with Python's
 allocator off, so that every allocation of the binding is one AddressSanitizer watches). The
 child must exit 0 with no "ERROR: AddressSanitizer" on its stderr. Skipped, with the reason,
@@ -50,7 +51,8 @@ pytestmark = [
 
 def build(native: Path, folder: Path) -> Path:
     """Compile the binding from ``native`` (a copy of src/rlmpc/_native) with ASan into
-    ``folder``: step, affine, gauge, funnel, following and slip, each <EXT_SUFFIX>. Returns
+    ``folder``: step, affine, gauge, funnel, following, slip and facets, each <EXT_SUFFIX>.
+    Returns
     the folder."""
     suffix = sysconfig.get_config_var("EXT_SUFFIX")
     python = sysconfig.get_paths()["include"]
@@ -72,6 +74,8 @@ def build(native: Path, folder: Path) -> Path:
                  str(folder / f"following{suffix}")]
     slip = [*common, "-ffp-contract=off", str(native / "slip.c"), "-lm", "-o",
             str(folder / f"slip{suffix}")]
+    facets = [*common, "-ffp-contract=off", str(native / "facets.c"), "-lm", "-o",
+              str(folder / f"facets{suffix}")]
     gauge = [*common, *(str(native / "loop" / name) for name in
                         ("gaugemodule.c", "gauge_binding.c", "gauge.c")), "-lm", "-o",
              str(folder / f"gauge{suffix}")]
@@ -79,7 +83,7 @@ def build(native: Path, folder: Path) -> Path:
                                          ("funnelmodule.c", "funnel_run.c", "robot.c",
                                           "buffers.c", "gauge_binding.c", "gauge.c")),
               "-lm", "-o", str(folder / f"funnel{suffix}")]
-    for command in (step, affine, following, slip, gauge, funnel):
+    for command in (step, affine, following, slip, facets, gauge, funnel):
         done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False)
         assert done.returncode == 0, done.stderr[-3000:]
     return folder
@@ -106,7 +110,8 @@ def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> 
                   "attack", "Machine", "begin_drive", "begin_turn", "prepare", "finish",
                   "state", "Recursion", "Recursion.reset", "Recursion.update",
                   "Recursion.observe", "Recursion.slip", "Recursion.bounded",
-                  "Recursion.state", "low_speed_mode", "step_record_built"):
+                   "Recursion.state", "low_speed_mode", "step_record_built",
+                   "facet_normals_into", "gauge_directions_into"):
         assert int(counts[entry]) > 0, entry
 
 
