@@ -120,7 +120,8 @@ if _daqp_sources():
     extensions.append(Extension(
         "rlmpc._native.step",
         sources=[str(NATIVE / "stepmodule.c"), str(NATIVE / "design_fields.c"),
-                 str(NATIVE / "step_record.c"), str(NATIVE / "controller" / "rlmpc.c"),
+                 str(NATIVE / "step_record.c"),
+                 str(NATIVE / "estimating_step.c"), str(NATIVE / "controller" / "rlmpc.c"),
                  str(NATIVE / "controller" / "window.c"),
                  str(NATIVE / "controller" / "sample_model.c"),
                  str(NATIVE / "controller" / "funnel.c"),

@@ -60,6 +60,7 @@ def build(native: Path, folder: Path) -> Path:
     step = [*common, f"-I{native / 'daqp' / 'include'}", f"-I{native}",
             '-DRLMPC_DAQP_VERSION="asan"', "-DPROFILING", str(native / "stepmodule.c"),
             str(native / "design_fields.c"), str(native / "step_record.c"),
+            str(native / "estimating_step.c"),
             str(native / "controller" / "rlmpc.c"), str(native / "controller" / "window.c"),
             str(native / "controller" / "sample_model.c"), str(native / "controller" / "funnel.c"),
             *(str(native / "loop" / name) for name in LOOP), *daqp, "-lm", "-o",

@@ -9,6 +9,8 @@
  *       reference pose q_r; one update from the pose observed last (none after a reset)
  *   .slip() -> (i_l, i_r),  .bounded() -> bool (the last update held an estimate at a
  *   bound),  .state() -> (S_l, S_r, P_l, P_r)
+ *   .observe_api() -> a capsule of observe as a C function (slip_observe.h), through which
+ *       the C step observes and steps in one call (estimating_step.c)
  *
  * The arithmetic is the Python reference's (SlipEstimator.update_scalars), operation for
  * operation and in the same order, so both give the same numbers to the last bit:
@@ -29,6 +31,8 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+
+#include "slip_observe.h"
 
 typedef struct {
     PyObject_HEAD
@@ -180,11 +184,9 @@ static PyObject *recursion_update(Recursion *self, PyObject *const *args, Py_ssi
     return Py_BuildValue("(dd)", self->slip[0], self->slip[1]);
 }
 
-static PyObject *recursion_observe(Recursion *self, PyObject *const *args, Py_ssize_t nargs) {
-    static const char *const names[] = {"e_x", "e_y", "e_theta", "x_r", "y_r", "theta_r",
-                                        "w_l", "w_r"};
-    double a[8];
-    if (read_doubles(args, nargs, 8, "observe", names, a) < 0) return NULL;
+/* The pose of the measured error a[0..2] against the reference pose a[3..5], and one sample
+   from the pose observed last under the wheel speeds a[6..7] (Recursion.observe). */
+static void observe_pose(Recursion *self, const double a[8]) {
     const double ex = a[0], ey = a[1];
     double theta = a[5] - a[2];
     double c = cos(theta), s = sin(theta);
@@ -195,7 +197,40 @@ static PyObject *recursion_observe(Recursion *self, PyObject *const *args, Py_ss
     self->pose[1] = y;
     self->pose[2] = theta;
     self->has_pose = 1;
+}
+
+static PyObject *recursion_observe(Recursion *self, PyObject *const *args, Py_ssize_t nargs) {
+    static const char *const names[] = {"e_x", "e_y", "e_theta", "x_r", "y_r", "theta_r",
+                                        "w_l", "w_r"};
+    double a[8];
+    if (read_doubles(args, nargs, 8, "observe", names, a) < 0) return NULL;
+    observe_pose(self, a);
     return Py_BuildValue("(dd)", self->slip[0], self->slip[1]);
+}
+
+static PyTypeObject RecursionType;
+
+/* observe_pose for a C caller (slip_observe.h). */
+static int observe_object(PyObject *recursion, const double a[8], double slip[2]) {
+    Recursion *self;
+    if (!PyObject_TypeCheck(recursion, &RecursionType)) {
+        PyErr_Format(PyExc_TypeError, "the recursion must be a rlmpc._native.slip.Recursion, "
+                     "got %.80s", Py_TYPE(recursion)->tp_name);
+        return -1;
+    }
+    self = (Recursion *)recursion;
+    observe_pose(self, a);
+    slip[0] = self->slip[0];
+    slip[1] = self->slip[1];
+    return 0;
+}
+
+static const SlipObserveApi observe_api = {observe_object};
+
+static PyObject *recursion_observe_api(PyObject *self, PyObject *unused) {
+    (void)self;
+    (void)unused;
+    return PyCapsule_New((void *)&observe_api, SLIP_OBSERVE_API, NULL);
 }
 
 static PyObject *recursion_slip(Recursion *self, PyObject *unused) {
@@ -225,6 +260,8 @@ static PyMethodDef recursion_methods[] = {
      "bounded() -> bool: the last update held an estimate at a bound."},
     {"slip", (PyCFunction)recursion_slip, METH_NOARGS, "slip() -> (i_l, i_r)."},
     {"state", (PyCFunction)recursion_state, METH_NOARGS, "state() -> (S_l, S_r, P_l, P_r)."},
+    {"observe_api", (PyCFunction)recursion_observe_api, METH_NOARGS,
+     "observe_api() -> a capsule of observe for C callers (slip_observe.h)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -13,6 +13,8 @@
  *   record_steps(ControlStep, statuses, sources, vectors, factory, ndarray), then
  *   step_record(e) -> the step's ControlStep, the int code of a step that failed, or
  *   NotImplemented for an e it does not read (step_record.h);
+ *   step_estimating(...) observes the slip estimator's recursion and steps in one call
+ *   (estimating_step.h);
  *   nominal(), previous(), plan() read the state; sample is the next step's sample.
  *   run_linear(...) runs a closed loop on the linear plant e+ = [A B] [e; w] + offset(k)
  *   (rlmpc.model.plant.LinearPlant) in C, recording every step (rlmpc.studies.simulation).
@@ -35,6 +37,7 @@
 #define RLMPC_COUNT(x) ((Py_ssize_t)(x)) /* lengths of the fields, in a wide integer */
 #include "controller/rlmpc.h"
 #include "design_fields.h"
+#include "estimating_step.h"
 #include "loop/slip_binding.h"
 #include "step_record.h"
 
@@ -566,6 +569,14 @@ static PyObject *Controller_step_record(Controller *self, PyObject *const *args,
     return step_record_build(&self->record, &result);
 }
 
+/* The slip-estimating step: observe, then step unless the estimate left the design's band
+   (estimating_step.h). */
+static PyObject *Controller_step_estimating(Controller *self, PyObject *const *args,
+                                            Py_ssize_t nargs) {
+    if (check_idle(self) < 0) return NULL;
+    return estimating_step(&self->ws, &self->record, args, nargs);
+}
+
 /* A C-contiguous float64 (or int32, when integer) buffer of exactly steps x per entries,
    writable when asked. */
 static int acquire(PyObject *obj, Py_buffer *view, Py_ssize_t steps, Py_ssize_t per,
@@ -735,6 +746,10 @@ static PyMethodDef Controller_methods[] = {
     {"step_record", (PyCFunction)(void (*)(void))Controller_step_record, METH_FASTCALL,
      "step_record(e) -> the ControlStep, the int code of a step that failed, or "
      "NotImplemented for an e that is not a float64 (3,) ndarray"},
+    {"step_estimating", (PyCFunction)(void (*)(void))Controller_step_estimating, METH_FASTCALL,
+     "step_estimating(recursion, e, reference, design, redesign_step, armed) -> the "
+     "ControlStep, the estimate when it left the design's band (no step), a failed step's "
+     "int code, or NotImplemented (estimating_step.h)"},
     {"run_linear", (PyCFunction)(void (*)(void))Controller_run_linear, METH_FASTCALL,
      "run_linear(maps_t, offsets, steps, errors, nominal, outputs, codes, solve_time, "
      "step_time) -> (steps done, code)"},

@@ -103,7 +103,9 @@ class SlipAdaptiveController:
         self._k = self._start = 0
         self._reference: list[list[float]] = []
         self._reference_start = -_REFERENCE_BLOCK  # the sample of _reference[0]
-        self._applied = [0.0, 0.0]  # the command applied last (set by every step)
+        self._applied = [0.0, 0.0]  # the command applied last (set by every Python step)
+        # the estimator's C recursion where the inner step is native too: both in one call
+        self._recursion = self.estimator.recursion if self.inner.native else None
 
     # --- what a simulation reads --------------------------------------------------------
 
@@ -192,6 +194,37 @@ class SlipAdaptiveController:
         """Estimate from the last sample, re-design if the estimate moved, then step."""
         if not self._ready:
             raise ControllerStateError("call reset(e0) before the first step of a run")
+        k = self._k
+        block = k - self._reference_start
+        if not 0 <= block < _REFERENCE_BLOCK:  # the next block of reference poses, from k
+            times = self.problem.model.ts * np.arange(k, k + _REFERENCE_BLOCK)
+            self._reference = self.problem.model.reference.pose(times).tolist()
+            self._reference_start, block = k, 0
+        recursion = self._recursion
+        if recursion is not None:  # observe and step in one C call (LMPC.step_estimating)
+            # From the second step of a run on (the estimator forgets its last pose at
+            # reset), an estimate 3/4 of a step away from the design returns unstepped.
+            done = self.inner.step_estimating(recursion, error, self._reference[block],
+                                              self.design_slip, self.redesign_step,
+                                              k > self._start)
+            if type(done) is ControlStep:
+                self._k = k + 1
+                return done
+            if done is not None:  # observed, not stepped: re-design, then step (e is checked)
+                self._switch(self._rounded(*done))  # type: ignore[misc]
+                command = self.inner.step(error)
+                self._k = k + 1
+                return command
+        return self._step_observing(error, k, block)
+
+    def _rounded(self, left: float, right: float) -> tuple[float, float]:
+        """The design slip of an estimate: each wheel rounded to redesign_step."""
+        q = self.redesign_step
+        return round(round(left / q) * q, 10), round(round(right / q) * q, 10)
+
+    def _step_observing(self, error: ArrayLike, k: int, block: int) -> ControlStep:
+        """:meth:`step` with the estimator's :meth:`~SlipEstimator.observe` called here (the
+        C step and recursion not both at hand, or an e the C step does not read)."""
         e = error  # typed errors for a bad measurement, before any state changes
         if (type(e) is not np.ndarray or e.dtype is not _FLOAT64 or e.shape != (3,)
                 or e.strides != (8,)):
@@ -199,16 +232,12 @@ class SlipAdaptiveController:
         ex, ey, eth = e.tolist()
         if not math.isfinite(ex + ey + eth):  # a NaN or inf (or finite terms past the range)
             e = measured_error(e)  # raises the MeasurementError that names e (or returns e)
-        k = self._k
-        block = k - self._reference_start
-        if not 0 <= block < _REFERENCE_BLOCK:  # the next block of reference poses, from k
-            times = self.problem.model.ts * np.arange(k, k + _REFERENCE_BLOCK)
-            self._reference = self.problem.model.reference.pose(times).tolist()
-            self._reference_start, block = k, 0
         # the pose of e against the reference at k; from the second step of a run on (the
         # estimator forgets its last pose at reset), the sample since the last one
         xr, yr, thr = self._reference[block]
-        w_l, w_r = self._applied  # the command applied last
+        # the command applied last (with the C recursion, the step does not keep _applied)
+        w_l, w_r = (self._applied if self._recursion is None
+                    else self.inner.previous_wheel_speeds.tolist())
         left, right = self.estimator.observe(ex, ey, eth, xr, yr, thr, w_l, w_r)
         if k > self._start:
             design, q = self.design_slip, self.redesign_step
@@ -216,7 +245,7 @@ class SlipAdaptiveController:
             # the estimate converges onto a design (no offset of a whole step is left), and
             # noise around a rounding boundary does not make it chatter.
             if abs(left - design[0]) > _HYSTERESIS * q or abs(right - design[1]) > _HYSTERESIS * q:
-                self._switch((round(round(left / q) * q, 10), round(round(right / q) * q, 10)))
+                self._switch(self._rounded(left, right))
         command = self.inner.step(e)  # e is a finite float64 (3,) array: the C step's fast path
         # Invariant: _applied is the inner controller's previous_wheel_speeds (its guarded
         # command, the step's wheel_speeds), kept as floats without asking the C step for it

@@ -126,6 +126,14 @@ class SlipEstimator:
         """Whether the recursion runs in C."""
         return self._native is not None
 
+    @property
+    def recursion(self) -> object | None:
+        """The C recursion (``rlmpc._native.slip.Recursion``) that holds this estimator's
+        state, or None when the recursion runs in Python: a C step that observes before it
+        steps (``rlmpc._native.step``'s ``step_estimating``) runs :meth:`observe` through it,
+        and :attr:`slip` reads what it left."""
+        return self._native
+
     def reset(self, slip: ArrayLike) -> None:
         """Start from the prior ``slip`` [i_l, i_r]."""
         prior = as_vector(slip, "prior slip", 2)
@@ -160,7 +168,7 @@ class SlipEstimator:
         """:meth:`update` on Python floats (the controller's per-step path)."""
         recursion = self._native
         if recursion is not None:  # the same arithmetic in C (module docstring)
-            self._slip = recursion.update(x0, y0, t0, x1, y1, t1, w_l, w_r)
+            recursion.update(x0, y0, t0, x1, y1, t1, w_l, w_r)
             return
         v, omega = _arc_velocity(x0, y0, t0, x1, y1, t1, self.ts)
         turn = omega * self._half_track
@@ -194,8 +202,9 @@ class SlipEstimator:
         observed last (none since :meth:`reset`) under the wheel speeds applied since."""
         recursion = self._native
         if recursion is not None:  # the same arithmetic in C (module docstring)
-            self._slip = recursion.observe(e_x, e_y, e_theta, x_r, y_r, theta_r, w_l, w_r)
-            return self._slip
+            slip: tuple[float, float] = recursion.observe(e_x, e_y, e_theta, x_r, y_r, theta_r,
+                                                           w_l, w_r)
+            return slip
         theta = theta_r - e_theta
         c, s = math.cos(theta), math.sin(theta)
         x, y = x_r - (c * e_x - s * e_y), y_r - (s * e_x + c * e_y)
@@ -207,9 +216,11 @@ class SlipEstimator:
     @property
     def slip(self) -> FloatArray:
         """The estimate [i_l, i_r]."""
-        return np.array(self._slip)
+        return np.array(self.slip_pair)
 
     @property
     def slip_pair(self) -> tuple[float, float]:
         """The estimate as two floats (no array is made)."""
+        if self._native is not None:  # the C recursion's state, however it was updated
+            return self._native.slip()  # type: ignore[no-any-return]
         return self._slip
