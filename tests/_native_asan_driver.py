@@ -4,7 +4,7 @@ Run as ``python _native_asan_driver.py BUILD_DIR SEED CALLS`` in a child whose e
 preloads libasan: BUILD_DIR holds ``step*.so``, ``affine*.so``, ``gauge*.so``, ``funnel*.so``,
 ``following*.so`` and ``slip*.so`` compiled with ``-fsanitize=address``, loaded here under their
 own names beside the installed binding. Every entry point (Controller(spec), reset, step,
-record_steps, step_record, run_linear, nominal, previous, plan, sample, run_slip; affine_into, max_affine,
+record_steps, step_record, step_estimating, run_linear, nominal, previous, plan, sample, run_slip; affine_into, max_affine,
 max_products_into, limit_command, max_abs_difference; polar_gauge; attack; the mode machine's
 Machine(design), begin_drive, begin_turn, prepare, finish, state; the slip recursion's
 Recursion(...), reset, update, observe, slip, bounded, state)
@@ -142,7 +142,7 @@ def run_buffers(rng: np.random.Generator, steps: int, outputs: int) -> list[Any]
     return good
 
 
-def fuzz_controller(step: Any, rng: np.random.Generator, spec: dict[str, Any],
+def fuzz_controller(step: Any, slip: Any, rng: np.random.Generator, spec: dict[str, Any],
                     rounds: int) -> None:
     outputs = int(spec["outputs"])
     for _ in range(rounds):
@@ -161,6 +161,7 @@ def fuzz_controller(step: Any, rng: np.random.Generator, spec: dict[str, Any],
             call("step", controller.step, argument, out)
         call("step", controller.step, e)  # too few arguments
         fuzz_record(controller, rng, e)
+        fuzz_estimating(controller, slip, rng, e)
         steps = [0, 1, 2, 5, -1][int(rng.integers(5))] if rng.random() < 0.8 else int(
             HUGE[int(rng.integers(len(HUGE)))])
         maps = np.zeros(15) if rng.random() < 0.5 else np.zeros(15 * max(min(steps, 5), 0))
@@ -232,6 +233,59 @@ def fuzz_record(controller: Any, rng: np.random.Generator, e: np.ndarray) -> Non
         if isinstance(call("step_record", controller.step_record, argument), tuple):
             STATES["step_record_built"] += 1  # a ControlStep (or the bound tuple type)
     call("step_record", controller.step_record)  # too few arguments
+
+
+class _NotARecursion:
+    """Hands out a real recursion's capsule (or something else) without being one."""
+
+    def __init__(self, api: Any) -> None:
+        self.api = api
+
+    def observe_api(self) -> Any:
+        if isinstance(self.api, Exception):
+            raise self.api
+        return self.api
+
+
+def fuzz_estimating(controller: Any, slip: Any, rng: np.random.Generator,
+                    e: np.ndarray) -> None:
+    """step_estimating with hostile recursions (none, another type, one that hands out a
+    real capsule, a wrong one, or raises), measurements, reference poses, design slips,
+    steps and flags, on a record bound or not, the controller reset or not."""
+    recursion = slip.Recursion(0.05, 0.075, 0.2, 0.9, 0.9)
+    if rng.random() < 0.8:
+        recursion.reset(1.0, 1.0, 0.85, 0.85, 0.15, 0.15)
+    fakes: list[Any] = [None, 3, "recursion", e, _NotARecursion(recursion.observe_api()),
+                        _NotARecursion(7), _NotARecursion(RuntimeError("no api")),
+                        _NotARecursion(None), slip.Recursion]
+    references: list[Any] = [[0.5, 0.2, 0.1], (0.5, 0.2, 0.1), [0.5, 0.2], [0.5, 0.2, 0.1, 0.0],
+                             [0.5, "x", 0.1], [10**400, 0.0, 0.0], [np.nan, np.inf, 0.0],
+                             np.zeros(3), None, [True, 2**70, -1]]
+    designs: list[Any] = [(0.15, 0.15), [0.1, 0.2], (0.1,), (0.1, None), (np.nan, 0.1), 0.15,
+                          (2**80, 0.1)]
+    steps: list[Any] = [0.01, 0.0, -0.5, np.nan, np.inf, 1e-300, 1, "0.01", np.float64(0.02)]
+    flags: list[Any] = [True, False, 1, None, np.bool_(True)]
+    if rng.random() < 0.8:
+        call("reset", controller.reset, e, None, 0)
+    for _ in range(int(rng.integers(1, 10))):
+        arguments: list[Any] = [recursion, e, [0.5, 0.2, 0.1], (0.15, 0.15), 0.01,
+                                bool(rng.random() < 0.7)]
+        if rng.random() < 0.5:
+            i = int(rng.integers(6))
+            pool: list[Any] = [fakes, [hostile_array(rng, 3), [0.1, 0.2, 0.3],
+                                       np.full(3, np.nan), np.zeros(6)[::2], None],
+                               references, designs, steps, flags][i]
+            arguments[i] = pool[int(rng.integers(len(pool)))]
+        if rng.random() < 0.1:
+            arguments = arguments[:int(rng.integers(len(arguments)))]
+        else:  # the measured pose moves, so the estimate now and then leaves the band
+            arguments[1] = e + rng.normal(scale=0.05, size=3) if arguments[1] is e else (
+                arguments[1])
+        done = call("step_estimating", controller.step_estimating, *arguments)
+        if isinstance(done, tuple) and len(done) == 2:
+            STATES["step_estimating_unstepped"] += 1
+        elif isinstance(done, tuple):
+            STATES["step_estimating_stepped"] += 1
 
 
 TABLE = Zonotope(np.zeros(3), np.random.default_rng(0).normal(size=(3, 7))).gauge_table
@@ -506,7 +560,7 @@ def main() -> None:
     all_specs = specs()
     rounds = max(1, calls // (20 * len(all_specs)))  # about 13 calls a round, 7 for affine
     for spec in all_specs:
-        fuzz_controller(step, rng, spec, rounds)
+        fuzz_controller(step, slip, rng, spec, rounds)
     fuzz_affine(affine, rng, rounds * len(all_specs))
     fuzz_following(following, rng, following_spec(), following_table(), rounds)
     fuzz_slip(slip, rng, rounds * len(all_specs))

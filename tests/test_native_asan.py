@@ -1,6 +1,6 @@
 """The native binding under AddressSanitizer: its C entry points fuzzed, no memory error.
 
-The extension's sources (``stepmodule.c`` and ``step_record.c`` with the controller, the loops of ``loop/`` and
+The extension's sources (``stepmodule.c``, ``step_record.c`` and ``estimating_step.c`` with the controller, the loops of ``loop/`` and
 DAQP's C solver, ``affine.c``, the gauge's ``loop/gaugemodule.c``, the funnel attacks'
 ``loop/funnelmodule.c``, the mode machine's ``followingmodule.c`` with ``following.c``, and the
 slip recursion ``slip.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
@@ -107,7 +107,9 @@ def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> 
                   "attack", "Machine", "begin_drive", "begin_turn", "prepare", "finish",
                   "state", "Recursion", "Recursion.reset", "Recursion.update",
                   "Recursion.observe", "Recursion.slip", "Recursion.bounded",
-                  "Recursion.state", "low_speed_mode", "step_record_built"):
+                  "Recursion.state", "low_speed_mode", "step_record_built",
+                  "step_estimating", "step_estimating_stepped",
+                  "step_estimating_unstepped"):
         assert int(counts[entry]) > 0, entry
 
 
