@@ -9,7 +9,9 @@
 #define HYSTERESIS 0.75 /* of redesign_step: rlmpc.control.adaptive._HYSTERESIS */
 
 /* The observe function of the recursion type seen last (a cache: the capsule is asked for
-   only when the type changes, e.g. a second build of the slip module). */
+   only when the type changes, e.g. a second build of the slip module). A stale hit (a freed
+   type whose address a new one took) is harmless: the function lives in an extension module,
+   which is never unloaded, and checks the recursion's type itself before it reads it. */
 static PyTypeObject *observe_type = NULL;
 static const SlipObserveApi *observe_of_type = NULL;
 
@@ -29,8 +31,7 @@ static const SlipObserveApi *observe_api(PyObject *recursion) {
     api = PyCapsule_GetPointer(capsule, SLIP_OBSERVE_API); /* NULL, ValueError: another name */
     Py_DECREF(capsule);
     if (api == NULL) return NULL;
-    observe_type = Py_TYPE(recursion); /* the type lives while its instance does, and a
-                                          static type for as long as its module */
+    observe_type = Py_TYPE(recursion); /* compared, never dereferenced */
     observe_of_type = api;
     return api;
 }
