@@ -251,7 +251,7 @@ def fuzz_estimating(controller: Any, slip: Any, rng: np.random.Generator,
                     e: np.ndarray) -> None:
     """step_estimating with hostile recursions (none, another type, one that hands out a
     real capsule, a wrong one, or raises), measurements, reference poses, design slips,
-    steps and flags, on a record bound or not, the controller reset or not."""
+    bands and flags, on a record bound or not, the controller reset or not."""
     recursion = slip.Recursion(0.05, 0.075, 0.2, 0.9, 0.9)
     if rng.random() < 0.8:
         recursion.reset(1.0, 1.0, 0.85, 0.85, 0.15, 0.15)
@@ -263,18 +263,18 @@ def fuzz_estimating(controller: Any, slip: Any, rng: np.random.Generator,
                              np.zeros(3), None, [True, 2**70, -1]]
     designs: list[Any] = [(0.15, 0.15), [0.1, 0.2], (0.1,), (0.1, None), (np.nan, 0.1), 0.15,
                           (2**80, 0.1)]
-    steps: list[Any] = [0.01, 0.0, -0.5, np.nan, np.inf, 1e-300, 1, "0.01", np.float64(0.02)]
+    bands: list[Any] = [0.0075, 0.0, -0.5, np.nan, np.inf, 1e-300, 1, "0.01", np.float64(0.02)]
     flags: list[Any] = [True, False, 1, None, np.bool_(True)]
     if rng.random() < 0.8:
         call("reset", controller.reset, e, None, 0)
     for _ in range(int(rng.integers(1, 10))):
-        arguments: list[Any] = [recursion, e, [0.5, 0.2, 0.1], (0.15, 0.15), 0.01,
+        arguments: list[Any] = [recursion, e, [0.5, 0.2, 0.1], (0.15, 0.15), 0.0075,
                                 bool(rng.random() < 0.7)]
         if rng.random() < 0.5:
             i = int(rng.integers(6))
             pool: list[Any] = [fakes, [hostile_array(rng, 3), [0.1, 0.2, 0.3],
                                        np.full(3, np.nan), np.zeros(6)[::2], None],
-                               references, designs, steps, flags][i]
+                               references, designs, bands, flags][i]
             arguments[i] = pool[int(rng.integers(len(pool)))]
         if rng.random() < 0.1:
             arguments = arguments[:int(rng.integers(len(arguments)))]

@@ -129,7 +129,8 @@ def test_step_estimating_observes_then_steps_or_returns_the_estimate_unstepped()
         c.reset(e0)
     reference = [0.5, 0.2, 0.1]
     design = (0.15, 0.15)
-    first = controller.step_estimating(estimator.recursion, e0, reference, design, 0.01, True)
+    band = 0.0075  # the hysteresis band of a redesign step of 0.01
+    first = controller.step_estimating(estimator.recursion, e0, reference, design, band, True)
     assert type(first) is ControlStep  # the first observation after a reset estimates nothing
     python.observe(*e0.tolist(), *reference, 0.0, 0.0)
     _same(first, twin.step(e0))
@@ -139,30 +140,30 @@ def test_step_estimating_observes_then_steps_or_returns_the_estimate_unstepped()
     assert abs(expected[0] - 0.15) > 0.0075 or abs(expected[1] - 0.15) > 0.0075
     sample = controller.sample
     got = controller.step_estimating(estimator.recursion, e1, [0.52, 0.21, 0.1], design,
-                                     0.01, True)
+                                     0.0075, True)
     assert got == expected and controller.sample == sample  # observed, not stepped
     # unarmed (the first step of a run), the same observation is stepped on
     unarmed, unarmed_estimator = RobustLMPC(PROBLEM), SlipEstimator(ROBOT, TS)
     unarmed.reset(e0)
-    unarmed.step_estimating(unarmed_estimator.recursion, e0, reference, design, 0.01, False)
+    unarmed.step_estimating(unarmed_estimator.recursion, e0, reference, design, 0.0075, False)
     stepped = unarmed.step_estimating(unarmed_estimator.recursion, e1, [0.52, 0.21, 0.1],
-                                      design, 0.01, False)
+                                      design, 0.0075, False)
     assert type(stepped) is ControlStep and unarmed_estimator.slip_pair == expected
     _same(stepped, twin.step(e1))
     state = estimator.recursion.state()  # type: ignore[union-attr]
-    for bad in ((3, e1, reference, design, 0.01, True),  # not a recursion
-                (estimator.recursion, e1, [0.5, 0.2], design, 0.01, True),
-                (estimator.recursion, e1, reference, (0.1, "x"), 0.01, True),
-                (estimator.recursion, e1, reference, design, "0.01", True),
-                (estimator.recursion, e1, reference, design, 0.01, 1)):
+    for bad in ((3, e1, reference, design, 0.0075, True),  # not a recursion
+                (estimator.recursion, e1, [0.5, 0.2], design, 0.0075, True),
+                (estimator.recursion, e1, reference, (0.1, "x"), 0.0075, True),
+                (estimator.recursion, e1, reference, design, "0.0075", True),
+                (estimator.recursion, e1, reference, design, 0.0075, 1)):
         with pytest.raises(TypeError):
             controller.step_estimating(*bad)  # type: ignore[arg-type]
     assert estimator.recursion.state() == state  # type: ignore[union-attr]
     assert controller.step_estimating(estimator.recursion, [0.0, 0.0, 0.0], reference,
-                                      design, 0.01, True) is None
+                                      design, 0.0075, True) is None
     assert estimator.recursion.state() == state  # type: ignore[union-attr]
     python_only = RobustLMPC(PROBLEM, native=False)
     python_only.reset(e0)
-    assert python_only.step_estimating(estimator.recursion, e1, reference, design, 0.01,
+    assert python_only.step_estimating(estimator.recursion, e1, reference, design, 0.0075,
                                        True) is None
     assert estimator.recursion.state() == state  # type: ignore[union-attr]

@@ -6,8 +6,6 @@
 
 #include "slip_observe.h"
 
-#define HYSTERESIS 0.75 /* of redesign_step: rlmpc.control.adaptive._HYSTERESIS */
-
 /* The observe function of the recursion type seen last (a cache: the capsule is asked for
    only when the type changes, e.g. a second build of the slip module). A stale hit (a freed
    type whose address a new one took) is harmless: the function lives in an extension module,
@@ -64,13 +62,13 @@ static int read_reals(PyObject *obj, Py_ssize_t n, const char *what, double *out
 
 PyObject *estimating_step(rlmpc_workspace *ws, StepRecord *record, PyObject *const *args,
                           Py_ssize_t nargs) {
-    double observed[8], design[2], step, slip[2], band;
+    double observed[8], design[2], band, slip[2];
     const SlipObserveApi *api;
     rlmpc_step_result result;
     int code, armed, i;
     if (nargs != 6) {
         PyErr_SetString(PyExc_TypeError, "step_estimating(recursion, e, reference, design, "
-                        "redesign_step, armed)");
+                        "band, armed)");
         return NULL;
     }
     api = observe_api(args[0]);
@@ -84,11 +82,11 @@ PyObject *estimating_step(rlmpc_workspace *ws, StepRecord *record, PyObject *con
         read_reals(args[3], 2, "design", design) < 0)
         return NULL;
     if (!PyFloat_Check(args[4])) {
-        PyErr_Format(PyExc_TypeError, "step_estimating: redesign_step must be a float, got "
+        PyErr_Format(PyExc_TypeError, "step_estimating: band must be a float, got "
                      "%.80s", Py_TYPE(args[4])->tp_name);
         return NULL;
     }
-    step = PyFloat_AS_DOUBLE(args[4]);
+    band = PyFloat_AS_DOUBLE(args[4]);
     if (!PyBool_Check(args[5])) {
         PyErr_Format(PyExc_TypeError, "step_estimating: armed must be a bool, got %.80s",
                      Py_TYPE(args[5])->tp_name);
@@ -99,7 +97,6 @@ PyObject *estimating_step(rlmpc_workspace *ws, StepRecord *record, PyObject *con
     /* the wheel speeds applied since the last observed pose: the command applied last */
     for (i = 0; i < RLMPC_INPUTS; ++i) observed[6 + i] = (double)ws->previous[i];
     if (api->observe(args[0], observed, slip) < 0) return NULL;
-    band = HYSTERESIS * step;
     if (armed && (fabs(slip[0] - design[0]) > band || fabs(slip[1] - design[1]) > band))
         return Py_BuildValue("(dd)", slip[0], slip[1]); /* the caller re-designs, then steps */
     memset(&result, 0, sizeof(result));

@@ -1,6 +1,6 @@
 /* The slip-estimating controller's step in one C call (rlmpc.control.adaptive).
 
-   Controller.step_estimating(recursion, e, reference, design, redesign_step, armed) does
+   Controller.step_estimating(recursion, e, reference, design, band, armed) does
    what SlipAdaptiveController.step does with the estimator's C recursion and the C step:
 
      1. reads e as step_record does (an exact float64 (3,) ndarray) and checks it finite;
@@ -8,7 +8,8 @@
      2. observes it: Recursion.observe(e, reference, w) with w the command applied last
         (the controller's previous command, the last step's wheel speeds), through the
         recursion's capsule (slip_observe.h), so the estimate (i_l, i_r) is bit-equal;
-     3. if armed and |i_j - design_j| > 3/4 redesign_step for a wheel, returns the estimate
+     3. if armed and |i_j - design_j| > band for a wheel (the caller's hysteresis band,
+        3/4 of its redesign step), returns the estimate
         (i_l, i_r) without stepping: the caller re-designs and steps the new design;
      4. else steps as step_record does: the ControlStep, or the int code of a step that
         failed.

@@ -747,7 +747,7 @@ static PyMethodDef Controller_methods[] = {
      "step_record(e) -> the ControlStep, the int code of a step that failed, or "
      "NotImplemented for an e that is not a float64 (3,) ndarray"},
     {"step_estimating", (PyCFunction)(void (*)(void))Controller_step_estimating, METH_FASTCALL,
-     "step_estimating(recursion, e, reference, design, redesign_step, armed) -> the "
+     "step_estimating(recursion, e, reference, design, band, armed) -> the "
      "ControlStep, the estimate when it left the design's band (no step), a failed step's "
      "int code, or NotImplemented (estimating_step.h)"},
     {"run_linear", (PyCFunction)(void (*)(void))Controller_run_linear, METH_FASTCALL,

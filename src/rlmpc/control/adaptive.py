@@ -205,8 +205,8 @@ class SlipAdaptiveController:
             # From the second step of a run on (the estimator forgets its last pose at
             # reset), an estimate 3/4 of a step away from the design returns unstepped.
             done = self.inner.step_estimating(recursion, error, self._reference[block],
-                                              self.design_slip, self.redesign_step,
-                                              k > self._start)
+                                              self.design_slip,
+                                              _HYSTERESIS * self.redesign_step, k > self._start)
             if type(done) is ControlStep:
                 self._k = k + 1
                 return done

@@ -378,21 +378,21 @@ class ControllerBase:
         return self.step_measured(measured_error(error))
 
     def step_estimating(self, recursion: object, error: ArrayLike, reference: list[float],
-                        design: tuple[float, float], redesign_step: float,
+                        design: tuple[float, float], band: float,
                         armed: bool) -> ControlStep | tuple[float, float] | None:
         """A slip estimator's observation and this controller's step in one C call
         (``_native/estimating_step.h``; :class:`~rlmpc.control.adaptive.SlipAdaptiveController`):
         the pose of e against the ``reference`` pose is observed by the estimator's C
         ``recursion`` (:attr:`~rlmpc.model.estimation.SlipEstimator.recursion`) under the
-        command applied last; then, unless ``armed`` and the estimate lies more than 3/4 of
-        ``redesign_step`` from ``design`` for a wheel (returned as (i_l, i_r), no step
+        command applied last; then, unless ``armed`` and the estimate lies more than
+        ``band`` from ``design`` for a wheel (returned as (i_l, i_r), no step
         taken: the caller re-designs), the step's ControlStep. None, nothing observed or
         stepped, where the step is not native or e is not a finite float64 (3,) ndarray."""
         native = self._native
         if native is None or not self._ready:
             return None
         step = native.step_estimating(  # type: ignore[attr-defined]
-            recursion, error, reference, design, redesign_step, armed)
+            recursion, error, reference, design, band, armed)
         if type(step) is ControlStep:
             self._k += 1
             return step  # type: ignore[no-any-return]
