@@ -15,6 +15,12 @@ state e_bar (it re-anchors at once if e - e_bar is outside its own Z) and from t
 applied last (for the acceleration limit). A design that fails (the estimated slip needs
 wheel speeds beyond the limits, or empties a tightened set) keeps the current controller
 and is counted in ``design_failures``; the estimate itself is always reported.
+
+Where the estimator's recursion and the inner step both run in C, a step is one C call
+(:meth:`~rlmpc.control.controller.ControllerBase.step_estimating`): observe, then step unless the
+estimate left the design's band, in which case it returns unstepped and the re-design and
+its step follow here; the commands, estimates and re-designs are those of the Python
+composition (observe, switch, step) to the last bit.
 """
 
 from __future__ import annotations
@@ -201,7 +207,7 @@ class SlipAdaptiveController:
             self._reference = self.problem.model.reference.pose(times).tolist()
             self._reference_start, block = k, 0
         recursion = self._recursion
-        if recursion is not None:  # observe and step in one C call (LMPC.step_estimating)
+        if recursion is not None:  # observe and step in one C call (ControllerBase.step_estimating)
             # From the second step of a run on (the estimator forgets its last pose at
             # reset), an estimate 3/4 of a step away from the design returns unstepped.
             done = self.inner.step_estimating(recursion, error, self._reference[block],
