@@ -1,11 +1,11 @@
 """The native binding under AddressSanitizer: its C entry points fuzzed, no memory error.
 
-The extension's sources (``stepmodule.c`` and ``step_record.c`` with the controller, the loops
-of ``loop/`` and DAQP's C solver, ``affine.c``, the gauge's ``loop/gaugemodule.c``, the funnel
-attacks' ``loop/funnelmodule.c``, the mode machine's ``followingmodule.c`` with ``following.c``,
-the slip recursion ``slip.c`` and the facet normals' ``facets.c``) are compiled with
-``-fsanitize=address -fno-omit-frame-pointer -g`` into a temporary folder as modules of their
-own, and ``tests/_native_asan_driver.py`` throws a few
+The extension's sources (``stepmodule.c``, ``step_record.c`` and ``estimating_step.c`` with
+the controller, the loops of ``loop/`` and DAQP's C solver, ``affine.c``, the gauge's
+``loop/gaugemodule.c``, the funnel attacks' ``loop/funnelmodule.c``, the mode machine's
+``followingmodule.c`` with ``following.c``, the slip recursion ``slip.c`` and the facet normals'
+``facets.c``) are compiled with ``-fsanitize=address -fno-omit-frame-pointer -g`` into a
+temporary folder as modules of their own, and ``tests/_native_asan_driver.py`` throws a few
 thousand hostile calls at every entry point in a child that preloads libasan (with Python's
 allocator off, so that every allocation of the binding is one AddressSanitizer watches). The
 child must exit 0 with no "ERROR: AddressSanitizer" on its stderr. Skipped, with the reason,
@@ -62,6 +62,7 @@ def build(native: Path, folder: Path) -> Path:
     step = [*common, f"-I{native / 'daqp' / 'include'}", f"-I{native}",
             '-DRLMPC_DAQP_VERSION="asan"', "-DPROFILING", str(native / "stepmodule.c"),
             str(native / "design_fields.c"), str(native / "step_record.c"),
+            str(native / "estimating_step.c"),
             str(native / "controller" / "rlmpc.c"), str(native / "controller" / "window.c"),
             str(native / "controller" / "sample_model.c"), str(native / "controller" / "funnel.c"),
             *(str(native / "loop" / name) for name in LOOP), *daqp, "-lm", "-o",
@@ -111,7 +112,8 @@ def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> 
                   "state", "Recursion", "Recursion.reset", "Recursion.update",
                   "Recursion.observe", "Recursion.slip", "Recursion.bounded",
                    "Recursion.state", "low_speed_mode", "step_record_built",
-                   "facet_normals_into", "gauge_directions_into"):
+                   "facet_normals_into", "gauge_directions_into", "step_estimating",
+                   "step_estimating_stepped", "step_estimating_unstepped"):
         assert int(counts[entry]) > 0, entry
 
 
