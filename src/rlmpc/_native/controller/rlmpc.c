@@ -141,6 +141,7 @@ static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, const rlmpc_controlle
     qp->controller = c;
     qp->storage = s;
     qp->rows = c->streaming ? NULL : c->reference; /* window 0's samples */
+    if (d->source != NULL) RLMPC_NAME(prepare_window)(d, c, s->window);
     use_window(qp, 0);
     s->problem.n = n;
     s->problem.m = m;

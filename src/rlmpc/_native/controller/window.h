@@ -17,10 +17,15 @@ typedef struct {
     c_float *phi, *gamma_l, *weighted_gamma, *linear; /* Phi, Gamma L, a block's W Gamma L, F */
 } rlmpc_window;
 
+/* Write the parts of a window that no sample changes (window.c) into storage (RLMPC_WINDOW_REALS
+   entries), once, before the storage's first rlmpc_condense_window: the storage keeps them. */
+void RLMPC_NAME(prepare_window)(const rlmpc_qp_data *d, const rlmpc_controller_data *c,
+                                c_float *storage);
+
 /* Condense the window of d (d->source != NULL) whose reference sample j (j = 0..Np-1, each
    RLMPC_REFERENCE_WIDTH numbers) is at reference + j * stride (stride RLMPC_REFERENCE_WIDTH:
    consecutive rows; 0: one row for the whole horizon), with the error model and wheel box of
-   c, into storage (RLMPC_WINDOW_REALS entries). */
+   c, into storage prepared by rlmpc_prepare_window. */
 void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, const rlmpc_controller_data *c,
                                  const c_float *reference, int stride, c_float *storage,
                                  rlmpc_window *win);
