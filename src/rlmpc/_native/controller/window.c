@@ -135,6 +135,77 @@ static int is_diagonal(const c_float *w) {
     return w[1] == 0 && w[2] == 0 && w[3] == 0 && w[5] == 0 && w[6] == 0 && w[7] == 0;
 }
 
+/* rows 0 and 1 of (Gamma L)_j = A_j (Gamma L)_{j-1} + B_j L_j (previous: (Gamma L)_{j-1}'s
+   three rows, NULL for j = 0; input: L_j's two rows), into g (two rows of size). */
+static void next_response(int size, const c_float *a, const c_float *b,
+                          const c_float *restrict previous, const c_float *restrict input,
+                          c_float *restrict g) {
+    const int n = N_STATES, m = N_INPUTS;
+    const c_float *l0 = input, *l1 = input + size;
+    int c;
+    if (previous == NULL) {
+        for (c = 0; c < size; ++c) {
+            g[c] = b[0] * l0[c] + b[1] * l1[c];
+            g[size + c] = b[m] * l0[c] + b[m + 1] * l1[c];
+        }
+        return;
+    }
+    {
+        const c_float *p0 = previous, *p1 = p0 + size, *p2 = p1 + size;
+        const c_float a0 = a[0], a1 = a[1], a2 = a[2], a3 = a[n], a4 = a[n + 1], a5 = a[n + 2];
+        const c_float b0 = b[0], b1 = b[1], b2 = b[m], b3 = b[m + 1];
+        for (c = 0; c < size; ++c) {
+            g[c] = a0 * p0[c] + a1 * p1[c] + a2 * p2[c] + (b0 * l0[c] + b1 * l1[c]);
+            g[size + c] = a3 * p0[c] + a4 * p1[c] + a5 * p2[c] + (b2 * l0[c] + b3 * l1[c]);
+        }
+    }
+}
+
+/* V = W (Gamma L)_j (three rows of size) from the block's rows g (three rows of size). */
+static void weigh(int size, const c_float *w, int diagonal, const c_float *restrict g,
+                  c_float *restrict v) {
+    const c_float *g0 = g, *g1 = g + size, *g2 = g + 2 * size;
+    int c;
+    if (diagonal) {
+        const c_float w0 = w[0], w4 = w[4], w8 = w[8];
+        for (c = 0; c < size; ++c) {
+            v[c] = w0 * g0[c];
+            v[size + c] = w4 * g1[c];
+            v[2 * size + c] = w8 * g2[c];
+        }
+        return;
+    }
+    for (c = 0; c < size; ++c) {
+        v[c] = w[0] * g0[c] + w[1] * g1[c] + w[2] * g2[c];
+        v[size + c] = w[3] * g0[c] + w[4] * g1[c] + w[5] * g2[c];
+        v[2 * size + c] = w[6] * g0[c] + w[7] * g1[c] + w[8] * g2[c];
+    }
+}
+
+/* H's upper triangle += (Gamma L)_j' V and F' += Phi_j' V (F' stored n x size), with
+   Phi_j's last row [0, 0, 1]: F'[k, :] += phi_0k V[0, :] + phi_1k V[1, :] (+ V[2, :], k = 2). */
+static void accumulate(int size, const c_float *phi, const c_float *restrict g,
+                       const c_float *restrict v, c_float *restrict hessian,
+                       c_float *restrict linear_t) {
+    const int n = N_STATES;
+    const c_float *v0 = v, *v1 = v + size, *v2 = v + 2 * size;
+    int i, c, k;
+    for (k = 0; k < n; ++k) {
+        const c_float top = phi[k], middle = phi[n + k];
+        c_float *f = linear_t + k * size;
+        if (k < 2) {
+            for (c = 0; c < size; ++c) f[c] += top * v0[c] + middle * v1[c];
+        } else {
+            for (c = 0; c < size; ++c) f[c] += top * v0[c] + middle * v1[c] + v2[c];
+        }
+    }
+    for (i = 0; i < size; ++i) {
+        const c_float x0 = g[i], x1 = g[size + i], x2 = g[2 * size + i];
+        c_float *h = hessian + i * size;
+        for (c = i; c < size; ++c) h[c] += x0 * v0[c] + x1 * v1[c] + x2 * v2[c];
+    }
+}
+
 /* Phi, the first two rows of each (Gamma L)_j, H and F of the window whose sample j is at
    reference + j * stride (the last rows are the prepared constants, see the top): with
    Phi_{j-1}'s last row [0, 0, 1] and (Gamma L)_{j-1} = [g0; g1; g2],
@@ -143,70 +214,38 @@ static int is_diagonal(const c_float *w) {
    H and F are summed block by block as the blocks are formed, H's upper triangle only (it is
    symmetric by construction), from V = W_j (Gamma L)_j (W_j symmetric):
      H += (Gamma L)_j' V,  F += V' Phi_j  (Phi_j's last row adds V's last row to F[:, 2]).
-   F is written to win->linear (size x n, row-major). */
+   F is written to win->linear transposed (n x size, row-major). */
 static void condense(const rlmpc_window_source *s, const rlmpc_error_model *model,
                      const c_float *reference, int stride, int size, rlmpc_window *win) {
     const int n = N_STATES, m = N_INPUTS, horizon = s->horizon;
     const int diagonal_q = is_diagonal(s->q), diagonal_p = is_diagonal(s->p);
-    c_float *hessian = win->hessian, *linear = win->linear;
-    c_float v[N_STATES][RLMPC_MAX_SIZE]; /* V of one block (a local: no store aliases it) */
+    c_float *hessian = win->hessian, *v = win->weighted_gamma; /* V of one block */
     int i, j, c;
     for (i = 0; i < size; ++i) { /* H starts at L' Rbar L (its upper triangle) */
         for (c = i; c < size; ++c) hessian[i * size + c] = s->input_cost[i * size + c];
     }
-    for (i = 0; i < size * n; ++i) linear[i] = 0;
+    for (i = 0; i < size * n; ++i) win->linear[i] = 0;
     for (j = 0; j < horizon; ++j) {
         const c_float *sample = reference + (size_t)j * stride;
-        const int last = j == horizon - 1, diagonal = last ? diagonal_p : diagonal_q;
-        const c_float *weight = last ? s->p : s->q;
-        const c_float *l0 = s->input_map + (size_t)j * m * size, *l1 = l0 + size; /* L_j */
-        c_float *g0 = win->gamma_l + (size_t)j * n * size, *g1 = g0 + size;
-        const c_float *g2 = g1 + size;
-        const c_float *p0 = j > 0 ? g0 - n * size : g0, *p1 = p0 + size, *p2 = p1 + size;
-        c_float *phi = win->phi + j * n * n;
-        c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS], w[N_STATES * N_STATES];
-        c_float t0, t1, t2, t3, t4, t5; /* Phi_j's first two rows */
+        const int last = j == horizon - 1;
+        c_float *g = win->gamma_l + (size_t)j * n * size, *phi = win->phi + j * n * n;
+        c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
         RLMPC_NAME(sample_model)(model, sample[0], sample[1], a, b);
-        for (i = 0; i < n * n; ++i) w[i] = weight[i];
         if (j == 0) { /* Phi_0 = A_0 */
-            t0 = a[0], t1 = a[1], t2 = a[2], t3 = a[n], t4 = a[n + 1], t5 = a[n + 2];
+            for (c = 0; c < 2 * n; ++c) phi[c] = a[c];
         } else {
             const c_float *before = phi - n * n;
-            t0 = a[0] * before[0] + a[1] * before[n];
-            t1 = a[0] * before[1] + a[1] * before[n + 1];
-            t2 = a[0] * before[2] + a[1] * before[n + 2] + a[2];
-            t3 = a[n] * before[0] + a[n + 1] * before[n];
-            t4 = a[n] * before[1] + a[n + 1] * before[n + 1];
-            t5 = a[n] * before[2] + a[n + 1] * before[n + 2] + a[n + 2];
-        }
-        phi[0] = t0, phi[1] = t1, phi[2] = t2, phi[n] = t3, phi[n + 1] = t4, phi[n + 2] = t5;
-        for (c = 0; c < size; ++c) { /* (Gamma L)_j's column c, V's and F's row c */
-            const c_float x2 = g2[c];
-            c_float x0 = b[0] * l0[c] + b[1] * l1[c], x1 = b[m] * l0[c] + b[m + 1] * l1[c];
-            c_float y0, y1, y2, *f = linear + c * n;
-            if (j > 0) { /* (Gamma L)_{j-1} is p0, p1, p2; (Gamma L)_0 = B_0 L_0 */
-                x0 = a[0] * p0[c] + a[1] * p1[c] + a[2] * p2[c] + x0;
-                x1 = a[n] * p0[c] + a[n + 1] * p1[c] + a[n + 2] * p2[c] + x1;
+            for (i = 0; i < 2; ++i) {
+                const c_float left = a[i * n], right = a[i * n + 1];
+                phi[i * n] = left * before[0] + right * before[n];
+                phi[i * n + 1] = left * before[1] + right * before[n + 1];
+                phi[i * n + 2] = left * before[2] + right * before[n + 2] + a[i * n + 2];
             }
-            g0[c] = x0;
-            g1[c] = x1;
-            if (diagonal) {
-                y0 = w[0] * x0, y1 = w[4] * x1, y2 = w[8] * x2;
-            } else {
-                y0 = w[0] * x0 + w[1] * x1 + w[2] * x2;
-                y1 = w[3] * x0 + w[4] * x1 + w[5] * x2;
-                y2 = w[6] * x0 + w[7] * x1 + w[8] * x2;
-            }
-            v[0][c] = y0, v[1][c] = y1, v[2][c] = y2;
-            f[0] += y0 * t0 + y1 * t3;
-            f[1] += y0 * t1 + y1 * t4;
-            f[2] += y0 * t2 + y1 * t5 + y2;
         }
-        for (i = 0; i < size; ++i) {
-            const c_float x0 = g0[i], x1 = g1[i], x2 = g2[i];
-            c_float *h = hessian + i * size;
-            for (c = i; c < size; ++c) h[c] += x0 * v[0][c] + x1 * v[1][c] + x2 * v[2][c];
-        }
+        next_response(size, a, b, j > 0 ? g - n * size : NULL,
+                      s->input_map + (size_t)j * m * size, g);
+        weigh(size, last ? s->p : s->q, last ? diagonal_p : diagonal_q, g, v);
+        accumulate(size, phi, g, v, hessian, win->linear);
     }
     for (i = 0; i < size; ++i) { /* the lower triangle */
         for (c = 0; c < i; ++c) hessian[i * size + c] = hessian[c * size + i];
@@ -225,7 +264,10 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
     int i, j, r, c;
 
     carve(d, storage, win);
-    condense(s, controller->model, reference, stride, size, win);
+    if (size == 4) /* the default basis: the compiler unrolls the loops of this size */
+        condense(s, controller->model, reference, stride, 4, win);
+    else
+        condense(s, controller->model, reference, stride, size, win);
     lower = win->moving_base + size;
     upper = win->moving_base + size + rows;
     for (j = 0; j < horizon; ++j) /* U(w+j) at the sample's w_ff */
@@ -251,7 +293,7 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
        of the state rows), -F_r Phi_0 on the first rows */
     for (i = 0; i < n; ++i) {
         c_float *column = win->moving_map_t + (size_t)i * moving;
-        for (c = 0; c < size; ++c) column[c] = win->linear[c * n + i]; /* F[:, i] */
+        for (c = 0; c < size; ++c) column[c] = win->linear[i * size + c]; /* F[:, i] */
         for (r = 0; r < w.states; r += n) {
             const c_float top = -win->phi[r * n + i], middle = -win->phi[(r + 1) * n + i];
             column[size + w.inputs + r] = top;

@@ -14,7 +14,7 @@ extern "C" {
 typedef struct {
     c_float *hessian, *constraints, *moving_map_t, *moving_base;
     c_float slack;
-    c_float *phi, *gamma_l, *weighted_gamma, *linear; /* Phi, Gamma L, a block's W Gamma L, F */
+    c_float *phi, *gamma_l, *weighted_gamma, *linear; /* Phi, Gamma L, a block's W Gamma L, F' */
 } rlmpc_window;
 
 /* Write the parts of a window that no sample changes (window.c) into storage (RLMPC_WINDOW_REALS
