@@ -122,6 +122,7 @@ if _daqp_sources():
         sources=[str(NATIVE / "stepmodule.c"), str(NATIVE / "design_fields.c"),
                  str(NATIVE / "controller" / "rlmpc.c"),
                  str(NATIVE / "controller" / "window.c"),
+                 str(NATIVE / "controller" / "window_ldp.c"),
                  str(NATIVE / "controller" / "sample_model.c"),
                  str(NATIVE / "controller" / "funnel.c"),
                  *(str(NATIVE / "loop" / name) for name in LOOP_SOURCES), *daqp_c],

@@ -239,7 +239,8 @@ def test_the_export_runs_on_an_emulated_cortex_m4f(tmp_path, scenario, precision
     defines = {"RLMPC_BOARD": None, "RLMPC_PREFIX": "rlmpc_core_", "TEST_TOLERANCE": bound}
     if precision == "float":
         defines["DAQP_SINGLE_PRECISION"] = None
-    sources = [out / "src" / "rlmpc.c", out / "src" / "window.c", out / "src" / "sample_model.c",
+    sources = [out / "src" / "rlmpc.c", out / "src" / "window.c", out / "src" / "window_ldp.c",
+               out / "src" / "sample_model.c",
                out / "src" / "funnel.c", out / "src" / "rlmpc_controller.c",
                out / "test" / "test_controller.c", *sorted((out / "daqp" / "src").glob("*.c"))]
     elf = board.build_for_board(sources, [out / "include", out / "daqp" / "include",

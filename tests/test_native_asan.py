@@ -61,6 +61,7 @@ def build(native: Path, folder: Path) -> Path:
             '-DRLMPC_DAQP_VERSION="asan"', "-DPROFILING", str(native / "stepmodule.c"),
             str(native / "design_fields.c"),
             str(native / "controller" / "rlmpc.c"), str(native / "controller" / "window.c"),
+            str(native / "controller" / "window_ldp.c"),
             str(native / "controller" / "sample_model.c"), str(native / "controller" / "funnel.c"),
             *(str(native / "loop" / name) for name in LOOP), *daqp, "-lm", "-o",
             str(folder / f"step{suffix}")]

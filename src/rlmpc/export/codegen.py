@@ -75,8 +75,9 @@ __all__ = ["CONTROLLER_HEADERS", "CONTROLLER_SOURCES", "FLOAT_PRIMAL_TOLERANCE",
 # src/, the headers to include/. Every build of an export (its Makefile and CMakeLists, the
 # board programs, the embedded benchmark) compiles CONTROLLER_SOURCES and the export's own
 # <prefix>controller.c.
-CONTROLLER_SOURCES = ("rlmpc.c", "window.c", "sample_model.c", "funnel.c")
-CONTROLLER_HEADERS = ("rlmpc.h", "rlmpc_fields.h", "window.h", "sample_model.h", "funnel.h")
+CONTROLLER_SOURCES = ("rlmpc.c", "window.c", "window_ldp.c", "sample_model.c", "funnel.c")
+CONTROLLER_HEADERS = ("rlmpc.h", "rlmpc_fields.h", "window.h", "window_ldp.h", "sample_model.h",
+                      "funnel.h")
 
 _NATIVE = Path(__file__).resolve().parent.parent / "_native"
 # DAQP's own build flags (its setup.py), without PROFILING (no clock on a microcontroller)

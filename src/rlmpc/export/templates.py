@@ -130,7 +130,7 @@ PRECISION_FLAGS = {precision_flags}
 CFLAGS_STRICT = {strict} $(PRECISION_FLAGS) -DRLMPC_PREFIX={prefix}core_
 CFLAGS_DAQP = {daqp} $(PRECISION_FLAGS)
 INCLUDES = -Iinclude -Idaqp/include -Itest
-CORE = rlmpc window sample_model funnel {prefix}controller
+CORE = rlmpc window window_ldp sample_model funnel {prefix}controller
 DAQP = $(notdir $(basename $(wildcard daqp/src/*.c)))
 OBJECTS = $(CORE:%=$(BUILD)/core_%.o) $(DAQP:%=$(BUILD)/daqp_%.o)
 PIC_OBJECTS = $(CORE:%=$(BUILD)/pic/core_%.o) $(DAQP:%=$(BUILD)/pic/daqp_%.o)
@@ -188,8 +188,8 @@ if(NOT TARGET daqp_{precision})
   target_include_directories(daqp_{precision} PUBLIC daqp/include)
   target_compile_options(daqp_{precision} PRIVATE {daqp})
 endif()
-add_library({prefix}controller STATIC src/rlmpc.c src/window.c src/sample_model.c src/funnel.c
-            src/{prefix}controller.c)
+add_library({prefix}controller STATIC src/rlmpc.c src/window.c src/window_ldp.c src/sample_model.c
+            src/funnel.c src/{prefix}controller.c)
 target_include_directories({prefix}controller PUBLIC include)
 target_compile_definitions({prefix}controller PRIVATE RLMPC_PREFIX={prefix}core_)
 target_compile_options({prefix}controller PRIVATE -Wall -Wextra -Werror -pedantic)

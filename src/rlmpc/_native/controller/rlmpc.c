@@ -23,6 +23,7 @@
 #include "utils.h"     /* daqp_update_ldp */
 #include "sample_model.h"
 #include "window.h"
+#include "window_ldp.h"
 #include "funnel.h"
 
 #define N_STATES RLMPC_STATES
@@ -166,19 +167,23 @@ static int bind_daqp(rlmpc_qp *qp, const rlmpc_qp_data *d, const rlmpc_controlle
 
 static int moving_size(const rlmpc_qp_data *d) { return d->size + 2 * d->rows; }
 
-/* Make the selected window the QP's (H and C in DAQP's problem, the working set kept: as
-   daqp.Model.update(H=, A=, ...) after a solve); returns what DAQP's next update must form
-   from them (0: the window is DAQP's already), so that one update takes the new window and
-   the new bounds together. */
-static int switch_window(rlmpc_qp *qp) {
+/* Make the selected window (not DAQP's yet) the QP's: H and C in DAQP's problem with the
+   constraint states `sense` (DAQP's own: the working set kept, as daqp.Model.update(H=, A=,
+   ...) after a solve; or the cold ones), R^-1 and M formed for them (window_ldp.h); returns
+   what DAQP's next update must still form, so that one update takes the new window and the
+   new bounds together. */
+static int switch_window(rlmpc_qp *qp, const int *sense) {
     DAQPWorkspace *w = &qp->storage->work;
     DAQPProblem *p = &qp->storage->problem;
-    if (qp->wanted == qp->window) return 0;
+    int i;
     use_window(qp, qp->wanted);
     p->H = (c_float *)qp->hessian;
     p->A = (c_float *)qp->constraints;
+    if (sense != w->sense) { /* installed first, as DAQP's update installs them before M */
+        for (i = 0; i < qp->data->rows; ++i) w->sense[i] = sense[i];
+    }
     p->sense = w->sense;
-    return DAQP_UPDATE_Rinv | DAQP_UPDATE_M | DAQP_UPDATE_sense;
+    return RLMPC_NAME(window_ldp)(w, p->H, qp->constraints);
 }
 
 /* max(C eta - upper, lower - C eta) <= slack on the window DAQP holds, with the bounds
@@ -235,16 +240,17 @@ static int qp_solve(rlmpc_qp *qp, const c_float *e0, const c_float *ref, int *it
 
     *iterations = 0;
     *solve_time = 0;
-    mask |= switch_window(qp);
+    if (qp->wanted != qp->window) {
+        mask |= switch_window(qp, qp->cold_next ? qp->cold : w->sense);
+    } else if (qp->cold_next) {
+        p->sense = qp->cold;
+        mask |= DAQP_UPDATE_sense;
+    }
     affine(qp->moving, rows, qp->moving_map_t, qp->moving_base, parts, lengths,
            d->params == N_STATES ? 1 : 2);
     p->f = qp->moving;
     p->blower = qp->moving + d->size;
     p->bupper = qp->moving + d->size + d->rows;
-    if (qp->cold_next) {
-        p->sense = qp->cold;
-        mask |= DAQP_UPDATE_sense;
-    }
     daqp_update_ldp(mask, w, p);
     exitflag = daqp_once(qp, iterations, solve_time);
     if (exitflag == 1 && qp_satisfies_bounds(qp, qp->eta)) {
