@@ -156,8 +156,8 @@ def test_the_controller_allocates_and_prints_nothing_and_two_prefixes_link(tmp_p
             _export(tmp_path, LMPC(PAPER, native=False), "b", prefix="right_")]
     for out in outs:
         assert _make(out, "all").returncode == 0
-        for obj in ("core_rlmpc.o", "core_window.o", "core_sample_model.o", "core_funnel.o",
-                    f"core_{out.name == 'a' and 'left_' or 'right_'}controller.o"):
+        for obj in ("core_rlmpc.o", "core_window.o", "core_window_ldp.o", "core_sample_model.o",
+                    "core_funnel.o", f"core_{out.name == 'a' and 'left_' or 'right_'}controller.o"):
             undefined = subprocess.run([nm, "-u", str(out / "build" / obj)],
                                        capture_output=True, text=True, check=True).stdout
             names = set(re.findall(r"\b(\w+)$", undefined, re.MULTILINE))
@@ -170,10 +170,12 @@ def test_the_controller_allocates_and_prints_nothing_and_two_prefixes_link(tmp_p
                     "int main(void) { return left_controller_init(&a) || "
                     "right_controller_init(&b); }\n")
     objects = [str(outs[0] / "build" / name) for name in (
-        "core_rlmpc.o", "core_window.o", "core_sample_model.o", "core_funnel.o",
+        "core_rlmpc.o", "core_window.o", "core_window_ldp.o", "core_sample_model.o",
+        "core_funnel.o",
         "core_left_controller.o")]
     objects += [str(outs[1] / "build" / name) for name in (
-        "core_rlmpc.o", "core_window.o", "core_sample_model.o", "core_funnel.o",
+        "core_rlmpc.o", "core_window.o", "core_window_ldp.o", "core_sample_model.o",
+        "core_funnel.o",
         "core_right_controller.o")]
     objects += sorted(str(path) for path in (outs[0] / "build").glob("daqp_*.o"))
     program = tmp_path / "both"

@@ -5,7 +5,8 @@
 under valgrind's callgrind; it prints, per scenario, the instructions of one step (the
 inclusive count of the step function over the test program's steps) and of its parts:
 DAQP's LDP update (``daqp_update_ldp``: the QP's bounds into DAQP's least-distance form,
-and a new window's H and C), DAQP's solve (``daqp_solve``: the active-set iterations), the
+and the working set factored again after a window switch), a new window's R^-1 and
+M = C R^-1 (``rlmpc_core_window_ldp``, window_ldp.c), DAQP's solve (``daqp_solve``: the active-set iterations), the
 optimality re-check of DAQP's answer, the tube-membership test, the robust output maps of a
 trajectory's sample and the window's condensation. Counts do not depend on the machine's
 load, so a change of one part shows in its row alone.
@@ -35,6 +36,7 @@ STEPS = 160  # the export's test vectors: steps of the closed loop replayed once
 PARTS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("step (total)", ("rlmpc_core_step",)),
     ("DAQP LDP update", ("daqp_update_ldp",)),
+    ("window LDP (R^-1, M)", ("rlmpc_core_window_ldp",)),
     ("DAQP solve", ("daqp_solve",)),
     ("optimality re-check", ("qp_is_feasible", "qp_satisfies_bounds")),
     ("tube test", ("inside_tube", "rlmpc_core_tube_contains")),

@@ -21,31 +21,45 @@
 #include "daqp.h"      /* reset_daqp_workspace */
 #include "utils.h"     /* daqp_update_Rinv */
 
-/* M = C R^-1 by rows, each normalised, R^-1 packed upper triangular by rows (row k holds
-   (R^-1)_kk .. (R^-1)_k,n-1): (C R^-1)_r = sum_k c_rk (R^-1)_k, row k of R^-1. */
-static void ldp_rows(int n, int m, DAQPWorkspace *w, const c_float *constraints) {
+/* Row r of M (n entries) from row c of C: c R^-1 = sum_k c_k (R^-1)_k, R^-1 packed upper
+   triangular by rows (row k holds (R^-1)_kk .. (R^-1)_k,n-1), scaled by 1 / ||c R^-1|| unless
+   ||c R^-1||^2 < zero_tol (then kept, and left out of the LDP); returns the scaling (0: such a
+   zero row). */
+static c_float ldp_row(int n, const c_float *restrict rinv, const c_float *restrict c,
+                       c_float zero_tol, c_float *restrict row) {
+    c_float norm = 0, scaling;
+    int j, k;
+    for (j = 0; j < n; ++j) row[j] = c[0] * rinv[j];
+    rinv += n;
+    for (k = 1; k < n; ++k) {
+        for (j = k; j < n; ++j) row[j] += c[k] * rinv[j - k];
+        rinv += n - k;
+    }
+    for (j = 0; j < n; ++j) norm += row[j] * row[j];
+    if (norm < zero_tol) return 0;
+    scaling = 1 / sqrt(norm);
+    for (j = 0; j < n; ++j) row[j] *= scaling;
+    return scaling;
+}
+
+/* M = diag(s) C R^-1 and s, row by row (the default basis' four variables in a row the
+   compiler unrolls). */
+static void ldp_rows(DAQPWorkspace *w, const c_float *constraints) {
+    const int n = w->n, m = w->m;
     const c_float zero_tol = w->settings->zero_tol;
-    int r, j, k;
+    int r;
     for (r = 0; r < m; ++r) {
-        const c_float *c = constraints + (size_t)r * n, *rinv = w->Rinv;
-        c_float *row = w->M + (size_t)r * n, norm = 0;
+        const c_float *c = constraints + (size_t)r * n;
+        c_float *row = w->M + (size_t)r * n;
+        const c_float scaling = n == 4 ? ldp_row(4, w->Rinv, c, zero_tol, row)
+                                       : ldp_row(n, w->Rinv, c, zero_tol, row);
         int sense = DAQP_ZERO_ROW_SENSE(w->sense[r]);
-        for (j = 0; j < n; ++j) row[j] = 0;
-        for (k = 0; k < n; ++k) {
-            const c_float ck = c[k];
-            for (j = k; j < n; ++j) row[j] += ck * *rinv++;
-        }
-        for (j = 0; j < n; ++j) norm += row[j] * row[j];
-        if (norm < zero_tol) { /* left out of the LDP, as daqp_normalize_M leaves it */
-            w->scaling[r] = 1;
+        if (scaling == 0) { /* left out of the LDP, as daqp_normalize_M leaves it */
             if (sense & DAQP_AUTO_EQUALITY) sense &= ~(DAQP_ACTIVE | DAQP_IMMUTABLE);
-            w->sense[r] = DAQP_ZERO_ROW_MARK(sense);
-        } else {
-            const c_float scaling = 1 / sqrt(norm);
-            w->scaling[r] = scaling;
-            for (j = 0; j < n; ++j) row[j] *= scaling;
-            w->sense[r] = sense;
+            sense = DAQP_ZERO_ROW_MARK(sense);
         }
+        w->scaling[r] = scaling == 0 ? 1 : scaling;
+        w->sense[r] = sense;
     }
 }
 
@@ -56,10 +70,7 @@ int RLMPC_NAME(window_ldp)(DAQPWorkspace *w, c_float *hessian, const c_float *co
         return daqp_own; /* not the plain QP the step sets up, or an update left undone */
     if (daqp_update_Rinv(w, hessian, 0) < 0 || w->Rinv == NULL)
         return daqp_own; /* DAQP forms R^-1 again, and M from it */
-    if (w->n == 4) /* the default basis */
-        ldp_rows(4, w->m, w, constraints);
-    else
-        ldp_rows(w->n, w->m, w, constraints);
+    ldp_rows(w, constraints);
     reset_daqp_workspace(w); /* the working set is factored again from the new M */
     return DAQP_UPDATE_sense;
 }
