@@ -21,44 +21,48 @@
 #include "daqp.h"      /* reset_daqp_workspace */
 #include "utils.h"     /* daqp_update_Rinv */
 
-/* Row r of M (n entries) from row c of C: c R^-1 = sum_k c_k (R^-1)_k, R^-1 packed upper
-   triangular by rows (row k holds (R^-1)_kk .. (R^-1)_k,n-1), scaled by 1 / ||c R^-1|| unless
-   ||c R^-1||^2 < zero_tol (then kept, and left out of the LDP); returns the scaling (0: such a
-   zero row). */
+/* Row c R^-1 (n entries) of M before its scaling, R^-1 packed upper triangular by rows
+   ((R^-1)_kj at DAQP_R_OFFSET(k, n) + j, k <= j): (c R^-1)_j = sum_{k <= j} c_k (R^-1)_kj,
+   each sum in a register and stored once; returns ||c R^-1||^2. */
 static c_float ldp_row(int n, const c_float *restrict rinv, const c_float *restrict c,
-                       c_float zero_tol, c_float *restrict row) {
-    c_float norm = 0, scaling;
+                       c_float *restrict row) {
+    c_float norm = 0;
     int j, k;
-    for (j = 0; j < n; ++j) row[j] = c[0] * rinv[j];
-    rinv += n;
-    for (k = 1; k < n; ++k) {
-        for (j = k; j < n; ++j) row[j] += c[k] * rinv[j - k];
-        rinv += n - k;
+    for (j = 0; j < n; ++j) {
+        const c_float *entry = rinv + j; /* (R^-1)_0j */
+        c_float sum = 0;
+        for (k = 0; k <= j; entry += n - k - 1, ++k) sum += c[k] * *entry;
+        row[j] = sum;
+        norm += sum * sum;
     }
-    for (j = 0; j < n; ++j) norm += row[j] * row[j];
-    if (norm < zero_tol) return 0;
-    scaling = 1 / sqrt(norm);
-    for (j = 0; j < n; ++j) row[j] *= scaling;
-    return scaling;
+    return norm;
 }
 
-/* M = diag(s) C R^-1 and s, row by row (the default basis' four variables in a row the
-   compiler unrolls). */
+/* M = diag(s) C R^-1 and s: the rows first (the default basis' four variables in a row the
+   compiler unrolls), then their scaling, so that no row is read back while its stores are
+   still in flight. */
 static void ldp_rows(DAQPWorkspace *w, const c_float *constraints) {
     const int n = w->n, m = w->m;
     const c_float zero_tol = w->settings->zero_tol;
-    int r;
-    for (r = 0; r < m; ++r) {
+    int r, j;
+    for (r = 0; r < m; ++r) { /* s_r holds ||(C R^-1)_r||^2 until the second pass */
         const c_float *c = constraints + (size_t)r * n;
         c_float *row = w->M + (size_t)r * n;
-        const c_float scaling = n == 4 ? ldp_row(4, w->Rinv, c, zero_tol, row)
-                                       : ldp_row(n, w->Rinv, c, zero_tol, row);
+        w->scaling[r] = n == 4 ? ldp_row(4, w->Rinv, c, row) : ldp_row(n, w->Rinv, c, row);
+    }
+    for (r = 0; r < m; ++r) {
+        const c_float norm = w->scaling[r];
+        c_float *row = w->M + (size_t)r * n;
         int sense = DAQP_ZERO_ROW_SENSE(w->sense[r]);
-        if (scaling == 0) { /* left out of the LDP, as daqp_normalize_M leaves it */
+        if (norm < zero_tol) { /* left out of the LDP, as daqp_normalize_M leaves it */
+            w->scaling[r] = 1;
             if (sense & DAQP_AUTO_EQUALITY) sense &= ~(DAQP_ACTIVE | DAQP_IMMUTABLE);
             sense = DAQP_ZERO_ROW_MARK(sense);
+        } else {
+            const c_float scaling = 1 / sqrt(norm);
+            w->scaling[r] = scaling;
+            for (j = 0; j < n; ++j) row[j] *= scaling;
         }
-        w->scaling[r] = scaling == 0 ? 1 : scaling;
         w->sense[r] = sense;
     }
 }
