@@ -38,13 +38,18 @@ static c_float ldp_row(int n, const c_float *restrict rinv, const c_float *restr
     return norm;
 }
 
+static void scale_row(int n, c_float scaling, c_float *restrict row) {
+    int j;
+    for (j = 0; j < n; ++j) row[j] *= scaling;
+}
+
 /* M = diag(s) C R^-1 and s: the rows first (the default basis' four variables in a row the
    compiler unrolls), then their scaling, so that no row is read back while its stores are
    still in flight. */
 static void ldp_rows(DAQPWorkspace *w, const c_float *constraints) {
     const int n = w->n, m = w->m;
     const c_float zero_tol = w->settings->zero_tol;
-    int r, j;
+    int r;
     for (r = 0; r < m; ++r) { /* s_r holds ||(C R^-1)_r||^2 until the second pass */
         const c_float *c = constraints + (size_t)r * n;
         c_float *row = w->M + (size_t)r * n;
@@ -61,7 +66,10 @@ static void ldp_rows(DAQPWorkspace *w, const c_float *constraints) {
         } else {
             const c_float scaling = 1 / sqrt(norm);
             w->scaling[r] = scaling;
-            for (j = 0; j < n; ++j) row[j] *= scaling;
+            if (n == 4)
+                scale_row(4, scaling, row);
+            else
+                scale_row(n, scaling, row);
         }
         w->sense[r] = sense;
     }
