@@ -359,3 +359,24 @@ def test_without_the_extension_the_python_step_runs_and_native_true_says_why() -
     r = simulate(c, plant, PAPER, [-0.1, -0.2, -0.2], 40)
     np.testing.assert_allclose(np.array(json.loads(done.stdout)), r.wheel_speeds, rtol=0,
                                atol=TOLERANCE)
+
+
+@pytest.mark.parametrize(("basis", "coupled"), [(LaguerreBasis(orders=(3, 2)), False),
+                                                 (LaguerreBasis.pulse(2, 6), True)],
+                         ids=["five-variables", "pulse-coupled-q"])
+def test_figure_eight_windows_of_other_sizes_and_a_coupled_weight_agree(basis, coupled) -> None:  # type: ignore[no-untyped-def]
+    """A window's condensation and its M = C R^-1 are unrolled for the default basis' four
+    variables; other sizes take the general loops, and a Q with off-diagonal entries the full
+    W Gamma L (the diagonal one its shortcut): every step agrees to 1e-12 all the same."""
+    import dataclasses
+
+    eight = figure_eight_problem()
+    if coupled:
+        eight = dataclasses.replace(eight, q=eight.q + np.array([[0.0, 30.0, 0.0],
+                                                                 [30.0, 0.0, 2.0],
+                                                                 [0.0, 2.0, 0.0]]))
+    steps = 120
+    slips = np.tile(eight.model.robot.nominal_slip, (steps, 1))
+    for twin in _both(eight, basis):
+        simulate(twin, NonlinearPlant(eight.model, slips), eight, E0, steps)
+        assert twin.native.sample == steps
