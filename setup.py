@@ -132,6 +132,7 @@ if _daqp_sources():
                  str(NATIVE / "step_record.c"),
                  str(NATIVE / "estimating_step.c"), str(NATIVE / "controller" / "rlmpc.c"),
                  str(NATIVE / "controller" / "window.c"),
+                 str(NATIVE / "controller" / "window_ldp.c"),
                  str(NATIVE / "controller" / "sample_model.c"),
                  str(NATIVE / "controller" / "funnel.c"),
                  *(str(NATIVE / "loop" / name) for name in LOOP_SOURCES), *daqp_c],
