@@ -27,7 +27,7 @@ from rlmpc.control.controller import LMPC
 from rlmpc.control.robust import RobustLMPC
 from rlmpc.errors import ParameterError
 from rlmpc.export import board
-from rlmpc.export.codegen import export_controller
+from rlmpc.export.codegen import CONTROLLER_SOURCES, export_controller
 
 PAPER = paper_problem()
 E0 = np.array([-0.10, -0.20, -0.20])
@@ -241,10 +241,9 @@ def test_the_export_runs_on_an_emulated_cortex_m4f(tmp_path, scenario, precision
     defines = {"RLMPC_BOARD": None, "RLMPC_PREFIX": "rlmpc_core_", "TEST_TOLERANCE": bound}
     if precision == "float":
         defines["DAQP_SINGLE_PRECISION"] = None
-    sources = [out / "src" / "rlmpc.c", out / "src" / "window.c", out / "src" / "window_ldp.c",
-               out / "src" / "sample_model.c",
-               out / "src" / "funnel.c", out / "src" / "rlmpc_controller.c",
-               out / "test" / "test_controller.c", *sorted((out / "daqp" / "src").glob("*.c"))]
+    sources = [*(out / "src" / name for name in CONTROLLER_SOURCES),
+               out / "src" / "rlmpc_controller.c", out / "test" / "test_controller.c",
+               *sorted((out / "daqp" / "src").glob("*.c"))]
     elf = board.build_for_board(sources, [out / "include", out / "daqp" / "include",
                                           out / "test"], tmp_path / f"board_{precision}",
                                 defines, name="controller")

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rlmpc.export import board
-from rlmpc.export.codegen import export_controller
+from rlmpc.export.codegen import CONTROLLER_SOURCES, export_controller
 from rlmpc.export.design import scenario_controller
 from rlmpc.studies.scenario import paper_scenario
 
@@ -59,9 +59,9 @@ def test_the_exported_standard_mpc_runs_on_an_emulated_cortex_m4f(tmp_path) -> N
                       e0=np.array(scenario.initial_error))
     defines = {"RLMPC_BOARD": None, "RLMPC_PREFIX": "rlmpc_core_",
                "TEST_TOLERANCE": BOARD_DOUBLE_BOUND}
-    sources = [out / "src" / "rlmpc.c", out / "src" / "window.c", out / "src" / "sample_model.c",
-               out / "src" / "funnel.c", out / "src" / "rlmpc_controller.c",
-               out / "test" / "test_controller.c", *sorted((out / "daqp" / "src").glob("*.c"))]
+    sources = [*(out / "src" / name for name in CONTROLLER_SOURCES),
+               out / "src" / "rlmpc_controller.c", out / "test" / "test_controller.c",
+               *sorted((out / "daqp" / "src").glob("*.c"))]
     elf = board.build_for_board(sources, [out / "include", out / "daqp" / "include",
                                           out / "test"], tmp_path / "board", defines,
                                 name="controller")

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..control.controller import LMPC
 from ..studies.experiment import ExperimentConfig, build_controller
+from .c_timing import TIMING_C
 from .loops import Loop
 from .scenarios import BenchScenario
 
@@ -37,24 +38,8 @@ __all__ = ["PAIR", "PAIR_PROGRAM", "exported_pair"]
 PAIR = ("lmpc", "mpc")  # the exported controllers, LMPC first
 _ROUNDS = 3  # alternating rounds of the two programs
 
-PAIR_PROGRAM = r"""
-#define _POSIX_C_SOURCE 199309L /* clock_gettime */
-#include <stdio.h>
-#include <stdlib.h>
-#include <time.h>
-
+PAIR_PROGRAM = TIMING_C + r"""
 #include "rlmpc_controller.h"
-
-static double now(void) {
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
-
-static int by_value(const void *a, const void *b) {
-    const double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
 
 static rlmpc_controller_workspace ws;
 

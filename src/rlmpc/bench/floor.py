@@ -23,32 +23,17 @@ import numpy as np
 
 from ..control.qp import TimeVaryingQP
 from ..control.robust import RobustLMPC
+from .c_timing import TIMING_C
 from .loops import Loop
 from .scenarios import BenchScenario
 
 __all__ = ["FLOOR_PROGRAM", "c_floor"]
 
-FLOOR_PROGRAM = r"""
-#define _POSIX_C_SOURCE 199309L
-#include <stdio.h>
-#include <stdlib.h>
-#include <time.h>
-
+FLOOR_PROGRAM = TIMING_C + r"""
 #include "api.h"
 #include "constants.h"
 #include "daqp.h"
 #include "utils.h"
-
-static double now(void) {
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
-}
-
-static int by_value(const void *a, const void *b) {
-    const double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
 
 /* file: int n, m, calls, repeats; double iter_limit, primal_tol; H (n x n), A (m x n);
    per call [f (n); lower (m); upper (m)]. Prints the medians over the calls of each call's
