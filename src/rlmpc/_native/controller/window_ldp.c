@@ -5,8 +5,8 @@
  * problem min ||u||^2, d_lower <= M u <= d_upper, with H = R' R, M = diag(s) C R^-1,
  * s_r = 1 / ||(C R^-1)_r|| and u = R eta + R^-T f (DAQP's daqp_update_M and
  * daqp_normalize_M). A window switch changes H and C: R^-1 is formed by DAQP's own
- * daqp_update_Rinv (its regularisation and conditioning rules kept), and M and s here, with
- * the loops of one row of M unrolled by the compiler for the default basis' four variables;
+ * daqp_update_Rinv (its regularisation and conditioning rules kept), and M and s here (the
+ * default basis' four variables in one pass, R^-1 in registers);
  * daqp_update_ldp then forms v and d from the new f and bounds and the working set again.
  * Rows, zero rows and the constraint states are kept as daqp_normalize_M keeps them: a row
  * with ||(C R^-1)_r||^2 < zero_tol keeps s_r = 1 and is marked DAQP_ZERO_ROW (DAQP then
@@ -43,35 +43,108 @@ static void scale_row(int n, c_float scaling, c_float *restrict row) {
     for (j = 0; j < n; ++j) row[j] *= scaling;
 }
 
-/* M = diag(s) C R^-1 and s: the rows first (the default basis' four variables in a row the
-   compiler unrolls), then their scaling, so that no row is read back while its stores are
-   still in flight. */
+/* The row's zero-row mark and constraint state after its squared norm (daqp_normalize_M's
+   rule): below zero_tol the row is left out (s_r = 1); returns whether the row is kept. */
+static int mark_row(DAQPWorkspace *w, int r, c_float norm) {
+    int sense = DAQP_ZERO_ROW_SENSE(w->sense[r]);
+    const int kept = !(norm < w->settings->zero_tol);
+    if (!kept) {
+        if (sense & DAQP_AUTO_EQUALITY) sense &= ~(DAQP_ACTIVE | DAQP_IMMUTABLE);
+        sense = DAQP_ZERO_ROW_MARK(sense);
+    }
+    w->sense[r] = sense;
+    return kept;
+}
+
+#if (defined(__SSE2__) || defined(_M_X64)) && !defined(DAQP_SINGLE_PRECISION)
+#include <emmintrin.h> /* SSE2, part of every x86-64 */
+#define RLMPC_LDP_PAIRS 1
+#else
+#define RLMPC_LDP_PAIRS 0
+#endif
+
+/* M = diag(s) C R^-1 and s for the default basis' four variables in one pass: R^-1's ten
+   entries stay in registers, each row is summed (the sums of ldp_row, in its order), its
+   norm taken and the row scaled in registers, and stored once (nothing is read back).
+   With SSE2 the row is two pairs [m0 m1], [m2 m3]: row = sum_k c_k (R^-1)_k with R^-1's
+   rows zero-padded on the left (a zero product adds nothing), so each entry is the same sum
+   in the same order; only ||row||^2 is summed as (m0^2 + m2^2) + (m1^2 + m3^2). */
+static void ldp_rows4(DAQPWorkspace *w, const c_float *restrict constraints) {
+    const c_float *rinv = w->Rinv; /* packed by rows: 00 01 02 03 11 12 13 22 23 33 */
+    c_float *restrict out = w->M;
+    const int m = w->m;
+    int r;
+#if RLMPC_LDP_PAIRS
+    const __m128d r0_lo = _mm_loadu_pd(rinv), r0_hi = _mm_loadu_pd(rinv + 2);
+    const __m128d r1_lo = _mm_set_pd(rinv[4], 0), r1_hi = _mm_loadu_pd(rinv + 5);
+    const __m128d r2_hi = _mm_loadu_pd(rinv + 7), r3_hi = _mm_set_pd(rinv[9], 0);
+    for (r = 0; r < m; ++r, constraints += 4, out += 4) {
+        const __m128d c01 = _mm_loadu_pd(constraints), c23 = _mm_loadu_pd(constraints + 2);
+        const __m128d c0 = _mm_unpacklo_pd(c01, c01), c1 = _mm_unpackhi_pd(c01, c01);
+        const __m128d c2 = _mm_unpacklo_pd(c23, c23), c3 = _mm_unpackhi_pd(c23, c23);
+        __m128d lo = _mm_add_pd(_mm_mul_pd(c0, r0_lo), _mm_mul_pd(c1, r1_lo));
+        __m128d hi = _mm_add_pd(_mm_mul_pd(c0, r0_hi), _mm_mul_pd(c1, r1_hi));
+        hi = _mm_add_pd(_mm_add_pd(hi, _mm_mul_pd(c2, r2_hi)), _mm_mul_pd(c3, r3_hi));
+        {
+            const __m128d squares = _mm_add_pd(_mm_mul_pd(lo, lo), _mm_mul_pd(hi, hi));
+            const c_float norm = _mm_cvtsd_f64(_mm_add_sd(squares,
+                                                          _mm_unpackhi_pd(squares, squares)));
+            c_float scaling = 1;
+            if (mark_row(w, r, norm)) {
+                __m128d pair;
+                scaling = 1 / sqrt(norm);
+                pair = _mm_set1_pd(scaling);
+                lo = _mm_mul_pd(lo, pair);
+                hi = _mm_mul_pd(hi, pair);
+            }
+            w->scaling[r] = scaling;
+            _mm_storeu_pd(out, lo);
+            _mm_storeu_pd(out + 2, hi);
+        }
+    }
+#else
+    const c_float r00 = rinv[0], r01 = rinv[1], r02 = rinv[2], r03 = rinv[3];
+    const c_float r11 = rinv[4], r12 = rinv[5], r13 = rinv[6];
+    const c_float r22 = rinv[7], r23 = rinv[8], r33 = rinv[9];
+    for (r = 0; r < m; ++r, constraints += 4, out += 4) {
+        const c_float c0 = constraints[0], c1 = constraints[1];
+        const c_float c2 = constraints[2], c3 = constraints[3];
+        c_float m0 = c0 * r00;
+        c_float m1 = c0 * r01 + c1 * r11;
+        c_float m2 = c0 * r02 + c1 * r12 + c2 * r22;
+        c_float m3 = c0 * r03 + c1 * r13 + c2 * r23 + c3 * r33;
+        const c_float norm = m0 * m0 + m1 * m1 + m2 * m2 + m3 * m3;
+        c_float scaling = 1;
+        if (mark_row(w, r, norm)) {
+            scaling = 1 / sqrt(norm);
+            m0 *= scaling;
+            m1 *= scaling;
+            m2 *= scaling;
+            m3 *= scaling;
+        }
+        w->scaling[r] = scaling;
+        out[0] = m0;
+        out[1] = m1;
+        out[2] = m2;
+        out[3] = m3;
+    }
+#endif
+}
+
+/* M = diag(s) C R^-1 and s for any number of variables: the rows first, then their scaling,
+   so that no row is read back while its stores are still in flight. */
 static void ldp_rows(DAQPWorkspace *w, const c_float *constraints) {
     const int n = w->n, m = w->m;
-    const c_float zero_tol = w->settings->zero_tol;
     int r;
-    for (r = 0; r < m; ++r) { /* s_r holds ||(C R^-1)_r||^2 until the second pass */
-        const c_float *c = constraints + (size_t)r * n;
-        c_float *row = w->M + (size_t)r * n;
-        w->scaling[r] = n == 4 ? ldp_row(4, w->Rinv, c, row) : ldp_row(n, w->Rinv, c, row);
-    }
+    for (r = 0; r < m; ++r) /* s_r holds ||(C R^-1)_r||^2 until the second pass */
+        w->scaling[r] = ldp_row(n, w->Rinv, constraints + (size_t)r * n, w->M + (size_t)r * n);
     for (r = 0; r < m; ++r) {
         const c_float norm = w->scaling[r];
-        c_float *row = w->M + (size_t)r * n;
-        int sense = DAQP_ZERO_ROW_SENSE(w->sense[r]);
-        if (norm < zero_tol) { /* left out of the LDP, as daqp_normalize_M leaves it */
-            w->scaling[r] = 1;
-            if (sense & DAQP_AUTO_EQUALITY) sense &= ~(DAQP_ACTIVE | DAQP_IMMUTABLE);
-            sense = DAQP_ZERO_ROW_MARK(sense);
-        } else {
-            const c_float scaling = 1 / sqrt(norm);
-            w->scaling[r] = scaling;
-            if (n == 4)
-                scale_row(4, scaling, row);
-            else
-                scale_row(n, scaling, row);
+        w->scaling[r] = 1; /* a row left out of the LDP keeps s_r = 1 */
+        if (mark_row(w, r, norm)) {
+            w->scaling[r] = 1 / sqrt(norm);
+            scale_row(n, w->scaling[r], w->M + (size_t)r * n);
         }
-        w->sense[r] = sense;
     }
 }
 
@@ -82,7 +155,10 @@ int RLMPC_NAME(window_ldp)(DAQPWorkspace *w, c_float *hessian, const c_float *co
         return daqp_own; /* not the plain QP the step sets up, or an update left undone */
     if (daqp_update_Rinv(w, hessian, 0) < 0 || w->Rinv == NULL)
         return daqp_own; /* DAQP forms R^-1 again, and M from it */
-    ldp_rows(w, constraints);
+    if (w->n == 4)
+        ldp_rows4(w, constraints);
+    else
+        ldp_rows(w, constraints);
     reset_daqp_workspace(w); /* the working set is factored again from the new M */
     return DAQP_UPDATE_sense;
 }
