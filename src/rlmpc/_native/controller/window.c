@@ -24,7 +24,11 @@
  * of the moving map do not depend on the reference. rlmpc_prepare_window writes those once
  * into a window's storage; rlmpc_condense_window writes the rest at every window, and
  * nothing else writes the storage (the invariant that keeps the constant parts valid).
- * With a state box, Gamma L is the state rows of C themselves (no copy).
+ * With a state box, Gamma L is the state rows of C themselves (no copy), and Gamma L's own
+ * region holds the sums over the blocks of the e_theta rows t_j, which no sample changes:
+ * sum_j W_j[2, 2] t_j' t_j, H's part from them, and sum_j W_j[2, 2] t_j, F's column 2
+ * part; each block then adds only what its rows 0 and 1 change (for a diagonal W, V's
+ * third row is not formed at all).
  */
 #include "window.h"
 
@@ -34,6 +38,15 @@
 
 #define N_STATES RLMPC_STATES
 #define N_INPUTS RLMPC_INPUTS
+
+/* The default basis' four variables as two pairs of doubles (SSE2, part of every x86-64):
+   the kernels below then sum each entry as their scalar loops do, in the same order. */
+#if (defined(__SSE2__) || defined(_M_X64)) && !defined(DAQP_SINGLE_PRECISION)
+#include <emmintrin.h>
+#define WINDOW_PAIRS 1
+#else
+#define WINDOW_PAIRS 0
+#endif
 
 /* Carve the storage into the window's arrays (the order of RLMPC_WINDOW_REALS); with state
    rows, Gamma L is those rows of C. */
@@ -47,6 +60,12 @@ static void carve(const rlmpc_qp_data *d, c_float *r, rlmpc_window *win) {
     win->gamma_l = d->source->state_lower != NULL
                        ? win->constraints + (size_t)horizon * N_INPUTS * size
                        : r;
+    /* with Gamma L in C, its own region holds the e_theta rows' constant sums if they fit */
+    win->theta_hessian = win->theta_linear = NULL;
+    if (win->gamma_l != r && size * (size + 1) <= horizon * N_STATES * size) {
+        win->theta_hessian = r;
+        win->theta_linear = r + size * size;
+    }
     r += horizon * N_STATES * size;
     win->weighted_gamma = r; r += N_STATES * size;
     win->linear = r;
@@ -89,6 +108,19 @@ void RLMPC_NAME(prepare_window)(const rlmpc_qp_data *d, const rlmpc_controller_d
         for (c = 0; c < size; ++c) {
             const c_float drive = b[2 * m] * input[c] + b[2 * m + 1] * input[size + c];
             theta[c] = j == 0 ? drive : theta[c - n * size] + drive;
+        }
+    }
+    if (win.theta_hessian != NULL) { /* sum_j W_j[2, 2] t_j' t_j and sum_j W_j[2, 2] t_j */
+        for (i = 0; i < size * size; ++i) win.theta_hessian[i] = 0;
+        for (c = 0; c < size; ++c) win.theta_linear[c] = 0;
+        for (j = 0; j < horizon; ++j) {
+            const c_float *theta = win.gamma_l + ((size_t)j * n + 2) * size;
+            const c_float weight = (j == horizon - 1 ? s->p : s->q)[2 * n + 2];
+            for (i = 0; i < size; ++i) {
+                for (c = 0; c < size; ++c)
+                    win.theta_hessian[i * size + c] += theta[i] * (weight * theta[c]);
+                win.theta_linear[i] += weight * theta[i];
+            }
         }
     }
     for (r = 0; r < w.inputs; ++r) { /* the inputs' rows L */
@@ -150,6 +182,29 @@ static void next_response(int size, const c_float *a, const c_float *b,
         }
         return;
     }
+#if WINDOW_PAIRS
+    if (size == 4) {
+        const __m128d a0 = _mm_set1_pd(a[0]), a1 = _mm_set1_pd(a[1]), a2 = _mm_set1_pd(a[2]);
+        const __m128d a3 = _mm_set1_pd(a[n]), a4 = _mm_set1_pd(a[n + 1]);
+        const __m128d a5 = _mm_set1_pd(a[n + 2]);
+        const __m128d b0 = _mm_set1_pd(b[0]), b1 = _mm_set1_pd(b[1]);
+        const __m128d b2 = _mm_set1_pd(b[m]), b3 = _mm_set1_pd(b[m + 1]);
+        for (c = 0; c < 4; c += 2) {
+            const __m128d p0 = _mm_loadu_pd(previous + c), p1 = _mm_loadu_pd(previous + 4 + c);
+            const __m128d p2 = _mm_loadu_pd(previous + 8 + c);
+            const __m128d u0 = _mm_loadu_pd(l0 + c), u1 = _mm_loadu_pd(l1 + c);
+            __m128d top = _mm_add_pd(_mm_mul_pd(a0, p0), _mm_mul_pd(a1, p1));
+            __m128d middle = _mm_add_pd(_mm_mul_pd(a3, p0), _mm_mul_pd(a4, p1));
+            top = _mm_add_pd(_mm_add_pd(top, _mm_mul_pd(a2, p2)),
+                             _mm_add_pd(_mm_mul_pd(b0, u0), _mm_mul_pd(b1, u1)));
+            middle = _mm_add_pd(_mm_add_pd(middle, _mm_mul_pd(a5, p2)),
+                                _mm_add_pd(_mm_mul_pd(b2, u0), _mm_mul_pd(b3, u1)));
+            _mm_storeu_pd(g + c, top);
+            _mm_storeu_pd(g + 4 + c, middle);
+        }
+        return;
+    }
+#endif
     {
         const c_float *p0 = previous, *p1 = p0 + size, *p2 = p1 + size;
         const c_float a0 = a[0], a1 = a[1], a2 = a[2], a3 = a[n], a4 = a[n + 1], a5 = a[n + 2];
@@ -161,43 +216,88 @@ static void next_response(int size, const c_float *a, const c_float *b,
     }
 }
 
-/* V = W (Gamma L)_j (three rows of size) from the block's rows g (three rows of size). */
-static void weigh(int size, const c_float *w, int diagonal, const c_float *restrict g,
-                  c_float *restrict v) {
+/* V = W (Gamma L)_j (three rows of size) from the block's rows g (three rows of size); with
+   the e_theta terms prepared (theta_known), V's last row leaves out W[2, 2] g2 (prepared), so
+   that it is zero for a diagonal W and is not formed (accumulate is told). */
+static void weigh(int size, const c_float *w, int diagonal, int theta_known,
+                  const c_float *restrict g, c_float *restrict v) {
     const c_float *g0 = g, *g1 = g + size, *g2 = g + 2 * size;
+    const c_float last = theta_known ? 0 : w[8];
     int c;
     if (diagonal) {
-        const c_float w0 = w[0], w4 = w[4], w8 = w[8];
+        const c_float w0 = w[0], w4 = w[4];
         for (c = 0; c < size; ++c) {
             v[c] = w0 * g0[c];
             v[size + c] = w4 * g1[c];
-            v[2 * size + c] = w8 * g2[c];
         }
+        for (c = 0; !theta_known && c < size; ++c) v[2 * size + c] = last * g2[c];
         return;
     }
     for (c = 0; c < size; ++c) {
         v[c] = w[0] * g0[c] + w[1] * g1[c] + w[2] * g2[c];
         v[size + c] = w[3] * g0[c] + w[4] * g1[c] + w[5] * g2[c];
-        v[2 * size + c] = w[6] * g0[c] + w[7] * g1[c] + w[8] * g2[c];
+        v[2 * size + c] = w[6] * g0[c] + w[7] * g1[c] + last * g2[c];
     }
 }
 
 /* H's upper triangle += (Gamma L)_j' V and F' += Phi_j' V (F' stored n x size), with
-   Phi_j's last row [0, 0, 1]: F'[k, :] += phi_0k V[0, :] + phi_1k V[1, :] (+ V[2, :], k = 2). */
+   Phi_j's last row [0, 0, 1]: F'[k, :] += phi_0k V[0, :] + phi_1k V[1, :] (+ V[2, :], k = 2);
+   V's last row is left out where it is zero (third = 0: a diagonal W, its e_theta term
+   prepared). */
 static void accumulate(int size, const c_float *phi, const c_float *restrict g,
-                       const c_float *restrict v, c_float *restrict hessian,
+                       const c_float *restrict v, int third, c_float *restrict hessian,
                        c_float *restrict linear_t) {
     const int n = N_STATES;
     const c_float *v0 = v, *v1 = v + size, *v2 = v + 2 * size;
     int i, c, k;
+#if WINDOW_PAIRS
+    if (size == 4) { /* H's rows 0, 1 whole, rows 2, 3 from column 2: the entries below the
+                        diagonal this adds to are written from the upper triangle after */
+        const __m128d v0_lo = _mm_loadu_pd(v0), v0_hi = _mm_loadu_pd(v0 + 2);
+        const __m128d v1_lo = _mm_loadu_pd(v1), v1_hi = _mm_loadu_pd(v1 + 2);
+        const __m128d v2_lo = _mm_loadu_pd(v2), v2_hi = _mm_loadu_pd(v2 + 2);
+        for (k = 0; k < n; ++k) {
+            const __m128d top = _mm_set1_pd(phi[k]), middle = _mm_set1_pd(phi[n + k]);
+            c_float *f = linear_t + k * 4;
+            __m128d lo = _mm_add_pd(_mm_mul_pd(top, v0_lo), _mm_mul_pd(middle, v1_lo));
+            __m128d hi = _mm_add_pd(_mm_mul_pd(top, v0_hi), _mm_mul_pd(middle, v1_hi));
+            if (k == 2 && third) {
+                lo = _mm_add_pd(lo, v2_lo);
+                hi = _mm_add_pd(hi, v2_hi);
+            }
+            _mm_storeu_pd(f, _mm_add_pd(_mm_loadu_pd(f), lo));
+            _mm_storeu_pd(f + 2, _mm_add_pd(_mm_loadu_pd(f + 2), hi));
+        }
+        for (i = 0; i < 4; ++i) {
+            const __m128d x0 = _mm_set1_pd(g[i]), x1 = _mm_set1_pd(g[4 + i]);
+            const __m128d x2 = _mm_set1_pd(third ? g[8 + i] : 0);
+            c_float *h = hessian + i * 4;
+            for (c = i < 2 ? 0 : 2; c < 4; c += 2) {
+                const __m128d w0 = c == 0 ? v0_lo : v0_hi, w1 = c == 0 ? v1_lo : v1_hi;
+                __m128d sum = _mm_add_pd(_mm_mul_pd(x0, w0), _mm_mul_pd(x1, w1));
+                if (third) sum = _mm_add_pd(sum, _mm_mul_pd(x2, c == 0 ? v2_lo : v2_hi));
+                _mm_storeu_pd(h + c, _mm_add_pd(_mm_loadu_pd(h + c), sum));
+            }
+        }
+        return;
+    }
+#endif
     for (k = 0; k < n; ++k) {
         const c_float top = phi[k], middle = phi[n + k];
         c_float *f = linear_t + k * size;
-        if (k < 2) {
+        if (k < 2 || !third) {
             for (c = 0; c < size; ++c) f[c] += top * v0[c] + middle * v1[c];
         } else {
             for (c = 0; c < size; ++c) f[c] += top * v0[c] + middle * v1[c] + v2[c];
         }
+    }
+    if (!third) {
+        for (i = 0; i < size; ++i) {
+            const c_float x0 = g[i], x1 = g[size + i];
+            c_float *h = hessian + i * size;
+            for (c = i; c < size; ++c) h[c] += x0 * v0[c] + x1 * v1[c];
+        }
+        return;
     }
     for (i = 0; i < size; ++i) {
         const c_float x0 = g[i], x1 = g[size + i], x2 = g[2 * size + i];
@@ -221,10 +321,16 @@ static void condense(const rlmpc_window_source *s, const rlmpc_error_model *mode
     const int diagonal_q = is_diagonal(s->q), diagonal_p = is_diagonal(s->p);
     c_float *hessian = win->hessian, *v = win->weighted_gamma; /* V of one block */
     int i, j, c;
-    for (i = 0; i < size; ++i) { /* H starts at L' Rbar L (its upper triangle) */
-        for (c = i; c < size; ++c) hessian[i * size + c] = s->input_cost[i * size + c];
+    const int theta_known = win->theta_hessian != NULL;
+    /* H starts at L' Rbar L (its upper triangle), plus the prepared e_theta sum; F' at zero,
+       plus the prepared e_theta sum in its last row */
+    for (i = 0; i < size; ++i) {
+        for (c = 0; c < size; ++c) /* the entries below the diagonal are written at the end */
+            hessian[i * size + c] = s->input_cost[i * size + c] +
+                                    (theta_known ? win->theta_hessian[i * size + c] : 0);
     }
     for (i = 0; i < size * n; ++i) win->linear[i] = 0;
+    for (c = 0; theta_known && c < size; ++c) win->linear[2 * size + c] = win->theta_linear[c];
     for (j = 0; j < horizon; ++j) {
         const c_float *sample = reference + (size_t)j * stride;
         const int last = j == horizon - 1;
@@ -244,8 +350,11 @@ static void condense(const rlmpc_window_source *s, const rlmpc_error_model *mode
         }
         next_response(size, a, b, j > 0 ? g - n * size : NULL,
                       s->input_map + (size_t)j * m * size, g);
-        weigh(size, last ? s->p : s->q, last ? diagonal_p : diagonal_q, g, v);
-        accumulate(size, phi, g, v, hessian, win->linear);
+        {
+            const int diagonal = last ? diagonal_p : diagonal_q;
+            weigh(size, last ? s->p : s->q, diagonal, theta_known, g, v);
+            accumulate(size, phi, g, v, !(diagonal && theta_known), hessian, win->linear);
+        }
     }
     for (i = 0; i < size; ++i) { /* the lower triangle */
         for (c = 0; c < i; ++c) hessian[i * size + c] = hessian[c * size + i];

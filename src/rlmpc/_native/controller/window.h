@@ -15,6 +15,10 @@ typedef struct {
     c_float *hessian, *constraints, *moving_map_t, *moving_base;
     c_float slack;
     c_float *phi, *gamma_l, *weighted_gamma, *linear; /* Phi, Gamma L, a block's W Gamma L, F' */
+    /* sum_j W_j[2, 2] t_j' t_j (size x size) and sum_j W_j[2, 2] t_j (size), t_j the e_theta
+       row of (Gamma L)_j: the parts of H and F' no sample changes, prepared once; NULL where
+       the storage has no room for them (no state rows: Gamma L fills its own region) */
+    c_float *theta_hessian, *theta_linear;
 } rlmpc_window;
 
 /* Write the parts of a window that no sample changes (window.c) into storage (RLMPC_WINDOW_REALS
