@@ -61,10 +61,11 @@ static void carve(const rlmpc_qp_data *d, c_float *r, rlmpc_window *win) {
                        ? win->constraints + (size_t)horizon * N_INPUTS * size
                        : r;
     /* with Gamma L in C, its own region holds the e_theta rows' constant sums if they fit */
-    win->theta_hessian = win->theta_linear = NULL;
-    if (win->gamma_l != r && size * (size + 1) <= horizon * N_STATES * size) {
+    win->theta_hessian = win->theta_linear = win->fixed_widest = NULL;
+    if (win->gamma_l != r && size * (size + 1) + 1 <= horizon * N_STATES * size) {
         win->theta_hessian = r;
         win->theta_linear = r + size * size;
+        win->fixed_widest = r + size * (size + 1);
     }
     r += horizon * N_STATES * size;
     win->weighted_gamma = r; r += N_STATES * size;
@@ -83,6 +84,16 @@ static window_rows count_rows(const rlmpc_window_source *s) {
     w.firsts = s->first_rows;
     w.ahead = w.inputs + w.states + w.firsts;
     return w;
+}
+
+/* max(widest, upper[r] - lower[r] for r in [from, to)), a NaN width left out. */
+static c_float wider(const c_float *lower, const c_float *upper, int from, int to,
+                     c_float widest) {
+    int r;
+    for (r = from; r < to; ++r) {
+        if (upper[r] - lower[r] > widest) widest = upper[r] - lower[r];
+    }
+    return widest;
 }
 
 void RLMPC_NAME(prepare_window)(const rlmpc_qp_data *d, const rlmpc_controller_data *controller,
@@ -133,6 +144,10 @@ void RLMPC_NAME(prepare_window)(const rlmpc_qp_data *d, const rlmpc_controller_d
     for (r = 0; r < w.firsts; ++r) {
         lower[w.inputs + w.states + r] = s->first_lower[r];
         upper[w.inputs + w.states + r] = s->first_upper[r];
+    }
+    if (win.fixed_widest != NULL) { /* the state rows come first: w.states > 0 */
+        *win.fixed_widest = wider(lower, upper, w.inputs + 1, w.ahead,
+                                  upper[w.inputs] - lower[w.inputs]);
     }
     for (r = 0; s->has_steps && r < w.inputs; ++r) { /* the steps' rows L_j - L_{j-1} */
         for (c = 0; c < size; ++c) {
@@ -419,9 +434,15 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
         }
     }
     /* no re-check map: the step checks C eta against the bounds it forms (rlmpc.c) */
+    /* max(upper - lower) over the rows in their order, the fixed rows' max prepared where it
+       is (a max of numbers is the same in any order: those bounds are design numbers) */
     widest = rows > 0 ? upper[0] - lower[0] : 0;
-    for (r = 1; r < rows; ++r) {
-        if (upper[r] - lower[r] > widest) widest = upper[r] - lower[r];
+    if (win->fixed_widest != NULL) {
+        widest = wider(lower, upper, 1, w.inputs, widest);
+        if (*win->fixed_widest > widest) widest = *win->fixed_widest;
+        widest = wider(lower, upper, w.ahead, rows, widest);
+    } else {
+        widest = wider(lower, upper, 1, rows, widest);
     }
     win->slack = RLMPC_SLACK_FACTOR * d->primal_tol * (1 + widest);
 }

@@ -19,6 +19,9 @@ typedef struct {
        row of (Gamma L)_j: the parts of H and F' no sample changes, prepared once; NULL where
        the storage has no room for them (no state rows: Gamma L fills its own region) */
     c_float *theta_hessian, *theta_linear;
+    /* max(upper - lower) of the state and first rows (their bounds are fixed), prepared with
+       the e_theta sums (NULL with them) */
+    c_float *fixed_widest;
 } rlmpc_window;
 
 /* Write the parts of a window that no sample changes (window.c) into storage (RLMPC_WINDOW_REALS

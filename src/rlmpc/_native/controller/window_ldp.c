@@ -43,16 +43,16 @@ static void scale_row(int n, c_float scaling, c_float *restrict row) {
     for (j = 0; j < n; ++j) row[j] *= scaling;
 }
 
-/* The row's zero-row mark and constraint state after its squared norm (daqp_normalize_M's
+/* The row's constraint state with its zero-row mark after its squared norm (daqp_normalize_M's
    rule): below zero_tol the row is left out (s_r = 1); returns whether the row is kept. */
-static int mark_row(DAQPWorkspace *w, int r, c_float norm) {
-    int sense = DAQP_ZERO_ROW_SENSE(w->sense[r]);
-    const int kept = !(norm < w->settings->zero_tol);
+static int mark_row(int *restrict sense_r, c_float norm, c_float zero_tol) {
+    int sense = DAQP_ZERO_ROW_SENSE(*sense_r);
+    const int kept = !(norm < zero_tol);
     if (!kept) {
         if (sense & DAQP_AUTO_EQUALITY) sense &= ~(DAQP_ACTIVE | DAQP_IMMUTABLE);
         sense = DAQP_ZERO_ROW_MARK(sense);
     }
-    w->sense[r] = sense;
+    *sense_r = sense;
     return kept;
 }
 
@@ -63,44 +63,71 @@ static int mark_row(DAQPWorkspace *w, int r, c_float norm) {
 #define RLMPC_LDP_PAIRS 0
 #endif
 
+#if RLMPC_LDP_PAIRS
+/* R^-1 (four variables) as pairs: row k's entries (k..3) zero-padded on the left, split
+   into columns [0 1] and [2 3] (rows 2 and 3 have nothing in [0 1]). */
+typedef struct {
+    __m128d r0_lo, r0_hi, r1_lo, r1_hi, r2_hi, r3_hi;
+} rinv_pairs;
+
+/* Row c R^-1 as [m0 m1], [m2 m3]: sum_k c_k (R^-1)_k, each entry the sum of ldp_row in its
+   order (a zero product adds nothing). */
+static void pair_row(const rinv_pairs *p, const c_float *c, __m128d *lo, __m128d *hi) {
+    const __m128d c01 = _mm_loadu_pd(c), c23 = _mm_loadu_pd(c + 2);
+    const __m128d c0 = _mm_unpacklo_pd(c01, c01), c1 = _mm_unpackhi_pd(c01, c01);
+    const __m128d c2 = _mm_unpacklo_pd(c23, c23), c3 = _mm_unpackhi_pd(c23, c23);
+    __m128d h = _mm_add_pd(_mm_mul_pd(c0, p->r0_hi), _mm_mul_pd(c1, p->r1_hi));
+    *lo = _mm_add_pd(_mm_mul_pd(c0, p->r0_lo), _mm_mul_pd(c1, p->r1_lo));
+    *hi = _mm_add_pd(_mm_add_pd(h, _mm_mul_pd(c2, p->r2_hi)), _mm_mul_pd(c3, p->r3_hi));
+}
+
+/* M's row scaled by s_r, stored once, and s_r. */
+static void store_row(c_float *restrict row, c_float *restrict scaling_r, __m128d lo,
+                      __m128d hi, c_float scaling) {
+    const __m128d pair = _mm_set1_pd(scaling);
+    *scaling_r = scaling;
+    _mm_storeu_pd(row, _mm_mul_pd(lo, pair));
+    _mm_storeu_pd(row + 2, _mm_mul_pd(hi, pair));
+}
+#endif
+
 /* M = diag(s) C R^-1 and s for the default basis' four variables in one pass: R^-1's ten
    entries stay in registers, each row is summed (the sums of ldp_row, in its order), its
    norm taken and the row scaled in registers, and stored once (nothing is read back).
-   With SSE2 the row is two pairs [m0 m1], [m2 m3]: row = sum_k c_k (R^-1)_k with R^-1's
-   rows zero-padded on the left (a zero product adds nothing), so each entry is the same sum
-   in the same order; only ||row||^2 is summed as (m0^2 + m2^2) + (m1^2 + m3^2). */
+   With SSE2 a row is two pairs (pair_row), only ||row||^2 summed as (m0^2 + m2^2) +
+   (m1^2 + m3^2), and two rows at a time share one square root and one division. */
 static void ldp_rows4(DAQPWorkspace *w, const c_float *restrict constraints) {
     const c_float *rinv = w->Rinv; /* packed by rows: 00 01 02 03 11 12 13 22 23 33 */
-    c_float *restrict out = w->M;
+    c_float *restrict out = w->M, *restrict scalings = w->scaling;
+    int *restrict senses = w->sense;
+    const c_float zero_tol = w->settings->zero_tol;
     const int m = w->m;
     int r;
 #if RLMPC_LDP_PAIRS
-    const __m128d r0_lo = _mm_loadu_pd(rinv), r0_hi = _mm_loadu_pd(rinv + 2);
-    const __m128d r1_lo = _mm_set_pd(rinv[4], 0), r1_hi = _mm_loadu_pd(rinv + 5);
-    const __m128d r2_hi = _mm_loadu_pd(rinv + 7), r3_hi = _mm_set_pd(rinv[9], 0);
-    for (r = 0; r < m; ++r, constraints += 4, out += 4) {
-        const __m128d c01 = _mm_loadu_pd(constraints), c23 = _mm_loadu_pd(constraints + 2);
-        const __m128d c0 = _mm_unpacklo_pd(c01, c01), c1 = _mm_unpackhi_pd(c01, c01);
-        const __m128d c2 = _mm_unpacklo_pd(c23, c23), c3 = _mm_unpackhi_pd(c23, c23);
-        __m128d lo = _mm_add_pd(_mm_mul_pd(c0, r0_lo), _mm_mul_pd(c1, r1_lo));
-        __m128d hi = _mm_add_pd(_mm_mul_pd(c0, r0_hi), _mm_mul_pd(c1, r1_hi));
-        hi = _mm_add_pd(_mm_add_pd(hi, _mm_mul_pd(c2, r2_hi)), _mm_mul_pd(c3, r3_hi));
-        {
-            const __m128d squares = _mm_add_pd(_mm_mul_pd(lo, lo), _mm_mul_pd(hi, hi));
-            const c_float norm = _mm_cvtsd_f64(_mm_add_sd(squares,
-                                                          _mm_unpackhi_pd(squares, squares)));
-            c_float scaling = 1;
-            if (mark_row(w, r, norm)) {
-                __m128d pair;
-                scaling = 1 / sqrt(norm);
-                pair = _mm_set1_pd(scaling);
-                lo = _mm_mul_pd(lo, pair);
-                hi = _mm_mul_pd(hi, pair);
-            }
-            w->scaling[r] = scaling;
-            _mm_storeu_pd(out, lo);
-            _mm_storeu_pd(out + 2, hi);
-        }
+    const rinv_pairs p = {_mm_loadu_pd(rinv), _mm_loadu_pd(rinv + 2), _mm_set_pd(rinv[4], 0),
+                          _mm_loadu_pd(rinv + 5), _mm_loadu_pd(rinv + 7),
+                          _mm_set_pd(rinv[9], 0)};
+    const __m128d one = _mm_set1_pd(1);
+    for (r = 0; r < m; r += 2) { /* rows r and r + 1 (r again for an odd last row) */
+        const int next = r + 1 < m ? r + 1 : r;
+        __m128d lo_a, hi_a, lo_b, hi_b, squares_a, squares_b, norms, inverse;
+        c_float scaling_a = 1, scaling_b = 1;
+        pair_row(&p, constraints + (size_t)r * 4, &lo_a, &hi_a);
+        pair_row(&p, constraints + (size_t)next * 4, &lo_b, &hi_b);
+        squares_a = _mm_add_pd(_mm_mul_pd(lo_a, lo_a), _mm_mul_pd(hi_a, hi_a));
+        squares_b = _mm_add_pd(_mm_mul_pd(lo_b, lo_b), _mm_mul_pd(hi_b, hi_b));
+        /* [||row r||^2, ||row r + 1||^2], then both 1 / sqrt at once (a norm is >= 0 or
+           NaN: no check; a row left out keeps s_r = 1 whatever its quotient) */
+        norms = _mm_add_pd(_mm_unpacklo_pd(squares_a, squares_b),
+                           _mm_unpackhi_pd(squares_a, squares_b));
+        inverse = _mm_div_pd(one, _mm_sqrt_pd(norms));
+        if (mark_row(senses + r, _mm_cvtsd_f64(norms), zero_tol))
+            scaling_a = _mm_cvtsd_f64(inverse);
+        store_row(out + (size_t)r * 4, scalings + r, lo_a, hi_a, scaling_a);
+        if (next == r) break;
+        if (mark_row(senses + next, _mm_cvtsd_f64(_mm_unpackhi_pd(norms, norms)), zero_tol))
+            scaling_b = _mm_cvtsd_f64(_mm_unpackhi_pd(inverse, inverse));
+        store_row(out + (size_t)next * 4, scalings + next, lo_b, hi_b, scaling_b);
     }
 #else
     const c_float r00 = rinv[0], r01 = rinv[1], r02 = rinv[2], r03 = rinv[3];
@@ -115,14 +142,14 @@ static void ldp_rows4(DAQPWorkspace *w, const c_float *restrict constraints) {
         c_float m3 = c0 * r03 + c1 * r13 + c2 * r23 + c3 * r33;
         const c_float norm = m0 * m0 + m1 * m1 + m2 * m2 + m3 * m3;
         c_float scaling = 1;
-        if (mark_row(w, r, norm)) {
+        if (mark_row(senses + r, norm, zero_tol)) {
             scaling = 1 / sqrt(norm);
             m0 *= scaling;
             m1 *= scaling;
             m2 *= scaling;
             m3 *= scaling;
         }
-        w->scaling[r] = scaling;
+        scalings[r] = scaling;
         out[0] = m0;
         out[1] = m1;
         out[2] = m2;
@@ -141,7 +168,7 @@ static void ldp_rows(DAQPWorkspace *w, const c_float *constraints) {
     for (r = 0; r < m; ++r) {
         const c_float norm = w->scaling[r];
         w->scaling[r] = 1; /* a row left out of the LDP keeps s_r = 1 */
-        if (mark_row(w, r, norm)) {
+        if (mark_row(w->sense + r, norm, w->settings->zero_tol)) {
             w->scaling[r] = 1 / sqrt(norm);
             scale_row(n, w->scaling[r], w->M + (size_t)r * n);
         }
