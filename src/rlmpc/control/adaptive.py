@@ -109,7 +109,6 @@ class SlipAdaptiveController:
         self._k = self._start = 0
         self._reference: list[list[float]] = []
         self._reference_start = -_REFERENCE_BLOCK  # the sample of _reference[0]
-        self._applied = [0.0, 0.0]  # the command applied last (set by every Python step)
         # the estimator's C recursion where the inner step is native too: both in one call
         self._recursion = self.estimator.recursion if self.inner.native else None
 
@@ -241,9 +240,7 @@ class SlipAdaptiveController:
         # the pose of e against the reference at k; from the second step of a run on (the
         # estimator forgets its last pose at reset), the sample since the last one
         xr, yr, thr = self._reference[block]
-        # the command applied last (with the C recursion, the step does not keep _applied)
-        w_l, w_r = (self._applied if self._recursion is None
-                    else self.inner.previous_wheel_speeds.tolist())
+        w_l, w_r = self.inner.previous_wheel_speeds.tolist()  # the command applied last
         left, right = self.estimator.observe(ex, ey, eth, xr, yr, thr, w_l, w_r)
         if k > self._start:
             design, q = self.design_slip, self.redesign_step
@@ -253,8 +250,5 @@ class SlipAdaptiveController:
             if abs(left - design[0]) > _HYSTERESIS * q or abs(right - design[1]) > _HYSTERESIS * q:
                 self._switch(self._rounded(left, right))
         command = self.inner.step(e)  # e is a finite float64 (3,) array: the C step's fast path
-        # Invariant: _applied is the inner controller's previous_wheel_speeds (its guarded
-        # command, the step's wheel_speeds), kept as floats without asking the C step for it
-        self._applied = command.wheel_speeds.tolist()
         self._k = k + 1
         return command
