@@ -307,23 +307,28 @@ def slip_arguments(steps: int) -> list[Any]:
             np.zeros(6, np.int64), np.zeros(3), np.full((steps, 3, 2), 0.15)]
 
 
-def fuzz_run_slip(controller: Any, rng: np.random.Generator) -> None:
-    """run_slip with one or two arguments hostile (or none), on a reset controller."""
-    steps = [0, 1, 3, 5][int(rng.integers(4))]
-    arguments = slip_arguments(steps)
-    # distinct arguments: a second draw of one already made hostile would find no valid value
+def spoil_some(rng: np.random.Generator, arguments: list[Any]) -> None:
+    """Make none, one or two distinct arguments hostile in place (a second draw of one already
+    made hostile would find no valid value): an index array pointing past its table, another
+    array hostile, an integer hostile."""
     for i in rng.choice(len(arguments), size=int(rng.integers(0, 3)), replace=False):
         value = arguments[i]
         if isinstance(value, np.ndarray):
-            if value.dtype == np.int64 and rng.random() < 0.5:  # indices past the table
+            if value.dtype == np.int64 and value.size and rng.random() < 0.5:
                 bad = value.copy()
-                if bad.size:
-                    bad[int(rng.integers(bad.size))] = [-1, 10**6, 2**62][int(rng.integers(3))]
+                bad[int(rng.integers(bad.size))] = [-1, 10**6, 2**62][int(rng.integers(3))]
                 arguments[i] = bad
             else:
                 arguments[i] = hostile_array(rng, value.size)
         else:
             arguments[i] = hostile_int(rng, int(value))
+
+
+def fuzz_run_slip(controller: Any, rng: np.random.Generator) -> None:
+    """run_slip with one or two arguments hostile (or none), on a reset controller."""
+    steps = [0, 1, 3, 5][int(rng.integers(4))]
+    arguments = slip_arguments(steps)
+    spoil_some(rng, arguments)
     if rng.random() < 0.1:  # gauges written inside the errors
         arguments[20] = arguments[18].reshape(-1)[:steps]
     if rng.random() < 0.1:  # options of 3 dimensions, none or of a wrong shape
@@ -374,17 +379,7 @@ def fuzz_funnel(funnel: Any, rng: np.random.Generator, rounds: int) -> None:
     for _ in range(rounds):
         steps = [0, 1, 3, 5][int(rng.integers(4))]
         arguments = funnel_arguments(steps)
-        for i in rng.choice(len(arguments), size=int(rng.integers(0, 3)), replace=False):
-            value = arguments[i]
-            if isinstance(value, np.ndarray):
-                if value.dtype == np.int64 and value.size and rng.random() < 0.5:
-                    bad = value.copy()
-                    bad[int(rng.integers(bad.size))] = [-1, 10**6, 2**62][int(rng.integers(3))]
-                    arguments[i] = bad
-                else:
-                    arguments[i] = hostile_array(rng, value.size)
-            else:
-                arguments[i] = hostile_int(rng, int(value))
+        spoil_some(rng, arguments)
         call("attack", funnel.attack, *arguments)
         call("attack", funnel.attack, *arguments[:7])
 
