@@ -16,6 +16,7 @@
 """
 
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -83,6 +84,12 @@ def _daqp_sources() -> bool:
     return (DAQP_DIR / "src" / "daqp.c").is_file()
 
 
+# a window's M = diag(s) C R^-1 with AVX where the processor has it, chosen at import
+# (window_ldp.c): built beside the plain code by gcc or clang on x86-64
+SIMD_MACROS = ([("RLMPC_DISPATCH_AVX", "1")]
+               if platform.machine().lower() in ("x86_64", "amd64") and os.name == "posix"
+               else [])
+
 # the closed loops on the exact robot (rlmpc.studies.slip_runs), compiled into the step
 LOOP_SOURCES = ("slip_binding.c", "slip_run.c", "robot.c", "buffers.c", "gauge_binding.c",
                 "gauge.c")
@@ -137,7 +144,7 @@ if _daqp_sources():
                  str(NATIVE / "controller" / "funnel.c"),
                  *(str(NATIVE / "loop" / name) for name in LOOP_SOURCES), *daqp_c],
         include_dirs=[str(NATIVE / "daqp" / "include"), str(NATIVE)],
-        define_macros=[("RLMPC_DAQP_VERSION", f'"{DAQP_VERSION}"')],
+        define_macros=[("RLMPC_DAQP_VERSION", f'"{DAQP_VERSION}"'), *SIMD_MACROS],
         extra_compile_args=DAQP_FLAGS,
         optional=True,  # no compiler: the Python step is the one used
     ))

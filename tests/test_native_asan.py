@@ -14,7 +14,9 @@ only where gcc, libasan or DAQP's sources (unpacked by ``setup.py``) are absent.
 
 from __future__ import annotations
 
+import json
 import os
+import platform
 import shutil
 import subprocess
 import sys
@@ -49,6 +51,11 @@ pytestmark = [
 ]
 
 
+# the native step's AVX rows of a window's M (window_ldp.c) are built and fuzzed as setup.py
+# builds them, where it does
+AVX = ["-DRLMPC_DISPATCH_AVX=1"] if platform.machine().lower() in ("x86_64", "amd64") else []
+
+
 def build(native: Path, folder: Path) -> Path:
     """Compile the binding from ``native`` (a copy of src/rlmpc/_native) with ASan into
     ``folder``: step, affine, gauge, funnel, following, slip and facets, each <EXT_SUFFIX>.
@@ -60,7 +67,7 @@ def build(native: Path, folder: Path) -> Path:
               f"-I{python}"]
     daqp = sorted(str(p) for p in (native / "daqp" / "src").glob("*.c"))
     step = [*common, f"-I{native / 'daqp' / 'include'}", f"-I{native}",
-            '-DRLMPC_DAQP_VERSION="asan"', "-DPROFILING", str(native / "stepmodule.c"),
+            '-DRLMPC_DAQP_VERSION="asan"', "-DPROFILING", *AVX, str(native / "stepmodule.c"),
             str(native / "design_fields.c"), str(native / "step_record.c"),
             str(native / "estimating_step.c"),
             str(native / "controller" / "rlmpc.c"), str(native / "controller" / "window.c"),
@@ -100,8 +107,14 @@ def fuzz(folder: Path, seed: int = SEED, calls: int = CALLS) -> subprocess.Compl
                           capture_output=True, text=True, timeout=300, env=env, check=False)
 
 
-def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> None:
-    done = fuzz(build(NATIVE, tmp_path))
+@pytest.fixture(scope="module")
+def asan_build(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The binding built once with AddressSanitizer, for the tests of this module."""
+    return build(NATIVE, tmp_path_factory.mktemp("asan"))
+
+
+def test_the_binding_survives_a_fuzz_under_address_sanitizer(asan_build: Path) -> None:
+    done = fuzz(asan_build)
     assert "ERROR: AddressSanitizer" not in done.stderr, done.stderr[-6000:]
     assert done.returncode == 0, done.stderr[-3000:]
     counts = dict(part.split("=") for part in done.stdout.split())
@@ -116,6 +129,62 @@ def test_the_binding_survives_a_fuzz_under_address_sanitizer(tmp_path: Path) -> 
                    "facet_normals_into", "gauge_directions_into", "step_estimating",
                    "step_estimating_stepped", "step_estimating_unstepped"):
         assert int(counts[entry]) > 0, entry
+
+
+# A figure-eight closed loop through the ASan build's raw step: its outputs as hex floats.
+EIGHT_RUN = """
+import importlib.machinery, importlib.util, json, sys
+from pathlib import Path
+import numpy as np
+from rlmpc.bench.runner import figure_eight_problem
+from rlmpc.control.native import controller_spec
+from rlmpc.control.robust import RobustLMPC
+from rlmpc.control.step import GUARD_TOLERANCE
+from rlmpc.model.plant import LinearPlant, draw_disturbances
+path = next(Path(sys.argv[1]).glob("step*.so"))
+loader = importlib.machinery.ExtensionFileLoader("asan.step", str(path))
+module = importlib.util.module_from_spec(
+    importlib.util.spec_from_file_location("asan.step", path, loader=loader))
+loader.exec_module(module)
+eight, steps = figure_eight_problem(), 150
+spec = controller_spec(RobustLMPC(eight, native=False), GUARD_TOLERANCE)
+controller, e = module.Controller(spec), np.array([-0.10, -0.20, -0.20])
+controller.reset(e, None, 0)
+plant = LinearPlant(eight.model, draw_disturbances(eight.disturbance, steps, 7))
+plant.reset(e)
+out, seen = np.zeros(int(spec["outputs"])), []
+for k in range(steps):
+    controller.step(e, out)
+    seen += [float(x).hex() for x in out]
+    e = plant.step(k, out[:2].copy())
+print(json.dumps({"avx": module.WINDOW_AVX, "outputs": seen}))
+"""
+
+
+@pytest.mark.skipif(not AVX, reason="the AVX window kernels are built on x86-64 only")
+def test_the_avx_window_kernels_step_bit_for_bit_as_the_sse2_ones(asan_build: Path) -> None:
+    """Built without DAQP's -fassociative-math (as here), the AVX blocks of a window's
+    condensation and of its M = C R^-1 (window.c, window_ldp.c) sum the SSE2 pairs' products in
+    their order: a figure-eight closed loop gives the same outputs to the last bit with
+    RLMPC_NATIVE_NO_AVX set, and neither run reports a memory error."""
+    assert LIBASAN is not None
+    runs = []
+    for avx in (True, False):
+        env = {**os.environ, "LD_PRELOAD": LIBASAN, "PYTHONMALLOC": "malloc",
+               "ASAN_OPTIONS": "detect_leaks=0:abort_on_error=0:exitcode=99"}
+        env.pop("RLMPC_NATIVE_NO_AVX", None)
+        if not avx:
+            env["RLMPC_NATIVE_NO_AVX"] = "1"
+        done = subprocess.run([sys.executable, "-c", EIGHT_RUN, str(asan_build)],
+                              capture_output=True, text=True, timeout=300, env=env, check=False)
+        assert "ERROR: AddressSanitizer" not in done.stderr, done.stderr[-6000:]
+        assert done.returncode == 0, done.stderr[-3000:]
+        runs.append(json.loads(done.stdout))
+    with_avx, without = runs
+    assert without["avx"] == 0
+    if with_avx["avx"] == 0:
+        pytest.skip("this processor does not run AVX")
+    assert with_avx["outputs"] == without["outputs"]
 
 
 def test_address_sanitizer_reports_a_write_past_a_buffer(tmp_path: Path) -> None:

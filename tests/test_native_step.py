@@ -380,3 +380,48 @@ def test_figure_eight_windows_of_other_sizes_and_a_coupled_weight_agree(basis, c
     for twin in _both(eight, basis):
         simulate(twin, NonlinearPlant(eight.model, slips), eight, E0, steps)
         assert twin.native.sample == steps
+
+
+def test_a_window_formed_with_avx_steps_as_with_sse2() -> None:
+    """Where the processor runs AVX the native step condenses a window and forms its M four
+    variables to a register (window.c, window_ldp.c); with RLMPC_NATIVE_NO_AVX set it takes
+    the SSE2 pairs. The shipped build lets the compiler reassociate sums (DAQP's
+    -fassociative-math), so the two agree to rounding: a figure-eight run off the model gives
+    every command to 1e-12 and the same statuses, sources and iteration counts (bit for bit
+    where built without it: tests/test_native_asan.py)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from rlmpc._native import step as native_step
+
+    if not native_step.WINDOW_AVX:
+        pytest.skip("this build or processor forms a window without AVX")
+    script = (
+        "import json, numpy as np\n"
+        "from rlmpc import NonlinearPlant, simulate\n"
+        "from rlmpc._native import step as native_step\n"
+        "from rlmpc.bench.runner import figure_eight_problem\n"
+        "from rlmpc.control.robust import RobustLMPC\n"
+        "assert native_step.WINDOW_AVX == 0\n"
+        "eight = figure_eight_problem(); steps = 150\n"
+        "slips = np.tile(eight.model.robot.nominal_slip, (steps, 1)) * 0.97\n"
+        "r = simulate(RobustLMPC(eight, native=True), NonlinearPlant(eight.model, slips),\n"
+        "             eight, [-0.10, -0.20, -0.20], steps)\n"
+        "print(json.dumps({'w': r.wheel_speeds.tolist(), 'codes': [[int(s), int(o), int(i)] "
+        "for s, o, i in zip(r.status, r.source, r.iterations)]}))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          check=True, timeout=300,
+                          env={**os.environ, "RLMPC_NATIVE_NO_AVX": "1"})
+    without = json.loads(done.stdout)
+    eight = figure_eight_problem()
+    steps = 150
+    slips = np.tile(eight.model.robot.nominal_slip, (steps, 1)) * 0.97
+    run = simulate(RobustLMPC(eight, native=True), NonlinearPlant(eight.model, slips), eight,
+                   E0, steps)
+    np.testing.assert_allclose(run.wheel_speeds, np.array(without["w"]), rtol=0,
+                               atol=TOLERANCE)
+    assert [[int(s), int(o), int(i)] for s, o, i in zip(run.status, run.source, run.iterations)
+            ] == without["codes"]

@@ -36,6 +36,7 @@
 
 #define RLMPC_COUNT(x) ((Py_ssize_t)(x)) /* lengths of the fields, in a wide integer */
 #include "controller/rlmpc.h"
+#include "controller/window_ldp.h"
 #include "design_fields.h"
 #include "estimating_step.h"
 #include "loop/slip_binding.h"
@@ -405,8 +406,7 @@ static size_t qp_ints(const rlmpc_qp_data *q) {
 
 static size_t window_reals(const rlmpc_qp_data *q) {
     if (q->source == NULL) return 0;
-    return RLMPC_WINDOW_REALS((size_t)q->size, (size_t)q->rows, (size_t)q->params,
-                              (size_t)q->source->horizon);
+    return RLMPC_WINDOW_REALS((size_t)q->size, (size_t)q->rows, (size_t)q->source->horizon);
 }
 
 static void Controller_dealloc(Controller *self) {
@@ -784,6 +784,16 @@ static struct PyModuleDef module = {
     NULL, NULL, NULL, NULL,
 };
 
+/* Whether a window's M is formed with AVX (window_ldp.h): where the build and the processor
+   allow it, unless RLMPC_NATIVE_NO_AVX is set; chosen here, once, before any step. */
+static long window_avx(void) {
+#if defined(RLMPC_DISPATCH_AVX)
+    return RLMPC_NAME(window_ldp_use_avx)(getenv("RLMPC_NATIVE_NO_AVX") == NULL);
+#else
+    return 0;
+#endif
+}
+
 PyMODINIT_FUNC PyInit_step(void) {
     PyObject *m;
     if (PyType_Ready(&ControllerType) < 0) return NULL;
@@ -796,6 +806,10 @@ PyMODINIT_FUNC PyInit_step(void) {
         return NULL;
     }
     if (PyModule_AddStringConstant(m, "DAQP_VERSION", RLMPC_DAQP_VERSION) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    if (PyModule_AddIntConstant(m, "WINDOW_AVX", window_avx()) < 0) {
         Py_DECREF(m);
         return NULL;
     }

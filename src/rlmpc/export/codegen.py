@@ -215,8 +215,8 @@ def _storage_sizes(design: ControllerDesign) -> tuple[str, str]:
     present = [qp for qp in design.qps() if qp is not None]
     reals = " + ".join(
         f"RLMPC_QP_REALS({qp.size}, {qp.rows})" + (
-            f" + RLMPC_WINDOW_REALS({qp.size}, {qp.rows}, {qp.params}, "
-            f"{qp.source.horizon})" if qp.source is not None else "")
+            f" + RLMPC_WINDOW_REALS({qp.size}, {qp.rows}, {qp.source.horizon})"
+            if qp.source is not None else "")
         for qp in present)
     ints = " + ".join(f"RLMPC_QP_INTS({qp.size}, {qp.rows})" for qp in present)
     return reals, ints
@@ -323,7 +323,7 @@ def _write_controller_source(out: IO[str], prefix: str, design: ControllerDesign
     def window(q: QPDesign) -> str:
         if q.source is None:
             return "0"
-        return f"RLMPC_WINDOW_REALS({q.size}, {q.rows}, {q.params}, {q.source.horizon})"
+        return f"RLMPC_WINDOW_REALS({q.size}, {q.rows}, {q.source.horizon})"
 
     sizes = ", ".join(f"{{{q.size}, {q.rows}, {window(q)}}}" if q is not None
                       else "{0, 0, 0}" for q in design.qps())

@@ -74,7 +74,7 @@ static void use_window(rlmpc_qp *qp, int w) {
                                     qp->storage->window, &win);
         qp->hessian = win.hessian;
         qp->constraints = win.constraints;
-        qp->moving_map_t = win.moving_map_t;
+        qp->moving_map_t = NULL; /* the bounds at p are formed from the window's arrays */
         qp->moving_base = win.moving_base;
         qp->check_map_t = qp->check_base = NULL; /* the re-check needs C and the bounds */
         qp->slack = win.slack;
@@ -246,8 +246,11 @@ static int qp_solve(rlmpc_qp *qp, const c_float *e0, const c_float *ref, int *it
         p->sense = qp->cold;
         mask |= DAQP_UPDATE_sense;
     }
-    affine(qp->moving, rows, qp->moving_map_t, qp->moving_base, parts, lengths,
-           d->params == N_STATES ? 1 : 2);
+    if (d->source != NULL)
+        RLMPC_NAME(window_bounds)(d, qp->storage->window, e0, ref, qp->moving);
+    else
+        affine(qp->moving, rows, qp->moving_map_t, qp->moving_base, parts, lengths,
+               d->params == N_STATES ? 1 : 2);
     p->f = qp->moving;
     p->blower = qp->moving + d->size;
     p->bupper = qp->moving + d->size + d->rows;

@@ -143,7 +143,7 @@ typedef struct {
     DAQPSettings settings;
     c_float *reals;  /* RLMPC_QP_REALS(size, rows) entries */
     int *ints;       /* RLMPC_QP_INTS(size, rows) entries */
-    c_float *window; /* RLMPC_WINDOW_REALS(size, rows, params, Np) with a source, else NULL */
+    c_float *window; /* RLMPC_WINDOW_REALS(size, rows, Np) with a source, else NULL */
 } rlmpc_qp_storage;
 
 #define RLMPC_TRI(n) (((n) + 1) * ((n) + 2) / 2)
@@ -152,10 +152,11 @@ typedef struct {
    the re-check's values (2 rows) */
 #define RLMPC_QP_REALS(n, rows) (5 * ((n) + 1) + RLMPC_TRI(n) + 5 * (n) + (n) * ((n) + 1) / 2 \
                                  + 4 * (rows) + (n) * (rows) + (n) + 4 * (rows))
-/* A window condensed at the step: H, C, the moving map and base, then Phi and Gamma L (Np n
-   rows each), one block's W Gamma L (n rows) and F (size x n) */
-#define RLMPC_WINDOW_REALS(size, rows, params, horizon) \
-    ((size) * (size) + (rows) * (size) + ((params) + 1) * ((size) + 2 * (rows)) \
+/* A window condensed at the step: H, C, the bounds' base [0; lower; upper], then Phi and
+   Gamma L (Np n rows each), one block's W Gamma L (n rows) and F (size x n); the bounds at
+   p are formed from these (rlmpc_window_bounds), no map of p is stored */
+#define RLMPC_WINDOW_REALS(size, rows, horizon) \
+    ((size) * (size) + (rows) * (size) + (size) + 2 * (rows) \
      + (horizon) * RLMPC_STATES * (RLMPC_STATES + (size)) + 2 * RLMPC_STATES * (size))
 /* WS (n + 1), prox_mask (n), sense and a cold sense (rows each) */
 #define RLMPC_QP_INTS(n, rows) (2 * (n) + 1 + 2 * (rows))

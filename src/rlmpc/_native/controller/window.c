@@ -54,7 +54,6 @@ static void carve(const rlmpc_qp_data *d, c_float *r, rlmpc_window *win) {
     const int size = d->size, rows = d->rows, horizon = d->source->horizon;
     win->hessian = r; r += size * size;
     win->constraints = r; r += rows * size;
-    win->moving_map_t = r; r += d->params * (size + 2 * rows);
     win->moving_base = r; r += size + 2 * rows;
     win->phi = r; r += horizon * N_STATES * N_STATES;
     win->gamma_l = d->source->state_lower != NULL
@@ -100,7 +99,6 @@ void RLMPC_NAME(prepare_window)(const rlmpc_qp_data *d, const rlmpc_controller_d
                                 c_float *storage) {
     const rlmpc_window_source *s = d->source;
     const int n = N_STATES, m = N_INPUTS, size = d->size, rows = d->rows, horizon = s->horizon;
-    const int moving = size + 2 * rows;
     const window_rows w = count_rows(s);
     c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
     c_float *lower, *upper;
@@ -156,24 +154,7 @@ void RLMPC_NAME(prepare_window)(const rlmpc_qp_data *d, const rlmpc_controller_d
                 r < m ? here : here - s->input_map[(r - m) * size + c];
         }
     }
-    for (i = 0; i < size; ++i) win.moving_base[i] = 0;
-    /* the moving map, stored by parameter: e0_i: [F[:, i]; T[:, i]; T[:, i]], T = -offset
-       (-Phi on the state rows: -[0, 0, 1] on the e_theta rows); u_ref_i: [0; select;
-       select]. F, the other state rows and the first rows are the window's. */
-    for (i = 0; i < d->params; ++i) {
-        c_float *column = win.moving_map_t + (size_t)i * moving;
-        for (r = 0; r < moving; ++r) column[r] = 0;
-        if (i < n) {
-            for (r = 2; r < w.states; r += n) {
-                column[size + w.inputs + r] = i == 2 ? -1 : 0;
-                column[size + rows + w.inputs + r] = i == 2 ? -1 : 0;
-            }
-        } else {
-            const int row = w.ahead + (i - n); /* u_0 - u_ref of that input */
-            column[size + row] = 1;
-            column[size + rows + row] = 1;
-        }
-    }
+    for (i = 0; i < size; ++i) win.moving_base[i] = 0; /* f's base: f = F e0 */
 }
 
 /* Whether a weight (n x n, row-major) has zero off-diagonal entries: then V = W (Gamma L)_j
@@ -321,6 +302,82 @@ static void accumulate(int size, const c_float *phi, const c_float *restrict g,
     }
 }
 
+#if WINDOW_PAIRS && defined(RLMPC_DISPATCH_AVX) && defined(__x86_64__) && \
+    (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#include "window_ldp.h" /* whether the processor runs AVX: rlmpc_window_ldp_use_avx */
+#define WINDOW_AVX 1
+
+/* next_response, weigh and accumulate of one block of the default basis' four variables
+   in 256-bit registers (one row of Gamma L, V, F' or H in each): each entry the same
+   products summed in the same order as the SSE2 pairs and the scalar loops, so the window is
+   the same bit for bit (a zero's sign aside). H's rows 2 and 3 are summed whole: their
+   entries below the diagonal are written from the upper triangle after (condense). */
+__attribute__((target("avx"))) static void block4_avx(const c_float *a, const c_float *b,
+                                                     const c_float *restrict previous,
+                                                     const c_float *restrict input,
+                                                     const c_float *w, int diagonal,
+                                                     int theta_known, const c_float *phi,
+                                                     c_float *restrict g,
+                                                     c_float *restrict hessian,
+                                                     c_float *restrict linear_t) {
+    const int n = N_STATES, m = N_INPUTS;
+    const __m256d l0 = _mm256_loadu_pd(input), l1 = _mm256_loadu_pd(input + 4);
+    const __m256d g2 = _mm256_loadu_pd(g + 8); /* the prepared e_theta row */
+    const __m256d drive0 = _mm256_add_pd(_mm256_mul_pd(_mm256_set1_pd(b[0]), l0),
+                                         _mm256_mul_pd(_mm256_set1_pd(b[1]), l1));
+    const __m256d drive1 = _mm256_add_pd(_mm256_mul_pd(_mm256_set1_pd(b[m]), l0),
+                                         _mm256_mul_pd(_mm256_set1_pd(b[m + 1]), l1));
+    const int third = !(diagonal && theta_known);
+    __m256d g0 = drive0, g1 = drive1, v0, v1, v2 = _mm256_setzero_pd();
+    int i, k;
+    if (previous != NULL) { /* ((a_i0 g0 + a_i1 g1) + a_i2 g2) + (b_i0 L0 + b_i1 L1) */
+        const __m256d p0 = _mm256_loadu_pd(previous), p1 = _mm256_loadu_pd(previous + 4);
+        const __m256d p2 = _mm256_loadu_pd(previous + 8);
+        g0 = _mm256_add_pd(_mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_set1_pd(a[0]), p0),
+                                                       _mm256_mul_pd(_mm256_set1_pd(a[1]), p1)),
+                                         _mm256_mul_pd(_mm256_set1_pd(a[2]), p2)),
+                           drive0);
+        g1 = _mm256_add_pd(_mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_set1_pd(a[n]), p0),
+                                                       _mm256_mul_pd(_mm256_set1_pd(a[n + 1]), p1)),
+                                         _mm256_mul_pd(_mm256_set1_pd(a[n + 2]), p2)),
+                           drive1);
+    }
+    _mm256_storeu_pd(g, g0);
+    _mm256_storeu_pd(g + 4, g1);
+    if (diagonal) { /* weigh: W_kk times row k, the last row left out where it is known */
+        v0 = _mm256_mul_pd(_mm256_set1_pd(w[0]), g0);
+        v1 = _mm256_mul_pd(_mm256_set1_pd(w[4]), g1);
+        if (!theta_known) v2 = _mm256_mul_pd(_mm256_set1_pd(w[8]), g2);
+    } else {
+        const __m256d last = _mm256_set1_pd(theta_known ? 0 : w[8]);
+        v0 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_set1_pd(w[0]), g0),
+                                         _mm256_mul_pd(_mm256_set1_pd(w[1]), g1)),
+                           _mm256_mul_pd(_mm256_set1_pd(w[2]), g2));
+        v1 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_set1_pd(w[3]), g0),
+                                         _mm256_mul_pd(_mm256_set1_pd(w[4]), g1)),
+                           _mm256_mul_pd(_mm256_set1_pd(w[5]), g2));
+        v2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(_mm256_set1_pd(w[6]), g0),
+                                         _mm256_mul_pd(_mm256_set1_pd(w[7]), g1)),
+                           _mm256_mul_pd(last, g2));
+    }
+    for (k = 0; k < n; ++k) { /* F'[k, :] += (phi_0k V0 + phi_1k V1) (+ V2, k = 2) */
+        __m256d sum = _mm256_add_pd(_mm256_mul_pd(_mm256_set1_pd(phi[k]), v0),
+                                    _mm256_mul_pd(_mm256_set1_pd(phi[n + k]), v1));
+        if (k == 2 && third) sum = _mm256_add_pd(sum, v2);
+        _mm256_storeu_pd(linear_t + k * 4, _mm256_add_pd(_mm256_loadu_pd(linear_t + k * 4), sum));
+    }
+    for (i = 0; i < 4; ++i) { /* H[i, :] += (g0_i V0 + g1_i V1) (+ g2_i V2) */
+        __m256d sum = _mm256_add_pd(_mm256_mul_pd(_mm256_broadcast_sd(g + i), v0),
+                                    _mm256_mul_pd(_mm256_broadcast_sd(g + 4 + i), v1));
+        if (third) sum = _mm256_add_pd(sum, _mm256_mul_pd(_mm256_broadcast_sd(g + 8 + i), v2));
+        _mm256_storeu_pd(hessian + i * 4, _mm256_add_pd(_mm256_loadu_pd(hessian + i * 4), sum));
+    }
+}
+#else
+#define WINDOW_AVX 0
+#endif
+
 /* Phi, the first two rows of each (Gamma L)_j, H and F of the window whose sample j is at
    reference + j * stride (the last rows are the prepared constants, see the top): with
    Phi_{j-1}'s last row [0, 0, 1] and (Gamma L)_{j-1} = [g0; g1; g2],
@@ -337,6 +394,9 @@ static void condense(const rlmpc_window_source *s, const rlmpc_error_model *mode
     c_float *hessian = win->hessian, *v = win->weighted_gamma; /* V of one block */
     int i, j, c;
     const int theta_known = win->theta_hessian != NULL;
+#if WINDOW_AVX
+    const int avx = size == 4 && RLMPC_NAME(window_avx)();
+#endif
     /* H starts at L' Rbar L (its upper triangle), plus the prepared e_theta sum; F' at zero,
        plus the prepared e_theta sum in its last row */
     for (i = 0; i < size; ++i) {
@@ -363,6 +423,14 @@ static void condense(const rlmpc_window_source *s, const rlmpc_error_model *mode
                 phi[i * n + 2] = left * before[2] + right * before[n + 2] + a[i * n + 2];
             }
         }
+#if WINDOW_AVX
+        if (avx) {
+            block4_avx(a, b, j > 0 ? g - n * size : NULL, s->input_map + (size_t)j * m * size,
+                       last ? s->p : s->q, last ? diagonal_p : diagonal_q, theta_known, phi, g,
+                       hessian, win->linear);
+            continue;
+        }
+#endif
         next_response(size, a, b, j > 0 ? g - n * size : NULL,
                       s->input_map + (size_t)j * m * size, g);
         {
@@ -383,9 +451,8 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
     const rlmpc_window_source *s = d->source;
     const int n = N_STATES, m = N_INPUTS, size = d->size, rows = d->rows, horizon = s->horizon;
     const window_rows w = count_rows(s);
-    const int moving = size + 2 * rows;
     c_float *lower, *upper, widest;
-    int i, j, r, c;
+    int j, r, c;
 
     carve(d, storage, win);
     if (size == 4) /* the default basis: the compiler unrolls the loops of this size */
@@ -413,26 +480,6 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
         lower[w.ahead + r] = s->step_lower[r] - jump;
         upper[w.ahead + r] = s->step_upper[r] - jump;
     }
-    /* the window's part of the moving map: F and -Phi's first two rows (rows j n, j n + 1
-       of the state rows), -F_r Phi_0 on the first rows */
-    for (i = 0; i < n; ++i) {
-        c_float *column = win->moving_map_t + (size_t)i * moving;
-        for (c = 0; c < size; ++c) column[c] = win->linear[i * size + c]; /* F[:, i] */
-        for (r = 0; r < w.states; r += n) {
-            const c_float top = -win->phi[r * n + i], middle = -win->phi[(r + 1) * n + i];
-            column[size + w.inputs + r] = top;
-            column[size + w.inputs + r + 1] = middle;
-            column[size + rows + w.inputs + r] = top;
-            column[size + rows + w.inputs + r + 1] = middle;
-        }
-        for (r = 0; r < w.firsts; ++r) {
-            const c_float *normal = s->first_normals + (size_t)r * n;
-            c_float acc = 0;
-            for (j = 0; j < n; ++j) acc += normal[j] * win->phi[j * n + i];
-            column[size + w.inputs + w.states + r] = -acc;
-            column[size + rows + w.inputs + w.states + r] = -acc;
-        }
-    }
     /* no re-check map: the step checks C eta against the bounds it forms (rlmpc.c) */
     /* max(upper - lower) over the rows in their order, the fixed rows' max prepared where it
        is (a max of numbers is the same in any order: those bounds are design numbers) */
@@ -445,6 +492,54 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
         widest = wider(lower, upper, 1, rows, widest);
     }
     win->slack = RLMPC_SLACK_FACTOR * d->primal_tol * (1 + widest);
+}
+
+/* [f; lower; upper] of the window in storage at p = [e0; u_ref], each entry the sum of the
+   dense map's (rlmpc.control.qp._layout: base + sum_i map[:, i] p_i, e0's terms first, from
+   the base) with the terms whose map entry is zero left out: a zero product adds nothing to
+   a sum, p being finite (the step takes finite errors and inputs only). Nonzero terms:
+     f = F e0;  state rows j n + i (i = 0, 1): -Phi_j[i, :] e0, j n + 2: -e0_2;
+     first rows r: -(F_r Phi_0) e0;  the first m step rows: u_ref;  input rows: none. */
+void RLMPC_NAME(window_bounds)(const rlmpc_qp_data *d, c_float *storage, const c_float *e0,
+                               const c_float *ref, c_float *moving) {
+    const rlmpc_window_source *s = d->source;
+    const int n = N_STATES, m = N_INPUTS, size = d->size, rows = d->rows;
+    const window_rows w = count_rows(s);
+    rlmpc_window win;
+    int side, i, j, r, c;
+
+    carve(d, storage, &win);
+    for (c = 0; c < size; ++c) {
+        c_float acc = win.moving_base[c];
+        for (i = 0; i < n; ++i) acc += win.linear[i * size + c] * e0[i]; /* F[c, i] e0_i */
+        moving[c] = acc;
+    }
+    for (side = 0; side < 2; ++side) { /* lower, then upper: the same terms */
+        const c_float *base = win.moving_base + size + side * rows;
+        c_float *out = moving + size + side * rows;
+        for (r = 0; r < w.inputs; ++r) out[r] = base[r];
+        for (r = 0; r < w.states; r += n) { /* block j = r / n, Phi_j's rows at phi + r n */
+            const c_float *phi = win.phi + (size_t)r * n;
+            for (i = 0; i < 2; ++i) {
+                c_float acc = base[w.inputs + r + i];
+                for (c = 0; c < n; ++c) acc += -phi[i * n + c] * e0[c];
+                out[w.inputs + r + i] = acc;
+            }
+            out[w.inputs + r + 2] = base[w.inputs + r + 2] + -e0[2];
+        }
+        for (r = 0; r < w.firsts; ++r) {
+            const c_float *normal = s->first_normals + (size_t)r * n;
+            c_float acc = base[w.inputs + w.states + r];
+            for (i = 0; i < n; ++i) { /* (F_r Phi_0)_i summed from 0, as it was condensed */
+                c_float first = 0;
+                for (j = 0; j < n; ++j) first += normal[j] * win.phi[j * n + i];
+                acc += -first * e0[i];
+            }
+            out[w.inputs + w.states + r] = acc;
+        }
+        for (r = w.ahead; r < rows; ++r)
+            out[r] = r - w.ahead < m ? base[r] + ref[r - w.ahead] : base[r];
+    }
 }
 
 void RLMPC_NAME(window_first_step)(const rlmpc_qp_data *d, c_float *storage, const c_float **a,

@@ -12,7 +12,8 @@ extern "C" {
 
 /* A window's arrays, laid out as one window of rlmpc_qp_data, and its condensation. */
 typedef struct {
-    c_float *hessian, *constraints, *moving_map_t, *moving_base;
+    c_float *hessian, *constraints;
+    c_float *moving_base; /* [0; lower; upper]: [f; lower; upper] at p = 0 */
     c_float slack;
     c_float *phi, *gamma_l, *weighted_gamma, *linear; /* Phi, Gamma L, a block's W Gamma L, F' */
     /* sum_j W_j[2, 2] t_j' t_j (size x size) and sum_j W_j[2, 2] t_j (size), t_j the e_theta
@@ -36,6 +37,12 @@ void RLMPC_NAME(prepare_window)(const rlmpc_qp_data *d, const rlmpc_controller_d
 void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d, const rlmpc_controller_data *c,
                                  const c_float *reference, int stride, c_float *storage,
                                  rlmpc_window *win);
+
+/* [f; lower; upper] (size + 2 rows) of the window last condensed into storage at
+   p = [e0; u_ref] (u_ref read only with input-step rows), into moving: the values of the
+   QP's affine map at p (window.c). */
+void RLMPC_NAME(window_bounds)(const rlmpc_qp_data *d, c_float *storage, const c_float *e0,
+                               const c_float *ref, c_float *moving);
 
 /* A_0 (n x n) and B_0 L_0 (n x size), row-major, of the window last condensed into storage
    (the models of its first sample, what the step's tube maps need). */

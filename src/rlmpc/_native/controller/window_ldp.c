@@ -12,6 +12,13 @@
  * with ||(C R^-1)_r||^2 < zero_tol keeps s_r = 1 and is marked DAQP_ZERO_ROW (DAQP then
  * checks its bounds and leaves it out), every other row has its zero-row mark cleared.
  * The LDP is DAQP's up to the order of the sums in M's rows.
+ *
+ * Where the native build asks for it (RLMPC_DISPATCH_AVX, setup.py: gcc or clang on x86-64)
+ * and the processor and system run AVX, the four-variable rows are formed four at a time in
+ * 256-bit registers (ldp_rows4_avx): the same products summed in the same order as the SSE2
+ * pairs, so M and s are the same numbers bit for bit (a zero's sign aside); the export never
+ * asks for it (plain C99 and SSE2). RLMPC_NATIVE_NO_AVX in the environment when the native
+ * step is imported keeps the SSE2 pairs (rlmpc_window_ldp_use_avx), to compare the two.
  */
 #include "window_ldp.h"
 
@@ -158,6 +165,96 @@ static void ldp_rows4(DAQPWorkspace *w, const c_float *restrict constraints) {
 #endif
 }
 
+#if RLMPC_LDP_PAIRS && defined(RLMPC_DISPATCH_AVX) && defined(__x86_64__) && \
+    (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#define RLMPC_LDP_AVX 1
+
+static int use_avx = 0; /* set once, before any step (rlmpc_window_ldp_use_avx) */
+
+/* Row c R^-1 of four variables in one register: ((c0 R_0 + c1 R_1) + c2 R_2) + c3 R_3, R_k
+   row k of R^-1 zero-padded on the left, each entry the pairs' sum (pair_row) with zero
+   products added (they add nothing); its squares as (m0^2 + m2^2, m1^2 + m3^2). */
+__attribute__((target("avx"))) static __m256d avx_row(const __m256d *rows,
+                                                      const c_float *c, __m128d *squares) {
+    __m256d sum = _mm256_add_pd(_mm256_mul_pd(_mm256_broadcast_sd(c), rows[0]),
+                                _mm256_mul_pd(_mm256_broadcast_sd(c + 1), rows[1]));
+    __m256d square;
+    sum = _mm256_add_pd(sum, _mm256_mul_pd(_mm256_broadcast_sd(c + 2), rows[2]));
+    sum = _mm256_add_pd(sum, _mm256_mul_pd(_mm256_broadcast_sd(c + 3), rows[3]));
+    square = _mm256_mul_pd(sum, sum);
+    *squares = _mm_add_pd(_mm256_castpd256_pd128(square), _mm256_extractf128_pd(square, 1));
+    return sum;
+}
+
+/* ldp_rows4 four rows at a time: their norms (m0^2 + m2^2) + (m1^2 + m3^2) in one register,
+   their four 1 / sqrt at once, each row marked, scaled and stored once. */
+__attribute__((target("avx"))) static void ldp_rows4_avx(DAQPWorkspace *w,
+                                                        const c_float *restrict constraints) {
+    const c_float *rinv = w->Rinv; /* packed by rows: 00 01 02 03 11 12 13 22 23 33 */
+    c_float *restrict out = w->M, *restrict scalings = w->scaling;
+    int *restrict senses = w->sense;
+    const c_float zero_tol = w->settings->zero_tol;
+    const int m = w->m;
+    const __m256d rows[4] = {_mm256_loadu_pd(rinv),
+                             _mm256_set_pd(rinv[6], rinv[5], rinv[4], 0),
+                             _mm256_set_pd(rinv[8], rinv[7], 0, 0),
+                             _mm256_set_pd(rinv[9], 0, 0, 0)};
+    int r, k;
+    for (r = 0; r + 4 <= m; r += 4) {
+        __m256d row[4];
+        __m128d squares[4];
+        c_float norms[4], inverses[4];
+        __m256d norm4;
+        for (k = 0; k < 4; ++k) row[k] = avx_row(rows, constraints + (size_t)(r + k) * 4,
+                                                 squares + k);
+        norm4 = _mm256_insertf128_pd(
+            _mm256_castpd128_pd256(_mm_add_pd(_mm_unpacklo_pd(squares[0], squares[1]),
+                                              _mm_unpackhi_pd(squares[0], squares[1]))),
+            _mm_add_pd(_mm_unpacklo_pd(squares[2], squares[3]),
+                       _mm_unpackhi_pd(squares[2], squares[3])), 1);
+        _mm256_storeu_pd(norms, norm4);
+        _mm256_storeu_pd(inverses, _mm256_div_pd(_mm256_set1_pd(1), _mm256_sqrt_pd(norm4)));
+        for (k = 0; k < 4; ++k) { /* a row left out keeps s_r = 1 whatever its quotient */
+            const c_float scaling = mark_row(senses + r + k, norms[k], zero_tol) ? inverses[k] : 1;
+            scalings[r + k] = scaling;
+            _mm256_storeu_pd(out + (size_t)(r + k) * 4,
+                             _mm256_mul_pd(row[k], _mm256_set1_pd(scaling)));
+        }
+    }
+    for (; r < m; ++r) { /* the last rows, one at a time */
+        __m128d squares;
+        const __m256d row = avx_row(rows, constraints + (size_t)r * 4, &squares);
+        const c_float norm = _mm_cvtsd_f64(_mm_add_sd(squares, _mm_unpackhi_pd(squares, squares)));
+        const c_float scaling = mark_row(senses + r, norm, zero_tol) ? 1 / sqrt(norm) : 1;
+        scalings[r] = scaling;
+        _mm256_storeu_pd(out + (size_t)r * 4, _mm256_mul_pd(row, _mm256_set1_pd(scaling)));
+    }
+}
+#else
+#define RLMPC_LDP_AVX 0
+#endif
+
+#if defined(RLMPC_DISPATCH_AVX)
+int RLMPC_NAME(window_avx)(void) {
+#if RLMPC_LDP_AVX
+    return use_avx;
+#else
+    return 0;
+#endif
+}
+
+int RLMPC_NAME(window_ldp_use_avx)(int wanted) {
+#if RLMPC_LDP_AVX
+    use_avx = wanted && __builtin_cpu_supports("avx");
+    return use_avx;
+#else
+    (void)wanted;
+    return 0; /* not x86-64, or no compiler that builds AVX beside plain code */
+#endif
+}
+#endif
+
 /* M = diag(s) C R^-1 and s for any number of variables: the rows first, then their scaling,
    so that no row is read back while its stores are still in flight. */
 static void ldp_rows(DAQPWorkspace *w, const c_float *constraints) {
@@ -182,6 +279,11 @@ int RLMPC_NAME(window_ldp)(DAQPWorkspace *w, c_float *hessian, const c_float *co
         return daqp_own; /* not the plain QP the step sets up, or an update left undone */
     if (daqp_update_Rinv(w, hessian, 0) < 0 || w->Rinv == NULL)
         return daqp_own; /* DAQP forms R^-1 again, and M from it */
+#if RLMPC_LDP_AVX
+    if (w->n == 4 && use_avx)
+        ldp_rows4_avx(w, constraints);
+    else
+#endif
     if (w->n == 4)
         ldp_rows4(w, constraints);
     else

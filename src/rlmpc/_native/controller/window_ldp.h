@@ -19,6 +19,18 @@ extern "C" {
    DAQP_UPDATE_M | DAQP_UPDATE_sense. */
 int RLMPC_NAME(window_ldp)(DAQPWorkspace *w, c_float *hessian, const c_float *constraints);
 
+#if defined(RLMPC_DISPATCH_AVX)
+/* Whether rlmpc_window_ldp forms M's four-variable rows with AVX: where `wanted` and the
+   processor and system run it (returned). Called once, before any step, by the native
+   module's import (single-threaded); until then the SSE2 pairs. Only in a build that
+   defines RLMPC_DISPATCH_AVX (the native step's, not the export's). */
+int RLMPC_NAME(window_ldp_use_avx)(int wanted);
+
+/* What rlmpc_window_ldp_use_avx chose last (0 before it is called): the window's
+   condensation (window.c) takes its AVX blocks where this is 1. */
+int RLMPC_NAME(window_avx)(void);
+#endif
+
 #ifdef __cplusplus
 }
 #endif
