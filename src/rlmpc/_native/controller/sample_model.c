@@ -89,19 +89,29 @@ void RLMPC_NAME(sample_model)(const rlmpc_error_model *model, c_float speed, c_f
 
 /* lower = max(w_min - w_ff + lower_margin, clamp_lower) + shrink,
    upper = min(w_max - w_ff - upper_margin, clamp_upper) - shrink (clamp where clamped). */
+void RLMPC_NAME(input_boxes)(const rlmpc_input_rule *box, c_float wheel_lower,
+                             c_float wheel_upper, const c_float *feedforward, int stride,
+                             int count, c_float *lower, c_float *upper) {
+    const int clamped = box->clamped;
+    const c_float shrink = box->shrink;
+    int i, j;
+    for (j = 0; j < count; ++j, feedforward += stride, lower += N_INPUTS, upper += N_INPUTS) {
+        for (i = 0; i < N_INPUTS; ++i) {
+            c_float low = (wheel_lower - feedforward[i]) + box->lower_margin[i];
+            c_float high = (wheel_upper - feedforward[i]) - box->upper_margin[i];
+            if (clamped) {
+                low = low > box->clamp_lower[i] ? low : box->clamp_lower[i];
+                high = high < box->clamp_upper[i] ? high : box->clamp_upper[i];
+            }
+            lower[i] = low + shrink;
+            upper[i] = high - shrink;
+        }
+    }
+}
+
 void RLMPC_NAME(input_box)(const rlmpc_input_rule *box, c_float wheel_lower, c_float wheel_upper,
                            const c_float *feedforward, c_float *lower, c_float *upper) {
-    int i;
-    for (i = 0; i < N_INPUTS; ++i) {
-        c_float low = (wheel_lower - feedforward[i]) + box->lower_margin[i];
-        c_float high = (wheel_upper - feedforward[i]) - box->upper_margin[i];
-        if (box->clamped) {
-            low = low > box->clamp_lower[i] ? low : box->clamp_lower[i];
-            high = high < box->clamp_upper[i] ? high : box->clamp_upper[i];
-        }
-        lower[i] = low + box->shrink;
-        upper[i] = high - box->shrink;
-    }
+    RLMPC_NAME(input_boxes)(box, wheel_lower, wheel_upper, feedforward, 0, 1, lower, upper);
 }
 
 /* The e and e_bar columns of the robust output maps (rows [w - w_ff; u; u_bar; e_bar+]):

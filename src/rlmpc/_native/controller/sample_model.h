@@ -22,6 +22,12 @@ void RLMPC_NAME(sample_model)(const rlmpc_error_model *model, c_float speed, c_f
 void RLMPC_NAME(input_box)(const rlmpc_input_rule *box, c_float wheel_lower, c_float wheel_upper,
                            const c_float *feedforward, c_float *lower, c_float *upper);
 
+/* The boxes of `count` samples at once: sample j's feedforward at feedforward + j stride,
+   its box at lower + j m and upper + j m (each rlmpc_input_box's). */
+void RLMPC_NAME(input_boxes)(const rlmpc_input_rule *box, c_float wheel_lower,
+                             c_float wheel_upper, const c_float *feedforward, int stride,
+                             int count, c_float *lower, c_float *upper);
+
 /* The robust output maps of a sample (Eqs. 14-15 with A(k), B(k)), stored by column, to the
    rows [w - w_ff; u; u_bar; e_bar+] = [[I, K, -K]; [I, K, -K]; [I, 0, 0]; [B, 0, A]]: the plan
    map of [eta; e; e_bar] (u_bar = L_0 eta) from a = A(k) and response = B(k) L_0 (or, NULL,

@@ -302,6 +302,24 @@ static void accumulate(int size, const c_float *phi, const c_float *restrict g,
     }
 }
 
+/* Rows 0 and 1 of Phi_j = A_j Phi_{j-1} (before: Phi_{j-1}, NULL for j = 0: Phi_0 = A_0),
+   with Phi_{j-1}'s last row [0, 0, 1]:
+     Phi_j[i, :] = a_i0 Phi_{j-1}[0, :] + a_i1 Phi_{j-1}[1, :] + a_i2 [0, 0, 1]. */
+static inline void next_phi(const c_float *a, const c_float *before, c_float *phi) {
+    const int n = N_STATES;
+    int i, c;
+    if (before == NULL) {
+        for (c = 0; c < 2 * n; ++c) phi[c] = a[c];
+        return;
+    }
+    for (i = 0; i < 2; ++i) {
+        const c_float left = a[i * n], right = a[i * n + 1];
+        phi[i * n] = left * before[0] + right * before[n];
+        phi[i * n + 1] = left * before[1] + right * before[n + 1];
+        phi[i * n + 2] = left * before[2] + right * before[n + 2] + a[i * n + 2];
+    }
+}
+
 #if WINDOW_PAIRS && defined(RLMPC_DISPATCH_AVX) && defined(__x86_64__) && \
     (defined(__GNUC__) || defined(__clang__))
 #include <immintrin.h>
@@ -313,7 +331,7 @@ static void accumulate(int size, const c_float *phi, const c_float *restrict g,
    products summed in the same order as the SSE2 pairs and the scalar loops, so the window is
    the same bit for bit (a zero's sign aside). H's rows 2 and 3 are summed whole: their
    entries below the diagonal are written from the upper triangle after (condense). */
-__attribute__((target("avx"))) static void block4_avx(const c_float *a, const c_float *b,
+__attribute__((target("avx"))) static inline void block4_avx(const c_float *a, const c_float *b,
                                                      const c_float *restrict previous,
                                                      const c_float *restrict input,
                                                      const c_float *w, int diagonal,
@@ -374,6 +392,27 @@ __attribute__((target("avx"))) static void block4_avx(const c_float *a, const c_
         _mm256_storeu_pd(hessian + i * 4, _mm256_add_pd(_mm256_loadu_pd(hessian + i * 4), sum));
     }
 }
+
+/* condense's blocks (its loop over j) with block4_avx for the default basis. */
+__attribute__((target("avx"))) static void blocks4_avx(const rlmpc_window_source *s,
+                                                      const rlmpc_error_model *model,
+                                                      const c_float *reference, int stride,
+                                                      int diagonal_q, int diagonal_p,
+                                                      int theta_known, rlmpc_window *win) {
+    const int n = N_STATES, m = N_INPUTS, size = 4, horizon = s->horizon;
+    int j;
+    for (j = 0; j < horizon; ++j) {
+        const c_float *sample = reference + (size_t)j * stride;
+        const int last = j == horizon - 1;
+        c_float *g = win->gamma_l + (size_t)j * n * size, *phi = win->phi + j * n * n;
+        c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
+        RLMPC_NAME(sample_model)(model, sample[0], sample[1], a, b);
+        next_phi(a, j > 0 ? phi - n * n : NULL, phi);
+        block4_avx(a, b, j > 0 ? g - n * size : NULL, s->input_map + (size_t)j * m * size,
+                   last ? s->p : s->q, last ? diagonal_p : diagonal_q, theta_known, phi, g,
+                   win->hessian, win->linear);
+    }
+}
 #else
 #define WINDOW_AVX 0
 #endif
@@ -406,31 +445,18 @@ static void condense(const rlmpc_window_source *s, const rlmpc_error_model *mode
     }
     for (i = 0; i < size * n; ++i) win->linear[i] = 0;
     for (c = 0; theta_known && c < size; ++c) win->linear[2 * size + c] = win->theta_linear[c];
+#if WINDOW_AVX
+    if (avx)
+        blocks4_avx(s, model, reference, stride, diagonal_q, diagonal_p, theta_known, win);
+    else
+#endif
     for (j = 0; j < horizon; ++j) {
         const c_float *sample = reference + (size_t)j * stride;
         const int last = j == horizon - 1;
         c_float *g = win->gamma_l + (size_t)j * n * size, *phi = win->phi + j * n * n;
         c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
         RLMPC_NAME(sample_model)(model, sample[0], sample[1], a, b);
-        if (j == 0) { /* Phi_0 = A_0 */
-            for (c = 0; c < 2 * n; ++c) phi[c] = a[c];
-        } else {
-            const c_float *before = phi - n * n;
-            for (i = 0; i < 2; ++i) {
-                const c_float left = a[i * n], right = a[i * n + 1];
-                phi[i * n] = left * before[0] + right * before[n];
-                phi[i * n + 1] = left * before[1] + right * before[n + 1];
-                phi[i * n + 2] = left * before[2] + right * before[n + 2] + a[i * n + 2];
-            }
-        }
-#if WINDOW_AVX
-        if (avx) {
-            block4_avx(a, b, j > 0 ? g - n * size : NULL, s->input_map + (size_t)j * m * size,
-                       last ? s->p : s->q, last ? diagonal_p : diagonal_q, theta_known, phi, g,
-                       hessian, win->linear);
-            continue;
-        }
-#endif
+        next_phi(a, j > 0 ? phi - n * n : NULL, phi);
         next_response(size, a, b, j > 0 ? g - n * size : NULL,
                       s->input_map + (size_t)j * m * size, g);
         {
@@ -461,10 +487,9 @@ void RLMPC_NAME(condense_window)(const rlmpc_qp_data *d,
         condense(s, controller->model, reference, stride, size, win);
     lower = win->moving_base + size;
     upper = win->moving_base + size + rows;
-    for (j = 0; j < horizon; ++j) /* U(w+j) at the sample's w_ff */
-        RLMPC_NAME(input_box)(s->inputs, controller->wheel_lower, controller->wheel_upper,
-                              reference + (size_t)j * stride + 2, lower + j * m,
-                              upper + j * m);
+    /* U(w+j) at the sample's w_ff */
+    RLMPC_NAME(input_boxes)(s->inputs, controller->wheel_lower, controller->wheel_upper,
+                            reference + 2, stride, horizon, lower, upper);
     for (r = 0; r < w.firsts; ++r) { /* F_r e_1: F_r (Gamma L)_0 eta, offset F_r Phi_0 */
         const c_float *normal = s->first_normals + (size_t)r * n;
         for (c = 0; c < size; ++c) {
@@ -506,7 +531,7 @@ void RLMPC_NAME(window_bounds)(const rlmpc_qp_data *d, c_float *storage, const c
     const int n = N_STATES, m = N_INPUTS, size = d->size, rows = d->rows;
     const window_rows w = count_rows(s);
     rlmpc_window win;
-    int side, i, j, r, c;
+    int i, j, r, c;
 
     carve(d, storage, &win);
     for (c = 0; c < size; ++c) {
@@ -514,31 +539,40 @@ void RLMPC_NAME(window_bounds)(const rlmpc_qp_data *d, c_float *storage, const c
         for (i = 0; i < n; ++i) acc += win.linear[i * size + c] * e0[i]; /* F[c, i] e0_i */
         moving[c] = acc;
     }
-    for (side = 0; side < 2; ++side) { /* lower, then upper: the same terms */
-        const c_float *base = win.moving_base + size + side * rows;
-        c_float *out = moving + size + side * rows;
-        for (r = 0; r < w.inputs; ++r) out[r] = base[r];
-        for (r = 0; r < w.states; r += n) { /* block j = r / n, Phi_j's rows at phi + r n */
-            const c_float *phi = win.phi + (size_t)r * n;
-            for (i = 0; i < 2; ++i) {
-                c_float acc = base[w.inputs + r + i];
-                for (c = 0; c < n; ++c) acc += -phi[i * n + c] * e0[c];
-                out[w.inputs + r + i] = acc;
-            }
-            out[w.inputs + r + 2] = base[w.inputs + r + 2] + -e0[2];
+    { /* lower and upper: the same terms, each product formed once */
+        const c_float *base_lower = win.moving_base + size, *base_upper = base_lower + rows;
+        c_float *lower = moving + size, *upper = moving + size + rows;
+        for (r = 0; r < w.inputs; ++r) {
+            lower[r] = base_lower[r];
+            upper[r] = base_upper[r];
         }
-        for (r = 0; r < w.firsts; ++r) {
-            const c_float *normal = s->first_normals + (size_t)r * n;
-            c_float acc = base[w.inputs + w.states + r];
+        for (r = w.inputs; r < w.inputs + w.states; r += n) { /* Phi_j's rows at phi + j n n */
+            const c_float *phi = win.phi + (size_t)(r - w.inputs) * n;
+            for (i = 0; i < 2; ++i, phi += n) {
+                const c_float t0 = -phi[0] * e0[0], t1 = -phi[1] * e0[1], t2 = -phi[2] * e0[2];
+                lower[r + i] = ((base_lower[r + i] + t0) + t1) + t2;
+                upper[r + i] = ((base_upper[r + i] + t0) + t1) + t2;
+            }
+            lower[r + 2] = base_lower[r + 2] + -e0[2];
+            upper[r + 2] = base_upper[r + 2] + -e0[2];
+        }
+        for (r = w.inputs + w.states; r < w.ahead; ++r) {
+            const c_float *normal = s->first_normals + (size_t)(r - w.inputs - w.states) * n;
+            c_float low = base_lower[r], high = base_upper[r];
             for (i = 0; i < n; ++i) { /* (F_r Phi_0)_i summed from 0, as it was condensed */
                 c_float first = 0;
                 for (j = 0; j < n; ++j) first += normal[j] * win.phi[j * n + i];
-                acc += -first * e0[i];
+                low += -first * e0[i];
+                high += -first * e0[i];
             }
-            out[w.inputs + w.states + r] = acc;
+            lower[r] = low;
+            upper[r] = high;
         }
-        for (r = w.ahead; r < rows; ++r)
-            out[r] = r - w.ahead < m ? base[r] + ref[r - w.ahead] : base[r];
+        for (r = w.ahead; r < rows; ++r) { /* the first m: u_0 - u_ref, u_ref's term */
+            const int first = r - w.ahead < m;
+            lower[r] = first ? base_lower[r] + ref[r - w.ahead] : base_lower[r];
+            upper[r] = first ? base_upper[r] + ref[r - w.ahead] : base_upper[r];
+        }
     }
 }
 

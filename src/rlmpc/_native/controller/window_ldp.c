@@ -215,6 +215,16 @@ __attribute__((target("avx"))) static void ldp_rows4_avx(DAQPWorkspace *w,
                        _mm_unpackhi_pd(squares[2], squares[3])), 1);
         _mm256_storeu_pd(norms, norm4);
         _mm256_storeu_pd(inverses, _mm256_div_pd(_mm256_set1_pd(1), _mm256_sqrt_pd(norm4)));
+        if (_mm256_movemask_pd(_mm256_cmp_pd(norm4, _mm256_set1_pd(zero_tol), _CMP_LT_OQ)) == 0 &&
+            ((senses[r] | senses[r + 1] | senses[r + 2] | senses[r + 3]) & DAQP_ZERO_ROW) == 0) {
+            /* every row kept and none marked: mark_row would leave each state as it is */
+            for (k = 0; k < 4; ++k) {
+                scalings[r + k] = inverses[k];
+                _mm256_storeu_pd(out + (size_t)(r + k) * 4,
+                                 _mm256_mul_pd(row[k], _mm256_set1_pd(inverses[k])));
+            }
+            continue;
+        }
         for (k = 0; k < 4; ++k) { /* a row left out keeps s_r = 1 whatever its quotient */
             const c_float scaling = mark_row(senses + r + k, norms[k], zero_tol) ? inverses[k] : 1;
             scalings[r + k] = scaling;
