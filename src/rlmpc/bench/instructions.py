@@ -11,8 +11,10 @@ optimality re-check of DAQP's answer, the tube-membership test, the robust outpu
 trajectory's sample and the window's condensation. Counts do not depend on the machine's
 load, so a change of one part shows in its row alone.
 
-Two builds: ``-O3`` (the export's own flags: the total that counts) and ``-O3 -fno-inline``
-(so that each part is a function callgrind can attribute; its total is somewhat larger). The
+Three builds: ``-O3`` (the export's own flags: the total that counts), the same with the
+native step's AVX window kernels (``-DRLMPC_DISPATCH_AVX``, taken where the processor runs
+AVX: what ``rlmpc._native.step`` runs on such a host) and ``-O3 -fno-inline`` (so that each part
+is a function callgrind can attribute; its total is somewhat larger). The
 scenario's step runs 160 times (the export's test vectors, from the scenario's first initial
 error); every count is divided by 160.
 """
@@ -59,10 +61,11 @@ def _inclusive_counts(annotated: str) -> dict[str, int]:
     return counts
 
 
-def count_instructions(scenario: str, inline: bool) -> dict[str, float]:
+def count_instructions(scenario: str, inline: bool, avx: bool = False) -> dict[str, float]:
     """Instructions per step of each of :data:`PARTS` for robust LMPC of ``scenario`` (a
     name of :func:`~rlmpc.bench.scenarios.bench_scenarios`), built with the export's flags
-    (``inline``) or with ``-fno-inline`` besides."""
+    (``inline``) or with ``-fno-inline`` besides; ``avx``: with the native step's AVX window
+    kernels (where the processor runs them)."""
     from ..export.codegen import export_controller
 
     for tool in ("cc", "make", "valgrind", "callgrind_annotate"):
@@ -74,7 +77,8 @@ def count_instructions(scenario: str, inline: bool) -> dict[str, float]:
         export_controller(RobustLMPC(chosen.problem, native=False), out, off_model=False,
                           test_steps=STEPS, e0=chosen.initial_errors[0],
                           on_warning=lambda _: None)
-        flags = "EXTRA_CFLAGS=-g" + ("" if inline else " -fno-inline")
+        flags = ("EXTRA_CFLAGS=-g" + ("" if inline else " -fno-inline")
+                 + (" -DRLMPC_DISPATCH_AVX" if avx else ""))
         subprocess.run(["make", "-s", "-C", str(out), flags, "all"], check=True,
                        capture_output=True, text=True, timeout=900)
         profile = Path(folder) / "callgrind.out"
@@ -97,8 +101,10 @@ def main(argv: list[str] | None = None) -> None:
     for scenario in arguments.scenarios:
         attributed = count_instructions(scenario, inline=False)
         total = count_instructions(scenario, inline=True)["step (total)"]
+        with_avx = count_instructions(scenario, inline=True, avx=True)["step (total)"]
         print(f"{scenario}: instructions per step (callgrind, {STEPS} steps)")
         print(f"  {'step at -O3 (total)':<28}{total:>10,.0f}")
+        print(f"  {'step at -O3, AVX kernels':<28}{with_avx:>10,.0f}")
         for row, value in attributed.items():
             print(f"  {row + ' (-fno-inline)':<28}{value:>10,.0f}")
 

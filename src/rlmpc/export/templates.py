@@ -25,6 +25,9 @@ TEST_PROGRAM = r"""/* Replays test_vectors.h through the exported controller: th
 #endif
 #include "PREFIXcontroller.h"
 #include "test_vectors.h"
+#ifdef RLMPC_DISPATCH_AVX /* a host build asking for the native step's AVX window kernels */
+#include "window_ldp.h"
+#endif
 
 #ifndef TEST_REPEAT
 #define TEST_REPEAT 1 /* replays of the closed loop (for timing) */
@@ -86,6 +89,9 @@ int main(void) {
     double worst = 0;
     int k, i, repeat, status_differs = 0, source_differs = 0;
     unsigned long long start, total = 0;
+#ifdef RLMPC_DISPATCH_AVX
+    RLMPC_NAME(window_ldp_use_avx)(1); /* where the processor runs AVX */
+#endif
     if (PREFIXcontroller_init(&ws) != RLMPC_OK) { say("init failed\n"); return 2; }
 #ifdef RLMPC_BOARD
     board_cycles_start();
