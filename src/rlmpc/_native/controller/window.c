@@ -13,15 +13,17 @@
  * (L_j - L_{j-1}) eta (L_{-1} eta = u_ref) in the step box less the feedforward's own steps. The maps of
  * p = [e0; u_ref] are the ones rlmpc.control.qp._layout writes:
  *   [f; lower; upper] = [0; c_lo; c_hi] + [F 0; T; T] p,  T = [-offset, select];
- * a plan is feasible iff max(C eta - upper, lower - C eta) <= slack (the step's re-check:
- * no map of its own is condensed).
+ * they are not stored: rlmpc_window_bounds forms [f; lower; upper] at p from F, Phi and the
+ * base [0; c_lo; c_hi], the map's nonzero terms in its order. A plan is feasible iff
+ * max(C eta - upper, lower - C eta) <= slack (the step's re-check: no map of its own is
+ * condensed).
  *
  * The error model's structure splits a window into what its samples change and what they do
  * not (sample_model.h): every A_j = [[a0, a1, a2], [a3, a4, a5], [0, 0, 1]] and B_j's last
  * row is Ts times B_c's, the same at every sample. So the last row of every Phi_j is
  * [0, 0, 1], the e_theta rows of Gamma L are sums of that constant row times L_i, and the
- * input and input-step rows of C, the state box, the first rows' bounds and the u_ref columns
- * of the moving map do not depend on the reference. rlmpc_prepare_window writes those once
+ * input and input-step rows of C, the state box and the first rows' bounds do not depend on
+ * the reference. rlmpc_prepare_window writes those once
  * into a window's storage; rlmpc_condense_window writes the rest at every window, and
  * nothing else writes the storage (the invariant that keeps the constant parts valid).
  * With a state box, Gamma L is the state rows of C themselves (no copy), and Gamma L's own
