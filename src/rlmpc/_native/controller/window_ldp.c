@@ -298,6 +298,10 @@ int RLMPC_NAME(window_ldp)(DAQPWorkspace *w, c_float *hessian, const c_float *co
         ldp_rows4(w, constraints);
     else
         ldp_rows(w, constraints);
-    reset_daqp_workspace(w); /* the working set is factored again from the new M */
-    return DAQP_UPDATE_sense;
+    /* the working set is factored again from the new M: daqp_update_ldp reactivates an empty
+       working set from the constraint states in place (DAQP 0.11.0's update: "an empty
+       working set can be one that a reset left out"), so the states need no copy onto
+       themselves (what DAQP_UPDATE_sense would do: the caller installed them in w->sense) */
+    reset_daqp_workspace(w);
+    return 0;
 }

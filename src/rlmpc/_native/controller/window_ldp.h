@@ -13,9 +13,10 @@ extern "C" {
 /* Form in DAQP's workspace w (bound to a QP of w->n variables, w->m general rows and no simple
    bounds) the parts of the least-distance problem that a new H and C change: R^-1 (DAQP's own
    daqp_update_Rinv) and M = C R^-1 with its rows normalised (window_ldp.c), with the working
-   set to be formed again. Returns the DAQP_UPDATE_* mask that daqp_update_ldp must still be
-   given with the new bounds: DAQP_UPDATE_sense, or, where DAQP's own update is the one to use
-   (an H that DAQP keeps as a diagonal or could not factor), DAQP_UPDATE_Rinv |
+   set emptied, to be formed again by the next daqp_update_ldp from the constraint states in
+   w->sense (the caller installs them there first). Returns the DAQP_UPDATE_* mask that
+   daqp_update_ldp must still be given with the new bounds: 0, or, where DAQP's own update is
+   the one to use (an H that DAQP keeps as a diagonal or could not factor), DAQP_UPDATE_Rinv |
    DAQP_UPDATE_M | DAQP_UPDATE_sense. */
 int RLMPC_NAME(window_ldp)(DAQPWorkspace *w, c_float *hessian, const c_float *constraints);
 
