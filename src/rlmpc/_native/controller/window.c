@@ -322,6 +322,31 @@ static inline void next_phi(const c_float *a, const c_float *before, c_float *ph
     }
 }
 
+/* Block j of a window as both block loops see it: its rows in the storage, its inputs' rows
+   and weight, and its error model (a, b) with Phi_j's rows 0 and 1 formed (next_phi). */
+typedef struct {
+    c_float *g, *phi;                         /* (Gamma L)_j's rows, Phi_j's */
+    const c_float *previous, *input, *weight; /* (Gamma L)_{j-1} (NULL for j = 0), L_j, W_j */
+    int diagonal;                             /* W_j has no off-diagonal entry */
+} window_block;
+
+static inline void open_block(const rlmpc_window_source *s, const rlmpc_error_model *model,
+                              const c_float *reference, int stride, int size, int j,
+                              int diagonal_q, int diagonal_p, rlmpc_window *win,
+                              c_float a[RLMPC_STATES * RLMPC_STATES],
+                              c_float b[RLMPC_STATES * RLMPC_INPUTS], window_block *block) {
+    const int n = N_STATES, last = j == s->horizon - 1;
+    const c_float *sample = reference + (size_t)j * stride;
+    block->g = win->gamma_l + (size_t)j * n * size;
+    block->phi = win->phi + j * n * n;
+    block->previous = j > 0 ? block->g - n * size : NULL;
+    block->input = s->input_map + (size_t)j * N_INPUTS * size;
+    block->weight = last ? s->p : s->q;
+    block->diagonal = last ? diagonal_p : diagonal_q;
+    RLMPC_NAME(sample_model)(model, sample[0], sample[1], a, b);
+    next_phi(a, j > 0 ? block->phi - n * n : NULL, block->phi);
+}
+
 #if WINDOW_PAIRS && defined(RLMPC_DISPATCH_AVX) && defined(__x86_64__) && \
     (defined(__GNUC__) || defined(__clang__))
 #include <immintrin.h>
@@ -401,18 +426,13 @@ __attribute__((target("avx"))) static void blocks4_avx(const rlmpc_window_source
                                                       const c_float *reference, int stride,
                                                       int diagonal_q, int diagonal_p,
                                                       int theta_known, rlmpc_window *win) {
-    const int n = N_STATES, m = N_INPUTS, size = 4, horizon = s->horizon;
     int j;
-    for (j = 0; j < horizon; ++j) {
-        const c_float *sample = reference + (size_t)j * stride;
-        const int last = j == horizon - 1;
-        c_float *g = win->gamma_l + (size_t)j * n * size, *phi = win->phi + j * n * n;
+    for (j = 0; j < s->horizon; ++j) {
         c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
-        RLMPC_NAME(sample_model)(model, sample[0], sample[1], a, b);
-        next_phi(a, j > 0 ? phi - n * n : NULL, phi);
-        block4_avx(a, b, j > 0 ? g - n * size : NULL, s->input_map + (size_t)j * m * size,
-                   last ? s->p : s->q, last ? diagonal_p : diagonal_q, theta_known, phi, g,
-                   win->hessian, win->linear);
+        window_block block;
+        open_block(s, model, reference, stride, 4, j, diagonal_q, diagonal_p, win, a, b, &block);
+        block4_avx(a, b, block.previous, block.input, block.weight, block.diagonal, theta_known,
+                   block.phi, block.g, win->hessian, win->linear);
     }
 }
 #else
@@ -430,7 +450,7 @@ __attribute__((target("avx"))) static void blocks4_avx(const rlmpc_window_source
    F is written to win->linear transposed (n x size, row-major). */
 static void condense(const rlmpc_window_source *s, const rlmpc_error_model *model,
                      const c_float *reference, int stride, int size, rlmpc_window *win) {
-    const int n = N_STATES, m = N_INPUTS, horizon = s->horizon;
+    const int n = N_STATES, horizon = s->horizon;
     const int diagonal_q = is_diagonal(s->q), diagonal_p = is_diagonal(s->p);
     c_float *hessian = win->hessian, *v = win->weighted_gamma; /* V of one block */
     int i, j, c;
@@ -453,19 +473,14 @@ static void condense(const rlmpc_window_source *s, const rlmpc_error_model *mode
     else
 #endif
     for (j = 0; j < horizon; ++j) {
-        const c_float *sample = reference + (size_t)j * stride;
-        const int last = j == horizon - 1;
-        c_float *g = win->gamma_l + (size_t)j * n * size, *phi = win->phi + j * n * n;
         c_float a[N_STATES * N_STATES], b[N_STATES * N_INPUTS];
-        RLMPC_NAME(sample_model)(model, sample[0], sample[1], a, b);
-        next_phi(a, j > 0 ? phi - n * n : NULL, phi);
-        next_response(size, a, b, j > 0 ? g - n * size : NULL,
-                      s->input_map + (size_t)j * m * size, g);
-        {
-            const int diagonal = last ? diagonal_p : diagonal_q;
-            weigh(size, last ? s->p : s->q, diagonal, theta_known, g, v);
-            accumulate(size, phi, g, v, !(diagonal && theta_known), hessian, win->linear);
-        }
+        window_block block;
+        open_block(s, model, reference, stride, size, j, diagonal_q, diagonal_p, win, a, b,
+                   &block);
+        next_response(size, a, b, block.previous, block.input, block.g);
+        weigh(size, block.weight, block.diagonal, theta_known, block.g, v);
+        accumulate(size, block.phi, block.g, v, !(block.diagonal && theta_known), hessian,
+                   win->linear);
     }
     for (i = 0; i < size; ++i) { /* the lower triangle */
         for (c = 0; c < i; ++c) hessian[i * size + c] = hessian[c * size + i];
