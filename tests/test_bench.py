@@ -111,8 +111,15 @@ def test_the_native_and_python_steps_and_the_exported_c_loop_are_measured(quick_
     if "missing" not in floor:  # DAQP's update + solve, and its own timer, in one C loop
         assert floor["calls"] == 160 and floor["failures"] == 0
         assert floor["update_solve_s"] > 0 and floor["inside_s"] > 0
+    robust, floor = content["exported_stress_robust"], content["floor_c_stress"]
+    if "missing" not in robust:  # the exported robust LMPC replayed its Python step's loop
+        assert robust["steps"] == 160 and robust["worst_difference"] <= 1e-9
+    if "missing" not in floor:  # DAQP alone on that loop's QPs
+        assert floor["calls"] == 160 and floor["failures"] == 0
     targets = {t["target"]: t for t in content["targets"]}
     assert targets["exported C step in a C loop / DAQP update + solve in a C loop, paper"][
+        "bound"] == "<= 3"
+    assert targets["exported C step in a C loop / DAQP update + solve in a C loop, stress"][
         "bound"] == "<= 3"
     assert targets["exported C step in a C loop / DAQP's own timer (no LDP update), paper"][
         "bound"] == "reported"

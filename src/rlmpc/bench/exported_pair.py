@@ -28,12 +28,13 @@ from typing import Any
 import numpy as np
 
 from ..control.controller import LMPC
+from ..control.robust import RobustLMPC
 from ..studies.experiment import ExperimentConfig, build_controller
 from .c_timing import TIMING_C
 from .loops import Loop
 from .scenarios import BenchScenario
 
-__all__ = ["PAIR", "PAIR_PROGRAM", "exported_pair"]
+__all__ = ["PAIR", "PAIR_PROGRAM", "exported_pair", "exported_replay"]
 
 PAIR = ("lmpc", "mpc")  # the exported controllers, LMPC first
 _ROUNDS = 3  # alternating rounds of the two programs
@@ -86,7 +87,7 @@ int main(int argc, char **argv) {
 """
 
 
-def _closed_loop(controller: LMPC, scenario: BenchScenario, steps: int,
+def _closed_loop(controller: LMPC | RobustLMPC, scenario: BenchScenario, steps: int,
                  seed: int) -> np.ndarray:
     """Per step of the Python step's closed loop: [episode start, e, w, u]."""
     loop = Loop("exported", controller, scenario, seed, None)
@@ -107,7 +108,7 @@ def _built(name: str, scenario: BenchScenario, work: Path, steps: int, repeats: 
     from ..export.codegen import export_controller
 
     controller = build_controller(name, scenario.problem, ExperimentConfig(), native=False)
-    assert isinstance(controller, LMPC)  # no slip estimation: the bare controller
+    assert isinstance(controller, (LMPC, RobustLMPC))  # no slip estimation: the bare one
     out = work / name
     summary = export_controller(controller, out, off_model=False)
     rows = _closed_loop(controller, scenario, steps, seed)
@@ -131,23 +132,22 @@ def _built(name: str, scenario: BenchScenario, work: Path, steps: int, repeats: 
     return program, data, float(summary["test_tolerance"])
 
 
-def exported_pair(scenario: BenchScenario, repeats: int, seed: int) -> dict[str, Any]:
-    """The exported LMPC's and standard MPC's step on ``scenario`` in C loops (module
-    docstring), in s, and their ratio; reported as missing (with the reason) where no C
-    compiler or make is found, or where a program failed or disagreed with its Python step
-    beyond the export's own test tolerance."""
+def _timed(names: tuple[str, ...], scenario: BenchScenario, repeats: int,
+           seed: int) -> tuple[dict[str, float], dict[str, float], int] | str:
+    """Each of ``names`` exported and timed on ``scenario``'s closed loop in alternating
+    rounds: (median over its rounds of the statistic, worst difference, steps), or why not."""
     if shutil.which("cc") is None or shutil.which("make") is None:
-        return {"missing": "needs cc and make"}
+        return "needs cc and make"
     steps = 4 * scenario.episode_steps  # every corner of the scenario once
     with tempfile.TemporaryDirectory() as folder:
         work = Path(folder)
         programs = {}
-        for name in PAIR:
+        for name in names:
             made = _built(name, scenario, work, steps, repeats, seed)
             if isinstance(made, str):
-                return {"missing": made}
+                return made
             programs[name] = made
-        medians: dict[str, list[float]] = {name: [] for name in PAIR}
+        medians: dict[str, list[float]] = {name: [] for name in names}
         worst: dict[str, float] = {}
         for _ in range(_ROUNDS):
             for name, (program, data, tolerance) in programs.items():
@@ -155,14 +155,25 @@ def exported_pair(scenario: BenchScenario, repeats: int, seed: int) -> dict[str,
                                      text=True, timeout=600, check=False)
                 fields = run.stdout.split()
                 if run.returncode != 0 or len(fields) != 6:
-                    return {"missing": f"the {name} timing program failed "
-                                       f"({run.returncode}): {run.stdout[-300:]}"}
+                    return (f"the {name} timing program failed "
+                            f"({run.returncode}): {run.stdout[-300:]}")
                 if int(fields[5]) != 0 or not float(fields[3]) <= tolerance:
-                    return {"missing": f"the exported {name} disagreed with its Python step: "
-                                       f"{run.stdout.strip()} (tolerance {tolerance:.3g})"}
+                    return (f"the exported {name} disagreed with its Python step: "
+                            f"{run.stdout.strip()} (tolerance {tolerance:.3g})")
                 medians[name].append(float(fields[1]))
                 worst[name] = max(worst.get(name, 0.0), float(fields[3]))
-    figures = {name: median(values) for name, values in medians.items()}
+    return {name: median(values) for name, values in medians.items()}, worst, steps
+
+
+def exported_pair(scenario: BenchScenario, repeats: int, seed: int) -> dict[str, Any]:
+    """The exported LMPC's and standard MPC's step on ``scenario`` in C loops (module
+    docstring), in s, and their ratio; reported as missing (with the reason) where no C
+    compiler or make is found, or where a program failed or disagreed with its Python step
+    beyond the export's own test tolerance."""
+    timed = _timed(PAIR, scenario, repeats, seed)
+    if isinstance(timed, str):
+        return {"missing": timed}
+    figures, worst, steps = timed
     return {
         **{f"{name}_median_step_s": figures[name] for name in PAIR},
         **{f"{name}_worst_difference": worst[name] for name in PAIR},
@@ -171,3 +182,20 @@ def exported_pair(scenario: BenchScenario, repeats: int, seed: int) -> dict[str,
         "note": f"the {scenario.name} scenario's closed loop of each controller's Python step "
                 "(episodes from the corners of E - Z) replayed by its export; median over the "
                 "steps of each step's fastest repeat, median of the alternating rounds"}
+
+
+def exported_replay(name: str, scenario: BenchScenario, repeats: int,
+                    seed: int) -> dict[str, Any]:
+    """One exported controller (``name`` of ``build_controller``) timed on ``scenario``'s
+    closed loop as the pair is, in s: the loop :func:`rlmpc.bench.floor.c_floor` replays
+    DAQP alone on for robust LMPC (the same seed: the same QPs); missing, with why, as the
+    pair's."""
+    timed = _timed((name,), scenario, repeats, seed)
+    if isinstance(timed, str):
+        return {"missing": timed}
+    figures, worst, steps = timed
+    return {"median_step_s": figures[name], "worst_difference": worst[name], "steps": steps,
+            "repeats": repeats, "rounds": _ROUNDS,
+            "note": f"{name} exported, replaying its Python step's closed loop of the "
+                    f"{scenario.name} scenario; median over the steps of each step's fastest "
+                    "repeat, median of the rounds"}

@@ -115,6 +115,14 @@ def _exported_lines(content: dict[str, Any]) -> list[str]:
                      "rad/s of the Python steps)")
     else:
         lines.append(f"- stress: not measured ({pair['missing']})")
+    robust, floor = content["exported_stress_robust"], content["floor_c_stress"]
+    if "median_step_s" in robust and "update_solve_s" in floor:
+        lines.append(f"- stress, robust LMPC: median {1e6 * robust['median_step_s']:.2f} us "
+                     f"against DAQP's update + solve of the same QPs in a C loop "
+                     f"{1e6 * floor['update_solve_s']:.2f} us")
+    else:
+        lines.append("- stress, robust LMPC against the floor: not measured "
+                     f"({robust.get('missing') or floor.get('missing')})")
     return [*lines, ""]
 
 

@@ -32,7 +32,9 @@ Python call ``update`` + ``solve`` on a ``daqp.Model`` set up like ours, and
 least-distance problem to the new f and bounds (``daqp_update_ldp``); ``floor_c``
 (:mod:`rlmpc.bench.floor`) times that update + the solve in a C loop, the floor the exported
 C step is compared with; ``exported_stress`` (:mod:`rlmpc.bench.exported_pair`) times the
-exported LMPC and the exported standard MPC on ``stress``, each in its C loop. The QP data of a block of floor calls is
+exported LMPC and the exported standard MPC on ``stress``, each in its C loop, and
+``exported_stress_robust`` the exported robust LMPC on the stress loop whose QPs
+``floor_c_stress`` replays DAQP alone on. The QP data of a block of floor calls is
 prepared first, untimed, and the calls then run back to back (warm caches), so the floor
 is a lower bound and ``ours / floor`` does not flatter us.
 """
@@ -51,7 +53,7 @@ from .config import QUICK, BenchConfig
 from .design import design_times, envelope_design_times
 from .entries import DESCRIPTIONS, FLOOR, OURS, PEERS, TRAJECTORY_PEERS
 from .exported import exported_step
-from .exported_pair import exported_pair
+from .exported_pair import exported_pair, exported_replay
 from .floor import c_floor
 from .measurement import measure_scenario
 from .report import markdown, write_benchmark, write_embedded
@@ -136,6 +138,12 @@ def run_benchmark(config: BenchConfig | None = None,
                                              config.seed),
             # the exported step's own statistic, on the paper's QPs: the honest floor
             "floor_c": c_floor(scenarios["paper"], 160, config.export_repeats, config.seed),
+            # the same on stress: the exported robust LMPC replaying the loop whose QPs the
+            # floor replays DAQP alone on
+            "exported_stress_robust": exported_replay("robust_lmpc", scenarios["stress"],
+                                                      config.export_repeats, config.seed),
+            "floor_c_stress": c_floor(scenarios["stress"], 4 * scenarios["stress"].episode_steps,
+                                      config.export_repeats, config.seed),
         }
         if campaigns is not None:
             content["campaigns"] = run_campaigns(campaigns)

@@ -16,6 +16,7 @@ def targets(content: dict[str, Any]) -> list[dict[str, Any]]:
     paper, stress, eight = scenarios["paper"], scenarios["stress"], scenarios["figure_eight"]
     ours = paper["entries"]["robust_lmpc"]
     pair = content["exported_stress"]
+    robust_stress = content["exported_stress_robust"]
     rows: list[tuple[str, float | None, str, float | None]] = [
         ("robust LMPC paper median (us)", 1e6 * ours["median_s"], "<=", 20.0),
         ("robust LMPC paper p99 (us)", 1e6 * ours["p99_s"], "<=", 50.0),
@@ -32,6 +33,10 @@ def targets(content: dict[str, Any]) -> list[dict[str, Any]]:
         ("exported C step in a C loop / DAQP update + solve in a C loop, paper",
          (content["exported"]["median_step_s"] / content["floor_c"]["update_solve_s"])
          if "median_step_s" in content["exported"] and "update_solve_s" in content["floor_c"]
+         else None, "<=", 3.0),
+        ("exported C step in a C loop / DAQP update + solve in a C loop, stress",
+         (robust_stress["median_step_s"] / content["floor_c_stress"]["update_solve_s"])
+         if "median_step_s" in robust_stress and "update_solve_s" in content["floor_c_stress"]
          else None, "<=", 3.0),
         ("exported C step in a C loop / DAQP's own timer (no LDP update), paper",
          (content["exported"]["median_step_s"] / paper["entries"]["daqp_inside"]["median_s"])
