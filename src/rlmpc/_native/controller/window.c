@@ -356,7 +356,8 @@ static inline void open_block(const rlmpc_window_source *s, const rlmpc_error_mo
 /* next_response, weigh and accumulate of one block of the default basis' four variables
    in 256-bit registers (one row of Gamma L, V, F' or H in each): each entry the same
    products summed in the same order as the SSE2 pairs and the scalar loops, so the window is
-   the same bit for bit (a zero's sign aside). H's rows 2 and 3 are summed whole: their
+   the same bit for bit (a zero's sign aside) where the compiler keeps that order (see
+   window_ldp.c). H's rows 2 and 3 are summed whole: their
    entries below the diagonal are written from the upper triangle after (condense). */
 __attribute__((target("avx"))) static inline void block4_avx(const c_float *a, const c_float *b,
                                                      const c_float *restrict previous,

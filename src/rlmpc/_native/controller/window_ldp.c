@@ -16,8 +16,9 @@
  * Where the native build asks for it (RLMPC_DISPATCH_AVX, setup.py: gcc or clang on x86-64)
  * and the processor and system run AVX, the four-variable rows are formed four at a time in
  * 256-bit registers (ldp_rows4_avx): the same products summed in the same order as the SSE2
- * pairs, so M and s are the same numbers bit for bit (a zero's sign aside); the export never
- * asks for it (plain C99 and SSE2). RLMPC_NATIVE_NO_AVX in the environment when the native
+ * pairs, so M and s are the same numbers bit for bit (a zero's sign aside) where the compiler
+ * keeps that order (not under DAQP's -fassociative-math, which the shipped native build
+ * uses: there the two agree to rounding); the export never asks for it (plain C99, SSE2). RLMPC_NATIVE_NO_AVX in the environment when the native
  * step is imported keeps the SSE2 pairs (rlmpc_window_ldp_use_avx), to compare the two.
  */
 #include "window_ldp.h"
