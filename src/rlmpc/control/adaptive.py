@@ -25,7 +25,6 @@ composition (observe, switch, step) to the last bit.
 
 from __future__ import annotations
 
-import math
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import replace
@@ -40,8 +39,6 @@ from ..model.problem import TrackingProblem, slip_disturbance_set
 from .controller import LMPC
 from .robust import RobustLMPC
 from .step import ControlStep, measured_error
-
-_FLOAT64 = np.dtype(np.float64)
 
 __all__ = ["SlipAdaptiveController", "problem_with_slip"]
 
@@ -230,13 +227,8 @@ class SlipAdaptiveController:
     def _step_observing(self, error: ArrayLike, k: int, block: int) -> ControlStep:
         """:meth:`step` with the estimator's :meth:`~SlipEstimator.observe` called here (the
         C step and recursion not both at hand, or an e the C step does not read)."""
-        e = error  # typed errors for a bad measurement, before any state changes
-        if (type(e) is not np.ndarray or e.dtype is not _FLOAT64 or e.shape != (3,)
-                or e.strides != (8,)):
-            e = measured_error(error)  # a finite contiguous float64 (3,) copy, or raises
+        e = measured_error(error)  # typed errors for a bad measurement, before any state changes
         ex, ey, eth = e.tolist()
-        if not math.isfinite(ex + ey + eth):  # a NaN or inf (or finite terms past the range)
-            e = measured_error(e)  # raises the MeasurementError that names e (or returns e)
         # the pose of e against the reference at k; from the second step of a run on (the
         # estimator forgets its last pose at reset), the sample since the last one
         xr, yr, thr = self._reference[block]
