@@ -65,6 +65,25 @@ static int acquire(PyObject *obj, Py_buffer *view, int writable, Py_ssize_t colu
     return 0;
 }
 
+/* The three arrays of a call, each as acquire checks it (views[i] from args[i], with its
+   writable, columns and name): 0, or -1 with the views acquired before released. */
+static int acquire_three(PyObject *const *args, Py_buffer views[3], const int writable[3],
+                         const Py_ssize_t columns[3], const char *const names[3]) {
+    int i;
+    for (i = 0; i < 3; ++i) {
+        if (acquire(args[i], &views[i], writable[i], columns[i], names[i]) < 0) {
+            while (--i >= 0) PyBuffer_Release(&views[i]);
+            return -1;
+        }
+    }
+    return 0;
+}
+
+static void release_three(Py_buffer views[3]) {
+    int i;
+    for (i = 0; i < 3; ++i) PyBuffer_Release(&views[i]);
+}
+
 /* Whether two buffers share a byte. */
 static int overlap(const Py_buffer *a, const Py_buffer *b) {
     const char *a0 = (const char *)a->buf, *b0 = (const char *)b->buf;
@@ -185,25 +204,20 @@ static PyObject *facet_normals_into(PyObject *self, PyObject *const *args, Py_ss
                      "got %zd arguments", nargs);
         return NULL;
     }
-    Py_buffer facets, half, generators;
-    if (acquire(args[0], &facets, 1, 3, "facets") < 0) return NULL;
-    if (acquire(args[1], &half, 1, 3, "half") < 0) {
-        PyBuffer_Release(&facets);
-        return NULL;
-    }
-    if (acquire(args[2], &generators, 0, -1, "generators") < 0) {
-        PyBuffer_Release(&facets);
-        PyBuffer_Release(&half);
-        return NULL;
-    }
+    Py_buffer views[3];
+    static const int writable[3] = {1, 1, 0};
+    static const Py_ssize_t columns[3] = {3, 3, -1};
+    static const char *const names[3] = {"facets", "half", "generators"};
+    if (acquire_three(args, views, writable, columns, names) < 0) return NULL;
+    Py_buffer *facets = &views[0], *half = &views[1], *generators = &views[2];
     PyObject *result = NULL;
     double *units = NULL;
     Seen seen = {NULL, NULL, 0, 0};
-    const double *g = (const double *)generators.buf;
-    Py_ssize_t p = generators.shape[1], pairs = 0;
-    if (generators.shape[0] != 3) {
+    const double *g = (const double *)generators->buf;
+    Py_ssize_t p = generators->shape[1], pairs = 0;
+    if (generators->shape[0] != 3) {
         PyErr_Format(PyExc_ValueError, "generators must have 3 rows (a zonotope in R^3), got "
-                     "%zd", generators.shape[0]);
+                     "%zd", generators->shape[0]);
         goto done;
     }
     for (Py_ssize_t i = 0; i < 3 * p; ++i) {
@@ -214,19 +228,19 @@ static PyObject *facet_normals_into(PyObject *self, PyObject *const *args, Py_ss
         }
     }
     /* facets needs p (p - 1) rows: compared by a division, so no product can overflow */
-    if (p > 1 && facets.shape[0] / p < p - 1) {
+    if (p > 1 && facets->shape[0] / p < p - 1) {
         PyErr_Format(PyExc_ValueError, "facets needs at least p (p - 1) rows for p = %zd "
-                     "generators, got %zd", p, facets.shape[0]);
+                     "generators, got %zd", p, facets->shape[0]);
         goto done;
     }
     pairs = p > 1 ? p * (p - 1) / 2 : 0;  /* at most half the rows of facets */
-    if (half.shape[0] < pairs) {
+    if (half->shape[0] < pairs) {
         PyErr_Format(PyExc_ValueError, "half needs at least p (p - 1) / 2 = %zd rows for p = "
-                     "%zd generators, got %zd", pairs, p, half.shape[0]);
+                     "%zd generators, got %zd", pairs, p, half->shape[0]);
         goto done;
     }
-    if (overlap(&facets, &half) || overlap(&facets, &generators) ||
-        overlap(&half, &generators)) {
+    if (overlap(facets, half) || overlap(facets, generators) ||
+        overlap(half, generators)) {
         PyErr_SetString(PyExc_ValueError, "facets, half and generators must not overlap");
         goto done;
     }
@@ -237,7 +251,7 @@ static PyObject *facet_normals_into(PyObject *self, PyObject *const *args, Py_ss
         goto done;
     }
     if (seen_init(&seen, 2 * pairs) < 0) goto done;
-    double *normals = units + 3 * p, *out = (double *)facets.buf, *halves = (double *)half.buf;
+    double *normals = units + 3 * p, *out = (double *)facets->buf, *halves = (double *)half->buf;
     Py_ssize_t k = pair_normals(units, unit_generators(g, p, units), normals);
     Py_ssize_t rows = 0, half_rows = 0;
     for (Py_ssize_t i = 0; i < 2 * k; ++i) {  /* the rows [f; -f], in order */
@@ -256,9 +270,7 @@ static PyObject *facet_normals_into(PyObject *self, PyObject *const *args, Py_ss
 done:
     seen_free(&seen);
     PyMem_Free(units);
-    PyBuffer_Release(&facets);
-    PyBuffer_Release(&half);
-    PyBuffer_Release(&generators);
+    release_three(views);
     return result;
 }
 
@@ -293,31 +305,26 @@ static PyObject *gauge_directions_into(PyObject *self, PyObject *const *args,
                      "%zd arguments", nargs);
         return NULL;
     }
-    Py_buffer out, half, spread;
-    if (acquire(args[0], &out, 1, -1, "out") < 0) return NULL;
-    if (acquire(args[1], &half, 0, 3, "half") < 0) {
-        PyBuffer_Release(&out);
-        return NULL;
-    }
-    if (acquire(args[2], &spread, 0, -1, "spread") < 0) {
-        PyBuffer_Release(&out);
-        PyBuffer_Release(&half);
-        return NULL;
-    }
+    Py_buffer views[3];
+    static const int writable[3] = {1, 0, 0};
+    static const Py_ssize_t columns[3] = {-1, 3, -1};
+    static const char *const names[3] = {"out", "half", "spread"};
+    if (acquire_three(args, views, writable, columns, names) < 0) return NULL;
+    Py_buffer *out = &views[0], *half = &views[1], *spread = &views[2];
     PyObject *result = NULL;
-    Py_ssize_t k = half.shape[0], p = spread.shape[1];
-    if (spread.shape[0] != k || out.shape[0] != 3 || out.shape[1] != k) {
+    Py_ssize_t k = half->shape[0], p = spread->shape[1];
+    if (spread->shape[0] != k || out->shape[0] != 3 || out->shape[1] != k) {
         PyErr_Format(PyExc_ValueError, "half (%zd x 3), spread (%zd x %zd) and out (%zd x %zd) "
-                     "must be k x 3, k x p and 3 x k", k, spread.shape[0], p, out.shape[0],
-                     out.shape[1]);
+                     "must be k x 3, k x p and 3 x k", k, spread->shape[0], p, out->shape[0],
+                     out->shape[1]);
         goto done;
     }
-    if (overlap(&out, &half) || overlap(&out, &spread)) {
+    if (overlap(out, half) || overlap(out, spread)) {
         PyErr_SetString(PyExc_ValueError, "out must not overlap half or spread");
         goto done;
     }
-    const double *h = (const double *)half.buf, *products = (const double *)spread.buf;
-    double *directions = (double *)out.buf;
+    const double *h = (const double *)half->buf, *products = (const double *)spread->buf;
+    double *directions = (double *)out->buf;
     for (Py_ssize_t i = 0; i < k; ++i) {
         /* np.sum starts from its identity 0.0 (which turns the -0.0 of no terms to 0.0) */
         double radius = 0.0 + pairwise_abs_sum(products + i * p, p);
@@ -326,9 +333,7 @@ static PyObject *gauge_directions_into(PyObject *self, PyObject *const *args,
     result = Py_None;
     Py_INCREF(result);
 done:
-    PyBuffer_Release(&out);
-    PyBuffer_Release(&half);
-    PyBuffer_Release(&spread);
+    release_three(views);
     return result;
 }
 
